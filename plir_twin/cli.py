@@ -1,0 +1,245 @@
+"""The ``plir`` command line.
+
+Every :class:`~plir_twin.exceptions.PlirError` and every usage error becomes exit status 2
+and one line on stderr (``plir: error: ...``), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from .exceptions import PlirError
+
+#: Waypoints the dissertation uses (Sections 2.3.3, 4.1, 6.1, 6.2, 5.1.2.6).
+DISSERTATION_WAYPOINTS = (
+    (0.0, 0.0, 0.15), (0.0, 0.1, 0.4), (0.0, 0.0, 0.6), (0.0, 0.05, 0.25), (0.0, 0.0, 0.2),
+    (0.0, 0.1, 0.6), (0.0, 0.0, 0.8), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (-0.1, 0.1, 0.4),
+    (-0.27, 0.0, 0.5), (0.0, 0.0, 0.87),
+)
+
+
+class UsageError(PlirError):
+    """Bad command-line usage."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def _params(args):
+    from .params import load
+
+    return load(args.params)
+
+
+def _round(x, n=6):
+    return [round(float(v), n) for v in x]
+
+
+# ------------------------------------------------------------------ model info
+def cmd_model_info(args) -> int:
+    import mujoco
+
+    from .model import build_model, configuration, home_angles
+
+    p = _params(args)
+    cfg = configuration(args.gripper)
+    m = build_model(p, args.gripper)
+    joints = []
+    for name in cfg.joints:
+        ap = p.actuator(name)
+        joints.append(
+            {
+                "name": name,
+                "axis": [round(float(v), 6) for v in m.joint(f"{name}_motor").axis],
+                "range_rad": [ap["range_min"], ap["range_max"]],
+                "backlash_rad": ap["backlash"],
+            }
+        )
+    actuators = []
+    for name in cfg.joints:
+        ap = p.actuator(name)
+        k, r = ap["motor_constant"], ap["gear"]
+        actuators.append(
+            {
+                "name": name,
+                "type": "dcmotor",
+                "gear": r,
+                "motor_constant_NmA": k,
+                "resistance_ohm": ap["resistance"],
+                "inductance_H": ap["inductance"],
+                "armature_kgm2": ap["armature"],
+                "reflected_armature_kgm2": ap["armature"] * r * r,
+                "viscous_friction_Nms": ap["viscous_friction"],
+                "coulomb_friction_Nm": ap["coulomb_friction"],
+                "static_friction_Nm": ap["static_friction"],
+                "breakaway_torque_joint_Nm": ap["static_friction"] * r,
+                "supply_voltage_V": ap["supply_voltage"],
+                "torque_limit_Nm": ap["torque_limit"],
+                "no_load_speed_rad_s": ap["supply_voltage"] / (k * r),
+                "stall_current_A": ap["supply_voltage"] / ap["resistance"],
+            }
+        )
+    masses = {m.body(i).name: round(float(m.body_mass[i]), 6) for i in range(1, m.nbody) if m.body_mass[i] > 0}
+    info = {
+        "model": "plir",
+        "gripper": cfg.detached,
+        "attached_gripper": cfg.attached,
+        "frame": "line frame of the attached gripper: x up (gravity -x), z along the line, y lateral; metres",
+        "passive_joint": {"name": "line_rotation", "axis": [0.0, 0.0, 1.0], "damping_Nms": p["line.damping"]},
+        "joints": joints,
+        "actuators": actuators,
+        "masses_kg": masses,
+        "total_mass_kg": round(sum(masses.values()), 6),
+        "supply_voltage_V": p["rear_arm.supply_voltage"],
+        "torque_limits_Nm": {n: p[f"{n}.torque_limit"] for n in cfg.joints},
+        "home_theta": _round([0.0, *home_angles(p)]),
+        "timestep_s": m.opt.timestep,
+        "mujoco_version": mujoco.__version__,
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"PLIR twin, {cfg.detached} gripper detached ({cfg.attached} attached); MuJoCo {info['mujoco_version']}")
+    print(f"frame: {info['frame']}")
+    print(f"total mass {info['total_mass_kg']:.3f} kg: " + ", ".join(f"{k} {v:.3f}" for k, v in masses.items()))
+    print(f"{'joint':<10} {'range [rad]':<16} {'gear':>5} {'k_phi':>6} {'R':>5} {'V_max':>5} {'w_max':>6} {'tau_lim':>7} {'break-away':>10}")
+    for j, a in zip(joints, actuators):
+        print(
+            f"{j['name']:<10} [{j['range_rad'][0]:+.2f}, {j['range_rad'][1]:+.2f}]   {a['gear']:>5.0f} {a['motor_constant_NmA']:>6.3f} "
+            f"{a['resistance_ohm']:>5.2f} {a['supply_voltage_V']:>5.1f} {a['no_load_speed_rad_s']:>6.3f} {a['torque_limit_Nm']:>7.1f} "
+            f"{a['breakaway_torque_joint_Nm']:>8.2f} Nm"
+        )
+    print("w_max: no-load speed V_max/(k_phi r) in rad/s; break-away: gear x static friction, joint side")
+    return 0
+
+
+# ------------------------------------------------------------------ ik
+def _ik_record(k, result) -> dict:
+    return {
+        "gripper": k.config.detached,
+        "target": _round(result.target),
+        "theta": _round(result.theta, 9),
+        "joints": ["line_rotation", *k.joints],
+        "position": _round(result.position, 9),
+        "residual_m": float(result.residual_m),
+        "iterations": result.iterations,
+        "static_torque_Nm": _round(k.static_torque(result.q), 6),
+    }
+
+
+def cmd_ik(args) -> int:
+    from .kinematics import Kinematics
+
+    k = Kinematics(_params(args), args.gripper)
+    rec = _ik_record(k, k.ik([args.x, args.y, args.z]))
+    if args.json:
+        print(json.dumps(rec, indent=2))
+        return 0
+    print(f"target ({args.x:g}, {args.y:g}, {args.z:g}) m, {rec['gripper']} gripper: residual {rec['residual_m'] * 1000:.3f} mm after {rec['iterations']} iterations")
+    for name, value, tau in zip(rec["joints"], rec["theta"], [None, *rec["static_torque_Nm"]]):
+        extra = "" if tau is None else f"   static torque {tau:+7.3f} N m"
+        print(f"  {name:<14} {value:+.6f} rad ({math.degrees(value):+8.3f} deg){extra}")
+    return 0
+
+
+# ------------------------------------------------------------------ demo
+def cmd_demo(args) -> int:
+    from .render import select_backend
+
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    backend = select_backend()
+    import mujoco
+
+    from .kinematics import Kinematics
+    from .model import build_model
+    from .render import render_still
+
+    p = _params(args)
+    m = build_model(p, "front")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    mujoco.mj_forward(m, d)
+    images = [render_still(m, d, out / f"home_{cam}.png", camera=cam) for cam in ("side", "oblique")]
+    k = Kinematics(p, "front")
+    print("IK of the dissertation's waypoints (front gripper detached; theta0 = line rotation at equilibrium):")
+    print(f"  {'target (x, y, z) m':<22} {'theta0..theta4 [rad]':<48} {'residual':>9}")
+    for wp in DISSERTATION_WAYPOINTS:
+        r = k.ik(wp)
+        th = " ".join(f"{v:+.3f}" for v in r.theta)
+        print(f"  ({wp[0]:+.2f}, {wp[1]:+.2f}, {wp[2]:+.2f})    {th:<48} {r.residual_m * 1000:6.3f} mm")
+    for img in images:
+        print(f"wrote {img}")
+    print(f"done in {time.perf_counter() - t0:.1f} s (rendering backend: {backend})")
+    return 0
+
+
+# ------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(add_help=False)
+    top.add_argument("--params", metavar="FILE", help="parameter overlay file (TOML) applied to the model")
+    # Subcommands accept --params too; SUPPRESS keeps a value given before the subcommand.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--params", metavar="FILE", default=argparse.SUPPRESS, help="parameter overlay file (TOML) applied to the model")
+    ap = _Parser(prog="plir", description="MuJoCo digital twin of the power line inspection robot (Rowell 2012).", parents=[top])
+    ap.add_argument("--version", action="version", version="plir-twin 0.1.0")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    model = sub.add_parser("model", help="model information", parents=[common])
+    msub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", parser_class=_Parser)
+    info = msub.add_parser("info", help="joints, actuators, masses, limits, supply voltage", parents=[common])
+    info.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+    info.set_defaults(func=cmd_model_info)
+
+    ik = sub.add_parser("ik", help="inverse kinematics of one target", parents=[common])
+    ik.add_argument("x", type=_finite, help="target x (m, up)")
+    ik.add_argument("y", type=_finite, help="target y (m, lateral)")
+    ik.add_argument("z", type=_finite, help="target z (m, along the line)")
+    ik.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    ik.add_argument("--json", action="store_true", help="machine-readable output")
+    ik.set_defaults(func=cmd_ik)
+
+    demo = sub.add_parser("demo", help="the main job (for now: render the home pose, IK of the dissertation's waypoints)", parents=[common])
+    demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")
+    demo.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not hasattr(args, "func"):
+            if getattr(args, "command", None) == "model":
+                raise UsageError("missing subcommand: 'plir model info'")
+            parser.print_help()
+            return 2
+        return args.func(args)
+    except PlirError as exc:
+        print(f"plir: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("plir: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

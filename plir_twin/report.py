@@ -1,0 +1,61 @@
+"""Markdown reports; for now the model's parameter table (``models/README.md``)."""
+
+from __future__ import annotations
+
+from .params import ACTUATORS, SCHEMA, Params
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def parameter_table(params: Params | None = None) -> str:
+    """``models/README.md``: every parameter with value, unit and source."""
+    p = params if params is not None else Params()
+    out = [
+        "# models/",
+        "",
+        "`plir.xml` (the robot, front configuration: rear gripper attached) and `scene.xml` (line, floor,",
+        "lights, cameras) are **generated** from `plir_twin/params.py` by `python -m plir_twin.model --write`;",
+        "a test fails when they are out of date. Edit the parameters, not the XML. The rear configuration",
+        "(front gripper attached) is generated from the same parameters at run time",
+        "(`plir_twin.model.build_model(gripper=\"rear\")`). Any value can be changed for one run with an",
+        "overlay file (`--params FILE`, names as below).",
+        "",
+        "## Frames and conventions",
+        "",
+        "- World = line frame of the attached gripper (Sections 2.1, 3.2.1, 5.1.1.1): origin at the attached",
+        "  gripper's centre on the line, z along the line towards the detached gripper, x up (gravity -x), y lateral.",
+        "- Joint zero: rear arm hanging straight down, core horizontal, front arm straight up. Gripper and arm",
+        "  joints rotate about +y, the core joint about +x (right-hand rule). The `home` keyframe has both",
+        "  grippers on the line `geometry.home_spacing` apart.",
+        "- Every actuated joint is two coincident hinges (MuJoCo's backlash pattern): `NAME_motor`, driven by",
+        "  the `dcmotor` actuator `NAME`, and `NAME_backlash`, limited to +-backlash/2. The fixed tendon `NAME`",
+        "  is their sum, the link angle the potentiometer reads (sensors `NAME_angle`, `NAME_velocity`).",
+        "- Actuator input: motor-side torque `k_phi * I_cmd` (the on-board controller's current command,",
+        "  Section 5.3.1). `controller=\"0 0 0 0 0 V_max\"`: the driver compensates back-EMF and clamps the",
+        "  terminal voltage at the supply voltage, so the speed limit emerges (about V_max/(k_phi r) unloaded).",
+        "  Armature currents are the dcmotor's current activation (`plir_twin.model.actuator_current`):",
+        "  MuJoCo has no current sensor.",
+        "- Friction is motor side, in Table A.1/A.2 units: viscous via the actuator's `damping`, Coulomb and",
+        "  static via dcmotor's LuGre model (`lugre=\"sigma0 sigma1 coulomb static stribeck\"`). The actuator's",
+        "  `armature` and `damping` are reflected by gear^2, so the joint-side break-away torque is",
+        "  gear x static friction (tested). sigma1 = 2 sqrt(sigma0 J) (critically damped bristles).",
+        "- Integrator: Euler at 1 ms. With `implicitfast` MuJoCo 4.0.1 treats the LuGre bristle damping as",
+        "  a permanent viscous term, which slowed steady sliding by about 9% in our tests; Euler reproduces",
+        "  the analytic steady speed.",
+        "- Contacts are disabled in the scene (the dissertation's models have none); collision geoms (group 3)",
+        "  exist for geometric collision checking.",
+        "- The detached gripper's own joint (the robot's fifth actuator) is held and not modelled: its axis",
+        "  passes through the gripper centre, so it does not move the end effector.",
+        "",
+        "## Parameters",
+        "",
+    ]
+    for section, keys in SCHEMA.items():
+        title = f"actuator `{section}`" if section in ACTUATORS else f"`{section}`"
+        out += [f"### {title}", "", "| name | value | unit | source |", "|---|---|---|---|"]
+        for key, s in keys.items():
+            out.append(f"| `{section}.{key}` | {_fmt(p[f'{section}.{key}'])} | {s.unit} | {s.source} |")
+        out.append("")
+    return "\n".join(out)

@@ -1,0 +1,23 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_plir(*args, cwd=None, env=None):
+    """Run the command line in a subprocess: (returncode, stdout, stderr)."""
+    full_env = dict(os.environ, **(env or {}))
+    proc = subprocess.run(
+        [sys.executable, "-m", "plir_twin.cli", *map(str, args)],
+        capture_output=True, text=True, cwd=cwd or ROOT, env=full_env, timeout=600,
+    )
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+@pytest.fixture
+def plir():
+    return run_plir

@@ -1,0 +1,105 @@
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from plir_twin.kinematics import Kinematics
+
+
+def test_model_info_json(plir):
+    rc, out, err = plir("model", "info", "--json")
+    assert rc == 0, err
+    info = json.loads(out)
+    assert [j["name"] for j in info["joints"]] == ["gripper", "rear_arm", "core", "front_arm"]
+    assert info["supply_voltage_V"] == 12.0
+    assert info["torque_limits_Nm"] == {"gripper": 33.0, "rear_arm": 33.0, "core": 10.5, "front_arm": 33.0}
+    assert info["total_mass_kg"] == pytest.approx(6.2)
+    arm = info["actuators"][1]
+    assert arm["gear"] == 488 and arm["breakaway_torque_joint_Nm"] == pytest.approx(488 * 0.04)
+    assert arm["no_load_speed_rad_s"] == pytest.approx(12.0 / (0.019 * 488))
+
+
+def test_model_info_rear_and_overlay(plir, tmp_path):
+    f = tmp_path / "o.toml"
+    f.write_text("[actuator.rear_arm]\nsupply_voltage = 14.0\n")
+    rc, out, err = plir("--params", f, "model", "info", "--json", "--gripper", "rear")
+    assert rc == 0, err
+    info = json.loads(out)
+    assert [j["name"] for j in info["joints"]] == ["gripper", "front_arm", "core", "rear_arm"]
+    assert info["supply_voltage_V"] == 14.0
+    rc2, out2, _ = plir("model", "info", "--json", "--params", f)  # --params after the subcommand too
+    assert rc2 == 0 and json.loads(out2)["supply_voltage_V"] == 14.0
+
+
+def test_ik_json(plir):
+    rc, out, err = plir("ik", "0", "0.1", "0.4", "--json")
+    assert rc == 0, err
+    rec = json.loads(out)
+    assert len(rec["theta"]) == 5 and rec["residual_m"] <= 1e-3
+    theta = np.array(rec["theta"])
+    k = Kinematics()
+    np.testing.assert_allclose(k.forward(theta)["detached_gripper"], [0, 0.1, 0.4], atol=1e-3)
+    assert rec["theta"][0] == pytest.approx(k.line_rotation(theta[1:]), abs=1e-8)
+
+
+def test_ik_negative_coordinates_and_rear(plir):
+    rc, out, err = plir("ik", "-0.27", "0", "0.5", "--gripper", "rear", "--json")
+    assert rc == 0, err
+    assert json.loads(out)["gripper"] == "rear"
+
+
+def test_ik_text(plir):
+    rc, out, err = plir("ik", "0", "0", "0.6")
+    assert rc == 0, err
+    assert "residual" in out and "line_rotation" in out and "front_arm" in out
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("ik", "zero", "0", "0.4"), "not a number: 'zero'"),
+        (("ik", "0", "nan", "0.4"), "must be finite"),
+        (("ik", "0", "0", "inf"), "must be finite"),
+        (("ik", "0", "0", "2.0"), "not reachable"),
+        (("ik", "0", "0"), "the following arguments are required"),
+        (("ik", "0", "0", "0.4", "--elbow"), "unrecognized arguments: --elbow"),
+        (("ik", "0", "0", "0.4", "--gripper", "middle"), "invalid choice: 'middle'"),
+        (("model",), "missing subcommand"),
+        (("--params", "/nonexistent/overlay.toml", "ik", "0", "0", "0.4"), "overlay file not found"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(plir, args, fragment):
+    rc, out, err = plir(*args)
+    assert rc == 2
+    assert fragment in err
+    assert len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("[actuator.core\nbacklash = 1\n", "not valid TOML"),
+        ("[actuator.core]\nbaclash = 0.03\n", "unknown key 'baclash' in [actuator.core]"),
+        ("[actuator.core]\nbacklash = 'x'\n", "core.backlash: expected a number"),
+    ],
+)
+def test_malformed_overlay_exits_2(plir, tmp_path, text, fragment):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    rc, out, err = plir("ik", "0", "0", "0.4", "--params", f)
+    assert rc == 2 and fragment in err and len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err
+
+
+def test_demo_renders_the_home_pose(plir, tmp_path):
+    rc, out, err = plir("demo", "--out", tmp_path)
+    assert rc == 0, err
+    assert out.count("mm") >= 12  # the IK of every dissertation waypoint
+    img = np.asarray(Image.open(tmp_path / "home_side.png"))
+    assert img.shape == (480, 640, 3)
+    assert img.std() > 20  # not blank
+    # the orange front gripper is in the picture
+    orange = (img[..., 0] > 200) & (img[..., 1] > 100) & (img[..., 1] < 215) & (img[..., 2] < 90)
+    assert orange.sum() > 200

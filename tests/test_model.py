@@ -1,0 +1,185 @@
+import copy
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from plir_twin.kinematics import Kinematics
+from plir_twin.model import MODELS_DIR, actuator_current, build_model, configuration, model_files
+from plir_twin.params import ACTUATORS, Params
+
+from conftest import ROOT
+
+
+def test_generated_model_files_are_up_to_date():
+    for name, text in model_files().items():
+        assert (MODELS_DIR / name).read_text() == text, f"models/{name} is stale: run python -m plir_twin.model --write"
+
+
+def test_model_files_compile_without_warnings():
+    code = (
+        "import mujoco, numpy as np\n"
+        "m = mujoco.MjModel.from_xml_path('models/scene.xml')\n"
+        "d = mujoco.MjData(m); mujoco.mj_resetDataKeyframe(m, d, 0)\n"
+        "for _ in range(2000): mujoco.mj_step(m, d)\n"
+        "assert all(w.number == 0 for w in d.warning), [w.number for w in d.warning]\n"
+        "print(m.nu, m.na, m.nq)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    assert proc.stdout.split() == ["4", "8", "9"]  # 4 dcmotors (bristle + current states), 1 + 2 x 4 hinges
+
+
+def test_menagerie_conventions():
+    m = build_model()
+    for g in range(m.ngeom):
+        geom = m.geom(g)
+        if m.geom_bodyid[g] == 0:
+            continue  # scene
+        assert geom.group[0] in (2, 3)
+        if geom.group[0] == 2:
+            assert geom.contype[0] == 0 and geom.conaffinity[0] == 0
+        else:
+            assert geom.name, "collision geoms are named"
+    for kind, count in (("joint", m.njnt), ("actuator", m.nu), ("site", m.nsite), ("sensor", m.nsensor), ("tendon", m.ntendon)):
+        for i in range(count):
+            assert getattr(m, kind)(i).name, f"unnamed {kind} {i}"
+    assert m.key("home")
+
+
+@pytest.mark.parametrize("gripper", ["front", "rear"])
+def test_home_has_both_grippers_on_the_line(gripper):
+    cfg = configuration(gripper)
+    m = build_model(gripper=gripper)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    mujoco.mj_forward(m, d)
+    att, det = d.site(cfg.attached_site).xpos, d.site(cfg.ee_site).xpos
+    np.testing.assert_allclose(att, [0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(det, [0, 0, 0.15], atol=1e-9)
+    # and it is a rest pose: the line hinge is in equilibrium there
+    mujoco.mj_inverse(m, d)
+    assert abs(d.qfrc_inverse[m.joint("line_rotation").dofadr[0]]) < 1e-9
+
+
+def _zero_gravity(params=None):
+    m = copy.copy(build_model(params))
+    m.opt.gravity[:] = 0.0
+    return m, mujoco.MjData(m)
+
+
+@pytest.mark.parametrize("name", ACTUATORS)
+def test_backlash_gap(name):
+    """Motor hinge held, a reversing external torque moves the link through the whole gap."""
+    m, d = _zero_gravity()
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    jm, jb = m.joint(f"{name}_motor"), m.joint(f"{name}_backlash")
+    held = d.qpos[jm.qposadr[0]]
+    tendon = m.tendon(name).id
+    angles = []
+    for tau in (2.0, -2.0, 2.0):
+        d.qfrc_applied[:] = 0.0
+        d.qfrc_applied[jb.dofadr[0]] = tau
+        for _ in range(400):
+            mujoco.mj_step(m, d)
+            d.qpos[jm.qposadr[0]] = held
+            d.qvel[jm.dofadr[0]] = 0.0
+        mujoco.mj_forward(m, d)
+        angles.append(d.ten_length[tendon])
+    gap = Params()[f"{name}.backlash"]
+    assert angles[0] - angles[1] == pytest.approx(gap, rel=0.10)
+    assert angles[2] - angles[1] == pytest.approx(gap, rel=0.10)
+    # the link angle sensor reads the same tendon
+    assert d.sensor(f"{name}_angle").data[0] == pytest.approx(d.ten_length[tendon])
+
+
+@pytest.mark.parametrize("name", ACTUATORS)
+def test_breakaway_torque_is_gear_times_static_friction(name):
+    """Ramp an external torque on the link; it breaks away at gear x static friction (motor side, Table A.1/A.2)."""
+    p = Params()
+    m, d = _zero_gravity(p)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    jm, jb = m.joint(f"{name}_motor"), m.joint(f"{name}_backlash")
+    others = [m.joint(f"{o}_motor") for o in ACTUATORS if o != name] + [m.joint("line_rotation")]
+    held = [(j.qposadr[0], j.dofadr[0], float(d.qpos[j.qposadr[0]])) for j in others]
+    q0 = float(d.qpos[jm.qposadr[0]])
+    expected = p[f"{name}.static_friction"] * p[f"{name}.gear"]
+    n = 4000
+    breakaway = None
+    for i in range(n):
+        tau = 1.5 * expected * i / n
+        d.qfrc_applied[:] = 0.0
+        # an external torque on the link body about the joint axis acts on both coincident hinges
+        d.qfrc_applied[jb.dofadr[0]] = tau
+        d.qfrc_applied[jm.dofadr[0]] = tau
+        mujoco.mj_step(m, d)
+        for qa, va, v in held:
+            d.qpos[qa] = v
+            d.qvel[va] = 0.0
+        if abs(d.qpos[jm.qposadr[0]] - q0) > 1e-3:
+            breakaway = tau
+            break
+    assert breakaway is not None
+    assert breakaway == pytest.approx(expected, rel=0.10)
+    # and below it, it holds: Coulomb friction alone would have let it slide at coulomb x gear
+    assert breakaway > 1.5 * p[f"{name}.coulomb_friction"] * p[f"{name}.gear"] or name == "core"
+
+
+@pytest.mark.parametrize("name", ACTUATORS)
+def test_armature_is_reflected_by_gear_squared(name):
+    p = Params()
+    mf, mr = build_model(p), build_model(p, rigid=True)
+    df, dr = mujoco.MjData(mf), mujoco.MjData(mr)
+    for m, d in ((mf, df), (mr, dr)):
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        mujoco.mj_forward(m, d)
+    Mf, Mr = np.zeros((mf.nv, mf.nv)), np.zeros((mr.nv, mr.nv))
+    mujoco.mj_fullM(mf, df, Mf)
+    mujoco.mj_fullM(mr, dr, Mr)
+    i, j = mf.joint(f"{name}_motor").dofadr[0], mr.joint(name).dofadr[0]
+    assert Mf[i, i] - Mr[j, j] == pytest.approx(p[f"{name}.armature"] * p[f"{name}.gear"] ** 2, rel=1e-9)
+
+
+def test_current_is_torque_command_over_motor_constant():
+    """Stalled against static friction, the current equals the commanded torque / k_phi."""
+    p = Params()
+    m, d = _zero_gravity(p)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.ctrl[m.actuator("rear_arm").id] = 0.01  # N m motor side, below break-away
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+    assert actuator_current(m, d, "rear_arm") == pytest.approx(0.01 / p["rear_arm.motor_constant"], rel=1e-3)
+
+
+def test_rear_configuration_maps_physical_actuators():
+    p = Params({"rear_arm.static_friction": 0.05, "front_arm.gear": 500.0})
+    front, rear = build_model(p, "front"), build_model(p, "rear")
+    assert configuration("front").joints == ("gripper", "rear_arm", "core", "front_arm")
+    assert configuration("rear").joints == ("gripper", "front_arm", "core", "rear_arm")
+    for m in (front, rear):
+        assert m.actuator("rear_arm").biasprm[4] == pytest.approx(0.05)  # LuGre static friction of the physical rear arm
+        assert m.actuator("front_arm").gear[0] == pytest.approx(500.0)
+    # in the rear configuration the physical front arm is the attached arm (theta2)
+    ids = [rear.actuator(n).trnid[0] for n in configuration("rear").joints]
+    assert [rear.joint(i).name for i in ids] == ["gripper_motor", "front_arm_motor", "core_motor", "rear_arm_motor"]
+
+
+def test_rear_configuration_mirrors_front():
+    """Same reach and the same static torques by symmetry, and the rear frame is the front frame turned about x."""
+    from plir_twin.frames import front_to_rear, rear_to_front
+
+    kf, kr = Kinematics(gripper="front"), Kinematics(gripper="rear")
+    for target in ((0, 0.1, 0.4), (-0.2, 0.05, 0.5), (0, 0, 0.87)):
+        a, b = kf.ik(target), kr.ik(target)
+        np.testing.assert_allclose(a.theta, b.theta, atol=1e-12)
+        np.testing.assert_allclose(kf.static_torque(a.q), kr.static_torque(b.q), atol=1e-9)
+    # rear frame: origin at the front gripper, rotated 180 degrees about x (Section 5.1.1.1)
+    front_gripper_z = 0.6
+    p = np.array([[0.0, 0.0, 0.6], [-0.1, 0.05, 0.3], [0.0, 0.0, 0.0]])
+    r = front_to_rear(p, front_gripper_z)
+    np.testing.assert_allclose(r, [[0, 0, 0], [-0.1, -0.05, 0.3], [0, 0, 0.6]], atol=1e-15)
+    np.testing.assert_allclose(rear_to_front(r, front_gripper_z), p, atol=1e-15)
