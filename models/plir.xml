@@ -53,7 +53,7 @@
           <joint name="rear_arm_backlash" class="backlash" axis="0 1 0" range="-0.0165 0.0165"/>  <!-- backlash 0.033 rad total, Table A.1 (total gap, link side) -->
           <inertial pos="-0.05 0 0.065" mass="1.4" diaginertia="0.003651666667 0.004958333333 0.004666666667"/>  <!-- half of mass.core -->
           <geom class="visual" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065" material="core"/>
-          <geom class="visual" type="cylinder" zaxis="0 1 0" size="0.028 0.07" material="joint"/>
+          <geom class="visual" type="cylinder" pos="0 0 0" zaxis="0 1 0" size="0.028 0.07" material="joint"/>
           <geom name="core_rear" class="collision" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065"/>
           <body name="core_front" pos="0 0 0.13">
             <joint name="core_motor" class="actuated" axis="1 0 0" range="-1.5 1.5"/>

@@ -256,17 +256,20 @@ def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool 
     w(f'{ind3}<body name="core_{a}" pos="{_v(-L, 0, 0)}">')
     w(hinge(joints[1], "0 1 0", ind4))
     core_geom_pos = (-(dc), 0, c / 4)
-    w(inertial(core_geom_pos, m["core"] / 2, i_core, ind4) + "  <!-- half of mass.core -->")
-    w(f'{ind4}<geom class="visual" type="box" pos="{_v(*core_geom_pos)}" size="{_v(core_box[0] / 2, core_box[1] / 2, core_box[2] / 2)}" material="core"/>')
-    w(f'{ind4}<geom class="visual" type="cylinder" zaxis="0 1 0" size="{_v(1.4 * r_arm, 0.07)}" material="joint"/>')
-    w(f'{ind4}<geom name="core_{a}" class="collision" type="box" pos="{_v(*core_geom_pos)}" size="{_v(core_box[0] / 2, core_box[1] / 2, core_box[2] / 2)}"/>')
+    core_size = _v(core_box[0] / 2, core_box[1] / 2, core_box[2] / 2)
+
+    def core_half(body: str, joint_pos: float, indent: str) -> None:
+        """Inertial and geoms of one core half (battery/PC box; joint drum at ``joint_pos`` along z)."""
+        w(inertial(core_geom_pos, m["core"] / 2, i_core, indent) + "  <!-- half of mass.core -->")
+        w(f'{indent}<geom class="visual" type="box" pos="{_v(*core_geom_pos)}" size="{core_size}" material="core"/>')
+        w(f'{indent}<geom class="visual" type="cylinder" pos="{_v(0, 0, joint_pos)}" zaxis="0 1 0" size="{_v(1.4 * r_arm, 0.07)}" material="joint"/>')
+        w(f'{indent}<geom name="{body}" class="collision" type="box" pos="{_v(*core_geom_pos)}" size="{core_size}"/>')
+
+    core_half(f"core_{a}", 0.0, ind4)
     ind5 = ind4 + "  "
     w(f'{ind4}<body name="core_{d}" pos="{_v(0, 0, c / 2)}">')
     w(hinge(joints[2], "1 0 0", ind5))
-    w(inertial(core_geom_pos, m["core"] / 2, i_core, ind5) + "  <!-- half of mass.core -->")
-    w(f'{ind5}<geom class="visual" type="box" pos="{_v(*core_geom_pos)}" size="{_v(core_box[0] / 2, core_box[1] / 2, core_box[2] / 2)}" material="core"/>')
-    w(f'{ind5}<geom class="visual" type="cylinder" pos="{_v(0, 0, c / 2)}" zaxis="0 1 0" size="{_v(1.4 * r_arm, 0.07)}" material="joint"/>')
-    w(f'{ind5}<geom name="core_{d}" class="collision" type="box" pos="{_v(*core_geom_pos)}" size="{_v(core_box[0] / 2, core_box[1] / 2, core_box[2] / 2)}"/>')
+    core_half(f"core_{d}", c / 2, ind5)
     ind6 = ind5 + "  "
     w(f'{ind5}<body name="{d}_arm" pos="{_v(0, 0, c / 2)}">')
     w(hinge(joints[3], "0 1 0", ind6))

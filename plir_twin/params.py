@@ -296,6 +296,15 @@ def read_overlay(path: str | Path) -> dict[str, float]:
         raise ParameterError(f"{p}: not valid TOML ({exc})") from None
     values: dict[str, float] = {}
     where = f"{p}: "
+
+    def table_values(section: str, label: str, table: object) -> None:
+        if not isinstance(table, dict):
+            raise ParameterError(f"{where}{label} must be a table")
+        for key, value in table.items():
+            if key not in SCHEMA[section]:
+                raise ParameterError(f"{where}unknown key '{key}' in {label} (known: {', '.join(SCHEMA[section])})")
+            values[f"{section}.{key}"] = _check_value(f"{section}.{key}", value, where)
+
     for top, table in data.items():
         if top == "actuator":
             if not isinstance(table, dict):
@@ -303,19 +312,9 @@ def read_overlay(path: str | Path) -> dict[str, float]:
             for act, keys in table.items():
                 if act not in ACTUATORS:
                     raise ParameterError(f"{where}unknown actuator [actuator.{act}] (one of {', '.join(ACTUATORS)})")
-                if not isinstance(keys, dict):
-                    raise ParameterError(f"{where}[actuator.{act}] must be a table")
-                for key, value in keys.items():
-                    if key not in SCHEMA[act]:
-                        raise ParameterError(f"{where}unknown key '{key}' in [actuator.{act}] (known: {', '.join(SCHEMA[act])})")
-                    values[f"{act}.{key}"] = _check_value(f"{act}.{key}", value, where)
+                table_values(act, f"[actuator.{act}]", keys)
         elif top in SECTIONS:
-            if not isinstance(table, dict):
-                raise ParameterError(f"{where}'{top}' must be a table [{top}]")
-            for key, value in table.items():
-                if key not in SCHEMA[top]:
-                    raise ParameterError(f"{where}unknown key '{key}' in [{top}] (known: {', '.join(SCHEMA[top])})")
-                values[f"{top}.{key}"] = _check_value(f"{top}.{key}", value, where)
+            table_values(top, f"[{top}]", table)
         else:
             raise ParameterError(f"{where}unknown table or key '{top}' (known: actuator, {', '.join(SECTIONS)})")
     return values
