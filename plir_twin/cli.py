@@ -159,6 +159,31 @@ def cmd_ik(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------ solve
+def cmd_solve(args) -> int:
+    from .io import write_text_atomic
+    from .scenario import load as load_scenario
+    from .solver import solve
+
+    scenario = load_scenario(args.scenario)
+    record = solve(scenario, _params(args), model=args.model)
+    summary = record.summary()
+    if args.out:
+        for path in record.write_outputs(args.out):
+            summary.setdefault("files", []).append(str(path))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    r = summary["limit_ratio"]
+    print(f"{scenario.name or scenario.source}: {record.gripper} gripper, {len(record.waypoints)} waypoints, ID model")
+    print(f"  interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {record.duration_s:.3f} s")
+    print(f"  charge J = {record.charge_C:.3f} C (J^P = {record.charge_penalised_C:.3f} C)")
+    print(f"  limit ratios: torque {r['torque']:.3f}, speed {r['speed']:.3f}, current {r['current']:.3f}; binding: {record.binding_limit}")
+    for path in summary.get("files", []):
+        print(f"  wrote {path}")
+    return 0
+
+
 # ------------------------------------------------------------------ demo
 def cmd_demo(args) -> int:
     from .render import select_backend
@@ -216,6 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
     ik.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
     ik.add_argument("--json", action="store_true", help="machine-readable output")
     ik.set_defaults(func=cmd_ik)
+
+    solve = sub.add_parser("solve", help="solve a scenario: IK, B-spline, ID model, time scaling, charge", parents=[common])
+    solve.add_argument("scenario", help="scenario file (TOML)")
+    solve.add_argument("--model", choices=("id",), default="id", help="model (default id)")
+    solve.add_argument("--json", action="store_true", help="machine-readable output")
+    solve.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
+    solve.set_defaults(func=cmd_solve)
 
     demo = sub.add_parser("demo", help="the main job (for now: render the home pose, IK of the dissertation's waypoints)", parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")

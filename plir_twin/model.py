@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -165,11 +166,13 @@ def _gripper_geoms(params: Params, side: float, material: str, indent: str) -> s
     return "\n".join(lines)
 
 
-def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool = False) -> str:
+def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool = False, gravcomp: bool = False) -> str:
     """MJCF text of the robot (no scene) for one configuration.
 
     ``gripper`` names the detached gripper. ``rigid=True`` gives the rigid-body model
-    (single hinges, no actuators, no armature, no backlash).
+    (single hinges, no actuators, no armature, no backlash). ``gravcomp=True`` marks every
+    body for gravity compensation, so that ``mj_inverse`` returns the dynamic torque in
+    ``qfrc_inverse`` and the static torque in ``qfrc_gravcomp`` from one call (the ID model).
     """
     p = params if params is not None else Params()
     cfg = configuration(gripper)
@@ -216,6 +219,8 @@ def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool 
     w("  </option>")
     w("  <default>")
     w('    <default class="plir">')
+    if gravcomp:
+        w("      <!-- gravcomp bodies: qfrc_inverse = dynamic torque, qfrc_gravcomp = static torque -->")
     w('      <joint type="hinge" damping="0" armature="0"/>')
     w('      <default class="visual"><geom group="2" contype="0" conaffinity="0" density="0"/></default>')
     w('      <default class="collision"><geom group="3" density="0" rgba="0.8 0.2 0.2 0.4"/></default>')
@@ -323,7 +328,10 @@ def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool 
     w(f'    <key name="home" qpos="{_v(*qpos)}"/>  <!-- both grippers on the line, geometry.home_spacing apart -->')
     w("  </keyframe>")
     w("</mujoco>")
-    return "\n".join(out) + "\n"
+    text = "\n".join(out) + "\n"
+    if gravcomp:
+        text = re.sub(r'<body name="([^"]+)"', r'<body name="\1" gravcomp="1"', text)
+    return text
 
 
 _LOOK_AT = (-0.25, 0.0, 0.42)
@@ -395,22 +403,24 @@ def add_obstacle(spec: mujoco.MjSpec, name: str, lo, hi) -> None:
     )
 
 
-def build_spec(params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True) -> mujoco.MjSpec:
+def build_spec(params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True, gravcomp: bool = False) -> mujoco.MjSpec:
     """An :class:`mujoco.MjSpec` of the robot, composed into its scene unless ``scene=False``."""
-    robot = robot_xml(params, gripper, rigid)
+    robot = robot_xml(params, gripper, rigid, gravcomp)
     if not scene:
         return mujoco.MjSpec.from_string(robot)
     return mujoco.MjSpec.from_string(scene_xml(params, gripper), include={"plir.xml": robot.encode()})
 
 
 @functools.lru_cache(maxsize=32)
-def _cached_model(params: Params, gripper: str, rigid: bool, scene: bool) -> mujoco.MjModel:
-    return build_spec(params, gripper, rigid, scene).compile()
+def _cached_model(params: Params, gripper: str, rigid: bool, scene: bool, gravcomp: bool) -> mujoco.MjModel:
+    return build_spec(params, gripper, rigid, scene, gravcomp).compile()
 
 
-def build_model(params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True) -> mujoco.MjModel:
+def build_model(
+    params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True, gravcomp: bool = False
+) -> mujoco.MjModel:
     """Compiled model (cached per parameter set; treat it as read-only, copy before editing)."""
-    return _cached_model(params if params is not None else Params(), gripper, rigid, scene)
+    return _cached_model(params if params is not None else Params(), gripper, rigid, scene, gravcomp)
 
 
 def actuator_current(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:

@@ -74,6 +74,36 @@ def interpolate(t_wp, theta_wp, degree: int = 5) -> BSpline:
     return make_interp_spline(t, y, k=degree, t=knot_vector(t, degree), bc_type=(ends, ends))
 
 
+def approximate(t_wp, theta_wp, degree: int = 5) -> BSpline:
+    """Approximating B-spline: the waypoints are the control points (Section 2.3.2, Figure 2.8).
+
+    With the knots of eq. 2.10 a spline of degree d has n + d control points; the first and
+    last waypoints are repeated (d + 1) / 2 times, which pins the curve to them with zero
+    velocity (and, for degree 5, zero acceleration) at the ends. The intermediate waypoints
+    pull the curve towards them without being passed through, so it cuts corners.
+    """
+    if degree not in DEGREES:
+        raise ScenarioError(f"spline degree must be 3 or 5, got {degree}")
+    t = np.asarray(t_wp, float)
+    y = np.asarray(theta_wp, float)
+    if y.ndim == 1:
+        y = y[:, None]
+    if t.ndim != 1 or t.size < 2 or y.shape[0] != t.size:
+        raise ScenarioError(f"need matching waypoint times and angles, got {t.shape} and {y.shape}")
+    e = (degree + 1) // 2
+    c = np.concatenate((np.repeat(y[:1], e, axis=0), y[1:-1], np.repeat(y[-1:], e, axis=0)))
+    return BSpline(knot_vector(t, degree), c, degree, extrapolate=False)
+
+
+def fit(t_wp, theta_wp, degree: int = 5, method: str = "interpolate") -> BSpline:
+    """:func:`interpolate` (the default, Section 2.3.2) or :func:`approximate`."""
+    if method == "interpolate":
+        return interpolate(t_wp, theta_wp, degree)
+    if method == "approximate":
+        return approximate(t_wp, theta_wp, degree)
+    raise ScenarioError(f"spline fit must be 'interpolate' or 'approximate', got {method!r}")
+
+
 def scale_time(spline: BSpline, lam: float) -> BSpline:
     """The same path with its knot vector divided by ``lam`` (eq. 2.20): velocities x lam, accelerations x lam^2."""
     if not lam > 0:

@@ -103,3 +103,39 @@ def test_demo_renders_the_home_pose(plir, tmp_path):
     # the orange front gripper is in the picture
     orange = (img[..., 0] > 200) & (img[..., 1] > 100) & (img[..., 1] < 215) & (img[..., 2] < 90)
     assert orange.sum() > 200
+
+
+def test_solve_json_and_outputs(plir, tmp_path):
+    rc, out, err = plir("solve", "experiments/scenarios/tro_trajectory_1.toml", "--json", "--out", tmp_path / "o")
+    assert rc == 0, err
+    s = json.loads(out)
+    for key in ("gripper", "model", "waypoints", "interval_times_s", "duration_s", "charge_C", "limit_ratio", "binding_limit", "wall_s"):
+        assert key in s
+    assert s["model"] == "id" and s["gripper"] == "front"
+    assert set(s["limit_ratio"]) == {"torque", "speed", "current"}
+    assert max(s["limit_ratio"].values()) <= 1.0 and s["limit_ratio"][s["binding_limit"]] >= 0.98
+    assert (tmp_path / "o" / "record.npz").exists() and (tmp_path / "o" / "command.csv").exists()
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("waypoints = [[0, 0, 0.15]]\n", "need at least two waypoints"),
+        ("waypoints = [[0, 0, 0.15], [0, 0, nan]]\n", "waypoints[1][2]: must be finite"),
+        ("waypoints = [[0, 0, 0.15], [0, 0, 0.6], [0, 0, 2.5]]\n", "waypoints[2] (0.0, 0.0, 2.5)"),
+        ("waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\ninterval_times = [1, 1]\n", "need 1 interval times, got 2"),
+        ("waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\ninterval_times = [-1]\n", "interval_times[0]: must be > 0 s"),
+        ("waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n[spline]\ndegree = 7\n", "spline.degree: must be 3 or 5"),
+        ("waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n[[obstacle]]\nmin = [0, 0, 1]\nmax = [0, 0, 0]\n", "min > max on z"),
+        ("waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\ncolour = 'red'\n", "unknown key 'colour'"),
+        ("<xml>not toml</xml>\n", "not valid TOML"),
+    ],
+)
+def test_solve_bad_scenarios_exit_2(plir, tmp_path, text, fragment):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    out_dir = tmp_path / "out"
+    rc, out, err = plir("solve", f, "--out", out_dir)
+    assert rc == 2, (out, err)
+    assert fragment in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not out_dir.exists()  # nothing half-written

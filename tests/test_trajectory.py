@@ -84,3 +84,17 @@ def test_scaling_knots_scales_derivatives_exactly(joint_waypoints):
 def test_bad_degree():
     with pytest.raises(ScenarioError, match="degree must be 3 or 5"):
         interpolate([0, 1], [[0.0], [1.0]], 4)
+
+
+@pytest.mark.parametrize("degree", [3, 5])
+def test_approximation_pins_the_ends_and_cuts_corners(joint_waypoints, degree):
+    from plir_twin.trajectory import approximate
+
+    t = unscaled_waypoint_times(len(WAYPOINTS) - 1)
+    s = approximate(t, joint_waypoints, degree)
+    np.testing.assert_allclose(s(t[[0, -1]]), joint_waypoints[[0, -1]], atol=1e-12)
+    np.testing.assert_allclose(s(t[[0, -1]], 1), 0.0, atol=1e-9)
+    if degree == 5:
+        np.testing.assert_allclose(s(t[[0, -1]], 2), 0.0, atol=1e-6)
+    # intermediate waypoints are approximated, not passed (Figure 2.8)
+    assert np.abs(s(t[1:-1]) - joint_waypoints[1:-1]).max() > 1e-3

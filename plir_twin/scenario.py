@@ -1,0 +1,225 @@
+"""Scenario files (TOML): the input of every command that solves a manoeuvre.
+
+Example (all keys; only ``waypoints`` is required, unless ``avoidance.mode = "automatic"``)::
+
+    name = "TRO trajectory 1"        # optional
+    gripper = "front"                # "front" (default) or "rear": which gripper is detached
+    waypoints = [[0.0, 0.0, 0.15], [0.0, 0.1, 0.4], [0.0, 0.0, 0.6]]   # m, line frame of the attached gripper
+    interval_times = [1.2, 0.7]      # optional, s, one per interval; absent: equal ratios + time scaling
+
+    [spline]
+    degree = 5                       # 3 or 5
+    fit = "interpolate"              # or "approximate"
+
+    [[obstacle]]                     # one axis-aligned box each; boxes with the same name form one obstacle
+    name = "suspension clamp"
+    min = [-0.09, -0.08, 0.23]
+    max = [0.04, 0.08, 0.55]
+
+    [avoidance]
+    mode = "off"                     # "off", "manual" or "automatic"
+    inflation = [0.11, 0.03, 0.05]   # m added on each side of every box for gripper-centre planning
+    clearance = 0.02                 # m, extra allowance
+
+Every error is a :class:`~plir_twin.exceptions.ScenarioError` whose message names the file
+and the key or index (``waypoints[2][1]``, ``obstacle[0].min``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import ScenarioError
+
+DEFAULT_INFLATION = (0.11, 0.03, 0.05)  # gripper half-size, Section 3 intro
+DEFAULT_CLEARANCE = 0.02
+
+
+@dataclass(frozen=True)
+class Box:
+    """One axis-aligned box (line frame, m)."""
+
+    name: str
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Avoidance:
+    mode: str = "off"
+    inflation: tuple[float, float, float] = DEFAULT_INFLATION
+    clearance: float = DEFAULT_CLEARANCE
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed, validated scenario."""
+
+    waypoints: np.ndarray  # (n + 1, 3) m, or (0, 3) in automatic mode
+    gripper: str = "front"
+    name: str = ""
+    interval_times: tuple[float, ...] | None = None
+    degree: int = 5
+    fit: str = "interpolate"
+    obstacles: tuple[Box, ...] = ()
+    avoidance: Avoidance = field(default_factory=Avoidance)
+    source: str = "<scenario>"
+
+    @property
+    def n_intervals(self) -> int:
+        return len(self.waypoints) - 1
+
+
+_TOP = {"name", "gripper", "waypoints", "interval_times", "spline", "obstacle", "avoidance"}
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ScenarioError(f"{where}: must be finite, got {v}")
+    return v
+
+
+def _vector3(value, where: str) -> tuple[float, float, float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise ScenarioError(f"{where}: expected [x, y, z] (three numbers), got {value!r}")
+    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
+
+
+def _unknown(table: dict, known: set[str], where: str) -> None:
+    for key in table:
+        if key not in known:
+            raise ScenarioError(f"{where}unknown key '{key}' (known: {', '.join(sorted(known))})")
+
+
+def parse(data: dict, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML)."""
+    w = f"{source}: "
+    _unknown(data, _TOP, w)
+    name = data.get("name", "")
+    if not isinstance(name, str):
+        raise ScenarioError(f"{w}name: expected a string, got {name!r}")
+    gripper = data.get("gripper", "front")
+    if gripper not in ("front", "rear"):
+        raise ScenarioError(f"{w}gripper: must be \"front\" or \"rear\", got {gripper!r}")
+
+    spline = data.get("spline", {})
+    if not isinstance(spline, dict):
+        raise ScenarioError(f"{w}spline: must be a table [spline]")
+    _unknown(spline, {"degree", "fit"}, f"{w}[spline] ")
+    degree = spline.get("degree", 5)
+    if isinstance(degree, bool) or degree not in (3, 5):
+        raise ScenarioError(f"{w}spline.degree: must be 3 or 5, got {degree!r}")
+    fit = spline.get("fit", "interpolate")
+    if fit not in ("interpolate", "approximate"):
+        raise ScenarioError(f"{w}spline.fit: must be \"interpolate\" or \"approximate\", got {fit!r}")
+
+    av = data.get("avoidance", {})
+    if not isinstance(av, dict):
+        raise ScenarioError(f"{w}avoidance: must be a table [avoidance]")
+    _unknown(av, {"mode", "inflation", "clearance"}, f"{w}[avoidance] ")
+    mode = av.get("mode", "off")
+    if mode not in ("off", "manual", "automatic"):
+        raise ScenarioError(f"{w}avoidance.mode: must be \"off\", \"manual\" or \"automatic\", got {mode!r}")
+    inflation = _vector3(av.get("inflation", list(DEFAULT_INFLATION)), f"{w}avoidance.inflation")
+    if min(inflation) < 0:
+        raise ScenarioError(f"{w}avoidance.inflation: must be >= 0 on every axis, got {list(inflation)}")
+    clearance = _number(av.get("clearance", DEFAULT_CLEARANCE), f"{w}avoidance.clearance")
+    if clearance < 0:
+        raise ScenarioError(f"{w}avoidance.clearance: must be >= 0, got {clearance}")
+
+    raw_wp = data.get("waypoints")
+    if raw_wp is None:
+        if mode != "automatic":
+            raise ScenarioError(f"{w}waypoints: missing (required unless avoidance.mode = \"automatic\")")
+        waypoints = np.zeros((0, 3))
+    else:
+        if not isinstance(raw_wp, list):
+            raise ScenarioError(f"{w}waypoints: expected a list of [x, y, z], got {type(raw_wp).__name__}")
+        if len(raw_wp) < 2:
+            raise ScenarioError(f"{w}waypoints: need at least two waypoints, got {len(raw_wp)}")
+        waypoints = np.array([_vector3(p, f"{w}waypoints[{i}]") for i, p in enumerate(raw_wp)])
+        for i in range(1, len(waypoints)):
+            if np.array_equal(waypoints[i], waypoints[i - 1]):
+                raise ScenarioError(f"{w}waypoints[{i}]: repeats waypoints[{i - 1}]")
+
+    intervals = data.get("interval_times")
+    if intervals is not None:
+        if not isinstance(intervals, list):
+            raise ScenarioError(f"{w}interval_times: expected a list of seconds, got {intervals!r}")
+        if len(waypoints) and len(intervals) != len(waypoints) - 1:
+            raise ScenarioError(
+                f"{w}interval_times: {len(waypoints)} waypoints need {len(waypoints) - 1} interval times, got {len(intervals)}"
+            )
+        values = []
+        for i, r in enumerate(intervals):
+            v = _number(r, f"{w}interval_times[{i}]")
+            if v <= 0:
+                raise ScenarioError(f"{w}interval_times[{i}]: must be > 0 s, got {v}")
+            values.append(v)
+        intervals = tuple(values)
+
+    boxes = []
+    raw_obs = data.get("obstacle", [])
+    if not isinstance(raw_obs, list):
+        raise ScenarioError(f"{w}obstacle: use [[obstacle]] tables")
+    for i, ob in enumerate(raw_obs):
+        where = f"{w}obstacle[{i}]"
+        if not isinstance(ob, dict):
+            raise ScenarioError(f"{where}: must be a table")
+        _unknown(ob, {"name", "min", "max"}, f"{where} ")
+        oname = ob.get("name", f"obstacle {i}")
+        if not isinstance(oname, str):
+            raise ScenarioError(f"{where}.name: expected a string, got {oname!r}")
+        if "min" not in ob or "max" not in ob:
+            raise ScenarioError(f"{where}: needs both min and max")
+        lo, hi = _vector3(ob["min"], f"{where}.min"), _vector3(ob["max"], f"{where}.max")
+        for axis, (a, b) in enumerate(zip(lo, hi)):
+            if a > b:
+                raise ScenarioError(f"{where}: min > max on {'xyz'[axis]} ({a} > {b})")
+        boxes.append(Box(oname, lo, hi))
+
+    return Scenario(
+        waypoints=waypoints,
+        gripper=gripper,
+        name=name,
+        interval_times=intervals,
+        degree=int(degree),
+        fit=fit,
+        obstacles=tuple(boxes),
+        avoidance=Avoidance(mode, inflation, clearance),
+        source=source,
+    )
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: scenario file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p}: cannot read scenario file ({exc.__class__.__name__})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML ({exc})") from None
+    return parse(data, str(p))
+
+
+def from_waypoints(waypoints, gripper: str = "front", interval_times=None, degree: int = 5, fit: str = "interpolate", name: str = "") -> Scenario:
+    """A scenario built in code (validated the same way)."""
+    data: dict = {"gripper": gripper, "waypoints": [list(map(float, p)) for p in waypoints], "spline": {"degree": degree, "fit": fit}}
+    if name:
+        data["name"] = name
+    if interval_times is not None:
+        data["interval_times"] = [float(r) for r in interval_times]
+    return parse(data, name or "<scenario>")

@@ -1,0 +1,140 @@
+import mujoco
+import numpy as np
+import pytest
+
+from plir_twin.dynamics import IDModel, Limits, analyse_limits, charge, penalised_charge, sample_times
+from plir_twin.params import Params
+from plir_twin.scenario import from_waypoints
+from plir_twin.solver import solve, waypoint_angles
+from plir_twin.trajectory import interpolate, waypoint_times
+
+TRAJ1 = [(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)]
+
+
+@pytest.fixture(scope="module")
+def idm():
+    return IDModel()
+
+
+def test_sample_grid():
+    t = sample_times(0.1)
+    np.testing.assert_allclose(t, [0, 0.015, 0.03, 0.045, 0.06, 0.075, 0.09, 0.1])
+    assert len(sample_times(0.03)) == 3
+
+
+def test_charge_of_constant_current_is_current_times_duration():
+    t = sample_times(1.93)
+    assert charge(t, np.full_like(t, 2.5), 0.75) == pytest.approx(2.5 * 1.93, rel=1e-12)
+    assert charge(t, np.full_like(t, 0.75), 0.75) == pytest.approx(0.75 * 1.93, rel=1e-12)
+
+
+def test_penalised_charge_equals_charge_without_violation():
+    J = 3.21
+    JP, pen = penalised_charge(J, {"torque": 0.7, "speed": 1.0, "current": 0.2})
+    assert JP == J and pen == {"torque": 0.0, "speed": 0.0, "current": 0.0}
+    JP2, pen2 = penalised_charge(J, {"torque": 1.1, "speed": 1.05, "current": 1.5})
+    assert pen2["torque"] == pytest.approx(0.1 * 160) and pen2["speed"] == pytest.approx(0.05 * 160)
+    assert pen2["current"] == pytest.approx(0.5 * 10) and JP2 == pytest.approx(J + 16 + 8 + 5)
+
+
+def test_static_torque_is_independent_statics(idm):
+    """tau_static from the ID model equals sum m g x lever over the outboard bodies (independent computation)."""
+    kin = idm.kin
+    m = kin.model
+    rng = np.random.default_rng(11)
+    q = rng.uniform(kin.lower * 0.5, kin.upper * 0.5, size=(15, 4))
+    out = idm.inverse(q, np.zeros_like(q), np.zeros_like(q))
+    g = np.array([-9.81, 0.0, 0.0])
+    for i in range(len(q)):
+        d = mujoco.MjData(m)
+        d.qpos[:] = np.concatenate(([out["theta0"][i]], q[i]))
+        mujoco.mj_kinematics(m, d)
+        for k, name in enumerate(kin.joints):
+            j = m.joint(name)
+            child = m.jnt_bodyid[j.id]
+            moment = np.zeros(3)
+            for b in range(child, m.nbody):
+                a = b
+                while a > child:
+                    a = m.body_parentid[a]
+                if a == child:
+                    moment += np.cross(d.xipos[b] - d.xanchor[j.id], m.body_mass[b] * g)
+            assert out["tau_static"][i, k] == pytest.approx(-d.xaxis[j.id] @ moment, abs=1e-9)
+    np.testing.assert_allclose(out["tau_dynamic"], 0.0, atol=1e-9)
+
+
+def test_id_torques_reproduce_accelerations_in_forward_dynamics(idm):
+    kin = idm.kin
+    q_wp = waypoint_angles(kin, TRAJ1)
+    s = interpolate(waypoint_times([0.9, 0.7]), q_wp, 5)
+    t = sample_times(1.6)
+    q, qd, qdd = s(t), s(t, 1), s(t, 2)
+    out = idm.inverse(q, qd, qdd)
+    m = kin.model  # rigid model without gravity compensation: apply static + dynamic torque
+    d = mujoco.MjData(m)
+    for i in range(0, len(t), 7):
+        d.qpos[:] = np.concatenate(([out["theta0"][i]], q[i]))
+        d.qvel[:] = np.concatenate(([0.0], qd[i]))
+        # theta0 is passive and quasi-static in the ID model: apply whatever holds it still
+        tau = out["tau_static"][i] + out["tau_dynamic"][i]
+        d.qacc[:] = np.concatenate(([0.0], qdd[i]))
+        mujoco.mj_inverse(m, d)
+        held = d.qfrc_inverse[0]
+        d.qfrc_applied[:] = np.concatenate(([held], tau))
+        mujoco.mj_forward(m, d)
+        np.testing.assert_allclose(d.qacc[1:], qdd[i], atol=1e-8, rtol=1e-8)
+        assert abs(d.qacc[0]) < 1e-8
+
+
+def test_time_scaling_meets_every_limit_with_the_binding_one_at_it():
+    for wps in (TRAJ1, [(0, 0, 0.15), (0, 0.05, 0.25), (0, 0, 0.6)], [(0, 0, 0.2), (0, 0.1, 0.4), (0, 0.1, 0.6), (0, 0, 0.8)]):
+        r = solve(from_waypoints(wps))
+        ratios = r.limit_ratio
+        assert max(ratios.values()) <= 1.0
+        assert ratios[r.binding_limit] >= 0.98
+        # the record is self-consistent
+        assert r.duration_s == pytest.approx(r.waypoint_times_s[-1])
+        np.testing.assert_allclose(r.current, np.abs(r.tau) / (0.019 * 488) * np.array([1, 1, 0.019 * 488 / (0.007 * 516), 1]), rtol=1e-12)
+        np.testing.assert_allclose(r.battery_current, r.current.sum(1) + 0.75, rtol=1e-12)
+
+
+def test_torque_limit_binds_when_it_is_the_weakest():
+    """With a high supply voltage (speed limit far away) the torque limit binds, and the scaling is exact
+    (dynamic torque scales with 1/lambda^2) so it takes few passes."""
+    joints = ("gripper", "rear_arm", "core", "front_arm")
+    p = Params({f"{j}.supply_voltage": 60.0 for j in joints} | {"battery.peak_current": 100.0})
+    r = solve(from_waypoints(TRAJ1), p)
+    assert r.binding_limit == "torque"
+    assert 0.98 <= r.limit_ratio["torque"] <= 1.0
+    assert r.scaling_iterations <= 4
+
+
+def test_speed_limit_formula_eq_2_21():
+    lim = Limits.from_params(Params(), ("gripper", "rear_arm", "core", "front_arm"))
+    I = np.array([[0.0, 1.0, 0.0, 5.0]])
+    np.testing.assert_allclose(lim.speed_limit(I), [[12 / 9.272, 11 / 9.272, 12 / 3.612, 7 / 9.272]], rtol=1e-12)
+
+
+def test_speed_factor_meets_the_limit_after_scaling():
+    """Eq. 2.29's c: scaling by a/c brings speed and limit to the same value when the torque is static."""
+    lim = Limits.from_params(Params(), ("gripper", "rear_arm", "core", "front_arm"))
+    static = np.array([[10.0, 5.0, 0.0, 2.0]])
+    out = analyse_limits(static, np.zeros((1, 4)), np.array([[2.0, 0.1, 0.1, 0.1]]), lim)
+    f = out["factor"]["speed"]
+    b = lim.speed_limit(lim.currents(static))[0, 0]
+    a = 2.0
+    assert out["ratio"]["speed"] == pytest.approx(a / b)
+    # eq. 2.25 holds at c = a / f: a/c = sqrt(I_b / I_c)
+    c = a / f
+    I_b = (12 - b * 9.272) / 1.0
+    I_c = (12 - c * 9.272) / 1.0
+    assert a / c == pytest.approx(np.sqrt(I_b / I_c), rel=1e-9)
+
+
+def test_interval_times_are_used_as_given_and_penalised():
+    r = solve(from_waypoints(TRAJ1, interval_times=[0.3, 0.3]))
+    np.testing.assert_allclose(r.interval_times_s, [0.3, 0.3])
+    assert max(r.limit_ratio.values()) > 1.0
+    assert r.charge_penalised_C > r.charge_C
+    r2 = solve(from_waypoints(TRAJ1, interval_times=[2.0, 2.0]))
+    assert max(r2.limit_ratio.values()) < 1.0 and r2.charge_penalised_C == r2.charge_C
