@@ -27,12 +27,12 @@ see :mod:`plir_twin.model`.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
 
 from .exceptions import ParameterError
+from .io import read_toml
 
 #: Physical actuated joints, in the order of the front configuration's chain (theta1..theta4).
 ACTUATORS: tuple[str, ...] = ("gripper", "rear_arm", "core", "front_arm")
@@ -284,16 +284,7 @@ def read_overlay(path: str | Path) -> dict[str, float]:
     that is not TOML, an unknown table or key, a wrong type or an out-of-range value.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParameterError(f"{p}: overlay file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"{p}: cannot read overlay file ({exc.__class__.__name__}: {exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "overlay", ParameterError)
     values: dict[str, float] = {}
     where = f"{p}: "
 

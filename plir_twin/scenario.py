@@ -28,13 +28,13 @@ and the key or index (``waypoints[2][1]``, ``obstacle[0].min``).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .exceptions import ScenarioError
+from .io import read_toml
 
 DEFAULT_INFLATION = (0.11, 0.03, 0.05)  # gripper half-size, Section 3 intro
 DEFAULT_CLEARANCE = 0.02
@@ -202,16 +202,7 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
 def load(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{p}: scenario file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p}: cannot read scenario file ({exc.__class__.__name__})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "scenario", ScenarioError)
     return parse(data, str(p))
 
 

@@ -52,6 +52,16 @@ def knot_vector(t_wp, degree: int) -> np.ndarray:
     return np.concatenate((np.full(d + 1, t[0]), inner, np.full(d + 1, t[-1])))
 
 
+def _waypoint_arrays(t_wp, theta_wp) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(t_wp, float)
+    y = np.asarray(theta_wp, float)
+    if y.ndim == 1:
+        y = y[:, None]
+    if t.ndim != 1 or t.size < 2 or y.shape[0] != t.size:
+        raise ScenarioError(f"need matching waypoint times and angles, got {t.shape} and {y.shape}")
+    return t, y
+
+
 def interpolate(t_wp, theta_wp, degree: int = 5) -> BSpline:
     """Interpolating B-spline through joint waypoints ``theta_wp`` (n + 1, J) at ``t_wp`` (n + 1,).
 
@@ -61,12 +71,7 @@ def interpolate(t_wp, theta_wp, degree: int = 5) -> BSpline:
     """
     if degree not in DEGREES:
         raise ScenarioError(f"spline degree must be 3 or 5, got {degree}")
-    t = np.asarray(t_wp, float)
-    y = np.asarray(theta_wp, float)
-    if y.ndim == 1:
-        y = y[:, None]
-    if t.ndim != 1 or t.size < 2 or y.shape[0] != t.size:
-        raise ScenarioError(f"need matching waypoint times and angles, got {t.shape} and {y.shape}")
+    t, y = _waypoint_arrays(t_wp, theta_wp)
     if np.any(np.diff(t) <= 0):
         raise ScenarioError("waypoint times must increase strictly")
     zero = np.zeros(y.shape[1])
@@ -84,12 +89,7 @@ def approximate(t_wp, theta_wp, degree: int = 5) -> BSpline:
     """
     if degree not in DEGREES:
         raise ScenarioError(f"spline degree must be 3 or 5, got {degree}")
-    t = np.asarray(t_wp, float)
-    y = np.asarray(theta_wp, float)
-    if y.ndim == 1:
-        y = y[:, None]
-    if t.ndim != 1 or t.size < 2 or y.shape[0] != t.size:
-        raise ScenarioError(f"need matching waypoint times and angles, got {t.shape} and {y.shape}")
+    t, y = _waypoint_arrays(t_wp, theta_wp)
     e = (degree + 1) // 2
     c = np.concatenate((np.repeat(y[:1], e, axis=0), y[1:-1], np.repeat(y[-1:], e, axis=0)))
     return BSpline(knot_vector(t, degree), c, degree, extrapolate=False)
