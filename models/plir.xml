@@ -44,27 +44,27 @@
       <geom name="rear_gripper_plate" class="collision" type="box" pos="0 -0.024 0" size="0.11 0.006 0.04"/>
       <body name="rear_arm">
         <joint name="gripper_motor" class="actuated" axis="0 1 0" range="-1.45 1.45"/>
-        <joint name="gripper_backlash" class="backlash" axis="0 1 0" range="-0.0165 0.0165"/>  <!-- backlash 0.033 rad total, Table A.1 (total gap, link side) -->
+        <joint name="gripper_backlash" class="backlash" axis="0 1 0" range="-0.0165 0.0165" damping="20"/>  <!-- backlash 0.033 rad total, Table A.1 (total gap, link side) -->
         <inertial pos="-0.18 0 0" mass="0.7" diaginertia="0.00014 0.00756 0.00756"/>  <!-- mass.arm, geometry.arm_length -->
         <geom class="visual" type="capsule" fromto="-0.11 0 0 -0.36 0 0" size="0.02" material="arm"/>
         <geom name="rear_arm" class="collision" type="capsule" fromto="-0.11 0 0 -0.36 0 0" size="0.02"/>
         <body name="core_rear" pos="-0.36 0 0">
           <joint name="rear_arm_motor" class="actuated" axis="0 1 0" range="-2.2 2.2"/>
-          <joint name="rear_arm_backlash" class="backlash" axis="0 1 0" range="-0.0165 0.0165"/>  <!-- backlash 0.033 rad total, Table A.1 (total gap, link side) -->
+          <joint name="rear_arm_backlash" class="backlash" axis="0 1 0" range="-0.0165 0.0165" damping="20"/>  <!-- backlash 0.033 rad total, Table A.1 (total gap, link side) -->
           <inertial pos="-0.05 0 0.065" mass="1.4" diaginertia="0.003651666667 0.004958333333 0.004666666667"/>  <!-- half of mass.core -->
           <geom class="visual" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065" material="core"/>
           <geom class="visual" type="cylinder" pos="0 0 0" zaxis="0 1 0" size="0.028 0.07" material="joint"/>
           <geom name="core_rear" class="collision" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065"/>
           <body name="core_front" pos="0 0 0.13">
             <joint name="core_motor" class="actuated" axis="1 0 0" range="-1.5 1.5"/>
-            <joint name="core_backlash" class="backlash" axis="1 0 0" range="-0.0165 0.0165"/>  <!-- backlash 0.033 rad total, Table A.2 (total gap, link side) -->
+            <joint name="core_backlash" class="backlash" axis="1 0 0" range="-0.0165 0.0165" damping="20"/>  <!-- backlash 0.033 rad total, Table A.2 (total gap, link side) -->
             <inertial pos="-0.05 0 0.065" mass="1.4" diaginertia="0.003651666667 0.004958333333 0.004666666667"/>  <!-- half of mass.core -->
             <geom class="visual" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065" material="core"/>
             <geom class="visual" type="cylinder" pos="0 0 0.13" zaxis="0 1 0" size="0.028 0.07" material="joint"/>
             <geom name="core_front" class="collision" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065"/>
             <body name="front_arm" pos="0 0 0.13">
               <joint name="front_arm_motor" class="actuated" axis="0 1 0" range="-2.2 2.2"/>
-              <joint name="front_arm_backlash" class="backlash" axis="0 1 0" range="-0.0165 0.0165"/>  <!-- backlash 0.033 rad total, Table A.1 (total gap, link side) -->
+              <joint name="front_arm_backlash" class="backlash" axis="0 1 0" range="-0.0165 0.0165" damping="20"/>  <!-- backlash 0.033 rad total, Table A.1 (total gap, link side) -->
               <inertial pos="0.18 0 0" mass="0.7" diaginertia="0.00014 0.00756 0.00756"/>  <!-- mass.arm, geometry.arm_length -->
               <geom class="visual" type="capsule" fromto="0 0 0 0.25 0 0" size="0.02" material="arm"/>
               <geom name="front_arm" class="collision" type="capsule" fromto="0.03 0 0 0.25 0 0" size="0.02"/>

@@ -184,6 +184,68 @@ def cmd_solve(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------ simulate
+def _probability(text: str) -> float:
+    v = _finite(text)
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a probability in [0, 1], got {text!r}")
+    return v
+
+
+def _nonnegative(text: str) -> float:
+    v = _finite(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return v
+
+
+def cmd_simulate(args) -> int:
+    from .logs import LabLog
+    from .scenario import load as load_scenario
+    from .simulate import Options, simulate
+    from .solver import solve
+
+    p = _params(args)
+    scenario = load_scenario(args.scenario)
+    command = solve(scenario, p, model="id")
+    options = Options(
+        seed=args.seed,
+        faults=args.faults,
+        ideal_sensors=args.sensors == "ideal",
+        integrator_off_at_setpoint=args.integrator_off_at_setpoint,
+        pre_hold_s=args.pre_hold,
+        post_hold_s=args.post_hold,
+    )
+    record = simulate(command, p, options)
+    summary = record.summary()
+    summary["id_charge_C"] = command.charge_C
+    if args.out:
+        for path in record.write_outputs(args.out):
+            summary.setdefault("files", []).append(str(path))
+    if args.log:
+        log = LabLog.from_record(record, source="plir-twin closed-loop simulation (not hardware)", meta={"seed": args.seed, "faults": args.faults, "sensors": args.sensors})
+        summary.setdefault("files", []).append(str(log.write(args.log)))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    rm = summary["tracking_rmse_rad"]
+    print(f"{scenario.name or scenario.source}: {record.gripper} gripper, closed loop (full twin), seed {args.seed}, sensors {args.sensors}, faults {args.faults:g}")
+    print(f"  trajectory {record.duration_s:.3f} s inside {summary['pre_hold_s']:.1f} s + {summary['post_hold_s']:.1f} s holds")
+    print(f"  charge J = {record.charge_C:.3f} C over the trajectory (ID model: {command.charge_C:.3f} C); whole run {summary['charge_run_C']:.3f} C")
+    print("  tracking RMSE " + ", ".join(f"{k} {v * 1000:.1f} mrad" for k, v in rm.items()))
+    for path in summary.get("files", []):
+        print(f"  wrote {path}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import format_report, run
+
+    result = run(repeats=args.repeats)
+    print(json.dumps(result, indent=2) if args.json else format_report(result))
+    return 0
+
+
 # ------------------------------------------------------------------ demo
 def cmd_demo(args) -> int:
     from .render import select_backend
@@ -248,6 +310,25 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--json", action="store_true", help="machine-readable output")
     solve.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
     solve.set_defaults(func=cmd_solve)
+
+    sim = sub.add_parser("simulate", help="closed-loop simulation of a scenario on the full twin", parents=[common])
+    sim.add_argument("scenario", help="scenario file (TOML)")
+    sim.add_argument("--model", choices=("full",), default="full", help="model (default full: the closed-loop twin)")
+    sim.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults (default 0)")
+    sim.add_argument("--faults", type=_probability, default=0.0, metavar="P", help="probability of a dropped command packet per frame")
+    sim.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="ideal, or the lab's 10-bit ADCs with noise (default ideal)")
+    sim.add_argument("--integrator-off-at-setpoint", action="store_true", help="Section 6.1.1's improvement: stop integrating once the held set-point is met")
+    sim.add_argument("--pre-hold", type=_nonnegative, metavar="S", help="seconds the initial angles are commanded first (default protocol.pre_hold)")
+    sim.add_argument("--post-hold", type=_nonnegative, metavar="S", help="seconds the final angles are held after (default protocol.post_hold)")
+    sim.add_argument("--json", action="store_true", help="machine-readable output")
+    sim.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
+    sim.add_argument("--log", metavar="FILE.csv", help="write a lab log (the CSV format of plir_twin.logs)")
+    sim.set_defaults(func=cmd_simulate)
+
+    bench = sub.add_parser("bench", help="benchmarks: rollout overhead, batch speed-up, ID vs closed loop", parents=[common])
+    bench.add_argument("--json", action="store_true", help="machine-readable output")
+    bench.add_argument("--repeats", type=int, default=3, help="repeats per figure (best is kept)")
+    bench.set_defaults(func=cmd_bench)
 
     demo = sub.add_parser("demo", help="the main job (for now: render the home pose, IK of the dissertation's waypoints)", parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")

@@ -157,6 +157,8 @@ class IDModel:
         self.step_s = step_s
         m = self.model
         self._jnt = [m.joint("line_rotation").id] + [m.joint(n).id for n in self.joints]
+        if self._jnt != [0, 1, 2, 3, 4]:
+            raise RuntimeError("the ID model expects the line rotation and theta1..theta4 as joints 0..4")
         self._site = m.site(self.config.ee_site).id
 
     def inverse(self, q, qd, qdd) -> dict:
@@ -170,23 +172,29 @@ class IDModel:
         theta0 = np.empty(n)
         tau_dyn = np.empty((n, 4))
         tau_sta = np.empty((n, 4))
-        parts = np.empty((n, 6, 3))
-        jnt = self._jnt
+        parts = np.zeros((n, 6, 3))  # the attached gripper's centre is the origin of the line frame
+        qpos = np.column_stack([np.zeros(n), q])
+        qvel = np.column_stack([np.zeros(n), qd])
+        qacc = np.column_stack([np.zeros(n), qdd])
+        mass = m.body_mass
+        total = mass.sum()
+        site = self._site
+        dq, dv, da, xipos = d.qpos, d.qvel, d.qacc, d.xipos
         for i in range(n):
-            th0 = self.kin.line_rotation(q[i])
+            # eq. 2.1: theta0 brings the centre of mass (computed at theta0 = 0) under the line
+            dq[:] = qpos[i]
+            mujoco.mj_kinematics(m, d)
+            xc, yc, _ = (mass @ xipos) / total
+            th0 = math.atan2(yc, -xc)
             theta0[i] = th0
-            d.qpos[0] = th0
-            d.qpos[1:] = q[i]
-            d.qvel[0] = 0.0
-            d.qvel[1:] = qd[i]
-            d.qacc[0] = 0.0
-            d.qacc[1:] = qdd[i]
+            dq[0] = th0
+            dv[:] = qvel[i]
+            da[:] = qacc[i]
             mujoco.mj_inverse(m, d)
             tau_dyn[i] = d.qfrc_inverse[1:]
             tau_sta[i] = d.qfrc_gravcomp[1:]
-            parts[i, 1:5] = d.xanchor[jnt[1:]]
-            parts[i, 5] = d.site_xpos[self._site]
-        parts[:, 0] = 0.0  # the attached gripper's centre is the origin of the line frame
+            parts[i, 1:5] = d.xanchor[1:5]
+            parts[i, 5] = d.site_xpos[site]
         return {"theta0": theta0, "tau_static": tau_sta, "tau_dynamic": tau_dyn, "parts": parts}
 
     def evaluate(self, spline) -> dict:

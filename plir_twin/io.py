@@ -38,16 +38,21 @@ def write_json_atomic(path: str | Path, obj: Any) -> Path:
     return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
-def read_toml(path: str | Path, kind: str, error: type[Exception]) -> dict:
-    """Parse a TOML file, raising ``error`` with one line naming the file (``kind``: "overlay", "scenario")."""
+def read_text(path: str | Path, kind: str, error: type[Exception]) -> str:
+    """A UTF-8 text file, raising ``error`` with one line naming the file (``kind``: "overlay", "lab log")."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise error(f"{p}: {kind} file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"{p}: cannot read {kind} file ({exc.__class__.__name__}: {exc})") from None
+
+
+def read_toml(path: str | Path, kind: str, error: type[Exception]) -> dict:
+    """Parse a TOML file, raising ``error`` with one line naming the file (``kind``: "overlay", "scenario")."""
+    text = read_text(path, kind, error)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{p}: not valid TOML ({exc})") from None
+        raise error(f"{Path(path)}: not valid TOML ({exc})") from None

@@ -125,6 +125,10 @@ def _v(*xs: float) -> str:
 def _dcmotor_attrs(ap: dict[str, float]) -> dict[str, str]:
     """dcmotor attributes of one actuator's parameters (motor side, Table A.1/A.2 units)."""
     sigma1 = 2.0 * math.sqrt(ap["lugre_stiffness"] * ap["armature"])  # critically damped bristles
+    if ap["static_friction"] == 0.0 and ap["coulomb_friction"] == 0.0:
+        lugre = "0 0 0 0 0"  # no dry friction: LuGre off (its bristle law divides by the friction level)
+    else:
+        lugre = _v(ap["lugre_stiffness"], sigma1, ap["coulomb_friction"], ap["static_friction"], ap["stribeck_velocity"])
     return {
         "gear": _f(ap["gear"]),
         "motorconst": _f(ap["motor_constant"]),
@@ -132,7 +136,7 @@ def _dcmotor_attrs(ap: dict[str, float]) -> dict[str, str]:
         "inductance": f'{_f(ap["inductance"])} 0',
         "armature": _f(ap["armature"]),
         "damping": _f(ap["viscous_friction"]),
-        "lugre": _v(ap["lugre_stiffness"], sigma1, ap["coulomb_friction"], ap["static_friction"], ap["stribeck_velocity"]),
+        "lugre": lugre,
         "controller": f'0 0 0 0 0 {_f(ap["supply_voltage"])}',
     }
 
@@ -197,7 +201,7 @@ def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool 
         half = ap["backlash"] / 2
         return (
             f'{indent}<joint name="{name}_motor" class="actuated" axis="{axis}" {rng}/>\n'
-            f'{indent}<joint name="{name}_backlash" class="backlash" axis="{axis}" range="{_v(-half, half)}"/>'
+            f'{indent}<joint name="{name}_backlash" class="backlash" axis="{axis}" range="{_v(-half, half)}" damping="{_f(ap["backlash_damping"])}"/>'
             f'  <!-- backlash {_f(ap["backlash"])} rad total, {SCHEMA[name]["backlash"].source} -->'
         )
 

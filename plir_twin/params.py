@@ -63,6 +63,12 @@ def _arm_actuator(torque_limit: float, source_limit: str) -> dict[str, Spec]:
         "static_friction": Spec(0.04, "N m", t + " (motor side)", minimum=0.0),
         "gear": Spec(488.0, "-", t + " (488:1)", positive=True),
         "backlash": Spec(0.033, "rad", t + " (total gap, link side)", minimum=0.0),
+        "backlash_damping": Spec(
+            20.0,
+            "N m s/rad",
+            "chosen: gear-mesh damping of motion inside the gap (link side); without it the Table A.3/A.4 gains limit-cycle in the gap",
+            minimum=0.0,
+        ),
         "supply_voltage": Spec(
             12.0,
             "V",
@@ -86,6 +92,7 @@ def _arm_actuator(torque_limit: float, source_limit: str) -> dict[str, Spec]:
         "integral_time": Spec(0.56, "s", "Table A.3 (T_i)", positive=True),
         "derivative_time": Spec(0.13, "s", "Table A.3 (T_d)", minimum=0.0),
         "derivative_alpha": Spec(0.1, "-", "Table A.3 (alpha)", positive=True),
+        "integrator_limit": Spec(12.0, "A", "chosen: anti-windup clamp of the integral term at the stall current V_max/R", positive=True),
         "range_min": Spec(-2.2, "rad", "chosen: operational limit", minimum=None),
         "range_max": Spec(2.2, "rad", "chosen: operational limit", minimum=None),
     }
@@ -115,6 +122,7 @@ def _core_actuator() -> dict[str, Spec]:
             "chosen: LuGre bristle stiffness (motor side), sigma0 = J (0.5/dt)^2 so the bristle mode is resolved at a 1 ms step",
             positive=True,
         ),
+        integrator_limit=Spec(15.58, "A", "chosen: anti-windup clamp of the integral term at the stall current V_max/R", positive=True),
         range_min=Spec(-1.5, "rad", "chosen: operational limit (core yaw)"),
         range_max=Spec(1.5, "rad", "chosen: operational limit (core yaw)"),
     )
@@ -158,6 +166,31 @@ def _schema() -> dict[str, dict[str, Spec]]:
     schema["battery"] = {
         "component_current": Spec(0.75, "A", "Section 2.6.2 (I_C)", minimum=0.0),
         "peak_current": Spec(15.0, "A", "chosen: I_peak not given (Section 2.3.4.3: 'unlikely to be reached')", positive=True),
+    }
+    schema["controller"] = {
+        "delay_frames": Spec(
+            0.0,
+            "frames",
+            "chosen: 0 (command acts in the frame of its measurement); 1 = Section 5.2.2's full-frame exchange, with which the Table A.3 gains are unstable",
+            minimum=0.0,
+        ),
+        "prefilter_bandwidth": Spec(40.0, "rad/s", "Figure 5.14 / Section 5.3.3: F_pre(s) = 40/(s+40)", positive=True),
+        "setpoint_tolerance": Spec(0.01, "rad", "chosen: 'met the set-point with sufficient accuracy' for the integrator switch-off (Section 6.1.1)", positive=True),
+    }
+    schema["sensors"] = {
+        "angle_bits": Spec(10.0, "bits", "Section 5.3.1 (10-bit ADC)", positive=True),
+        "angle_range": Spec(5.236, "rad", "chosen: 300 degree single-turn potentiometer, centred on the joint zero", positive=True),
+        "angle_noise": Spec(0.0005, "rad", "chosen: Gaussian, a tenth of an LSB (the oscillator noise of Section 6.1.1 is not quantified)", minimum=0.0),
+        "current_bits": Spec(10.0, "bits", "Section 5.3.1 (10-bit ADC of the current transducer)", positive=True),
+        "current_range": Spec(20.0, "A", "chosen: +-10 A transducer span", positive=True),
+        "current_noise": Spec(0.05, "A", "chosen: Gaussian", minimum=0.0),
+    }
+    schema["faults"] = {
+        "spike_current": Spec(5.0, "A", "chosen: a dropped packet gives one joint an erroneous set-point, uniform in +-this, for one frame (Section 6.1.1)", minimum=0.0),
+    }
+    schema["protocol"] = {
+        "pre_hold": Spec(1.0, "s", "Section 6.1 (initial angles commanded for 1 s)", minimum=0.0),
+        "post_hold": Spec(2.0, "s", "Section 6.1 (final angles held for 2 s)", minimum=0.0),
     }
     schema["simulation"] = {
         "timestep": Spec(0.001, "s", "chosen: 1 ms physics step (Euler; see models/README.md)", positive=True),

@@ -65,6 +65,8 @@ class TrajectoryRecord:
     name: str = ""
     params_changed: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    trajectory_window_s: tuple[float, float] | None = None  # closed loop: the trajectory within the protocol holds
+    signals: dict = field(default_factory=dict)  # further arrays (N, ...) a model knows: name -> array
     extra: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ derived views
@@ -74,6 +76,9 @@ class TrajectoryRecord:
 
     @property
     def duration_s(self) -> float:
+        """The commanded trajectory's duration (without the closed loop's protocol holds)."""
+        if self.trajectory_window_s is not None:
+            return float(self.trajectory_window_s[1] - self.trajectory_window_s[0])
         return float(self.time_s[-1] - self.time_s[0])
 
     @property
@@ -107,6 +112,7 @@ class TrajectoryRecord:
             "peak_current_A": float(self.battery_current.max()),
             "spline": {"degree": self.degree, "fit": self.fit},
             "params_changed": self.params_changed,
+            "trajectory_window_s": list(self.trajectory_window_s) if self.trajectory_window_s else None,
             "wall_s": self.wall_s,
             **self.extra,
         }
@@ -114,10 +120,13 @@ class TrajectoryRecord:
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path) -> Path:
         """Lossless NPZ: every array as float64 plus the other fields as JSON."""
-        meta = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ARRAYS}
+        meta = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ARRAYS and f.name != "signals"}
         meta["joints"] = list(self.joints)
+        meta["signal_names"] = list(self.signals)
+        arrays = {k: np.asarray(getattr(self, k), np.float64) for k in ARRAYS}
+        arrays.update({f"signal__{k}": np.asarray(v, np.float64) for k, v in self.signals.items()})
         buf = io.BytesIO()
-        np.savez(buf, meta=np.array(json.dumps(meta)), **{k: np.asarray(getattr(self, k), np.float64) for k in ARRAYS})
+        np.savez(buf, meta=np.array(json.dumps(meta)), **arrays)
         return write_bytes_atomic(path, buf.getvalue())
 
     @classmethod
@@ -125,8 +134,11 @@ class TrajectoryRecord:
         with np.load(Path(path), allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {k: z[k] for k in ARRAYS}
+            signals = {k: z[f"signal__{k}"] for k in meta.pop("signal_names", [])}
         meta["joints"] = tuple(meta["joints"])
-        return cls(**meta, **arrays)
+        if meta.get("trajectory_window_s") is not None:
+            meta["trajectory_window_s"] = tuple(meta["trajectory_window_s"])
+        return cls(**meta, **arrays, signals=signals)
 
     def command_csv(self, step_s: float = 0.015) -> str:
         """The joint-angle command at 15 ms (the on-board controller's input), one column per joint."""

@@ -139,3 +139,36 @@ def test_solve_bad_scenarios_exit_2(plir, tmp_path, text, fragment):
     assert rc == 2, (out, err)
     assert fragment in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not out_dir.exists()  # nothing half-written
+
+
+def test_simulate_json_and_log(plir, tmp_path):
+    log = tmp_path / "lab.csv"
+    rc, out, err = plir("simulate", "experiments/scenarios/ito_trajectory_1.toml", "--model", "full", "--seed", "2",
+                        "--sensors", "lab", "--faults", "0.01", "--json", "--log", log)
+    assert rc == 0, err
+    s = json.loads(out)
+    assert s["model"] == "full" and set(s["tracking_rmse_rad"]) == {"gripper", "rear_arm", "core", "front_arm"}
+    assert s["charge_C"] > s["id_charge_C"] > 0 and s["duration_s"] == pytest.approx(1.9)
+    from plir_twin.logs import read
+
+    assert read(log).joints == ("gripper", "rear_arm", "core", "front_arm")
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (("--faults", "1.5"), "must be a probability"),
+    (("--faults", "nan"), "must be finite"),
+    (("--seed", "x"), "invalid int value"),
+    (("--model", "id"), "invalid choice: 'id'"),
+    (("--pre-hold", "-1"), "must be >= 0"),
+])
+def test_simulate_bad_options(plir, args, fragment):
+    rc, out, err = plir("simulate", "experiments/scenarios/ito_trajectory_1.toml", *args)
+    assert rc == 2 and fragment in err and len(err.strip().splitlines()) == 1
+
+
+def test_bench_json(plir):
+    rc, out, err = plir("bench", "--json", "--repeats", "1")
+    assert rc == 0, err
+    b = json.loads(out)
+    for key in ("rollout_overhead", "batch_speedup", "id_speedup", "id_overhead", "cores"):
+        assert key in b and b[key] > 0

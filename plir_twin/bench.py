@@ -1,0 +1,119 @@
+"""Benchmarks (``plir bench``): ratios measured in one run on the Section 6.1 clamp trajectory.
+
+(a) ``rollout_overhead``: one closed-loop rollout / a bare replay of the same physics (the same
+    initial state and the rollout's own controls, ``mj_step(nstep=15)`` per frame): what the
+    controller, sensors and the record cost on top of the physics.
+(b) ``batch_speedup``: 64 rollouts one after another / the same 64 in one ``mujoco.batch.Batch``.
+(c) ``id_speedup``: one closed-loop rollout / one ID-model evaluation of the same trajectory
+    (the dissertation's figure of merit: about 100 between its ID and Simulink models).
+(d) ``id_overhead``: one ID-model evaluation / bare ``mj_inverse`` over the same samples.
+
+Each figure is the best of a few repeats (the machines are shared and noisy). Not a test.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import mujoco
+import numpy as np
+
+from .dynamics import IDModel, sample_times
+from .params import Params
+from .scenario import from_waypoints
+from .simulate import Options, _initial_state, _kinematics, _Layout, command_spline, simulate, simulate_batch
+from .solver import solve
+from .trajectory import evaluate as eval_spline
+
+CLAMP_WAYPOINTS = [(0.0, 0.0, 0.15), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (0.0, 0.0, 0.6)]  # Section 6.1
+CLAMP_INTERVALS = [0.7, 0.6, 0.5]  # Section 6.1.1's optimised interval times
+
+
+def _best(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> dict:
+    params = Params()
+    command = solve(from_waypoints(CLAMP_WAYPOINTS, interval_times=CLAMP_INTERVALS), params)
+    options = Options()
+    record = simulate(command, params, options)  # warm-up, and the controls to replay
+    model = record and __import__("plir_twin.model", fromlist=["build_model"]).build_model(params, command.gripper)
+    layout = _Layout(model, command.gripper)
+    state = _initial_state(model, layout, _kinematics(params, command.gripper), command.waypoint_theta[0, 1:])
+    ctrl = record.signals["current_cmd"] * np.array([params[f"{j}.motor_constant"] for j in layout.joints])
+    nstep = int(round(params["simulation.control_period"] / params["simulation.timestep"]))
+    frames = len(record.time_s)
+
+    def bare_replay():
+        d = mujoco.MjData(model)
+        mujoco.mj_setState(model, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        c = d.ctrl
+        for k in range(frames - 1):
+            c[layout.ctrl] = ctrl[k]
+            mujoco.mj_step(model, d, nstep=nstep)
+
+    t_roll = _best(lambda: simulate(command, params, options), repeats)
+    t_bare = _best(bare_replay, repeats)
+
+    cmds = [command] * batch_size
+    opts = [Options(seed=s) for s in range(batch_size)]
+    nthread = nthread or os.cpu_count() or 1
+    t_seq = _best(lambda: [simulate(c, params, o) for c, o in zip(cmds, opts)], max(1, repeats - 2))
+    t_batch = _best(lambda: simulate_batch(cmds, params, opts, nthread=nthread), max(1, repeats - 2))
+
+    idm = IDModel(params, command.gripper)
+    spline = command_spline(command)
+    t_id = _best(lambda: idm.evaluate(spline), repeats * 3)
+    t = sample_times(command.duration_s, idm.step_s)
+    q, qd, qdd = eval_spline(spline, t, 2)
+    theta0 = idm.inverse(q, qd, qdd)["theta0"]
+    m, d = idm.model, idm.data
+
+    def bare_inverse():
+        for i in range(len(t)):
+            d.qpos[0] = theta0[i]
+            d.qpos[1:] = q[i]
+            d.qvel[1:] = qd[i]
+            d.qacc[1:] = qdd[i]
+            mujoco.mj_inverse(m, d)
+
+    t_inv = _best(bare_inverse, repeats * 3)
+    return {
+        "trajectory": "Section 6.1 suspension clamp, r = [0.7, 0.6, 0.5] s, 1 s + 2 s holds",
+        "frames": frames,
+        "physics_steps": (frames - 1) * nstep,
+        "cores": os.cpu_count(),
+        "batch_size": batch_size,
+        "nthread": nthread,
+        "rollout_s": t_roll,
+        "bare_replay_s": t_bare,
+        "rollout_overhead": t_roll / t_bare,
+        "sequential_64_s": t_seq,
+        "batch_64_s": t_batch,
+        "batch_speedup": t_seq / t_batch,
+        "id_evaluation_s": t_id,
+        "bare_inverse_s": t_inv,
+        "id_samples": len(t),
+        "id_speedup": t_roll / t_id,
+        "id_overhead": t_id / t_inv,
+        "rollouts_per_s_batch": batch_size / t_batch,
+    }
+
+
+def format_report(r: dict) -> str:
+    return "\n".join(
+        [
+            f"plir bench: {r['trajectory']}; {r['cores']} cores",
+            f"  (a) rollout_overhead {r['rollout_overhead']:.3f}  (rollout {r['rollout_s'] * 1e3:.1f} ms / bare replay {r['bare_replay_s'] * 1e3:.1f} ms, {r['physics_steps']} steps)",
+            f"  (b) batch_speedup    {r['batch_speedup']:.3f}  ({r['batch_size']} sequential {r['sequential_64_s']:.2f} s / batch {r['batch_64_s']:.2f} s on {r['nthread']} threads; {r['rollouts_per_s_batch']:.0f} rollouts/s)",
+            f"  (c) id_speedup       {r['id_speedup']:.1f}  (rollout / ID evaluation {r['id_evaluation_s'] * 1e3:.2f} ms)",
+            f"  (d) id_overhead      {r['id_overhead']:.3f}  (ID evaluation / bare mj_inverse {r['bare_inverse_s'] * 1e3:.2f} ms over {r['id_samples']} samples)",
+        ]
+    )

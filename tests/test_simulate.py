@@ -1,0 +1,127 @@
+"""Closed-loop behaviour the dissertation reports (Chapter 6), batch rollouts and determinism."""
+
+import numpy as np
+import pytest
+
+from plir_twin.exceptions import SimulationError
+from plir_twin.kinematics import Kinematics
+from plir_twin.params import Params
+from plir_twin.scenario import from_waypoints
+from plir_twin.simulate import JointReference, Options, simulate, simulate_batch
+from plir_twin.solver import solve
+
+JOINTS = ("gripper", "rear_arm", "core", "front_arm")
+HOME = Kinematics().home
+
+
+@pytest.fixture(scope="module")
+def clamp_command():
+    return solve(from_waypoints([(0, 0, 0.15), (0, 0.08, 0.23), (0, 0.08, 0.55), (0, 0, 0.6)], interval_times=[0.7, 0.6, 0.5]))
+
+
+def test_static_friction_delays_the_start_of_motion():
+    """A slow ramp on the core: no motion until the current reaches the break-away level, then the joint lags."""
+    p = Params()
+    target = HOME.copy()
+    target[2] += 0.02
+    r = simulate(JointReference([0.0, 1.0], [HOME, target]), p, Options(pre_hold_s=0.3, post_hold_s=0.3))
+    t = r.time_s
+    moved = r.theta[:, 2] - r.theta[0, 2]
+    cmd = r.signals["theta_cmd"][:, 2] - r.theta[0, 2]
+    current = np.abs(r.signals["current_signed"][:, 2])
+    start = int(np.flatnonzero(np.abs(moved) > 1e-3)[0])
+    breakaway_A = p["core.static_friction"] / p["core.motor_constant"]  # motor-side static friction / k_phi
+    assert t[start] > 0.3 + 0.1  # the command started at 0.3 s and the joint waited
+    assert cmd[start] > 3e-3  # the command ran ahead by more than 3 mrad meanwhile
+    assert current[: start - 1].max() < 1.25 * breakaway_A
+    assert current[start - 3 : start + 1].max() == pytest.approx(breakaway_A, rel=0.3)
+
+
+def test_speed_saturates_at_the_supply_voltage_limit():
+    """The rear arm commanded at 2.7 rad/s cannot exceed about V_max / (k_phi r) (Figure 6.2)."""
+    p = Params()
+    target = HOME.copy()
+    target[1] -= 0.8
+    r = simulate(JointReference([0.0, 0.3, 1.5], [HOME, target, target]), p, Options(pre_hold_s=0.3, post_hold_s=0.0))
+    no_load = p["rear_arm.supply_voltage"] / (p["rear_arm.motor_constant"] * p["rear_arm.gear"])
+    speed = np.abs(r.theta_dot[:, 1])
+    assert 0.75 * no_load < speed.max() <= 1.02 * no_load
+    k = int(np.argmax(speed))
+    # at the peak the joint runs at the voltage limit for the current it draws (eq. 2.21)
+    assert speed[k] == pytest.approx(r.speed_limit[k, 1], rel=0.1)
+
+
+def test_holding_against_static_friction_winds_the_integrator_up_unless_switched_off():
+    command = solve(from_waypoints([(0, 0, 0.15), (0, 0.0, 0.3)], interval_times=[1.0]))
+    late = lambda rec: rec.time_s > 4.0  # noqa: E731
+    wound = simulate(command, options=Options(post_hold_s=6.0))
+    fixed = simulate(command, options=Options(post_hold_s=6.0, integrator_off_at_setpoint=True))
+    i_wound = wound.signals["current_signed"][late(wound)]
+    i_fixed = fixed.signals["current_signed"][late(fixed)]
+    assert i_wound.std(axis=0).max() > 0.05  # the limit cycle of Section 6.1.1: current keeps changing
+    assert i_fixed.std(axis=0).max() < 1e-3  # integrator off at the set-point: it stays put
+    assert np.ptp(fixed.theta[late(fixed)], axis=0).max() < 1e-4
+
+
+def test_line_rotation_swings_and_settles_at_its_equilibrium():
+    k = Kinematics()
+    command = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4)], interval_times=[0.8]))
+    r = simulate(command, options=Options(post_hold_s=5.0))
+    equilibrium = np.array([k.line_rotation(q) for q in r.theta])
+    assert np.abs(r.theta0 - equilibrium).max() > 0.02  # it swings while the gripper moves sideways
+    assert equilibrium[-1] > 0.1  # and the final pose is rotated about the line (y = 0.1)
+    assert abs(r.theta0[-1] - equilibrium[-1]) < 0.01  # it settles at eq. 2.1's equilibrium
+
+
+def test_same_seed_is_bit_identical_and_another_seed_changes_only_the_noise(clamp_command):
+    lab = lambda seed: Options(seed=seed, ideal_sensors=False, faults=0.01)  # noqa: E731
+    a, b, c = simulate(clamp_command, options=lab(4)), simulate(clamp_command, options=lab(4)), simulate(clamp_command, options=lab(5))
+    for name in ("theta", "current", "theta0", "battery_current"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert np.array_equal(a.signals["theta_meas"], b.signals["theta_meas"]) and a.charge_C == b.charge_C
+    assert not np.array_equal(a.signals["theta_meas"], c.signals["theta_meas"])
+    # same physics: the true motion differs only through the noise fed back (a few mrad)
+    assert np.sqrt(np.mean((a.theta - c.theta) ** 2)) < 0.01
+
+
+def test_batch_is_bit_identical_to_sequential_rollouts(clamp_command):
+    other = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.2, 0.7]))
+    perturbed = Params({"rear_arm.static_friction": 0.05, "core.backlash": 0.04, "gripper.coulomb_friction": 0.02})
+    cmds = [clamp_command, other, clamp_command]
+    params = [Params(), Params(), perturbed]
+    opts = [Options(seed=1, ideal_sensors=False, faults=0.02), Options(seed=2), Options(seed=3, ideal_sensors=False)]
+    batch = simulate_batch(cmds, params, opts, nthread=2)
+    for c, p, o, rb in zip(cmds, params, opts, batch):
+        rs = simulate(c, p, o)
+        for name in ("time_s", "theta", "theta_dot", "current", "battery_current", "theta0", "tau_static", "parts"):
+            assert np.array_equal(getattr(rs, name), getattr(rb, name)), name
+        for name in ("qpos", "current_cmd", "theta_meas", "current_meas"):
+            assert np.array_equal(rs.signals[name], rb.signals[name]), name
+        assert rs.charge_C == rb.charge_C
+    assert batch[2].charge_C != simulate(clamp_command, Params(), opts[2]).charge_C  # the per-simulation parameters acted
+
+
+def test_closed_loop_record_is_the_same_record(clamp_command, tmp_path):
+    r = simulate(clamp_command)
+    assert r.model == "full" and r.joints == clamp_command.joints
+    assert r.duration_s == pytest.approx(clamp_command.duration_s)
+    assert r.trajectory_window_s == pytest.approx((1.0, 1.0 + clamp_command.duration_s))
+    assert r.time_s[-1] == pytest.approx(1.0 + clamp_command.duration_s + 2.0, abs=0.015)
+    assert set(r.limit_ratio) == {"torque", "speed", "current"}
+    s = r.summary()
+    assert set(s["tracking_rmse_rad"]) == set(JOINTS) and s["charge_C"] == r.charge_C
+    # friction and the controller cost charge the ID model does not see (the dissertation: about 3x)
+    assert r.charge_C > 1.3 * clamp_command.charge_C
+    back = type(r).load(r.save(tmp_path / "cl.npz"))
+    assert np.array_equal(back.signals["qpos"], r.signals["qpos"]) and back.summary() == s
+
+
+def test_unstable_simulation_stops_with_time_and_joint():
+    # one 15 ms physics step per frame cannot resolve the LuGre bristles: the integration blows up
+    p = Params({"simulation.timestep": 0.015})
+    command = solve(from_waypoints([(0, 0, 0.15), (0, 0.0, 0.3)], interval_times=[1.0]))
+    with pytest.raises(SimulationError) as err:
+        simulate(command, p)
+    msg = str(err.value)
+    assert "went unstable between t = " in msg and any(f"joint '{j}'" in msg for j in JOINTS)
+    assert "no charge is reported" in msg
