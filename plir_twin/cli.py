@@ -52,6 +52,21 @@ def _round(x, n=6):
     return [round(float(v), n) for v in x]
 
 
+def _emit(args, summary: dict, record, lines) -> int:
+    """Write the record's files if --out, then print the JSON summary or the text lines (a callable)."""
+    if getattr(args, "out", None):
+        for path in record.write_outputs(args.out):
+            summary.setdefault("files", []).append(str(path))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    for line in lines():
+        print(line)
+    for path in summary.get("files", []):
+        print(f"  wrote {path}")
+    return 0
+
+
 # ------------------------------------------------------------------ model info
 def cmd_model_info(args) -> int:
     import mujoco
@@ -168,20 +183,13 @@ def cmd_solve(args) -> int:
     scenario = load_scenario(args.scenario)
     record = solve(scenario, _params(args), model=args.model)
     summary = record.summary()
-    if args.out:
-        for path in record.write_outputs(args.out):
-            summary.setdefault("files", []).append(str(path))
-    if args.json:
-        print(json.dumps(summary, indent=2))
-        return 0
     r = summary["limit_ratio"]
-    print(f"{scenario.name or scenario.source}: {record.gripper} gripper, {len(record.waypoints)} waypoints, ID model")
-    print(f"  interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {record.duration_s:.3f} s")
-    print(f"  charge J = {record.charge_C:.3f} C (J^P = {record.charge_penalised_C:.3f} C)")
-    print(f"  limit ratios: torque {r['torque']:.3f}, speed {r['speed']:.3f}, current {r['current']:.3f}; binding: {record.binding_limit}")
-    for path in summary.get("files", []):
-        print(f"  wrote {path}")
-    return 0
+    return _emit(args, summary, record, lambda: [
+        f"{scenario.name or scenario.source}: {record.gripper} gripper, {len(record.waypoints)} waypoints, ID model",
+        f"  interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {record.duration_s:.3f} s",
+        f"  charge J = {record.charge_C:.3f} C (J^P = {record.charge_penalised_C:.3f} C)",
+        f"  limit ratios: torque {r['torque']:.3f}, speed {r['speed']:.3f}, current {r['current']:.3f}; binding: {record.binding_limit}",
+    ])
 
 
 # ------------------------------------------------------------------ simulate
@@ -236,6 +244,22 @@ def cmd_simulate(args) -> int:
     for path in summary.get("files", []):
         print(f"  wrote {path}")
     return 0
+
+
+def cmd_optimise(args) -> int:
+    from .optimise import optimise
+    from .scenario import load as load_scenario
+
+    scenario = load_scenario(args.scenario)
+    result = optimise(scenario, args.method, args.model, _params(args))
+    summary = result.summary()
+    o = summary["optimiser"]
+    return _emit(args, summary, result.record, lambda: [
+        f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == 'id' else 'closed-loop'} model",
+        f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
+        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C); equal intervals {o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
+        f"  {o['evaluations']} cost evaluations, {o['iterations']} Nelder-Mead iterations, {o['wall_s']:.2f} s",
+    ])
 
 
 def cmd_bench(args) -> int:
@@ -324,6 +348,14 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
     sim.add_argument("--log", metavar="FILE.csv", help="write a lab log (the CSV format of plir_twin.logs)")
     sim.set_defaults(func=cmd_simulate)
+
+    opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common])
+    opt.add_argument("scenario", help="scenario file (TOML)")
+    opt.add_argument("--method", choices=("tro", "ito"), default="ito", help="time ratio or interval time optimisation (default ito)")
+    opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    opt.add_argument("--json", action="store_true", help="machine-readable output")
+    opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here")
+    opt.set_defaults(func=cmd_optimise)
 
     bench = sub.add_parser("bench", help="benchmarks: rollout overhead, batch speed-up, ID vs closed loop", parents=[common])
     bench.add_argument("--json", action="store_true", help="machine-readable output")

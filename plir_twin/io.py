@@ -56,3 +56,13 @@ def read_toml(path: str | Path, kind: str, error: type[Exception]) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{Path(path)}: not valid TOML ({exc})") from None
+
+
+def memo(cache: dict, key, factory, limit: int = 32):
+    """``cache[key]``, made by ``factory()`` on a miss; the cache is emptied when it holds ``limit`` entries."""
+    hit = cache.get(key)
+    if hit is None:
+        if len(cache) >= limit:
+            cache.clear()
+        hit = cache[key] = factory()
+    return hit

@@ -37,6 +37,7 @@ from mujoco import batch as mjbatch
 from .control import PID, draw, prefilter, quantise
 from .dynamics import Limits, analyse_limits, penalised_charge
 from .exceptions import SimulationError
+from .io import memo
 from .kinematics import Kinematics
 from .model import build_model, configuration
 from .params import Params
@@ -81,12 +82,7 @@ _KIN_CACHE: dict = {}
 
 
 def _kinematics(params: Params, gripper: str) -> Kinematics:
-    key = (params, gripper)
-    if key not in _KIN_CACHE:
-        if len(_KIN_CACHE) > 32:
-            _KIN_CACHE.clear()
-        _KIN_CACHE[key] = Kinematics(params, gripper)
-    return _KIN_CACHE[key]
+    return memo(_KIN_CACHE, (params, gripper), lambda: Kinematics(params, gripper))
 
 
 def command_spline(command: TrajectoryRecord):
@@ -153,11 +149,7 @@ def _initial_state(model, layout: _Layout, kin: Kinematics, q0: np.ndarray):
     """Full-model state at rest on the initial angles: line rotation at its equilibrium and every
     backlash gap closed on the side its static torque presses it to (the robot has been hanging)."""
     key = (id(model), kin.params, kin.config.gripper, tuple(np.asarray(q0, float).tolist()))
-    if key not in _STATE_CACHE:
-        if len(_STATE_CACHE) > 256:
-            _STATE_CACHE.clear()
-        _STATE_CACHE[key] = _compute_initial_state(model, layout, kin, q0)
-    return _STATE_CACHE[key].copy()
+    return memo(_STATE_CACHE, key, lambda: _compute_initial_state(model, layout, kin, q0), limit=256).copy()
 
 
 def _compute_initial_state(model, layout: _Layout, kin: Kinematics, q0: np.ndarray):

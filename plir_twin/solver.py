@@ -16,6 +16,7 @@ import numpy as np
 
 from .dynamics import LIMITS, IDModel
 from .exceptions import ReachabilityError, ScenarioError
+from .io import memo
 from .params import Params
 from .record import TrajectoryRecord
 from .scenario import Scenario
@@ -23,6 +24,7 @@ from .trajectory import KAPPA_S, fit, scale_time, unscaled_waypoint_times, waypo
 
 BINDING_BAND = (0.98, 1.0)  # the binding limit's ratio after scaling
 MAX_SCALING_ITERATIONS = 40
+MAX_DURATION_S = 120.0  # no manoeuvre of the robot takes longer; guards the scaling loop
 
 
 def waypoint_angles(kin, waypoints) -> np.ndarray:
@@ -62,26 +64,51 @@ def scale_to_limits(model: IDModel, base_spline):
         else:
             return scale_time(base_spline, 1.0 / s), ev, s, it
         f = max(ev["factor"].values())
-        proposal = s * f * (1.0005 if r > hi else 0.9995)
+        proposal = s * min(max(f, 0.1), 10.0) * (1.0005 if r > hi else 0.9995)
         if feasible is not None and infeasible is not None and not (infeasible < proposal < feasible):
             proposal = 0.5 * (feasible + infeasible)  # bisection once bracketed
+        if proposal * KAPPA_S > MAX_DURATION_S:
+            raise ScenarioError(f"the limits cannot be met within {MAX_DURATION_S:.0f} s (time scaling factor {proposal:.3g})")
         s = proposal
         ev = model.evaluate(scale_time(base_spline, 1.0 / s))
     raise ScenarioError(f"time scaling did not converge in {MAX_SCALING_ITERATIONS} iterations (last ratio {_max_ratio(ev):.4f})")
 
 
-def solve(scenario: Scenario, params: Params | None = None, model: str = "id") -> TrajectoryRecord:
-    """Solve a scenario on the ID model into a :class:`TrajectoryRecord`."""
+_ID_CACHE: dict = {}
+
+
+def _id_model(params: Params, gripper: str) -> IDModel:
+    return memo(_ID_CACHE, (params, gripper), lambda: IDModel(params, gripper), limit=16)
+
+
+def solve(
+    scenario: Scenario,
+    params: Params | None = None,
+    model: str = "id",
+    unscaled_intervals=None,
+    waypoint_q: np.ndarray | None = None,
+) -> TrajectoryRecord:
+    """Solve a scenario on the ID model into a :class:`TrajectoryRecord`.
+
+    ``unscaled_intervals`` (TRO, Section 4.1): the unscaled ratios r' (summing to kappa)
+    to start the time scaling from instead of equal ones. ``waypoint_q``: the waypoints' IK
+    solutions (n + 1, 4) when the caller already has them (the optimiser reuses them).
+    """
     if model != "id":
         raise ScenarioError(f"model {model!r} is not available for solve (use 'id')")
     t_start = time.perf_counter()
     p = params if params is not None else Params()
-    idm = IDModel(p, scenario.gripper)
+    idm = _id_model(p, scenario.gripper)
     if len(scenario.waypoints) < 2:
         raise ScenarioError(f"{scenario.source}: waypoints: need at least two waypoints")
-    q_wp = waypoint_angles(idm.kin, scenario.waypoints)
+    q_wp = waypoint_angles(idm.kin, scenario.waypoints) if waypoint_q is None else np.asarray(waypoint_q, float)
     n = len(q_wp) - 1
-    if scenario.interval_times is not None:
+    if unscaled_intervals is not None:
+        t_unscaled = waypoint_times(unscaled_intervals)
+        base = fit(t_unscaled, q_wp, scenario.degree, scenario.fit)
+        spline, ev, factor, iterations = scale_to_limits(idm, base)
+        t_wp = t_unscaled * factor
+    elif scenario.interval_times is not None:
         t_wp = waypoint_times(scenario.interval_times)
         spline = fit(t_wp, q_wp, scenario.degree, scenario.fit)
         ev = idm.evaluate(spline)

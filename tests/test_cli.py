@@ -172,3 +172,13 @@ def test_bench_json(plir):
     b = json.loads(out)
     for key in ("rollout_overhead", "batch_speedup", "id_speedup", "id_overhead", "cores"):
         assert key in b and b[key] > 0
+
+
+def test_optimise_json(plir):
+    rc, out, err = plir("optimise", "experiments/scenarios/tro_trajectory_1.toml", "--method", "tro", "--model", "id", "--json")
+    assert rc == 0, err
+    s = json.loads(out)
+    o = s["optimiser"]
+    assert o["method"] == "tro" and o["evaluations"] >= o["iterations"] > 0
+    assert o["baseline_charge_C"] > s["charge_C"] and len(o["trace"]) == o["evaluations"]
+    assert max(s["limit_ratio"].values()) <= 1.0
