@@ -22,6 +22,6 @@
     <geom name="line" type="cylinder" fromto="0 0 -0.7 0 0 1.6" size="0.0125" material="line" group="1"/>  <!-- geometry.line_radius -->
     <camera name="side" pos="-0.30 1.75 0.45" xyaxes="0 0 1 1 0 0" fovy="45"/>
     <camera name="oblique" pos="0.3 1.25 -0.55" xyaxes="-0 0.6130651234 0.7900323756 0.9445588673 -0.2594009033 0.2012951009" fovy="45"/>
-    <camera name="follow" pos="0.05 0.9 0.45" xyaxes="0 0 1 1 0 0" fovy="45" mode="trackcom" target="front_gripper"/>
+    <camera name="follow" pos="0.15 0.85 0.35" xyaxes="0 0 1 1 0 0" fovy="40" mode="targetbody" target="front_gripper"/>
   </worldbody>
 </mujoco>

@@ -274,31 +274,19 @@ def cmd_bench(args) -> int:
 def cmd_demo(args) -> int:
     from .render import select_backend
 
-    out = Path(args.out)
     t0 = time.perf_counter()
     backend = select_backend()
-    import mujoco
+    from .demo import run
 
-    from .kinematics import Kinematics
-    from .model import build_model
-    from .render import render_still
-
-    p = _params(args)
-    m = build_model(p, "front")
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
-    mujoco.mj_forward(m, d)
-    images = [render_still(m, d, out / f"home_{cam}.png", camera=cam) for cam in ("side", "oblique")]
-    k = Kinematics(p, "front")
-    print("IK of the dissertation's waypoints (front gripper detached; theta0 = line rotation at equilibrium):")
-    print(f"  {'target (x, y, z) m':<22} {'theta0..theta4 [rad]':<48} {'residual':>9}")
-    for wp in DISSERTATION_WAYPOINTS:
-        r = k.ik(wp)
-        th = " ".join(f"{v:+.3f}" for v in r.theta)
-        print(f"  ({wp[0]:+.2f}, {wp[1]:+.2f}, {wp[2]:+.2f})    {th:<48} {r.residual_m * 1000:6.3f} mm")
-    for img in images:
-        print(f"wrote {img}")
-    print(f"done in {time.perf_counter() - t0:.1f} s (rendering backend: {backend})")
+    print(f"plir demo: rendering with {backend}; outputs in {args.out}/")
+    metrics = run(Path(args.out), _params(args))
+    twin = metrics["twin"]
+    print(f"done in {time.perf_counter() - t0:.1f} s:")
+    print(f"  twin optimum r = {', '.join(f'{v:.2f}' for v in twin['interval_times_s'])} s, {twin['duration_s']:.2f} s, "
+          f"J = {twin['charge_C']:.2f} C closed loop ({twin['id_charge_C']:.2f} C on the ID model)")
+    print("  dissertation (Section 6.1.1): r = 0.70, 0.60, 0.50 s, 1.80 s")
+    for f in metrics["files"]:
+        print(f"  {f}")
     return 0
 
 
@@ -362,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeats", type=int, default=3, help="repeats per figure (best is kept)")
     bench.set_defaults(func=cmd_bench)
 
-    demo = sub.add_parser("demo", help="the main job (for now: render the home pose, IK of the dissertation's waypoints)", parents=[common])
+    demo = sub.add_parser("demo", help="the main job: the Section 6.1 clamp manoeuvre optimised, simulated, rendered, plotted, reported", parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")
     demo.set_defaults(func=cmd_demo)
     return ap

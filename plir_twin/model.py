@@ -385,7 +385,7 @@ def scene_xml(params: Params | None = None, gripper: str = "front", robot_file: 
     <geom name="line" type="cylinder" fromto="0 0 -0.7 0 0 1.6" size="{_f(r)}" material="line" group="1"/>  <!-- geometry.line_radius -->
     <camera name="side" pos="-0.30 1.75 0.45" xyaxes="0 0 1 1 0 0" fovy="45"/>
     <camera name="oblique" pos="{_v(*_OBLIQUE_POS)}" xyaxes="{_v(*_lookat_xyaxes(_OBLIQUE_POS, _LOOK_AT))}" fovy="45"/>
-    <camera name="follow" pos="0.05 0.9 0.45" xyaxes="0 0 1 1 0 0" fovy="45" mode="trackcom" target="{cfg.detached}_gripper"/>
+    <camera name="follow" pos="0.15 0.85 0.35" xyaxes="0 0 1 1 0 0" fovy="40" mode="targetbody" target="{cfg.detached}_gripper"/>
   </worldbody>
 </mujoco>
 """

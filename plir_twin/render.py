@@ -29,8 +29,13 @@ def select_backend() -> str:
     An explicit ``MUJOCO_GL`` is respected. Raises :class:`RenderError` naming every
     backend tried and how to get one.
     """
-    if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL"):
-        return os.environ["MUJOCO_GL"]
+    if "mujoco" in sys.modules:
+        if os.environ.get("MUJOCO_GL"):
+            return os.environ["MUJOCO_GL"]
+        raise RenderError(
+            "MuJoCo was imported before an off-screen backend was chosen: set MUJOCO_GL=egl (or osmesa) in the "
+            "environment, or call plir_twin.render.select_backend() before importing mujoco"
+        )
     wanted = os.environ.get("MUJOCO_GL")
     candidates = (wanted,) if wanted else BACKENDS
     errors = []
@@ -68,4 +73,210 @@ def render_still(model, data, path: str | Path, camera: str = "side", width: int
         renderer.close()
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="PNG")
+    return write_bytes_atomic(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------- videos and contact sheets
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1
+        return ImageFont.load_default()
+
+
+def _annotate(image, lines: list[str], size: int = 15):
+    """Text in the top-left corner on a translucent band (time stamp, title, honesty note)."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(image)
+    draw = ImageDraw.Draw(img, "RGBA")
+    font = _font(size)
+    y = 4
+    for line in lines:
+        if not line:
+            continue
+        box = draw.textbbox((6, y), line, font=font)
+        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(0, 0, 0, 110))
+        draw.text((6, y), line, fill=(255, 255, 255, 255), font=font)
+        y = box[3] + 5
+    return np.asarray(img)
+
+
+class SceneRenderer:
+    """Off-screen frames of one configuration's scene with obstacles, the end-effector trail and waypoints.
+
+    The model is the full twin's scene; a record's joint angles (and line rotation) pose it: a
+    closed-loop record's own ``qpos`` if it has one, else motor hinges = commanded angles.
+    """
+
+    def __init__(self, record, params=None, obstacles=(), width: int = 640, height: int = 480):
+        import mujoco
+
+        from .model import add_obstacle, build_spec
+        from .params import Params
+
+        self.record = record
+        p = params if params is not None else Params()
+        spec = build_spec(p, record.gripper)
+        for k, box in enumerate(obstacles):
+            add_obstacle(spec, f"obstacle_{k}_{box.name}".replace(" ", "_"), box.lo, box.hi)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        try:
+            self.renderer = mujoco.Renderer(self.model, height, width)
+        except Exception as exc:
+            raise RenderError(f"cannot create an off-screen renderer with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} ({exc}); {_HELP}") from None
+        self.option = mujoco.MjvOption()
+        self.option.geomgroup[:] = [1, 1, 1, 0, 0, 0]  # line/obstacles, visuals; not collision geoms
+        self._qpos = self._record_qpos()
+
+    def _record_qpos(self):
+        import numpy as np
+
+        rec, m = self.record, self.model
+        if "qpos" in rec.signals and rec.signals["qpos"].shape[1] == m.nq:
+            return np.asarray(rec.signals["qpos"], float)
+        q = np.zeros((len(rec.time_s), m.nq))
+        q[:, m.joint("line_rotation").qposadr[0]] = rec.theta0
+        for j, name in enumerate(rec.joints):
+            q[:, m.joint(f"{name}_motor").qposadr[0]] = rec.theta[:, j]
+        return q
+
+    def pose(self, t: float) -> None:
+        import mujoco
+        import numpy as np
+
+        rec = self.record
+        tt = np.clip(t, rec.time_s[0], rec.time_s[-1])
+        self.data.qpos[:] = [np.interp(tt, rec.time_s, self._qpos[:, i]) for i in range(self.model.nq)]
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)  # camera and light poses (tracking cameras too)
+
+    def frame(self, t: float, camera: str = "side", lines: list[str] | None = None, trail: bool = True):
+        import mujoco
+        import numpy as np
+
+        self.pose(t)
+        r = self.renderer
+        r.update_scene(self.data, camera=camera, scene_option=self.option)
+        scn = r.scene
+        rec = self.record
+
+        def add(kind, size, pos, rgba, frm=None, to=None, width=0.0):
+            if scn.ngeom >= scn.maxgeom:
+                return
+            g = scn.geoms[scn.ngeom]
+            mujoco.mjv_initGeom(g, kind, np.array(size, float), np.array(pos, float), np.eye(3).ravel(), np.array(rgba, np.float32))
+            if frm is not None:
+                mujoco.mjv_connector(g, kind, width, np.array(frm, float), np.array(to, float))
+            scn.ngeom += 1
+
+        if trail:
+            path = rec.ee_path[rec.time_s <= t + 1e-9]
+            for a, b in zip(path[:-1:2], path[2::2]):
+                add(mujoco.mjtGeom.mjGEOM_CAPSULE, [0.004, 0, 0], a, [1.0, 0.85, 0.1, 0.9], a, b, 0.004)
+        for w in rec.waypoints:
+            add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.012, 0, 0], w, [1, 1, 1, 0.9])
+        image = r.render()
+        return _annotate(image, lines or [])
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def _write_mp4(path: str, frames, fps: int) -> None:
+    """H.264 MP4 through the ffmpeg binary imageio-ffmpeg ships (nothing to install by hand).
+
+    mediapy's writer passes ``-vsync``, which the ffmpeg of imageio-ffmpeg 0.8 no longer accepts,
+    so the frames go to imageio-ffmpeg's writer directly.
+    """
+    import imageio_ffmpeg
+
+    h, w = frames[0].shape[:2]
+    writer = imageio_ffmpeg.write_frames(path, (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=7, macro_block_size=16)
+    writer.send(None)
+    for f in frames:
+        writer.send(f)
+    writer.close()
+
+
+def read_video(path) -> "np.ndarray":
+    """Decode an MP4 into (frames, height, width, 3) uint8 (for checks and tests)."""
+    import imageio_ffmpeg
+    import numpy as np
+
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    return np.stack([np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in gen])
+
+
+def render_video(record, path, params=None, obstacles=(), camera: str = "side", fps: int = 30, width: int = 640,
+                 height: int = 480, title: str = "", note: str = "", progress=None) -> Path:
+    """An MP4 of a record from ``camera`` ('side', 'oblique' or 'follow'), written atomically."""
+    import tempfile
+
+    import numpy as np
+
+    sr = SceneRenderer(record, params, obstacles, width, height)
+    times = np.arange(record.time_s[0], record.time_s[-1] + 1e-9, 1.0 / fps)
+    frames = []
+    try:
+        for k, t in enumerate(times):
+            frames.append(sr.frame(t, camera, [f"t = {t - record.time_s[0]:5.2f} s", title, note]))
+            if progress:
+                progress(k + 1, len(times))
+    finally:
+        sr.close()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)
+    os.close(fd)
+    try:
+        _write_mp4(tmp, frames, fps)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = "side", width: int = 480,
+                  height: int = 360, title: str = "", note: str = "") -> Path:
+    """A PNG grid of frames at ``times`` (s from the record's start), each labelled with its time."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from .io import write_bytes_atomic
+
+    sr = SceneRenderer(record, params, obstacles, width, height)
+    try:
+        tiles = [sr.frame(record.time_s[0] + t, camera, [f"t = {t:.2f} s"]) for t in times]
+    finally:
+        sr.close()
+    cols = min(len(tiles), 2)
+    rows = (len(tiles) + cols - 1) // cols
+    band = 44 if (title or note) else 0
+    sheet = np.full((rows * height + band, cols * width, 3), 255, np.uint8)
+    for k, tile in enumerate(tiles):
+        r, c = divmod(k, cols)
+        sheet[band + r * height: band + (r + 1) * height, c * width:(c + 1) * width] = tile
+    if band:
+        from PIL import ImageDraw
+
+        img = Image.fromarray(sheet)
+        draw = ImageDraw.Draw(img)
+        draw.text((6, 4), title, fill=(0, 0, 0), font=_font(15))
+        draw.text((6, 24), note, fill=(90, 90, 90), font=_font(12))
+        sheet = np.asarray(img)
+    buf = io.BytesIO()
+    Image.fromarray(sheet).save(buf, format="PNG")
     return write_bytes_atomic(path, buf.getvalue())

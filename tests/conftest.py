@@ -5,6 +5,15 @@ from pathlib import Path
 
 import pytest
 
+from plir_twin.exceptions import RenderError
+from plir_twin.render import select_backend
+
+# MuJoCo picks its OpenGL backend when first imported: choose it (EGL, else OSMesa) before any test imports it.
+try:
+    select_backend()
+except RenderError:
+    pass  # rendering tests then fail with the message that says which backends were tried
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -2,7 +2,6 @@ import json
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from plir_twin.kinematics import Kinematics
 
@@ -91,18 +90,6 @@ def test_malformed_overlay_exits_2(plir, tmp_path, text, fragment):
     rc, out, err = plir("ik", "0", "0", "0.4", "--params", f)
     assert rc == 2 and fragment in err and len(err.strip().splitlines()) == 1
     assert "Traceback" not in err
-
-
-def test_demo_renders_the_home_pose(plir, tmp_path):
-    rc, out, err = plir("demo", "--out", tmp_path)
-    assert rc == 0, err
-    assert out.count("mm") >= 12  # the IK of every dissertation waypoint
-    img = np.asarray(Image.open(tmp_path / "home_side.png"))
-    assert img.shape == (480, 640, 3)
-    assert img.std() > 20  # not blank
-    # the orange front gripper is in the picture
-    orange = (img[..., 0] > 200) & (img[..., 1] > 100) & (img[..., 1] < 215) & (img[..., 2] < 90)
-    assert orange.sum() > 200
 
 
 def test_solve_json_and_outputs(plir, tmp_path):

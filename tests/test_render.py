@@ -1,0 +1,74 @@
+"""Off-screen video, contact sheets and figures: real content, not mere existence."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from plir_twin.render import contact_sheet, read_video, render_video, select_backend
+from plir_twin.scenario import Box, from_waypoints
+from plir_twin.simulate import Options, simulate
+from plir_twin.solver import solve
+
+BOX = [Box("clamp", (-0.09, -0.08, 0.23), (0.04, 0.08, 0.55))]
+
+
+@pytest.fixture(scope="module")
+def record():
+    select_backend()
+    cmd = solve(from_waypoints([(0, 0, 0.15), (0, 0.08, 0.23), (0, 0.08, 0.55), (0, 0, 0.6)], interval_times=[0.7, 0.6, 0.5]))
+    return simulate(cmd, options=Options(pre_hold_s=0.3, post_hold_s=0.3))
+
+
+def test_video_decodes_with_the_expected_frames_and_motion(record, tmp_path):
+    path = render_video(record, tmp_path / "v.mp4", obstacles=BOX, fps=30, title="test")
+    video = read_video(path)
+    expected = len(np.arange(record.time_s[0], record.time_s[-1] + 1e-9, 1 / 30))
+    assert video.shape == (expected, 480, 640, 3)
+    assert video[len(video) // 2].std() > 20  # not blank
+    first, last = video[0].astype(int), video[-1].astype(int)
+    changed = np.abs(first - last).sum(axis=2) > 60
+    assert changed.sum() > 2000  # the robot moved between the first and the last frame
+    # the front (orange) gripper is elsewhere at the end than at the start
+    orange = lambda f: (f[..., 0] > 200) & (f[..., 1] > 90) & (f[..., 1] < 215) & (f[..., 2] < 90)  # noqa: E731
+    c0, c1 = np.argwhere(orange(video[0])).mean(0), np.argwhere(orange(video[-1])).mean(0)
+    assert np.linalg.norm(c1 - c0) > 30
+
+
+def test_follow_camera_and_contact_sheet(record, tmp_path):
+    video = read_video(render_video(record, tmp_path / "f.mp4", camera="follow", fps=10, width=320, height=240))
+    assert video.shape[1:] == (240, 320, 3) and video.std() > 15
+    from PIL import Image
+
+    sheet = np.asarray(Image.open(contact_sheet(record, tmp_path / "s.png", [0.0, 1.0, 2.0, 2.5], obstacles=BOX, width=320, height=240, title="t")))
+    assert sheet.shape == (2 * 240 + 44, 2 * 320, 3)
+    tiles = [sheet[44 + r * 240: 44 + (r + 1) * 240, c * 320:(c + 1) * 320] for r in range(2) for c in range(2)]
+    assert np.abs(tiles[0].astype(int) - tiles[3].astype(int)).sum() > 1e5
+
+
+def test_figures_have_a_panel_per_joint(record):
+    from plir_twin.plots import joint_panels
+
+    fig = joint_panels([("simulated", record)], "current", "test")
+    assert len(fig.axes) == 4 and all(ax.get_ylabel() for ax in fig.axes)
+    assert fig.axes[-1].get_xlabel() == "time [s]"
+
+
+def test_demo_end_to_end(plir, tmp_path):
+    rc, out, err = plir("demo", "--out", tmp_path)
+    assert rc == 0, err
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    report = (tmp_path / "report.md").read_text()
+    twin = metrics["twin"]
+    # every number of the report's table is the metrics JSON's
+    assert ", ".join(f"{v:.2f}" for v in twin["interval_times_s"]) in report
+    assert f"| trajectory time [s] | 1.80 | {twin['duration_s']:.2f} |" in report
+    assert f"{twin['charge_C']:.2f}" in report and f"{metrics['twin_at_dissertation_r']['charge_C']:.2f}" in report
+    numbers = set(re.findall(r"\d+\.\d\d", report))
+    assert numbers  # and the table is not empty
+    assert "simulated twin" in report and "no \"actual\"" in report
+    video = read_video(tmp_path / "clamp_side.mp4")
+    assert video.shape[1:] == (480, 640, 3) and len(video) > 100
+    for name in ("angle", "velocity", "torque", "current", "contact_sheet"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 20_000
