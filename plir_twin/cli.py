@@ -262,6 +262,30 @@ def cmd_optimise(args) -> int:
     ])
 
 
+def cmd_landscape(args) -> int:
+    from .scenario import load as load_scenario
+    from .sweep import run, spec_from
+
+    scenario = load_scenario(args.scenario)
+    spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
+    out = Path(args.out) if args.out else Path("renders") / "landscape" / f"{Path(args.scenario).stem}_{args.method}_{args.model}"
+    result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=not args.json)
+    result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")]
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    g = result["global_min"]
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{result['workers']} local worker(s)"
+    print(f"{result['scenario']}: {args.method.upper()} landscape on the {'ID' if args.model == 'id' else 'closed-loop'} model, "
+          f"{len(result['points'])} points ({result['computed']} computed, {result['reused']} from the checkpoint) on {where}")
+    print(f"  global minimum: r = {', '.join(f'{v:.3f}' for v in g['r'])} s, J = {g['charge_C']:.3f} C (cost {g['cost_C']:.3f} C)")
+    if result["rate_points_per_s"]:
+        print(f"  {result['rate_points_per_s']:.1f} points/s over {result['wall_s']:.1f} s")
+    for f in result["files"]:
+        print(f"  {f}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import format_report, run
 
@@ -344,6 +368,20 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--json", action="store_true", help="machine-readable output")
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here")
     opt.set_defaults(func=cmd_optimise)
+
+    land = sub.add_parser("landscape", help="enumerated cost landscape (Sections 4.1.1, 4.2.1), checkpointed, local or Dask", parents=[common])
+    land.add_argument("scenario", help="scenario file (TOML)")
+    land.add_argument("--method", choices=("tro", "ito"), default="ito", help="TRO (J over r'_0) or ITO (J^P over r) (default ito)")
+    land.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    land.add_argument("--grid", metavar="START:STOP:STEP", help="seconds, stop included (default: the dissertation's grid)")
+    where = land.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler, e.g. tcp://10.0.0.5:8786")
+    land.add_argument("--resume", action="store_true", help="finish the sweep whose checkpoint is in the output folder")
+    land.add_argument("--out", metavar="DIR", help="output folder (default renders/landscape/SCENARIO_METHOD_MODEL)")
+    land.add_argument("--chunk", type=int, help=argparse.SUPPRESS)
+    land.add_argument("--json", action="store_true", help="machine-readable output")
+    land.set_defaults(func=cmd_landscape)
 
     bench = sub.add_parser("bench", help="benchmarks: rollout overhead, batch speed-up, ID vs closed loop", parents=[common])
     bench.add_argument("--json", action="store_true", help="machine-readable output")
