@@ -39,3 +39,20 @@ def test_interpolation_vs_approximation(tmp_path):
     assert max(metrics["interpolate"]["closest_approach_m"]) < 0.01
     assert max(metrics["approximate"]["closest_approach_m"][1:-1]) > 0.02
     assert metrics["approximate"]["closest_approach_m"][0] < 1e-3 and metrics["approximate"]["closest_approach_m"][-1] < 1e-3
+
+
+def test_chapter4_quick(tmp_path):
+    proc = subprocess.run([sys.executable, "experiments/chapter4.py", "--out", str(tmp_path), "--quick"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    report = (tmp_path / "report.md").read_text()
+    for key in ("tro_1", "tro_2"):
+        assert m[key]["within_2pct_of_landscape"]  # Nelder-Mead within 2% of the enumerated minimum
+        assert m[key]["reduction"] > 0.05
+        assert f"{m[key]['optimum_C']:.2f}" in report and f"{m[key]['baseline_C']:.2f}" in report
+    assert abs(m["tro_1"]["optimum_r0"] - 0.065) < 0.01 and abs(m["tro_2"]["optimum_r0"] - 0.035) < 0.01  # where the dissertation found them
+    assert m["ito_id"]["optimiser_C"] == pytest.approx(m["tro_1"]["optimum_C"], rel=0.03)
+    assert m["ito_full"]["optimiser_C"] > m["ito_id"]["optimiser_C"]
+    assert m["online"]["cost_C"] == pytest.approx(0.75 * m["online"]["optimisation_s"])
+    for name in ("tro_1", "tro_2", "ito_id", "ito_full"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 20_000

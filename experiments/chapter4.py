@@ -1,0 +1,216 @@
+"""Chapter 4 reproduced: TRO (Figures 4.1, 4.2, 4.4, 4.5), ITO on both models (Figures 4.6, 4.7, 4.9,
+4.10), Tables 4.1 and 4.2 beside the dissertation's values, and the online-vs-offline argument of
+Section 4.3.3 from this machine's measured optimisation time.
+
+    python experiments/chapter4.py [--out DIR] [--quick]
+
+``--quick`` uses coarse ITO grids (0.3 s instead of 0.1 s) so that the test suite can run it.
+Landscapes are checkpointed under OUT/landscapes/ and reused when the script runs again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from _common import ROOT, SCENARIOS, table, write_metrics  # noqa: E402
+from plir_twin.io import write_text_atomic  # noqa: E402
+from plir_twin.optimise import optimise  # noqa: E402
+from plir_twin.params import Params  # noqa: E402
+from plir_twin.plots import save_figure  # noqa: E402
+from plir_twin.scenario import load  # noqa: E402
+from plir_twin.sweep import run as sweep, spec_from  # noqa: E402
+
+# Section 4.1.3, Tables 4.1 and 4.2
+DISS = {
+    "tro_1": {"baseline_C": 2.52, "baseline_s": 1.98, "optimum_r0": 0.065, "optimum_C": 2.08, "optimum_s": 1.85, "reduction": 0.17, "iterations": 17},
+    "tro_2": {"baseline_C": 1.74, "baseline_s": 1.42, "optimum_r0": 0.035, "optimum_C": 1.43, "optimum_s": 1.07, "reduction": 0.18, "iterations": 20},
+    "ito_id": {"global_min_r": [1.3, 0.6], "global_min_C": 2.10, "optimiser_r": [1.2, 0.7], "optimiser_C": 2.14, "time_s": 1.9, "iterations": 41},
+    "ito_full": {"global_min_r": [1.2, 0.7], "global_min_C": 6.71, "optimiser_r": [1.2, 0.7], "optimiser_C": 6.71, "time_s": 1.9, "iterations": 32},
+    "online": {"optimisation_s": 2.0, "saved_C": 0.31, "cost_C": 1.5},
+}
+NOTE = "twin (MuJoCo): chosen geometry and masses, see models/README.md; no hardware data"
+
+
+def tro_case(key: str, scenario_file: str, out: Path, p: Params) -> dict:
+    sc = load(SCENARIOS / scenario_file)
+    land = sweep(spec_from(sc, "tro", "id", None, p), out / "landscapes" / key, resume=True, progress=False)
+    opt = optimise(sc, "tro", "id", p)
+    x = np.array([pt[0] for pt in land["points"]])
+    y = np.array([v if v is not None else np.nan for v in land["values"]])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(x, y, "-", color="tab:blue", label="J (landscape, 1 ms grid)")
+    tr = np.array([[e.x[0], e.cost_C] for e in opt.trace])
+    ax.plot(tr[:, 0], tr[:, 1], "k+", ms=9, label="Nelder-Mead evaluations")
+    for i, (xi, yi) in enumerate(tr[:6]):
+        ax.annotate(str(i + 1), (xi, yi), textcoords="offset points", xytext=(3, 4), fontsize=7)
+    ax.plot(opt.x[0], opt.record.charge_C, "o", mfc="none", mec="tab:red", ms=10, label="optimiser result")
+    ax.set_xlabel("unscaled interval ratio r'_0 [s]")
+    ax.set_ylabel("charge J [C]")
+    ax.set_title(f"{sc.name}: TRO on the ID model (Figures 4.{1 if key == 'tro_1' else 2}/4.{4 if key == 'tro_1' else 5})\n{NOTE}", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, out / f"{key}.png")
+    gmin = land["global_min"]
+    return {
+        "baseline_C": opt.baseline_charge_C,
+        "baseline_s": opt.baseline.duration_s,
+        "optimum_r0": opt.x[0],
+        "optimum_C": opt.record.charge_C,
+        "optimum_s": opt.record.duration_s,
+        "reduction": opt.reduction,
+        "evaluations": opt.evaluations,
+        "iterations": opt.iterations,
+        "optimiser_wall_s": opt.wall_s,
+        "landscape_min_r0": gmin["x"][0],
+        "landscape_min_C": gmin["charge_C"],
+        "within_2pct_of_landscape": opt.record.charge_C <= 1.02 * gmin["charge_C"],
+    }
+
+
+def ito_case(model: str, out: Path, p: Params, step: float) -> dict:
+    sc = load(SCENARIOS / "tro_trajectory_1.toml")
+    land = sweep(spec_from(sc, "ito", model, f"0.1:4.0:{step}", p), out / "landscapes" / f"ito_{model}_{step}", resume=True, progress=False)
+    opt = optimise(sc, "ito", model, p)
+    axes = np.array(land["grid"]["axes"][0])
+    n = len(axes)
+    z = np.array([v if v is not None else np.nan for v in land["values"]]).reshape(n, n)
+    feasible = np.array([not v if v is not None else False for v in land["violated"]], float).reshape(n, n)
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    levels = np.quantile(z[np.isfinite(z)], np.linspace(0.0, 0.9, 14))
+    cs = ax.contourf(axes, axes, np.minimum(z, levels[-1]).T, levels=np.unique(levels), cmap="viridis")
+    fig.colorbar(cs, ax=ax, label="J^P [C] (clipped at the 90th percentile)")
+    ax.contour(axes, axes, feasible.T, levels=[0.5], colors="w", linestyles="-.", linewidths=1.2)
+    tr = np.array([e.x for e in opt.trace])
+    ax.plot(tr[:, 0], tr[:, 1], "w+", ms=6, label="Nelder-Mead evaluations")
+    ax.plot(*opt.x, "o", mfc="none", mec="r", ms=10, label="optimiser result")
+    g = land["global_min"]
+    ax.plot(*g["x"], "r*", ms=12, label="global minimum (grid)")
+    ax.set_xlabel("r_0 [s]")
+    ax.set_ylabel("r_1 [s]")
+    fig_no = "4.6/4.9" if model == "id" else "4.7/4.10"
+    ax.set_title(f"ITO, trajectory 1, {'ID' if model == 'id' else 'closed-loop'} model (Figures {fig_no})\n"
+                 f"dash-dotted: limit boundary; {NOTE}", fontsize=8)
+    ax.legend(fontsize=7, loc="upper right")
+    save_figure(fig, out / f"ito_{model}.png")
+    return {
+        "grid_step_s": step,
+        "points": len(land["values"]),
+        "landscape_wall_s": land["wall_s"],
+        "landscape_rate_points_per_s": land["rate_points_per_s"],
+        "global_min_r": g["r"],
+        "global_min_C": g["cost_C"],
+        "optimiser_r": opt.record.interval_times_s.tolist(),
+        "optimiser_C": opt.cost_C,
+        "optimiser_charge_C": opt.record.charge_C,
+        "time_s": opt.record.duration_s,
+        "evaluations": opt.evaluations,
+        "iterations": opt.iterations,
+        "optimiser_wall_s": opt.wall_s,
+        "within_2pct_of_grid_min": opt.cost_C <= 1.02 * g["cost_C"],
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(ROOT / "renders" / "chapter4"))
+    ap.add_argument("--quick", action="store_true", help="coarse ITO grids (for tests)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    p = Params()
+    step = 0.3 if args.quick else 0.1
+    m = {
+        "tro_1": tro_case("tro_1", "tro_trajectory_1.toml", out, p),
+        "tro_2": tro_case("tro_2", "tro_trajectory_2.toml", out, p),
+        "ito_id": ito_case("id", out, p, step),
+        "ito_full": ito_case("full", out, p, step),
+    }
+    saved = m["tro_2"]["baseline_C"] - m["tro_2"]["optimum_C"]
+    ito2 = optimise(load(SCENARIOS / "tro_trajectory_2.toml"), "ito", "id", p)
+    m["online"] = {
+        "optimisation_s": ito2.wall_s,
+        "cost_C": 0.75 * ito2.wall_s,  # eq. 4.5 with I_C = 0.75 A
+        "saved_C": saved,
+        "worth_it": 0.75 * ito2.wall_s < saved,
+    }
+    m["dissertation"] = DISS
+    m["note"] = NOTE
+    write_metrics(out, m)
+    t1, t2, ii, fi = m["tro_1"], m["tro_2"], m["ito_id"], m["ito_full"]
+    d1, d2, di, df = DISS["tro_1"], DISS["tro_2"], DISS["ito_id"], DISS["ito_full"]
+    fmt = lambda r: ", ".join(f"{v:.2f}" for v in r)  # noqa: E731
+    rows_tro = [
+        ["trajectory 1: equal-interval J [C] / time [s]", f"{d1['baseline_C']:.2f} / {d1['baseline_s']:.2f}", f"{t1['baseline_C']:.2f} / {t1['baseline_s']:.2f}"],
+        ["trajectory 1: optimum r'_0 [s]", f"{d1['optimum_r0']:.3f}", f"{t1['optimum_r0']:.3f}"],
+        ["trajectory 1: optimum J [C] / time [s]", f"{d1['optimum_C']:.2f} / {d1['optimum_s']:.2f}", f"{t1['optimum_C']:.2f} / {t1['optimum_s']:.2f}"],
+        ["trajectory 1: charge reduction", f"{d1['reduction']:.0%}", f"{t1['reduction']:.0%}"],
+        ["trajectory 1: iterations (twin: evaluations / NM iterations)", str(d1["iterations"]), f"{t1['evaluations']} / {t1['iterations']}"],
+        ["trajectory 2: equal-interval J [C] / time [s]", f"{d2['baseline_C']:.2f} / {d2['baseline_s']:.2f}", f"{t2['baseline_C']:.2f} / {t2['baseline_s']:.2f}"],
+        ["trajectory 2: optimum r'_0 [s]", f"{d2['optimum_r0']:.3f}", f"{t2['optimum_r0']:.3f}"],
+        ["trajectory 2: optimum J [C] / time [s]", f"{d2['optimum_C']:.2f} / {d2['optimum_s']:.2f}", f"{t2['optimum_C']:.2f} / {t2['optimum_s']:.2f}"],
+        ["trajectory 2: charge reduction", f"{d2['reduction']:.0%}", f"{t2['reduction']:.0%}"],
+        ["trajectory 2: iterations (twin: evaluations / NM iterations)", str(d2["iterations"]), f"{t2['evaluations']} / {t2['iterations']}"],
+    ]
+    rows_42 = [
+        ["ID: global minimum J^P [C] at r [s]", f"{di['global_min_C']:.2f} at {fmt(di['global_min_r'])}", f"{ii['global_min_C']:.2f} at {fmt(ii['global_min_r'])} (grid {ii['grid_step_s']} s)"],
+        ["ID: optimiser J^P [C] at r [s]", f"{di['optimiser_C']:.2f} at {fmt(di['optimiser_r'])}", f"{ii['optimiser_C']:.2f} at {fmt(ii['optimiser_r'])}"],
+        ["ID: trajectory time [s]", f"{di['time_s']:.2f}", f"{ii['time_s']:.2f}"],
+        ["ID: iterations (twin: evaluations / NM iterations)", str(di["iterations"]), f"{ii['evaluations']} / {ii['iterations']}"],
+        ["closed loop: global minimum J^P [C] at r [s]", f"{df['global_min_C']:.2f} at {fmt(df['global_min_r'])} (Simulink)", f"{fi['global_min_C']:.2f} at {fmt(fi['global_min_r'])} (grid {fi['grid_step_s']} s)"],
+        ["closed loop: optimiser J^P [C] at r [s]", f"{df['optimiser_C']:.2f} at {fmt(df['optimiser_r'])}", f"{fi['optimiser_C']:.2f} at {fmt(fi['optimiser_r'])}"],
+        ["closed loop: trajectory time [s]", f"{df['time_s']:.2f}", f"{fi['time_s']:.2f}"],
+        ["closed loop: iterations (twin: evaluations / NM iterations)", str(df["iterations"]), f"{fi['evaluations']} / {fi['iterations']}"],
+        ["closed-loop / ID optimum cost", f"{df['optimiser_C'] / di['optimiser_C']:.1f}", f"{fi['optimiser_C'] / ii['optimiser_C']:.1f}"],
+    ]
+    on = m["online"]
+    report = f"""# Chapter 4 on the twin: TRO, ITO, Tables 4.1 and 4.2
+
+Everything here is computed on the twin ({NOTE}). The dissertation's numbers come from its ID and
+Simulink models of the physical robot, whose link lengths and masses the twin does not have, so absolute
+charges differ; the shapes (one minimum, where it lies, how the optimiser behaves) are the comparison.
+"Evaluations" are cost evaluations (trajectory solves or closed-loop rollouts); "NM iterations" are
+scipy's Nelder-Mead iterations; the dissertation counts "iterations" (from its figures, evaluations).
+
+## TRO (Section 4.1, Table 4.1's TRO column)
+
+{table(["quantity", "dissertation", "twin"], rows_tro)}
+
+The optimiser lands within 2% of the enumerated landscape's minimum: trajectory 1 {t1['within_2pct_of_landscape']},
+trajectory 2 {t2['within_2pct_of_landscape']}. Figures: tro_1.png, tro_2.png.
+
+## ITO on the ID and the closed-loop model (Section 4.2, Table 4.2)
+
+{table(["quantity", "dissertation", "twin"], rows_42)}
+
+Within 2% of the grid's minimum: ID {ii['within_2pct_of_grid_min']}, closed loop {fi['within_2pct_of_grid_min']}
+(the grid is {ii['grid_step_s']} s, so the optimiser may beat it). Figures: ito_id.png, ito_full.png (the
+dash-dotted line is the limit boundary: inside it no limit is violated).
+
+Why the closed loop differs: the twin's closed loop is the Table A.3/A.4 PID on a plant with friction,
+backlash and the reflected motor inertia; its torque (k_phi r i) includes the current that overcomes static
+friction and the spikes the derivative gain makes, so it crosses the 33 N m torque limit in many more places
+than the ID model, and J^P's penalties shape its landscape. The dissertation found the two optima equal within
+0.1 s with the closed-loop cost about three times the ID cost.
+
+## Online vs offline (Section 4.3.3)
+
+ITO of trajectory 2 on the ID model took {on['optimisation_s']:.2f} s on this machine,
+which at I_C = 0.75 A costs {on['cost_C']:.3f} C of computing (eq. 4.5); TRO saved {on['saved_C']:.2f} C on that
+trajectory, so optimising online {'pays' if on['worth_it'] else 'does not pay'} here. The dissertation: 2 s on a
+2008 laptop, 1.5 C spent against 0.31 C saved.
+"""
+    write_text_atomic(out / "report.md", report)
+    print(report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
