@@ -115,7 +115,23 @@ def ito_case(model: str, out: Path, p: Params, step: float) -> dict:
         "iterations": opt.iterations,
         "optimiser_wall_s": opt.wall_s,
         "within_2pct_of_grid_min": opt.cost_C <= 1.02 * g["cost_C"],
+        "baseline_C": opt.baseline_charge_C,
+        "baseline_cost_C": opt.baseline.charge_penalised_C,
+        "baseline_violated": [k for k, v in opt.baseline.limit_ratio.items() if v > 1.0],
+        "reduction": opt.reduction,
+        "cost_reduction": 1.0 - opt.cost_C / opt.baseline.charge_penalised_C,
     }
+
+
+def _local_minimum_note(case: dict) -> str:
+    if case["within_2pct_of_grid_min"]:
+        return ""
+    return (f"On the closed-loop model Nelder-Mead stopped in a local minimum: J^P = {case['optimiser_C']:.2f} C at "
+            f"r = {', '.join(f'{v:.2f}' for v in case['optimiser_r'])} s against the grid's {case['global_min_C']:.2f} C at "
+            f"r = {', '.join(f'{v:.2f}' for v in case['global_min_r'])} s. That landscape is rough: most of it violates the torque "
+            "limit (the closed-loop torque includes the static-friction break-away, 19.5 N m on the arms, on top of gravity), so "
+            "the penalties make steps and islands a simplex can settle between, as the dissertation feared for its Simulink model "
+            "(Section 4.2.2).")
 
 
 def main(argv=None) -> int:
@@ -190,9 +206,13 @@ trajectory 2 {t2['within_2pct_of_landscape']}. Figures: tro_1.png, tro_2.png.
 
 {table(["quantity", "dissertation", "twin"], rows_42)}
 
+Against the equal-interval, time-scaled baseline: ID model J {ii['baseline_C']:.2f} -> {ii['optimiser_charge_C']:.2f} C
+({ii['reduction']:.0%} less); closed loop J^P {fi['baseline_cost_C']:.2f} -> {fi['optimiser_C']:.2f} C ({fi['cost_reduction']:.0%} less),
+J {fi['baseline_C']:.2f} -> {fi['optimiser_charge_C']:.2f} C (the baseline's limits violated in closed loop: {', '.join(fi['baseline_violated']) or 'none'}).
+
 Within 2% of the grid's minimum: ID {ii['within_2pct_of_grid_min']}, closed loop {fi['within_2pct_of_grid_min']}
-(the grid is {ii['grid_step_s']} s, so the optimiser may beat it). Figures: ito_id.png, ito_full.png (the
-dash-dotted line is the limit boundary: inside it no limit is violated).
+(the grid is {ii['grid_step_s']} s, so the optimiser may also beat it). {_local_minimum_note(fi)}
+Figures: ito_id.png, ito_full.png (the dash-dotted line is the limit boundary: inside it no limit is violated).
 
 Why the closed loop differs: the twin's closed loop is the Table A.3/A.4 PID on a plant with friction,
 backlash and the reflected motor inertia; its torque (k_phi r i) includes the current that overcomes static
