@@ -146,12 +146,13 @@ class IDModel:
 
     name = "id"
 
-    def __init__(self, params: Params | None = None, gripper: str = "front", step_s: float = T_S):
+    def __init__(self, params: Params | None = None, gripper: str = "front", step_s: float = T_S, include_armature: bool = False):
+        """``include_armature``: add the motors' reflected inertia (the dissertation's ID model has none)."""
         self.params = params if params is not None else Params()
         self.kin = Kinematics(self.params, gripper)
         self.config = self.kin.config
         self.joints = self.kin.joints
-        self.model = build_model(self.params, gripper, rigid=True, scene=False, gravcomp=True)
+        self.model = build_model(self.params, gripper, rigid=True, scene=False, gravcomp=True, armature=include_armature)
         self.data = mujoco.MjData(self.model)
         self.limits = Limits.from_params(self.params, self.joints)
         self.step_s = step_s

@@ -170,13 +170,16 @@ def _gripper_geoms(params: Params, side: float, material: str, indent: str) -> s
     return "\n".join(lines)
 
 
-def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool = False, gravcomp: bool = False) -> str:
+def robot_xml(
+    params: Params | None = None, gripper: str = "front", rigid: bool = False, gravcomp: bool = False, armature: bool = False
+) -> str:
     """MJCF text of the robot (no scene) for one configuration.
 
     ``gripper`` names the detached gripper. ``rigid=True`` gives the rigid-body model
     (single hinges, no actuators, no armature, no backlash). ``gravcomp=True`` marks every
     body for gravity compensation, so that ``mj_inverse`` returns the dynamic torque in
     ``qfrc_inverse`` and the static torque in ``qfrc_gravcomp`` from one call (the ID model).
+    ``armature=True`` (rigid only) adds each motor's reflected inertia (armature x gear^2) to its joint.
     """
     p = params if params is not None else Params()
     cfg = configuration(gripper)
@@ -197,7 +200,8 @@ def robot_xml(params: Params | None = None, gripper: str = "front", rigid: bool 
         ap = acts[name]
         rng = f'range="{_v(ap["range_min"], ap["range_max"])}"'
         if rigid:
-            return f'{indent}<joint name="{name}" class="actuated" axis="{axis}" {rng}/>'
+            extra = f' armature="{_f(ap["armature"] * ap["gear"] ** 2)}"' if armature else ""
+            return f'{indent}<joint name="{name}" class="actuated" axis="{axis}" {rng}{extra}/>'
         half = ap["backlash"] / 2
         return (
             f'{indent}<joint name="{name}_motor" class="actuated" axis="{axis}" {rng}/>\n'
@@ -407,24 +411,27 @@ def add_obstacle(spec: mujoco.MjSpec, name: str, lo, hi) -> None:
     )
 
 
-def build_spec(params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True, gravcomp: bool = False) -> mujoco.MjSpec:
+def build_spec(
+    params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True, gravcomp: bool = False, armature: bool = False
+) -> mujoco.MjSpec:
     """An :class:`mujoco.MjSpec` of the robot, composed into its scene unless ``scene=False``."""
-    robot = robot_xml(params, gripper, rigid, gravcomp)
+    robot = robot_xml(params, gripper, rigid, gravcomp, armature)
     if not scene:
         return mujoco.MjSpec.from_string(robot)
     return mujoco.MjSpec.from_string(scene_xml(params, gripper), include={"plir.xml": robot.encode()})
 
 
 @functools.lru_cache(maxsize=32)
-def _cached_model(params: Params, gripper: str, rigid: bool, scene: bool, gravcomp: bool) -> mujoco.MjModel:
-    return build_spec(params, gripper, rigid, scene, gravcomp).compile()
+def _cached_model(params: Params, gripper: str, rigid: bool, scene: bool, gravcomp: bool, armature: bool) -> mujoco.MjModel:
+    return build_spec(params, gripper, rigid, scene, gravcomp, armature).compile()
 
 
 def build_model(
-    params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True, gravcomp: bool = False
+    params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True, gravcomp: bool = False,
+    armature: bool = False,
 ) -> mujoco.MjModel:
     """Compiled model (cached per parameter set; treat it as read-only, copy before editing)."""
-    return _cached_model(params if params is not None else Params(), gripper, rigid, scene, gravcomp)
+    return _cached_model(params if params is not None else Params(), gripper, rigid, scene, gravcomp, armature)
 
 
 def actuator_current(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:

@@ -125,3 +125,28 @@ def test_unstable_simulation_stops_with_time_and_joint():
     msg = str(err.value)
     assert "went unstable between t = " in msg and any(f"joint '{j}'" in msg for j in JOINTS)
     assert "no charge is reported" in msg
+
+
+def test_one_millisecond_step_has_converged(clamp_command):
+    """The 1 ms physics step against a 0.25 ms one: the same charge and motion."""
+    coarse = simulate(clamp_command, Params())
+    fine = simulate(clamp_command, Params({"simulation.timestep": 0.00025}))
+    assert coarse.charge_C == pytest.approx(fine.charge_C, rel=0.01)
+    assert np.abs(coarse.theta - fine.theta).max() < 3e-3
+
+
+def test_without_friction_and_backlash_the_closed_loop_costs_what_inverse_dynamics_predicts():
+    """Zero friction and (almost) zero backlash: the closed loop's charge equals the ID model's with the motors'
+    reflected inertia (which the twin keeps: the Table A.3 loop needs it to be stable) within 2%."""
+    from plir_twin.dynamics import IDModel
+    from plir_twin.simulate import command_spline
+
+    p = Params({f"{j}.{k}": 0.0 for j in JOINTS for k in ("static_friction", "coulomb_friction", "viscous_friction", "backlash_damping")}
+               | {f"{j}.backlash": 1e-4 for j in JOINTS})
+    command = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.3, 0.6]), p)
+    id_with_motors = IDModel(p, include_armature=True).evaluate(command_spline(command))["charge_C"]
+    closed = simulate(command, p)
+    assert closed.charge_C == pytest.approx(id_with_motors, rel=0.02)
+    assert id_with_motors > command.charge_C  # the motors' inertia is what separates it from the rigid-body ID model
+    # with the default friction the same trajectory costs far more (the dissertation: about three times)
+    assert simulate(command).charge_C > 1.5 * command.charge_C
