@@ -59,8 +59,8 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
             c[layout.ctrl] = ctrl[k]
             mujoco.mj_step(model, d, nstep=nstep)
 
-    t_roll = _best(lambda: simulate(command, params, options), repeats)
-    t_bare = _best(bare_replay, repeats)
+    t_roll = _best(lambda: simulate(command, params, options), 3 * repeats)
+    t_bare = _best(bare_replay, 3 * repeats)
 
     cmds = [command] * batch_size
     opts = [Options(seed=s) for s in range(batch_size)]

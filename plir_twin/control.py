@@ -93,23 +93,27 @@ class PID:
         """Steady state at a constant error (lead output equals its input), integrator empty."""
         self.e_prev = np.array(error, float)
         self.x_prev = np.array(error, float)
-        self.integral = np.zeros_like(self.e_prev)
+        self.integral = np.zeros_like(self.e_prev)  # updated in place
         self.switched_off = np.zeros(self.e_prev.shape, bool)
 
     def __call__(self, error: np.ndarray, holding: np.ndarray | bool = False) -> np.ndarray:
         """Current command (A) for this frame's error (rad). ``holding``: the reference is the final hold."""
-        x = self.c0 * error + self.c1 * self.e_prev - self.d1 * self.x_prev
+        x = self.c0 * error
+        x += self.c1 * self.e_prev
+        x -= self.d1 * self.x_prev
         self.e_prev = error
         self.x_prev = x
         step = self.gi * x
         if self.integrator_off_at_setpoint:
             self.switched_off |= np.asarray(holding) & (np.abs(error) < self.setpoint_tolerance)
             step = np.where(self.switched_off, 0.0, step)
-        integral = self.integral + step
+        integral = self.integral
+        integral += step
         np.maximum(integral, -self.ilim, out=integral)
         np.minimum(integral, self.ilim, out=integral)
-        self.integral = integral
-        return self.kp * (x + integral)
+        u = x + integral
+        u *= self.kp
+        return u
 
 
 def prefilter(reference: np.ndarray, bandwidth: np.ndarray | float, period_s: float) -> np.ndarray:

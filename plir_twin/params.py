@@ -242,7 +242,7 @@ class Params(Mapping[str, float]):
     one actuator's values as a plain dict.
     """
 
-    __slots__ = ("_values", "sources")
+    __slots__ = ("_values", "sources", "_hash", "_changed")
 
     def __init__(self, values: Mapping[str, float] | None = None, sources: Mapping[str, str] | None = None):
         merged = {n: spec(n).default for n in NAMES}
@@ -254,6 +254,8 @@ class Params(Mapping[str, float]):
                 raise ParameterError(f"{name}.range_min must be < {name}.range_max, got {lo} >= {hi}")
         self._values = merged
         self.sources = dict(sources or {})  # name -> where a non-default value came from
+        self._hash = hash(tuple(sorted(merged.items())))  # immutable: hash and changed() computed once
+        self._changed = {k: v for k, v in merged.items() if v != spec(k).default}
 
     def __getitem__(self, name: str) -> float:
         if name not in self._values:
@@ -267,10 +269,10 @@ class Params(Mapping[str, float]):
         return len(self._values)
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, Params) and self._values == other._values
+        return self is other or (isinstance(other, Params) and self._hash == other._hash and self._values == other._values)
 
     def __hash__(self) -> int:
-        return hash(tuple(sorted(self._values.items())))
+        return self._hash
 
     def __repr__(self) -> str:
         changed = {k: v for k, v in self._values.items() if v != spec(k).default}
@@ -298,7 +300,7 @@ class Params(Mapping[str, float]):
 
     def changed(self) -> dict[str, float]:
         """Values that differ from the defaults."""
-        return {k: v for k, v in self._values.items() if v != spec(k).default}
+        return dict(self._changed)
 
     def with_overlay(self, path: str | Path) -> "Params":
         """Apply a TOML overlay file; see :func:`read_overlay`."""

@@ -316,7 +316,7 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
         link = qpos @ select
         if noisy:
             link = np.where(ideal[:, None], link, quantise(link + dr.angle_noise[k], a_lo, a_span, a_bits))
-        rec_meas[k] = link
+            rec_meas[k] = link
         if k == K - 1:
             break
         u = u_new = pid(rf[k] - link, holding[k][:, None]) if pid.integrator_off_at_setpoint else pid(rf[k] - link)
@@ -330,15 +330,18 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
         rec_u[k] = u
         backend.set_ctrl(u * kphi)
         backend.step(nstep)
-        if backend.bad():
+        if (k % 5 == 4 or k == K - 2) and backend.bad():  # MuJoCo's bad-state warnings, every 75 ms
             bad = backend.bad_rows()
             i = int(np.flatnonzero(bad)[0])
-            vel = np.abs(rec_v[k, i][layout.motor_v] + rec_v[k, i][layout.back_v])
+            k0 = max(0, k - 4)
+            vel = np.abs(rec_v[k0, i][layout.motor_v] + rec_v[k0, i][layout.back_v])
             worst = joints[int(np.argmax(np.where(np.isfinite(vel), vel, np.inf)))]
             raise SimulationError(
-                f"simulation {i} went unstable between t = {t[k]:.3f} s and {t[k + 1]:.3f} s "
+                f"simulation {i} went unstable between t = {t[k0]:.3f} s and {t[k + 1]:.3f} s "
                 f"(MuJoCo flagged bad accelerations); joint '{worst}' was at {vel.max():.3g} rad/s; no charge is reported"
             )
+    if not noisy:
+        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
     rec_i = rec_act[:, :, cur_idx]
     if noisy:
         rec_imeas = np.where(ideal[None, :, None], rec_i, quantise(rec_i + dr.current_noise, c_lo, c_span, c_bits))
