@@ -15,14 +15,6 @@ from pathlib import Path
 
 from .exceptions import PlirError
 
-#: Waypoints the dissertation uses (Sections 2.3.3, 4.1, 6.1, 6.2, 5.1.2.6).
-DISSERTATION_WAYPOINTS = (
-    (0.0, 0.0, 0.15), (0.0, 0.1, 0.4), (0.0, 0.0, 0.6), (0.0, 0.05, 0.25), (0.0, 0.0, 0.2),
-    (0.0, 0.1, 0.6), (0.0, 0.0, 0.8), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (-0.1, 0.1, 0.4),
-    (-0.27, 0.0, 0.5), (0.0, 0.0, 0.87),
-)
-
-
 class UsageError(PlirError):
     """Bad command-line usage."""
 
@@ -306,11 +298,53 @@ def cmd_demo(args) -> int:
     metrics = run(Path(args.out), _params(args))
     twin = metrics["twin"]
     print(f"done in {time.perf_counter() - t0:.1f} s:")
-    print(f"  twin optimum r = {', '.join(f'{v:.2f}' for v in twin['interval_times_s'])} s, {twin['duration_s']:.2f} s, "
-          f"J = {twin['charge_C']:.2f} C closed loop ({twin['id_charge_C']:.2f} C on the ID model)")
+    print(f"  twin optimum r = {', '.join(f'{v:.2f}' for v in twin['interval_times_s'])} s, {twin['duration_s']:.2f} s; "
+          f"J = {twin['charge_simulated_C']:.2f} C simulated, {twin['charge_actual_C']:.2f} C actual (lab stand-in, not hardware), "
+          f"{twin['charge_id_C']:.2f} C on the ID model")
     print("  dissertation (Section 6.1.1): r = 0.70, 0.60, 0.50 s, 1.80 s")
     for f in metrics["files"]:
         print(f"  {f}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .render import select_backend
+
+    select_backend()
+    from .demo import _progress
+    from .reproduce import CASES, run
+
+    names = list(CASES) if args.name == "all" else [args.name]
+    if args.name != "all" and args.name not in CASES:
+        raise UsageError(f"unknown reproduction {args.name!r} (one of {', '.join(CASES)}, all)")
+    if args.actual and len(names) > 1:
+        raise UsageError("--actual takes the log of one manoeuvre: name one reproduction")
+    for name in names:
+        m = run(name, Path(args.out_root) / name, _params(args), actual=args.actual, progress=_progress)
+        print(f"{name}: {m['wall_s']:.1f} s; report {Path(args.out_root) / name / 'report.md'}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .render import select_backend
+
+    select_backend()
+    from .record import TrajectoryRecord
+    from .render import render_video
+    from .scenario import load as load_scenario
+
+    try:
+        record = TrajectoryRecord.load(args.record)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UsageError(f"{args.record}: not a record written by plir solve/simulate --out ({exc.__class__.__name__})") from None
+    obstacles = load_scenario(args.scenario).obstacles if args.scenario else ()
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size must be WIDTHxHEIGHT, got {args.size!r}") from None
+    path = render_video(record, args.out, _params(args), obstacles, args.camera, fps=args.fps, width=width, height=height,
+                        title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)")
+    print(f"wrote {path}")
     return 0
 
 
@@ -387,6 +421,21 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="machine-readable output")
     bench.add_argument("--repeats", type=int, default=3, help="repeats per figure (best is kept)")
     bench.set_defaults(func=cmd_bench)
+
+    rep = sub.add_parser("reproduce", help="Chapter 6 lab-test reproductions: clamp_full, clamp_id, jumper, all", parents=[common])
+    rep.add_argument("name", help="clamp_full, clamp_id, jumper or all")
+    rep.add_argument("--actual", metavar="LOG.csv", help="a real lab log to use as the actual curves (default: the lab stand-in)")
+    rep.add_argument("--out-root", default="renders", help="outputs go to OUT_ROOT/NAME/ (default renders)")
+    rep.set_defaults(func=cmd_reproduce)
+
+    ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common])
+    ren.add_argument("record", help="record.npz from plir solve/simulate/optimise --out")
+    ren.add_argument("--scenario", help="scenario file whose obstacles are drawn")
+    ren.add_argument("--camera", choices=("side", "oblique", "follow"), default="side")
+    ren.add_argument("--fps", type=int, default=30)
+    ren.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
+    ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
+    ren.set_defaults(func=cmd_render)
 
     demo = sub.add_parser("demo", help="the main job: the Section 6.1 clamp manoeuvre optimised, simulated, rendered, plotted, reported", parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")

@@ -30,6 +30,13 @@ DLS_DAMPING = 0.1
 DLS_MAX_ITERATIONS = 100
 DLS_TOLERANCE_M = 1e-3
 
+#: Waypoints the dissertation uses (Sections 2.3.3, 4.1, 6.1, 6.2, 5.1.2.6): all reachable below the line.
+DISSERTATION_WAYPOINTS = (
+    (0.0, 0.0, 0.15), (0.0, 0.1, 0.4), (0.0, 0.0, 0.6), (0.0, 0.05, 0.25), (0.0, 0.0, 0.2),
+    (0.0, 0.1, 0.6), (0.0, 0.0, 0.8), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (-0.1, 0.1, 0.4),
+    (-0.27, 0.0, 0.5), (0.0, 0.0, 0.87),
+)
+
 PART_NAMES = ("attached_gripper", "theta1", "theta2", "theta3", "theta4", "detached_gripper")
 
 

@@ -51,31 +51,6 @@ def select_backend() -> str:
     raise RenderError(f"no off-screen OpenGL backend works (tried {'; '.join(errors)}); {_HELP}")
 
 
-def render_still(model, data, path: str | Path, camera: str = "side", width: int = 640, height: int = 480) -> Path:
-    """Render one frame of ``data`` from ``camera`` to a PNG at ``path`` (written atomically)."""
-    import io
-
-    import mujoco
-    from PIL import Image
-
-    from .io import write_bytes_atomic
-
-    try:
-        renderer = mujoco.Renderer(model, height, width)
-    except Exception as exc:  # the GL context could not be created
-        raise RenderError(f"cannot create an off-screen renderer with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} ({exc}); {_HELP}") from None
-    try:
-        opt = mujoco.MjvOption()
-        opt.sitegroup[4] = 1
-        renderer.update_scene(data, camera=camera, scene_option=opt)
-        image = renderer.render()
-    finally:
-        renderer.close()
-    buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="PNG")
-    return write_bytes_atomic(path, buf.getvalue())
-
-
 # --------------------------------------------------------------------------- videos and contact sheets
 
 def _font(size: int):

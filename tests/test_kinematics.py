@@ -2,9 +2,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from plir_twin.cli import DISSERTATION_WAYPOINTS
 from plir_twin.exceptions import ReachabilityError
-from plir_twin.kinematics import Kinematics
+from plir_twin.kinematics import DISSERTATION_WAYPOINTS, Kinematics
 from plir_twin.model import build_model, configuration
 from plir_twin.params import Params
 

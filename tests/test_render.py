@@ -62,13 +62,50 @@ def test_demo_end_to_end(plir, tmp_path):
     report = (tmp_path / "report.md").read_text()
     twin = metrics["twin"]
     # every number of the report's table is the metrics JSON's
-    assert ", ".join(f"{v:.2f}" for v in twin["interval_times_s"]) in report
+    assert f"| optimised interval times r [s] | 0.70, 0.60, 0.50 | {', '.join(f'{v:.2f}' for v in twin['interval_times_s'])} |" in report
     assert f"| trajectory time [s] | 1.80 | {twin['duration_s']:.2f} |" in report
-    assert f"{twin['charge_C']:.2f}" in report and f"{metrics['twin_at_dissertation_r']['charge_C']:.2f}" in report
-    numbers = set(re.findall(r"\d+\.\d\d", report))
-    assert numbers  # and the table is not empty
-    assert "simulated twin" in report and "no \"actual\"" in report
-    video = read_video(tmp_path / "clamp_side.mp4")
+    for key in ("charge_id_C", "charge_simulated_C", "charge_actual_C"):
+        assert f"{twin[key]:.2f}" in report
+    assert "lab stand-in" in report and "not hardware" in report and "lab stand-in" in metrics["actual_source"]
+    video = read_video(tmp_path / "video_side.mp4")
     assert video.shape[1:] == (480, 640, 3) and len(video) > 100
     for name in ("angle", "velocity", "torque", "current", "contact_sheet"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000
+    from plir_twin.logs import read
+
+    log = read(tmp_path / "actual_log.csv")
+    assert "not hardware" in log.source and log.meas_rad.shape[1] == 4
+
+
+def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
+    from plir_twin.labstandin import run as stand_in
+    from plir_twin.scenario import load
+
+    scenario = load("experiments/scenarios/jumper.toml")
+    # any log in the format works as "actual"; a malformed one is refused with its line and column
+    cmd = solve(scenario.__class__(**{**scenario.__dict__, "interval_times": (1.2, 0.6)}))
+    real = stand_in(cmd)
+    real.source = "hardware log of the test"
+    path = real.write(tmp_path / "real.csv")
+    rc, out, err = plir("reproduce", "jumper", "--actual", path, "--out-root", tmp_path / "r")
+    assert rc == 0, err
+    report = (tmp_path / "r" / "jumper" / "report.md").read_text()
+    assert "real.csv (source: hardware log of the test)" in report
+    assert not (tmp_path / "r" / "jumper" / "actual_log.csv").exists()
+    lines = path.read_text().splitlines()
+    lines[8] = lines[8].replace(lines[8].split(",")[3], "oops", 1)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    rc, out, err = plir("reproduce", "jumper", "--actual", bad, "--out-root", tmp_path / "b")
+    assert rc == 2 and f"{bad}:9: column" in err and "not a number" in err and len(err.strip().splitlines()) == 1
+
+
+def test_render_command(plir, tmp_path, record):
+    path = record.save(tmp_path / "rec.npz")
+    rc, out, err = plir("render", path, "--camera", "follow", "--size", "320x240", "--fps", "10", "--out", tmp_path / "v.mp4")
+    assert rc == 0, err
+    assert read_video(tmp_path / "v.mp4").shape[1:] == (240, 320, 3)
+    rc, out, err = plir("render", tmp_path / "missing.npz")
+    assert rc == 2 and "not a record" in err
+    rc, out, err = plir("render", path, "--size", "big")
+    assert rc == 2 and "WIDTHxHEIGHT" in err
