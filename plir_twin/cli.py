@@ -278,6 +278,29 @@ def cmd_landscape(args) -> int:
     return 0
 
 
+def cmd_avoid(args) -> int:
+    from .avoid import run_cli_summary
+    from .scenario import load as load_scenario
+
+    scenario = load_scenario(args.scenario)
+    summary = run_cli_summary(scenario, _params(args), args.model)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    for m in summary["manoeuvres"]:
+        print(f"{m['gripper']} gripper: {m['status']} after {m['replans']} re-plan(s); waypoints "
+              + ", ".join(f"({', '.join(f'{v:.2f}' for v in w)})" for w in m["waypoints"]))
+        print(f"  path {m['path_length_m']:.3f} m (A* {m['astar_length_m']:.3f} m), planned in {m['plan_s'] * 1000:.0f} ms")
+        if m["duration_s"] is not None:
+            print(f"  trajectory {m['duration_s']:.2f} s, J = {m['charge_C']:.2f} C")
+        if m["collision"]:
+            c = m["collision"]
+            print(f"  collision at t = {c['time_s']:.2f} s: {c['part']} with {c['obstacle']} ({c['path']} path)")
+        if m["message"]:
+            print(f"  {m['message']}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import format_report, run
 
@@ -416,6 +439,12 @@ def build_parser() -> argparse.ArgumentParser:
     land.add_argument("--chunk", type=int, help=argparse.SUPPRESS)
     land.add_argument("--json", action="store_true", help="machine-readable output")
     land.set_defaults(func=cmd_landscape)
+
+    av = sub.add_parser("avoid", help="obstacle avoidance: Lazy Theta* waypoints, FCL collision checks, re-planning", parents=[common])
+    av.add_argument("scenario", help="scenario file with [avoidance] mode = manual or automatic and [[obstacle]] boxes")
+    av.add_argument("--model", choices=("id", "full"), default="id", help="check the commanded path (id) or also the simulated one (full)")
+    av.add_argument("--json", action="store_true", help="machine-readable output")
+    av.set_defaults(func=cmd_avoid)
 
     bench = sub.add_parser("bench", help="benchmarks: rollout overhead, batch speed-up, ID vs closed loop", parents=[common])
     bench.add_argument("--json", action="store_true", help="machine-readable output")

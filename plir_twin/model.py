@@ -434,6 +434,31 @@ def build_model(
     return _cached_model(params if params is not None else Params(), gripper, rigid, scene, gravcomp, armature)
 
 
+def upright_detached_gripper(model: mujoco.MjModel, data: mujoco.MjData, gripper: str) -> None:
+    """Turn the detached gripper upright in ``data``'s geom poses (after ``mj_kinematics``).
+
+    The robot keeps its detached gripper level with its own joint (the fifth actuator, about the
+    gripper's y axis through its centre). That joint moves no point the twin's dynamics or IK use,
+    so it is not a model joint; for drawing and collision checking its angle is applied here: the
+    pitch that makes the gripper's long (x) axis as vertical as the front arm's pose allows.
+    """
+    cfg = configuration(gripper)
+    b = model.body(f"{cfg.detached}_gripper").id
+    R = data.xmat[b].reshape(3, 3)
+    phi = math.atan2(-R[0, 2], R[0, 0])
+    c, s_ = math.cos(phi), math.sin(phi)
+    Ry = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+    Rn = R @ Ry
+    pos = data.xpos[b]
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] != b:
+            continue
+        local_R = np.empty(9)
+        mujoco.mju_quat2Mat(local_R, model.geom_quat[g])
+        data.geom_xpos[g] = pos + Rn @ model.geom_pos[g]
+        data.geom_xmat[g] = (Rn @ local_R.reshape(3, 3)).ravel()
+
+
 def actuator_current(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:
     """Armature current (A) of dcmotor ``name``.
 

@@ -125,12 +125,15 @@ class SceneRenderer:
         import mujoco
         import numpy as np
 
+        from .model import upright_detached_gripper
+
         rec = self.record
         tt = np.clip(t, rec.time_s[0], rec.time_s[-1])
         self.data.qpos[:] = [np.interp(tt, rec.time_s, self._qpos[:, i]) for i in range(self.model.nq)]
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)  # camera and light poses (tracking cameras too)
+        upright_detached_gripper(self.model, self.data, rec.gripper)
 
     def frame(self, t: float, camera: str = "side", lines: list[str] | None = None, trail: bool = True):
         import mujoco

@@ -115,8 +115,15 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     ):
         fig = joint_panels(series, quantity, f"{scenario.name}: joint {quantity}", lim, note=note)
         figures.append(save_figure(fig, out / f"{quantity}.png"))
-    box = scenario.obstacles[0] if scenario.obstacles else None
-    violated = bool(_inside(sim.ee_path, box).any()) if box else None
+    # Figure 6.3: does the simulated gripper-centre path enter the AABB description (the planning box)?
+    from .avoid import planning_boxes
+    from .scenario import Box
+
+    if scenario.obstacles:
+        lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
+        violated = bool(any(_inside(sim.ee_path, Box("d", tuple(a), tuple(b))).any() for a, b in zip(lo, hi)))
+    else:
+        violated = None
     actual_J = window_charge(lab, sim.trajectory_window_s, p["battery.component_current"])
     diss = case["dissertation"]
     twin = {

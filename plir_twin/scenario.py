@@ -39,6 +39,19 @@ from .io import read_toml
 DEFAULT_INFLATION = (0.11, 0.03, 0.05)  # gripper half-size, Section 3 intro
 DEFAULT_CLEARANCE = 0.02
 
+#: Predefined obstacles, usable as ``[[obstacle]] name = "..."`` without min/max (line frame of the front
+#: manoeuvre, m). The dissertation gives the clamp's box (Section 6.1, already a gripper-centre
+#: description); the others are chosen to the figures' proportions (Figures 3.3, 3.5, 6.13).
+LIBRARY: dict[str, tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]] = {
+    "vibration damper": (((-0.10, -0.04, 0.25), (0.03, 0.04, 0.50)),),  # Figure 3.3: clamp and both weights in one box
+    "worn stockbridge damper": (  # Figure 3.5: the clamp with the intact weight, and the drooping worn weight
+        ((-0.08, -0.04, 0.25), (0.03, 0.04, 0.40)),
+        ((-0.17, -0.04, 0.40), (0.00, 0.04, 0.52)),
+    ),
+    "suspension clamp": (((-0.09, -0.05, 0.28), (0.04, 0.05, 0.50)),),  # Section 6.1's description less the gripper's half-size in y, z
+    "jumper pistol grip": (((-0.06, -0.05, 0.30), (0.04, 0.05, 0.46)),),  # chosen: Section 6.2's waypoints pass it
+}
+
 
 @dataclass(frozen=True)
 class Box:
@@ -178,8 +191,12 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
         oname = ob.get("name", f"obstacle {i}")
         if not isinstance(oname, str):
             raise ScenarioError(f"{where}.name: expected a string, got {oname!r}")
+        if "min" not in ob and "max" not in ob and oname in LIBRARY:
+            boxes.extend(Box(oname, lo, hi) for lo, hi in LIBRARY[oname])
+            continue
         if "min" not in ob or "max" not in ob:
-            raise ScenarioError(f"{where}: needs both min and max")
+            known = ", ".join(f'"{k}"' for k in LIBRARY)
+            raise ScenarioError(f"{where}: needs both min and max, or the name of a predefined obstacle ({known})")
         lo, hi = _vector3(ob["min"], f"{where}.min"), _vector3(ob["max"], f"{where}.max")
         for axis, (a, b) in enumerate(zip(lo, hi)):
             if a > b:

@@ -85,3 +85,10 @@ def test_automatic_mode_needs_no_waypoints(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(ScenarioError, match="scenario file not found"):
         load(tmp_path / "none.toml")
+
+
+def test_predefined_obstacles(tmp_path):
+    s = load(_write(tmp_path, 'waypoints = [[0, 0, 0.15], [0, 0, 0.7]]\n[[obstacle]]\nname = "worn stockbridge damper"\n'))
+    assert len(s.obstacles) == 2 and all(b.name == "worn stockbridge damper" for b in s.obstacles)
+    with pytest.raises(ScenarioError, match="needs both min and max, or the name of a predefined obstacle"):
+        load(_write(tmp_path, 'waypoints = [[0, 0, 0.15], [0, 0, 0.7]]\n[[obstacle]]\nname = "bird nest"\n'))
