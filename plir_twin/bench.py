@@ -7,6 +7,7 @@
 (c) ``id_speedup``: one closed-loop rollout / one ID-model evaluation of the same trajectory
     (the dissertation's figure of merit: about 100 between its ID and Simulink models).
 (d) ``id_overhead``: one ID-model evaluation / bare ``mj_inverse`` over the same samples.
+Planning: the median plan time of Lazy Theta* and A* round Section 6.1's clamp on the 1 cm graph.
 
 Each figure is the best of a few repeats (the machines are shared and noisy). Not a test.
 """
@@ -85,6 +86,14 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
             mujoco.mj_inverse(m, d)
 
     t_inv = _best(bare_inverse, repeats * 3)
+
+    from .planning import Workspace, astar, lazy_theta_star
+
+    clamp = ([(-0.09, -0.08, 0.23)], [(0.04, 0.08, 0.55)])  # Section 6.1's description, 1 cm graph
+    t_graph = _best(lambda: Workspace(*clamp), repeats)
+    ws = Workspace(*clamp)
+    lt_runs = [lazy_theta_star(ws, (0, 0, 0.15), (0, 0, 0.6)) for _ in range(11)]
+    a_runs = [astar(ws, (0, 0, 0.15), (0, 0, 0.6)) for _ in range(11)]
     return {
         "trajectory": "Section 6.1 suspension clamp, r = [0.7, 0.6, 0.5] s, 1 s + 2 s holds",
         "frames": frames,
@@ -104,6 +113,11 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
         "id_speedup": t_roll / t_id,
         "id_overhead": t_id / t_inv,
         "rollouts_per_s_batch": batch_size / t_batch,
+        "plan_graph_s": t_graph,
+        "plan_lazy_theta_star_median_s": float(np.median([r.plan_s for r in lt_runs])),
+        "plan_lazy_theta_star_expansions": lt_runs[0].expansions,
+        "plan_astar_median_s": float(np.median([r.plan_s for r in a_runs])),
+        "plan_astar_expansions": a_runs[0].expansions,
     }
 
 
@@ -115,5 +129,7 @@ def format_report(r: dict) -> str:
             f"  (b) batch_speedup    {r['batch_speedup']:.3f}  ({r['batch_size']} sequential {r['sequential_64_s']:.2f} s / batch {r['batch_64_s']:.2f} s on {r['nthread']} threads; {r['rollouts_per_s_batch']:.0f} rollouts/s)",
             f"  (c) id_speedup       {r['id_speedup']:.1f}  (rollout / ID evaluation {r['id_evaluation_s'] * 1e3:.2f} ms)",
             f"  (d) id_overhead      {r['id_overhead']:.3f}  (ID evaluation / bare mj_inverse {r['bare_inverse_s'] * 1e3:.2f} ms over {r['id_samples']} samples)",
+            f"  planning (clamp, 1 cm graph): Lazy Theta* median {r['plan_lazy_theta_star_median_s'] * 1e3:.0f} ms, {r['plan_lazy_theta_star_expansions']} expansions; "
+            f"A* median {r['plan_astar_median_s'] * 1e3:.0f} ms, {r['plan_astar_expansions']} expansions; graph {r['plan_graph_s'] * 1e3:.0f} ms",
         ]
     )

@@ -166,13 +166,34 @@ def cmd_ik(args) -> int:
     return 0
 
 
+def _with_avoidance(scenario, params):
+    """``[avoidance] mode = manual|automatic``: the planner's front (or only) manoeuvre replaces the waypoints."""
+    if scenario.avoidance.mode == "off":
+        return scenario
+    from dataclasses import replace
+
+    from .avoid import ASSIST, avoid
+    from .planning import PlanningError
+
+    try:
+        man = avoid(scenario, params)[0]
+    except PlanningError as exc:
+        raise UsageError(f"{scenario.source}: {exc}") from None
+    if man.status == ASSIST:
+        c = man.collision or {}
+        raise UsageError(f"{scenario.source}: needs operator assistance ({man.message or 'collision'}"
+                         + (f"; {c.get('part')} hits {c.get('obstacle')} at t = {c.get('time_s', 0):.2f} s" if c else "") + ")")
+    return replace(scenario, waypoints=man.waypoints, gripper=man.gripper, interval_times=None if scenario.interval_times is None or
+                   len(scenario.interval_times) != len(man.waypoints) - 1 else scenario.interval_times)
+
+
 # ------------------------------------------------------------------ solve
 def cmd_solve(args) -> int:
     from .io import write_text_atomic
     from .scenario import load as load_scenario
     from .solver import solve
 
-    scenario = load_scenario(args.scenario)
+    scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
     record = solve(scenario, _params(args), model=args.model)
     summary = record.summary()
     r = summary["limit_ratio"]
@@ -206,7 +227,7 @@ def cmd_simulate(args) -> int:
     from .solver import solve
 
     p = _params(args)
-    scenario = load_scenario(args.scenario)
+    scenario = _with_avoidance(load_scenario(args.scenario), p)
     command = solve(scenario, p, model="id")
     options = Options(
         seed=args.seed,
@@ -242,7 +263,7 @@ def cmd_optimise(args) -> int:
     from .optimise import optimise
     from .scenario import load as load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
     result = optimise(scenario, args.method, args.model, _params(args))
     summary = result.summary()
     o = summary["optimiser"]

@@ -85,3 +85,13 @@ def test_avoid_cli(plir, tmp_path):
     bad.write_text('waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n[[obstacle]]\nmin = [-0.35, -0.4, 0.3]\nmax = [0.05, 0.4, 0.32]\n[avoidance]\nmode = "manual"\ninflation = [0, 0, 0]\n')
     rc, out, err = plir("avoid", bad)
     assert rc == 2 and "no admissible path" in err
+
+
+def test_simulated_path_is_checked_too_and_solve_honours_avoidance(plir):
+    sc = load("experiments/scenarios/clamp_avoid.toml")
+    (man,) = avoid(sc, model="full")
+    assert man.simulated is not None and man.simulated.model == "full"
+    assert CollisionChecker(sc.obstacles).first_collision(man.simulated) is None or man.status != OK
+    rc, out, err = plir("solve", "experiments/scenarios/clamp_avoid.toml", "--json")
+    assert rc == 0, err
+    assert len(json.loads(out)["waypoints"]) == 4  # the planner's waypoints, not the scenario's two
