@@ -139,13 +139,19 @@ def avoid(scenario: Scenario, params: Params | None = None, model: str = "id") -
     front = plan_one(front_sc, list(scenario.obstacles), np.array([0.0, 0.0, 0.15]), np.array([0.0, 0.0, z_front]), p, model)
     if front.status != OK:
         return [front]
-    rear_boxes = []
-    for b in scenario.obstacles:
-        c = front_to_rear(np.array([b.lo, b.hi]), z_front)
-        rear_boxes.append(Box(b.name, tuple(np.minimum(c[0], c[1])), tuple(np.maximum(c[0], c[1]))))
+    rear_boxes = rear_frame_boxes(scenario.obstacles, z_front)
     rear_sc = replace(scenario, gripper="rear", obstacles=tuple(rear_boxes))
     rear = plan_one(rear_sc, rear_boxes, np.array([0.0, 0.0, z_front]), np.array([0.0, 0.0, 0.15]), p, model)
     return [front, rear]
+
+
+def rear_frame_boxes(boxes, z_front: float) -> list[Box]:
+    """Boxes of the front frame in the rear frame (origin at the front gripper at ``z_front``)."""
+    out = []
+    for b in boxes:
+        c = front_to_rear(np.array([b.lo, b.hi]), z_front)
+        out.append(Box(b.name, tuple(np.minimum(c[0], c[1])), tuple(np.maximum(c[0], c[1]))))
+    return out
 
 
 def run_cli_summary(scenario: Scenario, params: Params, model: str) -> dict:

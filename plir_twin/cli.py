@@ -340,12 +340,10 @@ def cmd_demo(args) -> int:
 
     print(f"plir demo: rendering with {backend}; outputs in {args.out}/")
     metrics = run(Path(args.out), _params(args))
-    twin = metrics["twin"]
     print(f"done in {time.perf_counter() - t0:.1f} s:")
-    print(f"  twin optimum r = {', '.join(f'{v:.2f}' for v in twin['interval_times_s'])} s, {twin['duration_s']:.2f} s; "
-          f"J = {twin['charge_simulated_C']:.2f} C simulated, {twin['charge_actual_C']:.2f} C actual (lab stand-in, not hardware), "
-          f"{twin['charge_id_C']:.2f} C on the ID model")
-    print("  dissertation (Section 6.1.1): r = 0.70, 0.60, 0.50 s, 1.80 s")
+    for m in metrics["manoeuvres"]:
+        print(f"  {m['gripper']} gripper: r = {', '.join(f'{v:.2f}' for v in m['interval_times_s'])} s, {m['duration_s']:.2f} s; "
+              f"J = {m['charge_simulated_C']:.2f} C simulated, {m['charge_actual_C']:.2f} C actual (lab stand-in, not hardware)")
     for f in metrics["files"]:
         print(f"  {f}")
     return 0
@@ -487,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
     ren.set_defaults(func=cmd_render)
 
-    demo = sub.add_parser("demo", help="the main job: the Section 6.1 clamp manoeuvre optimised, simulated, rendered, plotted, reported", parents=[common])
+    demo = sub.add_parser("demo", help="the main job: the automatic clamp pass (front and rear) planned, optimised, simulated, rendered, reported", parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")
     demo.set_defaults(func=cmd_demo)
     return ap

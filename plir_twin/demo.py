@@ -1,15 +1,31 @@
-"""The main job (``plir demo`` / ``make demo``): the Section 6.1 suspension clamp manoeuvre, end to end.
+"""The main job (``plir demo`` / ``make demo``): the automatic suspension-clamp pass, front then rear.
 
-The ``clamp_full`` reproduction (:mod:`plir_twin.reproduce`) into ``renders/demo/``: ITO on the
-closed-loop twin, a closed-loop rollout with the lab holds, videos from the side and following the
-gripper, a contact sheet at the times of Figures 6.4-6.7, figures with commanded, simulated and
-"actual" (lab stand-in) curves, metrics.json and report.md beside the dissertation's numbers.
+``experiments/scenarios/clamp_auto.toml`` has no waypoints: the planner (Lazy Theta* round the
+clamp's description, FCL collision checks of the whole robot) places them for the front gripper
+and then for the rear one (in the rear frame). Each manoeuvre's interval times are optimised with
+Nelder-Mead (ITO) on the closed-loop twin and rolled out with the lab holds. Outputs in
+``renders/demo/``: one video of the whole pass from the side and one following the moving gripper,
+a contact sheet of the front manoeuvre at the times of Figures 6.4-6.7, figures of both manoeuvres
+with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metrics.json, report.md.
 """
 
 from __future__ import annotations
 
+import json
 import sys
+import time
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
+
+from .io import write_text_atomic
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = ROOT / "experiments" / "scenarios" / "clamp_auto.toml"
+SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)
+SIM_NOTE = "simulated: the twin (MuJoCo)"
+DISSERTATION = {"front_interval_times_s": [0.7, 0.6, 0.5], "front_duration_s": 1.8, "rear": "not tested in the lab (Section 6.1)"}
 
 
 def _progress(label: str):
@@ -25,6 +41,120 @@ def _progress(label: str):
 
 
 def run(out: Path, params=None, log=print) -> dict:
-    from .reproduce import run as reproduce
+    from .avoid import OK, avoid, rear_frame_boxes
+    from .collision import CollisionChecker
+    from .labstandin import ACTUAL_LABEL, record_from_log, run as stand_in, window_charge
+    from .optimise import optimise
+    from .params import Params
+    from .plots import joint_panels, save_figure
+    from .render import contact_sheet, render_pass
+    from .scenario import load
+    from .solver import solve
 
-    return reproduce("clamp_full", Path(out), params, log=log, progress=_progress)
+    t0 = time.perf_counter()
+    p = params if params is not None else Params()
+    out = Path(out)
+    scenario = load(SCENARIO)
+    log(f"[1/5] {scenario.name}: planning the front and the rear manoeuvre (Lazy Theta*, FCL checks)")
+    manoeuvres = avoid(scenario, p)
+    for m in manoeuvres:
+        log(f"      {m.gripper}: {m.status}, waypoints {np.round(m.waypoints, 2).tolist()} ({m.plan_s * 1000:.0f} ms)")
+    if any(m.status != OK for m in manoeuvres):
+        from .exceptions import ScenarioError
+
+        raise ScenarioError(f"{SCENARIO.name}: the pass needs operator assistance: {[m.summary() for m in manoeuvres]}")
+    z_front = float(manoeuvres[0].waypoints[-1][2])
+    rear_boxes = rear_frame_boxes(scenario.obstacles, z_front)
+    results = []
+    for m in manoeuvres:
+        boxes = scenario.obstacles if m.gripper == "front" else rear_boxes
+        sc = replace(scenario, gripper=m.gripper, waypoints=m.waypoints, obstacles=tuple(boxes),
+                     avoidance=replace(scenario.avoidance, mode="off"), name=f"{scenario.name}: {m.gripper} gripper")
+        log(f"[2/5] {m.gripper} gripper: ITO on the closed-loop twin")
+        opt = optimise(sc, "ito", "full", p)
+        command = solve(replace(sc, interval_times=tuple(opt.record.interval_times_s.tolist())), p)
+        sim = opt.record
+        lab = stand_in(command, base=p)
+        lab.write(out / f"actual_log_{m.gripper}.csv")
+        hit = CollisionChecker(boxes, p, m.gripper).first_collision(sim)
+        results.append({"manoeuvre": m, "scenario": sc, "opt": opt, "command": command, "sim": sim, "lab": lab, "boxes": boxes, "hit": hit})
+        log(f"      r = {np.round(sim.interval_times_s, 2).tolist()} s, J = {sim.charge_C:.2f} C simulated ({opt.evaluations} rollouts)")
+    log("[3/5] video of the whole pass: side camera and one following the moving gripper")
+    segments = [(r["sim"], r["boxes"], None if r["manoeuvre"].gripper == "front" else z_front) for r in results]
+    title = scenario.name
+    videos = [
+        render_pass(segments, out / "pass_side.mp4", p, "side", title=title, note=SIM_NOTE, progress=_progress("side")),
+        render_pass(segments, out / "pass_follow.mp4", p, "follow", title=title, note=SIM_NOTE, progress=_progress("follow")),
+    ]
+    front = results[0]
+    sheet = contact_sheet(front["sim"], out / "contact_sheet.png", SHEET_TIMES, p, front["boxes"], "side",
+                          title=f"{scenario.name}, front gripper: t = 0, 2.09, 2.48, 4.5 s (Figures 6.4-6.7)", note=SIM_NOTE)
+    log("[4/5] figures")
+    figures = []
+    for r in results:
+        sim, cmd = r["sim"], replace(r["command"], time_s=r["command"].time_s + r["sim"].trajectory_window_s[0])
+        act = record_from_log(r["lab"], p, r["manoeuvre"].gripper)
+        note = f"{SIM_NOTE}; actual: {ACTUAL_LABEL}"
+        limits = {j: p[f"{j}.torque_limit"] for j in sim.joints}
+        for quantity, lim in (("angle", None), ("velocity", None), ("torque", limits), ("current", None)):
+            series = [("commanded" if quantity in ("angle", "velocity") else "ID model", cmd), ("simulated", sim), ("actual", act)]
+            fig = joint_panels(series, quantity, f"{r['scenario'].name}: joint {quantity}", lim, note=note)
+            figures.append(save_figure(fig, out / f"{r['manoeuvre'].gripper}_{quantity}.png"))
+    log("[5/5] metrics and report")
+    metrics = {"scenario": str(SCENARIO.relative_to(ROOT)), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
+               "dissertation": DISSERTATION, "manoeuvres": []}
+    rows = []
+    for r in results:
+        m, sim = r["manoeuvre"], r["sim"]
+        entry = {
+            "gripper": m.gripper,
+            "waypoints": np.round(m.waypoints, 4).tolist(),
+            "path_length_m": m.path_length_m,
+            "astar_length_m": m.astar_length_m,
+            "plan_s": m.plan_s,
+            "replans": m.replans,
+            "interval_times_s": sim.interval_times_s.tolist(),
+            "duration_s": sim.duration_s,
+            "charge_id_C": r["command"].charge_C,
+            "charge_simulated_C": sim.charge_C,
+            "charge_actual_C": window_charge(r["lab"], sim.trajectory_window_s, p["battery.component_current"]),
+            "simulated_collision": r["hit"].as_dict() if r["hit"] else False,
+            "evaluations": r["opt"].evaluations,
+        }
+        metrics["manoeuvres"].append(entry)
+        rows.append(entry)
+    fmt = lambda v: ", ".join(f"{x:.2f}" for x in v)  # noqa: E731
+    lines = ["| quantity | " + " | ".join(f"{e['gripper']} gripper" for e in rows) + " |", "|---|" + "---|" * len(rows)]
+    for label, key, f in (
+        ("waypoints (x, y, z) [m]", "waypoints", lambda v: "; ".join(f"({fmt(w)})" for w in v)),
+        ("interval times r [s]", "interval_times_s", fmt),
+        ("trajectory time [s]", "duration_s", lambda v: f"{v:.2f}"),
+        ("charge J, ID model [C]", "charge_id_C", lambda v: f"{v:.2f}"),
+        ("charge J, simulated closed loop [C]", "charge_simulated_C", lambda v: f"{v:.2f}"),
+        ("charge J, actual (lab stand-in) [C]", "charge_actual_C", lambda v: f"{v:.2f}"),
+        ("simulated path collides", "simulated_collision", lambda v: "no" if not v else f"{v['part']} with {v['obstacle']} at {v['time_s']:.2f} s"),
+    ):
+        lines.append(f"| {label} | " + " | ".join(f(e[key]) for e in rows) + " |")
+    total = sum(e["charge_simulated_C"] for e in rows)
+    report = f"""# {scenario.name}: the demo
+
+**Where the curves come from.** Commanded: the B-splines the optimiser chose. Simulated: the closed-loop twin.
+Actual: {ACTUAL_LABEL}. Nothing here is hardware data.
+
+The planner placed the waypoints round the suspension clamp (Section 6.1's description), the front gripper to
+18 cm past its far side, then the rear gripper in the rear frame to 15 cm behind the front one (Section 3.2.1).
+Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the closed-loop twin.
+
+{chr(10).join(lines)}
+
+Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
+to (0, 0, 0.6): r = {fmt(DISSERTATION['front_interval_times_s'])} s, {DISSERTATION['front_duration_s']:.2f} s; its charge is not reported.
+`plir reproduce clamp_full` runs that test's own waypoints.
+
+Files: {', '.join(x.name for x in videos + [sheet] + figures)}, metrics.json, actual_log_front.csv, actual_log_rear.csv.
+"""
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_text_atomic(out / "report.md", report)
+    metrics["files"] = [str(x) for x in videos + [sheet] + figures] + [str(out / "metrics.json"), str(out / "report.md")]
+    metrics["wall_s"] = time.perf_counter() - t0
+    return metrics

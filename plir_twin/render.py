@@ -88,7 +88,9 @@ class SceneRenderer:
     closed-loop record's own ``qpos`` if it has one, else motor hinges = commanded angles.
     """
 
-    def __init__(self, record, params=None, obstacles=(), width: int = 640, height: int = 480):
+    def __init__(self, record, params=None, obstacles=(), width: int = 640, height: int = 480, front_gripper_z: float | None = None):
+        """``front_gripper_z``: for a rear-manoeuvre record, where the front gripper sits in the front frame;
+        the cameras are then moved into the rear frame so the view is the one of the front manoeuvre."""
         import mujoco
 
         from .model import add_obstacle, build_spec
@@ -100,6 +102,8 @@ class SceneRenderer:
         for k, box in enumerate(obstacles):
             add_obstacle(spec, f"obstacle_{k}_{box.name}".replace(" ", "_"), box.lo, box.hi)
         self.model = spec.compile()
+        if record.gripper == "rear" and front_gripper_z is not None:
+            self._map_cameras(front_gripper_z)
         self.data = mujoco.MjData(self.model)
         try:
             self.renderer = mujoco.Renderer(self.model, height, width)
@@ -108,6 +112,23 @@ class SceneRenderer:
         self.option = mujoco.MjvOption()
         self.option.geomgroup[:] = [1, 1, 1, 0, 0, 0]  # line/obstacles, visuals; not collision geoms
         self._qpos = self._record_qpos()
+
+    def _map_cameras(self, z_front: float) -> None:
+        """Fixed cameras of the front frame, expressed in the rear frame (turned 180 degrees about x)."""
+        import mujoco
+        import numpy as np
+
+        from .frames import front_to_rear
+
+        m = self.model
+        flip = np.diag([1.0, -1.0, -1.0])
+        for c in range(m.ncam):
+            m.cam_pos[c] = front_to_rear(m.cam_pos[c], z_front)
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, m.cam_quat[c])
+            q = np.empty(4)
+            mujoco.mju_mat2Quat(q, (flip @ R.reshape(3, 3)).ravel())
+            m.cam_quat[c] = q
 
     def _record_qpos(self):
         import numpy as np
@@ -197,20 +218,33 @@ def read_video(path) -> "np.ndarray":
 def render_video(record, path, params=None, obstacles=(), camera: str = "side", fps: int = 30, width: int = 640,
                  height: int = 480, title: str = "", note: str = "", progress=None) -> Path:
     """An MP4 of a record from ``camera`` ('side', 'oblique' or 'follow'), written atomically."""
+    return render_pass([(record, obstacles, None)], path, params, camera, fps, width, height, title, note, progress)
+
+
+def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30, width: int = 640, height: int = 480,
+                title: str = "", note: str = "", progress=None) -> Path:
+    """One MP4 of several manoeuvres in turn: ``segments`` are (record, obstacles, front_gripper_z), the
+    last None for a front manoeuvre; a rear one is drawn from the same physical viewpoint."""
     import tempfile
 
     import numpy as np
 
-    sr = SceneRenderer(record, params, obstacles, width, height)
-    times = np.arange(record.time_s[0], record.time_s[-1] + 1e-9, 1.0 / fps)
-    frames = []
-    try:
-        for k, t in enumerate(times):
-            frames.append(sr.frame(t, camera, [f"t = {t - record.time_s[0]:5.2f} s", title, note]))
-            if progress:
-                progress(k + 1, len(times))
-    finally:
-        sr.close()
+    plan = []
+    for rec, obstacles, z in segments:
+        plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps)))
+    total = sum(len(p[3]) for p in plan)
+    frames, offset = [], 0.0
+    for rec, obstacles, z, times in plan:
+        sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z)
+        label = f"{rec.gripper} gripper"
+        try:
+            for t in times:
+                frames.append(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note]))
+                if progress:
+                    progress(len(frames), total)
+        finally:
+            sr.close()
+        offset += float(times[-1] - rec.time_s[0]) + 1.0 / fps
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)

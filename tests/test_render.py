@@ -56,25 +56,32 @@ def test_figures_have_a_panel_per_joint(record):
 
 
 def test_demo_end_to_end(plir, tmp_path):
+    """The main job: the automatic clamp pass, front then rear, planned, optimised, simulated, rendered, reported."""
     rc, out, err = plir("demo", "--out", tmp_path)
     assert rc == 0, err
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     report = (tmp_path / "report.md").read_text()
-    twin = metrics["twin"]
+    front, rear = metrics["manoeuvres"]
+    assert (front["gripper"], rear["gripper"]) == ("front", "rear")
+    assert front["waypoints"][0] == [0.0, 0.0, 0.15] and rear["waypoints"][-1] == [0.0, 0.0, 0.15]
     # every number of the report's table is the metrics JSON's
-    assert f"| optimised interval times r [s] | 0.70, 0.60, 0.50 | {', '.join(f'{v:.2f}' for v in twin['interval_times_s'])} |" in report
-    assert f"| trajectory time [s] | 1.80 | {twin['duration_s']:.2f} |" in report
-    for key in ("charge_id_C", "charge_simulated_C", "charge_actual_C"):
-        assert f"{twin[key]:.2f}" in report
-    assert "lab stand-in" in report and "not hardware" in report and "lab stand-in" in metrics["actual_source"]
-    video = read_video(tmp_path / "video_side.mp4")
-    assert video.shape[1:] == (480, 640, 3) and len(video) > 100
-    for name in ("angle", "velocity", "torque", "current", "contact_sheet"):
+    for m in (front, rear):
+        assert ", ".join(f"{v:.2f}" for v in m["interval_times_s"]) in report
+        for key in ("duration_s", "charge_id_C", "charge_simulated_C", "charge_actual_C"):
+            assert f"{m[key]:.2f}" in report
+    assert f"{front['charge_simulated_C'] + rear['charge_simulated_C']:.2f}" in report
+    assert "lab stand-in" in report and "Nothing here is hardware data" in report
+    video = read_video(tmp_path / "pass_side.mp4")
+    assert video.shape[1:] == (480, 640, 3)
+    assert len(video) == pytest.approx(30 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both manoeuvres, holds included
+    assert video[len(video) // 3].std() > 20 and np.abs(video[0].astype(int) - video[-1].astype(int)).sum() > 1e5
+    for name in ("front_angle", "front_current", "rear_torque", "rear_velocity", "contact_sheet"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000
     from plir_twin.logs import read
 
-    log = read(tmp_path / "actual_log.csv")
-    assert "not hardware" in log.source and log.meas_rad.shape[1] == 4
+    for g in ("front", "rear"):
+        log = read(tmp_path / f"actual_log_{g}.csv")
+        assert "not hardware" in log.source and log.meas_rad.shape[1] == 4
 
 
 def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
