@@ -116,3 +116,10 @@ def test_render_command(plir, tmp_path, record):
     assert rc == 2 and "not a record" in err
     rc, out, err = plir("render", path, "--size", "big")
     assert rc == 2 and "WIDTHxHEIGHT" in err
+
+
+def test_no_gl_backend_error_names_what_was_tried(plir, tmp_path):
+    rc, out, err = plir("demo", "--out", tmp_path, env={"MUJOCO_GL": "nosuchgl"})
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "no off-screen OpenGL backend works (tried nosuchgl" in err and "apt-get install" in err
+    assert not any(tmp_path.iterdir())  # nothing half-written
