@@ -46,7 +46,7 @@ def run(out: Path, params=None, log=print) -> dict:
     from .labstandin import ACTUAL_LABEL, record_from_log, run as stand_in, window_charge
     from .optimise import optimise
     from .params import Params
-    from .plots import joint_panels, save_figure
+    from .plots import comparison_figures
     from .render import contact_sheet, render_pass
     from .scenario import load
     from .solver import solve
@@ -94,12 +94,9 @@ def run(out: Path, params=None, log=print) -> dict:
     for r in results:
         sim, cmd = r["sim"], replace(r["command"], time_s=r["command"].time_s + r["sim"].trajectory_window_s[0])
         act = record_from_log(r["lab"], p, r["manoeuvre"].gripper)
-        note = f"{SIM_NOTE}; actual: {ACTUAL_LABEL}"
         limits = {j: p[f"{j}.torque_limit"] for j in sim.joints}
-        for quantity, lim in (("angle", None), ("velocity", None), ("torque", limits), ("current", None)):
-            series = [("commanded" if quantity in ("angle", "velocity") else "ID model", cmd), ("simulated", sim), ("actual", act)]
-            fig = joint_panels(series, quantity, f"{r['scenario'].name}: joint {quantity}", lim, note=note)
-            figures.append(save_figure(fig, out / f"{r['manoeuvre'].gripper}_{quantity}.png"))
+        figures += comparison_figures(out, f"{r['manoeuvre'].gripper}_", cmd, sim, act, r["scenario"].name,
+                                      f"{SIM_NOTE}; actual: {ACTUAL_LABEL}", limits)
     log("[5/5] metrics and report")
     metrics = {"scenario": str(SCENARIO.relative_to(ROOT)), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
                "dissertation": DISSERTATION, "manoeuvres": []}

@@ -123,15 +123,21 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits) -> dict:
     }
 
 
-def charge(time_s, battery_current_A, component_current_A: float) -> float:
+def charge(time_s, battery_current_A, component_current_A: float, window: tuple[float, float] | None = None) -> float:
     """J of eq. 2.33: trapezoid rule on the actuator currents plus I_C over the duration (C).
 
     ``battery_current_A`` includes I_C; it is removed before the trapezoid rule and added
-    back as I_C times the duration, which is the same for a uniform grid.
+    back as I_C times the duration, which is the same for a uniform grid. ``window`` = (ta, tb)
+    restricts J to part of the time grid (linear interpolation at its ends), e.g. the trajectory
+    inside a closed loop's protocol holds.
     """
     t = np.asarray(time_s, float)
-    i_act = np.asarray(battery_current_A, float) - component_current_A
-    return float(np.trapezoid(i_act, t) + component_current_A * (t[-1] - t[0]))
+    i = np.asarray(battery_current_A, float)
+    if window is not None:
+        ta, tb = window
+        tt = np.concatenate(([ta], t[(t > ta) & (t < tb)], [tb]))
+        t, i = tt, np.interp(tt, t, i)
+    return float(np.trapezoid(i - component_current_A, t) + component_current_A * (t[-1] - t[0]))
 
 
 def penalised_charge(J: float, factors: dict) -> tuple[float, dict]:

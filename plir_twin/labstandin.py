@@ -58,6 +58,6 @@ def record_from_log(log: LabLog, params: Params | None = None, gripper: str | No
 
 def window_charge(log: LabLog, window: tuple[float, float], component_current_A: float) -> float:
     """J of the log over the trajectory window (eq. 2.33 on its frames)."""
-    from .simulate import _window_charge
+    from .dynamics import charge
 
-    return _window_charge(log.time_s, log.battery_current_A, window[0], window[1], component_current_A)
+    return charge(log.time_s, log.battery_current_A, component_current_A, window)

@@ -61,3 +61,22 @@ def joint_panels(series, quantity: str, title: str = "", limits: dict | None = N
     fig.suptitle(title + (f"\n{note}" if note else ""), fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def comparison_figures(out, prefix: str, commanded, simulated, actual, title: str, note: str, torque_limits: dict) -> list:
+    """The four figures of a lab-test reproduction (Figures 6.1, 6.2, 6.8-6.12): joint angle, velocity,
+    torque and current, each with commanded (or ID-model), simulated and actual curves; PNGs named
+    ``{prefix}{quantity}.png`` in ``out``."""
+    from pathlib import Path
+
+    paths = []
+    for quantity, first, third, lim in (
+        ("angle", "commanded", "actual", None),
+        ("velocity", "commanded", "actual (from measured angles)", None),
+        ("torque", "ID model", "actual (k_phi r i)", torque_limits),
+        ("current", "ID model", "actual", None),
+    ):
+        series = [(first, commanded), ("simulated", simulated), (third, actual)]
+        fig = joint_panels(series, quantity, f"{title}: joint {quantity}", lim, note=note)
+        paths.append(save_figure(fig, Path(out) / f"{prefix}{quantity}.png"))
+    return paths

@@ -43,8 +43,9 @@ CASES = {
 SIM_NOTE = "simulated: the twin (MuJoCo)"
 
 
-def _inside(points: np.ndarray, box) -> np.ndarray:
-    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+def _inside(points: np.ndarray, lo, hi) -> np.ndarray:
+    """Which points lie strictly inside the box [lo, hi]."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     return np.all((points > lo + 1e-9) & (points < hi - 1e-9), axis=1)
 
 
@@ -64,7 +65,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     from .logs import read as read_log
     from .optimise import optimise
     from .params import Params
-    from .plots import joint_panels, save_figure
+    from .plots import comparison_figures
     from .render import contact_sheet, render_video
     from .scenario import load
     from .simulate import simulate
@@ -106,22 +107,13 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     shift = sim.trajectory_window_s[0]
     cmd = replace(command, time_s=command.time_s + shift)
     limits = {j: p[f"{j}.torque_limit"] for j in sim.joints}
-    figures = []
-    for quantity, series, lim in (
-        ("angle", [("commanded", cmd), ("simulated", sim), ("actual", act)], None),
-        ("velocity", [("commanded", cmd), ("simulated", sim), ("actual (from measured angles)", act)], None),
-        ("torque", [("ID model", cmd), ("simulated", sim), ("actual (k_phi r i)", act)], limits),
-        ("current", [("ID model", cmd), ("simulated", sim), ("actual", act)], None),
-    ):
-        fig = joint_panels(series, quantity, f"{scenario.name}: joint {quantity}", lim, note=note)
-        figures.append(save_figure(fig, out / f"{quantity}.png"))
+    figures = comparison_figures(out, "", cmd, sim, act, scenario.name, note, limits)
     # Figure 6.3: does the simulated gripper-centre path enter the AABB description (the planning box)?
     from .avoid import planning_boxes
-    from .scenario import Box
 
     if scenario.obstacles:
         lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
-        violated = bool(any(_inside(sim.ee_path, Box("d", tuple(a), tuple(b))).any() for a, b in zip(lo, hi)))
+        violated = bool(any(_inside(sim.ee_path, a, b).any() for a, b in zip(lo, hi)))
     else:
         violated = None
     actual_J = window_charge(lab, sim.trajectory_window_s, p["battery.component_current"])

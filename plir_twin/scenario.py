@@ -112,6 +112,15 @@ def _unknown(table: dict, known: set[str], where: str) -> None:
             raise ScenarioError(f"{where}unknown key '{key}' (known: {', '.join(sorted(known))})")
 
 
+def _subtable(data: dict, key: str, known: set[str], w: str) -> dict:
+    """An optional [key] table with only the ``known`` keys."""
+    table = data.get(key, {})
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{w}{key}: must be a table [{key}]")
+    _unknown(table, known, f"{w}[{key}] ")
+    return table
+
+
 def parse(data: dict, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (the parsed TOML)."""
     w = f"{source}: "
@@ -123,10 +132,7 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
     if gripper not in ("front", "rear"):
         raise ScenarioError(f"{w}gripper: must be \"front\" or \"rear\", got {gripper!r}")
 
-    spline = data.get("spline", {})
-    if not isinstance(spline, dict):
-        raise ScenarioError(f"{w}spline: must be a table [spline]")
-    _unknown(spline, {"degree", "fit"}, f"{w}[spline] ")
+    spline = _subtable(data, "spline", {"degree", "fit"}, w)
     degree = spline.get("degree", 5)
     if isinstance(degree, bool) or degree not in (3, 5):
         raise ScenarioError(f"{w}spline.degree: must be 3 or 5, got {degree!r}")
@@ -134,10 +140,7 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
     if fit not in ("interpolate", "approximate"):
         raise ScenarioError(f"{w}spline.fit: must be \"interpolate\" or \"approximate\", got {fit!r}")
 
-    av = data.get("avoidance", {})
-    if not isinstance(av, dict):
-        raise ScenarioError(f"{w}avoidance: must be a table [avoidance]")
-    _unknown(av, {"mode", "inflation", "clearance"}, f"{w}[avoidance] ")
+    av = _subtable(data, "avoidance", {"mode", "inflation", "clearance"}, w)
     mode = av.get("mode", "off")
     if mode not in ("off", "manual", "automatic"):
         raise ScenarioError(f"{w}avoidance.mode: must be \"off\", \"manual\" or \"automatic\", got {mode!r}")

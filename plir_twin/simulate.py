@@ -28,14 +28,14 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
 from .control import PID, draw, prefilter, quantise
-from .dynamics import Limits, analyse_limits, penalised_charge
+from .dynamics import Limits, analyse_limits, charge, penalised_charge
 from .exceptions import SimulationError
 from .io import memo
 from .kinematics import Kinematics
@@ -377,14 +377,6 @@ def _static_batch(model, K: int):
     return hit[1:]
 
 
-def _window_charge(t, battery, ta, tb, component_current):
-    """J over [ta, tb] (eq. 2.33 on the frame grid, linear at the window ends)."""
-    inner = (t > ta) & (t < tb)
-    tt = np.concatenate(([ta], t[inner], [tb]))
-    ii = np.interp(tt, t, battery) - component_current
-    return float(np.trapezoid(ii, tt) + component_current * (tb - ta))
-
-
 def _make_record(i, raw, layout, params: Params, command: TrajectoryRecord, option: Options, kin: Kinematics, static_model) -> TrajectoryRecord:
     K = int(raw["frames"][i])
     t = raw["t"][:K]
@@ -417,7 +409,7 @@ def _make_record(i, raw, layout, params: Params, command: TrajectoryRecord, opti
     ta, tb = pre, pre + dur
     win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
     lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits)
-    J = _window_charge(t, battery, ta, tb, limits.component_current_A)
+    J = charge(t, battery, limits.component_current_A, (ta, tb))
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
     track = (t >= ta - 1e-12)
@@ -470,7 +462,7 @@ def _make_record(i, raw, layout, params: Params, command: TrajectoryRecord, opti
         signals=signals,
         extra={
             "tracking_rmse_rad": dict(zip(layout.joints, rmse.tolist())),
-            "charge_run_C": _window_charge(t, battery, t[0], t[-1], limits.component_current_A),
+            "charge_run_C": charge(t, battery, limits.component_current_A),
             "seed": option.seed,
             "faults": option.faults,
             "dropped_packets": int(raw["drops"][: K - 1, i].sum()),
@@ -550,7 +542,3 @@ def simulate_batch(
     backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
     raw = _rollout(backend, layout, params_list, splines, durations, options_list)
     return _records(raw, layout, params_list, commands, options_list, kins, gripper, t0)
-
-
-def with_seed(options: Options, seed: int) -> Options:
-    return replace(options, seed=seed)
