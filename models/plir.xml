@@ -87,10 +87,10 @@
     </body>
   </worldbody>
   <tendon>  <!-- link angle = motor hinge + backlash hinge: what the potentiometer reads -->
-    <fixed name="gripper"><joint joint="gripper_motor" coef="1"/><joint joint="gripper_backlash" coef="1"/></fixed>
-    <fixed name="rear_arm"><joint joint="rear_arm_motor" coef="1"/><joint joint="rear_arm_backlash" coef="1"/></fixed>
-    <fixed name="core"><joint joint="core_motor" coef="1"/><joint joint="core_backlash" coef="1"/></fixed>
-    <fixed name="front_arm"><joint joint="front_arm_motor" coef="1"/><joint joint="front_arm_backlash" coef="1"/></fixed>
+    <fixed name="gripper" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="gripper_motor" coef="1"/><joint joint="gripper_backlash" coef="1"/></fixed>
+    <fixed name="rear_arm" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="rear_arm_motor" coef="1"/><joint joint="rear_arm_backlash" coef="1"/></fixed>
+    <fixed name="core" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="core_motor" coef="1"/><joint joint="core_backlash" coef="1"/></fixed>
+    <fixed name="front_arm" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="front_arm_motor" coef="1"/><joint joint="front_arm_backlash" coef="1"/></fixed>
   </tendon>
   <actuator>
     <!-- Input: motor torque k_phi * I_cmd (the on-board controller's current command as a torque

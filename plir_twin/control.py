@@ -24,12 +24,14 @@ Delay (Section 5.2.2): ``controller.delay_frames`` = 1 models a command computed
 k's measurement acting only from frame k + 1 (the PC sends a command and receives the
 measurement in one exchange). With that full-frame delay the Table A.3 arm loop is linearly
 unstable on this plant (largest closed-loop pole 1.19 for the arm's reflected inertia of about
-5 kg m^2; 0.974 without it), while the Table A.3/A.4 lead networks sit exactly at the
-crossovers those gains give without it (about 26 rad/s arms, 9 rad/s core). The default is
-therefore 0: the PC computes and sends within a small part of the frame.
+5 kg m^2; 0.974 without it). Without the delay the 15 ms loops are stable, the arm's with
+little margin (9.9 degrees, 2.1 dB at the home pose: :mod:`plir_twin.design`); the lead
+networks peak at 24 and 11.5 rad/s, below the loops' crossovers of 66 and 35 rad/s. The
+default is therefore 0: the PC computes and sends within a small part of the frame.
 
-Sensors (Sections 5.3.1, 6.1.1): potentiometer angle with Gaussian noise, then a 10-bit ADC
-over ``sensors.angle_range`` centred on the joint zero; current with Gaussian noise and a
+Sensors (Sections 5.3.1, 6.1.1): potentiometer angle with Gaussian noise, then an ADC of
+``sensors.angle_bits`` (12 effective bits: the 10-bit ADC averaged over a frame) over
+``sensors.angle_range`` centred on the joint zero; current with Gaussian noise and a
 10-bit ADC over +-``sensors.current_range``/2. Faults: with probability ``faults`` per frame
 a command packet is dropped and one joint (chosen at random) receives an erroneous set-point,
 uniform in +-``faults.spike_current``, for that frame (Section 6.1.1's current spikes).

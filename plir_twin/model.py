@@ -28,8 +28,9 @@ by the right-hand rule; positive core angle about +x.
 Full model (the twin): every actuated joint is a pair of coincident hinges (MuJoCo's
 backlash pattern, modelling guide "Backlash"): ``NAME_motor`` is driven by the ``dcmotor``
 actuator ``NAME`` and carries its reflected armature; ``NAME_backlash`` is limited to
-+-backlash/2. The fixed tendon ``NAME`` sums them: it is the link angle the potentiometer
-measures. The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators,
++-backlash/2 and damped by ``backlash_damping``. The fixed tendon ``NAME`` sums them: it is
+the link angle the potentiometer measures; its frictionloss is the output bearing's friction
+``link_friction`` (0 by default). The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators,
 no armature: it is the dissertation's rigid-body model used for kinematics and inverse
 dynamics.
 """
@@ -301,7 +302,11 @@ def robot_xml(
     if not rigid:
         w("  <tendon>  <!-- link angle = motor hinge + backlash hinge: what the potentiometer reads -->")
         for name in joints:
-            w(f'    <fixed name="{name}"><joint joint="{name}_motor" coef="1"/><joint joint="{name}_backlash" coef="1"/></fixed>')
+            fl = acts[name]["link_friction"]
+            # dry friction as stiff as the step allows (time constant 2 dt): the default 0.02 s lets a
+            # held link creep under a load below the friction level
+            fri = f'solreffriction="{_f(2 * p["simulation.timestep"])} 1" solimpfriction="0.999 0.9999 0.001"'
+            w(f'    <fixed name="{name}" frictionloss="{_f(fl)}" {fri}><joint joint="{name}_motor" coef="1"/><joint joint="{name}_backlash" coef="1"/></fixed>')
         w("  </tendon>")
         w("  <actuator>")
         w("    <!-- Input: motor torque k_phi * I_cmd (the on-board controller's current command as a torque")

@@ -66,7 +66,14 @@ def _arm_actuator(torque_limit: float, source_limit: str) -> dict[str, Spec]:
         "backlash_damping": Spec(
             20.0,
             "N m s/rad",
-            "chosen: gear-mesh damping of motion inside the gap (link side); without it the Table A.3/A.4 gains limit-cycle in the gap",
+            "chosen: gear-mesh damping of motion inside the gap (link side); with less the Table A.3/A.4 gains limit-cycle in the gap "
+            "in some poses (swinging the gripper joint, the front arm near vertical), see models/README.md",
+            minimum=0.0,
+        ),
+        "link_friction": Spec(
+            0.0,
+            "N m",
+            "chosen: 0; Coulomb friction of the output bearing on the link angle (a tendon frictionloss), for identification",
             minimum=0.0,
         ),
         "supply_voltage": Spec(
@@ -178,9 +185,16 @@ def _schema() -> dict[str, dict[str, Spec]]:
         "setpoint_tolerance": Spec(0.01, "rad", "chosen: 'met the set-point with sufficient accuracy' for the integrator switch-off (Section 6.1.1)", positive=True),
     }
     schema["sensors"] = {
-        "angle_bits": Spec(10.0, "bits", "Section 5.3.1 (10-bit ADC)", positive=True),
+        "angle_bits": Spec(
+            12.0,
+            "bits",
+            "chosen: effective resolution of Section 5.3.1's 10-bit ADC averaged over 16 conversions per frame (dithered by the "
+            "oscillator noise); one raw 10-bit step (5 mrad) through the derivative gain would be an 18 A current step, which "
+            "the lab currents of Figure 6.8 do not show",
+            positive=True,
+        ),
         "angle_range": Spec(5.236, "rad", "chosen: 300 degree single-turn potentiometer, centred on the joint zero", positive=True),
-        "angle_noise": Spec(0.0005, "rad", "chosen: Gaussian, a tenth of an LSB (the oscillator noise of Section 6.1.1 is not quantified)", minimum=0.0),
+        "angle_noise": Spec(0.0003, "rad", "chosen: Gaussian left after the averaging, about a quarter of an effective LSB (the oscillator noise of Section 6.1.1 is not quantified)", minimum=0.0),
         "current_bits": Spec(10.0, "bits", "Section 5.3.1 (10-bit ADC of the current transducer)", positive=True),
         "current_range": Spec(20.0, "A", "chosen: +-10 A transducer span", positive=True),
         "current_noise": Spec(0.05, "A", "chosen: Gaussian", minimum=0.0),

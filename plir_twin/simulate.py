@@ -15,9 +15,10 @@ batch's expanded model fields. The two give bit-identical records.
 
 Initial state: at rest on the first commanded angles, the line rotation at its equilibrium and
 every backlash gap closed on the side gravity presses it to. Sensors are ideal unless
-``Options(ideal_sensors=False)`` (the lab's 10-bit ADCs with noise): through the derivative
-gain (k_p / alpha = 3643 A/rad on the arms) one potentiometer step of 5 mrad is a current
-spike of about 12 A, which roughly doubles the charge of a manoeuvre.
+``Options(ideal_sensors=False)`` (the lab's ADCs with noise, ``sensors.*``): through the
+derivative gain (k_p / alpha = 3643 A/rad on the arms) each step of the potentiometer reading
+(1.3 mrad at the 12 effective bits) is a current spike of about 4.6 A: the high-frequency
+current noise of Figure 6.8, which adds roughly a sixth to the charge of a manoeuvre.
 
 Battery current: the sum of the armature current magnitudes plus I_C, as the ID model's
 (Section 2.6.2). The charge J is taken over the trajectory window (from the end of the
@@ -542,3 +543,20 @@ def simulate_batch(
     backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
     raw = _rollout(backend, layout, params_list, splines, durations, options_list)
     return _records(raw, layout, params_list, commands, options_list, kins, gripper, t0)
+
+
+def rollout_signals(commands, params_list, options_list, nthread: int | None = None) -> list[dict]:
+    """The measured signals only, for identification: per simulation ``{"time_s", "theta_meas",
+    "current_meas"}`` at the frames ((K,) and (K, 4) arrays; what a lab log holds). Skips the
+    record's bookkeeping (static torques, limits, charge); the same physics as :func:`simulate_batch`."""
+    gripper, model, models, layout, kins, states, splines, durations = _prepare(commands, params_list, options_list)
+    if len(commands) == 1:
+        backend = _SingleBackend(model, states[0])
+    else:
+        backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
+    raw = _rollout(backend, layout, params_list, splines, durations, options_list)
+    out = []
+    for i in range(len(commands)):
+        K = int(raw["frames"][i])
+        out.append({"time_s": raw["t"][:K], "theta_meas": raw["meas"][:K, i], "current_meas": raw["imeas"][:K, i]})
+    return out

@@ -98,7 +98,8 @@ def test_backlash_gap(name):
 
 @pytest.mark.parametrize("name", ACTUATORS)
 def test_breakaway_torque_is_gear_times_static_friction(name):
-    """Ramp an external torque on the link; it breaks away at gear x static friction (motor side, Table A.1/A.2)."""
+    """Ramp an external torque on the link; it breaks away at gear x static friction (motor side, Table A.1/A.2)
+    plus the output bearing's friction (link side)."""
     p = Params()
     m, d = _zero_gravity(p)
     mujoco.mj_resetDataKeyframe(m, d, 0)
@@ -107,7 +108,7 @@ def test_breakaway_torque_is_gear_times_static_friction(name):
     others = [m.joint(f"{o}_motor") for o in ACTUATORS if o != name] + [m.joint("line_rotation")]
     held = [(j.qposadr[0], j.dofadr[0], float(d.qpos[j.qposadr[0]])) for j in others]
     q0 = float(d.qpos[jm.qposadr[0]])
-    expected = p[f"{name}.static_friction"] * p[f"{name}.gear"]
+    expected = p[f"{name}.static_friction"] * p[f"{name}.gear"] + p[f"{name}.link_friction"]
     n = 4000
     breakaway = None
     for i in range(n):
@@ -126,7 +127,7 @@ def test_breakaway_torque_is_gear_times_static_friction(name):
     assert breakaway is not None
     assert breakaway == pytest.approx(expected, rel=0.10)
     # and below it, it holds: Coulomb friction alone would have let it slide at coulomb x gear
-    assert breakaway > 1.5 * p[f"{name}.coulomb_friction"] * p[f"{name}.gear"] or name == "core"
+    assert breakaway > 1.5 * p[f"{name}.coulomb_friction"] * p[f"{name}.gear"] + p[f"{name}.link_friction"] or name == "core"
 
 
 @pytest.mark.parametrize("name", ACTUATORS)

@@ -141,7 +141,7 @@ def test_without_friction_and_backlash_the_closed_loop_costs_what_inverse_dynami
     from plir_twin.dynamics import IDModel
     from plir_twin.simulate import command_spline
 
-    p = Params({f"{j}.{k}": 0.0 for j in JOINTS for k in ("static_friction", "coulomb_friction", "viscous_friction", "backlash_damping")}
+    p = Params({f"{j}.{k}": 0.0 for j in JOINTS for k in ("static_friction", "coulomb_friction", "viscous_friction", "backlash_damping", "link_friction")}
                | {f"{j}.backlash": 1e-4 for j in JOINTS})
     command = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.3, 0.6]), p)
     id_with_motors = IDModel(p, include_armature=True).evaluate(command_spline(command))["charge_C"]
