@@ -253,7 +253,8 @@ def run(
     computed = 0
     try:
         if scheduler:
-            results = _run_dask(scheduler, doc, chunks)
+            args = [(doc, [list(map(float, x)) for x in c]) for c in chunks]
+            results = (r for _, r in _run_dask(scheduler, evaluate_chunk, args, "partial results stay in the checkpoint"))
         else:
             results = _run_local(workers or os.cpu_count() or 1, doc, chunks)
         for batch in results:
@@ -292,22 +293,39 @@ def run(
     return result
 
 
-def _run_local(workers: int, doc: dict, chunks):
-    if workers <= 1 or len(chunks) <= 1:
-        for c in chunks:
-            yield evaluate_chunk(doc, [list(map(float, x)) for x in c])
+def map_tasks(fn, args_list, workers: int | None = None, scheduler: str | None = None, what: str = "nothing was computed"):
+    """Run ``fn(*args)`` for every ``args`` of ``args_list``; yields ``(index, result)`` as they finish.
+
+    The executor of sweeps and multi-start fits: in this process (one worker), in spawned local
+    worker processes, or on a Dask scheduler (``scheduler`` = its address). ``fn`` must be a
+    module-level function and its arguments picklable.
+    """
+    args_list = list(args_list)
+    if scheduler:
+        yield from _run_dask(scheduler, fn, args_list, what)
+        return
+    workers = workers or os.cpu_count() or 1
+    if workers <= 1 or len(args_list) <= 1:
+        for i, a in enumerate(args_list):
+            yield i, fn(*a)
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = mp.get_context("spawn")  # no fork after MuJoCo threads; plain, portable workers
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(evaluate_chunk, doc, [list(map(float, x)) for x in c]) for c in chunks]
+        futures = {pool.submit(fn, *a): i for i, a in enumerate(args_list)}
         for f in as_completed(futures):
-            yield f.result()
+            yield futures[f], f.result()
 
 
-def _run_dask(address: str, doc: dict, chunks):
+def _run_local(workers: int, doc: dict, chunks):
+    args = [(doc, [list(map(float, x)) for x in c]) for c in chunks]
+    for _, result in map_tasks(evaluate_chunk, args, workers=workers):
+        yield result
+
+
+def _run_dask(address: str, fn, args_list, what: str):
     try:
         from distributed import Client, as_completed
     except ImportError:  # pragma: no cover - distributed is a dependency
@@ -315,11 +333,12 @@ def _run_dask(address: str, doc: dict, chunks):
     try:
         client = Client(address, timeout="10s")
     except (OSError, TimeoutError) as exc:
-        raise SweepError(f"cannot reach the Dask scheduler at {address} ({exc.__class__.__name__}); partial results stay in the checkpoint") from None
+        raise SweepError(f"cannot reach the Dask scheduler at {address} ({exc.__class__.__name__}); {what}") from None
     try:
-        futures = [client.submit(evaluate_chunk, doc, [list(map(float, x)) for x in c], pure=False) for c in chunks]
+        futures = [client.submit(fn, *a, pure=False) for a in args_list]
+        index = {f.key: i for i, f in enumerate(futures)}
         for f in as_completed(futures):
-            yield f.result()
+            yield index[f.key], f.result()
     finally:
         client.close()
 
