@@ -9,7 +9,7 @@ response, current command in, joint angle out, is estimated at each frequency
 (:mod:`plir_twin.frequency`) from
 
 - the twin (ideal sensors, the controller's current command as input), and
-- the lab stand-in (the twin with hidden perturbations, 10-bit noisy sensors and dropped packets):
+- the lab stand-in (the twin with hidden perturbations, noisy quantised sensors and dropped packets):
   its lab log is written to ``standin_JOINT.csv``, read back and analysed from the measured current
   and measured angle, as a log of a real sine test would be,
 
@@ -223,7 +223,7 @@ from the current command (the PID's output) to the joint position, on the robot 
 (Figure 5.10). Here the same test runs on the twin and on the lab stand-in; "physical" data are from
 **{ACTUAL_LABEL}**. The stand-in's log (`standin_JOINT.csv`, lab-log format) is analysed from the *measured* current,
 the only current a lab log holds (the inner current loop makes it follow the command; the current logged with frame
-k+1 is the one command k drove), and the measured 10-bit angle.
+k+1 is the one command k drove), and the measured (quantised) angle.
 
 The estimate at each frequency is a least-squares sinusoid fit (plus offset and drift) of input and output over whole
 cycles after a settling period; because both are sampled at the 15 ms frames with the command held over a frame, a

@@ -391,6 +391,70 @@ def cmd_render(args) -> int:
 
 
 # ------------------------------------------------------------------ parser
+def _assignments(items, kind: str, parse) -> dict:
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise UsageError(f"--{kind} expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip()] = parse(value)
+        except (ValueError, argparse.ArgumentTypeError):
+            raise UsageError(f"--{kind} {item!r}: not a valid value") from None
+    return out
+
+
+def _bound(text: str):
+    lo, sep, hi = text.partition(":")
+    if not sep:
+        raise ValueError(text)
+    return (_finite(lo), _finite(hi))
+
+
+def cmd_identify(args) -> int:
+    from .identify import fit_figure, identify_multistart, report_markdown, simulated_signals
+    from .io import write_json_atomic, write_text_atomic
+    from .logs import read as read_log
+    from .params import load
+    from .plots import save_figure
+
+    names = [n for n in (args.params or "").split(",") if n.strip()]
+    start = _assignments(args.start, "start", _finite)
+    bounds = _assignments(args.bounds, "bounds", _bound)
+    base = load(args.base)
+    logs = [read_log(path) for path in args.logs]
+    best, runs = identify_multistart(
+        logs, names, starts=args.starts, seed=args.seed, workers=args.workers, scheduler=args.scheduler, base=base,
+        start=start, bounds=bounds, sensors=args.sensors, current_cutoff_hz=args.cutoff or None,
+        integrator_off_at_setpoint=args.integrator_off_at_setpoint, max_iterations=args.max_iterations,
+        log_names=[str(p) for p in args.logs],
+    )
+    doc = best.to_json()
+    doc["starts"] = [{"start": r.start, "estimates": r.estimates, "cost": r.cost} for r in runs]
+    out = Path(args.out)
+    files = [write_text_atomic(out / "identified.toml", best.overlay("Overlay for --params, written by plir identify"))]
+    note = "logs: " + "; ".join(sorted({lg.source for lg in logs}))
+    before = simulated_signals(logs, base.replace(best.start), args.sensors, args.integrator_off_at_setpoint)
+    after = simulated_signals(logs, base.replace(best.estimates), args.sensors, args.integrator_off_at_setpoint)
+    for k, (lg, b, a) in enumerate(zip(logs, before, after)):
+        files.append(save_figure(fit_figure(lg, b, a, f"identification fit: {Path(args.logs[k]).name}", note), out / f"fit_{k}_{Path(args.logs[k]).stem}.png"))
+    files.append(write_text_atomic(out / "report.md", report_markdown(best) + f"\nData: {note}\n"))
+    doc["files"] = [str(f) for f in files]
+    files.append(write_json_atomic(out / "identification.json", doc))
+    if args.json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    print(f"identified {len(best.names)} parameters from {len(logs)} logs: {best.rollouts} rollouts, {best.wall_s:.1f} s")
+    for n in best.names:
+        lo, hi = best.ci95[n]
+        flag = "" if best.identifiable[n] else f"  NOT IDENTIFIABLE: {best.notes[n]}"
+        print(f"  {n} = {best.estimates[n]:.6g}  (start {best.start[n]:.6g}; 95% [{lo:.6g}, {hi:.6g}]){flag}")
+    print("  residual RMS " + ", ".join(f"{k} {v:.3g}" for k, v in best.residual_rms.items()))
+    for f in files:
+        print(f"  wrote {f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(add_help=False)
     top.add_argument("--params", metavar="FILE", help="parameter overlay file (TOML) applied to the model")
@@ -428,7 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--model", choices=("full",), default="full", help="model (default full: the closed-loop twin)")
     sim.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults (default 0)")
     sim.add_argument("--faults", type=_probability, default=0.0, metavar="P", help="probability of a dropped command packet per frame")
-    sim.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="ideal, or the lab's 10-bit ADCs with noise (default ideal)")
+    sim.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="ideal, or the lab's ADCs with noise (sensors.*; default ideal)")
     sim.add_argument("--integrator-off-at-setpoint", action="store_true", help="Section 6.1.1's improvement: stop integrating once the held set-point is met")
     sim.add_argument("--pre-hold", type=_nonnegative, metavar="S", help="seconds the initial angles are commanded first (default protocol.pre_hold)")
     sim.add_argument("--post-hold", type=_nonnegative, metavar="S", help="seconds the final angles are held after (default protocol.post_hold)")
@@ -484,6 +548,24 @@ def build_parser() -> argparse.ArgumentParser:
     ren.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
     ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
     ren.set_defaults(func=cmd_render)
+
+    idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)")
+    idf.add_argument("logs", nargs="+", metavar="LOG.csv", help="lab logs (plir_twin.logs format)")
+    idf.add_argument("--params", required=True, metavar="NAME[,NAME...]", help="parameters to fit, e.g. rear_arm.static_friction,core.backlash")
+    idf.add_argument("--base", metavar="FILE", help="parameter overlay the fit starts from (default: the twin's defaults)")
+    idf.add_argument("--start", action="append", metavar="NAME=VALUE", help="start value of a parameter (repeatable)")
+    idf.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH", help="bounds of a parameter (repeatable; default start/10 .. 10 start)")
+    idf.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="sensor model in the simulated loop (default ideal)")
+    idf.add_argument("--cutoff", type=_nonnegative, default=2.0, metavar="HZ", help="low-pass of the currents before comparison (0: none; default 2 Hz)")
+    idf.add_argument("--integrator-off-at-setpoint", action="store_true", help="the logs were recorded with Section 6.1.1's integrator switch-off")
+    idf.add_argument("--max-iterations", type=int, default=30, metavar="N", help="Jacobians at most per start (default 30)")
+    idf.add_argument("--starts", type=int, default=1, metavar="N", help="multi-start: N fits from the start and N-1 random starts (default 1)")
+    idf.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    idf.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes for multi-start")
+    idf.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for multi-start (e.g. tcp://host:8786)")
+    idf.add_argument("--json", action="store_true", help="print the result as JSON")
+    idf.add_argument("--out", default="renders/identify", help="output folder (default renders/identify)")
+    idf.set_defaults(func=cmd_identify)
 
     demo = sub.add_parser("demo", help="the main job: the automatic clamp pass (front and rear) planned, optimised, simulated, rendered, reported", parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")

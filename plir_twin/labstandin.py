@@ -1,7 +1,7 @@
 """The lab stand-in: "actual" data when there is no robot.
 
 The twin run with a hidden perturbation of its parameters (``experiments/lab_standin/hidden.toml``),
-the lab's sensors (10-bit ADCs with noise) and packet-drop faults, written as a lab log in the
+the lab's sensors (quantised ADCs with noise, sensors.*) and packet-drop faults, written as a lab log in the
 format of :mod:`plir_twin.logs`. Every log, figure and report it feeds says that it comes from
 this stand-in, not from hardware; a real log in the same format replaces it (``--actual LOG.csv``).
 """

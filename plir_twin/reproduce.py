@@ -153,7 +153,7 @@ ITO (Nelder-Mead, J^P) on the {model_word}, {opt.evaluations} evaluations; lab h
 
 The twin's geometry and masses are chosen, not measured (models/README.md), so its interval times and charges
 differ from the dissertation's; the stand-in's "actual" differs from the simulation by its hidden parameter
-perturbation, its 10-bit sensors (whose quantisation the Table A.3/A.4 derivative gain turns into current spikes)
+perturbation, its quantised noisy sensors (whose steps the Table A.3/A.4 derivative gain turns into current spikes)
 and its dropped packets.
 
 Files: {', '.join(pth.name for pth in videos + [sheet] + figures)}, metrics.json{', actual_log.csv' if actual is None else ''}.

@@ -54,7 +54,7 @@ class Options:
 
     seed: int = 0
     faults: float = 0.0  # probability of a dropped command packet per frame
-    ideal_sensors: bool = True  # False: the lab's 10-bit potentiometer and current ADCs with noise (sensors.*)
+    ideal_sensors: bool = True  # False: the lab's potentiometer and current ADCs with noise (sensors.*)
     integrator_off_at_setpoint: bool = False  # Section 6.1.1's improvement
     pre_hold_s: float | None = None  # default: protocol.pre_hold
     post_hold_s: float | None = None  # default: protocol.post_hold
@@ -251,8 +251,10 @@ class _BatchBackend:
         return bool(self.bad_rows().any())
 
 
-def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durations, options: list[Options]):
-    """Run the frames of a batch; returns per-simulation raw arrays."""
+def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durations, options: list[Options],
+             unstable: str = "raise"):
+    """Run the frames of a batch; returns per-simulation raw arrays. ``unstable="flag"``: a simulation
+    that goes unstable is marked in ``raw["unstable"]`` (its signals are garbage) instead of stopping all."""
     p0 = params_list[0]
     n = len(params_list)
     T = p0["simulation.control_period"]
@@ -310,6 +312,7 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
     select[layout.back_q, np.arange(nj)] = 1.0
     cur_idx = layout.current
     qpos, qvel, act = backend.qpos, backend.qvel, backend.act
+    flagged = np.zeros(n, bool)
     for k in range(K):
         rec_q[k] = qpos
         rec_v[k] = qvel
@@ -333,6 +336,9 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
         backend.step(nstep)
         if (k % 5 == 4 or k == K - 2) and backend.bad():  # MuJoCo's bad-state warnings, every 75 ms
             bad = backend.bad_rows()
+            if unstable == "flag":
+                flagged |= bad
+                continue
             i = int(np.flatnonzero(bad)[0])
             k0 = max(0, k - 4)
             vel = np.abs(rec_v[k0, i][layout.motor_v] + rec_v[k0, i][layout.back_v])
@@ -350,7 +356,7 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
         rec_imeas = rec_i.copy()
     return {
         "t": t, "frames": frames, "pre": pre, "r": r, "rf": rf, "q": rec_q, "v": rec_v, "i": rec_i, "meas": rec_meas,
-        "imeas": rec_imeas, "u": rec_u, "drops": dr.drop,
+        "imeas": rec_imeas, "u": rec_u, "drops": dr.drop, "unstable": flagged,
     }
 
 
@@ -547,16 +553,19 @@ def simulate_batch(
 
 def rollout_signals(commands, params_list, options_list, nthread: int | None = None) -> list[dict]:
     """The measured signals only, for identification: per simulation ``{"time_s", "theta_meas",
-    "current_meas"}`` at the frames ((K,) and (K, 4) arrays; what a lab log holds). Skips the
-    record's bookkeeping (static torques, limits, charge); the same physics as :func:`simulate_batch`."""
+    "current_meas", "unstable"}`` at the frames ((K,) and (K, 4) arrays; what a lab log holds). Skips
+    the record's bookkeeping (static torques, limits, charge); the same physics as :func:`simulate_batch`.
+    A simulation that goes unstable is flagged (``unstable`` True), not raised: a fit tries parameter
+    sets that may not be stable, and one must not stop the others."""
     gripper, model, models, layout, kins, states, splines, durations = _prepare(commands, params_list, options_list)
     if len(commands) == 1:
         backend = _SingleBackend(model, states[0])
     else:
         backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
-    raw = _rollout(backend, layout, params_list, splines, durations, options_list)
+    raw = _rollout(backend, layout, params_list, splines, durations, options_list, unstable="flag")
     out = []
     for i in range(len(commands)):
         K = int(raw["frames"][i])
-        out.append({"time_s": raw["t"][:K], "theta_meas": raw["meas"][:K, i], "current_meas": raw["imeas"][:K, i]})
+        out.append({"time_s": raw["t"][:K], "theta_meas": raw["meas"][:K, i], "current_meas": raw["imeas"][:K, i],
+                    "unstable": bool(raw["unstable"][i])})
     return out

@@ -1,0 +1,153 @@
+"""Identification from lab logs: recovery of known parameters, unidentifiable parameters, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from plir_twin.cli import main
+from plir_twin.exceptions import ParameterError
+from plir_twin.identify import check_names, identify, identify_multistart, start_points
+from plir_twin.kinematics import Kinematics
+from plir_twin.logs import LabLog
+from plir_twin.params import Params, read_overlay
+from plir_twin.simulate import JointReference, Options, simulate
+
+HOME = Kinematics().home
+
+
+def _front_arm_out_and_back(amp=0.3):
+    """The front arm out and back twice at two speeds; the other joints hold."""
+    out = HOME.copy()
+    out[3] -= amp
+    times = [0.0, 0.5, 1.5, 1.8, 2.8, 3.1, 3.7, 4.0, 4.6, 5.2]
+    poses = [HOME, HOME, out, out, HOME, HOME, out, out, HOME, HOME]
+    return JointReference(times, poses)
+
+
+def _log(params, reference, **options):
+    return LabLog.from_record(simulate(reference, params, Options(**options)), source="twin (test)")
+
+
+@pytest.fixture(scope="module")
+def synthetic_log():
+    """A noise-free log of a twin whose front-arm friction is 20% off the defaults."""
+    truth = Params({"front_arm.coulomb_friction": 0.0171 * 1.2, "front_arm.static_friction": 0.04 * 0.85})
+    return truth, _log(truth, _front_arm_out_and_back())
+
+
+def test_recovers_known_friction_from_a_noise_free_log(synthetic_log, tmp_path):
+    truth, log = synthetic_log
+    names = ["front_arm.coulomb_friction", "front_arm.static_friction"]
+    r = identify([log], names, sensors="ideal", current_cutoff_hz=None)
+    for n in names:
+        assert r.estimates[n] == pytest.approx(truth[n], rel=0.02)
+        assert r.identifiable[n]
+        lo, hi = r.ci95[n]
+        assert lo <= r.estimates[n] <= hi  # (an exact fit of a noise-free log leaves no width)
+    assert r.residual_rms["current.front_arm"] < 0.2 * r.residual_rms_start["current.front_arm"]
+    assert r.rollouts >= 3 and r.wall_s > 0
+    # the overlay it writes reads back as the estimates
+    path = tmp_path / "id.toml"
+    path.write_text(r.overlay())
+    assert read_overlay(path) == pytest.approx(r.estimates)
+
+
+def test_a_parameter_the_log_does_not_excite_is_reported_not_identifiable(synthetic_log):
+    """Only the front arm moves: the core's friction cannot be learnt from this log."""
+    _, log = synthetic_log
+    r = identify([log], ["core.coulomb_friction", "front_arm.coulomb_friction"], sensors="ideal", max_iterations=5)
+    assert not r.identifiable["core.coulomb_friction"]
+    assert "do not depend" in r.notes["core.coulomb_friction"]
+    assert r.estimates["core.coulomb_friction"] == Params()["core.coulomb_friction"]  # not a confident wrong value
+    lo, hi = r.ci95["core.coulomb_friction"]
+    assert lo <= 0.2 * r.estimates["core.coulomb_friction"] and hi >= 5 * r.estimates["core.coulomb_friction"]
+    assert r.identifiable["front_arm.coulomb_friction"]
+
+
+def test_names_are_checked():
+    assert check_names(["core.backlash", " mass.core "]) == ("core.backlash", "mass.core")
+    with pytest.raises(ParameterError, match="unknown parameter 'core.bogus'"):
+        check_names(["core.bogus"])
+    with pytest.raises(ParameterError, match="cannot be identified"):
+        check_names(["simulation.timestep"])
+    with pytest.raises(ParameterError, match="twice"):
+        check_names(["core.backlash", "core.backlash"])
+
+
+def test_start_points_are_seeded_and_inside_the_bounds():
+    names = ("core.backlash", "mass.core")
+    first = {"core.backlash": 0.033, "mass.core": 2.8}
+    bounds = {"core.backlash": (0.0, 0.05), "mass.core": (2.0, 4.0)}
+    a = start_points(names, first, bounds, 5, seed=3)
+    assert a == start_points(names, first, bounds, 5, seed=3)
+    assert a[0] == first and a != start_points(names, first, bounds, 5, seed=4)
+    for pt in a:
+        for n in names:
+            assert bounds[n][0] < pt[n] < bounds[n][1]
+
+
+def test_multistart_keeps_the_best_fit(synthetic_log):
+    truth, log = synthetic_log
+    best, runs = identify_multistart([log], ["front_arm.coulomb_friction"], starts=2, seed=1, workers=1,
+                                     sensors="ideal", current_cutoff_hz=None, max_iterations=8)
+    assert len(runs) == 2 and runs[0].start != runs[1].start
+    assert best.cost == min(r.cost for r in runs)
+    assert best.rollouts == sum(r.rollouts for r in runs)
+    assert best.estimates["front_arm.coulomb_friction"] == pytest.approx(truth["front_arm.coulomb_friction"], rel=0.03)
+
+
+def test_cli_identify_json_and_overlay(synthetic_log, tmp_path, capsys):
+    _, log = synthetic_log
+    path = log.write(tmp_path / "log.csv")
+    rc = main(["identify", str(path), "--params", "front_arm.coulomb_friction", "--sensors", "ideal", "--cutoff", "0",
+               "--max-iterations", "6", "--json", "--out", str(tmp_path / "out")])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out)
+    for key in ("estimates", "ci95", "residual_rms", "rollouts", "wall_s"):
+        assert key in doc
+    assert set(doc["estimates"]) == {"front_arm.coulomb_friction"}
+    assert doc["estimates"]["front_arm.coulomb_friction"] == pytest.approx(0.0171 * 1.2, rel=0.03)
+    assert "current.front_arm" in doc["residual_rms"] and "angle.core" in doc["residual_rms"]
+    overlay = (tmp_path / "out" / "identified.toml").read_text()
+    assert "[actuator.front_arm]" in overlay and "coulomb_friction" in overlay
+    assert Params().with_overlay(tmp_path / "out" / "identified.toml")["front_arm.coulomb_friction"] == pytest.approx(
+        doc["estimates"]["front_arm.coulomb_friction"])
+    assert (tmp_path / "out" / "report.md").exists() and list((tmp_path / "out").glob("fit_*.png"))
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--params", "core.bogus"], "unknown parameter 'core.bogus'"),
+        (["--params", "simulation.timestep"], "cannot be identified"),
+        (["--params", "core.backlash", "--bounds", "core.backlash=0.04:0.05"], "exclude its start value"),
+        (["--params", "core.backlash", "--bounds", "core.backlash=0.05"], "--bounds"),
+        (["--params", "core.backlash", "--start", "mass.core=3"], "not among the parameters"),
+    ],
+)
+def test_cli_identify_bad_input_exits_2_with_one_line(synthetic_log, tmp_path, capsys, extra, message):
+    _, log = synthetic_log
+    path = log.write(tmp_path / "log.csv")
+    rc = main(["identify", str(path), *extra, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # nothing half-written
+
+
+def test_cli_identify_rejects_a_log_in_the_wrong_format(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,gripper_cmd_rad\n0.0,0.1\n0.015,0.1\n")
+    rc = main(["identify", str(bad), "--params", "core.backlash"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "bad.csv" in err and "missing column" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_identify_rejects_frames_that_are_not_15_ms(synthetic_log, tmp_path, capsys):
+    _, log = synthetic_log
+    log.time_s = log.time_s * 2.0
+    path = log.write(tmp_path / "slow.csv")
+    rc = main(["identify", str(path), "--params", "core.backlash"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "15 ms" in err
+    assert np.isfinite(log.time_s).all()
