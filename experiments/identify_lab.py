@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         scored[n] = {"estimate": result.estimates[n], "truth": truth[n], "start": result.start[n], "relative_error": err,
                      "ci95": [lo, hi], "identifiable": result.identifiable[n], "note": result.notes[n],
                      "tolerance": TOLERANCE[kind], "within_tolerance": ok}
-        rows.append([n, result.start[n], result.estimates[n], f"[{lo:.4g}, {hi:.4g}]", truth[n], f"{err:+.1%}",
+        rows.append([f"`{n}`", f"{result.start[n]:.4g}", f"{result.estimates[n]:.4g}", f"[{lo:.4g}, {hi:.4g}]", f"{truth[n]:.4g}", f"{err:+.1%}",
                      f"{TOLERANCE[kind]:.0%}", "yes" if ok else "NO" + ("" if result.identifiable[n] else " (not identifiable: " + result.notes[n] + ")")])
     metrics = {
         "manoeuvres": list(manoeuvres), "parameters": scored, "rollouts": result.rollouts, "batches": result.batches,

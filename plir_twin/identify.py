@@ -28,10 +28,15 @@ Python between ``Batch.step`` calls, and the parameters change compiled model fi
 (friction, backlash ranges, masses, geometry) that only a rebuild from
 :mod:`plir_twin.params` sets consistently.
 
-Confidence intervals: the Gauss-Newton covariance s^2 (J^T J)^-1 at the solution, inflated by
-the residuals' autocorrelation (consecutive frames are not independent: the effective number
-of samples is m / (1 + 2 sum rho_k)), as +-1.96 standard deviations. A parameter whose column
-of J is (numerically) zero, that lies in a near-null direction of J (rank deficiency), or whose
+Confidence intervals: along each parameter a parabola is fitted to the cost at -20% .. +20% of
+its start value (one batch); its curvature k gives the variance 2 s^2 / k (Laplace), s^2 the
+residual's variance per independent sample (consecutive frames are not independent: the
+effective number of samples is m / (1 + 2 sum rho_k)), reported as +-1.96 standard deviations.
+A curvature from the wide profile rather than a small-step Jacobian, because the cost is rough
+at small steps and a local slope would claim far too much confidence. The intervals cover
+measurement noise, not model error (what the twin gets structurally wrong). A parameter whose
+column of the Jacobian is (numerically) zero, that lies in a near-null direction of it (rank
+deficiency), along which the cost does not rise or keeps falling beyond the profile, or whose
 interval is wider than the estimate itself is reported as not identifiable from these logs,
 with the reason, instead of a confident value.
 """
@@ -384,6 +389,36 @@ def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0:
     return x, f"stopped after {max_iterations} iterations (step {step.max():.3g} of the start values)"
 
 
+PROFILE_STEPS = (-0.2, -0.1, -0.05, 0.05, 0.1, 0.2)  # of the start value
+PROFILE_SPAN = 0.2
+
+
+def _profiles(problem: "_Problem", x, lb, ub, c0: float) -> list[tuple[float, float]]:
+    """Per parameter: (curvature, vertex offset) of a parabola fitted to the robust cost at the
+    estimate and at PROFILE_STEPS along that parameter alone (all points in one batch)."""
+    n = len(x)
+    pts, where = [], []
+    for i in range(n):
+        for d in PROFILE_STEPS:
+            y = x.copy()
+            y[i] = np.clip(x[i] + d, lb[i], ub[i])
+            if y[i] != x[i]:
+                pts.append(y)
+                where.append((i, y[i] - x[i]))
+    costs = [robust_cost(r) for r in problem.residuals_many(pts)] if pts else []
+    out = []
+    for i in range(n):
+        d = [0.0] + [dd for (k, dd), c in zip(where, costs) if k == i and math.isfinite(c)]
+        c = [c0] + [c for (k, _), c in zip(where, costs) if k == i and math.isfinite(c)]
+        if len(d) < 3:
+            out.append((0.0, 0.0))
+            continue
+        A = np.column_stack([np.ones(len(d)), d, 0.5 * np.square(d)])
+        a, b, k = np.linalg.lstsq(A, np.array(c), rcond=None)[0]
+        out.append((float(k), float(-b / k) if k > 0 else 0.0))
+    return out
+
+
 def identify(
     logs: list[LabLog],
     names,
@@ -474,44 +509,50 @@ def identify(
     x, message = _pattern_search(problem, x0, lb, ub, max_iterations)
     r = fun(x)
     J = jac(x)
-    # covariance in x units, with the residuals' correlation in time
-    m = len(r)
-    dof = max(m - n, 1)
-    s2 = float(r @ r) / dof
-    factor = max(_autocorrelation_factor(r, problem.lengths, len(problem.joints)), 1.0)
+    # identifiability from the Jacobian: zero columns and near-null directions
     U, S, Vt = np.linalg.svd(J, full_matrices=False)
     rank_tol = S.max() * max(J.shape) * 1e-10 if S.size and S.max() > 0 else 0.0
     col = np.linalg.norm(J, axis=0)
     null_dirs = Vt[S <= max(rank_tol, S.max() * 1e-6 if S.size else 0.0)]
-    Sinv = np.where(S > rank_tol, 1.0 / np.where(S > 0, S, 1.0) ** 2, 0.0)
-    cov = (Vt.T * Sinv) @ Vt * s2 * factor
+    # intervals from the cost's profile along each parameter (one batch): a parabola through the
+    # cost at -20%..+20% of the start value; its curvature gives the variance (Laplace), with the
+    # noise level from the residual and the number of independent samples from its autocorrelation
+    m_eff = np.count_nonzero(r) / max(_autocorrelation_factor(r, problem.lengths, len(problem.joints)), 1.0)
+    c_min = robust_cost(r)
+    s2 = c_min / max(m_eff - n, 1.0)
+    profile = _profiles(problem, x, lb, ub, c_min)
     est, ci, std, ident, notes = {}, {}, {}, {}, {}
     at_bound = []
     zero = col <= 1e-9 * max(col.max(), 1e-300)
     for i, name in enumerate(names):
         v = float((x0[i] if zero[i] else x[i]) * scale[i])  # nothing informs it: it keeps its start value
         est[name] = v
-        sd = float(math.sqrt(max(cov[i, i], 0.0)) * scale[i])
+        curvature, vertex = profile[i]
+        sd = float(math.sqrt(2.0 * s2 / curvature) * scale[i]) if curvature > 0 else float("inf")
         reason = ""
         if zero[i]:
             reason = "the logs do not depend on it (zero sensitivity: the joint does not move or the effect is absent)"
         elif len(null_dirs) and np.abs(null_dirs[:, i]).max() > 0.3:
             partners = [names[k] for k in np.argsort(-np.abs(null_dirs[0]))[:3] if k != i and abs(null_dirs[0][k]) > 0.3]
             reason = "rank-deficient Jacobian: only a combination with " + (", ".join(partners) or "other parameters") + " is determined"
+        elif not curvature > 0:
+            reason = "the cost does not rise around the estimate (flat or rough within +-20% of the start value)"
+        elif abs(vertex) > PROFILE_SPAN:
+            reason = f"the cost keeps falling beyond +-20% of the start value along it (rough cost; the search stopped at {v:.4g})"
         elif 1.96 * sd > abs(v):
             reason = f"95% interval wider than the estimate itself (+-{1.96 * sd:.3g})"
         if reason:
             ident[name] = False
             notes[name] = reason
             low, high = lo[i], hi[i]
-            if not (zero[i] or reason.startswith("rank")):
+            if math.isfinite(sd) and not (zero[i] or reason.startswith("rank")):
                 low, high = max(lo[i], v - 1.96 * sd), min(hi[i], v + 1.96 * sd)
             ci[name] = [float(low), float(high)]
         else:
             ident[name] = True
             notes[name] = ""
             ci[name] = [v - 1.96 * sd, v + 1.96 * sd]
-        std[name] = sd
+        std[name] = sd if math.isfinite(sd) else None
         if x[i] <= lb[i] + 1e-6 * (ub[i] - lb[i]) or x[i] >= ub[i] - 1e-6 * (ub[i] - lb[i]):
             at_bound.append(name)
     return IdentificationResult(

@@ -562,7 +562,12 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
         backend = _SingleBackend(model, states[0])
     else:
         backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
-    raw = _rollout(backend, layout, params_list, splines, durations, options_list, unstable="flag")
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda message: None)  # flagged below; no console noise per candidate
+    try:
+        raw = _rollout(backend, layout, params_list, splines, durations, options_list, unstable="flag")
+    finally:
+        mujoco.set_mju_user_warning(previous)
     out = []
     for i in range(len(commands)):
         K = int(raw["frames"][i])
