@@ -288,6 +288,26 @@ class _Problem:
                 self._cache[x.tobytes()] = self.split(sims)
         return [self._cache[x.tobytes()] for x in xs]
 
+    @property
+    def groups(self) -> list[int | None]:
+        """Per parameter: the chain index of the joint whose signals judge it (None: all of them)."""
+        return [self.joints.index(n.split(".", 1)[0]) if n.split(".", 1)[0] in self.joints else None for n in self.names]
+
+    def costs(self, r: np.ndarray) -> tuple[float, np.ndarray]:
+        """Robust cost of a residual vector in total and per joint (angle and current together)."""
+        nj = len(self.joints)
+        if not np.all(np.isfinite(r)):
+            return math.inf, np.full(nj, math.inf)
+        z = (r / F_SCALE) ** 2
+        rho = F_SCALE**2 * 2.0 * (np.sqrt(1.0 + z) - 1.0)
+        per = np.zeros(nj)
+        pos = 0
+        for K in self.lengths:
+            for _block in range(2):
+                per += rho[pos:pos + K * nj].reshape(K, nj).sum(axis=0)
+                pos += K * nj
+        return float(per.sum()), per
+
     def rms_by_signal(self, r: np.ndarray) -> dict[str, float]:
         """RMS residual per signal in its unit, over all logs."""
         sq = {f"{kind}.{j}": 0.0 for kind in ("angle", "current") for j in self.joints}
@@ -340,17 +360,26 @@ def robust_cost(r: np.ndarray) -> float:
 
 
 def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0: float = 0.2, step_min: float = 0.01):
-    """Batched compass search on the robust cost (x relative to the start values).
+    """Batched compass search (x relative to the start values).
 
-    Every iteration steps all 2n neighbours x +- step e_i in ONE batch of rollouts; the best
-    single move and the sum of all improving moves compete; with no improvement the step
-    halves, down to ``step_min`` (1% of the start value). Robust where the residual is rough:
-    stick-slip, gap impacts and the integrator's limit cycle at holds make it piecewise smooth
-    at the 1-5% scale, where finite-difference Gauss-Newton steps stall.
+    Every iteration steps all 2n neighbours x +- step_i e_i in ONE batch of rollouts. A move of
+    an actuator's parameter is judged by the robust cost of that actuator's own joint (angle and
+    current), a geometry or mass parameter by the whole cost: each joint's signals answer for its
+    own friction and backlash, and the other joints' noise does not decide. All improving moves
+    together are taken when that lowers the whole cost, else the single most improving one; a
+    parameter whose step finds nothing halves its step, down to ``step_min`` (1% of the start
+    value). Robust where the residual is rough: stick-slip, gap impacts and the integrator's limit
+    cycle at holds make it piecewise smooth at the 1-5% scale, where finite-difference
+    Gauss-Newton steps stall.
     """
     n = len(x0)
+    groups = problem.groups
+
+    def own(i, total, per_joint):
+        return total if groups[i] is None else per_joint[groups[i]]
+
     x = x0.copy()
-    fx = robust_cost(problem.residuals_many([x])[0])
+    total, per_joint = problem.costs(problem.residuals_many([x])[0])
     step = np.full(n, step0)
     for it in range(max_iterations):
         pts, moves = [], []
@@ -363,30 +392,32 @@ def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0:
                     moves.append((i, y[i] - x[i]))
         if not pts:
             break
-        costs = [robust_cost(r) for r in problem.residuals_many(pts)]
-        best = int(np.argmin(costs))
-        improving = {}
-        for (i, d), c in zip(moves, costs):
-            if c < fx and (i not in improving or c < improving[i][1]):
-                improving[i] = (d, c)
+        evals = [problem.costs(r) for r in problem.residuals_many(pts)]
+        improving = {}  # i -> (move, relative improvement of its own cost)
+        for (i, d), (t, pj) in zip(moves, evals):
+            base = own(i, total, per_joint)
+            c = own(i, t, pj)
+            gain = (base - c) / base if base > 0 else 0.0
+            if c < base and (i not in improving or gain > improving[i][1]):
+                improving[i] = (d, gain)
+        for i in range(n):
+            if i not in improving:
+                step[i] = max(step[i] / 2.0, step_min)
         if not improving:
             if np.all(step <= step_min * (1 + 1e-9)):
                 return x, f"converged: no move of {step_min:.0%} of a start value lowers the cost (after {it + 1} iterations)"
-            step = np.maximum(step / 2.0, step_min)
             continue
-        candidates = [pts[best]]
-        if len(improving) > 1:
-            combo = x.copy()
-            for i, (d, _) in improving.items():
-                combo[i] = np.clip(x[i] + d, lb[i], ub[i])
-            candidates.append(combo)
-            c_combo = robust_cost(problem.residuals_many([combo])[0])
-            costs_c = [costs[best], c_combo]
+        combo = x.copy()
+        for i, (d, _) in improving.items():
+            combo[i] = np.clip(x[i] + d, lb[i], ub[i])
+        t, pj = problem.costs(problem.residuals_many([combo])[0]) if len(improving) > 1 else (math.inf, None)
+        if t < total:
+            x, total, per_joint = combo, t, pj
         else:
-            costs_c = [costs[best]]
-        k = int(np.argmin(costs_c))
-        x, fx = candidates[k], costs_c[k]
-    return x, f"stopped after {max_iterations} iterations (step {step.max():.3g} of the start values)"
+            i = max(improving, key=lambda k: improving[k][1])
+            k = next(m for m, (ii, d) in enumerate(moves) if ii == i and d == improving[i][0])
+            x, (total, per_joint) = pts[k], evals[k]
+    return x, f"stopped after {max_iterations} iterations (largest step {step.max():.3g} of the start values)"
 
 
 PROFILE_STEPS = (-0.2, -0.1, -0.05, 0.05, 0.1, 0.2)  # of the start value
