@@ -312,6 +312,12 @@ on the limit boundary, where the fit ends: the Table 4.2 point lies on that boun
 The calibrated robot: arms {ov['geometry.arm_length']:.3f} m, core {ov['geometry.core_length']:.3f} m, grippers {ov['mass.gripper']:.3f} kg,
 arms {ov['mass.arm']:.3f} kg, core {ov['mass.core']:.3f} kg (total {mass_total:.2f} kg against the defaults' 6.2 kg), V_max = {v:.2f} V.
 
+**Not made the defaults.** The fit improves the agreement with the dissertation's ID-model numbers only by making the
+robot too light to carry its battery and fitPC-2i and by lowering the 12 V bus, so these are effective values, not a
+better description of the robot: they ship as the overlay `models/calibrated_thesis.toml` (use
+`--params models/calibrated_thesis.toml` to compare with Chapter 4) and the defaults stay the chosen physical ones
+(models/README.md says why).
+
 * **The charges force a light robot.** The dissertation's J less I_C T leaves only a small actuator current; the twin's
   ID model draws most of its current holding the robot against gravity (the gripper and rear arm joints), so the
   fit can only reduce that current by reducing the masses, to a total well below what a robot carrying a battery,
