@@ -12,13 +12,20 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "experiments" / "scenarios"
 
 
-def output_dir(name: str, argv=None) -> Path:
+def parse_args(name: str, argv=None, quick: str | None = None) -> tuple[Path, argparse.Namespace]:
+    """``--out`` (default renders/NAME, created) and, when ``quick`` is its help text, ``--quick``."""
     ap = argparse.ArgumentParser(description=f"experiment {name}")
     ap.add_argument("--out", default=str(ROOT / "renders" / name), help="output folder (default renders/NAME)")
+    if quick:
+        ap.add_argument("--quick", action="store_true", help=quick)
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    return out
+    return out, args
+
+
+def output_dir(name: str, argv=None) -> Path:
+    return parse_args(name, argv)[0]
 
 
 def write_metrics(out: Path, metrics: dict) -> Path:

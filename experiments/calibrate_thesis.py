@@ -11,7 +11,6 @@ masses-fixed variant, the ID-model ITO grid and the closed-loop optimisations (f
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -23,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from _common import ROOT, table, write_metrics  # noqa: E402
+from _common import parse_args, table, write_metrics  # noqa: E402
 from plir_twin import calibrate as cal  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.params import Params, overlay_text  # noqa: E402
@@ -64,12 +63,7 @@ def _figure(out: Path, default_eval, results: list[tuple[str, object]]) -> Path:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "renders" / "calibrate_thesis"))
-    ap.add_argument("--quick", action="store_true", help="a few trust-region steps, no extra starts or closed-loop optimisations (tests)")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out, args = parse_args("calibrate_thesis", argv, quick="a few trust-region steps, no extra starts or closed-loop optimisations (tests)")
     t_start = time.perf_counter()
     quick = args.quick
     nfev = 4 if quick else 400

@@ -10,7 +10,6 @@ Landscapes are checkpointed under OUT/landscapes/ and reused when the script run
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -20,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from _common import ROOT, SCENARIOS, table, write_metrics  # noqa: E402
+from _common import parse_args, SCENARIOS, table, write_metrics  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.optimise import optimise  # noqa: E402
 from plir_twin.params import Params  # noqa: E402
@@ -135,12 +134,7 @@ def _local_minimum_note(case: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "renders" / "chapter4"))
-    ap.add_argument("--quick", action="store_true", help="coarse ITO grids (for tests)")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out, args = parse_args("chapter4", argv, quick="coarse ITO grids (for tests)")
     p = Params()
     step = 0.3 if args.quick else 0.1
     m = {

@@ -10,13 +10,10 @@ be (plir identify); the hidden truth is used only to score the estimates.
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
-import numpy as np
 
-from _common import ROOT, SCENARIOS, table, write_metrics
+from _common import parse_args, SCENARIOS, table, write_metrics
 from plir_twin import labstandin
 from plir_twin.identify import fit_figure, identify, report_markdown, simulated_signals
 from plir_twin.kinematics import Kinematics
@@ -53,12 +50,7 @@ def command(key: str):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "renders" / "identify_lab"))
-    ap.add_argument("--quick", action="store_true", help="one actuator (front arm) from one log")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out, args = parse_args("identify_lab", argv, quick="one actuator (front arm) from one log")
     manoeuvres = MANOEUVRES[:1] if args.quick else MANOEUVRES
     actuators = ("front_arm",) if args.quick else ACTUATORS
     names = [f"{a}.{k}" for a in actuators for k in KINDS]

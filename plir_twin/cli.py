@@ -189,7 +189,6 @@ def _with_avoidance(scenario, params):
 
 # ------------------------------------------------------------------ solve
 def cmd_solve(args) -> int:
-    from .io import write_text_atomic
     from .scenario import load as load_scenario
     from .solver import solve
 

@@ -14,7 +14,6 @@ battery peak current (eq. 2.31). Cost (Section 2.6.2): J (eq. 2.33) and J^P (eq.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import mujoco

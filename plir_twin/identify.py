@@ -64,6 +64,7 @@ ACTUATOR_FITTABLE = (
 SECTION_FITTABLE = ("geometry.", "mass.", "line.")
 MOVING_SPEED = 0.005  # rad/s: a joint commanded faster than this is moving
 MOVING_TAIL_S = 0.3  # s: its signals count this long before and after it moves
+CACHE_SIZE = 256  # residual vectors kept (a few tens of kB each)
 FD_STEP = 0.05  # forward-difference step, relative to the parameter's scale (stick-slip makes the residual rough below that)
 
 
@@ -286,77 +287,75 @@ class _Problem:
         if todo:
             for x, sims in zip(todo, self.simulate_many(todo)):
                 self._cache[x.tobytes()] = self.split(sims)
-        return [self._cache[x.tobytes()] for x in xs]
+        out = [self._cache[x.tobytes()] for x in xs]
+        while len(self._cache) > CACHE_SIZE:  # a search revisits only its recent points
+            del self._cache[next(iter(self._cache))]
+        return out
 
     @property
     def groups(self) -> list[int | None]:
         """Per parameter: the chain index of the joint whose signals judge it (None: all of them)."""
         return [self.joints.index(n.split(".", 1)[0]) if n.split(".", 1)[0] in self.joints else None for n in self.names]
 
+    def blocks(self, r: np.ndarray):
+        """The residual vector's layout: per log an angle block then a current block, each (K, joints)."""
+        nj = len(self.joints)
+        pos = 0
+        for K in self.lengths:
+            for kind in ("angle", "current"):
+                yield kind, r[pos:pos + K * nj].reshape(K, nj)
+                pos += K * nj
+
     def costs(self, r: np.ndarray) -> tuple[float, np.ndarray]:
         """Robust cost of a residual vector in total and per joint (angle and current together)."""
         nj = len(self.joints)
         if not np.all(np.isfinite(r)):
             return math.inf, np.full(nj, math.inf)
-        z = (r / F_SCALE) ** 2
-        rho = F_SCALE**2 * 2.0 * (np.sqrt(1.0 + z) - 1.0)
-        per = np.zeros(nj)
-        pos = 0
-        for K in self.lengths:
-            for _block in range(2):
-                per += rho[pos:pos + K * nj].reshape(K, nj).sum(axis=0)
-                pos += K * nj
+        per = sum(_soft_l1(block).sum(axis=0) for _, block in self.blocks(r))
         return float(per.sum()), per
 
     def rms_by_signal(self, r: np.ndarray) -> dict[str, float]:
         """RMS residual per signal in its unit, over all logs."""
         sq = {f"{kind}.{j}": 0.0 for kind in ("angle", "current") for j in self.joints}
-        count = 0
-        pos = 0
-        for K in self.lengths:
-            nj = len(self.joints)
-            a = r[pos:pos + K * nj].reshape(K, nj) * self.sigma_angle
-            pos += K * nj
-            c = r[pos:pos + K * nj].reshape(K, nj) * self.sigma_current
-            pos += K * nj
+        sigma = {"angle": self.sigma_angle, "current": self.sigma_current}
+        for kind, block in self.blocks(r):
             for k, j in enumerate(self.joints):
-                sq[f"angle.{j}"] += float((a[:, k] ** 2).sum())
-                sq[f"current.{j}"] += float((c[:, k] ** 2).sum())
-            count += K
+                sq[f"{kind}.{j}"] += float(((block[:, k] * sigma[kind]) ** 2).sum())
+        count = sum(self.lengths)
         return {k: math.sqrt(v / count) for k, v in sq.items()}
 
 
-def _autocorrelation_factor(r: np.ndarray, lengths, nj: int, max_lag: int = 50) -> float:
+def _autocorrelation_factor(problem: "_Problem", r: np.ndarray, max_lag: int = 50) -> float:
     """1 + 2 sum_k rho_k of the residual series (per signal, averaged): how many consecutive frames
     one independent sample is worth."""
     factors = []
-    pos = 0
-    for K in lengths:
-        for _block in range(2):
-            block = r[pos:pos + K * nj].reshape(K, nj)
-            pos += K * nj
-            for k in range(nj):
-                s = block[:, k] - block[:, k].mean()
-                var = float(s @ s)
-                if var <= 0 or K < 4:
-                    continue
-                L = min(max_lag, K // 4)
-                rho = np.array([float(s[:-lag] @ s[lag:]) / var for lag in range(1, L + 1)])
-                # sum until the autocorrelation first drops below zero (the usual truncation)
-                neg = np.flatnonzero(rho <= 0)
-                rho = rho[: neg[0]] if len(neg) else rho
-                factors.append(1.0 + 2.0 * float(rho.sum()))
+    for _, block in problem.blocks(r):
+        K = len(block)
+        for k in range(block.shape[1]):
+            s = block[:, k] - block[:, k].mean()
+            var = float(s @ s)
+            if var <= 0 or K < 4:
+                continue
+            L = min(max_lag, K // 4)
+            rho = np.array([float(s[:-lag] @ s[lag:]) / var for lag in range(1, L + 1)])
+            # sum until the autocorrelation first drops below zero (the usual truncation)
+            neg = np.flatnonzero(rho <= 0)
+            rho = rho[: neg[0]] if len(neg) else rho
+            factors.append(1.0 + 2.0 * float(rho.sum()))
     return float(np.median(factors)) if factors else 1.0
 
 
 F_SCALE = 3.0  # residuals beyond 3 sensor resolutions count linearly (soft L1)
 
 
+def _soft_l1(r: np.ndarray) -> np.ndarray:
+    """Soft-L1 loss per normalised residual: quadratic near zero, linear beyond ``F_SCALE``."""
+    return F_SCALE**2 * 2.0 * (np.sqrt(1.0 + (r / F_SCALE) ** 2) - 1.0)
+
+
 def robust_cost(r: np.ndarray) -> float:
-    """Soft-L1 cost of normalised residuals: quadratic near zero, linear beyond ``F_SCALE``
-    (a dropped packet's current spike must not pull the estimates)."""
-    z = (r / F_SCALE) ** 2
-    return float(F_SCALE**2 * np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
+    """Soft-L1 cost of normalised residuals (a dropped packet's current spike must not pull the estimates)."""
+    return float(np.sum(_soft_l1(r)))
 
 
 def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0: float = 0.2, step_min: float = 0.01):
@@ -548,7 +547,7 @@ def identify(
     # intervals from the cost's profile along each parameter (one batch): a parabola through the
     # cost at -20%..+20% of the start value; its curvature gives the variance (Laplace), with the
     # noise level from the residual and the number of independent samples from its autocorrelation
-    m_eff = np.count_nonzero(r) / max(_autocorrelation_factor(r, problem.lengths, len(problem.joints)), 1.0)
+    m_eff = np.count_nonzero(r) / max(_autocorrelation_factor(problem, r), 1.0)
     c_min = robust_cost(r)
     s2 = c_min / max(m_eff - n, 1.0)
     profile = _profiles(problem, x, lb, ub, c_min)

@@ -274,7 +274,7 @@ def lazy_theta_star(ws: Workspace, start, goal) -> PlanResult:
             break
         closed.add(u)
         expansions += 1
-        gu, pu = gcost[u], parent[u]
+        pu = parent[u]
         gpu = gcost[pu]
         for v in ws.neighbours(u)[0]:
             if v in closed:

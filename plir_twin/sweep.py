@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import PlirError, ScenarioError
+from .exceptions import PlirError
 from .io import write_text_atomic
 from .params import Params
 from .scenario import Scenario

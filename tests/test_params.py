@@ -1,10 +1,8 @@
-import math
-
 import pytest
 from hypothesis import given, settings, strategies as st
 
 from plir_twin.exceptions import ParameterError
-from plir_twin.params import ACTUATORS, NAMES, Params, overlay_text, read_overlay, spec
+from plir_twin.params import NAMES, Params, overlay_text, read_overlay, spec
 
 
 def test_defaults_are_the_dissertation_tables():

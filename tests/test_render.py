@@ -1,7 +1,6 @@
 """Off-screen video, contact sheets and figures: real content, not mere existence."""
 
 import json
-import re
 
 import numpy as np
 import pytest
