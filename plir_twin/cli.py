@@ -426,15 +426,15 @@ def cmd_identify(args) -> int:
         logs, names, starts=args.starts, seed=args.seed, workers=args.workers, scheduler=args.scheduler, base=base,
         start=start, bounds=bounds, sensors=args.sensors, current_cutoff_hz=args.cutoff or None,
         integrator_off_at_setpoint=args.integrator_off_at_setpoint, max_iterations=args.max_iterations,
-        log_names=[str(p) for p in args.logs],
+        log_names=[str(p) for p in args.logs], replay_spikes_A=args.replay_spikes,
     )
     doc = best.to_json()
     doc["starts"] = [{"start": r.start, "estimates": r.estimates, "cost": r.cost} for r in runs]
     out = Path(args.out)
     files = [write_text_atomic(out / "identified.toml", best.overlay("Overlay for --params, written by plir identify"))]
     note = "logs: " + "; ".join(sorted({lg.source for lg in logs}))
-    before = simulated_signals(logs, base.replace(best.start), args.sensors, args.integrator_off_at_setpoint)
-    after = simulated_signals(logs, base.replace(best.estimates), args.sensors, args.integrator_off_at_setpoint)
+    before = simulated_signals(logs, base.replace(best.start), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
+    after = simulated_signals(logs, base.replace(best.estimates), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
     for k, (lg, b, a) in enumerate(zip(logs, before, after)):
         files.append(save_figure(fit_figure(lg, b, a, f"identification fit: {Path(args.logs[k]).name}", note), out / f"fit_{k}_{Path(args.logs[k]).stem}.png"))
     files.append(write_text_atomic(out / "report.md", report_markdown(best) + f"\nData: {note}\n"))
@@ -557,6 +557,9 @@ def build_parser() -> argparse.ArgumentParser:
     idf.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="sensor model in the simulated loop (default ideal)")
     idf.add_argument("--cutoff", type=_nonnegative, default=2.0, metavar="HZ", help="low-pass of the currents before comparison (0: none; default 2 Hz)")
     idf.add_argument("--integrator-off-at-setpoint", action="store_true", help="the logs were recorded with Section 6.1.1's integrator switch-off")
+    idf.add_argument("--replay-spikes", type=_nonnegative, metavar="A", default=None,
+                     help="replay the logs' one-frame current spikes above A amperes (dropped packets) into the simulated loop; "
+                          "for logs of a soft loop such as the break-away test (plir_twin.manoeuvres), not the Table A.3 loops")
     idf.add_argument("--max-iterations", type=int, default=30, metavar="N", help="Jacobians at most per start (default 30)")
     idf.add_argument("--starts", type=int, default=1, metavar="N", help="multi-start: N fits from the start and N-1 random starts (default 1)")
     idf.add_argument("--seed", type=int, default=0, help="seed of the random starts")

@@ -107,6 +107,25 @@ def default_bounds(name: str, start: float) -> tuple[float, float]:
     return lo, hi
 
 
+def logged_spikes(log: LabLog, threshold_A: float) -> np.ndarray:
+    """Current commands to replay from a log: (frames, joints), NaN except where the measured current
+    is a one-frame spike of more than ``threshold_A`` against its neighbours' mean (a dropped command
+    packet's erroneous set-point, Section 6.1.1). The current measured at frame m is the command of
+    frame m - 1 (it is sampled before the next command), so that is where the spike is put back.
+    A model cannot predict those spikes, and on a joint near break-away one of them decides when it
+    starts to move."""
+    i = log.current_A
+    out = np.full_like(i, np.nan)
+    if len(i) < 3:
+        return out
+    d = np.abs(i[1:-1] - 0.5 * (i[:-2] + i[2:]))
+    pad = np.pad(d, ((1, 1), (0, 0)))
+    hit = (d > threshold_A) & (d >= pad[:-2]) & (d > pad[2:])  # the spike's frame, not its neighbours (half as far off)
+    rows, cols = np.nonzero(hit)
+    out[rows, cols] = i[rows + 1, cols]  # log frame rows + 1 -> command frame rows
+    return out
+
+
 def reference_from_log(log: LabLog) -> JointReference:
     """The log's commanded angles as the closed loop's reference (frames relative to the first)."""
     t = log.time_s - log.time_s[0]
@@ -167,7 +186,7 @@ class _Problem:
 
     def __init__(self, logs: list[LabLog], names, base: Params, scale: np.ndarray, sensors: str, nthread: int | None,
                  current_cutoff_hz: float | None, seeds: int = 1, integrator_off_at_setpoint: bool = False,
-                 moving_only: bool = True):
+                 moving_only: bool = True, replay_spikes_A: float | None = None):
         if not logs:
             raise IdentificationError("no log given")
         grippers = {log.gripper for log in logs}
@@ -190,9 +209,12 @@ class _Problem:
         self.refs = [reference_from_log(log) for log in logs]
         ideal = sensors == "ideal"
         self.seeds = 1 if ideal else max(int(seeds), 1)
-        self.options = [
-            Options(seed=k, ideal_sensors=ideal, pre_hold_s=0.0, post_hold_s=0.0, integrator_off_at_setpoint=integrator_off_at_setpoint)
-            for k in range(self.seeds)
+        overrides = [logged_spikes(log, replay_spikes_A) if replay_spikes_A else None for log in logs]
+        self.spikes_replayed = sum(int(np.isfinite(o).sum()) for o in overrides if o is not None)
+        self.options = [  # per log, per noise draw
+            [Options(seed=k, ideal_sensors=ideal, pre_hold_s=0.0, post_hold_s=0.0, integrator_off_at_setpoint=integrator_off_at_setpoint,
+                     command_override=ov) for k in range(self.seeds)]
+            for ov in overrides
         ]
         self.nthread = nthread
         self.rollouts = 0
@@ -246,8 +268,8 @@ class _Problem:
         plist = [self.params_at(x) for x in xs]
         cmds, ps, opts = [], [], []
         for p in plist:
-            for ref in self.refs:
-                for o in self.options:
+            for ref, log_options in zip(self.refs, self.options):
+                for o in log_options:
                     cmds.append(ref)
                     ps.append(p)
                     opts.append(o)
@@ -463,6 +485,7 @@ def identify(
     max_iterations: int = 30,
     nthread: int | None = None,
     log_names: list[str] | None = None,
+    replay_spikes_A: float | None = None,
 ) -> IdentificationResult:
     """Fit ``names`` to ``logs``; see the module docstring.
 
@@ -473,6 +496,11 @@ def identify(
     ``current_cutoff_hz``: low-pass of the currents before they are compared (None: raw).
     ``integrator_off_at_setpoint``: the controller option the log was recorded with.
     ``max_iterations``: pattern-search iterations at most (each one batch of 2 n x logs rollouts).
+    ``replay_spikes_A``: put the logs' one-frame current spikes larger than this back into the
+    simulated loop as commands (:func:`logged_spikes`: dropped packets); None: off. Use it where the
+    loop's own current steps are well below it (the break-away test's soft loop: 0.2 A per
+    potentiometer step), not under the Table A.3/A.4 loops, whose derivative gain makes every
+    potentiometer step a 3-5 A spike.
     """
     t0 = time.perf_counter()
     names = check_names(names)
@@ -501,7 +529,8 @@ def identify(
         if n not in names:
             raise ParameterError(f"bounds for '{n}', which is not among the parameters to identify")
     scale = np.array([abs(v) if v != 0 else max(abs(h), 1e-9) for v, h in zip(v0, hi)])
-    problem = _Problem(list(logs), names, base, scale, sensors, nthread, current_cutoff_hz, seeds, integrator_off_at_setpoint, moving_only)
+    problem = _Problem(list(logs), names, base, scale, sensors, nthread, current_cutoff_hz, seeds, integrator_off_at_setpoint, moving_only,
+                       replay_spikes_A)
     x0 = v0 / scale
     lb, ub = np.array(lo) / scale, np.array(hi) / scale
     # keep the start strictly inside (scipy's trust region needs it)
@@ -590,7 +619,7 @@ def identify(
         bounds={n: [lo[i], hi[i]] for i, n in enumerate(names)}, identifiable=ident, notes=notes,
         residual_rms=problem.rms_by_signal(r), residual_rms_start=problem.rms_by_signal(r0),
         cost_start=robust_cost(r0), cost=robust_cost(r), rollouts=problem.rollouts, batches=problem.batches,
-        wall_s=time.perf_counter() - t0, message=message, sensors=sensors,
+        wall_s=time.perf_counter() - t0, message=message + (f"; {problem.spikes_replayed} logged current spikes replayed" if replay_spikes_A else ""), sensors=sensors,
         logs=list(log_names or [log.source for log in logs]), singular_values=[float(s) for s in S],
         at_bound=at_bound, base_changed=dict(base.changed()),
     )
@@ -653,11 +682,13 @@ def identify_multistart(
     return best, done
 
 
-def simulated_signals(logs: list[LabLog], params: Params, sensors: str = "ideal", integrator_off_at_setpoint: bool = False) -> list[dict]:
+def simulated_signals(logs: list[LabLog], params: Params, sensors: str = "ideal", integrator_off_at_setpoint: bool = False,
+                      replay_spikes_A: float | None = None) -> list[dict]:
     """The twin's signals for each log's commands with ``params`` (for plots of the fit)."""
     refs = [reference_from_log(log) for log in logs]
-    opt = Options(ideal_sensors=sensors == "ideal", pre_hold_s=0.0, post_hold_s=0.0, integrator_off_at_setpoint=integrator_off_at_setpoint)
-    return rollout_signals(refs, [params] * len(refs), [opt] * len(refs))
+    opts = [Options(ideal_sensors=sensors == "ideal", pre_hold_s=0.0, post_hold_s=0.0, integrator_off_at_setpoint=integrator_off_at_setpoint,
+                    command_override=logged_spikes(log, replay_spikes_A) if replay_spikes_A else None) for log in logs]
+    return rollout_signals(refs, [params] * len(refs), opts)
 
 
 def fit_figure(log: LabLog, before: dict, after: dict, title: str, note: str):

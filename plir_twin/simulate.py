@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -58,6 +58,9 @@ class Options:
     integrator_off_at_setpoint: bool = False  # Section 6.1.1's improvement
     pre_hold_s: float | None = None  # default: protocol.pre_hold
     post_hold_s: float | None = None  # default: protocol.post_hold
+    # (frames, joints) current commands [A] that replace the controller's output where not NaN: a log's
+    # dropped-packet spikes replayed into the simulated loop (identification, plir_twin.identify)
+    command_override: np.ndarray | None = field(default=None, compare=False, repr=False)
 
 
 class _Layout:
@@ -295,6 +298,16 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
     if np.any(delay > 1):
         raise SimulationError("controller.delay_frames must be 0 or 1")
     delayed = (delay == 1)[:, None]
+    override = None
+    if any(o.command_override is not None for o in options):
+        override = np.full((K, n, nj), np.nan)
+        for i, o in enumerate(options):
+            if o.command_override is not None:
+                e = np.asarray(o.command_override, float)
+                if e.ndim != 2 or e.shape[1] != nj:
+                    raise SimulationError(f"command_override must be (frames, {nj}), got {e.shape}")
+                m = min(K, len(e))
+                override[:m, i] = e[:m]
 
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
     rec_q = np.empty((K, n, nq))
@@ -331,6 +344,8 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
             u = u.copy()
             hit = dr.drop[k]
             u[rows[hit], dr.drop_joint[k][hit]] = dr.spike[k][hit]
+        if override is not None:
+            u = np.where(np.isnan(override[k]), u, override[k])
         rec_u[k] = u
         backend.set_ctrl(u * kphi)
         backend.step(nstep)

@@ -1,4 +1,5 @@
-"""identify_lab's small version: one actuator (the front arm) from one stand-in log of the clamp manoeuvre."""
+"""identify_lab's small version: one actuator (the front arm) from one stand-in log of the clamp manoeuvre
+(the dynamic stage only)."""
 
 import json
 import subprocess
@@ -27,4 +28,5 @@ def test_identify_lab_quick(tmp_path):
     assert "lab stand-in" in report and "not hardware" in report
     assert f"{p['front_arm.coulomb_friction']['estimate']:.5g}" in report
     assert (tmp_path / "fit_clamp.png").stat().st_size > 10_000 and (tmp_path / "errors.png").exists()
+    assert (tmp_path / "logs" / "clamp.csv").exists() and "kp" in (tmp_path / "breakaway_controller.toml").read_text()
     assert "coulomb_friction" in (tmp_path / "identified.toml").read_text()

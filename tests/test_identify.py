@@ -114,6 +114,13 @@ def test_cli_identify_json_and_overlay(synthetic_log, tmp_path, capsys):
     assert Params().with_overlay(tmp_path / "out" / "identified.toml")["front_arm.coulomb_friction"] == pytest.approx(
         doc["estimates"]["front_arm.coulomb_friction"])
     assert (tmp_path / "out" / "report.md").exists() and list((tmp_path / "out").glob("fit_*.png"))
+    assert "spikes replayed" not in doc["message"]
+    # with --replay-spikes the message says how many were put back (under the Table A.3 loop the loop's own
+    # stick-slip kicks count too: hence the option is meant for the soft break-away loop)
+    rc = main(["identify", str(path), "--params", "front_arm.coulomb_friction", "--cutoff", "0", "--max-iterations", "2",
+               "--replay-spikes", "1", "--json", "--out", str(tmp_path / "out2")])
+    import re
+    assert rc == 0 and re.search(r"; \d+ logged current spikes replayed$", json.loads(capsys.readouterr().out)["message"])
 
 
 @pytest.mark.parametrize(
@@ -124,6 +131,7 @@ def test_cli_identify_json_and_overlay(synthetic_log, tmp_path, capsys):
         (["--params", "core.backlash", "--bounds", "core.backlash=0.04:0.05"], "exclude its start value"),
         (["--params", "core.backlash", "--bounds", "core.backlash=0.05"], "--bounds"),
         (["--params", "core.backlash", "--start", "mass.core=3"], "not among the parameters"),
+        (["--params", "core.backlash", "--replay-spikes", "-1"], "--replay-spikes"),
     ],
 )
 def test_cli_identify_bad_input_exits_2_with_one_line(synthetic_log, tmp_path, capsys, extra, message):
@@ -151,3 +159,29 @@ def test_cli_identify_rejects_frames_that_are_not_15_ms(synthetic_log, tmp_path,
     err = capsys.readouterr().err
     assert rc == 2 and "15 ms" in err
     assert np.isfinite(log.time_s).all()
+
+
+def test_logged_spikes_are_found_where_a_packet_was_dropped_and_replayed_they_reproduce_the_log():
+    """A noise-free log with dropped packets: the one-frame current spikes are found at the faulty frames,
+    and replayed into the simulated loop (the same parameters) they make it reproduce the log exactly;
+    without them it does not."""
+    from plir_twin.identify import _Problem, logged_spikes
+    from plir_twin.manoeuvres import breakaway_controller
+
+    p = Params(breakaway_controller())
+    ref = _front_arm_out_and_back(0.1)
+    rec = simulate(ref, p, Options(faults=0.05, seed=3, pre_hold_s=0.0, post_hold_s=0.0))
+    log = LabLog.from_record(rec, source="twin (test)")
+    spikes = logged_spikes(log, 1.0)
+    found = np.argwhere(np.isfinite(spikes))
+    assert len(found) >= 5
+    # replayed, the same parameters reproduce the log; without the replay they do not
+    with_replay = _Problem([log], ["front_arm.static_friction"], p, np.array([p["front_arm.static_friction"]]), "ideal", None, None,
+                           replay_spikes_A=1.0)
+    without = _Problem([log], ["front_arm.static_friction"], p, np.array([p["front_arm.static_friction"]]), "ideal", None, None)
+    x = np.array([1.0])
+    r_with, r_without = with_replay.residuals_many([x])[0], without.residuals_many([x])[0]
+    assert with_replay.spikes_replayed == len(found)
+    rms = lambda r: float(np.sqrt(np.mean(r ** 2)))  # noqa: E731
+    assert rms(r_with) < 0.05 * rms(r_without)  # (a drop whose set-point is within 1 A of the controller's is not found)
+    assert np.abs(r_without).max() > 10.0  # sensor resolutions: the unreplayed spikes are visible

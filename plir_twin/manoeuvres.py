@@ -1,0 +1,86 @@
+"""Identification manoeuvres: joint-space test commands to run on the robot (or the stand-in) and log.
+
+The dissertation's lab runs (Section 6.1) excite the joints the way an obstacle-avoidance
+manoeuvre does, which leaves some parameters unexcited: a joint's backlash shows only where
+its load torque changes sign (elsewhere gravity holds the gears on one flank), and under the
+Table A.3/A.4 loops static friction hides behind the derivative gain's current spikes (each
+potentiometer step is a 3-5 A spike for one frame, which shakes a joint loose before its
+current reaches the break-away level). The two tests here are built for those:
+
+- :func:`joint_sweep`: every joint in turn out and back from the home pose at about 0.1 rad/s,
+  the others holding, with the detached arm taken through the pose where its gravity torque
+  changes sign (the gap opens and closes there). Run it in both configurations: with the front
+  gripper detached the physical rear arm carries the core and the detached side, whose weight
+  never changes sign on it; with the rear gripper detached it is the distal arm.
+- :func:`breakaway_test`: slow ramps out and back on every joint under a soft loop
+  (:data:`BREAKAWAY_CONTROLLER`: k_p at 15% of the tables', no lead network), so that a
+  potentiometer step is a 0.06 A current step rather than a spike and every joint's current
+  rises steadily to its break-away level, as on the motor test bench. Identify its log with the
+  same controller overlay (``plir identify LOG --base breakaway_controller.toml``).
+
+Both return a :class:`~plir_twin.simulate.JointReference` (piecewise linear, chain order of the
+configuration), which ``plir_twin.simulate.simulate`` and ``plir_twin.labstandin.run`` take as
+their command.
+"""
+
+from __future__ import annotations
+
+from .kinematics import Kinematics
+from .params import ACTUATORS, Params, overlay_text
+from .simulate import JointReference
+
+# joint index (chain order), amplitude [rad] from home. The detached arm's gravity torque changes
+# sign about 0.15 rad below home, so -0.25 takes it through (in the rear configuration that arm is
+# the physical rear arm). The attached gripper's torque changes sign only about 0.3 rad below home,
+# and there the Table A.3 loop limit-cycles in the damped gap (22 A peak to peak after a -0.45 rad
+# swing, see models/README.md), so the sweep stays short of it: the gripper's backlash is left
+# unexcited, and identification reports it as such.
+SWEEP = {
+    "front": ((0, -0.15), (1, 0.2), (2, 0.25), (3, -0.25)),
+    "rear": ((3, -0.25),),
+}
+BREAKAWAY_RAMPS = ((0, -0.1), (1, 0.1), (2, 0.15), (3, -0.1))  # joint index, amplitude [rad]
+BREAKAWAY_KP_FACTOR = 0.15
+
+
+def breakaway_controller(base: Params | None = None) -> dict[str, float]:
+    """The break-away test's loop: every joint's k_p at 15% of its table value, no lead network
+    (T_d = 0), the integrator as in the tables. Stable on the arms' 4.8 kg m^2 reflected inertia
+    through the motors' Coulomb friction; about 0.2 A of current per potentiometer step."""
+    p = base if base is not None else Params()
+    out = {}
+    for a in ACTUATORS:
+        out[f"{a}.kp"] = p[f"{a}.kp"] * BREAKAWAY_KP_FACTOR
+        out[f"{a}.derivative_time"] = 0.0
+    return out
+
+
+def breakaway_controller_toml(base: Params | None = None) -> str:
+    return overlay_text(breakaway_controller(base), "The break-away test's controller (plir_twin.manoeuvres.breakaway_controller): "
+                        f"k_p at {BREAKAWAY_KP_FACTOR:.0%} of Tables A.3/A.4, no lead network.\n"
+                        "Identify a break-away log with this overlay as --base.")
+
+
+def _out_and_back(gripper: str, moves, ramp_s: float, hold_s: float, name: str, repeats: int = 1) -> JointReference:
+    home = Kinematics(gripper=gripper).home
+    times, poses = [0.0, 0.5], [home, home]
+    for joint, amp in moves:
+        out = home.copy()
+        out[joint] += amp
+        for _ in range(repeats):
+            for target in (out, home):
+                times += [times[-1] + ramp_s, times[-1] + ramp_s + hold_s]
+                poses += [target, target]
+    return JointReference(times, poses, gripper=gripper, name=name)
+
+
+def joint_sweep(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5) -> JointReference:
+    """Every joint of :data:`SWEEP` in turn out and back from home (ramps of ``ramp_s``, holds of
+    ``hold_s``), the others holding."""
+    return _out_and_back(gripper, SWEEP[gripper], ramp_s, hold_s, f"joint sweep ({gripper} gripper detached)")
+
+
+def breakaway_test(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5, repeats: int = 2) -> JointReference:
+    """Slow ramps out and back on every joint, ``repeats`` times each (every start of motion is one
+    break-away measurement), to be run under :func:`breakaway_controller`."""
+    return _out_and_back(gripper, BREAKAWAY_RAMPS, ramp_s, hold_s, f"break-away test ({gripper} gripper detached)", repeats)

@@ -1,0 +1,42 @@
+"""The identification manoeuvres excite what they are built for."""
+
+import numpy as np
+import pytest
+
+from plir_twin.kinematics import Kinematics
+from plir_twin.manoeuvres import breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.params import ACTUATORS, Params, read_overlay
+
+
+@pytest.mark.parametrize("gripper", ["front", "rear"])
+def test_joint_sweep_takes_the_distal_arm_through_its_torque_reversal(gripper):
+    """Backlash shows only where a joint's load changes sign: the sweep must cross that pose for the
+    detached arm's joint (chain index 3)."""
+    ref = joint_sweep(gripper)
+    kin = Kinematics(gripper=gripper)
+    t = np.arange(0.0, ref.duration_s, 0.05)
+    tau = np.array([kin.static_torque(q) for q in ref(t)])
+    for j in (3,):
+        assert tau[:, j].min() < -0.3 and tau[:, j].max() > 0.3, (j, tau[:, j].min(), tau[:, j].max())
+    # one joint moves at a time, the others hold their home angle
+    moving = np.abs(np.diff(ref(t), axis=0)) > 1e-9
+    assert moving.sum(axis=1).max() == 1
+    np.testing.assert_allclose(ref(0.0)[0], kin.home)
+    np.testing.assert_allclose(ref(ref.duration_s)[0], kin.home)
+
+
+def test_breakaway_test_ramps_every_joint_slowly_under_a_soft_loop(tmp_path):
+    ref = breakaway_test()
+    t = np.arange(0.0, ref.duration_s, 0.015)
+    speed = np.abs(np.gradient(ref(t), t, axis=0))
+    assert speed.max() < 0.08  # rad/s: the current rises over about a second before break-away
+    assert all(speed[:, j].max() > 0.04 for j in range(4))
+    assert np.sum(np.diff(np.sign(np.diff(ref(t)[:, 2]))) != 0) >= 7  # each ramp out and back twice: 4 starts of motion per joint
+    soft = breakaway_controller()
+    p = Params()
+    for a in ACTUATORS:
+        assert soft[f"{a}.kp"] == pytest.approx(0.15 * p[f"{a}.kp"])
+        assert soft[f"{a}.derivative_time"] == 0.0
+    path = tmp_path / "soft.toml"
+    path.write_text(breakaway_controller_toml())
+    assert read_overlay(path) == pytest.approx(soft)
