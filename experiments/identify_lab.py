@@ -185,7 +185,7 @@ step is a current spike of 3-5 A for one frame (the derivative gain), which shak
 before its current reaches the break-away level, so the dynamic logs show an *effective* static
 friction far below the real one (the dynamic stage's nuisance estimates). The break-away test runs a
 soft loop (`breakaway_controller.toml`: k_p at 15%, no lead network), in which a potentiometer step is
-a 0.2 A step and each joint's current rises steadily to its break-away level. Identify such a log
+a 0.07 A step and each joint's current rises steadily to its break-away level. Identify such a log
 with that overlay as the base: `plir identify logs/breakaway.csv --params ... --base breakaway_controller.toml`.
 
 {n_ok}/{len(names)} estimates within tolerance.

@@ -498,7 +498,7 @@ def identify(
     ``max_iterations``: pattern-search iterations at most (each one batch of 2 n x logs rollouts).
     ``replay_spikes_A``: put the logs' one-frame current spikes larger than this back into the
     simulated loop as commands (:func:`logged_spikes`: dropped packets); None: off. Use it where the
-    loop's own current steps are well below it (the break-away test's soft loop: 0.2 A per
+    loop's own current steps are well below it (the break-away test's soft loop: 0.07 A per
     potentiometer step), not under the Table A.3/A.4 loops, whose derivative gain makes every
     potentiometer step a 3-5 A spike.
     """

@@ -14,7 +14,7 @@ current reaches the break-away level). The two tests here are built for those:
   never changes sign on it; with the rear gripper detached it is the distal arm.
 - :func:`breakaway_test`: slow ramps out and back on every joint under a soft loop
   (:data:`BREAKAWAY_CONTROLLER`: k_p at 15% of the tables', no lead network), so that a
-  potentiometer step is a 0.06 A current step rather than a spike and every joint's current
+  potentiometer step is a 0.07 A current step rather than a spike and every joint's current
   rises steadily to its break-away level, as on the motor test bench. Identify its log with the
   same controller overlay (``plir identify LOG --base breakaway_controller.toml``).
 
@@ -46,7 +46,7 @@ BREAKAWAY_KP_FACTOR = 0.15
 def breakaway_controller(base: Params | None = None) -> dict[str, float]:
     """The break-away test's loop: every joint's k_p at 15% of its table value, no lead network
     (T_d = 0), the integrator as in the tables. Stable on the arms' 4.8 kg m^2 reflected inertia
-    through the motors' Coulomb friction; about 0.2 A of current per potentiometer step."""
+    through the motors' Coulomb friction; about 0.07 A of current per potentiometer step on the arms."""
     p = base if base is not None else Params()
     out = {}
     for a in ACTUATORS:
