@@ -362,8 +362,9 @@ ideal sensors, no faults, 1 s / 2 s protocol holds, J over the trajectory window
 
 Why the closed loop differs from the Simulink model, beyond the parameters calibrated here: the twin's closed loop has
 full dynamic coupling between the joints (the Simulink model couples only the static torque, Section 2.2.2), the
-robot swings about the line (line.damping chosen), and the gear gap is damped (`NAME.backlash_damping`, chosen to
-stop limit cycles in the gap); the Table A.3/A.4 PID with its derivative gain
+robot swings about the line (line.damping chosen), and the gear gap is damped on the gravity-loaded joints
+(`NAME.backlash_damping`, chosen to stop limit cycles in the gap) and almost free on the core, whose link its
+bearing friction (`core.link_friction`) holds on a reversal; the Table A.3/A.4 PID with its derivative gain
 (k_p / alpha = 3643 A/rad on the arms) produces current spikes that the limit ratios count (currents up to the stall
 current V_max / R, torques k_phi r i far above the ID model's); and static friction's break-away (0.04 N m x 488 = 19.5 N m
 at the arm joints) adds to the gravity torque. The closed loop's limits are the twin's, measured on the rollout, so

@@ -57,7 +57,7 @@
           <geom name="core_rear" class="collision" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065"/>
           <body name="core_front" pos="0 0 0.13">
             <joint name="core_motor" class="actuated" axis="1 0 0" range="-1.5 1.5"/>
-            <joint name="core_backlash" class="backlash" axis="1 0 0" range="-0.0165 0.0165" damping="20"/>  <!-- backlash 0.033 rad total, Table A.2 (total gap, link side) -->
+            <joint name="core_backlash" class="backlash" axis="1 0 0" range="-0.0165 0.0165" damping="1.5"/>  <!-- backlash 0.033 rad total, Table A.2 (total gap, link side) -->
             <inertial pos="-0.05 0 0.065" mass="1.4" diaginertia="0.003651666667 0.004958333333 0.004666666667"/>  <!-- half of mass.core -->
             <geom class="visual" type="box" pos="-0.05 0 0.065" size="0.08 0.06 0.065" material="core"/>
             <geom class="visual" type="cylinder" pos="0 0 0.13" zaxis="0 1 0" size="0.028 0.07" material="joint"/>
@@ -89,7 +89,7 @@
   <tendon>  <!-- link angle = motor hinge + backlash hinge: what the potentiometer reads -->
     <fixed name="gripper" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="gripper_motor" coef="1"/><joint joint="gripper_backlash" coef="1"/></fixed>
     <fixed name="rear_arm" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="rear_arm_motor" coef="1"/><joint joint="rear_arm_backlash" coef="1"/></fixed>
-    <fixed name="core" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="core_motor" coef="1"/><joint joint="core_backlash" coef="1"/></fixed>
+    <fixed name="core" frictionloss="1" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="core_motor" coef="1"/><joint joint="core_backlash" coef="1"/></fixed>
     <fixed name="front_arm" frictionloss="0" solreffriction="0.002 1" solimpfriction="0.999 0.9999 0.001"><joint joint="front_arm_motor" coef="1"/><joint joint="front_arm_backlash" coef="1"/></fixed>
   </tendon>
   <actuator>

@@ -30,7 +30,7 @@ backlash pattern, modelling guide "Backlash"): ``NAME_motor`` is driven by the `
 actuator ``NAME`` and carries its reflected armature; ``NAME_backlash`` is limited to
 +-backlash/2 and damped by ``backlash_damping``. The fixed tendon ``NAME`` sums them: it is
 the link angle the potentiometer measures; its frictionloss is the output bearing's friction
-``link_friction`` (0 by default). The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators,
+``link_friction`` (1 N m on the core, 0 elsewhere). The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators,
 no armature: it is the dissertation's rigid-body model used for kinematics and inverse
 dynamics.
 """

@@ -119,6 +119,22 @@ def _core_actuator() -> dict[str, Spec]:
         static_friction=Spec(0.003, "N m", t + " (motor side)", minimum=0.0),
         gear=Spec(516.0, "-", t + " (516:1)", positive=True),
         backlash=Spec(0.033, "rad", t + " (total gap, link side)", minimum=0.0),
+        backlash_damping=Spec(
+            1.5,
+            "N m s/rad",
+            "chosen: the core's gap is almost free. Gravity does not load the core (its axis is vertical), so every "
+            "reversal crosses its gap; the output bearing's friction (link_friction) holds the link while the motor "
+            "crosses at up to link_friction / backlash_damping = 0.67 rad/s (tested), and the Table A.4 loop "
+            "tolerates it in every manoeuvre measured (models/README.md)",
+            minimum=0.0,
+        ),
+        link_friction=Spec(
+            1.0,
+            "N m",
+            "chosen: Coulomb friction of the core's output bearing, which carries the detached half's weight "
+            "moment (a tendon frictionloss on the link angle); holds the link while the motor crosses the gap",
+            minimum=0.0,
+        ),
         kp=Spec(28.41, "A/rad", "Table A.4 (gain)", positive=True),
         integral_time=Spec(0.19, "s", "Table A.4 (T_i)", positive=True),
         derivative_time=Spec(0.47, "s", "Table A.4 (T_d)", minimum=0.0),

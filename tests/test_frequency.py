@@ -163,20 +163,22 @@ def test_estimate_reports_windows_the_data_do_not_cover(arm_sweep, arm_record):
 
 
 def test_core_backlash_held_by_bearing_friction_acts_as_a_play_operator():
-    """Give the core's output bearing friction and a light gap damper: the gap now holds the link at each
-    reversal (backlash_mode 'play'), the sweep lags more, and the model with the play operator's describing
-    function follows it within 1.5 dB and 12 deg where the friction-only model is further off."""
-    p = Params().replace({"core.link_friction": 0.75, "core.backlash_damping": 1.0})
+    """The core's output bearing friction and light gap damper (the defaults): the gap holds the link at each
+    reversal (backlash_mode 'play'; with the arms' damped gap and no bearing friction it would be dragged),
+    and the model with the play operator's describing function follows the sweep within 1.5 dB and 12 deg
+    where the friction-only model is further off."""
+    from dataclasses import replace
+
+    p = Params()
+    damped = Params().replace({"core.link_friction": 0.0, "core.backlash_damping": 20.0})
     sw = fr.sine_sweep("core", frequencies_rad_s=fr.FREQUENCIES_RAD_S[::2])
     model = actuator_model(p, "core")
     w, amp = sw.frequencies_rad_s, sw.amplitudes_rad
     assert {model.backlash_mode(a, x) for a, x in zip(amp, w)} == {"play"}
-    assert {actuator_model(Params(), "core").backlash_mode(a, x) for a, x in zip(amp, w)} <= {"dragged", "closed"}
+    assert {actuator_model(damped, "core").backlash_mode(a, x) for a, x in zip(amp, w)} <= {"dragged", "closed"}
     est = fr.estimate_from_record(fr.simulate_sweep(sw, p), sw)
     play = est.response / model.equivalent(amp, w)
     assert np.abs(20 * np.log10(np.abs(play))).max() < 1.5
     assert np.abs(np.degrees(np.angle(play))).max() < 12.0
-    from dataclasses import replace
-
     no_gap = est.response / replace(model, backlash_rad=0.0).equivalent(amp, w)
     assert np.abs(np.angle(no_gap)).max() > np.abs(np.angle(play)).max() + math.radians(5.0)

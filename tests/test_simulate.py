@@ -20,21 +20,28 @@ def clamp_command():
 
 
 def test_static_friction_delays_the_start_of_motion():
-    """A slow ramp on the core: no motion until the current reaches the break-away level, then the joint lags."""
+    """A slow ramp on the core: no motion until the current reaches the break-away level, then the joint lags.
+    The motor breaks away first (motor-side static friction); the link, held by its bearing, follows once the
+    motor has taken up the gap (centred at the start, so half of it)."""
     p = Params()
     target = HOME.copy()
     target[2] += 0.02
     r = simulate(JointReference([0.0, 1.0], [HOME, target]), p, Options(pre_hold_s=0.3, post_hold_s=0.3))
     t = r.time_s
     moved = r.theta[:, 2] - r.theta[0, 2]
+    motor = r.signals["motor_angle"][:, 2] - r.signals["motor_angle"][0, 2]
     cmd = r.signals["theta_cmd"][:, 2] - r.theta[0, 2]
     current = np.abs(r.signals["current_signed"][:, 2])
-    start = int(np.flatnonzero(np.abs(moved) > 1e-3)[0])
+    start = int(np.flatnonzero(np.abs(motor) > 2e-4)[0])
     breakaway_A = p["core.static_friction"] / p["core.motor_constant"]  # motor-side static friction / k_phi
-    assert t[start] > 0.3 + 0.1  # the command started at 0.3 s and the joint waited
+    assert t[start] > 0.3 + 0.1  # the command started at 0.3 s and the motor waited
     assert cmd[start] > 3e-3  # the command ran ahead by more than 3 mrad meanwhile
     assert current[: start - 1].max() < 1.25 * breakaway_A
     assert current[start - 3 : start + 1].max() == pytest.approx(breakaway_A, rel=0.3)
+    link = int(np.flatnonzero(np.abs(moved) > 1e-3)[0])
+    assert t[link] > t[start] + 0.1  # the link waits while the motor takes up the gap
+    assert motor[link] > 0.45 * p["core.backlash"]
+    assert cmd[link] > 6e-3  # and lags the command by then
 
 
 def test_speed_saturates_at_the_supply_voltage_limit():
@@ -49,6 +56,27 @@ def test_speed_saturates_at_the_supply_voltage_limit():
     k = int(np.argmax(speed))
     # at the peak the joint runs at the voltage limit for the current it draws (eq. 2.21)
     assert speed[k] == pytest.approx(r.speed_limit[k, 1], rel=0.1)
+
+
+def test_backlash_reversal_link_stands_still_while_the_motor_crosses_the_gap():
+    """The core (no gravity load, so a reversal opens its gap) out 0.1 rad and back: from the moment the gear
+    leaves one flank to its arrival at the other, the motor turns through most of the gap and the link,
+    held by its bearing, does not move (the Simulink model's Jukic-Peric backlash, Section 2.2.2)."""
+    p = Params()
+    out = HOME.copy()
+    out[2] += 0.1
+    r = simulate(JointReference([0.0, 1.0, 2.0], [HOME, out, HOME]), p, Options(pre_hold_s=1.0, post_hold_s=1.0))
+    gap, t = p["core.backlash"], r.time_s
+    qb, qm, link = r.signals["backlash"][:, 2], r.signals["motor_angle"][:, 2], r.theta[:, 2]
+    k = int(np.searchsorted(t, 2.0))  # the command reverses at 1 s + 1 s
+    side = np.sign(qb[k])
+    assert abs(qb[k]) > 0.45 * gap  # on the way out the gear was on one flank
+    leave = k + int(np.flatnonzero(side * qb[k:] < 0.45 * gap)[0])
+    arrive = leave + int(np.flatnonzero(-side * qb[leave:] > 0.45 * gap)[0])
+    assert t[arrive] - t[leave] < 0.3  # it crosses within a few frames of the reversal
+    assert abs(qm[arrive] - qm[leave]) > 0.85 * gap  # the motor crosses the gap
+    assert np.ptp(link[leave : arrive + 1]) < 0.02 * gap  # while the link stands still
+    assert np.ptp(link[arrive:]) > 0.05  # and then follows the command back
 
 
 def test_holding_against_static_friction_winds_the_integrator_up_unless_switched_off():
@@ -128,11 +156,20 @@ def test_unstable_simulation_stops_with_time_and_joint():
 
 
 def test_one_millisecond_step_has_converged(clamp_command):
-    """The 1 ms physics step against a 0.25 ms one: the same charge and motion."""
+    """The 1 ms physics step against a 0.25 ms one: the same charge, the same motion up to the end of the
+    trajectory, and at the final hold the same limit cycle (the integrator against static friction, Section
+    6.1.1: its mean and amplitude agree; its phase drifts, so the two are not compared sample by sample there)."""
     coarse = simulate(clamp_command, Params())
     fine = simulate(clamp_command, Params({"simulation.timestep": 0.00025}))
     assert coarse.charge_C == pytest.approx(fine.charge_C, rel=0.01)
-    assert np.abs(coarse.theta - fine.theta).max() < 3e-3
+    moving = coarse.time_s < coarse.trajectory_window_s[1]
+    assert np.abs(coarse.theta - fine.theta)[moving].max() < 1.5e-3
+    hold = ~moving
+    assert np.abs(coarse.theta[hold].mean(axis=0) - fine.theta[hold].mean(axis=0)).max() < 5e-4
+    ptp_c, ptp_f = np.ptp(coarse.theta[hold], axis=0), np.ptp(fine.theta[hold], axis=0)
+    hunting = ptp_f > 1e-3  # the core and the front arm
+    assert hunting.sum() >= 1
+    np.testing.assert_allclose(ptp_c[hunting], ptp_f[hunting], rtol=0.25)
 
 
 def test_without_friction_and_backlash_the_closed_loop_costs_what_inverse_dynamics_predicts():
