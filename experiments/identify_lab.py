@@ -5,20 +5,28 @@ The "lab" is the lab stand-in (plir_twin.labstandin): the twin with a hidden par
 packets. Its logs are written in the lab-log format and identified exactly as a real log would
 be (plir identify); the hidden truth is used only to score the estimates.
 
-Three stages, each one `identify` call on its own logs, each starting from the previous stages'
+Six stages, each one `identify` call on its own logs, each starting from the earlier stages'
 estimates (plir_twin.manoeuvres says why each test is built the way it is):
 
-1. dynamic: Section 6.1's clamp manoeuvre, Section 4.1's trajectory 2 and a joint sweep (front gripper detached, Table
-   A.3/A.4 loops) -> every Coulomb friction and the backlash of the gripper, core and front arm
-   (the static frictions are fitted too, as nuisance parameters: under these loops the
-   potentiometer's current spikes dither the joints, see below);
-2. rear: the joint sweep with the rear gripper detached -> the rear arm's backlash (with the
-   front gripper detached its load never changes sign, so its gap never opens);
-3. break-away: slow ramps under a soft loop (plir_twin.manoeuvres.breakaway_controller) ->
-   every static friction.
+1. dynamic: Section 6.1's clamp manoeuvre, Section 4.1's trajectory 2 and a joint sweep (front gripper
+   detached, Table A.3/A.4 loops) -> every Coulomb friction and the core's backlash (the static
+   frictions and the other backlashes are fitted too, as nuisance parameters: under these loops the
+   potentiometer's current spikes dither the joints, and gravity keeps the other gaps closed);
+2. break-away: slow ramps under a soft loop (plir_twin.manoeuvres.breakaway_controller), one log per joint ->
+   every static friction;
+3. swing-friction and 4. swing: the attached gripper's joint and the front arm each swung through
+   the pose where its gravity torque changes sign, under the soft loop, one log each
+   (plir_twin.manoeuvres.backlash_swings) -> first the two joints' Coulomb friction again (nuisance:
+   the dynamic stage's values, a few per cent off, bias the backlash), then their backlash;
+5. rear-friction and 6. rear: the same for the rear arm with the rear gripper detached (with the front
+   gripper detached its load never changes sign, so its gap never opens).
 
 --quick: one actuator (the front arm) from one log (the clamp manoeuvre), the dynamic stage only, the
-test suite's version (the break-away stage's estimates still scatter between noise draws, see the report).
+test suite's version: Coulomb friction and backlash recovered, static friction reported as not
+identifiable from that log (the break-away test is what measures it).
+
+--seed N: every log drawn with its seed + 100 N (another draw of the stand-in's noise and dropped
+packets), to see how far the estimates move between draws.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from _common import parse_args, SCENARIOS, table, write_metrics
 from plir_twin import labstandin
 from plir_twin.identify import fit_figure, identify, report_markdown, simulated_signals
 from plir_twin.io import write_text_atomic
-from plir_twin.manoeuvres import breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
 from plir_twin.params import ACTUATORS, Params
 from plir_twin.plots import plt, save_figure
 from plir_twin.scenario import load
@@ -47,52 +55,62 @@ def _names(actuators, kinds):
     return [f"{a}.{k}" for a in actuators for k in kinds]
 
 
-def stages(quick: bool) -> list[dict]:
+def stages(quick: bool, seed: int = 0) -> list[dict]:
     """Each stage: its logs (key, command, seed, run under the break-away controller), the parameters
     it fits, the ones whose estimates it reports (the others are that stage's nuisance parameters)
-    and its extra identify settings."""
-    breakaway = {"key": "breakaway", "logs": [("breakaway", breakaway_test("front"), 2015, True)],
-                 "settings": {"replay_spikes_A": SPIKE_A}}
+    and its extra identify settings. ``seed``: offsets every log's seed by 100 x seed."""
+    s0 = 100 * seed
+    spikes = {"replay_spikes_A": SPIKE_A}
     if quick:  # the dynamic stage only: its static friction is reported (and found not identifiable)
         return [
-            {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012, False)],
+            {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012 + s0, False)],
              "fit": _names(["front_arm"], KINDS), "report": _names(["front_arm"], KINDS)},
         ]
+    front = [(f"swing_{name}", cmd, 2017 + s0 + k, True) for k, (name, cmd) in enumerate(backlash_swings("front"))]
+    rear = [(f"swing_{name}_rear", cmd, 2019 + s0 + k, True) for k, (name, cmd) in enumerate(backlash_swings("rear"))]
+    swung_front = [name for name, _ in backlash_swings("front")]
     return [
-        {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012, False),
-                                    ("tro_trajectory_2", solve(load(SCENARIOS / "tro_trajectory_2.toml")), 2013, False),
-                                    ("joint_sweep_front", joint_sweep("front"), 2014, False)],
-         "fit": _names(ACTUATORS, KINDS),
-         "report": _names(ACTUATORS, ("coulomb_friction",)) + [f"{a}.backlash" for a in ("gripper", "core", "front_arm")]},
-        {"key": "rear", "logs": [("joint_sweep_rear", joint_sweep("rear"), 2016, False)],
-         "fit": ["rear_arm.backlash", "rear_arm.coulomb_friction"], "report": ["rear_arm.backlash"]},
-        breakaway | {"fit": _names(ACTUATORS, ("static_friction",)), "report": _names(ACTUATORS, ("static_friction",))},
+        {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012 + s0, False),
+                                    ("tro_trajectory_2", solve(load(SCENARIOS / "tro_trajectory_2.toml")), 2013 + s0, False),
+                                    ("joint_sweep_front", joint_sweep("front"), 2014 + s0, False)],
+         "fit": _names(ACTUATORS, KINDS), "report": _names(ACTUATORS, ("coulomb_friction",)) + ["core.backlash"]},
+        {"key": "breakaway", "logs": [(f"breakaway_{a}", breakaway_test("front", joint=a), 2015 + s0 + 10 * k, True)
+                                      for k, a in enumerate(ACTUATORS)], "settings": spikes,
+         "fit": _names(ACTUATORS, ("static_friction",)), "report": _names(ACTUATORS, ("static_friction",))},
+        {"key": "swing-friction", "logs": front, "fit": _names(swung_front, ("coulomb_friction",)), "report": [], "settings": spikes},
+        {"key": "swing", "logs": front, "fit": _names(swung_front, ("backlash",)), "report": _names(swung_front, ("backlash",)),
+         "settings": spikes},
+        {"key": "rear-friction", "logs": rear, "fit": ["rear_arm.coulomb_friction"], "report": [], "settings": spikes},
+        {"key": "rear", "logs": rear, "fit": ["rear_arm.backlash"], "report": ["rear_arm.backlash"], "settings": spikes},
     ]
 
 
 def main(argv=None) -> int:
-    out, args = parse_args("identify_lab", argv, quick="one actuator (front arm) from one log, dynamic stage only")
-    plan = stages(args.quick)
+    out, args = parse_args("identify_lab", argv, quick="one actuator (front arm) from one log, dynamic stage only",
+                           seed="another draw of the stand-in's noise and dropped packets: every log's seed + 100 N (default 0)")
+    plan = stages(args.quick, args.seed)
     truth = labstandin.hidden_params()
     soft = breakaway_controller()
     write_text_atomic(out / "breakaway_controller.toml", breakaway_controller_toml())
-    fitted: dict[str, float] = {}  # every stage's estimates, nuisance ones included
+    carried: dict[str, float] = {}  # what later stages start from
     reported: set[str] = set()
+    made: dict = {}  # log key -> (log, path)
     scored, rows, stage_info, figures = {}, [], [], []
     for st in plan:
         logs, paths = [], []
         for key, cmd, seed, soft_loop in st["logs"]:
-            log = labstandin.run(cmd, seed=seed, base=Params(soft) if soft_loop else None)
-            paths.append(log.write(out / "logs" / f"{key}.csv"))
-            logs.append(log)
+            if key not in made:  # a stage that refits on an earlier stage's logs reuses them
+                log = labstandin.run(cmd, seed=seed, base=Params(soft) if soft_loop else None)
+                made[key] = (log, log.write(out / "logs" / f"{key}.csv"))
+            logs.append(made[key][0])
+            paths.append(made[key][1])
         soft_loop = any(entry[3] for entry in st["logs"])
-        # start: the earlier stages' reported estimates, their nuisance estimates only for parameters this
-        # stage does not fit (a nuisance value, e.g. the dynamic stage's dither-effective static friction,
-        # is a bad start for the test built to measure it), the defaults for the rest
-        carried = {n: v for n, v in fitted.items() if n in reported or n not in st["fit"]}
+        # start: the earlier stages' reported estimates and the refits of the "-friction" stages, the
+        # defaults for the rest. Nuisance estimates are not carried: the dynamic stage's static friction
+        # is the dither-effective one, its backlash of a gap that gravity keeps closed is arbitrary
         base = Params(carried | (soft if soft_loop else {}))
         result = identify(logs, st["fit"], base=base, log_names=[p.name for p in paths], **(SETTINGS | st.get("settings", {})))
-        fitted.update(result.estimates)
+        carried.update({n: v for n, v in result.estimates.items() if n in st["report"] or not st["report"]})
         reported.update(st["report"])
         stage_info.append({"stage": st["key"], "logs": [p.name for p in paths], "fitted": st["fit"], "reported": st["report"],
                            "controller": "break-away (plir_twin.manoeuvres.breakaway_controller)" if soft_loop else "Tables A.3/A.4",
@@ -120,7 +138,7 @@ def main(argv=None) -> int:
     wall = sum(s["wall_s"] for s in stage_info)
     metrics = {
         "stages": [{k: v for k, v in s.items() if k != "result"} for s in stage_info], "parameters": scored,
-        "rollouts": rollouts, "wall_s": wall, "settings": SETTINGS,
+        "rollouts": rollouts, "wall_s": wall, "settings": SETTINGS, "seed": args.seed,
         "all_within_tolerance": all(v["within_tolerance"] for v in scored.values()), "data": labstandin.ACTUAL_LABEL,
     }
     write_metrics(out, metrics)
@@ -132,9 +150,11 @@ def main(argv=None) -> int:
 
     final = {n: scored[n]["estimate"] for n in names}
     for st, logs, base in figures:
+        if not st["report"]:  # a refit of nuisance parameters on logs the next stage draws too
+            continue
         soft_loop = any(entry[3] for entry in st["logs"])
         before = simulated_signals(logs, Params(soft if soft_loop else {}))
-        after = simulated_signals(logs, Params(fitted | final | (soft if soft_loop else {})))
+        after = simulated_signals(logs, Params(carried | final | (soft if soft_loop else {})))
         for (key, *_), log, b, a in zip(st["logs"], logs, before, after):
             save_figure(fit_figure(log, b, a, f"identify_lab ({st['key']} stage): {key}", "measured = " + labstandin.ACTUAL_LABEL),
                         out / f"fit_{key}.png")
@@ -157,13 +177,14 @@ def main(argv=None) -> int:
         nuisance = [n for n in s["fitted"] if n not in s["reported"]]
         stage_lines.append(
             f"- **{s['stage']}** ({s['controller']} loop; logs {', '.join(s['logs'])}): fitted {len(s['fitted'])} parameters, "
-            f"reports {', '.join('`' + n + '`' for n in s['reported'])}"
+            + (f"reports {', '.join('`' + n + '`' for n in s['reported'])}" if s["reported"] else "reports none")
             + (f"; nuisance (fitted, not reported: {', '.join('`' + n + '`' for n in nuisance)})" if nuisance else "")
             + f". {res.rollouts} rollouts in {res.batches} batches, {res.wall_s:.0f} s; {res.message}. Residual RMS (start -> identified): "
             + ", ".join(f"{k} {s['residual_rms_start'][k]:.3g} -> {v:.3g}" for k, v in s["residual_rms"].items()) + "."
         )
     details = "\n\n".join(report_markdown(s["result"], truth, f"Stage {s['stage']}").replace("# Stage", "## Stage", 1) for s in stage_info)
     n_ok = sum(v["within_tolerance"] for v in scored.values())
+    n_cover = sum(v["ci95"][0] <= v["truth"] <= v["ci95"][1] for v in scored.values())
     report = f"""# identify_lab: friction and backlash from lab logs
 
 **Data: {labstandin.ACTUAL_LABEL}.** The hidden overlay (`experiments/lab_standin/hidden.toml`) is the
@@ -176,19 +197,35 @@ Method: least squares on closed-loop rollouts of the logged commands (batched pa
 counted. Everything not identified (masses, motor constants, ...) keeps the twin's defaults, so a
 hidden change there (the stand-in's core mass is 2.9 kg, the twin's 2.8 kg) is absorbed by the estimates.
 
-The tests, in three stages (why each is built the way it is: `plir_twin/manoeuvres.py`):
+The tests, in {len(stage_info)} stages (why each is built the way it is: `plir_twin/manoeuvres.py`):
 
 {chr(10).join(stage_lines)}
+
+Why backlash comes from swings under the soft loop: a gap opens only where its joint's load changes
+sign; gravity holds the gripper's and arms' gaps closed elsewhere. Under the Table A.3 loop such a
+crossing is a stick-slip release that the derivative gain answers with 10-20 A kicks and a limit
+cycle; under the soft loop the crossing is gentle and its timing follows the gap. Each joint's swing
+is its own log, and its Coulomb friction is refitted on it first: the few per cent that the dynamic
+stage's value is off shift the crossing as much as the gap does. The core's gap, which gravity does
+not close, opens at every reversal and comes from the dynamic stage. The hidden core mass (2.9 kg
+against the twin's 2.8 kg) moves the attached gripper's crossing pose, which biases its backlash low.
 
 Why static friction comes from its own test: under the Table A.3/A.4 loops every potentiometer
 step is a current spike of 3-5 A for one frame (the derivative gain), which shakes a joint loose
 before its current reaches the break-away level, so the dynamic logs show an *effective* static
 friction far below the real one (the dynamic stage's nuisance estimates). The break-away test runs a
 soft loop (`breakaway_controller.toml`: k_p at 15%, no lead network), in which a potentiometer step is
-a 0.07 A step and each joint's current rises steadily to its break-away level. Identify such a log
-with that overlay as the base: `plir identify logs/breakaway.csv --params ... --base breakaway_controller.toml`.
+a 0.07 A step and each joint's current rises steadily to its break-away level. Each joint ramps in
+its own log: under the soft loop a joint that has ramped hunts at its hold (its integrator against
+static friction), which shook the next joint's ramps when all four shared one log (the front arm's
+estimate then scattered over -45% .. -3% between noise draws). Identify such a log
+with that overlay as the base: `plir identify logs/breakaway_front_arm.csv --params front_arm.static_friction --base breakaway_controller.toml`.
 
-{n_ok}/{len(names)} estimates within tolerance.
+{n_ok}/{len(names)} estimates within tolerance (logs drawn with `--seed {args.seed}`; another seed is another draw of the
+stand-in's noise and dropped packets). {n_cover}/{len(names)} of the 95% intervals cover the hidden truth: they
+measure how well the logs' noise pins each value down given the model, not the model's own error (the hidden
+core mass, ideal sensors in the simulated loop), so an interval narrower than that error misses the truth even
+where the estimate is within tolerance.
 
 {table(["parameter", "stage", "start", "estimate", "95% interval", "hidden truth", "error", "tolerance", "within"], rows)}
 

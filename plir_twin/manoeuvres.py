@@ -5,7 +5,7 @@ manoeuvre does, which leaves some parameters unexcited: a joint's backlash shows
 its load torque changes sign (elsewhere gravity holds the gears on one flank), and under the
 Table A.3/A.4 loops static friction hides behind the derivative gain's current spikes (each
 potentiometer step is a 3-5 A spike for one frame, which shakes a joint loose before its
-current reaches the break-away level). The two tests here are built for those:
+current reaches the break-away level). The tests here are built for those:
 
 - :func:`joint_sweep`: every joint in turn out and back from the home pose at about 0.1 rad/s,
   the others holding, with the detached arm taken through the pose where its gravity torque
@@ -18,7 +18,15 @@ current reaches the break-away level). The two tests here are built for those:
   rises steadily to its break-away level, as on the motor test bench. Identify its log with the
   same controller overlay (``plir identify LOG --base breakaway_controller.toml``).
 
-Both return a :class:`~plir_twin.simulate.JointReference` (piecewise linear, chain order of the
+- :func:`backlash_swings`: one log per gravity-loaded joint, each swung out and back through the
+  pose where its own gravity torque changes sign (the attached gripper's joint, the distal arm),
+  under the same soft loop: there the gap opens, and without the lead network the crossing does
+  not set off the Table A.3 loop's limit cycle (22 A after a -0.45 rad gripper swing, see
+  models/README.md). Ramps of 1 s keep the joint sliding through the crossing, so that stick-slip
+  does not make the fit's cost rough (2 s ramps gave estimates scattered over -28% .. +48% between
+  noise draws, 1 s ramps within 15%).
+
+All return :class:`~plir_twin.simulate.JointReference` commands (piecewise linear, chain order of the
 configuration), which ``plir_twin.simulate.simulate`` and ``plir_twin.labstandin.run`` take as
 their command.
 """
@@ -39,6 +47,15 @@ SWEEP = {
     "front": ((0, -0.15), (1, 0.2), (2, 0.25), (3, -0.25)),
     "rear": ((3, -0.25),),
 }
+# backlash swings: (joint index, amplitude [rad]) per configuration, one log each. The attached
+# gripper's gravity torque changes sign about 0.3 rad below home, the distal arm's about 0.15 rad;
+# amplitudes chosen by identifying the stand-in's logs over 4 noise draws (the rear arm: -0.3 gave
+# +4.5% .. +10%, -0.25 +10% .. +11%; the front arm: -0.25 -3% .. +5%, -0.3 -15% .. -5%)
+SWING = {
+    "front": ((0, -0.4), (3, -0.25)),
+    "rear": ((3, -0.3),),
+}
+SWING_RAMP_S, SWING_HOLD_S, SWING_REPEATS = 1.0, 1.0, 2
 BREAKAWAY_RAMPS = ((0, -0.1), (1, 0.1), (2, 0.15), (3, -0.1))  # joint index, amplitude [rad]
 BREAKAWAY_KP_FACTOR = 0.15
 
@@ -80,7 +97,33 @@ def joint_sweep(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5
     return _out_and_back(gripper, SWEEP[gripper], ramp_s, hold_s, f"joint sweep ({gripper} gripper detached)")
 
 
-def breakaway_test(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5, repeats: int = 2) -> JointReference:
-    """Slow ramps out and back on every joint, ``repeats`` times each (every start of motion is one
-    break-away measurement), to be run under :func:`breakaway_controller`."""
-    return _out_and_back(gripper, BREAKAWAY_RAMPS, ramp_s, hold_s, f"break-away test ({gripper} gripper detached)", repeats)
+def breakaway_test(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5, repeats: int = 2,
+                   joint: str | None = None) -> JointReference:
+    """Slow ramps out and back, ``repeats`` times (every start of motion is one break-away
+    measurement), to be run under :func:`breakaway_controller`: on every joint in turn, or with
+    ``joint`` (a joint name) on that joint alone. Log one joint at a time where the others must not
+    disturb it: under the soft loop a joint that has ramped hunts at its hold (the integrator
+    against static friction, a few amperes), which shakes the next joint's ramps; fitted from one
+    log of all four, the front arm's static friction scattered over -45% .. -3% between noise draws,
+    from one log per joint within 6%."""
+    moves = BREAKAWAY_RAMPS
+    label = f"break-away test ({gripper} gripper detached)"
+    if joint is not None:
+        names = Kinematics(gripper=gripper).joints
+        if joint not in names:
+            raise ValueError(f"unknown joint {joint!r}: one of {', '.join(names)}")
+        moves = tuple(m for m in BREAKAWAY_RAMPS if m[0] == names.index(joint))
+        label = f"break-away test of {joint} ({gripper} gripper detached)"
+    return _out_and_back(gripper, moves, ramp_s, hold_s, label, repeats)
+
+
+def backlash_swings(gripper: str = "front") -> list[tuple[str, JointReference]]:
+    """One command per joint of :data:`SWING` for this configuration, as ``(joint name, command)``:
+    that joint out to its amplitude and back, :data:`SWING_REPEATS` times, in ramps of
+    :data:`SWING_RAMP_S` with holds of :data:`SWING_HOLD_S`, the others holding home. Run them
+    under :func:`breakaway_controller`; each joint gets its own log so that one joint's hunting at
+    its holds does not shake the next joint's swing."""
+    names = Kinematics(gripper=gripper).joints
+    return [(names[j], _out_and_back(gripper, ((j, amp),), SWING_RAMP_S, SWING_HOLD_S,
+                                     f"backlash swing of {names[j]} ({gripper} gripper detached)", SWING_REPEATS))
+            for j, amp in SWING[gripper]]

@@ -185,3 +185,22 @@ def test_logged_spikes_are_found_where_a_packet_was_dropped_and_replayed_they_re
     rms = lambda r: float(np.sqrt(np.mean(r ** 2)))  # noqa: E731
     assert rms(r_with) < 0.05 * rms(r_without)  # (a drop whose set-point is within 1 A of the controller's is not found)
     assert np.abs(r_without).max() > 10.0  # sensor resolutions: the unreplayed spikes are visible
+
+
+@pytest.mark.parametrize("joint", ["front_arm", "core"])
+def test_breakaway_log_of_one_joint_recovers_its_static_friction_from_the_stand_in(joint):
+    """The break-away test (one joint's slow ramps under the soft loop) on the lab stand-in, its noise and dropped
+    packets included: with the other parameters at the stand-in's values, the joint's static friction comes back
+    within 10% of the hidden value (experiments/identify_lab.py's break-away stage, one joint)."""
+    from plir_twin import labstandin
+    from plir_twin.manoeuvres import breakaway_controller, breakaway_test
+
+    soft = breakaway_controller()
+    name = f"{joint}.static_friction"
+    truth = labstandin.hidden_params()
+    log = labstandin.run(breakaway_test("front", joint=joint), seed=2045, base=Params(soft))
+    known = {k: truth[k] for k in (f"{joint}.coulomb_friction", f"{joint}.backlash", "mass.core")}
+    r = identify([log], [name], base=Params(soft | known), max_iterations=40, replay_spikes_A=1.0)
+    assert r.identifiable[name]
+    assert r.estimates[name] == pytest.approx(truth[name], rel=0.10)
+    assert abs(r.estimates[name] / Params()[name] - 1) > 0.05  # it moved from the default (0.04 / 0.003) towards the truth

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from plir_twin.kinematics import Kinematics
-from plir_twin.manoeuvres import breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
 from plir_twin.params import ACTUATORS, Params, read_overlay
+from plir_twin.simulate import Options, simulate
 
 
 @pytest.mark.parametrize("gripper", ["front", "rear"])
@@ -40,3 +41,42 @@ def test_breakaway_test_ramps_every_joint_slowly_under_a_soft_loop(tmp_path):
     path = tmp_path / "soft.toml"
     path.write_text(breakaway_controller_toml())
     assert read_overlay(path) == pytest.approx(soft)
+
+
+@pytest.mark.parametrize("gripper", ["front", "rear"])
+def test_backlash_swings_open_each_gap_under_the_soft_loop(gripper):
+    """Each swing takes its own joint through its gravity-torque reversal with the others at home; under the
+    soft loop the gear crosses from flank to flank with the current below 6 A, where the Table A.3 loop kicks
+    at more than 10 A."""
+    kin = Kinematics(gripper=gripper)
+    swings = backlash_swings(gripper)
+    assert [name for name, _ in swings] == (["gripper", "front_arm"] if gripper == "front" else ["rear_arm"])
+    soft = Params(breakaway_controller())
+    for name, ref in swings:
+        j = kin.joints.index(name)
+        t = np.arange(0.0, ref.duration_s, 0.05)
+        q = ref(t)
+        tau = np.array([kin.static_torque(x) for x in q])
+        assert tau[:, j].min() < -0.3 and tau[:, j].max() > 0.3
+        assert np.ptp(np.delete(q, j, axis=1), axis=0).max() < 1e-12
+        r = simulate(ref, soft, Options(post_hold_s=1.0))
+        gap = soft[f"{name}.backlash"]
+        qb = r.signals["backlash"][:, j]
+        assert qb.min() < -0.45 * gap and qb.max() > 0.45 * gap  # the gap opens and closes on both flanks
+        assert np.abs(r.signals["current_signed"][:, j]).max() < 6.0
+        hard = simulate(ref, Params(), Options(post_hold_s=1.0))  # the Table A.3 loop: 11-13 A kicks at the crossings
+        assert np.abs(hard.signals["current_signed"][:, j]).max() > 10.0
+
+
+def test_breakaway_test_of_one_joint_ramps_that_joint_alone():
+    full = breakaway_test()
+    for j, name in enumerate(Kinematics().joints):
+        ref = breakaway_test(joint=name)
+        t = np.arange(0.0, ref.duration_s, 0.015)
+        q = ref(t)
+        assert np.ptp(np.delete(q, j, axis=1), axis=0).max() < 1e-12
+        assert np.ptp(q[:, j]) == pytest.approx(np.ptp(full(np.arange(0.0, full.duration_s, 0.015))[:, j]))
+        assert np.sum(np.diff(np.sign(np.diff(q[:, j]))) != 0) >= 3  # out and back twice
+    assert sum(breakaway_test(joint=n).duration_s - 0.5 for n in Kinematics().joints) == pytest.approx(full.duration_s - 0.5)
+    with pytest.raises(ValueError, match="unknown joint 'elbow'"):
+        breakaway_test(joint="elbow")
