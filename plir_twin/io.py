@@ -12,6 +12,7 @@ from typing import Any
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
+OUTPUT_MODE = 0o666 & ~_UMASK  # what open() would have given: the mode of every output file
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
@@ -21,7 +22,7 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            os.fchmod(fh.fileno(), 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
+            os.fchmod(fh.fileno(), OUTPUT_MODE)  # mkstemp makes 0600; outputs get the usual mode
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())

@@ -229,6 +229,8 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
 
     import numpy as np
 
+    from .io import OUTPUT_MODE
+
     plan = []
     for rec, obstacles, z in segments:
         plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps)))
@@ -251,6 +253,7 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
     os.close(fd)
     try:
         _write_mp4(tmp, frames, fps)
+        os.chmod(tmp, OUTPUT_MODE)  # mkstemp makes 0600; a video gets the mode of every other output
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -1,6 +1,8 @@
 """Off-screen video, contact sheets and figures: real content, not mere existence."""
 
 import json
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -111,6 +113,9 @@ def test_render_command(plir, tmp_path, record):
     rc, out, err = plir("render", path, "--camera", "follow", "--size", "320x240", "--fps", "10", "--out", tmp_path / "v.mp4")
     assert rc == 0, err
     assert read_video(tmp_path / "v.mp4").shape[1:] == (240, 320, 3)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE((tmp_path / "v.mp4").stat().st_mode) == 0o666 & ~umask  # like every other output, not mkstemp's 0600
     rc, out, err = plir("render", tmp_path / "missing.npz")
     assert rc == 2 and "not a record" in err
     rc, out, err = plir("render", path, "--size", "big")
