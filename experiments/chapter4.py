@@ -157,18 +157,15 @@ def main(argv=None) -> int:
     t1, t2, ii, fi = m["tro_1"], m["tro_2"], m["ito_id"], m["ito_full"]
     d1, d2, di, df = DISS["tro_1"], DISS["tro_2"], DISS["ito_id"], DISS["ito_full"]
     fmt = lambda r: ", ".join(f"{v:.2f}" for v in r)  # noqa: E731
-    rows_tro = [
-        ["trajectory 1: equal-interval J [C] / time [s]", f"{d1['baseline_C']:.2f} / {d1['baseline_s']:.2f}", f"{t1['baseline_C']:.2f} / {t1['baseline_s']:.2f}"],
-        ["trajectory 1: optimum r'_0 [s]", f"{d1['optimum_r0']:.3f}", f"{t1['optimum_r0']:.3f}"],
-        ["trajectory 1: optimum J [C] / time [s]", f"{d1['optimum_C']:.2f} / {d1['optimum_s']:.2f}", f"{t1['optimum_C']:.2f} / {t1['optimum_s']:.2f}"],
-        ["trajectory 1: charge reduction", f"{d1['reduction']:.0%}", f"{t1['reduction']:.0%}"],
-        ["trajectory 1: iterations (twin: evaluations / NM iterations)", str(d1["iterations"]), f"{t1['evaluations']} / {t1['iterations']}"],
-        ["trajectory 2: equal-interval J [C] / time [s]", f"{d2['baseline_C']:.2f} / {d2['baseline_s']:.2f}", f"{t2['baseline_C']:.2f} / {t2['baseline_s']:.2f}"],
-        ["trajectory 2: optimum r'_0 [s]", f"{d2['optimum_r0']:.3f}", f"{t2['optimum_r0']:.3f}"],
-        ["trajectory 2: optimum J [C] / time [s]", f"{d2['optimum_C']:.2f} / {d2['optimum_s']:.2f}", f"{t2['optimum_C']:.2f} / {t2['optimum_s']:.2f}"],
-        ["trajectory 2: charge reduction", f"{d2['reduction']:.0%}", f"{t2['reduction']:.0%}"],
-        ["trajectory 2: iterations (twin: evaluations / NM iterations)", str(d2["iterations"]), f"{t2['evaluations']} / {t2['iterations']}"],
-    ]
+    rows_tro = []
+    for k, (d, t) in enumerate(((d1, t1), (d2, t2)), start=1):
+        rows_tro += [
+            [f"trajectory {k}: equal-interval J [C] / time [s]", f"{d['baseline_C']:.2f} / {d['baseline_s']:.2f}", f"{t['baseline_C']:.2f} / {t['baseline_s']:.2f}"],
+            [f"trajectory {k}: optimum r'_0 [s]", f"{d['optimum_r0']:.3f}", f"{t['optimum_r0']:.3f}"],
+            [f"trajectory {k}: optimum J [C] / time [s]", f"{d['optimum_C']:.2f} / {d['optimum_s']:.2f}", f"{t['optimum_C']:.2f} / {t['optimum_s']:.2f}"],
+            [f"trajectory {k}: charge reduction", f"{d['reduction']:.0%}", f"{t['reduction']:.0%}"],
+            [f"trajectory {k}: iterations (twin: evaluations / NM iterations)", str(d["iterations"]), f"{t['evaluations']} / {t['iterations']}"],
+        ]
     rows_42 = [
         ["ID: global minimum J^P [C] at r [s]", f"{di['global_min_C']:.2f} at {fmt(di['global_min_r'])}", f"{ii['global_min_C']:.2f} at {fmt(ii['global_min_r'])} (grid {ii['grid_step_s']} s)"],
         ["ID: optimiser J^P [C] at r [s]", f"{di['optimiser_C']:.2f} at {fmt(di['optimiser_r'])}", f"{ii['optimiser_C']:.2f} at {fmt(ii['optimiser_r'])}"],

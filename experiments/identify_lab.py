@@ -40,7 +40,7 @@ from plir_twin import labstandin
 from plir_twin.identify import fit_figure, identify, report_markdown, simulated_signals
 from plir_twin.io import write_text_atomic
 from plir_twin.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
-from plir_twin.params import ACTUATORS, Params
+from plir_twin.params import ACTUATORS, Params, overlay_text
 from plir_twin.plots import plt, save_figure
 from plir_twin.scenario import load
 from plir_twin.solver import solve
@@ -144,8 +144,6 @@ def main(argv=None) -> int:
     write_metrics(out, metrics)
     header = ["Identified from the lab stand-in's logs by experiments/identify_lab.py (" + labstandin.ACTUAL_LABEL + ")"]
     header += [f"{n}: 95% interval [{scored[n]['ci95'][0]:.6g}, {scored[n]['ci95'][1]:.6g}], stage {scored[n]['stage']}" for n in names]
-    from plir_twin.params import overlay_text
-
     write_text_atomic(out / "identified.toml", overlay_text({n: scored[n]["estimate"] for n in names}, "\n".join(header)))
 
     final = {n: scored[n]["estimate"] for n in names}
