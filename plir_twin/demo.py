@@ -28,6 +28,17 @@ SIM_NOTE = "simulated: the twin (MuJoCo)"
 DISSERTATION = {"front_interval_times_s": [0.7, 0.6, 0.5], "front_duration_s": 1.8, "rear": "not tested in the lab (Section 6.1)"}
 
 
+CLEARANCE = """Where a path collides (times from the start of the rollout, lead-in hold included): ITO chooses the
+interval times for charge and the limits only, and the interpolating spline's shape changes with them, so the
+optimised spline can cut a corner of the box the planner's waypoints went round (the planner checks, and
+re-plans round a larger box until it is clear, the spline at the solver's own interval times, not the optimised
+one); the closed loop's lag adds to it. The lab test had the same kind of violation:
+"the end effector moved back toward the power line before it had properly passed the AABB obstacle
+representation", harmless there because the AABB over-bounds the clamp (Section 6.1.1, Figure 6.3).
+
+"""
+
+
 def _progress(label: str):
     tty = sys.stdout.isatty()
 
@@ -76,8 +87,13 @@ def run(out: Path, params=None, log=print) -> dict:
         sim = opt.record
         lab = stand_in(command, base=p)
         lab.write(out / f"actual_log_{m.gripper}.csv")
-        hit = CollisionChecker(boxes, p, m.gripper).first_collision(sim)
-        results.append({"manoeuvre": m, "scenario": sc, "opt": opt, "command": command, "sim": sim, "lab": lab, "boxes": boxes, "hit": hit})
+        checker = CollisionChecker(boxes, p, m.gripper)
+        hit = checker.first_collision(sim)
+        hit_cmd = checker.first_collision(command)  # the optimised spline itself (trajectory time + the lead-in hold)
+        if hit_cmd is not None:
+            hit_cmd = replace(hit_cmd, time_s=hit_cmd.time_s + sim.trajectory_window_s[0])
+        results.append({"manoeuvre": m, "scenario": sc, "opt": opt, "command": command, "sim": sim, "lab": lab, "boxes": boxes,
+                        "hit": hit, "hit_cmd": hit_cmd})
         log(f"      r = {np.round(sim.interval_times_s, 2).tolist()} s, J = {sim.charge_C:.2f} C simulated ({opt.evaluations} rollouts)")
     log("[3/5] video of the whole pass: side camera and one following the moving gripper")
     segments = [(r["sim"], r["boxes"], None if r["manoeuvre"].gripper == "front" else z_front) for r in results]
@@ -115,12 +131,14 @@ def run(out: Path, params=None, log=print) -> dict:
             "charge_id_C": r["command"].charge_C,
             "charge_simulated_C": sim.charge_C,
             "charge_actual_C": window_charge(r["lab"], sim.trajectory_window_s, p["battery.component_current"]),
+            "commanded_collision": r["hit_cmd"].as_dict() if r["hit_cmd"] else False,
             "simulated_collision": r["hit"].as_dict() if r["hit"] else False,
             "evaluations": r["opt"].evaluations,
         }
         metrics["manoeuvres"].append(entry)
         rows.append(entry)
     fmt = lambda v: ", ".join(f"{x:.2f}" for x in v)  # noqa: E731
+    hit_text = lambda v: "no" if not v else f"{v['part']} with {v['obstacle']} at {v['time_s']:.2f} s"  # noqa: E731
     lines = ["| quantity | " + " | ".join(f"{e['gripper']} gripper" for e in rows) + " |", "|---|" + "---|" * len(rows)]
     for label, key, f in (
         ("waypoints (x, y, z) [m]", "waypoints", lambda v: "; ".join(f"({fmt(w)})" for w in v)),
@@ -129,7 +147,8 @@ def run(out: Path, params=None, log=print) -> dict:
         ("charge J, ID model [C]", "charge_id_C", lambda v: f"{v:.2f}"),
         ("charge J, simulated closed loop [C]", "charge_simulated_C", lambda v: f"{v:.2f}"),
         ("charge J, actual (lab stand-in) [C]", "charge_actual_C", lambda v: f"{v:.2f}"),
-        ("simulated path collides", "simulated_collision", lambda v: "no" if not v else f"{v['part']} with {v['obstacle']} at {v['time_s']:.2f} s"),
+        ("commanded path collides", "commanded_collision", hit_text),
+        ("simulated path collides", "simulated_collision", hit_text),
     ):
         lines.append(f"| {label} | " + " | ".join(f(e[key]) for e in rows) + " |")
     total = sum(e["charge_simulated_C"] for e in rows)
@@ -144,7 +163,7 @@ Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the clo
 
 {chr(10).join(lines)}
 
-Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
+{CLEARANCE if any(e["commanded_collision"] or e["simulated_collision"] for e in rows) else ""}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
 to (0, 0, 0.6): r = {fmt(DISSERTATION['front_interval_times_s'])} s, {DISSERTATION['front_duration_s']:.2f} s; its charge is not reported.
 `plir reproduce clamp_full` runs that test's own waypoints.
 

@@ -72,6 +72,14 @@ def test_demo_end_to_end(plir, tmp_path):
             assert f"{m[key]:.2f}" in report
     assert f"{front['charge_simulated_C'] + rear['charge_simulated_C']:.2f}" in report
     assert "lab stand-in" in report and "Nothing here is hardware data" in report
+    # clearance: each path's first contact (or "no") is in the table, and a contact is explained
+    for key in ("commanded_collision", "simulated_collision"):
+        row = next(line for line in report.splitlines() if line.startswith(f"| {key.split('_')[0]} path collides"))
+        for m in (front, rear):
+            hit = m[key]
+            assert (f"{hit['part']} with {hit['obstacle']} at {hit['time_s']:.2f} s" if hit else "| no") in row
+    if any(m[k] for m in (front, rear) for k in ("commanded_collision", "simulated_collision")):
+        assert "Figure 6.3" in report and "ITO chooses the" in report
     video = read_video(tmp_path / "pass_side.mp4")
     assert video.shape[1:] == (480, 640, 3)
     assert len(video) == pytest.approx(30 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both manoeuvres, holds included
