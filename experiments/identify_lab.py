@@ -66,9 +66,10 @@ def stages(quick: bool, seed: int = 0) -> list[dict]:
             {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012 + s0, False)],
              "fit": _names(["front_arm"], KINDS), "report": _names(["front_arm"], KINDS)},
         ]
-    front = [(f"swing_{name}", cmd, 2017 + s0 + k, True) for k, (name, cmd) in enumerate(backlash_swings("front"))]
+    front_swings = backlash_swings("front")
+    front = [(f"swing_{name}", cmd, 2017 + s0 + k, True) for k, (name, cmd) in enumerate(front_swings)]
     rear = [(f"swing_{name}_rear", cmd, 2019 + s0 + k, True) for k, (name, cmd) in enumerate(backlash_swings("rear"))]
-    swung_front = [name for name, _ in backlash_swings("front")]
+    swung_front = [name for name, _ in front_swings]
     return [
         {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012 + s0, False),
                                     ("tro_trajectory_2", solve(load(SCENARIOS / "tro_trajectory_2.toml")), 2013 + s0, False),
@@ -93,7 +94,6 @@ def main(argv=None) -> int:
     soft = breakaway_controller()
     write_text_atomic(out / "breakaway_controller.toml", breakaway_controller_toml())
     carried: dict[str, float] = {}  # what later stages start from
-    reported: set[str] = set()
     made: dict = {}  # log key -> (log, path)
     scored, rows, stage_info, figures = {}, [], [], []
     for st in plan:
@@ -111,7 +111,6 @@ def main(argv=None) -> int:
         base = Params(carried | (soft if soft_loop else {}))
         result = identify(logs, st["fit"], base=base, log_names=[p.name for p in paths], **(SETTINGS | st.get("settings", {})))
         carried.update({n: v for n, v in result.estimates.items() if n in st["report"] or not st["report"]})
-        reported.update(st["report"])
         stage_info.append({"stage": st["key"], "logs": [p.name for p in paths], "fitted": st["fit"], "reported": st["report"],
                            "controller": "break-away (plir_twin.manoeuvres.breakaway_controller)" if soft_loop else "Tables A.3/A.4",
                            "rollouts": result.rollouts, "batches": result.batches, "wall_s": result.wall_s, "message": result.message,

@@ -34,6 +34,7 @@ their command.
 from __future__ import annotations
 
 from .kinematics import Kinematics
+from .model import configuration
 from .params import ACTUATORS, Params, overlay_text
 from .simulate import JointReference
 
@@ -109,7 +110,7 @@ def breakaway_test(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 
     moves = BREAKAWAY_RAMPS
     label = f"break-away test ({gripper} gripper detached)"
     if joint is not None:
-        names = Kinematics(gripper=gripper).joints
+        names = configuration(gripper).joints
         if joint not in names:
             raise ValueError(f"unknown joint {joint!r}: one of {', '.join(names)}")
         moves = tuple(m for m in BREAKAWAY_RAMPS if m[0] == names.index(joint))
@@ -123,7 +124,7 @@ def backlash_swings(gripper: str = "front") -> list[tuple[str, JointReference]]:
     :data:`SWING_RAMP_S` with holds of :data:`SWING_HOLD_S`, the others holding home. Run them
     under :func:`breakaway_controller`; each joint gets its own log so that one joint's hunting at
     its holds does not shake the next joint's swing."""
-    names = Kinematics(gripper=gripper).joints
+    names = configuration(gripper).joints
     return [(names[j], _out_and_back(gripper, ((j, amp),), SWING_RAMP_S, SWING_HOLD_S,
                                      f"backlash swing of {names[j]} ({gripper} gripper detached)", SWING_REPEATS))
             for j, amp in SWING[gripper]]
