@@ -3,7 +3,7 @@
 import json
 import sys
 
-from plir_twin.bench import format_report, run
+from plir_twin.apps.bench import format_report, run
 
 if __name__ == "__main__":
     result = run()

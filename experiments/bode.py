@@ -6,14 +6,14 @@ For each actuator type, an arm joint (Table A.1 actuator, Table A.3 controller: 
 at the home pose) and the core joint (Table A.2, Table A.4), a stepped sine of 2.2 to 22 rad/s is
 played to the closed loop's position reference (as in the dissertation) and the plant's frequency
 response, current command in, joint angle out, is estimated at each frequency
-(:mod:`plir_twin.frequency`) from
+(:mod:`plir_twin.identify.frequency`) from
 
 - the twin (ideal sensors, the controller's current command as input), and
 - the lab stand-in (the twin with hidden perturbations, noisy quantised sensors and dropped packets):
   its lab log is written to ``standin_JOINT.csv``, read back and analysed from the measured current
   and measured angle, as a log of a real sine test would be,
 
-and drawn against the linearised actuator model (:mod:`plir_twin.design`) and the same model with
+and drawn against the linearised actuator model (:mod:`plir_twin.identify.design`) and the same model with
 friction (and, for the core, backlash) as describing functions at the test amplitude.
 """
 
@@ -32,13 +32,13 @@ import numpy as np  # noqa: E402
 from scipy.optimize import minimize_scalar  # noqa: E402
 
 from _common import output_dir, table, write_metrics  # noqa: E402
-from plir_twin import frequency as fr  # noqa: E402
-from plir_twin.design import actuator_model  # noqa: E402
+from plir_twin.identify import frequency as fr  # noqa: E402
+from plir_twin.identify.design import actuator_model  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
-from plir_twin.labstandin import ACTUAL_LABEL, hidden_params  # noqa: E402
-from plir_twin.logs import read as read_log  # noqa: E402
+from plir_twin.sim.labstandin import ACTUAL_LABEL, hidden_params  # noqa: E402
+from plir_twin.sim.logs import read as read_log  # noqa: E402
 from plir_twin.params import Params  # noqa: E402
-from plir_twin.plots import save_figure  # noqa: E402
+from plir_twin.viz.plots import save_figure  # noqa: E402
 
 JOINTS = {"rear_arm": "arm joint (Table A.1 actuator, Table A.3 PID)", "core": "core joint (Table A.2 actuator, Table A.4 PID)"}
 SEED = 2012

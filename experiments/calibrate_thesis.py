@@ -23,10 +23,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from _common import parse_args, table, write_metrics  # noqa: E402
-from plir_twin import calibrate as cal  # noqa: E402
+from plir_twin.identify import calibrate as cal  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.params import Params, overlay_text  # noqa: E402
-from plir_twin.plots import save_figure  # noqa: E402
+from plir_twin.viz.plots import save_figure  # noqa: E402
 
 I_C = 0.75  # Section 2.6.2
 
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
 
     wall = time.perf_counter() - t_start
     header = (
-        "Calibrated by experiments/calibrate_thesis.py (plir_twin.calibrate): least-squares fit of the twin's ID model to the\n"
+        "Calibrated by experiments/calibrate_thesis.py (plir_twin.identify.calibrate): least-squares fit of the twin's ID model to the\n"
         "dissertation's published ID-model numbers, Section 4.1.3 (trajectory 1: 2.52 C / 1.98 s at r'_0 = 0.05 s, 2.08 C / 1.85 s\n"
         "at r'_0 = 0.065 s; trajectory 2: 1.74 C / 1.42 s, 1.43 C / 1.07 s at r'_0 = 0.035 s) and Table 4.2 (J^P = 2.10 C at\n"
         "r = [1.3, 0.6] s). Fitted: arm and core length, the three masses, one V_max for all four actuators (log-parameters,\n"
@@ -247,7 +247,7 @@ def _report(rec, full, starts, masses_fixed, idb, ida, clb, cla, wall, quick) ->
 {quick_note}
 The dissertation gives no link lengths, masses, supply voltage V_max or battery peak current I_peak; the twin's defaults
 for them are chosen (models/README.md). Its ID model produced numbers that depend on exactly those: Section 4.1's TRO
-charges and trajectory times and Table 4.2's ITO minimum. `plir_twin.calibrate` fits the unknowns to them by least
+charges and trajectory times and Table 4.2's ITO minimum. `plir_twin.identify.calibrate` fits the unknowns to them by least
 squares on the relative errors (scipy `least_squares`, trust-region reflective, log-parameters, bounds, a weak prior
 of weight {rec.prior_weight} pulling each log-parameter to its default so that what the targets do not determine stays there).
 Friction, backlash and controller parameters are Appendix A's and are not touched. Each target is evaluated as
@@ -355,7 +355,7 @@ ID-model numbers the fit never used:
 The 6.71 C is Table 4.2's Simulink-model ITO of **trajectory 1** (waypoints (0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)):
 its global minimum and its optimiser's result, both at r = [1.2, 0.7] s (Sections 4.2.1.2 and 4.2.3.2), with no limit
 exceeded, so there J^P = J. Section 6.1.1's r = [0.7, 0.6, 0.5] s (1.8 s) is the Simulink-model ITO of the suspension
-clamp manoeuvre (experiments/scenarios/clamp.toml). The twin's closed loop (plir_twin.simulate, Options() defaults:
+clamp manoeuvre (experiments/scenarios/clamp.toml). The twin's closed loop (plir_twin.sim.closed_loop, Options() defaults:
 ideal sensors, no faults, 1 s / 2 s protocol holds, J over the trajectory window) with the calibrated overlay:
 
 {cl_t}

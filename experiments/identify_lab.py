@@ -1,22 +1,22 @@
 """Identify friction and backlash of all four actuators from lab logs of three kinds of manoeuvre.
 
-The "lab" is the lab stand-in (plir_twin.labstandin): the twin with a hidden parameter overlay
+The "lab" is the lab stand-in (plir_twin.sim.labstandin): the twin with a hidden parameter overlay
 (experiments/lab_standin/hidden.toml), the lab's sensors with noise and 1% dropped command
 packets. Its logs are written in the lab-log format and identified exactly as a real log would
 be (plir identify); the hidden truth is used only to score the estimates.
 
 Six stages, each one `identify` call on its own logs, each starting from the earlier stages'
-estimates (plir_twin.manoeuvres says why each test is built the way it is):
+estimates (plir_twin.identify.manoeuvres says why each test is built the way it is):
 
 1. dynamic: Section 6.1's clamp manoeuvre, Section 4.1's trajectory 2 and a joint sweep (front gripper
    detached, Table A.3/A.4 loops) -> every Coulomb friction and the core's backlash (the static
    frictions and the other backlashes are fitted too, as nuisance parameters: under these loops the
    potentiometer's current spikes dither the joints, and gravity keeps the other gaps closed);
-2. break-away: slow ramps under a soft loop (plir_twin.manoeuvres.breakaway_controller), one log per joint ->
+2. break-away: slow ramps under a soft loop (plir_twin.identify.manoeuvres.breakaway_controller), one log per joint ->
    every static friction;
 3. swing-friction and 4. swing: the attached gripper's joint and the front arm each swung through
    the pose where its gravity torque changes sign, under the soft loop, one log each
-   (plir_twin.manoeuvres.backlash_swings) -> first the two joints' Coulomb friction again (nuisance:
+   (plir_twin.identify.manoeuvres.backlash_swings) -> first the two joints' Coulomb friction again (nuisance:
    the dynamic stage's values, a few per cent off, bias the backlash), then their backlash;
 5. rear-friction and 6. rear: the same for the rear arm with the rear gripper detached (with the front
    gripper detached its load never changes sign, so its gap never opens).
@@ -36,14 +36,14 @@ import sys
 
 
 from _common import parse_args, SCENARIOS, table, write_metrics
-from plir_twin import labstandin
-from plir_twin.identify import fit_figure, identify, report_markdown, simulated_signals
+from plir_twin.sim import labstandin
+from plir_twin.identify.fit import fit_figure, identify, report_markdown, simulated_signals
 from plir_twin.io import write_text_atomic
-from plir_twin.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.identify.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
 from plir_twin.params import ACTUATORS, Params, overlay_text
-from plir_twin.plots import plt, save_figure
+from plir_twin.viz.plots import plt, save_figure
 from plir_twin.scenario import load
-from plir_twin.solver import solve
+from plir_twin.sim.solver import solve
 
 KINDS = ("static_friction", "coulomb_friction", "backlash")
 TOLERANCE = {"static_friction": 0.10, "coulomb_friction": 0.10, "backlash": 0.20}  # the issue's acceptance
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         result = identify(logs, st["fit"], base=base, log_names=[p.name for p in paths], **(SETTINGS | st.get("settings", {})))
         carried.update({n: v for n, v in result.estimates.items() if n in st["report"] or not st["report"]})
         stage_info.append({"stage": st["key"], "logs": [p.name for p in paths], "fitted": st["fit"], "reported": st["report"],
-                           "controller": "break-away (plir_twin.manoeuvres.breakaway_controller)" if soft_loop else "Tables A.3/A.4",
+                           "controller": "break-away (plir_twin.identify.manoeuvres.breakaway_controller)" if soft_loop else "Tables A.3/A.4",
                            "rollouts": result.rollouts, "batches": result.batches, "wall_s": result.wall_s, "message": result.message,
                            "residual_rms_start": result.residual_rms_start, "residual_rms": result.residual_rms,
                            "estimates": result.estimates, "result": result})

@@ -3,7 +3,7 @@
     python experiments/pid_design.py [--out DIR]
 
 Per controller, Table A.3 on the rear arm joint's plant and Table A.4 on the core joint's (home pose,
-:func:`plir_twin.design.actuator_model`): the open-loop Nichols chart (Figure 5.11), the closed-loop Bode
+:func:`plir_twin.identify.design.actuator_model`): the open-loop Nichols chart (Figure 5.11), the closed-loop Bode
 plot with and without the prefilter F_pre = 40/(s+40) (Figure 5.12), the closed-loop step response
 (Figure 5.13) of the linear model beside the twin's closed loop, and the gain and phase margins of the
 continuous loop (eq. 5.1 with P(s)) and of the 15 ms loop the twin runs (ZOH plant, control.PID's
@@ -25,13 +25,13 @@ import numpy as np  # noqa: E402
 from scipy.optimize import brentq  # noqa: E402
 
 from _common import output_dir, table, write_metrics  # noqa: E402
-from plir_twin.design import Loop, StepMetrics, freq_s, nichols_grid  # noqa: E402
+from plir_twin.identify.design import Loop, StepMetrics, freq_s, nichols_grid  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
-from plir_twin.kinematics import Kinematics  # noqa: E402
-from plir_twin.model import configuration  # noqa: E402
+from plir_twin.model.kinematics import Kinematics  # noqa: E402
+from plir_twin.model.mjcf import configuration  # noqa: E402
 from plir_twin.params import Params  # noqa: E402
-from plir_twin.plots import save_figure  # noqa: E402
-from plir_twin.simulate import JointReference, Options, simulate  # noqa: E402
+from plir_twin.viz.plots import save_figure  # noqa: E402
+from plir_twin.sim.closed_loop import JointReference, Options, simulate  # noqa: E402
 
 CASES = {"arm": ("rear_arm", "Table A.3", "arm joint"), "core": ("core", "Table A.4", "core joint")}
 LABELS_RAD_S = (1.0, 3.0, 10.0, 30.0, 100.0)
@@ -264,10 +264,10 @@ def main(argv=None) -> int:
 
 The Table A.3 (arm and gripper joints) and Table A.4 (core joint) controllers of eq. 5.1,
 G(s) = k_p (s T_i + 1)/(s T_i) (s T_d + 1)/(s T_d alpha + 1), on the twin's linearised actuator models
-(plant current command -> joint angle, rear arm joint and core joint at the home pose, `plir_twin.design`), continuous
+(plant current command -> joint angle, rear arm joint and core joint at the home pose, `plir_twin.identify.design`), continuous
 and as the twin runs them (15 ms frames: ZOH plant, control.PID's Tustin lead and backward-Euler integral, no extra
 delay, `controller.delay_frames` = 0), with the prefilter F_pre(s) = 40/(s+40) before the summing junction (Figure 5.14).
-No hardware data are involved. Analysis with numpy/scipy (`plir_twin.design` says why not python-control).
+No hardware data are involved. Analysis with numpy/scipy (`plir_twin.identify.design` says why not python-control).
 
 ## What the dissertation says, beside what the twin's models give
 

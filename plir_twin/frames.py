@@ -3,7 +3,7 @@
 Section 5.1.1.1: front-gripper trajectories use the global frame, origin at the rear
 gripper; rear-gripper trajectories use a frame rotated 180 degrees about x with its
 origin at the front gripper. Both are line frames (x up, z along the line), so every
-MuJoCo model of :mod:`plir_twin.model` uses one of them as its world frame.
+MuJoCo model of :mod:`plir_twin.model.mjcf` uses one of them as its world frame.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ Actuator names are the physical joints in the dissertation's front-manoeuvre nam
 carry the same Table A.1 actuator; one parameter set serves whichever is attached),
 ``rear_arm`` and ``front_arm`` are the physical rear and front arm joints, ``core`` the
 core joint. The rear configuration (front gripper attached) maps them onto its chain,
-see :mod:`plir_twin.model`.
+see :mod:`plir_twin.model.mjcf`.
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
 
-from .exceptions import ParameterError
-from .io import read_toml
+from plir_twin.exceptions import ParameterError
+from plir_twin.io import read_toml
 
 #: Physical actuated joints, in the order of the front configuration's chain (theta1..theta4).
 ACTUATORS: tuple[str, ...] = ("gripper", "rear_arm", "core", "front_arm")

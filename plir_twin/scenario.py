@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import ScenarioError
-from .io import read_toml
+from plir_twin.exceptions import ScenarioError
+from plir_twin.io import read_toml
 
 DEFAULT_INFLATION = (0.11, 0.03, 0.05)  # gripper half-size, Section 3 intro
 DEFAULT_CLEARANCE = 0.02

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from plir_twin.exceptions import RenderError
-from plir_twin.render import select_backend
+from plir_twin.viz.render import select_backend
 
 # MuJoCo picks its OpenGL backend when first imported: choose it (EGL, else OSMesa) before any test imports it.
 try:
@@ -21,7 +21,7 @@ def run_plir(*args, cwd=None, env=None):
     """Run the command line in a subprocess: (returncode, stdout, stderr)."""
     full_env = dict(os.environ, **(env or {}))
     proc = subprocess.run(
-        [sys.executable, "-m", "plir_twin.cli", *map(str, args)],
+        [sys.executable, "-m", "plir_twin", *map(str, args)],
         capture_output=True, text=True, cwd=cwd or ROOT, env=full_env, timeout=600,
     )
     return proc.returncode, proc.stdout, proc.stderr

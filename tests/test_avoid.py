@@ -4,9 +4,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from plir_twin.avoid import OK, avoid
-from plir_twin.collision import CollisionChecker
-from plir_twin.model import build_model
+from plir_twin.plan.avoid import OK, avoid
+from plir_twin.plan.collision import CollisionChecker
+from plir_twin.model.mjcf import build_model
 from plir_twin.scenario import Box, load
 
 

@@ -1,4 +1,4 @@
-"""plir_twin.calibrate: the dissertation's ID-model targets, their evaluation, the fit and what it can identify."""
+"""plir_twin.identify.calibrate: the dissertation's ID-model targets, their evaluation, the fit and what it can identify."""
 
 import json
 import math
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from plir_twin import calibrate as cal
+from plir_twin.identify import calibrate as cal
 from plir_twin.params import Params, read_overlay
 from plir_twin.scenario import load
-from plir_twin.solver import solve
+from plir_twin.sim.solver import solve
 
 SC = ROOT / "experiments" / "scenarios"
 
@@ -149,7 +149,7 @@ def test_the_shipped_calibrated_overlay_fits_the_dissertation_better_than_the_de
     """models/calibrated_thesis.toml (copied from the experiment's output) keeps its promise:
     the residual of the nine targets falls from about 2.8 to under 0.5 (solver's numbers)."""
     from conftest import ROOT
-    from plir_twin.calibrate import evaluate_targets
+    from plir_twin.identify.calibrate import evaluate_targets
     from plir_twin.params import Params
 
     default = evaluate_targets(Params())

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from plir_twin.kinematics import Kinematics
+from plir_twin.model.kinematics import Kinematics
 
 
 def test_model_info_json(plir):
@@ -136,7 +136,7 @@ def test_simulate_json_and_log(plir, tmp_path):
     s = json.loads(out)
     assert s["model"] == "full" and set(s["tracking_rmse_rad"]) == {"gripper", "rear_arm", "core", "front_arm"}
     assert s["charge_C"] > s["id_charge_C"] > 0 and s["duration_s"] == pytest.approx(1.9)
-    from plir_twin.logs import read
+    from plir_twin.sim.logs import read
 
     assert read(log).joints == ("gripper", "rear_arm", "core", "front_arm")
 

@@ -1,4 +1,4 @@
-"""The linearised actuator model, the discrete loop and its margins (plir_twin.design), checked against
+"""The linearised actuator model, the discrete loop and its margins (plir_twin.identify.design), checked against
 textbook loops with closed-form margins, against control.py's own difference equations and against
 closed-form expressions of the Table A.1-A.4 loops."""
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete, lfilter, tf2ss
 
-from plir_twin import control
-from plir_twin.design import (
+from plir_twin.sim import control
+from plir_twin.identify.design import (
     Controller,
     Loop,
     StepMetrics,
@@ -143,8 +143,8 @@ def test_link_inertia_is_the_inertia_about_the_joint_axis():
     check against the parallel-axis sum from the rigid model's body inertias and centres of mass."""
     import mujoco
 
-    from plir_twin.kinematics import Kinematics
-    from plir_twin.model import build_model
+    from plir_twin.model.kinematics import Kinematics
+    from plir_twin.model.mjcf import build_model
 
     p = Params()
     kin = Kinematics(p)

@@ -2,11 +2,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from plir_twin.dynamics import IDModel, Limits, analyse_limits, charge, penalised_charge, sample_times
+from plir_twin.sim.dynamics import IDModel, Limits, analyse_limits, charge, penalised_charge, sample_times
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.solver import solve, waypoint_angles
-from plir_twin.trajectory import interpolate, waypoint_times
+from plir_twin.sim.solver import solve, waypoint_angles
+from plir_twin.trajectory.spline import interpolate, waypoint_times
 
 TRAJ1 = [(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)]
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from plir_twin.labstandin import ACTUAL_LABEL
-from plir_twin.logs import read as read_log
+from plir_twin.sim.labstandin import ACTUAL_LABEL
+from plir_twin.sim.logs import read as read_log
 
 
 def _run(script, out):

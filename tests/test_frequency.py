@@ -1,14 +1,14 @@
-"""Sine-sweep identification (plir_twin.frequency): the fit and the estimate on known linear systems, the
-log path, and the twin's sweep against the linearised model (plir_twin.design)."""
+"""Sine-sweep identification (plir_twin.identify.frequency): the fit and the estimate on known linear systems, the
+log path, and the twin's sweep against the linearised model (plir_twin.identify.design)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from plir_twin import frequency as fr
-from plir_twin.design import actuator_model
-from plir_twin.logs import LabLog
+from plir_twin.identify import frequency as fr
+from plir_twin.identify.design import actuator_model
+from plir_twin.sim.logs import LabLog
 from plir_twin.params import Params
 
 T = 0.015

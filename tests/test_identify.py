@@ -5,13 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from plir_twin.cli import main
+from plir_twin.apps.cli import main
 from plir_twin.exceptions import ParameterError
-from plir_twin.identify import check_names, identify, identify_multistart, start_points
-from plir_twin.kinematics import Kinematics
-from plir_twin.logs import LabLog
+from plir_twin.identify.fit import check_names, identify, identify_multistart, start_points
+from plir_twin.model.kinematics import Kinematics
+from plir_twin.sim.logs import LabLog
 from plir_twin.params import Params, read_overlay
-from plir_twin.simulate import JointReference, Options, simulate
+from plir_twin.sim.closed_loop import JointReference, Options, simulate
 
 HOME = Kinematics().home
 
@@ -165,8 +165,8 @@ def test_logged_spikes_are_found_where_a_packet_was_dropped_and_replayed_they_re
     """A noise-free log with dropped packets: the one-frame current spikes are found at the faulty frames,
     and replayed into the simulated loop (the same parameters) they make it reproduce the log exactly;
     without them it does not."""
-    from plir_twin.identify import _Problem, logged_spikes
-    from plir_twin.manoeuvres import breakaway_controller
+    from plir_twin.identify.fit import _Problem, logged_spikes
+    from plir_twin.identify.manoeuvres import breakaway_controller
 
     p = Params(breakaway_controller())
     ref = _front_arm_out_and_back(0.1)
@@ -192,8 +192,8 @@ def test_breakaway_log_of_one_joint_recovers_its_static_friction_from_the_stand_
     """The break-away test (one joint's slow ramps under the soft loop) on the lab stand-in, its noise and dropped
     packets included: with the other parameters at the stand-in's values, the joint's static friction comes back
     within 10% of the hidden value (experiments/identify_lab.py's break-away stage, one joint)."""
-    from plir_twin import labstandin
-    from plir_twin.manoeuvres import breakaway_controller, breakaway_test
+    from plir_twin.sim import labstandin
+    from plir_twin.identify.manoeuvres import breakaway_controller, breakaway_test
 
     soft = breakaway_controller()
     name = f"{joint}.static_friction"

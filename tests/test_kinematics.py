@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import ReachabilityError
-from plir_twin.kinematics import DISSERTATION_WAYPOINTS, Kinematics
-from plir_twin.model import build_model, configuration
+from plir_twin.model.kinematics import DISSERTATION_WAYPOINTS, Kinematics
+from plir_twin.model.mjcf import build_model, configuration
 from plir_twin.params import Params
 
 

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import LogFormatError
-from plir_twin.logs import STAND_IN, LabLog, read
+from plir_twin.sim.logs import STAND_IN, LabLog, read
 from plir_twin.scenario import from_waypoints
-from plir_twin.simulate import Options, simulate
-from plir_twin.solver import solve
+from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.sim.solver import solve
 
 
 @pytest.fixture(scope="module")

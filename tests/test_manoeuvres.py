@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from plir_twin.kinematics import Kinematics
-from plir_twin.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.model.kinematics import Kinematics
+from plir_twin.identify.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
 from plir_twin.params import ACTUATORS, Params, read_overlay
-from plir_twin.simulate import Options, simulate
+from plir_twin.sim.closed_loop import Options, simulate
 
 
 @pytest.mark.parametrize("gripper", ["front", "rear"])

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from plir_twin.kinematics import Kinematics
-from plir_twin.model import MODELS_DIR, actuator_current, build_model, configuration, model_files
+from plir_twin.model.kinematics import Kinematics
+from plir_twin.model.mjcf import MODELS_DIR, actuator_current, build_model, configuration, model_files
 from plir_twin.params import ACTUATORS, Params
 
 from conftest import ROOT

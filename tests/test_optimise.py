@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import ScenarioError
-from plir_twin.optimise import Objective, optimise
+from plir_twin.optimise.intervals import Objective, optimise
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
 

@@ -7,10 +7,10 @@ import stat
 import numpy as np
 import pytest
 
-from plir_twin.render import contact_sheet, read_video, render_video, select_backend
+from plir_twin.viz.render import contact_sheet, read_video, render_video, select_backend
 from plir_twin.scenario import Box, from_waypoints
-from plir_twin.simulate import Options, simulate
-from plir_twin.solver import solve
+from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.sim.solver import solve
 
 BOX = [Box("clamp", (-0.09, -0.08, 0.23), (0.04, 0.08, 0.55))]
 
@@ -49,7 +49,7 @@ def test_follow_camera_and_contact_sheet(record, tmp_path):
 
 
 def test_figures_have_a_panel_per_joint(record):
-    from plir_twin.plots import joint_panels
+    from plir_twin.viz.plots import joint_panels
 
     fig = joint_panels([("simulated", record)], "current", "test")
     assert len(fig.axes) == 4 and all(ax.get_ylabel() for ax in fig.axes)
@@ -86,7 +86,7 @@ def test_demo_end_to_end(plir, tmp_path):
     assert video[len(video) // 3].std() > 20 and np.abs(video[0].astype(int) - video[-1].astype(int)).sum() > 1e5
     for name in ("front_angle", "front_current", "rear_torque", "rear_velocity", "contact_sheet"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000
-    from plir_twin.logs import read
+    from plir_twin.sim.logs import read
 
     for g in ("front", "rear"):
         log = read(tmp_path / f"actual_log_{g}.csv")
@@ -94,7 +94,7 @@ def test_demo_end_to_end(plir, tmp_path):
 
 
 def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
-    from plir_twin.labstandin import run as stand_in
+    from plir_twin.sim.labstandin import run as stand_in
     from plir_twin.scenario import load
 
     scenario = load("experiments/scenarios/jumper.toml")

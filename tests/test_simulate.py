@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import SimulationError
-from plir_twin.kinematics import Kinematics
+from plir_twin.model.kinematics import Kinematics
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.simulate import JointReference, Options, simulate, simulate_batch
-from plir_twin.solver import solve
+from plir_twin.sim.closed_loop import JointReference, Options, simulate, simulate_batch
+from plir_twin.sim.solver import solve
 
 JOINTS = ("gripper", "rear_arm", "core", "front_arm")
 HOME = Kinematics().home
@@ -175,8 +175,8 @@ def test_one_millisecond_step_has_converged(clamp_command):
 def test_without_friction_and_backlash_the_closed_loop_costs_what_inverse_dynamics_predicts():
     """Zero friction and (almost) zero backlash: the closed loop's charge equals the ID model's with the motors'
     reflected inertia (which the twin keeps: the Table A.3 loop needs it to be stable) within 2%."""
-    from plir_twin.dynamics import IDModel
-    from plir_twin.simulate import command_spline
+    from plir_twin.sim.dynamics import IDModel
+    from plir_twin.sim.closed_loop import command_spline
 
     p = Params({f"{j}.{k}": 0.0 for j in JOINTS for k in ("static_friction", "coulomb_friction", "viscous_friction", "backlash_damping", "link_friction")}
                | {f"{j}.backlash": 1e-4 for j in JOINTS})

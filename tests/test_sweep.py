@@ -12,7 +12,7 @@ import pytest
 
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.sweep import SweepError, SweepSpec, parse_grid, run, spec_from
+from plir_twin.optimise.sweep import SweepError, SweepSpec, parse_grid, run, spec_from
 
 from conftest import ROOT
 
@@ -33,7 +33,7 @@ def test_grid_parsing_and_points():
 
 
 def test_local_landscape_matches_direct_evaluation(tmp_path):
-    from plir_twin.optimise import Objective
+    from plir_twin.optimise.intervals import Objective
 
     spec = spec_from(TRAJ1, "tro", "id", "0.03:0.08:0.01")
     result = run(spec, tmp_path / "a", workers=2, chunk=2, progress=False)
@@ -45,7 +45,7 @@ def test_local_landscape_matches_direct_evaluation(tmp_path):
 
 
 def _start(out, extra=()):
-    cmd = [sys.executable, "-m", "plir_twin.cli", "landscape", "experiments/scenarios/tro_trajectory_1.toml", "--method", "ito",
+    cmd = [sys.executable, "-m", "plir_twin", "landscape", "experiments/scenarios/tro_trajectory_1.toml", "--method", "ito",
            "--model", "id", "--grid", "0.2:1.4:0.1", "--workers", "1", "--chunk", "1", "--out", str(out), *extra]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import ScenarioError
-from plir_twin.kinematics import Kinematics
-from plir_twin.trajectory import (
+from plir_twin.model.kinematics import Kinematics
+from plir_twin.trajectory.spline import (
     interpolate,
     knot_vector,
     scale_time,
@@ -88,7 +88,7 @@ def test_bad_degree():
 
 @pytest.mark.parametrize("degree", [3, 5])
 def test_approximation_pins_the_ends_and_cuts_corners(joint_waypoints, degree):
-    from plir_twin.trajectory import approximate
+    from plir_twin.trajectory.spline import approximate
 
     t = unscaled_waypoint_times(len(WAYPOINTS) - 1)
     s = approximate(t, joint_waypoints, degree)

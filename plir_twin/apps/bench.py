@@ -1,0 +1,135 @@
+"""Benchmarks (``plir bench``): ratios measured in one run on the Section 6.1 clamp trajectory.
+
+(a) ``rollout_overhead``: one closed-loop rollout / a bare replay of the same physics (the same
+    initial state and the rollout's own controls, ``mj_step(nstep=15)`` per frame): what the
+    controller, sensors and the record cost on top of the physics.
+(b) ``batch_speedup``: 64 rollouts one after another / the same 64 in one ``mujoco.batch.Batch``.
+(c) ``id_speedup``: one closed-loop rollout / one ID-model evaluation of the same trajectory
+    (the dissertation's figure of merit: about 100 between its ID and Simulink models).
+(d) ``id_overhead``: one ID-model evaluation / bare ``mj_inverse`` over the same samples.
+Planning: the median plan time of Lazy Theta* and A* round Section 6.1's clamp on the 1 cm graph.
+
+Each figure is the best of a few repeats (the machines are shared and noisy). Not a test.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import mujoco
+import numpy as np
+
+from plir_twin.sim.dynamics import IDModel, sample_times
+from plir_twin.params import Params
+from plir_twin.scenario import from_waypoints
+from plir_twin.sim.closed_loop import Options, _initial_state, _kinematics, _Layout, command_spline, simulate, simulate_batch
+from plir_twin.sim.solver import solve
+from plir_twin.trajectory.spline import evaluate as eval_spline
+
+CLAMP_WAYPOINTS = [(0.0, 0.0, 0.15), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (0.0, 0.0, 0.6)]  # Section 6.1
+CLAMP_INTERVALS = [0.7, 0.6, 0.5]  # Section 6.1.1's optimised interval times
+
+
+def _best(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> dict:
+    params = Params()
+    command = solve(from_waypoints(CLAMP_WAYPOINTS, interval_times=CLAMP_INTERVALS), params)
+    options = Options()
+    record = simulate(command, params, options)  # warm-up, and the controls to replay
+    model = record and __import__("plir_twin.model.mjcf", fromlist=["build_model"]).build_model(params, command.gripper)
+    layout = _Layout(model, command.gripper)
+    state = _initial_state(model, layout, _kinematics(params, command.gripper), command.waypoint_theta[0, 1:])
+    ctrl = record.signals["current_cmd"] * np.array([params[f"{j}.motor_constant"] for j in layout.joints])
+    nstep = int(round(params["simulation.control_period"] / params["simulation.timestep"]))
+    frames = len(record.time_s)
+
+    def bare_replay():
+        d = mujoco.MjData(model)
+        mujoco.mj_setState(model, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        c = d.ctrl
+        for k in range(frames - 1):
+            c[layout.ctrl] = ctrl[k]
+            mujoco.mj_step(model, d, nstep=nstep)
+
+    t_roll = _best(lambda: simulate(command, params, options), 3 * repeats)
+    t_bare = _best(bare_replay, 3 * repeats)
+
+    cmds = [command] * batch_size
+    opts = [Options(seed=s) for s in range(batch_size)]
+    nthread = nthread or os.cpu_count() or 1
+    t_seq = _best(lambda: [simulate(c, params, o) for c, o in zip(cmds, opts)], max(1, repeats - 2))
+    t_batch = _best(lambda: simulate_batch(cmds, params, opts, nthread=nthread), max(1, repeats - 2))
+
+    idm = IDModel(params, command.gripper)
+    spline = command_spline(command)
+    t_id = _best(lambda: idm.evaluate(spline), repeats * 3)
+    t = sample_times(command.duration_s, idm.step_s)
+    q, qd, qdd = eval_spline(spline, t, 2)
+    theta0 = idm.inverse(q, qd, qdd)["theta0"]
+    m, d = idm.model, idm.data
+
+    def bare_inverse():
+        for i in range(len(t)):
+            d.qpos[0] = theta0[i]
+            d.qpos[1:] = q[i]
+            d.qvel[1:] = qd[i]
+            d.qacc[1:] = qdd[i]
+            mujoco.mj_inverse(m, d)
+
+    t_inv = _best(bare_inverse, repeats * 3)
+
+    from plir_twin.plan.graph import Workspace, astar, lazy_theta_star
+
+    clamp = ([(-0.09, -0.08, 0.23)], [(0.04, 0.08, 0.55)])  # Section 6.1's description, 1 cm graph
+    t_graph = _best(lambda: Workspace(*clamp), repeats)
+    ws = Workspace(*clamp)
+    lt_runs = [lazy_theta_star(ws, (0, 0, 0.15), (0, 0, 0.6)) for _ in range(11)]
+    a_runs = [astar(ws, (0, 0, 0.15), (0, 0, 0.6)) for _ in range(11)]
+    return {
+        "trajectory": "Section 6.1 suspension clamp, r = [0.7, 0.6, 0.5] s, 1 s + 2 s holds",
+        "frames": frames,
+        "physics_steps": (frames - 1) * nstep,
+        "cores": os.cpu_count(),
+        "batch_size": batch_size,
+        "nthread": nthread,
+        "rollout_s": t_roll,
+        "bare_replay_s": t_bare,
+        "rollout_overhead": t_roll / t_bare,
+        "sequential_64_s": t_seq,
+        "batch_64_s": t_batch,
+        "batch_speedup": t_seq / t_batch,
+        "id_evaluation_s": t_id,
+        "bare_inverse_s": t_inv,
+        "id_samples": len(t),
+        "id_speedup": t_roll / t_id,
+        "id_overhead": t_id / t_inv,
+        "rollouts_per_s_batch": batch_size / t_batch,
+        "plan_graph_s": t_graph,
+        "plan_lazy_theta_star_median_s": float(np.median([r.plan_s for r in lt_runs])),
+        "plan_lazy_theta_star_expansions": lt_runs[0].expansions,
+        "plan_astar_median_s": float(np.median([r.plan_s for r in a_runs])),
+        "plan_astar_expansions": a_runs[0].expansions,
+    }
+
+
+def format_report(r: dict) -> str:
+    return "\n".join(
+        [
+            f"plir bench: {r['trajectory']}; {r['cores']} cores",
+            f"  (a) rollout_overhead {r['rollout_overhead']:.3f}  (rollout {r['rollout_s'] * 1e3:.1f} ms / bare replay {r['bare_replay_s'] * 1e3:.1f} ms, {r['physics_steps']} steps)",
+            f"  (b) batch_speedup    {r['batch_speedup']:.3f}  ({r['batch_size']} sequential {r['sequential_64_s']:.2f} s / batch {r['batch_64_s']:.2f} s on {r['nthread']} threads; {r['rollouts_per_s_batch']:.0f} rollouts/s)",
+            f"  (c) id_speedup       {r['id_speedup']:.1f}  (rollout / ID evaluation {r['id_evaluation_s'] * 1e3:.2f} ms)",
+            f"  (d) id_overhead      {r['id_overhead']:.3f}  (ID evaluation / bare mj_inverse {r['bare_inverse_s'] * 1e3:.2f} ms over {r['id_samples']} samples)",
+            f"  planning (clamp, 1 cm graph): Lazy Theta* median {r['plan_lazy_theta_star_median_s'] * 1e3:.0f} ms, {r['plan_lazy_theta_star_expansions']} expansions; "
+            f"A* median {r['plan_astar_median_s'] * 1e3:.0f} ms, {r['plan_astar_expansions']} expansions; graph {r['plan_graph_s'] * 1e3:.0f} ms",
+        ]
+    )

@@ -1,0 +1,597 @@
+"""The ``plir`` command line.
+
+Every :class:`~plir_twin.exceptions.PlirError` and every usage error becomes exit status 2
+and one line on stderr (``plir: error: ...``), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from plir_twin.exceptions import PlirError
+
+class UsageError(PlirError):
+    """Bad command-line usage."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def _params(args):
+    from plir_twin.params import load
+
+    return load(args.params)
+
+
+def _round(x, n=6):
+    return [round(float(v), n) for v in x]
+
+
+def _emit(args, summary: dict, record, lines) -> int:
+    """Write the record's files if --out, then print the JSON summary or the text lines (a callable)."""
+    if getattr(args, "out", None):
+        for path in record.write_outputs(args.out):
+            summary.setdefault("files", []).append(str(path))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    for line in lines():
+        print(line)
+    for path in summary.get("files", []):
+        print(f"  wrote {path}")
+    return 0
+
+
+# ------------------------------------------------------------------ model info
+def cmd_model_info(args) -> int:
+    import mujoco
+
+    from plir_twin.model.mjcf import build_model, configuration, home_angles
+
+    p = _params(args)
+    cfg = configuration(args.gripper)
+    m = build_model(p, args.gripper)
+    joints = []
+    for name in cfg.joints:
+        ap = p.actuator(name)
+        joints.append(
+            {
+                "name": name,
+                "axis": [round(float(v), 6) for v in m.joint(f"{name}_motor").axis],
+                "range_rad": [ap["range_min"], ap["range_max"]],
+                "backlash_rad": ap["backlash"],
+            }
+        )
+    actuators = []
+    for name in cfg.joints:
+        ap = p.actuator(name)
+        k, r = ap["motor_constant"], ap["gear"]
+        actuators.append(
+            {
+                "name": name,
+                "type": "dcmotor",
+                "gear": r,
+                "motor_constant_NmA": k,
+                "resistance_ohm": ap["resistance"],
+                "inductance_H": ap["inductance"],
+                "armature_kgm2": ap["armature"],
+                "reflected_armature_kgm2": ap["armature"] * r * r,
+                "viscous_friction_Nms": ap["viscous_friction"],
+                "coulomb_friction_Nm": ap["coulomb_friction"],
+                "static_friction_Nm": ap["static_friction"],
+                "breakaway_torque_joint_Nm": ap["static_friction"] * r,
+                "supply_voltage_V": ap["supply_voltage"],
+                "torque_limit_Nm": ap["torque_limit"],
+                "no_load_speed_rad_s": ap["supply_voltage"] / (k * r),
+                "stall_current_A": ap["supply_voltage"] / ap["resistance"],
+            }
+        )
+    masses = {m.body(i).name: round(float(m.body_mass[i]), 6) for i in range(1, m.nbody) if m.body_mass[i] > 0}
+    info = {
+        "model": "plir",
+        "gripper": cfg.detached,
+        "attached_gripper": cfg.attached,
+        "frame": "line frame of the attached gripper: x up (gravity -x), z along the line, y lateral; metres",
+        "passive_joint": {"name": "line_rotation", "axis": [0.0, 0.0, 1.0], "damping_Nms": p["line.damping"]},
+        "joints": joints,
+        "actuators": actuators,
+        "masses_kg": masses,
+        "total_mass_kg": round(sum(masses.values()), 6),
+        "supply_voltage_V": p["rear_arm.supply_voltage"],
+        "torque_limits_Nm": {n: p[f"{n}.torque_limit"] for n in cfg.joints},
+        "home_theta": _round([0.0, *home_angles(p)]),
+        "timestep_s": m.opt.timestep,
+        "mujoco_version": mujoco.__version__,
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"PLIR twin, {cfg.detached} gripper detached ({cfg.attached} attached); MuJoCo {info['mujoco_version']}")
+    print(f"frame: {info['frame']}")
+    print(f"total mass {info['total_mass_kg']:.3f} kg: " + ", ".join(f"{k} {v:.3f}" for k, v in masses.items()))
+    print(f"{'joint':<10} {'range [rad]':<16} {'gear':>5} {'k_phi':>6} {'R':>5} {'V_max':>5} {'w_max':>6} {'tau_lim':>7} {'break-away':>10}")
+    for j, a in zip(joints, actuators):
+        print(
+            f"{j['name']:<10} [{j['range_rad'][0]:+.2f}, {j['range_rad'][1]:+.2f}]   {a['gear']:>5.0f} {a['motor_constant_NmA']:>6.3f} "
+            f"{a['resistance_ohm']:>5.2f} {a['supply_voltage_V']:>5.1f} {a['no_load_speed_rad_s']:>6.3f} {a['torque_limit_Nm']:>7.1f} "
+            f"{a['breakaway_torque_joint_Nm']:>8.2f} Nm"
+        )
+    print("w_max: no-load speed V_max/(k_phi r) in rad/s; break-away: gear x static friction, joint side")
+    return 0
+
+
+# ------------------------------------------------------------------ ik
+def _ik_record(k, result) -> dict:
+    return {
+        "gripper": k.config.detached,
+        "target": _round(result.target),
+        "theta": _round(result.theta, 9),
+        "joints": ["line_rotation", *k.joints],
+        "position": _round(result.position, 9),
+        "residual_m": float(result.residual_m),
+        "iterations": result.iterations,
+        "static_torque_Nm": _round(k.static_torque(result.q), 6),
+    }
+
+
+def cmd_ik(args) -> int:
+    from plir_twin.model.kinematics import Kinematics
+
+    k = Kinematics(_params(args), args.gripper)
+    rec = _ik_record(k, k.ik([args.x, args.y, args.z]))
+    if args.json:
+        print(json.dumps(rec, indent=2))
+        return 0
+    print(f"target ({args.x:g}, {args.y:g}, {args.z:g}) m, {rec['gripper']} gripper: residual {rec['residual_m'] * 1000:.3f} mm after {rec['iterations']} iterations")
+    for name, value, tau in zip(rec["joints"], rec["theta"], [None, *rec["static_torque_Nm"]]):
+        extra = "" if tau is None else f"   static torque {tau:+7.3f} N m"
+        print(f"  {name:<14} {value:+.6f} rad ({math.degrees(value):+8.3f} deg){extra}")
+    return 0
+
+
+def _with_avoidance(scenario, params):
+    """``[avoidance] mode = manual|automatic``: the planner's front (or only) manoeuvre replaces the waypoints."""
+    if scenario.avoidance.mode == "off":
+        return scenario
+    from dataclasses import replace
+
+    from plir_twin.plan.avoid import ASSIST, avoid
+    from plir_twin.plan.graph import PlanningError
+
+    try:
+        man = avoid(scenario, params)[0]
+    except PlanningError as exc:
+        raise UsageError(f"{scenario.source}: {exc}") from None
+    if man.status == ASSIST:
+        c = man.collision or {}
+        raise UsageError(f"{scenario.source}: needs operator assistance ({man.message or 'collision'}"
+                         + (f"; {c.get('part')} hits {c.get('obstacle')} at t = {c.get('time_s', 0):.2f} s" if c else "") + ")")
+    return replace(scenario, waypoints=man.waypoints, gripper=man.gripper, interval_times=None if scenario.interval_times is None or
+                   len(scenario.interval_times) != len(man.waypoints) - 1 else scenario.interval_times)
+
+
+# ------------------------------------------------------------------ solve
+def cmd_solve(args) -> int:
+    from plir_twin.scenario import load as load_scenario
+    from plir_twin.sim.solver import solve
+
+    scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
+    record = solve(scenario, _params(args), model=args.model)
+    summary = record.summary()
+    r = summary["limit_ratio"]
+    return _emit(args, summary, record, lambda: [
+        f"{scenario.name or scenario.source}: {record.gripper} gripper, {len(record.waypoints)} waypoints, ID model",
+        f"  interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {record.duration_s:.3f} s",
+        f"  charge J = {record.charge_C:.3f} C (J^P = {record.charge_penalised_C:.3f} C)",
+        f"  limit ratios: torque {r['torque']:.3f}, speed {r['speed']:.3f}, current {r['current']:.3f}; binding: {record.binding_limit}",
+    ])
+
+
+# ------------------------------------------------------------------ simulate
+def _probability(text: str) -> float:
+    v = _finite(text)
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a probability in [0, 1], got {text!r}")
+    return v
+
+
+def _nonnegative(text: str) -> float:
+    v = _finite(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return v
+
+
+def cmd_simulate(args) -> int:
+    from plir_twin.sim.logs import LabLog
+    from plir_twin.scenario import load as load_scenario
+    from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.solver import solve
+
+    p = _params(args)
+    scenario = _with_avoidance(load_scenario(args.scenario), p)
+    command = solve(scenario, p, model="id")
+    options = Options(
+        seed=args.seed,
+        faults=args.faults,
+        ideal_sensors=args.sensors == "ideal",
+        integrator_off_at_setpoint=args.integrator_off_at_setpoint,
+        pre_hold_s=args.pre_hold,
+        post_hold_s=args.post_hold,
+    )
+    record = simulate(command, p, options)
+    summary = record.summary()
+    summary["id_charge_C"] = command.charge_C
+    if args.out:
+        for path in record.write_outputs(args.out):
+            summary.setdefault("files", []).append(str(path))
+    if args.log:
+        log = LabLog.from_record(record, source="plir-twin closed-loop simulation (not hardware)", meta={"seed": args.seed, "faults": args.faults, "sensors": args.sensors})
+        summary.setdefault("files", []).append(str(log.write(args.log)))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    rm = summary["tracking_rmse_rad"]
+    print(f"{scenario.name or scenario.source}: {record.gripper} gripper, closed loop (full twin), seed {args.seed}, sensors {args.sensors}, faults {args.faults:g}")
+    print(f"  trajectory {record.duration_s:.3f} s inside {summary['pre_hold_s']:.1f} s + {summary['post_hold_s']:.1f} s holds")
+    print(f"  charge J = {record.charge_C:.3f} C over the trajectory (ID model: {command.charge_C:.3f} C); whole run {summary['charge_run_C']:.3f} C")
+    print("  tracking RMSE " + ", ".join(f"{k} {v * 1000:.1f} mrad" for k, v in rm.items()))
+    for path in summary.get("files", []):
+        print(f"  wrote {path}")
+    return 0
+
+
+def cmd_optimise(args) -> int:
+    from plir_twin.optimise.intervals import optimise
+    from plir_twin.scenario import load as load_scenario
+
+    scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
+    result = optimise(scenario, args.method, args.model, _params(args))
+    summary = result.summary()
+    o = summary["optimiser"]
+    return _emit(args, summary, result.record, lambda: [
+        f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == 'id' else 'closed-loop'} model",
+        f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
+        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C); equal intervals {o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
+        f"  {o['evaluations']} cost evaluations, {o['iterations']} Nelder-Mead iterations, {o['wall_s']:.2f} s",
+    ])
+
+
+def cmd_landscape(args) -> int:
+    from plir_twin.scenario import load as load_scenario
+    from plir_twin.optimise.sweep import run, spec_from
+
+    scenario = load_scenario(args.scenario)
+    spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
+    out = Path(args.out) if args.out else Path("renders") / "landscape" / f"{Path(args.scenario).stem}_{args.method}_{args.model}"
+    result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=not args.json)
+    result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")]
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    g = result["global_min"]
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{result['workers']} local worker(s)"
+    print(f"{result['scenario']}: {args.method.upper()} landscape on the {'ID' if args.model == 'id' else 'closed-loop'} model, "
+          f"{len(result['points'])} points ({result['computed']} computed, {result['reused']} from the checkpoint) on {where}")
+    print(f"  global minimum: r = {', '.join(f'{v:.3f}' for v in g['r'])} s, J = {g['charge_C']:.3f} C (cost {g['cost_C']:.3f} C)")
+    if result["rate_points_per_s"]:
+        print(f"  {result['rate_points_per_s']:.1f} points/s over {result['wall_s']:.1f} s")
+    for f in result["files"]:
+        print(f"  {f}")
+    return 0
+
+
+def cmd_avoid(args) -> int:
+    from plir_twin.plan.avoid import run_cli_summary
+    from plir_twin.scenario import load as load_scenario
+
+    scenario = load_scenario(args.scenario)
+    summary = run_cli_summary(scenario, _params(args), args.model)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    for m in summary["manoeuvres"]:
+        print(f"{m['gripper']} gripper: {m['status']} after {m['replans']} re-plan(s); waypoints "
+              + ", ".join(f"({', '.join(f'{v:.2f}' for v in w)})" for w in m["waypoints"]))
+        print(f"  path {m['path_length_m']:.3f} m (A* {m['astar_length_m']:.3f} m), planned in {m['plan_s'] * 1000:.0f} ms")
+        if m["duration_s"] is not None:
+            print(f"  trajectory {m['duration_s']:.2f} s, J = {m['charge_C']:.2f} C")
+        if m["collision"]:
+            c = m["collision"]
+            print(f"  collision at t = {c['time_s']:.2f} s: {c['part']} with {c['obstacle']} ({c['path']} path)")
+        if m["message"]:
+            print(f"  {m['message']}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from plir_twin.apps.bench import format_report, run
+
+    result = run(repeats=args.repeats)
+    print(json.dumps(result, indent=2) if args.json else format_report(result))
+    return 0
+
+
+# ------------------------------------------------------------------ demo
+def cmd_demo(args) -> int:
+    from plir_twin.viz.render import select_backend
+
+    t0 = time.perf_counter()
+    backend = select_backend()
+    from plir_twin.apps.demo import run
+
+    print(f"plir demo: rendering with {backend}; outputs in {args.out}/")
+    metrics = run(Path(args.out), _params(args))
+    print(f"done in {time.perf_counter() - t0:.1f} s:")
+    for m in metrics["manoeuvres"]:
+        print(f"  {m['gripper']} gripper: r = {', '.join(f'{v:.2f}' for v in m['interval_times_s'])} s, {m['duration_s']:.2f} s; "
+              f"J = {m['charge_simulated_C']:.2f} C simulated, {m['charge_actual_C']:.2f} C actual (lab stand-in, not hardware)")
+    for f in metrics["files"]:
+        print(f"  {f}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from plir_twin.viz.render import select_backend
+
+    select_backend()
+    from plir_twin.apps.demo import _progress
+    from plir_twin.apps.reproduce import CASES, run
+
+    names = list(CASES) if args.name == "all" else [args.name]
+    if args.name != "all" and args.name not in CASES:
+        raise UsageError(f"unknown reproduction {args.name!r} (one of {', '.join(CASES)}, all)")
+    if args.actual and len(names) > 1:
+        raise UsageError("--actual takes the log of one manoeuvre: name one reproduction")
+    for name in names:
+        m = run(name, Path(args.out_root) / name, _params(args), actual=args.actual, progress=_progress)
+        print(f"{name}: {m['wall_s']:.1f} s; report {Path(args.out_root) / name / 'report.md'}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from plir_twin.viz.render import select_backend
+
+    select_backend()
+    from plir_twin.sim.record import TrajectoryRecord
+    from plir_twin.viz.render import render_video
+    from plir_twin.scenario import load as load_scenario
+
+    try:
+        record = TrajectoryRecord.load(args.record)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UsageError(f"{args.record}: not a record written by plir solve/simulate --out ({exc.__class__.__name__})") from None
+    obstacles = load_scenario(args.scenario).obstacles if args.scenario else ()
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size must be WIDTHxHEIGHT, got {args.size!r}") from None
+    path = render_video(record, args.out, _params(args), obstacles, args.camera, fps=args.fps, width=width, height=height,
+                        title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)")
+    print(f"wrote {path}")
+    return 0
+
+
+# ------------------------------------------------------------------ parser
+def _assignments(items, kind: str, parse) -> dict:
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise UsageError(f"--{kind} expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip()] = parse(value)
+        except (ValueError, argparse.ArgumentTypeError):
+            raise UsageError(f"--{kind} {item!r}: not a valid value") from None
+    return out
+
+
+def _bound(text: str):
+    lo, sep, hi = text.partition(":")
+    if not sep:
+        raise ValueError(text)
+    return (_finite(lo), _finite(hi))
+
+
+def cmd_identify(args) -> int:
+    from plir_twin.identify.fit import fit_figure, identify_multistart, report_markdown, simulated_signals
+    from plir_twin.io import write_json_atomic, write_text_atomic
+    from plir_twin.sim.logs import read as read_log
+    from plir_twin.params import load
+    from plir_twin.viz.plots import save_figure
+
+    names = [n for n in (args.params or "").split(",") if n.strip()]
+    start = _assignments(args.start, "start", _finite)
+    bounds = _assignments(args.bounds, "bounds", _bound)
+    base = load(args.base)
+    logs = [read_log(path) for path in args.logs]
+    best, runs = identify_multistart(
+        logs, names, starts=args.starts, seed=args.seed, workers=args.workers, scheduler=args.scheduler, base=base,
+        start=start, bounds=bounds, sensors=args.sensors, current_cutoff_hz=args.cutoff or None,
+        integrator_off_at_setpoint=args.integrator_off_at_setpoint, max_iterations=args.max_iterations,
+        log_names=[str(p) for p in args.logs], replay_spikes_A=args.replay_spikes,
+    )
+    doc = best.to_json()
+    doc["starts"] = [{"start": r.start, "estimates": r.estimates, "cost": r.cost} for r in runs]
+    out = Path(args.out)
+    files = [write_text_atomic(out / "identified.toml", best.overlay("Overlay for --params, written by plir identify"))]
+    note = "logs: " + "; ".join(sorted({lg.source for lg in logs}))
+    before = simulated_signals(logs, base.replace(best.start), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
+    after = simulated_signals(logs, base.replace(best.estimates), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
+    for k, (lg, b, a) in enumerate(zip(logs, before, after)):
+        files.append(save_figure(fit_figure(lg, b, a, f"identification fit: {Path(args.logs[k]).name}", note), out / f"fit_{k}_{Path(args.logs[k]).stem}.png"))
+    files.append(write_text_atomic(out / "report.md", report_markdown(best) + f"\nData: {note}\n"))
+    doc["files"] = [str(f) for f in files]
+    files.append(write_json_atomic(out / "identification.json", doc))
+    if args.json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    print(f"identified {len(best.names)} parameters from {len(logs)} logs: {best.rollouts} rollouts, {best.wall_s:.1f} s")
+    for n in best.names:
+        lo, hi = best.ci95[n]
+        flag = "" if best.identifiable[n] else f"  NOT IDENTIFIABLE: {best.notes[n]}"
+        print(f"  {n} = {best.estimates[n]:.6g}  (start {best.start[n]:.6g}; 95% [{lo:.6g}, {hi:.6g}]){flag}")
+    print("  residual RMS " + ", ".join(f"{k} {v:.3g}" for k, v in best.residual_rms.items()))
+    for f in files:
+        print(f"  wrote {f}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(add_help=False)
+    top.add_argument("--params", metavar="FILE", help="parameter overlay file (TOML) applied to the model")
+    # Subcommands accept --params too; SUPPRESS keeps a value given before the subcommand.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--params", metavar="FILE", default=argparse.SUPPRESS, help="parameter overlay file (TOML) applied to the model")
+    ap = _Parser(prog="plir", description="MuJoCo digital twin of the power line inspection robot (Rowell 2012).", parents=[top])
+    ap.add_argument("--version", action="version", version="plir-twin 0.1.0")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    model = sub.add_parser("model", help="model information", parents=[common])
+    msub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", parser_class=_Parser)
+    info = msub.add_parser("info", help="joints, actuators, masses, limits, supply voltage", parents=[common])
+    info.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+    info.set_defaults(func=cmd_model_info)
+
+    ik = sub.add_parser("ik", help="inverse kinematics of one target", parents=[common])
+    ik.add_argument("x", type=_finite, help="target x (m, up)")
+    ik.add_argument("y", type=_finite, help="target y (m, lateral)")
+    ik.add_argument("z", type=_finite, help="target z (m, along the line)")
+    ik.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    ik.add_argument("--json", action="store_true", help="machine-readable output")
+    ik.set_defaults(func=cmd_ik)
+
+    solve = sub.add_parser("solve", help="solve a scenario: IK, B-spline, ID model, time scaling, charge", parents=[common])
+    solve.add_argument("scenario", help="scenario file (TOML)")
+    solve.add_argument("--model", choices=("id",), default="id", help="model (default id)")
+    solve.add_argument("--json", action="store_true", help="machine-readable output")
+    solve.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
+    solve.set_defaults(func=cmd_solve)
+
+    sim = sub.add_parser("simulate", help="closed-loop simulation of a scenario on the full twin", parents=[common])
+    sim.add_argument("scenario", help="scenario file (TOML)")
+    sim.add_argument("--model", choices=("full",), default="full", help="model (default full: the closed-loop twin)")
+    sim.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults (default 0)")
+    sim.add_argument("--faults", type=_probability, default=0.0, metavar="P", help="probability of a dropped command packet per frame")
+    sim.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="ideal, or the lab's ADCs with noise (sensors.*; default ideal)")
+    sim.add_argument("--integrator-off-at-setpoint", action="store_true", help="Section 6.1.1's improvement: stop integrating once the held set-point is met")
+    sim.add_argument("--pre-hold", type=_nonnegative, metavar="S", help="seconds the initial angles are commanded first (default protocol.pre_hold)")
+    sim.add_argument("--post-hold", type=_nonnegative, metavar="S", help="seconds the final angles are held after (default protocol.post_hold)")
+    sim.add_argument("--json", action="store_true", help="machine-readable output")
+    sim.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
+    sim.add_argument("--log", metavar="FILE.csv", help="write a lab log (the CSV format of plir_twin.sim.logs)")
+    sim.set_defaults(func=cmd_simulate)
+
+    opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common])
+    opt.add_argument("scenario", help="scenario file (TOML)")
+    opt.add_argument("--method", choices=("tro", "ito"), default="ito", help="time ratio or interval time optimisation (default ito)")
+    opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    opt.add_argument("--json", action="store_true", help="machine-readable output")
+    opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here")
+    opt.set_defaults(func=cmd_optimise)
+
+    land = sub.add_parser("landscape", help="enumerated cost landscape (Sections 4.1.1, 4.2.1), checkpointed, local or Dask", parents=[common])
+    land.add_argument("scenario", help="scenario file (TOML)")
+    land.add_argument("--method", choices=("tro", "ito"), default="ito", help="TRO (J over r'_0) or ITO (J^P over r) (default ito)")
+    land.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    land.add_argument("--grid", metavar="START:STOP:STEP", help="seconds, stop included (default: the dissertation's grid)")
+    where = land.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler, e.g. tcp://10.0.0.5:8786")
+    land.add_argument("--resume", action="store_true", help="finish the sweep whose checkpoint is in the output folder")
+    land.add_argument("--out", metavar="DIR", help="output folder (default renders/landscape/SCENARIO_METHOD_MODEL)")
+    land.add_argument("--chunk", type=int, help=argparse.SUPPRESS)
+    land.add_argument("--json", action="store_true", help="machine-readable output")
+    land.set_defaults(func=cmd_landscape)
+
+    av = sub.add_parser("avoid", help="obstacle avoidance: Lazy Theta* waypoints, FCL collision checks, re-planning", parents=[common])
+    av.add_argument("scenario", help="scenario file with [avoidance] mode = manual or automatic and [[obstacle]] boxes")
+    av.add_argument("--model", choices=("id", "full"), default="id", help="check the commanded path (id) or also the simulated one (full)")
+    av.add_argument("--json", action="store_true", help="machine-readable output")
+    av.set_defaults(func=cmd_avoid)
+
+    bench = sub.add_parser("bench", help="benchmarks: rollout overhead, batch speed-up, ID vs closed loop", parents=[common])
+    bench.add_argument("--json", action="store_true", help="machine-readable output")
+    bench.add_argument("--repeats", type=int, default=3, help="repeats per figure (best is kept)")
+    bench.set_defaults(func=cmd_bench)
+
+    rep = sub.add_parser("reproduce", help="Chapter 6 lab-test reproductions: clamp_full, clamp_id, jumper, all", parents=[common])
+    rep.add_argument("name", help="clamp_full, clamp_id, jumper or all")
+    rep.add_argument("--actual", metavar="LOG.csv", help="a real lab log to use as the actual curves (default: the lab stand-in)")
+    rep.add_argument("--out-root", default="renders", help="outputs go to OUT_ROOT/NAME/ (default renders)")
+    rep.set_defaults(func=cmd_reproduce)
+
+    ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common])
+    ren.add_argument("record", help="record.npz from plir solve/simulate/optimise --out")
+    ren.add_argument("--scenario", help="scenario file whose obstacles are drawn")
+    ren.add_argument("--camera", choices=("side", "oblique", "follow"), default="side")
+    ren.add_argument("--fps", type=int, default=30)
+    ren.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
+    ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
+    ren.set_defaults(func=cmd_render)
+
+    idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)")
+    idf.add_argument("logs", nargs="+", metavar="LOG.csv", help="lab logs (plir_twin.sim.logs format)")
+    idf.add_argument("--params", required=True, metavar="NAME[,NAME...]", help="parameters to fit, e.g. rear_arm.static_friction,core.backlash")
+    idf.add_argument("--base", metavar="FILE", help="parameter overlay the fit starts from (default: the twin's defaults)")
+    idf.add_argument("--start", action="append", metavar="NAME=VALUE", help="start value of a parameter (repeatable)")
+    idf.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH", help="bounds of a parameter (repeatable; default start/10 .. 10 start)")
+    idf.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="sensor model in the simulated loop (default ideal)")
+    idf.add_argument("--cutoff", type=_nonnegative, default=2.0, metavar="HZ", help="low-pass of the currents before comparison (0: none; default 2 Hz)")
+    idf.add_argument("--integrator-off-at-setpoint", action="store_true", help="the logs were recorded with Section 6.1.1's integrator switch-off")
+    idf.add_argument("--replay-spikes", type=_nonnegative, metavar="A", default=None,
+                     help="replay the logs' one-frame current spikes above A amperes (dropped packets) into the simulated loop; "
+                          "for logs of a soft loop such as the break-away test (plir_twin.identify.manoeuvres), not the Table A.3 loops")
+    idf.add_argument("--max-iterations", type=int, default=30, metavar="N", help="Jacobians at most per start (default 30)")
+    idf.add_argument("--starts", type=int, default=1, metavar="N", help="multi-start: N fits from the start and N-1 random starts (default 1)")
+    idf.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    idf.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes for multi-start")
+    idf.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for multi-start (e.g. tcp://host:8786)")
+    idf.add_argument("--json", action="store_true", help="print the result as JSON")
+    idf.add_argument("--out", default="renders/identify", help="output folder (default renders/identify)")
+    idf.set_defaults(func=cmd_identify)
+
+    demo = sub.add_parser("demo", help="the main job: the automatic clamp pass (front and rear) planned, optimised, simulated, rendered, reported", parents=[common])
+    demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")
+    demo.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not hasattr(args, "func"):
+            if getattr(args, "command", None) == "model":
+                raise UsageError("missing subcommand: 'plir model info'")
+            parser.print_help()
+            return 2
+        return args.func(args)
+    except PlirError as exc:
+        print(f"plir: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("plir: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,103 @@
+"""Markdown reports; for now the model's parameter table (``models/README.md``)."""
+
+from __future__ import annotations
+
+from plir_twin.params import ACTUATORS, SCHEMA, Params
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def parameter_table(params: Params | None = None) -> str:
+    """``models/README.md``: every parameter with value, unit and source."""
+    p = params if params is not None else Params()
+    out = [
+        "# models/",
+        "",
+        "`plir.xml` (the robot, front configuration: rear gripper attached) and `scene.xml` (line, floor,",
+        "lights, cameras) are **generated** from `plir_twin/params.py` by `python -m plir_twin.model --write`;",
+        "a test fails when they are out of date. Edit the parameters, not the XML. The rear configuration",
+        "(front gripper attached) is generated from the same parameters at run time",
+        "(`plir_twin.model.mjcf.build_model(gripper=\"rear\")`). Any value can be changed for one run with an",
+        "overlay file (`--params FILE`, names as below).",
+        "",
+        "## Frames and conventions",
+        "",
+        "- World = line frame of the attached gripper (Sections 2.1, 3.2.1, 5.1.1.1): origin at the attached",
+        "  gripper's centre on the line, z along the line towards the detached gripper, x up (gravity -x), y lateral.",
+        "- Joint zero: rear arm hanging straight down, core horizontal, front arm straight up. Gripper and arm",
+        "  joints rotate about +y, the core joint about +x (right-hand rule). The `home` keyframe has both",
+        "  grippers on the line `geometry.home_spacing` apart.",
+        "- Every actuated joint is two coincident hinges (MuJoCo's backlash pattern): `NAME_motor`, driven by",
+        "  the `dcmotor` actuator `NAME`, and `NAME_backlash`, limited to +-backlash/2. The fixed tendon `NAME`",
+        "  is their sum, the link angle the potentiometer reads (sensors `NAME_angle`, `NAME_velocity`).",
+        "- Actuator input: motor-side torque `k_phi * I_cmd` (the on-board controller's current command,",
+        "  Section 5.3.1). `controller=\"0 0 0 0 0 V_max\"`: the driver compensates back-EMF and clamps the",
+        "  terminal voltage at the supply voltage, so the speed limit emerges (about V_max/(k_phi r) unloaded).",
+        "  Armature currents are the dcmotor's current activation (`plir_twin.model.mjcf.actuator_current`):",
+        "  MuJoCo has no current sensor.",
+        "- Friction is motor side, in Table A.1/A.2 units: viscous via the actuator's `damping`, Coulomb and",
+        "  static via dcmotor's LuGre model (`lugre=\"sigma0 sigma1 coulomb static stribeck\"`). The actuator's",
+        "  `armature` and `damping` are reflected by gear^2, so the joint-side break-away torque is",
+        "  gear x static friction (tested). sigma1 = 2 sqrt(sigma0 J) (critically damped bristles).",
+        "- Integrator: Euler at 1 ms. With `implicitfast` MuJoCo 4.0.1 treats the LuGre bristle damping as",
+        "  a permanent viscous term, which slowed steady sliding by about 9% in our tests; Euler reproduces",
+        "  the analytic steady speed.",
+        "- Contacts are disabled in the scene (the dissertation's models have none); collision geoms (group 3)",
+        "  exist for geometric collision checking.",
+        "- The detached gripper's own joint (the robot's fifth actuator) is held and not modelled: its axis",
+        "  passes through the gripper centre, so it does not move the end effector.",
+        "",
+        "- Backlash, core: the gap is almost free (`core.backlash_damping` 1.5 N m s/rad) and the output",
+        "  bearing has Coulomb friction (`core.link_friction` 1 N m). Gravity does not load the core (its axis",
+        "  is vertical), so every direction reversal opens its gap, and the bearing friction holds the link",
+        "  while the motor crosses it at up to 1/1.5 = 0.67 rad/s: measured on a 0.1 rad core reversal, the",
+        "  link moves 0.1% of the gap while the motor moves 95% of it (a play operator, as the Simulink model's",
+        "  Jukic-Peric backlash; tested), and the core's sine sweep follows the play operator's describing",
+        "  function within 1.5 dB / 12 deg up to 22 rad/s. Holds then hunt at up to 3.3 A peak to peak with the",
+        "  robot's integrator on (Section 6.1.1's limit cycle; the damped gap hunted at up to 1.1 A there) and",
+        "  within 0.01 A with `integrator_off_at_setpoint`. Against the damped gap (20 N m s/rad, no bearing",
+        "  friction) the eight scenario manoeuvres' closed-loop charges rise 2-10% (the clamp 2%), the price of",
+        "  the bearing's friction.",
+        "- Backlash, gripper and arms: the gap is damped (`backlash_damping`, 20 N m s/rad). Gravity keeps",
+        "  these gaps closed except where a joint's gravity torque changes sign, and there a freer gap lets the",
+        "  Table A.3 gains limit-cycle. Measured with an output-bearing friction `link_friction` of",
+        "  0.75-2 N m: gap damping 1-2 N m s/rad keeps the link still on a reversal but limit-cycles at up to",
+        "  15 A after a gripper-joint swing or with the front arm near vertical; 3-4 and 10 limit-cycle too;",
+        "  5 does not, but drags the link a third of the gap or more. The price of the default: where the load",
+        "  reverses, the link is dragged across the gap with the motor instead of standing still. The default is",
+        "  not free of limit cycles either: after a -0.45 rad swing of the attached gripper (through the pose",
+        "  where its gravity torque changes sign) the Table A.3 loop hunts at about 22 A / 17 mrad peak to peak",
+        "  for about 5 s, and holds elsewhere hunt at 2-4 A against the 2.1 A break-away (stick-slip; an almost",
+        "  rigid gear, gap 1e-4 rad, still shows 2.2 A). A free gap (damping 5, `link_friction` 3 N m) keeps",
+        "  the link within 5% of the gap while the motor crosses it and holds within 0.1 A with the integrator",
+        "  switched off at the set-point (Section 6.1.1), but hunts at 13-22 A with it on (the robot's",
+        "  controller): a crossing with the link held is a stick-slip release that reaches the far flank at",
+        "  about 0.3 rad/s, and the derivative gain answers the impact with a 10-20 A kick.",
+        "",
+        "## Calibrated overlay (not the defaults)",
+        "",
+        "`calibrated_thesis.toml` is the output of `experiments/calibrate_thesis.py` (`plir_twin.identify.calibrate`):",
+        "geometry.arm_length, geometry.core_length, mass.gripper, mass.arm, mass.core and one supply_voltage",
+        "shared by all four actuators fitted by bounded least squares so that the twin's ID model reproduces",
+        "the dissertation's published ID-model numbers (Section 4.1.3: trajectory 1 2.52 C / 1.98 s with",
+        "equal intervals and 2.08 C / 1.85 s at r'_0 = 0.065 s, trajectory 2 1.74 C / 1.42 s and 1.43 C /",
+        "1.07 s at r'_0 = 0.035 s; Table 4.2: J^P = 2.10 C at r = [1.3, 0.6] s). It lowers the norm of the nine",
+        "relative errors from 2.78 to 0.46 (rms 92% to 15%), but only with a 1.28 kg robot on a 7.8 V bus:",
+        "the dissertation's charges leave 0.4-0.6 A for all actuators, which a robot carrying a battery and a",
+        "fitPC-2i cannot hold against gravity. Those masses are effective values, not weighed ones, so the",
+        "defaults below stay the chosen physical ones; use the overlay (`--params models/calibrated_thesis.toml`)",
+        "to compare with Chapter 4's numbers. integrator_limit follows V_max / R in it; core_drop,",
+        "gripper_com_drop and battery.peak_current are not determined by the targets.",
+        "",
+        "## Parameters",
+        "",
+    ]
+    for section, keys in SCHEMA.items():
+        title = f"actuator `{section}`" if section in ACTUATORS else f"`{section}`"
+        out += [f"### {title}", "", "| name | value | unit | source |", "|---|---|---|---|"]
+        for key, s in keys.items():
+            out.append(f"| `{section}.{key}` | {_fmt(p[f'{section}.{key}'])} | {s.unit} | {s.source} |")
+        out.append("")
+    return "\n".join(out)

@@ -1,0 +1,165 @@
+"""Obstacle avoidance (Chapter 3, Section 5.1.1.2): planned waypoints, checked trajectories, re-planning.
+
+Manual mode: the scenario's first and last waypoints are kept and Lazy Theta* on the 1 cm graph
+places the intermediate ones around the obstacles' planning description (each box enlarged by
+``avoidance.inflation`` + ``avoidance.clearance`` on every side). The trajectory is solved (ID model,
+time-scaled) and checked for collisions of the whole robot (FCL, the MJCF's collision geoms) against
+the uninflated boxes and the line, on the commanded path and, with ``model="full"``, also on the
+closed-loop simulated one (lag can push the gripper into a box, Figure 6.3). On a collision the box that
+was hit is enlarged in the planning description and the manoeuvre re-planned, a bounded number of times;
+if it still collides the result says "needs operator assistance" with the details, the dissertation's
+fallback.
+
+Automatic mode (no waypoints, Section 3.2.1): the front gripper goes from (0, 0, 0.15) to 18 cm past the
+far side of the planning description; then the rear gripper, in the rear frame (origin at the front
+gripper, turned 180 degrees about x), re-attaches 15 cm behind the front one, 3 cm clear of the far side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from plir_twin.plan.collision import CollisionChecker
+from plir_twin.exceptions import PlirError, ScenarioError
+from plir_twin.frames import front_to_rear
+from plir_twin.params import Params
+from plir_twin.plan.graph import PlanningError, Workspace, astar, lazy_theta_star
+from plir_twin.scenario import Box, Scenario
+
+OK = "ok"
+ASSIST = "needs operator assistance"
+MAX_REPLANS = 4
+GROW_M = 0.02  # each re-plan enlarges the box that was hit by this much below and beside the line
+
+
+@dataclass
+class Manoeuvre:
+    gripper: str
+    waypoints: np.ndarray
+    path_length_m: float
+    astar_length_m: float
+    plan_s: float
+    expansions: int
+    astar_expansions: int
+    status: str
+    collision: dict | None
+    record: object | None
+    simulated: object | None
+    replans: int
+    message: str = ""
+
+    def summary(self) -> dict:
+        return {
+            "gripper": self.gripper,
+            "waypoints": np.round(self.waypoints, 6).tolist(),
+            "path_length_m": self.path_length_m,
+            "astar_length_m": self.astar_length_m,
+            "plan_s": self.plan_s,
+            "expansions": {"lazy_theta_star": self.expansions, "astar": self.astar_expansions},
+            "status": self.status,
+            "collision": self.collision or False,
+            "replans": self.replans,
+            "duration_s": self.record.duration_s if self.record is not None else None,
+            "charge_C": (self.simulated or self.record).charge_C if self.record is not None else None,
+            "message": self.message,
+        }
+
+
+def planning_boxes(boxes, inflation, clearance) -> tuple[np.ndarray, np.ndarray]:
+    grow = np.asarray(inflation, float) + float(clearance)
+    lo = np.array([b.lo for b in boxes], float).reshape(-1, 3) - grow
+    hi = np.array([b.hi for b in boxes], float).reshape(-1, 3) + grow
+    return lo, hi
+
+
+def plan_one(scenario: Scenario, boxes, start, goal, params: Params, model: str = "id") -> Manoeuvre:
+    """One gripper's manoeuvre in its own frame: plan, solve, check, re-plan."""
+    from plir_twin.sim.closed_loop import simulate
+    from plir_twin.sim.solver import solve
+
+    av = scenario.avoidance
+    lo, hi = planning_boxes(boxes, av.inflation, av.clearance)
+    checker = CollisionChecker(boxes, params, scenario.gripper)
+    last = None
+    for attempt in range(MAX_REPLANS + 1):
+        ws = Workspace(lo, hi)
+        try:
+            lt = lazy_theta_star(ws, start, goal)
+            a = astar(ws, start, goal)
+        except PlanningError as exc:
+            if attempt == 0:
+                raise
+            return Manoeuvre(scenario.gripper, np.array([start, goal]), float("nan"), float("nan"), 0.0, 0, 0, ASSIST,
+                             last, None, None, attempt, f"re-planning failed: {exc}")
+        wps = lt.path
+        try:
+            rec = solve(replace(scenario, waypoints=wps, interval_times=None), params)
+        except ScenarioError as exc:
+            return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, ASSIST,
+                             None, None, None, attempt, str(exc))
+        sim = simulate(rec, params) if model == "full" else None
+        hit = checker.first_collision(rec)
+        where = "commanded"
+        if hit is None and sim is not None:
+            hit = checker.first_collision(sim)
+            where = "simulated"
+        if hit is None:
+            return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, OK,
+                             None, rec, sim, attempt)
+        last = {**hit.as_dict(), "path": where}
+        # enlarge the planning description across the line (x down, y out), never along it, so that
+        # the start and the goal on the line stay outside it
+        grow = np.array([GROW_M, GROW_M, 0.0])
+        hit_boxes = [k for k, b in enumerate(boxes) if b.name == hit.obstacle] or list(range(len(boxes)))
+        for k in hit_boxes:
+            lo[k] -= grow
+            hi[k] += grow
+    return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, ASSIST,
+                     last, rec, sim, MAX_REPLANS, f"still colliding after {MAX_REPLANS} re-plans")
+
+
+def avoid(scenario: Scenario, params: Params | None = None, model: str = "id") -> list[Manoeuvre]:
+    """The manoeuvres of a scenario with ``[avoidance] mode = "manual"`` or ``"automatic"``."""
+    p = params if params is not None else Params()
+    mode = scenario.avoidance.mode
+    if not scenario.obstacles:
+        raise ScenarioError(f"{scenario.source}: obstacle avoidance needs at least one [[obstacle]]")
+    if mode == "manual":
+        if len(scenario.waypoints) < 2:
+            raise ScenarioError(f"{scenario.source}: manual avoidance needs the first and last waypoints")
+        return [plan_one(scenario, list(scenario.obstacles), scenario.waypoints[0], scenario.waypoints[-1], p, model)]
+    if mode != "automatic":
+        raise ScenarioError(f"{scenario.source}: avoidance.mode is {mode!r}: set it to \"manual\" or \"automatic\" for plir avoid")
+    lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
+    far = float(hi[:, 2].max())
+    z_front = far + 0.18  # Section 3.2.1
+    front_sc = replace(scenario, gripper="front")
+    front = plan_one(front_sc, list(scenario.obstacles), np.array([0.0, 0.0, 0.15]), np.array([0.0, 0.0, z_front]), p, model)
+    if front.status != OK:
+        return [front]
+    rear_boxes = rear_frame_boxes(scenario.obstacles, z_front)
+    rear_sc = replace(scenario, gripper="rear", obstacles=tuple(rear_boxes))
+    rear = plan_one(rear_sc, rear_boxes, np.array([0.0, 0.0, z_front]), np.array([0.0, 0.0, 0.15]), p, model)
+    return [front, rear]
+
+
+def rear_frame_boxes(boxes, z_front: float) -> list[Box]:
+    """Boxes of the front frame in the rear frame (origin at the front gripper at ``z_front``)."""
+    out = []
+    for b in boxes:
+        c = front_to_rear(np.array([b.lo, b.hi]), z_front)
+        out.append(Box(b.name, tuple(np.minimum(c[0], c[1])), tuple(np.maximum(c[0], c[1]))))
+    return out
+
+
+def run_cli_summary(scenario: Scenario, params: Params, model: str) -> dict:
+    try:
+        mans = avoid(scenario, params, model)
+    except PlanningError as exc:
+        raise ScenarioError(f"{scenario.source}: {exc}") from None
+    return {"mode": scenario.avoidance.mode, "model": model, "manoeuvres": [m.summary() for m in mans]}
+
+
+__all__ = ["avoid", "plan_one", "Manoeuvre", "OK", "ASSIST", "PlirError"]

@@ -1,0 +1,591 @@
+"""Closed-loop rollouts of the twin: the replacement of the dissertation's Simulink model.
+
+The commanded trajectory (a solved :class:`~plir_twin.sim.record.TrajectoryRecord`) is played to
+the on-board controller of :mod:`plir_twin.sim.control` at 15 ms frames, with the lab protocol of
+Section 6.1 (initial angles held ``protocol.pre_hold`` s before, final ones ``protocol.post_hold``
+s after). Between frames MuJoCo steps the full twin (dcmotors, LuGre friction, backlash, the
+passive line rotation, full rigid-body coupling) with ``mj_step(..., nstep=15)`` at 1 ms; the
+controller runs in Python only at the frames. The result is a record of the same type as the
+ID model's (``model = "full"``): costs, plots and the optimiser do not care which model made it.
+
+``simulate`` runs one rollout on an ``MjData``; ``simulate_batch`` runs many (trajectories,
+parameter sets, seeds) together with ``mujoco.batch.Batch``, the controller vectorised over
+the batch in numpy between ``step(nstep=...)`` calls, per-simulation parameters through the
+batch's expanded model fields. The two give bit-identical records.
+
+Initial state: at rest on the first commanded angles, the line rotation at its equilibrium and
+every backlash gap closed on the side gravity presses it to. Sensors are ideal unless
+``Options(ideal_sensors=False)`` (the lab's ADCs with noise, ``sensors.*``): through the
+derivative gain (k_p / alpha = 3643 A/rad on the arms) each step of the potentiometer reading
+(1.3 mrad at the 12 effective bits) is a current spike of about 4.6 A: the high-frequency
+current noise of Figure 6.8, which adds roughly a sixth to the charge of a manoeuvre.
+
+Battery current: the sum of the armature current magnitudes plus I_C, as the ID model's
+(Section 2.6.2). The charge J is taken over the trajectory window (from the end of the
+pre-hold to the end of the commanded trajectory); the whole run's charge is in ``extra``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+
+from plir_twin.sim.control import PID, draw, prefilter, quantise
+from plir_twin.sim.dynamics import Limits, analyse_limits, charge, penalised_charge
+from plir_twin.exceptions import SimulationError
+from plir_twin.io import memo
+from plir_twin.model.kinematics import Kinematics
+from plir_twin.model.mjcf import build_model, configuration
+from plir_twin.params import Params
+from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.trajectory.spline import fit
+
+_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+
+
+@dataclass(frozen=True)
+class Options:
+    """Run options of one rollout."""
+
+    seed: int = 0
+    faults: float = 0.0  # probability of a dropped command packet per frame
+    ideal_sensors: bool = True  # False: the lab's potentiometer and current ADCs with noise (sensors.*)
+    integrator_off_at_setpoint: bool = False  # Section 6.1.1's improvement
+    pre_hold_s: float | None = None  # default: protocol.pre_hold
+    post_hold_s: float | None = None  # default: protocol.post_hold
+    # (frames, joints) current commands [A] that replace the controller's output where not NaN: a log's
+    # dropped-packet spikes replayed into the simulated loop (identification, plir_twin.identify.fit)
+    command_override: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+
+class _Layout:
+    """Addresses in the full model of one configuration (chain order)."""
+
+    def __init__(self, model: mujoco.MjModel, gripper: str):
+        cfg = configuration(gripper)
+        self.joints = cfg.joints
+        j = lambda n: model.joint(n)  # noqa: E731
+        self.motor_q = np.array([j(f"{n}_motor").qposadr[0] for n in self.joints])
+        self.back_q = np.array([j(f"{n}_backlash").qposadr[0] for n in self.joints])
+        self.motor_v = np.array([j(f"{n}_motor").dofadr[0] for n in self.joints])
+        self.back_v = np.array([j(f"{n}_backlash").dofadr[0] for n in self.joints])
+        self.line_q = j("line_rotation").qposadr[0]
+        self.line_v = j("line_rotation").dofadr[0]
+        acts = [model.actuator(n) for n in self.joints]
+        self.ctrl = np.array([a.id for a in acts])
+        self.current = np.array([a.actadr[0] + a.actnum[0] - 1 for a in acts])
+        self.bristle = np.array([a.actadr[0] for a in acts])
+
+
+_KIN_CACHE: dict = {}
+
+
+def _kinematics(params: Params, gripper: str) -> Kinematics:
+    return memo(_KIN_CACHE, (params, gripper), lambda: Kinematics(params, gripper))
+
+
+def command_spline(command: TrajectoryRecord):
+    """The commanded B-spline, rebuilt exactly from a record's waypoints, times, degree and fit."""
+    return fit(command.waypoint_times_s, command.waypoint_theta[:, 1:], command.degree, command.fit)
+
+
+@dataclass
+class JointReference:
+    """A joint-space command given directly: piecewise-linear through ``theta`` (n, 4) at ``times_s`` (n,).
+
+    For experiments on the controller itself (steps, ramps, reversals, sine sweeps) rather
+    than a solved manoeuvre. Angles in chain order of ``gripper``'s configuration.
+    """
+
+    times_s: np.ndarray
+    theta: np.ndarray
+    gripper: str = "front"
+    name: str = "joint reference"
+
+    def __post_init__(self):
+        self.times_s = np.asarray(self.times_s, float)
+        self.theta = np.atleast_2d(np.asarray(self.theta, float))
+        if self.times_s.ndim != 1 or len(self.times_s) != len(self.theta) or self.theta.shape[1] != 4:
+            raise SimulationError(f"joint reference: need times (n,) and angles (n, 4), got {self.times_s.shape} and {self.theta.shape}")
+        if self.times_s[0] != 0.0 or np.any(np.diff(self.times_s) <= 0):
+            raise SimulationError("joint reference: times must start at 0 and increase strictly")
+
+    def __call__(self, t):
+        t = np.asarray(t, float)
+        return np.column_stack([np.interp(t, self.times_s, self.theta[:, j]) for j in range(4)])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.times_s[-1])
+
+    # the attributes a closed-loop record copies from its command
+    waypoints = property(lambda self: np.zeros((0, 3)))
+    waypoint_times_s = property(lambda self: self.times_s)
+    time_scale = 1.0
+    scaling_iterations = 0
+    degree = 1
+    fit = "linear"
+
+    @property
+    def waypoint_theta(self) -> np.ndarray:
+        kin = _kinematics(Params(), self.gripper)
+        return np.column_stack([[kin.line_rotation(q) for q in self.theta], self.theta])
+
+
+def _reference_function(command):
+    """A callable from trajectory time (s, from 0) to commanded angles (n, 4)."""
+    if isinstance(command, JointReference):
+        return command
+    spline = command_spline(command)
+    t0 = spline.t[0]
+    return lambda tt: spline(np.asarray(tt) + t0)
+
+
+_STATE_CACHE: dict = {}
+
+
+def _initial_state(model, layout: _Layout, kin: Kinematics, q0: np.ndarray):
+    """Full-model state at rest on the initial angles: line rotation at its equilibrium and every
+    backlash gap closed on the side its static torque presses it to (the robot has been hanging)."""
+    key = (id(model), kin.params, kin.config.gripper, tuple(np.asarray(q0, float).tolist()))
+    return memo(_STATE_CACHE, key, lambda: _compute_initial_state(model, layout, kin, q0), limit=256).copy()
+
+
+def _compute_initial_state(model, layout: _Layout, kin: Kinematics, q0: np.ndarray):
+    d = mujoco.MjData(model)
+    tau = kin.static_torque(q0)
+    half = model.jnt_range[[model.joint(f"{n}_backlash").id for n in layout.joints], 1]
+    back = -np.sign(tau) * half  # gravity pushes the link against the tooth flank opposite its holding torque
+    d.qpos[layout.back_q] = back
+    d.qpos[layout.motor_q] = q0 - back
+    d.qpos[layout.line_q] = kin.line_rotation(q0)
+    mujoco.mj_forward(model, d)
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, d, state, spec)
+    return state
+
+
+_DATA_CACHE: dict = {}
+
+
+class _SingleBackend:
+    def __init__(self, model, state):
+        self.model = model
+        key = id(model)
+        if key not in _DATA_CACHE or _DATA_CACHE[key][0] is not model:
+            if len(_DATA_CACHE) > 16:
+                _DATA_CACHE.clear()
+            _DATA_CACHE[key] = (model, mujoco.MjData(model))
+        self.data = _DATA_CACHE[key][1]
+        mujoco.mj_resetData(model, self.data)  # also clears the warning counters
+        mujoco.mj_setState(model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        self.qpos = self.data.qpos[None, :]
+        self.qvel = self.data.qvel[None, :]
+        self.act = self.data.act[None, :]
+        self._ctrl = self.data.ctrl
+        self._warn = [self.data.warning[int(k)] for k in _BAD_WARNINGS]
+
+    def set_ctrl(self, u):
+        self._ctrl[:] = u[0]
+
+    def step(self, nstep):
+        mujoco.mj_step(self.model, self.data, nstep=nstep)
+
+    def bad(self) -> bool:
+        """Per-frame check: MuJoCo's bad position/velocity/acceleration warnings (it resets the state then)."""
+        w = self._warn
+        return w[0].number + w[1].number + w[2].number > 0
+
+    def bad_rows(self) -> np.ndarray:
+        return np.array([self.bad()])
+
+
+class _BatchBackend:
+    def __init__(self, model, models, states, nthread):
+        n = len(models)
+        self.batch = mjbatch.Batch(model, nsim=n, nthread=nthread)
+        self._expand(model, models)
+        self.batch.state[:] = np.stack(states)
+        self.qpos = self.batch.bind("qpos")
+        self.qvel = self.batch.bind("qvel")
+        self.act = self.batch.bind("act")
+        self._ctrl = self.batch.bind("ctrl")
+
+    def _expand(self, base, models):
+        if all(m is base for m in models):
+            return
+        for name in mjbatch.MODEL_FIELDS:
+            if name.startswith("opt."):
+                vals = [np.asarray(getattr(m.opt, name[4:])) for m in models]
+                ref = np.asarray(getattr(base.opt, name[4:]))
+            else:
+                if not hasattr(base, name):
+                    continue
+                vals = [np.asarray(getattr(m, name)) for m in models]
+                ref = np.asarray(getattr(base, name))
+            if any(v.shape != ref.shape for v in vals):
+                raise SimulationError(f"batch: parameter sets change the size of model field {name}; run them separately")
+            if all(np.array_equal(v, ref) for v in vals):
+                continue
+            arr = self.batch.expand(name)
+            for i, v in enumerate(vals):
+                arr[i] = v
+
+    def set_ctrl(self, u):
+        self._ctrl[:] = u
+
+    def step(self, nstep):
+        try:
+            self.batch.step(nstep=nstep)
+        except mjbatch.SimulationError as exc:  # pragma: no cover - depends on MuJoCo internals
+            raise SimulationError(f"MuJoCo reported an error in simulations {exc.ids}") from None
+
+    def bad_rows(self) -> np.ndarray:
+        w = np.asarray(self.batch.warning)
+        return (w[:, [int(k) for k in _BAD_WARNINGS], 1].sum(axis=1) > 0) | ~np.isfinite(self.qvel).all(axis=1)
+
+    def bad(self) -> bool:
+        return bool(self.bad_rows().any())
+
+
+def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durations, options: list[Options],
+             unstable: str = "raise"):
+    """Run the frames of a batch; returns per-simulation raw arrays. ``unstable="flag"``: a simulation
+    that goes unstable is marked in ``raw["unstable"]`` (its signals are garbage) instead of stopping all."""
+    p0 = params_list[0]
+    n = len(params_list)
+    T = p0["simulation.control_period"]
+    dt = p0["simulation.timestep"]
+    nstep = int(round(T / dt))
+    if abs(nstep * dt - T) > 1e-12:
+        raise SimulationError(f"simulation.control_period {T} s is not a whole number of timesteps {dt} s")
+    pre = np.array([o.pre_hold_s if o.pre_hold_s is not None else p["protocol.pre_hold"] for o, p in zip(options, params_list)])
+    post = np.array([o.post_hold_s if o.post_hold_s is not None else p["protocol.post_hold"] for o, p in zip(options, params_list)])
+    frames = np.array([int(round((pr + du + po) / T)) + 1 for pr, du, po in zip(pre, durations, post)])
+    K = int(frames.max())
+    t = np.arange(K) * T
+    joints = layout.joints
+    nj = len(joints)
+
+    # reference at the frames (held before and after the trajectory), prefiltered
+    r = np.empty((K, n, nj))
+    for i, (fn, du) in enumerate(zip(splines, durations)):
+        r[:, i] = fn(np.clip(t - pre[i], 0.0, du))
+    holding = t[:, None] >= (pre + np.asarray(durations))[None, :] - 1e-12
+    bw = np.array([[p["controller.prefilter_bandwidth"]] for p in params_list])
+    rf = prefilter(r, bw, T)
+
+    pid = PID.from_params(params_list, joints, any(o.integrator_off_at_setpoint for o in options))
+    if not all(o.integrator_off_at_setpoint == options[0].integrator_off_at_setpoint for o in options):
+        raise SimulationError("integrator_off_at_setpoint must be the same for every simulation of a batch")
+    get = lambda key: np.array([[p[f"{j}.{key}"] for j in joints] for p in params_list])  # noqa: E731
+    kphi = get("motor_constant")
+    ideal = np.array([o.ideal_sensors for o in options])
+    sens = lambda key: np.array([p[f"sensors.{key}"] for p in params_list])[:, None]  # noqa: E731
+    angle_std = np.where(ideal[:, None], 0.0, sens("angle_noise"))
+    current_std = np.where(ideal[:, None], 0.0, sens("current_noise"))
+    dr = draw([o.seed for o in options], frames, nj, angle_std[:, 0], current_std[:, 0],
+              np.array([o.faults for o in options]), np.array([p["faults.spike_current"] for p in params_list]))
+    a_lo, a_span, a_bits = -sens("angle_range") / 2, sens("angle_range"), sens("angle_bits")
+    c_lo, c_span, c_bits = -sens("current_range") / 2, sens("current_range"), sens("current_bits")
+    delay = np.array([int(round(p["controller.delay_frames"])) for p in params_list])
+    if np.any(delay > 1):
+        raise SimulationError("controller.delay_frames must be 0 or 1")
+    delayed = (delay == 1)[:, None]
+    override = None
+    if any(o.command_override is not None for o in options):
+        override = np.full((K, n, nj), np.nan)
+        for i, o in enumerate(options):
+            if o.command_override is not None:
+                e = np.asarray(o.command_override, float)
+                if e.ndim != 2 or e.shape[1] != nj:
+                    raise SimulationError(f"command_override must be (frames, {nj}), got {e.shape}")
+                m = min(K, len(e))
+                override[:m, i] = e[:m]
+
+    nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
+    rec_q = np.empty((K, n, nq))
+    rec_v = np.empty((K, n, nv))
+    rec_act = np.empty((K, n, backend.act.shape[1]))
+    rec_meas = np.empty((K, n, nj))
+    rec_u = np.zeros((K, n, nj))
+    u_prev = np.zeros((n, nj))
+    rows = np.arange(n)
+    noisy = not ideal.all()
+    faulty = bool(dr.drop.any())
+    any_delay = bool(delayed.any())
+    select = np.zeros((nq, nj))  # link angle = motor hinge + backlash hinge, as one product
+    select[layout.motor_q, np.arange(nj)] = 1.0
+    select[layout.back_q, np.arange(nj)] = 1.0
+    cur_idx = layout.current
+    qpos, qvel, act = backend.qpos, backend.qvel, backend.act
+    flagged = np.zeros(n, bool)
+    for k in range(K):
+        rec_q[k] = qpos
+        rec_v[k] = qvel
+        rec_act[k] = act
+        link = qpos @ select
+        if noisy:
+            link = np.where(ideal[:, None], link, quantise(link + dr.angle_noise[k], a_lo, a_span, a_bits))
+            rec_meas[k] = link
+        if k == K - 1:
+            break
+        u = u_new = pid(rf[k] - link, holding[k][:, None]) if pid.integrator_off_at_setpoint else pid(rf[k] - link)
+        if any_delay:
+            u = np.where(delayed, u_prev, u_new)
+            u_prev = u_new
+        if faulty and dr.drop[k].any():
+            u = u.copy()
+            hit = dr.drop[k]
+            u[rows[hit], dr.drop_joint[k][hit]] = dr.spike[k][hit]
+        if override is not None:
+            u = np.where(np.isnan(override[k]), u, override[k])
+        rec_u[k] = u
+        backend.set_ctrl(u * kphi)
+        backend.step(nstep)
+        if (k % 5 == 4 or k == K - 2) and backend.bad():  # MuJoCo's bad-state warnings, every 75 ms
+            bad = backend.bad_rows()
+            if unstable == "flag":
+                flagged |= bad
+                continue
+            i = int(np.flatnonzero(bad)[0])
+            k0 = max(0, k - 4)
+            vel = np.abs(rec_v[k0, i][layout.motor_v] + rec_v[k0, i][layout.back_v])
+            worst = joints[int(np.argmax(np.where(np.isfinite(vel), vel, np.inf)))]
+            raise SimulationError(
+                f"simulation {i} went unstable between t = {t[k0]:.3f} s and {t[k + 1]:.3f} s "
+                f"(MuJoCo flagged bad accelerations); joint '{worst}' was at {vel.max():.3g} rad/s; no charge is reported"
+            )
+    if not noisy:
+        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
+    rec_i = rec_act[:, :, cur_idx]
+    if noisy:
+        rec_imeas = np.where(ideal[None, :, None], rec_i, quantise(rec_i + dr.current_noise, c_lo, c_span, c_bits))
+    else:
+        rec_imeas = rec_i.copy()
+    return {
+        "t": t, "frames": frames, "pre": pre, "r": r, "rf": rf, "q": rec_q, "v": rec_v, "i": rec_i, "meas": rec_meas,
+        "imeas": rec_imeas, "u": rec_u, "drops": dr.drop, "unstable": flagged,
+    }
+
+
+def _held_last(u: np.ndarray) -> np.ndarray:
+    """Commands per frame; the last frame, after which nothing is applied, repeats the one before."""
+    u = np.array(u)
+    if len(u) > 1:
+        u[-1] = u[-2]
+    return u
+
+
+_BATCH_CACHE: dict = {}
+
+
+def _static_batch(model, K: int):
+    """A cached batch of K copies of the rigid gravity-compensated model with its bound fields."""
+    key = (id(model), K)
+    hit = _BATCH_CACHE.get(key)
+    if hit is None or hit[0] is not model:
+        if len(_BATCH_CACHE) > 16:
+            _BATCH_CACHE.clear()
+        b = mjbatch.Batch(model, nsim=K, nthread=1)
+        hit = (model, b, b.bind("qpos"), b.bind("qfrc_gravcomp"), b.bind("xanchor"), b.bind("site_xpos"))
+        _BATCH_CACHE[key] = hit
+    return hit[1:]
+
+
+def _make_record(i, raw, layout, params: Params, command: TrajectoryRecord, option: Options, kin: Kinematics, static_model) -> TrajectoryRecord:
+    K = int(raw["frames"][i])
+    t = raw["t"][:K]
+    q = raw["q"][:K, i]
+    v = raw["v"][:K, i]
+    link = q[:, layout.motor_q] + q[:, layout.back_q]
+    vel = v[:, layout.motor_v] + v[:, layout.back_v]
+    theta0 = q[:, layout.line_q]
+    T = params["simulation.control_period"]
+    acc = np.gradient(vel, T, axis=0)
+    jerk = np.gradient(acc, T, axis=0)
+    limits = Limits.from_params(params, layout.joints)
+    i_arm = raw["i"][:K, i]
+    tau = i_arm * limits.motor_constant * limits.gear
+    # static torque and part positions at the simulated configuration: the rigid, gravity-compensated
+    # model evaluated at every frame at once (qvel = 0, so the passive force is gravity compensation alone)
+    m = static_model
+    b, bq, bg, bx, bs = _static_batch(m, K)
+    bq[:] = np.column_stack([theta0, link])
+    b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+    tau_static = np.array(bg[:, 1:])
+    parts = np.zeros((K, 6, 3))
+    parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
+    parts[:, 5] = bs[:, m.site(kin.config.ee_site).id]
+    tau_dynamic = tau - tau_static
+    current = np.abs(i_arm)
+    battery = current.sum(axis=1) + limits.component_current_A
+    pre = float(raw["pre"][i])
+    dur = command.duration_s
+    ta, tb = pre, pre + dur
+    win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
+    lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits)
+    J = charge(t, battery, limits.component_current_A, (ta, tb))
+    JP, pen = penalised_charge(J, lim["factor"])
+    ratios = lim["ratio"]
+    track = (t >= ta - 1e-12)
+    rmse = np.sqrt(np.mean((raw["r"][:K, i][track] - link[track]) ** 2, axis=0))
+    signals = {
+        "theta_cmd": raw["r"][:K, i],
+        "theta_ref": raw["rf"][:K, i],
+        "theta_meas": raw["meas"][:K, i],
+        "current_meas": raw["imeas"][:K, i],
+        "current_cmd": _held_last(raw["u"][:K, i]),
+        "current_signed": i_arm,
+        "motor_angle": q[:, layout.motor_q],
+        "backlash": q[:, layout.back_q],
+        "line_rotation_velocity": v[:, layout.line_v],
+        "qpos": q,
+        "qvel": v,
+    }
+    return TrajectoryRecord(
+        gripper=command.gripper,
+        model="full",
+        joints=tuple(layout.joints),
+        waypoints=command.waypoints,
+        waypoint_theta=command.waypoint_theta,
+        waypoint_times_s=command.waypoint_times_s + pre,
+        time_s=t,
+        theta=link,
+        theta_dot=vel,
+        theta_ddot=acc,
+        theta_dddot=jerk,
+        theta0=theta0,
+        tau_static=tau_static,
+        tau_dynamic=tau_dynamic,
+        current=current,
+        battery_current=battery,
+        speed_limit=limits.speed_limit(current),
+        parts=parts,
+        charge_C=J,
+        charge_penalised_C=JP,
+        penalties_C=pen,
+        limit_ratio=dict(ratios),
+        scaling_factors=dict(lim["factor"]),
+        binding_limit=max(ratios, key=ratios.get),
+        time_scale=command.time_scale,
+        scaling_iterations=command.scaling_iterations,
+        degree=command.degree,
+        fit=command.fit,
+        name=command.name,
+        params_changed=params.changed(),
+        trajectory_window_s=(ta, tb),
+        signals=signals,
+        extra={
+            "tracking_rmse_rad": dict(zip(layout.joints, rmse.tolist())),
+            "charge_run_C": charge(t, battery, limits.component_current_A),
+            "seed": option.seed,
+            "faults": option.faults,
+            "dropped_packets": int(raw["drops"][: K - 1, i].sum()),
+            "pre_hold_s": pre,
+            "post_hold_s": float(t[-1] - tb),
+            "ideal_sensors": option.ideal_sensors,
+            "integrator_off_at_setpoint": option.integrator_off_at_setpoint,
+            "line_rotation_peak_rad": float(np.abs(theta0[win] - theta0[0]).max()),
+        },
+    )
+
+
+def _prepare(commands, params_list, options):
+    gripper = commands[0].gripper
+    if any(c.gripper != gripper for c in commands):
+        raise SimulationError("a batch must use one configuration (all front or all rear)")
+    base = params_list[0]
+    model = build_model(base, gripper)
+    models = [model if p == base else build_model(p, gripper) for p in params_list]
+    layout = _Layout(model, gripper)
+    kins = {}
+    states = []
+    for p, c in zip(params_list, commands):
+        if p not in kins:
+            kins[p] = _kinematics(p, gripper)
+        states.append(_initial_state(models[len(states)], layout, kins[p], c.waypoint_theta[0, 1:]))
+    splines = [_reference_function(c) for c in commands]
+    durations = [c.duration_s for c in commands]
+    return gripper, model, models, layout, kins, states, splines, durations
+
+
+def _records(raw, layout, params_list, commands, options, kins, gripper, t0):
+    out = []
+    static_models = {}
+    for i, (p, c, o) in enumerate(zip(params_list, commands, options)):
+        if p not in static_models:
+            static_models[p] = build_model(p, gripper, rigid=True, scene=False, gravcomp=True)
+        rec = _make_record(i, raw, layout, p, c, o, kins[p], static_models[p])
+        out.append(rec)
+    wall = time.perf_counter() - t0
+    for rec in out:
+        rec.wall_s = wall / len(out)
+    return out
+
+
+def simulate(command: TrajectoryRecord, params: Params | None = None, options: Options = Options()) -> TrajectoryRecord:
+    """One closed-loop rollout of a commanded trajectory on an ``MjData``."""
+    t0 = time.perf_counter()
+    p = params if params is not None else Params()
+    gripper, model, models, layout, kins, states, splines, durations = _prepare([command], [p], [options])
+    backend = _SingleBackend(model, states[0])
+    raw = _rollout(backend, layout, [p], splines, durations, [options])
+    return _records(raw, layout, [p], [command], [options], kins, gripper, t0)[0]
+
+
+def simulate_batch(
+    commands, params=None, options=None, nthread: int | None = None
+) -> list[TrajectoryRecord]:
+    """Many rollouts stepped together with ``mujoco.batch.Batch`` (bit-identical to :func:`simulate`).
+
+    ``commands``, ``params`` and ``options`` are lists of equal length, or single values
+    broadcast over the others. ``nthread`` defaults to the number of CPUs.
+    """
+    t0 = time.perf_counter()
+    commands = list(commands) if isinstance(commands, (list, tuple)) else [commands]
+    n = max(len(commands), len(params) if isinstance(params, (list, tuple)) else 1, len(options) if isinstance(options, (list, tuple)) else 1)
+    def _broadcast(x, default):
+        if isinstance(x, (list, tuple)):
+            if len(x) not in (1, n):
+                raise SimulationError(f"batch: lists must have the same length ({n}), got {len(x)}")
+            return list(x) * (n if len(x) == 1 else 1)
+        return [x if x is not None else default] * n
+    commands = _broadcast(commands, None)
+    params_list = _broadcast(params, Params())
+    options_list = _broadcast(options, Options())
+    gripper, model, models, layout, kins, states, splines, durations = _prepare(commands, params_list, options_list)
+    backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
+    raw = _rollout(backend, layout, params_list, splines, durations, options_list)
+    return _records(raw, layout, params_list, commands, options_list, kins, gripper, t0)
+
+
+def rollout_signals(commands, params_list, options_list, nthread: int | None = None) -> list[dict]:
+    """The measured signals only, for identification: per simulation ``{"time_s", "theta_meas",
+    "current_meas", "unstable"}`` at the frames ((K,) and (K, 4) arrays; what a lab log holds). Skips
+    the record's bookkeeping (static torques, limits, charge); the same physics as :func:`simulate_batch`.
+    A simulation that goes unstable is flagged (``unstable`` True), not raised: a fit tries parameter
+    sets that may not be stable, and one must not stop the others."""
+    gripper, model, models, layout, kins, states, splines, durations = _prepare(commands, params_list, options_list)
+    if len(commands) == 1:
+        backend = _SingleBackend(model, states[0])
+    else:
+        backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda message: None)  # flagged below; no console noise per candidate
+    try:
+        raw = _rollout(backend, layout, params_list, splines, durations, options_list, unstable="flag")
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    out = []
+    for i in range(len(commands)):
+        K = int(raw["frames"][i])
+        out.append({"time_s": raw["t"][:K], "theta_meas": raw["meas"][:K, i], "current_meas": raw["imeas"][:K, i],
+                    "unstable": bool(raw["unstable"][i])})
+    return out

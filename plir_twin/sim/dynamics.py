@@ -1,0 +1,228 @@
+"""The inverse-dynamics (ID) model, the robot's limits, time scaling and the charge cost.
+
+Section 2.2.1: joint torques from the rigid-body model (MuJoCo's RNEA through ``mj_inverse``)
+with friction, backlash and motor inertia ignored, as the dissertation's ID model. The
+trajectory is sampled at T = 15 ms (Section 2.4). The passive line rotation theta0 follows
+its static equilibrium (eq. 2.1) at every sample and does not swing (the dissertation's
+assumption, Section 2.1.1).
+
+Limits (Section 2.3.4): torque (eq. 2.19, the configuration-dependent dynamic limit),
+speed (eqs. 2.21-2.30, from the supply voltage and the current the torque draws) and
+battery peak current (eq. 2.31). Cost (Section 2.6.2): J (eq. 2.33) and J^P (eq. 4.3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from plir_twin.model.kinematics import Kinematics
+from plir_twin.model.mjcf import build_model
+from plir_twin.params import Params
+
+T_S = 0.015  # trajectory solver and controller time step (Section 2.4)
+PENALTY_TORQUE_C = 160.0  # k_tau, Section 4.2.1
+PENALTY_SPEED_C = 160.0  # k_omega
+PENALTY_CURRENT_C = 10.0  # k_I
+LIMITS = ("torque", "speed", "current")
+
+
+def sample_times(duration_s: float, step_s: float = T_S) -> np.ndarray:
+    """0, T, 2T, ... and the final time: the trapezoid grid of eq. 2.33 (the last step may be shorter)."""
+    n = int(math.floor(duration_s / step_s + 1e-9))
+    t = np.arange(n + 1) * step_s
+    if duration_s - t[-1] > 1e-9:
+        t = np.append(t, duration_s)
+    return t
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-joint actuator data (chain order) and battery data used by the limit checks."""
+
+    torque_Nm: np.ndarray
+    motor_constant: np.ndarray
+    gear: np.ndarray
+    resistance: np.ndarray
+    supply_voltage: np.ndarray
+    peak_current_A: float
+    component_current_A: float
+
+    @classmethod
+    def from_params(cls, params: Params, joints) -> "Limits":
+        get = lambda key: np.array([params[f"{j}.{key}"] for j in joints])  # noqa: E731
+        return cls(
+            torque_Nm=get("torque_limit"),
+            motor_constant=get("motor_constant"),
+            gear=get("gear"),
+            resistance=get("resistance"),
+            supply_voltage=get("supply_voltage"),
+            peak_current_A=params["battery.peak_current"],
+            component_current_A=params["battery.component_current"],
+        )
+
+    def currents(self, torque: np.ndarray) -> np.ndarray:
+        """Actuator currents |tau| / (k_phi r) (eq. 2.22 through the gearbox), A."""
+        return np.abs(torque) / (self.motor_constant * self.gear)
+
+    def speed_limit(self, current: np.ndarray) -> np.ndarray:
+        """Joint speed limit (V_max - I R) / (r k_phi) at the given current (eq. 2.21), rad/s."""
+        return (self.supply_voltage - current * self.resistance) / (self.gear * self.motor_constant)
+
+
+def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits) -> dict:
+    """Limit ratios (peak value / limit) and the time-scaling factors 1/lambda of each limit.
+
+    Arrays are (samples, joints). Factors below 1 mean the trajectory could be shortened.
+    Returns ``ratio`` and ``factor`` dicts keyed by torque/speed/current, the actuator and
+    battery currents, and the speed limit per sample.
+    """
+    tau_static = np.asarray(tau_static, float)
+    tau_dynamic = np.asarray(tau_dynamic, float)
+    speed = np.abs(np.asarray(theta_dot, float))
+    tau = tau_static + tau_dynamic
+    current = limits.currents(tau)
+    battery = current.sum(axis=1) + limits.component_current_A
+
+    # torque: |tau_static + tau_dynamic| <= tau_limit; the dynamic limit is tau_limit - tau_static
+    # in the direction the dynamic torque acts (eq. 2.19)
+    same = np.sign(tau_dynamic) * np.sign(tau_static) >= 0
+    allowed = np.where(same, limits.torque_Nm - np.abs(tau_static), limits.torque_Nm + np.abs(tau_static))
+    allowed = np.maximum(allowed, 1e-9)
+    ratio_torque = float(np.max(np.abs(tau) / limits.torque_Nm))
+    factor_torque = float(np.sqrt(np.max(np.abs(tau_dynamic) / allowed)))
+
+    # speed (eqs. 2.21-2.30): a = |omega|, b = limit at the current drawn; c from eq. 2.29
+    b = limits.speed_limit(current)
+    rk = limits.gear * limits.motor_constant
+    V = limits.supply_voltage
+    ratio_speed = float(np.max(speed / np.maximum(b, 1e-9)))
+    A = V - b * rk  # = I_b R >= 0
+    a2 = speed**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = np.sqrt((a2 * rk) ** 2 + 4.0 * A * a2 * V)
+        c_quad = (-a2 * rk + disc) / (2.0 * A)
+    c = np.where(A > 1e-12, c_quad, V / rk)  # no current: c = b = V / (r k_phi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        per = np.where(speed > 0, speed / c, 0.0)
+    factor_speed = float(np.max(per))
+
+    # battery peak current (eq. 2.31)
+    ratio_current = float(np.max(battery) / limits.peak_current_A)
+    factor_current = math.sqrt(ratio_current)
+    return {
+        "ratio": {"torque": ratio_torque, "speed": ratio_speed, "current": ratio_current},
+        "factor": {"torque": factor_torque, "speed": factor_speed, "current": factor_current},
+        "current": current,
+        "battery_current": battery,
+        "speed_limit": b,
+    }
+
+
+def charge(time_s, battery_current_A, component_current_A: float, window: tuple[float, float] | None = None) -> float:
+    """J of eq. 2.33: trapezoid rule on the actuator currents plus I_C over the duration (C).
+
+    ``battery_current_A`` includes I_C; it is removed before the trapezoid rule and added
+    back as I_C times the duration, which is the same for a uniform grid. ``window`` = (ta, tb)
+    restricts J to part of the time grid (linear interpolation at its ends), e.g. the trajectory
+    inside a closed loop's protocol holds.
+    """
+    t = np.asarray(time_s, float)
+    i = np.asarray(battery_current_A, float)
+    if window is not None:
+        ta, tb = window
+        tt = np.concatenate(([ta], t[(t > ta) & (t < tb)], [tb]))
+        t, i = tt, np.interp(tt, t, i)
+    return float(np.trapezoid(i - component_current_A, t) + component_current_A * (t[-1] - t[0]))
+
+
+def penalised_charge(J: float, factors: dict) -> tuple[float, dict]:
+    """J^P of eq. 4.3: J plus (1/lambda - 1) k for each violated limit (factor 1 if not violated)."""
+    k = {"torque": PENALTY_TORQUE_C, "speed": PENALTY_SPEED_C, "current": PENALTY_CURRENT_C}
+    pen = {name: (max(factors[name], 1.0) - 1.0) * k[name] for name in LIMITS}
+    return J + sum(pen.values()), pen
+
+
+class IDModel:
+    """The inverse-dynamics model of one configuration."""
+
+    name = "id"
+
+    def __init__(self, params: Params | None = None, gripper: str = "front", step_s: float = T_S, include_armature: bool = False):
+        """``include_armature``: add the motors' reflected inertia (the dissertation's ID model has none)."""
+        self.params = params if params is not None else Params()
+        self.kin = Kinematics(self.params, gripper)
+        self.config = self.kin.config
+        self.joints = self.kin.joints
+        self.model = build_model(self.params, gripper, rigid=True, scene=False, gravcomp=True, armature=include_armature)
+        self.data = mujoco.MjData(self.model)
+        self.limits = Limits.from_params(self.params, self.joints)
+        self.step_s = step_s
+        m = self.model
+        self._jnt = [m.joint("line_rotation").id] + [m.joint(n).id for n in self.joints]
+        if self._jnt != [0, 1, 2, 3, 4]:
+            raise RuntimeError("the ID model expects the line rotation and theta1..theta4 as joints 0..4")
+        self._site = m.site(self.config.ee_site).id
+
+    def inverse(self, q, qd, qdd) -> dict:
+        """Torques and part positions along sampled joint trajectories (samples, 4).
+
+        Returns ``theta0``, ``tau_static``, ``tau_dynamic`` (N m, chain order) and ``parts``
+        (samples, 6, 3): attached gripper, joint anchors theta1..theta4, detached gripper.
+        """
+        m, d = self.model, self.data
+        n = len(q)
+        theta0 = np.empty(n)
+        tau_dyn = np.empty((n, 4))
+        tau_sta = np.empty((n, 4))
+        parts = np.zeros((n, 6, 3))  # the attached gripper's centre is the origin of the line frame
+        qpos = np.column_stack([np.zeros(n), q])
+        qvel = np.column_stack([np.zeros(n), qd])
+        qacc = np.column_stack([np.zeros(n), qdd])
+        mass = m.body_mass
+        total = mass.sum()
+        site = self._site
+        dq, dv, da, xipos = d.qpos, d.qvel, d.qacc, d.xipos
+        for i in range(n):
+            # eq. 2.1: theta0 brings the centre of mass (computed at theta0 = 0) under the line
+            dq[:] = qpos[i]
+            mujoco.mj_kinematics(m, d)
+            xc, yc, _ = (mass @ xipos) / total
+            th0 = math.atan2(yc, -xc)
+            theta0[i] = th0
+            dq[0] = th0
+            dv[:] = qvel[i]
+            da[:] = qacc[i]
+            mujoco.mj_inverse(m, d)
+            tau_dyn[i] = d.qfrc_inverse[1:]
+            tau_sta[i] = d.qfrc_gravcomp[1:]
+            parts[i, 1:5] = d.xanchor[1:5]
+            parts[i, 5] = d.site_xpos[site]
+        return {"theta0": theta0, "tau_static": tau_sta, "tau_dynamic": tau_dyn, "parts": parts}
+
+    def evaluate(self, spline) -> dict:
+        """Sample a spline (its knot span is the trajectory) and run the ID model and the limit checks."""
+        from plir_twin.trajectory.spline import evaluate as eval_spline
+
+        t0, t1 = float(spline.t[0]), float(spline.t[-1])
+        t = sample_times(t1 - t0, self.step_s) + t0
+        q, qd, qdd, jerk = eval_spline(spline, t, 3)
+        inv = self.inverse(q, qd, qdd)
+        lim = analyse_limits(inv["tau_static"], inv["tau_dynamic"], qd, self.limits)
+        J = charge(t, lim["battery_current"], self.limits.component_current_A)
+        JP, pen = penalised_charge(J, lim["factor"])
+        return {
+            "time_s": t - t0,
+            "theta": q,
+            "theta_dot": qd,
+            "theta_ddot": qdd,
+            "theta_dddot": jerk,
+            **inv,
+            **lim,
+            "charge_C": J,
+            "charge_penalised_C": JP,
+            "penalties_C": pen,
+        }

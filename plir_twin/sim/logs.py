@@ -1,0 +1,182 @@
+"""Lab logs: the CSV the robot's "PLIR Interface" saves per 15 ms frame (Section 5.2.1), in one documented format.
+
+Format (UTF-8 CSV, one row per controller frame)::
+
+    # plir-twin lab log v1
+    # source: <where the data come from: hardware, or the lab stand-in>
+    # gripper: front
+    time_s,gripper_cmd_rad,gripper_meas_rad,gripper_current_A,rear_arm_cmd_rad,...,battery_current_A
+    0.000000,-0.153378,-0.153398,0.0195,...
+
+- Lines starting with ``#`` are metadata ``key: value`` (optional, any order, before the header).
+- ``time_s``: seconds, strictly increasing. For each joint (chain order of the configuration,
+  ``gripper, rear_arm, core, front_arm`` for the front gripper, ``gripper, front_arm, core,
+  rear_arm`` for the rear): ``NAME_cmd_rad`` the commanded angle sent to the controller,
+  ``NAME_meas_rad`` the potentiometer angle, ``NAME_current_A`` the measured armature
+  current (signed). ``battery_current_A``: total battery current (sum of the actuator
+  current magnitudes plus the electronics' I_C). Further columns are allowed and ignored.
+- Every cell is a finite number.
+
+A real log in this format loads the same way as one the twin writes; a malformed one raises
+:class:`~plir_twin.exceptions.LogFormatError` naming the line and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from plir_twin.exceptions import LogFormatError
+from plir_twin.io import read_text, write_text_atomic
+
+VERSION_LINE = "# plir-twin lab log v1"
+STAND_IN = "lab stand-in: the twin run with hidden parameter perturbations, sensor noise and packet-drop faults (not hardware)"
+
+
+@dataclass
+class LabLog:
+    """One lab log. Arrays are (frames,) or (frames, joints)."""
+
+    time_s: np.ndarray
+    joints: tuple[str, ...]
+    cmd_rad: np.ndarray
+    meas_rad: np.ndarray
+    current_A: np.ndarray
+    battery_current_A: np.ndarray
+    gripper: str = "front"
+    source: str = "unknown"
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def period_s(self) -> float:
+        return float(np.median(np.diff(self.time_s)))
+
+    @classmethod
+    def from_record(cls, record, source: str = STAND_IN, meta: dict | None = None) -> "LabLog":
+        """The log a closed-loop record (``model == "full"``) produces: commanded, measured, currents."""
+        sig = record.signals
+        for key in ("theta_cmd", "theta_meas", "current_meas"):
+            if key not in sig:
+                raise LogFormatError(f"record has no '{key}': only closed-loop records (plir simulate) produce lab logs")
+        meas_i = np.asarray(sig["current_meas"], float)
+        battery = np.abs(meas_i).sum(axis=1) + (record.battery_current - record.current.sum(axis=1))
+        return cls(
+            time_s=np.asarray(record.time_s, float),
+            joints=tuple(record.joints),
+            cmd_rad=np.asarray(sig["theta_cmd"], float),
+            meas_rad=np.asarray(sig["theta_meas"], float),
+            current_A=meas_i,
+            battery_current_A=battery,
+            gripper=record.gripper,
+            source=source,
+            meta=dict(meta or {}),
+        )
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        buf.write(VERSION_LINE + "\n")
+        buf.write(f"# source: {self.source}\n")
+        buf.write(f"# gripper: {self.gripper}\n")
+        for k, v in self.meta.items():
+            buf.write(f"# {k}: {v}\n")
+        header = ["time_s"]
+        for j in self.joints:
+            header += [f"{j}_cmd_rad", f"{j}_meas_rad", f"{j}_current_A"]
+        header.append("battery_current_A")
+        buf.write(",".join(header) + "\n")
+        for i in range(len(self.time_s)):
+            row = [f"{self.time_s[i]:.6f}"]
+            for k in range(len(self.joints)):
+                row += [f"{self.cmd_rad[i, k]:.9g}", f"{self.meas_rad[i, k]:.9g}", f"{self.current_A[i, k]:.9g}"]
+            row.append(f"{self.battery_current_A[i]:.9g}")
+            buf.write(",".join(row) + "\n")
+        return buf.getvalue()
+
+    def write(self, path: str | Path) -> Path:
+        return write_text_atomic(path, self.to_csv())
+
+
+def _joints_from_header(header: list[str], where: str) -> tuple[str, ...]:
+    joints = []
+    for col in header:
+        if col.endswith("_cmd_rad"):
+            joints.append(col[: -len("_cmd_rad")])
+    if not joints:
+        raise LogFormatError(f"{where}: no NAME_cmd_rad columns in the header")
+    return tuple(joints)
+
+
+def read(path: str | Path) -> LabLog:
+    """Read and validate a lab log (see the module docstring for the format)."""
+    p = Path(path)
+    text = read_text(p, "lab log", LogFormatError)
+    lines = text.splitlines()
+    meta: dict[str, str] = {}
+    n = 0
+    while n < len(lines) and (lines[n].startswith("#") or not lines[n].strip()):
+        line = lines[n][1:].strip()
+        if ":" in line:
+            key, _, value = line.partition(":")
+            meta[key.strip()] = value.strip()
+        n += 1
+    if n >= len(lines):
+        raise LogFormatError(f"{p}: no header line (expected time_s,...)")
+    header_line = n + 1
+    header = next(csv.reader([lines[n]]))
+    header = [h.strip() for h in header]
+    where = f"{p}:{header_line}"
+    if "time_s" not in header:
+        raise LogFormatError(f"{where}: missing column 'time_s'")
+    joints = _joints_from_header(header, where)
+    required = ["time_s"] + [f"{j}_{s}" for j in joints for s in ("cmd_rad", "meas_rad", "current_A")] + ["battery_current_A"]
+    for col in required:
+        if col not in header:
+            raise LogFormatError(f"{where}: missing column '{col}'")
+    if len(set(header)) != len(header):
+        dup = next(h for h in header if header.count(h) > 1)
+        raise LogFormatError(f"{where}: column '{dup}' appears twice")
+    idx = {c: header.index(c) for c in required}
+    rows = []
+    for k, line in enumerate(lines[n + 1:], start=header_line + 1):
+        if not line.strip():
+            continue
+        cells = next(csv.reader([line]))
+        if len(cells) != len(header):
+            raise LogFormatError(f"{p}:{k}: expected {len(header)} cells, got {len(cells)}")
+        values = []
+        for col in required:
+            cell = cells[idx[col]].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise LogFormatError(f"{p}:{k}: column '{col}': not a number: {cell!r}") from None
+            if not math.isfinite(v):
+                raise LogFormatError(f"{p}:{k}: column '{col}': must be finite, got {cell!r}")
+            values.append(v)
+        if rows and values[0] <= rows[-1][0]:
+            raise LogFormatError(f"{p}:{k}: column 'time_s': time must increase strictly ({values[0]} after {rows[-1][0]})")
+        rows.append(values)
+    if len(rows) < 2:
+        raise LogFormatError(f"{p}: needs at least two data rows, got {len(rows)}")
+    a = np.array(rows)
+    nj = len(joints)
+    body = a[:, 1:1 + 3 * nj].reshape(len(a), nj, 3)
+    gripper = meta.get("gripper", "front")
+    if gripper not in ("front", "rear"):
+        raise LogFormatError(f"{p}: metadata 'gripper' must be front or rear, got {gripper!r}")
+    return LabLog(
+        time_s=a[:, 0],
+        joints=joints,
+        cmd_rad=body[:, :, 0],
+        meas_rad=body[:, :, 1],
+        current_A=body[:, :, 2],
+        battery_current_A=a[:, -1],
+        gripper=gripper,
+        source=meta.get("source", "unknown"),
+        meta={k: v for k, v in meta.items() if k not in ("source", "gripper") and not k.startswith("plir-twin lab log")},
+    )

@@ -1,0 +1,155 @@
+"""The trajectory solver: scenario -> IK -> B-spline -> ID model -> time scaling -> record.
+
+Section 2.3.4 and Figure 2.11: with no interval times given, the waypoints get equal
+unscaled intervals summing to kappa = 0.1 s (eq. 2.15), which violates a limit; the common
+knot vector is then scaled (eq. 2.20) by the largest factor 1/lambda of the torque, speed
+and current limits (eqs. 2.19, 2.30, 2.31) and the check repeated until every limit holds
+with the binding one within 2% of its limit. With interval times given (ITO, Section 4.2)
+the trajectory is evaluated as it is and violations are reported and penalised (eq. 4.3).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from plir_twin.sim.dynamics import LIMITS, IDModel
+from plir_twin.exceptions import ReachabilityError, ScenarioError
+from plir_twin.io import memo
+from plir_twin.params import Params
+from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.scenario import Scenario
+from plir_twin.trajectory.spline import KAPPA_S, fit, scale_time, unscaled_waypoint_times, waypoint_times
+
+BINDING_BAND = (0.98, 1.0)  # the binding limit's ratio after scaling
+MAX_SCALING_ITERATIONS = 40
+MAX_DURATION_S = 120.0  # no manoeuvre of the robot takes longer; guards the scaling loop
+
+
+def waypoint_angles(kin, waypoints) -> np.ndarray:
+    """IK of every waypoint, each started from the previous solution (first from home): (n + 1, 4)."""
+    out, q = [], None
+    for i, w in enumerate(np.asarray(waypoints, float)):
+        try:
+            r = kin.ik(w, start=q)
+        except ReachabilityError as exc:
+            raise ScenarioError(f"waypoints[{i}] {tuple(float(v) for v in w)}: {exc}") from None
+        q = r.q
+        out.append(q)
+    return np.array(out)
+
+
+def _max_ratio(ev) -> float:
+    return max(ev["ratio"].values())
+
+
+def scale_to_limits(model: IDModel, base_spline):
+    """Scale ``base_spline``'s knots until every limit holds and the binding one is within 2% of it.
+
+    Returns (spline, evaluation, total factor 1/lambda applied, iterations). Uses the
+    dissertation's factors first (a torque-bound trajectory converges in one or two passes,
+    as Section 2.3.4 reports), then bisection on the factor if a pass overshoots.
+    """
+    lo, hi = BINDING_BAND
+    s = 1.0  # total 1/lambda: duration = s * kappa
+    feasible, infeasible = None, None  # bracketing factors
+    ev = model.evaluate(base_spline)
+    for it in range(1, MAX_SCALING_ITERATIONS + 1):
+        r = _max_ratio(ev)
+        if r > hi:
+            infeasible = s if infeasible is None else max(infeasible, s)
+        elif r < lo:
+            feasible = s if feasible is None else min(feasible, s)
+        else:
+            return scale_time(base_spline, 1.0 / s), ev, s, it
+        f = max(ev["factor"].values())
+        proposal = s * min(max(f, 0.1), 10.0) * (1.0005 if r > hi else 0.9995)
+        if feasible is not None and infeasible is not None and not (infeasible < proposal < feasible):
+            proposal = 0.5 * (feasible + infeasible)  # bisection once bracketed
+        if proposal * KAPPA_S > MAX_DURATION_S:
+            raise ScenarioError(f"the limits cannot be met within {MAX_DURATION_S:.0f} s (time scaling factor {proposal:.3g})")
+        s = proposal
+        ev = model.evaluate(scale_time(base_spline, 1.0 / s))
+    raise ScenarioError(f"time scaling did not converge in {MAX_SCALING_ITERATIONS} iterations (last ratio {_max_ratio(ev):.4f})")
+
+
+_ID_CACHE: dict = {}
+
+
+def _id_model(params: Params, gripper: str) -> IDModel:
+    return memo(_ID_CACHE, (params, gripper), lambda: IDModel(params, gripper), limit=16)
+
+
+def solve(
+    scenario: Scenario,
+    params: Params | None = None,
+    model: str = "id",
+    unscaled_intervals=None,
+    waypoint_q: np.ndarray | None = None,
+) -> TrajectoryRecord:
+    """Solve a scenario on the ID model into a :class:`TrajectoryRecord`.
+
+    ``unscaled_intervals`` (TRO, Section 4.1): the unscaled ratios r' (summing to kappa)
+    to start the time scaling from instead of equal ones. ``waypoint_q``: the waypoints' IK
+    solutions (n + 1, 4) when the caller already has them (the optimiser reuses them).
+    """
+    if model != "id":
+        raise ScenarioError(f"model {model!r} is not available for solve (use 'id')")
+    t_start = time.perf_counter()
+    p = params if params is not None else Params()
+    idm = _id_model(p, scenario.gripper)
+    if len(scenario.waypoints) < 2:
+        raise ScenarioError(f"{scenario.source}: waypoints: need at least two waypoints")
+    q_wp = waypoint_angles(idm.kin, scenario.waypoints) if waypoint_q is None else np.asarray(waypoint_q, float)
+    n = len(q_wp) - 1
+    if unscaled_intervals is not None:
+        t_unscaled = waypoint_times(unscaled_intervals)
+        base = fit(t_unscaled, q_wp, scenario.degree, scenario.fit)
+        spline, ev, factor, iterations = scale_to_limits(idm, base)
+        t_wp = t_unscaled * factor
+    elif scenario.interval_times is not None:
+        t_wp = waypoint_times(scenario.interval_times)
+        spline = fit(t_wp, q_wp, scenario.degree, scenario.fit)
+        ev = idm.evaluate(spline)
+        factor, iterations = 1.0, 1
+    else:
+        t_unscaled = unscaled_waypoint_times(n, KAPPA_S)
+        base = fit(t_unscaled, q_wp, scenario.degree, scenario.fit)
+        spline, ev, factor, iterations = scale_to_limits(idm, base)
+        t_wp = t_unscaled * factor
+    ratios = ev["ratio"]
+    binding = max(LIMITS, key=lambda k: ratios[k])
+    return TrajectoryRecord(
+        gripper=scenario.gripper,
+        model="id",
+        joints=idm.joints,
+        waypoints=np.asarray(scenario.waypoints, float),
+        waypoint_theta=np.column_stack([[idm.kin.line_rotation(q) for q in q_wp], q_wp]),
+        waypoint_times_s=np.asarray(t_wp, float),
+        time_s=ev["time_s"],
+        theta=ev["theta"],
+        theta_dot=ev["theta_dot"],
+        theta_ddot=ev["theta_ddot"],
+        theta_dddot=ev["theta_dddot"],
+        theta0=ev["theta0"],
+        tau_static=ev["tau_static"],
+        tau_dynamic=ev["tau_dynamic"],
+        current=ev["current"],
+        battery_current=ev["battery_current"],
+        speed_limit=ev["speed_limit"],
+        parts=ev["parts"],
+        charge_C=ev["charge_C"],
+        charge_penalised_C=ev["charge_penalised_C"],
+        penalties_C=ev["penalties_C"],
+        limit_ratio=dict(ratios),
+        scaling_factors=dict(ev["factor"]),
+        binding_limit=binding,
+        time_scale=float(factor),
+        scaling_iterations=iterations,
+        degree=scenario.degree,
+        fit=scenario.fit,
+        name=scenario.name,
+        params_changed=p.changed(),
+        wall_s=time.perf_counter() - t_start,
+    )

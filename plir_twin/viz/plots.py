@@ -1,0 +1,82 @@
+"""Matplotlib figures (PNG, off-screen): one figure per quantity, one panel per joint.
+
+Every figure takes a list of (label, record) pairs, so commanded, simulated and "actual"
+curves share one set of axes, and draws the limits where the quantity has one.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from plir_twin.io import write_bytes_atomic  # noqa: E402
+
+QUANTITIES = {
+    "angle": ("theta", "joint angle [rad]"),
+    "velocity": ("theta_dot", "joint velocity [rad/s]"),
+    "acceleration": ("theta_ddot", "joint acceleration [rad/s$^2$]"),
+    "torque": ("tau", "joint torque [N m]"),
+    "current": ("current", "actuator current [A]"),
+}
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Write a figure to PNG atomically and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return write_bytes_atomic(path, buf.getvalue())
+
+
+def joint_panels(series, quantity: str, title: str = "", limits: dict | None = None, note: str = ""):
+    """A figure with one panel per joint of ``quantity`` for each (label, record) in ``series``.
+
+    ``limits`` maps a joint name to a limit drawn as +-value (torque) or to an array over
+    the first record's time grid (speed limit). ``note`` is printed under the title (for
+    instance that "actual" curves come from the lab stand-in).
+    """
+    attr, ylabel = QUANTITIES[quantity]
+    joints = series[0][1].joints
+    fig, axes = plt.subplots(len(joints), 1, figsize=(7.5, 2.1 * len(joints)), sharex=True)
+    for k, (ax, joint) in enumerate(zip(np.atleast_1d(axes), joints)):
+        for label, rec in series:
+            ax.plot(rec.time_s, getattr(rec, attr)[:, k], label=label)
+        lim = (limits or {}).get(joint)
+        if lim is not None:
+            t0 = series[0][1].time_s
+            lim_arr = np.broadcast_to(np.asarray(lim, float), t0.shape)
+            ax.plot(t0, lim_arr, "k--", lw=0.8, label="limit")
+            ax.plot(t0, -lim_arr, "k--", lw=0.8)
+        ax.set_ylabel(f"{joint}\n{ylabel}", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes = np.atleast_1d(axes)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].legend(fontsize=7, loc="best")
+    fig.suptitle(title + (f"\n{note}" if note else ""), fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def comparison_figures(out, prefix: str, commanded, simulated, actual, title: str, note: str, torque_limits: dict) -> list:
+    """The four figures of a lab-test reproduction (Figures 6.1, 6.2, 6.8-6.12): joint angle, velocity,
+    torque and current, each with commanded (or ID-model), simulated and actual curves; PNGs named
+    ``{prefix}{quantity}.png`` in ``out``."""
+    from pathlib import Path
+
+    paths = []
+    for quantity, first, third, lim in (
+        ("angle", "commanded", "actual", None),
+        ("velocity", "commanded", "actual (from measured angles)", None),
+        ("torque", "ID model", "actual (k_phi r i)", torque_limits),
+        ("current", "ID model", "actual", None),
+    ):
+        series = [(first, commanded), ("simulated", simulated), (third, actual)]
+        fig = joint_panels(series, quantity, f"{title}: joint {quantity}", lim, note=note)
+        paths.append(save_figure(fig, Path(out) / f"{prefix}{quantity}.png"))
+    return paths

@@ -1,0 +1,297 @@
+"""Off-screen rendering: backend selection (EGL, then OSMesa) and still images.
+
+MuJoCo chooses its OpenGL backend from ``MUJOCO_GL`` when it is first imported, so
+:func:`select_backend` must run before anything imports ``mujoco``; the command line
+does that. Each candidate is probed in a subprocess, so a backend that crashes cannot
+take the caller down.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from plir_twin.exceptions import RenderError
+
+BACKENDS = ("egl", "osmesa")
+_PROBE = "import mujoco; c = mujoco.GLContext(64, 64); c.make_current(); c.free()"
+_HELP = (
+    "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgles2) or OSMesa "
+    "(apt-get install libosmesa6), or run on a machine with a GPU driver"
+)
+
+
+def select_backend() -> str:
+    """Set ``MUJOCO_GL`` to the first backend that works here and return it.
+
+    An explicit ``MUJOCO_GL`` is respected. Raises :class:`RenderError` naming every
+    backend tried and how to get one.
+    """
+    if "mujoco" in sys.modules:
+        if os.environ.get("MUJOCO_GL"):
+            return os.environ["MUJOCO_GL"]
+        raise RenderError(
+            "MuJoCo was imported before an off-screen backend was chosen: set MUJOCO_GL=egl (or osmesa) in the "
+            "environment, or call plir_twin.viz.render.select_backend() before importing mujoco"
+        )
+    wanted = os.environ.get("MUJOCO_GL")
+    candidates = (wanted,) if wanted else BACKENDS
+    errors = []
+    for backend in candidates:
+        env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=60)
+        if proc.returncode == 0:
+            os.environ["MUJOCO_GL"] = backend
+            os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+            return backend
+        last = (proc.stderr.strip().splitlines() or ["exit status %d" % proc.returncode])[-1]
+        errors.append(f"{backend}: {last}")
+    raise RenderError(f"no off-screen OpenGL backend works (tried {'; '.join(errors)}); {_HELP}")
+
+
+# --------------------------------------------------------------------------- videos and contact sheets
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1
+        return ImageFont.load_default()
+
+
+def _annotate(image, lines: list[str], size: int = 15):
+    """Text in the top-left corner on a translucent band (time stamp, title, honesty note)."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(image)
+    draw = ImageDraw.Draw(img, "RGBA")
+    font = _font(size)
+    y = 4
+    for line in lines:
+        if not line:
+            continue
+        box = draw.textbbox((6, y), line, font=font)
+        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(0, 0, 0, 110))
+        draw.text((6, y), line, fill=(255, 255, 255, 255), font=font)
+        y = box[3] + 5
+    return np.asarray(img)
+
+
+class SceneRenderer:
+    """Off-screen frames of one configuration's scene with obstacles, the end-effector trail and waypoints.
+
+    The model is the full twin's scene; a record's joint angles (and line rotation) pose it: a
+    closed-loop record's own ``qpos`` if it has one, else motor hinges = commanded angles.
+    """
+
+    def __init__(self, record, params=None, obstacles=(), width: int = 640, height: int = 480, front_gripper_z: float | None = None):
+        """``front_gripper_z``: for a rear-manoeuvre record, where the front gripper sits in the front frame;
+        the cameras are then moved into the rear frame so the view is the one of the front manoeuvre."""
+        import mujoco
+
+        from plir_twin.model.mjcf import add_obstacle, build_spec
+        from plir_twin.params import Params
+
+        self.record = record
+        p = params if params is not None else Params()
+        spec = build_spec(p, record.gripper)
+        for k, box in enumerate(obstacles):
+            add_obstacle(spec, f"obstacle_{k}_{box.name}".replace(" ", "_"), box.lo, box.hi)
+        self.model = spec.compile()
+        if record.gripper == "rear" and front_gripper_z is not None:
+            self._map_cameras(front_gripper_z)
+        self.data = mujoco.MjData(self.model)
+        try:
+            self.renderer = mujoco.Renderer(self.model, height, width)
+        except Exception as exc:
+            raise RenderError(f"cannot create an off-screen renderer with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} ({exc}); {_HELP}") from None
+        self.option = mujoco.MjvOption()
+        self.option.geomgroup[:] = [1, 1, 1, 0, 0, 0]  # line/obstacles, visuals; not collision geoms
+        self._qpos = self._record_qpos()
+
+    def _map_cameras(self, z_front: float) -> None:
+        """Fixed cameras of the front frame, expressed in the rear frame (turned 180 degrees about x)."""
+        import mujoco
+        import numpy as np
+
+        from plir_twin.frames import front_to_rear
+
+        m = self.model
+        flip = np.diag([1.0, -1.0, -1.0])
+        for c in range(m.ncam):
+            m.cam_pos[c] = front_to_rear(m.cam_pos[c], z_front)
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, m.cam_quat[c])
+            q = np.empty(4)
+            mujoco.mju_mat2Quat(q, (flip @ R.reshape(3, 3)).ravel())
+            m.cam_quat[c] = q
+
+    def _record_qpos(self):
+        import numpy as np
+
+        rec, m = self.record, self.model
+        if "qpos" in rec.signals and rec.signals["qpos"].shape[1] == m.nq:
+            return np.asarray(rec.signals["qpos"], float)
+        q = np.zeros((len(rec.time_s), m.nq))
+        q[:, m.joint("line_rotation").qposadr[0]] = rec.theta0
+        for j, name in enumerate(rec.joints):
+            q[:, m.joint(f"{name}_motor").qposadr[0]] = rec.theta[:, j]
+        return q
+
+    def pose(self, t: float) -> None:
+        import mujoco
+        import numpy as np
+
+        from plir_twin.model.mjcf import upright_detached_gripper
+
+        rec = self.record
+        tt = np.clip(t, rec.time_s[0], rec.time_s[-1])
+        self.data.qpos[:] = [np.interp(tt, rec.time_s, self._qpos[:, i]) for i in range(self.model.nq)]
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)  # camera and light poses (tracking cameras too)
+        upright_detached_gripper(self.model, self.data, rec.gripper)
+
+    def frame(self, t: float, camera: str = "side", lines: list[str] | None = None, trail: bool = True):
+        import mujoco
+        import numpy as np
+
+        self.pose(t)
+        r = self.renderer
+        r.update_scene(self.data, camera=camera, scene_option=self.option)
+        scn = r.scene
+        rec = self.record
+
+        def add(kind, size, pos, rgba, frm=None, to=None, width=0.0):
+            if scn.ngeom >= scn.maxgeom:
+                return
+            g = scn.geoms[scn.ngeom]
+            mujoco.mjv_initGeom(g, kind, np.array(size, float), np.array(pos, float), np.eye(3).ravel(), np.array(rgba, np.float32))
+            if frm is not None:
+                mujoco.mjv_connector(g, kind, width, np.array(frm, float), np.array(to, float))
+            scn.ngeom += 1
+
+        if trail:
+            path = rec.ee_path[rec.time_s <= t + 1e-9]
+            for a, b in zip(path[:-1:2], path[2::2]):
+                add(mujoco.mjtGeom.mjGEOM_CAPSULE, [0.004, 0, 0], a, [1.0, 0.85, 0.1, 0.9], a, b, 0.004)
+        for w in rec.waypoints:
+            add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.012, 0, 0], w, [1, 1, 1, 0.9])
+        image = r.render()
+        return _annotate(image, lines or [])
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def _write_mp4(path: str, frames, fps: int) -> None:
+    """H.264 MP4 through the ffmpeg binary imageio-ffmpeg ships (nothing to install by hand).
+
+    mediapy's writer passes ``-vsync``, which the ffmpeg of imageio-ffmpeg 0.8 no longer accepts,
+    so the frames go to imageio-ffmpeg's writer directly.
+    """
+    import imageio_ffmpeg
+
+    h, w = frames[0].shape[:2]
+    writer = imageio_ffmpeg.write_frames(path, (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=7, macro_block_size=16)
+    writer.send(None)
+    for f in frames:
+        writer.send(f)
+    writer.close()
+
+
+def read_video(path) -> "np.ndarray":
+    """Decode an MP4 into (frames, height, width, 3) uint8 (for checks and tests)."""
+    import imageio_ffmpeg
+    import numpy as np
+
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    return np.stack([np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in gen])
+
+
+def render_video(record, path, params=None, obstacles=(), camera: str = "side", fps: int = 30, width: int = 640,
+                 height: int = 480, title: str = "", note: str = "", progress=None) -> Path:
+    """An MP4 of a record from ``camera`` ('side', 'oblique' or 'follow'), written atomically."""
+    return render_pass([(record, obstacles, None)], path, params, camera, fps, width, height, title, note, progress)
+
+
+def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30, width: int = 640, height: int = 480,
+                title: str = "", note: str = "", progress=None) -> Path:
+    """One MP4 of several manoeuvres in turn: ``segments`` are (record, obstacles, front_gripper_z), the
+    last None for a front manoeuvre; a rear one is drawn from the same physical viewpoint."""
+    import tempfile
+
+    import numpy as np
+
+    from plir_twin.io import OUTPUT_MODE
+
+    plan = []
+    for rec, obstacles, z in segments:
+        plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps)))
+    total = sum(len(p[3]) for p in plan)
+    frames, offset = [], 0.0
+    for rec, obstacles, z, times in plan:
+        sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z)
+        label = f"{rec.gripper} gripper"
+        try:
+            for t in times:
+                frames.append(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note]))
+                if progress:
+                    progress(len(frames), total)
+        finally:
+            sr.close()
+        offset += float(times[-1] - rec.time_s[0]) + 1.0 / fps
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)
+    os.close(fd)
+    try:
+        _write_mp4(tmp, frames, fps)
+        os.chmod(tmp, OUTPUT_MODE)  # mkstemp makes 0600; a video gets the mode of every other output
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = "side", width: int = 480,
+                  height: int = 360, title: str = "", note: str = "") -> Path:
+    """A PNG grid of frames at ``times`` (s from the record's start), each labelled with its time."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from plir_twin.io import write_bytes_atomic
+
+    sr = SceneRenderer(record, params, obstacles, width, height)
+    try:
+        tiles = [sr.frame(record.time_s[0] + t, camera, [f"t = {t:.2f} s"]) for t in times]
+    finally:
+        sr.close()
+    cols = min(len(tiles), 2)
+    rows = (len(tiles) + cols - 1) // cols
+    band = 44 if (title or note) else 0
+    sheet = np.full((rows * height + band, cols * width, 3), 255, np.uint8)
+    for k, tile in enumerate(tiles):
+        r, c = divmod(k, cols)
+        sheet[band + r * height: band + (r + 1) * height, c * width:(c + 1) * width] = tile
+    if band:
+        from PIL import ImageDraw
+
+        img = Image.fromarray(sheet)
+        draw = ImageDraw.Draw(img)
+        draw.text((6, 4), title, fill=(0, 0, 0), font=_font(15))
+        draw.text((6, 24), note, fill=(90, 90, 90), font=_font(12))
+        sheet = np.asarray(img)
+    buf = io.BytesIO()
+    Image.fromarray(sheet).save(buf, format="PNG")
+    return write_bytes_atomic(path, buf.getvalue())
