@@ -1,4 +1,4 @@
-"""Helpers shared by the experiment scripts: output folders and Markdown tables."""
+"""Helpers shared by the experiment scripts: output folders, metrics and (from plir_twin.tables) Markdown tables."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from plir_twin.io import write_text_atomic
+from plir_twin.tables import markdown_table as table  # noqa: F401  (the experiments' table helper)
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "experiments" / "scenarios"
@@ -33,12 +34,3 @@ def output_dir(name: str, argv=None) -> Path:
 
 def write_metrics(out: Path, metrics: dict) -> Path:
     return write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-
-
-def table(header: list[str], rows: list[list]) -> str:
-    def cell(v):
-        return f"{v:.3f}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines)

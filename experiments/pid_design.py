@@ -31,7 +31,8 @@ from plir_twin.model.kinematics import Kinematics  # noqa: E402
 from plir_twin.model.mjcf import configuration  # noqa: E402
 from plir_twin.params import Params  # noqa: E402
 from plir_twin.viz.plots import save_figure  # noqa: E402
-from plir_twin.sim.closed_loop import JointReference, Options, simulate  # noqa: E402
+from plir_twin.sim.closed_loop import Options, simulate  # noqa: E402
+from plir_twin.trajectory.command import joint_reference  # noqa: E402
 
 CASES = {"arm": ("rear_arm", "Table A.3", "arm joint"), "core": ("core", "Table A.4", "core joint")}
 LABELS_RAD_S = (1.0, 3.0, 10.0, 30.0, 100.0)
@@ -86,7 +87,7 @@ def _twin_step(joint: str, size: float, p: Params):
     j = configuration("front").joints.index(joint)
     q1 = home.copy()
     q1[j] += size
-    rec = simulate(JointReference([0.0, 1e-6, STEP_S], [home, q1, q1], name=f"step {joint}"), p, Options(pre_hold_s=0.3, post_hold_s=0.0))
+    rec = simulate(joint_reference([0.0, 1e-6, STEP_S], [home, q1, q1], name=f"step {joint}"), p, Options(pre_hold_s=0.3, post_hold_s=0.0))
     cmd = rec.signals["theta_cmd"][:, j]
     k0 = int(np.flatnonzero(np.abs(cmd - cmd[0]) > 0.5 * abs(size))[0])
     t = rec.time_s[k0:] - rec.time_s[k0]

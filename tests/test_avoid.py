@@ -7,6 +7,7 @@ import pytest
 from plir_twin.plan.avoid import OK, avoid
 from plir_twin.plan.collision import CollisionChecker
 from plir_twin.model.mjcf import build_model
+from plir_twin.sim.evaluator import ClosedLoopEvaluator
 from plir_twin.scenario import Box, load
 
 
@@ -89,7 +90,7 @@ def test_avoid_cli(plir, tmp_path):
 
 def test_simulated_path_is_checked_too_and_solve_honours_avoidance(plir):
     sc = load("experiments/scenarios/clamp_avoid.toml")
-    (man,) = avoid(sc, model="full")
+    (man,) = avoid(sc, check_with=ClosedLoopEvaluator())
     assert man.simulated is not None and man.simulated.model == "full"
     assert CollisionChecker(sc.obstacles).first_collision(man.simulated) is None or man.status != OK
     rc, out, err = plir("solve", "experiments/scenarios/clamp_avoid.toml", "--json")

@@ -11,7 +11,8 @@ from plir_twin.identify.fit import check_names, identify, identify_multistart, s
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.sim.logs import LabLog
 from plir_twin.params import Params, read_overlay
-from plir_twin.sim.closed_loop import JointReference, Options, simulate
+from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.trajectory.command import joint_reference
 
 HOME = Kinematics().home
 
@@ -22,7 +23,7 @@ def _front_arm_out_and_back(amp=0.3):
     out[3] -= amp
     times = [0.0, 0.5, 1.5, 1.8, 2.8, 3.1, 3.7, 4.0, 4.6, 5.2]
     poses = [HOME, HOME, out, out, HOME, HOME, out, out, HOME, HOME]
-    return JointReference(times, poses)
+    return joint_reference(times, poses)
 
 
 def _log(params, reference, **options):

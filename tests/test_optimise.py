@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.exceptions import ScenarioError
 from plir_twin.optimise.intervals import Objective, optimise
 from plir_twin.params import Params
@@ -13,7 +14,7 @@ def test_tro_finds_the_minimum_of_the_enumerated_landscape():
     """Section 4.1: Nelder-Mead within 2% of the landscape's global minimum (1 ms grid over 0.015..0.085 s)."""
     sc = from_waypoints(TRAJ1)
     res = optimise(sc, "tro", "id")
-    obj = Objective(sc, Params(), "tro", "id")
+    obj = Objective(sc, "tro", IDModelEvaluator())
     grid = np.arange(0.015, 0.0851, 0.001)
     landscape = np.array([obj([x]) for x in grid])
     assert res.record.charge_C <= landscape.min() * 1.02
@@ -48,4 +49,4 @@ def test_bad_optimiser_input():
     with pytest.raises(ScenarioError, match="outside the bounds"):
         optimise(from_waypoints(TRAJ1), "ito", x0=[0.1, 0.5])
     with pytest.raises(ScenarioError, match="method must be"):
-        Objective(from_waypoints(TRAJ1), Params(), "sgd", "id")
+        Objective(from_waypoints(TRAJ1), "sgd", IDModelEvaluator())

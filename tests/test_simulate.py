@@ -7,7 +7,8 @@ from plir_twin.exceptions import SimulationError
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.sim.closed_loop import JointReference, Options, simulate, simulate_batch
+from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
+from plir_twin.trajectory.command import joint_reference
 from plir_twin.sim.solver import solve
 
 JOINTS = ("gripper", "rear_arm", "core", "front_arm")
@@ -26,7 +27,7 @@ def test_static_friction_delays_the_start_of_motion():
     p = Params()
     target = HOME.copy()
     target[2] += 0.02
-    r = simulate(JointReference([0.0, 1.0], [HOME, target]), p, Options(pre_hold_s=0.3, post_hold_s=0.3))
+    r = simulate(joint_reference([0.0, 1.0], [HOME, target]), p, Options(pre_hold_s=0.3, post_hold_s=0.3))
     t = r.time_s
     moved = r.theta[:, 2] - r.theta[0, 2]
     motor = r.signals["motor_angle"][:, 2] - r.signals["motor_angle"][0, 2]
@@ -49,7 +50,7 @@ def test_speed_saturates_at_the_supply_voltage_limit():
     p = Params()
     target = HOME.copy()
     target[1] -= 0.8
-    r = simulate(JointReference([0.0, 0.3, 1.5], [HOME, target, target]), p, Options(pre_hold_s=0.3, post_hold_s=0.0))
+    r = simulate(joint_reference([0.0, 0.3, 1.5], [HOME, target, target]), p, Options(pre_hold_s=0.3, post_hold_s=0.0))
     no_load = p["rear_arm.supply_voltage"] / (p["rear_arm.motor_constant"] * p["rear_arm.gear"])
     speed = np.abs(r.theta_dot[:, 1])
     assert 0.75 * no_load < speed.max() <= 1.02 * no_load
@@ -65,7 +66,7 @@ def test_backlash_reversal_link_stands_still_while_the_motor_crosses_the_gap():
     p = Params()
     out = HOME.copy()
     out[2] += 0.1
-    r = simulate(JointReference([0.0, 1.0, 2.0], [HOME, out, HOME]), p, Options(pre_hold_s=1.0, post_hold_s=1.0))
+    r = simulate(joint_reference([0.0, 1.0, 2.0], [HOME, out, HOME]), p, Options(pre_hold_s=1.0, post_hold_s=1.0))
     gap, t = p["core.backlash"], r.time_s
     qb, qm, link = r.signals["backlash"][:, 2], r.signals["motor_angle"][:, 2], r.theta[:, 2]
     k = int(np.searchsorted(t, 2.0))  # the command reverses at 1 s + 1 s
@@ -176,12 +177,10 @@ def test_without_friction_and_backlash_the_closed_loop_costs_what_inverse_dynami
     """Zero friction and (almost) zero backlash: the closed loop's charge equals the ID model's with the motors'
     reflected inertia (which the twin keeps: the Table A.3 loop needs it to be stable) within 2%."""
     from plir_twin.sim.dynamics import IDModel
-    from plir_twin.sim.closed_loop import command_spline
-
     p = Params({f"{j}.{k}": 0.0 for j in JOINTS for k in ("static_friction", "coulomb_friction", "viscous_friction", "backlash_damping", "link_friction")}
                | {f"{j}.backlash": 1e-4 for j in JOINTS})
     command = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.3, 0.6]), p)
-    id_with_motors = IDModel(p, include_armature=True).evaluate(command_spline(command))["charge_C"]
+    id_with_motors = IDModel(p, include_armature=True).evaluate(command.command.trajectory)["charge_C"]
     closed = simulate(command, p)
     assert closed.charge_C == pytest.approx(id_with_motors, rel=0.02)
     assert id_with_motors > command.charge_C  # the motors' inertia is what separates it from the rigid-body ID model

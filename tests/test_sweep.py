@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
 from plir_twin.optimise.sweep import SweepError, SweepSpec, parse_grid, run, spec_from
@@ -37,7 +38,7 @@ def test_local_landscape_matches_direct_evaluation(tmp_path):
 
     spec = spec_from(TRAJ1, "tro", "id", "0.03:0.08:0.01")
     result = run(spec, tmp_path / "a", workers=2, chunk=2, progress=False)
-    obj = Objective(TRAJ1, Params(), "tro", "id")
+    obj = Objective(TRAJ1, "tro", IDModelEvaluator())
     direct = [obj([x]) for x in (0.03, 0.04, 0.05, 0.06, 0.07, 0.08)]
     np.testing.assert_allclose(result["values"], direct, rtol=1e-12)
     assert result["global_min"]["charge_C"] == pytest.approx(min(direct))

@@ -23,7 +23,7 @@ import numpy as np
 from plir_twin.sim.dynamics import IDModel, sample_times
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.sim.closed_loop import Options, _initial_state, _kinematics, _Layout, command_spline, simulate, simulate_batch
+from plir_twin.sim.closed_loop import Options, initial_state, simulate, simulate_batch
 from plir_twin.sim.solver import solve
 from plir_twin.trajectory.spline import evaluate as eval_spline
 
@@ -45,9 +45,7 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
     command = solve(from_waypoints(CLAMP_WAYPOINTS, interval_times=CLAMP_INTERVALS), params)
     options = Options()
     record = simulate(command, params, options)  # warm-up, and the controls to replay
-    model = record and __import__("plir_twin.model.mjcf", fromlist=["build_model"]).build_model(params, command.gripper)
-    layout = _Layout(model, command.gripper)
-    state = _initial_state(model, layout, _kinematics(params, command.gripper), command.waypoint_theta[0, 1:])
+    model, layout, state = initial_state(command, params)
     ctrl = record.signals["current_cmd"] * np.array([params[f"{j}.motor_constant"] for j in layout.joints])
     nstep = int(round(params["simulation.control_period"] / params["simulation.timestep"]))
     frames = len(record.time_s)
@@ -70,7 +68,7 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
     t_batch = _best(lambda: simulate_batch(cmds, params, opts, nthread=nthread), max(1, repeats - 2))
 
     idm = IDModel(params, command.gripper)
-    spline = command_spline(command)
+    spline = command.command.trajectory
     t_id = _best(lambda: idm.evaluate(spline), repeats * 3)
     t = sample_times(command.duration_s, idm.step_s)
     q, qd, qdd = eval_spline(spline, t, 2)

@@ -193,7 +193,7 @@ def cmd_solve(args) -> int:
     from plir_twin.sim.solver import solve
 
     scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
-    record = solve(scenario, _params(args), model=args.model)
+    record = solve(scenario, _params(args))
     summary = record.summary()
     r = summary["limit_ratio"]
     return _emit(args, summary, record, lambda: [
@@ -227,7 +227,7 @@ def cmd_simulate(args) -> int:
 
     p = _params(args)
     scenario = _with_avoidance(load_scenario(args.scenario), p)
-    command = solve(scenario, p, model="id")
+    command = solve(scenario, p)
     options = Options(
         seed=args.seed,
         faults=args.faults,
@@ -236,7 +236,7 @@ def cmd_simulate(args) -> int:
         pre_hold_s=args.pre_hold,
         post_hold_s=args.post_hold,
     )
-    record = simulate(command, p, options)
+    record = simulate(command.command, p, options)
     summary = record.summary()
     summary["id_charge_C"] = command.charge_C
     if args.out:
@@ -302,8 +302,11 @@ def cmd_avoid(args) -> int:
     from plir_twin.plan.avoid import run_cli_summary
     from plir_twin.scenario import load as load_scenario
 
+    from plir_twin.sim.evaluator import evaluator
+
     scenario = load_scenario(args.scenario)
-    summary = run_cli_summary(scenario, _params(args), args.model)
+    p = _params(args)
+    summary = run_cli_summary(scenario, p, evaluator("full", p) if args.model == "full" else None)
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0

@@ -13,14 +13,13 @@ Until the planner exists, the clamp manoeuvre uses the waypoints the dissertatio
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from plir_twin.io import write_text_atomic
+from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
+from plir_twin.tables import markdown_table
 from plir_twin.resources import data_path
 
 SCENARIOS = data_path("scenarios")
@@ -40,7 +39,6 @@ CASES = {
         "dissertation": {"interval_times_s": None, "duration_s": None, "box_violated": None},
     },
 }
-SIM_NOTE = "simulated: the twin (MuJoCo)"
 
 
 def _inside(points: np.ndarray, lo, hi) -> np.ndarray:
@@ -59,95 +57,34 @@ def _fmt(v, spec=".2f") -> str:
     return format(v, spec)
 
 
-def run(name: str, out: Path, params=None, actual: str | Path | None = None, log=print, progress=None) -> dict:
-    """Run one reproduction into ``out``; returns its metrics (also written to ``out/metrics.json``)."""
-    from plir_twin.sim.labstandin import ACTUAL_LABEL, record_from_log, run as stand_in, window_charge
-    from plir_twin.sim.logs import read as read_log
-    from plir_twin.optimise.intervals import optimise
-    from plir_twin.params import Params
-    from plir_twin.viz.plots import comparison_figures
-    from plir_twin.viz.render import contact_sheet, render_video
-    from plir_twin.scenario import load
-    from plir_twin.sim.closed_loop import simulate
-    from plir_twin.sim.solver import solve
-
-    if name not in CASES:
-        from plir_twin.exceptions import ScenarioError
-
-        raise ScenarioError(f"unknown reproduction {name!r} (one of {', '.join(CASES)}, or all)")
-    case = CASES[name]
-    t0 = time.perf_counter()
-    p = params if params is not None else Params()
-    out = Path(out)
-    scenario = load(SCENARIOS / case["scenario"])
-    model_word = "closed-loop twin" if case["model"] == "full" else "ID model"
-    log(f"[{name}] {scenario.name}: ITO on the {model_word}")
-    opt = optimise(scenario, "ito", case["model"], p)
-    r = opt.record.interval_times_s
-    command = solve(replace(scenario, interval_times=tuple(r.tolist())), p)
-    sim = opt.record if case["model"] == "full" else simulate(command, p)
-    log(f"[{name}] optimum r = {np.round(r, 3).tolist()} s ({opt.evaluations} evaluations); closed loop J = {sim.charge_C:.2f} C")
-    if actual is not None:
-        lab = read_log(actual)
-        actual_label = f"the lab log {Path(actual).name} (source: {lab.source})"
-    else:
-        lab = stand_in(command, base=p)
-        lab.write(out / "actual_log.csv")
-        actual_label = ACTUAL_LABEL
-    act = record_from_log(lab, p, scenario.gripper)
-    note = f"{SIM_NOTE}; actual: {actual_label}"
-    title = f"{scenario.name}: ITO on the {model_word}"
-    log(f"[{name}] video and contact sheet")
-    videos = [
-        render_video(sim, out / "video_side.mp4", p, scenario.obstacles, "side", title=title, note=SIM_NOTE, progress=progress and progress("side")),
-        render_video(sim, out / "video_follow.mp4", p, scenario.obstacles, "follow", title=title, note=SIM_NOTE, progress=progress and progress("follow")),
-    ]
-    sheet = contact_sheet(sim, out / "contact_sheet.png", SHEET_TIMES, p, scenario.obstacles, "side",
-                          title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in SHEET_TIMES)} s", note=SIM_NOTE)
-    shift = sim.trajectory_window_s[0]
-    cmd = replace(command, time_s=command.time_s + shift)
-    limits = {j: p[f"{j}.torque_limit"] for j in sim.joints}
-    figures = comparison_figures(out, "", cmd, sim, act, scenario.name, note, limits)
-    # Figure 6.3: does the simulated gripper-centre path enter the AABB description (the planning box)?
+def _violates_box(scenario, sim):
+    """Figure 6.3: does the simulated gripper-centre path enter the AABB description (the planning box)?"""
     from plir_twin.plan.avoid import planning_boxes
 
-    if scenario.obstacles:
-        lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
-        violated = bool(any(_inside(sim.ee_path, a, b).any() for a, b in zip(lo, hi)))
-    else:
-        violated = None
-    actual_J = window_charge(lab, sim.trajectory_window_s, p["battery.component_current"])
+    if not scenario.obstacles:
+        return None
+    lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
+    return bool(any(_inside(sim.ee_path, a, b).any() for a, b in zip(lo, hi)))
+
+
+def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, files: list, actual) -> str:
     diss = case["dissertation"]
-    twin = {
-        "interval_times_s": r.tolist(),
-        "duration_s": sim.duration_s,
-        "charge_id_C": command.charge_C,
-        "charge_simulated_C": sim.charge_C,
-        "charge_actual_C": actual_J,
-        "simulated_path_violates_box": violated,
-        "tracking_rmse_rad": sim.extra["tracking_rmse_rad"],
-        "evaluations": opt.evaluations,
-        "iterations": opt.iterations,
-    }
-    metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": actual_label,
-               "twin": twin, "dissertation": diss}
     rows = [
         ("optimised interval times r [s]", _fmt(diss["interval_times_s"]), _fmt(twin["interval_times_s"])),
         ("trajectory time [s]", _fmt(diss["duration_s"]), _fmt(twin["duration_s"])),
         ("charge J, ID model [C]", "not reported", _fmt(twin["charge_id_C"])),
         ("charge J, simulated closed loop [C]", "not reported", _fmt(twin["charge_simulated_C"])),
         ("charge J, actual [C]", "not reported", _fmt(twin["charge_actual_C"])),
-        ("simulated path violates the box (Figure 6.3)", _fmt(diss["box_violated"]), _fmt(violated)),
+        ("simulated path violates the box (Figure 6.3)", _fmt(diss["box_violated"]), _fmt(twin["simulated_path_violates_box"])),
     ]
-    table = "\n".join(["| quantity | dissertation (Section " + case["section"] + ") | twin |", "|---|---|---|"]
-                      + [f"| {a} | {b} | {c} |" for a, b, c in rows])
-    report = f"""# {scenario.name}: reproduction `{name}`
+    table = markdown_table(["quantity", f"dissertation (Section {case['section']})", "twin"], rows)
+    return f"""# {scenario.name}: reproduction `{name}`
 
 **Where the curves come from.** Commanded: the B-spline the optimiser chose. Simulated: the closed-loop twin.
-Actual: {actual_label}.
+Actual: {run.actual_label}.
 
 Waypoints {scenario.waypoints.tolist()}; obstacle {', '.join(f'{b.name} {list(b.lo)}..{list(b.hi)}' for b in scenario.obstacles) or 'none'};
-ITO (Nelder-Mead, J^P) on the {model_word}, {opt.evaluations} evaluations; lab holds 1 s before and 2 s after.
+ITO (Nelder-Mead, J^P) on the {model_word}, {run.opt.evaluations} evaluations; lab holds 1 s before and 2 s after.
 
 {table}
 
@@ -156,10 +93,49 @@ differ from the dissertation's; the stand-in's "actual" differs from the simulat
 perturbation, its quantised noisy sensors (whose steps the Table A.3/A.4 derivative gain turns into current spikes)
 and its dropped packets.
 
-Files: {', '.join(pth.name for pth in videos + [sheet] + figures)}, metrics.json{', actual_log.csv' if actual is None else ''}.
+Files: {', '.join(pth.name for pth in files)}, metrics.json{', actual_log.csv' if actual is None else ''}.
 """
-    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    write_text_atomic(out / "report.md", report)
-    metrics["files"] = [str(x) for x in videos + [sheet] + figures] + [str(out / "metrics.json"), str(out / "report.md")]
-    metrics["wall_s"] = time.perf_counter() - t0
-    return metrics
+
+
+def run(name: str, out: Path, params=None, actual: str | Path | None = None, log=print, progress=None) -> dict:
+    """Run one reproduction into ``out``; returns its metrics (also written to ``out/metrics.json``)."""
+    from plir_twin.exceptions import ScenarioError
+    from plir_twin.params import Params
+    from plir_twin.scenario import load
+    from plir_twin.sim.evaluator import evaluator
+    from plir_twin.viz.render import contact_sheet, render_video
+
+    if name not in CASES:
+        raise ScenarioError(f"unknown reproduction {name!r} (one of {', '.join(CASES)}, or all)")
+    case = CASES[name]
+    t0 = time.perf_counter()
+    p = params if params is not None else Params()
+    out = Path(out)
+    scenario = load(SCENARIOS / case["scenario"])
+    model = evaluator(case["model"], p)
+    model_word = "closed-loop twin" if model.closed_loop else "ID model"
+    title = f"{scenario.name}: ITO on the {model_word}"
+    log(f"[{name}] {scenario.name}: ITO on the {model_word}")
+    r = run_manoeuvre(scenario, model, p, out, actual_log=actual)
+    sim = r.sim
+    log(f"[{name}] optimum r = {np.round(r.opt.command.interval_times_s, 3).tolist()} s ({r.opt.evaluations} evaluations); closed loop J = {sim.charge_C:.2f} C")
+    log(f"[{name}] video and contact sheet")
+    videos = [render_video(sim, out / f"video_{cam}.mp4", p, scenario.obstacles, cam, title=title, note=SIM_NOTE,
+                           progress=progress and progress(cam)) for cam in ("side", "follow")]
+    sheet = contact_sheet(sim, out / "contact_sheet.png", SHEET_TIMES, p, scenario.obstacles, "side",
+                          title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in SHEET_TIMES)} s", note=SIM_NOTE)
+    twin = {
+        "interval_times_s": r.opt.record.interval_times_s.tolist(),
+        "duration_s": sim.duration_s,
+        "charge_id_C": r.planned.charge_C,
+        "charge_simulated_C": sim.charge_C,
+        "charge_actual_C": r.actual_charge_C(p),
+        "simulated_path_violates_box": _violates_box(scenario, sim),
+        "tracking_rmse_rad": sim.extra["tracking_rmse_rad"],
+        "evaluations": r.opt.evaluations,
+        "iterations": r.opt.iterations,
+    }
+    metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
+               "twin": twin, "dissertation": case["dissertation"]}
+    files = videos + [sheet] + r.figures
+    return write_results(out, metrics, _report(name, case, scenario, r, twin, model_word, files, actual), files, t0)

@@ -55,7 +55,7 @@ from plir_twin.exceptions import PlirError
 from plir_twin.params import ACTUATORS, Params, overlay_text
 from plir_twin.resources import data_path
 from plir_twin.scenario import Scenario, load
-from plir_twin.sim.solver import _id_model, solve
+from plir_twin.sim.solver import id_model, solve
 from plir_twin.trajectory.spline import KAPPA_S, fit, scale_time, waypoint_times
 
 SCENARIOS = data_path("scenarios")
@@ -256,13 +256,13 @@ def evaluate_case(case: Case, params: Params, mode: str = "solve") -> CaseResult
     sc = _scenario(case.scenario)
     q_wp = None
     if mode == "smooth":
-        q_wp = _tight_waypoints(_id_model(params, sc.gripper), sc)
+        q_wp = _tight_waypoints(id_model(params, sc.gripper), sc)
     if case.method == "tro":
         rec = solve(sc, params, unscaled_intervals=np.array(case.r), waypoint_q=q_wp)
     else:
         rec = solve(replace(sc, interval_times=tuple(case.r)), params, waypoint_q=q_wp)
     if mode == "smooth" and case.method == "tro":
-        idm = _id_model(params, sc.gripper)
+        idm = id_model(params, sc.gripper)
         t_unscaled = waypoint_times(case.r)
         base = fit(t_unscaled, rec.waypoint_theta[:, 1:], sc.degree, sc.fit)
         s, ev = _exact_scaling(idm, base, rec.time_scale)
@@ -640,7 +640,7 @@ def _ito_grid(scenario: Scenario, params: Params, step: float = 0.1, upper: floa
                 if q_wp is None:
                     from plir_twin.sim.solver import waypoint_angles
 
-                    q_wp = waypoint_angles(_id_model(params, scenario.gripper).kin, scenario.waypoints)
+                    q_wp = waypoint_angles(id_model(params, scenario.gripper).kin, scenario.waypoints)
                 rec = solve(replace(scenario, interval_times=(float(r0), float(r1))), params, waypoint_q=q_wp)
             except PlirError:
                 continue

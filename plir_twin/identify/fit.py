@@ -54,7 +54,9 @@ from scipy.signal import butter, filtfilt
 from plir_twin.exceptions import ParameterError, PlirError
 from plir_twin.sim.logs import LabLog
 from plir_twin.params import ACTUATORS, Params, overlay_text, spec
-from plir_twin.sim.closed_loop import JointReference, Options, rollout_signals
+from plir_twin.sim.closed_loop import Options, rollout_signals
+from plir_twin.tables import markdown_table
+from plir_twin.trajectory.command import Command, joint_reference
 
 # Parameters a log can inform: the actuators' physics and the robot's geometry and masses.
 ACTUATOR_FITTABLE = (
@@ -126,10 +128,10 @@ def logged_spikes(log: LabLog, threshold_A: float) -> np.ndarray:
     return out
 
 
-def reference_from_log(log: LabLog) -> JointReference:
+def reference_from_log(log: LabLog) -> Command:
     """The log's commanded angles as the closed loop's reference (frames relative to the first)."""
     t = log.time_s - log.time_s[0]
-    return JointReference(t, log.cmd_rad, gripper=log.gripper, name=log.source)
+    return joint_reference(t, log.cmd_rad, gripper=log.gripper, name=log.source)
 
 
 @dataclass
@@ -721,21 +723,22 @@ def report_markdown(result: IdentificationResult, truth: Params | None = None, t
     head = ["parameter", "start", "estimate", "95% interval", "identifiable"]
     if truth is not None:
         head += ["hidden truth", "error"]
-    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for n in result.names:
         lo, hi = result.ci95[n]
         row = [f"`{n}`", f"{result.start[n]:.5g}", f"{result.estimates[n]:.5g}", f"[{lo:.5g}, {hi:.5g}]",
                "yes" if result.identifiable[n] else "no: " + result.notes[n]]
         if truth is not None:
             row += [f"{truth[n]:.5g}", f"{result.estimates[n] / truth[n] - 1:+.1%}" if truth[n] else "-"]
-        rows.append("| " + " | ".join(row) + " |")
-    res = ["| signal | RMS at start | RMS identified |", "|---|---|---|"]
+        rows.append(row)
+    res = []
     for k, v in result.residual_rms.items():
         unit = "rad" if k.startswith("angle") else "A"
-        res.append(f"| {k} | {result.residual_rms_start[k]:.4g} {unit} | {v:.4g} {unit} |")
+        res.append([k, f"{result.residual_rms_start[k]:.4g} {unit}", f"{v:.4g} {unit}"])
     return (
         f"# {title}\n\nLogs: {', '.join(result.logs)}\n\n"
         f"Least squares on closed-loop rollouts of the logged commands (sensors in the simulated loop: {result.sensors}); "
         f"{result.rollouts} rollouts in {result.batches} batches, {result.wall_s:.1f} s; solver: {result.message}\n\n"
-        + "\n".join(rows) + "\n\nResiduals (measured minus simulated, all frames of all logs):\n\n" + "\n".join(res) + "\n"
+        + markdown_table(head, rows) + "\n\nResiduals (measured minus simulated, all frames of all logs):\n\n"
+        + markdown_table(["signal", "RMS at start", "RMS identified"], res) + "\n"
     )

@@ -9,7 +9,7 @@ does the same on the twin or on a lab log:
    frequency, each a whole number of cycles starting and ending at phase zero (the reference is
    continuous across segments), the first cycles of each segment (at least ``settle_s``) left for
    the closed loop's transient and discarded, the following ones (at least ``measure_s``) fitted.
-   :meth:`Sweep.reference` is the :class:`~plir_twin.sim.closed_loop.JointReference` (dense samples).
+   :meth:`Sweep.reference` is the :class:`~plir_twin.trajectory.command.Command` (a joint reference) (dense samples).
 2. :func:`fit_phasor` fits ``x(t) = c0 + c1 t + a sin(wt) + b cos(wt)`` by least squares over a
    segment's fit window at the known excitation frequency (the offset and drift terms take up the
    pose and slow integrator drift) and returns the complex amplitude ``X = b - j a``
@@ -118,14 +118,14 @@ class Sweep:
         return out
 
     def reference(self):
-        """The sweep as a :class:`~plir_twin.sim.closed_loop.JointReference` sampled every ``sample_s``."""
-        from plir_twin.sim.closed_loop import JointReference
+        """The sweep as a :class:`~plir_twin.trajectory.command.Command` (a joint reference) sampled every ``sample_s``."""
+        from plir_twin.trajectory.command import joint_reference
 
         n = int(math.ceil(self.duration_s / self.sample_s))
         t = np.append(np.arange(n) * self.sample_s, self.duration_s)
         theta = np.tile(np.asarray(self.pose, float), (len(t), 1))
         theta[:, self.joint_index] += self.offset_angle(t)
-        return JointReference(t, theta, gripper=self.gripper, name=f"sine sweep {self.joint}")
+        return joint_reference(t, theta, gripper=self.gripper, name=f"sine sweep {self.joint}")
 
 
 def actuator_type(joint: str) -> str:

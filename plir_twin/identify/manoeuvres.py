@@ -26,7 +26,7 @@ current reaches the break-away level). The tests here are built for those:
   does not make the fit's cost rough (2 s ramps gave estimates scattered over -28% .. +48% between
   noise draws, 1 s ramps within 15%).
 
-All return :class:`~plir_twin.sim.closed_loop.JointReference` commands (piecewise linear, chain order of the
+All return :class:`~plir_twin.trajectory.command.Command` (a joint reference) commands (piecewise linear, chain order of the
 configuration), which ``plir_twin.sim.closed_loop.simulate`` and ``plir_twin.sim.labstandin.run`` take as
 their command.
 """
@@ -36,7 +36,7 @@ from __future__ import annotations
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import configuration
 from plir_twin.params import ACTUATORS, Params, overlay_text
-from plir_twin.sim.closed_loop import JointReference
+from plir_twin.trajectory.command import Command, joint_reference
 
 # joint index (chain order), amplitude [rad] from home. The detached arm's gravity torque changes
 # sign about 0.15 rad below home, so -0.25 takes it through (in the rear configuration that arm is
@@ -79,7 +79,7 @@ def breakaway_controller_toml(base: Params | None = None) -> str:
                         "Identify a break-away log with this overlay as --base.")
 
 
-def _out_and_back(gripper: str, moves, ramp_s: float, hold_s: float, name: str, repeats: int = 1) -> JointReference:
+def _out_and_back(gripper: str, moves, ramp_s: float, hold_s: float, name: str, repeats: int = 1) -> Command:
     home = Kinematics(gripper=gripper).home
     times, poses = [0.0, 0.5], [home, home]
     for joint, amp in moves:
@@ -89,17 +89,17 @@ def _out_and_back(gripper: str, moves, ramp_s: float, hold_s: float, name: str, 
             for target in (out, home):
                 times += [times[-1] + ramp_s, times[-1] + ramp_s + hold_s]
                 poses += [target, target]
-    return JointReference(times, poses, gripper=gripper, name=name)
+    return joint_reference(times, poses, gripper=gripper, name=name)
 
 
-def joint_sweep(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5) -> JointReference:
+def joint_sweep(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5) -> Command:
     """Every joint of :data:`SWEEP` in turn out and back from home (ramps of ``ramp_s``, holds of
     ``hold_s``), the others holding."""
     return _out_and_back(gripper, SWEEP[gripper], ramp_s, hold_s, f"joint sweep ({gripper} gripper detached)")
 
 
 def breakaway_test(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 0.5, repeats: int = 2,
-                   joint: str | None = None) -> JointReference:
+                   joint: str | None = None) -> Command:
     """Slow ramps out and back, ``repeats`` times (every start of motion is one break-away
     measurement), to be run under :func:`breakaway_controller`: on every joint in turn, or with
     ``joint`` (a joint name) on that joint alone. Log one joint at a time where the others must not
@@ -118,7 +118,7 @@ def breakaway_test(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 
     return _out_and_back(gripper, moves, ramp_s, hold_s, label, repeats)
 
 
-def backlash_swings(gripper: str = "front") -> list[tuple[str, JointReference]]:
+def backlash_swings(gripper: str = "front") -> list[tuple[str, Command]]:
     """One command per joint of :data:`SWING` for this configuration, as ``(joint name, command)``:
     that joint out to its amplitude and back, :data:`SWING_REPEATS` times, in ramps of
     :data:`SWING_RAMP_S` with holds of :data:`SWING_HOLD_S`, the others holding home. Run them

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from plir_twin.params import ACTUATORS, SCHEMA, Params
+from plir_twin.tables import markdown_table
 
 
 def _fmt(v: float) -> str:
@@ -96,8 +97,6 @@ def parameter_table(params: Params | None = None) -> str:
     ]
     for section, keys in SCHEMA.items():
         title = f"actuator `{section}`" if section in ACTUATORS else f"`{section}`"
-        out += [f"### {title}", "", "| name | value | unit | source |", "|---|---|---|---|"]
-        for key, s in keys.items():
-            out.append(f"| `{section}.{key}` | {_fmt(p[f'{section}.{key}'])} | {s.unit} | {s.source} |")
-        out.append("")
+        rows = [[f"`{section}.{key}`", _fmt(p[f"{section}.{key}"]), s.unit, s.source] for key, s in keys.items()]
+        out += [f"### {title}", "", markdown_table(["name", "value", "unit", "source"], rows), ""]
     return "\n".join(out)

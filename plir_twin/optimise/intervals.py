@@ -7,9 +7,10 @@ trajectory to the limits (Section 2.3.4) and the cost is its charge J (eq. 2.33)
 ITO, interval time optimisation (Section 4.2): the variables are the interval times r
 themselves, not scaled; the cost is J^P (eq. 4.3), J plus penalties for violated limits.
 
-Model ``"id"``: J and the limits from the ID model. Model ``"full"``: the trajectory (scaled on the
-ID model for TRO, as given for ITO) is rolled out on the closed-loop twin and J and the limit
-penalties come from that rollout.
+The model is an :class:`~plir_twin.sim.evaluator.Evaluator`: the ID model gives J and the limits
+itself; the closed-loop twin rolls the command out (time-scaled on the ID model for TRO, as given for
+ITO) and J and the limit penalties come from that rollout. The cost rule is
+:func:`plir_twin.sim.evaluator.cost`. The result carries the optimal command.
 
 Nelder-Mead is scipy's, with bounds and the initial simplex of Sections 4.1.3 / 4.2.3 (a vertex
 at the initial guess and one more per variable, one initial step further). ``evaluations``
@@ -26,13 +27,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import minimize
 
-from plir_twin.sim.dynamics import LIMITS
 from plir_twin.exceptions import ScenarioError
 from plir_twin.params import Params
-from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.scenario import Scenario
-from plir_twin.sim.closed_loop import Options, simulate
-from plir_twin.sim.solver import _id_model, solve, waypoint_angles
+from plir_twin.sim.closed_loop import Options
+from plir_twin.sim.dynamics import LIMITS
+from plir_twin.sim.evaluator import METHODS, Evaluator, cost, evaluator
+from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
+from plir_twin.trajectory.command import Command
 from plir_twin.trajectory.spline import KAPPA_S
 
 #: Section 4.1.3 (TRO, one variable r'_0): bounds [0.015, 0.085] s, initial step 0.07 s (the whole
@@ -71,6 +74,11 @@ class OptimisationResult:
     message: str = ""
 
     @property
+    def command(self) -> Command:
+        """The optimal command (what every later stage plays: no re-solving)."""
+        return self.record.command
+
+    @property
     def baseline_charge_C(self) -> float:
         return self.baseline.charge_C
 
@@ -100,15 +108,14 @@ class OptimisationResult:
 
 
 class Objective:
-    """J or J^P of interval variables on one model, with every evaluation recorded (and cached)."""
+    """J or J^P of interval variables on one evaluator, with every evaluation recorded (and cached)."""
 
-    def __init__(self, scenario: Scenario, params: Params, method: str, model: str, options: Options = Options()):
-        if method not in ("tro", "ito"):
+    def __init__(self, scenario: Scenario, method: str, model: Evaluator):
+        if method not in METHODS:
             raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
-        if model not in ("id", "full"):
-            raise ScenarioError(f"model must be 'id' or 'full', got {model!r}")
-        self.scenario, self.params, self.method, self.model, self.options = scenario, params, method, model, options
-        self.q_wp = waypoint_angles(_id_model(params, scenario.gripper).kin, scenario.waypoints)
+        self.scenario, self.method, self.evaluator = scenario, method, model
+        self.params = model.params
+        self.q_wp = waypoint_angles(id_model(self.params, scenario.gripper).kin, scenario.waypoints)
         self.n = len(self.q_wp) - 1
         self.trace: list[Evaluation] = []
         self._cache: dict[tuple, tuple[float, TrajectoryRecord]] = {}
@@ -119,28 +126,28 @@ class Objective:
             return np.append(x, KAPPA_S - x.sum())  # eq. 4.2
         return x
 
-    def record(self, x) -> TrajectoryRecord:
+    def command(self, x) -> Command:
+        """TRO: the command time-scaled on the ID model from the ratios; ITO: the command at the times."""
         r = self.intervals(x)
         if self.method == "tro":
             if np.any(r <= 0):
                 raise ScenarioError(f"unscaled ratios {r.tolist()} must be positive and sum to kappa = {KAPPA_S} s")
-            rec = solve(self.scenario, self.params, unscaled_intervals=r, waypoint_q=self.q_wp)
-        else:
-            rec = solve(replace(self.scenario, interval_times=tuple(r.tolist())), self.params, waypoint_q=self.q_wp)
-        if self.model == "full":
-            rec = simulate(rec, self.params, self.options)
-        return rec
+            return solve(self.scenario, self.params, unscaled_intervals=r, waypoint_q=self.q_wp).command
+        return command_at(self.scenario, r, self.params, self.q_wp)
+
+    def record(self, x) -> TrajectoryRecord:
+        return self.evaluator.evaluate(self.command(x))
 
     def __call__(self, x) -> float:
         key = tuple(np.round(np.asarray(x, float), 12))
         if key in self._cache:
             return self._cache[key][0]
         rec = self.record(x)
-        cost = rec.charge_C if self.method == "tro" else rec.charge_penalised_C
+        c = cost(rec, self.method)
         violated = [k for k in LIMITS if rec.limit_ratio[k] > 1.0]
-        self.trace.append(Evaluation(list(map(float, x)), rec.interval_times_s.tolist(), rec.charge_C, cost, violated, rec.duration_s))
-        self._cache[key] = (cost, rec)
-        return cost
+        self.trace.append(Evaluation(list(map(float, x)), rec.interval_times_s.tolist(), rec.charge_C, c, violated, rec.duration_s))
+        self._cache[key] = (c, rec)
+        return c
 
     def best(self) -> tuple[tuple, TrajectoryRecord]:
         key = min(self._cache, key=lambda k: self._cache[k][0])
@@ -150,9 +157,9 @@ class Objective:
 def optimise(
     scenario: Scenario,
     method: str = "ito",
-    model: str = "id",
+    model: str | Evaluator = "id",
     params: Params | None = None,
-    options: Options = Options(),
+    options: Options | None = None,
     x0=None,
     step: float | None = None,
     bounds: tuple[float, float] | None = None,
@@ -160,12 +167,16 @@ def optimise(
     fatol: float = 1e-3,
     max_evaluations: int = 400,
 ) -> OptimisationResult:
-    """Minimise the charge of a manoeuvre over its interval times (Sections 4.1.3, 4.2.3)."""
+    """Minimise the charge of a manoeuvre over its interval times (Sections 4.1.3, 4.2.3).
+
+    ``model``: an :class:`~plir_twin.sim.evaluator.Evaluator`, or its name ("id", "full") with
+    ``params`` and the closed loop's ``options``.
+    """
     t0 = time.perf_counter()
-    p = params if params is not None else Params()
+    ev = evaluator(model, params, options)
     if len(scenario.waypoints) < 3 and method == "tro":
         raise ScenarioError("TRO needs at least three waypoints (two intervals): with one interval there is no ratio to optimise")
-    obj = Objective(scenario, p, method, model, options)
+    obj = Objective(scenario, method, ev)
     nvar = obj.n - 1 if method == "tro" else obj.n
     if method == "tro":
         lo, hi = bounds or TRO_BOUNDS
@@ -194,12 +205,10 @@ def optimise(
         options={"initial_simplex": simplex, "xatol": xatol, "fatol": fatol, "maxfev": max_evaluations},
     )
     key, best = obj.best()
-    baseline = solve(scenario, p)
-    if model == "full":
-        baseline = simulate(baseline, p, options)
+    baseline = ev.evaluate(solve(scenario, ev.params).command)
     return OptimisationResult(
         method=method,
-        model=model,
+        model=ev.name,
         record=best,
         x=list(map(float, key)),
         cost_C=float(obj._cache[key][0]),

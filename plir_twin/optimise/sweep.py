@@ -101,9 +101,11 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
     def validate(self) -> None:
-        if self.method not in ("tro", "ito"):
+        from plir_twin.sim.evaluator import EVALUATORS, METHODS
+
+        if self.method not in METHODS:
             raise SweepError(f"method must be tro or ito, got {self.method!r}")
-        if self.model not in ("id", "full"):
+        if self.model not in EVALUATORS:
             raise SweepError(f"model must be id or full, got {self.model!r}")
         start, stop, step = self.grid
         if self.method == "tro":
@@ -122,38 +124,38 @@ def _key(x) -> str:
 
 
 def evaluate_chunk(spec_doc: dict, xs: list[list[float]]) -> list[dict]:
-    """Evaluate points on one worker (a process, or a Dask worker). Module-level so that it pickles."""
+    """Evaluate points on one worker (a process, or a Dask worker). Module-level so that it pickles.
+
+    The chunk's commands are built first, then evaluated together (on the closed loop, one
+    ``mujoco.batch`` rollout of all of them on this worker's one thread)."""
     from plir_twin.optimise.intervals import Objective
     from plir_twin.scenario import parse
+    from plir_twin.sim.closed_loop import Options
+    from plir_twin.sim.evaluator import cost, evaluator
 
     scenario = parse(spec_doc["scenario"], spec_doc["source"])
     params = Params(dict(spec_doc["params"]))
-    obj = Objective(scenario, params, spec_doc["method"], "id")
-    out = []
-    records = []
+    model = evaluator(spec_doc["model"], params, Options(), nthread=1)  # the executor runs one worker per core
+    obj = Objective(scenario, spec_doc["method"], model)
+    commands = []
     for x in xs:
         try:
-            rec = obj.record(x)
-            records.append(rec)
+            commands.append(obj.command(x))
         except PlirError as exc:
-            records.append(exc)
-    if spec_doc["model"] == "full":
-        from plir_twin.sim.closed_loop import simulate_batch
-
-        ok = [i for i, r in enumerate(records) if not isinstance(r, Exception)]
-        if ok:
-            sims = simulate_batch([records[i] for i in ok], params, nthread=1)
-            for i, s in zip(ok, sims):
-                records[i] = s
+            commands.append(exc)
+    ok = [i for i, c in enumerate(commands) if not isinstance(c, Exception)]
+    records: list = list(commands)
+    for i, rec in zip(ok, model.evaluate_batch([commands[i] for i in ok]) if ok else []):
+        records[i] = rec
+    out = []
     for x, rec in zip(xs, records):
         if isinstance(rec, Exception):
             out.append({"x": list(x), "error": str(rec)})
             continue
-        cost = rec.charge_C if spec_doc["method"] == "tro" else rec.charge_penalised_C
         out.append(
             {
                 "x": list(x),
-                "cost_C": cost,
+                "cost_C": cost(rec, spec_doc["method"]),
                 "charge_C": rec.charge_C,
                 "duration_s": rec.duration_s,
                 "interval_times_s": rec.interval_times_s.tolist(),
@@ -247,7 +249,9 @@ def run(
         "model": spec.model,
         "params": sorted(spec.params.changed().items()),
     }
-    size = chunk or (16 if spec.model == "full" else 32)
+    from plir_twin.sim.evaluator import EVALUATORS
+
+    size = chunk or (16 if EVALUATORS[spec.model].closed_loop else 32)
     chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
     t0 = time.perf_counter()
     computed = 0

@@ -4,8 +4,8 @@ Manual mode: the scenario's first and last waypoints are kept and Lazy Theta* on
 places the intermediate ones around the obstacles' planning description (each box enlarged by
 ``avoidance.inflation`` + ``avoidance.clearance`` on every side). The trajectory is solved (ID model,
 time-scaled) and checked for collisions of the whole robot (FCL, the MJCF's collision geoms) against
-the uninflated boxes and the line, on the commanded path and, with ``model="full"``, also on the
-closed-loop simulated one (lag can push the gripper into a box, Figure 6.3). On a collision the box that
+the uninflated boxes and the line, on the commanded path and, with ``check_with`` an evaluator (the
+closed-loop twin), also on the path it simulates (lag can push the gripper into a box, Figure 6.3). On a collision the box that
 was hit is enlarged in the planning description and the manoeuvre re-planned, a bounded number of times;
 if it still collides the result says "needs operator assistance" with the details, the dissertation's
 fallback.
@@ -74,9 +74,9 @@ def planning_boxes(boxes, inflation, clearance) -> tuple[np.ndarray, np.ndarray]
     return lo, hi
 
 
-def plan_one(scenario: Scenario, boxes, start, goal, params: Params, model: str = "id") -> Manoeuvre:
-    """One gripper's manoeuvre in its own frame: plan, solve, check, re-plan."""
-    from plir_twin.sim.closed_loop import simulate
+def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=None) -> Manoeuvre:
+    """One gripper's manoeuvre in its own frame: plan, solve, check, re-plan. ``check_with``: an
+    :class:`~plir_twin.sim.evaluator.Evaluator` whose path of the command is checked as well."""
     from plir_twin.sim.solver import solve
 
     av = scenario.avoidance
@@ -99,7 +99,7 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, model: str 
         except ScenarioError as exc:
             return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, ASSIST,
                              None, None, None, attempt, str(exc))
-        sim = simulate(rec, params) if model == "full" else None
+        sim = check_with.evaluate(rec.command) if check_with is not None else None
         hit = checker.first_collision(rec)
         where = "commanded"
         if hit is None and sim is not None:
@@ -120,8 +120,9 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, model: str 
                      last, rec, sim, MAX_REPLANS, f"still colliding after {MAX_REPLANS} re-plans")
 
 
-def avoid(scenario: Scenario, params: Params | None = None, model: str = "id") -> list[Manoeuvre]:
-    """The manoeuvres of a scenario with ``[avoidance] mode = "manual"`` or ``"automatic"``."""
+def avoid(scenario: Scenario, params: Params | None = None, check_with=None) -> list[Manoeuvre]:
+    """The manoeuvres of a scenario with ``[avoidance] mode = "manual"`` or ``"automatic"``; ``check_with``
+    (an evaluator, e.g. the closed loop) adds its simulated path to the collision checks."""
     p = params if params is not None else Params()
     mode = scenario.avoidance.mode
     if not scenario.obstacles:
@@ -129,19 +130,19 @@ def avoid(scenario: Scenario, params: Params | None = None, model: str = "id") -
     if mode == "manual":
         if len(scenario.waypoints) < 2:
             raise ScenarioError(f"{scenario.source}: manual avoidance needs the first and last waypoints")
-        return [plan_one(scenario, list(scenario.obstacles), scenario.waypoints[0], scenario.waypoints[-1], p, model)]
+        return [plan_one(scenario, list(scenario.obstacles), scenario.waypoints[0], scenario.waypoints[-1], p, check_with)]
     if mode != "automatic":
         raise ScenarioError(f"{scenario.source}: avoidance.mode is {mode!r}: set it to \"manual\" or \"automatic\" for plir avoid")
     lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
     far = float(hi[:, 2].max())
     z_front = far + 0.18  # Section 3.2.1
     front_sc = replace(scenario, gripper="front")
-    front = plan_one(front_sc, list(scenario.obstacles), np.array([0.0, 0.0, 0.15]), np.array([0.0, 0.0, z_front]), p, model)
+    front = plan_one(front_sc, list(scenario.obstacles), np.array([0.0, 0.0, 0.15]), np.array([0.0, 0.0, z_front]), p, check_with)
     if front.status != OK:
         return [front]
     rear_boxes = rear_frame_boxes(scenario.obstacles, z_front)
     rear_sc = replace(scenario, gripper="rear", obstacles=tuple(rear_boxes))
-    rear = plan_one(rear_sc, rear_boxes, np.array([0.0, 0.0, z_front]), np.array([0.0, 0.0, 0.15]), p, model)
+    rear = plan_one(rear_sc, rear_boxes, np.array([0.0, 0.0, z_front]), np.array([0.0, 0.0, 0.15]), p, check_with)
     return [front, rear]
 
 
@@ -154,12 +155,13 @@ def rear_frame_boxes(boxes, z_front: float) -> list[Box]:
     return out
 
 
-def run_cli_summary(scenario: Scenario, params: Params, model: str) -> dict:
+def run_cli_summary(scenario: Scenario, params: Params, check_with=None) -> dict:
     try:
-        mans = avoid(scenario, params, model)
+        mans = avoid(scenario, params, check_with)
     except PlanningError as exc:
         raise ScenarioError(f"{scenario.source}: {exc}") from None
-    return {"mode": scenario.avoidance.mode, "model": model, "manoeuvres": [m.summary() for m in mans]}
+    return {"mode": scenario.avoidance.mode, "model": check_with.name if check_with is not None else "id",
+            "manoeuvres": [m.summary() for m in mans]}
 
 
 __all__ = ["avoid", "plan_one", "Manoeuvre", "OK", "ASSIST", "PlirError"]

@@ -1,9 +1,10 @@
 """Closed-loop rollouts of the twin: the replacement of the dissertation's Simulink model.
 
-The commanded trajectory (a solved :class:`~plir_twin.sim.record.TrajectoryRecord`) is played to
-the on-board controller of :mod:`plir_twin.sim.control` at 15 ms frames, with the lab protocol of
-Section 6.1 (initial angles held ``protocol.pre_hold`` s before, final ones ``protocol.post_hold``
-s after). Between frames MuJoCo steps the full twin (dcmotors, LuGre friction, backlash, the
+The command (a :class:`~plir_twin.trajectory.command.Command`, or the one a record holds) is played
+to the on-board controller of :mod:`plir_twin.sim.control` at 15 ms frames, with the lab protocol of
+Section 6.1: initial angles held before and final ones after the trajectory, for the options'
+``pre_hold_s`` / ``post_hold_s``, else the command's, else ``protocol.pre_hold`` / ``post_hold``; the
+record's command says which holds were played. Between frames MuJoCo steps the full twin (dcmotors, LuGre friction, backlash, the
 passive line rotation, full rigid-body coupling) with ``mj_step(..., nstep=15)`` at 1 ms; the
 controller runs in Python only at the frames. The result is a record of the same type as the
 ID model's (``model = "full"``): costs, plots and the optimiser do not care which model made it.
@@ -43,7 +44,7 @@ from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import build_model, configuration
 from plir_twin.params import Params
 from plir_twin.sim.record import TrajectoryRecord
-from plir_twin.trajectory.spline import fit
+from plir_twin.trajectory.command import Command, as_command
 
 _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 
@@ -63,7 +64,7 @@ class Options:
     command_override: np.ndarray | None = field(default=None, compare=False, repr=False)
 
 
-class _Layout:
+class Layout:
     """Addresses in the full model of one configuration (chain order)."""
 
     def __init__(self, model: mujoco.MjModel, gripper: str):
@@ -89,74 +90,17 @@ def _kinematics(params: Params, gripper: str) -> Kinematics:
     return memo(_KIN_CACHE, (params, gripper), lambda: Kinematics(params, gripper))
 
 
-def command_spline(command: TrajectoryRecord):
-    """The commanded B-spline, rebuilt exactly from a record's waypoints, times, degree and fit."""
-    return fit(command.waypoint_times_s, command.waypoint_theta[:, 1:], command.degree, command.fit)
-
-
-@dataclass
-class JointReference:
-    """A joint-space command given directly: piecewise-linear through ``theta`` (n, 4) at ``times_s`` (n,).
-
-    For experiments on the controller itself (steps, ramps, reversals, sine sweeps) rather
-    than a solved manoeuvre. Angles in chain order of ``gripper``'s configuration.
-    """
-
-    times_s: np.ndarray
-    theta: np.ndarray
-    gripper: str = "front"
-    name: str = "joint reference"
-
-    def __post_init__(self):
-        self.times_s = np.asarray(self.times_s, float)
-        self.theta = np.atleast_2d(np.asarray(self.theta, float))
-        if self.times_s.ndim != 1 or len(self.times_s) != len(self.theta) or self.theta.shape[1] != 4:
-            raise SimulationError(f"joint reference: need times (n,) and angles (n, 4), got {self.times_s.shape} and {self.theta.shape}")
-        if self.times_s[0] != 0.0 or np.any(np.diff(self.times_s) <= 0):
-            raise SimulationError("joint reference: times must start at 0 and increase strictly")
-
-    def __call__(self, t):
-        t = np.asarray(t, float)
-        return np.column_stack([np.interp(t, self.times_s, self.theta[:, j]) for j in range(4)])
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.times_s[-1])
-
-    # the attributes a closed-loop record copies from its command
-    waypoints = property(lambda self: np.zeros((0, 3)))
-    waypoint_times_s = property(lambda self: self.times_s)
-    time_scale = 1.0
-    scaling_iterations = 0
-    degree = 1
-    fit = "linear"
-
-    @property
-    def waypoint_theta(self) -> np.ndarray:
-        kin = _kinematics(Params(), self.gripper)
-        return np.column_stack([[kin.line_rotation(q) for q in self.theta], self.theta])
-
-
-def _reference_function(command):
-    """A callable from trajectory time (s, from 0) to commanded angles (n, 4)."""
-    if isinstance(command, JointReference):
-        return command
-    spline = command_spline(command)
-    t0 = spline.t[0]
-    return lambda tt: spline(np.asarray(tt) + t0)
-
-
 _STATE_CACHE: dict = {}
 
 
-def _initial_state(model, layout: _Layout, kin: Kinematics, q0: np.ndarray):
+def _initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarray):
     """Full-model state at rest on the initial angles: line rotation at its equilibrium and every
     backlash gap closed on the side its static torque presses it to (the robot has been hanging)."""
     key = (id(model), kin.params, kin.config.gripper, tuple(np.asarray(q0, float).tolist()))
     return memo(_STATE_CACHE, key, lambda: _compute_initial_state(model, layout, kin, q0), limit=256).copy()
 
 
-def _compute_initial_state(model, layout: _Layout, kin: Kinematics, q0: np.ndarray):
+def _compute_initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarray):
     d = mujoco.MjData(model)
     tau = kin.static_torque(q0)
     half = model.jnt_range[[model.joint(f"{n}_backlash").id for n in layout.joints], 1]
@@ -254,85 +198,135 @@ class _BatchBackend:
         return bool(self.bad_rows().any())
 
 
-def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durations, options: list[Options],
-             unstable: str = "raise"):
-    """Run the frames of a batch; returns per-simulation raw arrays. ``unstable="flag"``: a simulation
-    that goes unstable is marked in ``raw["unstable"]`` (its signals are garbage) instead of stopping all."""
-    p0 = params_list[0]
-    n = len(params_list)
+@dataclass
+class _Raw:
+    """What a batch of rollouts recorded, per frame k and simulation i: (K, n, ...) arrays."""
+
+    t: np.ndarray  # (K,) frame times
+    frames: np.ndarray  # (n,) frames of each simulation (K is the longest)
+    pre: np.ndarray  # (n,) lead-in holds
+    r: np.ndarray  # commanded angles
+    rf: np.ndarray  # prefiltered reference
+    q: np.ndarray
+    v: np.ndarray
+    i: np.ndarray  # armature currents (signed)
+    meas: np.ndarray  # measured link angles
+    imeas: np.ndarray  # measured currents
+    u: np.ndarray  # current commands
+    drops: np.ndarray  # dropped packets
+    unstable: np.ndarray  # (n,) flagged as unstable
+
+
+def _steps_per_frame(p0: Params) -> tuple[float, int]:
     T = p0["simulation.control_period"]
     dt = p0["simulation.timestep"]
     nstep = int(round(T / dt))
     if abs(nstep * dt - T) > 1e-12:
         raise SimulationError(f"simulation.control_period {T} s is not a whole number of timesteps {dt} s")
-    pre = np.array([o.pre_hold_s if o.pre_hold_s is not None else p["protocol.pre_hold"] for o, p in zip(options, params_list)])
-    post = np.array([o.post_hold_s if o.post_hold_s is not None else p["protocol.post_hold"] for o, p in zip(options, params_list)])
-    frames = np.array([int(round((pr + du + po) / T)) + 1 for pr, du, po in zip(pre, durations, post)])
+    return T, nstep
+
+
+def _reference(commands: list[Command], params_list: list[Params], T: float):
+    """Frames, the commanded angles at them (held before and after the trajectory) and their prefiltered version."""
+    pre = np.array([c.pre_hold_s for c in commands])
+    durations = np.array([c.duration_s for c in commands])
+    frames = np.array([int(round((c.pre_hold_s + c.duration_s + c.post_hold_s) / T)) + 1 for c in commands])
     K = int(frames.max())
     t = np.arange(K) * T
-    joints = layout.joints
-    nj = len(joints)
-
-    # reference at the frames (held before and after the trajectory), prefiltered
-    r = np.empty((K, n, nj))
-    for i, (fn, du) in enumerate(zip(splines, durations)):
-        r[:, i] = fn(np.clip(t - pre[i], 0.0, du))
-    holding = t[:, None] >= (pre + np.asarray(durations))[None, :] - 1e-12
+    r = np.empty((K, len(commands), len(commands[0].joints)))
+    for i, c in enumerate(commands):
+        r[:, i] = c.angles(t - pre[i])
+    holding = t[:, None] >= (pre + durations)[None, :] - 1e-12
     bw = np.array([[p["controller.prefilter_bandwidth"]] for p in params_list])
-    rf = prefilter(r, bw, T)
+    return t, frames, pre, r, prefilter(r, bw, T), holding
 
-    pid = PID.from_params(params_list, joints, any(o.integrator_off_at_setpoint for o in options))
-    if not all(o.integrator_off_at_setpoint == options[0].integrator_off_at_setpoint for o in options):
-        raise SimulationError("integrator_off_at_setpoint must be the same for every simulation of a batch")
-    get = lambda key: np.array([[p[f"{j}.{key}"] for j in joints] for p in params_list])  # noqa: E731
-    kphi = get("motor_constant")
+
+@dataclass
+class _Sensors:
+    ideal: np.ndarray
+    dr: object  # control.draw's noise and fault draws
+    angle: tuple  # (lo, span, bits) of the potentiometer ADC
+    current: tuple  # (lo, span, bits) of the current ADC
+
+    @property
+    def noisy(self) -> bool:
+        return not self.ideal.all()
+
+
+def _sensors(params_list, options, frames, nj) -> _Sensors:
     ideal = np.array([o.ideal_sensors for o in options])
     sens = lambda key: np.array([p[f"sensors.{key}"] for p in params_list])[:, None]  # noqa: E731
     angle_std = np.where(ideal[:, None], 0.0, sens("angle_noise"))
     current_std = np.where(ideal[:, None], 0.0, sens("current_noise"))
     dr = draw([o.seed for o in options], frames, nj, angle_std[:, 0], current_std[:, 0],
               np.array([o.faults for o in options]), np.array([p["faults.spike_current"] for p in params_list]))
-    a_lo, a_span, a_bits = -sens("angle_range") / 2, sens("angle_range"), sens("angle_bits")
-    c_lo, c_span, c_bits = -sens("current_range") / 2, sens("current_range"), sens("current_bits")
+    return _Sensors(ideal, dr, (-sens("angle_range") / 2, sens("angle_range"), sens("angle_bits")),
+                    (-sens("current_range") / 2, sens("current_range"), sens("current_bits")))
+
+
+def _delays(params_list) -> np.ndarray:
     delay = np.array([int(round(p["controller.delay_frames"])) for p in params_list])
     if np.any(delay > 1):
         raise SimulationError("controller.delay_frames must be 0 or 1")
-    delayed = (delay == 1)[:, None]
-    override = None
-    if any(o.command_override is not None for o in options):
-        override = np.full((K, n, nj), np.nan)
-        for i, o in enumerate(options):
-            if o.command_override is not None:
-                e = np.asarray(o.command_override, float)
-                if e.ndim != 2 or e.shape[1] != nj:
-                    raise SimulationError(f"command_override must be (frames, {nj}), got {e.shape}")
-                m = min(K, len(e))
-                override[:m, i] = e[:m]
+    return (delay == 1)[:, None]
 
+
+def _overrides(options, K: int, nj: int) -> np.ndarray | None:
+    """(K, n, nj) current commands that replace the controller's where not NaN (Options.command_override)."""
+    if all(o.command_override is None for o in options):
+        return None
+    override = np.full((K, len(options), nj), np.nan)
+    for i, o in enumerate(options):
+        if o.command_override is not None:
+            e = np.asarray(o.command_override, float)
+            if e.ndim != 2 or e.shape[1] != nj:
+                raise SimulationError(f"command_override must be (frames, {nj}), got {e.shape}")
+            m = min(K, len(e))
+            override[:m, i] = e[:m]
+    return override
+
+
+def _unstable_error(i: int, k: int, t, rec_v, layout: Layout) -> SimulationError:
+    k0 = max(0, k - 4)
+    vel = np.abs(rec_v[k0, i][layout.motor_v] + rec_v[k0, i][layout.back_v])
+    worst = layout.joints[int(np.argmax(np.where(np.isfinite(vel), vel, np.inf)))]
+    return SimulationError(
+        f"simulation {i} went unstable between t = {t[k0]:.3f} s and {t[k + 1]:.3f} s "
+        f"(MuJoCo flagged bad accelerations); joint '{worst}' was at {vel.max():.3g} rad/s; no charge is reported"
+    )
+
+
+def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[Command], options: list[Options],
+             unstable: str = "raise") -> _Raw:
+    """Run the frames of a batch. ``unstable="flag"``: a simulation that goes unstable is marked in
+    ``unstable`` (its signals are garbage) instead of stopping all."""
+    n, nj = len(params_list), len(layout.joints)
+    T, nstep = _steps_per_frame(params_list[0])
+    t, frames, pre, r, rf, holding = _reference(commands, params_list, T)
+    K = len(t)
+    pid = PID.from_params(params_list, layout.joints, any(o.integrator_off_at_setpoint for o in options))
+    if not all(o.integrator_off_at_setpoint == options[0].integrator_off_at_setpoint for o in options):
+        raise SimulationError("integrator_off_at_setpoint must be the same for every simulation of a batch")
+    kphi = np.array([[p[f"{j}.motor_constant"] for j in layout.joints] for p in params_list])
+    s = _sensors(params_list, options, frames, nj)
+    dr, noisy, ideal = s.dr, s.noisy, s.ideal
+    delayed = _delays(params_list)
+    override = _overrides(options, K, nj)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
-    rec_q = np.empty((K, n, nq))
-    rec_v = np.empty((K, n, nv))
+    rec_q, rec_v = np.empty((K, n, nq)), np.empty((K, n, nv))
     rec_act = np.empty((K, n, backend.act.shape[1]))
-    rec_meas = np.empty((K, n, nj))
-    rec_u = np.zeros((K, n, nj))
-    u_prev = np.zeros((n, nj))
-    rows = np.arange(n)
-    noisy = not ideal.all()
-    faulty = bool(dr.drop.any())
-    any_delay = bool(delayed.any())
+    rec_meas, rec_u, u_prev = np.empty((K, n, nj)), np.zeros((K, n, nj)), np.zeros((n, nj))
+    rows, faulty, any_delay = np.arange(n), bool(dr.drop.any()), bool(delayed.any())
     select = np.zeros((nq, nj))  # link angle = motor hinge + backlash hinge, as one product
     select[layout.motor_q, np.arange(nj)] = 1.0
     select[layout.back_q, np.arange(nj)] = 1.0
-    cur_idx = layout.current
     qpos, qvel, act = backend.qpos, backend.qvel, backend.act
     flagged = np.zeros(n, bool)
     for k in range(K):
-        rec_q[k] = qpos
-        rec_v[k] = qvel
-        rec_act[k] = act
+        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
         link = qpos @ select
         if noisy:
-            link = np.where(ideal[:, None], link, quantise(link + dr.angle_noise[k], a_lo, a_span, a_bits))
+            link = np.where(ideal[:, None], link, quantise(link + dr.angle_noise[k], *s.angle))
             rec_meas[k] = link
         if k == K - 1:
             break
@@ -351,28 +345,16 @@ def _rollout(backend, layout: _Layout, params_list: list[Params], splines, durat
         backend.step(nstep)
         if (k % 5 == 4 or k == K - 2) and backend.bad():  # MuJoCo's bad-state warnings, every 75 ms
             bad = backend.bad_rows()
-            if unstable == "flag":
-                flagged |= bad
-                continue
-            i = int(np.flatnonzero(bad)[0])
-            k0 = max(0, k - 4)
-            vel = np.abs(rec_v[k0, i][layout.motor_v] + rec_v[k0, i][layout.back_v])
-            worst = joints[int(np.argmax(np.where(np.isfinite(vel), vel, np.inf)))]
-            raise SimulationError(
-                f"simulation {i} went unstable between t = {t[k0]:.3f} s and {t[k + 1]:.3f} s "
-                f"(MuJoCo flagged bad accelerations); joint '{worst}' was at {vel.max():.3g} rad/s; no charge is reported"
-            )
-    if not noisy:
-        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
-    rec_i = rec_act[:, :, cur_idx]
+            if unstable != "flag":
+                raise _unstable_error(int(np.flatnonzero(bad)[0]), k, t, rec_v, layout)
+            flagged |= bad
+    rec_i = rec_act[:, :, layout.current]
     if noisy:
-        rec_imeas = np.where(ideal[None, :, None], rec_i, quantise(rec_i + dr.current_noise, c_lo, c_span, c_bits))
+        rec_imeas = np.where(ideal[None, :, None], rec_i, quantise(rec_i + dr.current_noise, *s.current))
     else:
+        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
         rec_imeas = rec_i.copy()
-    return {
-        "t": t, "frames": frames, "pre": pre, "r": r, "rf": rf, "q": rec_q, "v": rec_v, "i": rec_i, "meas": rec_meas,
-        "imeas": rec_imeas, "u": rec_u, "drops": dr.drop, "unstable": flagged,
-    }
+    return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, rec_imeas, rec_u, dr.drop, flagged)
 
 
 def _held_last(u: np.ndarray) -> np.ndarray:
@@ -399,23 +381,12 @@ def _static_batch(model, K: int):
     return hit[1:]
 
 
-def _make_record(i, raw, layout, params: Params, command: TrajectoryRecord, option: Options, kin: Kinematics, static_model) -> TrajectoryRecord:
-    K = int(raw["frames"][i])
-    t = raw["t"][:K]
-    q = raw["q"][:K, i]
-    v = raw["v"][:K, i]
-    link = q[:, layout.motor_q] + q[:, layout.back_q]
-    vel = v[:, layout.motor_v] + v[:, layout.back_v]
-    theta0 = q[:, layout.line_q]
-    T = params["simulation.control_period"]
-    acc = np.gradient(vel, T, axis=0)
-    jerk = np.gradient(acc, T, axis=0)
-    limits = Limits.from_params(params, layout.joints)
-    i_arm = raw["i"][:K, i]
-    tau = i_arm * limits.motor_constant * limits.gear
-    # static torque and part positions at the simulated configuration: the rigid, gravity-compensated
-    # model evaluated at every frame at once (qvel = 0, so the passive force is gravity compensation alone)
+def _statics(static_model, layout: Layout, kin: Kinematics, theta0, link) -> tuple[np.ndarray, np.ndarray]:
+    """Static torques (K, 4) and part positions (K, 6, 3) at the simulated configurations: the rigid,
+    gravity-compensated model evaluated at every frame at once (qvel = 0, so the passive force is
+    gravity compensation alone)."""
     m = static_model
+    K = len(link)
     b, bq, bg, bx, bs = _static_batch(m, K)
     bq[:] = np.column_stack([theta0, link])
     b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
@@ -423,72 +394,64 @@ def _make_record(i, raw, layout, params: Params, command: TrajectoryRecord, opti
     parts = np.zeros((K, 6, 3))
     parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
     parts[:, 5] = bs[:, m.site(kin.config.ee_site).id]
-    tau_dynamic = tau - tau_static
-    current = np.abs(i_arm)
-    battery = current.sum(axis=1) + limits.component_current_A
-    pre = float(raw["pre"][i])
-    dur = command.duration_s
-    ta, tb = pre, pre + dur
-    win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
-    lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits)
-    J = charge(t, battery, limits.component_current_A, (ta, tb))
-    JP, pen = penalised_charge(J, lim["factor"])
-    ratios = lim["ratio"]
-    track = (t >= ta - 1e-12)
-    rmse = np.sqrt(np.mean((raw["r"][:K, i][track] - link[track]) ** 2, axis=0))
-    signals = {
-        "theta_cmd": raw["r"][:K, i],
-        "theta_ref": raw["rf"][:K, i],
-        "theta_meas": raw["meas"][:K, i],
-        "current_meas": raw["imeas"][:K, i],
-        "current_cmd": _held_last(raw["u"][:K, i]),
-        "current_signed": i_arm,
+    return tau_static, parts
+
+
+def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
+    q, v = raw.q[:K, i], raw.v[:K, i]
+    return {
+        "theta_cmd": raw.r[:K, i],
+        "theta_ref": raw.rf[:K, i],
+        "theta_meas": raw.meas[:K, i],
+        "current_meas": raw.imeas[:K, i],
+        "current_cmd": _held_last(raw.u[:K, i]),
+        "current_signed": raw.i[:K, i],
         "motor_angle": q[:, layout.motor_q],
         "backlash": q[:, layout.back_q],
         "line_rotation_velocity": v[:, layout.line_v],
         "qpos": q,
         "qvel": v,
     }
+
+
+def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option: Options, kin: Kinematics, static_model) -> TrajectoryRecord:
+    K = int(raw.frames[i])
+    t = raw.t[:K]
+    q, v = raw.q[:K, i], raw.v[:K, i]
+    link = q[:, layout.motor_q] + q[:, layout.back_q]
+    vel = v[:, layout.motor_v] + v[:, layout.back_v]
+    theta0 = q[:, layout.line_q]
+    T = params["simulation.control_period"]
+    acc = np.gradient(vel, T, axis=0)
+    limits = Limits.from_params(params, layout.joints)
+    i_arm = raw.i[:K, i]
+    tau = i_arm * limits.motor_constant * limits.gear
+    tau_static, parts = _statics(static_model, layout, kin, theta0, link)
+    tau_dynamic = tau - tau_static
+    current = np.abs(i_arm)
+    battery = current.sum(axis=1) + limits.component_current_A
+    ta, tb = float(raw.pre[i]), float(raw.pre[i]) + command.duration_s
+    win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
+    lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits)
+    J = charge(t, battery, limits.component_current_A, (ta, tb))
+    JP, pen = penalised_charge(J, lim["factor"])
+    ratios = lim["ratio"]
+    track = (t >= ta - 1e-12)
+    rmse = np.sqrt(np.mean((raw.r[:K, i][track] - link[track]) ** 2, axis=0))
     return TrajectoryRecord(
-        gripper=command.gripper,
-        model="full",
-        joints=tuple(layout.joints),
-        waypoints=command.waypoints,
-        waypoint_theta=command.waypoint_theta,
-        waypoint_times_s=command.waypoint_times_s + pre,
-        time_s=t,
-        theta=link,
-        theta_dot=vel,
-        theta_ddot=acc,
-        theta_dddot=jerk,
-        theta0=theta0,
-        tau_static=tau_static,
-        tau_dynamic=tau_dynamic,
-        current=current,
-        battery_current=battery,
-        speed_limit=limits.speed_limit(current),
-        parts=parts,
-        charge_C=J,
-        charge_penalised_C=JP,
-        penalties_C=pen,
-        limit_ratio=dict(ratios),
-        scaling_factors=dict(lim["factor"]),
-        binding_limit=max(ratios, key=ratios.get),
-        time_scale=command.time_scale,
-        scaling_iterations=command.scaling_iterations,
-        degree=command.degree,
-        fit=command.fit,
-        name=command.name,
-        params_changed=params.changed(),
-        trajectory_window_s=(ta, tb),
-        signals=signals,
+        command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
+        theta_dddot=np.gradient(acc, T, axis=0), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
+        current=current, battery_current=battery, speed_limit=limits.speed_limit(current), parts=parts,
+        charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
+        binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),
+        signals=_signals(i, K, raw, layout),
         extra={
             "tracking_rmse_rad": dict(zip(layout.joints, rmse.tolist())),
             "charge_run_C": charge(t, battery, limits.component_current_A),
             "seed": option.seed,
             "faults": option.faults,
-            "dropped_packets": int(raw["drops"][: K - 1, i].sum()),
-            "pre_hold_s": pre,
+            "dropped_packets": int(raw.drops[: K - 1, i].sum()),
+            "pre_hold_s": ta,
             "post_hold_s": float(t[-1] - tb),
             "ideal_sensors": option.ideal_sensors,
             "integrator_off_at_setpoint": option.integrator_off_at_setpoint,
@@ -497,31 +460,46 @@ def _make_record(i, raw, layout, params: Params, command: TrajectoryRecord, opti
     )
 
 
+def _holds(command: Command, params: Params, option: Options) -> tuple[float, float]:
+    """The lead-in and final holds of one rollout: the options', else the command's, else the protocol's."""
+    pre = next(v for v in (option.pre_hold_s, command.pre_hold_s, params["protocol.pre_hold"]) if v is not None)
+    post = next(v for v in (option.post_hold_s, command.post_hold_s, params["protocol.post_hold"]) if v is not None)
+    return float(pre), float(post)
+
+
+def initial_state(command, params: Params | None = None) -> tuple[mujoco.MjModel, Layout, np.ndarray]:
+    """The full model, its addresses and the integration state a rollout of ``command`` starts from
+    (at rest on the first commanded angles; for benchmarks and custom loops)."""
+    p = params if params is not None else Params()
+    _, model, _, layout, _, states = _prepare([command], [p], [Options()])
+    return model, layout, states[0]
+
+
 def _prepare(commands, params_list, options):
+    commands = [as_command(c) for c in commands]
     gripper = commands[0].gripper
     if any(c.gripper != gripper for c in commands):
         raise SimulationError("a batch must use one configuration (all front or all rear)")
     base = params_list[0]
     model = build_model(base, gripper)
     models = [model if p == base else build_model(p, gripper) for p in params_list]
-    layout = _Layout(model, gripper)
+    layout = Layout(model, gripper)
     kins = {}
     states = []
     for p, c in zip(params_list, commands):
         if p not in kins:
             kins[p] = _kinematics(p, gripper)
-        states.append(_initial_state(models[len(states)], layout, kins[p], c.waypoint_theta[0, 1:]))
-    splines = [_reference_function(c) for c in commands]
-    durations = [c.duration_s for c in commands]
-    return gripper, model, models, layout, kins, states, splines, durations
+        states.append(_initial_state(models[len(states)], layout, kins[p], c.waypoint_q[0]))
+    commands = [c.with_holds(*_holds(c, p, o)) for c, p, o in zip(commands, params_list, options)]
+    return commands, model, models, layout, kins, states
 
 
-def _records(raw, layout, params_list, commands, options, kins, gripper, t0):
+def _records(raw, layout, params_list, commands, options, kins, t0):
     out = []
     static_models = {}
     for i, (p, c, o) in enumerate(zip(params_list, commands, options)):
         if p not in static_models:
-            static_models[p] = build_model(p, gripper, rigid=True, scene=False, gravcomp=True)
+            static_models[p] = build_model(p, c.gripper, rigid=True, scene=False, gravcomp=True)
         rec = _make_record(i, raw, layout, p, c, o, kins[p], static_models[p])
         out.append(rec)
     wall = time.perf_counter() - t0
@@ -530,14 +508,14 @@ def _records(raw, layout, params_list, commands, options, kins, gripper, t0):
     return out
 
 
-def simulate(command: TrajectoryRecord, params: Params | None = None, options: Options = Options()) -> TrajectoryRecord:
-    """One closed-loop rollout of a commanded trajectory on an ``MjData``."""
+def simulate(command: Command | TrajectoryRecord, params: Params | None = None, options: Options = Options()) -> TrajectoryRecord:
+    """One closed-loop rollout of a command (or of a record's command) on an ``MjData``."""
     t0 = time.perf_counter()
     p = params if params is not None else Params()
-    gripper, model, models, layout, kins, states, splines, durations = _prepare([command], [p], [options])
+    commands, model, models, layout, kins, states = _prepare([command], [p], [options])
     backend = _SingleBackend(model, states[0])
-    raw = _rollout(backend, layout, [p], splines, durations, [options])
-    return _records(raw, layout, [p], [command], [options], kins, gripper, t0)[0]
+    raw = _rollout(backend, layout, [p], commands, [options])
+    return _records(raw, layout, [p], commands, [options], kins, t0)[0]
 
 
 def simulate_batch(
@@ -560,10 +538,10 @@ def simulate_batch(
     commands = _broadcast(commands, None)
     params_list = _broadcast(params, Params())
     options_list = _broadcast(options, Options())
-    gripper, model, models, layout, kins, states, splines, durations = _prepare(commands, params_list, options_list)
+    commands, model, models, layout, kins, states = _prepare(commands, params_list, options_list)
     backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
-    raw = _rollout(backend, layout, params_list, splines, durations, options_list)
-    return _records(raw, layout, params_list, commands, options_list, kins, gripper, t0)
+    raw = _rollout(backend, layout, params_list, commands, options_list)
+    return _records(raw, layout, params_list, commands, options_list, kins, t0)
 
 
 def rollout_signals(commands, params_list, options_list, nthread: int | None = None) -> list[dict]:
@@ -572,7 +550,7 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
     the record's bookkeeping (static torques, limits, charge); the same physics as :func:`simulate_batch`.
     A simulation that goes unstable is flagged (``unstable`` True), not raised: a fit tries parameter
     sets that may not be stable, and one must not stop the others."""
-    gripper, model, models, layout, kins, states, splines, durations = _prepare(commands, params_list, options_list)
+    commands, model, models, layout, kins, states = _prepare(commands, params_list, options_list)
     if len(commands) == 1:
         backend = _SingleBackend(model, states[0])
     else:
@@ -580,12 +558,12 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(lambda message: None)  # flagged below; no console noise per candidate
     try:
-        raw = _rollout(backend, layout, params_list, splines, durations, options_list, unstable="flag")
+        raw = _rollout(backend, layout, params_list, commands, options_list, unstable="flag")
     finally:
         mujoco.set_mju_user_warning(previous)
     out = []
     for i in range(len(commands)):
-        K = int(raw["frames"][i])
-        out.append({"time_s": raw["t"][:K], "theta_meas": raw["meas"][:K, i], "current_meas": raw["imeas"][:K, i],
-                    "unstable": bool(raw["unstable"][i])})
+        K = int(raw.frames[i])
+        out.append({"time_s": raw.t[:K], "theta_meas": raw.meas[:K, i], "current_meas": raw.imeas[:K, i],
+                    "unstable": bool(raw.unstable[i])})
     return out

@@ -16,6 +16,7 @@ from plir_twin.sim.logs import STAND_IN, LabLog
 from plir_twin.params import Params
 from plir_twin.resources import hidden_overlay
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.trajectory.command import Command, JointPath
 
 HIDDEN = hidden_overlay()
 FAULTS = 0.01  # dropped command packets per frame
@@ -26,8 +27,8 @@ def hidden_params(base: Params | None = None) -> Params:
     return (base if base is not None else Params()).with_overlay(HIDDEN)
 
 
-def run(command: TrajectoryRecord, seed: int = 2012, base: Params | None = None) -> LabLog:
-    """The stand-in's log of executing ``command`` with the lab protocol."""
+def run(command: Command | TrajectoryRecord, seed: int = 2012, base: Params | None = None) -> LabLog:
+    """The stand-in's log of executing ``command`` (or a record's command) with the lab protocol."""
     from plir_twin.sim.closed_loop import Options, simulate
 
     rec = simulate(command, hidden_params(base), Options(seed=seed, ideal_sensors=False, faults=FAULTS))
@@ -43,17 +44,15 @@ def record_from_log(log: LabLog, params: Params | None = None, gripper: str | No
     vel = np.gradient(theta, t, axis=0)
     acc = np.gradient(vel, t, axis=0)
     k = np.array([p[f"{j}.motor_constant"] * p[f"{j}.gear"] for j in log.joints])
-    tau = log.current_A * k
-    n = len(t)
-    zeros = np.zeros_like(theta)
+    command = Command(
+        gripper=gripper or log.gripper, joints=tuple(log.joints), waypoints=np.zeros((0, 3)),
+        waypoint_q=log.cmd_rad[[0, -1]], waypoint_theta0=np.full(2, np.nan), waypoint_times_s=np.array([t[0], t[-1]]),
+        trajectory=JointPath(t - t[0], log.cmd_rad), degree=1, fit="linear", name=log.source,
+    )
     return TrajectoryRecord(
-        gripper=gripper or log.gripper, model="actual", joints=tuple(log.joints), waypoints=np.zeros((0, 3)),
-        waypoint_theta=np.zeros((0, 5)), waypoint_times_s=np.array([t[0], t[-1]]), time_s=t, theta=theta,
-        theta_dot=vel, theta_ddot=acc, theta_dddot=np.gradient(acc, t, axis=0), theta0=np.zeros(n),
-        tau_static=zeros, tau_dynamic=tau, current=np.abs(log.current_A), battery_current=log.battery_current_A,
-        speed_limit=zeros, parts=np.zeros((n, 6, 3)), charge_C=float("nan"), charge_penalised_C=float("nan"),
-        penalties_C={}, limit_ratio={}, scaling_factors={}, binding_limit="", time_scale=1.0, scaling_iterations=0,
-        name=log.source, signals={"theta_cmd": log.cmd_rad},
+        command=command, model="actual", time_s=t, theta=theta, theta_dot=vel, theta_ddot=acc,
+        theta_dddot=np.gradient(acc, t, axis=0), tau_static=np.zeros_like(theta), tau_dynamic=log.current_A * k,
+        current=np.abs(log.current_A), battery_current=log.battery_current_A, signals={"theta_cmd": log.cmd_rad},
     )
 
 

@@ -1,73 +1,94 @@
-"""The result record of one solved manoeuvre, shared by every later stage.
+"""The result record of one evaluated manoeuvre, shared by every later stage.
 
-A :class:`TrajectoryRecord` holds the time grid, the commanded joint trajectories, torques,
-currents, part positions, charge, limits and scaling of one manoeuvre, whichever model
-produced it (``model`` is ``"id"`` or ``"full"``). Costs, plots, the optimiser and reports
-read it and re-derive nothing. It saves to NPZ losslessly (arrays as float64, metadata as
-JSON) and exports the 15 ms joint-angle command as CSV (Section 5.1.2.9).
+A :class:`TrajectoryRecord` holds its command (:class:`~plir_twin.trajectory.command.Command`: the
+waypoints, times and the spline every model played) and what the model made of it: the time grid,
+joint trajectories, torques, currents, part positions, charge, limits, whichever model produced it
+(``model`` is ``"id"``, ``"full"`` or ``"actual"`` for a measurement). Costs, plots, the optimiser and
+reports read it and re-derive nothing; :func:`align` puts two records on one clock. It saves to NPZ
+losslessly (arrays as float64, the spline's knots and coefficients, metadata as JSON) and exports the
+15 ms joint-angle command as CSV (Section 5.1.2.9).
 """
 
 from __future__ import annotations
 
 import io
 import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from plir_twin.io import write_bytes_atomic, write_text_atomic
+from plir_twin.trajectory.command import Command
 
 ARRAYS = (
-    "waypoints", "waypoint_theta", "waypoint_times_s", "time_s", "theta", "theta_dot", "theta_ddot", "theta_dddot",
+    "time_s", "theta", "theta_dot", "theta_ddot", "theta_dddot",
     "theta0", "tau_static", "tau_dynamic", "current", "battery_current", "speed_limit", "parts",
 )
 
 
 @dataclass
 class TrajectoryRecord:
-    """One solved manoeuvre. Angles in rad, times in s, torques in N m, currents in A, charge in C.
+    """One evaluated manoeuvre: its :class:`~plir_twin.trajectory.command.Command` and what a model made of it.
 
-    Shapes: ``time_s`` (N,); ``theta``, ``theta_dot``, ``theta_ddot``, ``theta_dddot``,
-    ``tau_static``, ``tau_dynamic``, ``current``, ``speed_limit`` (N, 4) in the order of
-    ``joints``; ``theta0`` (N,) line rotation; ``battery_current`` (N,) actuators + I_C;
-    ``parts`` (N, 6, 3) attached gripper, joint anchors theta1..theta4, detached gripper.
+    Angles in rad, times in s, torques in N m, currents in A, charge in C. Shapes: ``time_s`` (N,);
+    ``theta``, ``theta_dot``, ``theta_ddot``, ``theta_dddot``, ``tau_static``, ``tau_dynamic``,
+    ``current``, ``speed_limit`` (N, 4) in the order of ``joints``; ``theta0`` (N,) line rotation;
+    ``battery_current`` (N,) actuators + I_C; ``parts`` (N, 6, 3) attached gripper, joint anchors
+    theta1..theta4, detached gripper. A record made from a measurement (``model="actual"``) has only
+    what was measured; the arrays it lacks are ``None`` and its charges NaN.
+
+    ``trajectory_window_s``: where the command's trajectory lies on this record's clock (the closed
+    loop's records start with the lead-in hold); ``None`` means the record starts with the trajectory.
     """
 
-    gripper: str
+    command: Command
     model: str
-    joints: tuple[str, ...]
-    waypoints: np.ndarray
-    waypoint_theta: np.ndarray
-    waypoint_times_s: np.ndarray
     time_s: np.ndarray
     theta: np.ndarray
-    theta_dot: np.ndarray
-    theta_ddot: np.ndarray
-    theta_dddot: np.ndarray
-    theta0: np.ndarray
-    tau_static: np.ndarray
-    tau_dynamic: np.ndarray
-    current: np.ndarray
-    battery_current: np.ndarray
-    speed_limit: np.ndarray
-    parts: np.ndarray
-    charge_C: float
-    charge_penalised_C: float
-    penalties_C: dict
-    limit_ratio: dict
-    scaling_factors: dict
-    binding_limit: str
-    time_scale: float
-    scaling_iterations: int
-    degree: int = 5
-    fit: str = "interpolate"
-    name: str = ""
+    theta_dot: np.ndarray | None = None
+    theta_ddot: np.ndarray | None = None
+    theta_dddot: np.ndarray | None = None
+    theta0: np.ndarray | None = None
+    tau_static: np.ndarray | None = None
+    tau_dynamic: np.ndarray | None = None
+    current: np.ndarray | None = None
+    battery_current: np.ndarray | None = None
+    speed_limit: np.ndarray | None = None
+    parts: np.ndarray | None = None
+    charge_C: float = float("nan")
+    charge_penalised_C: float = float("nan")
+    penalties_C: dict = field(default_factory=dict)
+    limit_ratio: dict = field(default_factory=dict)
+    scaling_factors: dict = field(default_factory=dict)
+    binding_limit: str = ""
     params_changed: dict = field(default_factory=dict)
     wall_s: float = 0.0
-    trajectory_window_s: tuple[float, float] | None = None  # closed loop: the trajectory within the protocol holds
+    trajectory_window_s: tuple[float, float] | None = None
     signals: dict = field(default_factory=dict)  # further arrays (N, ...) a model knows: name -> array
     extra: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ the command's facts
+    gripper = property(lambda self: self.command.gripper)
+    joints = property(lambda self: self.command.joints)
+    name = property(lambda self: self.command.name)
+    waypoints = property(lambda self: self.command.waypoints)
+    waypoint_theta = property(lambda self: self.command.waypoint_theta)
+    degree = property(lambda self: self.command.degree)
+    fit = property(lambda self: self.command.fit)
+    time_scale = property(lambda self: self.command.time_scale)
+    scaling_iterations = property(lambda self: self.command.scaling_iterations)
+
+    @property
+    def trajectory_start_s(self) -> float:
+        """Where the commanded trajectory starts on this record's clock."""
+        return float(self.trajectory_window_s[0]) if self.trajectory_window_s is not None else 0.0
+
+    @property
+    def waypoint_times_s(self) -> np.ndarray:
+        """The waypoint times on this record's clock."""
+        w = self.command.waypoint_times_s
+        return w + self.trajectory_window_s[0] if self.trajectory_window_s is not None else w
 
     # ------------------------------------------------------------------ derived views
     @property
@@ -119,12 +140,13 @@ class TrajectoryRecord:
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path) -> Path:
-        """Lossless NPZ: every array as float64 plus the other fields as JSON."""
-        meta = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ARRAYS and f.name != "signals"}
-        meta["joints"] = list(self.joints)
+        """Lossless NPZ: every array as float64, the command (its spline included) and the other fields as JSON."""
+        skip = set(ARRAYS) | {"signals", "command"}
+        meta = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
         meta["signal_names"] = list(self.signals)
-        arrays = {k: np.asarray(getattr(self, k), np.float64) for k in ARRAYS}
+        arrays = {k: np.asarray(getattr(self, k), np.float64) for k in ARRAYS if getattr(self, k) is not None}
         arrays.update({f"signal__{k}": np.asarray(v, np.float64) for k, v in self.signals.items()})
+        arrays.update(self.command.to_arrays())
         buf = io.BytesIO()
         np.savez(buf, meta=np.array(json.dumps(meta)), **arrays)
         return write_bytes_atomic(path, buf.getvalue())
@@ -133,12 +155,12 @@ class TrajectoryRecord:
     def load(cls, path: str | Path) -> "TrajectoryRecord":
         with np.load(Path(path), allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in ARRAYS}
+            arrays = {k: z[k] for k in ARRAYS if k in z}
             signals = {k: z[f"signal__{k}"] for k in meta.pop("signal_names", [])}
-        meta["joints"] = tuple(meta["joints"])
+            command = Command.from_arrays(z)
         if meta.get("trajectory_window_s") is not None:
             meta["trajectory_window_s"] = tuple(meta["trajectory_window_s"])
-        return cls(**meta, **arrays, signals=signals)
+        return cls(command=command, **meta, **arrays, signals=signals)
 
     def command_csv(self, step_s: float = 0.015) -> str:
         """The joint-angle command at 15 ms (the on-board controller's input), one column per joint."""
@@ -161,5 +183,14 @@ class TrajectoryRecord:
         return out
 
 
-def as_dict(record: TrajectoryRecord) -> dict:
-    return asdict(record)
+def align(record: TrajectoryRecord, reference: TrajectoryRecord) -> TrajectoryRecord:
+    """``record`` on ``reference``'s clock: its times shifted so that both trajectories start together.
+
+    An ID-model record starts with the trajectory, a closed-loop one with the lead-in hold: aligning
+    the first on the second puts the commanded curves under the simulated ones.
+    """
+    shift = reference.trajectory_start_s - record.trajectory_start_s
+    if shift == 0.0:
+        return record
+    window = (record.trajectory_start_s + shift, record.trajectory_start_s + shift + record.duration_s)
+    return replace(record, time_s=record.time_s + shift, trajectory_window_s=window)

@@ -1,4 +1,4 @@
-"""The trajectory solver: scenario -> IK -> B-spline -> ID model -> time scaling -> record.
+"""The trajectory solver: scenario -> IK -> B-spline -> ID model -> time scaling -> command and record.
 
 Section 2.3.4 and Figure 2.11: with no interval times given, the waypoints get equal
 unscaled intervals summing to kappa = 0.1 s (eq. 2.15), which violates a limit; the common
@@ -19,6 +19,7 @@ from plir_twin.exceptions import ReachabilityError, ScenarioError
 from plir_twin.io import memo
 from plir_twin.params import Params
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.trajectory.command import Command, from_waypoints
 from plir_twin.scenario import Scenario
 from plir_twin.trajectory.spline import KAPPA_S, fit, scale_time, unscaled_waypoint_times, waypoint_times
 
@@ -77,79 +78,71 @@ def scale_to_limits(model: IDModel, base_spline):
 _ID_CACHE: dict = {}
 
 
-def _id_model(params: Params, gripper: str) -> IDModel:
+def id_model(params: Params, gripper: str) -> IDModel:
+    """The (cached) ID model of one parameter set and configuration."""
     return memo(_ID_CACHE, (params, gripper), lambda: IDModel(params, gripper), limit=16)
+
+
+def _command(scenario: Scenario, idm: IDModel, q_wp, t_wp, spline, factor: float = 1.0, iterations: int = 0) -> Command:
+    return from_waypoints(
+        scenario.gripper, idm.joints, scenario.waypoints, q_wp, [idm.kin.line_rotation(q) for q in q_wp], t_wp,
+        scenario.degree, scenario.fit, scenario.name, spline=spline, time_scale=float(factor), scaling_iterations=iterations,
+    )
+
+
+def _waypoint_q(scenario: Scenario, idm: IDModel, waypoint_q) -> np.ndarray:
+    if len(scenario.waypoints) < 2:
+        raise ScenarioError(f"{scenario.source}: waypoints: need at least two waypoints")
+    return waypoint_angles(idm.kin, scenario.waypoints) if waypoint_q is None else np.asarray(waypoint_q, float)
+
+
+def command_at(scenario: Scenario, interval_times, params: Params | None = None, waypoint_q=None) -> Command:
+    """The command through the scenario's waypoints at the given interval times r (ITO, Section 4.2): no scaling."""
+    p = params if params is not None else Params()
+    idm = id_model(p, scenario.gripper)
+    q_wp = _waypoint_q(scenario, idm, waypoint_q)
+    t_wp = waypoint_times(interval_times)
+    return _command(scenario, idm, q_wp, t_wp, fit(t_wp, q_wp, scenario.degree, scenario.fit), iterations=1)
+
+
+def id_record(command: Command, ev: dict, params: Params, wall_s: float = 0.0) -> TrajectoryRecord:
+    """The record of the ID model's evaluation ``ev`` (:meth:`IDModel.evaluate`) of ``command``."""
+    ratios = ev["ratio"]
+    arrays = ("time_s", "theta", "theta_dot", "theta_ddot", "theta_dddot", "theta0", "tau_static", "tau_dynamic",
+              "current", "battery_current", "speed_limit", "parts")
+    return TrajectoryRecord(
+        command=command, model="id", **{k: ev[k] for k in arrays},
+        charge_C=ev["charge_C"], charge_penalised_C=ev["charge_penalised_C"], penalties_C=ev["penalties_C"],
+        limit_ratio=dict(ratios), scaling_factors=dict(ev["factor"]), binding_limit=max(LIMITS, key=lambda k: ratios[k]),
+        params_changed=params.changed(), wall_s=wall_s,
+    )
 
 
 def solve(
     scenario: Scenario,
     params: Params | None = None,
-    model: str = "id",
     unscaled_intervals=None,
     waypoint_q: np.ndarray | None = None,
 ) -> TrajectoryRecord:
-    """Solve a scenario on the ID model into a :class:`TrajectoryRecord`.
+    """Solve a scenario on the ID model: its command and the ID model's record of it.
 
-    ``unscaled_intervals`` (TRO, Section 4.1): the unscaled ratios r' (summing to kappa)
-    to start the time scaling from instead of equal ones. ``waypoint_q``: the waypoints' IK
+    With the scenario's ``interval_times`` the trajectory is evaluated as it is; otherwise it is
+    time-scaled to the limits (Section 2.3.4) from equal unscaled intervals, or from
+    ``unscaled_intervals`` (TRO, Section 4.1: the unscaled ratios r', summing to kappa). The
+    record's command carries the time-scaled spline itself. ``waypoint_q``: the waypoints' IK
     solutions (n + 1, 4) when the caller already has them (the optimiser reuses them).
     """
-    if model != "id":
-        raise ScenarioError(f"model {model!r} is not available for solve (use 'id')")
     t_start = time.perf_counter()
     p = params if params is not None else Params()
-    idm = _id_model(p, scenario.gripper)
-    if len(scenario.waypoints) < 2:
-        raise ScenarioError(f"{scenario.source}: waypoints: need at least two waypoints")
-    q_wp = waypoint_angles(idm.kin, scenario.waypoints) if waypoint_q is None else np.asarray(waypoint_q, float)
+    idm = id_model(p, scenario.gripper)
+    q_wp = _waypoint_q(scenario, idm, waypoint_q)
     n = len(q_wp) - 1
-    if unscaled_intervals is not None:
-        t_unscaled = waypoint_times(unscaled_intervals)
-        base = fit(t_unscaled, q_wp, scenario.degree, scenario.fit)
-        spline, ev, factor, iterations = scale_to_limits(idm, base)
-        t_wp = t_unscaled * factor
-    elif scenario.interval_times is not None:
-        t_wp = waypoint_times(scenario.interval_times)
-        spline = fit(t_wp, q_wp, scenario.degree, scenario.fit)
-        ev = idm.evaluate(spline)
-        factor, iterations = 1.0, 1
+    if unscaled_intervals is None and scenario.interval_times is not None:
+        command = command_at(scenario, scenario.interval_times, p, q_wp)
+        ev = idm.evaluate(command.trajectory)
     else:
-        t_unscaled = unscaled_waypoint_times(n, KAPPA_S)
+        t_unscaled = waypoint_times(unscaled_intervals) if unscaled_intervals is not None else unscaled_waypoint_times(n, KAPPA_S)
         base = fit(t_unscaled, q_wp, scenario.degree, scenario.fit)
         spline, ev, factor, iterations = scale_to_limits(idm, base)
-        t_wp = t_unscaled * factor
-    ratios = ev["ratio"]
-    binding = max(LIMITS, key=lambda k: ratios[k])
-    return TrajectoryRecord(
-        gripper=scenario.gripper,
-        model="id",
-        joints=idm.joints,
-        waypoints=np.asarray(scenario.waypoints, float),
-        waypoint_theta=np.column_stack([[idm.kin.line_rotation(q) for q in q_wp], q_wp]),
-        waypoint_times_s=np.asarray(t_wp, float),
-        time_s=ev["time_s"],
-        theta=ev["theta"],
-        theta_dot=ev["theta_dot"],
-        theta_ddot=ev["theta_ddot"],
-        theta_dddot=ev["theta_dddot"],
-        theta0=ev["theta0"],
-        tau_static=ev["tau_static"],
-        tau_dynamic=ev["tau_dynamic"],
-        current=ev["current"],
-        battery_current=ev["battery_current"],
-        speed_limit=ev["speed_limit"],
-        parts=ev["parts"],
-        charge_C=ev["charge_C"],
-        charge_penalised_C=ev["charge_penalised_C"],
-        penalties_C=ev["penalties_C"],
-        limit_ratio=dict(ratios),
-        scaling_factors=dict(ev["factor"]),
-        binding_limit=binding,
-        time_scale=float(factor),
-        scaling_iterations=iterations,
-        degree=scenario.degree,
-        fit=scenario.fit,
-        name=scenario.name,
-        params_changed=p.changed(),
-        wall_s=time.perf_counter() - t_start,
-    )
+        command = _command(scenario, idm, q_wp, t_unscaled * factor, spline, factor, iterations)
+    return id_record(command, ev, p, wall_s=time.perf_counter() - t_start)

@@ -1,0 +1,100 @@
+"""The manoeuvre pipeline that ``plir demo`` and ``plir reproduce`` share.
+
+For one manoeuvre: optimise its interval times (ITO, Nelder-Mead) on a model, take the optimal
+command as it is (never re-solved), evaluate it on the ID model (the commanded curves and J) and on
+the closed-loop twin (the simulated ones), play it to the lab stand-in or take a real lab log (the
+"actual" ones), check the commanded and simulated paths for collisions, and draw the comparison
+figures on one clock. The applications then render their videos and write ``metrics.json`` and
+``report.md`` with :func:`write_results`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from plir_twin.io import write_text_atomic
+from plir_twin.params import Params
+
+SIM_NOTE = "simulated: the twin (MuJoCo)"
+
+
+@dataclass
+class ManoeuvreRun:
+    """Everything the pipeline made of one manoeuvre."""
+
+    scenario: object  # the scenario as optimised (waypoints, gripper, obstacles)
+    boxes: list
+    opt: object  # plir_twin.optimise.intervals.OptimisationResult
+    planned: object  # the optimal command on the ID model (TrajectoryRecord, trajectory from t = 0)
+    sim: object  # the same command on the closed-loop twin (TrajectoryRecord, lead-in hold first)
+    lab: object  # the actual lab log (LabLog): the stand-in's or a real one
+    actual: object  # the log as a record (model "actual")
+    actual_label: str
+    hit_commanded: object = None  # first Collision of the commanded path (on the simulated clock), or None
+    hit_simulated: object = None
+    figures: list = field(default_factory=list)
+
+    @property
+    def command(self):
+        return self.opt.command
+
+    def actual_charge_C(self, params: Params) -> float:
+        """J of the actual log over the simulated trajectory window (eq. 2.33 on its frames)."""
+        from plir_twin.sim.labstandin import window_charge
+
+        return window_charge(self.lab, self.sim.trajectory_window_s, params["battery.component_current"])
+
+
+def _actual(command, params: Params, out: Path, log_name: str, actual_log):
+    """The actual log (a real one, or the stand-in's, written to ``out/log_name``) and its label."""
+    from plir_twin.sim.labstandin import ACTUAL_LABEL
+    from plir_twin.sim.labstandin import run as stand_in
+    from plir_twin.sim.logs import read as read_log
+
+    if actual_log is not None:
+        lab = read_log(actual_log)
+        return lab, f"the lab log {Path(actual_log).name} (source: {lab.source})"
+    lab = stand_in(command, base=params)
+    lab.write(out / log_name)
+    return lab, ACTUAL_LABEL
+
+
+def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, prefix: str = "", log_name: str = "actual_log.csv",
+                  actual_log=None, check_collisions: bool = False, title: str | None = None) -> ManoeuvreRun:
+    """Optimise, evaluate, play and plot one manoeuvre (see the module docstring); ``model`` is the
+    :class:`~plir_twin.sim.evaluator.Evaluator` ITO runs on; figures are ``out/{prefix}{quantity}.png``."""
+    from plir_twin.optimise.intervals import optimise
+    from plir_twin.plan.collision import CollisionChecker
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
+    from plir_twin.sim.labstandin import record_from_log
+    from plir_twin.sim.record import align
+    from plir_twin.viz.plots import comparison_figures
+
+    opt = optimise(scenario, "ito", model)
+    planned = IDModelEvaluator(params).evaluate(opt.command)
+    sim = opt.record if model.closed_loop else ClosedLoopEvaluator(params).evaluate(opt.command)
+    lab, label = _actual(opt.command, params, out, log_name, actual_log)
+    run = ManoeuvreRun(scenario, list(scenario.obstacles if boxes is None else boxes), opt, planned, sim, lab,
+                       record_from_log(lab, params, scenario.gripper), label)
+    if check_collisions:
+        checker = CollisionChecker(run.boxes, params, scenario.gripper)
+        run.hit_simulated = checker.first_collision(sim)
+        hit = checker.first_collision(planned)  # the optimised spline itself (trajectory time + the lead-in hold)
+        run.hit_commanded = replace(hit, time_s=hit.time_s + sim.trajectory_start_s) if hit is not None else None
+    limits = {j: params[f"{j}.torque_limit"] for j in sim.joints}
+    run.figures = comparison_figures(out, prefix, align(planned, sim), sim, run.actual, title or scenario.name,
+                                     f"{SIM_NOTE}; actual: {label}", limits)
+    return run
+
+
+def write_results(out: Path, metrics: dict, report: str, files: list, t0: float) -> dict:
+    """``metrics.json`` and ``report.md`` (atomically); returns the metrics with the files and wall time."""
+    import time
+
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_text_atomic(out / "report.md", report)
+    metrics["files"] = [str(x) for x in files] + [str(out / "metrics.json"), str(out / "report.md")]
+    metrics["wall_s"] = time.perf_counter() - t0
+    return metrics

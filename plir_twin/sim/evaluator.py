@@ -1,0 +1,118 @@
+"""One interface for every model a command can be evaluated on, and one cost rule.
+
+An :class:`Evaluator` turns a :class:`~plir_twin.trajectory.command.Command` into a
+:class:`~plir_twin.sim.record.TrajectoryRecord`, one at a time or as a batch. Two ship:
+
+- :class:`IDModelEvaluator` (``"id"``): the dissertation's inverse-dynamics model (Section 2.4),
+  the command's spline sampled at 15 ms, no protocol holds;
+- :class:`ClosedLoopEvaluator` (``"full"``): the closed-loop twin (the Simulink model's
+  replacement, :mod:`plir_twin.sim.closed_loop`), with the lab holds; batches run in ``mujoco.batch``.
+
+Optimisers, sweeps, avoidance, identification and the applications take an evaluator, not a
+model name; :func:`evaluator` makes one from its name (the command line's ``--model``).
+
+:func:`cost` is the one place that says what is minimised: J (eq. 2.33) for TRO, whose time
+scaling keeps every limit, and J^P (eq. 4.3) for ITO, whose interval times may break one.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol, Sequence, runtime_checkable
+
+from plir_twin.exceptions import ScenarioError
+from plir_twin.params import Params
+from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
+from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.solver import id_model, id_record
+from plir_twin.trajectory.command import Command, as_command
+
+METHODS = ("tro", "ito")
+
+
+@runtime_checkable
+class Evaluator(Protocol):
+    """A model that evaluates commands. ``name`` is what its records say in ``model``; ``closed_loop``
+    says whether its records are rollouts of the closed loop (lab holds, measured signals)."""
+
+    name: str
+    closed_loop: bool
+    params: Params
+
+    def evaluate(self, command: Command) -> TrajectoryRecord:
+        """The record of one command on this model."""
+
+    def evaluate_batch(self, commands: Sequence[Command]) -> list[TrajectoryRecord]:
+        """Records of many commands (one configuration), as :meth:`evaluate` would give them."""
+
+
+class IDModelEvaluator:
+    """The ID model (:class:`plir_twin.sim.dynamics.IDModel`) of one parameter set."""
+
+    name = "id"
+    closed_loop = False
+
+    def __init__(self, params: Params | None = None):
+        self.params = params if params is not None else Params()
+
+    def evaluate(self, command: Command) -> TrajectoryRecord:
+        t0 = time.perf_counter()
+        c = as_command(command)
+        ev = id_model(self.params, c.gripper).evaluate(c.trajectory)
+        return id_record(c, ev, self.params, wall_s=time.perf_counter() - t0)
+
+    def evaluate_batch(self, commands: Sequence[Command]) -> list[TrajectoryRecord]:
+        return [self.evaluate(c) for c in commands]
+
+    def __repr__(self) -> str:
+        return f"IDModelEvaluator({len(self.params.changed())} parameters changed)"
+
+
+class ClosedLoopEvaluator:
+    """The closed-loop twin of one parameter set, run with ``options`` (seed, sensors, faults, holds)."""
+
+    name = "full"
+    closed_loop = True
+
+    def __init__(self, params: Params | None = None, options: Options = Options(), nthread: int | None = None):
+        self.params = params if params is not None else Params()
+        self.options = options
+        self.nthread = nthread
+
+    def evaluate(self, command: Command) -> TrajectoryRecord:
+        return simulate(command, self.params, self.options)
+
+    def evaluate_batch(self, commands: Sequence[Command]) -> list[TrajectoryRecord]:
+        commands = list(commands)
+        if len(commands) == 1:
+            return [self.evaluate(commands[0])]
+        return simulate_batch(commands, self.params, self.options, nthread=self.nthread)
+
+    def __repr__(self) -> str:
+        return f"ClosedLoopEvaluator({len(self.params.changed())} parameters changed, {self.options})"
+
+
+EVALUATORS = {"id": IDModelEvaluator, "full": ClosedLoopEvaluator}
+
+
+def evaluator(model: str | Evaluator = "id", params: Params | None = None, options: Options | None = None,
+              nthread: int | None = None) -> Evaluator:
+    """The evaluator named ``model`` ("id" or "full") for ``params``; an evaluator is returned as it is.
+    ``options`` and ``nthread`` are the closed loop's (the ID model has neither)."""
+    if not isinstance(model, str):
+        return model
+    cls = EVALUATORS.get(model)
+    if cls is None:
+        raise ScenarioError(f"model must be one of {', '.join(EVALUATORS)}, got {model!r}")
+    if cls.closed_loop:
+        return cls(params, options if options is not None else Options(), nthread)
+    return cls(params)
+
+
+def cost(record: TrajectoryRecord, method: str) -> float:
+    """What an optimiser minimises: J for TRO (Section 4.1), J^P for ITO (eq. 4.3)."""
+    if method == "tro":
+        return record.charge_C
+    if method == "ito":
+        return record.charge_penalised_C
+    raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
