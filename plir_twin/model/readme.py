@@ -9,10 +9,9 @@ def _fmt(v: float) -> str:
     return f"{v:.6g}"
 
 
-def parameter_table(params: Params | None = None) -> str:
-    """``models/README.md``: every parameter with value, unit and source."""
-    p = params if params is not None else Params()
-    out = [
+def _intro() -> list[str]:
+    """The title and what is generated from what."""
+    return [
         "# models/",
         "",
         "`plir.xml` (the robot, front configuration: rear gripper attached) and `scene.xml` (line, floor,",
@@ -22,6 +21,12 @@ def parameter_table(params: Params | None = None) -> str:
         "(`plir_twin.model.mjcf.build_model(gripper=\"rear\")`). Any value can be changed for one run with an",
         "overlay file (`--params FILE`, names as below).",
         "",
+    ]
+
+
+def _conventions() -> list[str]:
+    """Frames, joints, actuators, friction, integrator, contacts."""
+    return [
         "## Frames and conventions",
         "",
         "- World = line frame of the attached gripper (Sections 2.1, 3.2.1, 5.1.1.1): origin at the attached",
@@ -49,6 +54,12 @@ def parameter_table(params: Params | None = None) -> str:
         "- The detached gripper's own joint (the robot's fifth actuator) is held and not modelled: its axis",
         "  passes through the gripper centre, so it does not move the end effector.",
         "",
+    ]
+
+
+def _backlash_notes() -> list[str]:
+    """How the backlash gaps are modelled, and what each choice costs."""
+    return [
         "- Backlash, core: the gap is almost free (`core.backlash_damping` 1.5 N m s/rad) and the output",
         "  bearing has Coulomb friction (`core.link_friction` 1 N m). Gravity does not load the core (its axis",
         "  is vertical), so every direction reversal opens its gap, and the bearing friction holds the link",
@@ -76,6 +87,12 @@ def parameter_table(params: Params | None = None) -> str:
         "  controller): a crossing with the link held is a stick-slip release that reaches the far flank at",
         "  about 0.3 rad/s, and the derivative gain answers the impact with a 10-20 A kick.",
         "",
+    ]
+
+
+def _calibrated_overlay() -> list[str]:
+    """What ``calibrated_thesis.toml`` is and why it is not the default."""
+    return [
         "## Calibrated overlay (not the defaults)",
         "",
         "`calibrated_thesis.toml` is the output of `experiments/calibrate_thesis.py` (`plir_twin.identify.calibrate`):",
@@ -91,6 +108,12 @@ def parameter_table(params: Params | None = None) -> str:
         "to compare with Chapter 4's numbers. integrator_limit follows V_max / R in it; core_drop,",
         "gripper_com_drop and battery.peak_current are not determined by the targets.",
         "",
+    ]
+
+
+def _parameter_sections(p: Params) -> list[str]:
+    """The "## Parameters" section: one table per schema section."""
+    out = [
         "## Parameters",
         "",
     ]
@@ -100,4 +123,11 @@ def parameter_table(params: Params | None = None) -> str:
         for key, s in keys.items():
             out.append(f"| `{section}.{key}` | {_fmt(p[f'{section}.{key}'])} | {s.unit} | {s.source} |")
         out.append("")
+    return out
+
+
+def parameter_table(params: Params | None = None) -> str:
+    """``models/README.md``: every parameter with value, unit and source."""
+    p = params if params is not None else Params()
+    out = _intro() + _conventions() + _backlash_notes() + _calibrated_overlay() + _parameter_sections(p)
     return "\n".join(out)
