@@ -454,16 +454,8 @@ def cmd_identify(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(add_help=False)
-    top.add_argument("--params", metavar="FILE", help="parameter overlay file (TOML) applied to the model")
-    # Subcommands accept --params too; SUPPRESS keeps a value given before the subcommand.
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--params", metavar="FILE", default=argparse.SUPPRESS, help="parameter overlay file (TOML) applied to the model")
-    ap = _Parser(prog="plir", description="MuJoCo digital twin of the power line inspection robot (Rowell 2012).", parents=[top])
-    ap.add_argument("--version", action="version", version="plir-twin 0.1.0")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-
+def _add_model_parser(sub, common: argparse.ArgumentParser) -> None:
+    """``plir model`` and its ``info`` subcommand."""
     model = sub.add_parser("model", help="model information", parents=[common])
     msub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", parser_class=_Parser)
     info = msub.add_parser("info", help="joints, actuators, masses, limits, supply voltage", parents=[common])
@@ -471,6 +463,9 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(func=cmd_model_info)
 
+
+def _add_ik_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir ik`` subcommand."""
     ik = sub.add_parser("ik", help="inverse kinematics of one target", parents=[common])
     ik.add_argument("x", type=_finite, help="target x (m, up)")
     ik.add_argument("y", type=_finite, help="target y (m, lateral)")
@@ -479,6 +474,9 @@ def build_parser() -> argparse.ArgumentParser:
     ik.add_argument("--json", action="store_true", help="machine-readable output")
     ik.set_defaults(func=cmd_ik)
 
+
+def _add_solve_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir solve`` subcommand."""
     solve = sub.add_parser("solve", help="solve a scenario: IK, B-spline, ID model, time scaling, charge", parents=[common])
     solve.add_argument("scenario", help="scenario file (TOML)")
     solve.add_argument("--model", choices=("id",), default="id", help="model (default id)")
@@ -486,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
     solve.set_defaults(func=cmd_solve)
 
+
+def _add_simulate_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir simulate`` subcommand."""
     sim = sub.add_parser("simulate", help="closed-loop simulation of a scenario on the full twin", parents=[common])
     sim.add_argument("scenario", help="scenario file (TOML)")
     sim.add_argument("--model", choices=("full",), default="full", help="model (default full: the closed-loop twin)")
@@ -500,6 +501,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--log", metavar="FILE.csv", help="write a lab log (the CSV format of plir_twin.sim.logs)")
     sim.set_defaults(func=cmd_simulate)
 
+
+def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir optimise`` subcommand."""
     opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common])
     opt.add_argument("scenario", help="scenario file (TOML)")
     opt.add_argument("--method", choices=("tro", "ito"), default="ito", help="time ratio or interval time optimisation (default ito)")
@@ -508,6 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here")
     opt.set_defaults(func=cmd_optimise)
 
+
+def _add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir landscape`` subcommand."""
     land = sub.add_parser("landscape", help="enumerated cost landscape (Sections 4.1.1, 4.2.1), checkpointed, local or Dask", parents=[common])
     land.add_argument("scenario", help="scenario file (TOML)")
     land.add_argument("--method", choices=("tro", "ito"), default="ito", help="TRO (J over r'_0) or ITO (J^P over r) (default ito)")
@@ -522,23 +529,35 @@ def build_parser() -> argparse.ArgumentParser:
     land.add_argument("--json", action="store_true", help="machine-readable output")
     land.set_defaults(func=cmd_landscape)
 
+
+def _add_avoid_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir avoid`` subcommand."""
     av = sub.add_parser("avoid", help="obstacle avoidance: Lazy Theta* waypoints, FCL collision checks, re-planning", parents=[common])
     av.add_argument("scenario", help="scenario file with [avoidance] mode = manual or automatic and [[obstacle]] boxes")
     av.add_argument("--model", choices=("id", "full"), default="id", help="check the commanded path (id) or also the simulated one (full)")
     av.add_argument("--json", action="store_true", help="machine-readable output")
     av.set_defaults(func=cmd_avoid)
 
+
+def _add_bench_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir bench`` subcommand."""
     bench = sub.add_parser("bench", help="benchmarks: rollout overhead, batch speed-up, ID vs closed loop", parents=[common])
     bench.add_argument("--json", action="store_true", help="machine-readable output")
     bench.add_argument("--repeats", type=int, default=3, help="repeats per figure (best is kept)")
     bench.set_defaults(func=cmd_bench)
 
+
+def _add_reproduce_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir reproduce`` subcommand."""
     rep = sub.add_parser("reproduce", help="Chapter 6 lab-test reproductions: clamp_full, clamp_id, jumper, all", parents=[common])
     rep.add_argument("name", help="clamp_full, clamp_id, jumper or all")
     rep.add_argument("--actual", metavar="LOG.csv", help="a real lab log to use as the actual curves (default: the lab stand-in)")
     rep.add_argument("--out-root", default="renders", help="outputs go to OUT_ROOT/NAME/ (default renders)")
     rep.set_defaults(func=cmd_reproduce)
 
+
+def _add_render_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir render`` subcommand."""
     ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common])
     ren.add_argument("record", help="record.npz from plir solve/simulate/optimise --out")
     ren.add_argument("--scenario", help="scenario file whose obstacles are drawn")
@@ -548,6 +567,9 @@ def build_parser() -> argparse.ArgumentParser:
     ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
     ren.set_defaults(func=cmd_render)
 
+
+def _add_identify_parser(sub) -> None:
+    """The ``plir identify`` subcommand (no common parent: its --params names the parameters to fit)."""
     idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)")
     idf.add_argument("logs", nargs="+", metavar="LOG.csv", help="lab logs (plir_twin.sim.logs format)")
     idf.add_argument("--params", required=True, metavar="NAME[,NAME...]", help="parameters to fit, e.g. rear_arm.static_friction,core.backlash")
@@ -569,9 +591,35 @@ def build_parser() -> argparse.ArgumentParser:
     idf.add_argument("--out", default="renders/identify", help="output folder (default renders/identify)")
     idf.set_defaults(func=cmd_identify)
 
+
+def _add_demo_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir demo`` subcommand."""
     demo = sub.add_parser("demo", help="the main job: the automatic clamp pass (front and rear) planned, optimised, simulated, rendered, reported", parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")
     demo.set_defaults(func=cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(add_help=False)
+    top.add_argument("--params", metavar="FILE", help="parameter overlay file (TOML) applied to the model")
+    # Subcommands accept --params too; SUPPRESS keeps a value given before the subcommand.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--params", metavar="FILE", default=argparse.SUPPRESS, help="parameter overlay file (TOML) applied to the model")
+    ap = _Parser(prog="plir", description="MuJoCo digital twin of the power line inspection robot (Rowell 2012).", parents=[top])
+    ap.add_argument("--version", action="version", version="plir-twin 0.1.0")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _add_model_parser(sub, common)
+    _add_ik_parser(sub, common)
+    _add_solve_parser(sub, common)
+    _add_simulate_parser(sub, common)
+    _add_optimise_parser(sub, common)
+    _add_landscape_parser(sub, common)
+    _add_avoid_parser(sub, common)
+    _add_bench_parser(sub, common)
+    _add_reproduce_parser(sub, common)
+    _add_render_parser(sub, common)
+    _add_identify_parser(sub)
+    _add_demo_parser(sub, common)
     return ap
 
 
