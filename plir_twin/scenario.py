@@ -121,17 +121,8 @@ def _subtable(data: dict, key: str, known: set[str], w: str) -> dict:
     return table
 
 
-def parse(data: dict, source: str = "<scenario>") -> Scenario:
-    """Validate a scenario given as a dict (the parsed TOML)."""
-    w = f"{source}: "
-    _unknown(data, _TOP, w)
-    name = data.get("name", "")
-    if not isinstance(name, str):
-        raise ScenarioError(f"{w}name: expected a string, got {name!r}")
-    gripper = data.get("gripper", "front")
-    if gripper not in ("front", "rear"):
-        raise ScenarioError(f"{w}gripper: must be \"front\" or \"rear\", got {gripper!r}")
-
+def _spline(data: dict, w: str) -> tuple[int | float, str]:
+    """The [spline] table: (degree, fit)."""
     spline = _subtable(data, "spline", {"degree", "fit"}, w)
     degree = spline.get("degree", 5)
     if isinstance(degree, bool) or degree not in (3, 5):
@@ -139,7 +130,11 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
     fit = spline.get("fit", "interpolate")
     if fit not in ("interpolate", "approximate"):
         raise ScenarioError(f"{w}spline.fit: must be \"interpolate\" or \"approximate\", got {fit!r}")
+    return degree, fit
 
+
+def _avoidance(data: dict, w: str) -> Avoidance:
+    """The [avoidance] table."""
     av = _subtable(data, "avoidance", {"mode", "inflation", "clearance"}, w)
     mode = av.get("mode", "off")
     if mode not in ("off", "manual", "automatic"):
@@ -150,38 +145,49 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
     clearance = _number(av.get("clearance", DEFAULT_CLEARANCE), f"{w}avoidance.clearance")
     if clearance < 0:
         raise ScenarioError(f"{w}avoidance.clearance: must be >= 0, got {clearance}")
+    return Avoidance(mode, inflation, clearance)
 
+
+def _waypoints(data: dict, mode: str, w: str) -> np.ndarray:
+    """The waypoints, (n + 1, 3); none (0, 3) only in automatic mode."""
     raw_wp = data.get("waypoints")
     if raw_wp is None:
         if mode != "automatic":
             raise ScenarioError(f"{w}waypoints: missing (required unless avoidance.mode = \"automatic\")")
-        waypoints = np.zeros((0, 3))
-    else:
-        if not isinstance(raw_wp, list):
-            raise ScenarioError(f"{w}waypoints: expected a list of [x, y, z], got {type(raw_wp).__name__}")
-        if len(raw_wp) < 2:
-            raise ScenarioError(f"{w}waypoints: need at least two waypoints, got {len(raw_wp)}")
-        waypoints = np.array([_vector3(p, f"{w}waypoints[{i}]") for i, p in enumerate(raw_wp)])
-        for i in range(1, len(waypoints)):
-            if np.array_equal(waypoints[i], waypoints[i - 1]):
-                raise ScenarioError(f"{w}waypoints[{i}]: repeats waypoints[{i - 1}]")
+        return np.zeros((0, 3))
+    if not isinstance(raw_wp, list):
+        raise ScenarioError(f"{w}waypoints: expected a list of [x, y, z], got {type(raw_wp).__name__}")
+    if len(raw_wp) < 2:
+        raise ScenarioError(f"{w}waypoints: need at least two waypoints, got {len(raw_wp)}")
+    waypoints = np.array([_vector3(p, f"{w}waypoints[{i}]") for i, p in enumerate(raw_wp)])
+    for i in range(1, len(waypoints)):
+        if np.array_equal(waypoints[i], waypoints[i - 1]):
+            raise ScenarioError(f"{w}waypoints[{i}]: repeats waypoints[{i - 1}]")
+    return waypoints
 
+
+def _interval_times(data: dict, waypoints: np.ndarray, w: str) -> tuple[float, ...] | None:
+    """interval_times (s), one per interval between the waypoints; None when absent."""
     intervals = data.get("interval_times")
-    if intervals is not None:
-        if not isinstance(intervals, list):
-            raise ScenarioError(f"{w}interval_times: expected a list of seconds, got {intervals!r}")
-        if len(waypoints) and len(intervals) != len(waypoints) - 1:
-            raise ScenarioError(
-                f"{w}interval_times: {len(waypoints)} waypoints need {len(waypoints) - 1} interval times, got {len(intervals)}"
-            )
-        values = []
-        for i, r in enumerate(intervals):
-            v = _number(r, f"{w}interval_times[{i}]")
-            if v <= 0:
-                raise ScenarioError(f"{w}interval_times[{i}]: must be > 0 s, got {v}")
-            values.append(v)
-        intervals = tuple(values)
+    if intervals is None:
+        return None
+    if not isinstance(intervals, list):
+        raise ScenarioError(f"{w}interval_times: expected a list of seconds, got {intervals!r}")
+    if len(waypoints) and len(intervals) != len(waypoints) - 1:
+        raise ScenarioError(
+            f"{w}interval_times: {len(waypoints)} waypoints need {len(waypoints) - 1} interval times, got {len(intervals)}"
+        )
+    values = []
+    for i, r in enumerate(intervals):
+        v = _number(r, f"{w}interval_times[{i}]")
+        if v <= 0:
+            raise ScenarioError(f"{w}interval_times[{i}]: must be > 0 s, got {v}")
+        values.append(v)
+    return tuple(values)
 
+
+def _obstacles(data: dict, w: str) -> tuple[Box, ...]:
+    """The [[obstacle]] tables: explicit boxes, or predefined obstacles by name (LIBRARY)."""
     boxes = []
     raw_obs = data.get("obstacle", [])
     if not isinstance(raw_obs, list):
@@ -205,7 +211,24 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
             if a > b:
                 raise ScenarioError(f"{where}: min > max on {'xyz'[axis]} ({a} > {b})")
         boxes.append(Box(oname, lo, hi))
+    return tuple(boxes)
 
+
+def parse(data: dict, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML)."""
+    w = f"{source}: "
+    _unknown(data, _TOP, w)
+    name = data.get("name", "")
+    if not isinstance(name, str):
+        raise ScenarioError(f"{w}name: expected a string, got {name!r}")
+    gripper = data.get("gripper", "front")
+    if gripper not in ("front", "rear"):
+        raise ScenarioError(f"{w}gripper: must be \"front\" or \"rear\", got {gripper!r}")
+    degree, fit = _spline(data, w)
+    avoidance = _avoidance(data, w)
+    waypoints = _waypoints(data, avoidance.mode, w)
+    intervals = _interval_times(data, waypoints, w)
+    boxes = _obstacles(data, w)
     return Scenario(
         waypoints=waypoints,
         gripper=gripper,
@@ -213,8 +236,8 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
         interval_times=intervals,
         degree=int(degree),
         fit=fit,
-        obstacles=tuple(boxes),
-        avoidance=Avoidance(mode, inflation, clearance),
+        obstacles=boxes,
+        avoidance=avoidance,
         source=source,
     )
 
