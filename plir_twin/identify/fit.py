@@ -471,6 +471,113 @@ def _profiles(problem: "_Problem", x, lb, ub, c0: float) -> list[tuple[float, fl
     return out
 
 
+def _start_and_bounds(names, base: Params, start, bounds) -> tuple[np.ndarray, list[float], list[float]]:
+    """Start values and (low, high) bounds of ``names``, checked against each other and the schema."""
+    start = dict(start or {})
+    for n in start:
+        if n not in names:
+            raise ParameterError(f"start value for '{n}', which is not among the parameters to identify")
+    v0 = np.array([float(start.get(n, base[n])) for n in names])
+    lo, hi = [], []
+    for n, v in zip(names, v0):
+        b = (bounds or {}).get(n) or default_bounds(n, v)
+        b_lo, b_hi = float(b[0]), float(b[1])
+        if not b_lo < b_hi:
+            raise ParameterError(f"bounds of '{n}': low {b_lo:g} must be below high {b_hi:g}")
+        if not b_lo <= v <= b_hi:
+            raise ParameterError(f"bounds of '{n}' [{b_lo:g}, {b_hi:g}] exclude its start value {v:g}")
+        s = spec(n)
+        if s.minimum is not None and b_lo < s.minimum or s.positive and b_lo <= 0:
+            raise ParameterError(f"bounds of '{n}': low {b_lo:g} is outside the parameter's admissible range")
+        lo.append(b_lo)
+        hi.append(b_hi)
+    for n in (bounds or {}):
+        if n not in names:
+            raise ParameterError(f"bounds for '{n}', which is not among the parameters to identify")
+    return v0, lo, hi
+
+
+def _jacobian(problem: "_Problem", x: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """Finite-difference Jacobian of the residuals at ``x`` (one batch; a backward step where the forward
+    one would pass ``ub``, and the other side for a column that goes unstable)."""
+    n = len(x)
+    h = np.full(n, FD_STEP)
+    back = x + h > ub
+    h[back] = -FD_STEP
+    pts = [x.copy() for _ in range(n)]
+    for i in range(n):
+        pts[i][i] += h[i]
+    f0, *fs = problem.residuals_many([x] + pts)
+    cols = [(fi - f0) / hi_ for fi, hi_ in zip(fs, h)]
+    bad = [i for i, c in enumerate(cols) if not np.all(np.isfinite(c))]
+    if bad:  # unstable on that side: difference towards the other
+        other = [x.copy() for _ in bad]
+        for y, i in zip(other, bad):
+            y[i] -= h[i]
+        for i, fi in zip(bad, problem.residuals_many(other)):
+            cols[i] = (f0 - fi) / h[i] if np.all(np.isfinite(fi)) else np.zeros_like(f0)
+    return np.column_stack(cols)
+
+
+def _unidentifiable_reason(i: int, names, zero: np.ndarray, null_dirs: np.ndarray, curvature: float, vertex: float, v: float, sd: float) -> str:
+    """Why parameter ``i`` is not identifiable ("" when it is)."""
+    reason = ""
+    if zero[i]:
+        reason = "the logs do not depend on it (zero sensitivity: the joint does not move or the effect is absent)"
+    elif len(null_dirs) and np.abs(null_dirs[:, i]).max() > 0.3:
+        partners = [names[k] for k in np.argsort(-np.abs(null_dirs[0]))[:3] if k != i and abs(null_dirs[0][k]) > 0.3]
+        reason = "rank-deficient Jacobian: only a combination with " + (", ".join(partners) or "other parameters") + " is determined"
+    elif not curvature > 0:
+        reason = "the cost does not rise around the estimate (flat or rough within +-20% of the start value)"
+    elif abs(vertex) > PROFILE_SPAN:
+        reason = f"the cost keeps falling beyond +-20% of the start value along it (rough cost; the search stopped at {v:.4g})"
+    elif 1.96 * sd > abs(v):
+        reason = f"95% interval wider than the estimate itself (+-{1.96 * sd:.3g})"
+    return reason
+
+
+def _assess(problem: "_Problem", names, x, x0, scale, lo, hi, lb, ub, r: np.ndarray, J: np.ndarray):
+    """Estimates, 95% intervals, standard deviations and identifiability of each parameter at the fit ``x``;
+    also the parameters at a bound and the Jacobian's singular values."""
+    n = len(names)
+    # identifiability from the Jacobian: zero columns and near-null directions
+    U, S, Vt = np.linalg.svd(J, full_matrices=False)
+    rank_tol = S.max() * max(J.shape) * 1e-10 if S.size and S.max() > 0 else 0.0
+    col = np.linalg.norm(J, axis=0)
+    null_dirs = Vt[S <= max(rank_tol, S.max() * 1e-6 if S.size else 0.0)]
+    # intervals from the cost's profile along each parameter (one batch): a parabola through the
+    # cost at -20%..+20% of the start value; its curvature gives the variance (Laplace), with the
+    # noise level from the residual and the number of independent samples from its autocorrelation
+    m_eff = np.count_nonzero(r) / max(_autocorrelation_factor(problem, r), 1.0)
+    c_min = robust_cost(r)
+    s2 = c_min / max(m_eff - n, 1.0)
+    profile = _profiles(problem, x, lb, ub, c_min)
+    est, ci, std, ident, notes = {}, {}, {}, {}, {}
+    at_bound = []
+    zero = col <= 1e-9 * max(col.max(), 1e-300)
+    for i, name in enumerate(names):
+        v = float((x0[i] if zero[i] else x[i]) * scale[i])  # nothing informs it: it keeps its start value
+        est[name] = v
+        curvature, vertex = profile[i]
+        sd = float(math.sqrt(2.0 * s2 / curvature) * scale[i]) if curvature > 0 else float("inf")
+        reason = _unidentifiable_reason(i, names, zero, null_dirs, curvature, vertex, v, sd)
+        if reason:
+            ident[name] = False
+            notes[name] = reason
+            low, high = lo[i], hi[i]
+            if math.isfinite(sd) and not (zero[i] or reason.startswith("rank")):
+                low, high = max(lo[i], v - 1.96 * sd), min(hi[i], v + 1.96 * sd)
+            ci[name] = [float(low), float(high)]
+        else:
+            ident[name] = True
+            notes[name] = ""
+            ci[name] = [v - 1.96 * sd, v + 1.96 * sd]
+        std[name] = sd if math.isfinite(sd) else None
+        if x[i] <= lb[i] + 1e-6 * (ub[i] - lb[i]) or x[i] >= ub[i] - 1e-6 * (ub[i] - lb[i]):
+            at_bound.append(name)
+    return est, ci, std, ident, notes, at_bound, S
+
+
 def identify(
     logs: list[LabLog],
     names,
@@ -507,27 +614,7 @@ def identify(
     base = base if base is not None else Params()
     if sensors not in ("lab", "ideal"):
         raise IdentificationError(f"sensors must be 'lab' or 'ideal', got {sensors!r}")
-    start = dict(start or {})
-    for n in start:
-        if n not in names:
-            raise ParameterError(f"start value for '{n}', which is not among the parameters to identify")
-    v0 = np.array([float(start.get(n, base[n])) for n in names])
-    lo, hi = [], []
-    for n, v in zip(names, v0):
-        b = (bounds or {}).get(n) or default_bounds(n, v)
-        b_lo, b_hi = float(b[0]), float(b[1])
-        if not b_lo < b_hi:
-            raise ParameterError(f"bounds of '{n}': low {b_lo:g} must be below high {b_hi:g}")
-        if not b_lo <= v <= b_hi:
-            raise ParameterError(f"bounds of '{n}' [{b_lo:g}, {b_hi:g}] exclude its start value {v:g}")
-        s = spec(n)
-        if s.minimum is not None and b_lo < s.minimum or s.positive and b_lo <= 0:
-            raise ParameterError(f"bounds of '{n}': low {b_lo:g} is outside the parameter's admissible range")
-        lo.append(b_lo)
-        hi.append(b_hi)
-    for n in (bounds or {}):
-        if n not in names:
-            raise ParameterError(f"bounds for '{n}', which is not among the parameters to identify")
+    v0, lo, hi = _start_and_bounds(names, base, start, bounds)
     scale = np.array([abs(v) if v != 0 else max(abs(h), 1e-9) for v, h in zip(v0, hi)])
     problem = _Problem(list(logs), names, base, scale, sensors, nthread, current_cutoff_hz, seeds, integrator_off_at_setpoint, moving_only,
                        replay_spikes_A)
@@ -535,85 +622,13 @@ def identify(
     lb, ub = np.array(lo) / scale, np.array(hi) / scale
     # keep the start strictly inside (scipy's trust region needs it)
     x0 = np.clip(x0, lb + 1e-9 * (ub - lb), ub - 1e-9 * (ub - lb))
-    n = len(names)
-
-    def steps(x):
-        h = np.full(n, FD_STEP)
-        back = x + h > ub
-        h[back] = -FD_STEP
-        return h
-
-    def fun(x):
-        return problem.residuals_many([x])[0]
-
-    def jac(x):
-        h = steps(x)
-        pts = [x.copy() for _ in range(n)]
-        for i in range(n):
-            pts[i][i] += h[i]
-        f0, *fs = problem.residuals_many([x] + pts)
-        cols = [(fi - f0) / hi_ for fi, hi_ in zip(fs, h)]
-        bad = [i for i, c in enumerate(cols) if not np.all(np.isfinite(c))]
-        if bad:  # unstable on that side: difference towards the other
-            other = [x.copy() for _ in bad]
-            for y, i in zip(other, bad):
-                y[i] -= h[i]
-            for i, fi in zip(bad, problem.residuals_many(other)):
-                cols[i] = (f0 - fi) / h[i] if np.all(np.isfinite(fi)) else np.zeros_like(f0)
-        return np.column_stack(cols)
-
-    r0 = fun(x0)
+    r0 = problem.residuals_many([x0])[0]
     if not np.all(np.isfinite(r0)):
         raise IdentificationError("the closed loop goes unstable with the start values on these logs: give other --start values")
     x, message = _pattern_search(problem, x0, lb, ub, max_iterations)
-    r = fun(x)
-    J = jac(x)
-    # identifiability from the Jacobian: zero columns and near-null directions
-    U, S, Vt = np.linalg.svd(J, full_matrices=False)
-    rank_tol = S.max() * max(J.shape) * 1e-10 if S.size and S.max() > 0 else 0.0
-    col = np.linalg.norm(J, axis=0)
-    null_dirs = Vt[S <= max(rank_tol, S.max() * 1e-6 if S.size else 0.0)]
-    # intervals from the cost's profile along each parameter (one batch): a parabola through the
-    # cost at -20%..+20% of the start value; its curvature gives the variance (Laplace), with the
-    # noise level from the residual and the number of independent samples from its autocorrelation
-    m_eff = np.count_nonzero(r) / max(_autocorrelation_factor(problem, r), 1.0)
-    c_min = robust_cost(r)
-    s2 = c_min / max(m_eff - n, 1.0)
-    profile = _profiles(problem, x, lb, ub, c_min)
-    est, ci, std, ident, notes = {}, {}, {}, {}, {}
-    at_bound = []
-    zero = col <= 1e-9 * max(col.max(), 1e-300)
-    for i, name in enumerate(names):
-        v = float((x0[i] if zero[i] else x[i]) * scale[i])  # nothing informs it: it keeps its start value
-        est[name] = v
-        curvature, vertex = profile[i]
-        sd = float(math.sqrt(2.0 * s2 / curvature) * scale[i]) if curvature > 0 else float("inf")
-        reason = ""
-        if zero[i]:
-            reason = "the logs do not depend on it (zero sensitivity: the joint does not move or the effect is absent)"
-        elif len(null_dirs) and np.abs(null_dirs[:, i]).max() > 0.3:
-            partners = [names[k] for k in np.argsort(-np.abs(null_dirs[0]))[:3] if k != i and abs(null_dirs[0][k]) > 0.3]
-            reason = "rank-deficient Jacobian: only a combination with " + (", ".join(partners) or "other parameters") + " is determined"
-        elif not curvature > 0:
-            reason = "the cost does not rise around the estimate (flat or rough within +-20% of the start value)"
-        elif abs(vertex) > PROFILE_SPAN:
-            reason = f"the cost keeps falling beyond +-20% of the start value along it (rough cost; the search stopped at {v:.4g})"
-        elif 1.96 * sd > abs(v):
-            reason = f"95% interval wider than the estimate itself (+-{1.96 * sd:.3g})"
-        if reason:
-            ident[name] = False
-            notes[name] = reason
-            low, high = lo[i], hi[i]
-            if math.isfinite(sd) and not (zero[i] or reason.startswith("rank")):
-                low, high = max(lo[i], v - 1.96 * sd), min(hi[i], v + 1.96 * sd)
-            ci[name] = [float(low), float(high)]
-        else:
-            ident[name] = True
-            notes[name] = ""
-            ci[name] = [v - 1.96 * sd, v + 1.96 * sd]
-        std[name] = sd if math.isfinite(sd) else None
-        if x[i] <= lb[i] + 1e-6 * (ub[i] - lb[i]) or x[i] >= ub[i] - 1e-6 * (ub[i] - lb[i]):
-            at_bound.append(name)
+    r = problem.residuals_many([x])[0]
+    J = _jacobian(problem, x, ub)
+    est, ci, std, ident, notes, at_bound, S = _assess(problem, names, x, x0, scale, lo, hi, lb, ub, r, J)
     return IdentificationResult(
         names=names, start={n: float(v) for n, v in zip(names, v0)}, estimates=est, ci95=ci, std=std,
         bounds={n: [lo[i], hi[i]] for i, n in enumerate(names)}, identifiable=ident, notes=notes,
