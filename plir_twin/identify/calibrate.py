@@ -478,6 +478,93 @@ class CalibrationResult:
         }
 
 
+def _with_target_values(targets, target_values: dict) -> tuple:
+    """``targets`` with the values of ``target_values`` ({target key: value}) instead of the dissertation's."""
+    unknown = set(target_values) - {t.key for t in targets}
+    if unknown:
+        raise ValueError(f"unknown target keys {sorted(unknown)}")
+    return tuple(replace(t, value=float(target_values[t.key])) if t.key in target_values else t for t in targets)
+
+
+def _log_space(p0: Params, parameters: tuple, start: dict | None):
+    """The fit's log-parameter space: bounds (lo, hi), the base values, the prior's centre and the start x0."""
+    lo = np.log([p.lower for p in parameters])
+    hi = np.log([p.upper for p in parameters])
+    v_base = parameter_values(p0, parameters, p0)
+    x_prior = np.clip(np.log(v_base), lo, hi)  # the prior's centre: the base values, whatever the start
+    v0 = np.array([start.get(p.key, v) for p, v in zip(parameters, v_base)]) if start else v_base
+    x0 = np.clip(np.log(v0), lo + 1e-9, hi - 1e-9)
+    return lo, hi, v_base, x_prior, x0
+
+
+def _target_residual_function(p0: Params, parameters: tuple, targets: tuple, cases, counter: dict):
+    """The targets' relative errors (mode "smooth") as a function of the log-parameters, cached; counts the
+    evaluations and failures in ``counter`` (a failed evaluation gives FAILURE_RESIDUAL for every target)."""
+    caches: dict = {}
+
+    def target_residual(x, tgs=targets) -> np.ndarray:
+        key = (tuple(t.quantity for t in tgs), tuple(np.round(x, 14)))
+        if key in caches:
+            return caches[key]
+        counter["n"] += 1
+        try:
+            ev = evaluate_targets(with_values(p0, np.exp(x), parameters), "smooth", tgs, cases)
+            r = np.array([ev.relative_errors[t.key] for t in tgs])
+            if not np.all(np.isfinite(r)):
+                raise EvaluationError("a target is not finite")
+        except (PlirError, ValueError, np.linalg.LinAlgError):
+            counter["fail"] += 1
+            r = np.full(len(tgs), FAILURE_RESIDUAL)
+        caches[key] = r
+        return r
+
+    return target_residual
+
+
+def _least_squares(residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, ftol: float, xtol: float, max_evaluations: int):
+    """scipy's bounded least squares (trust region reflective) with the fit's settings."""
+    return least_squares(
+        residual,
+        x0,
+        bounds=(lo, hi),
+        method="trf",
+        diff_step=DIFF_STEP,
+        x_scale=1.0,
+        ftol=ftol,
+        xtol=xtol,
+        gtol=1e-12,
+        max_nfev=max_evaluations,
+    )
+
+
+def _jacobian_targets(targets: tuple, after_smooth: TargetEvaluation) -> tuple:
+    """The identifiability Jacobian's targets: J for a J^P target whose penalty is inactive at the estimate."""
+    return tuple(
+        replace(t, quantity="charge_C") if t.quantity == "cost_C" and after_smooth.cases[t.case].cost_C == after_smooth.cases[t.case].charge_C else t
+        for t in targets
+    )
+
+
+def _target_jacobian(target_residual, x: np.ndarray, hi: np.ndarray, jac_targets: tuple) -> np.ndarray:
+    """Forward-difference Jacobian of ``jac_targets``' residuals at ``x`` (backward where the step would pass ``hi``)."""
+    r_est = target_residual(x, jac_targets)
+    jac = np.empty((len(jac_targets), len(x)))
+    for j in range(len(x)):
+        h = DIFF_STEP * max(1.0, abs(x[j]))
+        xj = x.copy()
+        xj[j] = x[j] + h if x[j] + h <= hi[j] else x[j] - h  # stay inside the bounds
+        jac[:, j] = (target_residual(xj, jac_targets) - r_est) / (xj[j] - x[j])
+    return jac
+
+
+def _bound_hits(parameters: tuple, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[set, set]:
+    """The keys of the parameters within 0.01 (in log space: 1%) of their lower and of their upper bound."""
+    near = 0.01  # within 1% of a bound
+    lower_hit = {p.key for p, xi, l_ in zip(parameters, x, lo) if xi - l_ < near}
+    upper_hit = {p.key for p, xi, h_ in zip(parameters, x, hi) if h_ - xi < near}
+    return lower_hit, upper_hit
+
+
 def calibrate(
     base: Params | None = None,
     parameters=PARAMETERS,
@@ -509,73 +596,25 @@ def calibrate(
     t_start = time.perf_counter()
     p0 = base if base is not None else Params()
     if target_values is not None:
-        unknown = set(target_values) - {t.key for t in targets}
-        if unknown:
-            raise ValueError(f"unknown target keys {sorted(unknown)}")
-        targets = tuple(replace(t, value=float(target_values[t.key])) if t.key in target_values else t for t in targets)
+        targets = _with_target_values(targets, target_values)
     parameters = tuple(parameters)
-    lo = np.log([p.lower for p in parameters])
-    hi = np.log([p.upper for p in parameters])
-    v_base = parameter_values(p0, parameters, p0)
-    x_prior = np.clip(np.log(v_base), lo, hi)  # the prior's centre: the base values, whatever the start
-    v0 = np.array([start.get(p.key, v) for p, v in zip(parameters, v_base)]) if start else v_base
-    x0 = np.clip(np.log(v0), lo + 1e-9, hi - 1e-9)
-    nt = len(targets)
+    lo, hi, v_base, x_prior, x0 = _log_space(p0, parameters, start)
     counter = {"n": 0, "fail": 0}
-    caches: dict = {}
-
-    def target_residual(x, tgs=targets) -> np.ndarray:
-        key = (tuple(t.quantity for t in tgs), tuple(np.round(x, 14)))
-        if key in caches:
-            return caches[key]
-        counter["n"] += 1
-        try:
-            ev = evaluate_targets(with_values(p0, np.exp(x), parameters), "smooth", tgs, cases)
-            r = np.array([ev.relative_errors[t.key] for t in tgs])
-            if not np.all(np.isfinite(r)):
-                raise EvaluationError("a target is not finite")
-        except (PlirError, ValueError, np.linalg.LinAlgError):
-            counter["fail"] += 1
-            r = np.full(len(tgs), FAILURE_RESIDUAL)
-        caches[key] = r
-        return r
+    target_residual = _target_residual_function(p0, parameters, targets, cases, counter)
 
     def residual(x) -> np.ndarray:
         return np.concatenate([target_residual(x), prior_weight * (x - x_prior)])
 
     if np.all(target_residual(x0) == FAILURE_RESIDUAL):
         raise EvaluationError("the start cannot be evaluated (its waypoints are not reachable or its limits cannot be met)")
-    sol = least_squares(
-        residual,
-        x0,
-        bounds=(lo, hi),
-        method="trf",
-        diff_step=DIFF_STEP,
-        x_scale=1.0,
-        ftol=ftol,
-        xtol=xtol,
-        gtol=1e-12,
-        max_nfev=max_evaluations,
-    )
+    sol = _least_squares(residual, x0, lo, hi, ftol, xtol, max_evaluations)
     x = sol.x
     est = np.exp(x)
     params = with_values(p0, est, parameters)
     after_smooth = evaluate_targets(params, "smooth", targets, cases)
-    # the identifiability Jacobian: J for a J^P target whose penalty is inactive at the estimate
-    jac_targets = tuple(
-        replace(t, quantity="charge_C") if t.quantity == "cost_C" and after_smooth.cases[t.case].cost_C == after_smooth.cases[t.case].charge_C else t
-        for t in targets
-    )
-    r_est = target_residual(x, jac_targets)
-    jac = np.empty((nt, len(x)))
-    for j in range(len(x)):
-        h = DIFF_STEP * max(1.0, abs(x[j]))
-        xj = x.copy()
-        xj[j] = x[j] + h if x[j] + h <= hi[j] else x[j] - h  # stay inside the bounds
-        jac[:, j] = (target_residual(xj, jac_targets) - r_est) / (xj[j] - x[j])
-    near = 0.01  # within 1% of a bound
-    lower_hit = {p.key for p, xi, l_ in zip(parameters, x, lo) if xi - l_ < near}
-    upper_hit = {p.key for p, xi, h_ in zip(parameters, x, hi) if h_ - xi < near}
+    jac_targets = _jacobian_targets(targets, after_smooth)
+    jac = _target_jacobian(target_residual, x, hi, jac_targets)
+    lower_hit, upper_hit = _bound_hits(parameters, x, lo, hi)
     return CalibrationResult(
         parameters=parameters,
         targets=targets,
