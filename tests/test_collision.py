@@ -1,0 +1,136 @@
+"""Whole-robot collision checks (plir_twin.plan.collision) on poses whose geometry is worked out by hand.
+
+Home pose (home_angles): both grippers on the line 0.15 m apart, arms tilted by a with
+sin a = (0.26 - 0.15) / (2 x 0.36), so the core joint (theta3) sits at (-0.36 cos a, 0, 0.075) and the
+detached gripper's centre at (0, 0, 0.15).
+"""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from plir_twin.plan.collision import Collision, CollisionChecker
+from plir_twin.scenario import Box, from_waypoints
+from plir_twin.sim.solver import solve
+
+A = math.asin((0.26 - 0.15) / 0.72)
+CORE_JOINT = np.array([-0.36 * math.cos(A), 0.0, 0.075])
+DETACHED = np.array([0.0, 0.0, 0.15])
+
+
+def _cube(name, centre, half=0.02):
+    c = np.asarray(centre, float)
+    return Box(name, tuple(c - half), tuple(c + half))
+
+
+def _home(checker):
+    d = mujoco.MjData(checker.model)
+    mujoco.mj_resetDataKeyframe(checker.model, d, checker.model.key("home").id)
+    return d.qpos.copy()
+
+
+@pytest.fixture(scope="module")
+def front():
+    boxes = [
+        _cube("core probe", CORE_JOINT),
+        _cube("far probe", CORE_JOINT + [0.0, 1.0, 0.0]),
+        _cube("clamp", DETACHED),
+        _cube("far clamp", DETACHED + [0.0, 0.0, 1.0]),
+    ]
+    return CollisionChecker(boxes)
+
+
+def test_box_through_the_core_collides_and_one_a_metre_away_does_not(front):
+    hits = front.collisions_at(_home(front))
+    by_obstacle = {}
+    for part, obstacle in hits:
+        by_obstacle.setdefault(obstacle, set()).add(part)
+    assert set(by_obstacle) == {"core probe", "clamp"}
+    assert by_obstacle["core probe"] == {"core_rear", "core_front"}  # the core joint joins the two halves
+    # the detached (front) gripper's parts around its centre; never the attached (rear) gripper's
+    assert by_obstacle["clamp"] and all(p.startswith("front_gripper_") for p in by_obstacle["clamp"])
+
+
+def test_the_gap_the_line_passes_through_is_empty():
+    """Rollers of radius 28 mm at x = +-42.5 mm and side plates from y = +-18 mm leave +-14.5 mm around the gripper's
+    centre: a 10 mm half-width cube there touches nothing, a 16 mm one touches the rollers."""
+    c = CollisionChecker([_cube("small", DETACHED, half=0.010)])
+    assert c.collisions_at(_home(c)) == []
+    c = CollisionChecker([_cube("larger", DETACHED, half=0.016)])
+    assert {p for p, _ in c.collisions_at(_home(c))} == {"front_gripper_roller_low", "front_gripper_roller_up"}
+
+
+def test_no_boxes_no_collision_at_home():
+    c = CollisionChecker([])
+    assert c.collisions_at(_home(c)) == []
+    assert c.collisions_at(_home(c), on_line_ends=True) == []
+
+
+def test_the_line_is_an_obstacle_for_everything_but_the_attached_gripper():
+    """A quarter turn of the gripper joint lays the rear arm, hanging 0.36 m below the line, along it."""
+    c = CollisionChecker([])
+    q = _home(c)
+    q[c.model.joint("gripper_motor").qposadr[0]] = math.pi / 2
+    hits = c.collisions_at(q)
+    assert ("rear_arm", "line") in hits
+    assert all(obstacle == "line" for _, obstacle in hits)
+    assert not any(part.startswith("rear_gripper_") for part, _ in hits)  # the grip on the line is no collision
+
+
+def test_detached_gripper_on_the_line_counts_only_away_from_the_line_ends():
+    """Turning the core by +0.13 rad moves the front gripper's centre to y = -0.075 sin 0.13 = -9.7 mm, which
+    pushes its plate (centred 24 mm to the side, 6 mm half-width) into the 12.5 mm line; -0.13 rad moves it away."""
+    c = CollisionChecker([])
+    q = _home(c)
+    core = c.model.joint("core_motor").qposadr[0]
+    q[core] = 0.13
+    assert ("front_gripper_plate", "line") in c.collisions_at(q)
+    assert c.collisions_at(q, on_line_ends=True) == []  # taking hold of / letting go of the line
+    q[core] = -0.13
+    assert c.collisions_at(q) == []
+
+
+def test_rear_configuration_names_its_own_parts():
+    """Rear manoeuvre: the front gripper is attached, the rear one is detached; home is the mirror image, so the same
+    boxes (in the rear frame) hit the core and the rear gripper."""
+    c = CollisionChecker([_cube("core probe", CORE_JOINT), _cube("clamp", DETACHED), _cube("far", DETACHED + [0.0, 1.0, 0.0])], gripper="rear")
+    hits = c.collisions_at(_home(c))
+    assert {o for _, o in hits} == {"core probe", "clamp"}
+    assert {p for p, o in hits if o == "core probe"} == {"core_rear", "core_front"}
+    assert all(p.startswith("rear_gripper_") for p, o in hits if o == "clamp")
+
+
+@pytest.fixture(scope="module")
+def swing():
+    return solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.0, 1.0]))
+
+
+def test_first_collision_on_a_record(swing):
+    """A box on the commanded end-effector path at mid-trajectory is hit no later than the gripper reaches it. (It must
+    be wider than the gap the line passes through between the rollers, 2 x (42.5 - 28) mm: the centre itself is empty.)"""
+    k = len(swing.time_s) // 2
+    box = _cube("probe", swing.ee_path[k], half=0.03)
+    hit = CollisionChecker([box]).first_collision(swing)
+    assert isinstance(hit, Collision)
+    assert hit.obstacle == "probe" and hit.part.startswith("front_gripper_")
+    assert 0.0 < hit.time_s <= swing.time_s[k]
+    assert hit.as_dict() == {"time_s": hit.time_s, "part": hit.part, "obstacle": "probe"}
+
+
+def test_no_collision_when_the_box_is_a_metre_off_the_path(swing):
+    k = len(swing.time_s) // 2
+    box = _cube("probe", swing.ee_path[k] + [0.0, 1.0, 0.0], half=0.03)
+    assert CollisionChecker([box]).first_collision(swing) is None
+
+
+def test_qpos_of_maps_the_record_onto_the_full_model(swing):
+    c = CollisionChecker([])
+    q = c.qpos_of(swing)
+    m = c.model
+    assert q.shape == (len(swing.time_s), m.nq)
+    np.testing.assert_array_equal(q[:, m.joint("line_rotation").qposadr[0]], swing.theta0)
+    for j, name in enumerate(swing.joints):
+        np.testing.assert_array_equal(q[:, m.joint(f"{name}_motor").qposadr[0]], swing.theta[:, j])
+        np.testing.assert_array_equal(q[:, m.joint(f"{name}_backlash").qposadr[0]], 0.0)
