@@ -133,9 +133,20 @@ def test_limits_that_cannot_be_met_are_a_scenario_error():
         solve(from_waypoints(TRAJ1), Params({"rear_arm.torque_limit": 0.5}))
 
 
-def test_only_the_id_model_solves():
-    with pytest.raises(ScenarioError, match="model 'full'"):
-        solve(from_waypoints(TRAJ1), model="full")
+def test_the_record_holds_the_time_scaled_spline_itself_and_the_id_evaluator_reproduces_it_exactly():
+    """The command is the B-spline the time scaling checked (never rebuilt from the record): evaluating it
+    again on the ID model gives the same record, bit for bit, and its knots span the trajectory."""
+    from plir_twin.sim.evaluator import IDModelEvaluator
+
+    rec = solve(from_waypoints(TRAJ1))
+    c = rec.command
+    assert c.trajectory.t[0] == 0.0 and c.trajectory.t[-1] == pytest.approx(rec.duration_s, abs=1e-12)
+    again = IDModelEvaluator().evaluate(c)
+    for name in ("time_s", "theta", "tau_static", "tau_dynamic", "battery_current"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(rec, name))
+    assert again.charge_C == rec.charge_C and again.limit_ratio == rec.limit_ratio
+    # equal unscaled intervals (kappa / 2 each) times the one scaling factor
+    np.testing.assert_allclose(c.waypoint_times_s, [0.0, 0.05 * c.time_scale, 0.1 * c.time_scale], rtol=1e-12)
 
 
 def test_scale_to_limits_divides_the_knots_and_keeps_the_path():
