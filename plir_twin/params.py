@@ -254,7 +254,10 @@ def _check_value(name: str, value: object, where: str = "") -> float:
     prefix = f"{where}{name}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"{prefix}: expected a number, got {type(value).__name__} {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ParameterError(f"{prefix}: must be finite, got an integer of {len(str(value))} digits") from None
     if not math.isfinite(v):
         raise ParameterError(f"{prefix}: must be finite, got {v}")
     if s.positive and v <= 0:

@@ -94,7 +94,10 @@ _TOP = {"name", "gripper", "waypoints", "interval_times", "spline", "obstacle", 
 def _number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ScenarioError(f"{where}: must be finite, got an integer of {len(str(value))} digits") from None
     if not math.isfinite(v):
         raise ScenarioError(f"{where}: must be finite, got {v}")
     return v

@@ -101,14 +101,31 @@ class LabLog:
         return write_text_atomic(path, self.to_csv())
 
 
-def _joints_from_header(header: list[str], where: str) -> tuple[str, ...]:
-    joints = []
-    for col in header:
-        if col.endswith("_cmd_rad"):
-            joints.append(col[: -len("_cmd_rad")])
+SIGNALS = ("cmd_rad", "meas_rad", "current_A")
+
+
+def _joints_from_header(header: list[str], gripper: str, where: str) -> tuple[str, ...]:
+    """The logged joints in the configuration's chain order (a log may hold some of them). Every joint column
+    must name a joint of the configuration; columns are read by name, so their order in the file does not matter."""
+    from plir_twin.model.mjcf import configuration
+
+    chain = configuration(gripper).joints
+    named = [c for c in header if c != "battery_current_A" and any(c.endswith(f"_{s}") for s in SIGNALS)]
+    for col in named:
+        joint = col.rsplit("_", 2)[0]
+        if joint not in chain:
+            raise LogFormatError(f"{where}: column '{col}': '{joint}' is not a joint of the {gripper} configuration ({', '.join(chain)})")
+    joints = tuple(j for j in chain if any(c.rsplit("_", 2)[0] == j for c in named))
     if not joints:
         raise LogFormatError(f"{where}: no NAME_cmd_rad columns in the header")
-    return tuple(joints)
+    return joints
+
+
+def _cells(line: str, where: str) -> list[str]:
+    try:
+        return next(csv.reader([line]))
+    except csv.Error as exc:  # e.g. a cell longer than the csv module's field limit
+        raise LogFormatError(f"{where}: not a CSV line ({exc})") from None
 
 
 def read(path: str | Path) -> LabLog:
@@ -127,12 +144,14 @@ def read(path: str | Path) -> LabLog:
     if n >= len(lines):
         raise LogFormatError(f"{p}: no header line (expected time_s,...)")
     header_line = n + 1
-    header = next(csv.reader([lines[n]]))
-    header = [h.strip() for h in header]
     where = f"{p}:{header_line}"
+    header = [h.strip() for h in _cells(lines[n], where)]
     if "time_s" not in header:
         raise LogFormatError(f"{where}: missing column 'time_s'")
-    joints = _joints_from_header(header, where)
+    gripper = meta.get("gripper", "front")
+    if gripper not in ("front", "rear"):
+        raise LogFormatError(f"{p}: metadata 'gripper' must be front or rear, got {gripper!r}")
+    joints = _joints_from_header(header, gripper, where)
     required = ["time_s"] + [f"{j}_{s}" for j in joints for s in ("cmd_rad", "meas_rad", "current_A")] + ["battery_current_A"]
     for col in required:
         if col not in header:
@@ -145,7 +164,7 @@ def read(path: str | Path) -> LabLog:
     for k, line in enumerate(lines[n + 1:], start=header_line + 1):
         if not line.strip():
             continue
-        cells = next(csv.reader([line]))
+        cells = _cells(line, f"{p}:{k}")
         if len(cells) != len(header):
             raise LogFormatError(f"{p}:{k}: expected {len(header)} cells, got {len(cells)}")
         values = []
@@ -166,9 +185,6 @@ def read(path: str | Path) -> LabLog:
     a = np.array(rows)
     nj = len(joints)
     body = a[:, 1:1 + 3 * nj].reshape(len(a), nj, 3)
-    gripper = meta.get("gripper", "front")
-    if gripper not in ("front", "rear"):
-        raise LogFormatError(f"{p}: metadata 'gripper' must be front or rear, got {gripper!r}")
     return LabLog(
         time_s=a[:, 0],
         joints=joints,
