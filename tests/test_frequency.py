@@ -30,8 +30,8 @@ def test_default_sweep_covers_section_5_3_2_with_whole_cycles():
     assert np.abs(sw.offset_angle(edges - 1e-9)).max() < 1e-6
     ref = sw.reference()
     assert ref.duration_s == pytest.approx(sw.duration_s)
-    assert np.abs(np.diff(ref.theta[:, 1])).max() < 0.3 * 0.005 * 1.01  # velocity amplitude 0.3 rad/s, 5 ms samples
-    assert np.all(ref.theta[:, [0, 2, 3]] == ref.theta[0, [0, 2, 3]])  # only the swept joint moves
+    assert np.abs(np.diff(ref.waypoint_q[:, 1])).max() < 0.3 * 0.005 * 1.01  # velocity amplitude 0.3 rad/s, 5 ms samples
+    assert np.all(ref.waypoint_q[:, [0, 2, 3]] == ref.waypoint_q[0, [0, 2, 3]])  # only the swept joint moves
 
 
 def test_fit_phasor_recovers_a_sinusoid_under_offset_drift_and_noise():

@@ -16,23 +16,23 @@ def test_joint_sweep_takes_the_distal_arm_through_its_torque_reversal(gripper):
     ref = joint_sweep(gripper)
     kin = Kinematics(gripper=gripper)
     t = np.arange(0.0, ref.duration_s, 0.05)
-    tau = np.array([kin.static_torque(q) for q in ref(t)])
+    tau = np.array([kin.static_torque(q) for q in ref.angles(t)])
     for j in (3,):
         assert tau[:, j].min() < -0.3 and tau[:, j].max() > 0.3, (j, tau[:, j].min(), tau[:, j].max())
     # one joint moves at a time, the others hold their home angle
-    moving = np.abs(np.diff(ref(t), axis=0)) > 1e-9
+    moving = np.abs(np.diff(ref.angles(t), axis=0)) > 1e-9
     assert moving.sum(axis=1).max() == 1
-    np.testing.assert_allclose(ref(0.0)[0], kin.home)
-    np.testing.assert_allclose(ref(ref.duration_s)[0], kin.home)
+    np.testing.assert_allclose(ref.angles(0.0)[0], kin.home)
+    np.testing.assert_allclose(ref.angles(ref.duration_s)[0], kin.home)
 
 
 def test_breakaway_test_ramps_every_joint_slowly_under_a_soft_loop(tmp_path):
     ref = breakaway_test()
     t = np.arange(0.0, ref.duration_s, 0.015)
-    speed = np.abs(np.gradient(ref(t), t, axis=0))
+    speed = np.abs(np.gradient(ref.angles(t), t, axis=0))
     assert speed.max() < 0.08  # rad/s: the current rises over about a second before break-away
     assert all(speed[:, j].max() > 0.04 for j in range(4))
-    assert np.sum(np.diff(np.sign(np.diff(ref(t)[:, 2]))) != 0) >= 7  # each ramp out and back twice: 4 starts of motion per joint
+    assert np.sum(np.diff(np.sign(np.diff(ref.angles(t)[:, 2]))) != 0) >= 7  # each ramp out and back twice: 4 starts of motion per joint
     soft = breakaway_controller()
     p = Params()
     for a in ACTUATORS:
@@ -55,7 +55,7 @@ def test_backlash_swings_open_each_gap_under_the_soft_loop(gripper):
     for name, ref in swings:
         j = kin.joints.index(name)
         t = np.arange(0.0, ref.duration_s, 0.05)
-        q = ref(t)
+        q = ref.angles(t)
         tau = np.array([kin.static_torque(x) for x in q])
         assert tau[:, j].min() < -0.3 and tau[:, j].max() > 0.3
         assert np.ptp(np.delete(q, j, axis=1), axis=0).max() < 1e-12
@@ -73,9 +73,9 @@ def test_breakaway_test_of_one_joint_ramps_that_joint_alone():
     for j, name in enumerate(Kinematics().joints):
         ref = breakaway_test(joint=name)
         t = np.arange(0.0, ref.duration_s, 0.015)
-        q = ref(t)
+        q = ref.angles(t)
         assert np.ptp(np.delete(q, j, axis=1), axis=0).max() < 1e-12
-        assert np.ptp(q[:, j]) == pytest.approx(np.ptp(full(np.arange(0.0, full.duration_s, 0.015))[:, j]))
+        assert np.ptp(q[:, j]) == pytest.approx(np.ptp(full.angles(np.arange(0.0, full.duration_s, 0.015))[:, j]))
         assert np.sum(np.diff(np.sign(np.diff(q[:, j]))) != 0) >= 3  # out and back twice
     assert sum(breakaway_test(joint=n).duration_s - 0.5 for n in Kinematics().joints) == pytest.approx(full.duration_s - 0.5)
     with pytest.raises(ValueError, match="unknown joint 'elbow'"):
