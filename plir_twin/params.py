@@ -175,6 +175,20 @@ def _schema() -> dict[str, dict[str, Spec]]:
         "arm_radius": Spec(0.02, "m", "chosen: 40 mm arm tube", positive=True),
         "line_radius": Spec(0.0125, "m", "chosen: 25 mm conductor", positive=True),
         "home_spacing": Spec(0.15, "m", "Section 3.2.1 (closest gripper spacing)", positive=True),
+        # the shapes of the parts (Figure 3.2's C-shaped gripper, the core halves' boxes): the collision geoms of the
+        # geometric checks and the visual geoms; of the inertias only the core halves' (solid boxes) depend on them
+        "roller_radius": Spec(0.028, "m", "chosen: radius of the rollers above and below the line (at most roller_radius_fraction x gripper_height / 2)", positive=True),
+        "roller_radius_fraction": Spec(0.3, "-", "chosen: the rollers' radius is at most this fraction of gripper_height / 2 (a short gripper gets smaller rollers)", positive=True),
+        "roller_clearance": Spec(0.002, "m", "chosen: gap between the line's surface and each roller", minimum=0.0),
+        "roller_width_fraction": Spec(0.6, "-", "chosen: roller length as a fraction of gripper_width; the rest is the side plate joining housing and rollers", positive=True),
+        "plate_length_fraction": Spec(0.8, "-", "chosen: the side plate's length as a fraction of gripper_length", positive=True),
+        "core_box_width": Spec(0.12, "m", "chosen: width (along y) of each core half's battery/PC box", positive=True),
+        "core_box_top": Spec(
+            0.03, "m", "chosen: each core half's box reaches this far above the core's joint line (box height 2 (core_drop + core_box_top), centred core_drop below it)", minimum=0.0
+        ),
+        "joint_drum_radius_factor": Spec(1.4, "-", "chosen: radius of the drawn drum at each core end, as a multiple of arm_radius (visual only)", positive=True),
+        "joint_drum_length": Spec(0.14, "m", "chosen: length (along y) of the drawn drum at each core end (visual only)", positive=True),
+        "arm_collision_offset": Spec(0.03, "m", "chosen: the detached arm's collision capsule starts this far from its joint at the core", minimum=0.0),
     }
     chosen_mass = "chosen: credible for a battery robot carrying a 101 x 115 x 27 mm fitPC-2i (Section 5.4)"
     schema["mass"] = {
@@ -185,6 +199,14 @@ def _schema() -> dict[str, dict[str, Spec]]:
     schema["line"] = {
         "damping": Spec(0.3, "N m s/rad", "chosen: lets a swing about the line settle within seconds (eq. 2.1 assumes no swing)", minimum=0.0),
         "friction": Spec(0.0, "N m", "Section 2.1.1 (tau_linefriction assumed negligible)", minimum=0.0),
+    }
+    scene = "chosen: drawing only (line frame; the scene has no contacts)"
+    schema["scene"] = {
+        "line_start": Spec(-0.7, "m", scene + ": the drawn line starts here along z", minimum=None),
+        "line_end": Spec(1.6, "m", scene + ": the drawn line ends here along z", minimum=None),
+        "floor_drop": Spec(1.4, "m", scene + ": the floor plane lies this far below the line", positive=True),
+        "floor_centre": Spec(0.4, "m", scene + ": the floor's centre along z", minimum=None),
+        "floor_half_size": Spec(2.0, "m", scene + ": half the side of the square floor", positive=True),
     }
     schema["battery"] = {
         "component_current": Spec(0.75, "A", "Section 2.6.2 (I_C)", minimum=0.0),
