@@ -1,4 +1,5 @@
 import copy
+import math
 import subprocess
 import sys
 
@@ -184,3 +185,62 @@ def test_rear_configuration_mirrors_front():
     r = front_to_rear(p, front_gripper_z)
     np.testing.assert_allclose(r, [[0, 0, 0], [-0.1, -0.05, 0.3], [0, 0, 0.6]], atol=1e-15)
     np.testing.assert_allclose(rear_to_front(r, front_gripper_z), p, atol=1e-15)
+
+
+def test_generated_model_files_are_valid_xml():
+    import xml.etree.ElementTree as ET
+
+    for name in ("plir.xml", "scene.xml"):
+        root = ET.parse(MODELS_DIR / name).getroot()
+        assert root.tag == "mujoco"
+    # the scene is self-contained: the robot is in it, not included
+    scene = ET.parse(MODELS_DIR / "scene.xml").getroot()
+    assert scene.find("include") is None and scene.find("worldbody/body[@name='rear_gripper']") is not None
+
+
+def test_compiled_numbers_are_pinned():
+    """A few compiled numbers worked out by hand from the defaults in params.py (Table A.1/A.2, the chosen
+    geometry and masses); they must not change without notice."""
+    m = build_model(scene=False)
+    body = {n: m.body(n).id for n in ("rear_gripper", "rear_arm", "core_rear", "core_front", "front_arm", "front_gripper")}
+    np.testing.assert_array_equal(m.body_mass[list(body.values())], [1.0, 0.7, 1.4, 1.4, 0.7, 1.0])
+    # gripper: solid 0.22 x 0.06 x 0.10 m box of 1 kg, centre of mass 3 cm below the line
+    np.testing.assert_allclose(m.body_inertia[body["rear_gripper"]], [0.0136 / 12, 0.0584 / 12, 0.052 / 12], rtol=1e-9)
+    np.testing.assert_array_equal(m.body_ipos[body["front_gripper"]], [-0.03, 0.0, 0.0])
+    # arm: 0.7 kg rod of 0.36 m and radius 0.02 m
+    np.testing.assert_allclose(m.body_inertia[body["front_arm"]], [0.00014, 0.00756, 0.00756], rtol=1e-12)
+    # core half: 1.4 kg box 0.16 (2 x (0.05 + 0.03)) x 0.12 x 0.13 m, 5 cm below the joint line
+    np.testing.assert_allclose(m.body_inertia[body["core_rear"]], [1.4 * 0.0313 / 12, 1.4 * 0.0425 / 12, 1.4 * 0.04 / 12], rtol=1e-9)
+    np.testing.assert_allclose(m.body_ipos[body["core_front"]], [-0.05, 0.0, 0.065], rtol=1e-15)
+    np.testing.assert_allclose(m.body_pos[body["core_front"]], [0.0, 0.0, 0.13], rtol=1e-15)
+    np.testing.assert_allclose(m.body_pos[body["front_gripper"]], [0.36, 0.0, 0.0], rtol=1e-15)
+    # gripper parts: rollers of 28 mm radius, 18 mm half length, 2 mm off the 12.5 mm line
+    np.testing.assert_allclose(m.geom("rear_gripper_roller_low").size[:2], [0.028, 0.018], rtol=1e-15)
+    np.testing.assert_allclose(m.geom("rear_gripper_roller_up").pos, [0.0425, 0.0, 0.0], rtol=1e-15)
+    np.testing.assert_allclose(m.geom("rear_gripper_housing").size, [0.01975, 0.03, 0.05], rtol=1e-12)
+    np.testing.assert_allclose(m.geom("front_gripper_plate").size, [0.11, 0.006, 0.04], rtol=1e-12)
+    np.testing.assert_allclose(m.geom("front_gripper_plate").pos, [0.0, 0.024, 0.0], atol=1e-15)
+    np.testing.assert_allclose(m.geom("core_front").size, [0.08, 0.06, 0.065], rtol=1e-12)
+    # detached arm's collision capsule: from 3 cm off the core joint to the gripper housing (0.36 - 0.11 m)
+    np.testing.assert_allclose(m.geom("front_arm").size[:2], [0.02, 0.11], rtol=1e-12)
+    np.testing.assert_allclose(m.geom("front_arm").pos, [0.14, 0.0, 0.0], rtol=1e-12)
+    # joints: operational ranges and the 0.033 rad backlash gap
+    for joint, lo in (("gripper_motor", 1.45), ("rear_arm_motor", 2.2), ("core_motor", 1.5), ("front_arm_motor", 2.2)):
+        np.testing.assert_array_equal(m.joint(joint).range, [-lo, lo])
+    np.testing.assert_array_equal(m.joint("core_backlash").range, [-0.0165, 0.0165])
+    assert m.dof_damping[m.joint("core_backlash").dofadr[0]] == 1.5
+    assert m.dof_damping[m.joint("line_rotation").dofadr[0]] == 0.3
+    # drive (Tables A.1, A.2): gears, motor-side armature and viscous friction, the electrical time constant L/R
+    assert list(m.actuator_gear[:, 0]) == [488.0, 488.0, 516.0, 488.0]
+    assert list(m.actuator_armature) == [2e-5, 2e-5, 4.4e-6, 2e-5]  # motor side; reflected by gear^2 in the dynamics
+    assert list(m.actuator_damping) == [5.71e-5, 5.71e-5, 2.2e-6, 5.71e-5]
+    np.testing.assert_allclose(m.actuator("core").dynprm[0], 7.7e-4 / 0.77, rtol=1e-12)
+    assert list(m.tendon_frictionloss) == [0.0, 0.0, 1.0, 0.0]  # the core's output bearing
+    rigid = build_model(rigid=True, scene=False, armature=True)  # the ID model's reflected armature x gear^2
+    np.testing.assert_allclose(rigid.dof_armature[rigid.joint("core").dofadr[0]], 4.4e-6 * 516**2, rtol=1e-12)
+    # options and the home keyframe (sin a = (0.26 - 0.15) / (2 x 0.36))
+    assert (m.opt.timestep, m.opt.integrator) == (0.001, mujoco.mjtIntegrator.mjINT_EULER)
+    np.testing.assert_array_equal(m.opt.gravity, [-9.81, 0.0, 0.0])
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    a = math.asin(0.11 / 0.72)
+    np.testing.assert_allclose(m.key("home").qpos, [0, -a, 0, a, 0, 0, 0, a, 0], atol=1e-10)
