@@ -15,8 +15,10 @@ def _intro() -> list[str]:
     return [
         "# models/",
         "",
-        "`plir.xml` (the robot, front configuration: rear gripper attached) and `scene.xml` (line, floor,",
-        "lights, cameras) are **generated** from `plir_twin/params.py` by `python -m plir_twin.model --write`;",
+        "`plir.xml` (the robot, front configuration: rear gripper attached) and `scene.xml` (the same robot",
+        "with the line, floor, lights and cameras; self-contained, it does not include `plir.xml`) are",
+        "**generated** from `plir_twin/params.py` by `python -m plir_twin.model --write`, which builds them",
+        "with `mujoco.MjSpec` (`plir_twin.model.mjcf.build_spec`) and saves them with `MjSpec.to_xml`;",
         "a test fails when they are out of date. Edit the parameters, not the XML. The rear configuration",
         "(front gripper attached) is generated from the same parameters at run time",
         "(`plir_twin.model.mjcf.build_model(gripper=\"rear\")`). Any value can be changed for one run with an",
@@ -54,6 +56,10 @@ def _conventions() -> list[str]:
         "  exist for geometric collision checking.",
         "- The detached gripper's own joint (the robot's fifth actuator) is held and not modelled: its axis",
         "  passes through the gripper centre, so it does not move the end effector.",
+        "- Numbers taken from the parameters carry 10 significant digits (`plir_twin.model.mjcf.DIGITS`).",
+        "  `to_xml` writes each dcmotor's inductance as its electrical time constant, `inductance=\"0 L/R\"`.",
+        "  That time constant follows an overlay's `inductance` but not its `resistance`: with the default",
+        "  inductance it stays the default L/R (as the model always had it; to be fixed on its own).",
         "",
     ]
 
