@@ -56,19 +56,25 @@ def _strip(obj, path=""):
 
 
 def _diff(a, b, path="", found=None):
+    """Differences as (path, before, after, relative size or None for a non-numeric one)."""
     found = [] if found is None else found
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
             if k not in a or k not in b:
-                found.append(f"{path}.{k}: only in {'after' if k in b else 'before'}")
+                found.append((f"{path}.{k}", a.get(k), b.get(k), None))
             else:
                 _diff(a[k], b[k], f"{path}.{k}", found)
     elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
         for i, (x, y) in enumerate(zip(a, b)):
             _diff(x, y, f"{path}[{i}]", found)
     elif a != b:
-        found.append(f"{path}: {a!r} -> {b!r}"[:300])
+        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (a, b))
+        rel = abs(a - b) / max(abs(a), abs(b), 1e-300) if numeric else None
+        found.append((path, a, b, rel))
     return found
+
+
+ROUNDING = 1e-9  # relative: a difference this small is floating-point rounding, not a change of result
 
 
 def _load(path: Path):
@@ -78,6 +84,8 @@ def _load(path: Path):
 
 
 def compare(a: Path, b: Path) -> int:
+    """Print, per output file, whether it is equal, differs only by rounding (every difference numeric and
+    below ROUNDING relative), or differs; exit status 1 if any file differs by more than rounding."""
     bad = 0
     for name, (_, files) in JOBS.items():
         for rel in files:
@@ -87,10 +95,17 @@ def compare(a: Path, b: Path) -> int:
                 bad += 1
                 continue
             diffs = _diff(_load(pa), _load(pb), rel)
-            print(f"{rel}: {'equal (wall times aside)' if not diffs else f'{len(diffs)} differences'}")
-            for d in diffs[:20]:
-                print("   ", d)
-            bad += bool(diffs)
+            worst = max((d[3] for d in diffs if d[3] is not None), default=0.0)
+            real = [d for d in diffs if d[3] is None or d[3] > ROUNDING]
+            if not diffs:
+                print(f"{rel}: equal (wall times aside)")
+            elif not real:
+                print(f"{rel}: {len(diffs)} values differ by rounding only (largest relative difference {worst:.1e})")
+            else:
+                print(f"{rel}: {len(real)} of {len(diffs)} differences exceed rounding (largest relative {worst:.1e})")
+                for path, x, y, r in real[:20]:
+                    print(f"    {path}: {x!r} -> {y!r}" + (f" (relative {r:.1e})" if r is not None else ""))
+            bad += bool(real)
     return 1 if bad else 0
 
 
