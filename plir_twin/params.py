@@ -152,19 +152,10 @@ def _core_actuator() -> dict[str, Spec]:
     return spec
 
 
-def _schema() -> dict[str, dict[str, Spec]]:
-    limit = "Section 2.3.4.1 (33 N m)"
-    schema: dict[str, dict[str, Spec]] = {}
-    for name in ACTUATORS:
-        spec = _core_actuator() if name == "core" else _arm_actuator(33.0, limit)
-        if name == "gripper":
-            # The gripper joint swings the rear arm; it must not lift the core above the
-            # line (Figure 2.5's dashed solution): the arm stays below horizontal.
-            spec["range_min"] = Spec(-1.45, "rad", "chosen: arm stays below horizontal (excludes Figure 2.5's above-the-line solution)")
-            spec["range_max"] = Spec(1.45, "rad", "chosen: arm stays below horizontal (excludes Figure 2.5's above-the-line solution)")
-        schema[name] = spec
+def _geometry() -> dict[str, Spec]:
+    """Lengths and the parts' shapes."""
     chosen_geo = "chosen: not in the dissertation; reaches every waypoint it uses with static torque within Section 2.3.4.1"
-    schema["geometry"] = {
+    return {
         "arm_length": Spec(0.36, "m", chosen_geo + " (gripper centre to core joint)", positive=True),
         "core_length": Spec(0.26, "m", chosen_geo + " (rear arm joint to front arm joint; core joint midway)", positive=True),
         "core_drop": Spec(0.05, "m", "chosen: battery/PC box hangs below the core's joint line", minimum=0.0),
@@ -190,64 +181,89 @@ def _schema() -> dict[str, dict[str, Spec]]:
         "joint_drum_length": Spec(0.14, "m", "chosen: length (along y) of the drawn drum at each core end (visual only)", positive=True),
         "arm_collision_offset": Spec(0.03, "m", "chosen: the detached arm's collision capsule starts this far from its joint at the core", minimum=0.0),
     }
+
+
+def _masses() -> dict[str, Spec]:
     chosen_mass = "chosen: credible for a battery robot carrying a 101 x 115 x 27 mm fitPC-2i (Section 5.4)"
-    schema["mass"] = {
+    return {
         "gripper": Spec(1.0, "kg", chosen_mass + " (each gripper: jaws, rollers, drive and gripper actuator)", positive=True),
         "arm": Spec(0.7, "kg", chosen_mass + " (each arm tube with its brackets)", positive=True),
         "core": Spec(2.8, "kg", chosen_mass + " (battery, fitPC-2i, electronics, core and arm actuators; split over the two core halves)", positive=True),
     }
-    schema["line"] = {
-        "damping": Spec(0.3, "N m s/rad", "chosen: lets a swing about the line settle within seconds (eq. 2.1 assumes no swing)", minimum=0.0),
-        "friction": Spec(0.0, "N m", "Section 2.1.1 (tau_linefriction assumed negligible)", minimum=0.0),
-    }
+
+
+def _system() -> dict[str, dict[str, Spec]]:
+    """Line, scene, battery, controller, sensors, faults, lab protocol and simulation."""
     scene = "chosen: drawing only (line frame; the scene has no contacts)"
-    schema["scene"] = {
-        "line_start": Spec(-0.7, "m", scene + ": the drawn line starts here along z", minimum=None),
-        "line_end": Spec(1.6, "m", scene + ": the drawn line ends here along z", minimum=None),
-        "floor_drop": Spec(1.4, "m", scene + ": the floor plane lies this far below the line", positive=True),
-        "floor_centre": Spec(0.4, "m", scene + ": the floor's centre along z", minimum=None),
-        "floor_half_size": Spec(2.0, "m", scene + ": half the side of the square floor", positive=True),
+    return {
+        "line": {
+            "damping": Spec(0.3, "N m s/rad", "chosen: lets a swing about the line settle within seconds (eq. 2.1 assumes no swing)", minimum=0.0),
+            "friction": Spec(0.0, "N m", "Section 2.1.1 (tau_linefriction assumed negligible)", minimum=0.0),
+        },
+        "scene": {
+            "line_start": Spec(-0.7, "m", scene + ": the drawn line starts here along z", minimum=None),
+            "line_end": Spec(1.6, "m", scene + ": the drawn line ends here along z", minimum=None),
+            "floor_drop": Spec(1.4, "m", scene + ": the floor plane lies this far below the line", positive=True),
+            "floor_centre": Spec(0.4, "m", scene + ": the floor's centre along z", minimum=None),
+            "floor_half_size": Spec(2.0, "m", scene + ": half the side of the square floor", positive=True),
+        },
+        "battery": {
+            "component_current": Spec(0.75, "A", "Section 2.6.2 (I_C)", minimum=0.0),
+            "peak_current": Spec(15.0, "A", "chosen: I_peak not given (Section 2.3.4.3: 'unlikely to be reached')", positive=True),
+        },
+        "controller": {
+            "delay_frames": Spec(
+                0.0,
+                "frames",
+                "chosen: 0 (command acts in the frame of its measurement); 1 = Section 5.2.2's full-frame exchange, with which the Table A.3 gains are unstable",
+                minimum=0.0,
+            ),
+            "prefilter_bandwidth": Spec(40.0, "rad/s", "Figure 5.14 / Section 5.3.3: F_pre(s) = 40/(s+40)", positive=True),
+            "setpoint_tolerance": Spec(0.01, "rad", "chosen: 'met the set-point with sufficient accuracy' for the integrator switch-off (Section 6.1.1)", positive=True),
+        },
+        "sensors": {
+            "angle_bits": Spec(
+                12.0,
+                "bits",
+                "chosen: effective resolution of Section 5.3.1's 10-bit ADC averaged over 16 conversions per frame (dithered by the "
+                "oscillator noise); one raw 10-bit step (5 mrad) through the derivative gain would be an 18 A current step, which "
+                "the lab currents of Figure 6.8 do not show",
+                positive=True,
+            ),
+            "angle_range": Spec(5.236, "rad", "chosen: 300 degree single-turn potentiometer, centred on the joint zero", positive=True),
+            "angle_noise": Spec(0.0003, "rad", "chosen: Gaussian left after the averaging, about a quarter of an effective LSB (the oscillator noise of Section 6.1.1 is not quantified)", minimum=0.0),
+            "current_bits": Spec(10.0, "bits", "Section 5.3.1 (10-bit ADC of the current transducer)", positive=True),
+            "current_range": Spec(20.0, "A", "chosen: +-10 A transducer span", positive=True),
+            "current_noise": Spec(0.05, "A", "chosen: Gaussian", minimum=0.0),
+        },
+        "faults": {
+            "spike_current": Spec(5.0, "A", "chosen: a dropped packet gives one joint an erroneous set-point, uniform in +-this, for one frame (Section 6.1.1)", minimum=0.0),
+        },
+        "protocol": {
+            "pre_hold": Spec(1.0, "s", "Section 6.1 (initial angles commanded for 1 s)", minimum=0.0),
+            "post_hold": Spec(2.0, "s", "Section 6.1 (final angles held for 2 s)", minimum=0.0),
+        },
+        "simulation": {
+            "timestep": Spec(0.001, "s", "chosen: 1 ms physics step (Euler; see models/README.md)", positive=True),
+            "control_period": Spec(0.015, "s", "Section 2.4 / 5.2.2 (15 ms controller frame)", positive=True),
+        },
     }
-    schema["battery"] = {
-        "component_current": Spec(0.75, "A", "Section 2.6.2 (I_C)", minimum=0.0),
-        "peak_current": Spec(15.0, "A", "chosen: I_peak not given (Section 2.3.4.3: 'unlikely to be reached')", positive=True),
-    }
-    schema["controller"] = {
-        "delay_frames": Spec(
-            0.0,
-            "frames",
-            "chosen: 0 (command acts in the frame of its measurement); 1 = Section 5.2.2's full-frame exchange, with which the Table A.3 gains are unstable",
-            minimum=0.0,
-        ),
-        "prefilter_bandwidth": Spec(40.0, "rad/s", "Figure 5.14 / Section 5.3.3: F_pre(s) = 40/(s+40)", positive=True),
-        "setpoint_tolerance": Spec(0.01, "rad", "chosen: 'met the set-point with sufficient accuracy' for the integrator switch-off (Section 6.1.1)", positive=True),
-    }
-    schema["sensors"] = {
-        "angle_bits": Spec(
-            12.0,
-            "bits",
-            "chosen: effective resolution of Section 5.3.1's 10-bit ADC averaged over 16 conversions per frame (dithered by the "
-            "oscillator noise); one raw 10-bit step (5 mrad) through the derivative gain would be an 18 A current step, which "
-            "the lab currents of Figure 6.8 do not show",
-            positive=True,
-        ),
-        "angle_range": Spec(5.236, "rad", "chosen: 300 degree single-turn potentiometer, centred on the joint zero", positive=True),
-        "angle_noise": Spec(0.0003, "rad", "chosen: Gaussian left after the averaging, about a quarter of an effective LSB (the oscillator noise of Section 6.1.1 is not quantified)", minimum=0.0),
-        "current_bits": Spec(10.0, "bits", "Section 5.3.1 (10-bit ADC of the current transducer)", positive=True),
-        "current_range": Spec(20.0, "A", "chosen: +-10 A transducer span", positive=True),
-        "current_noise": Spec(0.05, "A", "chosen: Gaussian", minimum=0.0),
-    }
-    schema["faults"] = {
-        "spike_current": Spec(5.0, "A", "chosen: a dropped packet gives one joint an erroneous set-point, uniform in +-this, for one frame (Section 6.1.1)", minimum=0.0),
-    }
-    schema["protocol"] = {
-        "pre_hold": Spec(1.0, "s", "Section 6.1 (initial angles commanded for 1 s)", minimum=0.0),
-        "post_hold": Spec(2.0, "s", "Section 6.1 (final angles held for 2 s)", minimum=0.0),
-    }
-    schema["simulation"] = {
-        "timestep": Spec(0.001, "s", "chosen: 1 ms physics step (Euler; see models/README.md)", positive=True),
-        "control_period": Spec(0.015, "s", "Section 2.4 / 5.2.2 (15 ms controller frame)", positive=True),
-    }
+
+
+def _schema() -> dict[str, dict[str, Spec]]:
+    limit = "Section 2.3.4.1 (33 N m)"
+    schema: dict[str, dict[str, Spec]] = {}
+    for name in ACTUATORS:
+        spec = _core_actuator() if name == "core" else _arm_actuator(33.0, limit)
+        if name == "gripper":
+            # The gripper joint swings the rear arm; it must not lift the core above the
+            # line (Figure 2.5's dashed solution): the arm stays below horizontal.
+            spec["range_min"] = Spec(-1.45, "rad", "chosen: arm stays below horizontal (excludes Figure 2.5's above-the-line solution)")
+            spec["range_max"] = Spec(1.45, "rad", "chosen: arm stays below horizontal (excludes Figure 2.5's above-the-line solution)")
+        schema[name] = spec
+    schema["geometry"] = _geometry()
+    schema["mass"] = _masses()
+    schema.update(_system())
     return schema
 
 
