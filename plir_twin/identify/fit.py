@@ -54,7 +54,8 @@ from scipy.signal import butter, filtfilt
 from plir_twin.exceptions import ParameterError, PlirError
 from plir_twin.sim.logs import LabLog
 from plir_twin.params import ACTUATORS, Params, overlay_text, spec
-from plir_twin.sim.closed_loop import Options, rollout_signals
+from plir_twin.sim.closed_loop import Options
+from plir_twin.sim.evaluator import ClosedLoopEvaluator
 from plir_twin.tables import markdown_table
 from plir_twin.trajectory.command import Command, joint_reference
 
@@ -275,7 +276,7 @@ class _Problem:
                     cmds.append(ref)
                     ps.append(p)
                     opts.append(o)
-        sig = rollout_signals(cmds, ps, opts, self.nthread)
+        sig = ClosedLoopEvaluator(self.base, nthread=self.nthread).measure(cmds, ps, opts)
         self.rollouts += len(cmds)
         self.batches += 1
         n, S = len(self.refs), self.seeds
@@ -705,7 +706,7 @@ def simulated_signals(logs: list[LabLog], params: Params, sensors: str = "ideal"
     refs = [reference_from_log(log) for log in logs]
     opts = [Options(ideal_sensors=sensors == "ideal", pre_hold_s=0.0, post_hold_s=0.0, integrator_off_at_setpoint=integrator_off_at_setpoint,
                     command_override=logged_spikes(log, replay_spikes_A) if replay_spikes_A else None) for log in logs]
-    return rollout_signals(refs, [params] * len(refs), opts)
+    return ClosedLoopEvaluator(params).measure(refs, options_list=opts)
 
 
 def fit_figure(log: LabLog, before: dict, after: dict, title: str, note: str):

@@ -88,6 +88,18 @@ class ClosedLoopEvaluator:
             return [self.evaluate(commands[0])]
         return simulate_batch(commands, self.params, self.options, nthread=self.nthread)
 
+    def measure(self, commands: Sequence[Command], params_list: Sequence[Params] | None = None,
+                options_list: Sequence[Options] | None = None) -> list[dict]:
+        """What the lab would log of each rollout (``time_s``, ``theta_meas``, ``current_meas``, ``unstable``),
+        without the record's bookkeeping; each rollout may have its own parameters and options (a fit's
+        candidates, noise draws). Unstable candidates are flagged, not raised."""
+        from plir_twin.sim.closed_loop import rollout_signals
+
+        n = len(commands)
+        ps = list(params_list) if params_list is not None else [self.params] * n
+        os_ = list(options_list) if options_list is not None else [self.options] * n
+        return rollout_signals(list(commands), ps, os_, self.nthread)
+
     def __repr__(self) -> str:
         return f"ClosedLoopEvaluator({len(self.params.changed())} parameters changed, {self.options})"
 
