@@ -5,7 +5,7 @@
 
 The jobs: ``plir demo``'s metrics.json, ``plir reproduce all``'s metrics.json per test,
 ``experiments/chapter4.py --quick``'s metrics.json and ``experiments/identify_lab.py --quick``'s
-identified.toml. Values whose key names a wall time (``wall_s``, ``*_wall_s``, ``seconds``, ...) are
+identified.toml. Values whose key names a wall time (``wall_s``, ``*_wall_s``, ``plan_s``, ``*_per_s``, ...) are
 ignored, and so are comment lines of the TOML (they carry the date and wall time); everything else
 must be equal. A restructuring that changes no output passes; a physics change fails it and says where.
 """
@@ -21,7 +21,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-WALL = re.compile(r"(wall|seconds|elapsed|_time_s$|^time_s$|per_s|duration_s$|rollouts_per)", re.I)
+WALL = re.compile(r"(wall|seconds|elapsed|^plan_s$|per_s$|rollouts_per|^optimisation_s$)", re.I)  # keys whose values are wall-clock times
+#: values computed from a wall time: chapter4's online test charges I_C for the optimiser's own run time (Section 4.3.3)
+WALL_DERIVED = ("chapter4/metrics.json.online.cost_C", "chapter4/metrics.json.online.worth_it")
 JOBS = {
     "demo": (["plir", "demo", "--out", "{out}/demo"], ["demo/metrics.json"]),
     "reproduce": (["plir", "reproduce", "all", "--out-root", "{out}/reproduce"],
@@ -94,7 +96,7 @@ def compare(a: Path, b: Path) -> int:
                 print(f"{rel}: missing in {'before' if not pa.exists() else 'after'}")
                 bad += 1
                 continue
-            diffs = _diff(_load(pa), _load(pb), rel)
+            diffs = [d for d in _diff(_load(pa), _load(pb), rel) if d[0] not in WALL_DERIVED]
             worst = max((d[3] for d in diffs if d[3] is not None), default=0.0)
             real = [d for d in diffs if d[3] is None or d[3] > ROUNDING]
             if not diffs:
