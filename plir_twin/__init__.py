@@ -29,6 +29,13 @@ _EXPORTS = {
     "SimulationError": "exceptions",
     "LogFormatError": "exceptions",
     "RenderError": "exceptions",
+    "PlanningError": "exceptions",
+    "OutputError": "exceptions",
+    "SweepError": "exceptions",
+    "IdentificationError": "exceptions",
+    "EvaluationError": "exceptions",
+    "DesignError": "exceptions",
+    "UsageError": "exceptions",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,7 +1,24 @@
-"""Exception hierarchy of plir-twin.
+"""Exception hierarchy of plir-twin: every error a user can meet is one of these.
 
 Library code raises these and never prints or exits; the command line turns every
 :class:`PlirError` into exit status 2 and one line on stderr.
+
+::
+
+    PlirError
+    ├── ParameterError         overlay file, parameter name or value
+    ├── ScenarioError          scenario file, waypoints, splines, time scaling
+    ├── ReachabilityError      inverse kinematics cannot reach a target
+    ├── PlanningError          no admissible path / start or goal not plannable
+    ├── LogFormatError         lab log CSV
+    ├── SimulationError        an unstable simulation
+    ├── RenderError            no off-screen OpenGL backend
+    ├── OutputError            an output file cannot be written
+    ├── SweepError             a cost landscape cannot run as asked
+    ├── IdentificationError    parameter or frequency-response identification
+    │   └── EvaluationError    calibration: a target cannot be evaluated
+    ├── DesignError            a control loop cannot be analysed as asked
+    └── UsageError             bad command-line usage
 """
 
 from __future__ import annotations
@@ -16,7 +33,8 @@ class ParameterError(PlirError):
 
 
 class ScenarioError(PlirError):
-    """A scenario file is malformed (names the key or index)."""
+    """A scenario file is malformed, or its trajectory cannot be built: waypoints, spline degree or
+    fit, interval times, time scaling to the limits (names the key or index)."""
 
 
 class ReachabilityError(PlirError):
@@ -26,6 +44,11 @@ class ReachabilityError(PlirError):
         super().__init__(message)
         self.target = target
         self.residual_m = residual_m
+
+
+class PlanningError(PlirError):
+    """The planner found no admissible path, or a start or goal lies outside the workspace or inside
+    an obstacle (raised by :mod:`plir_twin.plan.graph`; names the point)."""
 
 
 class LogFormatError(PlirError):
@@ -38,3 +61,34 @@ class SimulationError(PlirError):
 
 class RenderError(PlirError):
     """No off-screen OpenGL backend could be started."""
+
+
+class OutputError(PlirError):
+    """An output file cannot be written: its folder cannot be made, it is a directory, the disk is
+    read-only or full (names the path and the operating system's reason)."""
+
+
+class SweepError(PlirError):
+    """A cost-landscape sweep cannot run as asked: its grid, its checkpoint (another sweep's, or
+    one that exists without ``resume``) or its Dask cluster (raised by :mod:`plir_twin.optimise.sweep`)."""
+
+
+class IdentificationError(PlirError):
+    """Identification cannot run as asked: a parameter fit to lab logs (:mod:`plir_twin.identify.fit`:
+    names the parameter, bound or log), a frequency-response estimate whose sweep or log does not
+    support it (:mod:`plir_twin.identify.frequency`: names the frequency or window), or an
+    identification manoeuvre asked for an unknown joint (:mod:`plir_twin.identify.manoeuvres`)."""
+
+
+class EvaluationError(IdentificationError):
+    """Calibration against the dissertation's published numbers (:mod:`plir_twin.identify.calibrate`):
+    a parameter set for which a target cannot be evaluated, or a case asked in an unknown mode."""
+
+
+class DesignError(PlirError):
+    """A control loop cannot be analysed as asked (:mod:`plir_twin.identify.design`: names the loop,
+    the joint or the reason)."""
+
+
+class UsageError(PlirError):
+    """Bad command-line usage (raised by the ``plir`` command's parser and its commands)."""

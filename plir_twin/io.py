@@ -9,17 +9,36 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from plir_twin.exceptions import OutputError
+
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 OUTPUT_MODE = 0o666 & ~_UMASK  # what open() would have given: the mode of every output file
 
 
-def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+def output_error(path: str | Path, exc: OSError) -> OutputError:
+    """The :class:`~plir_twin.exceptions.OutputError` for an ``OSError`` met while writing ``path``: one
+    line naming the output and the reason (and the folder that failed, when that is not the output)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    reason = exc.strerror or str(exc) or exc.__class__.__name__
+    if exc.filename and Path(exc.filename) in path.parents:
+        reason = f"{exc.filename} is not a folder" if isinstance(exc, FileExistsError) else f"{reason}: {exc.filename}"
+    return OutputError(f"cannot write {path}: {reason}")
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Raises :class:`~plir_twin.exceptions.OutputError` naming ``path`` where the operating system refuses
+    (a folder that cannot be made, a path that is a directory, a read-only or full disk).
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise output_error(path, exc) from exc
     try:
         with os.fdopen(fd, "wb") as fh:
             os.fchmod(fh.fileno(), OUTPUT_MODE)  # mkstemp makes 0600; outputs get the usual mode
@@ -27,11 +46,13 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise output_error(path, exc) from exc
         raise
     return path
 

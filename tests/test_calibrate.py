@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from plir_twin.exceptions import EvaluationError
 from plir_twin.identify import calibrate as cal
 from plir_twin.params import Params, read_overlay
 from plir_twin.scenario import load
@@ -66,9 +67,9 @@ def test_smooth_mode_scales_exactly_to_the_binding_limit():
 
 def test_unreachable_geometry_is_an_evaluation_error():
     p = Params().replace({"geometry.arm_length": 0.2, "geometry.core_length": 0.2})  # reach 0.6 m only stretched flat
-    with pytest.raises(cal.EvaluationError):
+    with pytest.raises(EvaluationError):
         cal.evaluate_targets(p, "solve")
-    with pytest.raises(cal.EvaluationError):
+    with pytest.raises(EvaluationError):
         cal.calibrate(start={"geometry.arm_length": 0.2, "geometry.core_length": 0.2}, parameters=cal.determined_parameters(), max_evaluations=1)
 
 

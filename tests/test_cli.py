@@ -1,4 +1,5 @@
 import json
+import os
 
 import numpy as np
 import pytest
@@ -145,6 +146,7 @@ def test_simulate_json_and_log(plir, tmp_path):
     (("--faults", "1.5"), "must be a probability"),
     (("--faults", "nan"), "must be finite"),
     (("--seed", "x"), "invalid int value"),
+    (("--seed", "-1"), "--seed must be >= 0, got -1"),
     (("--model", "id"), "invalid choice: 'id'"),
     (("--pre-hold", "-1"), "must be >= 0"),
 ])
@@ -169,3 +171,118 @@ def test_optimise_json(plir):
     assert o["method"] == "tro" and o["evaluations"] >= o["iterations"] > 0
     assert o["baseline_charge_C"] > s["charge_C"] and len(o["trace"]) == o["evaluations"]
     assert max(s["limit_ratio"].values()) <= 1.0
+
+
+@pytest.mark.parametrize("where", ["under_a_file", "a_file", "a_directory_in_the_way"])
+def test_output_oserror_exits_2_with_one_line_naming_the_path(plir, tmp_path, where):
+    existing = tmp_path / "existing"
+    existing.write_text("keep me\n")
+    out = {"under_a_file": existing / "sub", "a_file": existing, "a_directory_in_the_way": tmp_path / "o"}[where]
+    if where == "a_directory_in_the_way":
+        (out / "summary.json").mkdir(parents=True)  # a directory where an output file goes
+    rc, stdout, err = plir("solve", "experiments/scenarios/clamp.toml", "--out", out)
+    assert rc == 2, (stdout, err)
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith(f"plir: error: cannot write {out}{os.sep}")
+    assert str(out) in lines[0] and stdout == ""
+    assert existing.read_text() == "keep me\n"
+
+
+def test_output_oserror_of_a_render_names_the_video(plir, tmp_path):
+    rc, _, err = plir("solve", "experiments/scenarios/tro_trajectory_1.toml", "--out", tmp_path / "rec")
+    assert rc == 0, err
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    rc, stdout, err = plir("render", tmp_path / "rec" / "record.npz", "--fps", "2", "--size", "64x48", "--out", blocker / "v.mp4")
+    assert rc == 2, (stdout, err)
+    assert err.splitlines() == [f"plir: error: cannot write {blocker / 'v.mp4'}: {blocker} is not a folder"]
+
+
+@pytest.mark.parametrize(
+    "intervals, fragment",
+    [
+        ("[1e-300, 1e-300]", "interpolating spline of degree 5 through waypoint times 0..2e-300 s has no finite solution"),
+        ("[1e308, 1e308]", "interval_times: their sum overflows"),
+    ],
+)
+def test_spline_errors_exit_2_with_one_line(plir, tmp_path, intervals, fragment):
+    """interval_times that pass the scenario's checks but break the spline (scipy's ValueError before)."""
+    f = tmp_path / "s.toml"
+    f.write_text(f"waypoints = [[0, 0, 0.15], [0, 0.1, 0.4], [0, 0, 0.6]]\ninterval_times = {intervals}\n")
+    rc, out, err = plir("solve", f)
+    assert rc == 2, (out, err)
+    assert len(err.splitlines()) == 1 and err.startswith("plir: error: ") and fragment in err
+    assert "Traceback" not in err and "Warning" not in err
+
+
+def test_render_rejects_a_zero_frame_rate_and_an_empty_record(plir, tmp_path):
+    rc, _, err = plir("solve", "experiments/scenarios/tro_trajectory_1.toml", "--out", tmp_path / "rec")
+    assert rc == 0, err
+    rc, out, err = plir("render", tmp_path / "rec" / "record.npz", "--fps", "0", "--out", tmp_path / "v.mp4")
+    assert rc == 2 and err.splitlines() == ["plir: error: --size and --fps must be positive, got '640x480' at 0 fps"]
+    empty = tmp_path / "empty.npz"
+    empty.write_bytes(b"")
+    rc, out, err = plir("render", empty, "--out", tmp_path / "v.mp4")
+    assert rc == 2 and err.splitlines() == [f"plir: error: {empty}: not a record written by plir solve/simulate --out (EOFError)"]
+
+
+def test_a_design_error_exits_2_with_one_line(monkeypatch, capsys):
+    """A DesignError raised by the library (an unknown joint) reaches the user as one line."""
+    from plir_twin.apps import cli
+    from plir_twin.identify.design import actuator_model
+
+    monkeypatch.setattr(cli, "cmd_ik", lambda args: actuator_model(joint="elbow"))
+    assert cli.main(["ik", "0", "0", "0.4"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == "plir: error: unknown joint 'elbow' (one of gripper, rear_arm, core, front_arm)\n"
+
+
+def _error_classes():
+    from plir_twin import exceptions
+
+    return [c for c in vars(exceptions).values() if isinstance(c, type) and issubclass(c, exceptions.PlirError)]
+
+
+@pytest.mark.parametrize("cls", _error_classes(), ids=lambda c: c.__name__)
+def test_every_plir_error_exits_2_with_one_line(monkeypatch, capsys, cls):
+    from plir_twin.apps import cli
+
+    def boom(args):
+        raise cls(f"{cls.__name__} at a place")
+
+    monkeypatch.setattr(cli, "cmd_ik", boom)
+    assert cli.main(["ik", "0", "0", "0.4"]) == 2
+    assert capsys.readouterr() == ("", f"plir: error: {cls.__name__} at a place\n")
+
+
+def test_an_unnamed_oserror_exits_2_with_one_line_naming_the_file(monkeypatch, capsys):
+    from plir_twin.apps import cli
+
+    def boom(args):
+        raise PermissionError(13, "Permission denied", "/read-only/out.json")
+
+    monkeypatch.setattr(cli, "cmd_ik", boom)
+    assert cli.main(["ik", "0", "0", "0.4"]) == 2
+    assert capsys.readouterr() == ("", "plir: error: /read-only/out.json: Permission denied\n")
+
+
+def test_the_error_classes_are_one_hierarchy():
+    import plir_twin
+    from plir_twin import exceptions
+    from plir_twin.identify import calibrate, design, fit, frequency, manoeuvres
+    from plir_twin.optimise import sweep
+    from plir_twin.plan import graph
+    from plir_twin.apps import cli
+
+    classes = _error_classes()
+    assert {c.__name__ for c in classes} >= {"DesignError", "EvaluationError", "IdentificationError", "PlanningError",
+                                             "UsageError", "SweepError", "OutputError"}
+    for c in classes:
+        assert c.__module__ == "plir_twin.exceptions" and c.__doc__
+        assert getattr(plir_twin, c.__name__) is c and c.__name__ in plir_twin.__all__
+    assert fit.IdentificationError is frequency.IdentificationError is manoeuvres.IdentificationError
+    assert issubclass(exceptions.EvaluationError, exceptions.IdentificationError)
+    for module, name in ((calibrate, "EvaluationError"), (design, "DesignError"), (graph, "PlanningError"),
+                         (sweep, "SweepError"), (cli, "UsageError")):
+        assert getattr(module, name) is getattr(exceptions, name)

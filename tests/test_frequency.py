@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from plir_twin.exceptions import IdentificationError
 from plir_twin.identify import frequency as fr
 from plir_twin.identify.design import actuator_model
 from plir_twin.sim.logs import LabLog
@@ -156,9 +157,9 @@ def test_the_same_sweep_gives_identical_estimates(arm_sweep, arm_record):
 
 def test_estimate_reports_windows_the_data_do_not_cover(arm_sweep, arm_record):
     short = arm_record.time_s < 10.0
-    with pytest.raises(fr.IdentificationError, match="before the fit window"):
+    with pytest.raises(IdentificationError, match="before the fit window"):
         fr.estimate(arm_record.time_s[short], arm_record.signals["current_cmd"][short, 1], arm_record.theta[short, 1], arm_sweep, 0.3)
-    with pytest.raises(fr.IdentificationError, match="unknown joint"):
+    with pytest.raises(IdentificationError, match="unknown joint"):
         fr.sine_sweep("elbow")
 
 

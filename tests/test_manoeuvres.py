@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from plir_twin.exceptions import IdentificationError
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.identify.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
 from plir_twin.params import ACTUATORS, Params, read_overlay
@@ -78,5 +79,5 @@ def test_breakaway_test_of_one_joint_ramps_that_joint_alone():
         assert np.ptp(q[:, j]) == pytest.approx(np.ptp(full(np.arange(0.0, full.duration_s, 0.015))[:, j]))
         assert np.sum(np.diff(np.sign(np.diff(q[:, j]))) != 0) >= 3  # out and back twice
     assert sum(breakaway_test(joint=n).duration_s - 0.5 for n in Kinematics().joints) == pytest.approx(full.duration_s - 0.5)
-    with pytest.raises(ValueError, match="unknown joint 'elbow'"):
+    with pytest.raises(IdentificationError, match="unknown joint 'elbow'"):
         breakaway_test(joint="elbow")

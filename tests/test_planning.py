@@ -3,7 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from plir_twin.plan.graph import PlanningError, Workspace, astar, lazy_theta_star, segment_hits_box, segments_hit_boxes
+from plir_twin.exceptions import PlanningError
+from plir_twin.plan.graph import Workspace, astar, lazy_theta_star, segment_hits_box, segments_hit_boxes
 
 LO, HI = np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])
 

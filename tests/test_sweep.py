@@ -12,7 +12,8 @@ import pytest
 
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.optimise.sweep import SweepError, SweepSpec, parse_grid, run, spec_from
+from plir_twin.exceptions import SweepError
+from plir_twin.optimise.sweep import SweepSpec, parse_grid, run, spec_from
 
 from conftest import ROOT
 

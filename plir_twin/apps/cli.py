@@ -13,10 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from plir_twin.exceptions import PlirError
-
-class UsageError(PlirError):
-    """Bad command-line usage."""
+from plir_twin.exceptions import PlanningError, PlirError, UsageError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -173,7 +170,6 @@ def _with_avoidance(scenario, params):
     from dataclasses import replace
 
     from plir_twin.plan.avoid import ASSIST, avoid
-    from plir_twin.plan.graph import PlanningError
 
     try:
         man = avoid(scenario, params)[0]
@@ -225,6 +221,8 @@ def cmd_simulate(args) -> int:
     from plir_twin.sim.closed_loop import Options, simulate
     from plir_twin.sim.solver import solve
 
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
     p = _params(args)
     scenario = _with_avoidance(load_scenario(args.scenario), p)
     command = solve(scenario, p, model="id")
@@ -376,13 +374,15 @@ def cmd_render(args) -> int:
 
     try:
         record = TrajectoryRecord.load(args.record)
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, EOFError, ValueError, KeyError, TypeError) as exc:
         raise UsageError(f"{args.record}: not a record written by plir solve/simulate --out ({exc.__class__.__name__})") from None
     obstacles = load_scenario(args.scenario).obstacles if args.scenario else ()
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
         raise UsageError(f"--size must be WIDTHxHEIGHT, got {args.size!r}") from None
+    if width <= 0 or height <= 0 or args.fps <= 0:
+        raise UsageError(f"--size and --fps must be positive, got {args.size!r} at {args.fps} fps")
     path = render_video(record, args.out, _params(args), obstacles, args.camera, fps=args.fps, width=width, height=height,
                         title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)")
     print(f"wrote {path}")
@@ -417,6 +417,8 @@ def cmd_identify(args) -> int:
     from plir_twin.params import load
     from plir_twin.viz.plots import save_figure
 
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
     names = [n for n in (args.params or "").split(",") if n.strip()]
     start = _assignments(args.start, "start", _finite)
     bounds = _assignments(args.bounds, "bounds", _bound)
@@ -587,6 +589,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except PlirError as exc:
         print(f"plir: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file the library did not name (its writers raise OutputError): the path and the reason
+        where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f)
+        print(f"plir: error: {where + ': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("plir: interrupted", file=sys.stderr)

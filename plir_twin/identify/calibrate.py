@@ -51,7 +51,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from plir_twin.sim.dynamics import LIMITS
-from plir_twin.exceptions import PlirError
+from plir_twin.exceptions import EvaluationError, PlirError
 from plir_twin.params import ACTUATORS, Params, overlay_text
 from plir_twin.resources import data_path
 from plir_twin.scenario import Scenario, load
@@ -206,10 +206,6 @@ class CaseResult:
     peak_battery_current_A: float
 
 
-class EvaluationError(PlirError):
-    """A parameter set for which a target cannot be evaluated."""
-
-
 @functools.lru_cache(maxsize=None)
 def _scenario(name: str) -> Scenario:
     return load(SCENARIOS / name)
@@ -252,7 +248,7 @@ def _exact_scaling(idm, base, s0: float) -> tuple[float, dict]:
 def evaluate_case(case: Case, params: Params, mode: str = "solve") -> CaseResult:
     """One case's J, J^P and trajectory time on the ID model; ``mode`` "solve" or "smooth"."""
     if mode not in ("solve", "smooth"):
-        raise ValueError(f"mode must be 'solve' or 'smooth', got {mode!r}")
+        raise EvaluationError(f"case {case.key}: mode must be 'solve' or 'smooth', got {mode!r}")
     sc = _scenario(case.scenario)
     q_wp = None
     if mode == "smooth":
@@ -511,7 +507,7 @@ def calibrate(
     if target_values is not None:
         unknown = set(target_values) - {t.key for t in targets}
         if unknown:
-            raise ValueError(f"unknown target keys {sorted(unknown)}")
+            raise EvaluationError(f"calibrate: unknown target keys {sorted(unknown)} (known: {', '.join(t.key for t in targets)})")
         targets = tuple(replace(t, value=float(target_values[t.key])) if t.key in target_values else t for t in targets)
     parameters = tuple(parameters)
     lo = np.log([p.lower for p in parameters])

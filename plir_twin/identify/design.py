@@ -58,13 +58,9 @@ from scipy.optimize import brentq
 from scipy.signal import cont2discrete, lfilter
 from scipy.signal import step as _cstep
 
-from plir_twin.exceptions import PlirError
+from plir_twin.exceptions import DesignError
 from plir_twin.model.mjcf import build_model, configuration
 from plir_twin.params import Params
-
-
-class DesignError(PlirError):
-    """A loop cannot be analysed as asked (names the loop and the reason)."""
 
 
 # --------------------------------------------------------------------------- rational helpers

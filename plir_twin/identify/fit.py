@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import butter, filtfilt
 
-from plir_twin.exceptions import ParameterError, PlirError
+from plir_twin.exceptions import IdentificationError, ParameterError
 from plir_twin.sim.logs import LabLog
 from plir_twin.params import ACTUATORS, Params, overlay_text, spec
 from plir_twin.sim.closed_loop import JointReference, Options, rollout_signals
@@ -66,10 +66,6 @@ MOVING_SPEED = 0.005  # rad/s: a joint commanded faster than this is moving
 MOVING_TAIL_S = 0.3  # s: its signals count this long before and after it moves
 CACHE_SIZE = 256  # residual vectors kept (a few tens of kB each)
 FD_STEP = 0.05  # forward-difference step, relative to the parameter's scale (stick-slip makes the residual rough below that)
-
-
-class IdentificationError(PlirError):
-    """Identification cannot run as asked (names the parameter, bound or log)."""
 
 
 def check_names(names) -> tuple[str, ...]:

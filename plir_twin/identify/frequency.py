@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plir_twin.exceptions import PlirError
+from plir_twin.exceptions import IdentificationError
 from plir_twin.model.mjcf import configuration
 
 #: Frequencies of Section 5.3.2's test: 2.2 to 22 rad/s, nine log-spaced points.
@@ -61,10 +61,6 @@ FREQUENCIES_RAD_S: tuple[float, ...] = tuple(float(w) for w in np.geomspace(2.2,
 #: plus R i stays below the 12 V supply at 22 rad/s (arms: 0.3 x 9.27 + 1.0 x 4.0 = 6.8 V).
 DEFAULT_VELOCITY = {"arm": 0.3, "core": 0.6}
 DEFAULT_MAX_AMPLITUDE = {"arm": 0.1, "core": 0.15}
-
-
-class IdentificationError(PlirError):
-    """A sweep or a log does not support a frequency-response estimate (names the frequency or window)."""
 
 
 @dataclass(frozen=True)

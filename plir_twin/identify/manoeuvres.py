@@ -33,6 +33,7 @@ their command.
 
 from __future__ import annotations
 
+from plir_twin.exceptions import IdentificationError
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import configuration
 from plir_twin.params import ACTUATORS, Params, overlay_text
@@ -112,7 +113,7 @@ def breakaway_test(gripper: str = "front", ramp_s: float = 2.0, hold_s: float = 
     if joint is not None:
         names = configuration(gripper).joints
         if joint not in names:
-            raise ValueError(f"unknown joint {joint!r}: one of {', '.join(names)}")
+            raise IdentificationError(f"break-away test ({gripper} gripper detached): unknown joint {joint!r} (one of {', '.join(names)})")
         moves = tuple(m for m in BREAKAWAY_RAMPS if m[0] == names.index(joint))
         label = f"break-away test of {joint} ({gripper} gripper detached)"
     return _out_and_back(gripper, moves, ramp_s, hold_s, label, repeats)

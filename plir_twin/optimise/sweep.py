@@ -26,18 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.exceptions import PlirError
-from plir_twin.io import write_text_atomic
+from plir_twin.exceptions import PlirError, SweepError
+from plir_twin.io import output_error, write_text_atomic
 from plir_twin.params import Params
 from plir_twin.scenario import Scenario
 from plir_twin.trajectory.spline import KAPPA_S
 
 #: Default grids (Sections 4.1.1 and 4.2.1): TRO r'_0 0.015..0.085 s at 1 ms; ITO r_i 0.1..4 s at 0.1 s.
 DEFAULT_GRID = {"tro": (0.015, 0.085, 0.001), "ito": (0.1, 4.0, 0.1)}
-
-
-class SweepError(PlirError):
-    """A sweep cannot run as asked (grid, checkpoint or cluster)."""
 
 
 def parse_grid(text: str) -> tuple[float, float, float]:
@@ -191,9 +187,12 @@ class Checkpoint:
                     except json.JSONDecodeError:
                         continue  # a line cut by a kill: that point is recomputed
                     self.done[_key(rec["x"])] = rec
-        path.parent.mkdir(parents=True, exist_ok=True)
-        new = not path.exists() or path.stat().st_size == 0
-        self._fh = open(path, "a", encoding="utf-8")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            new = not path.exists() or path.stat().st_size == 0
+            self._fh = open(path, "a", encoding="utf-8")
+        except OSError as exc:
+            raise output_error(path, exc) from exc
         if new:
             self._write({"fingerprint": fingerprint})
         elif not path.read_text().endswith("\n"):

@@ -23,15 +23,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plir_twin.exceptions import PlirError
+from plir_twin.exceptions import PlanningError
 
 RESOLUTION_M = 0.01
 BOUNDS = ((-0.35, 0.05), (-0.4, 0.4), (0.0, 0.9))  # x, y, z (Section 2.4)
 _EPS = 1e-9
-
-
-class PlanningError(PlirError):
-    """No admissible path, or a start/goal that cannot be planned from."""
 
 
 def segment_hits_box(p0, p1, lo, hi) -> bool:

@@ -37,7 +37,11 @@ def waypoint_times(intervals) -> np.ndarray:
     if not np.all(np.isfinite(r)) or np.any(r <= 0):
         bad = int(np.flatnonzero(~np.isfinite(r) | (r <= 0))[0])
         raise ScenarioError(f"interval_times[{bad}] must be a positive number of seconds, got {r[bad]}")
-    return np.concatenate(([0.0], np.cumsum(r)))
+    with np.errstate(over="ignore"):
+        t = np.concatenate(([0.0], np.cumsum(r)))
+    if not np.isfinite(t[-1]):
+        raise ScenarioError(f"interval_times: their sum overflows ({r.tolist()} s)")
+    return t
 
 
 def knot_vector(t_wp, degree: int) -> np.ndarray:
@@ -76,7 +80,11 @@ def interpolate(t_wp, theta_wp, degree: int = 5) -> BSpline:
         raise ScenarioError("waypoint times must increase strictly")
     zero = np.zeros(y.shape[1])
     ends = [(1, zero)] if degree == 3 else [(1, zero), (2, zero)]
-    return make_interp_spline(t, y, k=degree, t=knot_vector(t, degree), bc_type=(ends, ends))
+    try:
+        return make_interp_spline(t, y, k=degree, t=knot_vector(t, degree), bc_type=(ends, ends))
+    except (ValueError, np.linalg.LinAlgError) as exc:  # scipy's collocation overflows for absurd waypoint times
+        raise ScenarioError(f"interpolating spline of degree {degree} through waypoint times {t[0]:g}..{t[-1]:g} s "
+                            f"has no finite solution ({exc}): check interval_times") from None
 
 
 def approximate(t_wp, theta_wp, degree: int = 5) -> BSpline:
@@ -107,7 +115,7 @@ def fit(t_wp, theta_wp, degree: int = 5, method: str = "interpolate") -> BSpline
 def scale_time(spline: BSpline, lam: float) -> BSpline:
     """The same path with its knot vector divided by ``lam`` (eq. 2.20): velocities x lam, accelerations x lam^2."""
     if not lam > 0:
-        raise ValueError(f"time-scaling factor must be positive, got {lam}")
+        raise ScenarioError(f"spline time scaling: the factor lambda must be a positive number, got {lam}")
     return BSpline(spline.t / lam, spline.c, spline.k, extrapolate=False)
 
 

@@ -229,7 +229,7 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
 
     import numpy as np
 
-    from plir_twin.io import OUTPUT_MODE
+    from plir_twin.io import OUTPUT_MODE, output_error
 
     plan = []
     for rec, obstacles, z in segments:
@@ -248,16 +248,21 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
             sr.close()
         offset += float(times[-1] - rec.time_s[0]) + 1.0 / fps
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)
+    except OSError as exc:
+        raise output_error(path, exc) from exc
     os.close(fd)
     try:
         _write_mp4(tmp, frames, fps)
         os.chmod(tmp, OUTPUT_MODE)  # mkstemp makes 0600; a video gets the mode of every other output
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise output_error(path, exc) from exc
         raise
     return path
 
