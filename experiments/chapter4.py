@@ -40,7 +40,7 @@ NOTE = "twin (MuJoCo): chosen geometry and masses, see models/README.md; no hard
 
 def tro_case(key: str, scenario_file: str, out: Path, p: Params) -> dict:
     sc = load(SCENARIOS / scenario_file)
-    land = sweep(spec_from(sc, "tro", "id", None, p), out / "landscapes" / key, resume=True, progress=False)
+    land = sweep(spec_from(sc, "tro", "id", None, p), out / "landscapes" / key, resume=True)
     opt = optimise(sc, "tro", "id", p)
     x = np.array([pt[0] for pt in land["points"]])
     y = np.array([v if v is not None else np.nan for v in land["values"]])
@@ -76,7 +76,7 @@ def tro_case(key: str, scenario_file: str, out: Path, p: Params) -> dict:
 
 def ito_case(model: str, out: Path, p: Params, step: float) -> dict:
     sc = load(SCENARIOS / "tro_trajectory_1.toml")
-    land = sweep(spec_from(sc, "ito", model, f"0.1:4.0:{step}", p), out / "landscapes" / f"ito_{model}_{step}", resume=True, progress=False)
+    land = sweep(spec_from(sc, "ito", model, f"0.1:4.0:{step}", p), out / "landscapes" / f"ito_{model}_{step}", resume=True)
     opt = optimise(sc, "ito", model, p)
     axes = np.array(land["grid"]["axes"][0])
     n = len(axes)

@@ -30,3 +30,23 @@ def run_plir(*args, cwd=None, env=None):
 @pytest.fixture
 def plir():
     return run_plir
+
+
+class RecordingProgress:
+    """A :class:`plir_twin.progress.Progress` that keeps what it is told, one dict per task started."""
+
+    def __init__(self):
+        self.tasks = []
+
+    def start(self, total, desc=""):
+        self.tasks.append({"total": total, "desc": desc, "done": 0, "updates": 0, "postfix": {}, "closed": False})
+
+    def update(self, n=1, **postfix):
+        task = self.tasks[-1]
+        assert not task["closed"], "update after close"
+        task["done"] += n
+        task["updates"] += 1
+        task["postfix"] = postfix or task["postfix"]
+
+    def close(self):
+        self.tasks[-1]["closed"] = True

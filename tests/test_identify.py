@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import RecordingProgress
 from plir_twin.apps.cli import main
 from plir_twin.exceptions import ParameterError
 from plir_twin.identify.fit import check_names, identify, identify_multistart, start_points
@@ -89,9 +90,14 @@ def test_start_points_are_seeded_and_inside_the_bounds():
 
 def test_multistart_keeps_the_best_fit(synthetic_log):
     truth, log = synthetic_log
+    progress = RecordingProgress()
     best, runs = identify_multistart([log], ["front_arm.coulomb_friction"], starts=2, seed=1, workers=1,
-                                     sensors="ideal", current_cutoff_hz=None, max_iterations=8)
+                                     sensors="ideal", current_cutoff_hz=None, max_iterations=8, progress=progress)
     assert len(runs) == 2 and runs[0].start != runs[1].start
+    # fits one after another in this process: each reports its pattern-search iterations, with the cost
+    assert [(t["total"], t["desc"], t["closed"]) for t in progress.tasks] == [(8, "fit iterations", True)] * 2
+    for t in progress.tasks:
+        assert 1 <= t["done"] <= 8 and t["postfix"]["cost"] > 0
     assert best.cost == min(r.cost for r in runs)
     assert best.rollouts == sum(r.rollouts for r in runs)
     assert best.estimates["front_arm.coulomb_friction"] == pytest.approx(truth["front_arm.coulomb_friction"], rel=0.03)

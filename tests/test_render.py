@@ -7,6 +7,7 @@ import stat
 import numpy as np
 import pytest
 
+from conftest import RecordingProgress
 from plir_twin.viz.render import contact_sheet, read_video, render_video, select_backend
 from plir_twin.scenario import Box, from_waypoints
 from plir_twin.sim.closed_loop import Options, simulate
@@ -37,6 +38,13 @@ def test_video_decodes_with_the_expected_frames_and_motion(record, tmp_path):
     assert np.linalg.norm(c1 - c0) > 30
 
 
+def test_render_reports_its_frames(record, tmp_path):
+    progress = RecordingProgress()
+    video = read_video(render_video(record, tmp_path / "p.mp4", fps=5, width=160, height=128, progress=progress))
+    assert progress.tasks == [{"total": len(video), "desc": "p.mp4 frames", "done": len(video), "updates": len(video),
+                               "postfix": {}, "closed": True}]
+
+
 def test_follow_camera_and_contact_sheet(record, tmp_path):
     video = read_video(render_video(record, tmp_path / "f.mp4", camera="follow", fps=10, width=320, height=240))
     assert video.shape[1:] == (240, 320, 3) and video.std() > 15
@@ -60,6 +68,9 @@ def test_demo_end_to_end(plir, tmp_path):
     """The main job: the automatic clamp pass, front then rear, planned, optimised, simulated, rendered, reported."""
     rc, out, err = plir("demo", "--out", tmp_path)
     assert rc == 0, err
+    # the step lines on stdout; the frames' progress bar only on a terminal (here stderr is a pipe: nothing)
+    assert "[3/5] video of the whole pass" in out and "[5/5] metrics and report" in out and "frames" not in out
+    assert err == ""
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     report = (tmp_path / "report.md").read_text()
     front, rear = metrics["manoeuvres"]

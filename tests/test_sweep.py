@@ -15,7 +15,7 @@ from plir_twin.scenario import from_waypoints
 from plir_twin.exceptions import SweepError
 from plir_twin.optimise.sweep import SweepSpec, parse_grid, run, spec_from
 
-from conftest import ROOT
+from conftest import ROOT, RecordingProgress
 
 TRAJ1 = from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], name="traj 1")
 
@@ -37,12 +37,26 @@ def test_local_landscape_matches_direct_evaluation(tmp_path):
     from plir_twin.optimise.intervals import Objective
 
     spec = spec_from(TRAJ1, "tro", "id", "0.03:0.08:0.01")
-    result = run(spec, tmp_path / "a", workers=2, chunk=2, progress=False)
+    result = run(spec, tmp_path / "a", workers=2, chunk=2)
     obj = Objective(TRAJ1, Params(), "tro", "id")
     direct = [obj([x]) for x in (0.03, 0.04, 0.05, 0.06, 0.07, 0.08)]
     np.testing.assert_allclose(result["values"], direct, rtol=1e-12)
     assert result["global_min"]["charge_C"] == pytest.approx(min(direct))
     assert json.loads((tmp_path / "a" / "landscape.json").read_text())["values"] == result["values"]
+
+
+def test_landscape_reports_the_points_it_computes_and_the_best_cost(tmp_path):
+    spec = spec_from(TRAJ1, "tro", "id", "0.03:0.08:0.01")
+    progress = RecordingProgress()
+    result = run(spec, tmp_path / "p", workers=1, chunk=2, progress=progress)
+    [t] = progress.tasks
+    assert (t["total"], t["done"], t["updates"], t["desc"], t["closed"]) == (6, 6, 3, "landscape points", True)
+    assert t["postfix"] == {"best_cost_C": result["global_min"]["cost_C"]}
+    progress = RecordingProgress()
+    again = run(spec, tmp_path / "p", workers=1, resume=True, progress=progress)  # all from the checkpoint
+    assert again["values"] == result["values"]
+    assert progress.tasks == [{"total": 0, "desc": "landscape points (6 from the checkpoint)", "done": 0, "updates": 0,
+                               "postfix": {}, "closed": True}]
 
 
 def _start(out, extra=()):
@@ -89,16 +103,16 @@ def test_dask_local_cluster(tmp_path):
 
     spec = spec_from(TRAJ1, "tro", "id", "0.03:0.08:0.01")
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        result = run(spec, tmp_path / "d", scheduler=cluster.scheduler_address, chunk=2, progress=False)
-    local = run(spec, tmp_path / "l", workers=1, progress=False)
+        result = run(spec, tmp_path / "d", scheduler=cluster.scheduler_address, chunk=2)
+    local = run(spec, tmp_path / "l", workers=1)
     assert result["values"] == local["values"] and result["scheduler"]
 
 
 def test_closed_loop_landscape_batches(tmp_path):
     spec = spec_from(TRAJ1, "ito", "full", "0.9:1.3:0.2")
-    result = run(spec, tmp_path / "f", workers=1, chunk=9, progress=False)
+    result = run(spec, tmp_path / "f", workers=1, chunk=9)
     assert len(result["values"]) == 9 and all(v is not None for v in result["values"])
-    id_result = run(spec_from(TRAJ1, "ito", "id", "0.9:1.3:0.2"), tmp_path / "i", workers=1, progress=False)
+    id_result = run(spec_from(TRAJ1, "ito", "id", "0.9:1.3:0.2"), tmp_path / "i", workers=1)
     assert min(result["charge_C"]) > min(id_result["charge_C"])
 
 

@@ -37,6 +37,13 @@ def _params(args):
     return load(args.params)
 
 
+def _bar(quiet: bool = False):
+    """The progress bar of a long command (tqdm on stderr; drawn only when stderr is a terminal)."""
+    from plir_twin.apps.progress_bar import Bar
+
+    return Bar(quiet=quiet)
+
+
 def _round(x, n=6):
     return [round(float(v), n) for v in x]
 
@@ -279,7 +286,7 @@ def cmd_landscape(args) -> int:
     scenario = load_scenario(args.scenario)
     spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
     out = Path(args.out) if args.out else Path("renders") / "landscape" / f"{Path(args.scenario).stem}_{args.method}_{args.model}"
-    result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=not args.json)
+    result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=_bar(quiet=args.json))
     result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")]
     if args.json:
         print(json.dumps(result))
@@ -336,7 +343,7 @@ def cmd_demo(args) -> int:
     from plir_twin.apps.demo import run
 
     print(f"plir demo: rendering with {backend}; outputs in {args.out}/")
-    metrics = run(Path(args.out), _params(args))
+    metrics = run(Path(args.out), _params(args), log=print, progress=_bar())
     print(f"done in {time.perf_counter() - t0:.1f} s:")
     for m in metrics["manoeuvres"]:
         print(f"  {m['gripper']} gripper: r = {', '.join(f'{v:.2f}' for v in m['interval_times_s'])} s, {m['duration_s']:.2f} s; "
@@ -350,7 +357,6 @@ def cmd_reproduce(args) -> int:
     from plir_twin.viz.render import select_backend
 
     select_backend()
-    from plir_twin.apps.demo import _progress
     from plir_twin.apps.reproduce import CASES, run
 
     names = list(CASES) if args.name == "all" else [args.name]
@@ -359,7 +365,7 @@ def cmd_reproduce(args) -> int:
     if args.actual and len(names) > 1:
         raise UsageError("--actual takes the log of one manoeuvre: name one reproduction")
     for name in names:
-        m = run(name, Path(args.out_root) / name, _params(args), actual=args.actual, progress=_progress)
+        m = run(name, Path(args.out_root) / name, _params(args), actual=args.actual, log=print, progress=_bar())
         print(f"{name}: {m['wall_s']:.1f} s; report {Path(args.out_root) / name / 'report.md'}")
     return 0
 
@@ -384,7 +390,8 @@ def cmd_render(args) -> int:
     if width <= 0 or height <= 0 or args.fps <= 0:
         raise UsageError(f"--size and --fps must be positive, got {args.size!r} at {args.fps} fps")
     path = render_video(record, args.out, _params(args), obstacles, args.camera, fps=args.fps, width=width, height=height,
-                        title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)")
+                        title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)",
+                        progress=_bar())
     print(f"wrote {path}")
     return 0
 
@@ -428,7 +435,7 @@ def cmd_identify(args) -> int:
         logs, names, starts=args.starts, seed=args.seed, workers=args.workers, scheduler=args.scheduler, base=base,
         start=start, bounds=bounds, sensors=args.sensors, current_cutoff_hz=args.cutoff or None,
         integrator_off_at_setpoint=args.integrator_off_at_setpoint, max_iterations=args.max_iterations,
-        log_names=[str(p) for p in args.logs], replay_spikes_A=args.replay_spikes,
+        log_names=[str(p) for p in args.logs], replay_spikes_A=args.replay_spikes, progress=_bar(quiet=args.json),
     )
     doc = best.to_json()
     doc["starts"] = [{"start": r.start, "estimates": r.estimates, "cost": r.cost} for r in runs]

@@ -12,7 +12,6 @@ with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metr
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -20,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from plir_twin.io import write_text_atomic
+from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import scenario_label, scenario_path
 
 SCENARIO = scenario_path("clamp_auto.toml")
@@ -39,19 +39,8 @@ representation", harmless there because the AABB over-bounds the clamp (Section 
 """
 
 
-def _progress(label: str):
-    tty = sys.stdout.isatty()
-
-    def report(k: int, n: int) -> None:
-        if tty:
-            print(f"\r  {label}: frame {k}/{n}", end="" if k < n else "\n", flush=True)
-        elif k == n:
-            print(f"  {label}: {n} frames", flush=True)
-
-    return report
-
-
-def run(out: Path, params=None, log=print) -> dict:
+def run(out: Path, params=None, log: Log = silent, progress: Progress | None = None) -> dict:
+    """The demo into ``out``; ``log`` gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames."""
     from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
     from plir_twin.plan.collision import CollisionChecker
     from plir_twin.sim.labstandin import ACTUAL_LABEL, record_from_log, run as stand_in, window_charge
@@ -99,8 +88,8 @@ def run(out: Path, params=None, log=print) -> dict:
     segments = [(r["sim"], r["boxes"], None if r["manoeuvre"].gripper == "front" else z_front) for r in results]
     title = scenario.name
     videos = [
-        render_pass(segments, out / "pass_side.mp4", p, "side", title=title, note=SIM_NOTE, progress=_progress("side")),
-        render_pass(segments, out / "pass_follow.mp4", p, "follow", title=title, note=SIM_NOTE, progress=_progress("follow")),
+        render_pass(segments, out / "pass_side.mp4", p, "side", title=title, note=SIM_NOTE, progress=progress),
+        render_pass(segments, out / "pass_follow.mp4", p, "follow", title=title, note=SIM_NOTE, progress=progress),
     ]
     front = results[0]
     sheet = contact_sheet(front["sim"], out / "contact_sheet.png", SHEET_TIMES, p, front["boxes"], "side",

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from plir_twin.io import write_text_atomic
+from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path
 
 SCENARIOS = data_path("scenarios")
@@ -59,8 +60,9 @@ def _fmt(v, spec=".2f") -> str:
     return format(v, spec)
 
 
-def run(name: str, out: Path, params=None, actual: str | Path | None = None, log=print, progress=None) -> dict:
-    """Run one reproduction into ``out``; returns its metrics (also written to ``out/metrics.json``)."""
+def run(name: str, out: Path, params=None, actual: str | Path | None = None, log: Log = silent, progress: Progress | None = None) -> dict:
+    """Run one reproduction into ``out``; returns its metrics (also written to ``out/metrics.json``). ``log``
+    gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames."""
     from plir_twin.sim.labstandin import ACTUAL_LABEL, record_from_log, run as stand_in, window_charge
     from plir_twin.sim.logs import read as read_log
     from plir_twin.optimise.intervals import optimise
@@ -99,8 +101,8 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     title = f"{scenario.name}: ITO on the {model_word}"
     log(f"[{name}] video and contact sheet")
     videos = [
-        render_video(sim, out / "video_side.mp4", p, scenario.obstacles, "side", title=title, note=SIM_NOTE, progress=progress and progress("side")),
-        render_video(sim, out / "video_follow.mp4", p, scenario.obstacles, "follow", title=title, note=SIM_NOTE, progress=progress and progress("follow")),
+        render_video(sim, out / "video_side.mp4", p, scenario.obstacles, "side", title=title, note=SIM_NOTE, progress=progress),
+        render_video(sim, out / "video_follow.mp4", p, scenario.obstacles, "follow", title=title, note=SIM_NOTE, progress=progress),
     ]
     sheet = contact_sheet(sim, out / "contact_sheet.png", SHEET_TIMES, p, scenario.obstacles, "side",
                           title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in SHEET_TIMES)} s", note=SIM_NOTE)

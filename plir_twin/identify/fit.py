@@ -54,6 +54,7 @@ from scipy.signal import butter, filtfilt
 from plir_twin.exceptions import IdentificationError, ParameterError
 from plir_twin.sim.logs import LabLog
 from plir_twin.params import ACTUATORS, Params, overlay_text, spec
+from plir_twin.progress import NULL, Progress, task
 from plir_twin.sim.closed_loop import JointReference, Options, rollout_signals
 
 # Parameters a log can inform: the actuators' physics and the robot's geometry and masses.
@@ -376,7 +377,8 @@ def robust_cost(r: np.ndarray) -> float:
     return float(np.sum(_soft_l1(r)))
 
 
-def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0: float = 0.2, step_min: float = 0.01):
+def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0: float = 0.2, step_min: float = 0.01,
+                    progress: Progress = NULL):
     """Batched compass search (x relative to the start values).
 
     Every iteration steps all 2n neighbours x +- step_i e_i in ONE batch of rollouts. A move of
@@ -399,6 +401,7 @@ def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0:
     total, per_joint = problem.costs(problem.residuals_many([x])[0])
     step = np.full(n, step0)
     for it in range(max_iterations):
+        progress.update(cost=total)
         pts, moves = [], []
         for i in range(n):
             for sgn in (1.0, -1.0):
@@ -482,6 +485,7 @@ def identify(
     nthread: int | None = None,
     log_names: list[str] | None = None,
     replay_spikes_A: float | None = None,
+    progress: Progress | None = None,
 ) -> IdentificationResult:
     """Fit ``names`` to ``logs``; see the module docstring.
 
@@ -497,6 +501,7 @@ def identify(
     loop's own current steps are well below it (the break-away test's soft loop: 0.07 A per
     potentiometer step), not under the Table A.3/A.4 loops, whose derivative gain makes every
     potentiometer step a 3-5 A spike.
+    ``progress`` (:mod:`plir_twin.progress`): counts the pattern-search iterations, with the cost.
     """
     t0 = time.perf_counter()
     names = check_names(names)
@@ -561,7 +566,8 @@ def identify(
     r0 = fun(x0)
     if not np.all(np.isfinite(r0)):
         raise IdentificationError("the closed loop goes unstable with the start values on these logs: give other --start values")
-    x, message = _pattern_search(problem, x0, lb, ub, max_iterations)
+    with task(progress, max_iterations, "fit iterations") as bar:
+        x, message = _pattern_search(problem, x0, lb, ub, max_iterations, progress=bar)
     r = fun(x)
     J = jac(x)
     # identifiability from the Jacobian: zero columns and near-null directions
@@ -647,10 +653,12 @@ def start_points(names, first: dict[str, float], bounds: dict[str, tuple[float, 
 def identify_multistart(
     logs: list[LabLog], names, starts: int = 4, seed: int = 0, workers: int | None = None, scheduler: str | None = None,
     base: Params | None = None, start: dict[str, float] | None = None, bounds: dict[str, tuple[float, float]] | None = None,
-    **kwargs,
+    progress: Progress | None = None, **kwargs,
 ) -> tuple[IdentificationResult, list[IdentificationResult]]:
     """Several fits from different starts through the sweep executor (local workers or Dask); the best
-    (lowest cost) first, then all of them in start order. Rollouts and wall time of the best include all."""
+    (lowest cost) first, then all of them in start order. Rollouts and wall time of the best include all.
+    ``progress`` (:mod:`plir_twin.progress`): each fit's iterations where the fits run here one after
+    another, else the fits finished."""
     from plir_twin.optimise.sweep import map_tasks
 
     t0 = time.perf_counter()
@@ -667,10 +675,15 @@ def identify_multistart(
     kw = dict(kwargs)
     if several:
         kw.setdefault("nthread", 1)  # one core per fit when the fits run side by side
+    here = not several and scheduler is None  # the fits run in this process: each one reports its iterations
+    if here:
+        kw["progress"] = progress
     args = [(list(logs), names, dict(base.changed()), pt, full_bounds, kw) for pt in points]
     results: list[IdentificationResult | None] = [None] * len(points)
-    for i, res in map_tasks(_fit_task, args, workers=workers if several else 1, scheduler=scheduler, what="no fit was finished"):
-        results[i] = res
+    with task(None if here else progress, len(points), "fits") as bar:
+        for i, res in map_tasks(_fit_task, args, workers=workers if several else 1, scheduler=scheduler, what="no fit was finished"):
+            results[i] = res
+            bar.update(best_cost=min(r.cost for r in results if r is not None))
     done = [r for r in results if r is not None]
     best = min(done, key=lambda r: r.cost)
     best = dataclasses.replace(best, rollouts=sum(r.rollouts for r in done), batches=sum(r.batches for r in done),

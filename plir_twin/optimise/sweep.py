@@ -19,7 +19,6 @@ import hashlib
 import json
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 from plir_twin.exceptions import PlirError, SweepError
 from plir_twin.io import output_error, write_text_atomic
 from plir_twin.params import Params
+from plir_twin.progress import Progress, resolve
 from plir_twin.scenario import Scenario
 from plir_twin.trajectory.spline import KAPPA_S
 
@@ -211,18 +211,6 @@ class Checkpoint:
         self._fh.close()
 
 
-def _progress(done: int, total: int, t0: float) -> None:
-    if not sys.stderr.isatty():
-        return
-    rate = done / max(time.perf_counter() - t0, 1e-9)
-    width = 30
-    filled = int(width * done / max(total, 1))
-    sys.stderr.write(f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total} points, {rate:.1f}/s")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
-
-
 def run(
     spec: SweepSpec,
     out: str | Path,
@@ -230,9 +218,13 @@ def run(
     scheduler: str | None = None,
     resume: bool = False,
     chunk: int | None = None,
-    progress: bool = True,
+    progress: Progress | None = None,
 ) -> dict:
-    """Run (or finish) a sweep; returns the landscape document also written to ``out/landscape.json``."""
+    """Run (or finish) a sweep; returns the landscape document also written to ``out/landscape.json``.
+
+    ``progress`` (:mod:`plir_twin.progress`) counts the points computed (not those read back from the
+    checkpoint), with the best cost so far.
+    """
     spec.validate()
     out = Path(out)
     points = spec.points()
@@ -250,6 +242,9 @@ def run(
     chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
     t0 = time.perf_counter()
     computed = 0
+    best_cost = math.inf
+    bar = resolve(progress)
+    bar.start(len(todo), "landscape points" + (f" ({reused} from the checkpoint)" if reused else ""))
     try:
         if scheduler:
             args = [(doc, [list(map(float, x)) for x in c]) for c in chunks]
@@ -260,9 +255,10 @@ def run(
             for rec in batch:
                 ck.add(rec)
                 computed += 1
-            if progress:
-                _progress(reused + computed, len(points), t0)
+                best_cost = min(best_cost, rec.get("cost_C", math.inf))
+            bar.update(len(batch), **({"best_cost_C": best_cost} if math.isfinite(best_cost) else {}))
     finally:
+        bar.close()
         ck.close()
     wall = time.perf_counter() - t0
     values = [ck.done[_key(p)] for p in points]

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from plir_twin.exceptions import RenderError
+from plir_twin.progress import Progress, task
 
 BACKENDS = ("egl", "osmesa")
 _PROBE = "import mujoco; c = mujoco.GLContext(64, 64); c.make_current(); c.free()"
@@ -216,15 +217,17 @@ def read_video(path) -> "np.ndarray":
 
 
 def render_video(record, path, params=None, obstacles=(), camera: str = "side", fps: int = 30, width: int = 640,
-                 height: int = 480, title: str = "", note: str = "", progress=None) -> Path:
-    """An MP4 of a record from ``camera`` ('side', 'oblique' or 'follow'), written atomically."""
+                 height: int = 480, title: str = "", note: str = "", progress: Progress | None = None) -> Path:
+    """An MP4 of a record from ``camera`` ('side', 'oblique' or 'follow'), written atomically;
+    ``progress`` (:mod:`plir_twin.progress`) counts its frames."""
     return render_pass([(record, obstacles, None)], path, params, camera, fps, width, height, title, note, progress)
 
 
 def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30, width: int = 640, height: int = 480,
-                title: str = "", note: str = "", progress=None) -> Path:
+                title: str = "", note: str = "", progress: Progress | None = None) -> Path:
     """One MP4 of several manoeuvres in turn: ``segments`` are (record, obstacles, front_gripper_z), the
-    last None for a front manoeuvre; a rear one is drawn from the same physical viewpoint."""
+    last None for a front manoeuvre; a rear one is drawn from the same physical viewpoint. ``progress``
+    (:mod:`plir_twin.progress`) counts the frames drawn."""
     import tempfile
 
     import numpy as np
@@ -236,17 +239,17 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
         plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps)))
     total = sum(len(p[3]) for p in plan)
     frames, offset = [], 0.0
-    for rec, obstacles, z, times in plan:
-        sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z)
-        label = f"{rec.gripper} gripper"
-        try:
-            for t in times:
-                frames.append(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note]))
-                if progress:
-                    progress(len(frames), total)
-        finally:
-            sr.close()
-        offset += float(times[-1] - rec.time_s[0]) + 1.0 / fps
+    with task(progress, total, f"{Path(path).name} frames") as bar:
+        for rec, obstacles, z, times in plan:
+            sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z)
+            label = f"{rec.gripper} gripper"
+            try:
+                for t in times:
+                    frames.append(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note]))
+                    bar.update()
+            finally:
+                sr.close()
+            offset += float(times[-1] - rec.time_s[0]) + 1.0 / fps
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
