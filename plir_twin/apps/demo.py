@@ -11,8 +11,6 @@ with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metr
 
 from __future__ import annotations
 
-import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -21,6 +19,7 @@ import numpy as np
 
 from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
 from plir_twin.sim.labstandin import ACTUAL_LABEL
+from plir_twin.progress import Log, Progress, silent
 from plir_twin.tables import markdown_table
 from plir_twin.resources import scenario_label, scenario_path
 
@@ -38,18 +37,6 @@ one); the closed loop's lag adds to it. The lab test had the same kind of violat
 representation", harmless there because the AABB over-bounds the clamp (Section 6.1.1, Figure 6.3).
 
 """
-
-
-def _progress(label: str):
-    tty = sys.stdout.isatty()
-
-    def report(k: int, n: int) -> None:
-        if tty:
-            print(f"\r  {label}: frame {k}/{n}", end="" if k < n else "\n", flush=True)
-        elif k == n:
-            print(f"  {label}: {n} frames", flush=True)
-
-    return report
 
 
 def _plan(scenario, p, log):
@@ -129,8 +116,9 @@ Files: {', '.join(x.name for x in files)}, metrics.json, actual_log_front.csv, a
 """
 
 
-def run(out: Path, params=None, log=print) -> dict:
-    """The automatic clamp pass into ``out``: plan, optimise and roll out both manoeuvres, video, figures, report."""
+def run(out: Path, params=None, log: Log = silent, progress: Progress | None = None) -> dict:
+    """The automatic clamp pass into ``out``: plan, optimise and roll out both manoeuvres, video, figures, report.
+    ``log`` gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames."""
     from plir_twin.params import Params
     from plir_twin.scenario import load
     from plir_twin.sim.evaluator import ClosedLoopEvaluator
@@ -150,7 +138,7 @@ def run(out: Path, params=None, log=print) -> dict:
         log(f"      r = {np.round(r.sim.interval_times_s, 2).tolist()} s, J = {r.sim.charge_C:.2f} C simulated ({r.opt.evaluations} rollouts)")
     log("[3/5] video of the whole pass: side camera and one following the moving gripper")
     segments = [(r.sim, r.boxes, None if m.gripper == "front" else z_front) for m, r in results]
-    videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, title=scenario.name, note=SIM_NOTE, progress=_progress(cam))
+    videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, title=scenario.name, note=SIM_NOTE, progress=progress)
               for cam in ("side", "follow")]
     front = results[0][1]
     sheet = contact_sheet(front.sim, out / "contact_sheet.png", SHEET_TIMES, p, front.boxes, "side",

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
+from plir_twin.progress import Log, Progress, silent
 from plir_twin.tables import markdown_table
 from plir_twin.resources import data_path
 
@@ -97,8 +98,9 @@ Files: {', '.join(pth.name for pth in files)}, metrics.json{', actual_log.csv' i
 """
 
 
-def run(name: str, out: Path, params=None, actual: str | Path | None = None, log=print, progress=None) -> dict:
-    """Run one reproduction into ``out``; returns its metrics (also written to ``out/metrics.json``)."""
+def run(name: str, out: Path, params=None, actual: str | Path | None = None, log: Log = silent, progress: Progress | None = None) -> dict:
+    """Run one reproduction into ``out``; returns its metrics (also written to ``out/metrics.json``). ``log``
+    gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames."""
     from plir_twin.exceptions import ScenarioError
     from plir_twin.params import Params
     from plir_twin.scenario import load
@@ -121,7 +123,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     log(f"[{name}] optimum r = {np.round(r.opt.command.interval_times_s, 3).tolist()} s ({r.opt.evaluations} evaluations); closed loop J = {sim.charge_C:.2f} C")
     log(f"[{name}] video and contact sheet")
     videos = [render_video(sim, out / f"video_{cam}.mp4", p, scenario.obstacles, cam, title=title, note=SIM_NOTE,
-                           progress=progress and progress(cam)) for cam in ("side", "follow")]
+                           progress=progress) for cam in ("side", "follow")]
     sheet = contact_sheet(sim, out / "contact_sheet.png", SHEET_TIMES, p, scenario.obstacles, "side",
                           title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in SHEET_TIMES)} s", note=SIM_NOTE)
     twin = {

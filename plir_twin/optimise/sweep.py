@@ -19,25 +19,21 @@ import hashlib
 import json
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from plir_twin.exceptions import PlirError
-from plir_twin.io import write_text_atomic
+from plir_twin.exceptions import PlirError, SweepError
+from plir_twin.io import output_error, write_text_atomic
 from plir_twin.params import Params
+from plir_twin.progress import Progress, resolve
 from plir_twin.scenario import Scenario
 from plir_twin.trajectory.spline import KAPPA_S
 
 #: Default grids (Sections 4.1.1 and 4.2.1): TRO r'_0 0.015..0.085 s at 1 ms; ITO r_i 0.1..4 s at 0.1 s.
 DEFAULT_GRID = {"tro": (0.015, 0.085, 0.001), "ito": (0.1, 4.0, 0.1)}
-
-
-class SweepError(PlirError):
-    """A sweep cannot run as asked (grid, checkpoint or cluster)."""
 
 
 def parse_grid(text: str) -> tuple[float, float, float]:
@@ -193,9 +189,12 @@ class Checkpoint:
                     except json.JSONDecodeError:
                         continue  # a line cut by a kill: that point is recomputed
                     self.done[_key(rec["x"])] = rec
-        path.parent.mkdir(parents=True, exist_ok=True)
-        new = not path.exists() or path.stat().st_size == 0
-        self._fh = open(path, "a", encoding="utf-8")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            new = not path.exists() or path.stat().st_size == 0
+            self._fh = open(path, "a", encoding="utf-8")
+        except OSError as exc:
+            raise output_error(path, exc) from exc
         if new:
             self._write({"fingerprint": fingerprint})
         elif not path.read_text().endswith("\n"):
@@ -214,18 +213,6 @@ class Checkpoint:
         self._fh.close()
 
 
-def _progress(done: int, total: int, t0: float) -> None:
-    if not sys.stderr.isatty():
-        return
-    rate = done / max(time.perf_counter() - t0, 1e-9)
-    width = 30
-    filled = int(width * done / max(total, 1))
-    sys.stderr.write(f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total} points, {rate:.1f}/s")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
-
-
 def run(
     spec: SweepSpec,
     out: str | Path,
@@ -233,9 +220,13 @@ def run(
     scheduler: str | None = None,
     resume: bool = False,
     chunk: int | None = None,
-    progress: bool = True,
+    progress: Progress | None = None,
 ) -> dict:
-    """Run (or finish) a sweep; returns the landscape document also written to ``out/landscape.json``."""
+    """Run (or finish) a sweep; returns the landscape document also written to ``out/landscape.json``.
+
+    ``progress`` (:mod:`plir_twin.progress`) counts the points computed (not those read back from the
+    checkpoint), with the best cost so far.
+    """
     spec.validate()
     out = Path(out)
     points = spec.points()
@@ -255,6 +246,9 @@ def run(
     chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
     t0 = time.perf_counter()
     computed = 0
+    best_cost = math.inf
+    bar = resolve(progress)
+    bar.start(len(todo), "landscape points" + (f" ({reused} from the checkpoint)" if reused else ""))
     try:
         if scheduler:
             args = [(doc, [list(map(float, x)) for x in c]) for c in chunks]
@@ -265,9 +259,10 @@ def run(
             for rec in batch:
                 ck.add(rec)
                 computed += 1
-            if progress:
-                _progress(reused + computed, len(points), t0)
+                best_cost = min(best_cost, rec.get("cost_C", math.inf))
+            bar.update(len(batch), **({"best_cost_C": best_cost} if math.isfinite(best_cost) else {}))
     finally:
+        bar.close()
         ck.close()
     wall = time.perf_counter() - t0
     values = [ck.done[_key(p)] for p in points]
