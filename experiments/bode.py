@@ -29,15 +29,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _common import output_dir, table, write_metrics  # noqa: E402
 from scipy.optimize import minimize_scalar  # noqa: E402
 
-from _common import output_dir, table, write_metrics  # noqa: E402
 from plir_twin.identify import frequency as fr  # noqa: E402
 from plir_twin.identify.design import actuator_model  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
+from plir_twin.params import Params  # noqa: E402
 from plir_twin.sim.labstandin import ACTUAL_LABEL, hidden_params  # noqa: E402
 from plir_twin.sim.logs import read as read_log  # noqa: E402
-from plir_twin.params import Params  # noqa: E402
 from plir_twin.viz.plots import save_figure  # noqa: E402
 
 JOINTS = {"rear_arm": "arm joint (Table A.1 actuator, Table A.3 PID)", "core": "core joint (Table A.2 actuator, Table A.4 PID)"}

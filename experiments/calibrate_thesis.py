@@ -21,8 +21,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
 from _common import parse_args, table, write_metrics  # noqa: E402
+
 from plir_twin.identify import calibrate as cal  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.params import Params, overlay_text  # noqa: E402

@@ -18,14 +18,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _common import SCENARIOS, parse_args, table, write_metrics  # noqa: E402
 
-from _common import parse_args, SCENARIOS, table, write_metrics  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.optimise.intervals import optimise  # noqa: E402
+from plir_twin.optimise.sweep import run as sweep  # noqa: E402
+from plir_twin.optimise.sweep import spec_from
 from plir_twin.params import Params  # noqa: E402
-from plir_twin.viz.plots import save_figure  # noqa: E402
 from plir_twin.scenario import load  # noqa: E402
-from plir_twin.optimise.sweep import run as sweep, spec_from  # noqa: E402
+from plir_twin.viz.plots import save_figure  # noqa: E402
 
 # Section 4.1.3, Tables 4.1 and 4.2
 DISS = {

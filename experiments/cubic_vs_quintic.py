@@ -5,13 +5,13 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-
 from _common import output_dir, table, write_metrics
+
 from plir_twin.io import write_text_atomic
 from plir_twin.params import Params
-from plir_twin.viz.plots import joint_panels, save_figure
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.solver import solve
+from plir_twin.viz.plots import joint_panels, save_figure
 
 WAYPOINTS = [(0, 0, 0.2), (0, 0.1, 0.4), (0, 0.1, 0.6), (0, 0, 0.8)]  # Section 2.3.3
 

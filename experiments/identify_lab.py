@@ -34,16 +34,16 @@ from __future__ import annotations
 import os
 import sys
 
+from _common import SCENARIOS, parse_args, table, write_metrics
 
-from _common import parse_args, SCENARIOS, table, write_metrics
-from plir_twin.sim import labstandin
 from plir_twin.identify.fit import fit_figure, identify, report_markdown, simulated_signals
-from plir_twin.io import write_text_atomic
 from plir_twin.identify.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.io import write_text_atomic
 from plir_twin.params import ACTUATORS, Params, overlay_text
-from plir_twin.viz.plots import plt, save_figure
 from plir_twin.scenario import load
+from plir_twin.sim import labstandin
 from plir_twin.sim.solver import solve
+from plir_twin.viz.plots import plt, save_figure
 
 KINDS = ("static_friction", "coulomb_friction", "backlash")
 TOLERANCE = {"static_friction": 0.10, "coulomb_friction": 0.10, "backlash": 0.20}  # the acceptance

@@ -9,12 +9,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
 from _common import output_dir, table, write_metrics  # noqa: E402
+
 from plir_twin.io import write_text_atomic  # noqa: E402
-from plir_twin.viz.plots import save_figure  # noqa: E402
 from plir_twin.scenario import from_waypoints  # noqa: E402
 from plir_twin.sim.solver import solve  # noqa: E402
+from plir_twin.viz.plots import save_figure  # noqa: E402
 
 WAYPOINTS = [(0, 0, 0.2), (0, 0.1, 0.4), (0, 0.1, 0.6), (0, 0, 0.8)]
 

@@ -22,17 +22,17 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _common import output_dir, table, write_metrics  # noqa: E402
 from scipy.optimize import brentq  # noqa: E402
 
-from _common import output_dir, table, write_metrics  # noqa: E402
 from plir_twin.identify.design import Loop, StepMetrics, freq_s, nichols_grid  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.model.kinematics import Kinematics  # noqa: E402
 from plir_twin.model.mjcf import configuration  # noqa: E402
 from plir_twin.params import Params  # noqa: E402
-from plir_twin.viz.plots import save_figure  # noqa: E402
 from plir_twin.sim.closed_loop import Options, simulate  # noqa: E402
 from plir_twin.trajectory.command import joint_reference  # noqa: E402
+from plir_twin.viz.plots import save_figure  # noqa: E402
 
 CASES = {"arm": ("rear_arm", "Table A.3", "arm joint"), "core": ("core", "Table A.4", "core joint")}
 LABELS_RAD_S = (1.0, 3.0, 10.0, 30.0, 100.0)

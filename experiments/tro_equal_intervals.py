@@ -5,11 +5,12 @@ from __future__ import annotations
 import sys
 
 from _common import SCENARIOS, output_dir, table, write_metrics
+
 from plir_twin.io import write_text_atomic
 from plir_twin.params import Params
-from plir_twin.viz.plots import joint_panels, save_figure
 from plir_twin.scenario import load
 from plir_twin.sim.solver import solve
+from plir_twin.viz.plots import joint_panels, save_figure
 
 DISSERTATION = {  # Section 4.1.3: non-optimised cost and trajectory time
     "tro_trajectory_1": {"charge_C": 2.52, "duration_s": 1.98},

@@ -11,7 +11,6 @@ from typing import Any
 
 from plir_twin.exceptions import OutputError
 
-
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 OUTPUT_MODE = 0o666 & ~_UMASK  # what open() would have given: the mode of every output file

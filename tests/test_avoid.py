@@ -4,11 +4,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from plir_twin.model.mjcf import build_model
 from plir_twin.plan.avoid import OK, avoid
 from plir_twin.plan.collision import CollisionChecker
-from plir_twin.model.mjcf import build_model
-from plir_twin.sim.evaluator import ClosedLoopEvaluator
 from plir_twin.scenario import Box, load
+from plir_twin.sim.evaluator import ClosedLoopEvaluator
 
 
 def _home_qpos():
@@ -83,7 +83,8 @@ def test_avoid_cli(plir, tmp_path):
     bad.write_text('waypoints = [[0, 0, 0.15], [0, 0, 1.2]]\n[[obstacle]]\nname = "vibration damper"\n[avoidance]\nmode = "manual"\n')
     rc, out, err = plir("avoid", bad)
     assert rc == 2 and "outside the planning workspace" in err
-    bad.write_text('waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n[[obstacle]]\nmin = [-0.35, -0.4, 0.3]\nmax = [0.05, 0.4, 0.32]\n[avoidance]\nmode = "manual"\ninflation = [0, 0, 0]\n')
+    bad.write_text('waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n[[obstacle]]\nmin = [-0.35, -0.4, 0.3]\nmax = [0.05, 0.4, 0.32]\n'
+                   '[avoidance]\nmode = "manual"\ninflation = [0, 0, 0]\n')
     rc, out, err = plir("avoid", bad)
     assert rc == 2 and "no admissible path" in err
 

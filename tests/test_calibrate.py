@@ -8,8 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
 from plir_twin.exceptions import EvaluationError
 from plir_twin.identify import calibrate as cal
 from plir_twin.params import Params, read_overlay
@@ -150,6 +150,7 @@ def test_the_shipped_calibrated_overlay_fits_the_dissertation_better_than_the_de
     """models/calibrated_thesis.toml (copied from the experiment's output) keeps its promise:
     the residual of the nine targets falls from about 2.8 to under 0.5 (solver's numbers)."""
     from conftest import ROOT
+
     from plir_twin.identify.calibrate import evaluate_targets
     from plir_twin.params import Params
 

@@ -270,10 +270,10 @@ def test_an_unnamed_oserror_exits_2_with_one_line_naming_the_file(monkeypatch, c
 def test_the_error_classes_are_one_hierarchy():
     import plir_twin
     from plir_twin import exceptions
+    from plir_twin.apps import cli
     from plir_twin.identify import calibrate, design, fit, frequency, manoeuvres
     from plir_twin.optimise import sweep
     from plir_twin.plan import graph
-    from plir_twin.apps import cli
 
     classes = _error_classes()
     assert {c.__name__ for c in classes} >= {"DesignError", "EvaluationError", "IdentificationError", "PlanningError",

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete, lfilter, tf2ss
 
-from plir_twin.sim import control
 from plir_twin.identify.design import (
     Controller,
     Loop,
@@ -20,6 +19,7 @@ from plir_twin.identify.design import (
     prefilter_discrete,
 )
 from plir_twin.params import Params
+from plir_twin.sim import control
 
 T = 0.015
 

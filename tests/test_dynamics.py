@@ -2,9 +2,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from plir_twin.sim.dynamics import IDModel, Limits, analyse_limits, charge, penalised_charge, sample_times
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
+from plir_twin.sim.dynamics import IDModel, Limits, analyse_limits, charge, penalised_charge, sample_times
 from plir_twin.sim.solver import solve, waypoint_angles
 from plir_twin.trajectory.spline import interpolate, waypoint_times
 
@@ -111,8 +111,8 @@ def test_torque_limit_binds_when_it_is_the_weakest():
 
 def test_speed_limit_formula_eq_2_21():
     lim = Limits.from_params(Params(), ("gripper", "rear_arm", "core", "front_arm"))
-    I = np.array([[0.0, 1.0, 0.0, 5.0]])
-    np.testing.assert_allclose(lim.speed_limit(I), [[12 / 9.272, 11 / 9.272, 12 / 3.612, 7 / 9.272]], rtol=1e-12)
+    current = np.array([[0.0, 1.0, 0.0, 5.0]])
+    np.testing.assert_allclose(lim.speed_limit(current), [[12 / 9.272, 11 / 9.272, 12 / 3.612, 7 / 9.272]], rtol=1e-12)
 
 
 def test_speed_factor_meets_the_limit_after_scaling():

@@ -8,8 +8,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
 from plir_twin.sim.labstandin import ACTUAL_LABEL
 from plir_twin.sim.logs import read as read_log
 

@@ -9,8 +9,8 @@ import pytest
 from plir_twin.exceptions import IdentificationError
 from plir_twin.identify import frequency as fr
 from plir_twin.identify.design import actuator_model
-from plir_twin.sim.logs import LabLog
 from plir_twin.params import Params
+from plir_twin.sim.logs import LabLog
 
 T = 0.015
 

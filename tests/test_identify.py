@@ -4,15 +4,15 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import RecordingProgress
+
 from plir_twin.apps.cli import main
 from plir_twin.exceptions import ParameterError
 from plir_twin.identify.fit import check_names, identify, identify_multistart, start_points
 from plir_twin.model.kinematics import Kinematics
-from plir_twin.sim.logs import LabLog
 from plir_twin.params import Params, read_overlay
 from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.sim.logs import LabLog
 from plir_twin.trajectory.command import joint_reference
 
 HOME = Kinematics().home
@@ -199,8 +199,8 @@ def test_breakaway_log_of_one_joint_recovers_its_static_friction_from_the_stand_
     """The break-away test (one joint's slow ramps under the soft loop) on the lab stand-in, its noise and dropped
     packets included: with the other parameters at the stand-in's values, the joint's static friction comes back
     within 10% of the hidden value (experiments/identify_lab.py's break-away stage, one joint)."""
-    from plir_twin.sim import labstandin
     from plir_twin.identify.manoeuvres import breakaway_controller, breakaway_test
+    from plir_twin.sim import labstandin
 
     soft = breakaway_controller()
     name = f"{joint}.static_friction"

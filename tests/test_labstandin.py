@@ -4,9 +4,9 @@ import tomllib
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
-from plir_twin.params import ACTUATORS, Params
+
+from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim import labstandin
 from plir_twin.sim.logs import STAND_IN, LabLog

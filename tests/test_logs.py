@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import LogFormatError
-from plir_twin.sim.logs import STAND_IN, LabLog, read
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.sim.logs import STAND_IN, LabLog, read
 from plir_twin.sim.solver import solve
 
 
@@ -43,7 +43,8 @@ def _header_index(lines):
     "edit, fragment",
     [
         (lambda L: L.__setitem__(_header_index(L), L[_header_index(L)].replace("core_meas_rad", "core_meas")), "missing column 'core_meas_rad'"),
-        (lambda L: L.__setitem__(_header_index(L) + 3, L[_header_index(L) + 3].replace(L[_header_index(L) + 3].split(",")[2], "abc", 1)), "column 'gripper_meas_rad': not a number: 'abc'"),
+        (lambda L: L.__setitem__(_header_index(L) + 3, L[_header_index(L) + 3].replace(L[_header_index(L) + 3].split(",")[2], "abc", 1)),
+         "column 'gripper_meas_rad': not a number: 'abc'"),
         (lambda L: L.__setitem__(_header_index(L) + 2, L[_header_index(L) + 2].replace(L[_header_index(L) + 2].split(",")[4], "nan", 1)), "must be finite"),
         (lambda L: L.__setitem__(_header_index(L) + 5, L[_header_index(L) + 2]), "time must increase strictly"),
         (lambda L: L.__setitem__(_header_index(L) + 4, ",".join(L[_header_index(L) + 4].split(",")[:-1])), "expected 14 cells, got 13"),

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import IdentificationError
-from plir_twin.model.kinematics import Kinematics
 from plir_twin.identify.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.model.kinematics import Kinematics
 from plir_twin.params import ACTUATORS, Params, read_overlay
 from plir_twin.sim.closed_loop import Options, simulate
 

@@ -6,12 +6,11 @@ import sys
 import mujoco
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import MODELS_DIR, actuator_current, build_model, configuration, model_files
 from plir_twin.params import ACTUATORS, Params
-
-from conftest import ROOT
 
 
 def test_generated_model_files_are_up_to_date():

@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
 
-from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.exceptions import ScenarioError
 from plir_twin.optimise.intervals import Objective, optimise
-from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
+from plir_twin.sim.evaluator import IDModelEvaluator
 
 TRAJ1 = [(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)]
 

@@ -1,5 +1,6 @@
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from plir_twin.exceptions import ParameterError
 from plir_twin.params import NAMES, Params, overlay_text, read_overlay, spec

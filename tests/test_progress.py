@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, RecordingProgress
+
 from plir_twin.progress import NULL, Progress, task
 
 PACKAGE = ROOT / "plir_twin"

@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from plir_twin.sim.record import ARRAYS, TrajectoryRecord
 from plir_twin.scenario import from_waypoints
+from plir_twin.sim.record import ARRAYS, TrajectoryRecord
 from plir_twin.sim.solver import solve
 
 

@@ -6,12 +6,12 @@ import stat
 
 import numpy as np
 import pytest
-
 from conftest import RecordingProgress
-from plir_twin.viz.render import contact_sheet, read_video, render_video, select_backend
+
 from plir_twin.scenario import Box, from_waypoints
 from plir_twin.sim.closed_loop import Options, simulate
 from plir_twin.sim.solver import solve
+from plir_twin.viz.render import contact_sheet, read_video, render_video, select_backend
 
 BOX = [Box("clamp", (-0.09, -0.08, 0.23), (0.04, 0.08, 0.55))]
 
@@ -105,8 +105,8 @@ def test_demo_end_to_end(plir, tmp_path):
 
 
 def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
-    from plir_twin.sim.labstandin import run as stand_in
     from plir_twin.scenario import load
+    from plir_twin.sim.labstandin import run as stand_in
 
     scenario = load("experiments/scenarios/jumper.toml")
     # any log in the format works as "actual"; a malformed one is refused with its line and column

@@ -8,8 +8,8 @@ from plir_twin.model.kinematics import Kinematics
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
-from plir_twin.trajectory.command import joint_reference
 from plir_twin.sim.solver import solve
+from plir_twin.trajectory.command import joint_reference
 
 JOINTS = ("gripper", "rear_arm", "core", "front_arm")
 HOME = Kinematics().home

@@ -9,14 +9,13 @@ import time
 
 import numpy as np
 import pytest
+from conftest import ROOT, RecordingProgress
 
-from plir_twin.sim.evaluator import IDModelEvaluator
-from plir_twin.params import Params
-from plir_twin.scenario import from_waypoints
 from plir_twin.exceptions import SweepError
 from plir_twin.optimise.sweep import SweepSpec, parse_grid, run, spec_from
-
-from conftest import ROOT, RecordingProgress
+from plir_twin.params import Params
+from plir_twin.scenario import from_waypoints
+from plir_twin.sim.evaluator import IDModelEvaluator
 
 TRAJ1 = from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], name="traj 1")
 
@@ -122,6 +121,7 @@ def test_bad_landscape_input_exits_2(plir, tmp_path):
     assert rc == 2 and "outside" in err and len(err.strip().splitlines()) == 1
     rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--grid", "1:0.5:0.1", "--out", tmp_path / "y")
     assert rc == 2 and "empty" in err
-    rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--grid", "0.5:0.7:0.1", "--scheduler", "tcp://127.0.0.1:9", "--out", tmp_path / "z")
+    rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--grid", "0.5:0.7:0.1", "--scheduler", "tcp://127.0.0.1:9",
+                        "--out", tmp_path / "z")
     assert rc == 2 and "cannot reach the Dask scheduler" in err and len(err.strip().splitlines()) == 1
     assert (tmp_path / "z" / "checkpoint.jsonl").exists()  # the (empty) checkpoint stays for a later run

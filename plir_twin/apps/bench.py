@@ -20,10 +20,10 @@ import time
 import mujoco
 import numpy as np
 
-from plir_twin.sim.dynamics import IDModel, sample_times
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.closed_loop import Options, initial_state, simulate, simulate_batch
+from plir_twin.sim.dynamics import IDModel, sample_times
 from plir_twin.sim.solver import solve
 from plir_twin.trajectory.spline import evaluate as eval_spline
 
@@ -123,11 +123,15 @@ def format_report(r: dict) -> str:
     return "\n".join(
         [
             f"plir bench: {r['trajectory']}; {r['cores']} cores",
-            f"  (a) rollout_overhead {r['rollout_overhead']:.3f}  (rollout {r['rollout_s'] * 1e3:.1f} ms / bare replay {r['bare_replay_s'] * 1e3:.1f} ms, {r['physics_steps']} steps)",
-            f"  (b) batch_speedup    {r['batch_speedup']:.3f}  ({r['batch_size']} sequential {r['sequential_64_s']:.2f} s / batch {r['batch_64_s']:.2f} s on {r['nthread']} threads; {r['rollouts_per_s_batch']:.0f} rollouts/s)",
+            f"  (a) rollout_overhead {r['rollout_overhead']:.3f}  (rollout {r['rollout_s'] * 1e3:.1f} ms / bare replay "
+            f"{r['bare_replay_s'] * 1e3:.1f} ms, {r['physics_steps']} steps)",
+            f"  (b) batch_speedup    {r['batch_speedup']:.3f}  ({r['batch_size']} sequential {r['sequential_64_s']:.2f} s / batch "
+            f"{r['batch_64_s']:.2f} s on {r['nthread']} threads; {r['rollouts_per_s_batch']:.0f} rollouts/s)",
             f"  (c) id_speedup       {r['id_speedup']:.1f}  (rollout / ID evaluation {r['id_evaluation_s'] * 1e3:.2f} ms)",
-            f"  (d) id_overhead      {r['id_overhead']:.3f}  (ID evaluation / bare mj_inverse {r['bare_inverse_s'] * 1e3:.2f} ms over {r['id_samples']} samples)",
-            f"  planning (clamp, 1 cm graph): Lazy Theta* median {r['plan_lazy_theta_star_median_s'] * 1e3:.0f} ms, {r['plan_lazy_theta_star_expansions']} expansions; "
+            f"  (d) id_overhead      {r['id_overhead']:.3f}  (ID evaluation / bare mj_inverse {r['bare_inverse_s'] * 1e3:.2f} ms "
+            f"over {r['id_samples']} samples)",
+            f"  planning (clamp, 1 cm graph): Lazy Theta* median {r['plan_lazy_theta_star_median_s'] * 1e3:.0f} ms, "
+            f"{r['plan_lazy_theta_star_expansions']} expansions; "
             f"A* median {r['plan_astar_median_s'] * 1e3:.0f} ms, {r['plan_astar_expansions']} expansions; graph {r['plan_graph_s'] * 1e3:.0f} ms",
         ]
     )

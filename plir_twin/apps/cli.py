@@ -223,9 +223,9 @@ def _nonnegative(text: str) -> float:
 
 
 def cmd_simulate(args) -> int:
-    from plir_twin.sim.logs import LabLog
     from plir_twin.scenario import load as load_scenario
     from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.logs import LabLog
     from plir_twin.sim.solver import solve
 
     if args.seed < 0:
@@ -280,8 +280,8 @@ def cmd_optimise(args) -> int:
 
 
 def cmd_landscape(args) -> int:
-    from plir_twin.scenario import load as load_scenario
     from plir_twin.optimise.sweep import run, spec_from
+    from plir_twin.scenario import load as load_scenario
 
     scenario = load_scenario(args.scenario)
     spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
@@ -306,7 +306,6 @@ def cmd_landscape(args) -> int:
 def cmd_avoid(args) -> int:
     from plir_twin.plan.avoid import run_cli_summary
     from plir_twin.scenario import load as load_scenario
-
     from plir_twin.sim.evaluator import evaluator
 
     scenario = load_scenario(args.scenario)
@@ -377,9 +376,9 @@ def cmd_render(args) -> int:
     from plir_twin.viz.render import select_backend
 
     select_backend()
+    from plir_twin.scenario import load as load_scenario
     from plir_twin.sim.record import TrajectoryRecord
     from plir_twin.viz.render import render_video
-    from plir_twin.scenario import load as load_scenario
 
     try:
         record = TrajectoryRecord.load(args.record)
@@ -423,8 +422,8 @@ def _bound(text: str):
 def cmd_identify(args) -> int:
     from plir_twin.identify.fit import fit_figure, identify_multistart, report_markdown, simulated_signals
     from plir_twin.io import write_json_atomic, write_text_atomic
-    from plir_twin.sim.logs import read as read_log
     from plir_twin.params import load
+    from plir_twin.sim.logs import read as read_log
     from plir_twin.viz.plots import save_figure
 
     if args.seed < 0:

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
-from plir_twin.sim.labstandin import ACTUAL_LABEL
 from plir_twin.progress import Log, Progress, silent
-from plir_twin.tables import markdown_table
 from plir_twin.resources import scenario_label, scenario_path
+from plir_twin.sim.labstandin import ACTUAL_LABEL
+from plir_twin.tables import markdown_table
 
 SCENARIO = scenario_path("clamp_auto.toml")
 SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)
@@ -97,6 +97,7 @@ def _report(scenario, rows: list[dict], files: list) -> str:
         )
     ])
     total = sum(e["charge_simulated_C"] for e in rows)
+    clearance = CLEARANCE if any(e["commanded_collision"] or e["simulated_collision"] for e in rows) else ""
     return f"""# {scenario.name}: the demo
 
 **Where the curves come from.** Commanded: the B-splines the optimiser chose. Simulated: the closed-loop twin.
@@ -108,7 +109,7 @@ Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the clo
 
 {table}
 
-{CLEARANCE if any(e["commanded_collision"] or e["simulated_collision"] for e in rows) else ""}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
+{clearance}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
 to (0, 0, 0.6): r = {fmt(DISSERTATION['front_interval_times_s'])} s, {DISSERTATION['front_duration_s']:.2f} s; its charge is not reported.
 `plir reproduce clamp_full` runs that test's own waypoints.
 

@@ -20,8 +20,8 @@ import numpy as np
 
 from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
 from plir_twin.progress import Log, Progress, silent
-from plir_twin.tables import markdown_table
 from plir_twin.resources import data_path
+from plir_twin.tables import markdown_table
 
 SCENARIOS = data_path("scenarios")
 SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)  # Figures 6.4-6.7
@@ -120,7 +120,8 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     log(f"[{name}] {scenario.name}: ITO on the {model_word}")
     r = run_manoeuvre(scenario, model, p, out, actual_log=actual)
     sim = r.sim
-    log(f"[{name}] optimum r = {np.round(r.opt.command.interval_times_s, 3).tolist()} s ({r.opt.evaluations} evaluations); closed loop J = {sim.charge_C:.2f} C")
+    log(f"[{name}] optimum r = {np.round(r.opt.command.interval_times_s, 3).tolist()} s ({r.opt.evaluations} evaluations); "
+        f"closed loop J = {sim.charge_C:.2f} C")
     log(f"[{name}] video and contact sheet")
     videos = [render_video(sim, out / f"video_{cam}.mp4", p, scenario.obstacles, cam, title=title, note=SIM_NOTE,
                            progress=progress) for cam in ("side", "follow")]

@@ -6,4 +6,6 @@ Submodules are imported lazily (a rendering backend must be chosen before MuJoCo
 
 from plir_twin._lazy import attach
 
-__getattr__, __all__ = attach(__name__, {'identify': 'fit'})
+__getattr__, __all__ = attach(__name__, {
+    'identify': 'fit',
+})

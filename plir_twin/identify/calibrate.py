@@ -45,16 +45,15 @@ import functools
 import math
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from scipy.optimize import brentq, least_squares
 
-from plir_twin.sim.dynamics import LIMITS
 from plir_twin.exceptions import EvaluationError, PlirError
 from plir_twin.params import ACTUATORS, Params, overlay_text
 from plir_twin.resources import data_path
 from plir_twin.scenario import Scenario, load
+from plir_twin.sim.dynamics import LIMITS
 from plir_twin.sim.solver import id_model, solve
 from plir_twin.trajectory.spline import KAPPA_S, fit, scale_time, waypoint_times
 
@@ -657,7 +656,8 @@ HOLDOUT = {
     "ito1_id_optimiser_r_s": ([1.2, 0.7], "Section 4.2.3.1, Table 4.2"),
     "ito1_id_optimiser_C": (2.14, "Section 4.2.3.1, Tables 4.1, 4.2"),
     "clamp_id_ito_r_s": ([0.6, 0.7, 0.4], "Section 6.1.2 (ID-model ITO of the clamp manoeuvre; its text gives 1.8 s, the intervals sum to 1.7 s)"),
-    "ito1_full_at_r_C": (6.71, "Sections 4.2.1.2, 4.2.3.2, Table 4.2 (Simulink ITO of trajectory 1: global and optimiser minimum J^P at r = [1.2, 0.7] s, no limit exceeded)"),
+    "ito1_full_at_r_C": (6.71, "Sections 4.2.1.2, 4.2.3.2, Table 4.2 (Simulink ITO of trajectory 1: global and optimiser minimum J^P "
+                               "at r = [1.2, 0.7] s, no limit exceeded)"),
     "ito1_full_optimiser_r_s": ([1.2, 0.7], "Section 4.2.3.2, Table 4.2"),
     "full_over_id_ratio": (6.71 / 2.10, "Section 4.2.1.2 ('approximately three times'), Table 4.2: 6.71 C / 2.10 C"),
     "clamp_full_ito_r_s": ([0.7, 0.6, 0.5], "Section 6.1.1 (Simulink-model ITO of the clamp manoeuvre, 1.8 s)"),
@@ -699,11 +699,13 @@ def id_checks(params: Params, grid: bool = True) -> dict:
     o = optimise(sc, "ito", "id", params)
     out["ito1_optimiser"] = {"r_s": o.record.interval_times_s.tolist(), "cost_C": o.cost_C, "charge_C": o.record.charge_C, "evaluations": o.evaluations}
     rec = solve(replace(sc, interval_times=(1.3, 0.6)), params)
-    out["ito1_at_1.3_0.6"] = {"cost_C": rec.charge_penalised_C, "charge_C": rec.charge_C, "limit_ratio": dict(rec.limit_ratio), "binding_limit": rec.binding_limit}
+    out["ito1_at_1.3_0.6"] = {"cost_C": rec.charge_penalised_C, "charge_C": rec.charge_C, "limit_ratio": dict(rec.limit_ratio),
+                              "binding_limit": rec.binding_limit}
     if grid:
         out["ito1_grid"] = _ito_grid(sc, params)
     o = optimise(_scenario("clamp.toml"), "ito", "id", params)
-    out["clamp_ito"] = {"r_s": o.record.interval_times_s.tolist(), "duration_s": o.record.duration_s, "cost_C": o.cost_C, "charge_C": o.record.charge_C, "evaluations": o.evaluations}
+    out["clamp_ito"] = {"r_s": o.record.interval_times_s.tolist(), "duration_s": o.record.duration_s, "cost_C": o.cost_C,
+                        "charge_C": o.record.charge_C, "evaluations": o.evaluations}
     return out
 
 

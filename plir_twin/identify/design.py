@@ -62,7 +62,6 @@ from plir_twin.exceptions import DesignError
 from plir_twin.model.mjcf import build_model, configuration
 from plir_twin.params import Params
 
-
 # --------------------------------------------------------------------------- rational helpers
 
 

@@ -52,11 +52,11 @@ import numpy as np
 from scipy.signal import butter, filtfilt
 
 from plir_twin.exceptions import IdentificationError, ParameterError
-from plir_twin.sim.logs import LabLog
 from plir_twin.params import ACTUATORS, Params, overlay_text, spec
 from plir_twin.progress import NULL, Progress, task
 from plir_twin.sim.closed_loop import Options
 from plir_twin.sim.evaluator import ClosedLoopEvaluator
+from plir_twin.sim.logs import LabLog
 from plir_twin.tables import markdown_table
 from plir_twin.trajectory.command import Command, joint_reference
 
@@ -639,7 +639,8 @@ def identify(
         bounds={n: [lo[i], hi[i]] for i, n in enumerate(names)}, identifiable=ident, notes=notes,
         residual_rms=problem.rms_by_signal(r), residual_rms_start=problem.rms_by_signal(r0),
         cost_start=robust_cost(r0), cost=robust_cost(r), rollouts=problem.rollouts, batches=problem.batches,
-        wall_s=time.perf_counter() - t0, message=message + (f"; {problem.spikes_replayed} logged current spikes replayed" if replay_spikes_A else ""), sensors=sensors,
+        wall_s=time.perf_counter() - t0, sensors=sensors,
+        message=message + (f"; {problem.spikes_replayed} logged current spikes replayed" if replay_spikes_A else ""),
         logs=list(log_names or [log.source for log in logs]), singular_values=[float(s) for s in S],
         at_bound=at_bound, base_changed=dict(base.changed()),
     )

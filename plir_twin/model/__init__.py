@@ -5,4 +5,14 @@ Submodules are imported lazily (a rendering backend must be chosen before MuJoCo
 
 from plir_twin._lazy import attach
 
-__getattr__, __all__ = attach(__name__, {'build_model': 'mjcf', 'build_spec': 'mjcf', 'configuration': 'mjcf', 'Configuration': 'mjcf', 'home_angles': 'mjcf', 'actuator_current': 'mjcf', 'add_obstacle': 'mjcf', 'Kinematics': 'kinematics', 'IKResult': 'kinematics'})
+__getattr__, __all__ = attach(__name__, {
+    'build_model': 'mjcf',
+    'build_spec': 'mjcf',
+    'configuration': 'mjcf',
+    'Configuration': 'mjcf',
+    'home_angles': 'mjcf',
+    'actuator_current': 'mjcf',
+    'add_obstacle': 'mjcf',
+    'Kinematics': 'kinematics',
+    'IKResult': 'kinematics',
+})

@@ -22,7 +22,7 @@ not counted); ``iterations`` counts Nelder-Mead iterations (nit). The dissertati
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import minimize

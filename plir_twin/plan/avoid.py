@@ -21,10 +21,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from plir_twin.plan.collision import CollisionChecker
 from plir_twin.exceptions import PlanningError, PlirError, ScenarioError
 from plir_twin.frames import front_to_rear
 from plir_twin.params import Params
+from plir_twin.plan.collision import CollisionChecker
 from plir_twin.plan.graph import Workspace, astar, lazy_theta_star
 from plir_twin.scenario import Box, Scenario
 

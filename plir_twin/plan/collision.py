@@ -10,9 +10,8 @@ skipped; so are the detached gripper's parts against the line while its centre i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import fcl
 import mujoco

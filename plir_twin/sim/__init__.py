@@ -7,4 +7,18 @@ Submodules are imported lazily (a rendering backend must be chosen before MuJoCo
 
 from plir_twin._lazy import attach
 
-__getattr__, __all__ = attach(__name__, {'solve': 'solver', 'simulate': 'closed_loop', 'simulate_batch': 'closed_loop', 'Options': 'closed_loop', 'TrajectoryRecord': 'record', 'align': 'record', 'Evaluator': 'evaluator', 'IDModelEvaluator': 'evaluator', 'ClosedLoopEvaluator': 'evaluator', 'evaluator': 'evaluator', 'cost': 'evaluator', 'IDModel': 'dynamics', 'LabLog': 'logs'})
+__getattr__, __all__ = attach(__name__, {
+    'solve': 'solver',
+    'simulate': 'closed_loop',
+    'simulate_batch': 'closed_loop',
+    'Options': 'closed_loop',
+    'TrajectoryRecord': 'record',
+    'align': 'record',
+    'Evaluator': 'evaluator',
+    'IDModelEvaluator': 'evaluator',
+    'ClosedLoopEvaluator': 'evaluator',
+    'evaluator': 'evaluator',
+    'cost': 'evaluator',
+    'IDModel': 'dynamics',
+    'LabLog': 'logs',
+})

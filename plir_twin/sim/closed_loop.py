@@ -36,13 +36,13 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
-from plir_twin.sim.control import PID, draw, prefilter, quantise
-from plir_twin.sim.dynamics import Limits, analyse_limits, charge, penalised_charge
 from plir_twin.exceptions import SimulationError
 from plir_twin.io import memo
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import build_model, configuration
 from plir_twin.params import Params
+from plir_twin.sim.control import PID, draw, prefilter, quantise
+from plir_twin.sim.dynamics import Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.trajectory.command import Command, as_command
 

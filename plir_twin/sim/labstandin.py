@@ -8,13 +8,11 @@ this stand-in, not from hardware; a real log in the same format replaces it (``-
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from plir_twin.sim.logs import STAND_IN, LabLog
 from plir_twin.params import Params
 from plir_twin.resources import hidden_overlay
+from plir_twin.sim.logs import STAND_IN, LabLog
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.trajectory.command import Command, JointPath
 

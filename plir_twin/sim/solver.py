@@ -14,13 +14,13 @@ import time
 
 import numpy as np
 
-from plir_twin.sim.dynamics import LIMITS, IDModel
 from plir_twin.exceptions import ReachabilityError, ScenarioError
 from plir_twin.io import memo
 from plir_twin.params import Params
+from plir_twin.scenario import Scenario
+from plir_twin.sim.dynamics import LIMITS, IDModel
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.trajectory.command import Command, from_waypoints
-from plir_twin.scenario import Scenario
 from plir_twin.trajectory.spline import KAPPA_S, fit, scale_time, unscaled_waypoint_times, waypoint_times
 
 BINDING_BAND = (0.98, 1.0)  # the binding limit's ratio after scaling

@@ -5,4 +5,10 @@ Submodules are imported lazily (a rendering backend must be chosen before MuJoCo
 
 from plir_twin._lazy import attach
 
-__getattr__, __all__ = attach(__name__, {'fit': 'spline', 'scale_time': 'spline', 'waypoint_times': 'spline', 'Command': 'command', 'joint_reference': 'command'})
+__getattr__, __all__ = attach(__name__, {
+    'fit': 'spline',
+    'scale_time': 'spline',
+    'waypoint_times': 'spline',
+    'Command': 'command',
+    'joint_reference': 'command',
+})

@@ -12,9 +12,13 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from plir_twin.exceptions import RenderError
 from plir_twin.progress import Progress, task
+
+if TYPE_CHECKING:  # numpy (like mujoco) is imported only once the backend is chosen
+    import numpy as np
 
 BACKENDS = ("egl", "osmesa")
 _PROBE = "import mujoco; c = mujoco.GLContext(64, 64); c.make_current(); c.free()"
