@@ -20,6 +20,8 @@ demo: $(STAMP)
 	$(BIN)/plir demo
 
 test: $(STAMP)
+	$(BIN)/ruff check plir_twin tests experiments benchmarks
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q
 
 models: $(STAMP)

@@ -163,7 +163,8 @@ def cmd_ik(args) -> int:
     if args.json:
         print(json.dumps(rec, indent=2))
         return 0
-    print(f"target ({args.x:g}, {args.y:g}, {args.z:g}) m, {rec['gripper']} gripper: residual {rec['residual_m'] * 1000:.3f} mm after {rec['iterations']} iterations")
+    print(f"target ({args.x:g}, {args.y:g}, {args.z:g}) m, {rec['gripper']} gripper: residual {rec['residual_m'] * 1000:.3f} mm "
+          f"after {rec['iterations']} iterations")
     for name, value, tau in zip(rec["joints"], rec["theta"], [None, *rec["static_torque_Nm"]]):
         extra = "" if tau is None else f"   static torque {tau:+7.3f} N m"
         print(f"  {name:<14} {value:+.6f} rad ({math.degrees(value):+8.3f} deg){extra}")
@@ -248,13 +249,15 @@ def cmd_simulate(args) -> int:
         for path in record.write_outputs(args.out):
             summary.setdefault("files", []).append(str(path))
     if args.log:
-        log = LabLog.from_record(record, source="plir-twin closed-loop simulation (not hardware)", meta={"seed": args.seed, "faults": args.faults, "sensors": args.sensors})
+        log = LabLog.from_record(record, source="plir-twin closed-loop simulation (not hardware)",
+                                 meta={"seed": args.seed, "faults": args.faults, "sensors": args.sensors})
         summary.setdefault("files", []).append(str(log.write(args.log)))
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
     rm = summary["tracking_rmse_rad"]
-    print(f"{scenario.name or scenario.source}: {record.gripper} gripper, closed loop (full twin), seed {args.seed}, sensors {args.sensors}, faults {args.faults:g}")
+    print(f"{scenario.name or scenario.source}: {record.gripper} gripper, closed loop (full twin), seed {args.seed}, "
+          f"sensors {args.sensors}, faults {args.faults:g}")
     print(f"  trajectory {record.duration_s:.3f} s inside {summary['pre_hold_s']:.1f} s + {summary['post_hold_s']:.1f} s holds")
     print(f"  charge J = {record.charge_C:.3f} C over the trajectory (ID model: {command.charge_C:.3f} C); whole run {summary['charge_run_C']:.3f} C")
     print("  tracking RMSE " + ", ".join(f"{k} {v * 1000:.1f} mrad" for k, v in rm.items()))
@@ -274,7 +277,8 @@ def cmd_optimise(args) -> int:
     return _emit(args, summary, result.record, lambda: [
         f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == 'id' else 'closed-loop'} model",
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
-        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C); equal intervals {o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
+        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C); equal intervals {o['baseline_charge_C']:.3f} C: "
+        f"{o['charge_reduction'] * 100:.1f}% less",
         f"  {o['evaluations']} cost evaluations, {o['iterations']} Nelder-Mead iterations, {o['wall_s']:.2f} s",
     ])
 
@@ -605,7 +609,8 @@ def _add_identify_parser(sub) -> None:
 
 def _add_demo_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir demo`` subcommand."""
-    demo = sub.add_parser("demo", help="the main job: the automatic clamp pass (front and rear) planned, optimised, simulated, rendered, reported", parents=[common])
+    demo = sub.add_parser("demo", help="the main job: the automatic clamp pass (front and rear) planned, optimised, simulated, rendered, reported",
+                          parents=[common])
     demo.add_argument("--out", default="renders/demo", help="output folder (default renders/demo)")
     demo.set_defaults(func=cmd_demo)
 
