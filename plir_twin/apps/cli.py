@@ -64,6 +64,18 @@ def _emit(args, summary: dict, record, lines) -> int:
 
 
 # ------------------------------------------------------------------ model info
+def cmd_model_export(args) -> int:
+    from plir_twin.model.export import export
+
+    paths = export(args.out, _params(args), args.gripper)
+    if args.json:
+        print(json.dumps({"gripper": args.gripper, "files": [str(p) for p in paths]}, indent=2))
+        return 0
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_model_info(args) -> int:
     import mujoco
 
@@ -477,6 +489,12 @@ def _add_model_parser(sub, common: argparse.ArgumentParser) -> None:
     info.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(func=cmd_model_info)
+    exp = msub.add_parser("export", help="self-contained robot and scene MJCF for any parameters (defaults, --params overlay, identified.toml)",
+                          parents=[common])
+    exp.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    exp.add_argument("--out", required=True, metavar="DIR", help="output folder (robot and scene XML, overlay.toml, README.md)")
+    exp.add_argument("--json", action="store_true", help="machine-readable output")
+    exp.set_defaults(func=cmd_model_export)
 
 
 def _add_ik_parser(sub, common: argparse.ArgumentParser) -> None:

@@ -597,12 +597,14 @@ def model_files(params: Params | None = None) -> dict[str, str]:
     return {
         "plir.xml": robot_xml(p, "front"),
         "scene.xml": scene_xml(p, "front"),
+        "plir_rear.xml": robot_xml(p, "rear"),
+        "scene_rear.xml": scene_xml(p, "rear"),
         "README.md": parameter_table(p),
     }
 
 
 def write_model_files(directory: Path = MODELS_DIR) -> list[Path]:
-    """Regenerate ``models/plir.xml``, ``models/scene.xml`` and ``models/README.md``."""
+    """Regenerate ``models/``: both configurations' robot and scene files and ``README.md``."""
     from plir_twin.io import write_text_atomic
 
     written = []

@@ -19,10 +19,11 @@ def _intro() -> list[str]:
         "with the line, floor, lights and cameras; self-contained, it does not include `plir.xml`) are",
         "**generated** from `plir_twin/params.py` by `python -m plir_twin.model --write`, which builds them",
         "with `mujoco.MjSpec` (`plir_twin.model.mjcf.build_spec`) and saves them with `MjSpec.to_xml`;",
-        "a test fails when they are out of date. Edit the parameters, not the XML. The rear configuration",
-        "(front gripper attached) is generated from the same parameters at run time",
-        "(`plir_twin.model.mjcf.build_model(gripper=\"rear\")`). Any value can be changed for one run with an",
-        "overlay file (`--params FILE`, names as below).",
+        "a test fails when they are out of date. Edit the parameters, not the XML. `plir_rear.xml` and",
+        "`scene_rear.xml` are the rear configuration (front gripper attached), from the same parameters. Any",
+        "value can be changed for one run with an overlay file (`--params FILE`, names as below);",
+        "`plir model export --params FILE --out DIR` writes these files for any overlay or identified set.",
+        "Open a scene in MuJoCo's viewer with `python -m mujoco.viewer --mjcf models/scene.xml`.",
         "",
     ]
 
