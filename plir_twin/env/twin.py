@@ -1,0 +1,475 @@
+"""The twin as a dm_control environment: one scenario's manoeuvre at the robot's 15 ms frame.
+
+Episode. A scenario (a TOML path, a :class:`~plir_twin.scenario.Scenario`, a
+:class:`~plir_twin.trajectory.command.Command` or a record holding one) is solved on the ID model
+(:func:`plir_twin.sim.solver.solve`, after the planner when its ``[avoidance]`` mode is not ``off``);
+its command gives the reference and the initial state. The episode is the lab protocol of
+:func:`plir_twin.sim.closed_loop.simulate`: the first angles held ``pre_hold_s``, the trajectory, the
+final angles held ``post_hold_s`` (the options', else the command's, else ``protocol.*``): K frames,
+K - 1 steps of 15 ms (``simulation.control_period``), each ``mj_step(..., nstep=15)`` at 1 ms. ``reset``
+puts the robot at rest on the first commanded angles exactly as ``simulate`` does (line rotation at its
+equilibrium, backlash gaps closed by gravity: :func:`plir_twin.sim.closed_loop.initial_state`). The last
+step ends the episode with discount 1 (the robot goes on; only the protocol ends).
+
+Actions (``action=``):
+
+- ``"setpoint"`` (default): joint set-points theta1..theta4 (rad, chain order), bounded by the joint
+  ranges (``NAME.range_min/range_max``; values outside are clipped). The on-board controller of
+  Section 5.3 runs on them: the prefilter F_pre(s) = 40/(s + 40) (Figure 5.14; ``prefilter=False``
+  feeds the set-point to the PID directly), the discrete series PID of Tables A.3/A.4
+  (:class:`plir_twin.sim.control.PID`) on the potentiometer reading, the current command times k_phi
+  into the dcmotor's torque feed-forward (its driver compensates back-EMF and clamps at V_max: the
+  current loop of Section 5.3.1). Sending the scenario's commanded angles
+  (``observation["commanded_angles"]``, :func:`plir_twin.env.pid_agent`) reproduces ``simulate`` bit for
+  bit, with the same sensors, seed and faults.
+- ``"voltage"``: the motors' terminal voltages (V, chain order), bounded by +-``NAME.supply_voltage``
+  (the actuators' ``ctrlrange``; values outside are clipped). The voltage is the dcmotor's raw
+  ``voltage`` input (``mjINPUT_VOLTAGE``), held over the frame: the winding obeys
+  L di/dt = V - R i - K omega (K = k_phi, omega the motor speed, gear x the joint speed), so the
+  on-board PID, the driver's back-EMF compensation and its V_max clamp are bypassed; the agent is the
+  controller. A dropped packet (``faults``) gives one joint the voltage that would drive the fault's
+  erroneous current through its stalled winding, spike x R, clipped to the supply.
+
+The model is the shared generator's (:func:`plir_twin.model.mjcf.build_spec`) with every actuator's
+``ctrlrange`` set, an edit local to the environment (:func:`env_model`). In set-point mode the control
+is the motor torque k_phi I_cmd and its range is twice the stall torque, +-2 k_phi V_max / R: beyond
+it the driver's voltage is saturated anyway while the back-EMF is below V_max (the motor below its
+no-load speed), so the clamp changes nothing; the bit-for-bit tests against ``simulate`` check it.
+
+Observations (what the robot measures, :data:`MEASURED`): ``angles`` the potentiometers (link angles,
+rad), ``currents`` the actuator current transducers (signed armature currents, A), ``battery_current``
+(A: sum of the measured current magnitudes plus I_C, as the ID model's cost, Section 2.6.2),
+``commanded_angles`` (the scenario's command at this frame, rad; what the PC sends) and ``time`` (s from
+the episode start). ``sensors="ideal"`` reads them exactly; ``"lab"`` through the lab's quantised, noisy
+ADCs (``sensors.*``). ``privileged=True`` adds the simulator's state (:data:`PRIVILEGED`): ``qpos``,
+``qvel``, ``line_rotation`` (rad), the true ``link_angles`` and ``link_velocities``, the true
+``armature_currents`` and the true ``battery_current_true``.
+
+Reward (per step, from frame k to k + 1): minus ``charge_weight`` times the charge the battery delivers
+in the step (the trapezoid of the true battery current over 15 ms, C: the steps of an episode sum to
+the record's ``charge_run_C``), minus ``tracking_weight`` times the step's squared tracking error
+T sum_j (theta_cmd,j - theta_j)^2 at frame k + 1 (true link angles against the scenario's command,
+rad^2 s). ``reward=callable(task, physics) -> float`` replaces it.
+
+Randomness: episode i after :func:`load` (i = 0, 1, ...) draws its sensor noise and faults from
+``seed + i`` in the order ``simulate`` does (:func:`plir_twin.sim.control.draw`), so the first episode
+is ``simulate``'s rollout with ``Options(seed=seed)`` and two environments loaded alike give identical
+episodes.
+
+Instability: MuJoCo's bad-state warnings raise :class:`dm_control.rl.control.PhysicsError` from ``step``
+(dm_control's rule; ``simulate`` raises :class:`plir_twin.exceptions.SimulationError`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from dm_control.mujoco import engine
+from dm_control.mujoco.wrapper import MjModel
+from dm_control.rl import control
+from dm_env import specs
+from scipy.signal import lfilter
+
+from plir_twin.exceptions import ParameterError, ScenarioError
+from plir_twin.model.mjcf import build_model, build_spec, configuration
+from plir_twin.params import Params
+from plir_twin.params import load as load_params
+from plir_twin.sim.closed_loop import Layout, Options, _delays, _holds, _reference, _sensors, _steps_per_frame, initial_state
+from plir_twin.sim.control import PID, quantise
+from plir_twin.sim.dynamics import Limits, charge
+from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.trajectory.command import Command, as_command
+
+ACTIONS = ("setpoint", "voltage")
+SENSORS = ("ideal", "lab")
+MEASURED = ("angles", "currents", "battery_current", "commanded_angles", "time")
+PRIVILEGED = ("qpos", "qvel", "line_rotation", "link_angles", "link_velocities", "armature_currents", "battery_current_true")
+DEFAULT_TRACKING_WEIGHT = 1000.0  # C per rad^2 s: a 0.05 rad error on every joint costs about a step's charge
+
+
+# --------------------------------------------------------------------------- model and physics
+
+
+def env_model(params: Params | None = None, gripper: str = "front", action: str = "setpoint") -> mujoco.MjModel:
+    """The full twin in its scene with every actuator's ``ctrlrange`` set (module docstring).
+
+    ``action="setpoint"``: the dcmotors keep their torque feed-forward input (k_phi I_cmd), limited to
+    +-2 k_phi V_max / R; ``"voltage"``: their input becomes the terminal voltage (``mjINPUT_VOLTAGE``),
+    limited to +-V_max. Nothing else differs from :func:`plir_twin.model.mjcf.build_model`.
+    """
+    _check_choice("action", action, ACTIONS)
+    p = params if params is not None else Params()
+    base = build_model(p, gripper)
+    spec = build_spec(p, gripper)
+    for name in configuration(gripper).joints:
+        R, K, vmax = base.actuator_gainprm[base.actuator(name).id, [0, 1, 7]]
+        act = spec.actuator(name)
+        if action == "voltage":
+            act.ctrlspec = int(mujoco.mjtCtrlInput.mjINPUT_VOLTAGE)
+            limit = float(vmax)
+        else:
+            limit = float(2.0 * K * vmax / R)
+        act.ctrlrange = [-limit, limit]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    return spec.compile()
+
+
+class Physics(engine.Physics):
+    """The twin's :class:`dm_control.mujoco.Physics` with views in chain order (theta1..theta4)."""
+
+    @classmethod
+    def from_twin(cls, params: Params | None = None, gripper: str = "front", action: str = "setpoint") -> "Physics":
+        return cls.from_model(MjModel(env_model(params, gripper, action)))
+
+    @property
+    def layout(self) -> Layout:
+        """Addresses of the chain (:class:`plir_twin.sim.closed_loop.Layout`); the configuration is read
+        from the actuators' order (front: gripper, rear_arm, core, front_arm)."""
+        m = self.model.ptr
+        cached = getattr(self, "_layout", None)
+        if cached is None or cached[0] is not m:
+            gripper = "front" if m.actuator(1).name == "rear_arm" else "rear"
+            cached = (m, Layout(m, gripper))
+            self._layout = cached
+        return cached[1]
+
+    def link_angles(self) -> np.ndarray:
+        """True link angles (motor hinge + backlash hinge), rad."""
+        lay, q = self.layout, self.data.qpos
+        return q[lay.motor_q] + q[lay.back_q]
+
+    def link_velocities(self) -> np.ndarray:
+        lay, v = self.layout, self.data.qvel
+        return v[lay.motor_v] + v[lay.back_v]
+
+    def line_rotation(self) -> float:
+        return float(self.data.qpos[self.layout.line_q])
+
+    def armature_currents(self) -> np.ndarray:
+        """True signed armature currents (the dcmotors' current activations), A."""
+        return self.data.act[self.layout.current].copy()
+
+
+# --------------------------------------------------------------------------- the task
+
+
+def _check_choice(name: str, value, choices) -> None:
+    if value not in choices:
+        raise ParameterError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+
+
+class Manoeuvre(control.Task):
+    """One scenario's manoeuvre with the on-board controller, sensors and faults (module docstring)."""
+
+    def __init__(self, command: Command, params: Params, action: str = "setpoint", sensors: str = "ideal", faults: float = 0.0,
+                 seed: int = 0, privileged: bool = False, charge_weight: float = 1.0, tracking_weight: float = DEFAULT_TRACKING_WEIGHT,
+                 reward=None, prefilter: bool = True, integrator_off_at_setpoint: bool = False, pre_hold_s: float | None = None,
+                 post_hold_s: float | None = None, obstacles=()):
+        _check_choice("action", action, ACTIONS)
+        _check_choice("sensors", sensors, SENSORS)
+        if not 0.0 <= float(faults) <= 1.0:
+            raise ParameterError(f"faults must be a probability in [0, 1], got {faults!r}")
+        if int(seed) < 0:
+            raise ParameterError(f"seed must be >= 0, got {seed!r}")
+        self.params = params
+        self.action = action
+        self.sensors = sensors
+        self.faults = float(faults)
+        self.seed = int(seed)
+        self.privileged = bool(privileged)
+        self.charge_weight = float(charge_weight)
+        self.tracking_weight = float(tracking_weight)
+        self.reward_fn = reward
+        self.use_prefilter = bool(prefilter)
+        self.integrator_off_at_setpoint = bool(integrator_off_at_setpoint)
+        self.obstacles = tuple(obstacles)
+        holds = Options(pre_hold_s=pre_hold_s, post_hold_s=post_hold_s)
+        self.command = command.with_holds(*_holds(command, params, holds))
+        self.joints = configuration(self.command.gripper).joints
+        nj = len(self.joints)
+        self.period_s, self.nstep = _steps_per_frame(params)
+        t, frames, pre, r, _, holding = _reference([self.command], [params], self.period_s)
+        self.frames = int(frames[0])  # K frames, K - 1 steps
+        self.time_s = t[: self.frames]
+        self.reference = r[: self.frames]  # (K, 1, 4) commanded angles, as simulate's
+        self.holding = holding[: self.frames]
+        self.trajectory_window_s = (float(pre[0]), float(pre[0]) + self.command.duration_s)
+        self._state = initial_state(self.command, params)[2]  # simulate's, cached there
+        self.limits = Limits.from_params(params, self.joints)
+        self.component_current_A = self.limits.component_current_A
+        self._kphi = np.array([[params[f"{j}.motor_constant"] for j in self.joints]])
+        self._resistance = np.array([params[f"{j}.resistance"] for j in self.joints])
+        self._delayed = _delays([params])
+        self._bandwidth = np.array([[params["controller.prefilter_bandwidth"]]])
+        a = np.unique(np.broadcast_to(np.exp(-np.asarray(self._bandwidth, float) * self.period_s), (1, nj)))
+        self._pf_b, self._pf_a = [0.0, 1.0 - a[0]], [1.0, -a[0]]  # control.prefilter's filter, one frame at a time
+        lo = np.array([params[f"{j}.range_min"] for j in self.joints])
+        hi = np.array([params[f"{j}.range_max"] for j in self.joints])
+        model = build_model(params, self.command.gripper)  # the supply voltages as the model holds them (env_model's ctrlrange)
+        vmax = model.actuator_gainprm[[model.actuator(j).id for j in self.joints], 7].copy()
+        self._bounds = (lo, hi) if action == "setpoint" else (-vmax, vmax)
+        self._episode = 0
+        self._k = 0
+        self._obs = None
+        super().__init__()
+
+    # ------------------------------------------------------------------ specs
+    def action_spec(self, physics):
+        lo, hi = self._bounds
+        name = ",".join(self.joints)
+        return specs.BoundedArray((len(self.joints),), np.float64, lo, hi, name=f"{self.action}s ({name})")
+
+    def observation_spec(self, physics):
+        nj = len(self.joints)
+        shapes = {"angles": (nj,), "currents": (nj,), "battery_current": (1,), "commanded_angles": (nj,), "time": (1,)}
+        if self.privileged:
+            m = physics.model
+            shapes.update({"qpos": (m.nq,), "qvel": (m.nv,), "line_rotation": (1,), "link_angles": (nj,),
+                           "link_velocities": (nj,), "armature_currents": (nj,), "battery_current_true": (1,)})
+        return {k: specs.Array(v, np.float64, name=k) for k, v in shapes.items()}
+
+    # ------------------------------------------------------------------ episode
+    def initialize_episode(self, physics):
+        p, nj = self.params, len(self.joints)
+        lay = physics.layout
+        m, d = physics.model.ptr, physics.data.ptr
+        self.episode_seed = self.seed + self._episode
+        self._episode += 1
+        option = Options(seed=self.episode_seed, faults=self.faults, ideal_sensors=self.sensors == "ideal")
+        s = _sensors([p], [option], np.array([self.frames]), nj)
+        self._draws, self._noisy, self._angle_adc, self._current_adc = s.dr, s.noisy, s.angle, s.current
+        self._faulty = bool(s.dr.drop.any())
+        self._pid = PID.from_params([p], self.joints, self.integrator_off_at_setpoint)
+        self._pf_state = np.array(self.reference[0], float)  # the prefilter at rest on the first commanded angles
+        self._u_prev = np.zeros((1, nj))
+        select = np.zeros((m.nq, nj))
+        select[lay.motor_q, np.arange(nj)] = 1.0
+        select[lay.back_q, np.arange(nj)] = 1.0
+        self._select = select
+        mujoco.mj_resetData(m, d)  # as simulate's backend: clears the warning counters too
+        mujoco.mj_setState(m, d, self._state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        self._k = 0
+        self._history = {key: [] for key in ("qpos", "qvel", "angles", "currents", "armature_currents", "battery_true", "action", "ctrl")}
+        self._step_charge = 0.0
+        self._measure(physics)
+
+    def _measure(self, physics) -> None:
+        """Frame k's readings (cached: the controller and the observation use the same ones)."""
+        k, d = self._k, physics.data
+        link = d.qpos[None, :] @ self._select  # link angle = motor hinge + backlash hinge, as simulate's
+        current = d.act[physics.layout.current][None, :]
+        if self._noisy:
+            meas = quantise(link + self._draws.angle_noise[k], *self._angle_adc)
+            imeas = quantise(current + self._draws.current_noise[k], *self._current_adc)
+        else:
+            meas, imeas = link, current.copy()
+        battery_true = float(np.abs(current[0]).sum() + self.component_current_A)
+        h = self._history
+        h["qpos"].append(d.qpos.copy())
+        h["qvel"].append(d.qvel.copy())
+        h["angles"].append(meas[0].copy())
+        h["currents"].append(imeas[0].copy())
+        h["armature_currents"].append(current[0].copy())
+        h["battery_true"].append(battery_true)
+        self._link_true = link[0]
+        self._meas = meas  # (1, 4), the controller's input
+        self._imeas = imeas[0]
+
+    def before_step(self, action, physics):
+        k = self._k
+        if k >= self.frames - 1:
+            raise RuntimeError("the episode has ended: reset the environment")
+        lo, hi = self._bounds
+        a = np.clip(np.asarray(action, np.float64).reshape(-1), lo, hi)
+        if a.shape != lo.shape:
+            raise ValueError(f"action must have shape {lo.shape}, got {np.shape(action)}")
+        dr = self._draws
+        drop = self._faulty and bool(dr.drop[k, 0])
+        if self.action == "setpoint":
+            if self.use_prefilter:
+                # control.prefilter's lfilter, one sample at a time from its state: the same arithmetic
+                rf, self._pf_state = lfilter(self._pf_b, self._pf_a, a[None, :], axis=0, zi=self._pf_state)
+            else:
+                rf = a[None, :]
+            err = rf - self._meas
+            pid = self._pid
+            u = u_new = pid(err, self.holding[k][:, None]) if pid.integrator_off_at_setpoint else pid(err)
+            if self._delayed.any():
+                u = np.where(self._delayed, self._u_prev, u_new)
+                self._u_prev = u_new
+            if drop:
+                u = u.copy()
+                u[0, dr.drop_joint[k, 0]] = dr.spike[k, 0]
+            ctrl = (u * self._kphi)[0]
+        else:
+            ctrl = a.copy()
+            if drop:
+                j = dr.drop_joint[k, 0]
+                ctrl[j] = np.clip(dr.spike[k, 0] * self._resistance[j], lo[j], hi[j])
+        self._history["action"].append(a)
+        self._history["ctrl"].append(ctrl.copy())
+        physics.set_control(ctrl)
+
+    def after_step(self, physics):
+        self._k += 1
+        self._measure(physics)
+        b = self._history["battery_true"]
+        self._step_charge = 0.5 * self.period_s * (b[-2] + b[-1])
+
+    def get_observation(self, physics):
+        k = self._k
+        h = self._history
+        obs = {
+            "angles": self._meas[0].copy(),
+            "currents": self._imeas.copy(),
+            "battery_current": np.array([np.abs(self._imeas).sum() + self.component_current_A]),
+            "commanded_angles": self.reference[k, 0].copy(),
+            "time": np.array([self.time_s[k]]),
+        }
+        if self.privileged:
+            obs.update({
+                "qpos": h["qpos"][-1].copy(), "qvel": h["qvel"][-1].copy(),
+                "line_rotation": np.array([physics.line_rotation()]), "link_angles": self._link_true.copy(),
+                "link_velocities": physics.link_velocities(), "armature_currents": h["armature_currents"][-1].copy(),
+                "battery_current_true": np.array([h["battery_true"][-1]]),
+            })
+        return obs
+
+    def get_reward(self, physics):
+        if self.reward_fn is not None:
+            return float(self.reward_fn(self, physics))
+        return -(self.charge_weight * self.step_charge_C + self.tracking_weight * self.step_tracking)
+
+    def get_termination(self, physics):
+        return 1.0 if self._k >= self.frames - 1 else None
+
+    # ------------------------------------------------------------------ what an agent or a report may read
+    @property
+    def frame(self) -> int:
+        """The index of the current frame (0 after reset)."""
+        return self._k
+
+    @property
+    def step_charge_C(self) -> float:
+        """Charge delivered by the battery in the last step (trapezoid of the true battery current), C."""
+        return self._step_charge
+
+    @property
+    def step_tracking(self) -> float:
+        """T sum_j (theta_cmd - theta)^2 at the current frame (true link angles), rad^2 s."""
+        e = self.reference[self._k, 0] - self._link_true
+        return float(self.period_s * np.sum(e * e))
+
+    def history(self) -> dict[str, np.ndarray]:
+        """The episode so far, per frame: ``time_s``, ``qpos``, ``qvel``, ``angles`` and ``currents`` (as
+        measured), ``armature_currents`` and ``battery_current`` (true), ``commanded_angles``; per step
+        ``action`` (clipped to the action spec) and ``ctrl`` (what was written to ``data.ctrl``: k_phi I_cmd or
+        volts; MuJoCo clamps it to ``ctrlrange``)."""
+        h = self._history
+        n = len(h["qpos"])
+        out = {"time_s": self.time_s[:n].copy(), "commanded_angles": self.reference[:n, 0].copy(),
+               "battery_current": np.array(h["battery_true"])}
+        for key in ("qpos", "qvel", "angles", "currents", "armature_currents", "action", "ctrl"):
+            out[key] = np.array(h[key]).reshape(len(h[key]), -1)
+        return out
+
+    def charge_C(self) -> float:
+        """J over the trajectory window (eq. 2.33 on the true battery current; the record's ``charge_C``)."""
+        h = self.history()
+        return charge(h["time_s"], h["battery_current"], self.component_current_A, self.trajectory_window_s)
+
+    def episode_record(self, physics) -> TrajectoryRecord:
+        """The episode so far as a closed-loop record (angles, currents, charge, part positions; no torques),
+        for :func:`plir_twin.viz.render.render_video` and the plots."""
+        h = self.history()
+        lay = physics.layout
+        q = h["qpos"]
+        m = physics.model.ptr
+        scratch = mujoco.MjData(m)
+        ee = m.site(configuration(self.command.gripper).ee_site).id
+        joint_ids = [m.joint(f"{n}_motor").id for n in self.joints]
+        parts = np.zeros((len(q), 6, 3))
+        for i, row in enumerate(q):
+            scratch.qpos[:] = row
+            mujoco.mj_kinematics(m, scratch)
+            parts[i, 1:5] = scratch.xanchor[joint_ids]
+            parts[i, 5] = scratch.site_xpos[ee]
+        theta = q[:, lay.motor_q] + q[:, lay.back_q]
+        current = np.abs(h["armature_currents"])
+        J = self.charge_C()
+        ta, tb = self.trajectory_window_s
+        return TrajectoryRecord(
+            command=self.command, model="full", time_s=h["time_s"], theta=theta,
+            theta_dot=h["qvel"][:, lay.motor_v] + h["qvel"][:, lay.back_v], theta0=q[:, lay.line_q], current=current,
+            battery_current=h["battery_current"], parts=parts, charge_C=J, params_changed=self.params.changed(),
+            trajectory_window_s=(ta, tb),
+            signals={"theta_cmd": h["commanded_angles"], "theta_meas": h["angles"], "current_meas": h["currents"],
+                     "current_signed": h["armature_currents"], "qpos": q, "qvel": h["qvel"]},
+            extra={"source": "plir_twin.env", "action": self.action, "sensors": self.sensors, "seed": self.episode_seed,
+                   "faults": self.faults, "charge_run_C": charge(h["time_s"], h["battery_current"], self.component_current_A)},
+        )
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _params(params) -> Params:
+    if params is None:
+        return Params()
+    if isinstance(params, Params):
+        return params
+    if isinstance(params, (str, Path)):
+        return load_params(params)
+    raise ParameterError(f"params must be a Params, an overlay path or None, got {type(params).__name__}")
+
+
+def _command(scenario, params: Params) -> tuple[Command, tuple]:
+    """The command an episode plays and the scenario's obstacles (for drawing)."""
+    from plir_twin.scenario import Scenario
+    from plir_twin.scenario import load as load_scenario
+
+    if isinstance(scenario, (str, Path)):
+        scenario = load_scenario(scenario)
+    if not isinstance(scenario, Scenario):
+        try:
+            return as_command(scenario), ()
+        except TypeError:
+            raise ScenarioError(f"expected a scenario path, a Scenario, a Command or a record, got {type(scenario).__name__}") from None
+    if scenario.avoidance.mode != "off":  # as plir simulate: the planner's front (or only) manoeuvre
+        from plir_twin.plan.avoid import ASSIST, avoid
+
+        man = avoid(scenario, params)[0]
+        if man.status == ASSIST:
+            raise ScenarioError(f"{scenario.source}: needs operator assistance ({man.message or 'collision'})")
+        keep = scenario.interval_times is not None and len(scenario.interval_times) == len(man.waypoints) - 1
+        scenario = replace(scenario, waypoints=man.waypoints, gripper=man.gripper, interval_times=scenario.interval_times if keep else None)
+    from plir_twin.sim.solver import solve
+
+    return solve(scenario, params).command, scenario.obstacles
+
+
+def load(scenario, action: str = "setpoint", seed: int | None = 0, params=None, sensors: str = "ideal", faults: float = 0.0,
+         privileged: bool = False, charge_weight: float = 1.0, tracking_weight: float = DEFAULT_TRACKING_WEIGHT, reward=None,
+         prefilter: bool = True, integrator_off_at_setpoint: bool = False, pre_hold_s: float | None = None,
+         post_hold_s: float | None = None, flat_observation: bool = False) -> control.Environment:
+    """The environment of one scenario (module docstring): a :class:`dm_control.rl.control.Environment`.
+
+    ``scenario``: a scenario TOML path, a :class:`~plir_twin.scenario.Scenario`, a
+    :class:`~plir_twin.trajectory.command.Command` or a record holding one. ``params``: a
+    :class:`~plir_twin.params.Params`, an overlay path or None (the defaults). ``seed``: the first
+    episode's (None: drawn from the operating system). ``faults``: the probability of a dropped packet
+    per frame. The other options are :class:`Manoeuvre`'s and ``simulate``'s of the same names.
+    """
+    p = _params(params)
+    command, obstacles = _command(scenario, p)
+    if seed is None:
+        seed = int(np.random.SeedSequence().entropy % (2**31))
+    task = Manoeuvre(command, p, action=action, sensors=sensors, faults=faults, seed=seed, privileged=privileged,
+                     charge_weight=charge_weight, tracking_weight=tracking_weight, reward=reward, prefilter=prefilter,
+                     integrator_off_at_setpoint=integrator_off_at_setpoint, pre_hold_s=pre_hold_s, post_hold_s=post_hold_s,
+                     obstacles=obstacles)
+    physics = Physics.from_twin(p, command.gripper, action)
+    return control.Environment(physics, task, n_sub_steps=task.nstep, flat_observation=flat_observation, legacy_step=False)
