@@ -1,6 +1,9 @@
 """plir_twin.env: the dm_env contract, bit-identity with plir simulate, the action bounds, seeds and observations."""
 
 import functools
+import json
+import subprocess
+import sys
 import unittest
 
 import mujoco
@@ -185,6 +188,18 @@ def test_bad_options_are_refused():
     for kw in ({"action": "torque"}, {"sensors": "perfect"}, {"faults": 2.0}, {"seed": -1}):
         with pytest.raises(ParameterError):
             twin_env.load(clamp_command(), **kw)
+
+
+def test_env_agents_quick(tmp_path):
+    proc = subprocess.run([sys.executable, "experiments/env_agents.py", "--quick", "--out", str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    pid, rnd = metrics["PID (commanded set-points)"], metrics["random voltages"]
+    assert pid["return"] > rnd["return"] and pid["tracking_rms_rad"] < 0.05
+    assert f"{pid['charge_C']:.3f}" in (tmp_path / "report.md").read_text()
+    assert "PID" in proc.stdout and "random" in proc.stdout
+    assert (tmp_path / "pid_agent.mp4").stat().st_size > 10_000
 
 
 def test_overlay_params(tmp_path):
