@@ -5,8 +5,8 @@ import json
 
 import mujoco
 import numpy as np
-
 from conftest import ROOT
+
 from plir_twin.model.mjcf import build_model
 from plir_twin.params import Params
 
