@@ -13,9 +13,18 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from plir_twin.io import write_text_atomic
 from plir_twin.params import Params
+
+if TYPE_CHECKING:
+    from plir_twin.optimise.intervals import OptimisationResult
+    from plir_twin.plan.collision import Collision
+    from plir_twin.scenario import Scenario
+    from plir_twin.sim.logs import LabLog
+    from plir_twin.sim.record import TrajectoryRecord
+    from plir_twin.trajectory.command import Command
 
 SIM_NOTE = "simulated: the twin (MuJoCo)"
 
@@ -24,20 +33,20 @@ SIM_NOTE = "simulated: the twin (MuJoCo)"
 class ManoeuvreRun:
     """Everything the pipeline made of one manoeuvre."""
 
-    scenario: object  # the scenario as optimised (waypoints, gripper, obstacles)
+    scenario: Scenario  # the scenario as optimised (waypoints, gripper, obstacles)
     boxes: list
-    opt: object  # plir_twin.optimise.intervals.OptimisationResult
-    planned: object  # the optimal command on the ID model (TrajectoryRecord, trajectory from t = 0)
-    sim: object  # the same command on the closed-loop twin (TrajectoryRecord, lead-in hold first)
-    lab: object  # the actual lab log (LabLog): the stand-in's or a real one
-    actual: object  # the log as a record (model "actual")
+    opt: OptimisationResult
+    planned: TrajectoryRecord  # the optimal command on the ID model (trajectory from t = 0)
+    sim: TrajectoryRecord  # the same command on the closed-loop twin (lead-in hold first)
+    lab: LabLog  # the actual lab log: the stand-in's or a real one
+    actual: TrajectoryRecord  # the log as a record (model "actual")
     actual_label: str
-    hit_commanded: object = None  # first Collision of the commanded path (on the simulated clock), or None
-    hit_simulated: object = None
-    figures: list = field(default_factory=list)
+    hit_commanded: Collision | None = None  # first collision of the commanded path (on the simulated clock)
+    hit_simulated: Collision | None = None
+    figures: list[Path] = field(default_factory=list)
 
     @property
-    def command(self):
+    def command(self) -> Command:
         return self.opt.command
 
     def actual_charge_C(self, params: Params) -> float:
