@@ -1,5 +1,5 @@
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from plir_twin.exceptions import ParameterError
 from plir_twin.params import NAMES, Params, overlay_text, read_overlay, spec
@@ -87,11 +87,29 @@ def test_unknown_name():
         Params()["rear_arm.colour"]
 
 
-_positive = st.floats(min_value=1e-6, max_value=1e3, allow_nan=False, allow_infinity=False)
+@st.composite
+def _values_within_bounds(draw):
+    """Up to eight parameters, each a value within its own bounds (a whole number for a count), that together
+    form a valid set (the rules between parameters, e.g. the control period a whole number of timesteps, hold)."""
+    names = draw(st.lists(st.sampled_from([n for n in NAMES if not n.endswith(("range_min", "range_max"))]), max_size=8, unique=True))
+    values = {}
+    for n in names:
+        s = spec(n)
+        if s.integer:
+            values[n] = draw(st.integers(int(s.minimum), int(s.maximum)))
+        else:
+            lo = s.minimum if not s.positive or s.minimum > 0 else 1e-9
+            values[n] = draw(st.floats(lo, s.maximum, allow_nan=False, allow_infinity=False))
+    try:
+        Params(values)
+    except ParameterError:
+        assume(False)
+    return values
 
 
+# the values used to range over 1e-6..1e3 for every parameter; with physical bounds they are drawn within each one's
 @settings(max_examples=60, deadline=None)
-@given(st.dictionaries(st.sampled_from([n for n in NAMES if not n.endswith(("range_min", "range_max"))]), _positive, max_size=8))
+@given(_values_within_bounds())
 def test_overlay_text_round_trips(tmp_path_factory, values):
     f = tmp_path_factory.mktemp("ov") / "o.toml"
     f.write_text(overlay_text(values, header="round trip"))

@@ -4,21 +4,22 @@ import re
 
 import pytest
 
-from plir_twin.model.readme import parameter_table
+from plir_twin.model.readme import bounds_cell, parameter_table
 from plir_twin.params import ACTUATORS, NAMES, SCHEMA, Params
 
 ROW = re.compile(r"^\| `([a-z_]+\.[a-z_0-9]+)` \|")
 
 
 def _rows(text):
-    """{name: (value, unit, source)} from the table rows; every row must have exactly four cells."""
+    """{name: (value, unit, bounds, source)} from the table rows; every row must have exactly five cells (the
+    bounds column came with the parameters' physical bounds)."""
     rows = {}
     for line in text.splitlines():
         if not ROW.match(line):
             continue
         assert line.endswith(" |"), line
         cells = line[2:-2].split(" | ")
-        assert len(cells) == 4, f"a cell holds a '|' and breaks the table: {line}"
+        assert len(cells) == 5, f"a cell holds a '|' and breaks the table: {line}"
         name = cells[0].strip("`")
         assert name not in rows, f"{name} listed twice"
         rows[name] = tuple(cells[1:])
@@ -37,14 +38,14 @@ def test_every_schema_entry_has_one_row_with_its_unit_and_source(table):
     assert len(rows) == len(NAMES) == sum(len(k) for k in SCHEMA.values())
     for section, keys in SCHEMA.items():
         for key, spec in keys.items():
-            _, unit, source = rows[f"{section}.{key}"]
-            assert unit == spec.unit and source == spec.source
+            _, unit, bounds, source = rows[f"{section}.{key}"]
+            assert unit == spec.unit and source == spec.source and bounds == bounds_cell(spec)
 
 
 def test_values_are_the_defaults_to_six_significant_digits(table):
     rows = _rows(table)
     p = Params()
-    for name, (value, _, _) in rows.items():
+    for name, (value, _, _, _) in rows.items():
         assert float(value) == pytest.approx(p[name], rel=5e-6, abs=0.0), name
 
 
@@ -67,7 +68,7 @@ def test_sections_have_headings_in_schema_order(table):
     headings = [line[4:] for line in table.splitlines() if line.startswith("### ")]
     assert headings == [f"actuator `{s}`" if s in ACTUATORS else f"`{s}`" for s in SCHEMA]
     assert table.startswith("# models/\n")
-    assert table.count("| name | value | unit | source |") == len(SCHEMA)
+    assert table.count("| name | value | unit | bounds | source |") == len(SCHEMA)
 
 
 def test_changed_values_show_and_nothing_else_changes(table):

@@ -146,8 +146,9 @@ def test_closed_loop_record_is_the_same_record(clamp_command, tmp_path):
 
 
 def test_unstable_simulation_stops_with_time_and_joint():
-    # one 15 ms physics step per frame cannot resolve the LuGre bristles: the integration blows up
-    p = Params({"simulation.timestep": 0.015})
+    # three 5 ms physics steps per frame cannot resolve the LuGre bristles: the integration blows up (the 15 ms
+    # step this test used to take is now outside simulation.timestep's bounds, tests/test_bounds.py)
+    p = Params({"simulation.timestep": 0.005})
     command = solve(from_waypoints([(0, 0, 0.15), (0, 0.0, 0.3)], interval_times=[1.0]))
     with pytest.raises(SimulationError) as err:
         simulate(command, p)

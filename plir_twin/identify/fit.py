@@ -107,6 +107,8 @@ def default_bounds(name: str, start: float) -> tuple[float, float]:
     if s.minimum is not None:
         lo = max(lo, s.minimum)
     hi = 10.0 * scale
+    if s.maximum is not None:
+        hi = min(hi, s.maximum)
     return lo, hi
 
 
@@ -491,7 +493,9 @@ def _start_and_bounds(names, base: Params, start, bounds) -> tuple[np.ndarray, l
             raise ParameterError(f"bounds of '{n}' [{b_lo:g}, {b_hi:g}] exclude its start value {v:g}")
         s = spec(n)
         if s.minimum is not None and b_lo < s.minimum or s.positive and b_lo <= 0:
-            raise ParameterError(f"bounds of '{n}': low {b_lo:g} is outside the parameter's admissible range")
+            raise ParameterError(f"bounds of '{n}': low {b_lo:g} is outside the parameter's admissible range (>= {s.minimum:g})")
+        if s.maximum is not None and b_hi > s.maximum:
+            raise ParameterError(f"bounds of '{n}': high {b_hi:g} is outside the parameter's admissible range (<= {s.maximum:g})")
         lo.append(b_lo)
         hi.append(b_hi)
     for n in (bounds or {}):

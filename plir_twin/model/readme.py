@@ -118,16 +118,27 @@ def _calibrated_overlay() -> list[str]:
     ]
 
 
+def bounds_cell(s) -> str:
+    """A parameter's physical bounds and why: ``0 .. 0.5: reason`` (``, whole`` for a count)."""
+    return f"{s.minimum:g} .. {s.maximum:g}{', whole' if s.integer else ''}: {s.bounds}"
+
+
 def _parameter_sections(p: Params) -> list[str]:
     """The "## Parameters" section: one table per schema section."""
     out = [
         "## Parameters",
         "",
+        "`bounds`: the physically plausible range of each value (inclusive; `whole`: a count), and why. An overlay",
+        "or a `Params` value outside it is refused with an error that names the key, the bound and the value",
+        "(`plir_twin.params`); a few rules between parameters are checked too (the control period a whole number",
+        "of timesteps, the gripper enclosing its rollers, the home pose reachable). `backlash = 0` is the rigid",
+        "gear: that joint has its motor hinge alone, no `NAME_backlash`, and its link follows the motor exactly.",
+        "",
     ]
     for section, keys in SCHEMA.items():
         title = f"actuator `{section}`" if section in ACTUATORS else f"`{section}`"
-        rows = [[f"`{section}.{key}`", _fmt(p[f"{section}.{key}"]), s.unit, s.source] for key, s in keys.items()]
-        out += [f"### {title}", "", markdown_table(["name", "value", "unit", "source"], rows), ""]
+        rows = [[f"`{section}.{key}`", _fmt(p[f"{section}.{key}"]), s.unit, bounds_cell(s), s.source] for key, s in keys.items()]
+        out += [f"### {title}", "", markdown_table(["name", "value", "unit", "bounds", "source"], rows), ""]
     return out
 
 
