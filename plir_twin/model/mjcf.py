@@ -30,9 +30,10 @@ backlash pattern, modelling guide "Backlash"): ``NAME_motor`` is driven by the `
 actuator ``NAME`` and carries its reflected armature; ``NAME_backlash`` is limited to
 +-backlash/2 and damped by ``backlash_damping``. The fixed tendon ``NAME`` sums them: it is
 the link angle the potentiometer measures; its frictionloss is the output bearing's friction
-``link_friction`` (1 N m on the core, 0 elsewhere). The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators,
-no armature: it is the dissertation's rigid-body model used for kinematics and inverse
-dynamics.
+``link_friction`` (1 N m on the core, 0 elsewhere). A joint with ``backlash = 0`` (no gap, the rigid
+gear) has the motor hinge alone, so its link follows the motor exactly (:func:`has_gap`).
+The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators, no armature: it is
+the dissertation's rigid-body model used for kinematics and inverse dynamics.
 
 Construction: MuJoCo's editing API, :class:`mujoco.MjSpec`. :func:`robot_spec` builds the robot of
 one configuration (the default classes, the chain, the tendons, dcmotors and sensors, the ``home``
@@ -302,7 +303,8 @@ def _add_centre_site(body: mujoco.MjsBody, gripper: str) -> None:
 
 def _add_hinge(body: mujoco.MjsBody, name: str, axis, ap: dict[str, float], classes, rigid: bool, armature: bool) -> None:
     """Joint ``name``: one hinge (rigid model, with the reflected armature x gear^2 if ``armature``), else the
-    motor hinge ``NAME_motor`` and the coincident backlash hinge ``NAME_backlash`` (+-backlash/2, damped)."""
+    motor hinge ``NAME_motor`` and the coincident backlash hinge ``NAME_backlash`` (+-backlash/2, damped);
+    with ``backlash = 0`` the motor hinge alone (no gap: the link follows the motor exactly)."""
     rng = _rv(ap["range_min"], ap["range_max"])
     if rigid:
         joint = body.add_joint(default=classes["actuated"], name=name, axis=axis, range=rng)
@@ -310,9 +312,16 @@ def _add_hinge(body: mujoco.MjsBody, name: str, axis, ap: dict[str, float], clas
             joint.armature = _r(ap["armature"] * ap["gear"] ** 2)
         return
     body.add_joint(default=classes["actuated"], name=f"{name}_motor", axis=axis, range=rng)
+    if not has_gap(ap):
+        return  # no gap: the rigid gear, the link is the motor hinge itself
     half = ap["backlash"] / 2
     gap = body.add_joint(default=classes["backlash"], name=f"{name}_backlash", axis=axis, range=_rv(-half, half))
     gap.damping[0] = _r(ap["backlash_damping"])
+
+
+def has_gap(ap: dict[str, float]) -> bool:
+    """Whether an actuator (its parameters) has a backlash hinge: ``backlash = 0`` is the rigid gear, no hinge."""
+    return _r(ap["backlash"]) > 0.0
 
 
 def _add_core_half(body: mujoco.MjsBody, g: dict[str, float], mass: float, name: str, joint_z: float, classes) -> None:
@@ -380,7 +389,8 @@ def _add_drive(spec: mujoco.MjSpec, p: Params, joints: tuple[str, ...], classes)
         tendon = spec.add_tendon(name=name, frictionloss=_r(p[f"{name}.link_friction"]), solref_friction=[_r(2 * dt), 1.0])
         tendon.solimp_friction[:3] = _FRICTION_SOLIMP
         tendon.wrap_joint(f"{name}_motor", 1.0)
-        tendon.wrap_joint(f"{name}_backlash", 1.0)
+        if has_gap(p.actuator(name)):
+            tendon.wrap_joint(f"{name}_backlash", 1.0)
     for name in joints:
         cls = "core" if name == "core" else "arm"
         act = spec.add_actuator(default=classes[cls], name=name, target=f"{name}_motor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
@@ -434,7 +444,8 @@ def robot_spec(
     if not rigid:
         _add_drive(spec, p, cfg.joints, classes)
     home = home_angles(p)
-    qpos = [0.0, *home] if rigid else [0.0, *(x for q in home for x in (q, 0.0))]
+    gaps = [has_gap(p.actuator(n)) for n in cfg.joints]
+    qpos = [0.0, *home] if rigid else [0.0, *(x for q, gap in zip(home, gaps) for x in ((q, 0.0) if gap else (q,)))]
     spec.add_key(name="home", qpos=_rv(*qpos))
     if gravcomp:  # qfrc_inverse = dynamic torque, qfrc_gravcomp = static torque
         for body in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_BODY):
