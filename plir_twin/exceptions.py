@@ -38,3 +38,7 @@ class SimulationError(PlirError):
 
 class RenderError(PlirError):
     """No off-screen OpenGL backend could be started."""
+
+
+class WorkLimitError(PlirError):
+    """The work asked for exceeds a limit of :mod:`plir_twin.budget` (says the number it would need and how to raise it)."""

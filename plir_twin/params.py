@@ -320,7 +320,8 @@ def _system() -> dict[str, dict[str, Spec]]:
             "angle_noise": Spec(0.0003, "rad", "chosen: Gaussian left after the averaging, about a quarter of an effective LSB (the oscillator noise of Section 6.1.1 is not quantified)",
                                 **_within(0.0, 0.1, "a potentiometer noisier than 0.1 rad is broken")),
             "current_bits": Spec(10.0, "bits", "Section 5.3.1 (10-bit ADC of the current transducer)", positive=True, **bits),
-            "current_range": Spec(20.0, "A", "chosen: +-10 A transducer span", positive=True, **_within(0.1, 200.0, "a transducer span within the battery's peak current")),
+            "current_range": Spec(20.0, "A", "chosen: +-10 A transducer span", positive=True,
+                                  **_within(0.1, 200.0, "a transducer span within the battery's peak current")),
             "current_noise": Spec(0.05, "A", "chosen: Gaussian", **_within(0.0, 10.0, "a transducer noisier than 10 A is broken")),
         },
         "faults": {
@@ -333,7 +334,8 @@ def _system() -> dict[str, dict[str, Spec]]:
         },
         "simulation": {
             "timestep": Spec(0.001, "s", "chosen: 1 ms physics step (Euler; see models/README.md)", positive=True,
-                             **_within(1e-5, 0.005, "10 us to a third of the 15 ms frame; with the default friction steps above about 2 ms diverge (reported as unstable)")),
+                             **_within(1e-5, 0.005, "10 us to a third of the 15 ms frame; with the default friction steps above "
+                                       "about 2 ms diverge (reported as unstable)")),
             "control_period": Spec(0.015, "s", "Section 2.4 / 5.2.2 (15 ms controller frame)", positive=True,
                                    **_within(0.001, 0.1, "a 1 kHz to 10 Hz controller; a whole number of timesteps (checked)")),
         },
@@ -445,7 +447,8 @@ def _consistent(v: Mapping[str, float], where) -> None:
                              f"({_num(g['home_spacing'])} m) must differ from geometry.core_length ({_num(g['core_length'])} m) by less than "
                              f"twice geometry.arm_length ({_num(g['arm_length'])} m): the home pose puts both grippers on the line")
     if not g["core_drop"] + g["core_box_top"] > 0:
-        raise ParameterError(f"{where('geometry.core_drop', 'geometry.core_box_top')}geometry.core_drop + geometry.core_box_top must be > 0 (the core box's height)")
+        raise ParameterError(f"{where('geometry.core_drop', 'geometry.core_box_top')}geometry.core_drop + geometry.core_box_top "
+                             "must be > 0 (the core box's height)")
 
 
 class Params(Mapping[str, float]):

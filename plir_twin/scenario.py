@@ -23,6 +23,22 @@ Example (all keys; only ``waypoints`` is required, unless ``avoidance.mode = "au
 
 Every error is a :class:`~plir_twin.exceptions.ScenarioError` whose message names the file
 and the key or index (``waypoints[2][1]``, ``obstacle[0].min``).
+
+Bounds (physical plausibility for this robot; the message names the bound and the value):
+
+==========================  ==================  ===================================================
+key                         bounds              why
+==========================  ==================  ===================================================
+``waypoints``               2 to 50 points      a manoeuvre passes a handful of waypoints
+``waypoints[i][j]``         -3 to 3 m           arm + core + arm is at most 3 m within the geometry's bounds
+``interval_times[i]``       >= 0.015 s          one controller frame; in all at most the trajectory
+                                                limit of :mod:`plir_twin.budget` (120 s, ``--max-duration``)
+``obstacle``                at most 100 boxes   the clamps, dampers and jumpers on one span
+``obstacle[i].min/max``     -5 to 5 m           on the line within the robot's reach and beyond
+``avoidance.inflation``     0 to 0.5 m per axis at most the gripper's size plus a margin
+``avoidance.clearance``     0 to 0.5 m          an allowance, not a detour
+``spline.degree``           3 or 5              the dissertation's cubic and quintic splines
+==========================  ==================  ===================================================
 """
 
 from __future__ import annotations
@@ -33,11 +49,21 @@ from pathlib import Path
 
 import numpy as np
 
+from plir_twin import budget
 from plir_twin.exceptions import ScenarioError
 from plir_twin.io import read_toml
 
 DEFAULT_INFLATION = (0.11, 0.03, 0.05)  # gripper half-size, Section 3 intro
 DEFAULT_CLEARANCE = 0.02
+
+# Bounds (module docstring's table).
+MAX_WAYPOINTS = 50
+WAYPOINT_REACH_M = 3.0  # |coordinate|: arm + core + arm with arm_length, core_length <= 1 m (plir_twin.params)
+MIN_INTERVAL_S = 0.015  # one controller frame (Section 2.4)
+MAX_BOXES = 100
+OBSTACLE_EXTENT_M = 5.0
+MAX_INFLATION_M = 0.5
+MAX_CLEARANCE_M = 0.5
 
 #: Predefined obstacles, usable as ``[[obstacle]] name = "..."`` without min/max (line frame of the front
 #: manoeuvre, m). The dissertation gives the clamp's box (Section 6.1, already a gripper-centre
@@ -109,6 +135,15 @@ def _vector3(value, where: str) -> tuple[float, float, float]:
     return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
 
 
+def _within(v: float, lo: float, hi: float, where: str, unit: str, why: str) -> float:
+    """``v`` if lo <= v <= hi, else a ScenarioError naming the key, the bound, why and the value."""
+    if v < lo:
+        raise ScenarioError(f"{where}: must be >= {lo:g} {unit} ({why}), got {v:g}")
+    if v > hi:
+        raise ScenarioError(f"{where}: must be <= {hi:g} {unit} ({why}), got {v:g}")
+    return v
+
+
 def _unknown(table: dict, known: set[str], where: str) -> None:
     for key in table:
         if key not in known:
@@ -145,9 +180,12 @@ def _avoidance(data: dict, w: str) -> Avoidance:
     inflation = _vector3(av.get("inflation", list(DEFAULT_INFLATION)), f"{w}avoidance.inflation")
     if min(inflation) < 0:
         raise ScenarioError(f"{w}avoidance.inflation: must be >= 0 on every axis, got {list(inflation)}")
+    for i, v in enumerate(inflation):
+        _within(v, 0.0, MAX_INFLATION_M, f"{w}avoidance.inflation[{i}]", "m", "at most the gripper's size plus a margin")
     clearance = _number(av.get("clearance", DEFAULT_CLEARANCE), f"{w}avoidance.clearance")
     if clearance < 0:
         raise ScenarioError(f"{w}avoidance.clearance: must be >= 0, got {clearance}")
+    _within(clearance, 0.0, MAX_CLEARANCE_M, f"{w}avoidance.clearance", "m", "an allowance, not a detour")
     return Avoidance(mode, inflation, clearance)
 
 
@@ -162,7 +200,12 @@ def _waypoints(data: dict, mode: str, w: str) -> np.ndarray:
         raise ScenarioError(f"{w}waypoints: expected a list of [x, y, z], got {type(raw_wp).__name__}")
     if len(raw_wp) < 2:
         raise ScenarioError(f"{w}waypoints: need at least two waypoints, got {len(raw_wp)}")
+    if len(raw_wp) > MAX_WAYPOINTS:
+        raise ScenarioError(f"{w}waypoints: at most {MAX_WAYPOINTS} (a manoeuvre passes a handful), got {len(raw_wp)}")
     waypoints = np.array([_vector3(p, f"{w}waypoints[{i}]") for i, p in enumerate(raw_wp)])
+    for (i, j), v in np.ndenumerate(waypoints):
+        _within(float(v), -WAYPOINT_REACH_M, WAYPOINT_REACH_M, f"{w}waypoints[{i}][{j}]", "m",
+                "from the attached gripper: the robot reaches at most arm + core + arm")
     for i in range(1, len(waypoints)):
         if np.array_equal(waypoints[i], waypoints[i - 1]):
             raise ScenarioError(f"{w}waypoints[{i}]: repeats waypoints[{i - 1}]")
@@ -185,7 +228,13 @@ def _interval_times(data: dict, waypoints: np.ndarray, w: str) -> tuple[float, .
         v = _number(r, f"{w}interval_times[{i}]")
         if v <= 0:
             raise ScenarioError(f"{w}interval_times[{i}]: must be > 0 s, got {v}")
+        if v < MIN_INTERVAL_S:
+            raise ScenarioError(f"{w}interval_times[{i}]: must be >= {MIN_INTERVAL_S:g} s (one controller frame), got {v:g}")
         values.append(v)
+    limit = budget.current().trajectory_s
+    if sum(values) > limit:
+        raise ScenarioError(f"{w}interval_times: the trajectory would last {sum(values):g} s, more than the {limit:g} s "
+                            f"trajectory limit (raise it with {budget.OPTION['trajectory_s']} S)")
     return tuple(values)
 
 
@@ -210,10 +259,15 @@ def _obstacles(data: dict, w: str) -> tuple[Box, ...]:
             known = ", ".join(f'"{k}"' for k in LIBRARY)
             raise ScenarioError(f"{where}: needs both min and max, or the name of a predefined obstacle ({known})")
         lo, hi = _vector3(ob["min"], f"{where}.min"), _vector3(ob["max"], f"{where}.max")
+        for key, corner in (("min", lo), ("max", hi)):
+            for axis, v in enumerate(corner):
+                _within(v, -OBSTACLE_EXTENT_M, OBSTACLE_EXTENT_M, f"{where}.{key}[{axis}]", "m", "an obstacle on the line near the robot")
         for axis, (a, b) in enumerate(zip(lo, hi)):
             if a > b:
                 raise ScenarioError(f"{where}: min > max on {'xyz'[axis]} ({a} > {b})")
         boxes.append(Box(oname, lo, hi))
+    if len(boxes) > MAX_BOXES:
+        raise ScenarioError(f"{w}obstacle: at most {MAX_BOXES} boxes (the clamps, dampers and jumpers of one span), got {len(boxes)}")
     return tuple(boxes)
 
 

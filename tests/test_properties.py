@@ -20,9 +20,12 @@ SETTINGS = settings(max_examples=80, deadline=None, derandomize=True, suppress_h
 
 # --------------------------------------------------------------------------- scenario parser
 
-number = st.one_of(st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False), st.integers(-10, 10))
-nonneg = st.one_of(st.floats(0.0, 5.0), st.integers(0, 5))
-positive = st.one_of(st.floats(1e-6, 100.0), st.integers(1, 100))
+# within the scenario's bounds (plir_twin.scenario): waypoints within +-3 m (these +-2 m, moved 1 m along the line at
+# most), obstacles within +-5 m, inflation and clearance 0..0.5 m, intervals >= 15 ms and 120 s in all (up to 5 of 20 s)
+number = st.one_of(st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False), st.integers(-2, 2))
+nonneg = st.one_of(st.floats(0.0, 0.5), st.integers(0, 0))
+size = st.one_of(st.floats(0.0, 3.0), st.integers(0, 3))
+positive = st.one_of(st.floats(0.015, 20.0), st.integers(1, 20))
 vec3 = st.lists(number, min_size=3, max_size=3)
 
 
@@ -42,8 +45,8 @@ def box_st(draw):
     if draw(st.booleans()) and draw(st.booleans()):
         return {"name": draw(st.sampled_from(sorted(LIBRARY)))}  # a predefined obstacle by name
     lo = draw(vec3)
-    size = draw(st.lists(nonneg, min_size=3, max_size=3))
-    ob = {"min": lo, "max": [a + b for a, b in zip(lo, size)]}
+    extent = draw(st.lists(size, min_size=3, max_size=3))
+    ob = {"min": lo, "max": [a + b for a, b in zip(lo, extent)]}
     if draw(st.booleans()):
         ob["name"] = draw(st.text(max_size=12))
     return ob
@@ -126,7 +129,8 @@ SCENARIO_CORRUPTIONS = (
     "intervals_type", "intervals_count", "interval_value", "interval_nonpositive", "obstacle_type", "obstacle_item",
     "obstacle_unknown", "obstacle_min_gt_max", "obstacle_missing_max", "obstacle_value", "obstacle_name_type",
     "mode", "inflation_negative", "inflation_value", "inflation_length", "clearance_negative", "clearance_value",
-    "avoidance_type",
+    "avoidance_type", "waypoint_far", "too_many_waypoints", "interval_short", "intervals_too_long", "obstacle_far",
+    "too_many_boxes", "inflation_large", "clearance_large",
 )
 
 
@@ -217,6 +221,28 @@ def corrupted_scenario(draw, kind):
         d["avoidance"]["clearance"] = draw(bad_value)
     elif kind == "avoidance_type":
         d["avoidance"] = draw(st.sampled_from(["off", 1, ["off"], None]))
+    elif kind == "waypoint_far":  # beyond the robot's reach (mm typed as m, a typo)
+        d["waypoints"][draw(st.integers(0, n - 1))][draw(st.integers(0, 2))] = draw(st.sampled_from([-1, 1])) * draw(st.floats(3.0001, 1e20))
+    elif kind == "too_many_waypoints":
+        d["waypoints"] = [[0.0, 0.0, 0.01 * i] for i in range(draw(st.integers(51, 80)))]
+    elif kind == "interval_short":
+        d["interval_times"] = [1.0] * (n - 1)
+        d["interval_times"][draw(st.integers(0, n - 2))] = draw(st.floats(1e-12, 0.0149))
+    elif kind == "intervals_too_long":
+        d["interval_times"] = [draw(st.floats(120.0001 / (n - 1), 1e9))] * (n - 1)
+    elif kind == "obstacle_far":
+        ob = {"min": [0.0, 0.0, 0.0], "max": [1.0, 1.0, 1.0]}
+        key, axis = draw(st.sampled_from(["min", "max"])), draw(st.integers(0, 2))
+        ob[key][axis] = draw(st.floats(5.0001, 1e12)) * (-1 if key == "min" else 1)
+        d["obstacle"] = [ob]
+    elif kind == "too_many_boxes":
+        d["obstacle"] = [{"name": "suspension clamp"}] * draw(st.integers(101, 120))
+    elif kind == "inflation_large":
+        v = [0.1, 0.1, 0.1]
+        v[draw(st.integers(0, 2))] = draw(st.floats(0.5001, 1e6))
+        d["avoidance"]["inflation"] = v
+    elif kind == "clearance_large":
+        d["avoidance"]["clearance"] = draw(st.floats(0.5001, 1e6))
     else:
         raise AssertionError(kind)
     return d

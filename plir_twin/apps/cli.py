@@ -219,6 +219,34 @@ def _nonnegative(text: str) -> float:
     return v
 
 
+def _hold(text: str) -> float:
+    """A hold in seconds, within the bounds of protocol.pre_hold / post_hold."""
+    from plir_twin.params import spec
+
+    v = _nonnegative(text)
+    top = spec("protocol.pre_hold").maximum
+    if v > top:
+        raise argparse.ArgumentTypeError(f"must be <= {top:g} s (the bound of protocol.pre_hold and post_hold), got {text!r}")
+    return v
+
+
+def _positive(text: str) -> float:
+    v = _finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return v
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(float(text)) if "e" in text.lower() else int(text)
+    except (ValueError, OverflowError):
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if v <= 0 or (("e" in text.lower()) and float(text) != v):
+        raise argparse.ArgumentTypeError(f"must be a whole number > 0, got {text!r}")
+    return v
+
+
 def cmd_simulate(args) -> int:
     from plir_twin.sim.logs import LabLog
     from plir_twin.scenario import load as load_scenario
@@ -478,9 +506,25 @@ def _add_ik_parser(sub, common: argparse.ArgumentParser) -> None:
     ik.set_defaults(func=cmd_ik)
 
 
+def _limits_parser(rollouts: bool) -> argparse.ArgumentParser:
+    """The work limits of plir_twin.budget as options (``rollouts``: also the closed loop's steps and frames)."""
+    from plir_twin.budget import DEFAULT
+
+    lim = argparse.ArgumentParser(add_help=False)
+    group = lim.add_argument_group("work limits (checked before the work starts; a run that would exceed one exits 2)")
+    group.add_argument("--max-duration", type=_positive, metavar="S", dest="max_duration",
+                       help=f"longest trajectory solved or time-scaled, holds excluded (default {DEFAULT.trajectory_s:g} s)")
+    if rollouts:
+        group.add_argument("--max-steps", type=_count, metavar="N", dest="max_steps",
+                           help=f"most physics steps of one closed-loop rollout, holds included (default {DEFAULT.steps:.0e})")
+        group.add_argument("--max-frames", type=_count, metavar="N", dest="max_frames",
+                           help=f"most controller frames of one rollout, holds included (default {DEFAULT.frames:.0e})")
+    return lim
+
+
 def _add_solve_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir solve`` subcommand."""
-    solve = sub.add_parser("solve", help="solve a scenario: IK, B-spline, ID model, time scaling, charge", parents=[common])
+    solve = sub.add_parser("solve", help="solve a scenario: IK, B-spline, ID model, time scaling, charge", parents=[common, _limits_parser(False)])
     solve.add_argument("scenario", help="scenario file (TOML)")
     solve.add_argument("--model", choices=("id",), default="id", help="model (default id)")
     solve.add_argument("--json", action="store_true", help="machine-readable output")
@@ -490,15 +534,15 @@ def _add_solve_parser(sub, common: argparse.ArgumentParser) -> None:
 
 def _add_simulate_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir simulate`` subcommand."""
-    sim = sub.add_parser("simulate", help="closed-loop simulation of a scenario on the full twin", parents=[common])
+    sim = sub.add_parser("simulate", help="closed-loop simulation of a scenario on the full twin", parents=[common, _limits_parser(True)])
     sim.add_argument("scenario", help="scenario file (TOML)")
     sim.add_argument("--model", choices=("full",), default="full", help="model (default full: the closed-loop twin)")
     sim.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults (default 0)")
     sim.add_argument("--faults", type=_probability, default=0.0, metavar="P", help="probability of a dropped command packet per frame")
     sim.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="ideal, or the lab's ADCs with noise (sensors.*; default ideal)")
     sim.add_argument("--integrator-off-at-setpoint", action="store_true", help="Section 6.1.1's improvement: stop integrating once the held set-point is met")
-    sim.add_argument("--pre-hold", type=_nonnegative, metavar="S", help="seconds the initial angles are commanded first (default protocol.pre_hold)")
-    sim.add_argument("--post-hold", type=_nonnegative, metavar="S", help="seconds the final angles are held after (default protocol.post_hold)")
+    sim.add_argument("--pre-hold", type=_hold, metavar="S", help="seconds the initial angles are commanded first, 0..60 (default protocol.pre_hold)")
+    sim.add_argument("--post-hold", type=_hold, metavar="S", help="seconds the final angles are held after, 0..60 (default protocol.post_hold)")
     sim.add_argument("--json", action="store_true", help="machine-readable output")
     sim.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
     sim.add_argument("--log", metavar="FILE.csv", help="write a lab log (the CSV format of plir_twin.sim.logs)")
@@ -507,7 +551,7 @@ def _add_simulate_parser(sub, common: argparse.ArgumentParser) -> None:
 
 def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir optimise`` subcommand."""
-    opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common])
+    opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common, _limits_parser(True)])
     opt.add_argument("scenario", help="scenario file (TOML)")
     opt.add_argument("--method", choices=("tro", "ito"), default="ito", help="time ratio or interval time optimisation (default ito)")
     opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
@@ -635,9 +679,17 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError("missing subcommand: 'plir model info'")
             parser.print_help()
             return 2
-        return args.func(args)
+        from plir_twin import budget
+
+        with budget.raised(trajectory_s=getattr(args, "max_duration", None), steps=getattr(args, "max_steps", None),
+                           frames=getattr(args, "max_frames", None)):
+            return args.func(args)
     except PlirError as exc:
         print(f"plir: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("plir: error: out of memory: the work asked for does not fit in this machine (see the work limits in 'plir COMMAND --help')",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("plir: interrupted", file=sys.stderr)

@@ -115,7 +115,7 @@ class Objective:
             raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
         self.scenario, self.method, self.evaluator = scenario, method, model
         self.params = model.params
-        self.q_wp = waypoint_angles(id_model(self.params, scenario.gripper).kin, scenario.waypoints)
+        self.q_wp = waypoint_angles(id_model(self.params, scenario.gripper).kin, scenario.waypoints, scenario.source)
         self.n = len(self.q_wp) - 1
         self.trace: list[Evaluation] = []
         self._cache: dict[tuple, tuple[float, TrajectoryRecord]] = {}

@@ -28,6 +28,7 @@ pre-hold to the end of the commanded trajectory); the whole run's charge is in `
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass, field
@@ -36,17 +37,36 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+from plir_twin import budget
 from plir_twin.sim.control import PID, draw, prefilter, quantise
-from plir_twin.sim.dynamics import Limits, analyse_limits, charge, penalised_charge
-from plir_twin.exceptions import SimulationError
+from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
+from plir_twin.exceptions import ScenarioError, SimulationError
 from plir_twin.io import memo
 from plir_twin.model.kinematics import Kinematics
-from plir_twin.model.mjcf import build_model, configuration
-from plir_twin.params import Params
+from plir_twin.model.mjcf import build_model, configuration, has_gap
+from plir_twin.params import ACTUATORS, Params
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.trajectory.command import Command, as_command
 
-_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+_W = mujoco.mjtWarning
+#: MuJoCo's warnings that mean the simulation is no longer trustworthy, in the order a diagnosis prefers them
+#: (MuJoCo resets the state after a bad position, velocity or acceleration, so the record is garbage from
+#: there), with what each says of its ``lastinfo``: every warning MuJoCo 4.0.1 has.
+_BAD_WARNINGS = {
+    int(_W.mjWARN_BADQACC): ("Nan, Inf or huge acceleration", "dof"),
+    int(_W.mjWARN_BADQVEL): ("Nan, Inf or huge velocity", "dof"),
+    int(_W.mjWARN_BADQPOS): ("Nan, Inf or huge position", "qpos"),
+    int(_W.mjWARN_BADCTRL): ("Nan, Inf or huge control", "actuator"),
+    int(_W.mjWARN_CNSTRFULL): ("constraint buffer full", None),
+    int(_W.mjWARN_CONTACTFULL): ("contact buffer full", None),
+    int(_W.mjWARN_INERTIA): ("invalid inertia", None),
+}
+_BAD_IDS = np.array(list(_BAD_WARNINGS))
+#: A link farther than this outside the range its command spans has diverged: no joint of the robot turns that far.
+ANGLE_MARGIN_RAD = 3.0
+#: An armature current beyond this many times the stall current V_max/R has diverged (the driver clamps the voltage
+#: at V_max, so a back-driven motor draws at most about twice it).
+CURRENT_FACTOR = 5.0
 
 
 @dataclass(frozen=True)
@@ -65,22 +85,66 @@ class Options:
 
 
 class Layout:
-    """Addresses in the full model of one configuration (chain order)."""
+    """Addresses in the full model of one configuration (chain order). A joint without backlash (``backlash = 0``)
+    has no backlash hinge: ``gap`` says which joints have one, ``back_q``/``back_v`` address those only."""
 
     def __init__(self, model: mujoco.MjModel, gripper: str):
         cfg = configuration(gripper)
+        self.model = model
         self.joints = cfg.joints
         j = lambda n: model.joint(n)  # noqa: E731
         self.motor_q = np.array([j(f"{n}_motor").qposadr[0] for n in self.joints])
-        self.back_q = np.array([j(f"{n}_backlash").qposadr[0] for n in self.joints])
         self.motor_v = np.array([j(f"{n}_motor").dofadr[0] for n in self.joints])
-        self.back_v = np.array([j(f"{n}_backlash").dofadr[0] for n in self.joints])
+        gaps = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_backlash") for n in self.joints]
+        self.gap = np.array([g >= 0 for g in gaps])
+        self.gap_joints = np.flatnonzero(self.gap)
+        present = [g for g in gaps if g >= 0]
+        self.back_q = np.array(model.jnt_qposadr[present], int)
+        self.back_v = np.array(model.jnt_dofadr[present], int)
+        self.half_gap = np.array(model.jnt_range[present, 1], float)
         self.line_q = j("line_rotation").qposadr[0]
         self.line_v = j("line_rotation").dofadr[0]
         acts = [model.actuator(n) for n in self.joints]
         self.ctrl = np.array([a.id for a in acts])
         self.current = np.array([a.actadr[0] + a.actnum[0] - 1 for a in acts])
         self.bristle = np.array([a.actadr[0] for a in acts])
+
+    def link(self, q: np.ndarray) -> np.ndarray:
+        """Link angles (..., 4) from qpos (..., nq): motor hinge plus backlash hinge where there is one."""
+        out = q[..., self.motor_q]
+        out[..., self.gap_joints] += q[..., self.back_q]
+        return out
+
+    def link_matrix(self, nq: int) -> np.ndarray:
+        """(nq, 4): ``qpos @ link_matrix`` is :meth:`link`, as one product (the rollout's per-frame reading)."""
+        select = np.zeros((nq, len(self.joints)))
+        select[self.motor_q, np.arange(len(self.joints))] = 1.0
+        select[self.back_q, self.gap_joints] = 1.0
+        return select
+
+    def link_velocity(self, v: np.ndarray) -> np.ndarray:
+        out = v[..., self.motor_v]
+        out[..., self.gap_joints] += v[..., self.back_v]
+        return out
+
+    def backlash(self, q: np.ndarray) -> np.ndarray:
+        """Angles inside the gaps (..., 4); 0 where a joint has none."""
+        out = np.zeros(q.shape[:-1] + (len(self.joints),))
+        out[..., self.gap_joints] = q[..., self.back_q]
+        return out
+
+    def element(self, kind: str, index: int) -> tuple[str, str]:
+        """The physical joint (or ``line_rotation``) a MuJoCo dof, qpos address or actuator (``kind``) belongs to,
+        and which part of it: ("gripper", "motor hinge"), ("core", "backlash hinge"), ("rear_arm", "motor")."""
+        m = self.model
+        if kind == "actuator":
+            return m.actuator(int(index)).name, "motor"
+        jid = int(np.flatnonzero(m.jnt_qposadr <= index)[-1]) if kind == "qpos" else int(m.dof_jntid[int(index)])
+        name = m.joint(jid).name
+        for suffix, part in (("_motor", "motor hinge"), ("_backlash", "backlash hinge")):
+            if name.endswith(suffix):
+                return name.removesuffix(suffix), part
+        return name, ""
 
 
 _KIN_CACHE: dict = {}
@@ -103,9 +167,10 @@ def _initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarray):
 def _compute_initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarray):
     d = mujoco.MjData(model)
     tau = kin.static_torque(q0)
-    half = model.jnt_range[[model.joint(f"{n}_backlash").id for n in layout.joints], 1]
-    back = -np.sign(tau) * half  # gravity pushes the link against the tooth flank opposite its holding torque
-    d.qpos[layout.back_q] = back
+    back = np.zeros(len(layout.joints))
+    # gravity pushes the link against the tooth flank opposite its holding torque
+    back[layout.gap_joints] = -np.sign(tau[layout.gap_joints]) * layout.half_gap
+    d.qpos[layout.back_q] = back[layout.gap_joints]
     d.qpos[layout.motor_q] = q0 - back
     d.qpos[layout.line_q] = kin.line_rotation(q0)
     mujoco.mj_forward(model, d)
@@ -133,7 +198,7 @@ class _SingleBackend:
         self.qvel = self.data.qvel[None, :]
         self.act = self.data.act[None, :]
         self._ctrl = self.data.ctrl
-        self._warn = [self.data.warning[int(k)] for k in _BAD_WARNINGS]
+        self._warn = [self.data.warning[int(k)] for k in _BAD_IDS]
 
     def set_ctrl(self, u):
         self._ctrl[:] = u[0]
@@ -142,12 +207,15 @@ class _SingleBackend:
         mujoco.mj_step(self.model, self.data, nstep=nstep)
 
     def bad(self) -> bool:
-        """Per-frame check: MuJoCo's bad position/velocity/acceleration warnings (it resets the state then)."""
-        w = self._warn
-        return w[0].number + w[1].number + w[2].number > 0
+        """Per-frame check: any of MuJoCo's warnings that mean divergence (it resets the state after some)."""
+        return any(w.number for w in self._warn)
 
     def bad_rows(self) -> np.ndarray:
         return np.array([self.bad()])
+
+    def warnings(self, i: int) -> list[tuple[int, int]]:
+        """(warning, lastinfo) of the divergence warnings simulation ``i`` (0) raised, in _BAD_WARNINGS' order."""
+        return [(int(k), int(w.lastinfo)) for k, w in zip(_BAD_IDS, self._warn) if w.number]
 
 
 class _BatchBackend:
@@ -191,11 +259,14 @@ class _BatchBackend:
             raise SimulationError(f"MuJoCo reported an error in simulations {exc.ids}") from None
 
     def bad_rows(self) -> np.ndarray:
-        w = np.asarray(self.batch.warning)
-        return (w[:, [int(k) for k in _BAD_WARNINGS], 1].sum(axis=1) > 0) | ~np.isfinite(self.qvel).all(axis=1)
+        return self.batch.warning[:, _BAD_IDS, 1].any(axis=1)
 
     def bad(self) -> bool:
-        return bool(self.bad_rows().any())
+        return bool(self.batch.warning[:, _BAD_IDS, 1].any())
+
+    def warnings(self, i: int) -> list[tuple[int, int]]:
+        w = self.batch.warning[i]
+        return [(int(k), int(w[k, 0])) for k in _BAD_IDS if w[k, 1]]
 
 
 @dataclass
@@ -217,9 +288,12 @@ class _Raw:
     unstable: np.ndarray  # (n,) flagged as unstable
 
 
-def _steps_per_frame(p0: Params) -> tuple[float, int]:
+def _steps_per_frame(params_list: list[Params]) -> tuple[float, int]:
+    p0 = params_list[0]
     T = p0["simulation.control_period"]
     dt = p0["simulation.timestep"]
+    if any(p["simulation.control_period"] != T or p["simulation.timestep"] != dt for p in params_list):
+        raise SimulationError("a batch must use one simulation.timestep and one simulation.control_period")
     nstep = int(round(T / dt))
     if abs(nstep * dt - T) > 1e-12:
         raise SimulationError(f"simulation.control_period {T} s is not a whole number of timesteps {dt} s")
@@ -265,8 +339,8 @@ def _sensors(params_list, options, frames, nj) -> _Sensors:
 
 
 def _delays(params_list) -> np.ndarray:
-    delay = np.array([int(round(p["controller.delay_frames"])) for p in params_list])
-    if np.any(delay > 1):
+    delay = np.array([p["controller.delay_frames"] for p in params_list])
+    if np.any((delay != 0) & (delay != 1)):  # the parameter's bounds hold it to 0 or 1
         raise SimulationError("controller.delay_frames must be 0 or 1")
     return (delay == 1)[:, None]
 
@@ -286,23 +360,127 @@ def _overrides(options, K: int, nj: int) -> np.ndarray | None:
     return override
 
 
-def _unstable_error(i: int, k: int, t, rec_v, layout: Layout) -> SimulationError:
-    k0 = max(0, k - 4)
-    vel = np.abs(rec_v[k0, i][layout.motor_v] + rec_v[k0, i][layout.back_v])
-    worst = layout.joints[int(np.argmax(np.where(np.isfinite(vel), vel, np.inf)))]
-    return SimulationError(
-        f"simulation {i} went unstable between t = {t[k0]:.3f} s and {t[k + 1]:.3f} s "
-        f"(MuJoCo flagged bad accelerations); joint '{worst}' was at {vel.max():.3g} rad/s; no charge is reported"
-    )
+def _check_budget(commands: list[Command], T: float, nstep: int, dt: float) -> None:
+    """Refuse, before anything is allocated, a rollout of more physics steps or frames than plir_twin.budget allows."""
+    for c in commands:
+        total = c.pre_hold_s + c.duration_s + c.post_hold_s
+        frames = float(np.round(total / T)) + 1  # as _reference counts them
+        budget.check_rollout(
+            (frames - 1) * nstep, frames,
+            f"the rollout of '{c.name or 'the command'}' ({total:.6g} s with its holds, at {dt:g} s steps and {T:g} s frames)",
+        )
+
+
+def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, pre: np.ndarray, params_list, joints) -> None:
+    """Refuse a command whose angles lie more than ANGLE_MARGIN_RAD outside a joint's range: no joint turns there."""
+    for i, (c, p) in enumerate(zip(commands, params_list)):
+        lo = np.array([p[f"{j}.range_min"] for j in joints]) - ANGLE_MARGIN_RAD
+        hi = np.array([p[f"{j}.range_max"] for j in joints]) + ANGLE_MARGIN_RAD
+        ri = r[:, i]
+        out = ~np.isfinite(ri) | (ri < lo) | (ri > hi)
+        if out.any():
+            k, jj = map(int, np.argwhere(out)[0])
+            raise ScenarioError(
+                f"{c.name or 'the command'}: joint '{joints[jj]}' is commanded to {ri[k, jj]:.4g} rad at t = {t[k] - pre[i]:.3f} s "
+                f"of the trajectory, more than {ANGLE_MARGIN_RAD:g} rad outside its range [{lo[jj] + ANGLE_MARGIN_RAD:g}, "
+                f"{hi[jj] - ANGLE_MARGIN_RAD:g}] rad: the command is not physical"
+            )
+
+
+class _Watch:
+    """The instability checks of a batch: MuJoCo's divergence warnings after every frame's steps, and in the
+    state each step reaches (checked on the recorded frames, a few at a time, and always before a warning is
+    acted on, so the first bad frame is found) a value that is not finite, a link more than ANGLE_MARGIN_RAD
+    outside the range its command spans, or an armature current beyond CURRENT_FACTOR x the stall current."""
+
+    def __init__(self, backend, layout: Layout, r: np.ndarray, params_list: list[Params]):
+        self.backend, self.layout = backend, layout
+        self.lo = r.min(axis=0) - ANGLE_MARGIN_RAD  # (n, 4)
+        self.hi = r.max(axis=0) + ANGLE_MARGIN_RAD
+        stall = np.array([[p[f"{j}.supply_voltage"] / p[f"{j}.resistance"] for j in layout.joints] for p in params_list])
+        self.stall = stall
+        self.imax = CURRENT_FACTOR * stall
+
+    def state_bad(self, q, v, act) -> np.ndarray:
+        """(frames, n) states (frames, n, ...) that are absurd."""
+        link = self.layout.link(q)
+        total = q.sum(axis=-1) + v.sum(axis=-1) + act.sum(axis=-1)  # not finite if any value is (or is huge)
+        bad = ~np.isfinite(total)
+        bad |= ((link < self.lo) | (link > self.hi)).any(axis=-1)
+        bad |= (np.abs(act[..., self.layout.current]) > self.imax).any(axis=-1)
+        return bad
+
+    def error(self, i: int, k: int, t, rec_q, rec_v, rec_act, warned: bool) -> SimulationError:
+        """The message for simulation ``i`` whose step from frame k to k + 1 went bad."""
+        L = self.layout
+        if warned:  # MuJoCo names the element; the state after the step has been reset and says nothing
+            vel = L.link_velocity(rec_v[k, i])
+            fastest = int(np.argmax(np.where(np.isfinite(vel), np.abs(vel), np.inf)))
+            warnings = self.backend.warnings(i)
+            w, info = warnings[0] if warnings else (None, 0)
+            text, kind = _BAD_WARNINGS[w] if w is not None else ("a divergence warning", None)
+            if kind is None:  # a warning that names no element: the fastest link at the last good frame
+                what = f"joint '{L.joints[fastest]}' (MuJoCo: {text}; the fastest link)"
+                speed = abs(vel[fastest])
+            else:
+                joint, part = L.element(kind, info)
+                name = "the line rotation" if joint == "line_rotation" else f"joint '{joint}'"
+                what = f"{name} (MuJoCo: {text}{f' of its {part}' if part else ''})"
+                speed = abs(rec_v[k, i, L.line_v] if joint == "line_rotation" else vel[L.joints.index(joint)])
+            speed = f"; it was at {speed:.3g} rad/s at t = {t[k]:.3f} s"
+        else:  # the state after the step is the diverged one
+            q, v, a = rec_q[k + 1, i], rec_v[k + 1, i], rec_act[k + 1, i]
+            link, vel, cur = L.link(q), L.link_velocity(v), a[L.current]
+            lo, hi = self.lo[i] + ANGLE_MARGIN_RAD, self.hi[i] - ANGLE_MARGIN_RAD
+            finite = np.isfinite(link) & np.isfinite(vel) & np.isfinite(cur)
+            if not finite.all():
+                jj = int(np.flatnonzero(~finite)[0])
+                what = f"joint '{L.joints[jj]}' (its angle, velocity or current is not finite)"
+            else:
+                excess = np.maximum(link - hi, lo - link)
+                over = np.abs(cur) / self.stall[i]
+                if (excess > ANGLE_MARGIN_RAD).any():
+                    jj = int(np.argmax(excess))
+                    what = (f"joint '{L.joints[jj]}' (at {link[jj]:.4g} rad, {excess[jj]:.3g} rad outside the range "
+                            f"[{lo[jj]:.3g}, {hi[jj]:.3g}] rad its command spans)")
+                elif (over > CURRENT_FACTOR).any():
+                    jj = int(np.argmax(over))
+                    what = f"joint '{L.joints[jj]}' (its armature current {cur[jj]:.4g} A is {over[jj]:.3g} x its stall current V_max/R)"
+                else:
+                    jj = 0
+                    what = "the line rotation (its state is not finite)"
+            speed = f"; it was at {abs(vel[jj]):.3g} rad/s" if np.isfinite(vel[jj]) else ""
+        return SimulationError(
+            f"simulation {i} went unstable between t = {t[k]:.3f} s and {t[k + 1]:.3f} s: {what}{speed}; no charge is reported"
+        )
+
+
+@contextlib.contextmanager
+def _quiet_warnings():
+    """MuJoCo's own warning lines off the console for a rollout (its warnings are counted and reported here)."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda message: None)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[Command], options: list[Options],
              unstable: str = "raise") -> _Raw:
     """Run the frames of a batch. ``unstable="flag"``: a simulation that goes unstable is marked in
-    ``unstable`` (its signals are garbage) instead of stopping all."""
+    ``unstable`` (its signals are garbage) instead of stopping all. MuJoCo's warning lines are kept off
+    the console (the rollout reports them)."""
+    with _quiet_warnings():
+        return _frames(backend, layout, params_list, commands, options, unstable)
+
+
+def _frames(backend, layout: Layout, params_list, commands, options, unstable: str) -> _Raw:
     n, nj = len(params_list), len(layout.joints)
-    T, nstep = _steps_per_frame(params_list[0])
+    T, nstep = _steps_per_frame(params_list)
+    _check_budget(commands, T, nstep, params_list[0]["simulation.timestep"])
     t, frames, pre, r, rf, holding = _reference(commands, params_list, T)
+    _check_command_range(commands, r, t, pre, params_list, layout.joints)
     K = len(t)
     pid = PID.from_params(params_list, layout.joints, any(o.integrator_off_at_setpoint for o in options))
     if not all(o.integrator_off_at_setpoint == options[0].integrator_off_at_setpoint for o in options):
@@ -317,14 +495,35 @@ def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[
     rec_act = np.empty((K, n, backend.act.shape[1]))
     rec_meas, rec_u, u_prev = np.empty((K, n, nj)), np.zeros((K, n, nj)), np.zeros((n, nj))
     rows, faulty, any_delay = np.arange(n), bool(dr.drop.any()), bool(delayed.any())
-    select = np.zeros((nq, nj))  # link angle = motor hinge + backlash hinge, as one product
-    select[layout.motor_q, np.arange(nj)] = 1.0
-    select[layout.back_q, np.arange(nj)] = 1.0
+    select = layout.link_matrix(nq)
     qpos, qvel, act = backend.qpos, backend.qvel, backend.act
+    watch = _Watch(backend, layout, r, params_list)
     flagged = np.zeros(n, bool)
+    checked = 0  # the recorded states of frames 1..checked have been checked
+
+    def bad_step(k: int, bad: np.ndarray, warned: bool) -> None:
+        """The step from frame k to k + 1 went bad in the simulations ``bad``."""
+        new = bad & ~flagged
+        if unstable != "flag" and new.any():
+            raise watch.error(int(np.flatnonzero(new)[0]), k, t, rec_q, rec_v, rec_act, warned)
+        flagged[new] = True
+
+    def check_states(upto: int) -> None:
+        """Check the recorded states of frames checked + 1 .. upto; the first bad one of each simulation counts."""
+        nonlocal checked
+        if upto <= checked:
+            return
+        sl = slice(checked + 1, upto + 1)
+        bad = watch.state_bad(rec_q[sl], rec_v[sl], rec_act[sl])  # (frames, n)
+        for f in np.flatnonzero(bad.any(axis=1)):
+            bad_step(checked + int(f), bad[f], warned=False)  # frame checked + 1 + f came from step checked + f
+        checked = upto
+
     for k in range(K):
         rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
         link = qpos @ select
+        if k % 5 == 0 or k == K - 1:
+            check_states(k)
         if noisy:
             link = np.where(ideal[:, None], link, quantise(link + dr.angle_noise[k], *s.angle))
             rec_meas[k] = link
@@ -343,11 +542,11 @@ def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[
         rec_u[k] = u
         backend.set_ctrl(u * kphi)
         backend.step(nstep)
-        if (k % 5 == 4 or k == K - 2) and backend.bad():  # MuJoCo's bad-state warnings, every 75 ms
-            bad = backend.bad_rows()
-            if unstable != "flag":
-                raise _unstable_error(int(np.flatnonzero(bad)[0]), k, t, rec_v, layout)
-            flagged |= bad
+        if backend.bad():  # MuJoCo's divergence warnings, after every frame's steps (the states before them first)
+            warned = backend.bad_rows() & ~flagged
+            if warned.any():
+                check_states(k)
+                bad_step(k, warned, warned=True)
     rec_i = rec_act[:, :, layout.current]
     if noisy:
         rec_imeas = np.where(ideal[None, :, None], rec_i, quantise(rec_i + dr.current_noise, *s.current))
@@ -407,7 +606,7 @@ def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
         "current_cmd": _held_last(raw.u[:K, i]),
         "current_signed": raw.i[:K, i],
         "motor_angle": q[:, layout.motor_q],
-        "backlash": q[:, layout.back_q],
+        "backlash": layout.backlash(q),
         "line_rotation_velocity": v[:, layout.line_v],
         "qpos": q,
         "qvel": v,
@@ -418,8 +617,8 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     K = int(raw.frames[i])
     t = raw.t[:K]
     q, v = raw.q[:K, i], raw.v[:K, i]
-    link = q[:, layout.motor_q] + q[:, layout.back_q]
-    vel = v[:, layout.motor_v] + v[:, layout.back_v]
+    link = layout.link(q)
+    vel = layout.link_velocity(v)
     theta0 = q[:, layout.line_q]
     T = params["simulation.control_period"]
     acc = np.gradient(vel, T, axis=0)
@@ -434,6 +633,10 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
     lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits)
     J = charge(t, battery, limits.component_current_A, (ta, tb))
+    J_run = charge(t, battery, limits.component_current_A)
+    if not (np.isfinite([J, J_run]).all() and max(J, J_run) <= MAX_CHARGE_C):
+        raise SimulationError(f"simulation {i}: the charge (J = {J:.3g} C, whole run {J_run:.3g} C) is not finite or beyond "
+                              f"{MAX_CHARGE_C:.0e} C: the rollout is not physical; no charge is reported")
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
     track = (t >= ta - 1e-12)
@@ -447,7 +650,7 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
         signals=_signals(i, K, raw, layout),
         extra={
             "tracking_rmse_rad": dict(zip(layout.joints, rmse.tolist())),
-            "charge_run_C": charge(t, battery, limits.component_current_A),
+            "charge_run_C": J_run,
             "seed": option.seed,
             "faults": option.faults,
             "dropped_packets": int(raw.drops[: K - 1, i].sum()),
@@ -508,6 +711,15 @@ def _records(raw, layout, params_list, commands, options, kins, t0):
     return out
 
 
+def _structures(params_list) -> list[list[int]]:
+    """Indices of ``params_list`` grouped by model structure: which joints have a backlash hinge (``backlash > 0``).
+    One batch steps one structure; parameter sets that add or remove a hinge run in batches of their own."""
+    groups: dict[tuple, list[int]] = {}
+    for i, p in enumerate(params_list):
+        groups.setdefault(tuple(has_gap(p.actuator(a)) for a in ACTUATORS), []).append(i)
+    return list(groups.values())
+
+
 def simulate(command: Command | TrajectoryRecord, params: Params | None = None, options: Options = Options()) -> TrajectoryRecord:
     """One closed-loop rollout of a command (or of a record's command) on an ``MjData``."""
     t0 = time.perf_counter()
@@ -538,6 +750,14 @@ def simulate_batch(
     commands = _broadcast(commands, None)
     params_list = _broadcast(params, Params())
     options_list = _broadcast(options, Options())
+    groups = _structures(params_list)
+    if len(groups) > 1:  # joints with and without a backlash hinge: one batch per model structure
+        out: list = [None] * n
+        for idx in groups:
+            for i, rec in zip(idx, simulate_batch([commands[i] for i in idx], [params_list[i] for i in idx],
+                                                  [options_list[i] for i in idx], nthread)):
+                out[i] = rec
+        return out
     commands, model, models, layout, kins, states = _prepare(commands, params_list, options_list)
     backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
     raw = _rollout(backend, layout, params_list, commands, options_list)
@@ -550,17 +770,20 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
     the record's bookkeeping (static torques, limits, charge); the same physics as :func:`simulate_batch`.
     A simulation that goes unstable is flagged (``unstable`` True), not raised: a fit tries parameter
     sets that may not be stable, and one must not stop the others."""
+    groups = _structures(params_list)
+    if len(groups) > 1:  # joints with and without a backlash hinge: one batch per model structure
+        out: list = [None] * len(params_list)
+        for idx in groups:
+            pick = lambda xs: [xs[i] for i in idx]  # noqa: E731
+            for i, sig in zip(idx, rollout_signals(pick(list(commands)), pick(list(params_list)), pick(list(options_list)), nthread)):
+                out[i] = sig
+        return out
     commands, model, models, layout, kins, states = _prepare(commands, params_list, options_list)
     if len(commands) == 1:
         backend = _SingleBackend(model, states[0])
     else:
         backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(lambda message: None)  # flagged below; no console noise per candidate
-    try:
-        raw = _rollout(backend, layout, params_list, commands, options_list, unstable="flag")
-    finally:
-        mujoco.set_mju_user_warning(previous)
+    raw = _rollout(backend, layout, params_list, commands, options_list, unstable="flag")  # flagged; no console noise
     out = []
     for i in range(len(commands)):
         K = int(raw.frames[i])

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from plir_twin import budget
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import build_model
 from plir_twin.params import Params
@@ -28,6 +29,9 @@ PENALTY_TORQUE_C = 160.0  # k_tau, Section 4.2.1
 PENALTY_SPEED_C = 160.0  # k_omega
 PENALTY_CURRENT_C = 10.0  # k_I
 LIMITS = ("torque", "speed", "current")
+#: A charge beyond this is not a result but a symptom (interval times the robot cannot follow, a diverged
+#: rollout): about 30 times the charge of a 10 Ah battery, a hundred thousand times a manoeuvre's few coulombs.
+MAX_CHARGE_C = 1e6
 
 
 def sample_times(duration_s: float, step_s: float = T_S) -> np.ndarray:
@@ -208,6 +212,7 @@ class IDModel:
         from plir_twin.trajectory.spline import evaluate as eval_spline
 
         t0, t1 = float(spline.t[0]), float(spline.t[-1])
+        budget.check_trajectory(t1 - t0, f"the ID model's trajectory ({(t1 - t0) / self.step_s:.4g} samples at {self.step_s:g} s)")
         t = sample_times(t1 - t0, self.step_s) + t0
         q, qd, qdd, jerk = eval_spline(spline, t, 3)
         inv = self.inverse(q, qd, qdd)

@@ -10,11 +10,13 @@ the trajectory is evaluated as it is and violations are reported and penalised (
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
-from plir_twin.sim.dynamics import LIMITS, IDModel
+from plir_twin import budget
+from plir_twin.sim.dynamics import LIMITS, MAX_CHARGE_C, IDModel
 from plir_twin.exceptions import ReachabilityError, ScenarioError
 from plir_twin.io import memo
 from plir_twin.params import Params
@@ -25,17 +27,19 @@ from plir_twin.trajectory.spline import KAPPA_S, fit, scale_time, unscaled_waypo
 
 BINDING_BAND = (0.98, 1.0)  # the binding limit's ratio after scaling
 MAX_SCALING_ITERATIONS = 40
-MAX_DURATION_S = 120.0  # no manoeuvre of the robot takes longer; guards the scaling loop
+MAX_DURATION_S = budget.DEFAULT.trajectory_s  # the default limit; the scaling loop uses plir_twin.budget's current one
 
 
-def waypoint_angles(kin, waypoints) -> np.ndarray:
-    """IK of every waypoint, each started from the previous solution (first from home): (n + 1, 4)."""
+def waypoint_angles(kin, waypoints, source: str = "") -> np.ndarray:
+    """IK of every waypoint, each started from the previous solution (first from home): (n + 1, 4).
+    ``source``: the scenario file, named in the error when a waypoint is out of reach."""
     out, q = [], None
+    where = f"{source}: " if source else ""
     for i, w in enumerate(np.asarray(waypoints, float)):
         try:
             r = kin.ik(w, start=q)
         except ReachabilityError as exc:
-            raise ScenarioError(f"waypoints[{i}] {tuple(float(v) for v in w)}: {exc}") from None
+            raise ScenarioError(f"{where}waypoints[{i}] {tuple(float(v) for v in w)}: {exc}") from None
         q = r.q
         out.append(q)
     return np.array(out)
@@ -68,8 +72,10 @@ def scale_to_limits(model: IDModel, base_spline):
         proposal = s * min(max(f, 0.1), 10.0) * (1.0005 if r > hi else 0.9995)
         if feasible is not None and infeasible is not None and not (infeasible < proposal < feasible):
             proposal = 0.5 * (feasible + infeasible)  # bisection once bracketed
-        if proposal * KAPPA_S > MAX_DURATION_S:
-            raise ScenarioError(f"the limits cannot be met within {MAX_DURATION_S:.0f} s (time scaling factor {proposal:.3g})")
+        limit = budget.current().trajectory_s
+        if proposal * KAPPA_S > limit:
+            raise ScenarioError(f"the limits cannot be met within {limit:g} s (the next time scaling factor, {proposal:.3g}, would make "
+                                f"the trajectory {proposal * KAPPA_S:.4g} s; raise the limit with {budget.OPTION['trajectory_s']} S)")
         s = proposal
         ev = model.evaluate(scale_time(base_spline, 1.0 / s))
     raise ScenarioError(f"time scaling did not converge in {MAX_SCALING_ITERATIONS} iterations (last ratio {_max_ratio(ev):.4f})")
@@ -93,16 +99,35 @@ def _command(scenario: Scenario, idm: IDModel, q_wp, t_wp, spline, factor: float
 def _waypoint_q(scenario: Scenario, idm: IDModel, waypoint_q) -> np.ndarray:
     if len(scenario.waypoints) < 2:
         raise ScenarioError(f"{scenario.source}: waypoints: need at least two waypoints")
-    return waypoint_angles(idm.kin, scenario.waypoints) if waypoint_q is None else np.asarray(waypoint_q, float)
+    return waypoint_angles(idm.kin, scenario.waypoints, scenario.source) if waypoint_q is None else np.asarray(waypoint_q, float)
 
 
 def command_at(scenario: Scenario, interval_times, params: Params | None = None, waypoint_q=None) -> Command:
     """The command through the scenario's waypoints at the given interval times r (ITO, Section 4.2): no scaling."""
     p = params if params is not None else Params()
+    t_wp = waypoint_times(interval_times)
+    budget.check_trajectory(float(t_wp[-1]), f"{scenario.source}: the trajectory at interval times {_seconds(interval_times)}")
     idm = id_model(p, scenario.gripper)
     q_wp = _waypoint_q(scenario, idm, waypoint_q)
-    t_wp = waypoint_times(interval_times)
     return _command(scenario, idm, q_wp, t_wp, fit(t_wp, q_wp, scenario.degree, scenario.fit), iterations=1)
+
+
+def _seconds(values) -> str:
+    return "[" + ", ".join(f"{float(v):.4g}" for v in values) + "] s"
+
+
+def _check_charge(scenario: Scenario, ev: dict, command: Command) -> None:
+    """Refuse an ID-model result whose charge is not finite or not physical (the interval times ask the impossible)."""
+    J = ev["charge_C"]
+    if math.isfinite(J) and abs(J) <= MAX_CHARGE_C:
+        return
+    r = ev["ratio"]
+    worst = max(r, key=r.get)
+    raise ScenarioError(
+        f"{scenario.source}: the ID model's charge J = {J:.3g} C over the {command.duration_s:.4g} s trajectory is not physical "
+        f"(more than {MAX_CHARGE_C:.0e} C, or not finite; peak {worst} {r[worst]:.3g} x its limit): the interval times "
+        f"{_seconds(command.interval_times_s)} are too short for the robot"
+    )
 
 
 def id_record(command: Command, ev: dict, params: Params, wall_s: float = 0.0) -> TrajectoryRecord:
@@ -140,6 +165,7 @@ def solve(
     if unscaled_intervals is None and scenario.interval_times is not None:
         command = command_at(scenario, scenario.interval_times, p, q_wp)
         ev = idm.evaluate(command.trajectory)
+        _check_charge(scenario, ev, command)
     else:
         t_unscaled = waypoint_times(unscaled_intervals) if unscaled_intervals is not None else unscaled_waypoint_times(n, KAPPA_S)
         base = fit(t_unscaled, q_wp, scenario.degree, scenario.fit)
