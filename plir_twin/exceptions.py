@@ -92,3 +92,7 @@ class DesignError(PlirError):
 
 class UsageError(PlirError):
     """Bad command-line usage (raised by the ``plir`` command's parser and its commands)."""
+
+
+class WorkLimitError(PlirError):
+    """The work asked for exceeds a limit of :mod:`plir_twin.budget` (says the number it would need and how to raise it)."""
