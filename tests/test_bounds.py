@@ -333,6 +333,7 @@ def test_huge_control_is_unstable_and_names_the_joint_and_frame(capfd):
     """A 1e13 A command (MuJoCo's BADCTRL, which the old check ignored): stopped at the frame it was applied,
     naming that joint, with MuJoCo's own warning line kept off the console."""
     c = joint_reference([0.0, 0.5], [HOME, HOME])
+    before = mujoco.get_mju_user_warning()  # None, or dm_control's once it is imported
     with pytest.raises(SimulationError) as err:
         simulate(c, options=Options(pre_hold_s=0.2, post_hold_s=0.2, command_override=_spike(2, 40)))
     msg = str(err.value)
@@ -340,7 +341,7 @@ def test_huge_control_is_unstable_and_names_the_joint_and_frame(capfd):
     assert msg.endswith("no charge is reported")
     captured = capfd.readouterr()
     assert "WARNING" not in captured.out + captured.err
-    assert mujoco.get_mju_user_warning() is None  # the handler is restored
+    assert mujoco.get_mju_user_warning() is before  # the handler is restored
 
 
 def test_divergence_names_the_joint_that_diverged_at_the_first_bad_frame():

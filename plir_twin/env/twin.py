@@ -77,7 +77,7 @@ from plir_twin.exceptions import ParameterError, ScenarioError
 from plir_twin.model.mjcf import build_model, build_spec, configuration
 from plir_twin.params import Params
 from plir_twin.params import load as load_params
-from plir_twin.sim.closed_loop import Layout, Options, _delays, _holds, _reference, _sensors, _steps_per_frame, initial_state
+from plir_twin.sim.closed_loop import Layout, Options, frame_delays, initial_state, reference_frames, rollout_holds, sensor_model, steps_per_frame
 from plir_twin.sim.control import PID, quantise
 from plir_twin.sim.dynamics import Limits, charge
 from plir_twin.sim.record import TrajectoryRecord
@@ -187,11 +187,11 @@ class Manoeuvre(control.Task):
         self.integrator_off_at_setpoint = bool(integrator_off_at_setpoint)
         self.obstacles = tuple(obstacles)
         holds = Options(pre_hold_s=pre_hold_s, post_hold_s=post_hold_s)
-        self.command = command.with_holds(*_holds(command, params, holds))
+        self.command = command.with_holds(*rollout_holds(command, params, holds))
         self.joints = configuration(self.command.gripper).joints
         nj = len(self.joints)
-        self.period_s, self.nstep = _steps_per_frame(params)
-        t, frames, pre, r, _, holding = _reference([self.command], [params], self.period_s)
+        self.period_s, self.nstep = steps_per_frame([params])
+        t, frames, pre, r, _, holding = reference_frames([self.command], [params], self.period_s)
         self.frames = int(frames[0])  # K frames, K - 1 steps
         self.time_s = t[: self.frames]
         self.reference = r[: self.frames]  # (K, 1, 4) commanded angles, as simulate's
@@ -202,7 +202,7 @@ class Manoeuvre(control.Task):
         self.component_current_A = self.limits.component_current_A
         self._kphi = np.array([[params[f"{j}.motor_constant"] for j in self.joints]])
         self._resistance = np.array([params[f"{j}.resistance"] for j in self.joints])
-        self._delayed = _delays([params])
+        self._delayed = frame_delays([params])
         self._bandwidth = np.array([[params["controller.prefilter_bandwidth"]]])
         a = np.unique(np.broadcast_to(np.exp(-np.asarray(self._bandwidth, float) * self.period_s), (1, nj)))
         self._pf_b, self._pf_a = [0.0, 1.0 - a[0]], [1.0, -a[0]]  # control.prefilter's filter, one frame at a time
@@ -239,7 +239,7 @@ class Manoeuvre(control.Task):
         self.episode_seed = self.seed + self._episode
         self._episode += 1
         option = Options(seed=self.episode_seed, faults=self.faults, ideal_sensors=self.sensors == "ideal")
-        s = _sensors([p], [option], np.array([self.frames]), nj)
+        s = sensor_model([p], [option], np.array([self.frames]), nj)
         self._draws, self._noisy, self._angle_adc, self._current_adc = s.dr, s.noisy, s.angle, s.current
         self._faulty = bool(s.dr.drop.any())
         self._pid = PID.from_params([p], self.joints, self.integrator_off_at_setpoint)

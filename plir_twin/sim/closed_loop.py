@@ -288,7 +288,8 @@ class _Raw:
     unstable: np.ndarray  # (n,) flagged as unstable
 
 
-def _steps_per_frame(params_list: list[Params]) -> tuple[float, int]:
+def steps_per_frame(params_list: list[Params]) -> tuple[float, int]:
+    """The controller frame (s) and the physics steps in it, which every parameter set of a batch must share."""
     p0 = params_list[0]
     T = p0["simulation.control_period"]
     dt = p0["simulation.timestep"]
@@ -300,7 +301,7 @@ def _steps_per_frame(params_list: list[Params]) -> tuple[float, int]:
     return T, nstep
 
 
-def _reference(commands: list[Command], params_list: list[Params], T: float):
+def reference_frames(commands: list[Command], params_list: list[Params], T: float):
     """Frames, the commanded angles at them (held before and after the trajectory) and their prefiltered version."""
     pre = np.array([c.pre_hold_s for c in commands])
     durations = np.array([c.duration_s for c in commands])
@@ -316,7 +317,7 @@ def _reference(commands: list[Command], params_list: list[Params], T: float):
 
 
 @dataclass
-class _Sensors:
+class SensorModel:
     ideal: np.ndarray
     dr: object  # control.draw's noise and fault draws
     angle: tuple  # (lo, span, bits) of the potentiometer ADC
@@ -327,18 +328,20 @@ class _Sensors:
         return not self.ideal.all()
 
 
-def _sensors(params_list, options, frames, nj) -> _Sensors:
+def sensor_model(params_list, options, frames, nj) -> SensorModel:
+    """The sensors of each rollout (ideal, or the lab's ADCs) with their noise and packet-drop draws."""
     ideal = np.array([o.ideal_sensors for o in options])
     sens = lambda key: np.array([p[f"sensors.{key}"] for p in params_list])[:, None]  # noqa: E731
     angle_std = np.where(ideal[:, None], 0.0, sens("angle_noise"))
     current_std = np.where(ideal[:, None], 0.0, sens("current_noise"))
     dr = draw([o.seed for o in options], frames, nj, angle_std[:, 0], current_std[:, 0],
               np.array([o.faults for o in options]), np.array([p["faults.spike_current"] for p in params_list]))
-    return _Sensors(ideal, dr, (-sens("angle_range") / 2, sens("angle_range"), sens("angle_bits")),
+    return SensorModel(ideal, dr, (-sens("angle_range") / 2, sens("angle_range"), sens("angle_bits")),
                     (-sens("current_range") / 2, sens("current_range"), sens("current_bits")))
 
 
-def _delays(params_list) -> np.ndarray:
+def frame_delays(params_list) -> np.ndarray:
+    """(n, 1) booleans: which rollouts apply each command one frame late (``controller.delay_frames``)."""
     delay = np.array([p["controller.delay_frames"] for p in params_list])
     if np.any((delay != 0) & (delay != 1)):  # the parameter's bounds hold it to 0 or 1
         raise SimulationError("controller.delay_frames must be 0 or 1")
@@ -364,7 +367,7 @@ def _check_budget(commands: list[Command], T: float, nstep: int, dt: float) -> N
     """Refuse, before anything is allocated, a rollout of more physics steps or frames than plir_twin.budget allows."""
     for c in commands:
         total = c.pre_hold_s + c.duration_s + c.post_hold_s
-        frames = float(np.round(total / T)) + 1  # as _reference counts them
+        frames = float(np.round(total / T)) + 1  # as reference_frames counts them
         budget.check_rollout(
             (frames - 1) * nstep, frames,
             f"the rollout of '{c.name or 'the command'}' ({total:.6g} s with its holds, at {dt:g} s steps and {T:g} s frames)",
@@ -477,18 +480,18 @@ def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[
 
 def _frames(backend, layout: Layout, params_list, commands, options, unstable: str) -> _Raw:
     n, nj = len(params_list), len(layout.joints)
-    T, nstep = _steps_per_frame(params_list)
+    T, nstep = steps_per_frame(params_list)
     _check_budget(commands, T, nstep, params_list[0]["simulation.timestep"])
-    t, frames, pre, r, rf, holding = _reference(commands, params_list, T)
+    t, frames, pre, r, rf, holding = reference_frames(commands, params_list, T)
     _check_command_range(commands, r, t, pre, params_list, layout.joints)
     K = len(t)
     pid = PID.from_params(params_list, layout.joints, any(o.integrator_off_at_setpoint for o in options))
     if not all(o.integrator_off_at_setpoint == options[0].integrator_off_at_setpoint for o in options):
         raise SimulationError("integrator_off_at_setpoint must be the same for every simulation of a batch")
     kphi = np.array([[p[f"{j}.motor_constant"] for j in layout.joints] for p in params_list])
-    s = _sensors(params_list, options, frames, nj)
+    s = sensor_model(params_list, options, frames, nj)
     dr, noisy, ideal = s.dr, s.noisy, s.ideal
-    delayed = _delays(params_list)
+    delayed = frame_delays(params_list)
     override = _overrides(options, K, nj)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
     rec_q, rec_v = np.empty((K, n, nq)), np.empty((K, n, nv))
@@ -663,7 +666,7 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     )
 
 
-def _holds(command: Command, params: Params, option: Options) -> tuple[float, float]:
+def rollout_holds(command: Command, params: Params, option: Options) -> tuple[float, float]:
     """The lead-in and final holds of one rollout: the options', else the command's, else the protocol's."""
     pre = next(v for v in (option.pre_hold_s, command.pre_hold_s, params["protocol.pre_hold"]) if v is not None)
     post = next(v for v in (option.post_hold_s, command.post_hold_s, params["protocol.post_hold"]) if v is not None)
@@ -693,7 +696,7 @@ def _prepare(commands, params_list, options):
         if p not in kins:
             kins[p] = _kinematics(p, gripper)
         states.append(_initial_state(models[len(states)], layout, kins[p], c.waypoint_q[0]))
-    commands = [c.with_holds(*_holds(c, p, o)) for c, p, o in zip(commands, params_list, options)]
+    commands = [c.with_holds(*rollout_holds(c, p, o)) for c, p, o in zip(commands, params_list, options)]
     return commands, model, models, layout, kins, states
 
 
