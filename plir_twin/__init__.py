@@ -30,6 +30,8 @@ _EXPORTS = {
     "LogFormatError": "exceptions",
     "RenderError": "exceptions",
     "PlanningError": "exceptions",
+    "NoPathError": "exceptions",
+    "UnacceptableResult": "exceptions",
     "OutputError": "exceptions",
     "SweepError": "exceptions",
     "IdentificationError": "exceptions",

@@ -51,6 +51,18 @@ class PlanningError(PlirError):
     an obstacle (raised by :mod:`plir_twin.plan.graph`; names the point)."""
 
 
+class UnacceptableResult(PlirError):
+    """A result was produced but is not acceptable: no feasible manoeuvre, one that needs operator assistance,
+    an optimisation that did not succeed. The command line exits with status 3 (not 2, which is bad input)."""
+
+    exit_status = 3
+
+
+class NoPathError(PlanningError):
+    """No admissible path joins a valid start and goal (a wall of boxes across the workspace): a result of
+    planning, which ``plir avoid`` reports with exit status 3, not bad input."""
+
+
 class LogFormatError(PlirError):
     """A lab log does not follow the documented CSV format (names line and column)."""
 

@@ -85,8 +85,16 @@ def test_avoid_cli(plir, tmp_path):
     assert rc == 2 and "outside the planning workspace" in err
     bad.write_text('waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n[[obstacle]]\nmin = [-0.35, -0.4, 0.3]\nmax = [0.05, 0.4, 0.32]\n'
                    '[avoidance]\nmode = "manual"\ninflation = [0, 0, 0]\n')
+    # a wall of boxes across the workspace is a valid scenario with no path: a result (exit 3), not bad input
+    rc, out, err = plir("avoid", bad, "--json")
+    assert rc == 3 and len(err.strip().splitlines()) == 1 and "no admissible path from (0.0, 0.0, 0.15) to (0.0, 0.0, 0.6) m" in err
+    assert "np.float64" not in err
+    (m,) = json.loads(out)["manoeuvres"]
+    assert m["status"] == "no admissible path" and m["path_length_m"] is None and m["duration_s"] is None
     rc, out, err = plir("avoid", bad)
-    assert rc == 2 and "no admissible path" in err
+    assert rc == 3 and "no admissible path" in out and "plir: front gripper: no admissible path" in err
+    rc, out, err = plir("solve", bad)  # solve plans the [avoidance] waypoints first: no manoeuvre, status 3
+    assert rc == 3 and len(err.strip().splitlines()) == 1 and "no admissible path" in err and "Traceback" not in err
 
 
 def test_simulated_path_is_checked_too_and_solve_honours_avoidance(plir):

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from plir_twin.exceptions import PlanningError, PlirError, UsageError
+from plir_twin.exceptions import PlanningError, PlirError, UnacceptableResult, UsageError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -189,15 +189,15 @@ def _with_avoidance(scenario, params):
         return scenario
     from dataclasses import replace
 
-    from plir_twin.plan.avoid import ASSIST, avoid
+    from plir_twin.plan.avoid import OK, avoid
 
     try:
         man = avoid(scenario, params)[0]
     except PlanningError as exc:
         raise UsageError(f"{scenario.source}: {exc}") from None
-    if man.status == ASSIST:
+    if man.status != OK:
         c = man.collision or {}
-        raise UsageError(f"{scenario.source}: needs operator assistance ({man.message or 'collision'}"
+        raise UnacceptableResult(f"{scenario.source}: {man.status} ({man.message or 'collision'}"
                          + (f"; {c.get('part')} hits {c.get('obstacle')} at t = {c.get('time_s', 0):.2f} s" if c else "") + ")")
     return replace(scenario, waypoints=man.waypoints, gripper=man.gripper, interval_times=None if scenario.interval_times is None or
                    len(scenario.interval_times) != len(man.waypoints) - 1 else scenario.interval_times)
@@ -355,13 +355,15 @@ def cmd_avoid(args) -> int:
     scenario = load_scenario(args.scenario)
     p = _params(args)
     summary = run_cli_summary(scenario, p, evaluator("full", p) if args.model == "full" else None)
+    status = _avoid_status(summary)
     if args.json:
         print(json.dumps(summary, indent=2))
-        return 0
+        return status
     for m in summary["manoeuvres"]:
         print(f"{m['gripper']} gripper: {m['status']} after {m['replans']} re-plan(s); waypoints "
               + ", ".join(f"({', '.join(f'{v:.2f}' for v in w)})" for w in m["waypoints"]))
-        print(f"  path {m['path_length_m']:.3f} m (A* {m['astar_length_m']:.3f} m), planned in {m['plan_s'] * 1000:.0f} ms")
+        if m["path_length_m"] is not None:
+            print(f"  path {m['path_length_m']:.3f} m (A* {m['astar_length_m']:.3f} m), planned in {m['plan_s'] * 1000:.0f} ms")
         if m["duration_s"] is not None:
             print(f"  trajectory {m['duration_s']:.2f} s, J = {m['charge_C']:.2f} C")
         if m["collision"]:
@@ -369,7 +371,17 @@ def cmd_avoid(args) -> int:
             print(f"  collision at t = {c['time_s']:.2f} s: {c['part']} with {c['obstacle']} ({c['path']} path)")
         if m["message"]:
             print(f"  {m['message']}")
-    return 0
+    return status
+
+
+def _avoid_status(summary: dict) -> int:
+    """3 (with the reason on stderr) when a manoeuvre needs operator assistance or has no admissible path."""
+    bad = [m for m in summary["manoeuvres"] if m["status"] != "ok"]
+    if not bad:
+        return 0
+    m = bad[0]
+    print(f"plir: {m['gripper']} gripper: {m['status']}" + (f": {m['message']}" if m["message"] else ""), file=sys.stderr)
+    return 3
 
 
 def cmd_bench(args) -> int:
@@ -715,6 +727,9 @@ def main(argv: list[str] | None = None) -> int:
         with budget.raised(trajectory_s=getattr(args, "max_duration", None), steps=getattr(args, "max_steps", None),
                            frames=getattr(args, "max_frames", None)):
             return args.func(args)
+    except UnacceptableResult as exc:  # a result, not an error of the input: status 3
+        print(f"plir: {exc}", file=sys.stderr)
+        return exc.exit_status
     except PlirError as exc:
         print(f"plir: error: {exc}", file=sys.stderr)
         return 2

@@ -41,7 +41,7 @@ representation", harmless there because the AABB over-bounds the clamp (Section 
 
 def _plan(scenario, p, log):
     """The planner's front and rear manoeuvres, each as the scenario to optimise and its boxes (own frame)."""
-    from plir_twin.exceptions import ScenarioError
+    from plir_twin.exceptions import UnacceptableResult
     from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
 
     log(f"[1/5] {scenario.name}: planning the front and the rear manoeuvre (Lazy Theta*, FCL checks)")
@@ -49,7 +49,8 @@ def _plan(scenario, p, log):
     for m in manoeuvres:
         log(f"      {m.gripper}: {m.status}, waypoints {np.round(m.waypoints, 2).tolist()} ({m.plan_s * 1000:.0f} ms)")
     if any(m.status != OK for m in manoeuvres):
-        raise ScenarioError(f"{SCENARIO.name}: the pass needs operator assistance: {[m.summary() for m in manoeuvres]}")
+        bad = next(m for m in manoeuvres if m.status != OK)
+        raise UnacceptableResult(f"{SCENARIO.name}: the {bad.gripper} manoeuvre: {bad.status}" + (f" ({bad.message})" if bad.message else ""))
     z_front = float(manoeuvres[0].waypoints[-1][2])
     rear_boxes = rear_frame_boxes(scenario.obstacles, z_front)
     out = []

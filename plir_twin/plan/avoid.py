@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from plir_twin.exceptions import PlanningError, PlirError, ScenarioError
+from plir_twin.exceptions import NoPathError, PlanningError, PlirError, ScenarioError
 from plir_twin.frames import front_to_rear
 from plir_twin.params import Params
 from plir_twin.plan.collision import CollisionChecker
@@ -30,6 +30,7 @@ from plir_twin.scenario import Box, Scenario
 
 OK = "ok"
 ASSIST = "needs operator assistance"
+NO_PATH = "no admissible path"
 MAX_REPLANS = 4
 GROW_M = 0.02  # each re-plan enlarges the box that was hit by this much below and beside the line
 
@@ -54,8 +55,8 @@ class Manoeuvre:
         return {
             "gripper": self.gripper,
             "waypoints": np.round(self.waypoints, 6).tolist(),
-            "path_length_m": self.path_length_m,
-            "astar_length_m": self.astar_length_m,
+            "path_length_m": _finite_or_none(self.path_length_m),
+            "astar_length_m": _finite_or_none(self.astar_length_m),
             "plan_s": self.plan_s,
             "expansions": {"lazy_theta_star": self.expansions, "astar": self.astar_expansions},
             "status": self.status,
@@ -65,6 +66,10 @@ class Manoeuvre:
             "charge_C": (self.simulated or self.record).charge_C if self.record is not None else None,
             "message": self.message,
         }
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
 
 
 def planning_boxes(boxes, inflation, clearance) -> tuple[np.ndarray, np.ndarray]:
@@ -89,6 +94,9 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
             lt = lazy_theta_star(ws, start, goal)
             a = astar(ws, start, goal)
         except PlanningError as exc:
+            if attempt == 0 and isinstance(exc, NoPathError):  # a result: nothing joins the start and the goal
+                return Manoeuvre(scenario.gripper, np.array([start, goal]), float("nan"), float("nan"), 0.0, 0, 0, NO_PATH,
+                                 None, None, None, 0, str(exc))
             if attempt == 0:
                 raise
             return Manoeuvre(scenario.gripper, np.array([start, goal]), float("nan"), float("nan"), 0.0, 0, 0, ASSIST,

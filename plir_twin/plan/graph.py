@@ -23,11 +23,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plir_twin.exceptions import PlanningError
+from plir_twin.exceptions import NoPathError, PlanningError
 
 RESOLUTION_M = 0.01
 BOUNDS = ((-0.35, 0.05), (-0.4, 0.4), (0.0, 0.9))  # x, y, z (Section 2.4)
 _EPS = 1e-9
+
+
+
+def _point(p) -> tuple[float, ...]:
+    """A point for messages: plain floats in mm steps, (0.0, 0.08, 0.23), never np.float64(...)."""
+    return tuple(round(float(v), 3) for v in np.asarray(p, float).ravel())
 
 
 def segment_hits_box(p0, p1, lo, hi) -> bool:
@@ -136,7 +142,7 @@ class Workspace:
     def index(self, point) -> int:
         ijk = np.rint((np.asarray(point, float) - np.array([b[0] for b in self.bounds])) / self.resolution).astype(int)
         if np.any(ijk < 0) or np.any(ijk >= self.shape):
-            raise PlanningError(f"point {tuple(np.round(point, 3))} m lies outside the planning workspace {self.bounds}")
+            raise PlanningError(f"point {_point(point)} m lies outside the planning workspace {self.bounds}")
         return int(ijk @ self._strides)
 
     def point(self, idx: int) -> np.ndarray:
@@ -196,7 +202,7 @@ def _check_ends(ws: Workspace, start, goal) -> tuple[int, int]:
         if not ws.free[idx]:
             inside = [k for k, (lo, hi) in enumerate(zip(ws.boxes_lo, ws.boxes_hi)) if np.all((np.asarray(p) >= lo - _EPS) & (np.asarray(p) <= hi + _EPS))]
             why = f"inside planning box {inside[0]}" if inside else "outside the admissible region (x <= 0, y >= 0)"
-            raise PlanningError(f"{name} {tuple(np.round(p, 3))} m is {why}")
+            raise PlanningError(f"{name} {_point(p)} m is {why}")
     return ws.index(start), ws.index(goal)
 
 
@@ -228,7 +234,7 @@ def astar(ws: Workspace, start, goal) -> PlanResult:
                 parent[v] = u
                 heapq.heappush(heap, (nv + math.dist(ws.coords(v), goal_p), v))
     else:
-        raise PlanningError(f"no admissible path from {tuple(np.round(start, 3))} to {tuple(np.round(goal, 3))} m")
+        raise NoPathError(f"no admissible path from {_point(start)} to {_point(goal)} m")
     return _result(ws, parent, s, g, gcost[g], expansions, t0, "A*")
 
 
@@ -281,7 +287,7 @@ def lazy_theta_star(ws: Workspace, start, goal) -> PlanResult:
                 parent[v] = pu
                 heapq.heappush(heap, (nv + h(v), v))
     else:
-        raise PlanningError(f"no admissible path from {tuple(np.round(start, 3))} to {tuple(np.round(goal, 3))} m")
+        raise NoPathError(f"no admissible path from {_point(start)} to {_point(goal)} m")
     return _result(ws, parent, s, g, gcost[g], expansions, t0, "Lazy Theta*")
 
 
