@@ -286,3 +286,22 @@ def test_the_error_classes_are_one_hierarchy():
     for module, name in ((calibrate, "EvaluationError"), (design, "DesignError"), (graph, "PlanningError"),
                          (sweep, "SweepError"), (cli, "UsageError")):
         assert getattr(module, name) is getattr(exceptions, name)
+
+
+def test_every_option_of_every_command_has_help():
+    import argparse
+
+    from plir_twin.apps.cli import build_parser
+
+    missing = []
+
+    def walk(parser, path):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    walk(sub, path + [name])
+            elif action.help is None and action.dest != "help":
+                missing.append(" ".join(path + [action.option_strings[0] if action.option_strings else action.dest]))
+
+    walk(build_parser(), ["plir"])
+    assert missing == []
