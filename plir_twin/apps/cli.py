@@ -650,7 +650,8 @@ def _add_render_parser(sub, common: argparse.ArgumentParser) -> None:
     ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common])
     ren.add_argument("record", help="record.npz from plir solve/simulate/optimise --out")
     ren.add_argument("--scenario", help="scenario file whose obstacles are drawn")
-    ren.add_argument("--camera", choices=("side", "oblique", "follow"), default="side", help="camera: side (along the line), oblique, or follow (tracks the moving gripper); default side")
+    ren.add_argument("--camera", choices=("side", "oblique", "follow"), default="side",
+                     help="camera: side (along the line), oblique, or follow (tracks the moving gripper); default side")
     ren.add_argument("--fps", type=int, default=30, help="frames per second of the video (default 30)")
     ren.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
     ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
