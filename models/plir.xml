@@ -154,6 +154,10 @@
     <actuatorfrc actuator="front_arm" name="front_arm_torque"/>
     <jointpos joint="line_rotation" name="line_rotation_angle"/>
     <jointvel joint="line_rotation" name="line_rotation_velocity"/>
+    <jointlimitfrc joint="gripper_backlash" name="gripper_flank"/>
+    <jointlimitfrc joint="rear_arm_backlash" name="rear_arm_flank"/>
+    <jointlimitfrc joint="core_backlash" name="core_flank"/>
+    <jointlimitfrc joint="front_arm_backlash" name="front_arm_flank"/>
   </sensor>
 
   <keyframe>

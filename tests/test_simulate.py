@@ -186,3 +186,77 @@ def test_without_friction_and_backlash_the_closed_loop_costs_what_inverse_dynami
     assert id_with_motors > command.charge_C  # the motors' inertia is what separates it from the rigid-body ID model
     # with the default friction the same trajectory costs far more (the dissertation: about three times)
     assert simulate(command).charge_C > 1.5 * command.charge_C
+
+
+# --------------------------------------------------------------------------- the gear mesh torque (Section 2.3.4.1)
+
+_POSE = HOME + np.array([0.0, -0.3, 0.0, -0.4])  # arms off their home angles: every gravity-loaded joint holds a torque
+_SLOW = _POSE + np.array([0.1, 0.2, 0.1, 0.2])  # 3 s away: 0.03-0.07 rad/s
+
+
+def _rigid_load_torque(rec, params):
+    """The rigid-body load torque on each joint along a record: mj_inverse of the rigid model on the simulated
+    line rotation and link angles, their velocities and (15 ms central-difference) accelerations."""
+    import mujoco
+    from plir_twin.model.mjcf import build_model
+
+    m = build_model(params, rec.gripper, rigid=True, scene=False)
+    d = mujoco.MjData(m)
+    q = np.column_stack([rec.theta0, rec.theta])
+    v = np.column_stack([rec.signals["line_rotation_velocity"], rec.theta_dot])
+    a = np.gradient(v, params["simulation.control_period"], axis=0)
+    out = np.empty((len(q), 4))
+    for k in range(len(q)):
+        d.qpos[:], d.qvel[:], d.qacc[:] = q[k], v[k], a[k]
+        mujoco.mj_inverse(m, d)
+        out[k] = d.qfrc_inverse[1:]
+    return out
+
+
+def test_mesh_torque_is_the_gravity_torque_in_a_static_hold():
+    """Held still, the gear meshes carry the gravity torque (the record's tau_static) and nothing else; the
+    record's torque is the mesh torque, and k_phi r i (tau_motor) is kept beside it."""
+    r = simulate(joint_reference([0.0, 1.0], [_POSE, _POSE]), Params(), Options(pre_hold_s=0.5, post_hold_s=1.0))
+    late = r.time_s > r.time_s[-1] - 0.5
+    mesh, gravity = r.signals["tau_mesh"][late], r.tau_static[late]
+    assert np.array_equal(r.signals["tau_mesh"], r.tau)
+    loaded = np.abs(gravity).min(axis=0) > 1.0  # the gripper and both arms (the core's axis is vertical)
+    assert loaded.sum() == 3
+    np.testing.assert_allclose(mesh[:, loaded], gravity[:, loaded], rtol=0.01)
+    assert np.abs(mesh[:, ~loaded]).max() < 0.05
+    assert r.signals["tau_motor"].shape == r.tau.shape
+
+
+def test_mesh_torque_is_the_rigid_body_load_on_a_slow_frictionless_motion():
+    """No friction (motor or bearing) and an almost rigid gear: the mesh torque is the rigid-body load torque
+    (mj_inverse of the rigid model along the simulated motion) within 0.05 N m, 0.5% of the largest torque,
+    away from the ramp's corners (the 15 ms differences miss the acceleration steps there); k_phi r i is
+    larger by the rotor's inertia torque."""
+    p = Params({f"{j}.{k}": 0.0 for j in JOINTS for k in ("static_friction", "coulomb_friction", "viscous_friction", "link_friction")}
+               | {f"{j}.backlash": 1e-4 for j in JOINTS})
+    r = simulate(joint_reference([0.0, 3.0], [_POSE, _SLOW]), p, Options(pre_hold_s=0.5, post_hold_s=0.5))
+    ta, tb = r.trajectory_window_s
+    mid = (r.time_s > ta + 0.5) & (r.time_s < tb - 0.5)
+    load = _rigid_load_torque(r, p)
+    assert np.abs(load[mid]).max() > 8.0
+    np.testing.assert_allclose(r.signals["tau_mesh"][mid], load[mid], atol=0.05)
+
+
+def test_mesh_torque_is_the_motor_torque_less_the_motor_friction_through_the_gear():
+    """A slow constant-speed motion with the default friction: the motor's electromagnetic torque k_phi r i
+    exceeds the mesh torque by the motor-side friction reflected through the gear, r (tau_C + B r omega)
+    (Table A.1: 0.0171 N m Coulomb, 5.71e-5 N m s/rad at the motor, 488:1: about 8.8-9.3 N m at these
+    speeds; Table A.2 for the core: about 1.05 N m), the torque the gearbox never sees."""
+    p = Params()
+    r = simulate(joint_reference([0.0, 3.0], [_POSE, _SLOW]), p, Options(pre_hold_s=0.5, post_hold_s=0.5))
+    ta, tb = r.trajectory_window_s
+    mid = (r.time_s > ta + 1.0) & (r.time_s < tb - 0.5)
+    w = r.theta_dot[mid]
+    assert np.all(np.abs(w) > 0.03)  # sliding, at steady speed
+    gear = np.array([p[f"{j}.gear"] for j in JOINTS])
+    friction = gear * (np.array([p[f"{j}.coulomb_friction"] for j in JOINTS])
+                       + np.array([p[f"{j}.viscous_friction"] for j in JOINTS]) * gear * np.abs(w))
+    gap = (r.signals["tau_motor"] - r.signals["tau_mesh"])[mid] * np.sign(w)
+    np.testing.assert_allclose(gap, friction, rtol=0.01)
+    assert friction[:, 1].mean() == pytest.approx(9.26, abs=0.05)
+    assert np.all(np.abs(r.signals["tau_mesh"][mid]) < np.abs(r.signals["tau_motor"][mid]))

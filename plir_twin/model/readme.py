@@ -118,6 +118,48 @@ def _calibrated_overlay() -> list[str]:
     ]
 
 
+#: One row per physics or evaluation change of the closed loop (issue 15): what changed, why (the seed and a
+#: measurement), and what it moved, measured on the default parameters before and after the change.
+FIDELITY_CHANGES = (
+    (
+        "Closed-loop torque limit: the record's torque (the one checked against the 33 / 10.5 N m limits and"
+        " penalised in J^P) is the torque transmitted at the gear mesh, the backlash hinge's flank force plus"
+        " the gap damping (`signals[\"tau_mesh\"]`), no longer the motor's electromagnetic torque k_phi r i"
+        " (kept as `signals[\"tau_motor\"]`; the lab stand-in's log has only currents, so its \"actual\""
+        " torque stays k_phi r i). Speed and battery-current checks use the armature currents as before.",
+        "Section 2.3.4.1: the limits are the actuator gearboxes' ratings (the old gearboxes failed under load);"
+        " a gearbox carries what its gear train transmits, not what the motor's own friction and rotor inertia"
+        " take before it (Table A.1: 0.04 N m static, 0.0171 N m Coulomb at the motor, about 19.5 and 8.3 N m"
+        " through 488:1). Measured: the mesh torque equals the gravity torque in a hold (within 1e-4), the rigid-body"
+        " inverse dynamics at the exact acceleration to 1e-14 N m (0.05 N m against 15 ms differences on a slow"
+        " frictionless motion), and k_phi r i less r (tau_C + B r omega) at constant speed within 1%; the"
+        " physics is bit for bit unchanged.",
+        "ito_trajectory_1 at r = [1.3, 0.6] s: peak torque 35.0 / 31.6 / 25.8 / 44.0 -> 18.7 / 16.1 / 2.8 / 7.6 N m"
+        " (rigid-body load 17.3 / 11.2 / 3.9 / 3.4), J^P 109.6 -> 13.2 C (J 13.06 C). ITO landscape (0.3-2.0 s,"
+        " 0.1 s grid): penalised at 324 -> 191 of 324 points (torque 324 -> 80, speed 148, current 115), grid"
+        " minimum 29.5 C at [1.0, 1.7] s (torque-penalised) -> 11.14 C at [0.9, 0.7] s (no limit); points where it"
+        " and the ID model disagree on a violation 68% -> 27%; grid optima 1.2 s -> 0.2 s apart. Closed-loop"
+        " ITO: [2.00, 0.40] s 147.4 C -> [0.30, 0.30] s 23.2 C (the lower bounds: there the motors saturate, so the"
+        " speed penalty stays small, and the charge of the lagging motion falls after the trajectory window);"
+        " clamp [1.26, 0.40, 0.53] s 102.3 C -> [0.32, 0.51, 0.30] s 28.9 C. ID-model results unchanged. Left:"
+        " the core's flank impacts after each gap crossing (38-44 N m for about 5 ms between frames, a height set"
+        " by the flank's 4 ms solref, not by the seed), which the 15 ms frames catch at random and which speckle"
+        " the torque boundary (71 of the 80 torque-penalised points).",
+    ),
+)
+
+
+def _fidelity_changes() -> list[str]:
+    """The table of what changed in the closed loop, why, and what it moved."""
+    return [
+        "## Closed-loop changes: what, why, what it moved",
+        "",
+        markdown_table(["what changed", "why (seed, measurement)", "what it moved (default parameters, before -> after)"],
+                       FIDELITY_CHANGES),
+        "",
+    ]
+
+
 def _parameter_sections(p: Params) -> list[str]:
     """The "## Parameters" section: one table per schema section."""
     out = [
@@ -134,5 +176,5 @@ def _parameter_sections(p: Params) -> list[str]:
 def parameter_table(params: Params | None = None) -> str:
     """``models/README.md``: every parameter with value, unit and source."""
     p = params if params is not None else Params()
-    out = _intro() + _conventions() + _backlash_notes() + _calibrated_overlay() + _parameter_sections(p)
+    out = _intro() + _conventions() + _backlash_notes() + _calibrated_overlay() + _fidelity_changes() + _parameter_sections(p)
     return "\n".join(out)

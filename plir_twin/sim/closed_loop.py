@@ -21,6 +21,12 @@ derivative gain (k_p / alpha = 3643 A/rad on the arms) each step of the potentio
 (1.3 mrad at the 12 effective bits) is a current spike of about 4.6 A: the high-frequency
 current noise of Figure 6.8, which adds roughly a sixth to the charge of a manoeuvre.
 
+Torque: the record's torque, the one the gearbox limits are checked on, is the torque transmitted at the
+gear mesh (:func:`mesh_torques`, ``signals["tau_mesh"]``; Section 2.3.4.1: the limits are the gearboxes'
+ratings), taken at the frames from the recorded states in one batched forward pass; the motor's
+electromagnetic torque k_phi r i, which also pays for the motor's own friction and rotor inertia, is
+``signals["tau_motor"]``.
+
 Battery current: the sum of the armature current magnitudes plus I_C, as the ID model's
 (Section 2.6.2). The charge J is taken over the trajectory window (from the end of the
 pre-hold to the end of the commanded trajectory); the whole run's charge is in ``extra``.
@@ -81,6 +87,7 @@ class Layout:
         self.ctrl = np.array([a.id for a in acts])
         self.current = np.array([a.actadr[0] + a.actnum[0] - 1 for a in acts])
         self.bristle = np.array([a.actadr[0] for a in acts])
+        self.flank = np.array([model.sensor(f"{n}_flank").adr[0] for n in self.joints])
 
 
 _KIN_CACHE: dict = {}
@@ -215,6 +222,7 @@ class _Raw:
     u: np.ndarray  # current commands
     drops: np.ndarray  # dropped packets
     unstable: np.ndarray  # (n,) flagged as unstable
+    act: np.ndarray | None = None  # actuator activations (currents, LuGre bristles) at the frames
 
 
 def _steps_per_frame(p0: Params) -> tuple[float, int]:
@@ -354,7 +362,7 @@ def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[
     else:
         rec_meas = rec_q @ select  # ideal sensors read the link angle itself
         rec_imeas = rec_i.copy()
-    return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, rec_imeas, rec_u, dr.drop, flagged)
+    return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, rec_imeas, rec_u, dr.drop, flagged, rec_act)
 
 
 def _held_last(u: np.ndarray) -> np.ndarray:
@@ -397,6 +405,46 @@ def _statics(static_model, layout: Layout, kin: Kinematics, theta0, link) -> tup
     return tau_static, parts
 
 
+_MESH_CACHE: dict = {}
+
+
+def _mesh_batch(model, K: int):
+    """A cached batch of K copies of the full model with the fields :func:`mesh_torques` reads and writes."""
+    key = (id(model), K)
+    hit = _MESH_CACHE.get(key)
+    if hit is None or hit[0] is not model:
+        if len(_MESH_CACHE) > 16:
+            _MESH_CACHE.clear()
+        b = mjbatch.Batch(model, nsim=K, nthread=1)
+        hit = (model, b, *(b.bind(f) for f in ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive")))
+        _MESH_CACHE[key] = hit
+    return hit[1:]
+
+
+def mesh_torques(model, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
+    """The torque transmitted at each joint's gear mesh, (K, 4) N m, at K states of the full model.
+
+    In the two-hinge backlash pattern the backlash hinge is the gear mesh: what it passes from the motor
+    side (rotor, motor friction, gear train) to the link is the contact force of the flank the teeth
+    touch (the limit constraint of ``NAME_backlash``, sensor ``NAME_flank``) plus the gap's damping
+    (``backlash_damping``, ``qfrc_passive`` of that hinge). Its equation of motion says the same: the
+    link's rigid-body load torque equals this mesh torque plus the output bearing's friction
+    (``link_friction``, the tendon's frictionloss). It leaves out what the motor's electromagnetic torque
+    k_phi r i spends before the gears: the rotor's inertia and the motor-side viscous, Coulomb and static
+    friction (Table A.1: 0.04 N m static, 0.0171 N m Coulomb at the motor, about 19.5 and 8.3 N m through
+    488:1). Sign: the torque on the link, as the ID model's joint torque.
+
+    One forward pass per state in a batch (no stepping): each state is loaded with the controls the rollout
+    applied from it, because the dcmotor's force at a state depends on its input.
+    """
+    b, bq, bv, ba, bc, bs, bp = _mesh_batch(model, len(qpos))
+    bq[:], bv[:], ba[:], bc[:] = qpos, qvel, act, ctrl
+    b.forward()
+    gap = qpos[:, layout.back_q]
+    side = np.where(gap < 0.0, 1.0, -1.0)  # the lower flank pushes the link forward, the upper one back
+    return side * bs[:, layout.flank] + bp[:, layout.back_v]
+
+
 def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
     q, v = raw.q[:K, i], raw.v[:K, i]
     return {
@@ -414,7 +462,30 @@ def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
     }
 
 
-def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option: Options, kin: Kinematics, static_model) -> TrajectoryRecord:
+def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, model) -> tuple[np.ndarray, np.ndarray]:
+    """The gear mesh torque (:func:`mesh_torques`) and the motor's electromagnetic torque k_phi r i at the frames."""
+    tau_motor = raw.i[:K, i] * limits.motor_constant * limits.gear
+    ctrl = np.zeros((K, model.nu))
+    ctrl[:, layout.ctrl] = _held_last(raw.u[:K, i]) * limits.motor_constant  # what the rollout applied from each frame
+    return mesh_torques(model, layout, raw.q[:K, i], raw.v[:K, i], raw.act[:K, i], ctrl), tau_motor
+
+
+def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option: Options, kin: Kinematics, static_model,
+                 model) -> TrajectoryRecord:
+    """The record of simulation ``i``.
+
+    Its torque (``tau_static + tau_dynamic``, the one the torque limit is checked on) is the torque
+    transmitted at the gear mesh (:func:`mesh_torques`): Section 2.3.4.1's limits are the actuator
+    gearboxes' ratings (the old gearboxes failed under load), and what a gearbox endures is the torque
+    through its gear train to the output, not the motor's electromagnetic torque k_phi r i, which also
+    pays for the motor's own inertia and friction before the gears (Table A.1: 0.04 N m static friction at
+    the motor is about 19.5 N m through 488:1) and carries every current spike. It is the torque the ID
+    model's limit check sees in the rigid-body limit (the load on the joint, Section 2.2.1), less the
+    output bearing's friction. ``tau_static`` is the gravity torque at the simulated pose and
+    ``tau_dynamic = tau - tau_static``; k_phi r i stays in ``signals["tau_motor"]`` (what a lab log of
+    currents can show, the lab stand-in's "actual" torque). The speed and battery-current limits use the
+    armature currents themselves (eqs. 2.21, 2.31).
+    """
     K = int(raw.frames[i])
     t = raw.t[:K]
     q, v = raw.q[:K, i], raw.v[:K, i]
@@ -425,14 +496,14 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     acc = np.gradient(vel, T, axis=0)
     limits = Limits.from_params(params, layout.joints)
     i_arm = raw.i[:K, i]
-    tau = i_arm * limits.motor_constant * limits.gear
+    tau, tau_motor = _torques(i, K, raw, layout, limits, model)
     tau_static, parts = _statics(static_model, layout, kin, theta0, link)
     tau_dynamic = tau - tau_static
     current = np.abs(i_arm)
     battery = current.sum(axis=1) + limits.component_current_A
     ta, tb = float(raw.pre[i]), float(raw.pre[i]) + command.duration_s
     win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
-    lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits)
+    lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits, current=current[win])
     J = charge(t, battery, limits.component_current_A, (ta, tb))
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
@@ -444,7 +515,7 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
         current=current, battery_current=battery, speed_limit=limits.speed_limit(current), parts=parts,
         charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
         binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),
-        signals=_signals(i, K, raw, layout),
+        signals=_signals(i, K, raw, layout) | {"tau_mesh": tau, "tau_motor": tau_motor},
         extra={
             "tracking_rmse_rad": dict(zip(layout.joints, rmse.tolist())),
             "charge_run_C": charge(t, battery, limits.component_current_A),
@@ -500,7 +571,7 @@ def _records(raw, layout, params_list, commands, options, kins, t0):
     for i, (p, c, o) in enumerate(zip(params_list, commands, options)):
         if p not in static_models:
             static_models[p] = build_model(p, c.gripper, rigid=True, scene=False, gravcomp=True)
-        rec = _make_record(i, raw, layout, p, c, o, kins[p], static_models[p])
+        rec = _make_record(i, raw, layout, p, c, o, kins[p], static_models[p], build_model(p, c.gripper))
         out.append(rec)
     wall = time.perf_counter() - t0
     for rec in out:

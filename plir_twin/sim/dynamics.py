@@ -73,10 +73,12 @@ class Limits:
         return (self.supply_voltage - current * self.resistance) / (self.gear * self.motor_constant)
 
 
-def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits) -> dict:
+def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=None) -> dict:
     """Limit ratios (peak value / limit) and the time-scaling factors 1/lambda of each limit.
 
     Arrays are (samples, joints). Factors below 1 mean the trajectory could be shortened.
+    ``current``: the actuator currents where a model knows them (the closed loop's armature
+    currents); by default they follow from the torque, |tau| / (k_phi r) (the ID model).
     Returns ``ratio`` and ``factor`` dicts keyed by torque/speed/current, the actuator and
     battery currents, and the speed limit per sample.
     """
@@ -84,7 +86,7 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits) -> dict:
     tau_dynamic = np.asarray(tau_dynamic, float)
     speed = np.abs(np.asarray(theta_dot, float))
     tau = tau_static + tau_dynamic
-    current = limits.currents(tau)
+    current = limits.currents(tau) if current is None else np.abs(np.asarray(current, float))
     battery = current.sum(axis=1) + limits.component_current_A
 
     # torque: |tau_static + tau_dynamic| <= tau_limit; the dynamic limit is tau_limit - tau_static

@@ -7,6 +7,7 @@ curves share one set of axes, and draws the limits where the quantity has one.
 from __future__ import annotations
 
 import io
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -77,6 +78,11 @@ def comparison_figures(out, prefix: str, commanded, simulated, actual, title: st
         ("current", "ID model", "actual", None),
     ):
         series = [(first, commanded), ("simulated", simulated), (third, actual)]
+        if quantity == "torque" and "tau_motor" in simulated.signals:
+            # the simulated torque is the gear mesh torque (what the limit applies to); a log of currents can
+            # only show k_phi r i, so the simulation's k_phi r i is drawn beside it, like for like
+            motor = replace(simulated, tau_static=np.zeros_like(simulated.tau), tau_dynamic=simulated.signals["tau_motor"])
+            series = [(first, commanded), ("simulated (gear mesh)", simulated), ("simulated (k_phi r i)", motor), (third, actual)]
         fig = joint_panels(series, quantity, f"{title}: joint {quantity}", lim, note=note)
         paths.append(save_figure(fig, Path(out) / f"{prefix}{quantity}.png"))
     return paths
