@@ -213,15 +213,18 @@ def _rigid_load_torque(rec, params):
     return out
 
 
-def test_mesh_torque_is_the_gravity_torque_in_a_static_hold():
-    """Held still, the gear meshes carry the gravity torque (the record's tau_static) and nothing else; the
-    record's torque is the mesh torque, and k_phi r i (tau_motor) is kept beside it."""
-    r = simulate(joint_reference([0.0, 1.0], [_POSE, _POSE]), Params(), Options(pre_hold_s=0.5, post_hold_s=1.0))
+@pytest.mark.parametrize("pose", [_POSE, HOME + np.array([-0.3, 0.3, 0.0, 0.6])], ids=["lower flanks", "both flanks"])
+def test_mesh_torque_is_the_gravity_torque_in_a_static_hold(pose):
+    """Held still, the gear meshes carry the gravity torque (the record's tau_static) and nothing else, on
+    either flank (the second pose loads the gripper and the front arm the other way); the record's torque is
+    the mesh torque, and k_phi r i (tau_motor) is kept beside it."""
+    r = simulate(joint_reference([0.0, 1.0], [pose, pose]), Params(), Options(pre_hold_s=0.5, post_hold_s=1.0))
     late = r.time_s > r.time_s[-1] - 0.5
     mesh, gravity = r.signals["tau_mesh"][late], r.tau_static[late]
     assert np.array_equal(r.signals["tau_mesh"], r.tau)
     loaded = np.abs(gravity).min(axis=0) > 1.0  # the gripper and both arms (the core's axis is vertical)
     assert loaded.sum() == 3
+    assert np.all(np.sign(r.signals["backlash"][-1, loaded]) == -np.sign(gravity[-1, loaded]))  # the flank gravity presses
     np.testing.assert_allclose(mesh[:, loaded], gravity[:, loaded], rtol=0.01)
     assert np.abs(mesh[:, ~loaded]).max() < 0.05
     assert r.signals["tau_motor"].shape == r.tau.shape
