@@ -410,7 +410,7 @@ def _add_drive(spec: mujoco.MjSpec, p: Params, joints: tuple[str, ...], classes)
         spec.add_sensor(name=f"{name}_torque", type=sensors.mjSENS_ACTUATORFRC, objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=name)
     for kind, suffix in ((sensors.mjSENS_JOINTPOS, "angle"), (sensors.mjSENS_JOINTVEL, "velocity")):
         spec.add_sensor(name=f"line_rotation_{suffix}", type=kind, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname="line_rotation")
-    for name in joints:  # the backlash gap's flank contact force (>= 0): the gear mesh torque while the teeth touch
+    for name in (n for n in joints if has_gap(p.actuator(n))):  # the gap's flank contact force (>= 0): the mesh torque
         spec.add_sensor(name=f"{name}_flank", type=sensors.mjSENS_JOINTLIMITFRC, objtype=mujoco.mjtObj.mjOBJ_JOINT,
                         objname=f"{name}_backlash")
 

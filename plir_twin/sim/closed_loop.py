@@ -114,7 +114,8 @@ class Layout:
         self.ctrl = np.array([a.id for a in acts])
         self.current = np.array([a.actadr[0] + a.actnum[0] - 1 for a in acts])
         self.bristle = np.array([a.actadr[0] for a in acts])
-        self.flank = np.array([model.sensor(f"{n}_flank").adr[0] for n in self.joints])
+        self.flank = np.array([model.sensor(f"{n}_flank").adr[0] for n, g in zip(self.joints, self.gap) if g], int)
+        self.armature = np.array(model.dof_armature[self.motor_v], float)
 
     def link(self, q: np.ndarray) -> np.ndarray:
         """Link angles (..., 4) from qpos (..., nq): motor hinge plus backlash hinge where there is one."""
@@ -618,7 +619,7 @@ def _mesh_batch(model, K: int):
         if len(_MESH_CACHE) > 16:
             _MESH_CACHE.clear()
         b = mjbatch.Batch(model, nsim=K, nthread=1)
-        hit = (model, b, *(b.bind(f) for f in ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive")))
+        hit = (model, b, *(b.bind(f) for f in ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive", "qfrc_actuator", "qacc")))
         _MESH_CACHE[key] = hit
     return hit[1:]
 
@@ -626,7 +627,8 @@ def _mesh_batch(model, K: int):
 def mesh_torques(model, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
     """The torque transmitted at each joint's gear mesh, (K, 4) N m, at K states of the full model.
 
-    In the two-hinge backlash pattern the backlash hinge is the gear mesh: what it passes from the motor
+    (A rigid gear, ``backlash = 0``, has no backlash hinge: there the mesh passes the motor hinge's actuator and
+    passive forces less what the rotor's inertia takes.) In the two-hinge backlash pattern the backlash hinge is the gear mesh: what it passes from the motor
     side (rotor, motor friction, gear train) to the link is the contact force of the flank the teeth
     touch (the limit constraint of ``NAME_backlash``, sensor ``NAME_flank``) plus the gap's damping
     (``backlash_damping``, ``qfrc_passive`` of that hinge). Its equation of motion says the same: the
@@ -639,12 +641,18 @@ def mesh_torques(model, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
     One forward pass per state in a batch (no stepping): each state is loaded with the controls the rollout
     applied from it, because the dcmotor's force at a state depends on its input.
     """
-    b, bq, bv, ba, bc, bs, bp = _mesh_batch(model, len(qpos))
+    b, bq, bv, ba, bc, bs, bp, bu, bacc = _mesh_batch(model, len(qpos))
     bq[:], bv[:], ba[:], bc[:] = qpos, qvel, act, ctrl
     b.forward()
+    out = np.empty((len(qpos), len(layout.joints)))
     gap = qpos[:, layout.back_q]
     side = np.where(gap < 0.0, 1.0, -1.0)  # the lower flank pushes the link forward, the upper one back
-    return side * bs[:, layout.flank] + bp[:, layout.back_v]
+    out[:, layout.gap_joints] = side * bs[:, layout.flank] + bp[:, layout.back_v]
+    rigid = np.flatnonzero(~layout.gap)  # backlash = 0, a rigid gear: the motor side less the rotor's inertia
+    if rigid.size:
+        v = layout.motor_v[rigid]
+        out[:, rigid] = bu[:, v] + bp[:, v] - layout.armature[rigid] * bacc[:, v]
+    return out
 
 
 def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
