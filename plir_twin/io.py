@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 import tomllib
@@ -61,14 +62,47 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> Path:
-    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    """``obj`` as indented JSON; a non-finite number in it is refused (:func:`dumps_finite`), naming ``path``."""
+    return write_text_atomic(path, dumps_finite(obj, str(path), indent=2) + "\n")
+
+
+def non_finite(obj: Any, where: str = "") -> tuple[str, float] | None:
+    """The first non-finite float in a JSON-like document, as (its key path, e.g. ``starts[0].cost``, value); None if none."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else (where or "(the document)", obj)
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            hit = non_finite(v, f"{where}.{k}" if where else str(k))
+            if hit:
+                return hit
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            hit = non_finite(v, f"{where}[{i}]")
+            if hit:
+                return hit
+    return None
+
+
+def dumps_finite(obj: Any, output: str, **kwargs) -> str:
+    """``json.dumps(obj, allow_nan=False, **kwargs)``: JSON has no NaN or infinity, so a document holding one is
+    refused with :class:`~plir_twin.exceptions.OutputError` naming ``output`` and the key of the value, rather than
+    written as the non-standard ``NaN``/``Infinity`` that other JSON readers reject."""
+    try:
+        return json.dumps(obj, allow_nan=False, **kwargs)
+    except ValueError:
+        hit = non_finite(obj)
+        if hit is None:
+            raise
+        key, value = hit
+        raise OutputError(f"cannot write {output}: '{key}' is {value} (JSON holds finite numbers only)") from None
 
 
 def read_text(path: str | Path, kind: str, error: type[Exception]) -> str:
-    """A UTF-8 text file, raising ``error`` with one line naming the file (``kind``: "overlay", "lab log")."""
+    """A UTF-8 text file (a leading byte-order mark, as some Windows editors write, is dropped), raising
+    ``error`` with one line naming the file (``kind``: "overlay", "lab log")."""
     p = Path(path)
     try:
-        return p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise error(f"{p}: {kind} file not found") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -69,3 +69,45 @@ def test_a_real_log_without_metadata_loads(tmp_path):
     log = read(f)
     assert log.joints == ("gripper",) and log.source == "unknown"
     np.testing.assert_allclose(log.meas_rad[:, 0], [0.1, 0.1, 0.105])
+
+
+def test_a_byte_order_mark_is_accepted_in_logs_overlays_and_scenarios(log, tmp_path):
+    from plir_twin.params import load as load_params
+    from plir_twin.scenario import load as load_scenario
+
+    f = tmp_path / "bom.csv"
+    f.write_bytes(b"\xef\xbb\xbf" + log.to_csv().encode())
+    assert read(f).joints == log.joints and read(f).source == STAND_IN
+    s = tmp_path / "s.toml"
+    s.write_bytes(b"\xef\xbb\xbfwaypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n")
+    assert len(load_scenario(s).waypoints) == 2
+    o = tmp_path / "o.toml"
+    o.write_bytes(b"\xef\xbb\xbf[actuator.core]\nbacklash = 0.01\n")
+    assert load_params(o)["core.backlash"] == 0.01
+
+
+def test_a_gap_names_the_file_the_line_and_both_times(log, tmp_path):
+    lines = log.to_csv().splitlines()
+    h = _header_index(lines)
+    del lines[h + 10: h + 13]  # three frames missing: 60 ms instead of 15
+    f = tmp_path / "gap.csv"
+    f.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogFormatError) as err:
+        read(f)
+    t0, t1 = log.time_s[8], log.time_s[12]
+    assert str(err.value) == (f"{f}:{h + 11}: column 'time_s': frames are 15 ms apart, but {t0:.6f} s (line {h + 10}) to {t1:.6f} s "
+                              "is 60 ms: a gap (missing frames)")
+
+
+def test_absurd_values_are_refused_before_they_overflow(log, tmp_path):
+    f = _rewrite(log, tmp_path, lambda L: L.__setitem__(_header_index(L) + 4, L[_header_index(L) + 4].replace(
+        L[_header_index(L) + 4].split(",")[3], "1e300", 1)))
+    with pytest.raises(LogFormatError, match=r"column 'gripper_current_A': '1e300' is beyond \+-1e\+06"):
+        read(f)
+
+
+def test_a_log_read_from_a_file_is_named_by_its_path(log, tmp_path):
+    path = log.write(tmp_path / "lab.csv")
+    back = read(path)
+    assert back.path == str(path) and back.name == str(path)
+    assert log.path is None and log.name == log.source

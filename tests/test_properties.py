@@ -265,8 +265,8 @@ def lab_log(draw):
     joints = FRONT_JOINTS if gripper == "front" else REAR_JOINTS
     n = draw(st.integers(2, 25))
     t0 = draw(st.floats(0.0, 1000.0))
-    steps = draw(st.lists(st.floats(1e-5, 1.0), min_size=n - 1, max_size=n - 1))
-    t = t0 + np.concatenate(([0.0], np.cumsum(steps)))
+    step = draw(st.floats(1e-4, 1.0))  # frames evenly spaced (a gap is an error)
+    t = t0 + step * np.arange(n)
     arr = lambda shape: np.array(draw(st.lists(value, min_size=int(np.prod(shape)), max_size=int(np.prod(shape))))).reshape(shape)  # noqa: E731
     return LabLog(time_s=t, joints=joints, cmd_rad=arr((n, 4)), meas_rad=arr((n, 4)), current_A=arr((n, 4)),
                   battery_current_A=arr((n,)), gripper=gripper, source=draw(line_text),

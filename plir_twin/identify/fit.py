@@ -129,7 +129,7 @@ def logged_spikes(log: LabLog, threshold_A: float) -> np.ndarray:
 def reference_from_log(log: LabLog) -> Command:
     """The log's commanded angles as the closed loop's reference (frames relative to the first)."""
     t = log.time_s - log.time_s[0]
-    return joint_reference(t, log.cmd_rad, gripper=log.gripper, name=log.source)
+    return joint_reference(t, log.cmd_rad, gripper=log.gripper, name=log.name)
 
 
 @dataclass
@@ -195,11 +195,17 @@ class _Problem:
         T = base["simulation.control_period"]
         for log in logs:
             if len(log.joints) != 4:
-                raise IdentificationError(f"log {log.source}: needs the 4 joints, has {len(log.joints)}")
+                raise IdentificationError(f"log {log.name}: needs the 4 joints, has {len(log.joints)}")
             dt = np.diff(log.time_s)
-            if abs(float(np.median(dt)) - T) > 1e-3 * T or np.abs(dt - T).max() > 0.2 * T:
+            if abs(float(np.median(dt)) - T) > 1e-3 * T:
                 raise IdentificationError(
-                    f"log {log.source}: frames must be {T * 1000:.0f} ms apart (simulation.control_period), got {np.median(dt) * 1000:.3g} ms"
+                    f"log {log.name}: frames must be {T * 1000:.4g} ms apart (simulation.control_period), got {np.median(dt) * 1000:.4g} ms"
+                )
+            gap = int(np.argmax(np.abs(dt - T)))
+            if abs(dt[gap] - T) > 0.05 * T:
+                raise IdentificationError(
+                    f"log {log.name}: frames must be {T * 1000:.4g} ms apart (simulation.control_period), but frame {gap + 1} at "
+                    f"{log.time_s[gap + 1]:.6f} s is {dt[gap] * 1000:.4g} ms after the one at {log.time_s[gap]:.6f} s"
                 )
         self.logs = logs
         self.moving_only = moving_only

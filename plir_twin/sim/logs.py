@@ -15,10 +15,12 @@ Format (UTF-8 CSV, one row per controller frame)::
   ``NAME_meas_rad`` the potentiometer angle, ``NAME_current_A`` the measured armature
   current (signed). ``battery_current_A``: total battery current (sum of the actuator
   current magnitudes plus the electronics' I_C). Further columns are allowed and ignored.
-- Every cell is a finite number.
+- Every cell is a finite number of magnitude at most 10^6 (:data:`MAX_ABS`); frames are evenly spaced: a frame
+  further than 5% (:data:`GAP_TOLERANCE`) from the log's median spacing is a gap, and an error.
+- A UTF-8 byte-order mark at the start (as some Windows programs write) is allowed.
 
 A real log in this format loads the same way as one the twin writes; a malformed one raises
-:class:`~plir_twin.exceptions.LogFormatError` naming the line and the column.
+:class:`~plir_twin.exceptions.LogFormatError` naming the file, the line and the column.
 """
 
 from __future__ import annotations
@@ -35,6 +37,11 @@ from plir_twin.exceptions import LogFormatError
 from plir_twin.io import read_text, write_text_atomic
 
 VERSION_LINE = "# plir-twin lab log v1"
+#: Largest magnitude of a cell: beyond it no angle (rad), current (A) or time (s) of a lab log is plausible, and squares
+#: and sums of such numbers would overflow.
+MAX_ABS = 1e6
+#: A frame spacing further than this fraction of the median spacing (plus the 1 us of the format's rounding) is a gap.
+GAP_TOLERANCE = 0.05
 STAND_IN = "lab stand-in: the twin run with hidden parameter perturbations, sensor noise and packet-drop faults (not hardware)"
 
 
@@ -51,6 +58,13 @@ class LabLog:
     gripper: str = "front"
     source: str = "unknown"
     meta: dict = field(default_factory=dict)
+    #: The file it was read from (None for a log made in memory); error messages name it.
+    path: str | None = None
+
+    @property
+    def name(self) -> str:
+        """What error messages call this log: its file, else its source line."""
+        return self.path or self.source
 
     @property
     def period_s(self) -> float:
@@ -160,7 +174,7 @@ def read(path: str | Path) -> LabLog:
         dup = next(h for h in header if header.count(h) > 1)
         raise LogFormatError(f"{where}: column '{dup}' appears twice")
     idx = {c: header.index(c) for c in required}
-    rows = []
+    rows, numbers = [], []
     for k, line in enumerate(lines[n + 1:], start=header_line + 1):
         if not line.strip():
             continue
@@ -176,13 +190,24 @@ def read(path: str | Path) -> LabLog:
                 raise LogFormatError(f"{p}:{k}: column '{col}': not a number: {cell!r}") from None
             if not math.isfinite(v):
                 raise LogFormatError(f"{p}:{k}: column '{col}': must be finite, got {cell!r}")
+            if abs(v) > MAX_ABS:
+                raise LogFormatError(f"{p}:{k}: column '{col}': {cell!r} is beyond +-{MAX_ABS:g}, not a plausible value")
             values.append(v)
         if rows and values[0] <= rows[-1][0]:
             raise LogFormatError(f"{p}:{k}: column 'time_s': time must increase strictly ({values[0]} after {rows[-1][0]})")
         rows.append(values)
+        numbers.append(k)
     if len(rows) < 2:
         raise LogFormatError(f"{p}: needs at least two data rows, got {len(rows)}")
     a = np.array(rows)
+    dt = np.diff(a[:, 0])
+    period = float(np.median(dt))
+    off = np.flatnonzero(np.abs(dt - period) > GAP_TOLERANCE * period + 2e-6)
+    if off.size:
+        i = int(off[0])
+        raise LogFormatError(f"{p}:{numbers[i + 1]}: column 'time_s': frames are {period * 1000:.4g} ms apart, but {a[i, 0]:.6f} s "
+                             f"(line {numbers[i]}) to {a[i + 1, 0]:.6f} s is {dt[i] * 1000:.4g} ms: "
+                             + ("a gap (missing frames)" if dt[i] > period else "frames closer than the others"))
     nj = len(joints)
     body = a[:, 1:1 + 3 * nj].reshape(len(a), nj, 3)
     return LabLog(
@@ -195,4 +220,5 @@ def read(path: str | Path) -> LabLog:
         gripper=gripper,
         source=meta.get("source", "unknown"),
         meta={k: v for k, v in meta.items() if k not in ("source", "gripper") and not k.startswith("plir-twin lab log")},
+        path=str(p),
     )
