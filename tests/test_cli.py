@@ -1,4 +1,5 @@
 import json
+import math
 import os
 
 import numpy as np
@@ -286,3 +287,72 @@ def test_the_error_classes_are_one_hierarchy():
     for module, name in ((calibrate, "EvaluationError"), (design, "DesignError"), (graph, "PlanningError"),
                          (sweep, "SweepError"), (cli, "UsageError")):
         assert getattr(module, name) is getattr(exceptions, name)
+
+
+@pytest.mark.parametrize("args", [
+    ["solve", "experiments/scenarios/clamp.toml", "--json"],
+    ["model", "info", "--json"],
+    ["model", "info"],
+    ["ik", "0", "0.1", "0.4", "--json"],
+])
+def test_a_closed_pipe_ends_quietly(args, tmp_path):
+    """`plir ... | true`: the reader is gone before anything is written; no traceback, no "Exception ignored"."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    r, w = os.pipe()
+    os.close(r)  # the reader went away
+    proc = subprocess.run([sys.executable, "-m", "plir_twin", *args], cwd=ROOT, stdout=w, stderr=subprocess.PIPE, text=True, timeout=300)
+    os.close(w)
+    assert proc.returncode == 141 and proc.stderr == ""
+
+
+def test_a_closed_pipe_mid_output_ends_quietly(tmp_path):
+    """A large JSON into `head -c 10`: the reader leaves after a few bytes."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    cmd = f"{sys.executable} -m plir_twin landscape experiments/scenarios/tro_trajectory_1.toml --grid 0.2:2:0.05 --workers 1 --json " \
+          f"--out {tmp_path / 'l'} | head -c 10"
+    proc = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert len(proc.stdout) == 10 and proc.stderr == "" and proc.returncode in (0, 141)
+    assert (tmp_path / "l" / "landscape.json").stat().st_size > 65536  # more than a pipe holds
+
+
+def test_a_broken_pipe_that_is_not_stdout_is_an_error(monkeypatch, capsys):
+    from plir_twin.apps import cli
+
+    def boom(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(cli, "cmd_ik", boom)
+    monkeypatch.setattr(cli, "_stdout_closed", lambda: False)
+    assert cli.main(["ik", "0", "0", "0.4"]) == 2
+    assert capsys.readouterr().err == "plir: error: Broken pipe\n"
+
+
+def test_non_finite_numbers_never_reach_json_output(monkeypatch, capsys, tmp_path):
+    from plir_twin.apps import cli
+    from plir_twin.exceptions import OutputError
+    from plir_twin.io import dumps_finite, non_finite, write_json_atomic
+
+    assert non_finite({"a": [1.0, {"b": float("inf")}]}) == ("a[1].b", float("inf"))
+    assert non_finite({"a": [1, "x", None, 2.5]}) is None
+    with pytest.raises(OutputError, match=r"cannot write out.json: 'starts\[0\].cost' is nan \(JSON holds finite numbers only\)"):
+        dumps_finite({"starts": [{"cost": float("nan")}]}, "out.json")
+    with pytest.raises(OutputError, match="'x' is -inf"):
+        write_json_atomic(tmp_path / "o.json", {"x": -math.inf})
+    assert not (tmp_path / "o.json").exists()
+
+    class Rec:
+        def summary(self):
+            return {"charge_C": float("inf")}
+
+    monkeypatch.setattr(cli, "cmd_ik", lambda args: cli._emit(args, Rec().summary(), Rec(), lambda: []))
+    assert cli.main(["ik", "0", "0", "0.4", "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == "plir: error: cannot write standard output: 'charge_C' is inf (JSON holds finite numbers only)\n"

@@ -159,8 +159,10 @@ def test_cli_identify_rejects_a_log_in_the_wrong_format(tmp_path, capsys):
 
 
 def test_cli_identify_rejects_frames_that_are_not_15_ms(synthetic_log, tmp_path, capsys):
+    import dataclasses
+
     _, log = synthetic_log
-    log.time_s = log.time_s * 2.0
+    log = dataclasses.replace(log, time_s=log.time_s * 2.0)  # a copy: the fixture is shared
     path = log.write(tmp_path / "slow.csv")
     rc = main(["identify", str(path), "--params", "core.backlash"])
     err = capsys.readouterr().err
@@ -211,3 +213,48 @@ def test_breakaway_log_of_one_joint_recovers_its_static_friction_from_the_stand_
     assert r.identifiable[name]
     assert r.estimates[name] == pytest.approx(truth[name], rel=0.10)
     assert abs(r.estimates[name] / Params()[name] - 1) > 0.05  # it moved from the default (0.04 / 0.003) towards the truth
+
+
+def test_cli_identify_names_the_file_of_a_log_with_a_gap(synthetic_log, tmp_path, capsys):
+    _, log = synthetic_log
+    path = log.write(tmp_path / "gappy.csv")
+    lines = path.read_text().splitlines()
+    h = next(i for i, line in enumerate(lines) if line.startswith("time_s"))
+    del lines[h + 20: h + 23]  # a 60 ms gap
+    path.write_text("\n".join(lines) + "\n")
+    rc = main(["identify", str(path), "--params", "core.backlash"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert f"{path}:{h + 21}: column 'time_s'" in err and "is 60 ms: a gap (missing frames)" in err
+
+
+def test_identification_errors_name_the_log_file(synthetic_log, tmp_path):
+    from plir_twin.exceptions import IdentificationError
+    from plir_twin.sim.logs import read
+
+    _, log = synthetic_log
+    path = log.write(tmp_path / "slow.csv")
+    slow = read(path)
+    slow.time_s = np.arange(len(slow.time_s)) * 0.030
+    with pytest.raises(IdentificationError, match=f"log {path}: frames must be 15 ms apart"):
+        identify([slow], ["core.backlash"])
+    gappy = read(path)
+    gappy.time_s = np.arange(len(gappy.time_s)) * 0.015
+    gappy.time_s[40:] += 0.045  # in memory, past the reader's check
+    with pytest.raises(IdentificationError, match=f"log {path}: .* is 60 ms after the one at"):
+        identify([gappy], ["core.backlash"])
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--starts", "0"], "--starts must be >= 1, got 0"),
+    (["--workers", "0"], "--workers must be >= 1, got 0"),
+    (["--max-iterations", "0"], "--max-iterations must be >= 1, got 0"),
+    (["--scheduler", "notanaddress"], "--scheduler must be a Dask scheduler address"),
+])
+def test_cli_identify_counts_and_scheduler_are_checked_first(synthetic_log, tmp_path, capsys, extra, message):
+    _, log = synthetic_log
+    path = log.write(tmp_path / "log.csv")
+    rc = main(["identify", str(path), "--params", "core.backlash", *extra, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

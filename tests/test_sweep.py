@@ -124,4 +124,219 @@ def test_bad_landscape_input_exits_2(plir, tmp_path):
     rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--grid", "0.5:0.7:0.1", "--scheduler", "tcp://127.0.0.1:9",
                         "--out", tmp_path / "z")
     assert rc == 2 and "cannot reach the Dask scheduler" in err and len(err.strip().splitlines()) == 1
-    assert (tmp_path / "z" / "checkpoint.jsonl").exists()  # the (empty) checkpoint stays for a later run
+    assert not (tmp_path / "z").exists()  # refused before anything is written: nothing blocks the next run
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--scheduler", "notanaddress"], "--scheduler must be a Dask scheduler address"),
+    (["--scheduler", "tcp://host:99999"], "--scheduler must be a Dask scheduler address"),
+    (["--chunk", "-1"], "--chunk must be >= 1, got -1"),
+    (["--chunk", "0"], "--chunk must be >= 1"),
+    (["--workers", "0"], "--workers must be >= 1"),
+    (["--grid", "0.1:1:1e-9"], "needs 810,000,001,800,000,001 points (900,000,001 per axis, 2 axes), above the limit of 100,000"),
+    (["--grid", "0.1:1:1e-320"], "needs"),
+    (["--grid", "0.1:4:0.005", "--max-points", "1000"], "needs 609,961 points"),
+])
+def test_landscape_arguments_are_refused_before_anything_is_written(plir, tmp_path, args, fragment):
+    rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--out", tmp_path / "o", *args)
+    assert rc == 2 and fragment in err and len(err.strip().splitlines()) == 1 and out == "", err
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_point_limit_can_be_raised_and_matches_the_command_line():
+    from plir_twin.apps import cli
+    from plir_twin.optimise import sweep
+
+    assert cli.MAX_GRID_POINTS == sweep.MAX_POINTS
+    spec = spec_from(TRAJ1, "ito", "id", "0.1:4:0.01")  # 391 x 391 = 152,881 points
+    with pytest.raises(SweepError, match="152,881 points"):
+        spec.validate()
+    spec.check_size(200_000)
+
+
+# ----------------------------------------------------------------------------- checkpoints that defend themselves
+
+SPEC = spec_from(TRAJ1, "tro", "id", "0.03:0.08:0.01")  # 6 points
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished 6-point sweep: its folder, result and checkpoint text."""
+    out = tmp_path_factory.mktemp("finished")
+    result = run(SPEC, out, workers=1, chunk=2)
+    return out, result, (out / "checkpoint.jsonl").read_text()
+
+
+def _copy(finished, tmp_path, extra_lines=(), edit=None):
+    out, _, text = finished
+    lines = text.splitlines()
+    if edit:
+        edit(lines)
+    folder = tmp_path / "ck"
+    folder.mkdir()
+    (folder / "checkpoint.jsonl").write_text("\n".join([*lines, *extra_lines]) + "\n")
+    return folder
+
+
+def _sealed(rec):
+    from plir_twin.optimise.sweep import checksum
+
+    rec = dict(rec)
+    rec["sum"] = checksum(rec)
+    return json.dumps(rec)
+
+
+def test_every_checkpoint_line_carries_its_fingerprint_and_checksum(finished):
+    from plir_twin.optimise.sweep import CHECKPOINT_FORMAT, checksum
+
+    _, result, text = finished
+    head, *points = [json.loads(line) for line in text.splitlines()]
+    assert head["format"] == CHECKPOINT_FORMAT and head["fingerprint"] == SPEC.fingerprint() and head["points"] == 6
+    assert len(points) == 6 and all(p["fp"] == SPEC.fingerprint() and p["sum"] == checksum(p) for p in points)
+    assert result["checkpoint"] == {"rejected": 0, "reasons": {}, "duplicates": 0, "rejected_file": None} and result["failed"] == 0
+
+
+def test_tampered_and_foreign_lines_are_rejected_reported_and_recomputed(finished, tmp_path):
+    _, reference, text = finished
+    first = json.loads(text.splitlines()[1])
+    fp = SPEC.fingerprint()
+
+    def edit(lines):
+        faked = json.loads(lines[1])
+        faked["cost_C"] = -5.0  # a faked cost: its checksum no longer matches
+        lines[1] = json.dumps(faked)
+        nan = json.loads(lines[2])
+        nan["cost_C"] = float("nan")
+        lines[2] = json.dumps(nan)
+
+    bad = [
+        '{"x": [0.05]}', "{}", "null", "[1, 2]", '{"x": "abc"}', "not json at all", '{"x": [0.05], "cost_C": 1e400}',
+        _sealed({**first, "cost_C": -5.0}),  # a fake that even recomputed its checksum: an absurd (negative) charge
+        _sealed({**first, "fp": "0123456789abcdef"}),  # another sweep's line
+        _sealed({**first, "x": [0.035], "fp": fp}),  # off the grid
+        _sealed({"x": [0.05], "fp": fp}),  # a point without numbers
+        "[" * 100_000,  # nesting beyond the parser's recursion
+        "1" * 5000,  # an integer of more digits than Python converts
+        text.splitlines()[3],  # a duplicate of a good line
+    ]
+    folder = _copy(finished, tmp_path, bad, edit)
+    warnings = []
+    result = run(SPEC, folder, workers=1, resume=True, log=warnings.append)
+    assert result["values"] == reference["values"] and result["global_min"] == reference["global_min"]
+    assert result["computed"] == 2 and result["reused"] == 4  # the two edited points are recomputed
+    ck = result["checkpoint"]
+    assert ck["rejected"] == 2 + len(bad) - 1 and ck["duplicates"] == 1
+    assert ck["reasons"]["checksum does not match the line"] == 1 and ck["reasons"]["a non-finite number (NaN)"] == 1
+    assert ck["reasons"]["another sweep's fingerprint"] == 1 and ck["reasons"]["x is not a point of the grid"] == 1
+    assert any(r.startswith("absurd cost_C") for r in ck["reasons"])
+    assert len(warnings) == 1 and f"{ck['rejected']} line(s) rejected" in warnings[0] and "checkpoint.rejected.txt" in warnings[0]
+    assert (folder / "checkpoint.rejected.txt").read_text().count("# line ") == ck["rejected"]
+    again = run(SPEC, folder, workers=1, resume=True, log=warnings.append)  # compacted: clean now
+    assert again["checkpoint"]["rejected"] == 0 and again["computed"] == 0 and len(warnings) == 1
+    doc = json.loads((folder / "landscape.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in landscape.json"))
+    assert doc["values"] == reference["values"]
+
+
+def test_a_non_finite_cost_is_a_failed_point_not_a_minimum(tmp_path, monkeypatch):
+    from plir_twin.optimise import sweep
+
+    real = sweep.evaluate_chunk
+
+    def poisoned(doc, xs):
+        out = real(doc, xs)
+        for rec in out:
+            if abs(rec["x"][0] - 0.05) < 1e-9:
+                rec["cost_C"] = float("nan")
+            if abs(rec["x"][0] - 0.06) < 1e-9:
+                rec["cost_C"] = -1e-3
+        return out
+
+    monkeypatch.setattr(sweep, "evaluate_chunk", poisoned)
+    result = run(SPEC, tmp_path / "n", workers=1, chunk=3)
+    i, j = result["points"].index([0.05]), result["points"].index([0.06])
+    assert result["values"][i] is None and result["errors"][i] == "non-finite cost_C (nan)"
+    assert result["values"][j] is None and result["errors"][j].startswith("absurd cost_C")
+    assert result["failed"] == 2 and result["global_min"]["x"] not in ([0.05], [0.06])
+    assert all(v is None or np.isfinite(v) for v in result["values"])
+    assert "NaN" not in (tmp_path / "n" / "landscape.json").read_text()
+
+
+def test_an_odd_first_line_is_refused_with_one_line(plir, finished, tmp_path):
+    folder = _copy(finished, tmp_path, edit=lambda lines: lines.__setitem__(0, "{not a header"))
+    rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--method", "tro", "--grid", "0.03:0.08:0.01",
+                        "--resume", "--out", folder)
+    assert rc == 2 and err.splitlines() == [f"plir: error: {folder / 'checkpoint.jsonl'}:1: not a landscape checkpoint (its first line is "
+                                            "not the header of one): use another --out, or remove the file"]
+
+
+def test_a_header_without_points_does_not_block_a_new_run(finished, tmp_path):
+    folder = _copy(finished, tmp_path, edit=lambda lines: lines.__delitem__(slice(1, None)))
+    assert run(SPEC, folder, workers=1)["computed"] == 6
+
+
+def test_a_second_writer_is_stopped_by_the_lock(plir, finished, tmp_path):
+    from plir_twin.optimise.sweep import _Lock
+
+    folder = _copy(finished, tmp_path)
+    lock = _Lock(folder)  # as a running sweep holds it
+    try:
+        rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--method", "tro", "--grid", "0.03:0.08:0.01",
+                            "--resume", "--out", folder)
+        assert rc == 2 and err.splitlines() == [f"plir: error: {folder} is in use by another landscape run (pid {os.getpid()}): "
+                                                "wait for it to finish, or use another --out"]
+        with pytest.raises(SweepError, match="in use by another landscape run"):
+            run(SPEC, folder, workers=1, resume=True)
+    finally:
+        lock.release()
+    assert run(SPEC, folder, workers=1, resume=True)["reused"] == 6
+
+
+# ----------------------------------------------------------------------------- workers end with their parent
+
+def _children(pid):
+    """PIDs whose parent is ``pid`` (from /proc)."""
+    from pathlib import Path
+
+    kids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                kids.append(int(d.name))
+    return kids
+
+
+def _alive(pid):
+    from pathlib import Path
+
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="parent-death signal and /proc: Linux")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_workers_die_with_their_parent(tmp_path, sig):
+    out = tmp_path / "w"
+    cmd = [sys.executable, "-m", "plir_twin", "landscape", "experiments/scenarios/tro_trajectory_1.toml", "--grid", "0.2:4:0.05",
+           "--workers", "2", "--chunk", "4", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    ck = out / "checkpoint.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (ck.exists() and len(ck.read_text().splitlines()) > 1):
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, "the workers did not start"  # the two workers (and the resource tracker)
+    os.kill(proc.pid, sig)
+    proc.wait(timeout=30)
+    err = proc.stderr.read()
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 143 and "Traceback" not in err, err
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.05)
+    assert not [w for w in workers if _alive(w)], "workers outlived their parent"

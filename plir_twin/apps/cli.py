@@ -7,8 +7,8 @@ and one line on stderr (``plir: error: ...``), never a traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -16,9 +16,20 @@ from pathlib import Path
 from plir_twin.exceptions import PlanningError, PlirError, UsageError
 
 
+#: plir_twin.optimise.sweep.MAX_POINTS (not imported here: the parser must not import numpy or MuJoCo)
+MAX_GRID_POINTS = 100_000
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2
         raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _dumps(obj, **kwargs) -> str:
+    """JSON for standard output; a non-finite number is refused (OutputError naming its key), never printed as NaN/Infinity."""
+    from plir_twin.io import dumps_finite
+
+    return dumps_finite(obj, "standard output", **kwargs)
 
 
 def _finite(text: str) -> float:
@@ -54,7 +65,7 @@ def _emit(args, summary: dict, record, lines) -> int:
         for path in record.write_outputs(args.out):
             summary.setdefault("files", []).append(str(path))
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(_dumps(summary, indent=2))
         return 0
     for line in lines():
         print(line)
@@ -125,7 +136,7 @@ def cmd_model_info(args) -> int:
         "mujoco_version": mujoco.__version__,
     }
     if args.json:
-        print(json.dumps(info, indent=2))
+        print(_dumps(info, indent=2))
         return 0
     print(f"PLIR twin, {cfg.detached} gripper detached ({cfg.attached} attached); MuJoCo {info['mujoco_version']}")
     print(f"frame: {info['frame']}")
@@ -161,7 +172,7 @@ def cmd_ik(args) -> int:
     k = Kinematics(_params(args), args.gripper)
     rec = _ik_record(k, k.ik([args.x, args.y, args.z]))
     if args.json:
-        print(json.dumps(rec, indent=2))
+        print(_dumps(rec, indent=2))
         return 0
     print(f"target ({args.x:g}, {args.y:g}, {args.z:g}) m, {rec['gripper']} gripper: residual {rec['residual_m'] * 1000:.3f} mm after {rec['iterations']} iterations")
     for name, value, tau in zip(rec["joints"], rec["theta"], [None, *rec["static_torque_Nm"]]):
@@ -251,7 +262,7 @@ def cmd_simulate(args) -> int:
         log = LabLog.from_record(record, source="plir-twin closed-loop simulation (not hardware)", meta={"seed": args.seed, "faults": args.faults, "sensors": args.sensors})
         summary.setdefault("files", []).append(str(log.write(args.log)))
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(_dumps(summary, indent=2))
         return 0
     rm = summary["tracking_rmse_rad"]
     print(f"{scenario.name or scenario.source}: {record.gripper} gripper, closed loop (full twin), seed {args.seed}, sensors {args.sensors}, faults {args.faults:g}")
@@ -279,17 +290,33 @@ def cmd_optimise(args) -> int:
     ])
 
 
+def _at_least_one(**values) -> None:
+    """Counts given on the command line (--workers, --chunk, --starts, ...) must be whole numbers >= 1."""
+    for name, v in values.items():
+        if v is not None and v < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+
+
+def _warn(message: str) -> None:
+    """A library's warning line (the ``log`` of plir_twin.progress): on stderr, so that --json output stays JSON."""
+    print(f"plir: warning: {message}", file=sys.stderr)
+
+
 def cmd_landscape(args) -> int:
-    from plir_twin.optimise.sweep import run, spec_from
+    from plir_twin.optimise.sweep import check_scheduler, run, spec_from
     from plir_twin.scenario import load as load_scenario
 
+    _at_least_one(workers=args.workers, chunk=args.chunk, max_points=args.max_points)
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
     scenario = load_scenario(args.scenario)
     spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
     out = Path(args.out) if args.out else Path("renders") / "landscape" / f"{Path(args.scenario).stem}_{args.method}_{args.model}"
-    result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=_bar(quiet=args.json))
+    result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=_bar(quiet=args.json),
+                 max_points=args.max_points, log=_warn)
     result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")]
     if args.json:
-        print(json.dumps(result))
+        print(_dumps(result))
         return 0
     g = result["global_min"]
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{result['workers']} local worker(s)"
@@ -312,7 +339,7 @@ def cmd_avoid(args) -> int:
     p = _params(args)
     summary = run_cli_summary(scenario, p, evaluator("full", p) if args.model == "full" else None)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(_dumps(summary, indent=2))
         return 0
     for m in summary["manoeuvres"]:
         print(f"{m['gripper']} gripper: {m['status']} after {m['replans']} re-plan(s); waypoints "
@@ -332,7 +359,7 @@ def cmd_bench(args) -> int:
     from plir_twin.apps.bench import format_report, run
 
     result = run(repeats=args.repeats)
-    print(json.dumps(result, indent=2) if args.json else format_report(result))
+    print(_dumps(result, indent=2) if args.json else format_report(result))
     return 0
 
 
@@ -428,6 +455,11 @@ def cmd_identify(args) -> int:
 
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    _at_least_one(starts=args.starts, workers=args.workers, max_iterations=args.max_iterations)
+    if args.scheduler is not None:
+        from plir_twin.optimise.sweep import check_scheduler
+
+        check_scheduler(args.scheduler)
     names = [n for n in (args.params or "").split(",") if n.strip()]
     start = _assignments(args.start, "start", _finite)
     bounds = _assignments(args.bounds, "bounds", _bound)
@@ -452,7 +484,7 @@ def cmd_identify(args) -> int:
     doc["files"] = [str(f) for f in files]
     files.append(write_json_atomic(out / "identification.json", doc))
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(_dumps(doc, indent=2))
         return 0
     print(f"identified {len(best.names)} parameters from {len(logs)} logs: {best.rollouts} rollouts, {best.wall_s:.1f} s")
     for n in best.names:
@@ -537,6 +569,8 @@ def _add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
     land.add_argument("--resume", action="store_true", help="finish the sweep whose checkpoint is in the output folder")
     land.add_argument("--out", metavar="DIR", help="output folder (default renders/landscape/SCENARIO_METHOD_MODEL)")
     land.add_argument("--chunk", type=int, help=argparse.SUPPRESS)
+    land.add_argument("--max-points", type=int, default=MAX_GRID_POINTS, metavar="N",
+                      help=f"refuse a grid of more than N points (default {MAX_GRID_POINTS:,}; the count is checked before anything runs)")
     land.add_argument("--json", action="store_true", help="machine-readable output")
     land.set_defaults(func=cmd_landscape)
 
@@ -634,6 +668,35 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: Exit status after the reader of standard output went away (``plir ... | head``): 128 + SIGPIPE, what a shell
+#: reports for a program a closed pipe ended, and nothing on stderr.
+EXIT_CLOSED_PIPE = 141
+
+
+def _stdout_closed() -> bool:
+    """Whether standard output is a pipe whose reader has gone (poll says POLLERR on its write end)."""
+    try:
+        import select
+
+        fd = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no select.poll, or stdout is no file: it was stdout that broke
+        return True
+
+
+def _silence_stdout() -> None:
+    """Point the standard output's descriptor at /dev/null, so that the interpreter's flush at exit (of what is
+    still buffered for the closed pipe) succeeds instead of printing "Exception ignored ... BrokenPipeError"."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (AttributeError, OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -643,7 +706,15 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError("missing subcommand: 'plir model info'")
             parser.print_help()
             return 2
-        return args.func(args)
+        status = args.func(args)
+        sys.stdout.flush()  # here, where a closed pipe can still be told apart, not at exit
+        return status
+    except BrokenPipeError as exc:
+        if _stdout_closed():  # the reader of our output went away (| head): end quietly, like any Unix tool
+            _silence_stdout()
+            return EXIT_CLOSED_PIPE
+        print(f"plir: error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except PlirError as exc:
         print(f"plir: error: {exc}", file=sys.stderr)
         return 2
