@@ -146,3 +146,65 @@ def test_no_gl_backend_error_names_what_was_tried(plir, tmp_path):
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert "no off-screen OpenGL backend works (tried nosuchgl" in err and "apt-get install" in err
     assert not any(tmp_path.iterdir())  # nothing half-written
+
+
+def test_the_trail_grows_per_frame_and_stays_bounded(record, monkeypatch):
+    from plir_twin.viz import render
+
+    sr = render.SceneRenderer(record, width=64, height=48)
+    try:
+        ts = np.arange(record.time_s[0], record.time_s[-1] + 1e-9, 1 / 30)
+        grown = [sr.trail(t).copy() for t in ts]  # frame after frame, as a video draws it
+        sr._trail_reset()
+        fresh = sr.trail(ts[len(ts) // 2])  # the same instant from scratch
+        np.testing.assert_array_equal(grown[len(ts) // 2], fresh)
+        sr.trail(ts[-1])
+        gaps = np.linalg.norm(np.diff(sr._trail[: sr._trail_n], axis=0), axis=1)
+        assert (gaps >= render.TRAIL_SPACING_M - 1e-12).all()  # a point per few mm of path, not per sample: a hold adds none
+        assert len(grown[0]) <= 2 and len(grown[-1]) > 20
+        np.testing.assert_allclose(sr.trail(record.time_s[-1])[-1], record.ee_path[-1])  # the trail ends at the gripper
+        assert sr.trail(ts[3]).shape == grown[3].shape  # drawn out of order: started again
+        # a path longer than TRAIL_MAX points: every other one is dropped, the trail stays whole and bounded
+        monkeypatch.setattr(render, "TRAIL_MAX", 40)
+        sr._trail_reset()
+        sr._path = np.cumsum(np.full((len(sr._time), 3), 0.05), axis=0) / 3 ** 0.5
+        sr.trail(ts[-1])
+        assert render.TRAIL_MAX // 2 <= sr._trail_n <= render.TRAIL_MAX
+        np.testing.assert_allclose(sr._trail[0], sr._path[0])
+    finally:
+        sr.close()
+
+
+def test_frames_are_streamed_to_the_encoder_as_they_are_drawn(record, tmp_path, monkeypatch):
+    from plir_twin.viz import render
+
+    sent, drawn = [], []
+    real_send = render._Mp4Stream.send
+    monkeypatch.setattr(render._Mp4Stream, "send", lambda self, frame: (sent.append(1), real_send(self, frame)))
+
+    class Watch(RecordingProgress):
+        def update(self, n=1, **postfix):
+            drawn.append(len(sent))  # when a frame is counted, it has reached the encoder
+            super().update(n, **postfix)
+
+    path = render_video(record, tmp_path / "s.mp4", fps=5, width=96, height=64, progress=Watch())
+    assert drawn == list(range(1, len(drawn) + 1)) and len(read_video(path)) == len(drawn)
+    assert [p.name for p in tmp_path.iterdir()] == ["s.mp4"]  # the temporary file was renamed
+
+
+def test_a_failed_render_leaves_no_file(record, tmp_path, monkeypatch):
+    from plir_twin.viz import render
+
+    calls = []
+
+    def fail(self, t, *a, **k):
+        calls.append(t)
+        if len(calls) > 3:
+            raise KeyboardInterrupt
+        return real(self, t, *a, **k)
+
+    real = render.SceneRenderer.frame
+    monkeypatch.setattr(render.SceneRenderer, "frame", fail)
+    with pytest.raises(KeyboardInterrupt):
+        render_video(record, tmp_path / "x.mp4", fps=5, width=96, height=64)
+    assert list(tmp_path.iterdir()) == []

@@ -1,4 +1,9 @@
-"""Off-screen rendering: backend selection (EGL, then OSMesa) and still images.
+"""Off-screen rendering: backend selection (EGL, then OSMesa), videos and still images.
+
+A video is streamed: each frame goes to the H.264 encoder (imageio-ffmpeg's ffmpeg) as it is drawn,
+into a temporary file renamed over the output at the end, and the gripper's trail grows by the
+points of the last frame only. The time per frame and the memory therefore do not grow with the
+record's length.
 
 MuJoCo chooses its OpenGL backend from ``MUJOCO_GL`` when it is first imported, so
 :func:`select_backend` must run before anything imports ``mujoco``; the command line
@@ -21,6 +26,9 @@ if TYPE_CHECKING:  # numpy (like mujoco) is imported only once the backend is ch
     import numpy as np
 
 BACKENDS = ("egl", "osmesa")
+#: The trail: a point every TRAIL_SPACING_M of the gripper's path, TRAIL_MAX points at most (beyond, every other one is dropped).
+TRAIL_SPACING_M = 0.005
+TRAIL_MAX = 600
 _PROBE = "import mujoco; c = mujoco.GLContext(64, 64); c.make_current(); c.free()"
 _HELP = (
     "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgles2) or OSMesa "
@@ -97,6 +105,7 @@ class SceneRenderer:
         """``front_gripper_z``: for a rear-manoeuvre record, where the front gripper sits in the front frame;
         the cameras are then moved into the rear frame so the view is the one of the front manoeuvre."""
         import mujoco
+        import numpy as np
 
         from plir_twin.model.mjcf import add_obstacle, build_spec
         from plir_twin.params import Params
@@ -117,6 +126,51 @@ class SceneRenderer:
         self.option = mujoco.MjvOption()
         self.option.geomgroup[:] = [1, 1, 1, 0, 0, 0]  # line/obstacles, visuals; not collision geoms
         self._qpos = self._record_qpos()
+        self._time = np.asarray(record.time_s, float)
+        self._path = np.asarray(record.ee_path, float) if getattr(record, "parts", None) is not None else None  # None: no trail
+        self._trail_reset()
+
+    # The trail: the gripper's path as a polyline of points TRAIL_SPACING_M apart, grown by the samples of the
+    # frame just drawn (never recomputed from the start), at most TRAIL_MAX points (then every other one is dropped).
+    def _trail_reset(self) -> None:
+        import numpy as np
+
+        self._trail = np.empty((TRAIL_MAX, 3))
+        self._trail_n = 0
+        self._trail_next = 0  # first record sample not yet looked at
+        self._trail_last_t = -np.inf
+
+    def _trail_extend(self, t: float) -> None:
+        import numpy as np
+
+        if self._path is None:
+            return
+        if t < self._trail_last_t:  # drawn out of order (a contact sheet, say): start the trail again
+            self._trail_reset()
+        self._trail_last_t = t
+        end = int(np.searchsorted(self._time, t + 1e-9, side="right"))
+        pts, n = self._trail, self._trail_n
+        for i in range(self._trail_next, end):
+            p = self._path[i]
+            if n and np.dot(p - pts[n - 1], p - pts[n - 1]) < TRAIL_SPACING_M ** 2:
+                continue
+            if n == len(pts):  # full: keep every other point (a coarser trail, the same number of capsules)
+                pts[: n // 2] = pts[0:n:2][: n // 2]
+                n //= 2
+            pts[n] = p
+            n += 1
+        self._trail_n = n
+        self._trail_next = max(self._trail_next, end)
+
+    def trail(self, t: float):
+        """The trail's points up to time ``t`` (the last one where the gripper is at ``t``)."""
+        import numpy as np
+
+        self._trail_extend(t)
+        pts = self._trail[: self._trail_n]
+        if self._trail_next and self._path is not None:
+            pts = np.vstack([pts, self._path[self._trail_next - 1]])
+        return pts
 
     def _map_cameras(self, z_front: float) -> None:
         """Fixed cameras of the front frame, expressed in the rear frame (turned 180 degrees about x)."""
@@ -153,9 +207,15 @@ class SceneRenderer:
 
         from plir_twin.model.mjcf import upright_detached_gripper
 
-        rec = self.record
-        tt = np.clip(t, rec.time_s[0], rec.time_s[-1])
-        self.data.qpos[:] = [np.interp(tt, rec.time_s, self._qpos[:, i]) for i in range(self.model.nq)]
+        rec, ts, q = self.record, self._time, self._qpos
+        tt = float(np.clip(t, ts[0], ts[-1]))
+        # linear interpolation between the two samples around tt: a binary search, not a pass over the record
+        i = min(max(int(np.searchsorted(ts, tt, side="right")) - 1, 0), max(len(ts) - 2, 0))
+        if len(ts) > 1 and ts[i + 1] > ts[i]:
+            w = (tt - ts[i]) / (ts[i + 1] - ts[i])
+            self.data.qpos[:] = (1.0 - w) * q[i] + w * q[i + 1]
+        else:
+            self.data.qpos[:] = q[i]
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)  # camera and light poses (tracking cameras too)
@@ -181,8 +241,8 @@ class SceneRenderer:
             scn.ngeom += 1
 
         if trail:
-            path = rec.ee_path[rec.time_s <= t + 1e-9]
-            for a, b in zip(path[:-1:2], path[2::2]):
+            path = self.trail(t)
+            for a, b in zip(path[:-1], path[1:]):
                 add(mujoco.mjtGeom.mjGEOM_CAPSULE, [0.004, 0, 0], a, [1.0, 0.85, 0.1, 0.9], a, b, 0.004)
         for w in rec.waypoints:
             add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.012, 0, 0], w, [1, 1, 1, 0.9])
@@ -193,20 +253,70 @@ class SceneRenderer:
         self.renderer.close()
 
 
-def _write_mp4(path: str, frames, fps: int) -> None:
-    """H.264 MP4 through the ffmpeg binary imageio-ffmpeg ships (nothing to install by hand).
+class _Mp4Stream:
+    """An H.264 MP4 written frame by frame through the ffmpeg binary imageio-ffmpeg ships (nothing to install by
+    hand), into a temporary file in the output's folder that :meth:`finish` renames over ``path``; :meth:`abort`
+    removes it. Errors (of the folder, the disk, or ffmpeg) are :class:`~plir_twin.exceptions.OutputError` naming ``path``.
 
-    mediapy's writer passes ``-vsync``, which the ffmpeg of imageio-ffmpeg 0.8 no longer accepts,
-    so the frames go to imageio-ffmpeg's writer directly.
+    mediapy's writer passes ``-vsync``, which the ffmpeg of imageio-ffmpeg 0.8 no longer accepts, so the frames go
+    to imageio-ffmpeg's writer directly.
     """
-    import imageio_ffmpeg
 
-    h, w = frames[0].shape[:2]
-    writer = imageio_ffmpeg.write_frames(path, (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=7, macro_block_size=16)
-    writer.send(None)
-    for f in frames:
-        writer.send(f)
-    writer.close()
+    def __init__(self, path, fps: int):
+        import tempfile
+
+        from plir_twin.io import output_error
+
+        self.path, self.fps, self._gen = Path(path), fps, None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
+        except OSError as exc:
+            raise output_error(self.path, exc) from exc
+        os.close(fd)
+
+    def _error(self, exc: OSError):
+        from plir_twin.exceptions import OutputError
+
+        lines = (exc.strerror or str(exc) or exc.__class__.__name__).strip().splitlines()
+        return OutputError(f"cannot write {self.path}: {lines[0] if lines else exc.__class__.__name__}")
+
+    def send(self, frame) -> None:
+        import imageio_ffmpeg
+
+        try:
+            if self._gen is None:
+                h, w = frame.shape[:2]
+                self._gen = imageio_ffmpeg.write_frames(self.tmp, (w, h), fps=self.fps, codec="libx264", pix_fmt_out="yuv420p",
+                                                        quality=7, macro_block_size=16)
+                self._gen.send(None)
+            self._gen.send(frame)
+        except OSError as exc:
+            raise self._error(exc) from None
+
+    def finish(self) -> Path:
+        from plir_twin.io import OUTPUT_MODE
+
+        try:
+            if self._gen is not None:
+                gen, self._gen = self._gen, None
+                gen.close()  # ffmpeg finishes the file
+            os.chmod(self.tmp, OUTPUT_MODE)  # mkstemp makes 0600; a video gets the mode of every other output
+            os.replace(self.tmp, self.path)
+        except OSError as exc:
+            self.abort()
+            raise self._error(exc) from None
+        return self.path
+
+    def abort(self) -> None:
+        gen, self._gen = self._gen, None
+        try:
+            if gen is not None:
+                gen.close()
+        except Exception:  # noqa: BLE001 - already on an error path: the first error is the one reported
+            pass
+        if os.path.exists(self.tmp):
+            os.unlink(self.tmp)
 
 
 def read_video(path) -> "np.ndarray":
@@ -231,47 +341,32 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
                 title: str = "", note: str = "", progress: Progress | None = None) -> Path:
     """One MP4 of several manoeuvres in turn: ``segments`` are (record, obstacles, front_gripper_z), the
     last None for a front manoeuvre; a rear one is drawn from the same physical viewpoint. ``progress``
-    (:mod:`plir_twin.progress`) counts the frames drawn."""
-    import tempfile
-
+    (:mod:`plir_twin.progress`) counts the frames drawn. Frames are streamed to the encoder as they are
+    drawn (no frame is kept), into a temporary file renamed to ``path`` once the video is complete."""
     import numpy as np
-
-    from plir_twin.io import OUTPUT_MODE, output_error
 
     plan = []
     for rec, obstacles, z in segments:
         plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps)))
     total = sum(len(p[3]) for p in plan)
-    frames, offset = [], 0.0
-    with task(progress, total, f"{Path(path).name} frames") as bar:
-        for rec, obstacles, z, times in plan:
-            sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z)
-            label = f"{rec.gripper} gripper"
-            try:
-                for t in times:
-                    frames.append(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note]))
-                    bar.update()
-            finally:
-                sr.close()
-            offset += float(times[-1] - rec.time_s[0]) + 1.0 / fps
-    path = Path(path)
+    stream = _Mp4Stream(path, fps)  # before the first frame: an output that cannot be written fails at once
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".mp4", dir=path.parent)
-    except OSError as exc:
-        raise output_error(path, exc) from exc
-    os.close(fd)
-    try:
-        _write_mp4(tmp, frames, fps)
-        os.chmod(tmp, OUTPUT_MODE)  # mkstemp makes 0600; a video gets the mode of every other output
-        os.replace(tmp, path)
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise output_error(path, exc) from exc
+        offset = 0.0
+        with task(progress, total, f"{Path(path).name} frames") as bar:
+            for rec, obstacles, z, times in plan:
+                sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z)
+                label = f"{rec.gripper} gripper"
+                try:
+                    for t in times:
+                        stream.send(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note]))
+                        bar.update()
+                finally:
+                    sr.close()
+                offset += float(times[-1] - rec.time_s[0]) + 1.0 / fps
+        return stream.finish()
+    except BaseException:
+        stream.abort()
         raise
-    return path
 
 
 def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = "side", width: int = 480,
