@@ -203,12 +203,13 @@ def test_output_oserror_of_a_render_names_the_video(plir, tmp_path):
 @pytest.mark.parametrize(
     "intervals, fragment",
     [
-        ("[1e-300, 1e-300]", "interpolating spline of degree 5 through waypoint times 0..2e-300 s has no finite solution"),
-        ("[1e308, 1e308]", "interval_times: their sum overflows"),
+        # refused by the scenario's bounds now, before the spline sees them (scipy's ValueError once)
+        ("[1e-300, 1e-300]", "interval_times[0]: must be >= 0.015 s (one controller frame), got 1e-300"),
+        ("[1e308, 1e308]", "interval_times"),
     ],
 )
 def test_spline_errors_exit_2_with_one_line(plir, tmp_path, intervals, fragment):
-    """interval_times that pass the scenario's checks but break the spline (scipy's ValueError before)."""
+    """interval_times that would break the spline (scipy's ValueError once): one line, no traceback."""
     f = tmp_path / "s.toml"
     f.write_text(f"waypoints = [[0, 0, 0.15], [0, 0.1, 0.4], [0, 0, 0.6]]\ninterval_times = {intervals}\n")
     rc, out, err = plir("solve", f)
