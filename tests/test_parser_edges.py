@@ -83,3 +83,24 @@ def test_a_log_with_reordered_columns_reads_the_same(tmp_path):
     assert a.joints == b.joints == ("gripper", "rear_arm", "core", "front_arm")
     np.testing.assert_array_equal(a.cmd_rad, b.cmd_rad)
     np.testing.assert_array_equal(b.cmd_rad[:, 1], vals[:, 1])
+
+
+def test_a_log_whose_gripper_label_contradicts_its_joint_order_is_refused(tmp_path):
+    """A rear-gripper log (columns in the rear chain's order) labelled front, and the reverse."""
+    from plir_twin.exceptions import LogFormatError
+    from plir_twin.sim.logs import LabLog
+
+    t = np.arange(4) * 0.015
+    vals = np.zeros((4, 4))
+    for gripper, joints, wrong in (("rear", ("gripper", "front_arm", "core", "rear_arm"), "front"),
+                                   ("front", ("gripper", "rear_arm", "core", "front_arm"), "rear")):
+        log = LabLog(time_s=t, joints=joints, cmd_rad=vals, meas_rad=vals, current_A=vals, battery_current_A=np.full(4, 0.75),
+                     gripper=gripper, source="test")
+        path = log.write(tmp_path / f"{gripper}.csv")
+        assert read(path).joints == joints  # labelled right: fine
+        text = path.read_text().replace(f"# gripper: {gripper}", f"# gripper: {wrong}")
+        assert f"# gripper: {wrong}" in text
+        bad = tmp_path / f"{gripper}_as_{wrong}.csv"
+        bad.write_text(text)
+        with pytest.raises(LogFormatError, match=f"in the {gripper} configuration's chain order .* but the log says gripper = {wrong}"):
+            read(bad)

@@ -132,6 +132,13 @@ def _joints_from_header(header: list[str], gripper: str, where: str) -> tuple[st
     joints = tuple(j for j in chain if any(c.rsplit("_", 2)[0] == j for c in named))
     if not joints:
         raise LogFormatError(f"{where}: no NAME_cmd_rad columns in the header")
+    # both configurations name the same four joints, in different chain orders; a log written in the other
+    # configuration's order (the order plir and the robot write) but labelled this one contradicts itself
+    order = tuple(dict.fromkeys(c.rsplit("_", 2)[0] for c in named))
+    other = configuration("rear" if gripper == "front" else "front")
+    if len(order) == len(chain) and order == other.joints and order != chain:
+        raise LogFormatError(f"{where}: the joint columns are in the {other.gripper} configuration's chain order "
+                             f"({', '.join(order)}) but the log says gripper = {gripper}; fix the '# gripper:' line")
     return joints
 
 
