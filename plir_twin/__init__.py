@@ -32,6 +32,7 @@ _EXPORTS = {
     "PlanningError": "exceptions",
     "NoPathError": "exceptions",
     "UnacceptableResult": "exceptions",
+    "WorkLimitError": "exceptions",
     "OutputError": "exceptions",
     "SweepError": "exceptions",
     "IdentificationError": "exceptions",

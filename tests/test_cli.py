@@ -248,14 +248,17 @@ def _error_classes():
 
 @pytest.mark.parametrize("cls", _error_classes(), ids=lambda c: c.__name__)
 def test_every_plir_error_exits_2_with_one_line(monkeypatch, capsys, cls):
+    """Bad input exits 2; a result that is not acceptable (UnacceptableResult) exits 3, also with one line."""
     from plir_twin.apps import cli
+    from plir_twin.exceptions import UnacceptableResult
 
     def boom(args):
         raise cls(f"{cls.__name__} at a place")
 
     monkeypatch.setattr(cli, "cmd_ik", boom)
-    assert cli.main(["ik", "0", "0", "0.4"]) == 2
-    assert capsys.readouterr() == ("", f"plir: error: {cls.__name__} at a place\n")
+    unacceptable = issubclass(cls, UnacceptableResult)
+    assert cli.main(["ik", "0", "0", "0.4"]) == (3 if unacceptable else 2)
+    assert capsys.readouterr() == ("", f"plir: {'' if unacceptable else 'error: '}{cls.__name__} at a place\n")
 
 
 def test_an_unnamed_oserror_exits_2_with_one_line_naming_the_file(monkeypatch, capsys):

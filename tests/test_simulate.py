@@ -265,3 +265,20 @@ def test_mesh_torque_is_the_motor_torque_less_the_motor_friction_through_the_gea
     np.testing.assert_allclose(gap, friction, rtol=0.01)
     assert friction[:, 1].mean() == pytest.approx(9.26, abs=0.05)
     assert np.all(np.abs(r.signals["tau_mesh"][mid]) < np.abs(r.signals["tau_motor"][mid]))
+
+
+def test_a_batch_whose_simulations_differ_in_backlash_equals_their_single_rollouts():
+    """Each simulation of a batch starts with its own gaps closed (a fit's candidates differ in backlash)."""
+    command = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.3, 0.6])).command
+    wide = Params({"front_arm.backlash": 0.05, "gripper.backlash": 0.02})
+    batch = simulate_batch([command, command], [Params(), wide], nthread=1)
+    for params, rec in zip((Params(), wide), batch):
+        single = simulate(command, params)
+        np.testing.assert_array_equal(rec.theta, single.theta)
+        np.testing.assert_array_equal(rec.current, single.current)
+    # at rest on the first angles each gravity-loaded gap is closed: its hinge sits on a flank, +-half its own
+    # gap (the core's vertical axis carries no gravity torque: its gap starts centred)
+    loaded = [0, 1, 3]
+    for params, rec in zip((Params(), wide), batch):
+        half = np.array([params[f"{j}.backlash"] for j in rec.joints]) / 2
+        np.testing.assert_allclose(np.abs(rec.signals["backlash"][0, loaded]), half[loaded], rtol=1e-12)

@@ -203,7 +203,16 @@ def evaluate_chunk(spec_doc: dict, xs: list[list[float]]) -> list[dict]:
             commands.append(exc)
     ok = [i for i, c in enumerate(commands) if not isinstance(c, Exception)]
     records: list = list(commands)
-    for i, rec in zip(ok, model.evaluate_batch([commands[i] for i in ok]) if ok else []):
+    try:
+        batch = model.evaluate_batch([commands[i] for i in ok]) if ok else []
+    except PlirError:  # one point the model refuses (a command that is not physical, ...): the others still count
+        batch = []
+        for i in ok:
+            try:
+                batch.append(model.evaluate(commands[i]))
+            except PlirError as exc:
+                batch.append(exc)
+    for i, rec in zip(ok, batch):
         records[i] = rec
     out = []
     for x, rec in zip(xs, records):

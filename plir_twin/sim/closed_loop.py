@@ -177,7 +177,9 @@ def _compute_initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarra
     tau = kin.static_torque(q0)
     back = np.zeros(len(layout.joints))
     # gravity pushes the link against the tooth flank opposite its holding torque
-    back[layout.gap_joints] = -np.sign(tau[layout.gap_joints]) * layout.half_gap
+    # this model's own gaps: the simulations of a batch may differ in backlash (a fit's candidates)
+    half = np.array([model.jnt_range[model.joint(f"{layout.joints[k]}_backlash").id, 1] for k in layout.gap_joints], float)
+    back[layout.gap_joints] = -np.sign(tau[layout.gap_joints]) * half
     d.qpos[layout.back_q] = back[layout.gap_joints]
     d.qpos[layout.motor_q] = q0 - back
     d.qpos[layout.line_q] = kin.line_rotation(q0)
