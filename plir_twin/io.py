@@ -126,3 +126,17 @@ def memo(cache: dict, key, factory, limit: int = 32):
             cache.clear()
         hit = cache[key] = factory()
     return hit
+
+
+def finite_number(value, where: str, error: type[Exception]) -> float:
+    """A number read from a TOML file as a finite float, else ``error`` naming ``where`` (the key): booleans,
+    strings and the like are not numbers, and an integer too large for a float is not finite."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise error(f"{where}: must be finite, got an integer of {len(str(value))} digits") from None
+    if not math.isfinite(v):
+        raise error(f"{where}: must be finite, got {v}")
+    return v

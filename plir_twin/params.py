@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Iterable, Iterator, Mapping
 
 from plir_twin.exceptions import ParameterError
-from plir_twin.io import read_toml
+from plir_twin.io import finite_number, read_toml
 
 #: Physical actuated joints, in the order of the front configuration's chain (theta1..theta4).
 ACTUATORS: tuple[str, ...] = ("gripper", "rear_arm", "core", "front_arm")
@@ -405,14 +405,7 @@ def _check_value(name: str, value: object, where: str = "", key: str | None = No
     ``where`` (the file), the key (``key``, default the flat name), the value and the bound it breaks."""
     s = spec(name)
     prefix = f"{where}{key or name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{prefix}: expected a number, got {type(value).__name__} {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise ParameterError(f"{prefix}: must be finite, got an integer of {len(str(value))} digits") from None
-    if not math.isfinite(v):
-        raise ParameterError(f"{prefix}: must be finite, got {v}")
+    v = finite_number(value, prefix, ParameterError)
     unit = "" if s.unit == "-" else f" {s.unit}"
     why = f" ({s.bounds})" if s.bounds else ""
     if s.positive and v <= 0:

@@ -43,7 +43,6 @@ key                         bounds              why
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,7 +50,7 @@ import numpy as np
 
 from plir_twin import budget
 from plir_twin.exceptions import ScenarioError
-from plir_twin.io import read_toml
+from plir_twin.io import finite_number, read_toml
 
 DEFAULT_INFLATION = (0.11, 0.03, 0.05)  # gripper half-size, Section 3 intro
 DEFAULT_CLEARANCE = 0.02
@@ -118,15 +117,7 @@ _TOP = {"name", "gripper", "waypoints", "interval_times", "spline", "obstacle", 
 
 
 def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise ScenarioError(f"{where}: must be finite, got an integer of {len(str(value))} digits") from None
-    if not math.isfinite(v):
-        raise ScenarioError(f"{where}: must be finite, got {v}")
-    return v
+    return finite_number(value, where, ScenarioError)
 
 
 def _vector3(value, where: str) -> tuple[float, float, float]:

@@ -581,17 +581,22 @@ def _held_last(u: np.ndarray) -> np.ndarray:
 _BATCH_CACHE: dict = {}
 
 
-def _static_batch(model, K: int):
-    """A cached batch of K copies of the rigid gravity-compensated model with its bound fields."""
-    key = (id(model), K)
+def _cached_batch(model, K: int, fields: tuple[str, ...]):
+    """A cached ``mujoco.batch.Batch`` of K copies of ``model`` (one thread) and its bound ``fields``."""
+    key = (id(model), K, fields)
     hit = _BATCH_CACHE.get(key)
     if hit is None or hit[0] is not model:
-        if len(_BATCH_CACHE) > 16:
+        if len(_BATCH_CACHE) > 32:
             _BATCH_CACHE.clear()
         b = mjbatch.Batch(model, nsim=K, nthread=1)
-        hit = (model, b, b.bind("qpos"), b.bind("qfrc_gravcomp"), b.bind("xanchor"), b.bind("site_xpos"))
+        hit = (model, b, *(b.bind(f) for f in fields))
         _BATCH_CACHE[key] = hit
     return hit[1:]
+
+
+def _static_batch(model, K: int):
+    """The rigid gravity-compensated model's batch for :func:`_statics`."""
+    return _cached_batch(model, K, ("qpos", "qfrc_gravcomp", "xanchor", "site_xpos"))
 
 
 def _statics(static_model, layout: Layout, kin: Kinematics, theta0, link) -> tuple[np.ndarray, np.ndarray]:
@@ -610,20 +615,9 @@ def _statics(static_model, layout: Layout, kin: Kinematics, theta0, link) -> tup
     return tau_static, parts
 
 
-_MESH_CACHE: dict = {}
-
-
 def _mesh_batch(model, K: int):
-    """A cached batch of K copies of the full model with the fields :func:`mesh_torques` reads and writes."""
-    key = (id(model), K)
-    hit = _MESH_CACHE.get(key)
-    if hit is None or hit[0] is not model:
-        if len(_MESH_CACHE) > 16:
-            _MESH_CACHE.clear()
-        b = mjbatch.Batch(model, nsim=K, nthread=1)
-        hit = (model, b, *(b.bind(f) for f in ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive", "qfrc_actuator", "qacc")))
-        _MESH_CACHE[key] = hit
-    return hit[1:]
+    """The full model's batch with the fields :func:`mesh_torques` reads and writes."""
+    return _cached_batch(model, K, ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive", "qfrc_actuator", "qacc"))
 
 
 def mesh_torques(model, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
