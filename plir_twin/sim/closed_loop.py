@@ -401,6 +401,11 @@ def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, 
             )
 
 
+#: recorded states are checked in blocks of this many frames (and always before a MuJoCo warning is acted on):
+#: the per-call cost of the vectorised check, not its per-frame work, dominates in the rollout loop
+STATE_CHECK_FRAMES = 25
+
+
 class _Watch:
     """The instability checks of a batch: MuJoCo's divergence warnings after every frame's steps, and in the
     state each step reaches (checked on the recorded frames, a few at a time, and always before a warning is
@@ -536,7 +541,7 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     for k in range(K):
         rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
         link = qpos @ select
-        if k % 5 == 0 or k == K - 1:
+        if k % STATE_CHECK_FRAMES == 0 or k == K - 1:
             check_states(k)
         if noisy:
             link = np.where(ideal[:, None], link, quantise(link + dr.angle_noise[k], *s.angle))
