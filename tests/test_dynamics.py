@@ -138,3 +138,21 @@ def test_interval_times_are_used_as_given_and_penalised():
     assert r.charge_penalised_C > r.charge_C
     r2 = solve(from_waypoints(TRAJ1, interval_times=[2.0, 2.0]))
     assert max(r2.limit_ratio.values()) < 1.0 and r2.charge_penalised_C == r2.charge_C
+
+
+def test_speed_check_with_a_braking_current_raises_the_limit_instead_of_lowering_it():
+    """Eq. 2.21 with the current signed along the motion: a motor that brakes (I against omega) needs less than the
+    supply voltage, V = r k_phi omega + I R, so its limit is above the no-load speed; |I| would put it below."""
+    lim = Limits.from_params(Params(), ("gripper", "rear_arm", "core", "front_arm"))
+    no_load = lim.supply_voltage / (lim.gear * lim.motor_constant)
+    speed = np.array([[0.0, 1.2, 0.0, 0.0]])  # rear arm at 93% of its no-load speed (1.294 rad/s)
+    zeros = np.zeros((1, 4))
+    cur = np.array([[0.0, 3.0, 0.0, 0.0]])
+    drive = analyse_limits(zeros, zeros, speed, lim, current=cur, current_along=cur)
+    brake = analyse_limits(zeros, zeros, speed, lim, current=cur, current_along=-cur)
+    legacy = analyse_limits(zeros, zeros, speed, lim, current=cur)
+    assert drive["ratio"]["speed"] == pytest.approx(1.2 / ((12.0 - 3.0) / 9.272), rel=1e-9)  # 1.236: violated
+    assert legacy["ratio"]["speed"] == drive["ratio"]["speed"]
+    assert brake["ratio"]["speed"] == pytest.approx(1.2 / ((12.0 + 3.0) / 9.272), rel=1e-9)  # 0.742
+    assert brake["speed_limit"][0, 1] > no_load[1]
+    assert brake["factor"]["speed"] <= 1.0 < drive["factor"]["speed"]

@@ -1,15 +1,20 @@
 """Closed-loop behaviour the dissertation reports (Chapter 6), batch rollouts and determinism."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from plir_twin.exceptions import SimulationError
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.params import Params
-from plir_twin.scenario import from_waypoints
+from plir_twin.scenario import from_waypoints, load
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
-from plir_twin.sim.solver import solve
+from plir_twin.sim.evaluator import IDModelEvaluator
+from plir_twin.sim.solver import command_at, solve
 from plir_twin.trajectory.command import joint_reference
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "experiments" / "scenarios"
 
 JOINTS = ("gripper", "rear_arm", "core", "front_arm")
 HOME = Kinematics().home
@@ -219,11 +224,11 @@ def _rigid_load_torque(rec, params):
 def test_mesh_torque_is_the_gravity_torque_in_a_static_hold(pose):
     """Held still, the gear meshes carry the gravity torque (the record's tau_static) and nothing else, on
     either flank (the second pose loads the gripper and the front arm the other way); the record's torque is
-    the mesh torque, and k_phi r i (tau_motor) is kept beside it."""
+    the frame mean of the mesh torque, the same there, and k_phi r i (tau_motor) is kept beside it."""
     r = simulate(joint_reference([0.0, 1.0], [pose, pose]), Params(), Options(pre_hold_s=0.5, post_hold_s=1.0))
     late = r.time_s > r.time_s[-1] - 0.5
     mesh, gravity = r.signals["tau_mesh"][late], r.tau_static[late]
-    assert np.array_equal(r.signals["tau_mesh"], r.tau)
+    np.testing.assert_allclose(r.tau[late], mesh, atol=1e-3)
     loaded = np.abs(gravity).min(axis=0) > 1.0  # the gripper and both arms (the core's axis is vertical)
     assert loaded.sum() == 3
     assert np.all(np.sign(r.signals["backlash"][-1, loaded]) == -np.sign(gravity[-1, loaded]))  # the flank gravity presses
@@ -282,3 +287,18 @@ def test_a_batch_whose_simulations_differ_in_backlash_equals_their_single_rollou
     for params, rec in zip((Params(), wide), batch):
         half = np.array([params[f"{j}.backlash"] for j in rec.joints]) / 2
         np.testing.assert_allclose(np.abs(rec.signals["backlash"][0, loaded]), half[loaded], rtol=1e-12)
+
+
+def test_checked_torque_is_continuous_across_interval_times_where_frame_samples_alias_flank_impacts():
+    """Trajectory 1 at r0 = 1.0 s and r1 = 1.0 .. 1.4 s: the mesh torque sampled at the frame instants caught a
+    few-millisecond flank impact at r1 = 1.2 and 1.4 s (torque ratio 4.26 and 4.19 against 0.57 either side, before
+    the frame mean); the checked torque, the frame mean, is the rigid-body load: the same ratio at all three, within
+    0.03 of the ID model's on the commanded path (0.54, the gripper's static torque), and no torque penalty."""
+    sc = load(SCENARIOS / "ito_trajectory_1.toml")
+    cmds = [command_at(sc, (1.0, r1)) for r1 in (1.0, 1.2, 1.4)]
+    full = simulate_batch(cmds, nthread=1)
+    ids = IDModelEvaluator().evaluate_batch(cmds)
+    for f, i in zip(full, ids):
+        assert f.limit_ratio["torque"] == pytest.approx(i.limit_ratio["torque"], abs=0.03)
+        assert f.penalties_C["torque"] == 0.0
+    assert max(np.abs(f.signals["tau_mesh"]).max() for f in full) > 1.5 * max(np.abs(f.tau).max() for f in full)

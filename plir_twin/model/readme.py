@@ -152,6 +152,29 @@ FIDELITY_CHANGES = (
         " by the flank's 4 ms solref, not by the seed), which the 15 ms frames catch at random and which speckle"
         " the torque boundary (71 of the 80 torque-penalised points).",
     ),
+    (
+        "Closed-loop torque and speed checks: (1) the checked torque is the mesh torque averaged over the frames"
+        " (the link side's rigid-body load along the simulated motion, mj_inverse with the accelerations over the"
+        " two frames either side, plus the output bearing's friction), no longer the instantaneous flank force at"
+        " the frame instants (still `signals[\"tau_mesh\"]`); (2) eq. 2.21 checks the commanded joint speed against"
+        " the limit at the simulated armature current signed along the commanded motion (V = r k_phi omega + I R),"
+        " no longer the simulated speed against the limit at |I|.",
+        "(1) A flank impact lasts a few milliseconds; a 15 ms sample catches its peak or not at random, so interval"
+        " times 0.2 s apart differed by torque ratios 0.55 against 4.26 (measured on trajectory 1), while the"
+        " frame mean is its impulse over the frame, the torque the gearbox carries over a control step, and is the"
+        " quantity the ID model checks on the commanded path (Section 2.2.1). (2) Section 2.3.4.2 checks the"
+        " trajectory command's speed; with |I| a braking (regenerating) current lowered the limit it raises, and at"
+        " saturation near stall the ratio reached 6e9 (trajectory 1, r = [1.2, 0.2] s). Neither moves the physics.",
+        "ito_trajectory_1 (0.3-2.0 s, 0.1 s grid): penalised points 191 -> 151 of 324 (torque 80 -> 6, speed 148 -> 144,"
+        " current 115 -> 115); points where it and the ID model disagree on a violation 27% -> 15%; neighbouring"
+        " points whose J^P differ by more than 20% 310 -> 141; grid minimum unchanged, 11.14 C at [0.9, 0.7] s (ID:"
+        " 3.77 C at [0.7, 0.5] s). At [1.3, 0.6] s peak torque 19.3 / 16.1 / 2.8 / 7.6 -> 18.3 / 11.0 / 4.1 / 3.2 N m."
+        " Closed-loop ITO from [1.3, 0.6] s: [0.30, 0.30] s 23.2 C (J^P) -> [0.86, 0.61] s 10.85 C, no limit"
+        " broken (ID model: [0.67, 0.43] s, 3.42 C; 0.19 s apart per interval: the motor friction's current, Table"
+        " A.1, takes 2-3 A of IR drop from the speed limit, which the frictionless ID model does not see). Clamp:"
+        " [0.32, 0.51, 0.30] s 28.9 C -> [0.66, 0.60, 0.81] s 13.93 C (dissertation, Section 6.1.1: [0.7, 0.6, 0.5] s)."
+        " ID-model results unchanged.",
+    ),
 )
 
 

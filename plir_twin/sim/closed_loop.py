@@ -22,10 +22,13 @@ derivative gain (k_p / alpha = 3643 A/rad on the arms) each step of the potentio
 current noise of Figure 6.8, which adds roughly a sixth to the charge of a manoeuvre.
 
 Torque: the record's torque, the one the gearbox limits are checked on, is the torque transmitted at the
-gear mesh (:func:`mesh_torques`, ``signals["tau_mesh"]``; Section 2.3.4.1: the limits are the gearboxes'
-ratings), taken at the frames from the recorded states in one batched forward pass; the motor's
-electromagnetic torque k_phi r i, which also pays for the motor's own friction and rotor inertia, is
-``signals["tau_motor"]``.
+gear mesh averaged over the frames (:func:`frame_mean_torques`: the link side's rigid-body load along the
+simulated motion plus the output bearing's friction; Section 2.3.4.1: the limits are the gearboxes'
+ratings); the instantaneous mesh torque at the frames (:func:`mesh_torques`) is ``signals["tau_mesh"]``
+and the motor's electromagnetic torque k_phi r i, which also pays for the motor's own friction and rotor
+inertia, ``signals["tau_motor"]``. Speed: eq. 2.21 checks the commanded joint speed (Section 2.3.4.2: the
+trajectory command) against the limit at the simulated armature current, signed along the commanded motion
+(a braking current raises the limit: V = r k_phi omega + I R).
 
 Battery current: the sum of the armature current magnitudes plus I_C, as the ID model's
 (Section 2.6.2). The charge J is taken over the trajectory window (from the end of the
@@ -599,25 +602,48 @@ def _cached_batch(model, K: int, fields: tuple[str, ...]):
     return hit[1:]
 
 
-def _static_batch(model, K: int):
-    """The rigid gravity-compensated model's batch for :func:`_statics`."""
-    return _cached_batch(model, K, ("qpos", "qfrc_gravcomp", "xanchor", "site_xpos"))
+_INVERSE_DATA: dict = {}
 
 
-def _statics(static_model, layout: Layout, kin: Kinematics, theta0, link) -> tuple[np.ndarray, np.ndarray]:
-    """Static torques (K, 4) and part positions (K, 6, 3) at the simulated configurations: the rigid,
-    gravity-compensated model evaluated at every frame at once (qvel = 0, so the passive force is
-    gravity compensation alone)."""
+def frame_mean_torques(static_model, layout: Layout, kin: Kinematics, theta0, link, T: float, link_friction) -> tuple:
+    """The torque through each gear mesh averaged over the frames, its gravity part and the part positions.
+
+    ``tau`` (K, 4) N m is the link side's rigid-body load along the simulated motion (``mj_inverse`` of the rigid
+    model on the simulated line rotation and link angles, velocities and accelerations, the latter the mean over
+    the two frames either side, np.gradient of the recorded velocities) plus the output bearing's Coulomb
+    friction (``link_friction``) against the link's motion. By the link side's equation of motion this is the
+    mesh torque of :func:`mesh_torques` averaged over the frames: a flank impact of a few milliseconds counts as
+    its impulse over the frame instead of as the instantaneous contact force a 15 ms sample happens to catch
+    (which made neighbouring interval times 0.1 s apart differ by a torque ratio of 0.55 against 4.3 on
+    trajectory 1). It is what the ID model's torque is on the commanded path (Section 2.2.1), so the two
+    models' torque limits are checked on the same quantity. Returns ``(tau, tau_static, parts)``;
+    ``tau_static`` is the gravity torque at the simulated pose, ``parts`` (K, 6, 3) the joint anchors and the
+    detached gripper's centre.
+    """
     m = static_model
+    held = memo(_INVERSE_DATA, id(m), lambda: (m, mujoco.MjData(m)), limit=16)
+    if held[0] is not m:  # another model at a recycled id
+        held = _INVERSE_DATA[id(m)] = (m, mujoco.MjData(m))
+    d = held[1]
     K = len(link)
-    b, bq, bg, bx, bs = _static_batch(m, K)
-    bq[:] = np.column_stack([theta0, link])
-    b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
-    tau_static = np.array(bg[:, 1:])
+    qpos = np.column_stack([theta0, link])
+    qvel = np.gradient(qpos, T, axis=0) if K > 1 else np.zeros_like(qpos)
+    qacc = np.gradient(qvel, T, axis=0) if K > 1 else np.zeros_like(qpos)
+    tau = np.empty((K, qpos.shape[1] - 1))
+    tau_static = np.empty_like(tau)
     parts = np.zeros((K, 6, 3))
-    parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
-    parts[:, 5] = bs[:, m.site(kin.config.ee_site).id]
-    return tau_static, parts
+    anchors = [m.joint(n).id for n in layout.joints]
+    site = m.site(kin.config.ee_site).id
+    dq, dv, da = d.qpos, d.qvel, d.qacc
+    for k in range(K):
+        dq[:], dv[:], da[:] = qpos[k], qvel[k], qacc[k]
+        mujoco.mj_inverse(m, d)
+        tau[k] = d.qfrc_inverse[1:]
+        tau_static[k] = d.qfrc_gravcomp[1:]
+        parts[k, 1:5] = d.xanchor[anchors]
+        parts[k, 5] = d.site_xpos[site]
+    tau += tau_static + np.asarray(link_friction) * np.sign(np.where(np.abs(qvel[:, 1:]) > 1e-3, qvel[:, 1:], 0.0))
+    return tau, tau_static, parts
 
 
 def _mesh_batch(model, K: int):
@@ -686,16 +712,17 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     """The record of simulation ``i``.
 
     Its torque (``tau_static + tau_dynamic``, the one the torque limit is checked on) is the torque
-    transmitted at the gear mesh (:func:`mesh_torques`): Section 2.3.4.1's limits are the actuator
-    gearboxes' ratings (the old gearboxes failed under load), and what a gearbox endures is the torque
-    through its gear train to the output, not the motor's electromagnetic torque k_phi r i, which also
-    pays for the motor's own inertia and friction before the gears (Table A.1: 0.04 N m static friction at
-    the motor is about 19.5 N m through 488:1) and carries every current spike. It is the torque the ID
-    model's limit check sees in the rigid-body limit (the load on the joint, Section 2.2.1), less the
-    output bearing's friction. ``tau_static`` is the gravity torque at the simulated pose and
-    ``tau_dynamic = tau - tau_static``; k_phi r i stays in ``signals["tau_motor"]`` (what a lab log of
-    currents can show, the lab stand-in's "actual" torque). The speed and battery-current limits use the
-    armature currents themselves (eqs. 2.21, 2.31).
+    transmitted at the gear mesh averaged over the frames (:func:`frame_mean_torques`): Section 2.3.4.1's limits
+    are the actuator gearboxes' ratings (the old gearboxes failed under load), and what a gearbox endures is
+    the torque through its gear train to the output, not the motor's electromagnetic torque k_phi r i, which
+    also pays for the motor's own inertia and friction before the gears (Table A.1: 0.04 N m static friction
+    at the motor is about 19.5 N m through 488:1) and carries every current spike. The frame mean, not the
+    instantaneous contact force at the frame instants (``signals["tau_mesh"]``), because a flank impact lasts
+    a few milliseconds and a 15 ms sample catches it or not at random. ``tau_static`` is the gravity torque
+    at the simulated pose and ``tau_dynamic = tau - tau_static``; k_phi r i stays in ``signals["tau_motor"]``
+    (what a lab log of currents can show, the lab stand-in's "actual" torque). The speed limit (eq. 2.21)
+    is checked on the commanded joint speed with the armature current signed along the commanded motion; the
+    battery-current limit uses the current magnitudes (eq. 2.31).
     """
     K = int(raw.frames[i])
     t = raw.t[:K]
@@ -707,14 +734,17 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     acc = np.gradient(vel, T, axis=0)
     limits = Limits.from_params(params, layout.joints)
     i_arm = raw.i[:K, i]
-    tau, tau_motor = _torques(i, K, raw, layout, limits, model)
-    tau_static, parts = _statics(static_model, layout, kin, theta0, link)
+    tau_mesh, tau_motor = _torques(i, K, raw, layout, limits, model)
+    friction = np.array([params[f"{j}.link_friction"] for j in layout.joints])
+    tau, tau_static, parts = frame_mean_torques(static_model, layout, kin, theta0, link, T, friction)
     tau_dynamic = tau - tau_static
     current = np.abs(i_arm)
     battery = current.sum(axis=1) + limits.component_current_A
     ta, tb = float(raw.pre[i]), float(raw.pre[i]) + command.duration_s
     win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
-    lim = analyse_limits(tau_static[win], tau_dynamic[win], vel[win], limits, current=current[win])
+    w_cmd = np.gradient(raw.r[:K, i], T, axis=0)  # the commanded joint speed, the one eq. 2.21 checks (Section 2.3.4.2)
+    along = i_arm * np.where(w_cmd < 0.0, -1.0, 1.0)  # + drives the commanded motion, - brakes it
+    lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win])
     J = charge(t, battery, limits.component_current_A, (ta, tb))
     J_run = charge(t, battery, limits.component_current_A)
     if not (np.isfinite([J, J_run]).all() and max(J, J_run) <= MAX_CHARGE_C):
@@ -727,10 +757,10 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     return TrajectoryRecord(
         command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
         theta_dddot=np.gradient(acc, T, axis=0), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
-        current=current, battery_current=battery, speed_limit=limits.speed_limit(current), parts=parts,
+        current=current, battery_current=battery, speed_limit=limits.speed_limit(i_arm * np.where(vel < 0.0, -1.0, 1.0)), parts=parts,
         charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
         binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),
-        signals=_signals(i, K, raw, layout) | {"tau_mesh": tau, "tau_motor": tau_motor},
+        signals=_signals(i, K, raw, layout) | {"tau_mesh": tau_mesh, "tau_motor": tau_motor},
         extra={
             "tracking_rmse_rad": dict(zip(layout.joints, rmse.tolist())),
             "charge_run_C": J_run,

@@ -73,16 +73,21 @@ class Limits:
         return np.abs(torque) / (self.motor_constant * self.gear)
 
     def speed_limit(self, current: np.ndarray) -> np.ndarray:
-        """Joint speed limit (V_max - I R) / (r k_phi) at the given current (eq. 2.21), rad/s."""
+        """Joint speed limit (V_max - I R) / (r k_phi) at the given current (eq. 2.21), rad/s (a negative,
+        braking, current gives a limit above the no-load speed)."""
         return (self.supply_voltage - current * self.resistance) / (self.gear * self.motor_constant)
 
 
-def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=None) -> dict:
+def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=None, current_along=None) -> dict:
     """Limit ratios (peak value / limit) and the time-scaling factors 1/lambda of each limit.
 
     Arrays are (samples, joints). Factors below 1 mean the trajectory could be shortened.
     ``current``: the actuator currents where a model knows them (the closed loop's armature
     currents); by default they follow from the torque, |tau| / (k_phi r) (the ID model).
+    ``current_along``: the armature current signed in the direction of the motion ``theta_dot``
+    (positive when the motor drives it, negative when it brakes); eq. 2.21's IR drop then uses
+    it, V = r k_phi |omega| + I R, so a braking current raises the speed limit instead of lowering it.
+    By default (the ID model, the dissertation's eq. 2.21) the drop uses |I|.
     Returns ``ratio`` and ``factor`` dicts keyed by torque/speed/current, the actuator and
     battery currents, and the speed limit per sample.
     """
@@ -102,16 +107,18 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=N
     factor_torque = float(np.sqrt(np.max(np.abs(tau_dynamic) / allowed)))
 
     # speed (eqs. 2.21-2.30): a = |omega|, b = limit at the current drawn; c from eq. 2.29
-    b = limits.speed_limit(current)
+    b = limits.speed_limit(current if current_along is None else np.asarray(current_along, float))
     rk = limits.gear * limits.motor_constant
     V = limits.supply_voltage
     ratio_speed = float(np.max(speed / np.maximum(b, 1e-9)))
-    A = V - b * rk  # = I_b R >= 0
+    A = V - b * rk  # = I_b R: >= 0 while the motor drives; <= 0 (braking, or no current) takes c = V / (r k_phi) below
     a2 = speed**2
     with np.errstate(divide="ignore", invalid="ignore"):
         disc = np.sqrt((a2 * rk) ** 2 + 4.0 * A * a2 * V)
         c_quad = (-a2 * rk + disc) / (2.0 * A)
-    c = np.where(A > 1e-12, c_quad, V / rk)  # no current: c = b = V / (r k_phi)
+    # no current: c = b = V / (r k_phi); braking (A < 0) takes the same root, which tends to V / (r k_phi) as
+    # A -> 0, and where it has none (the speed stays under the limit at any scaling) c = b
+    c = np.where(np.abs(A) <= 1e-12, V / rk, np.where((A > 0) | (disc >= 0), c_quad, np.maximum(b, 1e-9)))
     with np.errstate(divide="ignore", invalid="ignore"):
         per = np.where(speed > 0, speed / c, 0.0)
     factor_speed = float(np.max(per))

@@ -33,7 +33,7 @@ class TrajectoryRecord:
 
     Angles in rad, times in s, torques in N m, currents in A, charge in C. Shapes: ``time_s`` (N,);
     ``theta``, ``theta_dot``, ``theta_ddot``, ``theta_dddot``, ``tau_static``, ``tau_dynamic``,
-    ``current``, ``speed_limit`` (N, 4) in the order of ``joints``; ``theta0`` (N,) line rotation;
+    ``current``, ``speed_limit`` (N, 4) in the order of ``joints`` (the closed loop's speed limit at the current signed along the motion);
     ``battery_current`` (N,) actuators + I_C; ``parts`` (N, 6, 3) attached gripper, joint anchors
     theta1..theta4, detached gripper. A record made from a measurement (``model="actual"``) has only
     what was measured; the arrays it lacks are ``None`` and its charges NaN.
