@@ -116,6 +116,43 @@ def test_closed_loop_landscape_batches(tmp_path):
     assert min(result["charge_C"]) > min(id_result["charge_C"])
 
 
+@pytest.fixture
+def no_distributed(monkeypatch):
+    """Dask's distributed package as if it were not installed (it is the optional [dask] extra): a None entry in
+    sys.modules makes ``import distributed`` raise ImportError."""
+    for name in [m for m in sys.modules if m == "distributed" or m.startswith("distributed.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(ImportError):
+        import distributed  # noqa: F401
+
+
+MISSING_DASK = "a Dask scheduler (--scheduler) needs Dask's 'distributed' package, which is not installed: pip install 'plir-twin[dask]'"
+
+
+def test_a_scheduler_without_distributed_is_one_line_exit_2(no_distributed, tmp_path, capsys):
+    from plir_twin.apps.cli import main
+    from plir_twin.optimise.sweep import map_tasks
+
+    rc = main(["landscape", "experiments/scenarios/tro_trajectory_1.toml", "--grid", "0.5:0.7:0.1", "--scheduler", "tcp://127.0.0.1:8786",
+               "--out", str(tmp_path / "l")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.strip() == f"plir: error: {MISSING_DASK}" and not (tmp_path / "l").exists()
+    log = tmp_path / "log.csv"  # a real log: identify's --scheduler is refused before the logs are read, but not instead of them
+    assert main(["simulate", "experiments/scenarios/tro_trajectory_1.toml", "--log", str(log)]) == 0
+    capsys.readouterr()
+    rc = main(["identify", str(log), "--params", "core.backlash", "--starts", "2", "--scheduler", "tcp://127.0.0.1:8786",
+               "--out", str(tmp_path / "i")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.strip() == f"plir: error: {MISSING_DASK}" and not (tmp_path / "i").exists()
+    with pytest.raises(SweepError) as exc:  # the library's entry points: a sweep and the executor of multi-start fits
+        run(SweepSpec(TRAJ1, "tro", "id", (0.03, 0.05, 0.01), Params()), tmp_path / "r", scheduler="tcp://127.0.0.1:8786")
+    assert str(exc.value) == MISSING_DASK and not (tmp_path / "r").exists()
+    with pytest.raises(SweepError, match=r"pip install 'plir-twin\[dask\]'"):
+        list(map_tasks(abs, [(-1,), (-2,)], scheduler="tcp://127.0.0.1:8786"))
+    assert [r for _, r in map_tasks(abs, [(-1,), (-2,)], workers=1)] == [1, 2]  # without a scheduler nothing needs it
+
+
 def test_bad_landscape_input_exits_2(plir, tmp_path):
     rc, out, err = plir("landscape", "experiments/scenarios/tro_trajectory_1.toml", "--method", "tro", "--grid", "0.05:0.2:0.01", "--out", tmp_path / "x")
     assert rc == 2 and "outside" in err and len(err.strip().splitlines()) == 1

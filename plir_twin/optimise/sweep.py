@@ -3,8 +3,9 @@
 A sweep evaluates the TRO cost J(r'_0) or the ITO cost J^P(r_0, r_1, ...) on a grid. Points go
 to workers in chunks: local worker processes by default (``workers``), or a Dask distributed
 cluster (``scheduler="tcp://host:8786"``; on SLURM, start one with dask-jobqueue's
-``SLURMCluster`` and pass its ``scheduler_address``). On the closed-loop model a chunk is one
-``mujoco.batch`` rollout of all its points. A grid of more than :data:`MAX_POINTS` points
+``SLURMCluster`` and pass its ``scheduler_address``). Dask's ``distributed`` package is the optional
+``[dask]`` extra: a scheduler without it is refused with one line saying how to install it. On the
+closed-loop model a chunk is one ``mujoco.batch`` rollout of all its points. A grid of more than :data:`MAX_POINTS` points
 (``max_points``; ``plir landscape --max-points``) is refused before anything is allocated.
 
 Every finished point is appended to ``checkpoint.jsonl`` in the output folder as it arrives
@@ -615,8 +616,21 @@ def _run_locked(spec, out, points, workers, scheduler, client, resume, chunk, pr
 SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 
 
+DASK_EXTRA = "pip install 'plir-twin[dask]'"
+
+
+def _distributed():
+    """Dask's ``distributed`` package, an optional dependency (the ``[dask]`` extra): only a scheduler needs it."""
+    try:
+        import distributed
+    except ImportError:
+        raise SweepError(f"a Dask scheduler (--scheduler) needs Dask's 'distributed' package, which is not installed: {DASK_EXTRA}") from None
+    return distributed
+
+
 def check_scheduler(address: str) -> str:
-    """A Dask scheduler address, ``[SCHEME://]HOST:PORT``, checked before anything connects or is written."""
+    """A Dask scheduler address, ``[SCHEME://]HOST:PORT``, checked before anything connects or is written; and
+    Dask's ``distributed`` package (the ``[dask]`` extra) must be installed."""
     scheme, sep, rest = address.partition("://")
     if not sep:
         scheme, rest = "tcp", address
@@ -625,24 +639,20 @@ def check_scheduler(address: str) -> str:
     if scheme not in SCHEDULER_SCHEMES or not sep or not host or not port.isdigit() or not 0 < int(port) < 65536 or "/" in host:
         raise SweepError(f"--scheduler must be a Dask scheduler address SCHEME://HOST:PORT (scheme {', '.join(SCHEDULER_SCHEMES)}; "
                          f"e.g. tcp://10.0.0.5:8786), got {address!r}")
+    _distributed()
     return address
 
 
 def _connect(address: str, what: str):
     check_scheduler(address)
     try:
-        from distributed import Client
-    except ImportError:  # pragma: no cover - distributed is a dependency
-        raise SweepError("the Dask scheduler needs the 'distributed' package") from None
-    try:
-        return Client(address, timeout="10s")
+        return _distributed().Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise SweepError(f"cannot reach the Dask scheduler at {address} ({exc.__class__.__name__}); {what}") from None
 
 
 def _run_dask(client, address: str, fn, args_list, what: str):
-    from distributed import as_completed
-
+    as_completed = _distributed().as_completed
     futures = [client.submit(fn, *a, pure=False) for a in args_list]
     index = {f.key: i for i, f in enumerate(futures)}
     try:
