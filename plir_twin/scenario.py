@@ -21,6 +21,17 @@ Example (all keys; only ``waypoints`` is required, unless ``avoidance.mode = "au
     inflation = [0.11, 0.03, 0.05]   # m added on each side of every box for gripper-centre planning
     clearance = 0.02                 # m, extra allowance
 
+    [scene.jumper]                   # optional, drawn only: a jumper pistol grip on the line and its cable
+    grip = [0.31, 0.45]              # m, where the grip clamps the line (z, from .. to)
+    cable = [[-0.06, 0.0, 0.34], [-0.25, 0.0, 0.42], [-0.27, 0.0, 0.5], [-0.25, 0.0, 0.9]]   # m, the cable passes these
+    radius = 0.0125                  # m, the cable's radius
+
+The ``[scene]`` table holds what the scene draws beyond the boxes: today a jumper (Section 6.2,
+Figure 6.13), the pistol grip that clamps the line and the jumper cable that hangs from it. The
+cable is a smooth curve through ``cable`` (its first point is where the grip's handle holds it),
+so a manoeuvre that ends on the cable can say so with a waypoint on it. It is drawn, not an
+obstacle: the grip's obstacle is its ``[[obstacle]]`` box, and the cable is where the gripper goes.
+
 Every error is a :class:`~plir_twin.exceptions.ScenarioError` whose message names the file
 and the key or index (``waypoints[2][1]``, ``obstacle[0].min``).
 
@@ -38,6 +49,12 @@ key                         bounds              why
 ``avoidance.inflation``     0 to 0.5 m per axis at most the gripper's size plus a margin
 ``avoidance.clearance``     0 to 0.5 m          an allowance, not a detour
 ``spline.degree``           3 or 5              the dissertation's cubic and quintic splines
+``scene.jumper.grip``       -5 to 5 m, from<to   on the line near the robot, like the obstacles
+``scene.jumper.cable``      2 to 50 points,     a smooth curve through a handful of points near
+                            -5 to 5 m           the robot; consecutive points differ
+``scene.jumper.cable[0]``   within 0.3 m of     the grip's handle holds the cable's end
+                            the grip
+``scene.jumper.radius``     0.002 to 0.05 m     conductors of 4 mm to 10 cm diameter (as ``geometry.line_radius``)
 ==========================  ==================  ===================================================
 """
 
@@ -63,6 +80,9 @@ MAX_BOXES = 100
 OBSTACLE_EXTENT_M = 5.0
 MAX_INFLATION_M = 0.5
 MAX_CLEARANCE_M = 0.5
+MAX_CABLE_POINTS = 50
+HANDLE_REACH_M = 0.3  # the grip's handle: its cable end lies at most this far from the clamp on the line
+CABLE_RADIUS_M = (0.002, 0.05)  # as geometry.line_radius (plir_twin.params)
 
 #: Predefined obstacles, usable as ``[[obstacle]] name = "..."`` without min/max (line frame of the front
 #: manoeuvre, m). The dissertation gives the clamp's box (Section 6.1, already a gripper-centre
@@ -95,6 +115,16 @@ class Avoidance:
 
 
 @dataclass(frozen=True)
+class Jumper:
+    """A jumper to draw (``[scene.jumper]``, line frame, m): the pistol grip clamping the line over ``grip``
+    (z from, to) and the jumper cable of ``radius`` through the ``cable`` points, from the grip's handle on."""
+
+    grip: tuple[float, float]
+    cable: tuple[tuple[float, float, float], ...]
+    radius: float
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A parsed, validated scenario."""
 
@@ -107,13 +137,14 @@ class Scenario:
     obstacles: tuple[Box, ...] = ()
     avoidance: Avoidance = field(default_factory=Avoidance)
     source: str = "<scenario>"
+    jumper: Jumper | None = None  # [scene.jumper]: drawn only
 
     @property
     def n_intervals(self) -> int:
         return len(self.waypoints) - 1
 
 
-_TOP = {"name", "gripper", "waypoints", "interval_times", "spline", "obstacle", "avoidance"}
+_TOP = {"name", "gripper", "waypoints", "interval_times", "spline", "obstacle", "avoidance", "scene"}
 
 
 def _number(value, where: str) -> float:
@@ -262,6 +293,43 @@ def _obstacles(data: dict, w: str) -> tuple[Box, ...]:
     return tuple(boxes)
 
 
+def _jumper(data: dict, w: str) -> Jumper | None:
+    """The optional [scene.jumper] table (module docstring)."""
+    scene = _subtable(data, "scene", {"jumper"}, w)
+    if "jumper" not in scene:
+        return None
+    j = scene["jumper"]
+    where = f"{w}scene.jumper"
+    if not isinstance(j, dict):
+        raise ScenarioError(f"{where}: must be a table [scene.jumper]")
+    _unknown(j, {"grip", "cable", "radius"}, f"{w}[scene.jumper] ")
+    for key in ("grip", "cable", "radius"):
+        if key not in j:
+            raise ScenarioError(f"{where}.{key}: missing (a jumper needs grip, cable and radius)")
+    grip = j["grip"]
+    if not isinstance(grip, list) or len(grip) != 2:
+        raise ScenarioError(f"{where}.grip: expected [from, to] (two numbers, m along the line), got {grip!r}")
+    z0, z1 = (_within(_number(v, f"{where}.grip[{i}]"), -OBSTACLE_EXTENT_M, OBSTACLE_EXTENT_M, f"{where}.grip[{i}]", "m",
+                      "on the line near the robot") for i, v in enumerate(grip))
+    if not z0 < z1:
+        raise ScenarioError(f"{where}.grip: from must be < to, got {z0:g} >= {z1:g}")
+    cable = j["cable"]
+    if not isinstance(cable, list) or not 2 <= len(cable) <= MAX_CABLE_POINTS:
+        raise ScenarioError(f"{where}.cable: expected 2 to {MAX_CABLE_POINTS} points [x, y, z], got "
+                            f"{len(cable) if isinstance(cable, list) else repr(cable)}")
+    points = tuple(_vector3(p, f"{where}.cable[{i}]") for i, p in enumerate(cable))
+    for i, p in enumerate(points):
+        for axis, v in enumerate(p):
+            _within(v, -OBSTACLE_EXTENT_M, OBSTACLE_EXTENT_M, f"{where}.cable[{i}][{axis}]", "m", "a cable near the robot")
+        if i and p == points[i - 1]:
+            raise ScenarioError(f"{where}.cable[{i}]: repeats cable[{i - 1}]")
+    x, y, z = points[0]
+    reach = float(np.hypot(np.hypot(x, y), z - min(max(z, z0), z1)))
+    _within(reach, 0.0, HANDLE_REACH_M, f"{where}.cable[0]", "m from the grip", "the grip's handle holds the cable's end")
+    radius = _within(_number(j["radius"], f"{where}.radius"), *CABLE_RADIUS_M, f"{where}.radius", "m", "conductors of 4 mm to 10 cm diameter")
+    return Jumper((z0, z1), points, radius)
+
+
 def parse(data: dict, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (the parsed TOML)."""
     w = f"{source}: "
@@ -277,6 +345,7 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
     waypoints = _waypoints(data, avoidance.mode, w)
     intervals = _interval_times(data, waypoints, w)
     boxes = _obstacles(data, w)
+    jumper = _jumper(data, w)
     return Scenario(
         waypoints=waypoints,
         gripper=gripper,
@@ -287,6 +356,7 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
         obstacles=boxes,
         avoidance=avoidance,
         source=source,
+        jumper=jumper,
     )
 
 

@@ -118,6 +118,8 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     assert rc == 0, err
     report = (tmp_path / "r" / "jumper" / "report.md").read_text()
     assert "real.csv (source: hardware log of the test)" in report
+    twin = json.loads((tmp_path / "r" / "jumper" / "metrics.json").read_text())["twin"]
+    assert twin["final_gripper_to_cable_m"] < 0.03  # the videos and the sheet end with the gripper on the drawn jumper cable
     assert not (tmp_path / "r" / "jumper" / "actual_log.csv").exists()
     lines = path.read_text().splitlines()
     lines[8] = lines[8].replace(lines[8].split(",")[3], "oops", 1)

@@ -92,3 +92,118 @@ def test_predefined_obstacles(tmp_path):
     assert len(s.obstacles) == 2 and all(b.name == "worn stockbridge damper" for b in s.obstacles)
     with pytest.raises(ScenarioError, match="needs both min and max, or the name of a predefined obstacle"):
         load(_write(tmp_path, 'waypoints = [[0, 0, 0.15], [0, 0, 0.7]]\n[[obstacle]]\nname = "bird nest"\n'))
+
+
+# --------------------------------------------------------------------------- [scene.jumper]
+
+JUMPER = """
+waypoints = [[0, 0, 0.15], [-0.27, 0, 0.5]]
+[scene.jumper]
+grip = [0.31, 0.45]
+cable = [[-0.045, 0.0, 0.34], [-0.27, 0.0, 0.5], [-0.25, 0.0, 0.9]]
+radius = 0.0125
+"""
+
+
+def test_a_jumper_is_optional_and_parses(tmp_path):
+    assert load(_write(tmp_path, "waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n")).jumper is None
+    j = load(_write(tmp_path, JUMPER)).jumper
+    assert j.grip == (0.31, 0.45) and j.radius == 0.0125
+    assert j.cable == ((-0.045, 0.0, 0.34), (-0.27, 0.0, 0.5), (-0.25, 0.0, 0.9))
+
+
+@pytest.mark.parametrize("old, new, fragment", [
+    ("radius = 0.0125", "", "scene.jumper.radius: missing"),
+    ("radius = 0.0125", "radius = 0.2", "scene.jumper.radius: must be <= 0.05 m (conductors of 4 mm to 10 cm diameter), got 0.2"),
+    ("radius = 0.0125", "radius = 0.001", "scene.jumper.radius: must be >= 0.002 m"),
+    ("radius = 0.0125", "radius = 0.0125\ncolour = 'red'", "[scene.jumper] unknown key 'colour'"),
+    ("grip = [0.31, 0.45]", "grip = [0.45, 0.31]", "scene.jumper.grip: from must be < to, got 0.45 >= 0.31"),
+    ("grip = [0.31, 0.45]", "grip = [0.31]", "scene.jumper.grip: expected [from, to]"),
+    ("grip = [0.31, 0.45]", "grip = [0.31, 9.0]", "scene.jumper.grip[1]: must be <= 5 m"),
+    ("[[-0.045, 0.0, 0.34], [-0.27, 0.0, 0.5], [-0.25, 0.0, 0.9]]", "[[-0.045, 0.0, 0.34]]", "scene.jumper.cable: expected 2 to 50 points"),
+    ("[-0.27, 0.0, 0.5], [-0.25, 0.0, 0.9]", "[-0.27, 0.0, 0.5], [-0.27, 0.0, 0.5]", "scene.jumper.cable[2]: repeats cable[1]"),
+    ("[-0.25, 0.0, 0.9]", "[-0.25, nan, 0.9]", "scene.jumper.cable[2][1]: must be finite"),
+    ("[-0.045, 0.0, 0.34]", "[-0.5, 0.0, 0.34]", "scene.jumper.cable[0]: must be <= 0.3 m from the grip (the grip's handle holds the cable's end)"),
+    ("[scene.jumper]", "[scene.bridge]", "[scene] unknown key 'bridge'"),
+])
+def test_bad_jumpers_name_the_key(tmp_path, old, new, fragment):
+    assert old in JUMPER
+    f = _write(tmp_path, JUMPER.replace(old, new))
+    with pytest.raises(ScenarioError) as err:
+        load(f)
+    assert fragment in str(err.value) and str(f) in str(err.value)
+
+
+def _capsules(model, data, prefix):
+    """(end, end, radius) of the compiled model's capsules whose names start with ``prefix``, in the order they were
+    added: MuJoCo's own placement of the geoms (their frames after mj_kinematics), not the curve the scene builder
+    sampled. The two ends are in no particular order."""
+    import mujoco
+
+    out = []
+    for g in range(model.ngeom):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+        if name.startswith(prefix) and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = data.geom_xmat[g].reshape(3, 3)[:, 2] * model.geom_size[g, 1]
+            out.append((data.geom_xpos[g] - axis, data.geom_xpos[g] + axis, model.geom_size[g, 0]))
+    return out
+
+
+def _distance(point, capsules):
+    """Distance from a point to the nearest capsule's axis segment (m)."""
+    import numpy as np
+
+    best = np.inf
+    for a, b, _ in capsules:
+        t = np.clip(np.dot(point - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(a + t * (b - a) - point)))
+    return best
+
+
+def test_the_jumper_scene_draws_the_cable_the_final_waypoint_reaches():
+    """Section 6.2: the gripper ends on the jumper cable below the line, (-0.27, 0, 0.5), past the pistol grip."""
+    import mujoco
+    import numpy as np
+
+    from plir_twin.model.mjcf import add_jumper, add_obstacle, build_spec
+    from plir_twin.sim import simulate, solve
+
+    scenario = load("experiments/scenarios/jumper.toml")
+    assert scenario.waypoints[-1].tolist() == [-0.27, 0.0, 0.5]  # the dissertation's final waypoint
+    j = scenario.jumper
+    spec = build_spec()
+    before = spec.compile()
+    for box in scenario.obstacles:
+        add_obstacle(spec, "grip_box", box.lo, box.hi)
+    add_jumper(spec, j.grip, j.cable, j.radius)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    cable = _capsules(model, data, "jumper_cable_")
+    assert len(cable) >= 2 * (len(j.cable) - 1)  # a smooth curve: several capsules between two of its points
+    assert all(r == j.radius for *_, r in cable)
+    def shared(c, d):
+        """How many ends of capsule c are (within 1e-9 m) ends of capsule (or point list) d."""
+        return sum(any(np.allclose(a, b, rtol=0, atol=1e-9) for b in d[:2]) for a in c[:2])
+
+    # the cable is continuous, from the grip's handle to its last point
+    assert all(shared(cable[k], cable[k + 1]) == 1 for k in range(len(cable) - 1))
+    handle = _capsules(model, data, "jumper_grip_handle")
+    assert len(handle) == 1 and shared(handle[0], [(0.0, 0.0, 0.34), j.cable[0]]) == 2  # from the line, where the grip clamps it
+    assert shared(cable[0], [j.cable[0]]) == 1 and shared(cable[-1], [j.cable[-1]]) == 1
+    # the final waypoint lies on the cable (the gripper's rollers close round it) ...
+    assert _distance(scenario.waypoints[-1], cable) < 0.005
+    # ... and so does the simulated gripper's final centre, within a few cm (the closed loop's set-point error)
+    sim = simulate(solve(scenario))
+    assert _distance(sim.ee_path[-1], cable) < 0.03
+    # the drawn grip lies in the obstacle box the planner avoids, and nothing of the jumper collides
+    (box,) = scenario.obstacles
+    hx, hy, hz = model.geom("jumper_grip_sleeve").size[0], model.geom("jumper_grip_sleeve").size[0], model.geom("jumper_grip_sleeve").size[1]
+    sleeve = data.geom("jumper_grip_sleeve").xpos
+    assert np.all(sleeve - [hx, hy, hz] >= box.lo) and np.all(sleeve + [hx, hy, hz] <= box.hi)
+    a, b, r = handle[0]
+    assert np.all(np.minimum(a, b) - r >= box.lo) and np.all(np.maximum(a, b) + r <= box.hi)
+    jumper_geoms = [g for g in range(model.ngeom) if (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("jumper_")]
+    assert len(jumper_geoms) == len(cable) + 2
+    assert all(model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0 and model.geom_group[g] == 1 for g in jumper_geoms)
+    assert model.ngeom == before.ngeom + 1 + len(jumper_geoms) and model.nbody == before.nbody  # additive: the robot is unchanged

@@ -466,7 +466,8 @@ def cmd_render(args) -> int:
         record = TrajectoryRecord.load(args.record)
     except (OSError, EOFError, ValueError, KeyError, TypeError) as exc:
         raise UsageError(f"{args.record}: not a record written by plir solve/simulate --out ({exc.__class__.__name__})") from None
-    obstacles = load_scenario(args.scenario).obstacles if args.scenario else ()
+    scenario = load_scenario(args.scenario) if args.scenario else None
+    obstacles = scenario.obstacles if scenario else ()
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -475,7 +476,7 @@ def cmd_render(args) -> int:
         raise UsageError(f"--size and --fps must be positive, got {args.size!r} at {args.fps} fps")
     path = render_video(record, args.out, _params(args), obstacles, args.camera, fps=args.fps, width=width, height=height,
                         title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)",
-                        progress=_bar())
+                        progress=_bar(), jumper=scenario.jumper if scenario else None)
     print(f"wrote {path}")
     return 0
 
@@ -682,7 +683,7 @@ def _add_render_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir render`` subcommand."""
     ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common])
     ren.add_argument("record", help="record.npz from plir solve/simulate/optimise --out")
-    ren.add_argument("--scenario", help="scenario file whose obstacles are drawn")
+    ren.add_argument("--scenario", help="scenario file whose obstacles (and [scene.jumper]) are drawn")
     ren.add_argument("--camera", choices=("side", "oblique", "follow"), default="side",
                      help="camera: side (along the line), oblique, or follow (tracks the moving gripper); default side")
     ren.add_argument("--fps", type=int, default=30, help="frames per second of the video (default 30)")

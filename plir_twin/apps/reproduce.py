@@ -2,7 +2,10 @@
 
 - ``clamp_full``: the suspension clamp (Section 6.1), ITO on the closed-loop twin (as 6.1.1 on Simulink).
 - ``clamp_id``: the same, ITO on the ID model, then simulated on the closed loop (as 6.1.2).
-- ``jumper``: the jumper manoeuvre's waypoints (Section 6.2), ITO on the closed-loop twin.
+- ``jumper``: the jumper manoeuvre's waypoints (Section 6.2), ITO on the closed-loop twin. The scene draws the
+  scenario's ``[scene.jumper]``: the pistol grip on the line and the jumper cable the final waypoint reaches
+  (Figure 6.13); the contact sheet spans the manoeuvre, ending on the cable, and metrics.json gives the
+  distance from the simulated gripper's final centre to the cable's centre line.
 
 Each writes the video (side and following cameras), a contact sheet, figures of angles, velocities,
 torques and currents with commanded, simulated and "actual" curves, the actual lab log, metrics.json
@@ -25,6 +28,8 @@ from plir_twin.tables import markdown_table
 
 SCENARIOS = data_path("scenarios")
 SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)  # Figures 6.4-6.7
+#: Figure 6.13 gives no times: the jumper's sheet shows the start, a third and two thirds of the trajectory, and the end.
+SHEET_FRACTIONS = (1 / 3, 2 / 3)
 
 CASES = {
     "clamp_full": {
@@ -36,7 +41,7 @@ CASES = {
         "dissertation": {"interval_times_s": [0.6, 0.7, 0.4], "duration_s": 1.8, "box_violated": None},
     },
     "jumper": {
-        "scenario": "jumper.toml", "model": "full", "section": "6.2",
+        "scenario": "jumper.toml", "model": "full", "section": "6.2", "sheet_times": None,
         "dissertation": {"interval_times_s": None, "duration_s": None, "box_violated": None},
     },
 }
@@ -68,6 +73,25 @@ def _violates_box(scenario, sim):
     return bool(any(_inside(sim.ee_path, a, b).any() for a, b in zip(lo, hi)))
 
 
+def _sheet_times(case: dict, sim) -> tuple[float, ...]:
+    """The contact sheet's times (s from the record's start): the case's, else the start, the trajectory at
+    :data:`SHEET_FRACTIONS` and the end (the record's trajectory window)."""
+    times = case.get("sheet_times", SHEET_TIMES)
+    if times is not None:
+        return times
+    t0 = float(sim.time_s[0])
+    a, b = sim.trajectory_window_s if sim.trajectory_window_s is not None else (t0, float(sim.time_s[-1]))
+    inner = tuple(round(a - t0 + f * (b - a), 2) for f in SHEET_FRACTIONS)
+    return (0.0, *inner, round(float(sim.time_s[-1]) - t0, 2))
+
+
+def _to_cable(scenario, sim) -> float:
+    """Distance (m) from the simulated gripper centre's final position to the ``[scene.jumper]`` cable's centre line."""
+    from plir_twin.model.mjcf import cable_curve, distance_to_polyline
+
+    return distance_to_polyline(sim.ee_path[-1], cable_curve(scenario.jumper.cable))
+
+
 def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, files: list, actual) -> str:
     diss = case["dissertation"]
     rows = [
@@ -78,6 +102,9 @@ def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, f
         ("charge J, actual [C]", "not reported", _fmt(twin["charge_actual_C"])),
         ("simulated path violates the box (Figure 6.3)", _fmt(diss["box_violated"]), _fmt(twin["simulated_path_violates_box"])),
     ]
+    if twin.get("final_gripper_to_cable_m") is not None:
+        rows.append(("final gripper centre to the jumper cable's centre line [mm]", "on the cable (Figure 6.13)",
+                     _fmt(1000 * twin["final_gripper_to_cable_m"], ".1f")))
     table = markdown_table(["quantity", f"dissertation (Section {case['section']})", "twin"], rows)
     return f"""# {scenario.name}: reproduction `{name}`
 
@@ -124,9 +151,10 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
         f"closed loop J = {sim.charge_C:.2f} C")
     log(f"[{name}] video and contact sheet")
     videos = [render_video(sim, out / f"video_{cam}.mp4", p, scenario.obstacles, cam, title=title, note=SIM_NOTE,
-                           progress=progress) for cam in ("side", "follow")]
-    sheet = contact_sheet(sim, out / "contact_sheet.png", SHEET_TIMES, p, scenario.obstacles, "side",
-                          title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in SHEET_TIMES)} s", note=SIM_NOTE)
+                           progress=progress, jumper=scenario.jumper) for cam in ("side", "follow")]
+    times = _sheet_times(case, sim)
+    sheet = contact_sheet(sim, out / "contact_sheet.png", times, p, scenario.obstacles, "side",
+                          title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in times)} s", note=SIM_NOTE, jumper=scenario.jumper)
     twin = {
         "interval_times_s": r.opt.record.interval_times_s.tolist(),
         "duration_s": sim.duration_s,
@@ -138,6 +166,8 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
         "evaluations": r.opt.evaluations,
         "iterations": r.opt.iterations,
     }
+    if scenario.jumper is not None:
+        twin["final_gripper_to_cable_m"] = _to_cable(scenario, sim)
     metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
                "twin": twin, "dissertation": case["dissertation"]}
     files = videos + [sheet] + r.figures

@@ -13,6 +13,7 @@ __getattr__, __all__ = attach(__name__, {
     'home_angles': 'mjcf',
     'actuator_current': 'mjcf',
     'add_obstacle': 'mjcf',
+    'add_jumper': 'mjcf',
     'Kinematics': 'kinematics',
     'IKResult': 'kinematics',
 })

@@ -38,7 +38,8 @@ the dissertation's rigid-body model used for kinematics and inverse dynamics.
 Construction: MuJoCo's editing API, :class:`mujoco.MjSpec`. :func:`robot_spec` builds the robot of
 one configuration (the default classes, the chain, the tendons, dcmotors and sensors, the ``home``
 keyframe); :func:`build_spec` adds the scene (line, floor, lights, cameras) unless ``scene=False``,
-and :func:`add_obstacle` adds boxes to it. The variants are choices in the same construction:
+:func:`add_obstacle` adds boxes to it and :func:`add_jumper` a jumper (drawn only). The variants are
+choices in the same construction:
 ``rigid`` (single hinges, no drive), ``gravcomp`` (every body gravity-compensated), ``armature``
 (the reflected inertia on the rigid hinges); a parameter overlay only changes the numbers. Every
 number taken from the parameters is rounded to :data:`DIGITS` significant digits, the precision of
@@ -522,6 +523,59 @@ def add_obstacle(spec: mujoco.MjSpec, name: str, lo, hi) -> None:
         conaffinity=0,
         group=1,
     )
+
+
+#: The jumper's drawing (:func:`add_jumper`): colours, and the cable curve's samples between two of its points.
+_JUMPER_MATERIALS = {"jumper_cable": (0.55, 0.56, 0.58, 1.0), "pistol_grip": (0.62, 0.60, 0.52, 1.0)}
+CABLE_SAMPLES_PER_SPAN = 12
+_GRIP_SLEEVE_M = 0.012  # the grip's clamp: its sleeve's wall round the line, m
+_GRIP_HANDLE_RADIUS_M = 0.012  # its handle (down to the cable's end), m
+
+
+def cable_curve(points, samples: int = CABLE_SAMPLES_PER_SPAN) -> np.ndarray:
+    """The jumper cable's centre line: a Catmull-Rom curve through ``points`` (n, 3), ``samples`` segments between
+    consecutive points, (samples (n - 1) + 1, 3). It passes every point; its tangent at an inner point is the chord
+    of its neighbours (at the ends, the end chord)."""
+    p = np.asarray(points, float)
+    ext = np.vstack([2 * p[0] - p[1], p, 2 * p[-1] - p[-2]])
+    u = np.linspace(0.0, 1.0, samples + 1)[:-1, None]
+    spans = []
+    for k in range(len(p) - 1):
+        p0, p1, p2, p3 = ext[k: k + 4]
+        spans.append(0.5 * (2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u ** 2 + (3 * p1 - p0 - 3 * p2 + p3) * u ** 3))
+    return np.vstack([*spans, p[-1:]])
+
+
+def distance_to_polyline(point, polyline) -> float:
+    """The distance (m) from ``point`` to the polyline through ``polyline``'s rows (its segments, not only its vertices)."""
+    q, a = np.asarray(point, float), np.asarray(polyline, float)
+    seg = a[1:] - a[:-1]
+    t = np.clip(np.einsum("ij,ij->i", q - a[:-1], seg) / np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-30), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a[:-1] + t[:, None] * seg - q, axis=1)))
+
+
+def add_jumper(spec: mujoco.MjSpec, grip, cable, radius: float, name: str = "jumper") -> None:
+    """Add a jumper to a scene spec (Section 6.2, Figure 6.13; line frame, m), drawn only (no contacts; group 1):
+    the pistol grip, a sleeve clamping the line over ``grip`` = (z from, to) and a handle from it down to the
+    cable's first point, and the jumper cable of ``radius`` along :func:`cable_curve` of ``cable``."""
+    for mat, rgba in _JUMPER_MATERIALS.items():
+        if mat not in {m.name for m in spec.materials}:
+            spec.add_material(name=mat, rgba=rgba)
+    line = spec.geom("line")
+    r_line = float(line.size[0]) if line is not None else 0.0
+    z0, z1 = (float(v) for v in grip)
+    world = spec.worldbody
+    drawn = dict(contype=0, conaffinity=0, group=1)
+    world.add_geom(name=f"{name}_grip_sleeve", type=_CYLINDER, fromto=[0, 0, z0, 0, 0, z1], size=[r_line + _GRIP_SLEEVE_M, 0, 0],
+                   material="pistol_grip", **drawn)
+    end = np.asarray(cable[0], float)
+    root = [0.0, 0.0, min(max(end[2], z0), z1)]
+    world.add_geom(name=f"{name}_grip_handle", type=_CAPSULE, fromto=[*root, *end.tolist()], size=[_GRIP_HANDLE_RADIUS_M, 0, 0],
+                   material="pistol_grip", **drawn)
+    curve = cable_curve(cable)
+    for k in range(len(curve) - 1):
+        world.add_geom(name=f"{name}_cable_{k}", type=_CAPSULE, fromto=[*curve[k].tolist(), *curve[k + 1].tolist()],
+                       size=[float(radius), 0, 0], material="jumper_cable", **drawn)
 
 
 def build_spec(

@@ -101,13 +101,15 @@ class SceneRenderer:
     closed-loop record's own ``qpos`` if it has one, else motor hinges = commanded angles.
     """
 
-    def __init__(self, record, params=None, obstacles=(), width: int = 640, height: int = 480, front_gripper_z: float | None = None):
+    def __init__(self, record, params=None, obstacles=(), width: int = 640, height: int = 480, front_gripper_z: float | None = None,
+                 jumper=None):
         """``front_gripper_z``: for a rear-manoeuvre record, where the front gripper sits in the front frame;
-        the cameras are then moved into the rear frame so the view is the one of the front manoeuvre."""
+        the cameras are then moved into the rear frame so the view is the one of the front manoeuvre.
+        ``jumper``: a scenario's :class:`~plir_twin.scenario.Jumper` (``[scene.jumper]``) to draw, or None."""
         import mujoco
         import numpy as np
 
-        from plir_twin.model.mjcf import add_obstacle, build_spec
+        from plir_twin.model.mjcf import add_jumper, add_obstacle, build_spec
         from plir_twin.params import Params
 
         self.record = record
@@ -115,6 +117,8 @@ class SceneRenderer:
         spec = build_spec(p, record.gripper)
         for k, box in enumerate(obstacles):
             add_obstacle(spec, f"obstacle_{k}_{box.name}".replace(" ", "_"), box.lo, box.hi)
+        if jumper is not None:
+            add_jumper(spec, jumper.grip, jumper.cable, jumper.radius)
         self.model = spec.compile()
         if record.gripper == "rear" and front_gripper_z is not None:
             self._map_cameras(front_gripper_z)
@@ -331,30 +335,30 @@ def read_video(path) -> "np.ndarray":
 
 
 def render_video(record, path, params=None, obstacles=(), camera: str = "side", fps: int = 30, width: int = 640,
-                 height: int = 480, title: str = "", note: str = "", progress: Progress | None = None) -> Path:
+                 height: int = 480, title: str = "", note: str = "", progress: Progress | None = None, jumper=None) -> Path:
     """An MP4 of a record from ``camera`` ('side', 'oblique' or 'follow'), written atomically;
-    ``progress`` (:mod:`plir_twin.progress`) counts its frames."""
-    return render_pass([(record, obstacles, None)], path, params, camera, fps, width, height, title, note, progress)
+    ``progress`` (:mod:`plir_twin.progress`) counts its frames; ``jumper``: a scenario's jumper to draw."""
+    return render_pass([(record, obstacles, None, jumper)], path, params, camera, fps, width, height, title, note, progress)
 
 
 def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30, width: int = 640, height: int = 480,
                 title: str = "", note: str = "", progress: Progress | None = None) -> Path:
-    """One MP4 of several manoeuvres in turn: ``segments`` are (record, obstacles, front_gripper_z), the
-    last None for a front manoeuvre; a rear one is drawn from the same physical viewpoint. ``progress``
+    """One MP4 of several manoeuvres in turn: ``segments`` are (record, obstacles, front_gripper_z[, jumper]),
+    front_gripper_z None for a front manoeuvre; a rear one is drawn from the same physical viewpoint. ``progress``
     (:mod:`plir_twin.progress`) counts the frames drawn. Frames are streamed to the encoder as they are
     drawn (no frame is kept), into a temporary file renamed to ``path`` once the video is complete."""
     import numpy as np
 
     plan = []
-    for rec, obstacles, z in segments:
-        plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps)))
+    for rec, obstacles, z, *jumper in segments:
+        plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps), jumper[0] if jumper else None))
     total = sum(len(p[3]) for p in plan)
     stream = _Mp4Stream(path, fps)  # before the first frame: an output that cannot be written fails at once
     try:
         offset = 0.0
         with task(progress, total, f"{Path(path).name} frames") as bar:
-            for rec, obstacles, z, times in plan:
-                sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z)
+            for rec, obstacles, z, times, jumper in plan:
+                sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z, jumper=jumper)
                 label = f"{rec.gripper} gripper"
                 try:
                     for t in times:
@@ -370,8 +374,9 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
 
 
 def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = "side", width: int = 480,
-                  height: int = 360, title: str = "", note: str = "") -> Path:
-    """A PNG grid of frames at ``times`` (s from the record's start), each labelled with its time."""
+                  height: int = 360, title: str = "", note: str = "", jumper=None) -> Path:
+    """A PNG grid of frames at ``times`` (s from the record's start), each labelled with its time; ``jumper``:
+    a scenario's jumper to draw."""
     import io
 
     import numpy as np
@@ -379,7 +384,7 @@ def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = 
 
     from plir_twin.io import write_bytes_atomic
 
-    sr = SceneRenderer(record, params, obstacles, width, height)
+    sr = SceneRenderer(record, params, obstacles, width, height, jumper=jumper)
     try:
         tiles = [sr.frame(record.time_s[0] + t, camera, [f"t = {t:.2f} s"]) for t in times]
     finally:
