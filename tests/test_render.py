@@ -208,3 +208,43 @@ def test_a_failed_render_leaves_no_file(record, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         render_video(record, tmp_path / "x.mp4", fps=5, width=96, height=64)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_writer_is_h264_yuv420p_and_pads_an_odd_size(tmp_path):
+    """mediapy's writer on imageio-ffmpeg's ffmpeg: H.264 in yuv420p; an odd frame size gets its last row/column repeated."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    from plir_twin.viz import render
+
+    frames = [np.full((61, 97, 3), 30 + 20 * k, np.uint8) for k in range(6)]
+    for f in frames:
+        f[:, 90:] = (250, 20, 20)  # a red band up to the last column
+    stream = render._Mp4Stream(tmp_path / "odd.mp4", 10)
+    for f in frames:
+        stream.send(f)
+    path = stream.finish()
+    video = read_video(path)
+    assert video.shape == (6, 62, 98, 3)
+    assert np.abs(video[:, :61, :97].astype(int) - np.stack(frames)).mean() < 3  # the frames, not rescaled
+    assert np.abs(video[:, 61, :97].astype(int) - video[:, 60, :97]).mean() < 3 and video[:, 30, 97, 0].min() > 200  # repeated edge
+    info = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)], capture_output=True, text=True).stderr
+    stream_line = next(line for line in info.splitlines() if "Video:" in line)
+    assert "h264" in stream_line and "yuv420p" in stream_line and "98x62" in stream_line and "10 fps" in stream_line
+
+
+def test_an_encoder_failure_is_one_output_error(tmp_path, monkeypatch):
+    """ffmpeg refusing the stream (here: an unknown encoder) is an OutputError naming the file, and no file is left."""
+    from plir_twin.exceptions import OutputError
+    from plir_twin.viz import render
+
+    real = __import__("mediapy").VideoWriter
+    monkeypatch.setattr("mediapy.VideoWriter", lambda *a, **k: real(*a, **{**k, "codec": "no_such_encoder"}))
+    stream = render._Mp4Stream(tmp_path / "bad.mp4", 10)
+    with pytest.raises(OutputError, match=r"cannot write .*bad\.mp4: .*[Ee]ncoder"):
+        for _ in range(40):
+            stream.send(np.zeros((64, 64, 3), np.uint8))
+        stream.finish()
+    stream.abort()
+    assert list(tmp_path.iterdir()) == []
