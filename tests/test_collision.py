@@ -134,3 +134,39 @@ def test_qpos_of_maps_the_record_onto_the_full_model(swing):
     for j, name in enumerate(swing.joints):
         np.testing.assert_array_equal(q[:, m.joint(f"{name}_motor").qposadr[0]], swing.theta[:, j])
         np.testing.assert_array_equal(q[:, m.joint(f"{name}_backlash").qposadr[0]], 0.0)
+
+
+def _max_y(model, data, g) -> float:
+    """The largest y a collision geom reaches, from its MuJoCo pose and size (worked out per shape, not by FCL)."""
+    R, p, s = data.geom_xmat[g].reshape(3, 3), data.geom_xpos[g], model.geom_size[g]
+    t = model.geom_type[g]
+    if t == mujoco.mjtGeom.mjGEOM_BOX:
+        return p[1] + np.abs(R[1]) @ s
+    if t == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return p[1] + s[0]
+    axis_y = abs(R[1, 2])  # y component of the geom's own axis (capsule or cylinder)
+    if t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return p[1] + axis_y * s[1] + s[0]
+    return p[1] + axis_y * s[1] + s[0] * math.sqrt(max(0.0, 1.0 - axis_y ** 2))  # cylinder: its rim
+
+
+def test_clearance_to_a_wall_beside_the_robot_is_the_gap_to_its_widest_part():
+    """A wall 0.5 m (then 0.7 m) to the side of the whole robot: the clearance is 0.5 m less the robot's largest y, and
+    grows by the wall's 0.2 m move; a cube through the detached gripper overlaps it: clearance 0."""
+    walls = [Box("wall", (-1.0, 0.5, -1.0), (1.0, 0.6, 2.0)), Box("far wall", (-1.0, 0.7, -1.0), (1.0, 0.8, 2.0)), _cube("clamp", DETACHED)]
+    c = CollisionChecker(walls)
+    d = c.clearance_at(_home(c))
+    widest = max(_max_y(c.model, c.data, g) for g in c.geoms)
+    assert 0.0 < widest < 0.1  # the robot hangs in the plane y = 0
+    np.testing.assert_allclose(d, [0.5 - widest, 0.7 - widest, 0.0], atol=1e-6)
+
+
+def test_clearances_of_a_record_per_frame_and_box(swing):
+    """The probe on the path at mid-trajectory is touched there (clearance 0); a metre off it, about a metre away all along."""
+    k = len(swing.time_s) // 2
+    near, far = _cube("probe", swing.ee_path[k], half=0.03), _cube("far", swing.ee_path[k] + [0.0, 1.0, 0.0], half=0.03)
+    d = CollisionChecker([near, far]).clearances(swing)
+    assert d.shape == (len(swing.time_s), 2)
+    assert d[k, 0] == 0.0 and d[0, 0] > 0.05 and d[-1, 0] > 0.05
+    assert (d[:, 1] > 0.85).all() and d[:, 1].min() < 1.1
+    assert CollisionChecker([]).clearances(swing).shape == (len(swing.time_s), 0)

@@ -91,6 +91,15 @@ def test_demo_end_to_end(plir, tmp_path):
             assert (f"{hit['part']} with {hit['obstacle']} at {hit['time_s']:.2f} s" if hit else "| no") in row
     if any(m[k] for m in (front, rear) for k in ("commanded_collision", "simulated_collision")):
         assert "Figure 6.3" in report and "ITO chooses the" in report
+    # the contact sheet's instants are the front manoeuvre's own (1 s lead-in hold, then the trajectory), said in the report
+    sheet = metrics["contact_sheet"]
+    kinds = [f["frame"].split(" ")[0].rstrip(":") for f in sheet]
+    assert sorted(kinds) == sorted(["start", "passing", "touching" if "touching" in kinds else "closest", "end"])
+    times = [f["time_s"] for f in sheet]
+    assert times == sorted(times) and times[0] == 0.0 and times[-1] == pytest.approx(front["duration_s"] + 3.0, abs=0.02)
+    passing = sheet[kinds.index("passing")]["time_s"]
+    assert 1.0 < passing < 1.0 + front["duration_s"] + 0.5
+    assert all(f"{f['frame']} at {f['time_s']:.2f} s" in report for f in sheet) and "Figures 6.4-6.7 are at 0, 2.09, 2.48, 4.5 s" in report
     video = read_video(tmp_path / "pass_side.mp4")
     assert video.shape[1:] == (480, 640, 3)
     assert len(video) == pytest.approx(30 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both manoeuvres, holds included
@@ -248,3 +257,36 @@ def test_an_encoder_failure_is_one_output_error(tmp_path, monkeypatch):
         stream.finish()
     stream.abort()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_sheet_times_come_from_the_manoeuvre():
+    """The interpolating spline passes its middle waypoint (z = 0.4 m) at r_0 = 1.0 s: passing a box centred there is
+    within a frame (15 ms) of 1.0 s; the closest approach is the smallest clearance (its first frame where it is 0)."""
+    from plir_twin.viz.render import manoeuvre_times
+
+    rec = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.0, 1.0]))
+    t = rec.time_s - rec.time_s[0]
+    assert rec.duration_s == pytest.approx(2.0)
+    near, far = Box("clamp", (-0.05, 0.15, 0.35), (0.05, 0.25, 0.45)), Box("far", (-0.05, 0.5, 0.05), (0.05, 0.6, 0.15))
+    clearance = np.stack([np.abs(t - 0.6) + 0.012, np.full(len(t), 0.3)], axis=1)
+    (t0, l0), (t1, l1), (t2, l2), (t3, l3) = manoeuvre_times(rec, [far, near][::-1], clearance)
+    assert (t0, l0) == (0.0, "start") and (t3, l3) == (pytest.approx(2.0), "end")
+    assert t1 == pytest.approx(0.6, abs=0.0075) and l1 == "closest approach: 1.2 cm to the clamp"
+    assert t2 == pytest.approx(1.0, abs=0.015) and l2 == "passing the clamp"
+    # the box the robot comes closest to is the one passed; a clearance of 0 over frames 40..60 is touched from frame 40
+    clearance = np.stack([np.full(len(t), 0.3), np.where((t >= t[40]) & (t <= t[60]), 0.0, 0.1)], axis=1)
+    times = dict((label, v) for v, label in manoeuvre_times(rec, [near, far], clearance))
+    assert times["touching the far"] == pytest.approx(t[40]) and times["passing the far"] == pytest.approx(0.0, abs=0.015)
+    # no obstacles (or no clearance): mid-trajectory and the trajectory's end
+    assert manoeuvre_times(rec) == [(0.0, "start"), (pytest.approx(1.0), "mid-trajectory"), (pytest.approx(2.0), "end of the trajectory"),
+                                    (pytest.approx(2.0), "end")]
+
+
+def test_a_contact_sheet_labels_its_tiles(record, tmp_path):
+    from PIL import Image
+
+    plain = np.asarray(Image.open(contact_sheet(record, tmp_path / "a.png", [0.5], width=160, height=120)))
+    labelled = np.asarray(Image.open(contact_sheet(record, tmp_path / "b.png", [(0.5, "passing the clamp")], width=160, height=120)))
+    assert plain.shape == labelled.shape == (120, 160, 3)
+    differs = np.argwhere(np.abs(plain.astype(int) - labelled.astype(int)).sum(axis=2) > 60)
+    assert len(differs) > 50 and 15 < differs[:, 0].min() and differs[:, 0].max() < 45  # a second text line under the time

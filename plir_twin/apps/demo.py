@@ -5,7 +5,7 @@ clamp's description, FCL collision checks of the whole robot) places them for th
 and then for the rear one (in the rear frame). Each manoeuvre's interval times are optimised with
 Nelder-Mead (ITO) on the closed-loop twin and rolled out with the lab holds. Outputs in
 ``renders/demo/``: one video of the whole pass from the side and one following the moving gripper,
-a contact sheet of the front manoeuvre at the times of Figures 6.4-6.7, figures of both manoeuvres
+a contact sheet of the front manoeuvre (start, passing the clamp, closest approach, end), figures of both manoeuvres
 with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metrics.json, report.md.
 """
 
@@ -17,14 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
+from plir_twin.apps.pipeline import SIM_NOTE, manoeuvre_sheet, run_manoeuvre, sheet_sentence, write_results
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import scenario_label, scenario_path
 from plir_twin.sim.labstandin import ACTUAL_LABEL
 from plir_twin.tables import markdown_table
 
 SCENARIO = scenario_path("clamp_auto.toml")
-SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)
 DISSERTATION = {"front_interval_times_s": [0.7, 0.6, 0.5], "front_duration_s": 1.8, "rear": "not tested in the lab (Section 6.1)"}
 
 
@@ -124,7 +123,7 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
     from plir_twin.params import Params
     from plir_twin.scenario import load
     from plir_twin.sim.evaluator import ClosedLoopEvaluator
-    from plir_twin.viz.render import contact_sheet, render_pass
+    from plir_twin.viz.render import render_pass
 
     t0 = time.perf_counter()
     p = params if params is not None else Params()
@@ -143,13 +142,13 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
     videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, title=scenario.name, note=SIM_NOTE, progress=progress)
               for cam in ("side", "follow")]
     front = results[0][1]
-    sheet = contact_sheet(front.sim, out / "contact_sheet.png", SHEET_TIMES, p, front.boxes, "side",
-                          title=f"{scenario.name}, front gripper: t = 0, 2.09, 2.48, 4.5 s (Figures 6.4-6.7)", note=SIM_NOTE)
+    sheet, sheet_times = manoeuvre_sheet(front, out / "contact_sheet.png", p, f"{scenario.name}, front gripper")
     log("[4/5] figures")
     figures = [f for _, r in results for f in r.figures]
     log("[5/5] metrics and report")
     rows = [_entry(m, r, p) for m, r in results]
     metrics = {"scenario": scenario_label(SCENARIO.name), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
-               "dissertation": DISSERTATION, "manoeuvres": rows}
+               "dissertation": DISSERTATION, "manoeuvres": rows,
+               "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
     files = videos + [sheet] + figures
-    return write_results(out, metrics, _report(scenario, rows, files), files, t0)
+    return write_results(out, metrics, _report(scenario, rows, files) + f"\n{sheet_sentence(sheet_times)}\n", files, t0)

@@ -98,6 +98,31 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     return run
 
 
+#: The dissertation's contact-sheet times (Figures 6.4-6.7), which belong to its 1.8 s lab test, not to any other manoeuvre.
+FIGURE_6_4_TIMES_S = (0.0, 2.09, 2.48, 4.5)
+
+
+def manoeuvre_sheet(run: ManoeuvreRun, path: Path, params: Params, name: str) -> tuple[Path, list[tuple[float, str]]]:
+    """The contact sheet of the simulated run at instants chosen from the manoeuvre (start, passing the obstacle, the
+    closest approach of the robot's collision geometry to it, end: :func:`plir_twin.viz.render.manoeuvre_times`),
+    its caption saying so; returns the PNG and the (time, label) pairs."""
+    from plir_twin.plan.collision import CollisionChecker
+    from plir_twin.viz.render import contact_sheet, manoeuvre_times
+
+    clearance = CollisionChecker(run.boxes, params, run.scenario.gripper).clearances(run.sim) if run.boxes else None
+    times = manoeuvre_times(run.sim, run.boxes, clearance)
+    title = f"{name}: t = {', '.join(f'{t:.2f}' for t, _ in times)} s ({', '.join(label.split(':')[0] for _, label in times)})"
+    note = f"{SIM_NOTE}; the times are this manoeuvre's, not those of Figures 6.4-6.7 (its 1.8 s lab test)"
+    return contact_sheet(run.sim, path, times, params, run.boxes, "side", title=title, note=note), times
+
+
+def sheet_sentence(times) -> str:
+    """One sentence for a report: which instants the contact sheet shows and why they are not the dissertation's."""
+    return ("Contact sheet: " + "; ".join(f"{label} at {t:.2f} s" for t, label in times)
+            + f" (chosen from this manoeuvre; Figures 6.4-6.7 are at {', '.join(f'{t:g}' for t in FIGURE_6_4_TIMES_S)} s "
+            "of the dissertation's 1.8 s lab test).")
+
+
 def write_results(out: Path, metrics: dict, report: str, files: list, t0: float) -> dict:
     """``metrics.json`` and ``report.md`` (atomically); returns the metrics with the files and wall time."""
     import time

@@ -4,9 +4,10 @@
 - ``clamp_id``: the same, ITO on the ID model, then simulated on the closed loop (as 6.1.2).
 - ``jumper``: the jumper manoeuvre's waypoints (Section 6.2), ITO on the closed-loop twin.
 
-Each writes the video (side and following cameras), a contact sheet, figures of angles, velocities,
-torques and currents with commanded, simulated and "actual" curves, the actual lab log, metrics.json
-and report.md with its numbers beside the dissertation's. "Actual" is the lab stand-in
+Each writes the video (side and following cameras), a contact sheet (start, passing the obstacle, closest
+approach, end: instants of its own manoeuvre, not Figures 6.4-6.7's times of the 1.8 s lab test), figures of
+angles, velocities, torques and currents with commanded, simulated and "actual" curves, the actual lab log,
+metrics.json and report.md with its numbers beside the dissertation's. "Actual" is the lab stand-in
 (:mod:`plir_twin.sim.labstandin`) unless a real log is given with ``actual``; every output says which.
 Until the planner exists, the clamp manoeuvre uses the waypoints the dissertation's solver produced.
 """
@@ -18,13 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
+from plir_twin.apps.pipeline import SIM_NOTE, manoeuvre_sheet, run_manoeuvre, sheet_sentence, write_results
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path
 from plir_twin.tables import markdown_table
 
 SCENARIOS = data_path("scenarios")
-SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)  # Figures 6.4-6.7
 
 CASES = {
     "clamp_full": {
@@ -105,7 +105,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     from plir_twin.params import Params
     from plir_twin.scenario import load
     from plir_twin.sim.evaluator import evaluator
-    from plir_twin.viz.render import contact_sheet, render_video
+    from plir_twin.viz.render import render_video
 
     if name not in CASES:
         raise ScenarioError(f"unknown reproduction {name!r} (one of {', '.join(CASES)}, or all)")
@@ -125,8 +125,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     log(f"[{name}] video and contact sheet")
     videos = [render_video(sim, out / f"video_{cam}.mp4", p, scenario.obstacles, cam, title=title, note=SIM_NOTE,
                            progress=progress) for cam in ("side", "follow")]
-    sheet = contact_sheet(sim, out / "contact_sheet.png", SHEET_TIMES, p, scenario.obstacles, "side",
-                          title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in SHEET_TIMES)} s", note=SIM_NOTE)
+    sheet, sheet_times = manoeuvre_sheet(r, out / "contact_sheet.png", p, scenario.name)
     twin = {
         "interval_times_s": r.opt.record.interval_times_s.tolist(),
         "duration_s": sim.duration_s,
@@ -139,6 +138,8 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
         "iterations": r.opt.iterations,
     }
     metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
-               "twin": twin, "dissertation": case["dissertation"]}
+               "twin": twin, "dissertation": case["dissertation"],
+               "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
     files = videos + [sheet] + r.figures
-    return write_results(out, metrics, _report(name, case, scenario, r, twin, model_word, files, actual), files, t0)
+    report = _report(name, case, scenario, r, twin, model_word, files, actual) + f"\n{sheet_sentence(sheet_times)}\n"
+    return write_results(out, metrics, report, files, t0)

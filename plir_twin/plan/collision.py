@@ -110,6 +110,22 @@ class CollisionChecker:
                 return Collision(float(record.time_s[k] - record.time_s[0]), part, obstacle)
         return None
 
+    def clearance_at(self, qpos) -> np.ndarray:
+        """Per box: the smallest distance (m) between the robot's collision geoms and the box at one configuration
+        (full-model ``qpos``), 0 where they touch or overlap. The line is not an obstacle here."""
+        self._pose(qpos)
+        boxes = self.obstacles[1:]
+        out = np.empty(len(boxes))
+        for k, (_, obj) in enumerate(boxes):
+            d = min(fcl.distance(self.objects[g], obj, fcl.DistanceRequest(), fcl.DistanceResult()) for g in self.geoms)
+            out[k] = max(d, 0.0)  # FCL says -1 for an overlap: no clearance
+        return out
+
+    def clearances(self, record) -> np.ndarray:
+        """(frames, boxes): :meth:`clearance_at` at every frame of a record (its own ``qpos`` for a closed-loop one)."""
+        q = self.qpos_of(record)
+        return np.array([self.clearance_at(qk) for qk in q]).reshape(len(q), len(self.obstacles) - 1)
+
 
 def _on_line(point, tol: float = 0.05) -> bool:
     """The detached gripper's centre within 5 cm of the line (its jaws' half-length): it is letting go of

@@ -395,9 +395,45 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
         raise
 
 
+def manoeuvre_times(record, obstacles=(), clearance=None) -> list[tuple[float, str]]:
+    """The four instants of a contact sheet, chosen from the manoeuvre: (seconds from the record's start, label).
+
+    Start (the record's first frame); passing the obstacle: the frame at which the detached gripper's centre is
+    nearest the obstacle's centre along the line (z: the line frame's x is vertical); closest approach: the frame of
+    the smallest ``clearance`` (an array (frames, boxes) of distances between the robot's collision geometry and
+    each box, as :meth:`plir_twin.plan.collision.CollisionChecker.clearances` gives; the first frame of contact
+    where it reaches 0); end (the last frame). With several boxes, the one the robot comes closest to (else the
+    first). Without obstacles, mid-trajectory replaces passing and the trajectory's end replaces the closest
+    approach; so does it without ``clearance``. Sorted by time.
+    """
+    import numpy as np
+
+    t = np.asarray(record.time_s, float) - record.time_s[0]
+    start, stop = record.trajectory_start_s - record.time_s[0], record.trajectory_start_s - record.time_s[0] + record.duration_s
+    boxes = list(obstacles)
+    d = None if clearance is None or not boxes else np.asarray(clearance, float).reshape(len(t), len(boxes))
+    k = int(np.argmin(d.min(axis=0))) if d is not None else 0
+    chosen = [(0.0, "start")]
+    if boxes:
+        lo, hi = np.asarray(boxes[k].lo, float), np.asarray(boxes[k].hi, float)
+        i = int(np.argmin(np.abs(record.ee_path[:, 2] - (lo[2] + hi[2]) / 2)))
+        chosen.append((float(t[i]), f"passing the {boxes[k].name}"))
+    else:
+        chosen.append((float((start + stop) / 2), "mid-trajectory"))
+    if d is not None:
+        i = int(np.argmin(d[:, k]))  # the first of equal minima: the first contact where it touches
+        gap = d[i, k]
+        chosen.append((float(t[i]), f"touching the {boxes[k].name}" if gap <= 0 else f"closest approach: {gap * 100:.1f} cm to the {boxes[k].name}"))
+    else:
+        chosen.append((float(stop), "end of the trajectory"))
+    chosen.append((float(t[-1]), "end"))
+    return sorted(((round(v, 9), label) for v, label in chosen), key=lambda c: c[0])  # no 4.6499999999999995 s
+
+
 def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = "side", width: int = 480,
                   height: int = 360, title: str = "", note: str = "") -> Path:
-    """A PNG grid of frames at ``times`` (s from the record's start), each labelled with its time."""
+    """A PNG grid of frames at ``times`` (s from the record's start; or (time, label) pairs, as from
+    :func:`manoeuvre_times`), each labelled with its time (and label)."""
     import io
 
     import numpy as np
@@ -405,9 +441,10 @@ def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = 
 
     from plir_twin.io import write_bytes_atomic
 
+    marks = [(float(t[0]), t[1]) if isinstance(t, (tuple, list)) else (float(t), "") for t in times]
     sr = SceneRenderer(record, params, obstacles, width, height)
     try:
-        tiles = [sr.frame(record.time_s[0] + t, camera, [f"t = {t:.2f} s"]) for t in times]
+        tiles = [sr.frame(record.time_s[0] + t, camera, [f"t = {t:.2f} s", label]) for t, label in marks]
     finally:
         sr.close()
     cols = min(len(tiles), 2)
