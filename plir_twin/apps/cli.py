@@ -354,10 +354,14 @@ def cmd_landscape(args) -> int:
         check_scheduler(args.scheduler)
     scenario = load_scenario(args.scenario)
     spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
+    from plir_twin.viz.plots import read_trace, write_landscape_figure
+
+    trace = read_trace(args.trace, spec.method, spec.n_vars) if args.trace else None  # before the sweep: a bad file fails at once
     out = Path(args.out) if args.out else Path("renders") / "landscape" / f"{Path(args.scenario).stem}_{args.method}_{args.model}"
     result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=_bar(quiet=args.json),
                  max_points=args.max_points, log=_warn)
-    result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")]
+    figure, result["figure_note"] = write_landscape_figure(result, out / "landscape.png", trace)
+    result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")] + ([str(figure)] if figure else [])
     if args.json:
         print(_dumps(result))
         return 0
@@ -370,6 +374,8 @@ def cmd_landscape(args) -> int:
         print(f"  {result['rate_points_per_s']:.1f} points/s over {result['wall_s']:.1f} s")
     for f in result["files"]:
         print(f"  {f}")
+    if result["figure_note"]:
+        print(f"  {result['figure_note']}")
     return 0
 
 
@@ -648,6 +654,7 @@ def _add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
     land.add_argument("--chunk", type=int, help=argparse.SUPPRESS)
     land.add_argument("--max-points", type=int, default=MAX_GRID_POINTS, metavar="N",
                       help=f"refuse a grid of more than N points (default {MAX_GRID_POINTS:,}; the count is checked before anything runs)")
+    land.add_argument("--trace", metavar="FILE.json", help="Nelder-Mead evaluations to draw on the figure (plir optimise --json output)")
     land.add_argument("--json", action="store_true", help="machine-readable output")
     land.set_defaults(func=cmd_landscape)
 

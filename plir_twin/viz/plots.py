@@ -86,3 +86,122 @@ def comparison_figures(out, prefix: str, commanded, simulated, actual, title: st
         fig = joint_panels(series, quantity, f"{title}: joint {quantity}", lim, note=note)
         paths.append(save_figure(fig, Path(out) / f"{prefix}{quantity}.png"))
     return paths
+
+
+# --------------------------------------------------------------------------- cost landscapes (Figures 4.6-4.10)
+
+def landscape_grid(doc: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A 2-D landscape document (``landscape.json``) on its grid: the two axes, the cost (n0, n1) and whether a
+    point is within every limit (1.0) or has one violated (0.0); NaN where no point was evaluated (a failed point,
+    or outside TRO's triangle r'_0 + r'_1 < kappa)."""
+    ax0, ax1 = (np.asarray(a, float) for a in doc["grid"]["axes"])
+    cost = np.full((len(ax0), len(ax1)), np.nan)
+    within = np.full_like(cost, np.nan)
+    step = float(doc["grid"]["step"])
+    for x, value, violated in zip(doc["points"], doc["values"], doc["violated"]):
+        if value is None:
+            continue
+        i, j = (int(round((float(v) - a[0]) / step)) for v, a in zip(x, (ax0, ax1)))
+        cost[i, j] = value
+        within[i, j] = 0.0 if violated else 1.0
+    return ax0, ax1, cost, within
+
+
+def _landscape_levels(cost: np.ndarray, within: np.ndarray) -> np.ndarray:
+    """Contour levels: twelve bands by quantile over the points within the limits (where J^P = J, the landscape's
+    shape), then four geometric ones up to the largest penalised cost (the wall of Figures 4.6/4.7); every value
+    lies in a band."""
+    finite = np.isfinite(cost)
+    ok, all_ = cost[finite & (within == 1.0)], cost[finite]
+    base = ok if ok.size else all_
+    levels = np.quantile(base, np.linspace(0.0, 1.0, 13))
+    if all_.min() < levels[0]:  # a penalised point below every point within the limits: still coloured
+        levels = np.concatenate([[all_.min()], levels])
+    if all_.max() > levels[-1] * (1 + 1e-9):
+        levels = np.concatenate([levels, np.geomspace(levels[-1], all_.max(), 5)[1:]])
+    levels = np.unique(levels)
+    if len(levels) < 2:  # a flat landscape: one band round its value
+        levels = np.array([levels[0] - 0.5, levels[0] + 0.5])
+    levels[-1] = np.nextafter(levels[-1], np.inf)  # the largest value is inside the top band
+    return levels
+
+
+def landscape_figure(doc: dict, trace: list[dict] | None = None, note: str = ""):
+    """The contour plot of a 2-D landscape as Figures 4.6/4.7 (ITO: J^P over r_0, r_1; TRO: J over r'_0, r'_1), with
+    the boundary where the limit penalty becomes non-zero (dash-dotted, where the grid has points on both sides),
+    the grid's minimum and, given a Nelder-Mead ``trace`` (``plir optimise --json``'s ``optimiser.trace``), its
+    evaluations and result as Figures 4.9/4.10. Colours are clipped at the 90th percentile (the penalties dwarf the rest)."""
+    ax0, ax1, cost, within = landscape_grid(doc)
+    ito = doc["method"] == "ito"
+    names = ("r_0", "r_1") if ito else ("r'_0", "r'_1")
+    from matplotlib.colors import BoundaryNorm
+
+    fig, ax = plt.subplots(figsize=(6.5, 6.0))
+    levels = _landscape_levels(cost, within)
+    cs = ax.contourf(ax0, ax1, np.ma.masked_invalid(cost).T, levels=levels, cmap="viridis", norm=BoundaryNorm(levels, 256))
+    fig.colorbar(cs, ax=ax, label=f"{'J^P' if ito else 'J'} [C]", format="%.3g")
+    inside = within[np.isfinite(within)]
+    both = bool(inside.size) and 0.0 < inside.mean() < 1.0
+    limits = ""
+    if both:
+        ax.contour(ax0, ax1, np.ma.masked_invalid(within).T, levels=[0.5], colors="m", linestyles="-.", linewidths=1.4)
+        ax.plot([], [], "m-.", label="limit boundary (a torque/speed/current limit violated beyond it)")
+    else:
+        limits = "no limit boundary in the grid: " + ("every point is within the limits" if inside.min() == 1.0 else "every point violates a limit")
+    if trace:
+        tr = np.array([e["x"] for e in trace], float)
+        ax.plot(tr[:, 0], tr[:, 1], "-", color="w", lw=0.5, alpha=0.6)
+        ax.plot(tr[:, 0], tr[:, 1], "w+", ms=7, label=f"Nelder-Mead evaluations ({len(tr)})")
+        ax.annotate("start", tr[0], textcoords="offset points", xytext=(4, 4), fontsize=7, color="w")
+        best = min(trace, key=lambda e: e["cost_C"])
+        ax.plot(*best["x"], "o", mfc="none", mec="r", ms=11, label=f"optimiser result {best['cost_C']:.2f} C")
+    g = doc["global_min"]
+    ax.plot(*g["x"], "r*", ms=13, label=f"grid minimum {g['cost_C']:.2f} C at {', '.join(f'{v:.3g}' for v in g['x'])} s")
+    ax.set_xlabel(f"{names[0]} [s]")
+    ax.set_ylabel(f"{names[1]} [s]")
+    model = "ID model" if doc["model"] == "id" else "closed-loop twin"
+    like = ("as Figures 4.6/4.9" if doc["model"] == "id" else "as Figures 4.7/4.10") if ito else "r'_2 = kappa - r'_0 - r'_1, time-scaled"
+    ax.set_title(f"{doc['scenario']}: {doc['method'].upper()} landscape on the {model} ({like})\n"
+                 + "; ".join(v for v in (limits, note) if v), fontsize=8)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, facecolor="0.6")
+    fig.tight_layout()
+    return fig
+
+
+def read_trace(path, method: str, n_vars: int) -> list[dict]:
+    """The Nelder-Mead evaluations in a JSON file: ``plir optimise --json``'s output (its ``optimiser.trace``), a
+    document with a ``trace`` list, or the list itself; each needs ``x`` (``n_vars`` numbers) and ``cost_C``.
+    Raises :class:`~plir_twin.exceptions.UsageError` naming the file and what is wrong."""
+    import json
+    import math
+
+    from plir_twin.exceptions import UsageError
+    from plir_twin.io import read_text
+
+    text = read_text(path, "trace", UsageError)
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{path}:{exc.lineno}: not JSON ({exc.msg})") from None
+    opt = doc.get("optimiser") if isinstance(doc, dict) else None
+    if isinstance(opt, dict) and opt.get("method") not in (None, method):
+        raise UsageError(f"{path}: the trace is of a {str(opt.get('method')).upper()} optimisation, the landscape is {method.upper()}")
+    trace = (opt or {}).get("trace") if isinstance(opt, dict) else (doc.get("trace") if isinstance(doc, dict) else doc)
+    if not isinstance(trace, list) or not trace:
+        raise UsageError(f"{path}: no trace (expected plir optimise --json output, with optimiser.trace, or a list of evaluations)")
+    for k, e in enumerate(trace):
+        x = e.get("x") if isinstance(e, dict) else None
+        c = e.get("cost_C") if isinstance(e, dict) else None
+        ok = isinstance(x, list) and len(x) == n_vars and all(isinstance(v, (int, float)) and math.isfinite(v) for v in x)
+        if not ok or not isinstance(c, (int, float)) or not math.isfinite(c):
+            raise UsageError(f"{path}: trace entry {k} needs 'x' ({n_vars} finite numbers, as the landscape's) and a finite 'cost_C'")
+    return trace
+
+
+def write_landscape_figure(doc: dict, path: str | Path, trace: list[dict] | None = None) -> tuple[Path | None, str]:
+    """``landscape.png`` of a 2-D landscape (:func:`landscape_figure`); for other dimensions no file and the reason."""
+    n = len(doc["grid"]["axes"])
+    if n != 2:
+        return None, f"no figure: a contour plot needs 2 variables, this landscape has {n}"
+    note = "simulated on the twin (MuJoCo), no hardware data"
+    return save_figure(landscape_figure(doc, trace, note), path), ""
