@@ -12,7 +12,7 @@ Library code raises these and never prints or exits; the command line turns ever
     ├── PlanningError          no admissible path / start or goal not plannable
     ├── LogFormatError         lab log CSV
     ├── SimulationError        an unstable simulation
-    ├── RenderError            no off-screen OpenGL backend
+    ├── RenderError            no off-screen OpenGL backend, or no display for the viewer
     ├── OutputError            an output file cannot be written
     ├── SweepError             a cost landscape cannot run as asked
     ├── IdentificationError    parameter or frequency-response identification
@@ -72,7 +72,7 @@ class SimulationError(PlirError):
 
 
 class RenderError(PlirError):
-    """No off-screen OpenGL backend could be started."""
+    """No off-screen OpenGL backend could be started, or there is no display for the interactive viewer (plir view)."""
 
 
 class OutputError(PlirError):

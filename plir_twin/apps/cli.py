@@ -486,6 +486,16 @@ def cmd_render(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    from plir_twin.apps.view import run
+
+    if args.speed <= 0:
+        raise UsageError(f"--speed must be > 0, got {args.speed:g}")
+    frames = run(args.source, _params(args), args.camera, loop=not args.once, speed=args.speed, scenario=args.scenario)
+    print(f"plir view: {frames} frames shown")
+    return 0
+
+
 # ------------------------------------------------------------------ parser
 def _assignments(items, kind: str, parse) -> dict:
     out = {}
@@ -698,6 +708,20 @@ def _add_render_parser(sub, common: argparse.ArgumentParser) -> None:
     ren.set_defaults(func=cmd_render)
 
 
+def _add_view_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir view`` subcommand."""
+    view = sub.add_parser("view", help="replay a record (or a simulated scenario) in real time in MuJoCo's viewer (needs a display)",
+                          parents=[common])
+    view.add_argument("source", metavar="RECORD.npz|SCENARIO", help="record.npz from plir solve/simulate/optimise --out, or a scenario file "
+                      "(solved and simulated on the closed-loop twin first)")
+    view.add_argument("--scenario", help="scenario file whose obstacles are drawn (with a record)")
+    view.add_argument("--camera", choices=("side", "oblique", "follow"), default="side",
+                      help="the scene's fixed camera the viewer starts on (default side: the line horizontal; Esc frees it)")
+    view.add_argument("--speed", type=_finite, default=1.0, help="playback speed, 1 = real time (default 1)")
+    view.add_argument("--once", action="store_true", help="play once and close (default: loop until the window is closed)")
+    view.set_defaults(func=cmd_view)
+
+
 def _add_identify_parser(sub) -> None:
     """The ``plir identify`` subcommand (no common parent: its --params names the parameters to fit)."""
     idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)")
@@ -749,6 +773,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_parser(sub, common)
     _add_reproduce_parser(sub, common)
     _add_render_parser(sub, common)
+    _add_view_parser(sub, common)
     _add_identify_parser(sub)
     _add_demo_parser(sub, common)
     return ap

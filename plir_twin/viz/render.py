@@ -107,15 +107,10 @@ class SceneRenderer:
         import mujoco
         import numpy as np
 
-        from plir_twin.model.mjcf import add_obstacle, build_spec
-        from plir_twin.params import Params
+        from plir_twin.viz.replay import scene_model
 
         self.record = record
-        p = params if params is not None else Params()
-        spec = build_spec(p, record.gripper)
-        for k, box in enumerate(obstacles):
-            add_obstacle(spec, f"obstacle_{k}_{box.name}".replace(" ", "_"), box.lo, box.hi)
-        self.model = spec.compile()
+        self.model = scene_model(record, params, obstacles)
         if record.gripper == "rear" and front_gripper_z is not None:
             self._map_cameras(front_gripper_z)
         self.data = mujoco.MjData(self.model)
@@ -190,16 +185,9 @@ class SceneRenderer:
             m.cam_quat[c] = q
 
     def _record_qpos(self):
-        import numpy as np
+        from plir_twin.viz.replay import record_qpos
 
-        rec, m = self.record, self.model
-        if "qpos" in rec.signals and rec.signals["qpos"].shape[1] == m.nq:
-            return np.asarray(rec.signals["qpos"], float)
-        q = np.zeros((len(rec.time_s), m.nq))
-        q[:, m.joint("line_rotation").qposadr[0]] = rec.theta0
-        for j, name in enumerate(rec.joints):
-            q[:, m.joint(f"{name}_motor").qposadr[0]] = rec.theta[:, j]
-        return q
+        return record_qpos(self.record, self.model)
 
     def pose(self, t: float) -> None:
         import mujoco
