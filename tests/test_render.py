@@ -91,6 +91,15 @@ def test_demo_end_to_end(plir, tmp_path):
             assert (f"{hit['part']} with {hit['obstacle']} at {hit['time_s']:.2f} s" if hit else "| no") in row
     if any(m[k] for m in (front, rear) for k in ("commanded_collision", "simulated_collision")):
         assert "Figure 6.3" in report and "ITO chooses the" in report
+    # the contact sheet's instants are the front manoeuvre's own (1 s lead-in hold, then the trajectory), said in the report
+    sheet = metrics["contact_sheet"]
+    kinds = [f["frame"].split(" ")[0].rstrip(":") for f in sheet]
+    assert sorted(kinds) == sorted(["start", "passing", "touching" if "touching" in kinds else "closest", "end"])
+    times = [f["time_s"] for f in sheet]
+    assert times == sorted(times) and times[0] == 0.0 and times[-1] == pytest.approx(front["duration_s"] + 3.0, abs=0.02)
+    passing = sheet[kinds.index("passing")]["time_s"]
+    assert 1.0 < passing < 1.0 + front["duration_s"] + 0.5
+    assert all(f"{f['frame']} at {f['time_s']:.2f} s" in report for f in sheet) and "Figures 6.4-6.7 are at 0, 2.09, 2.48, 4.5 s" in report
     video = read_video(tmp_path / "pass_side.mp4")
     assert video.shape[1:] == (480, 640, 3)
     assert len(video) == pytest.approx(30 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both manoeuvres, holds included
@@ -210,3 +219,76 @@ def test_a_failed_render_leaves_no_file(record, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         render_video(record, tmp_path / "x.mp4", fps=5, width=96, height=64)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_writer_is_h264_yuv420p_and_pads_an_odd_size(tmp_path):
+    """mediapy's writer on imageio-ffmpeg's ffmpeg: H.264 in yuv420p; an odd frame size gets its last row/column repeated."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    from plir_twin.viz import render
+
+    frames = [np.full((61, 97, 3), 30 + 20 * k, np.uint8) for k in range(6)]
+    for f in frames:
+        f[:, 90:] = (250, 20, 20)  # a red band up to the last column
+    stream = render._Mp4Stream(tmp_path / "odd.mp4", 10)
+    for f in frames:
+        stream.send(f)
+    path = stream.finish()
+    video = read_video(path)
+    assert video.shape == (6, 62, 98, 3)
+    assert np.abs(video[:, :61, :97].astype(int) - np.stack(frames)).mean() < 3  # the frames, not rescaled
+    assert np.abs(video[:, 61, :97].astype(int) - video[:, 60, :97]).mean() < 3 and video[:, 30, 97, 0].min() > 200  # repeated edge
+    info = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)], capture_output=True, text=True).stderr
+    stream_line = next(line for line in info.splitlines() if "Video:" in line)
+    assert "h264" in stream_line and "yuv420p" in stream_line and "98x62" in stream_line and "10 fps" in stream_line
+
+
+def test_an_encoder_failure_is_one_output_error(tmp_path, monkeypatch):
+    """ffmpeg refusing the stream (here: an unknown encoder) is an OutputError naming the file, and no file is left."""
+    from plir_twin.exceptions import OutputError
+    from plir_twin.viz import render
+
+    real = __import__("mediapy").VideoWriter
+    monkeypatch.setattr("mediapy.VideoWriter", lambda *a, **k: real(*a, **{**k, "codec": "no_such_encoder"}))
+    stream = render._Mp4Stream(tmp_path / "bad.mp4", 10)
+    with pytest.raises(OutputError, match=r"cannot write .*bad\.mp4: .*[Ee]ncoder"):
+        for _ in range(40):
+            stream.send(np.zeros((64, 64, 3), np.uint8))
+        stream.finish()
+    stream.abort()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sheet_times_come_from_the_manoeuvre():
+    """The interpolating spline passes its middle waypoint (z = 0.4 m) at r_0 = 1.0 s: passing a box centred there is
+    within a frame (15 ms) of 1.0 s; the closest approach is the smallest clearance (its first frame where it is 0)."""
+    from plir_twin.viz.render import manoeuvre_times
+
+    rec = solve(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)], interval_times=[1.0, 1.0]))
+    t = rec.time_s - rec.time_s[0]
+    assert rec.duration_s == pytest.approx(2.0)
+    near, far = Box("clamp", (-0.05, 0.15, 0.35), (0.05, 0.25, 0.45)), Box("far", (-0.05, 0.5, 0.05), (0.05, 0.6, 0.15))
+    clearance = np.stack([np.abs(t - 0.6) + 0.012, np.full(len(t), 0.3)], axis=1)
+    (t0, l0), (t1, l1), (t2, l2), (t3, l3) = manoeuvre_times(rec, [far, near][::-1], clearance)
+    assert (t0, l0) == (0.0, "start") and (t3, l3) == (pytest.approx(2.0), "end")
+    assert t1 == pytest.approx(0.6, abs=0.0075) and l1 == "closest approach: 1.2 cm to the clamp"
+    assert t2 == pytest.approx(1.0, abs=0.015) and l2 == "passing the clamp"
+    # the box the robot comes closest to is the one passed; a clearance of 0 over frames 40..60 is touched from frame 40
+    clearance = np.stack([np.full(len(t), 0.3), np.where((t >= t[40]) & (t <= t[60]), 0.0, 0.1)], axis=1)
+    times = dict((label, v) for v, label in manoeuvre_times(rec, [near, far], clearance))
+    assert times["touching the far"] == pytest.approx(t[40]) and times["passing the far"] == pytest.approx(0.0, abs=0.015)
+    # no obstacles (or no clearance): mid-trajectory and the trajectory's end
+    assert manoeuvre_times(rec) == [(0.0, "start"), (pytest.approx(1.0), "mid-trajectory"), (pytest.approx(2.0), "end of the trajectory"),
+                                    (pytest.approx(2.0), "end")]
+
+
+def test_a_contact_sheet_labels_its_tiles(record, tmp_path):
+    from PIL import Image
+
+    plain = np.asarray(Image.open(contact_sheet(record, tmp_path / "a.png", [0.5], width=160, height=120)))
+    labelled = np.asarray(Image.open(contact_sheet(record, tmp_path / "b.png", [(0.5, "passing the clamp")], width=160, height=120)))
+    assert plain.shape == labelled.shape == (120, 160, 3)
+    differs = np.argwhere(np.abs(plain.astype(int) - labelled.astype(int)).sum(axis=2) > 60)
+    assert len(differs) > 50 and 15 < differs[:, 0].min() and differs[:, 0].max() < 45  # a second text line under the time

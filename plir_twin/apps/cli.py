@@ -354,10 +354,14 @@ def cmd_landscape(args) -> int:
         check_scheduler(args.scheduler)
     scenario = load_scenario(args.scenario)
     spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
+    from plir_twin.viz.plots import read_trace, write_landscape_figure
+
+    trace = read_trace(args.trace, spec.method, spec.n_vars) if args.trace else None  # before the sweep: a bad file fails at once
     out = Path(args.out) if args.out else Path("renders") / "landscape" / f"{Path(args.scenario).stem}_{args.method}_{args.model}"
     result = run(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, chunk=args.chunk, progress=_bar(quiet=args.json),
                  max_points=args.max_points, log=_warn)
-    result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")]
+    figure, result["figure_note"] = write_landscape_figure(result, out / "landscape.png", trace)
+    result["files"] = [str(out / "landscape.json"), str(out / "checkpoint.jsonl")] + ([str(figure)] if figure else [])
     if args.json:
         print(_dumps(result))
         return 0
@@ -370,6 +374,8 @@ def cmd_landscape(args) -> int:
         print(f"  {result['rate_points_per_s']:.1f} points/s over {result['wall_s']:.1f} s")
     for f in result["files"]:
         print(f"  {f}")
+    if result["figure_note"]:
+        print(f"  {result['figure_note']}")
     return 0
 
 
@@ -478,6 +484,16 @@ def cmd_render(args) -> int:
                         title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)",
                         progress=_bar(), jumper=scenario.jumper if scenario else None)
     print(f"wrote {path}")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from plir_twin.apps.view import run
+
+    if args.speed <= 0:
+        raise UsageError(f"--speed must be > 0, got {args.speed:g}")
+    frames = run(args.source, _params(args), args.camera, loop=not args.once, speed=args.speed, scenario=args.scenario)
+    print(f"plir view: {frames} frames shown")
     return 0
 
 
@@ -649,6 +665,7 @@ def _add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
     land.add_argument("--chunk", type=int, help=argparse.SUPPRESS)
     land.add_argument("--max-points", type=int, default=MAX_GRID_POINTS, metavar="N",
                       help=f"refuse a grid of more than N points (default {MAX_GRID_POINTS:,}; the count is checked before anything runs)")
+    land.add_argument("--trace", metavar="FILE.json", help="Nelder-Mead evaluations to draw on the figure (plir optimise --json output)")
     land.add_argument("--json", action="store_true", help="machine-readable output")
     land.set_defaults(func=cmd_landscape)
 
@@ -690,6 +707,20 @@ def _add_render_parser(sub, common: argparse.ArgumentParser) -> None:
     ren.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
     ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
     ren.set_defaults(func=cmd_render)
+
+
+def _add_view_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir view`` subcommand."""
+    view = sub.add_parser("view", help="replay a record (or a simulated scenario) in real time in MuJoCo's viewer (needs a display)",
+                          parents=[common])
+    view.add_argument("source", metavar="RECORD.npz|SCENARIO", help="record.npz from plir solve/simulate/optimise --out, or a scenario file "
+                      "(solved and simulated on the closed-loop twin first)")
+    view.add_argument("--scenario", help="scenario file whose obstacles are drawn (with a record)")
+    view.add_argument("--camera", choices=("side", "oblique", "follow"), default="side",
+                      help="the scene's fixed camera the viewer starts on (default side: the line horizontal; Esc frees it)")
+    view.add_argument("--speed", type=_finite, default=1.0, help="playback speed, 1 = real time (default 1)")
+    view.add_argument("--once", action="store_true", help="play once and close (default: loop until the window is closed)")
+    view.set_defaults(func=cmd_view)
 
 
 def _add_identify_parser(sub) -> None:
@@ -743,6 +774,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_parser(sub, common)
     _add_reproduce_parser(sub, common)
     _add_render_parser(sub, common)
+    _add_view_parser(sub, common)
     _add_identify_parser(sub)
     _add_demo_parser(sub, common)
     return ap

@@ -7,9 +7,10 @@
   (Figure 6.13); the contact sheet spans the manoeuvre, ending on the cable, and metrics.json gives the
   distance from the simulated gripper's final centre to the cable's centre line.
 
-Each writes the video (side and following cameras), a contact sheet, figures of angles, velocities,
-torques and currents with commanded, simulated and "actual" curves, the actual lab log, metrics.json
-and report.md with its numbers beside the dissertation's. "Actual" is the lab stand-in
+Each writes the video (side and following cameras), a contact sheet (start, passing the obstacle, closest
+approach, end: instants of its own manoeuvre, not Figures 6.4-6.7's times of the 1.8 s lab test), figures of
+angles, velocities, torques and currents with commanded, simulated and "actual" curves, the actual lab log,
+metrics.json and report.md with its numbers beside the dissertation's. "Actual" is the lab stand-in
 (:mod:`plir_twin.sim.labstandin`) unless a real log is given with ``actual``; every output says which.
 Until the planner exists, the clamp manoeuvre uses the waypoints the dissertation's solver produced.
 """
@@ -21,15 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
+from plir_twin.apps.pipeline import SIM_NOTE, manoeuvre_sheet, run_manoeuvre, sheet_sentence, write_results
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path
 from plir_twin.tables import markdown_table
 
 SCENARIOS = data_path("scenarios")
-SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)  # Figures 6.4-6.7
-#: Figure 6.13 gives no times: the jumper's sheet shows the start, a third and two thirds of the trajectory, and the end.
-SHEET_FRACTIONS = (1 / 3, 2 / 3)
 
 CASES = {
     "clamp_full": {
@@ -41,7 +39,7 @@ CASES = {
         "dissertation": {"interval_times_s": [0.6, 0.7, 0.4], "duration_s": 1.8, "box_violated": None},
     },
     "jumper": {
-        "scenario": "jumper.toml", "model": "full", "section": "6.2", "sheet_times": None,
+        "scenario": "jumper.toml", "model": "full", "section": "6.2",
         "dissertation": {"interval_times_s": None, "duration_s": None, "box_violated": None},
     },
 }
@@ -71,18 +69,6 @@ def _violates_box(scenario, sim):
         return None
     lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
     return bool(any(_inside(sim.ee_path, a, b).any() for a, b in zip(lo, hi)))
-
-
-def _sheet_times(case: dict, sim) -> tuple[float, ...]:
-    """The contact sheet's times (s from the record's start): the case's, else the start, the trajectory at
-    :data:`SHEET_FRACTIONS` and the end (the record's trajectory window)."""
-    times = case.get("sheet_times", SHEET_TIMES)
-    if times is not None:
-        return times
-    t0 = float(sim.time_s[0])
-    a, b = sim.trajectory_window_s if sim.trajectory_window_s is not None else (t0, float(sim.time_s[-1]))
-    inner = tuple(round(a - t0 + f * (b - a), 2) for f in SHEET_FRACTIONS)
-    return (0.0, *inner, round(float(sim.time_s[-1]) - t0, 2))
 
 
 def _to_cable(scenario, sim) -> float:
@@ -132,7 +118,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     from plir_twin.params import Params
     from plir_twin.scenario import load
     from plir_twin.sim.evaluator import evaluator
-    from plir_twin.viz.render import contact_sheet, render_video
+    from plir_twin.viz.render import render_video
 
     if name not in CASES:
         raise ScenarioError(f"unknown reproduction {name!r} (one of {', '.join(CASES)}, or all)")
@@ -152,9 +138,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     log(f"[{name}] video and contact sheet")
     videos = [render_video(sim, out / f"video_{cam}.mp4", p, scenario.obstacles, cam, title=title, note=SIM_NOTE,
                            progress=progress, jumper=scenario.jumper) for cam in ("side", "follow")]
-    times = _sheet_times(case, sim)
-    sheet = contact_sheet(sim, out / "contact_sheet.png", times, p, scenario.obstacles, "side",
-                          title=f"{scenario.name}: t = {', '.join(f'{t:g}' for t in times)} s", note=SIM_NOTE, jumper=scenario.jumper)
+    sheet, sheet_times = manoeuvre_sheet(r, out / "contact_sheet.png", p, scenario.name, jumper=scenario.jumper)
     twin = {
         "interval_times_s": r.opt.record.interval_times_s.tolist(),
         "duration_s": sim.duration_s,
@@ -169,6 +153,8 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     if scenario.jumper is not None:
         twin["final_gripper_to_cable_m"] = _to_cable(scenario, sim)
     metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
-               "twin": twin, "dissertation": case["dissertation"]}
+               "twin": twin, "dissertation": case["dissertation"],
+               "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
     files = videos + [sheet] + r.figures
-    return write_results(out, metrics, _report(name, case, scenario, r, twin, model_word, files, actual), files, t0)
+    report = _report(name, case, scenario, r, twin, model_word, files, actual) + f"\n{sheet_sentence(sheet_times)}\n"
+    return write_results(out, metrics, report, files, t0)
