@@ -120,7 +120,103 @@ def ito_case(model: str, out: Path, p: Params, step: float) -> dict:
         "baseline_violated": [k for k, v in opt.baseline.limit_ratio.items() if v > 1.0],
         "reduction": opt.reduction,
         "cost_reduction": 1.0 - opt.cost_C / opt.baseline.charge_penalised_C,
+        "optimum_penalty_C": float(sum(opt.record.penalties_C.values())),
+        "optimum_limit_ratio": dict(opt.record.limit_ratio),
+        "grid": {"axes": axes.tolist(), "violated": feasible.tolist(), "values": np.where(np.isfinite(z), z, -1.0).tolist()},
     }
+
+
+def _boundary_cells(axes: np.ndarray, feasible: np.ndarray) -> np.ndarray:
+    """(k, 2) interval times of the limit boundary: feasible grid points with an infeasible 4-neighbour."""
+    ok = feasible > 0.5
+    edge = np.zeros_like(ok)
+    edge[1:, :] |= ~ok[:-1, :]
+    edge[:-1, :] |= ~ok[1:, :]
+    edge[:, 1:] |= ~ok[:, :-1]
+    edge[:, :-1] |= ~ok[:, 1:]
+    i, j = np.nonzero(ok & edge)
+    return np.column_stack([axes[i], axes[j]])
+
+
+def _boundary_gap(a: np.ndarray, b: np.ndarray) -> dict:
+    """How far one landscape's limit boundary lies from the other's: for every boundary point of each, the distance
+    (s, in the (r_0, r_1) plane) to the nearest boundary point of the other; mean, median and 90th percentile."""
+    if not len(a) or not len(b):
+        return {"mean": None, "median": None, "p90": None, "points": [len(a), len(b)]}
+    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    both = np.concatenate([d.min(axis=1), d.min(axis=0)])
+    return {"mean": float(both.mean()), "median": float(np.median(both)), "p90": float(np.percentile(both, 90)), "points": [len(a), len(b)]}
+
+
+def _local_minima(axes: np.ndarray, z: np.ndarray) -> list[list[float]]:
+    """Grid points lower than all eight neighbours (strict local minima of J^P on the grid)."""
+    n = len(axes)
+    found = []
+    for i in range(n):
+        for j in range(n):
+            nb = [z[a, b] for a in range(max(i - 1, 0), min(i + 2, n)) for b in range(max(j - 1, 0), min(j + 2, n)) if (a, b) != (i, j)]
+            if np.isfinite(z[i, j]) and all(z[i, j] < v for v in nb if np.isfinite(v)):
+                found.append([float(axes[i]), float(axes[j])])
+    return found
+
+
+def congruity(ito_id: dict, ito_full: dict, clamp: dict | None) -> dict:
+    """Section 4.4's congruity of the closed-loop and ID models on the default twin, measured (the issue's targets:
+    optima within 0.15 s per interval, close limit boundaries, one distinct minimum, no penalty at the optimum)."""
+    axes = np.array(ito_id["grid"]["axes"])
+    f_id, f_full = np.array(ito_id["grid"]["violated"]), np.array(ito_full["grid"]["violated"])
+    z = np.array(ito_full["grid"]["values"], float)
+    z[z < 0] = np.nan
+    minima = _local_minima(axes, z)
+    g = ito_full["global_min_r"]
+    out = {
+        "trajectory_1_optima_gap_s": [abs(a - b) for a, b in zip(ito_full["optimiser_r"], ito_id["optimiser_r"])],
+        "boundary_gap_s": _boundary_gap(_boundary_cells(axes, f_full), _boundary_cells(axes, f_id)),
+        "violation_disagreement": float(np.mean(f_id != f_full)),
+        "closed_loop_local_minima": minima,
+        "closed_loop_grid_min_on_edge": bool(min(g) <= axes[0] + 1e-9 or max(g) >= axes[-1] - 1e-9),
+        "closed_loop_optimum_penalty_C": ito_full["optimum_penalty_C"],
+        "closed_loop_evaluations": ito_full["evaluations"],
+    }
+    if clamp is not None:
+        out["clamp"] = clamp | {"optima_gap_s": [abs(a - b) for a, b in zip(clamp["full"]["r"], clamp["id"]["r"])]}
+    return out
+
+
+def clamp_case(p: Params) -> dict:
+    """ITO of the dissertation's clamp waypoints (clamp.toml, Section 6.1.1) on both models."""
+    sc = load(SCENARIOS / "clamp.toml")
+    out = {}
+    for model in ("id", "full"):
+        opt = optimise(sc, "ito", model, p)
+        out[model] = {"r": opt.record.interval_times_s.tolist(), "cost_C": opt.cost_C, "charge_C": opt.record.charge_C,
+                      "evaluations": opt.evaluations, "penalty_C": float(sum(opt.record.penalties_C.values()))}
+    return out
+
+
+def _congruity_rows(c: dict) -> list[list[str]]:
+    fmt = lambda r: ", ".join(f"{v:.2f}" for v in r)  # noqa: E731
+    b = c["boundary_gap_s"]
+    rows = [
+        ["trajectory 1: closed-loop vs ID ITO optimum, per interval [s]", "within 0.1 (both [1.2-1.3, 0.6-0.7])", fmt(c["trajectory_1_optima_gap_s"])],
+        ["limit boundaries, closed loop vs ID: distance to the other's nearest point, median / mean / 90th pct [s]", "\"almost identical\"",
+         f"{b['median']:.2f} / {b['mean']:.2f} / {b['p90']:.2f} ({b['points'][0]} and {b['points'][1]} boundary points)"
+         if b["mean"] is not None else "no boundary in one of them"],
+        ["grid points where the models disagree on a violation", "-", f"{c['violation_disagreement']:.0%}"],
+        ["closed-loop landscape: strict local minima on the grid", "one (continuous, distinct minimum)",
+         f"{len(c['closed_loop_local_minima'])}: " + "; ".join(fmt(m) for m in c["closed_loop_local_minima"][:6])],
+        ["closed-loop grid minimum on the grid's edge", "no", "yes" if c["closed_loop_grid_min_on_edge"] else "no"],
+        ["closed-loop optimum: limit penalty [C]", "0 (no limit exceeded)", f"{c['closed_loop_optimum_penalty_C']:.2f}"],
+        ["closed-loop ITO evaluations", "32 iterations", str(c["closed_loop_evaluations"])],
+    ]
+    if "clamp" in c:
+        k = c["clamp"]
+        rows += [
+            ["clamp: ITO optimum, ID model [s]", "-", f"{fmt(k['id']['r'])} ({k['id']['cost_C']:.2f} C)"],
+            ["clamp: ITO optimum, closed loop [s]", "[0.7, 0.6, 0.5] (Simulink, Section 6.1.1)", f"{fmt(k['full']['r'])} ({k['full']['cost_C']:.2f} C)"],
+            ["clamp: closed-loop vs ID optimum, per interval [s]", "-", fmt(k["optima_gap_s"])],
+        ]
+    return rows
 
 
 def _local_minimum_note(case: dict) -> str:
@@ -128,10 +224,8 @@ def _local_minimum_note(case: dict) -> str:
         return ""
     return (f"On the closed-loop model Nelder-Mead stopped in a local minimum: J^P = {case['optimiser_C']:.2f} C at "
             f"r = {', '.join(f'{v:.2f}' for v in case['optimiser_r'])} s against the grid's {case['global_min_C']:.2f} C at "
-            f"r = {', '.join(f'{v:.2f}' for v in case['global_min_r'])} s. That landscape is rough: most of it violates the torque "
-            "limit (the closed-loop torque includes the static-friction break-away, 19.5 N m on the arms, on top of gravity), so "
-            "the penalties make steps and islands a simplex can settle between, as the dissertation feared for its Simulink model "
-            "(Section 4.2.2).")
+            f"r = {', '.join(f'{v:.2f}' for v in case['global_min_r'])} s (a simplex can settle on a penalty step, as the "
+            "dissertation feared for its Simulink model, Section 4.2.2).")
 
 
 def main(argv=None) -> int:
@@ -144,6 +238,7 @@ def main(argv=None) -> int:
         "ito_id": ito_case("id", out, p, step),
         "ito_full": ito_case("full", out, p, step),
     }
+    m["congruity"] = congruity(m["ito_id"], m["ito_full"], None if args.quick else clamp_case(p))
     saved = m["tro_2"]["baseline_C"] - m["tro_2"]["optimum_C"]
     ito2 = optimise(load(SCENARIOS / "tro_trajectory_2.toml"), "ito", "id", p)
     m["online"] = {
@@ -179,6 +274,7 @@ def main(argv=None) -> int:
         ["closed-loop / ID optimum cost", f"{df['optimiser_C'] / di['optimiser_C']:.1f}", f"{fi['optimiser_C'] / ii['optimiser_C']:.1f}"],
     ]
     on = m["online"]
+    quick_note = " The clamp is left out with --quick." if args.quick else ""
     report = f"""# Chapter 4 on the twin: TRO, ITO, Tables 4.1 and 4.2
 
 Everything here is computed on the twin ({NOTE}). The dissertation's numbers come from its ID and
@@ -206,11 +302,18 @@ Within 2% of the grid's minimum: ID {ii['within_2pct_of_grid_min']}, closed loop
 (the grid is {ii['grid_step_s']} s, so the optimiser may also beat it). {_local_minimum_note(fi)}
 Figures: ito_id.png, ito_full.png (the dash-dotted line is the limit boundary: inside it no limit is violated).
 
-Why the closed loop differs: the twin's closed loop is the Table A.3/A.4 PID on a plant with friction,
-backlash and the reflected motor inertia; its torque (k_phi r i) includes the current that overcomes static
-friction and the spikes the derivative gain makes, so it crosses the 33 N m torque limit in many more places
-than the ID model, and J^P's penalties shape its landscape. The dissertation found the two optima equal within
-0.1 s with the closed-loop cost about three times the ID cost.
+## Congruity of the two models (Section 4.4), default parameters
+
+{table(["quantity", "dissertation", "twin"], _congruity_rows(m["congruity"]))}
+
+How it is measured: a landscape's limit boundary is its grid points within the limits that have a neighbour (r_0 or
+r_1 one step away) outside them; the gap is each boundary point's distance to the other landscape's nearest one; the local minima are grid points below all eight neighbours.{quick_note} Both models check the gearbox torque limit on the same quantity
+(the load through the gear mesh: on the commanded path in the ID model, averaged over the frames along the
+simulated path in the closed loop) and eq. 2.21 on the commanded speed. The closed loop's speed boundary lies at
+longer first intervals than the ID model's because the motors' friction (Table A.1: 0.0171 N m Coulomb and
+5.71e-5 N m s/rad at the motor, about 2.4 A at 1 rad/s on an arm joint) draws current whose IR drop the
+frictionless ID model does not see; the dissertation found the two optima equal within 0.1 s (Table 4.2), with the
+closed-loop cost about three times the ID cost.
 
 ## Online vs offline (Section 4.3.3)
 
