@@ -143,3 +143,25 @@ def test_run_same_seed_same_log_other_seed_other_noise(command, standin_log):
     other = labstandin.run(command, seed=12)
     assert not np.array_equal(other.meas_rad, standin_log.meas_rad)
     np.testing.assert_array_equal(other.cmd_rad, standin_log.cmd_rad)  # the command does not depend on the seed
+
+
+def test_stand_in_summaries_count_packet_drop_spikes_the_lag_and_the_windup():
+    """The clamp at Section 6.1.1's interval times: the ideal twin has no isolated one-frame current spikes, the
+    stand-in's dropped packets make some (1% of frames, one joint each, up to +-5 A); every joint of both starts
+    moving after its command does (static friction, Section 6.1.1), by less than 0.3 s; the summaries' percentiles
+    are ordered and the fraction under 5 A is between 0 and 1."""
+    from plir_twin.sim.closed_loop import simulate
+
+    command = solve(from_waypoints([(0, 0, 0.15), (0, 0.08, 0.23), (0, 0.08, 0.55), (0, 0, 0.6)], interval_times=[0.7, 0.6, 0.5])).command
+    sim = simulate(command)
+    lab = labstandin.record_from_log(labstandin.run(command), gripper="front")
+    win = sim.trajectory_window_s
+    s_sim, s_lab = labstandin.current_summary(sim, win), labstandin.current_summary(lab, win)
+    assert s_sim["isolated_spikes"] == 0 < s_lab["isolated_spikes"]
+    for s in (s_sim, s_lab):
+        assert s["median_A"] <= s["p75_A"] <= s["p90_A"] <= s["p95_A"] <= s["max_A"]
+        assert 0.0 <= s["under_5A"] <= 1.0
+    for rec in (sim, lab):
+        lags = labstandin.breakaway_lag_s(rec, win[0])
+        assert all(lag is not None and 0.0 < lag < 0.3 for lag in lags), lags
+    assert len(labstandin.hold_windup_A(sim, win[1])) == 4

@@ -59,3 +59,58 @@ def window_charge(log: LabLog, window: tuple[float, float], component_current_A:
     from plir_twin.sim.dynamics import charge
 
     return charge(log.time_s, log.battery_current_A, component_current_A, window)
+
+
+#: Section 2.6.2: the total actuator current "is usually under 5 A (based on experimental results presented in Chapter 6)".
+USUAL_CURRENT_A = 5.0
+
+
+def current_summary(record: TrajectoryRecord, window: tuple[float, float]) -> dict:
+    """The total actuator current (sum of |I| over the joints, I_C excluded) over ``window``: median, 75th, 90th and
+    95th percentile, maximum, and the fraction of frames under :data:`USUAL_CURRENT_A` (Section 2.6.2's "usually
+    under 5 A"); plus the isolated spikes: frames more than 3 A above both neighbours (a dropped packet's
+    erroneous set-point lasts one frame, Section 6.1.1)."""
+    t = record.time_s
+    w = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
+    total = np.abs(np.asarray(record.current, float)).sum(axis=1)[w]
+    inner = total[1:-1]
+    spikes = int(np.sum((inner - total[:-2] > 3.0) & (inner - total[2:] > 3.0))) if len(total) > 2 else 0
+    pct = np.percentile(total, [50, 75, 90, 95]) if len(total) else np.full(4, np.nan)
+    return {
+        "median_A": float(pct[0]), "p75_A": float(pct[1]), "p90_A": float(pct[2]), "p95_A": float(pct[3]),
+        "max_A": float(total.max()) if len(total) else float("nan"),
+        "under_5A": float(np.mean(total < USUAL_CURRENT_A)) if len(total) else float("nan"),
+        "isolated_spikes": spikes,
+    }
+
+
+def breakaway_lag_s(record: TrajectoryRecord, trajectory_start_s: float, threshold_rad: float = 0.01) -> list[float | None]:
+    """Per joint, how long after the trajectory starts the measured (or simulated) angle first moves ``threshold_rad``
+    from its start value, against when the command does: the static-friction lag of Section 6.1.1 (None: never)."""
+    t = record.time_s
+    cmd = np.asarray(record.signals["theta_cmd"], float) if "theta_cmd" in record.signals else None
+    out = []
+    k0 = int(np.searchsorted(t, trajectory_start_s - 1e-9))
+    for j in range(record.theta.shape[1]):
+        moved = np.flatnonzero(np.abs(record.theta[k0:, j] - record.theta[k0, j]) > threshold_rad)
+        if not moved.size:
+            out.append(None)
+            continue
+        lead = 0.0
+        if cmd is not None:
+            c = np.flatnonzero(np.abs(cmd[k0:, j] - cmd[k0, j]) > threshold_rad)
+            lead = float(t[k0 + c[0]]) if c.size else float(t[k0])
+        out.append(float(t[k0 + moved[0]]) - lead)
+    return out
+
+
+def hold_windup_A(record: TrajectoryRecord, trajectory_end_s: float) -> list[float]:
+    """Per joint, how much the current's magnitude grows over the final hold (mean over its last 0.3 s less its first
+    0.3 s): the integrator wind-up against static friction at the end set-point (Section 6.1.1)."""
+    t = record.time_s
+    cur = np.abs(np.asarray(record.current, float))
+    first = (t > trajectory_end_s) & (t <= trajectory_end_s + 0.3)
+    last = t >= t[-1] - 0.3
+    if not first.any() or not last.any():
+        return [0.0] * cur.shape[1]
+    return (cur[last].mean(axis=0) - cur[first].mean(axis=0)).tolist()
