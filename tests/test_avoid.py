@@ -3,6 +3,7 @@ import json
 import mujoco
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from plir_twin.model.mjcf import build_model
 from plir_twin.plan.avoid import OK, avoid
@@ -46,7 +47,7 @@ def test_the_line_is_an_obstacle_for_the_detached_gripper_away_from_it():
 
 
 def test_clamp_is_avoided_with_a_checked_trajectory():
-    sc = load("experiments/scenarios/clamp_avoid.toml")
+    sc = load(ROOT / "experiments" / "scenarios" / "clamp_avoid.toml")
     (man,) = avoid(sc)
     assert man.status == OK and man.collision is None
     w = man.waypoints
@@ -98,7 +99,7 @@ def test_avoid_cli(plir, tmp_path):
 
 
 def test_simulated_path_is_checked_too_and_solve_honours_avoidance(plir):
-    sc = load("experiments/scenarios/clamp_avoid.toml")
+    sc = load(ROOT / "experiments" / "scenarios" / "clamp_avoid.toml")
     (man,) = avoid(sc, check_with=ClosedLoopEvaluator())
     assert man.simulated is not None and man.simulated.model == "full"
     assert CollisionChecker(sc.obstacles).first_collision(man.simulated) is None or man.status != OK

@@ -6,7 +6,7 @@ import stat
 
 import numpy as np
 import pytest
-from conftest import RecordingProgress
+from conftest import ROOT, RecordingProgress
 
 from plir_twin.scenario import Box, from_waypoints
 from plir_twin.sim.closed_loop import Options, simulate
@@ -117,7 +117,7 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     from plir_twin.scenario import load
     from plir_twin.sim.labstandin import run as stand_in
 
-    scenario = load("experiments/scenarios/jumper.toml")
+    scenario = load(ROOT / "experiments" / "scenarios" / "jumper.toml")
     # any log in the format works as "actual"; a malformed one is refused with its line and column
     cmd = solve(scenario.__class__(**{**scenario.__dict__, "interval_times": (1.2, 0.6)}))
     real = stand_in(cmd)

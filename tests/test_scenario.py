@@ -1,4 +1,5 @@
 import pytest
+from conftest import ROOT
 
 from plir_twin.exceptions import ScenarioError
 from plir_twin.scenario import load
@@ -168,7 +169,7 @@ def test_the_jumper_scene_draws_the_cable_the_final_waypoint_reaches():
     from plir_twin.model.mjcf import add_jumper, add_obstacle, build_spec
     from plir_twin.sim import simulate, solve
 
-    scenario = load("experiments/scenarios/jumper.toml")
+    scenario = load(ROOT / "experiments" / "scenarios" / "jumper.toml")
     assert scenario.waypoints[-1].tolist() == [-0.27, 0.0, 0.5]  # the dissertation's final waypoint
     j = scenario.jumper
     spec = build_spec()
