@@ -76,6 +76,9 @@ def test_avoid_cli(plir, tmp_path):
     for key in ("gripper", "waypoints", "path_length_m", "astar_length_m", "plan_s", "status", "collision", "duration_s", "charge_C"):
         assert key in m
     assert m["status"] == "ok" and m["collision"] is False
+    c = m["clearance"]["commanded"]  # 2 cm asked: the re-plans come within a millimetre of it, and say so
+    assert c["obstacle"] == "suspension clamp" and 0.015 < c["distance_m"] and c["line"]["distance_m"] > 0
+    assert (c["distance_m"] >= 0.02) == (m["message"] == "") and "simulated" not in m["clearance"]
     bad = tmp_path / "bad.toml"
     bad.write_text('waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n[[obstacle]]\nmin = [-0.1, -0.1, 0.1]\nmax = [0.05, 0.1, 0.2]\n[avoidance]\nmode = "manual"\n')
     rc, out, err = plir("avoid", bad)

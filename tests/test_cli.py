@@ -172,6 +172,34 @@ def test_optimise_json(plir):
     assert o["method"] == "tro" and o["evaluations"] >= o["iterations"] > 0
     assert o["baseline_charge_C"] > s["charge_C"] and len(o["trace"]) == o["evaluations"]
     assert max(s["limit_ratio"].values()) <= 1.0
+    assert o["success"] is True and o["reason"] == "" and o["cost_C"] <= o["start_cost_C"] and err == ""
+    assert s["clearance"]["commanded"]["distance_m"] is None  # no obstacle in the scenario
+
+
+def test_optimise_exits_3_whenever_unsuccessful_and_every_manoeuvre_json_has_its_clearance(plir, tmp_path):
+    """jumper.toml: the given waypoints cut the pistol grip's corner; ITO bends the spline but cannot keep 2 cm: the result
+    is produced (JSON, --out) and not acceptable, exit 3 with the reason on one line."""
+    rc, out, err = plir("optimise", "experiments/scenarios/jumper.toml", "--method", "ito", "--model", "id", "--json", "--out", tmp_path)
+    assert rc == 3 and len(err.strip().splitlines()) == 1 and err.startswith("plir: optimisation unsuccessful: ")
+    s = json.loads(out)
+    o = s["optimiser"]
+    assert o["success"] is False and o["reason"] and o["reason"] in err and (tmp_path / "record.npz").exists()
+    c = s["clearance"]["commanded"]
+    assert 0.0 < c["distance_m"] < 0.02 and c["obstacle"] == "jumper pistol grip" and c["part"].startswith("front_gripper_")
+    assert "closer than the clearance" in o["reason"] and o["clearance_required_m"] == 0.02
+    # solve: the commanded path at the time-scaled equal ratios goes 10.7 mm into the grip; simulate adds the simulated path
+    rc, out, err = plir("solve", "experiments/scenarios/jumper.toml", "--json")
+    assert rc == 0, err
+    c = json.loads(out)["clearance"]
+    assert c.keys() == {"commanded"} and c["commanded"]["distance_m"] == pytest.approx(-0.0107, abs=5e-4)
+    assert c["commanded"]["line"]["distance_m"] > 0
+    rc, out, err = plir("simulate", "experiments/scenarios/jumper.toml", "--json")
+    assert rc == 0, err
+    s = json.loads(out)
+    c = s["clearance"]
+    assert c["simulated"]["distance_m"] < 0 and c["simulated"]["obstacle"] == "jumper pistol grip"
+    # the commanded path on the rollout's clock: the same minimum, 1 s (the lead-in hold) later than solve's
+    assert c["commanded"]["time_s"] == pytest.approx(0.375 + s["trajectory_window_s"][0], abs=0.02)
 
 
 @pytest.mark.parametrize("where", ["under_a_file", "a_file", "a_directory_in_the_way"])

@@ -134,3 +134,85 @@ def test_qpos_of_maps_the_record_onto_the_full_model(swing):
     for j, name in enumerate(swing.joints):
         np.testing.assert_array_equal(q[:, m.joint(f"{name}_motor").qposadr[0]], swing.theta[:, j])
         np.testing.assert_array_equal(q[:, m.joint(f"{name}_backlash").qposadr[0]], 0.0)
+
+
+# ------------------------------------------------------------------ clearance (plir_twin.plan.clearance)
+# At home the detached (front) gripper is upright on the line at (0, 0, 0.15): its upper roller (radius 28 mm) is centred
+# 12.5 + 2 + 28 = 42.5 mm above the line's axis, so its top is at x = 70.5 mm and it clears the 12.5 mm line by 2 mm; its
+# side plate (x within +-110 mm, z within +-40 mm) has its inner face 0.6 x 30 = 18 mm to the side of the centre.
+ABOVE = Box("above", (0.1, -0.01, 0.14), (0.2, 0.01, 0.16))
+
+
+def test_distances_at_home_are_the_hand_computed_ones():
+    from plir_twin.plan.clearance import ClearanceChecker
+
+    c = ClearanceChecker([ABOVE])
+    d = c.distances_at(_home(c))
+    assert d[("front_gripper_plate", "above")] == pytest.approx(0.018 - 0.010, abs=1e-9)  # beside the box, across y
+    assert d[("front_gripper_roller_up", "above")] == pytest.approx(0.1 - 0.0705, abs=1e-9)  # under it
+    assert min(v for (_, o), v in d.items() if o == "above") == pytest.approx(0.008, abs=1e-9)
+    assert d[("front_gripper_roller_up", "line")] == pytest.approx(0.002, abs=1e-9)
+    assert not any(p.startswith("rear_gripper_") and o == "line" for p, o in d)  # the grip is no clearance
+    ends = c.distances_at(_home(c), on_line_ends=True)
+    assert not any(p.startswith("front_gripper_") and o == "line" for p, o in ends)  # taking hold of the line
+    inside = ClearanceChecker([Box("into", (0.0655, -0.01, 0.14), (0.2, 0.01, 0.16))]).distances_at(_home(c))
+    assert inside[("front_gripper_roller_up", "into")] == pytest.approx(-0.005, abs=1e-5)  # 5 mm into the roller: negative
+
+
+def test_clearance_poses_are_the_upright_gripper_of_the_model(swing):
+    from plir_twin.model.mjcf import upright_detached_gripper
+    from plir_twin.plan.clearance import ClearanceChecker, record_qpos
+
+    c = ClearanceChecker([])
+    q = record_qpos(c.model, swing)
+    pos, mat = c.poses(q)
+    d = mujoco.MjData(c.model)
+    for k in (0, len(q) // 3, len(q) - 1):
+        d.qpos[:] = q[k]
+        mujoco.mj_kinematics(c.model, d)
+        upright_detached_gripper(c.model, d, "front")
+        np.testing.assert_allclose(pos[k], d.geom_xpos[c.geoms], atol=1e-12)
+        np.testing.assert_allclose(mat[k].reshape(-1, 9), d.geom_xmat[c.geoms], atol=1e-12)
+
+
+def test_path_clearance_is_the_smallest_distance_of_every_frame_and_fcl_agrees(swing):
+    """The pruned search returns the minimum of the brute-force per-frame distances; python-fcl's signed distance of the
+    same part (a box or capsule part here) at that frame agrees to 0.1 mm."""
+    import fcl
+
+    from plir_twin.plan.clearance import ClearanceChecker, grip_zone, record_qpos
+
+    k = len(swing.time_s) // 2
+    probe = _cube("probe", swing.ee_path[k] + [0.0, 0.09, 0.0], half=0.03)
+    c = ClearanceChecker([probe])
+    pc = c.path(swing)
+    q, zone = record_qpos(c.model, swing), grip_zone(swing)
+    brute = [(v, i, key) for i in range(len(q)) for key, v in c.distances_at(q[i], bool(zone[i])).items()]
+    boxes = min(b for b in brute if b[2][1] == "probe")
+    line = min(b for b in brute if b[2][1] == "line")
+    assert pc.obstacles.distance_m == pytest.approx(boxes[0], abs=1e-12) and pc.obstacles.part == boxes[2][0]
+    assert pc.obstacles.time_s == pytest.approx(swing.time_s[boxes[1]] - swing.time_s[0])
+    assert pc.line.distance_m == pytest.approx(line[0], abs=1e-12) and pc.line.obstacle == "line"
+    assert 0.0 < pc.obstacles.distance_m < 0.1
+    f = CollisionChecker([probe])
+    f._pose(q[boxes[1]])
+    g = next(g for g in f.geoms if f.names[g] == boxes[2][0])
+    ref = fcl.distance(f.objects[g], f.obstacles[1][1], fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult())
+    if f.model.geom_type[g] != mujoco.mjtGeom.mjGEOM_CYLINDER:  # python-fcl 0.7's cylinder distances are off by up to 2 cm
+        assert ref == pytest.approx(pc.obstacles.distance_m, abs=1e-4)
+    # no box: nothing to measure against, the line still measured
+    free = ClearanceChecker([]).path(swing)
+    assert free.obstacles.as_dict() == {"distance_m": None, "time_s": None, "part": None, "obstacle": None}
+    assert free.line.distance_m == pytest.approx(pc.line.distance_m)
+    assert free.shortfall(0.02) == 0.0 and pc.shortfall(1.0) == pytest.approx(1.0 - pc.obstacles.distance_m)
+
+
+def test_a_box_through_the_path_gives_a_negative_clearance_and_the_words_say_so(swing):
+    from plir_twin.plan.clearance import ClearanceChecker
+
+    k = len(swing.time_s) // 2
+    pc = ClearanceChecker([_cube("probe", swing.ee_path[k], half=0.03)]).path(swing)
+    assert pc.obstacles.distance_m < -0.01 and pc.obstacles.part.startswith("front_gripper_")
+    (why,) = pc.problems(0.02, "commanded")
+    assert why.startswith("the commanded path collides: -") and "20 mm required" in why
+    assert pc.as_dict()["line"].keys() == {"distance_m", "time_s", "part"}

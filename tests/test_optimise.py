@@ -49,3 +49,68 @@ def test_bad_optimiser_input():
         optimise(from_waypoints(TRAJ1), "ito", x0=[0.1, 0.5])
     with pytest.raises(ScenarioError, match="method must be"):
         Objective(from_waypoints(TRAJ1), "sgd", IDModelEvaluator())
+
+
+# ------------------------------------------------------------------ guardrails (plir_twin.optimise.guard)
+def test_an_infeasible_start_is_replaced_by_the_baseline_and_the_result_is_judged():
+    """ito_trajectory_1 gives r = [1.3, 0.6] s; the default start 0.4, 0.4 s breaks a limit, so the simplex starts at the
+    scenario's (time-scaled baseline's) interval times, and the result is feasible and no costlier."""
+    from plir_twin.scenario import load
+
+    res = optimise(load("experiments/scenarios/ito_trajectory_1.toml"), "ito", "id")
+    assert res.trace[0].x == [0.4, 0.4] and res.trace[0].violated  # the given start, evaluated and refused
+    assert res.given_start == [0.4, 0.4] and res.start.x == pytest.approx([1.3, 0.6]) and res.start.feasible
+    assert res.success and res.reason == "" and res.start_note == ""
+    assert res.cost_C <= res.start.cost_C and max(res.record.limit_ratio.values()) <= 1.0
+    o = res.summary()["optimiser"]
+    assert o["success"] is True and o["reason"] == "" and o["start_cost_C"] == res.start.cost_C and o["cost_C"] == res.cost_C
+    assert res.summary()["clearance"]["commanded"]["distance_m"] is None  # no obstacle
+    assert res.summary()["clearance"]["commanded"]["line"]["distance_m"] > 0.005
+
+
+def test_a_bound_the_cost_falls_towards_is_reported():
+    """The ID optimum of trajectory 1 lies near r = (0.67, 0.43) s: with bounds [0.3, 0.5] s the first interval ends on
+    its upper bound and the probe 1% inside costs more; no start inside breaks no limit either."""
+    res = optimise(from_waypoints(TRAJ1), "ito", "id", bounds=(0.3, 0.5))
+    assert not res.success
+    assert "interval 1 at its upper bound 0.5 s, where the cost still falls: a bound reached" in res.reason
+    assert res.reason.startswith("no feasible start found") and "speed limit broken" in res.reason
+    assert res.x[0] == 0.5
+
+
+def test_the_clearance_is_a_constraint_of_ito():
+    """jumper.toml's waypoints cut the pistol grip's corner at equal ratios (10.7 mm deep): ITO without the constraint
+    keeps that shape; with 5 mm asked, a longer first interval bends the spline clear of it."""
+    from dataclasses import replace
+
+    from plir_twin.scenario import load
+
+    sc = load("experiments/scenarios/jumper.toml")
+    sc = replace(sc, avoidance=replace(sc.avoidance, clearance=0.005))
+    free = optimise(sc, "ito", "id", clearance=False)
+    kept = optimise(sc, "ito", "id")
+    assert free.best.clearance["commanded"].obstacles.distance_m < -0.01 and not free.success
+    assert "the commanded path collides" in free.reason and "5 mm required" in free.reason
+    c = kept.best.clearance["commanded"].obstacles
+    assert c.distance_m >= 0.005 and c.obstacle == "jumper pistol grip"
+    assert "collides" not in kept.reason and "closer than the clearance" not in kept.reason
+    # the penalty: 1000 C per metre short of the clearance (plus any depth into the line), continuous in the distance
+    assert all(e.clearance_penalty_C >= 1000.0 * max(0.0, 0.005 - e.clearance_m["commanded"]) - 1e-9 for e in kept.trace)
+    assert max(e.clearance_penalty_C for e in kept.trace) > 10.0 and kept.best.cost_C == pytest.approx(kept.record.charge_penalised_C)
+
+
+def test_guard_verdicts():
+    from plir_twin.optimise.guard import Point, best_point, guard, pick_start
+
+    rec = object()
+    good, bad = Point([1.0], 2.0, rec), Point([0.5], 1.5, rec, problems=["speed limit broken (ratio 1.100)"])
+    assert guard(good, good) == (True, "")
+    assert best_point([bad, good]) is good and best_point([bad]) is bad
+    ok, why = guard(good, bad, pushed=["interval 1 at its upper bound 2 s"], converged=False, search_note="max evaluations")
+    assert not ok and why == ("speed limit broken (ratio 1.100); interval 1 at its upper bound 2 s: a bound reached; "
+                              "the search did not converge (max evaluations)")
+    assert guard(bad, Point([1.0], 3.0, rec))[1] == "the cost 3.0000 C is worse than the start's 1.5000 C"
+    points = {0.5: bad, 1.0: good}
+    assert pick_start([0.5, 1.0], points.__getitem__) == (good, "")
+    start, note = pick_start([0.5], points.__getitem__)
+    assert start is bad and note == "no feasible start found (1 tried; the best: speed limit broken (ratio 1.100))"

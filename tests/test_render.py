@@ -67,13 +67,21 @@ def test_figures_have_a_panel_per_joint(record):
 def test_demo_end_to_end(plir, tmp_path):
     """The main job: the automatic clamp pass, front then rear, planned, optimised, simulated, rendered, reported."""
     rc, out, err = plir("demo", "--out", tmp_path)
-    assert rc == 0, err
     # the step lines on stdout; the frames' progress bar only on a terminal (here stderr is a pipe: nothing)
     assert "[3/5] video of the whole pass" in out and "[5/5] metrics and report" in out and "frames" not in out
-    assert err == ""
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     report = (tmp_path / "report.md").read_text()
     front, rear = metrics["manoeuvres"]
+    # everything is written; an ITO that is not successful makes it exit 3 with the reasons on one line
+    failed = [m for m in (front, rear) if not m["optimiser"]["success"]]
+    assert (rc, err == "") == ((3, False) if failed else (0, True)), err
+    for m in failed:
+        assert m["optimiser"]["reason"] in err and len(err.strip().splitlines()) == 1
+    for m in (front, rear):  # each path's clearance, in the JSON and the report
+        for path in ("commanded", "simulated"):
+            c = m["clearance"][path]
+            assert c["obstacle"] == "suspension clamp" and f"{c['distance_m'] * 1000:.1f} mm ({c['part']}" in report
+        assert m["clearance_required_m"] == 0.02
     assert (front["gripper"], rear["gripper"]) == ("front", "rear")
     assert front["waypoints"][0] == [0.0, 0.0, 0.15] and rear["waypoints"][-1] == [0.0, 0.0, 0.15]
     # every number of the report's table is the metrics JSON's
@@ -115,7 +123,13 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     real.source = "hardware log of the test"
     path = real.write(tmp_path / "real.csv")
     rc, out, err = plir("reproduce", "jumper", "--actual", path, "--out-root", tmp_path / "r")
-    assert rc == 0, err
+    # the jumper's waypoints cut the grip's corner: ITO cannot keep the 2 cm clearance, so after writing everything the
+    # reproduction exits 3 with the reason (in metrics.json too)
+    metrics = json.loads((tmp_path / "r" / "jumper" / "metrics.json").read_text())
+    o = metrics["twin"]["optimiser"]
+    assert (rc == 3) == (not o["success"]) and rc in (0, 3), err
+    assert rc == 0 or (err.startswith("plir: jumper: optimisation unsuccessful: ") and len(err.strip().splitlines()) == 1)
+    assert metrics["twin"]["clearance"]["simulated"]["obstacle"] == "jumper pistol grip"
     report = (tmp_path / "r" / "jumper" / "report.md").read_text()
     assert "real.csv (source: hardware log of the test)" in report
     assert not (tmp_path / "r" / "jumper" / "actual_log.csv").exists()

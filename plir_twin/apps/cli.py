@@ -213,6 +213,22 @@ def _with_avoidance(scenario, params):
                    len(scenario.interval_times) != len(man.waypoints) - 1 else scenario.interval_times)
 
 
+def _clearance(scenario, params, commanded, simulated=None) -> dict:
+    """The JSON ``clearance`` of a manoeuvre (plir_twin.plan.clearance): commanded and, for a rollout, simulated."""
+    from plir_twin.plan.clearance import manoeuvre_clearance
+
+    return manoeuvre_clearance(scenario, commanded, simulated, params)
+
+
+def _unsuccessful(summary: dict) -> int:
+    """3 (with the reason on stderr, one line) when the optimiser's result is not acceptable, else 0."""
+    o = summary["optimiser"]
+    if o["success"]:
+        return 0
+    print(f"plir: optimisation unsuccessful: {o['reason']}", file=sys.stderr)
+    return 3
+
+
 # ------------------------------------------------------------------ solve
 def cmd_solve(args) -> int:
     from plir_twin.scenario import load as load_scenario
@@ -221,6 +237,7 @@ def cmd_solve(args) -> int:
     scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
     record = solve(scenario, _params(args))
     summary = record.summary()
+    summary["clearance"] = _clearance(scenario, _params(args), record)
     r = summary["limit_ratio"]
     return _emit(args, summary, record, lambda: [
         f"{scenario.name or scenario.source}: {record.gripper} gripper, {len(record.waypoints)} waypoints, ID model",
@@ -295,6 +312,7 @@ def cmd_simulate(args) -> int:
     record = simulate(command.command, p, options)
     summary = record.summary()
     summary["id_charge_C"] = command.charge_C
+    summary["clearance"] = _clearance(scenario, p, command, record)
     if args.out:
         for path in record.write_outputs(args.out):
             summary.setdefault("files", []).append(str(path))
@@ -324,13 +342,18 @@ def cmd_optimise(args) -> int:
     result = optimise(scenario, args.method, args.model, _params(args))
     summary = result.summary()
     o = summary["optimiser"]
-    return _emit(args, summary, result.record, lambda: [
+    c = summary["clearance"]
+    _emit(args, summary, result.record, lambda: [
         f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == 'id' else 'closed-loop'} model",
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
-        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C); equal intervals {o['baseline_charge_C']:.3f} C: "
-        f"{o['charge_reduction'] * 100:.1f}% less",
+        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); equal intervals "
+        f"{o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
         f"  {o['evaluations']} cost evaluations, {o['iterations']} Nelder-Mead iterations, {o['wall_s']:.2f} s",
+        *(f"  clearance, {path} path: " + ("no obstacle" if v["distance_m"] is None else
+          f"{v['distance_m'] * 1000:.1f} mm ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s)") for path, v in c.items()),
+        f"  {'successful' if o['success'] else 'unsuccessful: ' + o['reason']}",
     ])
+    return _unsuccessful(summary)
 
 
 def _at_least_one(**values) -> None:
@@ -392,6 +415,9 @@ def cmd_avoid(args) -> int:
             print(f"  path {m['path_length_m']:.3f} m (A* {m['astar_length_m']:.3f} m), planned in {m['plan_s'] * 1000:.0f} ms")
         if m["duration_s"] is not None:
             print(f"  trajectory {m['duration_s']:.2f} s, J = {m['charge_C']:.2f} C")
+        for path, v in (m["clearance"] or {}).items():
+            if v["distance_m"] is not None:
+                print(f"  clearance, {path} path: {v['distance_m'] * 1000:.1f} mm ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s)")
         if m["collision"]:
             c = m["collision"]
             print(f"  collision at t = {c['time_s']:.2f} s: {c['part']} with {c['obstacle']} ({c['path']} path)")
@@ -441,16 +467,20 @@ def cmd_reproduce(args) -> int:
     from plir_twin.viz.render import select_backend
 
     select_backend()
-    from plir_twin.apps.reproduce import CASES, run
+    from plir_twin.apps.reproduce import CASES, run, unacceptable
 
     names = list(CASES) if args.name == "all" else [args.name]
     if args.name != "all" and args.name not in CASES:
         raise UsageError(f"unknown reproduction {args.name!r} (one of {', '.join(CASES)}, all)")
     if args.actual and len(names) > 1:
         raise UsageError("--actual takes the log of one manoeuvre: name one reproduction")
+    failed = []
     for name in names:
         m = run(name, Path(args.out_root) / name, _params(args), actual=args.actual, log=print, progress=_bar())
         print(f"{name}: {m['wall_s']:.1f} s; report {Path(args.out_root) / name / 'report.md'}")
+        failed.append(unacceptable(name, m))
+    if any(failed):  # every output written; a result that is not acceptable: status 3
+        raise UnacceptableResult("; ".join(f for f in failed if f))
     return 0
 
 
@@ -629,7 +659,7 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     opt.add_argument("--method", choices=("tro", "ito"), default="ito", help="time ratio or interval time optimisation (default ito)")
     opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
     opt.add_argument("--json", action="store_true", help="machine-readable output")
-    opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here")
+    opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here (also when unsuccessful)")
     opt.set_defaults(func=cmd_optimise)
 
 

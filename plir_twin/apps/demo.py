@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
+from plir_twin.apps.pipeline import SIM_NOTE, clearance_rows, optimiser_json, run_manoeuvre, verdict, write_results
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import scenario_label, scenario_path
 from plir_twin.sim.labstandin import ACTUAL_LABEL
@@ -79,6 +79,9 @@ def _entry(m, r, p) -> dict:
         "commanded_collision": r.hit_commanded.as_dict() if r.hit_commanded else False,
         "simulated_collision": r.hit_simulated.as_dict() if r.hit_simulated else False,
         "evaluations": r.opt.evaluations,
+        "clearance": r.clearance,
+        "clearance_required_m": r.scenario.avoidance.clearance,
+        "optimiser": optimiser_json(r),
     }
 
 
@@ -96,9 +99,13 @@ def _report(scenario, rows: list[dict], files: list) -> str:
             ("commanded path collides", "commanded_collision", hit_text),
             ("simulated path collides", "simulated_collision", hit_text),
         )
-    ])
+    ] + clearance_rows(rows))
     total = sum(e["charge_simulated_C"] for e in rows)
     clearance = CLEARANCE if any(e["commanded_collision"] or e["simulated_collision"] for e in rows) else ""
+    required = f"The clearance asked of every path is {rows[0]['clearance_required_m'] * 1000:.0f} mm from the clamp (`[avoidance] clearance`, " \
+               "a constraint of ITO); the line must not be struck outside the grip zone.\n\n"
+    failed = verdict([(f"{e['gripper']} gripper", e["optimiser"]) for e in rows])
+    clearance = required + clearance + (f"**Not acceptable.** {failed}.\n\n" if failed else "")
     return f"""# {scenario.name}: the demo
 
 **Where the curves come from.** Commanded: the B-splines the optimiser chose. Simulated: the closed-loop twin.
@@ -152,4 +159,10 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
     metrics = {"scenario": scenario_label(SCENARIO.name), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
                "dissertation": DISSERTATION, "manoeuvres": rows}
     files = videos + [sheet] + figures
-    return write_results(out, metrics, _report(scenario, rows, files), files, t0)
+    result = write_results(out, metrics, _report(scenario, rows, files), files, t0)
+    failed = verdict([(f"{e['gripper']} gripper", e["optimiser"]) for e in rows])
+    if failed:  # every output is written; the result is not acceptable (exit 3)
+        from plir_twin.exceptions import UnacceptableResult
+
+        raise UnacceptableResult(f"demo: {failed} (outputs in {out})")
+    return result

@@ -4,8 +4,10 @@ For one manoeuvre: optimise its interval times (ITO, Nelder-Mead) on a model, ta
 command as it is (never re-solved), evaluate it on the ID model (the commanded curves and J) and on
 the closed-loop twin (the simulated ones), play it to the lab stand-in or take a real lab log (the
 "actual" ones), check the commanded and simulated paths for collisions, and draw the comparison
-figures on one clock. The applications then render their videos and write ``metrics.json`` and
-``report.md`` with :func:`write_results`.
+figures on one clock; measure both paths' clearance (:mod:`plir_twin.plan.clearance`). The applications then render
+their videos and write ``metrics.json`` and ``report.md`` with :func:`write_results`; :func:`optimiser_json` and
+:func:`clearance_rows` give every application the same optimiser verdict and clearance rows, and :func:`verdict`
+the one-line reason of the manoeuvres whose optimisation was not successful (the command exits 3 with it).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class ManoeuvreRun:
     actual_label: str
     hit_commanded: Collision | None = None  # first collision of the commanded path (on the simulated clock)
     hit_simulated: Collision | None = None
+    clearance: dict = field(default_factory=dict)  # the JSON clearance: commanded and simulated, on the simulated clock
     figures: list[Path] = field(default_factory=list)
 
     @property
@@ -75,6 +78,7 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     """Optimise, evaluate, play and plot one manoeuvre (see the module docstring); ``model`` is the
     :class:`~plir_twin.sim.evaluator.Evaluator` ITO runs on; figures are ``out/{prefix}{quantity}.png``."""
     from plir_twin.optimise.intervals import optimise
+    from plir_twin.plan.clearance import ClearanceChecker, manoeuvre_clearance
     from plir_twin.plan.collision import CollisionChecker
     from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
     from plir_twin.sim.labstandin import record_from_log
@@ -87,6 +91,7 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     lab, label = _actual(opt.command, params, out, log_name, actual_log)
     run = ManoeuvreRun(scenario, list(scenario.obstacles if boxes is None else boxes), opt, planned, sim, lab,
                        record_from_log(lab, params, scenario.gripper), label)
+    run.clearance = manoeuvre_clearance(ClearanceChecker(run.boxes, params, scenario.gripper), planned, sim)
     if check_collisions:
         checker = CollisionChecker(run.boxes, params, scenario.gripper)
         run.hit_simulated = checker.first_collision(sim)
@@ -96,6 +101,37 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     run.figures = comparison_figures(out, prefix, align(planned, sim), sim, run.actual, title or scenario.name,
                                      f"{SIM_NOTE}; actual: {label}", limits)
     return run
+
+
+def optimiser_json(run: ManoeuvreRun) -> dict:
+    """The optimiser's verdict for metrics.json: ``success``, ``reason``, ``start_cost_C``, ``cost_C``."""
+    o = run.opt
+    return {"method": o.method, "model": o.model, "success": o.success, "reason": o.reason,
+            "start_cost_C": o.start.cost_C if o.start is not None else None, "cost_C": o.cost_C, "evaluations": o.evaluations}
+
+
+def _mm(v: dict) -> str:
+    if v["distance_m"] is None:
+        return "no obstacle"
+    return f"{v['distance_m'] * 1000:.1f} mm ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s)"
+
+
+def clearance_rows(entries: list[dict]) -> list[list[str]]:
+    """Report rows (one column per entry): each path's clearance, the line's, and the optimiser's verdict; each
+    entry has ``clearance`` and ``optimiser`` as :func:`optimiser_json` gives it."""
+    rows = []
+    for path in ("commanded", "simulated"):
+        rows.append([f"clearance, {path} path (min distance to the obstacles)"] + [_mm(e["clearance"][path]) for e in entries])
+        rows.append([f"clearance to the line, {path} path (grip zone excepted)"]
+                    + [_mm({**e["clearance"][path]["line"], "obstacle": "line"}) for e in entries])
+    rows.append(["ITO result"] + ["successful" if e["optimiser"]["success"] else f"unsuccessful: {e['optimiser']['reason']}"
+                                  for e in entries])
+    return rows
+
+
+def verdict(labelled: list[tuple[str, dict]]) -> str:
+    """The one-line reason of the unsuccessful optimisations among (label, optimiser_json) pairs ("" if none)."""
+    return "; ".join(f"{label}: optimisation unsuccessful: {o['reason']}" for label, o in labelled if not o["success"])
 
 
 def write_results(out: Path, metrics: dict, report: str, files: list, t0: float) -> dict:

@@ -8,7 +8,9 @@ Each writes the video (side and following cameras), a contact sheet, figures of 
 torques and currents with commanded, simulated and "actual" curves, the actual lab log, metrics.json
 and report.md with its numbers beside the dissertation's. "Actual" is the lab stand-in
 (:mod:`plir_twin.sim.labstandin`) unless a real log is given with ``actual``; every output says which.
-Until the planner exists, the clamp manoeuvre uses the waypoints the dissertation's solver produced.
+Until the planner exists, the clamp manoeuvre uses the waypoints the dissertation's solver produced. metrics.json and
+report.md carry each path's clearance and the optimiser's verdict (``success``, ``reason``); ``plir reproduce``
+writes every output and then exits 3 where an optimisation was not successful (:func:`unacceptable`).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
+from plir_twin.apps.pipeline import SIM_NOTE, clearance_rows, optimiser_json, run_manoeuvre, verdict, write_results
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path
 from plir_twin.tables import markdown_table
@@ -78,6 +80,7 @@ def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, f
         ("charge J, actual [C]", "not reported", _fmt(twin["charge_actual_C"])),
         ("simulated path violates the box (Figure 6.3)", _fmt(diss["box_violated"]), _fmt(twin["simulated_path_violates_box"])),
     ]
+    rows += [[label, "not reported", value] for label, value in clearance_rows([twin])]
     table = markdown_table(["quantity", f"dissertation (Section {case['section']})", "twin"], rows)
     return f"""# {scenario.name}: reproduction `{name}`
 
@@ -137,8 +140,16 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
         "tracking_rmse_rad": sim.extra["tracking_rmse_rad"],
         "evaluations": r.opt.evaluations,
         "iterations": r.opt.iterations,
+        "clearance": r.clearance,
+        "clearance_required_m": scenario.avoidance.clearance,
+        "optimiser": optimiser_json(r),
     }
     metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
                "twin": twin, "dissertation": case["dissertation"]}
     files = videos + [sheet] + r.figures
     return write_results(out, metrics, _report(name, case, scenario, r, twin, model_word, files, actual), files, t0)
+
+
+def unacceptable(name: str, metrics: dict) -> str:
+    """The one-line reason a reproduction's result is not acceptable ("" when its optimisation succeeded)."""
+    return verdict([(name, metrics["twin"]["optimiser"])])

@@ -7,6 +7,15 @@ trajectory to the limits (Section 2.3.4) and the cost is its charge J (eq. 2.33)
 ITO, interval time optimisation (Section 4.2): the variables are the interval times r
 themselves, not scaled; the cost is J^P (eq. 4.3), J plus penalties for violated limits.
 
+Guardrails (:mod:`plir_twin.optimise.guard`): ``[avoidance] clearance`` is a constraint (a continuous penalty
+on the commanded and, on the closed loop, the simulated path's distance from the boxes, and on any strike of the
+line); the start is checked and, where it breaks a limit or the clearance, replaced by the first feasible one of the
+time-scaled baseline's interval times (clipped into the bounds) and slower versions of them (ITO), or of equal
+ratios and the middle of the bounds (TRO), else reported; the result is the best feasible evaluated point (never
+costlier than the start); ``success`` is true only if it breaks nothing, is not on a bound the cost still falls
+towards (one probe 1% of the span inside each bound it sits on) and the simplex converged, and ``reason`` says
+why not.
+
 The model is an :class:`~plir_twin.sim.evaluator.Evaluator`: the ID model gives J and the limits
 itself; the closed-loop twin rolls the command out (time-scaled on the ID model for TRO, as given for
 ITO) and J and the limit penalties come from that rollout. The cost rule is
@@ -28,10 +37,10 @@ import numpy as np
 from scipy.optimize import minimize
 
 from plir_twin.exceptions import ScenarioError
+from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, broken_limits, guard, pick_start
 from plir_twin.params import Params
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
-from plir_twin.sim.dynamics import LIMITS
 from plir_twin.sim.evaluator import METHODS, Evaluator, cost, evaluator
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
@@ -54,8 +63,10 @@ class Evaluation:
     interval_times_s: list[float]  # r (scaled for TRO)
     charge_C: float
     cost_C: float  # J (TRO) or J^P (ITO)
-    violated: list[str]
+    violated: list[str]  # the limits broken
     duration_s: float
+    clearance_m: dict = field(default_factory=dict)  # path -> distance from the boxes (None: no box)
+    clearance_penalty_C: float = 0.0
 
 
 @dataclass
@@ -71,7 +82,13 @@ class OptimisationResult:
     trace: list[Evaluation] = field(default_factory=list)
     wall_s: float = 0.0
     success: bool = True
-    message: str = ""
+    message: str = ""  # the simplex's own message
+    reason: str = ""  # why the result is not acceptable ("" when success)
+    start: Point | None = None  # the start the simplex began from (feasible unless start_note says otherwise)
+    start_note: str = ""
+    given_start: list[float] | None = None  # the start asked for, where it was replaced
+    best: Point | None = None
+    clearance_required_m: float | None = None
 
     @property
     def command(self) -> Command:
@@ -100,25 +117,38 @@ class OptimisationResult:
             "baseline_interval_times_s": self.baseline.interval_times_s.tolist(),
             "charge_reduction": self.reduction,
             "success": self.success,
+            "reason": self.reason,
             "message": self.message,
+            "start_cost_C": self.start.cost_C if self.start is not None else None,
+            "start": self._start_json(),
+            "clearance_required_m": self.clearance_required_m,
             "wall_s": self.wall_s,
             "trace": [e.__dict__ for e in self.trace],
         }
+        if self.best is not None:
+            out["clearance"] = self.best.clearance_json()
         return out
+
+    def _start_json(self) -> dict | None:
+        if self.start is None:
+            return None
+        return {"x": list(self.start.x), "cost_C": self.start.cost_C, "feasible": self.start.feasible, "note": self.start_note,
+                "replaced": self.given_start is not None, "given_x": self.given_start}
 
 
 class Objective:
     """J or J^P of interval variables on one evaluator, with every evaluation recorded (and cached)."""
 
-    def __init__(self, scenario: Scenario, method: str, model: Evaluator):
+    def __init__(self, scenario: Scenario, method: str, model: Evaluator, constraint: Constraint | None = None):
         if method not in METHODS:
             raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
         self.scenario, self.method, self.evaluator = scenario, method, model
         self.params = model.params
         self.q_wp = waypoint_angles(id_model(self.params, scenario.gripper).kin, scenario.waypoints, scenario.source)
         self.n = len(self.q_wp) - 1
+        self.constraint = constraint
         self.trace: list[Evaluation] = []
-        self._cache: dict[tuple, tuple[float, TrajectoryRecord]] = {}
+        self._cache: dict[tuple, Point] = {}
 
     def intervals(self, x) -> np.ndarray:
         x = np.asarray(x, float)
@@ -139,19 +169,35 @@ class Objective:
         return self.evaluator.evaluate(self.command(x))
 
     def __call__(self, x) -> float:
+        return self.point(x).cost_C
+
+    def point(self, x) -> Point:
+        """The evaluated point at ``x``: its cost (J or J^P, plus the clearance penalty with a constraint), record,
+        clearance and what it breaks (cached: a point is evaluated once)."""
         key = tuple(np.round(np.asarray(x, float), 12))
         if key in self._cache:
-            return self._cache[key][0]
+            return self._cache[key]
         rec = self.record(x)
         c = cost(rec, self.method)
-        violated = [k for k in LIMITS if rec.limit_ratio[k] > 1.0]
-        self.trace.append(Evaluation(list(map(float, x)), rec.interval_times_s.tolist(), rec.charge_C, c, violated, rec.duration_s))
-        self._cache[key] = (c, rec)
-        return c
+        measured, penalty = {}, 0.0
+        if self.constraint is not None:
+            measured = self.constraint.measure(rec)
+            penalty = self.constraint.penalty_C(measured)
+            problems = self.constraint.problems(rec, measured)
+        else:
+            problems = [f"{k} limit broken (ratio {rec.limit_ratio[k]:.3f})" for k in broken_limits(rec)]
+        self.trace.append(Evaluation(list(map(float, x)), rec.interval_times_s.tolist(), rec.charge_C, c + penalty, broken_limits(rec),
+                                     rec.duration_s, {k: v.obstacles.distance_m for k, v in measured.items()}, penalty))
+        self._cache[key] = p = Point(list(map(float, key)), c + penalty, rec, measured, problems)
+        return p
+
+    def points(self) -> list[Point]:
+        return list(self._cache.values())
 
     def best(self) -> tuple[tuple, TrajectoryRecord]:
-        key = min(self._cache, key=lambda k: self._cache[k][0])
-        return key, self._cache[key][1]
+        """The lowest-cost point evaluated (feasible or not) and its record."""
+        p = min(self._cache.values(), key=lambda p: p.cost_C)
+        return tuple(p.x), p.record
 
 
 def optimise(
@@ -166,17 +212,52 @@ def optimise(
     xatol: float = 1e-3,
     fatol: float = 1e-3,
     max_evaluations: int = 400,
+    clearance: bool = True,
 ) -> OptimisationResult:
-    """Minimise the charge of a manoeuvre over its interval times (Sections 4.1.3, 4.2.3).
+    """Minimise the charge of a manoeuvre over its interval times (Sections 4.1.3, 4.2.3), with the guardrails of
+    the module docstring.
 
     ``model``: an :class:`~plir_twin.sim.evaluator.Evaluator`, or its name ("id", "full") with
-    ``params`` and the closed loop's ``options``.
+    ``params`` and the closed loop's ``options``. ``clearance=False`` leaves the clearance constraint out of the
+    cost (the dissertation's J / J^P alone); the result's clearance is still measured and judged.
+    ``max_evaluations`` bounds every evaluation: the starts tried, the simplex's and the bound probes.
     """
     t0 = time.perf_counter()
     ev = evaluator(model, params, options)
     if len(scenario.waypoints) < 3 and method == "tro":
         raise ScenarioError("TRO needs at least three waypoints (two intervals): with one interval there is no ratio to optimise")
-    obj = Objective(scenario, method, ev)
+    constraint = Constraint(scenario, ev)
+    obj = Objective(scenario, method, ev, constraint if clearance else None)
+    nvar, lo, hi, guess, h = _domain(obj, method, x0, step, bounds)
+    baseline_cmd = solve(scenario, ev.params).command
+    candidates = [guess] + _start_candidates(method, obj.n, baseline_cmd.interval_times_s, lo, hi)
+    start, start_note = pick_start(candidates, obj.point)
+    simplex = np.vstack([start.x] + [np.clip(np.asarray(start.x) + h * e, lo, hi) for e in np.eye(nvar)])
+    res = minimize(
+        obj,
+        np.asarray(start.x),
+        method="Nelder-Mead",
+        bounds=[(lo, hi)] * nvar,
+        options={"initial_simplex": simplex, "xatol": xatol, "fatol": fatol,
+                 "maxfev": max(1, max_evaluations - len(obj.trace) - 2 * nvar)},  # in all: starts, simplex, bound probes
+    )
+    best, pushed = _settle(obj, lo, hi, "ratio r'" if method == "tro" else "interval")
+    if not clearance:  # judged with the clearance all the same
+        best = Point(best.x, best.cost_C, best.record, constraint.measure(best.record), [])
+        best.problems = constraint.problems(best.record, best.clearance)
+    success, reason = guard(start, best, start_note=start_note, pushed=pushed, converged=bool(res.success), search_note=str(res.message))
+    baseline = ev.evaluate(baseline_cmd)
+    return OptimisationResult(
+        method=method, model=ev.name, record=best.record, x=list(map(float, best.x)), cost_C=float(best.cost_C),
+        evaluations=len(obj.trace), iterations=int(res.nit), baseline=baseline, trace=obj.trace, wall_s=time.perf_counter() - t0,
+        success=success, message=str(res.message), reason=reason, start=start, start_note=start_note,
+        given_start=None if np.allclose(start.x, guess) else list(map(float, guess)), best=best,
+        clearance_required_m=constraint.required_m if scenario.obstacles else None,
+    )
+
+
+def _domain(obj: Objective, method: str, x0, step, bounds):
+    """Number of variables, bounds, the initial guess and step (Sections 4.1.3, 4.2.3)."""
     nvar = obj.n - 1 if method == "tro" else obj.n
     if method == "tro":
         lo, hi = bounds or TRO_BOUNDS
@@ -196,27 +277,39 @@ def optimise(
         raise ScenarioError(f"initial guess needs {nvar} values, got {guess.size}")
     if np.any(guess < lo) or np.any(guess > hi):
         raise ScenarioError(f"initial guess {guess.tolist()} lies outside the bounds [{lo}, {hi}]")
-    simplex = np.vstack([guess] + [np.clip(guess + h * e, lo, hi) for e in np.eye(nvar)])
-    res = minimize(
-        obj,
-        guess,
-        method="Nelder-Mead",
-        bounds=[(lo, hi)] * nvar,
-        options={"initial_simplex": simplex, "xatol": xatol, "fatol": fatol, "maxfev": max_evaluations},
-    )
-    key, best = obj.best()
-    baseline = ev.evaluate(solve(scenario, ev.params).command)
-    return OptimisationResult(
-        method=method,
-        model=ev.name,
-        record=best,
-        x=list(map(float, key)),
-        cost_C=float(obj._cache[key][0]),
-        evaluations=len(obj.trace),
-        iterations=int(res.nit),
-        baseline=baseline,
-        trace=obj.trace,
-        wall_s=time.perf_counter() - t0,
-        success=bool(res.success),
-        message=str(res.message),
-    )
+    return nvar, lo, hi, guess, h
+
+
+def _start_candidates(method: str, n: int, baseline_r, lo: float, hi: float) -> list[np.ndarray]:
+    """Replacement starts, tried in order where the given one is not feasible: TRO, equal ratios and the middle of
+    the bounds; ITO, the time-scaled baseline's interval times and 1.25, 1.5, 2 and 3 times them, clipped into the
+    bounds (slower is gentler on every limit and lets the closed loop lag less)."""
+    if method == "tro":
+        return [np.clip(np.full(n - 1, KAPPA_S / n), lo, hi), np.full(n - 1, (lo + hi) / 2)]
+    r = np.asarray(baseline_r, float)
+    out = []
+    for f in (1.0, 1.25, 1.5, 2.0, 3.0):
+        c = np.clip(f * r, lo, hi)
+        if not any(np.allclose(c, o) for o in out):
+            out.append(c)
+    return out
+
+
+def _settle(obj: Objective, lo: float, hi: float, label: str) -> tuple[Point, list[str]]:
+    """The best feasible point evaluated and the bounds it was pushed against: each variable on a bound is probed
+    1% of the span inside; if that costs more, the cost still falls towards the bound."""
+    best = best_point(obj.points())
+    for i, b, inward in at_bounds(best.x, lo, hi):
+        x = np.array(best.x)
+        x[i] = b + inward * 0.01 * (hi - lo)
+        obj.point(x)
+    new = best_point(obj.points())
+    if new is not best:  # a probe was better: settle there (its own bounds are not probed again)
+        best = new
+    pushed = []
+    for i, b, inward in at_bounds(best.x, lo, hi):
+        x = np.array(best.x)
+        x[i] = b + inward * 0.01 * (hi - lo)
+        if obj.point(x).cost_C > best.cost_C:
+            pushed.append(f"{label} {i + 1} at its {'lower' if inward > 0 else 'upper'} bound {b:g} s, where the cost still falls")
+    return best, pushed

@@ -5,10 +5,14 @@ places the intermediate ones around the obstacles' planning description (each bo
 ``avoidance.inflation`` + ``avoidance.clearance`` on every side). The trajectory is solved (ID model,
 time-scaled) and checked for collisions of the whole robot (FCL, the MJCF's collision geoms) against
 the uninflated boxes and the line, on the commanded path and, with ``check_with`` an evaluator (the
-closed-loop twin), also on the path it simulates (lag can push the gripper into a box, Figure 6.3). On a collision the box that
-was hit is enlarged in the planning description and the manoeuvre re-planned, a bounded number of times;
-if it still collides the result says "needs operator assistance" with the details, the dissertation's
-fallback.
+closed-loop twin), also on the path it simulates (lag can push the gripper into a box, Figure 6.3). Each path's
+clearance (:mod:`plir_twin.plan.clearance`: the minimum distance of the whole robot from the boxes, and from the line
+outside the grip zone) is measured too and must be at least ``avoidance.clearance`` from the boxes (the inflation
+only keeps the gripper's centre away; an arm can pass closer). On a collision, or a clearance short of it, the box
+that was hit (or came closest) is enlarged in the planning description and the manoeuvre re-planned, a bounded
+number of times; if it still collides or comes too close the result says "needs operator assistance" with the
+details, the dissertation's fallback. Every manoeuvre's summary has ``clearance``: ``commanded`` and, with
+``check_with``, ``simulated`` (each ``{"distance_m", "time_s", "part", "obstacle", "line"}``).
 
 Automatic mode (no waypoints, Section 3.2.1): the front gripper goes from (0, 0, 0.15) to 18 cm past the
 far side of the planning description; then the rear gripper, in the rear frame (origin at the front
@@ -24,6 +28,7 @@ import numpy as np
 from plir_twin.exceptions import NoPathError, PlanningError, PlirError, ScenarioError
 from plir_twin.frames import front_to_rear
 from plir_twin.params import Params
+from plir_twin.plan.clearance import ClearanceChecker
 from plir_twin.plan.collision import CollisionChecker
 from plir_twin.plan.graph import Workspace, astar, lazy_theta_star
 from plir_twin.scenario import Box, Scenario
@@ -50,6 +55,10 @@ class Manoeuvre:
     simulated: object | None
     replans: int
     message: str = ""
+    clearance: dict | None = None  # path -> PathClearance of the last trajectory checked
+
+    def clearance_json(self) -> dict | None:
+        return {k: c.as_dict() for k, c in self.clearance.items()} if self.clearance else None
 
     def summary(self) -> dict:
         return {
@@ -65,6 +74,7 @@ class Manoeuvre:
             "duration_s": self.record.duration_s if self.record is not None else None,
             "charge_C": (self.simulated or self.record).charge_C if self.record is not None else None,
             "message": self.message,
+            "clearance": self.clearance_json(),
         }
 
 
@@ -87,7 +97,8 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
     av = scenario.avoidance
     lo, hi = planning_boxes(boxes, av.inflation, av.clearance)
     checker = CollisionChecker(boxes, params, scenario.gripper)
-    last = None
+    distances = ClearanceChecker(boxes, params, scenario.gripper)
+    last, clr, best = None, None, None
     for attempt in range(MAX_REPLANS + 1):
         ws = Workspace(lo, hi)
         try:
@@ -108,24 +119,63 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
             return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, ASSIST,
                              None, None, None, attempt, str(exc))
         sim = check_with.evaluate(rec.command) if check_with is not None else None
-        hit = checker.first_collision(rec)
-        where = "commanded"
-        if hit is None and sim is not None:
-            hit = checker.first_collision(sim)
-            where = "simulated"
-        if hit is None:
-            return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, OK,
-                             None, rec, sim, attempt)
-        last = {**hit.as_dict(), "path": where}
-        # enlarge the planning description across the line (x down, y out), never along it, so that
-        # the start and the goal on the line stay outside it
-        grow = np.array([GROW_M, GROW_M, 0.0])
-        hit_boxes = [k for k, b in enumerate(boxes) if b.name == hit.obstacle] or list(range(len(boxes)))
+        hit, where, clr, short = _check(checker, distances, rec, sim, av.clearance)
+        plan = Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, OK,
+                         None, rec, sim, attempt, clearance=clr)
+        if hit is None and short is None:
+            return plan
+        if hit is None and all(c.line.shortfall(0.0) == 0 for c in clr.values()):  # clear, but closer than asked
+            margin = min(c.obstacles.distance_m for c in clr.values())
+            if best is None or margin > best[0]:
+                best = (margin, plan)
+        last = {**hit.as_dict(), "path": where} if hit is not None else None
+        # enlarge the planning description across the line (x down, y out), and along it as far as the start and the
+        # goal allow
+        name = hit.obstacle if hit is not None else short
+        hit_boxes = [k for k, b in enumerate(boxes) if b.name == name] or list(range(len(boxes)))
         for k in hit_boxes:
-            lo[k] -= grow
-            hi[k] += grow
+            _grow(lo[k], hi[k], start, goal)
+    if best is not None:  # collision-free but short of the clearance: the best plan, for the optimiser to improve
+        plan = best[1]
+        plan.message = (f"the clearance of {av.clearance * 1000:.0f} mm not reached in {MAX_REPLANS} re-plans: the best plan keeps "
+                        f"{best[0] * 1000:.1f} mm from the obstacles")
+        return plan
+    why = f"still colliding after {MAX_REPLANS} re-plans" if last is not None else (
+        f"clearance short after {MAX_REPLANS} re-plans: " + "; ".join(p for c in clr.values() for p in c.problems(av.clearance, "")))
     return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, ASSIST,
-                     last, rec, sim, MAX_REPLANS, f"still colliding after {MAX_REPLANS} re-plans")
+                     last, rec, sim, MAX_REPLANS, why, clearance=clr)
+
+
+def _grow(lo: np.ndarray, hi: np.ndarray, start, goal) -> None:
+    """Enlarge one planning box in place by GROW_M below and beside the line, and along it as far as the start and
+    the goal (on the line, inside its cross-section) stay 2 cm outside it."""
+    lo[:2] -= GROW_M
+    hi[:2] += GROW_M
+    zs = [float(p[2]) for p in (start, goal)]
+    below = [z for z in zs if z <= lo[2]]
+    above = [z for z in zs if z >= hi[2]]
+    lo[2] = min(lo[2], max(lo[2] - GROW_M, max(below) + 2 * GROW_M)) if below else lo[2] - GROW_M
+    hi[2] = max(hi[2], min(hi[2] + GROW_M, min(above) - 2 * GROW_M)) if above else hi[2] + GROW_M
+
+
+def _check(checker: CollisionChecker, distances: ClearanceChecker, rec, sim, required: float):
+    """The first collision (and on which path), each path's clearance, and the obstacle whose clearance is short
+    (None when every path keeps ``required`` from the boxes and does not strike the line)."""
+    hit = checker.first_collision(rec)
+    where = "commanded"
+    if hit is None and sim is not None:
+        hit = checker.first_collision(sim)
+        where = "simulated"
+    clr = {"commanded": distances.path(rec)}
+    if sim is not None:
+        clr["commanded"] = clr["commanded"].shifted(sim.trajectory_start_s)
+        clr["simulated"] = distances.path(sim)
+    short = None
+    for c in clr.values():
+        if c.problems(required, ""):
+            short = c.obstacles.obstacle if c.obstacles.shortfall(required) > 0 else "line"
+            break
+    return hit, where, clr, short
 
 
 def avoid(scenario: Scenario, params: Params | None = None, check_with=None) -> list[Manoeuvre]:

@@ -1,0 +1,144 @@
+"""Guardrails every optimiser shares: the clearance constraint, a feasible start, and the final verdict.
+
+TRO, ITO (:mod:`plir_twin.optimise.intervals`) and any later optimiser (the spatio-temporal one over
+waypoints and times) use the same three pieces, so that their results mean the same thing:
+
+- :class:`Constraint` (scenario, evaluator): ``[avoidance] clearance`` as a constraint. :meth:`Constraint.measure`
+  gives a record's :class:`~plir_twin.plan.clearance.PathClearance` on the commanded path (the ID model of its
+  command) and, for a closed-loop record, on the simulated one; :meth:`Constraint.penalty_C` turns the shortfall
+  into a J^P-style penalty, continuous in the distance (``K_CLEARANCE_C_PER_M`` C per metre short of the clearance
+  from a box, or into the line), so that Nelder-Mead sees a slope; :meth:`Constraint.problems` says in words what a
+  point breaks (a limit, the clearance, the line).
+- :class:`Point`: one evaluated point (variables, cost with the penalty, record, clearance, problems);
+  :attr:`Point.feasible` when it breaks nothing.
+- :func:`pick_start` (candidates, evaluate): the first feasible candidate (the given start, then e.g. the
+  time-scaled baseline), else the least costly one and the reason "no feasible start found".
+- :func:`best_point` (points): the best feasible evaluated point, else the best evaluated point.
+- :func:`guard` (start, best, ...) -> ``(success, reason)``: success only if ``best`` breaks no limit, keeps the
+  clearance on every path measured, is not on a bound the cost still falls towards (``pushed``), has a cost no
+  worse than ``start``'s, and the search converged; ``reason`` is "" on success, else every failure, "; "-joined.
+
+The command line turns an unsuccessful result into exit status 3 (:class:`~plir_twin.exceptions.UnacceptableResult`)
+with ``reason`` on one line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from plir_twin.plan.clearance import PathClearance, checker_for
+from plir_twin.sim.dynamics import LIMITS
+from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator
+from plir_twin.sim.record import TrajectoryRecord
+
+#: Penalty per metre of shortfall (C/m): 1 mm short of the clearance costs 1 C, about half a manoeuvre's charge,
+#: steep enough that a minimum of the penalised cost keeps the clearance, and continuous, so that the simplex sees a
+#: slope where the distance changes (the limits' penalties of eq. 4.3 are 160 C per unit of 1/lambda - 1).
+K_CLEARANCE_C_PER_M = 1000.0
+#: A limit ratio above 1 + LIMIT_TOL counts as broken.
+LIMIT_TOL = 1e-9
+
+
+def broken_limits(record: TrajectoryRecord) -> list[str]:
+    """The limits (torque, speed, current) a record breaks."""
+    return [k for k in LIMITS if record.limit_ratio.get(k, 0.0) > 1.0 + LIMIT_TOL]
+
+
+class Constraint:
+    """The clearance constraint of one scenario on one evaluator (see the module docstring). ``required_m``:
+    the clearance asked of the boxes (default the scenario's ``[avoidance] clearance``)."""
+
+    def __init__(self, scenario, model: Evaluator, required_m: float | None = None):
+        self.required_m = float(scenario.avoidance.clearance if required_m is None else required_m)
+        self.checker = checker_for(scenario, model.params)
+        self.closed_loop = bool(model.closed_loop)
+        self._id = IDModelEvaluator(model.params) if model.closed_loop else None
+
+    def commanded(self, record: TrajectoryRecord) -> TrajectoryRecord:
+        """The commanded path of a record: itself for the ID model, the ID model of its command for the closed loop."""
+        return record if self._id is None or record.model == "id" else self._id.evaluate(record.command)
+
+    def measure(self, record: TrajectoryRecord) -> dict[str, PathClearance]:
+        """``commanded`` and (closed loop) ``simulated`` clearances, both on the record's clock."""
+        cmd = self.commanded(record)
+        out = {"commanded": self.checker.path(cmd).shifted(record.trajectory_start_s - cmd.trajectory_start_s)}
+        if record is not cmd:
+            out["simulated"] = self.checker.path(record)
+        return out
+
+    def penalty_C(self, measured: dict[str, PathClearance]) -> float:
+        return K_CLEARANCE_C_PER_M * sum(c.shortfall(self.required_m) for c in measured.values())
+
+    def problems(self, record: TrajectoryRecord, measured: dict[str, PathClearance]) -> list[str]:
+        """What a point breaks, in words: its limits, then each path's clearance."""
+        out = [f"{k} limit broken (ratio {record.limit_ratio[k]:.3f})" for k in broken_limits(record)]
+        for path, c in measured.items():
+            out += c.problems(self.required_m, path)
+        return out
+
+
+@dataclass
+class Point:
+    """One evaluated point of an optimiser."""
+
+    x: list[float]
+    cost_C: float  # what the optimiser minimised: J or J^P plus the clearance penalty
+    record: TrajectoryRecord
+    clearance: dict = field(default_factory=dict)  # path -> PathClearance
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def feasible(self) -> bool:
+        return not self.problems
+
+    def clearance_json(self) -> dict:
+        return {k: c.as_dict() for k, c in self.clearance.items()}
+
+
+def pick_start(candidates: Sequence, evaluate: Callable[[object], Point]) -> tuple[Point, str]:
+    """The first feasible candidate start and "" , else the least costly candidate and why none was feasible."""
+    points = []
+    for x in candidates:
+        p = evaluate(x)
+        if p.feasible:
+            return p, ""
+        points.append(p)
+    best = min(points, key=lambda p: p.cost_C)
+    return best, f"no feasible start found ({len(points)} tried; the best: {'; '.join(best.problems)})"
+
+
+def best_point(points: Sequence[Point]) -> Point:
+    """The best feasible point (lowest cost), else the best point."""
+    feasible = [p for p in points if p.feasible]
+    return min(feasible or points, key=lambda p: p.cost_C)
+
+
+def at_bounds(x, lo, hi, tol: float = 1e-9) -> list[tuple[int, float, int]]:
+    """(index, bound, inward direction) of every variable on a bound."""
+    out = []
+    for i, v in enumerate(np.asarray(x, float)):
+        lo_i, hi_i = np.broadcast_to(lo, len(x))[i], np.broadcast_to(hi, len(x))[i]
+        if v <= lo_i + tol * max(1.0, abs(lo_i)):
+            out.append((i, float(lo_i), +1))
+        elif v >= hi_i - tol * max(1.0, abs(hi_i)):
+            out.append((i, float(hi_i), -1))
+    return out
+
+
+def guard(start: Point, best: Point, *, start_note: str = "", pushed: Sequence[str] = (), converged: bool = True,
+          search_note: str = "") -> tuple[bool, str]:
+    """``(success, reason)`` of an optimiser's result (see the module docstring). ``start_note``: why the start is
+    not feasible ("" when it is); ``pushed``: the bounds the result sits on while the cost still falls towards them,
+    in words; ``converged``/``search_note``: whether the search stopped on its tolerances, and its own message."""
+    reasons = list(best.problems)
+    if not best.feasible and start_note:
+        reasons.insert(0, start_note)
+    reasons += [f"{b}: a bound reached" for b in pushed]
+    if best.cost_C > start.cost_C + 1e-12:
+        reasons.append(f"the cost {best.cost_C:.4f} C is worse than the start's {start.cost_C:.4f} C")
+    if not converged:
+        reasons.append(f"the search did not converge ({search_note})" if search_note else "the search did not converge")
+    return not reasons, "; ".join(reasons)

@@ -1,0 +1,296 @@
+"""Clearance: how far the robot stays from the obstacles and the line along a path (Section 3.2.2, the real shape).
+
+The clearance of a path is the smallest signed distance, over every configuration of a
+:class:`~plir_twin.sim.record.TrajectoryRecord` (the commanded path: an ID-model record; the simulated path: a
+closed-loop record, its own joint positions, holds included), between the robot's collision geometry (the MJCF's
+group-3 geoms, as :mod:`plir_twin.plan.collision` checks) and every obstacle box and the line. It is negative for
+penetration (the depth). The grip zone is excepted as the collision checks except it: the attached gripper against
+the line always, the detached gripper against the line in the first and last three frames and wherever its centre
+is within 5 cm of the line.
+
+The boxes and the line are kept apart: ``[avoidance] clearance`` is asked of the boxes (every optimiser's
+constraint), while the line, which the detached gripper leaves and takes hold of, must only not be struck (outside
+the grip zone the gripper's rollers pass it at 11 to 16 mm on the bundled manoeuvres).
+
+Reusable pieces (the optimisers' clearance constraint, :mod:`plir_twin.optimise.guard`, builds on them):
+
+- :class:`Clearance`: one minimum (``distance_m``, ``time_s`` from the record's first frame, ``part``,
+  ``obstacle``), with :meth:`Clearance.as_dict` (``{"distance_m", "time_s", "part", "obstacle"}``, all null when
+  there is no obstacle) and :meth:`Clearance.shortfall` (how far it is short of a required distance);
+- :class:`PathClearance`: one path's ``obstacles`` and ``line`` minima; ``as_dict()`` is the JSON of one path
+  (the boxes' four keys and ``line``), ``shortfall(required)`` what a penalty is made of, ``problems(required,
+  path)`` the reasons in words;
+- :class:`ClearanceChecker` (boxes, parameters, gripper): :meth:`~ClearanceChecker.path` of a record,
+  :meth:`~ClearanceChecker.distances_at` of one configuration (every part against every obstacle);
+- :func:`clearance` (record, scenario or checker) -> :class:`PathClearance`; :func:`checker_for` (a scenario's
+  checker, cached), :func:`manoeuvre_clearance` (the JSON ``clearance`` of a manoeuvre: ``commanded`` and, for the
+  closed loop, ``simulated``, both on the simulated record's clock).
+
+The distances are MuJoCo's (``mujoco.mj_geomDistance``: GJK, EPA for penetration) on a model of the robot with the
+boxes and the line as geoms: measured here faster than python-fcl's distance queries (about 1 us per part-obstacle
+pair against 4 us, ``benchmarks/clearance_backends.py``) and exact on cylinders, where python-fcl 0.7's
+GJK returned up to 2 cm too much (core against clamp). The minimum along a path is exact and cheap: all poses
+are computed first, a bounding-sphere lower bound of every (frame, part, obstacle) is taken in one array
+operation, and only the pairs whose bound lies below the best distance found so far are measured, nearest first.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from plir_twin.model.mjcf import build_spec, configuration
+from plir_twin.params import Params
+
+GRIP_ZONE_M = 0.05  # the detached gripper's centre this close to the line: taking hold of it or letting go
+END_FRAMES = 3  # the first and last frames of a path, where the detached gripper is on the line
+LINE_HALF_LENGTH_M = 2.0  # the line as the collision checks model it: 4 m long, centred 0.5 m along z
+LINE_CENTRE_Z_M = 0.5
+FAR_M = 10.0  # beyond any distance in the workspace (the distance query's cap)
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """The minimum signed distance along one path (m; negative: penetration), when and where; all None when there
+    is no obstacle to measure against."""
+
+    distance_m: float | None
+    time_s: float | None = None
+    part: str | None = None
+    obstacle: str | None = None
+
+    def as_dict(self) -> dict:
+        return {"distance_m": self.distance_m, "time_s": self.time_s, "part": self.part, "obstacle": self.obstacle}
+
+    def shortfall(self, required_m: float) -> float:
+        """How far (m) the path comes closer than ``required_m``; 0 when it keeps it (or there is nothing to hit)."""
+        return 0.0 if self.distance_m is None else max(0.0, float(required_m) - self.distance_m)
+
+    def shifted(self, dt: float) -> "Clearance":
+        """The same minimum on a clock ``dt`` later."""
+        return self if self.time_s is None else Clearance(self.distance_m, self.time_s + dt, self.part, self.obstacle)
+
+    def describe(self) -> str:
+        if self.distance_m is None:
+            return "no obstacle"
+        return f"{self.distance_m * 1000:.1f} mm ({self.part} to {self.obstacle} at {self.time_s:.2f} s)"
+
+
+def record_qpos(model: mujoco.MjModel, record) -> np.ndarray:
+    """Full-model joint positions of every frame of a record (its own ``qpos`` for a closed-loop record; else the
+    line rotation and the motor angles, the backlash joints at zero)."""
+    if "qpos" in record.signals and record.signals["qpos"].shape[1] == model.nq:
+        return np.asarray(record.signals["qpos"])
+    q = np.zeros((len(record.time_s), model.nq))
+    q[:, model.joint("line_rotation").qposadr[0]] = record.theta0
+    for j, name in enumerate(record.joints):
+        q[:, model.joint(f"{name}_motor").qposadr[0]] = record.theta[:, j]
+    return q
+
+
+def grip_zone(record) -> np.ndarray:
+    """Frames where the detached gripper's parts are not measured against the line (see the module docstring)."""
+    n = len(record.time_s)
+    ee = np.asarray(record.ee_path)
+    idx = np.minimum(np.arange(n), len(ee) - 1)
+    near = np.hypot(ee[idx, 0], ee[idx, 1]) < GRIP_ZONE_M
+    ends = (np.arange(n) < END_FRAMES) | (np.arange(n) >= n - END_FRAMES)
+    return near | ends
+
+
+class ClearanceChecker:
+    """The robot of one configuration with a set of boxes and the line, for distance queries."""
+
+    def __init__(self, boxes, params: Params | None = None, gripper: str = "front"):
+        p = params if params is not None else Params()
+        self.config = configuration(gripper)
+        spec = build_spec(p, gripper, scene=False)
+        r = p["geometry.line_radius"]
+        z0, z1 = LINE_CENTRE_Z_M - LINE_HALF_LENGTH_M, LINE_CENTRE_Z_M + LINE_HALF_LENGTH_M
+        spec.worldbody.add_geom(name="clearance:line", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, 0, 0],
+                                fromto=[0, 0, z0, 0, 0, z1], contype=0, conaffinity=0, group=4)
+        self.boxes = [(b.name, np.asarray(b.lo, float), np.asarray(b.hi, float)) for b in boxes]
+        for k, (_, lo, hi) in enumerate(self.boxes):
+            spec.worldbody.add_geom(name=f"clearance:box{k}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=((lo + hi) / 2).tolist(),
+                                    size=((hi - lo) / 2).tolist(), contype=0, conaffinity=0, group=4)
+        self.model = m = spec.compile()
+        self.data = mujoco.MjData(m)
+        self.line_radius = r
+        self.geoms = np.array([g for g in range(m.ngeom) if m.geom_group[g] == 3 and m.geom_bodyid[g] != 0])
+        self.names = [m.geom(g).name for g in self.geoms]
+        body = lambda side: m.body(f"{side}_gripper").id  # noqa: E731
+        self.attached = np.array([m.geom_bodyid[g] == body(self.config.attached) for g in self.geoms])
+        self.detached = np.array([m.geom_bodyid[g] == body(self.config.detached) for g in self.geoms])
+        self._detached_body = body(self.config.detached)
+        self._local_R = np.array([_quat_mat(m.geom_quat[g]) for g in self.geoms[self.detached]])
+        self._local_p = m.geom_pos[self.geoms[self.detached]].copy()
+        self.obstacle_geoms = [m.geom("clearance:line").id] + [m.geom(f"clearance:box{k}").id for k in range(len(self.boxes))]
+        self.obstacle_names = ["line"] + [name for name, _, _ in self.boxes]
+        self._fromto = np.zeros(6)
+
+    # ------------------------------------------------------------------ poses
+    def poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (N, G, 3) and rotation matrices (N, G, 3, 3) of the robot's collision geoms at each
+        configuration (rows of full-model ``qpos``), the detached gripper turned upright as
+        :func:`plir_twin.model.mjcf.upright_detached_gripper` turns it."""
+        m, d = self.model, self.data
+        qpos = np.atleast_2d(qpos)
+        n = len(qpos)
+        pos = np.empty((n, len(self.geoms), 3))
+        mat = np.empty((n, len(self.geoms), 9))
+        bpos, bmat = np.empty((n, 3)), np.empty((n, 9))
+        for k in range(n):
+            d.qpos[:] = qpos[k]
+            mujoco.mj_kinematics(m, d)
+            pos[k] = d.geom_xpos[self.geoms]
+            mat[k] = d.geom_xmat[self.geoms]
+            bpos[k] = d.xpos[self._detached_body]
+            bmat[k] = d.xmat[self._detached_body]
+        mat = mat.reshape(n, -1, 3, 3)
+        R = bmat.reshape(n, 3, 3)
+        phi = np.arctan2(-R[:, 0, 2], R[:, 0, 0])
+        c, s = np.cos(phi), np.sin(phi)
+        Ry = np.zeros((n, 3, 3))
+        Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 1, 1], Ry[:, 2, 0], Ry[:, 2, 2] = c, s, 1.0, -s, c
+        Rn = R @ Ry
+        pos[:, self.detached] = bpos[:, None, :] + np.einsum("nij,gj->ngi", Rn, self._local_p)
+        mat[:, self.detached] = np.einsum("nij,gjk->ngik", Rn, self._local_R)
+        return pos, mat
+
+    def lower_bounds(self, pos: np.ndarray) -> np.ndarray:
+        """(N, G, 1 + boxes) lower bounds of the distances: each geom's bounding sphere against the line's axis
+        and each box."""
+        rb = self.model.geom_rbound[self.geoms]
+        out = np.empty(pos.shape[:2] + (1 + len(self.boxes),))
+        out[..., 0] = np.hypot(pos[..., 0], pos[..., 1]) - self.line_radius - rb
+        for k, (_, lo, hi) in enumerate(self.boxes):
+            out[..., 1 + k] = np.linalg.norm(np.maximum(0.0, np.maximum(lo - pos, pos - hi)), axis=-1) - rb
+        return out
+
+    def _distance(self, pos, mat, g: int, o: int, cap: float) -> float:
+        """Signed distance of robot geom index ``g`` at pose (pos, mat) to obstacle index ``o`` (capped at ``cap``)."""
+        gid = self.geoms[g]
+        self.data.geom_xpos[gid] = pos
+        self.data.geom_xmat[gid] = mat.ravel()
+        return mujoco.mj_geomDistance(self.model, self.data, int(gid), int(self.obstacle_geoms[o]), cap, self._fromto)
+
+    def _mask(self, n: int, zone: np.ndarray) -> np.ndarray:
+        """(N, G, 1 + boxes): which pairs are measured (the grip zone excepted)."""
+        use = np.ones((n, len(self.geoms), 1 + len(self.boxes)), bool)
+        use[:, self.attached, 0] = False
+        use[np.ix_(zone, np.flatnonzero(self.detached), [0])] = False
+        return use
+
+    # ------------------------------------------------------------------ queries
+    def distances_at(self, qpos, on_line_ends: bool = False) -> dict[tuple[str, str], float]:
+        """Signed distance of every (part, obstacle) pair at one configuration (the grip zone's pairs left out)."""
+        pos, mat = self.poses(qpos)
+        use = self._mask(1, np.array([on_line_ends]))[0]
+        self.data.qpos[:] = np.atleast_2d(qpos)[0]
+        mujoco.mj_kinematics(self.model, self.data)
+        return {(self.names[g], self.obstacle_names[o]): self._distance(pos[0, g], mat[0, g], g, o, FAR_M)
+                for g in range(len(self.geoms)) for o in range(len(self.obstacle_geoms)) if use[g, o]}
+
+    def path(self, record) -> "PathClearance":
+        """The exact minimum signed distances along a record (see the module docstring): to the boxes (None when
+        there is none) and, separately, to the line."""
+        q = record_qpos(self.model, record)
+        pos, mat = self.poses(q)
+        lb = self.lower_bounds(pos)
+        lb[~self._mask(len(q), grip_zone(record))] = np.inf
+        self.data.qpos[:] = q[0]
+        mujoco.mj_kinematics(self.model, self.data)  # the obstacles' poses (static)
+        t = np.asarray(record.time_s)
+        boxes, line = lb.copy(), lb
+        boxes[..., 0] = np.inf
+        line[..., 1:] = np.inf
+        return PathClearance(self._minimum(boxes, pos, mat, t) if self.boxes else Clearance(None), self._minimum(line, pos, mat, t))
+
+    def _minimum(self, lb: np.ndarray, pos, mat, t) -> Clearance:
+        """The smallest distance of the pairs whose lower bound is finite, measuring nearest bound first and
+        stopping where the bound exceeds the best distance found."""
+        best, where = math.inf, None
+        for idx in np.argsort(lb, axis=None):
+            k, g, o = np.unravel_index(idx, lb.shape)
+            if lb[k, g, o] >= best:
+                break
+            dist = self._distance(pos[k, g], mat[k, g], g, o, min(best, FAR_M))
+            if dist < best:
+                best, where = dist, (k, g, o)
+        if where is None:
+            return Clearance(None)
+        k, g, o = where
+        return Clearance(float(best), float(t[k] - t[0]), self.names[g], self.obstacle_names[o])
+
+
+@dataclass(frozen=True)
+class PathClearance:
+    """One path's clearance: to the obstacle boxes (what ``[avoidance] clearance`` asks of every optimiser) and to
+    the line outside the grip zone (which must not be struck: 0 is required there)."""
+
+    obstacles: Clearance
+    line: Clearance
+
+    def as_dict(self) -> dict:
+        """``{"distance_m", "time_s", "part", "obstacle"}`` of the boxes, with the line's as ``line``."""
+        line = self.line.as_dict()
+        line.pop("obstacle")
+        return {**self.obstacles.as_dict(), "line": line}
+
+    def shortfall(self, required_m: float) -> float:
+        """Metres short of ``required_m`` from the boxes plus metres into the line (0: clear)."""
+        return self.obstacles.shortfall(required_m) + self.line.shortfall(0.0)
+
+    def shifted(self, dt: float) -> "PathClearance":
+        return PathClearance(self.obstacles.shifted(dt), self.line.shifted(dt))
+
+    def problems(self, required_m: float, path: str) -> list[str]:
+        """What this path breaks, in words (empty when clear)."""
+        out = []
+        c = self.obstacles
+        name = f"the {path} path" if path else "the path"
+        if c.distance_m is not None and c.distance_m < required_m:
+            what = "collides" if c.distance_m < 0 else "comes closer than the clearance"
+            out.append(f"{name} {what}: {c.describe()}, {required_m * 1000:.0f} mm required")
+        if self.line.distance_m is not None and self.line.distance_m < 0:
+            out.append(f"{name} strikes the line: {self.line.describe()}")
+        return out
+
+
+def _quat_mat(quat) -> np.ndarray:
+    out = np.empty(9)
+    mujoco.mju_quat2Mat(out, np.asarray(quat, float))
+    return out.reshape(3, 3)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_checker(boxes: tuple, params: Params, gripper: str) -> ClearanceChecker:
+    return ClearanceChecker(boxes, params, gripper)
+
+
+def checker_for(scenario, params: Params | None = None) -> ClearanceChecker:
+    """The checker of a scenario's boxes in its gripper's frame (cached per boxes, parameters and gripper)."""
+    return _cached_checker(tuple(scenario.obstacles), params if params is not None else Params(), scenario.gripper)
+
+
+def clearance(record, where, params: Params | None = None) -> PathClearance:
+    """The clearance of a record's path from a scenario's boxes and from the line (``where``: a scenario, or a
+    :class:`ClearanceChecker`)."""
+    checker = where if isinstance(where, ClearanceChecker) else checker_for(where, params)
+    return checker.path(record)
+
+
+def manoeuvre_clearance(where, commanded, simulated=None, params: Params | None = None) -> dict:
+    """The JSON ``clearance`` of a manoeuvre: ``commanded`` (its ID-model record) and, for the closed loop,
+    ``simulated``; the commanded path's time is put on the simulated record's clock (lead-in hold included)."""
+    checker = where if isinstance(where, ClearanceChecker) else checker_for(where, params)
+    out = {}
+    shift = simulated.trajectory_start_s - commanded.trajectory_start_s if simulated is not None else 0.0
+    out["commanded"] = checker.path(commanded).shifted(shift).as_dict()
+    if simulated is not None:
+        out["simulated"] = checker.path(simulated).as_dict()
+    return out
