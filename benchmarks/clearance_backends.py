@@ -32,8 +32,15 @@ def _fcl_all(f: CollisionChecker, q) -> np.ndarray:
     return np.array([[fcl.distance(f.objects[g], obj, req, fcl.DistanceResult()) for _, obj in f.obstacles] for g in f.geoms])
 
 
+def _mj_pose(c: ClearanceChecker, pos, mat) -> None:
+    c.data.geom_xpos[c.geoms] = pos
+    c.data.geom_xmat[c.geoms] = mat.reshape(-1, 9)
+
+
 def _mj_all(c: ClearanceChecker, pos, mat) -> np.ndarray:
-    return np.array([[c._distance(pos[g], mat[g], g, o, 10.0) for o in range(len(c.obstacle_geoms))] for g in range(len(c.geoms))])
+    _mj_pose(c, pos, mat)
+    m, d, ft = c.model, c.data, np.zeros(6)
+    return np.array([[mujoco.mj_geomDistance(m, d, int(g), int(o), 10.0, ft) for o in c.obstacle_geoms] for g in c.geoms])
 
 
 def main() -> None:
@@ -58,15 +65,16 @@ def main() -> None:
                           ("mj_geomDistance", lambda: [_mj_all(c, pos[k], mat[k]) for k in range(len(q))]),
                           ("pruned_path", lambda: c.path(rec)),
                           ("poses", lambda: c.poses(q)),
+                          ("mj_poses", lambda: [_mj_pose(c, pos[k], mat[k]) for k in range(len(q))]),
                           ("fcl_poses", lambda: [f._pose(x) for x in q])):
             best = min(_time(fn) for _ in range(args.repeats))
             timings[label] = best
         out[name] = {
             "configurations": len(q),
             "fcl_all_pairs_us_per_configuration": (timings["fcl"] - timings["fcl_poses"]) / len(q) * 1e6,
-            "mj_all_pairs_us_per_configuration": timings["mj_geomDistance"] / len(q) * 1e6,
+            "mj_all_pairs_us_per_configuration": (timings["mj_geomDistance"] - timings["mj_poses"]) / len(q) * 1e6,
             "fcl_all_pairs_ms_per_path": (timings["fcl"] - timings["fcl_poses"]) * 1e3,
-            "mj_all_pairs_ms_per_path": timings["mj_geomDistance"] * 1e3,
+            "mj_all_pairs_ms_per_path": (timings["mj_geomDistance"] - timings["mj_poses"]) * 1e3,
             "pruned_exact_minimum_ms_per_path": timings["pruned_path"] * 1e3,
             "poses_ms_per_path": timings["poses"] * 1e3,
             "max_disagreement_m_within_5cm": float(np.abs(a - b)[near].max()),

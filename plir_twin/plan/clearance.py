@@ -27,9 +27,10 @@ Reusable pieces (the optimisers' clearance constraint, :mod:`plir_twin.optimise.
   closed loop, ``simulated``, both on the simulated record's clock).
 
 The distances are MuJoCo's (``mujoco.mj_geomDistance``: GJK, EPA for penetration) on a model of the robot with the
-boxes and the line as geoms: measured here faster than python-fcl's distance queries (about 1 us per part-obstacle
-pair against 4 us, ``benchmarks/clearance_backends.py``) and exact on cylinders, where python-fcl 0.7's
-GJK returned up to 2 cm too much (core against clamp). The minimum along a path is exact and cheap: all poses
+boxes and the line as geoms: measured here (``benchmarks/clearance_backends.py``, 24 part-obstacle pairs on the clamp)
+about twice as fast as python-fcl's signed distance queries (85 against 160 to 185 us per configuration, the parts
+already posed) and right on cylinders, where python-fcl 0.7 returned up to 23 mm too much (the core's cylinder
+against the clamp); within 5 cm the two agree to 0.3 mm. The minimum along a path is exact and cheap: all poses
 are computed first, a bounding-sphere lower bound of every (frame, part, obstacle) is taken in one array
 operation, and only the pairs whose bound lies below the best distance found so far are measured, nearest first.
 """
