@@ -12,7 +12,9 @@ approach, end: instants of its own manoeuvre, not Figures 6.4-6.7's times of the
 angles, velocities, torques and currents with commanded, simulated and "actual" curves, the actual lab log,
 metrics.json and report.md with its numbers beside the dissertation's. "Actual" is the lab stand-in
 (:mod:`plir_twin.sim.labstandin`) unless a real log is given with ``actual``; every output says which.
-Until the planner exists, the clamp manoeuvre uses the waypoints the dissertation's solver produced.
+Until the planner exists, the clamp manoeuvre uses the waypoints the dissertation's solver produced. metrics.json and
+report.md carry each path's clearance and the optimiser's verdict (``success``, ``reason``); ``plir reproduce``
+writes every output and then exits 3 where an optimisation was not successful (:func:`unacceptable`).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, manoeuvre_sheet, run_manoeuvre, sheet_sentence, write_results
+from plir_twin.apps.pipeline import SIM_NOTE, clearance_rows, manoeuvre_sheet, optimiser_json, run_manoeuvre, sheet_sentence, verdict, write_results
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path
 from plir_twin.tables import markdown_table
@@ -91,6 +93,7 @@ def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, f
     if twin.get("final_gripper_to_cable_m") is not None:
         rows.append(("final gripper centre to the jumper cable's centre line [mm]", "on the cable (Figure 6.13)",
                      _fmt(1000 * twin["final_gripper_to_cable_m"], ".1f")))
+    rows += [[label, "not reported", value] for label, value in clearance_rows([twin])]
     table = markdown_table(["quantity", f"dissertation (Section {case['section']})", "twin"], rows)
     return f"""# {scenario.name}: reproduction `{name}`
 
@@ -149,6 +152,9 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
         "tracking_rmse_rad": sim.extra["tracking_rmse_rad"],
         "evaluations": r.opt.evaluations,
         "iterations": r.opt.iterations,
+        "clearance": r.clearance,
+        "clearance_required_m": scenario.avoidance.clearance,
+        "optimiser": optimiser_json(r),
     }
     if scenario.jumper is not None:
         twin["final_gripper_to_cable_m"] = _to_cable(scenario, sim)
@@ -156,5 +162,9 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
                "twin": twin, "dissertation": case["dissertation"],
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
     files = videos + [sheet] + r.figures
-    report = _report(name, case, scenario, r, twin, model_word, files, actual) + f"\n{sheet_sentence(sheet_times)}\n"
-    return write_results(out, metrics, report, files, t0)
+    return write_results(out, metrics, _report(name, case, scenario, r, twin, model_word, files, actual) + f"\n{sheet_sentence(sheet_times)}\n", files, t0)
+
+
+def unacceptable(name: str, metrics: dict) -> str:
+    """The one-line reason a reproduction's result is not acceptable ("" when its optimisation succeeded)."""
+    return verdict([(name, metrics["twin"]["optimiser"])])
