@@ -87,7 +87,7 @@
           <body name="core_rear" pos="0 0 0.13">
             <inertial pos="-0.05 0 0.065" mass="1.4" diaginertia="0.003651666667 0.004958333333 0.004666666667"/>
             <joint name="core_motor" class="actuated" range="-1.5 1.5" axis="1 0 0"/>
-            <joint name="core_backlash" class="backlash" range="-0.0165 0.0165" damping="1.5" axis="1 0 0"/>
+            <joint name="core_backlash" class="backlash" range="-0.0165 0.0165" damping="2.5" axis="1 0 0"/>
             <geom class="visual" size="0.08 0.06 0.065" pos="-0.05 0 0.065" type="box" material="core"/>
             <geom class="visual" size="0.028 0.07" pos="0 0 0.13" zaxis="0 1 0" type="cylinder" material="joint"/>
             <geom name="core_rear" class="collision" size="0.08 0.06 0.065" pos="-0.05 0 0.065" type="box"/>
@@ -125,7 +125,7 @@
       <joint joint="front_arm_motor" coef="1"/>
       <joint joint="front_arm_backlash" coef="1"/>
     </fixed>
-    <fixed name="core" solreffriction="0.002" solimpfriction="0.999 0.9999" frictionloss="1">
+    <fixed name="core" solreffriction="0.002" solimpfriction="0.999 0.9999" frictionloss="2.5">
       <joint joint="core_motor" coef="1"/>
       <joint joint="core_backlash" coef="1"/>
     </fixed>

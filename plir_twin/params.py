@@ -166,18 +166,22 @@ def _core_actuator() -> dict[str, Spec]:
         gear=Spec(516.0, "-", t + " (516:1)", positive=True),
         backlash=Spec(0.033, "rad", t + " (total gap, link side)"),
         backlash_damping=Spec(
-            1.5,
+            2.5,
             "N m s/rad",
-            "chosen: the core's gap is almost free. Gravity does not load the core (its axis is vertical), so every "
+            "chosen: the core's gap is lightly damped. Gravity does not load the core (its axis is vertical), so every "
             "reversal crosses its gap; the output bearing's friction (link_friction) holds the link while the motor "
-            "crosses at up to link_friction / backlash_damping = 0.67 rad/s (tested), and the Table A.4 loop "
-            "tolerates it in every manoeuvre measured (models/README.md)",
+            "crosses at up to link_friction / backlash_damping = 1 rad/s (tested). Below 2.5 the Table A.4 loop "
+            "limit-cycles in the gap on the demo's rear manoeuvre (measured with link_friction 1 N m: core current peaks "
+            "15.7 A at 1.5, 14.1 A at 2.0, 7.4 A at 2.5; 6.3 A with link_friction 2.5), which Sections 2.3.4.3 and 2.6.2 rule "
+            "out (models/README.md)",
         ),
         link_friction=Spec(
-            1.0,
+            2.5,
             "N m",
             "chosen: Coulomb friction of the core's output bearing, which carries the detached half's weight "
-            "moment (a tendon frictionloss on the link angle); holds the link while the motor crosses the gap",
+            "moment (a tendon frictionloss on the link angle); holds the link while the motor crosses the gap. Raised "
+            "from 1 N m with backlash_damping (1.5 -> 2.5): at 2 N m against 2.5 N m s/rad the link is dragged across 14% "
+            "of the gap on a reversal instead of standing still (measured; 0.2% at 2.5 N m), so the ratio stays 1 rad/s",
         ),
         kp=Spec(28.41, "A/rad", "Table A.4 (gain)", positive=True),
         integral_time=Spec(0.19, "s", "Table A.4 (T_i)", positive=True),

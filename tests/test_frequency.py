@@ -166,8 +166,10 @@ def test_estimate_reports_windows_the_data_do_not_cover(arm_sweep, arm_record):
 def test_core_backlash_held_by_bearing_friction_acts_as_a_play_operator():
     """The core's output bearing friction and light gap damper (the defaults): the gap holds the link at each
     reversal (backlash_mode 'play'; with the arms' damped gap and no bearing friction it would be dragged),
-    and the model with the play operator's describing function follows the sweep within 1.5 dB and 12 deg
-    where the friction-only model is further off."""
+    and the model with the play operator's describing function follows the sweep within 2 dB and 18 deg
+    where the friction-only model is further off (1.5 dB and 12 deg with the earlier 1.5 N m s/rad gap damper and
+    1 N m bearing; the 2.5 N m s/rad damper and 2.5 N m bearing, which keep the Table A.4 loop out of its limit cycle
+    in the gap, pass a little torque inside the gap and lag more at the lowest frequencies: 1.7 dB, 16.9 deg)."""
     from dataclasses import replace
 
     p = Params()
@@ -179,7 +181,7 @@ def test_core_backlash_held_by_bearing_friction_acts_as_a_play_operator():
     assert {actuator_model(damped, "core").backlash_mode(a, x) for a, x in zip(amp, w)} <= {"dragged", "closed"}
     est = fr.estimate_from_record(fr.simulate_sweep(sw, p), sw)
     play = est.response / model.equivalent(amp, w)
-    assert np.abs(20 * np.log10(np.abs(play))).max() < 1.5
-    assert np.abs(np.degrees(np.angle(play))).max() < 12.0
+    assert np.abs(20 * np.log10(np.abs(play))).max() < 2.0
+    assert np.abs(np.degrees(np.angle(play))).max() < 18.0
     no_gap = est.response / replace(model, backlash_rad=0.0).equivalent(amp, w)
     assert np.abs(np.angle(no_gap)).max() > np.abs(np.angle(play)).max() + math.radians(5.0)
