@@ -144,6 +144,11 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     twin = json.loads((tmp_path / "r" / "jumper" / "metrics.json").read_text())["twin"]
     assert twin["final_gripper_to_cable_m"] < 0.03  # the videos and the sheet end with the gripper on the drawn jumper cable
     assert not (tmp_path / "r" / "jumper" / "actual_log.csv").exists()
+    checks = twin["lab_checks"]  # Section 6.1.1's features, simulated and in the given log
+    assert checks["simulated"]["current"]["isolated_spikes"] == 0 < checks["actual"]["current"]["isolated_spikes"]
+    assert all(lag is not None and lag > 0 for lag in checks["actual"]["breakaway_lag_s"])
+    assert checks["actual_to_simulated_charge"] == pytest.approx(twin["charge_actual_C"] / twin["charge_simulated_C"])
+    assert "usually under 5 A (Section 2.6.2)" in report
     lines = path.read_text().splitlines()
     lines[8] = lines[8].replace(lines[8].split(",")[3], "oops", 1)
     bad = tmp_path / "bad.csv"

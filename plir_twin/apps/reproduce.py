@@ -80,6 +80,41 @@ def _to_cable(scenario, sim) -> float:
     return distance_to_polyline(sim.ee_path[-1], cable_curve(scenario.jumper.cable))
 
 
+def _lab_checks(run, twin: dict) -> dict:
+    """Section 6.1.1 / 2.6.2 checks of the simulated and the actual run: the total current's distribution over the
+    trajectory (Section 2.6.2: "usually under 5 A", the median is the percentile compared), isolated one-frame
+    spikes (dropped packets), the static-friction lag after the command starts, the current's growth over the
+    final hold (wind-up), and the actual / simulated charge ratio."""
+    from plir_twin.sim.labstandin import breakaway_lag_s, current_summary, hold_windup_A
+
+    win = run.sim.trajectory_window_s
+    out = {}
+    for key, rec in (("simulated", run.sim), ("actual", run.actual)):
+        out[key] = {"current": current_summary(rec, win), "breakaway_lag_s": breakaway_lag_s(rec, win[0]),
+                    "hold_windup_A": hold_windup_A(rec, win[1])}
+    sim_c = twin["charge_simulated_C"]
+    out["actual_to_simulated_charge"] = twin["charge_actual_C"] / sim_c if sim_c else None
+    return out
+
+
+def _lab_rows(checks: dict) -> list[tuple[str, str, str]]:
+    s, a = checks["simulated"], checks["actual"]
+    lag = lambda d: ", ".join("-" if v is None else f"{v:.3f}" for v in d["breakaway_lag_s"])  # noqa: E731
+    return [
+        ("total actuator current, median / 95th pct [A] (simulated; actual)", "usually under 5 A (Section 2.6.2)",
+         f"{s['current']['median_A']:.2f} / {s['current']['p95_A']:.2f}; {a['current']['median_A']:.2f} / {a['current']['p95_A']:.2f}"),
+        ("frames under 5 A (simulated; actual)", "usually", f"{s['current']['under_5A']:.0%}; {a['current']['under_5A']:.0%}"),
+        ("isolated one-frame current spikes (simulated; actual)", "isolated packet drops (Section 6.1.1)",
+         f"{s['current']['isolated_spikes']}; {a['current']['isolated_spikes']}"),
+        ("static-friction lag after the command starts, per joint [s] (simulated; actual)", "a significant delay (Section 6.1.1)",
+         f"{lag(s)}; {lag(a)}"),
+        ("current growth over the final hold, largest joint [A] (simulated; actual)", "integrator wind-up (Section 6.1.1)",
+         f"{max(s['hold_windup_A']):.2f}; {max(a['hold_windup_A']):.2f}"),
+        ("actual / simulated charge", "the Simulink model predicted the lab currents (Sections 6.1, 7.1)",
+         "-" if checks["actual_to_simulated_charge"] is None else f"{checks['actual_to_simulated_charge']:.2f}"),
+    ]
+
+
 def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, files: list, actual) -> str:
     diss = case["dissertation"]
     rows = [
@@ -94,6 +129,7 @@ def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, f
         rows.append(("final gripper centre to the jumper cable's centre line [mm]", "on the cable (Figure 6.13)",
                      _fmt(1000 * twin["final_gripper_to_cable_m"], ".1f")))
     rows += [[label, "not reported", value] for label, value in clearance_rows([twin])]
+    rows += _lab_rows(twin["lab_checks"])
     table = markdown_table(["quantity", f"dissertation (Section {case['section']})", "twin"], rows)
     return f"""# {scenario.name}: reproduction `{name}`
 
@@ -158,6 +194,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     }
     if scenario.jumper is not None:
         twin["final_gripper_to_cable_m"] = _to_cable(scenario, sim)
+    twin["lab_checks"] = _lab_checks(r, twin)
     metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
                "twin": twin, "dissertation": case["dissertation"],
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}

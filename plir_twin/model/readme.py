@@ -179,6 +179,25 @@ FIDELITY_CHANGES = (
         " [0.32, 0.51, 0.30] s 28.9 C -> [0.66, 0.60, 0.81] s 13.93 C (dissertation, Section 6.1.1: [0.7, 0.6, 0.5] s)."
         " ID-model results unchanged.",
     ),
+    (
+        "The core's gap: `core.backlash_damping` 1.5 -> 2.5 N m s/rad and its output bearing's `core.link_friction`"
+        " 1 -> 2.5 N m (both chosen; the ratio, the speed up to which the bearing holds the link while the motor"
+        " crosses the gap, 0.67 -> 1 rad/s).",
+        "Section 2.3.4.3: the battery's peak current is 'unlikely to be reached under normal operation'; Section 2.6.2:"
+        " the total actuator current 'is usually under 5 A'. With the old values the Table A.4 loop limit-cycled in the"
+        " gap on the demo's rear manoeuvre (core current -8 to +13.6 A at about 5.5 Hz, battery 1.2-1.5 times I_peak at"
+        " every interval time tried), so no interval times could pass it. Measured core peaks on that manoeuvre at"
+        " r = 0.6 / 1 / 2 / 3 s per interval: 10.9 / 15.7 / 13.6 / 11.4 A (old), 8.9 / 4.0 / 4.2 / 3.3 A at 2.5 N m s/rad"
+        " with a 2 N m bearing (but then the link is dragged across 14% of the gap on a reversal), 6.6 / 6.3 / 3.9 / 3.1 A"
+        " with 2.5 N m (the link still stands: 0.2% of the gap).",
+        "Demo rear manoeuvre at 1 s / 2 s intervals: J^P 32.4 / 40.8 -> 18.8 / 33.3 C, battery-current ratio 1.50 / 1.22"
+        " -> 0.71 / 0.66, torque ratio 1.09 / 1.02 -> 0.70 / 0.71; front 20.1 / 34.6 -> 21.4 / 36.8 C. ito_trajectory_1"
+        " (0.3-2.0 s, 0.1 s grid): penalised points 151 -> 154 (torque 6 -> 12: the core's checked torque now carries"
+        " 2.5 N m of bearing friction against its 10.5 N m limit; current 115 -> 126), grid minimum 11.14 C at [0.9, 0.7] s"
+        " -> 11.05 C at [0.9, 0.6] s; its closed-loop ITO [0.86, 0.61] s 10.85 C -> [0.86, 0.65] s 10.92 C (with the"
+        " guarded optimiser's new start). The core sweep's fit to the play operator's describing function 1.2 dB / 12 deg"
+        " -> 1.7 dB / 17 deg.",
+    ),
 )
 
 
