@@ -602,7 +602,28 @@ def _cached_batch(model, K: int, fields: tuple[str, ...]):
     return hit[1:]
 
 
-_INVERSE_DATA: dict = {}
+_DENSE_M: dict = {}
+
+
+def _dense_index(model) -> np.ndarray:
+    """(nv, nv) indices into ``M`` (MuJoCo's sparse inertia, ``nM`` entries) of the dense mass matrix's entries."""
+    def build():
+        d = mujoco.MjData(model)
+        d.M[:] = np.arange(1, model.nM + 1, dtype=float)  # each sparse entry marked by its index + 1
+        dense = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, d, dense)
+        if (dense == 0).any():
+            raise SimulationError("the rigid model's mass matrix is not dense (expected a serial chain)")
+        return dense.astype(int) - 1
+    held = memo(_DENSE_M, id(model), lambda: (model, build()), limit=16)
+    if held[0] is not model:  # another model at a recycled id
+        held = _DENSE_M[id(model)] = (model, build())
+    return held[1]
+
+
+def _static_batch(model, K: int):
+    """The rigid gravity-compensated model's batch for :func:`frame_mean_torques`."""
+    return _cached_batch(model, K, ("qpos", "qvel", "M", "qfrc_bias", "qfrc_gravcomp", "xanchor", "site_xpos"))
 
 
 def frame_mean_torques(static_model, layout: Layout, kin: Kinematics, theta0, link, T: float, link_friction) -> tuple:
@@ -621,28 +642,21 @@ def frame_mean_torques(static_model, layout: Layout, kin: Kinematics, theta0, li
     detached gripper's centre.
     """
     m = static_model
-    held = memo(_INVERSE_DATA, id(m), lambda: (m, mujoco.MjData(m)), limit=16)
-    if held[0] is not m:  # another model at a recycled id
-        held = _INVERSE_DATA[id(m)] = (m, mujoco.MjData(m))
-    d = held[1]
     K = len(link)
     qpos = np.column_stack([theta0, link])
     qvel = np.gradient(qpos, T, axis=0) if K > 1 else np.zeros_like(qpos)
     qacc = np.gradient(qvel, T, axis=0) if K > 1 else np.zeros_like(qpos)
-    tau = np.empty((K, qpos.shape[1] - 1))
-    tau_static = np.empty_like(tau)
+    b, bq, bv, bM, bias, grav, bx, bs = _static_batch(m, K)
+    bq[:], bv[:] = qpos, qvel
+    b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)  # the mass matrix and C(q, v) q' + gravity, per frame at once
+    M = bM[:, _dense_index(m)]  # (K, nv, nv)
+    full = np.einsum("kij,kj->ki", M, qacc) + bias  # M q'' + c + g: the inverse dynamics without the gravity compensation
+    tau = np.array(full[:, 1:])
+    tau_static = np.array(grav[:, 1:])
     parts = np.zeros((K, 6, 3))
-    anchors = [m.joint(n).id for n in layout.joints]
-    site = m.site(kin.config.ee_site).id
-    dq, dv, da = d.qpos, d.qvel, d.qacc
-    for k in range(K):
-        dq[:], dv[:], da[:] = qpos[k], qvel[k], qacc[k]
-        mujoco.mj_inverse(m, d)
-        tau[k] = d.qfrc_inverse[1:]
-        tau_static[k] = d.qfrc_gravcomp[1:]
-        parts[k, 1:5] = d.xanchor[anchors]
-        parts[k, 5] = d.site_xpos[site]
-    tau += tau_static + np.asarray(link_friction) * np.sign(np.where(np.abs(qvel[:, 1:]) > 1e-3, qvel[:, 1:], 0.0))
+    parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
+    parts[:, 5] = bs[:, m.site(kin.config.ee_site).id]
+    tau += np.asarray(link_friction) * np.sign(np.where(np.abs(qvel[:, 1:]) > 1e-3, qvel[:, 1:], 0.0))
     return tau, tau_static, parts
 
 
