@@ -419,6 +419,12 @@ def _check_value(name: str, value: object, where: str = "", key: str | None = No
     return v
 
 
+def check_value(name: str, value: object, where: str = "", key: str | None = None) -> float:
+    """``value`` as a float within the bounds of parameter ``name``, else a ParameterError naming ``where`` (a file
+    prefix such as ``"d.toml: "``), ``key`` (default the flat name), the value and the bound (the overlays' check)."""
+    return _check_value(name, value, where, key)
+
+
 def _consistent(v: Mapping[str, float], where) -> None:
     """Rules between parameters (each one is within its own bounds already); ``where(*names)`` is the message
     prefix naming the file a non-default value of those names came from."""

@@ -316,12 +316,31 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _robust_model(args, scenario):
+    """``plir optimise --robust N``: ITO over N fixed samples of --dist (plir_twin.optimise.ensemble.RobustEvaluator)."""
+    if args.robust is None:
+        if args.dist is not None or args.robust_quantile is not None:
+            raise UsageError("--dist and --robust-quantile go with --robust N")
+        return args.model
+    if args.method != "ito" or args.model != "full":
+        raise UsageError("--robust needs --method ito --model full (J^P over perturbed closed-loop twins)")
+    if args.dist is None:
+        raise UsageError("--robust needs --dist FILE (the parameter distribution)")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    from plir_twin.optimise.distribution import read
+    from plir_twin.optimise.ensemble import RobustEvaluator
+
+    return RobustEvaluator(read(args.dist), args.robust, args.seed, _params(args), scenario.obstacles, scenario.avoidance.clearance,
+                           args.robust_quantile)
+
+
 def cmd_optimise(args) -> int:
     from plir_twin.optimise.intervals import optimise
     from plir_twin.scenario import load as load_scenario
 
     scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
-    result = optimise(scenario, args.method, args.model, _params(args))
+    result = optimise(scenario, args.method, _robust_model(args, scenario), _params(args))
     summary = result.summary()
     o = summary["optimiser"]
     return _emit(args, summary, result.record, lambda: [
@@ -331,6 +350,65 @@ def cmd_optimise(args) -> int:
         f"{o['charge_reduction'] * 100:.1f}% less",
         f"  {o['evaluations']} cost evaluations, {o['iterations']} Nelder-Mead iterations, {o['wall_s']:.2f} s",
     ])
+
+
+def _ensemble_input(args, p):
+    """The command an ensemble plays (a scenario's, solved as plir simulate does, or a record's) and the obstacles
+    and clearance it is checked against (the scenario's; a record's from --scenario)."""
+    from plir_twin.scenario import load as load_scenario
+
+    if args.input.endswith(".npz"):
+        from plir_twin.sim.record import TrajectoryRecord
+
+        try:
+            record = TrajectoryRecord.load(args.input)
+        except (OSError, EOFError, ValueError, KeyError, TypeError) as exc:
+            raise UsageError(f"{args.input}: not a record written by plir solve/simulate/optimise --out ({exc.__class__.__name__})") from None
+        scenario = load_scenario(args.scenario) if args.scenario else None
+        boxes = scenario.obstacles if scenario else ()
+        return record.command, boxes, scenario.avoidance.clearance if scenario else 0.0, record.name or args.input
+    if args.scenario:
+        raise UsageError("--scenario goes with a RECORD.npz (a scenario file brings its own obstacles)")
+    from plir_twin.sim.solver import solve
+
+    scenario = _with_avoidance(load_scenario(args.input), p)
+    return solve(scenario, p).command, scenario.obstacles, scenario.avoidance.clearance, scenario.name or args.input
+
+
+def cmd_ensemble(args) -> int:
+    from plir_twin.optimise.distribution import read
+    from plir_twin.optimise.ensemble import check_samples, run, write_outputs
+
+    check_samples(args.samples)
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    _at_least_one(workers=args.workers)
+    p = _params(args)
+    dist = read(args.dist)
+    command, boxes, clearance, name = _ensemble_input(args, p)
+    result = run(command, dist, args.samples, args.seed, p, boxes, clearance, workers=args.workers, progress=_bar(quiet=args.json), name=name)
+    summary = result.summary()
+    if args.out:
+        summary["files"] = [str(f) for f in write_outputs(result, args.out, boxes)]
+    if args.json:
+        print(_dumps(summary, indent=2))
+        return 0
+    c, lim = summary["charge_C"], summary["p_limit"]
+    fmt = lambda v, f="{:.3f}": "n/a" if v is None else f.format(v)  # noqa: E731
+    print(f"{name}: {summary['samples']} perturbed twins from {args.dist} (seed {args.seed}; sensors {dist.sensors}, faults "
+          f"{dist.faults:g}); {summary['unstable']} unstable; {summary['wall_s']:.1f} s on {summary['workers']} worker(s)")
+    print(f"  charge J: mean {fmt(c['mean'])} C, 5/50/95% {fmt(c['p5'])} / {fmt(c['p50'])} / {fmt(c['p95'])} C")
+    print(f"  P(limit broken): torque {fmt(lim['torque'], '{:.3f}')}, speed {fmt(lim['speed'])}, current {fmt(lim['current'])}; "
+          f"P(collision) {fmt(summary['p_collision'])}, P(clearance below {fmt(summary['clearance_required_m'])} m) "
+          f"{fmt(summary['p_clearance_below'])}; clearance 5/50% {fmt(summary['clearance_m']['p5'], '{:.4f}')} / "
+          f"{fmt(summary['clearance_m']['p50'], '{:.4f}')} m")
+    for s in summary["sensitivity"][:5]:
+        print(f"  sensitivity {s['parameter']}: rank correlation with J {fmt(s['charge'], '{:+.2f}')}, with clearance "
+              f"{fmt(s['clearance'], '{:+.2f}')}")
+    for path in summary.get("files", []):
+        print(f"  wrote {path}")
+    print("  (simulated twins, not hardware)")
+    return 0
 
 
 def _at_least_one(**values) -> None:
@@ -630,7 +708,27 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
     opt.add_argument("--json", action="store_true", help="machine-readable output")
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here")
+    opt.add_argument("--robust", type=int, metavar="N", help="ITO on the mean (or --robust-quantile) of J^P over N fixed perturbed twins "
+                     "drawn from --dist, the clearance required on every one (plir_twin.optimise.ensemble)")
+    opt.add_argument("--dist", metavar="FILE", help="parameter distribution (TOML, or identified.toml) for --robust")
+    opt.add_argument("--robust-quantile", type=_probability, metavar="Q", help="optimise this quantile of J^P instead of the mean")
+    opt.add_argument("--seed", type=int, default=0, help="seed of the --robust samples (default 0)")
     opt.set_defaults(func=cmd_optimise)
+
+
+def _add_ensemble_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir ensemble`` subcommand."""
+    ens = sub.add_parser("ensemble", help="N perturbed closed-loop twins of one command: charge, limit, collision and clearance statistics",
+                         parents=[common, _limits_parser(True)])
+    ens.add_argument("input", metavar="SCENARIO|RECORD", help="scenario file (TOML) or record.npz from plir solve/simulate/optimise --out")
+    ens.add_argument("--dist", required=True, metavar="FILE", help="parameter distribution (TOML; identified.toml is accepted)")
+    ens.add_argument("--samples", type=int, required=True, metavar="N", help="number of perturbed twins (>= 2)")
+    ens.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0; the same seed draws the same samples)")
+    ens.add_argument("--scenario", metavar="FILE", help="for a RECORD: the scenario whose obstacles and clearance it is checked against")
+    ens.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
+    ens.add_argument("--json", action="store_true", help="machine-readable output")
+    ens.add_argument("--out", metavar="DIR", help="write ensemble.json, samples.csv and the figures here")
+    ens.set_defaults(func=cmd_ensemble)
 
 
 def _add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
@@ -737,6 +835,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_solve_parser(sub, common)
     _add_simulate_parser(sub, common)
     _add_optimise_parser(sub, common)
+    _add_ensemble_parser(sub, common)
     _add_landscape_parser(sub, common)
     _add_avoid_parser(sub, common)
     _add_bench_parser(sub, common)

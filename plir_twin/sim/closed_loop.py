@@ -780,17 +780,28 @@ def _prepare(commands, params_list, options):
     return commands, model, models, layout, kins, states
 
 
-def _records(raw, layout, params_list, commands, options, kins, t0):
+def _records(raw, layout, params_list, commands, options, kins, t0, unstable: str = "raise"):
+    """The records of a batch; ``unstable="flag"``: None for a simulation flagged unstable, or whose record
+    refuses its charge (not finite or absurd), instead of raising."""
     out = []
     static_models = {}
     for i, (p, c, o) in enumerate(zip(params_list, commands, options)):
+        if unstable == "flag" and raw.unstable[i]:
+            out.append(None)
+            continue
         if p not in static_models:
             static_models[p] = build_model(p, c.gripper, rigid=True, scene=False, gravcomp=True)
-        rec = _make_record(i, raw, layout, p, c, o, kins[p], static_models[p], build_model(p, c.gripper))
+        try:
+            rec = _make_record(i, raw, layout, p, c, o, kins[p], static_models[p], build_model(p, c.gripper))
+        except SimulationError:
+            if unstable != "flag":
+                raise
+            rec = None
         out.append(rec)
     wall = time.perf_counter() - t0
     for rec in out:
-        rec.wall_s = wall / len(out)
+        if rec is not None:
+            rec.wall_s = wall / len(out)
     return out
 
 
@@ -814,12 +825,14 @@ def simulate(command: Command | TrajectoryRecord, params: Params | None = None, 
 
 
 def simulate_batch(
-    commands, params=None, options=None, nthread: int | None = None
+    commands, params=None, options=None, nthread: int | None = None, unstable: str = "raise"
 ) -> list[TrajectoryRecord]:
     """Many rollouts stepped together with ``mujoco.batch.Batch`` (bit-identical to :func:`simulate`).
 
     ``commands``, ``params`` and ``options`` are lists of equal length, or single values
-    broadcast over the others. ``nthread`` defaults to the number of CPUs.
+    broadcast over the others. ``nthread`` defaults to the number of CPUs. ``unstable="flag"``: a
+    simulation that goes unstable gives None in the list and the others go on (an ensemble of perturbed
+    twins, :mod:`plir_twin.optimise.ensemble`); ``"raise"`` (default): a SimulationError.
     """
     t0 = time.perf_counter()
     commands = list(commands) if isinstance(commands, (list, tuple)) else [commands]
@@ -838,13 +851,13 @@ def simulate_batch(
         out: list = [None] * n
         for idx in groups:
             for i, rec in zip(idx, simulate_batch([commands[i] for i in idx], [params_list[i] for i in idx],
-                                                  [options_list[i] for i in idx], nthread)):
+                                                  [options_list[i] for i in idx], nthread, unstable)):
                 out[i] = rec
         return out
     commands, model, models, layout, kins, states = _prepare(commands, params_list, options_list)
     backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
-    raw = _rollout(backend, layout, params_list, commands, options_list)
-    return _records(raw, layout, params_list, commands, options_list, kins, t0)
+    raw = _rollout(backend, layout, params_list, commands, options_list, unstable=unstable)
+    return _records(raw, layout, params_list, commands, options_list, kins, t0, unstable)
 
 
 def rollout_signals(commands, params_list, options_list, nthread: int | None = None) -> list[dict]:

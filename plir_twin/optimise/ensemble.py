@@ -1,0 +1,392 @@
+"""Ensembles of perturbed twins: how likely a planned manoeuvre is to touch an obstacle, break a limit or overrun its charge.
+
+:func:`run` plays one command to ``N`` closed-loop twins whose parameters are drawn from a
+:class:`~plir_twin.optimise.distribution.Distribution` (``plir ensemble``): the samples go in chunks of
+:data:`CHUNK` through :func:`plir_twin.sim.closed_loop.simulate_batch` (``mujoco.batch``, the batched rollouts
+identification uses; bit-identical to one :func:`~plir_twin.sim.closed_loop.simulate` each), in this process or
+in local worker processes (one chunk at a time each, ``nthread = 1`` there). A sample that goes unstable is
+counted (``unstable``) and left out of the statistics, never raised. Each stable sample's simulated path is
+checked with the whole-robot FCL checker (:class:`~plir_twin.plan.collision.CollisionChecker`, its
+``first_collision``: boxes and the line) and its clearance to the boxes measured (:func:`_min_clearance`).
+
+Statistics (:meth:`EnsembleResult.summary`, the JSON of ``plir ensemble``) are over the stable samples: the
+charge J (mean, 5th/50th/95th percentiles, numpy's linear interpolation), the probability of breaking each
+limit (a limit ratio above 1, eqs. 2.19-2.31), of a collision, and of the clearance falling below the
+scenario's ``avoidance.clearance`` (a touch always counts), the clearance's 5th/50th percentiles, tracking
+RMSE and final gripper-position error percentiles, and a sensitivity ranking: Spearman's rank correlation of
+each varied parameter with J and with the clearance, sorted by the larger magnitude.
+
+:class:`RobustEvaluator` (``plir optimise --method ito --robust N``) is an
+:class:`~plir_twin.sim.evaluator.Evaluator` whose cost is the mean (or a quantile) of J^P over ``N`` fixed
+samples plus a clearance penalty: the clearance is required on every sample (see its docstring).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from plir_twin.exceptions import ScenarioError
+from plir_twin.optimise.distribution import MAX_SAMPLES, Distribution, noise_seed
+from plir_twin.params import Params
+from plir_twin.plan.collision import CollisionChecker
+from plir_twin.progress import Progress, task
+from plir_twin.sim.closed_loop import Options, simulate_batch
+from plir_twin.sim.dynamics import LIMITS, PENALTY_TORQUE_C
+from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.trajectory.command import Command, as_command
+
+#: Samples per ``simulate_batch`` call: three compiled models each stay within the model cache (32).
+CHUNK = 8
+#: The penalty of the robust cost for a sample whose path collides or comes closer than the required clearance
+#: (eq. 4.3's torque constant k_tau), plus this much per centimetre short of the clearance.
+CLEARANCE_PENALTY_C = PENALTY_TORQUE_C
+
+
+@dataclass
+class Outcome:
+    """What one perturbed rollout gave (compact: what the statistics and figures need)."""
+
+    index: int
+    seed: int  # its sensor-noise and packet-drop seed
+    values: dict  # the sampled parameter values
+    unstable: bool = False
+    charge_C: float | None = None
+    charge_penalised_C: float | None = None
+    limit_ratio: dict = field(default_factory=dict)
+    collision: dict | None = None
+    clearance_m: float | None = None
+    tracking_rmse_rad: dict = field(default_factory=dict)
+    final_error_m: float | None = None
+    time_s: np.ndarray | None = None
+    current: np.ndarray | None = None  # (K, 4) armature current magnitudes
+    ee_path: np.ndarray | None = None  # (K, 3) detached gripper centre
+    joints: tuple = ()
+
+    @property
+    def touches(self) -> bool:
+        return self.collision is not None
+
+
+#: :func:`_min_clearance` skips a frame whose joint angles all lie within this of the last frame it measured
+#: (the holds): the clearance there differs by less than this times the robot's reach (about 1 m), 0.2 mm.
+CLEARANCE_SKIP_RAD = 2e-4
+
+
+def _min_clearance(checker: CollisionChecker, record: TrajectoryRecord) -> float | None:
+    """The smallest distance (m) between the robot's collision geoms and the obstacle boxes (not the line) over the
+    frames of ``record`` (see CLEARANCE_SKIP_RAD); 0 where they touch; None without boxes. (A stand-in for the
+    planner's clearance function: the one call to swap.)"""
+    import fcl
+
+    boxes = [obj for name, obj in checker.obstacles if name != "line"]
+    if not boxes:
+        return None
+    req = fcl.DistanceRequest()
+    best = np.inf
+    last = None
+    for q in checker.qpos_of(record):
+        if last is not None and np.abs(q - last).max() < CLEARANCE_SKIP_RAD:
+            continue
+        last = q
+        checker._pose(q)  # noqa: SLF001 - the checker's own posing of its FCL objects
+        for obj in boxes:
+            for g in checker.geoms:
+                best = min(best, fcl.distance(checker.objects[g], obj, req, fcl.DistanceResult()))
+    return float(max(best, 0.0))
+
+
+class _Checkers:
+    """Collision checkers per geometry: a sample that changes the geometry gets its own."""
+
+    def __init__(self, boxes, gripper: str):
+        self.boxes, self.gripper, self._cache = tuple(boxes), gripper, {}
+
+    def __call__(self, params: Params) -> CollisionChecker:
+        key = tuple(sorted((k, v) for k, v in params.items() if k.startswith(("geometry.", "line.", "scene."))))
+        if key not in self._cache:
+            self._cache[key] = CollisionChecker(self.boxes, params, self.gripper)
+        return self._cache[key]
+
+
+def _outcome(i: int, seed: int, values: dict, rec: TrajectoryRecord | None, checker, target: np.ndarray) -> Outcome:
+    if rec is None:
+        return Outcome(i, seed, values, unstable=True)
+    hit = checker.first_collision(rec)
+    return Outcome(
+        i, seed, values, charge_C=float(rec.charge_C), charge_penalised_C=float(rec.charge_penalised_C),
+        limit_ratio={k: float(v) for k, v in rec.limit_ratio.items()}, collision=hit.as_dict() if hit else None,
+        clearance_m=_min_clearance(checker, rec), tracking_rmse_rad=dict(rec.extra["tracking_rmse_rad"]),
+        final_error_m=float(np.linalg.norm(rec.ee_path[-1] - target)), time_s=np.asarray(rec.time_s),
+        current=np.asarray(rec.current), ee_path=np.asarray(rec.ee_path), joints=tuple(rec.joints),
+    )
+
+
+def evaluate_chunk(command: Command, base_values: dict, indices: list[int], seeds: list[int], values: list[dict],
+                   options: dict, boxes, nthread: int) -> list[Outcome]:
+    """One chunk of an ensemble: its rollouts in one ``simulate_batch``, then each one's checks (module level:
+    it runs in worker processes too; parameters travel as plain values)."""
+    from plir_twin.model.kinematics import Kinematics
+
+    base = Params(base_values)
+    params = [base.replace(v, source="ensemble") for v in values]
+    opts = [Options(seed=s, **options) for s in seeds]
+    recs = simulate_batch([command] * len(params), params, opts, nthread=nthread, unstable="flag")
+    checkers = _Checkers(boxes, command.gripper)
+    target = Kinematics(base, command.gripper).end_effector(command.waypoint_q[-1])
+    return [_outcome(i, s, v, r, checkers(p), target) for i, s, v, r, p in zip(indices, seeds, values, recs, params)]
+
+
+@dataclass
+class EnsembleResult:
+    """The outcomes of an ensemble and what it was run with."""
+
+    outcomes: list[Outcome]
+    distribution: Distribution
+    seed: int
+    clearance_required_m: float
+    has_boxes: bool
+    wall_s: float = 0.0
+    workers: int = 1
+    name: str = ""
+
+    @property
+    def stable(self) -> list[Outcome]:
+        return [o for o in self.outcomes if not o.unstable]
+
+    def charges(self) -> np.ndarray:
+        return np.array([o.charge_C for o in self.stable], float)
+
+    def summary(self) -> dict:
+        """The JSON of ``plir ensemble`` (module docstring); probabilities over the stable samples, None without any."""
+        return summarise(self)
+
+
+def _percentiles(x, qs=(5, 50, 95), prefix="p") -> dict:
+    x = np.asarray([v for v in x if v is not None], float)
+    return {f"{prefix}{q}": (float(np.percentile(x, q)) if x.size else None) for q in qs}
+
+
+def _fraction(flags) -> float | None:
+    flags = list(flags)
+    return float(np.mean(flags)) if flags else None
+
+
+def _spearman(x, y) -> float | None:
+    """Spearman's rank correlation (average ranks for ties); None where either side is constant or too short."""
+    from scipy.stats import rankdata
+
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.size < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    rx, ry = rankdata(x), rankdata(y)
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def sensitivity(result: EnsembleResult) -> list[dict]:
+    """Per varied parameter its rank correlation with J and with the clearance, the strongest first."""
+    st = result.stable
+    out = []
+    for name in result.distribution.varied:
+        x = [o.values[name] for o in st]
+        charge = _spearman(x, [o.charge_C for o in st])
+        clear = _spearman(x, [o.clearance_m for o in st]) if result.has_boxes else None
+        out.append({"parameter": name, "charge": charge, "clearance": clear})
+    return sorted(out, key=lambda s: -max(abs(s["charge"] or 0.0), abs(s["clearance"] or 0.0)))
+
+
+def summarise(result: EnsembleResult) -> dict:
+    st = result.stable
+    charges = result.charges()
+    boxes = result.has_boxes
+    req = result.clearance_required_m
+    below = [o.clearance_m < req or o.clearance_m <= 0.0 for o in st] if boxes else []
+    joints = st[0].joints if st else ()
+    d = result.distribution
+    return {
+        "name": result.name,
+        "samples": len(result.outcomes),
+        "seed": result.seed,
+        "distribution": d.source,
+        "sensors": d.sensors,
+        "faults": d.faults,
+        "varied": d.varied,
+        "stable": len(st),
+        "unstable": len(result.outcomes) - len(st),
+        "unstable_samples": [o.index for o in result.outcomes if o.unstable],
+        "charge_C": {"mean": float(charges.mean()) if charges.size else None, **_percentiles(charges)},
+        "p_limit": {k: _fraction(o.limit_ratio[k] > 1.0 for o in st) for k in LIMITS},
+        "p_collision": _fraction(o.touches for o in st),
+        "p_clearance_below": _fraction(below) if boxes else None,
+        "clearance_required_m": req if boxes else None,
+        "clearance_m": _percentiles([o.clearance_m for o in st], (5, 50)) if boxes else {"p5": None, "p50": None},
+        "tracking_rmse_rad": {j: _percentiles([o.tracking_rmse_rad[j] for o in st], (50, 95)) for j in joints},
+        "final_error_m": _percentiles([o.final_error_m for o in st], (50, 95)),
+        "sensitivity": sensitivity(result),
+        "workers": result.workers,
+        "wall_s": result.wall_s,
+        "simulated": "closed-loop twins (MuJoCo), not hardware",
+    }
+
+
+def check_samples(samples: int, where: str = "--samples") -> int:
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or not 2 <= samples <= MAX_SAMPLES:
+        raise ScenarioError(f"{where}: an ensemble needs a whole number of samples from 2 to {MAX_SAMPLES}, got {samples!r}")
+    return int(samples)
+
+
+def _tasks(command, dist: Distribution, samples: int, seed: int, base: Params, boxes, nthread: int) -> list[tuple]:
+    options = {"ideal_sensors": dist.sensors == "ideal", "faults": dist.faults}
+    out = []
+    for start in range(0, samples, CHUNK):
+        idx = list(range(start, min(start + CHUNK, samples)))
+        out.append((command, base.changed(), idx, [noise_seed(seed, i) for i in idx], [dist.values(seed, i) for i in idx],
+                    options, tuple(boxes), nthread))
+    return out
+
+
+def run(command, dist: Distribution, samples: int, seed: int = 0, params: Params | None = None, boxes=(),
+        clearance_m: float = 0.0, workers: int | None = 1, progress: Progress | None = None, name: str = "") -> EnsembleResult:
+    """``samples`` perturbed closed-loop rollouts of ``command`` (a Command or a record's), drawn from ``dist`` on
+    top of ``params``; ``boxes``: the obstacles (the command's frame), ``clearance_m`` the clearance required of
+    them. ``workers``: local worker processes (None: one per core; 1: this process, ``mujoco.batch`` on every
+    core). Same inputs and seed, same result (but ``wall_s``)."""
+    from plir_twin.optimise.sweep import map_tasks
+
+    t0 = time.perf_counter()
+    samples = check_samples(samples)
+    if seed < 0:
+        raise ScenarioError(f"--seed must be >= 0, got {seed}")
+    command = as_command(command)
+    base = params if params is not None else Params()
+    for i in range(samples):  # every sample is a valid parameter set before anything runs
+        dist.sample(base, seed, i)
+    cpus = os.cpu_count() or 1
+    workers = min(workers or cpus, -(-samples // CHUNK))
+    tasks = _tasks(command, dist, samples, seed, base, boxes, 1 if workers > 1 else cpus)
+    outcomes: list[Outcome] = []
+    with task(progress, samples, "perturbed rollouts") as bar:
+        for _, chunk in map_tasks(evaluate_chunk, tasks, workers=workers, what="the ensemble did not finish"):
+            outcomes.extend(chunk)
+            bar.update(len(chunk))
+    outcomes.sort(key=lambda o: o.index)
+    return EnsembleResult(outcomes, dist, seed, float(clearance_m), bool(len(boxes)), time.perf_counter() - t0, workers, name)
+
+
+class RobustEvaluator:
+    """ITO's closed-loop evaluator over ``N`` fixed perturbed twins (``plir optimise --method ito --robust N``).
+
+    Each command is rolled out on the nominal twin (``params``, ``plir simulate``'s options) and on samples
+    0..N-1 of ``dist`` with ``seed`` (the same samples for every command: common random numbers), in one batch.
+    The record returned is the nominal rollout's with ``charge_penalised_C`` replaced by the robust cost:
+
+        cost = statistic over the samples of J^P  +  CLEARANCE_PENALTY_C x sum over violating samples of (1 + shortfall / 1 cm)
+
+    ``statistic``: the mean (``quantile=None``) or the ``quantile`` (0..1) of J^P. A sample violates when its
+    simulated path collides (``first_collision``: a box or the line) or comes closer to a box than
+    ``clearance_m``; an unstable sample violates with a 1 cm shortfall and counts with the worst stable J^P. The
+    clearance is thus required on every sample (no chance constraint). ``charge_C`` stays the nominal J;
+    ``penalties_C["clearance"]`` and ``extra["robust"]`` say what the samples gave.
+    """
+
+    name = "full"
+    closed_loop = True
+
+    def __init__(self, dist: Distribution, samples: int, seed: int = 0, params: Params | None = None, boxes=(),
+                 clearance_m: float = 0.0, quantile: float | None = None, nthread: int | None = None):
+        self.dist, self.samples, self.seed = dist, check_samples(samples, "--robust"), int(seed)
+        self.params = params if params is not None else Params()
+        if quantile is not None and not 0.0 <= quantile <= 1.0:
+            raise ScenarioError(f"--robust-quantile must be in [0, 1], got {quantile}")
+        self.boxes, self.clearance_m, self.quantile, self.nthread = tuple(boxes), float(clearance_m), quantile, nthread
+        self._values = [dist.values(self.seed, i) for i in range(self.samples)]
+        for i in range(self.samples):
+            dist.sample(self.params, self.seed, i)
+
+    def evaluate(self, command: Command) -> TrajectoryRecord:
+        c = as_command(command)
+        nominal = Options()
+        seeds = [noise_seed(self.seed, i) for i in range(self.samples)]
+        opts = [nominal] + [Options(seed=s, ideal_sensors=self.dist.sensors == "ideal", faults=self.dist.faults) for s in seeds]
+        params = [self.params] + [self.params.replace(v, source="ensemble") for v in self._values]
+        recs = simulate_batch([c] * len(params), params, opts, nthread=self.nthread or os.cpu_count() or 1, unstable="flag")
+        if recs[0] is None:
+            return simulate_batch([c], [self.params], [nominal])[0]  # raises the nominal twin's instability
+        checkers = _Checkers(self.boxes, c.gripper)
+        target = recs[0].ee_path[-1]
+        outs = [_outcome(i, s, v, r, checkers(p), target) for i, (s, v, r, p) in enumerate(zip(seeds, self._values, recs[1:], params[1:]))]
+        return self._robust_record(recs[0], outs)
+
+    def _robust_record(self, rec: TrajectoryRecord, outs: list[Outcome]) -> TrajectoryRecord:
+        stable = [o.charge_penalised_C for o in outs if not o.unstable]
+        worst = max(stable) if stable else rec.charge_penalised_C
+        jp = np.array([worst if o.unstable else o.charge_penalised_C for o in outs], float)
+        stat = float(jp.mean()) if self.quantile is None else float(np.quantile(jp, self.quantile))
+        short = []
+        for o in outs:
+            if o.unstable:
+                short.append(0.01)
+            elif o.touches or (o.clearance_m is not None and o.clearance_m < self.clearance_m):
+                short.append(max(self.clearance_m - (o.clearance_m or 0.0), 0.0))
+        penalty = float(sum(CLEARANCE_PENALTY_C * (1.0 + s / 0.01) for s in short))
+        robust = {"samples": self.samples, "seed": self.seed, "statistic": "mean" if self.quantile is None else f"quantile {self.quantile:g}",
+                  "charge_penalised_C": stat, "clearance_penalty_C": penalty, "violating_samples": len(short),
+                  "unstable_samples": sum(o.unstable for o in outs), "nominal_charge_penalised_C": rec.charge_penalised_C,
+                  "mean_charge_C": float(np.mean([o.charge_C for o in outs if not o.unstable])) if stable else None}
+        return replace(rec, charge_penalised_C=stat + penalty, penalties_C={**rec.penalties_C, "clearance": penalty},
+                       extra={**rec.extra, "robust": robust})
+
+    def evaluate_batch(self, commands) -> list[TrajectoryRecord]:
+        return [self.evaluate(c) for c in commands]
+
+    def __repr__(self) -> str:
+        return f"RobustEvaluator({self.samples} samples of {self.dist.source}, seed {self.seed})"
+
+
+NOTE = "simulated: perturbed closed-loop twins (MuJoCo), not hardware"
+
+
+def samples_csv(result: EnsembleResult) -> str:
+    """One row per sample: its index, noise seed, varied parameter values and outcomes."""
+    varied = result.distribution.varied
+    head = ["sample", "noise_seed", *varied, "unstable", "charge_C", "charge_penalised_C", *(f"{k}_ratio" for k in LIMITS),
+            "collision", "clearance_m", "final_error_m"]
+    fmt = lambda v: "" if v is None else (repr(float(v)) if isinstance(v, (float, np.floating)) else str(v))  # noqa: E731
+    rows = [",".join(head)]
+    for o in result.outcomes:
+        hit = f"{o.collision['part']} with {o.collision['obstacle']} at {o.collision['time_s']:.3f} s" if o.collision else ""
+        rows.append(",".join([str(o.index), str(o.seed), *(fmt(o.values[n]) for n in varied), str(int(o.unstable)), fmt(o.charge_C),
+                              fmt(o.charge_penalised_C), *(fmt(o.limit_ratio.get(k)) for k in LIMITS), hit.replace(",", ";"),
+                              fmt(o.clearance_m), fmt(o.final_error_m)]))
+    return "\n".join(rows) + "\n"
+
+
+def write_outputs(result: EnsembleResult, out, boxes=()) -> list:
+    """``ensemble.json``, ``samples.csv`` and the figures (fan chart of the joint currents, the gripper paths over the
+    obstacles, the charge histogram) into ``out``; returns the paths."""
+    from pathlib import Path
+
+    from plir_twin.io import dumps_finite, write_text_atomic
+    from plir_twin.viz.plots import fan_chart, histogram, path_fan, save_figure
+
+    out = Path(out)
+    st = result.stable
+    files = [write_text_atomic(out / "samples.csv", samples_csv(result))]
+    title = result.name or "ensemble"
+    if st:
+        K = min(len(o.time_s) for o in st)
+        fig = fan_chart(st[0].time_s[:K], [o.current[:K] for o in st], st[0].joints, f"{title}: actuator currents", "current [A]", NOTE)
+        files.append(save_figure(fig, out / "currents_fan.png"))
+        boxes_lohi = [(np.asarray(b.lo), np.asarray(b.hi)) for b in boxes]
+        hit = [k for k, o in enumerate(st) if o.touches]
+        files.append(save_figure(path_fan([o.ee_path for o in st], boxes_lohi, f"{title}: gripper paths", NOTE, hit), out / "gripper_paths.png"))
+        s = result.summary()["charge_C"]
+        fig = histogram(result.charges(), f"{title}: charge J over the trajectory", "J [C]", NOTE, {"mean": s["mean"], "p95": s["p95"]})
+        files.append(save_figure(fig, out / "charge_histogram.png"))
+    summary = result.summary()
+    summary["files"] = [str(f) for f in files] + [str(out / "ensemble.json")]
+    files.append(write_text_atomic(out / "ensemble.json", dumps_finite(summary, str(out / "ensemble.json"), indent=2) + "\n"))
+    return files

@@ -1,0 +1,237 @@
+"""Ensembles of perturbed twins: the distribution file, plir ensemble, the robust evaluator."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from plir_twin.apps.cli import main
+from plir_twin.exceptions import ParameterError
+from plir_twin.optimise import distribution as D
+from plir_twin.optimise import ensemble as E
+from plir_twin.params import Params
+from plir_twin.scenario import Box
+from plir_twin.scenario import load as load_scenario
+from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.sim.solver import solve
+
+SHORT = "experiments/scenarios/ito_trajectory_1.toml"  # 1.9 s, no obstacles
+CLAMP = "experiments/scenarios/clamp.toml"
+
+
+@pytest.fixture
+def holds(tmp_path):
+    """An overlay with 0.1 s holds: short rollouts."""
+    f = tmp_path / "holds.toml"
+    f.write_text("[protocol]\npre_hold = 0.1\npost_hold = 0.1\n")
+    return f
+
+
+def _write(tmp_path, text, name="d.toml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return f
+
+
+def _cli(capsys, *args):
+    rc = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+# ------------------------------------------------------------------ the distribution file
+@pytest.mark.parametrize("text, key", [
+    ("[actuator.core]\nstatic_friction = { mean = 0.003, sd = -0.001 }\n", "actuator.core.static_friction.sd: must be >= 0"),
+    ("[actuator.core]\nbacklash = { uniform = [0.036, 0.030] }\n", "actuator.core.backlash.uniform: empty or inverted range"),
+    ("[actuator.core]\nbacklash = { uniform = [0.03, 0.03] }\n", "actuator.core.backlash.uniform: empty or inverted range"),
+    ("[actuator.core]\nbacklash = { uniform = [] }\n", "actuator.core.backlash.uniform: expected [lo, hi]"),
+    ("[actuator.core]\nbacklash = { mean = 0.03, sd = 0.001, lo = 0.04, hi = 0.02 }\n", "actuator.core.backlash: empty or inverted range"),
+    ("[actuator.core]\nfriction_of_dreams = { mean = 1.0, sd = 0.1 }\n", "unknown key 'friction_of_dreams' in [actuator.core]"),
+    ("[actuator.elbow]\nbacklash = 0.03\n", "unknown actuator [actuator.elbow]"),
+    ("[mass]\ncore = { mean = 2.8, sigma = 0.1 }\n", "mass.core.sigma: unknown key of a distribution"),
+    ("[mass]\ncore = { mean = -2.8, sd = 0.1 }\n", "mass.core.mean: must be"),
+    ("[sensors]\nmode = \"noisy\"\n", "sensors.mode: must be one of"),
+    ("[sensors]\nfaults = 1.5\n", "sensors.faults: must be a probability"),
+    ("[sensors]\nangle_bits = { uniform = [10, 12] }\n", "sensors.angle_bits: cannot be distributed"),
+    ("[simulation]\ntimestep = { mean = 0.001, sd = 0.0001 }\n", "simulation.timestep: cannot be distributed"),
+])
+def test_bad_distributions_exit_2_with_one_line_naming_the_file_and_key(capsys, tmp_path, text, key):
+    f = _write(tmp_path, text)
+    rc, out, err = _cli(capsys, "ensemble", SHORT, "--dist", f, "--samples", 4)
+    assert rc == 2 and out == ""
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert str(f) in err and key in err, err
+
+
+@pytest.mark.parametrize("n", ["1", "0", "-3"])
+def test_a_sample_count_below_two_exits_2(capsys, tmp_path, n):
+    f = _write(tmp_path, "[mass]\ncore = { mean = 2.8, sd = 0.1 }\n")
+    rc, out, err = _cli(capsys, "ensemble", SHORT, "--dist", f, "--samples", n)
+    assert rc == 2 and err.count("\n") == 1 and "--samples" in err
+
+
+def test_identified_toml_intervals_become_distributions(tmp_path):
+    """plir identify's overlay: an identifiable estimate's 95% interval v +- 1.96 sd becomes normal(v, sd); a
+    non-identifiable one's interval a uniform; an estimate without an interval stays fixed."""
+    f = _write(tmp_path, "# Identified by plir identify from: a.csv\n"
+                         "# core.coulomb_friction: 95% interval [0.0016, 0.0024]\n"
+                         "# core.static_friction: 95% interval [0.0003, 0.03]  NOT IDENTIFIABLE from these logs: flat\n\n"
+                         "[actuator.core]\ncoulomb_friction = 0.002  # N m\nstatic_friction = 0.004\nbacklash = 0.031\n",
+               "identified.toml")
+    d = D.read(f)
+    m = {x.name: x for x in d.marginals}
+    assert d.fixed == {"core.backlash": 0.031}
+    assert m["core.coulomb_friction"].kind == "normal" and m["core.coulomb_friction"].mean == 0.002
+    assert m["core.coulomb_friction"].sd == pytest.approx(0.0004 / 1.959964, rel=1e-6)
+    assert (m["core.static_friction"].kind, m["core.static_friction"].lo, m["core.static_friction"].hi) == ("uniform", 0.0003, 0.03)
+    draws = np.array([d.values(0, i)["core.coulomb_friction"] for i in range(4000)])
+    assert abs(draws.mean() - 0.002) < 1e-5 and abs(draws.std() - 0.0004 / 1.96) < 1e-5
+    inside = np.mean([(0.0016 <= v <= 0.0024) for v in draws])
+    assert 0.94 < inside < 0.96
+
+
+def test_truncation_and_physical_bounds(tmp_path):
+    f = _write(tmp_path, "[actuator.core]\nstatic_friction = { mean = 0.0, sd = 0.01 }\n"
+                         "backlash = { mean = 0.03, sd = 0.01, lo = 0.025, hi = 0.035 }\n")
+    d = D.read(f)
+    vals = [d.values(7, i) for i in range(500)]
+    friction = np.array([v["core.static_friction"] for v in vals])
+    backlash = np.array([v["core.backlash"] for v in vals])
+    assert friction.min() >= 0.0 and friction.mean() == pytest.approx(0.01 * math.sqrt(2 / math.pi), rel=0.1)  # half-normal
+    assert backlash.min() >= 0.025 and backlash.max() <= 0.035
+
+
+def test_same_seed_same_samples_whatever_their_number(tmp_path):
+    f = _write(tmp_path, "[actuator.core]\nstatic_friction = { mean = 0.003, sd = 0.0003 }\nbacklash = { uniform = [0.030, 0.036] }\n")
+    a, b = D.read(f), D.read(f)
+    assert [a.values(3, i) for i in range(5)] == [b.values(3, i) for i in range(5)]
+    assert a.values(3, 0) != a.values(4, 0) and a.values(3, 0) != a.values(3, 1)
+    assert D.noise_seed(0, 0) == 0 and D.noise_seed(1, 0) == D.SEED_STRIDE
+
+
+def test_a_sample_that_breaks_a_rule_between_parameters_is_refused(tmp_path):
+    f = _write(tmp_path, "[actuator.core]\nrange_min = { uniform = [1.0, 1.4] }\nrange_max = { uniform = [1.1, 1.5] }\n")
+    d = D.read(f)
+    bad = next(i for i in range(50) if d.values(0, i)["core.range_min"] >= d.values(0, i)["core.range_max"])
+    with pytest.raises(ParameterError, match=rf"{f}: sample {bad} of seed 0 is not a valid parameter set"):
+        d.sample(Params(), 0, bad)
+
+
+# ------------------------------------------------------------------ plir ensemble
+def test_zero_spread_reproduces_plir_simulate_bit_for_bit(capsys, tmp_path, holds):
+    f = _write(tmp_path, "[actuator.core]\nstatic_friction = { mean = 0.003, sd = 0.0 }\n[mass]\ncore = 2.8\n")
+    rc, out, _ = _cli(capsys, "--params", holds, "simulate", SHORT, "--json")
+    assert rc == 0
+    sim = json.loads(out)
+    rc, out, _ = _cli(capsys, "--params", holds, "ensemble", SHORT, "--dist", f, "--samples", 3, "--json")
+    assert rc == 0
+    ens = json.loads(out)
+    assert ens["charge_C"] == {"mean": sim["charge_C"], "p5": sim["charge_C"], "p50": sim["charge_C"], "p95": sim["charge_C"]}
+    assert ens["samples"] == 3 and ens["seed"] == 0 and ens["unstable"] == 0 and ens["sensitivity"] == []
+    assert ens["p_limit"] == {k: float(sim["limit_ratio"][k] > 1.0) for k in ("torque", "speed", "current")}
+    assert ens["p_clearance_below"] is None and ens["clearance_m"] == {"p5": None, "p50": None}  # no obstacles
+    assert ens["tracking_rmse_rad"]["core"]["p50"] == sim["tracking_rmse_rad"]["core"]
+
+
+def test_the_same_seed_gives_the_same_ensemble_and_sensitivity_finds_the_parameter(holds, tmp_path):
+    """Only the core's static friction moves the charge (0.001..0.05 N m at the motor, 0.5..26 N m through 516:1); the
+    battery's peak current changes only the current limit."""
+    f = _write(tmp_path, "[actuator.core]\nstatic_friction = { uniform = [0.001, 0.05] }\n[battery]\npeak_current = { uniform = [14.0, 16.0] }\n")
+    p = Params().with_overlay(holds)
+    c = solve(load_scenario(SHORT), p).command
+    a = E.run(c, D.read(f), 8, seed=5, params=p)
+    b = E.run(c, D.read(f), 4, seed=5, params=p)
+    assert [o.charge_C for o in a.outcomes[:4]] == [o.charge_C for o in b.outcomes]  # common random numbers
+    assert [o.values for o in a.outcomes[:4]] == [o.values for o in b.outcomes]
+    s = a.summary()
+    assert [x["parameter"] for x in s["sensitivity"]] == ["core.static_friction", "battery.peak_current"]
+    assert s["sensitivity"][0]["charge"] > 0.9
+    charges = a.charges()
+    assert s["charge_C"]["p5"] < s["charge_C"]["p50"] < s["charge_C"]["p95"] and np.ptp(charges) > 0.3
+    assert s["charge_C"]["mean"] == pytest.approx(charges.mean())
+
+
+def test_unstable_samples_are_counted_not_raised(capsys, holds, tmp_path):
+    """A rotor inertia of 1e-8 kg m^2 (the bound) makes the front arm's friction and motor stiff beyond a 1 ms step."""
+    f = _write(tmp_path, "[actuator.front_arm]\narmature = { uniform = [1e-8, 2e-5] }\n")
+    p = Params().with_overlay(holds)
+    r = E.run(solve(load_scenario(SHORT), p).command, D.read(f), 8, seed=0, params=p)
+    s = r.summary()
+    bad = [o for o in r.outcomes if o.unstable]
+    good = [o for o in r.outcomes if not o.unstable]
+    assert 0 < s["unstable"] == len(bad) < 8 and s["stable"] == len(good)
+    assert s["unstable_samples"] == [o.index for o in bad]
+    assert max(o.values["front_arm.armature"] for o in bad) < min(o.values["front_arm.armature"] for o in good)
+    f2 = _write(tmp_path, "[actuator.front_arm]\narmature = { mean = 1e-8, sd = 0 }\n", "all.toml")
+    rc, out, _ = _cli(capsys, "--params", holds, "ensemble", SHORT, "--dist", f2, "--samples", 2, "--json")
+    doc = json.loads(out)
+    assert rc == 0 and doc["unstable"] == 2 and doc["charge_C"]["mean"] is None and doc["p_collision"] is None
+
+
+def test_clamp_ensemble_with_lab_sensors_collisions_clearance_and_files(capsys, tmp_path, holds):
+    f = _write(tmp_path, "[actuator.front_arm]\nbacklash = { uniform = [0.02, 0.05] }\n[sensors]\nmode = \"lab\"\nfaults = 0.02\n")
+    out_dir = tmp_path / "ens"
+    rc, out, _ = _cli(capsys, "--params", holds, "ensemble", CLAMP, "--dist", f, "--samples", 3, "--seed", 2, "--json", "--out", out_dir)
+    assert rc == 0
+    doc = json.loads(out)
+    assert doc["sensors"] == "lab" and doc["faults"] == 0.02 and doc["p_collision"] == 0.0 and doc["p_clearance_below"] == 0.0
+    assert 0.003 < doc["clearance_m"]["p5"] <= doc["clearance_m"]["p50"] < 0.02  # the clamp is passed a few mm clear
+    names = {p.split("/")[-1] for p in doc["files"]}
+    assert names == {"samples.csv", "currents_fan.png", "gripper_paths.png", "charge_histogram.png", "ensemble.json"}
+    rows = (out_dir / "samples.csv").read_text().splitlines()
+    assert len(rows) == 4 and rows[0].startswith("sample,noise_seed,front_arm.backlash")
+    assert rows[1].split(",")[1] == str(2 * D.SEED_STRIDE)
+    # sample 0 with its noise seed is plir simulate --sensors lab --faults 0.02 --seed 200000 with that backlash
+    d = D.read(f)
+    p = Params().with_overlay(holds)
+    sim = simulate(solve(load_scenario(CLAMP), p).command, d.sample(p, 2, 0), Options(seed=D.noise_seed(2, 0), ideal_sensors=False, faults=0.02))
+    assert float(rows[1].split(",")[4 + 0]) == sim.charge_C
+
+
+def test_a_box_in_the_way_is_a_collision_and_the_clearance_zero(holds):
+    p = Params().with_overlay(holds)
+    c = solve(load_scenario(SHORT), p).command
+    box = Box("wall", (-0.2, 0.0, 0.35), (0.2, 0.2, 0.45))  # across the path to (0, 0.1, 0.4)
+    f_dist = D.Distribution(marginals=(D.Marginal("mass.core", "uniform", 2.7, 2.9),), source="inline")
+    r = E.run(c, f_dist, 2, params=p, boxes=[box], clearance_m=0.02)
+    s = r.summary()
+    assert s["p_collision"] == 1.0 and s["p_clearance_below"] == 1.0 and s["clearance_m"]["p50"] == 0.0
+    assert all(o.collision["obstacle"] == "wall" for o in r.outcomes)
+
+
+# ------------------------------------------------------------------ robust ITO
+def test_robust_cost_is_the_mean_of_the_samples_j_p(holds):
+    """Computed again sample by sample with simulate(): the evaluator's cost is the mean J^P; a box in the way adds
+    the clearance penalty of every violating sample."""
+    p = Params().with_overlay(holds)
+    c = solve(load_scenario(SHORT), p).command
+    dist = D.Distribution(marginals=(D.Marginal("core.static_friction", "uniform", 0.001, 0.1),), source="inline")
+    ev = E.RobustEvaluator(dist, 3, seed=1, params=p)
+    rec = ev.evaluate(c)
+    jp = [simulate(c, dist.sample(p, 1, i), Options(seed=D.noise_seed(1, i))).charge_penalised_C for i in range(3)]
+    assert rec.charge_penalised_C == pytest.approx(np.mean(jp), rel=1e-12)
+    assert rec.charge_C == simulate(c, p).charge_C  # the nominal J stays
+    q = E.RobustEvaluator(dist, 3, seed=1, params=p, quantile=1.0).evaluate(c)
+    assert q.charge_penalised_C == pytest.approx(max(jp), rel=1e-12)
+    box = Box("wall", (-0.2, 0.0, 0.35), (0.2, 0.2, 0.45))
+    hit = E.RobustEvaluator(dist, 3, seed=1, params=p, boxes=[box], clearance_m=0.0).evaluate(c)
+    assert hit.extra["robust"]["violating_samples"] == 3
+    assert hit.charge_penalised_C == pytest.approx(np.mean(jp) + 3 * E.CLEARANCE_PENALTY_C, rel=1e-12)
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--method", "ito", "--model", "full", "--robust", "4"], "--robust needs --dist"),
+    (["--method", "tro", "--model", "id", "--robust", "4", "--dist", "models/uncertainty.toml"], "--robust needs --method ito --model full"),
+    (["--method", "ito", "--model", "full", "--robust", "1", "--dist", "models/uncertainty.toml"], "--robust"),
+    (["--method", "ito", "--model", "id", "--dist", "models/uncertainty.toml"], "go with --robust"),
+])
+def test_robust_usage_errors_exit_2(capsys, args, fragment):
+    rc, out, err = _cli(capsys, "optimise", SHORT, *args)
+    assert rc == 2 and err.count("\n") == 1 and fragment in err
+
+
+def test_the_shipped_uncertainty_file_reads():
+    d = D.read("models/uncertainty.toml")
+    assert d.sensors == "lab" and d.faults == 0.01
+    assert set(d.varied) == {"front_arm.coulomb_friction", "front_arm.backlash"}
