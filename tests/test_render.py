@@ -91,6 +91,13 @@ def test_demo_end_to_end(plir, tmp_path):
             assert (f"{hit['part']} with {hit['obstacle']} at {hit['time_s']:.2f} s" if hit else "| no") in row
     if any(m[k] for m in (front, rear) for k in ("commanded_collision", "simulated_collision")):
         assert "Figure 6.3" in report and "ITO chooses the" in report
+    # 64 perturbed twins per manoeuvre from the identification's uncertainty: P(collision) and the 95th-percentile charge
+    for m in (front, rear):
+        e = m["ensemble"]
+        assert e["samples"] == 64 and e["distribution"] == "models/uncertainty.toml" and e["sensors"] == "lab"
+        assert 0.0 <= e["p_collision"] <= 1.0 and e["charge_p95_C"] > e["charge_mean_C"] > 0.5 * m["charge_simulated_C"]
+        assert f"{e['p_collision']:.3f}" in report and f"{e['charge_p95_C']:.2f}" in report
+    assert "64 perturbed twins" in out and "perturbed twins" in report
     video = read_video(tmp_path / "pass_side.mp4")
     assert video.shape[1:] == (480, 640, 3)
     assert len(video) == pytest.approx(30 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both manoeuvres, holds included

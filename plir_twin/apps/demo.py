@@ -6,7 +6,10 @@ and then for the rear one (in the rear frame). Each manoeuvre's interval times a
 Nelder-Mead (ITO) on the closed-loop twin and rolled out with the lab holds. Outputs in
 ``renders/demo/``: one video of the whole pass from the side and one following the moving gripper,
 a contact sheet of the front manoeuvre at the times of Figures 6.4-6.7, figures of both manoeuvres
-with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metrics.json, report.md.
+with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metrics.json, report.md. Each chosen
+manoeuvre is also played to 64 perturbed twins drawn from the identification's uncertainty
+(``models/uncertainty.toml``, :mod:`plir_twin.optimise.ensemble`): its probability of collision and 95th-percentile
+charge are in the report.
 """
 
 from __future__ import annotations
@@ -19,11 +22,14 @@ import numpy as np
 
 from plir_twin.apps.pipeline import SIM_NOTE, run_manoeuvre, write_results
 from plir_twin.progress import Log, Progress, silent
-from plir_twin.resources import scenario_label, scenario_path
+from plir_twin.resources import data_path, scenario_label, scenario_path
 from plir_twin.sim.labstandin import ACTUAL_LABEL
 from plir_twin.tables import markdown_table
 
 SCENARIO = scenario_path("clamp_auto.toml")
+#: The identification's uncertainty (models/uncertainty.toml) and how many perturbed twins each chosen manoeuvre meets.
+UNCERTAINTY = "models/uncertainty.toml"
+ENSEMBLE_SAMPLES = 64
 SHEET_TIMES = (0.0, 2.09, 2.48, 4.5)
 DISSERTATION = {"front_interval_times_s": [0.7, 0.6, 0.5], "front_duration_s": 1.8, "rear": "not tested in the lab (Section 6.1)"}
 
@@ -62,6 +68,20 @@ def _plan(scenario, p, log):
     return out, z_front
 
 
+def _ensemble(sc, r, p) -> dict:
+    """The chosen command on ENSEMBLE_SAMPLES twins drawn from the identification's uncertainty (plir ensemble)."""
+    from plir_twin.optimise.distribution import read
+    from plir_twin.optimise.ensemble import run
+
+    dist = read(data_path("models", "uncertainty.toml"))
+    s = run(r.command, dist, ENSEMBLE_SAMPLES, seed=0, params=p, boxes=r.boxes, clearance_m=sc.avoidance.clearance, workers=None,
+            measure_clearance=False).summary()
+    return {"distribution": UNCERTAINTY, "samples": s["samples"], "seed": s["seed"], "sensors": s["sensors"], "faults": s["faults"],
+            "unstable": s["unstable"], "p_collision": s["p_collision"],
+            "charge_mean_C": s["charge_C"]["mean"], "charge_p95_C": s["charge_C"]["p95"], "p_limit": s["p_limit"],
+            "wall_s": s["wall_s"]}
+
+
 def _entry(m, r, p) -> dict:
     sim = r.sim
     return {
@@ -82,6 +102,10 @@ def _entry(m, r, p) -> dict:
     }
 
 
+def _maybe(v, fmt: str) -> str:
+    return "n/a (every twin unstable)" if v is None else fmt.format(v)
+
+
 def _report(scenario, rows: list[dict], files: list) -> str:
     fmt = lambda v: ", ".join(f"{x:.2f}" for x in v)  # noqa: E731
     hit_text = lambda v: "no" if not v else f"{v['part']} with {v['obstacle']} at {v['time_s']:.2f} s"  # noqa: E731
@@ -95,8 +119,15 @@ def _report(scenario, rows: list[dict], files: list) -> str:
             ("charge J, actual (lab stand-in) [C]", "charge_actual_C", lambda v: f"{v:.2f}"),
             ("commanded path collides", "commanded_collision", hit_text),
             ("simulated path collides", "simulated_collision", hit_text),
+            (f"P(collision), {ENSEMBLE_SAMPLES} perturbed twins", "ensemble", lambda v: _maybe(v["p_collision"], "{:.3f}")),
+            (f"charge J, 95th percentile of {ENSEMBLE_SAMPLES} perturbed twins [C]", "ensemble", lambda v: _maybe(v["charge_p95_C"], "{:.2f}")),
         )
     ])
+    ens = rows[0]["ensemble"]
+    perturbed = (f"Perturbed twins: each chosen command was also played to {ens['samples']} twins drawn from `{UNCERTAINTY}` (the "
+                 "identification's 95% intervals from `experiments/identify_lab.py --quick`: the front arm's Coulomb friction and backlash, "
+                 f"the lab's sensors, {ens['faults']:.0%} dropped packets; `plir ensemble`), checked with the same collision checker; "
+                 f"{sum(e['ensemble']['unstable'] for e in rows)} went unstable. Simulated, not hardware.\n\n")
     total = sum(e["charge_simulated_C"] for e in rows)
     clearance = CLEARANCE if any(e["commanded_collision"] or e["simulated_collision"] for e in rows) else ""
     return f"""# {scenario.name}: the demo
@@ -110,7 +141,7 @@ Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the clo
 
 {table}
 
-{clearance}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
+{clearance}{perturbed}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
 to (0, 0, 0.6): r = {fmt(DISSERTATION['front_interval_times_s'])} s, {DISSERTATION['front_duration_s']:.2f} s; its charge is not reported.
 `plir reproduce clamp_full` runs that test's own waypoints.
 
@@ -149,6 +180,10 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
     figures = [f for _, r in results for f in r.figures]
     log("[5/5] metrics and report")
     rows = [_entry(m, r, p) for m, r in results]
+    for (m, r), row, (_, sc, _) in zip(results, rows, plan):
+        row["ensemble"] = _ensemble(sc, r, p)
+        log(f"      {m.gripper}: {ENSEMBLE_SAMPLES} perturbed twins: P(collision) {_maybe(row['ensemble']['p_collision'], '{:.3f}')}, "
+            f"J 95th percentile {_maybe(row['ensemble']['charge_p95_C'], '{:.2f}')} C ({row['ensemble']['wall_s']:.1f} s)")
     metrics = {"scenario": scenario_label(SCENARIO.name), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
                "dissertation": DISSERTATION, "manoeuvres": rows}
     files = videos + [sheet] + figures

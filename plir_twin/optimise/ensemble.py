@@ -112,32 +112,36 @@ class _Checkers:
         return self._cache[key]
 
 
-def _outcome(i: int, seed: int, values: dict, rec: TrajectoryRecord | None, checker, target: np.ndarray) -> Outcome:
+def _outcome(i: int, seed: int, values: dict, rec: TrajectoryRecord | None, checker, target: np.ndarray,
+             clearance: bool = True) -> Outcome:
     if rec is None:
         return Outcome(i, seed, values, unstable=True)
     hit = checker.first_collision(rec)
     return Outcome(
         i, seed, values, charge_C=float(rec.charge_C), charge_penalised_C=float(rec.charge_penalised_C),
         limit_ratio={k: float(v) for k, v in rec.limit_ratio.items()}, collision=hit.as_dict() if hit else None,
-        clearance_m=_min_clearance(checker, rec), tracking_rmse_rad=dict(rec.extra["tracking_rmse_rad"]),
+        clearance_m=_min_clearance(checker, rec) if clearance else None, tracking_rmse_rad=dict(rec.extra["tracking_rmse_rad"]),
         final_error_m=float(np.linalg.norm(rec.ee_path[-1] - target)), time_s=np.asarray(rec.time_s),
         current=np.asarray(rec.current), ee_path=np.asarray(rec.ee_path), joints=tuple(rec.joints),
     )
 
 
 def evaluate_chunk(command: Command, base_values: dict, indices: list[int], seeds: list[int], values: list[dict],
-                   options: dict, boxes, nthread: int) -> list[Outcome]:
+                   options: dict, boxes, nthread: int, limits: dict | None = None, clearance: bool = True) -> list[Outcome]:
     """One chunk of an ensemble: its rollouts in one ``simulate_batch``, then each one's checks (module level:
-    it runs in worker processes too; parameters travel as plain values)."""
+    it runs in worker processes too; parameters travel as plain values, and so do the work ``limits`` of
+    :mod:`plir_twin.budget` the caller runs under)."""
+    from plir_twin import budget
     from plir_twin.model.kinematics import Kinematics
 
     base = Params(base_values)
     params = [base.replace(v, source="ensemble") for v in values]
     opts = [Options(seed=s, **options) for s in seeds]
-    recs = simulate_batch([command] * len(params), params, opts, nthread=nthread, unstable="flag")
+    with budget.raised(**(limits or {})):
+        recs = simulate_batch([command] * len(params), params, opts, nthread=nthread, unstable="flag")
     checkers = _Checkers(boxes, command.gripper)
     target = Kinematics(base, command.gripper).end_effector(command.waypoint_q[-1])
-    return [_outcome(i, s, v, r, checkers(p), target) for i, s, v, r, p in zip(indices, seeds, values, recs, params)]
+    return [_outcome(i, s, v, r, checkers(p), target, clearance) for i, s, v, r, p in zip(indices, seeds, values, recs, params)]
 
 
 @dataclass
@@ -238,22 +242,27 @@ def check_samples(samples: int, where: str = "--samples") -> int:
     return int(samples)
 
 
-def _tasks(command, dist: Distribution, samples: int, seed: int, base: Params, boxes, nthread: int) -> list[tuple]:
+def _tasks(command, dist: Distribution, samples: int, seed: int, base: Params, boxes, nthread: int, clearance: bool) -> list[tuple]:
+    from plir_twin import budget
+
     options = {"ideal_sensors": dist.sensors == "ideal", "faults": dist.faults}
+    limits = dict(vars(budget.current()))
     out = []
     for start in range(0, samples, CHUNK):
         idx = list(range(start, min(start + CHUNK, samples)))
         out.append((command, base.changed(), idx, [noise_seed(seed, i) for i in idx], [dist.values(seed, i) for i in idx],
-                    options, tuple(boxes), nthread))
+                    options, tuple(boxes), nthread, limits, clearance))
     return out
 
 
 def run(command, dist: Distribution, samples: int, seed: int = 0, params: Params | None = None, boxes=(),
-        clearance_m: float = 0.0, workers: int | None = 1, progress: Progress | None = None, name: str = "") -> EnsembleResult:
+        clearance_m: float = 0.0, workers: int | None = 1, progress: Progress | None = None, name: str = "",
+        measure_clearance: bool = True) -> EnsembleResult:
     """``samples`` perturbed closed-loop rollouts of ``command`` (a Command or a record's), drawn from ``dist`` on
     top of ``params``; ``boxes``: the obstacles (the command's frame), ``clearance_m`` the clearance required of
     them. ``workers``: local worker processes (None: one per core; 1: this process, ``mujoco.batch`` on every
-    core). Same inputs and seed, same result (but ``wall_s``)."""
+    core). ``measure_clearance=False``: collisions only (the clearance statistics are then None). Same inputs and
+    seed, same result (but ``wall_s``)."""
     from plir_twin.optimise.sweep import map_tasks
 
     t0 = time.perf_counter()
@@ -266,14 +275,15 @@ def run(command, dist: Distribution, samples: int, seed: int = 0, params: Params
         dist.sample(base, seed, i)
     cpus = os.cpu_count() or 1
     workers = min(workers or cpus, -(-samples // CHUNK))
-    tasks = _tasks(command, dist, samples, seed, base, boxes, 1 if workers > 1 else cpus)
+    tasks = _tasks(command, dist, samples, seed, base, boxes, 1 if workers > 1 else cpus, measure_clearance)
     outcomes: list[Outcome] = []
     with task(progress, samples, "perturbed rollouts") as bar:
         for _, chunk in map_tasks(evaluate_chunk, tasks, workers=workers, what="the ensemble did not finish"):
             outcomes.extend(chunk)
             bar.update(len(chunk))
     outcomes.sort(key=lambda o: o.index)
-    return EnsembleResult(outcomes, dist, seed, float(clearance_m), bool(len(boxes)), time.perf_counter() - t0, workers, name)
+    return EnsembleResult(outcomes, dist, seed, float(clearance_m), bool(len(boxes)) and measure_clearance, time.perf_counter() - t0,
+                          workers, name)
 
 
 class RobustEvaluator:
