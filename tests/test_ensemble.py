@@ -132,6 +132,14 @@ def test_zero_spread_reproduces_plir_simulate_bit_for_bit(capsys, tmp_path, hold
     assert ens["p_limit"] == {k: float(sim["limit_ratio"][k] > 1.0) for k in ("torque", "speed", "current")}
     assert ens["p_clearance_below"] is None and ens["clearance_m"] == {"p5": None, "p50": None}  # no obstacles
     assert ens["tracking_rmse_rad"]["core"]["p50"] == sim["tracking_rmse_rad"]["core"]
+    # a record's command (plir solve --out) plays the same; --scenario brings the obstacles of a record
+    rc, _, _ = _cli(capsys, "--params", holds, "solve", SHORT, "--out", tmp_path / "rec")
+    rc, out, _ = _cli(capsys, "--params", holds, "ensemble", tmp_path / "rec" / "record.npz", "--dist", f, "--samples", 2, "--json",
+                      "--scenario", CLAMP)
+    rec = json.loads(out)
+    assert rc == 0 and rec["charge_C"]["mean"] == sim["charge_C"] and rec["clearance_required_m"] == 0.0
+    rc, _, err = _cli(capsys, "ensemble", SHORT, "--dist", f, "--samples", 2, "--scenario", CLAMP)
+    assert rc == 2 and "--scenario goes with a RECORD.npz" in err
 
 
 def test_the_same_seed_gives_the_same_ensemble_and_sensitivity_finds_the_parameter(holds, tmp_path):
@@ -196,7 +204,7 @@ def test_a_box_in_the_way_is_a_collision_and_the_clearance_zero(holds):
     f_dist = D.Distribution(marginals=(D.Marginal("mass.core", "uniform", 2.7, 2.9),), source="inline")
     r = E.run(c, f_dist, 2, params=p, boxes=[box], clearance_m=0.02)
     s = r.summary()
-    assert s["p_collision"] == 1.0 and s["p_clearance_below"] == 1.0 and s["clearance_m"]["p50"] == 0.0
+    assert s["p_collision"] == 1.0 and s["p_clearance_below"] == 1.0 and -0.2 < s["clearance_m"]["p50"] < -0.005  # into the wall
     assert all(o.collision["obstacle"] == "wall" for o in r.outcomes)
 
 
@@ -217,7 +225,9 @@ def test_robust_cost_is_the_mean_of_the_samples_j_p(holds):
     box = Box("wall", (-0.2, 0.0, 0.35), (0.2, 0.2, 0.45))
     hit = E.RobustEvaluator(dist, 3, seed=1, params=p, boxes=[box], clearance_m=0.0).evaluate(c)
     assert hit.extra["robust"]["violating_samples"] == 3
-    assert hit.charge_penalised_C == pytest.approx(np.mean(jp) + 3 * E.CLEARANCE_PENALTY_C, rel=1e-12)
+    depth = [-o.clearance_m for o in E.run(c, dist, 3, seed=1, params=p, boxes=[box]).outcomes]  # the same samples, ensemble path
+    assert min(depth) > 0.005
+    assert hit.charge_penalised_C == pytest.approx(np.mean(jp) + E.CLEARANCE_PENALTY_C * sum(1 + d / 0.01 for d in depth), rel=1e-9)
 
 
 @pytest.mark.parametrize("args, fragment", [

@@ -12,7 +12,8 @@ checked with the whole-robot FCL checker (:class:`~plir_twin.plan.collision.Coll
 Statistics (:meth:`EnsembleResult.summary`, the JSON of ``plir ensemble``) are over the stable samples: the
 charge J (mean, 5th/50th/95th percentiles, numpy's linear interpolation), the probability of breaking each
 limit (a limit ratio above 1, eqs. 2.19-2.31), of a collision, and of the clearance falling below the
-scenario's ``avoidance.clearance`` (a touch always counts), the clearance's 5th/50th percentiles, tracking
+scenario's ``avoidance.clearance`` (a touch always counts), the clearance's 5th/50th percentiles (signed: negative
+is the depth a part reaches into a box), tracking
 RMSE and final gripper-position error percentiles, and a sensitivity ranking: Spearman's rank correlation of
 each varied parameter with J and with the clearance, sorted by the larger magnitude.
 
@@ -77,15 +78,15 @@ CLEARANCE_SKIP_RAD = 2e-4
 
 
 def _min_clearance(checker: CollisionChecker, record: TrajectoryRecord) -> float | None:
-    """The smallest distance (m) between the robot's collision geoms and the obstacle boxes (not the line) over the
-    frames of ``record`` (see CLEARANCE_SKIP_RAD); 0 where they touch; None without boxes. (A stand-in for the
-    planner's clearance function: the one call to swap.)"""
+    """The smallest signed distance (m) between the robot's collision geoms and the obstacle boxes (not the line)
+    over the frames of ``record`` (see CLEARANCE_SKIP_RAD): FCL's signed distance, negative by the depth a part
+    reaches into a box; None without boxes. (A stand-in for the planner's clearance function: the one call to swap.)"""
     import fcl
 
     boxes = [obj for name, obj in checker.obstacles if name != "line"]
     if not boxes:
         return None
-    req = fcl.DistanceRequest()
+    req = fcl.DistanceRequest(enable_signed_distance=True)
     best = np.inf
     last = None
     for q in checker.qpos_of(record):
@@ -96,7 +97,7 @@ def _min_clearance(checker: CollisionChecker, record: TrajectoryRecord) -> float
         for obj in boxes:
             for g in checker.geoms:
                 best = min(best, fcl.distance(checker.objects[g], obj, req, fcl.DistanceResult()))
-    return float(max(best, 0.0))
+    return float(best)
 
 
 class _Checkers:
@@ -295,6 +296,9 @@ class RobustEvaluator:
 
         cost = statistic over the samples of J^P  +  CLEARANCE_PENALTY_C x sum over violating samples of (1 + shortfall / 1 cm)
 
+    (the shortfall is the required clearance less the sample's signed clearance, so it grows with the depth a
+    part reaches into a box: the penalty slopes towards clear paths instead of being flat)
+
     ``statistic``: the mean (``quantile=None``) or the ``quantile`` (0..1) of J^P. A sample violates when its
     simulated path collides (``first_collision``: a box or the line) or comes closer to a box than
     ``clearance_m``; an unstable sample violates with a 1 cm shortfall and counts with the worst stable J^P. The
@@ -340,7 +344,7 @@ class RobustEvaluator:
             if o.unstable:
                 short.append(0.01)
             elif o.touches or (o.clearance_m is not None and o.clearance_m < self.clearance_m):
-                short.append(max(self.clearance_m - (o.clearance_m or 0.0), 0.0))
+                short.append(max(self.clearance_m - (o.clearance_m if o.clearance_m is not None else 0.0), 0.0))
         penalty = float(sum(CLEARANCE_PENALTY_C * (1.0 + s / 0.01) for s in short))
         robust = {"samples": self.samples, "seed": self.seed, "statistic": "mean" if self.quantile is None else f"quantile {self.quantile:g}",
                   "charge_penalised_C": stat, "clearance_penalty_C": penalty, "violating_samples": len(short),
