@@ -11,22 +11,33 @@ to one or more lab logs (:mod:`plir_twin.sim.logs`) at once:
 - the residual is the measured minus the simulated link angle and armature current of every
   joint at every frame, each divided by its sensor's resolution (``sensors.*``: quantisation
   step / sqrt(12) and noise, combined), so that radians and amperes weigh alike;
-- a batched compass (pattern) search minimises its robust soft-L1 cost (dropped command
-  packets in a log are one-frame current spikes the model cannot know about): each iteration
-  steps all 2 n neighbours of the current estimate, for all logs, in ONE ``mujoco.batch`` call
-  (2 n x n_logs rollouts), from 20% of the start values down to 1%;
+- one of two solvers minimises its robust soft-L1 cost (dropped command packets in a log are
+  one-frame current spikes the model cannot know about): ``"pattern"`` (the default), a batched
+  compass search: each iteration steps all 2 n neighbours of the current estimate, for all logs,
+  in ONE ``mujoco.batch`` call (2 n x n_logs rollouts), from 20% of the start values down to 1%;
+  or ``"least_squares"``: scipy's trust-region reflective least squares with the bounds, the same
+  soft-L1 loss and the batched forward-difference Jacobian below (n x n_logs rollouts per
+  Jacobian), repeated with finer difference steps (5%, 1%, 0.2%) where the trust region collapses;
 - at the estimate, a forward-difference Jacobian (n x n_logs rollouts, one batch) gives the
-  intervals and the identifiability checks.
+  identifiability checks, a cost profile the intervals.
 
-Why not scipy's ``least_squares`` or ``mujoco.sysid``: both are gradient-based (Gauss-Newton
-/ Levenberg-Marquardt on finite differences), and this residual is rough at the 1-5% scale
-(stick-slip, backlash impacts and the integrator's limit cycle at holds shift discretely with
-friction): measured on a noise-free log, trust-region steps stalled at the start values,
-while the pattern search reaches the truth. ``mujoco.sysid`` also wants the controller inside
-MuJoCo; here the dissertation's discrete PID (anti-windup, prefilter, sensor model) runs in
-Python between ``Batch.step`` calls, and the parameters change compiled model fields
-(friction, backlash ranges, masses, geometry) that only a rebuild from
-:mod:`plir_twin.params` sets consistently.
+Which solver (measured on ``experiments/identify_lab.py``, the lab stand-in's logs, and on
+noise-free logs; the issue 18 comparison): where the cost is smooth, least_squares converges and
+the pattern search stops within its 1% step (a noise-free log of all joints, four Coulomb
+frictions and the core mass: least_squares at most 0.025% off in 104 rollouts, the pattern
+search 0.4-1.0% off in 133); on identify_lab's dynamic stage (twelve parameters, three logs)
+least_squares reached the pattern search's errors in 807 rollouts instead of 1395. But the
+residual is rough at the 0.1-5% scale wherever static friction exceeds Coulomb friction (each
+break-away and gap impact moves by whole frames): on the soft-loop stages (one or four
+parameters, stick-slip throughout) least_squares needed more rollouts and stopped in local
+minima (the rear arm's static friction 18% low where the pattern search, which judges each
+actuator's parameter by its own joint's cost, was 4% low). So the pattern search stays the
+default and least_squares is ``solver="least_squares"`` (``plir identify --solver``).
+
+Why not ``mujoco.sysid``: it wants the controller inside MuJoCo; here the dissertation's
+discrete PID (anti-windup, prefilter, sensor model) runs in Python between ``Batch.step`` calls,
+and the parameters change compiled model fields (friction, backlash ranges, masses, geometry)
+that only a rebuild from :mod:`plir_twin.params` sets consistently.
 
 Confidence intervals: along each parameter a parabola is fitted to the cost at -20% .. +20% of
 its start value (one batch); its curvature k gives the variance 2 s^2 / k (Laplace), s^2 the
@@ -38,7 +49,13 @@ measurement noise, not model error (what the twin gets structurally wrong). A pa
 column of the Jacobian is (numerically) zero, that lies in a near-null direction of it (rank
 deficiency), along which the cost does not rise or keeps falling beyond the profile, or whose
 interval is wider than the estimate itself is reported as not identifiable from these logs,
-with the reason, instead of a confident value.
+with the reason, instead of a confident value; so is a static friction that quantised or noisy
+logs show no break-away of (:mod:`plir_twin.identify.evidence`: there the loop's current kicks,
+not the friction, decide when a joint breaks away). No interval is narrower than the solver's
+resolution (:func:`resolution`: 1% of the start value for the pattern search, 0.1% for
+least_squares), so an exact fit of a noise-free log does not claim more than the solver can
+place. Fitting ideal sensors (``sensors="ideal"``) to logs whose signals are quantised or noisy
+adds a warning to the result (:func:`plir_twin.identify.evidence.sensor_warning`).
 """
 
 from __future__ import annotations
@@ -52,6 +69,7 @@ import numpy as np
 from scipy.signal import butter, filtfilt
 
 from plir_twin.exceptions import IdentificationError, ParameterError
+from plir_twin.identify.evidence import SignalQuality, sensor_warning, signal_quality, static_friction_reason
 from plir_twin.params import ACTUATORS, Params, overlay_text, spec
 from plir_twin.progress import NULL, Progress, task
 from plir_twin.sim.closed_loop import Options
@@ -68,6 +86,9 @@ ACTUATOR_FITTABLE = (
 SECTION_FITTABLE = ("geometry.", "mass.", "line.")
 MOVING_SPEED = 0.005  # rad/s: a joint commanded faster than this is moving
 MOVING_TAIL_S = 0.3  # s: its signals count this long before and after it moves
+SOLVERS = ("least_squares", "pattern")
+DEFAULT_SOLVER = "pattern"  # least_squares was not as good on experiments/identify_lab.py (the module docstring)
+PATTERN_STEP_MIN = 0.01  # the pattern search's finest step, relative to the start values: its resolution
 CACHE_SIZE = 256  # residual vectors kept (a few tens of kB each)
 FD_STEP = 0.05  # forward-difference step, relative to the parameter's scale (stick-slip makes the residual rough below that)
 
@@ -91,7 +112,7 @@ def check_names(names) -> tuple[str, ...]:
             raise ParameterError(f"parameter '{name}' is given twice")
         out.append(name)
     if not out:
-        raise ParameterError("no parameter to identify (give --params NAME[,NAME...])")
+        raise ParameterError("no parameter to identify (give --fit NAME[,NAME...])")
     return tuple(out)
 
 
@@ -158,20 +179,30 @@ class IdentificationResult:
     logs: list[str]
     singular_values: list[float] = field(default_factory=list)
     at_bound: list[str] = field(default_factory=list)
-    base_changed: dict[str, float] = field(default_factory=dict)
+    base_changed: dict[str, float] = field(default_factory=dict)  # the parameters the fit started from, where not the defaults
+    solver: str = DEFAULT_SOLVER
+    resolution: dict[str, float] = field(default_factory=dict)  # the solver's resolution: no interval's half-width is narrower
+    warnings: list[str] = field(default_factory=list)  # one line each (e.g. ideal sensors fitted to quantised logs)
+    base_sources: dict[str, str] = field(default_factory=dict)  # where each of base_changed came from (an overlay file)
 
     def params(self, base: Params | None = None) -> Params:
         return (base if base is not None else Params(self.base_changed)).replace(self.estimates, "identified")
 
     def overlay(self, header: str = "") -> str:
-        """An overlay file with the estimates, ready for ``--params`` (intervals in comments)."""
+        """An overlay file ready for ``--params``: the estimates (intervals in comments) and the values the fit
+        started from that are not the defaults and were not fitted (the ``--params``/``--base`` overlay), so
+        that it gives the identified model whole."""
         lines = [header] if header else []
         lines.append("Identified by plir identify from: " + ", ".join(self.logs))
         for n in self.names:
             lo, hi = self.ci95[n]
             tag = "" if self.identifiable[n] else "  NOT IDENTIFIABLE from these logs: " + self.notes[n]
             lines.append(f"{n}: 95% interval [{lo:.6g}, {hi:.6g}]{tag}")
-        return overlay_text(self.estimates, "\n".join(lines))
+        kept = {n: v for n, v in self.base_changed.items() if n not in self.estimates}
+        for src in sorted({self.base_sources.get(n) or "the caller's base" for n in kept}):
+            lines.append(f"not fitted, the values the fit started from ({src}): "
+                         + ", ".join(n for n in kept if (self.base_sources.get(n) or "the caller's base") == src))
+        return overlay_text(kept | self.estimates, "\n".join(lines))
 
     def to_json(self) -> dict:
         return {
@@ -180,6 +211,8 @@ class IdentificationResult:
             "residual_rms_start": self.residual_rms_start, "cost_start": self.cost_start, "cost": self.cost,
             "rollouts": self.rollouts, "batches": self.batches, "wall_s": self.wall_s, "message": self.message,
             "sensors": self.sensors, "logs": self.logs, "singular_values": self.singular_values, "at_bound": self.at_bound,
+            "solver": self.solver, "resolution": self.resolution, "warnings": self.warnings,
+            "overlay": {n: {"value": v, "source": self.base_sources.get(n, "")} for n, v in self.base_changed.items()},
         }
 
 
@@ -388,7 +421,7 @@ def robust_cost(r: np.ndarray) -> float:
     return float(np.sum(_soft_l1(r)))
 
 
-def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0: float = 0.2, step_min: float = 0.01,
+def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0: float = 0.2, step_min: float = PATTERN_STEP_MIN,
                     progress: Progress = NULL):
     """Batched compass search (x relative to the start values).
 
@@ -451,6 +484,65 @@ def _pattern_search(problem: "_Problem", x0, lb, ub, max_iterations: int, step0:
     return x, f"stopped after {max_iterations} iterations (largest step {step.max():.3g} of the start values)"
 
 
+LS_XTOL = 1e-4  # least_squares' step tolerance (x is relative to the start values)
+# least_squares' resolution, relative to the start values: ten times its step tolerance, because with a
+# finite-difference Jacobian it converges linearly and its last step under-states how far the minimum is
+# (measured on tests/test_identify.py's five-parameter noise-free log: up to 2.5e-4 off at 1e-4 steps)
+LS_RESOLUTION = 10 * LS_XTOL
+LS_FTOL = 1e-8  # and its relative cost tolerance
+LS_FD_STEPS = (0.05, 0.01, 0.002)  # the Jacobian's forward-difference steps, one least_squares run each
+
+
+class _Budget(Exception):
+    """The iteration budget of a least_squares fit is spent."""
+
+
+def _least_squares(problem: "_Problem", x0, lb, ub, max_iterations: int, progress: Progress = NULL):
+    """scipy's trust-region reflective least squares (``method="trf"``) with the bounds and the soft-L1 loss
+    (the robust cost the pattern search minimises) and the Jacobian from :func:`_jacobian` (one batch of
+    n x logs rollouts; each residual evaluation is one batch of logs rollouts). An iteration is one
+    Jacobian: at most ``max_iterations`` of them in all, the best point evaluated is the result.
+
+    Where the cost is rough at the scale of the Jacobian's step (stick-slip and gap impacts shift by
+    whole frames) the trust region collapses once the remaining error is about that scale: the run is
+    repeated from its result with finer difference steps (:data:`LS_FD_STEPS`).
+    """
+    from scipy.optimize import least_squares
+
+    best = {"x": x0, "cost": robust_cost(problem.residuals_many([x0])[0]), "jacobians": 0, "evaluations": 0}
+
+    def fun(x):
+        r = problem.residuals_many([x])[0]
+        c = robust_cost(r)
+        best["evaluations"] += 1
+        if c < best["cost"]:
+            best.update(x=np.clip(x, lb, ub), cost=c)
+        return r
+
+    def jac(x, h):
+        if best["jacobians"] >= max_iterations:
+            raise _Budget
+        best["jacobians"] += 1
+        progress.update(cost=best["cost"])
+        return _jacobian(problem, x, ub, h)
+
+    stages = []
+    for h in LS_FD_STEPS:
+        before = (best["jacobians"], best["evaluations"])
+        try:
+            res = least_squares(fun, best["x"], jac=lambda y, h=h: jac(y, h), bounds=(lb, ub), method="trf", loss="soft_l1",
+                                f_scale=F_SCALE, xtol=LS_XTOL, ftol=LS_FTOL, gtol=1e-12)
+            why = {1: "gradient", 2: "cost change", 3: "step", 4: "cost change and step"}.get(res.status, res.message)
+        except _Budget:
+            why = "iteration limit"
+        stages.append(f"step {h:g}: {best['jacobians'] - before[0]} Jacobians, {best['evaluations'] - before[1]} evaluations, "
+                      f"cost {best['cost']:.6g} ({why})")
+        if best["jacobians"] >= max_iterations:
+            break
+    done = f"stopped after {max_iterations} iterations" if best["jacobians"] >= max_iterations else f"converged after {best['jacobians']} iterations"
+    return best["x"], f"least_squares (trf, soft-L1) {done}; difference " + "; ".join(stages)
+
+
 PROFILE_STEPS = (-0.2, -0.1, -0.05, 0.05, 0.1, 0.2)  # of the start value
 PROFILE_SPAN = 0.2
 
@@ -509,13 +601,13 @@ def _start_and_bounds(names, base: Params, start, bounds) -> tuple[np.ndarray, l
     return v0, lo, hi
 
 
-def _jacobian(problem: "_Problem", x: np.ndarray, ub: np.ndarray) -> np.ndarray:
+def _jacobian(problem: "_Problem", x: np.ndarray, ub: np.ndarray, step: float = FD_STEP) -> np.ndarray:
     """Finite-difference Jacobian of the residuals at ``x`` (one batch; a backward step where the forward
     one would pass ``ub``, and the other side for a column that goes unstable)."""
     n = len(x)
-    h = np.full(n, FD_STEP)
+    h = np.full(n, step)
     back = x + h > ub
-    h[back] = -FD_STEP
+    h[back] = -step
     pts = [x.copy() for _ in range(n)]
     for i in range(n):
         pts[i][i] += h[i]
@@ -548,9 +640,19 @@ def _unidentifiable_reason(i: int, names, zero: np.ndarray, null_dirs: np.ndarra
     return reason
 
 
-def _assess(problem: "_Problem", names, x, x0, scale, lo, hi, lb, ub, r: np.ndarray, J: np.ndarray):
+def resolution(solver: str, scale: np.ndarray) -> np.ndarray:
+    """The half-width below which a solver cannot place an estimate, per parameter in its own unit (``scale``:
+    the start values): the pattern search's finest step (:data:`PATTERN_STEP_MIN`, 1% of the start value);
+    least_squares' :data:`LS_RESOLUTION` (0.1%). No interval is narrower."""
+    return (PATTERN_STEP_MIN if solver == "pattern" else LS_RESOLUTION) * scale
+
+
+def _assess(problem: "_Problem", names, x, x0, scale, bounds, r: np.ndarray, J: np.ndarray, floor: np.ndarray, structural: dict[str, str]):
     """Estimates, 95% intervals, standard deviations and identifiability of each parameter at the fit ``x``;
-    also the parameters at a bound and the Jacobian's singular values."""
+    also the parameters at a bound and the Jacobian's singular values. ``bounds``: (lo, hi, lb, ub), in
+    the parameters' units then relative to the start. ``floor``: the solver's resolution (no half-width is
+    narrower). ``structural``: reasons the logs themselves give why a parameter cannot be determined."""
+    lo, hi, lb, ub = bounds
     n = len(names)
     # identifiability from the Jacobian: zero columns and near-null directions
     U, S, Vt = np.linalg.svd(J, full_matrices=False)
@@ -572,22 +674,33 @@ def _assess(problem: "_Problem", names, x, x0, scale, lo, hi, lb, ub, r: np.ndar
         est[name] = v
         curvature, vertex = profile[i]
         sd = float(math.sqrt(2.0 * s2 / curvature) * scale[i]) if curvature > 0 else float("inf")
-        reason = _unidentifiable_reason(i, names, zero, null_dirs, curvature, vertex, v, sd)
-        if reason:
-            ident[name] = False
-            notes[name] = reason
-            low, high = lo[i], hi[i]
-            if math.isfinite(sd) and not (zero[i] or reason.startswith("rank")):
-                low, high = max(lo[i], v - 1.96 * sd), min(hi[i], v + 1.96 * sd)
-            ci[name] = [float(low), float(high)]
-        else:
-            ident[name] = True
-            notes[name] = ""
-            ci[name] = [v - 1.96 * sd, v + 1.96 * sd]
+        half = max(1.96 * sd, float(floor[i]))
+        reason = structural.get(name) or _unidentifiable_reason(i, names, zero, null_dirs, curvature, vertex, v, sd)
+        ident[name] = not reason
+        notes[name] = reason
+        if not reason:
+            ci[name] = [v - half, v + half]
+        elif math.isfinite(sd) and not (zero[i] or name in structural or reason.startswith("rank")):
+            ci[name] = [float(max(lo[i], v - half)), float(min(hi[i], v + half))]
+        else:  # the logs do not bound it: the whole admissible range
+            ci[name] = [float(lo[i]), float(hi[i])]
         std[name] = sd if math.isfinite(sd) else None
         if x[i] <= lb[i] + 1e-6 * (ub[i] - lb[i]) or x[i] >= ub[i] - 1e-6 * (ub[i] - lb[i]):
             at_bound.append(name)
     return est, ci, std, ident, notes, at_bound, S
+
+
+def _structural_reasons(logs: list[LabLog], names, quality: SignalQuality, base: Params) -> dict[str, str]:
+    """Parameters the logs cannot determine, by what the logs contain (not by the fit): static friction
+    without a break-away segment in quantised or noisy logs (:mod:`plir_twin.identify.evidence`)."""
+    out = {}
+    for name in names:
+        joint, _, key = name.partition(".")
+        if key == "static_friction":
+            reason = static_friction_reason(logs, joint, quality, base)
+            if reason:
+                out[name] = reason
+    return out
 
 
 def identify(
@@ -606,6 +719,7 @@ def identify(
     log_names: list[str] | None = None,
     replay_spikes_A: float | None = None,
     progress: Progress | None = None,
+    solver: str = DEFAULT_SOLVER,
 ) -> IdentificationResult:
     """Fit ``names`` to ``logs``; see the module docstring.
 
@@ -615,23 +729,28 @@ def identify(
     ``"lab"`` (the ADCs' quantisation and noise in the loop, averaged over ``seeds`` noise draws).
     ``current_cutoff_hz``: low-pass of the currents before they are compared (None: raw).
     ``integrator_off_at_setpoint``: the controller option the log was recorded with.
-    ``max_iterations``: pattern-search iterations at most (each one batch of 2 n x logs rollouts).
+    ``solver``: ``"least_squares"`` (scipy's trf) or ``"pattern"`` (the batched compass search).
+    ``max_iterations``: at most this many iterations: least_squares' Jacobians (one batch of n x logs
+    rollouts each, and its steps' evaluations) or pattern-search steps (one batch of 2 n x logs each).
     ``replay_spikes_A``: put the logs' one-frame current spikes larger than this back into the
     simulated loop as commands (:func:`logged_spikes`: dropped packets); None: off. Use it where the
     loop's own current steps are well below it (the break-away test's soft loop: 0.07 A per
     potentiometer step), not under the Table A.3/A.4 loops, whose derivative gain makes every
     potentiometer step a 3-5 A spike.
-    ``progress`` (:mod:`plir_twin.progress`): counts the pattern-search iterations, with the cost.
+    ``progress`` (:mod:`plir_twin.progress`): counts the iterations, with the cost.
     """
     t0 = time.perf_counter()
     names = check_names(names)
     base = base if base is not None else Params()
     if sensors not in ("lab", "ideal"):
         raise IdentificationError(f"sensors must be 'lab' or 'ideal', got {sensors!r}")
+    if solver not in SOLVERS:
+        raise IdentificationError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     v0, lo, hi = _start_and_bounds(names, base, start, bounds)
     scale = np.array([abs(v) if v != 0 else max(abs(h), 1e-9) for v, h in zip(v0, hi)])
     problem = _Problem(list(logs), names, base, scale, sensors, nthread, current_cutoff_hz, seeds, integrator_off_at_setpoint, moving_only,
                        replay_spikes_A)
+    quality = signal_quality(problem.logs)
     x0 = v0 / scale
     lb, ub = np.array(lo) / scale, np.array(hi) / scale
     # keep the start strictly inside (scipy's trust region needs it)
@@ -640,10 +759,14 @@ def identify(
     if not np.all(np.isfinite(r0)):
         raise IdentificationError("the closed loop goes unstable with the start values on these logs: give other --start values")
     with task(progress, max_iterations, "fit iterations") as bar:
-        x, message = _pattern_search(problem, x0, lb, ub, max_iterations, progress=bar)
+        search = _pattern_search if solver == "pattern" else _least_squares
+        x, message = search(problem, x0, lb, ub, max_iterations, progress=bar)
     r = problem.residuals_many([x])[0]
     J = _jacobian(problem, x, ub)
-    est, ci, std, ident, notes, at_bound, S = _assess(problem, names, x, x0, scale, lo, hi, lb, ub, r, J)
+    floor = resolution(solver, scale)
+    est, ci, std, ident, notes, at_bound, S = _assess(problem, names, x, x0, scale, (lo, hi, lb, ub), r, J, floor,
+                                                     _structural_reasons(problem.logs, names, quality, base))
+    warning = sensor_warning(quality, sensors, base)
     return IdentificationResult(
         names=names, start={n: float(v) for n, v in zip(names, v0)}, estimates=est, ci95=ci, std=std,
         bounds={n: [lo[i], hi[i]] for i, n in enumerate(names)}, identifiable=ident, notes=notes,
@@ -652,13 +775,15 @@ def identify(
         wall_s=time.perf_counter() - t0, sensors=sensors,
         message=message + (f"; {problem.spikes_replayed} logged current spikes replayed" if replay_spikes_A else ""),
         logs=list(log_names or [log.source for log in logs]), singular_values=[float(s) for s in S],
-        at_bound=at_bound, base_changed=dict(base.changed()),
+        at_bound=at_bound, base_changed=dict(base.changed()), solver=solver,
+        resolution={n: float(f) for n, f in zip(names, floor)}, warnings=[warning] if warning else [],
+        base_sources={n: base.sources.get(n, "") for n in base.changed()},
     )
 
 
-def _fit_task(logs, names, base_values, start, bounds, kwargs):
+def _fit_task(logs, names, base_values, start, bounds, kwargs, base_sources=None):
     """One start of a multi-start fit (module level: it runs in worker processes or on Dask)."""
-    return identify(logs, names, base=Params(base_values), start=start, bounds=bounds, **kwargs)
+    return identify(logs, names, base=Params(base_values, base_sources), start=start, bounds=bounds, **kwargs)
 
 
 def start_points(names, first: dict[str, float], bounds: dict[str, tuple[float, float]], n: int, seed: int) -> list[dict[str, float]]:
@@ -707,7 +832,8 @@ def identify_multistart(
     here = not several and scheduler is None  # the fits run in this process: each one reports its iterations
     if here:
         kw["progress"] = progress
-    args = [(list(logs), names, dict(base.changed()), pt, full_bounds, kw) for pt in points]
+    sources = {n: base.sources[n] for n in base.changed() if n in base.sources}
+    args = [(list(logs), names, dict(base.changed()), pt, full_bounds, kw, sources) for pt in points]
     results: list[IdentificationResult | None] = [None] * len(points)
     with task(None if here else progress, len(points), "fits") as bar:
         for i, res in map_tasks(_fit_task, args, workers=workers if several else 1, scheduler=scheduler, what="no fit was finished"):
@@ -756,14 +882,15 @@ def fit_figure(log: LabLog, before: dict, after: dict, title: str, note: str):
 
 def report_markdown(result: IdentificationResult, truth: Params | None = None, title: str = "Parameter identification") -> str:
     """The result as Markdown: one row per parameter (with the truth where it is known)."""
-    head = ["parameter", "start", "estimate", "95% interval", "identifiable"]
+    head = ["parameter", "start", "estimate", "95% interval", "interval floor", "identifiable"]
     if truth is not None:
         head += ["hidden truth", "error"]
     rows = []
     for n in result.names:
         lo, hi = result.ci95[n]
+        floor = result.resolution.get(n)
         row = [f"`{n}`", f"{result.start[n]:.5g}", f"{result.estimates[n]:.5g}", f"[{lo:.5g}, {hi:.5g}]",
-               "yes" if result.identifiable[n] else "no: " + result.notes[n]]
+               f"+-{floor:.3g}" if floor is not None else "-", "yes" if result.identifiable[n] else "no: " + result.notes[n]]
         if truth is not None:
             row += [f"{truth[n]:.5g}", f"{result.estimates[n] / truth[n] - 1:+.1%}" if truth[n] else "-"]
         rows.append(row)
@@ -771,10 +898,18 @@ def report_markdown(result: IdentificationResult, truth: Params | None = None, t
     for k, v in result.residual_rms.items():
         unit = "rad" if k.startswith("angle") else "A"
         res.append([k, f"{result.residual_rms_start[k]:.4g} {unit}", f"{v:.4g} {unit}"])
+    warnings = "".join(f"**Warning:** {w}\n\n" for w in result.warnings)
+    kept = [n for n in result.base_changed if n not in result.estimates]
+    started = (f"Not fitted, kept at the values the fit started from (not the defaults): {', '.join(f'`{n}`' for n in kept)}"
+               + (f" ({', '.join(sorted({result.base_sources[n] for n in kept if result.base_sources.get(n)}))})" if kept else "") + ".\n\n"
+               if kept else "")
     return (
-        f"# {title}\n\nLogs: {', '.join(result.logs)}\n\n"
+        f"# {title}\n\nLogs: {', '.join(result.logs)}\n\n{warnings}"
         f"Least squares on closed-loop rollouts of the logged commands (sensors in the simulated loop: {result.sensors}); "
-        f"{result.rollouts} rollouts in {result.batches} batches, {result.wall_s:.1f} s; solver: {result.message}\n\n"
+        f"{result.rollouts} rollouts in {result.batches} batches, {result.wall_s:.1f} s; solver {result.solver}: {result.message}\n\n"
+        f"{started}No interval is narrower than the solver's resolution (the floor column: "
+        + ("1% of the start value, the pattern search's finest step" if result.solver == "pattern"
+           else f"{LS_RESOLUTION:.1%} of the start value, ten times least_squares' step tolerance") + ").\n\n"
         + markdown_table(head, rows) + "\n\nResiduals (measured minus simulated, all frames of all logs):\n\n"
         + markdown_table(["signal", "RMS at start", "RMS identified"], res) + "\n"
     )
