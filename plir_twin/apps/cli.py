@@ -501,12 +501,40 @@ def _bound(text: str):
     return (_finite(lo), _finite(hi))
 
 
-def cmd_identify(args) -> int:
-    from plir_twin.identify.fit import fit_figure, identify_multistart, report_markdown, simulated_signals
-    from plir_twin.io import write_json_atomic, write_text_atomic
-    from plir_twin.params import load
-    from plir_twin.sim.logs import read as read_log
+#: plir_twin.identify.fit.SOLVERS (not imported here: the parser must not import numpy or MuJoCo)
+IDENTIFY_SOLVERS = ("least_squares", "pattern")
+IDENTIFY_DEFAULT_SOLVER = "pattern"  # plir_twin.identify.fit.DEFAULT_SOLVER
+
+
+def _identify_base(args):
+    """The parameters a fit starts from: the global ``--params`` overlay, then ``--base`` over it. A ``--params``
+    that names parameters instead of a file is the old spelling of ``--fit``: said so in one line."""
+    from plir_twin.params import NAMES, load
+
+    given = getattr(args, "params", None)
+    if given and not Path(given).exists() and all(n.strip() in NAMES for n in given.split(",") if n.strip()):
+        raise UsageError(f"--params takes a parameter overlay FILE, and {given!r} is no file: name the parameters to fit with "
+                         f"--fit {given}")
+    base = load(given)
+    return base.with_overlay(args.base) if args.base else base
+
+
+def _identify_figures(args, logs, best, base, out: Path) -> list:
+    """Measured vs simulated before and after the fit, one figure per log."""
+    from plir_twin.identify.fit import fit_figure, simulated_signals
     from plir_twin.viz.plots import save_figure
+
+    note = "logs: " + "; ".join(sorted({lg.source for lg in logs}))
+    before = simulated_signals(logs, base.replace(best.start), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
+    after = simulated_signals(logs, base.replace(best.estimates), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
+    return [save_figure(fit_figure(lg, b, a, f"identification fit: {Path(args.logs[k]).name}", note), out / f"fit_{k}_{Path(args.logs[k]).stem}.png")
+            for k, (lg, b, a) in enumerate(zip(logs, before, after))]
+
+
+def cmd_identify(args) -> int:
+    from plir_twin.identify.fit import identify_multistart, report_markdown
+    from plir_twin.io import write_json_atomic, write_text_atomic
+    from plir_twin.sim.logs import read as read_log
 
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
@@ -515,33 +543,34 @@ def cmd_identify(args) -> int:
         from plir_twin.optimise.sweep import check_scheduler
 
         check_scheduler(args.scheduler)
-    names = [n for n in (args.params or "").split(",") if n.strip()]
+    names = [n for n in (args.fit or "").split(",") if n.strip()]
     start = _assignments(args.start, "start", _finite)
     bounds = _assignments(args.bounds, "bounds", _bound)
-    base = load(args.base)
+    base = _identify_base(args)
     logs = [read_log(path) for path in args.logs]
     best, runs = identify_multistart(
         logs, names, starts=args.starts, seed=args.seed, workers=args.workers, scheduler=args.scheduler, base=base,
         start=start, bounds=bounds, sensors=args.sensors, current_cutoff_hz=args.cutoff or None,
         integrator_off_at_setpoint=args.integrator_off_at_setpoint, max_iterations=args.max_iterations,
-        log_names=[str(p) for p in args.logs], replay_spikes_A=args.replay_spikes, progress=_bar(quiet=args.json),
+        log_names=[str(p) for p in args.logs], replay_spikes_A=args.replay_spikes, progress=_bar(quiet=args.json), solver=args.solver,
     )
     doc = best.to_json()
+    doc["overlay_files"] = [f for f in (getattr(args, "params", None), args.base) if f]
     doc["starts"] = [{"start": r.start, "estimates": r.estimates, "cost": r.cost} for r in runs]
     out = Path(args.out)
-    files = [write_text_atomic(out / "identified.toml", best.overlay("Overlay for --params, written by plir identify"))]
+    files = [write_text_atomic(out / "identified.toml", best.overlay("Overlay for --params, written by plir identify"
+                                                                      + "".join(f" (started from {f})" for f in doc["overlay_files"])))]
+    files += _identify_figures(args, logs, best, base, out)
     note = "logs: " + "; ".join(sorted({lg.source for lg in logs}))
-    before = simulated_signals(logs, base.replace(best.start), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
-    after = simulated_signals(logs, base.replace(best.estimates), args.sensors, args.integrator_off_at_setpoint, args.replay_spikes)
-    for k, (lg, b, a) in enumerate(zip(logs, before, after)):
-        files.append(save_figure(fit_figure(lg, b, a, f"identification fit: {Path(args.logs[k]).name}", note), out / f"fit_{k}_{Path(args.logs[k]).stem}.png"))
     files.append(write_text_atomic(out / "report.md", report_markdown(best) + f"\nData: {note}\n"))
     doc["files"] = [str(f) for f in files]
     files.append(write_json_atomic(out / "identification.json", doc))
+    for warning in best.warnings:  # once everything is written: a failure above stays one line on stderr
+        print(f"plir: warning: {warning}", file=sys.stderr)
     if args.json:
         print(_dumps(doc, indent=2))
         return 0
-    print(f"identified {len(best.names)} parameters from {len(logs)} logs: {best.rollouts} rollouts, {best.wall_s:.1f} s")
+    print(f"identified {len(best.names)} parameters from {len(logs)} logs ({best.solver}): {best.rollouts} rollouts, {best.wall_s:.1f} s")
     for n in best.names:
         lo, hi = best.ci95[n]
         flag = "" if best.identifiable[n] else f"  NOT IDENTIFIABLE: {best.notes[n]}"
@@ -691,12 +720,14 @@ def _add_render_parser(sub, common: argparse.ArgumentParser) -> None:
     ren.set_defaults(func=cmd_render)
 
 
-def _add_identify_parser(sub) -> None:
-    """The ``plir identify`` subcommand (no common parent: its --params names the parameters to fit)."""
-    idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)")
+def _add_identify_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir identify`` subcommand (``--params FILE``: the overlay the fit starts from, as for every command)."""
+    idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)", parents=[common])
     idf.add_argument("logs", nargs="+", metavar="LOG.csv", help="lab logs (plir_twin.sim.logs format)")
-    idf.add_argument("--params", required=True, metavar="NAME[,NAME...]", help="parameters to fit, e.g. rear_arm.static_friction,core.backlash")
-    idf.add_argument("--base", metavar="FILE", help="parameter overlay the fit starts from (default: the twin's defaults)")
+    idf.add_argument("--fit", required=True, metavar="NAME[,NAME...]", help="parameters to fit, e.g. rear_arm.static_friction,core.backlash")
+    idf.add_argument("--base", metavar="FILE", help="a second overlay applied over --params (e.g. the break-away test's controller)")
+    idf.add_argument("--solver", choices=IDENTIFY_SOLVERS, default=IDENTIFY_DEFAULT_SOLVER,
+                     help=f"least_squares (scipy's trust-region reflective, soft-L1) or pattern (batched compass search); default {IDENTIFY_DEFAULT_SOLVER}")
     idf.add_argument("--start", action="append", metavar="NAME=VALUE", help="start value of a parameter (repeatable)")
     idf.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH", help="bounds of a parameter (repeatable; default start/10 .. 10 start)")
     idf.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="sensor model in the simulated loop (default ideal)")
@@ -705,7 +736,8 @@ def _add_identify_parser(sub) -> None:
     idf.add_argument("--replay-spikes", type=_nonnegative, metavar="A", default=None,
                      help="replay the logs' one-frame current spikes above A amperes (dropped packets) into the simulated loop; "
                           "for logs of a soft loop such as the break-away test (plir_twin.identify.manoeuvres), not the Table A.3 loops")
-    idf.add_argument("--max-iterations", type=int, default=30, metavar="N", help="Jacobians at most per start (default 30)")
+    idf.add_argument("--max-iterations", type=int, default=30, metavar="N",
+                     help="per start, at most N iterations: Jacobians (least_squares) or search steps (pattern) (default 30)")
     idf.add_argument("--starts", type=int, default=1, metavar="N", help="multi-start: N fits from the start and N-1 random starts (default 1)")
     idf.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     idf.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes for multi-start")
@@ -742,7 +774,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_parser(sub, common)
     _add_reproduce_parser(sub, common)
     _add_render_parser(sub, common)
-    _add_identify_parser(sub)
+    _add_identify_parser(sub, common)
     _add_demo_parser(sub, common)
     return ap
 
