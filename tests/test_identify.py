@@ -331,22 +331,28 @@ def test_ideal_sensors_on_a_stand_in_log_warn_and_static_friction_without_breaka
 
 def test_cli_identify_starts_from_the_global_overlay_and_records_it(synthetic_log, tmp_path, capsys):
     """plir --params FILE identify ... --fit NAMES: the fit starts from the overlay (a fitted parameter's start value
-    included), and identified.toml and the JSON record it, so that identified.toml is the identified model whole."""
+    included), and identified.toml and the JSON record it, so that identified.toml is the identified model whole;
+    --base (a test's settings, here a controller gain) applies to the fit too but is only named in identified.toml."""
     _, log = synthetic_log
     path = log.write(tmp_path / "log.csv")
-    overlay = tmp_path / "lab.toml"
+    overlay, base = tmp_path / "lab.toml", tmp_path / "test_loop.toml"
     overlay.write_text("[actuator.front_arm]\ncoulomb_friction = 0.019\n\n[mass]\ncore = 2.9\n")
+    base.write_text("[actuator.gripper]\nkp = 300.0\n")
     for argv in (["--params", str(overlay), "identify", str(path)], ["identify", str(path), "--params", str(overlay)]):
         out = tmp_path / f"out{len(argv[0])}"
-        rc = main([*argv, "--fit", "front_arm.coulomb_friction", "--max-iterations", "3", "--cutoff", "0", "--json", "--out", str(out)])
+        rc = main([*argv, "--fit", "front_arm.coulomb_friction", "--base", str(base), "--max-iterations", "3", "--cutoff", "0", "--json",
+                   "--out", str(out)])
         doc = json.loads(capsys.readouterr().out)
         assert rc == 0
         assert doc["start"]["front_arm.coulomb_friction"] == 0.019
         assert doc["overlay"]["mass.core"] == {"value": 2.9, "source": str(overlay)}
-        assert doc["overlay_files"] == [str(overlay)]
+        assert doc["overlay"]["gripper.kp"] == {"value": 300.0, "source": str(base)}
+        assert doc["overlay_files"] == [str(overlay), str(base)]
         written = read_overlay(out / "identified.toml")
         assert written["mass.core"] == 2.9 and written["front_arm.coulomb_friction"] == pytest.approx(doc["estimates"]["front_arm.coulomb_friction"])
-        assert str(overlay) in (out / "identified.toml").read_text()
+        assert "gripper.kp" not in written
+        text = (out / "identified.toml").read_text()
+        assert f"kept from {overlay}: mass.core" in text and f"not kept here: {base}: gripper.kp" in text
 
 
 def test_cli_identify_params_with_names_says_to_use_fit(synthetic_log, tmp_path, capsys):

@@ -558,8 +558,10 @@ def cmd_identify(args) -> int:
     doc["overlay_files"] = [f for f in (getattr(args, "params", None), args.base) if f]
     doc["starts"] = [{"start": r.start, "estimates": r.estimates, "cost": r.cost} for r in runs]
     out = Path(args.out)
+    model = getattr(args, "params", None)  # the model's overlay is kept in identified.toml, --base (the test's settings) is not
+    carry = [n for n, src in best.base_sources.items() if model and src == str(model)]
     files = [write_text_atomic(out / "identified.toml", best.overlay("Overlay for --params, written by plir identify"
-                                                                      + "".join(f" (started from {f})" for f in doc["overlay_files"])))]
+                                                                      + "".join(f" (started from {f})" for f in doc["overlay_files"]), carry))]
     files += _identify_figures(args, logs, best, base, out)
     note = "logs: " + "; ".join(sorted({lg.source for lg in logs}))
     files.append(write_text_atomic(out / "report.md", report_markdown(best) + f"\nData: {note}\n"))
@@ -725,7 +727,8 @@ def _add_identify_parser(sub, common: argparse.ArgumentParser) -> None:
     idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)", parents=[common])
     idf.add_argument("logs", nargs="+", metavar="LOG.csv", help="lab logs (plir_twin.sim.logs format)")
     idf.add_argument("--fit", required=True, metavar="NAME[,NAME...]", help="parameters to fit, e.g. rear_arm.static_friction,core.backlash")
-    idf.add_argument("--base", metavar="FILE", help="a second overlay applied over --params (e.g. the break-away test's controller)")
+    idf.add_argument("--base", metavar="FILE", help="an overlay applied over --params for the fit only, e.g. the break-away test's "
+                     "controller (identified.toml keeps --params' values, names --base's)")
     idf.add_argument("--solver", choices=IDENTIFY_SOLVERS, default=IDENTIFY_DEFAULT_SOLVER,
                      help=f"least_squares (scipy's trust-region reflective, soft-L1) or pattern (batched compass search); default {IDENTIFY_DEFAULT_SOLVER}")
     idf.add_argument("--start", action="append", metavar="NAME=VALUE", help="start value of a parameter (repeatable)")

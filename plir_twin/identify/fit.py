@@ -188,20 +188,21 @@ class IdentificationResult:
     def params(self, base: Params | None = None) -> Params:
         return (base if base is not None else Params(self.base_changed)).replace(self.estimates, "identified")
 
-    def overlay(self, header: str = "") -> str:
-        """An overlay file ready for ``--params``: the estimates (intervals in comments) and the values the fit
-        started from that are not the defaults and were not fitted (the ``--params``/``--base`` overlay), so
-        that it gives the identified model whole."""
+    def overlay(self, header: str = "", carry=None) -> str:
+        """An overlay file ready for ``--params``: the estimates (intervals in comments) and, of the values the
+        fit started from that are not the defaults and were not fitted, those in ``carry`` (default: all of
+        them), so that it gives the identified model whole; the others are named in a comment."""
         lines = [header] if header else []
         lines.append("Identified by plir identify from: " + ", ".join(self.logs))
         for n in self.names:
             lo, hi = self.ci95[n]
             tag = "" if self.identifiable[n] else "  NOT IDENTIFIABLE from these logs: " + self.notes[n]
             lines.append(f"{n}: 95% interval [{lo:.6g}, {hi:.6g}]{tag}")
-        kept = {n: v for n, v in self.base_changed.items() if n not in self.estimates}
-        for src in sorted({self.base_sources.get(n) or "the caller's base" for n in kept}):
-            lines.append(f"not fitted, the values the fit started from ({src}): "
-                         + ", ".join(n for n in kept if (self.base_sources.get(n) or "the caller's base") == src))
+        started = {n: v for n, v in self.base_changed.items() if n not in self.estimates}
+        kept = {n: v for n, v in started.items() if carry is None or n in carry}
+        for what, group in (("not fitted, kept from", kept), ("applied for the fit only, not kept here:", {n: v for n, v in started.items() if n not in kept})):
+            for src in sorted({self.base_sources.get(n) or "the caller's base" for n in group}):
+                lines.append(f"{what} {src}: " + ", ".join(n for n in group if (self.base_sources.get(n) or "the caller's base") == src))
         return overlay_text(kept | self.estimates, "\n".join(lines))
 
     def to_json(self) -> dict:
