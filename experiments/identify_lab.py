@@ -27,27 +27,40 @@ identifiable from that log (the break-away test is what measures it).
 
 --seed N: every log drawn with its seed + 100 N (another draw of the stand-in's noise and dropped
 packets), to see how far the estimates move between draws.
+
+Solvers (plir_twin.identify.fit): least_squares for the dynamic stage (twelve parameters from three logs:
+about 40% fewer rollouts than the pattern search for the same errors), the pattern search for the soft-loop
+stages (one or four parameters, each judged by its own joint; their stick-slip costs are rough at the
+scale of least_squares' difference steps, which left the rear arm's static friction 18% low).
+--solver least_squares|pattern: one solver for every stage instead.
+--noise-free: the stand-in's hidden parameters with ideal sensors and no dropped packets (the solvers'
+own accuracy, without the noise's); the report says so.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
 from _common import SCENARIOS, parse_args, table, write_metrics
 
-from plir_twin.identify.fit import fit_figure, identify, report_markdown, simulated_signals
+from plir_twin.identify.fit import SOLVERS, fit_figure, identify, report_markdown, simulated_signals
 from plir_twin.identify.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
 from plir_twin.io import write_text_atomic
 from plir_twin.params import ACTUATORS, Params, overlay_text
 from plir_twin.scenario import load
 from plir_twin.sim import labstandin
+from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.sim.logs import LabLog
 from plir_twin.sim.solver import solve
 from plir_twin.viz.plots import plt, save_figure
 
 KINDS = ("static_friction", "coulomb_friction", "backlash")
 TOLERANCE = {"static_friction": 0.10, "coulomb_friction": 0.10, "backlash": 0.20}  # the issue's acceptance
 SETTINGS = dict(sensors="ideal", current_cutoff_hz=2.0, max_iterations=40)
+DYNAMIC_SOLVER, SOFT_LOOP_SOLVER = "least_squares", "pattern"  # per stage, measured (the module docstring)
+NOISE_FREE = "the lab stand-in's hidden parameters with ideal sensors and no dropped packets (noise-free), not hardware"
 SPIKE_A = 1.0  # break-away stage: replay the log's one-frame current spikes above this (dropped packets)
 
 
@@ -64,7 +77,7 @@ def stages(quick: bool, seed: int = 0) -> list[dict]:
     if quick:  # the dynamic stage only: its static friction is reported (and found not identifiable)
         return [
             {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012 + s0, False)],
-             "fit": _names(["front_arm"], KINDS), "report": _names(["front_arm"], KINDS)},
+             "fit": _names(["front_arm"], KINDS), "report": _names(["front_arm"], KINDS), "solver": DYNAMIC_SOLVER},
         ]
     front_swings = backlash_swings("front")
     front = [(f"swing_{name}", cmd, 2017 + s0 + k, True) for k, (name, cmd) in enumerate(front_swings)]
@@ -74,7 +87,7 @@ def stages(quick: bool, seed: int = 0) -> list[dict]:
         {"key": "dynamic", "logs": [("clamp", solve(load(SCENARIOS / "clamp.toml")), 2012 + s0, False),
                                     ("tro_trajectory_2", solve(load(SCENARIOS / "tro_trajectory_2.toml")), 2013 + s0, False),
                                     ("joint_sweep_front", joint_sweep("front"), 2014 + s0, False)],
-         "fit": _names(ACTUATORS, KINDS), "report": _names(ACTUATORS, ("coulomb_friction",)) + ["core.backlash"]},
+         "fit": _names(ACTUATORS, KINDS), "report": _names(ACTUATORS, ("coulomb_friction",)) + ["core.backlash"], "solver": DYNAMIC_SOLVER},
         {"key": "breakaway", "logs": [(f"breakaway_{a}", breakaway_test("front", joint=a), 2015 + s0 + 10 * k, True)
                                       for k, a in enumerate(ACTUATORS)], "settings": spikes,
          "fit": _names(ACTUATORS, ("static_friction",)), "report": _names(ACTUATORS, ("static_friction",))},
@@ -86,9 +99,23 @@ def stages(quick: bool, seed: int = 0) -> list[dict]:
     ]
 
 
+def _stand_in_log(cmd, seed: int, base: Params | None, noise_free: bool):
+    """The stand-in's log of ``cmd``; ``noise_free``: its hidden parameters with ideal sensors and no dropped packets."""
+    if not noise_free:
+        return labstandin.run(cmd, seed=seed, base=base)
+    rec = simulate(cmd, labstandin.hidden_params(base), Options(seed=seed))
+    return LabLog.from_record(rec, source=NOISE_FREE, meta={"seed": seed, "faults": 0.0, "perturbation": labstandin.HIDDEN.name})
+
+
 def main(argv=None) -> int:
-    out, args = parse_args("identify_lab", argv, quick="one actuator (front arm) from one log, dynamic stage only",
+    own = argparse.ArgumentParser(add_help=False)
+    own.add_argument("--solver", choices=SOLVERS, default=None, help="one solver for every stage (default: least_squares for the dynamic stage, pattern for the others)")
+    own.add_argument("--noise-free", action="store_true", help="ideal sensors and no dropped packets in the stand-in")
+    extra, rest = own.parse_known_args(argv if argv is not None else sys.argv[1:])
+    out, args = parse_args("identify_lab", rest, quick="one actuator (front arm) from one log, dynamic stage only",
                            seed="another draw of the stand-in's noise and dropped packets: every log's seed + 100 N (default 0)")
+    args.solver, args.noise_free = extra.solver, extra.noise_free
+    data_label = NOISE_FREE if args.noise_free else labstandin.ACTUAL_LABEL
     plan = stages(args.quick, args.seed)
     truth = labstandin.hidden_params()
     soft = breakaway_controller()
@@ -100,7 +127,7 @@ def main(argv=None) -> int:
         logs, paths = [], []
         for key, cmd, seed, soft_loop in st["logs"]:
             if key not in made:  # a stage that refits on an earlier stage's logs reuses them
-                log = labstandin.run(cmd, seed=seed, base=Params(soft) if soft_loop else None)
+                log = _stand_in_log(cmd, seed, Params(soft) if soft_loop else None, args.noise_free)
                 made[key] = (log, log.write(out / "logs" / f"{key}.csv"))
             logs.append(made[key][0])
             paths.append(made[key][1])
@@ -109,11 +136,12 @@ def main(argv=None) -> int:
         # defaults for the rest. Nuisance estimates are not carried: the dynamic stage's static friction
         # is the dither-effective one, its backlash of a gap that gravity keeps closed is arbitrary
         base = Params(carried | (soft if soft_loop else {}))
-        result = identify(logs, st["fit"], base=base, log_names=[p.name for p in paths], **(SETTINGS | st.get("settings", {})))
+        result = identify(logs, st["fit"], base=base, log_names=[p.name for p in paths], solver=args.solver or st.get("solver", SOFT_LOOP_SOLVER),
+                          **(SETTINGS | st.get("settings", {})))
         carried.update({n: v for n, v in result.estimates.items() if n in st["report"] or not st["report"]})
         stage_info.append({"stage": st["key"], "logs": [p.name for p in paths], "fitted": st["fit"], "reported": st["report"],
                            "controller": "break-away (plir_twin.identify.manoeuvres.breakaway_controller)" if soft_loop else "Tables A.3/A.4",
-                           "rollouts": result.rollouts, "batches": result.batches, "wall_s": result.wall_s, "message": result.message,
+                           "solver": result.solver, "rollouts": result.rollouts, "batches": result.batches, "wall_s": result.wall_s, "message": result.message,
                            "residual_rms_start": result.residual_rms_start, "residual_rms": result.residual_rms,
                            "estimates": result.estimates, "result": result})
         figures.append((st, logs, base))
@@ -138,10 +166,11 @@ def main(argv=None) -> int:
     metrics = {
         "stages": [{k: v for k, v in s.items() if k != "result"} for s in stage_info], "parameters": scored,
         "rollouts": rollouts, "wall_s": wall, "settings": SETTINGS, "seed": args.seed,
-        "all_within_tolerance": all(v["within_tolerance"] for v in scored.values()), "data": labstandin.ACTUAL_LABEL,
+        "all_within_tolerance": all(v["within_tolerance"] for v in scored.values()), "data": data_label,
+        "solver": args.solver or f"per stage: dynamic {DYNAMIC_SOLVER}, the others {SOFT_LOOP_SOLVER}", "noise_free": args.noise_free,
     }
     write_metrics(out, metrics)
-    header = ["Identified from the lab stand-in's logs by experiments/identify_lab.py (" + labstandin.ACTUAL_LABEL + ")"]
+    header = ["Identified from the lab stand-in's logs by experiments/identify_lab.py (" + data_label + ")"]
     header += [f"{n}: 95% interval [{scored[n]['ci95'][0]:.6g}, {scored[n]['ci95'][1]:.6g}], stage {scored[n]['stage']}" for n in names]
     write_text_atomic(out / "identified.toml", overlay_text({n: scored[n]["estimate"] for n in names}, "\n".join(header)))
 
@@ -153,7 +182,7 @@ def main(argv=None) -> int:
         before = simulated_signals(logs, Params(soft if soft_loop else {}))
         after = simulated_signals(logs, Params(carried | final | (soft if soft_loop else {})))
         for (key, *_), log, b, a in zip(st["logs"], logs, before, after):
-            save_figure(fit_figure(log, b, a, f"identify_lab ({st['key']} stage): {key}", "measured = " + labstandin.ACTUAL_LABEL),
+            save_figure(fit_figure(log, b, a, f"identify_lab ({st['key']} stage): {key}", "measured = " + data_label),
                         out / f"fit_{key}.png")
     fig, ax = plt.subplots(figsize=(8, 3.2))
     errs = [scored[n]["relative_error"] * 100 for n in names]
@@ -164,7 +193,7 @@ def main(argv=None) -> int:
         ax.plot([i - 0.4, i + 0.4], [-tol, -tol], "k:", lw=0.8)
     ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
     ax.set_ylabel("estimate vs hidden truth [%]")
-    ax.set_title("identify_lab: relative error of every estimate (dotted: tolerance)\ndata: " + labstandin.ACTUAL_LABEL, fontsize=8)
+    ax.set_title("identify_lab: relative error of every estimate (dotted: tolerance)\ndata: " + data_label, fontsize=8)
     ax.grid(alpha=0.3)
     save_figure(fig, out / "errors.png")
 
@@ -176,7 +205,7 @@ def main(argv=None) -> int:
             f"- **{s['stage']}** ({s['controller']} loop; logs {', '.join(s['logs'])}): fitted {len(s['fitted'])} parameters, "
             + (f"reports {', '.join('`' + n + '`' for n in s['reported'])}" if s["reported"] else "reports none")
             + (f"; nuisance (fitted, not reported: {', '.join('`' + n + '`' for n in nuisance)})" if nuisance else "")
-            + f". {res.rollouts} rollouts in {res.batches} batches, {res.wall_s:.0f} s; {res.message}. Residual RMS (start -> identified): "
+            + f". Solver {res.solver}: {res.rollouts} rollouts in {res.batches} batches, {res.wall_s:.0f} s; {res.message}. Residual RMS (start -> identified): "
             + ", ".join(f"{k} {s['residual_rms_start'][k]:.3g} -> {v:.3g}" for k, v in s["residual_rms"].items()) + "."
         )
     details = "\n\n".join(report_markdown(s["result"], truth, f"Stage {s['stage']}").replace("# Stage", "## Stage", 1) for s in stage_info)
@@ -184,12 +213,12 @@ def main(argv=None) -> int:
     n_cover = sum(v["ci95"][0] <= v["truth"] <= v["ci95"][1] for v in scored.values())
     report = f"""# identify_lab: friction and backlash from lab logs
 
-**Data: {labstandin.ACTUAL_LABEL}.** The hidden overlay (`experiments/lab_standin/hidden.toml`) is the
+**Data: {data_label}.** The hidden overlay (`experiments/lab_standin/hidden.toml`) is the
 truth the estimates are scored against; the identification sees only the logs (`logs/*.csv`),
 exactly as `plir identify` would read a real robot's logs.
 
-Method: least squares on closed-loop rollouts of the logged commands (batched pattern search, see
-`plir_twin/identify.py`); ideal sensors in the simulated loop, currents low-passed at
+Method: least squares on closed-loop rollouts of the logged commands (solver: {metrics['solver']}, see
+`plir_twin/identify/fit.py`); ideal sensors in the simulated loop, currents low-passed at
 {SETTINGS['current_cutoff_hz']} Hz, only frames where a joint is commanded to move (and 0.3 s either side)
 counted. Everything not identified (masses, motor constants, ...) keeps the twin's defaults, so a
 hidden change there (the stand-in's core mass is 2.9 kg, the twin's 2.8 kg) is absorbed by the estimates.
@@ -216,7 +245,7 @@ a 0.07 A step and each joint's current rises steadily to its break-away level. E
 its own log: under the soft loop a joint that has ramped hunts at its hold (its integrator against
 static friction), which shook the next joint's ramps when all four shared one log (the front arm's
 estimate then scattered over -45% .. -3% between noise draws). Identify such a log
-with that overlay as the base: `plir identify logs/breakaway_front_arm.csv --params front_arm.static_friction --base breakaway_controller.toml`.
+with that overlay as the base: `plir identify logs/breakaway_front_arm.csv --fit front_arm.static_friction --base breakaway_controller.toml --replay-spikes 1`.
 
 {n_ok}/{len(names)} estimates within tolerance (logs drawn with `--seed {args.seed}`; another seed is another draw of the
 stand-in's noise and dropped packets). {n_cover}/{len(names)} of the 95% intervals cover the hidden truth: they

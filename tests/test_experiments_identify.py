@@ -18,6 +18,9 @@ def test_identify_lab_quick(tmp_path):
     # Coulomb friction within 10% of the hidden truth, backlash within 20% (the tolerances)
     assert abs(p["front_arm.coulomb_friction"]["relative_error"]) <= 0.10 and p["front_arm.coulomb_friction"]["identifiable"]
     assert abs(p["front_arm.backlash"]["relative_error"]) <= 0.20 and p["front_arm.backlash"]["identifiable"]
+    # the clamp log shows no break-away of the front arm (Table A.3 loop, quantised and noisy): not identifiable, with why
+    assert not p["front_arm.static_friction"]["identifiable"] and "no break-away segment of front_arm" in p["front_arm.static_friction"]["note"]
+    assert m["stages"][0]["solver"] == "least_squares" and m["noise_free"] is False
     for v in p.values():
         # every estimate is either within its tolerance or reported as not identifiable: never a confident wrong value
         assert v["within_tolerance"] or not v["identifiable"]
