@@ -28,10 +28,12 @@ identifiable from that log (the break-away test is what measures it).
 --seed N: every log drawn with its seed + 100 N (another draw of the stand-in's noise and dropped
 packets), to see how far the estimates move between draws.
 
-Solvers (plir_twin.identify.fit): least_squares for the dynamic stage (twelve parameters from three logs:
-about 40% fewer rollouts than the pattern search for the same errors), the pattern search for the soft-loop
-stages (one or four parameters, each judged by its own joint; their stick-slip costs are rough at the
-scale of least_squares' difference steps, which left the rear arm's static friction 18% low).
+Solvers (plir_twin.identify.fit, whose docstring has the measured comparison): least_squares for the
+dynamic stage (twelve parameters from three logs: 807 rollouts instead of the pattern search's 1395 for
+the same errors), the pattern search for the soft-loop stages (one to four parameters, each judged by its
+own joint; their stick-slip costs are rough at the scale of least_squares' difference steps, which left
+the rear arm's static friction 18% low). Seed 0: 12/12 within tolerance in 1336 rollouts (the pattern
+search throughout: 1905; least_squares throughout: 11/12).
 --solver least_squares|pattern: one solver for every stage instead.
 --noise-free: the stand-in's hidden parameters with ideal sensors and no dropped packets (the solvers'
 own accuracy, without the noise's); the report says so.

@@ -21,18 +21,22 @@ to one or more lab logs (:mod:`plir_twin.sim.logs`) at once:
 - at the estimate, a forward-difference Jacobian (n x n_logs rollouts, one batch) gives the
   identifiability checks, a cost profile the intervals.
 
-Which solver (measured on ``experiments/identify_lab.py``, the lab stand-in's logs, and on
-noise-free logs; the issue 18 comparison): where the cost is smooth, least_squares converges and
-the pattern search stops within its 1% step (a noise-free log of all joints, four Coulomb
-frictions and the core mass: least_squares at most 0.025% off in 104 rollouts, the pattern
-search 0.4-1.0% off in 133); on identify_lab's dynamic stage (twelve parameters, three logs)
-least_squares reached the pattern search's errors in 807 rollouts instead of 1395. But the
-residual is rough at the 0.1-5% scale wherever static friction exceeds Coulomb friction (each
-break-away and gap impact moves by whole frames): on the soft-loop stages (one or four
-parameters, stick-slip throughout) least_squares needed more rollouts and stopped in local
-minima (the rear arm's static friction 18% low where the pattern search, which judges each
-actuator's parameter by its own joint's cost, was 4% low). So the pattern search stays the
-default and least_squares is ``solver="least_squares"`` (``plir identify --solver``).
+Which solver (measured on ``experiments/identify_lab.py``, the lab stand-in's logs and, with
+``--noise-free``, the stand-in's hidden parameters logged with ideal sensors; issue 18): where the
+cost is smooth least_squares converges and the pattern search stops within its 1% step (a
+noise-free log of all joints, four Coulomb frictions and the core mass: least_squares at most
+0.025% off in 104 rollouts, the pattern search 0.4-1.0% off in 133). On identify_lab's dynamic
+stage (twelve parameters, three logs) least_squares matched the pattern search's errors (within
+1.5 points, noisy; within 0.6 points, noise-free) in 807 rollouts instead of 1395 (noisy) and 723
+instead of 2028 (noise-free). But the residual is rough at the 0.1-5% scale wherever static
+friction exceeds Coulomb friction (each break-away and gap impact moves by whole frames): on the
+soft-loop stages (one to four parameters, stick-slip throughout) least_squares stopped in local
+minima: the rear arm's static friction 18% low (noisy) and 20% low (noise-free, with an interval
+that excludes the truth), where the pattern search, which judges each actuator's parameter by its
+own joint's cost, was 4% low and exact. So the pattern search stays the default, and
+least_squares is ``solver="least_squares"`` (``plir identify --solver``); identify_lab uses it for
+its dynamic stage only (12/12 within tolerance in 1336 rollouts noisy, 1252 noise-free; the
+pattern search throughout: 1905 and 2605).
 
 Why not ``mujoco.sysid``: it wants the controller inside MuJoCo; here the dissertation's
 discrete PID (anti-windup, prefilter, sensor model) runs in Python between ``Batch.step`` calls,

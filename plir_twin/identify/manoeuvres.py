@@ -16,7 +16,8 @@ current reaches the break-away level). The tests here are built for those:
   (:data:`BREAKAWAY_CONTROLLER`: k_p at 15% of the tables', no lead network), so that a
   potentiometer step is a 0.07 A current step rather than a spike and every joint's current
   rises steadily to its break-away level, as on the motor test bench. Identify its log with the
-  same controller overlay (``plir identify LOG --base breakaway_controller.toml``).
+  same controller overlay (``plir identify LOG --fit JOINT.static_friction --base breakaway_controller.toml
+  --replay-spikes 1``).
 
 - :func:`backlash_swings`: one log per gravity-loaded joint, each swung out and back through the
   pose where its own gravity torque changes sign (the attached gripper's joint, the distal arm),
