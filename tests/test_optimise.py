@@ -5,6 +5,7 @@ from plir_twin.exceptions import ScenarioError
 from plir_twin.optimise.intervals import Objective, optimise
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.evaluator import IDModelEvaluator
+from plir_twin.trajectory.spline import KAPPA_S
 
 TRAJ1 = [(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)]
 
@@ -114,3 +115,15 @@ def test_guard_verdicts():
     assert pick_start([0.5, 1.0], points.__getitem__) == (good, "")
     start, note = pick_start([0.5], points.__getitem__)
     assert start is bad and note == "no feasible start found (1 tried; the best: speed limit broken (ratio 1.100))"
+
+
+def test_tro_with_three_intervals_keeps_every_ratio_inside_its_bounds():
+    """Three intervals (Section 6.1's clamp waypoints, no obstacle): the box bounds alone cannot stop the last ratio
+    kappa - r'_0 - r'_1 going negative (it used to raise 'unscaled ratios must be positive' mid-search); points past
+    it are charged for the distance, so the search ends inside with every ratio at or above the lower bound."""
+    sc = from_waypoints([(0, 0, 0.15), (0, 0.08, 0.23), (0, 0.08, 0.55), (0, 0, 0.6)])
+    res = optimise(sc, "tro", "id")
+    lo = 0.3 * KAPPA_S / 3
+    ratios = list(res.x) + [KAPPA_S - sum(res.x)]
+    assert all(r >= lo - 1e-9 for r in ratios), ratios
+    assert res.record.charge_C < res.baseline_charge_C and res.success, res.reason

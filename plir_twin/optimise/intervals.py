@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
+from plir_twin import budget
 from plir_twin.exceptions import ScenarioError
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, broken_limits, guard, pick_start
 from plir_twin.params import Params
@@ -136,6 +137,13 @@ class OptimisationResult:
                 "replaced": self.given_start is not None, "given_x": self.given_start}
 
 
+#: TRO: what a point whose last ratio kappa - sum(r') falls below the ratios' lower bound costs per second outside
+#: (C/s: the torque penalty's 160 C per unit of scaling over the ratios' 0.1 s scale).
+TRO_OUTSIDE_C_PER_S = 1600.0
+#: TRO: what a point costs on top when no time scaling within the work limit meets the limits.
+TRO_UNSCALABLE_C = 1000.0
+
+
 class Objective:
     """J or J^P of interval variables on one evaluator, with every evaluation recorded (and cached)."""
 
@@ -149,6 +157,7 @@ class Objective:
         self.constraint = constraint
         self.trace: list[Evaluation] = []
         self._cache: dict[tuple, Point] = {}
+        self.min_ratio_s = 0.0  # TRO: the lower bound the last ratio kappa - sum(r') keeps (set with the domain)
 
     def intervals(self, x) -> np.ndarray:
         x = np.asarray(x, float)
@@ -168,6 +177,31 @@ class Objective:
     def record(self, x) -> TrajectoryRecord:
         return self.evaluator.evaluate(self.command(x))
 
+    def _tro_record(self, x) -> tuple[TrajectoryRecord, float]:
+        """TRO's record at ratios ``x``, and 0; or, where no time scaling within the work limit meets the limits
+        (a spline through these ratios whose static torques alone break them), the record at the longest duration
+        allowed, which still breaks them, and :data:`TRO_UNSCALABLE_C` on top: an infeasible point, not an error."""
+        try:
+            return self.record(x), 0.0
+        except ScenarioError as exc:
+            if not str(exc).startswith(("the limits cannot be met", "time scaling did not converge")):
+                raise
+        r = self.intervals(x)
+        longest = budget.current().trajectory_s
+        return self.evaluator.evaluate(command_at(self.scenario, r * (longest / r.sum()), self.params, self.q_wp)), TRO_UNSCALABLE_C
+
+    def _admissible(self, x) -> tuple[np.ndarray, float]:
+        """``x`` itself, or for TRO ratios whose last one, kappa - sum, is below the ratios' lower bound
+        (``min_ratio_s``; the box bounds cannot keep the sum below kappa with three or more intervals): the ratios
+        scaled back to leave it that much, and how far (s) ``x`` was outside, which the cost is charged for
+        (:data:`TRO_OUTSIDE_C_PER_S`) so that the simplex turns back."""
+        x = np.asarray(x, float)
+        floor = max(self.min_ratio_s, 1e-4)
+        if self.method != "tro" or KAPPA_S - x.sum() >= floor:
+            return x, 0.0
+        xs = x * (KAPPA_S - floor) / x.sum()
+        return xs, float(np.linalg.norm(x - xs))
+
     def __call__(self, x) -> float:
         return self.point(x).cost_C
 
@@ -177,8 +211,9 @@ class Objective:
         key = tuple(np.round(np.asarray(x, float), 12))
         if key in self._cache:
             return self._cache[key]
-        rec = self.record(x)
-        c = cost(rec, self.method)
+        xe, outside = self._admissible(x)
+        rec, unscalable = self._tro_record(xe) if self.method == "tro" else (self.record(xe), 0.0)
+        c = cost(rec, self.method) + TRO_OUTSIDE_C_PER_S * outside + unscalable
         measured, penalty = {}, 0.0
         if self.constraint is not None:
             measured = self.constraint.measure(rec)
@@ -267,6 +302,7 @@ def _domain(obj: Objective, method: str, x0, step, bounds):
         # scipy clips Nelder-Mead's points into the bounds, so a simplex with a vertex on a bound
         # collapses at its first reflection; start 10% of the span inside and step 80% across it
         span = hi - lo
+        obj.min_ratio_s = lo  # the last ratio kappa - sum(r') keeps the others' lower bound
         guess = np.full(nvar, lo + 0.1 * span) if x0 is None else np.asarray(x0, float)
         h = 0.8 * span if step is None else step
     else:
