@@ -280,6 +280,16 @@ def _positive(text: str) -> float:
     return v
 
 
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return v
+
+
 def _count(text: str) -> int:
     try:
         v = int(float(text)) if "e" in text.lower() else int(text)
@@ -334,21 +344,44 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _spacetime(args, scenario):
+    """``--method spacetime``: the result (from guarded ITO's result unless ``--start scenario``) and its text lines."""
+    from plir_twin.optimise import spacetime
+
+    kw = {"seed": args.seed, "population": args.population, "max_generations": args.generations, "box_m": args.box,
+          "progress": _bar(quiet=args.json)}
+    if args.start == "ito":
+        return spacetime.after_ito(scenario, args.model, _params(args), **kw)[1]
+    return spacetime.optimise(scenario, args.model, _params(args), **kw)
+
+
+def _spacetime_lines(o: dict, waypoints) -> list[str]:
+    ito = f"; ITO's {o['ito']['charge_C']:.3f} C ({'successful' if o['ito']['success'] else 'unsuccessful'})" if o["ito"] else ""
+    return [f"  waypoints {'; '.join('(' + ', '.join(f'{v:.3f}' for v in w) + ')' for w in waypoints)} m "
+            f"(moved {', '.join(f'{d * 1000:.0f}' for d in o['waypoint_displacements_m'])} mm){ito}",
+            f"  {o['generations']} generations of {o['population']} (CMA-ES, seed {o['seed']}), {o['evaluations']} evaluations"]
+
+
 def cmd_optimise(args) -> int:
     from plir_twin.optimise.intervals import optimise
     from plir_twin.scenario import load as load_scenario
 
     scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
-    result = optimise(scenario, args.method, args.model, _params(args))
+    if args.method == "spacetime":
+        result = _spacetime(args, scenario)
+    else:
+        result = optimise(scenario, args.method, args.model, _params(args))
     summary = result.summary()
     o = summary["optimiser"]
     c = summary["clearance"]
     _emit(args, summary, result.record, lambda: [
         f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == 'id' else 'closed-loop'} model",
+        *(_spacetime_lines(o, summary["waypoints"]) if args.method == "spacetime" else []),
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
         f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); equal intervals "
         f"{o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
-        f"  {o['evaluations']} cost evaluations, {o['iterations']} Nelder-Mead iterations, {o['wall_s']:.2f} s",
+        f"  {o['evaluations']} cost evaluations, {o['iterations']} {'generations' if args.method == 'spacetime' else 'Nelder-Mead iterations'}"
+        f", {o['wall_s']:.2f} s",
         *(f"  clearance, {path} path: " + ("no obstacle" if v["distance_m"] is None else
           f"{v['distance_m'] * 1000:.1f} mm ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s)") for path, v in c.items()),
         f"  {'successful' if o['success'] else 'unsuccessful: ' + o['reason']}",
@@ -673,8 +706,16 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir optimise`` subcommand."""
     opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common, _limits_parser(True)])
     opt.add_argument("scenario", help="scenario file (TOML)")
-    opt.add_argument("--method", choices=("tro", "ito"), default="ito", help="time ratio or interval time optimisation (default ito)")
+    opt.add_argument("--method", choices=("tro", "ito", "spacetime"), default="ito",
+                     help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")
     opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    st = opt.add_argument_group("spacetime (plir_twin.optimise.spacetime)")
+    st.add_argument("--seed", type=_seed, default=0, help="seed of CMA-ES's random draws (default 0)")
+    st.add_argument("--population", type=_count, help="CMA-ES population, >= 4 (default 4 + 3 ln d)")
+    st.add_argument("--generations", type=_count, default=60, help="most generations (default 60)")
+    st.add_argument("--box", type=_positive, default=0.05, metavar="M", help="+- box round each intermediate waypoint per axis (default 0.05 m)")
+    st.add_argument("--start", choices=("ito", "scenario"), default="ito",
+                    help="start from guarded ITO's result (default) or the scenario's waypoints and times")
     opt.add_argument("--json", action="store_true", help="machine-readable output")
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here (also when unsuccessful)")
     opt.set_defaults(func=cmd_optimise)

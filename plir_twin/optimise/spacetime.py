@@ -1,0 +1,508 @@
+"""Spatio-temporal optimisation: the intermediate waypoints' positions and the interval times together (issue 16).
+
+The dissertation optimised the interval times only (TRO, ITO: :mod:`plir_twin.optimise.intervals`) and called the
+"true global charge minimisation" over both the temporal and the spatial components intractable for it (Sections
+2.6.2, 7.1); it chose ITO because it extends to waypoint locations (Section 4.4). This is that extension.
+
+Decision variables, for a manoeuvre of n intervals: the n - 1 intermediate waypoints' (x, y, z) and the n interval
+times r. The first and last waypoints stay where they are (the gripper leaves and takes hold of the line there).
+
+- **Waypoint box**: each intermediate waypoint moves within +-``box_m`` (default :data:`BOX_M`, 5 cm) per axis
+  of its start position (the planner's or the scenario's), clipped to the planning workspace
+  (:data:`plir_twin.plan.graph.BOUNDS`) and the admissible region of Figure 3.9 (x <= 0, below the line; y >= 0,
+  on the side the gripper swings to; :meth:`plir_twin.plan.graph.Workspace.admissible`). 5 cm is half the clamp's
+  width: room to swing wider round an obstacle or to cut a corner the planner's 1 cm graph and inflation left,
+  while the waypoints stay the planner's topology (which side of the obstacle, in which order). A box that
+  leaves no admissible point is bad input (:class:`~plir_twin.exceptions.ScenarioError`).
+- **Interval times**: ITO's bounds, [0.3, 2] s (Section 4.2.3).
+- **Reachability**: every waypoint is solved by IK (each from the previous solution, as the solver does); a
+  candidate IK cannot reach is redrawn (up to :data:`REDRAWS` times), then costed above every reachable point.
+- **Cost**: J^P (eq. 4.3) on the chosen :class:`~plir_twin.sim.evaluator.Evaluator` (the ID model or the
+  closed-loop twin), plus the clearance constraint of :class:`plir_twin.optimise.guard.Constraint` (the same
+  continuous penalty ITO minimises, on the commanded path and, on the closed loop, the simulated one).
+- **Feasibility of the clearance**: the path starts and ends at the first and last waypoints (held there on the
+  closed loop), so when either pose is already closer to a box than the clearance asked, no path can meet it:
+  bad input, refused before the search.
+
+The search is CMA-ES (the ``cma`` package, Hansen) on the variables normalised to [0, 1] with cma's
+``BoundTransform`` (solutions inside the bounds without clipping the distribution), population ``population``
+(default cma's 4 + 3 ln d; at least :data:`MIN_POPULATION`), the initial step ``sigma0`` of the normalised span. A
+whole generation is evaluated in one :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate_batch` call (one
+``mujoco.batch`` on the closed loop). ``search="de"`` runs scipy's ``differential_evolution`` (``vectorized=True``,
+one batch per generation as well) instead, for comparison. The random draws come from
+``numpy.random.default_rng(seed)`` only: the same seed gives the same result.
+
+Stopping: cma's own tolerances, or stagnation (the best feasible cost fell by less than :data:`STALL_TOL` of itself
+over the last :data:`STALL_GENERATIONS` generations) count as converged; running out of ``max_generations`` does
+not. Guardrails as ITO's (:func:`plir_twin.optimise.guard.guard`): the start (given interval times, e.g. ITO's
+result, with the scenario's waypoints; else the scenario's times or the time-scaled baseline's and slower ones) is
+checked first; the result is the best feasible evaluated point, never costlier than the start; a time or a box bound
+the result sits on while the cost still falls towards it (one probe 1% of the span inside) is "a bound reached"
+(the admissible region's faces are not: the path may not cross them); ``success`` is false with the reason otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import cma  # imported here, not per call: it imports matplotlib.pyplot (about a second)
+import numpy as np
+
+from plir_twin.exceptions import ReachabilityError, ScenarioError, SimulationError
+from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, guard, pick_start
+from plir_twin.optimise.intervals import ITO_BOUNDS, _start_candidates
+from plir_twin.params import Params
+from plir_twin.plan.graph import BOUNDS, Workspace
+from plir_twin.progress import Progress, task
+from plir_twin.scenario import Scenario
+from plir_twin.sim.closed_loop import Options
+from plir_twin.sim.evaluator import Evaluator, cost, evaluator
+from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
+
+BOX_M = 0.05  # +- per axis round each intermediate waypoint's start (module docstring)
+MAX_BOX_M = 0.5
+MIN_POPULATION = 4  # CMA-ES recombines the best half: at least two parents
+SIGMA0 = 0.2  # initial step, of each variable's normalised span
+MAX_GENERATIONS = 60
+STALL_GENERATIONS = 15
+STALL_TOL = 1e-3
+REDRAWS = 5
+PROBE = 0.01  # bound probe, of the span
+SEARCHES = ("cma", "de")
+
+
+@dataclass
+class Generation:
+    """One generation of the search."""
+
+    index: int
+    evaluations: int  # rollouts (or ID evaluations) so far, the start's included
+    best_C: float  # the best cost so far (feasible points first)
+    generation_best_C: float
+    median_C: float
+    feasible: int  # feasible points in this generation
+    sigma: float | None = None  # CMA-ES's step size (normalised)
+
+
+@dataclass
+class Space:
+    """The decision variables: ``n_wp`` intermediate waypoints (3 each), then ``n`` interval times; bounds."""
+
+    scenario: Scenario
+    lo: np.ndarray
+    hi: np.ndarray
+    physical_lo: np.ndarray  # True where a lower bound is the admissible region's or the workspace's face
+    physical_hi: np.ndarray
+    n_wp: int
+    n: int
+
+    @property
+    def dim(self) -> int:
+        return len(self.lo)
+
+    def decode(self, u) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised variables -> (waypoints (n + 1, 3), interval times (n,))."""
+        x = self.lo + np.clip(np.asarray(u, float), 0.0, 1.0) * (self.hi - self.lo)
+        w = np.array(self.scenario.waypoints, float)
+        w[1:-1] = x[: 3 * self.n_wp].reshape(-1, 3)
+        return w, x[3 * self.n_wp:]
+
+    def encode(self, waypoints, times) -> np.ndarray:
+        x = np.concatenate([np.asarray(waypoints, float)[1:-1].ravel(), np.asarray(times, float)])
+        span = np.where(self.hi > self.lo, self.hi - self.lo, 1.0)
+        return np.clip((x - self.lo) / span, 0.0, 1.0)
+
+    def physical(self, u) -> list[float]:
+        w, r = self.decode(u)
+        return [float(v) for v in np.concatenate([w[1:-1].ravel(), r])]
+
+    def label(self, i: int) -> str:
+        if i < 3 * self.n_wp:
+            return f"waypoint {i // 3 + 1} {'xyz'[i % 3]}"
+        return f"interval {i - 3 * self.n_wp + 1}"
+
+
+def space(scenario: Scenario, box_m: float = BOX_M, time_bounds=ITO_BOUNDS) -> Space:
+    """The variables' bounds (module docstring); a box that leaves a waypoint no admissible point is bad input."""
+    if not 0.0 < box_m <= MAX_BOX_M:
+        raise ScenarioError(f"waypoint box: must be > 0 and <= {MAX_BOX_M:g} m, got {box_m:g}")
+    w = np.asarray(scenario.waypoints, float)
+    if len(w) < 2:
+        raise ScenarioError(f"{scenario.source}: waypoints: need at least two waypoints")
+    lo_ws = np.array([b[0] for b in BOUNDS])
+    hi_ws = np.array([b[1] for b in BOUNDS])
+    hi_ws[0] = min(hi_ws[0], 0.0)  # admissible: x <= 0
+    lo_ws[1] = max(lo_ws[1], 0.0)  # and y >= 0
+    lo, hi, plo, phi = [], [], [], []
+    for i, p in enumerate(w[1:-1], start=1):
+        a, b = np.maximum(p - box_m, lo_ws), np.minimum(p + box_m, hi_ws)
+        if np.any(a > b) or not Workspace.admissible(np.clip(p, a, b))[0]:
+            raise ScenarioError(f"{scenario.source}: waypoints[{i}] {tuple(round(float(v), 3) for v in p)}: its +-{box_m:g} m box leaves "
+                                f"no admissible point (the workspace {BOUNDS}, x <= 0, y >= 0)")
+        lo.append(a), hi.append(b), plo.append(a > p - box_m), phi.append(b < p + box_m)
+    t_lo, t_hi = time_bounds
+    n = len(w) - 1
+    cat = lambda parts, tail: np.concatenate([np.ravel(parts), np.full(n, tail)]) if parts else np.full(n, tail)  # noqa: E731
+    return Space(scenario, cat(lo, t_lo).astype(float), cat(hi, t_hi).astype(float), cat(plo, False).astype(bool),
+                 cat(phi, False).astype(bool), len(w) - 2, n)
+
+
+def check_clearance_reachable(scenario: Scenario, params: Params, required_m: float) -> None:
+    """Refuse a clearance no path can meet: the first or last waypoint's pose is already closer to a box."""
+    if not scenario.obstacles or required_m <= 0:
+        return
+    from plir_twin.plan.clearance import checker_for
+
+    checker = checker_for(scenario, params)
+    kin = id_model(params, scenario.gripper).kin
+    q_wp = waypoint_angles(kin, np.asarray(scenario.waypoints)[[0, -1]], scenario.source)
+    m = checker.model
+    for label, q in (("first", q_wp[0]), ("last", q_wp[-1])):
+        qpos = np.zeros(m.nq)
+        qpos[m.joint("line_rotation").qposadr[0]] = kin.line_rotation(q)
+        for j, name in enumerate(id_model(params, scenario.gripper).joints):
+            qpos[m.joint(f"{name}_motor").qposadr[0]] = q[j]
+        d = {k: v for k, v in checker.distances_at(qpos, on_line_ends=True).items() if k[1] != "line"}
+        (part, obstacle), dist = min(d.items(), key=lambda kv: kv[1])
+        if dist < required_m:
+            raise ScenarioError(f"{scenario.source}: avoidance.clearance {required_m:g} m cannot be met by any path: at the {label} waypoint "
+                                f"the {part} is {dist * 1000:.1f} mm from the {obstacle}")
+
+
+class Batch:
+    """The cost of normalised points, a generation at a time (cached: a point is evaluated once)."""
+
+    def __init__(self, sp: Space, model: Evaluator, constraint: Constraint):
+        self.space, self.model, self.constraint = sp, model, constraint
+        self.params = model.params
+        self.kin = id_model(self.params, sp.scenario.gripper).kin
+        self.q_start = waypoint_angles(self.kin, sp.scenario.waypoints, sp.scenario.source)  # raises if the start is out of reach
+        self.cache: dict[tuple, Point | None] = {}
+        self.commands: dict[tuple, object] = {}
+        self.order: list[Point] = []
+        self.last: list = []  # the normalised points of the last evaluate() call
+
+    def key(self, u) -> tuple:
+        return tuple(np.round(np.clip(np.asarray(u, float), 0.0, 1.0), 12))
+
+    def reachable(self, u) -> bool:
+        """IK reaches every waypoint of ``u`` (cached)."""
+        k = self.key(u)
+        if k in self.cache:
+            return self.cache[k] is not None
+        return self._command(k) is not None
+
+    def _command(self, k):
+        """The command of the normalised point ``k`` (cached), None where IK cannot reach a waypoint. Each intermediate
+        waypoint's IK starts from the start's solution there (the same branch); the ends keep the start's angles."""
+        if k in self.commands:
+            return self.commands[k]
+        w, r = self.space.decode(k)
+        q = self.q_start.copy()
+        try:
+            for i in range(1, len(w) - 1):
+                q[i] = self.kin.ik(w[i], start=self.q_start[i]).q
+        except ReachabilityError:
+            self.cache[k] = self.commands[k] = None
+            return None
+        sc = replace(self.space.scenario, waypoints=w, interval_times=tuple(map(float, r)))
+        self.commands[k] = c = command_at(sc, r, self.params, q)
+        return c
+
+    def evaluate(self, us) -> list[Point | None]:
+        """Points of the normalised ``us``, new ones in one batch; None where IK cannot reach a waypoint."""
+        keys = [self.key(u) for u in us]
+        self.last = list(keys)
+        todo, commands = [], []
+        for k in dict.fromkeys(keys):
+            if k in self.cache:
+                continue
+            c = self._command(k)
+            if c is not None:
+                commands.append(c)
+                todo.append(k)
+        for k, rec in zip(todo, self._records(commands)):
+            self.cache[k] = p = self._point(k, rec)
+            self.order.append(p)
+            self.commands.pop(k, None)
+        return [self.cache[k] for k in keys]
+
+    def _records(self, commands) -> list[TrajectoryRecord | None]:
+        if not commands:
+            return []
+        try:
+            return self.model.evaluate_batch(commands)
+        except SimulationError:  # one rollout went unstable: the others one at a time, the unstable ones infeasible
+            out = []
+            for c in commands:
+                try:
+                    out.append(self.model.evaluate(c))
+                except SimulationError:
+                    out.append(None)
+            return out
+
+    def _point(self, k, rec) -> Point:
+        if rec is None:
+            return Point(list(k), math.inf, None, {}, ["the closed loop went unstable"])  # type: ignore[arg-type]
+        measured = self.constraint.measure(rec)
+        return Point(list(k), cost(rec, "ito") + self.constraint.penalty_C(measured), rec, measured, self.constraint.problems(rec, measured))
+
+
+@dataclass
+class SpacetimeResult:
+    method: str
+    model: str
+    record: TrajectoryRecord
+    x: list[float]  # the optimum's physical variables: intermediate waypoints (m), then interval times (s)
+    cost_C: float
+    evaluations: int
+    generations: int
+    baseline: TrajectoryRecord
+    start: Point
+    start_note: str
+    start_waypoints: list
+    best: Point
+    success: bool
+    reason: str
+    message: str
+    history: list[Generation] = field(default_factory=list)
+    trace: list[dict] = field(default_factory=list)
+    wall_s: float = 0.0
+    seed: int = 0
+    population: int = 0
+    search: str = "cma"
+    box_m: float = BOX_M
+    bounds: dict = field(default_factory=dict)
+    clearance_required_m: float | None = None
+    start_x: list[float] = field(default_factory=list)
+    ito: dict | None = None  # the guarded ITO run it started from (after_ito), as optimiser.ito
+
+    @property
+    def command(self):
+        return self.record.command
+
+    @property
+    def waypoints(self) -> np.ndarray:
+        return np.asarray(self.record.waypoints)
+
+    @property
+    def baseline_charge_C(self) -> float:
+        return self.baseline.charge_C
+
+    @property
+    def reduction(self) -> float:
+        return 1.0 - self.record.charge_C / self.baseline.charge_C
+
+    def displacements_m(self) -> list[float]:
+        """How far each intermediate waypoint moved from its start (m)."""
+        a, b = np.asarray(self.start_waypoints)[1:-1], self.waypoints[1:-1]
+        return np.linalg.norm(b - a, axis=1).tolist()
+
+    def summary(self) -> dict:
+        out = self.record.summary()
+        out["optimiser"] = {
+            "method": self.method, "model": self.model, "search": self.search, "seed": self.seed, "population": self.population,
+            "x": self.x, "cost_C": self.cost_C, "start_cost_C": self.start.cost_C, "evaluations": self.evaluations,
+            "iterations": self.generations, "generations": self.generations,
+            "baseline_charge_C": self.baseline_charge_C, "baseline_duration_s": self.baseline.duration_s,
+            "baseline_interval_times_s": self.baseline.interval_times_s.tolist(), "charge_reduction": self.reduction,
+            "success": self.success, "reason": self.reason, "message": self.message,
+            "start": {"x": self.start_x, "cost_C": self.start.cost_C, "feasible": self.start.feasible, "note": self.start_note},
+            "start_waypoints": np.asarray(self.start_waypoints).tolist(), "waypoint_displacements_m": self.displacements_m(),
+            "waypoint_box_m": self.box_m, "bounds": self.bounds, "clearance_required_m": self.clearance_required_m,
+            "wall_s": self.wall_s, "history": [g.__dict__ for g in self.history], "trace": self.trace,
+            "start_from": "ito" if self.ito is not None else "scenario", "ito": self.ito,
+        }
+        out["clearance"] = self.best.clearance_json()
+        return out
+
+
+def _start(batch: Batch, sp: Space, scenario: Scenario, baseline_r, start_times) -> tuple[Point, str]:
+    """The start: the given interval times (e.g. ITO's result), else the scenario's, then the baseline's and slower ones,
+    all with the scenario's waypoints (the first feasible one, :func:`plir_twin.optimise.guard.pick_start`)."""
+    lo, hi = float(sp.lo[-1]), float(sp.hi[-1])
+    cands = []
+    for given in (start_times, scenario.interval_times):
+        if given is not None:
+            r = np.asarray(given, float)
+            if r.shape != (sp.n,):
+                raise ScenarioError(f"start interval times need {sp.n} values, got {r.size}")
+            cands.append(np.clip(r, lo, hi))
+    cands += _start_candidates("ito", sp.n, baseline_r, lo, hi)
+
+    def point(r):
+        p = batch.evaluate([sp.encode(scenario.waypoints, r)])[0]
+        if p is None:
+            raise ScenarioError(f"{scenario.source}: the scenario's waypoints cannot be reached by IK")
+        return p
+
+    return pick_start(cands, point)
+
+
+def _stalled(history: list[Generation]) -> bool:
+    if len(history) <= STALL_GENERATIONS:
+        return False
+    old, new = history[-STALL_GENERATIONS - 1].best_C, history[-1].best_C
+    return math.isfinite(old) and old - new <= STALL_TOL * max(abs(new), 1e-9)
+
+
+def _costs(batch: Batch, us, worst: float) -> list[float]:
+    """The search's costs of a generation: the point's, or (unreachable, unstable) above every costed point."""
+    pts = batch.evaluate(us)
+    finite = [p.cost_C for p in pts if p is not None and math.isfinite(p.cost_C)]
+    top = max(finite + [worst]) * 2.0 + 1.0
+    return [p.cost_C if p is not None and math.isfinite(p.cost_C) else top for p in pts]
+
+
+def _record_generation(batch: Batch, history: list, us, sigma, progress) -> float:
+    pts = [p for p in batch.evaluate(us) if p is not None and math.isfinite(p.cost_C)]
+    costs = np.array([p.cost_C for p in pts]) if pts else np.array([best_point(batch.order).cost_C])
+    best = best_point(batch.order).cost_C
+    history.append(Generation(len(history) + 1, len(batch.order), float(best), float(costs.min()),
+                              float(np.median(costs)), sum(p.feasible for p in pts), sigma))
+    progress.update(1, best=f"{best:.3f} C")
+    return best
+
+
+def _cma(batch: Batch, u0, seed: int, population: int, sigma0: float, max_generations: int, progress) -> tuple[list, bool, str]:
+    """CMA-ES from ``u0``: (history, converged, message)."""
+    rng = np.random.default_rng(seed)
+    opts = {"bounds": [0.0, 1.0], "popsize": population, "seed": seed + 1, "randn": lambda lam, n: rng.standard_normal((lam, n)),
+            "verbose": -9, "verb_log": 0, "verb_disp": 0, "maxiter": max_generations, "tolfun": 1e-6, "tolx": 1e-3}
+    es = cma.CMAEvolutionStrategy(list(u0), sigma0, opts)
+    history: list[Generation] = []
+    worst = batch.evaluate([u0])[0].cost_C
+    while not es.stop():
+        us = es.ask()
+        for i, u in enumerate(us):  # redraw the candidates IK cannot reach
+            for _ in range(REDRAWS):
+                if batch.reachable(u):
+                    break
+                u = us[i] = es.ask(1)[0]
+        es.tell(us, _costs(batch, us, worst))
+        _record_generation(batch, history, us, float(es.sigma), progress)
+        if _stalled(history):
+            return history, True, f"the best cost fell by less than {STALL_TOL:.0e} of itself in {STALL_GENERATIONS} generations"
+    stop = es.stop()
+    converged = not ({"maxiter", "maxfevals"} & set(stop))
+    return history, converged, "; ".join(f"{k}: {v}" for k, v in stop.items())
+
+
+def _de(batch: Batch, u0, seed: int, population: int, max_generations: int, progress) -> tuple[list, bool, str]:
+    """scipy's differential evolution, vectorised: one batch per generation."""
+    from scipy.optimize import differential_evolution
+
+    history: list[Generation] = []
+    worst = batch.evaluate([u0])[0].cost_C
+    dim = len(u0)
+
+    def f(U):
+        us = [np.asarray(u) for u in np.atleast_2d(U.T)]
+        return np.array(_costs(batch, us, worst))
+
+    def callback(intermediate_result):
+        _record_generation(batch, history, batch.last, None, progress)
+        return _stalled(history)
+
+    res = differential_evolution(f, [(0.0, 1.0)] * dim, popsize=max(1, math.ceil(population / dim)), maxiter=max_generations,
+                                 seed=np.random.default_rng(seed), x0=np.asarray(u0), polish=False, vectorized=True,
+                                 updating="deferred", callback=callback, tol=1e-6, init="latinhypercube")
+    converged = bool(res.success) or _stalled(history)
+    return history, converged, str(res.message)
+
+
+def _settle(batch: Batch, sp: Space) -> tuple[Point, list[str]]:
+    """The best feasible point and the box/time bounds the cost still falls towards (module docstring)."""
+    def probes(p):
+        out = []
+        for i, b, inward in at_bounds(p.x, 0.0, 1.0, tol=1e-6):
+            if (sp.physical_lo if inward > 0 else sp.physical_hi)[i]:
+                continue
+            u = np.array(p.x)
+            u[i] = b + inward * PROBE
+            out.append((i, inward, u))
+        return out
+
+    best = best_point(batch.order)
+    batch.evaluate([u for _, _, u in probes(best)])
+    best = best_point(batch.order)
+    pushed = []
+    found = probes(best)
+    for (i, inward, _), q in zip(found, batch.evaluate([u for _, _, u in found])):
+        if q is None or q.cost_C > best.cost_C:
+            bound = sp.lo[i] if inward > 0 else sp.hi[i]
+            unit = "m" if i < 3 * sp.n_wp else "s"
+            pushed.append(f"{sp.label(i)} at its {'lower' if inward > 0 else 'upper'} bound {bound:g} {unit}, where the cost still falls")
+    return best, pushed
+
+
+def default_population(dim: int) -> int:
+    """cma's default, 4 + 3 ln d."""
+    return 4 + int(3 * math.log(dim))
+
+
+def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params | None = None, options: Options | None = None, *,
+             seed: int = 0, population: int | None = None, max_generations: int = MAX_GENERATIONS, box_m: float = BOX_M,
+             start_times=None, sigma0: float = SIGMA0, search: str = "cma", progress: Progress | None = None) -> SpacetimeResult:
+    """Minimise J^P over the intermediate waypoints and the interval times with the clearance constraint (module
+    docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result)."""
+    t0 = time.perf_counter()
+    if search not in SEARCHES:
+        raise ScenarioError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
+    if seed < 0:
+        raise ScenarioError(f"seed must be >= 0, got {seed}")
+    ev = evaluator(model, params, options)
+    sp = space(scenario, box_m)
+    pop = default_population(sp.dim) if population is None else int(population)
+    if pop < MIN_POPULATION:
+        raise ScenarioError(f"population must be >= {MIN_POPULATION} (CMA-ES recombines the best half of each generation), got {pop}")
+    if max_generations < 1:
+        raise ScenarioError(f"max_generations must be >= 1, got {max_generations}")
+    constraint = Constraint(scenario, ev)
+    check_clearance_reachable(scenario, ev.params, constraint.required_m)
+    batch = Batch(sp, ev, constraint)
+    baseline_cmd = solve(scenario, ev.params).command
+    start, start_note = _start(batch, sp, scenario, baseline_cmd.interval_times_s, start_times)
+    with task(progress, max_generations, f"spacetime ({search}, population {pop})") as bar:
+        if search == "cma":
+            history, converged, message = _cma(batch, np.array(start.x), seed, pop, sigma0, max_generations, bar)
+        else:
+            history, converged, message = _de(batch, np.array(start.x), seed, pop, max_generations, bar)
+            pop = max(1, math.ceil(pop / sp.dim)) * sp.dim  # scipy's population: a multiple of the dimension
+    best, pushed = _settle(batch, sp)
+    success, reason = guard(start, best, start_note=start_note, pushed=pushed, converged=converged, search_note=message)
+    baseline = ev.evaluate(baseline_cmd)
+    trace = [{"x": sp.physical(p.x), "cost_C": p.cost_C, "charge_C": p.record.charge_C, "feasible": p.feasible}
+             for p in batch.order if p.record is not None]
+    return SpacetimeResult(
+        method="spacetime", model=ev.name, record=best.record, x=sp.physical(best.x), cost_C=float(best.cost_C),
+        evaluations=len(batch.order), generations=len(history), baseline=baseline, start=start, start_note=start_note,
+        start_waypoints=np.asarray(scenario.waypoints, float).tolist(), best=best, success=success, reason=reason, message=message,
+        history=history, trace=trace, wall_s=time.perf_counter() - t0, seed=seed, population=pop, search=search, box_m=box_m,
+        bounds={"low": sp.physical(np.zeros(sp.dim)), "high": sp.physical(np.ones(sp.dim))},
+        clearance_required_m=constraint.required_m if scenario.obstacles else None, start_x=sp.physical(start.x),
+    )
+
+
+def ito_json(ito) -> dict:
+    """What a spacetime result says of the ITO run it started from."""
+    return {"x": ito.x, "cost_C": ito.cost_C, "charge_C": ito.record.charge_C, "success": ito.success, "reason": ito.reason,
+            "evaluations": ito.evaluations, "start_cost_C": ito.start.cost_C if ito.start is not None else None,
+            "clearance": ito.best.clearance_json() if ito.best is not None else None, "wall_s": ito.wall_s}
+
+
+def after_ito(scenario: Scenario, model: str | Evaluator = "full", params: Params | None = None, options: Options | None = None,
+              **kwargs):
+    """Guarded ITO (:func:`plir_twin.optimise.intervals.optimise`) on the model, then spacetime from its interval times
+    and the scenario's waypoints: ``(ito_result, spacetime_result)``; ``kwargs`` go to :func:`optimise`."""
+    from plir_twin.optimise.intervals import optimise as interval_optimise
+
+    ev = evaluator(model, params, options)
+    space(scenario, kwargs.get("box_m", BOX_M))  # bad input refused before ITO's work
+    ito = interval_optimise(scenario, "ito", ev)
+    st = optimise(scenario, ev, start_times=ito.x, **kwargs)
+    st.ito = ito_json(ito)
+    return ito, st

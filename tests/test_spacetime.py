@@ -1,0 +1,110 @@
+"""Spatio-temporal optimisation (plir_twin.optimise.spacetime): variables, bad input, guardrails, determinism, batches."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from plir_twin.exceptions import ScenarioError
+from plir_twin.optimise import spacetime
+from plir_twin.plan.clearance import clearance
+from plir_twin.scenario import from_waypoints, load
+from plir_twin.sim.evaluator import IDModelEvaluator
+from tests.conftest import ROOT
+
+TRAJ1 = [(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)]
+CLAMP = load(ROOT / "experiments/scenarios/clamp.toml")
+
+
+def test_the_variables_are_the_intermediate_waypoints_in_their_box_clipped_to_the_admissible_region_and_the_times():
+    sp = spacetime.space(CLAMP, 0.05)
+    assert sp.dim == 2 * 3 + 3 and sp.n_wp == 2 and sp.n == 3
+    # waypoint 1 (0, 0.08, 0.23): x in [-0.05, 0] (x <= 0, below the line), y in [0.03, 0.13], z in [0.18, 0.28]
+    assert np.allclose(sp.lo[:3], [-0.05, 0.03, 0.18]) and np.allclose(sp.hi[:3], [0.0, 0.13, 0.28])
+    assert sp.physical_hi[0] and not sp.physical_lo[0] and not sp.physical_lo[1]  # x = 0 is the region's face, not the box's
+    assert np.allclose(sp.lo[6:], 0.3) and np.allclose(sp.hi[6:], 2.0)  # ITO's bounds (Section 4.2.3)
+    w, r = sp.decode(sp.encode(CLAMP.waypoints, [0.7, 0.6, 0.5]))
+    assert np.allclose(w, CLAMP.waypoints) and np.allclose(r, [0.7, 0.6, 0.5])
+
+
+def test_bad_input_a_box_with_no_admissible_point_a_clearance_no_path_meets_a_population_too_small():
+    over = from_waypoints([(0, 0, 0.15), (0.2, 0.05, 0.4), (0, 0, 0.6)])  # 20 cm above the line: the 5 cm box stays above it
+    with pytest.raises(ScenarioError, match=r"waypoints\[1\].*no admissible point"):
+        spacetime.space(over, 0.05)
+    with pytest.raises(ScenarioError, match="box"):
+        spacetime.space(CLAMP, 0.0)
+    # clamp.toml's final pose leaves about 1.1 cm between the front arm and the clamp (issue 16): 2 cm is impossible
+    strict = replace(CLAMP, avoidance=replace(CLAMP.avoidance, clearance=0.02))
+    with pytest.raises(ScenarioError, match=r"clearance 0.02 m cannot be met by any path: at the last waypoint .* 1[01]\.\d mm"):
+        spacetime.optimise(strict, "id", max_generations=1)
+    with pytest.raises(ScenarioError, match="population must be >= 4"):
+        spacetime.optimise(from_waypoints(TRAJ1), "id", population=3)
+
+
+def test_never_worse_than_the_start_seeded_and_deterministic_on_the_id_model():
+    sc = from_waypoints(TRAJ1)
+    a = spacetime.optimise(sc, "id", seed=3, population=6, max_generations=6)
+    b = spacetime.optimise(sc, "id", seed=3, population=6, max_generations=6)
+    c = spacetime.optimise(sc, "id", seed=4, population=6, max_generations=6)
+    assert a.x == b.x and a.cost_C == b.cost_C and [g.best_C for g in a.history] == [g.best_C for g in b.history]
+    assert a.trace != c.trace  # another seed draws other points
+    assert a.cost_C <= a.start.cost_C and a.best.feasible and max(a.record.limit_ratio.values()) <= 1.0 + 1e-9
+    assert a.generations == 6 and a.evaluations == len(a.trace)
+    assert not a.success and "did not converge" in a.reason  # 6 generations: stopped on the budget, honestly
+    w = np.asarray(a.record.waypoints)
+    assert np.allclose(w[[0, -1]], np.asarray(TRAJ1)[[0, -1]])  # the ends stay
+    assert np.all(np.abs(w[1] - np.asarray(TRAJ1[1])) <= 0.05 + 1e-12) and w[1][0] <= 0 and w[1][1] >= 0
+    assert all(0.3 <= r <= 2.0 for r in a.record.interval_times_s)
+
+
+class CountingID(IDModelEvaluator):
+    def __init__(self):
+        super().__init__()
+        self.batches = []
+
+    def evaluate_batch(self, commands):
+        self.batches.append(len(commands))
+        return super().evaluate_batch(commands)
+
+
+def test_each_generation_is_one_batch():
+    ev = CountingID()
+    res = spacetime.optimise(from_waypoints(TRAJ1), ev, population=5, max_generations=4)
+    i = ev.batches.index(5)
+    assert ev.batches[:i] == [1] * i and ev.batches[i:i + 4] == [5] * 4  # the starts one by one, then a batch per generation
+    assert sum(ev.batches) == res.evaluations == res.history[-1].evaluations + sum(ev.batches[i + 4:])
+
+
+def test_the_clamp_on_the_id_model_keeps_the_clearance_itos_given_waypoints_cannot():
+    """clamp.toml's waypoints hit the clamp at every interval time (guarded ITO is unsuccessful); moving them clears it."""
+    ito, st = spacetime.after_ito(CLAMP, "id", seed=0, max_generations=15)
+    assert not ito.success and "collides" in ito.reason
+    assert st.best.feasible and st.cost_C < st.start.cost_C
+    assert st.ito["success"] is False and st.start_x[-3:] == pytest.approx(ito.x)
+    measured = clearance(st.record, CLAMP)  # measured again, independently of the optimiser
+    assert measured.obstacles.distance_m >= 0.01 and measured.line.distance_m > 0
+    assert all(d <= np.sqrt(3) * 0.05 + 1e-9 for d in st.displacements_m()) and max(st.displacements_m()) > 0.005
+
+
+def test_differential_evolution_runs_vectorised_and_seeded():
+    sc = from_waypoints(TRAJ1)
+    a = spacetime.optimise(sc, "id", search="de", population=10, max_generations=3, seed=1)
+    b = spacetime.optimise(sc, "id", search="de", population=10, max_generations=3, seed=1)
+    assert a.x == b.x and a.population == 10 and a.cost_C <= a.start.cost_C and a.search == "de"
+
+
+def test_cli_json_contract_and_exit_statuses(plir):
+    rc, out, err = plir("optimise", "experiments/scenarios/tro_trajectory_1.toml", "--method", "spacetime", "--model", "id",
+                        "--generations", "3", "--population", "4", "--seed", "2", "--start", "scenario", "--json")
+    s = json.loads(out)
+    o = s["optimiser"]
+    assert rc == 3 and o["success"] is False and "did not converge" in o["reason"] and o["reason"] in err
+    assert len(err.strip().splitlines()) == 1
+    for key in ("success", "reason", "start_cost_C", "cost_C", "start_waypoints", "generations", "evaluations", "history"):
+        assert key in o
+    assert o["generations"] == 3 and o["cost_C"] <= o["start_cost_C"] and o["method"] == "spacetime"
+    assert s["waypoints"][1] != o["start_waypoints"][1] or o["cost_C"] == o["start_cost_C"]
+    assert o["start_waypoints"] == [[0.0, 0.0, 0.15], [0.0, 0.1, 0.4], [0.0, 0.0, 0.6]]
+    rc, out, err = plir("optimise", "experiments/scenarios/tro_trajectory_1.toml", "--method", "spacetime", "--population", "2")
+    assert rc == 2 and err.count("\n") == 1 and "population must be >= 4" in err and out == ""
