@@ -57,6 +57,7 @@
     <camera name="side" xyaxes="0 0 1 1 0 0" pos="-0.3 1.75 0.45"/>
     <camera name="oblique" xyaxes="-0 0.6130651234 0.7900323756 0.9445588673 -0.2594009033 0.2012951009" pos="0.3 1.25 -0.55"/>
     <camera name="follow" target="front_gripper" xyaxes="0 0 1 1 0 0" pos="0.15 0.85 0.35" mode="targetbody" fovy="40"/>
+    <camera name="top" xyaxes="0 0 1 0 -1 0" pos="1.1 0.12 0.45"/>
     <light name="key" pos="1.5 1.5 1.2" dir="-1 -1 -0.6"/>
     <light name="fill" castshadow="false" pos="1 -1.5 0.3" dir="-0.5 1 0" diffuse="0.3 0.3 0.3"/>
     <body name="rear_gripper" childclass="plir">

@@ -8,6 +8,7 @@ import pytest
 
 from plir_twin.exceptions import ScenarioError
 from plir_twin.optimise import spacetime
+from plir_twin.params import Params
 from plir_twin.plan.clearance import clearance
 from plir_twin.scenario import from_waypoints, load
 from plir_twin.sim.evaluator import IDModelEvaluator
@@ -108,3 +109,37 @@ def test_cli_json_contract_and_exit_statuses(plir):
     assert o["start_waypoints"] == [[0.0, 0.0, 0.15], [0.0, 0.1, 0.4], [0.0, 0.0, 0.6]]
     rc, out, err = plir("optimise", "experiments/scenarios/tro_trajectory_1.toml", "--method", "spacetime", "--population", "2")
     assert rc == 2 and err.count("\n") == 1 and "population must be >= 4" in err and out == ""
+
+
+def test_the_experiment_quick_writes_its_table_figures_and_report(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "experiments/spacetime.py", "--quick", "--out", str(tmp_path)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    (case,) = m["cases"]
+    assert case["key"] == "trajectory_1" and case["spacetime"]["J_C"] <= case["ito"]["JP_C"] + 1e-9
+    assert [t["clearance_m"] for t in m["trade_off"]] == [0.0, 0.01] and set(m["searches"]) == {"cma", "de"}
+    assert m["bench"]["batched_per_s"] > 0 and m["bench"]["sequential_per_s"] > 0
+    for name in ("tradeoff", "displacements", "convergence"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+    report = (tmp_path / "report.md").read_text()
+    assert "not hardware" in report and f"{case['spacetime']['J_C']:.2f}" in report
+
+
+def test_a_camera_above_the_line_shows_the_lateral_side():
+    """The scene's 'top' camera looks down (-x, against the line frame's up) with the line (z) across the image."""
+    import mujoco
+
+    from plir_twin.model.mjcf import build_spec
+
+    m = build_spec(Params(), "front").compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    cam = m.camera("top").id
+    R = d.cam_xmat[cam].reshape(3, 3)  # columns: image right, image up, backwards
+    assert d.cam_xpos[cam][0] > 0.5  # above the line
+    assert np.allclose(R[:, 2], [1, 0, 0]) and np.allclose(R[:, 0], [0, 0, 1])  # looks down; the line runs left to right
+    assert (ROOT / "models" / "scene.xml").read_text().count('name="top"') == 1

@@ -772,8 +772,8 @@ def _add_render_parser(sub, common: argparse.ArgumentParser) -> None:
     ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common])
     ren.add_argument("record", help="record.npz from plir solve/simulate/optimise --out")
     ren.add_argument("--scenario", help="scenario file whose obstacles (and [scene.jumper]) are drawn")
-    ren.add_argument("--camera", choices=("side", "oblique", "follow"), default="side",
-                     help="camera: side (along the line), oblique, or follow (tracks the moving gripper); default side")
+    ren.add_argument("--camera", choices=("side", "oblique", "follow", "top"), default="side",
+                     help="camera: side (along the line), oblique, follow (tracks the moving gripper), or top (above the line, looking down); default side")
     ren.add_argument("--fps", type=int, default=30, help="frames per second of the video (default 30)")
     ren.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
     ren.add_argument("--out", default="renders/video.mp4", help="output MP4 (default renders/video.mp4)")
@@ -787,7 +787,7 @@ def _add_view_parser(sub, common: argparse.ArgumentParser) -> None:
     view.add_argument("source", metavar="RECORD.npz|SCENARIO", help="record.npz from plir solve/simulate/optimise --out, or a scenario file "
                       "(solved and simulated on the closed-loop twin first)")
     view.add_argument("--scenario", help="scenario file whose obstacles are drawn (with a record)")
-    view.add_argument("--camera", choices=("side", "oblique", "follow"), default="side",
+    view.add_argument("--camera", choices=("side", "oblique", "follow", "top"), default="side",
                       help="the scene's fixed camera the viewer starts on (default side: the line horizontal; Esc frees it)")
     view.add_argument("--speed", type=_finite, default=1.0, help="playback speed, 1 = real time (default 1)")
     view.add_argument("--once", action="store_true", help="play once and close (default: loop until the window is closed)")

@@ -3,7 +3,9 @@
 ``experiments/scenarios/clamp_auto.toml`` has no waypoints: the planner (Lazy Theta* round the
 clamp's description, FCL collision checks of the whole robot) places them for the front gripper
 and then for the rear one (in the rear frame). Each manoeuvre's interval times are optimised with
-Nelder-Mead (ITO) on the closed-loop twin and rolled out with the lab holds. Outputs in
+Nelder-Mead (ITO) on the closed-loop twin, then its intermediate waypoints and interval times together with
+spacetime (CMA-ES, seeded, from ITO's result), and spacetime's result is rolled out with the lab holds; the report
+shows planner + ITO and spacetime side by side. Outputs in
 ``renders/demo/``: one video of the whole pass from the side and one following the moving gripper,
 a contact sheet of the front manoeuvre (start, passing the clamp, closest approach, end), figures of both manoeuvres
 with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metrics.json, report.md.
@@ -24,6 +26,9 @@ from plir_twin.sim.labstandin import ACTUAL_LABEL
 from plir_twin.tables import markdown_table
 
 SCENARIO = scenario_path("clamp_auto.toml")
+#: Spacetime in the demo (plir_twin.optimise.spacetime, closed loop, from ITO's result): seeded, and its generations
+#: capped so that the whole demo stays under 3 minutes on 2 cores.
+SPACETIME = {"seed": 0, "population": 8, "max_generations": 24, "stall_generations": 8}
 DISSERTATION = {"front_interval_times_s": [0.7, 0.6, 0.5], "front_duration_s": 1.8, "rear": "not tested in the lab (Section 6.1)"}
 
 
@@ -61,11 +66,24 @@ def _plan(scenario, p, log):
     return out, z_front
 
 
+def _ito_entry(r) -> dict | None:
+    """Planner + ITO, the start spacetime improved on: the planner's waypoints at ITO's interval times on the closed loop."""
+    ito = r.ito
+    if ito is None:
+        return None
+    rec = ito.record
+    return {"waypoints": np.round(rec.waypoints, 4).tolist(), "interval_times_s": rec.interval_times_s.tolist(), "duration_s": rec.duration_s,
+            "charge_simulated_C": rec.charge_C, "cost_C": ito.cost_C, "limit_ratio": rec.limit_ratio,
+            "clearance": ito.best.clearance_json() if ito.best is not None else {}, "success": ito.success, "reason": ito.reason,
+            "evaluations": ito.evaluations, "wall_s": ito.wall_s}
+
+
 def _entry(m, r, p) -> dict:
     sim = r.sim
     return {
         "gripper": m.gripper,
-        "waypoints": np.round(m.waypoints, 4).tolist(),
+        "planner_waypoints": np.round(m.waypoints, 4).tolist(),
+        "waypoints": np.round(sim.waypoints, 4).tolist(),
         "path_length_m": m.path_length_m,
         "astar_length_m": m.astar_length_m,
         "plan_s": m.plan_s,
@@ -81,7 +99,35 @@ def _entry(m, r, p) -> dict:
         "clearance": r.clearance,
         "clearance_required_m": r.scenario.avoidance.clearance,
         "optimiser": optimiser_json(r),
+        "limit_ratio": sim.limit_ratio,
+        "planner_ito": _ito_entry(r),
     }
+
+
+def _side_by_side(rows: list[dict]) -> str:
+    """Planner + ITO and spacetime, per manoeuvre: waypoints, times, charge, clearance, limits, verdict."""
+    fmt = lambda v: ", ".join(f"{x:.2f}" for x in v)  # noqa: E731
+    wps = lambda v: "; ".join(f"({', '.join(f'{x:.3f}' for x in w)})" for w in v[1:-1])  # noqa: E731
+    mm = lambda c: "n/a" if not c or c.get("distance_m") is None else f"{c['distance_m'] * 1000:.1f} mm"  # noqa: E731
+    lim = lambda v: ", ".join(f"{k} {x:.2f}" for k, x in v.items())  # noqa: E731
+    ok = lambda s, why: "successful" if s else f"unsuccessful: {why}"  # noqa: E731
+    header, body = ["quantity"], [[] for _ in range(9)]
+    for e in rows:
+        a, b = e["planner_ito"], e
+        o = e["optimiser"]
+        header += [f"{e['gripper']}: planner + ITO", f"{e['gripper']}: spacetime"]
+        pairs = [(wps(a["waypoints"]), wps(b["waypoints"])), (fmt(a["interval_times_s"]), fmt(b["interval_times_s"])),
+                 (f"{a['duration_s']:.2f}", f"{b['duration_s']:.2f}"), (f"{a['charge_simulated_C']:.2f}", f"{b['charge_simulated_C']:.2f}"),
+                 (f"{a['cost_C']:.2f}", f"{o['cost_C']:.2f}"), (mm(a["clearance"].get("commanded")), mm(b["clearance"]["commanded"])),
+                 (mm(a["clearance"].get("simulated")), mm(b["clearance"]["simulated"])), (lim(a["limit_ratio"]), lim(b["limit_ratio"])),
+                 (ok(a["success"], a["reason"]) + f" ({a['evaluations']} rollouts)",
+                  ok(o["success"], o["reason"]) + f" ({o['evaluations']} rollouts, {o['generations']} generations)")]
+        for row, pair in zip(body, pairs):
+            row.extend(pair)
+    labels = ["intermediate waypoints (x, y, z) [m]", "interval times r [s]", "trajectory time [s]", "charge J, simulated closed loop [C]",
+              "cost J^P + clearance penalty [C]", "clearance, commanded path", "clearance, simulated path",
+              "limit ratios (torque, speed, current; 1 = the limit)", "optimiser"]
+    return markdown_table(header, [[label] + row for label, row in zip(labels, body)])
 
 
 def _report(scenario, rows: list[dict], files: list) -> str:
@@ -112,9 +158,17 @@ Actual: {ACTUAL_LABEL}. Nothing here is hardware data.
 
 The planner placed the waypoints round the suspension clamp (Section 6.1's description), the front gripper to
 18 cm past its far side, then the rear gripper in the rear frame to 15 cm behind the front one (Section 3.2.1).
-Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the closed-loop twin.
+Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the closed-loop twin; then spacetime
+(`plir_twin.optimise.spacetime`: CMA-ES, seed {SPACETIME['seed']}, population {SPACETIME['population']}, at most
+{SPACETIME['max_generations']} generations, converged when the best cost stalls for {SPACETIME['stall_generations']}) moved the
+intermediate waypoints (each within +-5 cm per axis of the planner's, below the line and on its side) and the
+interval times together from ITO's result, on the same closed loop. The curves, videos and the table below are spacetime's result.
 
 {table}
+
+Planner + ITO against spacetime (both on the closed-loop twin, simulated):
+
+{_side_by_side(rows)}
 
 {clearance}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
 to (0, 0, 0.6): r = {fmt(DISSERTATION['front_interval_times_s'])} s, {DISSERTATION['front_duration_s']:.2f} s; its charge is not reported.
@@ -139,17 +193,20 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
     plan, z_front = _plan(scenario, p, log)
     results = []
     for m, sc, boxes in plan:
-        log(f"[2/5] {m.gripper} gripper: ITO on the closed-loop twin")
+        log(f"[2/5] {m.gripper} gripper: ITO, then spacetime from its result, on the closed-loop twin")
         r = run_manoeuvre(sc, ClosedLoopEvaluator(p), p, out, boxes=boxes, prefix=f"{m.gripper}_",
-                          log_name=f"actual_log_{m.gripper}.csv", check_collisions=True)
+                          log_name=f"actual_log_{m.gripper}.csv", check_collisions=True, spacetime={**SPACETIME, "progress": progress})
         results.append((m, r))
-        log(f"      r = {np.round(r.sim.interval_times_s, 2).tolist()} s, J = {r.sim.charge_C:.2f} C simulated ({r.opt.evaluations} rollouts)")
-    log("[3/5] video of the whole pass: side camera and one following the moving gripper")
+        log(f"      ITO: r = {np.round(r.ito.record.interval_times_s, 2).tolist()} s, J = {r.ito.record.charge_C:.2f} C ({r.ito.evaluations} rollouts)")
+        log(f"      spacetime: r = {np.round(r.sim.interval_times_s, 2).tolist()} s, J = {r.sim.charge_C:.2f} C simulated "
+            f"({r.opt.evaluations} rollouts, {r.opt.generations} generations)")
+    log("[3/5] video of the whole pass: side camera, one following the moving gripper, one above the line")
     segments = [(r.sim, r.boxes, None if m.gripper == "front" else z_front) for m, r in results]
     videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, title=scenario.name, note=SIM_NOTE, progress=progress)
-              for cam in ("side", "follow")]
+              for cam in ("side", "follow", "top")]
     front = results[0][1]
     sheet, sheet_times = manoeuvre_sheet(front, out / "contact_sheet.png", p, f"{scenario.name}, front gripper")
+    top_sheet, _ = manoeuvre_sheet(front, out / "contact_sheet_top.png", p, f"{scenario.name}, front gripper, from above the line", camera="top")
     log("[4/5] figures")
     figures = [f for _, r in results for f in r.figures]
     log("[5/5] metrics and report")
@@ -157,7 +214,7 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
     metrics = {"scenario": scenario_label(SCENARIO.name), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
                "dissertation": DISSERTATION, "manoeuvres": rows,
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
-    files = videos + [sheet] + figures
+    files = videos + [sheet, top_sheet] + figures
     result = write_results(out, metrics, _report(scenario, rows, files) + f"\n{sheet_sentence(sheet_times)}\n", files, t0)
     failed = verdict([(f"{e['gripper']} gripper", e["optimiser"]) for e in rows])
     if failed:  # every output is written; the result is not acceptable (exit 3)

@@ -47,6 +47,7 @@ class ManoeuvreRun:
     hit_simulated: Collision | None = None
     clearance: dict = field(default_factory=dict)  # the JSON clearance: commanded and simulated, on the simulated clock
     figures: list[Path] = field(default_factory=list)
+    ito: OptimisationResult | None = None  # with spacetime: the guarded ITO result it started from (opt is spacetime's)
 
     @property
     def command(self) -> Command:
@@ -73,11 +74,24 @@ def _actual(command, params: Params, out: Path, log_name: str, actual_log):
     return lab, ACTUAL_LABEL
 
 
-def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, prefix: str = "", log_name: str = "actual_log.csv",
-                  actual_log=None, check_collisions: bool = False, title: str | None = None) -> ManoeuvreRun:
-    """Optimise, evaluate, play and plot one manoeuvre (see the module docstring); ``model`` is the
-    :class:`~plir_twin.sim.evaluator.Evaluator` ITO runs on; figures are ``out/{prefix}{quantity}.png``."""
+def _optimise(scenario, model, spacetime: dict | None):
+    """(the result every later stage plays, the ITO result it started from or None): ITO alone, or with ``spacetime``
+    (keywords of :func:`plir_twin.optimise.spacetime.optimise`) spacetime from ITO's result."""
     from plir_twin.optimise.intervals import optimise
+
+    if spacetime is None:
+        return optimise(scenario, "ito", model), None
+    from plir_twin.optimise.spacetime import after_ito
+
+    ito, st = after_ito(scenario, model, **spacetime)
+    return st, ito
+
+
+def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, prefix: str = "", log_name: str = "actual_log.csv",
+                  actual_log=None, check_collisions: bool = False, title: str | None = None, spacetime: dict | None = None) -> ManoeuvreRun:
+    """Optimise, evaluate, play and plot one manoeuvre (see the module docstring); ``model`` is the
+    :class:`~plir_twin.sim.evaluator.Evaluator` ITO runs on; figures are ``out/{prefix}{quantity}.png``. ``spacetime``:
+    then spacetime runs from ITO's result with these keywords, and its result is the one played (``run.ito`` keeps ITO's)."""
     from plir_twin.plan.clearance import ClearanceChecker, manoeuvre_clearance
     from plir_twin.plan.collision import CollisionChecker
     from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
@@ -85,12 +99,12 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     from plir_twin.sim.record import align
     from plir_twin.viz.plots import comparison_figures
 
-    opt = optimise(scenario, "ito", model)
+    opt, ito = _optimise(scenario, model, spacetime)
     planned = IDModelEvaluator(params).evaluate(opt.command)
     sim = opt.record if model.closed_loop else ClosedLoopEvaluator(params).evaluate(opt.command)
     lab, label = _actual(opt.command, params, out, log_name, actual_log)
     run = ManoeuvreRun(scenario, list(scenario.obstacles if boxes is None else boxes), opt, planned, sim, lab,
-                       record_from_log(lab, params, scenario.gripper), label)
+                       record_from_log(lab, params, scenario.gripper), label, ito=ito)
     run.clearance = manoeuvre_clearance(ClearanceChecker(run.boxes, params, scenario.gripper), planned, sim)
     if check_collisions:
         checker = CollisionChecker(run.boxes, params, scenario.gripper)
@@ -107,7 +121,8 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
 FIGURE_6_4_TIMES_S = (0.0, 2.09, 2.48, 4.5)
 
 
-def manoeuvre_sheet(run: ManoeuvreRun, path: Path, params: Params, name: str, jumper=None) -> tuple[Path, list[tuple[float, str]]]:
+def manoeuvre_sheet(run: ManoeuvreRun, path: Path, params: Params, name: str, jumper=None,
+                    camera: str = "side") -> tuple[Path, list[tuple[float, str]]]:
     """The contact sheet of the simulated run at instants chosen from the manoeuvre (start, passing the obstacle, the
     closest approach of the robot's collision geometry to it, end: :func:`plir_twin.viz.render.manoeuvre_times`),
     its caption saying so; returns the PNG and the (time, label) pairs."""
@@ -118,7 +133,7 @@ def manoeuvre_sheet(run: ManoeuvreRun, path: Path, params: Params, name: str, ju
     times = manoeuvre_times(run.sim, run.boxes, clearance)
     title = f"{name}: t = {', '.join(f'{t:.2f}' for t, _ in times)} s ({', '.join(label.split(':')[0] for _, label in times)})"
     note = f"{SIM_NOTE}; the times are this manoeuvre's, not those of Figures 6.4-6.7 (its 1.8 s lab test)"
-    return contact_sheet(run.sim, path, times, params, run.boxes, "side", title=title, note=note, jumper=jumper), times
+    return contact_sheet(run.sim, path, times, params, run.boxes, camera, title=title, note=note, jumper=jumper), times
 
 
 def sheet_sentence(times) -> str:
@@ -131,8 +146,12 @@ def sheet_sentence(times) -> str:
 def optimiser_json(run: ManoeuvreRun) -> dict:
     """The optimiser's verdict for metrics.json: ``success``, ``reason``, ``start_cost_C``, ``cost_C``."""
     o = run.opt
-    return {"method": o.method, "model": o.model, "success": o.success, "reason": o.reason,
-            "start_cost_C": o.start.cost_C if o.start is not None else None, "cost_C": o.cost_C, "evaluations": o.evaluations}
+    out = {"method": o.method, "model": o.model, "success": o.success, "reason": o.reason,
+           "start_cost_C": o.start.cost_C if o.start is not None else None, "cost_C": o.cost_C, "evaluations": o.evaluations}
+    if o.method == "spacetime":
+        out.update(generations=o.generations, population=o.population, seed=o.seed, start_waypoints=o.start_waypoints,
+                   waypoint_displacements_m=o.displacements_m(), wall_s=o.wall_s)
+    return out
 
 
 def _mm(v: dict) -> str:
@@ -149,8 +168,8 @@ def clearance_rows(entries: list[dict]) -> list[list[str]]:
         rows.append([f"clearance, {path} path (min distance to the obstacles)"] + [_mm(e["clearance"][path]) for e in entries])
         rows.append([f"clearance to the line, {path} path (grip zone excepted)"]
                     + [_mm({**e["clearance"][path]["line"], "obstacle": "line"}) for e in entries])
-    rows.append(["ITO result"] + ["successful" if e["optimiser"]["success"] else f"unsuccessful: {e['optimiser']['reason']}"
-                                  for e in entries])
+    rows.append([f"{entries[0]['optimiser']['method'].upper() if entries else 'ITO'} result"]
+                + ["successful" if e["optimiser"]["success"] else f"unsuccessful: {e['optimiser']['reason']}" for e in entries])
     return rows
 
 

@@ -149,6 +149,10 @@ _FLOOR_GRID = 0.05  # m, the floor plane's rendering grid spacing
 _LOOK_AT = (-0.25, 0.0, 0.42)
 _OBLIQUE_POS = (0.30, 1.25, -0.55)
 _SIDE_VIEW = (0.0, 0.0, 1.0, 1.0, 0.0, 0.0)  # camera xyaxes: image right = +z (along the line), image up = +x
+#: Above the line looking down (-x): image right = +z (along the line), image up = -y, so the lateral clearance round an
+#: obstacle (y), which the side view hides, is seen; the gripper's side (y > 0) is at the bottom of the image.
+_TOP_VIEW = (0.0, 0.0, 1.0, 0.0, -1.0, 0.0)
+_TOP_POS = (1.1, 0.12, 0.45)
 
 # Physics constants that are not parameters (MuJoCo solver settings and the line frame's gravity).
 _GRAVITY = (-9.81, 0.0, 0.0)  # line frame: x up, so gravity is -x (Section 2.1)
@@ -500,6 +504,7 @@ def _add_scene(spec: mujoco.MjSpec, p: Params, cfg: Configuration) -> None:
         ("side", (-0.30, 1.75, 0.45), _SIDE_VIEW, 45.0, None),
         ("oblique", _OBLIQUE_POS, _lookat_xyaxes(_OBLIQUE_POS, _LOOK_AT), 45.0, None),
         ("follow", (0.15, 0.85, 0.35), _SIDE_VIEW, 40.0, f"{cfg.detached}_gripper"),
+        ("top", _TOP_POS, _TOP_VIEW, 45.0, None),
     )
     for name, pos, xyaxes, fovy, target in cameras:
         cam = world.add_camera(name=name, pos=pos, fovy=fovy)

@@ -65,7 +65,7 @@ from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
 BOX_M = 0.05  # +- per axis round each intermediate waypoint's start (module docstring)
 MAX_BOX_M = 0.5
 MIN_POPULATION = 4  # CMA-ES recombines the best half: at least two parents
-SIGMA0 = 0.2  # initial step, of each variable's normalised span
+SIGMA0 = 0.1  # initial step, of each variable's normalised span
 MAX_GENERATIONS = 60
 STALL_GENERATIONS = 15
 STALL_TOL = 1e-3
@@ -342,10 +342,10 @@ def _start(batch: Batch, sp: Space, scenario: Scenario, baseline_r, start_times)
     return pick_start(cands, point)
 
 
-def _stalled(history: list[Generation]) -> bool:
-    if len(history) <= STALL_GENERATIONS:
+def _stalled(history: list[Generation], window: int = STALL_GENERATIONS) -> bool:
+    if len(history) <= window:
         return False
-    old, new = history[-STALL_GENERATIONS - 1].best_C, history[-1].best_C
+    old, new = history[-window - 1].best_C, history[-1].best_C
     return math.isfinite(old) and old - new <= STALL_TOL * max(abs(new), 1e-9)
 
 
@@ -367,7 +367,7 @@ def _record_generation(batch: Batch, history: list, us, sigma, progress) -> floa
     return best
 
 
-def _cma(batch: Batch, u0, seed: int, population: int, sigma0: float, max_generations: int, progress) -> tuple[list, bool, str]:
+def _cma(batch: Batch, u0, seed: int, population: int, sigma0: float, max_generations: int, progress, stall: int) -> tuple[list, bool, str]:
     """CMA-ES from ``u0``: (history, converged, message)."""
     rng = np.random.default_rng(seed)
     opts = {"bounds": [0.0, 1.0], "popsize": population, "seed": seed + 1, "randn": lambda lam, n: rng.standard_normal((lam, n)),
@@ -384,14 +384,14 @@ def _cma(batch: Batch, u0, seed: int, population: int, sigma0: float, max_genera
                 u = us[i] = es.ask(1)[0]
         es.tell(us, _costs(batch, us, worst))
         _record_generation(batch, history, us, float(es.sigma), progress)
-        if _stalled(history):
-            return history, True, f"the best cost fell by less than {STALL_TOL:.0e} of itself in {STALL_GENERATIONS} generations"
+        if _stalled(history, stall):
+            return history, True, f"the best cost fell by less than {STALL_TOL:.0e} of itself in {stall} generations"
     stop = es.stop()
     converged = not ({"maxiter", "maxfevals"} & set(stop))
     return history, converged, "; ".join(f"{k}: {v}" for k, v in stop.items())
 
 
-def _de(batch: Batch, u0, seed: int, population: int, max_generations: int, progress) -> tuple[list, bool, str]:
+def _de(batch: Batch, u0, seed: int, population: int, max_generations: int, progress, stall: int) -> tuple[list, bool, str]:
     """scipy's differential evolution, vectorised: one batch per generation."""
     from scipy.optimize import differential_evolution
 
@@ -405,12 +405,12 @@ def _de(batch: Batch, u0, seed: int, population: int, max_generations: int, prog
 
     def callback(intermediate_result):
         _record_generation(batch, history, batch.last, None, progress)
-        return _stalled(history)
+        return _stalled(history, stall)
 
     res = differential_evolution(f, [(0.0, 1.0)] * dim, popsize=max(1, math.ceil(population / dim)), maxiter=max_generations,
                                  seed=np.random.default_rng(seed), x0=np.asarray(u0), polish=False, vectorized=True,
                                  updating="deferred", callback=callback, tol=1e-6, init="latinhypercube")
-    converged = bool(res.success) or _stalled(history)
+    converged = bool(res.success) or _stalled(history, stall)
     return history, converged, str(res.message)
 
 
@@ -446,9 +446,11 @@ def default_population(dim: int) -> int:
 
 def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params | None = None, options: Options | None = None, *,
              seed: int = 0, population: int | None = None, max_generations: int = MAX_GENERATIONS, box_m: float = BOX_M,
-             start_times=None, sigma0: float = SIGMA0, search: str = "cma", progress: Progress | None = None) -> SpacetimeResult:
+             start_times=None, sigma0: float = SIGMA0, search: str = "cma", stall_generations: int = STALL_GENERATIONS,
+             progress: Progress | None = None) -> SpacetimeResult:
     """Minimise J^P over the intermediate waypoints and the interval times with the clearance constraint (module
-    docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result)."""
+    docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result);
+    ``stall_generations``: the stagnation window that counts as converged."""
     t0 = time.perf_counter()
     if search not in SEARCHES:
         raise ScenarioError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
@@ -468,9 +470,9 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
     start, start_note = _start(batch, sp, scenario, baseline_cmd.interval_times_s, start_times)
     with task(progress, max_generations, f"spacetime ({search}, population {pop})") as bar:
         if search == "cma":
-            history, converged, message = _cma(batch, np.array(start.x), seed, pop, sigma0, max_generations, bar)
+            history, converged, message = _cma(batch, np.array(start.x), seed, pop, sigma0, max_generations, bar, stall_generations)
         else:
-            history, converged, message = _de(batch, np.array(start.x), seed, pop, max_generations, bar)
+            history, converged, message = _de(batch, np.array(start.x), seed, pop, max_generations, bar, stall_generations)
             pop = max(1, math.ceil(pop / sp.dim)) * sp.dim  # scipy's population: a multiple of the dimension
     best, pushed = _settle(batch, sp)
     success, reason = guard(start, best, start_note=start_note, pushed=pushed, converged=converged, search_note=message)

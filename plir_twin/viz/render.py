@@ -348,7 +348,7 @@ def read_video(path) -> "np.ndarray":
 
 def render_video(record, path, params=None, obstacles=(), camera: str = "side", fps: int = 30, width: int = 640,
                  height: int = 480, title: str = "", note: str = "", progress: Progress | None = None, jumper=None) -> Path:
-    """An MP4 of a record from ``camera`` ('side', 'oblique' or 'follow'), written atomically;
+    """An MP4 of a record from ``camera`` ('side', 'oblique', 'follow' or 'top'), written atomically;
     ``progress`` (:mod:`plir_twin.progress`) counts its frames; ``jumper``: a scenario's jumper to draw."""
     return render_pass([(record, obstacles, None, jumper)], path, params, camera, fps, width, height, title, note, progress)
 

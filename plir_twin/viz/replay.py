@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 #: The scene's fixed cameras (plir_twin.model.mjcf), as plir render names them.
-CAMERAS = ("side", "oblique", "follow")
+CAMERAS = ("side", "oblique", "follow", "top")
 
 
 def scene_model(record, params=None, obstacles=(), jumper=None):
