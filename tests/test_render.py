@@ -112,8 +112,15 @@ def test_demo_end_to_end(plir, tmp_path):
     assert video.shape[1:] == (480, 640, 3)
     assert len(video) == pytest.approx(30 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both manoeuvres, holds included
     assert video[len(video) // 3].std() > 20 and np.abs(video[0].astype(int) - video[-1].astype(int)).sum() > 1e5
-    for name in ("front_angle", "front_current", "rear_torque", "rear_velocity", "contact_sheet"):
+    for name in ("front_angle", "front_current", "rear_torque", "rear_velocity", "contact_sheet", "contact_sheet_top"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000
+    assert len(read_video(tmp_path / "pass_top.mp4")) == len(video)  # the camera above the line
+    # spacetime after ITO (issue 16): side by side in the report, never costlier than ITO's result it started from
+    assert "Planner + ITO against spacetime" in report
+    for m in (front, rear):
+        o, ito = m["optimiser"], m["planner_ito"]
+        assert o["method"] == "spacetime" and o["cost_C"] <= ito["cost_C"] + 1e-9 and np.allclose(o["start_waypoints"], m["planner_waypoints"], atol=1e-4)
+        assert f"{ito['charge_simulated_C']:.2f}" in report and f"{m['charge_simulated_C']:.2f}" in report
     from plir_twin.sim.logs import read
 
     for g in ("front", "rear"):
