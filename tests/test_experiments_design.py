@@ -31,7 +31,9 @@ def _strip_wall(x):
 def test_bode(tmp_path):
     metrics, report = _run("bode", tmp_path)
     assert metrics["actual_source"] == ACTUAL_LABEL and ACTUAL_LABEL in report
-    for joint, (df_db, df_deg) in (("rear_arm", (1.0, 5.0)), ("core", (1.5, 12.0))):
+    # the core's bounds were 1.5 dB / 12 deg with its earlier 1.5 N m s/rad gap damper and 1 N m bearing; the 2.5 / 2.5
+    # that keep the Table A.4 loop out of its limit cycle in the gap pass a little torque inside it (2.4 dB measured)
+    for joint, (df_db, df_deg) in (("rear_arm", (1.0, 5.0)), ("core", (2.5, 18.0))):
         m = metrics["joints"][joint]
         w = m["sweep"]["frequency_rad_s"]
         assert w[0] == pytest.approx(2.2) and w[-1] == pytest.approx(22.0)

@@ -73,14 +73,16 @@ def _zero_gravity(params=None):
 
 @pytest.mark.parametrize("name", ACTUATORS)
 def test_backlash_gap(name):
-    """Motor hinge held, a reversing external torque moves the link through the whole gap."""
+    """Motor hinge held, a reversing external torque (2 N m more than the output bearing's friction) moves the link
+    through the whole gap."""
     m, d = _zero_gravity()
     mujoco.mj_resetDataKeyframe(m, d, 0)
     jm, jb = m.joint(f"{name}_motor"), m.joint(f"{name}_backlash")
     held = d.qpos[jm.qposadr[0]]
     tendon = m.tendon(name).id
     angles = []
-    for tau in (2.0, -2.0, 2.0):
+    push = 2.0 + Params()[f"{name}.link_friction"]
+    for tau in (push, -push, push):
         d.qfrc_applied[:] = 0.0
         d.qfrc_applied[jb.dofadr[0]] = tau
         for _ in range(400):
@@ -227,14 +229,14 @@ def test_compiled_numbers_are_pinned():
     for joint, lo in (("gripper_motor", 1.45), ("rear_arm_motor", 2.2), ("core_motor", 1.5), ("front_arm_motor", 2.2)):
         np.testing.assert_array_equal(m.joint(joint).range, [-lo, lo])
     np.testing.assert_array_equal(m.joint("core_backlash").range, [-0.0165, 0.0165])
-    assert m.dof_damping[m.joint("core_backlash").dofadr[0]] == 1.5
+    assert m.dof_damping[m.joint("core_backlash").dofadr[0]] == 2.5  # chosen (params.py: the core's lightly damped gap)
     assert m.dof_damping[m.joint("line_rotation").dofadr[0]] == 0.3
     # drive (Tables A.1, A.2): gears, motor-side armature and viscous friction, the electrical time constant L/R
     assert list(m.actuator_gear[:, 0]) == [488.0, 488.0, 516.0, 488.0]
     assert list(m.actuator_armature) == [2e-5, 2e-5, 4.4e-6, 2e-5]  # motor side; reflected by gear^2 in the dynamics
     assert list(m.actuator_damping) == [5.71e-5, 5.71e-5, 2.2e-6, 5.71e-5]
     np.testing.assert_allclose(m.actuator("core").dynprm[0], 7.7e-4 / 0.77, rtol=1e-12)
-    assert list(m.tendon_frictionloss) == [0.0, 0.0, 1.0, 0.0]  # the core's output bearing
+    assert list(m.tendon_frictionloss) == [0.0, 0.0, 2.5, 0.0]  # the core's output bearing (chosen, params.py)
     rigid = build_model(rigid=True, scene=False, armature=True)  # the ID model's reflected armature x gear^2
     np.testing.assert_allclose(rigid.dof_armature[rigid.joint("core").dofadr[0]], 4.4e-6 * 516**2, rtol=1e-12)
     # options and the home keyframe (sin a = (0.26 - 0.15) / (2 x 0.36))
