@@ -254,7 +254,7 @@ def test_render_rejects_a_zero_frame_rate_and_an_empty_record(plir, tmp_path):
     empty = tmp_path / "empty.npz"
     empty.write_bytes(b"")
     rc, out, err = plir("render", empty, "--out", tmp_path / "v.mp4")
-    assert rc == 2 and err.splitlines() == [f"plir: error: {empty}: not a record written by plir solve/simulate --out (EOFError)"]
+    assert rc == 2 and err.splitlines() == [f"plir: error: {empty}: not a record written by plir solve/simulate/optimise --out (EOFError)"]
 
 
 def test_a_design_error_exits_2_with_one_line(monkeypatch, capsys):

@@ -54,6 +54,16 @@ def _bar(quiet: bool = False):
     return Bar(quiet=quiet)
 
 
+def _load_record(path):
+    """A record.npz, else UsageError naming the file (exit 2)."""
+    from plir_twin.sim.record import TrajectoryRecord
+
+    try:
+        return TrajectoryRecord.load(path)
+    except (OSError, EOFError, ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"{path}: not a record written by plir solve/simulate/optimise --out ({exc.__class__.__name__})") from None
+
+
 def _round(x, n=6):
     return [round(float(v), n) for v in x]
 
@@ -414,12 +424,8 @@ def _ensemble_input(args, p):
     from plir_twin.scenario import load as load_scenario
 
     if args.input.endswith(".npz"):
-        from plir_twin.sim.record import TrajectoryRecord
 
-        try:
-            record = TrajectoryRecord.load(args.input)
-        except (OSError, EOFError, ValueError, KeyError, TypeError) as exc:
-            raise UsageError(f"{args.input}: not a record written by plir solve/simulate/optimise --out ({exc.__class__.__name__})") from None
+        record = _load_record(args.input)
         scenario = load_scenario(args.scenario) if args.scenario else None
         boxes = scenario.obstacles if scenario else ()
         return record.command, boxes, scenario.avoidance.clearance if scenario else 0.0, record.name or args.input
@@ -606,13 +612,9 @@ def cmd_render(args) -> int:
 
     select_backend()
     from plir_twin.scenario import load as load_scenario
-    from plir_twin.sim.record import TrajectoryRecord
     from plir_twin.viz.render import render_video
 
-    try:
-        record = TrajectoryRecord.load(args.record)
-    except (OSError, EOFError, ValueError, KeyError, TypeError) as exc:
-        raise UsageError(f"{args.record}: not a record written by plir solve/simulate --out ({exc.__class__.__name__})") from None
+    record = _load_record(args.record)
     scenario = load_scenario(args.scenario) if args.scenario else None
     obstacles = scenario.obstacles if scenario else ()
     try:
@@ -819,7 +821,7 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
                      help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")
     opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
     st = opt.add_argument_group("spacetime (plir_twin.optimise.spacetime)")
-    st.add_argument("--seed", type=_seed, default=0, help="seed of CMA-ES's random draws (default 0)")
+    opt.add_argument("--seed", type=_seed, default=0, help="seed of spacetime's CMA-ES draws and of the --robust samples (default 0)")
     st.add_argument("--population", type=_count, help="CMA-ES population, >= 4 (default 4 + 3 ln d)")
     st.add_argument("--generations", type=_count, default=60, help="most generations (default 60)")
     st.add_argument("--box", type=_positive, default=0.05, metavar="M", help="+- box round each intermediate waypoint per axis (default 0.05 m)")
@@ -831,7 +833,6 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
                      "drawn from --dist, the clearance required on every one (plir_twin.optimise.ensemble)")
     opt.add_argument("--dist", metavar="FILE", help="parameter distribution (TOML, or identified.toml) for --robust")
     opt.add_argument("--robust-quantile", type=_probability, metavar="Q", help="optimise this quantile of J^P instead of the mean")
-    opt.add_argument("--seed", type=int, default=0, help="seed of the --robust samples (default 0)")
     opt.set_defaults(func=cmd_optimise)
 
 

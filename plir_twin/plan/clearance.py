@@ -82,15 +82,10 @@ class Clearance:
 
 
 def record_qpos(model: mujoco.MjModel, record) -> np.ndarray:
-    """Full-model joint positions of every frame of a record (its own ``qpos`` for a closed-loop record; else the
-    line rotation and the motor angles, the backlash joints at zero)."""
-    if "qpos" in record.signals and record.signals["qpos"].shape[1] == model.nq:
-        return np.asarray(record.signals["qpos"])
-    q = np.zeros((len(record.time_s), model.nq))
-    q[:, model.joint("line_rotation").qposadr[0]] = record.theta0
-    for j, name in enumerate(record.joints):
-        q[:, model.joint(f"{name}_motor").qposadr[0]] = record.theta[:, j]
-    return q
+    """Full-model joint positions of every frame of a record (:func:`plir_twin.viz.replay.record_qpos`)."""
+    from plir_twin.viz.replay import record_qpos as qpos
+
+    return qpos(record, model)
 
 
 def grip_zone(record) -> np.ndarray:

@@ -89,14 +89,9 @@ class CollisionChecker:
 
     def qpos_of(self, record) -> np.ndarray:
         """Full-model joint positions of every frame of a record (its own for a closed-loop record)."""
-        m = self.model
-        if "qpos" in record.signals and record.signals["qpos"].shape[1] == m.nq:
-            return np.asarray(record.signals["qpos"])
-        q = np.zeros((len(record.time_s), m.nq))
-        q[:, m.joint("line_rotation").qposadr[0]] = record.theta0
-        for j, name in enumerate(record.joints):
-            q[:, m.joint(f"{name}_motor").qposadr[0]] = record.theta[:, j]
-        return q
+        from plir_twin.viz.replay import record_qpos
+
+        return record_qpos(record, self.model)
 
     def first_collision(self, record) -> Collision | None:
         """The first frame of a record at which a robot part meets a box or the line, or None."""

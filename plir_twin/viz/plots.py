@@ -164,6 +164,8 @@ def landscape_figure(doc: dict, trace: list[dict] | None = None, note: str = "")
     ax.set_title(f"{doc['scenario']}: {doc['method'].upper()} landscape on the {model} ({like})\n"
                  + "; ".join(v for v in (limits, note) if v), fontsize=8)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, facecolor="0.6")
+    fig.tight_layout()
+    return fig
 
 
 def fan_chart(time_s, series, joints, title: str, ylabel: str, note: str = ""):
