@@ -127,3 +127,14 @@ def test_tro_with_three_intervals_keeps_every_ratio_inside_its_bounds():
     ratios = list(res.x) + [KAPPA_S - sum(res.x)]
     assert all(r >= lo - 1e-9 for r in ratios), ratios
     assert res.record.charge_C < res.baseline_charge_C and res.success, res.reason
+
+
+def test_optimise_counts_its_evaluations_on_a_progress_bar_with_the_best_cost():
+    from conftest import RecordingProgress
+
+    bar = RecordingProgress()
+    res = optimise(from_waypoints(TRAJ1), "ito", "id", max_evaluations=60, progress=bar)
+    (task,) = bar.tasks
+    assert task["total"] == 60 and task["desc"] == "ITO evaluations" and task["closed"]
+    assert task["done"] == res.evaluations == len(res.trace) <= 60
+    assert task["postfix"]["best"] == f"{min(e.cost_C for e in res.trace):.3f} C"

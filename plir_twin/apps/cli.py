@@ -399,7 +399,7 @@ def cmd_optimise(args) -> int:
     if args.method == "spacetime":
         result = _spacetime(args, scenario)
     else:
-        result = optimise(scenario, args.method, _robust_model(args, scenario), _params(args))
+        result = optimise(scenario, args.method, _robust_model(args, scenario), _params(args), progress=_bar(quiet=args.json))
     summary = result.summary()
     o = summary["optimiser"]
     c = summary["clearance"]

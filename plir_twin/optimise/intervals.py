@@ -40,6 +40,7 @@ from plir_twin import budget
 from plir_twin.exceptions import ScenarioError
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, broken_limits, guard, pick_start
 from plir_twin.params import Params
+from plir_twin.progress import Progress, task
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
 from plir_twin.sim.evaluator import METHODS, Evaluator, cost, evaluator
@@ -158,6 +159,7 @@ class Objective:
         self.trace: list[Evaluation] = []
         self._cache: dict[tuple, Point] = {}
         self.min_ratio_s = 0.0  # TRO: the lower bound the last ratio kappa - sum(r') keeps (set with the domain)
+        self.on_evaluation = lambda: None  # called after each new evaluation (a progress bar)
 
     def intervals(self, x) -> np.ndarray:
         x = np.asarray(x, float)
@@ -224,6 +226,7 @@ class Objective:
         self.trace.append(Evaluation(list(map(float, x)), rec.interval_times_s.tolist(), rec.charge_C, c + penalty, broken_limits(rec),
                                      rec.duration_s, {k: v.obstacles.distance_m for k, v in measured.items()}, penalty))
         self._cache[key] = p = Point(list(map(float, key)), c + penalty, rec, measured, problems)
+        self.on_evaluation()
         return p
 
     def points(self) -> list[Point]:
@@ -248,6 +251,7 @@ def optimise(
     fatol: float = 1e-3,
     max_evaluations: int = 400,
     clearance: bool = True,
+    progress: Progress | None = None,
 ) -> OptimisationResult:
     """Minimise the charge of a manoeuvre over its interval times (Sections 4.1.3, 4.2.3), with the guardrails of
     the module docstring.
@@ -255,7 +259,8 @@ def optimise(
     ``model``: an :class:`~plir_twin.sim.evaluator.Evaluator`, or its name ("id", "full") with
     ``params`` and the closed loop's ``options``. ``clearance=False`` leaves the clearance constraint out of the
     cost (the dissertation's J / J^P alone); the result's clearance is still measured and judged.
-    ``max_evaluations`` bounds every evaluation: the starts tried, the simplex's and the bound probes.
+    ``max_evaluations`` bounds every evaluation: the starts tried, the simplex's and the bound probes; ``progress``
+    (:mod:`plir_twin.progress`) counts them against it, with the best cost so far.
     """
     t0 = time.perf_counter()
     ev = evaluator(model, params, options)
@@ -263,6 +268,13 @@ def optimise(
         raise ScenarioError("TRO needs at least three waypoints (two intervals): with one interval there is no ratio to optimise")
     constraint = Constraint(scenario, ev)
     obj = Objective(scenario, method, ev, constraint if clearance else None)
+    with task(progress, max_evaluations, f"{method.upper()} evaluations") as bar:
+        obj.on_evaluation = lambda: bar.update(1, best=f"{min(e.cost_C for e in obj.trace):.3f} C")
+        return _optimise(obj, scenario, method, ev, constraint, clearance, t0, x0, step, bounds, xatol, fatol, max_evaluations)
+
+
+def _optimise(obj, scenario, method, ev, constraint, clearance, t0, x0, step, bounds, xatol, fatol, max_evaluations) -> OptimisationResult:
+    """The body of :func:`optimise` once its objective exists."""
     nvar, lo, hi, guess, h = _domain(obj, method, x0, step, bounds)
     baseline_cmd = solve(scenario, ev.params).command
     candidates = [guess] + _start_candidates(method, obj.n, baseline_cmd.interval_times_s, lo, hi)
