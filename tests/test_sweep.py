@@ -141,7 +141,7 @@ def test_a_scheduler_without_distributed_is_one_line_exit_2(no_distributed, tmp_
     log = tmp_path / "log.csv"  # a real log: identify's --scheduler is refused before the logs are read, but not instead of them
     assert main(["simulate", "experiments/scenarios/tro_trajectory_1.toml", "--log", str(log)]) == 0
     capsys.readouterr()
-    rc = main(["identify", str(log), "--params", "core.backlash", "--starts", "2", "--scheduler", "tcp://127.0.0.1:8786",
+    rc = main(["identify", str(log), "--fit", "core.backlash", "--starts", "2", "--scheduler", "tcp://127.0.0.1:8786",
                "--out", str(tmp_path / "i")])
     err = capsys.readouterr().err
     assert rc == 2 and err.strip() == f"plir: error: {MISSING_DASK}" and not (tmp_path / "i").exists()
