@@ -13,15 +13,19 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "experiments" / "scenarios"
 
 
-def parse_args(name: str, argv=None, quick: str | None = None, seed: str | None = None) -> tuple[Path, argparse.Namespace]:
+def parse_args(name: str, argv=None, quick: str | None = None, seed: str | None = None,
+               params: str | None = None) -> tuple[Path, argparse.Namespace]:
     """``--out`` (default renders/NAME, created); when ``quick`` is its help text, ``--quick``; when
-    ``seed`` is its help text, ``--seed N`` (an integer, default 0)."""
+    ``seed`` is its help text, ``--seed N`` (an integer, default 0); when ``params`` is its help text,
+    ``--params FILE`` (a parameter overlay, default None)."""
     ap = argparse.ArgumentParser(description=f"experiment {name}")
     ap.add_argument("--out", default=str(ROOT / "renders" / name), help="output folder (default renders/NAME)")
     if quick:
         ap.add_argument("--quick", action="store_true", help=quick)
     if seed:
         ap.add_argument("--seed", type=int, default=0, help=seed)
+    if params:
+        ap.add_argument("--params", default=None, metavar="FILE", help=params)
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

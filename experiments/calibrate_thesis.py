@@ -1,8 +1,12 @@
 """Calibration of the twin's unknowns (lengths, masses, V_max, I_peak) to the dissertation's ID-model
-numbers (Section 4.1, Table 4.2), and the closed-loop model checked against the Simulink results it
-never saw (Table 4.2's 6.71 C, Section 6.1's r = [0.7, 0.6, 0.5] s).
+numbers (Section 4.1, Table 4.2) and to where its optima lie (TRO r'_0 = 0.065 s / 0.035 s, the ITO grid
+minimum at [1.3, 0.6] s), and the closed-loop model checked against the Simulink results it never saw
+(Table 4.2's 6.71 C at [1.2, 0.7] s, Section 6.1's r = [0.7, 0.6, 0.5] s): issue 15 item 2's checks side by side.
 
-    python experiments/calibrate_thesis.py [--out DIR] [--quick]
+    python experiments/calibrate_thesis.py [--out DIR] [--quick] [--params FILE]
+
+``--params FILE``: an overlay measured beside the defaults and the refit (every target, every check), e.g. the
+previously shipped models/calibrated_thesis.toml for a before/after comparison.
 
 Writes report.md, metrics.json, calibrated.toml (an overlay for ``--params``) and calibration.png.
 ``--quick`` caps the fits at a few trust-region steps and skips the alternative starts, the
@@ -23,9 +27,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import parse_args, table, write_metrics  # noqa: E402
 
+from plir_twin.exceptions import PlirError  # noqa: E402
 from plir_twin.identify import calibrate as cal  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.params import Params, overlay_text  # noqa: E402
+from plir_twin.params import load as load_params  # noqa: E402
 from plir_twin.viz.plots import save_figure  # noqa: E402
 
 I_C = 0.75  # Section 2.6.2
@@ -62,77 +68,214 @@ def _figure(out: Path, default_eval, results: list[tuple[str, object]]) -> Path:
     return save_figure(fig, out / "calibration.png")
 
 
+PARAMS_HELP = ("an overlay (e.g. the previously shipped models/calibrated_thesis.toml) measured beside the defaults and the "
+               "refit: every target and every acceptance check")
+
+
+def _checks(p: Params, quick: bool) -> dict:
+    """The hold-out checks of one parameter set: ID model (grid unless quick), closed loop, issue 15's acceptance."""
+    idc = cal.id_checks(p, grid=not quick)
+    clc = cal.closed_loop_checks(p, optimise_too=not quick)
+    return {"id": idc, "closed_loop": clc, "acceptance": cal.acceptance(idc, clc)}
+
+
+def _fits(base: Params, quick: bool, nfev: int):
+    """The 9-parameter fit (identifiability), the 6-parameter fit of every target, the recommended fit from its starts."""
+    full = cal.calibrate(base, cal.PARAMETERS, max_evaluations=nfev)
+    det = cal.determined_parameters()
+    every = cal.calibrate(base, det, max_evaluations=nfev) if not quick else None
+    starts = [None]
+    if not quick:
+        # continuation in the location weight: the recommended targets at weight 1 from lengths where a 0.05 m scan put both
+        # TRO optima within 5 ms of the dissertation's, then that estimate as a start at the recommended weight
+        step = cal.calibrate(base, det, max_evaluations=nfev, weights=cal.RECOMMENDED_WEIGHTS, location_weight=1.0, start={
+            "geometry.arm_length": 0.40, "geometry.core_length": 0.35, "mass.gripper": 0.25, "mass.arm": 0.25, "mass.core": 0.26,
+            "supply_voltage": 6.5})
+        starts += [{p.key: math.sqrt(p.lower * p.upper) for p in det}, step.estimate]
+    labels = ["the defaults", "geometric middle of the bounds",
+              "continuation: the weight-1 fit from arms 0.40 m, core 0.35 m, 0.25 kg parts, 6.5 V"]
+    rec, fits = cal.calibrate_multistart(base, det, starts, max_evaluations=nfev, weights=cal.RECOMMENDED_WEIGHTS,
+                                         location_weight=cal.RECOMMENDED_LOCATION_WEIGHT)
+    start_rows = [{"label": lab, "start": r.start, "estimate": r.estimate, "fit_norm": r.fit_norm, "residual_smooth": r.after_smooth.residual_norm,
+                   "residual_solve": r.after.residual_norm, "evaluations": r.evaluations, "wall_s": r.wall_s, "chosen": r is rec}
+                  for lab, r in zip(labels, fits)]
+    return full, every, rec, start_rows
+
+
 def main(argv=None) -> int:
-    out, args = parse_args("calibrate_thesis", argv, quick="a few trust-region steps, no extra starts or closed-loop optimisations (tests)")
+    out, args = parse_args("calibrate_thesis", argv, quick="a few trust-region steps, no extra starts or closed-loop optimisations (tests)",
+                           params=PARAMS_HELP)
+    try:
+        compare = load_params(args.params) if args.params else None
+    except PlirError as exc:
+        print(f"calibrate_thesis: --params: {exc}", file=sys.stderr)
+        return 2
     t_start = time.perf_counter()
     quick = args.quick
     nfev = 4 if quick else 400
     base = Params()
-
-    # 1. every unknown the issue names: what the targets determine
-    full = cal.calibrate(base, cal.PARAMETERS, max_evaluations=nfev)
-    # 2. the determined set (drops and I_peak left at their defaults), from several starts: the recommended overlay
-    det = cal.determined_parameters()
-    starts = [None]
-    if not quick:
-        starts += [
-            {p.key: math.sqrt(p.lower * p.upper) for p in det},
-            {"geometry.arm_length": 0.55, "geometry.core_length": 0.4, "mass.gripper": 0.5, "mass.arm": 0.5, "mass.core": 1.0, "supply_voltage": 10.0},
-        ]
-    labels = ["the defaults", "geometric middle of the bounds", "long arms, light, 10 V"]
-    rec, fits = cal.calibrate_multistart(base, det, starts, max_evaluations=nfev)
+    full, every, rec, start_rows = _fits(base, quick, nfev)
     calibrated = cal.with_derived(rec.params)
-    start_rows = [{"label": lab, "start": r.start, "estimate": r.estimate, "residual_smooth": r.after_smooth.residual_norm,
-                   "residual_solve": r.after.residual_norm, "evaluations": r.evaluations, "wall_s": r.wall_s, "chosen": r is rec}
-                  for lab, r in zip(labels, fits)]
-    # 3. what plausible (default) masses can reach
+    # what plausible (default) masses can reach
     masses_fixed = None
     if not quick:
-        mf = cal.calibrate(base, [p for p in cal.PARAMETERS if not p.key.startswith("mass.")], max_evaluations=nfev)
+        mf = cal.calibrate(base, [p for p in cal.PARAMETERS if not p.key.startswith("mass.")], max_evaluations=nfev,
+                           weights=cal.RECOMMENDED_WEIGHTS, location_weight=cal.RECOMMENDED_LOCATION_WEIGHT)
         masses_fixed = {"estimate": mf.estimate, "at_bound": mf.identifiability.at_bound, "residual_solve": mf.after.residual_norm,
                         "residual_smooth": mf.after_smooth.residual_norm, "relative_errors": mf.after.relative_errors}
-
-    # 4. hold-out checks: ID-model numbers the fit never saw, and the closed loop against Simulink
-    id_before = cal.id_checks(base, grid=not quick)
-    id_after = cal.id_checks(calibrated, grid=not quick)
-    cl_before = cal.closed_loop_checks(base, optimise_too=not quick)
-    cl_after = cal.closed_loop_checks(calibrated, optimise_too=not quick)
+    sets = {"defaults": base, "params": compare, "refit": calibrated}
+    sets = {k: v for k, v in sets.items() if v is not None}
+    evals = {k: cal.evaluate_targets(p, "solve", cal.FIT_TARGETS) for k, p in sets.items()}
+    checks = {k: _checks(p, quick) for k, p in sets.items()}
+    id_before, id_after = checks["defaults"]["id"], checks["refit"]["id"]
+    cl_before, cl_after = checks["defaults"]["closed_loop"], checks["refit"]["closed_loop"]
 
     wall = time.perf_counter() - t_start
-    header = (
-        "Calibrated by experiments/calibrate_thesis.py (plir_twin.identify.calibrate): least-squares fit of the twin's ID model to the\n"
-        "dissertation's published ID-model numbers, Section 4.1.3 (trajectory 1: 2.52 C / 1.98 s at r'_0 = 0.05 s, 2.08 C / 1.85 s\n"
-        "at r'_0 = 0.065 s; trajectory 2: 1.74 C / 1.42 s, 1.43 C / 1.07 s at r'_0 = 0.035 s) and Table 4.2 (J^P = 2.10 C at\n"
-        "r = [1.3, 0.6] s). Fitted: arm and core length, the three masses, one V_max for all four actuators (log-parameters,\n"
-        "bounds lengths 0.2-0.6 m, masses 0.2-5 kg, V 6-24 V). Not fitted (the targets do not determine them): core_drop,\n"
-        "gripper_com_drop, battery.peak_current (the current limit never binds). integrator_limit = V_max / R follows V_max\n"
-        "(its documented rule). Residual norm of the relative errors (solver's numbers): "
-        f"{rec.before.residual_norm:.3f} with the defaults -> {rec.after.residual_norm:.3f}.\n"
-        "Friction and controller parameters are Appendix A's, untouched; see renders/calibrate_thesis/report.md."
-    )
     overlay = {**rec.overlay_values(), **cal.derived_values(calibrated)}
-    write_text_atomic(out / "calibrated.toml", overlay_text(overlay, header=header))
+    write_text_atomic(out / "calibrated.toml", overlay_text(overlay, header=_header(rec, evals, checks["refit"]["acceptance"], quick)))
     fig = _figure(out, rec.before, [("after: recommended fit (6 parameters)", rec), ("after: every unknown (9 parameters)", full)])
 
     metrics = {
         "quick": quick,
-        "targets": [t.__dict__ for t in cal.TARGETS],
-        "cases": [c.__dict__ for c in cal.CASES],
+        "params": args.params,
+        "targets": [t.__dict__ for t in cal.FIT_TARGETS],
+        "cases": [c.__dict__ for c in cal.FIT_CASES],
         "recommended": rec.summary(),
         "full": full.summary(),
+        "every_target": every.summary() if every else None,
         "starts": start_rows,
         "masses_fixed": masses_fixed,
         "calibrated_overlay": overlay,
+        "target_values": {k: {"values": e.values, "relative_errors": e.relative_errors, "residual_norm": e.residual_norm} for k, e in evals.items()},
+        "acceptance": {k: c["acceptance"] for k, c in checks.items()},
         "holdout": {k: {"value": v[0], "source": v[1]} for k, v in cal.HOLDOUT.items()},
-        "id_checks": {"before": id_before, "after": id_after},
-        "closed_loop": {"before": cl_before, "after": cl_after},
+        "id_checks": {k: c["id"] for k, c in checks.items()},
+        "closed_loop": {k: c["closed_loop"] for k, c in checks.items()},
         "wall_s": wall,
     }
+    metrics["id_checks"].update(before=id_before, after=id_after)
+    metrics["closed_loop"].update(before=cl_before, after=cl_after)
     write_metrics(out, metrics)
-    write_text_atomic(out / "report.md", _report(rec, full, start_rows, masses_fixed, id_before, id_after, cl_before, cl_after, wall, quick))
-    print((out / "report.md").read_text())
+    report = _report(rec, full, start_rows, masses_fixed, id_before, id_after, cl_before, cl_after, wall, quick)
+    report += _comparison(evals, checks, every, args.params)
+    write_text_atomic(out / "report.md", report)
+    print(report)
     print(f"figure: {fig}")
     return 0
+
+
+def _header(rec, evals: dict, acc: dict, quick: bool) -> str:
+    """The overlay's header: what it reproduces, how far, what is unphysical about it (numbers from this run)."""
+    e = evals["refit"]
+    p = rec.params
+    total = 2 * p["mass.gripper"] + 2 * p["mass.arm"] + p["mass.core"]
+    v = p["gripper.supply_voltage"]
+    met = [a["label"] for a in acc.values() if a["met"]]
+    missed = [f"{a['label']} {_fmt_v(a['twin'], a['dissertation'])} (dissertation {_fmt_v(a['dissertation'], a['dissertation'])})"
+              for a in acc.values() if a["met"] is False]
+    t1 = ", ".join(f"{k} {e.relative_errors[k]:+.1%}" for k in ("tro1_equal_J", "tro1_equal_T", "tro1_opt_J", "tro1_opt_T", "ito1_id_min_JP"))
+    t2 = ", ".join(f"{k} {e.relative_errors[k]:+.1%}" for k in ("tro2_equal_J", "tro2_equal_T", "tro2_opt_J", "tro2_opt_T"))
+    loc = sum(1 for t in cal.LOCATION_TARGETS if e.relative_errors[t.key] == 0.0)
+    lines = [
+        "models/calibrated_thesis.toml: an overlay (plir --params models/calibrated_thesis.toml ...), NOT the defaults."
+        + (" --quick run: NOT a calibration." if quick else ""),
+        "Written by experiments/calibrate_thesis.py (plir_twin.identify.calibrate): least squares on the twin's ID model (smooth mode,",
+        "log-parameters) of Section 4.1.3's TRO charges and times, Table 4.2's J^P = 2.10 C at r = [1.3, 0.6] s and where the optima",
+        "lie (TRO r'_0 = 0.065 s / 0.035 s: J there not above J 5 ms either side; ITO grid minimum [1.3, 0.6] s: J^P not above its",
+        "eight 0.1 s neighbours; location weight "
+        f"{cal.RECOMMENDED_LOCATION_WEIGHT:g}). Fitted: arm and core length, the three masses, one V_max.",
+        "Not fitted: core_drop, gripper_com_drop, battery.peak_current (the targets do not see them), friction, backlash and the",
+        "Table A.3/A.4 gains (Appendix A's). integrator_limit = V_max / R follows V_max (its documented rule).",
+        f"Reproduces (solver's numbers): trajectory 1 {t1}; {loc} of {len(cal.LOCATION_TARGETS)} location targets hold.",
+        f"Does not: trajectory 2 {t2} (weight 0: the twin's two trajectories take the same time",
+        "within 7% at their optima over the lengths and mass splits measured, the dissertation's 1.85 s and 1.07 s; see the report).",
+        "Issue 15 item 2 checks met: " + ("; ".join(met) or "none") + ".",
+        "Not met: " + ("; ".join(missed) or "none") + ".",
+        f"Unphysical: a {total:.2f} kg robot (defaults 6.2 kg) on a {v:.2f} V bus (the robot's is 12 V, Table C.2): a battery, a",
+        "fitPC-2i and five gear motors weigh more. The masses are effective values that make the ID-model charges match, not weights;",
+        "the defaults stay the chosen physical ones (models/README.md). See renders/calibrate_thesis/report.md.",
+    ]
+    return "\n".join(lines)
+
+
+def _fmt_v(v, diss) -> str:
+    if v is None:
+        return "not run (--quick)"
+    return _fmt_r(v) if isinstance(diss, list) else (f"{v:.3f}" if abs(v) < 1 else f"{v:.2f}")
+
+
+def _met(a: dict) -> str:
+    if a["met"] is None:
+        return "-"
+    miss = f"{a['miss']:+.0%}" if not isinstance(a["dissertation"], list) else f"{a['miss']:.2f} s"
+    if isinstance(a["dissertation"], (int, float)) and a["dissertation"] < 0.1:  # an r'_0
+        miss = f"{a['miss']:+.3f} s"
+    return ("yes" if a["met"] else "**no**") + f" ({miss})"
+
+
+def _acceptance_table(checks: dict) -> str:
+    names = {"defaults": "defaults", "params": "--params overlay", "refit": "refit (shipped)"}
+    keys = [k for k in names if k in checks]
+    rows = []
+    for key, label, diss, tol, source in cal.ACCEPTANCE:
+        tol_s = f"{tol:g} s" if isinstance(diss, list) or diss < 0.1 else f"{tol:.0%}"
+        row = [label, _fmt_v(diss, diss), tol_s, source]
+        for k in keys:
+            a = checks[k]["acceptance"][key]
+            row += [_fmt_v(a["twin"], diss), _met(a)]
+        rows.append(row)
+    head = ["check (issue 15 item 2)", "dissertation", "tolerance", "source"]
+    for k in keys:
+        head += [names[k], "met"]
+    return table(head, rows)
+
+
+def _comparison(evals: dict, checks: dict, every, params_file) -> str:
+    names = {"defaults": "defaults", "params": f"--params {params_file}", "refit": "refit"}
+    keys = [k for k in names if k in evals]
+    rows = []
+    for t in cal.FIT_TARGETS:
+        d = "<= 0" if t.is_location else f"{t.value:.2f}"
+        row = [t.key, t.label, d]
+        for k in keys:
+            e = evals[k]
+            row.append(f"{e.values[t.key]:+.3f} ({e.relative_errors[t.key]:.1%})" if t.is_location
+                       else f"{e.values[t.key]:.3f} ({e.relative_errors[t.key]:+.1%})")
+        if every is not None:
+            v, r = every.after.values.get(t.key), every.after.relative_errors.get(t.key)
+            row.append(f"{v:+.3f} ({r:.1%})" if t.is_location else f"{v:.3f} ({r:+.1%})")
+        row.append(f"{cal.RECOMMENDED_WEIGHTS.get(t.key, cal.RECOMMENDED_LOCATION_WEIGHT if t.is_location else 1.0):g}")
+        rows.append(row)
+    ratios = "; ".join(
+        f"{names[k]} T1/T2 {c['id']['tro1_optimum']['duration_s'] / c['id']['tro2_optimum']['duration_s']:.2f}, "
+        f"J1/J2 {c['id']['tro1_optimum']['charge_C'] / c['id']['tro2_optimum']['charge_C']:.2f}" for k, c in checks.items())
+    head = ["key", "target", "dissertation"] + [names[k] for k in keys] + (["every target fitted, weight 1"] if every else []) + ["weight in the refit"]
+    return f"""
+## Issue 15 item 2: every check, dissertation beside the twin (defaults, --params overlay, refit)
+
+Measured on the ID model (solver's numbers, the optimisers and the 0.1 s grid as experiments/chapter4.py runs them) and on
+the closed loop (Appendix A's friction, the Table A.3/A.4 gains; never fitted). No robot is involved: "twin" is the
+simulated model with the parameter set named.
+
+{_acceptance_table(checks)}
+
+Every fit target (value targets: twin value and relative error; location targets: J or J^P at the dissertation's optimum
+minus J or J^P at the neighbour named, in C, and the hinge residual max(0, that) / J; a location holds when its value is <= 0):
+
+{table(head, rows)}
+
+The ITO bracket's points 0.2 s away along the boundary (one interval shorter, the other longer) have weight 0 in the refit:
+fitted at weight 10 they stall the trust region on J^P's penalty kink (measured: with the points up to 0.3 s the fit from the
+eight-neighbour estimate stopped after 21 evaluations without moving; with those up to 0.2 s the fit from the bounds' middle ended
+at weighted residual 0.52 against 0.077); they show where a lower grid point than [1.3, 0.6] s remains.
+
+Trajectory 2's charges and times have weight 0 in the refit (reported, not fitted). At the TRO optima the twin's two
+trajectories take the same time within 7% and cost the same within 8%: measured on a 0.05 m grid of arm lengths 0.25-0.6 m
+and core lengths 0.2-0.6 m (the previous overlay's masses and V_max), and at five mass splits (0.2-4 kg per part), while the
+dissertation's take 1.85 s and 1.07 s and cost 2.08 C and 1.43 C (ratio 1.45; the 10% tolerances need at least 1.19), so no
+parameter set within the bounds meets both. In this run, at the optimisers' TRO optima: {ratios}. Fitted together with
+weight 1 they pull trajectory 1's optimum and Table 4.2's minimum off their places (column "every target fitted").
+"""
 
 
 def _report(rec, full, starts, masses_fixed, idb, ida, clb, cla, wall, quick) -> str:
@@ -229,9 +372,11 @@ def _report(rec, full, starts, masses_fixed, idb, ida, clb, cla, wall, quick) ->
     starts_t = ""
     if len(starts) > 1:
         srows = [[s["label"] + (" (chosen)" if s["chosen"] else ""), ", ".join(f"{k.split('.')[-1]} {v:.3g}" for k, v in s["estimate"].items()),
-                  f"{s['residual_smooth']:.4f}", f"{s['residual_solve']:.3f}", s["evaluations"]] for s in starts]
-        starts_t = ("The recommended fit from three starts (the same prior, centred on the defaults, in each); the lowest smooth residual is "
-                    "the one reported above:\n\n" + table(["start", "estimate", "residual (smooth)", "residual (solver)", "evaluations"], srows))
+                  f"{s['fit_norm']:.4f}", f"{s['residual_smooth']:.4f}", f"{s['residual_solve']:.3f}", s["evaluations"]] for s in starts]
+        starts_t = ("The recommended fit from three starts (the same prior, centred on the defaults, in each); the lowest weighted residual "
+                    "(what the fit minimised: trajectory 2's values at weight 0, the locations at "
+                    f"{cal.RECOMMENDED_LOCATION_WEIGHT:g}) is the one reported above; the other residuals are unweighted, every target:\n\n"
+                    + table(["start", "estimate", "weighted residual (smooth)", "residual (smooth)", "residual (solver)", "evaluations"], srows))
     mf_t = ""
     if masses_fixed:
         hit = [f"{k} ({v})" for k, v in masses_fixed["at_bound"].items() if v]
@@ -247,8 +392,11 @@ def _report(rec, full, starts, masses_fixed, idb, ida, clb, cla, wall, quick) ->
 {quick_note}
 The dissertation gives no link lengths, masses, supply voltage V_max or battery peak current I_peak; the twin's defaults
 for them are chosen (models/README.md). Its ID model produced numbers that depend on exactly those: Section 4.1's TRO
-charges and trajectory times and Table 4.2's ITO minimum. `plir_twin.identify.calibrate` fits the unknowns to them by least
-squares on the relative errors (scipy `least_squares`, trust-region reflective, log-parameters, bounds, a weak prior
+charges and trajectory times, Table 4.2's ITO minimum, and where the optima lie (the location targets: J at the TRO optimum
+r'_0 not above J 5 ms either side, J^P at [1.3, 0.6] s not above its eight 0.1 s grid neighbours (and, reported with weight 0,
+not above the grid points up to 0.2 s away along the limit boundary), each a hinge
+max(0, excess) / J). `plir_twin.identify.calibrate` fits the unknowns to them by least
+squares on the relative errors and hinges (locations weighted {cal.RECOMMENDED_LOCATION_WEIGHT:g}, trajectory 2's values 0 in the recommended fit, see the end) (scipy `least_squares`, trust-region reflective, log-parameters, bounds, a weak prior
 of weight {rec.prior_weight} pulling each log-parameter to its default so that what the targets do not determine stays there).
 Friction, backlash and controller parameters are Appendix A's and are not touched. Each target is evaluated as
 experiments/chapter4.py does: TRO = `solve(scenario, unscaled_intervals=[r'_0, 0.1 - r'_0])` (time-scaled to the limits),
@@ -268,7 +416,8 @@ current limit never binds, so any I_peak above the trajectories' peak battery cu
 
 {t_rows}
 
-Figure: calibration.png. Residual = Euclidean norm of the nine relative errors (rms in brackets).
+Figure: calibration.png. Residual = Euclidean norm of the nine value targets' relative errors (rms in brackets), unweighted;
+the location targets are in the last section's table.
 Calibration {'improves' if rec.improved else 'does not improve'} the fit: {rec.before.residual_norm:.3f} -> {rec.after.residual_norm:.3f}
 (recommended) and {full.before.residual_norm:.3f} -> {full.after.residual_norm:.3f} (every unknown).
 Fits: recommended {rec.evaluations} evaluations in {rec.wall_s:.1f} s ({rec.message}; {sum(s['evaluations'] for s in starts)} over its
@@ -341,12 +490,12 @@ better description of the robot: they ship as the overlay `models/calibrated_the
   The drops only tilt the robot about the line (the joint torques barely change), the current limit never binds
   ("unlikely to be reached", Section 2.3.4.3), and of the masses the targets see essentially their overall scale
   (the direction with all three mass components of one sign above); how that mass is split is the prior's.
-* **The hold-outs show the remaining difference in shape**: the calibrated twin's own optima (below) lie at shorter
-  trajectories than the dissertation's, e.g. its ID-model ITO optimum for trajectory 1 is at r = {_fmt_r(ida.get('ito1_grid', ida['ito1_optimiser']).get('min_r_s', ida['ito1_optimiser']['r_s']))} s
-  against [1.3, 0.6] s: the first leg of trajectory 1 asks less of the twin's joints than of the dissertation's robot,
-  which is also why the twin's equal-interval time for trajectory 1 stays well short of the dissertation's 1.98 s.
+* **Where the optima lie**: the twin's ID-model ITO grid minimum for trajectory 1 is at r = {_fmt_r(ida.get('ito1_grid', {}).get('min_r_s'))} s
+  after calibration ({_fmt_r(idb.get('ito1_grid', {}).get('min_r_s'))} s with the defaults) against [1.3, 0.6] s. The twin's limit boundary
+  is L-shaped (one joint binds in the first leg, another in the second), so J(r'_0) has a kink at its TRO minimum and the
+  ITO minimum sits in the corner; the location targets move that corner to the dissertation's optimum.
 
-ID-model numbers the fit never used:
+ID-model numbers (the optimisers' results and the grid: the fit saw only the brackets round the optima):
 
 {id_t}
 

@@ -2,9 +2,11 @@
 4.10), Tables 4.1 and 4.2 beside the dissertation's values, and the online-vs-offline argument of
 Section 4.3.3 from this machine's measured optimisation time.
 
-    python experiments/chapter4.py [--out DIR] [--quick]
+    python experiments/chapter4.py [--out DIR] [--quick] [--params FILE]
 
 ``--quick`` uses coarse ITO grids (0.3 s instead of 0.1 s) so that the test suite can run it.
+``--params FILE`` runs everything with that parameter overlay (e.g. models/calibrated_thesis.toml); its
+outputs then go to OUT/params_STEM/ so that the default run's landscapes are not mixed with its own.
 Landscapes are checkpointed under OUT/landscapes/ and reused when the script runs again.
 """
 
@@ -20,11 +22,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import SCENARIOS, parse_args, table, write_metrics  # noqa: E402
 
+from plir_twin.exceptions import PlirError  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.optimise.intervals import optimise  # noqa: E402
 from plir_twin.optimise.sweep import run as sweep  # noqa: E402
 from plir_twin.optimise.sweep import spec_from
 from plir_twin.params import Params  # noqa: E402
+from plir_twin.params import load as load_params  # noqa: E402
 from plir_twin.scenario import load  # noqa: E402
 from plir_twin.viz.plots import save_figure  # noqa: E402
 
@@ -229,8 +233,16 @@ def _local_minimum_note(case: dict) -> str:
 
 
 def main(argv=None) -> int:
-    out, args = parse_args("chapter4", argv, quick="coarse ITO grids (for tests)")
-    p = Params()
+    out, args = parse_args("chapter4", argv, quick="coarse ITO grids (for tests)", params="a parameter overlay to run it with")
+    try:
+        p = load_params(args.params) if args.params else Params()
+    except PlirError as exc:
+        print(f"chapter4: --params: {exc}", file=sys.stderr)
+        return 2
+    note = NOTE if not args.params else f"{NOTE}; with the overlay {args.params}"
+    if args.params:
+        out = out / f"params_{Path(args.params).stem}"
+        out.mkdir(parents=True, exist_ok=True)
     step = 0.3 if args.quick else 0.1
     m = {
         "tro_1": tro_case("tro_1", "tro_trajectory_1.toml", out, p),
@@ -248,7 +260,8 @@ def main(argv=None) -> int:
         "worth_it": 0.75 * ito2.wall_s < saved,
     }
     m["dissertation"] = DISS
-    m["note"] = NOTE
+    m["note"] = note
+    m["params"] = args.params
     write_metrics(out, m)
     t1, t2, ii, fi = m["tro_1"], m["tro_2"], m["ito_id"], m["ito_full"]
     d1, d2, di, df = DISS["tro_1"], DISS["tro_2"], DISS["ito_id"], DISS["ito_full"]
@@ -277,7 +290,7 @@ def main(argv=None) -> int:
     quick_note = " The clamp is left out with --quick." if args.quick else ""
     report = f"""# Chapter 4 on the twin: TRO, ITO, Tables 4.1 and 4.2
 
-Everything here is computed on the twin ({NOTE}). The dissertation's numbers come from its ID and
+Everything here is computed on the twin ({note}). The dissertation's numbers come from its ID and
 Simulink models of the physical robot, whose link lengths and masses the twin does not have, so absolute
 charges differ; the shapes (one minimum, where it lies, how the optimiser behaves) are the comparison.
 "Evaluations" are cost evaluations (trajectory solves or closed-loop rollouts); "NM iterations" are
@@ -302,7 +315,7 @@ Within 2% of the grid's minimum: ID {ii['within_2pct_of_grid_min']}, closed loop
 (the grid is {ii['grid_step_s']} s, so the optimiser may also beat it). {_local_minimum_note(fi)}
 Figures: ito_id.png, ito_full.png (the dash-dotted line is the limit boundary: inside it no limit is violated).
 
-## Congruity of the two models (Section 4.4), default parameters
+## Congruity of the two models (Section 4.4), {'default parameters' if not args.params else 'overlay ' + args.params}
 
 {table(["quantity", "dissertation", "twin"], _congruity_rows(m["congruity"]))}
 

@@ -80,7 +80,7 @@ def test_fit_recovers_known_parameters_from_synthetic_targets():
     params_set = tuple(p for p in params_set if not p.key.startswith("mass.")) + (cal.mass_scale(Params()),)
     p_true = cal.with_values(Params(), [truth[p.key] for p in params_set], params_set)
     synthetic = cal.evaluate_targets(p_true, "smooth").values
-    res = cal.calibrate(parameters=params_set, target_values=synthetic, prior_weight=0.0, max_evaluations=40)
+    res = cal.calibrate(parameters=params_set, targets=cal.TARGETS, target_values=synthetic, prior_weight=0.0, max_evaluations=40)
     for key, v in truth.items():
         assert res.estimate[key] == pytest.approx(v, rel=2e-3), key
     assert res.after_smooth.residual_norm < 1e-4 < res.before_smooth.residual_norm
@@ -90,7 +90,7 @@ def test_fit_recovers_known_parameters_from_synthetic_targets():
 
 def test_fit_improves_the_dissertation_residual_and_flags_what_it_cannot_see():
     res = cal.calibrate(parameters=cal.PARAMETERS, max_evaluations=3)
-    assert res.before.residual_norm == pytest.approx(cal.evaluate_targets(Params(), "solve").residual_norm)
+    assert res.before.residual_norm == pytest.approx(cal.evaluate_targets(Params(), "solve", cal.FIT_TARGETS).residual_norm)
     assert res.after.residual_norm < res.before.residual_norm and res.improved
     assert res.after_smooth.residual_norm < res.before_smooth.residual_norm
     ident = res.identifiability
@@ -144,6 +144,62 @@ def test_experiment_quick(tmp_path):
         assert q.lower <= p[q.names[0]] <= q.upper
     assert p["rear_arm.integrator_limit"] == pytest.approx(p["rear_arm.supply_voltage"] / p["rear_arm.resistance"])
     assert (tmp_path / "calibration.png").stat().st_size > 20_000
+    acc = m["acceptance"]["refit"]
+    assert [k for k, *_ in cal.ACCEPTANCE] == list(acc) and "Issue 15 item 2" in report
+    assert acc["tro1_optimum_r0_s"]["twin"] == pytest.approx(m["id_checks"]["refit"]["tro1_optimum"]["r0_s"])
+    assert acc["clamp_full_ito_r_s"]["met"] is None  # --quick: no closed-loop ITO
+    for t in cal.LOCATION_TARGETS:
+        assert t.key in report
+
+
+def test_experiment_bad_params_file_exits_2_with_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "experiments/calibrate_thesis.py", "--out", str(tmp_path), "--quick", "--params",
+                           str(tmp_path / "missing.toml")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "missing.toml" in proc.stderr
+
+
+def test_location_targets_bracket_the_dissertations_optima():
+    by_key = {c.key: c for c in cal.FIT_CASES}
+    tro = {t.key: by_key[t.other].r for t in cal.LOCATION_TARGETS if t.case.startswith("tro")}
+    expected = {"tro1_opt_left_min": (0.060, 0.040), "tro1_opt_right_min": (0.070, 0.030),
+                "tro2_opt_left_min": (0.030, 0.070), "tro2_opt_right_min": (0.040, 0.060)}
+    assert set(tro) == set(expected)
+    for key, r in expected.items():
+        assert tro[key] == pytest.approx(r), key
+    ito = sorted(by_key[t.other].r for t in cal.LOCATION_TARGETS if t.case == "ito1_id_min")
+    assert len(ito) == 14 and ito[0] == pytest.approx((1.1, 0.7)) and ito[-1] == pytest.approx((1.5, 0.5))
+    assert (1.1, 0.8) in [tuple(round(v, 6) for v in r) for r in ito]
+    assert all(t.value == 0.0 and t.is_location for t in cal.LOCATION_TARGETS)
+    assert all(cal.RECOMMENDED_WEIGHTS[t.key] == 0.0 for t in cal.TARGETS if t.case.startswith("tro2"))
+
+
+def test_a_location_target_is_the_hinge_of_the_solvers_numbers():
+    """Computed independently through solve(): J at r'_0 = 0.065 s against J at 0.060 s, J^P at [1.3, 0.6] against [1.2, 0.6]."""
+    p = Params()
+    t1 = load(SC / "tro_trajectory_1.toml")
+    centre = solve(t1, p, unscaled_intervals=np.array([0.065, 0.035])).charge_C
+    left = solve(t1, p, unscaled_intervals=np.array([0.060, 0.040])).charge_C
+    ito_c = solve(replace(t1, interval_times=(1.3, 0.6)), p).charge_penalised_C
+    ito_n = solve(replace(t1, interval_times=(1.2, 0.6)), p).charge_penalised_C
+    ev = cal.evaluate_targets(p, "solve", cal.FIT_TARGETS)
+    assert ev.values["tro1_opt_left_min"] == pytest.approx(centre - left, rel=1e-12)
+    assert ev.relative_errors["tro1_opt_left_min"] == pytest.approx(max(centre - left, 0.0) / centre, rel=1e-12)
+    assert ev.values["ito1_id_n-1+0_min"] == pytest.approx(ito_c - ito_n, rel=1e-12)
+    assert ev.relative_errors["ito1_id_n-1+0_min"] == pytest.approx(max(ito_c - ito_n, 0.0) / ito_c, rel=1e-12)
+
+
+def test_acceptance_checks_each_tolerance():
+    idc = {"tro1_optimum": {"r0_s": 0.074, "charge_C": 2.20}, "tro2_optimum": {"r0_s": 0.046, "charge_C": 1.60},
+           "ito1_grid": {"min_r_s": [1.2, 0.6], "min_cost_C": 2.40}}
+    clc = {"ito1_at_1.2_0.7": {"charge_C": 7.5}, "ito1_optimiser": {"r_s": [1.0, 0.7]}}
+    acc = cal.acceptance(idc, clc)
+    assert acc["tro1_optimum_r0_s"]["met"] and acc["tro1_optimum_r0_s"]["miss"] == pytest.approx(0.009)
+    assert not acc["tro2_optimum_r0_s"]["met"]  # 11 ms off
+    assert acc["tro1_optimum_C"]["met"] and not acc["tro2_optimum_C"]["met"]  # +5.8%, +11.9%
+    assert acc["ito1_id_grid_min_r_s"]["met"] and not acc["ito1_id_grid_min_C"]["met"]  # 0.1 s off, +14%
+    assert acc["ito1_full_at_r_C"]["met"] and acc["ito1_full_at_r_C"]["miss"] == pytest.approx(7.5 / 6.71 - 1)
+    assert not acc["ito1_full_optimiser_r_s"]["met"] and acc["ito1_full_optimiser_r_s"]["miss"] == pytest.approx(0.2)
+    assert acc["clamp_full_ito_r_s"]["met"] is None  # not run
 
 
 def test_the_shipped_calibrated_overlay_fits_the_dissertation_better_than_the_defaults():

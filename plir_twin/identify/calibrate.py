@@ -68,6 +68,8 @@ DIFF_STEP = 1e-3
 IDENTIFIABLE_SV = 1e-2
 #: Weight of the weak prior pulling each log-parameter to its base value (see :func:`calibrate`).
 PRIOR_WEIGHT = 1e-2
+#: Weight of the location targets' hinge residuals against the values' relative errors (see :func:`calibrate`).
+LOCATION_WEIGHT = 1.0
 #: Smooth-mode IK tolerance (m) and iteration cap.
 SMOOTH_IK_TOLERANCE_M = 1e-10
 SMOOTH_IK_ITERATIONS = 2000
@@ -89,12 +91,22 @@ class Case:
 
 @dataclass(frozen=True)
 class Target:
+    """A number the dissertation reports. ``other`` empty: the value of ``quantity`` in ``case``, residual
+    twin / dissertation - 1. ``other`` a case key: a location target, "``case``'s ``quantity`` is not above
+    ``other``'s" (the dissertation's optimum lies at ``case``), residual max(0, Q(case) - Q(other)) / Q(case)
+    and ``value`` 0; the twin value reported is Q(case) - Q(other) (negative or 0 when it holds)."""
+
     key: str
     case: str
     quantity: str  # "charge_C" (J), "duration_s" (trajectory time), "cost_C" (J^P)
     value: float
     label: str
     source: str
+    other: str = ""
+
+    @property
+    def is_location(self) -> bool:
+        return bool(self.other)
 
 
 CASES: tuple[Case, ...] = (
@@ -103,6 +115,43 @@ CASES: tuple[Case, ...] = (
     Case("tro2_equal", "tro_trajectory_2.toml", "tro", (0.05, 0.05), "Section 4.1.3.2 (non-optimised, r'_0 = 0.05 s)"),
     Case("tro2_opt", "tro_trajectory_2.toml", "tro", (0.035, 0.065), "Sections 4.1.1.2, 4.1.3.2 (TRO optimum r'_0 = 0.035 s)"),
     Case("ito1_id_min", "tro_trajectory_1.toml", "ito", (1.3, 0.6), "Section 4.2.1.1, Table 4.2 (ID-model ITO global minimum, r = [1.3, 0.6] s)"),
+)
+
+#: Half-width (s) of the TRO location bracket: J at the dissertation's r'_0 not above J at r'_0 -/+ this.
+TRO_BRACKET_S = 0.005
+#: Step (s) of the ITO grid (Section 4.2.1: 0.1 s) whose points round [1.3, 0.6] s bracket its minimum.
+ITO_GRID_STEP_S = 0.1
+#: How far (grid steps) the ITO bracket reaches along the limit boundary (one interval shorter, the other longer): with
+#: only the eight neighbours the fit left J^P at [1.1, 0.7] s 0.06 C below J^P at [1.3, 0.6] s (measured on the grid).
+ITO_ALONG_BOUNDARY_STEPS = 2
+
+
+def _tro_bracket(key: str, r0: float, source: str) -> tuple[Case, ...]:
+    return tuple(
+        Case(f"{key}_{side}", f"tro_trajectory_{key[3]}.toml", "tro", (round(r0 + d, 6), round(0.1 - r0 - d, 6)),
+             f"{source}: r'_0 {d * 1000:+.0f} ms from the optimum")
+        for side, d in (("left", -TRO_BRACKET_S), ("right", TRO_BRACKET_S))
+    )
+
+
+def _ito_neighbours(r=(1.3, 0.6), step=ITO_GRID_STEP_S, reach: int = ITO_ALONG_BOUNDARY_STEPS) -> tuple[Case, ...]:
+    """The eight grid neighbours of ``r``, then the grid points up to ``reach`` steps away with one interval shorter
+    and the other longer (where a limit boundary that slopes down from short r_0 to short r_1 has its other cheap points)."""
+    steps = [(d0, d1) for d0 in (-1, 0, 1) for d1 in (-1, 0, 1) if d0 or d1]
+    steps += [(s0 * a, -s0 * b) for s0 in (-1, 1) for a in range(1, reach + 1) for b in range(1, reach + 1) if max(a, b) > 1]
+    out = []
+    for d0, d1 in steps:
+        rr = (round(r[0] + d0 * step, 6), round(r[1] + d1 * step, 6))
+        out.append(Case(f"ito1_id_n{d0:+d}{d1:+d}", "tro_trajectory_1.toml", "ito", rr,
+                        f"Section 4.2.1.1: grid point r = [{rr[0]:.1f}, {rr[1]:.1f}] s near the minimum"))
+    return tuple(out)
+
+
+#: The neighbours that bracket the dissertation's optima (the location targets' ``other`` cases).
+LOCATION_CASES: tuple[Case, ...] = (
+    _tro_bracket("tro1_opt", 0.065, "Section 4.1.1.1")
+    + _tro_bracket("tro2_opt", 0.035, "Section 4.1.1.2")
+    + _ito_neighbours()
 )
 
 TARGETS: tuple[Target, ...] = (
@@ -116,6 +165,55 @@ TARGETS: tuple[Target, ...] = (
     Target("tro2_opt_T", "tro2_opt", "duration_s", 1.07, "trajectory 2, r'_0 = 0.035 s: time [s]", "Section 4.1.3.2"),
     Target("ito1_id_min_JP", "ito1_id_min", "cost_C", 2.10, "trajectory 1, r = [1.3, 0.6] s: J^P [C]", "Section 4.2.1.1, Table 4.2"),
 )
+
+
+def _location_targets() -> tuple[Target, ...]:
+    out = []
+    for c in LOCATION_CASES:
+        if c.key.startswith("tro"):
+            centre = c.key.rsplit("_", 1)[0]
+            k = centre[3]
+            r0 = 0.065 if k == "1" else 0.035
+            out.append(Target(f"{c.key}_min", centre, "charge_C", 0.0,
+                              f"trajectory {k}: J at r'_0 = {r0:.3f} s not above J at r'_0 = {c.r[0]:.3f} s [C]",
+                              "Section 4.1.1.1" if k == "1" else "Section 4.1.1.2", other=c.key))
+        else:
+            out.append(Target(f"{c.key}_min", "ito1_id_min", "cost_C", 0.0,
+                              f"trajectory 1: J^P at r = [1.3, 0.6] s not above J^P at r = [{c.r[0]:.1f}, {c.r[1]:.1f}] s [C]",
+                              "Section 4.2.1.1, Table 4.2", other=c.key))
+    return tuple(out)
+
+
+#: Where the dissertation's optima lie (Sections 4.1.1, 4.2.1.1): the TRO optimum r'_0 = 0.065 s (trajectory 1)
+#: and 0.035 s (trajectory 2), J there not above J 5 ms either side (J(r'_0) is unimodal, so its minimum then lies
+#: within 5 ms: Figures 4.1, 4.2 and the twin's curves); the ITO grid minimum at r = [1.3, 0.6] s, J^P there not
+#: above J^P at its eight 0.1 s grid neighbours nor at the grid points up to 0.2 s away along the limit boundary (one
+#: interval shorter, the other longer: :data:`ITO_ALONG_BOUNDARY_STEPS`). Each is a hinge, max(0, Q(centre) - Q(neighbour)) / Q(centre): zero
+#: when it holds, a smooth one-sided slope otherwise, which least squares can use. The twin's TRO curve has a kink
+#: at its minimum (the binding joint or leg changes there), so "dJ/dr'_0 = 0" would not hold even at its own optimum.
+LOCATION_TARGETS: tuple[Target, ...] = _location_targets()
+#: Everything the fit uses by default: the values and the locations.
+FIT_TARGETS: tuple[Target, ...] = TARGETS + LOCATION_TARGETS
+FIT_CASES: tuple[Case, ...] = CASES + LOCATION_CASES
+#: The recommended fit's weights: trajectory 2's charges and times are reported, not fitted. Measured
+#: (experiments/calibrate_thesis.py): at the TRO optima the twin's trajectory 1 and 2 take the same time within 7%
+#: and cost the same within 8% over a 0.05 m grid of arm lengths 0.25-0.6 m and core lengths 0.2-0.6 m and five mass
+#: splits (0.2-4 kg per part), while the dissertation's
+#: take 1.85 s and 1.07 s and cost 2.08 C and 1.43 C (ratio 1.45; its 10% tolerances need at least 1.19): no parameter
+#: set meets both, and fitting both leaves trajectory 1's optimum and Table 4.2's minimum where neither lies.
+#: The ITO bracket's points along the boundary (beyond the eight neighbours) are reported with weight 0 too: fitted at
+#: weight 10 they stall the trust region on J^P's penalty kink (measured: with the points up to 0.3 s the fit from the
+#: eight-neighbour estimate stopped after 21 evaluations without moving; with those up to 0.2 s the one from the bounds'
+#: middle ended at weighted residual 0.52 against 0.077), so they show where a lower grid point remains instead.
+_LOCATION_R = {c.key: c.r for c in LOCATION_CASES}
+ALONG_BOUNDARY_KEYS: tuple = tuple(
+    t.key for t in LOCATION_TARGETS
+    if t.case == "ito1_id_min" and max(abs(a - b) for a, b in zip(_LOCATION_R[t.other], (1.3, 0.6))) > ITO_GRID_STEP_S + 1e-9
+)
+RECOMMENDED_WEIGHTS: dict = {**{t.key: 0.0 for t in TARGETS if t.case.startswith("tro2")}, **{k: 0.0 for k in ALONG_BOUNDARY_KEYS}}
+#: The recommended fit's location weight: at 1 the charge and time targets outweigh the hinges and the fit ends with
+#: J^P at [1.2, 0.6] s 4% below J^P at [1.3, 0.6] s (measured); at 10 every location target holds.
+RECOMMENDED_LOCATION_WEIGHT = 10.0
 
 
 # --------------------------------------------------------------------------- parameters
@@ -294,10 +392,11 @@ class TargetEvaluation:
         return self.residual_norm / math.sqrt(len(self.values))
 
 
-def evaluate_targets(params: Params, mode: str = "solve", targets=TARGETS, cases=CASES) -> TargetEvaluation:
-    """Every target's twin value and relative error for ``params``; raises on an unreachable geometry."""
+def evaluate_targets(params: Params, mode: str = "solve", targets=TARGETS, cases=FIT_CASES) -> TargetEvaluation:
+    """Every target's twin value and relative error (a location target's: its hinge residual) for ``params``;
+    raises on an unreachable geometry."""
     by_key = {c.key: c for c in cases}
-    needed = [k for k in dict.fromkeys(t.case for t in targets)]
+    needed = [k for k in dict.fromkeys(c for t in targets for c in (t.case, t.other) if c)]
     try:
         res = {k: evaluate_case(by_key[k], params, mode) for k in needed}
     except PlirError as exc:
@@ -305,8 +404,13 @@ def evaluate_targets(params: Params, mode: str = "solve", targets=TARGETS, cases
     values, errors = {}, {}
     for t in targets:
         v = getattr(res[t.case], t.quantity)
-        values[t.key] = v
-        errors[t.key] = v / t.value - 1.0
+        if t.is_location:
+            excess = v - getattr(res[t.other], t.quantity)
+            values[t.key] = excess
+            errors[t.key] = max(excess, 0.0) / v
+        else:
+            values[t.key] = v
+            errors[t.key] = v / t.value - 1.0
     norm = float(np.linalg.norm(list(errors.values())))
     return TargetEvaluation(values, errors, res, norm)
 
@@ -404,6 +508,13 @@ class CalibrationResult:
     status: int
     message: str
     jacobian: np.ndarray = field(repr=False, default=None)
+    location_weight: float = 1.0  # the weight of the location targets' hinge residuals in the fit
+    weights: dict = field(default_factory=dict)  # target key -> its weight in the fit (0: reported, not fitted)
+
+    @property
+    def fit_norm(self) -> float:
+        """The norm of the weighted target residuals at the estimate (smooth mode, the prior left out): what the fit minimised."""
+        return float(np.linalg.norm([self.weights.get(k, 1.0) * e for k, e in self.after_smooth.relative_errors.items()]))
 
     @property
     def improved(self) -> bool:
@@ -464,6 +575,9 @@ class CalibrationResult:
             },
             "peak_battery_current_A": self.peak_battery_current_A,
             "prior_weight": self.prior_weight,
+            "location_weight": self.location_weight,
+            "fit_norm": self.fit_norm,
+            "weights": self.weights,
             "evaluations": self.evaluations,
             "failures": self.failures,
             "wall_s": self.wall_s,
@@ -498,7 +612,7 @@ def _target_residual_function(p0: Params, parameters: tuple, targets: tuple, cas
     caches: dict = {}
 
     def target_residual(x, tgs=targets) -> np.ndarray:
-        key = (tuple(t.quantity for t in tgs), tuple(np.round(x, 14)))
+        key = (tuple((t.quantity, t.other) for t in tgs), tuple(np.round(x, 14)))
         if key in caches:
             return caches[key]
         counter["n"] += 1
@@ -535,7 +649,9 @@ def _least_squares(residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, fto
 def _jacobian_targets(targets: tuple, after_smooth: TargetEvaluation) -> tuple:
     """The identifiability Jacobian's targets: J for a J^P target whose penalty is inactive at the estimate."""
     return tuple(
-        replace(t, quantity="charge_C") if t.quantity == "cost_C" and after_smooth.cases[t.case].cost_C == after_smooth.cases[t.case].charge_C else t
+        replace(t, quantity="charge_C")
+        if t.quantity == "cost_C" and not t.is_location and after_smooth.cases[t.case].cost_C == after_smooth.cases[t.case].charge_C
+        else t
         for t in targets
     )
 
@@ -563,14 +679,16 @@ def _bound_hits(parameters: tuple, x: np.ndarray, lo: np.ndarray, hi: np.ndarray
 def calibrate(
     base: Params | None = None,
     parameters=PARAMETERS,
-    targets=TARGETS,
-    cases=CASES,
+    targets=FIT_TARGETS,
+    cases=FIT_CASES,
     target_values: dict | None = None,
     start: dict | None = None,
     prior_weight: float = PRIOR_WEIGHT,
     max_evaluations: int = 400,
     ftol: float = 1e-8,
     xtol: float = 1e-8,
+    location_weight: float = LOCATION_WEIGHT,
+    weights: dict | None = None,
 ) -> CalibrationResult:
     """Fit ``parameters`` so that the twin's ID model reproduces ``targets``.
 
@@ -580,7 +698,9 @@ def calibrate(
     keeps the ones they do not at the base values instead of letting them drift; the same for every
     start, so fits from different starts minimise the same function). ``target_values``: {target key: value} replacing
     the dissertation's (synthetic tests). ``start``: {parameter key: value} (default: ``base``'s
-    values, clipped into the bounds). ``max_evaluations``: least_squares' max_nfev.
+    values, clipped into the bounds). ``max_evaluations``: least_squares' max_nfev. ``location_weight``: the
+    location targets' hinge residuals are multiplied by it (the reported relative errors are not); ``weights``
+    ({target key: weight}) overrides a target's weight (0: reported, not fitted; e.g. :data:`RECOMMENDED_WEIGHTS`).
 
     The identifiability analysis uses a forward-difference Jacobian at the estimate in which a
     J^P target whose penalty is inactive there is replaced by J: J^P has a kink on the limit
@@ -597,8 +717,10 @@ def calibrate(
     counter = {"n": 0, "fail": 0}
     target_residual = _target_residual_function(p0, parameters, targets, cases, counter)
 
+    w = np.array([(weights or {}).get(t.key, location_weight if t.is_location else 1.0) for t in targets])
+
     def residual(x) -> np.ndarray:
-        return np.concatenate([target_residual(x), prior_weight * (x - x_prior)])
+        return np.concatenate([w * target_residual(x), prior_weight * (x - x_prior)])
 
     if np.all(target_residual(x0) == FAILURE_RESIDUAL):
         raise EvaluationError("the start cannot be evaluated (its waypoints are not reachable or its limits cannot be met)")
@@ -630,6 +752,8 @@ def calibrate(
         status=int(sol.status),
         message=str(sol.message),
         jacobian=jac,
+        location_weight=location_weight,
+        weights={t.key: float(wi) for t, wi in zip(targets, w)},
     )
 
 
@@ -742,9 +866,65 @@ def closed_loop_checks(params: Params, optimise_too: bool = True) -> dict:
     return out
 
 
+#: Issue 15 item 2's acceptance checks: (key, label, dissertation, tolerance, source). A location's tolerance is
+#: per interval (s), a charge's relative. The closed-loop ones use Appendix A's friction and the Table A.3/A.4
+#: gains, which the fit never touches.
+ACCEPTANCE: tuple[tuple, ...] = (
+    ("ito1_id_grid_min_r_s", "ID-model ITO of trajectory 1, 0.1 s grid minimum: r [s]", [1.3, 0.6], 0.1, "Section 4.2.1.1, Table 4.2"),
+    ("ito1_id_grid_min_C", "ID-model ITO of trajectory 1, grid minimum: J^P [C]", 2.10, 0.10, "Section 4.2.1.1, Table 4.2"),
+    ("tro1_optimum_r0_s", "TRO of trajectory 1, optimiser: r'_0 [s]", 0.065, 0.01, "Sections 4.1.1.1, 4.1.3.1"),
+    ("tro1_optimum_C", "TRO of trajectory 1, optimiser: J [C]", 2.08, 0.10, "Section 4.1.3.1, Table 4.1"),
+    ("tro2_optimum_r0_s", "TRO of trajectory 2, optimiser: r'_0 [s]", 0.035, 0.01, "Sections 4.1.1.2, 4.1.3.2"),
+    ("tro2_optimum_C", "TRO of trajectory 2, optimiser: J [C]", 1.43, 0.10, "Section 4.1.3.2"),
+    ("ito1_full_at_r_C", "closed loop, trajectory 1 at r = [1.2, 0.7] s: J [C]", 6.71, 0.15, "Sections 4.2.1.2, 4.2.3.2, Table 4.2"),
+    ("ito1_full_optimiser_r_s", "closed-loop ITO of trajectory 1, optimiser: r [s]", [1.2, 0.7], 0.1, "Section 4.2.3.2, Table 4.2"),
+    ("clamp_full_ito_r_s", "closed-loop ITO of the clamp manoeuvre: r [s]", [0.7, 0.6, 0.5], 0.1, "Section 6.1.1"),
+)
+
+
+def _acceptance_values(idc: dict, clc: dict) -> dict:
+    """The twin's value of each ACCEPTANCE key from :func:`id_checks` and :func:`closed_loop_checks` outputs (None: not run)."""
+    grid = idc.get("ito1_grid")
+    return {
+        "ito1_id_grid_min_r_s": grid["min_r_s"] if grid else None,
+        "ito1_id_grid_min_C": grid["min_cost_C"] if grid else None,
+        "tro1_optimum_r0_s": idc["tro1_optimum"]["r0_s"],
+        "tro1_optimum_C": idc["tro1_optimum"]["charge_C"],
+        "tro2_optimum_r0_s": idc["tro2_optimum"]["r0_s"],
+        "tro2_optimum_C": idc["tro2_optimum"]["charge_C"],
+        "ito1_full_at_r_C": clc["ito1_at_1.2_0.7"]["charge_C"],
+        "ito1_full_optimiser_r_s": clc["ito1_optimiser"]["r_s"] if "ito1_optimiser" in clc else None,
+        "clamp_full_ito_r_s": clc["clamp_ito"]["r_s"] if "clamp_ito" in clc else None,
+    }
+
+
+def acceptance(idc: dict, clc: dict) -> dict:
+    """Each ACCEPTANCE check on one parameter set: {key: {label, dissertation, tolerance, source, twin, miss, met}}.
+
+    ``miss``: the largest per-interval distance (s) for a location (signed for r'_0), the relative error for a charge; ``met``:
+    miss within the tolerance (None where the check was not run, e.g. the grid or closed-loop ITO with --quick).
+    """
+    values = _acceptance_values(idc, clc)
+    out = {}
+    for key, label, diss, tol, source in ACCEPTANCE:
+        v = values[key]
+        if v is None:
+            miss = None
+        elif isinstance(diss, list):
+            miss = max(abs(a - b) for a, b in zip(v, diss)) if len(v) == len(diss) else math.inf
+        elif key.endswith("_s"):  # a location (s): the distance
+            miss = v - diss
+        else:  # a charge: the relative error
+            miss = v / diss - 1.0
+        met = None if miss is None else bool(abs(miss) <= tol + 1e-9)
+        out[key] = {"label": label, "dissertation": diss, "tolerance": tol, "source": source, "twin": v,
+                    "miss": miss if miss is None or math.isfinite(miss) else None, "met": met}
+    return out
+
+
 def calibrate_multistart(base: Params | None = None, parameters=PARAMETERS, starts=(None,), **kwargs) -> tuple[CalibrationResult, list[CalibrationResult]]:
     """:func:`calibrate` from each start ({parameter key: value}, None = the base values); returns the fit with
-    the lowest smooth residual (the first on a tie) and all of them."""
+    the lowest weighted smooth residual (:attr:`CalibrationResult.fit_norm`; the first on a tie) and all of them."""
     fits = [calibrate(base, parameters, start=s, **kwargs) for s in starts]
-    best = min(fits, key=lambda r: r.after_smooth.residual_norm)
+    best = min(fits, key=lambda r: r.fit_norm)
     return best, fits
