@@ -202,16 +202,17 @@ def test_acceptance_checks_each_tolerance():
     assert acc["clamp_full_ito_r_s"]["met"] is None  # not run
 
 
-def test_the_shipped_calibrated_overlay_fits_the_dissertation_better_than_the_defaults():
-    """models/calibrated_thesis.toml (copied from the experiment's output) keeps its promise:
-    the residual of the nine targets falls from about 2.8 to under 0.5 (solver's numbers)."""
-    from conftest import ROOT
-
-    from plir_twin.identify.calibrate import evaluate_targets
-    from plir_twin.params import Params
-
-    default = evaluate_targets(Params())
-    calibrated = evaluate_targets(Params().with_overlay(ROOT / "models" / "calibrated_thesis.toml"))
-    assert default.residual_norm > 2.5
-    assert calibrated.residual_norm < 0.5
-    assert abs(calibrated.relative_errors[max(calibrated.relative_errors, key=lambda k: abs(calibrated.relative_errors[k]))]) < 0.3
+def test_the_shipped_calibrated_overlay_meets_the_id_targets_it_was_fitted_to():
+    """models/calibrated_thesis.toml (the experiment's calibrated.toml) on the solver's numbers: the location targets hold
+    (J at the dissertation's TRO optima not above J 5 ms either side, J^P at [1.3, 0.6] s not above its eight 0.1 s
+    neighbours) and trajectory 1's charges, times and Table 4.2's J^P are within 10% of the dissertation's."""
+    calibrated = Params().with_overlay(ROOT / "models" / "calibrated_thesis.toml")
+    ev = cal.evaluate_targets(calibrated, "solve", cal.FIT_TARGETS)
+    fitted = [t for t in cal.LOCATION_TARGETS if t.key not in cal.ALONG_BOUNDARY_KEYS]  # the others have weight 0
+    assert len(fitted) == 12
+    for t in fitted:
+        assert ev.values[t.key] <= 0.0, t.key
+    for key in ("tro1_equal_J", "tro1_equal_T", "tro1_opt_J", "tro1_opt_T", "ito1_id_min_JP"):
+        assert abs(ev.relative_errors[key]) < 0.10, key
+    assert ev.values["ito1_id_min_JP"] == pytest.approx(2.10, rel=0.10)
+    assert cal.evaluate_targets(Params(), "solve", cal.FIT_TARGETS).residual_norm > 2.5  # the defaults are far off
