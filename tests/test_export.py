@@ -38,7 +38,7 @@ def test_exported_rear_model_with_an_overlay_loads_everywhere_and_simulates_iden
         np.testing.assert_array_equal(a.actuator_gear, b.actuator_gear)
         for x, y in zip(_rollout(a), _rollout(b)):
             np.testing.assert_array_equal(x, y)
-    # the calibrated overlay's masses are in the file (1.28 kg robot, models/README.md), not the defaults'
+    # the calibrated overlay's masses are in the file (its light robot, models/README.md), not the defaults'
     assert robot.body_mass.sum() < 0.5 * build_model(Params(), "rear", scene=False).body_mass.sum()
 
     from dm_control import mujoco as dm_mujoco
