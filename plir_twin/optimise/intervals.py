@@ -71,8 +71,25 @@ class Evaluation:
     clearance_penalty_C: float = 0.0
 
 
+class ResultViews:
+    """What every optimiser's result derives from its record and baseline (TRO/ITO here, spacetime too)."""
+
+    @property
+    def command(self) -> Command:
+        """The optimal command (what every later stage plays: no re-solving)."""
+        return self.record.command
+
+    @property
+    def baseline_charge_C(self) -> float:
+        return self.baseline.charge_C
+
+    @property
+    def reduction(self) -> float:
+        return 1.0 - self.record.charge_C / self.baseline.charge_C
+
+
 @dataclass
-class OptimisationResult:
+class OptimisationResult(ResultViews):
     method: str
     model: str
     record: TrajectoryRecord  # the best trajectory, on the chosen model
@@ -91,19 +108,6 @@ class OptimisationResult:
     given_start: list[float] | None = None  # the start asked for, where it was replaced
     best: Point | None = None
     clearance_required_m: float | None = None
-
-    @property
-    def command(self) -> Command:
-        """The optimal command (what every later stage plays: no re-solving)."""
-        return self.record.command
-
-    @property
-    def baseline_charge_C(self) -> float:
-        return self.baseline.charge_C
-
-    @property
-    def reduction(self) -> float:
-        return 1.0 - self.record.charge_C / self.baseline.charge_C
 
     def summary(self) -> dict:
         out = self.record.summary()

@@ -52,7 +52,7 @@ import numpy as np
 
 from plir_twin.exceptions import ReachabilityError, ScenarioError, SimulationError
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, guard, pick_start
-from plir_twin.optimise.intervals import ITO_BOUNDS, _start_candidates
+from plir_twin.optimise.intervals import ITO_BOUNDS, ResultViews, _start_candidates
 from plir_twin.params import Params
 from plir_twin.plan.graph import BOUNDS, Workspace
 from plir_twin.progress import Progress, task
@@ -252,7 +252,7 @@ class Batch:
 
 
 @dataclass
-class SpacetimeResult:
+class SpacetimeResult(ResultViews):
     method: str
     model: str
     record: TrajectoryRecord
@@ -281,20 +281,8 @@ class SpacetimeResult:
     ito: dict | None = None  # the guarded ITO run it started from (after_ito), as optimiser.ito
 
     @property
-    def command(self):
-        return self.record.command
-
-    @property
     def waypoints(self) -> np.ndarray:
         return np.asarray(self.record.waypoints)
-
-    @property
-    def baseline_charge_C(self) -> float:
-        return self.baseline.charge_C
-
-    @property
-    def reduction(self) -> float:
-        return 1.0 - self.record.charge_C / self.baseline.charge_C
 
     def displacements_m(self) -> list[float]:
         """How far each intermediate waypoint moved from its start (m)."""
