@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install models clean
+.PHONY: demo test install models clean compare
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,5 +27,26 @@ test: $(STAMP)
 models: $(STAMP)
 	$(BIN)/python -m plir_twin.model --write
 
+# The Drake peer comparison (benchmarks/drake_compare.py, issue 16): its own venv, since drake 1.58's wheels need
+# Python >= 3.12. Never needed by demo or test. CASE=all adds the demo's planned front and rear manoeuvres.
+COMPARE_VENV := .venv-compare
+CASE ?= clamp
+
+# the first Python >= 3.12: python3.12 or python3.13 on PATH, else pyenv's oldest 3.12+ (drake 1.58 was tried on 3.12; expanded only by make compare)
+COMPARE_PY = $(shell for c in python3.12 python3.13; do \
+  if $$c -c 'import sys; sys.exit(sys.version_info < (3, 12))' >/dev/null 2>&1; then command -v $$c; exit 0; fi; done; \
+  v=$$(pyenv versions --bare 2>/dev/null | grep -E '^3[.]1[2-9][.][0-9]+$$' | head -1); \
+  if [ -n "$$v" ]; then echo "$$(pyenv root)/versions/$$v/bin/python3"; fi)
+
+$(COMPARE_VENV)/.installed: pyproject.toml
+	$(if $(COMPARE_PY),,$(error make compare: no Python >= 3.12 found: tried python3.12 and python3.13 on PATH and pyenv; drake 1.58 needs one))
+	$(COMPARE_PY) -m venv $(COMPARE_VENV)
+	$(COMPARE_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(COMPARE_VENV)/bin/python -m pip install --quiet -e '.[compare]'
+	touch $@
+
+compare: $(COMPARE_VENV)/.installed
+	$(COMPARE_VENV)/bin/python benchmarks/drake_compare.py --case $(CASE)
+
 clean:
-	rm -rf $(VENV) renders/demo .pytest_cache
+	rm -rf $(VENV) $(COMPARE_VENV) renders/demo .pytest_cache
