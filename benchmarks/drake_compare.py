@@ -35,6 +35,13 @@ Install and run (drake 1.58's wheels need Python >= 3.12; the machine's python3 
 
 Writes ``compare.md`` (the table) and ``compare.json`` into ``--out`` (default renders/compare/), atomically. Without
 drake it exits 2 with one line saying to install the extra.
+
+Measured once (``benchmarks/drake_compare.md``, ``--case all``): on clamp.toml SNOPT stops at info 31 (iteration limit)
+after 1.4 s with a 0.78 s trajectory, the commanded path 9.2 mm from the clamp between its samples; the closed loop cannot
+follow it (speed and current limits broken, J 12.07 C, J^P 88.4 C, 16 mm into the clamp and into the line). With the
+iteration limits raised SNOPT reports info 3 (Drake's success) and the same picture. Spacetime from ITO: J = J^P = 11.31 C,
+clearance 14.2/17.1 mm, no limit broken; ITO from the same start found no feasible point. Drake's speed bounds are the
+no-load speeds, which a loaded motor cannot reach: a kinematic plan that ignores the motors.
 """
 
 from __future__ import annotations
