@@ -208,6 +208,11 @@ def _pydrake():
         import pydrake.all as dk
     except ImportError:
         raise UsageError(INSTALL) from None
+    import logging
+
+    # the parser's warnings name what Drake leaves out of the MJCF: option timestep and flag, sites, the keyframe (none
+    # of which its kinematic problem uses); one line each per parse, three parses per run
+    logging.getLogger("drake").setLevel(logging.ERROR)
     return dk
 
 
