@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from conftest import ROOT
 
@@ -55,3 +56,35 @@ def test_chapter4_quick(tmp_path):
     assert m["online"]["cost_C"] == pytest.approx(0.75 * m["online"]["optimisation_s"])
     for name in ("tro_1", "tro_2", "ito_id", "ito_full"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000
+    # the congruity gap's cause, measured: without Table A.1/A.2's motor friction the closed-loop optimum moves
+    # towards the (frictionless) ID model's, and the current spikes that backlash adds go with the rigid gears
+    a = m["attribution"]["variants"]
+    assert set(a) == {"twin", "no motor friction", "rigid gears", "neither"}
+    assert a["no motor friction"]["optima_gap_s"][0] < a["twin"]["optima_gap_s"][0] - 0.03
+    assert a["no motor friction"]["optimiser_C"] < 0.8 * a["twin"]["optimiser_C"]  # friction is most of the charge
+    assert a["rigid gears"]["penalised"]["current"] < a["twin"]["penalised"]["current"]
+    assert a["twin"]["boundary_gap_s"]["mean"] is not None  # its grid lies on the ID landscape's points
+    assert "What the congruity gap comes from" in report and f"{a['twin']['optimiser_C']:.2f} C" in report
+
+
+def _chapter4():
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        import chapter4
+    finally:
+        sys.path.pop(0)
+    return chapter4
+
+
+def test_prominence_separates_basins_from_ripples():
+    prominence = _chapter4().prominence
+    # a row: minima 1 (global) and 2 (must climb to 4 to reach lower ground: prominence 2)
+    assert prominence(np.array([[3.0, 1.0, 4.0, 2.0, 5.0]])) == {(0, 1): np.inf, (0, 3): 2.0}
+    # a grid: the basin at (2, 2) (0.5) is walled off by 3.0 everywhere but the saddle at 1.5 towards the global 0.0
+    z = np.array([[0.0, 1.0, 3.0, 3.0],
+                  [1.0, 1.5, 3.0, 3.0],
+                  [3.0, 3.0, 0.5, 3.0],
+                  [3.0, 3.0, 3.0, 3.0]])
+    assert prominence(z) == {(0, 0): np.inf, (2, 2): 1.0}
+    z[1, 1] = np.nan  # not evaluated: the basin's way out is now over 3.0
+    assert prominence(z) == {(0, 0): np.inf, (2, 2): 2.5}
