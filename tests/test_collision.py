@@ -252,3 +252,42 @@ def test_a_box_through_the_path_gives_a_negative_clearance_and_the_words_say_so(
     (why,) = pc.problems(0.02, "commanded")
     assert why.startswith("the commanded path collides: -") and "20 mm required" in why
     assert pc.as_dict()["line"].keys() == {"distance_m", "time_s", "part"}
+
+
+def test_separating_axis_bounds_lie_below_every_distance_and_save_queries(swing, monkeypatch):
+    """The tighter bounds of the pruned search (plir_twin.plan.clearance.ClearanceChecker.tight_bounds) are never above
+    a pair's measured distance, on every frame, part and obstacle of a swing past a box beside the path and a box
+    through it; where they are tighter than the bounding spheres the search measures fewer pairs and finds the same
+    minimum. A wall parallel to a plate's face: the bound is the gap itself (the face's distance, less the margin)."""
+    from plir_twin.plan import clearance as C
+
+    k = len(swing.time_s) // 2
+    c = C.ClearanceChecker([_cube("beside", swing.ee_path[k] + [0.0, 0.09, 0.0], half=0.03), _cube("through", swing.ee_path[k] + [0.0, 0.0, 0.05])])
+    q = C.record_qpos(c.model, swing)
+    pos, mat = c.poses(q)
+    lb = c.lower_bounds(pos)
+    n, g, o = (a.ravel() for a in np.indices(lb.shape))
+    tight = c.tight_bounds(pos[n, g], mat[n, g], g, o, lb.ravel())
+    c.data.qpos[:] = q[0]
+    mujoco.mj_kinematics(c.model, c.data)
+    dist = np.array([c._distance(pos[a, b], mat[a, b], b, e, C.FAR_M) for a, b, e in zip(n, g, o)])
+    assert np.all(tight >= lb.ravel())
+    assert np.all(tight[tight > lb.ravel()] <= dist[tight > lb.ravel()] - C.BOUND_MARGIN_M + 1e-12)
+    assert np.mean(tight > lb.ravel() + 0.01) > 0.3  # a third of the pairs 1 cm or more tighter
+    calls = []
+    measure = C.ClearanceChecker._distance
+    monkeypatch.setattr(C.ClearanceChecker, "_distance", lambda self, *a: calls.append(a) or measure(self, *a))
+    pruned = c.path(swing)
+    monkeypatch.setattr(C.ClearanceChecker, "tight_bounds", lambda self, pos, mat, g, o, lb: lb)
+    n_pruned, calls[:] = len(calls), []
+    sphere_only = c.path(swing)
+    assert pruned == sphere_only and n_pruned < 0.5 * len(calls)
+    # a plate parallel to a wall: at home the front gripper's plate lies in a plane y = const
+    monkeypatch.undo()
+    home = _home(c)
+    p1, m1 = c.poses(home)
+    i = c.names.index("front_gripper_plate")
+    face = p1[0, i, 1] + np.abs(m1[0, i, 1]) @ c.model.geom_size[c.geoms[i]]  # the plate's largest y
+    wall = C.ClearanceChecker([Box("wall", (-1.0, face + 0.03, -1.0), (1.0, face + 0.1, 2.0))])
+    b = wall.tight_bounds(p1[0, [i]], m1[0, [i]], np.array([i]), np.array([1]), np.array([-1.0]))
+    assert b[0] == pytest.approx(0.03 - C.BOUND_MARGIN_M, abs=1e-9)

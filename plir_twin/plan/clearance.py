@@ -52,6 +52,9 @@ END_FRAMES = 3  # the first and last frames of a path, where the detached grippe
 LINE_HALF_LENGTH_M = 2.0  # the line as the collision checks model it: 4 m long, centred 0.5 m along z
 LINE_CENTRE_Z_M = 0.5
 FAR_M = 10.0  # beyond any distance in the workspace (the distance query's cap)
+#: what the separating-axis bounds give away (m): far more than the distance query's own error (its convex solver's
+#: tolerance is 1e-6 m), so a pair they skip is never one the query would have measured closer
+BOUND_MARGIN_M = 1e-4
 
 
 @dataclass(frozen=True)
@@ -127,6 +130,18 @@ class ClearanceChecker:
         self.obstacle_geoms = [m.geom("clearance:line").id] + [m.geom(f"clearance:box{k}").id for k in range(len(self.boxes))]
         self.obstacle_names = ["line"] + [name for name, _, _ in self.boxes]
         self._fromto = np.zeros(6)
+        self._rbound = m.geom_rbound[self.geoms].copy()
+        size, kind, T = m.geom_size[self.geoms], m.geom_type[self.geoms], mujoco.mjtGeom
+        self._is_box = kind == T.mjGEOM_BOX
+        cyl, cap, sph = kind == T.mjGEOM_CYLINDER, kind == T.mjGEOM_CAPSULE, kind == T.mjGEOM_SPHERE
+        col = lambda v: v[:, None]  # noqa: E731  (G, 1): against (M, D)
+        self._shape = (np.where(self._is_box[:, None], size, 0.0), col(np.where(cyl | cap, size[:, 1], 0.0)),  # box half-sizes, half-lengths
+                       col(np.where(cap | sph, size[:, 0], 0.0)), col(np.where(cyl, size[:, 0], 0.0)),  # radii: round ends, cylinders
+                       col(~(self._is_box | cyl | cap | sph)))
+        self._rbound = col(self._rbound)
+        # per obstacle (the line first, its row unused): the boxes' centres and half-sizes
+        self._box_centre = np.array([np.zeros(3)] + [(lo + hi) / 2 for _, lo, hi in self.boxes])
+        self._box_half = np.array([np.zeros(3)] + [(hi - lo) / 2 for _, lo, hi in self.boxes])
 
     # ------------------------------------------------------------------ poses
     def poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,18 +151,22 @@ class ClearanceChecker:
         m, d = self.model, self.data
         qpos = np.atleast_2d(qpos)
         n = len(qpos)
-        pos = np.empty((n, len(self.geoms), 3))
-        mat = np.empty((n, len(self.geoms), 9))
-        bpos, bmat = np.empty((n, 3)), np.empty((n, 9))
+        # the whole arrays are copied per configuration and the geoms picked once after the loop (the same numbers)
+        gpos, gmat = np.empty((n, m.ngeom, 3)), np.empty((n, m.ngeom, 9))
+        bpos, bmat = np.empty((n, m.nbody, 3)), np.empty((n, m.nbody, 9))
+        dq, d_gpos, d_gmat, d_bpos, d_bmat = d.qpos, d.geom_xpos, d.geom_xmat, d.xpos, d.xmat
+        kinematics = mujoco.mj_kinematics
         for k in range(n):
-            d.qpos[:] = qpos[k]
-            mujoco.mj_kinematics(m, d)
-            pos[k] = d.geom_xpos[self.geoms]
-            mat[k] = d.geom_xmat[self.geoms]
-            bpos[k] = d.xpos[self._detached_body]
-            bmat[k] = d.xmat[self._detached_body]
-        mat = mat.reshape(n, -1, 3, 3)
-        R = bmat.reshape(n, 3, 3)
+            dq[:] = qpos[k]
+            kinematics(m, d)
+            gpos[k] = d_gpos
+            gmat[k] = d_gmat
+            bpos[k] = d_bpos
+            bmat[k] = d_bmat
+        pos = gpos[:, self.geoms]
+        mat = gmat[:, self.geoms].reshape(n, -1, 3, 3)
+        bpos = bpos[:, self._detached_body]
+        R = bmat[:, self._detached_body].reshape(n, 3, 3)
         phi = np.arctan2(-R[:, 0, 2], R[:, 0, 0])
         c, s = np.cos(phi), np.sin(phi)
         Ry = np.zeros((n, 3, 3))
@@ -166,6 +185,37 @@ class ClearanceChecker:
         for k, (_, lo, hi) in enumerate(self.boxes):
             out[..., 1 + k] = np.linalg.norm(np.maximum(0.0, np.maximum(lo - pos, pos - hi)), axis=-1) - rb
         return out
+
+    def _support(self, a: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """(M, D): the support (the half-width of the projection) of robot geoms ``g`` (M,) along D unit directions,
+        from ``a`` (M, D, 3): |direction . the geom's local axis i|. Boxes, capsules, cylinders and spheres by their
+        sizes; any other type by its bounding sphere."""
+        hbox, hl, rcap, rcyl, other = (v[g] for v in self._shape)
+        a2 = a[..., 2]
+        out = (a * hbox[:, None, :]).sum(axis=-1) + a2 * hl + rcap + rcyl * np.sqrt(np.maximum(0.0, 1.0 - a2 * a2))
+        return np.where(other, self._rbound[g], np.minimum(out, self._rbound[g]))
+
+    def tight_bounds(self, pos: np.ndarray, mat: np.ndarray, g: np.ndarray, o: np.ndarray, lb: np.ndarray) -> np.ndarray:
+        """Lower bounds at least as tight as :meth:`lower_bounds`' ``lb`` (M,) of M pairs: robot geom ``g`` at
+        (``pos`` (M, 3), ``mat`` (M, 3, 3)) against obstacle ``o``. Separating-axis gaps less :data:`BOUND_MARGIN_M`
+        (a convex shape's distance from another is at least their gap along any axis). Against the line: along the
+        direction from the line's axis to the geom's centre. Against a box: the geom's axis-aligned box against it (the
+        Euclidean length of their separation) and, for a box geom, along its own axes. Used only where it says the
+        shapes are apart: in contact the distance query's depth (a primitive collider's deepest contact) may exceed
+        the least translation that separates them, which the gaps bound."""
+        rho = np.hypot(pos[:, 0], pos[:, 1])
+        r = np.where(rho > 1e-9, rho, 1.0)
+        radial = np.abs((pos[:, 0] / r)[:, None] * mat[:, 0, :] + (pos[:, 1] / r)[:, None] * mat[:, 1, :])
+        line = np.where(rho > 1e-9, rho - self.line_radius - self._support(radial[:, None, :], g)[:, 0], -np.inf)
+        A = np.abs(mat)  # A[m, j, i] = |world axis j . local axis i|
+        c, e = self._box_centre[o], self._box_half[o]
+        d = pos - c
+        gap = np.abs(d) - e - self._support(A, g)  # the geom's axis-aligned box against the obstacle box
+        box = np.where(np.any(gap > 0, axis=-1), np.sqrt((np.maximum(gap, 0.0) ** 2).sum(axis=-1)), gap.max(axis=-1))
+        own = np.abs((d[:, None, :] @ mat)[:, 0, :]) - self._shape[0][g] - (e[:, None, :] @ A)[:, 0, :]  # a box geom's own axes
+        box = np.where(self._is_box[g], np.maximum(box, own.max(axis=-1)), box)
+        tight = np.where(o == 0, line, box) - BOUND_MARGIN_M
+        return np.where((tight > 0.0) & (tight > lb), tight, lb)
 
     def _distance(self, pos, mat, g: int, o: int, cap: float) -> float:
         """Signed distance of robot geom index ``g`` at pose (pos, mat) to obstacle index ``o`` (capped at ``cap``)."""
@@ -208,12 +258,29 @@ class ClearanceChecker:
 
     def _minimum(self, lb: np.ndarray, pos, mat, t) -> Clearance:
         """The smallest distance of the pairs whose lower bound is finite, measuring nearest bound first and
-        stopping where the bound exceeds the best distance found."""
-        best, where = math.inf, None
-        for idx in np.argsort(lb, axis=None):
-            k, g, o = np.unravel_index(idx, lb.shape)
-            if lb[k, g, o] >= best:
+        stopping where the bound exceeds the best distance found. A pair whose :meth:`tight_bounds` is not below the
+        best distance found so far is passed over: it could not have become the best, so the pairs measured, their
+        order, their caps and the result are the same as without that test, with fewer distance queries."""
+        order = np.argsort(lb, axis=None)
+        bounds = lb.ravel()[order]
+        n_g, n_o = lb.shape[1], lb.shape[2]
+        unravel = lambda idx: (idx // (n_g * n_o), (idx // n_o) % n_g, idx % n_o)  # noqa: E731
+        if not bounds[0] < math.inf:  # nothing to measure (a masked pair is never measured)
+            return Clearance(None)
+        k, g, o = unravel(int(order[0]))
+        first = self._distance(pos[k, g], mat[k, g], g, o, FAR_M)
+        best, where = (first, (k, g, o)) if first < math.inf else (math.inf, None)
+        # only the pairs whose bound lies below the first distance can be measured after it
+        n = int(np.searchsorted(bounds, best, side="left"))
+        rest = order[1:max(n, 1)]
+        ks, gs, os_ = unravel(rest)
+        tight = self.tight_bounds(pos[ks, gs], mat[ks, gs], gs, os_, bounds[1:max(n, 1)])
+        for idx, b, b_tight in zip(rest.tolist(), bounds[1:max(n, 1)].tolist(), tight.tolist()):
+            if b >= best:
                 break
+            if b_tight >= best:
+                continue
+            k, g, o = unravel(idx)
             dist = self._distance(pos[k, g], mat[k, g], g, o, min(best, FAR_M))
             if dist < best:
                 best, where = dist, (k, g, o)

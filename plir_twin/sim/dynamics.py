@@ -189,31 +189,38 @@ class IDModel:
         m, d = self.model, self.data
         n = len(q)
         theta0 = np.empty(n)
-        tau_dyn = np.empty((n, 4))
-        tau_sta = np.empty((n, 4))
-        parts = np.zeros((n, 6, 3))  # the attached gripper's centre is the origin of the line frame
+        # every sample's whole output arrays are copied as they are and sliced once after the loop (the same numbers
+        # as slicing per sample, with less work per sample: this loop is the ID model's cost)
+        frc_inv = np.empty((n, m.nv))
+        frc_grav = np.empty((n, m.nv))
+        anchor = np.empty((n, m.njnt, 3))
+        site_pos = np.empty((n, m.nsite, 3))
         qpos = np.column_stack([np.zeros(n), q])
         qvel = np.column_stack([np.zeros(n), qd])
         qacc = np.column_stack([np.zeros(n), qdd])
         mass = m.body_mass
         total = mass.sum()
-        site = self._site
         dq, dv, da, xipos = d.qpos, d.qvel, d.qacc, d.xipos
+        d_inv, d_grav, d_anchor, d_site = d.qfrc_inverse, d.qfrc_gravcomp, d.xanchor, d.site_xpos
+        kinematics, inverse, atan2 = mujoco.mj_kinematics, mujoco.mj_inverse, math.atan2
         for i in range(n):
             # eq. 2.1: theta0 brings the centre of mass (computed at theta0 = 0) under the line
             dq[:] = qpos[i]
-            mujoco.mj_kinematics(m, d)
-            xc, yc, _ = (mass @ xipos) / total
-            th0 = math.atan2(yc, -xc)
-            theta0[i] = th0
+            kinematics(m, d)
+            com = (mass @ xipos) / total
+            theta0[i] = th0 = atan2(com[1], -com[0])
             dq[0] = th0
             dv[:] = qvel[i]
             da[:] = qacc[i]
-            mujoco.mj_inverse(m, d)
-            tau_dyn[i] = d.qfrc_inverse[1:]
-            tau_sta[i] = d.qfrc_gravcomp[1:]
-            parts[i, 1:5] = d.xanchor[1:5]
-            parts[i, 5] = d.site_xpos[site]
+            inverse(m, d)
+            frc_inv[i] = d_inv
+            frc_grav[i] = d_grav
+            anchor[i] = d_anchor
+            site_pos[i] = d_site
+        parts = np.zeros((n, 6, 3))  # the attached gripper's centre is the origin of the line frame
+        parts[:, 1:5] = anchor[:, 1:5]
+        parts[:, 5] = site_pos[:, self._site]
+        tau_dyn, tau_sta = np.ascontiguousarray(frc_inv[:, 1:]), np.ascontiguousarray(frc_grav[:, 1:])
         return {"theta0": theta0, "tau_static": tau_sta, "tau_dynamic": tau_dyn, "parts": parts}
 
     def evaluate(self, spline) -> dict:
