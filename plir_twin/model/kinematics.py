@@ -152,8 +152,9 @@ class Kinematics:
         return d.site_xpos[self._site].copy(), J
 
     # ------------------------------------------------------------------ IK
-    def _below_line(self, q: np.ndarray) -> bool:
-        f = self.forward(self.full(q))
+    def _below_line(self, theta: np.ndarray) -> bool:
+        """Whether the core and both arms' joints are below the line at the full ``theta``."""
+        f = self.forward(theta)
         return all(f[k][0] < 0.0 for k in ("theta2", "theta3", "theta4"))
 
     def _seeds(self, start: np.ndarray | None) -> list[np.ndarray]:
@@ -198,8 +199,8 @@ class Kinematics:
                 if err < best[0]:
                     best = (err, q)
                 if err < tolerance_m:
-                    if self._below_line(q):
-                        theta = self.full(q)
+                    theta = self.full(q)
+                    if self._below_line(theta):
                         return IKResult(t, theta, s, err, it, seed_index, self.joints)
                     break
                 if it == max_iterations:

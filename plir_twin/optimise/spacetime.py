@@ -44,7 +44,9 @@ the result sits on while the cost still falls towards it (one probe 1% of the sp
 from __future__ import annotations
 
 import math
+import os
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import cma  # imported here, not per call: it imports matplotlib.pyplot (about a second)
@@ -58,7 +60,7 @@ from plir_twin.plan.graph import BOUNDS, Workspace
 from plir_twin.progress import Progress, task
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
-from plir_twin.sim.evaluator import Evaluator, cost, evaluator
+from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator, cost, evaluator
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
 
@@ -172,10 +174,39 @@ def check_clearance_reachable(scenario: Scenario, params: Params, required_m: fl
                                 f"the {part} is {dist * 1000:.1f} mm from the {obstacle}")
 
 
-class Batch:
-    """The cost of normalised points, a generation at a time (cached: a point is evaluated once)."""
+#: The batch a forked worker process computes points of (set in the parent just before the fork, :meth:`Batch.parallel`).
+_FORKED: "Batch | None" = None
 
-    def __init__(self, sp: Space, model: Evaluator, constraint: Constraint):
+
+def _forked_points(keys) -> list:
+    """In a worker process: ``(key, (status, point))`` of each key (:meth:`Batch.compute`)."""
+    return [(k, _FORKED.compute(k) if _FORKED is not None else ("failed", None)) for k in keys]
+
+
+def _forked_points_here(batch: "Batch", keys) -> list:
+    """This process's share of a prefetch: as :func:`_forked_points`."""
+    return [(k, batch.compute(k)) for k in keys]
+
+
+def default_workers(model: Evaluator) -> int:
+    """Processes that compute a generation's points: one per available core for the ID model itself (its points are
+    computed one by one in Python; the closed loop already steps a generation in ``mujoco.batch``'s threads, and an
+    evaluator of another type, a subclass included, keeps its own ``evaluate_batch``), else 1."""
+    if type(model) is not IDModelEvaluator:
+        return 1
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+class Batch:
+    """The cost of normalised points, a generation at a time (cached: a point is evaluated once).
+
+    With ``workers`` > 1 (the ID model, :func:`default_workers`), :meth:`prefetch` computes a generation's new points
+    in forked worker processes (and this one) before the search looks at them, each point exactly as
+    :meth:`evaluate` computes it (IK, command, :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate`, the clearance
+    constraint): a pure function of the point, so the results, their order and the evaluation count are the same
+    with any number of workers; only the wall time changes."""
+
+    def __init__(self, sp: Space, model: Evaluator, constraint: Constraint, workers: int = 1):
         self.space, self.model, self.constraint = sp, model, constraint
         self.params = model.params
         self.kin = id_model(self.params, sp.scenario.gripper).kin
@@ -184,6 +215,9 @@ class Batch:
         self.commands: dict[tuple, object] = {}
         self.order: list[Point] = []
         self.last: list = []  # the normalised points of the last evaluate() call
+        self.workers = max(1, int(workers))
+        self.ready: dict[tuple, Point | None] = {}  # prefetched points (None: IK cannot reach), not yet taken by evaluate()
+        self._pool = None
 
     def key(self, u) -> tuple:
         return tuple(np.round(np.clip(np.asarray(u, float), 0.0, 1.0), 12))
@@ -193,39 +227,109 @@ class Batch:
         k = self.key(u)
         if k in self.cache:
             return self.cache[k] is not None
+        if k in self.ready:
+            if self.ready[k] is None:
+                del self.ready[k]
+                self.cache[k] = self.commands[k] = None
+                return False
+            return True
         return self._command(k) is not None
 
-    def _command(self, k):
-        """The command of the normalised point ``k`` (cached), None where IK cannot reach a waypoint. Each intermediate
+    def _build(self, k):
+        """The command of the normalised point ``k``, None where IK cannot reach a waypoint. Each intermediate
         waypoint's IK starts from the start's solution there (the same branch); the ends keep the start's angles."""
-        if k in self.commands:
-            return self.commands[k]
         w, r = self.space.decode(k)
         q = self.q_start.copy()
         try:
             for i in range(1, len(w) - 1):
                 q[i] = self.kin.ik(w[i], start=self.q_start[i]).q
         except ReachabilityError:
-            self.cache[k] = self.commands[k] = None
             return None
         sc = replace(self.space.scenario, waypoints=w, interval_times=tuple(map(float, r)))
-        self.commands[k] = c = command_at(sc, r, self.params, q)
+        return command_at(sc, r, self.params, q)
+
+    def _command(self, k):
+        """:meth:`_build`, cached (an unreachable point is cached as None)."""
+        if k in self.commands:
+            return self.commands[k]
+        self.commands[k] = c = self._build(k)
+        if c is None:
+            self.cache[k] = None
         return c
+
+    def compute(self, k) -> tuple[str, Point | None]:
+        """``("ok", point)``, ``("unreachable", None)`` or ``("failed", None)`` (it raised: :meth:`evaluate` computes
+        it again and raises, or handles it, where it would have) of the normalised point ``k``, from nothing: no cache
+        read or written."""
+        try:
+            c = self._build(k)
+            return ("unreachable", None) if c is None else ("ok", self._point(k, self.model.evaluate(c)))
+        except Exception:  # noqa: BLE001 - recomputed where the search needs it
+            return ("failed", None)
+
+    def prefetch(self, us) -> None:
+        """Compute the new points of ``us`` across the worker processes and this one (see the class docstring)."""
+        if self._pool is None:
+            return
+        new = [k for k in dict.fromkeys(self.key(u) for u in us) if k not in self.cache and k not in self.ready and k not in self.commands]
+        n = min(self.workers, len(new))
+        if n < 2:
+            return
+        parts = [new[i::n] for i in range(n)]
+        jobs = [self._pool.apply_async(_forked_points, (part,)) for part in parts[1:]]
+        done = _forked_points_here(self, parts[0])
+        for job in jobs:
+            done += job.get()
+        for k, (status, p) in done:
+            if status != "failed":
+                self.ready[k] = p
+
+    @contextmanager
+    def parallel(self):
+        """The worker processes of :meth:`prefetch`, forked from this one (which holds the models and caches) for the
+        duration of the block; none with one worker."""
+        global _FORKED
+        if self.workers < 2:
+            yield self
+            return
+        import multiprocessing
+
+        _FORKED = self
+        try:
+            pool = multiprocessing.get_context("fork").Pool(self.workers - 1)
+        finally:
+            _FORKED = None  # the children have their copy
+        self._pool = pool
+        try:
+            yield self
+        finally:
+            self._pool = None
+            pool.terminate()
+            pool.join()
 
     def evaluate(self, us) -> list[Point | None]:
         """Points of the normalised ``us``, new ones in one batch; None where IK cannot reach a waypoint."""
         keys = [self.key(u) for u in us]
         self.last = list(keys)
-        todo, commands = [], []
+        todo, commands, ready = [], [], {}
         for k in dict.fromkeys(keys):
             if k in self.cache:
+                continue
+            if k in self.ready:
+                p = self.ready.pop(k)
+                if p is None:
+                    self.cache[k] = self.commands[k] = None
+                else:
+                    todo.append(k)
+                    ready[k] = p
                 continue
             c = self._command(k)
             if c is not None:
                 commands.append(c)
                 todo.append(k)
-        for k, rec in zip(todo, self._records(commands)):
-            self.cache[k] = p = self._point(k, rec)
+        records = iter(self._records(commands))
+        for k in todo:
+            self.cache[k] = p = ready[k] if k in ready else self._point(k, next(records))
             self.order.append(p)
             self.commands.pop(k, None)
         return [self.cache[k] for k in keys]
@@ -365,6 +469,7 @@ def _cma(batch: Batch, u0, seed: int, population: int, sigma0: float, max_genera
     worst = batch.evaluate([u0])[0].cost_C
     while not es.stop():
         us = es.ask()
+        batch.prefetch(us)
         for i, u in enumerate(us):  # redraw the candidates IK cannot reach
             for _ in range(REDRAWS):
                 if batch.reachable(u):
@@ -389,6 +494,7 @@ def _de(batch: Batch, u0, seed: int, population: int, max_generations: int, prog
 
     def f(U):
         us = [np.asarray(u) for u in np.atleast_2d(U.T)]
+        batch.prefetch(us)
         return np.array(_costs(batch, us, worst))
 
     def callback(intermediate_result):
@@ -415,10 +521,13 @@ def _settle(batch: Batch, sp: Space) -> tuple[Point, list[str]]:
         return out
 
     best = best_point(batch.order)
-    batch.evaluate([u for _, _, u in probes(best)])
+    first = [u for _, _, u in probes(best)]
+    batch.prefetch(first)
+    batch.evaluate(first)
     best = best_point(batch.order)
     pushed = []
     found = probes(best)
+    batch.prefetch([u for _, _, u in found])
     for (i, inward, _), q in zip(found, batch.evaluate([u for _, _, u in found])):
         if q is None or q.cost_C > best.cost_C:
             bound = sp.lo[i] if inward > 0 else sp.hi[i]
@@ -435,10 +544,11 @@ def default_population(dim: int) -> int:
 def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params | None = None, options: Options | None = None, *,
              seed: int = 0, population: int | None = None, max_generations: int = MAX_GENERATIONS, box_m: float = BOX_M,
              start_times=None, sigma0: float = SIGMA0, search: str = "cma", stall_generations: int = STALL_GENERATIONS,
-             progress: Progress | None = None) -> SpacetimeResult:
+             progress: Progress | None = None, workers: int | None = None) -> SpacetimeResult:
     """Minimise J^P over the intermediate waypoints and the interval times with the clearance constraint (module
     docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result);
-    ``stall_generations``: the stagnation window that counts as converged."""
+    ``stall_generations``: the stagnation window that counts as converged; ``workers``: processes computing a
+    generation's points (default :func:`default_workers`; the result is the same with any number)."""
     t0 = time.perf_counter()
     if search not in SEARCHES:
         raise ScenarioError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
@@ -453,16 +563,18 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
         raise ScenarioError(f"max_generations must be >= 1, got {max_generations}")
     constraint = Constraint(scenario, ev)
     check_clearance_reachable(scenario, ev.params, constraint.required_m)
-    batch = Batch(sp, ev, constraint)
+    if workers is not None and workers < 1:
+        raise ScenarioError(f"workers must be >= 1, got {workers}")
+    batch = Batch(sp, ev, constraint, default_workers(ev) if workers is None else workers)
     baseline_cmd = solve(scenario, ev.params).command
     start, start_note = _start(batch, sp, scenario, baseline_cmd.interval_times_s, start_times)
-    with task(progress, max_generations, f"spacetime ({search}, population {pop})") as bar:
+    with batch.parallel(), task(progress, max_generations, f"spacetime ({search}, population {pop})") as bar:
         if search == "cma":
             history, converged, message = _cma(batch, np.array(start.x), seed, pop, sigma0, max_generations, bar, stall_generations)
         else:
             history, converged, message = _de(batch, np.array(start.x), seed, pop, max_generations, bar, stall_generations)
             pop = max(1, math.ceil(pop / sp.dim)) * sp.dim  # scipy's population: a multiple of the dimension
-    best, pushed = _settle(batch, sp)
+        best, pushed = _settle(batch, sp)
     success, reason = guard(start, best, start_note=start_note, pushed=pushed, converged=converged, search_note=message)
     baseline = ev.evaluate(baseline_cmd)
     trace = [{"x": sp.physical(p.x), "cost_C": p.cost_C, "charge_C": p.record.charge_C, "feasible": p.feasible}

@@ -203,19 +203,30 @@ class ClearanceChecker:
         Euclidean length of their separation) and, for a box geom, along its own axes. Used only where it says the
         shapes are apart: in contact the distance query's depth (a primitive collider's deepest contact) may exceed
         the least translation that separates them, which the gaps bound."""
+        raw = np.empty(len(o))
+        on_line = o == 0
+        for sel, bound in ((on_line, self._line_gaps), (~on_line, self._box_gaps)):
+            if sel.any():
+                raw[sel] = bound(pos[sel], mat[sel], g[sel], o[sel])
+        tight = raw - BOUND_MARGIN_M
+        return np.where((tight > 0.0) & (tight > lb), tight, lb)
+
+    def _line_gaps(self, pos, mat, g, o) -> np.ndarray:
+        """Gaps from the line along the direction from its axis to each geom's centre (-inf on the axis)."""
         rho = np.hypot(pos[:, 0], pos[:, 1])
         r = np.where(rho > 1e-9, rho, 1.0)
         radial = np.abs((pos[:, 0] / r)[:, None] * mat[:, 0, :] + (pos[:, 1] / r)[:, None] * mat[:, 1, :])
-        line = np.where(rho > 1e-9, rho - self.line_radius - self._support(radial[:, None, :], g)[:, 0], -np.inf)
+        return np.where(rho > 1e-9, rho - self.line_radius - self._support(radial[:, None, :], g)[:, 0], -np.inf)
+
+    def _box_gaps(self, pos, mat, g, o) -> np.ndarray:
+        """Gaps from boxes ``o``: each geom's axis-aligned box against the box, and a box geom's own axes."""
         A = np.abs(mat)  # A[m, j, i] = |world axis j . local axis i|
         c, e = self._box_centre[o], self._box_half[o]
         d = pos - c
-        gap = np.abs(d) - e - self._support(A, g)  # the geom's axis-aligned box against the obstacle box
+        gap = np.abs(d) - e - self._support(A, g)
         box = np.where(np.any(gap > 0, axis=-1), np.sqrt((np.maximum(gap, 0.0) ** 2).sum(axis=-1)), gap.max(axis=-1))
-        own = np.abs((d[:, None, :] @ mat)[:, 0, :]) - self._shape[0][g] - (e[:, None, :] @ A)[:, 0, :]  # a box geom's own axes
-        box = np.where(self._is_box[g], np.maximum(box, own.max(axis=-1)), box)
-        tight = np.where(o == 0, line, box) - BOUND_MARGIN_M
-        return np.where((tight > 0.0) & (tight > lb), tight, lb)
+        own = np.abs((d[:, None, :] @ mat)[:, 0, :]) - self._shape[0][g] - (e[:, None, :] @ A)[:, 0, :]
+        return np.where(self._is_box[g], np.maximum(box, own.max(axis=-1)), box)
 
     def _distance(self, pos, mat, g: int, o: int, cap: float) -> float:
         """Signed distance of robot geom index ``g`` at pose (pos, mat) to obstacle index ``o`` (capped at ``cap``)."""
