@@ -162,6 +162,10 @@ def test_bench_json(plir):
     b = json.loads(out)
     for key in ("rollout_overhead", "batch_speedup", "id_speedup", "id_overhead", "cores"):
         assert key in b and b[key] > 0
+    st = b["spacetime"]  # Section 4.3.3's online test of spacetime on the clamp: eq. 4.5 at I_C = 0.75 A
+    assert st["evaluations"] > 100 and st["cost_C"] < st["start_cost_C"] and st["workers"] >= 1
+    assert st["computing_charge_C"] == pytest.approx(0.75 * (st["ito_wall_s"] + st["spacetime_wall_s"]))
+    assert st["saved_from_start_C"] == pytest.approx(st["start_cost_C"] - st["cost_C"])
 
 
 def test_optimise_json(plir):

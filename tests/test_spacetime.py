@@ -77,6 +77,31 @@ def test_each_generation_is_one_batch():
     assert sum(ev.batches) == res.evaluations == res.history[-1].evaluations + sum(ev.batches[i + 4:])
 
 
+def test_a_generation_computed_in_two_worker_processes_gives_the_same_result(monkeypatch):
+    """Batch.prefetch: the same points, in the same order, with the same costs, clearances and records as in one
+    process; the parent computes only its share; the default is one process for every evaluator but the ID model's
+    own, and there the idle cores (none idle: one process)."""
+    kw = {"seed": 1, "population": 6, "max_generations": 4, "start_times": [0.7, 0.6, 0.5]}
+    one = spacetime.optimise(CLAMP, "id", workers=1, **kw)
+    computed = []
+    here = spacetime.Batch.compute
+    monkeypatch.setattr(spacetime.Batch, "compute", lambda self, k: computed.append(k) or here(self, k))
+    two = spacetime.optimise(CLAMP, "id", workers=2, **kw)
+    assert one.trace == two.trace and one.x == two.x and one.evaluations == two.evaluations
+    assert [g.__dict__ for g in one.history] == [g.__dict__ for g in two.history]
+    assert one.best.clearance_json() == two.best.clearance_json() and one.reason == two.reason
+    for name in ("theta", "tau_dynamic", "current", "parts"):
+        assert np.array_equal(getattr(one.record, name), getattr(two.record, name))
+    assert 0 < len(computed) < two.evaluations - 2  # the other half in the worker process
+    with pytest.raises(ScenarioError, match="workers must be >= 1"):
+        spacetime.optimise(CLAMP, "id", workers=0, **kw)
+    assert spacetime.default_workers(CountingID()) == 1 and spacetime.default_workers(spacetime.evaluator("full")) == 1
+    monkeypatch.setattr(spacetime.os, "getloadavg", lambda: (64.0, 64.0, 64.0))
+    assert spacetime.default_workers(IDModelEvaluator()) == 1
+    monkeypatch.setattr(spacetime.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert spacetime.default_workers(IDModelEvaluator()) == len(spacetime.os.sched_getaffinity(0))
+
+
 def test_the_clamp_on_the_id_model_keeps_the_clearance_itos_given_waypoints_cannot():
     """clamp.toml's waypoints hit the clamp at every interval time (guarded ITO is unsuccessful); moving them clears it."""
     ito, st = spacetime.after_ito(CLAMP, "id", seed=0, max_generations=15)

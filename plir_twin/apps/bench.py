@@ -8,6 +8,10 @@
     (the dissertation's figure of merit: about 100 between its ID and Simulink models).
 (d) ``id_overhead``: one ID-model evaluation / bare ``mj_inverse`` over the same samples.
 Planning: the median plan time of Lazy Theta* and A* round Section 6.1's clamp on the 1 cm graph.
+(e) ``spacetime``: ``plir optimise experiments/scenarios/clamp.toml --method spacetime --model id`` as the command line
+    runs it (guarded ITO, then spacetime from its result; default settings and workers), one run: its wall times and
+    Section 4.3.3's online-vs-offline test, the computing charge I_C x the optimisation's wall time (eq. 4.5) against the
+    charge it saves, from spacetime's start (ITO's result, J^P) and from the time-scaled baseline (J).
 
 Each figure is the best of a few repeats (the machines are shared and noisy). Not a test.
 """
@@ -38,6 +42,34 @@ def _best(fn, repeats: int) -> float:
         fn()
         best = min(best, time.perf_counter() - t)
     return best
+
+
+def spacetime_online(params: Params | None = None) -> dict:
+    """(e): spacetime on the ID model round the clamp, one run, and Section 4.3.3's online test (module docstring)."""
+    from plir_twin.optimise.spacetime import after_ito, default_workers
+    from plir_twin.resources import scenario_label, scenario_path
+    from plir_twin.scenario import load
+    from plir_twin.sim.evaluator import evaluator
+
+    p = params if params is not None else Params()
+    ev = evaluator("id", p)
+    workers = default_workers(ev)
+    load_avg = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    ito, st = after_ito(load(scenario_path("clamp.toml")), ev)
+    i_c = p["battery.component_current"]
+    wall = ito.wall_s + st.wall_s
+    saved_start = st.start.cost_C - st.cost_C
+    saved_baseline = st.baseline_charge_C - st.record.charge_C
+    computing = i_c * wall  # eq. 4.5
+    return {
+        "scenario": scenario_label("clamp.toml"), "workers": workers, "load_average": load_avg,
+        "ito_wall_s": ito.wall_s, "spacetime_wall_s": st.wall_s, "wall_s": wall, "evaluations": st.evaluations,
+        "generations": st.generations, "start_cost_C": st.start.cost_C, "cost_C": st.cost_C, "charge_C": st.record.charge_C,
+        "baseline_charge_C": st.baseline_charge_C, "success": st.success, "component_current_A": i_c,
+        "computing_charge_C": computing, "saved_from_start_C": saved_start, "saved_from_baseline_C": saved_baseline,
+        "computing_share_of_saving_from_start": computing / saved_start if saved_start > 0 else None,
+        "computing_share_of_saving_from_baseline": computing / saved_baseline if saved_baseline > 0 else None,
+    }
 
 
 def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> dict:
@@ -116,6 +148,7 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
         "plan_lazy_theta_star_expansions": lt_runs[0].expansions,
         "plan_astar_median_s": float(np.median([r.plan_s for r in a_runs])),
         "plan_astar_expansions": a_runs[0].expansions,
+        "spacetime": spacetime_online(params),
     }
 
 
@@ -133,5 +166,16 @@ def format_report(r: dict) -> str:
             f"  planning (clamp, 1 cm graph): Lazy Theta* median {r['plan_lazy_theta_star_median_s'] * 1e3:.0f} ms, "
             f"{r['plan_lazy_theta_star_expansions']} expansions; "
             f"A* median {r['plan_astar_median_s'] * 1e3:.0f} ms, {r['plan_astar_expansions']} expansions; graph {r['plan_graph_s'] * 1e3:.0f} ms",
+            _spacetime_line(r["spacetime"]),
         ]
     )
+
+
+def _spacetime_line(s: dict) -> str:
+    share = lambda v: "n/a" if v is None else f"{v:.0%}"  # noqa: E731
+    return (f"  (e) spacetime, clamp, ID model: {s['spacetime_wall_s']:.2f} s (+ ITO {s['ito_wall_s']:.2f} s) on {s['workers']} "
+            f"process(es), {s['evaluations']} evaluations; J^P {s['start_cost_C']:.2f} -> {s['cost_C']:.2f} C (baseline J "
+            f"{s['baseline_charge_C']:.2f} C); online test (Section 4.3.3): {s['component_current_A']:g} A x {s['wall_s']:.2f} s = "
+            f"{s['computing_charge_C']:.2f} C, {share(s['computing_share_of_saving_from_start'])} of the {s['saved_from_start_C']:.2f} C "
+            f"saved from the start, {share(s['computing_share_of_saving_from_baseline'])} of the {s['saved_from_baseline_C']:.2f} C "
+            f"saved from the baseline")

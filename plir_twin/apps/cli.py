@@ -378,7 +378,7 @@ def _spacetime(args, scenario):
     from plir_twin.optimise import spacetime
 
     kw = {"seed": args.seed, "population": args.population, "max_generations": args.generations, "box_m": args.box,
-          "progress": _bar(quiet=args.json)}
+          "workers": args.workers, "progress": _bar(quiet=args.json)}
     if args.start == "ito":
         return spacetime.after_ito(scenario, args.model, _params(args), **kw)[1]
     return spacetime.optimise(scenario, args.model, _params(args), **kw)
@@ -827,6 +827,8 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     st.add_argument("--box", type=_positive, default=0.05, metavar="M", help="+- box round each intermediate waypoint per axis (default 0.05 m)")
     st.add_argument("--start", choices=("ito", "scenario"), default="ito",
                     help="start from guarded ITO's result (default) or the scenario's waypoints and times")
+    st.add_argument("--workers", type=_count, metavar="N", help="processes computing a generation's points on the ID model "
+                    "(default: the idle cores; the result is the same with any number)")
     opt.add_argument("--json", action="store_true", help="machine-readable output")
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here (also when unsuccessful)")
     opt.add_argument("--robust", type=int, metavar="N", help="ITO on the mean (or --robust-quantile) of J^P over N fixed perturbed twins "

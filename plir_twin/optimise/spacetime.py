@@ -28,8 +28,9 @@ The search is CMA-ES (the ``cma`` package, Hansen) on the variables normalised t
 ``BoundTransform`` (solutions inside the bounds without clipping the distribution), population ``population``
 (default cma's 4 + 3 ln d; at least :data:`MIN_POPULATION`), the initial step ``sigma0`` of the normalised span. A
 whole generation is evaluated in one :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate_batch` call (one
-``mujoco.batch`` on the closed loop). ``search="de"`` runs scipy's ``differential_evolution`` (``vectorized=True``,
-one batch per generation as well) instead, for comparison. The random draws come from
+``mujoco.batch`` on the closed loop); on the ID model its points are computed in ``workers`` forked processes
+(:class:`Batch`, :func:`default_workers`: the idle cores), each exactly as one process computes it. ``search="de"``
+runs scipy's ``differential_evolution`` (``vectorized=True``, one batch per generation as well) instead, for comparison. The random draws come from
 ``numpy.random.default_rng(seed)`` only: the same seed gives the same result.
 
 Stopping: cma's own tolerances, or stagnation (the best feasible cost fell by less than :data:`STALL_TOL` of itself
@@ -189,12 +190,20 @@ def _forked_points_here(batch: "Batch", keys) -> list:
 
 
 def default_workers(model: Evaluator) -> int:
-    """Processes that compute a generation's points: one per available core for the ID model itself (its points are
-    computed one by one in Python; the closed loop already steps a generation in ``mujoco.batch``'s threads, and an
-    evaluator of another type, a subclass included, keeps its own ``evaluate_batch``), else 1."""
+    """Processes that compute a generation's points. For the ID model itself (its points are computed one by one in
+    Python): the cores not already busy, as ``make -l`` judges it (the available cores less the one-minute load
+    average, rounded; at least 1): on two idle cores a generation is computed in two processes, on a loaded machine
+    in this one, where a second process would only queue for a core (measured on the shared 2-core machine: 3.6 s
+    against 2.2 s at a load of 3). The closed loop already steps a generation in ``mujoco.batch``'s threads, and an
+    evaluator of another type, a subclass included, keeps its own ``evaluate_batch``: 1."""
     if type(model) is not IDModelEvaluator:
         return 1
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # not available here: assume the machine is busy
+        return 1
+    return max(1, min(cores, int(cores - load + 0.5)))
 
 
 class Batch:

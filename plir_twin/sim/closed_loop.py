@@ -211,16 +211,25 @@ class _SingleBackend:
         self.qvel = self.data.qvel[None, :]
         self.act = self.data.act[None, :]
         self._ctrl = self.data.ctrl
+        self._ctrl_row = self.data.ctrl[None, :]
         self._warn = [self.data.warning[int(k)] for k in _BAD_IDS]
+        numbers = self.data.warning.number  # a live view of every warning's counter
+        self._numbers = numbers if len(numbers) == len(_BAD_IDS) and set(_BAD_IDS.tolist()) == set(range(len(numbers))) else None
 
     def set_ctrl(self, u):
         self._ctrl[:] = u[0]
+
+    def set_ctrl_product(self, u, scale):
+        """The controls ``u * scale``, written in place (the same numbers as ``set_ctrl(u * scale)``)."""
+        np.multiply(u, scale, out=self._ctrl_row)
 
     def step(self, nstep):
         mujoco.mj_step(self.model, self.data, nstep=nstep)
 
     def bad(self) -> bool:
         """Per-frame check: any of MuJoCo's warnings that mean divergence (it resets the state after some)."""
+        if self._numbers is not None:  # every warning MuJoCo has is one of them: one look at the counters
+            return np.count_nonzero(self._numbers) > 0
         return any(w.number for w in self._warn)
 
     def bad_rows(self) -> np.ndarray:
@@ -264,6 +273,9 @@ class _BatchBackend:
 
     def set_ctrl(self, u):
         self._ctrl[:] = u
+
+    def set_ctrl_product(self, u, scale):
+        self._ctrl[:] = u * scale
 
     def step(self, nstep):
         try:
@@ -562,7 +574,7 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
         if override is not None:
             u = np.where(np.isnan(override[k]), u, override[k])
         rec_u[k] = u
-        backend.set_ctrl(u * kphi)
+        backend.set_ctrl_product(u, kphi)
         backend.step(nstep)
         if backend.bad():  # MuJoCo's divergence warnings, after every frame's steps (the states before them first)
             warned = backend.bad_rows() & ~flagged
@@ -589,14 +601,19 @@ def _held_last(u: np.ndarray) -> np.ndarray:
 _BATCH_CACHE: dict = {}
 
 
+#: threads of the record's batched forward passes (:func:`frame_mean_torques`, :func:`mesh_torques`): each state is
+#: computed on its own, so the thread count changes the wall time only; two where the machine has two cores free
+POST_THREADS = min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
 def _cached_batch(model, K: int, fields: tuple[str, ...]):
-    """A cached ``mujoco.batch.Batch`` of K copies of ``model`` (one thread) and its bound ``fields``."""
+    """A cached ``mujoco.batch.Batch`` of K copies of ``model`` (:data:`POST_THREADS` threads) and its bound ``fields``."""
     key = (id(model), K, fields)
     hit = _BATCH_CACHE.get(key)
     if hit is None or hit[0] is not model:
         if len(_BATCH_CACHE) > 32:
             _BATCH_CACHE.clear()
-        b = mjbatch.Batch(model, nsim=K, nthread=1)
+        b = mjbatch.Batch(model, nsim=K, nthread=POST_THREADS)
         hit = (model, b, *(b.bind(f) for f in fields))
         _BATCH_CACHE[key] = hit
     return hit[1:]
@@ -805,6 +822,17 @@ def initial_state(command, params: Params | None = None) -> tuple[mujoco.MjModel
     return model, layout, states[0]
 
 
+_LAYOUT_CACHE: dict = {}
+
+
+def _layout(model, gripper: str) -> Layout:
+    """The (cached) :class:`Layout` of a model: its addresses, read once per model rather than once per rollout."""
+    held = memo(_LAYOUT_CACHE, (id(model), gripper), lambda: (model, Layout(model, gripper)), limit=32)
+    if held[0] is not model:  # another model at a recycled id
+        held = _LAYOUT_CACHE[(id(model), gripper)] = (model, Layout(model, gripper))
+    return held[1]
+
+
 def _prepare(commands, params_list, options):
     commands = [as_command(c) for c in commands]
     gripper = commands[0].gripper
@@ -813,7 +841,7 @@ def _prepare(commands, params_list, options):
     base = params_list[0]
     model = build_model(base, gripper)
     models = [model if p == base else build_model(p, gripper) for p in params_list]
-    layout = Layout(model, gripper)
+    layout = _layout(model, gripper)
     kins = {}
     states = []
     for p, c in zip(params_list, commands):

@@ -75,6 +75,7 @@ class PID:
         self.d1 = (1.0 - 2.0 * self.alpha * self.td / T) / a0
         self.gi = T / self.ti
         self.ilim = self.integrator_limit / self.kp
+        self._neg_ilim = -self.ilim
         self.reset(np.zeros_like(self.kp))
 
     @classmethod
@@ -111,7 +112,7 @@ class PID:
             step = np.where(self.switched_off, 0.0, step)
         integral = self.integral
         integral += step
-        np.maximum(integral, -self.ilim, out=integral)
+        np.maximum(integral, self._neg_ilim, out=integral)
         np.minimum(integral, self.ilim, out=integral)
         u = x + integral
         u *= self.kp
@@ -158,13 +159,17 @@ def draw(seeds: list[int], frames, n_joint: int, angle_std: np.ndarray, current_
     """All random draws of each simulation, from its own Generator in a fixed order.
 
     ``frames`` is each simulation's own frame count (an int for all): a simulation's draws do not
-    depend on the others in its batch, so a batch reproduces sequential rollouts bit for bit.
+    depend on the others in its batch, so a batch reproduces sequential rollouts bit for bit. A simulation
+    without noise and faults (ideal sensors, ``fault_p`` 0) draws nothing: its noise is zero, it drops no packet,
+    and its spikes and dropped joints are never read, whatever was drawn.
     """
     n = len(seeds)
     per = np.broadcast_to(np.asarray(frames, int), (n,))
     K = int(per.max())
     out = Draws(np.zeros((K, n, n_joint)), np.zeros((K, n, n_joint)), np.zeros((K, n), bool), np.zeros((K, n), int), np.zeros((K, n)))
     for i, (seed, f) in enumerate(zip(seeds, per)):
+        if angle_std[i] == 0.0 and current_std[i] == 0.0 and fault_p[i] == 0.0:
+            continue
         rng = np.random.default_rng(seed)
         out.angle_noise[:f, i] = rng.standard_normal((f, n_joint)) * angle_std[i]
         out.current_noise[:f, i] = rng.standard_normal((f, n_joint)) * current_std[i]
