@@ -59,11 +59,16 @@ def test_chapter4_quick(tmp_path):
     # the congruity gap's cause, measured: without Table A.1/A.2's motor friction the closed-loop optimum moves
     # towards the (frictionless) ID model's, and the current spikes that backlash adds go with the rigid gears
     a = m["attribution"]["variants"]
-    assert set(a) == {"twin", "no motor friction", "rigid gears", "neither"}
+    command_limits = "twin, limits checked on the command (Section 5.1.2.5)"
+    assert set(a) == {"twin", "no motor friction", "rigid gears", "neither", command_limits}
     assert a["no motor friction"]["optima_gap_s"][0] < a["twin"]["optima_gap_s"][0] - 0.03
     assert a["no motor friction"]["optimiser_C"] < 0.8 * a["twin"]["optimiser_C"]  # friction is most of the charge
     assert a["rigid gears"]["penalised"]["current"] < a["twin"]["penalised"]["current"]
     assert a["twin"]["boundary_gap_s"]["mean"] is not None  # its grid lies on the ID landscape's points
+    # the dissertation's flow (penalties from the ID model's check of the command, the closed loop's charge): the
+    # boundary is the ID model's and the optimum lies within Section 4.4's 0.15 s of the ID model's
+    assert a[command_limits]["boundary_gap_s"]["mean"] == 0.0
+    assert max(a[command_limits]["optima_gap_s"]) < 0.15 < max(a["twin"]["optima_gap_s"])
     assert "What the congruity gap comes from" in report and f"{a['twin']['optimiser_C']:.2f} C" in report
 
 
