@@ -10,6 +10,8 @@ from plir_twin.apps.cli import main
 from plir_twin.exceptions import ParameterError
 from plir_twin.optimise import distribution as D
 from plir_twin.optimise import ensemble as E
+from plir_twin.optimise import spacetime
+from plir_twin.optimise.guard import Constraint
 from plir_twin.params import Params
 from plir_twin.scenario import Box
 from plir_twin.scenario import load as load_scenario
@@ -230,13 +232,20 @@ def test_robust_cost_is_the_mean_of_the_samples_j_p(holds):
     depth = [-o.clearance_m for o in E.run(c, dist, 3, seed=1, params=p, boxes=[box]).outcomes]  # the same samples, ensemble path
     assert min(depth) > 0.005
     assert hit.charge_penalised_C == pytest.approx(np.mean(jp) + E.CLEARANCE_PENALTY_C * sum(1 + d / 0.01 for d in depth), rel=1e-9)
+    # the clearance is required on every sample: a point whose samples break it is not feasible, whatever the nominal twin does
+    problems = Constraint(load_scenario(SHORT), ev).problems(hit, {})
+    assert problems[-1] == "3 of 3 perturbed twins collide, go unstable or come closer than the clearance"
+    assert "perturbed" not in " ".join(Constraint(load_scenario(SHORT), ev).problems(rec, {}))
 
 
 @pytest.mark.parametrize("args, fragment", [
     (["--method", "ito", "--model", "full", "--robust", "4"], "--robust needs --dist"),
-    (["--method", "tro", "--model", "id", "--robust", "4", "--dist", "models/uncertainty.toml"], "--robust needs --method ito --model full"),
+    (["--method", "tro", "--model", "id", "--robust", "4", "--dist", "models/uncertainty.toml"], "--robust needs --method ito or spacetime with --model full"),
     (["--method", "ito", "--model", "full", "--robust", "1", "--dist", "models/uncertainty.toml"], "--robust"),
     (["--method", "ito", "--model", "id", "--dist", "models/uncertainty.toml"], "go with --robust"),
+    (["--method", "spacetime", "--model", "id", "--robust", "2", "--dist", "models/uncertainty.toml"],
+     "--robust needs --method ito or spacetime with --model full"),
+    (["--method", "spacetime", "--model", "full", "--robust", "2"], "--robust needs --dist"),
 ])
 def test_robust_usage_errors_exit_2(capsys, args, fragment):
     rc, out, err = _cli(capsys, "optimise", SHORT, *args)
@@ -247,3 +256,70 @@ def test_the_shipped_uncertainty_file_reads():
     d = D.read("models/uncertainty.toml")
     assert d.sensors == "lab" and d.faults == 0.01
     assert set(d.varied) == {"front_arm.coulomb_friction", "front_arm.backlash"}
+
+
+class _CountingBatches:
+    """simulate_batch that keeps the size of every batch."""
+
+    def __init__(self, real):
+        self.real, self.sizes = real, []
+
+    def __call__(self, commands, *args, **kwargs):
+        self.sizes.append(len(commands))
+        return self.real(commands, *args, **kwargs)
+
+
+def test_robust_spacetime_steps_a_generation_with_its_samples_in_one_batch_and_costs_their_mean(holds, monkeypatch):
+    """Population 4 x (nominal + 2 samples) = 12 rollouts per generation in one simulate_batch; the optimum's cost is
+    the mean J^P of its two perturbed twins, computed again here one rollout at a time with simulate()."""
+    p = Params().with_overlay(holds)
+    sc = load_scenario(SHORT)
+    dist = D.Distribution(marginals=(D.Marginal("core.static_friction", "uniform", 0.001, 0.1),), source="inline")
+    counting = _CountingBatches(E.simulate_batch)
+    monkeypatch.setattr(E, "simulate_batch", counting)
+    ev = E.RobustEvaluator(dist, 2, seed=1, params=p)
+    res = spacetime.optimise(sc, ev, population=4, max_generations=2, seed=3)
+    assert counting.sizes[0] == 3 and counting.sizes.count(12) == 2  # the start alone, then each generation in one batch
+    assert sum(counting.sizes) == 3 * (res.evaluations + 1)  # every point once (+ the baseline)
+    c = res.record.command
+    jp = [simulate(c, dist.sample(p, 1, i), Options(seed=D.noise_seed(1, i))).charge_penalised_C for i in range(2)]
+    assert res.cost_C == pytest.approx(np.mean(jp), rel=1e-12)  # no obstacle: no clearance penalty
+    assert res.record.extra["robust"]["samples"] == 2 and res.record.charge_C == simulate(c, p).charge_C
+    assert res.cost_C <= res.start.cost_C and res.generations == 2
+    again = spacetime.optimise(sc, E.RobustEvaluator(dist, 2, seed=1, params=p), population=4, max_generations=2, seed=3)
+    assert again.x == res.x and again.cost_C == res.cost_C  # same seeds, same result
+
+
+def test_robust_spacetime_on_the_command_line(capsys, holds):
+    rc, out, err = _cli(capsys, "--params", holds, "optimise", SHORT, "--method", "spacetime", "--model", "full", "--robust", 2,
+                        "--dist", "models/uncertainty.toml", "--population", 4, "--generations", 1, "--start", "scenario", "--json")
+    doc = json.loads(out)
+    o, r = doc["optimiser"], doc["robust"]
+    assert rc == 3 and "did not converge" in o["reason"] and err.count("\n") == 1  # one generation: the budget, honestly
+    assert r["samples"] == 2 and r["seed"] == 0 and r["statistic"] == "mean" and o["cost_C"] == r["charge_penalised_C"]
+    assert o["method"] == "spacetime" and o["generations"] == 1 and o["evaluations"] >= 1 + 4 and o["cost_C"] <= o["start_cost_C"]
+
+
+def test_the_clearance_filter_gives_the_collision_checks_answers(holds, monkeypatch):
+    """_checks measures the exact clearance first and walks FCL only near a box or the line: the same collision
+    (first frame, part, obstacle) and clearance as the unfiltered checks, on a clear path and on one into a wall."""
+    p = Params().with_overlay(holds)
+    clamp = load_scenario(CLAMP)
+    short = solve(load_scenario(SHORT), p).command
+    box = Box("wall", (-0.2, 0.0, 0.35), (0.2, 0.2, 0.45))
+    cases = [(clamp.obstacles, simulate(solve(clamp, p).command, p)), ([box], simulate(short, p))]
+    for boxes, rec in cases:
+        checker = E._Checkers(boxes, rec.gripper)(p)
+        hit = checker.first_collision(rec)
+        expected = (hit.as_dict() if hit else None, E._min_clearance(checker, rec))
+        walks = []
+        real = type(checker).first_collision
+        monkeypatch.setattr(type(checker), "first_collision", lambda self, r: walks.append(1) or real(self, r))
+        assert E._checks(checker, rec) == expected
+        monkeypatch.undo()
+        clear = expected[1] > E.COLLISION_FILTER_M and checker.clearance.path(rec).line.distance_m > E.COLLISION_FILTER_M
+        assert walks == ([] if clear else [1])
+    assert cases[0][1] is not None and E._checks(E._Checkers(clamp.obstacles, "front")(p), cases[0][1])[0] is None
+    assert 0.005 < E._checks(E._Checkers(clamp.obstacles, "front")(p), cases[0][1])[1] < 0.01  # the clamp passed 5-10 mm clear
+    wall = E._checks(E._Checkers([box], "front")(p), cases[1][1])
+    assert wall[0]["obstacle"] == "wall" and wall[1] < -0.005  # into the wall: FCL's first contact

@@ -355,13 +355,13 @@ def cmd_simulate(args) -> int:
 
 
 def _robust_model(args, scenario):
-    """``plir optimise --robust N``: ITO over N fixed samples of --dist (plir_twin.optimise.ensemble.RobustEvaluator)."""
+    """``plir optimise --robust N``: ITO or spacetime over N fixed samples of --dist (plir_twin.optimise.ensemble.RobustEvaluator)."""
     if args.robust is None:
         if args.dist is not None or args.robust_quantile is not None:
             raise UsageError("--dist and --robust-quantile go with --robust N")
         return args.model
-    if args.method != "ito" or args.model != "full":
-        raise UsageError("--robust needs --method ito --model full (J^P over perturbed closed-loop twins)")
+    if args.method not in ("ito", "spacetime") or args.model != "full":
+        raise UsageError("--robust needs --method ito or spacetime with --model full (J^P over perturbed closed-loop twins)")
     if args.dist is None:
         raise UsageError("--robust needs --dist FILE (the parameter distribution)")
     if args.seed < 0:
@@ -379,9 +379,10 @@ def _spacetime(args, scenario):
 
     kw = {"seed": args.seed, "population": args.population, "max_generations": args.generations, "box_m": args.box,
           "progress": _bar(quiet=args.json)}
+    model = _robust_model(args, scenario)  # the closed loop over --robust N perturbed twins, or args.model
     if args.start == "ito":
-        return spacetime.after_ito(scenario, args.model, _params(args), **kw)[1]
-    return spacetime.optimise(scenario, args.model, _params(args), **kw)
+        return spacetime.after_ito(scenario, model, _params(args), **kw)[1]
+    return spacetime.optimise(scenario, model, _params(args), **kw)
 
 
 def _spacetime_lines(o: dict, waypoints) -> list[str]:
@@ -389,6 +390,13 @@ def _spacetime_lines(o: dict, waypoints) -> list[str]:
     return [f"  waypoints {'; '.join('(' + ', '.join(f'{v:.3f}' for v in w) + ')' for w in waypoints)} m "
             f"(moved {', '.join(f'{d * 1000:.0f}' for d in o['waypoint_displacements_m'])} mm){ito}",
             f"  {o['generations']} generations of {o['population']} (CMA-ES, seed {o['seed']}), {o['evaluations']} evaluations"]
+
+
+def _robust_lines(r: dict | None) -> list[str]:
+    if not r:
+        return []
+    return [f"  robust: {r['statistic']} J^P over {r['samples']} perturbed twins (seed {r['seed']}) {r['charge_penalised_C']:.3f} C "
+            f"+ clearance penalty {r['clearance_penalty_C']:.3f} C; {r['violating_samples']} violating, {r['unstable_samples']} unstable"]
 
 
 def cmd_optimise(args) -> int:
@@ -409,6 +417,7 @@ def cmd_optimise(args) -> int:
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
         f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); equal intervals "
         f"{o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
+        *_robust_lines(summary.get("robust")),
         f"  {o['evaluations']} cost evaluations, {o['iterations']} {'generations' if args.method == 'spacetime' else 'Nelder-Mead iterations'}"
         f", {o['wall_s']:.2f} s",
         *(f"  clearance, {path} path: " + ("no obstacle" if v["distance_m"] is None else
@@ -829,7 +838,7 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
                     help="start from guarded ITO's result (default) or the scenario's waypoints and times")
     opt.add_argument("--json", action="store_true", help="machine-readable output")
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here (also when unsuccessful)")
-    opt.add_argument("--robust", type=int, metavar="N", help="ITO on the mean (or --robust-quantile) of J^P over N fixed perturbed twins "
+    opt.add_argument("--robust", type=int, metavar="N", help="ITO or spacetime on the mean (or --robust-quantile) of J^P over N fixed perturbed twins "
                      "drawn from --dist, the clearance required on every one (plir_twin.optimise.ensemble)")
     opt.add_argument("--dist", metavar="FILE", help="parameter distribution (TOML, or identified.toml) for --robust")
     opt.add_argument("--robust-quantile", type=_probability, metavar="Q", help="optimise this quantile of J^P instead of the mean")

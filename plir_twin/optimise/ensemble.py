@@ -17,7 +17,7 @@ is the depth a part reaches into a box), tracking
 RMSE and final gripper-position error percentiles, and a sensitivity ranking: Spearman's rank correlation of
 each varied parameter with J and with the clearance, sorted by the larger magnitude.
 
-:class:`RobustEvaluator` (``plir optimise --method ito --robust N``) is an
+:class:`RobustEvaluator` (``plir optimise --method ito|spacetime --robust N``) is an
 :class:`~plir_twin.sim.evaluator.Evaluator` whose cost is the mean (or a quantile) of J^P over ``N`` fixed
 samples plus a clearance penalty: the clearance is required on every sample (see its docstring).
 """
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from plir_twin.exceptions import ScenarioError
+from plir_twin.exceptions import ScenarioError, SimulationError
 from plir_twin.optimise.distribution import MAX_SAMPLES, Distribution, noise_seed
 from plir_twin.params import Params
 from plir_twin.plan.collision import CollisionChecker
@@ -45,6 +45,10 @@ CHUNK = 8
 #: The penalty of the robust cost for a sample whose path collides or comes closer than the required clearance
 #: (eq. 4.3's torque constant k_tau), plus this much per centimetre short of the clearance.
 CLEARANCE_PENALTY_C = PENALTY_TORQUE_C
+#: A simulated path whose exact minimum distance from every box and from the line is above this (m) is not walked
+#: with FCL for collisions (:func:`_checks`): 1 mm, above the 0.3 mm the two distance engines differ by within 5 cm
+#: (plan/clearance.py), so FCL could not find a contact there.
+COLLISION_FILTER_M = 1e-3
 
 
 @dataclass
@@ -80,33 +84,53 @@ def _min_clearance(checker, record: TrajectoryRecord) -> float | None:
     return checker.clearance.path(record).obstacles.distance_m
 
 
+def _checks(checker, record: TrajectoryRecord) -> tuple[dict | None, float | None]:
+    """``(first collision as a dict or None, clearance from the boxes)`` of one rollout, as
+    ``checker.first_collision`` and :func:`_min_clearance` give them, with the clearance as the collision check's
+    filter: the path's exact minimum distances from the boxes and from the line (the grip zone excepted, as the
+    collision check excepts it) are measured first, and only a path that comes within :data:`COLLISION_FILTER_M` of
+    either is walked frame by frame with FCL (the same first frame, part and obstacle as before: checked on the
+    against the unfiltered checks by ``benchmarks/ensemble_bench.py``)."""
+    path = checker.clearance.path(record)
+    near = [c.distance_m for c in (path.obstacles, path.line) if c.distance_m is not None and c.distance_m <= COLLISION_FILTER_M]
+    hit = checker.first_collision(record) if near else None
+    return (hit.as_dict() if hit else None), path.obstacles.distance_m
+
+
+_CHECKERS: dict = {}
+
+
 class _Checkers:
-    """Collision checkers per geometry: a sample that changes the geometry gets its own."""
+    """Collision checkers per geometry: a sample that changes the geometry gets its own (kept for the process: the
+    next chunk and the next command of the same boxes reuse them)."""
 
     def __init__(self, boxes, gripper: str):
-        self.boxes, self.gripper, self._cache = tuple(boxes), gripper, {}
+        self.boxes, self.gripper = tuple(boxes), gripper
 
     def __call__(self, params: Params) -> CollisionChecker:
         """The collision checker of ``params``' geometry, with its clearance checker as ``.clearance``."""
         from plir_twin.plan.clearance import ClearanceChecker
 
-        key = tuple(sorted((k, v) for k, v in params.items() if k.startswith(("geometry.", "line.", "scene."))))
-        if key not in self._cache:
+        geometry = tuple(sorted((k, v) for k, v in params.items() if k.startswith(("geometry.", "line.", "scene."))))
+        key = (self.boxes, self.gripper, geometry)
+        if key not in _CHECKERS:
+            if len(_CHECKERS) >= 16:
+                _CHECKERS.clear()
             checker = CollisionChecker(self.boxes, params, self.gripper)
             checker.clearance = ClearanceChecker(self.boxes, params, self.gripper)
-            self._cache[key] = checker
-        return self._cache[key]
+            _CHECKERS[key] = checker
+        return _CHECKERS[key]
 
 
 def _outcome(i: int, seed: int, values: dict, rec: TrajectoryRecord | None, checker, target: np.ndarray,
              clearance: bool = True) -> Outcome:
     if rec is None:
         return Outcome(i, seed, values, unstable=True)
-    hit = checker.first_collision(rec)
+    hit, clear = _checks(checker, rec)
     return Outcome(
         i, seed, values, charge_C=float(rec.charge_C), charge_penalised_C=float(rec.charge_penalised_C),
-        limit_ratio={k: float(v) for k, v in rec.limit_ratio.items()}, collision=hit.as_dict() if hit else None,
-        clearance_m=_min_clearance(checker, rec) if clearance else None, tracking_rmse_rad=dict(rec.extra["tracking_rmse_rad"]),
+        limit_ratio={k: float(v) for k, v in rec.limit_ratio.items()}, collision=hit,
+        clearance_m=clear if clearance else None, tracking_rmse_rad=dict(rec.extra["tracking_rmse_rad"]),
         final_error_m=float(np.linalg.norm(rec.ee_path[-1] - target)), time_s=np.asarray(rec.time_s),
         current=np.asarray(rec.current), ee_path=np.asarray(rec.ee_path), joints=tuple(rec.joints),
     )
@@ -273,10 +297,12 @@ def run(command, dist: Distribution, samples: int, seed: int = 0, params: Params
 
 
 class RobustEvaluator:
-    """ITO's closed-loop evaluator over ``N`` fixed perturbed twins (``plir optimise --method ito --robust N``).
+    """ITO's and spacetime's closed-loop evaluator over ``N`` fixed perturbed twins (``plir optimise --method
+    ito|spacetime --robust N``).
 
     Each command is rolled out on the nominal twin (``params``, ``plir simulate``'s options) and on samples
-    0..N-1 of ``dist`` with ``seed`` (the same samples for every command: common random numbers), in one batch.
+    0..N-1 of ``dist`` with ``seed`` (the same samples for every command: common random numbers), in one batch
+    (:meth:`evaluate_batch`: a whole spacetime generation's commands with their samples in one batch).
     The record returned is the nominal rollout's with ``charge_penalised_C`` replaced by the robust cost:
 
         cost = statistic over the samples of J^P  +  CLEARANCE_PENALTY_C x sum over violating samples of (1 + shortfall / 1 cm)
@@ -306,18 +332,34 @@ class RobustEvaluator:
             dist.sample(self.params, self.seed, i)
 
     def evaluate(self, command: Command) -> TrajectoryRecord:
-        c = as_command(command)
+        return self.evaluate_batch([command])[0]
+
+    def evaluate_batch(self, commands) -> list[TrajectoryRecord]:
+        """The robust records of ``commands``: every command's nominal twin and N samples in one ``simulate_batch``
+        (a spacetime generation of P commands is P x (N + 1) rollouts stepped together). A command whose nominal
+        twin goes unstable raises its SimulationError, as the closed-loop evaluator does (spacetime then
+        evaluates the generation one command at a time)."""
+        cs = [as_command(c) for c in commands]
+        if not cs:
+            return []
         nominal = Options()
         seeds = [noise_seed(self.seed, i) for i in range(self.samples)]
         opts = [nominal] + [Options(seed=s, ideal_sensors=self.dist.sensors == "ideal", faults=self.dist.faults) for s in seeds]
         params = [self.params] + [self.params.replace(v, source="ensemble") for v in self._values]
-        recs = simulate_batch([c] * len(params), params, opts, nthread=self.nthread or os.cpu_count() or 1, unstable="flag")
-        if recs[0] is None:
-            return simulate_batch([c], [self.params], [nominal])[0]  # raises the nominal twin's instability
-        checkers = _Checkers(self.boxes, c.gripper)
-        target = recs[0].ee_path[-1]
-        outs = [_outcome(i, s, v, r, checkers(p), target) for i, (s, v, r, p) in enumerate(zip(seeds, self._values, recs[1:], params[1:]))]
-        return self._robust_record(recs[0], outs)
+        n = len(params)
+        recs = simulate_batch([c for c in cs for _ in range(n)], params * len(cs), opts * len(cs),
+                              nthread=self.nthread or os.cpu_count() or 1, unstable="flag")
+        out = []
+        for j, c in enumerate(cs):
+            block = recs[j * n:(j + 1) * n]
+            if block[0] is None:
+                simulate_batch([c], [self.params], [nominal])  # raises the nominal twin's instability
+                raise SimulationError("the nominal twin's rollout went unstable in the robust batch")
+            checkers = _Checkers(self.boxes, c.gripper)
+            target = block[0].ee_path[-1]
+            outs = [_outcome(i, s, v, r, checkers(p), target) for i, (s, v, r, p) in enumerate(zip(seeds, self._values, block[1:], params[1:]))]
+            out.append(self._robust_record(block[0], outs))
+        return out
 
     def _robust_record(self, rec: TrajectoryRecord, outs: list[Outcome]) -> TrajectoryRecord:
         stable = [o.charge_penalised_C for o in outs if not o.unstable]
@@ -337,9 +379,6 @@ class RobustEvaluator:
                   "mean_charge_C": float(np.mean([o.charge_C for o in outs if not o.unstable])) if stable else None}
         return replace(rec, charge_penalised_C=stat + penalty, penalties_C={**rec.penalties_C, "clearance": penalty},
                        extra={**rec.extra, "robust": robust})
-
-    def evaluate_batch(self, commands) -> list[TrajectoryRecord]:
-        return [self.evaluate(c) for c in commands]
 
     def __repr__(self) -> str:
         return f"RobustEvaluator({self.samples} samples of {self.dist.source}, seed {self.seed})"

@@ -77,6 +77,10 @@ class Constraint:
         out = [f"{k} limit broken (ratio {record.limit_ratio[k]:.3f})" for k in broken_limits(record)]
         for path, c in measured.items():
             out += c.problems(self.required_m, path)
+        robust = record.extra.get("robust")  # a RobustEvaluator's record: the clearance is required on every sample
+        if robust and robust["violating_samples"]:
+            out.append(f"{robust['violating_samples']} of {robust['samples']} perturbed twins collide, go unstable or come closer "
+                       f"than the clearance")
         return out
 
 
