@@ -323,3 +323,28 @@ def test_the_clearance_filter_gives_the_collision_checks_answers(holds, monkeypa
     assert 0.005 < E._checks(E._Checkers(clamp.obstacles, "front")(p), cases[0][1])[1] < 0.01  # the clamp passed 5-10 mm clear
     wall = E._checks(E._Checkers([box], "front")(p), cases[1][1])
     assert wall[0]["obstacle"] == "wall" and wall[1] < -0.005  # into the wall: FCL's first contact
+
+
+def test_the_robust_clamp_experiment_quick_compares_four_optima_over_fresh_samples(tmp_path):
+    """Nominal and robust ITO and spacetime on clamp.toml, each played to 8 fresh samples (seed 1). ITO keeps
+    clamp.toml's waypoints, whose path comes closer than the 1 cm clearance at any interval times (issue 16)."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    proc = subprocess.run([sys.executable, "experiments/robust_clamp.py", "--quick", "--out", str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    rows = {r["optimum"]: r for r in m["rows"]}
+    assert list(rows) == ["nominal ITO", "robust (2 samples) ITO", "nominal spacetime", "robust (2 samples) spacetime"]
+    for name, r in rows.items():
+        assert r["fresh"]["samples"] == 8 and r["fresh"]["seed"] == 1 and r["fresh"]["charge_C"]["p95"] >= r["fresh"]["charge_C"]["p50"]
+        assert ("robust" in r) == name.startswith("robust") and 0.0 <= r["fresh"]["p_collision"] <= 1.0
+    assert rows["robust (2 samples) ITO"]["robust"]["samples"] == 2
+    assert not rows["nominal ITO"]["success"] and rows["nominal ITO"]["fresh"]["p_clearance_below"] == 1.0
+    waypoints = [[0.0, 0.0, 0.15], [0.0, 0.08, 0.23], [0.0, 0.08, 0.55], [0.0, 0.0, 0.6]]
+    assert rows["nominal ITO"]["waypoints"] == waypoints
+    report = (tmp_path / "report.md").read_text()
+    assert "not hardware" in report and f"{rows['nominal ITO']['fresh']['charge_C']['p95']:.2f}" in report

@@ -47,7 +47,7 @@ CHUNK = 8
 CLEARANCE_PENALTY_C = PENALTY_TORQUE_C
 #: A simulated path whose exact minimum distance from every box and from the line is above this (m) is not walked
 #: with FCL for collisions (:func:`_checks`): 1 mm, above the 0.3 mm the two distance engines differ by within 5 cm
-#: (plan/clearance.py), so FCL could not find a contact there.
+#: (plan/clearance.py; where they differ more, on cylinders, FCL's distance is the larger), so FCL finds no contact there.
 COLLISION_FILTER_M = 1e-3
 
 
@@ -89,8 +89,8 @@ def _checks(checker, record: TrajectoryRecord) -> tuple[dict | None, float | Non
     ``checker.first_collision`` and :func:`_min_clearance` give them, with the clearance as the collision check's
     filter: the path's exact minimum distances from the boxes and from the line (the grip zone excepted, as the
     collision check excepts it) are measured first, and only a path that comes within :data:`COLLISION_FILTER_M` of
-    either is walked frame by frame with FCL (the same first frame, part and obstacle as before: checked on the
-    against the unfiltered checks by ``benchmarks/ensemble_bench.py``)."""
+    either is walked frame by frame with FCL (the same first frame, part and obstacle as before: checked against the
+    unfiltered checks by ``benchmarks/ensemble_bench.py`` and the tests)."""
     path = checker.clearance.path(record)
     near = [c.distance_m for c in (path.obstacles, path.line) if c.distance_m is not None and c.distance_m <= COLLISION_FILTER_M]
     hit = checker.first_collision(record) if near else None
