@@ -5,9 +5,13 @@
 :data:`CHUNK` through :func:`plir_twin.sim.closed_loop.simulate_batch` (``mujoco.batch``, the batched rollouts
 identification uses; bit-identical to one :func:`~plir_twin.sim.closed_loop.simulate` each), in this process or
 in local worker processes (one chunk at a time each, ``nthread = 1`` there). A sample that goes unstable is
-counted (``unstable``) and left out of the statistics, never raised. Each stable sample's simulated path is
-checked with the whole-robot FCL checker (:class:`~plir_twin.plan.collision.CollisionChecker`, its
-``first_collision``: boxes and the line) and its clearance to the boxes measured (:func:`_min_clearance`).
+counted (``unstable``) and left out of the statistics, never raised. Each stable sample's simulated path has its
+exact clearance from the boxes and the line measured (:class:`~plir_twin.plan.clearance.ClearanceChecker`) and, where
+it comes within :data:`COLLISION_FILTER_M` of either, is checked frame by frame with the whole-robot FCL checker
+(:class:`~plir_twin.plan.collision.CollisionChecker`, its ``first_collision``: boxes and the line; :func:`_checks`).
+A clear path skips that walk, the largest part of an ensemble's work after the batch (the clamp with
+``models/uncertainty.toml``, CPU time per sample on this 2-core machine: 38 ms batched rollout, 23 ms FCL walk, 3.5 ms
+clearance; cProfile, whose per-call overhead inflates the walk's many small calls, put the walk at 40% of the time).
 
 Statistics (:meth:`EnsembleResult.summary`, the JSON of ``plir ensemble``) are over the stable samples: the
 charge J (mean, 5th/50th/95th percentiles, numpy's linear interpolation), the probability of breaking each
