@@ -14,7 +14,6 @@ Landscapes are checkpointed under OUT/landscapes/ and reused when the script run
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -28,14 +27,14 @@ from _common import SCENARIOS, parse_args, table, write_metrics  # noqa: E402
 
 from plir_twin.exceptions import PlirError  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
-from plir_twin.optimise.intervals import Objective, optimise  # noqa: E402
+from plir_twin.optimise.intervals import optimise  # noqa: E402
 from plir_twin.optimise.sweep import run as sweep  # noqa: E402
 from plir_twin.optimise.sweep import spec_from
 from plir_twin.params import Params  # noqa: E402
 from plir_twin.params import load as load_params  # noqa: E402
 from plir_twin.scenario import load  # noqa: E402
-from plir_twin.sim.dynamics import penalised_charge  # noqa: E402
-from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator  # noqa: E402
+from plir_twin.sim.closed_loop import Options  # noqa: E402
+from plir_twin.sim.evaluator import ClosedLoopEvaluator  # noqa: E402
 from plir_twin.viz.plots import save_figure  # noqa: E402
 
 # Section 4.1.3, Tables 4.1 and 4.2
@@ -239,57 +238,9 @@ ATTRIBUTION = {
     "rigid gears": {f"{a}.backlash": 0.0 for a in ACTUATOR_NAMES},
 }
 ATTRIBUTION["neither"] = ATTRIBUTION["no motor friction"] | ATTRIBUTION["rigid gears"]
-#: the twin as it is, its penalties from the ID model's check of the command (CommandLimitsEvaluator)
+#: the twin as it is, its penalties from the ID model's check of the command (Options(limits="command"))
 COMMAND_LIMITS = "twin, limits checked on the command (Section 5.1.2.5)"
 ATTRIBUTION[COMMAND_LIMITS] = {}
-
-
-class CommandLimitsEvaluator(ClosedLoopEvaluator):
-    """The closed loop's charge with the limits checked on the command by the ID model: the dissertation's C# flow,
-    where JointDynamics checks the ID solution against the design limits and ITO turns its scaling factors into the
-    penalties (Sections 5.1.2.3, 5.1.2.5), and the Simulink model, run after it (5.1.2.4), supplies the currents."""
-
-    name = "full (limits on the command)"
-
-    def evaluate(self, command):
-        return self._limits_from_command([command], [super().evaluate(command)])[0]
-
-    def evaluate_batch(self, commands):
-        commands = list(commands)
-        if len(commands) == 1:
-            return [self.evaluate(commands[0])]
-        return self._limits_from_command(commands, super().evaluate_batch(commands))
-
-    def _limits_from_command(self, commands, loop):
-        idm = IDModelEvaluator(self.params)
-        out = []
-        for c, rec in zip(commands, loop):
-            ref = idm.evaluate(c)
-            jp, pen = penalised_charge(rec.charge_C, ref.scaling_factors)
-            out.append(dataclasses.replace(rec, charge_penalised_C=jp, penalties_C=pen, limit_ratio=dict(ref.limit_ratio),
-                                           scaling_factors=dict(ref.scaling_factors), binding_limit=ref.binding_limit))
-        return out
-
-
-def _direct_landscape(sc, ev, axes: np.ndarray) -> dict:
-    """An ITO landscape of ``ev`` on the square grid ``axes`` without the sweep machinery (which knows named models
-    only): J^P, the violated limits (None where a point's command is refused) and the grid minimum."""
-    obj = Objective(sc, "ito", ev)
-    pts = [(a, b) for a in axes for b in axes]
-    cmds, keep = [], []
-    for k, x in enumerate(pts):
-        try:
-            cmds.append(obj.command(list(x)))
-            keep.append(k)
-        except PlirError:
-            pass
-    values, violated = [None] * len(pts), [None] * len(pts)
-    for k, rec in zip(keep, ev.evaluate_batch(cmds)):
-        values[k] = rec.charge_penalised_C
-        violated[k] = [n for n, v in rec.limit_ratio.items() if v > 1.0]
-    best = min((k for k in keep), key=lambda k: values[k])
-    return {"values": values, "violated": violated, "grid": {"axes": [axes.tolist()]},
-            "global_min": {"r": list(map(float, pts[best])), "cost_C": values[best]}}
 
 
 def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
@@ -302,14 +253,10 @@ def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
     rows = {}
     for name, change in ATTRIBUTION.items():
         pv = p.replace(change, source=f"chapter4 attribution: {name}") if change else p
-        model = "full"
-        if name == COMMAND_LIMITS:
-            model = CommandLimitsEvaluator(pv)
-            start, stop, step = (float(v) for v in grid.split(":"))
-            land = _direct_landscape(sc, model, np.round(np.arange(start, stop + step / 2, step), 9))
-        else:
-            land = sweep(spec_from(sc, "ito", "full", grid, pv), out / "landscapes" / f"attribution_{grid.replace(':', '_')}_{name.replace(' ', '_')}",
-                         resume=True)
+        limits = "command" if name == COMMAND_LIMITS else "simulated"
+        folder = f"attribution_{grid.replace(':', '_')}_{'command_limits' if limits == 'command' else name.replace(' ', '_')}"
+        land = sweep(spec_from(sc, "ito", "full", grid, pv, limits), out / "landscapes" / folder, resume=True)
+        model = ClosedLoopEvaluator(pv, Options(limits=limits))
         axes = np.round(np.array(land["grid"]["axes"][0]), 9)
         keep = np.isin(ax_id, axes)
         f_id = np.array(ito_id["grid"]["violated"])[np.ix_(keep, keep)]
@@ -506,8 +453,9 @@ model leaves out (Section 4.3.2); the ID optimum is {fmt(ii['optimiser_r'])} s. 
 proposed change: the twin keeps Appendix A's values. The last row keeps the twin whole but takes its penalties from the
 ID model's check of the command, as the dissertation's application did (Sections 5.1.2.3-5.1.2.5: JointDynamics checks
 the ID solution against the limits and ITO turns its scaling factors into penalties; the Simulink model, run after it,
-supplies the currents; Section 2.3.4.2: "the Simulink model does not require speed limiting since it is inherent"). The
-twin's closed loop checks its own simulated torque, speed and currents instead (models/README.md).
+supplies the currents; Section 2.3.4.2: "the Simulink model does not require speed limiting since it is inherent"). By
+default the twin's closed loop checks its own simulated torque, speed and currents instead (models/README.md); `--limits
+command` (plir simulate, optimise, landscape) selects the dissertation's flow.
 
 ## Online vs offline (Section 4.3.3)
 

@@ -411,3 +411,20 @@ def test_non_finite_numbers_never_reach_json_output(monkeypatch, capsys, tmp_pat
     assert cli.main(["ik", "0", "0", "0.4", "--json"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err == "plir: error: cannot write standard output: 'charge_C' is inf (JSON holds finite numbers only)\n"
+
+
+def test_limits_command_landscape_has_the_id_models_violations(plir, tmp_path):
+    """--limits command: the closed-loop landscape's violated limits are the ID model's on the same grid (the command's
+    check), its costs the closed loop's charge plus those penalties; the option needs the closed loop."""
+    sc = "experiments/scenarios/tro_trajectory_1.toml"
+    grid = "0.5:0.8:0.3"
+    rc, out, err = plir("landscape", sc, "--model", "id", "--grid", grid, "--out", tmp_path / "id", "--json")
+    assert rc == 0, err
+    ident = json.loads(out)
+    rc, out, err = plir("landscape", sc, "--model", "full", "--limits", "command", "--grid", grid, "--out", tmp_path / "cmd", "--json")
+    assert rc == 0, err
+    cmd = json.loads(out)
+    assert cmd["violated"] == ident["violated"] and any(ident["violated"]) and not all(ident["violated"])
+    assert all(c > i for c, i in zip(cmd["charge_C"], ident["charge_C"]))  # friction's charge: the closed loop's J
+    rc, out, err = plir("optimise", sc, "--model", "id", "--limits", "command")
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--model full" in err

@@ -308,3 +308,31 @@ def test_checked_torque_is_continuous_across_interval_times_where_frame_samples_
         np.testing.assert_allclose(ratio[[0, 1, 3]], (np.abs(i.tau).max(0) / limit)[[0, 1, 3]], atol=0.05)
         assert f.penalties_C["torque"] == 0.0
     assert max(np.abs(f.signals["tau_mesh"]).max() for f in full) > 1.1 * max(np.abs(f.tau).max() for f in full)  # the samples still catch impacts
+
+
+def test_limits_checked_on_the_command_take_the_id_models_penalties_and_keep_the_closed_loops_charge(clamp_command):
+    """Options(limits="command"): the dissertation's flow for its Simulink ITO (Sections 5.1.2.3-5.1.2.5): the limit
+    ratios and J^P penalties are the ID model's check of the command, the charge is the closed loop's; the simulated
+    check is still reported. Both references come from independent paths (the default rollout, the ID model)."""
+    p = Params()
+    c = clamp_command.command
+    own = simulate(c, p, Options())
+    cmd = simulate(c, p, Options(limits="command"))
+    ref = IDModelEvaluator(p).evaluate(c)
+    assert cmd.charge_C == own.charge_C and np.array_equal(cmd.current, own.current)
+    assert cmd.limit_ratio == pytest.approx(ref.limit_ratio, rel=1e-12)
+    assert cmd.scaling_factors == pytest.approx(ref.scaling_factors, rel=1e-12)
+    # at the dissertation's clamp times the closed loop saturates a joint (Section 6.1.1: a joint "reaching its velocity
+    # limit"), which its own check penalises; the command itself is within the ID model's limits
+    assert own.limit_ratio["speed"] > 1.0 and own.charge_penalised_C > own.charge_C
+    assert max(ref.limit_ratio.values()) < 1.0 and cmd.charge_penalised_C == cmd.charge_C
+    assert cmd.extra["simulated_limit_ratio"] == own.limit_ratio and cmd.extra["limits"] == "command"
+    assert own.extra["limits"] == "simulated"
+
+
+def test_limits_on_the_command_need_a_spline_command_and_a_known_check():
+    ref = joint_reference([0.0, 1.0], [HOME, HOME + 0.01])
+    with pytest.raises(SimulationError, match="joint path"):
+        simulate(ref, Params(), Options(limits="command", pre_hold_s=0.1, post_hold_s=0.1))
+    with pytest.raises(SimulationError, match="simulated or command"):
+        simulate(ref, Params(), Options(limits="id", pre_hold_s=0.1, post_hold_s=0.1))

@@ -328,6 +328,7 @@ def cmd_simulate(args) -> int:
         integrator_off_at_setpoint=args.integrator_off_at_setpoint,
         pre_hold_s=args.pre_hold,
         post_hold_s=args.post_hold,
+        limits=args.limits,
     )
     record = simulate(command.command, p, options)
     summary = record.summary()
@@ -359,6 +360,11 @@ def _robust_model(args, scenario):
     if args.robust is None:
         if args.dist is not None or args.robust_quantile is not None:
             raise UsageError("--dist and --robust-quantile go with --robust N")
+        if args.limits != "simulated":
+            from plir_twin.sim.closed_loop import Options
+            from plir_twin.sim.evaluator import ClosedLoopEvaluator
+
+            return ClosedLoopEvaluator(_params(args), Options(limits=args.limits))
         return args.model
     if args.method not in ("ito", "spacetime") or args.model != "full":
         raise UsageError("--robust needs --method ito or spacetime with --model full (J^P over perturbed closed-loop twins)")
@@ -392,6 +398,15 @@ def _spacetime_lines(o: dict, waypoints) -> list[str]:
             f"  {o['generations']} generations of {o['population']} (CMA-ES, seed {o['seed']}), {o['evaluations']} evaluations"]
 
 
+def _limits_lines(summary: dict) -> list[str]:
+    """With ``--limits command``: the command's check gave the penalties; say what the simulation itself showed."""
+    if summary.get("limits") != "command":
+        return []
+    ratios = lambda d: ", ".join(f"{k} {v:.2f}" for k, v in d.items())  # noqa: E731
+    return [f"  limits checked on the command (ID model): {ratios(summary['limit_ratio'])}; "
+            f"the simulated rollout's own: {ratios(summary['simulated_limit_ratio'])}"]
+
+
 def _robust_lines(r: dict | None) -> list[str]:
     if not r:
         return []
@@ -403,6 +418,7 @@ def cmd_optimise(args) -> int:
     from plir_twin.optimise.intervals import optimise
     from plir_twin.scenario import load as load_scenario
 
+    _check_limits_option(args)
     scenario = _with_avoidance(load_scenario(args.scenario), _params(args))
     if args.method == "spacetime":
         result = _spacetime(args, scenario)
@@ -418,6 +434,7 @@ def cmd_optimise(args) -> int:
         f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); equal intervals "
         f"{o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
         *_robust_lines(summary.get("robust")),
+        *_limits_lines(summary),
         f"  {o['evaluations']} cost evaluations, {o['iterations']} {'generations' if args.method == 'spacetime' else 'Nelder-Mead iterations'}"
         f", {o['wall_s']:.2f} s",
         *(f"  clearance, {path} path: " + ("no obstacle" if v["distance_m"] is None else
@@ -501,8 +518,9 @@ def cmd_landscape(args) -> int:
     _at_least_one(workers=args.workers, chunk=args.chunk, max_points=args.max_points)
     if args.scheduler is not None:
         check_scheduler(args.scheduler)
+    _check_limits_option(args)
     scenario = load_scenario(args.scenario)
-    spec = spec_from(scenario, args.method, args.model, args.grid, _params(args))
+    spec = spec_from(scenario, args.method, args.model, args.grid, _params(args), args.limits)
     from plir_twin.viz.plots import read_trace, write_landscape_figure
 
     trace = read_trace(args.trace, spec.method, spec.n_vars) if args.trace else None  # before the sweep: a bad file fails at once
@@ -795,6 +813,22 @@ def _limits_parser(rollouts: bool) -> argparse.ArgumentParser:
     return lim
 
 
+LIMITS_HELP = ("which limit check gives the closed loop's limit ratios and J^P penalties: 'simulated' (default: its own "
+               "simulated torque, speed and currents) or 'command' (the ID model's check of the command, the dissertation's "
+               "flow for its Simulink ITO, Sections 5.1.2.3-5.1.2.5; the charge is still the closed loop's)")
+
+
+def _add_limits_option(parser) -> None:
+    parser.add_argument("--limits", choices=("simulated", "command"), default="simulated", help=LIMITS_HELP)
+
+
+def _check_limits_option(args) -> None:
+    if args.limits != "simulated" and args.model != "full":
+        raise UsageError("--limits command goes with --model full (the ID model checks the command anyway)")
+    if args.limits != "simulated" and getattr(args, "robust", None) is not None:
+        raise UsageError("--limits command goes with the nominal twin: --robust judges every sample on its simulated limits")
+
+
 def _add_solve_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir solve`` subcommand."""
     solve = sub.add_parser("solve", help="solve a scenario: IK, B-spline, ID model, time scaling, charge", parents=[common, _limits_parser(False)])
@@ -814,6 +848,7 @@ def _add_simulate_parser(sub, common: argparse.ArgumentParser) -> None:
     sim.add_argument("--faults", type=_probability, default=0.0, metavar="P", help="probability of a dropped command packet per frame")
     sim.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="ideal, or the lab's ADCs with noise (sensors.*; default ideal)")
     sim.add_argument("--integrator-off-at-setpoint", action="store_true", help="Section 6.1.1's improvement: stop integrating once the held set-point is met")
+    _add_limits_option(sim)
     sim.add_argument("--pre-hold", type=_hold, metavar="S", help="seconds the initial angles are commanded first, 0..60 (default protocol.pre_hold)")
     sim.add_argument("--post-hold", type=_hold, metavar="S", help="seconds the final angles are held after, 0..60 (default protocol.post_hold)")
     sim.add_argument("--json", action="store_true", help="machine-readable output")
@@ -829,6 +864,7 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     opt.add_argument("--method", choices=("tro", "ito", "spacetime"), default="ito",
                      help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")
     opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    _add_limits_option(opt)
     st = opt.add_argument_group("spacetime (plir_twin.optimise.spacetime)")
     opt.add_argument("--seed", type=_seed, default=0, help="seed of spacetime's CMA-ES draws and of the --robust samples (default 0)")
     st.add_argument("--population", type=_count, help="CMA-ES population, >= 4 (default 4 + 3 ln d)")
@@ -868,6 +904,7 @@ def _add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
     land.add_argument("scenario", help="scenario file (TOML)")
     land.add_argument("--method", choices=("tro", "ito"), default="ito", help="TRO (J over r'_0) or ITO (J^P over r) (default ito)")
     land.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    _add_limits_option(land)
     land.add_argument("--grid", metavar="START:STOP:STEP", help="seconds, stop included (default: the dissertation's grid)")
     where = land.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")

@@ -50,6 +50,7 @@ from plir_twin.io import dumps_finite, output_error, write_text_atomic
 from plir_twin.params import Params
 from plir_twin.progress import Log, Progress, resolve, silent
 from plir_twin.scenario import Scenario
+from plir_twin.sim.closed_loop import LIMIT_CHECKS
 from plir_twin.trajectory.spline import KAPPA_S
 
 #: Default grids (Sections 4.1.1 and 4.2.1): TRO r'_0 0.015..0.085 s at 1 ms; ITO r_i 0.1..4 s at 0.1 s.
@@ -109,6 +110,7 @@ class SweepSpec:
     model: str
     grid: tuple[float, float, float]
     params: Params
+    limits: str = "simulated"  # the closed loop's limit check (sim.closed_loop.Options.limits)
 
     @property
     def n_vars(self) -> int:
@@ -156,6 +158,8 @@ class SweepSpec:
             "grid": list(self.grid),
             "params": sorted(self.params.changed().items()),
         }
+        if self.limits != "simulated":  # absent by default, so the checkpoints written before it existed stay valid
+            doc["limits"] = self.limits
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
     def validate(self, max_points: int = MAX_POINTS) -> None:
@@ -165,6 +169,8 @@ class SweepSpec:
             raise SweepError(f"method must be tro or ito, got {self.method!r}")
         if self.model not in EVALUATORS:
             raise SweepError(f"model must be id or full, got {self.model!r}")
+        if self.limits not in LIMIT_CHECKS:
+            raise SweepError(f"limits must be {' or '.join(LIMIT_CHECKS)}, got {self.limits!r}")
         start, stop, step = self.grid
         if self.method == "tro":
             if self.n_vars < 1:
@@ -194,7 +200,8 @@ def evaluate_chunk(spec_doc: dict, xs: list[list[float]]) -> list[dict]:
 
     scenario = parse(spec_doc["scenario"], spec_doc["source"])
     params = Params(dict(spec_doc["params"]))
-    model = evaluator(spec_doc["model"], params, Options(), nthread=1)  # the executor runs one worker per core
+    options = Options(limits=spec_doc.get("limits", "simulated"))
+    model = evaluator(spec_doc["model"], params, options, nthread=1)  # the executor runs one worker per core
     obj = Objective(scenario, spec_doc["method"], model)
     commands = []
     for x in xs:
@@ -526,6 +533,7 @@ def _evaluate_points(spec, todo, reused, ck, workers, scheduler, client, chunk, 
         "method": spec.method,
         "model": spec.model,
         "params": sorted(spec.params.changed().items()),
+        "limits": spec.limits,
     }
     from plir_twin.sim.evaluator import EVALUATORS
 
@@ -757,10 +765,11 @@ def map_tasks(fn, args_list, workers: int | None = None, scheduler: str | None =
             pool.shutdown(wait=finished, cancel_futures=True)
 
 
-def spec_from(scenario: Scenario, method: str, model: str, grid: str | None, params: Params | None = None) -> SweepSpec:
+def spec_from(scenario: Scenario, method: str, model: str, grid: str | None, params: Params | None = None,
+              limits: str = "simulated") -> SweepSpec:
     g = parse_grid(grid) if grid else DEFAULT_GRID.get(method)
     if g is None:
         raise SweepError(f"method must be tro or ito, got {method!r}")
     if scenario.interval_times is not None:
         scenario = replace(scenario, interval_times=None)
-    return SweepSpec(scenario, method, model, g, params if params is not None else Params())
+    return SweepSpec(scenario, method, model, g, params if params is not None else Params(), limits)

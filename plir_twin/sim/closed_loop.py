@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
+from scipy.interpolate import BSpline
 
 from plir_twin import budget
 from plir_twin.exceptions import ScenarioError, SimulationError
@@ -55,6 +56,7 @@ from plir_twin.params import ACTUATORS, Params
 from plir_twin.sim.control import PID, draw, prefilter, quantise
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.solver import id_model
 from plir_twin.trajectory.command import Command, as_command
 
 _W = mujoco.mjtWarning
@@ -78,6 +80,10 @@ ANGLE_MARGIN_RAD = 3.0
 CURRENT_FACTOR = 5.0
 
 
+#: The closed loop's limit checks (Options.limits): its own simulated signals, or the ID model's check of the command
+LIMIT_CHECKS = ("simulated", "command")
+
+
 @dataclass(frozen=True)
 class Options:
     """Run options of one rollout."""
@@ -91,6 +97,10 @@ class Options:
     # (frames, joints) current commands [A] that replace the controller's output where not NaN: a log's
     # dropped-packet spikes replayed into the simulated loop (identification, plir_twin.identify.fit)
     command_override: np.ndarray | None = field(default=None, compare=False, repr=False)
+    # which limit check gives the record's limit_ratio and J^P penalties: "simulated" (the closed loop's own
+    # torque, speed and currents) or "command" (the ID model's check of the command, as the dissertation's
+    # application penalised its Simulink ITO: Sections 5.1.2.3-5.1.2.5); the charge J is the closed loop's in both
+    limits: str = "simulated"
 
 
 class Layout:
@@ -781,6 +791,14 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     if not (np.isfinite([J, J_run]).all() and max(J, J_run) <= MAX_CHARGE_C):
         raise SimulationError(f"simulation {i}: the charge (J = {J:.3g} C, whole run {J_run:.3g} C) is not finite or beyond "
                               f"{MAX_CHARGE_C:.0e} C: the rollout is not physical; no charge is reported")
+    sim_ratios = dict(lim["ratio"])
+    if option.limits == "command":  # Section 5.1.2.5: the ID solution's scaling factors are ITO's penalties
+        if not isinstance(command.trajectory, BSpline):
+            raise SimulationError("limits = 'command' checks a B-spline command on the ID model; this command is a joint "
+                                  "path (a joint reference or a log's angles): use limits = 'simulated'")
+        lim = id_model(params, command.gripper).evaluate(command.trajectory)
+    elif option.limits not in LIMIT_CHECKS:
+        raise SimulationError(f"Options.limits must be {' or '.join(LIMIT_CHECKS)}, got {option.limits!r}")
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
     track = (t >= ta - 1e-12)
@@ -803,6 +821,8 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
             "ideal_sensors": option.ideal_sensors,
             "integrator_off_at_setpoint": option.integrator_off_at_setpoint,
             "line_rotation_peak_rad": float(np.abs(theta0[win] - theta0[0]).max()),
+            "limits": option.limits,
+            "simulated_limit_ratio": sim_ratios,  # the closed loop's own check, whichever gives the penalties
         },
     )
 
