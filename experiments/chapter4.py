@@ -225,7 +225,8 @@ def congruity(ito_id: dict, ito_full: dict, clamp: dict | None) -> dict:
         "closed_loop_evaluations": ito_full["evaluations"],
     }
     if clamp is not None:
-        out["clamp"] = clamp | {"optima_gap_s": [abs(a - b) for a, b in zip(clamp["full"]["r"], clamp["id"]["r"])]}
+        out["clamp"] = clamp | {"optima_gap_s": [abs(a - b) for a, b in zip(clamp["full"]["r"], clamp["id"]["r"])],
+                                "command_optima_gap_s": [abs(a - b) for a, b in zip(clamp["full_command"]["r"], clamp["id"]["r"])]}
     return out
 
 
@@ -296,13 +297,17 @@ def _attribution_rows(a: dict) -> list[list[str]]:
 
 
 def clamp_case(p: Params) -> dict:
-    """ITO of the dissertation's clamp waypoints (clamp.toml, Section 6.1.1) on both models."""
+    """ITO of the dissertation's clamp waypoints (clamp.toml, Section 6.1.1) on both models, and on the closed loop
+    with the limits checked on the command (Section 5.1.2.5). Without the clearance constraint: those waypoints put
+    the front arm about 14 mm into the clamp at any interval times (the dissertation planned around a gripper-centre
+    box and had no clearance), and congruity is about the limits; each optimum's clearance is still measured."""
     sc = load(SCENARIOS / "clamp.toml")
     out = {}
-    for model in ("id", "full"):
-        opt = optimise(sc, "ito", model, p)
-        out[model] = {"r": opt.record.interval_times_s.tolist(), "cost_C": opt.cost_C, "charge_C": opt.record.charge_C,
-                      "evaluations": opt.evaluations, "penalty_C": float(sum(opt.record.penalties_C.values()))}
+    for key, model in (("id", "id"), ("full", "full"), ("full_command", ClosedLoopEvaluator(p, Options(limits="command")))):
+        opt = optimise(sc, "ito", model, p, clearance=False)
+        out[key] = {"r": opt.record.interval_times_s.tolist(), "cost_C": opt.cost_C, "charge_C": opt.record.charge_C,
+                    "evaluations": opt.evaluations, "penalty_C": float(sum(opt.record.penalties_C.values())),
+                    "clearance_m": opt.summary()["clearance"]["commanded"]["distance_m"]}
     return out
 
 
@@ -329,6 +334,10 @@ def _congruity_rows(c: dict) -> list[list[str]]:
             ["clamp: ITO optimum, ID model [s]", "-", f"{fmt(k['id']['r'])} ({k['id']['cost_C']:.2f} C)"],
             ["clamp: ITO optimum, closed loop [s]", "[0.7, 0.6, 0.5] (Simulink, Section 6.1.1)", f"{fmt(k['full']['r'])} ({k['full']['cost_C']:.2f} C)"],
             ["clamp: closed-loop vs ID optimum, per interval [s]", "-", fmt(k["optima_gap_s"])],
+            ["clamp: closed loop, limits checked on the command (Section 5.1.2.5) [s]", "[0.7, 0.6, 0.5]",
+             f"{fmt(k['full_command']['r'])} ({k['full_command']['cost_C']:.2f} C); {fmt(k['command_optima_gap_s'])} from the ID optimum"],
+            ["clamp: commanded clearance at the optima (ID / closed loop / command limits) [mm]", "- (no clearance in the dissertation)",
+             " / ".join(f"{k[m]['clearance_m'] * 1000:.1f}" for m in ("id", "full", "full_command"))],
         ]
     return rows
 
