@@ -76,7 +76,9 @@ def _checks(p: Params, quick: bool) -> dict:
     """The hold-out checks of one parameter set: ID model (grid unless quick), closed loop, issue 15's acceptance."""
     idc = cal.id_checks(p, grid=not quick)
     clc = cal.closed_loop_checks(p, optimise_too=not quick)
-    return {"id": idc, "closed_loop": clc, "acceptance": cal.acceptance(idc, clc)}
+    cmd = cal.closed_loop_checks(p, optimise_too=not quick, limits="command")  # the dissertation's limit-check flow
+    return {"id": idc, "closed_loop": clc, "acceptance": cal.acceptance(idc, clc),
+            "closed_loop_command": cmd, "acceptance_command": cal.acceptance(idc, cmd)}
 
 
 def _fits(base: Params, quick: bool, nfev: int):
@@ -148,6 +150,7 @@ def main(argv=None) -> int:
         "calibrated_overlay": overlay,
         "target_values": {k: {"values": e.values, "relative_errors": e.relative_errors, "residual_norm": e.residual_norm} for k, e in evals.items()},
         "acceptance": {k: c["acceptance"] for k, c in checks.items()},
+        "acceptance_command": {k: c["acceptance_command"] for k, c in checks.items()},
         "holdout": {k: {"value": v[0], "source": v[1]} for k, v in cal.HOLDOUT.items()},
         "id_checks": {k: c["id"] for k, c in checks.items()},
         "closed_loop": {k: c["closed_loop"] for k, c in checks.items()},
@@ -215,19 +218,25 @@ def _met(a: dict) -> str:
 
 def _acceptance_table(checks: dict) -> str:
     names = {"defaults": "defaults", "params": "--params overlay", "refit": "refit (shipped)"}
-    keys = [k for k in names if k in checks]
+    keys = [(k, "acceptance", names[k]) for k in names if k in checks]
+    keys.append(("refit", "acceptance_command", "refit, limits on the command"))
     rows = []
     for key, label, diss, tol, source in cal.ACCEPTANCE:
         tol_s = f"{tol:g} s" if isinstance(diss, list) or diss < 0.1 else f"{tol:.0%}"
         row = [label, _fmt_v(diss, diss), tol_s, source]
-        for k in keys:
-            a = checks[k]["acceptance"][key]
+        for k, which, _ in keys:
+            a = checks[k][which][key]
             row += [_fmt_v(a["twin"], diss), _met(a)]
         rows.append(row)
     head = ["check (issue 15 item 2)", "dissertation", "tolerance", "source"]
-    for k in keys:
-        head += [names[k], "met"]
-    return table(head, rows)
+    for _, _, name in keys:
+        head += [name, "met"]
+    return table(head, rows) + """
+
+"limits on the command": the closed loop's J^P penalties from the ID model's check of the command (`--limits command`),
+as the dissertation's application penalised its Simulink ITO (Sections 5.1.2.3-5.1.2.5); the charge is the closed
+loop's. The ID-model rows are the same in both. The clamp's closed-loop ITO runs without the clearance constraint (the
+dissertation had none; its waypoints put the front arm into the clamp's box at any interval times)."""
 
 
 def _comparison(evals: dict, checks: dict, every, params_file) -> str:

@@ -148,6 +148,11 @@ def test_experiment_quick(tmp_path):
     assert [k for k, *_ in cal.ACCEPTANCE] == list(acc) and "Issue 15 item 2" in report
     assert acc["tro1_optimum_r0_s"]["twin"] == pytest.approx(m["id_checks"]["refit"]["tro1_optimum"]["r0_s"])
     assert acc["clamp_full_ito_r_s"]["met"] is None  # --quick: no closed-loop ITO
+    # the same checks with the dissertation's limit-check flow: the ID rows and the closed loop's charge are the same,
+    # the J^P penalties the command's
+    cmd = m["acceptance_command"]["refit"]
+    assert cmd["tro1_optimum_C"] == acc["tro1_optimum_C"] and cmd["ito1_full_at_r_C"]["twin"] == acc["ito1_full_at_r_C"]["twin"]
+    assert "refit, limits on the command" in report
     for t in cal.LOCATION_TARGETS:
         assert t.key in report
 

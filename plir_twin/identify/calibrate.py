@@ -833,12 +833,15 @@ def id_checks(params: Params, grid: bool = True) -> dict:
     return out
 
 
-def closed_loop_checks(params: Params, optimise_too: bool = True) -> dict:
+def closed_loop_checks(params: Params, optimise_too: bool = True, limits: str = "simulated") -> dict:
     """Closed-loop (full twin) numbers beside the Simulink model's, with ``params`` as given.
 
     Trajectory 1 at r = [1.2, 0.7] s rolled out once (J, J^P, limit ratios) and its ID-model J^P
     at the same r for the closed-loop / ID ratio; with ``optimise_too`` the closed-loop ITO of
-    trajectory 1 and of the clamp manoeuvre (Nelder-Mead as in experiments/chapter4.py).
+    trajectory 1 and of the clamp manoeuvre (Nelder-Mead as in experiments/chapter4.py; the clamp without the
+    clearance constraint, as the dissertation had none and its waypoints are inside the clamp's box at any times).
+    ``limits``: the closed loop's limit check (:class:`~plir_twin.sim.closed_loop.Options`), "command" being the
+    dissertation's flow (Sections 5.1.2.3-5.1.2.5).
     """
     from plir_twin.optimise.intervals import optimise
     from plir_twin.sim.closed_loop import Options, simulate
@@ -847,7 +850,7 @@ def closed_loop_checks(params: Params, optimise_too: bool = True) -> dict:
     sc = replace(_scenario("tro_trajectory_1.toml"), interval_times=(1.2, 0.7))
     t0 = time.perf_counter()
     cmd = solve(sc, params)
-    rec = simulate(cmd, params, Options())
+    rec = simulate(cmd, params, Options(limits=limits))
     out["ito1_at_1.2_0.7"] = {
         "charge_C": rec.charge_C, "cost_C": rec.charge_penalised_C, "limit_ratio": dict(rec.limit_ratio),
         "violated": [k for k in LIMITS if rec.limit_ratio[k] > 1.0], "penalties_C": dict(rec.penalties_C),
@@ -857,7 +860,7 @@ def closed_loop_checks(params: Params, optimise_too: bool = True) -> dict:
     }
     if optimise_too:
         for key, name in (("ito1_optimiser", "tro_trajectory_1.toml"), ("clamp_ito", "clamp.toml")):
-            o = optimise(_scenario(name), "ito", "full", params, Options())
+            o = optimise(_scenario(name), "ito", "full", params, Options(limits=limits), clearance=name != "clamp.toml")
             out[key] = {
                 "r_s": o.record.interval_times_s.tolist(), "duration_s": o.record.duration_s, "cost_C": o.cost_C,
                 "charge_C": o.record.charge_C, "limit_ratio": dict(o.record.limit_ratio),
