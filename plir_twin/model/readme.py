@@ -205,6 +205,25 @@ FIDELITY_CHANGES = (
         " guarded optimiser's new start). The core sweep's fit to the play operator's describing function 1.2 dB / 12 deg"
         " -> 1.7 dB / 17 deg.",
     ),
+    (
+        "Which limit check gives the closed loop's J^P penalties is selectable: `Options(limits=...)`, `--limits` on"
+        " `plir simulate`, `optimise` and `landscape`. `simulated` (the default, unchanged): the rollout's own torque, speed"
+        " and currents. `command`: the ID model's check of the command, the charge still the closed loop's, the rollout's"
+        " own ratios kept as `simulated_limit_ratio`. No physics changes.",
+        "Sections 5.1.2.3-5.1.2.5: the dissertation's application checked the ID solution of every command against the"
+        " limits (JointDynamics, CheckLimits) and with ITO turned its scaling factors into the penalties; the Simulink model"
+        " was run after it (5.1.2.4) for the currents, and 'does not require speed limiting since it is inherent in the"
+        " actuator model' (2.3.4.2). Measured (experiments/chapter4.py's attribution): the congruity gap of Section 4.4 comes"
+        " from the motors' friction current in the simulated speed check (with Table A.1/A.2's friction removed the"
+        " closed-loop optimum is 0.08 / 0.13 s from the ID model's and the boundaries coincide).",
+        "Default: nothing. With `command`, trajectory 1's closed-loop ITO: [0.83, 0.65] s 10.85 C -> [0.76, 0.54] s 10.50 C,"
+        " 0.09 / 0.11 s from the ID optimum [0.67, 0.43] s (was 0.16 / 0.23), boundaries identical, strict minima 2 (the"
+        " other one a 0.02 C ripple); the rollout at that optimum saturates (simulated speed ratio 1.07, current 1.15), as the"
+        " dissertation's lab run did at its Simulink optimum (Section 6.1.1: the rear arm 'reaching its velocity limit')."
+        " Clamp (no clearance constraint): [0.55, 0.72, 0.42] s -> [0.58, 0.51, 0.52] s (Simulink, Section 6.1.1:"
+        " [0.7, 0.6, 0.5] s). Whether `command` should become the default is left open: it changes every closed-loop"
+        " optimum, and the simulated checks are what a rollout physically does.",
+    ),
 )
 
 
