@@ -55,7 +55,7 @@ def test_never_worse_than_the_start_seeded_and_deterministic_on_the_id_model():
     assert not a.success and "did not converge" in a.reason  # 6 generations: stopped on the budget, honestly
     w = np.asarray(a.record.waypoints)
     assert np.allclose(w[[0, -1]], np.asarray(TRAJ1)[[0, -1]])  # the ends stay
-    assert np.all(np.abs(w[1] - np.asarray(TRAJ1[1])) <= 0.05 + 1e-12) and w[1][0] <= 0 and w[1][1] >= 0
+    assert np.all(np.abs(w[1] - np.asarray(TRAJ1[1])) <= spacetime.BOX_M + 1e-12) and w[1][0] <= 0 and w[1][1] >= 0
     assert all(0.3 <= r <= 2.0 for r in a.record.interval_times_s)
 
 
@@ -85,7 +85,39 @@ def test_the_clamp_on_the_id_model_keeps_the_clearance_itos_given_waypoints_cann
     assert st.ito["success"] is False and st.start_x[-3:] == pytest.approx(ito.x)
     measured = clearance(st.record, CLAMP)  # measured again, independently of the optimiser
     assert measured.obstacles.distance_m >= 0.01 and measured.line.distance_m > 0
-    assert all(d <= np.sqrt(3) * 0.05 + 1e-9 for d in st.displacements_m()) and max(st.displacements_m()) > 0.005
+    assert all(d <= np.sqrt(3) * spacetime.BOX_M + 1e-9 for d in st.displacements_m()) and max(st.displacements_m()) > 0.005
+
+
+def test_initial_steps_per_variable_type_1_cm_and_50_ms_over_their_spans():
+    sp = spacetime.space(CLAMP, 0.1)
+    st = spacetime.steps(sp)
+    # waypoint 1 (0, 0.08, 0.23): x in [-0.1, 0] (10 cm span: the line's face), y in [0, 0.18] (y >= 0), z in [0.13, 0.33]
+    assert st[:3] == pytest.approx([0.01 / 0.1, 0.01 / 0.18, 0.01 / 0.2])
+    assert st[6:] == pytest.approx([0.05 / 1.7] * 3)  # interval times in [0.3, 2] s
+    assert spacetime.steps(sp, sigma0=0.1) == [0.1] * 9  # the old setting: a tenth of every span
+
+
+def test_restarts_double_the_population_from_the_best_point_within_the_generation_budget():
+    ev = CountingID()
+    res = spacetime.optimise(from_waypoints(TRAJ1), ev, seed=1, population=4, max_generations=30, stall_generations=3, restarts=1)
+    runs = [g.run for g in res.history]
+    assert runs[0] == 0 and 1 in runs and runs == sorted(runs) and len(runs) == res.generations <= 30
+    first = runs.count(0)
+    gens = [b for b in ev.batches if b > 1]  # the generations' batches (the starts and bound probes are one or two points)
+    assert set(ev.batches[ev.batches.index(4):][:first]) == {4} and 8 in gens  # population 4, then 8 after the restart
+    assert "run 1 (population 4)" in res.message and "run 2 (population 8)" in res.message
+    assert res.summary()["optimiser"]["restarts"] == 1 and res.cost_C <= res.history[first - 1].best_C + 1e-12
+    with pytest.raises(ScenarioError, match="restarts must be >= 0"):
+        spacetime.optimise(from_waypoints(TRAJ1), "id", restarts=-1)
+
+
+def test_the_trace_says_what_each_point_breaks():
+    strict = replace(CLAMP, avoidance=replace(CLAMP.avoidance, clearance=0.01))
+    res = spacetime.optimise(strict, "id", seed=0, population=6, max_generations=3, restarts=0)
+    assert all(t["feasible"] == (t["breaks"] == []) for t in res.trace)
+    assert {b for t in res.trace for b in t["breaks"]} <= {"torque", "speed", "current", "clearance commanded", "line commanded"}
+    assert any(t["breaks"] for t in res.trace)  # clamp.toml's own waypoints hit the clamp (guarded ITO cannot clear it)
+    assert all(set(t["limit_ratio"]) == {"torque", "speed", "current"} for t in res.trace)
 
 
 def test_differential_evolution_runs_vectorised_and_seeded():
@@ -109,6 +141,8 @@ def test_cli_json_contract_and_exit_statuses(plir):
     assert o["start_waypoints"] == [[0.0, 0.0, 0.15], [0.0, 0.1, 0.4], [0.0, 0.0, 0.6]]
     rc, out, err = plir("optimise", "experiments/scenarios/tro_trajectory_1.toml", "--method", "spacetime", "--population", "2")
     assert rc == 2 and err.count("\n") == 1 and "population must be >= 4" in err and out == ""
+    rc, out, err = plir("optimise", "experiments/scenarios/tro_trajectory_1.toml", "--method", "spacetime", "--restarts", "-1")
+    assert rc == 2 and err.count("\n") == 1 and "--restarts" in err and out == ""
 
 
 def test_the_experiment_quick_writes_its_table_figures_and_report(tmp_path):
@@ -127,6 +161,10 @@ def test_the_experiment_quick_writes_its_table_figures_and_report(tmp_path):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     report = (tmp_path / "report.md").read_text()
     assert "not hardware" in report and f"{case['spacetime']['J_C']:.2f}" in report
+    e = case["evidence"]  # the points 15% below ITO and what they break
+    assert e["target_J_C"] == pytest.approx(0.85 * case["ito"]["J_C"]) and e["evaluations"] == case["spacetime"]["rollouts"]
+    assert e["best_feasible"]["J_C"] == pytest.approx(case["spacetime"]["J_C"]) and "## Evidence" in report
+    assert [x["seed"] for x in m["seeds"]] == [1] and m["rigid"]["overlay"]["core.backlash"] == 0.0 and "rigid gears" in report
 
 
 def test_a_camera_above_the_line_shows_the_lateral_side():

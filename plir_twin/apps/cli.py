@@ -378,7 +378,7 @@ def _spacetime(args, scenario):
     from plir_twin.optimise import spacetime
 
     kw = {"seed": args.seed, "population": args.population, "max_generations": args.generations, "box_m": args.box,
-          "progress": _bar(quiet=args.json)}
+          "restarts": args.restarts, "progress": _bar(quiet=args.json)}
     if args.start == "ito":
         return spacetime.after_ito(scenario, args.model, _params(args), **kw)[1]
     return spacetime.optimise(scenario, args.model, _params(args), **kw)
@@ -823,8 +823,10 @@ def _add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     st = opt.add_argument_group("spacetime (plir_twin.optimise.spacetime)")
     opt.add_argument("--seed", type=_seed, default=0, help="seed of spacetime's CMA-ES draws and of the --robust samples (default 0)")
     st.add_argument("--population", type=_count, help="CMA-ES population, >= 4 (default 4 + 3 ln d)")
-    st.add_argument("--generations", type=_count, default=60, help="most generations (default 60)")
-    st.add_argument("--box", type=_positive, default=0.05, metavar="M", help="+- box round each intermediate waypoint per axis (default 0.05 m)")
+    st.add_argument("--generations", type=_count, default=120, help="most generations, restarts included (default 120)")
+    st.add_argument("--restarts", type=_seed, default=2, metavar="N",
+                    help="CMA-ES restarts from the best point, the population doubled each time (IPOP; default 2, 0: none)")
+    st.add_argument("--box", type=_positive, default=0.1, metavar="M", help="+- box round each intermediate waypoint per axis (default 0.1 m)")
     st.add_argument("--start", choices=("ito", "scenario"), default="ito",
                     help="start from guarded ITO's result (default) or the scenario's waypoints and times")
     opt.add_argument("--json", action="store_true", help="machine-readable output")

@@ -33,8 +33,9 @@ SCENARIO = scenario_path("clamp_auto.toml")
 UNCERTAINTY = "models/uncertainty.toml"
 ENSEMBLE_SAMPLES = 64
 #: Spacetime in the demo (plir_twin.optimise.spacetime, closed loop, from ITO's result): seeded, and its generations
-#: capped so that the whole demo stays under 3 minutes on 2 cores.
-SPACETIME = {"seed": 0, "population": 8, "max_generations": 24, "stall_generations": 8}
+#: capped so that the whole demo stays under 3 minutes on 2 cores: one CMA-ES run, no restarts (one restart in 48
+#: generations found -4.1% and -7.0% on the front and rear against -3.5% and -0.9%, for 1100 rollouts instead of 290).
+SPACETIME = {"seed": 0, "population": 8, "max_generations": 24, "stall_generations": 8, "restarts": 0}
 DISSERTATION = {"front_interval_times_s": [0.7, 0.6, 0.5], "front_duration_s": 1.8, "rear": "not tested in the lab (Section 6.1)"}
 
 
@@ -155,6 +156,8 @@ def _side_by_side(rows: list[dict]) -> str:
 
 
 def _report(scenario, rows: list[dict], files: list) -> str:
+    from plir_twin.optimise.spacetime import BOX_M
+
     fmt = lambda v: ", ".join(f"{x:.2f}" for x in v)  # noqa: E731
     hit_text = lambda v: "no" if not v else f"{v['part']} with {v['obstacle']} at {v['time_s']:.2f} s"  # noqa: E731
     table = markdown_table(["quantity"] + [f"{e['gripper']} gripper" for e in rows], [
@@ -192,7 +195,7 @@ The planner placed the waypoints round the suspension clamp (Section 6.1's descr
 Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the closed-loop twin; then spacetime
 (`plir_twin.optimise.spacetime`: CMA-ES, seed {SPACETIME['seed']}, population {SPACETIME['population']}, at most
 {SPACETIME['max_generations']} generations, converged when the best cost stalls for {SPACETIME['stall_generations']}) moved the
-intermediate waypoints (each within +-5 cm per axis of the planner's, below the line and on its side) and the
+intermediate waypoints (each within +-{BOX_M * 100:.0f} cm per axis of the planner's, below the line and on its side) and the
 interval times together from ITO's result, on the same closed loop. The curves, videos and the table below are spacetime's result.
 
 {table}

@@ -7,13 +7,15 @@ The dissertation optimised the interval times only (TRO, ITO: :mod:`plir_twin.op
 Decision variables, for a manoeuvre of n intervals: the n - 1 intermediate waypoints' (x, y, z) and the n interval
 times r. The first and last waypoints stay where they are (the gripper leaves and takes hold of the line there).
 
-- **Waypoint box**: each intermediate waypoint moves within +-``box_m`` (default :data:`BOX_M`, 5 cm) per axis
+- **Waypoint box**: each intermediate waypoint moves within +-``box_m`` (default :data:`BOX_M`, 10 cm) per axis
   of its start position (the planner's or the scenario's), clipped to the planning workspace
   (:data:`plir_twin.plan.graph.BOUNDS`) and the admissible region of Figure 3.9 (x <= 0, below the line; y >= 0,
-  on the side the gripper swings to; :meth:`plir_twin.plan.graph.Workspace.admissible`). 5 cm is half the clamp's
+  on the side the gripper swings to; :meth:`plir_twin.plan.graph.Workspace.admissible`). 10 cm is the clamp's
   width: room to swing wider round an obstacle or to cut a corner the planner's 1 cm graph and inflation left,
-  while the waypoints stay the planner's topology (which side of the obstacle, in which order). A box that
-  leaves no admissible point is bad input (:class:`~plir_twin.exceptions.ScenarioError`).
+  while the clearance constraint keeps the waypoints on the planner's side of the obstacle. It was 5 cm until
+  measured: on the demo's front clamp pass the cheapest feasible points found move the first waypoint 5.5 cm
+  inwards (y 0.13 -> 0.075 m, the planner's lateral swing cut), just outside a 5 cm box, whose best was its face. A
+  box that leaves no admissible point is bad input (:class:`~plir_twin.exceptions.ScenarioError`).
 - **Interval times**: ITO's bounds, [0.3, 2] s (Section 4.2.3).
 - **Reachability**: every waypoint is solved by IK (each from the previous solution, as the solver does); a
   candidate IK cannot reach is redrawn (up to :data:`REDRAWS` times), then costed above every reachable point.
@@ -26,15 +28,30 @@ times r. The first and last waypoints stay where they are (the gripper leaves an
 
 The search is CMA-ES (the ``cma`` package, Hansen) on the variables normalised to [0, 1] with cma's
 ``BoundTransform`` (solutions inside the bounds without clipping the distribution), population ``population``
-(default cma's 4 + 3 ln d; at least :data:`MIN_POPULATION`), the initial step ``sigma0`` of the normalised span. A
-whole generation is evaluated in one :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate_batch` call (one
+(default cma's 4 + 3 ln d; at least :data:`MIN_POPULATION`). The initial step is set per variable type
+(:func:`steps`): :data:`SIGMA_WAYPOINT_M` (1 cm) for a waypoint's coordinate and :data:`SIGMA_TIME_S` (0.05 s) for an
+interval time, each over its own span (``sigma0`` instead gives every variable that fraction of its span, the old
+0.1: 0.17 s on a time, too coarse round ITO's optimum, where the peak-current limit is a ridge). When a run
+stagnates or meets cma's tolerances, the search restarts from the best point found with the population doubled,
+up to ``restarts`` (default :data:`RESTARTS`) times (IPOP, Auger and Hansen 2005), all within ``max_generations``.
+A whole generation is evaluated in one :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate_batch` call (one
 ``mujoco.batch`` on the closed loop). ``search="de"`` runs scipy's ``differential_evolution`` (``vectorized=True``,
 one batch per generation as well) instead, for comparison. The random draws come from
 ``numpy.random.default_rng(seed)`` only: the same seed gives the same result.
 
+Measured on the demo's front clamp pass (closed loop, default parameters, from guarded ITO's J = 17.01 C; shared
+2-core machine): the old settings (5 cm, sigma0 0.1, one run, population 8, 30 generations) returned ITO's point
+(+0.0%, 73 rollouts); one run with 10 cm and the old step found -9.7%, 0.0% or, per type, -2.1%, -6.5% depending on
+the seed; 10 cm, steps per type and two restarts found -12.4%, -13.4% and -14.3% (seeds 0, 1, 2; 1900-3100 rollouts,
+2-3 minutes each here). Ranking by feasibility first (Deb's rules) or with the current penalty as steep as the
+torque's (160 C per unit) found less (-8.2..-10.4%): J^P's soft current term lets the search cross the current
+limit's ridge. No feasible point 15% below ITO was found: the cheapest 15% below break the peak-current limit
+(ratio about 1.18) and nothing else; with rigid gears (every backlash 0) the same search reaches J = 13.91 C, -18%
+against the default twin's ITO (experiments/spacetime.py's report has the evidence per case).
+
 Stopping: cma's own tolerances, or stagnation (the best feasible cost fell by less than :data:`STALL_TOL` of itself
-over the last :data:`STALL_GENERATIONS` generations) count as converged; running out of ``max_generations`` does
-not. Guardrails as ITO's (:func:`plir_twin.optimise.guard.guard`): the start (given interval times, e.g. ITO's
+over the last :data:`STALL_GENERATIONS` generations of a run) end a run and count as converged; running out of
+``max_generations`` during a run does not. Guardrails as ITO's (:func:`plir_twin.optimise.guard.guard`): the start (given interval times, e.g. ITO's
 result, with the scenario's waypoints; else the scenario's times or the time-scaled baseline's and slower ones) is
 checked first; the result is the best feasible evaluated point, never costlier than the start; a time or a box bound
 the result sits on while the cost still falls towards it (one probe 1% of the span inside) is "a bound reached"
@@ -51,7 +68,7 @@ import cma  # imported here, not per call: it imports matplotlib.pyplot (about a
 import numpy as np
 
 from plir_twin.exceptions import ReachabilityError, ScenarioError, SimulationError
-from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, guard, pick_start
+from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, broken_limits, guard, pick_start
 from plir_twin.optimise.intervals import ITO_BOUNDS, ResultViews, _start_candidates
 from plir_twin.params import Params
 from plir_twin.plan.graph import BOUNDS, Workspace
@@ -62,12 +79,14 @@ from plir_twin.sim.evaluator import Evaluator, cost, evaluator
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
 
-BOX_M = 0.05  # +- per axis round each intermediate waypoint's start (module docstring)
+BOX_M = 0.1  # +- per axis round each intermediate waypoint's start (module docstring)
 MAX_BOX_M = 0.5
 MIN_POPULATION = 4  # CMA-ES recombines the best half: at least two parents
-SIGMA0 = 0.1  # initial step, of each variable's normalised span
-MAX_GENERATIONS = 60
-STALL_GENERATIONS = 15
+SIGMA_WAYPOINT_M = 0.01  # initial step of a waypoint's coordinate (module docstring)
+SIGMA_TIME_S = 0.05  # initial step of an interval time
+RESTARTS = 2  # CMA-ES restarts from the best point, the population doubled each time (IPOP)
+MAX_GENERATIONS = 120  # all runs together
+STALL_GENERATIONS = 12
 STALL_TOL = 1e-3
 REDRAWS = 5
 PROBE = 0.01  # bound probe, of the span
@@ -85,6 +104,7 @@ class Generation:
     median_C: float
     feasible: int  # feasible points in this generation
     sigma: float | None = None  # CMA-ES's step size (normalised)
+    run: int = 0  # 0: the first CMA-ES run, 1..: its restarts
 
 
 @dataclass
@@ -274,6 +294,7 @@ class SpacetimeResult(ResultViews):
     seed: int = 0
     population: int = 0
     search: str = "cma"
+    restarts: int = RESTARTS
     box_m: float = BOX_M
     bounds: dict = field(default_factory=dict)
     clearance_required_m: float | None = None
@@ -293,6 +314,7 @@ class SpacetimeResult(ResultViews):
         out = self.record.summary()
         out["optimiser"] = {
             "method": self.method, "model": self.model, "search": self.search, "seed": self.seed, "population": self.population,
+            "restarts": self.restarts,
             "x": self.x, "cost_C": self.cost_C, "start_cost_C": self.start.cost_C, "evaluations": self.evaluations,
             "iterations": self.generations, "generations": self.generations,
             "baseline_charge_C": self.baseline_charge_C, "baseline_duration_s": self.baseline.duration_s,
@@ -355,14 +377,19 @@ def _record_generation(batch: Batch, history: list, us, sigma, progress) -> floa
     return best
 
 
-def _cma(batch: Batch, u0, seed: int, population: int, sigma0: float, max_generations: int, progress, stall: int) -> tuple[list, bool, str]:
-    """CMA-ES from ``u0``: (history, converged, message)."""
-    rng = np.random.default_rng(seed)
-    opts = {"bounds": [0.0, 1.0], "popsize": population, "seed": seed + 1, "randn": lambda lam, n: rng.standard_normal((lam, n)),
-            "verbose": -9, "verb_log": 0, "verb_disp": 0, "maxiter": max_generations, "tolfun": 1e-6, "tolx": 1e-3}
-    es = cma.CMAEvolutionStrategy(list(u0), sigma0, opts)
-    history: list[Generation] = []
-    worst = batch.evaluate([u0])[0].cost_C
+def steps(sp: Space, sigma0: float | None = None, waypoint_m: float = SIGMA_WAYPOINT_M, time_s: float = SIGMA_TIME_S) -> list[float]:
+    """CMA-ES's initial step of each normalised variable: ``sigma0`` of every span, or (``sigma0`` None, the default) per
+    variable type, ``waypoint_m`` for a waypoint's coordinate and ``time_s`` for an interval time, each over its span."""
+    if sigma0 is not None:
+        return [float(sigma0)] * sp.dim
+    span = np.where(sp.hi > sp.lo, sp.hi - sp.lo, 1.0)
+    physical = np.where(np.arange(sp.dim) < 3 * sp.n_wp, waypoint_m, time_s)
+    return np.minimum(physical / span, 0.5).tolist()
+
+
+def _cma_run(batch: Batch, es, history: list, worst: float, progress, stall: int, run: int) -> bool:
+    """One CMA-ES run until cma's own stop or stagnation (True when it stagnated)."""
+    first = len(history)
     while not es.stop():
         us = es.ask()
         for i, u in enumerate(us):  # redraw the candidates IK cannot reach
@@ -372,11 +399,37 @@ def _cma(batch: Batch, u0, seed: int, population: int, sigma0: float, max_genera
                 u = us[i] = es.ask(1)[0]
         es.tell(us, _costs(batch, us, worst))
         _record_generation(batch, history, us, float(es.sigma), progress)
-        if _stalled(history, stall):
-            return history, True, f"the best cost fell by less than {STALL_TOL:.0e} of itself in {stall} generations"
-    stop = es.stop()
-    converged = not ({"maxiter", "maxfevals"} & set(stop))
-    return history, converged, "; ".join(f"{k}: {v}" for k, v in stop.items())
+        history[-1].run = run
+        if _stalled(history[first:], stall):
+            return True
+    return False
+
+
+def _cma(batch: Batch, u0, seed: int, population: int, stds: list[float], max_generations: int, progress, stall: int,
+         restarts: int = RESTARTS) -> tuple[list, bool, str]:
+    """CMA-ES from ``u0``, then up to ``restarts`` restarts from the best point with the population doubled each time
+    (IPOP, Auger and Hansen 2005), all within ``max_generations``: (history, converged, message). Converged: the last
+    run stopped on cma's tolerances or stagnated, not on the generation budget."""
+    rng = np.random.default_rng(seed)
+    history: list[Generation] = []
+    worst = batch.evaluate([u0])[0].cost_C
+    notes = []
+    for run in range(restarts + 1):
+        lam = population * 2 ** run
+        opts = {"bounds": [0.0, 1.0], "popsize": lam, "seed": seed + 1 + run, "randn": lambda n_, d_: rng.standard_normal((n_, d_)),
+                "verbose": -9, "verb_log": 0, "verb_disp": 0, "maxiter": max_generations - len(history), "tolfun": 1e-6, "tolx": 1e-4,
+                "CMA_stds": list(stds)}
+        es = cma.CMAEvolutionStrategy(list(u0), 1.0, opts)
+        stalled = _cma_run(batch, es, history, worst, progress, stall, run)
+        stop = {} if stalled else es.stop()
+        converged = stalled or not ({"maxiter", "maxfevals"} & set(stop))
+        why = (f"the best cost fell by less than {STALL_TOL:.0e} of itself in {stall} generations" if stalled
+               else "; ".join(f"{k}: {v}" for k, v in stop.items()))
+        notes.append(f"run {run + 1} (population {lam}): {why}")
+        if len(history) >= max_generations or not converged:
+            break
+        u0 = np.array(best_point(batch.order).x)
+    return history, converged, "; ".join(notes)
 
 
 def _de(batch: Batch, u0, seed: int, population: int, max_generations: int, progress, stall: int) -> tuple[list, bool, str]:
@@ -427,6 +480,18 @@ def _settle(batch: Batch, sp: Space) -> tuple[Point, list[str]]:
     return best, pushed
 
 
+def breaks(p: Point, constraint: Constraint) -> list[str]:
+    """What a point breaks, in short words: the limits by name, then ``clearance commanded``/``simulated`` (closer to a
+    box than the clearance asked) and ``line commanded``/``simulated`` (into the line)."""
+    out = broken_limits(p.record)
+    for path, c in p.clearance.items():
+        if c.obstacles.distance_m is not None and c.obstacles.distance_m < constraint.required_m:
+            out.append(f"clearance {path}")
+        if c.line.distance_m is not None and c.line.distance_m < 0:
+            out.append(f"line {path}")
+    return out
+
+
 def default_population(dim: int) -> int:
     """cma's default, 4 + 3 ln d."""
     return 4 + int(3 * math.log(dim))
@@ -434,8 +499,8 @@ def default_population(dim: int) -> int:
 
 def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params | None = None, options: Options | None = None, *,
              seed: int = 0, population: int | None = None, max_generations: int = MAX_GENERATIONS, box_m: float = BOX_M,
-             start_times=None, sigma0: float = SIGMA0, search: str = "cma", stall_generations: int = STALL_GENERATIONS,
-             progress: Progress | None = None) -> SpacetimeResult:
+             start_times=None, sigma0: float | None = None, search: str = "cma", stall_generations: int = STALL_GENERATIONS,
+             restarts: int = RESTARTS, progress: Progress | None = None) -> SpacetimeResult:
     """Minimise J^P over the intermediate waypoints and the interval times with the clearance constraint (module
     docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result);
     ``stall_generations``: the stagnation window that counts as converged."""
@@ -451,6 +516,8 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
         raise ScenarioError(f"population must be >= {MIN_POPULATION} (CMA-ES recombines the best half of each generation), got {pop}")
     if max_generations < 1:
         raise ScenarioError(f"max_generations must be >= 1, got {max_generations}")
+    if restarts < 0:
+        raise ScenarioError(f"restarts must be >= 0, got {restarts}")
     constraint = Constraint(scenario, ev)
     check_clearance_reachable(scenario, ev.params, constraint.required_m)
     batch = Batch(sp, ev, constraint)
@@ -458,20 +525,21 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
     start, start_note = _start(batch, sp, scenario, baseline_cmd.interval_times_s, start_times)
     with task(progress, max_generations, f"spacetime ({search}, population {pop})") as bar:
         if search == "cma":
-            history, converged, message = _cma(batch, np.array(start.x), seed, pop, sigma0, max_generations, bar, stall_generations)
+            history, converged, message = _cma(batch, np.array(start.x), seed, pop, steps(sp, sigma0), max_generations, bar,
+                                               stall_generations, restarts)
         else:
             history, converged, message = _de(batch, np.array(start.x), seed, pop, max_generations, bar, stall_generations)
             pop = max(1, math.ceil(pop / sp.dim)) * sp.dim  # scipy's population: a multiple of the dimension
     best, pushed = _settle(batch, sp)
     success, reason = guard(start, best, start_note=start_note, pushed=pushed, converged=converged, search_note=message)
     baseline = ev.evaluate(baseline_cmd)
-    trace = [{"x": sp.physical(p.x), "cost_C": p.cost_C, "charge_C": p.record.charge_C, "feasible": p.feasible}
-             for p in batch.order if p.record is not None]
+    trace = [{"x": sp.physical(p.x), "cost_C": p.cost_C, "charge_C": p.record.charge_C, "feasible": p.feasible, "breaks": breaks(p, constraint),
+              "limit_ratio": p.record.limit_ratio} for p in batch.order if p.record is not None]
     return SpacetimeResult(
         method="spacetime", model=ev.name, record=best.record, x=sp.physical(best.x), cost_C=float(best.cost_C),
         evaluations=len(batch.order), generations=len(history), baseline=baseline, start=start, start_note=start_note,
         start_waypoints=np.asarray(scenario.waypoints, float).tolist(), best=best, success=success, reason=reason, message=message,
-        history=history, trace=trace, wall_s=time.perf_counter() - t0, seed=seed, population=pop, search=search, box_m=box_m,
+        history=history, trace=trace, wall_s=time.perf_counter() - t0, seed=seed, population=pop, search=search, restarts=restarts, box_m=box_m,
         bounds={"low": sp.physical(np.zeros(sp.dim)), "high": sp.physical(np.ones(sp.dim))},
         clearance_required_m=constraint.required_m if scenario.obstacles else None, start_x=sp.physical(start.x),
     )
