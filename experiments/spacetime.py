@@ -7,6 +7,20 @@ the ID model), the waypoint displacements from the planner's, the convergence (b
 against scipy's vectorised differential evolution on the clamp, ID model), and the rollouts per second of one batched
 generation against sequential rollouts. Everything is the simulated twin; there is no robot here.
 
+The evidence of issue 16's target (J 15% below guarded ITO's): every point spacetime evaluated on each case, how many
+lie at or below 85% of ITO's J and what those break (limits by name, the clearance or the line on the commanded and
+simulated paths), the cheapest that breaks the battery's peak-current limit only; the demo's front pass and clamp.toml
+again with seeds 1 and 2; and the counterfactual with rigid gears (every actuator's backlash 0, as a --params overlay
+would set it) on the demo's front pass, which shows whether the core's backlash-crossing current spikes are what stop
+the search.
+
+Measured (one run, the defaults, seed 0, a shared 2-core machine, about 25 minutes in all): J against guarded ITO
+demo front -13.3% (seeds 1, 2: -13.1%, -12.5%), demo rear -10.8%, clamp.toml -2.7% (-3.0%, -3.4%; ITO's own result
+collides, spacetime's keeps 12.0 mm), jumper -36.9%, trajectory 1 -24.6%, trajectory 2 -18.4%: the target is met on
+the last three. On the demo's front pass none of 2371 points is feasible and 15% below (the 17 at or below break the
+speed and current limits, 2 the current limit alone); on its rear pass and clamp.toml no point at all reached 15%
+below. Rigid gears: ITO 15.59 C, spacetime 13.64 C, -19.8% against the default twin's ITO.
+
     .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR]
 """
 
@@ -15,6 +29,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 from _common import SCENARIOS, parse_args, table, write_metrics
@@ -26,8 +41,15 @@ from plir_twin.scenario import load
 from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
 
 NOTE = "simulated: the twin (MuJoCo), not hardware"
-FULL = {"population": 8, "max_generations": 30, "stall_generations": 8}
-QUICK = {"population": 4, "max_generations": 2, "stall_generations": 10}
+#: The module's defaults (box, per-type initial steps, IPOP restarts, generation budget), written out for metrics.json.
+FULL = {"max_generations": spacetime.MAX_GENERATIONS, "stall_generations": spacetime.STALL_GENERATIONS, "restarts": spacetime.RESTARTS,
+        "box_m": spacetime.BOX_M}
+QUICK = {"population": 4, "max_generations": 2, "stall_generations": 10, "restarts": 0}
+TARGET = 0.15  # issue 16 item 4: J at least 15% below guarded ITO's
+#: Further seeds on the cases the brief names (the evidence table), and the rigid-gear counterfactual's overlay.
+SEEDS = (1, 2)
+EVIDENCE_CASES = ("demo_front", "clamp")
+RIGID = {f"{a}.backlash": 0.0 for a in ("gripper", "rear_arm", "core", "front_arm")}
 
 
 def cases(p: Params, quick: bool) -> list[tuple[str, object]]:
@@ -53,14 +75,58 @@ def run_case(key: str, sc, ev, seed: int, budget: dict) -> dict:
     ito, st = spacetime.after_ito(sc, ev, seed=seed, **budget)
     ito_c, st_c = ito.best.clearance_json(), st.best.clearance_json()
     red = 1.0 - st.record.charge_C / ito.record.charge_C
-    return {"key": key, "name": sc.name, "ito": {"J_C": ito.record.charge_C, "JP_C": ito.cost_C, "success": ito.success, "reason": ito.reason,
-                                                  "clearance": ito_c, "rollouts": ito.evaluations, "wall_s": ito.wall_s},
+    return {"key": key, "name": sc.name, "scenario": sc,
+            "ito": {"J_C": ito.record.charge_C, "JP_C": ito.cost_C, "success": ito.success, "reason": ito.reason, "x": ito.x,
+                    "clearance": ito_c, "rollouts": ito.evaluations, "wall_s": ito.wall_s, "limit_ratio": ito.record.limit_ratio},
             "spacetime": {"J_C": st.record.charge_C, "JP_C": st.cost_C, "success": st.success, "reason": st.reason, "clearance": st_c,
                           "generations": st.generations, "rollouts": st.evaluations, "wall_s": st.wall_s, "limit_ratio": st.record.limit_ratio,
                           "waypoints": st.waypoints.tolist(), "start_waypoints": st.start_waypoints, "interval_times_s": st.record.interval_times_s.tolist(),
                           "history": [(g.evaluations, g.best_C) for g in st.history], "displacements_m": st.displacements_m()},
-            "J_reduction_vs_ito": red, "clearance_required_m": st.clearance_required_m,
-            "target_met": bool(red >= 0.15 and st.success), "wall_s": time.perf_counter() - t0}
+            "J_reduction_vs_ito": red, "clearance_required_m": st.clearance_required_m, "evidence": evidence(st, ito.record.charge_C),
+            "target_met": bool(red >= TARGET and st.success), "wall_s": time.perf_counter() - t0}
+
+
+def _point(t: dict | None) -> dict | None:
+    return None if t is None else {"J_C": t["charge_C"], "breaks": t["breaks"], "limit_ratio": t["limit_ratio"], "x": t["x"]}
+
+
+def evidence(st, ito_J: float) -> dict:
+    """What spacetime's evaluated points say of the target: how many lie 15% below ITO's J, what those break, the cheapest
+    feasible point and the cheapest that breaks the current limit only (the backlash spikes' limit)."""
+    target = (1.0 - TARGET) * ito_J
+    tr = st.trace
+    below = [t for t in tr if t["charge_C"] <= target]
+    cheapest = lambda ts: min(ts, key=lambda t: t["charge_C"]) if ts else None  # noqa: E731
+    return {"evaluations": len(tr), "feasible": sum(t["feasible"] for t in tr), "target_J_C": target, "below_target": len(below),
+            "below_target_feasible": sum(t["feasible"] for t in below),
+            "below_target_breaks": dict(Counter(" + ".join(t["breaks"]) for t in below).most_common()),
+            "best_feasible": _point(cheapest([t for t in tr if t["feasible"]])), "cheapest_below_target": _point(cheapest(below)),
+            "cheapest_current_only": _point(cheapest([t for t in tr if t["breaks"] == ["current"]]))}
+
+
+def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS) -> list[dict]:
+    """The evidence cases again with further seeds: the best feasible J each finds (same ITO start, ITO is seedless)."""
+    out = []
+    for r in rows:
+        if r["key"] not in keys:
+            continue
+        for s in more:
+            st = spacetime.optimise(r["scenario"], ev, seed=s, start_times=r["ito"]["x"], **budget)
+            out.append({"key": r["key"], "seed": s, "J_C": st.record.charge_C, "success": st.success, "reason": st.reason,
+                        "reduction_vs_ito": 1.0 - st.record.charge_C / r["ito"]["J_C"], "evidence": evidence(st, r["ito"]["J_C"]),
+                        "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s})
+    return out
+
+
+def rigid(sc, seed: int, budget: dict, default_ito_J: float) -> dict:
+    """The counterfactual: every actuator's backlash 0 (rigid gears), ITO and spacetime on that closed loop."""
+    p = Params().replace(RIGID)
+    ito, st = spacetime.after_ito(sc, ClosedLoopEvaluator(p), seed=seed, **budget)
+    return {"overlay": RIGID, "ito_J_C": ito.record.charge_C, "ito_success": ito.success, "ito_limit_ratio": ito.record.limit_ratio,
+            "J_C": st.record.charge_C, "success": st.success, "reason": st.reason, "limit_ratio": st.record.limit_ratio,
+            "reduction_vs_rigid_ito": 1.0 - st.record.charge_C / ito.record.charge_C,
+            "reduction_vs_default_ito": 1.0 - st.record.charge_C / default_ito_J, "evidence": evidence(st, default_ito_J),
+            "rollouts": st.evaluations, "wall_s": st.wall_s}
 
 
 def trade_off(sc, clearances, seed: int, budget: dict) -> list[dict]:
@@ -151,7 +217,53 @@ def figures(out, rows, trade, comp) -> list:
     return files
 
 
-def report(rows, trade, comp, b) -> str:
+def _brk(t: dict | None) -> str:
+    if t is None:
+        return "none evaluated"
+    lim = ", ".join(f"{k} {v:.3f}" for k, v in t["limit_ratio"].items())
+    return f"{t['J_C']:.2f} C, breaks {' + '.join(t['breaks']) or 'nothing'} (limit ratios {lim})"
+
+
+def evidence_report(rows, extra, rig) -> str:
+    """The evidence of the target: per case, the points 15% below ITO and what they break; further seeds; rigid gears."""
+    body = []
+    for r in rows:
+        e = r["evidence"]
+        brk = "; ".join(f"{k or 'nothing'}: {v}" for k, v in list(e["below_target_breaks"].items())[:4]) or "-"
+        body.append([r["key"], f"{r['ito']['J_C']:.2f}", f"{e['target_J_C']:.2f}", e["evaluations"], e["feasible"],
+                     _brk(e["best_feasible"]), f"{e['below_target']} ({e['below_target_feasible']} feasible)", brk,
+                     _brk(e["cheapest_current_only"])])
+    et = table(["case", "ITO J [C]", "target J [C]", "points", "feasible", "best feasible", "points at or below the target",
+                "what they break (count)", "cheapest breaking only the current limit"], body)
+    st = table(["case", "seed", "J [C]", "J vs ITO", "successful", "points", "feasible", "below the target (feasible)", "wall [s]"],
+               [[x["key"], x["seed"], f"{x['J_C']:.2f}", f"{-100 * x['reduction_vs_ito']:+.1f}%", "yes" if x["success"] else "no",
+                 x["evidence"]["evaluations"], x["evidence"]["feasible"],
+                 f"{x['evidence']['below_target']} ({x['evidence']['below_target_feasible']})", f"{x['wall_s']:.0f}"] for x in extra])
+    rg = ("" if rig is None else f"""
+## Counterfactual: rigid gears ({rig['case']}, every actuator's backlash 0, `--params` overlay)
+
+ITO on that closed loop: J = {rig['ito_J_C']:.2f} C (limit ratios {', '.join(f'{k} {v:.3f}' for k, v in rig['ito_limit_ratio'].items())});
+spacetime from it: J = {rig['J_C']:.2f} C, {-100 * rig['reduction_vs_rigid_ito']:+.1f}% against the rigid ITO and
+{-100 * rig['reduction_vs_default_ito']:+.1f}% against the default twin's ITO (limit ratios
+{', '.join(f'{k} {v:.3f}' for k, v in rig['limit_ratio'].items())}; successful: {rig['success']}{'' if rig['success'] else ': ' + rig['reason']});
+{rig['evidence']['feasible']} of its {rig['evaluations'] if 'evaluations' in rig else rig['evidence']['evaluations']} points feasible.
+""")
+    return f"""## Evidence: the points 15% below ITO and what they break
+
+Every point spacetime evaluated (its trace), per case: the target J (85% of ITO's), the best feasible point, how many
+points lie at or below the target and what those break, and the cheapest point that breaks the battery's peak-current
+limit (15 A) only: on the default twin that limit is set by the core's backlash crossing (its link stands still
+while the motor crosses the gap, and Table A.4's derivative term drives the core to 7-9 A for a frame or two).
+
+{et}
+
+## Further seeds (same ITO start, the defaults)
+
+{st}
+{rg}"""
+
+
+def report(rows, trade, comp, b, ev_text: str = "") -> str:
     head = ["case", "ITO J [C]", "ITO J^P [C]", "ITO clearance cmd/sim [mm]", "ITO ok", "spacetime J [C]", "spacetime J^P [C]",
             "spacetime clearance cmd/sim [mm]", "spacetime ok", "J vs ITO", "generations", "rollouts (ITO + spacetime)", "wall [s]", "target met"]
     body = [[r["key"], f"{r['ito']['J_C']:.2f}", f"{r['ito']['JP_C']:.2f}", f"{_mm(r['ito']['clearance'], 'commanded')}/{_mm(r['ito']['clearance'], 'simulated')}",
@@ -175,6 +287,7 @@ at least 15% below guarded ITO's, successful (no collision, clearance kept on bo
 Reasons:
 {reasons}
 
+{ev_text}
 ## Charge-clearance trade-off (the demo's front clamp manoeuvre, ID model)
 
 {tt}
@@ -208,14 +321,20 @@ def main(argv=None) -> int:
 
         trade_sc, clearances = _plan(load(SCENARIO), p, lambda s: None)[0][0][1], [0.0, 0.01, 0.02, 0.03, 0.04, 0.05]
         clamp = load(SCENARIOS / "clamp.toml")
+    extra = seeds(rows, ev, budget, ("trajectory_1",) if args.quick else EVIDENCE_CASES, SEEDS[:1] if args.quick else SEEDS)
+    rig_key = "trajectory_1" if args.quick else "demo_front"
+    rig = rigid(next(r["scenario"] for r in rows if r["key"] == rig_key), args.seed, budget, next(r["ito"]["J_C"] for r in rows if r["key"] == rig_key))
+    rig["case"] = rig_key
+    for r in rows:
+        r.pop("scenario")
     trade = trade_off(trade_sc, clearances, args.seed, budget)
     comp = searches(clamp, args.seed, budget)
     b = bench(clamp, 2 if args.quick else 8)
     files = figures(out, rows, trade, comp)
     metrics = {"simulated": NOTE, "budget": budget, "seed": args.seed, "quick": bool(args.quick), "cases": rows, "trade_off": trade,
-               "searches": comp, "bench": b, "files": [str(f) for f in files]}
+               "searches": comp, "bench": b, "seeds": extra, "rigid": rig, "files": [str(f) for f in files]}
     write_metrics(out, metrics)
-    text = report(rows, trade, comp, b)
+    text = report(rows, trade, comp, b, evidence_report(rows, extra, rig))
     write_text_atomic(out / "report.md", text)
     print(text)
     return 0

@@ -39,15 +39,20 @@ A whole generation is evaluated in one :meth:`~plir_twin.sim.evaluator.Evaluator
 one batch per generation as well) instead, for comparison. The random draws come from
 ``numpy.random.default_rng(seed)`` only: the same seed gives the same result.
 
-Measured on the demo's front clamp pass (closed loop, default parameters, from guarded ITO's J = 17.01 C; shared
-2-core machine): the old settings (5 cm, sigma0 0.1, one run, population 8, 30 generations) returned ITO's point
-(+0.0%, 73 rollouts); one run with 10 cm and the old step found -9.7%, 0.0% or, per type, -2.1%, -6.5% depending on
-the seed; 10 cm, steps per type and two restarts found -12.4%, -13.4% and -14.3% (seeds 0, 1, 2; 1900-3100 rollouts,
-2-3 minutes each here). Ranking by feasibility first (Deb's rules) or with the current penalty as steep as the
-torque's (160 C per unit) found less (-8.2..-10.4%): J^P's soft current term lets the search cross the current
-limit's ridge. No feasible point 15% below ITO was found: the cheapest 15% below break the peak-current limit
-(ratio about 1.18) and nothing else; with rigid gears (every backlash 0) the same search reaches J = 13.91 C, -18%
-against the default twin's ITO (experiments/spacetime.py's report has the evidence per case).
+Measured (closed loop, default parameters, from guarded ITO's result; a shared 2-core machine; experiments/spacetime.py
+has the table and the evidence): on the demo's front clamp pass (ITO J = 17.01 C) the old settings (5 cm, sigma0
+0.1, one run, population 8, 30 generations) returned ITO's point (+0.0%, 73 rollouts); one run with 10 cm found
+-9.7% or 0.0% (seeds 0, 1), with steps per type -2.1% or -6.5%; these defaults found -13.3%, -13.1% and -12.5% (seeds
+0, 1, 2; 2371-2551 rollouts, 106-251 s here; seeds 1 and 2 ran out of the 120 generations in their third run, so
+unsuccessful). Ranking feasibility first (Deb's rules) or with the current penalty as steep as the torque's (160 C
+per unit) found less (-8.2..-10.4%): J^P's soft current term lets the search cross the current limit's ridge. None
+of the 2371 points is feasible and 15% below ITO: the 17 at or below 14.46 C break the speed and current limits (9),
+also the clearance (3), the current limit alone (2: the cheapest 14.40 C at ratio 1.148). With rigid gears (every
+backlash 0) ITO gives 15.59 C and spacetime 13.64 C, -19.8% against the default twin's ITO: the core's backlash
+current spikes are what stop it. Elsewhere: the demo's rear -10.8%, clamp.toml -2.7% against ITO's infeasible
+11.46 C (spacetime's 11.15 C keeps 12.0 mm), the jumper -36.9%, trajectories 1 and 2 -24.6% and -18.4%. The cost:
+1361-2371 rollouts, 45-251 s per closed-loop case here; on the ID model clamp.toml takes 5.4 s and 1655
+evaluations for J = 3.53 C (the old settings: 1.1 s, 235, 5.16 C).
 
 Stopping: cma's own tolerances, or stagnation (the best feasible cost fell by less than :data:`STALL_TOL` of itself
 over the last :data:`STALL_GENERATIONS` generations of a run) end a run and count as converged; running out of
