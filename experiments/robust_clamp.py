@@ -70,7 +70,11 @@ def _optima(scenario, dist, p, cfg) -> list[tuple[str, object]]:
     """The four optima (module docstring), in the table's order."""
     nominal_ev = ClosedLoopEvaluator(p)
     robust_ev = RobustEvaluator(dist, cfg["fixed"], seed=0, params=p, boxes=scenario.obstacles, clearance_m=scenario.avoidance.clearance)
-    st = {"seed": 0, "population": cfg["population"], "max_generations": cfg["generations"], "stall_generations": cfg["stall"]}
+    # spacetime's settings of the measured tables (the docstring's): a +-5 cm box, one CMA-ES run with every variable's
+    # initial step 0.1 of its span; the library's defaults (10 cm, per-type steps, two restarts in 120 generations) came
+    # later and cost about 20 times the rollouts on the closed loop, times N + 1 samples here
+    st = {"seed": 0, "population": cfg["population"], "max_generations": cfg["generations"], "stall_generations": cfg["stall"],
+          "box_m": 0.05, "sigma0": 0.1, "restarts": 0}
     out = []
     for label, ev in (("nominal", nominal_ev), (f"robust ({cfg['fixed']} samples)", robust_ev)):
         ito = optimise(scenario, "ito", ev, max_evaluations=cfg["evaluations"])
