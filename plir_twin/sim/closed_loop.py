@@ -102,6 +102,10 @@ class Options:
     # application penalised its Simulink ITO: Sections 5.1.2.3-5.1.2.5); the charge J is the closed loop's in both
     limits: str = "simulated"
 
+    def __post_init__(self):
+        if self.limits not in LIMIT_CHECKS:  # refused before any rollout work
+            raise SimulationError(f"Options.limits must be {' or '.join(LIMIT_CHECKS)}, got {self.limits!r}")
+
 
 class Layout:
     """Addresses in the full model of one configuration (chain order). A joint without backlash (``backlash = 0``)
@@ -793,12 +797,7 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
                               f"{MAX_CHARGE_C:.0e} C: the rollout is not physical; no charge is reported")
     sim_ratios = dict(lim["ratio"])
     if option.limits == "command":  # Section 5.1.2.5: the ID solution's scaling factors are ITO's penalties
-        if not isinstance(command.trajectory, BSpline):
-            raise SimulationError("limits = 'command' checks a B-spline command on the ID model; this command is a joint "
-                                  "path (a joint reference or a log's angles): use limits = 'simulated'")
         lim = id_model(params, command.gripper).evaluate(command.trajectory)
-    elif option.limits not in LIMIT_CHECKS:
-        raise SimulationError(f"Options.limits must be {' or '.join(LIMIT_CHECKS)}, got {option.limits!r}")
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
     track = (t >= ta - 1e-12)
@@ -858,6 +857,9 @@ def _prepare(commands, params_list, options):
     gripper = commands[0].gripper
     if any(c.gripper != gripper for c in commands):
         raise SimulationError("a batch must use one configuration (all front or all rear)")
+    if any(o.limits == "command" and not isinstance(c.trajectory, BSpline) for c, o in zip(commands, options)):
+        raise SimulationError("limits = 'command' checks a B-spline command on the ID model; this command is a joint "
+                              "path (a joint reference or a log's angles): use limits = 'simulated'")
     base = params_list[0]
     model = build_model(base, gripper)
     models = [model if p == base else build_model(p, gripper) for p in params_list]
