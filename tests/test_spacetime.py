@@ -59,6 +59,20 @@ def test_never_worse_than_the_start_seeded_and_deterministic_on_the_id_model():
     assert all(0.3 <= r <= 2.0 for r in a.record.interval_times_s)
 
 
+def test_a_restart_cut_short_leaves_the_converged_run_standing_unless_it_was_still_improving():
+    sc = from_waypoints(TRAJ1)
+    kw = dict(seed=0, population=4, stall_generations=4, restarts=2, workers=1)
+    one = spacetime.optimise(sc, "id", max_generations=9, **kw)  # run 1 stagnates in its 9th generation
+    cut = spacetime.optimise(sc, "id", max_generations=10, **kw)  # run 2 gets one generation, and improves
+    full = spacetime.optimise(sc, "id", max_generations=18, **kw)  # run 3 gets 4 of its generations, and finds nothing lower
+    assert one.success and "run 2" not in one.message
+    assert cut.cost_C < one.cost_C - 0.01  # the cut run was still finding lower costs
+    assert not cut.success and "did not converge" in cut.reason and "run 2 (population 8): maxiter: 1" in cut.reason
+    run2 = [g.best_C for g in full.history if g.run == 1]
+    assert "run 3 (population 16): maxiter: 4" in full.message and "found nothing below run 2's converged" in full.message
+    assert full.success and full.reason == "" and full.cost_C == run2[-1] == min(g.best_C for g in full.history)
+
+
 class CountingID(IDModelEvaluator):
     def __init__(self):
         super().__init__()

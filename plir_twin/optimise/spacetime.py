@@ -41,28 +41,31 @@ runs scipy's ``differential_evolution`` (``vectorized=True``, one batch per gene
 comparison. The random draws come from
 ``numpy.random.default_rng(seed)`` only: the same seed gives the same result.
 
-Measured (closed loop, default parameters, from guarded ITO's result; a shared 2-core machine; experiments/spacetime.py
-has the table and the evidence): on the demo's front clamp pass (ITO J = 17.01 C) the old settings (5 cm, sigma0
-0.1, one run, population 8, 30 generations) returned ITO's point (+0.0%, 73 rollouts); one run with 10 cm found
--9.7% or 0.0% (seeds 0, 1), with steps per type -2.1% or -6.5%; these defaults found -13.3%, -13.1% and -12.5% (seeds
-0, 1, 2; 2371-2551 rollouts, 106-251 s here; seeds 1 and 2 ran out of the 120 generations in their third run, so
-unsuccessful). Ranking feasibility first (Deb's rules) or with the current penalty as steep as the torque's (160 C
-per unit) found less (-8.2..-10.4%): J^P's soft current term lets the search cross the current limit's ridge. None
-of the 2371 points is feasible and 15% below ITO: the 17 at or below 14.46 C break the speed and current limits (9),
-also the clearance (3), the current limit alone (2: the cheapest 14.40 C at ratio 1.148). With rigid gears (every
-backlash 0) ITO gives 15.59 C and spacetime 13.64 C, -19.8% against the default twin's ITO: the core's backlash
-current spikes are what stop it. Elsewhere: the demo's rear -10.8%, clamp.toml -2.7% against ITO's infeasible
-11.46 C (spacetime's 11.15 C keeps 12.0 mm), the jumper -36.9%, trajectories 1 and 2 -24.6% and -18.4%. The cost:
-1361-2371 rollouts, 45-251 s per closed-loop case here; on the ID model clamp.toml takes 5.4 s and 1655
-evaluations for J = 3.53 C (the old settings: 1.1 s, 235, 5.16 C).
+Measured (closed loop, default parameters, from guarded ITO's result; a shared 2-core machine;
+experiments/spacetime.py has the table and the evidence): on the demo's front clamp pass (ITO J = 17.01 C) the old
+settings (5 cm, sigma0 0.1, one run, population 8, 30 generations) returned ITO's point (+0.0%, 73 rollouts); one run
+with 10 cm found -9.7% or 0.0% (seeds 0, 1), with steps per type -2.1% or -6.5%; these defaults found -13.3%, -13.1%
+and -12.5% (seeds 0, 1, 2; 2371-2551 rollouts, 99-251 s here; the 120 generations ran out in the third run of seeds 1
+and 2: seed 1's had found nothing below its second run's converged point, so successful, seed 2's was still lowering
+the cost, so not). Ranking feasibility first (Deb's rules) or with the current penalty as steep as the torque's (160 C
+per unit) found less (-8.2..-10.4%): J^P's soft current term lets the search cross the current limit's ridge. None of
+the 2371 points is feasible and 15% below ITO: the 17 at or below 14.46 C break the speed and current limits (9), also
+the clearance (3), the current limit alone (2: the cheapest 14.40 C at ratio 1.148). With rigid gears (every backlash
+0) ITO gives 15.59 C and spacetime 13.64 C, -19.8% against the default twin's ITO: the core's backlash current spikes
+are what stop it. Elsewhere: the demo's rear -10.8%, clamp.toml -2.7% against ITO's infeasible 11.46 C (spacetime's
+11.15 C keeps 12.0 mm), the jumper -36.9%, trajectories 1 and 2 -24.6% and -18.4%. The cost: 1361-2371 rollouts,
+45-251 s per closed-loop case here; on the ID model clamp.toml takes 5.4 s and 1655 evaluations for J = 3.53 C (the
+old settings: 1.1 s, 235, 5.16 C).
 
 Stopping: cma's own tolerances, or stagnation (the best feasible cost fell by less than :data:`STALL_TOL` of itself
 over the last :data:`STALL_GENERATIONS` generations of a run) end a run and count as converged; running out of
-``max_generations`` during a run does not. Guardrails as ITO's (:func:`plir_twin.optimise.guard.guard`): the start (given interval times, e.g. ITO's
-result, with the scenario's waypoints; else the scenario's times or the time-scaled baseline's and slower ones) is
-checked first; the result is the best feasible evaluated point, never costlier than the start; a time or a box bound
-the result sits on while the cost still falls towards it (one probe 1% of the span inside) is "a bound reached"
-(the admissible region's faces are not: the path may not cross them); ``success`` is false with the reason otherwise.
+``max_generations`` during a run does not, except in a restart that has not lowered the best cost of the converged run
+before it by more than :data:`STALL_TOL` of itself (that run's point stands). Guardrails as ITO's
+(:func:`plir_twin.optimise.guard.guard`): the start (given interval times, e.g. ITO's result, with the scenario's
+waypoints; else the scenario's times or the time-scaled baseline's and slower ones) is checked first; the result is
+the best feasible evaluated point, never costlier than the start; a time or a box bound the result sits on while the
+cost still falls towards it (one probe 1% of the span inside) is "a bound reached" (the admissible region's faces are
+not: the path may not cross them); ``success`` is false with the reason otherwise.
 """
 
 from __future__ import annotations
@@ -529,11 +532,15 @@ def _cma(batch: Batch, u0, seed: int, population: int, stds: list[float], max_ge
          restarts: int = RESTARTS) -> tuple[list, bool, str]:
     """CMA-ES from ``u0``, then up to ``restarts`` restarts from the best point with the population doubled each time
     (IPOP, Auger and Hansen 2005), all within ``max_generations``: (history, converged, message). Converged: the last
-    run stopped on cma's tolerances or stagnated, not on the generation budget."""
+    run stopped on cma's tolerances or stagnated, not on the generation budget; or the budget cut a restart short that
+    had not lowered the best cost of the converged run before it by more than :data:`STALL_TOL` of itself (the result is
+    then that converged run's point: a restart is a search for a better basin, and one that found none leaves it
+    standing)."""
     rng = np.random.default_rng(seed)
     history: list[Generation] = []
     worst = batch.evaluate([u0])[0].cost_C
     notes = []
+    settled = None  # the best cost when the last run that converged ended
     for run in range(restarts + 1):
         lam = population * 2 ** run
         opts = {"bounds": [0.0, 1.0], "popsize": lam, "seed": seed + 1 + run, "randn": lambda n_, d_: rng.standard_normal((n_, d_)),
@@ -545,9 +552,14 @@ def _cma(batch: Batch, u0, seed: int, population: int, stds: list[float], max_ge
         converged = stalled or not ({"maxiter", "maxfevals"} & set(stop))
         why = (f"the best cost fell by less than {STALL_TOL:.0e} of itself in {stall} generations" if stalled
                else "; ".join(f"{k}: {v}" for k, v in stop.items()))
+        best = best_point(batch.order).cost_C
+        if not converged and settled is not None and settled - best <= STALL_TOL * max(abs(best), 1e-9):
+            converged = True
+            why += f"; it found nothing below run {run}'s converged {settled:.4g} C"
         notes.append(f"run {run + 1} (population {lam}): {why}")
         if len(history) >= max_generations or not converged:
             break
+        settled = best
         u0 = np.array(best_point(batch.order).x)
     return history, converged, "; ".join(notes)
 
