@@ -165,3 +165,23 @@ def test_stand_in_summaries_count_packet_drop_spikes_the_lag_and_the_windup():
         lags = labstandin.breakaway_lag_s(rec, win[0])
         assert all(lag is not None and 0.0 < lag < 0.3 for lag in lags), lags
     assert len(labstandin.hold_windup_A(sim, win[1])) == 4
+
+
+def test_the_prediction_with_the_lab_sensor_model_carries_the_stand_ins_charge():
+    """Section 5.3.2: the Simulink model that predicted the lab currents included sensor noise and quantisation. On the
+    clamp at Section 6.1.1's times the twin with ideal sensors predicts about three quarters of the stand-in's charge
+    (measured 12.54 C against 16.93 C); with the lab's sensor model and no dropped packets (a noise draw of its own, not
+    the stand-in's) it predicts it within 10% (measured 17.05 C): the rest of the gap is the hidden perturbation and the
+    dropped packets, which a prediction does not have."""
+    from plir_twin.sim.closed_loop import simulate
+
+    command = solve(from_waypoints([(0, 0, 0.15), (0, 0.08, 0.23), (0, 0.08, 0.55), (0, 0, 0.6)], interval_times=[0.7, 0.6, 0.5])).command
+    p = Params()
+    ideal = simulate(command, p)
+    sensed = labstandin.sensed_prediction(command, p)
+    actual = labstandin.window_charge(labstandin.run(command, base=p), ideal.trajectory_window_s, p["battery.component_current"])
+    assert sensed.trajectory_window_s == ideal.trajectory_window_s and not sensed.extra["ideal_sensors"]
+    assert sensed.extra["dropped_packets"] == 0
+    assert actual / ideal.charge_C > 1.25
+    assert abs(actual / sensed.charge_C - 1.0) < 0.10
+    assert labstandin.sensed_prediction(command, p).charge_C == sensed.charge_C  # seeded

@@ -162,6 +162,11 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     assert checks["simulated"]["current"]["isolated_spikes"] == 0 < checks["actual"]["current"]["isolated_spikes"]
     assert all(lag is not None and lag > 0 for lag in checks["actual"]["breakaway_lag_s"])
     assert checks["actual_to_simulated_charge"] == pytest.approx(twin["charge_actual_C"] / twin["charge_simulated_C"])
+    # the prediction with the lab's sensor model (Section 5.3.2's Simulink had sensor noise and quantisation): the
+    # Table A.3/A.4 lead turns its ADC steps into current, so it costs more than the ideal-sensor run
+    assert twin["charge_simulated_lab_sensors_C"] > 1.1 * twin["charge_simulated_C"]
+    assert checks["actual_to_simulated_lab_sensors_charge"] == pytest.approx(twin["charge_actual_C"] / twin["charge_simulated_lab_sensors_C"])
+    assert "the lab's sensor model" in report
     assert "usually under 5 A (Section 2.6.2)" in report
     lines = path.read_text().splitlines()
     lines[8] = lines[8].replace(lines[8].split(",")[3], "oops", 1)

@@ -80,38 +80,44 @@ def _to_cable(scenario, sim) -> float:
     return distance_to_polyline(sim.ee_path[-1], cable_curve(scenario.jumper.cable))
 
 
-def _lab_checks(run, twin: dict) -> dict:
-    """Section 6.1.1 / 2.6.2 checks of the simulated and the actual run: the total current's distribution over the
-    trajectory (Section 2.6.2: "usually under 5 A", the median is the percentile compared), isolated one-frame
-    spikes (dropped packets), the static-friction lag after the command starts, the current's growth over the
-    final hold (wind-up), and the actual / simulated charge ratio."""
+def _lab_checks(run, twin: dict, sensed) -> dict:
+    """Section 6.1.1 / 2.6.2 checks of the simulated run (ideal sensors), the simulated run with the lab's sensor model
+    (``sensed``, :func:`plir_twin.sim.labstandin.sensed_prediction`) and the actual run: the total current's distribution over the trajectory
+    (Section 2.6.2: "usually under 5 A", the median is the percentile compared), isolated one-frame spikes (dropped
+    packets), the static-friction lag after the command starts, the current's growth over the final hold (wind-up),
+    and the actual / simulated charge ratios."""
     from plir_twin.sim.labstandin import breakaway_lag_s, current_summary, hold_windup_A
 
     win = run.sim.trajectory_window_s
     out = {}
-    for key, rec in (("simulated", run.sim), ("actual", run.actual)):
+    for key, rec in (("simulated", run.sim), ("simulated_lab_sensors", sensed), ("actual", run.actual)):
         out[key] = {"current": current_summary(rec, win), "breakaway_lag_s": breakaway_lag_s(rec, win[0]),
                     "hold_windup_A": hold_windup_A(rec, win[1])}
-    sim_c = twin["charge_simulated_C"]
+    sim_c, sensed_c = twin["charge_simulated_C"], twin["charge_simulated_lab_sensors_C"]
     out["actual_to_simulated_charge"] = twin["charge_actual_C"] / sim_c if sim_c else None
+    out["actual_to_simulated_lab_sensors_charge"] = twin["charge_actual_C"] / sensed_c if sensed_c else None
     return out
 
 
 def _lab_rows(checks: dict) -> list[tuple[str, str, str]]:
-    s, a = checks["simulated"], checks["actual"]
+    s, n, a = checks["simulated"], checks["simulated_lab_sensors"], checks["actual"]
     lag = lambda d: ", ".join("-" if v is None else f"{v:.3f}" for v in d["breakaway_lag_s"])  # noqa: E731
+    ratio = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    cur = lambda d: f"{d['current']['median_A']:.2f} / {d['current']['p95_A']:.2f}"  # noqa: E731
     return [
-        ("total actuator current, median / 95th pct [A] (simulated; actual)", "usually under 5 A (Section 2.6.2)",
-         f"{s['current']['median_A']:.2f} / {s['current']['p95_A']:.2f}; {a['current']['median_A']:.2f} / {a['current']['p95_A']:.2f}"),
-        ("frames under 5 A (simulated; actual)", "usually", f"{s['current']['under_5A']:.0%}; {a['current']['under_5A']:.0%}"),
-        ("isolated one-frame current spikes (simulated; actual)", "isolated packet drops (Section 6.1.1)",
-         f"{s['current']['isolated_spikes']}; {a['current']['isolated_spikes']}"),
+        ("total actuator current, median / 95th pct [A] (simulated; with the lab's sensor model; actual)",
+         "usually under 5 A (Section 2.6.2)", f"{cur(s)}; {cur(n)}; {cur(a)}"),
+        ("frames under 5 A (simulated; with the lab's sensor model; actual)", "usually",
+         f"{s['current']['under_5A']:.0%}; {n['current']['under_5A']:.0%}; {a['current']['under_5A']:.0%}"),
+        ("isolated one-frame current spikes (simulated; with the lab's sensor model; actual)", "isolated packet drops (Section 6.1.1)",
+         f"{s['current']['isolated_spikes']}; {n['current']['isolated_spikes']}; {a['current']['isolated_spikes']}"),
         ("static-friction lag after the command starts, per joint [s] (simulated; actual)", "a significant delay (Section 6.1.1)",
          f"{lag(s)}; {lag(a)}"),
         ("current growth over the final hold, largest joint [A] (simulated; actual)", "integrator wind-up (Section 6.1.1)",
          f"{max(s['hold_windup_A']):.2f}; {max(a['hold_windup_A']):.2f}"),
-        ("actual / simulated charge", "the Simulink model predicted the lab currents (Sections 6.1, 7.1)",
-         "-" if checks["actual_to_simulated_charge"] is None else f"{checks['actual_to_simulated_charge']:.2f}"),
+        ("actual / simulated charge (ideal sensors; the lab's sensor model, no dropped packets)",
+         "the Simulink model, with sensor noise and quantisation (Section 5.3.2), predicted the lab currents (Sections 6.1, 7.1)",
+         f"{ratio(checks['actual_to_simulated_charge'])}; {ratio(checks['actual_to_simulated_lab_sensors_charge'])}"),
     ]
 
 
@@ -122,6 +128,7 @@ def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, f
         ("trajectory time [s]", _fmt(diss["duration_s"]), _fmt(twin["duration_s"])),
         ("charge J, ID model [C]", "not reported", _fmt(twin["charge_id_C"])),
         ("charge J, simulated closed loop [C]", "not reported", _fmt(twin["charge_simulated_C"])),
+        ("charge J, simulated with the lab's sensor model [C]", "not reported", _fmt(twin["charge_simulated_lab_sensors_C"])),
         ("charge J, actual [C]", "not reported", _fmt(twin["charge_actual_C"])),
         ("simulated path violates the box (Figure 6.3)", _fmt(diss["box_violated"]), _fmt(twin["simulated_path_violates_box"])),
     ]
@@ -133,8 +140,9 @@ def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, f
     table = markdown_table(["quantity", f"dissertation (Section {case['section']})", "twin"], rows)
     return f"""# {scenario.name}: reproduction `{name}`
 
-**Where the curves come from.** Commanded: the B-spline the optimiser chose. Simulated: the closed-loop twin.
-Actual: {run.actual_label}.
+**Where the curves come from.** Commanded: the B-spline the optimiser chose. Simulated: the closed-loop twin
+(ideal sensors; the table also gives it with the lab's sensor model, quantised noisy ADCs and no dropped packets, as
+the dissertation's Simulink model had them, Section 5.3.2). Actual: {run.actual_label}.
 
 Waypoints {scenario.waypoints.tolist()}; obstacle {', '.join(f'{b.name} {list(b.lo)}..{list(b.hi)}' for b in scenario.obstacles) or 'none'};
 ITO (Nelder-Mead, J^P) on the {model_word}, {run.opt.evaluations} evaluations; lab holds 1 s before and 2 s after.
@@ -194,7 +202,11 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
     }
     if scenario.jumper is not None:
         twin["final_gripper_to_cable_m"] = _to_cable(scenario, sim)
-    twin["lab_checks"] = _lab_checks(r, twin)
+    from plir_twin.sim.labstandin import sensed_prediction
+
+    sensed = sensed_prediction(r.opt.command, p)
+    twin["charge_simulated_lab_sensors_C"] = sensed.charge_C
+    twin["lab_checks"] = _lab_checks(r, twin, sensed)
     metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
                "twin": twin, "dissertation": case["dissertation"],
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}

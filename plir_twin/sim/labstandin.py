@@ -33,6 +33,20 @@ def run(command: Command | TrajectoryRecord, seed: int = 2012, base: Params | No
     return LabLog.from_record(rec, source=STAND_IN, meta={"seed": seed, "faults": FAULTS, "perturbation": HIDDEN.name})
 
 
+#: Seed of the sensor noise in :func:`sensed_prediction` (not the stand-in's own draw: a prediction cannot know the lab's).
+SENSED_SEED = 0
+
+
+def sensed_prediction(command: Command | TrajectoryRecord, params: Params | None = None, seed: int = SENSED_SEED) -> TrajectoryRecord:
+    """The twin's prediction of a lab run with the lab's sensor model: the closed loop with ``Options(ideal_sensors=False)``
+    (the quantised, noisy potentiometer and current ADCs, ``sensors.*``) and no dropped packets, on the nominal
+    parameters, as the dissertation's Simulink model predicted the lab: it included "sensor noise and quantisation"
+    (Section 5.3.2), not the packet-drop bug (Section 6.1.1)."""
+    from plir_twin.sim.closed_loop import Options, simulate
+
+    return simulate(command, params if params is not None else Params(), Options(seed=seed, ideal_sensors=False))
+
+
 def record_from_log(log: LabLog, params: Params | None = None, gripper: str | None = None) -> TrajectoryRecord:
     """A record view of a lab log for plots and costs: measured angles, their differences as velocities,
     measured currents and the torques they mean (k_phi r i). Nothing here is simulated."""
