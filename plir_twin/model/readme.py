@@ -221,8 +221,10 @@ FIDELITY_CHANGES = (
         " other one a 0.02 C ripple); the rollout at that optimum saturates (simulated speed ratio 1.07, current 1.15), as the"
         " dissertation's lab run did at its Simulink optimum (Section 6.1.1: the rear arm 'reaching its velocity limit')."
         " Clamp (no clearance constraint): [0.55, 0.72, 0.42] s -> [0.58, 0.51, 0.52] s (Simulink, Section 6.1.1:"
-        " [0.7, 0.6, 0.5] s). Whether `command` should become the default is left open: it changes every closed-loop"
-        " optimum, and the simulated checks are what a rollout physically does.",
+        " [0.7, 0.6, 0.5] s). Decided: the default stays `simulated`. A result that says it succeeded must not break a"
+        " limit on the rollout it reports (the guardrails, plir_twin.optimise.guard), and at `command`'s trajectory-1"
+        " optimum the rollout takes 1.15 times the battery's peak current; `command` is the mode that reproduces the"
+        " dissertation's flow and its Section 4.4 congruity.",
     ),
 )
 
