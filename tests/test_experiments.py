@@ -93,3 +93,22 @@ def test_prominence_separates_basins_from_ripples():
     assert prominence(z) == {(0, 0): np.inf, (2, 2): 1.0}
     z[1, 1] = np.nan  # not evaluated: the basin's way out is now over 3.0
     assert prominence(z) == {(0, 0): np.inf, (2, 2): 2.5}
+
+
+def test_sensor_path(tmp_path):
+    """The sensor path's share: the controller reads no current, so the current sensor alone changes nothing; the
+    angle's steps and noise through the Table A.3/A.4 lead raise the charge; the raw 10-bit converter more; and the
+    stand-in (hidden perturbation, the lab's sensors, dropped packets) lies within 10% of the prediction with the
+    lab's sensor model but not of the ideal-sensor one on the clamp and trajectory 1."""
+    metrics, report = _run("sensor_path", tmp_path)
+    assert metrics["table_4_2"] == {"simulink_C": 6.71, "id_C": [2.10, 2.14]}
+    for key, m in metrics["cases"].items():
+        assert m["current_sensor"]["J_C"] == pytest.approx(m["ideal"]["J_C"], rel=1e-3), key
+        assert m["lab"]["J_C"] > 1.1 * m["ideal"]["J_C"] and m["raw_10_bit"]["J_C"] > 1.2 * m["lab"]["J_C"], key
+        assert abs(m["stand_in"]["J_C"] / m["lab"]["J_C"] - 1.0) < 0.10, key
+        assert m["ideal"]["isolated_spikes"] <= 1 and m["lab"]["isolated_spikes"] > m["ideal"]["isolated_spikes"], key
+        assert f"{m['lab']['J_C']:.2f}" in report and f"{m['stand_in']['J_C']:.2f}" in report
+    for key in ("clamp", "trajectory_1"):
+        m = metrics["cases"][key]
+        assert m["stand_in"]["J_C"] / m["ideal"]["J_C"] > 1.25
+    assert "not hardware" in report
