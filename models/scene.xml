@@ -12,6 +12,7 @@
 
   <visual>
     <global elevation="-10" offwidth="1920" offheight="1080"/>
+    <quality shadowsize="1024"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
   </visual>
 
@@ -46,7 +47,7 @@
     <material name="arm" rgba="0.7 0.72 0.75 1"/>
     <material name="core" rgba="0.25 0.35 0.3 1"/>
     <material name="joint" rgba="0.15 0.15 0.15 1"/>
-    <material name="floor" texture="grid" texrepeat="6 6" reflectance="0.05"/>
+    <material name="floor" texture="grid" texrepeat="6 6"/>
     <material name="line" rgba="0.35 0.3 0.25 1"/>
     <material name="obstacle" rgba="0.9 0.2 0.2 0.35"/>
   </asset>

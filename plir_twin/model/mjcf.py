@@ -483,13 +483,15 @@ def _add_scene(spec: mujoco.MjSpec, p: Params, cfg: Configuration) -> None:
     vis = spec.visual
     vis.global_.offwidth, vis.global_.offheight, vis.global_.azimuth, vis.global_.elevation = 1920, 1080, 90.0, -10.0
     vis.headlight.ambient, vis.headlight.diffuse, vis.headlight.specular = [0.35] * 3, [0.5] * 3, [0.1] * 3
-    vis.quality.shadowsize = 4096
+    # A 1024 shadow map and no floor reflection: off-screen rendering on the CPU (Mesa's llvmpipe) drew a 640x480 frame
+    # in 57 ms against 101 ms with a 4096 map and a 0.05 reflectance, with no difference to see at that size.
+    vis.quality.shadowsize = 1024
     tex = mujoco.mjtTexture
     spec.add_texture(name="sky", type=tex.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
                      rgb1=[0.55, 0.65, 0.78], rgb2=[0.12, 0.14, 0.18], width=256, height=256)
     spec.add_texture(name="grid", type=tex.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
                      rgb1=[0.82, 0.84, 0.86], rgb2=[0.74, 0.76, 0.78], width=512, height=512)
-    floor = spec.add_material(name="floor", texrepeat=[6.0, 6.0], reflectance=0.05)
+    floor = spec.add_material(name="floor", texrepeat=[6.0, 6.0])
     floor.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
     for name, rgba in _SCENE_MATERIALS.items():
         spec.add_material(name=name, rgba=rgba)
