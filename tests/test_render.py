@@ -51,9 +51,17 @@ def test_follow_camera_and_contact_sheet(record, tmp_path):
     from PIL import Image
 
     sheet = np.asarray(Image.open(contact_sheet(record, tmp_path / "s.png", [0.0, 1.0, 2.0, 2.5], obstacles=BOX, width=320, height=240, title="t")))
-    assert sheet.shape == (2 * 240 + 44, 2 * 320, 3)
-    tiles = [sheet[44 + r * 240: 44 + (r + 1) * 240, c * 320:(c + 1) * 320] for r in range(2) for c in range(2)]
+    band = 8 + 15 + 5  # one title line of 15 px and its spacing
+    assert sheet.shape == (2 * 240 + band, 2 * 320, 3)
+    tiles = [sheet[band + r * 240: band + (r + 1) * 240, c * 320:(c + 1) * 320] for r in range(2) for c in range(2)]
     assert np.abs(tiles[0].astype(int) - tiles[3].astype(int)).sum() > 1e5
+    # a heading wider than the sheet wraps onto more lines instead of running off its right edge
+    long = " ".join(["suspension clamp, automatic pass, front gripper, from above the line"] * 4)
+    wide = np.asarray(Image.open(contact_sheet(record, tmp_path / "w.png", [0.0, 1.0], obstacles=BOX, width=320, height=240, title=long,
+                                               note="simulated: the twin (MuJoCo)")))
+    head = wide.shape[0] - 240
+    assert head >= 8 + 3 * 20 + 17  # three title lines at least (one would run off the edge) and the note's
+    assert (wide[:head, -6:] == 255).all() and (wide[:head, :320] < 128).any()  # ink inside, none in the right margin
 
 
 def test_figures_have_a_panel_per_joint(record):

@@ -66,6 +66,17 @@ def select_backend() -> str:
 
 # --------------------------------------------------------------------------- videos and contact sheets
 
+def _wrap(text: str, font, width: int) -> list[str]:
+    """``text`` broken at spaces into lines no wider than ``width`` pixels in ``font`` (a longer word stays whole)."""
+    lines: list[str] = []
+    for word in text.split():
+        if lines and font.getlength(f"{lines[-1]} {word}") <= width:
+            lines[-1] += f" {word}"
+        else:
+            lines.append(word)
+    return lines
+
+
 def _font(size: int):
     from PIL import ImageFont
 
@@ -439,7 +450,9 @@ def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = 
         sr.close()
     cols = min(len(tiles), 2)
     rows = (len(tiles) + cols - 1) // cols
-    band = 44 if (title or note) else 0
+    heading = [(line, 15, (0, 0, 0)) for line in _wrap(title, _font(15), cols * width - 12)]
+    heading += [(line, 12, (90, 90, 90)) for line in _wrap(note, _font(12), cols * width - 12)]
+    band = 8 + sum(size + 5 for _, size, _ in heading) if heading else 0
     sheet = np.full((rows * height + band, cols * width, 3), 255, np.uint8)
     for k, tile in enumerate(tiles):
         r, c = divmod(k, cols)
@@ -449,8 +462,10 @@ def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = 
 
         img = Image.fromarray(sheet)
         draw = ImageDraw.Draw(img)
-        draw.text((6, 4), title, fill=(0, 0, 0), font=_font(15))
-        draw.text((6, 24), note, fill=(90, 90, 90), font=_font(12))
+        y = 4
+        for line, size, colour in heading:
+            draw.text((6, y), line, fill=colour, font=_font(size))
+            y += size + 5
         sheet = np.asarray(img)
     buf = io.BytesIO()
     Image.fromarray(sheet).save(buf, format="PNG")
