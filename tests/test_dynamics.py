@@ -1,3 +1,5 @@
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -156,3 +158,40 @@ def test_speed_check_with_a_braking_current_raises_the_limit_instead_of_lowering
     assert brake["ratio"]["speed"] == pytest.approx(1.2 / ((12.0 + 3.0) / 9.272), rel=1e-9)  # 0.742
     assert brake["speed_limit"][0, 1] > no_load[1]
     assert brake["factor"]["speed"] <= 1.0 < drive["factor"]["speed"]
+
+
+def _inverse_one_at_a_time(idm, q, qd, qdd):
+    """The ID model's torques the straightforward way: each sample on its own, eq. 2.1's theta0 from the centre of
+    mass at theta0 = 0, then ``mj_inverse`` at it."""
+    m = idm.model
+    d = mujoco.MjData(m)
+    mass = m.body_mass
+    out = {k: [] for k in ("theta0", "tau_static", "tau_dynamic", "parts")}
+    for i in range(len(q)):
+        d.qpos[:] = np.concatenate(([0.0], q[i]))
+        mujoco.mj_kinematics(m, d)
+        com = (mass @ d.xipos) / mass.sum()
+        th0 = math.atan2(com[1], -com[0])
+        d.qpos[0] = th0
+        d.qvel[:] = np.concatenate(([0.0], qd[i]))
+        d.qacc[:] = np.concatenate(([0.0], qdd[i]))
+        mujoco.mj_inverse(m, d)
+        out["theta0"].append(th0)
+        out["tau_static"].append(d.qfrc_gravcomp[1:].copy())
+        out["tau_dynamic"].append(d.qfrc_inverse[1:].copy())
+        out["parts"].append(np.vstack([np.zeros(3), d.xanchor[1:5], d.site_xpos[m.site(idm.config.ee_site).id]]))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_inverse_is_the_one_sample_at_a_time_computation_to_the_last_bit(idm):
+    """The batched loops of IDModel.inverse (theta0 of every sample at once) give exactly the numbers of the
+    straightforward per-sample computation, on random configurations and on a solved trajectory."""
+    kin = idm.kin
+    rng = np.random.default_rng(5)
+    q = rng.uniform(kin.lower * 0.8, kin.upper * 0.8, size=(200, 4))
+    qd, qdd = rng.normal(0.0, 1.0, size=(200, 4)), rng.normal(0.0, 5.0, size=(200, 4))
+    r = solve(from_waypoints(TRAJ1))
+    for args in ((q, qd, qdd), (r.theta, r.theta_dot, r.theta_ddot)):
+        got, want = idm.inverse(*args), _inverse_one_at_a_time(idm, *args)
+        for k in want:
+            assert np.array_equal(got[k], want[k]), k

@@ -188,28 +188,32 @@ class IDModel:
         """
         m, d = self.model, self.data
         n = len(q)
-        theta0 = np.empty(n)
-        # every sample's whole output arrays are copied as they are and sliced once after the loop (the same numbers
-        # as slicing per sample, with less work per sample: this loop is the ID model's cost)
+        # every sample's whole output arrays are copied as they are and sliced once after the loops (the same numbers
+        # as slicing per sample, with less work per sample: these loops are the ID model's cost)
         frc_inv = np.empty((n, m.nv))
         frc_grav = np.empty((n, m.nv))
         anchor = np.empty((n, m.njnt, 3))
         site_pos = np.empty((n, m.nsite, 3))
+        xipos_0 = np.empty((n, m.nbody, 3))
         qpos = np.column_stack([np.zeros(n), q])
         qvel = np.column_stack([np.zeros(n), qd])
         qacc = np.column_stack([np.zeros(n), qdd])
-        mass = m.body_mass
-        total = mass.sum()
         dq, dv, da, xipos = d.qpos, d.qvel, d.qacc, d.xipos
         d_inv, d_grav, d_anchor, d_site = d.qfrc_inverse, d.qfrc_gravcomp, d.xanchor, d.site_xpos
-        kinematics, inverse, atan2 = mujoco.mj_kinematics, mujoco.mj_inverse, math.atan2
-        for i in range(n):
-            # eq. 2.1: theta0 brings the centre of mass (computed at theta0 = 0) under the line
+        kinematics, inverse = mujoco.mj_kinematics, mujoco.mj_inverse
+        for i in range(n):  # the bodies' centres of mass at theta0 = 0
             dq[:] = qpos[i]
             kinematics(m, d)
-            com = (mass @ xipos) / total
-            theta0[i] = th0 = atan2(com[1], -com[0])
-            dq[0] = th0
+            xipos_0[i] = xipos
+        # eq. 2.1: theta0 brings the centre of mass (computed at theta0 = 0) under the line: ``mass @ xipos`` of every
+        # sample in one matmul (the same numbers as one sample at a time), then math.atan2 per sample (numpy's
+        # arctan2 differs from it in the last bit; tests/test_dynamics.py compares both with the one-at-a-time loop)
+        mass = m.body_mass
+        com = np.matmul(mass, xipos_0) / mass.sum()
+        atan2 = math.atan2
+        qpos[:, 0] = theta0 = np.array([atan2(y, x) for y, x in zip(com[:, 1].tolist(), (-com[:, 0]).tolist())])
+        for i in range(n):
+            dq[:] = qpos[i]
             dv[:] = qvel[i]
             da[:] = qacc[i]
             inverse(m, d)
