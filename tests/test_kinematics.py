@@ -157,3 +157,40 @@ def _is_descendant(m, b, ancestor):
             return True
         b = m.body_parentid[b]
     return False
+
+
+def _reference_ik(kin, target, start=None, damping=0.1, max_iterations=100, tolerance_m=1e-3):
+    """The DLS iteration of eq. 2.8 written out plainly (every pose recomputed where it is needed): the fixed seeds in
+    turn, the joint limits clamped, a solution accepted only with the core and both arms below the line."""
+    t = np.asarray(target, float)
+    for seed_index, q0 in enumerate(kin._seeds(start)):
+        q = q0.copy()
+        for it in range(max_iterations + 1):
+            try:
+                s, J = kin.jacobian(q)
+            except ReachabilityError:
+                break
+            e = t - s
+            if np.linalg.norm(e) < tolerance_m:
+                theta = kin.full(q)
+                f = kin.forward(theta)
+                if all(f[k][0] < 0.0 for k in ("theta2", "theta3", "theta4")):
+                    return theta, s, it, seed_index
+                break
+            if it == max_iterations:
+                break
+            q = np.clip(q + np.linalg.solve(J.T @ J + np.eye(4) * damping**2, J.T @ e), kin.lower, kin.upper)
+    return None
+
+
+def test_ik_is_the_plain_dls_iteration_to_the_last_bit(kin):
+    """Kinematics.ik (which reuses the pose its last Jacobian left) returns exactly what the plain iteration returns:
+    the same angles, position, iterations and seed, on targets over the workspace, from home and from a start."""
+    targets = _admissible_targets(kin, 60, seed=3)
+    for i, t in enumerate(targets):
+        start = None if i % 2 else kin.home + 0.2
+        r, ref = kin.ik(t, start=start), _reference_ik(kin, t, start=start)
+        assert ref is not None
+        theta, s, it, seed_index = ref
+        assert np.array_equal(r.theta, theta) and np.array_equal(r.position, s)
+        assert (r.iterations, r.seed) == (it, seed_index)

@@ -73,6 +73,9 @@ class Kinematics:
         self._jnt = [m.joint("line_rotation").id] + [m.joint(n).id for n in self.joints]
         self._qadr = np.array([m.jnt_qposadr[j] for j in self._jnt])
         self._dadr = np.array([m.jnt_dofadr[j] for j in self._jnt])
+        a = int(self._qadr[1])  # q's qpos addresses as a slice where they are consecutive (the same writes, fewer steps)
+        self._qslice = slice(a, a + len(self.joints)) if np.array_equal(self._qadr[1:], np.arange(a, a + len(self.joints))) else None
+        self._theta0 = math.nan  # the equilibrium theta0 the last jacobian() call left the data at
         self.lower = np.array([m.jnt_range[j][0] for j in self._jnt[1:]])
         self.upper = np.array([m.jnt_range[j][1] for j in self._jnt[1:]])
         self.home = home_angles(self.params)
@@ -83,7 +86,7 @@ class Kinematics:
     def _set(self, theta0: float, q: np.ndarray) -> None:
         d = self.data
         d.qpos[self._qadr[0]] = theta0
-        d.qpos[self._qadr[1:]] = q
+        d.qpos[self._qadr[1:] if self._qslice is None else self._qslice] = q
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)
 
@@ -146,7 +149,8 @@ class Kinematics:
         mujoco.mj_jacSubtreeCom(m, d, self._jacc, self._root)
         dx, dy = self._jacc[0, self._dadr[1:]], self._jacc[1, self._dadr[1:]]
         dtheta0 = (-xc * dy + yc * dx) / (xc * xc + yc * yc)
-        self._set(math.atan2(yc, -xc), q)
+        self._theta0 = math.atan2(yc, -xc)  # line_rotation(q): the same numbers
+        self._set(self._theta0, q)
         mujoco.mj_jacSite(m, d, self._jac, None, self._site)
         J = self._jac[:, self._dadr[1:]] + np.outer(self._jac[:, self._dadr[0]], dtheta0)
         return d.site_xpos[self._site].copy(), J
@@ -156,6 +160,11 @@ class Kinematics:
         """Whether the core and both arms' joints are below the line at the full ``theta``."""
         f = self.forward(theta)
         return all(f[k][0] < 0.0 for k in ("theta2", "theta3", "theta4"))
+
+    def _posed_below_line(self) -> bool:
+        """:meth:`_below_line` of the configuration the data holds (after :meth:`jacobian`: ``[theta0, q]`` posed)."""
+        anchor = self.data.xanchor
+        return all(anchor[j][0] < 0.0 for j in self._jnt[2:5])
 
     def _seeds(self, start: np.ndarray | None) -> list[np.ndarray]:
         seeds = [] if start is None else [np.clip(np.asarray(start, float), self.lower, self.upper)]
@@ -199,8 +208,9 @@ class Kinematics:
                 if err < best[0]:
                     best = (err, q)
                 if err < tolerance_m:
-                    theta = self.full(q)
-                    if self._below_line(theta):
+                    # jacobian(q) left the data posed at full(q), the same theta0: no second pose of it
+                    theta = np.concatenate(([self._theta0], q))
+                    if self._posed_below_line():
                         return IKResult(t, theta, s, err, it, seed_index, self.joints)
                     break
                 if it == max_iterations:
