@@ -211,6 +211,39 @@ def test_clearance_poses_are_the_upright_gripper_of_the_model(swing):
         np.testing.assert_allclose(mat[k].reshape(-1, 9), d.geom_xmat[c.geoms], atol=1e-12)
 
 
+def test_clearance_poses_are_the_per_frame_products_to_the_last_bit(swing):
+    """ClearanceChecker.poses (one kinematics pass, then the detached gripper's geoms turned upright for every frame at
+    once) gives exactly the numbers of the plain computation: MuJoCo's poses of each frame, and for the detached
+    gripper's geoms R_n p + x and R_n R_local written out as sums of products of floats, R_n = R R_y(phi) per frame as
+    upright_detached_gripper takes it, phi as the module takes it (numpy's arctan2 over the frames; math.atan2 may
+    differ from it in the last bit, which the test above allows)."""
+    from plir_twin.plan.clearance import ClearanceChecker, record_qpos
+
+    c = ClearanceChecker([_cube("probe", swing.ee_path[len(swing.time_s) // 2] + [0.0, 0.09, 0.0], half=0.03)])
+    q = record_qpos(c.model, swing)
+    pos, mat = c.poses(q)
+    d = mujoco.MjData(c.model)
+    b = c._detached_body
+    R_all = np.empty((len(q), 3, 3))
+    want_pos, want_mat = np.empty_like(pos), np.empty_like(mat)
+    for k in range(len(q)):
+        d.qpos[:] = q[k]
+        mujoco.mj_kinematics(c.model, d)
+        want_pos[k], want_mat[k] = d.geom_xpos[c.geoms], d.geom_xmat[c.geoms].reshape(-1, 3, 3)
+        R_all[k] = d.xmat[b].reshape(3, 3)
+        want_pos[k, c.detached] = d.xpos[b]  # the body's origin, the geoms' offsets added below
+    phi = np.arctan2(-R_all[:, 0, 2], R_all[:, 0, 0])
+    for k in range(len(q)):
+        cs, sn = float(np.cos(phi[k])), float(np.sin(phi[k]))
+        Rn = (R_all[k] @ np.array([[cs, 0.0, sn], [0.0, 1.0, 0.0], [-sn, 0.0, cs]])).tolist()  # as upright_detached_gripper
+        for row, g in enumerate(np.flatnonzero(c.detached)):
+            p, L = c._local_p[row].tolist(), c._local_R[row].tolist()
+            want_pos[k, g] = [want_pos[k, g, i] + (Rn[i][0] * p[0] + Rn[i][1] * p[1] + Rn[i][2] * p[2]) for i in range(3)]
+            want_mat[k, g] = [[Rn[i][0] * L[0][j] + Rn[i][1] * L[1][j] + Rn[i][2] * L[2][j] for j in range(3)] for i in range(3)]
+    assert c.detached.sum() >= 3
+    assert np.array_equal(pos, want_pos) and np.array_equal(mat, want_mat)
+
+
 def test_path_clearance_is_the_smallest_distance_of_every_frame_and_fcl_agrees(swing):
     """The pruned search returns the minimum of the brute-force per-frame distances; python-fcl's signed distance of the
     same part (a box or capsule part here) at that frame agrees to 0.1 mm."""

@@ -151,10 +151,11 @@ class ClearanceChecker:
         m, d = self.model, self.data
         qpos = np.atleast_2d(qpos)
         n = len(qpos)
-        # the whole arrays are copied per configuration and the geoms picked once after the loop (the same numbers)
+        # the whole geom arrays are copied per configuration and the geoms picked once after the loop (the same numbers)
         gpos, gmat = np.empty((n, m.ngeom, 3)), np.empty((n, m.ngeom, 9))
-        bpos, bmat = np.empty((n, m.nbody, 3)), np.empty((n, m.nbody, 9))
-        dq, d_gpos, d_gmat, d_bpos, d_bmat = d.qpos, d.geom_xpos, d.geom_xmat, d.xpos, d.xmat
+        bpos, bmat = np.empty((n, 3)), np.empty((n, 9))
+        b = self._detached_body
+        dq, d_gpos, d_gmat, d_bpos, d_bmat = d.qpos, d.geom_xpos, d.geom_xmat, d.xpos[b], d.xmat[b]  # views into the data
         kinematics = mujoco.mj_kinematics
         for k in range(n):
             dq[:] = qpos[k]
@@ -165,15 +166,14 @@ class ClearanceChecker:
             bmat[k] = d_bmat
         pos = gpos[:, self.geoms]
         mat = gmat[:, self.geoms].reshape(n, -1, 3, 3)
-        bpos = bpos[:, self._detached_body]
-        R = bmat[:, self._detached_body].reshape(n, 3, 3)
+        R = bmat.reshape(n, 3, 3)
         phi = np.arctan2(-R[:, 0, 2], R[:, 0, 0])
         c, s = np.cos(phi), np.sin(phi)
         Ry = np.zeros((n, 3, 3))
         Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 1, 1], Ry[:, 2, 0], Ry[:, 2, 2] = c, s, 1.0, -s, c
-        Rn = R @ Ry
-        pos[:, self.detached] = bpos[:, None, :] + np.einsum("nij,gj->ngi", Rn, self._local_p)
-        mat[:, self.detached] = np.einsum("nij,gjk->ngik", Rn, self._local_R)
+        Rn = (R @ Ry)[:, None]  # (n, 1, 3, 3) against each detached geom's local frame: stacked 3 x 3 products
+        pos[:, self.detached] = bpos[:, None, :] + (Rn @ self._local_p[None, :, :, None])[..., 0]
+        mat[:, self.detached] = Rn @ self._local_R[None]
         return pos, mat
 
     def lower_bounds(self, pos: np.ndarray) -> np.ndarray:
