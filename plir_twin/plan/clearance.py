@@ -286,7 +286,10 @@ class ClearanceChecker:
         rest = order[1:max(n, 1)]
         ks, gs, os_ = unravel(rest)
         tight = self.tight_bounds(pos[ks, gs], mat[ks, gs], gs, os_, bounds[1:max(n, 1)])
-        for idx, b, b_tight in zip(rest.tolist(), bounds[1:max(n, 1)].tolist(), tight.tolist()):
+        # a pair whose tight bound is not below the first distance is passed over whatever the loop finds (the best only
+        # falls): dropped here at once, the loop visits the others in the same order and stops where it stopped
+        keep = tight < best
+        for idx, b, b_tight in zip(rest[keep].tolist(), bounds[1:max(n, 1)][keep].tolist(), tight[keep].tolist()):
             if b >= best:
                 break
             if b_tight >= best:
