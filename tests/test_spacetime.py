@@ -102,6 +102,26 @@ def test_a_generation_computed_in_two_worker_processes_gives_the_same_result(mon
     assert spacetime.default_workers(IDModelEvaluator()) == len(spacetime.os.sched_getaffinity(0))
 
 
+def test_the_batch_keeps_the_best_point_as_guard_best_point_finds_it():
+    """Batch.best() (kept as points arrive) is guard.best_point over every point so far, after each generation of
+    random points: feasible ones and ones that break a limit (short interval times), a repeated point counted once."""
+    from plir_twin.optimise.guard import Constraint, best_point
+
+    ev, sc = IDModelEvaluator(), from_waypoints(TRAJ1)
+    sp = spacetime.space(sc)
+    batch = spacetime.Batch(sp, ev, Constraint(sc, ev), 1)
+    rng = np.random.default_rng(2)
+    u0 = sp.encode(sc.waypoints, [1.0, 1.0])
+    with pytest.raises(ValueError):
+        batch.best()
+    for spread in (0.02, 0.1, 0.3, 0.6):
+        us = np.clip(u0 + rng.normal(0.0, spread, size=(8, sp.dim)), 0.0, 1.0)
+        batch.evaluate(list(us) + [us[0]])
+        assert batch.best() is best_point(batch.order)
+    feasible = sum(p.feasible for p in batch.order)
+    assert 0 < feasible < len(batch.order) <= 32  # both kinds met
+
+
 def test_the_clamp_on_the_id_model_keeps_the_clearance_itos_given_waypoints_cannot():
     """clamp.toml's waypoints hit the clamp at every interval time (guarded ITO is unsuccessful); moving them clears it."""
     ito, st = spacetime.after_ito(CLAMP, "id", seed=0, max_generations=15)

@@ -249,6 +249,7 @@ class Batch:
         self.cache: dict[tuple, Point | None] = {}
         self.commands: dict[tuple, object] = {}
         self.order: list[Point] = []
+        self._best: list[Point | None] = [None, None]  # the first cheapest point of order, feasible ones and all (best())
         self.last: list = []  # the normalised points of the last evaluate() call
         self.workers = max(1, int(workers))
         self.ready: dict[tuple, Point | None] = {}  # prefetched points (None: IK cannot reach), not yet taken by evaluate()
@@ -366,8 +367,21 @@ class Batch:
         for k in todo:
             self.cache[k] = p = ready[k] if k in ready else self._point(k, next(records))
             self.order.append(p)
+            self._note_best(p)
             self.commands.pop(k, None)
         return [self.cache[k] for k in keys]
+
+    def _note_best(self, p: Point) -> None:
+        for i, counts in enumerate((p.feasible, True)):
+            if counts and (self._best[i] is None or p.cost_C < self._best[i].cost_C):
+                self._best[i] = p
+
+    def best(self) -> Point:
+        """:func:`~plir_twin.optimise.guard.best_point` of :attr:`order` (the first cheapest feasible point, else the
+        first cheapest point), kept as the points arrive instead of searched for again each generation."""
+        if not self.order:
+            raise ValueError("no point evaluated yet")
+        return self._best[0] if self._best[0] is not None else self._best[1]
 
     def _records(self, commands) -> list[TrajectoryRecord | None]:
         if not commands:
@@ -488,8 +502,8 @@ def _costs(batch: Batch, us, worst: float) -> list[float]:
 
 def _record_generation(batch: Batch, history: list, us, sigma, progress) -> float:
     pts = [p for p in batch.evaluate(us) if p is not None and math.isfinite(p.cost_C)]
-    costs = np.array([p.cost_C for p in pts]) if pts else np.array([best_point(batch.order).cost_C])
-    best = best_point(batch.order).cost_C
+    costs = np.array([p.cost_C for p in pts]) if pts else np.array([batch.best().cost_C])
+    best = batch.best().cost_C
     history.append(Generation(len(history) + 1, len(batch.order), float(best), float(costs.min()),
                               float(np.median(costs)), sum(p.feasible for p in pts), sigma))
     progress.update(1, best=f"{best:.3f} C")
@@ -588,11 +602,11 @@ def _settle(batch: Batch, sp: Space) -> tuple[Point, list[str]]:
             out.append((i, inward, u))
         return out
 
-    best = best_point(batch.order)
+    best = batch.best()
     first = [u for _, _, u in probes(best)]
     batch.prefetch(first)
     batch.evaluate(first)
-    best = best_point(batch.order)
+    best = batch.best()
     pushed = []
     found = probes(best)
     batch.prefetch([u for _, _, u in found])
