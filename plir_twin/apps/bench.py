@@ -11,7 +11,13 @@ Planning: the median plan time of Lazy Theta* and A* round Section 6.1's clamp o
 (e) ``spacetime``: ``plir optimise experiments/scenarios/clamp.toml --method spacetime --model id`` as the command line
     runs it (guarded ITO, then spacetime from its result; default settings and workers), one run: its wall times and
     Section 4.3.3's online-vs-offline test, the computing charge I_C x the optimisation's wall time (eq. 4.5) against the
-    charge it saves, from spacetime's start (ITO's result, J^P) and from the time-scaled baseline (J).
+    charge it saves, from spacetime's start (ITO's result, J^P) and from the time-scaled baseline (J). Beside it,
+    ``online``: the same with the online budget :data:`ONLINE_BUDGET` (``--restarts 0 --generations 25``: one CMA-ES
+    run, cut at 25 generations), the same test, and its J against the defaults' (both are reported; the online run
+    stops on its generation budget, so it is usually not ``success``). Measured on the shared 2-core machine (seeds
+    0-4, one process, load average about 2.7): the defaults reach J 3.49-3.58 C in 1206-2106 evaluations, 3 to 4.7 s;
+    the online budget 3.80-4.75 C (median 4.22 C) in 256 evaluations, 0.88-0.94 s with ITO's 0.28 s; 20 generations
+    gave 3.80-4.75 C (median 4.42 C) in 0.77-0.88 s, 30 gave 3.80-4.55 C (median 3.94 C) in 0.98-1.05 s.
 
 Each figure is the best of a few repeats (the machines are shared and noisy). Not a test.
 """
@@ -44,18 +50,21 @@ def _best(fn, repeats: int) -> float:
     return best
 
 
-def spacetime_online(params: Params | None = None) -> dict:
-    """(e): spacetime on the ID model round the clamp, one run, and Section 4.3.3's online test (module docstring)."""
+#: The online budget of row (e) (module docstring): one CMA-ES run of at most 25 generations, the clamp's spacetime on
+#: the ID model in about a second on 2 cores, ITO included. The library's defaults are not changed by it.
+ONLINE_BUDGET = {"restarts": 0, "max_generations": 25}
+
+
+def _spacetime_case(ev, p: Params, **budget) -> dict:
+    """Guarded ITO then spacetime on the clamp (``budget``: :func:`plir_twin.optimise.spacetime.optimise` settings),
+    one run, and Section 4.3.3's online test of it."""
     from plir_twin.optimise.spacetime import after_ito, default_workers
     from plir_twin.resources import scenario_label, scenario_path
     from plir_twin.scenario import load
-    from plir_twin.sim.evaluator import evaluator
 
-    p = params if params is not None else Params()
-    ev = evaluator("id", p)
     workers = default_workers(ev)
     load_avg = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    ito, st = after_ito(load(scenario_path("clamp.toml")), ev)
+    ito, st = after_ito(load(scenario_path("clamp.toml")), ev, **budget)
     i_c = p["battery.component_current"]
     wall = ito.wall_s + st.wall_s
     saved_start = st.start.cost_C - st.cost_C
@@ -65,11 +74,26 @@ def spacetime_online(params: Params | None = None) -> dict:
         "scenario": scenario_label("clamp.toml"), "workers": workers, "load_average": load_avg,
         "ito_wall_s": ito.wall_s, "spacetime_wall_s": st.wall_s, "wall_s": wall, "evaluations": st.evaluations,
         "generations": st.generations, "start_cost_C": st.start.cost_C, "cost_C": st.cost_C, "charge_C": st.record.charge_C,
-        "baseline_charge_C": st.baseline_charge_C, "success": st.success, "component_current_A": i_c,
+        "baseline_charge_C": st.baseline_charge_C, "success": st.success, "reason": st.reason, "component_current_A": i_c,
         "computing_charge_C": computing, "saved_from_start_C": saved_start, "saved_from_baseline_C": saved_baseline,
         "computing_share_of_saving_from_start": computing / saved_start if saved_start > 0 else None,
         "computing_share_of_saving_from_baseline": computing / saved_baseline if saved_baseline > 0 else None,
     }
+
+
+def spacetime_online(params: Params | None = None) -> dict:
+    """(e): spacetime on the ID model round the clamp with the defaults, one run, and Section 4.3.3's online test; its
+    ``online`` entry: the same with :data:`ONLINE_BUDGET`, and its J against the defaults' (module docstring)."""
+    from plir_twin.sim.evaluator import evaluator
+
+    p = params if params is not None else Params()
+    ev = evaluator("id", p)
+    out = _spacetime_case(ev, p)
+    online = _spacetime_case(ev, p, **ONLINE_BUDGET)
+    online["budget"] = dict(ONLINE_BUDGET)
+    online["cost_above_default"] = online["cost_C"] / out["cost_C"] - 1.0 if out["cost_C"] > 0 else None
+    out["online"] = online
+    return out
 
 
 def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> dict:
@@ -173,9 +197,20 @@ def format_report(r: dict) -> str:
 
 def _spacetime_line(s: dict) -> str:
     share = lambda v: "n/a" if v is None else f"{v:.0%}"  # noqa: E731
+
+    def test(c: dict) -> str:
+        base = c["saved_from_baseline_C"]
+        return (f"online test (Section 4.3.3): {c['component_current_A']:g} A x {c['wall_s']:.2f} s = {c['computing_charge_C']:.2f} C, "
+                f"{share(c['computing_share_of_saving_from_start'])} of the {c['saved_from_start_C']:.2f} C saved from the start, "
+                + (f"{share(c['computing_share_of_saving_from_baseline'])} of the {base:.2f} C saved from the baseline" if base > 0
+                   else f"nothing saved from the baseline (J {-base:.2f} C above it)"))
+
+    o = s["online"]
+    b = o["budget"]
+    above = "" if o["cost_above_default"] is None else f", {o['cost_above_default']:+.0%} against the defaults'"
+    verdict = "" if o["success"] else f" (not successful: {o['reason']})"
     return (f"  (e) spacetime, clamp, ID model: {s['spacetime_wall_s']:.2f} s (+ ITO {s['ito_wall_s']:.2f} s) on {s['workers']} "
             f"process(es), {s['evaluations']} evaluations; J^P {s['start_cost_C']:.2f} -> {s['cost_C']:.2f} C (baseline J "
-            f"{s['baseline_charge_C']:.2f} C); online test (Section 4.3.3): {s['component_current_A']:g} A x {s['wall_s']:.2f} s = "
-            f"{s['computing_charge_C']:.2f} C, {share(s['computing_share_of_saving_from_start'])} of the {s['saved_from_start_C']:.2f} C "
-            f"saved from the start, {share(s['computing_share_of_saving_from_baseline'])} of the {s['saved_from_baseline_C']:.2f} C "
-            f"saved from the baseline")
+            f"{s['baseline_charge_C']:.2f} C); {test(s)}\n"
+            f"      online budget (--restarts {b['restarts']} --generations {b['max_generations']}): {o['spacetime_wall_s']:.2f} s "
+            f"(+ ITO {o['ito_wall_s']:.2f} s), {o['evaluations']} evaluations; J^P {o['cost_C']:.2f} C{above}{verdict}; {test(o)}")

@@ -54,8 +54,9 @@ the clearance (3), the current limit alone (2: the cheapest 14.40 C at ratio 1.1
 0) ITO gives 15.59 C and spacetime 13.64 C, -19.8% against the default twin's ITO: the core's backlash current spikes
 are what stop it. Elsewhere: the demo's rear -10.8%, clamp.toml -2.7% against ITO's infeasible 11.46 C (spacetime's
 11.15 C keeps 12.0 mm), the jumper -36.9%, trajectories 1 and 2 -24.6% and -18.4%. The cost: 1361-2371 rollouts,
-45-251 s per closed-loop case here; on the ID model clamp.toml takes 5.4 s and 1655 evaluations for J = 3.53 C (the
-old settings: 1.1 s, 235, 5.16 C).
+45-251 s per closed-loop case here; on the ID model clamp.toml takes 1426 evaluations for J = 3.57 C (seed 0; 3.0 s in one
+process here at a load of 2-3, 480 evaluations/s; the old settings: 1.1 s, 235, 5.16 C; an online budget beside the
+defaults: ``plir bench`` row (e)).
 
 Stopping: cma's own tolerances, or stagnation (the best feasible cost fell by less than :data:`STALL_TOL` of itself
 over the last :data:`STALL_GENERATIONS` generations of a run) end a run and count as converged; running out of
