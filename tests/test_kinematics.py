@@ -185,12 +185,13 @@ def _reference_ik(kin, target, start=None, damping=0.1, max_iterations=100, tole
 
 def test_ik_is_the_plain_dls_iteration_to_the_last_bit(kin):
     """Kinematics.ik (which reuses the pose its last Jacobian left) returns exactly what the plain iteration returns:
-    the same angles, position, iterations and seed, on targets over the workspace, from home and from a start."""
-    targets = _admissible_targets(kin, 60, seed=3)
-    for i, t in enumerate(targets):
-        start = None if i % 2 else kin.home + 0.2
-        r, ref = kin.ik(t, start=start), _reference_ik(kin, t, start=start)
-        assert ref is not None
-        theta, s, it, seed_index = ref
-        assert np.array_equal(r.theta, theta) and np.array_equal(r.position, s)
-        assert (r.iterations, r.seed) == (it, seed_index)
+    the same angles, position, iterations and seed, on targets over the workspace, from home and from a start, in the
+    front and the rear configuration."""
+    for k, n in ((kin, 60), (Kinematics(gripper="rear"), 20)):
+        for i, t in enumerate(_admissible_targets(k, n, seed=3)):
+            start = None if i % 2 else k.home + 0.2
+            r, ref = k.ik(t, start=start), _reference_ik(k, t, start=start)
+            assert ref is not None
+            theta, s, it, seed_index = ref
+            assert np.array_equal(r.theta, theta) and np.array_equal(r.position, s)
+            assert (r.iterations, r.seed) == (it, seed_index)
