@@ -237,6 +237,17 @@ def _fidelity_changes() -> list[str]:
         markdown_table(["what changed", "why (seed, measurement)", "what it moved (default parameters, before -> after)"],
                        FIDELITY_CHANGES),
         "",
+        "Measured, not changed: the sensor path (`sensors.*`, `experiments/sensor_path.py`). The closed loop runs with",
+        "ideal sensors by default; the lab's sensor model (`--sensors lab`) adds the potentiometer's 12-bit steps and",
+        "0.3 mrad of noise, which the Table A.3/A.4 lead turns into current: on the clamp at [0.7, 0.6, 0.5] s it raises",
+        "J from 12.54 to 17.05 C and the median total current from 6.6 to 8.7 A (the raw 10-bit converter without the",
+        "averaging: 25.8 C, 13.5 A); the current sensor alone changes nothing. The Simulink model that predicted the",
+        "lab currents had sensor noise and quantisation (Section 5.3.2): the lab stand-in's charge is within 1% of the",
+        "prediction with the sensor model there (35% above the ideal-sensor one; 6% and 35% at the closed-loop ITO",
+        "optimum, `plir reproduce clamp_full`), and trajectory 1's closed loop /",
+        "ID ratio at [1.2, 0.7] s is 3.09 against Table 4.2's 3.14 (ideal sensors: 2.28). `plir reproduce` reports both",
+        "predictions beside the actual run.",
+        "",
     ]
 
 
