@@ -33,9 +33,12 @@ SCENARIO = scenario_path("clamp_auto.toml")
 UNCERTAINTY = "models/uncertainty.toml"
 ENSEMBLE_SAMPLES = 64
 #: Spacetime in the demo (plir_twin.optimise.spacetime, closed loop, from ITO's result): seeded, and its generations
-#: capped so that the whole demo stays under 3 minutes on 2 cores: one CMA-ES run, no restarts (one restart in 48
-#: generations found -4.1% and -7.0% on the front and rear against -3.5% and -0.9%, for 1100 rollouts instead of 290).
-SPACETIME = {"seed": 0, "population": 8, "max_generations": 24, "stall_generations": 8, "restarts": 0}
+#: capped so that the whole demo stays under 3 minutes on 2 cores: one IPOP restart within 90 generations, a stall
+#: window of 8. Measured on the front and rear passes: -8.6% and -9.6% against ITO, 771 and 1151 rollouts, 20 s and 29 s
+#: here (the library's defaults: -13.3% and -10.8% for 2371 and more rollouts, 100-250 s each; one run of 24
+#: generations with population 8: -3.5% and -0.9%, 290 rollouts; one of 60: 0.0% and -4.5%, its first run stalled).
+#: The whole demo took 101 s on an idle machine with the 24-generation budget.
+SPACETIME = {"seed": 0, "population": 10, "max_generations": 90, "stall_generations": 8, "restarts": 1}
 DISSERTATION = {"front_interval_times_s": [0.7, 0.6, 0.5], "front_duration_s": 1.8, "rear": "not tested in the lab (Section 6.1)"}
 
 
@@ -194,7 +197,8 @@ The planner placed the waypoints round the suspension clamp (Section 6.1's descr
 18 cm past its far side, then the rear gripper in the rear frame to 15 cm behind the front one (Section 3.2.1).
 Each manoeuvre's interval times were optimised with Nelder-Mead (ITO) on the closed-loop twin; then spacetime
 (`plir_twin.optimise.spacetime`: CMA-ES, seed {SPACETIME['seed']}, population {SPACETIME['population']}, at most
-{SPACETIME['max_generations']} generations, converged when the best cost stalls for {SPACETIME['stall_generations']}) moved the
+{SPACETIME['max_generations']} generations with up to {SPACETIME['restarts']} restart(s), a run converged when the best cost stalls for
+{SPACETIME['stall_generations']}) moved the
 intermediate waypoints (each within +-{BOX_M * 100:.0f} cm per axis of the planner's, below the line and on its side) and the
 interval times together from ITO's result, on the same closed loop. The curves, videos and the table below are spacetime's result.
 
