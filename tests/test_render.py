@@ -95,8 +95,10 @@ def test_demo_end_to_end(plir, tmp_path):
     # every number of the report's table is the metrics JSON's
     for m in (front, rear):
         assert ", ".join(f"{v:.2f}" for v in m["interval_times_s"]) in report
-        for key in ("duration_s", "charge_id_C", "charge_simulated_C", "charge_actual_C"):
+        for key in ("duration_s", "charge_id_C", "charge_simulated_C", "charge_simulated_lab_sensors_C", "charge_actual_C"):
             assert f"{m[key]:.2f}" in report
+        # the lab stand-in's charge lies nearer the prediction with the lab's sensor model than the ideal-sensor one
+        assert abs(m["charge_actual_C"] - m["charge_simulated_lab_sensors_C"]) < abs(m["charge_actual_C"] - m["charge_simulated_C"])
     assert f"{front['charge_simulated_C'] + rear['charge_simulated_C']:.2f}" in report
     assert "lab stand-in" in report and "Nothing here is hardware data" in report
     # clearance: each path's first contact (or "no") is in the table, and a contact is explained
@@ -125,7 +127,9 @@ def test_demo_end_to_end(plir, tmp_path):
     assert "64 perturbed twins" in out and "perturbed twins" in report
     video = read_video(tmp_path / "pass_side.mp4")
     assert video.shape[1:] == (480, 640, 3)
-    assert len(video) == pytest.approx(30 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both manoeuvres, holds included
+    from plir_twin.apps.demo import VIDEO_FPS
+
+    assert VIDEO_FPS == 24 and len(video) == pytest.approx(24 * (front["duration_s"] + rear["duration_s"] + 2 * 3.0), abs=4)  # both, holds included
     assert video[len(video) // 3].std() > 20 and np.abs(video[0].astype(int) - video[-1].astype(int)).sum() > 1e5
     for name in ("front_angle", "front_current", "rear_torque", "rear_velocity", "contact_sheet", "contact_sheet_top"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000

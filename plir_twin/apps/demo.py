@@ -32,6 +32,9 @@ SCENARIO = scenario_path("clamp_auto.toml")
 #: The identification's uncertainty (models/uncertainty.toml) and how many perturbed twins each chosen manoeuvre meets.
 UNCERTAINTY = "models/uncertainty.toml"
 ENSEMBLE_SAMPLES = 64
+#: The pass videos' frame rate: 24 frames/s (film's) rather than 30, a fifth less drawing on a CPU renderer (the three
+#: videos were about half of the demo's time).
+VIDEO_FPS = 24
 #: Spacetime in the demo (plir_twin.optimise.spacetime, closed loop, from ITO's result): seeded, and its generations
 #: capped so that the whole demo stays under 3 minutes on 2 cores: one IPOP restart within 90 generations, a stall
 #: window of 8. Measured on the front and rear passes: -8.6% and -9.6% against ITO, 771 and 1151 rollouts, 20 s and 29 s
@@ -103,6 +106,8 @@ def _ito_entry(r) -> dict | None:
 
 
 def _entry(m, r, p) -> dict:
+    from plir_twin.sim.labstandin import sensed_prediction
+
     sim = r.sim
     return {
         "gripper": m.gripper,
@@ -117,6 +122,8 @@ def _entry(m, r, p) -> dict:
         "charge_id_C": r.planned.charge_C,
         "charge_simulated_C": sim.charge_C,
         "charge_actual_C": r.actual_charge_C(p),
+        # the prediction to compare a lab log with: the lab's sensor model, as the Simulink model had (Section 5.3.2)
+        "charge_simulated_lab_sensors_C": sensed_prediction(r.opt.command, p).charge_C,
         "commanded_collision": r.hit_commanded.as_dict() if r.hit_commanded else False,
         "simulated_collision": r.hit_simulated.as_dict() if r.hit_simulated else False,
         "evaluations": r.opt.evaluations,
@@ -170,6 +177,7 @@ def _report(scenario, rows: list[dict], files: list) -> str:
             ("trajectory time [s]", "duration_s", lambda v: f"{v:.2f}"),
             ("charge J, ID model [C]", "charge_id_C", lambda v: f"{v:.2f}"),
             ("charge J, simulated closed loop [C]", "charge_simulated_C", lambda v: f"{v:.2f}"),
+            ("charge J, simulated with the lab's sensor model [C]", "charge_simulated_lab_sensors_C", lambda v: f"{v:.2f}"),
             ("charge J, actual (lab stand-in) [C]", "charge_actual_C", lambda v: f"{v:.2f}"),
             ("commanded path collides", "commanded_collision", hit_text),
             ("simulated path collides", "simulated_collision", hit_text),
@@ -190,7 +198,9 @@ def _report(scenario, rows: list[dict], files: list) -> str:
     clearance = required + clearance + (f"**Not acceptable.** {failed}.\n\n" if failed else "")
     return f"""# {scenario.name}: the demo
 
-**Where the curves come from.** Commanded: the B-splines the optimiser chose. Simulated: the closed-loop twin.
+**Where the curves come from.** Commanded: the B-splines the optimiser chose. Simulated: the closed-loop twin
+(ideal sensors; the table also gives its charge with the lab's sensor model, the quantised noisy ADCs the
+dissertation's Simulink model had, Section 5.3.2, which is the prediction to compare the actual charge with).
 Actual: {ACTUAL_LABEL}. Nothing here is hardware data.
 
 The planner placed the waypoints round the suspension clamp (Section 6.1's description), the front gripper to
@@ -240,7 +250,7 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
             f"({r.opt.evaluations} rollouts, {r.opt.generations} generations)")
     log("[3/5] video of the whole pass: side camera, one following the moving gripper, one above the line")
     segments = [(r.sim, r.boxes, None if m.gripper == "front" else z_front) for m, r in results]
-    videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, title=scenario.name, note=SIM_NOTE, progress=progress)
+    videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, fps=VIDEO_FPS, title=scenario.name, note=SIM_NOTE, progress=progress)
               for cam in ("side", "follow", "top")]
     front = results[0][1]
     sheet, sheet_times = manoeuvre_sheet(front, out / "contact_sheet.png", p, f"{scenario.name}, front gripper")
