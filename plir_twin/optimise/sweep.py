@@ -760,9 +760,15 @@ def map_tasks(fn, args_list, workers: int | None = None, scheduler: str | None =
                 yield futures[f], result
             finished = True
         finally:
+            manager = getattr(pool, "_executor_manager_thread", None)  # shutdown() drops the reference
             if not finished:  # an error, SIGTERM, Ctrl-C or a consumer that stopped early: no worker outlives this
                 _kill_workers(pool)
             pool.shutdown(wait=finished, cancel_futures=True)
+            if not finished and manager is not None:
+                # let the pool's manager thread close its wake-up pipe before this process exits: CPython 3.11's exit
+                # hook (concurrent.futures.process._python_exit) writes to that pipe without the pool's lock, and
+                # racing the close it printed "OSError: [Errno 9] Bad file descriptor" after a SIGTERM
+                manager.join(timeout=10.0)
 
 
 def spec_from(scenario: Scenario, method: str, model: str, grid: str | None, params: Params | None = None,
