@@ -223,6 +223,9 @@ def write_landscape_figure(doc: dict, path: str | Path, trace: list[dict] | None
     n = len(doc["grid"]["axes"])
     if n != 2:
         return None, f"no figure: a contour plot needs 2 variables, this landscape has {n}"
+    short = [len(a) for a in doc["grid"]["axes"] if len(a) < 2]
+    if short:
+        return None, f"no figure: a contour plot needs at least 2 points per axis, this grid has {short[0]}"
     note = "simulated on the twin (MuJoCo), no hardware data"
     return save_figure(landscape_figure(doc, trace, note), path), ""
 
