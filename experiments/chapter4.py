@@ -242,6 +242,10 @@ ATTRIBUTION["neither"] = ATTRIBUTION["no motor friction"] | ATTRIBUTION["rigid g
 #: the twin as it is, its penalties from the ID model's check of the command (Options(limits="command"))
 COMMAND_LIMITS = "twin, limits checked on the command (Section 5.1.2.5)"
 ATTRIBUTION[COMMAND_LIMITS] = {}
+#: the dissertation's whole flow: its Simulink model had sensor noise and quantisation (Section 5.3.2) and gave the
+#: charge, the ID model's check of the command the penalties (the lab's sensor model, Options(ideal_sensors=False), seed 0)
+DISSERTATION_FLOW = "twin with the lab's sensor model, limits checked on the command (Sections 5.1.2.5, 5.3.2)"
+ATTRIBUTION[DISSERTATION_FLOW] = {}
 
 
 def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
@@ -254,10 +258,12 @@ def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
     rows = {}
     for name, change in ATTRIBUTION.items():
         pv = p.replace(change, source=f"chapter4 attribution: {name}") if change else p
-        limits = "command" if name == COMMAND_LIMITS else "simulated"
-        folder = f"attribution_{grid.replace(':', '_')}_{'command_limits' if limits == 'command' else name.replace(' ', '_')}"
-        land = sweep(spec_from(sc, "ito", "full", grid, pv, limits), out / "landscapes" / folder, resume=True)
-        model = ClosedLoopEvaluator(pv, Options(limits=limits))
+        limits = "command" if name in (COMMAND_LIMITS, DISSERTATION_FLOW) else "simulated"
+        sensors = "lab" if name == DISSERTATION_FLOW else "ideal"
+        tag = {COMMAND_LIMITS: "command_limits", DISSERTATION_FLOW: "lab_sensors_command_limits"}.get(name, name.replace(" ", "_"))
+        folder = f"attribution_{grid.replace(':', '_')}_{tag}"
+        land = sweep(spec_from(sc, "ito", "full", grid, pv, limits, sensors), out / "landscapes" / folder, resume=True)
+        model = ClosedLoopEvaluator(pv, Options(limits=limits, ideal_sensors=sensors == "ideal"))
         axes = np.round(np.array(land["grid"]["axes"][0]), 9)
         keep = np.isin(ax_id, axes)
         f_id = np.array(ito_id["grid"]["violated"])[np.ix_(keep, keep)]
@@ -281,6 +287,11 @@ def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
             "success": opt.success,
         }
     return {"grid": grid, "variants": rows}
+
+
+def _flow_ratio(m: dict) -> float:
+    """The dissertation-flow closed loop's ITO optimum over the ID model's (Table 4.2's Simulink / ID)."""
+    return m["attribution"]["variants"][DISSERTATION_FLOW]["optimiser_C"] / m["ito_id"]["optimiser_C"]
 
 
 def _attribution_rows(a: dict) -> list[list[str]]:
@@ -464,7 +475,11 @@ ID model's check of the command, as the dissertation's application did (Sections
 the ID solution against the limits and ITO turns its scaling factors into penalties; the Simulink model, run after it,
 supplies the currents; Section 2.3.4.2: "the Simulink model does not require speed limiting since it is inherent"). By
 default the twin's closed loop checks its own simulated torque, speed and currents instead (models/README.md); `--limits
-command` (plir simulate, optimise, landscape) selects the dissertation's flow.
+command` (plir simulate, optimise, landscape) selects the dissertation's flow. The row after it adds what the
+dissertation's Simulink model also had (Section 5.3.2): sensor noise and quantisation, the lab's sensor model of the
+twin (one noise draw, seed 0; `plir landscape --sensors lab`). Its ITO optimum costs {_flow_ratio(m):.2f} times the ID
+model's (Table 4.2: 6.71 / 2.14 = {6.71 / 2.14:.2f}); with its own simulated limit checks that closed loop has no point
+without a limit broken (the sensor steps through the lead spike the currents; experiments/sensor_path.py).
 
 ## Online vs offline (Section 4.3.3)
 

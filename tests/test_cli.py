@@ -434,3 +434,31 @@ def test_limits_command_landscape_has_the_id_models_violations(plir, tmp_path):
     assert all(c > i for c, i in zip(cmd["charge_C"], ident["charge_C"]))  # friction's charge: the closed loop's J
     rc, out, err = plir("optimise", sc, "--model", "id", "--limits", "command")
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "--model full" in err
+
+
+def test_sensors_lab_landscape_costs_the_noisy_closed_loop(plir, tmp_path):
+    """--sensors lab: each landscape point is the closed loop with the lab's sensor model (seed 0), as plir simulate
+    --sensors lab gives it; its checkpoint is not the ideal-sensor one's; the option needs the closed loop."""
+    from plir_twin.optimise.sweep import SweepError, spec_from
+    from plir_twin.scenario import load
+    from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.solver import command_at
+
+    sc = "experiments/scenarios/tro_trajectory_1.toml"
+    rc, out, err = plir("landscape", sc, "--model", "full", "--limits", "command", "--sensors", "lab", "--grid", "0.8:0.8:0.1",
+                        "--out", tmp_path / "lab", "--json")
+    assert rc == 0, err
+    lab = json.loads(out)
+    direct = simulate(command_at(load(sc), [0.8, 0.8]), options=Options(ideal_sensors=False, seed=0))
+    ideal = simulate(command_at(load(sc), [0.8, 0.8]))
+    assert lab["charge_C"] == [pytest.approx(direct.charge_C, rel=1e-12)] and direct.charge_C > 1.1 * ideal.charge_C
+    # one point per axis: no contour plot, and the reason instead of a crash
+    assert not any(f.endswith(".png") for f in lab["files"])
+    assert lab["figure_note"] == "no figure: a contour plot needs at least 2 points per axis, this grid has 1"
+    scenario = load(sc)
+    fingerprint = lambda **kw: spec_from(scenario, "ito", "full", "0.8:0.8:0.1", **kw).fingerprint()  # noqa: E731
+    assert fingerprint(sensors="lab") != fingerprint() == fingerprint(sensors="ideal")
+    with pytest.raises(SweepError, match="sensors must be ideal or lab, got 'noisy'"):
+        spec_from(scenario, "ito", "full", "0.8:0.8:0.1", sensors="noisy").validate()
+    rc, out, err = plir("landscape", sc, "--model", "id", "--sensors", "lab", "--grid", "0.8:0.8:0.1", "--out", tmp_path / "x")
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--model full" in err

@@ -60,7 +60,8 @@ def test_chapter4_quick(tmp_path):
     # towards the (frictionless) ID model's, and the current spikes that backlash adds go with the rigid gears
     a = m["attribution"]["variants"]
     command_limits = "twin, limits checked on the command (Section 5.1.2.5)"
-    assert set(a) == {"twin", "no motor friction", "rigid gears", "neither", command_limits}
+    flow = "twin with the lab's sensor model, limits checked on the command (Sections 5.1.2.5, 5.3.2)"
+    assert set(a) == {"twin", "no motor friction", "rigid gears", "neither", command_limits, flow}
     assert a["no motor friction"]["optima_gap_s"][0] < a["twin"]["optima_gap_s"][0] - 0.03
     assert a["no motor friction"]["optimiser_C"] < 0.8 * a["twin"]["optimiser_C"]  # friction is most of the charge
     assert a["rigid gears"]["penalised"]["current"] < a["twin"]["penalised"]["current"]
@@ -69,6 +70,10 @@ def test_chapter4_quick(tmp_path):
     # boundary is the ID model's and the optimum lies within Section 4.4's 0.15 s of the ID model's
     assert a[command_limits]["boundary_gap_s"]["mean"] == 0.0
     assert max(a[command_limits]["optima_gap_s"]) < 0.15 < max(a["twin"]["optima_gap_s"])
+    # with the lab's sensor model too (the Simulink model's sensor noise and quantisation): the same boundary, and the
+    # charge of the noisy loop above the ideal one's (measured on the full grid: 11.66 C at [0.70, 0.52] s, 3.4x the ID)
+    assert a[flow]["boundary_gap_s"]["mean"] == 0.0 and a[flow]["success"]
+    assert a[flow]["optimiser_C"] > a[command_limits]["optimiser_C"]
     assert "What the congruity gap comes from" in report and f"{a['twin']['optimiser_C']:.2f} C" in report
 
 

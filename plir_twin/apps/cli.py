@@ -519,8 +519,10 @@ def cmd_landscape(args) -> int:
     if args.scheduler is not None:
         check_scheduler(args.scheduler)
     _check_limits_option(args)
+    if args.sensors != "ideal" and args.model != "full":
+        raise UsageError("--sensors lab goes with --model full (the ID model has no sensors)")
     scenario = load_scenario(args.scenario)
-    spec = spec_from(scenario, args.method, args.model, args.grid, _params(args), args.limits)
+    spec = spec_from(scenario, args.method, args.model, args.grid, _params(args), args.limits, args.sensors)
     from plir_twin.viz.plots import read_trace, write_landscape_figure
 
     trace = read_trace(args.trace, spec.method, spec.n_vars) if args.trace else None  # before the sweep: a bad file fails at once
@@ -907,6 +909,9 @@ def _add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
     land.add_argument("--method", choices=("tro", "ito"), default="ito", help="TRO (J over r'_0) or ITO (J^P over r) (default ito)")
     land.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
     _add_limits_option(land)
+    land.add_argument("--sensors", choices=("ideal", "lab"), default="ideal",
+                      help="the closed loop's sensors: ideal, or the lab's ADCs with noise (sensors.*, seed 0, no dropped packets; "
+                           "the dissertation's Simulink model had sensor noise and quantisation, Section 5.3.2) (default ideal)")
     land.add_argument("--grid", metavar="START:STOP:STEP", help="seconds, stop included (default: the dissertation's grid)")
     where = land.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")

@@ -53,6 +53,8 @@ from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import LIMIT_CHECKS
 from plir_twin.trajectory.spline import KAPPA_S
 
+SENSORS = ("ideal", "lab")  # a closed-loop landscape's sensors: ideal, or the lab's (Options(ideal_sensors=False), seed 0)
+
 #: Default grids (Sections 4.1.1 and 4.2.1): TRO r'_0 0.015..0.085 s at 1 ms; ITO r_i 0.1..4 s at 0.1 s.
 DEFAULT_GRID = {"tro": (0.015, 0.085, 0.001), "ito": (0.1, 4.0, 0.1)}
 
@@ -111,6 +113,7 @@ class SweepSpec:
     grid: tuple[float, float, float]
     params: Params
     limits: str = "simulated"  # the closed loop's limit check (sim.closed_loop.Options.limits)
+    sensors: str = "ideal"  # the closed loop's sensors: "ideal", or "lab" (the lab's ADCs with noise, seed 0, no faults)
 
     @property
     def n_vars(self) -> int:
@@ -160,6 +163,8 @@ class SweepSpec:
         }
         if self.limits != "simulated":  # absent by default, so the checkpoints written before it existed stay valid
             doc["limits"] = self.limits
+        if self.sensors != "ideal":  # the same
+            doc["sensors"] = self.sensors
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
     def validate(self, max_points: int = MAX_POINTS) -> None:
@@ -171,6 +176,8 @@ class SweepSpec:
             raise SweepError(f"model must be id or full, got {self.model!r}")
         if self.limits not in LIMIT_CHECKS:
             raise SweepError(f"limits must be {' or '.join(LIMIT_CHECKS)}, got {self.limits!r}")
+        if self.sensors not in SENSORS:
+            raise SweepError(f"sensors must be {' or '.join(SENSORS)}, got {self.sensors!r}")
         start, stop, step = self.grid
         if self.method == "tro":
             if self.n_vars < 1:
@@ -200,7 +207,7 @@ def evaluate_chunk(spec_doc: dict, xs: list[list[float]]) -> list[dict]:
 
     scenario = parse(spec_doc["scenario"], spec_doc["source"])
     params = Params(dict(spec_doc["params"]))
-    options = Options(limits=spec_doc.get("limits", "simulated"))
+    options = Options(limits=spec_doc.get("limits", "simulated"), ideal_sensors=spec_doc.get("sensors", "ideal") == "ideal")
     model = evaluator(spec_doc["model"], params, options, nthread=1)  # the executor runs one worker per core
     obj = Objective(scenario, spec_doc["method"], model)
     commands = []
@@ -534,6 +541,7 @@ def _evaluate_points(spec, todo, reused, ck, workers, scheduler, client, chunk, 
         "model": spec.model,
         "params": sorted(spec.params.changed().items()),
         "limits": spec.limits,
+        "sensors": spec.sensors,
     }
     from plir_twin.sim.evaluator import EVALUATORS
 
@@ -772,10 +780,10 @@ def map_tasks(fn, args_list, workers: int | None = None, scheduler: str | None =
 
 
 def spec_from(scenario: Scenario, method: str, model: str, grid: str | None, params: Params | None = None,
-              limits: str = "simulated") -> SweepSpec:
+              limits: str = "simulated", sensors: str = "ideal") -> SweepSpec:
     g = parse_grid(grid) if grid else DEFAULT_GRID.get(method)
     if g is None:
         raise SweepError(f"method must be tro or ito, got {method!r}")
     if scenario.interval_times is not None:
         scenario = replace(scenario, interval_times=None)
-    return SweepSpec(scenario, method, model, g, params if params is not None else Params(), limits)
+    return SweepSpec(scenario, method, model, g, params if params is not None else Params(), limits, sensors)
