@@ -479,7 +479,9 @@ command` (plir simulate, optimise, landscape) selects the dissertation's flow. T
 dissertation's Simulink model also had (Section 5.3.2): sensor noise and quantisation, the lab's sensor model of the
 twin (one noise draw, seed 0; `plir landscape --sensors lab`). Its ITO optimum costs {_flow_ratio(m):.2f} times the ID
 model's (Table 4.2: 6.71 / 2.14 = {6.71 / 2.14:.2f}); with its own simulated limit checks that closed loop has no point
-without a limit broken (the sensor steps through the lead spike the currents; experiments/sensor_path.py).
+without a limit broken (the sensor steps through the lead spike the currents; experiments/sensor_path.py). Its landscape
+is rough (strict local minima in the table), as the dissertation found its Simulink contour beside the ID model's
+smooth one (Section 4.2.3.2).
 
 ## Online vs offline (Section 4.3.3)
 

@@ -71,7 +71,7 @@ def test_chapter4_quick(tmp_path):
     assert a[command_limits]["boundary_gap_s"]["mean"] == 0.0
     assert max(a[command_limits]["optima_gap_s"]) < 0.15 < max(a["twin"]["optima_gap_s"])
     # with the lab's sensor model too (the Simulink model's sensor noise and quantisation): the same boundary, and the
-    # charge of the noisy loop above the ideal one's (measured on the full grid: 11.66 C at [0.70, 0.52] s, 3.4x the ID)
+    # charge of the noisy loop above the ideal one's (measured on the full grid: 11.58 C at [0.66, 0.58] s, 3.39x the ID)
     assert a[flow]["boundary_gap_s"]["mean"] == 0.0 and a[flow]["success"]
     assert a[flow]["optimiser_C"] > a[command_limits]["optimiser_C"]
     assert "What the congruity gap comes from" in report and f"{a['twin']['optimiser_C']:.2f} C" in report
