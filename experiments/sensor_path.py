@@ -68,11 +68,11 @@ def _summary(rec, window=None) -> dict:
 
 
 def run_case(command, p: Params) -> dict:
-    out = {}
+    out, records = {}, {}
     for key, _, overlay, ideal in VARIANTS:
-        rec = simulate(command, p.replace(overlay) if overlay else p, Options(ideal_sensors=ideal, seed=SEED))
-        out[key] = _summary(rec)
-    window = simulate(command, p).trajectory_window_s
+        records[key] = simulate(command, p.replace(overlay) if overlay else p, Options(ideal_sensors=ideal, seed=SEED))
+        out[key] = _summary(records[key])
+    window = records["ideal"].trajectory_window_s
     log = labstandin.run(command, base=p)
     actual = labstandin.record_from_log(log, p, command.gripper)
     out["stand_in"] = {**_summary(actual, window), "J_C": labstandin.window_charge(log, window, p["battery.component_current"])}

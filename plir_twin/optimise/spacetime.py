@@ -81,7 +81,7 @@ import cma  # imported here, not per call: it imports matplotlib.pyplot (about a
 import numpy as np
 
 from plir_twin.exceptions import ReachabilityError, ScenarioError, SimulationError
-from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, broken_limits, guard, pick_start
+from plir_twin.optimise.guard import Constraint, Point, at_bounds, broken_limits, guard, pick_start
 from plir_twin.optimise.intervals import ITO_BOUNDS, ResultViews, _start_candidates
 from plir_twin.params import Params
 from plir_twin.plan.graph import BOUNDS, Workspace
@@ -567,7 +567,7 @@ def _cma(batch: Batch, u0, seed: int, population: int, stds: list[float], max_ge
         converged = stalled or not ({"maxiter", "maxfevals"} & set(stop))
         why = (f"the best cost fell by less than {STALL_TOL:.0e} of itself in {stall} generations" if stalled
                else "; ".join(f"{k}: {v}" for k, v in stop.items()))
-        best = best_point(batch.order).cost_C
+        best = batch.best().cost_C
         if not converged and settled is not None and settled - best <= STALL_TOL * max(abs(best), 1e-9):
             converged = True
             why += f"; it found nothing below run {run}'s converged {settled:.4g} C"
@@ -575,7 +575,7 @@ def _cma(batch: Batch, u0, seed: int, population: int, stds: list[float], max_ge
         if len(history) >= max_generations or not converged:
             break
         settled = best
-        u0 = np.array(best_point(batch.order).x)
+        u0 = np.array(batch.best().x)
     return history, converged, "; ".join(notes)
 
 
