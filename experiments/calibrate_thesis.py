@@ -363,6 +363,8 @@ def _report(rec, full, starts, masses_fixed, idb, ida, clb, cla, wall, quick) ->
         ["same: limit ratios torque / speed / current", "<= 1", " / ".join(f"{b1['limit_ratio'][k]:.2f}" for k in ("torque", "speed", "current")),
          " / ".join(f"{a1['limit_ratio'][k]:.2f}" for k in ("torque", "speed", "current"))],
         ["closed loop / ID model, J at r = [1.2, 0.7] s", f"{6.71 / 2.14:.2f} (6.71 / 2.14; Table 4.2)", f"{b1['full_over_id_charge']:.2f}", f"{a1['full_over_id_charge']:.2f}"],
+        ["same command tracked perfectly by Appendix A's actuators, Coulomb friction only / every term: J [C]", "-",
+         f"{b1['tracking_coulomb_C']:.2f} / {b1['tracking_C']:.2f}", f"{a1['tracking_coulomb_C']:.2f} / {a1['tracking_C']:.2f}"],
     ]
     for key, label, diss in (("ito1_optimiser", "closed-loop ITO, trajectory 1: r [s], J^P [C]", "[1.20, 0.70], 6.71"),
                              ("clamp_ito", "closed-loop ITO, clamp manoeuvre: r [s], time [s], J^P [C]", "[0.70, 0.60, 0.50], 1.8, -")):
@@ -524,9 +526,17 @@ robot swings about the line (line.damping chosen), and the gear gap is damped on
 (`NAME.backlash_damping`, chosen to stop limit cycles in the gap) and almost free on the core, whose link its
 bearing friction (`core.link_friction`) holds on a reversal; the Table A.3/A.4 PID with its derivative gain
 (k_p / alpha = 3643 A/rad on the arms) produces current spikes that the limit ratios count (currents up to the stall
-current V_max / R, torques k_phi r i far above the ID model's); and static friction's break-away (0.04 N m x 488 = 19.5 N m
-at the arm joints) adds to the gravity torque. The closed loop's limits are the twin's, measured on the rollout, so
-its J^P landscape is shaped by penalties the Simulink model's (which found no violation) was not.
+current V_max / R); and static friction's break-away (0.04 N m x 488 = 19.5 N m at the arm joints) has to be
+overcome before a joint moves. The closed loop's limits are the twin's, measured on the rollout, so its J^P landscape
+is shaped by penalties the Simulink model's (which found no violation) was not.
+
+Appendix A's friction alone puts 6.71 C out of reach on trajectory 1 (the row "tracked perfectly" above;
+experiments/perfect_tracking.py): a robot that follows the command exactly with Table A.1/A.2's motors pays each
+turning arm motor's 0.0171 N m Coulomb friction as 0.90 A (the core's 0.29 A), 2.99 A for the four whatever the path,
+plus 1.47 A per rad/s of an arm joint's viscous friction. On the calibrated robot (ID model 2.1-2.3 C) the Coulomb
+term alone takes J above 6.71 C. That target is inconsistent with Table A.1/A.2 as the twin reads them (motor side,
+the joints turning through the trajectory), whatever the controller; the twin's closed loop is about 1.1 times
+perfect tracking.
 
 Wall time of this run: {wall:.1f} s.
 """

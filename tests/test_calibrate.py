@@ -137,6 +137,10 @@ def test_experiment_quick(tmp_path):
     assert "6.71" in report and "[0.70, 0.60, 0.50]" in report
     cl = m["closed_loop"]["after"]["ito1_at_1.2_0.7"]
     assert cl["charge_C"] > 0 and f"{cl['charge_C']:.2f}" in report
+    # Appendix A's actuators tracking the command perfectly: with their Coulomb friction alone (2.99 A while all four
+    # motors turn) trajectory 1 at [1.2, 0.7] s already costs more than Table 4.2's Simulink 6.71 C; the closed loop more still
+    assert cl["tracking_coulomb_C"] > 6.71 and cl["id_charge_C"] < cl["tracking_coulomb_C"] < cl["tracking_C"] < cl["charge_C"]
+    assert f"{cl['tracking_coulomb_C']:.2f} / {cl['tracking_C']:.2f}" in report
     overlay = read_overlay(tmp_path / "calibrated.toml")
     assert overlay == pytest.approx(m["calibrated_overlay"])
     p = Params(overlay)

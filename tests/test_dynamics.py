@@ -6,7 +6,7 @@ import pytest
 
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.sim.dynamics import IDModel, Limits, analyse_limits, charge, penalised_charge, sample_times
+from plir_twin.sim.dynamics import IDModel, Limits, analyse_limits, charge, penalised_charge, sample_times, tracking_currents
 from plir_twin.sim.solver import solve, waypoint_angles
 from plir_twin.trajectory.spline import interpolate, waypoint_times
 
@@ -195,3 +195,38 @@ def test_inverse_is_the_one_sample_at_a_time_computation_to_the_last_bit(idm):
         got, want = idm.inverse(*args), _inverse_one_at_a_time(idm, *args)
         for k in want:
             assert np.array_equal(got[k], want[k]), k
+
+
+JOINTS = ("gripper", "rear_arm", "core", "front_arm")
+
+
+def test_tracking_currents_are_appendix_a_torque_balance_by_hand():
+    """k_phi I = tau / r + tau_C sgn(omega) + B r omega + J_m r alpha with Table A.1 (arms) and A.2 (core), worked by hand:
+    rear arm at 0.5 rad/s, 2 rad/s^2 under 10 N m: (10/488 + 0.0171 + 5.71e-5 * 488 * 0.5 + 2e-5 * 488 * 2) / 0.019;
+    core at -0.3 rad/s under -2 N m: |-2/516 - 0.002 - 2.2e-6 * 516 * 0.3| / 0.007."""
+    p = Params()
+    tau = np.array([[0.0, 10.0, -2.0, 0.0]])
+    w = np.array([[0.0, 0.5, -0.3, 0.0]])
+    a = np.array([[0.0, 2.0, 0.0, 0.0]])
+    i = tracking_currents(tau, w, a, p, JOINTS)
+    assert i[0, 1] == pytest.approx(3.7391686, rel=1e-7)
+    assert i[0, 2] == pytest.approx(0.8880756, rel=1e-7)
+    assert i[0, 0] == 0.0 and i[0, 3] == 0.0  # at rest and unloaded: no Coulomb term, no current
+    # Coulomb friction alone while every joint turns: 3 x 0.0171 / 0.019 + 0.002 / 0.007 = 2.986 A
+    assert tracking_currents(np.zeros((1, 4)), np.full((1, 4), 0.2), np.zeros((1, 4)), p, JOINTS, ("coulomb",)).sum() == pytest.approx(2.9857143, rel=1e-7)
+    with pytest.raises(ValueError, match="unknown terms"):
+        tracking_currents(tau, w, a, p, JOINTS, ("load", "stiction"))
+
+
+def test_tracking_currents_with_the_load_only_are_the_id_models(idm):
+    """With the load term alone the perfectly tracked current is the ID model's |tau| / (k_phi r) (eq. 2.22), and every
+    friction term added to it raises trajectory 1's charge (measured: 5.65 -> 8.21 -> 10.93 C at [1.2, 0.7] s)."""
+    p = Params()
+    rec = solve(from_waypoints(TRAJ1, gripper="front"), p)
+    tau = rec.tau_static + rec.tau_dynamic
+    np.testing.assert_allclose(tracking_currents(tau, rec.theta_dot, rec.theta_ddot, p, rec.joints, ("load",)), np.abs(rec.current), rtol=1e-12, atol=1e-12)
+    ic = p["battery.component_current"]
+    js = [charge(rec.time_s, tracking_currents(tau, rec.theta_dot, rec.theta_ddot, p, rec.joints, terms).sum(axis=1) + ic, ic)
+          for terms in (("load",), ("load", "coulomb"), ("load", "coulomb", "viscous"))]
+    assert js[0] == pytest.approx(rec.charge_C, rel=1e-9)
+    assert js[0] < js[1] < js[2]

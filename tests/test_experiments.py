@@ -100,6 +100,27 @@ def test_prominence_separates_basins_from_ripples():
     assert prominence(z) == {(0, 0): np.inf, (2, 2): 2.5}
 
 
+def test_perfect_tracking(tmp_path):
+    """Appendix A's actuators tracking the command exactly: each friction term adds charge, the closed loop costs a little
+    more than perfect tracking (its controller, lag and backlash), Table A.1/A.2's Coulomb friction alone takes trajectory
+    1 at [1.2, 0.7] s above Table 4.2's Simulink 6.71 C on the calibrated robot, and the perfectly tracked total current's
+    median is above Section 2.6.2's 5 A on trajectory 1 and the clamp with either parameter set."""
+    metrics, report = _run("perfect_tracking", tmp_path)
+    assert metrics["table_4_2"]["simulink_C"] == 6.71 and metrics["usual_current_A"] == 5.0
+    for name, cases in metrics["sets"].items():
+        for key, m in cases.items():
+            js = [m[k]["J_C"] for k in ("id", "coulomb", "viscous", "tracking")]
+            assert js == sorted(js) and js[0] < js[-1], (name, key)
+            assert 1.0 < m["closed_loop"]["J_C"] / m["tracking"]["J_C"] < 1.3, (name, key)
+            assert min(m["moving_fraction"].values()) > 0.9, (name, key)
+            assert f"{m['tracking']['J_C']:.2f}" in report and f"{m['closed_loop']['J_C']:.2f}" in report
+        for key in ("trajectory_1", "clamp"):
+            assert cases[key]["tracking"]["median_A"] > 5.0, (name, key)
+    t1 = metrics["sets"]["calibrated"]["trajectory_1"]
+    assert t1["id"]["J_C"] < 2.6 and t1["coulomb"]["J_C"] > 6.71 and t1["coulomb_only_C"] > 6.71
+    assert "not hardware" in report
+
+
 def test_sensor_path(tmp_path):
     """The sensor path's share: the controller reads no current, so the current sensor alone changes nothing; the
     angle's steps and noise through the Table A.3/A.4 lead raise the charge; the raw 10-bit converter more; and the

@@ -845,6 +845,7 @@ def closed_loop_checks(params: Params, optimise_too: bool = True, limits: str = 
     """
     from plir_twin.optimise.intervals import optimise
     from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.dynamics import tracking_charge
 
     out: dict = {}
     sc = replace(_scenario("tro_trajectory_1.toml"), interval_times=(1.2, 0.7))
@@ -856,6 +857,9 @@ def closed_loop_checks(params: Params, optimise_too: bool = True, limits: str = 
         "violated": [k for k in LIMITS if rec.limit_ratio[k] > 1.0], "penalties_C": dict(rec.penalties_C),
         "id_cost_C": cmd.charge_penalised_C, "id_charge_C": cmd.charge_C,
         "full_over_id_cost": rec.charge_penalised_C / cmd.charge_penalised_C, "full_over_id_charge": rec.charge_C / cmd.charge_C,
+        # the same command tracked perfectly by Appendix A's actuators (no controller): with their Coulomb friction
+        # only, and with every term (plir_twin.sim.dynamics.tracking_charge; experiments/perfect_tracking.py)
+        "tracking_coulomb_C": tracking_charge(cmd, params, ("load", "coulomb")), "tracking_C": tracking_charge(cmd, params),
         "wall_s": time.perf_counter() - t0,
     }
     if optimise_too:

@@ -248,6 +248,17 @@ def _fidelity_changes() -> list[str]:
         "ID ratio at [1.2, 0.7] s is 3.09 against Table 4.2's 3.14 (ideal sensors: 2.28). `plir reproduce` reports both",
         "predictions beside the actual run.",
         "",
+        "Measured, not changed: what Appendix A's actuators cost when the command is tracked perfectly",
+        "(`plir_twin.sim.dynamics.tracking_currents`, `experiments/perfect_tracking.py`: the ID model's load plus each motor's",
+        "Coulomb and viscous friction and rotor inertia, Table A.1/A.2, motor side; no controller). Trajectory 1 at",
+        "[1.2, 0.7] s on the calibrated overlay: ID model 2.27 C, with the Coulomb friction 7.21 C, with every term 10.82 C,",
+        "the closed loop 12.06 C. The Coulomb friction alone is 0.90 A per turning arm motor (0.29 A for the core), 2.99 A",
+        "for the four whatever the path, so Table 4.2's Simulink 6.71 C is below what Table A.1/A.2 cost on that",
+        "trajectory: the closed-loop target of 6.71 C (issue 15 item 2) cannot be met with Appendix A's friction, and",
+        "perfect tracking's median total current on trajectory 1 and the clamp (5.2-5.6 A, either parameter set) is above",
+        "Section 2.6.2's 'usually under 5 A'. The closed loop costs 1.07-1.19 times perfect tracking (its controller, lag",
+        "and backlash). Appendix A's values stay: the dissertation does not say how its Simulink model came to less.",
+        "",
     ]
 
 

@@ -152,6 +152,50 @@ def charge(time_s, battery_current_A, component_current_A: float, window: tuple[
     return float(np.trapezoid(i - component_current_A, t) + component_current_A * (t[-1] - t[0]))
 
 
+#: The actuator terms of :func:`tracking_currents`, in the order they are added.
+TRACKING_TERMS = ("load", "coulomb", "viscous", "rotor")
+#: Below this link speed (rad/s) a joint counts as at rest: no Coulomb friction term.
+TRACKING_REST_RAD_S = 1e-4
+
+
+def tracking_currents(tau, theta_dot, theta_ddot, params: Params, joints, terms=TRACKING_TERMS) -> np.ndarray:
+    """Armature currents (samples, joints) of a robot that follows the motion exactly with Appendix A's actuators.
+
+    The motor's torque balance, motor side (Tables A.1/A.2; theta_m = r theta):
+    k_phi I = tau / r (``load``: the link-side torque, the ID model's) + tau_C sgn(theta_dot) (``coulomb``, 0 at rest)
+    + B r theta_dot (``viscous``) + J_m r theta_ddot (``rotor``: the armature's inertia), each term only where named in
+    ``terms``; the magnitude is returned. With ``("load",)`` it is the ID model's current |tau| / (k_phi r) (eq. 2.22).
+    No controller, no lag, no backlash and no static friction above the Coulomb level: what the command costs on
+    Appendix A's actuators when tracked perfectly (:mod:`experiments/perfect_tracking.py` sets it beside the
+    dissertation's Simulink numbers)."""
+    unknown = set(terms) - set(TRACKING_TERMS)
+    if unknown:
+        raise ValueError(f"tracking_currents: unknown terms {sorted(unknown)}; known: {', '.join(TRACKING_TERMS)}")
+    tau = np.asarray(tau, float)
+    w = np.asarray(theta_dot, float)
+    a = np.asarray(theta_ddot, float)
+    get = lambda key: np.array([params[f"{j}.{key}"] for j in joints])  # noqa: E731
+    k, r = get("motor_constant"), get("gear")
+    motor = np.zeros_like(w)
+    if "load" in terms:
+        motor = motor + tau / r
+    if "coulomb" in terms:
+        motor = motor + get("coulomb_friction") * np.sign(w) * (np.abs(w) > TRACKING_REST_RAD_S)
+    if "viscous" in terms:
+        motor = motor + get("viscous_friction") * r * w
+    if "rotor" in terms:
+        motor = motor + get("armature") * r * a
+    return np.abs(motor) / k
+
+
+def tracking_charge(record, params: Params, terms=TRACKING_TERMS) -> float:
+    """J (eq. 2.33, I_C included) of the ID model's ``record`` with :func:`tracking_currents` of ``terms`` for its
+    actuator currents: what its command costs on Appendix A's actuators when tracked perfectly."""
+    i = tracking_currents(record.tau_static + record.tau_dynamic, record.theta_dot, record.theta_ddot, params, record.joints, terms)
+    ic = params["battery.component_current"]
+    return charge(record.time_s, i.sum(axis=1) + ic, ic)
+
+
 def penalised_charge(J: float, factors: dict) -> tuple[float, dict]:
     """J^P of eq. 4.3: J plus (1/lambda - 1) k for each violated limit (factor 1 if not violated)."""
     k = {"torque": PENALTY_TORQUE_C, "speed": PENALTY_SPEED_C, "current": PENALTY_CURRENT_C}

@@ -1,0 +1,134 @@
+"""What Appendix A's actuators cost on a robot that follows the command exactly (Sections 2.6.2, 4.2.3, 6.1, 6.2).
+
+Issue 15's closed-loop targets (Table 4.2's Simulink charge 6.71 C at r = [1.2, 0.7] s; Section 2.6.2's total
+actuator current "usually under 5 A") are compared here with the charge the command costs when it is tracked
+perfectly, by motors with Table A.1/A.2's constants, friction and rotor inertia: no controller, no lag, no backlash, no
+static friction above the Coulomb level (:func:`plir_twin.sim.dynamics.tracking_currents`). Its terms are added one
+at a time to the ID model's load: the motors' Coulomb friction, their viscous friction, the rotors' inertia. Beside
+them the closed-loop twin (ideal sensors), whose controller, lag and backlash make the rest. Both parameter sets: the
+defaults and the dissertation-calibrated overlay (models/calibrated_thesis.toml, the robot whose ID model gives Table
+4.2's 2.10 C). Everything is the simulated twin; there is no robot here.
+
+Measured (one run): trajectory 1 at [1.2, 0.7] s on the calibrated robot costs 2.27 C on the ID model, 7.21 C with
+Table A.1/A.2's Coulomb friction added (already above the Simulink model's 6.71 C), 10.31 C with the viscous
+friction and 10.82 C with the rotors' inertia; the closed loop 12.06 C. The perfectly tracked total current has a
+median of 5.2-5.6 A on trajectory 1 and the clamp (both parameter sets), above Section 2.6.2's 5 A.
+
+    .venv/bin/python experiments/perfect_tracking.py [--out DIR]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from _common import ROOT, SCENARIOS, output_dir, table, write_metrics
+
+from plir_twin.io import write_text_atomic
+from plir_twin.params import load as load_params
+from plir_twin.scenario import load
+from plir_twin.sim import labstandin
+from plir_twin.sim.closed_loop import Options, simulate
+from plir_twin.sim.dynamics import TRACKING_REST_RAD_S, charge, tracking_charge, tracking_currents
+from plir_twin.sim.evaluator import IDModelEvaluator
+from plir_twin.sim.solver import command_at, solve
+
+NOTE = "simulated: the twin (MuJoCo) and Appendix A's actuator equations, not hardware"
+CALIBRATED = ROOT / "models" / "calibrated_thesis.toml"
+#: Table 4.2: the Simulink model's ITO minimum of trajectory 1 (r = [1.2, 0.7] s) and the ID model's (global, optimiser).
+TABLE_4_2 = {"simulink_C": 6.71, "simulink_r_s": [1.2, 0.7], "id_C": [2.10, 2.14]}
+#: (key, label, the terms added to the ID model's load): the rows of each case.
+ROWS = (
+    ("id", "ID model (load only, the dissertation's)", ("load",)),
+    ("coulomb", "+ motor Coulomb friction (Table A.1/A.2)", ("load", "coulomb")),
+    ("viscous", "+ motor viscous friction", ("load", "coulomb", "viscous")),
+    ("tracking", "+ rotor inertia: perfect tracking", ("load", "coulomb", "viscous", "rotor")),
+)
+
+
+def cases(p) -> list[tuple[str, str, object]]:
+    return [("trajectory_1", "trajectory 1 at [1.2, 0.7] s (Table 4.2's Simulink optimum, 6.71 C)",
+             command_at(load(SCENARIOS / "ito_trajectory_1.toml"), TABLE_4_2["simulink_r_s"], p)),
+            ("clamp", "suspension clamp at [0.7, 0.6, 0.5] s (Section 6.1.1)", command_at(load(SCENARIOS / "clamp.toml"), [0.7, 0.6, 0.5], p)),
+            ("jumper", "jumper at its time-scaled baseline (Section 6.2)", solve(load(SCENARIOS / "jumper.toml"), p).command)]
+
+
+def _currents(t, total, ic) -> dict:
+    return {"J_C": charge(t, total + ic, ic), "median_A": float(np.median(total)), "under_5A": float(np.mean(total < labstandin.USUAL_CURRENT_A))}
+
+
+def run_case(command, p) -> dict:
+    rec = IDModelEvaluator(p).evaluate(command)
+    ic = p["battery.component_current"]
+    t, tau = rec.time_s, rec.tau_static + rec.tau_dynamic
+    out = {"duration_s": float(t[-1] - t[0]), "component_C": ic * float(t[-1] - t[0])}
+    for key, _, terms in ROWS:
+        out[key] = _currents(t, tracking_currents(tau, rec.theta_dot, rec.theta_ddot, p, rec.joints, terms).sum(axis=1), ic)
+    out["coulomb_only_C"] = tracking_charge(rec, p, ("coulomb",))  # I_C and the motors' Coulomb friction, nothing else
+    out["moving_fraction"] = dict(zip(rec.joints, np.mean(np.abs(rec.theta_dot) > TRACKING_REST_RAD_S, axis=0).tolist()))
+    cl = simulate(command, p, Options())
+    s = labstandin.current_summary(cl, cl.trajectory_window_s)
+    out["closed_loop"] = {"J_C": cl.charge_C, "median_A": s["median_A"], "under_5A": s["under_5A"]}
+    return out
+
+
+def _rows(m: dict) -> list[list[str]]:
+    rows = [[label, f"{m[key]['J_C']:.2f}", f"{m[key]['median_A']:.2f}", f"{m[key]['under_5A']:.0%}"] for key, label, _ in ROWS]
+    c = m["closed_loop"]
+    rows.append(["closed-loop twin (controller, lag, backlash; ideal sensors)", f"{c['J_C']:.2f}", f"{c['median_A']:.2f}", f"{c['under_5A']:.0%}"])
+    return rows
+
+
+def main(argv=None) -> int:
+    t0 = time.perf_counter()
+    out = output_dir("perfect_tracking", argv)
+    metrics = {"note": NOTE, "table_4_2": TABLE_4_2, "usual_current_A": labstandin.USUAL_CURRENT_A, "sets": {}}
+    sections = []
+    for name, label, path in (("defaults", "default parameters", None), ("calibrated", "the dissertation-calibrated overlay", CALIBRATED)):
+        p = load_params(path)
+        metrics["sets"][name] = {}
+        for key, case_label, command in cases(p):
+            m = metrics["sets"][name][key] = run_case(command, p)
+            head = ["model", "J [C]", "total actuator current, median [A]", "frames under 5 A"]
+            moving = ", ".join(f"{j} {f:.0%}" for j, f in m["moving_fraction"].items())
+            extra = (f"I_C and the motors' Coulomb friction alone: {m['coulomb_only_C']:.2f} C (I_C x {m['duration_s']:.2f} s = "
+                     f"{m['component_C']:.2f} C). Share of the trajectory each joint moves: {moving}.")
+            if key == "trajectory_1":
+                extra += f" Table 4.2: Simulink model {TABLE_4_2['simulink_C']} C, ID model {TABLE_4_2['id_C'][0]:.2f} / {TABLE_4_2['id_C'][1]:.2f} C."
+            sections.append(f"## {case_label}, {label}\n\n{table(head, _rows(m))}\n\n{extra}\n")
+    t1 = metrics["sets"]["calibrated"]["trajectory_1"]
+    metrics["wall_s"] = time.perf_counter() - t0
+    write_metrics(out, metrics)
+    write_text_atomic(out / "report.md", f"""# What Appendix A's actuators cost when the command is tracked perfectly
+
+{NOTE}. Each row adds one of Table A.1/A.2's actuator terms to the ID model's load along the commanded motion (motor
+side: k_phi I = tau / r + tau_C sgn(omega) + B r omega + J_m r alpha); J is eq. 2.33 over the trajectory, I_C included;
+"usually under 5 A" is Section 2.6.2's total actuator current, compared by its median.
+
+{chr(10).join(sections)}
+Reading:
+
+- **Table 4.2's 6.71 C is below what Table A.1/A.2's friction alone costs on trajectory 1.** On the calibrated robot
+  (the one whose ID model gives Table 4.2's 2.10 C) the ID model's {t1['id']['J_C']:.2f} C becomes {t1['coulomb']['J_C']:.2f} C
+  with the motors' Coulomb friction and {t1['tracking']['J_C']:.2f} C with all of Appendix A's actuator terms. I_C and the
+  Coulomb friction alone are {t1['coulomb_only_C']:.2f} C: every joint turns through most of the 1.90 s, and each arm motor's
+  0.0171 N m is 0.90 A (0.29 A for the core's), 2.99 A for the four, whatever the path. The viscous term adds 1.47 A per
+  rad/s of an arm joint (B r / k_phi), about 1.5 C for each radian it turns. A closed loop with Appendix A's friction
+  whose joints turn through the trajectory cannot reach 6.71 C however it is tuned, and one whose joints stick draws
+  up to their break-away current instead (0.04 N m: 2.1 A on an arm motor), more than the Coulomb current. The twin's
+  closed loop is {t1['closed_loop']['J_C'] / t1['tracking']['J_C']:.2f} times perfect tracking here.
+- **"Usually under 5 A" is below perfect tracking's median** on trajectory 1 and the clamp with either parameter set:
+  the friction current of motors that all turn at once is about 3 A before any load, viscous friction or acceleration.
+- What the dissertation's numbers leave open: its Simulink model may have moved its joints for less of the
+  trajectory, or its friction may have entered differently from Table A.1's units; the text does not say. The twin
+  keeps Appendix A's values (models/README.md).
+
+Took {metrics['wall_s']:.1f} s.
+""")
+    print(f"perfect_tracking: {metrics['wall_s']:.1f} s; report {out / 'report.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
