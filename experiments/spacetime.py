@@ -19,7 +19,10 @@ demo front -13.3% (seeds 1, 2: -13.1%, -12.5%), demo rear -10.8%, clamp.toml -2.
 collides, spacetime's keeps 12.0 mm), jumper -36.9%, trajectory 1 -24.6%, trajectory 2 -18.4%: the target is met on
 the last three. On the demo's front pass none of 2371 points is feasible and 15% below (the 17 at or below break the
 speed and current limits, 2 the current limit alone); on its rear pass and clamp.toml no point at all reached 15%
-below. Rigid gears: ITO 15.59 C, spacetime 13.64 C, -19.8% against the default twin's ITO.
+below. Rigid gears: ITO 15.59 C, spacetime 13.64 C, -19.8% against the default twin's ITO. The saving follows the
+path (Sections 2.6.2, 3.2.1): spacetime shortens the commanded gripper path by 13% and 11% on the demo's planned passes
+(joint travel -7%, -9%), 2% on clamp.toml, 8% and 6% on trajectories 1 and 2 (joint travel -30%, -27%); the jumper's
+-36.9% is against an ITO that ended on its 2 s bound (joint travel +6%). Re-run 2026-12-24: the same numbers, 653 s.
 
     .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR]
 """
@@ -70,6 +73,22 @@ def _mm(c: dict, path: str) -> str:
     return "n/a" if v is None else f"{v * 1000:.1f}"
 
 
+#: Where each case's waypoints come from (Section 3.2.1: the planner's shortest path, whose optimised times the
+#: dissertation observed to be "close to the performance of the 'minimum charge' path"; or entered by hand).
+WAYPOINTS_FROM = {"demo_front": "the planner (Lazy Theta*)", "demo_rear": "the planner (Lazy Theta*)",
+                  "clamp": "the dissertation's solver (Section 6.1)", "jumper": "entered by hand (Section 6.2)",
+                  "trajectory_1": "entered by hand (Chapter 4)", "trajectory_2": "entered by hand (Chapter 4)"}
+
+
+def path_measures(command, p: Params) -> dict:
+    """The commanded path's length: the gripper centre's (m) and the joints' travel (sum over the joints of the
+    integral of |theta_dot|, rad: what the motors' viscous friction is paid on, Table A.1)."""
+    rec = IDModelEvaluator(p).evaluate(command)
+    ee = np.asarray(rec.ee_path, float)
+    return {"gripper_path_m": float(np.linalg.norm(np.diff(ee, axis=0), axis=1).sum()),
+            "joint_travel_rad": float(np.trapezoid(np.abs(rec.theta_dot), rec.time_s, axis=0).sum())}
+
+
 def run_case(key: str, sc, ev, seed: int, budget: dict) -> dict:
     t0 = time.perf_counter()
     ito, st = spacetime.after_ito(sc, ev, seed=seed, **budget)
@@ -83,6 +102,8 @@ def run_case(key: str, sc, ev, seed: int, budget: dict) -> dict:
                           "waypoints": st.waypoints.tolist(), "start_waypoints": st.start_waypoints, "interval_times_s": st.record.interval_times_s.tolist(),
                           "history": [(g.evaluations, g.best_C) for g in st.history], "displacements_m": st.displacements_m()},
             "J_reduction_vs_ito": red, "clearance_required_m": st.clearance_required_m, "evidence": evidence(st, ito.record.charge_C),
+            "waypoints_from": WAYPOINTS_FROM.get(key, "the scenario"),
+            "path": {"ito": path_measures(ito.record.command, ev.params), "spacetime": path_measures(st.record.command, ev.params)},
             "target_met": bool(red >= TARGET and st.success), "wall_s": time.perf_counter() - t0}
 
 
@@ -217,6 +238,14 @@ def figures(out, rows, trade, comp) -> list:
     return files
 
 
+def _pct(path: dict, key: str) -> str:
+    return f"{100 * (path['spacetime'][key] / path['ito'][key] - 1):+.0f}%"
+
+
+def _change(path: dict, key: str, fmt: str) -> str:
+    return f"{path['ito'][key]:{fmt}} -> {path['spacetime'][key]:{fmt}} ({_pct(path, key)})"
+
+
 def _brk(t: dict | None) -> str:
     if t is None:
         return "none evaluated"
@@ -248,7 +277,31 @@ spacetime from it: J = {rig['J_C']:.2f} C, {-100 * rig['reduction_vs_rigid_ito']
 {', '.join(f'{k} {v:.3f}' for k, v in rig['limit_ratio'].items())}; successful: {rig['success']}{'' if rig['success'] else ': ' + rig['reason']});
 {rig['evidence']['feasible']} of its {rig['evaluations'] if 'evaluations' in rig else rig['evidence']['evaluations']} points feasible.
 """)
-    return f"""## Evidence: the points 15% below ITO and what they break
+    pt = table(["case", "waypoints from", "gripper path ITO -> spacetime [m]", "joint travel ITO -> spacetime [rad]", "J vs ITO"],
+               [[r["key"], r["waypoints_from"], _change(r["path"], "gripper_path_m", ".3f"), _change(r["path"], "joint_travel_rad", ".2f"),
+                 f"{-100 * r['J_reduction_vs_ito']:+.1f}%"] for r in rows])
+    planned = [r for r in rows if r["waypoints_from"].startswith("the planner")]
+    pl = "; ".join(f"{r['key']}: gripper path {_pct(r['path'], 'gripper_path_m')}, J {-100 * r['J_reduction_vs_ito']:+.1f}%" for r in planned) or "none in this run"
+    return f"""## Sections 2.6.2 and 3.2.1: a shorter path costs less
+
+The dissertation observed that "placing waypoints to produce shorter paths results in lower charge costs" (Section
+2.6.2) and chose the shortest-distance path with optimised times because "this will be close to the performance of
+the 'minimum charge' path" (Section 3.2.1). Per case, where its waypoints come from, how much shorter spacetime made
+the commanded path (the gripper centre's length, and the joints' travel, on which the motors' viscous friction is
+paid) and the charge it saved:
+
+{pt}
+
+On the planner's passes ({pl}) the saving follows the shortening: the planner's path runs on a 1 cm graph round the
+obstacle's box inflated by the gripper's half-size, and spacetime tightens it to the asked clearance on the robot's
+real shape, with interval times at the speed and current limits. The points that save 15% or more break those limits
+(the evidence below). Where the waypoints were entered by hand (trajectories 1 and 2) the joints' travel falls most.
+A case whose ITO ended on a bound (unsuccessful: see the reasons above) is measured against a poor ITO result, and its
+saving is not the path's. clamp.toml's waypoints are the dissertation's solver's, planned round the gripper centre's
+AABB: on the twin's real robot shape ITO's path through them runs the front arm into the clamp, so its J is that of an
+infeasible manoeuvre.
+
+## Evidence: the points 15% below ITO and what they break
 
 Every point spacetime evaluated (its trace), per case: the target J (85% of ITO's), the best feasible point, how many
 points lie at or below the target and what those break, and the cheapest point that breaks the battery's peak-current

@@ -224,6 +224,10 @@ def test_the_experiment_quick_writes_its_table_figures_and_report(tmp_path):
     assert e["target_J_C"] == pytest.approx(0.85 * case["ito"]["J_C"]) and e["evaluations"] == case["spacetime"]["rollouts"]
     assert e["best_feasible"]["J_C"] == pytest.approx(case["spacetime"]["J_C"]) and "## Evidence" in report
     assert [x["seed"] for x in m["seeds"]] == [1] and m["rigid"]["overlay"]["core.backlash"] == 0.0 and "rigid gears" in report
+    # Section 3.2.1's table: trajectory 1's waypoints were entered by hand; its commanded gripper path from (0, 0, 0.15)
+    # through (0, 0.1, 0.4) to (0, 0, 0.6) is at least the two chords long (0.2693 + 0.2236 m) and its joints turn
+    assert case["waypoints_from"] == "entered by hand (Chapter 4)" and "## Sections 2.6.2 and 3.2.1" in report
+    assert case["path"]["ito"]["gripper_path_m"] >= 0.2693 + 0.2236 - 1e-3 and case["path"]["ito"]["joint_travel_rad"] > 0.5
 
 
 def test_a_camera_above_the_line_shows_the_lateral_side():
