@@ -180,6 +180,9 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     assert checks["actual_to_simulated_lab_sensors_charge"] == pytest.approx(twin["charge_actual_C"] / twin["charge_simulated_lab_sensors_C"])
     assert "the lab's sensor model" in report
     assert "usually under 5 A (Section 2.6.2)" in report
+    # the command tracked perfectly by Appendix A's actuators: dearer than the ID model, cheaper than the closed loop
+    t = checks["perfect_tracking"]
+    assert twin["charge_id_C"] < t["charge_C"] < twin["charge_simulated_C"] and f"{t['median_A']:.2f}, {t['under_5A']:.0%}, {t['charge_C']:.2f}" in report
     lines = path.read_text().splitlines()
     lines[8] = lines[8].replace(lines[8].split(",")[3], "oops", 1)
     bad = tmp_path / "bad.csv"

@@ -80,7 +80,17 @@ def _to_cable(scenario, sim) -> float:
     return distance_to_polyline(sim.ee_path[-1], cable_curve(scenario.jumper.cable))
 
 
-def _lab_checks(run, twin: dict, sensed) -> dict:
+def _tracking_summary(planned, params) -> dict:
+    """The total current and J of the optimal command tracked perfectly by Appendix A's actuators (the ID model's load
+    plus the motors' friction and rotor inertia, no controller: :func:`plir_twin.sim.dynamics.tracking_currents`)."""
+    from plir_twin.sim.dynamics import tracking_charge, tracking_currents
+    from plir_twin.sim.labstandin import USUAL_CURRENT_A
+
+    total = tracking_currents(planned.tau_static + planned.tau_dynamic, planned.theta_dot, planned.theta_ddot, params, planned.joints).sum(axis=1)
+    return {"median_A": float(np.median(total)), "under_5A": float(np.mean(total < USUAL_CURRENT_A)), "charge_C": tracking_charge(planned, params)}
+
+
+def _lab_checks(run, twin: dict, sensed, params) -> dict:
     """Section 6.1.1 / 2.6.2 checks of the simulated run (ideal sensors), the simulated run with the lab's sensor model
     (``sensed``, :func:`plir_twin.sim.labstandin.sensed_prediction`) and the actual run: the total current's distribution over the trajectory
     (Section 2.6.2: "usually under 5 A", the median is the percentile compared), isolated one-frame spikes (dropped
@@ -96,11 +106,12 @@ def _lab_checks(run, twin: dict, sensed) -> dict:
     sim_c, sensed_c = twin["charge_simulated_C"], twin["charge_simulated_lab_sensors_C"]
     out["actual_to_simulated_charge"] = twin["charge_actual_C"] / sim_c if sim_c else None
     out["actual_to_simulated_lab_sensors_charge"] = twin["charge_actual_C"] / sensed_c if sensed_c else None
+    out["perfect_tracking"] = _tracking_summary(run.planned, params)
     return out
 
 
 def _lab_rows(checks: dict) -> list[tuple[str, str, str]]:
-    s, n, a = checks["simulated"], checks["simulated_lab_sensors"], checks["actual"]
+    s, n, a, t = checks["simulated"], checks["simulated_lab_sensors"], checks["actual"], checks["perfect_tracking"]
     lag = lambda d: ", ".join("-" if v is None else f"{v:.3f}" for v in d["breakaway_lag_s"])  # noqa: E731
     ratio = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
     cur = lambda d: f"{d['current']['median_A']:.2f} / {d['current']['p95_A']:.2f}"  # noqa: E731
@@ -109,6 +120,9 @@ def _lab_rows(checks: dict) -> list[tuple[str, str, str]]:
          "usually under 5 A (Section 2.6.2)", f"{cur(s)}; {cur(n)}; {cur(a)}"),
         ("frames under 5 A (simulated; with the lab's sensor model; actual)", "usually",
          f"{s['current']['under_5A']:.0%}; {n['current']['under_5A']:.0%}; {a['current']['under_5A']:.0%}"),
+        ("the same command tracked perfectly by Appendix A's actuators (ID load + motor friction and rotor inertia, no "
+         "controller): total current median [A], frames under 5 A, J [C]", "usually under 5 A (Section 2.6.2)",
+         f"{t['median_A']:.2f}, {t['under_5A']:.0%}, {t['charge_C']:.2f}"),
         ("isolated one-frame current spikes (simulated; with the lab's sensor model; actual)", "isolated packet drops (Section 6.1.1)",
          f"{s['current']['isolated_spikes']}; {n['current']['isolated_spikes']}; {a['current']['isolated_spikes']}"),
         ("static-friction lag after the command starts, per joint [s] (simulated; actual)", "a significant delay (Section 6.1.1)",
@@ -206,7 +220,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
 
     sensed = sensed_prediction(r.opt.command, p)
     twin["charge_simulated_lab_sensors_C"] = sensed.charge_C
-    twin["lab_checks"] = _lab_checks(r, twin, sensed)
+    twin["lab_checks"] = _lab_checks(r, twin, sensed, p)
     metrics = {"name": name, "section": case["section"], "scenario": case["scenario"], "actual_source": r.actual_label,
                "twin": twin, "dissertation": case["dissertation"],
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
