@@ -14,7 +14,15 @@ Table A.1/A.2's Coulomb friction added (already above the Simulink model's 6.71 
 friction and 10.82 C with the rotors' inertia; the closed loop 12.06 C. The perfectly tracked total current has a
 median of 5.2-5.6 A on trajectory 1 and the clamp (both parameter sets), above Section 2.6.2's 5 A.
 
-    .venv/bin/python experiments/perfect_tracking.py [--out DIR]
+A diagnostic counterfactual follows (skipped with ``--quick``): every actuator's friction times one scale, fitted only
+so that the calibrated closed loop's J at [1.2, 0.7] s is 6.71 C (scale 0.254), then the held-out checks. With it the
+calibrated closed-loop ITO of trajectory 1 ends at [1.12, 0.79] s (6.28 C; Table 4.2: [1.2, 0.7] s, 6.71 C), the
+defaults' closed-loop optimum of trajectory 1 is 0.06 / 0.12 s from the ID model's (0.16 / 0.23 s with Appendix A's
+friction), and the clamp's median total current is 3.4 A (calibrated) and 4.3 A (defaults) instead of 6.6 A; the
+clamp's closed-loop ITO stays off on one interval (0.25 s calibrated, 0.17 s defaults). The dissertation's
+closed-loop numbers hang together with about a quarter of Table A.1/A.2's friction; the defaults keep Appendix A's.
+
+    .venv/bin/python experiments/perfect_tracking.py [--out DIR] [--quick]
 """
 
 from __future__ import annotations
@@ -23,9 +31,11 @@ import sys
 import time
 
 import numpy as np
-from _common import ROOT, SCENARIOS, output_dir, table, write_metrics
+from _common import ROOT, SCENARIOS, parse_args, table, write_metrics
 
+from plir_twin.identify import calibrate as cal
 from plir_twin.io import write_text_atomic
+from plir_twin.optimise.intervals import optimise
 from plir_twin.params import load as load_params
 from plir_twin.scenario import load
 from plir_twin.sim import labstandin
@@ -73,6 +83,88 @@ def run_case(command, p) -> dict:
     return out
 
 
+JOINTS = ("gripper", "rear_arm", "core", "front_arm")
+FRICTION_KEYS = ("static_friction", "coulomb_friction", "viscous_friction")
+#: Section 6.1.1's Simulink-model ITO of the clamp and Table 4.2's of trajectory 1.
+SIMULINK_CLAMP_R_S = [0.7, 0.6, 0.5]
+
+
+def friction_scaled(p, s: float):
+    """``p`` with every actuator's static, Coulomb and viscous friction times ``s`` (a counterfactual, not a default)."""
+    return p.replace({f"{j}.{k}": p[f"{j}.{k}"] * s for j in JOINTS for k in FRICTION_KEYS})
+
+
+def fitted_scale(p, target_C: float = TABLE_4_2["simulink_C"], tol: float = 1e-3) -> float:
+    """The friction scale at which the closed loop's J of trajectory 1 at [1.2, 0.7] s is ``target_C`` (bisection on
+    [0.05, 1]; J rises with the friction): the one number this counterfactual fits."""
+    cmd = command_at(load(SCENARIOS / "ito_trajectory_1.toml"), TABLE_4_2["simulink_r_s"], p)
+    J = lambda s: simulate(cmd, friction_scaled(p, s), Options()).charge_C  # noqa: E731
+    lo, hi = 0.05, 1.0
+    if not J(lo) < target_C < J(hi):
+        return float("nan")
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if J(mid) < target_C else (lo, mid)
+    return round(0.5 * (lo + hi), 3)
+
+
+def counterfactual(p, s: float) -> dict:
+    """The closed-loop checks of issue 15 with the friction scaled by ``s``: J at [1.2, 0.7] s, the closed-loop ITO of
+    trajectory 1 and of the clamp (no clearance, as chapter4 and calibrate_thesis measure it), the clamp's median
+    total current at Section 6.1.1's times; the ID model's optima (friction does not enter them) beside them."""
+    q = friction_scaled(p, s)
+    c = cal.closed_loop_checks(q, optimise_too=True)
+    clamp = command_at(load(SCENARIOS / "clamp.toml"), SIMULINK_CLAMP_R_S, q)
+    rec = simulate(clamp, q, Options())
+    return {"scale": s, "J_at_simulink_r_C": c["ito1_at_1.2_0.7"]["charge_C"], "violated_at_simulink_r": c["ito1_at_1.2_0.7"]["violated"],
+            "ito1_r_s": c["ito1_optimiser"]["r_s"], "ito1_cost_C": c["ito1_optimiser"]["cost_C"],
+            "clamp_r_s": c["clamp_ito"]["r_s"], "clamp_cost_C": c["clamp_ito"]["cost_C"],
+            "clamp_median_A": labstandin.current_summary(rec, rec.trajectory_window_s)["median_A"]}
+
+
+def id_optima(p) -> dict:
+    return {"ito1_r_s": optimise(load(SCENARIOS / "ito_trajectory_1.toml"), "ito", "id", p).record.interval_times_s.tolist(),
+            "clamp_r_s": optimise(load(SCENARIOS / "clamp.toml"), "ito", "id", p, clearance=False).record.interval_times_s.tolist()}
+
+
+def _gap(a, b) -> str:
+    return " / ".join(f"{abs(x - y):.2f}" for x, y in zip(a, b))
+
+
+def _fmt(r) -> str:
+    return "[" + ", ".join(f"{v:.2f}" for v in r) + "]"
+
+
+def counterfactual_report(cf: dict) -> str:
+    s_fit = cf["fitted_scale"]
+    rows = []
+    for name in ("calibrated", "defaults"):
+        ido = cf[name]["id"]
+        for c in cf[name]["runs"]:
+            rows.append([name, f"{c['scale']:.3f}" + (" (fitted)" if c["scale"] == s_fit else ""), f"{c['J_at_simulink_r_C']:.2f}",
+                         f"{_fmt(c['ito1_r_s'])} ({c['ito1_cost_C']:.2f} C)", _gap(c["ito1_r_s"], TABLE_4_2["simulink_r_s"]), _gap(c["ito1_r_s"], ido["ito1_r_s"]),
+                         _fmt(c["clamp_r_s"]), _gap(c["clamp_r_s"], SIMULINK_CLAMP_R_S), _gap(c["clamp_r_s"], ido["clamp_r_s"]), f"{c['clamp_median_A']:.2f}"])
+    t = table(["parameters", "friction scale", "J at [1.2, 0.7] s [C]", "closed-loop ITO, trajectory 1 [s]", "gap to [1.2, 0.7] s",
+               "gap to the ID optimum", "closed-loop ITO, clamp [s]", "gap to [0.7, 0.6, 0.5] s", "gap to the ID optimum",
+               "clamp at [0.7, 0.6, 0.5] s: total current median [A]"], rows)
+    ids = "; ".join(f"{n}: trajectory 1 {_fmt(cf[n]['id']['ito1_r_s'])}, clamp {_fmt(cf[n]['id']['clamp_r_s'])}" for n in ("calibrated", "defaults"))
+    return f"""## Counterfactual: Appendix A's friction scaled (a diagnostic, not a default)
+
+Every actuator's static, Coulomb and viscous friction times one scale, fitted to one number only: the calibrated
+closed loop's J at Table 4.2's r = [1.2, 0.7] s equal to 6.71 C (scale {s_fit:.3f}). Everything else in the table is
+held out: where the closed-loop ITO of trajectory 1 and of the clamp end (Table 4.2: [1.2, 0.7] s; Section 6.1.1:
+[0.7, 0.6, 0.5] s; issue 15: within 0.1 s for the calibrated robot, within 0.15 s of the ID model's optimum for the
+defaults), and the clamp's current (Section 2.6.2: usually under 5 A). The ID model's optima, which friction does not
+enter: {ids}.
+
+{t}
+
+This measures whether the dissertation's closed-loop numbers hang together with less friction than Table A.1/A.2
+give, not what the robot's friction is: the twin's defaults keep Appendix A's values, the dissertation's lab logs would
+be needed to say which is right (`plir identify` fits friction from logs).
+"""
+
+
 def _rows(m: dict) -> list[list[str]]:
     rows = [[label, f"{m[key]['J_C']:.2f}", f"{m[key]['median_A']:.2f}", f"{m[key]['under_5A']:.0%}"] for key, label, _ in ROWS]
     c = m["closed_loop"]
@@ -82,7 +174,7 @@ def _rows(m: dict) -> list[list[str]]:
 
 def main(argv=None) -> int:
     t0 = time.perf_counter()
-    out = output_dir("perfect_tracking", argv)
+    out, args = parse_args("perfect_tracking", argv, quick="skip the friction-scale counterfactual (for tests)")
     metrics = {"note": NOTE, "table_4_2": TABLE_4_2, "usual_current_A": labstandin.USUAL_CURRENT_A, "sets": {}}
     sections = []
     for name, label, path in (("defaults", "default parameters", None), ("calibrated", "the dissertation-calibrated overlay", CALIBRATED)):
@@ -98,6 +190,14 @@ def main(argv=None) -> int:
                 extra += f" Table 4.2: Simulink model {TABLE_4_2['simulink_C']} C, ID model {TABLE_4_2['id_C'][0]:.2f} / {TABLE_4_2['id_C'][1]:.2f} C."
             sections.append(f"## {case_label}, {label}\n\n{table(head, _rows(m))}\n\n{extra}\n")
     t1 = metrics["sets"]["calibrated"]["trajectory_1"]
+    cf_text = ""
+    if not args.quick:
+        sets = {"calibrated": load_params(CALIBRATED), "defaults": load_params(None)}
+        s_fit = fitted_scale(sets["calibrated"])
+        cf = metrics["counterfactual"] = {"fitted_scale": s_fit}
+        for name, p in sets.items():
+            cf[name] = {"id": id_optima(p), "runs": [counterfactual(p, s) for s in (1.0, 0.5, s_fit)]}
+        cf_text = counterfactual_report(cf)
     metrics["wall_s"] = time.perf_counter() - t0
     write_metrics(out, metrics)
     write_text_atomic(out / "report.md", f"""# What Appendix A's actuators cost when the command is tracked perfectly
@@ -124,6 +224,7 @@ Reading:
   trajectory, or its friction may have entered differently from Table A.1's units; the text does not say. The twin
   keeps Appendix A's values (models/README.md).
 
+{cf_text}
 Took {metrics['wall_s']:.1f} s.
 """)
     print(f"perfect_tracking: {metrics['wall_s']:.1f} s; report {out / 'report.md'}")

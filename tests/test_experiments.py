@@ -105,8 +105,11 @@ def test_perfect_tracking(tmp_path):
     more than perfect tracking (its controller, lag and backlash), Table A.1/A.2's Coulomb friction alone takes trajectory
     1 at [1.2, 0.7] s above Table 4.2's Simulink 6.71 C on the calibrated robot, and the perfectly tracked total current's
     median is above Section 2.6.2's 5 A on trajectory 1 and the clamp with either parameter set."""
-    metrics, report = _run("perfect_tracking", tmp_path)
-    assert metrics["table_4_2"]["simulink_C"] == 6.71 and metrics["usual_current_A"] == 5.0
+    proc = subprocess.run([sys.executable, "experiments/perfect_tracking.py", "--quick", "--out", str(tmp_path)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    metrics, report = json.loads((tmp_path / "metrics.json").read_text()), (tmp_path / "report.md").read_text()
+    assert metrics["table_4_2"]["simulink_C"] == 6.71 and metrics["usual_current_A"] == 5.0 and "counterfactual" not in metrics
     for name, cases in metrics["sets"].items():
         for key, m in cases.items():
             js = [m[k]["J_C"] for k in ("id", "coulomb", "viscous", "tracking")]
@@ -119,6 +122,30 @@ def test_perfect_tracking(tmp_path):
     t1 = metrics["sets"]["calibrated"]["trajectory_1"]
     assert t1["id"]["J_C"] < 2.6 and t1["coulomb"]["J_C"] > 6.71 and t1["coulomb_only_C"] > 6.71
     assert "not hardware" in report
+
+
+def test_friction_scale_counterfactual_holds_out_the_closed_loop_checks():
+    """The diagnostic of experiments/perfect_tracking.py: one friction scale, fitted so that the calibrated closed loop's J
+    at [1.2, 0.7] s is Table 4.2's 6.71 C, is about a quarter of Appendix A's; with it the closed-loop ITO of trajectory 1
+    (held out) ends within 0.1 s of Table 4.2's [1.2, 0.7] s, and the clamp's median total current at Section 6.1.1's
+    times is under Section 2.6.2's 5 A (6.6 A with Appendix A's friction)."""
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        import perfect_tracking as pt
+    finally:
+        sys.path.pop(0)
+    from plir_twin.params import load
+
+    p = load(pt.CALIBRATED)
+    q = pt.friction_scaled(p, 0.5)
+    assert q["core.coulomb_friction"] == pytest.approx(0.001) and q["rear_arm.static_friction"] == pytest.approx(0.02)
+    assert q["rear_arm.viscous_friction"] == pytest.approx(5.71e-5 / 2) and q["rear_arm.gear"] == p["rear_arm.gear"]
+    s = pt.fitted_scale(p)
+    assert 0.15 < s < 0.4
+    c = pt.counterfactual(p, s)
+    assert c["J_at_simulink_r_C"] == pytest.approx(6.71, rel=0.01)
+    assert max(abs(a - b) for a, b in zip(c["ito1_r_s"], [1.2, 0.7])) < 0.1 and c["ito1_cost_C"] < 6.71 * 1.15
+    assert c["clamp_median_A"] < 5.0
 
 
 def test_sensor_path(tmp_path):

@@ -258,6 +258,11 @@ def _fidelity_changes() -> list[str]:
         "perfect tracking's median total current on trajectory 1 and the clamp (5.2-5.6 A, either parameter set) is above",
         "Section 2.6.2's 'usually under 5 A'. The closed loop costs 1.07-1.19 times perfect tracking (its controller, lag",
         "and backlash). Appendix A's values stay: the dissertation does not say how its Simulink model came to less.",
+        "A diagnostic in the same experiment scales every actuator's friction by one number fitted to the 6.71 C alone",
+        "(0.254): the held-out checks then fall into line (the calibrated closed-loop ITO of trajectory 1 at [1.12, 0.79] s,",
+        "6.28 C, against [1.2, 0.7] s; the defaults' closed-loop optimum 0.06 / 0.12 s from the ID model's; the clamp's median",
+        "current 3.4-4.3 A) except the clamp's closed-loop ITO (one interval 0.17-0.25 s off). The dissertation's closed-loop",
+        "numbers are consistent with about a quarter of Table A.1/A.2's friction; which is the robot's would take its logs.",
         "",
     ]
 
