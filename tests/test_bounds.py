@@ -317,9 +317,11 @@ def test_cli_holds_are_bounded(plir):
 
 
 def test_solver_refuses_an_absurd_charge():
-    """interval_times below the scenario's bound (built past the parser): J = 2.8e32 C is refused, not reported."""
+    """interval_times below the scenario's bound (built past the parser): a J of order 1e32 C is refused, not reported.
+    Its digits are rounding in a 1 ns interval's accelerations and move with the installed numerical libraries (2.8e32
+    in earlier installs; 2.57e32 with numpy 2.4.6 and scipy 1.17.1 under MuJoCo 4.0.1 and 4.2.0 alike)."""
     s = dataclasses.replace(from_waypoints(TRAJ, interval_times=[1.0, 1.0]), interval_times=(1e-9, 1.0), source="short.toml")
-    with pytest.raises(ScenarioError, match=r"^short.toml: the ID model's charge J = 2.8\de\+32 C over the 1 s trajectory is not physical"):
+    with pytest.raises(ScenarioError, match=r"^short.toml: the ID model's charge J = [1-9]\.\d+e\+3[0-4] C over the 1 s trajectory is not physical"):
         solve(s)
 
 
