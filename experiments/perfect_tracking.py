@@ -23,6 +23,9 @@ clamp's closed-loop ITO stays off on one interval (0.25 s calibrated, 0.17 s def
 closed-loop numbers hang together with about a quarter of Table A.1/A.2's friction; the defaults keep Appendix A's.
 
     .venv/bin/python experiments/perfect_tracking.py [--out DIR] [--quick]
+
+Writes report.md, metrics.json and (without ``--quick``) the counterfactual's overlays friction_scaled.toml and
+calibrated_friction_scaled.toml (``--params``; diagnostic, not shipped).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from plir_twin.identify import calibrate as cal
 from plir_twin.io import write_text_atomic
 from plir_twin.optimise.intervals import optimise
 from plir_twin.params import load as load_params
+from plir_twin.params import overlay_text, read_overlay
 from plir_twin.scenario import load
 from plir_twin.sim import labstandin
 from plir_twin.sim.closed_loop import Options, simulate
@@ -106,6 +110,18 @@ def fitted_scale(p, target_C: float = TABLE_4_2["simulink_C"], tol: float = 1e-3
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if J(mid) < target_C else (lo, mid)
     return round(0.5 * (lo + hi), 3)
+
+
+def scaled_overlays(s: float) -> dict[str, str]:
+    """Overlay files (``--params``) of the counterfactual: the defaults' friction times ``s``, and the same on the
+    calibrated overlay. Written beside the report, not into models/: a diagnostic fitted to one number, not a default."""
+    base = load_params(None)
+    friction = {f"{j}.{k}": base[f"{j}.{k}"] * s for j in JOINTS for k in FRICTION_KEYS}
+    head = (f"Diagnostic overlay, NOT the defaults (experiments/perfect_tracking.py): every actuator's static, Coulomb and viscous\n"
+            f"friction x {s:g} of Appendix A's, the scale fitted so that the calibrated closed loop's J of trajectory 1 at [1.2, 0.7] s\n"
+            f"is Table 4.2's 6.71 C. It contradicts Table A.1/A.2's friction; see renders/perfect_tracking/report.md.")
+    return {"friction_scaled.toml": overlay_text(friction, head),
+            "calibrated_friction_scaled.toml": overlay_text(read_overlay(CALIBRATED) | friction, head + "\nOn top of models/calibrated_thesis.toml.")}
 
 
 def counterfactual(p, s: float) -> dict:
@@ -198,6 +214,12 @@ def main(argv=None) -> int:
         for name, p in sets.items():
             cf[name] = {"id": id_optima(p), "runs": [counterfactual(p, s) for s in (1.0, 0.5, s_fit)]}
         cf_text = counterfactual_report(cf)
+        if s_fit == s_fit:  # a scale was found (not NaN)
+            for name, text in scaled_overlays(s_fit).items():
+                write_text_atomic(out / name, text)
+            where = out.resolve().relative_to(ROOT) if out.resolve().is_relative_to(ROOT) else out.resolve()
+            cf_text += (f"\nThe overlays of scale {s_fit:.3f} are written beside this report (`--params {where / 'friction_scaled.toml'}`, and "
+                        f"`{where / 'calibrated_friction_scaled.toml'}` on the calibrated robot), for trying the counterfactual; they are not shipped.\n")
     metrics["wall_s"] = time.perf_counter() - t0
     write_metrics(out, metrics)
     write_text_atomic(out / "report.md", f"""# What Appendix A's actuators cost when the command is tracked perfectly

@@ -124,7 +124,7 @@ def test_perfect_tracking(tmp_path):
     assert "not hardware" in report
 
 
-def test_friction_scale_counterfactual_holds_out_the_closed_loop_checks():
+def test_friction_scale_counterfactual_holds_out_the_closed_loop_checks(tmp_path):
     """The diagnostic of experiments/perfect_tracking.py: one friction scale, fitted so that the calibrated closed loop's J
     at [1.2, 0.7] s is Table 4.2's 6.71 C, is about a quarter of Appendix A's; with it the closed-loop ITO of trajectory 1
     (held out) ends within 0.1 s of Table 4.2's [1.2, 0.7] s, and the clamp's median total current at Section 6.1.1's
@@ -146,6 +146,14 @@ def test_friction_scale_counterfactual_holds_out_the_closed_loop_checks():
     assert c["J_at_simulink_r_C"] == pytest.approx(6.71, rel=0.01)
     assert max(abs(a - b) for a, b in zip(c["ito1_r_s"], [1.2, 0.7])) < 0.1 and c["ito1_cost_C"] < 6.71 * 1.15
     assert c["clamp_median_A"] < 5.0
+    # its overlay files read back to the scaled friction (on the defaults, and on the calibrated robot)
+    files = pt.scaled_overlays(0.5)
+    for name, ref in (("friction_scaled.toml", pt.friction_scaled(load(None), 0.5)), ("calibrated_friction_scaled.toml", q)):
+        (tmp_path / name).write_text(files[name])
+        got = load(tmp_path / name)
+        assert "NOT the defaults" in files[name]
+        for key in ("rear_arm.coulomb_friction", "core.static_friction", "front_arm.viscous_friction", "geometry.arm_length", "mass.core"):
+            assert got[key] == pytest.approx(ref[key], rel=1e-12), (name, key)
 
 
 def test_sensor_path(tmp_path):
