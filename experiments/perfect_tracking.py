@@ -52,6 +52,10 @@ NOTE = "simulated: the twin (MuJoCo) and Appendix A's actuator equations, not ha
 CALIBRATED = ROOT / "models" / "calibrated_thesis.toml"
 #: Table 4.2: the Simulink model's ITO minimum of trajectory 1 (r = [1.2, 0.7] s) and the ID model's (global, optimiser).
 TABLE_4_2 = {"simulink_C": 6.71, "simulink_r_s": [1.2, 0.7], "id_C": [2.10, 2.14]}
+#: Section 6.1.1: the Simulink-model ITO of the clamp manoeuvre.
+SIMULINK_CLAMP_R_S = [0.7, 0.6, 0.5]
+JOINTS = ("gripper", "rear_arm", "core", "front_arm")
+FRICTION_KEYS = ("static_friction", "coulomb_friction", "viscous_friction")
 #: (key, label, the terms added to the ID model's load): the rows of each case.
 ROWS = (
     ("id", "ID model (load only, the dissertation's)", ("load",)),
@@ -64,7 +68,7 @@ ROWS = (
 def cases(p) -> list[tuple[str, str, object]]:
     return [("trajectory_1", "trajectory 1 at [1.2, 0.7] s (Table 4.2's Simulink optimum, 6.71 C)",
              command_at(load(SCENARIOS / "ito_trajectory_1.toml"), TABLE_4_2["simulink_r_s"], p)),
-            ("clamp", "suspension clamp at [0.7, 0.6, 0.5] s (Section 6.1.1)", command_at(load(SCENARIOS / "clamp.toml"), [0.7, 0.6, 0.5], p)),
+            ("clamp", "suspension clamp at [0.7, 0.6, 0.5] s (Section 6.1.1)", command_at(load(SCENARIOS / "clamp.toml"), SIMULINK_CLAMP_R_S, p)),
             ("jumper", "jumper at its time-scaled baseline (Section 6.2)", solve(load(SCENARIOS / "jumper.toml"), p).command)]
 
 
@@ -85,12 +89,6 @@ def run_case(command, p) -> dict:
     s = labstandin.current_summary(cl, cl.trajectory_window_s)
     out["closed_loop"] = {"J_C": cl.charge_C, "median_A": s["median_A"], "under_5A": s["under_5A"]}
     return out
-
-
-JOINTS = ("gripper", "rear_arm", "core", "front_arm")
-FRICTION_KEYS = ("static_friction", "coulomb_friction", "viscous_friction")
-#: Section 6.1.1's Simulink-model ITO of the clamp and Table 4.2's of trajectory 1.
-SIMULINK_CLAMP_R_S = [0.7, 0.6, 0.5]
 
 
 def friction_scaled(p, s: float):
@@ -211,8 +209,9 @@ def main(argv=None) -> int:
         sets = {"calibrated": load_params(CALIBRATED), "defaults": load_params(None)}
         s_fit = fitted_scale(sets["calibrated"])
         cf = metrics["counterfactual"] = {"fitted_scale": s_fit}
+        scales = (1.0, 0.5) + ((s_fit,) if s_fit == s_fit else ())  # NaN: no scale in [0.05, 1] reaches 6.71 C
         for name, p in sets.items():
-            cf[name] = {"id": id_optima(p), "runs": [counterfactual(p, s) for s in (1.0, 0.5, s_fit)]}
+            cf[name] = {"id": id_optima(p), "runs": [counterfactual(p, s) for s in scales]}
         cf_text = counterfactual_report(cf)
         if s_fit == s_fit:  # a scale was found (not NaN)
             for name, text in scaled_overlays(s_fit).items():
