@@ -44,7 +44,7 @@ from plir_twin.params import overlay_text, read_overlay
 from plir_twin.scenario import load
 from plir_twin.sim import labstandin
 from plir_twin.sim.closed_loop import Options, simulate
-from plir_twin.sim.dynamics import TRACKING_REST_RAD_S, charge, tracking_charge, tracking_currents
+from plir_twin.sim.dynamics import TRACKING_REST_RAD_S, tracking_charge, tracking_total
 from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.sim.solver import command_at, solve
 
@@ -72,17 +72,19 @@ def cases(p) -> list[tuple[str, str, object]]:
             ("jumper", "jumper at its time-scaled baseline (Section 6.2)", solve(load(SCENARIOS / "jumper.toml"), p).command)]
 
 
-def _currents(t, total, ic) -> dict:
-    return {"J_C": charge(t, total + ic, ic), "median_A": float(np.median(total)), "under_5A": float(np.mean(total < labstandin.USUAL_CURRENT_A))}
+def _currents(rec, p, terms) -> dict:
+    total = tracking_total(rec, p, terms)
+    return {"J_C": tracking_charge(rec, p, total=total), "median_A": float(np.median(total)),
+            "under_5A": float(np.mean(total < labstandin.USUAL_CURRENT_A))}
 
 
 def run_case(command, p) -> dict:
     rec = IDModelEvaluator(p).evaluate(command)
     ic = p["battery.component_current"]
-    t, tau = rec.time_s, rec.tau_static + rec.tau_dynamic
+    t = rec.time_s
     out = {"duration_s": float(t[-1] - t[0]), "component_C": ic * float(t[-1] - t[0])}
     for key, _, terms in ROWS:
-        out[key] = _currents(t, tracking_currents(tau, rec.theta_dot, rec.theta_ddot, p, rec.joints, terms).sum(axis=1), ic)
+        out[key] = _currents(rec, p, terms)
     out["coulomb_only_C"] = tracking_charge(rec, p, ("coulomb",))  # I_C and the motors' Coulomb friction, nothing else
     out["moving_fraction"] = dict(zip(rec.joints, np.mean(np.abs(rec.theta_dot) > TRACKING_REST_RAD_S, axis=0).tolist()))
     cl = simulate(command, p, Options())
@@ -91,9 +93,13 @@ def run_case(command, p) -> dict:
     return out
 
 
+def _friction(p, s: float) -> dict[str, float]:
+    return {f"{j}.{k}": p[f"{j}.{k}"] * s for j in JOINTS for k in FRICTION_KEYS}
+
+
 def friction_scaled(p, s: float):
     """``p`` with every actuator's static, Coulomb and viscous friction times ``s`` (a counterfactual, not a default)."""
-    return p.replace({f"{j}.{k}": p[f"{j}.{k}"] * s for j in JOINTS for k in FRICTION_KEYS})
+    return p.replace(_friction(p, s))
 
 
 def fitted_scale(p, target_C: float = TABLE_4_2["simulink_C"], tol: float = 1e-3) -> float:
@@ -113,8 +119,7 @@ def fitted_scale(p, target_C: float = TABLE_4_2["simulink_C"], tol: float = 1e-3
 def scaled_overlays(s: float) -> dict[str, str]:
     """Overlay files (``--params``) of the counterfactual: the defaults' friction times ``s``, and the same on the
     calibrated overlay. Written beside the report, not into models/: a diagnostic fitted to one number, not a default."""
-    base = load_params(None)
-    friction = {f"{j}.{k}": base[f"{j}.{k}"] * s for j in JOINTS for k in FRICTION_KEYS}
+    friction = _friction(load_params(None), s)
     head = (f"Diagnostic overlay, NOT the defaults (experiments/perfect_tracking.py): every actuator's static, Coulomb and viscous\n"
             f"friction x {s:g} of Appendix A's, the scale fitted so that the calibrated closed loop's J of trajectory 1 at [1.2, 0.7] s\n"
             f"is Table 4.2's 6.71 C. It contradicts Table A.1/A.2's friction; see renders/perfect_tracking/report.md.")

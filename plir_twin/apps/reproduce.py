@@ -83,11 +83,12 @@ def _to_cable(scenario, sim) -> float:
 def _tracking_summary(planned, params) -> dict:
     """The total current and J of the optimal command tracked perfectly by Appendix A's actuators (the ID model's load
     plus the motors' friction and rotor inertia, no controller: :func:`plir_twin.sim.dynamics.tracking_currents`)."""
-    from plir_twin.sim.dynamics import tracking_charge, tracking_currents
+    from plir_twin.sim.dynamics import tracking_charge, tracking_total
     from plir_twin.sim.labstandin import USUAL_CURRENT_A
 
-    total = tracking_currents(planned.tau_static + planned.tau_dynamic, planned.theta_dot, planned.theta_ddot, params, planned.joints).sum(axis=1)
-    return {"median_A": float(np.median(total)), "under_5A": float(np.mean(total < USUAL_CURRENT_A)), "charge_C": tracking_charge(planned, params)}
+    total = tracking_total(planned, params)
+    return {"median_A": float(np.median(total)), "under_5A": float(np.mean(total < USUAL_CURRENT_A)),
+            "charge_C": tracking_charge(planned, params, total=total)}
 
 
 def _lab_checks(run, twin: dict, sensed, params) -> dict:

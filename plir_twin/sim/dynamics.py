@@ -188,12 +188,17 @@ def tracking_currents(tau, theta_dot, theta_ddot, params: Params, joints, terms=
     return np.abs(motor) / k
 
 
-def tracking_charge(record, params: Params, terms=TRACKING_TERMS) -> float:
+def tracking_total(record, params: Params, terms=TRACKING_TERMS) -> np.ndarray:
+    """The total actuator current (samples,) of :func:`tracking_currents` along the ID model's ``record``."""
+    return tracking_currents(record.tau_static + record.tau_dynamic, record.theta_dot, record.theta_ddot, params, record.joints, terms).sum(axis=1)
+
+
+def tracking_charge(record, params: Params, terms=TRACKING_TERMS, total=None) -> float:
     """J (eq. 2.33, I_C included) of the ID model's ``record`` with :func:`tracking_currents` of ``terms`` for its
-    actuator currents: what its command costs on Appendix A's actuators when tracked perfectly."""
-    i = tracking_currents(record.tau_static + record.tau_dynamic, record.theta_dot, record.theta_ddot, params, record.joints, terms)
+    actuator currents: what its command costs on Appendix A's actuators when tracked perfectly. ``total``: the
+    :func:`tracking_total` of those terms when the caller already has it."""
     ic = params["battery.component_current"]
-    return charge(record.time_s, i.sum(axis=1) + ic, ic)
+    return charge(record.time_s, (tracking_total(record, params, terms) if total is None else total) + ic, ic)
 
 
 def penalised_charge(J: float, factors: dict) -> tuple[float, dict]:
