@@ -92,6 +92,7 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     """Optimise, evaluate, play and plot one manoeuvre (see the module docstring); ``model`` is the
     :class:`~plir_twin.sim.evaluator.Evaluator` ITO runs on; figures are ``out/{prefix}{quantity}.png``. ``spacetime``:
     then spacetime runs from ITO's result with these keywords, and its result is the one played (``run.ito`` keeps ITO's)."""
+    from plir_twin.model.twin import Twins
     from plir_twin.plan.clearance import ClearanceChecker, manoeuvre_clearance
     from plir_twin.plan.collision import CollisionChecker
     from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
@@ -100,14 +101,16 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     from plir_twin.viz.plots import comparison_figures
 
     opt, ito = _optimise(scenario, model, spacetime)
-    planned = IDModelEvaluator(params).evaluate(opt.command)
-    sim = opt.record if model.closed_loop else ClosedLoopEvaluator(params).evaluate(opt.command)
+    twins = model.twins if isinstance(getattr(model, "twins", None), Twins) and model.params == params else Twins(params)
+    twin = twins[scenario.gripper]
+    planned = IDModelEvaluator(twins).evaluate(opt.command)
+    sim = opt.record if model.closed_loop else ClosedLoopEvaluator(twins).evaluate(opt.command)
     lab, label = _actual(opt.command, params, out, log_name, actual_log)
     run = ManoeuvreRun(scenario, list(scenario.obstacles if boxes is None else boxes), opt, planned, sim, lab,
                        record_from_log(lab, params, scenario.gripper), label, ito=ito)
-    run.clearance = manoeuvre_clearance(ClearanceChecker(run.boxes, params, scenario.gripper), planned, sim)
+    run.clearance = manoeuvre_clearance(ClearanceChecker(run.boxes, twin), planned, sim)
     if check_collisions:
-        checker = CollisionChecker(run.boxes, params, scenario.gripper)
+        checker = CollisionChecker(run.boxes, twin)
         run.hit_simulated = checker.first_collision(sim)
         hit = checker.first_collision(planned)  # the optimised spline itself (trajectory time + the lead-in hold)
         run.hit_commanded = replace(hit, time_s=hit.time_s + sim.trajectory_start_s) if hit is not None else None

@@ -74,7 +74,7 @@ from dm_env import specs
 from scipy.signal import lfilter
 
 from plir_twin.exceptions import ParameterError, ScenarioError
-from plir_twin.model.mjcf import build_model, build_spec, configuration
+from plir_twin.model.twin import Twin, Twins, as_twin
 from plir_twin.params import Params
 from plir_twin.params import load as load_params
 from plir_twin.sim.closed_loop import Layout, Options, frame_delays, initial_state, reference_frames, rollout_holds, sensor_model, steps_per_frame
@@ -93,7 +93,7 @@ DEFAULT_TRACKING_WEIGHT = 1000.0  # C per rad^2 s: a 0.05 rad error on every joi
 # --------------------------------------------------------------------------- model and physics
 
 
-def env_model(params: Params | None = None, gripper: str = "front", action: str = "setpoint") -> mujoco.MjModel:
+def env_model(params: Twin | Params | None = None, gripper: str = "front", action: str = "setpoint") -> mujoco.MjModel:
     """The full twin in its scene with every actuator's ``ctrlrange`` set (module docstring).
 
     ``action="setpoint"``: the dcmotors keep their torque feed-forward input (k_phi I_cmd), limited to
@@ -101,10 +101,10 @@ def env_model(params: Params | None = None, gripper: str = "front", action: str 
     limited to +-V_max. Nothing else differs from :func:`plir_twin.model.mjcf.build_model`.
     """
     _check_choice("action", action, ACTIONS)
-    p = params if params is not None else Params()
-    base = build_model(p, gripper)
-    spec = build_spec(p, gripper)
-    for name in configuration(gripper).joints:
+    twin = as_twin(params, gripper) if not isinstance(params, Twin) else params
+    base = twin.full
+    spec = twin.spec()
+    for name in twin.joints:
         R, K, vmax = base.actuator_gainprm[base.actuator(name).id, [0, 1, 7]]
         act = spec.actuator(name)
         if action == "voltage":
@@ -121,7 +121,7 @@ class Physics(engine.Physics):
     """The twin's :class:`dm_control.mujoco.Physics` with views in chain order (theta1..theta4)."""
 
     @classmethod
-    def from_twin(cls, params: Params | None = None, gripper: str = "front", action: str = "setpoint") -> "Physics":
+    def from_twin(cls, params: Twin | Params | None = None, gripper: str = "front", action: str = "setpoint") -> "Physics":
         return cls.from_model(MjModel(env_model(params, gripper, action)))
 
     @property
@@ -164,7 +164,7 @@ def _check_choice(name: str, value, choices) -> None:
 class Manoeuvre(control.Task):
     """One scenario's manoeuvre with the on-board controller, sensors and faults (module docstring)."""
 
-    def __init__(self, command: Command, params: Params, action: str = "setpoint", sensors: str = "ideal", faults: float = 0.0,
+    def __init__(self, command: Command, params: Twin | Params, action: str = "setpoint", sensors: str = "ideal", faults: float = 0.0,
                  seed: int = 0, privileged: bool = False, charge_weight: float = 1.0, tracking_weight: float = DEFAULT_TRACKING_WEIGHT,
                  reward=None, prefilter: bool = True, integrator_off_at_setpoint: bool = False, pre_hold_s: float | None = None,
                  post_hold_s: float | None = None, obstacles=()):
@@ -174,7 +174,8 @@ class Manoeuvre(control.Task):
             raise ParameterError(f"faults must be a probability in [0, 1], got {faults!r}")
         if int(seed) < 0:
             raise ParameterError(f"seed must be >= 0, got {seed!r}")
-        self.params = params
+        self.twin = as_twin(params, command.gripper)
+        self.params = params = self.twin.params
         self.action = action
         self.sensors = sensors
         self.faults = float(faults)
@@ -188,7 +189,7 @@ class Manoeuvre(control.Task):
         self.obstacles = tuple(obstacles)
         holds = Options(pre_hold_s=pre_hold_s, post_hold_s=post_hold_s)
         self.command = command.with_holds(*rollout_holds(command, params, holds))
-        self.joints = configuration(self.command.gripper).joints
+        self.joints = self.twin.joints
         nj = len(self.joints)
         self.period_s, self.nstep = steps_per_frame([params])
         t, frames, pre, r, _, holding = reference_frames([self.command], [params], self.period_s)
@@ -197,7 +198,7 @@ class Manoeuvre(control.Task):
         self.reference = r[: self.frames]  # (K, 1, 4) commanded angles, as simulate's
         self.holding = holding[: self.frames]
         self.trajectory_window_s = (float(pre[0]), float(pre[0]) + self.command.duration_s)
-        self._state = initial_state(self.command, params)[2]  # simulate's, cached there
+        self._state = initial_state(self.command, self.twin)[2]  # simulate's, kept by the Twin
         self.limits = Limits.from_params(params, self.joints)
         self.component_current_A = self.limits.component_current_A
         self._kphi = np.array([[params[f"{j}.motor_constant"] for j in self.joints]])
@@ -208,7 +209,7 @@ class Manoeuvre(control.Task):
         self._pf_b, self._pf_a = [0.0, 1.0 - a[0]], [1.0, -a[0]]  # control.prefilter's filter, one frame at a time
         lo = np.array([params[f"{j}.range_min"] for j in self.joints])
         hi = np.array([params[f"{j}.range_max"] for j in self.joints])
-        model = build_model(params, self.command.gripper)  # the supply voltages as the model holds them (env_model's ctrlrange)
+        model = self.twin.full  # the supply voltages as the model holds them (env_model's ctrlrange)
         vmax = model.actuator_gainprm[[model.actuator(j).id for j in self.joints], 7].copy()
         self._bounds = (lo, hi) if action == "setpoint" else (-vmax, vmax)
         self._episode = 0
@@ -389,7 +390,7 @@ class Manoeuvre(control.Task):
         q = h["qpos"]
         m = physics.model.ptr
         scratch = mujoco.MjData(m)
-        ee = m.site(configuration(self.command.gripper).ee_site).id
+        ee = m.site(self.twin.config.ee_site).id
         joint_ids = [m.joint(f"{n}_motor").id for n in self.joints]
         parts = np.zeros((len(q), 6, 3))
         for i, row in enumerate(q):
@@ -426,7 +427,7 @@ def _params(params) -> Params:
     raise ParameterError(f"params must be a Params, an overlay path or None, got {type(params).__name__}")
 
 
-def _command(scenario, params: Params) -> tuple[Command, tuple]:
+def _command(scenario, twins: Twins) -> tuple[Command, tuple]:
     """The command an episode plays and the scenario's obstacles (for drawing)."""
     from plir_twin.scenario import Scenario
     from plir_twin.scenario import load as load_scenario
@@ -441,14 +442,14 @@ def _command(scenario, params: Params) -> tuple[Command, tuple]:
     if scenario.avoidance.mode != "off":  # as plir simulate: the planner's front (or only) manoeuvre
         from plir_twin.plan.avoid import ASSIST, avoid
 
-        man = avoid(scenario, params)[0]
+        man = avoid(scenario, twins.params)[0]
         if man.status == ASSIST:
             raise ScenarioError(f"{scenario.source}: needs operator assistance ({man.message or 'collision'})")
         keep = scenario.interval_times is not None and len(scenario.interval_times) == len(man.waypoints) - 1
         scenario = replace(scenario, waypoints=man.waypoints, gripper=man.gripper, interval_times=scenario.interval_times if keep else None)
     from plir_twin.sim.solver import solve
 
-    return solve(scenario, params).command, scenario.obstacles
+    return solve(scenario, twins[scenario.gripper]).command, scenario.obstacles
 
 
 def load(scenario, action: str = "setpoint", seed: int | None = 0, params=None, sensors: str = "ideal", faults: float = 0.0,
@@ -463,13 +464,14 @@ def load(scenario, action: str = "setpoint", seed: int | None = 0, params=None, 
     episode's (None: drawn from the operating system). ``faults``: the probability of a dropped packet
     per frame. The other options are :class:`Manoeuvre`'s and ``simulate``'s of the same names.
     """
-    p = _params(params)
-    command, obstacles = _command(scenario, p)
+    twins = Twins(_params(params))
+    command, obstacles = _command(scenario, twins)
+    twin = twins[command.gripper]
     if seed is None:
         seed = int(np.random.SeedSequence().entropy % (2**31))
-    task = Manoeuvre(command, p, action=action, sensors=sensors, faults=faults, seed=seed, privileged=privileged,
+    task = Manoeuvre(command, twin, action=action, sensors=sensors, faults=faults, seed=seed, privileged=privileged,
                      charge_weight=charge_weight, tracking_weight=tracking_weight, reward=reward, prefilter=prefilter,
                      integrator_off_at_setpoint=integrator_off_at_setpoint, pre_hold_s=pre_hold_s, post_hold_s=post_hold_s,
                      obstacles=obstacles)
-    physics = Physics.from_twin(p, command.gripper, action)
+    physics = Physics.from_twin(twin, command.gripper, action)
     return control.Environment(physics, task, n_sub_steps=task.nstep, flat_observation=flat_observation, legacy_step=False)

@@ -22,7 +22,8 @@ import mujoco
 import numpy as np
 
 from plir_twin.exceptions import ReachabilityError
-from plir_twin.model.mjcf import build_model, configuration, home_angles
+from plir_twin.model.mjcf import home_angles
+from plir_twin.model.twin import Twin
 from plir_twin.params import Params
 
 #: DLS settings of the dissertation (Section 5.1.2.1): damping, iterations, tolerance (m).
@@ -60,10 +61,14 @@ class IKResult:
 class Kinematics:
     """Kinematics of one configuration (``gripper`` = detached gripper) on the rigid model."""
 
-    def __init__(self, params: Params | None = None, gripper: str = "front"):
-        self.params = params if params is not None else Params()
-        self.config = configuration(gripper)
-        self.model = build_model(self.params, gripper, rigid=True, scene=False)
+    def __init__(self, params: "Params | Twin | None" = None, gripper: str = "front"):
+        """On a :class:`~plir_twin.model.twin.Twin`'s rigid model (``params`` a Twin: its configuration), else on a new
+        Twin's of ``params`` and ``gripper`` (``twin.kinematics`` is the one a Twin keeps per thread)."""
+        twin = params if isinstance(params, Twin) else Twin(params, gripper)
+        self.twin = twin
+        self.params = twin.params
+        self.config = twin.config
+        self.model = twin.rigid
         self.data = mujoco.MjData(self.model)
         self.joints = self.config.joints
         m = self.model

@@ -50,7 +50,6 @@ are these specs saved by ``MjSpec.to_xml`` (:func:`model_files`).
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -598,17 +597,13 @@ def build_spec(
     return spec
 
 
-@functools.lru_cache(maxsize=32)
-def _cached_model(params: Params, gripper: str, rigid: bool, scene: bool, gravcomp: bool, armature: bool) -> mujoco.MjModel:
-    return build_spec(params, gripper, rigid, scene, gravcomp, armature).compile()
-
-
 def build_model(
     params: Params | None = None, gripper: str = "front", rigid: bool = False, scene: bool = True, gravcomp: bool = False,
     armature: bool = False,
 ) -> mujoco.MjModel:
-    """Compiled model (cached per parameter set; treat it as read-only, copy before editing)."""
-    return _cached_model(params if params is not None else Params(), gripper, rigid, scene, gravcomp, armature)
+    """A newly compiled model of :func:`build_spec` (nothing is cached here: a :class:`plir_twin.model.twin.Twin`
+    compiles each variant once and keeps it; use one where a model is needed more than once)."""
+    return build_spec(params if params is not None else Params(), gripper, rigid, scene, gravcomp, armature).compile()
 
 
 def upright_detached_gripper(model: mujoco.MjModel, data: mujoco.MjData, gripper: str) -> None:

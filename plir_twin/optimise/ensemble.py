@@ -101,29 +101,26 @@ def _checks(checker, record: TrajectoryRecord) -> tuple[dict | None, float | Non
     return (hit.as_dict() if hit else None), path.obstacles.distance_m
 
 
-_CHECKERS: dict = {}
-
-
 class _Checkers:
-    """Collision checkers per geometry: a sample that changes the geometry gets its own (kept for the process: the
-    next chunk and the next command of the same boxes reuse them)."""
+    """Collision checkers per geometry: a sample that changes the geometry gets its own, the others share one (kept
+    by this object: a robust evaluator keeps one for every generation; a chunk of an ensemble makes its own)."""
 
     def __init__(self, boxes, gripper: str):
         self.boxes, self.gripper = tuple(boxes), gripper
+        self._held: dict = {}
 
     def __call__(self, params: Params) -> CollisionChecker:
         """The collision checker of ``params``' geometry, with its clearance checker as ``.clearance``."""
+        from plir_twin.model.twin import Twin
         from plir_twin.plan.clearance import ClearanceChecker
 
         geometry = tuple(sorted((k, v) for k, v in params.items() if k.startswith(("geometry.", "line.", "scene."))))
-        key = (self.boxes, self.gripper, geometry)
-        if key not in _CHECKERS:
-            if len(_CHECKERS) >= 16:
-                _CHECKERS.clear()
-            checker = CollisionChecker(self.boxes, params, self.gripper)
-            checker.clearance = ClearanceChecker(self.boxes, params, self.gripper)
-            _CHECKERS[key] = checker
-        return _CHECKERS[key]
+        if geometry not in self._held:
+            twin = Twin(params, self.gripper)
+            checker = CollisionChecker(self.boxes, twin)
+            checker.clearance = ClearanceChecker(self.boxes, twin)
+            self._held[geometry] = checker
+        return self._held[geometry]
 
 
 def _outcome(i: int, seed: int, values: dict, rec: TrajectoryRecord | None, checker, target: np.ndarray,
@@ -334,6 +331,17 @@ class RobustEvaluator:
         self._values = [dist.values(self.seed, i) for i in range(self.samples)]
         for i in range(self.samples):
             dist.sample(self.params, self.seed, i)
+        self._twins: dict = {}  # per gripper: the nominal twin's and every sample's Twin, built on first use
+        self._checkers: dict = {}  # per gripper: the samples' collision checkers
+
+    def _twins_of(self, gripper: str) -> list:
+        """The nominal Twin then the N samples' (built once: every generation reuses their compiled models)."""
+        if gripper not in self._twins:
+            from plir_twin.model.twin import Twin
+
+            params = [self.params] + [self.params.replace(v, source="ensemble") for v in self._values]
+            self._twins[gripper] = [Twin(p, gripper) for p in params]
+        return self._twins[gripper]
 
     def evaluate(self, command: Command) -> TrajectoryRecord:
         return self.evaluate_batch([command])[0]
@@ -349,17 +357,18 @@ class RobustEvaluator:
         nominal = Options()
         seeds = [noise_seed(self.seed, i) for i in range(self.samples)]
         opts = [nominal] + [Options(seed=s, ideal_sensors=self.dist.sensors == "ideal", faults=self.dist.faults) for s in seeds]
-        params = [self.params] + [self.params.replace(v, source="ensemble") for v in self._values]
+        twins = self._twins_of(cs[0].gripper)
+        params = [t.params for t in twins]
         n = len(params)
-        recs = simulate_batch([c for c in cs for _ in range(n)], params * len(cs), opts * len(cs),
+        recs = simulate_batch([c for c in cs for _ in range(n)], twins * len(cs), opts * len(cs),
                               nthread=self.nthread or os.cpu_count() or 1, unstable="flag")
         out = []
         for j, c in enumerate(cs):
             block = recs[j * n:(j + 1) * n]
             if block[0] is None:
-                simulate_batch([c], [self.params], [nominal])  # raises the nominal twin's instability
+                simulate_batch([c], [twins[0]], [nominal])  # raises the nominal twin's instability
                 raise SimulationError("the nominal twin's rollout went unstable in the robust batch")
-            checkers = _Checkers(self.boxes, c.gripper)
+            checkers = self._checkers.setdefault(c.gripper, _Checkers(self.boxes, c.gripper))
             target = block[0].ee_path[-1]
             outs = [_outcome(i, s, v, r, checkers(p), target) for i, (s, v, r, p) in enumerate(zip(seeds, self._values, block[1:], params[1:]))]
             out.append(self._robust_record(block[0], outs))

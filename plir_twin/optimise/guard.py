@@ -31,7 +31,7 @@ import numpy as np
 
 from plir_twin.plan.clearance import PathClearance, checker_for
 from plir_twin.sim.dynamics import LIMITS
-from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator
+from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator, twin_of
 from plir_twin.sim.record import TrajectoryRecord
 
 #: Penalty per metre of shortfall (C/m): 1 mm short of the clearance costs 1 C, about half a manoeuvre's charge,
@@ -53,9 +53,10 @@ class Constraint:
 
     def __init__(self, scenario, model: Evaluator, required_m: float | None = None):
         self.required_m = float(scenario.avoidance.clearance if required_m is None else required_m)
-        self.checker = checker_for(scenario, model.params)
+        twin = twin_of(model, scenario.gripper)
+        self.checker = checker_for(scenario, twin)
         self.closed_loop = bool(model.closed_loop)
-        self._id = IDModelEvaluator(model.params) if model.closed_loop else None
+        self._id = IDModelEvaluator(getattr(model, "twins", model.params)) if model.closed_loop else None
 
     def commanded(self, record: TrajectoryRecord) -> TrajectoryRecord:
         """The commanded path of a record: itself for the ID model, the ID model of its command for the closed loop."""

@@ -43,7 +43,7 @@ from plir_twin.params import Params
 from plir_twin.progress import Progress, task
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
-from plir_twin.sim.evaluator import METHODS, Evaluator, cost, evaluator
+from plir_twin.sim.evaluator import METHODS, Evaluator, cost, evaluator, twin_of
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
 from plir_twin.trajectory.command import Command
@@ -157,7 +157,8 @@ class Objective:
             raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
         self.scenario, self.method, self.evaluator = scenario, method, model
         self.params = model.params
-        self.q_wp = waypoint_angles(id_model(self.params, scenario.gripper).kin, scenario.waypoints, scenario.source)
+        self.twin = twin_of(model, scenario.gripper)
+        self.q_wp = waypoint_angles(id_model(self.twin).kin, scenario.waypoints, scenario.source)
         self.n = len(self.q_wp) - 1
         self.constraint = constraint
         self.trace: list[Evaluation] = []
@@ -177,8 +178,8 @@ class Objective:
         if self.method == "tro":
             if np.any(r <= 0):
                 raise ScenarioError(f"unscaled ratios {r.tolist()} must be positive and sum to kappa = {KAPPA_S} s")
-            return solve(self.scenario, self.params, unscaled_intervals=r, waypoint_q=self.q_wp).command
-        return command_at(self.scenario, r, self.params, self.q_wp)
+            return solve(self.scenario, self.twin, unscaled_intervals=r, waypoint_q=self.q_wp).command
+        return command_at(self.scenario, r, self.twin, self.q_wp)
 
     def record(self, x) -> TrajectoryRecord:
         return self.evaluator.evaluate(self.command(x))
@@ -194,7 +195,7 @@ class Objective:
                 raise
         r = self.intervals(x)
         longest = budget.current().trajectory_s
-        return self.evaluator.evaluate(command_at(self.scenario, r * (longest / r.sum()), self.params, self.q_wp)), TRO_UNSCALABLE_C
+        return self.evaluator.evaluate(command_at(self.scenario, r * (longest / r.sum()), self.twin, self.q_wp)), TRO_UNSCALABLE_C
 
     def _admissible(self, x) -> tuple[np.ndarray, float]:
         """``x`` itself, or for TRO ratios whose last one, kappa - sum, is below the ratios' lower bound
@@ -280,7 +281,7 @@ def optimise(
 def _optimise(obj, scenario, method, ev, constraint, clearance, t0, x0, step, bounds, xatol, fatol, max_evaluations) -> OptimisationResult:
     """The body of :func:`optimise` once its objective exists."""
     nvar, lo, hi, guess, h = _domain(obj, method, x0, step, bounds)
-    baseline_cmd = solve(scenario, ev.params).command
+    baseline_cmd = solve(scenario, obj.twin).command
     candidates = [guess] + _start_candidates(method, obj.n, baseline_cmd.interval_times_s, lo, hi)
     start, start_note = pick_start(candidates, obj.point)
     simplex = np.vstack([start.x] + [np.clip(np.asarray(start.x) + h * e, lo, hi) for e in np.eye(nvar)])

@@ -81,6 +81,7 @@ import cma  # imported here, not per call: it imports matplotlib.pyplot (about a
 import numpy as np
 
 from plir_twin.exceptions import ReachabilityError, ScenarioError, SimulationError
+from plir_twin.model.twin import as_twin
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, broken_limits, guard, pick_start
 from plir_twin.optimise.intervals import ITO_BOUNDS, ResultViews, _start_candidates
 from plir_twin.params import Params
@@ -88,7 +89,7 @@ from plir_twin.plan.graph import BOUNDS, Workspace
 from plir_twin.progress import Progress, task
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
-from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator, cost, evaluator
+from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator, cost, evaluator, twin_of
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
 
@@ -189,14 +190,15 @@ def check_clearance_reachable(scenario: Scenario, params: Params, required_m: fl
         return
     from plir_twin.plan.clearance import checker_for
 
-    checker = checker_for(scenario, params)
-    kin = id_model(params, scenario.gripper).kin
+    twin = as_twin(params, scenario.gripper)
+    checker = checker_for(scenario, twin)
+    kin = id_model(twin).kin
     q_wp = waypoint_angles(kin, np.asarray(scenario.waypoints)[[0, -1]], scenario.source)
     m = checker.model
     for label, q in (("first", q_wp[0]), ("last", q_wp[-1])):
         qpos = np.zeros(m.nq)
         qpos[m.joint("line_rotation").qposadr[0]] = kin.line_rotation(q)
-        for j, name in enumerate(id_model(params, scenario.gripper).joints):
+        for j, name in enumerate(twin.joints):
             qpos[m.joint(f"{name}_motor").qposadr[0]] = q[j]
         d = {k: v for k, v in checker.distances_at(qpos, on_line_ends=True).items() if k[1] != "line"}
         (part, obstacle), dist = min(d.items(), key=lambda kv: kv[1])
@@ -248,7 +250,8 @@ class Batch:
     def __init__(self, sp: Space, model: Evaluator, constraint: Constraint, workers: int = 1):
         self.space, self.model, self.constraint = sp, model, constraint
         self.params = model.params
-        self.kin = id_model(self.params, sp.scenario.gripper).kin
+        self.twin = twin_of(model, sp.scenario.gripper)
+        self.kin = id_model(self.twin).kin
         self.q_start = waypoint_angles(self.kin, sp.scenario.waypoints, sp.scenario.source)  # raises if the start is out of reach
         self.cache: dict[tuple, Point | None] = {}
         self.commands: dict[tuple, object] = {}
@@ -286,7 +289,7 @@ class Batch:
         except ReachabilityError:
             return None
         sc = replace(self.space.scenario, waypoints=w, interval_times=tuple(map(float, r)))
-        return command_at(sc, r, self.params, q)
+        return command_at(sc, r, self.twin, q)
 
     def _command(self, k):
         """:meth:`_build`, cached (an unreachable point is cached as None)."""
@@ -671,11 +674,11 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
     if restarts < 0:
         raise ScenarioError(f"restarts must be >= 0, got {restarts}")
     constraint = Constraint(scenario, ev)
-    check_clearance_reachable(scenario, ev.params, constraint.required_m)
+    check_clearance_reachable(scenario, twin_of(ev, scenario.gripper), constraint.required_m)
     if workers is not None and workers < 1:
         raise ScenarioError(f"workers must be >= 1, got {workers}")
     batch = Batch(sp, ev, constraint, default_workers(ev) if workers is None else workers)
-    baseline_cmd = solve(scenario, ev.params).command
+    baseline_cmd = solve(scenario, batch.twin).command
     start, start_note = _start(batch, sp, scenario, baseline_cmd.interval_times_s, start_times)
     with batch.parallel(), task(progress, max_generations, f"spacetime ({search}, population {pop})") as bar:
         if search == "cma":

@@ -37,14 +37,13 @@ operation, and only the pairs whose bound lies below the best distance found so 
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from plir_twin.model.mjcf import build_spec, configuration
+from plir_twin.model.twin import Twin, Variant, as_twin
 from plir_twin.params import Params
 
 GRIP_ZONE_M = 0.05  # the detached gripper's centre this close to the line: taking hold of it or letting go
@@ -104,10 +103,12 @@ def grip_zone(record) -> np.ndarray:
 class ClearanceChecker:
     """The robot of one configuration with a set of boxes and the line, for distance queries."""
 
-    def __init__(self, boxes, params: Params | None = None, gripper: str = "front"):
-        p = params if params is not None else Params()
-        self.config = configuration(gripper)
-        spec = build_spec(p, gripper, scene=False)
+    def __init__(self, boxes, params: Twin | Params | None = None, gripper: str = "front"):
+        """``params``: the configuration's Twin (its ``gripper`` wins), or a parameter set with ``gripper``."""
+        twin = params if isinstance(params, Twin) else as_twin(params, gripper)
+        p = twin.params
+        self.config = twin.config
+        spec = twin.spec(Variant(scene=False))
         r = p["geometry.line_radius"]
         z0, z1 = LINE_CENTRE_Z_M - LINE_HALF_LENGTH_M, LINE_CENTRE_Z_M + LINE_HALF_LENGTH_M
         spec.worldbody.add_geom(name="clearance:line", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, 0, 0],
@@ -344,24 +345,22 @@ def _quat_mat(quat) -> np.ndarray:
     return out.reshape(3, 3)
 
 
-@functools.lru_cache(maxsize=16)
-def _cached_checker(boxes: tuple, params: Params, gripper: str) -> ClearanceChecker:
-    return ClearanceChecker(boxes, params, gripper)
+def checker_for(scenario, params: Twin | Params | None = None) -> ClearanceChecker:
+    """The checker of a scenario's boxes in its gripper's frame: kept by the Twin (one per set of boxes and thread,
+    since it owns an ``MjData``) when ``params`` is the scenario's Twin; a new one for a parameter set."""
+    twin = as_twin(params, scenario.gripper)
+    boxes = tuple(scenario.obstacles)
+    return twin.local(("clearance", boxes), lambda: ClearanceChecker(boxes, twin))
 
 
-def checker_for(scenario, params: Params | None = None) -> ClearanceChecker:
-    """The checker of a scenario's boxes in its gripper's frame (cached per boxes, parameters and gripper)."""
-    return _cached_checker(tuple(scenario.obstacles), params if params is not None else Params(), scenario.gripper)
-
-
-def clearance(record, where, params: Params | None = None) -> PathClearance:
+def clearance(record, where, params: Twin | Params | None = None) -> PathClearance:
     """The clearance of a record's path from a scenario's boxes and from the line (``where``: a scenario, or a
     :class:`ClearanceChecker`)."""
     checker = where if isinstance(where, ClearanceChecker) else checker_for(where, params)
     return checker.path(record)
 
 
-def manoeuvre_clearance(where, commanded, simulated=None, params: Params | None = None) -> dict:
+def manoeuvre_clearance(where, commanded, simulated=None, params: Twin | Params | None = None) -> dict:
     """The JSON ``clearance`` of a manoeuvre: ``commanded`` (its ID-model record) and, for the closed loop,
     ``simulated``; the commanded path's time is put on the simulated record's clock (lead-in hold included)."""
     checker = where if isinstance(where, ClearanceChecker) else checker_for(where, params)

@@ -17,7 +17,8 @@ import fcl
 import mujoco
 import numpy as np
 
-from plir_twin.model.mjcf import build_model, configuration, upright_detached_gripper
+from plir_twin.model.mjcf import upright_detached_gripper
+from plir_twin.model.twin import Twin, as_twin
 from plir_twin.params import Params
 
 
@@ -48,10 +49,12 @@ def _fcl_geometry(model: mujoco.MjModel, g: int):
 class CollisionChecker:
     """FCL objects for one configuration's robot, the line and a set of boxes."""
 
-    def __init__(self, boxes, params: Params | None = None, gripper: str = "front"):
-        p = params if params is not None else Params()
-        self.config = configuration(gripper)
-        self.model = build_model(p, gripper)
+    def __init__(self, boxes, params: Twin | Params | None = None, gripper: str = "front"):
+        """``params``: the configuration's Twin (its full model is used; its ``gripper`` wins), or a parameter set."""
+        twin = params if isinstance(params, Twin) else as_twin(params, gripper)
+        p = twin.params
+        self.config = twin.config
+        self.model = twin.full
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.geoms = [g for g in range(m.ngeom) if m.geom_group[g] == 3 and m.geom_bodyid[g] != 0]

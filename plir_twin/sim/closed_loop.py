@@ -49,9 +49,9 @@ from scipy.interpolate import BSpline
 
 from plir_twin import budget
 from plir_twin.exceptions import ScenarioError, SimulationError
-from plir_twin.io import memo
 from plir_twin.model.kinematics import Kinematics
-from plir_twin.model.mjcf import build_model, configuration, has_gap
+from plir_twin.model.mjcf import configuration, has_gap
+from plir_twin.model.twin import FULL, GRAVCOMP, Twin, as_twin
 from plir_twin.params import ACTUATORS, Params
 from plir_twin.sim.control import PID, draw, prefilter, quantise
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
@@ -172,21 +172,17 @@ class Layout:
         return name, ""
 
 
-_KIN_CACHE: dict = {}
+#: initial states a Twin keeps (one per first commanded angles), before the oldest are dropped
+MAX_INITIAL_STATES = 256
 
 
-def _kinematics(params: Params, gripper: str) -> Kinematics:
-    return memo(_KIN_CACHE, (params, gripper), lambda: Kinematics(params, gripper))
-
-
-_STATE_CACHE: dict = {}
-
-
-def _initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarray):
+def _initial_state(twin: Twin, layout: Layout, q0: np.ndarray):
     """Full-model state at rest on the initial angles: line rotation at its equilibrium and every
-    backlash gap closed on the side its static torque presses it to (the robot has been hanging)."""
-    key = (id(model), kin.params, kin.config.gripper, tuple(np.asarray(q0, float).tolist()))
-    return memo(_STATE_CACHE, key, lambda: _compute_initial_state(model, layout, kin, q0), limit=256).copy()
+    backlash gap closed on the side its static torque presses it to (the robot has been hanging).
+    Kept by the Twin, one per initial angles."""
+    key = ("initial_state", tuple(np.asarray(q0, float).tolist()))
+    state = twin.local_lru(key, lambda: _compute_initial_state(twin.full, layout, twin.kinematics, q0), limit=MAX_INITIAL_STATES)
+    return state.copy()
 
 
 def _compute_initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarray):
@@ -207,18 +203,10 @@ def _compute_initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarra
     return state
 
 
-_DATA_CACHE: dict = {}
-
-
 class _SingleBackend:
-    def __init__(self, model, state):
-        self.model = model
-        key = id(model)
-        if key not in _DATA_CACHE or _DATA_CACHE[key][0] is not model:
-            if len(_DATA_CACHE) > 16:
-                _DATA_CACHE.clear()
-            _DATA_CACHE[key] = (model, mujoco.MjData(model))
-        self.data = _DATA_CACHE[key][1]
+    def __init__(self, twin: Twin, state):
+        self.model = model = twin.full
+        self.data = twin.data(FULL)  # this thread's: two threads never share it
         mujoco.mj_resetData(model, self.data)  # also clears the warning counters
         mujoco.mj_setState(model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         self.qpos = self.data.qpos[None, :]
@@ -612,52 +600,42 @@ def _held_last(u: np.ndarray) -> np.ndarray:
     return u
 
 
-_BATCH_CACHE: dict = {}
-
-
 #: threads of the record's batched forward passes (:func:`frame_mean_torques`, :func:`mesh_torques`): each state is
 #: computed on its own, so the thread count changes the wall time only; two where the machine has two cores free
 POST_THREADS = min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
-def _cached_batch(model, K: int, fields: tuple[str, ...]):
-    """A cached ``mujoco.batch.Batch`` of K copies of ``model`` (:data:`POST_THREADS` threads) and its bound ``fields``."""
-    key = (id(model), K, fields)
-    hit = _BATCH_CACHE.get(key)
-    if hit is None or hit[0] is not model:
-        if len(_BATCH_CACHE) > 32:
-            _BATCH_CACHE.clear()
-        b = mjbatch.Batch(model, nsim=K, nthread=POST_THREADS)
-        hit = (model, b, *(b.bind(f) for f in fields))
-        _BATCH_CACHE[key] = hit
-    return hit[1:]
+def _twin_batch(twin: Twin, variant, K: int, fields: tuple[str, ...]):
+    """The Twin's ``mujoco.batch.Batch`` of K copies of ``variant`` (:data:`POST_THREADS` threads) and its bound
+    ``fields``, kept by the Twin per thread and record length."""
+    def make():
+        b = mjbatch.Batch(twin.model(variant), nsim=K, nthread=POST_THREADS)
+        return (b, *(b.bind(f) for f in fields))
+    return twin.local_lru((("batch", variant, fields), K), make)
 
 
-_DENSE_M: dict = {}
+def _build_dense_index(model) -> np.ndarray:
+    d = mujoco.MjData(model)
+    d.M[:] = np.arange(1, model.nM + 1, dtype=float)  # each sparse entry marked by its index + 1
+    dense = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, d, dense)
+    if (dense == 0).any():
+        raise SimulationError("the rigid model's mass matrix is not dense (expected a serial chain)")
+    return dense.astype(int) - 1
 
 
-def _dense_index(model) -> np.ndarray:
-    """(nv, nv) indices into ``M`` (MuJoCo's sparse inertia, ``nM`` entries) of the dense mass matrix's entries."""
-    def build():
-        d = mujoco.MjData(model)
-        d.M[:] = np.arange(1, model.nM + 1, dtype=float)  # each sparse entry marked by its index + 1
-        dense = np.zeros((model.nv, model.nv))
-        mujoco.mj_fullM(model, d, dense)
-        if (dense == 0).any():
-            raise SimulationError("the rigid model's mass matrix is not dense (expected a serial chain)")
-        return dense.astype(int) - 1
-    held = memo(_DENSE_M, id(model), lambda: (model, build()), limit=16)
-    if held[0] is not model:  # another model at a recycled id
-        held = _DENSE_M[id(model)] = (model, build())
-    return held[1]
+def _dense_index(twin: Twin) -> np.ndarray:
+    """(nv, nv) indices into ``M`` (MuJoCo's sparse inertia, ``nM`` entries) of the rigid gravity-compensated
+    model's dense mass matrix's entries (kept by the Twin)."""
+    return twin.part("dense_index", lambda: _build_dense_index(twin.gravcomp))
 
 
-def _static_batch(model, K: int):
+def _static_batch(twin: Twin, K: int):
     """The rigid gravity-compensated model's batch for :func:`frame_mean_torques`."""
-    return _cached_batch(model, K, ("qpos", "qvel", "M", "qfrc_bias", "qfrc_gravcomp", "xanchor", "site_xpos"))
+    return _twin_batch(twin, GRAVCOMP, K, ("qpos", "qvel", "M", "qfrc_bias", "qfrc_gravcomp", "xanchor", "site_xpos"))
 
 
-def frame_mean_torques(static_model, layout: Layout, kin: Kinematics, theta0, link, T: float, link_friction) -> tuple:
+def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_friction) -> tuple:
     """The torque through each gear mesh averaged over the frames, its gravity part and the part positions.
 
     ``tau`` (K, 4) N m is the link side's rigid-body load along the simulated motion (``mj_inverse`` of the rigid
@@ -672,31 +650,31 @@ def frame_mean_torques(static_model, layout: Layout, kin: Kinematics, theta0, li
     ``tau_static`` is the gravity torque at the simulated pose, ``parts`` (K, 6, 3) the joint anchors and the
     detached gripper's centre.
     """
-    m = static_model
+    m = twin.gravcomp
     K = len(link)
     qpos = np.column_stack([theta0, link])
     qvel = np.gradient(qpos, T, axis=0) if K > 1 else np.zeros_like(qpos)
     qacc = np.gradient(qvel, T, axis=0) if K > 1 else np.zeros_like(qpos)
-    b, bq, bv, bM, bias, grav, bx, bs = _static_batch(m, K)
+    b, bq, bv, bM, bias, grav, bx, bs = _static_batch(twin, K)
     bq[:], bv[:] = qpos, qvel
     b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)  # the mass matrix and C(q, v) q' + gravity, per frame at once
-    M = bM[:, _dense_index(m)]  # (K, nv, nv)
+    M = bM[:, _dense_index(twin)]  # (K, nv, nv)
     full = np.einsum("kij,kj->ki", M, qacc) + bias  # M q'' + c + g: the inverse dynamics without the gravity compensation
     tau = np.array(full[:, 1:])
     tau_static = np.array(grav[:, 1:])
     parts = np.zeros((K, 6, 3))
     parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
-    parts[:, 5] = bs[:, m.site(kin.config.ee_site).id]
+    parts[:, 5] = bs[:, m.site(twin.config.ee_site).id]
     tau += np.asarray(link_friction) * np.sign(np.where(np.abs(qvel[:, 1:]) > 1e-3, qvel[:, 1:], 0.0))
     return tau, tau_static, parts
 
 
-def _mesh_batch(model, K: int):
+def _mesh_batch(twin: Twin, K: int):
     """The full model's batch with the fields :func:`mesh_torques` reads and writes."""
-    return _cached_batch(model, K, ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive", "qfrc_actuator", "qacc"))
+    return _twin_batch(twin, FULL, K, ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive", "qfrc_actuator", "qacc"))
 
 
-def mesh_torques(model, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
+def mesh_torques(twin: Twin, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
     """The torque transmitted at each joint's gear mesh, (K, 4) N m, at K states of the full model.
 
     (A rigid gear, ``backlash = 0``, has no backlash hinge: there the mesh passes the motor hinge's actuator and
@@ -713,7 +691,7 @@ def mesh_torques(model, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
     One forward pass per state in a batch (no stepping): each state is loaded with the controls the rollout
     applied from it, because the dcmotor's force at a state depends on its input.
     """
-    b, bq, bv, ba, bc, bs, bp, bu, bacc = _mesh_batch(model, len(qpos))
+    b, bq, bv, ba, bc, bs, bp, bu, bacc = _mesh_batch(twin, len(qpos))
     bq[:], bv[:], ba[:], bc[:] = qpos, qvel, act, ctrl
     b.forward()
     out = np.empty((len(qpos), len(layout.joints)))
@@ -744,16 +722,15 @@ def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
     }
 
 
-def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, model) -> tuple[np.ndarray, np.ndarray]:
+def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Twin) -> tuple[np.ndarray, np.ndarray]:
     """The gear mesh torque (:func:`mesh_torques`) and the motor's electromagnetic torque k_phi r i at the frames."""
     tau_motor = raw.i[:K, i] * limits.motor_constant * limits.gear
-    ctrl = np.zeros((K, model.nu))
+    ctrl = np.zeros((K, twin.full.nu))
     ctrl[:, layout.ctrl] = _held_last(raw.u[:K, i]) * limits.motor_constant  # what the rollout applied from each frame
-    return mesh_torques(model, layout, raw.q[:K, i], raw.v[:K, i], raw.act[:K, i], ctrl), tau_motor
+    return mesh_torques(twin, layout, raw.q[:K, i], raw.v[:K, i], raw.act[:K, i], ctrl), tau_motor
 
 
-def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option: Options, kin: Kinematics, static_model,
-                 model) -> TrajectoryRecord:
+def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Options) -> TrajectoryRecord:
     """The record of simulation ``i``.
 
     Its torque (``tau_static + tau_dynamic``, the one the torque limit is checked on) is the torque
@@ -769,6 +746,7 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     is checked on the commanded joint speed with the armature current signed along the commanded motion; the
     battery-current limit uses the current magnitudes (eq. 2.31).
     """
+    params = twin.params
     K = int(raw.frames[i])
     t = raw.t[:K]
     q, v = raw.q[:K, i], raw.v[:K, i]
@@ -779,9 +757,9 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
     acc = np.gradient(vel, T, axis=0)
     limits = Limits.from_params(params, layout.joints)
     i_arm = raw.i[:K, i]
-    tau_mesh, tau_motor = _torques(i, K, raw, layout, limits, model)
+    tau_mesh, tau_motor = _torques(i, K, raw, layout, limits, twin)
     friction = np.array([params[f"{j}.link_friction"] for j in layout.joints])
-    tau, tau_static, parts = frame_mean_torques(static_model, layout, kin, theta0, link, T, friction)
+    tau, tau_static, parts = frame_mean_torques(twin, layout, theta0, link, T, friction)
     tau_dynamic = tau - tau_static
     current = np.abs(i_arm)
     battery = current.sum(axis=1) + limits.component_current_A
@@ -797,7 +775,7 @@ def _make_record(i, raw: _Raw, layout, params: Params, command: Command, option:
                               f"{MAX_CHARGE_C:.0e} C: the rollout is not physical; no charge is reported")
     sim_ratios = dict(lim["ratio"])
     if option.limits == "command":  # Section 5.1.2.5: the ID solution's scaling factors are ITO's penalties
-        lim = id_model(params, command.gripper).evaluate(command.trajectory)
+        lim = id_model(twin).evaluate(command.trajectory)
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
     track = (t >= ta - 1e-12)
@@ -833,26 +811,36 @@ def rollout_holds(command: Command, params: Params, option: Options) -> tuple[fl
     return float(pre), float(post)
 
 
-def initial_state(command, params: Params | None = None) -> tuple[mujoco.MjModel, Layout, np.ndarray]:
+def initial_state(command, params: Twin | Params | None = None) -> tuple[mujoco.MjModel, Layout, np.ndarray]:
     """The full model, its addresses and the integration state a rollout of ``command`` starts from
     (at rest on the first commanded angles; for benchmarks and custom loops)."""
-    p = params if params is not None else Params()
-    _, model, _, layout, _, states = _prepare([command], [p], [Options()])
-    return model, layout, states[0]
+    c = as_command(command)
+    _, twins, layout, states = _prepare([c], [as_twin(params, c.gripper)], [Options()])
+    return twins[0].full, layout, states[0]
 
 
-_LAYOUT_CACHE: dict = {}
+def layout_of(twin: Twin) -> Layout:
+    """The :class:`Layout` of a Twin's full model (its addresses, read once per Twin)."""
+    return twin.part("layout", lambda: Layout(twin.full, twin.gripper))
 
 
-def _layout(model, gripper: str) -> Layout:
-    """The (cached) :class:`Layout` of a model: its addresses, read once per model rather than once per rollout."""
-    held = memo(_LAYOUT_CACHE, (id(model), gripper), lambda: (model, Layout(model, gripper)), limit=32)
-    if held[0] is not model:  # another model at a recycled id
-        held = _LAYOUT_CACHE[(id(model), gripper)] = (model, Layout(model, gripper))
-    return held[1]
+def _twins(params_list, gripper: str) -> list[Twin]:
+    """One Twin per entry (a Twin as it is; equal parameter sets of one call share one new Twin)."""
+    made: dict = {}
+    out = []
+    for p in params_list:
+        if isinstance(p, Twin):
+            out.append(as_twin(p, gripper))
+            continue
+        p = p if p is not None else Params()
+        if p not in made:
+            made[p] = Twin(p, gripper)
+        out.append(made[p])
+    return out
 
 
 def _prepare(commands, params_list, options):
+    """The commands with their holds, the Twins, the base Twin's layout and each rollout's initial state."""
     commands = [as_command(c) for c in commands]
     gripper = commands[0].gripper
     if any(c.gripper != gripper for c in commands):
@@ -860,33 +848,23 @@ def _prepare(commands, params_list, options):
     if any(o.limits == "command" and not isinstance(c.trajectory, BSpline) for c, o in zip(commands, options)):
         raise SimulationError("limits = 'command' checks a B-spline command on the ID model; this command is a joint "
                               "path (a joint reference or a log's angles): use limits = 'simulated'")
-    base = params_list[0]
-    model = build_model(base, gripper)
-    models = [model if p == base else build_model(p, gripper) for p in params_list]
-    layout = _layout(model, gripper)
-    kins = {}
-    states = []
-    for p, c in zip(params_list, commands):
-        if p not in kins:
-            kins[p] = _kinematics(p, gripper)
-        states.append(_initial_state(models[len(states)], layout, kins[p], c.waypoint_q[0]))
-    commands = [c.with_holds(*rollout_holds(c, p, o)) for c, p, o in zip(commands, params_list, options)]
-    return commands, model, models, layout, kins, states
+    twins = _twins(params_list, gripper)
+    layout = layout_of(twins[0])
+    states = [_initial_state(tw, layout_of(tw), c.waypoint_q[0]) for tw, c in zip(twins, commands)]
+    commands = [c.with_holds(*rollout_holds(c, tw.params, o)) for c, tw, o in zip(commands, twins, options)]
+    return commands, twins, layout, states
 
 
-def _records(raw, layout, params_list, commands, options, kins, t0, unstable: str = "raise"):
+def _records(raw, layout, twins, commands, options, t0, unstable: str = "raise"):
     """The records of a batch; ``unstable="flag"``: None for a simulation flagged unstable, or whose record
     refuses its charge (not finite or absurd), instead of raising."""
     out = []
-    static_models = {}
-    for i, (p, c, o) in enumerate(zip(params_list, commands, options)):
+    for i, (tw, c, o) in enumerate(zip(twins, commands, options)):
         if unstable == "flag" and raw.unstable[i]:
             out.append(None)
             continue
-        if p not in static_models:
-            static_models[p] = build_model(p, c.gripper, rigid=True, scene=False, gravcomp=True)
         try:
-            rec = _make_record(i, raw, layout, p, c, o, kins[p], static_models[p], build_model(p, c.gripper))
+            rec = _make_record(i, raw, layout, tw, c, o)
         except SimulationError:
             if unstable != "flag":
                 raise
@@ -904,18 +882,21 @@ def _structures(params_list) -> list[list[int]]:
     One batch steps one structure; parameter sets that add or remove a hinge run in batches of their own."""
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(params_list):
+        p = p.params if isinstance(p, Twin) else p
         groups.setdefault(tuple(has_gap(p.actuator(a)) for a in ACTUATORS), []).append(i)
     return list(groups.values())
 
 
-def simulate(command: Command | TrajectoryRecord, params: Params | None = None, options: Options = Options()) -> TrajectoryRecord:
-    """One closed-loop rollout of a command (or of a record's command) on an ``MjData``."""
+def simulate(command: Command | TrajectoryRecord, params: Twin | Params | None = None, options: Options = Options()) -> TrajectoryRecord:
+    """One closed-loop rollout of a command (or of a record's command) on the Twin's ``MjData`` of this thread.
+    ``params``: the command's configuration's :class:`~plir_twin.model.twin.Twin`, or a parameter set (a new Twin
+    is built for it: pass a Twin to reuse its compiled models across rollouts)."""
     t0 = time.perf_counter()
-    p = params if params is not None else Params()
-    commands, model, models, layout, kins, states = _prepare([command], [p], [options])
-    backend = _SingleBackend(model, states[0])
-    raw = _rollout(backend, layout, [p], commands, [options])
-    return _records(raw, layout, [p], commands, [options], kins, t0)[0]
+    c = as_command(command)
+    commands, twins, layout, states = _prepare([c], [as_twin(params, c.gripper)], [options])
+    backend = _SingleBackend(twins[0], states[0])
+    raw = _rollout(backend, layout, [twins[0].params], commands, [options])
+    return _records(raw, layout, twins, commands, [options], t0)[0]
 
 
 def simulate_batch(
@@ -924,7 +905,8 @@ def simulate_batch(
     """Many rollouts stepped together with ``mujoco.batch.Batch`` (bit-identical to :func:`simulate`).
 
     ``commands``, ``params`` and ``options`` are lists of equal length, or single values
-    broadcast over the others. ``nthread`` defaults to the number of CPUs. ``unstable="flag"``: a
+    broadcast over the others; ``params`` entries are Twins of the commands' configuration or parameter sets.
+    ``nthread`` defaults to the number of CPUs. ``unstable="flag"``: a
     simulation that goes unstable gives None in the list and the others go on (an ensemble of perturbed
     twins, :mod:`plir_twin.optimise.ensemble`); ``"raise"`` (default): a SimulationError.
     """
@@ -948,10 +930,10 @@ def simulate_batch(
                                                   [options_list[i] for i in idx], nthread, unstable)):
                 out[i] = rec
         return out
-    commands, model, models, layout, kins, states = _prepare(commands, params_list, options_list)
-    backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
-    raw = _rollout(backend, layout, params_list, commands, options_list, unstable=unstable)
-    return _records(raw, layout, params_list, commands, options_list, kins, t0, unstable)
+    commands, twins, layout, states = _prepare(commands, params_list, options_list)
+    backend = _BatchBackend(twins[0].full, [tw.full for tw in twins], states, nthread or os.cpu_count() or 1)
+    raw = _rollout(backend, layout, [tw.params for tw in twins], commands, options_list, unstable=unstable)
+    return _records(raw, layout, twins, commands, options_list, t0, unstable)
 
 
 def rollout_signals(commands, params_list, options_list, nthread: int | None = None) -> list[dict]:
@@ -968,12 +950,12 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
             for i, sig in zip(idx, rollout_signals(pick(list(commands)), pick(list(params_list)), pick(list(options_list)), nthread)):
                 out[i] = sig
         return out
-    commands, model, models, layout, kins, states = _prepare(commands, params_list, options_list)
+    commands, twins, layout, states = _prepare(commands, params_list, options_list)
     if len(commands) == 1:
-        backend = _SingleBackend(model, states[0])
+        backend = _SingleBackend(twins[0], states[0])
     else:
-        backend = _BatchBackend(model, models, states, nthread or os.cpu_count() or 1)
-    raw = _rollout(backend, layout, params_list, commands, options_list, unstable="flag")  # flagged; no console noise
+        backend = _BatchBackend(twins[0].full, [tw.full for tw in twins], states, nthread or os.cpu_count() or 1)
+    raw = _rollout(backend, layout, [tw.params for tw in twins], commands, options_list, unstable="flag")  # flagged; no console noise
     out = []
     for i in range(len(commands)):
         K = int(raw.frames[i])

@@ -20,8 +20,7 @@ import mujoco
 import numpy as np
 
 from plir_twin import budget
-from plir_twin.model.kinematics import Kinematics
-from plir_twin.model.mjcf import build_model
+from plir_twin.model.twin import GRAVCOMP, GRAVCOMP_ARMATURE, Twin, as_twin
 from plir_twin.params import Params
 
 T_S = 0.015  # trajectory solver and controller time step (Section 2.4)
@@ -213,13 +212,17 @@ class IDModel:
 
     name = "id"
 
-    def __init__(self, params: Params | None = None, gripper: str = "front", step_s: float = T_S, include_armature: bool = False):
-        """``include_armature``: add the motors' reflected inertia (the dissertation's ID model has none)."""
-        self.params = params if params is not None else Params()
-        self.kin = Kinematics(self.params, gripper)
-        self.config = self.kin.config
-        self.joints = self.kin.joints
-        self.model = build_model(self.params, gripper, rigid=True, scene=False, gravcomp=True, armature=include_armature)
+    def __init__(self, params: Params | Twin | None = None, gripper: str = "front", step_s: float = T_S, include_armature: bool = False):
+        """On a Twin (``params`` a :class:`~plir_twin.model.twin.Twin`; :func:`id_model` keeps one per Twin and thread),
+        else on a new Twin of ``params`` and ``gripper``. ``include_armature``: add the motors' reflected inertia (the
+        dissertation's ID model has none)."""
+        twin = params if isinstance(params, Twin) else Twin(params, gripper)
+        self.twin = twin
+        self.params = twin.params
+        self.kin = twin.kinematics
+        self.config = twin.config
+        self.joints = twin.joints
+        self.model = twin.model(GRAVCOMP_ARMATURE if include_armature else GRAVCOMP)
         self.data = mujoco.MjData(self.model)
         self.limits = Limits.from_params(self.params, self.joints)
         self.step_s = step_s
@@ -300,3 +303,10 @@ class IDModel:
             "charge_penalised_C": JP,
             "penalties_C": pen,
         }
+
+
+def id_model(twin, gripper: str | None = None) -> IDModel:
+    """The ID model of a :class:`~plir_twin.model.twin.Twin` (one per Twin and thread). ``twin`` may also be a
+    Params (or None) with ``gripper``: a new Twin is built then, so pass a Twin to reuse its compiled models."""
+    t = twin if isinstance(twin, Twin) and gripper is None else as_twin(twin, gripper if gripper is not None else "front")
+    return t.local("id_model", lambda: IDModel(t))

@@ -21,6 +21,7 @@ import time
 from typing import Protocol, Sequence, runtime_checkable
 
 from plir_twin.exceptions import ScenarioError
+from plir_twin.model.twin import Twin, Twins
 from plir_twin.params import Params
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
 from plir_twin.sim.record import TrajectoryRecord
@@ -38,6 +39,7 @@ class Evaluator(Protocol):
     name: str
     closed_loop: bool
     params: Params
+    twins: Twins  # the Twin of each configuration, built once and kept by the evaluator
 
     def evaluate(self, command: Command) -> TrajectoryRecord:
         """The record of one command on this model."""
@@ -52,13 +54,14 @@ class IDModelEvaluator:
     name = "id"
     closed_loop = False
 
-    def __init__(self, params: Params | None = None):
-        self.params = params if params is not None else Params()
+    def __init__(self, params: Params | Twins | None = None):
+        self.twins = params if isinstance(params, Twins) else Twins(params)
+        self.params = self.twins.params
 
     def evaluate(self, command: Command) -> TrajectoryRecord:
         t0 = time.perf_counter()
         c = as_command(command)
-        ev = id_model(self.params, c.gripper).evaluate(c.trajectory)
+        ev = id_model(self.twins[c.gripper]).evaluate(c.trajectory)
         return id_record(c, ev, self.params, wall_s=time.perf_counter() - t0)
 
     def evaluate_batch(self, commands: Sequence[Command]) -> list[TrajectoryRecord]:
@@ -74,19 +77,23 @@ class ClosedLoopEvaluator:
     name = "full"
     closed_loop = True
 
-    def __init__(self, params: Params | None = None, options: Options = Options(), nthread: int | None = None):
-        self.params = params if params is not None else Params()
+    def __init__(self, params: Params | Twins | None = None, options: Options = Options(), nthread: int | None = None):
+        self.twins = params if isinstance(params, Twins) else Twins(params)
+        self.params = self.twins.params
         self.options = options
         self.nthread = nthread
 
+    def twin(self, command) -> Twin:
+        return self.twins[as_command(command).gripper]
+
     def evaluate(self, command: Command) -> TrajectoryRecord:
-        return simulate(command, self.params, self.options)
+        return simulate(command, self.twin(command), self.options)
 
     def evaluate_batch(self, commands: Sequence[Command]) -> list[TrajectoryRecord]:
         commands = list(commands)
         if len(commands) == 1:
             return [self.evaluate(commands[0])]
-        return simulate_batch(commands, self.params, self.options, nthread=self.nthread)
+        return simulate_batch(commands, self.twin(commands[0]) if commands else self.params, self.options, nthread=self.nthread)
 
     def measure(self, commands: Sequence[Command], params_list: Sequence[Params] | None = None,
                 options_list: Sequence[Options] | None = None) -> list[dict]:
@@ -96,7 +103,7 @@ class ClosedLoopEvaluator:
         from plir_twin.sim.closed_loop import rollout_signals
 
         n = len(commands)
-        ps = list(params_list) if params_list is not None else [self.params] * n
+        ps = list(params_list) if params_list is not None else [self.twin(commands[0])] * n
         os_ = list(options_list) if options_list is not None else [self.options] * n
         return rollout_signals(list(commands), ps, os_, self.nthread)
 
@@ -105,6 +112,12 @@ class ClosedLoopEvaluator:
 
 
 EVALUATORS = {"id": IDModelEvaluator, "full": ClosedLoopEvaluator}
+
+
+def twin_of(model: Evaluator, gripper: str) -> Twin:
+    """The Twin an evaluator keeps for ``gripper``'s configuration (a new one for an evaluator that keeps none)."""
+    twins = getattr(model, "twins", None)
+    return twins[gripper] if isinstance(twins, Twins) else Twin(model.params, gripper)
 
 
 def evaluator(model: str | Evaluator = "id", params: Params | None = None, options: Options | None = None,

@@ -17,10 +17,11 @@ import numpy as np
 
 from plir_twin import budget
 from plir_twin.exceptions import ReachabilityError, ScenarioError
-from plir_twin.io import memo
+from plir_twin.model.twin import Twin, as_twin, params_of
 from plir_twin.params import Params
 from plir_twin.scenario import Scenario
 from plir_twin.sim.dynamics import LIMITS, MAX_CHARGE_C, IDModel
+from plir_twin.sim.dynamics import id_model as _id_model
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.trajectory.command import Command, from_waypoints
 from plir_twin.trajectory.spline import KAPPA_S, fit, scale_time, unscaled_waypoint_times, waypoint_times
@@ -81,12 +82,9 @@ def scale_to_limits(model: IDModel, base_spline):
     raise ScenarioError(f"time scaling did not converge in {MAX_SCALING_ITERATIONS} iterations (last ratio {_max_ratio(ev):.4f})")
 
 
-_ID_CACHE: dict = {}
-
-
-def id_model(params: Params, gripper: str) -> IDModel:
-    """The (cached) ID model of one parameter set and configuration."""
-    return memo(_ID_CACHE, (params, gripper), lambda: IDModel(params, gripper), limit=16)
+def id_model(twin: Twin | Params | None, gripper: str | None = None) -> IDModel:
+    """The ID model of a Twin (kept by the Twin, one per thread); Params and ``gripper``: a new Twin's."""
+    return _id_model(twin, gripper)
 
 
 def _command(scenario: Scenario, idm: IDModel, q_wp, t_wp, spline, factor: float = 1.0, iterations: int = 0) -> Command:
@@ -102,12 +100,12 @@ def _waypoint_q(scenario: Scenario, idm: IDModel, waypoint_q) -> np.ndarray:
     return waypoint_angles(idm.kin, scenario.waypoints, scenario.source) if waypoint_q is None else np.asarray(waypoint_q, float)
 
 
-def command_at(scenario: Scenario, interval_times, params: Params | None = None, waypoint_q=None) -> Command:
-    """The command through the scenario's waypoints at the given interval times r (ITO, Section 4.2): no scaling."""
-    p = params if params is not None else Params()
+def command_at(scenario: Scenario, interval_times, params: Twin | Params | None = None, waypoint_q=None) -> Command:
+    """The command through the scenario's waypoints at the given interval times r (ITO, Section 4.2): no scaling.
+    ``params``: the scenario's gripper's Twin (or a parameter set, for which a Twin is built)."""
     t_wp = waypoint_times(interval_times)
     budget.check_trajectory(float(t_wp[-1]), f"{scenario.source}: the trajectory at interval times {_seconds(interval_times)}")
-    idm = id_model(p, scenario.gripper)
+    idm = id_model(as_twin(params, scenario.gripper))
     q_wp = _waypoint_q(scenario, idm, waypoint_q)
     return _command(scenario, idm, q_wp, t_wp, fit(t_wp, q_wp, scenario.degree, scenario.fit), iterations=1)
 
@@ -130,7 +128,7 @@ def _check_charge(scenario: Scenario, ev: dict, command: Command) -> None:
     )
 
 
-def id_record(command: Command, ev: dict, params: Params, wall_s: float = 0.0) -> TrajectoryRecord:
+def id_record(command: Command, ev: dict, params: Twin | Params, wall_s: float = 0.0) -> TrajectoryRecord:
     """The record of the ID model's evaluation ``ev`` (:meth:`IDModel.evaluate`) of ``command``."""
     ratios = ev["ratio"]
     arrays = ("time_s", "theta", "theta_dot", "theta_ddot", "theta_dddot", "theta0", "tau_static", "tau_dynamic",
@@ -139,13 +137,13 @@ def id_record(command: Command, ev: dict, params: Params, wall_s: float = 0.0) -
         command=command, model="id", **{k: ev[k] for k in arrays},
         charge_C=ev["charge_C"], charge_penalised_C=ev["charge_penalised_C"], penalties_C=ev["penalties_C"],
         limit_ratio=dict(ratios), scaling_factors=dict(ev["factor"]), binding_limit=max(LIMITS, key=lambda k: ratios[k]),
-        params_changed=params.changed(), wall_s=wall_s,
+        params_changed=params_of(params).changed(), wall_s=wall_s,
     )
 
 
 def solve(
     scenario: Scenario,
-    params: Params | None = None,
+    params: Twin | Params | None = None,
     unscaled_intervals=None,
     waypoint_q: np.ndarray | None = None,
 ) -> TrajectoryRecord:
@@ -158,12 +156,13 @@ def solve(
     solutions (n + 1, 4) when the caller already has them (the optimiser reuses them).
     """
     t_start = time.perf_counter()
-    p = params if params is not None else Params()
-    idm = id_model(p, scenario.gripper)
+    twin = as_twin(params, scenario.gripper)
+    p = twin.params
+    idm = id_model(twin)
     q_wp = _waypoint_q(scenario, idm, waypoint_q)
     n = len(q_wp) - 1
     if unscaled_intervals is None and scenario.interval_times is not None:
-        command = command_at(scenario, scenario.interval_times, p, q_wp)
+        command = command_at(scenario, scenario.interval_times, twin, q_wp)
         ev = idm.evaluate(command.trajectory)
         _check_charge(scenario, ev, command)
     else:

@@ -81,10 +81,9 @@ class Command:
         """(n + 1, 5): the line rotation then theta1..theta4 at every waypoint."""
         theta0 = self.waypoint_theta0
         if theta0 is None:
-            from plir_twin.model.kinematics import Kinematics
-            from plir_twin.params import Params
+            from plir_twin.model.twin import Twin
 
-            kin = _kinematics(Params(), self.gripper, Kinematics)
+            kin = Twin(None, self.gripper).kinematics  # the default parameters' equilibria (joint_reference)
             theta0 = [kin.line_rotation(q) for q in self.waypoint_q]
         return np.column_stack([theta0, self.waypoint_q])
 
@@ -171,15 +170,6 @@ def joint_reference(times_s, theta, gripper: str = "front", name: str = "joint r
     return Command(gripper=gripper, joints=configuration(gripper).joints, waypoints=np.zeros((0, 3)), waypoint_q=q,
                    waypoint_theta0=None, waypoint_times_s=t, trajectory=JointPath(t, q), degree=1, fit="linear",
                    name=name)
-
-
-_KIN: dict = {}
-
-
-def _kinematics(params, gripper, cls):
-    from plir_twin.io import memo
-
-    return memo(_KIN, (params, gripper), lambda: cls(params, gripper))
 
 
 def as_command(x) -> Command:

@@ -28,10 +28,10 @@ CAMERAS = ("side", "oblique", "follow", "top")
 def scene_model(record, params=None, obstacles=(), jumper=None):
     """The full twin's scene (line, floor, lights, cameras) in the record's configuration, with the obstacle boxes
     and, when given, a scenario's jumper (the pistol grip and the cable, drawn only)."""
-    from plir_twin.model.mjcf import add_jumper, add_obstacle, build_spec
-    from plir_twin.params import Params
+    from plir_twin.model.mjcf import add_jumper, add_obstacle
+    from plir_twin.model.twin import as_twin
 
-    spec = build_spec(params if params is not None else Params(), record.gripper)
+    spec = as_twin(params, record.gripper).spec()  # a scene spec to add the obstacles to (``params``: a Twin or Params)
     for k, box in enumerate(obstacles):
         add_obstacle(spec, f"obstacle_{k}_{box.name}".replace(" ", "_"), box.lo, box.hi)
     if jumper is not None:
