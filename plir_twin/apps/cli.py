@@ -318,9 +318,12 @@ def cmd_simulate(args) -> int:
 
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    from plir_twin.model.twin import Twin
+
     p = _params(args)
     scenario = _with_avoidance(load_scenario(args.scenario), p)
-    command = solve(scenario, p)
+    twin = Twin(p, scenario.gripper)  # one Twin for the solve, the rollout and the clearance: each model compiled once
+    command = solve(scenario, twin)
     options = Options(
         seed=args.seed,
         faults=args.faults,
@@ -330,10 +333,10 @@ def cmd_simulate(args) -> int:
         post_hold_s=args.post_hold,
         limits=args.limits,
     )
-    record = simulate(command.command, p, options)
+    record = simulate(command.command, twin, options)
     summary = record.summary()
     summary["id_charge_C"] = command.charge_C
-    summary["clearance"] = _clearance(scenario, p, command, record)
+    summary["clearance"] = _clearance(scenario, twin, command, record)
     if args.out:
         for path in record.write_outputs(args.out):
             summary.setdefault("files", []).append(str(path))

@@ -77,9 +77,10 @@ from plir_twin.exceptions import ParameterError, ScenarioError
 from plir_twin.model.twin import Twin, Twins, as_twin
 from plir_twin.params import Params
 from plir_twin.params import load as load_params
-from plir_twin.sim.closed_loop import Layout, Options, frame_delays, initial_state, reference_frames, rollout_holds, sensor_model, steps_per_frame
-from plir_twin.sim.control import PID, quantise
+from plir_twin.sim.closed_loop import Options, initial_state, reference_frames, rollout_holds, steps_per_frame
+from plir_twin.sim.controller import FrameController
 from plir_twin.sim.dynamics import Limits, charge
+from plir_twin.sim.layout import Layout
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.trajectory.command import Command, as_command
 
@@ -137,13 +138,11 @@ class Physics(engine.Physics):
         return cached[1]
 
     def link_angles(self) -> np.ndarray:
-        """True link angles (motor hinge + backlash hinge), rad."""
-        lay, q = self.layout, self.data.qpos
-        return q[lay.motor_q] + q[lay.back_q]
+        """True link angles (motor hinge, plus the backlash hinge where the joint has one), rad."""
+        return self.layout.link(self.data.qpos.copy())
 
     def link_velocities(self) -> np.ndarray:
-        lay, v = self.layout, self.data.qvel
-        return v[lay.motor_v] + v[lay.back_v]
+        return self.layout.link_velocity(self.data.qvel.copy())
 
     def line_rotation(self) -> float:
         return float(self.data.qpos[self.layout.line_q])
@@ -203,7 +202,6 @@ class Manoeuvre(control.Task):
         self.component_current_A = self.limits.component_current_A
         self._kphi = np.array([[params[f"{j}.motor_constant"] for j in self.joints]])
         self._resistance = np.array([params[f"{j}.resistance"] for j in self.joints])
-        self._delayed = frame_delays([params])
         self._bandwidth = np.array([[params["controller.prefilter_bandwidth"]]])
         a = np.unique(np.broadcast_to(np.exp(-np.asarray(self._bandwidth, float) * self.period_s), (1, nj)))
         self._pf_b, self._pf_a = [0.0, 1.0 - a[0]], [1.0, -a[0]]  # control.prefilter's filter, one frame at a time
@@ -234,22 +232,17 @@ class Manoeuvre(control.Task):
 
     # ------------------------------------------------------------------ episode
     def initialize_episode(self, physics):
-        p, nj = self.params, len(self.joints)
+        p = self.params
         lay = physics.layout
         m, d = physics.model.ptr, physics.data.ptr
         self.episode_seed = self.seed + self._episode
         self._episode += 1
-        option = Options(seed=self.episode_seed, faults=self.faults, ideal_sensors=self.sensors == "ideal")
-        s = sensor_model([p], [option], np.array([self.frames]), nj)
-        self._draws, self._noisy, self._angle_adc, self._current_adc = s.dr, s.noisy, s.angle, s.current
-        self._faulty = bool(s.dr.drop.any())
-        self._pid = PID.from_params([p], self.joints, self.integrator_off_at_setpoint)
+        option = Options(seed=self.episode_seed, faults=self.faults, ideal_sensors=self.sensors == "ideal",
+                         integrator_off_at_setpoint=self.integrator_off_at_setpoint)
+        # the closed loop's frame controller (sensors, PID, delay, dropped packets): simulate's, bit for bit
+        self._controller = FrameController([p], self.joints, [option], np.array([self.frames]), self.frames)
         self._pf_state = np.array(self.reference[0], float)  # the prefilter at rest on the first commanded angles
-        self._u_prev = np.zeros((1, nj))
-        select = np.zeros((m.nq, nj))
-        select[lay.motor_q, np.arange(nj)] = 1.0
-        select[lay.back_q, np.arange(nj)] = 1.0
-        self._select = select
+        self._select = lay.link_matrix(m.nq)  # link angle = motor hinge (+ backlash hinge where there is one)
         mujoco.mj_resetData(m, d)  # as simulate's backend: clears the warning counters too
         mujoco.mj_setState(m, d, self._state, mujoco.mjtState.mjSTATE_INTEGRATION)
         self._k = 0
@@ -262,11 +255,8 @@ class Manoeuvre(control.Task):
         k, d = self._k, physics.data
         link = d.qpos[None, :] @ self._select  # link angle = motor hinge + backlash hinge, as simulate's
         current = d.act[physics.layout.current][None, :]
-        if self._noisy:
-            meas = quantise(link + self._draws.angle_noise[k], *self._angle_adc)
-            imeas = quantise(current + self._draws.current_noise[k], *self._current_adc)
-        else:
-            meas, imeas = link, current.copy()
+        ctl = self._controller
+        meas, imeas = ctl.measure(k, link), ctl.measure_currents(current, k)
         battery_true = float(np.abs(current[0]).sum() + self.component_current_A)
         h = self._history
         h["qpos"].append(d.qpos.copy())
@@ -287,24 +277,16 @@ class Manoeuvre(control.Task):
         a = np.clip(np.asarray(action, np.float64).reshape(-1), lo, hi)
         if a.shape != lo.shape:
             raise ValueError(f"action must have shape {lo.shape}, got {np.shape(action)}")
-        dr = self._draws
-        drop = self._faulty and bool(dr.drop[k, 0])
+        ctl = self._controller
+        dr = ctl.draws
+        drop = ctl.faulty and bool(dr.drop[k, 0])
         if self.action == "setpoint":
             if self.use_prefilter:
                 # control.prefilter's lfilter, one sample at a time from its state: the same arithmetic
                 rf, self._pf_state = lfilter(self._pf_b, self._pf_a, a[None, :], axis=0, zi=self._pf_state)
             else:
                 rf = a[None, :]
-            err = rf - self._meas
-            pid = self._pid
-            u = u_new = pid(err, self.holding[k][:, None]) if pid.integrator_off_at_setpoint else pid(err)
-            if self._delayed.any():
-                u = np.where(self._delayed, self._u_prev, u_new)
-                self._u_prev = u_new
-            if drop:
-                u = u.copy()
-                u[0, dr.drop_joint[k, 0]] = dr.spike[k, 0]
-            ctrl = (u * self._kphi)[0]
+            ctrl = ctl.ctrl(ctl.command(k, rf - self._meas, self.holding[k]))[0]
         else:
             ctrl = a.copy()
             if drop:
@@ -398,13 +380,13 @@ class Manoeuvre(control.Task):
             mujoco.mj_kinematics(m, scratch)
             parts[i, 1:5] = scratch.xanchor[joint_ids]
             parts[i, 5] = scratch.site_xpos[ee]
-        theta = q[:, lay.motor_q] + q[:, lay.back_q]
+        theta = lay.link(q)
         current = np.abs(h["armature_currents"])
         J = self.charge_C()
         ta, tb = self.trajectory_window_s
         return TrajectoryRecord(
             command=self.command, model="full", time_s=h["time_s"], theta=theta,
-            theta_dot=h["qvel"][:, lay.motor_v] + h["qvel"][:, lay.back_v], theta0=q[:, lay.line_q], current=current,
+            theta_dot=lay.link_velocity(h["qvel"]), theta0=q[:, lay.line_q], current=current,
             battery_current=h["battery_current"], parts=parts, charge_C=J, params_changed=self.params.changed(),
             trajectory_window_s=(ta, tb),
             signals={"theta_cmd": h["commanded_angles"], "theta_meas": h["angles"], "current_meas": h["currents"],

@@ -37,48 +37,30 @@ pre-hold to the end of the commanded trajectory); the whole run's charge is in `
 
 from __future__ import annotations
 
-import contextlib
 import os
 import time
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-from mujoco import batch as mjbatch
 from scipy.interpolate import BSpline
 
 from plir_twin import budget
 from plir_twin.exceptions import ScenarioError, SimulationError
 from plir_twin.model.kinematics import Kinematics
-from plir_twin.model.mjcf import configuration, has_gap
-from plir_twin.model.twin import FULL, GRAVCOMP, Twin, as_twin
+from plir_twin.model.mjcf import has_gap
+from plir_twin.model.twin import Twin, as_twin
 from plir_twin.params import ACTUATORS, Params
-from plir_twin.sim.control import PID, draw, prefilter, quantise
+from plir_twin.sim.backends import BatchBackend, SingleBackend
+from plir_twin.sim.control import prefilter
+from plir_twin.sim.controller import FrameController, SensorModel, frame_delays, sensor_model  # noqa: F401  (re-exported)
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
+from plir_twin.sim.layout import Layout, layout_of
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import id_model
+from plir_twin.sim.torques import frame_mean_torques, mesh_torques
+from plir_twin.sim.watch import ANGLE_MARGIN_RAD, STATE_CHECK_FRAMES, Watch, quiet_warnings
 from plir_twin.trajectory.command import Command, as_command
-
-_W = mujoco.mjtWarning
-#: MuJoCo's warnings that mean the simulation is no longer trustworthy, in the order a diagnosis prefers them
-#: (MuJoCo resets the state after a bad position, velocity or acceleration, so the record is garbage from
-#: there), with what each says of its ``lastinfo``: every warning MuJoCo 4.0.1 has.
-_BAD_WARNINGS = {
-    int(_W.mjWARN_BADQACC): ("Nan, Inf or huge acceleration", "dof"),
-    int(_W.mjWARN_BADQVEL): ("Nan, Inf or huge velocity", "dof"),
-    int(_W.mjWARN_BADQPOS): ("Nan, Inf or huge position", "qpos"),
-    int(_W.mjWARN_BADCTRL): ("Nan, Inf or huge control", "actuator"),
-    int(_W.mjWARN_CNSTRFULL): ("constraint buffer full", None),
-    int(_W.mjWARN_CONTACTFULL): ("contact buffer full", None),
-    int(_W.mjWARN_INERTIA): ("invalid inertia", None),
-}
-_BAD_IDS = np.array(list(_BAD_WARNINGS))
-#: A link farther than this outside the range its command spans has diverged: no joint of the robot turns that far.
-ANGLE_MARGIN_RAD = 3.0
-#: An armature current beyond this many times the stall current V_max/R has diverged (the driver clamps the voltage
-#: at V_max, so a back-driven motor draws at most about twice it).
-CURRENT_FACTOR = 5.0
-
 
 #: The closed loop's limit checks (Options.limits): its own simulated signals, or the ID model's check of the command
 LIMIT_CHECKS = ("simulated", "command")
@@ -107,72 +89,6 @@ class Options:
             raise SimulationError(f"Options.limits must be {' or '.join(LIMIT_CHECKS)}, got {self.limits!r}")
 
 
-class Layout:
-    """Addresses in the full model of one configuration (chain order). A joint without backlash (``backlash = 0``)
-    has no backlash hinge: ``gap`` says which joints have one, ``back_q``/``back_v`` address those only."""
-
-    def __init__(self, model: mujoco.MjModel, gripper: str):
-        cfg = configuration(gripper)
-        self.model = model
-        self.joints = cfg.joints
-        j = lambda n: model.joint(n)  # noqa: E731
-        self.motor_q = np.array([j(f"{n}_motor").qposadr[0] for n in self.joints])
-        self.motor_v = np.array([j(f"{n}_motor").dofadr[0] for n in self.joints])
-        gaps = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_backlash") for n in self.joints]
-        self.gap = np.array([g >= 0 for g in gaps])
-        self.gap_joints = np.flatnonzero(self.gap)
-        present = [g for g in gaps if g >= 0]
-        self.back_q = np.array(model.jnt_qposadr[present], int)
-        self.back_v = np.array(model.jnt_dofadr[present], int)
-        self.half_gap = np.array(model.jnt_range[present, 1], float)
-        self.line_q = j("line_rotation").qposadr[0]
-        self.line_v = j("line_rotation").dofadr[0]
-        acts = [model.actuator(n) for n in self.joints]
-        self.ctrl = np.array([a.id for a in acts])
-        self.current = np.array([a.actadr[0] + a.actnum[0] - 1 for a in acts])
-        self.bristle = np.array([a.actadr[0] for a in acts])
-        self.flank = np.array([model.sensor(f"{n}_flank").adr[0] for n, g in zip(self.joints, self.gap) if g], int)
-        self.armature = np.array(model.dof_armature[self.motor_v], float)
-
-    def link(self, q: np.ndarray) -> np.ndarray:
-        """Link angles (..., 4) from qpos (..., nq): motor hinge plus backlash hinge where there is one."""
-        out = q[..., self.motor_q]
-        out[..., self.gap_joints] += q[..., self.back_q]
-        return out
-
-    def link_matrix(self, nq: int) -> np.ndarray:
-        """(nq, 4): ``qpos @ link_matrix`` is :meth:`link`, as one product (the rollout's per-frame reading)."""
-        select = np.zeros((nq, len(self.joints)))
-        select[self.motor_q, np.arange(len(self.joints))] = 1.0
-        select[self.back_q, self.gap_joints] = 1.0
-        return select
-
-    def link_velocity(self, v: np.ndarray) -> np.ndarray:
-        out = v[..., self.motor_v]
-        out[..., self.gap_joints] += v[..., self.back_v]
-        return out
-
-    def backlash(self, q: np.ndarray) -> np.ndarray:
-        """Angles inside the gaps (..., 4); 0 where a joint has none."""
-        out = np.zeros(q.shape[:-1] + (len(self.joints),))
-        out[..., self.gap_joints] = q[..., self.back_q]
-        return out
-
-    def element(self, kind: str, index: int) -> tuple[str, str]:
-        """The physical joint (or ``line_rotation``) a MuJoCo dof, qpos address or actuator (``kind``) belongs to,
-        and which part of it: ("gripper", "motor hinge"), ("core", "backlash hinge"), ("rear_arm", "motor")."""
-        m = self.model
-        if kind == "actuator":
-            return m.actuator(int(index)).name, "motor"
-        jid = int(np.flatnonzero(m.jnt_qposadr <= index)[-1]) if kind == "qpos" else int(m.dof_jntid[int(index)])
-        name = m.joint(jid).name
-        for suffix, part in (("_motor", "motor hinge"), ("_backlash", "backlash hinge")):
-            if name.endswith(suffix):
-                return name.removesuffix(suffix), part
-        return name, ""
-
-
-#: initial states a Twin keeps (one per first commanded angles), before the oldest are dropped
 MAX_INITIAL_STATES = 256
 
 
@@ -201,99 +117,6 @@ def _compute_initial_state(model, layout: Layout, kin: Kinematics, q0: np.ndarra
     state = np.empty(mujoco.mj_stateSize(model, spec))
     mujoco.mj_getState(model, d, state, spec)
     return state
-
-
-class _SingleBackend:
-    def __init__(self, twin: Twin, state):
-        self.model = model = twin.full
-        self.data = twin.data(FULL)  # this thread's: two threads never share it
-        mujoco.mj_resetData(model, self.data)  # also clears the warning counters
-        mujoco.mj_setState(model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-        self.qpos = self.data.qpos[None, :]
-        self.qvel = self.data.qvel[None, :]
-        self.act = self.data.act[None, :]
-        self._ctrl = self.data.ctrl
-        self._ctrl_row = self.data.ctrl[None, :]
-        self._warn = [self.data.warning[int(k)] for k in _BAD_IDS]
-        numbers = self.data.warning.number  # a live view of every warning's counter
-        self._numbers = numbers if len(numbers) == len(_BAD_IDS) and set(_BAD_IDS.tolist()) == set(range(len(numbers))) else None
-
-    def set_ctrl(self, u):
-        self._ctrl[:] = u[0]
-
-    def set_ctrl_product(self, u, scale):
-        """The controls ``u * scale``, written in place (the same numbers as ``set_ctrl(u * scale)``)."""
-        np.multiply(u, scale, out=self._ctrl_row)
-
-    def step(self, nstep):
-        mujoco.mj_step(self.model, self.data, nstep=nstep)
-
-    def bad(self) -> bool:
-        """Per-frame check: any of MuJoCo's warnings that mean divergence (it resets the state after some)."""
-        if self._numbers is not None:  # every warning MuJoCo has is one of them: one look at the counters
-            return np.count_nonzero(self._numbers) > 0
-        return any(w.number for w in self._warn)
-
-    def bad_rows(self) -> np.ndarray:
-        return np.array([self.bad()])
-
-    def warnings(self, i: int) -> list[tuple[int, int]]:
-        """(warning, lastinfo) of the divergence warnings simulation ``i`` (0) raised, in _BAD_WARNINGS' order."""
-        return [(int(k), int(w.lastinfo)) for k, w in zip(_BAD_IDS, self._warn) if w.number]
-
-
-class _BatchBackend:
-    def __init__(self, model, models, states, nthread):
-        n = len(models)
-        self.batch = mjbatch.Batch(model, nsim=n, nthread=nthread)
-        self._expand(model, models)
-        self.batch.state[:] = np.stack(states)
-        self.qpos = self.batch.bind("qpos")
-        self.qvel = self.batch.bind("qvel")
-        self.act = self.batch.bind("act")
-        self._ctrl = self.batch.bind("ctrl")
-
-    def _expand(self, base, models):
-        if all(m is base for m in models):
-            return
-        for name in mjbatch.MODEL_FIELDS:
-            if name.startswith("opt."):
-                vals = [np.asarray(getattr(m.opt, name[4:])) for m in models]
-                ref = np.asarray(getattr(base.opt, name[4:]))
-            else:
-                if not hasattr(base, name):
-                    continue
-                vals = [np.asarray(getattr(m, name)) for m in models]
-                ref = np.asarray(getattr(base, name))
-            if any(v.shape != ref.shape for v in vals):
-                raise SimulationError(f"batch: parameter sets change the size of model field {name}; run them separately")
-            if all(np.array_equal(v, ref) for v in vals):
-                continue
-            arr = self.batch.expand(name)
-            for i, v in enumerate(vals):
-                arr[i] = v
-
-    def set_ctrl(self, u):
-        self._ctrl[:] = u
-
-    def set_ctrl_product(self, u, scale):
-        self._ctrl[:] = u * scale
-
-    def step(self, nstep):
-        try:
-            self.batch.step(nstep=nstep)
-        except mjbatch.SimulationError as exc:  # pragma: no cover - depends on MuJoCo internals
-            raise SimulationError(f"MuJoCo reported an error in simulations {exc.ids}") from None
-
-    def bad_rows(self) -> np.ndarray:
-        return self.batch.warning[:, _BAD_IDS, 1].any(axis=1)
-
-    def bad(self) -> bool:
-        return bool(self.batch.warning[:, _BAD_IDS, 1].any())
-
-    def warnings(self, i: int) -> list[tuple[int, int]]:
-        w = self.batch.warning[i]
-        return [(int(k), int(w[k, 0])) for k in _BAD_IDS if w[k, 1]]
 
 
 @dataclass
@@ -344,53 +167,6 @@ def reference_frames(commands: list[Command], params_list: list[Params], T: floa
     return t, frames, pre, r, prefilter(r, bw, T), holding
 
 
-@dataclass
-class SensorModel:
-    ideal: np.ndarray
-    dr: object  # control.draw's noise and fault draws
-    angle: tuple  # (lo, span, bits) of the potentiometer ADC
-    current: tuple  # (lo, span, bits) of the current ADC
-
-    @property
-    def noisy(self) -> bool:
-        return not self.ideal.all()
-
-
-def sensor_model(params_list, options, frames, nj) -> SensorModel:
-    """The sensors of each rollout (ideal, or the lab's ADCs) with their noise and packet-drop draws."""
-    ideal = np.array([o.ideal_sensors for o in options])
-    sens = lambda key: np.array([p[f"sensors.{key}"] for p in params_list])[:, None]  # noqa: E731
-    angle_std = np.where(ideal[:, None], 0.0, sens("angle_noise"))
-    current_std = np.where(ideal[:, None], 0.0, sens("current_noise"))
-    dr = draw([o.seed for o in options], frames, nj, angle_std[:, 0], current_std[:, 0],
-              np.array([o.faults for o in options]), np.array([p["faults.spike_current"] for p in params_list]))
-    return SensorModel(ideal, dr, (-sens("angle_range") / 2, sens("angle_range"), sens("angle_bits")),
-                    (-sens("current_range") / 2, sens("current_range"), sens("current_bits")))
-
-
-def frame_delays(params_list) -> np.ndarray:
-    """(n, 1) booleans: which rollouts apply each command one frame late (``controller.delay_frames``)."""
-    delay = np.array([p["controller.delay_frames"] for p in params_list])
-    if np.any((delay != 0) & (delay != 1)):  # the parameter's bounds hold it to 0 or 1
-        raise SimulationError("controller.delay_frames must be 0 or 1")
-    return (delay == 1)[:, None]
-
-
-def _overrides(options, K: int, nj: int) -> np.ndarray | None:
-    """(K, n, nj) current commands that replace the controller's where not NaN (Options.command_override)."""
-    if all(o.command_override is None for o in options):
-        return None
-    override = np.full((K, len(options), nj), np.nan)
-    for i, o in enumerate(options):
-        if o.command_override is not None:
-            e = np.asarray(o.command_override, float)
-            if e.ndim != 2 or e.shape[1] != nj:
-                raise SimulationError(f"command_override must be (frames, {nj}), got {e.shape}")
-            m = min(K, len(e))
-            override[:m, i] = e[:m]
-    return override
-
-
 def _check_budget(commands: list[Command], T: float, nstep: int, dt: float) -> None:
     """Refuse, before anything is allocated, a rollout of more physics steps or frames than plir_twin.budget allows."""
     for c in commands:
@@ -418,178 +194,49 @@ def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, 
             )
 
 
-#: recorded states are checked in blocks of this many frames (and always before a MuJoCo warning is acted on):
-#: the per-call cost of the vectorised check, not its per-frame work, dominates in the rollout loop
-STATE_CHECK_FRAMES = 25
-
-
-class _Watch:
-    """The instability checks of a batch: MuJoCo's divergence warnings after every frame's steps, and in the
-    state each step reaches (checked on the recorded frames, a few at a time, and always before a warning is
-    acted on, so the first bad frame is found) a value that is not finite, a link more than ANGLE_MARGIN_RAD
-    outside the range its command spans, or an armature current beyond CURRENT_FACTOR x the stall current."""
-
-    def __init__(self, backend, layout: Layout, r: np.ndarray, params_list: list[Params]):
-        self.backend, self.layout = backend, layout
-        self.lo = r.min(axis=0) - ANGLE_MARGIN_RAD  # (n, 4)
-        self.hi = r.max(axis=0) + ANGLE_MARGIN_RAD
-        stall = np.array([[p[f"{j}.supply_voltage"] / p[f"{j}.resistance"] for j in layout.joints] for p in params_list])
-        self.stall = stall
-        self.imax = CURRENT_FACTOR * stall
-
-    def state_bad(self, q, v, act) -> np.ndarray:
-        """(frames, n) states (frames, n, ...) that are absurd."""
-        link = self.layout.link(q)
-        total = q.sum(axis=-1) + v.sum(axis=-1) + act.sum(axis=-1)  # not finite if any value is (or is huge)
-        bad = ~np.isfinite(total)
-        bad |= ((link < self.lo) | (link > self.hi)).any(axis=-1)
-        bad |= (np.abs(act[..., self.layout.current]) > self.imax).any(axis=-1)
-        return bad
-
-    def error(self, i: int, k: int, t, rec_q, rec_v, rec_act, warned: bool) -> SimulationError:
-        """The message for simulation ``i`` whose step from frame k to k + 1 went bad."""
-        L = self.layout
-        if warned:  # MuJoCo names the element; the state after the step has been reset and says nothing
-            vel = L.link_velocity(rec_v[k, i])
-            fastest = int(np.argmax(np.where(np.isfinite(vel), np.abs(vel), np.inf)))
-            warnings = self.backend.warnings(i)
-            w, info = warnings[0] if warnings else (None, 0)
-            text, kind = _BAD_WARNINGS[w] if w is not None else ("a divergence warning", None)
-            if kind is None:  # a warning that names no element: the fastest link at the last good frame
-                what = f"joint '{L.joints[fastest]}' (MuJoCo: {text}; the fastest link)"
-                speed = abs(vel[fastest])
-            else:
-                joint, part = L.element(kind, info)
-                name = "the line rotation" if joint == "line_rotation" else f"joint '{joint}'"
-                what = f"{name} (MuJoCo: {text}{f' of its {part}' if part else ''})"
-                speed = abs(rec_v[k, i, L.line_v] if joint == "line_rotation" else vel[L.joints.index(joint)])
-            speed = f"; it was at {speed:.3g} rad/s at t = {t[k]:.3f} s"
-        else:  # the state after the step is the diverged one
-            q, v, a = rec_q[k + 1, i], rec_v[k + 1, i], rec_act[k + 1, i]
-            link, vel, cur = L.link(q), L.link_velocity(v), a[L.current]
-            lo, hi = self.lo[i] + ANGLE_MARGIN_RAD, self.hi[i] - ANGLE_MARGIN_RAD
-            finite = np.isfinite(link) & np.isfinite(vel) & np.isfinite(cur)
-            if not finite.all():
-                jj = int(np.flatnonzero(~finite)[0])
-                what = f"joint '{L.joints[jj]}' (its angle, velocity or current is not finite)"
-            else:
-                excess = np.maximum(link - hi, lo - link)
-                over = np.abs(cur) / self.stall[i]
-                if (excess > ANGLE_MARGIN_RAD).any():
-                    jj = int(np.argmax(excess))
-                    what = (f"joint '{L.joints[jj]}' (at {link[jj]:.4g} rad, {excess[jj]:.3g} rad outside the range "
-                            f"[{lo[jj]:.3g}, {hi[jj]:.3g}] rad its command spans)")
-                elif (over > CURRENT_FACTOR).any():
-                    jj = int(np.argmax(over))
-                    what = f"joint '{L.joints[jj]}' (its armature current {cur[jj]:.4g} A is {over[jj]:.3g} x its stall current V_max/R)"
-                else:
-                    jj = 0
-                    what = "the line rotation (its state is not finite)"
-            speed = f"; it was at {abs(vel[jj]):.3g} rad/s" if np.isfinite(vel[jj]) else ""
-        return SimulationError(
-            f"simulation {i} went unstable between t = {t[k]:.3f} s and {t[k + 1]:.3f} s: {what}{speed}; no charge is reported"
-        )
-
-
-@contextlib.contextmanager
-def _quiet_warnings():
-    """MuJoCo's own warning lines off the console for a rollout (its warnings are counted and reported here)."""
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(lambda message: None)
-    try:
-        yield
-    finally:
-        mujoco.set_mju_user_warning(previous)
-
-
 def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[Command], options: list[Options],
              unstable: str = "raise") -> _Raw:
     """Run the frames of a batch. ``unstable="flag"``: a simulation that goes unstable is marked in
     ``unstable`` (its signals are garbage) instead of stopping all. MuJoCo's warning lines are kept off
     the console (the rollout reports them)."""
-    with _quiet_warnings():
+    with quiet_warnings():
         return _frames(backend, layout, params_list, commands, options, unstable)
 
 
 def _frames(backend, layout: Layout, params_list, commands, options, unstable: str) -> _Raw:
+    """The frame loop: record the state, read the sensors, run the controller, step the physics (module docstring)."""
     n, nj = len(params_list), len(layout.joints)
     T, nstep = steps_per_frame(params_list)
     _check_budget(commands, T, nstep, params_list[0]["simulation.timestep"])
     t, frames, pre, r, rf, holding = reference_frames(commands, params_list, T)
     _check_command_range(commands, r, t, pre, params_list, layout.joints)
     K = len(t)
-    pid = PID.from_params(params_list, layout.joints, any(o.integrator_off_at_setpoint for o in options))
-    if not all(o.integrator_off_at_setpoint == options[0].integrator_off_at_setpoint for o in options):
-        raise SimulationError("integrator_off_at_setpoint must be the same for every simulation of a batch")
-    kphi = np.array([[p[f"{j}.motor_constant"] for j in layout.joints] for p in params_list])
-    s = sensor_model(params_list, options, frames, nj)
-    dr, noisy, ideal = s.dr, s.noisy, s.ideal
-    delayed = frame_delays(params_list)
-    override = _overrides(options, K, nj)
+    ctl = FrameController(params_list, layout.joints, options, frames, K)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
     rec_q, rec_v = np.empty((K, n, nq)), np.empty((K, n, nv))
     rec_act = np.empty((K, n, backend.act.shape[1]))
-    rec_meas, rec_u, u_prev = np.empty((K, n, nj)), np.zeros((K, n, nj)), np.zeros((n, nj))
-    rows, faulty, any_delay = np.arange(n), bool(dr.drop.any()), bool(delayed.any())
+    rec_meas, rec_u = np.empty((K, n, nj)), np.zeros((K, n, nj))
     select = layout.link_matrix(nq)
-    qpos, qvel, act = backend.qpos, backend.qvel, backend.act
-    watch = _Watch(backend, layout, r, params_list)
-    flagged = np.zeros(n, bool)
-    checked = 0  # the recorded states of frames 1..checked have been checked
-
-    def bad_step(k: int, bad: np.ndarray, warned: bool) -> None:
-        """The step from frame k to k + 1 went bad in the simulations ``bad``."""
-        new = bad & ~flagged
-        if unstable != "flag" and new.any():
-            raise watch.error(int(np.flatnonzero(new)[0]), k, t, rec_q, rec_v, rec_act, warned)
-        flagged[new] = True
-
-    def check_states(upto: int) -> None:
-        """Check the recorded states of frames checked + 1 .. upto; the first bad one of each simulation counts."""
-        nonlocal checked
-        if upto <= checked:
-            return
-        sl = slice(checked + 1, upto + 1)
-        bad = watch.state_bad(rec_q[sl], rec_v[sl], rec_act[sl])  # (frames, n)
-        for f in np.flatnonzero(bad.any(axis=1)):
-            bad_step(checked + int(f), bad[f], warned=False)  # frame checked + 1 + f came from step checked + f
-        checked = upto
-
+    qpos, qvel, act, noisy, kphi = backend.qpos, backend.qvel, backend.act, ctl.noisy, ctl.kphi
+    watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
     for k in range(K):
         rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
         link = qpos @ select
         if k % STATE_CHECK_FRAMES == 0 or k == K - 1:
-            check_states(k)
+            watch.check_states(k)
         if noisy:
-            link = np.where(ideal[:, None], link, quantise(link + dr.angle_noise[k], *s.angle))
-            rec_meas[k] = link
+            link = rec_meas[k] = ctl.measure(k, link)
         if k == K - 1:
             break
-        u = u_new = pid(rf[k] - link, holding[k][:, None]) if pid.integrator_off_at_setpoint else pid(rf[k] - link)
-        if any_delay:
-            u = np.where(delayed, u_prev, u_new)
-            u_prev = u_new
-        if faulty and dr.drop[k].any():
-            u = u.copy()
-            hit = dr.drop[k]
-            u[rows[hit], dr.drop_joint[k][hit]] = dr.spike[k][hit]
-        if override is not None:
-            u = np.where(np.isnan(override[k]), u, override[k])
-        rec_u[k] = u
+        u = rec_u[k] = ctl.command(k, rf[k] - link, holding[k])
         backend.set_ctrl_product(u, kphi)
         backend.step(nstep)
-        if backend.bad():  # MuJoCo's divergence warnings, after every frame's steps (the states before them first)
-            warned = backend.bad_rows() & ~flagged
-            if warned.any():
-                check_states(k)
-                bad_step(k, warned, warned=True)
+        watch.after_step(k)
     rec_i = rec_act[:, :, layout.current]
-    if noisy:
-        rec_imeas = np.where(ideal[None, :, None], rec_i, quantise(rec_i + dr.current_noise, *s.current))
-    else:
+    if not noisy:
         rec_meas = rec_q @ select  # ideal sensors read the link angle itself
-        rec_imeas = rec_i.copy()
-    return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, rec_imeas, rec_u, dr.drop, flagged, rec_act)
+    return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, ctl.measure_currents(rec_i), rec_u, ctl.draws.drop,
+                watch.flagged, rec_act)
 
 
 def _held_last(u: np.ndarray) -> np.ndarray:
@@ -598,111 +245,6 @@ def _held_last(u: np.ndarray) -> np.ndarray:
     if len(u) > 1:
         u[-1] = u[-2]
     return u
-
-
-#: threads of the record's batched forward passes (:func:`frame_mean_torques`, :func:`mesh_torques`): each state is
-#: computed on its own, so the thread count changes the wall time only; two where the machine has two cores free
-POST_THREADS = min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-
-
-def _twin_batch(twin: Twin, variant, K: int, fields: tuple[str, ...]):
-    """The Twin's ``mujoco.batch.Batch`` of K copies of ``variant`` (:data:`POST_THREADS` threads) and its bound
-    ``fields``, kept by the Twin per thread and record length."""
-    def make():
-        b = mjbatch.Batch(twin.model(variant), nsim=K, nthread=POST_THREADS)
-        return (b, *(b.bind(f) for f in fields))
-    return twin.local_lru((("batch", variant, fields), K), make)
-
-
-def _build_dense_index(model) -> np.ndarray:
-    d = mujoco.MjData(model)
-    d.M[:] = np.arange(1, model.nM + 1, dtype=float)  # each sparse entry marked by its index + 1
-    dense = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, d, dense)
-    if (dense == 0).any():
-        raise SimulationError("the rigid model's mass matrix is not dense (expected a serial chain)")
-    return dense.astype(int) - 1
-
-
-def _dense_index(twin: Twin) -> np.ndarray:
-    """(nv, nv) indices into ``M`` (MuJoCo's sparse inertia, ``nM`` entries) of the rigid gravity-compensated
-    model's dense mass matrix's entries (kept by the Twin)."""
-    return twin.part("dense_index", lambda: _build_dense_index(twin.gravcomp))
-
-
-def _static_batch(twin: Twin, K: int):
-    """The rigid gravity-compensated model's batch for :func:`frame_mean_torques`."""
-    return _twin_batch(twin, GRAVCOMP, K, ("qpos", "qvel", "M", "qfrc_bias", "qfrc_gravcomp", "xanchor", "site_xpos"))
-
-
-def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_friction) -> tuple:
-    """The torque through each gear mesh averaged over the frames, its gravity part and the part positions.
-
-    ``tau`` (K, 4) N m is the link side's rigid-body load along the simulated motion (``mj_inverse`` of the rigid
-    model on the simulated line rotation and link angles, velocities and accelerations, the latter the mean over
-    the two frames either side, np.gradient of the recorded velocities) plus the output bearing's Coulomb
-    friction (``link_friction``) against the link's motion. By the link side's equation of motion this is the
-    mesh torque of :func:`mesh_torques` averaged over the frames: a flank impact of a few milliseconds counts as
-    its impulse over the frame instead of as the instantaneous contact force a 15 ms sample happens to catch
-    (which made neighbouring interval times 0.1 s apart differ by a torque ratio of 0.55 against 4.3 on
-    trajectory 1). It is what the ID model's torque is on the commanded path (Section 2.2.1), so the two
-    models' torque limits are checked on the same quantity. Returns ``(tau, tau_static, parts)``;
-    ``tau_static`` is the gravity torque at the simulated pose, ``parts`` (K, 6, 3) the joint anchors and the
-    detached gripper's centre.
-    """
-    m = twin.gravcomp
-    K = len(link)
-    qpos = np.column_stack([theta0, link])
-    qvel = np.gradient(qpos, T, axis=0) if K > 1 else np.zeros_like(qpos)
-    qacc = np.gradient(qvel, T, axis=0) if K > 1 else np.zeros_like(qpos)
-    b, bq, bv, bM, bias, grav, bx, bs = _static_batch(twin, K)
-    bq[:], bv[:] = qpos, qvel
-    b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)  # the mass matrix and C(q, v) q' + gravity, per frame at once
-    M = bM[:, _dense_index(twin)]  # (K, nv, nv)
-    full = np.einsum("kij,kj->ki", M, qacc) + bias  # M q'' + c + g: the inverse dynamics without the gravity compensation
-    tau = np.array(full[:, 1:])
-    tau_static = np.array(grav[:, 1:])
-    parts = np.zeros((K, 6, 3))
-    parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
-    parts[:, 5] = bs[:, m.site(twin.config.ee_site).id]
-    tau += np.asarray(link_friction) * np.sign(np.where(np.abs(qvel[:, 1:]) > 1e-3, qvel[:, 1:], 0.0))
-    return tau, tau_static, parts
-
-
-def _mesh_batch(twin: Twin, K: int):
-    """The full model's batch with the fields :func:`mesh_torques` reads and writes."""
-    return _twin_batch(twin, FULL, K, ("qpos", "qvel", "act", "ctrl", "sensordata", "qfrc_passive", "qfrc_actuator", "qacc"))
-
-
-def mesh_torques(twin: Twin, layout: Layout, qpos, qvel, act, ctrl) -> np.ndarray:
-    """The torque transmitted at each joint's gear mesh, (K, 4) N m, at K states of the full model.
-
-    (A rigid gear, ``backlash = 0``, has no backlash hinge: there the mesh passes the motor hinge's actuator and
-    passive forces less what the rotor's inertia takes.) In the two-hinge backlash pattern the backlash hinge is the gear mesh: what it passes from the motor
-    side (rotor, motor friction, gear train) to the link is the contact force of the flank the teeth
-    touch (the limit constraint of ``NAME_backlash``, sensor ``NAME_flank``) plus the gap's damping
-    (``backlash_damping``, ``qfrc_passive`` of that hinge). Its equation of motion says the same: the
-    link's rigid-body load torque equals this mesh torque plus the output bearing's friction
-    (``link_friction``, the tendon's frictionloss). It leaves out what the motor's electromagnetic torque
-    k_phi r i spends before the gears: the rotor's inertia and the motor-side viscous, Coulomb and static
-    friction (Table A.1: 0.04 N m static, 0.0171 N m Coulomb at the motor, about 19.5 and 8.3 N m through
-    488:1). Sign: the torque on the link, as the ID model's joint torque.
-
-    One forward pass per state in a batch (no stepping): each state is loaded with the controls the rollout
-    applied from it, because the dcmotor's force at a state depends on its input.
-    """
-    b, bq, bv, ba, bc, bs, bp, bu, bacc = _mesh_batch(twin, len(qpos))
-    bq[:], bv[:], ba[:], bc[:] = qpos, qvel, act, ctrl
-    b.forward()
-    out = np.empty((len(qpos), len(layout.joints)))
-    gap = qpos[:, layout.back_q]
-    side = np.where(gap < 0.0, 1.0, -1.0)  # the lower flank pushes the link forward, the upper one back
-    out[:, layout.gap_joints] = side * bs[:, layout.flank] + bp[:, layout.back_v]
-    rigid = np.flatnonzero(~layout.gap)  # backlash = 0, a rigid gear: the motor side less the rotor's inertia
-    if rigid.size:
-        v = layout.motor_v[rigid]
-        out[:, rigid] = bu[:, v] + bp[:, v] - layout.armature[rigid] * bacc[:, v]
-    return out
 
 
 def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
@@ -819,11 +361,6 @@ def initial_state(command, params: Twin | Params | None = None) -> tuple[mujoco.
     return twins[0].full, layout, states[0]
 
 
-def layout_of(twin: Twin) -> Layout:
-    """The :class:`Layout` of a Twin's full model (its addresses, read once per Twin)."""
-    return twin.part("layout", lambda: Layout(twin.full, twin.gripper))
-
-
 def _twins(params_list, gripper: str) -> list[Twin]:
     """One Twin per entry (a Twin as it is; equal parameter sets of one call share one new Twin)."""
     made: dict = {}
@@ -894,7 +431,7 @@ def simulate(command: Command | TrajectoryRecord, params: Twin | Params | None =
     t0 = time.perf_counter()
     c = as_command(command)
     commands, twins, layout, states = _prepare([c], [as_twin(params, c.gripper)], [options])
-    backend = _SingleBackend(twins[0], states[0])
+    backend = SingleBackend(twins[0], states[0])
     raw = _rollout(backend, layout, [twins[0].params], commands, [options])
     return _records(raw, layout, twins, commands, [options], t0)[0]
 
@@ -931,7 +468,7 @@ def simulate_batch(
                 out[i] = rec
         return out
     commands, twins, layout, states = _prepare(commands, params_list, options_list)
-    backend = _BatchBackend(twins[0].full, [tw.full for tw in twins], states, nthread or os.cpu_count() or 1)
+    backend = BatchBackend(twins[0].full, [tw.full for tw in twins], states, nthread or os.cpu_count() or 1)
     raw = _rollout(backend, layout, [tw.params for tw in twins], commands, options_list, unstable=unstable)
     return _records(raw, layout, twins, commands, options_list, t0, unstable)
 
@@ -952,9 +489,9 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
         return out
     commands, twins, layout, states = _prepare(commands, params_list, options_list)
     if len(commands) == 1:
-        backend = _SingleBackend(twins[0], states[0])
+        backend = SingleBackend(twins[0], states[0])
     else:
-        backend = _BatchBackend(twins[0].full, [tw.full for tw in twins], states, nthread or os.cpu_count() or 1)
+        backend = BatchBackend(twins[0].full, [tw.full for tw in twins], states, nthread or os.cpu_count() or 1)
     raw = _rollout(backend, layout, [tw.params for tw in twins], commands, options_list, unstable="flag")  # flagged; no console noise
     out = []
     for i in range(len(commands)):
