@@ -1,0 +1,99 @@
+"""The ID model over arrays (plir_twin.sim.batch_dynamics) against IDModel's mj_inverse, sample by sample."""
+
+import numpy as np
+import pytest
+
+from plir_twin.params import Params
+from plir_twin.plan.avoid import avoid
+from plir_twin.resources import scenario_path
+from plir_twin.scenario import load
+from plir_twin.sim.batch_dynamics import BatchID, charges
+from plir_twin.sim.dynamics import LIMITS, IDModel, charge
+from plir_twin.sim.solver import solve
+
+RTOL, ATOL = 1e-9, 1e-12  # relative, and N m / rad / m where a value is round-off about zero (a torque at rest)
+KEYS = ("theta0", "tau_static", "tau_dynamic", "parts")
+
+
+def _close(a, b):
+    np.testing.assert_allclose(a, b, rtol=RTOL, atol=ATOL)
+
+
+def _random_states(idm, n, seed):
+    rng = np.random.default_rng(seed)
+    lo, hi = idm.kin.lower, idm.kin.upper
+    return rng.uniform(lo, hi, (n, 4)), rng.normal(0.0, 2.0, (n, 4)), rng.normal(0.0, 20.0, (n, 4))
+
+
+@pytest.mark.parametrize("gripper", ["front", "rear"])
+@pytest.mark.parametrize("armature", [False, True])
+def test_inverse_matches_mj_inverse_on_random_configurations(gripper, armature):
+    idm = IDModel(Params(), gripper, include_armature=armature)
+    q, qd, qdd = _random_states(idm, 500, seed=hash((gripper, armature)) % 1000)
+    ref, got = idm.inverse(q, qd, qdd), BatchID(idm).inverse(q, qd, qdd)
+    for k in KEYS:
+        assert got[k].shape == ref[k].shape
+        _close(got[k], ref[k])
+    # the torques are not trivially equal: velocities and accelerations move them by newton metres
+    assert np.abs(ref["tau_dynamic"]).max() > 1.0 and np.abs(ref["tau_static"]).max() > 5.0
+    if armature:
+        plain = IDModel(Params(), gripper).inverse(q, qd, qdd)
+        assert np.abs(plain["tau_dynamic"] - ref["tau_dynamic"]).max() > 1.0  # the armature term is there and matched
+
+
+@pytest.mark.parametrize("name", ["clamp.toml", "clamp_auto.toml", "jumper.toml", "tro_trajectory_1.toml", "ito_trajectory_1.toml"])
+def test_evaluate_matches_the_id_model_on_the_bundled_scenarios(name):
+    sc = load(scenario_path(name))
+    if sc.avoidance.mode == "automatic":  # the demo's two passes, front then rear, as the planner makes them
+        for m in avoid(sc):
+            _evaluate_matches(m.gripper, m.record.command.trajectory)
+    else:
+        _evaluate_matches(sc.gripper, solve(sc).command.trajectory)
+
+
+def _evaluate_matches(gripper, spline):
+    idm = IDModel(Params(), gripper)
+    ref, got = idm.evaluate(spline), BatchID(idm).evaluate([spline, spline])
+    for g in got:
+        for k in KEYS + ("battery_current", "speed_limit", "time_s", "theta_dddot"):
+            _close(g[k], ref[k])
+        for k in LIMITS:
+            assert g["ratio"][k] == pytest.approx(ref["ratio"][k], rel=RTOL)
+            assert g["factor"][k] == pytest.approx(ref["factor"][k], rel=RTOL)
+        assert g["charge_C"] == pytest.approx(ref["charge_C"], rel=RTOL)
+        assert g["charge_penalised_C"] == pytest.approx(ref["charge_penalised_C"], rel=RTOL)
+
+
+def test_a_generation_of_different_candidates_is_each_candidate_alone():
+    sc = load(scenario_path("clamp.toml"))
+    idm = IDModel(Params(), sc.gripper)
+    base = solve(sc).command.trajectory
+    from plir_twin.trajectory.spline import scale_time
+
+    splines = [scale_time(base, lam) for lam in (0.6, 0.9, 1.0, 1.3, 2.0)]  # 2.0 breaks the limits: J^P penalised
+    got = BatchID(idm).evaluate(splines)
+    assert len({len(g["time_s"]) for g in got}) == 5
+    for s, g in zip(splines, got):
+        ref = idm.evaluate(s)
+        _close(g["tau_dynamic"], ref["tau_dynamic"])
+        assert g["charge_penalised_C"] == pytest.approx(ref["charge_penalised_C"], rel=RTOL)
+    assert got[-1]["charge_penalised_C"] > got[-1]["charge_C"] + 1.0
+
+
+def test_a_joint_past_its_range_is_left_to_mj_inverse():
+    """mj_inverse adds a limit's constraint force past the range: such a candidate is the IDModel's own result."""
+    idm = IDModel()
+    b = BatchID(idm)
+    q = np.tile(idm.kin.home, (3, 1))
+    q[1, 0] = idm.kin.upper[0] + 0.2
+    assert b.limits_inactive(q.T).tolist() == [True, False, True]
+
+
+def test_charges_of_stacked_candidates_are_eq_2_33_of_each():
+    rng = np.random.default_rng(3)
+    ts = [np.append(np.arange(n) * 0.015, (n - 1) * 0.015 + 0.007) for n in (5, 9, 2)]
+    cur = [0.75 + rng.uniform(0, 3, len(t)) for t in ts]
+    starts = np.concatenate([[0], np.cumsum([len(t) for t in ts])])
+    got = charges(np.concatenate(ts), np.concatenate(cur), 0.75, starts)
+    want = [charge(t, i, 0.75) for t, i in zip(ts, cur)]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
