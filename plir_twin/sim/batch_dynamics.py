@@ -47,11 +47,16 @@ def _rot(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     return R[:, 0] * v[0] + R[:, 1] * v[1] + R[:, 2] * v[2]
 
 
+def _rot_t(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """R^T v of (3, 3, N) rotations and (3, N) vectors: (3, N)."""
+    return R[0] * v[0] + R[1] * v[1] + R[2] * v[2]
+
+
 def _matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A B of (3, 3, N) and (3, 3[, N]) stacks."""
+    """A B of (3, 3, N) and (3, 3[, N]) stacks, summed in a fixed order (a sample's numbers do not depend on N)."""
     if B.ndim == 2:
         B = B[:, :, None]
-    return np.einsum("ijn,jkn->ikn", A, np.broadcast_to(B, (3, 3, A.shape[2])))
+    return A[:, 0, None] * B[0] + A[:, 1, None] * B[1] + A[:, 2, None] * B[2]
 
 
 def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -163,7 +168,8 @@ class BatchID:
 
     def _newton_euler(self, f: dict, qvel: np.ndarray, qacc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(nv, N) ``qfrc_inverse`` (gravity compensated: M qacc + C qvel, plus armature and damping) and
-        ``qfrc_gravcomp``: velocities and accelerations outward from the root, forces and moments inward."""
+        ``qfrc_gravcomp``: velocities and accelerations outward from the root, forces and moments inward (Section 2.2.1's ID model; the
+        moments about each joint's anchor, projected on its axis)."""
         m = self.model
         nb, n = self.nbody, qvel.shape[1]
         w, dw, acc = [np.zeros((3, n))] * nb, [np.zeros((3, n))] * nb, [np.zeros((3, n))] * nb  # at each body's anchor
@@ -186,8 +192,8 @@ class BatchID:
             inertia = m.body_inertia[b][:, None]
             mass = m.body_mass[b]
             fb = mass * (acc[b] + _cross(dw[b], c) + _cross(w[b], _cross(w[b], c)))
-            Iw = _rot(R, inertia * np.einsum("jin,jn->in", R, w[b]))
-            Idw = _rot(R, inertia * np.einsum("jin,jn->in", R, dw[b]))
+            Iw = _rot(R, inertia * _rot_t(R, w[b]))
+            Idw = _rot(R, inertia * _rot_t(R, dw[b]))
             force[b] += fb
             moment[b] += Idw + _cross(w[b], Iw) + _cross(c, fb)
             g = (-mass * m.body_gravcomp[b]) * self.gravity[:, None]

@@ -228,6 +228,7 @@ class IDModel:
         if self._jnt != [0, 1, 2, 3, 4]:
             raise RuntimeError("the ID model expects the line rotation and theta1..theta4 as joints 0..4")
         self._site = m.site(self.config.ee_site).id
+        self._batch = None  # the vectorised pass of evaluate_many, made on first use
 
     def inverse(self, q, qd, qdd) -> dict:
         """Torques and part positions along sampled joint trajectories (samples, 4).
@@ -275,6 +276,15 @@ class IDModel:
         parts[:, 5] = site_pos[:, self._site]
         tau_dyn, tau_sta = np.ascontiguousarray(frc_inv[:, 1:]), np.ascontiguousarray(frc_grav[:, 1:])
         return {"theta0": theta0, "tau_static": tau_sta, "tau_dynamic": tau_dyn, "parts": parts}
+
+    def evaluate_many(self, splines) -> list[dict]:
+        """:meth:`evaluate` of every spline in one vectorised call (:class:`plir_twin.sim.batch_dynamics.BatchID`: the
+        same numbers to round-off, 1e-9 relative)."""
+        if self._batch is None:
+            from plir_twin.sim.batch_dynamics import BatchID
+
+            self._batch = BatchID(self)
+        return self._batch.evaluate(splines)
 
     def evaluate(self, spline) -> dict:
         """Sample a spline (its knot span is the trajectory) and run the ID model and the limit checks."""

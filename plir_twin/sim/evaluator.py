@@ -20,6 +20,8 @@ from __future__ import annotations
 import time
 from typing import Protocol, Sequence, runtime_checkable
 
+from scipy.interpolate import BSpline
+
 from plir_twin.exceptions import ScenarioError
 from plir_twin.params import Params
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
@@ -62,7 +64,23 @@ class IDModelEvaluator:
         return id_record(c, ev, self.params, wall_s=time.perf_counter() - t0)
 
     def evaluate_batch(self, commands: Sequence[Command]) -> list[TrajectoryRecord]:
-        return [self.evaluate(c) for c in commands]
+        """Every B-spline command of a gripper in one vectorised ID-model call (:meth:`IDModel.evaluate_many`; the same
+        numbers as :meth:`evaluate` to round-off), joint paths one at a time; each record's ``wall_s`` its share."""
+        cs = [as_command(c) for c in commands]
+        out: list = [None] * len(cs)
+        groups: dict[str, list[int]] = {}
+        for i, c in enumerate(cs):
+            if isinstance(c.trajectory, BSpline):
+                groups.setdefault(c.gripper, []).append(i)
+            else:
+                out[i] = self.evaluate(c)
+        for gripper, idx in groups.items():
+            t0 = time.perf_counter()
+            evs = id_model(self.params, gripper).evaluate_many([cs[i].trajectory for i in idx])
+            share = (time.perf_counter() - t0) / len(idx)
+            for i, ev in zip(idx, evs):
+                out[i] = id_record(cs[i], ev, self.params, wall_s=share)
+        return out
 
     def __repr__(self) -> str:
         return f"IDModelEvaluator({len(self.params.changed())} parameters changed)"
