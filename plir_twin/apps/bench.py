@@ -6,7 +6,9 @@
 (b) ``batch_speedup``: 64 rollouts one after another / the same 64 in one ``mujoco.batch.Batch``.
 (c) ``id_speedup``: one closed-loop rollout / one ID-model evaluation of the same trajectory
     (the dissertation's figure of merit: about 100 between its ID and Simulink models).
-(d) ``id_overhead``: one ID-model evaluation / bare ``mj_inverse`` over the same samples.
+(d) ``id_overhead``: one ID-model evaluation / bare ``mj_inverse`` over the same samples; beside it the per-candidate time
+    of the vectorised ID model (:class:`plir_twin.sim.batch_dynamics.BatchID`, a generation of :data:`VECTOR_CANDIDATES`
+    copies of the same spline in one call) and its ratio to one ``IDModel.evaluate``, measured in the same run.
 Planning: the median plan time of Lazy Theta* and A* round Section 6.1's clamp on the 1 cm graph.
 (e) ``spacetime``: ``plir optimise experiments/scenarios/clamp.toml --method spacetime --model id`` as the command line
     runs it (guarded ITO, then spacetime from its result; default settings and workers), one run: its wall times and
@@ -39,6 +41,9 @@ from plir_twin.trajectory.spline import evaluate as eval_spline
 
 CLAMP_WAYPOINTS = [(0.0, 0.0, 0.15), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (0.0, 0.0, 0.6)]  # Section 6.1
 CLAMP_INTERVALS = [0.7, 0.6, 0.5]  # Section 6.1.1's optimised interval times
+
+
+VECTOR_CANDIDATES = 40  # a generation of the clamp's spacetime after two IPOP restarts (population 10 x 4)
 
 
 def _best(fn, repeats: int) -> float:
@@ -140,6 +145,10 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
             mujoco.mj_inverse(m, d)
 
     t_inv = _best(bare_inverse, repeats * 3)
+    from plir_twin.sim.batch_dynamics import BatchID
+
+    vec = BatchID(idm)
+    t_vec = _best(lambda: vec.evaluate([spline] * VECTOR_CANDIDATES), repeats * 3) / VECTOR_CANDIDATES
 
     from plir_twin.plan.graph import Workspace, astar, lazy_theta_star
 
@@ -166,6 +175,9 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
         "id_samples": len(t),
         "id_speedup": t_roll / t_id,
         "id_overhead": t_id / t_inv,
+        "id_vectorised_per_candidate_s": t_vec,
+        "id_vectorised_candidates": VECTOR_CANDIDATES,
+        "id_vectorised_speedup": t_id / t_vec,
         "rollouts_per_s_batch": batch_size / t_batch,
         "plan_graph_s": t_graph,
         "plan_lazy_theta_star_median_s": float(np.median([r.plan_s for r in lt_runs])),
@@ -186,7 +198,8 @@ def format_report(r: dict) -> str:
             f"{r['batch_64_s']:.2f} s on {r['nthread']} threads; {r['rollouts_per_s_batch']:.0f} rollouts/s)",
             f"  (c) id_speedup       {r['id_speedup']:.1f}  (rollout / ID evaluation {r['id_evaluation_s'] * 1e3:.2f} ms)",
             f"  (d) id_overhead      {r['id_overhead']:.3f}  (ID evaluation / bare mj_inverse {r['bare_inverse_s'] * 1e3:.2f} ms "
-            f"over {r['id_samples']} samples)",
+            f"over {r['id_samples']} samples); vectorised {r['id_vectorised_per_candidate_s'] * 1e3:.3f} ms per candidate "
+            f"({r['id_vectorised_candidates']} in one call), {r['id_vectorised_speedup']:.1f}x the candidates per second",
             f"  planning (clamp, 1 cm graph): Lazy Theta* median {r['plan_lazy_theta_star_median_s'] * 1e3:.0f} ms, "
             f"{r['plan_lazy_theta_star_expansions']} expansions; "
             f"A* median {r['plan_astar_median_s'] * 1e3:.0f} ms, {r['plan_astar_expansions']} expansions; graph {r['plan_graph_s'] * 1e3:.0f} ms",
