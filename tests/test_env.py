@@ -87,16 +87,16 @@ def test_pid_agent_reproduces_simulate_bit_for_bit():
     assert abs(J - record.charge_C) <= 1e-12
     assert abs(env.task.charge_C() - record.charge_C) <= 1e-12
     # the default reward: minus the step's charge minus the tracking term; the steps' charges sum to the run's
-    assert -rewards.sum() > record.extra["charge_run_C"]
+    assert -rewards.sum() > record.closed_loop.charge_run_C
     env2 = twin_env.load(command, tracking_weight=0.0)
     _, charge_only = episode(env2, twin_env.pid_agent)
-    assert abs(-charge_only.sum() - record.extra["charge_run_C"]) < 1e-9
+    assert abs(-charge_only.sum() - record.closed_loop.charge_run_C) < 1e-9
 
 
 def test_pid_agent_reproduces_simulate_with_lab_sensors_and_faults():
     command = clamp_command()
     record = simulate(command, options=Options(seed=3, ideal_sensors=False, faults=0.01))
-    assert record.extra["dropped_packets"] > 0  # the fault path is exercised
+    assert record.closed_loop.dropped_packets > 0  # the fault path is exercised
     env = twin_env.load(command, sensors="lab", seed=3, faults=0.01, privileged=True)
     obs, _ = episode(env, twin_env.pid_agent)
     _assert_reproduces(record, obs, env)

@@ -180,8 +180,8 @@ def test_the_prediction_with_the_lab_sensor_model_carries_the_stand_ins_charge()
     ideal = simulate(command, p)
     sensed = labstandin.sensed_prediction(command, p)
     actual = labstandin.window_charge(labstandin.run(command, base=p), ideal.trajectory_window_s, p["battery.component_current"])
-    assert sensed.trajectory_window_s == ideal.trajectory_window_s and not sensed.extra["ideal_sensors"]
-    assert sensed.extra["dropped_packets"] == 0
+    assert sensed.trajectory_window_s == ideal.trajectory_window_s and not sensed.closed_loop.ideal_sensors
+    assert sensed.closed_loop.dropped_packets == 0
     assert actual / ideal.charge_C > 1.25
     assert abs(actual / sensed.charge_C - 1.0) < 0.10
     assert labstandin.sensed_prediction(command, p).charge_C == sensed.charge_C  # seeded

@@ -326,8 +326,8 @@ def test_limits_checked_on_the_command_take_the_id_models_penalties_and_keep_the
     # limit"), which its own check penalises; the command itself is within the ID model's limits
     assert own.limit_ratio["speed"] > 1.0 and own.charge_penalised_C > own.charge_C
     assert max(ref.limit_ratio.values()) < 1.0 and cmd.charge_penalised_C == cmd.charge_C
-    assert cmd.extra["simulated_limit_ratio"] == own.limit_ratio and cmd.extra["limits"] == "command"
-    assert own.extra["limits"] == "simulated"
+    assert cmd.closed_loop.simulated_limit_ratio == own.limit_ratio and cmd.closed_loop.limits == "command"
+    assert own.closed_loop.limits == "simulated"
 
 
 def test_limits_on_the_command_need_a_spline_command_and_a_known_check():

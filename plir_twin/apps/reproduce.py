@@ -208,7 +208,7 @@ def run(name: str, out: Path, params=None, actual: str | Path | None = None, log
         "charge_simulated_C": sim.charge_C,
         "charge_actual_C": r.actual_charge_C(p),
         "simulated_path_violates_box": _violates_box(scenario, sim),
-        "tracking_rmse_rad": sim.extra["tracking_rmse_rad"],
+        "tracking_rmse_rad": sim.closed_loop.tracking_rmse_rad,
         "evaluations": r.opt.evaluations,
         "iterations": r.opt.iterations,
         "clearance": r.clearance,

@@ -38,4 +38,4 @@ def run_episode(env, agent) -> dict:
         total += float(ts.reward)
         steps += 1
     record = env.task.episode_record(env.physics)
-    return {"return": total, "steps": steps, "charge_C": record.charge_C, "charge_run_C": record.extra["charge_run_C"], "record": record}
+    return {"return": total, "steps": steps, "charge_C": record.charge_C, "charge_run_C": record.closed_loop.charge_run_C, "record": record}

@@ -81,7 +81,7 @@ from plir_twin.sim.closed_loop import Options, initial_state, reference_frames, 
 from plir_twin.sim.controller import FrameController
 from plir_twin.sim.dynamics import Limits, charge
 from plir_twin.sim.layout import Layout
-from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.record import ClosedLoopInfo, TrajectoryRecord
 from plir_twin.trajectory.command import Command, as_command
 
 ACTIONS = ("setpoint", "voltage")
@@ -391,8 +391,12 @@ class Manoeuvre(control.Task):
             trajectory_window_s=(ta, tb),
             signals={"theta_cmd": h["commanded_angles"], "theta_meas": h["angles"], "current_meas": h["currents"],
                      "current_signed": h["armature_currents"], "qpos": q, "qvel": h["qvel"]},
-            extra={"source": "plir_twin.env", "action": self.action, "sensors": self.sensors, "seed": self.episode_seed,
-                   "faults": self.faults, "charge_run_C": charge(h["time_s"], h["battery_current"], self.component_current_A)},
+            closed_loop=ClosedLoopInfo(
+                charge_run_C=charge(h["time_s"], h["battery_current"], self.component_current_A), seed=self.episode_seed,
+                faults=self.faults, dropped_packets=int(self._controller.draws.drop[: max(len(q) - 1, 0), 0].sum()),
+                pre_hold_s=ta, post_hold_s=float(h["time_s"][-1] - tb), ideal_sensors=self.sensors == "ideal",
+                integrator_off_at_setpoint=self.integrator_off_at_setpoint),
+            extra={"source": "plir_twin.env", "action": self.action, "sensors": self.sensors},
         )
 
 

@@ -131,7 +131,7 @@ def _outcome(i: int, seed: int, values: dict, rec: TrajectoryRecord | None, chec
     return Outcome(
         i, seed, values, charge_C=float(rec.charge_C), charge_penalised_C=float(rec.charge_penalised_C),
         limit_ratio={k: float(v) for k, v in rec.limit_ratio.items()}, collision=hit,
-        clearance_m=clear if clearance else None, tracking_rmse_rad=dict(rec.extra["tracking_rmse_rad"]),
+        clearance_m=clear if clearance else None, tracking_rmse_rad=dict(rec.closed_loop.tracking_rmse_rad),
         final_error_m=float(np.linalg.norm(rec.ee_path[-1] - target)), time_s=np.asarray(rec.time_s),
         current=np.asarray(rec.current), ee_path=np.asarray(rec.ee_path), joints=tuple(rec.joints),
     )

@@ -56,7 +56,7 @@ from plir_twin.sim.control import prefilter
 from plir_twin.sim.controller import FrameController, SensorModel, frame_delays, sensor_model  # noqa: F401  (re-exported)
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.layout import Layout, layout_of
-from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.record import ClosedLoopInfo, TrajectoryRecord
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_mean_torques, mesh_torques
 from plir_twin.sim.watch import ANGLE_MARGIN_RAD, STATE_CHECK_FRAMES, Watch, quiet_warnings
@@ -272,29 +272,49 @@ def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Tw
     return mesh_torques(twin, layout, raw.q[:K, i], raw.v[:K, i], raw.act[:K, i], ctrl), tau_motor
 
 
+def _checked_charges(i: int, t, battery, I_C: float, window) -> tuple[float, float]:
+    """J over the trajectory window (eq. 2.33) and over the whole run, refused when not finite or absurd."""
+    J = charge(t, battery, I_C, window)
+    J_run = charge(t, battery, I_C)
+    if not (np.isfinite([J, J_run]).all() and max(J, J_run) <= MAX_CHARGE_C):
+        raise SimulationError(f"simulation {i}: the charge (J = {J:.3g} C, whole run {J_run:.3g} C) is not finite or beyond "
+                              f"{MAX_CHARGE_C:.0e} C: the rollout is not physical; no charge is reported")
+    return J, J_run
+
+
+def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, theta0, window, J_run: float,
+                      sim_ratios: dict) -> ClosedLoopInfo:
+    K = int(raw.frames[i])
+    t = raw.t[:K]
+    ta, tb = window
+    track = (t >= ta - 1e-12)
+    win = track & (t <= tb + 1e-12)
+    rmse = np.sqrt(np.mean((raw.r[:K, i][track] - link[track]) ** 2, axis=0))
+    return ClosedLoopInfo(
+        tracking_rmse_rad=dict(zip(layout.joints, rmse.tolist())), charge_run_C=J_run, seed=option.seed, faults=option.faults,
+        dropped_packets=int(raw.drops[: K - 1, i].sum()), pre_hold_s=ta, post_hold_s=float(t[-1] - tb),
+        ideal_sensors=option.ideal_sensors, integrator_off_at_setpoint=option.integrator_off_at_setpoint,
+        line_rotation_peak_rad=float(np.abs(theta0[win] - theta0[0]).max()), limits=option.limits,
+        simulated_limit_ratio=sim_ratios,
+    )
+
+
 def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Options) -> TrajectoryRecord:
     """The record of simulation ``i``.
 
-    Its torque (``tau_static + tau_dynamic``, the one the torque limit is checked on) is the torque
-    transmitted at the gear mesh averaged over the frames (:func:`frame_mean_torques`): Section 2.3.4.1's limits
-    are the actuator gearboxes' ratings (the old gearboxes failed under load), and what a gearbox endures is
-    the torque through its gear train to the output, not the motor's electromagnetic torque k_phi r i, which
-    also pays for the motor's own inertia and friction before the gears (Table A.1: 0.04 N m static friction
-    at the motor is about 19.5 N m through 488:1) and carries every current spike. The frame mean, not the
-    instantaneous contact force at the frame instants (``signals["tau_mesh"]``), because a flank impact lasts
-    a few milliseconds and a 15 ms sample catches it or not at random. ``tau_static`` is the gravity torque
-    at the simulated pose and ``tau_dynamic = tau - tau_static``; k_phi r i stays in ``signals["tau_motor"]``
-    (what a lab log of currents can show, the lab stand-in's "actual" torque). The speed limit (eq. 2.21)
-    is checked on the commanded joint speed with the armature current signed along the commanded motion; the
-    battery-current limit uses the current magnitudes (eq. 2.31).
+    Its torque (``tau_static + tau_dynamic``, the one the torque limit is checked on) is the torque transmitted at the
+    gear mesh averaged over the frames (:func:`plir_twin.sim.torques.frame_mean_torques`): Section 2.3.4.1's limits
+    are the actuator gearboxes' ratings, and what a gearbox endures is the torque through its gear train, not the
+    motor's electromagnetic torque k_phi r i, which also pays for the motor's own inertia and friction before the gears
+    and carries every current spike (k_phi r i stays in ``signals["tau_motor"]``, the instantaneous mesh torque in
+    ``signals["tau_mesh"]``). The speed limit (eq. 2.21) is checked on the commanded joint speed with the armature
+    current signed along the commanded motion; the battery-current limit uses the current magnitudes (eq. 2.31).
     """
     params = twin.params
     K = int(raw.frames[i])
     t = raw.t[:K]
     q, v = raw.q[:K, i], raw.v[:K, i]
-    link = layout.link(q)
-    vel = layout.link_velocity(v)
-    theta0 = q[:, layout.line_q]
+    link, vel, theta0 = layout.link(q), layout.link_velocity(v), q[:, layout.line_q]
     T = params["simulation.control_period"]
     acc = np.gradient(vel, T, axis=0)
     limits = Limits.from_params(params, layout.joints)
@@ -310,18 +330,12 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     w_cmd = np.gradient(raw.r[:K, i], T, axis=0)  # the commanded joint speed, the one eq. 2.21 checks (Section 2.3.4.2)
     along = i_arm * np.where(w_cmd < 0.0, -1.0, 1.0)  # + drives the commanded motion, - brakes it
     lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win])
-    J = charge(t, battery, limits.component_current_A, (ta, tb))
-    J_run = charge(t, battery, limits.component_current_A)
-    if not (np.isfinite([J, J_run]).all() and max(J, J_run) <= MAX_CHARGE_C):
-        raise SimulationError(f"simulation {i}: the charge (J = {J:.3g} C, whole run {J_run:.3g} C) is not finite or beyond "
-                              f"{MAX_CHARGE_C:.0e} C: the rollout is not physical; no charge is reported")
+    J, J_run = _checked_charges(i, t, battery, limits.component_current_A, (ta, tb))
     sim_ratios = dict(lim["ratio"])
     if option.limits == "command":  # Section 5.1.2.5: the ID solution's scaling factors are ITO's penalties
         lim = id_model(twin).evaluate(command.trajectory)
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
-    track = (t >= ta - 1e-12)
-    rmse = np.sqrt(np.mean((raw.r[:K, i][track] - link[track]) ** 2, axis=0))
     return TrajectoryRecord(
         command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
         theta_dddot=np.gradient(acc, T, axis=0), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
@@ -329,20 +343,7 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
         charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
         binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),
         signals=_signals(i, K, raw, layout) | {"tau_mesh": tau_mesh, "tau_motor": tau_motor},
-        extra={
-            "tracking_rmse_rad": dict(zip(layout.joints, rmse.tolist())),
-            "charge_run_C": J_run,
-            "seed": option.seed,
-            "faults": option.faults,
-            "dropped_packets": int(raw.drops[: K - 1, i].sum()),
-            "pre_hold_s": ta,
-            "post_hold_s": float(t[-1] - tb),
-            "ideal_sensors": option.ideal_sensors,
-            "integrator_off_at_setpoint": option.integrator_off_at_setpoint,
-            "line_rotation_peak_rad": float(np.abs(theta0[win] - theta0[0]).max()),
-            "limits": option.limits,
-            "simulated_limit_ratio": sim_ratios,  # the closed loop's own check, whichever gives the penalties
-        },
+        closed_loop=_closed_loop_info(i, raw, layout, option, link, theta0, (ta, tb), J_run, sim_ratios),
     )
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,27 @@ ARRAYS = (
     "time_s", "theta", "theta_dot", "theta_ddot", "theta_dddot",
     "theta0", "tau_static", "tau_dynamic", "current", "battery_current", "speed_limit", "parts",
 )
+
+
+@dataclass(frozen=True)
+class ClosedLoopInfo:
+    """What a closed-loop rollout adds to its record (typed; ``summary()`` spreads it into the JSON)."""
+
+    tracking_rmse_rad: dict = field(default_factory=dict)  # per joint, from the trajectory's start to the run's end
+    charge_run_C: float = float("nan")  # the whole run's charge, holds included
+    seed: int = 0  # the sensor-noise and packet-drop seed
+    faults: float = 0.0  # the probability of a dropped packet per frame
+    dropped_packets: int = 0
+    pre_hold_s: float = 0.0
+    post_hold_s: float = 0.0
+    ideal_sensors: bool = True
+    integrator_off_at_setpoint: bool = False
+    line_rotation_peak_rad: float = 0.0  # the largest swing about the line in the trajectory window
+    limits: str = "simulated"  # which check gave limit_ratio and the penalties (Options.limits)
+    simulated_limit_ratio: dict = field(default_factory=dict)  # the closed loop's own check, whichever gave the penalties
+
+    def as_dict(self) -> dict:
+        return asdict(self)
 
 
 @dataclass
@@ -66,7 +87,8 @@ class TrajectoryRecord:
     wall_s: float = 0.0
     trajectory_window_s: tuple[float, float] | None = None
     signals: dict = field(default_factory=dict)  # further arrays (N, ...) a model knows: name -> array
-    extra: dict = field(default_factory=dict)
+    closed_loop: ClosedLoopInfo | None = None  # a closed-loop rollout's own facts (None for the ID model and logs)
+    extra: dict = field(default_factory=dict)  # annotations of later stages (a robust evaluator's "robust", an episode's source)
 
     # ------------------------------------------------------------------ the command's facts
     gripper = property(lambda self: self.command.gripper)
@@ -135,6 +157,7 @@ class TrajectoryRecord:
             "params_changed": self.params_changed,
             "trajectory_window_s": list(self.trajectory_window_s) if self.trajectory_window_s else None,
             "wall_s": self.wall_s,
+            **(self.closed_loop.as_dict() if self.closed_loop is not None else {}),
             **self.extra,
         }
 
@@ -143,6 +166,7 @@ class TrajectoryRecord:
         """Lossless NPZ: every array as float64, the command (its spline included) and the other fields as JSON."""
         skip = set(ARRAYS) | {"signals", "command"}
         meta = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
+        meta["closed_loop"] = self.closed_loop.as_dict() if self.closed_loop is not None else None
         meta["signal_names"] = list(self.signals)
         arrays = {k: np.asarray(getattr(self, k), np.float64) for k in ARRAYS if getattr(self, k) is not None}
         arrays.update({f"signal__{k}": np.asarray(v, np.float64) for k, v in self.signals.items()})
@@ -160,6 +184,8 @@ class TrajectoryRecord:
             command = Command.from_arrays(z)
         if meta.get("trajectory_window_s") is not None:
             meta["trajectory_window_s"] = tuple(meta["trajectory_window_s"])
+        if meta.get("closed_loop") is not None:
+            meta["closed_loop"] = ClosedLoopInfo(**meta["closed_loop"])
         return cls(command=command, **meta, **arrays, signals=signals)
 
     def command_csv(self, step_s: float = 0.015) -> str:
