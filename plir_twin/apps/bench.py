@@ -32,10 +32,11 @@ import time
 import mujoco
 import numpy as np
 
+from plir_twin.model.twin import Twin
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.closed_loop import Options, initial_state, simulate, simulate_batch
-from plir_twin.sim.dynamics import IDModel, sample_times
+from plir_twin.sim.dynamics import id_model, sample_times
 from plir_twin.sim.solver import solve
 from plir_twin.trajectory.spline import evaluate as eval_spline
 
@@ -103,10 +104,12 @@ def spacetime_online(params: Params | None = None) -> dict:
 
 def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> dict:
     params = Params()
-    command = solve(from_waypoints(CLAMP_WAYPOINTS, interval_times=CLAMP_INTERVALS), params)
+    scenario = from_waypoints(CLAMP_WAYPOINTS, interval_times=CLAMP_INTERVALS)
+    twin = Twin(params, scenario.gripper)  # prebuilt: the rollouts below time the loop, not the compilation
+    command = solve(scenario, twin)
     options = Options()
-    record = simulate(command, params, options)  # warm-up, and the controls to replay
-    model, layout, state = initial_state(command, params)
+    record = simulate(command, twin, options)  # warm-up, and the controls to replay
+    model, layout, state = initial_state(command, twin)
     ctrl = record.signals["current_cmd"] * np.array([params[f"{j}.motor_constant"] for j in layout.joints])
     nstep = int(round(params["simulation.control_period"] / params["simulation.timestep"]))
     frames = len(record.time_s)
@@ -119,16 +122,16 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
             c[layout.ctrl] = ctrl[k]
             mujoco.mj_step(model, d, nstep=nstep)
 
-    t_roll = _best(lambda: simulate(command, params, options), 3 * repeats)
+    t_roll = _best(lambda: simulate(command, twin, options), 3 * repeats)
     t_bare = _best(bare_replay, 3 * repeats)
 
     cmds = [command] * batch_size
     opts = [Options(seed=s) for s in range(batch_size)]
     nthread = nthread or os.cpu_count() or 1
-    t_seq = _best(lambda: [simulate(c, params, o) for c, o in zip(cmds, opts)], max(1, repeats - 2))
-    t_batch = _best(lambda: simulate_batch(cmds, params, opts, nthread=nthread), max(1, repeats - 2))
+    t_seq = _best(lambda: [simulate(c, twin, o) for c, o in zip(cmds, opts)], max(1, repeats - 2))
+    t_batch = _best(lambda: simulate_batch(cmds, twin, opts, nthread=nthread), max(1, repeats - 2))
 
-    idm = IDModel(params, command.gripper)
+    idm = id_model(twin)
     spline = command.command.trajectory
     t_id = _best(lambda: idm.evaluate(spline), repeats * 3)
     t = sample_times(command.duration_s, idm.step_s)

@@ -56,7 +56,7 @@ from plir_twin.sim.control import prefilter
 from plir_twin.sim.controller import FrameController, SensorModel, frame_delays, sensor_model  # noqa: F401  (re-exported)
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.layout import Layout, layout_of
-from plir_twin.sim.record import ClosedLoopInfo, TrajectoryRecord
+from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_mean_torques, mesh_torques
 from plir_twin.sim.watch import ANGLE_MARGIN_RAD, STATE_CHECK_FRAMES, Watch, quiet_warnings
@@ -264,12 +264,14 @@ def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
     }
 
 
-def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Twin) -> tuple[np.ndarray, np.ndarray]:
-    """The gear mesh torque (:func:`mesh_torques`) and the motor's electromagnetic torque k_phi r i at the frames."""
+def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Twin):
+    """The gear mesh torque (:func:`mesh_torques`, as a function computing it on first read) and the motor's
+    electromagnetic torque k_phi r i at the frames."""
     tau_motor = raw.i[:K, i] * limits.motor_constant * limits.gear
     ctrl = np.zeros((K, twin.full.nu))
     ctrl[:, layout.ctrl] = _held_last(raw.u[:K, i]) * limits.motor_constant  # what the rollout applied from each frame
-    return mesh_torques(twin, layout, raw.q[:K, i], raw.v[:K, i], raw.act[:K, i], ctrl), tau_motor
+    q, v, act = raw.q[:K, i].copy(), raw.v[:K, i].copy(), raw.act[:K, i].copy()  # this rollout's states only
+    return (lambda: mesh_torques(twin, layout, q, v, act, ctrl)), tau_motor
 
 
 def _checked_charges(i: int, t, battery, I_C: float, window) -> tuple[float, float]:
@@ -342,7 +344,7 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
         current=current, battery_current=battery, speed_limit=limits.speed_limit(i_arm * np.where(vel < 0.0, -1.0, 1.0)), parts=parts,
         charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
         binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),
-        signals=_signals(i, K, raw, layout) | {"tau_mesh": tau_mesh, "tau_motor": tau_motor},
+        signals=Signals(_signals(i, K, raw, layout) | {"tau_mesh": Lazy(tau_mesh), "tau_motor": tau_motor}),
         closed_loop=_closed_loop_info(i, raw, layout, option, link, theta0, (ta, tb), J_run, sim_ratios),
     )
 

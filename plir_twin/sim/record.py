@@ -27,6 +27,42 @@ ARRAYS = (
 )
 
 
+class Lazy:
+    """A signal computed on first read (:class:`Signals`)."""
+
+    def __init__(self, compute):
+        self.compute = compute
+
+
+class Signals(dict):
+    """A record's further arrays by name; an entry may be a :class:`Lazy`, computed on first read (the closed loop's
+    instantaneous gear-mesh torque: a forward pass per frame that optimisers never read). Reading, iterating and
+    saving see every entry as an array."""
+
+    def __getitem__(self, key):
+        value = super().__getitem__(key)
+        if isinstance(value, Lazy):
+            value = value.compute()
+            super().__setitem__(key, value)
+        return value
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def items(self):
+        return [(k, self[k]) for k in self]
+
+    def values(self):
+        return [self[k] for k in self]
+
+    def copy(self) -> dict:
+        return dict(self.items())
+
+    def __or__(self, other):
+        return Signals({**dict(super().items()), **other})
+
+
+
 @dataclass(frozen=True)
 class ClosedLoopInfo:
     """What a closed-loop rollout adds to its record (typed; ``summary()`` spreads it into the JSON)."""
