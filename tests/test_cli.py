@@ -270,9 +270,10 @@ def test_render_rejects_a_zero_frame_rate_and_an_empty_record(plir, tmp_path):
 def test_a_design_error_exits_2_with_one_line(monkeypatch, capsys):
     """A DesignError raised by the library (an unknown joint) reaches the user as one line."""
     from plir_twin.apps import cli
+    from plir_twin.apps.cli import ik as cli_ik
     from plir_twin.identify.design import actuator_model
 
-    monkeypatch.setattr(cli, "cmd_ik", lambda args: actuator_model(joint="elbow"))
+    monkeypatch.setattr(cli_ik, "cmd_ik", lambda args: actuator_model(joint="elbow"))
     assert cli.main(["ik", "0", "0", "0.4"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err == "plir: error: unknown joint 'elbow' (one of gripper, rear_arm, core, front_arm)\n"
@@ -288,12 +289,13 @@ def _error_classes():
 def test_every_plir_error_exits_2_with_one_line(monkeypatch, capsys, cls):
     """Bad input exits 2; a result that is not acceptable (UnacceptableResult) exits 3, also with one line."""
     from plir_twin.apps import cli
+    from plir_twin.apps.cli import ik as cli_ik
     from plir_twin.exceptions import UnacceptableResult
 
     def boom(args):
         raise cls(f"{cls.__name__} at a place")
 
-    monkeypatch.setattr(cli, "cmd_ik", boom)
+    monkeypatch.setattr(cli_ik, "cmd_ik", boom)
     unacceptable = issubclass(cls, UnacceptableResult)
     assert cli.main(["ik", "0", "0", "0.4"]) == (3 if unacceptable else 2)
     assert capsys.readouterr() == ("", f"plir: {'' if unacceptable else 'error: '}{cls.__name__} at a place\n")
@@ -301,11 +303,12 @@ def test_every_plir_error_exits_2_with_one_line(monkeypatch, capsys, cls):
 
 def test_an_unnamed_oserror_exits_2_with_one_line_naming_the_file(monkeypatch, capsys):
     from plir_twin.apps import cli
+    from plir_twin.apps.cli import ik as cli_ik
 
     def boom(args):
         raise PermissionError(13, "Permission denied", "/read-only/out.json")
 
-    monkeypatch.setattr(cli, "cmd_ik", boom)
+    monkeypatch.setattr(cli_ik, "cmd_ik", boom)
     assert cli.main(["ik", "0", "0", "0.4"]) == 2
     assert capsys.readouterr() == ("", "plir: error: /read-only/out.json: Permission denied\n")
 
@@ -386,18 +389,20 @@ def test_a_closed_pipe_mid_output_ends_quietly(tmp_path):
 
 def test_a_broken_pipe_that_is_not_stdout_is_an_error(monkeypatch, capsys):
     from plir_twin.apps import cli
+    from plir_twin.apps.cli import ik as cli_ik
 
     def boom(args):
         raise BrokenPipeError(32, "Broken pipe")
 
-    monkeypatch.setattr(cli, "cmd_ik", boom)
-    monkeypatch.setattr(cli, "_stdout_closed", lambda: False)
+    monkeypatch.setattr(cli_ik, "cmd_ik", boom)
+    monkeypatch.setattr(cli.parser, "_stdout_closed", lambda: False)
     assert cli.main(["ik", "0", "0", "0.4"]) == 2
     assert capsys.readouterr().err == "plir: error: Broken pipe\n"
 
 
 def test_non_finite_numbers_never_reach_json_output(monkeypatch, capsys, tmp_path):
     from plir_twin.apps import cli
+    from plir_twin.apps.cli import ik as cli_ik
     from plir_twin.exceptions import OutputError
     from plir_twin.io import dumps_finite, non_finite, write_json_atomic
 
@@ -413,7 +418,7 @@ def test_non_finite_numbers_never_reach_json_output(monkeypatch, capsys, tmp_pat
         def summary(self):
             return {"charge_C": float("inf")}
 
-    monkeypatch.setattr(cli, "cmd_ik", lambda args: cli._emit(args, Rec().summary(), Rec(), lambda: []))
+    monkeypatch.setattr(cli_ik, "cmd_ik", lambda args: cli.common.emit(args, Rec().summary(), Rec(), lambda: []))
     assert cli.main(["ik", "0", "0", "0.4", "--json"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err == "plir: error: cannot write standard output: 'charge_C' is inf (JSON holds finite numbers only)\n"

@@ -1,0 +1,79 @@
+"""``plir ensemble``: N perturbed closed-loop twins of one command and their statistics."""
+
+from __future__ import annotations
+
+import argparse
+
+from plir_twin.apps.cli.common import bar, dumps, load_record, params_of, with_avoidance
+from plir_twin.apps.cli.options import at_least_one, limits_parser
+from plir_twin.exceptions import UsageError
+
+
+def _ensemble_input(args, p):
+    """The command an ensemble plays (a scenario's, solved as plir simulate does, or a record's) and the obstacles
+    and clearance it is checked against (the scenario's; a record's from --scenario)."""
+    from plir_twin.scenario import load as load_scenario
+
+    if args.input.endswith(".npz"):
+
+        record = load_record(args.input)
+        scenario = load_scenario(args.scenario) if args.scenario else None
+        boxes = scenario.obstacles if scenario else ()
+        return record.command, boxes, scenario.avoidance.clearance if scenario else 0.0, record.name or args.input
+    if args.scenario:
+        raise UsageError("--scenario goes with a RECORD.npz (a scenario file brings its own obstacles)")
+    from plir_twin.sim.solver import solve
+
+    scenario = with_avoidance(load_scenario(args.input), p)
+    return solve(scenario, p).command, scenario.obstacles, scenario.avoidance.clearance, scenario.name or args.input
+
+
+def cmd_ensemble(args) -> int:
+    from plir_twin.optimise.distribution import read
+    from plir_twin.optimise.ensemble import check_samples, run, write_outputs
+
+    check_samples(args.samples)
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    at_least_one(workers=args.workers)
+    p = params_of(args)
+    dist = read(args.dist)
+    command, boxes, clearance, name = _ensemble_input(args, p)
+    result = run(command, dist, args.samples, args.seed, p, boxes, clearance, workers=args.workers, progress=bar(quiet=args.json), name=name)
+    summary = result.summary()
+    if args.out:
+        summary["files"] = [str(f) for f in write_outputs(result, args.out, boxes)]
+    if args.json:
+        print(dumps(summary, indent=2))
+        return 0
+    c, lim = summary["charge_C"], summary["p_limit"]
+    fmt = lambda v, f="{:.3f}": "n/a" if v is None else f.format(v)  # noqa: E731
+    print(f"{name}: {summary['samples']} perturbed twins from {args.dist} (seed {args.seed}; sensors {dist.sensors}, faults "
+          f"{dist.faults:g}); {summary['unstable']} unstable; {summary['wall_s']:.1f} s on {summary['workers']} worker(s)")
+    print(f"  charge J: mean {fmt(c['mean'])} C, 5/50/95% {fmt(c['p5'])} / {fmt(c['p50'])} / {fmt(c['p95'])} C")
+    print(f"  P(limit broken): torque {fmt(lim['torque'], '{:.3f}')}, speed {fmt(lim['speed'])}, current {fmt(lim['current'])}; "
+          f"P(collision) {fmt(summary['p_collision'])}, P(clearance below {fmt(summary['clearance_required_m'])} m) "
+          f"{fmt(summary['p_clearance_below'])}; clearance 5/50% {fmt(summary['clearance_m']['p5'], '{:.4f}')} / "
+          f"{fmt(summary['clearance_m']['p50'], '{:.4f}')} m")
+    for s in summary["sensitivity"][:5]:
+        print(f"  sensitivity {s['parameter']}: rank correlation with J {fmt(s['charge'], '{:+.2f}')}, with clearance "
+              f"{fmt(s['clearance'], '{:+.2f}')}")
+    for path in summary.get("files", []):
+        print(f"  wrote {path}")
+    print("  (simulated twins, not hardware)")
+    return 0
+
+
+def add_ensemble_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir ensemble`` subcommand."""
+    ens = sub.add_parser("ensemble", help="N perturbed closed-loop twins of one command: charge, limit, collision and clearance statistics",
+                         parents=[common, limits_parser(True)])
+    ens.add_argument("input", metavar="SCENARIO|RECORD", help="scenario file (TOML) or record.npz from plir solve/simulate/optimise --out")
+    ens.add_argument("--dist", required=True, metavar="FILE", help="parameter distribution (TOML; identified.toml is accepted)")
+    ens.add_argument("--samples", type=int, required=True, metavar="N", help="number of perturbed twins (>= 2)")
+    ens.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0; the same seed draws the same samples)")
+    ens.add_argument("--scenario", metavar="FILE", help="for a RECORD: the scenario whose obstacles and clearance it is checked against")
+    ens.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
+    ens.add_argument("--json", action="store_true", help="machine-readable output")
+    ens.add_argument("--out", metavar="DIR", help="write ensemble.json, samples.csv and the figures here")
+    ens.set_defaults(func=cmd_ensemble)

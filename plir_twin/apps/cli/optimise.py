@@ -1,0 +1,126 @@
+"""``plir optimise``: TRO and ITO with Nelder-Mead (Chapter 4), spacetime with CMA-ES, and ``--robust N``."""
+
+from __future__ import annotations
+
+import argparse
+
+from plir_twin.apps.cli.common import bar, emit, params_of, unsuccessful, with_avoidance
+from plir_twin.apps.cli.options import add_limits_option, check_limits_option, count, limits_parser, nonnegative_int, positive, probability
+from plir_twin.exceptions import UsageError
+
+
+def _robust_model(args, scenario):
+    """``plir optimise --robust N``: ITO or spacetime over N fixed samples of --dist (plir_twin.optimise.ensemble.RobustEvaluator)."""
+    if args.robust is None:
+        if args.dist is not None or args.robust_quantile is not None:
+            raise UsageError("--dist and --robust-quantile go with --robust N")
+        if args.limits != "simulated":
+            from plir_twin.sim.closed_loop import Options
+            from plir_twin.sim.evaluator import ClosedLoopEvaluator
+
+            return ClosedLoopEvaluator(params_of(args), Options(limits=args.limits))
+        return args.model
+    if args.method not in ("ito", "spacetime") or args.model != "full":
+        raise UsageError("--robust needs --method ito or spacetime with --model full (J^P over perturbed closed-loop twins)")
+    if args.dist is None:
+        raise UsageError("--robust needs --dist FILE (the parameter distribution)")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    from plir_twin.optimise.distribution import read
+    from plir_twin.optimise.ensemble import RobustEvaluator
+
+    return RobustEvaluator(read(args.dist), args.robust, args.seed, params_of(args), scenario.obstacles, scenario.avoidance.clearance,
+                           args.robust_quantile)
+
+
+def _spacetime(args, scenario):
+    """``--method spacetime``: the result (from guarded ITO's result unless ``--start scenario``) and its text lines."""
+    from plir_twin.optimise import spacetime
+
+    kw = {"seed": args.seed, "population": args.population, "max_generations": args.generations, "box_m": args.box,
+          "workers": args.workers, "restarts": args.restarts, "progress": bar(quiet=args.json)}
+    model = _robust_model(args, scenario)  # the closed loop over --robust N perturbed twins, or args.model
+    if args.start == "ito":
+        return spacetime.after_ito(scenario, model, params_of(args), **kw)[1]
+    return spacetime.optimise(scenario, model, params_of(args), **kw)
+
+
+def _spacetime_lines(o: dict, waypoints) -> list[str]:
+    ito = f"; ITO's {o['ito']['charge_C']:.3f} C ({'successful' if o['ito']['success'] else 'unsuccessful'})" if o["ito"] else ""
+    return [f"  waypoints {'; '.join('(' + ', '.join(f'{v:.3f}' for v in w) + ')' for w in waypoints)} m "
+            f"(moved {', '.join(f'{d * 1000:.0f}' for d in o['waypoint_displacements_m'])} mm){ito}",
+            f"  {o['generations']} generations of {o['population']} (CMA-ES, seed {o['seed']}), {o['evaluations']} evaluations"]
+
+
+def _limits_lines(summary: dict) -> list[str]:
+    """With ``--limits command``: the command's check gave the penalties; say what the simulation itself showed."""
+    if summary.get("limits") != "command":
+        return []
+    ratios = lambda d: ", ".join(f"{k} {v:.2f}" for k, v in d.items())  # noqa: E731
+    return [f"  limits checked on the command (ID model): {ratios(summary['limit_ratio'])}; "
+            f"the simulated rollout's own: {ratios(summary['simulated_limit_ratio'])}"]
+
+
+def _robust_lines(r: dict | None) -> list[str]:
+    if not r:
+        return []
+    return [f"  robust: {r['statistic']} J^P over {r['samples']} perturbed twins (seed {r['seed']}) {r['charge_penalised_C']:.3f} C "
+            f"+ clearance penalty {r['clearance_penalty_C']:.3f} C; {r['violating_samples']} violating, {r['unstable_samples']} unstable"]
+
+
+def cmd_optimise(args) -> int:
+    from plir_twin.optimise.intervals import optimise
+    from plir_twin.scenario import load as load_scenario
+
+    check_limits_option(args)
+    scenario = with_avoidance(load_scenario(args.scenario), params_of(args))
+    if args.method == "spacetime":
+        result = _spacetime(args, scenario)
+    else:
+        result = optimise(scenario, args.method, _robust_model(args, scenario), params_of(args), progress=bar(quiet=args.json))
+    summary = result.summary()
+    o = summary["optimiser"]
+    c = summary["clearance"]
+    emit(args, summary, result.record, lambda: [
+        f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == 'id' else 'closed-loop'} model",
+        *(_spacetime_lines(o, summary["waypoints"]) if args.method == "spacetime" else []),
+        f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
+        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); equal intervals "
+        f"{o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
+        *_robust_lines(summary.get("robust")),
+        *_limits_lines(summary),
+        f"  {o['evaluations']} cost evaluations, {o['iterations']} {'generations' if args.method == 'spacetime' else 'Nelder-Mead iterations'}"
+        f", {o['wall_s']:.2f} s",
+        *(f"  clearance, {path} path: " + ("no obstacle" if v["distance_m"] is None else
+          f"{v['distance_m'] * 1000:.1f} mm ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s)") for path, v in c.items()),
+        f"  {'successful' if o['success'] else 'unsuccessful: ' + o['reason']}",
+    ])
+    return unsuccessful(summary)
+
+
+def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
+    """The ``plir optimise`` subcommand."""
+    opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common, limits_parser(True)])
+    opt.add_argument("scenario", help="scenario file (TOML)")
+    opt.add_argument("--method", choices=("tro", "ito", "spacetime"), default="ito",
+                     help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")
+    opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    add_limits_option(opt)
+    st = opt.add_argument_group("spacetime (plir_twin.optimise.spacetime)")
+    opt.add_argument("--seed", type=nonnegative_int, default=0, help="seed of spacetime's CMA-ES draws and of the --robust samples (default 0)")
+    st.add_argument("--population", type=count, help="CMA-ES population, >= 4 (default 4 + 3 ln d)")
+    st.add_argument("--generations", type=count, default=120, help="most generations, restarts included (default 120)")
+    st.add_argument("--restarts", type=nonnegative_int, default=2, metavar="N",
+                    help="CMA-ES restarts from the best point, the population doubled each time (IPOP; default 2, 0: none)")
+    st.add_argument("--box", type=positive, default=0.1, metavar="M", help="+- box round each intermediate waypoint per axis (default 0.1 m)")
+    st.add_argument("--start", choices=("ito", "scenario"), default="ito",
+                    help="start from guarded ITO's result (default) or the scenario's waypoints and times")
+    st.add_argument("--workers", type=count, metavar="N", help="processes computing a generation's points on the ID model "
+                    "(default: the idle cores; the result is the same with any number)")
+    opt.add_argument("--json", action="store_true", help="machine-readable output")
+    opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here (also when unsuccessful)")
+    opt.add_argument("--robust", type=int, metavar="N", help="ITO or spacetime on the mean (or --robust-quantile) of J^P over N fixed perturbed twins "
+                     "drawn from --dist, the clearance required on every one (plir_twin.optimise.ensemble)")
+    opt.add_argument("--dist", metavar="FILE", help="parameter distribution (TOML, or identified.toml) for --robust")
+    opt.add_argument("--robust-quantile", type=probability, metavar="Q", help="optimise this quantile of J^P instead of the mean")
+    opt.set_defaults(func=cmd_optimise)
