@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from typing import Protocol, Sequence, runtime_checkable
 
+from plir_twin.choices import Model
 from plir_twin.exceptions import ScenarioError
 from plir_twin.params import Params
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
@@ -104,7 +105,9 @@ class ClosedLoopEvaluator:
         return f"ClosedLoopEvaluator({len(self.params.changed())} parameters changed, {self.options})"
 
 
-EVALUATORS = {"id": IDModelEvaluator, "full": ClosedLoopEvaluator}
+#: The evaluator registry, keyed by :class:`plir_twin.choices.Model` (a str Enum: ``EVALUATORS["id"]`` works too); the
+#: command line's ``--model`` choices are that registry's names (tests/test_cli_choices.py checks they agree).
+EVALUATORS = {Model.ID: IDModelEvaluator, Model.FULL: ClosedLoopEvaluator}
 
 
 def evaluator(model: str | Evaluator = "id", params: Params | None = None, options: Options | None = None,

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from plir_twin.apps.cli.common import dumps, params_of
+from plir_twin.choices import Model, values
 
 
 def cmd_avoid(args) -> int:
@@ -15,7 +16,7 @@ def cmd_avoid(args) -> int:
 
     scenario = load_scenario(args.scenario)
     p = params_of(args)
-    summary = run_cli_summary(scenario, p, evaluator("full", p) if args.model == "full" else None)
+    summary = run_cli_summary(scenario, p, evaluator(Model.FULL, p) if args.model == Model.FULL else None)
     status = _avoid_status(summary)
     if args.json:
         print(dumps(summary, indent=2))
@@ -52,6 +53,6 @@ def add_avoid_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir avoid`` subcommand."""
     av = sub.add_parser("avoid", help="obstacle avoidance: Lazy Theta* waypoints, FCL collision checks, re-planning", parents=[common])
     av.add_argument("scenario", help="scenario file with [avoidance] mode = manual or automatic and [[obstacle]] boxes")
-    av.add_argument("--model", choices=("id", "full"), default="id", help="check the commanded path (id) or also the simulated one (full)")
+    av.add_argument("--model", choices=values(Model), default=Model.ID.value, help="check the commanded path (id) or also the simulated one (full)")
     av.add_argument("--json", action="store_true", help="machine-readable output")
     av.set_defaults(func=cmd_avoid)

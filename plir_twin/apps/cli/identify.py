@@ -8,6 +8,7 @@ from pathlib import Path
 
 from plir_twin.apps.cli.common import bar, dumps
 from plir_twin.apps.cli.options import assignments, at_least_one, bound, finite, nonnegative
+from plir_twin.choices import Sensors, values
 from plir_twin.exceptions import UsageError
 
 #: plir_twin.identify.fit.SOLVERS (not imported here: the parser must not import numpy or MuJoCo)
@@ -103,7 +104,7 @@ def add_identify_parser(sub, common: argparse.ArgumentParser) -> None:
                      help=f"least_squares (scipy's trust-region reflective, soft-L1) or pattern (batched compass search); default {IDENTIFY_DEFAULT_SOLVER}")
     idf.add_argument("--start", action="append", metavar="NAME=VALUE", help="start value of a parameter (repeatable)")
     idf.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH", help="bounds of a parameter (repeatable; default start/10 .. 10 start)")
-    idf.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="sensor model in the simulated loop (default ideal)")
+    idf.add_argument("--sensors", choices=values(Sensors), default=Sensors.IDEAL.value, help="sensor model in the simulated loop (default ideal)")
     idf.add_argument("--cutoff", type=nonnegative, default=2.0, metavar="HZ", help="low-pass of the currents before comparison (0: none; default 2 Hz)")
     idf.add_argument("--integrator-off-at-setpoint", action="store_true", help="the logs were recorded with Section 6.1.1's integrator switch-off")
     idf.add_argument("--replay-spikes", type=nonnegative, metavar="A", default=None,

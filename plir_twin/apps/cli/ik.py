@@ -7,6 +7,7 @@ import math
 
 from plir_twin.apps.cli.common import dumps, params_of, round_list
 from plir_twin.apps.cli.options import finite
+from plir_twin.choices import Gripper, values
 
 
 def _ik_record(k, result) -> dict:
@@ -44,6 +45,6 @@ def add_ik_parser(sub, common: argparse.ArgumentParser) -> None:
     ik.add_argument("x", type=finite, help="target x (m, up)")
     ik.add_argument("y", type=finite, help="target y (m, lateral)")
     ik.add_argument("z", type=finite, help="target z (m, along the line)")
-    ik.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    ik.add_argument("--gripper", choices=values(Gripper), default=Gripper.FRONT.value, help="detached gripper (default front)")
     ik.add_argument("--json", action="store_true", help="machine-readable output")
     ik.set_defaults(func=cmd_ik)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from plir_twin.apps.cli.common import bar, dumps, params_of, warn
 from plir_twin.apps.cli.options import add_limits_option, at_least_one, check_limits_option
+from plir_twin.choices import Method, Model, Sensors, values
 from plir_twin.exceptions import UsageError
 
 #: plir_twin.optimise.sweep.MAX_POINTS (not imported here: the parser must not import numpy or MuJoCo)
@@ -21,7 +22,7 @@ def cmd_landscape(args) -> int:
     if args.scheduler is not None:
         check_scheduler(args.scheduler)
     check_limits_option(args)
-    if args.sensors != "ideal" and args.model != "full":
+    if args.sensors != Sensors.IDEAL and args.model != Model.FULL:
         raise UsageError("--sensors lab goes with --model full (the ID model has no sensors)")
     scenario = load_scenario(args.scenario)
     spec = spec_from(scenario, args.method, args.model, args.grid, params_of(args), args.limits, args.sensors)
@@ -38,7 +39,7 @@ def cmd_landscape(args) -> int:
         return 0
     g = result["global_min"]
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{result['workers']} local worker(s)"
-    print(f"{result['scenario']}: {args.method.upper()} landscape on the {'ID' if args.model == 'id' else 'closed-loop'} model, "
+    print(f"{result['scenario']}: {args.method.upper()} landscape on the {'ID' if args.model == Model.ID else 'closed-loop'} model, "
           f"{len(result['points'])} points ({result['computed']} computed, {result['reused']} from the checkpoint) on {where}")
     print(f"  global minimum: r = {', '.join(f'{v:.3f}' for v in g['r'])} s, J = {g['charge_C']:.3f} C (cost {g['cost_C']:.3f} C)")
     if result["rate_points_per_s"]:
@@ -54,10 +55,11 @@ def add_landscape_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir landscape`` subcommand."""
     land = sub.add_parser("landscape", help="enumerated cost landscape (Sections 4.1.1, 4.2.1), checkpointed, local or Dask", parents=[common])
     land.add_argument("scenario", help="scenario file (TOML)")
-    land.add_argument("--method", choices=("tro", "ito"), default="ito", help="TRO (J over r'_0) or ITO (J^P over r) (default ito)")
-    land.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    land.add_argument("--method", choices=values(Method, Method.interval()), default=Method.ITO.value,
+                      help="TRO (J over r'_0) or ITO (J^P over r) (default ito)")
+    land.add_argument("--model", choices=values(Model), default=Model.ID.value, help="ID model or closed-loop twin (default id)")
     add_limits_option(land)
-    land.add_argument("--sensors", choices=("ideal", "lab"), default="ideal",
+    land.add_argument("--sensors", choices=values(Sensors), default=Sensors.IDEAL.value,
                       help="the closed loop's sensors: ideal, or the lab's ADCs with noise (sensors.*, seed 0, no dropped packets; "
                            "the dissertation's Simulink model had sensor noise and quantisation, Section 5.3.2) (default ideal)")
     land.add_argument("--grid", metavar="START:STOP:STEP", help="seconds, stop included (default: the dissertation's grid)")

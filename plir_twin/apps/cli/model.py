@@ -6,6 +6,7 @@ import argparse
 
 from plir_twin.apps.cli.common import dumps, params_of, round_list
 from plir_twin.apps.cli.options import Parser
+from plir_twin.choices import Gripper, values
 
 
 def cmd_model_export(args) -> int:
@@ -126,12 +127,12 @@ def add_model_parser(sub, common: argparse.ArgumentParser) -> None:
     model = sub.add_parser("model", help="model information", parents=[common])
     msub = model.add_subparsers(dest="model_command", metavar="SUBCOMMAND", parser_class=Parser)
     info = msub.add_parser("info", help="joints, actuators, masses, limits, supply voltage", parents=[common])
-    info.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    info.add_argument("--gripper", choices=values(Gripper), default=Gripper.FRONT.value, help="detached gripper (default front)")
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(func=cmd_model_info)
     exp = msub.add_parser("export", help="self-contained robot and scene MJCF for any parameters (defaults, --params overlay, identified.toml)",
                           parents=[common])
-    exp.add_argument("--gripper", choices=("front", "rear"), default="front", help="detached gripper (default front)")
+    exp.add_argument("--gripper", choices=values(Gripper), default=Gripper.FRONT.value, help="detached gripper (default front)")
     exp.add_argument("--out", required=True, metavar="DIR", help="output folder (robot and scene XML, overlay.toml, README.md)")
     exp.add_argument("--json", action="store_true", help="machine-readable output")
     exp.set_defaults(func=cmd_model_export)

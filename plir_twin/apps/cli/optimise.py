@@ -6,6 +6,7 @@ import argparse
 
 from plir_twin.apps.cli.common import bar, emit, params_of, unsuccessful, with_avoidance
 from plir_twin.apps.cli.options import add_limits_option, check_limits_option, count, limits_parser, nonnegative_int, positive, probability
+from plir_twin.choices import Limits, Method, Model, values
 from plir_twin.exceptions import UsageError
 
 
@@ -14,13 +15,13 @@ def _robust_model(args, scenario):
     if args.robust is None:
         if args.dist is not None or args.robust_quantile is not None:
             raise UsageError("--dist and --robust-quantile go with --robust N")
-        if args.limits != "simulated":
+        if args.limits != Limits.SIMULATED:
             from plir_twin.sim.closed_loop import Options
             from plir_twin.sim.evaluator import ClosedLoopEvaluator
 
             return ClosedLoopEvaluator(params_of(args), Options(limits=args.limits))
         return args.model
-    if args.method not in ("ito", "spacetime") or args.model != "full":
+    if args.method not in (Method.ITO, Method.SPACETIME) or args.model != Model.FULL:
         raise UsageError("--robust needs --method ito or spacetime with --model full (J^P over perturbed closed-loop twins)")
     if args.dist is None:
         raise UsageError("--robust needs --dist FILE (the parameter distribution)")
@@ -40,7 +41,7 @@ def _spacetime(args, scenario):
     kw = {"seed": args.seed, "population": args.population, "max_generations": args.generations, "box_m": args.box,
           "workers": args.workers, "restarts": args.restarts, "progress": bar(quiet=args.json)}
     model = _robust_model(args, scenario)  # the closed loop over --robust N perturbed twins, or args.model
-    if args.start == "ito":
+    if args.start == Method.ITO:
         return spacetime.after_ito(scenario, model, params_of(args), **kw)[1]
     return spacetime.optimise(scenario, model, params_of(args), **kw)
 
@@ -54,7 +55,7 @@ def _spacetime_lines(o: dict, waypoints) -> list[str]:
 
 def _limits_lines(summary: dict) -> list[str]:
     """With ``--limits command``: the command's check gave the penalties; say what the simulation itself showed."""
-    if summary.get("limits") != "command":
+    if summary.get("limits") != Limits.COMMAND:
         return []
     ratios = lambda d: ", ".join(f"{k} {v:.2f}" for k, v in d.items())  # noqa: E731
     return [f"  limits checked on the command (ID model): {ratios(summary['limit_ratio'])}; "
@@ -74,7 +75,7 @@ def cmd_optimise(args) -> int:
 
     check_limits_option(args)
     scenario = with_avoidance(load_scenario(args.scenario), params_of(args))
-    if args.method == "spacetime":
+    if args.method == Method.SPACETIME:
         result = _spacetime(args, scenario)
     else:
         result = optimise(scenario, args.method, _robust_model(args, scenario), params_of(args), progress=bar(quiet=args.json))
@@ -82,8 +83,8 @@ def cmd_optimise(args) -> int:
     o = summary["optimiser"]
     c = summary["clearance"]
     emit(args, summary, result.record, lambda: [
-        f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == 'id' else 'closed-loop'} model",
-        *(_spacetime_lines(o, summary["waypoints"]) if args.method == "spacetime" else []),
+        f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == Model.ID else 'closed-loop'} model",
+        *(_spacetime_lines(o, summary["waypoints"]) if args.method == Method.SPACETIME else []),
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
         f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); equal intervals "
         f"{o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
@@ -102,9 +103,9 @@ def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir optimise`` subcommand."""
     opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common, limits_parser(True)])
     opt.add_argument("scenario", help="scenario file (TOML)")
-    opt.add_argument("--method", choices=("tro", "ito", "spacetime"), default="ito",
+    opt.add_argument("--method", choices=values(Method), default=Method.ITO.value,
                      help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")
-    opt.add_argument("--model", choices=("id", "full"), default="id", help="ID model or closed-loop twin (default id)")
+    opt.add_argument("--model", choices=values(Model), default=Model.ID.value, help="ID model or closed-loop twin (default id)")
     add_limits_option(opt)
     st = opt.add_argument_group("spacetime (plir_twin.optimise.spacetime)")
     opt.add_argument("--seed", type=nonnegative_int, default=0, help="seed of spacetime's CMA-ES draws and of the --robust samples (default 0)")
@@ -113,7 +114,7 @@ def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     st.add_argument("--restarts", type=nonnegative_int, default=2, metavar="N",
                     help="CMA-ES restarts from the best point, the population doubled each time (IPOP; default 2, 0: none)")
     st.add_argument("--box", type=positive, default=0.1, metavar="M", help="+- box round each intermediate waypoint per axis (default 0.1 m)")
-    st.add_argument("--start", choices=("ito", "scenario"), default="ito",
+    st.add_argument("--start", choices=(Method.ITO.value, "scenario"), default=Method.ITO.value,
                     help="start from guarded ITO's result (default) or the scenario's waypoints and times")
     st.add_argument("--workers", type=count, metavar="N", help="processes computing a generation's points on the ID model "
                     "(default: the idle cores; the result is the same with any number)")

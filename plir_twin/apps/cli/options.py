@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from plir_twin.choices import Limits, Model, values
 from plir_twin.exceptions import UsageError
 
 
@@ -124,11 +125,11 @@ LIMITS_HELP = ("which limit check gives the closed loop's limit ratios and J^P p
 
 
 def add_limits_option(parser) -> None:
-    parser.add_argument("--limits", choices=("simulated", "command"), default="simulated", help=LIMITS_HELP)
+    parser.add_argument("--limits", choices=values(Limits), default=Limits.SIMULATED.value, help=LIMITS_HELP)
 
 
 def check_limits_option(args) -> None:
-    if args.limits != "simulated" and args.model != "full":
+    if args.limits != Limits.SIMULATED and args.model != Model.FULL:
         raise UsageError("--limits command goes with --model full (the ID model checks the command anyway)")
-    if args.limits != "simulated" and getattr(args, "robust", None) is not None:
+    if args.limits != Limits.SIMULATED and getattr(args, "robust", None) is not None:
         raise UsageError("--limits command goes with the nominal twin: --robust judges every sample on its simulated limits")

@@ -6,6 +6,7 @@ import argparse
 
 from plir_twin.apps.cli.common import clearance_json, dumps, params_of, with_avoidance
 from plir_twin.apps.cli.options import add_limits_option, hold, limits_parser, probability
+from plir_twin.choices import Model, Sensors, values
 from plir_twin.exceptions import UsageError
 
 
@@ -23,7 +24,7 @@ def cmd_simulate(args) -> int:
     options = Options(
         seed=args.seed,
         faults=args.faults,
-        ideal_sensors=args.sensors == "ideal",
+        ideal_sensors=args.sensors == Sensors.IDEAL,
         integrator_off_at_setpoint=args.integrator_off_at_setpoint,
         pre_hold_s=args.pre_hold,
         post_hold_s=args.post_hold,
@@ -58,10 +59,10 @@ def add_simulate_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir simulate`` subcommand."""
     sim = sub.add_parser("simulate", help="closed-loop simulation of a scenario on the full twin", parents=[common, limits_parser(True)])
     sim.add_argument("scenario", help="scenario file (TOML)")
-    sim.add_argument("--model", choices=("full",), default="full", help="model (default full: the closed-loop twin)")
+    sim.add_argument("--model", choices=values(Model, [Model.FULL]), default=Model.FULL.value, help="model (default full: the closed-loop twin)")
     sim.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults (default 0)")
     sim.add_argument("--faults", type=probability, default=0.0, metavar="P", help="probability of a dropped command packet per frame")
-    sim.add_argument("--sensors", choices=("ideal", "lab"), default="ideal", help="ideal, or the lab's ADCs with noise (sensors.*; default ideal)")
+    sim.add_argument("--sensors", choices=values(Sensors), default=Sensors.IDEAL.value, help="ideal, or the lab's ADCs with noise (sensors.*; default ideal)")
     sim.add_argument("--integrator-off-at-setpoint", action="store_true", help="Section 6.1.1's improvement: stop integrating once the held set-point is met")
     add_limits_option(sim)
     sim.add_argument("--pre-hold", type=hold, metavar="S", help="seconds the initial angles are commanded first, 0..60 (default protocol.pre_hold)")

@@ -6,6 +6,7 @@ import argparse
 
 from plir_twin.apps.cli.common import clearance_json, emit, params_of, with_avoidance
 from plir_twin.apps.cli.options import limits_parser
+from plir_twin.choices import Model, values
 
 
 def cmd_solve(args) -> int:
@@ -29,7 +30,7 @@ def add_solve_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir solve`` subcommand."""
     solve = sub.add_parser("solve", help="solve a scenario: IK, B-spline, ID model, time scaling, charge", parents=[common, limits_parser(False)])
     solve.add_argument("scenario", help="scenario file (TOML)")
-    solve.add_argument("--model", choices=("id",), default="id", help="model (default id)")
+    solve.add_argument("--model", choices=values(Model, [Model.ID]), default=Model.ID.value, help="model (default id)")
     solve.add_argument("--json", action="store_true", help="machine-readable output")
     solve.add_argument("--out", metavar="DIR", help="write record.npz, summary.json and command.csv here")
     solve.set_defaults(func=cmd_solve)
