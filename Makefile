@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install models clean compare
+.PHONY: demo test install models docs-commands clean compare
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,10 @@ test: $(STAMP)
 
 models: $(STAMP)
 	$(BIN)/python -m plir_twin.model --write
+
+# docs/commands.md, the command reference, from the argparse parsers (tests/test_cli_docs.py fails when it is stale)
+docs-commands: $(STAMP)
+	$(BIN)/python -m plir_twin.apps.cli.docs
 
 # The Drake peer comparison (benchmarks/drake_compare.py, issue 16): its own venv, since drake 1.58's wheels need
 # Python >= 3.12. Never needed by demo or test. CASE=all adds the demo's planned front and rear manoeuvres.

@@ -100,15 +100,17 @@ def info_lines(info: dict) -> list[str]:
         f"PLIR twin, {info['gripper']} gripper detached ({info['attached_gripper']} attached); MuJoCo {info['mujoco_version']}",
         f"frame: {info['frame']}",
         f"total mass {info['total_mass_kg']:.3f} kg: " + ", ".join(f"{k} {v:.3f}" for k, v in masses.items()),
-        f"{'joint':<10} {'range [rad]':<16} {'gear':>5} {'k_phi':>6} {'R':>5} {'V_max':>5} {'w_max':>6} {'tau_lim':>7} {'break-away':>10}",
+        f"{'joint':<10} {'range [rad]':<16} {'gear':>5} {'k_phi [N m/A]':>13} {'R [ohm]':>7} {'V_max [V]':>9} {'w_max [rad/s]':>13} "
+        f"{'tau_lim [N m]':>13} {'break-away [N m]':>16}",
     ]
     for j, a in zip(info["joints"], info["actuators"]):
         lines.append(
-            f"{j['name']:<10} [{j['range_rad'][0]:+.2f}, {j['range_rad'][1]:+.2f}]   {a['gear']:>5.0f} {a['motor_constant_NmA']:>6.3f} "
-            f"{a['resistance_ohm']:>5.2f} {a['supply_voltage_V']:>5.1f} {a['no_load_speed_rad_s']:>6.3f} {a['torque_limit_Nm']:>7.1f} "
-            f"{a['breakaway_torque_joint_Nm']:>8.2f} Nm"
+            f"{j['name']:<10} [{j['range_rad'][0]:+.2f}, {j['range_rad'][1]:+.2f}]   {a['gear']:>5.0f} {a['motor_constant_NmA']:>13.3f} "
+            f"{a['resistance_ohm']:>7.2f} {a['supply_voltage_V']:>9.1f} {a['no_load_speed_rad_s']:>13.3f} {a['torque_limit_Nm']:>13.1f} "
+            f"{a['breakaway_torque_joint_Nm']:>16.2f}"
         )
-    lines.append("w_max: no-load speed V_max/(k_phi r) in rad/s; break-away: gear x static friction, joint side")
+    lines.append("gear: ratio r; k_phi: motor constant (Table A.1); R: armature resistance; V_max: supply voltage; w_max: no-load speed "
+                 "V_max/(k_phi r), joint side; tau_lim: gearbox torque limit (Section 2.3.4.1); break-away: gear x static friction, joint side")
     return lines
 
 

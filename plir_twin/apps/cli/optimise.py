@@ -101,7 +101,8 @@ def cmd_optimise(args) -> int:
 
 def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir optimise`` subcommand."""
-    opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4) on the ID or closed-loop model", parents=[common, limits_parser(True)])
+    opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4), or spacetime (waypoints and times with CMA-ES), "
+                         "on the ID or closed-loop model", parents=[common, limits_parser(True)])
     opt.add_argument("scenario", help="scenario file (TOML)")
     opt.add_argument("--method", choices=values(Method), default=Method.ITO.value,
                      help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")

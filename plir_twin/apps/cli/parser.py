@@ -12,6 +12,7 @@ import os
 import sys
 
 from plir_twin.apps.cli import avoid, ensemble, identify, ik, jobs, landscape, model, optimise, playback, simulate, solve
+from plir_twin.apps.cli.descriptions import DESCRIPTIONS
 from plir_twin.apps.cli.options import Parser
 from plir_twin.exceptions import PlirError, UnacceptableResult, UsageError
 
@@ -36,7 +37,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for _module, add in COMMANDS:
         add(sub, common)
+    for name, parser in subcommands(ap):
+        parser.description = DESCRIPTIONS[name]
     return ap
+
+
+def subcommands(parser: argparse.ArgumentParser, prefix: str = "") -> list[tuple[str, argparse.ArgumentParser]]:
+    """Every runnable subcommand under ``parser`` as (name, its parser), in ``--help`` order: ``model info``, ``ik``, ..."""
+    out = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                inner = subcommands(sub, f"{prefix}{name} ")
+                out.extend(inner if inner else [(f"{prefix}{name}", sub)])
+    return out
 
 
 #: Exit status after the reader of standard output went away (``plir ... | head``): 128 + SIGPIPE, what a shell
