@@ -6,7 +6,7 @@ import pytest
 from conftest import ROOT
 
 from plir_twin.model.mjcf import build_model
-from plir_twin.plan.avoid import OK, avoid
+from plir_twin.plan.avoid import OK, SHORT, avoid
 from plir_twin.plan.collision import CollisionChecker
 from plir_twin.scenario import Box, load
 from plir_twin.sim.evaluator import ClosedLoopEvaluator
@@ -49,7 +49,9 @@ def test_the_line_is_an_obstacle_for_the_detached_gripper_away_from_it():
 def test_clamp_is_avoided_with_a_checked_trajectory():
     sc = load(ROOT / "experiments" / "scenarios" / "clamp_avoid.toml")
     (man,) = avoid(sc)
-    assert man.status == OK and man.collision is None
+    # collision-free, but 19.0 mm from the clamp against the 20 mm asked after every re-plan: unsuccessful, not "ok"
+    assert man.status == SHORT and man.collision is None and "not reached" in man.message
+    assert man.clearance["commanded"].obstacles.distance_m < sc.avoidance.clearance
     w = man.waypoints
     assert np.allclose(w[0], [0, 0, 0.15]) and np.allclose(w[-1], [0, 0, 0.6]) and len(w) == 4
     assert np.all(w[1:-1, 1] >= 0.08)  # round the clamp on the admissible side
@@ -71,12 +73,13 @@ def test_automatic_mode_front_then_rear(tmp_path):
 
 def test_avoid_cli(plir, tmp_path):
     rc, out, err = plir("avoid", "experiments/scenarios/clamp_avoid.toml", "--json")
-    assert rc == 0, err
+    assert rc == 3 and err.startswith("plir: front gripper: clearance not reached: ") and len(err.splitlines()) == 1
     s = json.loads(out)
+    assert s["clearance_required_m"] == 0.02
     (m,) = s["manoeuvres"]
     for key in ("gripper", "waypoints", "path_length_m", "astar_length_m", "plan_s", "status", "collision", "duration_s", "charge_C"):
         assert key in m
-    assert m["status"] == "ok" and m["collision"] is False
+    assert m["status"] == "clearance not reached" and m["collision"] is False
     c = m["clearance"]["commanded"]  # 2 cm asked: the re-plans come within a millimetre of it, and say so
     assert c["obstacle"] == "suspension clamp" and 0.015 < c["distance_m"] and c["line"]["distance_m"] > 0
     assert (c["distance_m"] >= 0.02) == (m["message"] == "") and "simulated" not in m["clearance"]

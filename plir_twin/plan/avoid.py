@@ -11,7 +11,9 @@ outside the grip zone) is measured too and must be at least ``avoidance.clearanc
 only keeps the gripper's centre away; an arm can pass closer). On a collision, or a clearance short of it, the box
 that was hit (or came closest) is enlarged in the planning description and the manoeuvre re-planned, a bounded
 number of times; if it still collides or comes too close the result says "needs operator assistance" with the
-details, the dissertation's fallback. Every manoeuvre's summary has ``clearance``: ``commanded`` and, with
+details, the dissertation's fallback. A plan that is collision-free but keeps less than the clearance after every re-plan
+is returned with status "clearance not reached" (not "ok": unsuccessful, ``plir avoid`` exits 3), the best such plan, for an
+optimiser to improve. Every manoeuvre's summary has ``clearance``: ``commanded`` and, with
 ``check_with``, ``simulated`` (each ``{"distance_m", "time_s", "part", "obstacle", "line"}``).
 
 Automatic mode (no waypoints, Section 3.2.1): the front gripper goes from (0, 0, 0.15) to 18 cm past the
@@ -36,6 +38,7 @@ from plir_twin.scenario import Box, Scenario
 OK = "ok"
 ASSIST = "needs operator assistance"
 NO_PATH = "no admissible path"
+SHORT = "clearance not reached"  # collision-free, but closer to an obstacle than [avoidance] clearance after every re-plan
 MAX_REPLANS = 4
 GROW_M = 0.02  # each re-plan enlarges the box that was hit by this much below and beside the line
 
@@ -137,6 +140,7 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
             _grow(lo[k], hi[k], start, goal)
     if best is not None:  # collision-free but short of the clearance: the best plan, for the optimiser to improve
         plan = best[1]
+        plan.status = SHORT
         plan.message = (f"the clearance of {av.clearance * 1000:.0f} mm not reached in {MAX_REPLANS} re-plans: the best plan keeps "
                         f"{best[0] * 1000:.1f} mm from the obstacles")
         return plan
@@ -222,4 +226,4 @@ def run_cli_summary(scenario: Scenario, params: Params, check_with=None) -> dict
             "manoeuvres": [m.summary() for m in mans]}
 
 
-__all__ = ["avoid", "plan_one", "Manoeuvre", "OK", "ASSIST", "PlirError"]
+__all__ = ["avoid", "plan_one", "Manoeuvre", "OK", "ASSIST", "NO_PATH", "SHORT", "PlirError"]

@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from plir_twin.apps.cli.common import dumps, params_of
+from plir_twin.apps.cli.common import clearance_lines, dumps, params_of
 from plir_twin.choices import Model, values
+
+OK = "ok"  # plir_twin.plan.avoid.OK (not imported here: the parser must not import numpy or MuJoCo)
 
 
 def cmd_avoid(args) -> int:
@@ -17,20 +19,20 @@ def cmd_avoid(args) -> int:
     scenario = load_scenario(args.scenario)
     p = params_of(args)
     summary = run_cli_summary(scenario, p, evaluator(Model.FULL, p) if args.model == Model.FULL else None)
+    summary["clearance_required_m"] = scenario.avoidance.clearance
     status = _avoid_status(summary)
     if args.json:
         print(dumps(summary, indent=2))
         return status
     for m in summary["manoeuvres"]:
-        print(f"{m['gripper']} gripper: {m['status']} after {m['replans']} re-plan(s); waypoints "
+        print(f"{m['gripper']} gripper: {m['status']}{'' if m['status'] == OK else ' (unsuccessful)'} after {m['replans']} re-plan(s); waypoints "
               + ", ".join(f"({', '.join(f'{v:.2f}' for v in w)})" for w in m["waypoints"]))
         if m["path_length_m"] is not None:
             print(f"  path {m['path_length_m']:.3f} m (A* {m['astar_length_m']:.3f} m), planned in {m['plan_s'] * 1000:.0f} ms")
         if m["duration_s"] is not None:
             print(f"  trajectory {m['duration_s']:.2f} s, J = {m['charge_C']:.2f} C")
-        for path, v in (m["clearance"] or {}).items():
-            if v["distance_m"] is not None:
-                print(f"  clearance, {path} path: {v['distance_m'] * 1000:.1f} mm ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s)")
+        for line in clearance_lines(m["clearance"] or {}, scenario.avoidance.clearance):
+            print(line)
         if m["collision"]:
             c = m["collision"]
             print(f"  collision at t = {c['time_s']:.2f} s: {c['part']} with {c['obstacle']} ({c['path']} path)")
@@ -40,8 +42,9 @@ def cmd_avoid(args) -> int:
 
 
 def _avoid_status(summary: dict) -> int:
-    """3 (with the reason on stderr) when a manoeuvre needs operator assistance or has no admissible path."""
-    bad = [m for m in summary["manoeuvres"] if m["status"] != "ok"]
+    """3 (with the reason on stderr) when a manoeuvre is not "ok": it needs operator assistance, has no admissible
+    path, or is collision-free but does not reach the clearance."""
+    bad = [m for m in summary["manoeuvres"] if m["status"] != OK]
     if not bad:
         return 0
     m = bad[0]

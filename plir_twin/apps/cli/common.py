@@ -62,13 +62,13 @@ def with_avoidance(scenario, params):
         return scenario
     from dataclasses import replace
 
-    from plir_twin.plan.avoid import OK, avoid
+    from plir_twin.plan.avoid import OK, SHORT, avoid
 
     try:
         man = avoid(scenario, params)[0]
     except PlanningError as exc:
         raise UsageError(f"{scenario.source}: {exc}") from None
-    if man.status != OK:
+    if man.status not in (OK, SHORT):  # a plan short of the clearance is solved, and its text and JSON say so
         c = man.collision or {}
         raise UnacceptableResult(f"{scenario.source}: {man.status} ({man.message or 'collision'}"
                          + (f"; {c.get('part')} hits {c.get('obstacle')} at t = {c.get('time_s', 0):.2f} s" if c else "") + ")")
@@ -95,3 +95,54 @@ def unsuccessful(summary: dict) -> int:
 def warn(message: str) -> None:
     """A library's warning line (the ``log`` of plir_twin.progress): on stderr, so that --json output stays JSON."""
     print(f"plir: warning: {message}", file=sys.stderr)
+
+
+def _mm(v: float) -> str:
+    return f"{v * 1000:.1f} mm"
+
+
+def clearance_lines(clearance: dict, required_m: float) -> list[str]:
+    """One line per path of a JSON ``clearance`` (commanded, simulated): the robot's distance from the boxes (negative:
+    a collision) with what was required and whether it was kept, and its distance from the line (negative: a strike)."""
+    out = []
+    for path, v in clearance.items():
+        if v["distance_m"] is None:
+            boxes = "no obstacle"
+        else:
+            d = v["distance_m"]
+            kept = "kept" if d >= required_m else ("NOT KEPT: COLLISION" if d < 0 else "NOT KEPT")
+            boxes = f"{_mm(d)} ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s), {required_m * 1000:.0f} mm required: {kept}"
+        line = v.get("line") or {}
+        if line.get("distance_m") is not None:
+            strike = ": STRIKES THE LINE" if line["distance_m"] < 0 else ""
+            boxes += f"; line {_mm(line['distance_m'])} ({line['part']} at {line['time_s']:.2f} s){strike}"
+        out.append(f"  clearance, {path} path: {boxes}")
+    return out
+
+
+def limit_lines(summary: dict) -> list[str]:
+    """Every limit ratio of a record's JSON (torque, speed, current; the simulated rollout's own beside the command's
+    check with ``--limits command``), which is broken (ratio above 1), and the binding limit."""
+    from plir_twin.optimise.guard import LIMIT_TOL
+
+    def ratios(d: dict) -> str:
+        broken = [k for k, v in d.items() if v > 1.0 + LIMIT_TOL]
+        return ", ".join(f"{k} {v:.3f}" for k, v in d.items()) + ("; broken: " + ", ".join(broken) if broken else "; none broken")
+
+    checked = " (checked on the command, ID model)" if summary.get("limits") == "command" else ""
+    out = [f"  limit ratios{checked}: {ratios(summary['limit_ratio'])}; binding: {summary['binding_limit']}"]
+    if summary.get("limits") == "command":
+        out.append(f"  the simulated rollout's own limit ratios: {ratios(summary['simulated_limit_ratio'])}")
+    return out
+
+
+def result_lines(summary: dict, required_m: float) -> list[str]:
+    """What a record's JSON says about the result, as text: every limit ratio, each path's clearance, and whether any
+    path collides with an obstacle or strikes the line (``required_m``: the scenario's ``[avoidance] clearance``)."""
+    paths = summary.get("clearance") or {}
+    hits = [p for p, v in paths.items() if v["distance_m"] is not None and v["distance_m"] < 0]
+    strikes = [p for p, v in paths.items() if (v.get("line") or {}).get("distance_m") is not None and v["line"]["distance_m"] < 0]
+    boxes = any(v["distance_m"] is not None for v in paths.values())
+    verdict = (("collision on the " + " and ".join(hits) + " path" if hits else "no collision with the obstacles" if boxes else "no obstacle")
+               + ("; the " + " and ".join(strikes) + " path strikes the line" if strikes else ""))
+    return [*limit_lines(summary), *clearance_lines(paths, required_m), f"  {verdict}"]

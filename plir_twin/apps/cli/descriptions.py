@@ -71,8 +71,11 @@ DESCRIPTIONS = {
     'avoid': (
         'Obstacle avoidance: Lazy Theta* (and A* for comparison) on the 1 cm graph around the inflated boxes, the whole robot (MJCF collision geoms, '
         'FCL) checked against the boxes and the line on the commanded (and with `full` the simulated) path, re-planning with enlarged boxes while a '
-        'path collides or comes closer than `[avoidance] clearance` (each manoeuvre\'s JSON has `clearance`), else "needs operator assistance"; `mode '
-        '= "manual"` keeps the first and last waypoints, `mode = "automatic"` plans the front then the rear gripper.'
+        'path collides or comes closer than `[avoidance] clearance` (each manoeuvre\'s JSON has `clearance`, the top level `clearance_required_m`). '
+        'Status `ok` only when every path keeps the clearance; a collision-free plan that never reaches it is `clearance not reached` (the best '
+        'one, which `plir solve`/`simulate`/`optimise` still take), one that still collides `needs operator assistance`, and no path at all `no '
+        'admissible path`: each exits 3 with its reason. `mode = "manual"` keeps the first and last waypoints, `mode = "automatic"` plans the '
+        'front then the rear gripper.'
     ),
     'bench': (
         'Benchmarks (also `python benchmarks/bench.py`): rollout overhead, batch speed-up, ID vs closed loop, and spacetime on the ID model round the'

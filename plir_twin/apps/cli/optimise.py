@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from plir_twin.apps.cli.common import bar, emit, params_of, unsuccessful, with_avoidance
+from plir_twin.apps.cli.common import bar, emit, params_of, result_lines, unsuccessful, with_avoidance
 from plir_twin.apps.cli.options import add_limits_option, check_limits_option, count, limits_parser, nonnegative_int, positive, probability
 from plir_twin.choices import Limits, Method, Model, values
 from plir_twin.exceptions import UsageError
@@ -53,13 +53,15 @@ def _spacetime_lines(o: dict, waypoints) -> list[str]:
             f"  {o['generations']} generations of {o['population']} (CMA-ES, seed {o['seed']}), {o['evaluations']} evaluations"]
 
 
-def _limits_lines(summary: dict) -> list[str]:
-    """With ``--limits command``: the command's check gave the penalties; say what the simulation itself showed."""
-    if summary.get("limits") != Limits.COMMAND:
-        return []
-    ratios = lambda d: ", ".join(f"{k} {v:.2f}" for k, v in d.items())  # noqa: E731
-    return [f"  limits checked on the command (ID model): {ratios(summary['limit_ratio'])}; "
-            f"the simulated rollout's own: {ratios(summary['simulated_limit_ratio'])}"]
+def _baseline_line(summary: dict) -> str:
+    """The charge against the baseline the optimiser is judged by: the scenario's interval times when it gives them,
+    else equal intervals, time-scaled (``optimiser.baseline_interval_times_s``); "more" when the charge went up."""
+    o = summary["optimiser"]
+    r = o["baseline_interval_times_s"]
+    kind = "equal intervals" if max(r) - min(r) <= 1e-9 * max(r) else "the scenario's interval times"
+    change = o["charge_reduction"] * 100
+    return (f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); baseline, {kind} "
+            f"r = {', '.join(f'{v:.3f}' for v in r)} s: {o['baseline_charge_C']:.3f} C, {abs(change):.1f}% {'less' if change >= 0 else 'more'}")
 
 
 def _robust_lines(r: dict | None) -> list[str]:
@@ -81,19 +83,15 @@ def cmd_optimise(args) -> int:
         result = optimise(scenario, args.method, _robust_model(args, scenario), params_of(args), progress=bar(quiet=args.json))
     summary = result.summary()
     o = summary["optimiser"]
-    c = summary["clearance"]
     emit(args, summary, result.record, lambda: [
         f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == Model.ID else 'closed-loop'} model",
         *(_spacetime_lines(o, summary["waypoints"]) if args.method == Method.SPACETIME else []),
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
-        f"  charge {summary['charge_C']:.3f} C (cost {o['cost_C']:.3f} C, start {o['start_cost_C']:.3f} C); equal intervals "
-        f"{o['baseline_charge_C']:.3f} C: {o['charge_reduction'] * 100:.1f}% less",
+        _baseline_line(summary),
         *_robust_lines(summary.get("robust")),
-        *_limits_lines(summary),
-        f"  {o['evaluations']} cost evaluations, {o['iterations']} {'generations' if args.method == 'spacetime' else 'Nelder-Mead iterations'}"
+        f"  {o['evaluations']} cost evaluations, {o['iterations']} {'generations' if args.method == Method.SPACETIME else 'Nelder-Mead iterations'}"
         f", {o['wall_s']:.2f} s",
-        *(f"  clearance, {path} path: " + ("no obstacle" if v["distance_m"] is None else
-          f"{v['distance_m'] * 1000:.1f} mm ({v['part']} to {v['obstacle']} at {v['time_s']:.2f} s)") for path, v in c.items()),
+        *result_lines(summary, o["clearance_required_m"]),
         f"  {'successful' if o['success'] else 'unsuccessful: ' + o['reason']}",
     ])
     return unsuccessful(summary)

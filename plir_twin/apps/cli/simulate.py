@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from plir_twin.apps.cli.common import clearance_json, dumps, params_of, with_avoidance
+from plir_twin.apps.cli.common import clearance_json, dumps, params_of, result_lines, with_avoidance
 from plir_twin.apps.cli.options import add_limits_option, hold, limits_parser, probability
 from plir_twin.choices import Model, Sensors, values
 from plir_twin.exceptions import UsageError
@@ -34,6 +34,7 @@ def cmd_simulate(args) -> int:
     summary = record.summary()
     summary["id_charge_C"] = command.charge_C
     summary["clearance"] = clearance_json(scenario, p, command, record)
+    summary["clearance_required_m"] = scenario.avoidance.clearance
     if args.out:
         for path in record.write_outputs(args.out):
             summary.setdefault("files", []).append(str(path))
@@ -50,6 +51,8 @@ def cmd_simulate(args) -> int:
     print(f"  trajectory {record.duration_s:.3f} s inside {summary['pre_hold_s']:.1f} s + {summary['post_hold_s']:.1f} s holds")
     print(f"  charge J = {record.charge_C:.3f} C over the trajectory (ID model: {command.charge_C:.3f} C); whole run {summary['charge_run_C']:.3f} C")
     print("  tracking RMSE " + ", ".join(f"{k} {v * 1000:.1f} mrad" for k, v in rm.items()))
+    for line in result_lines(summary, scenario.avoidance.clearance):
+        print(line)
     for path in summary.get("files", []):
         print(f"  wrote {path}")
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from plir_twin.apps.cli.common import clearance_json, emit, params_of, with_avoidance
+from plir_twin.apps.cli.common import clearance_json, emit, params_of, result_lines, with_avoidance
 from plir_twin.apps.cli.options import limits_parser
 from plir_twin.choices import Model, values
 
@@ -17,12 +17,12 @@ def cmd_solve(args) -> int:
     record = solve(scenario, params_of(args))
     summary = record.summary()
     summary["clearance"] = clearance_json(scenario, params_of(args), record)
-    r = summary["limit_ratio"]
+    summary["clearance_required_m"] = scenario.avoidance.clearance
     return emit(args, summary, record, lambda: [
         f"{scenario.name or scenario.source}: {record.gripper} gripper, {len(record.waypoints)} waypoints, ID model",
         f"  interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {record.duration_s:.3f} s",
         f"  charge J = {record.charge_C:.3f} C (J^P = {record.charge_penalised_C:.3f} C)",
-        f"  limit ratios: torque {r['torque']:.3f}, speed {r['speed']:.3f}, current {r['current']:.3f}; binding: {record.binding_limit}",
+        *result_lines(summary, scenario.avoidance.clearance),
     ])
 
 
