@@ -136,6 +136,17 @@ def _lab_rows(checks: dict) -> list[tuple[str, str, str]]:
     ]
 
 
+def _as_printed(diss: dict, section: str) -> str:
+    """A note under the table where the dissertation's interval times do not add up to its trajectory time (Section
+    6.1.2 prints r = [0.6, 0.7, 0.4] s, which sum to 1.7 s, and a 1.8 s trajectory): both are listed as printed."""
+    r, duration = diss["interval_times_s"], diss["duration_s"]
+    if r is None or duration is None or abs(sum(r) - duration) < 1e-9:
+        return ""
+    return (f"\n\nThe dissertation's numbers are as printed in Section {section}: its interval times "
+            f"{' + '.join(f'{v:g}' for v in r)} s sum to {sum(r):.1f} s, while its text gives the trajectory {duration:g} s; "
+            "the twin's interval times are its own optimum, not these.")
+
+
 def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, files: list, actual) -> str:
     diss = case["dissertation"]
     rows = [
@@ -153,6 +164,7 @@ def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, f
     rows += [[label, "not reported", value] for label, value in clearance_rows([twin])]
     rows += _lab_rows(twin["lab_checks"])
     table = markdown_table(["quantity", f"dissertation (Section {case['section']})", "twin"], rows)
+    table += _as_printed(diss, case["section"])
     return f"""# {scenario.name}: reproduction `{name}`
 
 **Where the curves come from.** Commanded: the B-spline the optimiser chose. Simulated: the closed-loop twin
