@@ -22,6 +22,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 from scipy.interpolate import BSpline
 
+from plir_twin.choices import Model
 from plir_twin.exceptions import ScenarioError
 from plir_twin.model.twin import Twin, Twins
 from plir_twin.params import Params
@@ -129,7 +130,9 @@ class ClosedLoopEvaluator:
         return f"ClosedLoopEvaluator({len(self.params.changed())} parameters changed, {self.options})"
 
 
-EVALUATORS = {"id": IDModelEvaluator, "full": ClosedLoopEvaluator}
+#: The evaluator registry, keyed by :class:`plir_twin.choices.Model` (a str Enum: ``EVALUATORS["id"]`` works too); the
+#: command line's ``--model`` choices are that registry's names (tests/test_cli_choices.py checks they agree).
+EVALUATORS = {Model.ID: IDModelEvaluator, Model.FULL: ClosedLoopEvaluator}
 
 
 def twin_of(model: Evaluator, gripper: str) -> Twin:
