@@ -102,11 +102,9 @@ def spacetime_online(params: Params | None = None) -> dict:
     return out
 
 
-def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> dict:
-    params = Params()
-    scenario = from_waypoints(CLAMP_WAYPOINTS, interval_times=CLAMP_INTERVALS)
-    twin = Twin(params, scenario.gripper)  # prebuilt: the rollouts below time the loop, not the compilation
-    command = solve(scenario, twin)
+def _rollout_rows(twin: Twin, command, repeats: int, batch_size: int, nthread: int) -> dict:
+    """(a) a rollout against a bare replay of its controls, (b) a batch against sequential rollouts."""
+    params = twin.params
     options = Options()
     record = simulate(command, twin, options)  # warm-up, and the controls to replay
     model, layout, state = initial_state(command, twin)
@@ -124,12 +122,18 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
 
     t_roll = _best(lambda: simulate(command, twin, options), 3 * repeats)
     t_bare = _best(bare_replay, 3 * repeats)
-
     cmds = [command] * batch_size
     opts = [Options(seed=s) for s in range(batch_size)]
-    nthread = nthread or os.cpu_count() or 1
     t_seq = _best(lambda: [simulate(c, twin, o) for c, o in zip(cmds, opts)], max(1, repeats - 2))
     t_batch = _best(lambda: simulate_batch(cmds, twin, opts, nthread=nthread), max(1, repeats - 2))
+    return {"frames": frames, "physics_steps": (frames - 1) * nstep, "rollout_s": t_roll, "bare_replay_s": t_bare,
+            "rollout_overhead": t_roll / t_bare, "sequential_64_s": t_seq, "batch_64_s": t_batch, "batch_speedup": t_seq / t_batch,
+            "rollouts_per_s_batch": batch_size / t_batch}
+
+
+def _id_rows(twin: Twin, command, repeats: int) -> dict:
+    """(d) the ID model's evaluation against a bare mj_inverse loop over its samples, and the vectorised pass."""
+    from plir_twin.sim.batch_dynamics import BatchID
 
     idm = id_model(twin)
     spline = command.command.trajectory
@@ -148,11 +152,14 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
             mujoco.mj_inverse(m, d)
 
     t_inv = _best(bare_inverse, repeats * 3)
-    from plir_twin.sim.batch_dynamics import BatchID
-
     vec = BatchID(idm)
     t_vec = _best(lambda: vec.evaluate([spline] * VECTOR_CANDIDATES), repeats * 3) / VECTOR_CANDIDATES
+    return {"id_evaluation_s": t_id, "bare_inverse_s": t_inv, "id_samples": len(t), "id_overhead": t_id / t_inv,
+            "id_vectorised_per_candidate_s": t_vec, "id_vectorised_candidates": VECTOR_CANDIDATES, "id_vectorised_speedup": t_id / t_vec}
 
+
+def _planner_rows(repeats: int) -> dict:
+    """(f) the 1 cm workspace graph and one Lazy Theta* and A* search on it (Section 6.1's clamp description)."""
     from plir_twin.plan.graph import Workspace, astar, lazy_theta_star
 
     clamp = ([(-0.09, -0.08, 0.23)], [(0.04, 0.08, 0.55)])  # Section 6.1's description, 1 cm graph
@@ -160,35 +167,26 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
     ws = Workspace(*clamp)
     lt_runs = [lazy_theta_star(ws, (0, 0, 0.15), (0, 0, 0.6)) for _ in range(11)]
     a_runs = [astar(ws, (0, 0, 0.15), (0, 0, 0.6)) for _ in range(11)]
-    return {
-        "trajectory": "Section 6.1 suspension clamp, r = [0.7, 0.6, 0.5] s, 1 s + 2 s holds",
-        "frames": frames,
-        "physics_steps": (frames - 1) * nstep,
-        "cores": os.cpu_count(),
-        "batch_size": batch_size,
-        "nthread": nthread,
-        "rollout_s": t_roll,
-        "bare_replay_s": t_bare,
-        "rollout_overhead": t_roll / t_bare,
-        "sequential_64_s": t_seq,
-        "batch_64_s": t_batch,
-        "batch_speedup": t_seq / t_batch,
-        "id_evaluation_s": t_id,
-        "bare_inverse_s": t_inv,
-        "id_samples": len(t),
-        "id_speedup": t_roll / t_id,
-        "id_overhead": t_id / t_inv,
-        "id_vectorised_per_candidate_s": t_vec,
-        "id_vectorised_candidates": VECTOR_CANDIDATES,
-        "id_vectorised_speedup": t_id / t_vec,
-        "rollouts_per_s_batch": batch_size / t_batch,
-        "plan_graph_s": t_graph,
-        "plan_lazy_theta_star_median_s": float(np.median([r.plan_s for r in lt_runs])),
-        "plan_lazy_theta_star_expansions": lt_runs[0].expansions,
-        "plan_astar_median_s": float(np.median([r.plan_s for r in a_runs])),
-        "plan_astar_expansions": a_runs[0].expansions,
-        "spacetime": spacetime_online(params),
-    }
+    return {"plan_graph_s": t_graph, "plan_lazy_theta_star_median_s": float(np.median([r.plan_s for r in lt_runs])),
+            "plan_lazy_theta_star_expansions": lt_runs[0].expansions,
+            "plan_astar_median_s": float(np.median([r.plan_s for r in a_runs])), "plan_astar_expansions": a_runs[0].expansions}
+
+
+def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> dict:
+    """Every row of plir bench, measured in one run (the module docstring)."""
+    params = Params()
+    scenario = from_waypoints(CLAMP_WAYPOINTS, interval_times=CLAMP_INTERVALS)
+    twin = Twin(params, scenario.gripper)  # prebuilt: the rollouts below time the loop, not the compilation
+    command = solve(scenario, twin)
+    nthread = nthread or os.cpu_count() or 1
+    out = {"trajectory": "Section 6.1 suspension clamp, r = [0.7, 0.6, 0.5] s, 1 s + 2 s holds", "cores": os.cpu_count(),
+           "batch_size": batch_size, "nthread": nthread}
+    out |= _rollout_rows(twin, command, repeats, batch_size, nthread)
+    out |= _id_rows(twin, command, repeats)
+    out["id_speedup"] = out["rollout_s"] / out["id_evaluation_s"]
+    out |= _planner_rows(repeats)
+    out["spacetime"] = spacetime_online(params)
+    return out
 
 
 def format_report(r: dict) -> str:
