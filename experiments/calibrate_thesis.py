@@ -288,7 +288,9 @@ weight 1 they pull trajectory 1's optimum and Table 4.2's minimum off their plac
 
 
 def _report(rec, full, starts, masses_fixed, idb, ida, clb, cla, wall, quick) -> str:
-    H = cal.HOLDOUT
+    H = {k: v[0] for k, v in cal.HOLDOUT.items()}  # the targets file's hold-out numbers
+    T = {t.key: t.value for t in cal.TARGETS}
+    full_J = H["ito1_full_at_r_C"]
     rows = []
     for t in cal.TARGETS:
         rows.append([t.label, t.source, f"{t.value:.2f}", f"{rec.before.values[t.key]:.3f}", _pct(rec.before.relative_errors[t.key]),
@@ -337,37 +339,37 @@ def _report(rec, full, starts, masses_fixed, idb, ida, clb, cla, wall, quick) ->
         return [label, diss, src, b, a]
 
     idr = [
-        id_row("trajectory 1 TRO optimum r'_0 [s] (J [C], T [s])", f"{H['tro1_optimum_r0_s'][0]:.3f} (2.08, 1.85)", "4.1.1.1",
+        id_row("trajectory 1 TRO optimum r'_0 [s] (J [C], T [s])", f"{H['tro1_optimum_r0_s']:.3f} ({T['tro1_opt_J']:.2f}, {T['tro1_opt_T']:.2f})", "4.1.1.1",
                f"{idb['tro1_optimum']['r0_s']:.3f} ({idb['tro1_optimum']['charge_C']:.2f}, {idb['tro1_optimum']['duration_s']:.2f})",
                f"{ida['tro1_optimum']['r0_s']:.3f} ({ida['tro1_optimum']['charge_C']:.2f}, {ida['tro1_optimum']['duration_s']:.2f})"),
-        id_row("trajectory 2 TRO optimum r'_0 [s] (J [C], T [s])", f"{H['tro2_optimum_r0_s'][0]:.3f} (1.43, 1.07)", "4.1.1.2",
+        id_row("trajectory 2 TRO optimum r'_0 [s] (J [C], T [s])", f"{H['tro2_optimum_r0_s']:.3f} ({T['tro2_opt_J']:.2f}, {T['tro2_opt_T']:.2f})", "4.1.1.2",
                f"{idb['tro2_optimum']['r0_s']:.3f} ({idb['tro2_optimum']['charge_C']:.2f}, {idb['tro2_optimum']['duration_s']:.2f})",
                f"{ida['tro2_optimum']['r0_s']:.3f} ({ida['tro2_optimum']['charge_C']:.2f}, {ida['tro2_optimum']['duration_s']:.2f})"),
         id_row("trajectory 1 at r = [1.3, 0.6] s: largest limit ratio (binding)", "1 (on the boundary)", "4.2.1.1",
                f"{max(idb['ito1_at_1.3_0.6']['limit_ratio'].values()):.3f} ({idb['ito1_at_1.3_0.6']['binding_limit']})",
                f"{max(ida['ito1_at_1.3_0.6']['limit_ratio'].values()):.3f} ({ida['ito1_at_1.3_0.6']['binding_limit']})"),
-        id_row("ITO trajectory 1, optimiser: r [s], J^P [C]", "[1.20, 0.70], 2.14", "4.2.3.1",
+        id_row("ITO trajectory 1, optimiser: r [s], J^P [C]", f"{_fmt_r(H['ito1_id_optimiser_r_s'])}, {H['ito1_id_optimiser_C']:.2f}", "4.2.3.1",
                f"{_fmt_r(idb['ito1_optimiser']['r_s'])}, {idb['ito1_optimiser']['cost_C']:.2f}", f"{_fmt_r(ida['ito1_optimiser']['r_s'])}, {ida['ito1_optimiser']['cost_C']:.2f}"),
     ]
     if "ito1_grid" in idb:
-        idr.append(id_row("ITO trajectory 1, 0.1 s grid minimum: r [s], J^P [C]", "[1.30, 0.60], 2.10", "4.2.1.1",
+        idr.append(id_row("ITO trajectory 1, 0.1 s grid minimum: r [s], J^P [C]", f"{_fmt_r(H['ito1_id_grid_min_r_s'])}, {H['ito1_id_grid_min_C']:.2f}", "4.2.1.1",
                           f"{_fmt_r(idb['ito1_grid']['min_r_s'])}, {idb['ito1_grid']['min_cost_C']:.2f}", f"{_fmt_r(ida['ito1_grid']['min_r_s'])}, {ida['ito1_grid']['min_cost_C']:.2f}"))
-    idr.append(id_row("clamp manoeuvre ITO (ID model): r [s], time [s]", "[0.60, 0.70, 0.40], 1.8 (sum 1.7)", "6.1.2",
+    idr.append(id_row("clamp manoeuvre ITO (ID model): r [s], time [s]", f"{_fmt_r(H['clamp_id_ito_r_s'])}, 1.8 (sum {sum(H['clamp_id_ito_r_s']):.1f})", "6.1.2",
                       f"{_fmt_r(idb['clamp_ito']['r_s'])}, {idb['clamp_ito']['duration_s']:.2f}", f"{_fmt_r(ida['clamp_ito']['r_s'])}, {ida['clamp_ito']['duration_s']:.2f}"))
     id_t = table(["ID model, not fitted", "dissertation", "Section", "twin before", "twin after"], idr)
 
     b1, a1 = clb["ito1_at_1.2_0.7"], cla["ito1_at_1.2_0.7"]
     clr = [
-        ["trajectory 1 at r = [1.2, 0.7] s: J [C]", "6.71", f"{b1['charge_C']:.2f} ({b1['charge_C'] / 6.71 - 1:+.0%})", f"{a1['charge_C']:.2f} ({a1['charge_C'] / 6.71 - 1:+.0%})"],
-        ["same: J^P [C] (limits violated)", "6.71 (none)", f"{b1['cost_C']:.2f} ({', '.join(b1['violated']) or 'none'})", f"{a1['cost_C']:.2f} ({', '.join(a1['violated']) or 'none'})"],
+        ["trajectory 1 at r = [1.2, 0.7] s: J [C]", f"{full_J:.2f}", f"{b1['charge_C']:.2f} ({b1['charge_C'] / full_J - 1:+.0%})", f"{a1['charge_C']:.2f} ({a1['charge_C'] / full_J - 1:+.0%})"],
+        ["same: J^P [C] (limits violated)", f"{full_J:.2f} (none)", f"{b1['cost_C']:.2f} ({', '.join(b1['violated']) or 'none'})", f"{a1['cost_C']:.2f} ({', '.join(a1['violated']) or 'none'})"],
         ["same: limit ratios torque / speed / current", "<= 1", " / ".join(f"{b1['limit_ratio'][k]:.2f}" for k in ("torque", "speed", "current")),
          " / ".join(f"{a1['limit_ratio'][k]:.2f}" for k in ("torque", "speed", "current"))],
-        ["closed loop / ID model, J at r = [1.2, 0.7] s", f"{6.71 / 2.14:.2f} (6.71 / 2.14; Table 4.2)", f"{b1['full_over_id_charge']:.2f}", f"{a1['full_over_id_charge']:.2f}"],
+        ["closed loop / ID model, J at r = [1.2, 0.7] s", f"{full_J / H['ito1_id_optimiser_C']:.2f} ({full_J:.2f} / {H['ito1_id_optimiser_C']:.2f}; Table 4.2)", f"{b1['full_over_id_charge']:.2f}", f"{a1['full_over_id_charge']:.2f}"],
         ["same command tracked perfectly by Appendix A's actuators, Coulomb friction only / every term: J [C]", "-",
          f"{b1['tracking_coulomb_C']:.2f} / {b1['tracking_C']:.2f}", f"{a1['tracking_coulomb_C']:.2f} / {a1['tracking_C']:.2f}"],
     ]
-    for key, label, diss in (("ito1_optimiser", "closed-loop ITO, trajectory 1: r [s], J^P [C]", "[1.20, 0.70], 6.71"),
-                             ("clamp_ito", "closed-loop ITO, clamp manoeuvre: r [s], time [s], J^P [C]", "[0.70, 0.60, 0.50], 1.8, -")):
+    for key, label, diss in (("ito1_optimiser", "closed-loop ITO, trajectory 1: r [s], J^P [C]", f"{_fmt_r(H['ito1_full_optimiser_r_s'])}, {full_J:.2f}"),
+                             ("clamp_ito", "closed-loop ITO, clamp manoeuvre: r [s], time [s], J^P [C]", f"{_fmt_r(H['clamp_full_ito_r_s'])}, 1.8, -")):
         if key in clb:
             b, a = clb[key], cla[key]
             if key == "clamp_ito":

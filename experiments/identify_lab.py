@@ -49,6 +49,7 @@ from _common import SCENARIOS, parse_args, table, write_metrics
 
 from plir_twin.identify.fit import SOLVERS, fit_figure, identify, report_markdown, simulated_signals
 from plir_twin.identify.manoeuvres import backlash_swings, breakaway_controller, breakaway_controller_toml, breakaway_test, joint_sweep
+from plir_twin.identify.targets import TARGETS_FILE
 from plir_twin.io import write_text_atomic
 from plir_twin.params import ACTUATORS, Params, overlay_text
 from plir_twin.scenario import load
@@ -59,7 +60,7 @@ from plir_twin.sim.solver import solve
 from plir_twin.viz.plots import plt, save_figure
 
 KINDS = ("static_friction", "coulomb_friction", "backlash")
-TOLERANCE = {"static_friction": 0.10, "coulomb_friction": 0.10, "backlash": 0.20}  # the acceptance
+TOLERANCE = dict(TARGETS_FILE["identify_lab"]["tolerance"])  # the acceptance (experiments/targets/dissertation.toml)
 SETTINGS = dict(sensors="ideal", current_cutoff_hz=2.0, max_iterations=40)
 DYNAMIC_SOLVER, SOFT_LOOP_SOLVER = "least_squares", "pattern"  # per stage, measured (the module docstring)
 NOISE_FREE = "the lab stand-in's hidden parameters with ideal sensors and no dropped packets (noise-free), not hardware"

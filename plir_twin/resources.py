@@ -1,8 +1,8 @@
-"""Files that ship with the package: the generated models, the bundled scenarios, the lab stand-in's overlay.
+"""Files that ship with the package: the generated models, the bundled scenarios, the lab stand-in's overlay, the targets.
 
 They are read through :mod:`importlib.resources`, so they are found the same way from a source checkout,
 an editable install and a plain ``pip install .`` (in the repository they are the top-level ``models/``,
-``experiments/scenarios/`` and ``experiments/lab_standin/``, which ``plir_twin/data/`` links to).
+``experiments/scenarios/``, ``experiments/lab_standin/`` and ``experiments/targets/``, which ``plir_twin/data/`` links to).
 """
 
 from __future__ import annotations
@@ -35,6 +35,11 @@ def scenario_path(name: str) -> Path:
 def scenario_label(name: str) -> str:
     """How reports name a bundled scenario: its place in the repository."""
     return f"experiments/scenarios/{name}"
+
+
+def targets_path() -> Path:
+    """The dissertation's published targets and hold-out checks (``experiments/targets/dissertation.toml``)."""
+    return data_path("targets", "dissertation.toml")
 
 
 def hidden_overlay() -> Path:
