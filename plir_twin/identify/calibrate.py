@@ -369,23 +369,13 @@ def calibrate(
     location_weight: float = LOCATION_WEIGHT,
     weights: dict | None = None,
 ) -> CalibrationResult:
-    """Fit ``parameters`` so that the twin's ID model reproduces ``targets``.
+    """Fit ``parameters`` so that the twin's ID model reproduces ``targets`` (docs/identification.md, "Calibration").
 
-    Residuals: the targets' relative errors (mode "smooth") and, with weight ``prior_weight``,
-    each log-parameter's distance from its value in ``base`` (a weak ridge: it leaves the
-    combinations the targets determine free, their singular values are well above the weight, and
-    keeps the ones they do not at the base values instead of letting them drift; the same for every
-    start, so fits from different starts minimise the same function). ``target_values``: {target key: value} replacing
-    the dissertation's (synthetic tests). ``start``: {parameter key: value} (default: ``base``'s
-    values, clipped into the bounds). ``max_evaluations``: least_squares' max_nfev. ``location_weight``: the
-    location targets' hinge residuals are multiplied by it (the reported relative errors are not); ``weights``
-    ({target key: weight}) overrides a target's weight (0: reported, not fitted; e.g. :data:`RECOMMENDED_WEIGHTS`).
-
-    The identifiability analysis uses a forward-difference Jacobian at the estimate in which a
-    J^P target whose penalty is inactive there is replaced by J: J^P has a kink on the limit
-    boundary (the penalty's slope is 160 C per unit of 1/lambda), and the fit tends to end on it
-    (Table 4.2's minimum lies on the boundary), where a difference across the kink would report the
-    penalty's slope instead of the targets' sensitivity.
+    Residuals: the targets' relative errors (mode "smooth"; a location target's hinge times ``location_weight``, a
+    target's weight from ``weights``, 0: reported, not fitted) and each log-parameter's distance from its ``base``
+    value times ``prior_weight`` (a weak ridge). ``target_values``: {target key: value} replacing the dissertation's.
+    ``start``: {parameter key: value} (default: ``base``'s, clipped into the bounds). ``max_evaluations``: scipy's
+    max_nfev. The identifiability Jacobian replaces a J^P target whose penalty is inactive at the estimate by J.
     """
     t_start = time.perf_counter()
     p0 = base if base is not None else Params()
@@ -404,6 +394,13 @@ def calibrate(
     if np.all(target_residual(x0) == FAILURE_RESIDUAL):
         raise EvaluationError("the start cannot be evaluated (its waypoints are not reachable or its limits cannot be met)")
     sol = _least_squares(residual, x0, lo, hi, ftol, xtol, max_evaluations)
+    return _result(p0, parameters, targets, cases, target_residual, sol, (lo, hi, x0, v_base), counter, prior_weight, location_weight, w, t_start)
+
+
+def _result(p0: Params, parameters, targets, cases, target_residual, sol, space, counter: dict, prior_weight: float,
+            location_weight: float, w: np.ndarray, t_start: float) -> CalibrationResult:
+    """The calibration's result at ``sol.x``: the targets before and after in both modes, the identifiability Jacobian."""
+    lo, hi, x0, v_base = space
     x = sol.x
     est = np.exp(x)
     params = with_values(p0, est, parameters)
