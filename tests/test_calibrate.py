@@ -225,3 +225,19 @@ def test_the_shipped_calibrated_overlay_meets_the_id_targets_it_was_fitted_to():
         assert abs(ev.relative_errors[key]) < 0.10, key
     assert ev.values["ito1_id_min_JP"] == pytest.approx(2.10, rel=0.10)
     assert cal.evaluate_targets(Params(), "solve", cal.FIT_TARGETS).residual_norm > 2.5  # the defaults are far off
+
+
+def test_targets_and_checks_come_from_the_packaged_targets_file():
+    """experiments/targets/dissertation.toml (read here with tomllib) is what calibrate's tables hold."""
+    import tomllib
+
+    from plir_twin.resources import targets_path
+
+    assert targets_path().resolve() == (ROOT / "experiments" / "targets" / "dissertation.toml").resolve()
+    doc = tomllib.loads((ROOT / "experiments" / "targets" / "dissertation.toml").read_text())
+    assert [(t["key"], t["value"]) for t in doc["target"]] == [(t.key, t.value) for t in cal.TARGETS]
+    assert [c["key"] for c in doc["case"]] == [c.key for c in cal.CASES]
+    assert cal.HOLDOUT["full_over_id_ratio"][0] == pytest.approx(6.71 / 2.10, rel=1e-15)
+    assert cal.HOLDOUT["clamp_full_ito_r_s"][0] == [0.7, 0.6, 0.5]
+    assert [a[0] for a in cal.ACCEPTANCE] == [a["key"] for a in doc["acceptance"]] and len(cal.ACCEPTANCE) == 9
+    assert dict(zip([a[0] for a in cal.ACCEPTANCE], [a[3] for a in cal.ACCEPTANCE]))["ito1_full_at_r_C"] == 0.15
