@@ -40,7 +40,10 @@ ACCEPTANCE: tuple[tuple, ...] = tuple((a["key"], a["label"], a["dissertation"], 
 
 def _ito_grid(scenario: Scenario, params: Params, step: float = 0.1, upper: float = 4.0) -> dict:
     """J^P of trajectory 1 on the ID model over the dissertation's grid (Section 4.2.1, 0.1 s to 4 s)."""
+    from plir_twin.model.twin import Twin
+
     q_wp = None
+    twin = Twin(params, scenario.gripper)  # one Twin for the grid's 1600 solves
     axes = np.round(np.arange(step, upper + 1e-9, step), 10)
     best = (math.inf, None, None)
     for r0 in axes:
@@ -49,8 +52,8 @@ def _ito_grid(scenario: Scenario, params: Params, step: float = 0.1, upper: floa
                 if q_wp is None:
                     from plir_twin.sim.solver import waypoint_angles
 
-                    q_wp = waypoint_angles(id_model(params, scenario.gripper).kin, scenario.waypoints)
-                rec = solve(replace(scenario, interval_times=(float(r0), float(r1))), params, waypoint_q=q_wp)
+                    q_wp = waypoint_angles(id_model(twin).kin, scenario.waypoints)
+                rec = solve(replace(scenario, interval_times=(float(r0), float(r1))), twin, waypoint_q=q_wp)
             except PlirError:
                 continue
             if rec.charge_penalised_C < best[0]:

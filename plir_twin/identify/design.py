@@ -59,7 +59,8 @@ from scipy.signal import cont2discrete, lfilter
 from scipy.signal import step as _cstep
 
 from plir_twin.exceptions import DesignError
-from plir_twin.model.mjcf import build_model, configuration
+from plir_twin.model.mjcf import configuration
+from plir_twin.model.twin import Twin
 from plir_twin.params import Params
 
 # --------------------------------------------------------------------------- rational helpers
@@ -242,16 +243,16 @@ class ActuatorModel:
 
 def actuator_model(params: Params | None = None, joint: str = "rear_arm", gripper: str = "front", pose=None) -> ActuatorModel:
     """The linearised plant of ``joint`` at ``pose`` (default: home), see the module docstring."""
-    from plir_twin.model.kinematics import Kinematics
 
     p = params if params is not None else Params()
     cfg = configuration(gripper)
     if joint not in cfg.joints:
         raise DesignError(f"unknown joint '{joint}' (one of {', '.join(cfg.joints)})")
     j = cfg.joints.index(joint)
-    kin = Kinematics(p, gripper)
+    twin = Twin(p, gripper)
+    kin = twin.kinematics
     q = np.asarray(kin.home if pose is None else pose, float)
-    model = build_model(p, gripper, rigid=True, scene=False)
+    model = twin.rigid
     data = mujoco.MjData(model)
     theta = kin.full(q)  # line rotation at its equilibrium, then the joints in chain order
     for name, value in zip(("line_rotation", *cfg.joints), theta):

@@ -8,7 +8,6 @@ quantities made differentiable in the parameters, for the fit); docs/identificat
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -17,6 +16,7 @@ from scipy.optimize import brentq
 
 from plir_twin.exceptions import EvaluationError, PlirError
 from plir_twin.io import read_toml
+from plir_twin.model.twin import Twin
 from plir_twin.params import Params
 from plir_twin.resources import data_path, targets_path
 from plir_twin.scenario import Scenario, load
@@ -190,8 +190,8 @@ class CaseResult:
     peak_battery_current_A: float
 
 
-@functools.lru_cache(maxsize=None)
 def _scenario(name: str) -> Scenario:
+    """A bundled scenario (read each time: a few hundred microseconds against the solve it feeds)."""
     return load(SCENARIOS / name)
 
 
@@ -234,15 +234,16 @@ def evaluate_case(case: Case, params: Params, mode: str = "solve") -> CaseResult
     if mode not in ("solve", "smooth"):
         raise EvaluationError(f"case {case.key}: mode must be 'solve' or 'smooth', got {mode!r}")
     sc = _scenario(case.scenario)
+    twin = Twin(params, sc.gripper)  # one Twin for the case: its models compiled once
     q_wp = None
     if mode == "smooth":
-        q_wp = _tight_waypoints(id_model(params, sc.gripper), sc)
+        q_wp = _tight_waypoints(id_model(twin), sc)
     if case.method == "tro":
-        rec = solve(sc, params, unscaled_intervals=np.array(case.r), waypoint_q=q_wp)
+        rec = solve(sc, twin, unscaled_intervals=np.array(case.r), waypoint_q=q_wp)
     else:
-        rec = solve(replace(sc, interval_times=tuple(case.r)), params, waypoint_q=q_wp)
+        rec = solve(replace(sc, interval_times=tuple(case.r)), twin, waypoint_q=q_wp)
     if mode == "smooth" and case.method == "tro":
-        idm = id_model(params, sc.gripper)
+        idm = id_model(twin)
         t_unscaled = waypoint_times(case.r)
         base = fit(t_unscaled, rec.waypoint_theta[:, 1:], sc.degree, sc.fit)
         s, ev = _exact_scaling(idm, base, rec.time_scale)
