@@ -57,6 +57,7 @@ from plir_twin.sim.controller import FrameController, SensorModel, frame_delays,
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.layout import Layout, layout_of
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.settle import settled_charge
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_mean_torques, mesh_torques
 from plir_twin.sim.watch import ANGLE_MARGIN_RAD, STATE_CHECK_FRAMES, Watch, quiet_warnings
@@ -342,6 +343,8 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
             "line_rotation_peak_rad": float(np.abs(theta0[win] - theta0[0]).max()),
             "limits": option.limits,
             "simulated_limit_ratio": sim_ratios,  # the closed loop's own check, whichever gives the penalties
+            "settle": settled_charge(t, battery, parts[:, -1, :], command.waypoints[-1], link, command.waypoint_q[-1], (ta, tb),
+                                     limits.component_current_A).as_dict(),  # the settled charge and the lag (sim/settle.py)
         },
     )
 

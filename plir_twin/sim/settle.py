@@ -1,0 +1,113 @@
+"""The settled charge of a closed-loop record: what a manoeuvre costs until the robot is ready for its next step (issue 28, item 5).
+
+J (eq. 2.33) integrates the battery current over the command's window only. On the closed loop a command the robot
+cannot follow looks cheap there: its lag, and the current that catches it up, fall after the window, into the final
+hold. The settled charge closes that gap:
+
+    Q_settled = J over (t_a, t_s),   t_s = the first instant from which, to the end of the record, the detached gripper's
+    centre stays within :data:`FINAL_POSITION_TOL_M` of the final waypoint, and not before the battery current,
+    averaged over the trailing :data:`CURRENT_WINDOW_S` (its samples after t_b only), has fallen to the holding current (at most :data:`CURRENT_TOL_A`,
+    or two standard errors of the hold's own fluctuation, whichever is larger, above it),
+
+with t_a the start of the command's window, the holding current the battery current averaged over the record's last
+:data:`HOLD_REFERENCE_S` (the final hold, where the PID only holds the pose), and t_s never before the window's end
+t_b (Q_settled >= J). The lag is what the robot still has to make up when the command ends: the gripper centre's
+distance from the final waypoint (m) and the largest joint error against the final commanded angles (rad), at t_b.
+
+Why this and not "J plus the charge in excess of the holding current after the window": the robot cannot close its
+gripper on the line before it is there and still, so every coulomb until then, the holding current included, belongs
+to the manoeuvre; a command that ends early but lags pays the holding current of its catching-up, which the excess
+form would give it free. The excess form is also biased by the hold's own fluctuation (the PID against backlash and
+stiction draws 4-8 A about a 6 A mean on the clamp: its positive part integrates to about half a coulomb over a 2 s
+hold whatever the command), while the settled charge only uses that fluctuation to set its tolerance.
+
+J (eq. 2.33) stays what every figure compared with the dissertation uses; the settled charge is an extra field of a
+closed-loop record's summary (``settle``) and what the online mode (:mod:`plir_twin.optimise.online`) minimises.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from plir_twin.sim.dynamics import charge
+
+#: The gripper centre within this distance of the final waypoint counts as there (m). Chosen: half the bundled
+#: scenarios' smallest clearance (1 cm, clamp.toml); the PID takes the clamp's time-scaled command there 0.3-0.4 s
+#: after its window (7.7 mm of lag at its end) and to 0.7 mm by the end of the 2 s hold.
+FINAL_POSITION_TOL_M = 0.005
+#: The holding current is the battery current averaged over the record's last HOLD_REFERENCE_S (s).
+HOLD_REFERENCE_S = 0.5
+#: The current is judged on its mean over this trailing window (s; ten 15 ms frames), not sample by sample.
+CURRENT_WINDOW_S = 0.15
+#: The trailing mean at most this above the holding current counts as fallen to it (A), or two standard errors of the
+#: hold's fluctuation over the window, whichever is larger. Once only: the PID's integrator winds up against gravity and
+#: friction through the hold (the clamp's current climbs from 4.1 to about 6 A over it), which is holding, not catching up.
+CURRENT_TOL_A = 0.25
+#: A lag at the window's end beyond this (m) makes an optimised result not successful: the scenarios' smallest
+#: clearance, beyond which the arm is where the clearance was not computed for.
+LAG_TOL_M = 0.01
+
+
+@dataclass(frozen=True)
+class Settled:
+    """The settled charge of one closed-loop record (module docstring)."""
+
+    charge_C: float  # Q_settled: J over (t_a, t_s), C
+    time_s: float  # t_s - t_b: how long after the window the robot settled (s; 0 when settled at the window's end)
+    settled: bool  # False when the gripper is outside the tolerance at the record's end, or the current never fell (t_s: the end)
+    lag_m: float  # gripper centre from the final waypoint at t_b (m)
+    lag_rad: float  # the largest joint error against the final commanded angles at t_b (rad)
+    holding_current_A: float  # the battery current's mean over the last HOLD_REFERENCE_S (A)
+
+    def as_dict(self) -> dict:
+        return {"charge_C": self.charge_C, "time_s": self.time_s, "settled": self.settled, "lag_m": self.lag_m,
+                "lag_rad": self.lag_rad, "holding_current_A": self.holding_current_A}
+
+
+def _last_outside(ok: np.ndarray) -> int:
+    """Index of the first sample from which ``ok`` holds to the end (len(ok) when its last sample fails)."""
+    bad = np.flatnonzero(~ok)
+    return 0 if bad.size == 0 else int(bad[-1]) + 1
+
+
+def settled_charge(time_s, battery_current_A, gripper_path_m, final_waypoint_m, theta, final_theta, window_s: tuple[float, float],
+                   component_current_A: float) -> Settled:
+    """The settled charge (module docstring) of sampled signals: ``time_s`` (K,), ``battery_current_A`` (K,) with I_C
+    included, ``gripper_path_m`` (K, 3) the detached gripper centre, ``final_waypoint_m`` (3,), ``theta`` (K, 4) link
+    angles and ``final_theta`` (4,) the final commanded angles (rad), ``window_s`` the command's (t_a, t_b)."""
+    t = np.asarray(time_s, float)
+    i = np.asarray(battery_current_A, float)
+    ta, tb = map(float, window_s)
+    frame = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    w = max(1, int(round(CURRENT_WINDOW_S / frame)))
+    first = int(np.searchsorted(t, tb + 1e-12, side="right"))  # the first sample after t_b
+    trailing = np.full(len(t), np.inf)  # the mean over the last w samples after t_b (fewer just after it)
+    c = np.concatenate(([0.0], np.cumsum(i[first:])))
+    n = np.minimum(np.arange(1, len(c)), w)
+    trailing[first:] = (c[1:] - c[np.arange(1, len(c)) - n]) / n
+    ref = t >= t[-1] - HOLD_REFERENCE_S - 1e-12
+    hold = float(i[ref].mean())
+    tol = max(CURRENT_TOL_A, 2.0 * float(i[ref].std()) / math.sqrt(w))
+    miss = np.linalg.norm(np.asarray(gripper_path_m, float) - np.asarray(final_waypoint_m, float), axis=1)
+    after = t >= tb - 1e-12
+    k_pos = _last_outside(miss <= FINAL_POSITION_TOL_M)
+    fallen = trailing <= hold + tol
+    k_cur = int(np.argmax(fallen)) if fallen.any() else len(t)
+    k = max(k_pos, k_cur, int(np.argmax(after)))
+    settled = k < len(t)
+    ts = float(t[min(k, len(t) - 1)])
+    kb = min(int(np.searchsorted(t, tb - 1e-12)), len(t) - 1)
+    lag_rad = float(np.abs(np.asarray(theta, float)[kb] - np.asarray(final_theta, float)).max())
+    return Settled(charge(t, i, component_current_A, (ta, max(ts, tb))), max(0.0, ts - tb), bool(settled), float(miss[kb]), lag_rad, hold)
+
+
+def settle(record, component_current_A: float) -> Settled:
+    """The settled charge of a closed-loop :class:`~plir_twin.sim.record.TrajectoryRecord` (its window, gripper path,
+    link angles and battery current; I_C = ``component_current_A``)."""
+    if record.trajectory_window_s is None:
+        raise ValueError("the settled charge needs a closed-loop record (one with a trajectory window and a final hold)")
+    return settled_charge(record.time_s, record.battery_current, record.ee_path, record.waypoints[-1], record.theta,
+                          record.command.waypoint_q[-1], record.trajectory_window_s, component_current_A)
