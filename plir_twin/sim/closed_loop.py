@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -57,6 +57,7 @@ from plir_twin.sim.controller import FrameController, SensorModel, frame_delays,
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.layout import Layout, layout_of
 from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
+from plir_twin.sim.settle import settled_charge
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_mean_torques, mesh_torques
 from plir_twin.sim.watch import ANGLE_MARGIN_RAD, STATE_CHECK_FRAMES, Watch, quiet_warnings
@@ -338,6 +339,8 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
         lim = id_model(twin).evaluate(command.trajectory)
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
+    settle = settled_charge(t, battery, parts[:, -1, :], command.waypoints[-1], link, command.waypoint_q[-1], (ta, tb),
+                            limits.component_current_A).as_dict()  # the settled charge and the lag (sim/settle.py)
     return TrajectoryRecord(
         command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
         theta_dddot=np.gradient(acc, T, axis=0), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
@@ -345,7 +348,7 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
         charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
         binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),
         signals=Signals(_signals(i, K, raw, layout) | {"tau_mesh": Lazy(tau_mesh), "tau_motor": tau_motor}),
-        closed_loop=_closed_loop_info(i, raw, layout, option, link, theta0, (ta, tb), J_run, sim_ratios),
+        closed_loop=replace(_closed_loop_info(i, raw, layout, option, link, theta0, (ta, tb), J_run, sim_ratios), settle=settle),
     )
 
 

@@ -79,6 +79,7 @@ class ClosedLoopInfo:
     line_rotation_peak_rad: float = 0.0  # the largest swing about the line in the trajectory window
     limits: str = "simulated"  # which check gave limit_ratio and the penalties (Options.limits)
     simulated_limit_ratio: dict = field(default_factory=dict)  # the closed loop's own check, whichever gave the penalties
+    settle: dict = field(default_factory=dict)  # the settled charge and the lag at the window's end (plir_twin.sim.settle)
 
     def as_dict(self) -> dict:
         return asdict(self)
