@@ -73,6 +73,7 @@ from dm_control.rl import control
 from dm_env import specs
 from scipy.signal import lfilter
 
+from plir_twin.choices import Sensors, values
 from plir_twin.exceptions import ParameterError, ScenarioError
 from plir_twin.model.twin import Twin, Twins, as_twin
 from plir_twin.params import Params
@@ -85,7 +86,7 @@ from plir_twin.sim.record import ClosedLoopInfo, TrajectoryRecord
 from plir_twin.trajectory.command import Command, as_command
 
 ACTIONS = ("setpoint", "voltage")
-SENSORS = ("ideal", "lab")
+SENSORS = values(Sensors)
 MEASURED = ("angles", "currents", "battery_current", "commanded_angles", "time")
 PRIVILEGED = ("qpos", "qvel", "line_rotation", "link_angles", "link_velocities", "armature_currents", "battery_current_true")
 DEFAULT_TRACKING_WEIGHT = 1000.0  # C per rad^2 s: a 0.05 rad error on every joint costs about a step's charge

@@ -57,12 +57,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from plir_twin.choices import Gripper, values
 from plir_twin.exceptions import ParameterError
 from plir_twin.params import Params
 from plir_twin.resources import models_dir
 
 MODELS_DIR = models_dir()
-GRIPPERS = ("front", "rear")
+GRIPPERS = values(Gripper)  # the configurations (plir_twin.choices.Gripper)
 
 
 @dataclass(frozen=True)

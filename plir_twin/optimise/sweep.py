@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plir_twin.choices import Sensors, values
 from plir_twin.exceptions import PlirError, SweepError
 from plir_twin.io import dumps_finite, write_text_atomic
 from plir_twin.optimise.checkpoint import (  # noqa: F401  (this module's names before the split)
@@ -46,7 +47,7 @@ from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import LIMIT_CHECKS
 from plir_twin.trajectory.spline import KAPPA_S
 
-SENSORS = ("ideal", "lab")  # a closed-loop landscape's sensors: ideal, or the lab's (Options(ideal_sensors=False), seed 0)
+SENSORS = values(Sensors)  # a closed-loop landscape's sensors: ideal, or the lab's (Options(ideal_sensors=False), seed 0)
 
 #: Default grids (Sections 4.1.1 and 4.2.1): TRO r'_0 0.015..0.085 s at 1 ms; ITO r_i 0.1..4 s at 0.1 s.
 DEFAULT_GRID = {"tro": (0.015, 0.085, 0.001), "ito": (0.1, 4.0, 0.1)}

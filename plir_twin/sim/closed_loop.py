@@ -46,6 +46,8 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 from plir_twin import budget
+from plir_twin.choices import Limits as LimitCheck
+from plir_twin.choices import values
 from plir_twin.exceptions import ScenarioError, SimulationError
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import has_gap
@@ -64,7 +66,7 @@ from plir_twin.sim.watch import ANGLE_MARGIN_RAD, STATE_CHECK_FRAMES, Watch, qui
 from plir_twin.trajectory.command import Command, as_command
 
 #: The closed loop's limit checks (Options.limits): its own simulated signals, or the ID model's check of the command
-LIMIT_CHECKS = ("simulated", "command")
+LIMIT_CHECKS = values(LimitCheck)
 
 
 @dataclass(frozen=True)

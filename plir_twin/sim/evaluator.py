@@ -22,7 +22,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 from scipy.interpolate import BSpline
 
-from plir_twin.choices import Model
+from plir_twin.choices import Method, Model, values
 from plir_twin.exceptions import ScenarioError
 from plir_twin.model.twin import Twin, Twins
 from plir_twin.params import Params
@@ -31,7 +31,7 @@ from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import id_model, id_record
 from plir_twin.trajectory.command import Command, as_command
 
-METHODS = ("tro", "ito")
+METHODS = values(Method, Method.interval())  # the Nelder-Mead methods over interval times
 
 
 @runtime_checkable
@@ -157,8 +157,8 @@ def evaluator(model: str | Evaluator = "id", params: Params | None = None, optio
 
 def cost(record: TrajectoryRecord, method: str) -> float:
     """What an optimiser minimises: J for TRO (Section 4.1), J^P for ITO (eq. 4.3)."""
-    if method == "tro":
+    if method == Method.TRO:
         return record.charge_C
-    if method == "ito":
+    if method == Method.ITO:
         return record.charge_penalised_C
     raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
