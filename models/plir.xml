@@ -27,10 +27,10 @@
         <joint solreflimit="0.004" solimplimit="0.95 0.99 0.0005" limited="true"/>
       </default>
       <default class="arm">
-        <dcmotor gear="488" damping="5.71e-05" armature="2e-05" motorconst="0.019" resistance="1" inductance="0 0.000684" controller="0 0 0 0 0 12" lugre="5 0.02 0.0171 0.04 5" input="ff"/>
+        <dcmotor gear="488" damping="5.71e-05" armature="2e-05" motorconst="0.019" resistance="1" inductance="0 0.000684" controller="0 0 0 0 0 12" lugre="5 0.008984238179 0.0171 0.04 5" input="ff"/>
       </default>
       <default class="core">
-        <dcmotor gear="516" damping="2.2e-06" armature="4.4e-06" motorconst="0.007" resistance="0.77" inductance="0 0.001" controller="0 0 0 0 0 12" lugre="1.1 0.0044 0.002 0.003 5" input="ff"/>
+        <dcmotor gear="516" damping="2.2e-06" armature="4.4e-06" motorconst="0.007" resistance="0.77" inductance="0 0.001" controller="0 0 0 0 0 12" lugre="1.1 0.00264 0.002 0.003 5" input="ff"/>
       </default>
     </default>
   </default>
@@ -121,10 +121,10 @@
   </tendon>
 
   <actuator>
-    <dcmotor name="gripper" class="arm" joint="gripper_motor"/>
-    <dcmotor name="rear_arm" class="arm" joint="rear_arm_motor"/>
-    <dcmotor name="core" class="core" joint="core_motor"/>
-    <dcmotor name="front_arm" class="arm" joint="front_arm_motor"/>
+    <dcmotor name="gripper" class="arm" joint="gripper_motor" ctrlrange="-0.456 0.456" ctrllimited="true"/>
+    <dcmotor name="rear_arm" class="arm" joint="rear_arm_motor" ctrlrange="-0.456 0.456" ctrllimited="true"/>
+    <dcmotor name="core" class="core" joint="core_motor" ctrlrange="-0.2181818182 0.2181818182" ctrllimited="true"/>
+    <dcmotor name="front_arm" class="arm" joint="front_arm_motor" ctrlrange="-0.456 0.456" ctrllimited="true"/>
   </actuator>
 
   <sensor>

@@ -194,15 +194,41 @@ def _box_inertia(mass: float, sx: float, sy: float, sz: float) -> tuple[float, f
     return (mass * (sy**2 + sz**2) / 12.0, mass * (sx**2 + sz**2) / 12.0, mass * (sx**2 + sy**2) / 12.0)
 
 
-def _set_dcmotor(act: mujoco.MjsActuator, ap: dict[str, float]) -> None:
+#: The bristle damping's share of the rotor's deadbeat damping J/dt on a reversal (:func:`bristle_damping`).
+BRISTLE_REVERSAL_SHARE = 0.75
+
+
+def bristle_damping(ap: dict[str, float], timestep: float) -> float:
+    """The LuGre micro-damping sigma1 (N m s/rad, motor side) of one actuator at physics step ``timestep`` (s).
+
+    Critically damped bristles, sigma1 = 2 sqrt(sigma0 J), as far as the explicit step allows. MuJoCo's
+    dcmotor integrates the bristle deflection z exactly over a step, but applies -sigma1 dz/dt explicitly,
+    with dz/dt = v - sigma0 |v| z / g(v) and g(v) = F_C + (F_S - F_C) exp(-(v/v_S)^2). On a reversal while
+    sliding, z still holds the last direction's -g_max/sigma0, so dz/dt = v (1 + g_max/g(v)): the bristles
+    act as a damper of sigma1 (1 + r) on the rotor, r = max(F_C, F_S) / min(F_C, F_S), and an explicit step
+    damps a damper c on an inertia J only while c dt / J < 2. With the gap open the rotor J (``armature``)
+    alone carries it; the old choice sigma1 = 2 sqrt(sigma0 J) with sigma0 = J (0.5/dt)^2 put the equal-level
+    reversal (r = 1) exactly on that limit (2 sigma1 dt / J = 2), so a command reversing every step (MuJoCo
+    Menagerie's control noise) grew without bound, and with F_C or F_S at 0 (r infinite) every reversal did.
+    The cap keeps the reversal damping at :data:`BRISTLE_REVERSAL_SHARE` x 2 J/dt:
+    sigma1 = min(2 sqrt(sigma0 J), 2 share J / (dt (1 + r))), 0 where one friction level is 0.
+    """
+    J, s0 = ap["armature"], ap["lugre_stiffness"]
+    lo, hi = sorted((ap["coulomb_friction"], ap["static_friction"]))
+    if lo <= 0.0:
+        return 0.0
+    return min(2.0 * math.sqrt(s0 * J), 2.0 * BRISTLE_REVERSAL_SHARE * J / (timestep * (1.0 + hi / lo)))
+
+
+def _set_dcmotor(act: mujoco.MjsActuator, ap: dict[str, float], timestep: float) -> None:
     """Make ``act`` the dcmotor of one actuator's parameters (motor side, Table A.1/A.2 units).
 
     Input ``ff``: the motor torque k_phi * I_cmd (the on-board controller's current command as a torque
     feedforward); ``controller = 0 0 0 0 0 V_max``: the driver compensates back-EMF and clamps at the supply
     voltage, the inner current loop with saturation (Section 5.3.1). Friction (damping, LuGre) is motor side,
-    with critically damped bristles, sigma1 = 2 sqrt(sigma0 J).
+    with the bristle damping of :func:`bristle_damping` at the physics step ``timestep`` (s).
     """
-    sigma1 = 2.0 * math.sqrt(ap["lugre_stiffness"] * ap["armature"])
+    sigma1 = bristle_damping(ap, timestep)
     if ap["static_friction"] == 0.0 and ap["coulomb_friction"] == 0.0:
         lugre = [0.0] * 5  # no dry friction: LuGre off (its bristle law divides by the friction level)
     else:
@@ -250,7 +276,8 @@ def _add_defaults(spec: mujoco.MjSpec, rigid: bool) -> dict[str, mujoco.MjsDefau
     if not rigid:
         for name, actuator in _CLASS_ACTUATOR.items():
             classes[name] = spec.add_default(name, plir)
-            _set_dcmotor(classes[name].actuator, Params().actuator(actuator))
+            d = Params()
+            _set_dcmotor(classes[name].actuator, d.actuator(actuator), d["simulation.timestep"])
     return classes
 
 
@@ -400,7 +427,14 @@ def _add_drive(spec: mujoco.MjSpec, p: Params, joints: tuple[str, ...], classes)
         cls = "core" if name == "core" else "arm"
         act = spec.add_actuator(default=classes[cls], name=name, target=f"{name}_motor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
         ap = p.actuator(name)
-        _set_dcmotor(act, ap)
+        _set_dcmotor(act, ap, dt)
+        # ctrl is the motor torque k_phi I_cmd (closed_loop: ctrl = u k_phi). The driver delivers at most
+        # (V_max + k_phi |omega|) / R of current, twice the stall current V_max / R while braking from no-load
+        # speed; beyond +-2 k_phi V_max / R its voltage is clamped at V_max anyway below no-load speed, so the
+        # range changes no rollout (models/README.md gives what the PID path commands)
+        limit = _r(2.0 * ap["motor_constant"] * ap["supply_voltage"] / ap["resistance"])
+        act.ctrlrange = [-limit, limit]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         if _r(ap["inductance"]) == _r(Params().actuator(_CLASS_ACTUATOR[cls])["inductance"]):
             # Kept from the MJCF text the model used to be: it named only the dcmotor attributes that differ
             # from the class, and MuJoCo computes the electrical time constant L/R where ``inductance`` is

@@ -1,0 +1,197 @@
+"""Numerical stability of the twin (issue 31 item 3, issue 30 item 5).
+
+The cause of the divergence the issues report is the LuGre bristle damping sigma1, applied explicitly by MuJoCo's
+dcmotor: :func:`plir_twin.model.mjcf.bristle_damping` says why and how it is capped. These tests run MuJoCo Menagerie's
+check (test/model_test.py: Halton control noise over each actuator's ctrlrange, no warning) for 10 s on every shipped
+model, the issue's reproductions (a friction level at 0 or 1e-4) on the clamp manoeuvre, and a hypothesis property
+over random friction and backlash overlays within their documented bounds (friction at 0 included) and random controls
+within ctrlrange, 60 s at the 1 ms step, many twins per ``mujoco.batch`` call.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+from mujoco import batch as mjbatch
+
+from plir_twin.model.mjcf import BRISTLE_REVERSAL_SHARE, bristle_damping, build_spec, configuration
+from plir_twin.params import ACTUATORS, Params, spec
+from plir_twin.resources import models_dir
+
+MODEL_FILES = sorted(Path(models_dir()).glob("*.xml"))
+P = Params()
+
+
+def halton_noise(model: mujoco.MjModel, data: mujoco.MjData, i: int) -> None:
+    """Menagerie's _pseudorandom_ctrlnoise at noise scale 1: the centre of each ctrlrange +- its radius."""
+    for j in range(model.nu):
+        lo, hi = model.actuator_ctrlrange[j] if model.actuator_ctrllimited[j] else (-1.0, 1.0)
+        data.ctrl[j] = 0.5 * (lo + hi) + 0.5 * (hi - lo) * (2 * mujoco.mju_Halton(i, j + 2) - 1)
+
+
+def menagerie_steps(model: mujoco.MjModel, seconds: float) -> tuple[float, list[str]]:
+    """Step ``model`` from its defaults under Halton noise for ``seconds``; (time reached, warnings raised)."""
+    data = mujoco.MjData(model)
+    i = 0
+    while data.time < seconds:
+        halton_noise(model, data, i)
+        mujoco.mj_step(model, data)
+        i += 1
+        if data.warning.number.any():
+            return data.time, [mujoco.mjtWarning(k).name for k, n in enumerate(data.warning.number) if n]
+    return data.time, []
+
+
+@pytest.mark.parametrize("path", MODEL_FILES, ids=lambda p: p.name)
+def test_every_dcmotor_has_the_drivers_ctrlrange(path):
+    m = mujoco.MjModel.from_xml_path(str(path))
+    assert m.nu == 4
+    for name in configuration("rear" if "rear" in path.name else "front").joints:
+        a = m.actuator(name)
+        K, R, V = P[f"{name}.motor_constant"], P[f"{name}.resistance"], P[f"{name}.supply_voltage"]
+        assert a.ctrllimited[0]
+        np.testing.assert_allclose(a.ctrlrange, [-2 * K * V / R, 2 * K * V / R], rtol=1e-9)  # twice the stall torque
+    assert round(m.actuator("core").ctrlrange[1], 6) == round(2 * 0.007 * 12 / 0.77, 6)  # 0.218182 N m (Table A.2, 12 V)
+
+
+@pytest.mark.parametrize("path", MODEL_FILES, ids=lambda p: p.name)
+def test_menagerie_control_noise_10s_without_warning(path):
+    """Before the bristle-damping cap every file went unstable at t = 3.547 s under this noise (issue 30)."""
+    t, warnings = menagerie_steps(mujoco.MjModel.from_xml_path(str(path)), 10.0)
+    assert warnings == [] and t >= 10.0
+
+
+def test_uncapped_bristle_damping_diverges_under_the_same_noise():
+    """The cause: with sigma1 = 2 sqrt(sigma0 J) (the old choice) the core alone, driven over its ctrlrange (twice the
+    stall torque), diverges; this keeps the test above able to fail."""
+    spec_ = build_spec(P, "front", scene=False)
+    for name in configuration("front").joints:
+        ap = P.actuator(name)
+        spec_.actuator(name).dynprm[6] = 2.0 * math.sqrt(ap["lugre_stiffness"] * ap["armature"])
+    t, warnings = menagerie_steps(spec_.compile(), 10.0)
+    assert warnings and t < 10.0
+
+
+def test_bristle_damping_numbers():
+    dt = P["simulation.timestep"]
+    arm, core = P.actuator("rear_arm"), P.actuator("core")
+    # arm: r = 0.04 / 0.0171, cap 1.5 J / (dt (1 + r)) = 0.4492 J/dt, below 2 sqrt(sigma0 J) = 1.0 J/dt
+    assert bristle_damping(arm, dt) == pytest.approx(1.5 * 2e-5 / (1e-3 * (1 + 0.04 / 0.0171)), rel=1e-12)
+    assert bristle_damping(arm, dt) / (2e-5 / dt) == pytest.approx(0.44921, abs=1e-5)
+    assert bristle_damping(core, dt) / (4.4e-6 / dt) == pytest.approx(0.6, abs=1e-12)  # r = 0.003 / 0.002
+    assert bristle_damping({**arm, "coulomb_friction": 0.0}, dt) == 0.0
+    assert bristle_damping({**arm, "static_friction": 0.0}, dt) == 0.0
+    slow = {**arm, "lugre_stiffness": 0.01}  # a soft bristle: the critically damped value is below the cap
+    assert bristle_damping(slow, dt) == pytest.approx(2 * math.sqrt(0.01 * 2e-5), rel=1e-12)
+    assert BRISTLE_REVERSAL_SHARE == 0.75
+
+
+@given(st.dictionaries(st.sampled_from(["armature", "lugre_stiffness", "coulomb_friction", "static_friction"]),
+                       st.floats(0.0, 1e4), max_size=4), st.floats(1e-5, 5e-3))
+def test_bristle_damping_keeps_the_reversal_within_the_explicit_limit(values, dt):
+    ap = {**P.actuator("rear_arm")}
+    for k, v in values.items():
+        s = spec(f"rear_arm.{k}")
+        ap[k] = min(max(v, s.minimum if not s.positive else max(s.minimum, 1e-12)), s.maximum)
+    lo, hi = sorted((ap["coulomb_friction"], ap["static_friction"]))
+    s1 = bristle_damping(ap, dt)
+    if lo == 0.0:
+        assert s1 == 0.0
+    else:
+        assert s1 * (1 + hi / lo) * dt / ap["armature"] <= 2 * BRISTLE_REVERSAL_SHARE * (1 + 1e-12)
+        assert s1 <= 2 * math.sqrt(ap["lugre_stiffness"] * ap["armature"]) * (1 + 1e-12)
+
+
+# the issue's reproductions: a friction level at 0 (inside its bounds) or 1e-4, the others as they are
+FRICTION_CASES = [{f"{a}.coulomb_friction": 0.0} for a in ACTUATORS] + [
+    {"gripper.coulomb_friction": 1e-4}, {"core.coulomb_friction": 1e-4}, {"rear_arm.static_friction": 0.0}]
+
+
+def test_zero_friction_overlays_simulate_the_clamp():
+    from plir_twin.scenario import load
+    from plir_twin.sim import simulate_batch, solve
+
+    rec = solve(load("experiments/scenarios/clamp.toml"))
+    params = [P] + [P.replace(ov) for ov in FRICTION_CASES]
+    out = simulate_batch(rec, params)  # raised "simulation went unstable" before the cap
+    charges = np.array([r.charge_C for r in out])
+    assert np.isfinite(charges).all()
+    assert charges[0] == pytest.approx(12.25, abs=0.01)  # the default twin's clamp charge (12.2528 C before the cap)
+    # less friction, no more charge than the default (+1% for the loop's own variation)
+    assert (charges[1:] < charges[0] * 1.01).all() and (charges[1:] > 0.8 * charges[0]).all()
+
+
+# --------------------------------------------------------------------------- the property
+
+#: The parameters the issue suspects (friction levels, the Stribeck curve, the gap and its damping), per actuator.
+PROPERTY_PARAMETERS = ("coulomb_friction", "static_friction", "stribeck_velocity", "viscous_friction", "link_friction",
+                       "backlash", "backlash_damping")
+TWINS_PER_EXAMPLE = 52  # x 4 examples: 208 twins of 60 s per run
+PROPERTY_SECONDS = 60.0
+CHUNK = 1000  # steps per batch.rollout call (1 s at the 1 ms step)
+
+
+def _value(name: str):
+    """A strategy for one actuator parameter within its documented bounds: 0 where allowed, the bounds, or log-uniform."""
+    s = spec(f"rear_arm.{name}")
+    lo, hi = s.minimum, s.maximum
+    floor = max(lo, hi * 1e-6)
+    log = st.floats(math.log(floor), math.log(hi)).map(lambda x: min(max(math.exp(x), lo), hi))
+    return st.one_of(st.sampled_from(sorted({lo, hi})), log)
+
+
+_overlay = st.fixed_dictionaries({}, optional={f"{a}.{k}": _value(k) for a in ACTUATORS for k in PROPERTY_PARAMETERS})
+
+
+def _robot(params: Params) -> mujoco.MjModel:
+    """The robot alone, its sensors off (they feed nothing back: the dynamics are the same, the steps cheaper)."""
+    m = build_spec(params, "front", scene=False).compile()
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    return m
+
+
+def _unstable(overlays: list[dict], seed: int) -> list[tuple[dict, str]]:
+    """Step every overlay's robot for PROPERTY_SECONDS under random controls within ctrlrange; the failures."""
+    models = [_robot(P.replace(ov)) for ov in overlays]
+    groups: dict[tuple, list[int]] = {}
+    for i, m in enumerate(models):  # a backlash of 0 removes that joint's backlash hinge: batch equal layouts together
+        groups.setdefault((m.nq, m.nv, m.na), []).append(i)
+    rng = np.random.default_rng(seed)
+    failures = []
+    for ids in groups.values():
+        ms = [models[i] for i in ids]
+        batch = mjbatch.Batch(ms[0], nsim=len(ms), nthread=0)
+        batch.set_models(ms)
+        limit = np.array([m.actuator_ctrlrange[:, 1] for m in ms])[:, None, :]
+        # per twin: a new level every step (Menagerie's worst case) or held for 1 to 300 ms
+        hold = np.where(rng.random(len(ms)) < 0.5, 1, rng.integers(1, 300, len(ms)))
+        qvel_max = np.zeros(len(ms))
+        qvel = batch.bind("qvel")
+        for c in range(int(PROPERTY_SECONDS * 1000) // CHUNK):
+            k = c * CHUNK + np.arange(CHUNK)
+            levels = rng.uniform(-1.0, 1.0, (len(ms), CHUNK, ms[0].nu))
+            idx = (k[None, :] // hold[:, None]) % levels.shape[1]
+            u = np.take_along_axis(levels, idx[:, :, None], axis=1) * limit
+            batch.rollout(nstep=CHUNK, control=u, control_spec=int(mujoco.mjtState.mjSTATE_CTRL), record=["time"])
+            qvel_max = np.maximum(qvel_max, np.nan_to_num(np.abs(qvel), nan=np.inf).max(axis=1))  # a diverged twin also warns
+        for j, i in enumerate(ids):
+            warned = [mujoco.mjtWarning(w).name for w, n in enumerate(batch.get_data(j).warning.number) if n]
+            if warned or not qvel_max[j] < 1e3:  # 1e3 rad/s at a joint: far beyond the no-load speed of any in-bounds motor here
+                failures.append((overlays[i], f"{warned or ''} max |qvel| {qvel_max[j]:.3g}"))
+    return failures
+
+
+@settings(max_examples=4, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(st.lists(_overlay, min_size=TWINS_PER_EXAMPLE, max_size=TWINS_PER_EXAMPLE), st.integers(0, 2**31 - 1))
+def test_property_stable_for_in_bounds_friction_and_backlash_and_any_control(overlays, seed):
+    """208 random twins per run: friction (0 included), Stribeck velocity, gap and gap damping within their bounds,
+    controls within ctrlrange, 60 s at 1 ms each, with no MuJoCo warning and bounded speeds."""
+    failures = _unstable(overlays, seed)
+    assert not failures, f"{len(failures)} of {len(overlays)} diverged, first: {failures[0]}"
