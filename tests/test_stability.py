@@ -178,7 +178,7 @@ def _unstable(overlays: list[dict], seed: int) -> list[tuple[dict, str]]:
             levels = rng.uniform(-1.0, 1.0, (len(ms), CHUNK, ms[0].nu))
             idx = (k[None, :] // hold[:, None]) % levels.shape[1]
             u = np.take_along_axis(levels, idx[:, :, None], axis=1) * limit
-            batch.rollout(nstep=CHUNK, control=u, control_spec=int(mujoco.mjtState.mjSTATE_CTRL), record=["time"])
+            batch.rollout(nstep=CHUNK, control=u, control_spec=int(mujoco.mjtState.mjSTATE_CTRL), record=[int(mujoco.mjtState.mjSTATE_TIME)])
             qvel_max = np.maximum(qvel_max, np.nan_to_num(np.abs(qvel), nan=np.inf).max(axis=1))  # a diverged twin also warns
         for j, i in enumerate(ids):
             warned = [mujoco.mjtWarning(w).name for w, n in enumerate(batch.get_data(j).warning.number) if n]
