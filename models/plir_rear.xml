@@ -121,10 +121,10 @@
   </tendon>
 
   <actuator>
-    <dcmotor name="gripper" class="arm" joint="gripper_motor" ctrlrange="-0.456 0.456" ctrllimited="true"/>
-    <dcmotor name="front_arm" class="arm" joint="front_arm_motor" ctrlrange="-0.456 0.456" ctrllimited="true"/>
-    <dcmotor name="core" class="core" joint="core_motor" ctrlrange="-0.2181818182 0.2181818182" ctrllimited="true"/>
-    <dcmotor name="rear_arm" class="arm" joint="rear_arm_motor" ctrlrange="-0.456 0.456" ctrllimited="true"/>
+    <dcmotor name="gripper" class="arm" joint="gripper_motor" ctrlrange="-0.45599999999999996 0.45599999999999996" ctrllimited="true"/>
+    <dcmotor name="front_arm" class="arm" joint="front_arm_motor" ctrlrange="-0.45599999999999996 0.45599999999999996" ctrllimited="true"/>
+    <dcmotor name="core" class="core" joint="core_motor" ctrlrange="-0.2181818181818182 0.2181818181818182" ctrllimited="true"/>
+    <dcmotor name="rear_arm" class="arm" joint="rear_arm_motor" ctrlrange="-0.45599999999999996 0.45599999999999996" ctrllimited="true"/>
   </actuator>
 
   <sensor>

@@ -138,7 +138,7 @@ def test_setpoint_model_ctrlrange_is_set_and_changes_only_the_clamp():
     np.testing.assert_allclose(m.actuator_ctrlrange[:, 1], 2 * K * vmax / R)
     differ = [name for name in dir(base) if not name.startswith("_") and isinstance(getattr(base, name), np.ndarray)
               and not np.array_equal(getattr(base, name), getattr(m, name))]
-    assert differ == ["actuator_ctrllimited", "actuator_ctrlrange"]
+    assert differ == []  # the shared model carries the same ctrlrange since issue 30 (models/README.md)
     env = twin_env.load(clamp_command(), **SHORT)
     spec = env.action_spec()
     p = Params()

@@ -432,7 +432,7 @@ def _add_drive(spec: mujoco.MjSpec, p: Params, joints: tuple[str, ...], classes)
         # (V_max + k_phi |omega|) / R of current, twice the stall current V_max / R while braking from no-load
         # speed; beyond +-2 k_phi V_max / R its voltage is clamped at V_max anyway below no-load speed, so the
         # range changes no rollout (models/README.md gives what the PID path commands)
-        limit = _r(2.0 * ap["motor_constant"] * ap["supply_voltage"] / ap["resistance"])
+        limit = 2.0 * _r(ap["motor_constant"]) * _r(ap["supply_voltage"]) / _r(ap["resistance"])  # as env_model computed it
         act.ctrlrange = [-limit, limit]
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         if _r(ap["inductance"]) == _r(Params().actuator(_CLASS_ACTUATOR[cls])["inductance"]):
