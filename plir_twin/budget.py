@@ -1,27 +1,9 @@
 """Work limits: how much one solve or rollout may do, checked before the work (and its memory) starts.
 
-A scenario or parameter set within the physical bounds of :mod:`plir_twin.params` and
-:mod:`plir_twin.scenario` can still ask for more work than any manoeuvre of the robot needs (a
-two-minute trajectory on a 10 us step, a batch of long holds). Every stage that allocates per sample
-or per step checks the number it would need against these limits first and raises
-:class:`~plir_twin.exceptions.WorkLimitError` with that number and the option that raises the limit:
-
-=====================  =========  ================================================================
-limit                  default    what it bounds (command-line option)
-=====================  =========  ================================================================
-``trajectory_s``       120 s      a manoeuvre's trajectory, holds excluded: the solver's interval
-                                  times and time scaling, the ID model's 15 ms samples
-                                  (``--max-duration S``)
-``steps``              10^6       physics steps of one closed-loop rollout, holds included
-                                  (``--max-steps N``)
-``frames``             10^5       controller frames of one rollout, holds included: its record
-                                  (``--max-frames N``)
-=====================  =========  ================================================================
-
-No manoeuvre of the robot takes longer than a minute or two (the dissertation's take 1-5 s), and
-the defaults allow a 120 s trajectory with a minute's hold either side at the 1 ms step. Change them
-for one block of code with :func:`raised` (the command line does this for its options) or for the
-process with :func:`configure`.
+Limits: ``trajectory_s`` (120 s of trajectory, ``--max-duration``), ``steps`` (10^6 physics steps of one rollout,
+``--max-steps``) and ``frames`` (10^5 controller frames, ``--max-frames``); a stage that would need more raises
+:class:`~plir_twin.exceptions.WorkLimitError` with the number and the option. Change them for a block with
+:func:`raised` or for the process with :func:`configure`. Detail: docs/library.md#work-limits-plir_twinbudget.
 """
 
 from __future__ import annotations

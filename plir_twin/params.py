@@ -1,34 +1,11 @@
 """Every parameter of the twin, with its unit and source, and TOML overlay files.
 
-This module and :mod:`plir_twin.schema` (the table of every parameter's :class:`Spec`, whose names it
-re-exports) are the one place that holds the twin's numbers. ``models/plir.xml`` and
-``models/README.md`` are generated from them (``python -m plir_twin.model --write``) and a
-test keeps them in sync, so a change here is a change everywhere.
-
-Names are flat strings. Per-actuator parameters are ``ACTUATOR.PARAMETER`` with
-``ACTUATOR`` one of :data:`ACTUATORS` (``rear_arm.static_friction``); the others are
-``SECTION.PARAMETER`` (``geometry.arm_length``, ``mass.core``). An overlay file uses
-the same names as TOML tables::
-
-    [actuator.rear_arm]          # gripper, rear_arm, core, front_arm
-    static_friction = 0.045      # N m, motor side (Table A.1 units)
-    backlash = 0.04              # rad, total gap
-
-    [geometry]
-    arm_length = 0.37            # m
-
-Every parameter has physical bounds (:class:`Spec`'s ``minimum``/``maximum``, a whole number for a
-count such as ``sensors.angle_bits``), each with its reason; ``models/README.md`` lists them. A value
-outside them is refused with a :class:`~plir_twin.exceptions.ParameterError` that names the file, the
-key, the bound and the value (``o.toml: actuator.core.backlash: must be <= 0.5 rad (...), got 1e+20``),
-and a few rules between parameters are checked as well (:func:`_consistent`).
-
-Actuator names are the physical joints in the dissertation's front-manoeuvre naming
-(Figure 2.3): ``gripper`` is the gripper joint of the attached gripper (both grippers
-carry the same Table A.1 actuator; one parameter set serves whichever is attached),
-``rear_arm`` and ``front_arm`` are the physical rear and front arm joints, ``core`` the
-core joint. The rear configuration (front gripper attached) maps them onto its chain,
-see :mod:`plir_twin.model.mjcf`.
+This module and :mod:`plir_twin.schema` are the one place that holds the twin's numbers (SI units; the motor-side
+quantities in Table A.1 units); ``models/plir.xml`` and ``models/README.md`` are generated from them. Names are flat:
+``ACTUATOR.PARAMETER`` (``rear_arm.static_friction``, actuators in the front manoeuvre's naming of Figure 2.3) or
+``SECTION.PARAMETER`` (``geometry.arm_length``); an overlay file uses them as TOML tables. A value outside its
+physical bounds is refused with a :class:`~plir_twin.exceptions.ParameterError` naming the file, key, bound and value.
+Overlays and the naming: docs/model.md#parameters-and-overlays.
 """
 
 from __future__ import annotations

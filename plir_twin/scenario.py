@@ -1,61 +1,10 @@
 """Scenario files (TOML): the input of every command that solves a manoeuvre.
 
-Example (all keys; only ``waypoints`` is required, unless ``avoidance.mode = "automatic"``)::
-
-    name = "TRO trajectory 1"        # optional
-    gripper = "front"                # "front" (default) or "rear": which gripper is detached
-    waypoints = [[0.0, 0.0, 0.15], [0.0, 0.1, 0.4], [0.0, 0.0, 0.6]]   # m, line frame of the attached gripper
-    interval_times = [1.2, 0.7]      # optional, s, one per interval; absent: equal ratios + time scaling
-
-    [spline]
-    degree = 5                       # 3 or 5
-    fit = "interpolate"              # or "approximate"
-
-    [[obstacle]]                     # one axis-aligned box each; boxes with the same name form one obstacle
-    name = "suspension clamp"
-    min = [-0.09, -0.08, 0.23]
-    max = [0.04, 0.08, 0.55]
-
-    [avoidance]
-    mode = "off"                     # "off", "manual" or "automatic"
-    inflation = [0.11, 0.03, 0.05]   # m added on each side of every box for gripper-centre planning
-    clearance = 0.02                 # m, extra allowance
-
-    [scene.jumper]                   # optional, drawn only: a jumper pistol grip on the line and its cable
-    grip = [0.31, 0.45]              # m, where the grip clamps the line (z, from .. to)
-    cable = [[-0.06, 0.0, 0.34], [-0.25, 0.0, 0.42], [-0.27, 0.0, 0.5], [-0.25, 0.0, 0.9]]   # m, the cable passes these
-    radius = 0.0125                  # m, the cable's radius
-
-The ``[scene]`` table holds what the scene draws beyond the boxes: today a jumper (Section 6.2,
-Figure 6.13), the pistol grip that clamps the line and the jumper cable that hangs from it. The
-cable is a smooth curve through ``cable`` (its first point is where the grip's handle holds it),
-so a manoeuvre that ends on the cable can say so with a waypoint on it. It is drawn, not an
-obstacle: the grip's obstacle is its ``[[obstacle]]`` box, and the cable is where the gripper goes.
-
-Every error is a :class:`~plir_twin.exceptions.ScenarioError` whose message names the file
-and the key or index (``waypoints[2][1]``, ``obstacle[0].min``).
-
-Bounds (physical plausibility for this robot; the message names the bound and the value):
-
-==========================  ==================  ===================================================
-key                         bounds              why
-==========================  ==================  ===================================================
-``waypoints``               2 to 50 points      a manoeuvre passes a handful of waypoints
-``waypoints[i][j]``         -3 to 3 m           arm + core + arm is at most 3 m within the geometry's bounds
-``interval_times[i]``       >= 0.015 s          one controller frame; in all at most the trajectory
-                                                limit of :mod:`plir_twin.budget` (120 s, ``--max-duration``)
-``obstacle``                at most 100 boxes   the clamps, dampers and jumpers on one span
-``obstacle[i].min/max``     -5 to 5 m           on the line within the robot's reach and beyond
-``avoidance.inflation``     0 to 0.5 m per axis at most the gripper's size plus a margin
-``avoidance.clearance``     0 to 0.5 m          an allowance, not a detour
-``spline.degree``           3 or 5              the dissertation's cubic and quintic splines
-``scene.jumper.grip``       -5 to 5 m, from<to   on the line near the robot, like the obstacles
-``scene.jumper.cable``      2 to 50 points,     a smooth curve through a handful of points near
-                            -5 to 5 m           the robot; consecutive points differ
-``scene.jumper.cable[0]``   within 0.3 m of     the grip's handle holds the cable's end
-                            the grip
-``scene.jumper.radius``     0.002 to 0.05 m     conductors of 4 mm to 10 cm diameter (as ``geometry.line_radius``)
-==========================  ==================  ===================================================
+Keys: ``name``, ``gripper``, ``waypoints`` (m, line frame of the attached gripper), ``interval_times`` (s),
+``[spline]``, ``[[obstacle]]`` (boxes in m, or a predefined obstacle of :data:`LIBRARY` by name), ``[avoidance]``
+and ``[scene.jumper]`` (drawn only: Section 6.2, Figure 6.13). Every error is a
+:class:`~plir_twin.exceptions.ScenarioError` whose message names the file and the key or index. Every key, an example
+of each, and the bounds table (the "module docstring's table" the code refers to): docs/scenarios.md.
 """
 
 from __future__ import annotations

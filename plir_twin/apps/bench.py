@@ -1,27 +1,11 @@
 """Benchmarks (``plir bench``): ratios measured in one run on the Section 6.1 clamp trajectory.
 
-(a) ``rollout_overhead``: one closed-loop rollout / a bare replay of the same physics (the same
-    initial state and the rollout's own controls, ``mj_step(nstep=15)`` per frame): what the
-    controller, sensors and the record cost on top of the physics.
-(b) ``batch_speedup``: 64 rollouts one after another / the same 64 in one ``mujoco.batch.Batch``.
-(c) ``id_speedup``: one closed-loop rollout / one ID-model evaluation of the same trajectory
-    (the dissertation's figure of merit: about 100 between its ID and Simulink models).
-(d) ``id_overhead``: one ID-model evaluation / bare ``mj_inverse`` over the same samples; beside it the per-candidate time
-    of the vectorised ID model (:class:`plir_twin.sim.batch_dynamics.BatchID`, a generation of :data:`VECTOR_CANDIDATES`
-    copies of the same spline in one call) and its ratio to one ``IDModel.evaluate``, measured in the same run.
-Planning: the median plan time of Lazy Theta* and A* round Section 6.1's clamp on the 1 cm graph.
-(e) ``spacetime``: ``plir optimise experiments/scenarios/clamp.toml --method spacetime --model id`` as the command line
-    runs it (guarded ITO, then spacetime from its result; default settings and workers), one run: its wall times and
-    Section 4.3.3's online-vs-offline test, the computing charge I_C x the optimisation's wall time (eq. 4.5) against the
-    charge it saves, from spacetime's start (ITO's result, J^P) and from the time-scaled baseline (J). Beside it,
-    ``online``: the same with the online budget :data:`ONLINE_BUDGET` (``--restarts 0 --generations 25``: one CMA-ES
-    run, cut at 25 generations), the same test, and its J against the defaults' (both are reported; the online run
-    stops on its generation budget, so it is usually not ``success``). Measured on the shared 2-core machine (seeds
-    0-4, one process, load average about 2.7): the defaults reach J 3.49-3.58 C in 1206-2106 evaluations, 3 to 4.7 s;
-    the online budget 3.80-4.75 C (median 4.22 C) in 256 evaluations, 0.88-0.94 s with ITO's 0.28 s; 20 generations
-    gave 3.80-4.75 C (median 4.42 C) in 0.77-0.88 s, 30 gave 3.80-4.55 C (median 3.94 C) in 0.98-1.05 s.
-
-Each figure is the best of a few repeats (the machines are shared and noisy). Not a test.
+(a) ``rollout_overhead`` (one closed-loop rollout / a bare ``mj_step`` replay of the same physics), (b)
+``batch_speedup`` (64 rollouts in sequence / in one ``mujoco.batch.Batch``), (c) ``id_speedup`` (closed loop / ID
+model), (d) ``id_overhead`` (ID model / bare ``mj_inverse``, with the vectorised ID model beside it), the planners'
+median plan times, and (e) ``spacetime`` with Section 4.3.3's online-vs-offline test (eq. 4.5) and the ``online``
+budget. Times in s; each figure is the best of a few repeats. Not a test. Every row and what was measured:
+docs/experiments.md#benchmarks-plir-bench-plir_twinappsbenchpy.
 """
 
 from __future__ import annotations

@@ -1,20 +1,10 @@
 """Lab-test reproductions of Chapter 6 (``plir reproduce NAME|all``, outputs under ``renders/NAME/``).
 
-- ``clamp_full``: the suspension clamp (Section 6.1), ITO on the closed-loop twin (as 6.1.1 on Simulink).
-- ``clamp_id``: the same, ITO on the ID model, then simulated on the closed loop (as 6.1.2).
-- ``jumper``: the jumper manoeuvre's waypoints (Section 6.2), ITO on the closed-loop twin. The scene draws the
-  scenario's ``[scene.jumper]``: the pistol grip on the line and the jumper cable the final waypoint reaches
-  (Figure 6.13); the contact sheet spans the manoeuvre, ending on the cable, and metrics.json gives the
-  distance from the simulated gripper's final centre to the cable's centre line.
-
-Each writes the video (side and following cameras), a contact sheet (start, passing the obstacle, closest
-approach, end: instants of its own manoeuvre, not Figures 6.4-6.7's times of the 1.8 s lab test), figures of
-angles, velocities, torques and currents with commanded, simulated and "actual" curves, the actual lab log,
-metrics.json and report.md with its numbers beside the dissertation's. "Actual" is the lab stand-in
-(:mod:`plir_twin.sim.labstandin`) unless a real log is given with ``actual``; every output says which.
-Until the planner exists, the clamp manoeuvre uses the waypoints the dissertation's solver produced. metrics.json and
-report.md carry each path's clearance and the optimiser's verdict (``success``, ``reason``); ``plir reproduce``
-writes every output and then exits 3 where an optimisation was not successful (:func:`unacceptable`).
+``clamp_full`` (Section 6.1.1: ITO on the closed-loop twin), ``clamp_id`` (6.1.2: ITO on the ID model, then
+simulated) and ``jumper`` (Section 6.2, Figure 6.13). Each writes videos, a contact sheet, figures with commanded,
+simulated and "actual" (lab stand-in unless ``--actual LOG.csv``) curves, metrics.json and report.md beside the
+dissertation's numbers, then exits 3 where an optimisation was not successful (:func:`unacceptable`). Detail:
+docs/demo.md#plir-reproduce-plir_twinappsreproducepy.
 """
 
 from __future__ import annotations

@@ -1,63 +1,12 @@
 """The twin as a dm_control environment: one scenario's manoeuvre at the robot's 15 ms frame.
 
-Episode. A scenario (a TOML path, a :class:`~plir_twin.scenario.Scenario`, a
-:class:`~plir_twin.trajectory.command.Command` or a record holding one) is solved on the ID model
-(:func:`plir_twin.sim.solver.solve`, after the planner when its ``[avoidance]`` mode is not ``off``);
-its command gives the reference and the initial state. The episode is the lab protocol of
-:func:`plir_twin.sim.closed_loop.simulate`: the first angles held ``pre_hold_s``, the trajectory, the
-final angles held ``post_hold_s`` (the options', else the command's, else ``protocol.*``): K frames,
-K - 1 steps of 15 ms (``simulation.control_period``), each ``mj_step(..., nstep=15)`` at 1 ms. ``reset``
-puts the robot at rest on the first commanded angles exactly as ``simulate`` does (line rotation at its
-equilibrium, backlash gaps closed by gravity: :func:`plir_twin.sim.closed_loop.initial_state`). The last
-step ends the episode with discount 1 (the robot goes on; only the protocol ends).
-
-Actions (``action=``):
-
-- ``"setpoint"`` (default): joint set-points theta1..theta4 (rad, chain order), bounded by the joint
-  ranges (``NAME.range_min/range_max``; values outside are clipped). The on-board controller of
-  Section 5.3 runs on them: the prefilter F_pre(s) = 40/(s + 40) (Figure 5.14; ``prefilter=False``
-  feeds the set-point to the PID directly), the discrete series PID of Tables A.3/A.4
-  (:class:`plir_twin.sim.control.PID`) on the potentiometer reading, the current command times k_phi
-  into the dcmotor's torque feed-forward (its driver compensates back-EMF and clamps at V_max: the
-  current loop of Section 5.3.1). Sending the scenario's commanded angles
-  (``observation["commanded_angles"]``, :func:`plir_twin.env.pid_agent`) reproduces ``simulate`` bit for
-  bit, with the same sensors, seed and faults.
-- ``"voltage"``: the motors' terminal voltages (V, chain order), bounded by +-``NAME.supply_voltage``
-  (the actuators' ``ctrlrange``; values outside are clipped). The voltage is the dcmotor's raw
-  ``voltage`` input (``mjINPUT_VOLTAGE``), held over the frame: the winding obeys
-  L di/dt = V - R i - K omega (K = k_phi, omega the motor speed, gear x the joint speed), so the
-  on-board PID, the driver's back-EMF compensation and its V_max clamp are bypassed; the agent is the
-  controller. A dropped packet (``faults``) gives one joint the voltage that would drive the fault's
-  erroneous current through its stalled winding, spike x R, clipped to the supply.
-
-The model is the shared generator's (:func:`plir_twin.model.mjcf.build_spec`) with every actuator's
-``ctrlrange`` set, an edit local to the environment (:func:`env_model`). In set-point mode the control
-is the motor torque k_phi I_cmd and its range is twice the stall torque, +-2 k_phi V_max / R: beyond
-it the driver's voltage is saturated anyway while the back-EMF is below V_max (the motor below its
-no-load speed), so the clamp changes nothing; the bit-for-bit tests against ``simulate`` check it.
-
-Observations (what the robot measures, :data:`MEASURED`): ``angles`` the potentiometers (link angles,
-rad), ``currents`` the actuator current transducers (signed armature currents, A), ``battery_current``
-(A: sum of the measured current magnitudes plus I_C, as the ID model's cost, Section 2.6.2),
-``commanded_angles`` (the scenario's command at this frame, rad; what the PC sends) and ``time`` (s from
-the episode start). ``sensors="ideal"`` reads them exactly; ``"lab"`` through the lab's quantised, noisy
-ADCs (``sensors.*``). ``privileged=True`` adds the simulator's state (:data:`PRIVILEGED`): ``qpos``,
-``qvel``, ``line_rotation`` (rad), the true ``link_angles`` and ``link_velocities``, the true
-``armature_currents`` and the true ``battery_current_true``.
-
-Reward (per step, from frame k to k + 1): minus ``charge_weight`` times the charge the battery delivers
-in the step (the trapezoid of the true battery current over 15 ms, C: the steps of an episode sum to
-the record's ``charge_run_C``), minus ``tracking_weight`` times the step's squared tracking error
-T sum_j (theta_cmd,j - theta_j)^2 at frame k + 1 (true link angles against the scenario's command,
-rad^2 s). ``reward=callable(task, physics) -> float`` replaces it.
-
-Randomness: episode i after :func:`load` (i = 0, 1, ...) draws its sensor noise and faults from
-``seed + i`` in the order ``simulate`` does (:func:`plir_twin.sim.control.draw`), so the first episode
-is ``simulate``'s rollout with ``Options(seed=seed)`` and two environments loaded alike give identical
-episodes.
-
-Instability: MuJoCo's bad-state warnings raise :class:`dm_control.rl.control.PhysicsError` from ``step``
-(dm_control's rule; ``simulate`` raises :class:`plir_twin.exceptions.SimulationError`).
+An episode is :func:`plir_twin.sim.closed_loop.simulate`'s lab protocol (holds, then the trajectory) at 15 ms steps of
+``mj_step(..., nstep=15)`` at 1 ms. Actions: joint set-points (rad) through the on-board prefilter and PID of Section
+5.3 and Tables A.3/A.4 (``"setpoint"``, bit for bit ``simulate`` with :func:`plir_twin.env.pid_agent`), or terminal
+voltages (V, ``"voltage"``). Observations: what the robot measures (angles rad, currents A), the commanded angles and
+the time; ``privileged=True`` adds the simulator's state. Reward: minus the step's charge (C) and a weighted squared
+tracking error (rad^2 s). Actions, observations, reward, seeding and the model's ``ctrlrange``:
+docs/environment.md.
 """
 
 from __future__ import annotations

@@ -1,50 +1,11 @@
 """Linearised actuator model and the PID loop analysis of Section 5.3.3 (Figures 5.11-5.13).
 
-Plant (one joint, current command in, link angle out), from :mod:`plir_twin.params` and the rigid
-model at a pose::
-
-    P(s) = k_t / ((J s^2 + B s + K) (tau_e s + 1))
-
-- ``k_t = k_phi r``: link torque per ampere (Table A.1/A.2 motor constant times the gear ratio).
-- ``J = M_jj + J_m r^2``: the link inertia about the joint, the diagonal of MuJoCo's joint-space
-  inertia matrix (``mj_fullM`` on the rigid model at the pose, the other joints held by their own
-  loops, the line rotation at its equilibrium), plus the motor's reflected armature inertia. The
-  reflected armature dominates (4.76 of 5.06 kg m^2 for the rear arm at home, 1.17 of 1.20 for the
-  core), so the pose matters little.
-- ``B = b_m r^2``: Table A.1/A.2 viscous friction reflected to the link.
-- ``K = d tau_static / d theta_j``: the gravity stiffness at the pose (the derivative of the holding
-  torque, line rotation re-equilibrated; negative where the distal links sit above the joint, as for
-  the rear arm at home: an unstable open-loop pole at sqrt(-K/J)).
-- ``tau_e = L/R``: the inner current loop. The twin's driver compensates back-EMF and applies
-  ``R i_cmd`` (``dcmotor`` with ``controller="0 0 0 0 0 V_max"``), so ``L di/dt = R (i_cmd - i)``.
-- Left out, because they are not linear: static and Coulomb friction, backlash, the supply-voltage
-  clamp, the ADC quantisation and the passive swing about the line. :meth:`ActuatorModel.equivalent`
-  adds the first two back as describing functions at a given sine amplitude (Coulomb friction as the
-  equivalent viscous damping ``4 F_c / (pi a w)``; backlash, where gravity does not hold the gap closed and
-  the link bearing's friction holds the link while the motor crosses the gap, as the play operator's
-  ``N(A)``), which is what the sine sweep of :mod:`plir_twin.identify.frequency` sees.
-
-Discretisation (the loop the twin runs, ``simulation.control_period`` T = 15 ms): the plant by
-zero-order hold (the command is held over the frame; ``scipy.signal.cont2discrete``), times ``z^-d``
-for ``controller.delay_frames`` d; the controller exactly as :class:`plir_twin.sim.control.PID` computes
-it (Tustin lead ``(c0 + c1 z^-1)/(1 + d1 z^-1)``, backward-Euler integral on the lead's output),
-
-    C(z) = k_p (c0 + c1 z^-1)/(1 + d1 z^-1) * ((1 + T/T_i) - z^-1)/(1 - z^-1),
-
-and the prefilter as :func:`plir_twin.sim.control.prefilter` (exact for a held input):
-``F(z) = (1 - a) z^-1 / (1 - a z^-1)``, ``a = exp(-40 T)``. The anti-windup clamp is not in the
-linear model (it is inactive for small signals). Continuous counterparts: eq. 5.1 and
-``F_pre(s) = 40/(s + 40)``.
-
-Library choice: scipy.signal and numpy, no python-control. The transfer functions here are
-low-order rational functions handled as coefficient arrays; scipy (already a dependency) gives the
-ZOH discretisation (``cont2discrete``), the step responses (``step``, ``lfilter``) and root finding
-(``brentq``); frequency responses are polynomial evaluations. Margins are computed from the exact
-frequency response (crossings bracketed on a dense log grid, then refined to machine precision),
-with the crossover frequencies and every crossing listed, and closed-loop stability is decided by
-the closed-loop poles, not inferred from margins (the rear arm's open loop is unstable). Adding
-python-control would bring a dependency for what is some forty lines here, and its margin routine
-reports one (gain, phase) pair without saying which crossing or whether the loop is stable.
+One joint's plant from current command (A) to link angle (rad), ``P(s) = k_t / ((J s^2 + B s + K) (tau_e s + 1))``
+in link-side SI units (``J`` from ``mj_fullM`` on the rigid model plus the reflected armature, ``K`` the gravity
+stiffness at the pose), discretised by zero-order hold at T = 15 ms with the delay; the controller (eq. 5.1) and
+prefilter exactly as :mod:`plir_twin.sim.control` runs them; describing functions for Coulomb friction and backlash.
+Margins from the exact frequency response, stability from the closed-loop poles; scipy.signal, no python-control.
+Every term and why: docs/identification.md#control-design-plir_twinidentifydesign.
 """
 
 from __future__ import annotations

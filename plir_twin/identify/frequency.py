@@ -1,45 +1,10 @@
 """Sine-sweep identification of one joint's plant (Section 5.3.2, Figure 5.10).
 
-The dissertation applied sinusoids of 2.2 to 22 rad/s to the position reference of the whole
-closed loop and measured, at each frequency, the magnitude and phase from the plant's input (the
-current command the PID sends to the microcontroller) to its output (the joint angle). This module
-does the same on the twin or on a lab log:
-
-1. :func:`sine_sweep` builds a stepped sine on one joint around a pose: one segment per
-   frequency, each a whole number of cycles starting and ending at phase zero (the reference is
-   continuous across segments), the first cycles of each segment (at least ``settle_s``) left for
-   the closed loop's transient and discarded, the following ones (at least ``measure_s``) fitted.
-   :meth:`Sweep.reference` is the :class:`~plir_twin.trajectory.command.Command` (a joint reference) (dense samples).
-2. :func:`fit_phasor` fits ``x(t) = c0 + c1 t + a sin(wt) + b cos(wt)`` by least squares over a
-   segment's fit window at the known excitation frequency (the offset and drift terms take up the
-   pose and slow integrator drift) and returns the complex amplitude ``X = b - j a``
-   (``x ~ Re(X e^{jwt})``) and the share of the signal's variance the sinusoid explains.
-3. ``G(jw) = Y/U`` per frequency, from the same window of input and output.
-
-Sampling convention. Both signals are sampled at the 15 ms controller frames: the angle of frame k
-is measured at ``t_k`` and the command ``u_k`` computed from it is held over ``[t_k, t_k+T)``. For
-a linear plant the estimate is therefore exactly the zero-order-hold equivalent ``P_zoh(e^{jwT})``
-(:meth:`plir_twin.identify.design.ActuatorModel.discrete_response`), which lags the continuous ``P(jw)`` by
-about ``wT/2`` (9.5 degrees at 22 rad/s).
-
-Inputs. From a simulated record the input is the controller's current command
-(``signals["current_cmd"]``), as in the dissertation. A lab log has no command column, only the
-measured armature current (:mod:`plir_twin.sim.logs`); a lab would use that, and so does
-:func:`estimate_from_log`. The current logged with frame k+1 is sampled at ``t_{k+1}``, after the
-inner 14 kHz current loop has followed command ``u_k`` for a whole frame, so it is the current that
-flowed during frame k: the log's input is taken one frame later (``current_lead_frames = 1``) to
-line it up with the command it measures. The remaining difference between the two estimates is the
-current loop's own lag (about L/R = 0.7 ms) and the sensor noise. :func:`estimate_from_log` finds
-where the sweep starts in a log by matching the logged command angle to the sweep's reference, so
-a log of a real sine test in the lab-log format is analysed the same way.
-
-Excitation amplitude. The twin is not linear: static and Coulomb friction (a link-side equivalent
-of about 8 N m on the arms, dominating the inertial torque below about 10 rad/s), backlash (0.033 rad)
-and the 12 V supply limit. :func:`sine_sweep` uses a constant velocity amplitude ``velocity_rad_s``
-(amplitude ``velocity / w``, capped at ``max_amplitude_rad``): the friction's describing-function
-damping ``4 F_c / (pi a w)`` is then the same at every frequency, the joint slides through every
-cycle (it does not stick), and at 22 rad/s the back-EMF plus ``R i`` stays inside the supply.
-The defaults per actuator (:data:`DEFAULT_VELOCITY`) were chosen that way; see experiments/bode.py.
+:func:`sine_sweep` builds a stepped sine (2.2 to 22 rad/s, a constant velocity amplitude in rad/s, settle and
+measure windows in s) on one joint; :func:`fit_phasor` fits each segment's phasor by least squares at the known
+frequency; ``G(jw) = Y/U`` from the current command (A, from a record) or the measured current (from a lab log,
+:func:`estimate_from_log`) to the angle (rad), which is the zero-order-hold equivalent of the plant at the 15 ms
+frames. Sampling convention, inputs and the excitation amplitude: docs/identification.md#sine-sweeps-plir_twinidentifyfrequency.
 """
 
 from __future__ import annotations

@@ -1,35 +1,10 @@
 """Identification manoeuvres: joint-space test commands to run on the robot (or the stand-in) and log.
 
-The dissertation's lab runs (Section 6.1) excite the joints the way an obstacle-avoidance
-manoeuvre does, which leaves some parameters unexcited: a joint's backlash shows only where
-its load torque changes sign (elsewhere gravity holds the gears on one flank), and under the
-Table A.3/A.4 loops static friction hides behind the derivative gain's current spikes (each
-potentiometer step is a 3-5 A spike for one frame, which shakes a joint loose before its
-current reaches the break-away level). The tests here are built for those:
-
-- :func:`joint_sweep`: every joint in turn out and back from the home pose at about 0.1 rad/s,
-  the others holding, with the detached arm taken through the pose where its gravity torque
-  changes sign (the gap opens and closes there). Run it in both configurations: with the front
-  gripper detached the physical rear arm carries the core and the detached side, whose weight
-  never changes sign on it; with the rear gripper detached it is the distal arm.
-- :func:`breakaway_test`: slow ramps out and back on every joint under a soft loop
-  (:data:`BREAKAWAY_CONTROLLER`: k_p at 15% of the tables', no lead network), so that a
-  potentiometer step is a 0.07 A current step rather than a spike and every joint's current
-  rises steadily to its break-away level, as on the motor test bench. Identify its log with the
-  same controller overlay (``plir identify LOG --fit JOINT.static_friction --base breakaway_controller.toml
-  --replay-spikes 1``).
-
-- :func:`backlash_swings`: one log per gravity-loaded joint, each swung out and back through the
-  pose where its own gravity torque changes sign (the attached gripper's joint, the distal arm),
-  under the same soft loop: there the gap opens, and without the lead network the crossing does
-  not set off the Table A.3 loop's limit cycle (22 A after a -0.45 rad gripper swing, see
-  models/README.md). Ramps of 1 s keep the joint sliding through the crossing, so that stick-slip
-  does not make the fit's cost rough (2 s ramps gave estimates scattered over -28% .. +48% between
-  noise draws, 1 s ramps within 15%).
-
-All return :class:`~plir_twin.trajectory.command.Command` (a joint reference) commands (piecewise linear, chain order of the
-configuration), which ``plir_twin.sim.closed_loop.simulate`` and ``plir_twin.sim.labstandin.run`` take as
-their command.
+:func:`joint_sweep` (every joint out and back at about 0.1 rad/s through the pose where its gravity torque changes
+sign, so backlash shows), :func:`breakaway_test` (slow ramps under a soft loop, so static friction shows, as on the
+motor test bench) and :func:`backlash_swings` (one log per gravity-loaded joint). All return piecewise-linear
+:class:`~plir_twin.trajectory.command.Command` s (rad, s, chain order) for ``simulate`` and the lab stand-in
+(Sections 5.3.2, 6.1). Why each test is built as it is: docs/identification.md#test-manoeuvres-plir_twinidentifymanoeuvres.
 """
 
 from __future__ import annotations

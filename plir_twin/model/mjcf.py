@@ -1,51 +1,12 @@
 """The MJCF model of the PLIR: generation from :mod:`plir_twin.params`, scenes, both configurations.
 
-Frames (Sections 2.1, 3.2.1, 5.1.1.1). The MuJoCo world of every model this module builds
-*is* the line frame of the attached gripper: origin at the attached gripper's centre on
-the line, z along the line towards the detached gripper, x vertical with up positive
-(gravity is -x), y lateral. Positions read from MuJoCo (``site_xpos``, ``xanchor``) are
-therefore already public coordinates; the only conversion in the package is between the
-front and the rear frame (:mod:`plir_twin.frames`).
-
-Chain (Figures 2.2, 2.3), front configuration (rear gripper attached)::
-
-    line --theta0 (passive, about z)--> rear_gripper --theta1 "gripper" (y)--> rear_arm
-         --theta2 "rear_arm" (y)--> core_rear --theta3 "core" (x)--> core_front
-         --theta4 "front_arm" (y)--> front_arm --(rigid)--> front_gripper [site front_gripper_centre]
-
-The gripper joint's axis passes through the gripper "centre" (Figure 3.2), so the detached
-gripper's own joint (the robot's fifth actuator, held still in the dissertation's four-joint
-models) does not move the centre and is not modelled. The mechanism is symmetric under a
-half turn about the core joint's axis, so the rear configuration (front gripper attached,
-frame rotated 180 degrees about x with its origin at the front gripper, Section 5.1.1.1) is
-the same chain generated from the same parameters with the physical names swapped: its
-chain is ``gripper`` (the front gripper's joint), ``front_arm``, ``core``, ``rear_arm``.
-
-Joint zero: rear arm hanging straight down, core horizontal, front arm straight up (both
-grippers on the line, ``core_length`` apart). Positive gripper/arm angles rotate about +y
-by the right-hand rule; positive core angle about +x.
-
-Full model (the twin): every actuated joint is a pair of coincident hinges (MuJoCo's
-backlash pattern, modelling guide "Backlash"): ``NAME_motor`` is driven by the ``dcmotor``
-actuator ``NAME`` and carries its reflected armature; ``NAME_backlash`` is limited to
-+-backlash/2 and damped by ``backlash_damping``. The fixed tendon ``NAME`` sums them: it is
-the link angle the potentiometer measures; its frictionloss is the output bearing's friction
-``link_friction`` (1 N m on the core, 0 elsewhere). A joint with ``backlash = 0`` (no gap, the rigid
-gear) has the motor hinge alone, so its link follows the motor exactly (:func:`has_gap`).
-The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators, no armature: it is
-the dissertation's rigid-body model used for kinematics and inverse dynamics.
-
-Construction: MuJoCo's editing API, :class:`mujoco.MjSpec`. :func:`robot_spec` builds the robot of
-one configuration (the default classes, the chain, the tendons, dcmotors and sensors, the ``home``
-keyframe); :func:`build_spec` adds the scene (line, floor, lights, cameras) unless ``scene=False``,
-:func:`add_obstacle` adds boxes to it and :func:`add_jumper` a jumper (drawn only). The variants are
-choices in the same construction:
-``rigid`` (single hinges, no drive), ``gravcomp`` (every body gravity-compensated), ``armature``
-(the reflected inertia on the rigid hinges); a parameter overlay only changes the numbers. Every
-number taken from the parameters is rounded to :data:`DIGITS` significant digits, the precision of
-the MJCF text the model used to be generated as, so that the compiled model stays bit for bit the
-same. ``models/plir.xml`` (the robot) and ``models/scene.xml`` (robot and scene, self-contained)
-are these specs saved by ``MjSpec.to_xml`` (:func:`model_files`).
+The world frame of every model built here is the line frame of the attached gripper (m; x up, gravity -x, z along the
+line; Sections 2.1, 3.2.1, 5.1.1.1); the chain is that of Figures 2.2/2.3, in the front or (the same chain with the
+physical names swapped) the rear configuration. Full model: each actuated joint a motor hinge driven by a ``dcmotor``
+and a backlash hinge, their sum the link angle (a fixed tendon); ``rigid=True`` is the dissertation's rigid-body
+model. Built with :class:`mujoco.MjSpec` (:func:`robot_spec`, :func:`build_spec`, :func:`add_obstacle`,
+:func:`add_jumper`); ``models/*.xml`` are these specs saved (:func:`model_files`). Frames, chain, joint zero, the
+variants and the rounding to :data:`DIGITS`: docs/model.md.
 """
 
 from __future__ import annotations

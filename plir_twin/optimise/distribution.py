@@ -1,42 +1,10 @@
 """Parameter distributions (TOML) for ensembles of perturbed twins (``plir ensemble``, ``plir optimise --robust``).
 
-A distribution file names parameters as an overlay does (:mod:`plir_twin.params`: the same tables, keys,
-physical bounds and checks) and gives each one a value, a distribution, or both from an interval::
-
-    [actuator.core]
-    static_friction = { mean = 0.003, sd = 0.0003 }             # normal
-    coulomb_friction = { mean = 0.002, sd = 0.0004, lo = 0.0 }   # truncated normal (lo and/or hi)
-    backlash = { uniform = [0.030, 0.036] }                      # uniform
-    gear = 516.0                                                 # a plain number: fixed (as in an overlay)
-    [mass]
-    core = { mean = 2.8, sd = 0.1 }
-    [sensors]
-    mode = "lab"      # or "ideal" (default): the lab's ADCs with noise (plir simulate --sensors)
-    faults = 0.01     # packet-drop probability per frame (plir simulate --faults; default 0)
-
-Without ``[sensors]`` an ensemble plays ``plir simulate``'s defaults (ideal sensors, no faults), so a
-distribution without spread (``sd = 0``, or plain numbers) reproduces ``plir simulate`` exactly. Other keys
-of ``[sensors]`` (``angle_noise``, ...) are the overlay's sensor parameters.
-
-Every normal is also truncated at the parameter's physical bounds (a friction is never drawn negative); an
-explicit ``lo``/``hi`` must lie within them. Refused, with one line naming the file and the key: an unknown
-table, parameter or key of a distribution, a negative ``sd``, an empty or inverted ``uniform`` range or
-``lo``/``hi`` pair, a bound or mean outside the parameter's physical bounds, a distribution of a count
-(``sensors.angle_bits``, ``controller.delay_frames``) or of ``simulation.timestep``/``control_period`` (one
-batch steps one timestep), and a truncation that leaves no probability.
-
-``identified.toml`` from ``plir identify`` (and ``experiments/identify_lab.py``) is read directly: it is an
-overlay whose header comments give each estimate's 95% interval (``# NAME: 95% interval [LO, HI]``). An
-estimate with an interval becomes a normal with mean = the estimate and sd = (HI - LO) / (2 x 1.96) (the
-interval is estimate +- 1.96 sd, as :mod:`plir_twin.identify.fit` makes it), truncated at the physical
-bounds; one marked ``NOT IDENTIFIABLE`` becomes uniform over its interval (what the logs leave open: the
-fit's bounds, or the profile's range). Estimates without an interval are fixed.
-
-Sampling (:meth:`Distribution.sample`): sample ``i`` of seed ``S`` draws one uniform number per varied
-parameter (in the schema's order) from ``numpy.random.default_rng([S, i])`` and maps it through the
-inverse CDF, so the same seed gives the same samples whatever their number (common random numbers: sample
-``i`` of a 64-sample ensemble is sample ``i`` of a 256-sample one), and its sensor-noise and packet-drop
-draws are those of ``plir simulate --seed`` :func:`noise_seed` ``(S, i)``.
+A distribution file names parameters as an overlay does (same tables, keys and physical bounds) and gives each a
+value or a distribution (normal, truncated normal, uniform; in the parameter's own unit), plus an optional
+``[sensors]`` table; ``identified.toml`` from ``plir identify`` is read directly (its 95% intervals become normals).
+Sample ``i`` of seed ``S`` comes from ``numpy.random.default_rng([S, i])`` through the inverse CDF (common random
+numbers). The format, what is refused and the sampling: docs/ensembles.md#distribution-files-optimisedistributionpy.
 """
 
 from __future__ import annotations

@@ -1,29 +1,11 @@
 """Ensembles of perturbed twins: how likely a planned manoeuvre is to touch an obstacle, break a limit or overrun its charge.
 
-:func:`run` plays one command to ``N`` closed-loop twins whose parameters are drawn from a
-:class:`~plir_twin.optimise.distribution.Distribution` (``plir ensemble``): the samples go in chunks of
-:data:`CHUNK` through :func:`plir_twin.sim.closed_loop.simulate_batch` (``mujoco.batch``, the batched rollouts
-identification uses; bit-identical to one :func:`~plir_twin.sim.closed_loop.simulate` each), in this process or
-in local worker processes (one chunk at a time each, ``nthread = 1`` there). A sample that goes unstable is
-counted (``unstable``) and left out of the statistics, never raised. Each stable sample's simulated path has its
-exact clearance from the boxes and the line measured (:class:`~plir_twin.plan.clearance.ClearanceChecker`) and, where
-it comes within :data:`COLLISION_FILTER_M` of either, is checked frame by frame with the whole-robot FCL checker
-(:class:`~plir_twin.plan.collision.CollisionChecker`, its ``first_collision``: boxes and the line; :func:`_checks`).
-A clear path skips that walk, the largest part of an ensemble's work after the batch (the clamp with
-``models/uncertainty.toml``, CPU time per sample on this 2-core machine: 38 ms batched rollout, 23 ms FCL walk, 3.5 ms
-clearance; cProfile, whose per-call overhead inflates the walk's many small calls, put the walk at 40% of the time).
-
-Statistics (:meth:`EnsembleResult.summary`, the JSON of ``plir ensemble``) are over the stable samples: the
-charge J (mean, 5th/50th/95th percentiles, numpy's linear interpolation), the probability of breaking each
-limit (a limit ratio above 1, eqs. 2.19-2.31), of a collision, and of the clearance falling below the
-scenario's ``avoidance.clearance`` (a touch always counts), the clearance's 5th/50th percentiles (signed: negative
-is the depth a part reaches into a box), tracking
-RMSE and final gripper-position error percentiles, and a sensitivity ranking: Spearman's rank correlation of
-each varied parameter with J and with the clearance, sorted by the larger magnitude.
-
-:class:`RobustEvaluator` (``plir optimise --method ito|spacetime --robust N``) is an
-:class:`~plir_twin.sim.evaluator.Evaluator` whose cost is the mean (or a quantile) of J^P over ``N`` fixed
-samples plus a clearance penalty: the clearance is required on every sample (see its docstring).
+:func:`run` plays one command to ``N`` closed-loop twins drawn from a
+:class:`~plir_twin.optimise.distribution.Distribution` (batched rollouts, optionally in worker processes), measures
+each stable sample's clearance (m) and checks collisions; :func:`summarise` gives the charge J percentiles (C), the
+probability of breaking each limit (eqs. 2.19-2.31), of a collision and of the clearance falling short, and a
+Spearman sensitivity ranking. :class:`RobustEvaluator` (``--robust N``) is the mean or a quantile of J^P (eq. 4.3)
+over N fixed samples. Detail and measured costs: docs/ensembles.md.
 """
 
 from __future__ import annotations

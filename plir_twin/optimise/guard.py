@@ -1,25 +1,10 @@
 """Guardrails every optimiser shares: the clearance constraint, a feasible start, and the final verdict.
 
-TRO, ITO (:mod:`plir_twin.optimise.intervals`) and any later optimiser (the spatio-temporal one over
-waypoints and times) use the same three pieces, so that their results mean the same thing:
-
-- :class:`Constraint` (scenario, evaluator): ``[avoidance] clearance`` as a constraint. :meth:`Constraint.measure`
-  gives a record's :class:`~plir_twin.plan.clearance.PathClearance` on the commanded path (the ID model of its
-  command) and, for a closed-loop record, on the simulated one; :meth:`Constraint.penalty_C` turns the shortfall
-  into a J^P-style penalty, continuous in the distance (``K_CLEARANCE_C_PER_M`` C per metre short of the clearance
-  from a box, or into the line), so that Nelder-Mead sees a slope; :meth:`Constraint.problems` says in words what a
-  point breaks (a limit, the clearance, the line).
-- :class:`Point`: one evaluated point (variables, cost with the penalty, record, clearance, problems);
-  :attr:`Point.feasible` when it breaks nothing.
-- :func:`pick_start` (candidates, evaluate): the first feasible candidate (the given start, then e.g. the
-  time-scaled baseline), else the least costly one and the reason "no feasible start found".
-- :func:`best_point` (points): the best feasible evaluated point, else the best evaluated point.
-- :func:`guard` (start, best, ...) -> ``(success, reason)``: success only if ``best`` breaks no limit, keeps the
-  clearance on every path measured, is not on a bound the cost still falls towards (``pushed``), has a cost no
-  worse than ``start``'s, and the search converged; ``reason`` is "" on success, else every failure, "; "-joined.
-
-The command line turns an unsuccessful result into exit status 3 (:class:`~plir_twin.exceptions.UnacceptableResult`)
-with ``reason`` on one line.
+:class:`Constraint` makes ``[avoidance] clearance`` (m) a continuous penalty in C (``K_CLEARANCE_C_PER_M`` per metre
+short) on the commanded and, on the closed loop, the simulated path; :class:`Point` is one evaluated point;
+:func:`pick_start` the first feasible start; :func:`best_point` the best feasible point; :func:`guard` the verdict
+``(success, reason)``. TRO, ITO (Chapter 4) and spacetime use the same pieces, and the command line exits 3 with
+``reason`` when ``success`` is false. Detail: docs/optimisation.md#guardrails-optimiseguardpy.
 """
 
 from __future__ import annotations

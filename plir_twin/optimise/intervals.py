@@ -1,31 +1,10 @@
 """Trajectory optimisation (Chapter 4): TRO and ITO with Nelder-Mead, on the ID or the closed-loop model.
 
-TRO, time ratio optimisation (Section 4.1): the variables are the first n - 1 unscaled interval
-ratios r'; the last is kappa minus their sum (eq. 4.2). Each evaluation time-scales the
-trajectory to the limits (Section 2.3.4) and the cost is its charge J (eq. 2.33).
-
-ITO, interval time optimisation (Section 4.2): the variables are the interval times r
-themselves, not scaled; the cost is J^P (eq. 4.3), J plus penalties for violated limits.
-
-Guardrails (:mod:`plir_twin.optimise.guard`): ``[avoidance] clearance`` is a constraint (a continuous penalty
-on the commanded and, on the closed loop, the simulated path's distance from the boxes, and on any strike of the
-line); the start is checked and, where it breaks a limit or the clearance, replaced by the first feasible one of the
-time-scaled baseline's interval times (clipped into the bounds) and slower versions of them (ITO), or of equal
-ratios and the middle of the bounds (TRO), else reported; the result is the best feasible evaluated point (never
-costlier than the start); ``success`` is true only if it breaks nothing, is not on a bound the cost still falls
-towards (one probe 1% of the span inside each bound it sits on) and the simplex converged, and ``reason`` says
-why not.
-
-The model is an :class:`~plir_twin.sim.evaluator.Evaluator`: the ID model gives J and the limits
-itself; the closed-loop twin rolls the command out (time-scaled on the ID model for TRO, as given for
-ITO) and J and the limit penalties come from that rollout. The cost rule is
-:func:`plir_twin.sim.evaluator.cost`. The result carries the optimal command.
-
-Nelder-Mead is scipy's, with bounds and the initial simplex of Sections 4.1.3 / 4.2.3 (a vertex
-at the initial guess and one more per variable, one initial step further). ``evaluations``
-counts cost evaluations (scipy's nfev, each one a trajectory solve or rollout, a cache hit
-not counted); ``iterations`` counts Nelder-Mead iterations (nit). The dissertation's
-"iterations" are, from its figures, the cost evaluations it plots.
+TRO (Section 4.1): the first n - 1 unscaled interval ratios r' (the last is kappa minus their sum, eq. 4.2), each
+evaluation time-scaled to the limits (Section 2.3.4), cost J (eq. 2.33, C). ITO (Section 4.2): the interval times r
+(s) themselves, cost J^P (eq. 4.3). scipy's Nelder-Mead with bounds and the initial simplex of Sections 4.1.3/4.2.3,
+on any :class:`~plir_twin.sim.evaluator.Evaluator`, with the guardrails of :mod:`plir_twin.optimise.guard`.
+Guardrails, what ``evaluations`` and ``iterations`` count: docs/optimisation.md#tro-and-ito-optimiseintervalspy.
 """
 
 from __future__ import annotations

@@ -1,74 +1,12 @@
 """Spatio-temporal optimisation: the intermediate waypoints' positions and the interval times together (issue 16).
 
-The dissertation optimised the interval times only (TRO, ITO: :mod:`plir_twin.optimise.intervals`) and called the
-"true global charge minimisation" over both the temporal and the spatial components intractable for it (Sections
-2.6.2, 7.1); it chose ITO because it extends to waypoint locations (Section 4.4). This is that extension.
-
-Decision variables, for a manoeuvre of n intervals: the n - 1 intermediate waypoints' (x, y, z) and the n interval
-times r. The first and last waypoints stay where they are (the gripper leaves and takes hold of the line there).
-
-- **Waypoint box**: each intermediate waypoint moves within +-``box_m`` (default :data:`BOX_M`, 10 cm) per axis
-  of its start position (the planner's or the scenario's), clipped to the planning workspace
-  (:data:`plir_twin.plan.graph.BOUNDS`) and the admissible region of Figure 3.9 (x <= 0, below the line; y >= 0,
-  on the side the gripper swings to; :meth:`plir_twin.plan.graph.Workspace.admissible`). 10 cm is the clamp's
-  width: room to swing wider round an obstacle or to cut a corner the planner's 1 cm graph and inflation left,
-  while the clearance constraint keeps the waypoints on the planner's side of the obstacle. It was 5 cm until
-  measured: on the demo's front clamp pass the cheapest feasible points found move the first waypoint 5.5 cm
-  inwards (y 0.13 -> 0.075 m, the planner's lateral swing cut), just outside a 5 cm box, whose best was its face. A
-  box that leaves no admissible point is bad input (:class:`~plir_twin.exceptions.ScenarioError`).
-- **Interval times**: ITO's bounds, [0.3, 2] s (Section 4.2.3).
-- **Reachability**: every waypoint is solved by IK (each from the previous solution, as the solver does); a
-  candidate IK cannot reach is redrawn (up to :data:`REDRAWS` times), then costed above every reachable point.
-- **Cost**: J^P (eq. 4.3) on the chosen :class:`~plir_twin.sim.evaluator.Evaluator` (the ID model or the
-  closed-loop twin), plus the clearance constraint of :class:`plir_twin.optimise.guard.Constraint` (the same
-  continuous penalty ITO minimises, on the commanded path and, on the closed loop, the simulated one).
-- **Feasibility of the clearance**: the path starts and ends at the first and last waypoints (held there on the
-  closed loop), so when either pose is already closer to a box than the clearance asked, no path can meet it:
-  bad input, refused before the search.
-
-The search is CMA-ES (the ``cma`` package, Hansen) on the variables normalised to [0, 1] with cma's
-``BoundTransform`` (solutions inside the bounds without clipping the distribution), population ``population``
-(default cma's 4 + 3 ln d; at least :data:`MIN_POPULATION`). The initial step is set per variable type
-(:func:`steps`): :data:`SIGMA_WAYPOINT_M` (1 cm) for a waypoint's coordinate and :data:`SIGMA_TIME_S` (0.05 s) for an
-interval time, each over its own span (``sigma0`` instead gives every variable that fraction of its span, the old
-0.1: 0.17 s on a time, too coarse round ITO's optimum, where the peak-current limit is a ridge). When a run
-stagnates or meets cma's tolerances, the search restarts from the best point found with the population doubled,
-up to ``restarts`` (default :data:`RESTARTS`) times (IPOP, Auger and Hansen 2005), all within ``max_generations``.
-A whole generation is evaluated in one :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate_batch` call (one
-``mujoco.batch`` on the closed loop, one vectorised Newton-Euler pass on the ID model:
-:mod:`plir_twin.sim.batch_dynamics`); on the ID model its points are computed in ``workers`` forked processes
-(:class:`~plir_twin.optimise.spacetime_batch.Batch`, :func:`default_workers`: the idle cores), each exactly as one
-process computes it. ``search="de"``
-runs scipy's ``differential_evolution`` (``vectorized=True``, one batch per generation as well) instead, for
-comparison. The random draws come from
-``numpy.random.default_rng(seed)`` only: the same seed gives the same result.
-
-Measured (closed loop, default parameters, from guarded ITO's result; a shared 2-core machine;
-experiments/spacetime.py has the table and the evidence): on the demo's front clamp pass (ITO J = 17.01 C) the old
-settings (5 cm, sigma0 0.1, one run, population 8, 30 generations) returned ITO's point (+0.0%, 73 rollouts); one run
-with 10 cm found -9.7% or 0.0% (seeds 0, 1), with steps per type -2.1% or -6.5%; these defaults found -13.3%, -13.1%
-and -12.5% (seeds 0, 1, 2; 2371-2551 rollouts, 99-251 s here; the 120 generations ran out in the third run of seeds 1
-and 2: seed 1's had found nothing below its second run's converged point, so successful, seed 2's was still lowering
-the cost, so not). Ranking feasibility first (Deb's rules) or with the current penalty as steep as the torque's (160 C
-per unit) found less (-8.2..-10.4%): J^P's soft current term lets the search cross the current limit's ridge. None of
-the 2371 points is feasible and 15% below ITO: the 17 at or below 14.46 C break the speed and current limits (9), also
-the clearance (3), the current limit alone (2: the cheapest 14.40 C at ratio 1.148). With rigid gears (every backlash
-0) ITO gives 15.59 C and spacetime 13.64 C, -19.8% against the default twin's ITO: the core's backlash current spikes
-are what stop it. Elsewhere: the demo's rear -10.8%, clamp.toml -2.7% against ITO's infeasible 11.46 C (spacetime's
-11.15 C keeps 12.0 mm), the jumper -36.9%, trajectories 1 and 2 -24.6% and -18.4%. The cost: 1361-2371 rollouts,
-45-251 s per closed-loop case here; on the ID model clamp.toml takes 1426 evaluations for J = 3.57 C (seed 0; 3.0 s in one
-process here at a load of 2-3, 480 evaluations/s; the old settings: 1.1 s, 235, 5.16 C; an online budget beside the
-defaults: ``plir bench`` row (e)).
-
-Stopping: cma's own tolerances, or stagnation (the best feasible cost fell by less than :data:`STALL_TOL` of itself
-over the last :data:`STALL_GENERATIONS` generations of a run) end a run and count as converged; running out of
-``max_generations`` during a run does not, except in a restart that has not lowered the best cost of the converged run
-before it by more than :data:`STALL_TOL` of itself (that run's point stands). Guardrails as ITO's
-(:func:`plir_twin.optimise.guard.guard`): the start (given interval times, e.g. ITO's result, with the scenario's
-waypoints; else the scenario's times or the time-scaled baseline's and slower ones) is checked first; the result is
-the best feasible evaluated point, never costlier than the start; a time or a box bound the result sits on while the
-cost still falls towards it (one probe 1% of the span inside) is "a bound reached" (the admissible region's faces are
-not: the path may not cross them); ``success`` is false with the reason otherwise.
+The extension of ITO the dissertation pointed to (Sections 2.6.2, 4.4, 7.1). Variables: the n - 1 intermediate
+waypoints' (x, y, z) (m, each within +-``box_m`` of its start, inside the admissible region of Figure 3.9, reachable
+by IK) and the n interval times r (s, ITO's bounds of Section 4.2.3). Cost: J^P (eq. 4.3, C) on any evaluator plus the
+clearance constraint of :mod:`plir_twin.optimise.guard`. Search: CMA-ES (the ``cma`` package) with IPOP restarts, a
+generation per :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate_batch` (or scipy's differential evolution); seeded,
+so the same seed gives the same result. Settings, stopping rules, guardrails and what was measured:
+docs/optimisation.md#spacetime-optimisespacetimepy.
 """
 
 from __future__ import annotations

@@ -1,24 +1,10 @@
 """Obstacle avoidance (Chapter 3, Section 5.1.1.2): planned waypoints, checked trajectories, re-planning.
 
-Manual mode: the scenario's first and last waypoints are kept and Lazy Theta* on the 1 cm graph
-places the intermediate ones around the obstacles' planning description (each box enlarged by
-``avoidance.inflation`` + ``avoidance.clearance`` on every side). The trajectory is solved (ID model,
-time-scaled) and checked for collisions of the whole robot (FCL, the MJCF's collision geoms) against
-the uninflated boxes and the line, on the commanded path and, with ``check_with`` an evaluator (the
-closed-loop twin), also on the path it simulates (lag can push the gripper into a box, Figure 6.3). Each path's
-clearance (:mod:`plir_twin.plan.clearance`: the minimum distance of the whole robot from the boxes, and from the line
-outside the grip zone) is measured too and must be at least ``avoidance.clearance`` from the boxes (the inflation
-only keeps the gripper's centre away; an arm can pass closer). On a collision, or a clearance short of it, the box
-that was hit (or came closest) is enlarged in the planning description and the manoeuvre re-planned, a bounded
-number of times; if it still collides or comes too close the result says "needs operator assistance" with the
-details, the dissertation's fallback. A plan that is collision-free but keeps less than the clearance after every re-plan
-is returned with status "clearance not reached" (not "ok": unsuccessful, ``plir avoid`` exits 3), the best such plan, for an
-optimiser to improve. Every manoeuvre's summary has ``clearance``: ``commanded`` and, with
-``check_with``, ``simulated`` (each ``{"distance_m", "time_s", "part", "obstacle", "line"}``).
-
-Automatic mode (no waypoints, Section 3.2.1): the front gripper goes from (0, 0, 0.15) to 18 cm past the
-far side of the planning description; then the rear gripper, in the rear frame (origin at the front
-gripper, turned 180 degrees about x), re-attaches 15 cm behind the front one, 3 cm clear of the far side.
+Manual mode keeps the scenario's first and last waypoints and places the intermediate ones with Lazy Theta* round the
+inflated boxes (m); the trajectory is solved, checked for whole-robot collisions and clearance on the commanded (and
+with ``check_with`` the simulated) path, and re-planned with the offending box enlarged, a bounded number of times;
+then "needs operator assistance" or "clearance not reached" (unsuccessful). Automatic mode (Section 3.2.1) plans
+both grippers' manoeuvres with no waypoints. Statuses and the automatic mode's poses: docs/planning.md#avoidance.
 """
 
 from __future__ import annotations

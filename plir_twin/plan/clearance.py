@@ -1,38 +1,11 @@
 """Clearance: how far the robot stays from the obstacles and the line along a path (Section 3.2.2, the real shape).
 
-The clearance of a path is the smallest signed distance, over every configuration of a
-:class:`~plir_twin.sim.record.TrajectoryRecord` (the commanded path: an ID-model record; the simulated path: a
-closed-loop record, its own joint positions, holds included), between the robot's collision geometry (the MJCF's
-group-3 geoms, as :mod:`plir_twin.plan.collision` checks) and every obstacle box and the line. It is negative for
-penetration (the depth). The grip zone is excepted as the collision checks except it: the attached gripper against
-the line always, the detached gripper against the line in the first and last three frames and wherever its centre
-is within 5 cm of the line.
-
-The boxes and the line are kept apart: ``[avoidance] clearance`` is asked of the boxes (every optimiser's
-constraint), while the line, which the detached gripper leaves and takes hold of, must only not be struck (outside
-the grip zone the gripper's rollers pass it at 11 to 16 mm on the bundled manoeuvres).
-
-Reusable pieces (the optimisers' clearance constraint, :mod:`plir_twin.optimise.guard`, builds on them):
-
-- :class:`Clearance`: one minimum (``distance_m``, ``time_s`` from the record's first frame, ``part``,
-  ``obstacle``), with :meth:`Clearance.as_dict` (``{"distance_m", "time_s", "part", "obstacle"}``, all null when
-  there is no obstacle) and :meth:`Clearance.shortfall` (how far it is short of a required distance);
-- :class:`PathClearance`: one path's ``obstacles`` and ``line`` minima; ``as_dict()`` is the JSON of one path
-  (the boxes' four keys and ``line``), ``shortfall(required)`` what a penalty is made of, ``problems(required,
-  path)`` the reasons in words;
-- :class:`ClearanceChecker` (boxes, parameters, gripper): :meth:`~ClearanceChecker.path` of a record,
-  :meth:`~ClearanceChecker.distances_at` of one configuration (every part against every obstacle);
-- :func:`clearance` (record, scenario or checker) -> :class:`PathClearance`; :func:`checker_for` (a scenario's
-  checker, cached), :func:`manoeuvre_clearance` (the JSON ``clearance`` of a manoeuvre: ``commanded`` and, for the
-  closed loop, ``simulated``, both on the simulated record's clock).
-
-The distances are MuJoCo's (``mujoco.mj_geomDistance``: GJK, EPA for penetration) on a model of the robot with the
-boxes and the line as geoms: measured here (``benchmarks/clearance_backends.py``, 24 part-obstacle pairs on the clamp)
-about twice as fast as python-fcl's signed distance queries (85 against 160 to 185 us per configuration, the parts
-already posed) and right on cylinders, where python-fcl 0.7 returned up to 23 mm too much (the core's cylinder
-against the clamp); within 5 cm the two agree to 0.3 mm. The minimum along a path is exact and cheap: all poses
-are computed first, a bounding-sphere lower bound of every (frame, part, obstacle) is taken in one array
-operation, and only the pairs whose bound lies below the best distance found so far are measured, nearest first.
+The smallest signed distance (m, negative for penetration) over every configuration of a record between the robot's
+collision geoms and every box and the line, the grip zone excepted, measured with ``mujoco.mj_geomDistance``; the
+boxes and the line are kept apart (``[avoidance] clearance`` is asked of the boxes). :class:`Clearance`,
+:class:`PathClearance`, :class:`ClearanceChecker`, :func:`clearance`, :func:`checker_for` and
+:func:`manoeuvre_clearance` are what the optimisers' constraint builds on. The grip zone, each piece and why
+``mj_geomDistance``: docs/planning.md#clearance-planclearancepy.
 """
 
 from __future__ import annotations

@@ -1,21 +1,10 @@
 """The ID model over arrays: every sample of every candidate of a generation in one call (issue 28, item 2).
 
-:class:`BatchID` computes what :meth:`plir_twin.sim.dynamics.IDModel.inverse` computes with ``mj_inverse`` one sample
-at a time (Section 2.2.1: theta0 at its static equilibrium, eq. 2.1; the gravity-compensated rigid model's
-``qfrc_inverse`` as ``tau_dynamic`` and ``qfrc_gravcomp`` as ``tau_static``), as a recursive Newton-Euler pass written
-over numpy arrays of all samples at once, read from the same compiled ``MjModel``'s body tree (``body_pos``,
-``body_quat``, ``body_ipos``, ``body_iquat``, ``body_mass``, ``body_inertia``, ``jnt_axis``, ``jnt_pos``,
-``dof_armature``, ``dof_damping``). The numbers agree with ``mj_inverse``'s to round-off (tests/test_batch_dynamics.py:
-1e-9 relative, 1e-12 N m absolute), not bit for bit: the sums run in another order.
-
-Layout: vectors are (3, N) and rotations (3, 3, N), N the samples of all candidates stacked, so every product is a
-few numpy operations over contiguous rows. Supported: a kinematic tree of bodies with at most one hinge each, no
-active joint limit (:meth:`BatchID.limits_inactive`: an ``mj_inverse`` with a joint past its range adds the limit's
-constraint force, which this pass does not model; callers fall back to :class:`IDModel` for those candidates).
-
-:meth:`BatchID.evaluate` is :meth:`IDModel.evaluate` for a list of splines (the spline sampling, the limit checks
-of eqs. 2.19-2.31 and the charges of eqs. 2.33/4.3 per candidate, over the stacked arrays). Measured:
-``benchmarks/batch_id.py``.
+:class:`BatchID` computes what :meth:`plir_twin.sim.dynamics.IDModel.inverse` computes with ``mj_inverse`` (Section
+2.2.1; theta0 at its equilibrium, eq. 2.1; torques in N m) as a recursive Newton-Euler pass over numpy arrays of all
+samples at once, read from the same compiled ``MjModel``; it agrees with ``mj_inverse`` to round-off. Vectors are
+(3, N), rotations (3, 3, N). :meth:`BatchID.evaluate` is :meth:`IDModel.evaluate` (limits of eqs. 2.19-2.31, charges
+of eqs. 2.33/4.3) for a list of splines. What is supported and the fallback: docs/trajectories.md#the-id-model-over-arrays-simbatch_dynamicspy.
 """
 
 from __future__ import annotations

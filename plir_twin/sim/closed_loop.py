@@ -1,38 +1,11 @@
 """Closed-loop rollouts of the twin: the replacement of the dissertation's Simulink model.
 
-The command (a :class:`~plir_twin.trajectory.command.Command`, or the one a record holds) is played
-to the on-board controller of :mod:`plir_twin.sim.control` at 15 ms frames, with the lab protocol of
-Section 6.1: initial angles held before and final ones after the trajectory, for the options'
-``pre_hold_s`` / ``post_hold_s``, else the command's, else ``protocol.pre_hold`` / ``post_hold``; the
-record's command says which holds were played. Between frames MuJoCo steps the full twin (dcmotors, LuGre friction, backlash, the
-passive line rotation, full rigid-body coupling) with ``mj_step(..., nstep=15)`` at 1 ms; the
-controller runs in Python only at the frames. The result is a record of the same type as the
-ID model's (``model = "full"``): costs, plots and the optimiser do not care which model made it.
-
-``simulate`` runs one rollout on an ``MjData``; ``simulate_batch`` runs many (trajectories,
-parameter sets, seeds) together with ``mujoco.batch.Batch``, the controller vectorised over
-the batch in numpy between ``step(nstep=...)`` calls, per-simulation parameters through the
-batch's expanded model fields. The two give bit-identical records.
-
-Initial state: at rest on the first commanded angles, the line rotation at its equilibrium and
-every backlash gap closed on the side gravity presses it to. Sensors are ideal unless
-``Options(ideal_sensors=False)`` (the lab's ADCs with noise, ``sensors.*``): through the
-derivative gain (k_p / alpha = 3643 A/rad on the arms) each step of the potentiometer reading
-(1.3 mrad at the 12 effective bits) is a current spike of about 4.6 A: the high-frequency
-current noise of Figure 6.8, which adds roughly a sixth to the charge of a manoeuvre.
-
-Torque: the record's torque, the one the gearbox limits are checked on, is the torque transmitted at the
-gear mesh averaged over the frames (:func:`frame_mean_torques`: the link side's rigid-body load along the
-simulated motion plus the output bearing's friction; Section 2.3.4.1: the limits are the gearboxes'
-ratings); the instantaneous mesh torque at the frames (:func:`mesh_torques`) is ``signals["tau_mesh"]``
-and the motor's electromagnetic torque k_phi r i, which also pays for the motor's own friction and rotor
-inertia, ``signals["tau_motor"]``. Speed: eq. 2.21 checks the commanded joint speed (Section 2.3.4.2: the
-trajectory command) against the limit at the simulated armature current, signed along the commanded motion
-(a braking current raises the limit: V = r k_phi omega + I R).
-
-Battery current: the sum of the armature current magnitudes plus I_C, as the ID model's
-(Section 2.6.2). The charge J is taken over the trajectory window (from the end of the
-pre-hold to the end of the commanded trajectory); the whole run's charge is in ``extra``.
+The command is played to the on-board controller (:mod:`plir_twin.sim.controller`) at 15 ms frames with the lab
+protocol of Section 6.1 (holds before and after, s) while MuJoCo steps the full twin at 1 ms; the result is a
+:class:`~plir_twin.sim.record.TrajectoryRecord` (``model = "full"``). :func:`simulate` runs one rollout,
+:func:`simulate_batch` many in ``mujoco.batch``, bit-identical. The torque limit is checked on the gear-mesh torque
+(N m, Section 2.3.4.1), eq. 2.21 on the commanded speed (Section 2.3.4.2), the charge J (C) over the trajectory
+window (Section 2.6.2). Initial state, sensors, torque and charge: docs/closed-loop.md#rollouts-simclosed_looppy.
 """
 
 from __future__ import annotations

@@ -1,43 +1,10 @@
 """The on-board controller, sensors and faults, vectorised over a batch of simulations.
 
-Controller (Section 5.3.1, eq. 5.1, Tables A.3/A.4): per joint a series PID
-
-    G(s) = k_p (s T_i + 1)/(s T_i) * (s T_d + 1)/(s T_d alpha + 1)
-
-from position error (rad) to current command (A), run every T = 15 ms with zero-order hold.
-Discretisation: the lead factor by Tustin's rule (it keeps the lead's DC gain of 1 and is
-stable for any alpha T_d), the integral factor by backward Euler on the lead's output
-(``I_k = I_{k-1} + T/T_i x_k``), so ``u_k = k_p (x_k + I_k)``.
-
-Anti-windup: the integral state is clamped so that its contribution ``k_p I`` never exceeds
-the actuator's ``integrator_limit`` (the stall current V_max/R by default). That bound is
-well above the static-friction break-away current (2.1 A on the arms), so the wind-up
-against static friction that Section 6.1.1 observed while holding a set-point (and the
-limit cycle it causes) is reproduced. ``integrator_off_at_setpoint`` is the improvement
-Section 6.1.1 proposes: once the reference is held constant and the error is within
-``controller.setpoint_tolerance``, that joint's integrator stops integrating.
-
-Prefilter (Figure 5.14): F_pre(s) = 40/(s + 40) on the reference, discretised exactly for a
-zero-order-held input: ``r_f[k+1] = a r_f[k] + (1 - a) r[k]`` with ``a = exp(-40 T)``.
-
-Delay (Section 5.2.2): ``controller.delay_frames`` = 1 models a command computed from frame
-k's measurement acting only from frame k + 1 (the PC sends a command and receives the
-measurement in one exchange). With that full-frame delay the Table A.3 arm loop is linearly
-unstable on this plant (largest closed-loop pole 1.19 for the arm's reflected inertia of about
-5 kg m^2; 0.974 without it). Without the delay the 15 ms loops are stable, the arm's with
-little margin (9.9 degrees, 2.1 dB at the home pose: :mod:`plir_twin.identify.design`); the lead
-networks peak at 24 and 11.5 rad/s, below the loops' crossovers of 66 and 35 rad/s. The
-default is therefore 0: the PC computes and sends within a small part of the frame.
-
-Sensors (Sections 5.3.1, 6.1.1): potentiometer angle with Gaussian noise, then an ADC of
-``sensors.angle_bits`` (12 effective bits: the 10-bit ADC averaged over a frame) over
-``sensors.angle_range`` centred on the joint zero; current with Gaussian noise and a
-10-bit ADC over +-``sensors.current_range``/2. Faults: with probability ``faults`` per frame
-a command packet is dropped and one joint (chosen at random) receives an erroneous set-point,
-uniform in +-``faults.spike_current``, for that frame (Section 6.1.1's current spikes).
-
-All random draws for a simulation come from its own ``numpy.random.Generator(seed)`` in a
-fixed order, so a batch reproduces sequential rollouts bit for bit.
+Per joint the series PID of Section 5.3.1 (eq. 5.1, Tables A.3/A.4) from position error (rad) to current command
+(A), run every T = 15 ms (lead by Tustin, integral by backward Euler, anti-windup at the integrator limit); the
+prefilter 40/(s + 40) of Figure 5.14; the delay of Section 5.2.2; the sensors' noise and ADCs and the dropped packets
+of Sections 5.3.1 and 6.1.1. Every random draw comes from the simulation's own seeded generator in a fixed order.
+The discretisation, the delay's default and the sensor model: docs/closed-loop.md#controller-sensors-and-faults-simcontrolpy.
 """
 
 from __future__ import annotations

@@ -6,21 +6,12 @@ Format (UTF-8 CSV, one row per controller frame)::
     # source: <where the data come from: hardware, or the lab stand-in>
     # gripper: front
     time_s,gripper_cmd_rad,gripper_meas_rad,gripper_current_A,rear_arm_cmd_rad,...,battery_current_A
-    0.000000,-0.153378,-0.153398,0.0195,...
 
-- Lines starting with ``#`` are metadata ``key: value`` (optional, any order, before the header).
-- ``time_s``: seconds, strictly increasing. For each joint (chain order of the configuration,
-  ``gripper, rear_arm, core, front_arm`` for the front gripper, ``gripper, front_arm, core,
-  rear_arm`` for the rear): ``NAME_cmd_rad`` the commanded angle sent to the controller,
-  ``NAME_meas_rad`` the potentiometer angle, ``NAME_current_A`` the measured armature
-  current (signed). ``battery_current_A``: total battery current (sum of the actuator
-  current magnitudes plus the electronics' I_C). Further columns are allowed and ignored.
-- Every cell is a finite number of magnitude at most 10^6 (:data:`MAX_ABS`); frames are evenly spaced: a frame
-  further than 5% (:data:`GAP_TOLERANCE`) from the log's median spacing is a gap, and an error.
-- A UTF-8 byte-order mark at the start (as some Windows programs write) is allowed.
-
-A real log in this format loads the same way as one the twin writes; a malformed one raises
-:class:`~plir_twin.exceptions.LogFormatError` naming the file, the line and the column.
+``#`` lines are metadata ``key: value``; ``time_s`` is strictly increasing and evenly spaced (a frame further than
+:data:`GAP_TOLERANCE` from the median spacing is a gap, an error); per joint in chain order ``NAME_cmd_rad``,
+``NAME_meas_rad``, ``NAME_current_A`` (signed); ``battery_current_A``; further columns are ignored; every cell finite,
+at most :data:`MAX_ABS`. A malformed log raises :class:`~plir_twin.exceptions.LogFormatError` naming the file, line
+and column. Every rule: docs/closed-loop.md#lab-logs.
 """
 
 from __future__ import annotations
