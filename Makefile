@@ -1,10 +1,11 @@
 # Quick start: `make demo` (the main job) and `make test`. Both create .venv if it is missing.
+# Also: `make test-fast` (the edit loop), `make docs` (the documentation site in build/site).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install models docs-commands clean compare
+.PHONY: demo test test-fast docs install models docs-commands clean compare
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -19,10 +20,29 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/plir demo
 
+# every test by name as it runs (PASSED/FAILED, the percentage done), then the 20 slowest
 test: $(STAMP)
 	$(BIN)/ruff check plir_twin tests experiments benchmarks
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -v --durations=20
+
+# The edit loop: the unit tests of the core, model, trajectory, ID model, control, planning geometry and docs modules,
+# on both cores (pytest-xdist), less their slowest few (the workspace-wide IK and statics sweeps, the landscape run, the
+# automatic clamp's batched ID model, the README's CLI runs: about 100 s of the 2-core machine's time together). The
+# closed-loop, optimiser, CLI and rendering tests, and those, are left to `make test`.
+FAST_TESTS := test_frames test_io test_params test_scenario test_record test_progress test_trajectory test_kinematics \
+  test_model test_dynamics test_batch_dynamics test_solver test_control test_collision test_planning test_logs \
+  test_identify_core test_parser_edges test_cli_wording test_cli_docs test_layout test_readme test_readme_api test_docs
+FAST_SKIP := round_trip_over_the_workspace or within_limits_over_the_workspace or landscape_is_silent or clamp_auto \
+  or readme_s_closed_loop or plir_solve_prints
+test-fast: $(STAMP)
+	$(BIN)/ruff check plir_twin tests experiments benchmarks
+	$(BIN)/python -m pytest -q -n 2 -k 'not ($(FAST_SKIP))' $(FAST_TESTS:%=tests/%.py)
+
+# The documentation site (docs/, mkdocs.yml) in build/site; --strict: a broken link or a page left out of the nav fails
+# it. mkdocs is in the test extra (tests/test_docs.py builds the site too); pip install '.[docs]' brings it alone.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 models: $(STAMP)
 	$(BIN)/python -m plir_twin.model --write
@@ -53,4 +73,4 @@ compare: $(COMPARE_VENV)/.installed
 	$(COMPARE_VENV)/bin/python benchmarks/drake_compare.py --case $(CASE)
 
 clean:
-	rm -rf $(VENV) $(COMPARE_VENV) renders/demo .pytest_cache
+	rm -rf $(VENV) $(COMPARE_VENV) renders/demo .pytest_cache build/site
