@@ -15,7 +15,7 @@ from plir_twin.progress import NULL, Progress, task
 
 PACKAGE = ROOT / "plir_twin"
 # The command lines' own output: the plir command and the package's python -m entry points.
-OWN_OUTPUT = {PACKAGE / "apps" / "cli.py"} | set(PACKAGE.rglob("__main__.py"))
+OWN_OUTPUT = set((PACKAGE / "apps" / "cli").glob("*.py")) | set(PACKAGE.rglob("__main__.py"))
 
 
 def _prints(path: Path) -> list[int]:
@@ -36,7 +36,7 @@ def test_the_scan_finds_prints(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("import sys\n\ndef f(log=print):\n    print('x', file=sys.stderr)\n")
     assert _prints(f) == [3, 4]
-    assert _prints(PACKAGE / "apps" / "cli.py")  # the command line prints: excluded, not missed
+    assert _prints(PACKAGE / "apps" / "cli" / "simulate.py")  # the command line prints: excluded, not missed
 
 
 def test_null_progress_and_task_close_on_error():
