@@ -190,7 +190,9 @@ def test_clamp_ensemble_with_lab_sensors_collisions_clearance_and_files(capsys, 
     # the clamp is passed a few mm clear: short of clamp.toml's 1 cm on every sample
     assert 0.003 < doc["clearance_m"]["p5"] <= doc["clearance_m"]["p50"] < 0.01 and doc["p_clearance_below"] == 1.0
     names = {p.split("/")[-1] for p in doc["files"]}
-    assert names == {"samples.csv", "currents_fan.png", "gripper_paths.png", "charge_histogram.png", "ensemble.json"}
+    assert names == {"samples.csv", "currents_fan.png", "gripper_paths.png", "charge_histogram.png", "report.md", "ensemble.json"}
+    report = (out_dir / "report.md").read_text()
+    assert E.conclusion(doc) in report and f"P(clearance below 10 mm) | {doc['p_clearance_below']:.3f}" in report
     rows = (out_dir / "samples.csv").read_text().splitlines()
     assert len(rows) == 4 and rows[0].startswith("sample,noise_seed,front_arm.backlash")
     assert rows[1].split(",")[1] == str(2 * D.SEED_STRIDE)
@@ -348,3 +350,70 @@ def test_the_robust_clamp_experiment_quick_compares_four_optima_over_fresh_sampl
     assert rows["nominal ITO"]["waypoints"] == waypoints
     report = (tmp_path / "report.md").read_text()
     assert "not hardware" in report and f"{rows['nominal ITO']['fresh']['charge_C']['p95']:.2f}" in report
+
+
+# ------------------------------------------------------------------ the risk figures in words, the ranking's uncertainty
+def _synthetic(n=64, seed=0, speed_broken=1.0):
+    """An ensemble result without rollouts: J rises with 'a' (plus noise), the clearance falls with 'b', 'c' is noise;
+    the speed limit broken on a fraction ``speed_broken`` of the samples, the current limit on all, the torque on none."""
+    rng = np.random.default_rng(42)
+    a, b, c = rng.random(n), rng.random(n), rng.random(n)
+    outs = []
+    for i in range(n):
+        ratio = {"torque": 0.7, "speed": 1.05 if i < speed_broken * n else 0.95, "current": 1.2}
+        outs.append(E.Outcome(i, i, {"a": a[i], "b": b[i], "c": c[i]}, charge_C=4.0 + a[i] + 0.3 * rng.random(), charge_penalised_C=5.0,
+                              limit_ratio=ratio, clearance_m=0.03 - 0.02 * b[i] + 0.002 * rng.random(), final_error_m=0.001))
+    dist = D.Distribution(marginals=tuple(D.Marginal(k, "uniform", 0.0, 1.0) for k in "abc"), source="inline")
+    return E.EnsembleResult(outs, dist, seed, clearance_required_m=0.02, has_boxes=True), (a, b, c)
+
+
+def test_the_sensitivity_ranking_has_seeded_bootstrap_intervals_that_agree_with_scipys():
+    from scipy.stats import bootstrap, spearmanr
+
+    res, (a, b, c) = _synthetic()
+    s = res.summary()
+    rank = {x["parameter"]: x for x in s["sensitivity"]}
+    assert [x["parameter"] for x in s["sensitivity"]][:2] == ["b", "a"]  # the clearance's -0.99 before J's +0.96
+    assert s["sensitivity_bootstrap"] == {"resamples": 1000, "interval": 0.95, "seed": 0}
+    charges, clear = res.charges(), np.array([o.clearance_m for o in res.stable])
+    for name, x, y, key in (("a", a, charges, "charge"), ("b", b, clear, "clearance"), ("c", c, charges, "charge")):
+        e = rank[name]
+        assert e[key] == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+        ref = bootstrap((x, y), lambda u, v: spearmanr(u, v).statistic, paired=True, vectorized=False, n_resamples=4000,
+                        method="percentile", random_state=1).confidence_interval
+        lo, hi = e[f"{key}_ci95"]
+        assert lo <= e[key] <= hi and abs(lo - ref.low) < 0.05 and abs(hi - ref.high) < 0.05, (name, e, ref)
+    assert rank["a"]["settled"] and rank["b"]["settled"] and rank["a"]["charge_ci95"][0] > 0.8 and rank["b"]["clearance_ci95"][1] < -0.9
+    assert not rank["c"]["settled"] and rank["c"]["charge_ci95"][0] < 0.0 < rank["c"]["charge_ci95"][1]  # noise: its sign is the draw's
+    again, other = _synthetic()[0].summary(), _synthetic(seed=1)[0].summary()
+    assert again["sensitivity"] == s["sensitivity"]  # the same seed, the same intervals
+    assert other["sensitivity"][0]["clearance_ci95"] != s["sensitivity"][0]["clearance_ci95"]
+
+
+def test_the_conclusion_and_the_text_carry_every_risk_figure():
+    res, _ = _synthetic(speed_broken=0.5)
+    s = res.summary()
+    said = E.conclusion(s)
+    assert said.startswith("Every perturbed twin breaks the current limit; 50.0% of the perturbed twins break the speed limit; "
+                           "none breaks the torque limit; none collides; ")
+    below = np.mean([o.clearance_m < 0.02 for o in res.stable])
+    assert s["p_clearance_below"] == below and f"{below:.1%} of the perturbed twins come closer than the 20 mm clearance" in said
+    assert "Rank correlations the 64 samples can tell from zero: b (- with the clearance), a (+ with J)." in said
+    both = E.conclusion(_synthetic()[0].summary())
+    assert both.startswith("Every perturbed twin breaks the speed and current limits; none breaks the torque limit")
+    text, md = "\n".join(E.text_lines(s)), E.markdown(s, "synthetic")
+    for doc in (text, md):
+        for k in ("torque", "speed", "current"):
+            assert f"P({k} limit broken){' ' if doc is text else ' | '}{s['p_limit'][k]:.3f}" in doc
+        for v in (s["p_collision"], s["p_clearance_below"]):
+            assert f"{v:.3f}" in doc
+        for q in ("mean", "p5", "p50", "p95"):
+            assert f"{s['charge_C'][q]:.2f}" in doc
+        for q in ("p5", "p50"):
+            assert f"{s['clearance_m'][q] * 1000:.1f}" in doc
+        for x in s["sensitivity"]:
+            assert f"{x['charge']:+.2f} [{x['charge_ci95'][0]:+.2f}, {x['charge_ci95'][1]:+.2f}]" in doc
+        assert said in doc
+    none = E.EnsembleResult([E.Outcome(0, 0, {}, unstable=True)] * 2, res.distribution, 0, 0.02, True).summary()
+    assert E.conclusion(none) == "All 2 perturbed twins went unstable: the ensemble gives no charge, limit or clearance figure."
+    assert "n/a" in E.markdown(none)

@@ -99,3 +99,99 @@ def test_plir_landscape_writes_its_figure_next_to_its_json(plir, tmp_path):
     trace.write_text('[{"x": [0.5], "cost_C": 1}]')
     rc, out, err = plir(*args, "--grid", "0.5:1.5:0.5", "--out", tmp_path / "b", "--trace", trace)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and f"{trace}: trace entry 0 needs" in err and not (tmp_path / "b").exists()
+
+
+# ------------------------------------------------------------------ the comparison figures: each panel against its limit
+@pytest.fixture(scope="module")
+def figures():
+    """The comparison figures of a short manoeuvre (ID model, closed loop, lab stand-in), kept open to read their artists."""
+    from plir_twin.params import Params
+    from plir_twin.scenario import load
+    from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.evaluator import IDModelEvaluator
+    from plir_twin.sim.labstandin import record_from_log
+    from plir_twin.sim.labstandin import run as stand_in
+    from plir_twin.sim.record import align
+    from plir_twin.sim.solver import solve
+    from plir_twin.viz import plots
+
+    p = Params()
+    cmd = solve(load("experiments/scenarios/ito_trajectory_1.toml"), p).command
+    sim = simulate(cmd, p, Options(pre_hold_s=0.3, post_hold_s=0.5))
+    actual = record_from_log(stand_in(cmd, base=p), p, "front")
+    kept = {}
+    real = plots.save_figure
+    plots.save_figure = lambda fig, path: kept.setdefault(path.stem, fig) and path
+    try:
+        plots.comparison_figures("unused", "", align(IDModelEvaluator(p).evaluate(cmd), sim), sim, actual, "t", "n",
+                                 {j: p[f"{j}.torque_limit"] for j in sim.joints}, p["battery.peak_current"])
+    finally:
+        plots.save_figure = real
+    return kept, sim, actual, p
+
+
+def _line(ax, label):
+    return next(ln for ln in ax.get_lines() if ln.get_label() == label)
+
+
+def _limits(ax):
+    return [ln for ln in ax.get_lines() if ln.get_linestyle() == "--" and ln.get_color() == "k"]
+
+
+def test_the_torque_panels_plot_the_gear_mesh_torque_against_the_gearbox_limit(figures):
+    kept, sim, _, p = figures
+    assert sorted(kept) == ["angle", "current", "motor_torque", "torque", "velocity"]
+    torque = kept["torque"]
+    for k, (ax, joint) in enumerate(zip(torque.axes, sim.joints)):
+        y = _line(ax, "simulated (gear mesh)").get_ydata()
+        assert np.array_equal(y, sim.tau_static[:, k] + sim.tau_dynamic[:, k])  # what the torque ratio is computed on
+        assert [lb for lb in (ln.get_label() for ln in ax.get_lines()) if "k_phi" in lb or "actual" in lb] == []
+        up, down = _limits(ax)
+        assert set(up.get_ydata()) == {p[f"{joint}.torque_limit"]} and set(down.get_ydata()) == {-p[f"{joint}.torque_limit"]}
+    peak = max(np.abs(_line(ax, "simulated (gear mesh)").get_ydata()).max() / p[f"{j}.torque_limit"] for ax, j in zip(torque.axes, sim.joints))
+    assert peak == pytest.approx(np.max(np.abs(sim.tau) / [p[f"{j}.torque_limit"] for j in sim.joints]))
+    assert max(sim.limit_ratio["torque"], peak) < 1.0  # under its limit line, as the ratio says
+    motor = kept["motor_torque"]
+    for k, ax in enumerate(motor.axes):
+        assert np.array_equal(_line(ax, "simulated (k_phi r i)").get_ydata(), sim.signals["tau_motor"][:, k]) and not _limits(ax)
+
+
+def test_limit_lines_span_the_whole_time_axis(figures):
+    kept, sim, actual, p = figures
+    t_lo, t_hi = min(sim.time_s[0], actual.time_s[0]), max(sim.time_s[-1], actual.time_s[-1])
+    panels = [*kept["torque"].axes, *kept["velocity"].axes, kept["current"].axes[-1]]
+    for ax in panels:
+        assert ax.get_xlim() == (t_lo, t_hi)
+        for ln in _limits(ax):
+            x = ln.get_xdata()
+            assert x.min() <= t_lo and x.max() >= t_hi
+    for k, ax in enumerate(kept["velocity"].axes):  # eq. 2.21's limit at the simulated current, on the record's clock
+        up = _limits(ax)[0]
+        assert np.array_equal(up.get_xdata()[1:-1], sim.time_s) and np.array_equal(up.get_ydata()[1:-1], sim.speed_limit[:, k])
+    battery = kept["current"].axes[-1]  # the battery current against the peak current of eq. 2.31
+    assert len(kept["current"].axes) == 5 and np.array_equal(_line(battery, "simulated").get_ydata(), sim.battery_current)
+    assert set(_limits(battery)[0].get_ydata()) == {p["battery.peak_current"]}
+    assert max(_line(battery, "simulated").get_ydata()) / p["battery.peak_current"] == pytest.approx(
+        sim.battery_current.max() / p["battery.peak_current"])
+
+
+def test_legends_lie_outside_the_data_and_the_simulated_curve_shows_under_the_actual_one(figures):
+    kept = figures[0]
+    for name, fig in kept.items():
+        fig.canvas.draw()
+        legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+        assert len(legends) == 1, name
+        box = legends[0].get_window_extent()
+        for ax in fig.axes:
+            assert not box.overlaps(ax.get_window_extent()), name
+        labels = [t.get_text() for t in legends[0].get_texts()]
+        assert len(labels) == len(set(labels)) and any("limit" in lb for lb in labels) == (name in ("torque", "velocity", "current"))
+    ax = kept["angle"].axes[1]
+    cmd, sim, act = (_line(ax, lb) for lb in ("commanded", "simulated", "actual"))
+    # each curve drawn above a wider one: where they coincide, the one below shows on both sides of the one above
+    assert cmd.get_zorder() < sim.get_zorder() < act.get_zorder()
+    assert cmd.get_linewidth() > sim.get_linewidth() > 1.5 * act.get_linewidth()
+    import matplotlib.pyplot as plt
+
+    for fig in kept.values():
+        plt.close(fig)

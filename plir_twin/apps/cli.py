@@ -465,7 +465,7 @@ def _ensemble_input(args, p):
 
 def cmd_ensemble(args) -> int:
     from plir_twin.optimise.distribution import read
-    from plir_twin.optimise.ensemble import check_samples, run, write_outputs
+    from plir_twin.optimise.ensemble import check_samples, run, text_lines, write_outputs
 
     check_samples(args.samples)
     if args.seed < 0:
@@ -481,18 +481,10 @@ def cmd_ensemble(args) -> int:
     if args.json:
         print(_dumps(summary, indent=2))
         return 0
-    c, lim = summary["charge_C"], summary["p_limit"]
-    fmt = lambda v, f="{:.3f}": "n/a" if v is None else f.format(v)  # noqa: E731
     print(f"{name}: {summary['samples']} perturbed twins from {args.dist} (seed {args.seed}; sensors {dist.sensors}, faults "
           f"{dist.faults:g}); {summary['unstable']} unstable; {summary['wall_s']:.1f} s on {summary['workers']} worker(s)")
-    print(f"  charge J: mean {fmt(c['mean'])} C, 5/50/95% {fmt(c['p5'])} / {fmt(c['p50'])} / {fmt(c['p95'])} C")
-    print(f"  P(limit broken): torque {fmt(lim['torque'], '{:.3f}')}, speed {fmt(lim['speed'])}, current {fmt(lim['current'])}; "
-          f"P(collision) {fmt(summary['p_collision'])}, P(clearance below {fmt(summary['clearance_required_m'])} m) "
-          f"{fmt(summary['p_clearance_below'])}; clearance 5/50% {fmt(summary['clearance_m']['p5'], '{:.4f}')} / "
-          f"{fmt(summary['clearance_m']['p50'], '{:.4f}')} m")
-    for s in summary["sensitivity"][:5]:
-        print(f"  sensitivity {s['parameter']}: rank correlation with J {fmt(s['charge'], '{:+.2f}')}, with clearance "
-              f"{fmt(s['clearance'], '{:+.2f}')}")
+    for line in text_lines(summary):  # every risk figure, the ranking with its bootstrap intervals, the conclusion
+        print(line)
     for path in summary.get("files", []):
         print(f"  wrote {path}")
     print("  (simulated twins, not hardware)")

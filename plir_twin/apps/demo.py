@@ -82,15 +82,34 @@ def _plan(scenario, p, log):
 def _ensemble(sc, r, p) -> dict:
     """The chosen command on ENSEMBLE_SAMPLES twins drawn from the identification's uncertainty (plir ensemble)."""
     from plir_twin.optimise.distribution import read
-    from plir_twin.optimise.ensemble import run
+    from plir_twin.optimise.ensemble import conclusion, run
 
     dist = read(data_path("models", "uncertainty.toml"))
-    s = run(r.command, dist, ENSEMBLE_SAMPLES, seed=0, params=p, boxes=r.boxes, clearance_m=sc.avoidance.clearance, workers=None,
-            measure_clearance=False).summary()
-    return {"distribution": UNCERTAINTY, "samples": s["samples"], "seed": s["seed"], "sensors": s["sensors"], "faults": s["faults"],
-            "unstable": s["unstable"], "p_collision": s["p_collision"],
-            "charge_mean_C": s["charge_C"]["mean"], "charge_p95_C": s["charge_C"]["p95"], "p_limit": s["p_limit"],
-            "wall_s": s["wall_s"]}
+    s = run(r.command, dist, ENSEMBLE_SAMPLES, seed=0, params=p, boxes=r.boxes, clearance_m=sc.avoidance.clearance, workers=None).summary()
+    keep = ("samples", "seed", "sensors", "faults", "stable", "unstable", "p_limit", "p_collision", "p_clearance_below", "clearance_required_m",
+            "charge_C", "clearance_m", "sensitivity", "sensitivity_bootstrap", "wall_s")
+    return {"distribution": UNCERTAINTY, **{k: s[k] for k in keep}, "charge_mean_C": s["charge_C"]["mean"], "charge_p95_C": s["charge_C"]["p95"],
+            "conclusion": conclusion(s)}
+
+
+def _risks(rows: list[dict]) -> str:
+    """Every risk figure of each manoeuvre's ensemble (:func:`plir_twin.optimise.ensemble.risk_rows`), the sensitivity
+    ranking with its 95% bootstrap intervals, and the conclusion per manoeuvre."""
+    from plir_twin.optimise.ensemble import rho_text, risk_rows
+
+    ens = [e["ensemble"] for e in rows]
+    header = ["risk figure"] + [f"{e['gripper']} gripper" for e in rows]
+    table = [[label] + [dict(risk_rows(x))[label] for x in ens] for label, _ in risk_rows(ens[0])]
+    names = [x["parameter"] for x in ens[0]["sensitivity"]]
+    for name in names:
+        for key, what in (("charge", "J"), ("clearance", "the clearance")):
+            table.append([f"rank correlation of {name} with {what} [95% interval]"]
+                         + [next((rho_text(x[key], x[f"{key}_ci95"]) for x in e["sensitivity"] if x["parameter"] == name), "n/a") for e in ens])
+    b = ens[0]["sensitivity_bootstrap"]
+    said = "\n".join(f"- {e['gripper']} gripper: {e['ensemble']['conclusion']}" for e in rows)
+    return (f"Risks over the {ENSEMBLE_SAMPLES} perturbed twins of each manoeuvre (probabilities over the stable twins; a limit is broken "
+            "where its ratio exceeds 1; rank correlations are Spearman's, with 95% percentile bootstrap intervals of "
+            f"{b['resamples']} resamples, seed {b['seed']}):\n\n{markdown_table(header, table)}\n\n**What to conclude.**\n{said}\n\n")
 
 
 def _ito_entry(r) -> dict | None:
@@ -181,8 +200,6 @@ def _report(scenario, rows: list[dict], files: list) -> str:
             ("charge J, actual (lab stand-in) [C]", "charge_actual_C", lambda v: f"{v:.2f}"),
             ("commanded path collides", "commanded_collision", hit_text),
             ("simulated path collides", "simulated_collision", hit_text),
-            (f"P(collision), {ENSEMBLE_SAMPLES} perturbed twins", "ensemble", lambda v: _maybe(v["p_collision"], "{:.3f}")),
-            (f"charge J, 95th percentile of {ENSEMBLE_SAMPLES} perturbed twins [C]", "ensemble", lambda v: _maybe(v["charge_p95_C"], "{:.2f}")),
         )
     ] + clearance_rows(rows))
     ens = rows[0]["ensemble"]
@@ -218,7 +235,7 @@ Planner + ITO against spacetime (both on the closed-loop twin, simulated):
 
 {_side_by_side(rows)}
 
-{clearance}{perturbed}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
+{clearance}{perturbed}{_risks(rows)}Whole pass, simulated: J = {total:.2f} C. The dissertation's lab test (Section 6.1.1) ran the front manoeuvre only,
 to (0, 0, 0.6): r = {fmt(DISSERTATION['front_interval_times_s'])} s, {DISSERTATION['front_duration_s']:.2f} s; its charge is not reported.
 `plir reproduce clamp_full` runs that test's own waypoints.
 

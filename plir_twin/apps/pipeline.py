@@ -113,7 +113,7 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
         run.hit_commanded = replace(hit, time_s=hit.time_s + sim.trajectory_start_s) if hit is not None else None
     limits = {j: params[f"{j}.torque_limit"] for j in sim.joints}
     run.figures = comparison_figures(out, prefix, align(planned, sim), sim, run.actual, title or scenario.name,
-                                     f"{SIM_NOTE}; actual: {label}", limits)
+                                     f"{SIM_NOTE}; actual: {label}", limits, params["battery.peak_current"])
     return run
 
 

@@ -19,7 +19,13 @@ limit (a limit ratio above 1, eqs. 2.19-2.31), of a collision, and of the cleara
 scenario's ``avoidance.clearance`` (a touch always counts), the clearance's 5th/50th percentiles (signed: negative
 is the depth a part reaches into a box), tracking
 RMSE and final gripper-position error percentiles, and a sensitivity ranking: Spearman's rank correlation of
-each varied parameter with J and with the clearance, sorted by the larger magnitude.
+each varied parameter with J and with the clearance, sorted by the larger magnitude, each with its sampling
+uncertainty: a 95% percentile bootstrap interval (:data:`BOOTSTRAP_RESAMPLES` resamples of the stable samples with
+replacement, the same resamples for every parameter and outcome, drawn from the ensemble's seed: the same seed gives
+the same intervals). A rank correlation whose interval holds 0 has no sign the ensemble can tell
+(``"settled": false``); with 8 to 64 samples the signs of weak ones change from one sample count to the next.
+:func:`conclusion` says in one sentence what a reader should take from the summary, and :func:`text_lines` and
+:func:`markdown` give every risk figure of the summary as text (``plir ensemble``'s output, ``report.md``).
 
 :class:`RobustEvaluator` (``plir optimise --method ito|spacetime --robust N``) is an
 :class:`~plir_twin.sim.evaluator.Evaluator` whose cost is the mean (or a quantile) of J^P over ``N`` fixed
@@ -53,6 +59,10 @@ CLEARANCE_PENALTY_C = PENALTY_TORQUE_C
 #: with FCL for collisions (:func:`_checks`): 1 mm, above the 0.3 mm the two distance engines differ by within 5 cm
 #: (plan/clearance.py; where they differ more, on cylinders, FCL's distance is the larger), so FCL finds no contact there.
 COLLISION_FILTER_M = 1e-3
+#: The sensitivity ranking's bootstrap: resamples per interval, and the random stream (beside the ensemble's seed) they
+#: are drawn from, apart from the samples' own streams ([seed, index] of the distribution).
+BOOTSTRAP_RESAMPLES = 1000
+BOOTSTRAP_STREAM = 0xB0075
 
 
 @dataclass
@@ -204,15 +214,54 @@ def _spearman(x, y) -> float | None:
     return float(np.corrcoef(rx, ry)[0, 1])
 
 
+def _bootstrap_ranks(v: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(B, n) average ranks of ``v`` (n,) within each resample ``idx`` (B, n) of it."""
+    from scipy.stats import rankdata
+
+    return rankdata(v[idx], axis=1)
+
+
+def _bootstrap_interval(x, y, idx: np.ndarray) -> list[float] | None:
+    """The 95% percentile bootstrap interval [lo, hi] of Spearman's rank correlation of ``x`` and ``y`` over the
+    resamples ``idx`` (B, n); resamples where either side is constant are left out; None where the correlation itself
+    is undefined (:func:`_spearman`) or fewer than half the resamples define it."""
+    if _spearman(x, y) is None:
+        return None
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    rx, ry = _bootstrap_ranks(x, idx), _bootstrap_ranks(y, idx)
+    rx, ry = rx - rx.mean(axis=1, keepdims=True), ry - ry.mean(axis=1, keepdims=True)
+    den = np.sqrt((rx * rx).sum(axis=1) * (ry * ry).sum(axis=1))
+    ok = den > 0
+    if ok.sum() < len(idx) / 2:
+        return None
+    rho = (rx * ry).sum(axis=1)[ok] / den[ok]
+    return [float(v) for v in np.percentile(rho, [2.5, 97.5])]
+
+
+def _resamples(n: int, seed: int) -> np.ndarray:
+    """(BOOTSTRAP_RESAMPLES, n) indices of the stable samples, drawn with replacement from the ensemble's seed."""
+    rng = np.random.default_rng([int(seed), BOOTSTRAP_STREAM])
+    return rng.integers(0, n, size=(BOOTSTRAP_RESAMPLES, n))
+
+
 def sensitivity(result: EnsembleResult) -> list[dict]:
-    """Per varied parameter its rank correlation with J and with the clearance, the strongest first."""
+    """Per varied parameter its rank correlation with J and with the clearance, the strongest first, each with its 95%
+    bootstrap interval (``charge_ci95``, ``clearance_ci95``: [lo, hi] or None) and ``settled``: whether the interval of
+    the larger one excludes 0 (its sign is the ensemble's, not the draw's)."""
     st = result.stable
+    idx = _resamples(len(st), result.seed) if len(st) >= 3 else np.zeros((0, len(st)), int)
     out = []
     for name in result.distribution.varied:
         x = [o.values[name] for o in st]
-        charge = _spearman(x, [o.charge_C for o in st])
-        clear = _spearman(x, [o.clearance_m for o in st]) if result.has_boxes else None
-        out.append({"parameter": name, "charge": charge, "clearance": clear})
+        ys = {"charge": [o.charge_C for o in st], "clearance": [o.clearance_m for o in st] if result.has_boxes else None}
+        entry = {"parameter": name}
+        for key, y in ys.items():
+            entry[key] = _spearman(x, y) if y is not None else None
+            entry[f"{key}_ci95"] = _bootstrap_interval(x, y, idx) if y is not None else None
+        lead = max(("charge", "clearance"), key=lambda k: abs(entry[k] or 0.0))
+        ci = entry[f"{lead}_ci95"]
+        entry["settled"] = bool(ci is not None and (ci[0] > 0.0 or ci[1] < 0.0))
+        out.append(entry)
     return sorted(out, key=lambda s: -max(abs(s["charge"] or 0.0), abs(s["clearance"] or 0.0)))
 
 
@@ -244,10 +293,102 @@ def summarise(result: EnsembleResult) -> dict:
         "tracking_rmse_rad": {j: _percentiles([o.tracking_rmse_rad[j] for o in st], (50, 95)) for j in joints},
         "final_error_m": _percentiles([o.final_error_m for o in st], (50, 95)),
         "sensitivity": sensitivity(result),
+        "sensitivity_bootstrap": {"resamples": BOOTSTRAP_RESAMPLES, "interval": 0.95, "seed": result.seed},
         "workers": result.workers,
         "wall_s": result.wall_s,
         "simulated": "closed-loop twins (MuJoCo), not hardware",
     }
+
+
+def _share(p: float, one: str, many: str, none: str) -> str:
+    """``p`` of the stable twins in words: 'every perturbed twin <one>', 'N% of the perturbed twins <many>' or ``none``."""
+    if p >= 1.0:
+        return f"every perturbed twin {one}"
+    return none if p <= 0.0 else f"{p:.1%} of the perturbed twins {many}"
+
+
+def conclusion(summary: dict) -> str:
+    """One sentence on what a reader should take from an ensemble's :func:`summarise` output: which limits the
+    perturbed twins break and how often, collisions and the clearance, and which parameter's rank correlation has a
+    sign the samples can tell (its 95% bootstrap interval excludes 0)."""
+    n, stable = summary["samples"], summary["stable"]
+    if not stable:
+        return f"All {n} perturbed twins went unstable: the ensemble gives no charge, limit or clearance figure."
+    parts = []
+    lim = summary["p_limit"]
+    for p, names in sorted(((v, [k for k in lim if lim[k] == v]) for v in set(lim.values())), reverse=True):
+        what = f"the {' and '.join(names)} limit{'s' if len(names) > 1 else ''}"
+        parts.append(_share(p, f"breaks {what}", f"break {what}", f"none breaks {what}"))
+    parts.append(_share(summary["p_collision"], "collides", "collide", "none collides"))
+    if summary["p_clearance_below"] is not None:
+        req = f"the {summary['clearance_required_m'] * 1000:.0f} mm clearance"
+        parts.append(_share(summary["p_clearance_below"], f"comes closer than {req}", f"come closer than {req}", f"every one keeps {req}"))
+    text = "; ".join(parts)
+    text = text[0].upper() + text[1:]
+    if summary["unstable"]:
+        text += f" ({summary['unstable']} of {n} unstable, left out)"
+    settled = [x for x in summary["sensitivity"] if x["settled"]]
+    if settled:
+        lead = [f"{x['parameter']} ({_lead(x)})" for x in settled]
+        text += f". Rank correlations the {stable} samples can tell from zero: {', '.join(lead)}"
+    elif summary["sensitivity"]:
+        text += f". No parameter's rank correlation is told from zero by {stable} samples (every 95% interval holds 0): the ranking is the draw's"
+    return text + "."
+
+
+def _lead(x: dict) -> str:
+    key = max(("charge", "clearance"), key=lambda k: abs(x[k] or 0.0))
+    return f"{'+' if x[key] > 0 else '-'} with {'J' if key == 'charge' else 'the clearance'}"
+
+
+def _num(v, f: str = "{:.3f}") -> str:
+    return "n/a" if v is None else f.format(v)
+
+
+def rho_text(v, ci) -> str:
+    """A rank correlation with its 95% interval: '+0.81 [+0.66, +0.90]'."""
+    return "n/a" if v is None else f"{v:+.2f}" + (f" [{ci[0]:+.2f}, {ci[1]:+.2f}]" if ci else "")
+
+
+def risk_rows(summary: dict) -> list[tuple[str, str]]:
+    """(label, value) of every risk figure of a summary, as :func:`text_lines` and :func:`markdown` print them."""
+    c, lim = summary["charge_C"], summary["p_limit"]
+    rows = [(f"P({k} limit broken)", _num(lim[k])) for k in lim]
+    rows += [("P(collision)", _num(summary["p_collision"]))]
+    req = summary["clearance_required_m"]
+    rows += [(f"P(clearance below {_num(req and req * 1000, '{:.0f}')} mm)", _num(summary["p_clearance_below"]))]
+    rows += [("charge J mean [C]", _num(c["mean"], "{:.2f}"))] + [(f"charge J {q}th percentile [C]", _num(c[f"p{q}"], "{:.2f}")) for q in (5, 50, 95)]
+    rows += [(f"clearance {q}th percentile [mm]", _num(summary["clearance_m"][f"p{q}"] and summary["clearance_m"][f"p{q}"] * 1000, "{:.1f}"))
+             for q in (5, 50)]
+    return rows
+
+
+def text_lines(summary: dict) -> list[str]:
+    """``plir ensemble``'s text: every risk figure, the sensitivity ranking with its intervals, the conclusion."""
+    rows = risk_rows(summary)  # the probabilities, the charge, the clearance: a line each
+    lines = ["  " + "; ".join(f"{k} {v}" for k, v in part) for part in (rows[:5], rows[5:9], rows[9:])]
+    b = summary["sensitivity_bootstrap"]
+    for x in summary["sensitivity"]:
+        lines.append(f"  sensitivity {x['parameter']}: rank correlation with J {rho_text(x['charge'], x['charge_ci95'])}, with clearance "
+                     f"{rho_text(x['clearance'], x['clearance_ci95'])} (95% bootstrap interval, {b['resamples']} resamples)")
+    return lines + [f"  {conclusion(summary)}"]
+
+
+def markdown(summary: dict, title: str = "") -> str:
+    """``report.md`` of an ensemble: what was run, every risk figure, the sensitivity ranking with its 95% bootstrap
+    intervals, and the conclusion."""
+    from plir_twin.tables import markdown_table
+
+    b = summary["sensitivity_bootstrap"]
+    head = (f"# {title or summary['name'] or 'ensemble'}: {summary['samples']} perturbed twins\n\nParameters from `{summary['distribution']}` "
+            f"(seed {summary['seed']}; sensors {summary['sensors']}, {summary['faults']:.0%} dropped packets); {summary['unstable']} unstable "
+            f"(left out of every figure). {NOTE[0].upper() + NOTE[1:]}.\n\n")
+    risks = markdown_table(["risk figure", "value"], [list(r) for r in risk_rows(summary)])
+    sens = markdown_table(["parameter", "rank correlation with J [95% interval]", "with the clearance [95% interval]", "sign told"],
+                          [[x["parameter"], rho_text(x["charge"], x["charge_ci95"]), rho_text(x["clearance"], x["clearance_ci95"]),
+                            "yes" if x["settled"] else "no"] for x in summary["sensitivity"]]) if summary["sensitivity"] else "No parameter varies."
+    return (f"{head}{risks}\n\nSensitivity (Spearman's rank correlation; 95% percentile bootstrap interval of {b['resamples']} resamples, "
+            f"seed {b['seed']}):\n\n{sens}\n\n**Conclusion.** {conclusion(summary)}\n")
 
 
 def check_samples(samples: int, where: str = "--samples") -> int:
@@ -407,8 +548,8 @@ def samples_csv(result: EnsembleResult) -> str:
 
 
 def write_outputs(result: EnsembleResult, out, boxes=()) -> list:
-    """``ensemble.json``, ``samples.csv`` and the figures (fan chart of the joint currents, the gripper paths over the
-    obstacles, the charge histogram) into ``out``; returns the paths."""
+    """``ensemble.json``, ``samples.csv``, ``report.md`` (:func:`markdown`) and the figures (fan chart of the joint currents,
+    the gripper paths over the obstacles, the charge histogram) into ``out``; returns the paths."""
     from pathlib import Path
 
     from plir_twin.io import dumps_finite, write_text_atomic
@@ -429,6 +570,7 @@ def write_outputs(result: EnsembleResult, out, boxes=()) -> list:
         fig = histogram(result.charges(), f"{title}: charge J over the trajectory", "J [C]", NOTE, {"mean": s["mean"], "p95": s["p95"]})
         files.append(save_figure(fig, out / "charge_histogram.png"))
     summary = result.summary()
+    files.append(write_text_atomic(out / "report.md", markdown(summary, title)))
     summary["files"] = [str(f) for f in files] + [str(out / "ensemble.json")]
     files.append(write_text_atomic(out / "ensemble.json", dumps_finite(summary, str(out / "ensemble.json"), indent=2) + "\n"))
     return files

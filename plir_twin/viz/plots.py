@@ -26,6 +26,17 @@ QUANTITIES = {
     "current": ("current", "actuator current [A]"),
 }
 
+#: How each kind of curve is drawn, by its label's first word: the commanded (or ID-model) curve wide and pale at the
+#: bottom, the simulated one narrower above it, the "actual" one thin on top, so that each stays visible where they
+#: overlap (the simulated one shows as a band round the actual one).
+STYLES = {
+    "commanded": {"color": "C0", "lw": 3.2, "alpha": 0.45, "zorder": 2},
+    "simulated": {"color": "C1", "lw": 1.7, "alpha": 1.0, "zorder": 3},
+    "actual": {"color": "C2", "lw": 0.8, "alpha": 0.9, "zorder": 4},
+}
+_OTHER_STYLES = ({"color": "C3", "lw": 1.0, "ls": "--", "zorder": 3.5}, {"color": "C4", "lw": 1.0, "ls": ":", "zorder": 3.5})
+LIMIT_STYLE = {"color": "k", "ls": "--", "lw": 0.9, "zorder": 5}
+
 
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     """Write a figure to PNG atomically and close it."""
@@ -35,57 +46,118 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     return write_bytes_atomic(path, buf.getvalue())
 
 
-def joint_panels(series, quantity: str, title: str = "", limits: dict | None = None, note: str = ""):
+def _style(label: str, k: int) -> dict:
+    """The line style of curve number ``k`` labelled ``label`` (:data:`STYLES`)."""
+    word = label.split()[0].lower() if label else ""
+    word = "commanded" if word in ("commanded", "id") else word
+    return dict(STYLES.get(word) or _OTHER_STYLES[k % len(_OTHER_STYLES)])
+
+
+def _limit_curve(lim, t_lo: float, t_hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """A limit as a curve over [t_lo, t_hi]: a number (constant), or (time_s (K,), value (K,)) held at its first and
+    last values beyond its own time grid."""
+    if np.ndim(lim) == 0:
+        return np.array([t_lo, t_hi]), np.full(2, float(lim))
+    t, v = (np.asarray(a, float) for a in lim)
+    return np.concatenate([[min(t_lo, t[0])], t, [max(t_hi, t[-1])]]), np.concatenate([[v[0]], v, [v[-1]]])
+
+
+def _panel(ax, curves, lim, lim_label: str, t_lo: float, t_hi: float, ylabel: str) -> None:
+    """One panel: ``curves`` [(label, time, value)], the limit +-``lim`` over the whole time axis, axis labels."""
+    for k, (label, t, y) in enumerate(curves):
+        ax.plot(t, y, label=label, **_style(label, k))
+    if lim is not None:
+        t, v = _limit_curve(lim, t_lo, t_hi)
+        ax.plot(t, v, label=lim_label, **LIMIT_STYLE)
+        ax.plot(t, -v, **LIMIT_STYLE)
+    ax.set_xlim(t_lo, t_hi)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def joint_panels(series, quantity: str, title: str = "", limits: dict | None = None, note: str = "", limit_label: str = "limit",
+                 battery_limit_A: float | None = None, time_range: tuple[float, float] | None = None):
     """A figure with one panel per joint of ``quantity`` for each (label, record) in ``series``.
 
-    ``limits`` maps a joint name to a limit drawn as +-value (torque) or to an array over
-    the first record's time grid (speed limit). ``note`` is printed under the title (for
-    instance that "actual" curves come from the lab stand-in).
+    ``limits`` maps a joint name to a limit drawn as +-value over the whole time axis: a number (the torque limit,
+    N m), a (time_s, values) pair (the speed limit of eq. 2.21 on its record's clock, held at its ends beyond it), or an
+    array on the first record's time grid. ``battery_limit_A``: with ``quantity`` "current", a last panel of each
+    record's battery current (actuators + I_C, A) against this limit (eq. 2.31's peak current). ``note`` is printed
+    under the title (for instance that "actual" curves come from the lab stand-in). The legend sits right of the
+    first panel, outside the data. ``time_range`` (s): the time axis, by default the span of every record.
     """
     attr, ylabel = QUANTITIES[quantity]
-    joints = series[0][1].joints
-    fig, axes = plt.subplots(len(joints), 1, figsize=(7.5, 2.1 * len(joints)), sharex=True)
-    for k, (ax, joint) in enumerate(zip(np.atleast_1d(axes), joints)):
-        for label, rec in series:
-            ax.plot(rec.time_s, getattr(rec, attr)[:, k], label=label)
-        lim = (limits or {}).get(joint)
-        if lim is not None:
-            t0 = series[0][1].time_s
-            lim_arr = np.broadcast_to(np.asarray(lim, float), t0.shape)
-            ax.plot(t0, lim_arr, "k--", lw=0.8, label="limit")
-            ax.plot(t0, -lim_arr, "k--", lw=0.8)
-        ax.set_ylabel(f"{joint}\n{ylabel}", fontsize=8)
-        ax.grid(alpha=0.3)
+    joints = list(series[0][1].joints)
+    t_lo, t_hi = time_range or _span(rec for _, rec in series)
+    battery = battery_limit_A is not None and quantity == "current"
+    n = len(joints) + battery
+    fig, axes = plt.subplots(n, 1, figsize=(7.5, 2.1 * n), sharex=True)
     axes = np.atleast_1d(axes)
+    t0 = series[0][1].time_s
+    for k, (ax, joint) in enumerate(zip(axes, joints)):
+        lim = (limits or {}).get(joint)
+        if lim is not None and not isinstance(lim, tuple) and np.ndim(lim) == 1:
+            lim = (t0, lim)
+        _panel(ax, [(label, rec.time_s, getattr(rec, attr)[:, k]) for label, rec in series], lim, limit_label, t_lo, t_hi, f"{joint}\n{ylabel}")
+    if battery:
+        curves = [(label, rec.time_s, rec.battery_current) for label, rec in series if rec.battery_current is not None]
+        _panel(axes[-1], curves, battery_limit_A, "battery peak current limit (eq. 2.31)", t_lo, t_hi, "battery\ncurrent [A]")
+        axes[-1].set_ylim(bottom=0.0)
     axes[-1].set_xlabel("time [s]")
-    axes[0].legend(fontsize=7, loc="best")
     fig.suptitle(title + (f"\n{note}" if note else ""), fontsize=10)
     fig.tight_layout()
+    handles, labels = {}, []
+    for ax in axes:  # every curve and limit once, whichever panel has it
+        for h, lb in zip(*ax.get_legend_handles_labels()):
+            if lb not in handles:
+                handles[lb] = h
+                labels.append(lb)
+    axes[0].legend([handles[lb] for lb in labels], labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return fig
 
 
-def comparison_figures(out, prefix: str, commanded, simulated, actual, title: str, note: str, torque_limits: dict) -> list:
-    """The four figures of a lab-test reproduction (Figures 6.1, 6.2, 6.8-6.12): joint angle, velocity,
-    torque and current, each with commanded (or ID-model), simulated and actual curves; PNGs named
-    ``{prefix}{quantity}.png`` in ``out``."""
-    from pathlib import Path
+def comparison_figures(out, prefix: str, commanded, simulated, actual, title: str, note: str, torque_limits: dict,
+                       battery_limit_A: float | None = None) -> list:
+    """The figures of a lab-test reproduction (Figures 6.1, 6.2, 6.8-6.12), PNGs named ``{prefix}{quantity}.png`` in
+    ``out``, each panel showing the quantity its limit applies to:
 
-    paths = []
-    for quantity, first, third, lim in (
-        ("angle", "commanded", "actual", None),
-        ("velocity", "commanded", "actual (from measured angles)", None),
-        ("torque", "ID model", "actual (k_phi r i)", torque_limits),
-        ("current", "ID model", "actual", None),
-    ):
-        series = [(first, commanded), ("simulated", simulated), (third, actual)]
-        if quantity == "torque" and "tau_motor" in simulated.signals:
-            # the simulated torque is the gear mesh torque (what the limit applies to); a log of currents can
-            # only show k_phi r i, so the simulation's k_phi r i is drawn beside it, like for like
-            motor = replace(simulated, tau_static=np.zeros_like(simulated.tau), tau_dynamic=simulated.signals["tau_motor"])
-            series = [(first, commanded), ("simulated (gear mesh)", simulated), ("simulated (k_phi r i)", motor), (third, actual)]
-        fig = joint_panels(series, quantity, f"{title}: joint {quantity}", lim, note=note)
-        paths.append(save_figure(fig, Path(out) / f"{prefix}{quantity}.png"))
+    - angle: commanded, simulated and actual;
+    - velocity: the same, against eq. 2.21's speed limit at the simulated current (``simulated.speed_limit``);
+    - torque: the ID model's and the simulated gear-mesh torque (``tau_static + tau_dynamic``, the torque the limit ratio
+      is computed on, Section 2.3.4.1) against ``torque_limits`` (N m per joint);
+    - motor_torque: k_phi r i, the simulated one (``signals["tau_motor"]``) and the actual one (a log of currents shows
+      only this), with no limit: it also pays for the motor's inertia and friction before the gears;
+    - current: the actuator currents, and a battery panel against ``battery_limit_A`` (eq. 2.31).
+    """
+    jobs = [("angle", [("commanded", commanded), ("simulated", simulated), ("actual", actual)], {}),
+            ("velocity", [("commanded", commanded), ("simulated", simulated), ("actual (from measured angles)", actual)],
+             {"limits": _speed_limits(simulated), "limit_label": "speed limit (eq. 2.21, at the simulated current)"}),
+            ("torque", [("ID model", commanded), ("simulated (gear mesh)", simulated)],
+             {"limits": torque_limits, "limit_label": "gearbox torque limit (Section 2.3.4.1)"})]
+    if "tau_motor" in simulated.signals:
+        motor = replace(simulated, tau_static=np.zeros_like(simulated.tau), tau_dynamic=simulated.signals["tau_motor"])
+        jobs.append(("motor_torque", [("simulated (k_phi r i)", motor), ("actual (k_phi r i)", actual)], {}))
+    jobs.append(("current", [("ID model", commanded), ("simulated", simulated), ("actual", actual)], {"battery_limit_A": battery_limit_A}))
+    paths, span = [], _span((commanded, simulated, actual))  # one time axis for every figure
+    for name, series, kw in jobs:
+        quantity = "torque" if name == "motor_torque" else name
+        what = "motor torque k_phi r i (no limit: the gearbox limit applies to the gear-mesh torque)" if name == "motor_torque" else name
+        fig = joint_panels(series, quantity, f"{title}: joint {what}", note=note, time_range=span, **kw)
+        paths.append(save_figure(fig, Path(out) / f"{prefix}{name}.png"))
     return paths
+
+
+def _span(records) -> tuple[float, float]:
+    """The first and last time (s) of any of ``records``."""
+    records = list(records)
+    return min(float(r.time_s[0]) for r in records), max(float(r.time_s[-1]) for r in records)
+
+
+def _speed_limits(rec) -> dict | None:
+    """Eq. 2.21's speed limit per joint as (time_s, values) on ``rec``'s clock, None where the record has none."""
+    if rec.speed_limit is None:
+        return None
+    return {j: (rec.time_s, rec.speed_limit[:, k]) for k, j in enumerate(rec.joints)}
 
 
 # --------------------------------------------------------------------------- cost landscapes (Figures 4.6-4.10)
@@ -182,9 +254,9 @@ def fan_chart(time_s, series, joints, title: str, ylabel: str, note: str = ""):
         ax.set_ylabel(f"{joint}\n{ylabel}", fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    axes[0].legend(fontsize=7, loc="best")
     fig.suptitle(f"{title} ({len(series)} samples)" + (f"\n{note}" if note else ""), fontsize=10)
     fig.tight_layout()
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # outside the data
     return fig
 
 
@@ -259,7 +331,7 @@ def histogram(values, title: str, xlabel: str, note: str = "", marks: dict | Non
     for k, (label, v) in enumerate((marks or {}).items()):
         ax.axvline(v, color=f"C{k + 1}", lw=1.2, label=f"{label} {v:.3g}")
     if marks:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # outside the bars
     ax.set_xlabel(xlabel)
     ax.set_ylabel("samples")
     ax.grid(alpha=0.3)
