@@ -125,6 +125,27 @@ def test_demo_end_to_end(plir, tmp_path):
         assert 0.0 <= e["p_collision"] <= 1.0 and e["charge_p95_C"] > e["charge_mean_C"] > 0.5 * m["charge_simulated_C"]
         assert f"{e['p_collision']:.3f}" in report and f"{e['charge_p95_C']:.2f}" in report
     assert "64 perturbed twins" in out and "perturbed twins" in report
+    # every risk figure of each ensemble is in the report's risk table with the same number (issue 30), and what to conclude
+    table = {line.split(" | ")[0].lstrip("| "): line.strip(" |").split(" | ")[1:] for line in report.splitlines() if line.startswith("| ")}
+    for col, m in enumerate((front, rear)):
+        e = m["ensemble"]
+        want = {f"P({k} limit broken)": f"{v:.3f}" for k, v in e["p_limit"].items()}
+        want.update({"P(collision)": f"{e['p_collision']:.3f}", "P(clearance below 20 mm)": f"{e['p_clearance_below']:.3f}",
+                     "charge J mean [C]": f"{e['charge_C']['mean']:.2f}", "clearance 5th percentile [mm]": f"{e['clearance_m']['p5'] * 1000:.1f}",
+                     "clearance 50th percentile [mm]": f"{e['clearance_m']['p50'] * 1000:.1f}"})
+        want.update({f"charge J {q}th percentile [C]": f"{e['charge_C'][f'p{q}']:.2f}" for q in (5, 50, 95)})
+        for x in e["sensitivity"]:
+            for key, what in (("charge", "J"), ("clearance", "the clearance")):
+                lo, hi = x[f"{key}_ci95"]
+                want[f"rank correlation of {x['parameter']} with {what} [95% interval]"] = f"{x[key]:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+        assert len(e["sensitivity"]) == 2 and all(table[k][col] == v for k, v in want.items()), (want, table)
+        assert f"- {m['gripper']} gripper: {e['conclusion']}" in report
+        broken = [k for k, v in e["p_limit"].items() if v == 1.0]
+        if broken:
+            assert f"breaks the {' and '.join(broken)} limit" in e["conclusion"]
+    # the README's opening image is this demo's front contact sheet (experiments/readme_image.py redraws it)
+    readme = json.loads((ROOT / "renders" / "readme" / "clamp.json").read_text())
+    assert [(f["time_s"], f["frame"]) for f in readme["contact_sheet"]] == [(f["time_s"], f["frame"]) for f in sheet]
     video = read_video(tmp_path / "pass_side.mp4")
     assert video.shape[1:] == (480, 640, 3)
     from plir_twin.apps.demo import VIDEO_FPS
@@ -345,3 +366,103 @@ def test_a_contact_sheet_labels_its_tiles(record, tmp_path):
     assert plain.shape == labelled.shape == (120, 160, 3)
     differs = np.argwhere(np.abs(plain.astype(int) - labelled.astype(int)).sum(axis=2) > 60)
     assert len(differs) > 50 and 15 < differs[:, 0].min() and differs[:, 0].max() < 45  # a second text line under the time
+
+
+# ------------------------------------------------------------------ issue 30: closest approach, follow camera, z-fighting, the README image
+def test_the_closest_approach_marker_is_a_red_line_between_its_points_with_its_text_beside_it(record):
+    from plir_twin.viz.render import SceneRenderer
+
+    sr = SceneRenderer(record, obstacles=BOX, width=320, height=240)
+    try:
+        t = record.time_s[len(record.time_s) // 2]
+        a, b = np.array([-0.55, 0.0, 0.25]), np.array([-0.55, 0.0, 0.65])  # below the robot, across the side view
+        plain, marked = sr.frame(t, "side"), sr.frame(t, "side", marker=(a, b, "12.3 mm"))
+        cam = sr.renderer.scene.camera
+        red = lambda im: (im[..., 0] > 170) & (im[..., 1] < 70) & (im[..., 2] < 80)  # noqa: E731
+        rows, cols = np.nonzero(red(marked) & ~red(plain))
+        (xa, ya), (xb, yb) = (SceneRenderer._pixel(cam, v, plain.shape) for v in (a, b))
+        assert abs(ya - yb) < 1e-6 and xb - xa > 50  # a horizontal segment in the image (z is image right)
+        on_line = np.abs(rows - ya) <= 4
+        assert cols[on_line].min() == pytest.approx(xa, abs=2) and cols[on_line].max() == pytest.approx(xb, abs=2)
+        assert on_line.sum() > 0.8 * (xb - xa)  # drawn all along, from one end to the other
+        text = ~on_line  # the distance's text: just above the middle of the line, on its white band
+        assert text.sum() > 20 and np.all(rows[text] < ya) and abs(np.median(cols[text]) - (xa + xb) / 2) < 60
+        assert (marked[rows[text].min():rows[text].max(), int(cols[text].min()):int(cols[text].max())] > 200).all(axis=-1).mean() > 0.4
+    finally:
+        sr.close()
+
+
+def test_the_follow_camera_keeps_the_line_horizontal_and_the_floor_below(record):
+    from plir_twin.viz.render import FOLLOW_DISTANCE_M, SceneRenderer
+
+    sr = SceneRenderer(record, width=320, height=240)
+    try:
+        for t in (record.time_s[0], record.time_s[len(record.time_s) // 2]):
+            image = sr.frame(t, "follow", trail=False)
+            d, m = sr.data, sr.model
+            R = d.cam_xmat[m.camera("follow").id].reshape(3, 3)
+            assert np.allclose(R[:, 0], [0, 0, 1]) and np.allclose(R[:, 1], [1, 0, 0])  # image right along the line, image up = +x
+            gripper = d.xpos[m.body("front_gripper").id]
+            assert np.allclose(d.cam_xpos[m.camera("follow").id], [gripper[0] / 2, gripper[1] + FOLLOW_DISTANCE_M, gripper[2]])
+            line = (np.abs(image[..., 0].astype(int) - 110) < 40) & (image[..., 2] < 90) & (image[..., 0] > image[..., 2] + 20)
+            rows, cols = np.nonzero(line)
+            w = image.shape[1]
+            left, right = rows[cols < w / 4], rows[cols > 3 * w / 4]  # the line's row at both sides of the image: level
+            assert len(left) > 20 and len(right) > 20 and abs(np.median(left) - np.median(right)) <= 2
+    finally:
+        sr.close()
+
+
+def test_coincident_visual_faces_are_drawn_apart():
+    """The gripper's block and its plate share faces (x = -0.11 m, y = 0.03 m of the body): z-fighting in the videos."""
+    import mujoco
+
+    from plir_twin.model.mjcf import build_spec
+    from plir_twin.params import Params
+    from plir_twin.viz.render import FACE_INSET_M, _inset_coincident_faces
+
+    def shared(m):
+        boxes = [g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_group[g] == 2]
+        out = 0
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                if m.geom_bodyid[a] == m.geom_bodyid[b]:
+                    for ax in range(3):
+                        for s in (-1, 1):
+                            out += abs((m.geom_pos[a][ax] + s * m.geom_size[a][ax]) - (m.geom_pos[b][ax] + s * m.geom_size[b][ax])) < 1e-7
+        return out
+
+    m = build_spec(Params(), "front").compile()
+    size = m.geom_size.copy()
+    assert shared(m) >= 4  # two faces on each gripper
+    _inset_coincident_faces(m)
+    assert shared(m) == 0
+    moved = np.abs(m.geom_size - size)
+    assert set(np.round(moved[moved > 0] * 2, 12)) == {FACE_INSET_M} and (moved > 0).sum() == shared(build_spec(Params(), "front").compile())
+
+
+def test_a_lateral_gap_is_edge_on_from_the_side_and_seen_from_above():
+    from plir_twin.apps.pipeline import edge_on
+
+    lateral = (np.array([-0.09, 0.057, 0.278]), np.array([-0.09, 0.05, 0.28]), "7.3 mm")  # mostly across the line (y)
+    vertical = (np.array([-0.10, 0.0, 0.3]), np.array([-0.08, 0.002, 0.3]), "20.1 mm")
+    assert edge_on(lateral, "side") and not edge_on(lateral, "top")
+    assert edge_on(vertical, "top") and not edge_on(vertical, "side") and not edge_on(None, "side")
+
+
+def test_the_readme_caption_gives_the_numbers_of_its_image():
+    """renders/readme/clamp.png and its sidecar come from experiments/readme_image.py (the demo's front manoeuvre); the
+    README's caption under the image gives the same instants and the same closest approach (the demo test checks the
+    sidecar against a fresh demo's metrics)."""
+    import re
+
+    doc = json.loads((ROOT / "renders" / "readme" / "clamp.json").read_text())
+    readme = (ROOT / "README.md").read_text()
+    caption = next(line for line in readme.splitlines() if "renders/readme/clamp.png" in line)
+    times = [f"{f['time_s']:.2f}" for f in doc["contact_sheet"]]
+    said = re.search(r"t = ([\d., and]+) s", caption).group(1).replace(" and ", ", ").split(", ")
+    assert said == times
+    assert f"closest approach {doc['closest_approach_cm']:.1f} cm" in caption and doc["image"] == "clamp.png"
+    from PIL import Image
+
+    assert Image.open(ROOT / "renders" / "readme" / "clamp.png").size[0] == 720  # two 360 px tiles a row

@@ -11,7 +11,9 @@ a contact sheet of the front manoeuvre (start, passing the clamp, closest approa
 with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metrics.json, report.md. Each chosen
 manoeuvre is also played to 64 perturbed twins drawn from the identification's uncertainty
 (``models/uncertainty.toml``, :mod:`plir_twin.optimise.ensemble`): its probability of collision and 95th-percentile
-charge are in the report.
+charge are in the report, with every other risk figure of the ensemble (P per limit, P(clearance below), the
+charge's percentiles, the sensitivity ranking with bootstrap intervals) and a line saying what to conclude.
+:func:`readme_image` makes the README's opening image from the front manoeuvre (``experiments/readme_image.py``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, clearance_rows, manoeuvre_sheet, optimiser_json, run_manoeuvre, sheet_sentence, verdict, write_results
+from plir_twin.apps.pipeline import (
+    SIM_NOTE,
+    clearance_rows,
+    manoeuvre_sheet,
+    marker_track,
+    optimiser_json,
+    run_manoeuvre,
+    sheet_sentence,
+    verdict,
+    write_results,
+)
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path, scenario_label, scenario_path
 from plir_twin.sim.labstandin import ACTUAL_LABEL
@@ -243,12 +255,53 @@ Files: {', '.join(x.name for x in files)}, metrics.json, actual_log_front.csv, a
 """
 
 
+def _manoeuvre(m, sc, boxes, p, out: Path, progress: Progress | None):
+    """One planned manoeuvre of the pass: ITO then spacetime on the closed-loop twin, figures and the stand-in's log in ``out``."""
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator
+
+    return run_manoeuvre(sc, ClosedLoopEvaluator(p), p, out, boxes=boxes, prefix=f"{m.gripper}_", log_name=f"actual_log_{m.gripper}.csv",
+                         check_collisions=True, spacetime={**SPACETIME, "progress": progress})
+
+
+#: The README's opening image (renders/readme/clamp.png): the demo's front contact sheet at this tile size, and its sidecar.
+README_IMAGE = Path("renders") / "readme" / "clamp.png"
+README_TILE = (360, 270)
+
+
+def readme_image(path: Path = README_IMAGE, params=None, log: Log = silent) -> dict:
+    """The README's opening image: the contact sheet of the demo's front manoeuvre (planned, ITO, spacetime, rolled out
+    exactly as :func:`run` does it) at :data:`README_TILE`, and beside it ``clamp.json``: the sheet's instants and labels
+    (``contact_sheet``, as the demo's metrics.json has them) and the closest approach in cm. Returns that sidecar."""
+    import json
+    import tempfile
+
+    from plir_twin.io import write_text_atomic
+    from plir_twin.params import Params
+    from plir_twin.scenario import load
+
+    p = params if params is not None else Params()
+    path = Path(path)
+    plan, _ = _plan(load(SCENARIO), p, log)
+    m, sc, boxes = plan[0]
+    log("[2/3] front gripper: ITO, then spacetime from its result, on the closed-loop twin")
+    with tempfile.TemporaryDirectory() as tmp:
+        r = _manoeuvre(m, sc, boxes, p, Path(tmp), None)
+    log(f"[3/3] the contact sheet: {path}")
+    sheet, times = manoeuvre_sheet(r, path, p, "Suspension clamp, automatic pass, front gripper", width=README_TILE[0], height=README_TILE[1])
+    close = [label for _, label in times if label.startswith(("closest approach", "touching"))]
+    doc = {"source": "plir_twin.apps.demo.readme_image: the demo's front manoeuvre (plir demo), simulated on the twin",
+           "contact_sheet": [{"time_s": t, "frame": label} for t, label in times],
+           "closest_approach_cm": float(close[0].split(": ")[1].split(" cm")[0]) if close and "cm" in close[0] else 0.0,
+           "image": sheet.name}
+    write_text_atomic(path.with_suffix(".json"), json.dumps(doc, indent=2) + "\n")
+    return doc
+
+
 def run(out: Path, params=None, log: Log = silent, progress: Progress | None = None) -> dict:
     """The automatic clamp pass into ``out``: plan, optimise and roll out both manoeuvres, video, figures, report.
     ``log`` gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames."""
     from plir_twin.params import Params
     from plir_twin.scenario import load
-    from plir_twin.sim.evaluator import ClosedLoopEvaluator
     from plir_twin.viz.render import render_pass
 
     t0 = time.perf_counter()
@@ -259,16 +312,16 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
     results = []
     for m, sc, boxes in plan:
         log(f"[2/5] {m.gripper} gripper: ITO, then spacetime from its result, on the closed-loop twin")
-        r = run_manoeuvre(sc, ClosedLoopEvaluator(p), p, out, boxes=boxes, prefix=f"{m.gripper}_",
-                          log_name=f"actual_log_{m.gripper}.csv", check_collisions=True, spacetime={**SPACETIME, "progress": progress})
+        r = _manoeuvre(m, sc, boxes, p, out, progress)
         results.append((m, r))
         log(f"      ITO: r = {np.round(r.ito.record.interval_times_s, 2).tolist()} s, J = {r.ito.record.charge_C:.2f} C ({r.ito.evaluations} rollouts)")
         log(f"      spacetime: r = {np.round(r.sim.interval_times_s, 2).tolist()} s, J = {r.sim.charge_C:.2f} C simulated "
             f"({r.opt.evaluations} rollouts, {r.opt.generations} generations)")
     log("[3/5] video of the whole pass: side camera, one following the moving gripper, one above the line")
     segments = [(r.sim, r.boxes, None if m.gripper == "front" else z_front) for m, r in results]
-    videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, fps=VIDEO_FPS, title=scenario.name, note=SIM_NOTE, progress=progress)
-              for cam in ("side", "follow", "top")]
+    tracks = [marker_track(r.boxes, p, r.sim) for _, r in results]  # the top video marks the closest approach frame by frame
+    videos = [render_pass(segments, out / f"pass_{cam}.mp4", p, cam, fps=VIDEO_FPS, title=scenario.name, note=SIM_NOTE, progress=progress,
+                          markers=tracks if cam == "top" else None) for cam in ("side", "follow", "top")]
     front = results[0][1]
     sheet, sheet_times = manoeuvre_sheet(front, out / "contact_sheet.png", p, f"{scenario.name}, front gripper")
     top_sheet, _ = manoeuvre_sheet(front, out / "contact_sheet_top.png", p, f"{scenario.name}, front gripper, from above the line", camera="top")

@@ -121,19 +121,78 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
 FIGURE_6_4_TIMES_S = (0.0, 2.09, 2.48, 4.5)
 
 
+#: The plane each fixed camera shows (line-frame axes: x up, y across the line, z along it), to tell when a gap is
+#: seen edge-on: a gap whose component in that plane is under half its length lies along the camera's axis.
+VIEW_PLANES = {"side": (0, 2), "top": (1, 2)}
+
+
+def closest_marker(checker, record, frame: int, obstacle: str | None = None):
+    """(from_xyz, to_xyz, text) of the nearest pair of the robot and the boxes at ``record``'s frame ``frame``
+    (:meth:`plir_twin.plan.clearance.ClearanceChecker.closest_points`), the text its distance in mm; None without boxes."""
+    from plir_twin.plan.clearance import record_qpos
+
+    q = record_qpos(checker.model, record)[frame]
+    near = checker.closest_points(q, obstacle)
+    if near is None:
+        return None
+    d, _, _, a, b = near
+    return a, b, f"{d * 1000:.1f} mm" if d > 0 else f"{-d * 1000:.1f} mm deep"
+
+
+def marker_track(boxes, params: Params, record):
+    """A function of the record's time (s) giving the closest-approach marker at the nearest frame (for a video), or
+    None without boxes."""
+    import numpy as np
+
+    from plir_twin.plan.clearance import ClearanceChecker
+
+    if not boxes:
+        return None
+    checker = ClearanceChecker(boxes, params, record.gripper)
+    t = np.asarray(record.time_s, float)
+    return lambda time_s: closest_marker(checker, record, int(np.argmin(np.abs(t - time_s))))
+
+
+def edge_on(marker, camera: str) -> bool:
+    """Whether ``camera`` sees the marker's gap edge-on (its component in the view's plane under half its length)."""
+    import numpy as np
+
+    if marker is None or camera not in VIEW_PLANES:
+        return False
+    v = np.asarray(marker[1], float) - np.asarray(marker[0], float)
+    return float(np.linalg.norm(v)) > 1e-6 and float(np.linalg.norm(v[list(VIEW_PLANES[camera])])) < 0.5 * float(np.linalg.norm(v))
+
+
 def manoeuvre_sheet(run: ManoeuvreRun, path: Path, params: Params, name: str, jumper=None,
-                    camera: str = "side") -> tuple[Path, list[tuple[float, str]]]:
+                    camera: str = "side", width: int = 480, height: int = 360) -> tuple[Path, list[tuple[float, str]]]:
     """The contact sheet of the simulated run at instants chosen from the manoeuvre (start, passing the obstacle, the
     closest approach of the robot's collision geometry to it, end: :func:`plir_twin.viz.render.manoeuvre_times`),
-    its caption saying so; returns the PNG and the (time, label) pairs."""
+    its caption saying so, the closest approach marked by a line between the two closest points with its distance
+    (:func:`closest_marker`) and, where ``camera`` sees that gap edge-on, the heading saying so; returns the PNG and
+    the (time, label) pairs."""
+    import numpy as np
+
+    from plir_twin.plan.clearance import ClearanceChecker
     from plir_twin.plan.collision import CollisionChecker
     from plir_twin.viz.render import contact_sheet, manoeuvre_times
 
     clearance = CollisionChecker(run.boxes, params, run.scenario.gripper).clearances(run.sim) if run.boxes else None
     times = manoeuvre_times(run.sim, run.boxes, clearance)
+    markers = [None] * len(times)
+    close = [k for k, (_, label) in enumerate(times) if label.startswith(("closest approach", "touching"))]
+    if close:
+        k = close[0]
+        t = np.asarray(run.sim.time_s, float) - run.sim.time_s[0]
+        box = times[k][1].split(" the ", 1)[1]
+        markers[k] = closest_marker(ClearanceChecker(run.boxes, params, run.scenario.gripper), run.sim, int(np.argmin(np.abs(t - times[k][0]))), box)
     title = f"{name}: t = {', '.join(f'{t:.2f}' for t, _ in times)} s ({', '.join(label.split(':')[0] for _, label in times)})"
     note = f"{SIM_NOTE}; the times are this manoeuvre's, not those of Figures 6.4-6.7 (its 1.8 s lab test)"
-    return contact_sheet(run.sim, path, times, params, run.boxes, camera, title=title, note=note, jumper=jumper), times
+    if close and edge_on(markers[close[0]], camera):
+        seen = {"side": "lateral (across the line): seen only from above, in the top view",
+                "top": "vertical: seen only from the side, in the side view"}[camera]
+        note = f"the closest gap ({markers[close[0]][2]}, red line) is {seen}; " + note
+    sheet = contact_sheet(run.sim, path, times, params, run.boxes, camera, width, height, title=title, note=note, jumper=jumper, markers=markers)
+    return sheet, times
 
 
 def sheet_sentence(times) -> str:

@@ -252,6 +252,24 @@ class ClearanceChecker:
         return {(self.names[g], self.obstacle_names[o]): self._distance(pos[0, g], mat[0, g], g, o, FAR_M)
                 for g in range(len(self.geoms)) for o in range(len(self.obstacle_geoms)) if use[g, o]}
 
+    def closest_points(self, qpos, obstacle: str | None = None, on_line_ends: bool = False):
+        """The nearest pair of the robot's parts and the boxes at one configuration (``obstacle``: that box only; None:
+        any box): ``(distance_m, part, obstacle, point on the part (3,), point on the obstacle (3,))`` in the line frame,
+        the points mj_geomDistance's ``fromto``; None without boxes. For drawing the closest approach."""
+        pos, mat = self.poses(qpos)
+        use = self._mask(1, np.array([on_line_ends]))[0]
+        self.data.qpos[:] = np.atleast_2d(qpos)[0]
+        mujoco.mj_kinematics(self.model, self.data)
+        best = None
+        for o in range(1, len(self.obstacle_geoms)):
+            if obstacle is not None and self.obstacle_names[o] != obstacle:
+                continue
+            for g in np.flatnonzero(use[:, o]):
+                d = self._distance(pos[0, g], mat[0, g], int(g), o, FAR_M)
+                if best is None or d < best[0]:
+                    best = (float(d), self.names[g], self.obstacle_names[o], self._fromto[:3].copy(), self._fromto[3:].copy())
+        return best
+
     def path(self, record) -> "PathClearance":
         """The exact minimum signed distances along a record (see the module docstring): to the boxes (None when
         there is none) and, separately, to the line."""

@@ -29,6 +29,16 @@ BACKENDS = ("egl", "osmesa")
 #: The trail: a point every TRAIL_SPACING_M of the gripper's path, TRAIL_MAX points at most (beyond, every other one is dropped).
 TRAIL_SPACING_M = 0.005
 TRAIL_MAX = 600
+#: The closest-approach marker: its colour (RGBA) and the connector's radius (m).
+MARKER_RGBA = (0.9, 0.05, 0.1, 1.0)
+MARKER_RADIUS_M = 0.0025
+#: The waypoints' dots: magenta, seen against the dark sky of the side view and the light floor of the top view.
+WAYPOINT_RGBA = (0.85, 0.1, 0.85, 1.0)
+#: The follow camera: the side camera's orientation (the line horizontal, the floor below), this far (m) from the point
+#: it follows (half-way between the line and the detached gripper, so both stay in view).
+FOLLOW_DISTANCE_M = 0.9
+#: Coincident faces of two visual boxes of one body (the gripper's block and its plate) are drawn this far (m) apart.
+FACE_INSET_M = 4e-4
 _PROBE = "import mujoco; c = mujoco.GLContext(64, 64); c.make_current(); c.free()"
 _HELP = (
     "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgles2) or OSMesa "
@@ -105,6 +115,59 @@ def _annotate(image, lines: list[str], size: int = 15):
     return np.asarray(img)
 
 
+def _label(image, xy, text: str, size: int = 14):
+    """``text`` in the marker's colour on a white band just right of and above pixel ``xy`` (kept inside the image)."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(image)
+    draw = ImageDraw.Draw(img, "RGBA")
+    font = _font(size)
+    w, h = img.size
+    x0, y0, x1, y1 = draw.textbbox((0, 0), text, font=font)
+    x = min(max(xy[0] + 10, 2), w - (x1 - x0) - 4)
+    y = min(max(xy[1] - (y1 - y0) - 12, 2), h - (y1 - y0) - 4)
+    draw.rectangle((x - 3, y + y0 - 2, x + x1 + 3, y + y1 + 2), fill=(255, 255, 255, 215))
+    draw.text((x, y), text, fill=tuple(int(255 * c) for c in MARKER_RGBA[:3]) + (255,), font=font)
+    return np.asarray(img)
+
+
+def _inset_coincident_faces(model) -> None:
+    """Draw apart the coincident faces of visual boxes of one body (z-fighting: the gripper's block and its plate share
+    faces): where two boxes with the same orientation have a face in the same plane and direction, the smaller box's
+    face moves :data:`FACE_INSET_M` inwards. Only the drawing model changes (it is never stepped)."""
+    import mujoco
+    import numpy as np
+
+    boxes = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and model.geom_group[g] == 2]
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            if model.geom_bodyid[a] != model.geom_bodyid[b] or not np.allclose(model.geom_quat[a], model.geom_quat[b]):
+                continue
+            small = a if np.prod(model.geom_size[a]) <= np.prod(model.geom_size[b]) else b
+            other = b if small == a else a
+            for axis in range(3):
+                for sign in (-1.0, 1.0):
+                    face = lambda g: model.geom_pos[g][axis] + sign * model.geom_size[g][axis]  # noqa: E731
+                    if abs(face(small) - face(other)) < 1e-7:
+                        model.geom_size[small][axis] -= FACE_INSET_M / 2
+                        model.geom_pos[small][axis] -= sign * FACE_INSET_M / 2
+
+
+def _shadow_settings(model) -> None:
+    """The shadow-casting lights of the drawing model made directional, their shadow map fitted to the robot: a spot
+    light's shadow map spreads its 1024 texels over its whole cone (jagged floor shadows, self-shadowing acne on the
+    robot), a directional light's over +-``shadowclip`` x extent round the scene's centre (here 0.6 m: about 1.2 mm a
+    texel), a quarter dimmer. The model's scene file keeps its lights; only the images change."""
+    import mujoco
+
+    for k in range(model.nlight):
+        if model.light_castshadow[k]:
+            model.light_type[k] = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+            model.light_diffuse[k] *= 0.75  # no cone's fall-off: as bright on the floor below as the spot's centre was
+    model.vis.map.shadowclip = 0.6
+
+
 class SceneRenderer:
     """Off-screen frames of one configuration's scene with obstacles, the end-effector trail and waypoints.
 
@@ -124,8 +187,13 @@ class SceneRenderer:
 
         self.record = record
         self.model = scene_model(record, params, obstacles, jumper)
+        _inset_coincident_faces(self.model)
+        _shadow_settings(self.model)
         if record.gripper == "rear" and front_gripper_z is not None:
             self._map_cameras(front_gripper_z)
+        self._follow = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "follow")
+        self._side = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "side")
+        self._detached = self.model.body(f"{'front' if record.gripper == 'front' else 'rear'}_gripper").id
         self.data = mujoco.MjData(self.model)
         try:
             self.renderer = mujoco.Renderer(self.model, height, width)
@@ -221,8 +289,24 @@ class SceneRenderer:
         mujoco.mj_comPos(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)  # camera and light poses (tracking cameras too)
         upright_detached_gripper(self.model, self.data, rec.gripper)
+        self._place_follow_camera()
 
-    def frame(self, t: float, camera: str = "side", lines: list[str] | None = None, trail: bool = True):
+    def _place_follow_camera(self) -> None:
+        """The follow camera looks as the side camera does (the line horizontal, the floor below: MuJoCo's target-body
+        mode turns the camera's up towards world z, which is along the line here) from :data:`FOLLOW_DISTANCE_M` in
+        front of the point half-way between the line and the detached gripper."""
+        if self._follow < 0 or self._side < 0:
+            return
+        d = self.data
+        R = d.cam_xmat[self._side].reshape(3, 3)
+        target = d.xpos[self._detached].copy()
+        target[0] *= 0.5  # x is up: half-way to the line (x = 0)
+        d.cam_xmat[self._follow] = R.ravel()
+        d.cam_xpos[self._follow] = target + R[:, 2] * FOLLOW_DISTANCE_M  # the camera looks along -z of its frame
+
+    def frame(self, t: float, camera: str = "side", lines: list[str] | None = None, trail: bool = True, marker=None):
+        """The image (H, W, 3) at time ``t``: ``lines`` of text top left, the gripper's trail, the waypoints, and
+        ``marker`` (from_xyz, to_xyz, text) or None: a line between two points (the closest approach) with its text."""
         import mujoco
         import numpy as np
 
@@ -246,9 +330,35 @@ class SceneRenderer:
             for a, b in zip(path[:-1], path[1:]):
                 add(mujoco.mjtGeom.mjGEOM_CAPSULE, [0.004, 0, 0], a, [1.0, 0.85, 0.1, 0.9], a, b, 0.004)
         for w in rec.waypoints:
-            add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.012, 0, 0], w, [1, 1, 1, 0.9])
+            add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.012, 0, 0], w, WAYPOINT_RGBA)
+        if marker is not None:
+            a, b = (np.asarray(v, float) for v in marker[:2])
+            add(mujoco.mjtGeom.mjGEOM_CAPSULE, [MARKER_RADIUS_M, 0, 0], a, MARKER_RGBA, a, b, MARKER_RADIUS_M)
+            for v in (a, b):
+                add(mujoco.mjtGeom.mjGEOM_SPHERE, [2 * MARKER_RADIUS_M, 0, 0], v, MARKER_RGBA)
         image = r.render()
+        if marker is not None:
+            image = _label(image, self._pixel(scn.camera, (a + b) / 2, image.shape), marker[2])
         return _annotate(image, lines or [])
+
+    @staticmethod
+    def _pixel(cams, point, shape) -> tuple[float, float]:
+        """Where a world ``point`` falls in an image of ``shape`` drawn from the scene's OpenGL cameras ``cams`` (its two
+        eyes; a mono image is drawn from half-way between them, as mjr_render does)."""
+        import numpy as np
+
+        cam = cams[0]
+        fwd, up = np.asarray(cam.forward, float), np.asarray(cam.up, float)
+        right = np.cross(fwd, up)
+        rel = np.asarray(point, float) - (np.asarray(cams[0].pos, float) + np.asarray(cams[1].pos, float)) / 2
+        z = max(float(rel @ fwd), 1e-9)
+        xn, yn = cam.frustum_near * float(rel @ right) / z, cam.frustum_near * float(rel @ up) / z
+        if cam.orthographic:
+            xn, yn = float(rel @ right), float(rel @ up)
+        h, w = shape[:2]
+        half = cam.frustum_width or 0.5 * (cam.frustum_top - cam.frustum_bottom) * w / h  # 0: the renderer's, from the aspect
+        left, width = cam.frustum_center - half, 2 * half
+        return (xn - left) / width * w, (cam.frustum_top - yn) / (cam.frustum_top - cam.frustum_bottom) * h
 
     def close(self) -> None:
         self.renderer.close()
@@ -365,9 +475,11 @@ def render_video(record, path, params=None, obstacles=(), camera: str = "side", 
 
 
 def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30, width: int = 640, height: int = 480,
-                title: str = "", note: str = "", progress: Progress | None = None) -> Path:
+                title: str = "", note: str = "", progress: Progress | None = None, markers=None) -> Path:
     """One MP4 of several manoeuvres in turn: ``segments`` are (record, obstacles, front_gripper_z[, jumper]),
-    front_gripper_z None for a front manoeuvre; a rear one is drawn from the same physical viewpoint. ``progress``
+    front_gripper_z None for a front manoeuvre; a rear one is drawn from the same physical viewpoint. ``markers``: per
+    segment None or a function of the record's time (s) giving None or (from_xyz, to_xyz, text), drawn as a line with
+    its text (the closest approach of the robot to the obstacles at that instant). ``progress``
     (:mod:`plir_twin.progress`) counts the frames drawn. Frames are streamed to the encoder as they are
     drawn (no frame is kept), into a temporary file renamed to ``path`` once the video is complete."""
     import numpy as np
@@ -380,12 +492,13 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
     try:
         offset = 0.0
         with task(progress, total, f"{Path(path).name} frames") as bar:
-            for rec, obstacles, z, times, jumper in plan:
+            for (rec, obstacles, z, times, jumper), mark in zip(plan, markers or [None] * len(plan)):
                 sr = SceneRenderer(rec, params, obstacles, width, height, front_gripper_z=z, jumper=jumper)
                 label = f"{rec.gripper} gripper"
                 try:
                     for t in times:
-                        stream.send(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note]))
+                        stream.send(sr.frame(t, camera, [f"t = {offset + t - rec.time_s[0]:5.2f} s ({label})", title, note],
+                                             marker=mark(t) if mark else None))
                         bar.update()
                 finally:
                     sr.close()
@@ -432,9 +545,11 @@ def manoeuvre_times(record, obstacles=(), clearance=None) -> list[tuple[float, s
 
 
 def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = "side", width: int = 480,
-                  height: int = 360, title: str = "", note: str = "", jumper=None) -> Path:
+                  height: int = 360, title: str = "", note: str = "", jumper=None, markers=None) -> Path:
     """A PNG grid of frames at ``times`` (s from the record's start; or (time, label) pairs, as from
-    :func:`manoeuvre_times`), each labelled with its time (and label); ``jumper``: a scenario's jumper to draw."""
+    :func:`manoeuvre_times`), each labelled with its time (and label); ``jumper``: a scenario's jumper to draw;
+    ``markers``: per frame None or (from_xyz, to_xyz, text), a line between two points with its text (the closest
+    approach: :meth:`SceneRenderer.frame`)."""
     import io
 
     import numpy as np
@@ -445,7 +560,8 @@ def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = 
     marks = [(float(t[0]), t[1]) if isinstance(t, (tuple, list)) else (float(t), "") for t in times]
     sr = SceneRenderer(record, params, obstacles, width, height, jumper=jumper)
     try:
-        tiles = [sr.frame(record.time_s[0] + t, camera, [f"t = {t:.2f} s", label]) for t, label in marks]
+        tiles = [sr.frame(record.time_s[0] + t, camera, [f"t = {t:.2f} s", label], marker=mk)
+                 for (t, label), mk in zip(marks, markers or [None] * len(marks))]
     finally:
         sr.close()
     cols = min(len(tiles), 2)
