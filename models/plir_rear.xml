@@ -27,10 +27,10 @@
         <joint solreflimit="0.004" solimplimit="0.95 0.99 0.0005" limited="true"/>
       </default>
       <default class="arm">
-        <dcmotor gear="488" damping="5.71e-05" armature="2e-05" motorconst="0.019" resistance="1" inductance="0 0.000684" controller="0 0 0 0 0 12" lugre="5 0.008984238179 0.0171 0.04 5" input="ff"/>
+        <dcmotor gear="488" damping="5.71e-05" armature="2e-05" motorconst="0.019" resistance="1" inductance="0 0.000684" controller="0 0 0 0 0 12" lugre="5 0.006 0.0171 0.04 5" input="ff"/>
       </default>
       <default class="core">
-        <dcmotor gear="516" damping="2.2e-06" armature="4.4e-06" motorconst="0.007" resistance="0.77" inductance="0 0.001" controller="0 0 0 0 0 12" lugre="1.1 0.00264 0.002 0.003 5" input="ff"/>
+        <dcmotor gear="516" damping="2.2e-06" armature="4.4e-06" motorconst="0.007" resistance="0.77" inductance="0 0.001" controller="0 0 0 0 0 12" lugre="1.1 0.00132 0.002 0.003 5" input="ff"/>
       </default>
     </default>
   </default>

@@ -81,10 +81,14 @@ def test_uncapped_bristle_damping_diverges_under_the_same_noise():
 def test_bristle_damping_numbers():
     dt = P["simulation.timestep"]
     arm, core = P.actuator("rear_arm"), P.actuator("core")
-    # arm: r = 0.04 / 0.0171, cap 1.5 J / (dt (1 + r)) = 0.4492 J/dt, below 2 sqrt(sigma0 J) = 1.0 J/dt
-    assert bristle_damping(arm, dt) == pytest.approx(1.5 * 2e-5 / (1e-3 * (1 + 0.04 / 0.0171)), rel=1e-12)
-    assert bristle_damping(arm, dt) / (2e-5 / dt) == pytest.approx(0.44921, abs=1e-5)
-    assert bristle_damping(core, dt) / (4.4e-6 / dt) == pytest.approx(0.6, abs=1e-12)  # r = 0.003 / 0.002
+    # arm: r = 0.04 / 0.0171 = 2.34 is below the reference ratio 4: cap 1.5 J / (dt (1 + 4)) = 0.3 J/dt, below
+    # 2 sqrt(sigma0 J) = 1.0 J/dt; the core's r = 0.003 / 0.002 too
+    assert bristle_damping(arm, dt) == pytest.approx(1.5 * 2e-5 / (1e-3 * (1 + 4.0)), rel=1e-12)
+    assert bristle_damping(arm, dt) / (2e-5 / dt) == pytest.approx(0.3, abs=1e-12)
+    assert bristle_damping(core, dt) / (4.4e-6 / dt) == pytest.approx(0.3, abs=1e-12)
+    # one value for every ratio up to 4 (a fit of the friction levels sees no damping move with them), 1 / (1 + r) beyond
+    assert bristle_damping({**arm, "static_friction": 0.0171 * 3.9}, dt) == bristle_damping(arm, dt)
+    assert bristle_damping({**arm, "static_friction": 0.0171 * 9.0}, dt) == pytest.approx(1.5 * 2e-5 / (1e-3 * 10.0), rel=1e-12)
     assert bristle_damping({**arm, "coulomb_friction": 0.0}, dt) == 0.0
     assert bristle_damping({**arm, "static_friction": 0.0}, dt) == 0.0
     slow = {**arm, "lugre_stiffness": 0.01}  # a soft bristle: the critically damped value is below the cap
@@ -122,7 +126,8 @@ def test_zero_friction_overlays_simulate_the_clamp():
     out = simulate_batch(rec, params)  # raised "simulation went unstable" before the cap
     charges = np.array([r.charge_C for r in out])
     assert np.isfinite(charges).all()
-    assert charges[0] == pytest.approx(12.25, abs=0.01)  # the default twin's clamp charge (12.2528 C before the cap)
+    # the default twin's clamp charge: 12.2528 C before the cap (main's, measured); the cap moves it by less than 0.5%
+    assert charges[0] == pytest.approx(12.2528, rel=0.005)
     # less friction, no more charge than the default (+1% for the loop's own variation)
     assert (charges[1:] < charges[0] * 1.01).all() and (charges[1:] > 0.8 * charges[0]).all()
 

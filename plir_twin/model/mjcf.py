@@ -157,6 +157,10 @@ def _box_inertia(mass: float, sx: float, sy: float, sz: float) -> tuple[float, f
 
 #: The bristle damping's share of the rotor's deadbeat damping J/dt on a reversal (:func:`bristle_damping`).
 BRISTLE_REVERSAL_SHARE = 0.75
+#: the friction ratio r = F_S / F_C the cap is taken at for every ratio up to it (Table A.1's is 0.04 / 0.0171 = 2.34):
+#: sigma1 then does not depend on the friction levels themselves, so a fit of them sees no damping move with them (a
+#: ratio-dependent sigma1 left the pattern search of a noise-free friction log in a local minimum 2.9% off the truth)
+BRISTLE_REFERENCE_RATIO = 4.0
 
 
 def bristle_damping(ap: dict[str, float], timestep: float) -> float:
@@ -171,14 +175,16 @@ def bristle_damping(ap: dict[str, float], timestep: float) -> float:
     alone carries it; the old choice sigma1 = 2 sqrt(sigma0 J) with sigma0 = J (0.5/dt)^2 put the equal-level
     reversal (r = 1) exactly on that limit (2 sigma1 dt / J = 2), so a command reversing every step (MuJoCo
     Menagerie's control noise) grew without bound, and with F_C or F_S at 0 (r infinite) every reversal did.
-    The cap keeps the reversal damping at :data:`BRISTLE_REVERSAL_SHARE` x 2 J/dt:
-    sigma1 = min(2 sqrt(sigma0 J), 2 share J / (dt (1 + r))), 0 where one friction level is 0.
+    The cap keeps the reversal damping at most :data:`BRISTLE_REVERSAL_SHARE` x 2 J/dt, taken at the larger of r and
+    :data:`BRISTLE_REFERENCE_RATIO`: sigma1 = min(2 sqrt(sigma0 J), 2 share J / (dt (1 + max(r, r_ref)))), 0 where one
+    friction level is 0 (so sigma1 is one value for every ratio up to r_ref, and falls as 1 / (1 + r) beyond it).
     """
     J, s0 = ap["armature"], ap["lugre_stiffness"]
     lo, hi = sorted((ap["coulomb_friction"], ap["static_friction"]))
     if lo <= 0.0:
         return 0.0
-    return min(2.0 * math.sqrt(s0 * J), 2.0 * BRISTLE_REVERSAL_SHARE * J / (timestep * (1.0 + hi / lo)))
+    r = max(hi / lo, BRISTLE_REFERENCE_RATIO)
+    return min(2.0 * math.sqrt(s0 * J), 2.0 * BRISTLE_REVERSAL_SHARE * J / (timestep * (1.0 + r)))
 
 
 def _set_dcmotor(act: mujoco.MjsActuator, ap: dict[str, float], timestep: float) -> None:

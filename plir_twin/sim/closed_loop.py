@@ -314,8 +314,10 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
         lim = id_model(twin).evaluate(command.trajectory)
     JP, pen = penalised_charge(J, lim["factor"])
     ratios = lim["ratio"]
-    settle = settled_charge(t, battery, parts[:, -1, :], command.waypoints[-1], link, command.waypoint_q[-1], (ta, tb),
-                            limits.component_current_A).as_dict()  # the settled charge and the lag (sim/settle.py)
+    # the settled charge and the lag (sim/settle.py); a joint reference has no Cartesian waypoints: its final pose's
+    target = command.waypoints[-1] if len(command.waypoints) else twin.kinematics.end_effector(command.waypoint_q[-1])
+    settle = settled_charge(t, battery, parts[:, -1, :], target, link, command.waypoint_q[-1], (ta, tb),
+                            limits.component_current_A).as_dict()
     return TrajectoryRecord(
         command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
         theta_dddot=np.gradient(acc, T, axis=0), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
