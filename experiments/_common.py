@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from plir_twin.io import write_text_atomic
+from plir_twin.io import write_json_atomic
 from plir_twin.tables import markdown_table as table  # noqa: F401  (the experiments' table helper)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,4 +36,4 @@ def output_dir(name: str, argv=None) -> Path:
 
 
 def write_metrics(out: Path, metrics: dict) -> Path:
-    return write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    return write_json_atomic(out / "metrics.json", metrics)

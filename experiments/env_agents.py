@@ -11,7 +11,6 @@ PID agent (the dissertation's controller: the scenario's commanded angles as set
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -37,7 +36,7 @@ def main(argv=None) -> int:
     select_backend()  # before MuJoCo is imported
 
     from plir_twin import env as twin_env
-    from plir_twin.io import write_text_atomic
+    from plir_twin.io import write_json_atomic, write_text_atomic
     from plir_twin.tables import markdown_table
     from plir_twin.viz.render import render_video
 
@@ -69,7 +68,7 @@ def main(argv=None) -> int:
                          fps=size[2], title=f"{command.name or 'scenario'}: PID agent in plir_twin.env",
                          note=f"J = {pid.charge_C:.2f} C ({args.sensors} sensors)")
     metrics["video"] = str(video)
-    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_json_atomic(out / "metrics.json", metrics)
     report = f"""# Agents in the dm_control environment (plir_twin.env)
 
 Scenario: {command.name or args.scenario} ({command.gripper} gripper), {args.sensors} sensors, seed {args.seed},

@@ -16,6 +16,18 @@ limit                  default    what it bounds (command-line option)
                                   (``--max-steps N``)
 ``frames``             10^5       controller frames of one rollout, holds included: its record
                                   (``--max-frames N``)
+``render_frames``      20 000     frames of one video (fps x duration, every segment of a pass):
+                                  11 min at 30 frames/s (``--max-render-frames N``)
+``render_pixels``      1920x1080  the width and height of a video or still: the scenes' off-screen
+                                  framebuffer (``<global offwidth offheight>``); not raisable beyond it
+``evaluations``        10^5       spacetime's rollouts: population x generations (IPOP restarts
+                                  included: the population doubled each) (``--max-evaluations N``)
+``starts``             1000       identification's starts, each a whole fit (``--max-starts N``)
+``samples``            10 000     perturbed twins of one ensemble (``--max-samples N``; the seed
+                                  layout allows at most 99 999)
+``hold_s``             60 s       each of the lab protocol's holds before and after a trajectory
+                                  (``pre_hold_s``/``post_hold_s``; ``--pre-hold``/``--post-hold``
+                                  accept 0..60 s)
 =====================  =========  ================================================================
 
 No manoeuvre of the robot takes longer than a minute or two (the dissertation's take 1-5 s), and
@@ -38,13 +50,23 @@ class Limits:
     trajectory_s: float = 120.0
     steps: int = 1_000_000
     frames: int = 100_000
+    render_frames: int = 20_000
+    evaluations: int = 100_000
+    starts: int = 1_000
+    samples: int = 10_000
+    hold_s: float = 60.0
 
 
 DEFAULT = Limits()
 _current = DEFAULT
 
 #: What raises each limit on the command line.
-OPTION = {"trajectory_s": "--max-duration", "steps": "--max-steps", "frames": "--max-frames"}
+OPTION = {"trajectory_s": "--max-duration", "steps": "--max-steps", "frames": "--max-frames", "render_frames": "--max-render-frames",
+          "evaluations": "--max-evaluations", "starts": "--max-starts", "samples": "--max-samples", "hold_s": "--max-hold"}
+#: The scenes' off-screen framebuffer (plir_twin.model.mjcf: ``vis.global_.offwidth/offheight``): no video or still is larger.
+FRAMEBUFFER_PX = (1920, 1080)
+#: What the seed layout of :mod:`plir_twin.optimise.distribution` allows an ensemble (SEED_STRIDE - 1).
+MAX_SAMPLES = 99_999
 
 
 def current() -> Limits:
@@ -59,7 +81,8 @@ def _validated(limits: Limits) -> Limits:
 
 
 def configure(**changes) -> Limits:
-    """Change limits for the rest of the process (``trajectory_s=``, ``steps=``, ``frames=``); returns the old ones."""
+    """Change limits for the rest of the process (any field of :class:`Limits`: ``trajectory_s=``, ``steps=``,
+    ``frames=``, ``render_frames=``, ...); returns the old ones."""
     global _current
     old = _current
     _current = _validated(replace(_current, **{k: v for k, v in changes.items() if v is not None}))
@@ -96,3 +119,50 @@ def check_rollout(steps: float, frames: float, what: str) -> None:
                 f"{what} would need {need:.4g} {noun}, more than the limit of {limit:.4g} per rollout "
                 f"(raise it with {OPTION[name]} N or plir_twin.budget.raised({name}=...))"
             )
+
+
+def _refuse(name: str, need: float, noun: str, what: str, unit: str = "N") -> None:
+    limit = getattr(_current, name)
+    if isinstance(need, bool) or not isinstance(need, (int, float)) or not math.isfinite(need) or need > limit:
+        raise WorkLimitError(f"{what} would need {need:.4g} {noun}, more than the limit of {limit:.4g} "
+                             f"(raise it with {OPTION[name]} {unit} or plir_twin.budget.raised({name}=...))")
+
+
+def check_render(frames: float, width: int, height: int, what: str = "the video") -> None:
+    """Refuse a video of more frames than ``render_frames`` (fps x duration) or larger than the off-screen framebuffer
+    (:data:`FRAMEBUFFER_PX`, which no option raises), before its file is opened."""
+    w_max, h_max = FRAMEBUFFER_PX
+    for name, v, top in (("width", width, w_max), ("height", height, h_max)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 1 or v != int(v):
+            raise WorkLimitError(f"{what}: {name} must be a whole number of pixels >= 1, got {v!r}")
+        if v > top:
+            raise WorkLimitError(f"{what}: {int(width)}x{int(height)} px is larger than the off-screen framebuffer of {w_max}x{h_max} px "
+                                 "(the scenes' <global offwidth offheight>; --size WIDTHxHEIGHT within it)")
+    _refuse("render_frames", frames, "frames", what)
+
+
+def check_evaluations(population: int, generations: int, restarts: int = 0, what: str = "spacetime") -> None:
+    """Refuse a spatio-temporal search of more rollouts than ``evaluations``: ``population`` x ``generations``, each IPOP
+    restart doubling the population (at most the generations left, so the bound is population x 2^restarts x generations)."""
+    need = float(population) * float(generations) * 2.0 ** min(max(int(restarts), 0), 64)
+    _refuse("evaluations", need, f"rollouts (population {population} x {generations} generations"
+            + (f", population doubled by up to {restarts} restart(s))" if restarts else ")"), what)
+
+
+def check_count(name: str, n: int, what: str) -> int:
+    """Refuse a count (``starts``, ``samples``) above its limit before the work: a whole number >= 1 is returned."""
+    if isinstance(n, bool) or not isinstance(n, (int, float)) or not math.isfinite(n) or n != int(n) or n < 1:
+        raise WorkLimitError(f"{what}: expected a whole number >= 1, got {n!r}")
+    _refuse(name, n, name, what)
+    return int(n)
+
+
+def check_hold(value: float, what: str) -> float:
+    """A lab-protocol hold (s): a finite number from 0 to ``hold_s`` (60 s), else :class:`~plir_twin.exceptions.WorkLimitError`."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise WorkLimitError(f"{what}: a hold is a finite number of seconds >= 0, got {value!r}")
+    limit = _current.hold_s
+    if value > limit:
+        raise WorkLimitError(f"{what}: a hold of {value:.6g} s, more than the {limit:g} s limit "
+                             f"(raise it with plir_twin.budget.raised(hold_s=...))")
+    return float(value)

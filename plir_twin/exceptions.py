@@ -11,6 +11,7 @@ Library code raises these and never prints or exits; the command line turns ever
     ├── ReachabilityError      inverse kinematics cannot reach a target
     ├── PlanningError          no admissible path / start or goal not plannable
     ├── LogFormatError         lab log CSV
+    ├── RecordError            a record.npz that cannot be read, or holds non-finite values
     ├── SimulationError        an unstable simulation
     ├── RenderError            no off-screen OpenGL backend, or no display for the viewer
     ├── OutputError            an output file cannot be written
@@ -65,6 +66,11 @@ class NoPathError(PlanningError):
 
 class LogFormatError(PlirError):
     """A lab log does not follow the documented CSV format (names line and column)."""
+
+
+class RecordError(PlirError):
+    """A saved record (``record.npz``) cannot be read (truncated, not a record) or holds values it cannot be used with
+    (a non-finite angle or time): names the file and the array (raised by :mod:`plir_twin.sim.record`)."""
 
 
 class SimulationError(PlirError):

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
+import stat
 import tempfile
 import tomllib
 from pathlib import Path
@@ -27,13 +29,56 @@ def output_error(path: str | Path, exc: OSError) -> OutputError:
     return OutputError(f"cannot write {path}: {reason}")
 
 
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link"))
+
+
+def check_replaceable(path: str | Path) -> Path:
+    """``path`` as an output that may be written by a rename over it: absent, or a regular file.
+
+    A device node (``/dev/null``), a FIFO, a socket, a folder or a symbolic link at an output path is never replaced
+    (a rename would silently swap a machine's ``/dev/null`` for a regular file when run as root): raises
+    :class:`~plir_twin.exceptions.OutputError` naming ``path`` and what is there.
+    """
+    path = Path(path)
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise output_error(path, exc) from exc
+    if stat.S_ISREG(mode):
+        return path
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    raise OutputError(f"cannot write {path}: it is {kind}, not a regular file (only a regular file or a new path is replaced)")
+
+
+def check_writable_folder(folder: str | Path) -> Path:
+    """Make ``folder`` (and its parents) and prove a file can be created in it, before any work that writes there:
+    raises :class:`~plir_twin.exceptions.OutputError` naming the folder (read-only, not a folder, no permission)."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".plir-write-check.", dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        reason = exc.strerror or exc.__class__.__name__
+        if isinstance(exc, FileExistsError) or (exc.filename and not Path(exc.filename).is_dir() and Path(exc.filename).exists()):
+            reason = f"{exc.filename} is not a folder"
+        raise OutputError(f"cannot write into {folder}: {reason}") from None
+    return folder
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
 
     Raises :class:`~plir_twin.exceptions.OutputError` naming ``path`` where the operating system refuses
-    (a folder that cannot be made, a path that is a directory, a read-only or full disk).
+    (a folder that cannot be made, a path that is a directory, a read-only or full disk), and where ``path``
+    holds anything but a regular file (:func:`check_replaceable`: checked before and again just before the rename).
     """
     path = Path(path)
+    check_replaceable(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -45,6 +90,7 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        check_replaceable(path)
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -109,13 +155,93 @@ def read_text(path: str | Path, kind: str, error: type[Exception]) -> str:
         raise error(f"{p}: cannot read {kind} file ({exc.__class__.__name__}: {exc})") from None
 
 
+#: The largest TOML input read (bytes): scenarios, overlays and distributions are a few kB; identified.toml a few more.
+MAX_TOML_BYTES = 1 << 20
+#: The deepest nesting of arrays, inline tables and dotted keys in a TOML input: the formats need 3 (a list of
+#: waypoints in a table); tomllib parses nesting by recursion, so 5000 ``[`` would end in a RecursionError.
+MAX_TOML_DEPTH = 32
+
+
+def _toml_depth(text: str) -> tuple[int, int]:
+    """The deepest nesting of ``[``/``{`` in TOML ``text`` outside strings and comments, and the line where it is
+    (1-based). Table headers count as one or two; an unbalanced bracket is left to the parser."""
+    depth = worst = 0
+    worst_line = line = 1
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "\n":
+            line += 1
+        elif c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif c in "\"'":
+            quote = c * 3 if text.startswith(c * 3, i) else c
+            j = i + len(quote)
+            while j < n and not text.startswith(quote, j):
+                if c == '"' and text[j] == "\\":
+                    j += 1
+                elif text[j] == "\n":
+                    if len(quote) == 1:
+                        break  # an unterminated string: the parser says so
+                    line += 1
+                j += 1
+            i = j + len(quote) if j < n and text.startswith(quote, j) else j
+            continue
+        elif c in "[{":
+            depth += 1
+            if depth > worst:
+                worst, worst_line = depth, line
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return worst, worst_line
+
+
 def read_toml(path: str | Path, kind: str, error: type[Exception]) -> dict:
-    """Parse a TOML file, raising ``error`` with one line naming the file (``kind``: "overlay", "scenario")."""
-    text = read_text(path, kind, error)
+    """Parse a TOML file, raising ``error`` with one line naming the file (``kind``: "overlay", "scenario").
+
+    Bounded before parsing: a file larger than :data:`MAX_TOML_BYTES`, or nested deeper than
+    :data:`MAX_TOML_DEPTH` (arrays, inline tables, dotted keys), is refused naming the file (and the line).
+    """
+    p = Path(path)
+    try:
+        size = p.stat().st_size if p.is_file() else 0
+    except OSError:
+        size = 0  # read_text names the reason
+    if size > MAX_TOML_BYTES:
+        raise error(f"{p}: {kind} file of {size} bytes, more than the {MAX_TOML_BYTES} bytes a {kind} file may have")
+    text = read_text(p, kind, error)
+    if len(text) > MAX_TOML_BYTES:
+        raise error(f"{p}: {kind} file of more than {MAX_TOML_BYTES} bytes")
+    return parse_toml(text, str(p), error)
+
+
+def parse_toml(text: str, source: str, error: type[Exception]) -> dict:
+    """TOML ``text`` parsed with the nesting bound of :func:`read_toml` (``source`` names it in the error)."""
+    depth, line = _toml_depth(text)
+    dotted = max((len(k.split(".")) for k in _dotted_keys(text)), default=0)
+    if depth > MAX_TOML_DEPTH or dotted > MAX_TOML_DEPTH:
+        where = f"line {line}: nesting {depth} deep" if depth > MAX_TOML_DEPTH else f"a key of {dotted} dotted parts"
+        raise error(f"{source}: {where}, more than the {MAX_TOML_DEPTH} levels a TOML input may have")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{Path(path)}: not valid TOML ({exc})") from None
+        raise error(f"{source}: not valid TOML ({exc})") from None
+    except RecursionError:  # not reached within MAX_TOML_DEPTH; kept so that no traceback can escape
+        raise error(f"{source}: nested too deeply to parse") from None
+
+
+_BARE_CHAIN = re.compile(r"^\s*\[*\s*([A-Za-z0-9_-]+(?:\s*\.\s*[A-Za-z0-9_-]+)+)\s*(?:\]*\s*$|=)")
+
+
+def _dotted_keys(text: str):
+    """Each line's dotted bare key (``a.b.c = 1``, ``[a.b.c]``): enough to bound the nesting that dotted keys make."""
+    for raw in text.splitlines():
+        m = _BARE_CHAIN.match(raw)
+        if m:
+            yield m.group(1).replace(" ", "")
 
 
 def memo(cache: dict, key, factory, limit: int = 32):
@@ -140,3 +266,96 @@ def finite_number(value, where: str, error: type[Exception]) -> float:
     if not math.isfinite(v):
         raise error(f"{where}: must be finite, got {v}")
     return v
+
+
+def _ours(name: str, patterns: tuple[str, ...]) -> bool:
+    import fnmatch
+
+    return any(fnmatch.fnmatchcase(name, pat) for pat in patterns) or (name.startswith(".") and name.endswith((".tmp", ".mp4")))
+
+
+def check_output_folder(folder: str | Path, patterns: tuple[str, ...]) -> Path:
+    """Refuse, before any work, an output folder that a run may not replace as a whole: one that exists and is not a
+    folder (or is a symbolic link), or that holds anything but a previous run's outputs (regular files matching
+    ``patterns``, e.g. ``("*.png", "metrics.json")``, with the ``metrics.json`` a finished run writes last). So that
+    ``--out ~`` never swaps a home folder away. Raises :class:`~plir_twin.exceptions.OutputError` naming the entry."""
+    folder = Path(folder)
+    try:
+        st = os.lstat(folder)
+    except FileNotFoundError:
+        return folder
+    except OSError as exc:
+        raise output_error(folder, exc) from exc
+    if not stat.S_ISDIR(st.st_mode):
+        raise OutputError(f"cannot write into {folder}: it is {next((n for t, n in _KINDS if t(st.st_mode)), 'a file')}, not a folder")
+    try:
+        entries = list(os.scandir(folder))
+    except OSError as exc:
+        raise output_error(folder, exc) from exc
+    if not entries:
+        return folder
+    for e in entries:
+        if not e.is_file(follow_symlinks=False) or not _ours(e.name, patterns):
+            raise OutputError(f"cannot write into {folder}: it holds {e.name}, which is not an output of this run "
+                              "(a finished run's folder is replaced as a whole: give a new or empty folder)")
+    if not (folder / "metrics.json").is_file():
+        raise OutputError(f"cannot write into {folder}: it holds files but no metrics.json, so it is not a finished run's "
+                          "output (give a new or empty folder, or remove it)")
+    return folder
+
+
+class StagedFolder:
+    """An output folder written as a whole: the run writes into a fresh hidden sibling (``.NAME.partial-XXXX``, made at
+    once, so an unwritable place fails before the work), which :meth:`commit` swaps in for ``folder`` when the run is
+    complete; :meth:`discard` (an error, an interrupt) removes it and leaves ``folder`` as it was. A folder never
+    mixes two runs. Use as a context manager: committed on a clean exit, discarded on any exception."""
+
+    def __init__(self, folder: str | Path, patterns: tuple[str, ...]):
+        self.folder = check_output_folder(folder, patterns)
+        parent = self.folder.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.path = Path(tempfile.mkdtemp(prefix=f".{self.folder.name}.partial-", dir=parent))
+            os.chmod(self.path, 0o777 & ~_UMASK)  # mkdtemp makes 0700; the folder gets the usual mode
+        except OSError as exc:
+            raise OutputError(f"cannot write into {self.folder}: {exc.strerror or exc.__class__.__name__}"
+                              + (f": {exc.filename}" if exc.filename else "")) from None
+
+    def final(self, path: str | Path) -> Path:
+        """Where ``path`` (a file in the staging folder) lies once committed."""
+        p = Path(path)
+        try:
+            return self.folder / p.relative_to(self.path)
+        except ValueError:
+            return p
+
+    def commit(self) -> Path:
+        import shutil
+
+        old = None
+        try:
+            if os.path.lexists(self.folder):
+                check_output_folder(self.folder, ("*",))  # still a folder (and not a link) at the end
+                old = Path(tempfile.mkdtemp(prefix=f".{self.folder.name}.old-", dir=self.folder.parent))
+                os.replace(self.folder, old / "run")
+            os.replace(self.path, self.folder)
+        except OSError as exc:
+            self.discard()
+            raise output_error(self.folder, exc) from exc
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return self.folder
+
+    def discard(self) -> None:
+        import shutil
+
+        shutil.rmtree(self.path, ignore_errors=True)
+
+    def __enter__(self) -> "StagedFolder":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()

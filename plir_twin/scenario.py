@@ -46,14 +46,16 @@ key                         bounds              why
                                                 limit of :mod:`plir_twin.budget` (120 s, ``--max-duration``)
 ``obstacle``                at most 100 boxes   the clamps, dampers and jumpers on one span
 ``obstacle[i].min/max``     -5 to 5 m           on the line within the robot's reach and beyond
+``obstacle[i]`` max - min   >= 1 mm per axis    no hardware is thinner; MuJoCo refuses a zero box size
 ``avoidance.inflation``     0 to 0.5 m per axis at most the gripper's size plus a margin
 ``avoidance.clearance``     0 to 0.5 m          an allowance, not a detour
 ``spline.degree``           3 or 5              the dissertation's cubic and quintic splines
-``scene.jumper.grip``       -5 to 5 m, from<to   on the line near the robot, like the obstacles
+``scene.jumper.grip``       -5 to 5 m, to - from on the line near the robot, like the obstacles; MuJoCo
+                            >= 1 mm             refuses a shorter fromto
 ``scene.jumper.cable``      2 to 50 points,     a smooth curve through a handful of points near
                             -5 to 5 m           the robot; consecutive points differ
-``scene.jumper.cable[0]``   within 0.3 m of     the grip's handle holds the cable's end
-                            the grip
+``scene.jumper.cable[0]``   1 mm to 0.3 m from  the grip's handle holds the cable's end (consecutive
+                            the grip            cable points at least 1 mm apart)
 ``scene.jumper.radius``     0.002 to 0.05 m     conductors of 4 mm to 10 cm diameter (as ``geometry.line_radius``)
 ==========================  ==================  ===================================================
 """
@@ -83,6 +85,10 @@ MAX_CLEARANCE_M = 0.5
 MAX_CABLE_POINTS = 50
 HANDLE_REACH_M = 0.3  # the grip's handle: its cable end lies at most this far from the clamp on the line
 CABLE_RADIUS_M = (0.002, 0.05)  # as geometry.line_radius (plir_twin.params)
+#: The smallest extent of anything the scene builds from a scenario (a box's side, the grip's length, the handle, the
+#: spacing of cable points): hardware on a line is never thinner than a millimetre, and MuJoCo's compiler refuses a
+#: zero box size or a fromto shorter than about 1e-8 m, so a thinner box or grip is refused here, naming its key.
+MIN_EXTENT_M = 0.001
 
 #: Predefined obstacles, usable as ``[[obstacle]] name = "..."`` without min/max (line frame of the front
 #: manoeuvre, m). The dissertation gives the clamp's box (Section 6.1, already a gripper-centre
@@ -287,6 +293,9 @@ def _obstacles(data: dict, w: str) -> tuple[Box, ...]:
         for axis, (a, b) in enumerate(zip(lo, hi)):
             if a > b:
                 raise ScenarioError(f"{where}: min > max on {'xyz'[axis]} ({a} > {b})")
+            if b - a < MIN_EXTENT_M:
+                raise ScenarioError(f"{where}: max[{axis}] - min[{axis}] is {b - a:.3g} m on {'xyz'[axis]}, less than the "
+                                    f"{MIN_EXTENT_M * 1000:g} mm a box must measure on every axis (a zero-thickness box is no obstacle)")
         boxes.append(Box(oname, lo, hi))
     if len(boxes) > MAX_BOXES:
         raise ScenarioError(f"{w}obstacle: at most {MAX_BOXES} boxes (the clamps, dampers and jumpers of one span), got {len(boxes)}")
@@ -313,6 +322,8 @@ def _jumper(data: dict, w: str) -> Jumper | None:
                       "on the line near the robot") for i, v in enumerate(grip))
     if not z0 < z1:
         raise ScenarioError(f"{where}.grip: from must be < to, got {z0:g} >= {z1:g}")
+    if z1 - z0 < MIN_EXTENT_M:
+        raise ScenarioError(f"{where}.grip: to - from is {z1 - z0:.3g} m, less than the {MIN_EXTENT_M * 1000:g} mm a grip must measure")
     cable = j["cable"]
     if not isinstance(cable, list) or not 2 <= len(cable) <= MAX_CABLE_POINTS:
         raise ScenarioError(f"{where}.cable: expected 2 to {MAX_CABLE_POINTS} points [x, y, z], got "
@@ -323,9 +334,12 @@ def _jumper(data: dict, w: str) -> Jumper | None:
             _within(v, -OBSTACLE_EXTENT_M, OBSTACLE_EXTENT_M, f"{where}.cable[{i}][{axis}]", "m", "a cable near the robot")
         if i and p == points[i - 1]:
             raise ScenarioError(f"{where}.cable[{i}]: repeats cable[{i - 1}]")
+        if i and float(np.linalg.norm(np.subtract(p, points[i - 1]))) < MIN_EXTENT_M:
+            raise ScenarioError(f"{where}.cable[{i}]: {np.linalg.norm(np.subtract(p, points[i - 1])):.3g} m from cable[{i - 1}], "
+                                f"less than the {MIN_EXTENT_M * 1000:g} mm consecutive cable points must be apart")
     x, y, z = points[0]
     reach = float(np.hypot(np.hypot(x, y), z - min(max(z, z0), z1)))
-    _within(reach, 0.0, HANDLE_REACH_M, f"{where}.cable[0]", "m from the grip", "the grip's handle holds the cable's end")
+    _within(reach, MIN_EXTENT_M, HANDLE_REACH_M, f"{where}.cable[0]", "m from the grip", "the grip's handle holds the cable's end")
     radius = _within(_number(j["radius"], f"{where}.radius"), *CABLE_RADIUS_M, f"{where}.radius", "m", "conductors of 4 mm to 10 cm diameter")
     return Jumper((z0, z1), points, radius)
 

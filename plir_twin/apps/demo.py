@@ -22,7 +22,18 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, clearance_rows, manoeuvre_sheet, optimiser_json, run_manoeuvre, sheet_sentence, verdict, write_results
+from plir_twin.apps.pipeline import (
+    SIM_NOTE,
+    clearance_rows,
+    committed,
+    manoeuvre_sheet,
+    optimiser_json,
+    run_manoeuvre,
+    sheet_sentence,
+    staged,
+    verdict,
+    write_results,
+)
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path, scenario_label, scenario_path
 from plir_twin.sim.labstandin import ACTUAL_LABEL
@@ -228,15 +239,38 @@ Files: {', '.join(x.name for x in files)}, metrics.json, actual_log_front.csv, a
 
 def run(out: Path, params=None, log: Log = silent, progress: Progress | None = None) -> dict:
     """The automatic clamp pass into ``out``: plan, optimise and roll out both manoeuvres, video, figures, report.
-    ``log`` gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames."""
+    ``log`` gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames.
+
+    ``out`` is checked before any work (new, empty or a finished run's folder, in a writable place); the pass is written
+    into a fresh sibling folder swapped in for ``out`` when complete (:func:`~plir_twin.apps.pipeline.staged`), so an
+    error or an interrupt leaves ``out`` as it was. An unsuccessful optimisation raises
+    :class:`~plir_twin.exceptions.UnacceptableResult` after the outputs are swapped in."""
     from plir_twin.params import Params
-    from plir_twin.scenario import load
-    from plir_twin.sim.evaluator import ClosedLoopEvaluator
-    from plir_twin.viz.render import render_pass
 
     t0 = time.perf_counter()
     p = params if params is not None else Params()
     out = Path(out)
+    stage = staged(out)
+    try:
+        result, rows = _run(stage.path, p, log, progress, t0)
+    except BaseException:
+        stage.discard()
+        raise
+    result = committed(stage, result)
+    failed = verdict([(f"{e['gripper']} gripper", e["optimiser"]) for e in rows])
+    if failed:  # every output is written; the result is not acceptable (exit 3)
+        from plir_twin.exceptions import UnacceptableResult
+
+        raise UnacceptableResult(f"demo: {failed} (outputs in {out})")
+    return result
+
+
+def _run(out: Path, p, log: Log, progress: Progress | None, t0: float):
+    """:func:`run`'s work into ``out`` (the staging folder): (the metrics, the manoeuvres' rows)."""
+    from plir_twin.scenario import load
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator
+    from plir_twin.viz.render import render_pass
+
     scenario = load(SCENARIO)
     plan, z_front = _plan(scenario, p, log)
     results = []
@@ -267,10 +301,4 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
                "dissertation": DISSERTATION, "manoeuvres": rows,
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
     files = videos + [sheet, top_sheet] + figures
-    result = write_results(out, metrics, _report(scenario, rows, files) + f"\n{sheet_sentence(sheet_times)}\n", files, t0)
-    failed = verdict([(f"{e['gripper']} gripper", e["optimiser"]) for e in rows])
-    if failed:  # every output is written; the result is not acceptable (exit 3)
-        from plir_twin.exceptions import UnacceptableResult
-
-        raise UnacceptableResult(f"demo: {failed} (outputs in {out})")
-    return result
+    return write_results(out, metrics, _report(scenario, rows, files) + f"\n{sheet_sentence(sheet_times)}\n", files, t0), rows

@@ -12,12 +12,11 @@ the one-line reason of the manoeuvres whose optimisation was not successful (the
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from plir_twin.io import write_text_atomic
+from plir_twin.io import write_json_atomic, write_text_atomic
 from plir_twin.params import Params
 
 if TYPE_CHECKING:
@@ -61,14 +60,16 @@ class ManoeuvreRun:
 
 
 def _actual(command, params: Params, out: Path, log_name: str, actual_log):
-    """The actual log (a real one, or the stand-in's, written to ``out/log_name``) and its label."""
+    """The actual log (a real one: a path or a :class:`~plir_twin.sim.logs.LabLog` already read, or the stand-in's,
+    written to ``out/log_name``) and its label."""
     from plir_twin.sim.labstandin import ACTUAL_LABEL
     from plir_twin.sim.labstandin import run as stand_in
+    from plir_twin.sim.logs import LabLog
     from plir_twin.sim.logs import read as read_log
 
     if actual_log is not None:
-        lab = read_log(actual_log)
-        return lab, f"the lab log {Path(actual_log).name} (source: {lab.source})"
+        lab = actual_log if isinstance(actual_log, LabLog) else read_log(actual_log)
+        return lab, f"the lab log {Path(lab.path or lab.source).name} (source: {lab.source})"
     lab = stand_in(command, base=params)
     lab.write(out / log_name)
     return lab, ACTUAL_LABEL
@@ -103,6 +104,10 @@ def run_manoeuvre(scenario, model, params: Params, out: Path, *, boxes=None, pre
     planned = IDModelEvaluator(params).evaluate(opt.command)
     sim = opt.record if model.closed_loop else ClosedLoopEvaluator(params).evaluate(opt.command)
     lab, label = _actual(opt.command, params, out, log_name, actual_log)
+    if actual_log is not None:  # a real log must cover the run's trajectory window (before the videos and figures)
+        from plir_twin.sim.labstandin import check_actual_log
+
+        check_actual_log(lab, sim.trajectory_window_s)
     run = ManoeuvreRun(scenario, list(scenario.obstacles if boxes is None else boxes), opt, planned, sim, lab,
                        record_from_log(lab, params, scenario.gripper), label, ito=ito)
     run.clearance = manoeuvre_clearance(ClearanceChecker(run.boxes, params, scenario.gripper), planned, sim)
@@ -182,8 +187,27 @@ def write_results(out: Path, metrics: dict, report: str, files: list, t0: float)
     """``metrics.json`` and ``report.md`` (atomically); returns the metrics with the files and wall time."""
     import time
 
-    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_json_atomic(out / "metrics.json", metrics)  # NaN or infinity refused, naming its key
     write_text_atomic(out / "report.md", report)
     metrics["files"] = [str(x) for x in files] + [str(out / "metrics.json"), str(out / "report.md")]
     metrics["wall_s"] = time.perf_counter() - t0
+    return metrics
+
+
+#: The names of the files a demo or reproduction writes into its folder (what may be replaced by a new run's).
+OUTPUT_PATTERNS = ("*.mp4", "*.png", "*.csv", "metrics.json", "report.md")
+
+
+def staged(out: Path):
+    """The :class:`~plir_twin.io.StagedFolder` a demo or reproduction writes ``out`` through: checked (a new, empty or
+    finished run's folder, writable) before any work; swapped in whole when complete, never a mix of two runs."""
+    from plir_twin.io import StagedFolder
+
+    return StagedFolder(out, OUTPUT_PATTERNS)
+
+
+def committed(stage, metrics: dict) -> dict:
+    """``metrics`` with its ``files`` named where they lie once ``stage`` is committed (swapped in)."""
+    stage.commit()
+    metrics["files"] = [str(stage.final(f)) for f in metrics.get("files", [])]
     return metrics

@@ -24,7 +24,18 @@ from pathlib import Path
 
 import numpy as np
 
-from plir_twin.apps.pipeline import SIM_NOTE, clearance_rows, manoeuvre_sheet, optimiser_json, run_manoeuvre, sheet_sentence, verdict, write_results
+from plir_twin.apps.pipeline import (
+    SIM_NOTE,
+    clearance_rows,
+    committed,
+    manoeuvre_sheet,
+    optimiser_json,
+    run_manoeuvre,
+    sheet_sentence,
+    staged,
+    verdict,
+    write_results,
+)
 from plir_twin.progress import Log, Progress, silent
 from plir_twin.resources import data_path
 from plir_twin.tables import markdown_table
@@ -175,19 +186,41 @@ Files: {', '.join(pth.name for pth in files)}, metrics.json{', actual_log.csv' i
 
 def run(name: str, out: Path, params=None, actual: str | Path | None = None, log: Log = silent, progress: Progress | None = None) -> dict:
     """Run one reproduction into ``out``; returns its metrics (also written to ``out/metrics.json``). ``log``
-    gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames."""
+    gets its step lines, ``progress`` (:mod:`plir_twin.progress`) the videos' frames.
+
+    Before any work: ``out`` must be new, empty or a finished run's folder, in a writable place, and ``actual`` (a lab
+    log) readable with the frames of a manoeuvre (:func:`~plir_twin.sim.labstandin.check_actual_log`). The run is written
+    into a fresh sibling folder swapped in for ``out`` when complete (:func:`~plir_twin.apps.pipeline.staged`): an error or
+    an interrupt leaves ``out`` as it was, never a mix of two runs."""
     from plir_twin.exceptions import ScenarioError
     from plir_twin.params import Params
+
+    if name not in CASES:
+        raise ScenarioError(f"unknown reproduction {name!r} (one of {', '.join(CASES)}, or all)")
+    t0 = time.perf_counter()
+    p = params if params is not None else Params()
+    lab = None
+    if actual is not None:
+        from plir_twin.sim.labstandin import check_actual_log
+        from plir_twin.sim.logs import read as read_log
+
+        lab = check_actual_log(read_log(actual))
+    stage = staged(Path(out))
+    try:
+        metrics = _run(name, stage.path, p, lab, log, progress, t0)
+    except BaseException:
+        stage.discard()
+        raise
+    return committed(stage, metrics)
+
+
+def _run(name: str, out: Path, p, actual, log: Log, progress: Progress | None, t0: float) -> dict:
+    """:func:`run`'s work, into ``out`` (the staging folder); ``actual``: the lab log already read, or None."""
     from plir_twin.scenario import load
     from plir_twin.sim.evaluator import evaluator
     from plir_twin.viz.render import render_video
 
-    if name not in CASES:
-        raise ScenarioError(f"unknown reproduction {name!r} (one of {', '.join(CASES)}, or all)")
     case = CASES[name]
-    t0 = time.perf_counter()
-    p = params if params is not None else Params()
-    out = Path(out)
     scenario = load(SCENARIOS / case["scenario"])
     model = evaluator(case["model"], p)
     model_word = "closed-loop twin" if model.closed_loop else "ID model"

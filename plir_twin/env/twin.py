@@ -73,7 +73,7 @@ from dm_control.rl import control
 from dm_env import specs
 from scipy.signal import lfilter
 
-from plir_twin.exceptions import ParameterError, ScenarioError
+from plir_twin.exceptions import ParameterError, ScenarioError, SimulationError
 from plir_twin.model.mjcf import build_model, build_spec, configuration
 from plir_twin.params import Params
 from plir_twin.params import load as load_params
@@ -156,6 +156,31 @@ class Physics(engine.Physics):
 # --------------------------------------------------------------------------- the task
 
 
+def _number(value) -> bool:
+    return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+
+
+def _check_arguments(faults, seed, pre_hold_s, post_hold_s, charge_weight, tracking_weight) -> None:
+    """The environment's numeric arguments, before any work or allocation, as the command line bounds them:
+    :class:`~plir_twin.exceptions.ParameterError` naming the argument."""
+    from plir_twin import budget
+    from plir_twin.exceptions import WorkLimitError
+
+    if not _number(faults) or not 0.0 <= float(faults) <= 1.0:  # NaN fails too
+        raise ParameterError(f"faults must be a probability in [0, 1], got {faults!r}")
+    if not _number(seed) or not np.isfinite(seed) or seed != int(seed) or seed < 0:
+        raise ParameterError(f"seed must be a whole number >= 0 (or None), got {seed!r}")
+    for name, v in (("pre_hold_s", pre_hold_s), ("post_hold_s", post_hold_s)):
+        if v is not None:
+            try:
+                budget.check_hold(v, name)
+            except WorkLimitError as exc:
+                raise ParameterError(str(exc)) from None
+    for name, v in (("charge_weight", charge_weight), ("tracking_weight", tracking_weight)):
+        if not _number(v) or not np.isfinite(v):
+            raise ParameterError(f"{name} must be a finite number, got {v!r}")
+
+
 def _check_choice(name: str, value, choices) -> None:
     if value not in choices:
         raise ParameterError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
@@ -170,10 +195,10 @@ class Manoeuvre(control.Task):
                  post_hold_s: float | None = None, obstacles=()):
         _check_choice("action", action, ACTIONS)
         _check_choice("sensors", sensors, SENSORS)
-        if not 0.0 <= float(faults) <= 1.0:
-            raise ParameterError(f"faults must be a probability in [0, 1], got {faults!r}")
-        if int(seed) < 0:
-            raise ParameterError(f"seed must be >= 0, got {seed!r}")
+        _check_arguments(faults=faults, seed=seed, pre_hold_s=pre_hold_s, post_hold_s=post_hold_s, charge_weight=charge_weight,
+                         tracking_weight=tracking_weight)
+        if not isinstance(command, Command):
+            raise ParameterError(f"command must be a plir_twin Command, got {type(command).__name__}")
         self.params = params
         self.action = action
         self.sensors = sensors
@@ -279,13 +304,13 @@ class Manoeuvre(control.Task):
         self._imeas = imeas[0]
 
     def before_step(self, action, physics):
+        self._require_episode("step")
         k = self._k
         if k >= self.frames - 1:
-            raise RuntimeError("the episode has ended: reset the environment")
+            raise SimulationError("the episode has ended: reset the environment")
         lo, hi = self._bounds
-        a = np.clip(np.asarray(action, np.float64).reshape(-1), lo, hi)
-        if a.shape != lo.shape:
-            raise ValueError(f"action must have shape {lo.shape}, got {np.shape(action)}")
+        a = _action_array(action, lo.shape)
+        a = np.clip(a, lo, hi)
         dr = self._draws
         drop = self._faulty and bool(dr.drop[k, 0])
         if self.action == "setpoint":
@@ -363,11 +388,16 @@ class Manoeuvre(control.Task):
         e = self.reference[self._k, 0] - self._link_true
         return float(self.period_s * np.sum(e * e))
 
+    def _require_episode(self, what: str) -> None:
+        if not hasattr(self, "_history"):
+            raise SimulationError(f"{what}: no episode yet: call the environment's reset() first")
+
     def history(self) -> dict[str, np.ndarray]:
         """The episode so far, per frame: ``time_s``, ``qpos``, ``qvel``, ``angles`` and ``currents`` (as
         measured), ``armature_currents`` and ``battery_current`` (true), ``commanded_angles``; per step
         ``action`` (clipped to the action spec) and ``ctrl`` (what was written to ``data.ctrl``: k_phi I_cmd or
         volts; MuJoCo clamps it to ``ctrlrange``)."""
+        self._require_episode("history()")
         h = self._history
         n = len(h["qpos"])
         out = {"time_s": self.time_s[:n].copy(), "commanded_angles": self.reference[:n, 0].copy(),
@@ -378,12 +408,14 @@ class Manoeuvre(control.Task):
 
     def charge_C(self) -> float:
         """J over the trajectory window (eq. 2.33 on the true battery current; the record's ``charge_C``)."""
+        self._require_episode("charge_C()")
         h = self.history()
         return charge(h["time_s"], h["battery_current"], self.component_current_A, self.trajectory_window_s)
 
     def episode_record(self, physics) -> TrajectoryRecord:
         """The episode so far as a closed-loop record (angles, currents, charge, part positions; no torques),
         for :func:`plir_twin.viz.render.render_video` and the plots."""
+        self._require_episode("episode_record()")
         h = self.history()
         lay = physics.layout
         q = h["qpos"]
@@ -411,6 +443,22 @@ class Manoeuvre(control.Task):
             extra={"source": "plir_twin.env", "action": self.action, "sensors": self.sensors, "seed": self.episode_seed,
                    "faults": self.faults, "charge_run_C": charge(h["time_s"], h["battery_current"], self.component_current_A)},
         )
+
+
+def _action_array(action, shape: tuple) -> np.ndarray:
+    """``action`` as a float array of exactly ``shape`` (one value per joint, chain order), never reshaped or
+    broadcast: :class:`~plir_twin.exceptions.ParameterError` for None, a wrong shape, a non-number or a non-finite value."""
+    if action is None:
+        raise ParameterError(f"action must be an array of shape {shape} (one value per joint), got None")
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParameterError(f"action must be an array of {shape[0]} numbers, got {type(action).__name__} {action!r:.80}") from None
+    if a.shape != shape:
+        raise ParameterError(f"action must have shape {shape} (one value per joint), got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ParameterError(f"action must be finite, got {a.tolist()}")
+    return a
 
 
 # --------------------------------------------------------------------------- loading
@@ -463,6 +511,10 @@ def load(scenario, action: str = "setpoint", seed: int | None = 0, params=None, 
     episode's (None: drawn from the operating system). ``faults``: the probability of a dropped packet
     per frame. The other options are :class:`Manoeuvre`'s and ``simulate``'s of the same names.
     """
+    _check_choice("action", action, ACTIONS)
+    _check_choice("sensors", sensors, SENSORS)
+    _check_arguments(faults=faults, seed=0 if seed is None else seed, pre_hold_s=pre_hold_s, post_hold_s=post_hold_s,
+                     charge_weight=charge_weight, tracking_weight=tracking_weight)  # before the scenario is solved
     p = _params(params)
     command, obstacles = _command(scenario, p)
     if seed is None:

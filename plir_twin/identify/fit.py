@@ -818,9 +818,11 @@ def identify_multistart(
     (lowest cost) first, then all of them in start order. Rollouts and wall time of the best include all.
     ``progress`` (:mod:`plir_twin.progress`): each fit's iterations where the fits run here one after
     another, else the fits finished."""
+    from plir_twin import budget
     from plir_twin.optimise.sweep import map_tasks
 
     t0 = time.perf_counter()
+    budget.check_count("starts", starts, f"--starts {starts}")  # before any fit
     names = check_names(names)
     base = base if base is not None else Params()
     for what, given in (("start value", start), ("bounds", bounds)):

@@ -25,6 +25,10 @@ from plir_twin.exceptions import ReachabilityError
 from plir_twin.model.mjcf import build_model, configuration, home_angles
 from plir_twin.params import Params
 
+#: A target further than this on any axis (m, line frame) is refused before iterating: the robot reaches at most
+#: arm + core + arm, 3 m within the geometry's bounds (plir_twin.scenario's waypoint bound).
+MAX_TARGET_M = 10.0
+
 #: DLS settings of the dissertation (Section 5.1.2.1): damping, iterations, tolerance (m).
 DLS_DAMPING = 0.1
 DLS_MAX_ITERATIONS = 100
@@ -194,6 +198,9 @@ class Kinematics:
         t = np.asarray(target, float).reshape(3)
         if not np.all(np.isfinite(t)):
             raise ReachabilityError(f"target {t.tolist()} is not finite", target=t)
+        if float(np.max(np.abs(t))) > MAX_TARGET_M:  # nothing to iterate towards (and 1e308 overflows the error's norm)
+            raise ReachabilityError(f"target {t.tolist()} m is more than {MAX_TARGET_M:g} m from the attached gripper on an axis: out of "
+                                    "the robot's reach (arm + core + arm is at most 3 m)", target=t)
         best = (math.inf, None)
         eye = np.eye(4) * damping**2
         for seed_index, q0 in enumerate(self._seeds(start)):

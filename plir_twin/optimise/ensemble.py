@@ -178,8 +178,22 @@ class EnsembleResult:
     def charges(self) -> np.ndarray:
         return np.array([o.charge_C for o in self.stable], float)
 
+    @property
+    def success(self) -> bool:
+        """False when every twin went unstable: then the ensemble has no statistic at all (a result, not an answer)."""
+        return bool(self.stable)
+
+    @property
+    def reason(self) -> str:
+        """Why the ensemble is not acceptable ("" when it is): every one of its twins went unstable."""
+        if self.success:
+            return ""
+        return (f"ensemble{' ' + self.name if self.name else ''}: all {len(self.outcomes)} perturbed twins went unstable, "
+                "so no charge, limit or clearance statistic exists (the distribution reaches parameters the twin cannot run)")
+
     def summary(self) -> dict:
-        """The JSON of ``plir ensemble`` (module docstring); probabilities over the stable samples, None without any."""
+        """The JSON of ``plir ensemble`` (module docstring); probabilities over the stable samples, None without any;
+        ``success`` false, with its ``reason``, when every twin went unstable."""
         return summarise(self)
 
 
@@ -232,6 +246,8 @@ def summarise(result: EnsembleResult) -> dict:
         "sensors": d.sensors,
         "faults": d.faults,
         "varied": d.varied,
+        "success": result.success,
+        "reason": result.reason,
         "stable": len(st),
         "unstable": len(result.outcomes) - len(st),
         "unstable_samples": [o.index for o in result.outcomes if o.unstable],
@@ -253,7 +269,9 @@ def summarise(result: EnsembleResult) -> dict:
 def check_samples(samples: int, where: str = "--samples") -> int:
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or not 2 <= samples <= MAX_SAMPLES:
         raise ScenarioError(f"{where}: an ensemble needs a whole number of samples from 2 to {MAX_SAMPLES}, got {samples!r}")
-    return int(samples)
+    from plir_twin import budget
+
+    return budget.check_count("samples", int(samples), f"{where} {int(samples)}")
 
 
 def _tasks(command, dist: Distribution, samples: int, seed: int, base: Params, boxes, nthread: int, clearance: bool) -> list[tuple]:

@@ -80,6 +80,7 @@ from dataclasses import dataclass, field, replace
 import cma  # imported here, not per call: it imports matplotlib.pyplot (about a second)
 import numpy as np
 
+from plir_twin import budget
 from plir_twin.exceptions import ReachabilityError, ScenarioError, SimulationError
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, broken_limits, guard, pick_start
 from plir_twin.optimise.intervals import ITO_BOUNDS, ResultViews, _start_candidates
@@ -670,6 +671,7 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
         raise ScenarioError(f"max_generations must be >= 1, got {max_generations}")
     if restarts < 0:
         raise ScenarioError(f"restarts must be >= 0, got {restarts}")
+    budget.check_evaluations(pop, max_generations, restarts, f"spacetime ({search})")  # before any rollout
     constraint = Constraint(scenario, ev)
     check_clearance_reachable(scenario, ev.params, constraint.required_m)
     if workers is not None and workers < 1:

@@ -398,7 +398,7 @@ class Checkpoint:
         self.rejected: list[tuple[int, str, str]] = []  # (line number, reason, the line)
         self.duplicates = 0
         self.rejected_file: Path | None = None
-        head_line = json.dumps({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, **(header or {})})
+        head_line = dumps_finite({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, **(header or {})}, str(path))
         fresh = True
         if path.exists():
             try:

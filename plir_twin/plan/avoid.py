@@ -191,6 +191,10 @@ def avoid(scenario: Scenario, params: Params | None = None, check_with=None) -> 
         return [plan_one(scenario, list(scenario.obstacles), scenario.waypoints[0], scenario.waypoints[-1], p, check_with)]
     if mode != "automatic":
         raise ScenarioError(f"{scenario.source}: avoidance.mode is {mode!r}: set it to \"manual\" or \"automatic\" for plir avoid")
+    given = [k for k, v in (("waypoints", len(scenario.waypoints)), ("interval_times", scenario.interval_times)) if v]
+    if given:  # the planner places the waypoints itself (Section 3.2.1): the scenario's own would be silently dropped
+        raise ScenarioError(f"{scenario.source}: {' and '.join(given)}: avoidance.mode = \"automatic\" plans its own waypoints and "
+                            "ignores these; remove them, or use mode = \"manual\" (which keeps the first and last waypoints)")
     lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
     far = float(hi[:, 2].max())
     z_front = far + 0.18  # Section 3.2.1

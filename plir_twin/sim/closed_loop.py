@@ -103,8 +103,30 @@ class Options:
     limits: str = "simulated"
 
     def __post_init__(self):
+        """Every field checked here, before any rollout work, with the bounds the command line enforces: ``seed`` a whole
+        number >= 0, ``faults`` a probability in [0, 1], the holds 0..60 s (:func:`plir_twin.budget.check_hold`),
+        ``command_override`` a (frames, joints) array; :class:`~plir_twin.exceptions.SimulationError` naming the field."""
+        from plir_twin import budget
+        from plir_twin.exceptions import WorkLimitError
+
         if self.limits not in LIMIT_CHECKS:  # refused before any rollout work
             raise SimulationError(f"Options.limits must be {' or '.join(LIMIT_CHECKS)}, got {self.limits!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise SimulationError(f"Options.seed must be a whole number >= 0, got {self.seed!r}")
+        f = self.faults
+        if isinstance(f, bool) or not isinstance(f, (int, float, np.number)) or not 0.0 <= float(f) <= 1.0:  # NaN fails too
+            raise SimulationError(f"Options.faults must be a probability in [0, 1], got {f!r}")
+        for name in ("ideal_sensors", "integrator_off_at_setpoint"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise SimulationError(f"Options.{name} must be True or False, got {getattr(self, name)!r}")
+        for name in ("pre_hold_s", "post_hold_s"):
+            if getattr(self, name) is not None:
+                try:
+                    budget.check_hold(getattr(self, name), f"Options.{name}")
+                except WorkLimitError as exc:
+                    raise SimulationError(str(exc)) from None
+        if self.command_override is not None and np.ndim(self.command_override) != 2:
+            raise SimulationError(f"Options.command_override must be a (frames, joints) array, got shape {np.shape(self.command_override)}")
 
 
 class Layout:

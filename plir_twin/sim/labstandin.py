@@ -68,6 +68,33 @@ def record_from_log(log: LabLog, params: Params | None = None, gripper: str | No
     )
 
 
+#: What a log given as "actual" (``plir reproduce --actual``) must hold: frames at most 0.1 s apart (the robot's are 15 ms;
+#: the reproduction's checks look at one-frame spikes and 0.3 s hold windows) over at least the lab protocol's holds.
+MAX_ACTUAL_PERIOD_S = 0.1
+MIN_ACTUAL_SPAN_S = 3.0
+
+
+def check_actual_log(log: LabLog, window: tuple[float, float] | None = None) -> LabLog:
+    """Refuse a lab log that cannot be an "actual" run of a manoeuvre, with :class:`~plir_twin.exceptions.LogFormatError`
+    naming it: fewer than 3 frames, frames further apart than :data:`MAX_ACTUAL_PERIOD_S`, a span shorter than
+    :data:`MIN_ACTUAL_SPAN_S` (checked before any work), and, with ``window`` (s, the simulated trajectory window), a log
+    that does not cover the window (then its charge, currents and lags over the window would be made up)."""
+    from plir_twin.exceptions import LogFormatError
+
+    t = np.asarray(log.time_s, float)
+    if len(t) < 3:
+        raise LogFormatError(f"{log.name}: {len(t)} frame(s): an actual log needs the frames of a whole manoeuvre")
+    if log.period_s > MAX_ACTUAL_PERIOD_S:
+        raise LogFormatError(f"{log.name}: frames {log.period_s:.4g} s apart, more than the {MAX_ACTUAL_PERIOD_S:g} s an actual log may have "
+                             "(the robot logs every 15 ms)")
+    if t[-1] - t[0] < MIN_ACTUAL_SPAN_S:
+        raise LogFormatError(f"{log.name}: spans {t[-1] - t[0]:.4g} s, less than the {MIN_ACTUAL_SPAN_S:g} s of the lab protocol's holds")
+    if window is not None and (t[0] > window[0] + 1e-6 or t[-1] < window[1] - 1e-6):
+        raise LogFormatError(f"{log.name}: covers {t[0]:.3f}..{t[-1]:.3f} s, not the trajectory window {window[0]:.3f}..{window[1]:.3f} s "
+                             "of the simulated run (1 s hold first): not a log of this manoeuvre")
+    return log
+
+
 def window_charge(log: LabLog, window: tuple[float, float], component_current_A: float) -> float:
     """J of the log over the trajectory window (eq. 2.33 on its frames)."""
     from plir_twin.sim.dynamics import charge
@@ -105,6 +132,8 @@ def breakaway_lag_s(record: TrajectoryRecord, trajectory_start_s: float, thresho
     cmd = np.asarray(record.signals["theta_cmd"], float) if "theta_cmd" in record.signals else None
     out = []
     k0 = int(np.searchsorted(t, trajectory_start_s - 1e-9))
+    if k0 >= len(t):  # no frame from the trajectory's start on
+        return [None] * record.theta.shape[1]
     for j in range(record.theta.shape[1]):
         moved = np.flatnonzero(np.abs(record.theta[k0:, j] - record.theta[k0, j]) > threshold_rad)
         if not moved.size:

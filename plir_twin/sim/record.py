@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import io
 import json
+import zipfile
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
-from plir_twin.io import write_bytes_atomic, write_text_atomic
+from plir_twin.exceptions import PlirError, RecordError
+from plir_twin.io import dumps_finite, write_bytes_atomic, write_json_atomic, write_text_atomic
 from plir_twin.trajectory.command import Command
 
 ARRAYS = (
@@ -148,19 +150,47 @@ class TrajectoryRecord:
         arrays.update({f"signal__{k}": np.asarray(v, np.float64) for k, v in self.signals.items()})
         arrays.update(self.command.to_arrays())
         buf = io.BytesIO()
-        np.savez(buf, meta=np.array(json.dumps(meta)), **arrays)
+        np.savez(buf, meta=np.array(dumps_finite(meta, str(path))), **arrays)
         return write_bytes_atomic(path, buf.getvalue())
 
     @classmethod
     def load(cls, path: str | Path) -> "TrajectoryRecord":
-        with np.load(Path(path), allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in ARRAYS if k in z}
-            signals = {k: z[f"signal__{k}"] for k in meta.pop("signal_names", [])}
-            command = Command.from_arrays(z)
-        if meta.get("trajectory_window_s") is not None:
-            meta["trajectory_window_s"] = tuple(meta["trajectory_window_s"])
-        return cls(command=command, **meta, **arrays, signals=signals)
+        """A record saved by :meth:`save`. Raises :class:`~plir_twin.exceptions.RecordError` naming the file for a file
+        that is missing, truncated (``zipfile.BadZipFile``), not a record, or written by another version."""
+        p = Path(path)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                if not hasattr(z, "files") or "meta" not in z.files:
+                    raise RecordError(f"{p}: not a record written by plir solve/simulate/optimise --out (no 'meta')")
+                meta = json.loads(str(z["meta"]))
+                arrays = {k: z[k] for k in ARRAYS if k in z}
+                signals = {k: z[f"signal__{k}"] for k in meta.pop("signal_names", [])}
+                command = Command.from_arrays(z)
+            if meta.get("trajectory_window_s") is not None:
+                meta["trajectory_window_s"] = tuple(meta["trajectory_window_s"])
+            return cls(command=command, **meta, **arrays, signals=signals)
+        except PlirError:
+            raise
+        except FileNotFoundError:
+            raise RecordError(f"{p}: record file not found") from None
+        except (OSError, EOFError, ValueError, KeyError, TypeError, AttributeError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+            raise RecordError(f"{p}: not a readable record written by plir solve/simulate/optimise --out "
+                              f"({exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else 'truncated or damaged'})") from None
+
+    def check_finite(self, what: str = "the record") -> "TrajectoryRecord":
+        """Refuse a record holding a non-finite time, angle or part position (what a video or a replay would draw):
+        :class:`~plir_twin.exceptions.RecordError` naming ``what``, the array and the first frame; returns the record."""
+        arrays = {"time_s": self.time_s, "theta": self.theta, "theta0": self.theta0, "parts": self.parts,
+                  **{f"signals.{k}": v for k, v in self.signals.items() if k == "qpos"}}
+        for name, a in arrays.items():
+            if a is None:
+                continue
+            bad = ~np.isfinite(np.asarray(a, float))
+            if bad.any():
+                frame = int(np.argwhere(bad)[0][0])
+                t = float(self.time_s[frame]) if name != "time_s" and frame < len(self.time_s) else float("nan")
+                raise RecordError(f"{what}: {name} is not finite at frame {frame}" + (f" (t = {t:.3f} s)" if np.isfinite(t) else ""))
+        return self
 
     def command_csv(self, step_s: float = 0.015) -> str:
         """The joint-angle command at 15 ms (the on-board controller's input), one column per joint."""
@@ -178,7 +208,7 @@ class TrajectoryRecord:
         """record.npz, summary.json and command.csv in ``directory`` (each written atomically)."""
         d = Path(directory)
         out = [self.save(d / "record.npz")]
-        out.append(write_text_atomic(d / "summary.json", json.dumps(self.summary(), indent=2) + "\n"))
+        out.append(write_json_atomic(d / "summary.json", self.summary()))
         out.append(write_text_atomic(d / "command.csv", self.command_csv()))
         return out
 

@@ -143,6 +143,23 @@ def id_record(command: Command, ev: dict, params: Params, wall_s: float = 0.0) -
     )
 
 
+def _solve_arguments(scenario, params) -> tuple[Scenario, Params]:
+    """:func:`solve`'s scenario (a path to a scenario file is loaded) and parameters, else a PlirError naming the argument."""
+    from pathlib import Path
+
+    from plir_twin.exceptions import ParameterError
+
+    if isinstance(scenario, (str, Path)):
+        from plir_twin.scenario import load
+
+        scenario = load(scenario)
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(f"solve: scenario must be a Scenario or the path of a scenario file, got {type(scenario).__name__}")
+    if params is not None and not isinstance(params, Params):
+        raise ParameterError(f"solve: params must be a Params or None, got {type(params).__name__}")
+    return scenario, params if params is not None else Params()
+
+
 def solve(
     scenario: Scenario,
     params: Params | None = None,
@@ -158,7 +175,7 @@ def solve(
     solutions (n + 1, 4) when the caller already has them (the optimiser reuses them).
     """
     t_start = time.perf_counter()
-    p = params if params is not None else Params()
+    scenario, p = _solve_arguments(scenario, params)
     idm = id_model(p, scenario.gripper)
     q_wp = _waypoint_q(scenario, idm, waypoint_q)
     n = len(q_wp) - 1

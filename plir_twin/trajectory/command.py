@@ -30,6 +30,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 from plir_twin.exceptions import ScenarioError
+from plir_twin.io import dumps_finite
 from plir_twin.trajectory.spline import fit as fit_spline
 
 
@@ -114,7 +115,7 @@ class Command:
         meta = {"gripper": self.gripper, "joints": list(self.joints), "degree": self.degree, "fit": self.fit,
                 "name": self.name, "pre_hold_s": self.pre_hold_s, "post_hold_s": self.post_hold_s,
                 "time_scale": self.time_scale, "scaling_iterations": self.scaling_iterations}
-        out = {"command__meta": np.array(json.dumps(meta)), "command__waypoints": self.waypoints,
+        out = {"command__meta": np.array(dumps_finite(meta, "the record's command")), "command__waypoints": self.waypoints,
                "command__waypoint_q": self.waypoint_q, "command__waypoint_theta0": self.waypoint_theta[:, 0],
                "command__waypoint_times_s": self.waypoint_times_s}
         tr = self.trajectory

@@ -127,6 +127,9 @@ class SceneRenderer:
         if record.gripper == "rear" and front_gripper_z is not None:
             self._map_cameras(front_gripper_z)
         self.data = mujoco.MjData(self.model)
+        fb = (int(self.model.vis.global_.offwidth), int(self.model.vis.global_.offheight))
+        if width > fb[0] or height > fb[1]:  # what mujoco.Renderer would refuse; not a missing backend
+            raise RenderError(f"{width}x{height} px is larger than the scene's off-screen framebuffer of {fb[0]}x{fb[1]} px")
         try:
             self.renderer = mujoco.Renderer(self.model, height, width)
         except Exception as exc:
@@ -271,9 +274,10 @@ class _Mp4Stream:
     def __init__(self, path, fps: int):
         import tempfile
 
-        from plir_twin.io import output_error
+        from plir_twin.io import check_replaceable, output_error
 
         self.path, self.fps, self._writer = Path(path), fps, None
+        check_replaceable(self.path)  # a device, FIFO or socket at the output is never replaced
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
@@ -319,14 +323,19 @@ class _Mp4Stream:
             raise self._error(exc) from None
 
     def finish(self) -> Path:
-        from plir_twin.io import OUTPUT_MODE
+        from plir_twin.exceptions import OutputError
+        from plir_twin.io import OUTPUT_MODE, check_replaceable
 
         try:
             if self._writer is not None:
                 writer, self._writer = self._writer, None
                 writer.close()  # ffmpeg finishes the file
             os.chmod(self.tmp, OUTPUT_MODE)  # mkstemp makes 0600; a video gets the mode of every other output
+            check_replaceable(self.path)  # again: what is there now is what the rename replaces
             os.replace(self.tmp, self.path)
+        except OutputError:
+            self.abort()
+            raise
         except (OSError, RuntimeError) as exc:
             self.abort()
             raise self._error(exc) from None
@@ -372,7 +381,13 @@ def render_pass(segments, path, params=None, camera: str = "side", fps: int = 30
     drawn (no frame is kept), into a temporary file renamed to ``path`` once the video is complete."""
     import numpy as np
 
-    plan = []
+    from plir_twin import budget
+
+    plan, total = [], 0.0
+    for rec, *_ in segments:  # before any frame or file: a record that cannot be drawn, a video too large
+        rec.check_finite(f"{rec.name or 'the record'} (to render {Path(path).name})")
+        total += (float(rec.time_s[-1]) - float(rec.time_s[0])) * fps + 1
+    budget.check_render(total, width, height, f"{Path(path).name} at {fps:g} frames/s")
     for rec, obstacles, z, *jumper in segments:
         plan.append((rec, obstacles, z, np.arange(rec.time_s[0], rec.time_s[-1] + 1e-9, 1.0 / fps), jumper[0] if jumper else None))
     total = sum(len(p[3]) for p in plan)
