@@ -284,6 +284,9 @@ def check_output_folder(folder: str | Path, patterns: tuple[str, ...]) -> Path:
         st = os.lstat(folder)
     except FileNotFoundError:
         return folder
+    except NotADirectoryError:
+        above = next((p for p in reversed(folder.parents) if p.exists() and not p.is_dir()), folder.parent)
+        raise OutputError(f"cannot write into {folder}: {above} is not a folder") from None
     except OSError as exc:
         raise output_error(folder, exc) from exc
     if not stat.S_ISDIR(st.st_mode):

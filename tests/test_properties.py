@@ -24,7 +24,7 @@ SETTINGS = settings(max_examples=80, deadline=None, derandomize=True, suppress_h
 # most), obstacles within +-5 m, inflation and clearance 0..0.5 m, intervals >= 15 ms and 120 s in all (up to 5 of 20 s)
 number = st.one_of(st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False), st.integers(-2, 2))
 nonneg = st.one_of(st.floats(0.0, 0.5), st.integers(0, 0))
-size = st.one_of(st.floats(0.0, 3.0), st.integers(0, 3))
+size = st.one_of(st.floats(0.002, 3.0), st.integers(1, 3))  # box extents: at least the 1 mm of scenario.MIN_EXTENT_M
 positive = st.one_of(st.floats(0.015, 20.0), st.integers(1, 20))
 vec3 = st.lists(number, min_size=3, max_size=3)
 

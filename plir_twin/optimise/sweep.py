@@ -472,7 +472,7 @@ class Checkpoint:
                 "rejected_file": str(self.rejected_file) if self.rejected_file else None}
 
     def _write(self, obj: dict) -> None:
-        self._fh.write(json.dumps(obj, allow_nan=False) + "\n")
+        self._fh.write(dumps_finite(obj, str(self.path)) + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
 

@@ -1,0 +1,447 @@
+"""Issue 31 (reliability, round two): each row of its table and each "also measured" bullet (but the physics one) as a test.
+
+Every hostile input is refused with a PlirError (exit 2 and one line on the command line) or gives a correct result.
+"""
+
+import json
+import os
+import re
+import socket
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plir_twin import budget
+from plir_twin.apps.cli import main
+from plir_twin.exceptions import LogFormatError, OutputError, ParameterError, PlirError, RecordError, ScenarioError, SimulationError, WorkLimitError
+from plir_twin.io import StagedFolder, check_replaceable, read_toml, write_bytes_atomic, write_json_atomic
+from plir_twin.params import Params
+from plir_twin.scenario import load as load_scenario
+from plir_twin.sim.closed_loop import Options
+from plir_twin.sim.logs import LabLog
+from plir_twin.sim.solver import solve
+
+ROOT = Path(__file__).resolve().parent.parent
+SHORT = "experiments/scenarios/ito_trajectory_1.toml"  # 1.9 s, no obstacles
+CLAMP = "experiments/scenarios/clamp.toml"
+
+
+def _cli(capsys, *args):
+    rc = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.fixture
+def record(tmp_path):
+    """The clamp's ID-model record saved as record.npz (1.418 s)."""
+    rec = solve(load_scenario(CLAMP))
+    return rec, rec.save(tmp_path / "rec" / "record.npz")
+
+
+# ------------------------------------------------------------------ row 1: outputs that are not regular files
+def test_a_device_fifo_socket_or_link_at_an_output_is_never_replaced(tmp_path):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    sock_path = tmp_path / "sock"
+    sock = socket.socket(socket.AF_UNIX)
+    sock.bind(str(sock_path))
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "elsewhere")
+    try:
+        for path, kind in ((Path("/dev/null"), "a character device"), (fifo, "a FIFO"), (sock_path, "a socket"),
+                           (link, "a symbolic link"), (tmp_path, "a folder")):
+            with pytest.raises(OutputError, match=re.escape(f"cannot write {path}: it is {kind}")):
+                write_bytes_atomic(path, b"x")
+        assert Path("/dev/null").is_char_device() and fifo.is_fifo() and sock_path.is_socket() and link.is_symlink()
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo", "link", "sock"]  # no temporary file left
+    finally:
+        sock.close()
+    assert check_replaceable(tmp_path / "new.txt") == tmp_path / "new.txt"
+    (tmp_path / "file.txt").write_text("old")
+    write_bytes_atomic(tmp_path / "file.txt", b"new")
+    assert (tmp_path / "file.txt").read_bytes() == b"new"
+
+
+def test_cli_log_and_render_into_a_fifo_exit_2(capsys, tmp_path, record):
+    fifo = tmp_path / "n"
+    os.mkfifo(fifo)
+    rc, _, err = _cli(capsys, "--params", _holds(tmp_path), "simulate", SHORT, "--log", fifo)
+    assert rc == 2 and f"{fifo}: it is a FIFO (named pipe), not a regular file" in _one_line(err)
+    rc, _, err = _cli(capsys, "render", record[1], "--out", fifo)
+    assert rc == 2 and "it is a FIFO" in _one_line(err)
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["holds.toml", "n", "rec"]
+
+
+def _holds(tmp_path) -> Path:
+    f = tmp_path / "holds.toml"
+    f.write_text("[protocol]\npre_hold = 0.1\npost_hold = 0.1\n")
+    return f
+
+
+# ------------------------------------------------------------------ row 8, row 10: staged output folders
+def _finished_run(folder: Path) -> None:
+    folder.mkdir(parents=True)
+    (folder / "metrics.json").write_text('{"run": 1}\n')
+    (folder / "report.md").write_text("run 1\n")
+    (folder / "video_side.mp4").write_bytes(b"old video")
+
+
+def test_staged_folder_swaps_a_whole_run_in_or_leaves_the_old_one(tmp_path):
+    out = tmp_path / "clamp_id"
+    _finished_run(out)
+    with pytest.raises(KeyboardInterrupt):
+        with StagedFolder(out, ("*.mp4", "metrics.json", "report.md")) as stage:
+            (stage.path / "metrics.json").write_text('{"run": 2}\n')  # half of the second run, then SIGINT
+            raise KeyboardInterrupt
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["clamp_id"]  # nothing partial left beside it
+    assert (out / "metrics.json").read_text() == '{"run": 1}\n' and (out / "video_side.mp4").read_bytes() == b"old video"
+    with StagedFolder(out, ("*.mp4", "metrics.json", "report.md")) as stage:
+        (stage.path / "metrics.json").write_text('{"run": 2}\n')
+        (stage.path / "report.md").write_text("run 2\n")
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.md"]  # the old video is not mixed in
+    assert (out / "metrics.json").read_text() == '{"run": 2}\n' and sorted(p.name for p in tmp_path.iterdir()) == ["clamp_id"]
+    assert stage.final(stage.path / "report.md") == out / "report.md"
+
+
+def test_an_output_folder_that_is_not_a_runs_is_refused_before_the_work(tmp_path):
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match=r"home: it holds notes.txt, which is not an output of this run"):
+        StagedFolder(home, ("*.png", "metrics.json"))
+    partial = tmp_path / "partial"
+    partial.mkdir()
+    (partial / "a.png").write_bytes(b"png")
+    with pytest.raises(OutputError, match="no metrics.json"):
+        StagedFolder(partial, ("*.png", "metrics.json"))
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match=r"cannot write into .*file/out: .*file is not a folder"):
+        StagedFolder(tmp_path / "file" / "out", ("*.png",))
+    assert (home / "notes.txt").read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["file", "home", "partial"]
+
+
+def test_demo_and_reproduce_refuse_an_unwritable_folder_before_any_work(tmp_path):
+    from plir_twin.apps import demo, reproduce
+
+    (tmp_path / "file").write_text("x")
+    lines = []
+    with pytest.raises(OutputError, match="is not a folder"):
+        demo.run(tmp_path / "file" / "demo", log=lines.append)
+    with pytest.raises(OutputError, match="is not a folder"):
+        reproduce.run("clamp_id", tmp_path / "file" / "clamp_id", log=lines.append)
+    assert lines == []  # no planning, no ITO: refused first
+
+
+def test_reproduce_interrupted_leaves_the_previous_run_whole(tmp_path):
+    from plir_twin.apps import reproduce
+
+    out = tmp_path / "clamp_id"
+    _finished_run(out)
+
+    def interrupt(line):
+        raise KeyboardInterrupt  # SIGINT at the first step of the second run
+
+    with pytest.raises(KeyboardInterrupt):
+        reproduce.run("clamp_id", out, log=interrupt)
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.md", "video_side.mp4"]
+    assert (out / "metrics.json").read_text() == '{"run": 1}\n' and sorted(p.name for p in tmp_path.iterdir()) == ["clamp_id"]
+
+
+# ------------------------------------------------------------------ row 2: bounded TOML
+@pytest.mark.parametrize("depth", [33, 3000, 5000])
+def test_deep_toml_is_refused_before_parsing(capsys, tmp_path, depth):
+    deep = "name = " + "[" * depth + "]" * depth + "\n"
+    f = tmp_path / "deep.toml"
+    f.write_text(deep)
+    rc, _, err = _cli(capsys, "solve", f)
+    assert rc == 2 and _one_line(err) == f"plir: error: {f}: line 1: nesting {depth} deep, more than the 32 levels a TOML input may have"
+    rc, _, err = _cli(capsys, "--params", f, "solve", SHORT)
+    assert rc == 2 and f"nesting {depth} deep" in _one_line(err)
+    rc, _, err = _cli(capsys, "ensemble", SHORT, "--dist", f, "--samples", 2)
+    assert rc == 2 and f"nesting {depth} deep" in _one_line(err)
+
+
+def test_toml_within_the_bounds_still_parses(tmp_path):
+    f = tmp_path / "ok.toml"
+    f.write_text('a = "[[[[[[ # not nesting"  # [[[[\nb = [[1, 2], [3, 4]]\n[c.d]\ne = { f = { g = 1 } }\ns = """\n[[[[[\n"""\n')
+    assert read_toml(f, "scenario", ScenarioError) == {"a": "[[[[[[ # not nesting", "b": [[1, 2], [3, 4]],
+                                                       "c": {"d": {"e": {"f": {"g": 1}}, "s": "[[[[[\n"}}}
+    f.write_text("k" + ".k" * 40 + " = 1\n")
+    with pytest.raises(ScenarioError, match="a key of 41 dotted parts"):
+        read_toml(f, "scenario", ScenarioError)
+
+
+def test_a_toml_file_over_a_mebibyte_is_refused_unread(tmp_path):
+    f = tmp_path / "big.toml"
+    f.write_text("# " + "x" * (1 << 20) + "\n")
+    with pytest.raises(ParameterError, match=r"big.toml: overlay file of 1048579 bytes, more than the 1048576 bytes"):
+        read_toml(f, "overlay", ParameterError)
+
+
+# ------------------------------------------------------------------ rows 3, 4: geometry the compiler would refuse
+def _scenario(tmp_path, text: str) -> Path:
+    f = tmp_path / "s.toml"
+    f.write_text('waypoints = [[0.0, 0.0, 0.15], [0.0, 0.1, 0.4], [0.0, 0.0, 0.6]]\n' + text)
+    return f
+
+
+def test_a_zero_thickness_box_is_refused_naming_its_key(capsys, tmp_path):
+    f = _scenario(tmp_path, "[[obstacle]]\nmin = [-0.09, -0.05, 0.28]\nmax = [0.04, -0.05, 0.50]\n")
+    for cmd in ("solve", "avoid"):
+        rc, _, err = _cli(capsys, cmd, f)
+        assert rc == 2 and "obstacle[0]: max[1] - min[1] is 0 m on y, less than the 1 mm a box must measure" in _one_line(err)
+    f = _scenario(tmp_path, "[[obstacle]]\nmin = [-0.09, -0.05, 0.28]\nmax = [0.04, 0.05, 0.2805]\n")
+    with pytest.raises(ScenarioError, match=r"obstacle\[0\]: max\[2\] - min\[2\] is 0.0005 m on z"):
+        load_scenario(f)
+    f = _scenario(tmp_path, "[[obstacle]]\nmin = [-0.09, -0.05, 0.28]\nmax = [0.04, 0.05, 0.281]\n")
+    assert load_scenario(f).obstacles[0].hi[2] == 0.281  # 1 mm is a box
+
+
+def test_a_near_zero_jumper_grip_is_refused_naming_its_key(capsys, tmp_path, record):
+    jumper = '[scene.jumper]\ngrip = [0.31, 0.3100000001]\ncable = [[-0.06, 0.0, 0.34], [-0.25, 0.0, 0.9]]\nradius = 0.0125\n'
+    f = _scenario(tmp_path, jumper)
+    rc, _, err = _cli(capsys, "render", record[1], "--scenario", f, "--out", tmp_path / "v.mp4")
+    assert rc == 2 and "scene.jumper.grip: to - from is 1e-10 m, less than the 1 mm a grip must measure" in _one_line(err)
+    f = _scenario(tmp_path, jumper.replace("0.3100000001", "0.45").replace("[-0.06, 0.0, 0.34]", "[0.0, 0.0, 0.34]"))
+    with pytest.raises(ScenarioError, match=r"scene.jumper.cable\[0\]: must be >= 0.001 m from the grip"):
+        load_scenario(f)  # the handle from the line to the cable's end would have no length
+    f = _scenario(tmp_path, jumper.replace("0.3100000001", "0.45").replace("[-0.25, 0.0, 0.9]", "[-0.0605, 0.0, 0.34]"))
+    with pytest.raises(ScenarioError, match=r"scene.jumper.cable\[1\]: 0.0005 m from cable\[0\]"):
+        load_scenario(f)
+
+
+# ------------------------------------------------------------------ row 5: truncated records; non-finite records
+def test_a_truncated_record_exits_2_naming_the_file(capsys, tmp_path, record):
+    t = tmp_path / "t.npz"
+    t.write_bytes(record[1].read_bytes()[:20000])
+    with pytest.raises(RecordError, match=r"t.npz: not a readable record .*\(BadZipFile"):
+        type(record[0]).load(t)
+    rc, _, err = _cli(capsys, "render", t, "--out", tmp_path / "v.mp4")
+    assert rc == 2 and f"{t}: not a readable record" in _one_line(err)
+    rc, _, err = _cli(capsys, "ensemble", t, "--dist", "models/uncertainty.toml", "--samples", 2)
+    assert rc == 2 and f"{t}: not a readable record" in _one_line(err)
+    with pytest.raises(RecordError, match="record file not found"):
+        type(record[0]).load(tmp_path / "absent.npz")
+    assert not (tmp_path / "v.mp4").exists()
+
+
+def test_a_record_with_nan_angles_is_refused_by_render(capsys, tmp_path, record):
+    from dataclasses import replace
+
+    rec = record[0]
+    theta = rec.theta.copy()
+    theta[40, 2] = np.nan
+    bad = replace(rec, theta=theta).save(tmp_path / "nan.npz")
+    rc, _, err = _cli(capsys, "render", bad, "--out", tmp_path / "v.mp4")
+    assert rc == 2 and f"theta is not finite at frame 40 (t = {rec.time_s[40]:.3f} s)" in _one_line(err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nan.npz", "rec"]
+
+
+# ------------------------------------------------------------------ rows 6, 7: actual logs
+def _log(times) -> LabLog:
+    t = np.asarray(times, float)
+    z = np.zeros((len(t), 4))
+    return LabLog(time_s=t, joints=("gripper", "rear_arm", "core", "front_arm"), cmd_rad=z, meas_rad=z, current_A=z,
+                  battery_current_A=np.zeros(len(t)), source="test", path="two.csv")
+
+
+@pytest.mark.parametrize("times, message", [
+    ([0.0, 0.015], "two.csv: 2 frame(s): an actual log needs the frames of a whole manoeuvre"),
+    ([0.0, 3.0, 6.0], "two.csv: frames 3 s apart, more than the 0.1 s an actual log may have"),
+    (np.arange(100) * 0.015, "two.csv: spans 1.485 s, less than the 3 s of the lab protocol's holds"),
+])
+def test_an_actual_log_that_cannot_be_a_run_is_refused(times, message):
+    from plir_twin.sim.labstandin import check_actual_log
+
+    with pytest.raises(LogFormatError, match=re.escape(message)):
+        check_actual_log(_log(times))
+
+
+def test_an_actual_log_must_cover_the_trajectory_window():
+    from plir_twin.sim.labstandin import breakaway_lag_s, check_actual_log, record_from_log
+
+    log = _log(np.arange(300) * 0.015)  # 0 .. 4.485 s
+    assert check_actual_log(log, (1.0, 2.8)) is log
+    with pytest.raises(LogFormatError, match=r"covers 0.000..4.485 s, not the trajectory window 1.000..5.000 s"):
+        check_actual_log(log, (1.0, 5.0))
+    assert breakaway_lag_s(record_from_log(log), 10.0) == [None] * 4  # no frame after the start: no IndexError
+
+
+def test_reproduce_refuses_a_two_frame_log_before_the_work(capsys, tmp_path):
+    log = _log([0.0, 0.015])
+    f = log.write(tmp_path / "two.csv")
+    lines = []
+    from plir_twin.apps import reproduce
+
+    with pytest.raises(LogFormatError, match="2 frame"):
+        reproduce.run("clamp_id", tmp_path / "out", actual=f, log=lines.append)
+    assert lines == [] and not (tmp_path / "out").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["two.csv"]
+
+
+# ------------------------------------------------------------------ row 7: no NaN in any JSON
+def test_json_outputs_refuse_nan_naming_the_key(tmp_path):
+    from plir_twin.apps.pipeline import write_results
+
+    with pytest.raises(OutputError, match=r"metrics.json: 'twin.lab_checks.actual.current.median_A' is nan"):
+        write_results(tmp_path, {"twin": {"lab_checks": {"actual": {"current": {"median_A": float("nan")}}}}}, "report", [], 0.0)
+    assert list(tmp_path.iterdir()) == []
+    assert json.loads(write_json_atomic(tmp_path / "a.json", {"x": 1.5}).read_text()) == {"x": 1.5}
+
+
+def test_no_json_is_written_but_through_the_finite_writer():
+    """Every json.dump(s) in plir_twin/ outside io.py is a hash of the document (never written to a file)."""
+    offenders = []
+    for path in sorted((ROOT / "plir_twin").rglob("*.py")):
+        if path.name == "io.py" and path.parent.name == "plir_twin":
+            continue
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            if re.search(r"\bjson\.dumps?\(", line) and "hashlib" not in line:
+                offenders.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
+    assert offenders == []
+
+
+# ------------------------------------------------------------------ row 11, 12: work bounds and sizes
+def test_render_frames_and_size_are_bounded_before_the_file(capsys, tmp_path, record):
+    out = tmp_path / "v.mp4"
+    rc, _, err = _cli(capsys, "render", record[1], "--fps", 100000, "--out", out)
+    assert rc == 2 and "would need 1.418e+05 frames, more than the limit of 2e+04 (raise it with --max-render-frames N" in _one_line(err)
+    rc, _, err = _cli(capsys, "render", record[1], "--size", "100000x100000", "--out", out)
+    line = _one_line(err)
+    assert rc == 2 and "100000x100000 px is larger than the off-screen framebuffer of 1920x1080 px" in line and "EGL" not in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec"]  # no .v.*.mp4 left
+    with budget.raised(render_frames=10):
+        with pytest.raises(WorkLimitError, match="would need 44 frames"):
+            budget.check_render(44, 640, 480)
+    budget.check_render(44, 1920, 1080)
+
+
+def test_spacetime_identify_and_ensemble_counts_are_bounded_before_the_work():
+    from plir_twin.identify.fit import identify_multistart
+    from plir_twin.optimise import ensemble, spacetime
+
+    with pytest.raises(WorkLimitError, match=r"would need 4e\+07 rollouts \(population 10000000 x 1 generations, population doubled"):
+        spacetime.optimise(load_scenario(CLAMP), "id", population=10_000_000, max_generations=1)
+    with pytest.raises(WorkLimitError, match=r"--starts 100000000 would need 1e\+08 starts, more than the limit of 1000"):
+        identify_multistart([], ["core.backlash"], starts=100_000_000)
+    with pytest.raises(WorkLimitError, match=r"--samples 20000 would need 2e\+04 samples.*--max-samples"):
+        ensemble.check_samples(20_000)
+    with budget.raised(samples=20_000):
+        assert ensemble.check_samples(20_000) == 20_000
+
+
+def test_ik_of_a_huge_target_is_one_line_without_a_warning(capsys):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rc, _, err = _cli(capsys, "ik", "1e308", "0", "0.4")
+    assert rc == 2 and "more than 10 m from the attached gripper on an axis: out of the robot's reach" in _one_line(err)
+
+
+# ------------------------------------------------------------------ library and environment arguments
+@pytest.mark.parametrize("kwargs, message", [
+    ({"pre_hold_s": -1.0}, "Options.pre_hold_s: a hold is a finite number of seconds >= 0, got -1.0"),
+    ({"post_hold_s": 61.0}, "Options.post_hold_s: a hold of 61 s, more than the 60 s limit"),
+    ({"pre_hold_s": 1e9}, "a hold of 1e+09 s"),
+    ({"pre_hold_s": float("nan")}, "got nan"),
+    ({"faults": 2.0}, "Options.faults must be a probability in [0, 1], got 2.0"),
+    ({"faults": float("nan")}, "Options.faults must be a probability"),
+    ({"seed": float("nan")}, "Options.seed must be a whole number >= 0"),
+    ({"seed": -1}, "Options.seed must be a whole number >= 0, got -1"),
+    ({"ideal_sensors": "no"}, "Options.ideal_sensors must be True or False"),
+])
+def test_options_validate_in_their_constructor(kwargs, message):
+    with pytest.raises(SimulationError, match=re.escape(message)):
+        Options(**kwargs)
+
+
+def test_options_within_bounds_are_kept():
+    o = Options(seed=3, faults=1.0, pre_hold_s=0.0, post_hold_s=60.0)
+    assert (o.seed, o.faults, o.pre_hold_s, o.post_hold_s) == (3, 1.0, 0.0, 60.0)
+
+
+def test_solve_takes_a_path_and_refuses_what_is_not_a_scenario():
+    assert round(solve(CLAMP).charge_C, 3) == 4.611  # as the README's solve(load(...))
+    with pytest.raises(ScenarioError, match="solve: scenario must be a Scenario or the path of a scenario file, got NoneType"):
+        solve(None)
+    with pytest.raises(ParameterError, match="solve: params must be a Params or None, got str"):
+        solve(load_scenario(CLAMP), "models/calibrated_thesis.toml")
+
+
+@pytest.fixture(scope="module")
+def environment():
+    from plir_twin import env
+
+    return env.load(SHORT, pre_hold_s=0.1, post_hold_s=0.1)
+
+
+def test_environment_accessors_before_reset_say_so(environment):
+    task = environment.task
+    for call, name in ((task.history, "history()"), (task.charge_C, "charge_C()"), (lambda: task.episode_record(environment.physics), "episode_record()")):
+        with pytest.raises(SimulationError, match=re.escape(f"{name}: no episode yet: call the environment's reset() first")):
+            call()
+
+
+@pytest.mark.parametrize("action, message", [
+    (np.zeros(3), "action must have shape (4,) (one value per joint), got shape (3,)"),
+    (np.zeros((2, 2)), "got shape (2, 2)"),
+    (0.1, "got shape ()"),
+    (None, "got None"),
+    ("abcd", "action must be an array of 4 numbers"),
+    ([0.0, np.nan, 0.0, 0.0], "action must be finite"),
+])
+def test_environment_step_refuses_a_malformed_action(environment, action, message):
+    environment.reset()
+    with pytest.raises(ParameterError, match=re.escape(message)):
+        environment.step(action)
+    ts = environment.step(environment.task.reference[1, 0])  # the same episode goes on with a good action
+    assert ts.observation["angles"].shape == (4,) and environment.task.frame == 1
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"pre_hold_s": 1e9}, "pre_hold_s: a hold of 1e+09 s, more than the 60 s limit"),
+    ({"post_hold_s": -1}, "post_hold_s: a hold is a finite number of seconds >= 0, got -1"),
+    ({"seed": float("nan")}, "seed must be a whole number >= 0 (or None), got nan"),
+    ({"faults": None}, "faults must be a probability in [0, 1], got None"),
+])
+def test_environment_load_refuses_bad_arguments_before_any_work(kwargs, message):
+    from plir_twin import env
+
+    with pytest.raises(ParameterError, match=re.escape(message)):
+        env.load(SHORT, **kwargs)
+
+
+# ------------------------------------------------------------------ results that are not results
+def test_an_all_unstable_ensemble_is_not_successful(tmp_path):
+    from plir_twin.optimise import distribution, ensemble
+
+    f = tmp_path / "all.toml"
+    f.write_text("[actuator.front_arm]\narmature = { mean = 1e-8, sd = 0 }\n")  # the bound: every twin unstable
+    p = Params().with_overlay(_holds(tmp_path))
+    r = ensemble.run(solve(load_scenario(SHORT), p).command, distribution.read(f), 2, seed=0, params=p)
+    s = r.summary()
+    assert s["unstable"] == 2 and s["success"] is False and r.success is False
+    assert s["reason"] == "ensemble: all 2 perturbed twins went unstable, so no charge, limit or clearance statistic exists " \
+                          "(the distribution reaches parameters the twin cannot run)"
+
+
+def test_automatic_mode_with_own_waypoints_is_refused_naming_the_keys(capsys, tmp_path):
+    f = tmp_path / "auto.toml"
+    f.write_text('waypoints = [[0.0, 0.0, 0.15], [0.0, 0.0, 0.6]]\ninterval_times = [1.0]\n[[obstacle]]\nname = "vibration damper"\n'
+                 '[avoidance]\nmode = "automatic"\n')
+    rc, _, err = _cli(capsys, "avoid", f)
+    assert rc == 2 and _one_line(err) == (
+        f"plir: error: {f}: waypoints and interval_times: avoidance.mode = \"automatic\" plans its own waypoints and ignores these; "
+        "remove them, or use mode = \"manual\" (which keeps the first and last waypoints)")
+
+
+def test_every_new_error_is_a_plir_error():
+    assert all(issubclass(e, PlirError) for e in (RecordError, WorkLimitError, OutputError, LogFormatError))
