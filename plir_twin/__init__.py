@@ -28,6 +28,7 @@ _EXPORTS = {
     "ScenarioError": "exceptions",
     "SimulationError": "exceptions",
     "LogFormatError": "exceptions",
+    "RecordError": "exceptions",
     "RenderError": "exceptions",
     "PlanningError": "exceptions",
     "NoPathError": "exceptions",

@@ -33,6 +33,11 @@ _KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"), (sta
           (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link"))
 
 
+def _not_a_folder(path: Path) -> Path:
+    """The first of ``path``'s parents that exists and is not a folder (what a NotADirectoryError meant)."""
+    return next((p for p in reversed(path.parents) if p.exists() and not p.is_dir()), path.parent)
+
+
 def check_replaceable(path: str | Path) -> Path:
     """``path`` as an output that may be written by a rename over it: absent, or a regular file.
 
@@ -45,6 +50,8 @@ def check_replaceable(path: str | Path) -> Path:
         mode = os.lstat(path).st_mode
     except FileNotFoundError:
         return path
+    except NotADirectoryError:
+        raise OutputError(f"cannot write {path}: {_not_a_folder(path)} is not a folder") from None
     except OSError as exc:
         raise output_error(path, exc) from exc
     if stat.S_ISREG(mode):
@@ -285,8 +292,7 @@ def check_output_folder(folder: str | Path, patterns: tuple[str, ...]) -> Path:
     except FileNotFoundError:
         return folder
     except NotADirectoryError:
-        above = next((p for p in reversed(folder.parents) if p.exists() and not p.is_dir()), folder.parent)
-        raise OutputError(f"cannot write into {folder}: {above} is not a folder") from None
+        raise OutputError(f"cannot write into {folder}: {_not_a_folder(folder)} is not a folder") from None
     except OSError as exc:
         raise output_error(folder, exc) from exc
     if not stat.S_ISDIR(st.st_mode):

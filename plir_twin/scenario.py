@@ -293,6 +293,7 @@ def _obstacles(data: dict, w: str) -> tuple[Box, ...]:
         for axis, (a, b) in enumerate(zip(lo, hi)):
             if a > b:
                 raise ScenarioError(f"{where}: min > max on {'xyz'[axis]} ({a} > {b})")
+        for axis, (a, b) in enumerate(zip(lo, hi)):
             if b - a < MIN_EXTENT_M:
                 raise ScenarioError(f"{where}: max[{axis}] - min[{axis}] is {b - a:.3g} m on {'xyz'[axis]}, less than the "
                                     f"{MIN_EXTENT_M * 1000:g} mm a box must measure on every axis (a zero-thickness box is no obstacle)")

@@ -224,13 +224,13 @@ def test_a_near_zero_jumper_grip_is_refused_naming_its_key(capsys, tmp_path, rec
 def test_a_truncated_record_exits_2_naming_the_file(capsys, tmp_path, record):
     t = tmp_path / "t.npz"
     t.write_bytes(record[1].read_bytes()[:20000])
-    with pytest.raises(RecordError, match=r"t.npz: not a readable record .*\(BadZipFile"):
+    with pytest.raises(RecordError, match=r"t.npz: not a record written by plir solve/simulate/optimise --out \(BadZipFile\)"):
         type(record[0]).load(t)
     rc, _, err = _cli(capsys, "render", t, "--out", tmp_path / "v.mp4")
-    assert rc == 2 and f"{t}: not a readable record" in _one_line(err)
+    assert rc == 2 and f"{t}: not a record written by plir solve/simulate/optimise --out (BadZipFile)" in _one_line(err)
     rc, _, err = _cli(capsys, "ensemble", t, "--dist", "models/uncertainty.toml", "--samples", 2)
-    assert rc == 2 and f"{t}: not a readable record" in _one_line(err)
-    with pytest.raises(RecordError, match="record file not found"):
+    assert rc == 2 and f"{t}: not a record written by plir solve/simulate/optimise --out (BadZipFile)" in _one_line(err)
+    with pytest.raises(RecordError, match=r"absent.npz: not a record written by plir solve/simulate/optimise --out \(FileNotFoundError\)"):
         type(record[0]).load(tmp_path / "absent.npz")
     assert not (tmp_path / "v.mp4").exists()
 
@@ -272,8 +272,10 @@ def test_an_actual_log_must_cover_the_trajectory_window():
 
     log = _log(np.arange(300) * 0.015)  # 0 .. 4.485 s
     assert check_actual_log(log, (1.0, 2.8)) is log
-    with pytest.raises(LogFormatError, match=r"covers 0.000..4.485 s, not the trajectory window 1.000..5.000 s"):
-        check_actual_log(log, (1.0, 5.0))
+    assert check_actual_log(log, (4.0, 6.0)) is log  # a log of another duration may stand as "actual"
+    with pytest.raises(LogFormatError, match=r"2 frame\(s\) inside the trajectory window 4.460..6.000 s of the simulated run \(the log "
+                                             r"covers 0.000..4.485 s\)"):
+        check_actual_log(log, (4.46, 6.0))
     assert breakaway_lag_s(record_from_log(log), 10.0) == [None] * 4  # no frame after the start: no IndexError
 
 

@@ -78,7 +78,8 @@ def check_actual_log(log: LabLog, window: tuple[float, float] | None = None) -> 
     """Refuse a lab log that cannot be an "actual" run of a manoeuvre, with :class:`~plir_twin.exceptions.LogFormatError`
     naming it: fewer than 3 frames, frames further apart than :data:`MAX_ACTUAL_PERIOD_S`, a span shorter than
     :data:`MIN_ACTUAL_SPAN_S` (checked before any work), and, with ``window`` (s, the simulated trajectory window), a log
-    that does not cover the window (then its charge, currents and lags over the window would be made up)."""
+    with fewer than 3 frames inside it (then its charge, currents and lags over the window would be made up). A log of
+    another duration is allowed: any log in the format may stand as "actual"."""
     from plir_twin.exceptions import LogFormatError
 
     t = np.asarray(log.time_s, float)
@@ -89,9 +90,10 @@ def check_actual_log(log: LabLog, window: tuple[float, float] | None = None) -> 
                              "(the robot logs every 15 ms)")
     if t[-1] - t[0] < MIN_ACTUAL_SPAN_S:
         raise LogFormatError(f"{log.name}: spans {t[-1] - t[0]:.4g} s, less than the {MIN_ACTUAL_SPAN_S:g} s of the lab protocol's holds")
-    if window is not None and (t[0] > window[0] + 1e-6 or t[-1] < window[1] - 1e-6):
-        raise LogFormatError(f"{log.name}: covers {t[0]:.3f}..{t[-1]:.3f} s, not the trajectory window {window[0]:.3f}..{window[1]:.3f} s "
-                             "of the simulated run (1 s hold first): not a log of this manoeuvre")
+    inside = int(np.sum((t >= window[0] - 1e-9) & (t <= window[1] + 1e-9))) if window is not None else 3
+    if inside < 3:
+        raise LogFormatError(f"{log.name}: {inside} frame(s) inside the trajectory window {window[0]:.3f}..{window[1]:.3f} s of the "
+                             f"simulated run (the log covers {t[0]:.3f}..{t[-1]:.3f} s): its charge and currents there would be made up")
     return log
 
 

@@ -159,7 +159,7 @@ class TrajectoryRecord:
         that is missing, truncated (``zipfile.BadZipFile``), not a record, or written by another version."""
         p = Path(path)
         try:
-            with np.load(p, allow_pickle=False) as z:
+            with open(p, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # our handle: closed also when np.load fails
                 if not hasattr(z, "files") or "meta" not in z.files:
                     raise RecordError(f"{p}: not a record written by plir solve/simulate/optimise --out (no 'meta')")
                 meta = json.loads(str(z["meta"]))
@@ -171,11 +171,8 @@ class TrajectoryRecord:
             return cls(command=command, **meta, **arrays, signals=signals)
         except PlirError:
             raise
-        except FileNotFoundError:
-            raise RecordError(f"{p}: record file not found") from None
         except (OSError, EOFError, ValueError, KeyError, TypeError, AttributeError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
-            raise RecordError(f"{p}: not a readable record written by plir solve/simulate/optimise --out "
-                              f"({exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else 'truncated or damaged'})") from None
+            raise RecordError(f"{p}: not a record written by plir solve/simulate/optimise --out ({exc.__class__.__name__})") from None
 
     def check_finite(self, what: str = "the record") -> "TrajectoryRecord":
         """Refuse a record holding a non-finite time, angle or part position (what a video or a replay would draw):
