@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from plir_twin.exceptions import SweepError
-from plir_twin.io import output_error, write_text_atomic
+from plir_twin.io import dumps_finite, output_error, write_text_atomic
 
 #: First-line format tag of a checkpoint written by this version.
 CHECKPOINT_FORMAT = "plir-twin landscape checkpoint v2"
@@ -174,7 +174,7 @@ class Checkpoint:
         self.rejected: list[tuple[int, str, str]] = []  # (line number, reason, the line)
         self.duplicates = 0
         self.rejected_file: Path | None = None
-        head_line = json.dumps({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, **(header or {})})
+        head_line = dumps_finite({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, **(header or {})}, str(path))
         fresh = True
         if path.exists():
             try:
@@ -248,7 +248,7 @@ class Checkpoint:
                 "rejected_file": str(self.rejected_file) if self.rejected_file else None}
 
     def _write(self, obj: dict) -> None:
-        self._fh.write(json.dumps(obj, allow_nan=False) + "\n")
+        self._fh.write(dumps_finite(obj, str(self.path)) + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
 

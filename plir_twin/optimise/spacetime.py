@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import cma  # imported here, not per call: it imports matplotlib.pyplot (about a second)
 import numpy as np
 
+from plir_twin import budget
 from plir_twin.exceptions import ScenarioError
 from plir_twin.model.twin import as_twin
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, broken_limits, guard, pick_start
@@ -428,6 +429,7 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
         raise ScenarioError(f"max_generations must be >= 1, got {max_generations}")
     if restarts < 0:
         raise ScenarioError(f"restarts must be >= 0, got {restarts}")
+    budget.check_evaluations(pop, max_generations, restarts, f"spacetime ({search})")  # before any rollout
     constraint = Constraint(scenario, ev)
     check_clearance_reachable(scenario, twin_of(ev, scenario.gripper), constraint.required_m)
     if workers is not None and workers < 1:

@@ -17,7 +17,7 @@ import numpy as np
 
 from plir_twin import budget
 from plir_twin.exceptions import ReachabilityError, ScenarioError
-from plir_twin.model.twin import Twin, as_twin, params_of
+from plir_twin.model.twin import Twin, Twins, as_twin, params_of
 from plir_twin.params import Params
 from plir_twin.scenario import Scenario
 from plir_twin.sim.dynamics import LIMITS, MAX_CHARGE_C, IDModel
@@ -141,6 +141,23 @@ def id_record(command: Command, ev: dict, params: Twin | Params, wall_s: float =
     )
 
 
+def _solve_arguments(scenario, params) -> tuple[Scenario, Params]:
+    """:func:`solve`'s scenario (a path to a scenario file is loaded) and parameters, else a PlirError naming the argument."""
+    from pathlib import Path
+
+    from plir_twin.exceptions import ParameterError
+
+    if isinstance(scenario, (str, Path)):
+        from plir_twin.scenario import load
+
+        scenario = load(scenario)
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(f"solve: scenario must be a Scenario or the path of a scenario file, got {type(scenario).__name__}")
+    if params is not None and not isinstance(params, (Params, Twin, Twins)):
+        raise ParameterError(f"solve: params must be a Twin, a Params or None, got {type(params).__name__}")
+    return scenario, params if params is not None else Params()
+
+
 def solve(
     scenario: Scenario,
     params: Twin | Params | None = None,
@@ -156,6 +173,7 @@ def solve(
     solutions (n + 1, 4) when the caller already has them (the optimiser reuses them).
     """
     t_start = time.perf_counter()
+    scenario, _ = _solve_arguments(scenario, params if not isinstance(params, (Twin, Twins)) else None)
     twin = as_twin(params, scenario.gripper)
     p = twin.params
     idm = id_model(twin)
