@@ -34,7 +34,8 @@ _current = DEFAULT
 
 #: What raises each limit on the command line.
 OPTION = {"trajectory_s": "--max-duration", "steps": "--max-steps", "frames": "--max-frames", "render_frames": "--max-render-frames",
-          "evaluations": "--max-evaluations", "starts": "--max-starts", "samples": "--max-samples", "hold_s": "--max-hold"}
+          "evaluations": "--max-evaluations", "starts": "--max-starts", "samples": "--max-samples",
+          "hold_s": "budget.raised(hold_s=S) (the command line's --pre-hold and --post-hold accept 0..60 s)"}
 #: The scenes' off-screen framebuffer (plir_twin.model.mjcf: ``vis.global_.offwidth/offheight``): no video or still is larger.
 FRAMEBUFFER_PX = (1920, 1080)
 #: What the seed layout of :mod:`plir_twin.optimise.distribution` allows an ensemble (SEED_STRIDE - 1).

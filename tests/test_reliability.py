@@ -374,7 +374,7 @@ def test_solve_takes_a_path_and_refuses_what_is_not_a_scenario():
     assert round(solve(CLAMP).charge_C, 3) == 4.611  # as the README's solve(load(...))
     with pytest.raises(ScenarioError, match="solve: scenario must be a Scenario or the path of a scenario file, got NoneType"):
         solve(None)
-    with pytest.raises(ParameterError, match="solve: params must be a Params or None, got str"):
+    with pytest.raises(ParameterError, match="solve: params must be a Twin, a Params or None, got str"):
         solve(load_scenario(CLAMP), "models/calibrated_thesis.toml")
 
 

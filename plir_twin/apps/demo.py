@@ -274,10 +274,9 @@ def readme_image(path: Path = README_IMAGE, params=None, log: Log = silent) -> d
     """The README's opening image: the contact sheet of the demo's front manoeuvre (planned, ITO, spacetime, rolled out
     exactly as :func:`run` does it) at :data:`README_TILE`, and beside it ``clamp.json``: the sheet's instants and labels
     (``contact_sheet``, as the demo's metrics.json has them) and the closest approach in cm. Returns that sidecar."""
-    import json
     import tempfile
 
-    from plir_twin.io import write_text_atomic
+    from plir_twin.io import write_json_atomic
     from plir_twin.params import Params
     from plir_twin.scenario import load
 
@@ -295,7 +294,7 @@ def readme_image(path: Path = README_IMAGE, params=None, log: Log = silent) -> d
            "contact_sheet": [{"time_s": t, "frame": label} for t, label in times],
            "closest_approach_cm": float(close[0].split(": ")[1].split(" cm")[0]) if close and "cm" in close[0] else 0.0,
            "image": sheet.name}
-    write_text_atomic(path.with_suffix(".json"), json.dumps(doc, indent=2) + "\n")
+    write_json_atomic(path.with_suffix(".json"), doc)
     return doc
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from plir_twin.apps.cli.common import bar, dumps, load_record, params_of, with_avoidance
-from plir_twin.apps.cli.options import at_least_one, limits_parser
+from plir_twin.apps.cli.options import at_least_one, limits_parser, work_parser
 from plir_twin.exceptions import UsageError
 
 
@@ -59,7 +59,7 @@ def cmd_ensemble(args) -> int:
 def add_ensemble_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir ensemble`` subcommand."""
     ens = sub.add_parser("ensemble", help="N perturbed closed-loop twins of one command: charge, limit, collision and clearance statistics",
-                         parents=[common, limits_parser(True)])
+                         parents=[common, limits_parser(True), work_parser("samples")])
     ens.add_argument("input", metavar="SCENARIO|RECORD", help="scenario file (TOML) or record.npz from plir solve/simulate/optimise --out")
     ens.add_argument("--dist", required=True, metavar="FILE", help="parameter distribution (TOML; identified.toml is accepted)")
     ens.add_argument("--samples", type=int, required=True, metavar="N", help="number of perturbed twins (>= 2)")

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from plir_twin.apps.cli.common import bar, dumps
-from plir_twin.apps.cli.options import assignments, at_least_one, bound, finite, nonnegative
+from plir_twin.apps.cli.options import assignments, at_least_one, bound, finite, nonnegative, work_parser
 from plir_twin.choices import Sensors, values
 from plir_twin.exceptions import UsageError
 
@@ -95,7 +95,8 @@ def cmd_identify(args) -> int:
 
 def add_identify_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir identify`` subcommand (``--params FILE``: the overlay the fit starts from, as for every command)."""
-    idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)", parents=[common])
+    idf = sub.add_parser("identify", help="fit twin parameters to lab logs (least squares on batched closed-loop rollouts)",
+                         parents=[common, work_parser("starts")])
     idf.add_argument("logs", nargs="+", metavar="LOG.csv", help="lab logs (plir_twin.sim.logs format)")
     idf.add_argument("--fit", required=True, metavar="NAME[,NAME...]", help="parameters to fit, e.g. rear_arm.static_friction,core.backlash")
     idf.add_argument("--base", metavar="FILE", help="an overlay applied over --params for the fit only, e.g. the break-away test's "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from plir_twin.apps.cli.common import bar, emit, params_of, result_lines, unsuccessful, with_avoidance
-from plir_twin.apps.cli.options import add_limits_option, check_limits_option, count, limits_parser, nonnegative_int, positive, probability
+from plir_twin.apps.cli.options import add_limits_option, check_limits_option, count, limits_parser, nonnegative_int, positive, probability, work_parser
 from plir_twin.choices import Limits, Method, Model, values
 from plir_twin.exceptions import UsageError
 
@@ -100,7 +100,7 @@ def cmd_optimise(args) -> int:
 def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir optimise`` subcommand."""
     opt = sub.add_parser("optimise", help="TRO or ITO with Nelder-Mead (Chapter 4), or spacetime (waypoints and times with CMA-ES), "
-                         "on the ID or closed-loop model", parents=[common, limits_parser(True)])
+                         "on the ID or closed-loop model", parents=[common, limits_parser(True), work_parser("evaluations", "samples")])
     opt.add_argument("scenario", help="scenario file (TOML)")
     opt.add_argument("--method", choices=values(Method), default=Method.ITO.value,
                      help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")

@@ -119,6 +119,27 @@ def limits_parser(rollouts: bool) -> argparse.ArgumentParser:
     return lim
 
 
+#: the other work limits of plir_twin.budget as options: name -> (flag, what it bounds)
+WORK_OPTIONS = {
+    "render_frames": ("--max-render-frames", "most frames of one video (fps x duration)"),
+    "evaluations": ("--max-evaluations", "most spacetime rollouts (population x generations, restarts included)"),
+    "starts": ("--max-starts", "most identification starts"),
+    "samples": ("--max-samples", "most perturbed twins of one ensemble (or of --robust)"),
+}
+
+
+def work_parser(*names: str) -> argparse.ArgumentParser:
+    """The named work limits of plir_twin.budget (:data:`WORK_OPTIONS`) as options."""
+    from plir_twin.budget import DEFAULT
+
+    lim = argparse.ArgumentParser(add_help=False)
+    group = lim.add_argument_group("more work limits (checked before the work starts; a run that would exceed one exits 2)")
+    for name in names:
+        flag, what = WORK_OPTIONS[name]
+        group.add_argument(flag, type=count, metavar="N", dest=f"max_{name}", help=f"{what} (default {getattr(DEFAULT, name):g})")
+    return lim
+
+
 LIMITS_HELP = ("which limit check gives the closed loop's limit ratios and J^P penalties: 'simulated' (default: its own "
                "simulated torque, speed and currents) or 'command' (the ID model's check of the command, the dissertation's "
                "flow for its Simulink ITO, Sections 5.1.2.3-5.1.2.5; the charge is still the closed loop's)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from plir_twin.apps.cli.common import bar, load_record, params_of
-from plir_twin.apps.cli.options import finite
+from plir_twin.apps.cli.options import finite, work_parser
 from plir_twin.exceptions import UsageError
 
 
@@ -44,7 +44,7 @@ def cmd_view(args) -> int:
 
 def add_render_parser(sub, common: argparse.ArgumentParser) -> None:
     """The ``plir render`` subcommand."""
-    ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common])
+    ren = sub.add_parser("render", help="off-screen video of a saved record (record.npz)", parents=[common, work_parser("render_frames")])
     ren.add_argument("record", help="record.npz from plir solve/simulate/optimise --out")
     ren.add_argument("--scenario", help="scenario file whose obstacles (and [scene.jumper]) are drawn")
     ren.add_argument("--camera", choices=("side", "oblique", "follow", "top"), default="side",
