@@ -177,7 +177,9 @@ def test_unstable_samples_are_counted_not_raised(capsys, holds, tmp_path):
     f2 = _write(tmp_path, "[actuator.front_arm]\narmature = { mean = 1e-8, sd = 0 }\n", "all.toml")
     rc, out, _ = _cli(capsys, "--params", holds, "ensemble", SHORT, "--dist", f2, "--samples", 2, "--json")
     doc = json.loads(out)
-    assert rc == 0 and doc["unstable"] == 2 and doc["charge_C"]["mean"] is None and doc["p_collision"] is None
+    # every twin unstable: no statistic, and no result (exit 3 with the reason; the JSON says it too)
+    assert rc == 3 and doc["unstable"] == 2 and doc["charge_C"]["mean"] is None and doc["p_collision"] is None
+    assert doc["success"] is False and "unstable" in doc["reason"]
 
 
 def test_clamp_ensemble_with_lab_sensors_collisions_clearance_and_files(capsys, tmp_path, holds):

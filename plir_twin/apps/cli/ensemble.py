@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from plir_twin.apps.cli.common import bar, dumps, load_record, params_of, with_avoidance
 from plir_twin.apps.cli.options import at_least_one, limits_parser, work_parser
@@ -45,7 +46,7 @@ def cmd_ensemble(args) -> int:
         summary["files"] = [str(f) for f in write_outputs(result, args.out, boxes)]
     if args.json:
         print(dumps(summary, indent=2))
-        return 0
+        return _unacceptable(summary)
     print(f"{name}: {summary['samples']} perturbed twins from {args.dist} (seed {args.seed}; sensors {dist.sensors}, faults "
           f"{dist.faults:g}); {summary['unstable']} unstable; {summary['wall_s']:.1f} s on {summary['workers']} worker(s)")
     for line in text_lines(summary):  # every risk figure, the ranking with its bootstrap intervals, the conclusion
@@ -53,7 +54,15 @@ def cmd_ensemble(args) -> int:
     for path in summary.get("files", []):
         print(f"  wrote {path}")
     print("  (simulated twins, not hardware)")
-    return 0
+    return _unacceptable(summary)
+
+
+def _unacceptable(summary: dict) -> int:
+    """3 with the reason on stderr when the ensemble is no result (every twin went unstable), else 0."""
+    if summary.get("success", True):
+        return 0
+    print(f"plir: ensemble: {summary['reason']}", file=sys.stderr)
+    return 3
 
 
 def add_ensemble_parser(sub, common: argparse.ArgumentParser) -> None:
