@@ -482,9 +482,10 @@ model's (Table 4.2: 6.71 / 2.14 = {6.71 / 2.14:.2f}); with its own simulated lim
 without a limit broken (the sensor steps through the lead spike the currents; experiments/sensor_path.py). Its landscape
 is rough (strict local minima in the table), as the dissertation found its Simulink contour beside the ID model's
 smooth one (Section 4.2.3.2). How much friction the dissertation's numbers leave room for: experiments/perfect_tracking.py
-(Table A.1/A.2's Coulomb friction alone, tracked perfectly, already costs more than Table 4.2's 6.71 C on the calibrated
-robot; with every actuator's friction at a quarter of Appendix A's, fitted to that 6.71 C alone, this congruity gap is
-0.06 / 0.12 s).
+(I_C and Table A.1/A.2's Coulomb friction, tracked perfectly, already cost more than Table 4.2's 6.71 C on the calibrated
+robot: 1.42 C of I_C and 5.63 C of Coulomb friction, the load and the viscous friction left out; with every actuator's
+friction at a quarter of Appendix A's, fitted to that 6.71 C alone (models/simulink_effective.toml), this congruity
+gap is 0.06 / 0.12 s).
 
 ## Online vs offline (Section 4.3.3)
 

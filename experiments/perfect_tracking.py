@@ -11,21 +11,21 @@ defaults and the dissertation-calibrated overlay (models/calibrated_thesis.toml,
 
 Measured (one run): trajectory 1 at [1.2, 0.7] s on the calibrated robot costs 2.27 C on the ID model, 7.21 C with
 Table A.1/A.2's Coulomb friction added (already above the Simulink model's 6.71 C), 10.31 C with the viscous
-friction and 10.82 C with the rotors' inertia; the closed loop 12.06 C. The perfectly tracked total current has a
+friction and 10.82 C with the rotors' inertia; the closed loop 12.06 C. Every J here includes I_C (1.42 C over the
+1.9 s): I_C and the Coulomb friction without the load are 7.05 C (5.63 C of it the Coulomb friction's). The perfectly tracked total current has a
 median of 5.2-5.6 A on trajectory 1 and the clamp (both parameter sets), above Section 2.6.2's 5 A.
 
-A diagnostic counterfactual follows (skipped with ``--quick``): every actuator's friction times one scale, fitted only
-so that the calibrated closed loop's J at [1.2, 0.7] s is 6.71 C (scale 0.254), then the held-out checks. With it the
-calibrated closed-loop ITO of trajectory 1 ends at [1.12, 0.79] s (6.28 C; Table 4.2: [1.2, 0.7] s, 6.71 C), the
-defaults' closed-loop optimum of trajectory 1 is 0.06 / 0.12 s from the ID model's (0.16 / 0.23 s with Appendix A's
-friction), and the clamp's median total current is 3.4 A (calibrated) and 4.3 A (defaults) instead of 6.6 A; the
-clamp's closed-loop ITO stays off on one interval (0.25 s calibrated, 0.17 s defaults). The dissertation's
-closed-loop numbers hang together with about a quarter of Table A.1/A.2's friction; the defaults keep Appendix A's.
+The effective-friction overlay follows (skipped with ``--quick``; issue 27): the calibrated robot's friction times one
+scale, fitted only so that its closed loop's J at [1.2, 0.7] s is 6.71 C, in two variants: (a) static, Coulomb and
+viscous friction scaled together (Brent's root: 0.2534); (b) Coulomb and viscous scaled, static friction kept at Table
+A.1/A.2 (no root: J bottoms out near 7.8 C, the joints stick and slip; below 0.15 the run goes unstable). Then issue 27
+Decision 3's held-out checks on each (:func:`plir_twin.identify.checks.effective_checks`): variant (a) meets more and is
+shipped as models/simulink_effective.toml; the report has both, check by check.
 
     .venv/bin/python experiments/perfect_tracking.py [--out DIR] [--quick]
 
-Writes report.md, metrics.json and (without ``--quick``) the counterfactual's overlays friction_scaled.toml and
-calibrated_friction_scaled.toml (``--params``; diagnostic, not shipped).
+Writes report.md, metrics.json and (without ``--quick``) both variants' overlays, simulink_effective_a.toml and
+simulink_effective_b.toml (``--params``); models/simulink_effective.toml is variant (a)'s, copied from there.
 """
 
 from __future__ import annotations
@@ -36,9 +36,8 @@ import time
 import numpy as np
 from _common import ROOT, SCENARIOS, parse_args, table, write_metrics
 
-from plir_twin.identify import calibrate as cal
+from plir_twin.identify import checks
 from plir_twin.io import write_text_atomic
-from plir_twin.optimise.intervals import optimise
 from plir_twin.params import load as load_params
 from plir_twin.params import overlay_text, read_overlay
 from plir_twin.scenario import load
@@ -93,94 +92,115 @@ def run_case(command, p) -> dict:
     return out
 
 
-def _friction(p, s: float) -> dict[str, float]:
-    return {f"{j}.{k}": p[f"{j}.{k}"] * s for j in JOINTS for k in FRICTION_KEYS}
+#: The overlay's two variants (issue 27 Decision 2): the friction terms each scales. "a": static, Coulomb and viscous
+#: together; "b": Coulomb and viscous, static friction kept at Table A.1/A.2 (Chapter 6's break-away lag and currents).
+VARIANTS = {"a": FRICTION_KEYS, "b": ("coulomb_friction", "viscous_friction")}
+#: The scales scanned before the root find (the closed loop's J need not be monotone in the scale with static friction
+#: held: the joints stick and slip), and the root find's tolerance.
+SCAN = tuple(round(0.1 + 0.05 * i, 2) for i in range(19))
+SCALE_TOL = 1e-4
 
 
-def friction_scaled(p, s: float):
-    """``p`` with every actuator's static, Coulomb and viscous friction times ``s`` (a counterfactual, not a default)."""
-    return p.replace(_friction(p, s))
+def _friction(p, s: float, keys=FRICTION_KEYS) -> dict[str, float]:
+    return {f"{j}.{k}": p[f"{j}.{k}"] * s for j in JOINTS for k in keys}
 
 
-def fitted_scale(p, target_C: float = TABLE_4_2["simulink_C"], tol: float = 1e-3) -> float:
-    """The friction scale at which the closed loop's J of trajectory 1 at [1.2, 0.7] s is ``target_C`` (bisection on
-    [0.05, 1]; J rises with the friction): the one number this counterfactual fits."""
+def friction_scaled(p, s: float, keys=FRICTION_KEYS):
+    """``p`` with every actuator's friction terms ``keys`` (default: static, Coulomb and viscous) times ``s``."""
+    return p.replace(_friction(p, s, keys))
+
+
+def fitted_scale(p, keys=FRICTION_KEYS, target_C: float = TABLE_4_2["simulink_C"]) -> dict:
+    """The friction scale at which the closed loop's J of trajectory 1 at [1.2, 0.7] s is ``target_C``: the one number
+    the overlay fits. :data:`SCAN` first (a run that goes unstable is skipped and listed), then Brent's root find on
+    the first bracket. Without a bracket the scan's closest scale is returned with ``root`` False.
+    Returns {scale, J_C, root, scan: [[scale, J or None]], unstable: [scales]}."""
+    from scipy.optimize import brentq
+
+    from plir_twin.exceptions import SimulationError
+
     cmd = command_at(load(SCENARIOS / "ito_trajectory_1.toml"), TABLE_4_2["simulink_r_s"], p)
-    J = lambda s: simulate(cmd, friction_scaled(p, s), Options()).charge_C  # noqa: E731
-    lo, hi = 0.05, 1.0
-    if not J(lo) < target_C < J(hi):
-        return float("nan")
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if J(mid) < target_C else (lo, mid)
-    return round(0.5 * (lo + hi), 3)
+    J = lambda s: simulate(cmd, friction_scaled(p, s, keys), Options()).charge_C  # noqa: E731
+    scan = []
+    for s in SCAN:
+        try:
+            scan.append([s, J(s)])
+        except SimulationError:
+            scan.append([s, None])
+    ok = [(s, j) for s, j in scan if j is not None]
+    unstable = [s for s, j in scan if j is None]
+    for (s0, j0), (s1, j1) in zip(ok, ok[1:]):
+        if (j0 - target_C) * (j1 - target_C) <= 0:
+            s_fit = float(brentq(lambda s: J(s) - target_C, s0, s1, xtol=SCALE_TOL))
+            return {"scale": round(s_fit, 4), "J_C": J(round(s_fit, 4)), "root": True, "scan": scan, "unstable": unstable}
+    s_best, j_best = min(ok, key=lambda sj: abs(sj[1] - target_C))
+    return {"scale": s_best, "J_C": j_best, "root": False, "scan": scan, "unstable": unstable}
 
 
-def scaled_overlays(s: float) -> dict[str, str]:
-    """Overlay files (``--params``) of the counterfactual: the defaults' friction times ``s``, and the same on the
-    calibrated overlay. Written beside the report, not into models/: a diagnostic fitted to one number, not a default."""
-    friction = _friction(load_params(None), s)
-    head = (f"Diagnostic overlay, NOT the defaults (experiments/perfect_tracking.py): every actuator's static, Coulomb and viscous\n"
-            f"friction x {s:g} of Appendix A's, the scale fitted so that the calibrated closed loop's J of trajectory 1 at [1.2, 0.7] s\n"
-            f"is Table 4.2's 6.71 C. It contradicts Table A.1/A.2's friction; see renders/perfect_tracking/report.md.")
-    return {"friction_scaled.toml": overlay_text(friction, head),
-            "calibrated_friction_scaled.toml": overlay_text(read_overlay(CALIBRATED) | friction, head + "\nOn top of models/calibrated_thesis.toml.")}
+OVERLAY_HEAD = """models/simulink_effective.toml: an overlay (plir --params models/simulink_effective.toml ...), NOT the defaults.
+The calibrated robot (models/calibrated_thesis.toml) with its friction scaled by ONE factor, fitted to ONE number: Table 4.2's
+6.71 C, the Simulink model's closed-loop J of trajectory 1 at r = [1.2, 0.7] s (Sections 4.2.1.2, 4.2.3.2).
+Variant {variant}: {what} x {scale:g} of Table A.1/A.2's{kept}. This CONTRADICTS Table A.1/A.2 as printed: Appendix A's
+friction, read motor side, costs at least 10.3 C on that trajectory tracked perfectly (experiments/perfect_tracking.py);
+the dissertation's closed-loop numbers hang together with about a quarter of it. Use it to reproduce Chapters 4 and 6's
+closed-loop (Simulink) results; the defaults keep Appendix A's values (issue 27, Decisions 1-2; models/README.md).
+Written by experiments/perfect_tracking.py (Brent's root find on the scale, tolerance 1e-4). Held-out checks (issue 27
+Decision 3, never fitted to): {met} of {n} met on this variant, {met_other} on variant {other} (see its report)."""
+VARIANT_WORDS = {"a": ("static, Coulomb and viscous friction", ""),
+                 "b": ("Coulomb and viscous friction", "; static friction kept at Table A.1/A.2 (Chapter 6's break-away)")}
 
 
-def counterfactual(p, s: float) -> dict:
-    """The closed-loop checks of issue 15 with the friction scaled by ``s``: J at [1.2, 0.7] s, the closed-loop ITO of
-    trajectory 1 and of the clamp (no clearance, as chapter4 and calibrate_thesis measure it), the clamp's median
-    total current at Section 6.1.1's times; the ID model's optima (friction does not enter them) beside them."""
-    q = friction_scaled(p, s)
-    c = cal.closed_loop_checks(q, optimise_too=True)
-    clamp = command_at(load(SCENARIOS / "clamp.toml"), SIMULINK_CLAMP_R_S, q)
-    rec = simulate(clamp, q, Options())
-    return {"scale": s, "J_at_simulink_r_C": c["ito1_at_1.2_0.7"]["charge_C"], "violated_at_simulink_r": c["ito1_at_1.2_0.7"]["violated"],
-            "ito1_r_s": c["ito1_optimiser"]["r_s"], "ito1_cost_C": c["ito1_optimiser"]["cost_C"],
-            "clamp_r_s": c["clamp_ito"]["r_s"], "clamp_cost_C": c["clamp_ito"]["cost_C"],
-            "clamp_median_A": labstandin.current_summary(rec, rec.trajectory_window_s)["median_A"]}
+def overlay_file(variant: str, scale: float, met: int, n: int, met_other: int) -> str:
+    """The overlay's text: the calibrated overlay plus every actuator's friction terms of ``variant`` times ``scale``."""
+    what, kept = VARIANT_WORDS[variant]
+    head = OVERLAY_HEAD.format(variant=variant, what=what, scale=scale, kept=kept, met=met, n=n, met_other=met_other,
+                               other="b" if variant == "a" else "a")
+    return overlay_text(read_overlay(CALIBRATED) | _friction(load_params(CALIBRATED), scale, VARIANTS[variant]), head)
 
 
-def id_optima(p) -> dict:
-    return {"ito1_r_s": optimise(load(SCENARIOS / "ito_trajectory_1.toml"), "ito", "id", p).record.interval_times_s.tolist(),
-            "clamp_r_s": optimise(load(SCENARIOS / "clamp.toml"), "ito", "id", p, clearance=False).record.interval_times_s.tolist()}
+def effective_variant(p, variant: str) -> dict:
+    """Fit ``variant``'s scale on the calibrated robot ``p``, then run issue 27 Decision 3's held-out checks on it."""
+    fit = fitted_scale(p, VARIANTS[variant])
+    runs = checks.effective_checks(friction_scaled(p, fit["scale"], VARIANTS[variant]))
+    judged = checks.effective(runs)
+    return {"fit": fit, "runs": runs, "checks": judged, "met": sum(c["met"] for c in judged.values())}
 
 
-def _gap(a, b) -> str:
-    return " / ".join(f"{abs(x - y):.2f}" for x, y in zip(a, b))
+def _fmt(v) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
-def _fmt(r) -> str:
-    return "[" + ", ".join(f"{v:.2f}" for v in r) + "]"
-
-
-def counterfactual_report(cf: dict) -> str:
-    s_fit = cf["fitted_scale"]
+def variants_report(ev: dict, shipped: str) -> str:
     rows = []
-    for name in ("calibrated", "defaults"):
-        ido = cf[name]["id"]
-        for c in cf[name]["runs"]:
-            rows.append([name, f"{c['scale']:.3f}" + (" (fitted)" if c["scale"] == s_fit else ""), f"{c['J_at_simulink_r_C']:.2f}",
-                         f"{_fmt(c['ito1_r_s'])} ({c['ito1_cost_C']:.2f} C)", _gap(c["ito1_r_s"], TABLE_4_2["simulink_r_s"]), _gap(c["ito1_r_s"], ido["ito1_r_s"]),
-                         _fmt(c["clamp_r_s"]), _gap(c["clamp_r_s"], SIMULINK_CLAMP_R_S), _gap(c["clamp_r_s"], ido["clamp_r_s"]), f"{c['clamp_median_A']:.2f}"])
-    t = table(["parameters", "friction scale", "J at [1.2, 0.7] s [C]", "closed-loop ITO, trajectory 1 [s]", "gap to [1.2, 0.7] s",
-               "gap to the ID optimum", "closed-loop ITO, clamp [s]", "gap to [0.7, 0.6, 0.5] s", "gap to the ID optimum",
-               "clamp at [0.7, 0.6, 0.5] s: total current median [A]"], rows)
-    ids = "; ".join(f"{n}: trajectory 1 {_fmt(cf[n]['id']['ito1_r_s'])}, clamp {_fmt(cf[n]['id']['clamp_r_s'])}" for n in ("calibrated", "defaults"))
-    return f"""## Counterfactual: Appendix A's friction scaled (a diagnostic, not a default)
+    for key, c in ev["a"]["checks"].items():
+        cb = ev["b"]["checks"][key]
+        rows.append([c["label"], f"{c['kind'].replace('_', ' ')} {_fmt(c['dissertation'])}" + (f" (tolerance {c['tolerance']:g})" if c["tolerance"] else ""),
+                     f"{_fmt(c['twin'])}: {'met' if c['met'] else 'NOT met'}", f"{_fmt(cb['twin'])}: {'met' if cb['met'] else 'NOT met'}", c["source"]])
+    t = table(["check (held out)", "dissertation", "variant a", "variant b", "source"], rows)
+    fits = []
+    for v in ("a", "b"):
+        f = ev[v]["fit"]
+        scan = ", ".join(f"{s:g}: {'unstable' if j is None else f'{j:.2f}'}" for s, j in f["scan"])
+        word = "root" if f["root"] else "NO root in the scan: the closest scale"
+        fits.append(f"- variant {v} ({VARIANT_WORDS[v][0]} scaled{VARIANT_WORDS[v][1]}): {word} {f['scale']:g}, J = {f['J_C']:.2f} C; "
+                    f"{ev[v]['met']} of {len(ev[v]['checks'])} held-out checks met. Scan (scale: J [C]): {scan}.")
+    r = ev[shipped]["runs"]
+    return f"""## The effective-friction overlay (issue 27): two variants, one fitted number each
 
-Every actuator's static, Coulomb and viscous friction times one scale, fitted to one number only: the calibrated
-closed loop's J at Table 4.2's r = [1.2, 0.7] s equal to 6.71 C (scale {s_fit:.3f}). Everything else in the table is
-held out: where the closed-loop ITO of trajectory 1 and of the clamp end (Table 4.2: [1.2, 0.7] s; Section 6.1.1:
-[0.7, 0.6, 0.5] s; issue 15: within 0.1 s for the calibrated robot, within 0.15 s of the ID model's optimum for the
-defaults), and the clamp's current (Section 2.6.2: usually under 5 A). The ID model's optima, which friction does not
-enter: {ids}.
+Fitted to one number, Table 4.2's 6.71 C (the calibrated closed loop's J of trajectory 1 at r = [1.2, 0.7] s, ideal
+sensors); every other row is held out (plir_twin.identify.checks.effective_checks; the targets file's `[[effective]]`).
+The lab rows are the worse of the stand-in's clamp test (r = [0.7, 0.6, 0.5] s, Section 6.1.1) and jumper test (its
+closed-loop ITO optimum), its hidden perturbation applied relative to the overlay (seed {checks.LAB_SEED}).
+
+{chr(10).join(fits)}
 
 {t}
 
-This measures whether the dissertation's closed-loop numbers hang together with less friction than Table A.1/A.2
-give, not what the robot's friction is: the twin's defaults keep Appendix A's values, the dissertation's lab logs would
-be needed to say which is right (`plir identify` fits friction from logs).
+Shipped: variant {shipped} as models/simulink_effective.toml (more checks met; a tie would go to b, which keeps Appendix A's
+static friction). Its closed-loop ITO of trajectory 1 took {r['ito1_full']['evaluations']} evaluations (the dissertation's: 32).
+Both variants' files are beside this report (simulink_effective_a.toml, simulink_effective_b.toml).
 """
 
 
@@ -211,19 +231,13 @@ def main(argv=None) -> int:
     t1 = metrics["sets"]["calibrated"]["trajectory_1"]
     cf_text = ""
     if not args.quick:
-        sets = {"calibrated": load_params(CALIBRATED), "defaults": load_params(None)}
-        s_fit = fitted_scale(sets["calibrated"])
-        cf = metrics["counterfactual"] = {"fitted_scale": s_fit}
-        scales = (1.0, 0.5) + ((s_fit,) if s_fit == s_fit else ())  # NaN: no scale in [0.05, 1] reaches 6.71 C
-        for name, p in sets.items():
-            cf[name] = {"id": id_optima(p), "runs": [counterfactual(p, s) for s in scales]}
-        cf_text = counterfactual_report(cf)
-        if s_fit == s_fit:  # a scale was found (not NaN)
-            for name, text in scaled_overlays(s_fit).items():
-                write_text_atomic(out / name, text)
-            where = out.resolve().relative_to(ROOT) if out.resolve().is_relative_to(ROOT) else out.resolve()
-            cf_text += (f"\nThe overlays of scale {s_fit:.3f} are written beside this report (`--params {where / 'friction_scaled.toml'}`, and "
-                        f"`{where / 'calibrated_friction_scaled.toml'}` on the calibrated robot), for trying the counterfactual; they are not shipped.\n")
+        p = load_params(CALIBRATED)
+        ev = metrics["effective"] = {v: effective_variant(p, v) for v in VARIANTS}
+        shipped = metrics["shipped"] = "a" if ev["a"]["met"] > ev["b"]["met"] else "b"
+        n = len(checks.EFFECTIVE)
+        for v, other in (("a", "b"), ("b", "a")):
+            write_text_atomic(out / f"simulink_effective_{v}.toml", overlay_file(v, ev[v]["fit"]["scale"], ev[v]["met"], n, ev[other]["met"]))
+        cf_text = variants_report(ev, shipped)
     metrics["wall_s"] = time.perf_counter() - t0
     write_metrics(out, metrics)
     write_text_atomic(out / "report.md", f"""# What Appendix A's actuators cost when the command is tracked perfectly

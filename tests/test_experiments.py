@@ -124,36 +124,59 @@ def test_perfect_tracking(tmp_path):
     assert "not hardware" in report
 
 
-def test_friction_scale_counterfactual_holds_out_the_closed_loop_checks(tmp_path):
-    """The diagnostic of experiments/perfect_tracking.py: one friction scale, fitted so that the calibrated closed loop's J
-    at [1.2, 0.7] s is Table 4.2's 6.71 C, is about a quarter of Appendix A's; with it the closed-loop ITO of trajectory 1
-    (held out) ends within 0.1 s of Table 4.2's [1.2, 0.7] s, and the clamp's median total current at Section 6.1.1's
-    times is under Section 2.6.2's 5 A (6.6 A with Appendix A's friction)."""
+def _perfect_tracking():
     sys.path.insert(0, str(ROOT / "experiments"))
     try:
         import perfect_tracking as pt
     finally:
         sys.path.pop(0)
+    return pt
+
+
+def test_friction_scale_fit_of_both_variants():
+    """Issue 27's overlay fit: variant (a), every friction term scaled, has a root near a quarter of Appendix A's at which
+    the calibrated closed loop's J of trajectory 1 at [1.2, 0.7] s is Table 4.2's 6.71 C; variant (b), static friction
+    kept, has none (its J stays above 7.5 C at every scanned scale that runs)."""
+    pt = _perfect_tracking()
     from plir_twin.params import load
 
     p = load(pt.CALIBRATED)
-    q = pt.friction_scaled(p, 0.5)
-    assert q["core.coulomb_friction"] == pytest.approx(0.001) and q["rear_arm.static_friction"] == pytest.approx(0.02)
+    q = pt.friction_scaled(p, 0.5, pt.VARIANTS["b"])
+    assert q["core.coulomb_friction"] == pytest.approx(0.001) and q["rear_arm.static_friction"] == p["rear_arm.static_friction"]
     assert q["rear_arm.viscous_friction"] == pytest.approx(5.71e-5 / 2) and q["rear_arm.gear"] == p["rear_arm.gear"]
-    s = pt.fitted_scale(p)
-    assert 0.15 < s < 0.4
-    c = pt.counterfactual(p, s)
-    assert c["J_at_simulink_r_C"] == pytest.approx(6.71, rel=0.01)
-    assert max(abs(a - b) for a, b in zip(c["ito1_r_s"], [1.2, 0.7])) < 0.1 and c["ito1_cost_C"] < 6.71 * 1.15
-    assert c["clamp_median_A"] < 5.0
-    # its overlay files read back to the scaled friction (on the defaults, and on the calibrated robot)
-    files = pt.scaled_overlays(0.5)
-    for name, ref in (("friction_scaled.toml", pt.friction_scaled(load(None), 0.5)), ("calibrated_friction_scaled.toml", q)):
-        (tmp_path / name).write_text(files[name])
-        got = load(tmp_path / name)
-        assert "NOT the defaults" in files[name]
-        for key in ("rear_arm.coulomb_friction", "core.static_friction", "front_arm.viscous_friction", "geometry.arm_length", "mass.core"):
-            assert got[key] == pytest.approx(ref[key], rel=1e-12), (name, key)
+    a = pt.fitted_scale(p, pt.VARIANTS["a"])
+    assert a["root"] and 0.2 < a["scale"] < 0.3 and a["J_C"] == pytest.approx(6.71, abs=0.01)
+    b = pt.fitted_scale(p, pt.VARIANTS["b"])
+    assert not b["root"] and min(j for _, j in b["scan"] if j is not None) > 7.5
+
+
+def test_shipped_effective_overlay_is_variant_a_and_reproduces_table_4_2():
+    """models/simulink_effective.toml is the calibrated overlay plus every friction term x its header's scale (variant a);
+    on it J at [1.2, 0.7] s is 6.71 C (the one fitted number) and, held out, the closed-loop ITO of trajectory 1 ends
+    within 0.1 s per interval of Table 4.2's [1.2, 0.7] s, its J within 15% of 6.71 C, no limit broken."""
+    pt = _perfect_tracking()
+    from plir_twin.identify.checks import _ito
+    from plir_twin.params import load
+    from plir_twin.scenario import load as load_scenario
+    from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.solver import command_at
+
+    path = ROOT / "models" / "simulink_effective.toml"
+    text = path.read_text()
+    assert "NOT the defaults" in text and "CONTRADICTS Table A.1/A.2" in text and "Variant a" in text
+    scale = float(text.split("friction x ")[1].split()[0])
+    cal, eff = load(pt.CALIBRATED), load(path)
+    for j in pt.JOINTS:
+        for k in pt.FRICTION_KEYS:
+            assert eff[f"{j}.{k}"] == pytest.approx(cal[f"{j}.{k}"] * scale, rel=1e-12), (j, k)
+    for key in ("geometry.arm_length", "mass.core", "front_arm.supply_voltage", "core.kp"):
+        assert eff[key] == cal[key]
+    cmd = command_at(load_scenario(ROOT / "experiments" / "scenarios" / "ito_trajectory_1.toml"), [1.2, 0.7], eff)
+    assert simulate(cmd, eff, Options()).charge_C == pytest.approx(6.71, abs=0.01)
+    o = _ito("tro_trajectory_1.toml", "full", eff)
+    r = o.record.interval_times_s
+    assert abs(r[0] - 1.2) < 0.1 and abs(r[1] - 0.7) < 0.1 and abs(o.record.charge_C / 6.71 - 1) < 0.15
+    assert max(o.record.limit_ratio.values()) <= 1.0
 
 
 def test_sensor_path(tmp_path):

@@ -48,6 +48,20 @@ def test_hidden_overlay_goes_on_top_of_a_base():
     assert h["rear_arm.static_friction"] == 0.047
 
 
+def test_relative_hidden_overlay_perturbs_a_base_by_the_hidden_ratios():
+    """``relative``: the hidden values' ratios to the defaults multiply the base's values (an overlay's quarter friction
+    stays a quarter, perturbed), and on the defaults it is the absolute overlay to rounding."""
+    base = Params().replace({"rear_arm.static_friction": 0.01, "rear_arm.coulomb_friction": 0.004, "mass.core": 0.5})
+    h = labstandin.hidden_params(base, relative=True)
+    assert h["rear_arm.static_friction"] == pytest.approx(0.01 * 0.047 / 0.04, rel=1e-12)
+    assert h["rear_arm.coulomb_friction"] == pytest.approx(0.004 * 0.0160 / 0.0171, rel=1e-12)
+    assert h["mass.core"] == pytest.approx(0.5 * 2.9 / Params()["mass.core"], rel=1e-12)
+    assert h["rear_arm.viscous_friction"] == base["rear_arm.viscous_friction"]  # not in the hidden overlay
+    on_defaults, absolute = labstandin.hidden_params(Params(), relative=True), labstandin.hidden_params()
+    for name in _hidden_from_file():
+        assert on_defaults[name] == pytest.approx(absolute[name], rel=1e-12)
+
+
 def _log(t, meas, current, battery, cmd=None, gripper="front"):
     t = np.asarray(t, float)
     meas = np.asarray(meas, float)

@@ -169,3 +169,110 @@ def acceptance(idc: dict, clc: dict) -> dict:
                     "miss": miss if miss is None or math.isfinite(miss) else None, "met": met}
     return out
 
+
+
+#: Issue 27 Decision 3's held-out checks (the targets file's ``[[effective]]``): dicts with key, label, kind, dissertation,
+#: tolerance, relative and source. Measured on the effective-friction overlay (models/simulink_effective.toml), never fitted to.
+EFFECTIVE: tuple[dict, ...] = tuple(TARGETS_FILE.get("effective", ()))
+#: The lab stand-in's seed in :func:`effective_checks` (the reproductions' default, :func:`plir_twin.sim.labstandin.run`).
+LAB_SEED = 2012
+
+
+def _gap_s(a, b) -> float:
+    """The largest per-interval distance (s) of two interval-time vectors."""
+    return float(max(abs(x - y) for x, y in zip(a, b)))
+
+
+def _ito(name: str, model: str, params: Params, clearance: bool = True):
+    """ITO (Nelder-Mead on J^P, Section 4.2.3) of a bundled scenario on the ID model or the closed loop (ideal sensors)."""
+    from plir_twin.optimise.intervals import optimise
+    from plir_twin.sim.closed_loop import Options
+
+    return optimise(_scenario(name), "ito", model, params, Options() if model == "full" else None, clearance=clearance)
+
+
+def _optimum(o) -> dict:
+    return {"r_s": o.record.interval_times_s.tolist(), "cost_C": o.cost_C, "charge_C": o.record.charge_C,
+            "limit_ratio": dict(o.record.limit_ratio), "evaluations": o.evaluations}
+
+
+def _lab_test(command, params: Params) -> dict:
+    """One Chapter 6 test on the lab stand-in (:mod:`plir_twin.sim.labstandin`, its hidden perturbation relative to ``params``)
+    beside the simulation with the lab's sensor model: the stand-in's current summary, static-friction lag, final-hold
+    wind-up, and its charge over the simulation's (the trajectory window, eq. 2.33)."""
+    from plir_twin.sim import labstandin
+
+    sensed = labstandin.sensed_prediction(command, params)
+    log = labstandin.run(command, seed=LAB_SEED, base=params, relative=True)
+    actual = labstandin.record_from_log(log, params)
+    win = sensed.trajectory_window_s
+    charge = labstandin.window_charge(log, win, params["battery.component_current"])
+    return {"current": labstandin.current_summary(actual, win), "breakaway_lag_s": labstandin.breakaway_lag_s(actual, win[0]),
+            "hold_windup_A": labstandin.hold_windup_A(actual, win[1]), "charge_actual_C": charge,
+            "charge_simulated_lab_sensors_C": sensed.charge_C, "charge_ratio": charge / sensed.charge_C}
+
+
+def effective_checks(params: Params) -> dict:
+    """The runs behind Decision 3's held-out checks (issue 27) on ``params``: the closed-loop and ID-model ITO of
+    trajectory 1 and of the clamp (the clamp without the clearance constraint, as the dissertation had none), trajectory 1
+    rolled out at Table 4.2's r = [1.2, 0.7] s, and the lab stand-in through the clamp at Section 6.1.1's r = [0.7, 0.6,
+    0.5] s and the jumper at its closed-loop ITO optimum (Section 6.2 gives no times). Nine runs; :func:`effective_values`
+    reduces them to the checked numbers."""
+    from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.solver import command_at
+
+    out: dict = {}
+    for key, name, clear in (("ito1", "tro_trajectory_1.toml", True), ("clamp", "clamp.toml", False)):
+        out[f"{key}_full"] = _optimum(_ito(name, "full", params, clear))
+        out[f"{key}_id"] = _optimum(_ito(name, "id", params, clear))
+    rec = simulate(command_at(_scenario("tro_trajectory_1.toml"), (1.2, 0.7), params), params, Options())
+    out["ito1_at_1.2_0.7"] = {"charge_C": rec.charge_C, "cost_C": rec.charge_penalised_C, "limit_ratio": dict(rec.limit_ratio)}
+    jumper = _ito("jumper.toml", "full", params)
+    out["jumper_full"] = _optimum(jumper)
+    out["lab"] = {"clamp": _lab_test(command_at(_scenario("clamp.toml"), (0.7, 0.6, 0.5), params), params),
+                  "jumper": _lab_test(jumper.command, params)}
+    return out
+
+
+def effective_values(runs: dict) -> dict:
+    """The twin's value of each :data:`EFFECTIVE` key from :func:`effective_checks`' runs (a lab value: the worse test)."""
+    lab = runs["lab"].values()
+    ratios = [t["charge_ratio"] for t in lab]
+    return {
+        "ito1_full_r_s": runs["ito1_full"]["r_s"],
+        "ito1_full_C": runs["ito1_full"]["charge_C"],
+        "ito1_full_limit_ratio": max(runs["ito1_full"]["limit_ratio"].values()),
+        "congruity_ito1_s": _gap_s(runs["ito1_full"]["r_s"], runs["ito1_id"]["r_s"]),
+        "congruity_clamp_s": _gap_s(runs["clamp_full"]["r_s"], runs["clamp_id"]["r_s"]),
+        "clamp_full_r_s": runs["clamp_full"]["r_s"],
+        "lab_median_A": max(t["current"]["median_A"] for t in lab),
+        "lab_lag_s": min(max((v for v in t["breakaway_lag_s"] if v is not None), default=0.0) for t in lab),
+        "lab_windup_A": min(max(t["hold_windup_A"]) for t in lab),
+        "lab_spikes": min(t["current"]["isolated_spikes"] for t in lab),
+        "lab_charge_ratio": max(ratios, key=lambda r: abs(math.log(r))),
+    }
+
+
+def judge(check: dict, value) -> dict:
+    """One :data:`EFFECTIVE` check on the twin's ``value``: {label, dissertation, twin, miss, met, source}. ``miss``: the
+    largest per-interval distance (s), the relative error (``relative``), the twin's value less the bound, or the ratio."""
+    kind, diss, tol = check["kind"], check["dissertation"], check.get("tolerance")
+    if kind == "within" and isinstance(diss, list):
+        miss = _gap_s(value, diss) if len(value) == len(diss) else math.inf
+        met = miss <= tol + 1e-9
+    elif kind == "within":
+        miss = value / diss - 1.0 if check.get("relative") else value - diss
+        met = abs(miss) <= tol + 1e-9
+    elif kind == "ratio":
+        miss, met = value, 1.0 / tol <= value <= tol
+    else:
+        miss = value - diss
+        met = {"below": miss < 0, "at_most": miss <= 1e-9, "at_least": miss >= -1e-9}[kind]
+    return {"label": check["label"], "dissertation": diss, "kind": kind, "tolerance": tol, "twin": value, "miss": miss,
+            "met": bool(met), "source": check["source"]}
+
+
+def effective(runs: dict) -> dict:
+    """Every :data:`EFFECTIVE` check judged on :func:`effective_checks`' runs: {key: :func:`judge`'s dict}."""
+    values = effective_values(runs)
+    return {c["key"]: judge(c, values[c["key"]]) for c in EFFECTIVE}

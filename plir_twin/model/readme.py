@@ -130,6 +130,58 @@ def _calibrated_overlay() -> list[str]:
     ]
 
 
+def _parameter_sets() -> list[str]:
+    """Which parameter set to use for what (issue 27, Decisions 1-2)."""
+    return [
+        "## Which parameter set for what",
+        "",
+        "- **The defaults** (no `--params`): the robot as Appendix A prints it (Table A.1/A.2 friction, Table A.3/A.4",
+        "  gains) on chosen physical geometry and masses. Use them for anything about the robot itself: its limits,",
+        "  currents, battery, obstacle passes, identification from logs.",
+        "- **`calibrated_thesis.toml`**: effective geometry, masses and V_max fitted to the dissertation's ID-model",
+        "  numbers (below). Use it to compare with Chapter 4's ID-model results.",
+        "- **`simulink_effective.toml`**: the calibrated robot with every actuator's static, Coulomb and viscous",
+        "  friction times 0.2534, one factor fitted to one number, Table 4.2's 6.71 C (the Simulink model's",
+        "  closed-loop J of trajectory 1 at r = [1.2, 0.7] s). It contradicts Table A.1/A.2 as printed (their friction",
+        "  alone, tracked perfectly, costs at least 10.3 C there: 5.63 C Coulomb, 3.10 C viscous and I_C's 1.42 C;",
+        "  `experiments/perfect_tracking.py`). Use it to reproduce Chapters 4 and 6's closed-loop (Simulink) results:",
+        "  with it the closed-loop ITO of trajectory 1 ends at [1.12, 0.79] s, 6.27 C, no limit broken (Table 4.2:",
+        "  [1.2, 0.7] s, 6.71 C). The variant that keeps Appendix A's static friction (for Chapter 6's break-away) has",
+        "  no scale that reaches 6.71 C (its J bottoms out at 7.8 C: the joints stick and slip) and met fewer held-out",
+        "  checks; both are reported by `experiments/perfect_tracking.py`.",
+        "",
+    ]
+
+
+def _battery_peak() -> list[str]:
+    """How often the bundled manoeuvres reach ``battery.peak_current`` (issue 27, Decision 5)."""
+    rows = [
+        ["ito_trajectory_1 (r = [1.3, 0.6] s)", "16.0 A, 2 frames", "12.9 A, 0", "10.0 A, 0"],
+        ["tro_trajectory_1 (time-scaled)", "16.5 A, 1 frame", "11.9 A, 0", "7.4 A, 0"],
+        ["tro_trajectory_2 (time-scaled)", "16.4 A, 3 frames", "12.2 A, 0", "8.8 A, 0"],
+        ["clamp (time-scaled)", "18.1 A, 3 frames", "12.9 A, 0", "8.6 A, 0"],
+        ["clamp_avoid (time-scaled)", "9.5 A, 0", "6.8 A, 0", "3.4 A, 0"],
+        ["jumper (time-scaled)", "16.6 A, 5 frames", "11.9 A, 0", "9.0 A, 0"],
+    ]
+    return [
+        "## The battery's peak current",
+        "",
+        "`battery.peak_current` is 15 A, chosen (the seed gives no rating; Section 2.3.4.3 says the peak is 'unlikely",
+        "to be reached under normal operation'). On Appendix A's friction the bundled manoeuvres reach it: the battery",
+        "current's peak and the 15 ms frames at or above 15 A of each manoeuvre's trajectory (its command as",
+        "`plir solve` scales it, on the closed loop with ideal sensors and the lab holds; `clamp_auto` plans its own",
+        "waypoints and is not in the table):",
+        "",
+        markdown_table(["manoeuvre", "defaults", "calibrated_thesis", "simulink_effective"], rows),
+        "",
+        "So 15 A is a frame or a few of every default manoeuvre but clamp_avoid's, and never on the calibrated or the",
+        "effective-friction robot. For your own battery set `battery.peak_current` to its rated continuous discharge",
+        "current (for example 1C-2C of a pack's capacity in A h), not its momentary burst rating: J^P penalises every",
+        "frame above it (eq. 4.3), and the guarded optimisers refuse a result that breaks it.",
+        "",
+    ]
+
+
 def bounds_cell(s) -> str:
     """A parameter's physical bounds and why: ``0 .. 0.5: reason`` (``, whole`` for a count)."""
     return f"{s.minimum:g} .. {s.maximum:g}{', whole' if s.integer else ''}: {s.bounds}"
@@ -168,5 +220,5 @@ def _parameter_sections(p: Params) -> list[str]:
 def parameter_table(params: Params | None = None) -> str:
     """``models/README.md``: every parameter with value, unit and source."""
     p = params if params is not None else Params()
-    out = _intro() + _conventions() + _backlash_notes() + _calibrated_overlay() + _changelog() + _parameter_sections(p)
+    out = _intro() + _conventions() + _backlash_notes() + _parameter_sets() + _calibrated_overlay() + _battery_peak() + _changelog() + _parameter_sections(p)
     return "\n".join(out)

@@ -21,15 +21,25 @@ FAULTS = 0.01  # dropped command packets per frame
 ACTUAL_LABEL = "the lab stand-in (the twin with hidden perturbations, sensor noise and dropped packets), not hardware"
 
 
-def hidden_params(base: Params | None = None) -> Params:
-    return (base if base is not None else Params()).with_overlay(HIDDEN)
+def hidden_params(base: Params | None = None, relative: bool = False) -> Params:
+    """The stand-in's parameters: ``base`` with the hidden overlay's values (absolute: the overlay replaces ``base``'s
+    friction, backlash and core mass), or with ``relative`` its ratios to the defaults applied to ``base``'s values (the
+    same perturbation of an overlay such as models/simulink_effective.toml, whose friction it would otherwise undo)."""
+    p = base if base is not None else Params()
+    if not relative:
+        return p.with_overlay(HIDDEN)
+    from plir_twin.params import read_overlay
+
+    defaults = Params()
+    return p.replace({k: p[k] * v / defaults[k] for k, v in read_overlay(HIDDEN).items()})
 
 
-def run(command: Command | TrajectoryRecord, seed: int = 2012, base: Params | None = None) -> LabLog:
-    """The stand-in's log of executing ``command`` (or a record's command) with the lab protocol."""
+def run(command: Command | TrajectoryRecord, seed: int = 2012, base: Params | None = None, relative: bool = False) -> LabLog:
+    """The stand-in's log of executing ``command`` (or a record's command) with the lab protocol (``relative``:
+    :func:`hidden_params`)."""
     from plir_twin.sim.closed_loop import Options, simulate
 
-    rec = simulate(command, hidden_params(base), Options(seed=seed, ideal_sensors=False, faults=FAULTS))
+    rec = simulate(command, hidden_params(base, relative), Options(seed=seed, ideal_sensors=False, faults=FAULTS))
     return LabLog.from_record(rec, source=STAND_IN, meta={"seed": seed, "faults": FAULTS, "perturbation": HIDDEN.name})
 
 

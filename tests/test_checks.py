@@ -1,0 +1,57 @@
+"""plir_twin.identify.checks: issue 27 Decision 3's held-out checks, judged on hand-made values."""
+
+import pytest
+
+from plir_twin.identify import checks
+
+
+def _check(key):
+    return next(c for c in checks.EFFECTIVE if c["key"] == key)
+
+
+def test_the_targets_file_holds_decision_3s_checks():
+    keys = [c["key"] for c in checks.EFFECTIVE]
+    assert keys == ["ito1_full_r_s", "ito1_full_C", "ito1_full_limit_ratio", "congruity_ito1_s", "congruity_clamp_s", "clamp_full_r_s",
+                    "lab_median_A", "lab_lag_s", "lab_windup_A", "lab_spikes", "lab_charge_ratio"]
+    assert _check("ito1_full_r_s")["dissertation"] == [1.2, 0.7] and _check("ito1_full_C")["dissertation"] == 6.71
+    assert _check("clamp_full_r_s")["dissertation"] == [0.7, 0.6, 0.5] and _check("lab_charge_ratio")["tolerance"] == 1.3
+
+
+def test_judge_interval_times_per_interval():
+    c = _check("ito1_full_r_s")
+    j = checks.judge(c, [1.12, 0.79])
+    assert j["met"] and j["miss"] == pytest.approx(0.09)
+    j = checks.judge(c, [1.12, 0.81])
+    assert not j["met"] and j["miss"] == pytest.approx(0.11)
+    assert not checks.judge(c, [1.2, 0.7, 0.1])["met"]  # a different number of intervals
+
+
+def test_judge_relative_charge_bounds_and_ratio():
+    assert checks.judge(_check("ito1_full_C"), 6.71 * 0.86)["met"] and not checks.judge(_check("ito1_full_C"), 6.71 * 1.16)["met"]
+    assert checks.judge(_check("ito1_full_C"), 6.04)["miss"] == pytest.approx(6.04 / 6.71 - 1)
+    assert checks.judge(_check("ito1_full_limit_ratio"), 1.0)["met"] and not checks.judge(_check("ito1_full_limit_ratio"), 1.01)["met"]
+    assert checks.judge(_check("lab_median_A"), 4.99)["met"] and not checks.judge(_check("lab_median_A"), 5.0)["met"]
+    assert checks.judge(_check("lab_spikes"), 1)["met"] and not checks.judge(_check("lab_spikes"), 0)["met"]
+    ratio = _check("lab_charge_ratio")
+    assert checks.judge(ratio, 1.29)["met"] and checks.judge(ratio, 1 / 1.29)["met"]
+    assert not checks.judge(ratio, 1.31)["met"] and not checks.judge(ratio, 0.76)["met"]
+
+
+def _runs(clamp_lag, jumper_lag, windups, medians, ratios, spikes):
+    lab = {}
+    for name, lag, w, m, r, s in zip(("clamp", "jumper"), (clamp_lag, jumper_lag), windups, medians, ratios, spikes):
+        lab[name] = {"breakaway_lag_s": lag, "hold_windup_A": w, "current": {"median_A": m, "isolated_spikes": s}, "charge_ratio": r}
+    opt = lambda r, c=6.0: {"r_s": r, "charge_C": c, "limit_ratio": {"torque": 0.3, "speed": 0.99, "current": 0.7}}  # noqa: E731
+    return {"ito1_full": opt([1.12, 0.79]), "ito1_id": opt([1.09, 0.66]), "clamp_full": opt([0.69, 0.85, 0.42]),
+            "clamp_id": opt([0.60, 0.83, 0.46]), "lab": lab}
+
+
+def test_effective_values_take_the_worse_lab_test():
+    runs = _runs([0.2, None, 0.05, 0.1], [0.03, 0.06, 0.0, 0.02], ([0.1, 1.2, 0.0, -0.2], [0.3, 0.0, 0.0, 0.0]), (4.1, 6.7), (1.2, 0.7), (3, 0))
+    v = checks.effective_values(runs)
+    assert v["lab_median_A"] == 6.7 and v["lab_lag_s"] == 0.06 and v["lab_windup_A"] == 0.3 and v["lab_spikes"] == 0
+    assert v["lab_charge_ratio"] == 0.7  # |log 0.7| > |log 1.2|
+    assert v["congruity_ito1_s"] == pytest.approx(0.13) and v["congruity_clamp_s"] == pytest.approx(0.09)
+    assert v["ito1_full_limit_ratio"] == 0.99
+    judged = checks.effective(runs)
+    assert [k for k, j in judged.items() if not j["met"]] == ["clamp_full_r_s", "lab_median_A", "lab_lag_s", "lab_spikes", "lab_charge_ratio"]
