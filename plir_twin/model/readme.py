@@ -153,6 +153,29 @@ def _parameter_sets() -> list[str]:
     ]
 
 
+def _physical_obstacles() -> list[str]:
+    """The physical clamp and pistol grip chosen from the seed (issue 27, Decision 4) and what the manoeuvres do on them."""
+    return [
+        "## The physical clamp and pistol grip (chosen)",
+        "",
+        "`experiments/scenarios/clamp_lab.toml`: a suspension clamp 9 cm high (x -0.07 .. 0.02 m), 6 cm wide and 18 cm",
+        "long (z 0.30 .. 0.48 m), chosen so that it plus the gripper's half-size (3 / 5 cm, Chapter 3) and 2 cm of",
+        "clearance (\"a few centimetres\") is Section 6.1's description exactly; the file says why for each number.",
+        "`jumper_lab.toml`: a pistol grip 8 cm high, 6 cm wide and 14 cm long (Section 6.2 gives no dimensions).",
+        "`clamp.toml` and `jumper.toml` keep their boxes (the description less 3 / 5 cm; a chosen grip), on which the",
+        "tests and the README's examples are built, and `plir reproduce` still runs on them. Measured on the new ones",
+        "(closed loop with ideal sensors): the dissertation's clamp manoeuvre clears the physical clamp on the defaults",
+        "(Section 6.1.1's r = [0.7, 0.6, 0.5] s: commanded 15.6 mm, simulated 16.7 mm; 6.1.2's [0.6, 0.7, 0.4] s: 19.9 /",
+        "21.0 mm), and the guarded closed-loop ITO succeeds ([0.61, 0.65, 0.62] s, 12.44 C). On simulink_effective.toml",
+        "at [0.7, 0.6, 0.5] s the simulated path strikes the clamp by 2.2 mm (the gripper housing at 2.28 s: the core",
+        "finishes first and the gripper returns to the line early, Section 6.1.1's Figure 6.3), while the commanded path",
+        "keeps 10.0 mm; its guarded ITOs succeed (closed loop [0.80, 0.91, 0.46] s, 6.85 C, 14.0 mm; ID model [0.59, 0.76,",
+        "0.30] s, 2.02 C). The jumper's time-scaled command keeps 10.2 mm from the grip (20 mm required), and its",
+        "guarded closed-loop ITO succeeds on both parameter sets (25.9-30.8 mm).",
+        "",
+    ]
+
+
 def _battery_peak() -> list[str]:
     """How often the bundled manoeuvres reach ``battery.peak_current`` (issue 27, Decision 5)."""
     rows = [
@@ -220,5 +243,6 @@ def _parameter_sections(p: Params) -> list[str]:
 def parameter_table(params: Params | None = None) -> str:
     """``models/README.md``: every parameter with value, unit and source."""
     p = params if params is not None else Params()
-    out = _intro() + _conventions() + _backlash_notes() + _parameter_sets() + _calibrated_overlay() + _battery_peak() + _changelog() + _parameter_sections(p)
+    out = _intro() + _conventions() + _backlash_notes() + _parameter_sets() + _calibrated_overlay() + _battery_peak() + _physical_obstacles()
+    out += _changelog() + _parameter_sections(p)
     return "\n".join(out)
