@@ -25,10 +25,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from _common import parse_args, table, write_metrics  # noqa: E402
+from _common import ROOT, parse_args, table, write_metrics  # noqa: E402
 
 from plir_twin.exceptions import PlirError  # noqa: E402
 from plir_twin.identify import calibrate as cal  # noqa: E402
+from plir_twin.identify import checks as held_out  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.params import Params, overlay_text  # noqa: E402
 from plir_twin.params import load as load_params  # noqa: E402
@@ -68,6 +69,8 @@ def _figure(out: Path, default_eval, results: list[tuple[str, object]]) -> Path:
     return save_figure(fig, out / "calibration.png")
 
 
+#: The effective-friction overlay (issue 27): the shipped calibrated robot with its friction scaled to Table 4.2's 6.71 C.
+EFFECTIVE = ROOT / "models" / "simulink_effective.toml"
 PARAMS_HELP = ("an overlay (e.g. the previously shipped models/calibrated_thesis.toml) measured beside the defaults and the "
                "refit: every target and every acceptance check")
 
@@ -125,13 +128,15 @@ def main(argv=None) -> int:
                            weights=cal.RECOMMENDED_WEIGHTS, location_weight=cal.RECOMMENDED_LOCATION_WEIGHT)
         masses_fixed = {"estimate": mf.estimate, "at_bound": mf.identifiability.at_bound, "residual_solve": mf.after.residual_norm,
                         "residual_smooth": mf.after_smooth.residual_norm, "relative_errors": mf.after.relative_errors}
-    sets = {"defaults": base, "params": compare, "refit": calibrated}
+    sets = {"defaults": base, "params": compare, "refit": calibrated, "effective": load_params(EFFECTIVE)}
     sets = {k: v for k, v in sets.items() if v is not None}
     evals = {k: cal.evaluate_targets(p, "solve", cal.FIT_TARGETS) for k, p in sets.items()}
     checks = {k: _checks(p, quick) for k, p in sets.items()}
     id_before, id_after = checks["defaults"]["id"], checks["refit"]["id"]
     cl_before, cl_after = checks["defaults"]["closed_loop"], checks["refit"]["closed_loop"]
 
+    # issue 27 Decision 3's held-out checks, one column per parameter set (closed-loop ITOs and the stand-in: not with --quick)
+    effective = {} if quick else {k: held_out.effective(held_out.effective_checks(sets[k])) for k in ("defaults", "refit", "effective")}
     wall = time.perf_counter() - t_start
     overlay = {**rec.overlay_values(), **cal.derived_values(calibrated)}
     write_text_atomic(out / "calibrated.toml", overlay_text(overlay, header=_header(rec, evals, checks["refit"]["acceptance"], quick)))
@@ -154,13 +159,14 @@ def main(argv=None) -> int:
         "holdout": {k: {"value": v[0], "source": v[1]} for k, v in cal.HOLDOUT.items()},
         "id_checks": {k: c["id"] for k, c in checks.items()},
         "closed_loop": {k: c["closed_loop"] for k, c in checks.items()},
+        "effective_checks": effective,
         "wall_s": wall,
     }
     metrics["id_checks"].update(before=id_before, after=id_after)
     metrics["closed_loop"].update(before=cl_before, after=cl_after)
     write_metrics(out, metrics)
     report = _report(rec, full, start_rows, masses_fixed, id_before, id_after, cl_before, cl_after, wall, quick)
-    report += _comparison(evals, checks, every, args.params)
+    report += _comparison(evals, checks, every, args.params) + _effective_section(effective)
     write_text_atomic(out / "report.md", report)
     print(report)
     print(f"figure: {fig}")
@@ -217,7 +223,7 @@ def _met(a: dict) -> str:
 
 
 def _acceptance_table(checks: dict) -> str:
-    names = {"defaults": "defaults", "params": "--params overlay", "refit": "refit (shipped)"}
+    names = {"defaults": "defaults", "params": "--params overlay", "refit": "refit (shipped)", "effective": "effective-friction overlay"}
     keys = [(k, "acceptance", names[k]) for k in names if k in checks]
     keys.append(("refit", "acceptance_command", "refit, limits on the command"))
     rows = []
@@ -240,7 +246,7 @@ dissertation had none; its waypoints put the front arm into the clamp's box at a
 
 
 def _comparison(evals: dict, checks: dict, every, params_file) -> str:
-    names = {"defaults": "defaults", "params": f"--params {params_file}", "refit": "refit"}
+    names = {"defaults": "defaults", "params": f"--params {params_file}", "refit": "refit", "effective": "effective-friction overlay"}
     keys = [k for k in names if k in evals]
     rows = []
     for t in cal.FIT_TARGETS:
@@ -260,7 +266,7 @@ def _comparison(evals: dict, checks: dict, every, params_file) -> str:
         f"J1/J2 {c['id']['tro1_optimum']['charge_C'] / c['id']['tro2_optimum']['charge_C']:.2f}" for k, c in checks.items())
     head = ["key", "target", "dissertation"] + [names[k] for k in keys] + (["every target fitted, weight 1"] if every else []) + ["weight in the refit"]
     return f"""
-## Issue 15 item 2: every check, dissertation beside the twin (defaults, --params overlay, refit)
+## Issue 15 item 2: every check, dissertation beside the twin (defaults, --params overlay, refit, effective-friction overlay)
 
 Measured on the ID model (solver's numbers, the optimisers and the 0.1 s grid as experiments/chapter4.py runs them) and on
 the closed loop (Appendix A's friction, the Table A.3/A.4 gains; never fitted). No robot is involved: "twin" is the
@@ -284,6 +290,27 @@ and core lengths 0.2-0.6 m (the previous overlay's masses and V_max), and at fiv
 dissertation's take 1.85 s and 1.07 s and cost 2.08 C and 1.43 C (ratio 1.45; the 10% tolerances need at least 1.19), so no
 parameter set within the bounds meets both. In this run, at the optimisers' TRO optima: {ratios}. Fitted together with
 weight 1 they pull trajectory 1's optimum and Table 4.2's minimum off their places (column "every target fitted").
+"""
+
+
+def _effective_section(effective: dict) -> str:
+    """Issue 27's held-out checks beside the dissertation, one column per parameter set ("" with --quick)."""
+    if not effective:
+        return "\n## Issue 27: the held-out checks per parameter set\n\nNot run with --quick (closed-loop ITOs and the lab stand-in).\n"
+    named = {"defaults": "defaults (Appendix A)", "refit": "calibrated (this refit)", "effective": "effective-friction overlay"}
+    return f"""
+## Issue 27: the held-out checks per parameter set
+
+Decision 3's checks (plir_twin.identify.checks; the targets file's `[[effective]]`), never fitted: the closed-loop ITO of
+trajectory 1 and of the clamp, their congruity with the ID model's, and the lab stand-in (its hidden perturbation relative
+to each set) through the clamp at r = [0.7, 0.6, 0.5] s and the jumper at its closed-loop optimum. The effective-friction
+overlay is models/simulink_effective.toml (the shipped calibrated robot with every friction term x 0.2534, fitted to Table
+4.2's 6.71 C alone). Why the lab rows miss: the stand-in reads the lab's quantised noisy potentiometers, whose steps the
+Table A.3/A.4 lead turns into current (the same clamp command with ideal sensors has a median near 3.4 A on the overlay);
+its lag is a few frames where the 0.1 s threshold is a choice. The clamp's closed-loop ITO misses on interval 2: the
+calibrated geometry was fitted to trajectories 1 and 2 only.
+
+{held_out.effective_table({named[k]: v for k, v in effective.items()})}
 """
 
 

@@ -10,6 +10,9 @@ and without backlash to measure where the gap to the ID model comes from.
 ``--params FILE`` runs everything with that parameter overlay (e.g. models/calibrated_thesis.toml); its
 outputs then go to OUT/params_STEM/ so that the default run's landscapes are not mixed with its own.
 Landscapes are checkpointed under OUT/landscapes/ and reused when the script runs again.
+Without ``--quick`` a last section measures issue 27's held-out checks (Table 4.2's closed-loop optimum, Section 4.4's
+congruity, Sections 6.1 and 6.2 on the lab stand-in) on three parameter sets side by side: the defaults, the calibrated
+robot (models/calibrated_thesis.toml) and the effective-friction overlay (models/simulink_effective.toml).
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from _common import SCENARIOS, parse_args, table, write_metrics  # noqa: E402
+from _common import ROOT, SCENARIOS, parse_args, table, write_metrics  # noqa: E402
 
 from plir_twin.exceptions import PlirError  # noqa: E402
+from plir_twin.identify import checks as held_out  # noqa: E402
 from plir_twin.io import write_text_atomic  # noqa: E402
 from plir_twin.optimise.intervals import optimise  # noqa: E402
 from plir_twin.optimise.sweep import run as sweep  # noqa: E402
@@ -36,6 +40,10 @@ from plir_twin.scenario import load  # noqa: E402
 from plir_twin.sim.closed_loop import Options  # noqa: E402
 from plir_twin.sim.evaluator import ClosedLoopEvaluator  # noqa: E402
 from plir_twin.viz.plots import save_figure  # noqa: E402
+
+#: Issue 27: the parameter sets compared side by side (label, overlay file or None for the defaults).
+PARAMETER_SETS = (("defaults (Appendix A)", None), ("calibrated (calibrated_thesis.toml)", ROOT / "models" / "calibrated_thesis.toml"),
+                  ("effective friction (simulink_effective.toml)", ROOT / "models" / "simulink_effective.toml"))
 
 # Section 4.1.3, Tables 4.1 and 4.2
 DISS = {
@@ -494,9 +502,28 @@ which at I_C = 0.75 A costs {on['cost_C']:.3f} C of computing (eq. 4.5); TRO sav
 trajectory, so optimising online {'pays' if on['worth_it'] else 'does not pay'} here. The dissertation: 2 s on a
 2008 laptop, 1.5 C spent against 0.31 C saved.
 """
+    report += parameter_sets_section(m, args.quick)
+    write_metrics(out, m)
     write_text_atomic(out / "report.md", report)
     print(report)
     return 0
+
+
+def parameter_sets_section(m: dict, quick: bool) -> str:
+    """Issue 27's held-out checks, one column per parameter set, beside the dissertation (not with --quick: nine
+    closed-loop and ID runs per set, the stand-in included); stored in ``m["parameter_sets"]``."""
+    head = "\n## Parameter sets side by side (issue 27)\n\n"
+    if quick:
+        return head + "Not run with --quick (closed-loop ITOs and the lab stand-in on three parameter sets).\n"
+    judged = {label: held_out.effective(held_out.effective_checks(load_params(path))) for label, path in PARAMETER_SETS}
+    m["parameter_sets"] = judged
+    return head + f"""Issue 27 Decision 3's checks (plir_twin.identify.checks; never fitted) on the defaults, the calibrated robot and
+the effective-friction overlay, each beside the dissertation, met or not and by how much. The lab rows are the worse of
+the stand-in's clamp (r = [0.7, 0.6, 0.5] s) and jumper (its closed-loop optimum) tests, the stand-in's perturbation
+relative to each set; they read the lab's noisy sensors, whose steps the Table A.3/A.4 lead turns into current.
+
+{held_out.effective_table(judged)}
+"""
 
 
 if __name__ == "__main__":

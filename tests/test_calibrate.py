@@ -159,6 +159,10 @@ def test_experiment_quick(tmp_path):
     assert "refit, limits on the command" in report
     for t in cal.LOCATION_TARGETS:
         assert t.key in report
+    # the effective-friction overlay's column (issue 27): its closed loop at [1.2, 0.7] s is Table 4.2's 6.71 C, the one fitted number
+    eff = m["acceptance"]["effective"]["ito1_full_at_r_C"]
+    assert eff["twin"] == pytest.approx(6.71, abs=0.01) and eff["met"] and "effective-friction overlay" in report
+    assert m["effective_checks"] == {} and "Not run with --quick" in report
 
 
 def test_experiment_bad_params_file_exits_2_with_one_line(tmp_path):

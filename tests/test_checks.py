@@ -55,3 +55,15 @@ def test_effective_values_take_the_worse_lab_test():
     assert v["ito1_full_limit_ratio"] == 0.99
     judged = checks.effective(runs)
     assert [k for k, j in judged.items() if not j["met"]] == ["clamp_full_r_s", "lab_median_A", "lab_lag_s", "lab_spikes", "lab_charge_ratio"]
+
+
+def test_effective_table_one_column_per_set_with_the_reason_where_not_met():
+    runs = _runs([0.2, None, 0.05, 0.1], [0.03, 0.06, 0.0, 0.02], ([0.1, 1.2, 0.0, -0.2], [0.3, 0.0, 0.0, 0.0]), (4.1, 6.7), (1.2, 0.7), (3, 0))
+    good = _runs([0.2, 0.1, 0.1, 0.1], [0.15, 0.1, 0.1, 0.1], ([0.1, 1.2], [0.3, 0.2]), (4.1, 4.9), (1.2, 1.1), (3, 2))
+    text = checks.effective_table({"one": checks.effective(runs), "two": checks.effective(good)})
+    lines = text.splitlines()
+    assert lines[0].count("|") == 6 and "one" in lines[0] and "two" in lines[0]
+    median = next(row for row in lines if row.startswith("| lab stand-in, clamp and jumper tests"))
+    assert "6.7: **not met**, 6.7 against below 5" in median and "4.9: met" in median
+    clamp = next(row for row in lines if row.startswith("| closed-loop ITO of the clamp"))
+    assert "**not met**, 0.25 s off on its worst interval (tolerance 0.1 s)" in clamp

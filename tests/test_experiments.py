@@ -54,6 +54,7 @@ def test_chapter4_quick(tmp_path):
     assert m["ito_id"]["optimiser_C"] == pytest.approx(m["tro_1"]["optimum_C"], rel=0.03)
     assert m["ito_full"]["optimiser_C"] > m["ito_id"]["optimiser_C"]
     assert m["online"]["cost_C"] == pytest.approx(0.75 * m["online"]["optimisation_s"])
+    assert "## Parameter sets side by side (issue 27)" in report and "parameter_sets" not in m  # --quick: named, not run
     for name in ("tro_1", "tro_2", "ito_id", "ito_full"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000
     # the congruity gap's cause, measured: without Table A.1/A.2's motor friction the closed-loop optimum moves

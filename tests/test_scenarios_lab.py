@@ -32,3 +32,13 @@ def test_the_dissertations_manoeuvre_clears_the_physical_obstacle(name, at_least
     assert c.distance_m * 1000 > at_least_mm
     old = load(SCENARIOS / name.replace("_lab", ""))
     assert clearance(solve(old), old).obstacles.distance_m < -0.01
+
+
+@pytest.mark.parametrize("name", ["clamp.toml", "jumper.toml"])
+def test_the_reproductions_report_names_the_physical_obstacle_file(name):
+    from plir_twin.apps.reproduce import _obstacle_note
+
+    note = _obstacle_note(load(SCENARIOS / name))
+    lab = name.replace(".toml", "_lab.toml")
+    assert f"experiments/scenarios/{lab}" in note and (SCENARIOS / lab).is_file()
+    assert _obstacle_note(load(SCENARIOS / "tro_trajectory_1.toml")) == ""

@@ -147,6 +147,16 @@ def _as_printed(diss: dict, section: str) -> str:
             "the twin's interval times are its own optimum, not these.")
 
 
+def _obstacle_note(scenario) -> str:
+    """Where the obstacle box comes from, and the physical one chosen from the seed (issue 27, Decision 4)."""
+    if not scenario.obstacles:
+        return ""
+    lab = Path(scenario.source).stem + "_lab.toml"
+    return (f"The obstacle is the scenario's box, {', '.join(b.name for b in scenario.obstacles)}; the physical one chosen from the seed "
+            f"(Chapter 3's 'few centimetres of clearance' left out of the description) is experiments/scenarios/{lab}, and "
+            "models/README.md says what the dissertation's manoeuvre does on it.\n\n")
+
+
 def _report(name: str, case: dict, scenario, run, twin: dict, model_word: str, files: list, actual) -> str:
     diss = case["dissertation"]
     rows = [
@@ -176,7 +186,7 @@ ITO (Nelder-Mead, J^P) on the {model_word}, {run.opt.evaluations} evaluations; l
 
 {table}
 
-The twin's geometry and masses are chosen, not measured (models/README.md), so its interval times and charges
+{_obstacle_note(scenario)}The twin's geometry and masses are chosen, not measured (models/README.md), so its interval times and charges
 differ from the dissertation's; the stand-in's "actual" differs from the simulation by its hidden parameter
 perturbation, its quantised noisy sensors (whose steps the Table A.3/A.4 derivative gain turns into current spikes)
 and its dropped packets.

@@ -276,3 +276,37 @@ def effective(runs: dict) -> dict:
     """Every :data:`EFFECTIVE` check judged on :func:`effective_checks`' runs: {key: :func:`judge`'s dict}."""
     values = effective_values(runs)
     return {c["key"]: judge(c, values[c["key"]]) for c in EFFECTIVE}
+
+
+def _show(v) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def _why(c: dict) -> str:
+    """A check's outcome in words: the twin's value against the bound, and by how much it misses."""
+    kind, diss, tol, miss = c["kind"], c["dissertation"], c["tolerance"], c["miss"]
+    if kind == "within" and isinstance(diss, list):
+        return f"{miss:.2f} s off on its worst interval (tolerance {tol:g} s)"
+    if kind == "within":
+        return f"{miss:+.1%} (tolerance {tol:.0%})"
+    if kind == "ratio":
+        return f"ratio {miss:.2f} (within {1 / tol:.2f}-{tol:g})"
+    return f"{_show(c['twin'])} against {kind.replace('_', ' ')} {_show(diss)}"
+
+
+def effective_table(judged: dict[str, dict]) -> str:
+    """Markdown: every :data:`EFFECTIVE` check, the dissertation beside one column per parameter set (``judged``: {set
+    name: :func:`effective`'s dict}), met or not and why not."""
+    from plir_twin.tables import markdown_table
+
+    names = list(judged)
+    rows = []
+    for c in EFFECTIVE:
+        row = [c["label"], f"{c['kind'].replace('_', ' ')} {_show(c['dissertation'])}", c["source"]]
+        for n in names:
+            j = judged[n][c["key"]]
+            row.append(f"{_show(j['twin'])}: " + ("met" if j["met"] else f"**not met**, {_why(j)}"))
+        rows.append(row)
+    return markdown_table(["check (issue 27, Decision 3; held out)", "dissertation", "source"] + names, rows)
