@@ -264,7 +264,7 @@ def test_frames_are_streamed_to_the_encoder_as_they_are_drawn(record, tmp_path, 
     from plir_twin.viz import render
 
     sent, drawn = [], []
-    real_send = render._Mp4Stream.send
+    real_send = render._Mp4Stream.send  # (plir_twin.viz.video._Mp4Stream, as render imports it)
     monkeypatch.setattr(render._Mp4Stream, "send", lambda self, frame: (sent.append(1), real_send(self, frame)))
 
     class Watch(RecordingProgress):

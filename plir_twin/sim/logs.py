@@ -140,11 +140,8 @@ def _cells(line: str, where: str) -> list[str]:
         raise LogFormatError(f"{where}: not a CSV line ({exc})") from None
 
 
-def read(path: str | Path) -> LabLog:
-    """Read and validate a lab log (see the module docstring for the format)."""
-    p = Path(path)
-    text = read_text(p, "lab log", LogFormatError)
-    lines = text.splitlines()
+def _metadata(lines: list[str]) -> tuple[dict[str, str], int]:
+    """The ``#`` metadata lines at the top (``key: value``) and the index of the header line after them."""
     meta: dict[str, str] = {}
     n = 0
     while n < len(lines) and (lines[n].startswith("#") or not lines[n].strip()):
@@ -153,16 +150,13 @@ def read(path: str | Path) -> LabLog:
             key, _, value = line.partition(":")
             meta[key.strip()] = value.strip()
         n += 1
-    if n >= len(lines):
-        raise LogFormatError(f"{p}: no header line (expected time_s,...)")
-    header_line = n + 1
-    where = f"{p}:{header_line}"
-    header = [h.strip() for h in _cells(lines[n], where)]
+    return meta, n
+
+
+def _columns(header: list[str], gripper: str, where: str) -> tuple[tuple[str, ...], list[str]]:
+    """The joints a header names and the columns a log needs, checked (missing or repeated columns refused)."""
     if "time_s" not in header:
         raise LogFormatError(f"{where}: missing column 'time_s'")
-    gripper = meta.get("gripper", "front")
-    if gripper not in ("front", "rear"):
-        raise LogFormatError(f"{p}: metadata 'gripper' must be front or rear, got {gripper!r}")
     joints = _joints_from_header(header, gripper, where)
     required = ["time_s"] + [f"{j}_{s}" for j in joints for s in ("cmd_rad", "meas_rad", "current_A")] + ["battery_current_A"]
     for col in required:
@@ -171,33 +165,44 @@ def read(path: str | Path) -> LabLog:
     if len(set(header)) != len(header):
         dup = next(h for h in header if header.count(h) > 1)
         raise LogFormatError(f"{where}: column '{dup}' appears twice")
+    return joints, required
+
+
+def _number(cell: str, where: str, col: str) -> float:
+    cell = cell.strip()
+    try:
+        v = float(cell)
+    except ValueError:
+        raise LogFormatError(f"{where}: column '{col}': not a number: {cell!r}") from None
+    if not math.isfinite(v):
+        raise LogFormatError(f"{where}: column '{col}': must be finite, got {cell!r}")
+    if abs(v) > MAX_ABS:
+        raise LogFormatError(f"{where}: column '{col}': {cell!r} is beyond +-{MAX_ABS:g}, not a plausible value")
+    return v
+
+
+def _rows(p: Path, lines: list[str], first: int, header: list[str], required: list[str]) -> tuple[np.ndarray, list[int]]:
+    """The data rows from line number ``first`` on (the required columns, in order) and each row's line number."""
     idx = {c: header.index(c) for c in required}
     rows, numbers = [], []
-    for k, line in enumerate(lines[n + 1:], start=header_line + 1):
+    for k, line in enumerate(lines, start=first):
         if not line.strip():
             continue
         cells = _cells(line, f"{p}:{k}")
         if len(cells) != len(header):
             raise LogFormatError(f"{p}:{k}: expected {len(header)} cells, got {len(cells)}")
-        values = []
-        for col in required:
-            cell = cells[idx[col]].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise LogFormatError(f"{p}:{k}: column '{col}': not a number: {cell!r}") from None
-            if not math.isfinite(v):
-                raise LogFormatError(f"{p}:{k}: column '{col}': must be finite, got {cell!r}")
-            if abs(v) > MAX_ABS:
-                raise LogFormatError(f"{p}:{k}: column '{col}': {cell!r} is beyond +-{MAX_ABS:g}, not a plausible value")
-            values.append(v)
+        values = [_number(cells[idx[col]], f"{p}:{k}", col) for col in required]
         if rows and values[0] <= rows[-1][0]:
             raise LogFormatError(f"{p}:{k}: column 'time_s': time must increase strictly ({values[0]} after {rows[-1][0]})")
         rows.append(values)
         numbers.append(k)
     if len(rows) < 2:
         raise LogFormatError(f"{p}: needs at least two data rows, got {len(rows)}")
-    a = np.array(rows)
+    return np.array(rows), numbers
+
+
+def _check_frames(p: Path, a: np.ndarray, numbers: list[int]) -> None:
+    """Frames evenly spaced (within GAP_TOLERANCE): a gap or an extra frame is refused, naming its line."""
     dt = np.diff(a[:, 0])
     period = float(np.median(dt))
     off = np.flatnonzero(np.abs(dt - period) > GAP_TOLERANCE * period + 2e-6)
@@ -206,17 +211,28 @@ def read(path: str | Path) -> LabLog:
         raise LogFormatError(f"{p}:{numbers[i + 1]}: column 'time_s': frames are {period * 1000:.4g} ms apart, but {a[i, 0]:.6f} s "
                              f"(line {numbers[i]}) to {a[i + 1, 0]:.6f} s is {dt[i] * 1000:.4g} ms: "
                              + ("a gap (missing frames)" if dt[i] > period else "frames closer than the others"))
+
+
+def read(path: str | Path) -> LabLog:
+    """Read and validate a lab log (see the module docstring for the format)."""
+    p = Path(path)
+    lines = read_text(p, "lab log", LogFormatError).splitlines()
+    meta, n = _metadata(lines)
+    if n >= len(lines):
+        raise LogFormatError(f"{p}: no header line (expected time_s,...)")
+    where = f"{p}:{n + 1}"
+    header = [h.strip() for h in _cells(lines[n], where)]
+    gripper = meta.get("gripper", "front")
+    if gripper not in ("front", "rear"):
+        raise LogFormatError(f"{p}: metadata 'gripper' must be front or rear, got {gripper!r}")
+    joints, required = _columns(header, gripper, where)
+    a, numbers = _rows(p, lines[n + 1:], n + 2, header, required)
+    _check_frames(p, a, numbers)
     nj = len(joints)
     body = a[:, 1:1 + 3 * nj].reshape(len(a), nj, 3)
     return LabLog(
-        time_s=a[:, 0],
-        joints=joints,
-        cmd_rad=body[:, :, 0],
-        meas_rad=body[:, :, 1],
-        current_A=body[:, :, 2],
-        battery_current_A=a[:, -1],
-        gripper=gripper,
-        source=meta.get("source", "unknown"),
+        time_s=a[:, 0], joints=joints, cmd_rad=body[:, :, 0], meas_rad=body[:, :, 1], current_A=body[:, :, 2],
+        battery_current_A=a[:, -1], gripper=gripper, source=meta.get("source", "unknown"),
         meta={k: v for k, v in meta.items() if k not in ("source", "gripper") and not k.startswith("plir-twin lab log")},
         path=str(p),
     )
