@@ -103,7 +103,7 @@ def test_bristle_damping_keeps_the_reversal_within_the_explicit_limit(values, dt
     s1 = bristle_damping(ap, dt)
     if lo == 0.0:
         assert s1 == 0.0
-    else:
+    elif s1 > 0.0:  # (a level so small that hi / lo overflows, 5e-324, gives sigma1 = 0: no damper at all)
         assert s1 * (1 + hi / lo) * dt / ap["armature"] <= 2 * BRISTLE_REVERSAL_SHARE * (1 + 1e-12)
         assert s1 <= 2 * math.sqrt(ap["lugre_stiffness"] * ap["armature"]) * (1 + 1e-12)
 

@@ -59,6 +59,7 @@ from scipy.signal import cont2discrete, lfilter
 from scipy.signal import step as _cstep
 
 from plir_twin.exceptions import DesignError
+from plir_twin.model.actuator import Actuator
 from plir_twin.model.mjcf import configuration
 from plir_twin.model.twin import Twin
 from plir_twin.params import Params
@@ -265,24 +266,23 @@ def actuator_model(params: Params | None = None, joint: str = "rear_arm", grippe
     dq = np.zeros(4)
     dq[j] = h
     K = float((kin.static_torque(q + dq)[j] - kin.static_torque(q - dq)[j]) / (2 * h))
-    a = p.actuator(joint)
-    r = a["gear"]
+    a = Actuator.of(p, joint)  # the drive's link-side numbers (plir_twin.model.actuator)
     return ActuatorModel(
         joint=joint,
         gripper=gripper,
         pose=tuple(q.tolist()),
-        torque_constant=a["motor_constant"] * r,
+        torque_constant=a.torque_constant,
         link_inertia=float(M[dof, dof]),
-        reflected_armature=a["armature"] * r**2,
-        damping=a["viscous_friction"] * r**2,
+        reflected_armature=a.reflected_armature,
+        damping=a.reflected_damping,
         stiffness=K,
-        current_lag_s=a["inductance"] / a["resistance"],
+        current_lag_s=a.current_lag_s,
         period_s=p["simulation.control_period"],
         delay_frames=int(round(p["controller.delay_frames"])),
-        coulomb_Nm=a["coulomb_friction"] * r + a["link_friction"],
-        motor_coulomb_Nm=a["coulomb_friction"] * r,
-        backlash_rad=a["backlash"],
-        backlash_damping=a["backlash_damping"],
+        coulomb_Nm=a.coulomb_link,
+        motor_coulomb_Nm=a.motor_coulomb_link,
+        backlash_rad=a.backlash,
+        backlash_damping=a.backlash_damping,
         static_torque_Nm=float(kin.static_torque(q)[j]),
     )
 

@@ -39,6 +39,7 @@ from plir_twin.identify.uncertainty import (  # noqa: F401
     resolution,
     structural_reasons,
 )
+from plir_twin.model.actuator import FITTABLE
 from plir_twin.params import ACTUATORS, Params, spec
 from plir_twin.progress import Progress, task
 from plir_twin.sim.closed_loop import Options
@@ -48,10 +49,7 @@ from plir_twin.sim.logs import LabLog
 _Problem = LogResiduals  # the residual definition's name before the split
 
 # Parameters a log can inform: the actuators' physics and the robot's geometry and masses.
-ACTUATOR_FITTABLE = (
-    "static_friction", "coulomb_friction", "viscous_friction", "backlash", "backlash_damping", "link_friction",
-    "motor_constant", "resistance", "supply_voltage", "armature", "lugre_stiffness", "stribeck_velocity",
-)
+ACTUATOR_FITTABLE = FITTABLE  # the actuator's own list (plir_twin.model.actuator)
 SECTION_FITTABLE = ("geometry.", "mass.", "line.")
 FD_STEP = 0.05  # forward-difference step, relative to the parameter's scale (stick-slip makes the residual rough below that)
 LS_FTOL = 1e-8  # least_squares' relative cost tolerance

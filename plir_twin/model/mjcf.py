@@ -1,4 +1,4 @@
-"""The MJCF model of the PLIR: generation from :mod:`plir_twin.params`, scenes, both configurations.
+"""The MJCF model of the PLIR: generation from :mod:`plir_twin.params`, both configurations, the model files.
 
 Frames (Sections 2.1, 3.2.1, 5.1.1.1). The MuJoCo world of every model this module builds
 *is* the line frame of the attached gripper: origin at the attached gripper's centre on
@@ -30,19 +30,21 @@ backlash pattern, modelling guide "Backlash"): ``NAME_motor`` is driven by the `
 actuator ``NAME`` and carries its reflected armature; ``NAME_backlash`` is limited to
 +-backlash/2 and damped by ``backlash_damping``. The fixed tendon ``NAME`` sums them: it is
 the link angle the potentiometer measures; its frictionloss is the output bearing's friction
-``link_friction`` (1 N m on the core, 0 elsewhere). A joint with ``backlash = 0`` (no gap, the rigid
+``link_friction`` (2.5 N m on the core, 0 elsewhere). Each dcmotor, its friction and its gap's numbers come from
+:class:`plir_twin.model.actuator.Actuator` (the one place of the friction model). A joint with ``backlash = 0`` (no gap, the rigid
 gear) has the motor hinge alone, so its link follows the motor exactly (:func:`has_gap`).
 The rigid model (``rigid=True``) has one hinge ``NAME`` per joint, no actuators, no armature: it is
 the dissertation's rigid-body model used for kinematics and inverse dynamics.
 
 Construction: MuJoCo's editing API, :class:`mujoco.MjSpec`. :func:`robot_spec` builds the robot of
 one configuration (the default classes, the chain, the tendons, dcmotors and sensors, the ``home``
-keyframe); :func:`build_spec` adds the scene (line, floor, lights, cameras) unless ``scene=False``,
-:func:`add_obstacle` adds boxes to it and :func:`add_jumper` a jumper (drawn only). The variants are
+keyframe); :func:`build_spec` adds the scene of :mod:`plir_twin.model.scene` (line, floor, lights, cameras) unless
+``scene=False``; that module's :func:`add_obstacle` adds boxes to it and :func:`add_jumper` a jumper (drawn only; both
+importable from here too). The variants are
 choices in the same construction:
 ``rigid`` (single hinges, no drive), ``gravcomp`` (every body gravity-compensated), ``armature``
 (the reflected inertia on the rigid hinges); a parameter overlay only changes the numbers. Every
-number taken from the parameters is rounded to :data:`DIGITS` significant digits, the precision of
+number taken from the parameters is rounded to :data:`~plir_twin.model.mjs.DIGITS` significant digits, the precision of
 the MJCF text the model used to be generated as, so that the compiled model stays bit for bit the
 same. ``models/plir.xml`` (the robot) and ``models/scene.xml`` (robot and scene, self-contained)
 are these specs saved by ``MjSpec.to_xml`` (:func:`model_files`).
@@ -59,6 +61,16 @@ import numpy as np
 
 from plir_twin.choices import Gripper, values
 from plir_twin.exceptions import ParameterError
+from plir_twin.model.actuator import BRISTLE_REVERSAL_SHARE, Actuator, bristle_damping  # noqa: F401 (re-exported, as below)
+from plir_twin.model.mjs import BOX, CAPSULE, CYLINDER, DIGITS, X_AXIS, Y_AXIS, Z_AXIS, add_geom, rnd, rnds  # noqa: F401
+from plir_twin.model.scene import (  # noqa: F401
+    CABLE_SAMPLES_PER_SPAN,
+    add_jumper,
+    add_obstacle,
+    add_scene,
+    cable_curve,
+    distance_to_polyline,
+)
 from plir_twin.params import Params
 from plir_twin.resources import models_dir
 
@@ -124,11 +136,6 @@ def home_angles(params: Params) -> np.ndarray:
 
 # --------------------------------------------------------------------------- numbers and presentation
 
-#: Significant digits of every number the model takes from the parameters. The model used to be written as
-#: MJCF text with ``f"{x:.10g}"``; rounding the same way keeps the compiled model bit for bit the model those
-#: files compiled to (and keeps the saved XML short).
-DIGITS = 10
-
 # Drawing only: colours, the centre markers' size, lights, cameras and render settings. Nothing the physics,
 # the kinematics or the collision checks use depends on them; the geometry comes from plir_twin.params.
 _MATERIALS = {
@@ -138,21 +145,8 @@ _MATERIALS = {
     "core": (0.25, 0.35, 0.30, 1.0),
     "joint": (0.15, 0.15, 0.15, 1.0),
 }
-_SCENE_MATERIALS = {"line": (0.35, 0.30, 0.25, 1.0), "obstacle": (0.9, 0.2, 0.2, 0.35)}
 _COLLISION_RGBA = (0.8, 0.2, 0.2, 0.4)
 _SITE_SIZE = 0.008  # m, radius of the gripper-centre markers (group 4)
-_LIGHTS = (  # name, pos, dir, diffuse, castshadow
-    ("key", (1.5, 1.5, 1.2), (-1.0, -1.0, -0.6), 0.7, True),
-    ("fill", (1.0, -1.5, 0.3), (-0.5, 1.0, 0.0), 0.3, False),
-)
-_FLOOR_GRID = 0.05  # m, the floor plane's rendering grid spacing
-_LOOK_AT = (-0.25, 0.0, 0.42)
-_OBLIQUE_POS = (0.30, 1.25, -0.55)
-_SIDE_VIEW = (0.0, 0.0, 1.0, 1.0, 0.0, 0.0)  # camera xyaxes: image right = +z (along the line), image up = +x
-#: Above the line looking down (-x): image right = +z (along the line), image up = -y, so the lateral clearance round an
-#: obstacle (y), which the side view hides, is seen; the gripper's side (y > 0) is at the bottom of the image.
-_TOP_VIEW = (0.0, 0.0, 1.0, 0.0, -1.0, 0.0)
-_TOP_POS = (1.1, 0.12, 0.45)
 
 # Physics constants that are not parameters (MuJoCo solver settings and the line frame's gravity).
 _GRAVITY = (-9.81, 0.0, 0.0)  # line frame: x up, so gravity is -x (Section 2.1)
@@ -164,9 +158,6 @@ _FRICTION_SOLIMP = (0.999, 0.9999, 0.001)  # the link friction's impedance (its 
 #: joints, Table A.2 for the core); every actuator gives its own values, the classes keep the XML short.
 _CLASS_ACTUATOR = {"arm": "rear_arm", "core": "core"}
 
-_X, _Y, _Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
-_BOX, _CYLINDER, _CAPSULE, _PLANE = (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE,
-                                     mujoco.mjtGeom.mjGEOM_PLANE)
 
 _ROBOT_NOTE = """ GENERATED by plir_twin.model.mjcf (mujoco.MjSpec) from plir_twin/params.py: do not edit. Change the
      parameters and regenerate; models/README.md says how and gives the source of every number.
@@ -175,75 +166,11 @@ _ROBOT_NOTE = """ GENERATED by plir_twin.model.mjcf (mujoco.MjSpec) from plir_tw
      dcmotor's LuGre friction wrongly while sliding. Contacts are off (the dissertation's models have none);
      the collision geoms (group 3) serve geometric checks. Each actuated joint is a motor hinge plus a backlash
      hinge; the fixed tendon of the joint's name is their sum, the link angle the potentiometer reads. """
-_SCENE_NOTE = """ GENERATED by plir_twin.model.mjcf (mujoco.MjSpec) from plir_twin/params.py: do not edit (see models/README.md).
-     Self-contained: the robot of plir.xml (front configuration) with the scene around it, the line, floor,
-     lights and cameras. World = line frame of the attached gripper: x up, z along the line. """
-
-
-def _r(x: float) -> float:
-    """``x`` rounded to :data:`DIGITS` significant digits, as the model's MJCF text carried it."""
-    return float(f"{x:.{DIGITS}g}")
-
-
-def _rv(*xs: float) -> list[float]:
-    return [_r(x) for x in xs]
 
 
 def _box_inertia(mass: float, sx: float, sy: float, sz: float) -> tuple[float, float, float]:
     """Diagonal inertia of a solid box with full side lengths sx, sy, sz (m)."""
     return (mass * (sy**2 + sz**2) / 12.0, mass * (sx**2 + sz**2) / 12.0, mass * (sx**2 + sy**2) / 12.0)
-
-
-#: The bristle damping's share of the rotor's deadbeat damping J/dt on a reversal (:func:`bristle_damping`).
-BRISTLE_REVERSAL_SHARE = 0.75
-
-
-def bristle_damping(ap: dict[str, float], timestep: float) -> float:
-    """The LuGre micro-damping sigma1 (N m s/rad, motor side) of one actuator at physics step ``timestep`` (s).
-
-    Critically damped bristles, sigma1 = 2 sqrt(sigma0 J), as far as the explicit step allows. MuJoCo's
-    dcmotor integrates the bristle deflection z exactly over a step, but applies -sigma1 dz/dt explicitly,
-    with dz/dt = v - sigma0 |v| z / g(v) and g(v) = F_C + (F_S - F_C) exp(-(v/v_S)^2). On a reversal while
-    sliding, z still holds the last direction's -g_max/sigma0, so dz/dt = v (1 + g_max/g(v)): the bristles
-    act as a damper of sigma1 (1 + r) on the rotor, r = max(F_C, F_S) / min(F_C, F_S), and an explicit step
-    damps a damper c on an inertia J only while c dt / J < 2. With the gap open the rotor J (``armature``)
-    alone carries it; the old choice sigma1 = 2 sqrt(sigma0 J) with sigma0 = J (0.5/dt)^2 put the equal-level
-    reversal (r = 1) exactly on that limit (2 sigma1 dt / J = 2), so a command reversing every step (MuJoCo
-    Menagerie's control noise) grew without bound, and with F_C or F_S at 0 (r infinite) every reversal did.
-    The cap keeps the reversal damping at :data:`BRISTLE_REVERSAL_SHARE` x 2 J/dt:
-    sigma1 = min(2 sqrt(sigma0 J), 2 share J / (dt (1 + r))), 0 where one friction level is 0.
-    """
-    J, s0 = ap["armature"], ap["lugre_stiffness"]
-    lo, hi = sorted((ap["coulomb_friction"], ap["static_friction"]))
-    if lo <= 0.0:
-        return 0.0
-    return min(2.0 * math.sqrt(s0 * J), 2.0 * BRISTLE_REVERSAL_SHARE * J / (timestep * (1.0 + hi / lo)))
-
-
-def _set_dcmotor(act: mujoco.MjsActuator, ap: dict[str, float], timestep: float) -> None:
-    """Make ``act`` the dcmotor of one actuator's parameters (motor side, Table A.1/A.2 units).
-
-    Input ``ff``: the motor torque k_phi * I_cmd (the on-board controller's current command as a torque
-    feedforward); ``controller = 0 0 0 0 0 V_max``: the driver compensates back-EMF and clamps at the supply
-    voltage, the inner current loop with saturation (Section 5.3.1). Friction (damping, LuGre) is motor side,
-    with the bristle damping of :func:`bristle_damping` at the physics step ``timestep`` (s).
-    """
-    sigma1 = bristle_damping(ap, timestep)
-    if ap["static_friction"] == 0.0 and ap["coulomb_friction"] == 0.0:
-        lugre = [0.0] * 5  # no dry friction: LuGre off (its bristle law divides by the friction level)
-    else:
-        lugre = _rv(ap["lugre_stiffness"], sigma1, ap["coulomb_friction"], ap["static_friction"], ap["stribeck_velocity"])
-    act.set_to_dcmotor(
-        motorconst=[_r(ap["motor_constant"]), 0.0],
-        resistance=_r(ap["resistance"]),
-        inductance=[_r(ap["inductance"]), 0.0],
-        controller=[0.0, 0.0, 0.0, 0.0, 0.0, _r(ap["supply_voltage"])],
-        lugre=lugre,
-        ctrlspec=int(mujoco.mjtCtrlInput.mjINPUT_FF),
-    )
-    act.gear[0] = _r(ap["gear"])
-    act.armature = _r(ap["armature"])
-    act.damping[0] = _r(ap["viscous_friction"])
 
 
 # --------------------------------------------------------------------------- the robot
@@ -276,28 +203,14 @@ def _add_defaults(spec: mujoco.MjSpec, rigid: bool) -> dict[str, mujoco.MjsDefau
     if not rigid:
         for name, actuator in _CLASS_ACTUATOR.items():
             classes[name] = spec.add_default(name, plir)
-            d = Params()
-            _set_dcmotor(classes[name].actuator, d.actuator(actuator), d["simulation.timestep"])
+            Actuator.of(Params(), actuator).set_dcmotor(classes[name].actuator, ctrlrange=False)
     return classes
 
 
-def _add_geom(body: mujoco.MjsBody, cls: mujoco.MjsDefault, kind, size, pos=None, zaxis=None, fromto=None, **attrs) -> None:
-    """One geom of class ``cls``; ``size`` gives its leading sizes (the rest stay the class's)."""
-    geom = body.add_geom(default=cls, type=kind, **attrs)
-    geom.size[: len(size)] = _rv(*size)
-    if pos is not None:
-        geom.pos = _rv(*pos)
-    if fromto is not None:
-        geom.fromto = _rv(*fromto)
-    if zaxis is not None:
-        geom.alt.type = mujoco.mjtOrientation.mjORIENTATION_ZAXIS
-        geom.alt.zaxis = zaxis
-
-
 def _set_inertial(body: mujoco.MjsBody, pos, mass: float, inertia) -> None:
-    body.ipos = _rv(*pos)
-    body.mass = _r(mass)
-    body.inertia = _rv(*inertia)
+    body.ipos = rnds(*pos)
+    body.mass = rnd(mass)
+    body.inertia = rnds(*inertia)
     body.explicitinertial = True
 
 
@@ -316,15 +229,15 @@ def _add_gripper(body: mujoco.MjsBody, g: dict[str, float], side: float, materia
     plate_t = hy - roll_half
     housing_top = roll_c + r_roll
     parts = [  # name, type, pos, size, zaxis
-        ("housing", _BOX, (-(hx + housing_top) / 2, 0, 0), ((hx - housing_top) / 2, hy, hz), None),
-        ("roller_low", _CYLINDER, (-roll_c, 0, 0), (r_roll, roll_half), _Y),
-        ("roller_up", _CYLINDER, (roll_c, 0, 0), (r_roll, roll_half), _Y),
-        ("plate", _BOX, (0, side * (roll_half + plate_t / 2), 0), (hx, plate_t / 2, g["plate_length_fraction"] * hz), None),
+        ("housing", BOX, (-(hx + housing_top) / 2, 0, 0), ((hx - housing_top) / 2, hy, hz), None),
+        ("roller_low", CYLINDER, (-roll_c, 0, 0), (r_roll, roll_half), Y_AXIS),
+        ("roller_up", CYLINDER, (roll_c, 0, 0), (r_roll, roll_half), Y_AXIS),
+        ("plate", BOX, (0, side * (roll_half + plate_t / 2), 0), (hx, plate_t / 2, g["plate_length_fraction"] * hz), None),
     ]
     for part, kind, pos, size, zaxis in parts:
-        _add_geom(body, classes["visual"], kind, size, pos, zaxis, material=material)
+        add_geom(body, classes["visual"], kind, size, pos, zaxis, material=material)
     for part, kind, pos, size, zaxis in parts:
-        _add_geom(body, classes["collision"], kind, size, pos, zaxis, name=f"{material}_{part}")
+        add_geom(body, classes["collision"], kind, size, pos, zaxis, name=f"{material}_{part}")
 
 
 def _add_centre_site(body: mujoco.MjsBody, gripper: str) -> None:
@@ -337,23 +250,24 @@ def _add_hinge(body: mujoco.MjsBody, name: str, axis, ap: dict[str, float], clas
     """Joint ``name``: one hinge (rigid model, with the reflected armature x gear^2 if ``armature``), else the
     motor hinge ``NAME_motor`` and the coincident backlash hinge ``NAME_backlash`` (+-backlash/2, damped);
     with ``backlash = 0`` the motor hinge alone (no gap: the link follows the motor exactly)."""
-    rng = _rv(ap["range_min"], ap["range_max"])
+    rng = rnds(ap["range_min"], ap["range_max"])
     if rigid:
         joint = body.add_joint(default=classes["actuated"], name=name, axis=axis, range=rng)
         if armature:
-            joint.armature = _r(ap["armature"] * ap["gear"] ** 2)
+            joint.armature = rnd(ap["armature"] * ap["gear"] ** 2)
         return
     body.add_joint(default=classes["actuated"], name=f"{name}_motor", axis=axis, range=rng)
     if not has_gap(ap):
         return  # no gap: the rigid gear, the link is the motor hinge itself
     half = ap["backlash"] / 2
-    gap = body.add_joint(default=classes["backlash"], name=f"{name}_backlash", axis=axis, range=_rv(-half, half))
-    gap.damping[0] = _r(ap["backlash_damping"])
+    gap = body.add_joint(default=classes["backlash"], name=f"{name}_backlash", axis=axis, range=rnds(-half, half))
+    gap.damping[0] = rnd(ap["backlash_damping"])
 
 
 def has_gap(ap: dict[str, float]) -> bool:
-    """Whether an actuator (its parameters) has a backlash hinge: ``backlash = 0`` is the rigid gear, no hinge."""
-    return _r(ap["backlash"]) > 0.0
+    """Whether an actuator (its parameters) has a backlash hinge: ``backlash = 0`` is the rigid gear, no hinge
+    (:attr:`plir_twin.model.actuator.Actuator.has_gap`)."""
+    return rnd(ap["backlash"]) > 0.0
 
 
 def _add_core_half(body: mujoco.MjsBody, g: dict[str, float], mass: float, name: str, joint_z: float, classes) -> None:
@@ -364,10 +278,10 @@ def _add_core_half(body: mujoco.MjsBody, g: dict[str, float], mass: float, name:
     pos = (-dc, 0, c / 4)
     _set_inertial(body, pos, mass, _box_inertia(mass, *box))
     half = (box[0] / 2, box[1] / 2, box[2] / 2)
-    _add_geom(body, classes["visual"], _BOX, half, pos, material="core")
+    add_geom(body, classes["visual"], BOX, half, pos, material="core")
     drum = (g["joint_drum_radius_factor"] * g["arm_radius"], g["joint_drum_length"] / 2)
-    _add_geom(body, classes["visual"], _CYLINDER, drum, (0, 0, joint_z), _Y, material="joint")
-    _add_geom(body, classes["collision"], _BOX, half, pos, name=name)
+    add_geom(body, classes["visual"], CYLINDER, drum, (0, 0, joint_z), Y_AXIS, material="joint")
+    add_geom(body, classes["collision"], BOX, half, pos, name=name)
 
 
 def _add_chain(spec: mujoco.MjSpec, p: Params, cfg: Configuration, classes, rigid: bool, armature: bool) -> None:
@@ -383,30 +297,30 @@ def _add_chain(spec: mujoco.MjSpec, p: Params, cfg: Configuration, classes, rigi
         _add_hinge(body, cfg.joints[k], axis, p.actuator(cfg.joints[k]), classes, rigid, armature)
 
     def arm_geoms(body: mujoco.MjsBody, name: str, visual, collision) -> None:
-        _add_geom(body, classes["visual"], _CAPSULE, (r_arm,), fromto=visual, material="arm")
-        _add_geom(body, classes["collision"], _CAPSULE, (r_arm,), fromto=collision, name=name)
+        add_geom(body, classes["visual"], CAPSULE, (r_arm,), fromto=visual, material="arm")
+        add_geom(body, classes["collision"], CAPSULE, (r_arm,), fromto=collision, name=name)
 
     grip = spec.worldbody.add_body(name=f"{a}_gripper", childclass="plir")  # attached gripper, centre on the line
     line = p.section("line")
-    grip.add_joint(name="line_rotation", axis=_Z, damping=[_r(line["damping"]), 0.0, 0.0], frictionloss=_r(line["friction"]))
+    grip.add_joint(name="line_rotation", axis=Z_AXIS, damping=[rnd(line["damping"]), 0.0, 0.0], frictionloss=rnd(line["friction"]))
     _set_inertial(grip, (-dg, 0, 0), m["gripper"], i_grip)  # theta0 above: passive (Section 2.1.1)
     _add_centre_site(grip, a)
     _add_gripper(grip, g, -1.0, f"{a}_gripper", classes)
     arm = grip.add_body(name=f"{a}_arm")  # theta1: the attached arm about y through the gripper centre
-    hinge(arm, 0, _Y)
+    hinge(arm, 0, Y_AXIS)
     _set_inertial(arm, (-L / 2, 0, 0), m["arm"], i_arm)
     arm_geoms(arm, f"{a}_arm", (-arm_start, 0, 0, -L, 0, 0), (-arm_start, 0, 0, -L, 0, 0))
-    core_a = arm.add_body(name=f"core_{a}", pos=_rv(-L, 0, 0))
-    hinge(core_a, 1, _Y)
+    core_a = arm.add_body(name=f"core_{a}", pos=rnds(-L, 0, 0))
+    hinge(core_a, 1, Y_AXIS)
     _add_core_half(core_a, g, m["core"] / 2, f"core_{a}", 0.0, classes)
-    core_d = core_a.add_body(name=f"core_{d}", pos=_rv(0, 0, c / 2))
-    hinge(core_d, 2, _X)
+    core_d = core_a.add_body(name=f"core_{d}", pos=rnds(0, 0, c / 2))
+    hinge(core_d, 2, X_AXIS)
     _add_core_half(core_d, g, m["core"] / 2, f"core_{d}", c / 2, classes)
-    arm_d = core_d.add_body(name=f"{d}_arm", pos=_rv(0, 0, c / 2))
-    hinge(arm_d, 3, _Y)
+    arm_d = core_d.add_body(name=f"{d}_arm", pos=rnds(0, 0, c / 2))
+    hinge(arm_d, 3, Y_AXIS)
     _set_inertial(arm_d, (L / 2, 0, 0), m["arm"], i_arm)
     arm_geoms(arm_d, f"{d}_arm", (0, 0, 0, L - arm_start, 0, 0), (g["arm_collision_offset"], 0, 0, L - arm_start, 0, 0))
-    grip_d = arm_d.add_body(name=f"{d}_gripper", pos=_rv(L, 0, 0))  # its own joint is held (not modelled)
+    grip_d = arm_d.add_body(name=f"{d}_gripper", pos=rnds(L, 0, 0))  # its own joint is held (not modelled)
     _set_inertial(grip_d, (-dg, 0, 0), m["gripper"], i_grip)
     _add_centre_site(grip_d, d)
     _add_gripper(grip_d, g, +1.0, f"{d}_gripper", classes)
@@ -415,27 +329,20 @@ def _add_chain(spec: mujoco.MjSpec, p: Params, cfg: Configuration, classes, rigi
 def _add_drive(spec: mujoco.MjSpec, p: Params, joints: tuple[str, ...], classes) -> None:
     """Full model: per joint the link-angle tendon, the dcmotor and the sensors."""
     dt = p["simulation.timestep"]
+    actuators = {name: Actuator.of(p, name) for name in joints}
     for name in joints:  # link angle = motor hinge + backlash hinge: what the potentiometer reads
         # dry friction as stiff as the step allows (time constant 2 dt): the default 0.02 s lets a held link
         # creep under a load below the friction level
-        tendon = spec.add_tendon(name=name, frictionloss=_r(p[f"{name}.link_friction"]), solref_friction=[_r(2 * dt), 1.0])
+        tendon = spec.add_tendon(name=name, frictionloss=rnd(p[f"{name}.link_friction"]), solref_friction=[rnd(2 * dt), 1.0])
         tendon.solimp_friction[:3] = _FRICTION_SOLIMP
         tendon.wrap_joint(f"{name}_motor", 1.0)
-        if has_gap(p.actuator(name)):
+        if actuators[name].has_gap:
             tendon.wrap_joint(f"{name}_backlash", 1.0)
     for name in joints:
         cls = "core" if name == "core" else "arm"
         act = spec.add_actuator(default=classes[cls], name=name, target=f"{name}_motor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        ap = p.actuator(name)
-        _set_dcmotor(act, ap, dt)
-        # ctrl is the motor torque k_phi I_cmd (closed_loop: ctrl = u k_phi). The driver delivers at most
-        # (V_max + k_phi |omega|) / R of current, twice the stall current V_max / R while braking from no-load
-        # speed; beyond +-2 k_phi V_max / R its voltage is clamped at V_max anyway below no-load speed, so the
-        # range changes no rollout (models/README.md gives what the PID path commands)
-        limit = 2.0 * _r(ap["motor_constant"]) * _r(ap["supply_voltage"]) / _r(ap["resistance"])  # as env_model computed it
-        act.ctrlrange = [-limit, limit]
-        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        if _r(ap["inductance"]) == _r(Params().actuator(_CLASS_ACTUATOR[cls])["inductance"]):
+        actuators[name].set_dcmotor(act)  # ctrl is the motor torque k_phi I_cmd, limited to twice the stall torque
+        if rnd(actuators[name].inductance) == rnd(Params().actuator(_CLASS_ACTUATOR[cls])["inductance"]):
             # Kept from the MJCF text the model used to be: it named only the dcmotor attributes that differ
             # from the class, and MuJoCo computes the electrical time constant L/R where ``inductance`` is
             # written. So with the default inductance, L/R stays the class's (the default resistance's) even
@@ -449,7 +356,7 @@ def _add_drive(spec: mujoco.MjSpec, p: Params, joints: tuple[str, ...], classes)
         spec.add_sensor(name=f"{name}_torque", type=sensors.mjSENS_ACTUATORFRC, objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=name)
     for kind, suffix in ((sensors.mjSENS_JOINTPOS, "angle"), (sensors.mjSENS_JOINTVEL, "velocity")):
         spec.add_sensor(name=f"line_rotation_{suffix}", type=kind, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname="line_rotation")
-    for name in (n for n in joints if has_gap(p.actuator(n))):  # the gap's flank contact force (>= 0): the mesh torque
+    for name in (n for n in joints if actuators[n].has_gap):  # the gap's flank contact force (>= 0): the mesh torque
         spec.add_sensor(name=f"{name}_flank", type=sensors.mjSENS_JOINTLIMITFRC, objtype=mujoco.mjtObj.mjOBJ_JOINT,
                         objname=f"{name}_backlash")
 
@@ -475,7 +382,7 @@ def robot_spec(
     spec.compiler.autolimits = True
     spec.compiler.savecompiled = False  # to_xml writes the spec as built (classes, fromto, dcmotor), not compiled values
     spec.compiler.savecanonical = False
-    spec.option.timestep = _r(p["simulation.timestep"])
+    spec.option.timestep = rnd(p["simulation.timestep"])
     spec.option.gravity = _GRAVITY
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
@@ -488,135 +395,11 @@ def robot_spec(
     home = home_angles(p)
     gaps = [has_gap(p.actuator(n)) for n in cfg.joints]
     qpos = [0.0, *home] if rigid else [0.0, *(x for q, gap in zip(home, gaps) for x in ((q, 0.0) if gap else (q,)))]
-    spec.add_key(name="home", qpos=_rv(*qpos))
+    spec.add_key(name="home", qpos=rnds(*qpos))
     if gravcomp:  # qfrc_inverse = dynamic torque, qfrc_gravcomp = static torque
         for body in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_BODY):
             body.gravcomp = 1.0
     return spec
-
-
-# --------------------------------------------------------------------------- the scene
-
-
-def _lookat_xyaxes(pos, target, up=(1.0, 0.0, 0.0)) -> list[float]:
-    """MJCF ``xyaxes`` of a camera at ``pos`` looking at ``target`` with ``up`` (line frame: x up)."""
-    f = np.asarray(target, float) - np.asarray(pos, float)
-    f /= np.linalg.norm(f)
-    right = np.cross(f, up)
-    right /= np.linalg.norm(right)
-    cam_up = np.cross(right, f)
-    return [*right, *cam_up]
-
-
-def _add_scene(spec: mujoco.MjSpec, p: Params, cfg: Configuration) -> None:
-    """The scene around the robot in ``spec``: render settings, the line, the floor, lights and cameras."""
-    s = p.section("scene")
-    spec.modelname = f"plir scene ({cfg.detached} gripper detached)"
-    spec.comment = _SCENE_NOTE
-    spec.stat.center, spec.stat.extent, spec.stat.meansize = [-0.25, 0.0, 0.45], 1.0, 0.05
-    vis = spec.visual
-    vis.global_.offwidth, vis.global_.offheight, vis.global_.azimuth, vis.global_.elevation = 1920, 1080, 90.0, -10.0
-    vis.headlight.ambient, vis.headlight.diffuse, vis.headlight.specular = [0.35] * 3, [0.5] * 3, [0.1] * 3
-    # A 1024 shadow map and no floor reflection: off-screen rendering on the CPU (Mesa's llvmpipe) drew a 640x480 frame
-    # in 57 ms against 101 ms with a 4096 map and a 0.05 reflectance, with no difference to see at that size.
-    vis.quality.shadowsize = 1024
-    tex = mujoco.mjtTexture
-    spec.add_texture(name="sky", type=tex.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-                     rgb1=[0.55, 0.65, 0.78], rgb2=[0.12, 0.14, 0.18], width=256, height=256)
-    spec.add_texture(name="grid", type=tex.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-                     rgb1=[0.82, 0.84, 0.86], rgb2=[0.74, 0.76, 0.78], width=512, height=512)
-    floor = spec.add_material(name="floor", texrepeat=[6.0, 6.0])
-    floor.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
-    for name, rgba in _SCENE_MATERIALS.items():
-        spec.add_material(name=name, rgba=rgba)
-    world = spec.worldbody
-    for name, pos, direction, diffuse, shadow in _LIGHTS:
-        world.add_light(name=name, pos=pos, dir=direction, diffuse=[diffuse] * 3, castshadow=shadow)
-    _add_geom(world, spec.default, _PLANE, (s["floor_half_size"], s["floor_half_size"], _FLOOR_GRID),
-              (-s["floor_drop"], 0, s["floor_centre"]), _X, name="floor", material="floor", contype=0, conaffinity=0)
-    _add_geom(world, spec.default, _CYLINDER, (p["geometry.line_radius"],), fromto=(0, 0, s["line_start"], 0, 0, s["line_end"]),
-              name="line", material="line", group=1)
-    cameras = (  # name, pos, xyaxes, fovy, target body
-        ("side", (-0.30, 1.75, 0.45), _SIDE_VIEW, 45.0, None),
-        ("oblique", _OBLIQUE_POS, _lookat_xyaxes(_OBLIQUE_POS, _LOOK_AT), 45.0, None),
-        ("follow", (0.15, 0.85, 0.35), _SIDE_VIEW, 40.0, f"{cfg.detached}_gripper"),
-        ("top", _TOP_POS, _TOP_VIEW, 45.0, None),
-    )
-    for name, pos, xyaxes, fovy, target in cameras:
-        cam = world.add_camera(name=name, pos=pos, fovy=fovy)
-        cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
-        cam.alt.xyaxes = _rv(*xyaxes)
-        if target is not None:
-            cam.mode, cam.targetbody = mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY, target
-
-
-def add_obstacle(spec: mujoco.MjSpec, name: str, lo, hi) -> None:
-    """Add one axis-aligned box (line-frame min/max corners, metres) to a scene spec, drawn translucent."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    centre, half = (lo + hi) / 2, (hi - lo) / 2
-    spec.worldbody.add_geom(
-        name=name,
-        type=mujoco.mjtGeom.mjGEOM_BOX,
-        pos=centre.tolist(),
-        size=half.tolist(),
-        material="obstacle",
-        contype=0,
-        conaffinity=0,
-        group=1,
-    )
-
-
-#: The jumper's drawing (:func:`add_jumper`): colours, and the cable curve's samples between two of its points.
-_JUMPER_MATERIALS = {"jumper_cable": (0.55, 0.56, 0.58, 1.0), "pistol_grip": (0.62, 0.60, 0.52, 1.0)}
-CABLE_SAMPLES_PER_SPAN = 12
-_GRIP_SLEEVE_M = 0.012  # the grip's clamp: its sleeve's wall round the line, m
-_GRIP_HANDLE_RADIUS_M = 0.012  # its handle (down to the cable's end), m
-
-
-def cable_curve(points, samples: int = CABLE_SAMPLES_PER_SPAN) -> np.ndarray:
-    """The jumper cable's centre line: a Catmull-Rom curve through ``points`` (n, 3), ``samples`` segments between
-    consecutive points, (samples (n - 1) + 1, 3). It passes every point; its tangent at an inner point is the chord
-    of its neighbours (at the ends, the end chord)."""
-    p = np.asarray(points, float)
-    ext = np.vstack([2 * p[0] - p[1], p, 2 * p[-1] - p[-2]])
-    u = np.linspace(0.0, 1.0, samples + 1)[:-1, None]
-    spans = []
-    for k in range(len(p) - 1):
-        p0, p1, p2, p3 = ext[k: k + 4]
-        spans.append(0.5 * (2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u ** 2 + (3 * p1 - p0 - 3 * p2 + p3) * u ** 3))
-    return np.vstack([*spans, p[-1:]])
-
-
-def distance_to_polyline(point, polyline) -> float:
-    """The distance (m) from ``point`` to the polyline through ``polyline``'s rows (its segments, not only its vertices)."""
-    q, a = np.asarray(point, float), np.asarray(polyline, float)
-    seg = a[1:] - a[:-1]
-    t = np.clip(np.einsum("ij,ij->i", q - a[:-1], seg) / np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-30), 0.0, 1.0)
-    return float(np.min(np.linalg.norm(a[:-1] + t[:, None] * seg - q, axis=1)))
-
-
-def add_jumper(spec: mujoco.MjSpec, grip, cable, radius: float, name: str = "jumper") -> None:
-    """Add a jumper to a scene spec (Section 6.2, Figure 6.13; line frame, m), drawn only (no contacts; group 1):
-    the pistol grip, a sleeve clamping the line over ``grip`` = (z from, to) and a handle from it down to the
-    cable's first point, and the jumper cable of ``radius`` along :func:`cable_curve` of ``cable``."""
-    for mat, rgba in _JUMPER_MATERIALS.items():
-        if mat not in {m.name for m in spec.materials}:
-            spec.add_material(name=mat, rgba=rgba)
-    line = spec.geom("line")
-    r_line = float(line.size[0]) if line is not None else 0.0
-    z0, z1 = (float(v) for v in grip)
-    world = spec.worldbody
-    drawn = dict(contype=0, conaffinity=0, group=1)
-    world.add_geom(name=f"{name}_grip_sleeve", type=_CYLINDER, fromto=[0, 0, z0, 0, 0, z1], size=[r_line + _GRIP_SLEEVE_M, 0, 0],
-                   material="pistol_grip", **drawn)
-    end = np.asarray(cable[0], float)
-    root = [0.0, 0.0, min(max(end[2], z0), z1)]
-    world.add_geom(name=f"{name}_grip_handle", type=_CAPSULE, fromto=[*root, *end.tolist()], size=[_GRIP_HANDLE_RADIUS_M, 0, 0],
-                   material="pistol_grip", **drawn)
-    curve = cable_curve(cable)
-    for k in range(len(curve) - 1):
-        world.add_geom(name=f"{name}_cable_{k}", type=_CAPSULE, fromto=[*curve[k].tolist(), *curve[k + 1].tolist()],
-                       size=[float(radius), 0, 0], material="jumper_cable", **drawn)
 
 
 def build_spec(
@@ -628,7 +411,7 @@ def build_spec(
     """
     spec = robot_spec(params, gripper, rigid, gravcomp, armature)
     if scene:
-        _add_scene(spec, params if params is not None else Params(), configuration(gripper))
+        add_scene(spec, params if params is not None else Params(), configuration(gripper).detached)
     return spec
 
 

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from plir_twin import budget
+from plir_twin.model.actuator import TORQUE_TERMS, TRACKING_REST_RAD_S, Actuators  # noqa: F401 (TRACKING_REST_RAD_S re-exported)
 from plir_twin.model.twin import GRAVCOMP, GRAVCOMP_ARMATURE, Twin, as_twin
 from plir_twin.params import Params
 
@@ -151,10 +152,8 @@ def charge(time_s, battery_current_A, component_current_A: float, window: tuple[
     return float(np.trapezoid(i - component_current_A, t) + component_current_A * (t[-1] - t[0]))
 
 
-#: The actuator terms of :func:`tracking_currents`, in the order they are added.
-TRACKING_TERMS = ("load", "coulomb", "viscous", "rotor")
-#: Below this link speed (rad/s) a joint counts as at rest: no Coulomb friction term.
-TRACKING_REST_RAD_S = 1e-4
+#: The actuator terms of :func:`tracking_currents`, in the order they are added (plir_twin.model.actuator).
+TRACKING_TERMS = TORQUE_TERMS
 
 
 def tracking_currents(tau, theta_dot, theta_ddot, params: Params, joints, terms=TRACKING_TERMS) -> np.ndarray:
@@ -163,7 +162,8 @@ def tracking_currents(tau, theta_dot, theta_ddot, params: Params, joints, terms=
     The motor's torque balance, motor side (Tables A.1/A.2; theta_m = r theta):
     k_phi I = tau / r (``load``: the link-side torque, the ID model's) + tau_C sgn(theta_dot) (``coulomb``, 0 at rest)
     + B r theta_dot (``viscous``) + J_m r theta_ddot (``rotor``: the armature's inertia), each term only where named in
-    ``terms``; the magnitude is returned. With ``("load",)`` it is the ID model's current |tau| / (k_phi r) (eq. 2.22).
+    ``terms`` (the terms are :meth:`plir_twin.model.actuator.Actuators.motor_torque`); the magnitude is returned. With
+    ``("load",)`` it is the ID model's current |tau| / (k_phi r) (eq. 2.22).
     No controller, no lag, no backlash and no static friction above the Coulomb level: what the command costs on
     Appendix A's actuators when tracked perfectly (:mod:`experiments/perfect_tracking.py` sets it beside the
     dissertation's Simulink numbers)."""
@@ -173,18 +173,12 @@ def tracking_currents(tau, theta_dot, theta_ddot, params: Params, joints, terms=
     tau = np.asarray(tau, float)
     w = np.asarray(theta_dot, float)
     a = np.asarray(theta_ddot, float)
-    get = lambda key: np.array([params[f"{j}.{key}"] for j in joints])  # noqa: E731
-    k, r = get("motor_constant"), get("gear")
+    actuators = Actuators.of(params, joints)
     motor = np.zeros_like(w)
-    if "load" in terms:
-        motor = motor + tau / r
-    if "coulomb" in terms:
-        motor = motor + get("coulomb_friction") * np.sign(w) * (np.abs(w) > TRACKING_REST_RAD_S)
-    if "viscous" in terms:
-        motor = motor + get("viscous_friction") * r * w
-    if "rotor" in terms:
-        motor = motor + get("armature") * r * a
-    return np.abs(motor) / k
+    for term in TRACKING_TERMS:
+        if term in terms:
+            motor = motor + actuators.motor_torque(term, tau, w, a)
+    return actuators.current(motor)
 
 
 def tracking_total(record, params: Params, terms=TRACKING_TERMS) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 from mujoco import batch as mjbatch
 
 from plir_twin.exceptions import SimulationError
+from plir_twin.model.actuator import link_friction_torque
 from plir_twin.model.twin import FULL, GRAVCOMP, Twin
 from plir_twin.sim.layout import Layout
 
@@ -83,7 +84,7 @@ def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_
     parts = np.zeros((K, 6, 3))
     parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
     parts[:, 5] = bs[:, m.site(twin.config.ee_site).id]
-    tau += np.asarray(link_friction) * np.sign(np.where(np.abs(qvel[:, 1:]) > 1e-3, qvel[:, 1:], 0.0))
+    tau += link_friction_torque(link_friction, qvel[:, 1:])  # the output bearing (plir_twin.model.actuator)
     return tau, tau_static, parts
 
 
