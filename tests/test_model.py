@@ -77,6 +77,7 @@ def test_backlash_gap(name):
     through the whole gap."""
     m, d = _zero_gravity()
     mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.ctrl[:] = 0.0  # the keyframe's holding control is gravity's; here there is none
     jm, jb = m.joint(f"{name}_motor"), m.joint(f"{name}_backlash")
     held = d.qpos[jm.qposadr[0]]
     tendon = m.tendon(name).id
@@ -105,6 +106,7 @@ def test_breakaway_torque_is_gear_times_static_friction(name):
     p = Params()
     m, d = _zero_gravity(p)
     mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.ctrl[:] = 0.0  # no gravity, no holding control
     mujoco.mj_forward(m, d)
     jm, jb = m.joint(f"{name}_motor"), m.joint(f"{name}_backlash")
     others = [m.joint(f"{o}_motor") for o in ACTUATORS if o != name] + [m.joint("line_rotation")]
@@ -152,6 +154,7 @@ def test_current_is_torque_command_over_motor_constant():
     p = Params()
     m, d = _zero_gravity(p)
     mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.ctrl[:] = 0.0
     d.ctrl[m.actuator("rear_arm").id] = 0.01  # N m motor side, below break-away
     for _ in range(200):
         mujoco.mj_step(m, d)
@@ -244,4 +247,52 @@ def test_compiled_numbers_are_pinned():
     np.testing.assert_array_equal(m.opt.gravity, [-9.81, 0.0, 0.0])
     assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     a = math.asin(0.11 / 0.72)
-    np.testing.assert_allclose(m.key("home").qpos, [0, -a, 0, a, 0, 0, 0, a, 0], atol=1e-10)
+    np.testing.assert_allclose(rigid.key("home").qpos, [0, -a, a, 0, a], atol=1e-10)
+    # the full model's home is at rest: links at home, each gap on gravity's flank (16.5 mrad plus the flank contact's
+    # few microradians), the core's centred; the holding control in ctrl and the currents it holds with in act
+    q = m.key("home").qpos
+    np.testing.assert_allclose(q[[1, 3, 5, 7]] + q[[2, 4, 6, 8]], [-a, a, 0.0, a], atol=1e-9)
+    np.testing.assert_allclose(q[[2, 4, 8]], [-0.0165, -0.0165, 0.0165], atol=1e-4)
+    assert abs(q[[2, 4, 8]]).min() > 0.0165 and q[6] == 0.0
+
+
+def _home_drift(m: mujoco.MjModel, d: mujoco.MjData, seconds: float = 1.0) -> float:
+    """The largest change (rad) of any link angle (tendon) or of the line rotation over ``seconds`` from ``d``."""
+    links = [m.tendon(i).id for i in range(m.ntendon)]
+    mujoco.mj_forward(m, d)
+    start = np.array([*d.ten_length[links], d.qpos[0]])
+    worst = 0.0
+    while d.time < seconds:
+        mujoco.mj_step(m, d)
+        worst = max(worst, float(np.abs(np.array([*d.ten_length[links], d.qpos[0]]) - start).max()))
+    assert not d.warning.number.any()
+    return worst
+
+
+@pytest.mark.parametrize("name", ["plir.xml", "scene.xml", "plir_rear.xml", "scene_rear.xml"])
+def test_home_keyframe_is_a_rest_pose_at_its_holding_control(name):
+    """Issue 30 item 5: the gaps closed as gravity closes them, no drift beyond 0.1 mrad in 1 s at the keyframe's control,
+    which is the holding control (the gravity torque through the gear, k_phi I) with the currents that give it."""
+    m = mujoco.MjModel.from_xml_path(str(MODELS_DIR / name))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    mujoco.mj_forward(m, d)
+    p = Params()
+    for joint in configuration("rear" if "rear" in name else "front").joints:
+        a, dof = m.actuator(joint), m.joint(f"{joint}_motor").dofadr[0]
+        assert d.ctrl[a.id] == pytest.approx(d.qfrc_bias[dof] / p[f"{joint}.gear"], rel=1e-8, abs=1e-12)
+        assert actuator_current(m, d, joint) == pytest.approx(d.ctrl[a.id] / p[f"{joint}.motor_constant"], rel=1e-6, abs=1e-9)
+    # the gripper and rear arm joints hold 4.6 and 7.2 N m (0.0094, 0.0148 N m at the motor); the core none
+    np.testing.assert_allclose(d.ctrl, [0.009439779713, 0.01480211066, 0.0, -0.001400471311], rtol=1e-9)
+    assert _home_drift(m, d) < 1e-4
+
+
+def test_the_old_home_keyframe_drifts_as_gravity_closes_the_gaps():
+    """What the rest state removes (issue 30: 16.6 mrad in 1 s): gaps centred, no control."""
+    m = build_model(scene=False)
+    d = mujoco.MjData(m)
+    for joint, q in zip(configuration("front").joints, m.key("home").qpos[[1, 3, 5, 7]] + m.key("home").qpos[[2, 4, 6, 8]]):
+        d.qpos[m.joint(f"{joint}_motor").qposadr[0]] = q
+    assert _home_drift(m, d) > 1e-2
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    assert _home_drift(m, d) < 1e-4  # the model build_model compiles has the rest keyframe too

@@ -371,7 +371,8 @@ def robot_spec(
     that ``mj_inverse`` returns the dynamic torque in ``qfrc_inverse`` and the static torque in
     ``qfrc_gravcomp`` from one call (the ID model). ``armature=True`` (rigid only) adds each motor's
     reflected inertia (armature x gear^2) to its joint. The ``home`` keyframe has both grippers on the line,
-    ``geometry.home_spacing`` apart.
+    ``geometry.home_spacing`` apart; the full model's is made a rest pose after compiling (:func:`set_home_at_rest`,
+    which :func:`build_model`, the Twin and the saved files apply).
     """
     p = params if params is not None else Params()
     cfg = configuration(gripper)
@@ -421,7 +422,71 @@ def build_model(
 ) -> mujoco.MjModel:
     """A newly compiled model of :func:`build_spec` (nothing is cached here: a :class:`plir_twin.model.twin.Twin`
     compiles each variant once and keeps it; use one where a model is needed more than once)."""
-    return build_spec(params if params is not None else Params(), gripper, rigid, scene, gravcomp, armature).compile()
+    p = params if params is not None else Params()
+    model = build_spec(p, gripper, rigid, scene, gravcomp, armature).compile()
+    if not rigid:
+        set_home_at_rest(model, p, gripper)
+    return model
+
+
+# --------------------------------------------------------------------------- the home keyframe at rest
+
+#: Steps of the run that settles the home rest state (:func:`home_rest_state`): the gaps' flank contacts (solref 4 ms)
+#: and the dcmotors' currents (L/R about 1 ms) settle within it.
+REST_SETTLE_STEPS = 300
+
+
+def home_rest_state(model: mujoco.MjModel, params: Params, gripper: str = "front") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The full model's ``home`` keyframe at rest: ``(qpos (nq,), act (na,), ctrl (nu,))``, each at the model's digits.
+
+    The links at :func:`home_angles` (both grippers on the line, the line rotation in equilibrium); each backlash gap
+    closed on the flank gravity pushes it to, where the joint's gravity torque exceeds its output bearing's friction
+    (elsewhere, the core at home: the gap centred, which the bearing holds); ``ctrl`` the holding control, the motor
+    torque k_phi I that balances the gravity torque through the gear (``qfrc_bias / gear``, within ``ctrlrange``); ``act``
+    the dcmotor states it holds with (no bristle deflection, the current ``ctrl / k_phi``). The flank contacts (soft
+    constraints, which carry the load a few microradians into the flank) and the currents are settled by
+    :data:`REST_SETTLE_STEPS` steps with the motor hinges and the line rotation held; then each motor hinge is set so
+    that its link (motor + backlash hinge) is at home exactly.
+    """
+    cfg = configuration(gripper)
+    d = mujoco.MjData(model)
+    motors = [model.joint(f"{n}_motor") for n in cfg.joints]
+    home = home_angles(params)
+    for j, q in zip(motors, home):
+        d.qpos[j.qposadr[0]] = q
+    mujoco.mj_forward(model, d)
+    gaps = {}
+    for n, j in zip(cfg.joints, motors):
+        bias = float(d.qfrc_bias[j.dofadr[0]])  # the torque that holds the link against gravity (zero velocity)
+        act = model.actuator(n)
+        d.ctrl[act.id] = np.clip(bias / act.gear[0], *act.ctrlrange)
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_backlash") >= 0:
+            gaps[n] = gap = model.joint(f"{n}_backlash")
+            if abs(bias) > params[f"{n}.link_friction"]:  # gravity's push, -bias, closes the gap on its side
+                d.qpos[gap.qposadr[0]] = -math.copysign(gap.range[1], bias)
+    held = [(j.qposadr[0], j.dofadr[0], float(d.qpos[j.qposadr[0]])) for j in (*motors, model.joint("line_rotation"))]
+    for _ in range(REST_SETTLE_STEPS):
+        mujoco.mj_step(model, d)
+        for qa, va, v in held:
+            d.qpos[qa], d.qvel[va] = v, 0.0
+    for n, j, q in zip(cfg.joints, motors, home):
+        d.qpos[j.qposadr[0]] = q - (d.qpos[gaps[n].qposadr[0]] if n in gaps else 0.0)
+    return np.array(rnds(*d.qpos)), np.array(rnds(*d.act)), np.array(rnds(*d.ctrl))
+
+
+def set_home_at_rest(model: mujoco.MjModel, params: Params, gripper: str = "front") -> None:
+    """Write :func:`home_rest_state` into the compiled full ``model``'s ``home`` keyframe (qpos, act, ctrl), in place."""
+    qpos, act, ctrl = home_rest_state(model, params, gripper)
+    k = model.key("home").id
+    model.key_qpos[k], model.key_act[k], model.key_ctrl[k] = qpos, act, ctrl
+
+
+def _with_home_at_rest(spec: mujoco.MjSpec, params: Params, gripper: str) -> mujoco.MjSpec:
+    """``spec`` (a full model's) with its ``home`` keyframe at rest (:func:`home_rest_state` of its compiled model)."""
+    qpos, act, ctrl = home_rest_state(spec.compile(), params, gripper)
+    key = spec.key("home")
+    key.qpos, key.act, key.ctrl = qpos.tolist(), act.tolist(), ctrl.tolist()
+    return spec
 
 
 def upright_detached_gripper(model: mujoco.MjModel, data: mujoco.MjData, gripper: str) -> None:
@@ -469,12 +534,15 @@ def robot_xml(
     params: Params | None = None, gripper: str = "front", rigid: bool = False, gravcomp: bool = False, armature: bool = False
 ) -> str:
     """MJCF text of the robot (no scene): :func:`robot_spec` saved by ``MjSpec.to_xml``."""
-    return robot_spec(params, gripper, rigid, gravcomp, armature).to_xml()
+    p = params if params is not None else Params()
+    spec = robot_spec(p, gripper, rigid, gravcomp, armature)
+    return (spec if rigid else _with_home_at_rest(spec, p, gripper)).to_xml()
 
 
 def scene_xml(params: Params | None = None, gripper: str = "front") -> str:
     """MJCF text of the full twin in its scene, self-contained (robot, line, floor, lights, cameras)."""
-    return build_spec(params, gripper).to_xml()
+    p = params if params is not None else Params()
+    return _with_home_at_rest(build_spec(p, gripper), p, gripper).to_xml()
 
 
 def model_files(params: Params | None = None) -> dict[str, str]:

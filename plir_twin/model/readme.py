@@ -37,7 +37,12 @@ def _conventions() -> list[str]:
         "  gripper's centre on the line, z along the line towards the detached gripper, x up (gravity -x), y lateral.",
         "- Joint zero: rear arm hanging straight down, core horizontal, front arm straight up. Gripper and arm",
         "  joints rotate about +y, the core joint about +x (right-hand rule). The `home` keyframe has both",
-        "  grippers on the line `geometry.home_spacing` apart.",
+        "  grippers on the line `geometry.home_spacing` apart and is a rest pose (`plir_twin.model.mjcf.home_rest_state`): each",
+        "  gap closed on the flank gravity closes it to (the core's, which gravity does not load, centred), the holding",
+        "  control in `ctrl` (the gravity torque / gear, N m motor side) and the currents it holds with in `act`; from it the",
+        "  links drift less than 0.1 mrad in 1 s (tested on every file; 1.0 urad measured). `plir model export` writes a",
+        "  Menagerie-style folder: these files with a `scene.xml` that `<include>`s the robot, LICENSE, CHANGELOG.md, a README.md",
+        "  of its own and a picture.",
         "- Every actuated joint is two coincident hinges (MuJoCo's backlash pattern): `NAME_motor`, driven by",
         "  the `dcmotor` actuator `NAME`, and `NAME_backlash`, limited to +-backlash/2. The fixed tendon `NAME`",
         "  is their sum, the link angle the potentiometer reads (sensors `NAME_angle`, `NAME_velocity`).",
@@ -182,3 +187,22 @@ def parameter_table(params: Params | None = None) -> str:
     p = params if params is not None else Params()
     out = _intro() + _conventions() + _backlash_notes() + _calibrated_overlay() + _changelog() + _parameter_sections(p)
     return "\n".join(out)
+
+
+def export_readme(p: Params, detached: str, robot: str, scene: str, picture: str | None, no_picture: str = "") -> str:
+    """The ``README.md`` of a model export (``plir model export``): what the folder holds, how to open it, the home
+    keyframe, and the exported parameter set's table. ``picture``: the file name of its rendered picture, or None,
+    and then ``no_picture`` says why there is none. The text is ``models/export_template.md``."""
+    import mujoco
+
+    from plir_twin.resources import models_dir
+
+    changed = p.changed()
+    shown = (f"![The exported model at its home keyframe, side camera, rendered off-screen (simulated)]({picture})" if picture
+             else f"No picture: {no_picture}.")
+    return (models_dir() / "export_template.md").read_text().format(
+        detached=detached, robot=robot, scene=scene, mujoco_version=mujoco.__version__,
+        changed=f"{len(changed)} parameter(s) differ from plir-twin's defaults" if changed else "plir-twin's defaults",
+        picture=shown, picture_row=f"| `{picture}` | the picture above: `{scene}` at `home`, side camera |\n" if picture else "",
+        parameters="\n".join(_parameter_sections(p)),
+    )

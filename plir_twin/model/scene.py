@@ -154,3 +154,39 @@ def add_jumper(spec: mujoco.MjSpec, grip, cable, radius: float, name: str = "jum
     for k in range(len(curve) - 1):
         world.add_geom(name=f"{name}_cable_{k}", type=CAPSULE, fromto=[*curve[k].tolist(), *curve[k + 1].tolist()],
                        size=[float(radius), 0, 0], material="jumper_cable", **drawn)
+
+
+def _keyed(element) -> str:
+    """An element and everything in it as text (which elements of two MJCF documents are the same)."""
+    import xml.etree.ElementTree as ET
+
+    return ET.tostring(element, encoding="unicode").strip()
+
+
+def including_scene_xml(scene_text: str, robot_text: str, robot_file: str, note: str) -> str:
+    """The scene of ``scene_text`` (a robot-in-scene MJCF, :func:`plir_twin.model.mjcf.scene_xml`) as a file that
+    ``<include>``s ``robot_file`` (whose text is ``robot_text``) instead of carrying the robot, as MuJoCo Menagerie's
+    ``scene.xml`` files do; ``note`` is its comment.
+
+    MjSpec cannot write an ``<include>``, so the saved scene is taken apart: every element that the robot file has
+    in the same section (the compiler, options, defaults, the robot's materials, bodies, tendons, actuators, sensors
+    and keyframe) is removed, and the include put first, so that the file compiles, from its own folder, to the same
+    model element for element (the robot's elements first, then the scene's, as :func:`add_scene` adds them).
+    """
+    import xml.etree.ElementTree as ET
+
+    scene, robot = ET.fromstring(scene_text), ET.fromstring(robot_text)
+    for section in list(scene):
+        twin = robot.find(section.tag)
+        if twin is None:
+            continue
+        theirs = {_keyed(e) for e in twin}
+        for child in list(section):
+            if _keyed(child) in theirs:
+                section.remove(child)
+        if len(section) == 0 and section.attrib == twin.attrib:  # all of it is the robot's (compiler, option, ...)
+            scene.remove(section)
+    scene.insert(0, ET.Element("include", file=robot_file))
+    scene.insert(0, ET.Comment(note))
+    ET.indent(scene, space="  ")
+    return ET.tostring(scene, encoding="unicode") + "\n"

@@ -23,7 +23,7 @@ from typing import Callable, TypeVar
 
 import mujoco
 
-from plir_twin.model.mjcf import build_spec, configuration
+from plir_twin.model.mjcf import build_spec, configuration, set_home_at_rest
 from plir_twin.params import Params
 
 T = TypeVar("T")
@@ -92,6 +92,8 @@ class Twin:
                 m = self._models.get(variant)
                 if m is None:
                     m = self._models[variant] = self.spec(variant).compile()
+                    if not variant.rigid:  # the home keyframe at rest (gaps closed, the holding control)
+                        set_home_at_rest(m, self.params, self.gripper)
                     self.compiles += 1
         return m
 

@@ -10,6 +10,13 @@ from plir_twin.choices import Gripper, values
 
 
 def cmd_model_export(args) -> int:
+    from plir_twin.exceptions import RenderError
+    from plir_twin.viz.render import select_backend
+
+    try:
+        select_backend()  # the export's picture renders off-screen; without a backend its README says why there is none
+    except RenderError:
+        pass
     from plir_twin.model.export import export
 
     paths = export(args.out, params_of(args), args.gripper)
