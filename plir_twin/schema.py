@@ -38,14 +38,22 @@ def _within(lo: float, hi: float, why: str, integer: bool = False) -> dict:
     return {"minimum": lo, "maximum": hi, "bounds": why, "integer": integer}
 
 
+#: Why the motor's bounds hold together (issue 31): on a saturated driver the back-EMF is a damper k_phi^2 / R on the rotor J,
+#: which MuJoCo's explicit step resolves only while the mechanical time constant J R / k_phi^2 is not far below the step.
+_TAU_M = ("the 1 ms explicit step resolves the back-EMF's damping k_phi^2/R on the rotor only while J R / k_phi^2 is not far "
+          "below it; real motors of this class have 3-70 ms (Table A.1: 55 ms, A.2: 69 ms)")
 _STALL = "four times the arm motor's stall torque k_phi V_max/R (0.23 N m): above it nothing moves"
 _RANGE = _within(-math.pi, math.pi, "a single-turn joint: at most half a turn either way of its zero")
 #: Bounds of the actuator parameters (Tables A.1-A.4 and the chosen ones), shared by the four actuators.
 _ACTUATOR_BOUNDS = {
-    "motor_constant": _within(1e-4, 1.0, "small DC motors: 0.1 mN m/A (a micro motor) to 1 N m/A (a large servo motor)"),
-    "resistance": _within(0.01, 100.0, "armature resistance of small DC motors, 10 mohm to 100 ohm"),
+    "motor_constant": _within(1e-4, 0.04, "small DC motors: 0.1 mN m/A (a micro motor) to 40 mN m/A (Table A.1: 19, A.2: 7); with armature and "
+                              "resistance at their bounds the mechanical time constant J R / k_phi^2 stays above 1.6 ms (" + _TAU_M + ")"),
+    "resistance": _within(0.5, 100.0, "armature resistance of small DC motors, 0.5 ohm (Table A.2: 0.77, A.1: 1) to 100 ohm; a lower R "
+                          "(10 mohm) with k_phi 1 N m/A made J R / k_phi^2 a fraction of the step (" + _TAU_M + ")"),
     "inductance": _within(1e-6, 0.1, "1 uH to 0.1 H; not 0: the twin reads the armature current from the dcmotor's current state"),
-    "armature": _within(1e-8, 1e-3, "rotor inertia, 0.1 g cm^2 (a micro motor) to 10 kg cm^2 (a kilowatt servo motor)"),
+    "armature": _within(2e-6, 1e-3, "rotor inertia of a gearmotor for a 10-kg robot's joint: 20 g cm^2 (Table A.2: 44, A.1: 200) to 10 kg cm^2 "
+                        "(a kilowatt servo motor); a 0.1 g cm^2 rotor on Table A.1's k_phi and R has J R / k_phi^2 = 28 us and "
+                        "diverged under control noise at the 1 ms step (" + _TAU_M + ")"),
     "viscous_friction": _within(0.0, 0.01, "motor side; 0.01 N m s/rad is thousands of N m s/rad at the link through the gear"),
     "coulomb_friction": _within(0.0, 1.0, "motor side; 1 N m is " + _STALL),
     "static_friction": _within(0.0, 1.0, "motor side; 1 N m is " + _STALL),

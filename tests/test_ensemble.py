@@ -164,8 +164,11 @@ def test_the_same_seed_gives_the_same_ensemble_and_sensitivity_finds_the_paramet
 
 
 def test_unstable_samples_are_counted_not_raised(capsys, holds, tmp_path):
-    """A rotor inertia of 1e-8 kg m^2 (the bound) makes the front arm's friction and motor stiff beyond a 1 ms step."""
-    f = _write(tmp_path, "[actuator.front_arm]\narmature = { uniform = [1e-8, 2e-5] }\n")
+    """A light rotor on the stiffest motor the bounds allow (k_phi 0.04 N m/A, R 0.5 ohm) at the 5 ms step (the timestep's
+    bound; the motor bounds keep the 1 ms step stable, issue 31): the back-EMF's damping is beyond the step below about
+    8 g cm^2."""
+    holds.write_text(holds.read_text() + "[simulation]\ntimestep = 0.005\n[actuator.front_arm]\nmotor_constant = 0.04\nresistance = 0.5\n")
+    f = _write(tmp_path, "[actuator.front_arm]\narmature = { uniform = [2e-6, 2e-5] }\n")
     p = Params().with_overlay(holds)
     r = E.run(solve(load_scenario(SHORT), p).command, D.read(f), 8, seed=0, params=p)
     s = r.summary()
@@ -174,7 +177,7 @@ def test_unstable_samples_are_counted_not_raised(capsys, holds, tmp_path):
     assert 0 < s["unstable"] == len(bad) < 8 and s["stable"] == len(good)
     assert s["unstable_samples"] == [o.index for o in bad]
     assert max(o.values["front_arm.armature"] for o in bad) < min(o.values["front_arm.armature"] for o in good)
-    f2 = _write(tmp_path, "[actuator.front_arm]\narmature = { mean = 1e-8, sd = 0 }\n", "all.toml")
+    f2 = _write(tmp_path, "[actuator.front_arm]\narmature = { mean = 2e-6, sd = 0 }\n", "all.toml")
     rc, out, _ = _cli(capsys, "--params", holds, "ensemble", SHORT, "--dist", f2, "--samples", 2, "--json")
     doc = json.loads(out)
     assert rc == 0 and doc["unstable"] == 2 and doc["charge_C"]["mean"] is None and doc["p_collision"] is None

@@ -4,8 +4,9 @@ The cause of the divergence the issues report is the LuGre bristle damping sigma
 dcmotor: :func:`plir_twin.model.mjcf.bristle_damping` says why and how it is capped. These tests run MuJoCo Menagerie's
 check (test/model_test.py: Halton control noise over each actuator's ctrlrange, no warning) for 10 s on every shipped
 model, the issue's reproductions (a friction level at 0 or 1e-4) on the clamp manoeuvre, and a hypothesis property
-over random friction and backlash overlays within their documented bounds (friction at 0 included) and random controls
-within ctrlrange, 60 s at the 1 ms step, many twins per ``mujoco.batch`` call.
+over random overlays of every actuator parameter within its documented bounds (friction at 0 included; the rotor, the
+bristles and the electrical parameters too) and random controls within ctrlrange, 60 s at the 1 ms step, many twins per
+``mujoco.batch`` call; and what the narrowed motor bounds exclude (a 0.1 g cm^2 rotor, k_phi 1 N m/A at R 10 mohm).
 """
 
 from __future__ import annotations
@@ -129,9 +130,11 @@ def test_zero_friction_overlays_simulate_the_clamp():
 
 # --------------------------------------------------------------------------- the property
 
-#: The parameters the issue suspects (friction levels, the Stribeck curve, the gap and its damping), per actuator.
+#: Every documented bound of the actuator's physics, per actuator: the friction levels (0 included), the Stribeck curve, the
+#: gap and its damping, and (issue 31 item 3) the rotor, the bristle stiffness and the electrical parameters.
 PROPERTY_PARAMETERS = ("coulomb_friction", "static_friction", "stribeck_velocity", "viscous_friction", "link_friction",
-                       "backlash", "backlash_damping")
+                       "backlash", "backlash_damping", "armature", "lugre_stiffness", "motor_constant", "resistance", "inductance",
+                       "gear", "supply_voltage")
 TWINS_PER_EXAMPLE = 52  # x 4 examples: 208 twins of 60 s per run
 PROPERTY_SECONDS = 60.0
 CHUNK = 1000  # steps per batch.rollout call (1 s at the 1 ms step)
@@ -172,6 +175,10 @@ def _unstable(overlays: list[dict], seed: int) -> list[tuple[dict, str]]:
         # per twin: a new level every step (Menagerie's worst case) or held for 1 to 300 ms
         hold = np.where(rng.random(len(ms)) < 0.5, 1, rng.integers(1, 300, len(ms)))
         qvel_max = np.zeros(len(ms))
+        # a joint may spin up to its motor's no-load speed V_max / (k_phi r) (a 1:1 gear on a 0.1 mN m/A motor: 6e5 rad/s)
+        no_load = np.array([max(P.replace(overlays[i])[f"{a}.supply_voltage"] / (P.replace(overlays[i])[f"{a}.motor_constant"]
+                                                                                 * P.replace(overlays[i])[f"{a}.gear"]) for a in ACTUATORS)
+                            for i in ids])
         qvel = batch.bind("qvel")
         for c in range(int(PROPERTY_SECONDS * 1000) // CHUNK):
             k = c * CHUNK + np.arange(CHUNK)
@@ -182,7 +189,7 @@ def _unstable(overlays: list[dict], seed: int) -> list[tuple[dict, str]]:
             qvel_max = np.maximum(qvel_max, np.nan_to_num(np.abs(qvel), nan=np.inf).max(axis=1))  # a diverged twin also warns
         for j, i in enumerate(ids):
             warned = [mujoco.mjtWarning(w).name for w, n in enumerate(batch.get_data(j).warning.number) if n]
-            if warned or not qvel_max[j] < 1e3:  # 1e3 rad/s at a joint: far beyond the no-load speed of any in-bounds motor here
+            if warned or not qvel_max[j] < max(1e3, 10.0 * no_load[j]):  # ten times its fastest motor's no-load speed
                 failures.append((overlays[i], f"{warned or ''} max |qvel| {qvel_max[j]:.3g}"))
     return failures
 
@@ -190,8 +197,36 @@ def _unstable(overlays: list[dict], seed: int) -> list[tuple[dict, str]]:
 @settings(max_examples=4, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(st.lists(_overlay, min_size=TWINS_PER_EXAMPLE, max_size=TWINS_PER_EXAMPLE), st.integers(0, 2**31 - 1))
-def test_property_stable_for_in_bounds_friction_and_backlash_and_any_control(overlays, seed):
-    """208 random twins per run: friction (0 included), Stribeck velocity, gap and gap damping within their bounds,
-    controls within ctrlrange, 60 s at 1 ms each, with no MuJoCo warning and bounded speeds."""
+def test_property_stable_for_every_in_bounds_actuator_and_any_control(overlays, seed):
+    """208 random twins per run: friction (0 included), Stribeck velocity, gap and gap damping, rotor inertia, bristle
+    stiffness, k_phi, R, L, gear and V_max within their documented bounds (plir_twin/schema.py; armature, motor_constant
+    and resistance narrowed so that J R / k_phi^2 >= 1.6 ms), controls within ctrlrange, 60 s at 1 ms each, with no MuJoCo
+    warning and speeds below ten times the motors' no-load speeds."""
     failures = _unstable(overlays, seed)
     assert not failures, f"{len(failures)} of {len(overlays)} diverged, first: {failures[0]}"
+
+
+def test_what_the_narrowed_motor_bounds_exclude_diverges():
+    """Issue 31 item 3: inside the old bounds, a 0.1 g cm^2 rotor (J R / k_phi^2 = 28 us with Table A.1's k_phi and R) or
+    k_phi = 1 N m/A (J R / k_phi^2 = 20 us) diverged at the 1 ms step under control noise; they are refused now, and the
+    corner of the new bounds (J R / k_phi^2 = 1.6 ms) runs Menagerie's noise without a warning."""
+    from dataclasses import replace
+
+    from plir_twin.exceptions import ParameterError
+    from plir_twin.model.actuator import Actuator
+
+    for key, value in (("armature", 1e-8), ("motor_constant", 1.0), ("resistance", 0.01)):
+        with pytest.raises(ParameterError, match=key):
+            Params({f"rear_arm.{key}": value})
+
+    def noise_run(**values):  # the dcmotors rebuilt with ``values`` past the parameter check
+        spec_ = build_spec(P, "front", scene=False)
+        for name in configuration("front").joints:
+            replace(Actuator.of(P, name), **values).set_dcmotor(spec_.actuator(name))
+        return menagerie_steps(spec_.compile(), 10.0)
+
+    for values in ({"armature": 1e-8}, {"motor_constant": 1.0}):
+        t, warnings = noise_run(**values)
+        assert warnings and t < 10.0, values
+    t, warnings = noise_run(armature=2e-6, motor_constant=0.04, resistance=0.5)
+    assert warnings == [] and t >= 10.0
