@@ -26,8 +26,8 @@ def test_actuator_of_the_defaults_carries_table_a1_and_a2():
     # ctrlrange: twice the stall torque k_phi V_max / R
     assert arm.ctrl_limit == pytest.approx(2 * 0.019 * 12 / 1.0, rel=1e-15)
     assert core.ctrl_limit == pytest.approx(0.2181818181818, rel=1e-12)
-    # bristle damping capped at 1.5 J / (dt (1 + r)), r = F_S / F_C
-    assert arm.bristle_damping == pytest.approx(1.5 * 2e-5 / (1e-3 * (1 + 0.04 / 0.0171)), rel=1e-12)
+    # bristle damping capped at 1.5 J / (dt (1 + max(r, 4))), r = F_S / F_C = 2.34 here
+    assert arm.bristle_damping == pytest.approx(1.5 * 2e-5 / (1e-3 * (1 + 4.0)), rel=1e-12)
     assert arm.lugre() == [5.0, pytest.approx(arm.bristle_damping, rel=1e-9), 0.0171, 0.04, 5.0]
     assert Actuator.of(Params({"core.static_friction": 0.0, "core.coulomb_friction": 0.0}), "core").lugre() == [0.0] * 5
 
