@@ -20,11 +20,11 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/plir demo
 
-# every test by name as it runs (PASSED/FAILED, the percentage done), then the 20 slowest
+# every test by name as it runs (PASSED/FAILED, the percentage done), on both cores (pytest-xdist), then the 20 slowest
 test: $(STAMP)
 	$(BIN)/ruff check plir_twin tests experiments benchmarks
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -v --durations=20
+	$(BIN)/python -m pytest -v -n 2 --durations=20
 
 # The edit loop: the unit tests of the core, model, trajectory, ID model, control, planning geometry and docs modules,
 # on both cores (pytest-xdist), less their slowest few (the workspace-wide IK and statics sweeps, the landscape run, the
