@@ -23,13 +23,18 @@ def test_readme_layout_lists_every_module_and_no_missing_one():
     assert sorted(listed - present) == [], "README lists modules that do not exist"
 
 
-def test_no_function_in_the_package_is_longer_than_80_lines():
+def test_no_module_in_the_package_is_longer_than_600_lines():
+    long = [f"{f.relative_to(ROOT)} ({n} lines)" for f in (ROOT / "plir_twin").rglob("*.py") if (n := len(f.read_text().splitlines())) > 600]
+    assert long == []
+
+
+def test_no_function_in_the_package_is_longer_than_60_lines():
     import ast
 
     long = []
     for f in (ROOT / "plir_twin").rglob("*.py"):
         for node in ast.walk(ast.parse(f.read_text())):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 80:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 60:
                 long.append(f"{f.relative_to(ROOT)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1} lines)")
     assert long == []
 
