@@ -127,7 +127,30 @@ class TrajectoryRecord:
     trajectory_window_s: tuple[float, float] | None = None
     signals: dict = field(default_factory=dict)  # further arrays (N, ...) a model knows: name -> array
     closed_loop: ClosedLoopInfo | None = None  # a closed-loop rollout's own facts (None for the ID model and logs)
+    scene: dict | None = None  # the scenario's obstacle boxes and jumper, when the record knows them (with_scene)
     extra: dict = field(default_factory=dict)  # annotations of later stages (a robust evaluator's "robust", an episode's source)
+
+    # ------------------------------------------------------------------ the scene it was planned in
+    def with_scene(self, scenario) -> "TrajectoryRecord":
+        """The record holding ``scenario``'s obstacle boxes and jumper (saved with it: a video of it draws them)."""
+        j = scenario.jumper
+        scene = {"obstacles": [{"name": b.name, "lo": [float(v) for v in b.lo], "hi": [float(v) for v in b.hi]} for b in scenario.obstacles],
+                 "jumper": None if j is None else {"grip": [float(v) for v in j.grip], "cable": [[float(v) for v in p] for p in j.cable],
+                                                   "radius": float(j.radius)}}
+        return replace(self, scene=scene)
+
+    def scene_obstacles(self) -> tuple:
+        """The obstacle boxes the record holds (:class:`plir_twin.scenario.Box`), () when it holds none."""
+        from plir_twin.scenario import Box
+
+        return tuple(Box(o["name"], tuple(o["lo"]), tuple(o["hi"])) for o in (self.scene or {}).get("obstacles", []))
+
+    def scene_jumper(self):
+        """The jumper the record holds (:class:`plir_twin.scenario.Jumper`), or None."""
+        from plir_twin.scenario import Jumper
+
+        j = (self.scene or {}).get("jumper")
+        return None if j is None else Jumper(tuple(j["grip"]), tuple(tuple(p) for p in j["cable"]), float(j["radius"]))
 
     # ------------------------------------------------------------------ the command's facts
     gripper = property(lambda self: self.command.gripper)

@@ -41,10 +41,11 @@ def round_list(x, n=6):
     return [round(float(v), n) for v in x]
 
 
-def emit(args, summary: dict, record, lines) -> int:
-    """Write the record's files if --out, then print the JSON summary or the text lines (a callable)."""
+def emit(args, summary: dict, record, lines, scenario=None) -> int:
+    """Write the record's files if --out (the record holding ``scenario``'s obstacles, so a video of it draws them), then
+    print the JSON summary or the text lines (a callable)."""
     if getattr(args, "out", None):
-        for path in record.write_outputs(args.out):
+        for path in (record.with_scene(scenario) if scenario is not None else record).write_outputs(args.out):
             summary.setdefault("files", []).append(str(path))
     if args.json:
         print(dumps(summary, indent=2))

@@ -83,7 +83,7 @@ def cmd_optimise(args) -> int:
         result = optimise(scenario, args.method, _robust_model(args, scenario), params_of(args), progress=bar(quiet=args.json))
     summary = result.summary()
     o = summary["optimiser"]
-    emit(args, summary, result.record, lambda: [
+    emit(args, summary, result.record, scenario=scenario, lines=lambda: [
         f"{scenario.name or scenario.source}: {args.method.upper()} on the {'ID' if args.model == Model.ID else 'closed-loop'} model",
         *(_spacetime_lines(o, summary["waypoints"]) if args.method == Method.SPACETIME else []),
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",

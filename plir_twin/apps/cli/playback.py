@@ -18,7 +18,11 @@ def cmd_render(args) -> int:
 
     record = load_record(args.record)
     scenario = load_scenario(args.scenario) if args.scenario else None
-    obstacles = scenario.obstacles if scenario else ()
+    obstacles = scenario.obstacles if scenario else record.scene_obstacles()  # what the record holds, without --scenario
+    jumper = scenario.jumper if scenario else record.scene_jumper()
+    title = record.name
+    if scenario is None and record.scene is None:  # a caption naming an obstacle the video cannot draw would mislead
+        title = f"{record.name} (obstacles not drawn: the record holds none; give --scenario FILE)" if record.name else ""
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -26,8 +30,8 @@ def cmd_render(args) -> int:
     if width <= 0 or height <= 0 or args.fps <= 0:
         raise UsageError(f"--size and --fps must be positive, got {args.size!r} at {args.fps} fps")
     path = render_video(record, args.out, params_of(args), obstacles, args.camera, fps=args.fps, width=width, height=height,
-                        title=record.name, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)",
-                        progress=bar(), jumper=scenario.jumper if scenario else None)
+                        title=title, note=f"{'simulated: the twin' if record.model != 'actual' else 'actual'} ({record.model} model)",
+                        progress=bar(), jumper=jumper)
     print(f"wrote {path}")
     return 0
 

@@ -38,7 +38,7 @@ def cmd_simulate(args) -> int:
     summary["clearance"] = clearance_json(scenario, twin, command, record)
     summary["clearance_required_m"] = scenario.avoidance.clearance
     if args.out:
-        for path in record.write_outputs(args.out):
+        for path in record.with_scene(scenario).write_outputs(args.out):
             summary.setdefault("files", []).append(str(path))
     if args.log:
         log = LabLog.from_record(record, source="plir-twin closed-loop simulation (not hardware)",

@@ -18,7 +18,7 @@ def cmd_solve(args) -> int:
     summary = record.summary()
     summary["clearance"] = clearance_json(scenario, params_of(args), record)
     summary["clearance_required_m"] = scenario.avoidance.clearance
-    return emit(args, summary, record, lambda: [
+    return emit(args, summary, record, scenario=scenario, lines=lambda: [
         f"{scenario.name or scenario.source}: {record.gripper} gripper, {len(record.waypoints)} waypoints, ID model",
         f"  interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {record.duration_s:.3f} s",
         f"  charge J = {record.charge_C:.3f} C (J^P = {record.charge_penalised_C:.3f} C)",
