@@ -300,7 +300,7 @@ def test_rollout_steps_and_frames_are_refused_before_allocating(tmp_path):
 
 def test_api_rollout_limit_counts_the_holds_and_can_be_raised():
     c = joint_reference([0.0, 0.5], [HOME, HOME])
-    with pytest.raises(WorkLimitError, match=r"would need 1e\+10 physics steps"):
+    with budget.raised(hold_s=1e7), pytest.raises(WorkLimitError, match=r"would need 1e\+10 physics steps"):  # Options refuses holds over 60 s
         simulate(c, options=Options(pre_hold_s=1e7, post_hold_s=0.0))
     with budget.raised(steps=500):
         with pytest.raises(WorkLimitError, match=r"\(1.5 s with its holds, at 0.001 s steps and 0.015 s frames\) would need 1500 physics steps"):
@@ -331,43 +331,57 @@ def _spike(joint: int, frame: int, amps: float = 1e13, frames: int = 200):
     return e
 
 
-def test_huge_control_is_unstable_and_names_the_joint_and_frame(capfd):
-    """A 1e13 A command (MuJoCo's BADCTRL, which the old check ignored): stopped at the frame it was applied,
-    naming that joint, with MuJoCo's own warning line kept off the console."""
+def test_huge_control_is_clipped_at_the_ctrlrange_and_warns_nothing(capfd):
+    """A 1e13 A command (it was MuJoCo's BADCTRL and an instability): since issue 31 every dcmotor's ctrlrange is
+    +-2 k_phi V_max / R, so it is clipped there. The rollout completes exactly as with a spike just over 2 V_max / R
+    (the same clipped ctrl), a small spike moves the core differently, and MuJoCo prints nothing."""
     c = joint_reference([0.0, 0.5], [HOME, HOME])
+    p = Params()
+    clip_A = 2 * p["core.supply_voltage"] / p["core.resistance"]  # the ctrlrange in amps: ctrl is k_phi I_cmd
     before = mujoco.get_mju_user_warning()  # None, or dm_control's once it is imported
-    with pytest.raises(SimulationError) as err:
-        simulate(c, options=Options(pre_hold_s=0.2, post_hold_s=0.2, command_override=_spike(2, 40)))
-    msg = str(err.value)
-    assert msg.startswith("simulation 0 went unstable between t = 0.600 s and 0.615 s: joint 'core' (MuJoCo: Nan, Inf or huge control")
-    assert msg.endswith("no charge is reported")
+    run = lambda amps: simulate(c, p, Options(pre_hold_s=0.2, post_hold_s=0.2, command_override=None if amps is None else _spike(2, 40, amps)))  # noqa: E731
+    huge, over, small, none = run(1e13), run(1.01 * clip_A), run(0.1 * clip_A), run(None)
+    assert np.array_equal(huge.theta, over.theta) and np.array_equal(huge.current, over.current)
+    assert not np.array_equal(small.theta[:, 2], huge.theta[:, 2])
+    kick = np.abs(huge.theta - none.theta).max(axis=0)  # one 15 ms frame at the clip: the core knocked, not diverged
+    assert 1e-3 < kick[2] < 0.05 and (kick[[0, 1, 3]] < 1e-4).all()
     captured = capfd.readouterr()
     assert "WARNING" not in captured.out + captured.err
     assert mujoco.get_mju_user_warning() is before  # the handler is restored
 
 
+#: the stiffest motor the bounds allow (k_phi 0.04 N m/A, R 0.5 ohm) on the lightest rotor (2e-6 kg m^2) at the 5 ms step
+#: (the timestep's bound): the back-EMF's damping is beyond the explicit step (tests/test_ensemble.py); the 1 ms step
+#: and the default motors are stable at 5 ms (issue 31)
+def _stiff(joint: str, **more) -> dict:
+    return {"simulation.timestep": 0.005, f"{joint}.motor_constant": 0.04, f"{joint}.resistance": 0.5, f"{joint}.armature": 2e-6, **more}
+
+
 def test_divergence_names_the_joint_that_diverged_at_the_first_bad_frame():
-    """Three 5 ms steps per frame cannot integrate the LuGre bristles: the first frame whose state is absurd is
-    reported, with the joint whose link left its commanded range (not a stale frame's 0 rad/s)."""
+    """The stiff motor with the stiffest LuGre bristles (1e4) on the front arm at 5 ms steps: the first frame whose
+    state is absurd is reported, with the joint whose link left its commanded range (not a stale frame's 0 rad/s).
+    The window (0.045-0.060 s) is what the twin gives (a regression anchor); the joint is the one made unstable."""
     command = solve(from_waypoints([(0, 0, 0.15), (0, 0.0, 0.3)], interval_times=[1.0])).command
-    p = Params({"simulation.timestep": 0.005})
+    p = Params(_stiff("front_arm", **{"front_arm.lugre_stiffness": 1e4}))
     with pytest.raises(SimulationError) as err:
         simulate(command, p)
     msg = str(err.value)
-    assert "went unstable between t = 0.030 s and 0.045 s: joint 'front_arm' (at " in msg
+    assert "went unstable between t = 0.045 s and 0.060 s: joint 'front_arm' (at " in msg
     assert "outside the range" in msg and " 0 rad/s" not in msg
 
 
 def test_batch_counts_unstable_samples_and_leaves_the_others_as_they_are():
+    """Three twins at the 5 ms step, the middle one with the stiff rear-arm motor: it alone is flagged, the others'
+    signals are those of a solo rollout, and simulate_batch raises naming it and its joint."""
     c = joint_reference([0.0, 0.5], [HOME, HOME + np.array([0.0, 0.0, 0.03, 0.0])])
     plain = Options(pre_hold_s=0.2, post_hold_s=0.2)
-    bad = dataclasses.replace(plain, command_override=_spike(1, 30))
-    sig = rollout_signals([c] * 3, [Params()] * 3, [plain, bad, plain], nthread=1)
+    ok, bad = Params({"simulation.timestep": 0.005}), Params(_stiff("rear_arm"))
+    sig = rollout_signals([c] * 3, [ok, bad, ok], [plain] * 3, nthread=1)
     assert [s["unstable"] for s in sig] == [False, True, False]
-    solo = rollout_signals([c], [Params()], [plain])[0]
+    solo = rollout_signals([c], [ok], [plain])[0]
     assert np.array_equal(sig[0]["theta_meas"], solo["theta_meas"]) and np.array_equal(sig[2]["current_meas"], solo["current_meas"])
-    with pytest.raises(SimulationError, match=r"^simulation 1 went unstable between t = 0.450 s and 0.465 s: joint 'rear_arm'"):
-        simulate_batch([c] * 3, Params(), [plain, bad, plain], nthread=1)
+    with pytest.raises(SimulationError, match=r"^simulation 1 went unstable between t = \d\.\d{3} s and \d\.\d{3} s: joint 'rear_arm'"):
+        simulate_batch([c] * 3, [ok, bad, ok], [plain] * 3, nthread=1)
 
 
 def test_commands_far_outside_a_joint_range_are_refused():
@@ -379,7 +393,7 @@ def test_commands_far_outside_a_joint_range_are_refused():
 
 
 def test_cli_instability_exits_2_with_one_line(plir, tmp_path):
-    f = _overlay(tmp_path, "[simulation]\ntimestep = 0.005\n")
+    f = _overlay(tmp_path, "[simulation]\ntimestep = 0.005\n[actuator.front_arm]\nmotor_constant = 0.04\nresistance = 0.5\narmature = 2e-6\n")
     rc, out, err = plir("simulate", CLAMP, "--params", f)
-    _one_line_error(rc, err, "went unstable between t = ", "joint '", "no charge is reported")
+    _one_line_error(rc, err, "went unstable between t = ", "joint 'front_arm'", "no charge is reported")
     assert out == ""

@@ -151,14 +151,15 @@ def test_closed_loop_record_is_the_same_record(clamp_command, tmp_path):
 
 
 def test_unstable_simulation_stops_with_time_and_joint():
-    # three 5 ms physics steps per frame cannot resolve the LuGre bristles: the integration blows up (the 15 ms
-    # step this test used to take is now outside simulation.timestep's bounds, tests/test_bounds.py)
-    p = Params({"simulation.timestep": 0.005})
+    # the stiffest motor the bounds allow on the lightest rotor at the 5 ms step (the timestep's bound): the back-EMF's
+    # damping is beyond the explicit step and the integration blows up (the default motors are stable at 5 ms since
+    # issue 31; the 15 ms step this test once took is outside simulation.timestep's bounds, tests/test_bounds.py)
+    p = Params({"simulation.timestep": 0.005, "front_arm.motor_constant": 0.04, "front_arm.resistance": 0.5, "front_arm.armature": 2e-6})
     command = solve(from_waypoints([(0, 0, 0.15), (0, 0.0, 0.3)], interval_times=[1.0]))
     with pytest.raises(SimulationError) as err:
         simulate(command, p)
     msg = str(err.value)
-    assert "went unstable between t = " in msg and any(f"joint '{j}'" in msg for j in JOINTS)
+    assert "went unstable between t = " in msg and "joint 'front_arm'" in msg
     assert "no charge is reported" in msg
 
 

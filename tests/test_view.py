@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from plir_twin.exceptions import RenderError, UsageError
+from plir_twin.exceptions import RecordError, RenderError
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.solver import solve
 from plir_twin.viz.replay import Playback, pose, record_qpos, replay, scene_model
@@ -142,5 +142,6 @@ def test_a_scenario_is_simulated_first_and_a_bad_record_is_refused(tmp_path):
     assert rec.model == "full" and "qpos" in rec.signals and [b.name for b in boxes] == ["box"]
     assert rec.trajectory_start_s == pytest.approx(1.0) and rec.duration_s == pytest.approx(0.6)  # the lab's lead-in hold first
     (tmp_path / "bad.npz").write_bytes(b"not a record")
-    with pytest.raises(UsageError, match="bad.npz: not a record"):
+    # TrajectoryRecord.load's own RecordError naming the file (view.py's UsageError wrapper no longer sees the error)
+    with pytest.raises(RecordError, match=r"bad.npz: not a record written by plir solve/simulate/optimise --out \(ValueError\)"):
         load_replay(str(tmp_path / "bad.npz"), None)
