@@ -1,19 +1,13 @@
 """The main job (``plir demo`` / ``make demo``): the automatic suspension-clamp pass, front then rear.
 
-``experiments/scenarios/clamp_auto.toml`` has no waypoints: the planner (Lazy Theta* round the
-clamp's description, FCL collision checks of the whole robot) places them for the front gripper
-and then for the rear one (in the rear frame). Each manoeuvre's interval times are optimised with
-Nelder-Mead (ITO) on the closed-loop twin, then its intermediate waypoints and interval times together with
-spacetime (CMA-ES, seeded, from ITO's result), and spacetime's result is rolled out with the lab holds; the report
-shows planner + ITO and spacetime side by side. Outputs in
-``renders/demo/``: one video of the whole pass from the side and one following the moving gripper,
-a contact sheet of the front manoeuvre (start, passing the clamp, closest approach, end), figures of both manoeuvres
-with commanded, simulated and "actual" (lab stand-in, not hardware) curves, metrics.json, report.md. Each chosen
-manoeuvre is also played to 64 perturbed twins drawn from the identification's uncertainty
-(``models/uncertainty.toml``, :mod:`plir_twin.optimise.ensemble`): its probability of collision and 95th-percentile
-charge are in the report, with every other risk figure of the ensemble (P per limit, P(clearance below), the
-charge's percentiles, the sensitivity ranking with bootstrap intervals) and a line saying what to conclude.
-:func:`readme_image` makes the README's opening image from the front manoeuvre (``experiments/readme_image.py``).
+``experiments/scenarios/clamp_auto.toml`` has no waypoints: the planner places them for the front gripper and then
+for the rear one (in the rear frame). Each manoeuvre's interval times are optimised with ITO on the closed-loop twin,
+then its intermediate waypoints and interval times together with spacetime (seeded, from ITO's result), and
+spacetime's result is rolled out with the lab holds and played to 64 perturbed twins
+(:mod:`plir_twin.optimise.ensemble`); the report shows planner + ITO and spacetime side by side. Outputs in
+``renders/demo/``: videos, a contact sheet, figures (commanded, simulated and "actual": a lab stand-in, not
+hardware), metrics.json, report.md. :func:`readme_image` makes the README's opening image from the front manoeuvre
+(``experiments/readme_image.py``). Every output and figure: docs/demo.md#make-demo-plir-demo-plir_twinappsdemopy.
 """
 
 from __future__ import annotations

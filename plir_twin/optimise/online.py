@@ -1,38 +1,17 @@
 """Online optimisation that pays for itself on the robot (issue 28; Section 4.3.3's test).
 
-Section 4.3.3: ITO on the ID model took 2 s to save 0.31 C on trajectory 2, and at I_C = 0.75 A those 2 s cost 1.5 C,
-so trajectory optimisation "will most likely cost more than it saves". :func:`online` is the pipeline a robot meeting an
-unknown obstacle would run, judged by that test: I_C x (the optimisation's time) <= :data:`PAYS_SHARE` x (the charge
-it saves against the feasible time-scaled baseline of the same planned path, both rolled out on the closed loop).
+Section 4.3.3: ITO on the ID model took 2 s to save 0.31 C on trajectory 2, and at I_C = 0.75 A those 2 s cost 1.5 C.
+:func:`online` is the pipeline a robot meeting an unknown obstacle would run, judged by that test: I_C x (the
+optimisation's time, s) <= :data:`PAYS_SHARE` x (the charge, C, it saves against the feasible time-scaled baseline of
+the same planned path, both rolled out on the closed loop). Per manoeuvre: **plan** (``plan_s``: the planner or the
+scenario's waypoints, and the time-scaled baseline), **optimise** (``optimise_s``: guarded ITO on the ID model from
+the baseline, stopped when a further iteration no longer saves ten times what it costs (:data:`STEP`,
+:data:`STOP_WINDOW`), then the baseline and the candidate rolled out together on the closed loop, ``verify_s``),
+**decide** (the candidate only where its closed-loop J and settled charge are no higher, it keeps the clearance,
+breaks no limit, lags within :data:`plir_twin.sim.settle.LAG_TOL_M` and pays; else the baseline, with ``reason``).
 
-Per manoeuvre (automatic mode: the front pass, then the rear one):
-
-1. **Plan** (``plan_s``): the planner as the scenario says (:func:`plir_twin.plan.avoid.avoid`: Lazy Theta* round the
-   boxes, the whole robot checked, re-planned while it collides or comes too close), or the scenario's own waypoints
-   (``mode = "off"``); the time-scaled baseline (eq. 2.20, :func:`plir_twin.sim.solver.solve`) is part of the plan.
-2. **Optimise** (``optimise_s``, what the computing charge is of): guarded ITO (eq. 4.3 with the clearance
-   constraint, :mod:`plir_twin.optimise.guard`) on the ID model, warm-started at the baseline's interval times with a
-   simplex :data:`STEP` of them wide, stopped by the rule "a further iteration must save ten times what it costs":
-   when the ID-model cost fell by less than :data:`PAYS_SHARE`⁻¹ x I_C x their wall time over the last
-   :data:`STOP_WINDOW` iterations, or at ``max_evaluations``. Then the deciding check, counted in ``optimise_s`` as well
-   (the robot's computer runs it): the baseline and the candidate rolled out together on the closed-loop twin
-   (``verify_s``, one ``mujoco.batch`` call), their J (eq. 2.33), settled charge (:mod:`plir_twin.sim.settle`) and
-   simulated clearance measured.
-3. **Decide**: the candidate is used only where its closed-loop J and settled charge are both no higher than the
-   baseline's, it keeps the clearance on both paths, it breaks no limit, its lag at the window's end is within
-   :data:`plir_twin.sim.settle.LAG_TOL_M`, and it pays (share <= :data:`PAYS_SHARE`, the saving on the settled charge);
-   otherwise the baseline is returned and ``reason`` says why (never a result whose closed-loop J is above the
-   baseline's). Where ITO found nothing below the baseline on the ID model, nothing is rolled out to decide
-   (``verify_s`` 0): the baseline stands, for the few evaluations spent.
-
-``computing_charge_C`` is I_C x ``optimise_s`` (wall time, as the issue defines it; ``optimise_cpu_s`` is this
-process's CPU time over the same span, the better guide on a shared machine, where the wall time counts the queue for a
-core). The closed-loop rollouts in the summary (``baseline_charge_C``, ``charge_C``) are the twin's, not a robot's.
-
-Measured (experiments/scenarios, default parameters; the closing note of issue 28 has the table): the time-scaled
-baseline ends 5-8 mm behind its final waypoint and settles 0.3-0.4 s after its window, and ITO's ID-model savings
-(0.1-0.6 C of 4-5 C) shrink on the closed loop, where the PID, friction and backlash draw 6-9 A whatever the timing:
-the baseline is kept wherever the closed-loop saving does not pay for the computing.
+``computing_charge_C`` is I_C x ``optimise_s`` (wall time; ``optimise_cpu_s`` beside it); the rollouts in the summary
+are the twin's, not a robot's. Each step in full, and what was measured: docs/optimisation.md#online-optimisation-optimiseonlinepy.
 """
 
 from __future__ import annotations

@@ -1,28 +1,15 @@
 """The settled charge of a closed-loop record: what a manoeuvre costs until the robot is ready for its next step (issue 28, item 5).
 
-J (eq. 2.33) integrates the battery current over the command's window only. On the closed loop a command the robot
-cannot follow looks cheap there: its lag, and the current that catches it up, fall after the window, into the final
-hold. The settled charge closes that gap:
+J (eq. 2.33) integrates the battery current over the command's window only; on the closed loop the lag of a command
+the robot cannot follow, and the current that catches it up, fall after the window. The settled charge (C) closes
+that gap: Q_settled = J over (t_a, t_s), t_s the first instant from which the detached gripper's centre stays within
+:data:`FINAL_POSITION_TOL_M` (m) of the final waypoint and the trailing-mean battery current (:data:`CURRENT_WINDOW_S`)
+has fallen to the holding current (:data:`HOLD_REFERENCE_S`, :data:`CURRENT_TOL_A`), never before the window's end t_b.
+The lag at t_b: the gripper centre's distance from the final waypoint (m) and the largest joint error (rad).
 
-    Q_settled = J over (t_a, t_s),   t_s = the first instant from which, to the end of the record, the detached gripper's
-    centre stays within :data:`FINAL_POSITION_TOL_M` of the final waypoint, and not before the battery current,
-    averaged over the trailing :data:`CURRENT_WINDOW_S` (its samples after t_b only), has fallen to the holding current (at most :data:`CURRENT_TOL_A`,
-    or two standard errors of the hold's own fluctuation, whichever is larger, above it),
-
-with t_a the start of the command's window, the holding current the battery current averaged over the record's last
-:data:`HOLD_REFERENCE_S` (the final hold, where the PID only holds the pose), and t_s never before the window's end
-t_b (Q_settled >= J). The lag is what the robot still has to make up when the command ends: the gripper centre's
-distance from the final waypoint (m) and the largest joint error against the final commanded angles (rad), at t_b.
-
-Why this and not "J plus the charge in excess of the holding current after the window": the robot cannot close its
-gripper on the line before it is there and still, so every coulomb until then, the holding current included, belongs
-to the manoeuvre; a command that ends early but lags pays the holding current of its catching-up, which the excess
-form would give it free. The excess form is also biased by the hold's own fluctuation (the PID against backlash and
-stiction draws 4-8 A about a 6 A mean on the clamp: its positive part integrates to about half a coulomb over a 2 s
-hold whatever the command), while the settled charge only uses that fluctuation to set its tolerance.
-
-J (eq. 2.33) stays what every figure compared with the dissertation uses; the settled charge is an extra field of a
-closed-loop record's summary (``settle``) and what the online mode (:mod:`plir_twin.optimise.online`) minimises.
+J stays what every figure compared with the dissertation uses; the settled charge is an extra field of a closed-loop
+record's summary (``settle``) and what :mod:`plir_twin.optimise.online` minimises. The definition in full, and why not
+"J plus the excess over the holding current": docs/closed-loop.md#the-settled-charge-simsettlepy.
 """
 
 from __future__ import annotations
