@@ -165,12 +165,19 @@ def test_unstable_simulation_stops_with_time_and_joint():
 def test_one_millisecond_step_has_converged(clamp_command):
     """The 1 ms physics step against a 0.25 ms one: the same charge, the same motion up to the end of the
     trajectory, and at the final hold the same limit cycle (the integrator against static friction, Section
-    6.1.1: its mean and amplitude agree; its phase drifts, so the two are not compared sample by sample there)."""
+    6.1.1: its mean and amplitude agree; its phase drifts, so the two are not compared sample by sample there).
+
+    Since issue 31 the bristle damping depends on the step (sigma1 = min(2 sqrt(sigma0 J), 0.3 J/dt) with the
+    defaults): 0.3 J/dt at 1 ms, 0.6 J/dt at 0.5 ms, the uncapped J/1 ms at 0.25 ms and below, so 1 ms against 0.25 ms
+    is the step's error plus the cap's. Measured on this command (not an independent expectation): largest link
+    difference while moving 1.50 mrad (1 ms vs 0.5 ms 0.87, 0.5 vs 0.25 ms 0.63, and 0.25 vs 0.125 ms, the same sigma1,
+    0.16 mrad: the uncapped model has converged by 0.25 ms), charge 0.7%. The motion bound is 2 mrad (0.11 deg; it
+    was 1.5 mrad when sigma1 was J/dt at every step)."""
     coarse = simulate(clamp_command, Params())
     fine = simulate(clamp_command, Params({"simulation.timestep": 0.00025}))
     assert coarse.charge_C == pytest.approx(fine.charge_C, rel=0.01)
     moving = coarse.time_s < coarse.trajectory_window_s[1]
-    assert np.abs(coarse.theta - fine.theta)[moving].max() < 1.5e-3
+    assert np.abs(coarse.theta - fine.theta)[moving].max() < 2e-3
     hold = ~moving
     assert np.abs(coarse.theta[hold].mean(axis=0) - fine.theta[hold].mean(axis=0)).max() < 5e-4
     ptp_c, ptp_f = np.ptp(coarse.theta[hold], axis=0), np.ptp(fine.theta[hold], axis=0)
@@ -224,11 +231,17 @@ def _rigid_load_torque(rec, params):
 def test_mesh_torque_is_the_gravity_torque_in_a_static_hold(pose):
     """Held still, the gear meshes carry the gravity torque (the record's tau_static) and nothing else, on
     either flank (the second pose loads the gripper and the front arm the other way); the record's torque is
-    the frame mean of the mesh torque, the same there, and k_phi r i (tau_motor) is kept beside it."""
+    the frame mean of the mesh torque, the same there, and k_phi r i (tau_motor) is kept beside it.
+
+    The record's mesh torque is sampled at the frame instants, and each 15 ms control update excites a ripple of the
+    motor side against the flank at about the frame rate (issue 31's capped bristle damping, 0.3 J/dt, damps it less
+    than J/dt did): measured by stepping one held frame of the lower-flank pose 1 ms at a time, about +-2 mN m (0.03% of
+    the 6.9 N m load) about a frame mean within 0.03 mN m of the record's torque, and the frame instants catch it at
+    the same phase (+1.8 mN m). Hence 2.5 mN m here (it was 1 mN m before the cap); the rtol 1% gravity check stands."""
     r = simulate(joint_reference([0.0, 1.0], [pose, pose]), Params(), Options(pre_hold_s=0.5, post_hold_s=1.0))
     late = r.time_s > r.time_s[-1] - 0.5
     mesh, gravity = r.signals["tau_mesh"][late], r.tau_static[late]
-    np.testing.assert_allclose(r.tau[late], mesh, atol=1e-3)
+    np.testing.assert_allclose(r.tau[late], mesh, atol=2.5e-3)
     loaded = np.abs(gravity).min(axis=0) > 1.0  # the gripper and both arms (the core's axis is vertical)
     assert loaded.sum() == 3
     assert np.all(np.sign(r.signals["backlash"][-1, loaded]) == -np.sign(gravity[-1, loaded]))  # the flank gravity presses
