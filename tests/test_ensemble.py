@@ -146,9 +146,11 @@ def test_zero_spread_reproduces_plir_simulate_bit_for_bit(capsys, tmp_path, hold
 
 
 def test_the_same_seed_gives_the_same_ensemble_and_sensitivity_finds_the_parameter(holds, tmp_path):
-    """Only the core's static friction moves the charge (0.001..0.05 N m at the motor, 0.5..26 N m through 516:1); the
-    battery's peak current changes only the current limit."""
-    f = _write(tmp_path, "[actuator.core]\nstatic_friction = { uniform = [0.001, 0.05] }\n[battery]\npeak_current = { uniform = [14.0, 16.0] }\n")
+    """Only the rear arm's viscous friction moves the charge (1e-5..2e-4 N m s/rad at the motor: B r omega / k_phi is up
+    to 5 A per rad/s of the arm); the battery's peak current changes only the current limit. (A static-friction range
+    that crosses F_S/F_C = 4 also moves the bristle damping of the issue-31 cap, which cancels part of its charge: not
+    a single-cause test any more.)"""
+    f = _write(tmp_path, "[actuator.rear_arm]\nviscous_friction = { uniform = [1e-5, 2e-4] }\n[battery]\npeak_current = { uniform = [14.0, 16.0] }\n")
     p = Params().with_overlay(holds)
     c = solve(load_scenario(SHORT), p).command
     a = E.run(c, D.read(f), 8, seed=5, params=p)
@@ -156,7 +158,7 @@ def test_the_same_seed_gives_the_same_ensemble_and_sensitivity_finds_the_paramet
     assert [o.charge_C for o in a.outcomes[:4]] == [o.charge_C for o in b.outcomes]  # common random numbers
     assert [o.values for o in a.outcomes[:4]] == [o.values for o in b.outcomes]
     s = a.summary()
-    assert [x["parameter"] for x in s["sensitivity"]] == ["core.static_friction", "battery.peak_current"]
+    assert [x["parameter"] for x in s["sensitivity"]] == ["rear_arm.viscous_friction", "battery.peak_current"]
     assert s["sensitivity"][0]["charge"] > 0.9
     charges = a.charges()
     assert s["charge_C"]["p5"] < s["charge_C"]["p50"] < s["charge_C"]["p95"] and np.ptp(charges) > 0.3
