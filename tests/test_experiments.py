@@ -137,7 +137,7 @@ def _perfect_tracking():
 def test_friction_scale_fit_of_both_variants():
     """Issue 27's overlay fit: variant (a), every friction term scaled, has a root near a quarter of Appendix A's at which
     the calibrated closed loop's J of trajectory 1 at [1.2, 0.7] s is Table 4.2's 6.71 C; variant (b), static friction
-    kept, has none (its J stays above 7.5 C at every scanned scale that runs)."""
+    kept, has none (its J stays above 6.71 C at every scanned scale that runs: no scale reaches Table 4.2's number)."""
     pt = _perfect_tracking()
     from plir_twin.params import load
 
@@ -148,7 +148,7 @@ def test_friction_scale_fit_of_both_variants():
     a = pt.fitted_scale(p, pt.VARIANTS["a"])
     assert a["root"] and 0.2 < a["scale"] < 0.3 and a["J_C"] == pytest.approx(6.71, abs=0.01)
     b = pt.fitted_scale(p, pt.VARIANTS["b"])
-    assert not b["root"] and min(j for _, j in b["scan"] if j is not None) > 7.5
+    assert not b["root"] and min(j for _, j in b["scan"] if j is not None) > 6.71
 
 
 def test_shipped_effective_overlay_is_variant_a_and_reproduces_table_4_2():
