@@ -192,7 +192,10 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     assert twin["final_gripper_to_cable_m"] < 0.03  # the videos and the sheet end with the gripper on the drawn jumper cable
     assert not (tmp_path / "r" / "jumper" / "actual_log.csv").exists()
     checks = twin["lab_checks"]  # Section 6.1.1's features, simulated and in the given log
-    assert checks["simulated"]["current"]["isolated_spikes"] == 0 < checks["actual"]["current"]["isolated_spikes"]
+    # the log's dropped packets show as one-frame spikes; the ideal-sensor run has none of them, but (issue 31's model) may
+    # have one from its own dynamics: on this optimum, at 2.88 s, two joints' currents step one frame apart (3.4 A)
+    sim_spikes = checks["simulated"]["current"]["isolated_spikes"]
+    assert sim_spikes <= 1 and 0 < checks["actual"]["current"]["isolated_spikes"] and sim_spikes < checks["actual"]["current"]["isolated_spikes"]
     assert all(lag is not None and lag > 0 for lag in checks["actual"]["breakaway_lag_s"])
     assert checks["actual_to_simulated_charge"] == pytest.approx(twin["charge_actual_C"] / twin["charge_simulated_C"])
     # the prediction with the lab's sensor model (Section 5.3.2's Simulink had sensor noise and quantisation): the
