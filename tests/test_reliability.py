@@ -426,8 +426,10 @@ def test_an_all_unstable_ensemble_is_not_successful(tmp_path):
     from plir_twin.optimise import distribution, ensemble
 
     f = tmp_path / "all.toml"
-    f.write_text("[actuator.front_arm]\narmature = { mean = 1e-8, sd = 0 }\n")  # the bound: every twin unstable
-    p = Params().with_overlay(_holds(tmp_path))
+    # the lightest rotor on the stiffest motor the bounds allow, at the 5 ms step (tests/test_ensemble.py's unstable twins)
+    f.write_text("[actuator.front_arm]\narmature = { mean = 2e-6, sd = 0 }\n")
+    p = Params().with_overlay(_holds(tmp_path)).replace({"simulation.timestep": 0.005, "front_arm.motor_constant": 0.04,
+                                                          "front_arm.resistance": 0.5})
     r = ensemble.run(solve(load_scenario(SHORT), p).command, distribution.read(f), 2, seed=0, params=p)
     s = r.summary()
     assert s["unstable"] == 2 and s["success"] is False and r.success is False

@@ -24,6 +24,7 @@ from scipy.signal import lfilter
 
 from plir_twin.choices import Sensors, values
 from plir_twin.exceptions import ParameterError, ScenarioError, SimulationError
+from plir_twin.model.mjcf import set_home_at_rest
 from plir_twin.model.twin import Twin, Twins, as_twin
 from plir_twin.params import Params
 from plir_twin.params import load as load_params
@@ -65,7 +66,9 @@ def env_model(params: Twin | Params | None = None, gripper: str = "front", actio
             limit = float(2.0 * K * vmax / R)
         act.ctrlrange = [-limit, limit]
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-    return spec.compile()
+    m = spec.compile()
+    set_home_at_rest(m, twin.params, twin.gripper)  # the home keyframe at rest, as the Twin's full model has it
+    return m
 
 
 class Physics(engine.Physics):
