@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from plir_twin import budget
-from plir_twin.sim.dynamics import LIMITS, IDModel, Limits, penalised_charge, sample_times
+from plir_twin.sim.dynamics import LIMITS, IDModel, Limits, penalised_charge, sample_times, speed_scaling
 
 
 class UnsupportedModel(ValueError):
@@ -263,14 +263,7 @@ def analyse_limits_batch(tau_static, tau_dynamic, theta_dot, limits: Limits, sta
     b = limits.speed_limit(current)
     rk, V = limits.gear * limits.motor_constant, limits.supply_voltage
     ratio_speed = mx(speed / np.maximum(b, 1e-9))
-    A = V - b * rk
-    a2 = speed**2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        disc = np.sqrt((a2 * rk) ** 2 + 4.0 * A * a2 * V)
-        c_quad = (-a2 * rk + disc) / (2.0 * A)
-    c = np.where(np.abs(A) <= 1e-12, V / rk, np.where((A > 0) | (disc >= 0), c_quad, np.maximum(b, 1e-9)))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        per = np.where(speed > 0, speed / c, 0.0)
+    per = speed_scaling(speed, b, rk, V)
     ratio_current = mx(battery) / limits.peak_current_A
     return {
         "ratio": {"torque": ratio_torque, "speed": ratio_speed, "current": ratio_current},

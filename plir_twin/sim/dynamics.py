@@ -78,6 +78,21 @@ class Limits:
         return (self.supply_voltage - current * self.resistance) / (self.gear * self.motor_constant)
 
 
+def speed_scaling(speed, b, rk, V):
+    """The speed limit's scaling factor per sample (eqs. 2.21-2.30): a = |omega| the speed, b the limit at the current
+    drawn, rk = r k_phi, V the supply; c from eq. 2.29, and a / c (0 at rest)."""
+    A = V - b * rk  # = I_b R: >= 0 while the motor drives; <= 0 (braking, or no current) takes c = V / (r k_phi) below
+    a2 = speed**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = np.sqrt((a2 * rk) ** 2 + 4.0 * A * a2 * V)
+        c_quad = (-a2 * rk + disc) / (2.0 * A)
+    # no current: c = b = V / (r k_phi); braking (A < 0) takes the same root, which tends to V / (r k_phi) as
+    # A -> 0, and where it has none (the speed stays under the limit at any scaling) c = b
+    c = np.where(np.abs(A) <= 1e-12, V / rk, np.where((A > 0) | (disc >= 0), c_quad, np.maximum(b, 1e-9)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(speed > 0, speed / c, 0.0)
+
+
 def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=None, current_along=None) -> dict:
     """Limit ratios (peak value / limit) and the time-scaling factors 1/lambda of each limit.
 
@@ -111,16 +126,7 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=N
     rk = limits.gear * limits.motor_constant
     V = limits.supply_voltage
     ratio_speed = float(np.max(speed / np.maximum(b, 1e-9)))
-    A = V - b * rk  # = I_b R: >= 0 while the motor drives; <= 0 (braking, or no current) takes c = V / (r k_phi) below
-    a2 = speed**2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        disc = np.sqrt((a2 * rk) ** 2 + 4.0 * A * a2 * V)
-        c_quad = (-a2 * rk + disc) / (2.0 * A)
-    # no current: c = b = V / (r k_phi); braking (A < 0) takes the same root, which tends to V / (r k_phi) as
-    # A -> 0, and where it has none (the speed stays under the limit at any scaling) c = b
-    c = np.where(np.abs(A) <= 1e-12, V / rk, np.where((A > 0) | (disc >= 0), c_quad, np.maximum(b, 1e-9)))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        per = np.where(speed > 0, speed / c, 0.0)
+    per = speed_scaling(speed, b, rk, V)
     factor_speed = float(np.max(per))
 
     # battery peak current (eq. 2.31)
