@@ -8,10 +8,10 @@ one BatchID.evaluate call; the best of a few repeats of each, on this machine as
 import json
 import os
 import sys
-import time
 
 import numpy as np
 
+from plir_twin.apps.bench import _best
 from plir_twin.params import Params
 from plir_twin.resources import scenario_path
 from plir_twin.scenario import load
@@ -19,15 +19,6 @@ from plir_twin.sim.batch_dynamics import BatchID
 from plir_twin.sim.dynamics import IDModel
 from plir_twin.sim.solver import solve
 from plir_twin.trajectory.spline import scale_time
-
-
-def _best(fn, repeats):
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def run(sizes=(1, 10, 20, 40, 80), repeats=5) -> dict:

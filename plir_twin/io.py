@@ -38,6 +38,18 @@ def _not_a_folder(path: Path) -> Path:
     return next((p for p in reversed(path.parents) if p.exists() and not p.is_dir()), path.parent)
 
 
+def _lstat(path: Path, verb: str) -> os.stat_result | None:
+    """``os.lstat(path)``, None where nothing is there; an OutputError ("``verb`` PATH: ...") where it cannot be looked at."""
+    try:
+        return os.lstat(path)
+    except FileNotFoundError:
+        return None
+    except NotADirectoryError:
+        raise OutputError(f"{verb} {path}: {_not_a_folder(path)} is not a folder") from None
+    except OSError as exc:
+        raise output_error(path, exc) from exc
+
+
 def check_replaceable(path: str | Path) -> Path:
     """``path`` as an output that may be written by a rename over it: absent, or a regular file.
 
@@ -46,14 +58,10 @@ def check_replaceable(path: str | Path) -> Path:
     :class:`~plir_twin.exceptions.OutputError` naming ``path`` and what is there.
     """
     path = Path(path)
-    try:
-        mode = os.lstat(path).st_mode
-    except FileNotFoundError:
+    st = _lstat(path, "cannot write")
+    if st is None:
         return path
-    except NotADirectoryError:
-        raise OutputError(f"cannot write {path}: {_not_a_folder(path)} is not a folder") from None
-    except OSError as exc:
-        raise output_error(path, exc) from exc
+    mode = st.st_mode
     if stat.S_ISREG(mode):
         return path
     kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
@@ -287,14 +295,9 @@ def check_output_folder(folder: str | Path, patterns: tuple[str, ...]) -> Path:
     ``patterns``, e.g. ``("*.png", "metrics.json")``, with the ``metrics.json`` a finished run writes last). So that
     ``--out ~`` never swaps a home folder away. Raises :class:`~plir_twin.exceptions.OutputError` naming the entry."""
     folder = Path(folder)
-    try:
-        st = os.lstat(folder)
-    except FileNotFoundError:
+    st = _lstat(folder, "cannot write into")
+    if st is None:
         return folder
-    except NotADirectoryError:
-        raise OutputError(f"cannot write into {folder}: {_not_a_folder(folder)} is not a folder") from None
-    except OSError as exc:
-        raise output_error(folder, exc) from exc
     if not stat.S_ISDIR(st.st_mode):
         raise OutputError(f"cannot write into {folder}: it is {next((n for t, n in _KINDS if t(st.st_mode)), 'a file')}, not a folder")
     try:

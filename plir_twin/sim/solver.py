@@ -173,7 +173,7 @@ def solve(
     solutions (n + 1, 4) when the caller already has them (the optimiser reuses them).
     """
     t_start = time.perf_counter()
-    scenario, _ = _solve_arguments(scenario, params if not isinstance(params, (Twin, Twins)) else None)
+    scenario, _ = _solve_arguments(scenario, params)
     twin = as_twin(params, scenario.gripper)
     p = twin.params
     idm = id_model(twin)
