@@ -89,3 +89,28 @@ def test_the_cli_ok_is_the_planners():
     from plir_twin.plan import avoid
 
     assert cli_avoid.OK == avoid.OK
+
+
+def test_demo_and_reproduce_step_lines_carry_the_jsons_limits_clearance_and_verdict():
+    """plir demo and plir reproduce print, under each manoeuvre, what their metrics.json holds about it
+    (pipeline.summary_lines): every limit ratio, both paths' clearance with the requirement, the collision, the verdict."""
+    from plir_twin.apps.pipeline import summary_lines
+    from plir_twin.model.twin import Twins
+    from plir_twin.plan.clearance import ClearanceChecker, manoeuvre_clearance
+    from plir_twin.resources import scenario_path
+    from plir_twin.scenario import load
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
+    from plir_twin.sim.solver import solve
+
+    sc = load(scenario_path("clamp.toml"))
+    twins = Twins()
+    command = solve(sc, twins["front"]).command
+    planned, sim = IDModelEvaluator(twins).evaluate(command), ClosedLoopEvaluator(twins).evaluate(command)
+    clearance = manoeuvre_clearance(ClearanceChecker(sc.obstacles, twins["front"]), planned, sim)
+    lines = summary_lines(sim, clearance, sc.avoidance.clearance, {"method": "ito", "model": "full", "success": False, "reason": "a limit is broken"})
+    text = "\n".join(lines)
+    summary = {"limit_ratio": sim.limit_ratio, "binding_limit": sim.binding_limit, "clearance": clearance}
+    _check_limits(text, summary)
+    _check_clearance(text, summary, 0.01)
+    assert round(clearance["commanded"]["distance_m"] * 1000, 1) == -13.6  # the solver's path cuts the clamp (as plir solve says)
+    assert lines[-1] == "  ITO on the full model: UNSUCCESSFUL: a limit is broken"

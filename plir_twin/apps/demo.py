@@ -28,6 +28,7 @@ from plir_twin.apps.pipeline import (
     run_manoeuvre,
     sheet_sentence,
     staged,
+    summary_lines,
     verdict,
     write_results,
 )
@@ -335,6 +336,8 @@ def _run(out: Path, p, log: Log, progress: Progress | None, t0: float):
         log(f"      ITO: r = {np.round(r.ito.record.interval_times_s, 2).tolist()} s, J = {r.ito.record.charge_C:.2f} C ({r.ito.evaluations} rollouts)")
         log(f"      spacetime: r = {np.round(r.sim.interval_times_s, 2).tolist()} s, J = {r.sim.charge_C:.2f} C simulated "
             f"({r.opt.evaluations} rollouts, {r.opt.generations} generations)")
+        for line in summary_lines(r.sim, r.clearance, sc.avoidance.clearance, optimiser_json(r)):
+            log(f"    {line}")
     log("[3/5] video of the whole pass: side camera, one following the moving gripper, one above the line")
     segments = [(r.sim, r.boxes, None if m.gripper == "front" else z_front) for m, r in results]
     tracks = [marker_track(r.boxes, p, r.sim) for _, r in results]  # the top video marks the closest approach frame by frame

@@ -240,6 +240,18 @@ def clearance_rows(entries: list[dict]) -> list[list[str]]:
     return rows
 
 
+def summary_lines(sim: TrajectoryRecord, clearance: dict, required_m: float, optimiser: dict) -> list[str]:
+    """The step lines a demo or reproduction prints under a manoeuvre's result, with the numbers its metrics.json
+    holds: the simulated rollout's limit ratios (which are broken), each path's clearance against ``required_m`` (the
+    scenario's ``[avoidance] clearance``), collisions, and the optimiser's ``success`` with its reason
+    (``optimiser``: :func:`optimiser_json`)."""
+    from plir_twin.apps.cli.common import result_lines
+
+    lines = result_lines({"limit_ratio": sim.limit_ratio, "binding_limit": sim.binding_limit, "clearance": clearance}, required_m)
+    ok = "successful" if optimiser["success"] else f"UNSUCCESSFUL: {optimiser['reason']}"
+    return lines + [f"  {optimiser['method'].upper()} on the {optimiser['model']} model: {ok}"]
+
+
 def verdict(labelled: list[tuple[str, dict]]) -> str:
     """The one-line reason of the unsuccessful optimisations among (label, optimiser_json) pairs ("" if none)."""
     return "; ".join(f"{label}: optimisation unsuccessful: {o['reason']}" for label, o in labelled if not o["success"])

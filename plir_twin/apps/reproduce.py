@@ -23,6 +23,7 @@ from plir_twin.apps.pipeline import (
     run_manoeuvre,
     sheet_sentence,
     staged,
+    summary_lines,
     verdict,
     write_results,
 )
@@ -242,6 +243,8 @@ def _run(name: str, out: Path, p, actual, log: Log, progress: Progress | None, t
     sim = r.sim
     log(f"[{name}] optimum r = {np.round(r.opt.command.interval_times_s, 3).tolist()} s ({r.opt.evaluations} evaluations); "
         f"closed loop J = {sim.charge_C:.2f} C")
+    for line in summary_lines(sim, r.clearance, scenario.avoidance.clearance, optimiser_json(r)):
+        log(f"[{name}]{line}")
     log(f"[{name}] video and contact sheet")
     videos = [render_video(sim, out / f"video_{cam}.mp4", p, scenario.obstacles, cam, title=title, note=SIM_NOTE,
                            progress=progress, jumper=scenario.jumper) for cam in ("side", "follow")]
