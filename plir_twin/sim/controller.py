@@ -94,7 +94,11 @@ class FrameController:
         self.u_prev = np.zeros((n, nj))
 
     def measure(self, k: int, link: np.ndarray) -> np.ndarray:
-        """Frame k's angle readings (n, nj) of the true link angles: the ideal ones, or the ADC's of angle + noise."""
+        """Frame k's angle readings (n, nj) of the true link angles: the ideal ones, or the ADC's of angle + noise.
+
+        The lab sensors' only path into the motors: the PID's lead turns each 1.28 mrad step of a 12-bit reading into a
+        3.2 A kick on an arm, and white noise into current noise of about 3000 A/rad RMS with the motor held by static
+        friction, twice that with it turning (the 15 ms loop's margins; tests/test_sensor_path.py)."""
         if not self.noisy:
             return link
         s = self.sensors
