@@ -40,6 +40,8 @@ _EXPORTS = {
     "EvaluationError": "exceptions",
     "DesignError": "exceptions",
     "UsageError": "exceptions",
+    "ClassError": "exceptions",
+    "LibraryError": "exceptions",
 }
 
 __all__ = sorted(_EXPORTS)

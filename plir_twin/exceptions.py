@@ -19,6 +19,8 @@ Library code raises these and never prints or exits; the command line turns ever
     ├── IdentificationError    parameter or frequency-response identification
     │   └── EvaluationError    calibration: a target cannot be evaluated
     ├── DesignError            a control loop cannot be analysed as asked
+    ├── ClassError             an obstacle class file or an instance's dimensions
+    ├── LibraryError           a manoeuvre library: its build spec, its directory, the parameter set it was built for
     └── UsageError             bad command-line usage
 """
 
@@ -106,6 +108,17 @@ class EvaluationError(IdentificationError):
 class DesignError(PlirError):
     """A control loop cannot be analysed as asked (:mod:`plir_twin.identify.design`: names the loop,
     the joint or the reason)."""
+
+
+class ClassError(PlirError):
+    """An obstacle class file (``plir_twin/data/classes/*.toml``) is malformed, or an instance's dimensions are not the
+    class's or lie outside its ranges (:mod:`plir_twin.library.classes`: names the class, the file and the key or dimension)."""
+
+
+class LibraryError(PlirError):
+    """A manoeuvre library cannot be built or opened as asked: its build spec (names the key), a directory that is no
+    library, or a library built for another parameter set or model (names the parameters that differ;
+    :mod:`plir_twin.library.store`, :mod:`plir_twin.library.build`)."""
 
 
 class UsageError(PlirError):

@@ -112,6 +112,22 @@ DESCRIPTIONS = {
         '`plir_twin.identify.manoeuvres.breakaway_test` under `breakaway_controller` (a soft loop) and identify its log with that controller as '
         '`--base` and `--replay-spikes 1`.'
     ),
+    'library classes': (
+        'The known obstacle classes (`plir_twin/data/classes/*.toml`: spacer, vibration damper, dead end, splice, suspension clamp, jumper pistol'
+        " grip): each one's dimensions with their ranges, defaults and where the ranges come from, its boxes at the defaults, which grippers pass it"
+        ' on which side, its clearance and inflation; a class that is not passable (the dead end) says what the robot does there. `--json` has the'
+        ' same fields.'
+    ),
+    'library build': (
+        "A manoeuvre library into `--out DIR` from a build spec (TOML: each class's grid per dimension, the grippers, the optimiser's budget, the "
+        'robust step\'s samples and seed, the distribution, an optional parameter overlay; docs/library.md): per class, grid point and gripper, the '
+        'automatic planner, guarded ITO then spacetime on the closed loop, an ensemble over N perturbed twins and, where P(limit broken), '
+        'P(collision) or P(clearance below) exceeds 0.05, the robust optimiser with its own held-out ensemble; an entry that still fails is stored '
+        '`marked` with one mark per figure. Entries run on local processes (`--workers N`) or a Dask scheduler (`--scheduler ADDRESS`), '
+        'checkpointed one by one (`--resume` computes only what is missing; the output counts `computed` and `reused`); the same spec gives the '
+        'same entries whatever the workers. Writes `index.json`, `entries/<id>.npz` and `.json`, `figures/`; exits 3 after writing everything '
+        'when an entry is marked or failed.'
+    ),
     'demo': (
         "The main job: the automatic clamp pass (front then rear) into `renders/demo/`; metrics.json and report.md carry each path's clearance and "
         "each ITO's `success`/`reason`; exits 3 after writing everything where an ITO was unsuccessful."

@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 
-from plir_twin.apps.cli import avoid, ensemble, identify, ik, jobs, landscape, model, optimise, playback, simulate, solve
+from plir_twin.apps.cli import avoid, ensemble, identify, ik, jobs, landscape, library, model, optimise, playback, simulate, solve
 from plir_twin.apps.cli.descriptions import DESCRIPTIONS
 from plir_twin.apps.cli.options import Parser
 from plir_twin.exceptions import PlirError, UnacceptableResult, UsageError
@@ -21,7 +21,8 @@ COMMANDS = (
     (model, model.add_model_parser), (ik, ik.add_ik_parser), (solve, solve.add_solve_parser), (simulate, simulate.add_simulate_parser),
     (optimise, optimise.add_optimise_parser), (ensemble, ensemble.add_ensemble_parser), (landscape, landscape.add_landscape_parser),
     (avoid, avoid.add_avoid_parser), (jobs, jobs.add_bench_parser), (jobs, jobs.add_reproduce_parser), (playback, playback.add_render_parser),
-    (playback, playback.add_view_parser), (identify, identify.add_identify_parser), (jobs, jobs.add_demo_parser),
+    (playback, playback.add_view_parser), (identify, identify.add_identify_parser), (library, library.add_library_parser),
+    (jobs, jobs.add_demo_parser),
 )
 
 
@@ -89,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         if not hasattr(args, "func"):
             if getattr(args, "command", None) == "model":
                 raise UsageError("missing subcommand: 'plir model info'")
+            if getattr(args, "command", None) == "library":
+                raise UsageError("missing subcommand: 'plir library classes' or 'plir library build'")
             parser.print_help()
             return 2
         from plir_twin import budget
