@@ -218,19 +218,31 @@ def sim_qpos(sim_record, params: Params | None = None) -> np.ndarray:
     return np.asarray(record_qpos(checker.model, sim_record), np.float64)
 
 
+def command_arrays(command: Command, sim_record, params: Params | None = None) -> dict[str, np.ndarray]:
+    """An entry's NPZ arrays: ``command.to_arrays()``, ``sim_qpos`` (K, nq) and ``time_s`` (K,) of ``sim_record``."""
+    return {**command.to_arrays(), "sim_qpos": sim_qpos(sim_record, params), "time_s": np.asarray(sim_record.time_s, np.float64)}
+
+
+def write_entry_arrays(folder, entry_id: str, cls, dims: dict, gripper: str, arrays: dict, metrics: dict, status: str,
+                       marks: list[str]) -> Entry:
+    """:func:`write_entry` with the NPZ's arrays already made (:func:`command_arrays`, e.g. by a build's worker)."""
+    if status not in STATUSES:
+        raise LibraryError(f"entry {entry_id}: status must be one of {', '.join(STATUSES)}, got {status!r}")
+    root = Path(folder)
+    npz, js = f"{ENTRIES}/{entry_id}.npz", f"{ENTRIES}/{entry_id}.json"
+    write_bytes_atomic(root / npz, _npz_bytes(arrays))
+    write_json_atomic(root / js, metrics)
+    key = getattr(cls, "key", cls)
+    return Entry(entry_id, str(key), {k: float(v) for k, v in dims.items()}, gripper, npz, js, status, list(marks), dict(metrics), root)
+
+
 def write_entry(folder, entry_id: str, cls, dims: dict, gripper: str, command: Command, sim_record, metrics: dict, status: str,
                 marks: list[str], params: Params | None = None) -> Entry:
     """``folder/entries/<id>.npz`` (the command, the simulated path) and ``<id>.json`` (``metrics``), each atomically;
     returns the entry (its :meth:`Entry.index_json` is its index line). ``cls``: the class or its key."""
     if status not in STATUSES:
         raise LibraryError(f"entry {entry_id}: status must be one of {', '.join(STATUSES)}, got {status!r}")
-    root = Path(folder)
-    arrays = {**command.to_arrays(), "sim_qpos": sim_qpos(sim_record, params), "time_s": np.asarray(sim_record.time_s, np.float64)}
-    npz, js = f"{ENTRIES}/{entry_id}.npz", f"{ENTRIES}/{entry_id}.json"
-    write_bytes_atomic(root / npz, _npz_bytes(arrays))
-    write_json_atomic(root / js, metrics)
-    key = getattr(cls, "key", cls)
-    return Entry(entry_id, str(key), {k: float(v) for k, v in dims.items()}, gripper, npz, js, status, list(marks), dict(metrics), root)
+    return write_entry_arrays(folder, entry_id, cls, dims, gripper, command_arrays(command, sim_record, params), metrics, status, marks)
 
 
 def index_document(params: Params, spec: dict, entries: list) -> dict:

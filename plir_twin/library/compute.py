@@ -1,0 +1,158 @@
+"""One library entry's work (:func:`compute_entry`, a task of plain values for :func:`plir_twin.optimise.executors.map_tasks`):
+plan, optimise on the closed loop, the ensemble, the robust step where the ensemble's figures exceed the threshold, and
+the held-out ensemble of the robust result. The steps and the marks: :mod:`plir_twin.library.build`'s docstring.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from plir_twin.exceptions import PlirError
+from plir_twin.library.classes import get
+from plir_twin.params import Params
+from plir_twin.resources import data_path
+
+#: The ensemble's figures an entry is checked on (each at most the spec's threshold): per limit, collision, clearance.
+FIGURES = ("torque", "speed", "current", "collision", "clearance")
+
+
+def distribution_of(path: str):
+    """The distribution file: the packaged models/uncertainty.toml for that name, else the path."""
+    from plir_twin.optimise.distribution import read
+
+    return read(data_path("models", "uncertainty.toml") if path == "models/uncertainty.toml" else path)
+
+
+def plan_entry(cls_key: str, dims: dict, gripper: str, p: Params):
+    """(the scenario of ``gripper``'s manoeuvre with the planner's waypoints and its own frame's boxes, the planner's
+    summary) for the instance, the front pass then the rear one in the rear frame (Section 3.2.1, as ``plir demo``); a
+    str (why) where the planner fails."""
+    from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
+
+    sc = get(cls_key).scenario(dims)
+    mans = avoid(sc, p)
+    bad = next((m for m in mans if m.status != OK), None)
+    if bad is not None:
+        return f"the planner's {bad.gripper} manoeuvre: {bad.status}" + (f" ({bad.message})" if bad.message else "")
+    z_front = float(mans[0].waypoints[-1][2])
+    m = mans[0] if gripper == "front" else mans[1]
+    boxes = sc.obstacles if gripper == "front" else tuple(rear_frame_boxes(sc.obstacles, z_front))
+    out = replace(sc, gripper=gripper, waypoints=m.waypoints, obstacles=tuple(boxes), avoidance=replace(sc.avoidance, mode="off"),
+                  name=f"{sc.name}: {gripper} gripper")
+    side = "+y" if float(np.mean(m.waypoints[1:-1, 1])) >= 0 else "-y"
+    return out, {"waypoints": np.round(m.waypoints, 6).tolist(), "status": m.status, "replans": m.replans, "side": side,
+                 "path_length_m": float(m.path_length_m)}
+
+
+def nominal(sc, p: Params, opt: dict):
+    """Guarded ITO then spacetime from its result on the closed-loop twin (optimise/spacetime.after_ito, with ITO's
+    evaluation budget), the spacetime result (its ``ito`` set)."""
+    from plir_twin.optimise import spacetime
+    from plir_twin.optimise.intervals import optimise
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator
+
+    ev = ClosedLoopEvaluator(p)
+    ito = optimise(sc, "ito", ev, max_evaluations=opt["ito_max_evaluations"])
+    st = spacetime.optimise(sc, ev, start_times=ito.x, seed=opt["seed"], population=opt["population"], max_generations=opt["max_generations"],
+                            stall_generations=opt["stall_generations"], restarts=opt["restarts"], box_m=opt["box_m"], workers=1)
+    st.ito = spacetime.ito_json(ito)
+    return st
+
+
+def measure(command, sc, p: Params) -> tuple:
+    """(closed-loop record, ID-model record, clearance JSON of both paths) of ``command`` on the nominal twin."""
+    from plir_twin.model.twin import Twin
+    from plir_twin.plan.clearance import ClearanceChecker, manoeuvre_clearance
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
+
+    sim = ClosedLoopEvaluator(p).evaluate(command)
+    planned = IDModelEvaluator(p).evaluate(command)
+    return sim, planned, manoeuvre_clearance(ClearanceChecker(sc.obstacles, Twin(p, sc.gripper)), planned, sim)
+
+
+def ensemble(command, sc, p: Params, dist, samples: int, seed: int) -> dict:
+    """The contract's ensemble figures of ``command`` over ``samples`` perturbed twins drawn with ``seed``."""
+    from plir_twin.optimise.ensemble import run
+
+    s = run(command, dist, samples, seed=seed, params=p, boxes=sc.obstacles, clearance_m=sc.avoidance.clearance, workers=1).summary()
+    return {"samples": s["samples"], "seed": s["seed"], "p_limit": s["p_limit"], "p_collision": s["p_collision"],
+            "p_clearance_below": s["p_clearance_below"], "charge_p95_C": s["charge_C"]["p95"], "charge_mean_C": s["charge_C"]["mean"],
+            "unstable": s["unstable"], "clearance_p5_m": s["clearance_m"]["p5"], "sensors": s["sensors"]}
+
+
+def marks_of(e: dict, threshold: float) -> list[str]:
+    """One line per ensemble figure above ``threshold`` (a figure that does not exist, every twin unstable, counts)."""
+    if e["unstable"] == e["samples"]:
+        return [f"all {e['samples']} perturbed twins went unstable: no figure exists"]
+    n = e["samples"] - e["unstable"]
+    figures = {**{f"P({k} limit broken)": e["p_limit"][k] for k in ("torque", "speed", "current")},
+               "P(collision)": e["p_collision"], "P(clearance below)": e["p_clearance_below"]}
+    return [f"{label} = {v:.3f} > {threshold:g} over {n} perturbed twins (seed {e['seed']})" for label, v in figures.items()
+            if v is None or v > threshold]
+
+
+def robust_step(st, sc, p: Params, dist, rob: dict):
+    """The robust optimiser's result: ITO (on spacetime's waypoints) or spacetime (from its result) on the ``quantile``
+    of J^P plus the clearance penalty over ``samples`` twins (RobustEvaluator, seed ``seed``)."""
+    from plir_twin.optimise import spacetime
+    from plir_twin.optimise.ensemble import RobustEvaluator
+    from plir_twin.optimise.intervals import optimise
+
+    rev = RobustEvaluator(dist, rob["samples"], rob["seed"], p, sc.obstacles, sc.avoidance.clearance, rob["quantile"])
+    on_st = replace(sc, waypoints=np.asarray(st.record.waypoints, float))
+    if rob["method"] == "ito":
+        return optimise(on_st, "ito", rev, max_evaluations=rob["max_evaluations"])
+    return spacetime.optimise(on_st, rev, start_times=list(st.record.interval_times_s), seed=0, population=4,
+                              max_generations=max(1, rob["max_evaluations"] // 4), stall_generations=4, restarts=0, workers=1)
+
+
+def _optimiser_json(res) -> dict:
+    return {"method": res.method, "model": res.model, "success": bool(res.success), "reason": res.reason, "evaluations": int(res.evaluations),
+            "cost_C": float(res.cost_C), "wall_s": float(res.wall_s)}
+
+
+def _metrics(res, sim, planned, clearance, baseline_C: float, plan: dict, ens: dict, robust: dict) -> dict:
+    return {"charge_C": sim.charge_C, "charge_penalised_C": sim.charge_penalised_C, "charge_id_C": planned.charge_C,
+            "limit_ratio": dict(sim.limit_ratio), "clearance": clearance, "baseline_charge_C": baseline_C,
+            "waypoints": np.asarray(sim.waypoints).tolist(), "interval_times_s": np.asarray(sim.interval_times_s).tolist(),
+            "duration_s": float(sim.duration_s), "optimiser": _optimiser_json(res), "robust": robust, "ensemble": ens, "plan": plan,
+            "simulated": "simulated: the twin (MuJoCo)"}
+
+
+def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed: dict, opt: dict, rob: dict, dist_path: str) -> dict:
+    """The entry's ``{"id", "arrays" (the command's and the simulated path's), "metrics", "status", "marks"}``, or
+    ``{"id", "error"}`` where it could not be made (the planner failed, or bad input)."""
+    from plir_twin.library.store import command_arrays
+
+    t0 = time.perf_counter()
+    p = Params().replace(changed, source="library build") if changed else Params()
+    try:
+        planned_sc = plan_entry(cls_key, dims, gripper, p)
+        if isinstance(planned_sc, str):
+            return {"id": entry_id, "error": planned_sc}
+        sc, plan = planned_sc
+        dist = distribution_of(dist_path)
+        st = nominal(sc, p, opt)
+        sim, planned, clearance = measure(st.command, sc, p)
+        ens = ensemble(st.command, sc, p, dist, rob["samples"], rob["seed"])
+        marks = marks_of(ens, rob["threshold"])
+        res, robust = st, {"used": False}
+        if marks:
+            rres = robust_step(st, sc, p, dist, rob)
+            held = ensemble(rres.command, sc, p, dist, rob["samples"], rob["holdout_seed"])
+            robust = {"used": True, "method": rres.method, "statistic": f"quantile {rob['quantile']:g}", "samples": rob["samples"],
+                      "seed": rob["seed"], "holdout_seed": rob["holdout_seed"], "why": marks, "nominal_ensemble": ens,
+                      "nominal_optimiser": _optimiser_json(st), "nominal_charge_C": sim.charge_C, "nominal_limit_ratio": dict(sim.limit_ratio),
+                      "robust_cost_C": float(rres.cost_C)}
+            res, ens = rres, held
+            sim, planned, clearance = measure(res.command, sc, p)
+            marks = marks_of(ens, rob["threshold"])
+        metrics = _metrics(res, sim, planned, clearance, float(st.baseline_charge_C), plan, ens, robust)
+    except PlirError as exc:
+        return {"id": entry_id, "error": f"{exc.__class__.__name__}: {exc}"}
+    metrics["build_s"] = time.perf_counter() - t0
+    return {"id": entry_id, "arrays": command_arrays(res.command, sim, p), "metrics": metrics, "status": "marked" if marks else "ok",
+            "marks": marks}

@@ -1,0 +1,161 @@
+"""plir library build (plir_twin.library.build): the tiny spec built, resumed with nothing recomputed, resumed after a
+simulated kill with only the rest computed, the same entries with 2 workers; bad specs exit 2 naming the key; the
+library refuses another parameter set. The whole module: about a minute of one core (the tiny spec's budgets)."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from plir_twin.exceptions import LibraryError
+from plir_twin.library.build import build, entries_of, parse_spec, read_spec, skipped_of
+from plir_twin.library.classes import get
+from plir_twin.library.store import FORMAT, Library
+from plir_twin.params import Params
+from plir_twin.resources import data_path
+
+TINY = data_path("library", "tiny.toml")
+IDS = ["suspension_clamp-front-000", "suspension_clamp-front-001"]
+
+
+def _strip(m: dict) -> dict:
+    """An entry's metrics without its wall times (the only numbers that differ between two runs)."""
+    m = json.loads(json.dumps(m))
+    m.pop("build_s")
+    m["optimiser"].pop("wall_s")
+    if m["robust"]["used"]:
+        m["robust"]["nominal_optimiser"].pop("wall_s")
+    return m
+
+
+def _entries(folder) -> dict:
+    lib = Library.open(folder, Params())
+    out = {}
+    for e in lib.entries:
+        with np.load(e.npz_path) as z:
+            arrays = {k: z[k] for k in z.files}
+        out[e.id] = (e.index_json(), _strip(e.metrics), arrays)
+    return out
+
+
+def _same(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b) == IDS
+    for k in a:
+        assert a[k][0] == b[k][0] and a[k][1] == b[k][1], k
+        assert sorted(a[k][2]) == sorted(b[k][2])
+        for name in a[k][2]:
+            assert np.array_equal(a[k][2][name], b[k][2][name]), (k, name)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lib") / "tiny"
+    return out, build(read_spec(TINY), out, workers=1)
+
+
+def test_the_tiny_build_writes_the_contracts_library_and_counts_what_it_computed(built):
+    out, result = built
+    assert (result["entries"], result["computed"], result["reused"]) == (2, 2, 0)
+    assert result["ok"] + result["marked"] == 2 and result["failed"] == [] and result["skipped"] == []
+    index = json.loads((out / "index.json").read_text())
+    assert index["format"] == FORMAT and index["spec"]["classes"] == {"suspension_clamp": {"length": [0.18, 0.26], "drop": [0.09], "width": [0.1]}}
+    assert [e["id"] for e in index["entries"]] == IDS
+    assert [e["dimensions"]["length"] for e in index["entries"]] == [0.18, 0.26]
+    for e in index["entries"]:
+        m = json.loads((out / e["metrics"]).read_text())
+        assert set(m) >= {"charge_C", "charge_penalised_C", "charge_id_C", "limit_ratio", "clearance", "baseline_charge_C", "optimiser",
+                          "robust", "ensemble", "build_s"}
+        assert set(m["ensemble"]) >= {"samples", "seed", "p_limit", "p_collision", "p_clearance_below", "charge_p95_C", "unstable"}
+        assert m["ensemble"]["samples"] == 4 and m["charge_C"] > 0 and set(m["clearance"]) == {"commanded", "simulated"}
+        # the check is the ensemble's: marked exactly where a figure of the stored command's ensemble exceeds 0.05
+        e_ = m["ensemble"]
+        over = [v for v in (*e_["p_limit"].values(), e_["p_collision"], e_["p_clearance_below"]) if v > 0.05]
+        assert (e["status"] == "marked") == bool(over) and len(e["marks"]) == len(over)
+        if m["robust"]["used"]:  # the robust result is judged on held-out twins: another seed
+            assert m["ensemble"]["seed"] == 1 and m["robust"]["nominal_ensemble"]["seed"] == 0
+    assert (out / "figures" / "suspension_clamp_front.png").stat().st_size > 10_000
+    lib = Library.open(out, Params())
+    (first,) = [e for e in lib.entries if e.id == IDS[0]]
+    assert first.sim_qpos().shape == (len(first.time_s()), first.sim_qpos().shape[1])
+    assert first.command().gripper == "front"
+
+
+def test_resume_recomputes_nothing_and_exits_3_for_the_marked_entries(built, tmp_path, plir):
+    out, result = built
+    copy = tmp_path / "tiny"
+    shutil.copytree(out, copy)
+    before = _entries(copy)
+    rc, stdout, stderr = plir("library", "build", TINY, "--out", copy, "--resume", "--json")
+    doc = json.loads(stdout)
+    assert (doc["computed"], doc["reused"]) == (0, 2)
+    assert rc == (3 if result["marked"] else 0)
+    if rc == 3:
+        assert stderr.count("\n") == 1 and "entries marked" in stderr
+    _same(before, _entries(copy))
+
+
+def test_a_killed_build_resumes_computing_only_the_rest_and_gives_the_same_entries(built, tmp_path):
+    out, _ = built
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    lines = (out / "checkpoint.jsonl").read_text().splitlines()
+    first = next(line for line in lines[1:] if json.loads(line)["id"] == IDS[0])
+    # a kill after the first entry was sealed and while the second one's line was being written
+    (killed / "checkpoint.jsonl").write_text(lines[0] + "\n" + first + "\n" + lines[-1][: len(lines[-1]) // 2])
+    (killed / "entries").mkdir()
+    for suffix in (".npz", ".json"):
+        shutil.copy(out / "entries" / f"{IDS[0]}{suffix}", killed / "entries")
+    with pytest.raises(Exception, match="add --resume"):
+        build(read_spec(TINY), killed, workers=1)
+    result = build(read_spec(TINY), killed, workers=1, resume=True)
+    assert (result["computed"], result["reused"]) == (1, 1)
+    _same(_entries(out), _entries(killed))
+
+
+def test_two_workers_give_the_same_entries_as_one(built, tmp_path):
+    out, _ = built
+    result = build(read_spec(TINY), tmp_path / "two", workers=2)
+    assert result["computed"] == 2
+    _same(_entries(out), _entries(tmp_path / "two"))
+
+
+def test_the_library_refuses_another_parameter_set_naming_the_parameter(built, tmp_path, plir):
+    out, _ = built
+    with pytest.raises(LibraryError, match=r"core.backlash: library default, asked 0.01\b"):
+        Library.open(out, Params().replace({"core.backlash": 0.01}))
+
+
+@pytest.mark.parametrize("text, words", [
+    ('[classes.suspension_clamp]\nlength = 30\n', "classes.suspension_clamp.length: expected a whole number from 1 to 20, got 30"),
+    ('[classes.suspension_clamp]\nheight = 2\n', "classes.suspension_clamp.height: not a dimension of suspension_clamp"),
+    ('[classes.suspension_clamp]\nlength = [0.18, 0.40]\n', "classes.suspension_clamp.length[1]: expected a number from 0.18 to 0.26"),
+    ('[classes.insulator]\nlength = 2\n', "classes.insulator: unknown obstacle class 'insulator'"),
+    ('grippers = ["middle"]\n[classes.spacer]\n', "grippers: expected a list"),
+    ('[classes.spacer]\n[robust]\nsamples = 1\n', "robust.samples: expected a whole number from 2"),
+    ('[classes.spacer]\n[robust]\nholdout_seed = 0\n', "robust.holdout_seed: must differ from robust.seed"),
+    ('[classes.spacer]\n[optimiser]\npopulation = 2\n', "optimiser.population: expected a whole number from 4"),
+    ('[classes.spacer]\n[optimiser]\nsigma = 2\n', "optimiser.sigma: unknown key"),
+    ('distribution = "nowhere.toml"\n[classes.spacer]\n', "distribution: 'nowhere.toml': no such file"),
+    ('colour = 1\n[classes.spacer]\n', "colour: unknown key"),
+])
+def test_a_bad_spec_exits_2_naming_the_key(tmp_path, plir, text, words):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(text)
+    with pytest.raises(LibraryError) as err:
+        read_spec(spec)
+    assert words in str(err.value) and str(err.value).startswith(f"{spec}: ")
+    if "length = 30" in text:  # and on the command line: exit 2, one line, nothing written
+        rc, out, stderr = plir("library", "build", spec, "--out", tmp_path / "lib")
+        assert rc == 2 and stderr.count("\n") == 1 and words in stderr and "Traceback" not in stderr
+        assert not (tmp_path / "lib").exists()
+
+
+def test_the_dead_end_is_skipped_with_its_reason_and_the_shipped_spec_has_36_entries():
+    spec = parse_spec({"classes": {"dead_end": {"length": 2}, "suspension_clamp": {}}})
+    assert [e["id"] for e in entries_of(spec)] == ["suspension_clamp-front-000", "suspension_clamp-rear-000"]
+    assert skipped_of(spec) == [{"class": "dead_end", "reason": get("dead_end").reason}] and "jumper" in get("dead_end").reason
+    ship = read_spec(data_path("library", "clamp_spacer.toml"))
+    entries = entries_of(ship)
+    assert len(entries) == 36 and {e["class"] for e in entries} == {"suspension_clamp", "spacer"}
+    assert sorted({e["dimensions"]["drop"] for e in entries if e["class"] == "suspension_clamp"}) == [0.07, 0.09, 0.11]
