@@ -36,6 +36,7 @@ nav:
   - Optimisation: optimisation.md
   - Cost landscapes: landscapes.md
   - Ensembles: ensembles.md
+  - The manoeuvre library: manoeuvre-library.md
   - Identification: identification.md
   - The environment: environment.md
   - The Python library: library.md

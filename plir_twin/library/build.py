@@ -1,26 +1,16 @@
-"""``plir library build``: the offline build of a manoeuvre library (issue 29, item 2; Chapter 3's introduction, Section 4.4:
-"optimal collision-free trajectories will be pre-calculated and stored in the PLIR's on-board computer").
+"""``plir library build``: the offline build of a manoeuvre library (issue 29; Chapter 3's introduction, Section 4.4).
 
 For every entry (class, grid point of its dimensions, gripper) of the build spec (:func:`read_spec`;
-docs/manoeuvre-library.md#the-build-spec), :func:`compute_entry`:
+docs/manoeuvre-library.md#the-build-spec), :func:`plir_twin.library.compute.compute_entry` plans the instance (Section
+3.2.1), runs guarded ITO then spacetime on the closed loop, plays the result to N perturbed twins and, where
+P(limit broken), P(collision) or P(clearance below) exceeds the threshold, runs the robust optimiser (the 0.95 quantile
+of J^P, eq. 4.3) and checks its result on held-out twins; an entry still failing is stored ``marked``.
 
-1. the instance's automatic-mode scenario (:meth:`ObstacleClass.scenario`) -> the planner (:func:`plir_twin.plan.avoid.avoid`,
-   Section 3.2.1: the front pass, then the rear pass in the rear frame, as ``plir demo`` plans them);
-2. guarded ITO (Section 4.2.3) then spacetime from its result on the closed-loop twin (as ``plir demo``: its SPACETIME
-   budget by default), and the time-scaled baseline's closed-loop charge;
-3. the ensemble (:func:`plir_twin.optimise.ensemble.run`) over N perturbed twins of the distribution: P(limit broken) per
-   limit (eqs. 2.19-2.31, a ratio above 1), P(collision), P(clearance below);
-4. where any of them exceeds ``threshold`` (0.05), the robust step: ITO or spacetime on the ``quantile`` (0.95) of J^P
-   (eq. 4.3, whose limit penalties make the 95th percentile sample's limits the constraint) plus the clearance penalty on
-   every sample, over N twins (:class:`~plir_twin.optimise.ensemble.RobustEvaluator`), then that result's own ensemble with
-   the held-out seed; where it still fails the entry is stored ``marked``, one mark per failed figure.
-
-The entries run on :func:`plir_twin.optimise.executors.map_tasks` (local processes, or a Dask scheduler), each one a task
-of plain values whose result the parent writes (``entries/<id>.npz`` and ``.json``, atomically) and then seals into
-``checkpoint.jsonl`` (the sweep machinery's :class:`~plir_twin.optimise.checkpoint.Checkpoint`: fingerprint, checksum
-per line, the files' sha256; ``checkpoint.lock`` keeps a second build off the folder). ``--resume`` after a kill (SIGKILL
-included) reuses every sealed entry whose files are intact and computes only the rest; nothing sealed is computed twice.
-Same spec and seeds, same entries whatever the workers or the scheduler (timings aside: ``build_s``, ``optimiser.wall_s``).
+The entries are tasks of plain values on :func:`plir_twin.optimise.executors.map_tasks` (local processes or a Dask
+scheduler). The parent writes each result's files atomically, then seals its line into ``checkpoint.jsonl`` (the sweep
+machinery's :class:`~plir_twin.optimise.checkpoint.Checkpoint`: fingerprint, checksum per line, and the files' sha256;
+``checkpoint.lock`` keeps a second build off the folder). ``--resume`` after a kill reuses every sealed entry whose files
+are intact and computes only the rest. Same spec, same entries whatever the workers (wall times aside: :data:`TIMINGS`).
 """
 
 from __future__ import annotations
@@ -50,7 +40,7 @@ MAX_ENTRIES = 1000
 #: The files a library folder may hold (anything else: refused before any work).
 OURS = ("index.json", "entries", "figures", "checkpoint.jsonl", "checkpoint.lock", "checkpoint.rejected.txt")
 #: Keys of an entry's metrics that are wall times (different on every run; left out when entries are compared).
-TIMINGS = ("build_s",)
+TIMINGS = ("build_s", "optimiser.wall_s", "robust.nominal_optimiser.wall_s")
 
 _TOP = {"name", "grippers", "classes", "optimiser", "robust", "distribution", "params"}
 _OPT = {"seed", "population", "max_generations", "stall_generations", "restarts", "box_m", "ito_max_evaluations"}

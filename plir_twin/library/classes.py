@@ -1,33 +1,16 @@
 """Obstacle classes as data: the known hardware on a line (Chapter 3's introduction, Section 4.4) as boxes that are
 functions of a few dimensions.
 
-Each class is one TOML file in ``plir_twin/data/classes/`` (its stem is the class's key)::
+Each class is one TOML file in ``plir_twin/data/classes/`` (its stem is the class's key; the format, key by key:
+docs/manoeuvre-library.md#the-class-files): ``name``, ``description``, ``grippers`` (which pass it), ``side`` (+y: the
+planner's quadrant, Figure 3.9), ``clearance`` and ``inflation`` (m, as ``[avoidance]``), ``passable`` (false: not
+passed along the line, ``reason`` says what the robot does), 1 to 4 ``[[dimension]]`` (``name``, ``lo``, ``hi``,
+``default``, ``unit``, ``why``: "chosen: ..." or "measured: ...") and 1 to 4 ``[[box]]`` (line frame of the front
+manoeuvre, m) whose corner coordinates are numbers or arithmetic expressions of the dimension names.
 
-    name = "Suspension clamp"
-    description = "..."                 # what it is, and where the dissertation has it
-    grippers = ["front", "rear"]        # which grippers pass it ([] with passable = false)
-    side = "+y"                         # the side of the line the gripper passes on (the planner's quadrant, Figure 3.9)
-    clearance = 0.02                    # m the whole robot keeps from the boxes ([avoidance] clearance)
-    inflation = [0.0, 0.03, 0.05]       # m the planner grows each box by ([avoidance] inflation)
-    passable = true                     # false: not passed along the line; ``reason`` then says what the robot does
-
-    [[dimension]]                       # 1 to 4 of them
-    name = "length"                     # a Python identifier, used in the box expressions
-    lo = 0.18                           # its range and default, in ``unit``
-    hi = 0.26
-    default = 0.22
-    unit = "m"
-    why = "chosen: ..."                 # where the range comes from (measured, or chosen and why)
-
-    [[box]]                             # 1 to 4 axis-aligned boxes, line frame of the front manoeuvre (m)
-    name = "suspension clamp"
-    min = ["-drop", "-width / 2", 0.28] # each corner coordinate a number or an arithmetic expression of the dimensions
-    max = [0.04, "width / 2", "0.28 + length"]
-
-An expression may use numbers, the dimension names, ``+ - * /`` and unary minus, nothing else (parsed with
-:mod:`ast`, never evaluated by Python). Every box is checked at the default and at every corner of the dimension
-ranges (the boxes are multilinear in the dimensions as far as the class files use them, so those are their extremes):
-min < max by at least a millimetre on every axis and within the scenario's bounds (:mod:`plir_twin.scenario`).
+An expression may use numbers, the dimension names, ``+ - * /`` and unary minus, nothing else (parsed with :mod:`ast`,
+never evaluated by Python). Every box is checked at the default and at every corner of the ranges (the boxes are
+multilinear in the dimensions as the class files use them, so those are their extremes) with the scenario's own checks.
 Every error is a :class:`~plir_twin.exceptions.ClassError` naming the file (or class) and the key or dimension.
 """
 

@@ -4,7 +4,7 @@
 
     DIR/index.json            {"format": FORMAT, "code_version", "params_hash", "params_changed", "model_hash", "spec", "entries": [...]}
     DIR/entries/<id>.npz      the entry's Command (Command.to_arrays) + the simulated closed-loop path: sim_qpos (K, nq), time_s (K,)
-    DIR/entries/<id>.json     its closed-loop and ensemble metrics (docs/library.md#the-library-directory)
+    DIR/entries/<id>.json     its closed-loop and ensemble metrics (docs/manoeuvre-library.md#the-library-directory)
     DIR/figures/*.png         J over each class's dimension grid (plir_twin.library.figures)
 
 Each index entry is ``{"id", "class", "dimensions": {name: value}, "gripper", "command": "entries/<id>.npz", "metrics":

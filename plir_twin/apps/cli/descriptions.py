@@ -120,7 +120,7 @@ DESCRIPTIONS = {
     ),
     'library build': (
         "A manoeuvre library into `--out DIR` from a build spec (TOML: each class's grid per dimension, the grippers, the optimiser's budget, the "
-        'robust step\'s samples and seed, the distribution, an optional parameter overlay; docs/library.md): per class, grid point and gripper, the '
+        'robust step\'s samples and seed, the distribution, an optional parameter overlay; docs/manoeuvre-library.md): per class, grid point and gripper, the '
         'automatic planner, guarded ITO then spacetime on the closed loop, an ensemble over N perturbed twins and, where P(limit broken), '
         'P(collision) or P(clearance below) exceeds 0.05, the robust optimiser with its own held-out ensemble; an entry that still fails is stored '
         '`marked` with one mark per figure. Entries run on local processes (`--workers N`) or a Dask scheduler (`--scheduler ADDRESS`), '

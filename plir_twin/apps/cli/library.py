@@ -77,7 +77,7 @@ def add_classes_parser(sub, common: argparse.ArgumentParser) -> None:
 def add_build_parser(sub, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser("build", help="build a library: plan, optimise and check every grid point of the spec's classes, checkpointed",
                        parents=[common])
-    p.add_argument("spec", help="build spec (TOML; docs/library.md#the-build-spec)")
+    p.add_argument("spec", help="build spec (TOML; docs/manoeuvre-library.md#the-build-spec)")
     p.add_argument("--out", required=True, metavar="DIR", help="the library directory (index.json, entries/, figures/, checkpoint.jsonl)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=count, metavar="N", help="local worker processes (default: one per core; the entries are the same with any number)")
