@@ -210,7 +210,7 @@ def _check_folder(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise LibraryError(f"--out {out}: exists and is not a folder")
     if out.is_dir():
-        foreign = sorted(e.name for e in out.iterdir() if e.name not in OURS and not e.name.startswith(".checkpoint.jsonl."))
+        foreign = sorted(e.name for e in out.iterdir() if e.name not in OURS and not (e.name.startswith(".") and e.name.endswith(".tmp")))
         if foreign:
             raise LibraryError(f"--out {out}: holds {foreign[0]}, which is not part of a library: give a new or empty folder")
 

@@ -27,7 +27,7 @@ def _entry(table: dict, dims: dict):
     return table.get(tuple(sorted(dims.items())))
 
 
-def _line(ax, grid: dict, x: str, table: dict, fixed: dict) -> None:
+def _line(ax, grid: dict, x: str, table: dict, fixed: dict, unit: dict) -> None:
     xs = grid[x]
     es = [_entry(table, {**fixed, x: v}) for v in xs]
     js = [e.metrics["charge_C"] if e is not None else np.nan for e in es]
@@ -39,12 +39,12 @@ def _line(ax, grid: dict, x: str, table: dict, fixed: dict) -> None:
             ax.plot([v], [j], "s", mfc="none", mec="k", ms=11)
         if e.status == "marked":
             ax.plot([v], [j], "x", color="C3", ms=11, mew=2)
-    ax.set_xlabel(x)
-    ax.set_ylabel("J [C]")
+    ax.set_xlabel(f"{x} [{unit[x]}]")
+    ax.set_ylabel("J, closed loop [C]")
     ax.grid(alpha=0.3)
 
 
-def _heat(ax, grid: dict, x: str, y: str, table: dict, fixed: dict, vmin: float, vmax: float):
+def _heat(ax, grid: dict, x: str, y: str, table: dict, fixed: dict, vmin: float, vmax: float, unit: dict):
     xs, ys = grid[x], grid[y]
     J = np.full((len(ys), len(xs)), np.nan)
     cells = []
@@ -53,8 +53,7 @@ def _heat(ax, grid: dict, x: str, y: str, table: dict, fixed: dict, vmin: float,
         if e is not None:
             J[i, k] = e.metrics["charge_C"]
             cells.append((i, k, e))
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.8")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
     im = ax.imshow(np.ma.masked_invalid(J), origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
     for i, k, e in cells:
         ax.text(k, i, f"{J[i, k]:.2f}", ha="center", va="center", fontsize=8, color="w")
@@ -64,8 +63,8 @@ def _heat(ax, grid: dict, x: str, y: str, table: dict, fixed: dict, vmin: float,
             ax.add_patch(plt.Rectangle((k - 0.5, i - 0.5), 1.0, 1.0, fill=False, hatch="x", ec="C3", lw=0.0))
     ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
     ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
+    ax.set_xlabel(f"{x} [{unit[x]}]")
+    ax.set_ylabel(f"{y} [{unit[y]}]")
     return im
 
 
@@ -87,9 +86,9 @@ def figure(path: Path, cls_key: str, gripper: str, grid: dict, entries) -> Path:
     for ax, combo in zip(axes.ravel(), combos):
         fixed = {**fixed_base, **dict(zip(rest, combo))}
         if len(varying) == 1:
-            _line(ax, grid, varying[0], table, fixed)
+            _line(ax, grid, varying[0], table, fixed, unit)
         else:
-            im = _heat(ax, grid, varying[0], varying[1], table, fixed, vmin, vmax)
+            im = _heat(ax, grid, varying[0], varying[1], table, fixed, vmin, vmax, unit)
         if combo:
             ax.set_title(", ".join(f"{d} = {v:g} {unit[d]}" for d, v in zip(rest, combo)), fontsize=9)
     for ax in axes.ravel()[len(combos):]:
@@ -97,7 +96,7 @@ def figure(path: Path, cls_key: str, gripper: str, grid: dict, entries) -> Path:
     if im is not None:
         fig.colorbar(im, ax=axes.ravel().tolist(), label="J, closed loop [C]")
     held = ", ".join(f"{d} = {v:g} {unit[d]}" for d, v in fixed_base.items())
-    fig.suptitle(f"{cls.name}, {gripper} gripper: closed-loop J over the dimension grid (m){'; ' + held if held else ''}\n"
+    fig.suptitle(f"{cls.name}, {gripper} gripper: closed-loop J over the dimension grid{'; ' + held if held else ''}\n"
                  f"{SIM_NOTE}. {LEGEND}", fontsize=9)
     return save_figure(fig, path)
 

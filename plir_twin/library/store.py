@@ -172,7 +172,8 @@ def check_params(index: dict, params: Params, where: str) -> None:
     if diff or index["params_hash"] != params_hash(params):
         what = "; ".join(diff) if diff else "the same changed values over different defaults (another code version)"
         raise LibraryError(f"{where}: built for another parameter set ({what}); params hash {index['params_hash'][:12]}, asked "
-                           f"{params_hash(params)[:12]}: build a library for this robot (plir library build --params ...)")
+                           f"{params_hash(params)[:12]}; model hash {index['model_hash'][:12]}: build a library for this robot "
+                           "(plir library build --params ...)")
     mh = model_hash(params)
     if index["model_hash"] != mh:
         raise LibraryError(f"{where}: built for another model (model hash {index['model_hash'][:12]}, this code's {mh[:12]}; library "
