@@ -26,7 +26,7 @@ import numpy as np
 from plir_twin.exceptions import LibraryError, PlirError, SweepError
 from plir_twin.io import read_toml
 from plir_twin.library.classes import ObstacleClass, get, load_classes
-from plir_twin.library.store import FORMAT, index_document, model_hash, params_hash
+from plir_twin.library.store import FORMAT, model_hash, params_hash, write_index
 from plir_twin.params import Params
 from plir_twin.progress import Log, Progress, silent, task
 
@@ -339,10 +339,7 @@ def build(spec: dict, out, params: Params | None = None, workers: int | None = N
         result = _summary(spec, out, entries, done, reused, where, t0)
         stored = result.pop("_stored")
         figures = write_figures(out / "figures", spec, stored)
-        doc = {**index_document(p, spec, stored), "failed": result["failed"], "skipped": result["skipped"]}
-        from plir_twin.io import write_json_atomic
-
-        write_json_atomic(out / INDEX, doc)
+        write_index(out, p, spec, stored, {"failed": result["failed"], "skipped": result["skipped"]})
     finally:
         lock.release()
     if report["rejected"]:

@@ -253,6 +253,6 @@ def index_document(params: Params, spec: dict, entries: list) -> dict:
             "entries": [e.index_json() if isinstance(e, Entry) else e for e in entries]}
 
 
-def write_index(folder, params: Params, spec: dict, entries: list) -> Path:
-    """``folder/index.json``, atomically."""
-    return write_json_atomic(Path(folder) / INDEX, index_document(params, spec, entries))
+def write_index(folder, params: Params, spec: dict, entries: list, extra: dict | None = None) -> Path:
+    """``folder/index.json``, atomically; ``extra``: more keys (a build's ``failed`` and ``skipped``)."""
+    return write_json_atomic(Path(folder) / INDEX, {**index_document(params, spec, entries), **(extra or {})})

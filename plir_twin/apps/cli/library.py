@@ -44,9 +44,13 @@ def _build_lines(result: dict) -> list[str]:
              f"{result['where']}"]
     for s in result["skipped"]:
         lines.append(f"  skipped {s['class']}: {s['reason']}")
+    for s in result["failed"]:
+        lines.append(f"  {s['id']}: failed: {s['error']}")
     for e in result["index"]:
         marks = f": {'; '.join(e['marks'])}" if e["marks"] else ""
-        lines.append(f"  {e['id']}: {e['status']}{marks}")
+        lines.append(f"  {e['id']}: {e['status']} ({result['build_s'][e['id']]:.1f} s){marks}")
+    if result["class_build_s"]:
+        lines.append("  build time per class: " + ", ".join(f"{k} {v:.1f} s" for k, v in result["class_build_s"].items()))
     for f in result["files"]:
         lines.append(f"  {f}")
     return lines
