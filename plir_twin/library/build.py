@@ -258,7 +258,7 @@ def _seal(ckpt, out: Path, i: int, entry: dict, res: dict) -> dict:
     from plir_twin.library.store import write_entry_arrays
 
     if "error" in res:
-        return ckpt.add({"x": [i], "id": entry["id"], "error": res["error"], "entry": entry})
+        return ckpt.add({"x": [i], "id": entry["id"], "error": res["error"], "entry": entry, "build_s": res.get("build_s", 0.0)})
     e = write_entry_arrays(out, entry["id"], entry["class"], entry["dimensions"], entry["gripper"], res["arrays"], res["metrics"], res["status"],
                            res["marks"])
     return ckpt.add({"x": [i], "id": entry["id"], "index": e.index_json(), "npz_sha": _sha(out / e.command_file),
@@ -293,12 +293,13 @@ def _summary(spec: dict, out: Path, entries: list[dict], done: dict, reused: int
     from plir_twin.library.store import entry_from_index
 
     stored = [entry_from_index(done[i]["index"], out) for i in range(len(entries)) if "index" in done[i]]
-    failed = [{**done[i]["entry"], "error": done[i]["error"]} for i in range(len(entries)) if "error" in done[i]]
+    failed = [{**done[i]["entry"], "error": done[i]["error"], "build_s": done[i].get("build_s", 0.0)} for i in range(len(entries))
+              if "error" in done[i]]
     marked = [e for e in stored if e.status == "marked"]
     robust = [e for e in stored if e.metrics.get("robust", {}).get("used")]
     per_class: dict[str, float] = {}
-    for e in stored:
-        per_class[e.cls] = per_class.get(e.cls, 0.0) + e.metrics["build_s"]
+    for cls, t in [(e.cls, e.metrics["build_s"]) for e in stored] + [(f["class"], f["build_s"]) for f in failed]:
+        per_class[cls] = per_class.get(cls, 0.0) + t
     reason = ""
     if marked or failed:
         first = marked[0].marks[0] if marked else failed[0]["error"]

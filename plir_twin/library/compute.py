@@ -132,7 +132,7 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
     try:
         planned_sc = plan_entry(cls_key, dims, gripper, p)
         if isinstance(planned_sc, str):
-            return {"id": entry_id, "error": planned_sc}
+            return {"id": entry_id, "error": planned_sc, "build_s": time.perf_counter() - t0}
         sc, plan = planned_sc
         dist = distribution_of(dist_path)
         st = nominal(sc, p, opt)
@@ -152,7 +152,7 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
             marks = marks_of(ens, rob["threshold"])
         metrics = _metrics(res, sim, planned, clearance, float(st.baseline_charge_C), plan, ens, robust)
     except PlirError as exc:
-        return {"id": entry_id, "error": f"{exc.__class__.__name__}: {exc}"}
+        return {"id": entry_id, "error": f"{exc.__class__.__name__}: {exc}", "build_s": time.perf_counter() - t0}
     metrics["build_s"] = time.perf_counter() - t0
     return {"id": entry_id, "arrays": command_arrays(res.command, sim, p), "metrics": metrics, "status": "marked" if marks else "ok",
             "marks": marks}

@@ -45,7 +45,7 @@ def _build_lines(result: dict) -> list[str]:
     for s in result["skipped"]:
         lines.append(f"  skipped {s['class']}: {s['reason']}")
     for s in result["failed"]:
-        lines.append(f"  {s['id']}: failed: {s['error']}")
+        lines.append(f"  {s['id']}: failed ({s['build_s']:.1f} s): {s['error']}")
     for e in result["index"]:
         marks = f": {'; '.join(e['marks'])}" if e["marks"] else ""
         lines.append(f"  {e['id']}: {e['status']} ({result['build_s'][e['id']]:.1f} s){marks}")
