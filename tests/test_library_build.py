@@ -70,7 +70,8 @@ def test_the_tiny_build_writes_the_contracts_library_and_counts_what_it_computed
         assert m["ensemble"]["samples"] == 4 and m["charge_C"] > 0 and set(m["clearance"]) == {"commanded", "simulated"}
         # the check is the ensemble's: marked exactly where a figure of the stored command's ensemble exceeds 0.05
         e_ = m["ensemble"]
-        over = [v for v in (*e_["p_limit"].values(), e_["p_collision"], e_["p_clearance_below"]) if v > 0.05]
+        limits = [v for v in e_["p_limit"].values() if v > 0.05] or [v for v in [e_["p_limit_any"]] if v > 0.05]
+        over = limits + [v for v in (e_["p_collision"], e_["p_clearance_below"]) if v > 0.05]
         assert (e["status"] == "marked") == bool(over) and len(e["marks"]) == len(over)
         if m["robust"]["used"]:  # the robust result is judged on held-out twins: another seed
             assert m["ensemble"]["seed"] == 1 and m["robust"]["nominal_ensemble"]["seed"] == 0
@@ -174,3 +175,18 @@ def test_an_instance_the_planner_cannot_pass_is_a_failed_entry_with_its_reason_a
     assert failed["id"] == "suspension_clamp-front-000" and "needs operator assistance" in failed["error"]
     index = json.loads((tmp_path / "lib" / "index.json").read_text())
     assert index["entries"] == [] and index["failed"][0]["id"] == "suspension_clamp-front-000"
+
+
+def test_marks_one_line_per_figure_above_the_threshold_and_any_limit_where_no_single_one_is():
+    from plir_twin.library.compute import marks_of
+
+    e = {"samples": 32, "unstable": 0, "seed": 1, "p_limit": {"torque": 0.0, "speed": 1.0, "current": 0.5}, "p_limit_any": 1.0,
+         "p_collision": 0.0, "p_clearance_below": 0.0625}
+    assert marks_of(e, 0.05) == ["P(speed limit broken) = 1.000 > 0.05 over 32 perturbed twins (seed 1)",
+                                 "P(current limit broken) = 0.500 > 0.05 over 32 perturbed twins (seed 1)",
+                                 "P(clearance below) = 0.062 > 0.05 over 32 perturbed twins (seed 1)"]
+    e.update(p_limit={"torque": 0.03125, "speed": 0.03125, "current": 0.0}, p_limit_any=0.0625, p_clearance_below=0.0)
+    assert marks_of(e, 0.05) == ["P(any limit broken) = 0.062 > 0.05 over 32 perturbed twins (seed 1)"]
+    e.update(p_limit_any=0.03125)
+    assert marks_of(e, 0.05) == []
+    assert marks_of({**e, "unstable": 32}, 0.05) == ["all 32 perturbed twins went unstable: no figure exists"]

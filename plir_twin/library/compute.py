@@ -74,22 +74,28 @@ def measure(command, sc, p: Params) -> tuple:
 
 
 def ensemble(command, sc, p: Params, dist, samples: int, seed: int) -> dict:
-    """The contract's ensemble figures of ``command`` over ``samples`` perturbed twins drawn with ``seed``."""
+    """The contract's ensemble figures of ``command`` over ``samples`` perturbed twins drawn with ``seed``, and
+    ``p_limit_any``: the fraction of the stable twins that break at least one limit."""
     from plir_twin.optimise.ensemble import run
 
-    s = run(command, dist, samples, seed=seed, params=p, boxes=sc.obstacles, clearance_m=sc.avoidance.clearance, workers=1).summary()
-    return {"samples": s["samples"], "seed": s["seed"], "p_limit": s["p_limit"], "p_collision": s["p_collision"],
-            "p_clearance_below": s["p_clearance_below"], "charge_p95_C": s["charge_C"]["p95"], "charge_mean_C": s["charge_C"]["mean"],
-            "unstable": s["unstable"], "clearance_p5_m": s["clearance_m"]["p5"], "sensors": s["sensors"]}
+    r = run(command, dist, samples, seed=seed, params=p, boxes=sc.obstacles, clearance_m=sc.avoidance.clearance, workers=1)
+    s = r.summary()
+    broken = [any(v > 1.0 for v in o.limit_ratio.values()) for o in r.stable]
+    return {"samples": s["samples"], "seed": s["seed"], "p_limit": s["p_limit"], "p_limit_any": float(np.mean(broken)) if broken else None,
+            "p_collision": s["p_collision"], "p_clearance_below": s["p_clearance_below"], "charge_p95_C": s["charge_C"]["p95"],
+            "charge_mean_C": s["charge_C"]["mean"], "unstable": s["unstable"], "clearance_p5_m": s["clearance_m"]["p5"], "sensors": s["sensors"]}
 
 
 def marks_of(e: dict, threshold: float) -> list[str]:
-    """One line per ensemble figure above ``threshold`` (a figure that does not exist, every twin unstable, counts)."""
+    """One line per ensemble figure above ``threshold`` (a figure that does not exist, every twin unstable, counts): each
+    limit's P(broken), then P(any limit broken) where no single limit's is above it, P(collision), P(clearance below)."""
     if e["unstable"] == e["samples"]:
         return [f"all {e['samples']} perturbed twins went unstable: no figure exists"]
     n = e["samples"] - e["unstable"]
-    figures = {**{f"P({k} limit broken)": e["p_limit"][k] for k in ("torque", "speed", "current")},
-               "P(collision)": e["p_collision"], "P(clearance below)": e["p_clearance_below"]}
+    figures = {f"P({k} limit broken)": e["p_limit"][k] for k in ("torque", "speed", "current")}
+    if all(v is not None and v <= threshold for v in figures.values()):
+        figures["P(any limit broken)"] = e["p_limit_any"]
+    figures.update({"P(collision)": e["p_collision"], "P(clearance below)": e["p_clearance_below"]})
     return [f"{label} = {v:.3f} > {threshold:g} over {n} perturbed twins (seed {e['seed']})" for label, v in figures.items()
             if v is None or v > threshold]
 
