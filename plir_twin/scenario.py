@@ -1,8 +1,9 @@
 """Scenario files (TOML): the input of every command that solves a manoeuvre.
 
 Keys: ``name``, ``gripper``, ``waypoints`` (m, line frame of the attached gripper), ``interval_times`` (s),
-``[spline]``, ``[[obstacle]]`` (boxes in m, or a predefined obstacle of :data:`LIBRARY` by name), ``[avoidance]``
-and ``[scene.jumper]`` (drawn only: Section 6.2, Figure 6.13). Every error is a
+``[spline]``, ``[[obstacle]]`` (boxes in m, or a predefined obstacle of :data:`LIBRARY` by name), ``[avoidance]``,
+``[scene.jumper]`` (drawn only: Section 6.2, Figure 6.13) and ``[instance]`` (an obstacle of a known class for
+``plir library query``: :func:`_instance`). Every error is a
 :class:`~plir_twin.exceptions.ScenarioError` whose message names the file and the key or index. Every key, an example
 of each, and the bounds table (the "module docstring's table" the code refers to): docs/scenarios.md.
 """
@@ -91,13 +92,17 @@ class Scenario:
     avoidance: Avoidance = field(default_factory=Avoidance)
     source: str = "<scenario>"
     jumper: Jumper | None = None  # [scene.jumper]: drawn only
+    instance: dict | None = None  # [instance]: {"class": key, "dimensions": {name: value}} (plir library query)
 
     @property
     def n_intervals(self) -> int:
         return len(self.waypoints) - 1
 
 
-_TOP = {"name", "gripper", "waypoints", "interval_times", "spline", "obstacle", "avoidance", "scene"}
+_TOP = {"name", "gripper", "waypoints", "interval_times", "spline", "obstacle", "avoidance", "scene", "instance"}
+#: Keys an [instance] scenario leaves to the obstacle class and the query: both grippers' waypoints and times come
+#: from the library, the clearance and inflation from the class file.
+_NOT_WITH_INSTANCE = ("gripper", "waypoints", "interval_times", "spline", "avoidance")
 
 
 def _number(value, where: str) -> float:
@@ -292,6 +297,31 @@ def _jumper(data: dict, w: str) -> Jumper | None:
     return Jumper((z0, z1), points, radius)
 
 
+def _instance(data: dict, w: str) -> dict | None:
+    """The optional [instance] table: ``class`` (a class key, e.g. "suspension_clamp") and ``dimensions`` (a table of
+    numbers, the class's units), as ``{"class": str, "dimensions": {name: float}}``. Only the types are checked here;
+    the names and ranges are the class's own (:meth:`plir_twin.library.classes.ObstacleClass.check`, in the query).
+    Beside it, ``[[obstacle]]`` boxes are further hardware the answer must clear as well as the class's boxes; the
+    keys of :data:`_NOT_WITH_INSTANCE` are refused (the library and the class give them)."""
+    if "instance" not in data:
+        return None
+    table = data["instance"]
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{w}instance: must be a table [instance]")
+    _unknown(table, {"class", "dimensions"}, f"{w}[instance] ")
+    for key in _NOT_WITH_INSTANCE:
+        if key in data:
+            raise ScenarioError(f"{w}{key}: not allowed beside [instance] (a library query takes both grippers' waypoints and times "
+                                "from the library, the clearance and inflation from the class)")
+    key = table.get("class")
+    if not isinstance(key, str) or not key:
+        raise ScenarioError(f"{w}instance.class: expected the name of an obstacle class (a string, e.g. \"suspension_clamp\"), got {key!r}")
+    dims = table.get("dimensions")
+    if not isinstance(dims, dict) or not dims:
+        raise ScenarioError(f"{w}instance.dimensions: expected a table of the class's dimensions, e.g. {{ length = 0.22 }}, got {dims!r}")
+    return {"class": key, "dimensions": {str(k): _number(v, f"{w}instance.dimensions.{k}") for k, v in dims.items()}}
+
+
 def parse(data: dict, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (the parsed TOML)."""
     w = f"{source}: "
@@ -302,9 +332,10 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
     gripper = data.get("gripper", "front")
     if gripper not in ("front", "rear"):
         raise ScenarioError(f"{w}gripper: must be \"front\" or \"rear\", got {gripper!r}")
+    instance = _instance(data, w)
     degree, fit = _spline(data, w)
     avoidance = _avoidance(data, w)
-    waypoints = _waypoints(data, avoidance.mode, w)
+    waypoints = _waypoints(data, "automatic" if instance else avoidance.mode, w)
     intervals = _interval_times(data, waypoints, w)
     boxes = _obstacles(data, w)
     jumper = _jumper(data, w)
@@ -319,6 +350,7 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
         avoidance=avoidance,
         source=source,
         jumper=jumper,
+        instance=instance,
     )
 
 
