@@ -20,7 +20,7 @@ def test_every_subcommand_and_every_option_is_in_the_reference():
 
     text = (ROOT / "docs" / "commands.md").read_text()
     commands = subcommands(build_parser())
-    assert [n for n, _ in commands][:3] == ["model info", "model export", "ik"] and len(commands) == 17
+    assert [n for n, _ in commands][:3] == ["model info", "model export", "ik"] and len(commands) == 18
     headings = re.findall(r"^## plir (.+)$", text, re.M)
     assert headings == [n for n, _ in commands]
     for name, parser in commands:

@@ -128,6 +128,16 @@ DESCRIPTIONS = {
         'same entries whatever the workers. Writes `index.json`, `entries/<id>.npz` and `.json`, `figures/`; exits 3 after writing everything '
         'when an entry is marked or failed.'
     ),
+    'library query': (
+        "The library's manoeuvres for an obstacle instance (a scenario with `[instance]`: `class` and `dimensions`; `[[obstacle]]` boxes "
+        "beside it are further hardware to clear), front then rear: the stored entry nearest in the class's normalised dimensions where both "
+        'its commanded path (ID model) and its stored simulated path keep the clearance and no limit is broken; else the neighbours\' waypoints '
+        'and times interpolated (inverse distance) and refined by a short guarded ITO on the ID model, its limits capped where the closed loop '
+        "would reach them, then rolled out on the closed loop to check it (`verify_s`, not in `query_s`). `--json`: per pass `entry`, "
+        '`distance`, `interpolated`, `refined`, both paths\' clearance, the limit ratios, J on the ID model and the closed loop, the stored '
+        'ensemble figures; `query_s`, `computing_charge_C`. Refuses (exit 2) a library built for other parameters, an unknown class or a '
+        'dimension outside its range; exits 3 where no answer keeps the clearance and the limits, or the nearest entry is marked.'
+    ),
     'demo': (
         "The main job: the automatic clamp pass (front then rear) into `renders/demo/`; metrics.json and report.md carry each path's clearance and "
         "each ITO's `success`/`reason`; exits 3 after writing everything where an ITO was unsuccessful."

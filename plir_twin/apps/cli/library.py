@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from plir_twin.apps.cli.common import bar, dumps, params_of, warn
+from plir_twin.apps.cli.library_query import add_query_parser
 from plir_twin.apps.cli.options import count
 
 
@@ -88,7 +89,7 @@ def add_build_parser(sub, common: argparse.ArgumentParser) -> None:
 
 
 #: ``plir library``'s subcommands, in --help order: each registrar adds its parser to the subparsers it is given.
-REGISTRARS = [add_classes_parser, add_build_parser]
+REGISTRARS = [add_classes_parser, add_build_parser, add_query_parser]
 
 
 def add_library_parser(sub, common: argparse.ArgumentParser) -> None:

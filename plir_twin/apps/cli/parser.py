@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
             if getattr(args, "command", None) == "model":
                 raise UsageError("missing subcommand: 'plir model info'")
             if getattr(args, "command", None) == "library":
-                raise UsageError("missing subcommand: 'plir library classes' or 'plir library build'")
+                raise UsageError("missing subcommand: 'plir library classes', 'plir library build' or 'plir library query'")
             parser.print_help()
             return 2
         from plir_twin import budget

@@ -1,0 +1,135 @@
+"""Measure ``plir library query`` (issue 29, item 4): query time and the answers' closed-loop J on held-out instances.
+
+Three stages, each a subcommand (python benchmarks/library_query.py STAGE DIR), run on one core each
+(``OMP_NUM_THREADS=1 taskset -c N``):
+
+- ``build DIR``: a small library of the suspension clamp in DIR/lib: the grid ``GRID`` (length only, drop and width at
+  their defaults), both grippers, each entry the same pipeline calls as the demo's (the planner, then
+  optimise/spacetime.after_ito on the closed loop with the demo's SPACETIME budget) written with store.write_entry.
+  No ensemble and no robust step (the entries are the nominal optimum; their "ensemble" block has 0 samples), so the
+  comparison with a from-scratch spacetime is like for like.
+- ``scratch DIR``: for each instance of ``HELD_OUT``: the same from-scratch pipeline (planner, after_ito with SPACETIME)
+  and the time-scaled baseline, both on the closed loop (DIR/scratch.json).
+- ``query DIR``: every held-out instance queried once (J, clearance, success), then query times: ``REPEATS`` queries of
+  each grid point (unrefined answers) and of each held-out instance (interpolated and refined), median and 95th
+  percentile (DIR/query.json).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+GRID = [{"length": v, "drop": 0.09, "width": 0.10} for v in (0.18, 0.22, 0.26)]
+HELD_OUT = [{"length": 0.20, "drop": 0.09, "width": 0.10}, {"length": 0.24, "drop": 0.09, "width": 0.10},
+            {"length": 0.21, "drop": 0.10, "width": 0.11}, {"length": 0.25, "drop": 0.08, "width": 0.09}]
+REPEATS = 10
+CLASS = "suspension_clamp"
+
+
+def _plan(dims, p):
+    """The front and rear manoeuvres' scenarios (own frames), as plir_twin.apps.demo._plan."""
+    from plir_twin.library.classes import get
+    from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
+
+    sc = get(CLASS).scenario(dims)
+    mans = avoid(sc, p)
+    assert all(m.status == OK for m in mans), [m.status for m in mans]
+    z_front = float(mans[0].waypoints[-1][2])
+    out = []
+    for m in mans:
+        boxes = sc.obstacles if m.gripper == "front" else tuple(rear_frame_boxes(sc.obstacles, z_front))
+        out.append(replace(sc, gripper=m.gripper, waypoints=m.waypoints, obstacles=tuple(boxes), avoidance=replace(sc.avoidance, mode="off")))
+    return out
+
+
+def _spacetime(sc, p):
+    from plir_twin.apps.demo import SPACETIME
+    from plir_twin.optimise.spacetime import after_ito
+
+    t0 = time.perf_counter()
+    ito, st = after_ito(sc, "full", p, **SPACETIME)
+    return st, time.perf_counter() - t0
+
+
+def build(out: Path) -> None:
+    from plir_twin.library.store import write_entry, write_index
+    from plir_twin.params import Params
+    from plir_twin.plan.clearance import manoeuvre_clearance
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
+
+    p = Params()
+    lib = out / "lib"
+    entries = []
+    for i, dims in enumerate(GRID):
+        for sc in _plan(dims, p):
+            st, wall = _spacetime(sc, p)
+            sim = ClosedLoopEvaluator(p).evaluate(st.command)
+            planned = IDModelEvaluator(p).evaluate(st.command)
+            metrics = {"charge_C": sim.charge_C, "charge_penalised_C": sim.charge_penalised_C, "charge_id_C": planned.charge_C,
+                       "limit_ratio": dict(sim.limit_ratio), "clearance": manoeuvre_clearance(sc, planned, sim, p),
+                       "baseline_charge_C": float(st.baseline_charge_C),
+                       "optimiser": {"method": st.method, "success": bool(st.success), "reason": st.reason, "evaluations": st.evaluations, "wall_s": wall},
+                       "robust": {"used": False}, "ensemble": {"samples": 0, "seed": 0, "p_limit": None, "p_collision": None,
+                                                               "p_clearance_below": None, "charge_p95_C": None, "unstable": 0},
+                       "build_s": wall}
+            entries.append(write_entry(lib, f"{CLASS}-{sc.gripper}-{i}", CLASS, dims, sc.gripper, st.command, sim, metrics, "ok", [], p))
+            print(entries[-1].id, f"J {sim.charge_C:.3f} C, {wall:.0f} s", st.record.limit_ratio, flush=True)
+    write_index(lib, p, {"bench": "benchmarks/library_query.py", "grid": GRID}, entries)
+
+
+def scratch(out: Path) -> None:
+    from plir_twin.params import Params
+
+    p = Params()
+    rows = []
+    for dims in HELD_OUT:
+        row = {"dimensions": dims, "passes": []}
+        for sc in _plan(dims, p):
+            st, wall = _spacetime(sc, p)
+            row["passes"].append({"gripper": sc.gripper, "spacetime_C": st.record.charge_C, "baseline_C": float(st.baseline_charge_C),
+                                  "limit_ratio": dict(st.record.limit_ratio), "success": bool(st.success), "wall_s": wall})
+            print(dims, row["passes"][-1], flush=True)
+        rows.append(row)
+    (out / "scratch.json").write_text(json.dumps(rows, indent=2))
+
+
+def _instance(dims):
+    from plir_twin.scenario import parse
+
+    return parse({"instance": {"class": CLASS, "dimensions": dims}}, f"instance {dims}")
+
+
+def query(out: Path) -> None:
+    from plir_twin.library.query import Querier
+    from plir_twin.library.store import Library
+    from plir_twin.params import Params
+
+    p = Params()
+    q = Querier(Library.open(out / "lib", p), p)
+    answers = [q.query(_instance(d)).summary() for d in HELD_OUT]
+    times = {}
+    for label, dims in (("grid", GRID), ("held_out", HELD_OUT)):
+        ts, kinds = [], set()
+        for _ in range(REPEATS):
+            for d in dims:
+                s = q.query(_instance(d)).summary()
+                ts.append(s["query_s"])
+                kinds.add((s["refined"], s["interpolated"]))
+        times[label] = {"n": len(ts), "median_ms": 1000 * float(np.median(ts)), "p95_ms": 1000 * float(np.percentile(ts, 95)),
+                        "max_ms": 1000 * float(max(ts)), "refined_interpolated": sorted(kinds)}
+    (out / "query.json").write_text(json.dumps({"answers": answers, "times": times}, indent=2))
+    print(json.dumps(times, indent=2))
+    for a in answers:
+        print(a["instance"], [(x["gripper"], x["refined"], x["charge_C"], x["success"], x["reason"]) for x in a["passes"]])
+
+
+if __name__ == "__main__":
+    stage, folder = sys.argv[1], Path(sys.argv[2])
+    folder.mkdir(parents=True, exist_ok=True)
+    {"build": build, "scratch": scratch, "query": query}[stage](folder)

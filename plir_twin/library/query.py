@@ -1,0 +1,406 @@
+"""Recalling a manoeuvre for an obstacle instance from the library (issue 29, item 4: ``plir library query``).
+
+A robot meeting hardware of a known class (a scenario's ``[instance]``: the class key and its dimensions) recalls a
+stored manoeuvre instead of planning and optimising one (Chapter 3's introduction, Section 4.4). :func:`query` answers
+the automatic pass of every gripper the class names, front then rear (as :func:`plir_twin.apps.demo._plan`: the rear
+in the rear frame, :func:`plir_twin.plan.avoid.rear_frame_boxes` at the front answer's final z), each in five steps:
+
+1. **Nearest.** The stored entry of that class and gripper nearest in the class's normalised dimension space
+   (:meth:`ObstacleClass.normalised`: each dimension mapped to [0, 1] over its range; Euclidean distance; ties by
+   entry id). A marked entry is never an acceptable answer: the pass says so (exit 3) and nothing is built from it.
+2. **Recall.** The nearest entry is the answer, unrefined, where its commanded path (its command on the ID model,
+   :class:`~plir_twin.sim.evaluator.IDModelEvaluator`) and its stored simulated path (the entry's ``sim_qpos``
+   frames, no rollout) both keep the class's clearance from the instance's boxes and stay off the line
+   (:class:`~plir_twin.plan.clearance.ClearanceChecker`), neither the ID model nor the stored closed-loop limit
+   ratios break a limit, and (rear) its first waypoint is where the front answer left the rear gripper
+   (:data:`START_TOL_M`).
+3. **Interpolate.** Else the waypoints and interval times of the nearest unmarked entries with the nearest entry's
+   number of waypoints (at most 2^d of them, the corners of a grid cell, d the dimensions the class's entries of that
+   gripper vary in), weighted by inverse
+   distance to the power :data:`IDW_POWER` (1: linear interpolation between two entries on a line); the rear's first
+   waypoint is pinned to the front answer's last. With fewer than two such entries the nearest entry's own waypoints
+   and times are the start (``interpolated`` false).
+4. **Refine.** A short local refinement on the ID model: guarded ITO (the online issue's fast path,
+   :mod:`plir_twin.optimise.online`: Nelder-Mead from the start's interval times, first step :data:`online.STEP
+   <plir_twin.optimise.online.STEP>` of each, the clearance a constraint, :class:`plir_twin.optimise.guard.Constraint`)
+   with at most :data:`REFINE_EVALUATIONS` ID-model evaluations, and with every ID-model limit ratio capped at the
+   start's (:class:`CappedIDModel`): the stored manoeuvres keep the closed loop's limits, and the ID model's own
+   limits do not (ITO to them from a stored command broke the closed loop's speed and current limits by 22% and 21%
+   on the default clamp). No wall-clock stopping rule: the same instance gives the same answer. The best feasible
+   point is the answer if it costs less than the start (J^P of eq. 4.3 on the capped ratios), else the start.
+5. **Verify** (the twin's check, not the robot's). An answer that is not a stored entry as it is gets one closed-loop
+   rollout (:func:`plir_twin.sim.closed_loop.simulate`): its simulated clearance, limit ratios and J; it must keep
+   them. Its time is ``verify_s``, not part of ``query_s``.
+
+``query_s`` is the wall time of steps 1-4 of every pass (the instance's checks, the entries' files read, the
+clearance checkers built for its boxes), on a Twin built and compiled beforehand (:class:`Querier`: the robot keeps its
+models loaded); ``computing_charge_C`` = I_C x ``query_s`` (``battery.component_current``, as
+:mod:`plir_twin.optimise.online`). The ensemble figures are the stored ones of the nearest entry (they describe the
+stored command, not an interpolated one). ``[[obstacle]]`` boxes beside ``[instance]`` are further hardware: every
+check is against the class's boxes and them. JSON and text: docs/library.md.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+from scipy.optimize import minimize
+
+from plir_twin.exceptions import LibraryError, ScenarioError
+from plir_twin.library.classes import ObstacleClass, get
+from plir_twin.library.store import Entry, Library
+from plir_twin.model.twin import Twins
+from plir_twin.optimise.guard import Constraint, best_point, broken_limits
+from plir_twin.optimise.intervals import ITO_BOUNDS, Objective
+from plir_twin.optimise.online import STEP
+from plir_twin.params import Params
+from plir_twin.plan.avoid import rear_frame_boxes
+from plir_twin.plan.clearance import checker_for
+from plir_twin.scenario import Scenario
+from plir_twin.sim.closed_loop import Options, simulate_batch
+from plir_twin.sim.dynamics import LIMITS, id_model, penalised_charge
+from plir_twin.sim.evaluator import IDModelEvaluator
+from plir_twin.sim.record import TrajectoryRecord
+
+#: Inverse-distance weights 1 / d^p of the interpolation (step 3): p = 1 is linear interpolation between two entries.
+IDW_POWER = 1.0
+#: At most this many ID-model evaluations in the refinement (step 4; the start and the simplex included).
+REFINE_EVALUATIONS = 12
+#: The rear entry's first waypoint must lie this close (m) to where the front answer leaves the rear gripper.
+START_TOL_M = 1e-3
+#: The stored ensemble figures a query reports (store.py's ``ensemble`` block of an entry's metrics).
+ENSEMBLE_KEYS = ("samples", "seed", "p_limit", "p_collision", "p_clearance_below", "charge_p95_C", "unstable")
+
+
+class CappedIDModel(IDModelEvaluator):
+    """The ID model with every limit ratio read against ``caps`` (ratio / cap: "broken" above 1 means above the cap)
+    and J^P (eq. 4.3) recomputed on those ratios: the refinement's model (module docstring, step 4). ``caps``:
+    {torque, speed, current} in (0, 1]."""
+
+    name = "id"
+
+    def __init__(self, twins: Twins, caps: dict[str, float]):
+        super().__init__(twins)
+        self.caps = {k: float(min(max(caps[k], 1e-6), 1.0)) for k in LIMITS}
+
+    def set_caps(self, ratios: dict[str, float], closed_loop: dict[str, float] | None = None) -> None:
+        """Cap each limit at the ID-model ratio where the closed loop would reach it: ``ratios`` (a start's on the ID model)
+        over ``closed_loop`` (the closed loop's estimated ratios of that start), as if the two scaled together; at most 1
+        (the limit itself)."""
+        cl = closed_loop or {}
+        # without a closed-loop estimate a limit is capped at the start's own ratio
+        cap = lambda k: ratios[k] / cl[k] if cl.get(k, 0.0) > 0 else ratios[k]  # noqa: E731
+        self.caps = {k: float(min(max(cap(k), 1e-6), 1.0)) for k in LIMITS}
+
+    def _capped(self, rec: TrajectoryRecord) -> TrajectoryRecord:
+        ratio = {k: rec.limit_ratio[k] / self.caps[k] for k in LIMITS}
+        jp, pen = penalised_charge(rec.charge_C, ratio)
+        return replace(rec, limit_ratio=ratio, charge_penalised_C=jp, penalties_C=pen)
+
+    def evaluate(self, command) -> TrajectoryRecord:
+        return self._capped(super().evaluate(command))
+
+    def evaluate_batch(self, commands) -> list[TrajectoryRecord]:
+        return [self._capped(r) for r in super().evaluate_batch(commands)]
+
+
+@dataclass
+class StoredPath:
+    """A stored simulated path as the clearance checker reads a record: full-model ``qpos`` frames (in ``signals``),
+    their times (s, lead-in hold included) and the detached gripper's centre (K, 3), m."""
+
+    time_s: np.ndarray
+    signals: dict
+    ee_path: np.ndarray
+    trajectory_start_s: float
+
+
+@dataclass
+class Pass:
+    """One gripper's answer (module docstring). Charges in C, times in s, distances in the normalised dimension space."""
+
+    gripper: str
+    entry: Entry
+    distance: float
+    scenario: Scenario  # the answer's waypoints, the instance's boxes in this gripper's frame, the class's clearance
+    command: object  # the answer's Command
+    id_record: TrajectoryRecord  # its ID-model record (true ratios)
+    interpolated: bool = False
+    refined: bool = False
+    neighbours: list = field(default_factory=list)  # [{"id", "distance", "weight"}] of the interpolation
+    refinement: dict | None = None
+    sim_record: TrajectoryRecord | None = None  # the verifying rollout (refined answers)
+    clearance: dict = field(default_factory=dict)  # "commanded", "simulated" -> PathClearance JSON
+    closed_loop_limit_ratio: dict = field(default_factory=dict)
+    charge_C: float | None = None  # closed loop: stored (unrefined) or the rollout's
+    problems: list[str] = field(default_factory=list)
+    note: str = ""
+    query_s: float = 0.0
+    verify_s: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        return not self.problems
+
+    def summary(self) -> dict:
+        e = self.entry
+        ens = e.metrics.get("ensemble", {})
+        return {
+            "gripper": self.gripper,
+            "entry": {"id": e.id, "class": e.cls, "dimensions": dict(e.dimensions), "status": e.status, "marks": list(e.marks)},
+            "distance": self.distance, "interpolated": self.interpolated, "refined": self.refined, "neighbours": self.neighbours,
+            "waypoints": np.asarray(self.command.waypoints).tolist(), "interval_times_s": self.command.interval_times_s.tolist(),
+            "duration_s": self.command.duration_s, "refinement": self.refinement,
+            "clearance": self.clearance, "clearance_required_m": self.scenario.avoidance.clearance,
+            "simulated_path": "rollout" if self.sim_record is not None else "stored",
+            "limit_ratio": {"id": dict(self.id_record.limit_ratio), "closed_loop": dict(self.closed_loop_limit_ratio)},
+            "charge_id_C": self.id_record.charge_C, "charge_C": self.charge_C,
+            "stored_charge_C": e.metrics.get("charge_C"), "baseline_charge_C": e.metrics.get("baseline_charge_C"),
+            "ensemble": {"entry": e.id, **{k: ens.get(k) for k in ENSEMBLE_KEYS}},
+            "query_s": self.query_s, "verify_s": self.verify_s,
+            "success": self.success, "reason": "; ".join(self.problems), "note": self.note,
+        }
+
+
+@dataclass
+class QueryResult:
+    """Every pass of one query (front, then rear), with the instance it answered."""
+
+    library: str
+    cls: ObstacleClass
+    dimensions: dict
+    passes: list[Pass]
+    component_current_A: float
+    query_s: float = 0.0  # steps 1-4 of every pass, the instance's checks included (module docstring)
+
+    @property
+    def verify_s(self) -> float:
+        return float(sum(p.verify_s for p in self.passes))
+
+    @property
+    def computing_charge_C(self) -> float:
+        return self.component_current_A * self.query_s
+
+    @property
+    def success(self) -> bool:
+        return all(p.success for p in self.passes)
+
+    @property
+    def reason(self) -> str:
+        return "; ".join(f"{p.gripper}: {'; '.join(p.problems)}" for p in self.passes if p.problems)
+
+    def summary(self) -> dict:
+        """The JSON of ``plir library query`` (module docstring); the per-pass keys in ``passes``."""
+        return {"library": self.library, "class": self.cls.key, "instance": dict(self.dimensions),
+                "refined": any(p.refined for p in self.passes), "interpolated": any(p.interpolated for p in self.passes),
+                "query_s": self.query_s, "verify_s": self.verify_s, "query_s_includes_verify": False,
+                "computing_charge_C": self.computing_charge_C, "component_current_A": self.component_current_A,
+                "success": self.success, "reason": self.reason, "passes": [p.summary() for p in self.passes]}
+
+
+class Querier:
+    """One library answering instances on one parameter set: its Twins built and compiled once (the ID model, the
+    closed loop's model of both configurations) and reused by every query and check."""
+
+    def __init__(self, library: Library, params: Params | Twins | None = None, options: Options | None = None):
+        self.library = library
+        self.twins = params if isinstance(params, Twins) else Twins(params)
+        self.params = self.twins.params
+        self.ev = IDModelEvaluator(self.twins)
+        self.options = options if options is not None else Options()
+        for g in ("front", "rear"):  # compile what every query uses before any is timed
+            twin = self.twins[g]
+            twin.model()
+            id_model(twin)
+
+    def query(self, scenario: Scenario) -> QueryResult:
+        """The answer for ``scenario``'s [instance] (module docstring)."""
+        t_start = time.perf_counter()
+        if scenario.instance is None:
+            raise ScenarioError(f"{scenario.source}: no [instance] table (class = \"...\", dimensions = {{ ... }}): nothing to query")
+        cls = get(scenario.instance["class"])
+        dims = cls.check(scenario.instance["dimensions"])
+        if not cls.passable:
+            raise LibraryError(f"{scenario.source}: class {cls.key} is not passed along the line ({cls.reason}): the library holds no manoeuvre for it")
+        boxes = tuple(cls.boxes(dims)) + tuple(scenario.obstacles)
+        base = replace(cls.scenario(dims), obstacles=boxes, source=scenario.source, name=scenario.name or cls.name)
+        passes: list[Pass] = []
+        z_front = None
+        for gripper in [g for g in ("front", "rear") if g in cls.grippers]:
+            t0 = time.perf_counter()
+            own = boxes if gripper == "front" else tuple(rear_frame_boxes(boxes, z_front if z_front is not None else 0.0))
+            sc = replace(base, gripper=gripper, obstacles=own, avoidance=replace(base.avoidance, mode="off"))
+            p, candidates = self._pass(cls, dims, sc, None if gripper == "front" else z_front)
+            p.query_s = time.perf_counter() - t0
+            if candidates:
+                self._verify(p, candidates)
+            passes.append(p)
+            if gripper == "front":
+                z_front = float(np.asarray(p.command.waypoints)[-1][2])
+        result = QueryResult(str(self.library.path), cls, dims, passes, float(self.params["battery.component_current"]))
+        result.query_s = time.perf_counter() - t_start - result.verify_s
+        return result
+
+    # ------------------------------------------------------------------ one pass
+    def _pass(self, cls: ObstacleClass, dims: dict, sc: Scenario, z_start: float | None) -> tuple[Pass, list]:
+        """Steps 1-4 of the module docstring for one gripper: the pass and the candidates to verify (none where the stored
+        entry is the answer, or is marked); ``z_start``: the rear gripper's start (rear frame), None for the front."""
+        entries = self.library.entries_of(cls.key, sc.gripper)
+        if not entries:
+            raise LibraryError(f"{self.library.path}: no {sc.gripper} entry of class {cls.key} (the library's classes: "
+                               f"{', '.join(sorted({e.cls for e in self.library.entries})) or 'none'})")
+        ranked = nearest(cls, dims, entries)
+        d0, e0 = ranked[0]
+        cmd = e0.command()
+        rec = self.ev.evaluate(cmd)
+        p = Pass(sc.gripper, e0, d0, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, rec)
+        p.closed_loop_limit_ratio = dict(e0.metrics.get("limit_ratio", {}))
+        p.charge_C = e0.metrics.get("charge_C")
+        if e0.status != "ok":
+            p.problems = [f"the nearest entry {e0.id} is marked ({'; '.join(e0.marks) or 'no reason given'}): a marked entry is never an acceptable answer"]
+            p.clearance = self._stored_clearance(p, e0)[0]
+            return p, []
+        p.clearance, problems = self._stored_clearance(p, e0)
+        if z_start is not None and np.linalg.norm(np.asarray(cmd.waypoints)[0] - [0.0, 0.0, z_start]) > START_TOL_M:
+            problems.append(f"entry {e0.id} starts at z = {np.asarray(cmd.waypoints)[0][2]:.3f} m, the rear gripper is at {z_start:.3f} m")
+        if not problems:
+            p.note = f"entry {e0.id} as stored"
+            return p, []
+        p.note = f"entry {e0.id} as stored is not acceptable here ({'; '.join(problems)})"
+        return p, self._refine(p, ranked, z_start)
+
+    def _stored_clearance(self, p: Pass, e: Entry) -> tuple[dict, list[str]]:
+        """Both stored paths' clearance from the instance (JSON, commanded on the simulated clock) and what they and the
+        limits break, in words (step 2)."""
+        checker = checker_for(p.scenario, self.twins[p.gripper])
+        path = stored_path(e, checker, p.command, self.params)
+        req = p.scenario.avoidance.clearance
+        paths = {"commanded": checker.path(p.id_record).shifted(path.trajectory_start_s), "simulated": checker.path(path)}
+        problems = [x for k, v in paths.items() for x in v.problems(req, k)]
+        problems += [f"{k} limit broken on the ID model (ratio {p.id_record.limit_ratio[k]:.3f})" for k in broken_limits(p.id_record)]
+        problems += [f"{k} limit broken on the stored closed loop (ratio {v:.3f})" for k, v in p.closed_loop_limit_ratio.items() if v > 1.0 + 1e-9]
+        return {k: v.as_dict() for k, v in paths.items()}, problems
+
+    def _refine(self, p: Pass, ranked: list[tuple[float, Entry]], z_start: float | None) -> list[tuple[str, TrajectoryRecord]]:
+        """Steps 3 and 4: the candidates (label, ID-model record): the interpolated start, and the refined point where it
+        is feasible on the capped ID model and costs less; ``p`` takes the start's scenario and the refinement's facts."""
+        waypoints, times, used = interpolate(ranked, z_start)
+        p.interpolated, p.refined, p.neighbours = len(used) > 1, True, used
+        sc = replace(p.scenario, waypoints=waypoints)
+        capped = CappedIDModel(self.twins, dict.fromkeys(LIMITS, 1.0))
+        obj = Objective(sc, "ito", capped, Constraint(sc, capped))
+        lo, hi = ITO_BOUNDS
+        x0 = np.clip(times, lo, hi)
+        by_id = {e.id: e for _, e in ranked}
+        closed = {k: sum(u["weight"] * by_id[u["id"]].metrics.get("limit_ratio", {}).get(k, 0.0) for u in used) for k in LIMITS}
+        capped.set_caps(self.ev.evaluate(obj.command(x0)).limit_ratio, closed)
+        start = obj.point(x0)
+        simplex = np.vstack([x0] + [np.clip(x0 + STEP * x0[i] * e, lo, hi) for i, e in enumerate(np.eye(len(x0)))])
+        minimize(obj, x0, method="Nelder-Mead", bounds=[(lo, hi)] * len(x0),
+                 options={"initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-3, "maxfev": max(1, REFINE_EVALUATIONS - 1)})
+        best = best_point(obj.points())
+        better = best.feasible and best.cost_C < start.cost_C - 1e-9
+        p.scenario = sc
+        p.refinement = {"evaluations": len(obj.trace), "start_interval_times_s": x0.tolist(), "start_cost_C": start.cost_C,
+                        "best_cost_C": best.cost_C, "best_interval_times_s": best.record.interval_times_s.tolist(), "improved": better,
+                        "estimated_closed_loop_ratio": closed, "caps": dict(capped.caps), "used": "start"}
+        cands = [("start", start)] + ([("refined", best)] if better else [])
+        return [(label, self.ev.evaluate(pt.record.command)) for label, pt in cands]  # their true ID-model ratios
+
+    def _verify(self, p: Pass, candidates: list[tuple[str, TrajectoryRecord]]) -> None:
+        """Step 5: the candidates rolled out together on the closed loop (``verify_s``); the answer is the acceptable one
+        of least closed-loop J, else the start with what it breaks."""
+        t0 = time.perf_counter()
+        twin = self.twins[p.gripper]
+        sims = simulate_batch([rec.command for _, rec in candidates], twin, self.options)
+        checker = checker_for(p.scenario, twin)
+        req = p.scenario.avoidance.clearance
+        judged = []
+        for (label, rec), sim in zip(candidates, sims):
+            paths = {"commanded": checker.path(rec).shifted(sim.trajectory_start_s - rec.trajectory_start_s), "simulated": checker.path(sim)}
+            problems = [x for k, v in paths.items() for x in v.problems(req, k)]
+            problems += [f"{k} limit broken on the ID model (ratio {rec.limit_ratio[k]:.3f})" for k in broken_limits(rec)]
+            problems += [f"{k} limit broken on the closed loop (ratio {sim.limit_ratio[k]:.3f})" for k in broken_limits(sim)]
+            judged.append((label, rec, sim, {k: v.as_dict() for k, v in paths.items()}, problems))
+        p.verify_s = time.perf_counter() - t0
+        ok = [j for j in judged if not j[4]]
+        label, rec, sim, clearance, problems = min(ok, key=lambda j: j[2].charge_C) if ok else judged[0]
+        for other in judged:
+            if other[0] != label:
+                p.refinement[f"{other[0]}_closed_loop"] = {"charge_C": other[2].charge_C, "limit_ratio": dict(other[2].limit_ratio),
+                                                           "problems": other[4]}
+        p.refinement["used"] = label
+        p.command, p.id_record, p.sim_record, p.clearance, p.problems = rec.command, rec, sim, clearance, problems
+        p.charge_C, p.closed_loop_limit_ratio = sim.charge_C, dict(sim.limit_ratio)
+
+
+def nearest(cls: ObstacleClass, dims: dict, entries: list[Entry]) -> list[tuple[float, Entry]]:
+    """(distance, entry) of every entry, nearest first: Euclidean distance in the class's normalised dimension space
+    (module docstring, step 1), ties by entry id."""
+    x = cls.normalised(dims)
+    ranked = [(float(np.linalg.norm(cls.normalised(e.dimensions) - x)), e) for e in entries]
+    return sorted(ranked, key=lambda de: (de[0], de[1].id))
+
+
+def interpolate(ranked: list[tuple[float, Entry]], z_start: float | None = None) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+    """Step 3 of the module docstring: (waypoints (n + 1, 3) m, interval times (n,) s, the entries used with their
+    distances and weights) from the nearest unmarked entries with the nearest entry's number of waypoints; the
+    first waypoint at (0, 0, ``z_start``) where given (the rear)."""
+    first = ranked[0][1].command()
+    n = len(first.waypoints)
+    group, most = [], 2 ** varying(e for _, e in ranked)
+    for d, e in ranked:
+        if len(group) >= most:
+            break
+        if e.status != "ok":
+            continue
+        c = first if e is ranked[0][1] else e.command()
+        if len(c.waypoints) == n:
+            group.append((d, e, c))
+    if len(group) < 2:
+        group = [(ranked[0][0], ranked[0][1], first)]
+    d = np.array([g[0] for g in group])
+    w = np.where(d <= 1e-12, 1.0, 0.0) if np.any(d <= 1e-12) else 1.0 / d ** IDW_POWER
+    w = w / w.sum()
+    waypoints = sum(wi * np.asarray(c.waypoints, float) for wi, (_, _, c) in zip(w, group))
+    times = sum(wi * np.asarray(c.interval_times_s, float) for wi, (_, _, c) in zip(w, group))
+    if z_start is not None:
+        waypoints[0] = [0.0, 0.0, z_start]
+    used = [{"id": e.id, "distance": float(di), "weight": float(wi)} for (di, e, _), wi in zip(group, w)]
+    return waypoints, np.asarray(times, float), used
+
+
+def varying(entries) -> int:
+    """How many dimensions the entries' values differ in (a grid over length alone: 1)."""
+    values: dict[str, set] = {}
+    for e in entries:
+        for k, v in e.dimensions.items():
+            values.setdefault(k, set()).add(v)
+    return sum(len(v) > 1 for v in values.values())
+
+
+def stored_path(entry: Entry, checker, command, params: Params) -> StoredPath:
+    """The entry's stored simulated path for ``checker`` (its model's ``qpos``): the detached gripper's centre from
+    the frames' kinematics, the trajectory's start from the command's lead-in hold (``protocol.pre_hold`` by default)."""
+    q = np.asarray(entry.sim_qpos(), float)
+    t = np.asarray(entry.time_s(), float)
+    m, d = checker.model, checker.data
+    if q.ndim != 2 or q.shape[1] != m.nq or len(q) != len(t):
+        raise LibraryError(f"{entry.npz_path}: sim_qpos {q.shape} and time_s {t.shape} do not fit the model ({m.nq} joint positions)")
+    site = m.site(checker.config.ee_site).id
+    ee = np.empty((len(q), 3))
+    for k in range(len(q)):
+        d.qpos[:] = q[k]
+        mujoco.mj_kinematics(m, d)
+        ee[k] = d.site_xpos[site]
+    pre = command.pre_hold_s if command.pre_hold_s is not None else float(params["protocol.pre_hold"])
+    return StoredPath(t, {"qpos": q}, ee, float(pre))
+
+
+def query(library: Library, scenario: Scenario, params: Params | Twins | None = None, options: Options | None = None) -> QueryResult:
+    """The library's answer for ``scenario``'s [instance] (module docstring). ``params``: the parameter set the library
+    was opened for, or its Twins (reused: pass a :class:`Querier` or its Twins to keep the compiled models)."""
+    return Querier(library, params, options).query(scenario)

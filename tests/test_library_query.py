@@ -1,0 +1,227 @@
+"""plir library query (plir_twin.library.query): the nearest stored entry where it clears the instance, else the
+neighbours interpolated and refined; a marked entry, another parameter set and bad [instance] keys refused.
+
+The library here is tiny and built in the test: the suspension clamp at length 0.18 and 0.26 m (drop and width at
+their defaults), both grippers, each the planner's waypoints at 2.5 times the ID model's time-scaled interval times
+(slow enough for the closed loop's limits: the optimised entries of a real build take minutes each), rolled out once
+on the closed loop and written with store.write_entry."""
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from plir_twin.apps.cli.parser import main
+from plir_twin.exceptions import ClassError, ScenarioError
+from plir_twin.library.classes import get
+from plir_twin.library.query import Querier, interpolate, nearest
+from plir_twin.library.store import Library, write_entry, write_index
+from plir_twin.model.twin import Twins
+from plir_twin.params import Params
+from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
+from plir_twin.plan.clearance import checker_for
+from plir_twin.scenario import parse
+from plir_twin.sim.closed_loop import simulate
+from plir_twin.sim.evaluator import IDModelEvaluator
+from plir_twin.sim.solver import command_at
+
+CLASS = "suspension_clamp"
+LENGTHS = (0.18, 0.26)
+SLOWER = 2.5
+ENSEMBLE = {"samples": 8, "seed": 3, "p_limit": {"torque": 0.0, "speed": 0.125, "current": 0.0}, "p_collision": 0.0,
+            "p_clearance_below": 0.25, "charge_p95_C": 27.5, "unstable": 0}  # stored figures a query passes through
+
+
+def _dims(length, drop=0.09, width=0.10):
+    return {"length": length, "drop": drop, "width": width}
+
+
+@pytest.fixture(scope="module")
+def twins():
+    return Twins(Params())
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory, twins):
+    """(folder, {entry id: the clearance of its own rollout from its own instance's boxes, m})."""
+    folder = tmp_path_factory.mktemp("library")
+    cls, entries, own = get(CLASS), [], {}
+    for i, length in enumerate(LENGTHS):
+        sc = cls.scenario(_dims(length))
+        mans = avoid(sc, twins)
+        assert [m.status for m in mans] == [OK, OK]
+        z_front = float(mans[0].waypoints[-1][2])
+        for m in mans:
+            boxes = sc.obstacles if m.gripper == "front" else tuple(rear_frame_boxes(sc.obstacles, z_front))
+            msc = replace(sc, gripper=m.gripper, waypoints=m.waypoints, obstacles=boxes)
+            cmd = command_at(msc, SLOWER * m.record.interval_times_s, twins[m.gripper])
+            sim = simulate(cmd, twins[m.gripper])
+            eid = f"{CLASS}-{m.gripper}-{i}"
+            own[eid] = checker_for(msc, twins[m.gripper]).path(sim).obstacles.distance_m
+            metrics = {"charge_C": sim.charge_C, "limit_ratio": dict(sim.limit_ratio), "baseline_charge_C": 20.0, "ensemble": ENSEMBLE}
+            entries.append(write_entry(folder, eid, CLASS, _dims(length), m.gripper, cmd, sim, metrics, "ok", [], twins.params))
+    write_index(folder, twins.params, {"classes": [CLASS]}, entries)
+    return folder, own
+
+
+@pytest.fixture(scope="module")
+def querier(library, twins):
+    return Querier(Library.open(library[0], twins.params), twins)
+
+
+def _instance(tmp_path, text, name="instance.toml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return f
+
+
+def _toml(length, drop=0.09, width=0.10):
+    return f'[instance]\nclass = "{CLASS}"\ndimensions = {{ length = {length}, drop = {drop}, width = {width} }}\n'
+
+
+@pytest.fixture(scope="module")
+def between(querier):
+    """The answer at length 0.21 m: 0.375 of the way from the 0.18 m entries to the 0.26 m ones."""
+    return querier.query(parse({"instance": {"class": CLASS, "dimensions": _dims(0.21)}}, "between"))
+
+
+def test_the_nearest_entry_is_the_one_nearest_in_the_normalised_dimensions(querier):
+    cls = get(CLASS)
+    entries = querier.library.entries_of(CLASS, "front")
+    # length 0.21 m is (0.21 - 0.18) / 0.08 = 0.375 of its range from 0.18 m, 0.625 from 0.26 m; drop 0.10 m is 0.25 of its
+    # 0.04 m range off both entries' 0.09 m
+    ranked = nearest(cls, _dims(0.21, drop=0.10), entries)
+    assert [e.id for _, e in ranked] == [f"{CLASS}-front-0", f"{CLASS}-front-1"]
+    assert [d for d, _ in ranked] == pytest.approx([np.hypot(0.375, 0.25), np.hypot(0.625, 0.25)], abs=1e-12)
+    ranked = nearest(cls, _dims(0.25, width=0.08), entries)  # 0.875 and 0.125 of the length's range, width 0.5 off
+    assert [e.id for _, e in ranked] == [f"{CLASS}-front-1", f"{CLASS}-front-0"]
+    assert [d for d, _ in ranked] == pytest.approx([np.hypot(0.125, 0.5), np.hypot(0.875, 0.5)], abs=1e-12)
+
+
+def test_interpolation_weights_are_inverse_distances_over_the_varying_dimension(querier):
+    cls = get(CLASS)
+    ranked = nearest(cls, _dims(0.21), querier.library.entries_of(CLASS, "front"))
+    waypoints, times, used = interpolate(ranked)
+    # 1/d weights at d = 0.375 and 0.625: 0.625 and 0.375, linear interpolation along the length
+    assert [(u["id"], u["weight"]) for u in used] == [(f"{CLASS}-front-0", pytest.approx(0.625)), (f"{CLASS}-front-1", pytest.approx(0.375))]
+    a, b = (e.command() for _, e in ranked)
+    assert waypoints == pytest.approx(0.625 * a.waypoints + 0.375 * b.waypoints, abs=1e-12)
+    assert times == pytest.approx(0.625 * a.interval_times_s + 0.375 * b.interval_times_s, abs=1e-12)
+    rear = nearest(cls, _dims(0.21), querier.library.entries_of(CLASS, "rear"))
+    assert interpolate(rear, z_start=0.7)[0][0].tolist() == [0.0, 0.0, 0.7]  # the rear starts where the front left it
+
+
+def test_an_instance_on_a_grid_point_gets_that_entry_unrefined(querier, library):
+    r = querier.query(parse({"instance": {"class": CLASS, "dimensions": _dims(0.18)}}, "grid point"))
+    assert r.success and r.reason == "" and r.verify_s == 0.0
+    s = r.summary()
+    assert [p["gripper"] for p in s["passes"]] == ["front", "rear"]
+    stored = {e.id: e for e in querier.library.entries}
+    for p in s["passes"]:
+        eid = f"{CLASS}-{p['gripper']}-0"
+        assert p["entry"] == {"id": eid, "class": CLASS, "dimensions": _dims(0.18), "status": "ok", "marks": []}
+        assert p["distance"] == 0.0 and not p["refined"] and not p["interpolated"] and p["simulated_path"] == "stored"
+        assert p["charge_C"] == stored[eid].metrics["charge_C"] and p["limit_ratio"]["closed_loop"] == stored[eid].metrics["limit_ratio"]
+        # the stored frames give the clearance the entry's own rollout had from the same boxes
+        assert p["clearance"]["simulated"]["distance_m"] == pytest.approx(library[1][eid], abs=1e-9)
+        assert p["clearance"]["commanded"]["distance_m"] >= 0.02 and p["clearance"]["simulated"]["distance_m"] >= 0.02
+        assert p["ensemble"] == {"entry": eid, **ENSEMBLE}
+    assert s["computing_charge_C"] == pytest.approx(0.75 * s["query_s"])
+
+
+def test_between_the_points_the_nearest_entry_does_not_clear_and_the_refined_interpolation_does(querier, between, twins):
+    cls = get(CLASS)
+    front = cls.scenario(_dims(0.21))
+    e0 = querier.library.entries_of(CLASS, "front")[0]
+    id0 = IDModelEvaluator(twins).evaluate(e0.command())
+    stored = checker_for(replace(front, gripper="front"), twins["front"]).path(id0).obstacles.distance_m
+    assert stored < 0.02  # the 0.18 m clamp's front manoeuvre comes too close to a 0.21 m clamp
+    assert between.success, between.reason
+    for p in between.summary()["passes"]:
+        assert p["entry"]["id"] == f"{CLASS}-{p['gripper']}-0" and p["distance"] == pytest.approx(0.375)
+        assert p["interpolated"] and p["refined"] and p["simulated_path"] == "rollout"
+        assert [n["weight"] for n in p["neighbours"]] == pytest.approx([0.625, 0.375])
+        assert p["clearance"]["commanded"]["distance_m"] >= 0.02 and p["clearance"]["simulated"]["distance_m"] >= 0.02
+        assert p["clearance"]["simulated"]["line"]["distance_m"] >= 0.0
+        assert max(p["limit_ratio"]["closed_loop"].values()) <= 1.0 and max(p["limit_ratio"]["id"].values()) <= 1.0
+        assert p["refinement"]["evaluations"] <= 12 and p["refinement"]["used"] in ("start", "refined")
+    f, r = between.passes
+    assert r.command.waypoints[0].tolist() == [0.0, 0.0, f.command.waypoints[-1][2]]  # the rear starts where the front ends
+    assert between.verify_s > 0.0
+
+
+def test_the_same_instance_gives_the_same_json_but_the_timings(querier, between):
+    again = querier.query(parse({"instance": {"class": CLASS, "dimensions": _dims(0.21)}}, "between"))
+
+    def untimed(s):
+        s = json.loads(json.dumps(s))
+        for k in ("query_s", "verify_s", "computing_charge_C"):
+            s.pop(k)
+        for p in s["passes"]:
+            p.pop("query_s"), p.pop("verify_s")
+        return s
+
+    assert untimed(again.summary()) == untimed(between.summary())
+
+
+def test_the_cli_answers_with_json_and_text(library, tmp_path, capsys):
+    f = _instance(tmp_path, _toml(0.18))
+    assert main(["library", "query", str(library[0]), str(f), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["class"] == CLASS and s["instance"] == _dims(0.18) and s["success"] and not s["refined"]
+    assert [p["entry"]["id"] for p in s["passes"]] == [f"{CLASS}-front-0", f"{CLASS}-rear-0"]
+    assert main(["library", "query", str(library[0]), str(f)]) == 0
+    out = capsys.readouterr().out
+    assert f"front gripper: nearest entry {CLASS}-front-0 (length 0.18, drop 0.09, width 0.1; ok), distance 0.000; answer as stored" in out
+    assert "P(limit broken) torque 0.000, speed 0.125, current 0.000; P(collision) 0.000; P(clearance below) 0.250" in out
+
+
+def test_a_marked_nearest_entry_is_no_answer_exit_3(library, tmp_path, capsys):
+    marked = tmp_path / "marked"
+    shutil.copytree(library[0], marked)
+    index = json.loads((marked / "index.json").read_text())
+    index["entries"][0].update(status="marked", marks=["P(speed limit broken) = 0.312 > 0.05 over 16 perturbed twins (seed 0)"])
+    (marked / "index.json").write_text(json.dumps(index))
+    assert main(["library", "query", str(marked), str(_instance(tmp_path, _toml(0.18))), "--json"]) == 3
+    out, err = capsys.readouterr()
+    s = json.loads(out)
+    assert not s["success"] and s["passes"][0]["entry"]["status"] == "marked" and s["passes"][1]["success"]
+    assert "the nearest entry suspension_clamp-front-0 is marked (P(speed limit broken) = 0.312" in s["reason"]
+    assert err.count("\n") == 1 and err.startswith("plir: no acceptable answer: front: the nearest entry suspension_clamp-front-0 is marked")
+
+
+def test_another_parameter_set_is_refused_exit_2_naming_the_parameter(library, tmp_path, capsys):
+    overlay = _instance(tmp_path, "[actuator.rear_arm]\nstatic_friction = 0.045\n", "overlay.toml")
+    assert main(["--params", str(overlay), "library", "query", str(library[0]), str(_instance(tmp_path, _toml(0.18)))]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "Traceback" not in err
+    assert "built for another parameter set (rear_arm.static_friction: library default, asked 0.045)" in err
+
+
+@pytest.mark.parametrize("text, named", [
+    (f'[instance]\nklass = "{CLASS}"\n', "[instance] unknown key 'klass'"),
+    (f'[instance]\nclass = "{CLASS}"\ndimensions = {{ length = "long", drop = 0.09, width = 0.1 }}\n', "instance.dimensions.length: expected a number"),
+    (f'waypoints = [[0, 0, 0.15], [0, 0, 0.6]]\n{_toml(0.2)}', "waypoints: not allowed beside [instance]"),
+    ('[instance]\nclass = "insulator"\ndimensions = { length = 0.2 }\n', "unknown obstacle class 'insulator' (known: dead_end"),
+    (_toml(0.2).replace("width", "height"), "class suspension_clamp: unknown dimension 'height'"),
+    (_toml(0.30), "class suspension_clamp: dimension 'length' = 0.3 m is outside its range 0.18 to 0.26 m"),
+])
+def test_a_bad_instance_is_refused_exit_2_naming_the_key(library, tmp_path, capsys, text, named):
+    assert main(["library", "query", str(library[0]), str(_instance(tmp_path, text))]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and named in err, err
+
+
+def test_the_instance_table_parses_to_the_class_key_and_float_dimensions():
+    s = parse({"instance": {"class": CLASS, "dimensions": {"length": 0.2, "drop": 0.09, "width": 1}}}, "t")
+    assert s.instance == {"class": CLASS, "dimensions": {"length": 0.2, "drop": 0.09, "width": 1.0}}
+    assert type(s.instance["dimensions"]["width"]) is float and s.waypoints.shape == (0, 3)
+    assert parse({"waypoints": [[0, 0, 0.15], [0, 0, 0.6]]}).instance is None
+    with pytest.raises(ScenarioError, match=r"t: instance.dimensions: expected a table"):
+        parse({"instance": {"class": CLASS, "dimensions": 0.2}}, "t")
+    with pytest.raises(ScenarioError, match=r"t: interval_times: not allowed beside \[instance\]"):
+        parse({"instance": {"class": CLASS, "dimensions": {"length": 0.2}}, "interval_times": [1.0]}, "t")
+    with pytest.raises(ClassError, match="dimension 'drop' missing"):
+        get(CLASS).check({"length": 0.2, "width": 0.1})
