@@ -16,28 +16,31 @@ in the rear frame, :func:`plir_twin.plan.avoid.rear_frame_boxes` at the front an
    (:data:`START_TOL_M`).
 3. **Interpolate.** Else the waypoints and interval times of the nearest unmarked entries with the nearest entry's
    number of waypoints (at most 2^d of them, the corners of a grid cell, d the dimensions the class's entries of that
-   gripper vary in), weighted by inverse
-   distance to the power :data:`IDW_POWER` (1: linear interpolation between two entries on a line); the rear's first
-   waypoint is pinned to the front answer's last. With fewer than two such entries the nearest entry's own waypoints
-   and times are the start (``interpolated`` false).
+   gripper vary in), weighted by inverse distance to the power :data:`IDW_POWER` (1: linear interpolation between two
+   entries on a line); the rear's first waypoint is pinned to the front answer's last. With fewer than two such
+   entries the nearest entry's own waypoints and times are the start (``interpolated`` false).
 4. **Refine.** A short local refinement on the ID model: guarded ITO (the online issue's fast path,
-   :mod:`plir_twin.optimise.online`: Nelder-Mead from the start's interval times, first step :data:`online.STEP
-   <plir_twin.optimise.online.STEP>` of each, the clearance a constraint, :class:`plir_twin.optimise.guard.Constraint`)
-   with at most :data:`REFINE_EVALUATIONS` ID-model evaluations, and with every ID-model limit ratio capped at the
-   start's (:class:`CappedIDModel`): the stored manoeuvres keep the closed loop's limits, and the ID model's own
-   limits do not (ITO to them from a stored command broke the closed loop's speed and current limits by 22% and 21%
-   on the default clamp). No wall-clock stopping rule: the same instance gives the same answer. The best feasible
-   point is the answer if it costs less than the start (J^P of eq. 4.3 on the capped ratios), else the start.
-5. **Verify** (the twin's check, not the robot's). An answer that is not a stored entry as it is gets one closed-loop
-   rollout (:func:`plir_twin.sim.closed_loop.simulate`): its simulated clearance, limit ratios and J; it must keep
-   them. Its time is ``verify_s``, not part of ``query_s``.
+   :mod:`plir_twin.optimise.online`: Nelder-Mead from the start's interval times, its first step ``online.STEP`` of
+   each, the clearance a constraint, :class:`plir_twin.optimise.guard.Constraint`) with at most
+   :data:`REFINE_EVALUATIONS` ID-model evaluations and no wall-clock stopping rule (the same instance gives the same
+   answer). Every ID-model limit ratio is capped where the closed loop would reach its limit (:class:`CappedIDModel`:
+   the start's ID-model ratio over the neighbours' stored closed-loop ratio, interpolated with the same weights, at
+   most 1): ITO to the ID model's own limits from a stored spacetime command saved 1.5% of closed-loop J on the
+   default clamp and broke the closed loop's speed and current limits by 22% and 21%. The refined point is a
+   candidate where it is feasible there and costs less than the start (J^P of eq. 4.3 on the capped ratios).
+5. **Verify.** The start and the refined candidate are rolled out together on the closed loop
+   (:func:`plir_twin.sim.closed_loop.simulate_batch`, as :mod:`plir_twin.optimise.online` verifies its candidate): the
+   answer is the one of least closed-loop J that keeps the clearance on both paths and every limit on the ID model
+   and the closed loop, else the start with what it breaks (exit 3). Its time is ``verify_s``, not part of
+   ``query_s`` (a robot without the twin would stop after step 4).
 
 ``query_s`` is the wall time of steps 1-4 of every pass (the instance's checks, the entries' files read, the
-clearance checkers built for its boxes), on a Twin built and compiled beforehand (:class:`Querier`: the robot keeps its
+clearance checkers built for its boxes), on Twins built and compiled beforehand (:class:`Querier`: a robot keeps its
 models loaded); ``computing_charge_C`` = I_C x ``query_s`` (``battery.component_current``, as
-:mod:`plir_twin.optimise.online`). The ensemble figures are the stored ones of the nearest entry (they describe the
-stored command, not an interpolated one). ``[[obstacle]]`` boxes beside ``[instance]`` are further hardware: every
-check is against the class's boxes and them. JSON and text: docs/library.md.
+:mod:`plir_twin.optimise.online` computes it). The ensemble figures are the stored ones of the nearest entry (they
+describe the stored command, not an interpolated one: the JSON names the entry). ``[[obstacle]]`` boxes beside
+``[instance]`` are further hardware: every check is against the class's boxes and them. The JSON:
+:meth:`QueryResult.summary` and :meth:`Pass.summary`.
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ from plir_twin.sim.closed_loop import Options, simulate_batch
 from plir_twin.sim.dynamics import LIMITS, id_model, penalised_charge
 from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.trajectory.command import Command
 
 #: Inverse-distance weights 1 / d^p of the interpolation (step 3): p = 1 is linear interpolation between two entries.
 IDW_POWER = 1.0
@@ -254,16 +258,15 @@ class Querier:
                                f"{', '.join(sorted({e.cls for e in self.library.entries})) or 'none'})")
         ranked = nearest(cls, dims, entries)
         d0, e0 = ranked[0]
-        cmd = e0.command()
+        cmd, q, t = stored(e0)
         rec = self.ev.evaluate(cmd)
         p = Pass(sc.gripper, e0, d0, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, rec)
         p.closed_loop_limit_ratio = dict(e0.metrics.get("limit_ratio", {}))
         p.charge_C = e0.metrics.get("charge_C")
+        p.clearance, problems = self._stored_clearance(p, e0, q, t)
         if e0.status != "ok":
             p.problems = [f"the nearest entry {e0.id} is marked ({'; '.join(e0.marks) or 'no reason given'}): a marked entry is never an acceptable answer"]
-            p.clearance = self._stored_clearance(p, e0)[0]
             return p, []
-        p.clearance, problems = self._stored_clearance(p, e0)
         if z_start is not None and np.linalg.norm(np.asarray(cmd.waypoints)[0] - [0.0, 0.0, z_start]) > START_TOL_M:
             problems.append(f"entry {e0.id} starts at z = {np.asarray(cmd.waypoints)[0][2]:.3f} m, the rear gripper is at {z_start:.3f} m")
         if not problems:
@@ -272,11 +275,11 @@ class Querier:
         p.note = f"entry {e0.id} as stored is not acceptable here ({'; '.join(problems)})"
         return p, self._refine(p, ranked, z_start)
 
-    def _stored_clearance(self, p: Pass, e: Entry) -> tuple[dict, list[str]]:
+    def _stored_clearance(self, p: Pass, e: Entry, qpos: np.ndarray, time_s: np.ndarray) -> tuple[dict, list[str]]:
         """Both stored paths' clearance from the instance (JSON, commanded on the simulated clock) and what they and the
-        limits break, in words (step 2)."""
+        limits break, in words (step 2); ``qpos``, ``time_s``: the entry's stored simulated frames."""
         checker = checker_for(p.scenario, self.twins[p.gripper])
-        path = stored_path(e, checker, p.command, self.params)
+        path = stored_path(e, qpos, time_s, checker, p.command, self.params)
         req = p.scenario.avoidance.clearance
         paths = {"commanded": checker.path(p.id_record).shifted(path.trajectory_start_s), "simulated": checker.path(path)}
         problems = [x for k, v in paths.items() for x in v.problems(req, k)]
@@ -382,11 +385,20 @@ def varying(entries) -> int:
     return sum(len(v) > 1 for v in values.values())
 
 
-def stored_path(entry: Entry, checker, command, params: Params) -> StoredPath:
-    """The entry's stored simulated path for ``checker`` (its model's ``qpos``): the detached gripper's centre from
-    the frames' kinematics, the trajectory's start from the command's lead-in hold (``protocol.pre_hold`` by default)."""
-    q = np.asarray(entry.sim_qpos(), float)
-    t = np.asarray(entry.time_s(), float)
+def stored(entry: Entry) -> tuple[Command, np.ndarray, np.ndarray]:
+    """The entry's command, its simulated frames' ``sim_qpos`` (K, nq) and ``time_s`` (K,), from one read of its NPZ
+    (store.py's :meth:`Entry.command`, :meth:`Entry.sim_qpos` and :meth:`Entry.time_s` read it once each)."""
+    try:
+        with np.load(entry.npz_path, allow_pickle=False) as z:
+            return Command.from_arrays(z), np.asarray(z["sim_qpos"], float), np.asarray(z["time_s"], float)
+    except (OSError, ValueError, KeyError) as exc:
+        raise LibraryError(f"{entry.npz_path}: entry {entry.id}'s command and simulated path cannot be read ({exc})") from None
+
+
+def stored_path(entry: Entry, q: np.ndarray, t: np.ndarray, checker, command, params: Params) -> StoredPath:
+    """The entry's stored simulated frames ``q`` (K, nq) at ``t`` (K,) as a path for ``checker`` (its model's ``qpos``):
+    the detached gripper's centre from the frames' kinematics, the trajectory's start from the command's lead-in hold
+    (``protocol.pre_hold`` by default)."""
     m, d = checker.model, checker.data
     if q.ndim != 2 or q.shape[1] != m.nq or len(q) != len(t):
         raise LibraryError(f"{entry.npz_path}: sim_qpos {q.shape} and time_s {t.shape} do not fit the model ({m.nq} joint positions)")
