@@ -150,6 +150,12 @@ def test_between_the_points_the_nearest_entry_does_not_clear_and_the_refined_int
     f, r = between.passes
     assert r.command.waypoints[0].tolist() == [0.0, 0.0, f.command.waypoints[-1][2]]  # the rear starts where the front ends
     assert between.verify_s > 0.0
+    from plir_twin.apps.cli.library_query import _lines
+
+    text = "\n".join(_lines(between.summary()))  # the text says what the JSON does
+    assert f"front gripper: nearest entry {CLASS}-front-0 (length 0.18, drop 0.09, width 0.1; ok), distance 0.375; answer interpolated and refined" in text
+    assert f"interpolated from {CLASS}-rear-0 (distance 0.375, weight 0.625), {CLASS}-rear-1 (distance 0.625, weight 0.375)" in text
+    assert text.count("acceptable") == 2 and "NOT ACCEPTABLE" not in text and "(rollout)" in text
 
 
 def test_the_same_instance_gives_the_same_json_but_the_timings(querier, between):
@@ -207,6 +213,8 @@ def test_another_parameter_set_is_refused_exit_2_naming_the_parameter(library, t
     ('[instance]\nclass = "insulator"\ndimensions = { length = 0.2 }\n', "unknown obstacle class 'insulator' (known: dead_end"),
     (_toml(0.2).replace("width", "height"), "class suspension_clamp: unknown dimension 'height'"),
     (_toml(0.30), "class suspension_clamp: dimension 'length' = 0.3 m is outside its range 0.18 to 0.26 m"),
+    ('[instance]\nclass = "spacer"\ndimensions = { length = 0.08, reach = 0.25, drop = 0.05 }\n',
+     "no front entry of class spacer (the library's classes: suspension_clamp)"),
 ])
 def test_a_bad_instance_is_refused_exit_2_naming_the_key(library, tmp_path, capsys, text, named):
     assert main(["library", "query", str(library[0]), str(_instance(tmp_path, text))]) == 2

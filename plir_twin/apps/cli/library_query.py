@@ -22,8 +22,14 @@ def _pass_lines(p: dict) -> list[str]:
         lines.append("  interpolated from " + ", ".join(f"{n['id']} (distance {n['distance']:.3f}, weight {n['weight']:.3f})" for n in p["neighbours"]))
     if p["refinement"]:
         r = p["refinement"]
-        lines.append(f"  refinement on the ID model: {r['evaluations']} evaluations, J^P {r['start_cost_C']:.3f} -> {r['cost_C']:.3f} C"
-                     + ("" if r["improved"] else " (the start kept)"))
+        caps = ", ".join(f"{k} {v:.3f}" for k, v in r["caps"].items())
+        lines.append(f"  refinement on the ID model: {r['evaluations']} evaluations, ratios capped at {caps}; J^P {r['start_cost_C']:.3f} C at the "
+                     f"start, {r['best_cost_C']:.3f} C at the best point ({'a candidate' if r['improved'] else 'no better feasible point'}); "
+                     f"used: the {r['used']}")
+        for other in ("start", "refined"):
+            o = r.get(f"{other}_closed_loop")
+            if o:
+                lines.append(f"  the {other} on the closed loop: J {o['charge_C']:.3f} C" + (f"; {'; '.join(o['problems'])}" if o["problems"] else ""))
     lines.append(f"  waypoints {'; '.join('(' + ', '.join(f'{v:.3f}' for v in w) + ')' for w in p['waypoints'])} m")
     lines.append(f"  interval times {', '.join(f'{v:.3f}' for v in p['interval_times_s'])} s -> duration {p['duration_s']:.3f} s")
     cl = "closed loop (stored)" if p["simulated_path"] == "stored" else "closed loop (rollout)"
