@@ -1,46 +1,17 @@
 """Recalling a manoeuvre for an obstacle instance from the library (issue 29, item 4: ``plir library query``).
 
-A robot meeting hardware of a known class (a scenario's ``[instance]``: the class key and its dimensions) recalls a
-stored manoeuvre instead of planning and optimising one (Chapter 3's introduction, Section 4.4). :func:`query` answers
-the automatic pass of every gripper the class names, front then rear (as :func:`plir_twin.apps.demo._plan`: the rear
-in the rear frame, :func:`plir_twin.plan.avoid.rear_frame_boxes` at the front answer's final z), each in five steps:
-
-1. **Nearest.** The stored entry of that class and gripper nearest in the class's normalised dimension space
-   (:meth:`ObstacleClass.normalised`: each dimension mapped to [0, 1] over its range; Euclidean distance; ties by
-   entry id). A marked entry is never an acceptable answer: the pass says so (exit 3) and nothing is built from it.
-2. **Recall.** The nearest entry is the answer, unrefined, where its commanded path (its command on the ID model,
-   :class:`~plir_twin.sim.evaluator.IDModelEvaluator`) and its stored simulated path (the entry's ``sim_qpos``
-   frames, no rollout) both keep the class's clearance from the instance's boxes and stay off the line
-   (:class:`~plir_twin.plan.clearance.ClearanceChecker`), neither the ID model nor the stored closed-loop limit
-   ratios break a limit, and (rear) its first waypoint is where the front answer left the rear gripper
-   (:data:`START_TOL_M`).
-3. **Interpolate.** Else the waypoints and interval times of the nearest unmarked entries with the nearest entry's
-   number of waypoints (at most 2^d of them, the corners of a grid cell, d the dimensions the class's entries of that
-   gripper vary in), weighted by inverse distance to the power :data:`IDW_POWER` (1: linear interpolation between two
-   entries on a line); the rear's first waypoint is pinned to the front answer's last. With fewer than two such
-   entries the nearest entry's own waypoints and times are the start (``interpolated`` false).
-4. **Refine.** A short local refinement on the ID model: guarded ITO (the online issue's fast path,
-   :mod:`plir_twin.optimise.online`: Nelder-Mead from the start's interval times, its first step ``online.STEP`` of
-   each, the clearance a constraint, :class:`plir_twin.optimise.guard.Constraint`) with at most
-   :data:`REFINE_EVALUATIONS` ID-model evaluations and no wall-clock stopping rule (the same instance gives the same
-   answer). Every ID-model limit ratio is capped where the closed loop would reach its limit (:class:`CappedIDModel`:
-   the start's ID-model ratio over the neighbours' stored closed-loop ratio, interpolated with the same weights, at
-   most 1): ITO to the ID model's own limits from a stored spacetime command saved 1.5% of closed-loop J on the
-   default clamp and broke the closed loop's speed and current limits by 22% and 21%. The refined point is a
-   candidate where it is feasible there and costs less than the start (J^P of eq. 4.3 on the capped ratios).
-5. **Verify.** The start and the refined candidate are rolled out together on the closed loop
-   (:func:`plir_twin.sim.closed_loop.simulate_batch`, as :mod:`plir_twin.optimise.online` verifies its candidate): the
-   answer is the one of least closed-loop J that keeps the clearance on both paths and every limit on the ID model
-   and the closed loop, else the start with what it breaks (exit 3). Its time is ``verify_s``, not part of
-   ``query_s`` (a robot without the twin would stop after step 4).
-
-``query_s`` is the wall time of steps 1-4 of every pass (the instance's checks, the entries' files read, the
-clearance checkers built for its boxes), on Twins built and compiled beforehand (:class:`Querier`: a robot keeps its
-models loaded); ``computing_charge_C`` = I_C x ``query_s`` (``battery.component_current``, as
-:mod:`plir_twin.optimise.online` computes it). The ensemble figures are the stored ones of the nearest entry (they
-describe the stored command, not an interpolated one: the JSON names the entry). ``[[obstacle]]`` boxes beside
-``[instance]`` are further hardware: every check is against the class's boxes and them. The JSON:
-:meth:`QueryResult.summary` and :meth:`Pass.summary`.
+A robot meeting hardware of a known class (a scenario's ``[instance]``) recalls a stored manoeuvre instead of planning
+and optimising one (Chapter 3's introduction, Section 4.4). :class:`Querier` answers the automatic pass of every
+gripper the class names, front then rear (the rear in the rear frame at the front answer's final z), each in five
+steps: the entry nearest in the class's normalised dimension space (:func:`nearest`); that entry as stored where both
+its commanded path (ID model) and its stored simulated path (``sim_qpos``, no rollout) keep the class's clearance and
+no limit is broken; else the neighbours' waypoints and interval times weighted by inverse distance
+(:func:`interpolate`), a short guarded ITO on the ID model with its limit ratios capped where the closed loop would
+reach them (:class:`CappedIDModel`, at most :data:`REFINE_EVALUATIONS` evaluations, no wall-clock stopping rule),
+and a closed-loop rollout of the start and the refined point together that picks the answer (``verify_s``, not in
+``query_s``). A marked entry is never an acceptable answer. ``query_s`` is wall time on Twins compiled beforehand;
+``computing_charge_C`` = I_C x ``query_s``. Each step, the JSON and what was measured:
+docs/manoeuvre-library.md#querying-plir-library-query.
 """
 
 from __future__ import annotations
