@@ -10,14 +10,15 @@ Three stages, each a subcommand (python benchmarks/library_query.py STAGE DIR), 
   comparison with a from-scratch spacetime is like for like.
 - ``scratch DIR``: for each instance of ``HELD_OUT``: the same from-scratch pipeline (planner, after_ito with SPACETIME)
   and the time-scaled baseline, both on the closed loop (DIR/scratch.json).
-- ``query DIR``: every held-out instance queried once (J, clearance, success), then query times: ``REPEATS`` queries of
-  each grid point (unrefined answers) and of each held-out instance (interpolated and refined), median and 95th
-  percentile (DIR/query.json).
+- ``query DIR``: every held-out instance queried once (J, clearance, success), then ``REPEATS`` queries of every grid
+  point and held-out instance: wall ``query_s`` and the query's own CPU time (the verifying rollouts' left out), median
+  and 95th percentile, apart for answers with and without refinement (DIR/query.json).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import replace
@@ -27,19 +28,22 @@ import numpy as np
 
 GRID = [{"length": v, "drop": 0.09, "width": 0.10} for v in (0.18, 0.22, 0.26)]
 HELD_OUT = [{"length": 0.20, "drop": 0.09, "width": 0.10}, {"length": 0.24, "drop": 0.09, "width": 0.10},
-            {"length": 0.21, "drop": 0.10, "width": 0.11}, {"length": 0.25, "drop": 0.08, "width": 0.09}]
+            {"length": 0.21, "drop": 0.10, "width": 0.11}, {"length": 0.25, "drop": 0.08, "width": 0.09},
+            {"length": 0.23, "drop": 0.10, "width": 0.09}]
 REPEATS = 10
 CLASS = "suspension_clamp"
 
 
 def _plan(dims, p):
-    """The front and rear manoeuvres' scenarios (own frames), as plir_twin.apps.demo._plan."""
+    """The front and rear manoeuvres' scenarios (own frames), as plir_twin.apps.demo._plan; a str (the planner's
+    statuses) where the planner does not reach the clearance (the demo refuses such a plan)."""
     from plir_twin.library.classes import get
     from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
 
     sc = get(CLASS).scenario(dims)
     mans = avoid(sc, p)
-    assert all(m.status == OK for m in mans), [m.status for m in mans]
+    if any(m.status != OK for m in mans):
+        return ", ".join(f"{m.gripper}: {m.status}" for m in mans)
     z_front = float(mans[0].waypoints[-1][2])
     out = []
     for m in mans:
@@ -67,7 +71,9 @@ def build(out: Path) -> None:
     lib = out / "lib"
     entries = []
     for i, dims in enumerate(GRID):
-        for sc in _plan(dims, p):
+        plans = _plan(dims, p)
+        assert not isinstance(plans, str), plans
+        for sc in plans:
             st, wall = _spacetime(sc, p)
             sim = ClosedLoopEvaluator(p).evaluate(st.command)
             planned = IDModelEvaluator(p).evaluate(st.command)
@@ -83,20 +89,25 @@ def build(out: Path) -> None:
     write_index(lib, p, {"bench": "benchmarks/library_query.py", "grid": GRID}, entries)
 
 
-def scratch(out: Path) -> None:
+def scratch(out: Path, which: str = "") -> None:
+    """DIR/scratch_<i>.json per held-out instance (``which``: comma-separated indices, default all)."""
     from plir_twin.params import Params
 
     p = Params()
-    rows = []
-    for dims in HELD_OUT:
+    for i in [int(x) for x in which.split(",")] if which else range(len(HELD_OUT)):
+        dims = HELD_OUT[i]
         row = {"dimensions": dims, "passes": []}
-        for sc in _plan(dims, p):
+        plans = _plan(dims, p)
+        if isinstance(plans, str):
+            row["planner"] = plans
+            print(dims, "planner:", plans, flush=True)
+            plans = []
+        for sc in plans:
             st, wall = _spacetime(sc, p)
             row["passes"].append({"gripper": sc.gripper, "spacetime_C": st.record.charge_C, "baseline_C": float(st.baseline_charge_C),
                                   "limit_ratio": dict(st.record.limit_ratio), "success": bool(st.success), "wall_s": wall})
             print(dims, row["passes"][-1], flush=True)
-        rows.append(row)
-    (out / "scratch.json").write_text(json.dumps(rows, indent=2))
+        (out / f"scratch_{i}.json").write_text(json.dumps(row, indent=2))
 
 
 def _instance(dims):
@@ -110,19 +121,32 @@ def query(out: Path) -> None:
     from plir_twin.library.store import Library
     from plir_twin.params import Params
 
+    class Timed(Querier):
+        """The query with its verifying rollouts' CPU time counted apart (as query_s leaves out their wall time)."""
+
+        verify_cpu_s = 0.0
+
+        def _verify(self, p, candidates):
+            c0 = time.process_time()
+            super()._verify(p, candidates)
+            self.verify_cpu_s += time.process_time() - c0
+
     p = Params()
-    q = Querier(Library.open(out / "lib", p), p)
+    q = Timed(Library.open(out / "lib", p), p)
     answers = [q.query(_instance(d)).summary() for d in HELD_OUT]
-    times = {}
-    for label, dims in (("grid", GRID), ("held_out", HELD_OUT)):
-        ts, kinds = [], set()
-        for _ in range(REPEATS):
-            for d in dims:
-                s = q.query(_instance(d)).summary()
-                ts.append(s["query_s"])
-                kinds.add((s["refined"], s["interpolated"]))
-        times[label] = {"n": len(ts), "median_ms": 1000 * float(np.median(ts)), "p95_ms": 1000 * float(np.percentile(ts, 95)),
-                        "max_ms": 1000 * float(max(ts)), "refined_interpolated": sorted(kinds)}
+    runs = {False: ([], []), True: ([], [])}  # refined (any pass) -> (wall s, CPU s)
+    for _ in range(REPEATS):
+        for d in GRID + HELD_OUT:
+            q.verify_cpu_s, c0 = 0.0, time.process_time()
+            s = q.query(_instance(d)).summary()
+            runs[s["refined"]][0].append(s["query_s"])
+            runs[s["refined"]][1].append(time.process_time() - c0 - q.verify_cpu_s)  # the query's own CPU s (the rollouts' left out)
+    ms = lambda v, f: 1000 * float(f(v)) if v else None  # noqa: E731
+    times = {("refined" if k else "unrefined"): {"n": len(w), "median_ms": ms(w, np.median), "p95_ms": ms(w, lambda v: np.percentile(v, 95)),
+                                                 "max_ms": ms(w, max), "cpu_median_ms": ms(c, np.median),
+                                                 "cpu_p95_ms": ms(c, lambda v: np.percentile(v, 95))}
+             for k, (w, c) in runs.items()}
+    times["loadavg"] = list(os.getloadavg())
     (out / "query.json").write_text(json.dumps({"answers": answers, "times": times}, indent=2))
     print(json.dumps(times, indent=2))
     for a in answers:
@@ -132,4 +156,4 @@ def query(out: Path) -> None:
 if __name__ == "__main__":
     stage, folder = sys.argv[1], Path(sys.argv[2])
     folder.mkdir(parents=True, exist_ok=True)
-    {"build": build, "scratch": scratch, "query": query}[stage](folder)
+    {"build": build, "scratch": scratch, "query": query}[stage](folder, *sys.argv[3:])

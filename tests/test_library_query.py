@@ -145,7 +145,7 @@ def test_between_the_points_the_nearest_entry_does_not_clear_and_the_refined_int
         assert [n["weight"] for n in p["neighbours"]] == pytest.approx([0.625, 0.375])
         assert p["clearance"]["commanded"]["distance_m"] >= 0.02 and p["clearance"]["simulated"]["distance_m"] >= 0.02
         assert p["clearance"]["simulated"]["line"]["distance_m"] >= 0.0
-        assert max(p["limit_ratio"]["closed_loop"].values()) <= 1.0 and max(p["limit_ratio"]["id"].values()) <= 1.0
+        assert max(p["limit_ratio"]["closed_loop"].values()) <= 1.0  # the robot's limits: the closed loop's
         assert p["refinement"]["evaluations"] <= 12 and p["refinement"]["used"] in ("start", "refined")
     f, r = between.passes
     assert r.command.waypoints[0].tolist() == [0.0, 0.0, f.command.waypoints[-1][2]]  # the rear starts where the front ends
@@ -156,6 +156,18 @@ def test_between_the_points_the_nearest_entry_does_not_clear_and_the_refined_int
     assert f"front gripper: nearest entry {CLASS}-front-0 (length 0.18, drop 0.09, width 0.1; ok), distance 0.375; answer interpolated and refined" in text
     assert f"interpolated from {CLASS}-rear-0 (distance 0.375, weight 0.625), {CLASS}-rear-1 (distance 0.625, weight 0.375)" in text
     assert text.count("acceptable") == 2 and "NOT ACCEPTABLE" not in text and "(rollout)" in text
+
+
+def test_a_candidate_breaking_only_closed_loop_limits_is_slowed_by_its_largest_ratio(querier, between):
+    f = between.passes[0]
+    j = querier._judge(f, "start", f.id_record, f.sim_record)
+    assert j["clear"] and j["problems"] == []
+    broken = {**f.sim_record.limit_ratio, "speed": 1.2, "current": 1.1}  # as if the rollout had broken two limits
+    out = querier._slowed(f, {**j, "sim": replace(f.sim_record, limit_ratio=broken)})
+    assert out["label"] == "start slowed x1.212" and out["problems"] == []  # 1.2 x (1 + 1%)
+    assert out["rec"].interval_times_s == pytest.approx(1.212 * f.id_record.interval_times_s, rel=1e-12)
+    assert np.array_equal(out["rec"].command.waypoints, f.command.waypoints)
+    assert out["sim"].charge_C != f.sim_record.charge_C and max(out["sim"].limit_ratio.values()) <= 1.0
 
 
 def test_the_same_instance_gives_the_same_json_but_the_timings(querier, between):

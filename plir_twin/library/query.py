@@ -8,10 +8,10 @@ its commanded path (ID model) and its stored simulated path (``sim_qpos``, no ro
 no limit is broken; else the neighbours' waypoints and interval times weighted by inverse distance
 (:func:`interpolate`), a short guarded ITO on the ID model with its limit ratios capped where the closed loop would
 reach them (:class:`CappedIDModel`, at most :data:`REFINE_EVALUATIONS` evaluations, no wall-clock stopping rule),
-and a closed-loop rollout of the start and the refined point together that picks the answer (``verify_s``, not in
-``query_s``). A marked entry is never an acceptable answer. ``query_s`` is wall time on Twins compiled beforehand;
-``computing_charge_C`` = I_C x ``query_s``. Each step, the JSON and what was measured:
-docs/manoeuvre-library.md#querying-plir-library-query.
+and a closed-loop rollout of the start and the refined point together that picks the answer, slowing it down where it
+breaks only the closed loop's limits (``verify_s``, not in ``query_s``). A marked entry is never an acceptable
+answer. ``query_s`` is wall time on Twins compiled beforehand; ``computing_charge_C`` = I_C x ``query_s``. Each step,
+the JSON and what was measured: docs/manoeuvre-library.md#querying-plir-library-query.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ from plir_twin.sim.closed_loop import Options, simulate_batch
 from plir_twin.sim.dynamics import LIMITS, id_model, penalised_charge
 from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.solver import command_at
 from plir_twin.trajectory.command import Command
 
 #: Inverse-distance weights 1 / d^p of the interpolation (step 3): p = 1 is linear interpolation between two entries.
@@ -46,6 +47,10 @@ IDW_POWER = 1.0
 REFINE_EVALUATIONS = 12
 #: The rear entry's first waypoint must lie this close (m) to where the front answer leaves the rear gripper.
 START_TOL_M = 1e-3
+#: A verified candidate that breaks only the closed loop's limits is slowed down at most this many times, each time
+#: by its largest broken ratio and this margin (step 5).
+SLOW_STEPS = 2
+SLOW_MARGIN = 0.01
 #: The stored ensemble figures a query reports (store.py's ``ensemble`` block of an entry's metrics).
 ENSEMBLE_KEYS = ("samples", "seed", "p_limit", "p_collision", "p_clearance_below", "charge_p95_C", "unstable")
 
@@ -59,16 +64,16 @@ class CappedIDModel(IDModelEvaluator):
 
     def __init__(self, twins: Twins, caps: dict[str, float]):
         super().__init__(twins)
-        self.caps = {k: float(min(max(caps[k], 1e-6), 1.0)) for k in LIMITS}
+        self.caps = {k: float(max(caps[k], 1e-6)) for k in LIMITS}
 
     def set_caps(self, ratios: dict[str, float], closed_loop: dict[str, float] | None = None) -> None:
         """Cap each limit at the ID-model ratio where the closed loop would reach it: ``ratios`` (a start's on the ID model)
-        over ``closed_loop`` (the closed loop's estimated ratios of that start), as if the two scaled together; at most 1
-        (the limit itself)."""
+        over ``closed_loop`` (the closed loop's estimated ratios of that start), as if the two scaled together. The closed
+        loop's limits are the robot's (the stored entries keep them), not the ID model's: a cap may exceed 1. Without a
+        closed-loop estimate a limit is capped at the start's own ratio, at most 1."""
         cl = closed_loop or {}
-        # without a closed-loop estimate a limit is capped at the start's own ratio
-        cap = lambda k: ratios[k] / cl[k] if cl.get(k, 0.0) > 0 else ratios[k]  # noqa: E731
-        self.caps = {k: float(min(max(cap(k), 1e-6), 1.0)) for k in LIMITS}
+        cap = lambda k: ratios[k] / cl[k] if cl.get(k, 0.0) > 0 else min(ratios[k], 1.0)  # noqa: E731
+        self.caps = {k: float(max(cap(k), 1e-6)) for k in LIMITS}
 
     def _capped(self, rec: TrajectoryRecord) -> TrajectoryRecord:
         ratio = {k: rec.limit_ratio[k] / self.caps[k] for k in LIMITS}
@@ -254,7 +259,6 @@ class Querier:
         req = p.scenario.avoidance.clearance
         paths = {"commanded": checker.path(p.id_record).shifted(path.trajectory_start_s), "simulated": checker.path(path)}
         problems = [x for k, v in paths.items() for x in v.problems(req, k)]
-        problems += [f"{k} limit broken on the ID model (ratio {p.id_record.limit_ratio[k]:.3f})" for k in broken_limits(p.id_record)]
         problems += [f"{k} limit broken on the stored closed loop (ratio {v:.3f})" for k, v in p.closed_loop_limit_ratio.items() if v > 1.0 + 1e-9]
         return {k: v.as_dict() for k, v in paths.items()}, problems
 
@@ -286,29 +290,53 @@ class Querier:
 
     def _verify(self, p: Pass, candidates: list[tuple[str, TrajectoryRecord]]) -> None:
         """Step 5: the candidates rolled out together on the closed loop (``verify_s``); the answer is the acceptable one
-        of least closed-loop J, else the start with what it breaks."""
+        of least closed-loop J; where none is, the cheapest that breaks only closed-loop limits slowed down (:meth:`_slowed`),
+        else the start with what it breaks."""
         t0 = time.perf_counter()
         twin = self.twins[p.gripper]
         sims = simulate_batch([rec.command for _, rec in candidates], twin, self.options)
-        checker = checker_for(p.scenario, twin)
-        req = p.scenario.avoidance.clearance
-        judged = []
-        for (label, rec), sim in zip(candidates, sims):
-            paths = {"commanded": checker.path(rec).shifted(sim.trajectory_start_s - rec.trajectory_start_s), "simulated": checker.path(sim)}
-            problems = [x for k, v in paths.items() for x in v.problems(req, k)]
-            problems += [f"{k} limit broken on the ID model (ratio {rec.limit_ratio[k]:.3f})" for k in broken_limits(rec)]
-            problems += [f"{k} limit broken on the closed loop (ratio {sim.limit_ratio[k]:.3f})" for k in broken_limits(sim)]
-            judged.append((label, rec, sim, {k: v.as_dict() for k, v in paths.items()}, problems))
+        judged = [self._judge(p, label, rec, sim) for (label, rec), sim in zip(candidates, sims)]
+        ok = [j for j in judged if not j["problems"]]
+        slow = [j for j in judged if j["clear"]]
+        if not ok and slow:
+            ok = [x for x in [self._slowed(p, min(slow, key=lambda j: j["sim"].charge_C))] if not x["problems"]]
+            judged += ok
+        pick = min(ok, key=lambda j: j["sim"].charge_C) if ok else judged[0]
         p.verify_s = time.perf_counter() - t0
-        ok = [j for j in judged if not j[4]]
-        label, rec, sim, clearance, problems = min(ok, key=lambda j: j[2].charge_C) if ok else judged[0]
-        for other in judged:
-            if other[0] != label:
-                p.refinement[f"{other[0]}_closed_loop"] = {"charge_C": other[2].charge_C, "limit_ratio": dict(other[2].limit_ratio),
-                                                           "problems": other[4]}
-        p.refinement["used"] = label
-        p.command, p.id_record, p.sim_record, p.clearance, p.problems = rec.command, rec, sim, clearance, problems
+        for j in judged:
+            if j is not pick:
+                p.refinement[f"{j['label']}_closed_loop"] = {"charge_C": j["sim"].charge_C, "limit_ratio": dict(j["sim"].limit_ratio),
+                                                              "problems": j["problems"]}
+        p.refinement["used"] = pick["label"]
+        rec, sim = pick["rec"], pick["sim"]
+        p.command, p.id_record, p.sim_record, p.clearance, p.problems = rec.command, rec, sim, pick["clearance"], pick["problems"]
         p.charge_C, p.closed_loop_limit_ratio = sim.charge_C, dict(sim.limit_ratio)
+
+    def _judge(self, p: Pass, label: str, rec: TrajectoryRecord, sim: TrajectoryRecord) -> dict:
+        """One candidate's verdict: both paths' clearance (JSON), whether they keep it, and every problem in words (the
+        clearance, the closed loop's limits: the robot's)."""
+        checker = checker_for(p.scenario, self.twins[p.gripper])
+        req = p.scenario.avoidance.clearance
+        paths = {"commanded": checker.path(rec).shifted(sim.trajectory_start_s - rec.trajectory_start_s), "simulated": checker.path(sim)}
+        clear = [x for k, v in paths.items() for x in v.problems(req, k)]
+        limits = [f"{k} limit broken on the closed loop (ratio {sim.limit_ratio[k]:.3f})" for k in broken_limits(sim)]
+        return {"label": label, "rec": rec, "sim": sim, "clearance": {k: v.as_dict() for k, v in paths.items()}, "clear": not clear,
+                "problems": clear + limits}
+
+    def _slowed(self, p: Pass, j: dict) -> dict:
+        """The candidate ``j`` (clear, breaking only closed-loop limits) with its interval times scaled up by the largest
+        broken ratio (Section 2.3.4's time scaling, on the closed loop's ratios) and :data:`SLOW_MARGIN`, rolled out
+        again, at most :data:`SLOW_STEPS` times: the first that keeps everything, else the last."""
+        twin = self.twins[p.gripper]
+        for step in range(SLOW_STEPS):
+            factor = max(j["sim"].limit_ratio[k] for k in broken_limits(j["sim"])) * (1.0 + SLOW_MARGIN)
+            c = j["rec"].command
+            cmd = command_at(p.scenario, c.interval_times_s * factor, twin, c.waypoint_q)
+            rec = self.ev.evaluate(cmd)
+            j = self._judge(p, f"{j['label']} slowed x{factor:.3f}", rec, simulate_batch([cmd], twin, self.options)[0])
+            if not j["problems"] or not j["clear"] or not broken_limits(j["sim"]):
+                return j
+        return j
 
 
 def nearest(cls: ObstacleClass, dims: dict, entries: list[Entry]) -> list[tuple[float, Entry]]:
