@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from plir_twin.apps.demo_library import markdown as library_markdown
+from plir_twin.apps.demo_library import recall
 from plir_twin.apps.pipeline import (
     SIM_NOTE,
     clearance_rows,
@@ -354,8 +356,10 @@ def _run(out: Path, p, log: Log, progress: Progress | None, t0: float):
         row["ensemble"] = _ensemble(sc, r, p)
         log(f"      {m.gripper}: {ENSEMBLE_SAMPLES} perturbed twins: P(collision) {_maybe(row['ensemble']['p_collision'], '{:.3f}')}, "
             f"J 95th percentile {_maybe(row['ensemble']['charge_p95_C'], '{:.2f}')} C ({row['ensemble']['wall_s']:.1f} s)")
+    log("      the manoeuvre library: Section 6.1's clamp recalled for both passes (plir library query)")
+    library = recall(rows, p, log)
     metrics = {"scenario": scenario_label(SCENARIO.name), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
-               "dissertation": DISSERTATION, "manoeuvres": rows,
+               "dissertation": DISSERTATION, "manoeuvres": rows, "library": library,
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}
     files = videos + [sheet, top_sheet] + figures
-    return write_results(out, metrics, _report(scenario, rows, files) + f"\n{sheet_sentence(sheet_times)}\n", files, t0), rows
+    return write_results(out, metrics, _report(scenario, rows, files) + library_markdown(library) + f"{sheet_sentence(sheet_times)}\n", files, t0), rows

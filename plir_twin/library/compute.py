@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -19,11 +20,16 @@ from plir_twin.resources import data_path
 FIGURES = ("torque", "speed", "current", "collision", "clearance")
 
 
+#: The identification's uncertainty with the lab's sensor model (reported beside an entry checked on another distribution).
+LAB_DISTRIBUTION = "models/uncertainty.toml"
+
+
 def distribution_of(path: str):
     """The distribution file: the packaged models/uncertainty.toml for that name, else the path."""
     from plir_twin.optimise.distribution import read
 
-    return read(data_path("models", "uncertainty.toml") if path == "models/uncertainty.toml" else path)
+    packaged = {"models/uncertainty.toml", "models/uncertainty_ideal_sensors.toml"}
+    return read(data_path("models", Path(path).name) if path in packaged else path)
 
 
 def plan_entry(cls_key: str, dims: dict, gripper: str, p: Params):
@@ -157,6 +163,8 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
             sim, planned, clearance = measure(res.command, sc, p)
             marks = marks_of(ens, rob["threshold"])
         metrics = _metrics(res, sim, planned, clearance, float(st.baseline_charge_C), plan, ens, robust)
+        if dist.sensors != "lab":  # the lab's sensor model beside it, reported, not checked (models/uncertainty_ideal_sensors.toml says why)
+            metrics["ensemble_lab_sensors"] = ensemble(res.command, sc, p, distribution_of(LAB_DISTRIBUTION), rob["samples"], rob["holdout_seed"])
     except PlirError as exc:
         return {"id": entry_id, "error": f"{exc.__class__.__name__}: {exc}", "build_s": time.perf_counter() - t0}
     metrics["build_s"] = time.perf_counter() - t0

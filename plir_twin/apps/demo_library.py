@@ -1,0 +1,146 @@
+"""The demo's recall from the manoeuvre library (issue 29, item 5): what a robot meeting the clamp would run.
+
+:func:`recall` opens the library the package ships for the suspension clamp (``plir_twin/data/library/clamp_demo/``,
+built by ``plir library build plir_twin/data/library/clamp_demo.toml``), asks it for Section 6.1's clamp (the class's
+default dimensions) with :class:`plir_twin.library.query.Querier`, and sets each pass's answer beside the demo's
+from-scratch planner + ITO + spacetime of the same pass: the closed-loop J, the limits, the clearance, what the
+computing cost (I_C x its wall time on this machine, Section 4.3.3) and every risk figure of the perturbed twins.
+:func:`markdown` is the report's section. A library built for another parameter set is not asked (the demo says so).
+"""
+
+from __future__ import annotations
+
+from plir_twin.resources import data_path
+from plir_twin.tables import markdown_table
+
+#: The prebuilt library the demo answers from (shipped in the package) and the spec that rebuilds it.
+LIBRARY = ("library", "clamp_demo")
+SPEC = "plir_twin/data/library/clamp_demo.toml"
+REBUILD = f"plir library build {SPEC} --out plir_twin/data/library/clamp_demo --workers 2"
+CLASS = "suspension_clamp"
+
+
+def _instance():
+    """Section 6.1's clamp as a query: the class's default dimensions."""
+    from plir_twin.library.classes import get
+    from plir_twin.scenario import parse
+
+    cls = get(CLASS)
+    dims = {d.name: d.default for d in cls.dimensions}
+    return parse({"name": "Suspension clamp (Section 6.1), from the library", "instance": {"class": CLASS, "dimensions": dims}}, "plir demo")
+
+
+def _scratch(row: dict, I_C: float) -> dict:
+    """The from-scratch pass's figures (a demo manoeuvre row): J, limits, clearance, computing time and charge, risks."""
+    ito_s = (row.get("planner_ito") or {}).get("wall_s") or 0.0
+    wall = float(row["plan_s"] + ito_s + row["optimiser"].get("wall_s", 0.0))
+    e = row["ensemble"]
+    return {"charge_C": row["charge_simulated_C"], "duration_s": row["duration_s"], "limit_ratio": row["limit_ratio"],
+            "clearance": row["clearance"], "computing_s": wall, "computing_charge_C": I_C * wall,
+            "ensemble": {"samples": e["samples"], "sensors": e["sensors"], "p_limit": e["p_limit"], "p_collision": e["p_collision"],
+                         "p_clearance_below": e["p_clearance_below"], "charge_p95_C": e["charge_p95_C"]}}
+
+
+def _answer(p: dict, entry_metrics: dict, share: float, I_C: float) -> dict:
+    """A library pass's figures (``p``: a query pass summary) with the stored entry's ensembles."""
+    lab = entry_metrics.get("ensemble_lab_sensors")
+    return {"entry": p["entry"], "distance": p["distance"], "interpolated": p["interpolated"], "refined": p["refined"],
+            "charge_C": p["charge_C"], "duration_s": p["duration_s"], "limit_ratio": p["limit_ratio"]["closed_loop"],
+            "clearance": p["clearance"], "computing_s": share, "computing_charge_C": I_C * share, "success": p["success"], "reason": p["reason"],
+            "robust_step": bool((entry_metrics.get("robust") or {}).get("used")), "ensemble": p["ensemble"],
+            "ensemble_lab_sensors": None if lab is None else {k: lab.get(k) for k in ("samples", "seed", "sensors", "p_limit", "p_collision",
+                                                                                        "p_clearance_below", "charge_p95_C")}}
+
+
+def recall(rows: list[dict], params, log) -> dict:
+    """The library's answers for the demo's clamp beside the from-scratch ``rows`` (the demo's manoeuvre rows, front
+    then rear): ``{"library", "rebuild", "query", "passes": [{"gripper", "scratch", "library"}], ...}``, or
+    ``{"skipped": why}`` where the shipped library was built for another parameter set."""
+    from plir_twin.exceptions import LibraryError
+    from plir_twin.library.query import Querier
+    from plir_twin.library.store import Library
+
+    path = data_path(*LIBRARY)
+    try:
+        lib = Library.open(path, params)
+    except LibraryError as exc:
+        log(f"      the shipped library is not asked: {exc}")
+        return {"library": str(SPEC), "skipped": str(exc), "rebuild": REBUILD}
+    result = Querier(lib, params).query(_instance())
+    s = result.summary()
+    I_C = float(params["battery.component_current"])
+    by_id = {e.id: e.metrics for e in lib.entries}
+    share = result.query_s / max(len(s["passes"]), 1)
+    passes = []
+    for row, p in zip(rows, s["passes"]):
+        passes.append({"gripper": p["gripper"], "scratch": _scratch(row, I_C), "library": _answer(p, by_id[p["entry"]["id"]], share, I_C)})
+        a = passes[-1]["library"]
+        how = "as stored" if not (a["interpolated"] or a["refined"]) else ("interpolated and refined" if a["refined"] else "interpolated")
+        log(f"      {p['gripper']}: entry {a['entry']['id']} ({how}, distance {a['distance']:.3f}): J = {a['charge_C']:.2f} C "
+            f"against {passes[-1]['scratch']['charge_C']:.2f} C from scratch; {'acceptable' if a['success'] else 'NOT ACCEPTABLE: ' + a['reason']}")
+    log(f"      query {result.query_s * 1000:.0f} ms ({result.computing_charge_C:.4f} C of computing) against "
+        f"{sum(x['scratch']['computing_s'] for x in passes):.0f} s from scratch")
+    return {"library": SPEC, "rebuild": REBUILD, "instance": s["instance"], "query_s": s["query_s"], "verify_s": s["verify_s"],
+            "computing_charge_C": s["computing_charge_C"], "success": s["success"], "reason": s["reason"], "passes": passes}
+
+
+def _num(v, f: str = "{:.3f}") -> str:
+    return "n/a" if v is None else f.format(v)
+
+
+def _clear(c: dict) -> str:
+    return "n/a" if not c or c.get("distance_m") is None else f"{c['distance_m'] * 1000:.1f} mm"
+
+
+def _column(x: dict) -> list[str]:
+    lim, ens = x["limit_ratio"], x["ensemble"]
+    lab = x.get("ensemble_lab_sensors")
+    risks = lambda e: [_num(e["p_limit"].get(k)) for k in ("torque", "speed", "current")] + [  # noqa: E731
+        _num(e["p_collision"]), _num(e["p_clearance_below"]), _num(e["charge_p95_C"], "{:.2f}")]
+    rows = [f"{x['charge_C']:.2f}", f"{x['duration_s']:.2f}", ", ".join(f"{k} {v:.2f}" for k, v in lim.items()),
+            _clear(x["clearance"].get("commanded")), _clear(x["clearance"].get("simulated")),
+            f"{x['computing_s']:.3f} s", f"{x['computing_charge_C']:.4f}", f"{ens['samples']}, {ens.get('sensors', 'ideal')} sensors"]
+    rows += risks(ens)
+    rows += ["not run" if "entry" not in x else ("n/a" if lab is None else f"{lab['samples']}, lab sensors")]
+    rows += (risks(lab) if lab else ["n/a" if "entry" in x else "(the row above)"] * 6)
+    return rows
+
+
+LABELS = ["charge J, simulated closed loop [C]", "trajectory time [s]", "limit ratios (torque, speed, current)", "clearance, commanded path",
+          "clearance, simulated path", "computing time (this machine)", "computing charge I_C x time [C]", "perturbed twins (checked)",
+          "P(torque limit broken)", "P(speed limit broken)", "P(current limit broken)", "P(collision)", "P(clearance below)",
+          "charge J 95th percentile [C]", "perturbed twins, the lab's sensor model (reported)", "  P(torque limit broken)",
+          "  P(speed limit broken)", "  P(current limit broken)", "  P(collision)", "  P(clearance below)", "  charge J 95th percentile [C]"]
+
+
+def markdown(lib: dict) -> str:
+    """The report's section: the library's answer beside the from-scratch spacetime, per pass, every risk figure."""
+    if "skipped" in lib:
+        return f"**The manoeuvre library** was not asked: {lib['skipped']}. Rebuild it for this parameter set: `{lib['rebuild']}`.\n\n"
+    header, cols = ["quantity"], []
+    for x in lib["passes"]:
+        e = x["library"]["entry"]
+        header += [f"{x['gripper']}: from scratch (planner + ITO + spacetime)", f"{x['gripper']}: library entry {e['id']}"]
+        cols += [_column(x["scratch"]), _column(x["library"])]
+    table = markdown_table(header, [[label] + [c[i] for c in cols] for i, label in enumerate(LABELS)])
+    how = "; ".join(f"{x['gripper']}: {'robust step used' if x['library']['robust_step'] else 'nominal optimum kept'}, "
+                    f"{'acceptable' if x['library']['success'] else 'not acceptable: ' + x['library']['reason']}" for x in lib["passes"])
+    return f"""## The manoeuvre library: what a robot would run
+
+A robot meeting a clamp of a known class recalls a stored manoeuvre instead of optimising one (Chapter 3's
+introduction, Section 4.4). The package ships a small library for the suspension clamp (`{lib['library']}`: three
+lengths, both grippers; rebuilt by `{lib['rebuild']}`): each entry was planned and optimised on the closed loop
+as the demo's passes are, then played to perturbed twins, and where more than 5% of them broke a limit, collided or
+came closer than the clearance, replaced by the robust optimiser's result (ITO on the 95th percentile of J^P over
+32 twins), checked again on 32 held-out twins. Recalling Section 6.1's clamp took {lib['query_s'] * 1000:.0f} ms
+({lib['computing_charge_C']:.4f} C of computing at I_C; verify rollouts {lib['verify_s'] * 1000:.0f} ms, not counted). {how}.
+
+The checked twins have the identification's parameter spread with ideal angle sensors and the lab's 1% dropped
+packets; with the lab's sensor model every perturbed twin breaks the speed and current limits whatever the manoeuvre
+(the rows "the lab's sensor model"; `models/uncertainty_ideal_sensors.toml` gives the measurement and the cause, an
+open defect of the sensor model's noise amplitudes, which the dissertation does not print). The from-scratch columns'
+perturbed twins are the demo's 64 with the lab's sensors. Simulated: the twin (MuJoCo), not hardware.
+
+{table}
+
+"""
