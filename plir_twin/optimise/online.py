@@ -63,6 +63,7 @@ class Pass:
     iterations: int = 0
     component_current_A: float = 0.75
     optimised: bool = False  # the optimised command is used
+    candidate: TrajectoryRecord | None = None  # the optimised candidate's ID-model record, where it was rolled out to decide
     candidate_charge_C: float | None = None  # the optimised candidate's closed-loop J and settled charge, where rolled out
     candidate_settled_C: float | None = None
     success: bool = True
@@ -85,9 +86,15 @@ class Pass:
         b, r = self.settled("baseline"), self.settled("result")
         return float(b["charge_C"] - r["charge_C"]) if b and r else 0.0
 
+    @property
+    def candidate_saved_C(self) -> float | None:
+        """The settled charge the optimised candidate would save against the baseline (C; None where none was rolled out)."""
+        b = self.settled("baseline")
+        return float(b["charge_C"] - self.candidate_settled_C) if b and self.candidate_settled_C is not None else None
+
     def summary(self) -> dict:
         """The ``online`` JSON block of one manoeuvre (null where the planner gave no trajectory)."""
-        saved = self.saved_C
+        saved, cand_saved = self.saved_C, self.candidate_saved_C
         share = self.computing_charge_C / saved if saved > 0 else None
         sim = lambda rec, f: f(rec) if rec is not None else None  # noqa: E731
         b, r = self.settled("baseline"), self.settled("result")
@@ -99,6 +106,8 @@ class Pass:
             "saved_C": saved, "computing_share": share, "pays": share is not None and share <= PAYS_SHARE,
             "optimised": self.optimised, "method": "ito" if self.optimised else "baseline",
             "candidate_charge_C": self.candidate_charge_C, "candidate_settled_charge_C": self.candidate_settled_C,
+            "candidate_saved_C": cand_saved, "candidate_share": self.computing_charge_C / cand_saved if cand_saved is not None and cand_saved > 0 else None,
+            "candidate_interval_times_s": sim(self.candidate, lambda x: x.interval_times_s.tolist()),
             "evaluations": self.evaluations, "iterations": self.iterations,
             "baseline_id_charge_C": sim(self.baseline, lambda x: x.charge_C), "id_charge_C": sim(self.result, lambda x: x.charge_C),
             "interval_times_s": sim(self.result, lambda x: x.interval_times_s.tolist()),
@@ -259,7 +268,7 @@ def _one(sc: Scenario, baseline: TrajectoryRecord, plan_s: float, problem: str, 
         p.clearance["result"] = p.clearance["baseline"]
         return p
     clear, cand_problems = _clearance(sc, twin, cand, sims[1])
-    p.candidate_charge_C, p.candidate_settled_C = sims[1].charge_C, sims[1].closed_loop.settle["charge_C"]
+    p.candidate, p.candidate_charge_C, p.candidate_settled_C = cand, sims[1].charge_C, sims[1].closed_loop.settle["charge_C"]
     why = _decide(p, sims[1], cand_problems + [f"{k} limit broken" for k in broken_limits(cand)], share)
     if why:
         p.note = why + ": the baseline is kept"

@@ -1,10 +1,11 @@
-"""``plir optimise``: TRO and ITO with Nelder-Mead (Chapter 4), spacetime with CMA-ES, and ``--robust N``."""
+"""``plir optimise``: TRO and ITO with Nelder-Mead (Chapter 4), spacetime with CMA-ES, ``--robust N`` and ``--online``."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
-from plir_twin.apps.cli.common import bar, emit, params_of, result_lines, unsuccessful, with_avoidance
+from plir_twin.apps.cli.common import bar, clearance_lines, dumps, emit, params_of, result_lines, unsuccessful, with_avoidance
 from plir_twin.apps.cli.options import add_limits_option, check_limits_option, count, limits_parser, nonnegative_int, positive, probability, work_parser
 from plir_twin.choices import Limits, Method, Model, values
 from plir_twin.exceptions import UsageError
@@ -71,10 +72,97 @@ def _robust_lines(r: dict | None) -> list[str]:
             f"+ clearance penalty {r['clearance_penalty_C']:.3f} C; {r['violating_samples']} violating, {r['unstable_samples']} unstable"]
 
 
+def _check_online_options(args) -> None:
+    """``--online`` runs its own pipeline (guarded ITO on the ID model, judged on the closed loop): what it cannot honour is refused."""
+    given = [flag for flag, on in (("--method " + str(args.method), args.method != Method.ITO), ("--model " + str(args.model), args.model != Model.ID),
+                                   ("--limits " + str(args.limits), args.limits != Limits.SIMULATED), ("--robust", args.robust is not None),
+                                   ("--dist", args.dist is not None), ("--robust-quantile", args.robust_quantile is not None),
+                                   ("--out", args.out is not None)) if on]
+    if given:
+        raise UsageError(f"--online does not go with {', '.join(given)} (it plans, runs guarded ITO on the ID model and judges the result "
+                         "on the closed loop itself; plir_twin.optimise.online)")
+
+
+def _ratios(r) -> str:
+    return ", ".join(f"{v:.3f}" for v in r) + " s" if r else "none"
+
+
+def _pays_text(b: dict) -> str:
+    """Section 4.3.3's verdict on one pass (or the sums): the share of the saving its computing costs, against PAYS_SHARE."""
+    from plir_twin.optimise.online import PAYS_SHARE
+
+    if b["computing_share"] is None:
+        return "pays: no (nothing saved)"
+    return f"pays: {'yes' if b['pays'] else 'no'} (share {b['computing_share']:.3f} {'<=' if b['pays'] else '>'} {PAYS_SHARE:g})"
+
+
+def _pass_lines(b: dict, required_m: float) -> list[str]:
+    """One manoeuvre of ``plir optimise --online`` as text, every number from its JSON block."""
+    out = [f"  {b['gripper']} gripper: plan {b['plan_s']:.3f} s, optimise {b['optimise_s']:.3f} s (verify {b['verify_s']:.3f} s of it), "
+           f"computing {b['computing_charge_C']:.3f} C = {b['component_current_A']:g} A x {b['optimise_s']:.3f} s; "
+           f"{b['evaluations']} ID-model evaluations, {b['iterations']} Nelder-Mead iterations"]
+    if b["baseline_charge_C"] is not None:
+        out.append(f"    baseline (time-scaled, r = {_ratios(b['baseline_interval_times_s'])}): closed-loop J {b['baseline_charge_C']:.3f} C, "
+                   f"settled {b['baseline_settled_charge_C']:.3f} C (ID model {b['baseline_id_charge_C']:.3f} C)")
+    if b["candidate_charge_C"] is not None:
+        share = "" if b["candidate_share"] is None else f" for {b['computing_charge_C']:.3f} C of computing (share {b['candidate_share']:.3f})"
+        d = b["candidate_saved_C"]
+        saving = f"{d:.3f} C saved{share}" if d >= 0 else f"{-d:.3f} C more than the baseline"
+        out.append(f"    ITO candidate (r = {_ratios(b['candidate_interval_times_s'])}): closed-loop J {b['candidate_charge_C']:.3f} C, "
+                   f"settled {b['candidate_settled_charge_C']:.3f} C: {saving}")
+    if not b["success"]:
+        out.append("    kept: nothing (no acceptable manoeuvre)")
+    elif b["charge_C"] is not None:
+        kept = "the ITO result" if b["optimised"] else "the baseline"
+        out.append(f"    kept: {kept}, closed-loop J {b['charge_C']:.3f} C, settled {b['settled_charge_C']:.3f} C; saved {b['saved_C']:.3f} C "
+                   f"against the baseline (settled, closed loop); {_pays_text(b)}")
+    clear = (b["clearance"] or {}).get("result") or (b["clearance"] or {}).get("baseline") or {}
+    out += ["  " + line for line in clearance_lines(clear, required_m)]
+    out += [f"    {b['note']}"] if b["note"] else []
+    out += [f"    not acceptable: {b['reason']}"] if not b["success"] else []
+    return out
+
+
+def online_lines(doc: dict) -> list[str]:
+    """The text of ``plir optimise --online`` from its JSON (``doc``: ``scenario``, ``clearance_required_m``, ``online``)."""
+    s = doc["online"]
+    passes = s.get("passes", [s])
+    out = [f"{doc['scenario']}: online optimisation (Section 4.3.3), avoidance {s['mode']}, {len(passes)} pass(es); guarded ITO on the "
+           "ID model, the result and the baseline judged on the closed loop"]
+    for b in passes:
+        out += _pass_lines(b, doc["clearance_required_m"])
+    if len(passes) > 1:
+        out.append(f"  all passes: computing {s['computing_charge_C']:.3f} C, saved {s['saved_C']:.3f} C; {_pays_text(s)}")
+    out.append(f"  {'successful' if s['success'] else 'unsuccessful: ' + s['reason']}")
+    return out
+
+
+def cmd_online(args) -> int:
+    """``plir optimise --online``: plan, time-scale and optimise on the ID model, judge on the closed loop (plir_twin.optimise.online);
+    exit 3 (reason on stderr) when a pass has no acceptable manoeuvre, the baseline kept counting as acceptable."""
+    from plir_twin.optimise.online import online
+    from plir_twin.scenario import load as load_scenario
+
+    _check_online_options(args)
+    scenario = load_scenario(args.scenario)
+    doc = {"scenario": scenario.name or str(scenario.source), "source": str(scenario.source),
+           "clearance_required_m": scenario.avoidance.clearance, "online": online(scenario, params_of(args)).summary()}
+    if args.json:
+        print(dumps(doc, indent=2))
+    else:
+        print("\n".join(online_lines(doc)))
+    if doc["online"]["success"]:
+        return 0
+    print(f"plir: online optimisation unsuccessful: {doc['online']['reason']}", file=sys.stderr)
+    return 3
+
+
 def cmd_optimise(args) -> int:
     from plir_twin.optimise.intervals import optimise
     from plir_twin.scenario import load as load_scenario
 
+    if args.online:
+        return cmd_online(args)
     check_limits_option(args)
     scenario = with_avoidance(load_scenario(args.scenario), params_of(args))
     if args.method == Method.SPACETIME:
@@ -117,6 +205,9 @@ def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
                     help="start from guarded ITO's result (default) or the scenario's waypoints and times")
     st.add_argument("--workers", type=count, metavar="N", help="processes computing a generation's points on the ID model "
                     "(default: the idle cores; the result is the same with any number)")
+    opt.add_argument("--online", action="store_true", help="Section 4.3.3's online test: plan (the scenario's avoidance mode), time-scale, "
+                     "guarded ITO on the ID model with a stopping rule, then the result and the baseline on the closed loop; the result kept only "
+                     "where its computing charge I_C x optimise_s is at most 0.1 x the settled charge it saves (plir_twin.optimise.online)")
     opt.add_argument("--json", action="store_true", help="machine-readable output")
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here (also when unsuccessful)")
     opt.add_argument("--robust", type=int, metavar="N", help="ITO or spacetime on the mean (or --robust-quantile) of J^P over N fixed perturbed twins "

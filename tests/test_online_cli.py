@@ -1,0 +1,145 @@
+"""``plir optimise SCENARIO --online`` (plir_twin/apps/cli/optimise.py over plir_twin/optimise/online.py): Section 4.3.3's
+test per pass, the JSON fields and their arithmetic, the text printed from the same numbers, the exit codes.
+
+The wall-time stopping rule makes the evaluations, the candidate and the verdict vary from run to run (the computing
+charge is I_C x a wall time); the baselines' closed-loop charges do not, and those are checked against ``plir simulate``.
+"""
+
+import json
+
+import pytest
+
+from plir_twin.apps.cli.optimise import online_lines
+from plir_twin.optimise.online import PAYS_SHARE
+
+PASS_KEYS = {"gripper", "plan_s", "optimise_s", "verify_s", "computing_charge_C", "component_current_A", "baseline_charge_C", "charge_C",
+             "baseline_settled_charge_C", "settled_charge_C", "saved_C", "computing_share", "pays", "optimised", "candidate_saved_C",
+             "clearance", "success", "reason", "note"}
+
+
+def _check_pass(b: dict) -> None:
+    """One pass's arithmetic: the rule of Section 4.3.3 as the JSON states it."""
+    assert PASS_KEYS <= set(b)
+    assert b["computing_charge_C"] == pytest.approx(b["component_current_A"] * b["optimise_s"], rel=1e-12)  # I_C x optimise_s
+    assert b["component_current_A"] == 0.75  # battery.component_current, Section 4.3.3's I_C
+    assert 0.0 <= b["verify_s"] <= b["optimise_s"]
+    assert b["saved_C"] == pytest.approx(b["baseline_settled_charge_C"] - b["settled_charge_C"], abs=1e-12)  # saving = baseline - result
+    if b["saved_C"] > 0:
+        assert b["computing_share"] == pytest.approx(b["computing_charge_C"] / b["saved_C"], rel=1e-12)
+    else:
+        assert b["computing_share"] is None
+    assert b["pays"] == (b["computing_share"] is not None and b["computing_share"] <= PAYS_SHARE)
+    assert b["charge_C"] <= b["baseline_charge_C"] and b["settled_charge_C"] <= b["baseline_settled_charge_C"]  # never costlier
+    if b["optimised"]:  # a result is kept only where it pays
+        assert b["pays"] and b["computing_charge_C"] <= PAYS_SHARE * b["saved_C"]
+    else:  # the baseline kept: its own charges, nothing saved, and the note says why
+        assert b["charge_C"] == b["baseline_charge_C"] and b["saved_C"] == 0.0 and not b["pays"] and b["note"]
+        if b["candidate_saved_C"] is not None and b["candidate_saved_C"] > 0 and "does not pay" in b["note"]:
+            assert b["computing_charge_C"] > PAYS_SHARE * b["candidate_saved_C"]  # refused by the rule, not by a margin of its own
+    assert b["candidate_saved_C"] is None or b["candidate_saved_C"] == pytest.approx(
+        b["baseline_settled_charge_C"] - b["candidate_settled_charge_C"], abs=1e-12)
+
+
+@pytest.fixture(scope="module")
+def auto(tmp_path_factory):
+    from conftest import run_plir
+
+    rc, out, err = run_plir("optimise", "experiments/scenarios/clamp_auto.toml", "--online", "--json")
+    return rc, json.loads(out) if out else None, err
+
+
+@pytest.fixture(scope="module")
+def simulated_front():
+    """``plir simulate`` of the automatic scenario: the planner's front manoeuvre, time-scaled, on the closed loop."""
+    from conftest import run_plir
+
+    rc, out, err = run_plir("simulate", "experiments/scenarios/clamp_auto.toml", "--json")
+    assert rc == 0, err
+    return json.loads(out)
+
+
+def test_the_automatic_pass_judges_both_manoeuvres_and_exits_0(auto, simulated_front):
+    rc, doc, err = auto
+    assert rc == 0, err
+    s = doc["online"]
+    assert doc["scenario"] == "Suspension clamp, automatic pass" and doc["clearance_required_m"] == 0.02
+    assert s["mode"] == "automatic" and s["success"] and s["reason"] == ""
+    assert [b["gripper"] for b in s["passes"]] == ["front", "rear"]
+    for b in s["passes"]:
+        _check_pass(b)
+        assert b["success"]
+        for which in ("baseline", "result"):  # both paths kept the clearance on the command and the rollout
+            for path in ("commanded", "simulated"):
+                assert b["clearance"][which][path]["distance_m"] >= 0.02
+    front, rear = s["passes"]
+    # the front baseline is the manoeuvre plir simulate rolls out: the same closed-loop J, bit for bit
+    assert front["baseline_charge_C"] == simulated_front["charge_C"]
+    assert front["baseline_settled_charge_C"] == simulated_front["settle"]["charge_C"]
+    assert front["baseline_charge_C"] == pytest.approx(15.435, abs=1e-3)  # C, measured: the lab's 1 s / 2 s holds included
+    assert rear["baseline_charge_C"] == pytest.approx(16.118, abs=1e-3)
+    # the sums over the passes, and the verdict of the sums
+    for k in ("plan_s", "optimise_s", "computing_charge_C", "baseline_charge_C", "charge_C", "saved_C"):
+        assert s[k] == pytest.approx(front[k] + rear[k], rel=1e-12)
+    assert s["pays"] == (s["computing_share"] is not None and s["computing_share"] <= PAYS_SHARE)
+
+
+def test_the_text_prints_the_json_numbers(auto):
+    rc, doc, _ = auto
+    text = "\n".join(online_lines(doc))
+    s = doc["online"]
+    for b in s["passes"]:
+        for k in ("plan_s", "optimise_s", "verify_s", "computing_charge_C", "baseline_charge_C", "baseline_settled_charge_C", "charge_C",
+                  "settled_charge_C", "saved_C"):
+            assert f"{b[k]:.3f}" in text, k
+        assert f"{b['gripper']} gripper: plan {b['plan_s']:.3f} s, optimise {b['optimise_s']:.3f} s" in text
+        assert f"kept: {'the ITO result' if b['optimised'] else 'the baseline'}, closed-loop J {b['charge_C']:.3f} C" in text
+        assert b["note"] in text
+    assert f"all passes: computing {s['computing_charge_C']:.3f} C, saved {s['saved_C']:.3f} C; pays: {'yes' if s['pays'] else 'no'}" in text
+    assert text.rstrip().endswith("successful")
+
+
+def test_a_baseline_that_strikes_the_clamp_exits_3_with_its_reason(plir):
+    """clamp.toml: Section 6.1.1's waypoints time-scaled strike the twin's clamp box (-13.6 mm): no feasible manoeuvre."""
+    rc, out, err = plir("optimise", "experiments/scenarios/clamp.toml", "--online", "--json")
+    assert rc == 3
+    assert err.count("\n") == 1 and "the commanded path collides: -13.6 mm" in err and "Traceback" not in err
+    doc = json.loads(out)
+    b = doc["online"]
+    _check_baseline_only(b)
+    assert not b["success"] and b["reason"] in err
+    assert b["baseline_charge_C"] == pytest.approx(12.226, abs=1e-3)  # the default clamp's closed-loop J (README: 12.23 C)
+    assert b["clearance"]["baseline"]["commanded"]["distance_m"] == pytest.approx(-0.0136, abs=2e-4)
+    rc2, text, err2 = plir("optimise", "experiments/scenarios/clamp.toml", "--online")
+    assert rc2 == 3 and err2.count("\n") == 1
+    assert f"baseline (time-scaled, r = {', '.join(f'{v:.3f}' for v in b['baseline_interval_times_s'])} s): closed-loop J " \
+           f"{b['baseline_charge_C']:.3f} C, settled {b['baseline_settled_charge_C']:.3f} C" in text
+    assert "NOT KEPT: COLLISION" in text and "kept: nothing (no acceptable manoeuvre)" in text
+    assert "unsuccessful: the time-scaled baseline is not acceptable: the commanded path collides" in text
+
+
+def _check_baseline_only(b: dict) -> None:
+    """A pass whose baseline is refused: nothing optimised, nothing verified, the baseline's own charges."""
+    assert b["evaluations"] == 0 and b["verify_s"] == 0.0 and not b["optimised"] and b["candidate_saved_C"] is None
+    assert b["computing_charge_C"] == pytest.approx(0.75 * b["optimise_s"], rel=1e-12)
+    assert b["saved_C"] == 0.0 and b["computing_share"] is None and b["pays"] is False
+    assert b["charge_C"] == b["baseline_charge_C"]
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    (["--method", "spacetime"], "--online does not go with --method spacetime"),
+    (["--model", "full"], "--online does not go with --model full"),
+    (["--out", "x"], "--online does not go with --out"),
+])
+def test_options_online_cannot_honour_exit_2(plir, extra, fragment):
+    rc, out, err = plir("optimise", "experiments/scenarios/clamp.toml", "--online", *extra)
+    assert rc == 2 and out == ""
+    assert err.count("\n") == 1 and fragment in err and "Traceback" not in err
+
+
+def test_a_bad_scenario_exits_2_naming_it(plir, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\ngripper = "front"\nwaypoints = [[0.0, 0.0, 0.15], [0.0, 0.0]]\n')
+    rc, out, err = plir("optimise", bad, "--online", "--json")
+    assert rc == 2 and out == "" and err.count("\n") == 1 and "bad.toml" in err and "Traceback" not in err
+    rc, out, err = plir("optimise", tmp_path / "missing.toml", "--online")
+    assert rc == 2 and out == "" and "missing.toml" in err
