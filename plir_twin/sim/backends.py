@@ -43,7 +43,7 @@ class SingleBackend:
     def bad(self) -> bool:
         """Per-frame check: any of MuJoCo's warnings that mean divergence (it resets the state after some)."""
         if self._numbers is not None:  # every warning MuJoCo has is one of them: one look at the counters
-            return np.count_nonzero(self._numbers) > 0
+            return any(self._numbers.tolist())  # (a third of np.count_nonzero's time on the 7 counters)
         return any(w.number for w in self._warn)
 
     def bad_rows(self) -> np.ndarray:

@@ -217,19 +217,22 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     select = layout.link_matrix(nq)
     qpos, qvel, act, noisy, kphi = backend.qpos, backend.qvel, backend.act, ctl.noisy, ctl.kphi
     watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
+    pid = ctl.pid if ctl.plain else None  # the frame's command is the PID's output alone: called directly, the same numbers
+    bad, set_ctrl, step, last = backend.bad, backend.set_ctrl_product, backend.step, K - 1
     for k in range(K):
         rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
         link = qpos @ select
-        if k % STATE_CHECK_FRAMES == 0 or k == K - 1:
+        if k % STATE_CHECK_FRAMES == 0 or k == last:
             watch.check_states(k)
         if noisy:
             link = rec_meas[k] = ctl.measure(k, link)
-        if k == K - 1:
+        if k == last:
             break
-        u = rec_u[k] = ctl.command(k, rf[k] - link, holding[k])
-        backend.set_ctrl_product(u, kphi)
-        backend.step(nstep)
-        watch.after_step(k)
+        u = rec_u[k] = pid(rf[k] - link) if pid is not None else ctl.command(k, rf[k] - link, holding[k])
+        set_ctrl(u, kphi)
+        step(nstep)
+        if bad():  # MuJoCo's divergence warnings (Watch.after_step looks again and acts)
+            watch.after_step(k)
     rec_i = rec_act[:, :, layout.current]
     if not noisy:
         rec_meas = rec_q @ select  # ideal sensors read the link angle itself

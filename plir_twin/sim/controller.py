@@ -93,6 +93,12 @@ class FrameController:
         self.rows = np.arange(n)
         self.u_prev = np.zeros((n, nj))
 
+    @property
+    def plain(self) -> bool:
+        """Whether :meth:`command` is the PID's output alone (no integrator switch, delay, dropped packet or override):
+        then a loop may call ``self.pid(error)`` itself and get the same numbers."""
+        return not (self.pid.integrator_off_at_setpoint or self.any_delay or self.faulty or self.override is not None)
+
     def measure(self, k: int, link: np.ndarray) -> np.ndarray:
         """Frame k's angle readings (n, nj) of the true link angles: the ideal ones, or the ADC's of angle + noise."""
         if not self.noisy:

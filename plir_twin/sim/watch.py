@@ -36,9 +36,10 @@ ANGLE_MARGIN_RAD = 3.0
 CURRENT_FACTOR = 5.0
 
 
-#: recorded states are checked in blocks of this many frames (and always before a MuJoCo warning is acted on):
-#: the per-call cost of the vectorised check, not its per-frame work, dominates in the rollout loop
-STATE_CHECK_FRAMES = 25
+#: recorded states are checked in blocks of this many frames (and always before a MuJoCo warning is acted on, so the
+#: first bad frame and its message do not depend on it): the per-call cost of the vectorised check, not its per-frame
+#: work, dominates in the rollout loop (1.5 s of simulated time per block)
+STATE_CHECK_FRAMES = 100
 
 
 class Watch:
