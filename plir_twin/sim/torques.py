@@ -22,13 +22,18 @@ from plir_twin.sim.layout import Layout
 #: threads of the record's batched forward passes (:func:`frame_mean_torques`, :func:`mesh_torques`): each state is
 #: computed on its own, so the thread count changes the wall time only; two where the machine has two cores free
 POST_THREADS = min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+#: ... and only for records of at least this many frames (15 s at 15 ms frames). Measured on the 2-core machine under
+#: load (the gravity-compensated model at mjSTAGE_VEL, 40 repeats): 320 states 0.88 / 0.95 ms (min, one / two threads),
+#: medians 0.92 / 1.22 ms; 4000 states 42 / 22 ms. A short record's forward pass is less than a millisecond, and a second
+#: thread's dispatch and its wait for a busy core cost more than it saves.
+POST_THREAD_MIN_STATES = 1000
 
 
 def _twin_batch(twin: Twin, variant, K: int, fields: tuple[str, ...]):
-    """The Twin's ``mujoco.batch.Batch`` of K copies of ``variant`` (:data:`POST_THREADS` threads) and its bound
-    ``fields``, kept by the Twin per thread and record length."""
+    """The Twin's ``mujoco.batch.Batch`` of K copies of ``variant`` (:data:`POST_THREADS` threads from
+    :data:`POST_THREAD_MIN_STATES` states, else one) and its bound ``fields``, kept by the Twin per thread and record length."""
     def make():
-        b = mjbatch.Batch(twin.model(variant), nsim=K, nthread=POST_THREADS)
+        b = mjbatch.Batch(twin.model(variant), nsim=K, nthread=POST_THREADS if K >= POST_THREAD_MIN_STATES else 1)
         return (b, *(b.bind(f) for f in fields))
     return twin.local_lru((("batch", variant, fields), K), make)
 
