@@ -160,7 +160,7 @@ def test_bench_json(plir):
     rc, out, err = plir("bench", "--json", "--repeats", "1")
     assert rc == 0, err
     b = json.loads(out)
-    for key in ("rollout_overhead", "batch_speedup", "id_speedup", "id_overhead", "cores"):
+    for key in ("rollout_overhead", "rollout_overhead_cpu", "batch_speedup", "id_speedup", "id_overhead", "cores"):
         assert key in b and b[key] > 0
     st = b["spacetime"]  # Section 4.3.3's online test of spacetime on the clamp: eq. 4.5 at I_C = 0.75 A
     assert st["evaluations"] > 100 and st["cost_C"] < st["start_cost_C"] and st["workers"] >= 1

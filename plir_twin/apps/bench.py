@@ -31,12 +31,12 @@ CLAMP_INTERVALS = [0.7, 0.6, 0.5]  # Section 6.1.1's optimised interval times
 VECTOR_CANDIDATES = 40  # a generation of the clamp's spacetime after two IPOP restarts (population 10 x 4)
 
 
-def _best(fn, repeats: int) -> float:
+def _best(fn, repeats: int, clock=time.perf_counter) -> float:
     best = float("inf")
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        best = min(best, time.perf_counter() - t)
+        best = min(best, clock() - t)
     return best
 
 
@@ -106,12 +106,17 @@ def _rollout_rows(twin: Twin, command, repeats: int, batch_size: int, nthread: i
 
     t_roll = _best(lambda: simulate(command, twin, options), 3 * repeats)
     t_bare = _best(bare_replay, 3 * repeats)
+    # the same on this thread's CPU time (both single-threaded here: the record's forward passes take one thread below
+    # plir_twin.sim.torques.POST_THREAD_MIN_STATES frames), which a shared machine's queue for a core does not inflate
+    c_roll = _best(lambda: simulate(command, twin, options), 3 * repeats, time.thread_time)
+    c_bare = _best(bare_replay, 3 * repeats, time.thread_time)
     cmds = [command] * batch_size
     opts = [Options(seed=s) for s in range(batch_size)]
     t_seq = _best(lambda: [simulate(c, twin, o) for c, o in zip(cmds, opts)], max(1, repeats - 2))
     t_batch = _best(lambda: simulate_batch(cmds, twin, opts, nthread=nthread), max(1, repeats - 2))
     return {"frames": frames, "physics_steps": (frames - 1) * nstep, "rollout_s": t_roll, "bare_replay_s": t_bare,
-            "rollout_overhead": t_roll / t_bare, "sequential_64_s": t_seq, "batch_64_s": t_batch, "batch_speedup": t_seq / t_batch,
+            "rollout_overhead": t_roll / t_bare, "rollout_cpu_s": c_roll, "bare_replay_cpu_s": c_bare, "rollout_overhead_cpu": c_roll / c_bare,
+            "sequential_64_s": t_seq, "batch_64_s": t_batch, "batch_speedup": t_seq / t_batch,
             "rollouts_per_s_batch": batch_size / t_batch}
 
 
@@ -178,7 +183,7 @@ def format_report(r: dict) -> str:
         [
             f"plir bench: {r['trajectory']}; {r['cores']} cores",
             f"  (a) rollout_overhead {r['rollout_overhead']:.3f}  (rollout {r['rollout_s'] * 1e3:.1f} ms / bare replay "
-            f"{r['bare_replay_s'] * 1e3:.1f} ms, {r['physics_steps']} steps)",
+            f"{r['bare_replay_s'] * 1e3:.1f} ms, {r['physics_steps']} steps; on CPU time {r['rollout_overhead_cpu']:.3f})",
             f"  (b) batch_speedup    {r['batch_speedup']:.3f}  ({r['batch_size']} sequential {r['sequential_64_s']:.2f} s / batch "
             f"{r['batch_64_s']:.2f} s on {r['nthread']} threads; {r['rollouts_per_s_batch']:.0f} rollouts/s)",
             f"  (c) id_speedup       {r['id_speedup']:.1f}  (rollout / ID evaluation {r['id_evaluation_s'] * 1e3:.2f} ms)",
