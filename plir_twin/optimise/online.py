@@ -171,19 +171,29 @@ def _planned(scenario: Scenario, twins: Twins) -> list[tuple[Scenario, Trajector
     return out
 
 
+#: The computing time one ID-model evaluation (with its clearance check) is charged at by the stopping rule (s):
+#: measured on clamp.toml at one core, 3.2 ms at best (11 ms median on the loaded 2-core machine). A fixed figure,
+#: not the wall clock, so that the same inputs stop at the same iteration (the brief: same inputs, same outputs);
+#: ``optimise_s`` and ``computing_charge_C`` stay the measured wall time.
+EVALUATION_S = 0.0032
+
+
 class _Stop:
     """Nelder-Mead's callback: stop once the last :data:`STOP_WINDOW` iterations saved less than 1 / share times the
-    charge they cost (module docstring)."""
+    charge they cost, at :data:`EVALUATION_S` per evaluation (module docstring)."""
 
     def __init__(self, obj: Objective, amps: float, share: float):
         self.obj, self.amps, self.share = obj, amps, share
-        self.marks: list[tuple[float, float]] = [(time.perf_counter(), self._best())]
+        self.marks: list[tuple[float, float]] = [(self._evaluations(), self._best())]
+
+    def _evaluations(self) -> float:
+        return EVALUATION_S * len(self.obj.trace)
 
     def _best(self) -> float:
         return best_point(obj.points()).cost_C if (obj := self.obj).points() else float("inf")
 
     def __call__(self, intermediate_result=None):
-        self.marks.append((time.perf_counter(), self._best()))
+        self.marks.append((self._evaluations(), self._best()))
         if len(self.marks) > STOP_WINDOW:
             (t_a, c_a), (t_b, c_b) = self.marks[-STOP_WINDOW - 1], self.marks[-1]
             if (c_a - c_b) * self.share < self.amps * (t_b - t_a):
