@@ -3,8 +3,8 @@
 For every entry (class, grid point of its dimensions, gripper) of the build spec (:func:`read_spec`;
 docs/manoeuvre-library.md#the-build-spec), :func:`plir_twin.library.compute.compute_entry` plans the instance (Section
 3.2.1), runs guarded ITO then spacetime on the closed loop, plays the result to N perturbed twins and, where
-P(limit broken), P(collision) or P(clearance below) exceeds the threshold, runs the robust optimiser (the 0.95 quantile
-of J^P, eq. 4.3) and checks its result on held-out twins; an entry still failing is stored ``marked``.
+P(limit broken), P(collision) or P(clearance below) exceeds the threshold, runs the robust optimiser (the largest
+J^P over the twins, eq. 4.3) and checks its result on held-out twins; an entry still failing is stored ``marked``.
 
 The entries are tasks of plain values on :func:`plir_twin.optimise.executors.map_tasks` (local processes or a Dask
 scheduler). The parent writes each result's files atomically, then seals its line into ``checkpoint.jsonl`` (the sweep
@@ -29,12 +29,13 @@ from plir_twin.library.classes import ObstacleClass, get, load_classes
 from plir_twin.library.store import FORMAT, model_hash, params_hash, write_index
 from plir_twin.params import Params
 from plir_twin.progress import Log, Progress, silent, task
+from plir_twin.resources import data_path
 
 #: ``plir demo``'s spacetime budget (plir_twin.apps.demo.SPACETIME, not imported: the library sits below the apps).
 SPACETIME = {"seed": 0, "population": 10, "max_generations": 90, "stall_generations": 8, "restarts": 1, "box_m": 0.1}
 ITO_MAX_EVALUATIONS = 400  # plir_twin.optimise.intervals.optimise's default
 DEFAULT_DISTRIBUTION = "models/uncertainty.toml"
-ROBUST = {"samples": 32, "seed": 0, "holdout_seed": 1, "method": "ito", "quantile": 0.95, "threshold": 0.05, "max_evaluations": 60}
+ROBUST = {"samples": 32, "seed": 0, "holdout_seed": 1, "method": "ito", "quantile": 1.0, "threshold": 0.05, "max_evaluations": 60}
 MAX_POINTS_PER_DIMENSION = 20
 MAX_ENTRIES = 1000
 #: The files a library folder may hold (anything else: refused before any work).
@@ -200,9 +201,21 @@ def spec_params(spec: dict, params: Params | None) -> Params:
     return p.with_overlay(spec["params"]) if spec["params"] else p
 
 
+def portable(spec: dict) -> dict:
+    """The spec as the fingerprint and index.json record it: each file it names (``distribution``, ``params``) by its
+    file name and the sha256 of its bytes, not by where it lay, so that builds in two clones record the same spec."""
+    out = dict(spec)
+    for key in ("distribution", "params"):
+        v = spec.get(key)
+        if v and not isinstance(v, dict):
+            f = Path(v) if Path(v).is_file() else data_path("models", Path(v).name)
+            out[key] = {"file": f.name, "sha256": _sha(f)}
+    return out
+
+
 def fingerprint(spec: dict, params: Params) -> str:
-    """What a checkpoint belongs to: the format, the spec, the parameter set and the model."""
-    body = json.dumps({"format": FORMAT, "spec": spec, "params": params_hash(params), "model": model_hash(params)}, sort_keys=True)
+    """What a checkpoint belongs to: the format, the spec (:func:`portable`), the parameter set and the model."""
+    body = json.dumps({"format": FORMAT, "spec": portable(spec), "params": params_hash(params), "model": model_hash(params)}, sort_keys=True)
     return hashlib.sha256(body.encode()).hexdigest()[:32]
 
 
@@ -340,7 +353,7 @@ def build(spec: dict, out, params: Params | None = None, workers: int | None = N
         result = _summary(spec, out, entries, done, reused, where, t0)
         stored = result.pop("_stored")
         figures = write_figures(out / "figures", spec, stored)
-        write_index(out, p, spec, stored, {"failed": result["failed"], "skipped": result["skipped"]})
+        write_index(out, p, portable(spec), stored, {"failed": result["failed"], "skipped": result["skipped"]})
     finally:
         lock.release()
     if report["rejected"]:

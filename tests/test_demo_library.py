@@ -1,0 +1,78 @@
+"""The demo's recall from the shipped manoeuvre library (issue 29, item 5): the library the package ships answers for
+the default parameters and model (it fails here when the physics moved without a rebuild), Section 6.1's clamp is
+one of its entries, and the report's section carries every risk figure the JSON holds."""
+
+import json
+
+import pytest
+
+from plir_twin.apps import demo_library
+from plir_twin.exceptions import LibraryError
+from plir_twin.library.store import Library
+from plir_twin.params import Params
+from plir_twin.resources import data_path
+
+
+@pytest.fixture(scope="module")
+def library():
+    return Library.open(data_path(*demo_library.LIBRARY), Params())
+
+
+def test_the_shipped_library_is_the_spec_built_for_the_default_parameters_and_model(library):
+    from plir_twin.library.store import model_hash, params_hash
+
+    assert library.index["params_hash"] == params_hash(Params()) and library.index["model_hash"] == model_hash(Params())
+    got = sorted((e.cls, e.dimensions["length"], e.gripper) for e in library.entries)
+    assert got == sorted(("suspension_clamp", length, g) for length in (0.18, 0.22, 0.26) for g in ("front", "rear"))
+    for e in library.entries:  # every entry is a closed-loop result checked on its perturbed twins
+        m = e.metrics
+        assert m["ensemble"]["samples"] == 32 and m["ensemble_lab_sensors"]["sensors"] == "lab"
+        assert (e.status == "ok") == (not e.marks)
+        if e.status == "ok":
+            assert max(m["ensemble"]["p_limit"].values()) <= 0.05 and m["ensemble"]["p_collision"] <= 0.05
+            assert m["ensemble"]["p_clearance_below"] <= 0.05
+
+
+def test_the_shipped_library_refuses_another_parameter_set():
+    with pytest.raises(LibraryError, match="core.backlash"):
+        Library.open(data_path(*demo_library.LIBRARY), Params().replace({"core.backlash": 0.01}))
+
+
+def _rows(library) -> list[dict]:
+    """Demo rows (front, rear) with the figures a from-scratch pass has, taken from the stored nominal results."""
+    rows = []
+    for g in ("front", "rear"):
+        e = next(x for x in library.entries_of("suspension_clamp", g) if x.dimensions["length"] == 0.22)
+        m = e.metrics
+        rows.append({"charge_simulated_C": m["charge_C"], "duration_s": m["duration_s"], "limit_ratio": m["limit_ratio"],
+                     "clearance": m["clearance"], "plan_s": 0.5, "planner_ito": {"wall_s": 10.0}, "optimiser": {"wall_s": 20.0},
+                     "ensemble": {**m["ensemble_lab_sensors"], "sensors": "lab"}})
+    return rows
+
+
+def test_recall_answers_section_6_1s_clamp_with_its_entry_and_the_report_shows_every_risk_figure(library):
+    lines = []
+    lib = demo_library.recall(_rows(library), Params(), lines.append)
+    assert [p["gripper"] for p in lib["passes"]] == ["front", "rear"]
+    for p in lib["passes"]:
+        a = p["library"]
+        assert a["entry"]["dimensions"] == {"length": 0.22, "drop": 0.09, "width": 0.10} and a["distance"] == 0.0
+        assert not a["refined"] and not a["interpolated"]
+        stored = next(e for e in library.entries if e.id == a["entry"]["id"]).metrics
+        assert a["charge_C"] == stored["charge_C"] and a["ensemble"]["p_limit"] == stored["ensemble"]["p_limit"]
+        assert p["scratch"]["computing_s"] == 30.5 and p["scratch"]["computing_charge_C"] == pytest.approx(0.75 * 30.5)
+        assert a["computing_charge_C"] == pytest.approx(0.75 * a["computing_s"]) and a["computing_s"] < 5.0
+    json.dumps(lib, allow_nan=False)
+    text = demo_library.markdown(lib)
+    for label in ("P(torque limit broken)", "P(speed limit broken)", "P(current limit broken)", "P(collision)", "P(clearance below)",
+                  "charge J 95th percentile [C]", "the lab's sensor model"):
+        assert label in text
+    front = lib["passes"][0]["library"]
+    assert f"{front['charge_C']:.2f}" in text and f"{front['ensemble']['p_limit']['speed']:.3f}" in text
+    assert any(line.strip().startswith("front: entry") for line in lines)
+
+
+def test_a_library_for_another_parameter_set_is_not_asked_and_the_report_says_why(library):
+    lines = []
+    lib = demo_library.recall(_rows(library), Params().replace({"core.backlash": 0.01}), lines.append)
+    assert "core.backlash" in lib["skipped"] and "plir library build" in demo_library.markdown(lib)
