@@ -437,6 +437,54 @@ def test_an_all_unstable_ensemble_is_not_successful(tmp_path):
                           "(the distribution reaches parameters the twin cannot run)"
 
 
+def _trajectory1_at(tmp_path, r: float) -> Path:
+    f = tmp_path / f"t1_{r}.toml"
+    f.write_text((ROOT / SHORT).read_text().replace("interval_times = [1.3, 0.6]", f"interval_times = [{r}, {r}]"))
+    return f
+
+
+def test_a_speed_ratio_above_stall_current_is_reported_as_such(capsys, tmp_path):
+    """Goal item 6: trajectory 1 in 2 x 0.07 s on the ID model draws more than the stall current V_max / R on a moving
+    joint, where eq. 2.21's speed limit is negative: the JSON flags it (the ratio read 2.6e9 from a 1e-9 floor) and the
+    text says so; J^P's penalty (from the scaling factors, eq. 4.3) is what it was (1509.387 C measured before)."""
+    f = _trajectory1_at(tmp_path, 0.07)
+    rc, out, _ = _cli(capsys, "solve", f, "--json")
+    d = json.loads(out)
+    rec = solve(load_scenario(f))
+    p = Params()
+    stall_A = np.array([p[f"{j}.supply_voltage"] / p[f"{j}.resistance"] for j in rec.joints])
+    above = (rec.current > stall_A) & (np.abs(rec.theta_dot) > 0)
+    assert rc == 0 and above.sum() >= 1  # the reproduction: a moving joint above its stall current
+    assert d["speed_above_stall_current"] is True and d["limit_ratio"]["speed"] == 1e6  # the documented cap, not 2.6e9
+    assert d["limit_ratio"]["torque"] == pytest.approx(5.7747, abs=1e-4) and d["binding_limit"] == "speed"
+    assert 1.0 < d["scaling_factors"]["speed"] < 10.0  # the speed's time-scaling factor is finite: 8.909
+    pen = {k: (max(d["scaling_factors"][k], 1.0) - 1.0) * c for k, c in (("torque", 160.0), ("speed", 160.0), ("current", 10.0))}
+    assert d["charge_penalised_C"] == pytest.approx(d["charge_C"] + sum(pen.values()), rel=1e-12)
+    assert d["charge_penalised_C"] == pytest.approx(1509.387, abs=1e-3)
+    rc, out, _ = _cli(capsys, "solve", f)
+    line = next(s for s in out.splitlines() if "limit ratios" in s)
+    assert line == "  limit ratios: torque 5.775, speed above stall current, current 1.981; broken: torque, speed, current; binding: speed"
+
+
+def test_a_speed_ratio_below_stall_current_is_still_a_ratio(capsys, tmp_path):
+    """An ordinary broken speed limit (2 x 0.3 s) keeps its ratio |omega| / b, its text and its J^P."""
+    rc, out, _ = _cli(capsys, "solve", _trajectory1_at(tmp_path, 0.3), "--json")
+    d = json.loads(out)
+    assert rc == 0 and d["speed_above_stall_current"] is False
+    assert d["limit_ratio"]["speed"] == pytest.approx(2.12521, abs=1e-5) and d["charge_penalised_C"] == pytest.approx(181.3695, abs=1e-4)
+    rc, out, _ = _cli(capsys, "solve", _trajectory1_at(tmp_path, 0.3))
+    assert "limit ratios: torque 0.535, speed 2.125, current 0.319; broken: speed; binding: speed" in out
+
+
+def test_speed_ratios_per_sample_at_and_above_stall():
+    """sim/dynamics.speed_ratios: |omega| / b below stall, the cap where b <= 0 while moving or b < 0 at rest."""
+    from plir_twin.sim.dynamics import SPEED_RATIO_ABOVE_STALL, above_stall_current, speed_ratios
+
+    r = speed_ratios(np.array([1.0, 2.0, 0.0, 0.0, 1.0, 0.0, 1e-3]), np.array([2.0, 1.0, 1.0, -0.5, 0.0, 0.0, 1e-12]))
+    assert r.tolist() == [0.5, 2.0, 0.0, SPEED_RATIO_ABOVE_STALL, SPEED_RATIO_ABOVE_STALL, 0.0, SPEED_RATIO_ABOVE_STALL]
+    assert above_stall_current({"speed": 1e6}) and not above_stall_current({"speed": 999999.0})
+
+
 def test_automatic_mode_with_own_waypoints_is_refused_naming_the_keys(capsys, tmp_path):
     f = tmp_path / "auto.toml"
     f.write_text('waypoints = [[0.0, 0.0, 0.15], [0.0, 0.0, 0.6]]\ninterval_times = [1.0]\n[[obstacle]]\nname = "vibration damper"\n'

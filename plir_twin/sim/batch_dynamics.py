@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from plir_twin import budget
-from plir_twin.sim.dynamics import LIMITS, IDModel, Limits, penalised_charge, sample_times, speed_scaling
+from plir_twin.sim.dynamics import LIMITS, IDModel, Limits, penalised_charge, sample_times, speed_ratios, speed_scaling
 
 
 class UnsupportedModel(ValueError):
@@ -262,7 +262,7 @@ def analyse_limits_batch(tau_static, tau_dynamic, theta_dot, limits: Limits, sta
     factor_torque = np.sqrt(mx(np.abs(tau_dynamic) / allowed))
     b = limits.speed_limit(current)
     rk, V = limits.gear * limits.motor_constant, limits.supply_voltage
-    ratio_speed = mx(speed / np.maximum(b, 1e-9))
+    ratio_speed = mx(speed_ratios(speed, b))
     per = speed_scaling(speed, b, rk, V)
     ratio_current = mx(battery) / limits.peak_current_A
     return {

@@ -32,6 +32,12 @@ LIMITS = ("torque", "speed", "current")
 #: A charge beyond this is not a result but a symptom (interval times the robot cannot follow, a diverged
 #: rollout): about 30 times the charge of a 10 Ah battery, a hundred thousand times a manoeuvre's few coulombs.
 MAX_CHARGE_C = 1e6
+#: The speed ratio reported where eq. 2.21's speed limit (V_max - I R) / (r k_phi) is zero or negative while the joint
+#: moves, or negative at rest: the armature current is at or above the stall current V_max / R, no speed is within the
+#: limit and |omega| / b is no ratio (the old 1e-9 floor on b read 1e9-5e10). Every speed ratio is capped here, so a
+#: ratio this large means "above stall current" (:func:`above_stall_current`) and a finite one below it is |omega| / b.
+#: The speed's time-scaling factor (eq. 2.29), and with it J^P's penalty (eq. 4.3), does not use the ratio.
+SPEED_RATIO_ABOVE_STALL = 1e6
 
 
 def sample_times(duration_s: float, step_s: float = T_S) -> np.ndarray:
@@ -93,6 +99,23 @@ def speed_scaling(speed, b, rk, V):
         return np.where(speed > 0, speed / c, 0.0)
 
 
+def speed_ratios(speed, b) -> np.ndarray:
+    """The speed ratio |omega| / b per sample (eq. 2.21; ``speed`` = |omega| and ``b`` the limit at the current drawn,
+    rad/s, any shape), :data:`SPEED_RATIO_ABOVE_STALL` where the current is at or above the stall current (b <= 0 while
+    moving, b < 0 at rest) and at most that everywhere; 0 at rest below stall."""
+    speed = np.asarray(speed, float)
+    b = np.asarray(b, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(b > 0.0, speed / np.where(b > 0.0, b, 1.0), np.where((speed > 0.0) | (b < 0.0), np.inf, 0.0))
+    return np.minimum(r, SPEED_RATIO_ABOVE_STALL)
+
+
+def above_stall_current(limit_ratio: dict) -> bool:
+    """Whether a record's ``limit_ratio`` says the armature current reached the stall current V_max / R (the speed
+    ratio is then :data:`SPEED_RATIO_ABOVE_STALL`, not a ratio)."""
+    return float(limit_ratio.get("speed", 0.0)) >= SPEED_RATIO_ABOVE_STALL
+
+
 def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=None, current_along=None) -> dict:
     """Limit ratios (peak value / limit) and the time-scaling factors 1/lambda of each limit.
 
@@ -104,7 +127,8 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=N
     it, V = r k_phi |omega| + I R, so a braking current raises the speed limit instead of lowering it.
     By default (the ID model, the dissertation's eq. 2.21) the drop uses |I|.
     Returns ``ratio`` and ``factor`` dicts keyed by torque/speed/current, the actuator and
-    battery currents, and the speed limit per sample.
+    battery currents, and the speed limit per sample. The speed ratio is capped at :data:`SPEED_RATIO_ABOVE_STALL`,
+    which it reads where the current is at or above the stall current (:func:`speed_ratios`).
     """
     tau_static = np.asarray(tau_static, float)
     tau_dynamic = np.asarray(tau_dynamic, float)
@@ -125,7 +149,7 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=N
     b = limits.speed_limit(current if current_along is None else np.asarray(current_along, float))
     rk = limits.gear * limits.motor_constant
     V = limits.supply_voltage
-    ratio_speed = float(np.max(speed / np.maximum(b, 1e-9)))
+    ratio_speed = float(np.max(speed_ratios(speed, b)))
     per = speed_scaling(speed, b, rk, V)
     factor_speed = float(np.max(per))
 

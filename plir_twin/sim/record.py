@@ -21,6 +21,7 @@ import numpy as np
 
 from plir_twin.exceptions import PlirError, RecordError
 from plir_twin.io import dumps_finite, write_bytes_atomic, write_json_atomic, write_text_atomic
+from plir_twin.sim.dynamics import above_stall_current
 from plir_twin.trajectory.command import Command
 
 ARRAYS = (
@@ -209,6 +210,7 @@ class TrajectoryRecord:
             "charge_penalised_C": self.charge_penalised_C,
             "penalties_C": self.penalties_C,
             "limit_ratio": self.limit_ratio,
+            "speed_above_stall_current": above_stall_current(self.limit_ratio),  # limit_ratio.speed is then no ratio
             "scaling_factors": self.scaling_factors,
             "binding_limit": self.binding_limit,
             "time_scale": self.time_scale,
@@ -220,6 +222,7 @@ class TrajectoryRecord:
             "trajectory_window_s": list(self.trajectory_window_s) if self.trajectory_window_s else None,
             "wall_s": self.wall_s,
             **(self.closed_loop.as_dict() if self.closed_loop is not None else {}),
+            **({"simulated_speed_above_stall_current": above_stall_current(self.closed_loop.simulated_limit_ratio)} if self.closed_loop is not None else {}),
             **self.extra,
         }
 

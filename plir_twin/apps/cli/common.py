@@ -123,12 +123,16 @@ def clearance_lines(clearance: dict, required_m: float) -> list[str]:
 
 def limit_lines(summary: dict) -> list[str]:
     """Every limit ratio of a record's JSON (torque, speed, current; the simulated rollout's own beside the command's
-    check with ``--limits command``), which is broken (ratio above 1), and the binding limit."""
+    check with ``--limits command``), which is broken (ratio above 1), and the binding limit; a speed ratio at
+    :data:`~plir_twin.sim.dynamics.SPEED_RATIO_ABOVE_STALL` reads "speed above stall current"."""
     from plir_twin.optimise.guard import LIMIT_TOL
+    from plir_twin.sim.dynamics import above_stall_current
 
     def ratios(d: dict) -> str:
         broken = [k for k, v in d.items() if v > 1.0 + LIMIT_TOL]
-        return ", ".join(f"{k} {v:.3f}" for k, v in d.items()) + ("; broken: " + ", ".join(broken) if broken else "; none broken")
+        stall = above_stall_current(d)  # the speed "ratio" is then the cap, not a number to print
+        shown = ", ".join("speed above stall current" if k == "speed" and stall else f"{k} {v:.3f}" for k, v in d.items())
+        return shown + ("; broken: " + ", ".join(broken) if broken else "; none broken")
 
     checked = " (checked on the command, ID model)" if summary.get("limits") == "command" else ""
     out = [f"  limit ratios{checked}: {ratios(summary['limit_ratio'])}; binding: {summary['binding_limit']}"]
