@@ -85,6 +85,62 @@ def check_writable_folder(folder: str | Path) -> Path:
     return folder
 
 
+def _writable_place(folder: Path, output: Path) -> None:
+    """``folder``, or where it would be made (its nearest existing parent), is a folder this process may create files in;
+    else an :class:`~plir_twin.exceptions.OutputError` naming ``output``. Nothing is made."""
+    p = folder if str(folder) else Path(".")
+    while True:
+        try:
+            st = os.stat(p)  # a link to a folder is a folder to write into
+            break
+        except FileNotFoundError:
+            if p.parent == p:
+                raise OutputError(f"cannot write {output}: no folder {p} to make it in") from None
+            p = p.parent
+        except NotADirectoryError:
+            raise OutputError(f"cannot write {output}: {_not_a_folder(p)} is not a folder") from None
+        except OSError as exc:
+            raise output_error(output, exc) from exc
+    if not stat.S_ISDIR(st.st_mode):
+        raise OutputError(f"cannot write {output}: {p} is not a folder")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write {output}: {p} is not writable (permission denied, or a read-only file system)")
+
+
+def check_output_file(path: str | Path) -> Path:
+    """Before the work: ``path`` is an output file that can be written (:func:`check_replaceable`: absent or a regular
+    file, never a device, FIFO, socket, folder or link; its folder exists or can be made, and is writable). Writes
+    nothing; raises :class:`~plir_twin.exceptions.OutputError` naming ``path``."""
+    path = check_replaceable(path)
+    _writable_place(path.parent, path)
+    return path
+
+
+def check_output_dir(folder: str | Path, names: tuple[str, ...] = ()) -> Path:
+    """Before the work: ``folder`` is an output folder that can be written (absent and makeable, or a writable folder),
+    and each of the files ``names`` it will get is absent or a regular file (:func:`check_replaceable`). Writes nothing;
+    raises :class:`~plir_twin.exceptions.OutputError` naming the folder or the file."""
+    folder = Path(folder)
+    try:
+        st = os.stat(folder)
+    except FileNotFoundError:
+        st = None
+    except NotADirectoryError:
+        raise OutputError(f"cannot write into {folder}: {_not_a_folder(folder)} is not a folder") from None
+    except OSError as exc:
+        raise output_error(folder, exc) from exc
+    if st is None:
+        _writable_place(folder.parent, folder)
+        return folder
+    if not stat.S_ISDIR(st.st_mode):
+        kind = next((name for test, name in _KINDS if test(st.st_mode)), "a file")
+        raise OutputError(f"cannot write into {folder}: it is {kind}, not a folder")
+    _writable_place(folder, folder)
+    for name in names:
+        check_replaceable(folder / name)
+    return folder
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
 
@@ -316,18 +372,70 @@ def check_output_folder(folder: str | Path, patterns: tuple[str, ...]) -> Path:
     return folder
 
 
+def _pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this machine (one we may not signal exists too)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _stale_staging(folder: Path) -> list[tuple[str, Path]]:
+    """The staging folders (``.NAME.partial-PID-XXXX``) and swap folders (``.NAME.old-PID-XXXX``) of ``folder`` left by a
+    process that no longer runs (a SIGKILL, a power cut): real folders, not links, owned by this user, whose PID is
+    dead. Anything else beside ``folder`` (another name, a live process's, a link, another user's) is not listed."""
+    pattern = re.compile(rf"^\.{re.escape(folder.name)}\.(partial|old)-(\d+)-[A-Za-z0-9_]+$")
+    try:
+        entries = list(os.scandir(folder.parent))
+    except OSError:
+        return []
+    out = []
+    for e in entries:
+        m = pattern.match(e.name)
+        if not m or not e.is_dir(follow_symlinks=False) or int(m.group(2)) == os.getpid() or _pid_alive(int(m.group(2))):
+            continue
+        try:
+            if e.stat(follow_symlinks=False).st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        out.append((m.group(1), Path(e.path)))
+    return out
+
+
+def remove_stale_staging(folder: str | Path) -> list[Path]:
+    """Clean up what a killed :class:`StagedFolder` run left beside ``folder`` (:func:`_stale_staging`); returns what was
+    removed. A staging folder is an unfinished run: removed. A swap folder holds the previous run, moved aside by a
+    commit that was killed before it finished: put back as ``folder`` if ``folder`` is missing, else removed."""
+    import shutil
+
+    folder = Path(folder)
+    stale = _stale_staging(folder)
+    for kind, path in sorted(stale, key=lambda kp: kp[0] != "old"):  # a swap folder first: it may hold the only run
+        if kind == "old" and not os.path.lexists(folder) and (path / "run").is_dir():
+            os.replace(path / "run", folder)
+        shutil.rmtree(path, ignore_errors=True)
+    return [path for _, path in stale]
+
+
 class StagedFolder:
-    """An output folder written as a whole: the run writes into a fresh hidden sibling (``.NAME.partial-XXXX``, made at
-    once, so an unwritable place fails before the work), which :meth:`commit` swaps in for ``folder`` when the run is
+    """An output folder written as a whole: the run writes into a fresh hidden sibling (``.NAME.partial-PID-XXXX``, made
+    at once, so an unwritable place fails before the work), which :meth:`commit` swaps in for ``folder`` when the run is
     complete; :meth:`discard` (an error, an interrupt) removes it and leaves ``folder`` as it was. A folder never
-    mixes two runs. Use as a context manager: committed on a clean exit, discarded on any exception."""
+    mixes two runs. Use as a context manager: committed on a clean exit, discarded on any exception. A run killed
+    outright (SIGKILL) cannot discard: the next StagedFolder of the same ``folder`` removes what it left
+    (:func:`remove_stale_staging`; the paths in :attr:`removed`), and nothing else."""
 
     def __init__(self, folder: str | Path, patterns: tuple[str, ...]):
         self.folder = check_output_folder(folder, patterns)
         parent = self.folder.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
-            self.path = Path(tempfile.mkdtemp(prefix=f".{self.folder.name}.partial-", dir=parent))
+            self.removed = remove_stale_staging(self.folder)
+            self.path = Path(tempfile.mkdtemp(prefix=f".{self.folder.name}.partial-{os.getpid()}-", dir=parent))
             os.chmod(self.path, 0o777 & ~_UMASK)  # mkdtemp makes 0700; the folder gets the usual mode
         except OSError as exc:
             raise OutputError(f"cannot write into {self.folder}: {exc.strerror or exc.__class__.__name__}"
@@ -348,7 +456,7 @@ class StagedFolder:
         try:
             if os.path.lexists(self.folder):
                 check_output_folder(self.folder, ("*",))  # still a folder (and not a link) at the end
-                old = Path(tempfile.mkdtemp(prefix=f".{self.folder.name}.old-", dir=self.folder.parent))
+                old = Path(tempfile.mkdtemp(prefix=f".{self.folder.name}.old-{os.getpid()}-", dir=self.folder.parent))
                 os.replace(self.folder, old / "run")
             os.replace(self.path, self.folder)
         except OSError as exc:

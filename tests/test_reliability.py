@@ -88,6 +88,142 @@ def _holds(tmp_path) -> Path:
     return f
 
 
+# ------------------------------------------------------------------ Goal 1: every output path checked before the work
+#: (the command's module and function, its arguments before the output option, the option, a file (None) or a folder's file)
+OUTPUT_CASES = [
+    ("solve", "cmd_solve", ["solve", SHORT], "--out", "record.npz"),
+    ("simulate", "cmd_simulate", ["simulate", SHORT], "--out", "summary.json"),
+    ("simulate", "cmd_simulate", ["simulate", SHORT], "--log", None),
+    ("optimise", "cmd_optimise", ["optimise", SHORT, "--method", "ito"], "--out", "command.csv"),
+    ("ensemble", "cmd_ensemble", ["ensemble", SHORT, "--dist", "models/uncertainty.toml", "--samples", "2"], "--out", "ensemble.json"),
+    ("landscape", "cmd_landscape", ["landscape", SHORT, "--grid", "1.0:1.2:0.1"], "--out", "checkpoint.jsonl"),
+    ("playback", "cmd_render", ["render", "REC"], "--out", None),
+    ("model", "cmd_model_export", ["model", "export"], "--out", "README.md"),
+]
+
+
+def _never_run(monkeypatch, module: str, name: str) -> list:
+    """Replace the command function by one that records a call (the work did not start if the list stays empty)."""
+    import functools
+    import importlib
+
+    mod = importlib.import_module(f"plir_twin.apps.cli.{module}")
+    calls = []
+    real = getattr(mod, name)
+    monkeypatch.setattr(mod, name, functools.wraps(real)(lambda args: calls.append(args) or 0))
+    return calls
+
+
+@pytest.mark.parametrize("module, name, args, option, inner", OUTPUT_CASES, ids=lambda v: v if isinstance(v, str) else None)
+def test_every_output_path_is_checked_before_the_work(capsys, tmp_path, monkeypatch, module, name, args, option, inner):
+    """A FIFO at the output (a file option), or at a file the folder option would get, and a regular file where a folder
+    is asked for: exit 2 with one line naming it, the command never entered, nothing written."""
+    calls = _never_run(monkeypatch, module, name)
+    args = [str(tmp_path / "record.npz") if a == "REC" else a for a in args]
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    if inner is None:
+        cases = [(fifo, f"cannot write {fifo}: it is a FIFO (named pipe)")]
+    else:
+        (tmp_path / "out").mkdir()
+        os.mkfifo(tmp_path / "out" / inner)
+        (tmp_path / "plain").write_text("mine\n")
+        cases = [(tmp_path / "out", f"cannot write {tmp_path / 'out' / inner}: it is a FIFO (named pipe)"),
+                 (fifo, f"cannot write into {fifo}: it is a FIFO (named pipe), not a folder"),
+                 (tmp_path / "plain", f"cannot write into {tmp_path / 'plain'}: it is a file, not a folder"),
+                 (tmp_path / "plain" / "sub", f"{tmp_path / 'plain'} is not a folder")]
+    before = sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*"))
+    for path, message in cases:
+        rc, out, err = _cli(capsys, *args, option, path)
+        assert rc == 2 and message in _one_line(err) and out == ""
+    assert calls == [] and sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*")) == before
+    assert inner is None or (tmp_path / "plain").read_text() == "mine\n"
+    rc, _, _ = _cli(capsys, *args, option, tmp_path / "new" / ("file" if inner is None else "dir"))
+    assert rc == 0 and len(calls) == 1 and not (tmp_path / "new").exists()  # a new path passes the check, which makes nothing
+
+
+def test_simulate_log_into_a_fifo_is_refused_before_the_rollout(capsys, tmp_path, monkeypatch):
+    """The reproduction of item 1's leftover: no rollout runs (simulate is never called) for a --log FIFO."""
+    import plir_twin.sim.closed_loop as closed_loop
+
+    def rollout(*a, **k):
+        raise AssertionError("the rollout ran")
+
+    monkeypatch.setattr(closed_loop, "simulate", rollout)
+    fifo = tmp_path / "log.csv"
+    os.mkfifo(fifo)
+    rc, _, err = _cli(capsys, "simulate", SHORT, "--log", fifo)
+    assert rc == 2 and _one_line(err) == f"plir: error: cannot write {fifo}: it is a FIFO (named pipe), not a regular file " \
+                                         "(only a regular file or a new path is replaced)"
+
+
+_KILLED_RUN = """
+import sys, time
+from pathlib import Path
+from plir_twin.io import StagedFolder
+stage = StagedFolder(sys.argv[1], ("*.mp4", "metrics.json", "report.md"))
+(stage.path / "video_side.mp4").write_bytes(b"half a video")
+print(stage.path, flush=True)
+time.sleep(600)
+"""
+
+
+def _staging_process(out: Path):
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_RUN, str(out)], stdout=subprocess.PIPE, text=True)
+    return proc, Path(proc.stdout.readline().strip())
+
+
+def test_a_sigkilled_runs_staging_folder_is_removed_by_the_next_run(tmp_path):
+    """A run killed by SIGKILL cannot discard its staging folder; the next run into the same output removes it, and
+    leaves a live run's, a link, another name and the user's own files alone."""
+    import signal
+
+    out = tmp_path / "clamp_id"
+    _finished_run(out)
+    killed, killed_stage = _staging_process(out)
+    live, live_stage = _staging_process(out)
+    try:
+        killed.send_signal(signal.SIGKILL)
+        assert killed.wait(timeout=30) == -signal.SIGKILL
+        assert killed_stage.is_dir() and (killed_stage / "video_side.mp4").read_bytes() == b"half a video"  # left behind
+        assert killed_stage.name.startswith(f".clamp_id.partial-{killed.pid}-")
+        (tmp_path / ".clamp_id.partial-notes").mkdir()  # not a staging folder's name (no process id)
+        (tmp_path / ".clamp_id.partial-1-link").symlink_to(tmp_path / "clamp_id")  # a link, whatever its name says
+        with StagedFolder(out, ("*.mp4", "metrics.json", "report.md")) as stage:
+            assert stage.removed == [killed_stage]
+            (stage.path / "metrics.json").write_text('{"run": 2}\n')
+        assert not killed_stage.exists() and live_stage.is_dir()  # the live run's staging folder is kept
+        assert sorted(q.name for q in tmp_path.iterdir()) == sorted(
+            ["clamp_id", live_stage.name, ".clamp_id.partial-notes", ".clamp_id.partial-1-link"])
+        assert json.loads((out / "metrics.json").read_text()) == {"run": 2} and not (out / "report.md").exists()
+    finally:
+        live.kill()
+        live.wait(timeout=30)
+        killed.stdout.close()
+        live.stdout.close()
+
+
+def test_a_commit_killed_between_its_renames_gets_the_previous_run_back(tmp_path):
+    """A SIGKILL after the old run was moved aside and before the new one was moved in leaves no folder: the next run
+    puts the previous run back (it is whole) and removes the unfinished one."""
+    out = tmp_path / "clamp_id"
+    _finished_run(out)
+    dead, _ = _staging_process(tmp_path / "other")  # a process id that is dead once killed
+    dead.kill()
+    dead.wait(timeout=30)
+    dead.stdout.close()
+    aside = tmp_path / f".clamp_id.old-{dead.pid}-abc123"
+    aside.mkdir()
+    os.replace(out, aside / "run")
+    stage = StagedFolder(out, ("*.mp4", "metrics.json", "report.md"))
+    assert aside in stage.removed and not aside.exists()
+    assert json.loads((out / "metrics.json").read_text()) == {"run": 1} and (out / "video_side.mp4").read_bytes() == b"old video"
+    stage.discard()
+
+
 # ------------------------------------------------------------------ row 8, row 10: staged output folders
 def _finished_run(folder: Path) -> None:
     folder.mkdir(parents=True)

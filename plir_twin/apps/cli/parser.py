@@ -24,6 +24,27 @@ COMMANDS = (
     (playback, playback.add_view_parser), (identify, identify.add_identify_parser), (jobs, jobs.add_demo_parser),
 )
 
+_RECORD_FILES = ("record.npz", "summary.json", "command.csv")  # TrajectoryRecord.write_outputs
+#: Every output path a command takes, checked before its work (issue 31, Goal 1): command -> {option attribute: the
+#: files written into that folder, or None where the option names the file itself}. demo, reproduce and identify check
+#: their folders at once themselves (io.StagedFolder, io.check_writable_folder).
+OUTPUTS = {
+    "cmd_solve": {"out": _RECORD_FILES}, "cmd_simulate": {"out": _RECORD_FILES, "log": None}, "cmd_optimise": {"out": _RECORD_FILES},
+    "cmd_ensemble": {"out": ("ensemble.json", "samples.csv", "report.md", "currents_fan.png", "gripper_paths.png", "charge_histogram.png")},
+    "cmd_landscape": {"out": ("landscape.json", "checkpoint.jsonl", "landscape.png")}, "cmd_render": {"out": None},
+    "cmd_model_export": {"out": ("overlay.toml", "README.md", "CHANGELOG.md", "LICENSE")},
+}
+
+
+def check_outputs(args) -> None:
+    """Refuse, before any work, an output path of ``args``'s command that could not be written (:data:`OUTPUTS`)."""
+    from plir_twin.io import check_output_dir, check_output_file
+
+    for attr, names in OUTPUTS.get(getattr(args.func, "__name__", ""), {}).items():
+        path = getattr(args, attr, None)
+        if path:
+            check_output_file(path) if names is None else check_output_dir(path, names)
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``plir`` parser with every subcommand; each subparser's ``func`` default is the command to run."""
@@ -96,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         with budget.raised(trajectory_s=getattr(args, "max_duration", None), steps=getattr(args, "max_steps", None),
                            frames=getattr(args, "max_frames", None),
                            **{name: getattr(args, f"max_{name}", None) for name in ("render_frames", "evaluations", "starts", "samples")}):
+            check_outputs(args)
             status = args.func(args)
         sys.stdout.flush()  # here, where a closed pipe can still be told apart, not at exit
         return status
