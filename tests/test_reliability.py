@@ -371,6 +371,21 @@ def test_a_truncated_record_exits_2_naming_the_file(capsys, tmp_path, record):
     assert not (tmp_path / "v.mp4").exists()
 
 
+def test_view_reads_records_through_the_records_own_error(tmp_path, record):
+    """Item 4: apps/view.py's load wrapper (OSError, EOFError, ValueError, KeyError, TypeError -> UsageError) was dead,
+    since TrajectoryRecord.load turns each of those into a RecordError; removed, and view gives the RecordError."""
+    from plir_twin.apps.view import load_replay
+
+    t = tmp_path / "t.npz"
+    t.write_bytes(record[1].read_bytes()[:20000])
+    for path, cause in ((t, "BadZipFile"), (tmp_path / "absent.npz", "FileNotFoundError")):
+        with pytest.raises(RecordError, match=re.escape(f"{path}: not a record written by plir solve/simulate/optimise --out ({cause})")):
+            load_replay(str(path), None)
+    rec, boxes = load_replay(str(record[1]), None)
+    assert rec.duration_s == pytest.approx(record[0].duration_s) and boxes == ()
+    assert "except (OSError" not in (ROOT / "plir_twin/apps/view.py").read_text()
+
+
 def test_a_record_with_nan_angles_is_refused_by_render(capsys, tmp_path, record):
     from dataclasses import replace
 

@@ -32,17 +32,15 @@ def check_display() -> None:
 
 
 def load_replay(source: str, params, seed: int = 0):
-    """The record to play and its obstacles: a saved record as it is, or a scenario solved and simulated (closed loop)."""
+    """The record to play and its obstacles: a saved record as it is, or a scenario solved and simulated (closed loop).
+    Raises :class:`~plir_twin.exceptions.RecordError` for a ``.npz`` that is not a record (TrajectoryRecord.load)."""
     from plir_twin.scenario import load as load_scenario
 
     path = Path(source)
     if path.suffix.lower() == ".npz":
         from plir_twin.sim.record import TrajectoryRecord
 
-        try:
-            return TrajectoryRecord.load(path), ()
-        except (OSError, EOFError, ValueError, KeyError, TypeError) as exc:
-            raise UsageError(f"{source}: not a record written by plir solve/simulate --out ({exc.__class__.__name__})") from None
+        return TrajectoryRecord.load(path), ()  # a file that is not a record is its RecordError, naming the file
     from plir_twin.sim.closed_loop import Options, simulate
     from plir_twin.sim.solver import solve
 
