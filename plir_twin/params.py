@@ -89,6 +89,16 @@ def _consistent(v: Mapping[str, float], where) -> None:
     if not half < g["arm_length"]:
         raise ParameterError(f"{where('geometry.gripper_height', 'geometry.arm_length')}geometry.gripper_height: half of it "
                              f"({_num(half)} m) must be less than geometry.arm_length ({_num(g['arm_length'])} m): the arm starts at the gripper's edge")
+    reach = g["arm_length"] - half - g["arm_collision_offset"]  # the detached arm's collision capsule, its length (model/mjcf.py)
+    if not reach >= 0.001:  # MuJoCo refuses a capsule whose fromto points lie too close; 1 mm as the scenario's MIN_EXTENT_M
+        raise ParameterError(f"{where('geometry.arm_collision_offset', 'geometry.arm_length', 'geometry.gripper_height')}"
+                             f"geometry.arm_collision_offset ({_num(g['arm_collision_offset'])} m) must leave at least 1 mm of the arm's "
+                             f"collision capsule between the core and the gripper's edge (geometry.arm_length - geometry.gripper_height / 2 = "
+                             f"{g['arm_length'] - half:.6g} m)")
+    if not g["arm_length"] ** 2 >= 3.0 * g["arm_radius"] ** 2:  # B + C >= A of the arm's inertia (model/mjcf.py)
+        raise ParameterError(f"{where('geometry.arm_length', 'geometry.arm_radius')}geometry.arm_length ({_num(g['arm_length'])} m) must be at "
+                             f"least sqrt(3) x geometry.arm_radius ({_num(g['arm_radius'])} m): the arm's inertia is a thin rod's (m r^2 / 2 "
+                             "about its axis, m L^2 / 12 across), which is a physical inertia only for a rod that long")
     if not abs(g["core_length"] - g["home_spacing"]) < 2 * g["arm_length"]:
         raise ParameterError(f"{where('geometry.home_spacing', 'geometry.core_length', 'geometry.arm_length')}geometry.home_spacing "
                              f"({_num(g['home_spacing'])} m) must differ from geometry.core_length ({_num(g['core_length'])} m) by less than "

@@ -72,12 +72,12 @@ def test_sections_have_headings_in_schema_order(table):
 
 
 def test_changed_values_show_and_nothing_else_changes(table):
-    changed = parameter_table(Params({"mass.core": 2.9, "core.backlash": 0.038, "geometry.arm_length": 0.1234567}))
+    changed = parameter_table(Params({"mass.core": 2.9, "core.backlash": 0.038, "geometry.arm_length": 0.2234567}))
     a, b = _rows(table), _rows(changed)
     diff = {n for n in a if a[n] != b[n]}
     assert diff == {"mass.core", "core.backlash", "geometry.arm_length"}
     assert b["mass.core"][0] == "2.9" and b["core.backlash"][0] == "0.038"
-    assert b["geometry.arm_length"][0] == "0.123457"  # six significant digits
+    assert b["geometry.arm_length"][0] == "0.223457"  # six significant digits
     assert [line for line in table.splitlines() if not ROW.match(line)] == [
         line for line in changed.splitlines() if not ROW.match(line)
     ]

@@ -24,6 +24,7 @@ from mujoco import batch as mjbatch
 from plir_twin.model.mjcf import BRISTLE_REVERSAL_SHARE, bristle_damping, build_spec, configuration
 from plir_twin.params import ACTUATORS, Params, spec
 from plir_twin.resources import models_dir
+from plir_twin.schema import _GEOMETRY_BOUNDS
 
 MODEL_FILES = sorted(Path(models_dir()).glob("*.xml"))
 P = Params()
@@ -164,8 +165,8 @@ def _robot(params: Params) -> mujoco.MjModel:
     return m
 
 
-def _unstable(overlays: list[dict], seed: int) -> list[tuple[dict, str]]:
-    """Step every overlay's robot for PROPERTY_SECONDS under random controls within ctrlrange; the failures."""
+def _unstable(overlays: list[dict], seed: int, seconds: float = PROPERTY_SECONDS) -> list[tuple[dict, str]]:
+    """Step every overlay's robot for ``seconds`` under random controls within ctrlrange; the failures."""
     models = [_robot(P.replace(ov)) for ov in overlays]
     groups: dict[tuple, list[int]] = {}
     for i, m in enumerate(models):  # a backlash of 0 removes that joint's backlash hinge: batch equal layouts together
@@ -185,7 +186,7 @@ def _unstable(overlays: list[dict], seed: int) -> list[tuple[dict, str]]:
                                                                                  * P.replace(overlays[i])[f"{a}.gear"]) for a in ACTUATORS)
                             for i in ids])
         qvel = batch.bind("qvel")
-        for c in range(int(PROPERTY_SECONDS * 1000) // CHUNK):
+        for c in range(int(seconds * 1000) // CHUNK):
             k = c * CHUNK + np.arange(CHUNK)
             levels = rng.uniform(-1.0, 1.0, (len(ms), CHUNK, ms[0].nu))
             idx = (k[None, :] // hold[:, None]) % levels.shape[1]
@@ -209,6 +210,95 @@ def test_property_stable_for_every_in_bounds_actuator_and_any_control(overlays, 
     warning and speeds below ten times the motors' no-load speeds."""
     failures = _unstable(overlays, seed)
     assert not failures, f"{len(failures)} of {len(overlays)} diverged, first: {failures[0]}"
+
+
+#: Issue 31 item 3 over the rest of the documented bounds: the geometry (lengths, the parts' shapes, from which the links'
+#: inertias follow: model/mjcf.py), the masses and the line's rotation (plir_twin/schema.py).
+GEOMETRY_PARAMETERS = (*(f"geometry.{k}" for k in _GEOMETRY_BOUNDS), "mass.gripper", "mass.arm", "mass.core", "line.damping", "line.friction")
+#: the parameters of the rules between geometry values (params._consistent), dropped in this order until an overlay holds them
+_RULED = ("geometry.arm_collision_offset", "geometry.arm_radius", "geometry.gripper_height", "geometry.roller_radius", "geometry.roller_radius_fraction",
+          "geometry.line_radius", "geometry.roller_clearance", "geometry.home_spacing", "geometry.core_length", "geometry.arm_length",
+          "geometry.core_drop", "geometry.core_box_top")
+GEOMETRY_SECONDS = 5.0  # x 52 twins x 4 examples: 208 twins per run, a twelfth of the actuator property's simulated time
+
+
+def _any_value(name: str):
+    """A strategy for parameter ``name`` within its documented bounds: a bound, or log-uniform (down to 1e-6 of the top)."""
+    s = spec(name)
+    lo, hi = s.minimum, s.maximum
+    floor = max(lo, hi * 1e-6)
+    log = st.floats(math.log(floor), math.log(hi)).map(lambda x: min(max(math.exp(x), lo), hi))
+    return st.one_of(st.sampled_from(sorted({lo, hi})), log)
+
+
+def _holds(overlay: dict) -> bool:
+    from plir_twin.exceptions import ParameterError
+
+    try:
+        P.replace(overlay)
+        return True
+    except ParameterError:
+        return False
+
+
+def _consistent(overlay: dict) -> dict:
+    """``overlay`` with the fewest geometry values dropped that break a rule between them (the gripper encloses its
+    rollers, the arm starts at its edge and is rod-like, the home pose): the first one of _RULED whose dropping makes it
+    hold, else the first present, again."""
+    ov = dict(overlay)
+    while not _holds(ov):
+        present = [n for n in _RULED if n in ov]
+        assert present, f"no consistent overlay left of {overlay}"
+        ov.pop(next((n for n in present if _holds({k: v for k, v in ov.items() if k != n})), present[0]))
+    return ov
+
+
+#: 3 or more of the parameters per twin (hypothesis's simplest example: the first three at their lower bounds)
+_geometry_overlay = st.lists(st.sampled_from(GEOMETRY_PARAMETERS), min_size=3, max_size=len(GEOMETRY_PARAMETERS), unique=True).flatmap(
+    lambda names: st.fixed_dictionaries({n: _any_value(n) for n in names})).map(_consistent)
+
+
+@settings(max_examples=4, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(st.lists(_geometry_overlay, min_size=TWINS_PER_EXAMPLE, max_size=TWINS_PER_EXAMPLE), st.integers(0, 2**31 - 1))
+def test_property_stable_for_every_in_bounds_geometry_mass_and_line(overlays, seed):
+    """208 random twins per run: every geometry value (arm and core lengths, drops, the parts' shapes and so the links'
+    inertias), the three masses and the line's damping and friction within their documented bounds (plir_twin/schema.py,
+    with the rules between them of params.py), controls within ctrlrange, 5 s at 1 ms each: no MuJoCo warning, speeds
+    below ten times the motors' no-load speeds."""
+    assert all(ov for ov in overlays)  # every twin varies some of the parameters (of the 3 or more drawn, a rule drops few)
+    failures = _unstable(overlays, seed, GEOMETRY_SECONDS)
+    assert not failures, f"{len(failures)} of {len(overlays)} diverged, first: {failures[0]}"
+
+
+def test_geometry_corners_of_the_bounds_are_stable():
+    """The corners of the geometry and mass bounds that load the joints most and least (every length and mass at its top,
+    and at its bottom, each with the line undamped and at its top damping), 10 s of the same random controls."""
+    lo = {n: spec(n).minimum for n in GEOMETRY_PARAMETERS} | {"geometry.core_box_top": 0.01}  # the core box needs a height
+    hi = {n: spec(n).maximum for n in GEOMETRY_PARAMETERS} | {"geometry.roller_clearance": 0.04,  # the rollers inside the gripper
+                                                                "geometry.arm_collision_offset": 0.4}  # a capsule along the arm
+    corners = [{**c, "line.damping": d, "line.friction": f} for c in (lo, hi) for d, f in ((0.0, 0.0), (100.0, 100.0))]
+    assert [_consistent(ov) for ov in corners] == corners  # each holds every rule between the values as it is
+    assert _unstable(corners, 0, 10.0) == []
+
+
+def test_in_bound_geometry_the_compiler_refuses_is_refused_naming_the_keys():
+    """Two in-bound corners the property found that MuJoCo refused with a traceback: an arm 0.15 m long and 0.1 m in
+    radius ('inertia must satisfy A + B >= C': the arm's inertia is a thin rod's, physical only for L >= sqrt(3) r), and
+    geometry.arm_collision_offset = 0.25 m on the default arm ('fromto points too close': the detached arm's collision
+    capsule from the offset to the gripper's edge, 0.36 - 0.22 / 2 = 0.25 m, has no length). Refused by the parameter
+    check now, naming the keys; just inside each rule the model compiles."""
+    from plir_twin.exceptions import ParameterError
+
+    with pytest.raises(ParameterError, match=r"geometry.arm_collision_offset \(0.25 m\) must leave at least 1 mm of the arm's collision capsule"):
+        Params({"geometry.arm_collision_offset": 0.25})
+    m = _robot(P.replace({"geometry.arm_collision_offset": 0.249}))
+    assert m.geom("front_arm").size[1] == pytest.approx(0.0005, abs=1e-9)  # a capsule of 1 mm: half-length 0.5 mm
+
+    with pytest.raises(ParameterError, match=r"geometry.arm_length \(0.15 m\) must be at least sqrt\(3\) x geometry.arm_radius \(0.1 m\)"):
+        Params({"geometry.arm_radius": 0.1, "geometry.arm_length": 0.15})
+    m = _robot(P.replace({"geometry.arm_radius": 0.1, "geometry.arm_length": 0.1733}))  # just above sqrt(3) x 0.1: compiles
+    assert m.body("rear_arm").inertia[1] + m.body("rear_arm").inertia[2] >= m.body("rear_arm").inertia[0]
 
 
 def test_what_the_narrowed_motor_bounds_exclude_diverges():
