@@ -1,6 +1,36 @@
 """Issue 31 (reliability, round two): each row of its table and each "also measured" bullet (but the physics one) as a test.
 
 Every hostile input is refused with a PlirError (exit 2 and one line on the command line) or gives a correct result.
+
+Hostile cases tried here and in tests/test_stability.py, by category (Acceptance: "the count of cases tried and passed").
+Counted by hand from the test bodies: one case is one hostile input (or situation) tried on one entry point (a command
+or a function); each parametrised case and each input of a loop counts once; a control that shows the good input still
+works is not counted. Every case passes (pytest tests/test_reliability.py tests/test_stability.py).
+
+| category | cases | what |
+|---|---|---|
+| outputs | 47 | a device, FIFO, socket, link or folder at an output (5); simulate --log and render --out into a FIFO (2); every |
+| | | command's output option before the work: 2 file options x 1 + 6 folder options x 4 (26); --log FIFO before the |
+| | | rollout (1); a SIGKILLed staging folder removed, a live one, a non-PID name and a link kept (4); a commit killed |
+| | | between its renames (1); SIGINT mid-run and a re-run (2); a folder not a run's, half a run, under a file (3); |
+| | | demo and reproduce into an unwritable folder (2); reproduce interrupted (1) |
+| inputs | 34 | TOML 33/3000/5000 deep as scenario, overlay and --dist (9); valid brackets in strings and a 41-part key (2); |
+| | | a TOML over 1 MiB (1); zero and 0.5 mm boxes on solve and avoid, 1 mm accepted (4); a near-zero grip, handle and |
+| | | cable (3); a truncated and a missing record on load, render, ensemble (4) and view (2); actual logs of 2 frames, |
+| | | 3 s gaps, 1.5 s (3); a log outside the trajectory window, no frame after the start (2); reproduce with a 2-frame |
+| | | log (1); NaN in a JSON output (1); any JSON writer but the finite one (1); ik at 1e308 m (1) |
+| work bounds | 7 | render at 100000 fps, at 100000x100000 px, a raised frame limit (3); spacetime population 1e7, identify 1e8 |
+| | | starts, 20000 ensemble samples, and with --max-samples raised (4) |
+| API / environment | 27 | Options out of bounds (9) and at its bounds (1); solve of a path, None, a path as params (3); environment |
+| | | accessors before reset (3), malformed actions (6), load arguments (4); every new error a PlirError (1) |
+| exit statuses | 6 | an all-unstable ensemble (1); a record with NaN angles (1); a speed ratio above stall current, below it, per |
+| | | sample (3); automatic mode with the scenario's own waypoints (1) |
+| physics | 31 + 516 | ctrlrange of 4 model files (4); Menagerie's noise on 4 files (4); uncapped bristle damping diverges (1); |
+| | | bristle-damping numbers (1); 7 zero or small friction overlays on the clamp (7); the narrowed motor bounds |
+| | | (6); the geometry and mass corners (4); two in-bound geometry corners the compiler refused, and just inside (4); |
+| | | property examples: 208 actuator twins x 60 s, 208 geometry/mass/line twins x 5 s, 100 bristle-damping draws |
+
+In all: 152 named cases (121 here, 31 in test_stability.py) and 516 property examples, all passed.
 """
 
 import json
