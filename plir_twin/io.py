@@ -119,23 +119,24 @@ def check_output_file(path: str | Path) -> Path:
 def check_output_dir(folder: str | Path, names: tuple[str, ...] = ()) -> Path:
     """Before the work: ``folder`` is an output folder that can be written (absent and makeable, or a writable folder),
     and each of the files ``names`` it will get is absent or a regular file (:func:`check_replaceable`). Writes nothing;
-    raises :class:`~plir_twin.exceptions.OutputError` naming the folder or the file."""
+    raises :class:`~plir_twin.exceptions.OutputError` naming the first file it would write (``folder`` without ``names``)."""
     folder = Path(folder)
+    first = folder / names[0] if names else folder
     try:
         st = os.stat(folder)
     except FileNotFoundError:
         st = None
     except NotADirectoryError:
-        raise OutputError(f"cannot write into {folder}: {_not_a_folder(folder)} is not a folder") from None
+        raise OutputError(f"cannot write {first}: {_not_a_folder(folder)} is not a folder") from None
     except OSError as exc:
-        raise output_error(folder, exc) from exc
+        raise output_error(first, exc) from exc
     if st is None:
-        _writable_place(folder.parent, folder)
+        _writable_place(folder.parent, first)
         return folder
     if not stat.S_ISDIR(st.st_mode):
         kind = next((name for test, name in _KINDS if test(st.st_mode)), "a file")
-        raise OutputError(f"cannot write into {folder}: it is {kind}, not a folder")
-    _writable_place(folder, folder)
+        raise OutputError(f"cannot write {first}: {folder} is {kind}, not a folder")
+    _writable_place(folder, first)
     for name in names:
         check_replaceable(folder / name)
     return folder

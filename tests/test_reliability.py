@@ -45,6 +45,7 @@ import pytest
 
 from plir_twin import budget
 from plir_twin.apps.cli import main
+from plir_twin.apps.cli.parser import OUTPUTS
 from plir_twin.exceptions import LogFormatError, OutputError, ParameterError, PlirError, RecordError, ScenarioError, SimulationError, WorkLimitError
 from plir_twin.io import StagedFolder, check_replaceable, read_toml, write_bytes_atomic, write_json_atomic
 from plir_twin.params import Params
@@ -158,10 +159,11 @@ def test_every_output_path_is_checked_before_the_work(capsys, tmp_path, monkeypa
         (tmp_path / "out").mkdir()
         os.mkfifo(tmp_path / "out" / inner)
         (tmp_path / "plain").write_text("mine\n")
+        first = OUTPUTS[name]["out"][0]  # a folder's error names the first file it would get
         cases = [(tmp_path / "out", f"cannot write {tmp_path / 'out' / inner}: it is a FIFO (named pipe)"),
-                 (fifo, f"cannot write into {fifo}: it is a FIFO (named pipe), not a folder"),
-                 (tmp_path / "plain", f"cannot write into {tmp_path / 'plain'}: it is a file, not a folder"),
-                 (tmp_path / "plain" / "sub", f"{tmp_path / 'plain'} is not a folder")]
+                 (fifo, f"cannot write {fifo / first}: {fifo} is a FIFO (named pipe), not a folder"),
+                 (tmp_path / "plain", f"cannot write {tmp_path / 'plain' / first}: {tmp_path / 'plain'} is a file, not a folder"),
+                 (tmp_path / "plain" / "sub", f"cannot write {tmp_path / 'plain' / 'sub' / first}: {tmp_path / 'plain'} is not a folder")]
     before = sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*"))
     for path, message in cases:
         rc, out, err = _cli(capsys, *args, option, path)
