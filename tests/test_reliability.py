@@ -1,6 +1,36 @@
 """Issue 31 (reliability, round two): each row of its table and each "also measured" bullet (but the physics one) as a test.
 
 Every hostile input is refused with a PlirError (exit 2 and one line on the command line) or gives a correct result.
+
+Hostile cases tried here and in tests/test_stability.py, by category (Acceptance: "the count of cases tried and passed").
+Counted by hand from the test bodies: one case is one hostile input (or situation) tried on one entry point (a command
+or a function); each parametrised case and each input of a loop counts once; a control that shows the good input still
+works is not counted. Every case passes (pytest tests/test_reliability.py tests/test_stability.py).
+
+| category | cases | what |
+|---|---|---|
+| outputs | 47 | a device, FIFO, socket, link or folder at an output (5); simulate --log and render --out into a FIFO (2); every |
+| | | command's output option before the work: 2 file options x 1 + 6 folder options x 4 (26); --log FIFO before the |
+| | | rollout (1); a SIGKILLed staging folder removed, a live one, a non-PID name and a link kept (4); a commit killed |
+| | | between its renames (1); SIGINT mid-run and a re-run (2); a folder not a run's, half a run, under a file (3); |
+| | | demo and reproduce into an unwritable folder (2); reproduce interrupted (1) |
+| inputs | 34 | TOML 33/3000/5000 deep as scenario, overlay and --dist (9); valid brackets in strings and a 41-part key (2); |
+| | | a TOML over 1 MiB (1); zero and 0.5 mm boxes on solve and avoid, 1 mm accepted (4); a near-zero grip, handle and |
+| | | cable (3); a truncated and a missing record on load, render, ensemble (4) and view (2); actual logs of 2 frames, |
+| | | 3 s gaps, 1.5 s (3); a log outside the trajectory window, no frame after the start (2); reproduce with a 2-frame |
+| | | log (1); NaN in a JSON output (1); any JSON writer but the finite one (1); ik at 1e308 m (1) |
+| work bounds | 7 | render at 100000 fps, at 100000x100000 px, a raised frame limit (3); spacetime population 1e7, identify 1e8 |
+| | | starts, 20000 ensemble samples, and with --max-samples raised (4) |
+| API / environment | 27 | Options out of bounds (9) and at its bounds (1); solve of a path, None, a path as params (3); environment |
+| | | accessors before reset (3), malformed actions (6), load arguments (4); every new error a PlirError (1) |
+| exit statuses | 6 | an all-unstable ensemble (1); a record with NaN angles (1); a speed ratio above stall current, below it, per |
+| | | sample (3); automatic mode with the scenario's own waypoints (1) |
+| physics | 31 + 516 | ctrlrange of 4 model files (4); Menagerie's noise on 4 files (4); uncapped bristle damping diverges (1); |
+| | | bristle-damping numbers (1); 7 zero or small friction overlays on the clamp (7); the narrowed motor bounds |
+| | | (6); the geometry and mass corners (4); two in-bound geometry corners the compiler refused, and just inside (4); |
+| | | property examples: 208 actuator twins x 60 s, 208 geometry/mass/line twins x 5 s, 100 bristle-damping draws |
+
+In all: 152 named cases (121 here, 31 in test_stability.py) and 516 property examples, all passed.
 """
 
 import json
@@ -15,6 +45,7 @@ import pytest
 
 from plir_twin import budget
 from plir_twin.apps.cli import main
+from plir_twin.apps.cli.parser import OUTPUTS
 from plir_twin.exceptions import LogFormatError, OutputError, ParameterError, PlirError, RecordError, ScenarioError, SimulationError, WorkLimitError
 from plir_twin.io import StagedFolder, check_replaceable, read_toml, write_bytes_atomic, write_json_atomic
 from plir_twin.params import Params
@@ -86,6 +117,143 @@ def _holds(tmp_path) -> Path:
     f = tmp_path / "holds.toml"
     f.write_text("[protocol]\npre_hold = 0.1\npost_hold = 0.1\n")
     return f
+
+
+# ------------------------------------------------------------------ Goal 1: every output path checked before the work
+#: (the command's module and function, its arguments before the output option, the option, a file (None) or a folder's file)
+OUTPUT_CASES = [
+    ("solve", "cmd_solve", ["solve", SHORT], "--out", "record.npz"),
+    ("simulate", "cmd_simulate", ["simulate", SHORT], "--out", "summary.json"),
+    ("simulate", "cmd_simulate", ["simulate", SHORT], "--log", None),
+    ("optimise", "cmd_optimise", ["optimise", SHORT, "--method", "ito"], "--out", "command.csv"),
+    ("ensemble", "cmd_ensemble", ["ensemble", SHORT, "--dist", "models/uncertainty.toml", "--samples", "2"], "--out", "ensemble.json"),
+    ("landscape", "cmd_landscape", ["landscape", SHORT, "--grid", "1.0:1.2:0.1"], "--out", "checkpoint.jsonl"),
+    ("playback", "cmd_render", ["render", "REC"], "--out", None),
+    ("model", "cmd_model_export", ["model", "export"], "--out", "README.md"),
+]
+
+
+def _never_run(monkeypatch, module: str, name: str) -> list:
+    """Replace the command function by one that records a call (the work did not start if the list stays empty)."""
+    import functools
+    import importlib
+
+    mod = importlib.import_module(f"plir_twin.apps.cli.{module}")
+    calls = []
+    real = getattr(mod, name)
+    monkeypatch.setattr(mod, name, functools.wraps(real)(lambda args: calls.append(args) or 0))
+    return calls
+
+
+@pytest.mark.parametrize("module, name, args, option, inner", OUTPUT_CASES, ids=lambda v: v if isinstance(v, str) else None)
+def test_every_output_path_is_checked_before_the_work(capsys, tmp_path, monkeypatch, module, name, args, option, inner):
+    """A FIFO at the output (a file option), or at a file the folder option would get, and a regular file where a folder
+    is asked for: exit 2 with one line naming it, the command never entered, nothing written."""
+    calls = _never_run(monkeypatch, module, name)
+    args = [str(tmp_path / "record.npz") if a == "REC" else a for a in args]
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    if inner is None:
+        cases = [(fifo, f"cannot write {fifo}: it is a FIFO (named pipe)")]
+    else:
+        (tmp_path / "out").mkdir()
+        os.mkfifo(tmp_path / "out" / inner)
+        (tmp_path / "plain").write_text("mine\n")
+        first = OUTPUTS[name]["out"][0]  # a folder's error names the first file it would get
+        cases = [(tmp_path / "out", f"cannot write {tmp_path / 'out' / inner}: it is a FIFO (named pipe)"),
+                 (fifo, f"cannot write {fifo / first}: {fifo} is a FIFO (named pipe), not a folder"),
+                 (tmp_path / "plain", f"cannot write {tmp_path / 'plain' / first}: {tmp_path / 'plain'} is a file, not a folder"),
+                 (tmp_path / "plain" / "sub", f"cannot write {tmp_path / 'plain' / 'sub' / first}: {tmp_path / 'plain'} is not a folder")]
+    before = sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*"))
+    for path, message in cases:
+        rc, out, err = _cli(capsys, *args, option, path)
+        assert rc == 2 and message in _one_line(err) and out == ""
+    assert calls == [] and sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*")) == before
+    assert inner is None or (tmp_path / "plain").read_text() == "mine\n"
+    rc, _, _ = _cli(capsys, *args, option, tmp_path / "new" / ("file" if inner is None else "dir"))
+    assert rc == 0 and len(calls) == 1 and not (tmp_path / "new").exists()  # a new path passes the check, which makes nothing
+
+
+def test_simulate_log_into_a_fifo_is_refused_before_the_rollout(capsys, tmp_path, monkeypatch):
+    """The reproduction of item 1's leftover: no rollout runs (simulate is never called) for a --log FIFO."""
+    import plir_twin.sim.closed_loop as closed_loop
+
+    def rollout(*a, **k):
+        raise AssertionError("the rollout ran")
+
+    monkeypatch.setattr(closed_loop, "simulate", rollout)
+    fifo = tmp_path / "log.csv"
+    os.mkfifo(fifo)
+    rc, _, err = _cli(capsys, "simulate", SHORT, "--log", fifo)
+    assert rc == 2 and _one_line(err) == f"plir: error: cannot write {fifo}: it is a FIFO (named pipe), not a regular file " \
+                                         "(only a regular file or a new path is replaced)"
+
+
+_KILLED_RUN = """
+import sys, time
+from pathlib import Path
+from plir_twin.io import StagedFolder
+stage = StagedFolder(sys.argv[1], ("*.mp4", "metrics.json", "report.md"))
+(stage.path / "video_side.mp4").write_bytes(b"half a video")
+print(stage.path, flush=True)
+time.sleep(600)
+"""
+
+
+def _staging_process(out: Path):
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_RUN, str(out)], stdout=subprocess.PIPE, text=True)
+    return proc, Path(proc.stdout.readline().strip())
+
+
+def test_a_sigkilled_runs_staging_folder_is_removed_by_the_next_run(tmp_path):
+    """A run killed by SIGKILL cannot discard its staging folder; the next run into the same output removes it, and
+    leaves a live run's, a link, another name and the user's own files alone."""
+    import signal
+
+    out = tmp_path / "clamp_id"
+    _finished_run(out)
+    killed, killed_stage = _staging_process(out)
+    live, live_stage = _staging_process(out)
+    try:
+        killed.send_signal(signal.SIGKILL)
+        assert killed.wait(timeout=30) == -signal.SIGKILL
+        assert killed_stage.is_dir() and (killed_stage / "video_side.mp4").read_bytes() == b"half a video"  # left behind
+        assert killed_stage.name.startswith(f".clamp_id.partial-{killed.pid}-")
+        (tmp_path / ".clamp_id.partial-notes").mkdir()  # not a staging folder's name (no process id)
+        (tmp_path / ".clamp_id.partial-1-link").symlink_to(tmp_path / "clamp_id")  # a link, whatever its name says
+        with StagedFolder(out, ("*.mp4", "metrics.json", "report.md")) as stage:
+            assert stage.removed == [killed_stage]
+            (stage.path / "metrics.json").write_text('{"run": 2}\n')
+        assert not killed_stage.exists() and live_stage.is_dir()  # the live run's staging folder is kept
+        assert sorted(q.name for q in tmp_path.iterdir()) == sorted(
+            ["clamp_id", live_stage.name, ".clamp_id.partial-notes", ".clamp_id.partial-1-link"])
+        assert json.loads((out / "metrics.json").read_text()) == {"run": 2} and not (out / "report.md").exists()
+    finally:
+        live.kill()
+        live.wait(timeout=30)
+        killed.stdout.close()
+        live.stdout.close()
+
+
+def test_a_commit_killed_between_its_renames_gets_the_previous_run_back(tmp_path):
+    """A SIGKILL after the old run was moved aside and before the new one was moved in leaves no folder: the next run
+    puts the previous run back (it is whole) and removes the unfinished one."""
+    out = tmp_path / "clamp_id"
+    _finished_run(out)
+    dead, _ = _staging_process(tmp_path / "other")  # a process id that is dead once killed
+    dead.kill()
+    dead.wait(timeout=30)
+    dead.stdout.close()
+    aside = tmp_path / f".clamp_id.old-{dead.pid}-abc123"
+    aside.mkdir()
+    os.replace(out, aside / "run")
+    stage = StagedFolder(out, ("*.mp4", "metrics.json", "report.md"))
+    assert aside in stage.removed and not aside.exists()
+    assert json.loads((out / "metrics.json").read_text()) == {"run": 1} and (out / "video_side.mp4").read_bytes() == b"old video"
+    stage.discard()
 
 
 # ------------------------------------------------------------------ row 8, row 10: staged output folders
@@ -233,6 +401,21 @@ def test_a_truncated_record_exits_2_naming_the_file(capsys, tmp_path, record):
     with pytest.raises(RecordError, match=r"absent.npz: not a record written by plir solve/simulate/optimise --out \(FileNotFoundError\)"):
         type(record[0]).load(tmp_path / "absent.npz")
     assert not (tmp_path / "v.mp4").exists()
+
+
+def test_view_reads_records_through_the_records_own_error(tmp_path, record):
+    """Item 4: apps/view.py's load wrapper (OSError, EOFError, ValueError, KeyError, TypeError -> UsageError) was dead,
+    since TrajectoryRecord.load turns each of those into a RecordError; removed, and view gives the RecordError."""
+    from plir_twin.apps.view import load_replay
+
+    t = tmp_path / "t.npz"
+    t.write_bytes(record[1].read_bytes()[:20000])
+    for path, cause in ((t, "BadZipFile"), (tmp_path / "absent.npz", "FileNotFoundError")):
+        with pytest.raises(RecordError, match=re.escape(f"{path}: not a record written by plir solve/simulate/optimise --out ({cause})")):
+            load_replay(str(path), None)
+    rec, boxes = load_replay(str(record[1]), None)
+    assert rec.duration_s == pytest.approx(record[0].duration_s) and boxes == ()
+    assert "except (OSError" not in (ROOT / "plir_twin/apps/view.py").read_text()
 
 
 def test_a_record_with_nan_angles_is_refused_by_render(capsys, tmp_path, record):
@@ -435,6 +618,54 @@ def test_an_all_unstable_ensemble_is_not_successful(tmp_path):
     assert s["unstable"] == 2 and s["success"] is False and r.success is False
     assert s["reason"] == "ensemble: all 2 perturbed twins went unstable, so no charge, limit or clearance statistic exists " \
                           "(the distribution reaches parameters the twin cannot run)"
+
+
+def _trajectory1_at(tmp_path, r: float) -> Path:
+    f = tmp_path / f"t1_{r}.toml"
+    f.write_text((ROOT / SHORT).read_text().replace("interval_times = [1.3, 0.6]", f"interval_times = [{r}, {r}]"))
+    return f
+
+
+def test_a_speed_ratio_above_stall_current_is_reported_as_such(capsys, tmp_path):
+    """Goal item 6: trajectory 1 in 2 x 0.07 s on the ID model draws more than the stall current V_max / R on a moving
+    joint, where eq. 2.21's speed limit is negative: the JSON flags it (the ratio read 2.6e9 from a 1e-9 floor) and the
+    text says so; J^P's penalty (from the scaling factors, eq. 4.3) is what it was (1509.387 C measured before)."""
+    f = _trajectory1_at(tmp_path, 0.07)
+    rc, out, _ = _cli(capsys, "solve", f, "--json")
+    d = json.loads(out)
+    rec = solve(load_scenario(f))
+    p = Params()
+    stall_A = np.array([p[f"{j}.supply_voltage"] / p[f"{j}.resistance"] for j in rec.joints])
+    above = (rec.current > stall_A) & (np.abs(rec.theta_dot) > 0)
+    assert rc == 0 and above.sum() >= 1  # the reproduction: a moving joint above its stall current
+    assert d["speed_above_stall_current"] is True and d["limit_ratio"]["speed"] == 1e6  # the documented cap, not 2.6e9
+    assert d["limit_ratio"]["torque"] == pytest.approx(5.7747, abs=1e-4) and d["binding_limit"] == "speed"
+    assert 1.0 < d["scaling_factors"]["speed"] < 10.0  # the speed's time-scaling factor is finite: 8.909
+    pen = {k: (max(d["scaling_factors"][k], 1.0) - 1.0) * c for k, c in (("torque", 160.0), ("speed", 160.0), ("current", 10.0))}
+    assert d["charge_penalised_C"] == pytest.approx(d["charge_C"] + sum(pen.values()), rel=1e-12)
+    assert d["charge_penalised_C"] == pytest.approx(1509.387, abs=1e-3)
+    rc, out, _ = _cli(capsys, "solve", f)
+    line = next(s for s in out.splitlines() if "limit ratios" in s)
+    assert line == "  limit ratios: torque 5.775, speed above stall current, current 1.981; broken: torque, speed, current; binding: speed"
+
+
+def test_a_speed_ratio_below_stall_current_is_still_a_ratio(capsys, tmp_path):
+    """An ordinary broken speed limit (2 x 0.3 s) keeps its ratio |omega| / b, its text and its J^P."""
+    rc, out, _ = _cli(capsys, "solve", _trajectory1_at(tmp_path, 0.3), "--json")
+    d = json.loads(out)
+    assert rc == 0 and d["speed_above_stall_current"] is False
+    assert d["limit_ratio"]["speed"] == pytest.approx(2.12521, abs=1e-5) and d["charge_penalised_C"] == pytest.approx(181.3695, abs=1e-4)
+    rc, out, _ = _cli(capsys, "solve", _trajectory1_at(tmp_path, 0.3))
+    assert "limit ratios: torque 0.535, speed 2.125, current 0.319; broken: speed; binding: speed" in out
+
+
+def test_speed_ratios_per_sample_at_and_above_stall():
+    """sim/dynamics.speed_ratios: |omega| / b below stall, the cap where b <= 0 while moving or b < 0 at rest."""
+    from plir_twin.sim.dynamics import SPEED_RATIO_ABOVE_STALL, above_stall_current, speed_ratios
+
+    r = speed_ratios(np.array([1.0, 2.0, 0.0, 0.0, 1.0, 0.0, 1e-3]), np.array([2.0, 1.0, 1.0, -0.5, 0.0, 0.0, 1e-12]))
+    assert r.tolist() == [0.5, 2.0, 0.0, SPEED_RATIO_ABOVE_STALL, SPEED_RATIO_ABOVE_STALL, 0.0, SPEED_RATIO_ABOVE_STALL]
+    assert above_stall_current({"speed": 1e6}) and not above_stall_current({"speed": 999999.0})
 
 
 def test_automatic_mode_with_own_waypoints_is_refused_naming_the_keys(capsys, tmp_path):
