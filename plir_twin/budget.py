@@ -3,9 +3,10 @@
 Limits: ``trajectory_s`` (120 s of trajectory, ``--max-duration``), ``steps`` (10^6 physics steps of one rollout,
 ``--max-steps``), ``frames`` (10^5 controller frames, ``--max-frames``), ``render_frames`` (20 000 video frames),
 ``render_pixels`` (1920x1080, the off-screen framebuffer), ``evaluations`` (10^5 spacetime rollouts), ``starts`` (1000
-identification starts), ``samples`` (10 000 ensemble twins) and ``hold_s`` (60 s per hold); a stage that would need more raises
-:class:`~plir_twin.exceptions.WorkLimitError` with the number and the option. Change them for a block with
-:func:`raised` or for the process with :func:`configure`. Detail: docs/library.md#work-limits-plir_twinbudget.
+identification starts), ``samples`` (10 000 ensemble twins), ``entries`` (1000 library entries of one build) and
+``hold_s`` (60 s per hold); a stage that would need more raises :class:`~plir_twin.exceptions.WorkLimitError` with the
+number and the option. Change them for a block with :func:`raised` or for the process with :func:`configure`. Detail:
+docs/library.md#work-limits-plir_twinbudget.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ class Limits:
     evaluations: int = 100_000
     starts: int = 1_000
     samples: int = 10_000
+    entries: int = 1_000
     hold_s: float = 60.0
 
 
@@ -34,7 +36,7 @@ _current = DEFAULT
 
 #: What raises each limit on the command line.
 OPTION = {"trajectory_s": "--max-duration", "steps": "--max-steps", "frames": "--max-frames", "render_frames": "--max-render-frames",
-          "evaluations": "--max-evaluations", "starts": "--max-starts", "samples": "--max-samples",
+          "evaluations": "--max-evaluations", "starts": "--max-starts", "samples": "--max-samples", "entries": "--max-entries",
           "hold_s": "budget.raised(hold_s=S) (the command line's --pre-hold and --post-hold accept 0..60 s)"}
 #: The scenes' off-screen framebuffer (plir_twin.model.mjcf: ``vis.global_.offwidth/offheight``): no video or still is larger.
 FRAMEBUFFER_PX = (1920, 1080)

@@ -190,3 +190,17 @@ def test_marks_one_line_per_figure_above_the_threshold_and_any_limit_where_no_si
     e.update(p_limit_any=0.03125)
     assert marks_of(e, 0.05) == []
     assert marks_of({**e, "unstable": 32}, 0.05) == ["all 32 perturbed twins went unstable: no figure exists"]
+
+
+def test_the_entries_of_a_build_are_a_work_limit_raised_by_max_entries(tmp_path, plir):
+    """Issue 31, item 4: library entries bounded before the work, raised by an option (budget.entries, --max-entries)."""
+    from plir_twin import budget
+    from plir_twin.exceptions import WorkLimitError
+
+    spec = data_path("library", "clamp_spacer.toml")  # 36 entries
+    with budget.raised(entries=35), pytest.raises(WorkLimitError, match="36 entries, more than the limit of 35 .*--max-entries"):
+        read_spec(spec)
+    with budget.raised(entries=36):
+        assert len(entries_of(read_spec(spec))) == 36
+    rc, out, err = plir("library", "build", str(spec), "--out", str(tmp_path / "lib"), "--max-entries", "10")
+    assert rc == 2 and "more than the limit of 10" in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "lib").exists()

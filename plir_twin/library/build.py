@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plir_twin import budget
 from plir_twin.exceptions import LibraryError, PlirError, SweepError
 from plir_twin.io import read_toml
 from plir_twin.library.classes import ObstacleClass, get, load_classes
@@ -37,7 +38,6 @@ ITO_MAX_EVALUATIONS = 400  # plir_twin.optimise.intervals.optimise's default
 DEFAULT_DISTRIBUTION = "models/uncertainty.toml"
 ROBUST = {"samples": 32, "seed": 0, "holdout_seed": 1, "method": "ito", "quantile": 1.0, "threshold": 0.05, "max_evaluations": 60}
 MAX_POINTS_PER_DIMENSION = 20
-MAX_ENTRIES = 1000
 #: The files a library folder may hold (anything else: refused before any work).
 OURS = ("index.json", "entries", "figures", "checkpoint.jsonl", "checkpoint.lock", "checkpoint.rejected.txt")
 #: Keys of an entry's metrics that are wall times (different on every run; left out when entries are compared).
@@ -164,9 +164,8 @@ def parse_spec(data: dict, source: str = "<spec>", folder: Path | None = None) -
     folder = folder or Path(".")
     spec = {"name": name, "grippers": grippers, "classes": _classes(data, w), "optimiser": _optimiser(data, w), "robust": _robust(data, w),
             "distribution": _path(data, "distribution", folder, w) or DEFAULT_DISTRIBUTION, "params": _path(data, "params", folder, w)}
-    n = len(entries_of(spec))
-    if n > MAX_ENTRIES:
-        raise LibraryError(f"{w}classes: {n} entries, more than {MAX_ENTRIES} (fewer points per dimension)")
+    budget.check_count("entries", len(entries_of(spec)), f"{w}classes")  # fewer points per dimension, or --max-entries
+    budget.check_count("samples", spec["robust"]["samples"], f"{w}robust.samples")
     return spec
 
 

@@ -10,7 +10,7 @@ import argparse
 
 from plir_twin.apps.cli.common import bar, dumps, params_of, warn
 from plir_twin.apps.cli.library_query import add_query_parser
-from plir_twin.apps.cli.options import count
+from plir_twin.apps.cli.options import count, work_parser
 
 
 def _class_lines(c: dict) -> list[str]:
@@ -81,7 +81,7 @@ def add_classes_parser(sub, common: argparse.ArgumentParser) -> None:
 
 def add_build_parser(sub, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser("build", help="build a library: plan, optimise and check every grid point of the spec's classes, checkpointed",
-                       parents=[common])
+                       parents=[common, work_parser("entries", "samples")])
     p.add_argument("spec", help="build spec (TOML; docs/manoeuvre-library.md#the-build-spec)")
     p.add_argument("--out", required=True, metavar="DIR", help="the library directory (index.json, entries/, figures/, checkpoint.jsonl)")
     where = p.add_mutually_exclusive_group()

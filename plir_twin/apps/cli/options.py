@@ -125,6 +125,7 @@ WORK_OPTIONS = {
     "evaluations": ("--max-evaluations", "most spacetime rollouts (population x generations, restarts included)"),
     "starts": ("--max-starts", "most identification starts"),
     "samples": ("--max-samples", "most perturbed twins of one ensemble (or of --robust)"),
+    "entries": ("--max-entries", "most entries of one library build (grid points x grippers)"),
 }
 
 

@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
 
         with budget.raised(trajectory_s=getattr(args, "max_duration", None), steps=getattr(args, "max_steps", None),
                            frames=getattr(args, "max_frames", None),
-                           **{name: getattr(args, f"max_{name}", None) for name in ("render_frames", "evaluations", "starts", "samples")}):
+                           **{name: getattr(args, f"max_{name}", None) for name in ("render_frames", "evaluations", "starts", "samples", "entries")}):
             check_outputs(args)
             status = args.func(args)
         sys.stdout.flush()  # here, where a closed pipe can still be told apart, not at exit
