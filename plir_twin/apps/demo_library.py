@@ -131,14 +131,14 @@ A robot meeting a clamp of a known class recalls a stored manoeuvre instead of o
 introduction, Section 4.4). The package ships a small library for the suspension clamp (`{lib['library']}`: three
 lengths, both grippers; rebuilt by `{lib['rebuild']}`): each entry was planned and optimised on the closed loop
 as the demo's passes are, then played to perturbed twins, and where more than 5% of them broke a limit, collided or
-came closer than the clearance, replaced by the robust optimiser's result (ITO on the 95th percentile of J^P over
+came closer than the clearance, replaced by the robust optimiser's result (ITO on the largest J^P over
 32 twins), checked again on 32 held-out twins. Recalling Section 6.1's clamp took {lib['query_s'] * 1000:.0f} ms
 ({lib['computing_charge_C']:.4f} C of computing at I_C; verify rollouts {lib['verify_s'] * 1000:.0f} ms, not counted). {how}.
 
-The checked twins have the identification's parameter spread with ideal angle sensors and the lab's 1% dropped
-packets; with the lab's sensor model every perturbed twin breaks the speed and current limits whatever the manoeuvre
-(the rows "the lab's sensor model"; `models/uncertainty_ideal_sensors.toml` gives the measurement and the cause, an
-open defect of the sensor model's noise amplitudes, which the dissertation does not print). The from-scratch columns'
+The checked twins have the identification's parameter spread alone (ideal sensors, no dropped packets); with the
+lab's sensor model every perturbed twin breaks the speed and current limits whatever the manoeuvre (the rows "the
+lab's sensor model", its packets included; `models/uncertainty_parameters.toml` gives the measurements and the
+cause, an open defect of the sensor model's noise amplitudes, which the dissertation does not print). The from-scratch columns'
 perturbed twins are the demo's 64 with the lab's sensors. Simulated: the twin (MuJoCo), not hardware.
 
 {table}

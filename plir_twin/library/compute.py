@@ -28,7 +28,7 @@ def distribution_of(path: str):
     """The distribution file: the packaged models/uncertainty.toml for that name, else the path."""
     from plir_twin.optimise.distribution import read
 
-    packaged = {"models/uncertainty.toml", "models/uncertainty_ideal_sensors.toml"}
+    packaged = {"models/uncertainty.toml", "models/uncertainty_parameters.toml"}
     return read(data_path("models", Path(path).name) if path in packaged else path)
 
 
@@ -163,7 +163,7 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
             sim, planned, clearance = measure(res.command, sc, p)
             marks = marks_of(ens, rob["threshold"])
         metrics = _metrics(res, sim, planned, clearance, float(st.baseline_charge_C), plan, ens, robust)
-        if dist.sensors != "lab":  # the lab's sensor model beside it, reported, not checked (models/uncertainty_ideal_sensors.toml says why)
+        if dist.sensors != "lab":  # the lab's sensor model beside it, reported, not checked (models/uncertainty_parameters.toml says why)
             metrics["ensemble_lab_sensors"] = ensemble(res.command, sc, p, distribution_of(LAB_DISTRIBUTION), rob["samples"], rob["holdout_seed"])
     except PlirError as exc:
         return {"id": entry_id, "error": f"{exc.__class__.__name__}: {exc}", "build_s": time.perf_counter() - t0}
