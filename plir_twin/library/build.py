@@ -45,7 +45,7 @@ TIMINGS = ("build_s", "optimiser.wall_s", "robust.nominal_optimiser.wall_s")
 
 _TOP = {"name", "grippers", "classes", "optimiser", "robust", "distribution", "params"}
 _OPT = {"seed", "population", "max_generations", "stall_generations", "restarts", "box_m", "ito_max_evaluations"}
-_ROB = set(ROBUST)
+_ROB = frozenset(ROBUST)
 
 
 def _int(v, where: str, lo: int, hi: int) -> int:
@@ -214,8 +214,8 @@ def portable(spec: dict) -> dict:
 
 def fingerprint(spec: dict, params: Params) -> str:
     """What a checkpoint belongs to: the format, the spec (:func:`portable`), the parameter set and the model."""
-    body = json.dumps({"format": FORMAT, "spec": portable(spec), "params": params_hash(params), "model": model_hash(params)}, sort_keys=True)
-    return hashlib.sha256(body.encode()).hexdigest()[:32]
+    body = {"format": FORMAT, "spec": portable(spec), "params": params_hash(params), "model": model_hash(params)}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:32]
 
 
 def _check_folder(out: Path) -> None:

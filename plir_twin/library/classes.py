@@ -20,7 +20,6 @@ import ast
 import itertools
 import operator
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -306,19 +305,16 @@ def load_class(path: str | Path) -> ObstacleClass:
     return parse_class(read_toml(p, "obstacle class", ClassError), p.stem, str(p))
 
 
-@cache
-def _load_all(folder: str) -> dict[str, ObstacleClass]:
-    return {p.stem: load_class(p) for p in sorted(Path(folder).glob("*.toml"))}
-
-
 def load_classes(folder: str | Path | None = None) -> dict[str, ObstacleClass]:
-    """Every class file of ``folder`` (default ``plir_twin/data/classes/``), by key (read once per folder)."""
-    return dict(_load_all(str(folder if folder is not None else data_path("classes"))))
+    """Every class file of ``folder`` (default ``plir_twin/data/classes/``), by key, read afresh (no module-level cache:
+    a long-lived user, as :class:`plir_twin.library.query.Querier`, keeps what it read)."""
+    return {p.stem: load_class(p) for p in sorted(Path(folder if folder is not None else data_path("classes")).glob("*.toml"))}
 
 
-def get(key: str, folder: str | Path | None = None) -> ObstacleClass:
-    """The class of ``key`` (ClassError listing the known keys)."""
-    classes = load_classes(folder)
+def get(key: str, folder: str | Path | None = None, classes: dict[str, ObstacleClass] | None = None) -> ObstacleClass:
+    """The class of ``key`` (ClassError listing the known keys), from ``classes`` (as :func:`load_classes` gives them)
+    or read from ``folder``."""
+    classes = classes if classes is not None else load_classes(folder)
     if key not in classes:
         raise ClassError(f"unknown obstacle class '{key}' (known: {', '.join(classes)})")
     return classes[key]

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from plir_twin.exceptions import LibraryError, ScenarioError
-from plir_twin.library.classes import ObstacleClass, get
+from plir_twin.library.classes import ObstacleClass, get, load_classes
 from plir_twin.library.store import Entry, Library
 from plir_twin.model.twin import Twins
 from plir_twin.optimise.guard import Constraint, best_point, broken_limits
@@ -187,6 +187,7 @@ class Querier:
 
     def __init__(self, library: Library, params: Params | Twins | None = None, options: Options | None = None):
         self.library = library
+        self.classes = load_classes()  # read once: every query's class comes from here
         self.twins = params if isinstance(params, Twins) else Twins(params)
         self.params = self.twins.params
         self.ev = IDModelEvaluator(self.twins)
@@ -201,7 +202,7 @@ class Querier:
         t_start = time.perf_counter()
         if scenario.instance is None:
             raise ScenarioError(f"{scenario.source}: no [instance] table (class = \"...\", dimensions = {{ ... }}): nothing to query")
-        cls = get(scenario.instance["class"])
+        cls = get(scenario.instance["class"], classes=self.classes)
         dims = cls.check(scenario.instance["dimensions"])
         if not cls.passable:
             raise LibraryError(f"{scenario.source}: class {cls.key} is not passed along the line ({cls.reason}): the library holds no manoeuvre for it")

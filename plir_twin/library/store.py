@@ -25,7 +25,6 @@ import io
 import json
 import subprocess
 from dataclasses import dataclass, field
-from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +40,6 @@ ENTRIES = "entries"
 STATUSES = ("ok", "marked")
 
 
-@cache
 def _git_commit() -> str | None:
     """The git commit of the package's checkout, None outside one (an installed wheel)."""
     try:
@@ -60,8 +58,8 @@ def code_version() -> dict:
 
 def params_hash(params: Params) -> str:
     """sha256 of every parameter's value (all of them, defaults included, at full precision)."""
-    text = json.dumps({k: repr(float(params[k])) for k in sorted(params)}, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()
+    values = {k: repr(float(params[k])) for k in sorted(params)}
+    return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
 
 
 def model_hash(params: Params) -> str:
