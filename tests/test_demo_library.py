@@ -76,3 +76,23 @@ def test_a_library_for_another_parameter_set_is_not_asked_and_the_report_says_wh
     lines = []
     lib = demo_library.recall(_rows(library), Params().replace({"core.backlash": 0.01}), lines.append)
     assert "core.backlash" in lib["skipped"] and "plir library build" in demo_library.markdown(lib)
+
+
+def test_the_from_scratch_pass_is_played_to_the_twins_the_library_was_checked_on(library):
+    """Like for like: a pass's command on the library's distribution, samples and held-out seed gives, for a stored
+    entry's own command, exactly that entry's stored ensemble; the demo's lab-sensor twins stay beside it."""
+    from plir_twin.library.compute import plan_entry
+
+    runs, rows = [], _rows(library)
+    for g in ("front", "rear"):
+        e = next(x for x in library.entries_of("suspension_clamp", g) if x.dimensions["length"] == 0.22)
+        sc, _ = plan_entry("suspension_clamp", e.dimensions, g, Params())
+        runs.append((sc, e.command()))
+    lib = demo_library.recall(rows, Params(), lambda line: None, runs=runs)
+    for p, row in zip(lib["passes"], rows):
+        stored = next(e for e in library.entries if e.id == p["library"]["entry"]["id"]).metrics["ensemble"]
+        got = p["scratch"]["ensemble"]
+        assert (got["samples"], got["seed"], got["sensors"]) == (32, 1, "ideal")
+        assert {k: got[k] for k in ("p_limit", "p_collision", "p_clearance_below", "charge_p95_C")} == \
+            {k: stored[k] for k in ("p_limit", "p_collision", "p_clearance_below", "charge_p95_C")}
+        assert p["scratch"]["ensemble_lab_sensors"]["p_limit"] == row["ensemble"]["p_limit"]

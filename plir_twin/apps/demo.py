@@ -357,7 +357,7 @@ def _run(out: Path, p, log: Log, progress: Progress | None, t0: float):
         log(f"      {m.gripper}: {ENSEMBLE_SAMPLES} perturbed twins: P(collision) {_maybe(row['ensemble']['p_collision'], '{:.3f}')}, "
             f"J 95th percentile {_maybe(row['ensemble']['charge_p95_C'], '{:.2f}')} C ({row['ensemble']['wall_s']:.1f} s)")
     log("      the manoeuvre library: Section 6.1's clamp recalled for both passes (plir library query)")
-    library = recall(rows, p, log)
+    library = recall(rows, p, log, runs=[(sc, r.command) for (_, r), (_, sc, _) in zip(results, plan)])
     metrics = {"scenario": scenario_label(SCENARIO.name), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
                "dissertation": DISSERTATION, "manoeuvres": rows, "library": library,
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}

@@ -30,15 +30,30 @@ def _instance():
     return parse({"name": "Suspension clamp (Section 6.1), from the library", "instance": {"class": CLASS, "dimensions": dims}}, "plir demo")
 
 
-def _scratch(row: dict, I_C: float) -> dict:
-    """The from-scratch pass's figures (a demo manoeuvre row): J, limits, clearance, computing time and charge, risks."""
+def _scratch(row: dict, I_C: float, checked: dict | None) -> dict:
+    """The from-scratch pass's figures (a demo manoeuvre row): J, limits, clearance, computing time and charge, its
+    ensemble on the library's distribution (``checked``) and the demo's own 64 lab-sensor twins."""
     ito_s = (row.get("planner_ito") or {}).get("wall_s") or 0.0
     wall = float(row["plan_s"] + ito_s + row["optimiser"].get("wall_s", 0.0))
     e = row["ensemble"]
+    lab = {"samples": e["samples"], "sensors": e["sensors"], "p_limit": e["p_limit"], "p_collision": e["p_collision"],
+           "p_clearance_below": e["p_clearance_below"], "charge_p95_C": e["charge_p95_C"]}
     return {"charge_C": row["charge_simulated_C"], "duration_s": row["duration_s"], "limit_ratio": row["limit_ratio"],
-            "clearance": row["clearance"], "computing_s": wall, "computing_charge_C": I_C * wall,
-            "ensemble": {"samples": e["samples"], "sensors": e["sensors"], "p_limit": e["p_limit"], "p_collision": e["p_collision"],
-                         "p_clearance_below": e["p_clearance_below"], "charge_p95_C": e["charge_p95_C"]}}
+            "clearance": row["clearance"], "computing_s": wall, "computing_charge_C": I_C * wall, "ensemble": checked or lab,
+            "ensemble_lab_sensors": lab if checked else None}
+
+
+def _checked(lib, run, params) -> dict | None:
+    """The from-scratch pass's command (``run``: (its scenario, its command) or None) on the twins the library's entries
+    were checked on (the spec's distribution, samples and held-out seed), for a like-for-like comparison."""
+    from plir_twin.library.compute import distribution_of, ensemble
+
+    if run is None:
+        return None
+    sc, command = run
+    rob = lib.spec.get("robust", {})
+    name = (lib.spec.get("distribution") or {}).get("file", "uncertainty.toml")
+    return ensemble(command, sc, params, distribution_of(f"models/{name}"), int(rob.get("samples", 32)), int(rob.get("holdout_seed", 1)))
 
 
 def _answer(p: dict, entry_metrics: dict, share: float, I_C: float) -> dict:
@@ -52,9 +67,10 @@ def _answer(p: dict, entry_metrics: dict, share: float, I_C: float) -> dict:
                                                                                         "p_clearance_below", "charge_p95_C")}}
 
 
-def recall(rows: list[dict], params, log) -> dict:
+def recall(rows: list[dict], params, log, runs=None) -> dict:
     """The library's answers for the demo's clamp beside the from-scratch ``rows`` (the demo's manoeuvre rows, front
-    then rear): ``{"library", "rebuild", "query", "passes": [{"gripper", "scratch", "library"}], ...}``, or
+    then rear; ``runs``: each pass's (scenario, command), played to the library's checked twins too):
+    ``{"library", "rebuild", "query", "passes": [{"gripper", "scratch", "library"}], ...}``, or
     ``{"skipped": why}`` where the shipped library was built for another parameter set."""
     from plir_twin.exceptions import LibraryError
     from plir_twin.library.query import Querier
@@ -72,8 +88,9 @@ def recall(rows: list[dict], params, log) -> dict:
     by_id = {e.id: e.metrics for e in lib.entries}
     share = result.query_s / max(len(s["passes"]), 1)
     passes = []
-    for row, p in zip(rows, s["passes"]):
-        passes.append({"gripper": p["gripper"], "scratch": _scratch(row, I_C), "library": _answer(p, by_id[p["entry"]["id"]], share, I_C)})
+    for row, p, run in zip(rows, s["passes"], runs or [None] * len(rows)):
+        scratch = _scratch(row, I_C, _checked(lib, run, params))
+        passes.append({"gripper": p["gripper"], "scratch": scratch, "library": _answer(p, by_id[p["entry"]["id"]], share, I_C)})
         a = passes[-1]["library"]
         how = "as stored" if not (a["interpolated"] or a["refined"]) else ("interpolated and refined" if a["refined"] else "interpolated")
         log(f"      {p['gripper']}: entry {a['entry']['id']} ({how}, distance {a['distance']:.3f}): J = {a['charge_C']:.2f} C "
@@ -101,8 +118,8 @@ def _column(x: dict) -> list[str]:
             _clear(x["clearance"].get("commanded")), _clear(x["clearance"].get("simulated")),
             f"{x['computing_s']:.3f} s", f"{x['computing_charge_C']:.4f}", f"{ens['samples']}, {ens.get('sensors', 'ideal')} sensors"]
     rows += risks(ens)
-    rows += ["not run" if "entry" not in x else ("n/a" if lab is None else f"{lab['samples']}, lab sensors")]
-    rows += (risks(lab) if lab else ["n/a" if "entry" in x else "(the row above)"] * 6)
+    rows += ["n/a" if lab is None else f"{lab['samples']}, lab sensors"]
+    rows += risks(lab) if lab else ["n/a"] * 6
     return rows
 
 
@@ -138,8 +155,8 @@ came closer than the clearance, replaced by the robust optimiser's result (ITO o
 The checked twins have the identification's parameter spread alone (ideal sensors, no dropped packets); with the
 lab's sensor model every perturbed twin breaks the speed and current limits whatever the manoeuvre (the rows "the
 lab's sensor model", its packets included; `models/uncertainty_parameters.toml` gives the measurements and the
-cause, an open defect of the sensor model's noise amplitudes, which the dissertation does not print). The from-scratch columns'
-perturbed twins are the demo's 64 with the lab's sensors. Simulated: the twin (MuJoCo), not hardware.
+cause, an open defect of the sensor model's noise amplitudes, which the dissertation does not print). The from-scratch
+columns' checked twins are the same 32 (the library's held-out seed); their lab rows are the demo's 64. Simulated: the twin (MuJoCo), not hardware.
 
 {table}
 
