@@ -64,9 +64,10 @@ def test_recall_answers_section_6_1s_clamp_with_its_entry_and_the_report_shows_e
         assert a["computing_charge_C"] == pytest.approx(0.75 * a["computing_s"]) and a["computing_s"] < 5.0
     json.dumps(lib, allow_nan=False)
     text = demo_library.markdown(lib)
-    for label in ("P(torque limit broken)", "P(speed limit broken)", "P(current limit broken)", "P(collision)", "P(clearance below)",
-                  "charge J 95th percentile [C]", "the lab's sensor model"):
-        assert label in text
+    for twins in ("checked twins", "lab-sensor twins"):
+        for label in ("P(torque limit broken)", "P(speed limit broken)", "P(current limit broken)", "P(collision)", "P(clearance below)",
+                      "J 95th percentile [C]"):
+            assert f"| {twins}: {label} |" in text
     front = lib["passes"][0]["library"]
     assert f"{front['charge_C']:.2f}" in text and f"{front['ensemble']['p_limit']['speed']:.3f}" in text
     assert any(line.strip().startswith("front: entry") for line in lines)

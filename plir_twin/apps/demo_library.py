@@ -123,11 +123,14 @@ def _column(x: dict) -> list[str]:
     return rows
 
 
-LABELS = ["charge J, simulated closed loop [C]", "trajectory time [s]", "limit ratios (torque, speed, current)", "clearance, commanded path",
-          "clearance, simulated path", "computing time (this machine)", "computing charge I_C x time [C]", "perturbed twins (checked)",
-          "P(torque limit broken)", "P(speed limit broken)", "P(current limit broken)", "P(collision)", "P(clearance below)",
-          "charge J 95th percentile [C]", "perturbed twins, the lab's sensor model (reported)", "  P(torque limit broken)",
-          "  P(speed limit broken)", "  P(current limit broken)", "  P(collision)", "  P(clearance below)", "  charge J 95th percentile [C]"]
+#: The comparison table's rows (labels of their own: the report's other tables have rows of the same quantities).
+LABELS = ["J on the closed loop [C]", "duration [s]", "limit ratios on the closed loop (torque, speed, current)", "commanded path's clearance",
+          "simulated path's clearance", "computing time (this machine)", "computing charge, I_C x that time [C]", "checked twins",
+          "checked twins: P(torque limit broken)", "checked twins: P(speed limit broken)", "checked twins: P(current limit broken)",
+          "checked twins: P(collision)", "checked twins: P(clearance below)", "checked twins: J 95th percentile [C]",
+          "twins with the lab's sensor model (reported)", "lab-sensor twins: P(torque limit broken)", "lab-sensor twins: P(speed limit broken)",
+          "lab-sensor twins: P(current limit broken)", "lab-sensor twins: P(collision)", "lab-sensor twins: P(clearance below)",
+          "lab-sensor twins: J 95th percentile [C]"]
 
 
 def markdown(lib: dict) -> str:
@@ -153,8 +156,8 @@ came closer than the clearance, replaced by the robust optimiser's result (ITO o
 ({lib['computing_charge_C']:.4f} C of computing at I_C; verify rollouts {lib['verify_s'] * 1000:.0f} ms, not counted). {how}.
 
 The checked twins have the identification's parameter spread alone (ideal sensors, no dropped packets); with the
-lab's sensor model every perturbed twin breaks the speed and current limits whatever the manoeuvre (the rows "the
-lab's sensor model", its packets included; `models/uncertainty_parameters.toml` gives the measurements and the
+lab's sensor model every perturbed twin breaks the speed and current limits whatever the manoeuvre (the rows
+"lab-sensor twins", its packets included; `models/uncertainty_parameters.toml` gives the measurements and the
 cause, an open defect of the sensor model's noise amplitudes, which the dissertation does not print). The from-scratch
 columns' checked twins are the same 32 (the library's held-out seed); their lab rows are the demo's 64. Simulated: the twin (MuJoCo), not hardware.
 
