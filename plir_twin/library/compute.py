@@ -25,11 +25,10 @@ LAB_DISTRIBUTION = "models/uncertainty.toml"
 
 
 def distribution_of(path: str):
-    """The distribution file: the packaged models/uncertainty.toml for that name, else the path."""
+    """The distribution file at ``path``, else the packaged one of that name (``models/NAME``: plir_twin/data/models/)."""
     from plir_twin.optimise.distribution import read
 
-    packaged = {"models/uncertainty.toml", "models/uncertainty_parameters.toml"}
-    return read(data_path("models", Path(path).name) if path in packaged else path)
+    return read(path if Path(path).is_file() else data_path("models", Path(path).name))
 
 
 def plan_entry(cls_key: str, dims: dict, gripper: str, p: Params):
