@@ -1,17 +1,30 @@
 """Online optimisation that pays for itself on the robot (issue 28; Section 4.3.3's test).
 
 Section 4.3.3: ITO on the ID model took 2 s to save 0.31 C on trajectory 2, and at I_C = 0.75 A those 2 s cost 1.5 C.
-:func:`online` is the pipeline a robot meeting an unknown obstacle would run, judged by that test: I_C x (the
-optimisation's time, s) <= :data:`PAYS_SHARE` x (the charge, C, it saves against the feasible time-scaled baseline of
-the same planned path, both rolled out on the closed loop). Per manoeuvre: **plan** (``plan_s``: the planner or the
-scenario's waypoints, and the time-scaled baseline), **optimise** (``optimise_s``: guarded ITO on the ID model from
-the baseline, stopped when a further iteration no longer saves ten times what it costs (:data:`STEP`,
-:data:`STOP_WINDOW`), then the baseline and the candidate rolled out together on the closed loop, ``verify_s``),
-**decide** (the candidate only where its closed-loop J and settled charge are no higher, it keeps the clearance,
-breaks no limit, lags within :data:`plir_twin.sim.settle.LAG_TOL_M` and pays; else the baseline, with ``reason``).
+:func:`online` is the pipeline a robot meeting an unknown obstacle would run, judged by that test: I_C x (the on-board
+computing of the optimisation, s) <= :data:`PAYS_SHARE` x (the settled charge, C, it saves against the feasible
+time-scaled baseline of the same planned path, both rolled out on the closed loop). Per manoeuvre:
 
-``computing_charge_C`` is I_C x ``optimise_s`` (wall time; ``optimise_cpu_s`` beside it); the rollouts in the summary
-are the twin's, not a robot's. Each step in full, and what was measured: docs/optimisation.md#online-optimisation-optimiseonlinepy.
+1. **plan** (``plan_s``): the planner or the scenario's waypoints, and the time-scaled baseline (eq. 2.20); needed by
+   the baseline as much as by an optimised command, so not charged to the optimisation (Section 4.3.3: "unavoidable").
+2. **optimise on board** (``optimise_cpu_s``, what ``computing_charge_C`` is of): the on-board objective
+   (:mod:`plir_twin.optimise.onboard`: the ID model's record, the perfect-tracking current on Appendix A's actuators
+   and the PID's linearised tracking, predicting the closed loop's J and settled charge) built for the path, then
+   guarded ITO on it (the ID model's limits and the clearance constraint; the predicted J at most the baseline's, the
+   predicted lag within :data:`plir_twin.sim.settle.LAG_TOL_M`), warm-started at the baseline's times and stopped when
+   a further iteration no longer saves ten times what it costs (:data:`STEP`, :data:`STOP_WINDOW`,
+   :data:`EVALUATION_S`), and the **decision**, read from on-board numbers only: the candidate where it is feasible,
+   predicted no costlier in J and settled charge, and its predicted saving pays for its computing; else the baseline.
+3. **measure** (``verify_s``, not on board: the twin standing in for the robot executing the manoeuvre): the
+   baseline, the candidate and the result rolled out on the closed loop; the saving, the share and ``pays`` from
+   those. Where the decision was wrong on the closed loop (the result costlier in J or settled charge, its simulated
+   clearance or lag not kept, or its computing not paid for), the pass is not successful, with that reason.
+
+``computing_charge_C`` is I_C x the on-board CPU time (one core's work; the wall time ``optimise_s`` beside it counts
+the queue for a core on a shared machine, ``computing_charge_wall_C``). ``computing_share`` is the on-board accounting;
+``computing_share_with_rollouts`` the other one, as if the deciding rollouts ran on board (``optimise_cpu_s +
+verify_cpu_s``). Each step, the rule and what was measured:
+docs/optimisation.md#online-optimisation-optimiseonlinepy.
 """
 
 from __future__ import annotations
@@ -24,8 +37,9 @@ from scipy.optimize import minimize
 
 from plir_twin.exceptions import PlanningError, ScenarioError
 from plir_twin.model.twin import Twins
-from plir_twin.optimise.guard import Constraint, best_point, broken_limits
+from plir_twin.optimise.guard import Constraint, broken_limits
 from plir_twin.optimise.intervals import ITO_BOUNDS, Objective
+from plir_twin.optimise.onboard import Onboard, Prediction
 from plir_twin.params import Params
 from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
 from plir_twin.plan.clearance import checker_for
@@ -44,6 +58,11 @@ STEP = 0.1
 STOP_WINDOW = 3
 #: At most this many ID-model evaluations (the start and the simplex included).
 MAX_EVALUATIONS = 60
+#: The on-board objective's penalty per coulomb of predicted J above the baseline's predicted J (C/C): the candidate
+#: must not buy a lower settled charge with a costlier window (the acceptance: closed-loop J never above the baseline's).
+K_WINDOW = 10.0
+#: The penalty per metre of predicted lag beyond :data:`plir_twin.sim.settle.LAG_TOL_M` (C/m; 1 C per mm).
+K_LAG_C_PER_M = 1000.0
 
 
 @dataclass
@@ -54,65 +73,81 @@ class Pass:
     plan_s: float
     baseline: TrajectoryRecord  # the time-scaled baseline on the ID model
     result: TrajectoryRecord  # the ID-model record of the command used (the baseline's where it is kept)
-    baseline_sim: TrajectoryRecord | None = None  # both on the closed loop
+    baseline_sim: TrajectoryRecord | None = None  # both on the closed loop (the twin's measurement, not on board)
     result_sim: TrajectoryRecord | None = None
-    optimise_s: float = 0.0
-    optimise_cpu_s: float = 0.0
-    verify_s: float = 0.0
+    optimise_s: float = 0.0  # on board: the objective built, the optimisation and the decision (wall time)
+    optimise_cpu_s: float = 0.0  # the same span's CPU time: what computing_charge_C is of
+    verify_s: float = 0.0  # the measuring rollouts (not on board; wall and CPU time)
+    verify_cpu_s: float = 0.0
     evaluations: int = 0
     iterations: int = 0
     component_current_A: float = 0.75
     optimised: bool = False  # the optimised command is used
-    candidate: TrajectoryRecord | None = None  # the optimised candidate's ID-model record, where it was rolled out to decide
-    candidate_charge_C: float | None = None  # the optimised candidate's closed-loop J and settled charge, where rolled out
-    candidate_settled_C: float | None = None
+    candidate: TrajectoryRecord | None = None  # the optimised candidate's ID-model record, where ITO found one
+    candidate_sim: TrajectoryRecord | None = None  # its closed-loop rollout (measured, whatever the decision)
+    predicted_baseline: Prediction | None = None  # the on-board objective's numbers (plir_twin.optimise.onboard)
+    predicted_candidate: Prediction | None = None
     success: bool = True
     reason: str = ""
     note: str = ""  # why the baseline was kept, where it was
+    wrong: str = ""  # how the on-board decision was wrong on the closed loop ("" where it was right)
     clearance: dict = field(default_factory=dict)  # "baseline"/"result" -> {"commanded", "simulated"}
 
     @property
     def computing_charge_C(self) -> float:
-        return self.component_current_A * self.optimise_s
+        """I_C x the on-board computing's CPU time (C; eq. 4.5)."""
+        return self.component_current_A * self.optimise_cpu_s
 
     def settled(self, which: str) -> dict:
-        """The closed-loop record's ``settle`` block (:mod:`plir_twin.sim.settle`) of "baseline" or "result"; {} without one."""
-        rec = self.baseline_sim if which == "baseline" else self.result_sim
+        """The closed-loop record's ``settle`` block (:mod:`plir_twin.sim.settle`) of "baseline", "result" or "candidate"; {} without one."""
+        rec = {"baseline": self.baseline_sim, "result": self.result_sim, "candidate": self.candidate_sim}[which]
         return rec.closed_loop.settle if rec is not None else {}
+
+    def _saved(self, which: str) -> float | None:
+        b, r = self.settled("baseline"), self.settled(which)
+        return float(b["charge_C"] - r["charge_C"]) if b and r else None
 
     @property
     def saved_C(self) -> float:
         """The settled charge saved against the baseline (C; 0 where the baseline is kept or nothing was rolled out)."""
-        b, r = self.settled("baseline"), self.settled("result")
-        return float(b["charge_C"] - r["charge_C"]) if b and r else 0.0
+        return (self._saved("result") or 0.0) if self.optimised else 0.0
 
-    @property
-    def candidate_saved_C(self) -> float | None:
-        """The settled charge the optimised candidate would save against the baseline (C; None where none was rolled out)."""
-        b = self.settled("baseline")
-        return float(b["charge_C"] - self.candidate_settled_C) if b and self.candidate_settled_C is not None else None
+    def _share(self, saved: float | None, rollouts: bool = False) -> float | None:
+        cost = self.component_current_A * (self.optimise_cpu_s + (self.verify_cpu_s if rollouts else 0.0))
+        return cost / saved if saved is not None and saved > 0 else None
+
+    def _predicted(self) -> dict:
+        pb, pc = self.predicted_baseline, self.predicted_candidate
+        f = lambda pr, k: getattr(pr, k) if pr is not None else None  # noqa: E731
+        return {"predicted_baseline_charge_C": f(pb, "charge_C"), "predicted_baseline_settled_charge_C": f(pb, "settled_C"),
+                "predicted_candidate_charge_C": f(pc, "charge_C"), "predicted_candidate_settled_charge_C": f(pc, "settled_C"),
+                "predicted_saved_C": pb.settled_C - pc.settled_C if pb is not None and pc is not None else None,
+                "predicted_candidate_lag_m": f(pc, "lag_m")}
 
     def summary(self) -> dict:
         """The ``online`` JSON block of one manoeuvre (null where the planner gave no trajectory)."""
-        saved, cand_saved = self.saved_C, self.candidate_saved_C
-        share = self.computing_charge_C / saved if saved > 0 else None
+        saved, cand_saved = self.saved_C, self._saved("candidate")
+        share = self._share(saved) if self.optimised else None
         sim = lambda rec, f: f(rec) if rec is not None else None  # noqa: E731
         b, r = self.settled("baseline"), self.settled("result")
         return {
             "gripper": self.scenario.gripper, "plan_s": self.plan_s, "optimise_s": self.optimise_s, "optimise_cpu_s": self.optimise_cpu_s,
-            "verify_s": self.verify_s, "computing_charge_C": self.computing_charge_C, "component_current_A": self.component_current_A,
+            "verify_s": self.verify_s, "verify_cpu_s": self.verify_cpu_s, "computing_charge_C": self.computing_charge_C,
+            "computing_charge_wall_C": self.component_current_A * self.optimise_s, "component_current_A": self.component_current_A,
             "baseline_charge_C": sim(self.baseline_sim, lambda x: x.charge_C), "charge_C": sim(self.result_sim, lambda x: x.charge_C),
             "baseline_settled_charge_C": b.get("charge_C"), "settled_charge_C": r.get("charge_C"),
             "saved_C": saved, "computing_share": share, "pays": share is not None and share <= PAYS_SHARE,
-            "optimised": self.optimised, "method": "ito" if self.optimised else "baseline",
-            "candidate_charge_C": self.candidate_charge_C, "candidate_settled_charge_C": self.candidate_settled_C,
-            "candidate_saved_C": cand_saved, "candidate_share": self.computing_charge_C / cand_saved if cand_saved is not None and cand_saved > 0 else None,
-            "candidate_interval_times_s": sim(self.candidate, lambda x: x.interval_times_s.tolist()),
+            "computing_share_with_rollouts": self._share(saved, True) if self.optimised else None, "accounting": "on-board",
+            "optimised": self.optimised, "method": "ito (on-board objective)" if self.optimised else "baseline",
+            "candidate_charge_C": sim(self.candidate_sim, lambda x: x.charge_C), "candidate_settled_charge_C": self.settled("candidate").get("charge_C"),
+            "candidate_saved_C": cand_saved, "candidate_share": self._share(cand_saved),
+            "candidate_share_with_rollouts": self._share(cand_saved, True),
+            "candidate_interval_times_s": sim(self.candidate, lambda x: x.interval_times_s.tolist()), **self._predicted(),
             "evaluations": self.evaluations, "iterations": self.iterations,
             "baseline_id_charge_C": sim(self.baseline, lambda x: x.charge_C), "id_charge_C": sim(self.result, lambda x: x.charge_C),
             "interval_times_s": sim(self.result, lambda x: x.interval_times_s.tolist()),
             "baseline_interval_times_s": sim(self.baseline, lambda x: x.interval_times_s.tolist()),
-            "lag_m": r.get("lag_m"), "baseline_lag_m": b.get("lag_m"),
+            "lag_m": r.get("lag_m"), "baseline_lag_m": b.get("lag_m"), "decision_wrong": bool(self.wrong),
             "clearance": self.clearance, "success": self.success, "reason": self.reason, "note": self.note,
         }
 
@@ -138,11 +173,15 @@ class OnlineResult:
         blocks = [p.summary() for p in self.passes]
         if len(blocks) == 1:
             return {**blocks[0], "mode": self.mode}
-        keys = ("plan_s", "optimise_s", "optimise_cpu_s", "verify_s", "computing_charge_C", "baseline_charge_C", "charge_C",
+        keys = ("plan_s", "optimise_s", "optimise_cpu_s", "verify_s", "verify_cpu_s", "computing_charge_C", "computing_charge_wall_C",
+                "baseline_charge_C", "charge_C",
                 "baseline_settled_charge_C", "settled_charge_C", "saved_C")
         out = {k: float(sum(b[k] for b in blocks)) if all(b[k] is not None for b in blocks) else None for k in keys}
-        share = out["computing_charge_C"] / out["saved_C"] if out["saved_C"] else None
-        out.update(computing_share=share, pays=share is not None and share <= PAYS_SHARE, optimised=any(b["optimised"] for b in blocks),
+        share = out["computing_charge_C"] / out["saved_C"] if out["saved_C"] and out["saved_C"] > 0 else None
+        with_rollouts = (out["computing_charge_C"] + sum(b["component_current_A"] * b["verify_cpu_s"] for b in blocks if b["optimised"])) / out["saved_C"] \
+            if out["saved_C"] and out["saved_C"] > 0 else None
+        out.update(computing_share=share, computing_share_with_rollouts=with_rollouts, accounting="on-board")
+        out.update(pays=share is not None and share <= PAYS_SHARE, optimised=any(b["optimised"] for b in blocks),
                    success=self.success, reason=self.reason, mode=self.mode, passes=blocks)
         return out
 
@@ -171,46 +210,77 @@ def _planned(scenario: Scenario, twins: Twins) -> list[tuple[Scenario, Trajector
     return out
 
 
-#: The computing time one ID-model evaluation (with its clearance check) is charged at by the stopping rule (s):
-#: measured on clamp.toml at one core, 3.2 ms at best (11 ms median on the loaded 2-core machine). A fixed figure,
-#: not the wall clock, so that the same inputs stop at the same iteration (the brief: same inputs, same outputs);
-#: ``optimise_s`` and ``computing_charge_C`` stay the measured wall time.
-EVALUATION_S = 0.0032
+#: The on-board computing one evaluation (the candidate's IK and spline, the ID model, its clearance check and the
+#: on-board objective) is charged at by the stopping rule and the decision (s): measured on clamp.toml at one core,
+#: 4.5 ms (CPU time, load 3; docs/optimisation.md). A fixed figure, not the clock, so that the same inputs stop at the
+#: same iteration and decide alike (the brief: same inputs, same outputs); ``computing_charge_C`` stays the measured
+#: CPU time, and the twin's verdict (``pays``) is of it.
+EVALUATION_S = 0.0045
+
+
+class _Objective:
+    """The on-board objective of ITO's interval times (module docstring, step 2): the predicted settled charge plus
+    ITO's limit penalties (eq. 4.3), the clearance penalty, :data:`K_WINDOW` x the predicted J above the baseline's and
+    :data:`K_LAG_C_PER_M` x the predicted lag beyond the tolerance."""
+
+    def __init__(self, sc: Scenario, ev: IDModelEvaluator, onboard: Onboard):
+        self.ito = Objective(sc, "ito", ev, Constraint(sc, ev))
+        self.onboard = onboard
+        self.base: Prediction | None = None
+        self.cache: dict[tuple, tuple[float, bool, Prediction, object]] = {}
+
+    def evaluate(self, x) -> tuple[float, bool, Prediction, object]:
+        """(cost C, feasible on board, prediction, the ITO point) at interval times ``x`` (s), cached."""
+        p = self.ito.point(x)
+        key = tuple(p.x)
+        if key not in self.cache:
+            pr = self.onboard.predict(p.record)
+            over = 0.0 if self.base is None else max(0.0, pr.charge_C - self.base.charge_C)
+            lag = max(0.0, pr.lag_m - LAG_TOL_M)
+            cost = pr.settled_C + (p.cost_C - p.record.charge_C) + K_WINDOW * over + K_LAG_C_PER_M * lag
+            self.cache[key] = (cost, p.feasible and over == 0.0 and lag == 0.0, pr, p)
+        return self.cache[key]
+
+    def __call__(self, x) -> float:
+        return self.evaluate(x)[0]
+
+    def best(self) -> tuple[float, bool, Prediction, object]:
+        """The lowest-cost point that is feasible on board, else the lowest-cost point."""
+        vals = list(self.cache.values())
+        return min([v for v in vals if v[1]] or vals, key=lambda v: v[0])
 
 
 class _Stop:
     """Nelder-Mead's callback: stop once the last :data:`STOP_WINDOW` iterations saved less than 1 / share times the
     charge they cost, at :data:`EVALUATION_S` per evaluation (module docstring)."""
 
-    def __init__(self, obj: Objective, amps: float, share: float):
+    def __init__(self, obj: _Objective, amps: float, share: float):
         self.obj, self.amps, self.share = obj, amps, share
-        self.marks: list[tuple[float, float]] = [(self._evaluations(), self._best())]
+        self.marks: list[tuple[float, float]] = [self._mark()]
 
-    def _evaluations(self) -> float:
-        return EVALUATION_S * len(self.obj.trace)
-
-    def _best(self) -> float:
-        return best_point(obj.points()).cost_C if (obj := self.obj).points() else float("inf")
+    def _mark(self) -> tuple[float, float]:
+        return EVALUATION_S * len(self.obj.cache), self.obj.best()[0]
 
     def __call__(self, intermediate_result=None):
-        self.marks.append((self._evaluations(), self._best()))
+        self.marks.append(self._mark())
         if len(self.marks) > STOP_WINDOW:
             (t_a, c_a), (t_b, c_b) = self.marks[-STOP_WINDOW - 1], self.marks[-1]
             if (c_a - c_b) * self.share < self.amps * (t_b - t_a):
                 raise StopIteration
 
 
-def _ito(sc: Scenario, ev: IDModelEvaluator, baseline: TrajectoryRecord, amps: float, share: float, max_evaluations: int):
-    """Warm-started guarded ITO with the stopping rule: (best feasible point, the start's point, iterations)."""
-    obj = Objective(sc, "ito", ev, Constraint(sc, ev))
+def _ito(obj: _Objective, baseline: TrajectoryRecord, amps: float, share: float, max_evaluations: int):
+    """Warm-started ITO on the on-board objective with the stopping rule: (best point, the start's, iterations)."""
     lo, hi = ITO_BOUNDS
     x0 = np.clip(baseline.interval_times_s, lo, hi)
-    start = obj.point(x0)
+    start = obj.evaluate(x0)
+    obj.base = start[2]
+    obj.cache.clear()
+    start = obj.evaluate(x0)  # its cost with the baseline's own prediction as the reference
     simplex = np.vstack([x0] + [np.clip(x0 + STEP * x0[i] * e, lo, hi) for i, e in enumerate(np.eye(len(x0)))])
-    stop = _Stop(obj, amps, share)
-    res = minimize(obj, x0, method="Nelder-Mead", bounds=[(lo, hi)] * len(x0), callback=stop,
+    res = minimize(obj, x0, method="Nelder-Mead", bounds=[(lo, hi)] * len(x0), callback=_Stop(obj, amps, share),
                    options={"initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-3, "maxfev": max(1, max_evaluations - 1)})
-    return best_point(obj.points()), start, int(res.nit), len(obj.trace)
+    return obj.best(), start, int(res.nit)
 
 
 def _clearance(sc: Scenario, twin, commanded: TrajectoryRecord, simulated: TrajectoryRecord) -> tuple[dict, list[str]]:
@@ -224,68 +294,103 @@ def _clearance(sc: Scenario, twin, commanded: TrajectoryRecord, simulated: Traje
     return {k: v.as_dict() for k, v in paths.items()}, [p for k, v in paths.items() for p in v.problems(req, k)]
 
 
-def _decide(p: Pass, cand_sim: TrajectoryRecord, cand_problems: list[str], share: float) -> str:
-    """Why the candidate is not used ("" when it is: module docstring, step 3)."""
-    b, c = p.baseline_sim, cand_sim
+def _onboard_decision(p: Pass, evaluations: int, share: float) -> str:
+    """Why the candidate is not used, read from on-board numbers only ("" when it is: module docstring, step 2). The
+    saving it must pay for is the smaller of the predicted J's and the predicted settled charge's: the objective
+    predicts the closed loop's J to 1-4% and ranks it (Spearman 0.73-0.99), its settled charge far less well (the
+    hold's stick-slip, docs/optimisation.md), so the decision does not count on the settled part alone."""
+    pb, pc = p.predicted_baseline, p.predicted_candidate
+    dq, dj = pb.settled_C - pc.settled_C, pb.charge_C - pc.charge_C
+    saving = min(dq, dj)
+    if saving <= 0:
+        return (f"the on-board objective predicts no saving (J {pc.charge_C:.3f} C against {pb.charge_C:.3f} C, settled "
+                f"{pc.settled_C:.3f} C against {pb.settled_C:.3f} C)")
+    cost = p.component_current_A * EVALUATION_S * evaluations
+    if cost > share * saving:
+        return (f"it would not pay: {saving:.3f} C predicted saving for {cost:.3f} C of computing ({evaluations} evaluations at "
+                f"{EVALUATION_S * 1000:g} ms; share {cost / saving:.2f}, at most {share:g})")
+    return ""
+
+
+def _wrong(p: Pass, problems: list[str], share: float) -> str:
+    """How the on-board decision to use the candidate was wrong on the closed loop ("" where it was right)."""
+    b, c = p.baseline_sim, p.result_sim
     qb, qc = b.closed_loop.settle["charge_C"], c.closed_loop.settle["charge_C"]
-    if cand_problems:
-        return "the optimised candidate is not feasible on the closed loop (" + "; ".join(cand_problems) + ")"
+    if problems:
+        return "the optimised result is not feasible on the closed loop (" + "; ".join(problems) + ")"
     if c.charge_C > b.charge_C or qc > qb:
-        return (f"the optimised candidate costs more on the closed loop (J {c.charge_C:.3f} C against {b.charge_C:.3f} C, "
+        return (f"the optimised result costs more on the closed loop (J {c.charge_C:.3f} C against {b.charge_C:.3f} C, "
                 f"settled {qc:.3f} C against {qb:.3f} C)")
     if c.closed_loop.settle["lag_m"] > LAG_TOL_M:
-        return f"the optimised candidate lags {c.closed_loop.settle['lag_m'] * 1000:.1f} mm at its window's end (at most {LAG_TOL_M * 1000:.0f} mm)"
-    cost = p.component_current_A * p.optimise_s
-    if cost > share * (qb - qc):
-        return (f"it does not pay: {qb - qc:.3f} C saved on the closed loop for {cost:.3f} C of computing "
-                f"(share {cost / max(qb - qc, 1e-12):.2f}, at most {share:g})")
+        return f"the optimised result lags {c.closed_loop.settle['lag_m'] * 1000:.1f} mm at its window's end (at most {LAG_TOL_M * 1000:.0f} mm)"
+    if p.computing_charge_C > share * (qb - qc):
+        return (f"it does not pay: {qb - qc:.3f} C saved on the closed loop for {p.computing_charge_C:.3f} C of computing "
+                f"(share {p.computing_charge_C / max(qb - qc, 1e-12):.2f}, at most {share:g})")
     return ""
+
+
+def _optimise_on_board(p: Pass, ev: IDModelEvaluator, share: float, max_evaluations: int) -> None:
+    """Step 2 of the module docstring: the objective, ITO and the decision; sets the candidate, the predictions,
+    ``optimised``, ``note`` and the on-board times."""
+    sc, baseline = p.scenario, p.baseline
+    t0, c0 = time.perf_counter(), time.process_time()
+    q = baseline.command.waypoint_q
+    obj = _Objective(sc, ev, Onboard(ev.twins[sc.gripper], q[-1], sc.waypoints[-1]))
+    best, start, p.iterations = _ito(obj, baseline, p.component_current_A, share, max_evaluations)
+    p.evaluations = len(obj.cache) + 1  # the start is evaluated twice: once to be the reference, once against it
+    p.predicted_baseline = start[2]
+    if best[1] and best[0] < start[0] - 1e-9:
+        p.candidate, p.predicted_candidate = best[3].record, best[2]
+        p.note = _onboard_decision(p, p.evaluations, share)
+        p.optimised = not p.note
+    else:
+        p.note = "ITO found nothing below the baseline on the on-board objective"
+    p.optimise_s, p.optimise_cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    if p.note:
+        p.note += ": the baseline is kept"
+
+
+def _measure(p: Pass, twin, options: Options, share: float, base_problems: list[str]) -> None:
+    """Step 3 of the module docstring: the baseline, the candidate and the result rolled out on the closed loop (the
+    twin's measurement, ``verify_s``), their clearance, and the verdict on the pass."""
+    sc = p.scenario
+    t0, c0 = time.perf_counter(), time.process_time()
+    sims = simulate_batch([p.baseline.command] + ([p.candidate.command] if p.candidate is not None else []), twin, options)
+    p.verify_s, p.verify_cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    p.baseline_sim = p.result_sim = sims[0]
+    p.clearance["baseline"], problems = _clearance(sc, twin, p.baseline, sims[0])
+    problems = base_problems + [x for x in problems if x.startswith("the simulated")]
+    if problems:
+        p.success, p.optimised = False, False
+        p.reason = "the time-scaled baseline is not acceptable: " + "; ".join(problems)
+        p.note = "no optimisation from an infeasible baseline"
+        return
+    p.clearance["result"] = p.clearance["baseline"]
+    if p.candidate is None:
+        return
+    p.candidate_sim = sims[1]
+    clear, cand_problems = _clearance(sc, twin, p.candidate, sims[1])
+    if not p.optimised:
+        return
+    p.result, p.result_sim, p.clearance["result"] = p.candidate, sims[1], clear
+    p.wrong = _wrong(p, cand_problems + [f"{k} limit broken" for k in broken_limits(p.candidate)], share)
+    if p.wrong:
+        p.success, p.reason = False, "the on-board decision was wrong: " + p.wrong
 
 
 def _one(sc: Scenario, baseline: TrajectoryRecord, plan_s: float, problem: str, ev: IDModelEvaluator, options: Options,
          share: float, max_evaluations: int) -> Pass:
     """Steps 2 and 3 of the module docstring for one planned manoeuvre."""
     twin = ev.twins[sc.gripper]
-    amps = float(ev.params["battery.component_current"])
-    p = Pass(sc, plan_s, baseline, baseline, component_current_A=amps)
+    p = Pass(sc, plan_s, baseline, baseline, component_current_A=float(ev.params["battery.component_current"]))
     if baseline is None:  # the planner found no trajectory to time-scale
         p.success, p.reason, p.note = False, problem or "no planned trajectory", "nothing to optimise"
         return p
     commanded = checker_for(sc, twin).path(baseline).problems(sc.avoidance.clearance, "commanded") if sc.obstacles else []
     base_problems = ([problem] if problem else []) + [f"{k} limit broken" for k in broken_limits(baseline)] + commanded
-    t0, c0 = time.perf_counter(), time.process_time()
-    cand = None
     if not base_problems:
-        best, start, p.iterations, p.evaluations = _ito(sc, ev, baseline, amps, share, max_evaluations)
-        if best.feasible and best.cost_C < start.cost_C - 1e-9:
-            cand = best.record
-    t_ito, c_ito = time.perf_counter(), time.process_time()
-    sims = simulate_batch([baseline.command] + ([cand.command] if cand is not None else []), twin, options)
-    p.baseline_sim = p.result_sim = sims[0]
-    if cand is not None:  # the deciding rollouts count as computing; the baseline's alone is only the report's
-        p.verify_s = time.perf_counter() - t_ito
-        t_ito, c_ito = time.perf_counter(), time.process_time()
-    p.optimise_s, p.optimise_cpu_s = t_ito - t0, c_ito - c0
-    p.clearance["baseline"], problems = _clearance(sc, twin, baseline, sims[0])
-    problems = base_problems + [x for x in problems if x.startswith("the simulated")]
-    if problems:
-        p.success = False
-        p.reason = "the time-scaled baseline is not acceptable: " + "; ".join(problems)
-        p.note = "no optimisation from an infeasible baseline"
-        return p
-    if cand is None:
-        p.note = "ITO found nothing below the baseline on the ID model: the baseline is kept"
-        p.clearance["result"] = p.clearance["baseline"]
-        return p
-    clear, cand_problems = _clearance(sc, twin, cand, sims[1])
-    p.candidate, p.candidate_charge_C, p.candidate_settled_C = cand, sims[1].charge_C, sims[1].closed_loop.settle["charge_C"]
-    why = _decide(p, sims[1], cand_problems + [f"{k} limit broken" for k in broken_limits(cand)], share)
-    if why:
-        p.note = why + ": the baseline is kept"
-        p.clearance["result"] = p.clearance["baseline"]
-        return p
-    p.result, p.result_sim, p.optimised = cand, sims[1], True
-    p.clearance["result"] = clear
+        _optimise_on_board(p, ev, share, max_evaluations)
+    _measure(p, twin, options, share, base_problems)
     return p
 
 

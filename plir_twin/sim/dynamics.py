@@ -211,6 +211,25 @@ def tracking_currents(tau, theta_dot, theta_ddot, params: Params, joints, terms=
     return actuators.current(motor)
 
 
+def tracking_currents_signed(tau, theta_dot, theta_ddot, params: Params, joints, terms=TRACKING_TERMS, bearing: bool = True) -> np.ndarray:
+    """The armature currents (samples, joints) of :func:`tracking_currents`, signed (A: positive where the motor drives
+    the joint forwards), and with ``bearing`` the output bearing's Coulomb friction tau_L sgn(theta_dot) / r (link side
+    to motor side; :func:`plir_twin.model.actuator.link_friction_torque`) on top: the current command a controller
+    must produce to follow the motion exactly (:mod:`plir_twin.optimise.onboard`)."""
+    unknown = set(terms) - set(TRACKING_TERMS)
+    if unknown:
+        raise ValueError(f"tracking_currents_signed: unknown terms {sorted(unknown)}; known: {', '.join(TRACKING_TERMS)}")
+    tau, w, a = (np.asarray(x, float) for x in (tau, theta_dot, theta_ddot))
+    actuators = Actuators.of(params, joints)
+    motor = np.zeros_like(w)
+    for term in TRACKING_TERMS:
+        if term in terms:
+            motor = motor + actuators.motor_torque(term, tau, w, a)
+    if bearing:
+        motor = motor + actuators.link_friction_torque(w) / actuators.column("gear")
+    return motor / actuators.column("motor_constant")
+
+
 def tracking_total(record, params: Params, terms=TRACKING_TERMS) -> np.ndarray:
     """The total actuator current (samples,) of :func:`tracking_currents` along the ID model's ``record``."""
     return tracking_currents(record.tau_static + record.tau_dynamic, record.theta_dot, record.theta_ddot, params, record.joints, terms).sum(axis=1)
