@@ -1,8 +1,9 @@
 """``plir optimise SCENARIO --online`` (plir_twin/apps/cli/optimise.py over plir_twin/optimise/online.py): Section 4.3.3's
 test per pass, the JSON fields and their arithmetic, the text printed from the same numbers, the exit codes.
 
-The wall-time stopping rule makes the evaluations, the candidate and the verdict vary from run to run (the computing
-charge is I_C x a wall time); the baselines' closed-loop charges do not, and those are checked against ``plir simulate``.
+The stopping rule and the on-board decision charge a fixed time per evaluation, so the evaluations, the candidate and
+the decision are the same on every run; the computing charge is I_C x a measured CPU time, and the twin's verdict on it
+(``pays``) may move with the machine's speed. The baselines' closed-loop charges are checked against ``plir simulate``.
 """
 
 import json
@@ -12,30 +13,36 @@ import pytest
 from plir_twin.apps.cli.optimise import online_lines
 from plir_twin.optimise.online import PAYS_SHARE
 
-PASS_KEYS = {"gripper", "plan_s", "optimise_s", "verify_s", "computing_charge_C", "component_current_A", "baseline_charge_C", "charge_C",
-             "baseline_settled_charge_C", "settled_charge_C", "saved_C", "computing_share", "pays", "optimised", "candidate_saved_C",
-             "clearance", "success", "reason", "note"}
+PASS_KEYS = {"gripper", "plan_s", "optimise_s", "optimise_cpu_s", "verify_s", "computing_charge_C", "component_current_A", "baseline_charge_C",
+             "charge_C", "baseline_settled_charge_C", "settled_charge_C", "saved_C", "computing_share", "computing_share_with_rollouts", "pays",
+             "optimised", "candidate_saved_C", "decision_wrong", "predicted_saved_C", "clearance", "success", "reason", "note"}
 
 
 def _check_pass(b: dict) -> None:
     """One pass's arithmetic: the rule of Section 4.3.3 as the JSON states it."""
     assert PASS_KEYS <= set(b)
-    assert b["computing_charge_C"] == pytest.approx(b["component_current_A"] * b["optimise_s"], rel=1e-12)  # I_C x optimise_s
+    assert b["computing_charge_C"] == pytest.approx(b["component_current_A"] * b["optimise_cpu_s"], rel=1e-12)  # I_C x on-board CPU time
     assert b["component_current_A"] == 0.75  # battery.component_current, Section 4.3.3's I_C
-    assert 0.0 <= b["verify_s"] <= b["optimise_s"]
+    assert b["verify_s"] >= 0.0 and b["accounting"] == "on-board"
     assert b["saved_C"] == pytest.approx(b["baseline_settled_charge_C"] - b["settled_charge_C"], abs=1e-12)  # saving = baseline - result
     if b["saved_C"] > 0:
         assert b["computing_share"] == pytest.approx(b["computing_charge_C"] / b["saved_C"], rel=1e-12)
+        # the other accounting: the measuring rollouts' CPU time counted as computing too
+        assert b["computing_share_with_rollouts"] == pytest.approx(
+            b["component_current_A"] * (b["optimise_cpu_s"] + b["verify_cpu_s"]) / b["saved_C"], rel=1e-12)
     else:
         assert b["computing_share"] is None
     assert b["pays"] == (b["computing_share"] is not None and b["computing_share"] <= PAYS_SHARE)
-    assert b["charge_C"] <= b["baseline_charge_C"] and b["settled_charge_C"] <= b["baseline_settled_charge_C"]  # never costlier
-    if b["optimised"]:  # a result is kept only where it pays
-        assert b["pays"] and b["computing_charge_C"] <= PAYS_SHARE * b["saved_C"]
+    if b["success"]:  # never costlier on the closed loop
+        assert b["charge_C"] <= b["baseline_charge_C"] and b["settled_charge_C"] <= b["baseline_settled_charge_C"]
+    if b["optimised"] and b["success"]:  # a result is kept only where it pays
+        assert b["pays"] and b["computing_charge_C"] <= PAYS_SHARE * b["saved_C"] and not b["decision_wrong"]
+    elif b["optimised"]:  # decided on board, proved wrong on the closed loop: the reason says so
+        assert b["decision_wrong"] and b["reason"].startswith("the on-board decision was wrong")
     else:  # the baseline kept: its own charges, nothing saved, and the note says why
         assert b["charge_C"] == b["baseline_charge_C"] and b["saved_C"] == 0.0 and not b["pays"] and b["note"]
-        if b["candidate_saved_C"] is not None and b["candidate_saved_C"] > 0 and "does not pay" in b["note"]:
-            assert b["computing_charge_C"] > PAYS_SHARE * b["candidate_saved_C"]  # refused by the rule, not by a margin of its own
+        if b["predicted_saved_C"] is not None and "would not pay" in b["note"]:  # refused on board, before any rollout
+            assert not b["decision_wrong"]
     assert b["candidate_saved_C"] is None or b["candidate_saved_C"] == pytest.approx(
         b["baseline_settled_charge_C"] - b["candidate_settled_charge_C"], abs=1e-12)
 
@@ -67,7 +74,7 @@ def test_the_automatic_pass_judges_both_manoeuvres_and_exits_0(auto, simulated_f
     assert [b["gripper"] for b in s["passes"]] == ["front", "rear"]
     for b in s["passes"]:
         _check_pass(b)
-        assert b["success"]
+        assert b["success"], b["reason"]
         for which in ("baseline", "result"):  # both paths kept the clearance on the command and the rollout
             for path in ("commanded", "simulated"):
                 assert b["clearance"][which][path]["distance_m"] >= 0.02
@@ -88,11 +95,11 @@ def test_the_text_prints_the_json_numbers(auto):
     text = "\n".join(online_lines(doc))
     s = doc["online"]
     for b in s["passes"]:
-        for k in ("plan_s", "optimise_s", "verify_s", "computing_charge_C", "baseline_charge_C", "baseline_settled_charge_C", "charge_C",
-                  "settled_charge_C", "saved_C"):
+        for k in ("plan_s", "optimise_s", "optimise_cpu_s", "verify_s", "computing_charge_C", "baseline_charge_C", "baseline_settled_charge_C",
+                  "charge_C", "settled_charge_C", "saved_C", "predicted_baseline_charge_C"):
             assert f"{b[k]:.3f}" in text, k
-        assert f"{b['gripper']} gripper: plan {b['plan_s']:.3f} s, optimise {b['optimise_s']:.3f} s" in text
-        assert f"kept: {'the ITO result' if b['optimised'] else 'the baseline'}, closed-loop J {b['charge_C']:.3f} C" in text
+        assert f"{b['gripper']} gripper: plan {b['plan_s']:.3f} s, optimise {b['optimise_s']:.3f} s on board (CPU {b['optimise_cpu_s']:.3f} s)" in text
+        assert f"kept: {'the optimised result' if b['optimised'] else 'the baseline'}, closed-loop J {b['charge_C']:.3f} C" in text
         assert b["note"] in text
     assert f"all passes: computing {s['computing_charge_C']:.3f} C, saved {s['saved_C']:.3f} C; pays: {'yes' if s['pays'] else 'no'}" in text
     assert text.rstrip().endswith("successful")
@@ -118,9 +125,9 @@ def test_a_baseline_that_strikes_the_clamp_exits_3_with_its_reason(plir):
 
 
 def _check_baseline_only(b: dict) -> None:
-    """A pass whose baseline is refused: nothing optimised, nothing verified, the baseline's own charges."""
-    assert b["evaluations"] == 0 and b["verify_s"] == 0.0 and not b["optimised"] and b["candidate_saved_C"] is None
-    assert b["computing_charge_C"] == pytest.approx(0.75 * b["optimise_s"], rel=1e-12)
+    """A pass whose baseline is refused: nothing optimised, nothing computed on board, the baseline's own charges."""
+    assert b["evaluations"] == 0 and b["optimise_s"] == 0.0 and not b["optimised"] and b["candidate_saved_C"] is None
+    assert b["computing_charge_C"] == 0.0 and b["predicted_baseline_charge_C"] is None
     assert b["saved_C"] == 0.0 and b["computing_share"] is None and b["pays"] is False
     assert b["charge_C"] == b["baseline_charge_C"]
 
@@ -143,3 +150,24 @@ def test_a_bad_scenario_exits_2_naming_it(plir, tmp_path):
     assert rc == 2 and out == "" and err.count("\n") == 1 and "bad.toml" in err and "Traceback" not in err
     rc, out, err = plir("optimise", tmp_path / "missing.toml", "--online")
     assert rc == 2 and out == "" and "missing.toml" in err
+
+
+def test_an_instance_scenario_is_planned_round_its_class_and_judged(plir):
+    """damper_instance.toml: the class's box, inflation and clearance, planned automatically (front, then rear pass);
+    every pass either pays or keeps the baseline with its reason, and a pass that does neither exits 3 naming it."""
+    rc, out, err = plir("optimise", "experiments/scenarios/damper_instance.toml", "--online", "--json")
+    doc = json.loads(out)
+    s = doc["online"]
+    assert doc["clearance_required_m"] == 0.02 and s["mode"] == "automatic"  # plir_twin/data/classes/vibration_damper.toml
+    assert [b["gripper"] for b in s["passes"]] == ["front", "rear"]
+    for b in s["passes"]:
+        _check_pass(b)
+    assert rc == (0 if s["success"] else 3)
+    assert (err == "") == s["success"]
+
+
+def test_a_bad_instance_exits_2_naming_the_dimension(plir, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[instance]\nclass = "vibration_damper"\ndimensions = { length = 0.9, drop = 0.10, width = 0.08 }\n')
+    rc, out, err = plir("optimise", bad, "--online")
+    assert rc == 2 and out == "" and err.count("\n") == 1 and "length" in err and "Traceback" not in err

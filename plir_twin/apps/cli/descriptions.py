@@ -50,10 +50,12 @@ DESCRIPTIONS = {
         'converged). `--robust N --dist FILE [--robust-quantile Q] [--seed S]` (with `--method ito` or `spacetime` and `--model full`) optimises the '
         'mean (or quantile) of J^P over N fixed samples with the clearance required on every one (a point where any sample collides, goes unstable or'
         " comes closer than the clearance is not feasible; spacetime steps each generation's commands with their samples in one batch). "
-        "`--online` runs Section 4.3.3's test instead (`plir_twin/optimise/online.py`): per pass the plan, guarded ITO on the ID model, the "
-        "result and the baseline on the closed loop; prints `plan_s`, `optimise_s`, `verify_s`, `computing_charge_C` (I_C x `optimise_s`), "
-        "the settled charge saved, `pays` (computing <= 0.1 x saving) and what was kept; JSON `online`; exit 3 when a pass has no acceptable "
-        "manoeuvre (a baseline kept because nothing paid is acceptable)."
+        "`--online` runs Section 4.3.3's test instead (`plir_twin/optimise/online.py`): per pass the plan (an `[instance]` scenario planned "
+        "automatically round its class's boxes), guarded ITO on the on-board objective (`plir_twin/optimise/onboard.py`), the keep-or-baseline "
+        "decision from on-board numbers only, then the baseline and the result measured on the closed loop; prints `plan_s`, `optimise_s`, "
+        "`verify_s`, `computing_charge_C` (I_C x the on-board CPU time), the settled charge saved, `pays` (computing <= 0.1 x saving; the share "
+        "with the measuring rollouts counted beside it) and what was kept; JSON `online`; exit 3 when a pass has no acceptable manoeuvre or "
+        "the on-board decision proved wrong on the closed loop (a baseline kept because nothing paid is acceptable)."
     ),
     'ensemble': (
         'N perturbed closed-loop twins of one command (parameters drawn from a distribution file, `plir_twin/optimise/distribution.py`; '

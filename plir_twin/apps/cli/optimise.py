@@ -93,14 +93,21 @@ def _pays_text(b: dict) -> str:
 
     if b["computing_share"] is None:
         return "pays: no (nothing saved)"
-    return f"pays: {'yes' if b['pays'] else 'no'} (share {b['computing_share']:.3f} {'<=' if b['pays'] else '>'} {PAYS_SHARE:g})"
+    other = b["computing_share_with_rollouts"]
+    other = "" if other is None else f"; {other:.3f} with the measuring rollouts counted"
+    return f"pays: {'yes' if b['pays'] else 'no'} (share {b['computing_share']:.3f} {'<=' if b['pays'] else '>'} {PAYS_SHARE:g}, on board{other})"
 
 
 def _pass_lines(b: dict, required_m: float) -> list[str]:
     """One manoeuvre of ``plir optimise --online`` as text, every number from its JSON block."""
-    out = [f"  {b['gripper']} gripper: plan {b['plan_s']:.3f} s, optimise {b['optimise_s']:.3f} s (verify {b['verify_s']:.3f} s of it), "
-           f"computing {b['computing_charge_C']:.3f} C = {b['component_current_A']:g} A x {b['optimise_s']:.3f} s; "
-           f"{b['evaluations']} ID-model evaluations, {b['iterations']} Nelder-Mead iterations"]
+    out = [f"  {b['gripper']} gripper: plan {b['plan_s']:.3f} s, optimise {b['optimise_s']:.3f} s on board (CPU {b['optimise_cpu_s']:.3f} s), "
+           f"computing {b['computing_charge_C']:.3f} C = {b['component_current_A']:g} A x {b['optimise_cpu_s']:.3f} s; "
+           f"{b['evaluations']} ID-model evaluations, {b['iterations']} Nelder-Mead iterations; measuring rollouts {b['verify_s']:.3f} s (not on board)"]
+    if b["predicted_baseline_charge_C"] is not None:
+        cand = "" if b["predicted_candidate_charge_C"] is None else (
+            f"; candidate J {b['predicted_candidate_charge_C']:.3f} C, settled {b['predicted_candidate_settled_charge_C']:.3f} C")
+        out.append(f"    on-board objective: baseline J {b['predicted_baseline_charge_C']:.3f} C, "
+                   f"settled {b['predicted_baseline_settled_charge_C']:.3f} C{cand}")
     if b["baseline_charge_C"] is not None:
         out.append(f"    baseline (time-scaled, r = {_ratios(b['baseline_interval_times_s'])}): closed-loop J {b['baseline_charge_C']:.3f} C, "
                    f"settled {b['baseline_settled_charge_C']:.3f} C (ID model {b['baseline_id_charge_C']:.3f} C)")
@@ -108,12 +115,12 @@ def _pass_lines(b: dict, required_m: float) -> list[str]:
         share = "" if b["candidate_share"] is None else f" for {b['computing_charge_C']:.3f} C of computing (share {b['candidate_share']:.3f})"
         d = b["candidate_saved_C"]
         saving = f"{d:.3f} C saved{share}" if d >= 0 else f"{-d:.3f} C more than the baseline"
-        out.append(f"    ITO candidate (r = {_ratios(b['candidate_interval_times_s'])}): closed-loop J {b['candidate_charge_C']:.3f} C, "
+        out.append(f"    candidate (r = {_ratios(b['candidate_interval_times_s'])}): closed-loop J {b['candidate_charge_C']:.3f} C, "
                    f"settled {b['candidate_settled_charge_C']:.3f} C: {saving}")
     if not b["success"]:
         out.append("    kept: nothing (no acceptable manoeuvre)")
     elif b["charge_C"] is not None:
-        kept = "the ITO result" if b["optimised"] else "the baseline"
+        kept = "the optimised result" if b["optimised"] else "the baseline"
         out.append(f"    kept: {kept}, closed-loop J {b['charge_C']:.3f} C, settled {b['settled_charge_C']:.3f} C; saved {b['saved_C']:.3f} C "
                    f"against the baseline (settled, closed loop); {_pays_text(b)}")
     clear = (b["clearance"] or {}).get("result") or (b["clearance"] or {}).get("baseline") or {}
@@ -128,13 +135,28 @@ def online_lines(doc: dict) -> list[str]:
     s = doc["online"]
     passes = s.get("passes", [s])
     out = [f"{doc['scenario']}: online optimisation (Section 4.3.3), avoidance {s['mode']}, {len(passes)} pass(es); guarded ITO on the "
-           "ID model, the result and the baseline judged on the closed loop"]
+           "on-board objective (ID model, perfect tracking, the PID's lag), decided on board, measured on the closed loop"]
     for b in passes:
         out += _pass_lines(b, doc["clearance_required_m"])
     if len(passes) > 1:
         out.append(f"  all passes: computing {s['computing_charge_C']:.3f} C, saved {s['saved_C']:.3f} C; {_pays_text(s)}")
     out.append(f"  {'successful' if s['success'] else 'unsuccessful: ' + s['reason']}")
     return out
+
+
+def _planning_scenario(scenario):
+    """An ``[instance]`` scenario as the robot meeting it online would plan it: its class's boxes, inflation and
+    clearance in automatic mode (:meth:`plir_twin.library.classes.ObstacleClass.scenario`), its own boxes beside them;
+    any other scenario as it is."""
+    if scenario.instance is None:
+        return scenario
+    from dataclasses import replace
+
+    from plir_twin.library.classes import get
+
+    cls = get(scenario.instance["class"])
+    planned = cls.scenario(scenario.instance["dimensions"], scenario.name or None)
+    return replace(planned, obstacles=planned.obstacles + scenario.obstacles, source=scenario.source)
 
 
 def cmd_online(args) -> int:
@@ -144,7 +166,7 @@ def cmd_online(args) -> int:
     from plir_twin.scenario import load as load_scenario
 
     _check_online_options(args)
-    scenario = load_scenario(args.scenario)
+    scenario = _planning_scenario(load_scenario(args.scenario))
     doc = {"scenario": scenario.name or str(scenario.source), "source": str(scenario.source),
            "clearance_required_m": scenario.avoidance.clearance, "online": online(scenario, params_of(args)).summary()}
     if args.json:
@@ -206,8 +228,9 @@ def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
     st.add_argument("--workers", type=count, metavar="N", help="processes computing a generation's points on the ID model "
                     "(default: the idle cores; the result is the same with any number)")
     opt.add_argument("--online", action="store_true", help="Section 4.3.3's online test: plan (the scenario's avoidance mode), time-scale, "
-                     "guarded ITO on the ID model with a stopping rule, then the result and the baseline on the closed loop; the result kept only "
-                     "where its computing charge I_C x optimise_s is at most 0.1 x the settled charge it saves (plir_twin.optimise.online)")
+                     "guarded ITO on the on-board objective (the ID model, perfect tracking and the PID's lag) with a stopping rule, decided on board, "
+                     "then the result and the baseline measured on the closed loop; the result kept only where its computing charge I_C x its CPU "
+                     "time is at most 0.1 x the charge it saves (plir_twin.optimise.online)")
     opt.add_argument("--json", action="store_true", help="machine-readable output")
     opt.add_argument("--out", metavar="DIR", help="write the optimum's record.npz, summary.json and command.csv here (also when unsuccessful)")
     opt.add_argument("--robust", type=int, metavar="N", help="ITO or spacetime on the mean (or --robust-quantile) of J^P over N fixed perturbed twins "
