@@ -105,7 +105,8 @@ def test_the_text_prints_the_json_numbers(auto):
         assert f"kept: {'the optimised result' if b['optimised'] else 'the baseline'}, closed-loop J {b['charge_C']:.3f} C" in text
         assert b["note"] in text
     assert f"all passes: computing {s['computing_charge_C']:.3f} C, saved {s['saved_C']:.3f} C; pays: {'yes' if s['pays'] else 'no'}" in text
-    assert text.rstrip().endswith("successful")
+    # the verdict line: the same success and reason as the JSON (the rear pass's pays verdict is of a measured CPU time)
+    assert text.rstrip().endswith("successful" if s["success"] else "unsuccessful: " + s["reason"])
 
 
 def test_a_baseline_that_strikes_the_clamp_exits_3_with_its_reason(plir):
