@@ -3,8 +3,9 @@
 (a) ``rollout_overhead`` (one closed-loop rollout / a bare ``mj_step`` replay of the same physics), (b)
 ``batch_speedup`` (64 rollouts in sequence / in one ``mujoco.batch.Batch``), (c) ``id_speedup`` (closed loop / ID
 model), (d) ``id_overhead`` (ID model / bare ``mj_inverse``, with the vectorised ID model beside it), the planners'
-median plan times, and (e) ``spacetime`` with Section 4.3.3's online-vs-offline test (eq. 4.5) and the ``online``
-budget. Times in s; each figure is the best of a few repeats. Not a test. Every row and what was measured:
+median plan times, (e) ``spacetime`` with Section 4.3.3's online-vs-offline test (eq. 4.5) and the ``online``
+budget, and (g) ``online``: the online pipeline (plir_twin.optimise.online) on clamp_auto.toml, one run. Times in s;
+each figure is the best of a few repeats. Not a test. Every row and what was measured:
 docs/experiments.md#benchmarks-plir-bench-plir_twinappsbenchpy.
 """
 
@@ -84,6 +85,29 @@ def spacetime_online(params: Params | None = None) -> dict:
     online["cost_above_default"] = online["cost_C"] / out["cost_C"] - 1.0 if out["cost_C"] > 0 else None
     out["online"] = online
     return out
+
+
+def online_row(params: Params | None = None) -> dict:
+    """(g) ``online``: clamp_auto.toml through :func:`plir_twin.optimise.online.online` (plan, the on-board ITO and its
+    decision, the closed-loop measurement), one run: each pass's on-board CPU time, evaluations, CPU time per evaluation
+    (the whole on-board span over its evaluations: IK, spline, ID model, clearance, objective), computing share and
+    ``pays``, and the scenario's totals (module docstring)."""
+    from plir_twin.optimise.online import PAYS_SHARE, online
+    from plir_twin.resources import scenario_label, scenario_path
+    from plir_twin.scenario import load
+
+    load_avg = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    s = online(load(scenario_path("clamp_auto.toml")), params).summary()
+    keys = ("gripper", "plan_s", "optimise_cpu_s", "evaluations", "computing_charge_C", "baseline_settled_charge_C", "settled_charge_C",
+            "saved_C", "computing_share", "pays", "optimised", "success", "note")
+    passes = [{k: b[k] for k in keys} | {"cpu_per_evaluation_s": b["optimise_cpu_s"] / b["evaluations"] if b["evaluations"] else None}
+              for b in s.get("passes", [s])]
+    evaluations = sum(b["evaluations"] for b in passes)
+    cpu = sum(b["optimise_cpu_s"] for b in passes)
+    return {"scenario": scenario_label("clamp_auto.toml"), "load_average": load_avg, "pays_share": PAYS_SHARE, "passes": passes,
+            "optimise_cpu_s": cpu, "evaluations": evaluations, "cpu_per_evaluation_s": cpu / evaluations if evaluations else None,
+            "computing_charge_C": s["computing_charge_C"], "saved_C": s["saved_C"], "computing_share": s["computing_share"],
+            "pays": s["pays"], "success": s["success"], "reason": s["reason"]}
 
 
 def _rollout_rows(twin: Twin, command, repeats: int, batch_size: int, nthread: int) -> dict:
@@ -175,6 +199,7 @@ def run(repeats: int = 3, batch_size: int = 64, nthread: int | None = None) -> d
     out["id_speedup"] = out["rollout_s"] / out["id_evaluation_s"]
     out |= _planner_rows(repeats)
     out["spacetime"] = spacetime_online(params)
+    out["online"] = online_row(params)
     return out
 
 
@@ -194,8 +219,19 @@ def format_report(r: dict) -> str:
             f"{r['plan_lazy_theta_star_expansions']} expansions; "
             f"A* median {r['plan_astar_median_s'] * 1e3:.0f} ms, {r['plan_astar_expansions']} expansions; graph {r['plan_graph_s'] * 1e3:.0f} ms",
             _spacetime_line(r["spacetime"]),
+            _online_line(r["online"]),
         ]
     )
+
+
+def _online_line(o: dict) -> str:
+    share = "n/a (nothing saved)" if o["computing_share"] is None else f"{o['computing_share']:.3f}"
+    per = ", ".join(f"{p['gripper']} {p['optimise_cpu_s']:.3f} s / {p['evaluations']} = {p['cpu_per_evaluation_s'] * 1e3:.1f} ms, "
+                    + ("share n/a" if p["computing_share"] is None else f"share {p['computing_share']:.3f}")
+                    for p in o["passes"] if p["cpu_per_evaluation_s"] is not None)
+    return (f"  (g) online, {o['scenario']}: {o['optimise_cpu_s']:.3f} s CPU on board, {o['evaluations']} evaluations ({per}); "
+            f"{o['computing_charge_C']:.3f} C of computing for {o['saved_C']:.3f} C saved (settled, closed loop): share of the sums {share}, "
+            f"{'pays' if o['pays'] else 'does not pay'} (at most {o['pays_share']:g})")
 
 
 def _spacetime_line(s: dict) -> str:
