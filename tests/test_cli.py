@@ -172,6 +172,9 @@ def test_bench_json(plir):
     assert on["computing_charge_C"] == pytest.approx(0.75 * (on["ito_wall_s"] + on["spacetime_wall_s"]))
     assert on["cost_above_default"] == pytest.approx(on["cost_C"] / st["cost_C"] - 1.0)
     assert on["success"] or "did not converge" in on["reason"]
+    ol = b["online"]  # (g): clamp_auto through plir_twin.optimise.online, both passes (tests/test_bench_online.py checks the numbers)
+    assert [p["gripper"] for p in ol["passes"]] == ["front", "rear"] and ol["evaluations"] > 0
+    assert ol["cpu_per_evaluation_s"] == pytest.approx(ol["optimise_cpu_s"] / ol["evaluations"]) and isinstance(ol["pays"], bool)
 
 
 def test_optimise_json(plir):
