@@ -1,26 +1,18 @@
-"""The on-board objective: a charge the robot's computer can evaluate per candidate that ranks candidates as the closed loop does (issue 28).
+"""The on-board objective: a charge the robot's computer evaluates per candidate, ranking candidates as the closed loop does (issue 28).
 
-The ID model (Section 2.2.1) sees neither the actuators' friction nor the PID's lag, and on the twin's closed loop a
-command the robot cannot follow looks cheap inside its window: its lag and the current that catches it up fall after
-the window (:mod:`plir_twin.sim.settle`). :class:`Onboard` predicts both from the ID model's record of a candidate,
-per joint and without a rollout:
+The ID model (Section 2.2.1) sees neither the actuators' friction nor the PID's lag; on the closed loop a command the
+robot cannot follow looks cheap inside its window (:mod:`plir_twin.sim.settle`). :class:`Onboard` predicts J, the
+settled charge and the lag from the ID model's record of a candidate, per joint, without a rollout:
 
-1. **The current a perfect follower needs** (signed, A; :func:`plir_twin.sim.dynamics.tracking_currents_signed`):
-   k_phi I_pt = tau / r + tau_C sgn(omega) + B r omega + J_m r alpha + tau_L sgn(omega) / r, Appendix A's actuators
-   (Tables A.1/A.2) on the ID model's load tau, the output bearing's friction tau_L included.
-2. **What the PID of Tables A.3/A.4 leaves** (Section 5.3.1, eq. 5.1): each joint linearised about the command as a
-   double integrator with the rotor's and the link's inertia, J_eff e'' = k_phi r (I_pt - u) (e = reference - angle,
-   rad; J_eff = r^2 J_m + M_jj at the final pose, kg m^2), the prefilter 40/(s + 40) (Figure 5.14) on the reference
-   and the discrete series PID of :class:`plir_twin.sim.control.PID` (the same coefficients, 15 ms frames, zero-order
-   hold); the error e and the current command u follow from two linear filters (:func:`scipy.signal.lfilter`) run
-   over the window and the final hold, from the steady hold at the start (the integrator carrying I_pt at t = 0).
-3. **The predicted battery current** sum_j |u_j| + I_C over the window and the hold, the gripper centre's lag from
-   the end pose's Jacobian (J_ee e), and from them the predicted J (eq. 2.33 over the window) and the predicted
-   settled charge, by the same rule as the closed loop's (:func:`plir_twin.sim.settle.settled_charge`).
+1. the current a perfect follower needs (:func:`plir_twin.sim.dynamics.tracking_currents_signed`, Tables A.1/A.2);
+2. what the PID of Tables A.3/A.4 leaves (eq. 5.1): each joint a double integrator (rotor and link inertia) under the
+   prefilter 40/(s + 40) and :class:`plir_twin.sim.control.PID`'s coefficients, as two linear filters over the window
+   and the final hold;
+3. the battery current sum_j |u_j| + I_C, the gripper centre's lag (J_ee e), and from them J (eq. 2.33) and the
+   settled charge by :func:`plir_twin.sim.settle.settled_charge`'s rule.
 
-What it leaves out (measured in docs/optimisation.md#the-on-board-objective-optimiseonboardpy): static friction and
-stick-slip, backlash, the current and voltage limits of the drive, the passive swing, the integrator's limit. One
-evaluation is a few hundred microseconds beside the ID model's 1-3 ms.
+It leaves out static friction and stick-slip, backlash, the drive's limits, the passive swing and the integrator's
+limit (measured: docs/optimisation.md#the-on-board-objective-optimiseonboardpy).
 """
 
 from __future__ import annotations

@@ -1,30 +1,19 @@
 """Online optimisation that pays for itself on the robot (issue 28; Section 4.3.3's test).
 
-Section 4.3.3: ITO on the ID model took 2 s to save 0.31 C on trajectory 2, and at I_C = 0.75 A those 2 s cost 1.5 C.
-:func:`online` is the pipeline a robot meeting an unknown obstacle would run, judged by that test: I_C x (the on-board
-computing of the optimisation, s) <= :data:`PAYS_SHARE` x (the settled charge, C, it saves against the feasible
-time-scaled baseline of the same planned path, both rolled out on the closed loop). Per manoeuvre:
+:func:`online` is the pipeline a robot meeting an unknown obstacle runs, judged by Section 4.3.3's test: I_C x (the
+on-board computing of the optimisation, s) <= :data:`PAYS_SHARE` x (the settled charge, C, it saves against the
+feasible time-scaled baseline of the same path, both rolled out on the closed loop). Per manoeuvre:
 
-1. **plan** (``plan_s``): the planner or the scenario's waypoints, and the time-scaled baseline (eq. 2.20); needed by
-   the baseline as much as by an optimised command, so not charged to the optimisation (Section 4.3.3: "unavoidable").
-2. **optimise on board** (``optimise_cpu_s``, what ``computing_charge_C`` is of): the on-board objective
-   (:mod:`plir_twin.optimise.onboard`: the ID model's record, the perfect-tracking current on Appendix A's actuators
-   and the PID's linearised tracking, predicting the closed loop's J and settled charge) built for the path, then
-   guarded ITO on it (the ID model's limits and the clearance constraint; the predicted J at most the baseline's, the
-   predicted lag within :data:`plir_twin.sim.settle.LAG_TOL_M`), warm-started at the baseline's times and stopped when
-   a further iteration no longer saves ten times what it costs (:data:`STEP`, :data:`STOP_WINDOW`,
-   :data:`EVALUATION_S`), and the **decision**, read from on-board numbers only: the candidate where it is feasible,
-   predicted no costlier in J and settled charge, and its predicted saving pays for its computing; else the baseline.
-3. **measure** (``verify_s``, not on board: the twin standing in for the robot executing the manoeuvre): the
-   baseline, the candidate and the result rolled out on the closed loop; the saving, the share and ``pays`` from
-   those. Where the decision was wrong on the closed loop (the result costlier in J or settled charge, its simulated
-   clearance or lag not kept, or its computing not paid for), the pass is not successful, with that reason.
+1. **plan** (``plan_s``): the waypoints and the time-scaled baseline (eq. 2.20); not charged (the baseline needs them).
+2. **optimise on board** (``optimise_cpu_s``, of which ``computing_charge_C`` is I_C times): guarded ITO on the
+   on-board objective (:mod:`plir_twin.optimise.onboard`), warm-started at the baseline's times, stopped when a
+   further iteration no longer saves ten times its cost (:data:`EVALUATION_S`); the keep-or-baseline **decision**
+   reads on-board numbers only.
+3. **measure** (``verify_s``, not on board: the twin standing in for the robot): baseline, candidate and result
+   rolled out on the closed loop; a decision proved wrong there makes the pass unsuccessful, with that reason.
 
-``computing_charge_C`` is I_C x the on-board CPU time (one core's work; the wall time ``optimise_s`` beside it counts
-the queue for a core on a shared machine, ``computing_charge_wall_C``). ``computing_share`` is the on-board accounting;
-``computing_share_with_rollouts`` the other one, as if the deciding rollouts ran on board (``optimise_cpu_s +
-verify_cpu_s``). Each step, the rule and what was measured:
-docs/optimisation.md#online-optimisation-optimiseonlinepy.
+``computing_share`` is the on-board accounting, ``computing_share_with_rollouts`` the other. The steps, the rule and
+what was measured: docs/optimisation.md#online-optimisation-optimiseonlinepy.
 """
 
 from __future__ import annotations
