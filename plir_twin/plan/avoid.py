@@ -1,10 +1,19 @@
 """Obstacle avoidance (Chapter 3, Section 5.1.1.2): planned waypoints, checked trajectories, re-planning.
 
 Manual mode keeps the scenario's first and last waypoints and places the intermediate ones with Lazy Theta* round the
-inflated boxes (m); the trajectory is solved, checked for whole-robot collisions and clearance on the commanded (and
-with ``check_with`` the simulated) path, and re-planned with the offending box enlarged, a bounded number of times;
-then "needs operator assistance" or "clearance not reached" (unsuccessful). Automatic mode (Section 3.2.1) plans
-both grippers' manoeuvres with no waypoints. Statuses and the automatic mode's poses: docs/planning.md#avoidance.
+inflated boxes (m) and the line's own planning box (:func:`line_planning_box`); the trajectory is solved, checked for
+whole-robot collisions and clearance on the commanded (and with ``check_with`` the simulated) path, and re-planned with
+the offending box (or the line's) enlarged, a bounded number of times; then "needs operator assistance" or "clearance
+not reached" (unsuccessful). Automatic mode (Section 3.2.1) plans both grippers' manoeuvres with no waypoints.
+Statuses and the automatic mode's poses: docs/planning.md#avoidance.
+
+The line is an obstacle of the graph, not only of the checks: the gripper's centre sits on the line's axis while it holds
+it, and the open gripper (Chapter 3's introduction: 22 x 6 x 10 cm about its centre, ``geometry.gripper_height`` /
+``_width`` / ``_length``) strikes the line wherever its centre lies below the line within its half-height (11 cm) and
+beside it within its half-width (3 cm), except in the line's own plane x = 0, where the line passes out between the
+rollers (Figure 3.2). Without that box the graph's shortest path from the line went straight down under an obstacle
+whose planning box is shallower than it is wide, and the upper roller struck the line (-30.5 mm: the spacer, a 0.07 m
+clamp, the jumper's grip); re-planning grew the obstacle's box, which moved the path further down, never off the line.
 """
 
 from __future__ import annotations
@@ -15,10 +24,11 @@ import numpy as np
 
 from plir_twin.exceptions import NoPathError, PlanningError, PlirError, ScenarioError
 from plir_twin.frames import front_to_rear
+from plir_twin.model.twin import params_of
 from plir_twin.params import Params
 from plir_twin.plan.clearance import ClearanceChecker
 from plir_twin.plan.collision import CollisionChecker
-from plir_twin.plan.graph import Workspace, astar, lazy_theta_star
+from plir_twin.plan.graph import BOUNDS, RESOLUTION_M, Workspace, astar, lazy_theta_star
 from plir_twin.scenario import Box, Scenario
 
 OK = "ok"
@@ -71,6 +81,18 @@ def _finite_or_none(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
 
 
+def line_planning_box(params, clearance: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (3,), hi (3,)) m: the line's planning box, in any line frame (module docstring): the line's cross-section
+    (``geometry.line_radius``) enlarged by the gripper's half-height along x and half-width along y (Chapter 3's
+    introduction: 11 and 3 cm) and ``clearance``, below the line's plane (its top face half a graph step below x = 0, so
+    the nodes on the line's plane stay free) and along the whole workspace in z. ``params``: a Params, Twin or Twins."""
+    p = params_of(params)
+    r, c = p["geometry.line_radius"], float(clearance)
+    down, side = p["geometry.gripper_height"] / 2 + r + c, p["geometry.gripper_width"] / 2 + r + c
+    (_, _), (_, _), (z0, z1) = BOUNDS
+    return np.array([-down, -side, z0 - 1.0]), np.array([-RESOLUTION_M / 2, side, z1 + 1.0])
+
+
 def planning_boxes(boxes, inflation, clearance) -> tuple[np.ndarray, np.ndarray]:
     grow = np.asarray(inflation, float) + float(clearance)
     lo = np.array([b.lo for b in boxes], float).reshape(-1, 3) - grow
@@ -84,7 +106,7 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
     from plir_twin.sim.solver import solve
 
     av = scenario.avoidance
-    lo, hi = planning_boxes(boxes, av.inflation, av.clearance)
+    lo, hi = _with_line(planning_boxes(boxes, av.inflation, av.clearance), line_planning_box(params, av.clearance), start, goal)
     checker = CollisionChecker(boxes, params, scenario.gripper)
     distances = ClearanceChecker(boxes, params, scenario.gripper)
     last, clr, best = None, None, None
@@ -118,12 +140,7 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
             if best is None or margin > best[0]:
                 best = (margin, plan)
         last = {**hit.as_dict(), "path": where} if hit is not None else None
-        # enlarge the planning description across the line (x down, y out), and along it as far as the start and the
-        # goal allow
-        name = hit.obstacle if hit is not None else short
-        hit_boxes = [k for k, b in enumerate(boxes) if b.name == name] or list(range(len(boxes)))
-        for k in hit_boxes:
-            _grow(lo[k], hi[k], start, goal)
+        _replan(lo, hi, boxes, hit.obstacle if hit is not None else short, start, goal)
     if best is not None:  # collision-free but short of the clearance: the best plan, for the optimiser to improve
         plan = best[1]
         plan.status = SHORT
@@ -134,6 +151,29 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
         f"clearance short after {MAX_REPLANS} re-plans: " + "; ".join(p for c in clr.values() for p in c.problems(av.clearance, "")))
     return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, ASSIST,
                      last, rec, sim, MAX_REPLANS, why, clearance=clr)
+
+
+def _with_line(boxes: tuple[np.ndarray, np.ndarray], line: tuple[np.ndarray, np.ndarray], start, goal) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (b + 1, 3), hi (b + 1, 3)): the obstacles' planning boxes with the line's as the last row; PlanningError where
+    the start or the goal lies in the line's (the gripper would hold the line's neighbourhood, not the line)."""
+    for name, p in (("start", start), ("goal", goal)):
+        if np.all((np.asarray(p, float) >= line[0]) & (np.asarray(p, float) <= line[1])):
+            raise PlanningError(f"{name} {tuple(round(float(v), 3) for v in p)} m lies below the line within the gripper's reach of it (the line's "
+                                f"planning box x {line[0][0]:.3f} to {line[1][0]:.3f} m, y {line[0][1]:.3f} to {line[1][1]:.3f} m): put it on the "
+                                "line (x = 0) or clear of that box")
+    return np.vstack([boxes[0], line[0][None]]), np.vstack([boxes[1], line[1][None]])
+
+
+def _replan(lo: np.ndarray, hi: np.ndarray, boxes, name: str, start, goal) -> None:
+    """Enlarge in place the planning box of the obstacle ``name`` (every obstacle's for an unknown name) across the line
+    (x down, y out) and along it as far as the start and the goal allow (:func:`_grow`); for ``name`` "line" the line's box
+    (the last row), downwards and outwards only, so that the line's plane stays free."""
+    if name == "line":
+        lo[-1, :2] -= GROW_M
+        hi[-1, 1] += GROW_M
+        return
+    for k in [k for k, b in enumerate(boxes) if b.name == name] or list(range(len(boxes))):
+        _grow(lo[k], hi[k], start, goal)
 
 
 def _grow(lo: np.ndarray, hi: np.ndarray, start, goal) -> None:

@@ -12,11 +12,12 @@ OK = "ok"  # plir_twin.plan.avoid.OK (not imported here: the parser must not imp
 
 
 def cmd_avoid(args) -> int:
+    from plir_twin.apps.cli.optimise import _planning_scenario
     from plir_twin.plan.avoid import run_cli_summary
     from plir_twin.scenario import load as load_scenario
     from plir_twin.sim.evaluator import evaluator
 
-    scenario = load_scenario(args.scenario)
+    scenario = _planning_scenario(load_scenario(args.scenario))  # an [instance] of a known class: its boxes, automatic mode
     p = params_of(args)
     summary = run_cli_summary(scenario, p, evaluator(Model.FULL, p) if args.model == Model.FULL else None)
     summary["clearance_required_m"] = scenario.avoidance.clearance
