@@ -7,13 +7,10 @@ the offending box (or the line's) enlarged, a bounded number of times; then "nee
 not reached" (unsuccessful). Automatic mode (Section 3.2.1) plans both grippers' manoeuvres with no waypoints.
 Statuses and the automatic mode's poses: docs/planning.md#avoidance.
 
-The line is an obstacle of the graph, not only of the checks: the gripper's centre sits on the line's axis while it holds
-it, and the open gripper (Chapter 3's introduction: 22 x 6 x 10 cm about its centre, ``geometry.gripper_height`` /
-``_width`` / ``_length``) strikes the line wherever its centre lies below the line within its half-height (11 cm) and
-beside it within its half-width (3 cm), except in the line's own plane x = 0, where the line passes out between the
-rollers (Figure 3.2). Without that box the graph's shortest path from the line went straight down under an obstacle
-whose planning box is shallower than it is wide, and the upper roller struck the line (-30.5 mm: the spacer, a 0.07 m
-clamp, the jumper's grip); re-planning grew the obstacle's box, which moved the path further down, never off the line.
+The line is an obstacle of the graph, not only of the checks: the open gripper (Chapter 3's introduction: 22 x 6 x 10 cm
+about its centre) strikes it wherever its centre lies below the line within its half-height and beside it within its
+half-width, except in the line's own plane x = 0, where the line passes out between the rollers (docs/planning.md says
+what went wrong without it).
 """
 
 from __future__ import annotations
