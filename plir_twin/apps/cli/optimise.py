@@ -117,9 +117,9 @@ def _pass_lines(b: dict, required_m: float) -> list[str]:
         saving = f"{d:.3f} C saved{share}" if d >= 0 else f"{-d:.3f} C more than the baseline"
         out.append(f"    candidate (r = {_ratios(b['candidate_interval_times_s'])}): closed-loop J {b['candidate_charge_C']:.3f} C, "
                    f"settled {b['candidate_settled_charge_C']:.3f} C: {saving}")
-    if not b["success"]:
+    if b["charge_C"] is None or not (b["success"] or b["decision_wrong"]):
         out.append("    kept: nothing (no acceptable manoeuvre)")
-    elif b["charge_C"] is not None:
+    else:  # what the pass ends with, also where the measurement proved its decision wrong (the reason follows)
         kept = "the optimised result" if b["optimised"] else "the baseline"
         out.append(f"    kept: {kept}, closed-loop J {b['charge_C']:.3f} C, settled {b['settled_charge_C']:.3f} C; saved {b['saved_C']:.3f} C "
                    f"against the baseline (settled, closed loop); {_pays_text(b)}")
