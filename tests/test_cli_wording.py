@@ -11,3 +11,26 @@ def test_the_clamp_id_report_says_the_dissertations_times_do_not_add_up():
 def test_no_note_where_the_times_add_up():
     assert _as_printed(CASES["clamp_full"]["dissertation"], "6.1.1") == ""  # 0.7 + 0.6 + 0.5 = 1.8 s
     assert _as_printed(CASES["jumper"]["dissertation"], "6.2") == ""  # nothing reported
+
+
+def test_a_scenario_without_obstacles_reads_as_no_collision_not_a_second_no_obstacle():
+    from plir_twin.apps.cli.common import result_lines
+
+    free = {"distance_m": None, "line": {"distance_m": 0.0145, "part": "front_gripper_roller_low", "time_s": 0.42}}
+    summary = {"limit_ratio": {"torque": 0.535, "speed": 1.0, "current": 0.283}, "binding_limit": "speed", "clearance": {"commanded": free}}
+    lines = result_lines(summary, 0.0)
+    assert lines[1] == "  clearance, commanded path: no obstacle; line 14.5 mm (front_gripper_roller_low at 0.42 s)"
+    assert lines[2] == "  no collision (no obstacle in the scenario; the line not struck)"
+    struck = {"commanded": {**free, "line": {**free["line"], "distance_m": -0.002}}}
+    assert result_lines({**summary, "clearance": struck}, 0.0)[2] == "  no obstacle in the scenario; the commanded path strikes the line"
+
+
+def test_the_step_line_names_the_id_model_as_plir_optimise_does():
+    from types import SimpleNamespace
+
+    from plir_twin.apps.pipeline import summary_lines
+
+    sim = SimpleNamespace(limit_ratio={"torque": 0.6, "speed": 1.2, "current": 1.1}, binding_limit="speed")
+    ito = {"method": "ito", "model": "id", "success": False, "reason": "a limit is broken"}
+    assert summary_lines(sim, {}, 0.01, ito)[-1] == "  ITO on the ID model: UNSUCCESSFUL: a limit is broken"
+    assert summary_lines(sim, {}, 0.01, {**ito, "model": "full", "success": True})[-1] == "  ITO on the full model: successful"

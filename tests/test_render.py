@@ -372,7 +372,8 @@ def test_a_contact_sheet_labels_its_tiles(record, tmp_path):
 
 
 # ------------------------------------------------------------------ issue 30: closest approach, follow camera, z-fighting, the README image
-def test_the_closest_approach_marker_is_a_red_line_between_its_points_with_its_text_beside_it(record):
+def test_the_closest_approach_marker_is_a_line_between_its_points_with_its_text_beside_it(record):
+    from plir_twin.viz.overlay import MARKER_CORE_RGB
     from plir_twin.viz.render import SceneRenderer
 
     sr = SceneRenderer(record, obstacles=BOX, width=320, height=240)
@@ -381,16 +382,137 @@ def test_the_closest_approach_marker_is_a_red_line_between_its_points_with_its_t
         a, b = np.array([-0.55, 0.0, 0.25]), np.array([-0.55, 0.0, 0.65])  # below the robot, across the side view
         plain, marked = sr.frame(t, "side"), sr.frame(t, "side", marker=(a, b, "12.3 mm"))
         cam = sr.renderer.scene.camera
-        red = lambda im: (im[..., 0] > 170) & (im[..., 1] < 70) & (im[..., 2] < 80)  # noqa: E731
-        rows, cols = np.nonzero(red(marked) & ~red(plain))
+        core = (marked == MARKER_CORE_RGB).all(axis=-1) & (np.abs(marked.astype(int) - plain).sum(axis=-1) > 60)
+        rows, cols = np.nonzero(core)
         (xa, ya), (xb, yb) = (SceneRenderer._pixel(cam, v, plain.shape) for v in (a, b))
         assert abs(ya - yb) < 1e-6 and xb - xa > 50  # a horizontal segment in the image (z is image right)
         on_line = np.abs(rows - ya) <= 4
-        assert cols[on_line].min() == pytest.approx(xa, abs=2) and cols[on_line].max() == pytest.approx(xb, abs=2)
-        assert on_line.sum() > 0.8 * (xb - xa)  # drawn all along, from one end to the other
-        text = ~on_line  # the distance's text: just above the middle of the line, on its white band
-        assert text.sum() > 20 and np.all(rows[text] < ya) and abs(np.median(cols[text]) - (xa + xb) / 2) < 60
-        assert (marked[rows[text].min():rows[text].max(), int(cols[text].min()):int(cols[text].max())] > 200).all(axis=-1).mean() > 0.4
+        assert cols[on_line].min() == pytest.approx(xa, abs=3) and cols[on_line].max() == pytest.approx(xb, abs=3)
+        assert len(set(cols[on_line])) > 0.95 * (xb - xa)  # drawn all along, from one end to the other
+        ink = (marked < 60).all(axis=-1) & (plain > 60).any(axis=-1)  # the distance's dark text, above the line's middle
+        ink[np.abs(np.arange(ink.shape[0]) - ya) <= 8] = False  # less the line's casing
+        r_ink, c_ink = np.nonzero(ink)
+        assert len(r_ink) > 20 and np.all(r_ink < ya) and abs(np.median(c_ink) - (xa + xb) / 2) < 60
+        band = marked[r_ink.min():r_ink.max(), c_ink.min():c_ink.max()]
+        assert (band > 200).all(axis=-1).mean() > 0.4  # on its light band
+    finally:
+        sr.close()
+
+
+def test_the_overlay_falls_where_the_scene_draws_the_point_in_every_view(record):
+    """The dots and the marker are drawn in the image at SceneRenderer._pixel of their points: a sphere MuJoCo draws at
+    the same point (perspective side view, orthographic top view) is centred there."""
+    import mujoco
+
+    from plir_twin.viz.render import SceneRenderer
+
+    sr = SceneRenderer(record, width=320, height=240)
+    try:
+        p = np.array([-0.3, 0.05, 0.45])
+        for camera in ("side", "top", "oblique"):
+            sr.pose(record.time_s[0])
+            r = sr.renderer
+            r.update_scene(sr.data, camera=camera, scene_option=sr.option)
+            plain = r.render().astype(int)
+            g = r.scene.geoms[r.scene.ngeom]
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.015, 0, 0]), p, np.eye(3).ravel(), np.array([0, 1, 0, 1], np.float32))
+            r.scene.ngeom += 1
+            drawn = r.render().astype(int)
+            green = (drawn[..., 1] > drawn[..., 0] + 60) & (drawn[..., 1] > drawn[..., 2] + 60)  # the sphere, not its shadow
+            rows, cols = np.nonzero(green & (np.abs(drawn - plain).sum(axis=-1) > 60))
+            x, y = SceneRenderer._pixel(r.scene.camera, p, plain.shape)
+            assert len(rows) > 10 and abs(cols.mean() - x) < 1.5 and abs(rows.mean() - y) < 1.5, camera
+    finally:
+        sr.close()
+
+
+def test_the_contrast_ratio_is_wcag_s():
+    from plir_twin.viz.overlay import contrast_ratio, relative_luminance
+
+    assert contrast_ratio((255, 255, 255), (0, 0, 0)) == pytest.approx(21.0)
+    assert contrast_ratio((119, 119, 119), (255, 255, 255)) == pytest.approx(4.48, abs=0.005)  # #777 on white, WCAG's example
+    assert relative_luminance((255, 0, 0)) == pytest.approx(0.2126) and contrast_ratio((255, 0, 0), (255, 0, 0)) == 1.0
+
+
+def _grow(mask, px: int):
+    """``mask`` dilated by ``px`` pixels (a square neighbourhood)."""
+    out = mask.copy()
+    for dy in range(-px, px + 1):
+        for dx in range(-px, px + 1):
+            out |= np.roll(np.roll(mask, dy, axis=0), dx, axis=1)
+    return out
+
+
+def _tones_against(overlaid, raw, changed, clamp):
+    """The overlay's two tones (its most common light and dark colour) and, for the clamp's pixels and the background's
+    beneath the overlay and 3 px round it, the smallest over those pixels of the better tone's contrast ratio."""
+    from plir_twin.viz.overlay import contrast_ratio, relative_luminance
+
+    colours, counts = np.unique(overlaid[changed].reshape(-1, 3), axis=0, return_counts=True)
+    light = [(n, tuple(c)) for c, n in zip(colours, counts) if relative_luminance(c) > 0.4]
+    dark = [(n, tuple(c)) for c, n in zip(colours, counts) if relative_luminance(c) < 0.1]
+    tone_l, tone_d = max(light)[1], max(dark)[1]
+    under = _grow(changed, 3)
+    worst = {}
+    for name, where in (("clamp", under & clamp), ("background", under & ~clamp)):
+        px = np.unique(raw[where].reshape(-1, 3), axis=0)
+        worst[name] = (int(where.sum()), min(max(contrast_ratio(tone_l, c), contrast_ratio(tone_d, c)) for c in px))
+    return tone_l, tone_d, worst
+
+
+@pytest.mark.parametrize("camera", ["side", "top"])
+def test_the_marker_and_the_waypoint_dots_stand_out_from_the_clamp_and_the_background(record, camera):
+    """Issue 30: the closest-approach marker and the waypoints' dots read against the red clamp and the background (the
+    side view's sky, the top view's floor): measured on a README-sized tile, every pixel of the clamp and of the
+    background under and round them has a WCAG contrast ratio of at least 3:1 with one of their two tones, and the two
+    tones 3:1 with each other. The marker runs from the clamp's face out over the background; two waypoints lie on the
+    clamp's ends."""
+    from plir_twin.viz.overlay import contrast_ratio
+    from plir_twin.viz.render import SceneRenderer
+
+    width, height = 360, 270  # the README's tile (apps/demo.README_TILE)
+    sr, bare = SceneRenderer(record, obstacles=BOX, width=width, height=height), SceneRenderer(record, width=width, height=height)
+    try:
+        t = record.time_s[0]
+        raw = sr.frame(t, camera, trail=False, waypoints=False).astype(int)
+        clamp = np.abs(raw - bare.frame(t, camera, trail=False, waypoints=False)).sum(axis=-1) > 30
+        a = np.array([-0.025, 0.08, 0.39]) if camera == "side" else np.array([0.04, 0.0, 0.39])  # the box's face seen
+        b = a + (np.array([-0.2, 0.0, 0.0]) if camera == "side" else np.array([0.0, 0.2, 0.0]))  # out over the background
+        results = {}
+        for what, image in (("marker", sr.frame(t, camera, trail=False, waypoints=False, marker=(a, b, ""))),
+                            ("dots", sr.frame(t, camera, trail=False))):
+            changed = np.abs(image.astype(int) - raw).sum(axis=-1) > 30
+            if what == "marker":  # the line and its end dots, not its (empty) label
+                rows, cols = np.nonzero(changed)
+                (xa, ya), (xb, yb) = (SceneRenderer._pixel(sr.renderer.scene.camera, v, raw.shape) for v in (a, b))
+                d = np.array([xb - xa, yb - ya]) / np.hypot(xb - xa, yb - ya)
+                rel = np.stack([cols - xa, rows - ya], axis=1)
+                along, across = rel @ d, np.abs(rel @ np.array([-d[1], d[0]]))
+                keep = (across <= 6) & (along >= -6) & (along <= np.hypot(xb - xa, yb - ya) + 6)
+                changed = np.zeros_like(changed)
+                changed[rows[keep], cols[keep]] = True
+            light, dark, worst = _tones_against(image, raw, changed, clamp)
+            results[what] = worst
+            assert contrast_ratio(light, dark) >= 3.0, what
+            for name, (n, ratio) in worst.items():
+                assert n >= 30 and ratio >= 3.0, (what, name, n, ratio)  # on both, and clear of both
+    finally:
+        sr.close()
+        bare.close()
+
+
+def test_a_caption_wider_than_the_frame_wraps_instead_of_running_off_its_edge(record):
+    from plir_twin.viz.render import SceneRenderer
+
+    sr = SceneRenderer(record, width=320, height=240)
+    try:
+        t = record.time_s[0]
+        plain = sr.frame(t, "side", trail=False)
+        one, long = sr.frame(t, "side", ["Suspension clamp"], trail=False), sr.frame(
+            t, "side", ["Suspension clamp (Section 6.1) (obstacles not drawn: the record holds none; give --scenario FILE)"], trail=False)
+        band = lambda im: np.nonzero((np.abs(im.astype(int) - plain).sum(axis=-1) > 40).any(axis=1))[0].max()  # noqa: E731
+        assert band(long) > band(one) + 15  # a second line under the first
+        assert not (np.abs(long.astype(int) - plain)[:, -4:].sum(axis=-1) > 40).any()  # nothing in the right-hand 4 px
     finally:
         sr.close()
 

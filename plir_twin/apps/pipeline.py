@@ -198,7 +198,7 @@ def manoeuvre_sheet(run: ManoeuvreRun, path: Path, params: Params, name: str, ju
     if close and edge_on(markers[close[0]], camera):
         seen = {"side": "lateral (across the line): seen only from above, in the top view",
                 "top": "vertical: seen only from the side, in the side view"}[camera]
-        note = f"the closest gap ({markers[close[0]][2]}, red line) is {seen}; " + note
+        note = f"the closest gap ({markers[close[0]][2]}, the white line edged in black) is {seen}; " + note
     sheet = contact_sheet(run.sim, path, times, params, run.boxes, camera, width, height, title=title, note=note, jumper=jumper, markers=markers)
     return sheet, times
 
@@ -249,7 +249,8 @@ def summary_lines(sim: TrajectoryRecord, clearance: dict, required_m: float, opt
 
     lines = result_lines({"limit_ratio": sim.limit_ratio, "binding_limit": sim.binding_limit, "clearance": clearance}, required_m)
     ok = "successful" if optimiser["success"] else f"UNSUCCESSFUL: {optimiser['reason']}"
-    return lines + [f"  {optimiser['method'].upper()} on the {optimiser['model']} model: {ok}"]
+    model = "ID" if optimiser["model"] == "id" else optimiser["model"]  # the ID model, as plir optimise writes it
+    return lines + [f"  {optimiser['method'].upper()} on the {model} model: {ok}"]
 
 
 def verdict(labelled: list[tuple[str, dict]]) -> str:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from plir_twin.exceptions import RenderError
 from plir_twin.progress import Progress, task
+from plir_twin.viz.overlay import draw_overlay, font, wrap
 from plir_twin.viz.video import _Mp4Stream, read_video  # noqa: F401  (read_video: this module's name before the split)
 
 if TYPE_CHECKING:  # numpy (like mujoco) is imported only once the backend is chosen
@@ -30,11 +31,6 @@ BACKENDS = ("egl", "osmesa")
 #: The trail: a point every TRAIL_SPACING_M of the gripper's path, TRAIL_MAX points at most (beyond, every other one is dropped).
 TRAIL_SPACING_M = 0.005
 TRAIL_MAX = 600
-#: The closest-approach marker: its colour (RGBA) and the connector's radius (m).
-MARKER_RGBA = (0.9, 0.05, 0.1, 1.0)
-MARKER_RADIUS_M = 0.0025
-#: The waypoints' dots: magenta, seen against the dark sky of the side view and the light floor of the top view.
-WAYPOINT_RGBA = (0.85, 0.1, 0.85, 1.0)
 #: The follow camera: the side camera's orientation (the line horizontal, the floor below), this far (m) from the point
 #: it follows (half-way between the line and the detached gripper, so both stay in view).
 FOLLOW_DISTANCE_M = 0.9
@@ -76,62 +72,6 @@ def select_backend() -> str:
 
 
 # --------------------------------------------------------------------------- videos and contact sheets
-
-def _wrap(text: str, font, width: int) -> list[str]:
-    """``text`` broken at spaces into lines no wider than ``width`` pixels in ``font`` (a longer word stays whole)."""
-    lines: list[str] = []
-    for word in text.split():
-        if lines and font.getlength(f"{lines[-1]} {word}") <= width:
-            lines[-1] += f" {word}"
-        else:
-            lines.append(word)
-    return lines
-
-
-def _font(size: int):
-    from PIL import ImageFont
-
-    try:
-        return ImageFont.load_default(size=size)
-    except TypeError:  # Pillow < 10.1
-        return ImageFont.load_default()
-
-
-def _annotate(image, lines: list[str], size: int = 15):
-    """Text in the top-left corner on a translucent band (time stamp, title, honesty note)."""
-    import numpy as np
-    from PIL import Image, ImageDraw
-
-    img = Image.fromarray(image)
-    draw = ImageDraw.Draw(img, "RGBA")
-    font = _font(size)
-    y = 4
-    for line in lines:
-        if not line:
-            continue
-        box = draw.textbbox((6, y), line, font=font)
-        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(0, 0, 0, 110))
-        draw.text((6, y), line, fill=(255, 255, 255, 255), font=font)
-        y = box[3] + 5
-    return np.asarray(img)
-
-
-def _label(image, xy, text: str, size: int = 14):
-    """``text`` in the marker's colour on a white band just right of and above pixel ``xy`` (kept inside the image)."""
-    import numpy as np
-    from PIL import Image, ImageDraw
-
-    img = Image.fromarray(image)
-    draw = ImageDraw.Draw(img, "RGBA")
-    font = _font(size)
-    w, h = img.size
-    x0, y0, x1, y1 = draw.textbbox((0, 0), text, font=font)
-    x = min(max(xy[0] + 10, 2), w - (x1 - x0) - 4)
-    y = min(max(xy[1] - (y1 - y0) - 12, 2), h - (y1 - y0) - 4)
-    draw.rectangle((x - 3, y + y0 - 2, x + x1 + 3, y + y1 + 2), fill=(255, 255, 255, 215))
-    draw.text((x, y), text, fill=tuple(int(255 * c) for c in MARKER_RGBA[:3]) + (255,), font=font)
-    return np.asarray(img)
-
 
 def _inset_coincident_faces(model) -> None:
     """Draw apart the coincident faces of visual boxes of one body (z-fighting: the gripper's block and its plate share
@@ -308,9 +248,11 @@ class SceneRenderer:
         d.cam_xmat[self._follow] = R.ravel()
         d.cam_xpos[self._follow] = target + R[:, 2] * FOLLOW_DISTANCE_M  # the camera looks along -z of its frame
 
-    def frame(self, t: float, camera: str = "side", lines: list[str] | None = None, trail: bool = True, marker=None):
-        """The image (H, W, 3) at time ``t``: ``lines`` of text top left, the gripper's trail, the waypoints, and
-        ``marker`` (from_xyz, to_xyz, text) or None: a line between two points (the closest approach) with its text."""
+    def frame(self, t: float, camera: str = "side", lines: list[str] | None = None, trail: bool = True, marker=None,
+              waypoints: bool = True):
+        """The image (H, W, 3) at time ``t``: ``lines`` of text top left, the gripper's trail, the waypoints' dots, and
+        ``marker`` (from_xyz, to_xyz, text) or None: a line between two points (the closest approach) with its text.
+        The dots and the marker are drawn over the rendered scene (:mod:`plir_twin.viz.overlay`)."""
         import mujoco
         import numpy as np
 
@@ -333,17 +275,12 @@ class SceneRenderer:
             path = self.trail(t)
             for a, b in zip(path[:-1], path[1:]):
                 add(mujoco.mjtGeom.mjGEOM_CAPSULE, [0.004, 0, 0], a, [1.0, 0.85, 0.1, 0.9], a, b, 0.004)
-        for w in rec.waypoints:
-            add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.012, 0, 0], w, WAYPOINT_RGBA)
-        if marker is not None:
-            a, b = (np.asarray(v, float) for v in marker[:2])
-            add(mujoco.mjtGeom.mjGEOM_CAPSULE, [MARKER_RADIUS_M, 0, 0], a, MARKER_RGBA, a, b, MARKER_RADIUS_M)
-            for v in (a, b):
-                add(mujoco.mjtGeom.mjGEOM_SPHERE, [2 * MARKER_RADIUS_M, 0, 0], v, MARKER_RGBA)
         image = r.render()
-        if marker is not None:
-            image = _label(image, self._pixel(scn.camera, (a + b) / 2, image.shape), marker[2])
-        return _annotate(image, lines or [])
+        cams, shape = scn.camera, image.shape
+        dots = [self._pixel(cams, w, shape) for w in rec.waypoints] if waypoints else []
+        if marker is not None:  # drawn in the image, over the scene: never hidden behind the robot or the obstacle
+            marker = (self._pixel(cams, marker[0], shape), self._pixel(cams, marker[1], shape), marker[2])
+        return draw_overlay(image, dots, marker, lines or [])
 
     @staticmethod
     def _pixel(cams, point, shape) -> tuple[float, float]:
@@ -473,8 +410,8 @@ def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = 
         sr.close()
     cols = min(len(tiles), 2)
     rows = (len(tiles) + cols - 1) // cols
-    heading = [(line, 15, (0, 0, 0)) for line in _wrap(title, _font(15), cols * width - 12)]
-    heading += [(line, 12, (90, 90, 90)) for line in _wrap(note, _font(12), cols * width - 12)]
+    heading = [(line, 15, (0, 0, 0)) for line in wrap(title, font(15), cols * width - 12)]
+    heading += [(line, 12, (90, 90, 90)) for line in wrap(note, font(12), cols * width - 12)]
     band = 8 + sum(size + 5 for _, size, _ in heading) if heading else 0
     sheet = np.full((rows * height + band, cols * width, 3), 255, np.uint8)
     for k, tile in enumerate(tiles):
@@ -487,7 +424,7 @@ def contact_sheet(record, path, times, params=None, obstacles=(), camera: str = 
         draw = ImageDraw.Draw(img)
         y = 4
         for line, size, colour in heading:
-            draw.text((6, y), line, fill=colour, font=_font(size))
+            draw.text((6, y), line, fill=colour, font=font(size))
             y += size + 5
         sheet = np.asarray(img)
     buf = io.BytesIO()

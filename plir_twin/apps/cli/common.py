@@ -148,6 +148,9 @@ def result_lines(summary: dict, required_m: float) -> list[str]:
     hits = [p for p, v in paths.items() if v["distance_m"] is not None and v["distance_m"] < 0]
     strikes = [p for p, v in paths.items() if (v.get("line") or {}).get("distance_m") is not None and v["line"]["distance_m"] < 0]
     boxes = any(v["distance_m"] is not None for v in paths.values())
-    verdict = (("collision on the " + " and ".join(hits) + " path" if hits else "no collision with the obstacles" if boxes else "no obstacle")
-               + ("; the " + " and ".join(strikes) + " path strikes the line" if strikes else ""))
+    struck = "; the " + " and ".join(strikes) + " path strikes the line" if strikes else ""
+    if boxes:
+        verdict = ("collision on the " + " and ".join(hits) + " path" if hits else "no collision with the obstacles") + struck
+    else:  # not "no obstacle" again under "clearance, ... path: no obstacle": what it means for a collision
+        verdict = "no obstacle in the scenario" + struck if strikes else "no collision (no obstacle in the scenario; the line not struck)"
     return [*limit_lines(summary), *clearance_lines(paths, required_m), f"  {verdict}"]
