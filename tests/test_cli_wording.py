@@ -1,4 +1,6 @@
-"""Wordings issue 30 lists: the clamp_id report says why the dissertation's interval times and trajectory time differ."""
+"""Wordings issue 30 lists: the clamp_id report says why the dissertation's interval times and trajectory time differ;
+`plir --help` names spacetime; `plir model info` gives every column's unit; the step lines' model names; no second
+"no obstacle"."""
 
 from plir_twin.apps.reproduce import CASES, _as_printed
 
@@ -34,3 +36,27 @@ def test_the_step_line_names_the_id_model_as_plir_optimise_does():
     ito = {"method": "ito", "model": "id", "success": False, "reason": "a limit is broken"}
     assert summary_lines(sim, {}, 0.01, ito)[-1] == "  ITO on the ID model: UNSUCCESSFUL: a limit is broken"
     assert summary_lines(sim, {}, 0.01, {**ito, "model": "full", "success": True})[-1] == "  ITO on the full model: successful"
+
+
+def test_plir_help_names_every_optimiser():
+    """`plir --help` once described `optimise` as "TRO or ITO with Nelder-Mead" only; spacetime (CMA-ES) is one too."""
+    from plir_twin.apps.cli.parser import build_parser
+
+    text = build_parser().format_help()
+    line = " ".join(text.split("optimise", 1)[1].split("ensemble", 1)[0].split())
+    assert "TRO or ITO with Nelder-Mead" in line and "spacetime" in line and "CMA-ES" in line
+
+
+def test_model_info_gives_every_column_its_unit_and_the_json_s_numbers():
+    from plir_twin.apps.cli.model import info_lines, model_info
+    from plir_twin.params import Params
+
+    info = model_info(Params(), "front")
+    lines = info_lines(info)
+    head = next(s for s in lines if s.startswith("joint"))
+    for column in ("range [rad]", "k_phi [N m/A]", "R [ohm]", "V_max [V]", "w_max [rad/s]", "tau_lim [N m]", "break-away [N m]"):
+        assert column in head
+    core = next(s for s in lines if s.startswith("core ")).split()
+    a = next(x for x in info["actuators"] if x["name"] == "core")
+    assert core[3:] == ["516", "0.007", "0.77", "12.0", f"{a['no_load_speed_rad_s']:.3f}", "10.5", f"{a['breakaway_torque_joint_Nm']:.2f}"]
+    assert round(a["no_load_speed_rad_s"], 3) == round(12.0 / (0.007 * 516), 3)  # V_max / (k_phi r), Table A.2's core

@@ -88,6 +88,72 @@ def test_the_site_builds_strictly(tmp_path):
     assert built == {p[:-3] for p in PAGES if p != "index.md"} and (tmp_path / "site" / "index.html").is_file()
 
 
+#: A subsystem's page, as issue 30 lists them (the command reference has its own: docs/commands.md).
+SUBSYSTEM_PAGES = {"model": "model.md", "trajectories": "trajectories.md", "closed loop": "closed-loop.md", "planning": "planning.md",
+                   "optimisation": "optimisation.md", "ensembles": "ensembles.md", "library": "library.md",
+                   "identification": "identification.md", "environment": "environment.md"}
+
+
+def test_a_page_per_subsystem_each_in_the_nav_and_linked_from_the_readme():
+    nav = (ROOT / "mkdocs.yml").read_text()
+    linked = {Path(t.split("#")[0]).name for _, t in _links(ROOT / "README.md") if t.startswith("docs/")}
+    for subsystem, page in SUBSYSTEM_PAGES.items():
+        text = (DOCS / page).read_text(encoding="utf-8")
+        assert text.startswith("# ") and len(text.split()) > 300, subsystem  # a page with a title and content
+        assert f": {page}" in nav and page in linked, subsystem
+
+
+def _paragraphs(text: str) -> list[str]:
+    """The prose paragraphs of a Markdown text (a list item is one), outside code blocks, tables and headings."""
+    out, cur, inside = [], [], False
+    for line in text.splitlines():
+        if line.lstrip().startswith("```"):
+            inside = not inside
+            continue
+        if inside:
+            continue
+        if not line.strip() or line.startswith(("#", "|")) or (line.lstrip().startswith("- ") and cur):
+            out.extend([" ".join(cur)] if cur else [])
+            cur = []
+        if line.strip() and not line.startswith(("#", "|")):
+            cur.append(line.strip())
+    return out + ([" ".join(cur)] if cur else [])
+
+
+def test_the_readme_is_a_short_guide():
+    """Issue 30 found a 338-line, 4,619-word README with table cells of about 1,500 characters and a 400-word paragraph
+    on `make demo`; the reference is in docs/ now. Quick start is two commands with their times, idle and loaded."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    cells = [c.strip() for line in text.splitlines() if line.startswith("|") for c in line.strip("|").split("|")]
+    assert len(text.split()) < 3200 and max(len(c) for c in cells) <= 200
+    assert max(len(p.split()) for p in _paragraphs(text)) <= 120
+    quick = _section("Quick start")
+    assert re.findall(r"^make (\w+)", _block(quick, "sh"), re.M) == ["demo", "test"]
+    head = next(line for line in quick.splitlines() if line.startswith("| |"))
+    assert "idle" in head and "loaded" in head
+    rows = [line.strip("|").split("|") for line in quick.splitlines() if line.startswith("| ") and line != head and "---" not in line]
+    assert [r[0].strip().split(" (")[0] for r in rows] == ["install", "`make demo`", "`make test`"]
+    assert all(re.search(r"\d+ (s|min)", cell) for r in rows for cell in r[1:3])  # a time, idle and loaded, for each
+    assert "make test-fast" in quick and "make docs" in quick
+
+
+def _dry_run(target: str) -> str:
+    proc = subprocess.run(["make", "-n", target, "BIN=.venv/bin", "STAMP=Makefile"], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def test_make_test_prints_each_test_s_name_and_test_fast_lists_real_modules():
+    """`make test` prints progress a person can read (pytest -v: every test's name and result, the slowest at the end);
+    `make test-fast` names only test modules that exist, and leaves out the slow ones (docs/development.md)."""
+    test = _dry_run("test").splitlines()[-1]
+    assert "pytest" in test and re.search(r"(^| )-v( |$)", test) and "--durations=" in test
+    fast = _dry_run("test-fast").splitlines()[-1]
+    modules = re.findall(r"tests/(test_\w+)\.py", fast)
+    assert len(modules) >= 10 and all((ROOT / "tests" / f"{m}.py").is_file() for m in modules)
+    assert not {"test_render", "test_simulate", "test_optimise", "test_cli", "test_stability"} & set(modules)
+
+
 def _docstrings():
     for f in sorted((ROOT / "plir_twin").rglob("*.py")):
         doc = ast.get_docstring(ast.parse(f.read_text(encoding="utf-8")), clean=False)

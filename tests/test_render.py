@@ -434,6 +434,22 @@ def test_the_contrast_ratio_is_wcag_s():
     assert relative_luminance((255, 0, 0)) == pytest.approx(0.2126) and contrast_ratio((255, 0, 0), (255, 0, 0)) == 1.0
 
 
+def test_the_distance_s_label_keeps_off_the_waypoints_dots():
+    from plir_twin.viz.overlay import WAYPOINT_FILL_RGB, draw_overlay
+
+    grey = np.full((200, 300, 3), 100, np.uint8)
+    marker = ((140.0, 100.0), (160.0, 100.0), "29.2 mm")
+    alone = draw_overlay(grey, [], marker)
+    band = ((alone > 228) & (alone < 250)).all(axis=-1)  # the light band over the grey (the marker's core is 255)
+    rows, cols = np.nonzero(band)
+    assert rows.max() < 100 and cols.min() > 150  # alone: above and right of the marker's middle
+    dot = (int(np.median(cols)), int(np.median(rows)))  # a waypoint where that label would go
+    beside = draw_overlay(grey, [dot], marker)
+    assert tuple(beside[dot[1], dot[0]]) == WAYPOINT_FILL_RGB  # the dot stays in sight
+    moved = np.nonzero((np.abs(beside.astype(int) - alone).sum(axis=-1) > 60))
+    assert moved[1].min() < 140  # the label went left of the marker's middle instead
+
+
 def _grow(mask, px: int):
     """``mask`` dilated by ``px`` pixels (a square neighbourhood)."""
     out = mask.copy()
@@ -517,6 +533,23 @@ def test_a_caption_wider_than_the_frame_wraps_instead_of_running_off_its_edge(re
         sr.close()
 
 
+def test_the_top_video_marks_the_closest_approach_frame_by_frame(record, tmp_path):
+    """render_pass's ``markers`` (the demo's top video: pipeline.marker_track) draw each frame's marker, and none where
+    the function gives None."""
+    from plir_twin.viz.render import render_pass
+
+    a, b = np.array([0.0, 0.25, 0.3]), np.array([0.0, 0.25, 0.5])  # beside the line, seen from above
+    mid = float(record.time_s[0] + record.time_s[-1]) / 2
+    kw = dict(camera="top", fps=5, width=160, height=120)
+    plain = read_video(render_pass([(record, BOX, None)], tmp_path / "p.mp4", **kw))
+    marked = read_video(render_pass([(record, BOX, None)], tmp_path / "m.mp4", markers=[lambda t: (a, b, "25.0 mm") if t < mid else None], **kw))
+    assert plain.shape == marked.shape
+    t = record.time_s[0] + np.arange(len(plain)) / 5
+    dark = lambda v: ((v < 70).all(axis=-1)).sum(axis=(1, 2))  # noqa: E731  (the casing and the label's text on the light floor)
+    extra = dark(marked) - dark(plain)
+    assert (extra[t < mid - 0.1] > 40).all() and (np.abs(extra[t > mid + 0.1]) < 10).all()
+
+
 def test_the_follow_camera_keeps_the_line_horizontal_and_the_floor_below(record):
     from plir_twin.viz.render import FOLLOW_DISTANCE_M, SceneRenderer
 
@@ -564,6 +597,28 @@ def test_coincident_visual_faces_are_drawn_apart():
     assert shared(m) == 0
     moved = np.abs(m.geom_size - size)
     assert set(np.round(moved[moved > 0] * 2, 12)) == {FACE_INSET_M} and (moved > 0).sum() == shared(build_spec(Params(), "front").compile())
+
+
+def test_shadows_come_from_directional_lights_fitted_to_the_robot(record):
+    """Issue 30's shadow artefacts: a spot light spreads its shadow map over its whole cone (jagged floor shadows, acne
+    on the robot); the drawing model's shadow-casting lights are directional, a quarter dimmer, their map over +-0.6 m.
+    The scene file keeps its lights."""
+    import mujoco
+
+    from plir_twin.viz.render import SceneRenderer
+    from plir_twin.viz.replay import scene_model
+
+    scene = scene_model(record)
+    sr = SceneRenderer(record, width=160, height=120)
+    try:
+        m = sr.model
+        casting = [k for k in range(m.nlight) if m.light_castshadow[k]]
+        assert casting and all(m.light_type[k] == mujoco.mjtLightType.mjLIGHT_DIRECTIONAL for k in casting)
+        assert any(scene.light_type[k] != mujoco.mjtLightType.mjLIGHT_DIRECTIONAL for k in casting)  # what the file has
+        np.testing.assert_allclose(m.light_diffuse[casting], 0.75 * scene.light_diffuse[casting])
+        assert m.vis.map.shadowclip == pytest.approx(0.6) and scene.vis.map.shadowclip != pytest.approx(0.6)
+    finally:
+        sr.close()
 
 
 def test_a_lateral_gap_is_edge_on_from_the_side_and_seen_from_above():

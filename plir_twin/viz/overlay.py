@@ -76,13 +76,24 @@ def _marker(draw, a, b, width: int) -> None:
             draw.ellipse((x - r, y - r, x + r, y + r), fill=colour)
 
 
-def _label(draw, xy, text: str, width: int, height: int, size: int = 14) -> None:
-    """``text`` on a light band just right of and above pixel ``xy`` (kept inside the image)."""
+def _label(draw, xy, text: str, width: int, height: int, dots=(), clear: float = 0.0, size: int = 14) -> None:
+    """``text`` on a light band beside pixel ``xy``: above and right of it, else above-left, below-right, below-left,
+    the first place that covers none of the ``dots`` (within ``clear`` px of one), or the one that covers fewest;
+    kept inside the image."""
     fnt = font(size)
     x0, y0, x1, y1 = draw.textbbox((0, 0), text, font=fnt)
-    x = min(max(xy[0] + 10, 2), width - (x1 - x0) - 4)
-    y = min(max(xy[1] - (y1 - y0) - 12, 2), height - (y1 - y0) - 4)
-    draw.rectangle((x - 3, y + y0 - 2, x + x1 + 3, y + y1 + 2), fill=LABEL_BAND_RGBA, outline=MARKER_CASING_RGB, width=1)
+    tw, th = x1 - x0, y1 - y0
+
+    def place(dx: int, dy: int):
+        x = min(max(xy[0] + (10 if dx > 0 else -10 - tw), 2), width - tw - 4)
+        y = min(max(xy[1] + (-th - 12 if dy < 0 else 12), 2), height - th - 4)
+        box = (x - 3, y + y0 - 2, x + x1 + 3, y + y1 + 2)
+        covered = sum(box[0] - clear <= px <= box[2] + clear and box[1] - clear <= py <= box[3] + clear for px, py in dots)
+        return covered, x, y, box
+
+    spots = [place(dx, dy) for dy in (-1, 1) for dx in (1, -1)]
+    _, x, y, box = min(spots, key=lambda s: s[0])  # the first of the fewest covered
+    draw.rectangle(box, fill=LABEL_BAND_RGBA, outline=MARKER_CASING_RGB, width=1)
     draw.text((x, y), text, fill=LABEL_TEXT_RGB, font=fnt)
 
 
@@ -113,6 +124,6 @@ def draw_overlay(image, dots=(), marker=None, lines=()):
     if marker is not None:
         a, b, text = marker
         _marker(draw, a, b, w)
-        _label(draw, ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2), text, w, h)
+        _label(draw, ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2), text, w, h, dots, r + ring)
     _caption(draw, list(lines), w)
     return np.asarray(img)
