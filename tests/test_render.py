@@ -550,6 +550,29 @@ def test_the_top_video_marks_the_closest_approach_frame_by_frame(record, tmp_pat
     assert (extra[t < mid - 0.1] > 40).all() and (np.abs(extra[t > mid + 0.1]) < 10).all()
 
 
+def test_the_manoeuvre_sheet_marks_its_closest_approach_tile_only(record, tmp_path):
+    """pipeline.manoeuvre_sheet (the demo's and the reproductions' contact sheets, the README image): the tile of the
+    closest approach carries the marker (its white core) with the distance its label gives; the others none."""
+    from types import SimpleNamespace
+
+    from PIL import Image
+
+    from plir_twin.apps.pipeline import manoeuvre_sheet
+    from plir_twin.params import Params
+    from plir_twin.viz.overlay import MARKER_CASING_RGB, MARKER_CORE_RGB
+
+    run = SimpleNamespace(sim=record, boxes=BOX, scenario=SimpleNamespace(gripper="front"))
+    path, times = manoeuvre_sheet(run, tmp_path / "sheet.png", Params(), "test", width=240, height=180)
+    sheet = np.asarray(Image.open(path))
+    band = sheet.shape[0] - 2 * 180
+    tiles = [sheet[band + r * 180: band + (r + 1) * 180, c * 240:(c + 1) * 240] for r in range(2) for c in range(2)]
+    # the marker's two tones side by side: its core within 2 px of its casing (a highlight on the robot is white alone)
+    cores = [int(((tile == MARKER_CORE_RGB).all(axis=-1) & _grow((tile == MARKER_CASING_RGB).all(axis=-1), 2)).sum()) for tile in tiles]
+    close = [k for k, (_, label) in enumerate(times) if label.startswith(("closest approach", "touching"))]
+    assert len(close) == 1 and cores[close[0]] > 10
+    assert all(n < 3 for k, n in enumerate(cores) if k != close[0]), str(cores)
+
+
 def test_the_follow_camera_keeps_the_line_horizontal_and_the_floor_below(record):
     from plir_twin.viz.render import FOLLOW_DISTANCE_M, SceneRenderer
 
