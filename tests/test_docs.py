@@ -3,6 +3,7 @@ solves as the README says, and module docstrings stay short (their detail lives 
 
 import ast
 import json
+import os
 import re
 import subprocess
 import sys
@@ -138,17 +139,20 @@ def test_the_readme_is_a_short_guide():
 
 
 def _dry_run(target: str) -> str:
-    proc = subprocess.run(["make", "-n", target, "BIN=.venv/bin", "STAMP=Makefile"], cwd=ROOT, capture_output=True, text=True)
+    """The pytest line ``make -n TARGET`` would run (also under a make, whose MAKEFLAGS print directories)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
+    proc = subprocess.run(["make", "--no-print-directory", "-n", target, "BIN=.venv/bin", "STAMP=Makefile"], cwd=ROOT,
+                          capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr
-    return proc.stdout
+    return next(line for line in reversed(proc.stdout.splitlines()) if "pytest" in line)
 
 
 def test_make_test_prints_each_test_s_name_and_test_fast_lists_real_modules():
     """`make test` prints progress a person can read (pytest -v: every test's name and result, the slowest at the end);
     `make test-fast` names only test modules that exist, and leaves out the slow ones (docs/development.md)."""
-    test = _dry_run("test").splitlines()[-1]
+    test = _dry_run("test")
     assert "pytest" in test and re.search(r"(^| )-v( |$)", test) and "--durations=" in test
-    fast = _dry_run("test-fast").splitlines()[-1]
+    fast = _dry_run("test-fast")
     modules = re.findall(r"tests/(test_\w+)\.py", fast)
     assert len(modules) >= 10 and all((ROOT / "tests" / f"{m}.py").is_file() for m in modules)
     assert not {"test_render", "test_simulate", "test_optimise", "test_cli", "test_stability"} & set(modules)
