@@ -60,3 +60,18 @@ def test_model_info_gives_every_column_its_unit_and_the_json_s_numbers():
     a = next(x for x in info["actuators"] if x["name"] == "core")
     assert core[3:] == ["516", "0.007", "0.77", "12.0", f"{a['no_load_speed_rad_s']:.3f}", "10.5", f"{a['breakaway_torque_joint_Nm']:.2f}"]
     assert round(a["no_load_speed_rad_s"], 3) == round(12.0 / (0.007 * 516), 3)  # V_max / (k_phi r), Table A.2's core
+
+
+def test_ensemble_text_has_the_json_s_tracking_figures_and_its_success():
+    from plir_twin.apps.cli.ensemble import tracking_lines
+
+    summary = {"samples": 4, "stable": 4, "success": True, "reason": "",
+               "tracking_rmse_rad": {"gripper": {"p50": 0.0276, "p95": 0.0278}, "front_arm": {"p50": 0.0311, "p95": 0.0318}},
+               "final_error_m": {"p50": 0.000577, "p95": 0.000718}}
+    assert tracking_lines(summary) == [
+        "  tracking RMSE p50 / p95 [mrad]: gripper 27.6 / 27.8, front_arm 31.1 / 31.8",
+        "  final position error p50 / p95 [mm]: 0.58 / 0.72",
+        "  success: a result (4 of 4 twins stable); the manoeuvre's risks are the figures above"]
+    failed = {"samples": 4, "stable": 0, "success": False, "reason": "every twin went unstable",
+              "tracking_rmse_rad": {"gripper": {"p50": None, "p95": None}}, "final_error_m": {"p50": None, "p95": None}}
+    assert tracking_lines(failed) == ["  UNSUCCESSFUL: every twin went unstable"]

@@ -49,12 +49,26 @@ def cmd_ensemble(args) -> int:
         return _unacceptable(summary)
     print(f"{name}: {summary['samples']} perturbed twins from {args.dist} (seed {args.seed}; sensors {dist.sensors}, faults "
           f"{dist.faults:g}); {summary['unstable']} unstable; {summary['wall_s']:.1f} s on {summary['workers']} worker(s)")
-    for line in text_lines(summary):  # every risk figure, the ranking with its bootstrap intervals, the conclusion
+    for line in text_lines(summary) + tracking_lines(summary):  # every risk figure, the ranking with its intervals, the conclusion
         print(line)
     for path in summary.get("files", []):
         print(f"  wrote {path}")
     print("  (simulated twins, not hardware)")
     return _unacceptable(summary)
+
+
+def tracking_lines(summary: dict) -> list[str]:
+    """The rest of what the JSON holds, as text: each joint's tracking RMSE and the final position error (median and
+    95th percentile over the stable twins), and ``success`` with its reason."""
+    rmse = [f"{j} {v['p50'] * 1000:.1f} / {v['p95'] * 1000:.1f}" for j, v in (summary.get("tracking_rmse_rad") or {}).items() if v.get("p50") is not None]
+    out = ["  tracking RMSE p50 / p95 [mrad]: " + ", ".join(rmse)] if rmse else []  # none where every twin went unstable
+    end = summary.get("final_error_m") or {}
+    if end.get("p50") is not None:
+        out.append(f"  final position error p50 / p95 [mm]: {end['p50'] * 1000:.2f} / {end['p95'] * 1000:.2f}")
+    ok = summary.get("success", True)
+    out.append(f"  success: a result ({summary['stable']} of {summary['samples']} twins stable); the manoeuvre's risks are the figures above"
+               if ok else f"  UNSUCCESSFUL: {summary['reason']}")  # JSON success: the ensemble is a result, not the manoeuvre safe
+    return out
 
 
 def _unacceptable(summary: dict) -> int:
