@@ -4,7 +4,8 @@ The marker and the dots are drawn in the image (after MuJoCo has drawn the scene
 casing. Whatever lies behind them (the red clamp, the dark sky of the side view, the light floor of the top view),
 one of the two tones stands out from it: with relative luminances 1 (white) and 0 (black), a background of luminance
 L has a contrast ratio of at least sqrt(1.05 / 0.05) = 4.58:1 with one of them (WCAG 2.x's ratio,
-:func:`contrast_ratio`; 3:1 is its threshold for graphics), and the core against its casing 21:1. Drawn in the image,
+:func:`contrast_ratio`; 3:1 is its threshold for graphics), and the core against its casing 21:1; the dots' pale cyan
+(0.84) on black, at least 4.22:1. Drawn in the image,
 they are never hidden behind the robot or the clamp, and their widths are pixels (scaled with the image's width),
 so a 5 mm gap in a 360 px tile still shows. tests/test_render.py measures the rendered pixels.
 """
