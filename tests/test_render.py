@@ -179,13 +179,13 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     real.source = "hardware log of the test"
     path = real.write(tmp_path / "real.csv")
     rc, out, err = plir("reproduce", "jumper", "--actual", path, "--out-root", tmp_path / "r")
-    # the jumper's waypoints cut the grip's corner: ITO cannot keep the 2 cm clearance, so after writing everything the
-    # reproduction exits 3 with the reason (in metrics.json too)
+    # on the physical pistol grip (jumper_lab.toml, issue 27 Decision 4) the guarded ITO keeps the 2 cm clearance on both
+    # paths (29.7 / 30.7 mm; on jumper.toml's chosen box it could not, and the reproduction exited 3), so it succeeds
     metrics = json.loads((tmp_path / "r" / "jumper" / "metrics.json").read_text())
     o = metrics["twin"]["optimiser"]
-    assert (rc == 3) == (not o["success"]) and rc in (0, 3), err
-    assert rc == 0 or (err.startswith("plir: jumper: optimisation unsuccessful: ") and len(err.strip().splitlines()) == 1)
-    assert metrics["twin"]["clearance"]["simulated"]["obstacle"] == "jumper pistol grip"
+    assert rc == 0 and o["success"] and metrics["scenario"] == "jumper_lab.toml", err
+    for which in ("commanded", "simulated"):
+        assert metrics["twin"]["clearance"][which]["obstacle"] == "jumper pistol grip" and metrics["twin"]["clearance"][which]["distance_m"] >= 0.02
     report = (tmp_path / "r" / "jumper" / "report.md").read_text()
     assert "real.csv (source: hardware log of the test)" in report
     twin = json.loads((tmp_path / "r" / "jumper" / "metrics.json").read_text())["twin"]

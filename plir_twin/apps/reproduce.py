@@ -35,15 +35,15 @@ SCENARIOS = data_path("scenarios")
 
 CASES = {
     "clamp_full": {
-        "scenario": "clamp.toml", "model": "full", "section": "6.1.1",
+        "scenario": "clamp_lab.toml", "model": "full", "section": "6.1.1",
         "dissertation": {"interval_times_s": [0.7, 0.6, 0.5], "duration_s": 1.8, "box_violated": True},
     },
     "clamp_id": {
-        "scenario": "clamp.toml", "model": "id", "section": "6.1.2",
+        "scenario": "clamp_lab.toml", "model": "id", "section": "6.1.2",
         "dissertation": {"interval_times_s": [0.6, 0.7, 0.4], "duration_s": 1.8, "box_violated": None},
     },
     "jumper": {
-        "scenario": "jumper.toml", "model": "full", "section": "6.2",
+        "scenario": "jumper_lab.toml", "model": "full", "section": "6.2",
         "dissertation": {"interval_times_s": None, "duration_s": None, "box_violated": None},
     },
 }
@@ -150,10 +150,23 @@ def _as_printed(diss: dict, section: str) -> str:
 
 
 def _obstacle_note(scenario) -> str:
-    """Where the obstacle box comes from, and the physical one chosen from the seed (issue 27, Decision 4)."""
+    """Where the obstacle box comes from: the physical one chosen from the seed (a ``*_lab.toml`` scenario, which the
+    reproductions run on, issue 27 Decision 4), or a chosen box scenario, with the name of its physical counterpart."""
     if not scenario.obstacles:
         return ""
-    lab = Path(scenario.source).stem + "_lab.toml"
+    stem = Path(scenario.source).stem
+    if stem.endswith("_lab"):
+        from plir_twin.plan.avoid import planning_boxes
+
+        lo, hi = planning_boxes(scenario.obstacles, scenario.avoidance.inflation, scenario.avoidance.clearance)
+        boxes = "; ".join(f"{_fmt(a.tolist(), '.2f')} .. {_fmt(b.tolist(), '.2f')} m" for a, b in zip(lo, hi))
+        return (f"The obstacle is the physical {', '.join(b.name for b in scenario.obstacles)} chosen from the seed "
+                f"(experiments/scenarios/{stem}.toml, each number 'chosen: why'): the robot's real shape is checked against it "
+                f"and must keep {1000 * scenario.avoidance.clearance:.0f} mm. Figure 6.3's row checks the gripper centre against "
+                f"the planning box ({boxes}: the obstacle plus the inflation and the clearance). experiments/scenarios/"
+                f"{stem[:-4]}.toml's chosen box, which the dissertation's waypoints strike, is kept for the tests and studies "
+                "built on it (models/README.md).\n\n")
+    lab = stem + "_lab.toml"
     return (f"The obstacle is the scenario's box, {', '.join(b.name for b in scenario.obstacles)}; the physical one chosen from the seed "
             f"(Chapter 3's 'few centimetres of clearance' left out of the description) is experiments/scenarios/{lab}, and "
             "models/README.md says what the dissertation's manoeuvre does on it.\n\n")
