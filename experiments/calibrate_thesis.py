@@ -136,7 +136,11 @@ def main(argv=None) -> int:
     cl_before, cl_after = checks["defaults"]["closed_loop"], checks["refit"]["closed_loop"]
 
     # issue 27 Decision 3's held-out checks, one column per parameter set (closed-loop ITOs and the stand-in: not with --quick)
-    effective = {} if quick else {k: held_out.effective(held_out.effective_checks(sets[k])) for k in ("defaults", "refit", "effective")}
+    runs = {} if quick else {k: held_out.effective_checks(sets[k]) for k in ("defaults", "refit", "effective")}
+    if not quick:
+        runs["effective_b"] = held_out.effective_checks(_variant_b())
+    effective = {k: held_out.effective(v) for k, v in runs.items()}
+    scan = None if quick else _interval_2(sets["effective"], runs["effective"]["clamp_full"]["r_s"])
     wall = time.perf_counter() - t_start
     overlay = {**rec.overlay_values(), **cal.derived_values(calibrated)}
     write_text_atomic(out / "calibrated.toml", overlay_text(overlay, header=_header(rec, evals, checks["refit"]["acceptance"], quick)))
@@ -160,13 +164,15 @@ def main(argv=None) -> int:
         "id_checks": {k: c["id"] for k, c in checks.items()},
         "closed_loop": {k: c["closed_loop"] for k, c in checks.items()},
         "effective_checks": effective,
+        "effective_runs": runs,
+        "clamp_interval_2": scan,
         "wall_s": wall,
     }
     metrics["id_checks"].update(before=id_before, after=id_after)
     metrics["closed_loop"].update(before=cl_before, after=cl_after)
     write_metrics(out, metrics)
     report = _report(rec, full, start_rows, masses_fixed, id_before, id_after, cl_before, cl_after, wall, quick)
-    report += _comparison(evals, checks, every, args.params) + _effective_section(effective)
+    report += _comparison(evals, checks, every, args.params) + _effective_section(effective) + _interval_2_section(scan)
     write_text_atomic(out / "report.md", report)
     print(report)
     print(f"figure: {fig}")
@@ -293,22 +299,78 @@ weight 1 they pull trajectory 1's optimum and Table 4.2's minimum off their plac
 """
 
 
+def _variant_b() -> Params:
+    """Decision 2's variant b, the one not shipped: the shipped calibrated robot with its Coulomb and viscous friction scaled
+    by the factor experiments/perfect_tracking.py fits to Table 4.2's 6.71 C, static friction kept at Table A.1/A.2."""
+    from perfect_tracking import CALIBRATED, VARIANTS, fitted_scale, friction_scaled
+
+    p = load_params(CALIBRATED)
+    return friction_scaled(p, fitted_scale(p, VARIANTS["b"])["scale"], VARIANTS["b"])
+
+
+def _effective_scale() -> float:
+    """The friction scale the shipped overlay's header gives (``... friction x SCALE of Table A.1/A.2's``)."""
+    return float(EFFECTIVE.read_text().split("friction x ")[1].split()[0])
+
+
+#: The clamp's interval 2 over which :func:`_interval_2` scans J (s), and Section 6.1.1's interval times.
+INTERVAL_2_S = tuple(round(0.6 + 0.05 * i, 2) for i in range(9))
+SECTION_6_1_1_R_S = (0.7, 0.6, 0.5)
+
+
+def _interval_2(p: Params, optimum_r_s) -> dict:
+    """J and what binds over the clamp's interval 2 on ``p`` (the other two at the closed-loop ITO optimum), and at
+    Section 6.1.1's r: :func:`plir_twin.identify.checks.interval_scan` on clamp_lab.toml."""
+    return {"fixed_r_s": list(optimum_r_s), "scan": held_out.interval_scan(held_out.CLAMP, p, optimum_r_s, 1, INTERVAL_2_S),
+            "section_6_1_1": held_out.interval_scan(held_out.CLAMP, p, SECTION_6_1_1_R_S, 1, [SECTION_6_1_1_R_S[1]])[0]}
+
+
+def _interval_2_section(scan: dict | None) -> str:
+    """The clamp's interval 2 on the effective-friction overlay: the landscape of J and the binding joint ("" with --quick)."""
+    if not scan:
+        return ""
+    rows = []
+    for row in scan["scan"] + [scan["section_6_1_1"]]:
+        at = f"{row['r_s'][1]:.2f}" + (" (Section 6.1.1's r)" if row is scan["section_6_1_1"] else "")
+        rows.append([at, f"{row['id_J_C']:.3f}", f"{row['id_cost_C']:.2f}", f"{row['speed_joint']} {max(row['id_speed_ratio']):.3f} "
+                     f"({row['speed_joint_peak_rad_s']:.3f} rad/s)", f"{row['id_limit_ratio']['torque']:.3f}", f"{row['full_J_C']:.3f}",
+                     f"{row['full_cost_C']:.2f}", f"{row['full_limit_ratio']['speed']:.3f}", f"{row['full_limit_ratio']['torque']:.3f}"])
+    head = ["interval 2 [s]", "ID J [C]", "ID J^P [C]", "ID: fastest joint, speed ratio (peak)", "ID torque ratio", "closed-loop J [C]",
+            "closed-loop J^P [C]", "closed-loop speed ratio", "closed-loop torque ratio"]
+    r1, _, r3 = scan["fixed_r_s"]
+    return f"""
+## Issue 27: the clamp's interval 2 on the effective-friction overlay
+
+The held-out check the clamp misses (closed-loop ITO against Section 6.1.1's [0.7, 0.6, 0.5] s) over its interval 2, the
+other two at the closed-loop optimum ({r1:.2f} s, {r3:.2f} s), and at Section 6.1.1's r (clamp_lab.toml; commands without time
+scaling). No torque is near its limit; the speed limit of eq. 2.21 sets where interval 2 can lie, and above that floor the
+closed loop's J is flat (models/CHANGELOG.md says what this means for the check).
+
+{table(head, rows)}
+"""
+
+
 def _effective_section(effective: dict) -> str:
     """Issue 27's held-out checks beside the dissertation, one column per parameter set ("" with --quick)."""
     if not effective:
         return "\n## Issue 27: the held-out checks per parameter set\n\nNot run with --quick (closed-loop ITOs and the lab stand-in).\n"
-    named = {"defaults": "defaults (Appendix A)", "refit": "calibrated (this refit)", "effective": "effective-friction overlay"}
+    named = {"defaults": "defaults (Appendix A)", "refit": "calibrated (this refit)", "effective": "effective-friction overlay (variant a, shipped)",
+             "effective_b": "variant b (static friction kept)"}
     return f"""
 ## Issue 27: the held-out checks per parameter set
 
 Decision 3's checks (plir_twin.identify.checks; the targets file's `[[effective]]`), never fitted: the closed-loop ITO of
 trajectory 1 and of the clamp, their congruity with the ID model's, and the lab stand-in (its hidden perturbation relative
-to each set) through the clamp at r = [0.7, 0.6, 0.5] s and the jumper at its closed-loop optimum. The effective-friction
-overlay is models/simulink_effective.toml (the shipped calibrated robot with every friction term x 0.2534, fitted to Table
-4.2's 6.71 C alone). Why the lab rows miss: the stand-in reads the lab's quantised noisy potentiometers, whose steps the
-Table A.3/A.4 lead turns into current (the same clamp command with ideal sensors has a median near 3.4 A on the overlay);
-its lag is a few frames where the 0.1 s threshold is a choice. The clamp's closed-loop ITO misses on interval 2: the
-calibrated geometry was fitted to trajectories 1 and 2 only.
+to each set) through the clamp at r = [0.7, 0.6, 0.5] s and the jumper at its closed-loop optimum, on the physical clamp
+and pistol grip (experiments/scenarios/clamp_lab.toml, jumper_lab.toml). The effective-friction overlay is
+models/simulink_effective.toml (variant a: the shipped calibrated robot with every friction term x {_effective_scale():g},
+fitted to Table 4.2's 6.71 C alone); variant b keeps Table A.1/A.2's static friction and scales the Coulomb and viscous
+terms (experiments/perfect_tracking.py's fit: no scale reaches 6.71 C, the closest is taken). Why the lab rows miss: the
+stand-in reads the lab's quantised noisy potentiometers, whose steps the Table A.3/A.4 lead turns into current (the same
+clamp command with ideal sensors has a median near 3.4 A on the overlay); its lag is a few frames where the 0.1 s
+threshold is a choice. The clamp's closed-loop ITO misses on interval 2: on the calibrated robot (1.13 kg, 8.4 V) no
+torque comes near its limit and interval 2 is set by the front arm's no-load speed V_max / (k_phi r) = 0.906 rad/s
+(eq. 2.21), where Section 6.1.2 names the gripper torque as the binding limit (models/CHANGELOG.md).
 
 {held_out.effective_table({named[k]: v for k, v in effective.items()})}
 """

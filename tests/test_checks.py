@@ -67,3 +67,25 @@ def test_effective_table_one_column_per_set_with_the_reason_where_not_met():
     assert "6.7: **not met**, 6.7 against below 5" in median and "4.9: met" in median
     clamp = next(row for row in lines if row.startswith("| closed-loop ITO of the clamp"))
     assert "**not met**, 0.25 s off on its worst interval (tolerance 0.1 s)" in clamp
+
+
+def test_the_clamps_interval_2_is_set_by_the_front_arms_no_load_speed_on_the_overlay():
+    """interval_scan on the effective-friction overlay (1.13 kg, V_max 8.40 V): at Section 6.1.1's r = [0.7, 0.6, 0.5] s
+    the front arm is the fastest joint and needs more than 1.2 times its no-load speed V_max / (k_phi r) (eq. 2.21 at
+    I = 0; the light robot draws almost no current, so its speed ratio is that quotient), while no torque is near its
+    limit; with interval 2 at 0.9 s it is within its limit, and the 0.6 s point is penalised (eq. 4.3)."""
+    from conftest import ROOT
+
+    from plir_twin.identify.checks import interval_scan
+    from plir_twin.params import load
+
+    p = load(ROOT / "models" / "simulink_effective.toml")
+    at, slow = interval_scan("clamp_lab.toml", p, (0.7, 0.6, 0.5), 1, [0.6, 0.9], closed_loop=False)
+    no_load = p["front_arm.supply_voltage"] / (p["front_arm.motor_constant"] * p["front_arm.gear"])
+    assert no_load == pytest.approx(0.906, abs=1e-3)
+    assert at["r_s"] == [0.7, 0.6, 0.5] and slow["r_s"] == [0.7, 0.9, 0.5]
+    assert at["speed_joint"] == "front_arm" and at["speed_joint_peak_rad_s"] > 1.2 * no_load
+    assert max(at["id_speed_ratio"]) == pytest.approx(at["speed_joint_peak_rad_s"] / no_load, rel=0.02)
+    assert at["id_limit_ratio"]["torque"] < 0.15 and at["id_cost_C"] > at["id_J_C"] + 10.0
+    assert max(slow["id_speed_ratio"]) < 1.0 and slow["id_cost_C"] == slow["id_J_C"]
+    assert "full_J_C" not in at

@@ -176,6 +176,9 @@ def acceptance(idc: dict, clc: dict) -> dict:
 EFFECTIVE: tuple[dict, ...] = tuple(TARGETS_FILE.get("effective", ()))
 #: The lab stand-in's seed in :func:`effective_checks` (the reproductions' default, :func:`plir_twin.sim.labstandin.run`).
 LAB_SEED = 2012
+#: The clamp and jumper scenarios of :func:`effective_checks`: the physical obstacles chosen from the seed, which
+#: ``plir reproduce`` runs on (issue 27 Decision 4; experiments/scenarios/*_lab.toml say why each number).
+CLAMP, JUMPER = "clamp_lab.toml", "jumper_lab.toml"
 
 
 def _gap_s(a, b) -> float:
@@ -216,20 +219,22 @@ def effective_checks(params: Params) -> dict:
     """The runs behind Decision 3's held-out checks (issue 27) on ``params``: the closed-loop and ID-model ITO of
     trajectory 1 and of the clamp (the clamp without the clearance constraint, as the dissertation had none), trajectory 1
     rolled out at Table 4.2's r = [1.2, 0.7] s, and the lab stand-in through the clamp at Section 6.1.1's r = [0.7, 0.6,
-    0.5] s and the jumper at its closed-loop ITO optimum (Section 6.2 gives no times). Nine runs; :func:`effective_values`
-    reduces them to the checked numbers."""
+    0.5] s and the jumper at its closed-loop ITO optimum (Section 6.2 gives no times). The clamp and the jumper are the
+    physical scenarios the reproductions run on (:data:`CLAMP`, :data:`JUMPER`, issue 27 Decision 4): the jumper's guarded
+    ITO keeps its clearance from the physical pistol grip. Nine runs; :func:`effective_values` reduces them to the checked
+    numbers."""
     from plir_twin.sim.closed_loop import Options, simulate
     from plir_twin.sim.solver import command_at
 
     out: dict = {}
-    for key, name, clear in (("ito1", "tro_trajectory_1.toml", True), ("clamp", "clamp.toml", False)):
+    for key, name, clear in (("ito1", "tro_trajectory_1.toml", True), ("clamp", CLAMP, False)):
         out[f"{key}_full"] = _optimum(_ito(name, "full", params, clear))
         out[f"{key}_id"] = _optimum(_ito(name, "id", params, clear))
     rec = simulate(command_at(_scenario("tro_trajectory_1.toml"), (1.2, 0.7), params), params, Options())
     out["ito1_at_1.2_0.7"] = {"charge_C": rec.charge_C, "cost_C": rec.charge_penalised_C, "limit_ratio": dict(rec.limit_ratio)}
-    jumper = _ito("jumper.toml", "full", params)
+    jumper = _ito(JUMPER, "full", params)
     out["jumper_full"] = _optimum(jumper)
-    out["lab"] = {"clamp": _lab_test(command_at(_scenario("clamp.toml"), (0.7, 0.6, 0.5), params), params),
+    out["lab"] = {"clamp": _lab_test(command_at(_scenario(CLAMP), (0.7, 0.6, 0.5), params), params),
                   "jumper": _lab_test(jumper.command, params)}
     return out
 
@@ -310,3 +315,36 @@ def effective_table(judged: dict[str, dict]) -> str:
             row.append(f"{_show(j['twin'])}: " + ("met" if j["met"] else f"**not met**, {_why(j)}"))
         rows.append(row)
     return markdown_table(["check (issue 27, Decision 3; held out)", "dissertation", "source"] + names, rows)
+
+
+def interval_scan(name: str, params: Params, fixed, index: int, values, closed_loop: bool = True) -> list[dict]:
+    """J over one interval of a bundled scenario's ITO (one axis of Section 4.2.1's landscape) and what binds there.
+
+    The interval times ``fixed`` (s) with interval ``index`` (0-based) set to each of ``values`` (s), each command as
+    :func:`~plir_twin.sim.solver.command_at` builds it (no time scaling). Per point: the ID model's J and J^P (eq. 4.3, C),
+    its limit ratios, each joint's speed ratio (eq. 2.21: the largest |theta_dot| / limit over the trajectory, in the
+    order of ``joints``), the joint whose ratio is largest and its peak speed (rad/s); with ``closed_loop`` the closed loop's
+    J, J^P and limit ratios too (ideal sensors). Returns one dict per value."""
+    from plir_twin.model.twin import Twins
+    from plir_twin.sim.closed_loop import Options, simulate
+    from plir_twin.sim.evaluator import IDModelEvaluator
+    from plir_twin.sim.solver import command_at
+
+    sc, twins = _scenario(name), Twins(params)
+    ev = IDModelEvaluator(twins)
+    out = []
+    for v in values:
+        r = [float(x) for x in fixed]
+        r[index] = float(v)
+        cmd = command_at(sc, r, twins[sc.gripper])
+        rec = ev.evaluate(cmd)
+        speed = np.max(np.abs(rec.theta_dot) / np.abs(rec.speed_limit), axis=0)
+        worst = int(np.argmax(speed))
+        row = {"r_s": r, "id_J_C": rec.charge_C, "id_cost_C": rec.charge_penalised_C, "id_limit_ratio": dict(rec.limit_ratio),
+               "joints": list(rec.joints), "id_speed_ratio": speed.tolist(), "speed_joint": rec.joints[worst],
+               "speed_joint_peak_rad_s": float(np.max(np.abs(rec.theta_dot[:, worst])))}
+        if closed_loop:
+            sim = simulate(cmd, params, Options())
+            row |= {"full_J_C": sim.charge_C, "full_cost_C": sim.charge_penalised_C, "full_limit_ratio": dict(sim.limit_ratio)}
+        out.append(row)
+    return out
