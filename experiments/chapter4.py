@@ -316,11 +316,12 @@ def _attribution_rows(a: dict) -> list[list[str]]:
 
 
 def clamp_case(p: Params) -> dict:
-    """ITO of the dissertation's clamp waypoints (clamp.toml, Section 6.1.1) on both models, and on the closed loop
-    with the limits checked on the command (Section 5.1.2.5). Without the clearance constraint: those waypoints put
-    the front arm about 14 mm into the clamp at any interval times (the dissertation planned around a gripper-centre
-    box and had no clearance), and congruity is about the limits; each optimum's clearance is still measured."""
-    sc = load(SCENARIOS / "clamp.toml")
+    """ITO of the dissertation's clamp waypoints (Section 6.1.1) on both models, and on the closed loop with the limits
+    checked on the command (Section 5.1.2.5). Without the clearance constraint (the dissertation planned round a
+    gripper-centre box and had none; congruity is about the limits), so the obstacle does not move the optima; each
+    optimum's clearance is measured from the physical clamp chosen from the seed (clamp_lab.toml, issue 27 Decision 4;
+    clamp.toml's chosen box puts the front arm about 14 mm into it at any interval times)."""
+    sc = load(SCENARIOS / "clamp_lab.toml")
     out = {}
     for key, model in (("id", "id"), ("full", "full"), ("full_command", ClosedLoopEvaluator(p, Options(limits="command")))):
         opt = optimise(sc, "ito", model, p, clearance=False)
