@@ -184,6 +184,28 @@ def test_the_same_instance_gives_the_same_json_but_the_timings(querier, between)
     assert untimed(again.summary()) == untimed(between.summary())
 
 
+def test_a_querier_reads_each_entry_once_and_answers_the_same_from_what_it_kept(library, twins, between, monkeypatch):
+    """The Querier keeps each entry's NPZ, its command's ID-model record and its stored path after their first use: a
+    fresh Querier reads each entry's file once over two queries, and both answers are the warm fixture's (every number
+    but the timings), as are the records CappedIDModel keeps (the ID model's own, not recomputed)."""
+    from plir_twin.library import query as Q
+
+    reads = []
+    monkeypatch.setattr(Q, "stored", lambda e, _f=Q.stored: reads.append(e.id) or _f(e))
+    fresh = Querier(Library.open(library[0], twins.params), twins)
+    first, again = (fresh.query(parse({"instance": {"class": CLASS, "dimensions": _dims(0.21)}}, "between")) for _ in range(2))
+    assert sorted(reads) == sorted(set(reads)) and len(reads) == 4  # both lengths, both grippers: each file once
+    strip = lambda s: {k: v for k, v in s.items() if k not in ("query_s", "verify_s", "computing_charge_C", "passes")}  # noqa: E731
+    assert strip(first.summary()) == strip(again.summary()) == strip(between.summary())
+    for a, b in zip(first.passes, between.passes):
+        assert a.charge_C == b.charge_C and np.array_equal(a.command.interval_times_s, b.command.interval_times_s)
+    cmd = first.passes[0].command
+    capped = Q.CappedIDModel(twins, {"torque": 0.5, "speed": 0.8, "current": 1.0})
+    raw, own = capped.raw(cmd), IDModelEvaluator(twins).evaluate(cmd)
+    assert capped.raw(cmd) is raw and raw.charge_C == own.charge_C and raw.limit_ratio == own.limit_ratio
+    assert capped.evaluate(cmd).limit_ratio["torque"] == own.limit_ratio["torque"] / 0.5
+
+
 def test_the_cli_answers_with_json_and_text(library, tmp_path, capsys):
     f = _instance(tmp_path, _toml(0.18))
     assert main(["library", "query", str(library[0]), str(f), "--json"]) == 0

@@ -65,6 +65,18 @@ class CappedIDModel(IDModelEvaluator):
     def __init__(self, twins: Twins, caps: dict[str, float]):
         super().__init__(twins)
         self.caps = {k: float(max(caps[k], 1e-6)) for k in LIMITS}
+        self._raw: dict[tuple, TrajectoryRecord] = {}  # the uncapped record of every command evaluated (the ID model is deterministic)
+
+    @staticmethod
+    def _key(command) -> tuple:
+        return (command.gripper, np.asarray(command.interval_times_s, float).tobytes(), np.asarray(command.waypoint_q, float).tobytes())
+
+    def raw(self, command) -> TrajectoryRecord:
+        """The uncapped ID-model record of ``command`` (its true ratios): evaluated once, then kept."""
+        key = self._key(command)
+        if key not in self._raw:
+            self._raw[key] = super().evaluate(command)
+        return self._raw[key]
 
     def set_caps(self, ratios: dict[str, float], closed_loop: dict[str, float] | None = None) -> None:
         """Cap each limit at the ID-model ratio where the closed loop would reach it: ``ratios`` (a start's on the ID model)
@@ -81,7 +93,7 @@ class CappedIDModel(IDModelEvaluator):
         return replace(rec, limit_ratio=ratio, charge_penalised_C=jp, penalties_C=pen)
 
     def evaluate(self, command) -> TrajectoryRecord:
-        return self._capped(super().evaluate(command))
+        return self._capped(self.raw(command))
 
     def evaluate_batch(self, commands) -> list[TrajectoryRecord]:
         return [self._capped(r) for r in super().evaluate_batch(commands)]
@@ -192,6 +204,11 @@ class Querier:
         self.params = self.twins.params
         self.ev = IDModelEvaluator(self.twins)
         self.options = options if options is not None else Options()
+        # per entry id, made on its first use and kept (they depend on the entry alone, not on the instance): its NPZ's
+        # (Command, sim_qpos, time_s), its command's ID-model record, its stored simulated path as the clearance checker reads it
+        self._stored: dict[str, tuple] = {}
+        self._id_records: dict[str, TrajectoryRecord] = {}
+        self._paths: dict[str, StoredPath] = {}
         for g in ("front", "rear"):  # compile what every query uses before any is timed
             twin = self.twins[g]
             twin.model()
@@ -235,8 +252,8 @@ class Querier:
                                f"{', '.join(sorted({e.cls for e in self.library.entries})) or 'none'})")
         ranked = nearest(cls, dims, entries)
         d0, e0 = ranked[0]
-        cmd, q, t = stored(e0)
-        rec = self.ev.evaluate(cmd)
+        cmd, q, t = self.stored(e0)
+        rec = self.stored_id_record(e0, cmd)
         p = Pass(sc.gripper, e0, d0, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, rec)
         p.closed_loop_limit_ratio = dict(e0.metrics.get("limit_ratio", {}))
         p.charge_C = e0.metrics.get("charge_C")
@@ -252,11 +269,26 @@ class Querier:
         p.note = f"entry {e0.id} as stored is not acceptable here ({'; '.join(problems)})"
         return p, self._refine(p, ranked, z_start)
 
+    def stored(self, entry: Entry) -> tuple[Command, np.ndarray, np.ndarray]:
+        """:func:`stored` of ``entry``, read from its NPZ on first use and kept (a library's entries do not change while
+        it is open: Library.open checked their files)."""
+        if entry.id not in self._stored:
+            self._stored[entry.id] = stored(entry)
+        return self._stored[entry.id]
+
+    def stored_id_record(self, entry: Entry, command: Command) -> TrajectoryRecord:
+        """The ID-model record of ``entry``'s stored ``command``, evaluated on its first use and kept."""
+        if entry.id not in self._id_records:
+            self._id_records[entry.id] = self.ev.evaluate(command)
+        return self._id_records[entry.id]
+
     def _stored_clearance(self, p: Pass, e: Entry, qpos: np.ndarray, time_s: np.ndarray) -> tuple[dict, list[str]]:
         """Both stored paths' clearance from the instance (JSON, commanded on the simulated clock) and what they and the
         limits break, in words (step 2); ``qpos``, ``time_s``: the entry's stored simulated frames."""
         checker = checker_for(p.scenario, self.twins[p.gripper])
-        path = stored_path(e, qpos, time_s, checker, p.command, self.params)
+        if e.id not in self._paths:  # the frames' kinematics on the gripper's own model: the same for every instance
+            self._paths[e.id] = stored_path(e, qpos, time_s, checker, p.command, self.params)
+        path = self._paths[e.id]
         req = p.scenario.avoidance.clearance
         paths = {"commanded": checker.path(p.id_record).shifted(path.trajectory_start_s), "simulated": checker.path(path)}
         problems = [x for k, v in paths.items() for x in v.problems(req, k)]
@@ -266,7 +298,7 @@ class Querier:
     def _refine(self, p: Pass, ranked: list[tuple[float, Entry]], z_start: float | None) -> list[tuple[str, TrajectoryRecord]]:
         """Steps 3 and 4: the candidates (label, ID-model record): the interpolated start, and the refined point where it
         is feasible on the capped ID model and costs less; ``p`` takes the start's scenario and the refinement's facts."""
-        waypoints, times, used = interpolate(ranked, z_start)
+        waypoints, times, used = interpolate(ranked, z_start, lambda e: self.stored(e)[0])
         p.interpolated, p.refined, p.neighbours = len(used) > 1, True, used
         sc = replace(p.scenario, waypoints=waypoints)
         capped = CappedIDModel(self.twins, dict.fromkeys(LIMITS, 1.0))
@@ -275,7 +307,7 @@ class Querier:
         x0 = np.clip(times, lo, hi)
         by_id = {e.id: e for _, e in ranked}
         closed = {k: sum(u["weight"] * by_id[u["id"]].metrics.get("limit_ratio", {}).get(k, 0.0) for u in used) for k in LIMITS}
-        capped.set_caps(self.ev.evaluate(obj.command(x0)).limit_ratio, closed)
+        capped.set_caps(capped.raw(obj.command(x0)).limit_ratio, closed)
         start = obj.point(x0)
         simplex = np.vstack([x0] + [np.clip(x0 + STEP * x0[i] * e, lo, hi) for i, e in enumerate(np.eye(len(x0)))])
         minimize(obj, x0, method="Nelder-Mead", bounds=[(lo, hi)] * len(x0),
@@ -287,7 +319,7 @@ class Querier:
                         "best_cost_C": best.cost_C, "best_interval_times_s": best.record.interval_times_s.tolist(), "improved": better,
                         "estimated_closed_loop_ratio": closed, "caps": dict(capped.caps), "used": "start"}
         cands = [("start", start)] + ([("refined", best)] if better else [])
-        return [(label, self.ev.evaluate(pt.record.command)) for label, pt in cands]  # their true ID-model ratios
+        return [(label, capped.raw(pt.record.command)) for label, pt in cands]  # their true ID-model ratios (kept, not recomputed)
 
     def _verify(self, p: Pass, candidates: list[tuple[str, TrajectoryRecord]]) -> None:
         """Step 5: the candidates rolled out together on the closed loop (``verify_s``); the answer is the acceptable one
@@ -348,11 +380,13 @@ def nearest(cls: ObstacleClass, dims: dict, entries: list[Entry]) -> list[tuple[
     return sorted(ranked, key=lambda de: (de[0], de[1].id))
 
 
-def interpolate(ranked: list[tuple[float, Entry]], z_start: float | None = None) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+def interpolate(ranked: list[tuple[float, Entry]], z_start: float | None = None, command_of=None) -> tuple[np.ndarray, np.ndarray, list[dict]]:
     """Step 3 of the module docstring: (waypoints (n + 1, 3) m, interval times (n,) s, the entries used with their
     distances and weights) from the nearest unmarked entries with the nearest entry's number of waypoints; the
-    first waypoint at (0, 0, ``z_start``) where given (the rear)."""
-    first = ranked[0][1].command()
+    first waypoint at (0, 0, ``z_start``) where given (the rear). ``command_of``: an entry's Command (default
+    :meth:`Entry.command`, a read of its NPZ)."""
+    command_of = command_of or (lambda e: e.command())
+    first = command_of(ranked[0][1])
     n = len(first.waypoints)
     group, most = [], 2 ** varying(e for _, e in ranked)
     for d, e in ranked:
@@ -360,7 +394,7 @@ def interpolate(ranked: list[tuple[float, Entry]], z_start: float | None = None)
             break
         if e.status != "ok":
             continue
-        c = first if e is ranked[0][1] else e.command()
+        c = first if e is ranked[0][1] else command_of(e)
         if len(c.waypoints) == n:
             group.append((d, e, c))
     if len(group) < 2:
