@@ -204,3 +204,58 @@ def test_the_entries_of_a_build_are_a_work_limit_raised_by_max_entries(tmp_path,
         assert len(entries_of(read_spec(spec))) == 36
     rc, out, err = plir("library", "build", str(spec), "--out", str(tmp_path / "lib"), "--max-entries", "10")
     assert rc == 2 and "more than the limit of 10" in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "lib").exists()
+
+
+def test_a_build_through_a_dask_scheduler_gives_the_local_builds_entries(built, tmp_path):
+    """Issue 29's acceptance: the same entries through a LocalCluster scheduler address as the local build (index,
+    metrics less wall times, every NPZ array). One in-process worker thread (processes=False) keeps it cheap: the
+    tasks still travel through the scheduler (about 25 s of one core, the two entries computed again)."""
+    import distributed  # the [test] extra installs the [dask] one
+
+    out, _ = built
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", dashboard_address=None) as cluster:
+        result = build(read_spec(TINY), tmp_path / "dask", scheduler=cluster.scheduler_address)
+    assert (result["computed"], result["reused"]) == (2, 0) and result["where"].startswith("the Dask scheduler tcp://")
+    _same(_entries(out), _entries(tmp_path / "dask"))
+
+
+def _sealed(ckpt) -> list[str]:
+    """The entry ids of the whole JSON lines of a checkpoint (a line being written is not yet one)."""
+    ids = []
+    for line in ckpt.read_text().splitlines()[1:] if ckpt.is_file() else []:
+        try:
+            ids.append(json.loads(line)["id"])
+        except (ValueError, KeyError):
+            pass
+    return ids
+
+
+def test_a_sigkilled_build_resumes_with_nothing_lost_and_nothing_computed_twice(built, tmp_path, plir):
+    """A real SIGKILL of a ``plir library build`` process (and its process group) once its first entry is sealed, then
+    ``--resume``: the sealed entry is reused, only the other computed (counted in the output), and the entries are the
+    local build's (about 25 s of one core: the first entry, part of the second, then the second)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out, _ = built
+    lib = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "plir_twin", "library", "build", str(TINY), "--out", str(lib), "--workers", "1"],
+                            cwd=Path(__file__).resolve().parent.parent, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ckpt, t0 = lib / "checkpoint.jsonl", time.monotonic()
+    try:
+        while IDS[0] not in _sealed(ckpt):
+            assert proc.poll() is None and time.monotonic() - t0 < 600, "the build ended (or hung) before its first entry was sealed"
+            time.sleep(0.1)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert _sealed(ckpt) == [IDS[0]]  # killed while the second entry was being computed
+    rc, stdout, _ = plir("library", "build", TINY, "--out", lib, "--resume", "--json")
+    doc = json.loads(stdout)
+    assert (doc["entries"], doc["computed"], doc["reused"]) == (2, 1, 1) and rc in (0, 3)
+    _same(_entries(out), _entries(lib))
