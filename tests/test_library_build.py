@@ -259,3 +259,39 @@ def test_a_sigkilled_build_resumes_with_nothing_lost_and_nothing_computed_twice(
     doc = json.loads(stdout)
     assert (doc["entries"], doc["computed"], doc["reused"]) == (2, 1, 1) and rc in (0, 3)
     _same(_entries(out), _entries(lib))
+
+
+def test_the_robust_warm_start_finds_the_least_passing_time_scale_within_its_budget():
+    """compute.least_scale: from s = 1, a first step of the largest ratio there (+1%), doubled while failing, then
+    bisection to 1% relative width; None where nothing up to the bound passes; never more calls than the budget."""
+    from plir_twin.library.compute import SCALE_TOL, least_scale
+
+    calls = []
+
+    def ok(threshold, ratio):
+        return lambda s: (calls.append(s) or s >= threshold, ratio)
+
+    s = least_scale(ok(1.137, 1.05), 3.0, 30)
+    assert calls[:3] == [1.0, pytest.approx(1.0605), pytest.approx(1.1815)]  # 1.05 x 1.01: short of 1.137; then twice the step
+    assert 1.137 <= s <= 1.137 * (1 + SCALE_TOL) and len(calls) == 7
+    calls.clear()
+    assert least_scale(ok(1.0, 1.3), 3.0, 30) == 1.0 and calls == [1.0]  # passes as it is: no slowing
+    calls.clear()
+    assert least_scale(ok(9.0, 1.5), 3.0, 30) is None and calls[-1] == 3.0  # nothing inside the bounds passes
+    calls.clear()
+    assert least_scale(ok(1.137, 1.05), 3.0, 4) is not None and len(calls) == 4  # the budget holds
+
+
+def test_a_robust_record_passes_only_where_the_nominal_and_every_twin_keep_everything():
+    from types import SimpleNamespace
+
+    from plir_twin.library.compute import passes_twins
+
+    ok = {"violating_samples": 0, "unstable_samples": 0, "max_limit_ratio": {"torque": 0.6, "speed": 0.99, "current": 1.0}}
+    rec = lambda ratio=0.9, **robust: SimpleNamespace(limit_ratio={"torque": 0.5, "speed": ratio, "current": 0.5},  # noqa: E731
+                                                      extra={"robust": {**ok, **robust}})
+    assert passes_twins(rec())
+    assert not passes_twins(rec(1.01))  # the nominal twin breaks the speed limit
+    assert not passes_twins(rec(max_limit_ratio={**ok["max_limit_ratio"], "current": 1.002}))  # one twin breaks the current limit
+    assert not passes_twins(rec(violating_samples=1)) and not passes_twins(rec(unstable_samples=1))
+    assert not passes_twins(rec(max_limit_ratio=None))  # every twin unstable

@@ -105,9 +105,73 @@ def marks_of(e: dict, threshold: float) -> list[str]:
             if v is None or v > threshold]
 
 
+#: The robust step's warm start (:func:`slowed_start`): the nominal optimum's interval times times a scale s >= 1,
+#: bisected to this relative width, and the Nelder-Mead's first step after it (this fraction of the mean interval, s).
+SCALE_TOL = 0.01
+ROBUST_STEP = 0.05
+
+
+def passes_twins(rec) -> bool:
+    """Whether a :class:`~plir_twin.optimise.ensemble.RobustEvaluator` record keeps everything on the nominal twin and
+    on every one of its twins: no limit broken on the nominal rollout (guard.broken_limits), none on any twin (each
+    limit's largest ratio over the twins at most 1), no twin colliding, closer than the clearance, or unstable."""
+    from plir_twin.optimise.guard import broken_limits
+
+    r = rec.extra["robust"]
+    return (not broken_limits(rec) and r["violating_samples"] == 0 and r["unstable_samples"] == 0 and r["max_limit_ratio"] is not None
+            and all(v <= 1.0 for v in r["max_limit_ratio"].values()))
+
+
+def least_scale(ok, s_max: float, budget: int) -> float | None:
+    """The least scale s in [1, ``s_max``] at which ``ok(s)`` passes, to :data:`SCALE_TOL` relative width, with at most
+    ``budget`` calls of ``ok`` (``ok(s)``: (passes, the largest limit ratio there)); None where none passes. ``ok(1)``
+    first; then steps up from 1 by that largest ratio and :data:`SCALE_TOL` over 1 (a speed ratio falls as 1/s),
+    doubled while it fails; then bisection between the last failing scale and the passing one."""
+    calls = 1
+    good, ratio = ok(1.0)
+    if good:
+        return 1.0
+    lo, hi, step = 1.0, None, max(ratio * (1.0 + SCALE_TOL) - 1.0, SCALE_TOL)
+    while calls < budget and hi is None and lo < s_max:
+        s, calls = min(lo + step, s_max), calls + 1
+        if ok(s)[0]:
+            hi = s
+        else:
+            lo, step = s, 2.0 * step
+    while hi is not None and hi - lo > SCALE_TOL * lo and calls < budget:
+        mid, calls = 0.5 * (lo + hi), calls + 1
+        lo, hi = (lo, mid) if ok(mid)[0] else (mid, hi)
+    return hi
+
+
+def slowed_start(sc, rev, times, budget: int) -> dict:
+    """The warm start of the robust ITO: the least time scale s >= 1 (the nominal optimum's interval times ``times``
+    (s) x s, clipped into ITO's bounds: Section 2.3.4's time scaling, uniform) at which the nominal twin and every twin
+    of ``rev`` keep the limits and the clearance (:func:`passes_twins`), by :func:`least_scale` within ``budget``
+    robust evaluations. Returns ``{"x" (s), "scale", "passes", "evaluations", "tried" ([s, robust cost C, passes]
+    each)}``; ``x`` and ``scale`` None where no scale inside the bounds passes."""
+    from plir_twin.optimise.intervals import ITO_BOUNDS, Objective
+
+    obj = Objective(sc, "ito", rev)
+    r0 = np.asarray(times, float)
+    tried: list[list] = []
+
+    def ok(scale: float) -> tuple[bool, float]:
+        rec = obj.record(np.clip(scale * r0, *ITO_BOUNDS))
+        tried.append([float(scale), float(rec.charge_penalised_C), passes_twins(rec)])
+        return tried[-1][2], max((rec.extra["robust"]["max_limit_ratio"] or {}).values(), default=1.0)
+
+    hi = least_scale(ok, ITO_BOUNDS[1] / float(r0.min()), budget)
+    x = None if hi is None else np.clip(hi * r0, *ITO_BOUNDS).tolist()
+    return {"x": x, "scale": hi, "passes": hi is not None, "evaluations": len(tried), "tried": tried}
+
+
 def robust_step(st, sc, p: Params, dist, rob: dict):
-    """The robust optimiser's result: ITO (on spacetime's waypoints) or spacetime (from its result) on the ``quantile``
-    of J^P plus the clearance penalty over ``samples`` twins (RobustEvaluator, seed ``seed``)."""
+    """(the robust optimiser's result, its warm start's JSON or None): ITO (on spacetime's waypoints) or spacetime
+    (from its result) on the ``quantile`` of J^P plus the clearance penalty over ``samples`` twins (RobustEvaluator,
+    seed ``seed``). ITO starts from :func:`slowed_start` (the nominal optimum slowed until every twin passes), its
+    Nelder-Mead's first step :data:`ROBUST_STEP` of the mean interval; the warm start's evaluations count against
+    ``max_evaluations``. Where no slowing passes, ITO starts from its default guess and step, as before."""
     from plir_twin.optimise import spacetime
     from plir_twin.optimise.ensemble import RobustEvaluator
     from plir_twin.optimise.intervals import optimise
@@ -115,9 +179,14 @@ def robust_step(st, sc, p: Params, dist, rob: dict):
     rev = RobustEvaluator(dist, rob["samples"], rob["seed"], p, sc.obstacles, sc.avoidance.clearance, rob["quantile"])
     on_st = replace(sc, waypoints=np.asarray(st.record.waypoints, float))
     if rob["method"] == "ito":
-        return optimise(on_st, "ito", rev, max_evaluations=rob["max_evaluations"])
+        start = slowed_start(on_st, rev, st.record.interval_times_s, max(1, rob["max_evaluations"] // 2))
+        left = max(1, rob["max_evaluations"] - start["evaluations"])
+        if start["x"] is None:
+            return optimise(on_st, "ito", rev, max_evaluations=left), start
+        step = ROBUST_STEP * float(np.mean(start["x"]))
+        return optimise(on_st, "ito", rev, x0=start["x"], step=step, max_evaluations=left), start
     return spacetime.optimise(on_st, rev, start_times=list(st.record.interval_times_s), seed=0, population=4,
-                              max_generations=max(1, rob["max_evaluations"] // 4), stall_generations=4, restarts=0, workers=1)
+                              max_generations=max(1, rob["max_evaluations"] // 4), stall_generations=4, restarts=0, workers=1), None
 
 
 def _optimiser_json(res) -> dict:
@@ -152,12 +221,12 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
         marks = marks_of(ens, rob["threshold"])
         res, robust = st, {"used": False}
         if marks:
-            rres = robust_step(st, sc, p, dist, rob)
+            rres, start = robust_step(st, sc, p, dist, rob)
             held = ensemble(rres.command, sc, p, dist, rob["samples"], rob["holdout_seed"])
             robust = {"used": True, "method": rres.method, "statistic": f"quantile {rob['quantile']:g}", "samples": rob["samples"],
                       "seed": rob["seed"], "holdout_seed": rob["holdout_seed"], "why": marks, "nominal_ensemble": ens,
                       "nominal_optimiser": _optimiser_json(st), "nominal_charge_C": sim.charge_C, "nominal_limit_ratio": dict(sim.limit_ratio),
-                      "robust_cost_C": float(rres.cost_C)}
+                      "robust_cost_C": float(rres.cost_C), "start": start}
             res, ens = rres, held
             sim, planned, clearance = measure(res.command, sc, p)
             marks = marks_of(ens, rob["threshold"])

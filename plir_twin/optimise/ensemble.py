@@ -525,7 +525,8 @@ class RobustEvaluator:
         robust = {"samples": self.samples, "seed": self.seed, "statistic": "mean" if self.quantile is None else f"quantile {self.quantile:g}",
                   "charge_penalised_C": stat, "clearance_penalty_C": penalty, "violating_samples": len(short),
                   "unstable_samples": sum(o.unstable for o in outs), "nominal_charge_penalised_C": rec.charge_penalised_C,
-                  "mean_charge_C": float(np.mean([o.charge_C for o in outs if not o.unstable])) if stable else None}
+                  "mean_charge_C": float(np.mean([o.charge_C for o in outs if not o.unstable])) if stable else None,
+                  "max_limit_ratio": {k: max(o.limit_ratio[k] for o in outs if not o.unstable) for k in LIMITS} if stable else None}
         return replace(rec, charge_penalised_C=stat + penalty, penalties_C={**rec.penalties_C, "clearance": penalty},
                        extra={**rec.extra, "robust": robust})
 
