@@ -135,6 +135,7 @@ def test_the_library_refuses_another_parameter_set_naming_the_parameter(built, t
     ('grippers = ["middle"]\n[classes.spacer]\n', "grippers: expected a list"),
     ('[classes.spacer]\n[robust]\nsamples = 1\n', "robust.samples: expected a whole number from 2"),
     ('[classes.spacer]\n[robust]\nholdout_seed = 0\n', "robust.holdout_seed: must differ from robust.seed"),
+    ('[classes.spacer]\n[robust]\nstart = "warm"\n', 'robust.start: must be "default" or "slowed"'),
     ('[classes.spacer]\n[optimiser]\npopulation = 2\n', "optimiser.population: expected a whole number from 4"),
     ('[classes.spacer]\n[optimiser]\nsigma = 2\n', "optimiser.sigma: unknown key"),
     ('distribution = "nowhere.toml"\n[classes.spacer]\n', "distribution: 'nowhere.toml': no such file"),

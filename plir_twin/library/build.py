@@ -36,7 +36,8 @@ from plir_twin.resources import data_path
 SPACETIME = {"seed": 0, "population": 10, "max_generations": 90, "stall_generations": 8, "restarts": 1, "box_m": 0.1}
 ITO_MAX_EVALUATIONS = 400  # plir_twin.optimise.intervals.optimise's default
 DEFAULT_DISTRIBUTION = "models/uncertainty.toml"
-ROBUST = {"samples": 32, "seed": 0, "holdout_seed": 1, "method": "ito", "quantile": 1.0, "threshold": 0.05, "max_evaluations": 60}
+ROBUST = {"samples": 32, "seed": 0, "holdout_seed": 1, "method": "ito", "quantile": 1.0, "threshold": 0.05, "max_evaluations": 60,
+          "start": "default"}  # start: the robust ITO's, "default" (ITO's guess) or "slowed" (compute.slowed_start)
 MAX_POINTS_PER_DIMENSION = 20
 #: The files a library folder may hold (anything else: refused before any work).
 OURS = ("index.json", "entries", "figures", "checkpoint.jsonl", "checkpoint.lock", "checkpoint.rejected.txt")
@@ -132,6 +133,9 @@ def _robust(data: dict, w: str) -> dict:
     if "method" in t and t["method"] not in ("ito", "spacetime"):
         raise LibraryError(f"{w}robust.method: must be \"ito\" or \"spacetime\", got {t['method']!r}")
     r["method"] = t.get("method", r["method"])
+    if "start" in t and t["start"] not in ("default", "slowed"):
+        raise LibraryError(f"{w}robust.start: must be \"default\" or \"slowed\", got {t['start']!r}")
+    r["start"] = t.get("start", r["start"])
     if r["holdout_seed"] == r["seed"]:
         raise LibraryError(f"{w}robust.holdout_seed: must differ from robust.seed ({r['seed']}): the robust result is checked on held-out twins")
     return r

@@ -169,15 +169,18 @@ def slowed_start(sc, rev, times, budget: int) -> dict:
 def robust_step(st, sc, p: Params, dist, rob: dict):
     """(the robust optimiser's result, its warm start's JSON or None): ITO (on spacetime's waypoints) or spacetime
     (from its result) on the ``quantile`` of J^P plus the clearance penalty over ``samples`` twins (RobustEvaluator,
-    seed ``seed``). ITO starts from :func:`slowed_start` (the nominal optimum slowed until every twin passes), its
-    Nelder-Mead's first step :data:`ROBUST_STEP` of the mean interval; the warm start's evaluations count against
-    ``max_evaluations``. Where no slowing passes, ITO starts from its default guess and step, as before."""
+    seed ``seed``). ITO starts from its default guess and step (``start = "default"``), or (``"slowed"``) from
+    :func:`slowed_start` (the nominal optimum slowed until every twin passes), its Nelder-Mead's first step
+    :data:`ROBUST_STEP` of the mean interval, the warm start's evaluations counted against ``max_evaluations``; where
+    no slowing passes, from the default guess and step on what is left of the budget."""
     from plir_twin.optimise import spacetime
     from plir_twin.optimise.ensemble import RobustEvaluator
     from plir_twin.optimise.intervals import optimise
 
     rev = RobustEvaluator(dist, rob["samples"], rob["seed"], p, sc.obstacles, sc.avoidance.clearance, rob["quantile"])
     on_st = replace(sc, waypoints=np.asarray(st.record.waypoints, float))
+    if rob["method"] == "ito" and rob.get("start", "default") == "default":
+        return optimise(on_st, "ito", rev, max_evaluations=rob["max_evaluations"]), None
     if rob["method"] == "ito":
         start = slowed_start(on_st, rev, st.record.interval_times_s, max(1, rob["max_evaluations"] // 2))
         left = max(1, rob["max_evaluations"] - start["evaluations"])
