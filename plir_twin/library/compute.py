@@ -229,7 +229,7 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
             robust = {"used": True, "method": rres.method, "statistic": f"quantile {rob['quantile']:g}", "samples": rob["samples"],
                       "seed": rob["seed"], "holdout_seed": rob["holdout_seed"], "why": marks, "nominal_ensemble": ens,
                       "nominal_optimiser": _optimiser_json(st), "nominal_charge_C": sim.charge_C, "nominal_limit_ratio": dict(sim.limit_ratio),
-                      "robust_cost_C": float(rres.cost_C), "start": start}
+                      "robust_cost_C": float(rres.cost_C), **({"start": start} if start is not None else {})}
             res, ens = rres, held
             sim, planned, clearance = measure(res.command, sc, p)
             marks = marks_of(ens, rob["threshold"])
