@@ -135,6 +135,7 @@ def test_the_library_refuses_another_parameter_set_naming_the_parameter(built, t
     ('grippers = ["middle"]\n[classes.spacer]\n', "grippers: expected a list"),
     ('[classes.spacer]\n[robust]\nsamples = 1\n', "robust.samples: expected a whole number from 2"),
     ('[classes.spacer]\n[robust]\nholdout_seed = 0\n', "robust.holdout_seed: must differ from robust.seed"),
+    ('[classes.spacer]\n[robust]\nstart = "warm"\n', 'robust.start: must be "default" or "slowed"'),
     ('[classes.spacer]\n[optimiser]\npopulation = 2\n', "optimiser.population: expected a whole number from 4"),
     ('[classes.spacer]\n[optimiser]\nsigma = 2\n', "optimiser.sigma: unknown key"),
     ('distribution = "nowhere.toml"\n[classes.spacer]\n', "distribution: 'nowhere.toml': no such file"),
@@ -205,3 +206,94 @@ def test_the_entries_of_a_build_are_a_work_limit_raised_by_max_entries(tmp_path,
         assert len(entries_of(read_spec(spec))) == 36
     rc, out, err = plir("library", "build", str(spec), "--out", str(tmp_path / "lib"), "--max-entries", "10")
     assert rc == 2 and "more than the limit of 10" in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "lib").exists()
+
+
+def test_a_build_through_a_dask_scheduler_gives_the_local_builds_entries(built, tmp_path):
+    """Issue 29's acceptance: the same entries through a LocalCluster scheduler address as the local build (index,
+    metrics less wall times, every NPZ array). One in-process worker thread (processes=False) keeps it cheap: the
+    tasks still travel through the scheduler (about 25 s of one core, the two entries computed again)."""
+    import distributed  # the [test] extra installs the [dask] one
+
+    out, _ = built
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", dashboard_address=None) as cluster:
+        result = build(read_spec(TINY), tmp_path / "dask", scheduler=cluster.scheduler_address)
+    assert (result["computed"], result["reused"]) == (2, 0) and result["where"].startswith("the Dask scheduler tcp://")
+    _same(_entries(out), _entries(tmp_path / "dask"))
+
+
+def _sealed(ckpt) -> list[str]:
+    """The entry ids of the whole JSON lines of a checkpoint (a line being written is not yet one)."""
+    ids = []
+    for line in ckpt.read_text().splitlines()[1:] if ckpt.is_file() else []:
+        try:
+            ids.append(json.loads(line)["id"])
+        except (ValueError, KeyError):
+            pass
+    return ids
+
+
+def test_a_sigkilled_build_resumes_with_nothing_lost_and_nothing_computed_twice(built, tmp_path, plir):
+    """A real SIGKILL of a ``plir library build`` process (and its process group) once its first entry is sealed, then
+    ``--resume``: the sealed entry is reused, only the other computed (counted in the output), and the entries are the
+    local build's (about 25 s of one core: the first entry, part of the second, then the second)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out, _ = built
+    lib = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "plir_twin", "library", "build", str(TINY), "--out", str(lib), "--workers", "1"],
+                            cwd=Path(__file__).resolve().parent.parent, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ckpt, t0 = lib / "checkpoint.jsonl", time.monotonic()
+    try:
+        while IDS[0] not in _sealed(ckpt):
+            assert proc.poll() is None and time.monotonic() - t0 < 600, "the build ended (or hung) before its first entry was sealed"
+            time.sleep(0.1)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert _sealed(ckpt) == [IDS[0]]  # killed while the second entry was being computed
+    rc, stdout, _ = plir("library", "build", TINY, "--out", lib, "--resume", "--json")
+    doc = json.loads(stdout)
+    assert (doc["entries"], doc["computed"], doc["reused"]) == (2, 1, 1) and rc in (0, 3)
+    _same(_entries(out), _entries(lib))
+
+
+def test_the_robust_warm_start_finds_the_least_passing_time_scale_within_its_budget():
+    """compute.least_scale: from s = 1, a first step of the largest ratio there (+1%), doubled while failing, then
+    bisection to 1% relative width; None where nothing up to the bound passes; never more calls than the budget."""
+    from plir_twin.library.compute import SCALE_TOL, least_scale
+
+    calls = []
+
+    def ok(threshold, ratio):
+        return lambda s: (calls.append(s) or s >= threshold, ratio)
+
+    s = least_scale(ok(1.137, 1.05), 3.0, 30)
+    assert calls[:3] == [1.0, pytest.approx(1.0605), pytest.approx(1.1815)]  # 1.05 x 1.01: short of 1.137; then twice the step
+    assert 1.137 <= s <= 1.137 * (1 + SCALE_TOL) and len(calls) == 7
+    calls.clear()
+    assert least_scale(ok(1.0, 1.3), 3.0, 30) == 1.0 and calls == [1.0]  # passes as it is: no slowing
+    calls.clear()
+    assert least_scale(ok(9.0, 1.5), 3.0, 30) is None and calls[-1] == 3.0  # nothing inside the bounds passes
+    calls.clear()
+    assert least_scale(ok(1.137, 1.05), 3.0, 4) is not None and len(calls) == 4  # the budget holds
+
+
+def test_a_robust_record_passes_only_where_the_nominal_and_every_twin_keep_everything():
+    from types import SimpleNamespace
+
+    from plir_twin.library.compute import passes_twins
+
+    ok = {"violating_samples": 0, "unstable_samples": 0, "max_limit_ratio": {"torque": 0.6, "speed": 0.99, "current": 1.0}}
+    rec = lambda ratio=0.9, **robust: SimpleNamespace(limit_ratio={"torque": 0.5, "speed": ratio, "current": 0.5},  # noqa: E731
+                                                      extra={"robust": {**ok, **robust}})
+    assert passes_twins(rec())
+    assert not passes_twins(rec(1.01))  # the nominal twin breaks the speed limit
+    assert not passes_twins(rec(max_limit_ratio={**ok["max_limit_ratio"], "current": 1.002}))  # one twin breaks the current limit
+    assert not passes_twins(rec(violating_samples=1)) and not passes_twins(rec(unstable_samples=1))
+    assert not passes_twins(rec(max_limit_ratio=None))  # every twin unstable
