@@ -20,11 +20,12 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/plir demo
 
-# every test by name as it runs (PASSED/FAILED, the percentage done), on both cores (pytest-xdist), then the 20 slowest
+# every test by name as it runs (PASSED/FAILED, the percentage done), on both cores (pytest-xdist, handed out one at a time,
+# the longest first: tests/conftest.py SLOW_FIRST, so the run does not end on one worker alone), then the 20 slowest
 test: $(STAMP)
 	$(BIN)/ruff check plir_twin tests experiments benchmarks
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -v -n 2 --durations=20
+	$(BIN)/python -m pytest -v -n 2 --maxschedchunk 1 --durations=20
 
 # The edit loop: the unit tests of the core, model, trajectory, ID model, control, planning geometry and docs modules,
 # on both cores (pytest-xdist), less their slowest few (the workspace-wide IK and statics sweeps, the landscape run, the

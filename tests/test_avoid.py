@@ -71,6 +71,7 @@ def test_automatic_mode_front_then_rear(tmp_path):
     assert mans[1].waypoints[-1][2] == pytest.approx(0.15)  # the rear gripper 15 cm behind the front one
 
 
+@pytest.mark.process
 def test_avoid_cli(plir, tmp_path):
     rc, out, err = plir("avoid", "experiments/scenarios/clamp_avoid.toml", "--json")
     assert rc == 3 and err.startswith("plir: front gripper: clearance not reached: ") and len(err.splitlines()) == 1

@@ -8,6 +8,7 @@ import pytest
 from plir_twin.model.kinematics import Kinematics
 
 
+@pytest.mark.process
 def test_model_info_json(plir):
     rc, out, err = plir("model", "info", "--json")
     assert rc == 0, err
@@ -33,6 +34,21 @@ def test_model_info_rear_and_overlay(plir, tmp_path):
     assert rc2 == 0 and json.loads(out2)["supply_voltage_V"] == 14.0
 
 
+@pytest.mark.process
+def test_the_in_process_command_line_gives_what_the_process_gives(plir, tmp_path):
+    """conftest.call_plir (the ``plir`` fixture of the CLI tests not marked ``process``) against a real process: the same
+    exit status, stdout and stderr for a result (0), bad input (2, one line naming the file and key) and a usage error."""
+    from conftest import call_plir
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[mass]\ncore = 500\n")
+    for args, status in ((("ik", "0", "0.1", "0.4", "--json"), 0), (("ik", "0", "0", "0.4", "--params", bad), 2), (("ik", "0", "0.1"), 2)):
+        rc, out, err = plir(*args)
+        assert rc == status and bool(out) == (status == 0) and len(err.splitlines()) == (status != 0), (args, rc, err)
+        assert call_plir(*args) == (rc, out, err), args
+
+
+@pytest.mark.process
 def test_ik_json(plir):
     rc, out, err = plir("ik", "0", "0.1", "0.4", "--json")
     assert rc == 0, err
@@ -94,6 +110,7 @@ def test_malformed_overlay_exits_2(plir, tmp_path, text, fragment):
     assert "Traceback" not in err
 
 
+@pytest.mark.process
 def test_solve_json_and_outputs(plir, tmp_path):
     rc, out, err = plir("solve", "experiments/scenarios/tro_trajectory_1.toml", "--json", "--out", tmp_path / "o")
     assert rc == 0, err
@@ -130,6 +147,7 @@ def test_solve_bad_scenarios_exit_2(plir, tmp_path, text, fragment):
     assert not out_dir.exists()  # nothing half-written
 
 
+@pytest.mark.process
 def test_simulate_json_and_log(plir, tmp_path):
     log = tmp_path / "lab.csv"
     rc, out, err = plir("simulate", "experiments/scenarios/ito_trajectory_1.toml", "--model", "full", "--seed", "2",
@@ -156,6 +174,7 @@ def test_simulate_bad_options(plir, args, fragment):
     assert rc == 2 and fragment in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.process
 def test_bench_json(plir):
     rc, out, err = plir("bench", "--json", "--repeats", "1")
     assert rc == 0, err
@@ -174,6 +193,7 @@ def test_bench_json(plir):
     assert on["success"] or "did not converge" in on["reason"]
 
 
+@pytest.mark.process
 def test_optimise_json(plir):
     rc, out, err = plir("optimise", "experiments/scenarios/tro_trajectory_1.toml", "--method", "tro", "--model", "id", "--json")
     assert rc == 0, err

@@ -96,6 +96,7 @@ def test_a_bad_class_file_is_refused_naming_the_file_and_key(tmp_path):
         load_class(tmp_path / "bad.toml")
 
 
+@pytest.mark.process
 def test_plir_library_classes_lists_them_text_matching_json(plir):
     import json
 

@@ -50,10 +50,11 @@ def auto(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def simulated_front():
-    """``plir simulate`` of the automatic scenario: the planner's front manoeuvre, time-scaled, on the closed loop."""
-    from conftest import run_plir
+    """``plir simulate`` of the automatic scenario: the planner's front manoeuvre, time-scaled, on the closed loop (in
+    this process: the numbers are what is compared; ``auto`` is the real process)."""
+    from conftest import call_plir
 
-    rc, out, err = run_plir("simulate", "experiments/scenarios/clamp_auto.toml", "--json")
+    rc, out, err = call_plir("simulate", "experiments/scenarios/clamp_auto.toml", "--json")
     assert rc == 0, err
     return json.loads(out)
 

@@ -80,6 +80,7 @@ def test_a_trace_from_plir_optimise_or_a_list_and_its_errors(tmp_path):
         read_trace(tmp_path / "missing.json", "ito", 2)
 
 
+@pytest.mark.process
 def test_plir_landscape_writes_its_figure_next_to_its_json(plir, tmp_path):
     trace = tmp_path / "trace.json"
     trace.write_text(json.dumps({"optimiser": {"method": "ito", "trace": [{"x": [0.5, 1.0], "cost_C": 9.0}, {"x": [1.0, 0.5], "cost_C": 8.0}]}}))

@@ -72,6 +72,7 @@ def test_figures_have_a_panel_per_joint(record):
     assert fig.axes[-1].get_xlabel() == "time [s]"
 
 
+@pytest.mark.process
 def test_demo_end_to_end(plir, tmp_path):
     """The main job: the automatic clamp pass, front then rear, planned, optimised, simulated, rendered, reported."""
     rc, out, err = plir("demo", "--out", tmp_path)
@@ -168,6 +169,7 @@ def test_demo_end_to_end(plir, tmp_path):
         assert "not hardware" in log.source and log.meas_rad.shape[1] == 4
 
 
+@pytest.mark.process
 def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     from plir_twin.scenario import load
     from plir_twin.sim.labstandin import run as stand_in
@@ -215,6 +217,7 @@ def test_reproduce_with_a_real_log_and_a_malformed_one(plir, tmp_path):
     assert rc == 2 and f"{bad}:9: column" in err and "not a number" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.process
 def test_render_command(plir, tmp_path, record):
     path = record.save(tmp_path / "rec.npz")
     rc, out, err = plir("render", path, "--camera", "follow", "--size", "320x240", "--fps", "10", "--out", tmp_path / "v.mp4")
