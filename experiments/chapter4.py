@@ -54,11 +54,16 @@ DISS = {
     "online": {"optimisation_s": 2.0, "saved_C": 0.31, "cost_C": 1.5},
 }
 NOTE = "twin (MuJoCo): chosen geometry and masses, see models/README.md; no hardware data"
+#: --quick's landscapes in this process (as robust_clamp.py's QUICK): their 7 to 13 chunks are less work than starting
+#: two spawned workers per landscape (each imports numpy, scipy and MuJoCo again: about 2 s of CPU, ten landscapes);
+#: the points and their values are the same (each chunk is evaluated alike wherever it runs), only "workers" in the
+#: landscapes' own landscape.json says 1.
+QUICK_WORKERS = 1
 
 
-def tro_case(key: str, scenario_file: str, out: Path, p: Params) -> dict:
+def tro_case(key: str, scenario_file: str, out: Path, p: Params, workers: int | None = None) -> dict:
     sc = load(SCENARIOS / scenario_file)
-    land = sweep(spec_from(sc, "tro", "id", None, p), out / "landscapes" / key, resume=True)
+    land = sweep(spec_from(sc, "tro", "id", None, p), out / "landscapes" / key, workers=workers, resume=True)
     opt = optimise(sc, "tro", "id", p)
     x = np.array([pt[0] for pt in land["points"]])
     y = np.array([v if v is not None else np.nan for v in land["values"]])
@@ -92,9 +97,9 @@ def tro_case(key: str, scenario_file: str, out: Path, p: Params) -> dict:
     }
 
 
-def ito_case(model: str, out: Path, p: Params, step: float) -> dict:
+def ito_case(model: str, out: Path, p: Params, step: float, workers: int | None = None) -> dict:
     sc = load(SCENARIOS / "tro_trajectory_1.toml")
-    land = sweep(spec_from(sc, "ito", model, f"0.1:4.0:{step}", p), out / "landscapes" / f"ito_{model}_{step}", resume=True)
+    land = sweep(spec_from(sc, "ito", model, f"0.1:4.0:{step}", p), out / "landscapes" / f"ito_{model}_{step}", workers=workers, resume=True)
     opt = optimise(sc, "ito", model, p)
     axes = np.array(land["grid"]["axes"][0])
     n = len(axes)
@@ -270,7 +275,8 @@ def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
         sensors = "lab" if name == DISSERTATION_FLOW else "ideal"
         tag = {COMMAND_LIMITS: "command_limits", DISSERTATION_FLOW: "lab_sensors_command_limits"}.get(name, name.replace(" ", "_"))
         folder = f"attribution_{grid.replace(':', '_')}_{tag}"
-        land = sweep(spec_from(sc, "ito", "full", grid, pv, limits, sensors), out / "landscapes" / folder, resume=True)
+        land = sweep(spec_from(sc, "ito", "full", grid, pv, limits, sensors), out / "landscapes" / folder, workers=QUICK_WORKERS if quick else None,
+                     resume=True)
         model = ClosedLoopEvaluator(pv, Options(limits=limits, ideal_sensors=sensors == "ideal"))
         axes = np.round(np.array(land["grid"]["axes"][0]), 9)
         keep = np.isin(ax_id, axes)
@@ -382,11 +388,12 @@ def main(argv=None) -> int:
         out = out / f"params_{Path(args.params).stem}"
         out.mkdir(parents=True, exist_ok=True)
     step = 0.3 if args.quick else 0.1
+    workers = QUICK_WORKERS if args.quick else None
     m = {
-        "tro_1": tro_case("tro_1", "tro_trajectory_1.toml", out, p),
-        "tro_2": tro_case("tro_2", "tro_trajectory_2.toml", out, p),
-        "ito_id": ito_case("id", out, p, step),
-        "ito_full": ito_case("full", out, p, step),
+        "tro_1": tro_case("tro_1", "tro_trajectory_1.toml", out, p, workers),
+        "tro_2": tro_case("tro_2", "tro_trajectory_2.toml", out, p, workers),
+        "ito_id": ito_case("id", out, p, step, workers),
+        "ito_full": ito_case("full", out, p, step, workers),
     }
     m["congruity"] = congruity(m["ito_id"], m["ito_full"], None if args.quick else clamp_case(p))
     m["attribution"] = attribution(p, out, m["ito_id"], args.quick)
