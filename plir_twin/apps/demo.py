@@ -96,9 +96,7 @@ def _ensemble(sc, r, p) -> dict:
     from plir_twin.optimise.ensemble import conclusion, run
 
     dist = read(data_path("models", "uncertainty.toml"))
-    # in this process, its rollouts in mujoco.batch's threads on every core (as the library's ensembles): 64 rollouts are
-    # about 3 s of work, less than two spawned workers take to import numpy, scipy and MuJoCo; the same result (ensemble.run)
-    s = run(r.command, dist, ENSEMBLE_SAMPLES, seed=0, params=p, boxes=r.boxes, clearance_m=sc.avoidance.clearance, workers=1).summary()
+    s = run(r.command, dist, ENSEMBLE_SAMPLES, seed=0, params=p, boxes=r.boxes, clearance_m=sc.avoidance.clearance, workers=None).summary()
     keep = ("samples", "seed", "sensors", "faults", "stable", "unstable", "p_limit", "p_collision", "p_clearance_below", "clearance_required_m",
             "charge_C", "clearance_m", "sensitivity", "sensitivity_bootstrap", "wall_s")
     return {"distribution": UNCERTAINTY, **{k: s[k] for k in keep}, "charge_mean_C": s["charge_C"]["mean"], "charge_p95_C": s["charge_C"]["p95"],
