@@ -10,7 +10,9 @@ window (Section 2.6.2). Initial state, sensors, torque and charge: docs/closed-l
 
 from __future__ import annotations
 
+import functools
 import os
+import struct
 import time
 from dataclasses import dataclass, field, replace
 
@@ -28,7 +30,7 @@ from plir_twin.model.twin import Twin, as_twin
 from plir_twin.params import ACTUATORS, Params
 from plir_twin.sim.backends import BatchBackend, SingleBackend
 from plir_twin.sim.control import prefilter
-from plir_twin.sim.controller import FrameController, SensorModel, frame_delays, sensor_model  # noqa: F401  (re-exported)
+from plir_twin.sim.controller import FrameController, SensorModel, SingleController, frame_delays, sensor_model  # noqa: F401  (re-exported)
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.layout import Layout, layout_of
 from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
@@ -202,7 +204,9 @@ def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[
 
 
 def _frames(backend, layout: Layout, params_list, commands, options, unstable: str) -> _Raw:
-    """The frame loop: record the state, read the sensors, run the controller, step the physics (module docstring)."""
+    """The frame loop: record the state, read the sensors, run the controller, step the physics (module docstring).
+    One rollout on a :class:`SingleBackend` runs :func:`_single_loop` (plain floats), a batch :func:`_batch_loop`
+    (arrays); both give the same numbers bit for bit."""
     n, nj = len(params_list), len(layout.joints)
     T, nstep = steps_per_frame(params_list)
     _check_budget(commands, T, nstep, params_list[0]["simulation.timestep"])
@@ -211,15 +215,26 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     K = len(t)
     ctl = FrameController(params_list, layout.joints, options, frames, K)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
-    rec_q, rec_v = np.empty((K, n, nq)), np.empty((K, n, nv))
-    rec_act = np.empty((K, n, backend.act.shape[1]))
-    rec_meas, rec_u = np.empty((K, n, nj)), np.zeros((K, n, nj))
-    select = layout.link_matrix(nq)
-    qpos, qvel, act, noisy, kphi = backend.qpos, backend.qvel, backend.act, ctl.noisy, ctl.kphi
+    rec = (np.empty((K, n, nq)), np.empty((K, n, nv)), np.empty((K, n, backend.act.shape[1])), np.empty((K, n, nj)), np.zeros((K, n, nj)))
+    rec_q, rec_v, rec_act, rec_meas, rec_u = rec
     watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
+    select = layout.link_matrix(nq)
+    loop = _single_loop if isinstance(backend, SingleBackend) and n == 1 else _batch_loop
+    loop(backend, layout, ctl, watch, rf, holding, nstep, select, rec)
+    rec_i = rec_act[:, :, layout.current]
+    if not ctl.noisy:
+        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
+    return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, ctl.measure_currents(rec_i), rec_u, ctl.draws.drop,
+                watch.flagged, rec_act)
+
+
+def _batch_loop(backend, layout: Layout, ctl: FrameController, watch: Watch, rf, holding, nstep: int, select, rec) -> None:
+    """The frames of a batch on (n, ...) arrays (:func:`_frames`): fills ``rec`` (rec_q, rec_v, rec_act, rec_meas, rec_u)."""
+    rec_q, rec_v, rec_act, rec_meas, rec_u = rec
+    qpos, qvel, act, noisy, kphi = backend.qpos, backend.qvel, backend.act, ctl.noisy, ctl.kphi
     pid = ctl.pid if ctl.plain else None  # the frame's command is the PID's output alone: called directly, the same numbers
-    bad, set_ctrl, step, last = backend.bad, backend.set_ctrl_product, backend.step, K - 1
-    for k in range(K):
+    bad, set_ctrl, step, last = backend.bad, backend.set_ctrl_product, backend.step, len(rf) - 1
+    for k in range(len(rf)):
         rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
         link = qpos @ select
         if k % STATE_CHECK_FRAMES == 0 or k == last:
@@ -233,11 +248,56 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
         step(nstep)
         if bad():  # MuJoCo's divergence warnings (Watch.after_step looks again and acts)
             watch.after_step(k)
-    rec_i = rec_act[:, :, layout.current]
-    if not noisy:
-        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
-    return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, ctl.measure_currents(rec_i), rec_u, ctl.draws.drop,
-                watch.flagged, rec_act)
+
+
+def _link_pairs(layout: Layout, nq: int) -> list[tuple[int, int]]:
+    """Per joint the qpos addresses (motor hinge, backlash hinge) whose sum is its link angle; ``nq`` (a 0.0 appended to
+    the qpos list) for a joint without a backlash hinge."""
+    back = dict(zip(layout.gap_joints.tolist(), layout.back_q.tolist()))
+    return [(int(m), back.get(j, nq)) for j, m in enumerate(layout.motor_q.tolist())]
+
+
+def _single_loop(backend: SingleBackend, layout: Layout, ctl: FrameController, watch: Watch, rf, holding, nstep: int, select,
+                 rec) -> None:
+    """The frames of one rollout on plain Python floats (:class:`~plir_twin.sim.controller.SingleController`): the
+    numbers of :func:`_batch_loop` bit for bit. The link angle ``(0.0 + motor) + backlash`` is ``qpos @ select``'s sum
+    (its zero terms change nothing, and its accumulator starts at +0.0), the error, PID and ``k_phi u`` the same float
+    operations per joint; the controls are written as the doubles they are."""
+    rec_q, rec_v, rec_act, rec_meas, rec_u = rec
+    sc = SingleController(ctl)
+    model, data, qpos, qvel, act = backend.model, backend.data, backend.qpos, backend.qvel, backend.act
+    q_flat, numbers, pairs, kphi = data.qpos, backend._numbers, _link_pairs(layout, qpos.shape[1]), sc.kphi
+    write = functools.partial(struct.Struct(f"{data.ctrl.size}d").pack_into, memoryview(data.ctrl).cast("B"), 0)
+    ref, hold = rf[:, 0].tolist(), holding[:, 0].tolist()
+    follow = sc.pid.follow if sc.plain and not sc.noisy else None  # the PID alone on the true link angles: one pass
+    step, last, us, meas = mujoco.mj_step, len(rf) - 1, [], []
+    for k in range(len(rf)):
+        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
+        if k % STATE_CHECK_FRAMES == 0 or k == last:
+            watch.check_states(k)
+        q = q_flat.tolist()
+        q.append(0.0)  # the backlash of a joint without a hinge
+        if follow is not None:
+            if k == last:
+                break
+            u, c = follow(ref[k], q, pairs, kphi)
+        else:
+            link = sc.measure(k, [(0.0 + q[m]) + q[b] for m, b in pairs])
+            if sc.noisy:
+                meas.append(link)
+            if k == last:
+                break
+            u = sc.command(k, [r - y for r, y in zip(ref[k], link)], hold[k])
+            c = [a * b for a, b in zip(u, kphi)]
+        us.append(u)
+        write(*c)
+        step(model, data, nstep)
+        if (any(numbers.tolist()) if numbers is not None else backend.bad()):  # MuJoCo's divergence warnings
+            watch.after_step(k)
+    if us:
+        rec_u[: len(us), 0] = us
+    if meas:
+        rec_meas[: len(meas), 0] = meas
 
 
 def _held_last(u: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from plir_twin.exceptions import SimulationError
 from plir_twin.params import Params
 
 
@@ -86,6 +87,78 @@ class PID:
         return u
 
 
+class ScalarPID:
+    """Row ``row`` of a :class:`PID` as plain Python floats: one rollout's PID without numpy's per-call cost.
+
+    The same state and coefficients (taken from the vectorised PID, not recomputed) and the same float operations in the
+    same order as :meth:`PID.__call__` (eq. 5.1 as the module docstring discretises it), so the two give the same numbers
+    bit for bit: ``max``/``min`` as ``np.maximum``/``np.minimum`` (a NaN kept, the first of two equal values kept).
+    Errors and outputs are lists of the joints' values (rad in, A out).
+    """
+
+    def __init__(self, pid: PID, row: int = 0):
+        take = lambda a: np.broadcast_to(np.asarray(a, float), pid.kp.shape)[row].tolist()  # noqa: E731
+        #: per joint (c0, c1, d1, gi, -ilim, ilim, kp) and the state [e_prev, x_prev, integral, switched_off]
+        self.rows = list(zip(*(take(a) for a in (pid.c0, pid.c1, pid.d1, pid.gi, pid._neg_ilim, pid.ilim, pid.kp))))
+        off = np.broadcast_to(pid.switched_off, pid.kp.shape)[row].tolist()
+        self.state = [list(s) for s in zip(take(pid.e_prev), take(pid.x_prev), take(pid.integral), off)]
+        self.integrator_off_at_setpoint = pid.integrator_off_at_setpoint
+        self.tolerance = take(pid.setpoint_tolerance)
+
+    def __call__(self, error: list, holding: bool = False) -> list:
+        """Current commands (A) for this frame's errors (rad); ``holding``: the reference is the final hold."""
+        if self.integrator_off_at_setpoint:
+            return self._switched(error, bool(holding))
+        u = []
+        for e, (c0, c1, d1, gi, lo, hi, kp), s in zip(error, self.rows, self.state):
+            x = c0 * e + c1 * s[0] - d1 * s[1]
+            i = s[2] + gi * x
+            if i < lo:  # np.maximum(i, lo): i kept unless lo is larger (a NaN kept)
+                i = lo
+            if i > hi:  # np.minimum(i, hi)
+                i = hi
+            s[0], s[1], s[2] = e, x, i
+            u.append((x + i) * kp)
+        return u
+
+    def follow(self, reference: list, q: list, pairs: list, kphi: list) -> tuple[list, list]:
+        """:meth:`__call__` on the errors ``reference[j] - ((0.0 + q[m]) + q[b])`` of the link angles read from a qpos list
+        ``q`` (``pairs``: per joint the motor and backlash hinges' addresses), and the dcmotors' inputs ``u k_phi``: the
+        single rollout's whole frame in one pass over the joints (the same operations, bit for bit). Returns (u, k_phi u).
+        Without the integrator switch only (it needs the hold: :meth:`__call__`)."""
+        if self.integrator_off_at_setpoint:
+            raise SimulationError("ScalarPID.follow runs the PID without the integrator switch; call it with the hold instead")
+        u, ctrl = [], []
+        for r, (m, b), (c0, c1, d1, gi, lo, hi, kp), s, k in zip(reference, pairs, self.rows, self.state, kphi):
+            e = r - ((0.0 + q[m]) + q[b])
+            x = c0 * e + c1 * s[0] - d1 * s[1]
+            i = s[2] + gi * x
+            if i < lo:
+                i = lo
+            if i > hi:
+                i = hi
+            s[0], s[1], s[2] = e, x, i
+            a = (x + i) * kp
+            u.append(a)
+            ctrl.append(a * k)
+        return u, ctrl
+
+    def _switched(self, error: list, holding: bool) -> list:
+        """:meth:`__call__` with Section 6.1.1's integrator switch: off for good once the hold's error is within tolerance."""
+        u = []
+        for e, (c0, c1, d1, gi, lo, hi, kp), s, tol in zip(error, self.rows, self.state, self.tolerance):
+            x = c0 * e + c1 * s[0] - d1 * s[1]
+            s[3] = s[3] or (holding and abs(e) < tol)
+            i = s[2] + (0.0 if s[3] else gi * x)
+            if i < lo:
+                i = lo
+            if i > hi:
+                i = hi
+            s[0], s[1], s[2] = e, x, i
+            u.append((x + i) * kp)
+        return u
+
+
 def prefilter(reference: np.ndarray, bandwidth: np.ndarray | float, period_s: float) -> np.ndarray:
     """F_pre(s) = w/(s + w) of a zero-order-held reference (frames, ...), starting at rest on ``reference[0]``.
 
@@ -109,6 +182,25 @@ def quantise(value: np.ndarray, lo: np.ndarray | float, span: np.ndarray | float
     lsb = np.asarray(span, float) / levels
     counts = np.clip(np.round((value - lo) / lsb), 0, levels - 1)
     return lo + counts * lsb
+
+
+class ScalarADC:
+    """:func:`quantise` of one rollout's values as plain floats, with its levels and step computed once by numpy (the
+    same numbers): ``np.round`` is round half to even as Python's ``round``, the clip as ``np.clip``'s."""
+
+    def __init__(self, lo, span, bits):
+        levels = 2.0 ** np.asarray(bits, float)
+        self.lsb = float(np.asarray(span, float) / levels)
+        self.lo, self.top = float(lo), float(levels - 1)
+
+    def __call__(self, value: float) -> float:
+        c = (value - self.lo) / self.lsb
+        if c - c == 0.0:  # finite: round half to even (np.round); a NaN or an infinity is left to the clip
+            c = float(round(c))
+        if c == c:  # np.clip(c, 0, top); a NaN passes through
+            c = c if c > 0.0 else 0.0
+            c = c if c < self.top else self.top
+        return self.lo + c * self.lsb
 
 
 @dataclass

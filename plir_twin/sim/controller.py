@@ -7,7 +7,9 @@ replaced by a random spike on a dropped packet (``faults``), or by a replayed lo
 (``Options.command_override``), and reaches the dcmotor as the torque feed-forward k_phi I_cmd
 (:meth:`FrameController.ctrl`). Vectorised over a batch of ``n`` rollouts: arrays are (n, joints).
 :func:`plir_twin.sim.closed_loop.simulate` runs it between ``mj_step`` calls; :class:`plir_twin.env.twin.Manoeuvre`
-runs it in its set-point mode, so the two agree bit for bit.
+runs it in its set-point mode, so the two agree bit for bit. :class:`SingleController` is the same controller for one
+rollout on plain Python floats (the single rollout's frame loop: numpy's per-call cost is most of a frame's Python
+time there), with the same numbers bit for bit.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 
 from plir_twin.exceptions import SimulationError
 from plir_twin.params import Params
-from plir_twin.sim.control import PID, Draws, draw, quantise
+from plir_twin.sim.control import PID, Draws, ScalarADC, ScalarPID, draw, quantise
 
 
 @dataclass
@@ -138,3 +140,48 @@ class FrameController:
     def ctrl(self, u: np.ndarray) -> np.ndarray:
         """The dcmotors' torque feed-forward input k_phi I_cmd of current commands ``u``."""
         return u * self.kphi
+
+
+class SingleController:
+    """One rollout's :class:`FrameController` on plain Python floats: the same draws, PID coefficients and state, and
+    the same float operations in the same order (:class:`~plir_twin.sim.control.ScalarPID`,
+    :class:`~plir_twin.sim.control.ScalarADC`), so its commands and readings are the vectorised ones bit for bit.
+    Angles, errors and commands are lists of the joints' values (rad, A)."""
+
+    def __init__(self, ctl: FrameController):
+        if len(ctl.rows) != 1:
+            raise SimulationError(f"SingleController runs one rollout, got a batch of {len(ctl.rows)}")
+        self.frame_controller = ctl
+        self.pid = ScalarPID(ctl.pid)
+        self.kphi = ctl.kphi[0].tolist()
+        self.noisy, self.delayed = ctl.noisy, bool(ctl.delayed[0, 0])
+        self.plain = ctl.plain
+        self.switch = ctl.pid.integrator_off_at_setpoint
+        self.u_prev = ctl.u_prev[0].tolist()
+        dr = ctl.draws
+        self.drop = dr.drop[:, 0].tolist() if ctl.faulty else None
+        if self.drop is not None:
+            self.drop_joint, self.spike = dr.drop_joint[:, 0].tolist(), dr.spike[:, 0].tolist()
+        self.override = None if ctl.override is None else ctl.override[:, 0].tolist()
+        if self.noisy:
+            self.angle_noise = dr.angle_noise[:, 0].tolist()
+            self.adc = ScalarADC(*(np.asarray(a, float).reshape(-1)[0] for a in ctl.sensors.angle))
+
+    def measure(self, k: int, link: list) -> list:
+        """Frame k's angle readings of the true link angles (:meth:`FrameController.measure`)."""
+        if not self.noisy:
+            return link
+        adc, noise = self.adc, self.angle_noise[k]
+        return [adc(a + n) for a, n in zip(link, noise)]
+
+    def command(self, k: int, error: list, holding: bool = False) -> list:
+        """Frame k's current commands (A) for the errors (rad) of the prefiltered reference (:meth:`FrameController.command`)."""
+        u = u_new = self.pid(error, holding) if self.switch else self.pid(error)
+        if self.delayed:
+            u, self.u_prev = self.u_prev, u_new
+        if self.drop is not None and self.drop[k]:
+            u = list(u)
+            u[self.drop_joint[k]] = self.spike[k]
+        if self.override is not None:
+            u = [a if o != o else o for a, o in zip(u, self.override[k])]  # NaN: the controller's own
+        return u
