@@ -14,7 +14,7 @@ import functools
 import os
 import struct
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -37,7 +37,7 @@ from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
 from plir_twin.sim.settle import settled_charge
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_mean_torques, mesh_torques
-from plir_twin.sim.watch import ANGLE_MARGIN_RAD, STATE_CHECK_FRAMES, Watch, quiet_warnings
+from plir_twin.sim.watch import ANGLE_MARGIN_RAD, SINGLE_STATE_CHECK_FRAMES, STATE_CHECK_FRAMES, Watch, quiet_warnings
 from plir_twin.trajectory.command import Command, as_command
 
 #: The closed loop's limit checks (Options.limits): its own simulated signals, or the ID model's check of the command
@@ -273,7 +273,7 @@ def _single_loop(backend: SingleBackend, layout: Layout, ctl: FrameController, w
     step, last, us, meas = mujoco.mj_step, len(rf) - 1, [], []
     for k in range(len(rf)):
         rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
-        if k % STATE_CHECK_FRAMES == 0 or k == last:
+        if k % SINGLE_STATE_CHECK_FRAMES == 0 or k == last:
             watch.check_states(k)
         q = q_flat.tolist()
         q.append(0.0)  # the backlash of a joint without a hinge
@@ -308,14 +308,15 @@ def _held_last(u: np.ndarray) -> np.ndarray:
     return u
 
 
-def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
+def _signals(i: int, K: int, raw: _Raw, layout: Layout, held: np.ndarray) -> dict:
+    """The record's further signals; ``held``: the current commands per frame, the last one held (:func:`_held_last`)."""
     q, v = raw.q[:K, i], raw.v[:K, i]
     return {
         "theta_cmd": raw.r[:K, i],
         "theta_ref": raw.rf[:K, i],
         "theta_meas": raw.meas[:K, i],
         "current_meas": raw.imeas[:K, i],
-        "current_cmd": _held_last(raw.u[:K, i]),
+        "current_cmd": held,
         "current_signed": raw.i[:K, i],
         "motor_angle": q[:, layout.motor_q],
         "backlash": layout.backlash(q),
@@ -325,12 +326,12 @@ def _signals(i: int, K: int, raw: _Raw, layout: Layout) -> dict:
     }
 
 
-def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Twin):
+def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Twin, held: np.ndarray):
     """The gear mesh torque (:func:`mesh_torques`, as a function computing it on first read) and the motor's
-    electromagnetic torque k_phi r i at the frames."""
+    electromagnetic torque k_phi r i at the frames; ``held``: the current commands per frame (:func:`_held_last`)."""
     tau_motor = raw.i[:K, i] * limits.motor_constant * limits.gear
     ctrl = np.zeros((K, twin.full.nu))
-    ctrl[:, layout.ctrl] = _held_last(raw.u[:K, i]) * limits.motor_constant  # what the rollout applied from each frame
+    ctrl[:, layout.ctrl] = held * limits.motor_constant  # what the rollout applied from each frame
     q, v, act = raw.q[:K, i].copy(), raw.v[:K, i].copy(), raw.act[:K, i].copy()  # this rollout's states only
     return (lambda: mesh_torques(twin, layout, q, v, act, ctrl)), tau_motor
 
@@ -345,21 +346,39 @@ def _checked_charges(i: int, t, battery, I_C: float, window) -> tuple[float, flo
     return J, J_run
 
 
-def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, theta0, window, J_run: float,
-                      sim_ratios: dict) -> ClosedLoopInfo:
+def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, theta0, window, masks, J_run: float,
+                      sim_ratios: dict, settle: dict) -> ClosedLoopInfo:
+    """The closed loop's own facts of simulation ``i``; ``masks``: the frames from the trajectory's start and those in
+    its window (:func:`_window_masks`)."""
     K = int(raw.frames[i])
     t = raw.t[:K]
     ta, tb = window
-    track = (t >= ta - 1e-12)
-    win = track & (t <= tb + 1e-12)
+    track, win = masks
     rmse = np.sqrt(np.mean((raw.r[:K, i][track] - link[track]) ** 2, axis=0))
     return ClosedLoopInfo(
         tracking_rmse_rad=dict(zip(layout.joints, rmse.tolist())), charge_run_C=J_run, seed=option.seed, faults=option.faults,
         dropped_packets=int(raw.drops[: K - 1, i].sum()), pre_hold_s=ta, post_hold_s=float(t[-1] - tb),
         ideal_sensors=option.ideal_sensors, integrator_off_at_setpoint=option.integrator_off_at_setpoint,
         line_rotation_peak_rad=float(np.abs(theta0[win] - theta0[0]).max()), limits=option.limits,
-        simulated_limit_ratio=sim_ratios,
+        simulated_limit_ratio=sim_ratios, settle=settle,
     )
+
+
+def _window_masks(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) booleans: the frames from the trajectory's start ``ta``, and those of its window (ta, tb) (1e-12 s slack)."""
+    track = t >= ta - 1e-12
+    return track, track & (t <= tb + 1e-12)
+
+
+def _record_constants(twin: Twin, joints) -> tuple[Limits, np.ndarray]:
+    """The limit checks' actuator data and the output bearings' friction (N m) of ``joints``, kept by the Twin (read-only)."""
+    def make():
+        limits = Limits.from_params(twin.params, joints)
+        friction = np.array([twin.params[f"{j}.link_friction"] for j in joints])
+        for a in (limits.torque_Nm, limits.motor_constant, limits.gear, limits.resistance, limits.supply_voltage, friction):
+            a.flags.writeable = False
+        return limits, friction
+    return twin.part(("record_constants", tuple(joints)), make)
 
 
 def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Options) -> TrajectoryRecord:
@@ -380,16 +399,16 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     link, vel, theta0 = layout.link(q), layout.link_velocity(v), q[:, layout.line_q]
     T = params["simulation.control_period"]
     acc = np.gradient(vel, T, axis=0)
-    limits = Limits.from_params(params, layout.joints)
+    limits, friction = _record_constants(twin, layout.joints)
     i_arm = raw.i[:K, i]
-    tau_mesh, tau_motor = _torques(i, K, raw, layout, limits, twin)
-    friction = np.array([params[f"{j}.link_friction"] for j in layout.joints])
+    held = _held_last(raw.u[:K, i])
+    tau_mesh, tau_motor = _torques(i, K, raw, layout, limits, twin, held)
     tau, tau_static, parts = frame_mean_torques(twin, layout, theta0, link, T, friction)
     tau_dynamic = tau - tau_static
     current = np.abs(i_arm)
     battery = current.sum(axis=1) + limits.component_current_A
     ta, tb = float(raw.pre[i]), float(raw.pre[i]) + command.duration_s
-    win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
+    masks = track, win = _window_masks(t, ta, tb)
     w_cmd = np.gradient(raw.r[:K, i], T, axis=0)  # the commanded joint speed, the one eq. 2.21 checks (Section 2.3.4.2)
     along = i_arm * np.where(w_cmd < 0.0, -1.0, 1.0)  # + drives the commanded motion, - brakes it
     lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win])
@@ -409,8 +428,8 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
         current=current, battery_current=battery, speed_limit=limits.speed_limit(i_arm * np.where(vel < 0.0, -1.0, 1.0)), parts=parts,
         charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
         binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),
-        signals=Signals(_signals(i, K, raw, layout) | {"tau_mesh": Lazy(tau_mesh), "tau_motor": tau_motor}),
-        closed_loop=replace(_closed_loop_info(i, raw, layout, option, link, theta0, (ta, tb), J_run, sim_ratios), settle=settle),
+        signals=Signals(_signals(i, K, raw, layout, held) | {"tau_mesh": Lazy(tau_mesh), "tau_motor": tau_motor}),
+        closed_loop=_closed_loop_info(i, raw, layout, option, link, theta0, (ta, tb), masks, J_run, sim_ratios, settle),
     )
 
 

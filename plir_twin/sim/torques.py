@@ -86,9 +86,10 @@ def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_
     full = np.einsum("kij,kj->ki", M, qacc) + bias  # M q'' + c + g: the inverse dynamics without the gravity compensation
     tau = np.array(full[:, 1:])
     tau_static = np.array(grav[:, 1:])
+    joint_ids, site_id = twin.part(("part_ids", tuple(layout.joints)), lambda: ([m.joint(n).id for n in layout.joints], m.site(twin.config.ee_site).id))
     parts = np.zeros((K, 6, 3))
-    parts[:, 1:5] = bx[:, [m.joint(n).id for n in layout.joints]]
-    parts[:, 5] = bs[:, m.site(twin.config.ee_site).id]
+    parts[:, 1:5] = bx[:, joint_ids]
+    parts[:, 5] = bs[:, site_id]
     tau += link_friction_torque(link_friction, qvel[:, 1:])  # the output bearing (plir_twin.model.actuator)
     return tau, tau_static, parts
 

@@ -40,6 +40,10 @@ CURRENT_FACTOR = 5.0
 #: first bad frame and its message do not depend on it): the per-call cost of the vectorised check, not its per-frame
 #: work, dominates in the rollout loop (1.5 s of simulated time per block)
 STATE_CHECK_FRAMES = 100
+#: ... and in blocks of this many in a single rollout's loop (plir_twin.sim.closed_loop._single_loop; 15 s of simulated
+#: time): there the block's check (about 0.1 ms a call, whatever its length) is a tenth of the loop's Python time at 100
+#: frames a block. Only how soon a rollout that diverges without a MuJoCo warning stops depends on it, not its message.
+SINGLE_STATE_CHECK_FRAMES = 1000
 
 
 class Watch:
