@@ -6,6 +6,8 @@ same divergence checks, so :func:`plir_twin.sim.closed_loop.simulate` and ``simu
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
@@ -17,6 +19,7 @@ from plir_twin.sim.watch import BAD_IDS as _BAD_IDS
 
 class SingleBackend:
     def __init__(self, twin: Twin, state):
+        self.twin = twin
         self.model = model = twin.full
         self.data = twin.data(FULL)  # this thread's: two threads never share it
         mujoco.mj_resetData(model, self.data)  # also clears the warning counters
@@ -26,9 +29,13 @@ class SingleBackend:
         self.act = self.data.act[None, :]
         self._ctrl = self.data.ctrl
         self._ctrl_row = self.data.ctrl[None, :]
-        self._warn = [self.data.warning[int(k)] for k in _BAD_IDS]
         numbers = self.data.warning.number  # a live view of every warning's counter
         self._numbers = numbers if len(numbers) == len(_BAD_IDS) and set(_BAD_IDS.tolist()) == set(range(len(numbers))) else None
+
+    @functools.cached_property
+    def _warn(self) -> list:
+        """The divergence warnings' statistics (made on first use: a diagnosis, or a MuJoCo with other warnings)."""
+        return [self.data.warning[int(k)] for k in _BAD_IDS]
 
     def set_ctrl(self, u):
         self._ctrl[:] = u[0]

@@ -36,7 +36,7 @@ from plir_twin.sim.layout import Layout, layout_of
 from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
 from plir_twin.sim.settle import settled_charge
 from plir_twin.sim.solver import id_model
-from plir_twin.sim.torques import frame_mean_torques, mesh_torques
+from plir_twin.sim.torques import frame_gradient, frame_mean_torques, mesh_torques
 from plir_twin.sim.watch import ANGLE_MARGIN_RAD, SINGLE_STATE_CHECK_FRAMES, STATE_CHECK_FRAMES, Watch, quiet_warnings
 from plir_twin.trajectory.command import Command, as_command
 
@@ -213,14 +213,18 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     t, frames, pre, r, rf, holding = reference_frames(commands, params_list, T)
     _check_command_range(commands, r, t, pre, params_list, layout.joints)
     K = len(t)
-    ctl = FrameController(params_list, layout.joints, options, frames, K)
+    single = isinstance(backend, SingleBackend) and n == 1
+    ctl = _single_controllers(backend.twin, layout, options[0], frames, K) if single else FrameController(params_list, layout.joints, options, frames, K)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
     rec = (np.empty((K, n, nq)), np.empty((K, n, nv)), np.empty((K, n, backend.act.shape[1])), np.empty((K, n, nj)), np.zeros((K, n, nj)))
     rec_q, rec_v, rec_act, rec_meas, rec_u = rec
     watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
     select = layout.link_matrix(nq)
-    loop = _single_loop if isinstance(backend, SingleBackend) and n == 1 else _batch_loop
-    loop(backend, layout, ctl, watch, rf, holding, nstep, select, rec)
+    if single:
+        _single_loop(backend, layout, ctl, watch, rf, holding, nstep, rec)
+        ctl = ctl.frame_controller
+    else:
+        _batch_loop(backend, layout, ctl, watch, rf, holding, nstep, select, rec)
     rec_i = rec_act[:, :, layout.current]
     if not ctl.noisy:
         rec_meas = rec_q @ select  # ideal sensors read the link angle itself
@@ -257,47 +261,83 @@ def _link_pairs(layout: Layout, nq: int) -> list[tuple[int, int]]:
     return [(int(m), back.get(j, nq)) for j, m in enumerate(layout.motor_q.tolist())]
 
 
-def _single_loop(backend: SingleBackend, layout: Layout, ctl: FrameController, watch: Watch, rf, holding, nstep: int, select,
-                 rec) -> None:
+#: per thread, at most this many single-rollout controllers kept by a Twin (one per options and frame count)
+MAX_KEPT_CONTROLLERS = 32
+
+
+def _single_controllers(twin: Twin, layout: Layout, option: Options, frames, K: int) -> SingleController:
+    """One rollout's controller (its :class:`FrameController` in ``frame_controller``), kept by the Twin per options
+    and frame count and reset for this rollout: its coefficients and draws depend on nothing else (a command override,
+    which the options' equality ignores, is made new each time)."""
+    def make():
+        return SingleController(FrameController([twin.params], layout.joints, [option], frames, K))
+    if option.command_override is not None:
+        return make()
+    sc = twin.local_lru(("single_controller", option, int(frames[0]), K, tuple(layout.joints)), make, limit=MAX_KEPT_CONTROLLERS)
+    sc.reset()
+    return sc
+
+
+def _single_loop(backend: SingleBackend, layout: Layout, sc: SingleController, watch: Watch, rf, holding, nstep: int, rec) -> None:
     """The frames of one rollout on plain Python floats (:class:`~plir_twin.sim.controller.SingleController`): the
     numbers of :func:`_batch_loop` bit for bit. The link angle ``(0.0 + motor) + backlash`` is ``qpos @ select``'s sum
     (its zero terms change nothing, and its accumulator starts at +0.0), the error, PID and ``k_phi u`` the same float
-    operations per joint; the controls are written as the doubles they are."""
+    operations per joint; the controls are written as the doubles they are. A plain controller on ideal sensors (the
+    PID alone on the true angles) runs :func:`_plain_frames`."""
     rec_q, rec_v, rec_act, rec_meas, rec_u = rec
-    sc = SingleController(ctl)
     model, data, qpos, qvel, act = backend.model, backend.data, backend.qpos, backend.qvel, backend.act
-    q_flat, numbers, pairs, kphi = data.qpos, backend._numbers, _link_pairs(layout, qpos.shape[1]), sc.kphi
+    q_flat, pairs, kphi = data.qpos, _link_pairs(layout, qpos.shape[1]), sc.kphi
     write = functools.partial(struct.Struct(f"{data.ctrl.size}d").pack_into, memoryview(data.ctrl).cast("B"), 0)
-    ref, hold = rf[:, 0].tolist(), holding[:, 0].tolist()
-    follow = sc.pid.follow if sc.plain and not sc.noisy else None  # the PID alone on the true link angles: one pass
-    step, last, us, meas = mujoco.mj_step, len(rf) - 1, [], []
-    for k in range(len(rf)):
-        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
-        if k % SINGLE_STATE_CHECK_FRAMES == 0 or k == last:
-            watch.check_states(k)
-        q = q_flat.tolist()
-        q.append(0.0)  # the backlash of a joint without a hinge
-        if follow is not None:
-            if k == last:
-                break
-            u, c = follow(ref[k], q, pairs, kphi)
-        else:
+    ref, last, us, meas = rf[:, 0].tolist(), len(rf) - 1, [], []
+    bad = (lambda: any(backend._numbers.tolist())) if backend._numbers is not None else backend.bad
+    if sc.plain and not sc.noisy:
+        us = _plain_frames(backend, sc.pid.follow, watch, ref, pairs, kphi, write, nstep, rec)
+    else:
+        hold, step = holding[:, 0].tolist(), mujoco.mj_step
+        for k in range(len(rf)):
+            rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
+            if k % SINGLE_STATE_CHECK_FRAMES == 0 or k == last:
+                watch.check_states(k)
+            q = q_flat.tolist()
+            q.append(0.0)  # the backlash of a joint without a hinge
             link = sc.measure(k, [(0.0 + q[m]) + q[b] for m, b in pairs])
             if sc.noisy:
                 meas.append(link)
             if k == last:
                 break
             u = sc.command(k, [r - y for r, y in zip(ref[k], link)], hold[k])
-            c = [a * b for a, b in zip(u, kphi)]
-        us.append(u)
-        write(*c)
-        step(model, data, nstep)
-        if (any(numbers.tolist()) if numbers is not None else backend.bad()):  # MuJoCo's divergence warnings
-            watch.after_step(k)
+            us.append(u)
+            write(*[a * b for a, b in zip(u, kphi)])
+            step(model, data, nstep)
+            if bad():  # MuJoCo's divergence warnings
+                watch.after_step(k)
     if us:
         rec_u[: len(us), 0] = us
     if meas:
         rec_meas[: len(meas), 0] = meas
+
+
+def _plain_frames(backend: SingleBackend, follow, watch: Watch, ref: list, pairs, kphi, write, nstep: int, rec) -> list:
+    """:func:`_single_loop`'s frames for the PID alone on the true link angles (``follow``:
+    :meth:`~plir_twin.sim.control.ScalarPID.follow`, the frame in one pass over the joints); returns the commands."""
+    rec_q, rec_v, rec_act = rec[:3]
+    model, data, qpos, qvel, act, q_flat = backend.model, backend.data, backend.qpos, backend.qvel, backend.act, backend.data.qpos
+    numbers, step, last, us = backend._numbers, mujoco.mj_step, len(ref) - 1, []
+    for k in range(last):
+        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
+        if k % SINGLE_STATE_CHECK_FRAMES == 0:
+            watch.check_states(k)
+        q = q_flat.tolist()
+        q.append(0.0)  # the backlash of a joint without a hinge
+        u, c = follow(ref[k], q, pairs, kphi)
+        us.append(u)
+        write(*c)
+        step(model, data, nstep)
+        if any(numbers.tolist()) if numbers is not None else backend.bad():  # MuJoCo's divergence warnings
+            watch.after_step(k)
+    rec_q[last], rec_v[last], rec_act[last] = qpos, qvel, act
+    watch.check_states(last)
+    return us
 
 
 def _held_last(u: np.ndarray) -> np.ndarray:
@@ -381,6 +421,11 @@ def _record_constants(twin: Twin, joints) -> tuple[Limits, np.ndarray]:
     return twin.part(("record_constants", tuple(joints)), make)
 
 
+def _gradient(f: np.ndarray, h: float) -> np.ndarray:
+    """np.gradient along the frames (axis 0) at step ``h``: :func:`frame_gradient` where there are two frames or more."""
+    return frame_gradient(f, h) if len(f) > 1 else np.gradient(f, h, axis=0)
+
+
 def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Options) -> TrajectoryRecord:
     """The record of simulation ``i``.
 
@@ -398,7 +443,7 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     q, v = raw.q[:K, i], raw.v[:K, i]
     link, vel, theta0 = layout.link(q), layout.link_velocity(v), q[:, layout.line_q]
     T = params["simulation.control_period"]
-    acc = np.gradient(vel, T, axis=0)
+    acc = _gradient(vel, T)
     limits, friction = _record_constants(twin, layout.joints)
     i_arm = raw.i[:K, i]
     held = _held_last(raw.u[:K, i])
@@ -409,7 +454,7 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     battery = current.sum(axis=1) + limits.component_current_A
     ta, tb = float(raw.pre[i]), float(raw.pre[i]) + command.duration_s
     masks = track, win = _window_masks(t, ta, tb)
-    w_cmd = np.gradient(raw.r[:K, i], T, axis=0)  # the commanded joint speed, the one eq. 2.21 checks (Section 2.3.4.2)
+    w_cmd = _gradient(raw.r[:K, i], T)  # the commanded joint speed, the one eq. 2.21 checks (Section 2.3.4.2)
     along = i_arm * np.where(w_cmd < 0.0, -1.0, 1.0)  # + drives the commanded motion, - brakes it
     lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win])
     J, J_run = _checked_charges(i, t, battery, limits.component_current_A, (ta, tb))
@@ -424,7 +469,7 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
                             limits.component_current_A).as_dict()
     return TrajectoryRecord(
         command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
-        theta_dddot=np.gradient(acc, T, axis=0), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
+        theta_dddot=_gradient(acc, T), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
         current=current, battery_current=battery, speed_limit=limits.speed_limit(i_arm * np.where(vel < 0.0, -1.0, 1.0)), parts=parts,
         charge_C=J, charge_penalised_C=JP, penalties_C=pen, limit_ratio=dict(ratios), scaling_factors=dict(lim["factor"]),
         binding_limit=max(ratios, key=ratios.get), params_changed=params.changed(), trajectory_window_s=(ta, tb),

@@ -105,6 +105,10 @@ class ScalarPID:
         self.integrator_off_at_setpoint = pid.integrator_off_at_setpoint
         self.tolerance = take(pid.setpoint_tolerance)
 
+    def reset(self) -> None:
+        """Steady state at zero error, integrator empty and on (:meth:`PID.reset` at zero)."""
+        self.state = [[0.0, 0.0, 0.0, False] for _ in self.rows]
+
     def __call__(self, error: list, holding: bool = False) -> list:
         """Current commands (A) for this frame's errors (rad); ``holding``: the reference is the final hold."""
         if self.integrator_off_at_setpoint:
@@ -166,6 +170,11 @@ def prefilter(reference: np.ndarray, bandwidth: np.ndarray | float, period_s: fl
     """
     r = np.asarray(reference, float)
     a_all = np.broadcast_to(np.exp(-np.asarray(bandwidth, float) * period_s), r.shape[1:])
+    if a_all.size and (a_all == a_all.flat[0]).all():  # one bandwidth for all (one rollout): one filter, each column on its own
+        a = a_all.flat[0]
+        y, _ = lfilter([0.0, 1.0 - a], [1.0, -a], r, axis=0, zi=r[:1])
+        y[0] = r[0]
+        return y
     out = np.empty_like(r)
     for a in np.unique(a_all):
         mask = a_all == a

@@ -167,6 +167,11 @@ class SingleController:
             self.angle_noise = dr.angle_noise[:, 0].tolist()
             self.adc = ScalarADC(*(np.asarray(a, float).reshape(-1)[0] for a in ctl.sensors.angle))
 
+    def reset(self) -> None:
+        """The state of a new rollout (the PID's empty, no command before the first): a kept controller made new."""
+        self.pid.reset()
+        self.u_prev = [0.0] * len(self.kphi)
+
     def measure(self, k: int, link: list) -> list:
         """Frame k's angle readings of the true link angles (:meth:`FrameController.measure`)."""
         if not self.noisy:

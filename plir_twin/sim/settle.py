@@ -54,6 +54,17 @@ class Settled:
                 "lag_rad": self.lag_rad, "holding_current_A": self.holding_current_A}
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D float array, its numbers (the same partition, the mean of the two middle values of
+    an even count, NaN where there is a NaN) without its general machinery."""
+    n = len(x)
+    h = n // 2
+    part = np.partition(x, [h - 1, h, -1] if n % 2 == 0 else [h, -1])
+    if part[-1] != part[-1]:  # NaN partitions last
+        return float("nan")
+    return float(0.0 + part[h]) if n % 2 else float((0.0 + part[h - 1] + part[h]) / 2.0)  # np.mean's sum starts at 0.0
+
+
 def _last_outside(ok: np.ndarray) -> int:
     """Index of the first sample from which ``ok`` holds to the end (len(ok) when its last sample fails)."""
     bad = np.flatnonzero(~ok)
@@ -68,7 +79,7 @@ def settled_charge(time_s, battery_current_A, gripper_path_m, final_waypoint_m, 
     t = np.asarray(time_s, float)
     i = np.asarray(battery_current_A, float)
     ta, tb = map(float, window_s)
-    frame = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    frame = _median(np.diff(t)) if len(t) > 1 else 1.0
     w = max(1, int(round(CURRENT_WINDOW_S / frame)))
     first = int(np.searchsorted(t, tb + 1e-12, side="right"))  # the first sample after t_b
     trailing = np.full(len(t), np.inf)  # the mean over the last w samples after t_b (fewer just after it)
@@ -76,9 +87,11 @@ def settled_charge(time_s, battery_current_A, gripper_path_m, final_waypoint_m, 
     n = np.minimum(np.arange(1, len(c)), w)
     trailing[first:] = (c[1:] - c[np.arange(1, len(c)) - n]) / n
     ref = t >= t[-1] - HOLD_REFERENCE_S - 1e-12
-    hold = float(i[ref].mean())
-    tol = max(CURRENT_TOL_A, 2.0 * float(i[ref].std()) / math.sqrt(w))
-    miss = np.linalg.norm(np.asarray(gripper_path_m, float) - np.asarray(final_waypoint_m, float), axis=1)
+    i_ref = i[ref]
+    hold = float(i_ref.mean())
+    tol = max(CURRENT_TOL_A, 2.0 * float(i_ref.std()) / math.sqrt(w))
+    d = np.asarray(gripper_path_m, float) - np.asarray(final_waypoint_m, float)
+    miss = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1), its own operations
     after = t >= tb - 1e-12
     k_pos = _last_outside(miss <= FINAL_POSITION_TOL_M)
     fallen = trailing <= hold + tol

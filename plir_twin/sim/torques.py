@@ -29,6 +29,19 @@ POST_THREADS = min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffi
 POST_THREAD_MIN_STATES = 1000
 
 
+def frame_gradient(f: np.ndarray, h: float) -> np.ndarray:
+    """``np.gradient(f, h, axis=0)`` of samples ``f`` (K >= 2, ...) at a uniform step ``h`` (s): central differences
+    inside, one-sided at the ends, the same float operations as numpy's (bit for bit) without its argument handling."""
+    f = np.asarray(f, float)
+    if len(f) < 2:
+        raise ValueError("frame_gradient needs at least 2 samples")
+    out = np.empty_like(f)
+    out[1:-1] = (f[2:] - f[:-2]) / (2.0 * h)
+    out[0] = (f[1] - f[0]) / h
+    out[-1] = (f[-1] - f[-2]) / h
+    return out
+
+
 def _twin_batch(twin: Twin, variant, K: int, fields: tuple[str, ...]):
     """The Twin's ``mujoco.batch.Batch`` of K copies of ``variant`` (:data:`POST_THREADS` threads from
     :data:`POST_THREAD_MIN_STATES` states, else one) and its bound ``fields``, kept by the Twin per thread and record length."""
@@ -77,8 +90,8 @@ def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_
     m = twin.gravcomp
     K = len(link)
     qpos = np.column_stack([theta0, link])
-    qvel = np.gradient(qpos, T, axis=0) if K > 1 else np.zeros_like(qpos)
-    qacc = np.gradient(qvel, T, axis=0) if K > 1 else np.zeros_like(qpos)
+    qvel = frame_gradient(qpos, T) if K > 1 else np.zeros_like(qpos)
+    qacc = frame_gradient(qvel, T) if K > 1 else np.zeros_like(qpos)
     b, bq, bv, bM, bias, grav, bx, bs = _static_batch(twin, K)
     bq[:], bv[:] = qpos, qvel
     b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)  # the mass matrix and C(q, v) q' + gravity, per frame at once
@@ -86,7 +99,8 @@ def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_
     full = np.einsum("kij,kj->ki", M, qacc) + bias  # M q'' + c + g: the inverse dynamics without the gravity compensation
     tau = np.array(full[:, 1:])
     tau_static = np.array(grav[:, 1:])
-    joint_ids, site_id = twin.part(("part_ids", tuple(layout.joints)), lambda: ([m.joint(n).id for n in layout.joints], m.site(twin.config.ee_site).id))
+    joint_ids, site_id = twin.part(("part_ids", tuple(layout.joints)),
+                                   lambda: (np.array([m.joint(n).id for n in layout.joints]), m.site(twin.config.ee_site).id))
     parts = np.zeros((K, 6, 3))
     parts[:, 1:5] = bx[:, joint_ids]
     parts[:, 5] = bs[:, site_id]
