@@ -1,17 +1,21 @@
 """The closed loop's speed paths give the numbers of the general ones (plir_twin/sim/closed_loop.py, controller.py,
-watch.py, torques.py): the PID called directly, the state checks in blocks, the record's forward passes on one thread."""
+control.py, watch.py, torques.py, settle.py): the PID called directly, the single rollout's loop on plain floats against
+the batch loop's arrays, the state checks in blocks, the record's forward passes on one thread, numpy's gradient,
+median and norm by their own operations."""
 
 import numpy as np
 import pytest
 
-import plir_twin.sim.closed_loop as closed_loop
+import plir_twin.sim.backends as backends
+import plir_twin.sim.settle as settle
 import plir_twin.sim.torques as torques
 from plir_twin.exceptions import SimulationError
 from plir_twin.model.twin import Twin
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
-from plir_twin.sim.closed_loop import Options, simulate
-from plir_twin.sim.controller import FrameController
+from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
+from plir_twin.sim.control import PID, ScalarADC, ScalarPID, prefilter, quantise
+from plir_twin.sim.controller import FrameController, SingleController
 from plir_twin.sim.solver import solve
 
 JOINTS = ("gripper", "rear_arm", "core", "front_arm")
@@ -50,15 +54,17 @@ def _stiff_front_arm() -> Params:
 
 def test_the_first_bad_frame_does_not_depend_on_the_state_check_block(monkeypatch):
     command = solve(from_waypoints([(0, 0, 0.15), (0, 0.0, 0.3)], interval_times=[1.0])).command
+    assert (backends.STATE_CHECK_FRAMES, backends.SINGLE_STATE_CHECK_FRAMES) == (100, 1000)
     messages = []
-    for block in (1, closed_loop.STATE_CHECK_FRAMES):
-        monkeypatch.setattr(closed_loop, "STATE_CHECK_FRAMES", block)
-        with pytest.raises(SimulationError) as err:
-            simulate(command, _stiff_front_arm())
-        messages.append(str(err.value))
-    assert closed_loop.STATE_CHECK_FRAMES == 100
-    assert messages[0] == messages[1]
-    assert "went unstable between t = 0.045 s and 0.060 s: joint 'front_arm'" in messages[0]
+    for block in (1, 100, 1000):  # the batch loop's block and the single rollout's
+        monkeypatch.setattr(backends, "STATE_CHECK_FRAMES", block)
+        monkeypatch.setattr(backends, "SINGLE_STATE_CHECK_FRAMES", block)
+        for run in (lambda: simulate(command, _stiff_front_arm()), lambda: simulate_batch([command] * 2, _stiff_front_arm())):
+            with pytest.raises(SimulationError) as err:
+                run()
+            messages.append(str(err.value))
+    assert len(set(messages)) == 1, messages
+    assert "simulation 0 went unstable between t = 0.045 s and 0.060 s: joint 'front_arm'" in messages[0]
 
 
 def test_the_record_s_forward_passes_give_the_same_torques_on_one_and_two_threads(monkeypatch):
@@ -74,3 +80,148 @@ def test_the_record_s_forward_passes_give_the_same_torques_on_one_and_two_thread
         assert getattr(one, name).tobytes() == getattr(two, name).tobytes(), name
     assert np.asarray(one.signals["tau_mesh"]).tobytes() == np.asarray(two.signals["tau_mesh"]).tobytes()
     assert one.limit_ratio == two.limit_ratio and one.limit_ratio["torque"] > 0.3
+
+
+# ---------------------------------------------------------------------------------- the single rollout on plain floats
+CLAMP = [(0.0, 0.0, 0.15), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (0.0, 0.0, 0.6)]  # Section 6.1's clamp, as plir bench
+RECORD_ARRAYS = ("time_s", "theta", "theta_dot", "theta_ddot", "theta_dddot", "theta0", "tau_static", "tau_dynamic", "current",
+                 "battery_current", "speed_limit", "parts")
+
+
+@pytest.fixture(scope="module")
+def clamp():
+    twin = Twin(Params(), "front")
+    return twin, solve(from_waypoints(CLAMP, interval_times=[0.7, 0.6, 0.5]), twin).command
+
+
+def _override() -> np.ndarray:
+    u = np.full((321, 4), np.nan)
+    u[50:60, 1] = 2.0  # A: a replayed log's spike on the rear arm, NaN elsewhere (the controller's own)
+    return u
+
+
+def _arrays(rec) -> dict:
+    out = {k: np.asarray(getattr(rec, k)) for k in RECORD_ARRAYS}
+    return out | {f"signals.{k}": np.asarray(v) for k, v in rec.signals.items()}
+
+
+def _summary(rec) -> dict:
+    return {k: v for k, v in rec.summary().items() if k != "wall_s"}
+
+
+SINGLE_CASES = {  # name: (options, parameter overlay)
+    "ideal": ({}, None),
+    "noisy": ({"ideal_sensors": False, "seed": 3}, None),
+    "faulty": ({"faults": 0.2, "seed": 5}, None),
+    "delayed": ({}, {"controller.delay_frames": 1}),
+    "integrator switch": ({"integrator_off_at_setpoint": True}, None),
+    "override": ({"command_override": "spike"}, None),
+    "rigid core": ({}, {"core.backlash": 0.0}),
+    "all at once": ({"ideal_sensors": False, "faults": 0.1, "seed": 7, "integrator_off_at_setpoint": True}, {"controller.delay_frames": 1}),
+}
+
+
+@pytest.mark.parametrize("case", SINGLE_CASES)
+def test_the_single_rollout_s_float_loop_gives_the_batch_loop_s_numbers_bit_for_bit(clamp, case):
+    opts, overlay = SINGLE_CASES[case]
+    opts = {**opts, "command_override": _override()} if "command_override" in opts else opts
+    twin = Twin(Params(overlay), "front") if overlay else clamp[0]
+    command = clamp[1]
+    single = simulate(command, twin, Options(**opts))  # one rollout: SingleController, _single_loop
+    batch = simulate_batch([command, command], twin, [Options(**opts), Options(**{**opts, "seed": 99})])[0]  # the batch loop
+    a, b = _arrays(single), _arrays(batch)
+    assert len(a) == 25 and a.keys() == b.keys()
+    assert [k for k in a if a[k].dtype != b[k].dtype or a[k].shape != b[k].shape or a[k].tobytes() != b[k].tobytes()] == []
+    assert _summary(single) == _summary(batch)
+    ideal = simulate(command, clamp[0], Options())
+    if case != "ideal":  # the case drove the controller off the ideal one's numbers
+        assert np.abs(single.current - ideal.current).max() > 0.05  # A
+    if "faults" in opts:
+        assert single.closed_loop.dropped_packets > 10
+    if opts.get("ideal_sensors") is False:
+        assert 1e-4 < np.abs(single.signals["theta_meas"] - single.theta).max() < 0.02  # rad: the ADC's reading of angle + noise
+
+
+def test_a_kept_controller_starts_each_rollout_anew(clamp):
+    twin, command = clamp
+    lab = Options(ideal_sensors=False, faults=0.05, seed=2)
+    first = _arrays(simulate(command, twin, lab))
+    simulate(command, twin, Options(seed=4, ideal_sensors=False))  # another controller of the same Twin in between
+    again = _arrays(simulate(command, twin, lab))  # the kept one, reset
+    assert all(first[k].tobytes() == again[k].tobytes() for k in first)
+    assert np.abs(first["current"]).max() > 1.0  # A
+
+
+def test_the_scalar_pid_is_the_vectorised_pid_bit_for_bit():
+    """Row 1 of a batch of three PIDs against ScalarPID, through integrator saturation both ways and the switch."""
+    params = [Params(), Params({"rear_arm.kp": 60.0, "core.integrator_limit": 2.0}), Params({"front_arm.integral_time": 0.05})]
+    rng = np.random.default_rng(11)
+    errors = np.concatenate([rng.normal(0.0, 0.05, (60, 3, 4)), np.full((60, 3, 4), 0.5), np.full((60, 3, 4), -0.5),
+                             rng.normal(0.0, 0.002, (60, 3, 4))])  # rad: noise, saturating either way, near the set-point
+    holding = np.arange(len(errors)) >= 180
+    for switch in (False, True):
+        vec = PID.from_params(params, JOINTS, switch)
+        scalar = ScalarPID(PID.from_params(params, JOINTS, switch), row=1)
+        u_vec = np.array([vec(e, np.full((3, 1), h)) for e, h in zip(errors, holding)])[:, 1]
+        u_scalar = np.array([scalar(e[1].tolist(), bool(h)) for e, h in zip(errors, holding)])
+        assert u_vec.tobytes() == u_scalar.tobytes()
+        assert np.abs(u_vec[60:120]).max() > 5.0  # A: the integrator wound up to its limit
+        if switch:
+            assert scalar.state[0][3] and vec.switched_off[1].any()  # the hold's small errors switched it off
+
+
+def test_follow_is_the_pid_on_the_link_angles_and_the_dcmotor_inputs():
+    pid = PID.from_params([Params()], JOINTS)
+    scalar = ScalarPID(PID.from_params([Params()], JOINTS))
+    rng = np.random.default_rng(5)
+    pairs = [(1, 2), (3, 4), (5, 9), (7, 8)]  # (motor, backlash); the core's backlash index 9 is the appended 0.0
+    kphi = [0.0306, 0.0306, 0.0413, 0.0306]  # N m/A
+    for _ in range(100):
+        q = rng.normal(0.0, 0.3, 9).tolist() + [0.0]
+        ref = rng.normal(0.0, 0.3, 4).tolist()
+        link = np.array([[q[m] + q[b] for m, b in pairs]])
+        u_vec = pid(np.array([ref]) - link)
+        u, c = scalar.follow(ref, q, pairs, kphi)
+        assert np.array(u).tobytes() == u_vec[0].tobytes()
+        assert np.array(c).tobytes() == (u_vec * np.array(kphi))[0].tobytes()
+    with pytest.raises(SimulationError):
+        ScalarPID(PID.from_params([Params()], JOINTS, True)).follow(ref, q, pairs, kphi)
+
+
+def test_the_scalar_adc_is_quantise_bit_for_bit():
+    lo, span, bits = -2.5, 5.0, 12.0  # rad, rad, bits: the potentiometer ADC's defaults' shape
+    lsb = span / 2.0**bits
+    values = np.concatenate([np.linspace(-3.0, 3.0, 2001), lo + (np.arange(-3, 10) + 0.5) * lsb,  # beyond both ends; exact half steps
+                             [0.0, -0.0, np.inf, -np.inf, np.nan]])
+    adc = ScalarADC(lo, span, bits)
+    expected = quantise(values, lo, span, bits)
+    got = np.array([adc(float(v)) for v in values])
+    assert got.tobytes() == expected.tobytes()
+    assert got[0] == lo and got[2000] == lo + 4095 * lsb  # clipped to the range
+
+
+def test_a_single_controller_refuses_a_batch():
+    p = Params()
+    ctl = FrameController([p, p], JOINTS, [Options(), Options()], np.array([50, 50]), 50)
+    with pytest.raises(SimulationError):
+        SingleController(ctl)
+
+
+def test_one_bandwidth_s_prefilter_is_the_general_one_s_first_row():
+    r = np.random.default_rng(2).normal(0.0, 0.4, (321, 1, 4)).cumsum(axis=0)  # rad
+    one = prefilter(r, np.array([[40.0]]), 0.015)  # one bandwidth (rad/s): one filter call
+    two = prefilter(np.concatenate([r, r], axis=1), np.array([[40.0], [25.0]]), 0.015)  # two: the general path
+    assert one[:, 0].tobytes() == two[:, 0].tobytes()
+    assert np.abs(two[:, 1] - two[:, 0]).max() > 0.01  # the second bandwidth filtered differently
+
+
+def test_frame_gradient_and_the_settled_median_and_norm_are_numpy_s():
+    rng = np.random.default_rng(8)
+    for f in (rng.normal(size=(321, 4)), rng.normal(size=(2, 5)), rng.normal(size=(40, 6, 3)), np.arange(321) * 0.015):
+        assert torques.frame_gradient(f, 0.015).tobytes() == np.gradient(f, 0.015, axis=0).tobytes()
+    for x in (np.diff(np.arange(321) * 0.015), rng.normal(size=320), rng.normal(size=7), rng.choice([-0.0, 0.0, 1.0], 6),
+              np.array([-0.0]), np.array([1.0, np.nan, 2.0]), np.array([np.inf, 1.0])):
+        with np.errstate(all="ignore"):
+            assert np.float64(settle._median(x)).tobytes() == np.float64(np.median(x)).tobytes(), x
+    d = rng.normal(0.0, 0.3, (321, 3))  # m
+    assert np.sqrt(np.add.reduce(d * d, axis=1)).tobytes() == np.linalg.norm(d, axis=1).tobytes()

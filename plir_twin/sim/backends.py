@@ -1,12 +1,16 @@
 """Where the closed loop's physics runs: one ``MjData`` (a Twin's, of this thread) or a ``mujoco.batch.Batch``.
 
 Both give the rollout the same views (``qpos``, ``qvel``, ``act`` as (n, ...) arrays), the same control writes and the
-same divergence checks, so :func:`plir_twin.sim.closed_loop.simulate` and ``simulate_batch`` run one loop.
+same divergence checks, and each runs the frame loop (``run_frames``): the batch on (n, ...) arrays with the
+:class:`~plir_twin.sim.controller.FrameController`, the single rollout on plain Python floats with its
+:class:`~plir_twin.sim.controller.SingleController` (numpy's per-call cost on (1, 4) arrays was most of a frame's Python
+time), with the same numbers bit for bit, so :func:`plir_twin.sim.closed_loop.simulate` and ``simulate_batch`` agree.
 """
 
 from __future__ import annotations
 
 import functools
+import struct
 
 import mujoco
 import numpy as np
@@ -14,7 +18,10 @@ from mujoco import batch as mjbatch
 
 from plir_twin.exceptions import SimulationError
 from plir_twin.model.twin import FULL, Twin
+from plir_twin.sim.controller import FrameController, SingleController
+from plir_twin.sim.layout import Layout
 from plir_twin.sim.watch import BAD_IDS as _BAD_IDS
+from plir_twin.sim.watch import SINGLE_STATE_CHECK_FRAMES, STATE_CHECK_FRAMES, Watch
 
 
 class SingleBackend:
@@ -59,6 +66,10 @@ class SingleBackend:
     def warnings(self, i: int) -> list[tuple[int, int]]:
         """(warning, lastinfo) of the divergence warnings simulation ``i`` (0) raised, in _BAD_WARNINGS' order."""
         return [(int(k), int(w.lastinfo)) for k, w in zip(_BAD_IDS, self._warn) if w.number]
+
+    def run_frames(self, layout: Layout, sc: SingleController, watch: Watch, rf, holding, nstep: int, select, rec) -> None:
+        """The frames of its rollout (:func:`_single_frames`; ``select`` is the batch's link product, not needed here)."""
+        _single_frames(self, layout, sc, watch, rf, holding, nstep, rec)
 
 
 class BatchBackend:
@@ -113,3 +124,98 @@ class BatchBackend:
     def warnings(self, i: int) -> list[tuple[int, int]]:
         w = self.batch.warning[i]
         return [(int(k), int(w[k, 0])) for k in _BAD_IDS if w[k, 1]]
+
+    def run_frames(self, layout: Layout, ctl: FrameController, watch: Watch, rf, holding, nstep: int, select, rec) -> None:
+        """The frames of the batch (:func:`_batch_frames`)."""
+        _batch_frames(self, layout, ctl, watch, rf, holding, nstep, select, rec)
+
+
+def _batch_frames(backend: BatchBackend, layout: Layout, ctl: FrameController, watch: Watch, rf, holding, nstep: int, select, rec) -> None:
+    """The frames of a batch on (n, ...) arrays (:func:`plir_twin.sim.closed_loop._frames`): fills ``rec`` (rec_q, rec_v, rec_act, rec_meas, rec_u)."""
+    rec_q, rec_v, rec_act, rec_meas, rec_u = rec
+    qpos, qvel, act, noisy, kphi = backend.qpos, backend.qvel, backend.act, ctl.noisy, ctl.kphi
+    pid = ctl.pid if ctl.plain else None  # the frame's command is the PID's output alone: called directly, the same numbers
+    bad, set_ctrl, step, last = backend.bad, backend.set_ctrl_product, backend.step, len(rf) - 1
+    for k in range(len(rf)):
+        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
+        link = qpos @ select
+        if k % STATE_CHECK_FRAMES == 0 or k == last:
+            watch.check_states(k)
+        if noisy:
+            link = rec_meas[k] = ctl.measure(k, link)
+        if k == last:
+            break
+        u = rec_u[k] = pid(rf[k] - link) if pid is not None else ctl.command(k, rf[k] - link, holding[k])
+        set_ctrl(u, kphi)
+        step(nstep)
+        if bad():  # MuJoCo's divergence warnings (Watch.after_step looks again and acts)
+            watch.after_step(k)
+
+
+def _link_pairs(layout: Layout, nq: int) -> list[tuple[int, int]]:
+    """Per joint the qpos addresses (motor hinge, backlash hinge) whose sum is its link angle; ``nq`` (a 0.0 appended to
+    the qpos list) for a joint without a backlash hinge."""
+    back = dict(zip(layout.gap_joints.tolist(), layout.back_q.tolist()))
+    return [(int(m), back.get(j, nq)) for j, m in enumerate(layout.motor_q.tolist())]
+
+
+def _single_frames(backend: SingleBackend, layout: Layout, sc: SingleController, watch: Watch, rf, holding, nstep: int, rec) -> None:
+    """The frames of one rollout on plain Python floats (:class:`~plir_twin.sim.controller.SingleController`): the
+    numbers of :func:`_batch_frames` bit for bit. The link angle ``(0.0 + motor) + backlash`` is ``qpos @ select``'s sum
+    (its zero terms change nothing, and its accumulator starts at +0.0), the error, PID and ``k_phi u`` the same float
+    operations per joint; the controls are written as the doubles they are. A plain controller on ideal sensors (the
+    PID alone on the true angles) runs :func:`_plain_frames`."""
+    rec_q, rec_v, rec_act, rec_meas, rec_u = rec
+    model, data, qpos, qvel, act = backend.model, backend.data, backend.qpos, backend.qvel, backend.act
+    q_flat, pairs, kphi = data.qpos, _link_pairs(layout, qpos.shape[1]), sc.kphi
+    write = functools.partial(struct.Struct(f"{data.ctrl.size}d").pack_into, memoryview(data.ctrl).cast("B"), 0)
+    ref, last, us, meas = rf[:, 0].tolist(), len(rf) - 1, [], []
+    bad = (lambda: any(backend._numbers.tolist())) if backend._numbers is not None else backend.bad
+    if sc.plain and not sc.noisy:
+        us = _plain_frames(backend, sc.pid.follow, watch, ref, pairs, kphi, write, nstep, rec)
+    else:
+        hold, step = holding[:, 0].tolist(), mujoco.mj_step
+        for k in range(len(rf)):
+            rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
+            if k % SINGLE_STATE_CHECK_FRAMES == 0 or k == last:
+                watch.check_states(k)
+            q = q_flat.tolist()
+            q.append(0.0)  # the backlash of a joint without a hinge
+            link = sc.measure(k, [(0.0 + q[m]) + q[b] for m, b in pairs])
+            if sc.noisy:
+                meas.append(link)
+            if k == last:
+                break
+            u = sc.command(k, [r - y for r, y in zip(ref[k], link)], hold[k])
+            us.append(u)
+            write(*[a * b for a, b in zip(u, kphi)])
+            step(model, data, nstep)
+            if bad():  # MuJoCo's divergence warnings
+                watch.after_step(k)
+    if us:
+        rec_u[: len(us), 0] = us
+    if meas:
+        rec_meas[: len(meas), 0] = meas
+
+
+def _plain_frames(backend: SingleBackend, follow, watch: Watch, ref: list, pairs, kphi, write, nstep: int, rec) -> list:
+    """:func:`_single_frames`' frames for the PID alone on the true link angles (``follow``:
+    :meth:`~plir_twin.sim.control.ScalarPID.follow`, the frame in one pass over the joints); returns the commands."""
+    rec_q, rec_v, rec_act = rec[:3]
+    model, data, qpos, qvel, act, q_flat = backend.model, backend.data, backend.qpos, backend.qvel, backend.act, backend.data.qpos
+    numbers, step, last, us = backend._numbers, mujoco.mj_step, len(ref) - 1, []
+    for k in range(last):
+        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
+        if k % SINGLE_STATE_CHECK_FRAMES == 0:
+            watch.check_states(k)
+        q = q_flat.tolist()
+        q.append(0.0)  # the backlash of a joint without a hinge
+        u, c = follow(ref[k], q, pairs, kphi)
+        us.append(u)
+        write(*c)
+        step(model, data, nstep)
+        if any(numbers.tolist()) if numbers is not None else backend.bad():  # MuJoCo's divergence warnings
+            watch.after_step(k)
+    rec_q[last], rec_v[last], rec_act[last] = qpos, qvel, act
+    watch.check_states(last)
+    return us

@@ -10,9 +10,7 @@ window (Section 2.6.2). Initial state, sensors, torque and charge: docs/closed-l
 
 from __future__ import annotations
 
-import functools
 import os
-import struct
 import time
 from dataclasses import dataclass, field
 
@@ -37,7 +35,7 @@ from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
 from plir_twin.sim.settle import settled_charge
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_gradient, frame_mean_torques, mesh_torques
-from plir_twin.sim.watch import ANGLE_MARGIN_RAD, SINGLE_STATE_CHECK_FRAMES, STATE_CHECK_FRAMES, Watch, quiet_warnings
+from plir_twin.sim.watch import ANGLE_MARGIN_RAD, Watch, quiet_warnings
 from plir_twin.trajectory.command import Command, as_command
 
 #: The closed loop's limit checks (Options.limits): its own simulated signals, or the ID model's check of the command
@@ -205,26 +203,23 @@ def _rollout(backend, layout: Layout, params_list: list[Params], commands: list[
 
 def _frames(backend, layout: Layout, params_list, commands, options, unstable: str) -> _Raw:
     """The frame loop: record the state, read the sensors, run the controller, step the physics (module docstring).
-    One rollout on a :class:`SingleBackend` runs :func:`_single_loop` (plain floats), a batch :func:`_batch_loop`
-    (arrays); both give the same numbers bit for bit."""
+    One rollout on a :class:`SingleBackend` runs on plain floats (:class:`SingleController`), a batch on arrays
+    (:class:`FrameController`): :meth:`SingleBackend.run_frames`, :meth:`BatchBackend.run_frames`, the same numbers."""
     n, nj = len(params_list), len(layout.joints)
     T, nstep = steps_per_frame(params_list)
     _check_budget(commands, T, nstep, params_list[0]["simulation.timestep"])
     t, frames, pre, r, rf, holding = reference_frames(commands, params_list, T)
     _check_command_range(commands, r, t, pre, params_list, layout.joints)
     K = len(t)
-    single = isinstance(backend, SingleBackend) and n == 1
-    ctl = _single_controllers(backend.twin, layout, options[0], frames, K) if single else FrameController(params_list, layout.joints, options, frames, K)
+    single = isinstance(backend, SingleBackend)  # one MjData: one rollout
+    ctl = _single_controller(backend.twin, layout, options[0], frames, K) if single else FrameController(params_list, layout.joints, options, frames, K)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
     rec = (np.empty((K, n, nq)), np.empty((K, n, nv)), np.empty((K, n, backend.act.shape[1])), np.empty((K, n, nj)), np.zeros((K, n, nj)))
     rec_q, rec_v, rec_act, rec_meas, rec_u = rec
     watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
     select = layout.link_matrix(nq)
-    if single:
-        _single_loop(backend, layout, ctl, watch, rf, holding, nstep, rec)
-        ctl = ctl.frame_controller
-    else:
-        _batch_loop(backend, layout, ctl, watch, rf, holding, nstep, select, rec)
+    backend.run_frames(layout, ctl, watch, rf, holding, nstep, select, rec)
+    ctl = ctl.frame_controller if single else ctl
     rec_i = rec_act[:, :, layout.current]
     if not ctl.noisy:
         rec_meas = rec_q @ select  # ideal sensors read the link angle itself
@@ -232,40 +227,11 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
                 watch.flagged, rec_act)
 
 
-def _batch_loop(backend, layout: Layout, ctl: FrameController, watch: Watch, rf, holding, nstep: int, select, rec) -> None:
-    """The frames of a batch on (n, ...) arrays (:func:`_frames`): fills ``rec`` (rec_q, rec_v, rec_act, rec_meas, rec_u)."""
-    rec_q, rec_v, rec_act, rec_meas, rec_u = rec
-    qpos, qvel, act, noisy, kphi = backend.qpos, backend.qvel, backend.act, ctl.noisy, ctl.kphi
-    pid = ctl.pid if ctl.plain else None  # the frame's command is the PID's output alone: called directly, the same numbers
-    bad, set_ctrl, step, last = backend.bad, backend.set_ctrl_product, backend.step, len(rf) - 1
-    for k in range(len(rf)):
-        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
-        link = qpos @ select
-        if k % STATE_CHECK_FRAMES == 0 or k == last:
-            watch.check_states(k)
-        if noisy:
-            link = rec_meas[k] = ctl.measure(k, link)
-        if k == last:
-            break
-        u = rec_u[k] = pid(rf[k] - link) if pid is not None else ctl.command(k, rf[k] - link, holding[k])
-        set_ctrl(u, kphi)
-        step(nstep)
-        if bad():  # MuJoCo's divergence warnings (Watch.after_step looks again and acts)
-            watch.after_step(k)
-
-
-def _link_pairs(layout: Layout, nq: int) -> list[tuple[int, int]]:
-    """Per joint the qpos addresses (motor hinge, backlash hinge) whose sum is its link angle; ``nq`` (a 0.0 appended to
-    the qpos list) for a joint without a backlash hinge."""
-    back = dict(zip(layout.gap_joints.tolist(), layout.back_q.tolist()))
-    return [(int(m), back.get(j, nq)) for j, m in enumerate(layout.motor_q.tolist())]
-
-
 #: per thread, at most this many single-rollout controllers kept by a Twin (one per options and frame count)
 MAX_KEPT_CONTROLLERS = 32
 
 
-def _single_controllers(twin: Twin, layout: Layout, option: Options, frames, K: int) -> SingleController:
+def _single_controller(twin: Twin, layout: Layout, option: Options, frames, K: int) -> SingleController:
     """One rollout's controller (its :class:`FrameController` in ``frame_controller``), kept by the Twin per options
     and frame count and reset for this rollout: its coefficients and draws depend on nothing else (a command override,
     which the options' equality ignores, is made new each time)."""
@@ -276,68 +242,6 @@ def _single_controllers(twin: Twin, layout: Layout, option: Options, frames, K: 
     sc = twin.local_lru(("single_controller", option, int(frames[0]), K, tuple(layout.joints)), make, limit=MAX_KEPT_CONTROLLERS)
     sc.reset()
     return sc
-
-
-def _single_loop(backend: SingleBackend, layout: Layout, sc: SingleController, watch: Watch, rf, holding, nstep: int, rec) -> None:
-    """The frames of one rollout on plain Python floats (:class:`~plir_twin.sim.controller.SingleController`): the
-    numbers of :func:`_batch_loop` bit for bit. The link angle ``(0.0 + motor) + backlash`` is ``qpos @ select``'s sum
-    (its zero terms change nothing, and its accumulator starts at +0.0), the error, PID and ``k_phi u`` the same float
-    operations per joint; the controls are written as the doubles they are. A plain controller on ideal sensors (the
-    PID alone on the true angles) runs :func:`_plain_frames`."""
-    rec_q, rec_v, rec_act, rec_meas, rec_u = rec
-    model, data, qpos, qvel, act = backend.model, backend.data, backend.qpos, backend.qvel, backend.act
-    q_flat, pairs, kphi = data.qpos, _link_pairs(layout, qpos.shape[1]), sc.kphi
-    write = functools.partial(struct.Struct(f"{data.ctrl.size}d").pack_into, memoryview(data.ctrl).cast("B"), 0)
-    ref, last, us, meas = rf[:, 0].tolist(), len(rf) - 1, [], []
-    bad = (lambda: any(backend._numbers.tolist())) if backend._numbers is not None else backend.bad
-    if sc.plain and not sc.noisy:
-        us = _plain_frames(backend, sc.pid.follow, watch, ref, pairs, kphi, write, nstep, rec)
-    else:
-        hold, step = holding[:, 0].tolist(), mujoco.mj_step
-        for k in range(len(rf)):
-            rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
-            if k % SINGLE_STATE_CHECK_FRAMES == 0 or k == last:
-                watch.check_states(k)
-            q = q_flat.tolist()
-            q.append(0.0)  # the backlash of a joint without a hinge
-            link = sc.measure(k, [(0.0 + q[m]) + q[b] for m, b in pairs])
-            if sc.noisy:
-                meas.append(link)
-            if k == last:
-                break
-            u = sc.command(k, [r - y for r, y in zip(ref[k], link)], hold[k])
-            us.append(u)
-            write(*[a * b for a, b in zip(u, kphi)])
-            step(model, data, nstep)
-            if bad():  # MuJoCo's divergence warnings
-                watch.after_step(k)
-    if us:
-        rec_u[: len(us), 0] = us
-    if meas:
-        rec_meas[: len(meas), 0] = meas
-
-
-def _plain_frames(backend: SingleBackend, follow, watch: Watch, ref: list, pairs, kphi, write, nstep: int, rec) -> list:
-    """:func:`_single_loop`'s frames for the PID alone on the true link angles (``follow``:
-    :meth:`~plir_twin.sim.control.ScalarPID.follow`, the frame in one pass over the joints); returns the commands."""
-    rec_q, rec_v, rec_act = rec[:3]
-    model, data, qpos, qvel, act, q_flat = backend.model, backend.data, backend.qpos, backend.qvel, backend.act, backend.data.qpos
-    numbers, step, last, us = backend._numbers, mujoco.mj_step, len(ref) - 1, []
-    for k in range(last):
-        rec_q[k], rec_v[k], rec_act[k] = qpos, qvel, act
-        if k % SINGLE_STATE_CHECK_FRAMES == 0:
-            watch.check_states(k)
-        q = q_flat.tolist()
-        q.append(0.0)  # the backlash of a joint without a hinge
-        u, c = follow(ref[k], q, pairs, kphi)
-        us.append(u)
-        write(*c)
-        step(model, data, nstep)
-        if any(numbers.tolist()) if numbers is not None else backend.bad():  # MuJoCo's divergence warnings
-            watch.after_step(k)
-    rec_q[last], rec_v[last], rec_act[last] = qpos, qvel, act
-    watch.check_states(last)
-    return us
 
 
 def _held_last(u: np.ndarray) -> np.ndarray:
