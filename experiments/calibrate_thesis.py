@@ -107,6 +107,28 @@ def _fits(base: Params, quick: bool, nfev: int):
     return full, every, rec, start_rows
 
 
+def _masses_fixed(base: Params, nfev: int) -> dict:
+    """What plausible (default) masses can reach: the recommended fit with the masses held at their defaults."""
+    mf = cal.calibrate(base, [p for p in cal.PARAMETERS if not p.key.startswith("mass.")], max_evaluations=nfev,
+                       weights=cal.RECOMMENDED_WEIGHTS, location_weight=cal.RECOMMENDED_LOCATION_WEIGHT)
+    return {"estimate": mf.estimate, "at_bound": mf.identifiability.at_bound, "residual_solve": mf.after.residual_norm,
+            "residual_smooth": mf.after_smooth.residual_norm, "relative_errors": mf.after.relative_errors}
+
+
+def _issue_27(sets: dict, checks: dict, quick: bool):
+    """Issue 27 Decision 3's held-out checks, one column per parameter set, and the landscapes behind the misses of the
+    effective-friction overlay (the clamp's and trajectory 1's interval 2): (runs, judged, clamp scan, trajectory 1); the
+    closed-loop ITOs and the stand-in do not run with --quick (empty, None, None)."""
+    if quick:
+        return {}, {}, None, None
+    runs = {k: held_out.effective_checks(sets[k]) for k in ("defaults", "refit", "effective")}
+    runs["effective_b"] = held_out.effective_checks(_variant_b())
+    effective = {k: held_out.effective(v) for k, v in runs.items()}
+    scan = _interval_2(sets["effective"], runs["effective"]["clamp_full"]["r_s"])
+    traj1 = _trajectory_1(sets["effective"], runs["effective"], checks["effective"]["closed_loop_command"]["ito1_optimiser"])
+    return runs, effective, scan, traj1
+
+
 def main(argv=None) -> int:
     out, args = parse_args("calibrate_thesis", argv, quick="a few trust-region steps, no extra starts or closed-loop optimisations (tests)",
                            params=PARAMS_HELP)
@@ -121,26 +143,14 @@ def main(argv=None) -> int:
     base = Params()
     full, every, rec, start_rows = _fits(base, quick, nfev)
     calibrated = cal.with_derived(rec.params)
-    # what plausible (default) masses can reach
-    masses_fixed = None
-    if not quick:
-        mf = cal.calibrate(base, [p for p in cal.PARAMETERS if not p.key.startswith("mass.")], max_evaluations=nfev,
-                           weights=cal.RECOMMENDED_WEIGHTS, location_weight=cal.RECOMMENDED_LOCATION_WEIGHT)
-        masses_fixed = {"estimate": mf.estimate, "at_bound": mf.identifiability.at_bound, "residual_solve": mf.after.residual_norm,
-                        "residual_smooth": mf.after_smooth.residual_norm, "relative_errors": mf.after.relative_errors}
+    masses_fixed = None if quick else _masses_fixed(base, nfev)
     sets = {"defaults": base, "params": compare, "refit": calibrated, "effective": load_params(EFFECTIVE)}
     sets = {k: v for k, v in sets.items() if v is not None}
     evals = {k: cal.evaluate_targets(p, "solve", cal.FIT_TARGETS) for k, p in sets.items()}
     checks = {k: _checks(p, quick) for k, p in sets.items()}
     id_before, id_after = checks["defaults"]["id"], checks["refit"]["id"]
     cl_before, cl_after = checks["defaults"]["closed_loop"], checks["refit"]["closed_loop"]
-
-    # issue 27 Decision 3's held-out checks, one column per parameter set (closed-loop ITOs and the stand-in: not with --quick)
-    runs = {} if quick else {k: held_out.effective_checks(sets[k]) for k in ("defaults", "refit", "effective")}
-    if not quick:
-        runs["effective_b"] = held_out.effective_checks(_variant_b())
-    effective = {k: held_out.effective(v) for k, v in runs.items()}
-    scan = None if quick else _interval_2(sets["effective"], runs["effective"]["clamp_full"]["r_s"])
+    runs, effective, scan, traj1 = _issue_27(sets, checks, quick)
     wall = time.perf_counter() - t_start
     overlay = {**rec.overlay_values(), **cal.derived_values(calibrated)}
     write_text_atomic(out / "calibrated.toml", overlay_text(overlay, header=_header(rec, evals, checks["refit"]["acceptance"], quick)))
@@ -166,13 +176,14 @@ def main(argv=None) -> int:
         "effective_checks": effective,
         "effective_runs": runs,
         "clamp_interval_2": scan,
+        "trajectory_1_interval_2": traj1,
         "wall_s": wall,
     }
     metrics["id_checks"].update(before=id_before, after=id_after)
     metrics["closed_loop"].update(before=cl_before, after=cl_after)
     write_metrics(out, metrics)
     report = _report(rec, full, start_rows, masses_fixed, id_before, id_after, cl_before, cl_after, wall, quick)
-    report += _comparison(evals, checks, every, args.params) + _effective_section(effective) + _interval_2_section(scan)
+    report += _comparison(evals, checks, every, args.params) + _effective_section(effective) + _interval_2_section(scan) + _trajectory_1_section(traj1)
     write_text_atomic(out / "report.md", report)
     print(report)
     print(f"figure: {fig}")
@@ -348,6 +359,145 @@ closed loop's J is flat (models/CHANGELOG.md says what this means for the check)
 
 {table(head, rows)}
 """
+
+
+#: Trajectory 1's interval 2 over which :func:`_trajectory_1` scans J (s), Table 4.2's Simulink optimum, and the small
+#: 2-D grid of the closed-loop J^P round it (r_0, r_1 in s; Figures 4.7 and 4.10 show the dissertation's, 0.1 s apart).
+TRAJ1_INTERVAL_2_S = tuple(round(0.6 + 0.025 * i, 3) for i in range(17))
+TABLE_4_2_R_S = (1.2, 0.7)
+TRAJ1_GRID_R0_S = tuple(round(1.0 + 0.05 * i, 2) for i in range(7))
+TRAJ1_GRID_R1_S = tuple(round(0.6 + 0.05 * i, 2) for i in range(8))
+TRAJ1 = "tro_trajectory_1.toml"
+
+
+def _trajectory_1(p: Params, runs: dict, command_optimum: dict | None = None) -> dict:
+    """Why trajectory 1's closed-loop ITO on ``p`` (the effective-friction overlay) ends off Table 4.2's [1.2, 0.7] s and
+    off the ID model's optimum: what binds at the three points, J over interval 2 at interval 1 = the closed-loop optimum's,
+    1.2 s and the ID optimum's (:func:`plir_twin.identify.checks.interval_scan` with the perfect-tracking terms), a 0.005 s
+    scan round the closed-loop optimum (the ripples), and the closed-loop J^P on a 0.05 s grid. ``runs``: that set's
+    :func:`~plir_twin.identify.checks.effective_checks`; ``command_optimum``: the closed-loop ITO with its limits checked on the
+    command (:func:`plir_twin.identify.calibrate.closed_loop_checks` with ``limits="command"``), reported beside."""
+    cl, idm = runs["ito1_full"]["r_s"], runs["ito1_id"]["r_s"]
+    points = {"Table 4.2's optimum": list(TABLE_4_2_R_S), "closed-loop ITO optimum": cl, "ID-model ITO optimum": idm}
+    at = {k: held_out.interval_scan(TRAJ1, p, r, 1, [r[1]], terms=True)[0] for k, r in points.items()}
+    scans = {f"{r0:.2f}": held_out.interval_scan(TRAJ1, p, (r0, 0.7), 1, TRAJ1_INTERVAL_2_S, terms=True) for r0 in (cl[0], TABLE_4_2_R_S[0], idm[0])}
+    fine = held_out.interval_scan(TRAJ1, p, cl, 1, [round(cl[1] - 0.05 + 0.005 * i, 4) for i in range(21)])
+    grid = {f"{r0:.2f}": held_out.interval_scan(TRAJ1, p, (r0, 0.7), 1, TRAJ1_GRID_R1_S) for r0 in TRAJ1_GRID_R0_S}
+    return {"closed_loop_optimum_r_s": cl, "id_optimum_r_s": idm, "command_optimum": command_optimum, "at": at, "scans": scans, "fine": fine, "grid": grid,
+            "summaries": {k: held_out.scan_summary(v, 1) for k, v in scans.items()} | {"fine": held_out.scan_summary(fine, 1)}}
+
+
+def _binds_table(at: dict) -> str:
+    rows = []
+    for name, r in at.items():
+        f = r["full_speed"]
+        rows.append([f"{name} {_fmt_r(r['r_s'])}", f"{r['speed_joint']} {max(r['id_speed_ratio']):.3f} ({r['speed_joint_peak_rad_s']:.3f} rad/s)",
+                     f"{r['id_limit_ratio']['torque']:.3f} / {r['id_limit_ratio']['current']:.3f}",
+                     f"{f['joint']} {max(f['ratio']):.3f} ({f['speed_rad_s']:.3f} rad/s at {f['t_s']:.2f} s)",
+                     f"{f['current_A']:.2f} A: {f['limit_rad_s']:.3f} of {f['no_load_rad_s']:.3f} rad/s",
+                     f"{r['full_limit_ratio']['torque']:.3f} / {r['full_limit_ratio']['current']:.3f}",
+                     f"{r['id_cost_C']:.3f}", f"{r['full_J_C']:.3f} / {r['full_cost_C']:.3f}"])
+    return table(["point r [s]", "ID: fastest joint, speed ratio (peak)", "ID torque / current ratio", "closed loop: fastest joint, speed ratio",
+                  "its armature current there: limit (V_max - I R) / (r k_phi)", "closed-loop torque / current ratio", "ID J^P [C]",
+                  "closed-loop J / J^P [C]"], rows)
+
+
+def _scan_table(rows: list[dict]) -> str:
+    out = []
+    for r in rows:
+        t = r["tracking_C"]
+        out.append([f"{r['r_s'][1]:.3f}", f"{r['id_J_C']:.3f}", f"{r['id_cost_C']:.2f}", f"{max(r['id_speed_ratio']):.3f}", f"{r['full_J_C']:.3f}",
+                    f"{r['full_cost_C']:.2f}", f"{r['full_limit_ratio']['speed']:.3f}", f"{t['+viscous']:.3f}", f"{t['+rotor'] - t['+viscous']:.3f}"])
+    return table(["interval 2 [s]", "ID J [C]", "ID J^P [C]", "ID speed ratio", "closed-loop J [C]", "closed-loop J^P [C]", "closed-loop speed ratio",
+                  "tracked perfectly: load + Coulomb + viscous [C]", "+ rotor inertia [C]"], out)
+
+
+def _grid_table(grid: dict) -> str:
+    rows = [[r0] + [f"{r['full_cost_C']:.2f}" + ("" if max(r["full_limit_ratio"].values()) <= 1.0 else "*") for r in rs] for r0, rs in grid.items()]
+    return table(["r_0 \\ r_1 [s]"] + [f"{v:.2f}" for v in TRAJ1_GRID_R1_S], rows)
+
+
+def _summary_table(t1: dict, keys) -> str:
+    """Per scan of :func:`_trajectory_1`: the ID and closed-loop boundaries, the floor of J, the least J^P, the ripples."""
+    S, fine = t1["summaries"], t1["summaries"]["fine"]
+    k_cl, k_t, k_id = keys
+
+    def edge(rows, v):  # a boundary at the scan's first value lies at or below it
+        return "-" if v is None else (f"<= {v:g}" if v == rows[0]["r_s"][1] else f"{v:g}")
+
+    scans = {**t1["scans"], "fine": t1["fine"]}
+    return table(["interval 1 [s]", "ID boundary [s]", "closed-loop boundary [s]", "closed-loop J floor [s] (J [C])",
+                  "closed-loop J^P least [s] (C)", "closed-loop J over the feasible values [C]", "J^P local minima [s]"],
+                 [[k, edge(scans[k], S[k]["id_boundary_s"]), edge(scans[k], S[k]["full_boundary_s"]), f"{S[k]['full_floor_s']} ({S[k]['full_floor_C']:.3f})",
+                      f"{S[k]['full_optimum_s']} ({S[k]['full_optimum_C']:.3f})",
+                      "-" if S[k]["full_J_range_C"] is None else "{:.3f}-{:.3f}".format(*S[k]["full_J_range_C"]),
+                      ", ".join(f"{v:g}" for v in S[k]["full_local_minima_s"])] for k in (k_cl, k_t, k_id)] +
+                    [[f"{k_cl} (0.005 s steps)", edge(t1["fine"], fine["id_boundary_s"]), edge(t1["fine"], fine["full_boundary_s"]),
+                      f"{fine['full_floor_s']} ({fine['full_floor_C']:.3f})",
+                      f"{fine['full_optimum_s']} ({fine['full_optimum_C']:.3f})", "{:.3f}-{:.3f}".format(*fine["full_J_range_C"]),
+                      ", ".join(f"{v:g}" for v in fine["full_local_minima_s"])]])
+
+
+def _trajectory_1_section(t1: dict | None) -> str:
+    """Trajectory 1's closed-loop optimum on the effective-friction overlay against Table 4.2 and the ID model ("" with --quick)."""
+    if not t1:
+        return ""
+    cl, idm, S = t1["closed_loop_optimum_r_s"], t1["id_optimum_r_s"], t1["summaries"]
+    k_cl, k_t, k_id = f"{cl[0]:.2f}", f"{TABLE_4_2_R_S[0]:.2f}", f"{idm[0]:.2f}"
+    a = t1["at"]["Table 4.2's optimum"]
+    b = next(r for r in t1["scans"][k_t] if r["r_s"][1] == S[k_t]["full_floor_s"])  # the floor of J at Table 4.2's interval 1
+    summary = _summary_table(t1, (k_cl, k_t, k_id))
+    return f"""
+## Issue 27: trajectory 1's interval 2 on the effective-friction overlay
+
+The held-out checks trajectory 1 misses: its closed-loop ITO ends at {_fmt_r(cl)} s (Table 4.2: [1.20, 0.70] s) and the
+ID model's at {_fmt_r(idm)} s (Section 4.4's congruity: {held_out._gap_s(cl, idm):.3f} s against <= 0.15 s). What binds at the three
+points (commands without time scaling; the closed loop's speed check per joint is its record's, eq. 2.21 at the armature current
+signed along the commanded motion):
+
+{_binds_table(t1["at"])}
+
+J over interval 2 with interval 1 at the closed-loop optimum's {k_cl} s, Table 4.2's {k_t} s and the ID optimum's {k_id} s
+("tracked perfectly": the ID command on Appendix A's actuators with the overlay's friction and no controller,
+`plir_twin.sim.dynamics.tracking_charge`; the rotor column is what the armature inertia adds last):
+
+{summary}
+
+Interval 1 = {k_t} s:
+
+{_scan_table(t1["scans"][k_t])}
+
+Interval 1 = {k_cl} s:
+
+{_scan_table(t1["scans"][k_cl])}
+
+The closed-loop J^P on a 0.05 s grid (* = a limit broken, penalised by eq. 4.3):
+
+{_grid_table(t1["grid"])}
+
+The speed of the front arm binds everywhere here, on both models; no torque comes near its limit. The ID model's J is smooth
+and rises along interval 2, so its optimum is its speed boundary, where the front arm reaches its no-load speed. The
+closed loop's boundary lies further out because the armature draws current at the front arm's peak (friction, the
+controller) whose I R comes off V_max: at interval 1 = {k_t} s it passes through Table 4.2's 0.70 s, as the dissertation's does.
+But the closed loop's J does not rise away from it: at [{k_t}, {b['r_s'][1]:.3f}] s J is {b['full_J_C']:.3f} C against {a['full_J_C']:.3f} C at
+[{k_t}, 0.70] s, because the current that accelerates and brakes the rotors (Table A.1/A.2's armature inertia through the
+gearbox, read motor side, charged as |I|) falls as the motion slows ({a['tracking_C']['+rotor'] - a['tracking_C']['+viscous']:.3f} ->
+{b['tracking_C']['+rotor'] - b['tracking_C']['+viscous']:.3f} C tracked perfectly) faster than I_C T and the holding currents rise.
+The ITO optimum is where the boundary crosses that valley floor; round it the closed loop's J ripples by a few
+hundredths of a coulomb every few hundredths of a second, which sets where Nelder-Mead stops within about 0.03 s
+(models/CHANGELOG.md).{_command_note(t1)}
+"""
+
+
+def _command_note(t1: dict) -> str:
+    o = t1.get("command_optimum")
+    if not o:
+        return ""
+    gap = held_out._gap_s(o["r_s"], t1["id_optimum_r_s"])
+    return (f" With the limits checked on the command (the dissertation's flow, Sections 5.1.2.3-5.1.2.5: the ID model's "
+            f"boundary) the closed-loop ITO ends at {_fmt_r(o['r_s'])} s, {o['cost_C']:.3f} C, {gap:.3f} s from the ID optimum: "
+            "inside the ID model's feasible region, on the closed loop's valley floor, so the floor, not the boundary, carries "
+            "most of the congruity gap.")
 
 
 def _effective_section(effective: dict) -> str:

@@ -89,3 +89,51 @@ def test_the_clamps_interval_2_is_set_by_the_front_arms_no_load_speed_on_the_ove
     assert at["id_limit_ratio"]["torque"] < 0.15 and at["id_cost_C"] > at["id_J_C"] + 10.0
     assert max(slow["id_speed_ratio"]) < 1.0 and slow["id_cost_C"] == slow["id_J_C"]
     assert "full_J_C" not in at
+
+
+def test_trajectory_1s_closed_loop_j_falls_past_the_front_arms_speed_boundary_on_the_overlay():
+    """interval_scan on the effective-friction overlay at Table 4.2's interval 1 = 1.2 s: the front arm's speed binds on both
+    models (eq. 2.21; no torque near its limit). At Table 4.2's r = [1.2, 0.7] s the ID model is inside its limits while the
+    closed loop is on its boundary, its limit lowered by the armature current's I R, at least the overlay's friction current
+    tau_C / k_phi + B r omega / k_phi at that speed (Table A.1 x the overlay's scale). Lengthening interval 2 to 0.825 s the
+    ID model's J rises, the closed loop's falls: perfect tracking's load, Coulomb and viscous charges rise, the rotor
+    inertia's (J_m r theta_ddot, Table A.1) falls by more."""
+    from conftest import ROOT
+
+    from plir_twin.identify.checks import interval_scan
+    from plir_twin.params import load
+
+    p = load(ROOT / "models" / "simulink_effective.toml")
+    at, slow = interval_scan("tro_trajectory_1.toml", p, (1.2, 0.7), 1, [0.7, 0.825], terms=True)
+    fa = {k: p[f"front_arm.{k}"] for k in ("supply_voltage", "motor_constant", "gear", "resistance", "coulomb_friction", "viscous_friction")}
+    rk = fa["motor_constant"] * fa["gear"]
+    for row in (at, slow):
+        assert row["speed_joint"] == "front_arm" and row["full_speed"]["joint"] == "front_arm"
+        assert row["id_limit_ratio"]["torque"] < 0.15 and row["full_limit_ratio"]["torque"] < 0.5
+    assert max(at["id_speed_ratio"]) < 0.95 and at["id_cost_C"] == at["id_J_C"]
+    f = at["full_speed"]
+    assert 0.98 < max(f["ratio"]) < 1.02 and max(f["ratio"]) == pytest.approx(at["full_limit_ratio"]["speed"], rel=1e-9)
+    assert f["limit_rad_s"] == pytest.approx((fa["supply_voltage"] - f["current_A"] * fa["resistance"]) / rk, rel=1e-9)
+    friction_A = (fa["coulomb_friction"] + fa["viscous_friction"] * fa["gear"] * f["speed_rad_s"]) / fa["motor_constant"]
+    assert 0.5 < friction_A < f["current_A"] and f["limit_rad_s"] < 0.95 * f["no_load_rad_s"]
+    assert slow["id_J_C"] > at["id_J_C"] + 0.1 and slow["full_J_C"] < at["full_J_C"] - 0.1
+    assert max(slow["full_limit_ratio"].values()) < 1.0
+    ta, ts = at["tracking_C"], slow["tracking_C"]
+    assert ta["load"] == pytest.approx(at["id_J_C"], rel=1e-6)
+    assert ts["+viscous"] > ta["+viscous"] + 0.05
+    assert (ts["+rotor"] - ts["+viscous"]) < (ta["+rotor"] - ta["+viscous"]) - 0.3
+
+
+def test_scan_summary_finds_the_boundaries_floors_and_ripples():
+    def row(r1, id_j, id_ratio, j, jp, ratio):
+        return {"r_s": [1.2, r1], "id_J_C": id_j, "id_limit_ratio": {"speed": id_ratio}, "full_J_C": j, "full_cost_C": jp,
+                "full_limit_ratio": {"speed": ratio, "torque": 0.3}}
+
+    rows = [row(0.6, 2.0, 1.02, 7.0, 9.0, 1.05), row(0.7, 2.1, 0.99, 6.7, 6.8, 1.001), row(0.8, 2.2, 0.97, 6.5, 6.5, 0.99),
+            row(0.9, 2.3, 1.01, 6.6, 6.6, 0.98), row(1.0, 2.4, 0.96, 6.55, 6.55, 0.97), row(1.1, 2.5, 0.95, 6.7, 6.7, 0.96)]
+    s = checks.scan_summary(rows, 1)
+    assert s["id_boundary_s"] == 1.0  # 0.9 breaks the ID limit again: the boundary is where every later value is within
+    assert s["full_boundary_s"] == 0.8 and s["id_floor_s"] == 0.6 and s["id_floor_C"] == 2.0
+    assert s["full_floor_s"] == 0.8 and s["full_optimum_C"] == 6.5 and s["full_J_range_C"] == (6.5, 6.7)
+    assert s["full_local_minima_s"] == [0.8, 1.0]
+    assert checks.scan_summary([row(0.6, 2.0, 1.1, 7.0, 9.0, 1.2)], 1)["full_boundary_s"] is None

@@ -317,14 +317,52 @@ def effective_table(judged: dict[str, dict]) -> str:
     return markdown_table(["check (issue 27, Decision 3; held out)", "dissertation", "source"] + names, rows)
 
 
-def interval_scan(name: str, params: Params, fixed, index: int, values, closed_loop: bool = True) -> list[dict]:
+def closed_loop_speed_ratios(sim, params: Params) -> dict:
+    """Eq. 2.21's check of a closed-loop rollout per joint, as the rollout's record makes it (:mod:`plir_twin.sim.closed_loop`):
+    the commanded joint speed (the gradient of ``signals["theta_cmd"]`` over the control period) against the limit
+    (V_max - I R) / (r k_phi) at the armature current signed along that motion, over the trajectory window.
+
+    Returns ``ratio`` (per joint, the largest over the window, in the order of ``sim.joints``), ``joint`` (the largest's),
+    and at that joint's peak sample: ``t_s`` (from the trajectory's start), ``speed_rad_s`` (commanded), ``current_A`` (signed
+    along the motion) and ``limit_rad_s``, with ``no_load_rad_s`` = V_max / (r k_phi). Its largest ratio is the record's
+    ``limit_ratio["speed"]`` under ``Options(limits="simulated")``."""
+    from plir_twin.sim.dynamics import Limits, speed_ratios
+
+    t = np.asarray(sim.time_s)
+    ta, tb = sim.trajectory_window_s
+    win = (t >= ta - 1e-12) & (t <= tb + 1e-12)
+    w = np.gradient(np.asarray(sim.signals["theta_cmd"]), params["simulation.control_period"], axis=0)
+    w_cmd, along = w[win], (np.asarray(sim.signals["current_signed"]) * np.where(w < 0.0, -1.0, 1.0))[win]
+    limits = Limits.from_params(params, sim.joints)
+    b = limits.speed_limit(along)
+    ratio = speed_ratios(np.abs(w_cmd), b)
+    per = ratio.max(axis=0)
+    j = int(np.argmax(per))
+    k = int(np.argmax(ratio[:, j]))
+    return {"ratio": per.tolist(), "joint": sim.joints[j], "t_s": float(t[win][k] - ta), "speed_rad_s": float(abs(w_cmd[k, j])),
+            "current_A": float(along[k, j]), "limit_rad_s": float(b[k, j]),
+            "no_load_rad_s": float(limits.supply_voltage[j] / (limits.gear[j] * limits.motor_constant[j]))}
+
+
+def tracking_terms(record, params: Params) -> dict:
+    """J (eq. 2.33, C) of an ID-model ``record``'s command tracked perfectly by Appendix A's actuators
+    (:func:`plir_twin.sim.dynamics.tracking_charge`), built up term by term: ``load`` (the ID model's own J), then
+    ``+coulomb``, ``+viscous`` and ``+rotor`` (the armature inertia J_m r theta_ddot, Table A.1/A.2), each the total so far."""
+    from plir_twin.sim.dynamics import TRACKING_TERMS, tracking_charge
+
+    names = ["load"] + [f"+{t}" for t in TRACKING_TERMS[1:]]
+    return {n: tracking_charge(record, params, TRACKING_TERMS[: i + 1]) for i, n in enumerate(names)}
+
+
+def interval_scan(name: str, params: Params, fixed, index: int, values, closed_loop: bool = True, terms: bool = False) -> list[dict]:
     """J over one interval of a bundled scenario's ITO (one axis of Section 4.2.1's landscape) and what binds there.
 
     The interval times ``fixed`` (s) with interval ``index`` (0-based) set to each of ``values`` (s), each command as
     :func:`~plir_twin.sim.solver.command_at` builds it (no time scaling). Per point: the ID model's J and J^P (eq. 4.3, C),
     its limit ratios, each joint's speed ratio (eq. 2.21: the largest |theta_dot| / limit over the trajectory, in the
     order of ``joints``), the joint whose ratio is largest and its peak speed (rad/s); with ``closed_loop`` the closed loop's
-    J, J^P and limit ratios too (ideal sensors). Returns one dict per value."""
+    J, J^P and limit ratios too (ideal sensors) and its speed check per joint (:func:`closed_loop_speed_ratios`); with
+    ``terms`` the perfect-tracking charges of :func:`tracking_terms`. Returns one dict per value."""
     from plir_twin.model.twin import Twins
     from plir_twin.sim.closed_loop import Options, simulate
     from plir_twin.sim.evaluator import IDModelEvaluator
@@ -343,8 +381,43 @@ def interval_scan(name: str, params: Params, fixed, index: int, values, closed_l
         row = {"r_s": r, "id_J_C": rec.charge_C, "id_cost_C": rec.charge_penalised_C, "id_limit_ratio": dict(rec.limit_ratio),
                "joints": list(rec.joints), "id_speed_ratio": speed.tolist(), "speed_joint": rec.joints[worst],
                "speed_joint_peak_rad_s": float(np.max(np.abs(rec.theta_dot[:, worst])))}
+        if terms:
+            row["tracking_C"] = tracking_terms(rec, params)
         if closed_loop:
             sim = simulate(cmd, params, Options())
-            row |= {"full_J_C": sim.charge_C, "full_cost_C": sim.charge_penalised_C, "full_limit_ratio": dict(sim.limit_ratio)}
+            row |= {"full_J_C": sim.charge_C, "full_cost_C": sim.charge_penalised_C, "full_limit_ratio": dict(sim.limit_ratio),
+                    "full_speed": closed_loop_speed_ratios(sim, params)}
         out.append(row)
+    return out
+
+
+def scan_summary(rows: list[dict], index: int) -> dict:
+    """Where the limits and the cost put the optimum along one :func:`interval_scan` (interval ``index``, values rising).
+
+    ``id_boundary_s`` / ``full_boundary_s``: the first value from which every later one breaks no limit (all ratios <= 1)
+    on the ID model / the closed loop (None: none does); ``id_floor_s`` / ``full_floor_s`` and ``..._floor_C``: where J
+    (unpenalised) is least and its value; ``full_optimum_s``, ``full_optimum_C``: the least closed-loop J^P (eq. 4.3);
+    ``full_J_range_C``: the closed-loop J's (least, largest) over the feasible values; ``full_local_minima_s``: the values
+    where J^P is below both neighbours (a smooth valley has one)."""
+    x = [r["r_s"][index] for r in rows]
+
+    def boundary(key):
+        ok = [max(r[key].values()) <= 1.0 for r in rows]
+        first = next((k for k in range(len(ok)) if all(ok[k:])), None)
+        return None if first is None else x[first]
+
+    def floor(key):
+        k = min(range(len(rows)), key=lambda i: rows[i][key])
+        return x[k], rows[k][key]
+
+    out = {"id_boundary_s": boundary("id_limit_ratio")}
+    out["id_floor_s"], out["id_floor_C"] = floor("id_J_C")
+    if "full_J_C" in rows[0]:
+        out["full_boundary_s"] = boundary("full_limit_ratio")
+        out["full_floor_s"], out["full_floor_C"] = floor("full_J_C")
+        out["full_optimum_s"], out["full_optimum_C"] = floor("full_cost_C")
+        feasible = [r["full_J_C"] for r in rows if max(r["full_limit_ratio"].values()) <= 1.0]
+        out["full_J_range_C"] = (min(feasible), max(feasible)) if feasible else None
+        c = [r["full_cost_C"] for r in rows]
+        out["full_local_minima_s"] = [x[k] for k in range(1, len(c) - 1) if c[k] < c[k - 1] and c[k] < c[k + 1]]
     return out
