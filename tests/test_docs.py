@@ -139,9 +139,12 @@ def test_the_readme_is_a_short_guide():
 
 
 def _dry_run(target: str) -> str:
-    """The pytest line ``make -n TARGET`` would run (also under a make, whose MAKEFLAGS print directories)."""
+    """The pytest line ``make -n TARGET`` would run (also under a make, whose MAKEFLAGS print directories).
+
+    The install stamp is a path that is no makefile: make runs the recipes that remake a makefile even under ``-n``, so
+    ``STAMP=Makefile`` made this dry run create a venv and pip install whenever pyproject.toml was the newer file."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("MAKE", "MFLAGS"))}
-    proc = subprocess.run(["make", "--no-print-directory", "-n", target, "BIN=.venv/bin", "STAMP=Makefile"], cwd=ROOT,
+    proc = subprocess.run(["make", "--no-print-directory", "-n", target, "BIN=.venv/bin", "STAMP=.dry-run-install-stamp"], cwd=ROOT,
                           capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr
     return next(line for line in reversed(proc.stdout.splitlines()) if "pytest" in line)
