@@ -34,8 +34,6 @@ class SingleBackend:
         self.qpos = self.data.qpos[None, :]
         self.qvel = self.data.qvel[None, :]
         self.act = self.data.act[None, :]
-        self._ctrl = self.data.ctrl
-        self._ctrl_row = self.data.ctrl[None, :]
         numbers = self.data.warning.number  # a live view of every warning's counter
         self._numbers = numbers if len(numbers) == len(_BAD_IDS) and set(_BAD_IDS.tolist()) == set(range(len(numbers))) else None
 
@@ -43,16 +41,6 @@ class SingleBackend:
     def _warn(self) -> list:
         """The divergence warnings' statistics (made on first use: a diagnosis, or a MuJoCo with other warnings)."""
         return [self.data.warning[int(k)] for k in _BAD_IDS]
-
-    def set_ctrl(self, u):
-        self._ctrl[:] = u[0]
-
-    def set_ctrl_product(self, u, scale):
-        """The controls ``u * scale``, written in place (the same numbers as ``set_ctrl(u * scale)``)."""
-        np.multiply(u, scale, out=self._ctrl_row)
-
-    def step(self, nstep):
-        mujoco.mj_step(self.model, self.data, nstep=nstep)
 
     def bad(self) -> bool:
         """Per-frame check: any of MuJoCo's warnings that mean divergence (it resets the state after some)."""
@@ -102,9 +90,6 @@ class BatchBackend:
             arr = self.batch.expand(name)
             for i, v in enumerate(vals):
                 arr[i] = v
-
-    def set_ctrl(self, u):
-        self._ctrl[:] = u
 
     def set_ctrl_product(self, u, scale):
         self._ctrl[:] = u * scale
