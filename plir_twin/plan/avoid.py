@@ -25,7 +25,7 @@ from plir_twin.model.twin import params_of
 from plir_twin.params import Params
 from plir_twin.plan.clearance import ClearanceChecker
 from plir_twin.plan.collision import CollisionChecker
-from plir_twin.plan.graph import BOUNDS, RESOLUTION_M, Workspace, astar, lazy_theta_star
+from plir_twin.plan.graph import BOUNDS, RESOLUTION_M, Workspace, astar, lazy_theta_star, polyline_length, shorten
 from plir_twin.scenario import Box, Scenario
 
 OK = "ok"
@@ -120,7 +120,9 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
                 raise
             return Manoeuvre(scenario.gripper, np.array([start, goal]), float("nan"), float("nan"), 0.0, 0, 0, ASSIST,
                              last, None, None, attempt, f"re-planning failed: {exc}")
-        wps = lt.path
+        wps = shorten(ws, lt.path)  # the fewest waypoints the line of sight allows (graph.shorten)
+        if wps is not lt.path:
+            lt = replace(lt, path=wps, length_m=polyline_length(wps))
         try:
             rec = solve(replace(scenario, waypoints=wps, interval_times=None), params)
         except ScenarioError as exc:

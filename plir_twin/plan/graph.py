@@ -300,3 +300,76 @@ def _result(ws, parent, s, g, length, expansions, t0, name) -> PlanResult:
         keep = [0] + [i for i in range(1, len(path) - 1) if not np.allclose(path[i] - path[i - 1], path[i + 1] - path[i])] + [len(path) - 1]
         path = path[keep]
     return PlanResult(path, float(length), expansions, time.perf_counter() - t0, name)
+
+
+#: The step (m) along a segment between two vertices at which :func:`shorten` tries a single vertex in place of both,
+#: and the grid its points are rounded to: 0.1 mm, a hundredth of the graph's resolution.
+MERGE_STEP_M = 0.0001
+
+
+def polyline_length(path) -> float:
+    """Length (m) of a polyline of vertices (k, 3)."""
+    p = np.asarray(path, float)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def shorten(ws: Workspace, path) -> np.ndarray:
+    """The fewest vertices the line-of-sight test allows (Section 3.2.1: the path's vertices are the manoeuvre's
+    waypoints, so every vertex the test does not need is an interval the trajectory spends time on for nothing).
+
+    Lazy Theta* keeps vertices that its search order left in (its parent is chosen among its neighbours' parents
+    only), and where a path wraps a box edge that lies between grid nodes (the line's box: its top half a step below
+    the line's plane, its side at 0.0625 m) it turns the edge in two 1 cm steps, one node each side of the edge.
+    Two passes, repeated until neither changes the path: (1) the fewest-vertex sub-path of ``path`` whose every
+    segment has line of sight (shortest among those, by dynamic programming); (2) two neighbouring interior vertices
+    b, c replaced by one point of the segment b-c (every :data:`MERGE_STEP_M`, rounded to it) that both outer
+    neighbours see, the one giving the shortest path. ``path``: (k, 3) m. Returns ``path`` itself (the same array)
+    when nothing is removed, else a new (k', 3) array, k' < k, with the same first and last vertices."""
+    pts = [tuple(map(float, p)) for p in np.asarray(path, float)]
+    out = _fewest(ws, pts)
+    while True:
+        merged = _merge(ws, out)
+        if merged is None:
+            break
+        out = _fewest(ws, merged)
+    return path if len(out) == len(pts) else np.array(out)
+
+
+def _fewest(ws: Workspace, pts: list) -> list:
+    """The fewest-vertex sub-path of ``pts`` with line of sight along every segment (the shortest among those);
+    ``pts`` itself where its own segments are the only ones."""
+    n = len(pts)
+    best = [(0, 0.0, -1)] + [(n + 1, math.inf, -1)] * (n - 1)  # (vertices, length, previous) of the best chain to k
+    for j in range(1, n):
+        for i in range(j):
+            if best[i][0] > n or not (i == j - 1 or ws.line_of_sight(pts[i], pts[j])):
+                continue
+            cand = (best[i][0] + 1, best[i][1] + math.dist(pts[i], pts[j]), i)
+            if cand[:2] < best[j][:2]:
+                best[j] = cand
+    if best[-1][0] > n:
+        return pts
+    chain, k = [], n - 1
+    while k >= 0:
+        chain.append(pts[k])
+        k = best[k][2]
+    return chain[::-1] if len(chain) < n else pts
+
+
+def _merge(ws: Workspace, pts: list) -> list | None:
+    """``pts`` with one pair of neighbouring interior vertices replaced by a single point of their segment (the
+    shortest such path), or None where no pair can be."""
+    best = None
+    for i in range(1, len(pts) - 2):
+        a, b, c, d = pts[i - 1], pts[i], pts[i + 1], pts[i + 2]
+        steps = max(1, math.ceil(math.dist(b, c) / MERGE_STEP_M))
+        for s in range(steps + 1):
+            p = tuple(round((b[k] + (c[k] - b[k]) * s / steps) / MERGE_STEP_M) * MERGE_STEP_M for k in range(3))
+            p = tuple(round(v, 7) for v in p)
+            length = math.dist(a, p) + math.dist(p, d)
+            if (best is None or length < best[0]) and ws.line_of_sight(a, p) and ws.line_of_sight(p, d):
+                best = (length, i, p)
+    if best is None:
+        return None
+    _, i, p = best
+    return pts[:i] + [p] + pts[i + 2:]
