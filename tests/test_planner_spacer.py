@@ -98,3 +98,21 @@ def test_clamp_auto_is_planned_as_main_planned_it():
     assert rear.clearance["commanded"].obstacles.distance_m == pytest.approx(0.025815208450257428, rel=1e-12)
     assert front.clearance["commanded"].line.distance_m == pytest.approx(0.012482465525550499, rel=1e-12)
     assert rear.clearance["commanded"].line.distance_m == pytest.approx(0.011486882868672952, rel=1e-12)
+
+
+def test_a_short_spacer_arms_rear_pass_takes_hold_of_the_line_from_beside_it():
+    """The spacer at length 0.12, reach 0.15, drop 0.03 m: the rear gripper goes round the short arm's end in the
+    line's plane, 0.2 m out. Main's planner came back to the line in one leg from there; the joint-space spline lifted
+    the gripper 3 cm above the line's plane as it closed in and its lower roller struck the line (-0.68 mm, "needs
+    operator assistance" after 4 re-plans, each widening the line's box, which a path in the line's plane never
+    meets). Now the plan that struck the line near its end takes hold of it from (0, 0.07, z_goal), beside the
+    line's box."""
+    from plir_twin.library.classes import get
+
+    front, rear = avoid(get("spacer").scenario({"length": 0.12, "reach": 0.15, "drop": 0.03}), P)
+    assert (front.status, rear.status) == (OK, OK)
+    assert rear.replans == 1
+    assert rear.waypoints[-2].tolist() == [0.0, 0.07, 0.15] and rear.waypoints[-1].tolist() == [0.0, 0.0, 0.15]
+    assert len(rear.waypoints) == 5 and np.all(rear.waypoints[:, 0] == 0.0)  # round the arm's end, in the line's plane
+    c = rear.clearance["commanded"]
+    assert c.line.distance_m > 0.015 and c.obstacles.distance_m >= 0.02  # 18.2 and 27.9 mm

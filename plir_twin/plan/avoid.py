@@ -15,6 +15,7 @@ what went wrong without it).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -106,11 +107,11 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
     lo, hi = _with_line(planning_boxes(boxes, av.inflation, av.clearance), line_planning_box(params, av.clearance), start, goal)
     checker = CollisionChecker(boxes, params, scenario.gripper)
     distances = ClearanceChecker(boxes, params, scenario.gripper)
-    last, clr, best = None, None, None
+    last, clr, best, joins = None, None, None, {}
     for attempt in range(MAX_REPLANS + 1):
         ws = Workspace(lo, hi)
         try:
-            lt = lazy_theta_star(ws, start, goal)
+            lt = _path(ws, start, goal, joins)
             a = astar(ws, start, goal)
         except PlanningError as exc:
             if attempt == 0 and isinstance(exc, NoPathError):  # a result: nothing joins the start and the goal
@@ -120,9 +121,7 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
                 raise
             return Manoeuvre(scenario.gripper, np.array([start, goal]), float("nan"), float("nan"), 0.0, 0, 0, ASSIST,
                              last, None, None, attempt, f"re-planning failed: {exc}")
-        wps = shorten(ws, lt.path)  # the fewest waypoints the line of sight allows (graph.shorten)
-        if wps is not lt.path:
-            lt = replace(lt, path=wps, length_m=polyline_length(wps))
+        wps = lt.path
         try:
             rec = solve(replace(scenario, waypoints=wps, interval_times=None), params)
         except ScenarioError as exc:
@@ -139,6 +138,8 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
             if best is None or margin > best[0]:
                 best = (margin, plan)
         last = {**hit.as_dict(), "path": where} if hit is not None else None
+        if (hit.obstacle if hit is not None else short) == "line":
+            joins.setdefault(_struck_end(hit, clr, rec), float(line_planning_box(params, av.clearance)[1][1]))
         _replan(lo, hi, boxes, hit.obstacle if hit is not None else short, start, goal)
     if best is not None:  # collision-free but short of the clearance: the best plan, for the optimiser to improve
         plan = best[1]
@@ -150,6 +151,39 @@ def plan_one(scenario: Scenario, boxes, start, goal, params: Params, check_with=
         f"clearance short after {MAX_REPLANS} re-plans: " + "; ".join(p for c in clr.values() for p in c.problems(av.clearance, "")))
     return Manoeuvre(scenario.gripper, wps, lt.length_m, a.length_m, lt.plan_s, lt.expansions, a.expansions, ASSIST,
                      last, rec, sim, MAX_REPLANS, why, clearance=clr)
+
+
+def _path(ws: Workspace, start, goal, joins: dict):
+    """Lazy Theta*'s path from ``start`` to ``goal``, shortened to the fewest waypoints its line of sight allows
+    (:func:`~plir_twin.plan.graph.shorten`), as a PlanResult. ``joins`` {"start" or "goal": the line box's half-width
+    (m) as first planned}: the ends at which a plan struck the line; there the gripper leaves (takes hold of) the line
+    sideways in the line's plane from a waypoint beside the line's box (:func:`_join_point`), so that the leg that meets the line is short: a long leg in the
+    line's plane (the spacer's rear pass round a short arm's end, 0.2 m out) lets the joint-space spline carry the
+    gripper 3 cm above the plane while it closes in, and its lower roller onto the line."""
+    ends = [_join_point(ws, p, joins[end]) if end in joins else None for end, p in (("start", start), ("goal", goal))]
+    s, g = (e if e is not None and ws.line_of_sight(e, p) else None for e, p in zip(ends, (start, goal)))
+    lt = lazy_theta_star(ws, s if s is not None else start, g if g is not None else goal)
+    wps = shorten(ws, lt.path)
+    if s is not None:
+        wps = np.vstack([np.asarray(start, float)[None], wps])
+    if g is not None:
+        wps = np.vstack([wps, np.asarray(goal, float)[None]])
+    return lt if wps is lt.path else replace(lt, path=wps, length_m=polyline_length(wps))
+
+
+def _join_point(ws: Workspace, end, side_m: float) -> np.ndarray | None:
+    """(3,) m: the node in the line's plane beside the line's box (its half-width ``side_m`` as first planned, before
+    any re-plan widened it, rounded up to the graph's step: 0.07 m for Chapter 3's 3 cm, the line's radius and 2 cm)
+    at ``end``'s place along the line; None where an obstacle's box holds it."""
+    w = math.ceil(side_m / RESOLUTION_M - 1e-9) * RESOLUTION_M
+    p = np.array([0.0, round(w, 9), float(end[2])])
+    return p if ws.free[ws.index(p)] else None
+
+
+def _struck_end(hit, clr: dict, rec) -> str:
+    """"start" or "goal": the end of the manoeuvre nearer (in time) to where the line was struck."""
+    t = hit.time_s if hit is not None else min((c.line for c in clr.values()), key=lambda c: c.distance_m).time_s
+    return "goal" if t > rec.duration_s / 2 else "start"
 
 
 def _with_line(boxes: tuple[np.ndarray, np.ndarray], line: tuple[np.ndarray, np.ndarray], start, goal) -> tuple[np.ndarray, np.ndarray]:
