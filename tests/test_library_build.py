@@ -164,19 +164,20 @@ def test_the_dead_end_is_skipped_with_its_reason_and_the_shipped_spec_has_36_ent
 
 
 def test_an_instance_the_planner_cannot_pass_is_a_failed_entry_with_its_reason_and_exit_3(tmp_path, plir):
-    # measured: the spacer with its shortest arm (reach 0.15 m) at its shallowest drop: the rear pass goes round the arm's
-    # end and its lower roller strikes the line on the way back (-0.7 mm) after every re-plan (plir avoid on this box
-    # says the same), so the library stores no manoeuvre for it (nor the front one, planned with it) and says why
+    # measured: the vibration damper at its longest, deepest and widest corner: the front arm comes within 8.9 mm of
+    # it after 4 re-plans (plir avoid on this box says the same), so the library stores no manoeuvre for it and says
+    # why. (This was the spacer at reach 0.15 m, whose rear pass struck the line until the planner took hold of the
+    # line from beside its box: issue 29.)
     spec = tmp_path / "spec.toml"
-    spec.write_text('grippers = ["front"]\n[classes.spacer]\nlength = [0.12]\nreach = [0.15]\ndrop = [0.03]\n')
+    spec.write_text('grippers = ["front"]\n[classes.vibration_damper]\nlength = [0.3]\ndrop = [0.12]\nwidth = [0.1]\n')
     rc, out, err = plir("library", "build", spec, "--out", tmp_path / "lib", "--json")
     doc = json.loads(out)
     assert rc == 3 and "1 failed" in err and err.count("\n") == 1
     assert (doc["computed"], doc["ok"], doc["marked"]) == (1, 0, 0)
     (failed,) = doc["failed"]
-    assert failed["id"] == "spacer-front-000" and "rear manoeuvre: needs operator assistance" in failed["error"]
+    assert failed["id"] == "vibration_damper-front-000" and "front manoeuvre: clearance not reached" in failed["error"]
     index = json.loads((tmp_path / "lib" / "index.json").read_text())
-    assert index["entries"] == [] and index["failed"][0]["id"] == "spacer-front-000"
+    assert index["entries"] == [] and index["failed"][0]["id"] == "vibration_damper-front-000"
 
 
 def test_marks_one_line_per_figure_above_the_threshold_and_any_limit_where_no_single_one_is():
