@@ -16,6 +16,7 @@ what went wrong without it).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -157,18 +158,21 @@ def _path(ws: Workspace, start, goal, joins: dict):
     """Lazy Theta*'s path from ``start`` to ``goal``, shortened to the fewest waypoints its line of sight allows
     (:func:`~plir_twin.plan.graph.shorten`), as a PlanResult. ``joins`` {"start" or "goal": the line box's half-width
     (m) as first planned}: the ends at which a plan struck the line; there the gripper leaves (takes hold of) the line
-    sideways in the line's plane from a waypoint beside the line's box (:func:`_join_point`), so that the leg that meets the line is short: a long leg in the
-    line's plane (the spacer's rear pass round a short arm's end, 0.2 m out) lets the joint-space spline carry the
-    gripper 3 cm above the plane while it closes in, and its lower roller onto the line."""
+    sideways in the line's plane from a waypoint beside the line's box (:func:`_join_point`), so that the leg that
+    meets the line is short: a long leg in the line's plane (the spacer's rear pass round a short arm's end, 0.2 m
+    out) lets the joint-space spline carry the gripper 3 cm above the plane while it closes in, and its lower roller
+    onto the line. ``plan_s`` counts the search and the shortening."""
     ends = [_join_point(ws, p, joins[end]) if end in joins else None for end, p in (("start", start), ("goal", goal))]
     s, g = (e if e is not None and ws.line_of_sight(e, p) else None for e, p in zip(ends, (start, goal)))
     lt = lazy_theta_star(ws, s if s is not None else start, g if g is not None else goal)
+    t0 = time.perf_counter()
     wps = shorten(ws, lt.path)
     if s is not None:
         wps = np.vstack([np.asarray(start, float)[None], wps])
     if g is not None:
         wps = np.vstack([wps, np.asarray(goal, float)[None]])
-    return lt if wps is lt.path else replace(lt, path=wps, length_m=polyline_length(wps))
+    plan_s = lt.plan_s + time.perf_counter() - t0  # the pass's time counted with the search's
+    return replace(lt, plan_s=plan_s) if wps is lt.path else replace(lt, path=wps, length_m=polyline_length(wps), plan_s=plan_s)
 
 
 def _join_point(ws: Workspace, end, side_m: float) -> np.ndarray | None:
