@@ -97,3 +97,29 @@ def test_charges_of_stacked_candidates_are_eq_2_33_of_each():
     got = charges(np.concatenate(ts), np.concatenate(cur), 0.75, starts)
     want = [charge(t, i, 0.75) for t, i in zip(ts, cur)]
     np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_many_splines_of_mixed_knots_and_degrees_sample_as_scipy_evaluates_each():
+    """plir_twin.trajectory.batch_spline against scipy's de Boor evaluation, spline by spline, on the ID model's grid."""
+    from plir_twin.sim.dynamics import sample_times
+    from plir_twin.trajectory.batch_spline import sample_many
+    from plir_twin.trajectory.spline import approximate, interpolate, scale_time
+
+    rng = np.random.default_rng(7)
+    splines = []
+    for n, degree in ((3, 5), (5, 3), (2, 5), (6, 5), (4, 3)):
+        t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.2, 0.9, n))])
+        y = rng.uniform(-1.5, 1.5, (n + 1, 4))
+        splines.append(interpolate(t, y, degree))
+        splines.append(scale_time(approximate(t, y, degree), 1.7))
+    starts, values, times = sample_many(splines, 0.015, 3)
+    assert len(starts) == len(splines) + 1 and values.shape == (4, starts[-1], 4)
+    for c, s in enumerate(splines):
+        t = sample_times(float(s.t[-1]) - float(s.t[0]), 0.015)
+        np.testing.assert_array_equal(times[starts[c]:starts[c + 1]], t)
+        x = np.clip(t + s.t[0], s.t[0], s.t[-1])
+        for nu in range(4):
+            ref = s(x, nu)
+            # 1e-9 relative; where a derivative crosses zero, round-off of its own scale (1e-12 of its largest value)
+            np.testing.assert_allclose(values[nu, starts[c]:starts[c + 1]], ref, rtol=RTOL, atol=1e-12 * np.abs(ref).max())
+        assert np.abs(s(x, 3)).max() > 1.0  # the jerk is not trivially zero
