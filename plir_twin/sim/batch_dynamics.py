@@ -32,218 +32,257 @@ def _quat_mat(quat) -> np.ndarray:
     return out.reshape(3, 3)
 
 
-# ---------------------------------------------------------------- compiled kernels (one sample at a time, all samples in one call)
-# The helpers take (array, row) pairs, never a slice: a view costs more than the few products it feeds.
-@numba.njit(cache=CACHE, error_model="numpy", inline="always")
-def _mv(M, mi, V, vi, Out, oi):
-    """Out[oi] = M[mi] V[vi]: a 3x3 matrix of the stack ``M`` (n, 3, 3) times a row of ``V`` (n, 3)."""
-    for i in range(3):
-        Out[oi, i] = M[mi, i, 0] * V[vi, 0] + M[mi, i, 1] * V[vi, 1] + M[mi, i, 2] * V[vi, 2]
-
-
-@numba.njit(cache=CACHE, error_model="numpy", inline="always")
-def _mm(A, ai, B, bi, Out, oi):
-    """Out[oi] = A[ai] B[bi] of stacks of 3x3 matrices."""
-    for i in range(3):
-        for k in range(3):
-            Out[oi, i, k] = A[ai, i, 0] * B[bi, 0, k] + A[ai, i, 1] * B[bi, 1, k] + A[ai, i, 2] * B[bi, 2, k]
-
-
-@numba.njit(cache=CACHE, error_model="numpy", inline="always")
-def _cross_add(A, ai, B, bi, Out, oi):
-    """Out[oi] += A[ai] x B[bi] of rows of (n, 3) stacks."""
-    x = A[ai, 1] * B[bi, 2] - A[ai, 2] * B[bi, 1]
-    y = A[ai, 2] * B[bi, 0] - A[ai, 0] * B[bi, 2]
-    z = A[ai, 0] * B[bi, 1] - A[ai, 1] * B[bi, 0]
-    Out[oi, 0] += x
-    Out[oi, 1] += y
-    Out[oi, 2] += z
-
-
-@numba.njit(cache=CACHE, error_model="numpy", inline="always")
-def _inertia_times(R, b, inertia, V, vi, T, ti, Out, oi):
-    """Out[oi] = R[b] diag(inertia[b]) R[b]^T V[vi]: body b's inertia about its centre of mass (principal axes R[b])
-    times a vector; T[ti] is work."""
-    for k in range(3):
-        T[ti, k] = inertia[b, k] * (R[b, 0, k] * V[vi, 0] + R[b, 1, k] * V[vi, 1] + R[b, 2, k] * V[vi, 2])
-    _mv(R, b, T, ti, Out, oi)
+# ---------------------------------------------------------------- compiled kernels
+# The samples go through in chunks of LANES: every array below has the chunk's samples as its last axis, so each step
+# of the Newton-Euler pass is one short loop over contiguous lanes (which the compiler turns into SIMD instructions)
+# and the cost of a call or a view is shared by LANES samples. Vectors (3, L), rotations (3, 3, L).
+LANES = 128
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _kinematics(parent, jnt, body_pos, body_R, jnt_pos, jnt_axis, K, K2, qpos0, body_ipos, inertia_R, qpos,
-                xpos, xmat, anchor, axis, xipos, ximat, TV, TM):
-    """Body frames at joint angles ``qpos`` (njnt,), as ``mj_kinematics`` computes them: ``xpos``, ``xmat``,
-    ``anchor`` (the joint's anchor; the body origin where it has none), ``axis`` (the joint's world axis), ``xipos``,
-    ``ximat``; TV (4, 3) and TM (2, 3, 3) are work."""
+def _mv(M, v, out):
+    """out = M v: rotations M (3, 3, L) times a constant vector v (3,): (3, L)."""
     for i in range(3):
-        xpos[0, i] = anchor[0, i] = 0.0
-        for k in range(3):
-            xmat[0, i, k] = 1.0 if i == k else 0.0
+        for k in range(M.shape[2]):
+            out[i, k] = M[i, 0, k] * v[0] + M[i, 1, k] * v[1] + M[i, 2, k] * v[2]
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _mm(A, B, out):
+    """out = A B: rotations A (3, 3, L) times a constant B (3, 3)."""
+    for i in range(3):
+        for j in range(3):
+            for k in range(A.shape[2]):
+                out[i, j, k] = A[i, 0, k] * B[0, j] + A[i, 1, k] * B[1, j] + A[i, 2, k] * B[2, j]
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _mml(A, B, out):
+    """out = A B of rotations (3, 3, L)."""
+    for i in range(3):
+        for j in range(3):
+            for k in range(A.shape[2]):
+                out[i, j, k] = A[i, 0, k] * B[0, j, k] + A[i, 1, k] * B[1, j, k] + A[i, 2, k] * B[2, j, k]
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _axpy(a, scale, b, out):
+    """out = a + scale b of (3, L) vectors, ``scale`` a number."""
+    for i in range(3):
+        for k in range(a.shape[1]):
+            out[i, k] = a[i, k] + scale * b[i, k]
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _cross_add(a, b, out):
+    """out += a x b of (3, L) vectors."""
+    for k in range(a.shape[1]):
+        x = a[1, k] * b[2, k] - a[2, k] * b[1, k]
+        y = a[2, k] * b[0, k] - a[0, k] * b[2, k]
+        z = a[0, k] * b[1, k] - a[1, k] * b[0, k]
+        out[0, k] += x
+        out[1, k] += y
+        out[2, k] += z
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _dot(a, b, k):
+    return a[0, k] * b[0, k] + a[1, k] * b[1, k] + a[2, k] * b[2, k]
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _inertia_times(R, inertia, v, tmp, out):
+    """out = R diag(inertia) R^T v: a body's inertia about its centre of mass (principal axes R (3, 3, L), moments
+    ``inertia`` (3,), kg m^2) times vectors v (3, L); ``tmp`` (3, L) is work."""
+    for i in range(3):
+        for k in range(v.shape[1]):
+            tmp[i, k] = inertia[i] * (R[0, i, k] * v[0, k] + R[1, i, k] * v[1, k] + R[2, i, k] * v[2, k])
+    for i in range(3):
+        for k in range(v.shape[1]):
+            out[i, k] = R[i, 0, k] * tmp[0, k] + R[i, 1, k] * tmp[1, k] + R[i, 2, k] * tmp[2, k]
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _turn(axis, v, s, c, out):
+    """out = v turned about the unit axes ``axis`` (3, L) by the angles whose sines and cosines are s, c (L,)
+    (Rodrigues: v c + (axis x v) s + axis (axis . v)(1 - c))."""
+    for k in range(v.shape[1]):
+        d = _dot(axis, v, k) * (1.0 - c[k])
+        x = axis[1, k] * v[2, k] - axis[2, k] * v[1, k]
+        y = axis[2, k] * v[0, k] - axis[0, k] * v[2, k]
+        z = axis[0, k] * v[1, k] - axis[1, k] * v[0, k]
+        out[0, k] = v[0, k] * c[k] + x * s[k] + axis[0, k] * d
+        out[1, k] = v[1, k] * c[k] + y * s[k] + axis[1, k] * d
+        out[2, k] = v[2, k] * c[k] + z * s[k] + axis[2, k] * d
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _kinematics(tree, qpos, fk, T, Q):
+    """Body frames at joint angles ``qpos`` (njnt, L), as ``mj_kinematics`` computes them, into ``fk`` = (xpos, xmat,
+    anchor (the joint's anchor; the body origin where it has none), axis (the joint's world axis), xipos, ximat), each
+    (nbody, 3[, 3], L); T (4, 3, L) and Q (2, 3, 3, L) are work."""
+    parent, jnt, body_pos, body_R, jnt_pos, jnt_axis = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
+    K, K2, qpos0, body_ipos, inertia_R = tree[6], tree[7], tree[8], tree[9], tree[10]
+    xpos, xmat, anchor, axis, xipos, ximat = fk
+    L = qpos.shape[1]
+    xpos[0], anchor[0], xmat[0] = 0.0, 0.0, 0.0
+    for i in range(3):
+        xmat[0, i, i] = 1.0
     for b in range(1, parent.shape[0]):
         p, j = parent[b], jnt[b]
-        _mv(xmat, p, body_pos, b, TV, 0)
-        for i in range(3):
-            xpos[b, i] = xpos[p, i] + TV[0, i]
-        _mm(xmat, p, body_R, b, TM, 0)
+        _mv(xmat[p], body_pos[b], T[0])
+        _axpy(xpos[p], 1.0, T[0], xpos[b])
+        _mm(xmat[p], body_R[b], xmat[b])
         if j >= 0:
-            _mv(TM, 0, jnt_pos, j, TV, 0)
-            for i in range(3):
-                anchor[b, i] = xpos[b, i] + TV[0, i]
-            _mv(TM, 0, jnt_axis, j, axis, b)
-            angle = qpos[j] - qpos0[j]
-            s, c1 = math.sin(angle), 1.0 - math.cos(angle)
-            for i in range(3):  # Rodrigues: I + K sin + K^2 (1 - cos)
-                for k in range(3):
-                    TM[1, i, k] = (1.0 if i == k else 0.0) + K[j, i, k] * s + K2[j, i, k] * c1
-            _mm(TM, 0, TM, 1, xmat, b)
-            _mv(xmat, b, jnt_pos, j, TV, 0)
-            for i in range(3):
-                xpos[b, i] = anchor[b, i] - TV[0, i]
+            _mv(xmat[b], jnt_pos[j], T[0])
+            _axpy(xpos[b], 1.0, T[0], anchor[b])
+            _mv(xmat[b], jnt_axis[j], axis[b])
+            for k in range(L):
+                angle = qpos[j, k] - qpos0[j]
+                s, c1 = math.sin(angle), 1.0 - math.cos(angle)
+                for r in range(3):  # Rodrigues: I + K sin + K^2 (1 - cos)
+                    for cc in range(3):
+                        Q[0, r, cc, k] = (1.0 if r == cc else 0.0) + K[j, r, cc] * s + K2[j, r, cc] * c1
+            _mml(xmat[b], Q[0], Q[1])
+            xmat[b] = Q[1]
+            _mv(xmat[b], jnt_pos[j], T[0])
+            _axpy(anchor[b], -1.0, T[0], xpos[b])
         else:
-            for i in range(3):
-                anchor[b, i] = xpos[b, i]
-                for k in range(3):
-                    xmat[b, i, k] = TM[0, i, k]
-        _mv(xmat, b, body_ipos, b, TV, 0)
-        for i in range(3):
-            xipos[b, i] = xpos[b, i] + TV[0, i]
-        _mm(xmat, b, inertia_R, b, ximat, b)
+            anchor[b] = xpos[b]
+        _mv(xmat[b], body_ipos[b], T[0])
+        _axpy(xpos[b], 1.0, T[0], xipos[b])
+        _mm(xmat[b], inertia_R[b], ximat[b])
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _outward(parent, jnt, anchor, axis, qvel, qacc, w, dw, acc, TV):
-    """Angular velocities ``w``, accelerations ``dw`` and the linear accelerations ``acc`` at each body's anchor,
-    outward from the root (no gravity: the model is gravity compensated)."""
-    for i in range(3):
-        w[0, i] = dw[0, i] = acc[0, i] = 0.0
+def _outward(tree, fk, qvel, qacc, ne, T):
+    """Angular velocities ``w``, accelerations ``dw`` and the linear accelerations ``acc`` at each body's anchor
+    (``ne``'s first three), outward from the root (no gravity: the model is gravity compensated)."""
+    parent, jnt = tree[0], tree[1]
+    anchor, axis = fk[2], fk[3]
+    w, dw, acc = ne[0], ne[1], ne[2]
+    w[0], dw[0], acc[0] = 0.0, 0.0, 0.0
     for b in range(1, parent.shape[0]):
         p, j = parent[b], jnt[b]
-        for i in range(3):
-            TV[0, i] = anchor[b, i] - anchor[p, i]
-            acc[b, i] = acc[p, i]
-            TV[1, i] = 0.0
-            w[b, i], dw[b, i] = w[p, i], dw[p, i]
-        _cross_add(dw, p, TV, 0, acc, b)
-        _cross_add(w, p, TV, 0, TV, 1)
-        _cross_add(w, p, TV, 1, acc, b)
+        _axpy(anchor[b], -1.0, anchor[p], T[0])
+        acc[b] = acc[p]
+        _cross_add(dw[p], T[0], acc[b])
+        T[1] = 0.0
+        _cross_add(w[p], T[0], T[1])
+        _cross_add(w[p], T[1], acc[b])
         if j >= 0:
             for i in range(3):
-                TV[1, i] = axis[b, i] * qvel[j]
-                w[b, i] += TV[1, i]
-                dw[b, i] += axis[b, i] * qacc[j]
-            _cross_add(w, p, TV, 1, dw, b)
+                for k in range(qvel.shape[1]):
+                    T[1, i, k] = axis[b, i, k] * qvel[j, k]
+            _axpy(w[p], 1.0, T[1], w[b])
+            for i in range(3):
+                for k in range(qvel.shape[1]):
+                    dw[b, i, k] = dw[p, i, k] + axis[b, i, k] * qacc[j, k]
+            _cross_add(w[p], T[1], dw[b])
+        else:
+            w[b], dw[b] = w[p], dw[p]
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _inward(parent, jnt, mass, inertia, gravcomp, gravity, armature, damping, dofadr, anchor, axis, xipos, ximat,
-            qvel, qacc, w, dw, acc, force, moment, gforce, gmoment, TV, tau, grav):
-    """``qfrc_inverse`` (gravity compensated: M qacc + C qvel, plus armature and damping) and ``qfrc_gravcomp`` (nv,)
-    into ``tau`` and ``grav``: forces and moments about each joint's anchor inward from the leaves, projected on the
-    joint's axis (Section 2.2.1's ID model)."""
-    force[:, :] = 0.0
-    moment[:, :] = 0.0
-    gforce[:, :] = 0.0
-    gmoment[:, :] = 0.0
-    for b in range(parent.shape[0] - 1, 0, -1):
+def _inward(tree, fk, qvel, qacc, ne, gravity, T, tau, grav):
+    """``qfrc_inverse`` (gravity compensated: M qacc + C qvel, plus armature and damping) and ``qfrc_gravcomp``
+    (nv, L) into ``tau`` and ``grav``: forces and moments about each joint's anchor inward from the leaves, projected
+    on the joint's axis (Section 2.2.1's ID model). A subtree's gravity compensation about an anchor a is
+    (S - W a) x (-g), S the sum of m gravcomp xipos over its bodies and W that of m gravcomp; ``gravity`` (3, L)."""
+    parent, jnt = tree[0], tree[1]
+    mass, inertia, gravcomp, armature, damping, dofadr = tree[11], tree[12], tree[13], tree[15], tree[16], tree[17]
+    anchor, axis, xipos, ximat = fk[2], fk[3], fk[4], fk[5]
+    w, dw, acc, force, moment, gsum = ne
+    nb, L = parent.shape[0], qvel.shape[1]
+    gmass = np.zeros(nb)
+    force[:], moment[:], gsum[:] = 0.0, 0.0, 0.0
+    for b in range(nb - 1, 0, -1):
+        _axpy(xipos[b], -1.0, anchor[b], T[0])  # c: the centre of mass from the anchor
+        T[1] = 0.0
+        _cross_add(w[b], T[0], T[1])
+        T[2] = acc[b]
+        _cross_add(dw[b], T[0], T[2])
+        _cross_add(w[b], T[1], T[2])
         for i in range(3):
-            TV[0, i] = xipos[b, i] - anchor[b, i]  # c: the centre of mass from the anchor
-            TV[1, i] = 0.0
-            TV[2, i] = acc[b, i]
-        _cross_add(w, b, TV, 0, TV, 1)
-        _cross_add(dw, b, TV, 0, TV, 2)
-        _cross_add(w, b, TV, 1, TV, 2)
-        for i in range(3):
-            TV[1, i] = mass[b] * TV[2, i]  # the body's force
-            force[b, i] += TV[1, i]
-        _inertia_times(ximat, b, inertia, dw, b, TV, 2, TV, 3)
-        for i in range(3):
-            moment[b, i] += TV[3, i]
-        _inertia_times(ximat, b, inertia, w, b, TV, 2, TV, 3)
-        _cross_add(w, b, TV, 3, moment, b)
-        _cross_add(TV, 0, TV, 1, moment, b)
-        gm = -mass[b] * gravcomp[b]
-        for i in range(3):
-            TV[2, i] = gm * gravity[0, i]
-            gforce[b, i] += TV[2, i]
-        _cross_add(TV, 0, TV, 2, gmoment, b)
+            for k in range(L):
+                T[1, i, k] = mass[b] * T[2, i, k]  # the body's force
+                force[b, i, k] += T[1, i, k]
+        _inertia_times(ximat[b], inertia[b], dw[b], T[2], T[3])
+        _axpy(moment[b], 1.0, T[3], moment[b])
+        _inertia_times(ximat[b], inertia[b], w[b], T[2], T[3])
+        _cross_add(w[b], T[3], moment[b])
+        _cross_add(T[0], T[1], moment[b])
+        gm = mass[b] * gravcomp[b]
+        gmass[b] += gm
+        _axpy(gsum[b], gm, xipos[b], gsum[b])
         j = jnt[b]
         if j >= 0:
             d = dofadr[j]
-            tau[d] = axis[b, 0] * moment[b, 0] + axis[b, 1] * moment[b, 1] + axis[b, 2] * moment[b, 2] + armature[d] * qacc[d] + damping[d] * qvel[d]
-            grav[d] = axis[b, 0] * gmoment[b, 0] + axis[b, 1] * gmoment[b, 1] + axis[b, 2] * gmoment[b, 2]
+            _axpy(gsum[b], -gmass[b], anchor[b], T[0])
+            T[1] = 0.0
+            _cross_add(T[0], gravity, T[1])
+            for k in range(L):
+                tau[d, k] = _dot(axis[b], moment[b], k) + armature[d] * qacc[d, k] + damping[d] * qvel[d, k]
+                grav[d, k] = -_dot(axis[b], T[1], k)
         p = parent[b]
         if p > 0:
-            for i in range(3):
-                TV[0, i] = anchor[b, i] - anchor[p, i]
-                force[p, i] += force[b, i]
-                moment[p, i] += moment[b, i]
-                gforce[p, i] += gforce[b, i]
-                gmoment[p, i] += gmoment[b, i]
-            _cross_add(TV, 0, force, b, moment, p)
-            _cross_add(TV, 0, gforce, b, gmoment, p)
+            gmass[p] += gmass[b]
+            _axpy(force[p], 1.0, force[b], force[p])
+            _axpy(moment[p], 1.0, moment[b], moment[p])
+            _axpy(gsum[p], 1.0, gsum[b], gsum[p])
+            _axpy(anchor[b], -1.0, anchor[p], T[0])
+            _cross_add(T[0], force[b], moment[p])
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _inverse_kernel(parent, jnt, body_pos, body_R, jnt_pos, jnt_axis, K, K2, qpos0, body_ipos, inertia_R, mass, inertia,
-                    gravcomp, gravity, armature, damping, dofadr, site_body, site_pos, anchor_body, jnt_body0, q, qd, qdd,
-                    theta0, tau_sta, tau_dyn, parts):
-    """Every sample i of ``q``, ``qd``, ``qdd`` (N, 4): theta0 (eq. 2.1: the line rotation that brings the centre of
-    mass, computed at theta0 = 0, under the line, atan2(y_c, -x_c)), then the Newton-Euler pass at it; rows i of
-    ``theta0`` (N,), ``tau_sta``, ``tau_dyn`` (N, 4; N m) and ``parts`` (N, 6, 3; m) written. One kinematics pass
-    per sample, at theta0 = 0."""
-    nb, nj = parent.shape[0], qpos0.shape[0]
+def _inverse_kernel(tree, site_body, site_pos, anchor_body, root, q, qd, qdd, theta0, tau_sta, tau_dyn, parts):
+    """Every sample i of ``q``, ``qd``, ``qdd`` (N, 4; N a multiple of LANES): theta0 (eq. 2.1: the line rotation
+    that brings the centre of mass, computed at theta0 = 0, under the line, atan2(y_c, -x_c)), then the Newton-Euler
+    pass at it; rows i of ``theta0`` (N,), ``tau_sta``, ``tau_dyn`` (N, 4; N m) and ``parts`` (N, 6, 3; m) written.
+    One kinematics pass per sample, at theta0 = 0: at theta0 the whole chain is that one turned by theta0 about the
+    line (joint 0's axis through its anchor), which does not move, so the dynamic torques (no gravity in them, joint 0
+    at rest) are the same, the static ones those of gravity turned by -theta0, the parts those turned by theta0."""
+    nb, nj, L = tree[0].shape[0], tree[8].shape[0], LANES
+    mass, gravity = tree[11], tree[14]
     msum = mass.sum()
-    xpos, anchor, axis, xipos = np.empty((nb, 3)), np.empty((nb, 3)), np.zeros((nb, 3)), np.empty((nb, 3))
-    xmat, ximat = np.empty((nb, 3, 3)), np.empty((nb, 3, 3))
-    w, dw, acc = np.empty((nb, 3)), np.empty((nb, 3)), np.empty((nb, 3))
-    force, moment, gforce, gmoment = np.empty((nb, 3)), np.empty((nb, 3)), np.empty((nb, 3)), np.empty((nb, 3))
-    TV, TM, GV = np.empty((4, 3)), np.empty((2, 3, 3)), np.empty((1, 3))
-    qpos, qvel, qacc, tau, grav = np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj)
-    root = jnt_body0  # the line rotation's body
-    for i in range(q.shape[0]):
-        qpos[0] = 0.0
-        for j in range(1, nj):
-            qpos[j], qvel[j], qacc[j] = q[i, j - 1], qd[i, j - 1], qdd[i, j - 1]
-        _kinematics(parent, jnt, body_pos, body_R, jnt_pos, jnt_axis, K, K2, qpos0, body_ipos, inertia_R, qpos,
-                    xpos, xmat, anchor, axis, xipos, ximat, TV, TM)
-        cy, cx = 0.0, 0.0
-        for b in range(1, nb):
-            cx += mass[b] * xipos[b, 0]
-            cy += mass[b] * xipos[b, 1]
-        th = theta0[i] = math.atan2(cy / msum, -(cx / msum))
-        # At theta0 the whole chain is the theta0 = 0 one turned by theta0 about the line (joint 0's axis through its
-        # anchor), which does not move: the dynamic torques (no gravity in them, joint 0 at rest) are the same, the
-        # static ones those of gravity turned by -theta0 (the same numbers as a second pass at theta0 to round-off).
-        _rotate(axis, root, gravity, 0, -th, GV, 0)
-        _outward(parent, jnt, anchor, axis, qvel, qacc, w, dw, acc, TV)
-        _inward(parent, jnt, mass, inertia, gravcomp, GV, armature, damping, dofadr, anchor, axis, xipos, ximat,
-                qvel, qacc, w, dw, acc, force, moment, gforce, gmoment, TV, tau, grav)
-        for j in range(1, nj):
-            tau_dyn[i, j - 1], tau_sta[i, j - 1] = tau[j], grav[j]
-        _mv(xmat, site_body, site_pos, 0, TV, 0)
-        for k in range(3):
-            TV[0, k] += xpos[site_body, k]
+    fk = (np.zeros((nb, 3, L)), np.zeros((nb, 3, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)),
+          np.zeros((nb, 3, 3, L)))
+    ne = (np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)),
+          np.zeros((nb, 3, L)))
+    T, Q, G, GV = np.zeros((4, 3, L)), np.zeros((2, 3, 3, L)), np.zeros((3, L)), np.zeros((3, L))
+    qpos, qvel, qacc, tau, grav = np.zeros((nj, L)), np.zeros((nj, L)), np.zeros((nj, L)), np.zeros((nj, L)), np.zeros((nj, L))
+    s, c, th = np.zeros(L), np.zeros(L), np.zeros(L)
+    for i in range(3):
+        G[i] = gravity[i]
+    xpos, xmat, anchor, axis, xipos = fk[0], fk[1], fk[2], fk[3], fk[4]
+    for c0 in range(0, q.shape[0], L):
+        for k in range(L):
+            for j in range(1, nj):
+                qpos[j, k], qvel[j, k], qacc[j, k] = q[c0 + k, j - 1], qd[c0 + k, j - 1], qdd[c0 + k, j - 1]
+        _kinematics(tree, qpos, fk, T, Q)
+        for k in range(L):
+            cx, cy = 0.0, 0.0
+            for b in range(1, nb):
+                cx += mass[b] * xipos[b, 0, k]
+                cy += mass[b] * xipos[b, 1, k]
+            th[k] = theta0[c0 + k] = math.atan2(cy / msum, -(cx / msum))
+            s[k], c[k] = math.sin(-th[k]), math.cos(th[k])
+        _turn(axis[root], G, s, c, GV)
+        _outward(tree, fk, qvel, qacc, ne, T)
+        _inward(tree, fk, qvel, qacc, ne, GV, T, tau, grav)
+        for k in range(L):
+            s[k] = -s[k]
+            for j in range(1, nj):
+                tau_dyn[c0 + k, j - 1], tau_sta[c0 + k, j - 1] = tau[j, k], grav[j, k]
+        parts[c0:c0 + L, 0] = 0.0  # the attached gripper's centre is the origin of the line frame
+        _mv(xmat[site_body], site_pos, T[0])
+        _axpy(T[0], 1.0, xpos[site_body], T[0])
         for a in range(anchor_body.shape[0] + 1):  # the joint anchors theta1..theta4 and the detached gripper, turned
-            for k in range(3):
-                TV[1, k] = (anchor[anchor_body[a], k] if a < anchor_body.shape[0] else TV[0, k]) - anchor[root, k]
-            _rotate(axis, root, TV, 1, th, TV, 2)
-            for k in range(3):
-                parts[i, a + 1, k] = anchor[root, k] + TV[2, k]
-        for k in range(3):
-            parts[i, 0, k] = 0.0  # the attached gripper's centre is the origin of the line frame
-
-
-@numba.njit(cache=CACHE, error_model="numpy")
-def _rotate(A, ai, V, vi, angle, Out, oi):
-    """Out[oi] = V[vi] turned by ``angle`` (rad) about the unit axis A[ai] (Rodrigues)."""
-    s, c = math.sin(angle), math.cos(angle)
-    d = (A[ai, 0] * V[vi, 0] + A[ai, 1] * V[vi, 1] + A[ai, 2] * V[vi, 2]) * (1.0 - c)
-    x = A[ai, 1] * V[vi, 2] - A[ai, 2] * V[vi, 1]
-    y = A[ai, 2] * V[vi, 0] - A[ai, 0] * V[vi, 2]
-    z = A[ai, 0] * V[vi, 1] - A[ai, 1] * V[vi, 0]
-    Out[oi, 0] = V[vi, 0] * c + x * s + A[ai, 0] * d
-    Out[oi, 1] = V[vi, 1] * c + y * s + A[ai, 1] * d
-    Out[oi, 2] = V[vi, 2] * c + z * s + A[ai, 2] * d
+            _axpy(anchor[anchor_body[a]] if a < anchor_body.shape[0] else T[0], -1.0, anchor[root], T[1])
+            _turn(axis[root], T[1], s, c, T[2])
+            for k in range(L):
+                for i in range(3):
+                    parts[c0 + k, a + 1, i] = anchor[root, i, k] + T[2, i, k]
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
@@ -323,11 +362,11 @@ class BatchID:
         f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
         self._tree = (parent, jnt, f(m.body_pos), f([_quat_mat(q) for q in m.body_quat]), f(m.jnt_pos), f(axis), K, f(K @ K),
                       f(m.qpos0[m.jnt_qposadr]), f(m.body_ipos), f([_quat_mat(q) for q in m.body_iquat]), f(m.body_mass),
-                      f(m.body_inertia), f(m.body_gravcomp), f(m.opt.gravity[None]), f(m.dof_armature), f(m.dof_damping),
+                      f(m.body_inertia), f(m.body_gravcomp), f(m.opt.gravity), f(m.dof_armature), f(m.dof_damping),
                       m.jnt_dofadr.astype(np.int64))
         self.site = m.site(idm.kin.config.ee_site).id
         self.site_body = int(m.site_bodyid[self.site])
-        self._site_pos = f(m.site_pos[self.site][None])
+        self._site_pos = f(m.site_pos[self.site])
         self._anchor_body = m.jnt_bodyid[1:5].astype(np.int64)
         self._root = int(m.jnt_bodyid[0])
         self.range = m.jnt_range.copy()
@@ -356,14 +395,18 @@ class BatchID:
         return self._inverse(q, qd, qdd)
 
     def _inverse(self, q, qd=None, qdd=None) -> dict:
-        q = np.ascontiguousarray(q, float)
-        qd = np.zeros_like(q) if qd is None else np.ascontiguousarray(qd, float)
-        qdd = np.zeros_like(q) if qdd is None else np.ascontiguousarray(qdd, float)
-        n = q.shape[0]
-        out = {"theta0": np.empty(n), "tau_static": np.empty((n, 4)), "tau_dynamic": np.empty((n, 4)), "parts": np.empty((n, 6, 3))}
-        _inverse_kernel(*self._tree, self.site_body, self._site_pos, self._anchor_body, self._root, q, qd, qdd, out["theta0"],
+        n = len(q)
+        padded = -(-n // LANES) * LANES  # the last chunk filled with the home pose at rest, and cut off
+        arrays = [np.zeros((padded, 4)) for _ in range(3)]
+        for a, x in zip(arrays, (q, qd, qdd)):
+            if x is not None:
+                a[:n] = x
+        arrays[0][n:] = self.idm.kin.home
+        out = {"theta0": np.empty(padded), "tau_static": np.empty((padded, 4)), "tau_dynamic": np.empty((padded, 4)),
+               "parts": np.empty((padded, 6, 3))}
+        _inverse_kernel(self._tree, self.site_body, self._site_pos, self._anchor_body, self._root, *arrays, out["theta0"],
                         out["tau_static"], out["tau_dynamic"], out["parts"])
-        return out
+        return {k: v[:n] for k, v in out.items()}
 
     # ------------------------------------------------------------------ evaluation
     def sample(self, splines) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
