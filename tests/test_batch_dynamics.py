@@ -123,3 +123,18 @@ def test_many_splines_of_mixed_knots_and_degrees_sample_as_scipy_evaluates_each(
             # 1e-9 relative; where a derivative crosses zero, round-off of its own scale (1e-12 of its largest value)
             np.testing.assert_allclose(values[nu, starts[c]:starts[c + 1]], ref, rtol=RTOL, atol=1e-12 * np.abs(ref).max())
         assert np.abs(s(x, 3)).max() > 1.0  # the jerk is not trivially zero
+
+
+def test_a_generation_with_a_trajectory_past_the_work_limit_is_refused_before_it_is_sampled():
+    from plir_twin import budget
+    from plir_twin.exceptions import WorkLimitError
+    from plir_twin.trajectory.spline import scale_time
+
+    sc = load(scenario_path("clamp.toml"))
+    base = solve(sc).command.trajectory
+    b = BatchID(IDModel(Params(), sc.gripper))
+    duration = float(base.t[-1] - base.t[0])
+    with budget.raised(trajectory_s=duration * 2.0):
+        assert len(b.evaluate([base, scale_time(base, 0.6)])) == 2  # 1.67 times the duration: within the limit
+        with pytest.raises(WorkLimitError, match="trajectory limit"):
+            b.evaluate([base, scale_time(base, 0.4)])  # 2.5 times: refused, whichever candidate it is

@@ -412,9 +412,9 @@ class BatchID:
     def sample(self, splines) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
         """Every spline sampled on its own 15 ms grid (:func:`~plir_twin.sim.dynamics.sample_times`), stacked:
         (segment starts (C + 1,), [q, qd, qdd, jerk] each (N, 4), times from each spline's start (N,))."""
-        for s in splines:
-            d = float(s.t[-1]) - float(s.t[0])
-            budget.check_trajectory(d, f"the ID model's trajectory ({d / self.step_s:.4g} samples at {self.step_s:g} s)")
+        d = np.array([s.t[-1] - s.t[0] for s in splines], float)
+        worst = float(d[~np.isfinite(d)][0] if not np.isfinite(d).all() else d.max())  # the one budget.check_trajectory refuses first
+        budget.check_trajectory(worst, f"the ID model's trajectory ({worst / self.step_s:.4g} samples at {self.step_s:g} s)")
         starts, values, times = sample_many(splines, self.step_s, 3)
         return starts, list(values), times
 

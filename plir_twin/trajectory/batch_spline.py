@@ -120,24 +120,34 @@ def _sample_kernel(knots, kstart, coefs, cstart, degree, nsamples, step_s, nder,
             row += 1
 
 
-def grid_size(duration_s: float, step_s: float) -> int:
-    """The number of samples of :func:`plir_twin.sim.dynamics.sample_times` (``duration_s``, ``step_s`` in s)."""
-    n = int(math.floor(duration_s / step_s + 1e-9))
-    return n + 1 + (duration_s - n * step_s > 1e-9)
+def grid_sizes(duration_s, step_s: float) -> np.ndarray:
+    """The number of samples of :func:`plir_twin.sim.dynamics.sample_times` for each duration (s) of ``duration_s``
+    (the same floating-point operations, so the same counts)."""
+    d = np.asarray(duration_s, float)
+    n = np.floor(d / step_s + 1e-9)
+    return (n + 1 + (d - n * step_s > 1e-9)).astype(np.int64)
 
 
 def sample_many(splines, step_s: float, derivatives: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every spline of ``splines`` (scipy BSplines of one number of joints J) on its own grid of step ``step_s`` (s)
     from its first knot, stacked: (segment starts (C + 1,), values (derivatives + 1, N, J), times from each spline's
     start (N,) s), N = sum of each spline's samples; spline c has the rows ``starts[c]:starts[c + 1]``."""
-    degree = np.array([s.k for s in splines], np.int64)
-    counts = np.array([grid_size(float(s.t[-1] - s.t[0]), step_s) for s in splines], np.int64)
-    kstart = np.concatenate([[0], np.cumsum([len(s.t) for s in splines])]).astype(np.int64)
-    cstart = np.concatenate([[0], np.cumsum([len(s.c) for s in splines])]).astype(np.int64)
-    knots = np.concatenate([s.t for s in splines]).astype(float)
-    coefs = np.ascontiguousarray(np.concatenate([np.asarray(s.c, float).reshape(len(s.c), -1) for s in splines]))
-    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    ts, cs, ks = [], [], []
+    for s in splines:
+        ts.append(s.t)
+        cs.append(s.c)
+        ks.append(s.k)
+    kstart = np.zeros(len(ts) + 1, np.int64)
+    np.cumsum([len(t) for t in ts], out=kstart[1:])
+    cstart = np.zeros(len(cs) + 1, np.int64)
+    np.cumsum([len(c) for c in cs], out=cstart[1:])
+    knots = np.concatenate(ts).astype(float, copy=False)
+    coefs = np.concatenate(cs).astype(float, copy=False)
+    coefs = np.ascontiguousarray(coefs.reshape(len(coefs), -1))
+    counts = grid_sizes(knots[kstart[1:] - 1] - knots[kstart[:-1]], step_s)
+    starts = np.zeros(len(ts) + 1, np.int64)
+    np.cumsum(counts, out=starts[1:])
     out = np.empty((derivatives + 1, int(starts[-1]), coefs.shape[1]))
     times = np.empty(int(starts[-1]))
-    _sample_kernel(knots, kstart, coefs, cstart, degree, counts, float(step_s), int(derivatives), out, times)
+    _sample_kernel(knots, kstart, coefs, cstart, np.array(ks, np.int64), counts, float(step_s), int(derivatives), out, times)
     return starts, out, times
