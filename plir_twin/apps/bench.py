@@ -167,8 +167,12 @@ def _id_rows(twin: Twin, command, repeats: int) -> dict:
     t_inv = _best(bare_inverse, repeats * 3)
     vec = BatchID(idm)
     t_vec = _best(lambda: vec.evaluate([spline] * VECTOR_CANDIDATES), repeats * 3) / VECTOR_CANDIDATES
+    # the same two on this thread's CPU time, which a shared machine's queue for a core does not inflate
+    c_id = _best(lambda: idm.evaluate(spline), repeats * 3, time.thread_time)
+    c_vec = _best(lambda: vec.evaluate([spline] * VECTOR_CANDIDATES), repeats * 3, time.thread_time) / VECTOR_CANDIDATES
     return {"id_evaluation_s": t_id, "bare_inverse_s": t_inv, "id_samples": len(t), "id_overhead": t_id / t_inv,
-            "id_vectorised_per_candidate_s": t_vec, "id_vectorised_candidates": VECTOR_CANDIDATES, "id_vectorised_speedup": t_id / t_vec}
+            "id_vectorised_per_candidate_s": t_vec, "id_vectorised_candidates": VECTOR_CANDIDATES, "id_vectorised_speedup": t_id / t_vec,
+            "id_evaluation_cpu_s": c_id, "id_vectorised_per_candidate_cpu_s": c_vec, "id_vectorised_speedup_cpu": c_id / c_vec}
 
 
 def _planner_rows(repeats: int) -> dict:
@@ -214,7 +218,8 @@ def format_report(r: dict) -> str:
             f"  (c) id_speedup       {r['id_speedup']:.1f}  (rollout / ID evaluation {r['id_evaluation_s'] * 1e3:.2f} ms)",
             f"  (d) id_overhead      {r['id_overhead']:.3f}  (ID evaluation / bare mj_inverse {r['bare_inverse_s'] * 1e3:.2f} ms "
             f"over {r['id_samples']} samples); vectorised {r['id_vectorised_per_candidate_s'] * 1e3:.3f} ms per candidate "
-            f"({r['id_vectorised_candidates']} in one call), {r['id_vectorised_speedup']:.1f}x the candidates per second",
+            f"({r['id_vectorised_candidates']} in one call), {r['id_vectorised_speedup']:.1f}x the candidates per second "
+            f"(on CPU time {r['id_vectorised_per_candidate_cpu_s'] * 1e3:.3f} ms, {r['id_vectorised_speedup_cpu']:.1f}x)",
             f"  planning (clamp, 1 cm graph): Lazy Theta* median {r['plan_lazy_theta_star_median_s'] * 1e3:.0f} ms, "
             f"{r['plan_lazy_theta_star_expansions']} expansions; "
             f"A* median {r['plan_astar_median_s'] * 1e3:.0f} ms, {r['plan_astar_expansions']} expansions; graph {r['plan_graph_s'] * 1e3:.0f} ms",
