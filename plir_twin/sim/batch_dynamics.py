@@ -412,11 +412,13 @@ class BatchID:
     def sample(self, splines) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
         """Every spline sampled on its own 15 ms grid (:func:`~plir_twin.sim.dynamics.sample_times`), stacked:
         (segment starts (C + 1,), [q, qd, qdd, jerk] each (N, 4), times from each spline's start (N,))."""
-        d = np.array([s.t[-1] - s.t[0] for s in splines], float)
-        worst = float(d[~np.isfinite(d)][0] if not np.isfinite(d).all() else d.max())  # the one budget.check_trajectory refuses first
-        budget.check_trajectory(worst, f"the ID model's trajectory ({worst / self.step_s:.4g} samples at {self.step_s:g} s)")
-        starts, values, times = sample_many(splines, self.step_s, 3)
+        starts, values, times = sample_many(splines, self.step_s, 3, check=self._check_durations)
         return starts, list(values), times
+
+    def _check_durations(self, d: np.ndarray) -> None:
+        """The work limit (:func:`plir_twin.budget.check_trajectory`) on the longest (or a non-finite) duration (s)."""
+        worst = float(d[~np.isfinite(d)][0] if not np.isfinite(d).all() else d.max())
+        budget.check_trajectory(worst, f"the ID model's trajectory ({worst / self.step_s:.4g} samples at {self.step_s:g} s)")
 
     def evaluate(self, splines) -> list[dict]:
         """:meth:`IDModel.evaluate` of each spline, as one stacked computation (candidates whose samples put a limited

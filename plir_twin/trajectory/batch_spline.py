@@ -128,14 +128,26 @@ def grid_sizes(duration_s, step_s: float) -> np.ndarray:
     return (n + 1 + (d - n * step_s > 1e-9)).astype(np.int64)
 
 
-def sample_many(splines, step_s: float, derivatives: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _arrays(spline) -> tuple[np.ndarray, np.ndarray]:
+    """A BSpline's knots and control points as numpy arrays. scipy keeps them as numpy arrays in ``_t`` and ``_c``;
+    its ``t`` and ``c`` properties convert them through the array API on every access (several microseconds each,
+    as long as sampling a candidate), so those are read only where the private ones are missing."""
+    t, c = getattr(spline, "_t", None), getattr(spline, "_c", None)
+    if isinstance(t, np.ndarray) and isinstance(c, np.ndarray):
+        return t, c
+    return np.asarray(spline.t), np.asarray(spline.c)
+
+
+def sample_many(splines, step_s: float, derivatives: int = 3, check=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every spline of ``splines`` (scipy BSplines of one number of joints J) on its own grid of step ``step_s`` (s)
     from its first knot, stacked: (segment starts (C + 1,), values (derivatives + 1, N, J), times from each spline's
-    start (N,) s), N = sum of each spline's samples; spline c has the rows ``starts[c]:starts[c + 1]``."""
+    start (N,) s), N = sum of each spline's samples; spline c has the rows ``starts[c]:starts[c + 1]``. ``check``:
+    called with the splines' durations (C,) s before anything is sampled (a work limit)."""
     ts, cs, ks = [], [], []
     for s in splines:
-        ts.append(s.t)
-        cs.append(s.c)
+        t, c = _arrays(s)
+        ts.append(t)
+        cs.append(c)
         ks.append(s.k)
     kstart = np.zeros(len(ts) + 1, np.int64)
     np.cumsum([len(t) for t in ts], out=kstart[1:])
@@ -144,7 +156,10 @@ def sample_many(splines, step_s: float, derivatives: int = 3) -> tuple[np.ndarra
     knots = np.concatenate(ts).astype(float, copy=False)
     coefs = np.concatenate(cs).astype(float, copy=False)
     coefs = np.ascontiguousarray(coefs.reshape(len(coefs), -1))
-    counts = grid_sizes(knots[kstart[1:] - 1] - knots[kstart[:-1]], step_s)
+    durations = knots[kstart[1:] - 1] - knots[kstart[:-1]]
+    if check is not None:
+        check(durations)
+    counts = grid_sizes(durations, step_s)
     starts = np.zeros(len(ts) + 1, np.int64)
     np.cumsum(counts, out=starts[1:])
     out = np.empty((derivatives + 1, int(starts[-1]), coefs.shape[1]))
