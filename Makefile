@@ -13,6 +13,9 @@ $(BIN)/python:
 
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@# the vectorised ID model's numba kernels compiled once into their on-disk cache (about 30 s of one core), so the
+	@# test suite's two workers and the demo load them instead of each compiling them (plir_twin/sim/batch_dynamics.warm)
+	$(BIN)/python -c "from plir_twin.sim.batch_dynamics import warm; warm()"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -478,3 +478,23 @@ def charges(time_s, battery_current_A, component_current_A: float, starts) -> np
     duration = t[starts[1:] - 1] - t[starts[:-1]]
     return trap + component_current_A * duration
 
+
+
+def warm() -> float:
+    """Compile every kernel of this module and of :mod:`plir_twin.trajectory.batch_spline` into numba's on-disk cache
+    by evaluating one command of the default robot (``make install`` runs it once, so the test suite's workers and the
+    demo load the kernels instead of compiling them each: about 30 s of CPU on the 2-core machine). Returns the CPU
+    seconds it took (s)."""
+    import time
+
+    from plir_twin.model.twin import Twin
+    from plir_twin.resources import scenario_path
+    from plir_twin.scenario import load
+    from plir_twin.sim.dynamics import id_model
+    from plir_twin.sim.solver import solve
+
+    t0 = time.process_time()
+    twin = Twin(None, "front")
+    record = solve(load(scenario_path("tro_trajectory_1.toml")), twin)
+    id_model(twin).evaluate_many([record.command.trajectory] * 2)
+    return time.process_time() - t0
