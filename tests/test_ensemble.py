@@ -10,6 +10,7 @@ from plir_twin.apps.cli import main
 from plir_twin.exceptions import ParameterError
 from plir_twin.optimise import distribution as D
 from plir_twin.optimise import ensemble as E
+from plir_twin.optimise import robust as R
 from plir_twin.optimise import spacetime
 from plir_twin.optimise.guard import Constraint
 from plir_twin.params import Params
@@ -284,8 +285,8 @@ def test_robust_spacetime_steps_a_generation_with_its_samples_in_one_batch_and_c
     p = Params().with_overlay(holds)
     sc = load_scenario(SHORT)
     dist = D.Distribution(marginals=(D.Marginal("core.static_friction", "uniform", 0.001, 0.1),), source="inline")
-    counting = _CountingBatches(E.simulate_batch)
-    monkeypatch.setattr(E, "simulate_batch", counting)
+    counting = _CountingBatches(R.simulate_batch)
+    monkeypatch.setattr(R, "simulate_batch", counting)  # the robust evaluator lives in optimise/robust.py
     ev = E.RobustEvaluator(dist, 2, seed=1, params=p)
     res = spacetime.optimise(sc, ev, population=4, max_generations=2, seed=3)
     assert counting.sizes[0] == 3 and counting.sizes.count(12) == 2  # the start alone, then each generation in one batch

@@ -5,19 +5,20 @@
 each stable sample's clearance (m) and checks collisions; :func:`summarise` gives the charge J percentiles (C), the
 probability of breaking each limit (eqs. 2.19-2.31), of a collision and of the clearance falling short, and a
 Spearman sensitivity ranking with 95% bootstrap intervals; :func:`conclusion`, :func:`text_lines` and
-:func:`markdown` give every risk figure as text. :class:`RobustEvaluator` (``--robust N``) is the mean or a quantile of J^P (eq. 4.3)
-over N fixed samples. Detail and measured costs: docs/ensembles.md.
+:func:`markdown` give every risk figure as text. :class:`~plir_twin.optimise.robust.RobustEvaluator` (``--robust N``, in
+optimise/robust.py; importable from here too) is the mean or a quantile of J^P (eq. 4.3) over N fixed samples. Detail and
+measured costs: docs/ensembles.md.
 """
 
 from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from plir_twin.exceptions import ScenarioError, SimulationError
+from plir_twin.exceptions import ScenarioError
 from plir_twin.optimise.distribution import MAX_SAMPLES, Distribution, noise_seed
 from plir_twin.params import Params
 from plir_twin.plan.collision import CollisionChecker
@@ -433,107 +434,6 @@ def run(command, dist: Distribution, samples: int, seed: int = 0, params: Params
                           workers, name)
 
 
-class RobustEvaluator:
-    """ITO's and spacetime's closed-loop evaluator over ``N`` fixed perturbed twins (``plir optimise --method
-    ito|spacetime --robust N``).
-
-    Each command is rolled out on the nominal twin (``params``, ``plir simulate``'s options) and on samples
-    0..N-1 of ``dist`` with ``seed`` (the same samples for every command: common random numbers), in one batch
-    (:meth:`evaluate_batch`: a whole spacetime generation's commands with their samples in one batch).
-    The record returned is the nominal rollout's with ``charge_penalised_C`` replaced by the robust cost:
-
-        cost = statistic over the samples of J^P  +  CLEARANCE_PENALTY_C x sum over violating samples of (1 + shortfall / 1 cm)
-
-    (the shortfall is the required clearance less the sample's signed clearance, so it grows with the depth a
-    part reaches into a box: the penalty slopes towards clear paths instead of being flat)
-
-    ``statistic``: the mean (``quantile=None``) or the ``quantile`` (0..1) of J^P. A sample violates when its
-    simulated path collides (``first_collision``: a box or the line) or comes closer to a box than
-    ``clearance_m``; an unstable sample violates with a 1 cm shortfall and counts with the worst stable J^P. The
-    clearance is thus required on every sample (no chance constraint). ``charge_C`` stays the nominal J;
-    ``penalties_C["clearance"]`` and ``extra["robust"]`` say what the samples gave.
-    """
-
-    name = "full"
-    closed_loop = True
-
-    def __init__(self, dist: Distribution, samples: int, seed: int = 0, params: Params | None = None, boxes=(),
-                 clearance_m: float = 0.0, quantile: float | None = None, nthread: int | None = None):
-        self.dist, self.samples, self.seed = dist, check_samples(samples, "--robust"), int(seed)
-        self.params = params if params is not None else Params()
-        if quantile is not None and not 0.0 <= quantile <= 1.0:
-            raise ScenarioError(f"--robust-quantile must be in [0, 1], got {quantile}")
-        self.boxes, self.clearance_m, self.quantile, self.nthread = tuple(boxes), float(clearance_m), quantile, nthread
-        self._values = [dist.values(self.seed, i) for i in range(self.samples)]
-        for i in range(self.samples):
-            dist.sample(self.params, self.seed, i)
-        self._twins: dict = {}  # per gripper: the nominal twin's and every sample's Twin, built on first use
-        self._checkers: dict = {}  # per gripper: the samples' collision checkers
-
-    def _twins_of(self, gripper: str) -> list:
-        """The nominal Twin then the N samples' (built once: every generation reuses their compiled models)."""
-        if gripper not in self._twins:
-            from plir_twin.model.twin import Twin
-
-            params = [self.params] + [self.params.replace(v, source="ensemble") for v in self._values]
-            self._twins[gripper] = [Twin(p, gripper) for p in params]
-        return self._twins[gripper]
-
-    def evaluate(self, command: Command) -> TrajectoryRecord:
-        return self.evaluate_batch([command])[0]
-
-    def evaluate_batch(self, commands) -> list[TrajectoryRecord]:
-        """The robust records of ``commands``: every command's nominal twin and N samples in one ``simulate_batch``
-        (a spacetime generation of P commands is P x (N + 1) rollouts stepped together). A command whose nominal
-        twin goes unstable raises its SimulationError, as the closed-loop evaluator does (spacetime then
-        evaluates the generation one command at a time)."""
-        cs = [as_command(c) for c in commands]
-        if not cs:
-            return []
-        nominal = Options()
-        seeds = [noise_seed(self.seed, i) for i in range(self.samples)]
-        opts = [nominal] + [Options(seed=s, ideal_sensors=self.dist.sensors == "ideal", faults=self.dist.faults) for s in seeds]
-        twins = self._twins_of(cs[0].gripper)
-        params = [t.params for t in twins]
-        n = len(params)
-        recs = simulate_batch([c for c in cs for _ in range(n)], twins * len(cs), opts * len(cs),
-                              nthread=self.nthread or os.cpu_count() or 1, unstable="flag")
-        out = []
-        for j, c in enumerate(cs):
-            block = recs[j * n:(j + 1) * n]
-            if block[0] is None:
-                simulate_batch([c], [twins[0]], [nominal])  # raises the nominal twin's instability
-                raise SimulationError("the nominal twin's rollout went unstable in the robust batch")
-            checkers = self._checkers.setdefault(c.gripper, _Checkers(self.boxes, c.gripper))
-            target = block[0].ee_path[-1]
-            outs = [_outcome(i, s, v, r, checkers(p), target) for i, (s, v, r, p) in enumerate(zip(seeds, self._values, block[1:], params[1:]))]
-            out.append(self._robust_record(block[0], outs))
-        return out
-
-    def _robust_record(self, rec: TrajectoryRecord, outs: list[Outcome]) -> TrajectoryRecord:
-        stable = [o.charge_penalised_C for o in outs if not o.unstable]
-        worst = max(stable) if stable else rec.charge_penalised_C
-        jp = np.array([worst if o.unstable else o.charge_penalised_C for o in outs], float)
-        stat = float(jp.mean()) if self.quantile is None else float(np.quantile(jp, self.quantile))
-        short = []
-        for o in outs:
-            if o.unstable:
-                short.append(0.01)
-            elif o.touches or (o.clearance_m is not None and o.clearance_m < self.clearance_m):
-                short.append(max(self.clearance_m - (o.clearance_m if o.clearance_m is not None else 0.0), 0.0))
-        penalty = float(sum(CLEARANCE_PENALTY_C * (1.0 + s / 0.01) for s in short))
-        robust = {"samples": self.samples, "seed": self.seed, "statistic": "mean" if self.quantile is None else f"quantile {self.quantile:g}",
-                  "charge_penalised_C": stat, "clearance_penalty_C": penalty, "violating_samples": len(short),
-                  "unstable_samples": sum(o.unstable for o in outs), "nominal_charge_penalised_C": rec.charge_penalised_C,
-                  "mean_charge_C": float(np.mean([o.charge_C for o in outs if not o.unstable])) if stable else None,
-                  "max_limit_ratio": {k: max(o.limit_ratio[k] for o in outs if not o.unstable) for k in LIMITS} if stable else None}
-        return replace(rec, charge_penalised_C=stat + penalty, penalties_C={**rec.penalties_C, "clearance": penalty},
-                       extra={**rec.extra, "robust": robust})
-
-    def __repr__(self) -> str:
-        return f"RobustEvaluator({self.samples} samples of {self.dist.source}, seed {self.seed})"
-
-
 NOTE = "simulated: perturbed closed-loop twins (MuJoCo), not hardware"
 
 
@@ -579,3 +479,12 @@ def write_outputs(result: EnsembleResult, out, boxes=()) -> list:
     summary["files"] = [str(f) for f in files] + [str(out / "ensemble.json")]
     files.append(write_text_atomic(out / "ensemble.json", dumps_finite(summary, str(out / "ensemble.json"), indent=2) + "\n"))
     return files
+
+
+def __getattr__(name: str):
+    """``RobustEvaluator`` and ``Partial``, which live in :mod:`plir_twin.optimise.robust`, importable from here as before."""
+    if name in ("RobustEvaluator", "Partial"):
+        from plir_twin.optimise import robust
+
+        return getattr(robust, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

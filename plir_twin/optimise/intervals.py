@@ -2,8 +2,9 @@
 
 TRO (Section 4.1): the first n - 1 unscaled interval ratios r' (the last is kappa minus their sum, eq. 4.2), each
 evaluation time-scaled to the limits (Section 2.3.4), cost J (eq. 2.33, C). ITO (Section 4.2): the interval times r
-(s) themselves, cost J^P (eq. 4.3). scipy's Nelder-Mead with bounds and the initial simplex of Sections 4.1.3/4.2.3,
-on any :class:`~plir_twin.sim.evaluator.Evaluator`, with the guardrails of :mod:`plir_twin.optimise.guard`.
+(s) themselves, cost J^P (eq. 4.3). scipy's Nelder-Mead with bounds (ported, :mod:`plir_twin.optimise.neldermead`: it can
+stop a robust evaluation early) and the initial simplex of Sections 4.1.3/4.2.3, on any
+:class:`~plir_twin.sim.evaluator.Evaluator`, with the guardrails of :mod:`plir_twin.optimise.guard`.
 Guardrails, what ``evaluations`` and ``iterations`` count: docs/optimisation.md#tro-and-ito-optimiseintervalspy.
 """
 
@@ -13,10 +14,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
 
 from plir_twin import budget
 from plir_twin.exceptions import ScenarioError
+from plir_twin.optimise import neldermead
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, best_point, broken_limits, guard, pick_start
 from plir_twin.params import Params
 from plir_twin.progress import Progress, task
@@ -48,6 +49,7 @@ class Evaluation:
     duration_s: float
     clearance_m: dict = field(default_factory=dict)  # path -> distance from the boxes (None: no box)
     clearance_penalty_C: float = 0.0
+    complete: bool = True  # False: stopped early, cost_C a lower bound that already rejected the point (Objective.bounded)
 
 
 class ResultViews:
@@ -128,6 +130,20 @@ TRO_OUTSIDE_C_PER_S = 1600.0
 TRO_UNSCALABLE_C = 1000.0
 
 
+def _rejects(value: float, limit: float, strict: bool) -> bool:
+    """Whether a cost (or a lower bound of it) rejects a Nelder-Mead trial point against ``limit``: at or above it, or
+    above it with ``strict`` (neldermead's thresholds)."""
+    return value > limit if strict else value >= limit
+
+
+def _may_beat(p: Point, best: Point) -> bool:
+    """Whether a point stopped early (its cost a lower bound, its feasibility known only where it already fails) could
+    be guard.best_point's choice over ``best``, the best complete point."""
+    if best.feasible:
+        return p.feasible and p.cost_C <= best.cost_C
+    return p.feasible or p.cost_C <= best.cost_C
+
+
 class Objective:
     """J or J^P of interval variables on one evaluator, with every evaluation recorded (and cached)."""
 
@@ -142,6 +158,8 @@ class Objective:
         self.constraint = constraint
         self.trace: list[Evaluation] = []
         self._cache: dict[tuple, Point] = {}
+        self._partial: dict[tuple, object] = {}  # points whose evaluation stopped early: the evaluator's Partial
+        self._trace_at: dict[tuple, int] = {}  # a point's entry in the trace
         self.min_ratio_s = 0.0  # TRO: the lower bound the last ratio kappa - sum(r') keeps (set with the domain)
         self.on_evaluation = lambda: None  # called after each new evaluation (a progress bar)
 
@@ -191,29 +209,87 @@ class Objective:
     def __call__(self, x) -> float:
         return self.point(x).cost_C
 
-    def point(self, x) -> Point:
+    @property
+    def can_bound(self) -> bool:
+        """Whether :meth:`bounded` can stop an evaluation early: ITO on an evaluator whose partial evaluations bound its
+        cost from below (RobustEvaluator with the largest J^P: ``bounds_cost``)."""
+        return self.method == "ito" and bool(getattr(self.evaluator, "bounds_cost", False))
+
+    def bounded(self, x, limit: float, strict: bool = False) -> float:
+        """Nelder-Mead's trial point (:func:`plir_twin.optimise.neldermead.minimize`'s ``bounded``): its cost, or a lower
+        bound of it already at or above ``limit`` (above it with ``strict``), which rejects it; such a point's record
+        and trace entry say so (``complete`` false) and it is completed if it is asked for again or could be the best
+        (:meth:`points`)."""
+        return self.point(x, limit, strict).cost_C
+
+    def point(self, x, limit: float | None = None, strict: bool = False) -> Point:
         """The evaluated point at ``x``: its cost (J or J^P, plus the clearance penalty with a constraint), record,
-        clearance and what it breaks (cached: a point is evaluated once)."""
+        clearance and what it breaks (cached: a point is evaluated once; with ``limit`` and :attr:`can_bound`, a point
+        may stop early, see :meth:`bounded`)."""
         key = tuple(np.round(np.asarray(x, float), 12))
-        if key in self._cache:
-            return self._cache[key]
+        known = self._cache.get(key)
+        if known is not None and (key not in self._partial or (limit is not None and _rejects(known.cost_C, limit, strict))):
+            return known
         xe, outside = self._admissible(x)
-        rec, unscalable = self._tro_record(xe) if self.method == "tro" else (self.record(xe), 0.0)
-        c = cost(rec, self.method) + TRO_OUTSIDE_C_PER_S * outside + unscalable
-        measured, penalty = {}, 0.0
-        if self.constraint is not None:
-            measured = self.constraint.measure(rec)
-            penalty = self.constraint.penalty_C(measured)
-            problems = self.constraint.problems(rec, measured)
+        if self.can_bound and (limit is not None or key in self._partial):
+            rec, measured = self._bounded_record(key, xe, limit, strict)
+            unscalable = 0.0
         else:
-            problems = [f"{k} limit broken (ratio {rec.limit_ratio[k]:.3f})" for k in broken_limits(rec)]
-        self.trace.append(Evaluation(list(map(float, x)), rec.interval_times_s.tolist(), rec.charge_C, c + penalty, broken_limits(rec),
-                                     rec.duration_s, {k: v.obstacles.distance_m for k, v in measured.items()}, penalty))
-        self._cache[key] = p = Point(list(map(float, key)), c + penalty, rec, measured, problems)
+            rec, unscalable = self._tro_record(xe) if self.method == "tro" else (self.record(xe), 0.0)
+            measured = None
+        total, measured, penalty = self._total(rec, outside, unscalable, measured)
+        problems = (self.constraint.problems(rec, measured) if self.constraint is not None
+                    else [f"{k} limit broken (ratio {rec.limit_ratio[k]:.3f})" for k in broken_limits(rec)])
+        self._cache[key] = p = Point(list(map(float, key)), total, rec, measured, problems)
+        if known is not None:  # an early-stopped point gone on with: its trace entry, as it now is
+            ev = self.trace[self._trace_at[key]]
+            ev.cost_C, ev.complete = total, key not in self._partial
+            return p
+        self._trace_at[key] = len(self.trace)
+        self.trace.append(Evaluation(list(map(float, x)), rec.interval_times_s.tolist(), rec.charge_C, total, broken_limits(rec),
+                                     rec.duration_s, {k: v.obstacles.distance_m for k, v in measured.items()}, penalty,
+                                     key not in self._partial))
         self.on_evaluation()
         return p
 
+    def _total(self, rec: TrajectoryRecord, outside: float, unscalable: float, measured: dict | None) -> tuple[float, dict, float]:
+        """(the cost of ``rec`` with the clearance penalty, its measured clearances, that penalty)."""
+        c = cost(rec, self.method) + TRO_OUTSIDE_C_PER_S * outside + unscalable
+        if self.constraint is None:
+            return c, {}, 0.0
+        measured = self.constraint.measure(rec) if measured is None else measured
+        penalty = self.constraint.penalty_C(measured)
+        return c + penalty, measured, penalty
+
+    def _bounded_record(self, key: tuple, xe, limit: float | None, strict: bool) -> tuple[TrajectoryRecord, dict | None]:
+        """The evaluator's record at ``xe``, stopped early once its cost (a lower bound so far) rejects it against
+        ``limit``, or gone on with to the end (``limit`` None) where an earlier call stopped; and the nominal path's
+        measured clearances (the same on every partial record)."""
+        held: list = []
+
+        def stop(rec: TrajectoryRecord) -> bool:
+            total, measured, _ = self._total(rec, 0.0, 0.0, held[0] if held else None)
+            held[:] = [measured]
+            return _rejects(total, limit, strict)
+
+        part = self._partial.pop(key, None)
+        rec, part = self.evaluator.evaluate_bounded(self.command(xe) if part is None else part.command, None if limit is None else stop, part)
+        if not part.complete(self.evaluator.samples):
+            self._partial[key] = part
+        return rec, (held[0] if held else None)
+
     def points(self) -> list[Point]:
+        """Every evaluated point. A point stopped early (:meth:`bounded`) is gone on with first where it could be the
+        best (guard.best_point: the best feasible, else the best): where it may be feasible and its bound is at most
+        the best complete feasible point's cost, or no complete point is feasible and it may be or its bound is at
+        most the best's. So the best point is the one a complete evaluation of every point gives."""
+        while self._partial:
+            done = [p for k, p in self._cache.items() if k not in self._partial]
+            best = best_point(done) if done else None
+            todo = [k for k in self._partial if best is None or _may_beat(self._cache[k], best)]
+            if not todo:
+                break
+            self.point(self._cache[todo[0]].x)
         return list(self._cache.values())
 
     def best(self) -> tuple[tuple, TrajectoryRecord]:
@@ -264,13 +340,10 @@ def _optimise(obj, scenario, method, ev, constraint, clearance, t0, x0, step, bo
     candidates = [guess] + _start_candidates(method, obj.n, baseline_cmd.interval_times_s, lo, hi)
     start, start_note = pick_start(candidates, obj.point)
     simplex = np.vstack([start.x] + [np.clip(np.asarray(start.x) + h * e, lo, hi) for e in np.eye(nvar)])
-    res = minimize(
-        obj,
-        np.asarray(start.x),
-        method="Nelder-Mead",
-        bounds=[(lo, hi)] * nvar,
-        options={"initial_simplex": simplex, "xatol": xatol, "fatol": fatol,
-                 "maxfev": max(1, max_evaluations - len(obj.trace) - 2 * nvar)},  # in all: starts, simplex, bound probes
+    res = neldermead.minimize(  # scipy's Nelder-Mead, each trial point told the threshold it must beat (neldermead.py)
+        obj, np.asarray(start.x), bounds=[(lo, hi)] * nvar, initial_simplex=simplex, xatol=xatol, fatol=fatol,
+        maxfev=max(1, max_evaluations - len(obj.trace) - 2 * nvar),  # in all: starts, simplex, bound probes
+        bounded=obj.bounded if obj.can_bound else None,
     )
     best, pushed = _settle(obj, lo, hi, "ratio r'" if method == "tro" else "interval")
     if not clearance:  # judged with the clearance all the same
