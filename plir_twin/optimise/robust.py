@@ -62,6 +62,9 @@ class RobustEvaluator:
     ``clearance_m``; an unstable sample violates with a 1 cm shortfall and counts with the worst stable J^P. The
     clearance is thus required on every sample (no chance constraint). ``charge_C`` stays the nominal J;
     ``penalties_C["clearance"]`` and ``extra["robust"]`` say what the samples gave.
+
+    :meth:`evaluate_bounded` (ITO's Nelder-Mead, with the largest J^P): the same record, or one stopped early once the
+    samples so far already reject the point (``extra["robust"]["evaluated_samples"]`` then says how many).
     """
 
     name = "full"
