@@ -1,23 +1,17 @@
-"""Nelder-Mead with bounds (Sections 4.1.3, 4.2.3), a port of scipy.optimize's ``_minimize_neldermead`` that can tell
-the objective the threshold a trial point must beat.
+"""Nelder-Mead with bounds (Sections 4.1.3, 4.2.3): scipy.optimize's ``_minimize_neldermead`` ported, so that the
+objective can be told the threshold a trial point must beat.
 
-The steps, the bounds clipping (every trial point and every shrunk vertex clipped into the box; an initial vertex
-above an upper bound reflected into it), the initial simplex, the stopping rules (``xatol`` and ``fatol`` on the
-simplex, ``maxfev``, ``maxiter``) and the order of the function calls are scipy 1.17's (BSD-3-Clause, Copyright (c)
-2001-2002 Enthought, Inc. and 2003-2024 SciPy Developers; scipy/optimize/_optimize.py), so with ``bounded=None``
-:func:`minimize` gives scipy's ``minimize(method="Nelder-Mead")`` iterates, result and call sequence bit for bit
-(tests/test_neldermead.py checks it against scipy itself).
+Steps, bounds clipping, initial simplex, stopping rules (``xatol``, ``fatol``, ``maxfev``, ``maxiter``) and the order
+of the calls are scipy 1.17's (BSD-3-Clause, the SciPy Developers; scipy/optimize/_optimize.py): with ``bounded=None``
+:func:`minimize` gives scipy's calls, iterates and result bit for bit (tests/test_neldermead.py).
 
-**Thresholds.** Nelder-Mead compares each trial point's value with a value it already holds, and keeps the point
-only if it is below it: the reflection with the worst vertex (below it: the reflection is kept or an outside
-contraction or expansion follows; else an inside contraction), the expansion with the reflection's value, the outside
-contraction with the reflection's (``<=``), the inside contraction with the worst vertex. ``bounded(x, limit,
-strict)`` is called for these trial points instead of ``fun(x)``: it may return, instead of the exact value, any
-lower bound of it that is ``>= limit`` (``> limit`` with ``strict``), which rejects the point whatever the exact
-value is. Every branch then goes as with the exact value, and a rejected point is never a vertex, so the iterates,
-the vertices' values and the result are those of ``fun`` alone. The initial simplex and the shrink steps (their
-points become vertices) are evaluated with ``fun``. :class:`~plir_twin.optimise.ensemble.RobustEvaluator` uses this
-to stop rolling out twins once the largest J^P so far already rejects a point (docs/manoeuvre-library.md).
+**Thresholds.** Nelder-Mead keeps a trial point only if its value is below one it holds: the reflection the worst
+vertex's, the expansion the reflection's, the outside contraction the reflection's (``<=``), the inside contraction
+the worst vertex's. ``bounded(x, limit, strict)`` is called for these points: it may return a lower bound of the
+value that is ``>= limit`` (``> limit`` with ``strict``), which rejects the point whatever the exact value. Every
+branch goes as with the exact value and a rejected point is never a vertex, so iterates and result are ``fun``'s.
+Initial and shrink vertices are evaluated with ``fun``. The robust ITO stops rolling out twins this way
+(:meth:`plir_twin.optimise.robust.RobustEvaluator.evaluate_bounded`; docs/manoeuvre-library.md).
 """
 
 from __future__ import annotations
