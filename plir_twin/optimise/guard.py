@@ -55,6 +55,16 @@ class Constraint:
             out["simulated"] = self.checker.path(record)
         return out
 
+    def measure_many(self, records) -> list[dict[str, PathClearance]]:
+        """:meth:`measure` of each record, the same numbers: ID-model records (their own commanded path) in one
+        :meth:`~plir_twin.plan.clearance.ClearanceChecker.paths` call, the others one by one."""
+        records = list(records)
+        own = [i for i, r in enumerate(records) if self.commanded(r) is r]
+        out: list = [None] * len(records)
+        for i, c in zip(own, self.checker.paths([records[i] for i in own])):
+            out[i] = {"commanded": c.shifted(0.0)}
+        return [m if m is not None else self.measure(r) for m, r in zip(out, records)]
+
     def penalty_C(self, measured: dict[str, PathClearance]) -> float:
         return K_CLEARANCE_C_PER_M * sum(c.shortfall(self.required_m) for c in measured.values())
 

@@ -171,9 +171,11 @@ class Batch:
             if c is not None:
                 commands.append(c)
                 todo.append(k)
-        records = iter(self._records(commands))
+        records = self._records(commands)
+        measured = iter(self.constraint.measure_many([r for r in records if r is not None]))
+        points = iter([self._point(k, r, None if r is None else next(measured)) for k, r in zip([k for k in todo if k not in ready], records)])
         for k in todo:
-            self.cache[k] = p = ready[k] if k in ready else self._point(k, next(records))
+            self.cache[k] = p = ready[k] if k in ready else next(points)
             self.order.append(p)
             self._note_best(p)
             self.commands.pop(k, None)
@@ -205,8 +207,10 @@ class Batch:
                     out.append(None)
             return out
 
-    def _point(self, k, rec) -> Point:
+    def _point(self, k, rec, measured=None) -> Point:
+        """The point ``k`` of record ``rec`` (None: unstable), its clearances ``measured`` (default: measured here)."""
         if rec is None:
             return Point(list(k), math.inf, None, {}, ["the closed loop went unstable"])  # type: ignore[arg-type]
-        measured = self.constraint.measure(rec)
+        if measured is None:
+            measured = self.constraint.measure(rec)
         return Point(list(k), cost(rec, "ito") + self.constraint.penalty_C(measured), rec, measured, self.constraint.problems(rec, measured))

@@ -27,6 +27,9 @@ FAR_M = 10.0  # beyond any distance in the workspace (the distance query's cap)
 #: what the separating-axis bounds give away (m): far more than the distance query's own error (its convex solver's
 #: tolerance is 1e-6 m), so a pair they skip is never one the query would have measured closer
 BOUND_MARGIN_M = 1e-4
+#: what :meth:`ClearanceChecker.paths`' bounds give away for being computed at :meth:`ClearanceChecker.fast_poses` (m):
+#: far more than their round-off (about 1e-15 m) against ``mj_kinematics``' frames
+FAST_POSE_MARGIN_M = 1e-9
 
 
 @dataclass(frozen=True)
@@ -138,9 +141,12 @@ class ClearanceChecker:
             gmat[k] = d_gmat
             bpos[k] = d_bpos
             bmat[k] = d_bmat
-        pos = gpos[:, self.geoms]
-        mat = gmat[:, self.geoms].reshape(n, -1, 3, 3)
-        R = bmat.reshape(n, 3, 3)
+        return self._upright(gpos[:, self.geoms], gmat[:, self.geoms].reshape(n, -1, 3, 3), bpos, bmat.reshape(n, 3, 3))
+
+    def _upright(self, pos: np.ndarray, mat: np.ndarray, bpos: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The geoms' poses (N, G, 3), (N, G, 3, 3) with the detached gripper's turned upright about its body's y axis
+        (its body at ``bpos`` (N, 3), ``R`` (N, 3, 3)), in place."""
+        n = len(pos)
         phi = np.arctan2(-R[:, 0, 2], R[:, 0, 0])
         c, s = np.cos(phi), np.sin(phi)
         Ry = np.zeros((n, 3, 3))
@@ -148,6 +154,43 @@ class ClearanceChecker:
         Rn = (R @ Ry)[:, None]  # (n, 1, 3, 3) against each detached geom's local frame: stacked 3 x 3 products
         pos[:, self.detached] = bpos[:, None, :] + (Rn @ self._local_p[None, :, :, None])[..., 0]
         mat[:, self.detached] = Rn @ self._local_R[None]
+        return pos, mat
+
+    def fast_poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`poses` over arrays, without ``mj_kinematics``: the same frames to round-off (about 1e-15 m; MuJoCo
+        composes quaternions, this rotation matrices, as (3, N) and (3, 3, N) arrays), for bounds only (:meth:`paths`
+        measures every distance at :meth:`poses`' frames). Hinge joints only (the robot's): ValueError otherwise; a
+        joint at its reference angle in every frame (a backlash hinge of an ID-model record) turns nothing."""
+        m = self.model
+        qpos = np.atleast_2d(np.asarray(qpos, float))
+        n = len(qpos)
+        xpos, xmat = [np.zeros((3, n))], [np.broadcast_to(np.eye(3)[:, :, None], (3, 3, n))]
+        for b in range(1, m.nbody):
+            p = m.body_parentid[b]
+            pos = xpos[p] + _rot(xmat[p], m.body_pos[b])
+            R = xmat[p] if np.array_equal(m.body_quat[b], [1, 0, 0, 0]) else _matmul(xmat[p], _quat_mat(m.body_quat[b])[:, :, None])
+            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
+                    raise ValueError(f"joint {m.joint(j).name}: fast_poses supports hinges only")
+                angle = qpos[:, m.jnt_qposadr[j]] - m.qpos0[m.jnt_qposadr[j]]
+                if not angle.any():
+                    continue
+                anchor = pos + _rot(R, m.jnt_pos[j])
+                R = _matmul(R, _axis_angle(m.jnt_axis[j], angle))
+                pos = anchor - _rot(R, m.jnt_pos[j])
+            xpos.append(pos)
+            xmat.append(R)
+        b = self._detached_body
+        R = xmat[b]
+        phi = np.arctan2(-R[0, 2], R[0, 0])  # the detached gripper turned upright, as _upright turns it
+        c, s, zero = np.cos(phi), np.sin(phi), np.zeros(n)
+        Rn = _matmul(R, np.array([[c, zero, s], [zero, zero + 1.0, zero], [-s, zero, c]]))
+        pos, mat = np.empty((n, len(self.geoms), 3)), np.empty((n, len(self.geoms), 3, 3))
+        for i, g in enumerate(self.geoms):
+            body = b if self.detached[i] else m.geom_bodyid[g]
+            Rb = Rn if self.detached[i] else xmat[body]
+            pos[:, i] = (xpos[body] + _rot(Rb, m.geom_pos[g])).T
+            mat[:, i] = np.moveaxis(_matmul(Rb, _quat_mat(m.geom_quat[g])[:, :, None]), -1, 0)
         return pos, mat
 
     def lower_bounds(self, pos: np.ndarray) -> np.ndarray:
@@ -296,6 +339,112 @@ class ClearanceChecker:
         return Clearance(float(best), float(t[k] - t[0]), self.names[g], self.obstacle_names[o])
 
 
+    # ------------------------------------------------------------------ a generation at a time
+    def paths(self, records) -> list["PathClearance"]:
+        """:meth:`path` of each record, the same numbers, for a whole generation of records at once: the bounds of
+        every pair (:meth:`lower_bounds`, :meth:`tight_bounds`) over :meth:`fast_poses` of every frame of every record
+        (less :data:`FAST_POSE_MARGIN_M`) in a few array passes, and ``mj_kinematics`` (:meth:`poses`) and
+        ``mj_geomDistance`` only at the frames and pairs the bounds cannot rule out, in :meth:`_minimum`'s order
+        (nearest bound first, stopping where the bound exceeds the best distance found). The minimum of each path is
+        the minimum over all its pairs, as :meth:`path`'s; what is measured is measured at :meth:`poses`' frames."""
+        records = list(records)
+        if not records:
+            return []
+        qs = [record_qpos(self.model, r) for r in records]
+        starts = np.concatenate([[0], np.cumsum([len(q) for q in qs])])
+        Q = np.concatenate(qs)
+        pos, mat = self.fast_poses(Q)
+        lb = self.lower_bounds(pos) - FAST_POSE_MARGIN_M
+        lb[~self._mask(len(Q), np.concatenate([grip_zone(r) for r in records]))] = np.inf
+        self.data.qpos[:] = Q[0]
+        mujoco.mj_kinematics(self.model, self.data)  # the obstacles' poses (static)
+        searches = []  # (record, which, bounds (frames, G, O) of one path's pairs)
+        for c in range(len(records)):
+            block = lb[starts[c]:starts[c + 1]]
+            if self.boxes:
+                boxes = block.copy()
+                boxes[..., 0] = np.inf
+                searches.append((c, "obstacles", boxes))
+            line = block.copy()
+            line[..., 1:] = np.inf
+            searches.append((c, "line", line))
+        found = self._minima(searches, starts, Q, pos, mat)
+        out = []
+        for c, r in enumerate(records):
+            t = np.asarray(r.time_s)
+            got = {which: self._clearance(found.get((c, which)), t) for which in ("obstacles", "line")}
+            out.append(PathClearance(got["obstacles"] if self.boxes else Clearance(None), got["line"]))
+        return out
+
+    def _clearance(self, hit, t) -> Clearance:
+        if hit is None:
+            return Clearance(None)
+        best, (k, g, o) = hit
+        return Clearance(float(best), float(t[k] - t[0]), self.names[g], self.obstacle_names[o])
+
+    def _minima(self, searches, starts, Q, pos, mat) -> dict:
+        """``{(record, which): (distance, (frame, geom, obstacle))}`` of each search of :meth:`paths` (absent: nothing
+        measured). Three passes over all searches: the nearest-bound pair of each measured, the tight bounds of the
+        pairs whose bound lies below that distance in one call, then each search's remaining pairs in order."""
+        have = np.zeros(len(Q), bool)  # frames whose exact poses (poses(), mj_kinematics) are in ex_pos, ex_mat
+        ex_pos, ex_mat = np.empty_like(pos), np.empty_like(mat)
+
+        def posed(frames):
+            new = np.unique(np.asarray(frames, int))
+            new = new[~have[new]]
+            if len(new):
+                ex_pos[new], ex_mat[new] = self.poses(Q[new])
+                have[new] = True
+
+        n_g, n_o = pos.shape[1], len(self.obstacle_geoms)
+        unravel = lambda idx: (idx // (n_g * n_o), (idx // n_o) % n_g, idx % n_o)  # noqa: E731
+        heads = []
+        for c, which, bound in searches:
+            order = np.argsort(bound, axis=None)
+            bounds = bound.ravel()[order]
+            if bounds[0] < math.inf:
+                heads.append((c, which, order, bounds))
+        firsts = [(int(starts[c]) + int(unravel(int(order[0]))[0])) for c, _, order, _ in heads]
+        posed(firsts)
+        found, tails = {}, []
+        for (c, which, order, bounds), f in zip(heads, firsts):
+            _, g, o = unravel(int(order[0]))
+            d = self._distance(ex_pos[f, g], ex_mat[f, g], g, o, FAR_M)
+            if d < math.inf:
+                found[(c, which)] = (d, unravel(int(order[0])))
+            best = d if d < math.inf else math.inf
+            n = max(int(np.searchsorted(bounds, best, side="left")), 1)
+            tails.append((c, which, order[1:n], bounds[1:n], best))
+        flat = np.concatenate([t[2] for t in tails] + [np.zeros(0, int)]).astype(int)
+        ks, gs, os_ = unravel(flat)
+        ks = ks + np.repeat([int(starts[t[0]]) for t in tails], [len(t[2]) for t in tails]).astype(int)
+        sphere = np.concatenate([t[3] for t in tails] + [np.zeros(0)])
+        tight = self.tight_bounds(pos[ks, gs], mat[ks, gs], gs, os_, sphere) if len(flat) else sphere
+        keep_all = tight < np.repeat([t[4] for t in tails], [len(t[2]) for t in tails])
+        posed(ks[keep_all])  # every frame a search below may measure, in one poses() call
+        at = 0
+        for c, which, rest, bounds, best in tails:
+            tt = tight[at:at + len(rest)]
+            at += len(rest)
+            keep = tt < best
+            if keep.any():
+                self._descend(found, (c, which), int(starts[c]), rest[keep], bounds[keep], tt[keep], best, unravel, ex_pos, ex_mat)
+        return found
+
+    def _descend(self, found, key, start, rest, bounds, tight, best, unravel, ex_pos, ex_mat) -> None:
+        """:meth:`_minimum`'s loop over one search's remaining pairs (nearest bound first), measured at exact poses."""
+        frames = start + unravel(rest)[0]
+        for idx, f, b, b_tight in zip(rest.tolist(), frames.tolist(), bounds.tolist(), tight.tolist()):
+            if b >= best:
+                break
+            if b_tight >= best:
+                continue
+            _, g, o = unravel(idx)
+            dist = self._distance(ex_pos[f, g], ex_mat[f, g], g, o, min(best, FAR_M))
+            if dist < best:
+                best = dist
+                found[key] = (dist, unravel(idx))
+
 @dataclass(frozen=True)
 class PathClearance:
     """One path's clearance: to the obstacle boxes (what ``[avoidance] clearance`` asks of every optimiser) and to
@@ -328,6 +477,23 @@ class PathClearance:
         if self.line.distance_m is not None and self.line.distance_m < 0:
             out.append(f"{name} strikes the line: {self.line.describe()}")
         return out
+
+
+def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotations (3, 3, N) about the unit ``axis`` (3,) by ``angle`` (N,) rad (Rodrigues)."""
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3)[:, :, None] + K[:, :, None] * np.sin(angle) + (K @ K)[:, :, None] * (1.0 - np.cos(angle))
+
+
+def _rot(R: np.ndarray, v) -> np.ndarray:
+    """R v of rotations (3, 3, N) and one vector (3,): (3, N)."""
+    return R[:, 0] * v[0] + R[:, 1] * v[1] + R[:, 2] * v[2]
+
+
+def _matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B of (3, 3, N) stacks (B may be (3, 3, 1)): (3, 3, N)."""
+    return A[:, 0, None] * B[0] + A[:, 1, None] * B[1] + A[:, 2, None] * B[2]
 
 
 def _quat_mat(quat) -> np.ndarray:
