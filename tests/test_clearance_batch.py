@@ -75,3 +75,34 @@ def test_the_search_with_a_generation_measured_at_once_is_the_search_one_path_at
     assert fast.best.clearance_json() == slow.best.clearance_json()
     assert any(t["breaks"] for t in fast.trace) and len({t["cost_C"] for t in fast.trace}) > 10  # colliding points, all costed apart
     assert fast.evaluations == pytest.approx(len(fast.trace))
+
+
+def _brute_box_minima(checker, record, windows: int) -> np.ndarray:
+    """Each part's smallest box distance, every pair at every frame (distances_at: mj_kinematics, mj_geomDistance)."""
+    q = record_qpos(checker.model, record)
+    per_frame = np.array([min(d for (part, ob), d in checker.distances_at(qk).items() if ob != "line") for qk in q])
+    part = np.minimum(np.arange(len(q)) * windows // len(q), windows - 1)
+    return np.array([per_frame[part == w].min() for w in range(windows)])
+
+
+def test_a_paths_parts_are_each_parts_own_minimum_and_the_smallest_is_the_paths():
+    """paths_windows (spacetime's SLSQP constraints): each of 10 parts' minimum equals every pair at every frame of it
+    measured alone; the path's own clearance is path()'s; with a cap, a part left unmeasured reads inf and is truly
+    at least that far, the measured ones are unchanged."""
+    _, batch, recs = _records(CLAMP, 2, spreads=(0.01, 0.3))
+    checker = batch.constraint.checker
+    got, W = checker.paths_windows(recs, 10)
+    assert got == [checker.path(r) for r in recs] and W.shape == (len(recs), 10)
+    brute = np.array([_brute_box_minima(checker, r, 10) for r in recs])
+    assert np.allclose(W, brute, rtol=0, atol=1e-12)
+    assert np.allclose(W.min(axis=1), [c.obstacles.distance_m for c in got], rtol=0, atol=0)
+    assert np.ptp(W, axis=1).min() > 0.02  # the parts differ: some near the clamp, some far from it
+    cap = 0.02  # what spacetime asks: the clearance, 1 cm, + PART_CAP_M
+    got_cap, Wc = checker.paths_windows(recs, 10, cap)
+    assert got_cap == got
+    skipped = np.isinf(Wc)
+    assert skipped.any() and np.all(brute[skipped] >= cap) and np.array_equal(Wc[~skipped], W[~skipped])
+    line_only = from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)])
+    _, b2, recs2 = _records(line_only, 2, spreads=(0.05,))
+    paths2, W2 = b2.constraint.checker.paths_windows(recs2, 4)
+    assert np.all(np.isinf(W2)) and paths2 == b2.constraint.checker.paths(recs2)

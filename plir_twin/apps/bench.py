@@ -41,9 +41,10 @@ def _best(fn, repeats: int, clock=time.perf_counter) -> float:
     return best
 
 
-#: The online budget of row (e) (module docstring): one CMA-ES run of at most 25 generations, the clamp's spacetime on
-#: the ID model in about a second on 2 cores, ITO included. The library's defaults are not changed by it.
-ONLINE_BUDGET = {"restarts": 0, "max_generations": 25}
+#: The online budget of row (e) (module docstring): spacetime's SLSQP search (finite differences in one batch per
+#: iteration, deterministic) instead of CMA-ES's 25 generations (J 4.754 C, above the baseline). The library's and
+#: the demo's default search (CMA-ES) are not changed by it. docs/optimisation.md#slsqp-searchslsqp
+ONLINE_BUDGET = {"search": "slsqp"}
 
 
 def _spacetime_case(ev, p: Params, **budget) -> dict:
@@ -53,7 +54,7 @@ def _spacetime_case(ev, p: Params, **budget) -> dict:
     from plir_twin.resources import scenario_label, scenario_path
     from plir_twin.scenario import load
 
-    workers = default_workers(ev)
+    workers = 1 if budget.get("search") == "slsqp" else default_workers(ev)  # slsqp: its batches in this process
     load_avg = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     ito, st = after_ito(load(scenario_path("clamp.toml")), ev, **budget)
     i_c = p["battery.component_current"]
@@ -63,7 +64,7 @@ def _spacetime_case(ev, p: Params, **budget) -> dict:
     computing = i_c * wall  # eq. 4.5
     return {
         "scenario": scenario_label("clamp.toml"), "workers": workers, "load_average": load_avg,
-        "ito_wall_s": ito.wall_s, "spacetime_wall_s": st.wall_s, "wall_s": wall, "evaluations": st.evaluations,
+        "ito_wall_s": ito.wall_s, "spacetime_wall_s": st.wall_s, "spacetime_cpu_s": st.cpu_s, "wall_s": wall, "evaluations": st.evaluations,
         "generations": st.generations, "start_cost_C": st.start.cost_C, "cost_C": st.cost_C, "charge_C": st.record.charge_C,
         "baseline_charge_C": st.baseline_charge_C, "success": st.success, "reason": st.reason, "component_current_A": i_c,
         "computing_charge_C": computing, "saved_from_start_C": saved_start, "saved_from_baseline_C": saved_baseline,
@@ -251,5 +252,5 @@ def _spacetime_line(s: dict) -> str:
     return (f"  (e) spacetime, clamp, ID model: {s['spacetime_wall_s']:.2f} s (+ ITO {s['ito_wall_s']:.2f} s) on {s['workers']} "
             f"process(es), {s['evaluations']} evaluations; J^P {s['start_cost_C']:.2f} -> {s['cost_C']:.2f} C (baseline J "
             f"{s['baseline_charge_C']:.2f} C); {test(s)}\n"
-            f"      online budget (--restarts {b['restarts']} --generations {b['max_generations']}): {o['spacetime_wall_s']:.2f} s "
+            f"      online budget ({', '.join(f'{k} {v}' for k, v in b.items())}): {o['spacetime_wall_s']:.2f} s ({o['spacetime_cpu_s']:.2f} s CPU) "
             f"(+ ITO {o['ito_wall_s']:.2f} s), {o['evaluations']} evaluations; J^P {o['cost_C']:.2f} C{above}{verdict}; {test(o)}")

@@ -55,15 +55,22 @@ class Constraint:
             out["simulated"] = self.checker.path(record)
         return out
 
-    def measure_many(self, records) -> list[dict[str, PathClearance]]:
+    def measure_many(self, records, windows: int = 0, cap_m: float = np.inf) -> list[dict[str, PathClearance]] | tuple[list, np.ndarray]:
         """:meth:`measure` of each record, the same numbers: ID-model records (their own commanded path) in one
-        :meth:`~plir_twin.plan.clearance.ClearanceChecker.paths` call, the others one by one."""
+        :meth:`~plir_twin.plan.clearance.ClearanceChecker.paths` call, the others one by one. ``windows`` >= 1 (ID-model
+        records only): also the commanded path's minimum distance to the boxes in each of that many parts,
+        ``(measured, (records, windows) m)``, a part not measured (no pair's bound below ``cap_m``) ``inf``
+        (:meth:`~plir_twin.plan.clearance.ClearanceChecker.paths_windows`)."""
         records = list(records)
         own = [i for i, r in enumerate(records) if self.commanded(r) is r]
+        if windows and len(own) < len(records):
+            raise ValueError("clearance windows: ID-model records only")
+        got, W = self.checker.paths_windows([records[i] for i in own], windows, cap_m)
         out: list = [None] * len(records)
-        for i, c in zip(own, self.checker.paths([records[i] for i in own])):
+        for i, c in zip(own, got):
             out[i] = {"commanded": c.shifted(0.0)}
-        return [m if m is not None else self.measure(r) for m, r in zip(out, records)]
+        measured = [m if m is not None else self.measure(r) for m, r in zip(out, records)]
+        return (measured, W) if windows else measured
 
     def penalty_C(self, measured: dict[str, PathClearance]) -> float:
         return K_CLEARANCE_C_PER_M * sum(c.shortfall(self.required_m) for c in measured.values())

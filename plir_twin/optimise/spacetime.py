@@ -24,7 +24,7 @@ from plir_twin.exceptions import ScenarioError
 from plir_twin.model.twin import as_twin
 from plir_twin.optimise.guard import Constraint, Point, at_bounds, broken_limits, guard, pick_start
 from plir_twin.optimise.intervals import ITO_BOUNDS, ResultViews, _start_candidates
-from plir_twin.optimise.spacetime_batch import Batch
+from plir_twin.optimise.spacetime_batch import CLEARANCE_SCALE_M, Batch
 from plir_twin.params import Params
 from plir_twin.plan.graph import BOUNDS, Workspace
 from plir_twin.progress import Progress, task
@@ -45,7 +45,16 @@ STALL_GENERATIONS = 12
 STALL_TOL = 1e-3
 REDRAWS = 5
 PROBE = 0.01  # bound probe, of the span
-SEARCHES = ("cma", "de")
+SEARCHES = ("cma", "de", "slsqp")
+SLSQP_WINDOWS = 10  # the clearance constraint's parts (plir_twin.plan.clearance.ClearanceChecker.paths_windows)
+SLSQP_STEP = 0.05  # finite-difference step, of steps()' per-type step: 0.5 mm, 2.5 ms
+SLSQP_RESTORE_STEP = 1.0  # while the commanded path penetrates a box: 1 cm, 50 ms (the depth is flat over tenths of a mm)
+SLSQP_LIMIT_MARGIN = 1e-3  # the limit ratios SLSQP aims at: 1 - this
+SLSQP_CLEARANCE_MARGIN_M = 5e-5  # and the clearance: the required one + this
+SLSQP_SAVE_C = 0.01  # stop at a feasible iterate whose J moved less than this (C) over the last SLSQP_STALL iterations
+SLSQP_STALL = 2
+SLSQP_UNIT_M = 0.01  # the variables' units in SLSQP's space: a waypoint's coordinate in cm
+SLSQP_UNIT_S = 0.05  # and an interval time in 50 ms (steps() of these over their spans)
 __all__ = ["Batch", "Generation", "Space", "SpacetimeResult", "after_ito", "breaks", "check_clearance_reachable", "default_population",
            "default_workers", "ito_json", "optimise", "space", "steps"]
 
@@ -187,6 +196,7 @@ class SpacetimeResult(ResultViews):
     history: list[Generation] = field(default_factory=list)
     trace: list[dict] = field(default_factory=list)
     wall_s: float = 0.0
+    cpu_s: float = 0.0  # this process's CPU time over the same span (time.process_time)
     seed: int = 0
     population: int = 0
     search: str = "cma"
@@ -219,7 +229,7 @@ class SpacetimeResult(ResultViews):
             "start": {"x": self.start_x, "cost_C": self.start.cost_C, "feasible": self.start.feasible, "note": self.start_note},
             "start_waypoints": np.asarray(self.start_waypoints).tolist(), "waypoint_displacements_m": self.displacements_m(),
             "waypoint_box_m": self.box_m, "bounds": self.bounds, "clearance_required_m": self.clearance_required_m,
-            "wall_s": self.wall_s, "history": [g.__dict__ for g in self.history], "trace": self.trace,
+            "wall_s": self.wall_s, "cpu_s": self.cpu_s, "history": [g.__dict__ for g in self.history], "trace": self.trace,
             "start_from": "ito" if self.ito is not None else "scenario", "ito": self.ito,
         }
         out["clearance"] = self.best.clearance_json()
@@ -362,6 +372,97 @@ def _de(batch: Batch, u0, seed: int, population: int, max_generations: int, prog
     return history, converged, str(res.message)
 
 
+class _Gradients:
+    """SLSQP's functions on the variables in units of :func:`steps` (z = u / step): J and the constraints of
+    :meth:`Batch.constraints` at a point (one evaluation), and their forward differences, the n perturbed points in
+    one batch (a step back where the forward one leaves the box; a variable IK cannot move either way gets 0)."""
+
+    def __init__(self, batch: Batch, sp: Space, unreachable_C: float):
+        self.batch, self.S = batch, np.array(steps(sp, None, SLSQP_UNIT_M, SLSQP_UNIT_S))
+        self.margin = None
+        self.unreachable_C = unreachable_C
+        self.values: dict[tuple, tuple] = {}
+        self.gradients: dict[tuple, tuple] = {}
+
+    def value(self, z) -> tuple[np.ndarray, Point | None, float, np.ndarray]:
+        u = np.clip(self.S * np.asarray(z, float), 0.0, 1.0)
+        k = self.batch.key(u)
+        if k not in self.values:
+            self.values[k] = (u,) + self._fg(self.batch.evaluate([u])[0])
+        return self.values[k]
+
+    def _fg(self, p: Point | None) -> tuple[Point | None, float, np.ndarray]:
+        if p is None:  # IK cannot reach it: costlier than the start and infeasible
+            return None, self.unreachable_C, -np.ones(len(self.margin))
+        f, g = self.batch.constraints(p)
+        return p, f, g - self.margin
+
+    def gradient(self, z) -> tuple[np.ndarray, np.ndarray]:
+        u, p, f0, g0 = self.value(z)
+        k = self.batch.key(u)
+        if k in self.gradients:
+            return self.gradients[k]
+        dist = None if p is None else p.clearance["commanded"].obstacles.distance_m
+        h = self.S * (SLSQP_RESTORE_STEP if dist is not None and dist < 0 else SLSQP_STEP)
+        sign = np.where(u + h <= 1.0, 1.0, -1.0)
+        us = [u + sign[i] * h[i] * np.eye(len(u))[i] for i in range(len(u))]
+        pts = self.batch.evaluate(us)
+        df, dg = np.zeros(len(u)), np.zeros((len(g0), len(u)))
+        for i, q in enumerate(pts):
+            if q is not None and p is not None:
+                _, f, g = self._fg(q)
+                dz = sign[i] * h[i] / self.S[i]
+                df[i], dg[:, i] = (f - f0) / dz, (g - g0) / dz
+        self.gradients[k] = (df, dg)
+        return df, dg
+
+
+def _slsqp(batch: Batch, sp: Space, u0, max_iterations: int, progress, stall: int = SLSQP_STALL) -> tuple[list, bool, str]:
+    """scipy's SLSQP from ``u0``: J subject to the limits and the clearance parts (:meth:`Batch.constraints`), finite
+    differences in one batch per iteration (:class:`_Gradients`); stopped when the iterate is feasible and the last
+    ``stall`` iterations moved its J by less than :data:`SLSQP_SAVE_C` (converged: a further step saves
+    less), on SLSQP's own tolerance (converged) or after ``max_iterations`` (not). Deterministic: no random draw."""
+    from scipy.optimize import minimize
+
+    start = batch.evaluate([u0])[0]
+    fn = _Gradients(batch, sp, 2.0 * start.record.charge_C + 1.0)
+    n_g = len(batch.constraints(start)[1])
+    fn.margin = np.full(n_g, SLSQP_LIMIT_MARGIN)
+    fn.margin[2 * len(batch.twin.joints) + 1:] = SLSQP_CLEARANCE_MARGIN_M / CLEARANCE_SCALE_M
+    fn.margin[-1] = 0.0  # the line: 0 required
+    history: list[Generation] = []
+    stalled = []
+
+    def callback(intermediate_result=None):
+        u, p, f, g = fn.value(intermediate_result.x)
+        best = batch.best()
+        history.append(Generation(len(history) + 1, len(batch.order), float(best.cost_C), float(f), float(f), int(p is not None and p.feasible)))
+        progress.update(1, best=f"{best.cost_C:.3f} C")
+        moved = [h.generation_best_C for h in history[-1 - stall:]]
+        if len(moved) > stall and history[-1].feasible and max(moved) - min(moved) < SLSQP_SAVE_C:
+            stalled.append(True)
+            raise StopIteration
+
+    z0 = np.asarray(u0, float) / fn.S
+    res = minimize(lambda z: fn.value(z)[2], z0, jac=lambda z: fn.gradient(z)[0], method="SLSQP", callback=callback,
+                   bounds=list(zip(np.zeros(sp.dim), 1.0 / fn.S)), options={"maxiter": max_iterations, "ftol": 1e-6},
+                   constraints=[{"type": "ineq", "fun": lambda z: fn.value(z)[3], "jac": lambda z: fn.gradient(z)[1]}])
+    if stalled:
+        return history, True, (f"SLSQP: a feasible iterate, J moved by less than {SLSQP_SAVE_C:g} C in {stall} iterations "
+                               f"({len(history)} iterations)")
+    return history, bool(res.success), f"SLSQP: {res.message} ({len(history)} iterations)"
+
+
+def _search(search: str, batch: Batch, sp: Space, u0, seed: int, pop: int, stds, max_generations: int, bar, stall: int,
+            restarts: int) -> tuple[list, bool, str, int]:
+    """The named search from ``u0``: (history, converged, message, the population it used)."""
+    if search == "cma":
+        return _cma(batch, u0, seed, pop, stds, max_generations, bar, stall, restarts) + (pop,)
+    if search == "slsqp":
+        return _slsqp(batch, sp, u0, max_generations, bar, stall) + (sp.dim,)  # a gradient's batch: the dimension's perturbed points
+    return _de(batch, u0, seed, pop, max_generations, bar, stall) + (max(1, math.ceil(pop / sp.dim)) * sp.dim,)  # scipy's: a multiple of the dimension
+
+
 def _settle(batch: Batch, sp: Space) -> tuple[Point, list[str]]:
     """The best feasible point and the box/time bounds the cost still falls towards (module docstring)."""
     def probes(p):
@@ -409,13 +510,15 @@ def default_population(dim: int) -> int:
 
 def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params | None = None, options: Options | None = None, *,
              seed: int = 0, population: int | None = None, max_generations: int = MAX_GENERATIONS, box_m: float = BOX_M,
-             start_times=None, sigma0: float | None = None, search: str = "cma", stall_generations: int = STALL_GENERATIONS,
+             start_times=None, sigma0: float | None = None, search: str = "cma", stall_generations: int | None = None,
              restarts: int = RESTARTS, progress: Progress | None = None, workers: int | None = None) -> SpacetimeResult:
     """Minimise J^P over the intermediate waypoints and the interval times with the clearance constraint (module
     docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result);
-    ``stall_generations``: the stagnation window that counts as converged; ``workers``: processes computing a
-    generation's points (default :func:`default_workers`; the result is the same with any number)."""
-    t0 = time.perf_counter()
+    ``stall_generations``: the stagnation window that counts as converged (default :data:`STALL_GENERATIONS`
+    generations; for ``search="slsqp"`` :data:`SLSQP_STALL` iterations); ``workers``: processes computing a
+    generation's points (default :func:`default_workers`; the result is the same with any number; ``slsqp``
+    computes its batches in this process)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     if search not in SEARCHES:
         raise ScenarioError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
     if seed < 0:
@@ -434,17 +537,19 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
     check_clearance_reachable(scenario, twin_of(ev, scenario.gripper), constraint.required_m)
     if workers is not None and workers < 1:
         raise ScenarioError(f"workers must be >= 1, got {workers}")
-    batch = Batch(sp, ev, constraint, default_workers(ev) if workers is None else workers)
+    slsqp = search == "slsqp"
+    stall_generations = (SLSQP_STALL if slsqp else STALL_GENERATIONS) if stall_generations is None else int(stall_generations)
+    if slsqp and ev.closed_loop:
+        raise ScenarioError("search 'slsqp' needs the ID model (--model id): its finite differences of a closed-loop rollout would be noise")
+    batch = Batch(sp, ev, constraint, 1 if slsqp else default_workers(ev) if workers is None else workers, SLSQP_WINDOWS if slsqp else 0)
     baseline_cmd = solve(scenario, batch.twin).command
     start, start_note = _start(batch, sp, scenario, baseline_cmd.interval_times_s, start_times)
     with batch.parallel(), task(progress, max_generations, f"spacetime ({search}, population {pop})") as bar:
-        if search == "cma":
-            history, converged, message = _cma(batch, np.array(start.x), seed, pop, steps(sp, sigma0), max_generations, bar,
-                                               stall_generations, restarts)
-        else:
-            history, converged, message = _de(batch, np.array(start.x), seed, pop, max_generations, bar, stall_generations)
-            pop = max(1, math.ceil(pop / sp.dim)) * sp.dim  # scipy's population: a multiple of the dimension
+        history, converged, message, pop = _search(search, batch, sp, np.array(start.x), seed, pop, steps(sp, sigma0), max_generations, bar,
+                                                   stall_generations, restarts)
         best, pushed = _settle(batch, sp)
+    if slsqp:
+        best = batch.confirmed(best)
     success, reason = guard(start, best, start_note=start_note, pushed=pushed, converged=converged, search_note=message)
     baseline = ev.evaluate(baseline_cmd)
     trace = [{"x": sp.physical(p.x), "cost_C": p.cost_C, "charge_C": p.record.charge_C, "feasible": p.feasible, "breaks": breaks(p, constraint),
@@ -453,7 +558,8 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
         method="spacetime", model=ev.name, record=best.record, x=sp.physical(best.x), cost_C=float(best.cost_C),
         evaluations=len(batch.order), generations=len(history), baseline=baseline, start=start, start_note=start_note,
         start_waypoints=np.asarray(scenario.waypoints, float).tolist(), best=best, success=success, reason=reason, message=message,
-        history=history, trace=trace, wall_s=time.perf_counter() - t0, seed=seed, population=pop, search=search, restarts=restarts, box_m=box_m,
+        history=history, trace=trace, wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, seed=seed, population=pop, search=search,
+        restarts=restarts, box_m=box_m,
         bounds={"low": sp.physical(np.zeros(sp.dim)), "high": sp.physical(np.ones(sp.dim))},
         clearance_required_m=constraint.required_m if scenario.obstacles else None, start_x=sp.physical(start.x),
     )

@@ -25,6 +25,12 @@ from plir_twin.sim.solver import command_at, id_model, waypoint_angles
 if TYPE_CHECKING:
     from plir_twin.optimise.spacetime import Space
 
+#: SLSQP's clearance constraints in units of this (m): a centimetre short weighs as the whole of a limit
+CLEARANCE_SCALE_M = 0.01
+#: A clearance part farther than the required clearance + this (m) counts as that far (its constraint slack and flat:
+#: a part away from the box, whose nearest pair switches as the path moves, adds no slope), as does the line
+PART_CAP_M = 0.01
+
 #: The batch a forked worker process computes points of (set in the parent just before the fork, :meth:`Batch.parallel`).
 _FORKED: "Batch | None" = None
 
@@ -48,7 +54,7 @@ class Batch:
     constraint): a pure function of the point, so the results, their order and the evaluation count are the same
     with any number of workers; only the wall time changes."""
 
-    def __init__(self, sp: Space, model: Evaluator, constraint: Constraint, workers: int = 1):
+    def __init__(self, sp: Space, model: Evaluator, constraint: Constraint, workers: int = 1, windows: int = 0):
         self.space, self.model, self.constraint = sp, model, constraint
         self.params = model.params
         self.twin = twin_of(model, sp.scenario.gripper)
@@ -62,6 +68,11 @@ class Batch:
         self.workers = max(1, int(workers))
         self.ready: dict[tuple, Point | None] = {}  # prefetched points (None: IK cannot reach), not yet taken by evaluate()
         self._pool = None
+        #: with ``windows`` >= 1 (the ID model): each point's commanded-path minimum distance to the boxes in that many
+        #: parts (m, :meth:`plir_twin.optimise.guard.Constraint.measure_many`), by key, for :meth:`constraints`
+        self.n_windows = int(windows)
+        self.windows: dict[tuple, np.ndarray] = {}
+        self._limits = id_model(self.twin).limits
 
     def key(self, u) -> tuple:
         return tuple(np.round(np.clip(np.asarray(u, float), 0.0, 1.0), 12))
@@ -172,8 +183,14 @@ class Batch:
                 commands.append(c)
                 todo.append(k)
         records = self._records(commands)
-        measured = iter(self.constraint.measure_many([r for r in records if r is not None]))
-        points = iter([self._point(k, r, None if r is None else next(measured)) for k, r in zip([k for k in todo if k not in ready], records)])
+        new = [k for k in todo if k not in ready]
+        if self.n_windows:
+            ms, W = self.constraint.measure_many([r for r in records if r is not None], self.n_windows, self.constraint.required_m + PART_CAP_M)
+            self.windows.update(zip([k for k, r in zip(new, records) if r is not None], W))
+        else:
+            ms = self.constraint.measure_many([r for r in records if r is not None])
+        measured = iter(ms)
+        points = iter([self._point(k, r, None if r is None else next(measured)) for k, r in zip(new, records)])
         for k in todo:
             self.cache[k] = p = ready[k] if k in ready else next(points)
             self.order.append(p)
@@ -214,3 +231,28 @@ class Batch:
         if measured is None:
             measured = self.constraint.measure(rec)
         return Point(list(k), cost(rec, "ito") + self.constraint.penalty_C(measured), rec, measured, self.constraint.problems(rec, measured))
+
+    def constraints(self, p: Point) -> tuple[float, np.ndarray]:
+        """SLSQP's objective and constraints at an ID-model point (:func:`plir_twin.optimise.spacetime.optimise`,
+        ``search="slsqp"``): ``(J (C, eq. 2.33), g)``, feasible where every g >= 0: per joint 1 - peak |tau| / tau_max
+        (eq. 2.19) and 1 - peak (r k_phi |omega| + I R) / V_max (eq. 2.21's speed limit as the voltage it needs: <= 1
+        exactly where the speed ratio is, and continuous where the ratio jumps to its stall cap), 1 - peak battery
+        current / its limit (eq. 2.31), then each clearance part's (distance - required) / 1 cm and the line's distance
+        / 1 cm (the commanded path, :attr:`windows`; at most :data:`PART_CAP_M` / 1 cm). On the feasible set J is J^P (eq. 4.3: no penalty)."""
+        r, lim = p.record, self._limits
+        torque = np.abs(r.tau).max(axis=0) / lim.torque_Nm
+        volt = ((lim.gear * lim.motor_constant * np.abs(r.theta_dot) + r.current * lim.resistance) / lim.supply_voltage).max(axis=0)
+        current = float(r.battery_current.max()) / lim.peak_current_A
+        line = p.clearance["commanded"].line.distance_m
+        parts = np.minimum(self.windows[self.key(p.x)] - self.constraint.required_m, PART_CAP_M)
+        g = np.concatenate([1.0 - torque, 1.0 - volt, [1.0 - current], parts / CLEARANCE_SCALE_M,
+                            [min(PART_CAP_M, math.inf if line is None else line) / CLEARANCE_SCALE_M]])
+        return float(r.charge_C), g
+
+    def confirmed(self, p: Point) -> Point:
+        """``p`` with its clearances measured again by :meth:`plir_twin.optimise.guard.Constraint.measure`
+        (:meth:`~plir_twin.plan.clearance.ClearanceChecker.path`: every frame's poses from ``mj_kinematics``, not the
+        batch's array poses and bounds), its cost and problems with them: the exact check of a search's final result."""
+        if p.record is None:
+            return p
+        return self._point(self.key(p.x), p.record, self.constraint.measure(p.record))

@@ -347,9 +347,22 @@ class ClearanceChecker:
         ``mj_geomDistance`` only at the frames and pairs the bounds cannot rule out, in :meth:`_minimum`'s order
         (nearest bound first, stopping where the bound exceeds the best distance found). The minimum of each path is
         the minimum over all its pairs, as :meth:`path`'s; what is measured is measured at :meth:`poses`' frames."""
-        records = list(records)
+        return self.paths_windows(records, 0)[0]
+
+    def paths_windows(self, records, windows: int, cap_m: float = math.inf) -> tuple[list["PathClearance"], np.ndarray]:
+        """:meth:`paths` and, with ``windows`` >= 1, the smallest signed distance to the boxes (m) in each of ``windows``
+        equal parts of each record's frames (frame k of N in part floor(windows k / N)): ``(paths, (records,
+        windows))``, each part's minimum exact as :meth:`paths` measures it (its own nearest-bound-first search) and
+        the path's minimum the smallest of them (the same number as :meth:`path`'s). A part whose every pair's bound
+        is at or above ``cap_m`` is not measured and reads ``inf`` (at least ``cap_m``), unless it holds the path's
+        nearest bound or nothing measured came below ``cap_m``. Spacetime's SLSQP search takes the parts as separate
+        constraints (:mod:`plir_twin.optimise.spacetime`): one minimum over the whole path jumps between distant frames
+        as the path moves, each part's much less. ``windows`` 0: :meth:`paths`' own searches and an empty (records, 0)
+        array; the parts are ``inf`` without boxes."""
+        records, windows = list(records), int(windows)
+        W = np.full((len(records), windows), np.inf)
         if not records:
-            return []
+            return [], W
         qs = [record_qpos(self.model, r) for r in records]
         starts = np.concatenate([[0], np.cumsum([len(q) for q in qs])])
         Q = np.concatenate(qs)
@@ -358,22 +371,46 @@ class ClearanceChecker:
         lb[~self._mask(len(Q), np.concatenate([grip_zone(r) for r in records]))] = np.inf
         self.data.qpos[:] = Q[0]
         mujoco.mj_kinematics(self.model, self.data)  # the obstacles' poses (static)
-        searches = []  # (record, which, bounds (frames, G, O) of one path's pairs)
+        searches, later = [], []  # (record, which, bounds (frames, G, O) of one path's pairs); the parts left unmeasured
         for c in range(len(records)):
             block = lb[starts[c]:starts[c + 1]]
             if self.boxes:
                 boxes = block.copy()
                 boxes[..., 0] = np.inf
-                searches.append((c, "obstacles", boxes))
+                for search in self._window_searches(c, boxes, windows):
+                    (searches if search[1] == "obstacles" or search[3] < cap_m else later).append(search[:3])
             line = block.copy()
             line[..., 1:] = np.inf
             searches.append((c, "line", line))
         found = self._minima(searches, starts, Q, pos, mat)
+        short = {c for c in range(len(records)) if min((found[(c, w)][0] for w in range(windows) if (c, w) in found), default=math.inf) >= cap_m}
+        found |= self._minima([s for s in later if s[0] in short], starts, Q, pos, mat)
         out = []
         for c, r in enumerate(records):
             t = np.asarray(r.time_s)
-            got = {which: self._clearance(found.get((c, which)), t) for which in ("obstacles", "line")}
+            parts = [found.get((c, w)) for w in range(windows)]
+            for w, hit in enumerate(parts):
+                W[c, w] = np.inf if hit is None else hit[0]
+            hits = [h for h in parts if h is not None]
+            whole = found.get((c, "obstacles")) if windows == 0 else (min(hits, key=lambda h: h[0]) if hits else None)
+            got = {"obstacles": self._clearance(whole, t), "line": self._clearance(found.get((c, "line")), t)}
             out.append(PathClearance(got["obstacles"] if self.boxes else Clearance(None), got["line"]))
+        return out, W
+
+    @staticmethod
+    def _window_searches(c: int, boxes: np.ndarray, windows: int) -> list:
+        """The box searches of record ``c`` (bounds (frames, G, O)): one over the whole path, or one per part, each
+        with its smallest bound (-inf for the part holding the path's smallest: always measured)."""
+        if windows == 0:
+            return [(c, "obstacles", boxes, -math.inf)]
+        n = len(boxes)
+        part = np.minimum(np.arange(n) * windows // n, windows - 1)
+        nearest = part[int(np.argmin(boxes.min(axis=(1, 2))))]
+        out = []
+        for w in range(windows):
+            bound = np.full_like(boxes, np.inf)
+            bound[part == w] = boxes[part == w]
+            out.append((c, w, bound, -math.inf if w == nearest else float(bound.min())))
         return out
 
     def _clearance(self, hit, t) -> Clearance:
