@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from plir_twin.exceptions import ScenarioError
-from plir_twin.optimise import spacetime
+from plir_twin.optimise import spacetime, spacetime_batch
 from plir_twin.optimise.guard import Constraint
 from plir_twin.plan.clearance import clearance
 from plir_twin.scenario import from_waypoints, load
@@ -43,7 +43,7 @@ def test_the_constraints_are_the_records_limits_and_the_clearance_parts():
         speed_ok.append(lr["speed"] <= 1.0)
         d = p.clearance["commanded"].obstacles.distance_m
         parts = g[2 * n_j + 1:-1] * 0.01 + batch.constraint.required_m
-        assert parts.min() == pytest.approx(min(d, batch.constraint.required_m + 0.01), abs=1e-12)
+        assert parts.min() == pytest.approx(min(d, batch.constraint.required_m + spacetime_batch.PART_CAP_M), abs=1e-12)
     assert 0 < sum(speed_ok) < len(speed_ok)  # both sides of the speed limit met
 
 
@@ -59,9 +59,10 @@ def test_slsqp_on_the_id_model_clamp_within_2_percent_of_cma_es_feasible_and_the
     assert a.x == b.x and a.trace == b.trace and a.cost_C == b.cost_C and a.reason == b.reason
     assert [g.best_C for g in a.history] == [g.best_C for g in b.history]
     assert all(x >= y for x, y in zip([g.best_C for g in a.history], [g.best_C for g in a.history][1:]))
-    # the result sits on ITO's 0.3 s bound for the last interval with J still falling towards it: not reported successful
-    assert not a.success and "interval 3 at its lower bound 0.3 s, where the cost still falls: a bound reached" in a.reason
-    assert a.record.interval_times_s[-1] == pytest.approx(0.3)
+    assert a.success and a.reason == "" and "J moved by less than 0.01 C in 2 iterations" in a.message
+    # the last interval ends near ITO's 0.3 s bound (Section 4.2.3), off it: a result on it with J still falling
+    # towards it would not be successful (_settle's probe)
+    assert 0.3 < a.record.interval_times_s[-1] < 0.31
 
 
 def sp_dim() -> int:

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 CLEARANCE_SCALE_M = 0.01
 #: A clearance part farther than the required clearance + this (m) counts as that far (its constraint slack and flat:
 #: a part away from the box, whose nearest pair switches as the path moves, adds no slope), as does the line
-PART_CAP_M = 0.01
+PART_CAP_M = 0.003
 
 #: The batch a forked worker process computes points of (set in the parent just before the fork, :meth:`Batch.parallel`).
 _FORKED: "Batch | None" = None
