@@ -353,9 +353,9 @@ class ClearanceChecker:
         """:meth:`paths` and, with ``windows`` >= 1, the smallest signed distance to the boxes (m) in each of ``windows``
         equal parts of each record's frames (frame k of N in part floor(windows k / N)): ``(paths, (records,
         windows))``, each part's minimum exact as :meth:`paths` measures it (its own nearest-bound-first search) and
-        the path's minimum the smallest of them (the same number as :meth:`path`'s). A part whose every pair's bound
-        is at or above ``cap_m`` is not measured and reads ``inf`` (at least ``cap_m``), unless it holds the path's
-        nearest bound or nothing measured came below ``cap_m``. Spacetime's SLSQP search takes the parts as separate
+        the path's minimum the smallest of them (the same number as :meth:`path`'s). A part is only searched for a
+        distance below ``cap_m`` and reads ``inf`` (at least ``cap_m``) where it has none, unless it holds the path's
+        nearest bound or no part came below ``cap_m`` (then every part is measured exactly). Spacetime's SLSQP search takes the parts as separate
         constraints (:mod:`plir_twin.optimise.spacetime`): one minimum over the whole path jumps between distant frames
         as the path moves, each part's much less. ``windows`` 0: :meth:`paths`' own searches and an empty (records, 0)
         array; the parts are ``inf`` without boxes."""
@@ -378,13 +378,17 @@ class ClearanceChecker:
                 boxes = block.copy()
                 boxes[..., 0] = np.inf
                 for search in self._window_searches(c, boxes, windows):
-                    (searches if search[1] == "obstacles" or search[3] < cap_m else later).append(search[:3])
+                    if search[3] == -math.inf:  # the whole path, or the part holding its nearest bound: exact
+                        searches.append(search[:3])
+                    elif search[3] < cap_m:  # only a distance below cap_m is measured
+                        searches.append(search[:3] + (cap_m,))
+                    later.append(search[:3])
             line = block.copy()
             line[..., 1:] = np.inf
             searches.append((c, "line", line))
         found = self._minima(searches, starts, Q, pos, mat)
         short = {c for c in range(len(records)) if min((found[(c, w)][0] for w in range(windows) if (c, w) in found), default=math.inf) >= cap_m}
-        found |= self._minima([s for s in later if s[0] in short], starts, Q, pos, mat)
+        found |= self._minima([s for s in later if s[0] in short], starts, Q, pos, mat)  # nothing below cap_m: every part exact
         out = []
         for c, r in enumerate(records):
             t = np.asarray(r.time_s)
@@ -421,7 +425,8 @@ class ClearanceChecker:
 
     def _minima(self, searches, starts, Q, pos, mat) -> dict:
         """``{(record, which): (distance, (frame, geom, obstacle))}`` of each search of :meth:`paths` (absent: nothing
-        measured). Three passes over all searches: the nearest-bound pair of each measured, the tight bounds of the
+        measured; a search with a fourth element, a cap (m): only a distance below it, looked for as if one at the cap
+        had been found). Three passes over all searches: the nearest-bound pair of each measured, the tight bounds of the
         pairs whose bound lies below that distance in one call, then each search's remaining pairs in order."""
         have = np.zeros(len(Q), bool)  # frames whose exact poses (poses(), mj_kinematics) are in ex_pos, ex_mat
         ex_pos, ex_mat = np.empty_like(pos), np.empty_like(mat)
@@ -436,20 +441,20 @@ class ClearanceChecker:
         n_g, n_o = pos.shape[1], len(self.obstacle_geoms)
         unravel = lambda idx: (idx // (n_g * n_o), (idx // n_o) % n_g, idx % n_o)  # noqa: E731
         heads = []
-        for c, which, bound in searches:
+        for c, which, bound, *cap in searches:
             order = np.argsort(bound, axis=None)
             bounds = bound.ravel()[order]
             if bounds[0] < math.inf:
-                heads.append((c, which, order, bounds))
-        firsts = [(int(starts[c]) + int(unravel(int(order[0]))[0])) for c, _, order, _ in heads]
+                heads.append((c, which, order, bounds, cap[0] if cap else math.inf))
+        firsts = [(int(starts[c]) + int(unravel(int(order[0]))[0])) for c, _, order, _, _ in heads]
         posed(firsts)
         found, tails = {}, []
-        for (c, which, order, bounds), f in zip(heads, firsts):
+        for (c, which, order, bounds, cap), f in zip(heads, firsts):
             _, g, o = unravel(int(order[0]))
             d = self._distance(ex_pos[f, g], ex_mat[f, g], g, o, FAR_M)
-            if d < math.inf:
+            if d < cap:
                 found[(c, which)] = (d, unravel(int(order[0])))
-            best = d if d < math.inf else math.inf
+            best = min(d, cap)
             n = max(int(np.searchsorted(bounds, best, side="left")), 1)
             tails.append((c, which, order[1:n], bounds[1:n], best))
         flat = np.concatenate([t[2] for t in tails] + [np.zeros(0, int)]).astype(int)
