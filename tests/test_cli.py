@@ -185,12 +185,12 @@ def test_bench_json(plir):
     assert st["evaluations"] > 100 and st["cost_C"] < st["start_cost_C"] and st["workers"] >= 1
     assert st["computing_charge_C"] == pytest.approx(0.75 * (st["ito_wall_s"] + st["spacetime_wall_s"]))
     assert st["saved_from_start_C"] == pytest.approx(st["start_cost_C"] - st["cost_C"])
-    on = st["online"]  # the online budget beside the defaults: one CMA-ES run of at most 25 generations, the same test
-    assert on["budget"] == {"restarts": 0, "max_generations": 25} and on["generations"] <= 25 < st["generations"]
+    on = st["online"]  # the online budget beside the defaults: spacetime's SLSQP search (deterministic), the same test
+    assert on["budget"] == {"search": "slsqp"} and on["generations"] < st["generations"] and on["workers"] == 1
+    assert on["success"] and on["cost_C"] <= 1.02 * st["cost_C"] and 0 < on["spacetime_cpu_s"]
     assert on["cost_C"] < on["start_cost_C"] == st["start_cost_C"] and on["evaluations"] < st["evaluations"]
     assert on["computing_charge_C"] == pytest.approx(0.75 * (on["ito_wall_s"] + on["spacetime_wall_s"]))
     assert on["cost_above_default"] == pytest.approx(on["cost_C"] / st["cost_C"] - 1.0)
-    assert on["success"] or "did not converge" in on["reason"]
     ol = b["online"]  # (g): clamp_auto through plir_twin.optimise.online, both passes (tests/test_bench_online.py checks the numbers)
     assert [p["gripper"] for p in ol["passes"]] == ["front", "rear"] and ol["evaluations"] > 0
     assert ol["cpu_per_evaluation_s"] == pytest.approx(ol["optimise_cpu_s"] / ol["evaluations"]) and isinstance(ol["pays"], bool)

@@ -5,7 +5,9 @@ waypoints' (x, y, z) (m, each within +-``box_m`` of its start, inside the admiss
 by IK) and the n interval times r (s, ITO's bounds of Section 4.2.3). Cost: J^P (eq. 4.3, C) on any evaluator plus the
 clearance constraint of :mod:`plir_twin.optimise.guard`. Search: CMA-ES (the ``cma`` package) with IPOP restarts, a
 generation per :meth:`~plir_twin.sim.evaluator.Evaluator.evaluate_batch` (or scipy's differential evolution); seeded,
-so the same seed gives the same result. Settings, stopping rules, guardrails and what was measured:
+so the same seed gives the same result. ``search="slsqp"`` (the ID model only): scipy's SLSQP on J with the limits
+and the clearance in parts of the path as constraints, forward differences in one batch per iteration (issue 28:
+a ninth of CMA-ES's evaluations on the clamp); deterministic. Settings, stopping rules, guardrails and what was measured:
 docs/optimisation.md#spacetime-optimisespacetimepy.
 """
 

@@ -86,8 +86,8 @@ DESCRIPTIONS = {
     'bench': (
         'Benchmarks (also `python benchmarks/bench.py`): rollout overhead, batch speed-up, ID vs closed loop, and spacetime on the ID model round the'
         " clamp with Section 4.3.3's online test (the computing charge I_C x its wall time against the charge it saves), with the defaults and beside"
-        ' them with an online budget (`--restarts 0 --generations 25`: measured about 1 s with ITO, J 3.80-4.75 C over seeds 0-4 against the '
-        "defaults' 3.49-3.58 C in 3-4.7 s)."
+        " them with an online budget (spacetime's SLSQP search: J 3.597 C in 167 evaluations, 0.72 s CPU, against the defaults' 3.565 C in 1426,"
+        ' 5.8 s CPU, at a load of 9 on the shared 2-core machine).'
     ),
     'reproduce': (
         'Chapter 6 lab-test reproductions into `renders/NAME/`: videos, contact sheet, figures with commanded/simulated/actual curves, the actual lab'
