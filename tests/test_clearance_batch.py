@@ -85,7 +85,7 @@ def _brute_box_minima(checker, record, windows: int) -> np.ndarray:
     return np.array([per_frame[part == w].min() for w in range(windows)])
 
 
-def test_a_paths_parts_are_each_parts_own_minimum_and_the_smallest_is_the_paths():
+def test_a_paths_parts_are_each_parts_own_minimum_and_the_smallest_is_the_paths(monkeypatch):
     """paths_windows (spacetime's SLSQP constraints): each of 10 parts' minimum equals every pair at every frame of it
     measured alone; the path's own clearance is path()'s; with a cap, a part left unmeasured reads inf and is truly
     at least that far, the measured ones are unchanged."""
@@ -106,3 +106,8 @@ def test_a_paths_parts_are_each_parts_own_minimum_and_the_smallest_is_the_paths(
     _, b2, recs2 = _records(line_only, 2, spreads=(0.05,))
     paths2, W2 = b2.constraint.checker.paths_windows(recs2, 4)
     assert np.all(np.isinf(W2)) and paths2 == b2.constraint.checker.paths(recs2)
+    calls = []
+    here = type(checker)._minima
+    monkeypatch.setattr(type(checker), "_minima", lambda self, *a: calls.append(len(a[0])) or here(self, *a))
+    checker.paths(recs)
+    assert calls == [2 * len(recs)]  # paths(): one pass, a box and a line search per record, nothing measured twice

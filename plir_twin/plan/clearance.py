@@ -380,15 +380,17 @@ class ClearanceChecker:
                 for search in self._window_searches(c, boxes, windows):
                     if search[3] == -math.inf:  # the whole path, or the part holding its nearest bound: exact
                         searches.append(search[:3])
-                    elif search[3] < cap_m:  # only a distance below cap_m is measured
+                        continue
+                    if search[3] < cap_m:  # only a distance below cap_m is measured
                         searches.append(search[:3] + (cap_m,))
                     later.append(search[:3])
             line = block.copy()
             line[..., 1:] = np.inf
             searches.append((c, "line", line))
         found = self._minima(searches, starts, Q, pos, mat)
-        short = {c for c in range(len(records)) if min((found[(c, w)][0] for w in range(windows) if (c, w) in found), default=math.inf) >= cap_m}
-        found |= self._minima([s for s in later if s[0] in short], starts, Q, pos, mat)  # nothing below cap_m: every part exact
+        if later:  # a record with no part below cap_m: every part measured exactly
+            short = {c for c in range(len(records)) if min((found[(c, w)][0] for w in range(windows) if (c, w) in found), default=math.inf) >= cap_m}
+            found |= self._minima([s for s in later if s[0] in short], starts, Q, pos, mat)
         out = []
         for c, r in enumerate(records):
             t = np.asarray(r.time_s)
