@@ -86,8 +86,8 @@ DESCRIPTIONS = {
     'bench': (
         'Benchmarks (also `python benchmarks/bench.py`): rollout overhead, batch speed-up, ID vs closed loop, and spacetime on the ID model round the'
         " clamp with Section 4.3.3's online test (the computing charge I_C x its wall time against the charge it saves), with the defaults and beside"
-        " them with an online budget (spacetime's SLSQP search: J 3.597 C in 167 evaluations, 0.72 s CPU, against the defaults' 3.565 C in 1426,"
-        ' 5.8 s CPU, at a load of 9 on the shared 2-core machine).'
+        " them with an online budget (spacetime's SLSQP search: J 3.597 C in 167 evaluations, 0.74 s CPU, against the defaults' 3.565 C in 1426,"
+        ' 4.2 s CPU, at a load of 3.7 on the shared 2-core machine).'
     ),
     'reproduce': (
         'Chapter 6 lab-test reproductions into `renders/NAME/`: videos, contact sheet, figures with commanded/simulated/actual curves, the actual lab'
