@@ -82,6 +82,33 @@ def test_the_record_s_forward_passes_give_the_same_torques_on_one_and_two_thread
     assert one.limit_ratio == two.limit_ratio and one.limit_ratio["torque"] > 0.3
 
 
+def test_the_unconstrained_gravcomp_copy_gives_the_record_s_fields_bit_for_bit():
+    """torques._unconstrained (mjDSBL_CONSTRAINT on a copy) against the Twin's gravity-compensated model itself at a
+    rollout's states: the mass matrix, bias and gravity-compensation forces and positions frame_mean_torques reads."""
+    import mujoco
+    from mujoco import batch as mjbatch
+
+    twin = Twin(Params(), "front")
+    rec = simulate(solve(from_waypoints(CLAMP, interval_times=[0.7, 0.6, 0.5]), twin).command, twin, Options())
+    qpos = np.column_stack([rec.theta0, rec.theta])
+    qvel = torques.frame_gradient(qpos, 0.015)
+    fields = ("M", "qfrc_bias", "qfrc_gravcomp", "xanchor", "site_xpos")
+    out = []
+    for model in (twin.gravcomp, torques._unconstrained(twin)):
+        b = mjbatch.Batch(model, nsim=len(qpos), nthread=1)
+        bound = {f: b.bind(f) for f in ("qpos", "qvel", *fields)}  # kept while the batch runs (a bound array is its view)
+        bound["qpos"][:], bound["qvel"][:] = qpos, qvel
+        b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
+        out.append({f: np.array(bound[f]) for f in fields})
+    with_limits, without = out
+    for f in fields:
+        assert with_limits[f].tobytes() == without[f].tobytes(), f
+    assert np.abs(with_limits["qfrc_gravcomp"]).max() > 1.0  # N m: the gravity torques, not zeros
+    off = int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    assert torques._unconstrained(twin) is torques._unconstrained(twin)  # kept by the Twin
+    assert torques._unconstrained(twin).opt.disableflags & off and not twin.gravcomp.opt.disableflags & off  # the Twin's own untouched
+
+
 # ---------------------------------------------------------------------------------- the single rollout on plain floats
 CLAMP = [(0.0, 0.0, 0.15), (0.0, 0.08, 0.23), (0.0, 0.08, 0.55), (0.0, 0.0, 0.6)]  # Section 6.1's clamp, as plir bench
 RECORD_ARRAYS = ("time_s", "theta", "theta_dot", "theta_ddot", "theta_dddot", "theta0", "tau_static", "tau_dynamic", "current",
@@ -186,6 +213,38 @@ def test_follow_is_the_pid_on_the_link_angles_and_the_dcmotor_inputs():
         assert np.array(c).tobytes() == (u_vec * np.array(kphi))[0].tobytes()
     with pytest.raises(SimulationError):
         ScalarPID(PID.from_params([Params()], JOINTS, True)).follow(ref, q, pairs, kphi)
+
+
+def test_the_generated_frame_is_follow_bit_for_bit():
+    """ScalarPID.frame (the single rollout's generated frame function) against follow on the same qpos lists: the
+    commands, the dcmotor inputs it writes and the PID state it ends in, through saturation either way, signed zeros and
+    a joint without a backlash hinge (the core here: follow reads the 0.0 appended at index 9)."""
+    params = [Params({"core.integrator_limit": 2.0})]
+    ref_pid, gen_pid = ScalarPID(PID.from_params(params, JOINTS)), ScalarPID(PID.from_params(params, JOINTS))
+    pairs = [(1, 2), (3, 4), (5, 9), (7, 8)]  # (motor, backlash); 9: no hinge
+    kphi = [0.0306, 0.0306, 0.0413, 0.0306]  # N m/A
+    rng = np.random.default_rng(7)
+    qs = [rng.normal(0.0, 0.3, 9).tolist() for _ in range(40)] + [[0.5] * 9] * 40 + [[-0.5] * 9] * 40 + [[-0.0] * 9] * 5
+    refs = [rng.normal(0.0, 0.3, 4).tolist() for _ in range(40)] + [[-0.5] * 4] * 40 + [[0.5] * 4] * 40 + [[0.0] * 4] * 5
+    now, written = [], []
+    frame, state = gen_pid.frame(lambda: now[-1], lambda *c: written.append(list(c)), [(m, None if b == 9 else b) for m, b in pairs], kphi)
+    u_ref, c_ref, u_gen = [], [], []
+    for q, ref in zip(qs, refs):
+        u, c = ref_pid.follow(ref, q + [0.0], pairs, kphi)
+        u_ref.append(u)
+        c_ref.append(c)
+        now.append(q)  # the generated frame reads the qpos list itself, without the appended 0.0
+        u_gen.append(frame(ref))
+    assert np.array(u_gen).tobytes() == np.array(u_ref).tobytes()
+    assert np.array(written).tobytes() == np.array(c_ref).tobytes()
+    assert np.abs(np.array(u_ref)[40:120]).max() > 5.0  # A: the integrators saturated both ways
+    assert np.array(state()).tobytes() == np.array([s[:3] for s in ref_pid.state]).tobytes()
+    gen_pid.store(state())
+    assert gen_pid.state == ref_pid.state
+    with pytest.raises(SimulationError):
+        ScalarPID(PID.from_params(params, JOINTS, True)).frame(lambda: now[-1], print, pairs, kphi)
+    with pytest.raises(SimulationError):
+        gen_pid.frame(lambda: now[-1], print, pairs[:3], kphi)
 
 
 def test_the_scalar_adc_is_quantise_bit_for_bit():

@@ -9,6 +9,7 @@ The discretisation, the delay's default and the sensor model: docs/closed-loop.m
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,6 +148,28 @@ class ScalarPID:
             ctrl.append(a * k)
         return u, ctrl
 
+    def frame(self, read, write, pairs: list, kphi: list):
+        """The single rollout's frame as one function ``frame(reference) -> u``: the qpos list ``read()`` gives, the errors
+        of its link angles (``pairs``: per joint the motor and backlash hinges' qpos addresses, None where the joint has no
+        backlash hinge), :meth:`follow`'s PID, and ``write(*k_phi u)`` (the dcmotors' inputs); returns the commands (A).
+
+        The same float operations as :meth:`follow` in the same order (bit for bit), from a function generated for the
+        joint count and hinges (:func:`_frame_source`) that keeps the PID's state in its own variables instead of lists:
+        0.6 us a frame less than :meth:`follow` (1.2 against 1.8 us for 4 joints, thread CPU time). ``state()`` of the
+        returned pair gives the state back as :attr:`state` holds it; :meth:`store` puts it there."""
+        if self.integrator_off_at_setpoint:
+            raise SimulationError("ScalarPID.frame runs the PID without the integrator switch; call it with the hold instead")
+        if not len(pairs) == len(kphi) == len(self.rows) or not pairs:
+            raise SimulationError(f"ScalarPID.frame: {len(self.rows)} joints, got {len(pairs)} hinge pairs and {len(kphi)} motor constants")
+        make = _frame_maker(tuple(b is not None for _, b in pairs))
+        consts = [(m, -1 if b is None else b, *row, k) for (m, b), row, k in zip(pairs, self.rows, kphi)]
+        return make(read, write, consts, [s[:3] for s in self.state])
+
+    def store(self, state: list) -> None:
+        """Put the [e_prev, x_prev, integral] of each joint (a :meth:`frame` pair's ``state()``) into :attr:`state`."""
+        for s, (e, x, i) in zip(self.state, state):
+            s[0], s[1], s[2] = e, x, i
+
     def _switched(self, error: list, holding: bool) -> list:
         """:meth:`__call__` with Section 6.1.1's integrator switch: off for good once the hold's error is within tolerance."""
         u = []
@@ -161,6 +184,44 @@ class ScalarPID:
             s[0], s[1], s[2] = e, x, i
             u.append((x + i) * kp)
         return u
+
+
+def _frame_source(hinges: tuple[bool, ...]) -> str:
+    """Python source of :meth:`ScalarPID.frame`'s function for joints with (True) or without a backlash hinge: per joint j
+    the lines of :meth:`ScalarPID.follow` with its state in the closure's variables ``e_j, x_j, i_j`` and its constants
+    in ``m_j, b_j, c0_j, c1_j, d1_j, gi_j, lo_j, hi_j, kp_j, k_j`` (a joint without a hinge adds the 0.0 that
+    :meth:`~ScalarPID.follow` reads from the end of its qpos list)."""
+    n = len(hinges)
+    names = lambda fmt: ", ".join(fmt.format(j=j) for j in range(n))  # noqa: E731
+    lines = ["def make(read, write, consts, state):",
+             f"    {names('(m_{j}, b_{j}, c0_{j}, c1_{j}, d1_{j}, gi_{j}, lo_{j}, hi_{j}, kp_{j}, k_{j})')}, = consts",
+             f"    {names('(e_{j}, x_{j}, i_{j})')}, = state",
+             "    def frame(reference):",
+             f"        nonlocal {names('e_{j}, x_{j}, i_{j}')}",
+             "        q = read()",
+             f"        {names('r_{j}')}, = reference"]
+    for j, hinge in enumerate(hinges):
+        lines += [f"        e = r_{j} - ((0.0 + q[m_{j}]) + {f'q[b_{j}]' if hinge else '0.0'})",
+                  f"        x = c0_{j} * e + c1_{j} * e_{j} - d1_{j} * x_{j}",
+                  f"        i = i_{j} + gi_{j} * x",
+                  f"        if i < lo_{j}:", f"            i = lo_{j}",
+                  f"        if i > hi_{j}:", f"            i = hi_{j}",
+                  f"        e_{j}, x_{j}, i_{j} = e, x, i",
+                  f"        a_{j} = (x + i) * kp_{j}"]
+    lines += [f"        write({names('a_{j} * k_{j}')})",
+              f"        return [{names('a_{j}')}]",
+              "    def state():",
+              f"        return [{names('[e_{j}, x_{j}, i_{j}]')}]",
+              "    return frame, state"]
+    return "\n".join(lines) + "\n"
+
+
+@functools.lru_cache(maxsize=16)
+def _frame_maker(hinges: tuple[bool, ...]):
+    """The ``make(read, write, consts, state) -> (frame, state)`` of :func:`_frame_source`, compiled once per hinge pattern."""
+    namespace: dict = {}
+    exec(compile(_frame_source(hinges), f"<ScalarPID.frame {hinges}>", "exec"), namespace)  # noqa: S102 - our own template
+    return namespace["make"]
 
 
 def prefilter(reference: np.ndarray, bandwidth: np.ndarray | float, period_s: float) -> np.ndarray:

@@ -8,6 +8,7 @@ pass per frame, no stepping).
 
 from __future__ import annotations
 
+import copy
 import os
 
 import mujoco
@@ -42,11 +43,13 @@ def frame_gradient(f: np.ndarray, h: float) -> np.ndarray:
     return out
 
 
-def _twin_batch(twin: Twin, variant, K: int, fields: tuple[str, ...]):
-    """The Twin's ``mujoco.batch.Batch`` of K copies of ``variant`` (:data:`POST_THREADS` threads from
-    :data:`POST_THREAD_MIN_STATES` states, else one) and its bound ``fields``, kept by the Twin per thread and record length."""
+def _twin_batch(twin: Twin, variant, K: int, fields: tuple[str, ...], model=None):
+    """The Twin's ``mujoco.batch.Batch`` of K copies of ``variant`` (or of ``model``, a form of it: :func:`_unconstrained`)
+    (:data:`POST_THREADS` threads from :data:`POST_THREAD_MIN_STATES` states, else one) and its bound ``fields``, kept by
+    the Twin per thread and record length."""
     def make():
-        b = mjbatch.Batch(twin.model(variant), nsim=K, nthread=POST_THREADS if K >= POST_THREAD_MIN_STATES else 1)
+        m = twin.model(variant) if model is None else model
+        b = mjbatch.Batch(m, nsim=K, nthread=POST_THREADS if K >= POST_THREAD_MIN_STATES else 1)
         return (b, *(b.bind(f) for f in fields))
     return twin.local_lru((("batch", variant, fields), K), make)
 
@@ -67,9 +70,21 @@ def _dense_index(twin: Twin) -> np.ndarray:
     return twin.part("dense_index", lambda: _build_dense_index(twin.gravcomp))
 
 
+def _unconstrained(twin: Twin) -> mujoco.MjModel:
+    """A copy of the rigid gravity-compensated model with its constraints disabled (``mjDSBL_CONSTRAINT``), kept by the
+    Twin: its position and velocity stages give the same mass matrix, bias and gravity-compensation forces and positions
+    bit for bit (the constraints only add rows of ``efc_*``, which the torque check does not read), without building the
+    joint-limit rows at each of its states (about 0.25 us a state)."""
+    def make():
+        m = copy.copy(twin.gravcomp)
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        return m
+    return twin.part("gravcomp_unconstrained", make)
+
+
 def _static_batch(twin: Twin, K: int):
-    """The rigid gravity-compensated model's batch for :func:`frame_mean_torques`."""
-    return _twin_batch(twin, GRAVCOMP, K, ("qpos", "qvel", "M", "qfrc_bias", "qfrc_gravcomp", "xanchor", "site_xpos"))
+    """The rigid gravity-compensated model's batch for :func:`frame_mean_torques` (its unconstrained copy)."""
+    return _twin_batch(twin, GRAVCOMP, K, ("qpos", "qvel", "M", "qfrc_bias", "qfrc_gravcomp", "xanchor", "site_xpos"), _unconstrained(twin))
 
 
 def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_friction) -> tuple:
