@@ -14,7 +14,7 @@ from plir_twin.model.twin import Twin
 from plir_twin.params import Params
 from plir_twin.scenario import from_waypoints
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
-from plir_twin.sim.control import PID, ScalarADC, ScalarPID, prefilter, quantise
+from plir_twin.sim.control import PID, ScalarADC, ScalarPID, frame_maker, prefilter, quantise
 from plir_twin.sim.controller import FrameController, SingleController
 from plir_twin.sim.solver import solve
 
@@ -245,6 +245,8 @@ def test_the_generated_frame_is_follow_bit_for_bit():
         ScalarPID(PID.from_params(params, JOINTS, True)).frame(lambda: now[-1], print, pairs, kphi)
     with pytest.raises(SimulationError):
         gen_pid.frame(lambda: now[-1], print, pairs[:3], kphi)
+    with pytest.raises(SimulationError):  # a function compiled for four hinges on pairs of which one has none
+        gen_pid.frame(lambda: now[-1], print, [(m, None if b == 9 else b) for m, b in pairs], kphi, frame_maker((True,) * 4))
 
 
 def test_the_scalar_adc_is_quantise_bit_for_bit():

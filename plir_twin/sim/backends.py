@@ -18,7 +18,7 @@ from mujoco import batch as mjbatch
 
 from plir_twin.exceptions import SimulationError
 from plir_twin.model.twin import FULL, Twin
-from plir_twin.sim.control import ScalarPID
+from plir_twin.sim.control import ScalarPID, frame_hinges, frame_maker
 from plir_twin.sim.controller import FrameController, SingleController
 from plir_twin.sim.layout import Layout
 from plir_twin.sim.watch import BAD_IDS as _BAD_IDS
@@ -203,8 +203,10 @@ def _plain_frames(backend: SingleBackend, pid: ScalarPID, watch: Watch, ref: lis
     :meth:`~plir_twin.sim.control.ScalarPID.follow`, bit for bit); returns the commands."""
     model, data, q_flat = backend.model, backend.data, backend.data.qpos
     numbers, step, last, us = backend._numbers, mujoco.mj_step, len(ref) - 1, []
-    nq = q_flat.size
-    frame, state = pid.frame(q_flat.tolist, write, [(m, None if b == nq else b) for m, b in pairs], kphi)
+    hinged = [(m, None if b == q_flat.size else b) for m, b in pairs]
+    hinges = frame_hinges(hinged)
+    make = backend.twin.part(("pid_frame", hinges), lambda: frame_maker(hinges))  # compiled once per Twin
+    frame, state = pid.frame(q_flat.tolist, write, hinged, kphi, make)
     (dq, sq, nq), (dv, sv, nv), (da, sa, na) = _state_copies(data, rec)
     for k in range(last):
         dq[k * nq:k * nq + nq], dv[k * nv:k * nv + nv], da[k * na:k * na + na] = sq, sv, sa  # rec_q[k] = qpos ...

@@ -9,7 +9,6 @@ The discretisation, the delay's default and the sensor model: docs/closed-loop.m
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,7 +147,7 @@ class ScalarPID:
             ctrl.append(a * k)
         return u, ctrl
 
-    def frame(self, read, write, pairs: list, kphi: list):
+    def frame(self, read, write, pairs: list, kphi: list, make=None):
         """The single rollout's frame as one function ``frame(reference) -> u``: the qpos list ``read()`` gives, the errors
         of its link angles (``pairs``: per joint the motor and backlash hinges' qpos addresses, None where the joint has no
         backlash hinge), :meth:`follow`'s PID, and ``write(*k_phi u)`` (the dcmotors' inputs); returns the commands (A).
@@ -156,12 +155,17 @@ class ScalarPID:
         The same float operations as :meth:`follow` in the same order (bit for bit), from a function generated for the
         joint count and hinges (:func:`_frame_source`) that keeps the PID's state in its own variables instead of lists:
         0.6 us a frame less than :meth:`follow` (1.2 against 1.8 us for 4 joints, thread CPU time). ``state()`` of the
-        returned pair gives the state back as :attr:`state` holds it; :meth:`store` puts it there."""
+        returned pair gives the state back as :attr:`state` holds it; :meth:`store` puts it there. ``make``: the
+        compiled :func:`frame_maker` of these pairs' :func:`frame_hinges` (a Twin keeps one: compiling takes 0.3-0.8 ms),
+        else compiled here."""
         if self.integrator_off_at_setpoint:
             raise SimulationError("ScalarPID.frame runs the PID without the integrator switch; call it with the hold instead")
         if not len(pairs) == len(kphi) == len(self.rows) or not pairs:
             raise SimulationError(f"ScalarPID.frame: {len(self.rows)} joints, got {len(pairs)} hinge pairs and {len(kphi)} motor constants")
-        make = _frame_maker(tuple(b is not None for _, b in pairs))
+        hinges = frame_hinges(pairs)
+        make = frame_maker(hinges) if make is None else make
+        if make.hinges != hinges:
+            raise SimulationError(f"ScalarPID.frame: a frame function compiled for hinges {make.hinges}, given pairs with {hinges}")
         consts = [(m, -1 if b is None else b, *row, k) for (m, b), row, k in zip(pairs, self.rows, kphi)]
         return make(read, write, consts, [s[:3] for s in self.state])
 
@@ -216,11 +220,17 @@ def _frame_source(hinges: tuple[bool, ...]) -> str:
     return "\n".join(lines) + "\n"
 
 
-@functools.lru_cache(maxsize=16)
-def _frame_maker(hinges: tuple[bool, ...]):
-    """The ``make(read, write, consts, state) -> (frame, state)`` of :func:`_frame_source`, compiled once per hinge pattern."""
+def frame_hinges(pairs: list) -> tuple[bool, ...]:
+    """Which joints of :meth:`ScalarPID.frame`'s ``pairs`` have a backlash hinge (the generated function's shape)."""
+    return tuple(b is not None for _, b in pairs)
+
+
+def frame_maker(hinges: tuple[bool, ...]):
+    """The ``make(read, write, consts, state) -> (frame, state)`` of :func:`_frame_source`, compiled (0.3-0.8 ms: the
+    caller keeps it, as the single rollout's Twin does)."""
     namespace: dict = {}
     exec(compile(_frame_source(hinges), f"<ScalarPID.frame {hinges}>", "exec"), namespace)  # noqa: S102 - our own template
+    namespace["make"].hinges = hinges
     return namespace["make"]
 
 
