@@ -1,0 +1,130 @@
+"""J_LB: a lower bound on the charge of a manoeuvre, below every command any optimiser can reach (issue 28 item 3).
+
+The manoeuvre moves the robot from rest at the joint angles ``q_start`` to rest at ``q_end`` (the scenario's first and
+last waypoints; spacetime moves only the intermediate ones). Whatever the path and times, a command that keeps eq.
+2.21's speed limit costs at least
+
+    J_LB = min over T >= T_min of  I_C T + max(0, (E_lift + E_coulomb + E_viscous(T)) / V_max)
+
+(C), with ``model="tracking"`` (perfect tracking: :func:`plir_twin.sim.dynamics.tracking_currents`, Appendix A's
+Coulomb and viscous friction and rotor inertia on the ID model's load) or ``model="id"`` (the ID model's load only,
+eq. 2.22, the dissertation's):
+
+- ``T_min = max_j |q_end - q_start|_j / omega_max_j``, omega_max = V_max / (r k_phi) the no-load speed (eq. 2.21 at
+  I = 0, Section 4.1.3's V_max): no joint is faster, so no manoeuvre is shorter. I_C T is eq. 2.33's component term.
+- Why the rest is a bound. Per joint, k_phi I = tau / r + F_C sgn(omega) + B r omega + J_m r omega_dot (motor side,
+  Tables A.1/A.2) and |omega| <= omega_max, so |I| >= I omega / omega_max, and
+  ``integral |I| dt >= (r / V_max) integral k_phi I omega dt``
+  ``= (1 / V_max) (W_load + F_C r travel + B r^2 integral omega^2 dt + 0)``: the rotor's term integrates to its
+  kinetic energy's change, 0 from rest to rest. Summed over the joints (one V_max, 12 V), the load's work is the
+  gravity work over the net lift, E_lift = PE(q_end) - PE(q_start) (the ID model's inertial torques do no net work
+  from rest to rest; the passive line rotation theta0 sits in its static equilibrium, eq. 2.1, and does none). Each
+  joint's travel is at least |q_end - q_start| whatever path it takes, collision-free or not (the planner's Lazy
+  Theta* path is the shortest in its graph, not in the continuum, so its travel could exceed the true minimum and is
+  not used), and integral omega^2 dt >= travel^2 / T (Cauchy-Schwarz). Hence
+  E_coulomb = sum_j F_C r |dq| (Coulomb friction over joint j's moving time at its least, |dq| / omega_max, times
+  F_C / k_phi) and E_viscous = sum_j B r^2 dq^2 / T (viscous friction over the travel at the mean speed T allows).
+- Dropped (each >= 0): the I^2 R loss, the output bearing's friction (the closed loop's ``link_friction``), static
+  friction above the Coulomb level, backlash, the controller's lag and overshoot, every acceleration limit on T.
+  Where E_lift < 0 gravity pays for some friction, and the sum says so; the max(0, .) keeps the actuator term >= 0.
+
+The ID model (``model="id"``) has no friction: J_LB = I_C T_min + max(0, E_lift) / V_max. The closed loop pays at least
+perfect tracking's friction while it keeps the speed limit; its bound is the ``tracking`` one (docs/optimisation.md
+names what its lag at the window's end leaves out).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import mujoco
+import numpy as np
+
+from plir_twin.exceptions import ScenarioError
+from plir_twin.model.actuator import Actuators
+from plir_twin.model.twin import as_twin
+from plir_twin.sim.dynamics import id_model
+from plir_twin.sim.solver import waypoint_angles
+
+MODELS = ("tracking", "id")
+
+
+@dataclass(frozen=True)
+class ChargeBound:
+    """J_LB and its terms (C), the time it is taken at (s) and what it is computed from; per-joint tuples in
+    ``joints`` order."""
+
+    model: str  # "tracking" (perfect tracking, Appendix A's friction) or "id" (the ID model's load only)
+    charge_C: float  # J_LB
+    duration_s: float  # the T that minimises the bound (>= min_duration_s)
+    min_duration_s: float  # T_min: the slowest joint's |dq| at its no-load speed
+    component_C: float  # I_C T
+    coulomb_C: float  # E_coulomb / V_max
+    viscous_C: float  # E_viscous(T) / V_max
+    load_C: float  # E_lift / V_max (negative where the end lies lower)
+    lift_J: float  # E_lift = PE(q_end) - PE(q_start)
+    supply_voltage_V: float
+    joints: tuple[str, ...]
+    travel_rad: tuple[float, ...]  # |q_end - q_start| per joint
+    no_load_speed_rad_s: tuple[float, ...]  # V_max / (r k_phi) per joint
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def potential_energy_J(twin, q) -> float:
+    """The robot's gravitational potential energy (J, relative to the line's axis) at joint angles ``q`` (4,), with the
+    line rotation theta0 at its static equilibrium (eq. 2.1, as the ID model takes it): -sum_i m_i g . x_i."""
+    idm = id_model(twin)
+    q = np.asarray(q, float).reshape(1, -1)
+    theta0 = float(idm.inverse(q, np.zeros_like(q), np.zeros_like(q))["theta0"][0])
+    m = idm.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.concatenate(([theta0], q[0]))
+    mujoco.mj_kinematics(m, d)
+    return float(-(m.body_mass @ (d.xipos @ m.opt.gravity)))
+
+
+def _best_duration(t_min: float, ic: float, e0: float, c: float, v: float) -> float:
+    """The T >= t_min minimising I_C T + max(0, (e0 + c / T) / V) (convex in T)."""
+    if c <= 0.0:
+        return t_min
+    t = np.sqrt(c / (v * ic)) if ic > 0.0 else np.inf  # the stationary point of I_C T + c / (V T)
+    if e0 < 0.0:
+        t = min(t, c / -e0)  # beyond c / -e0 the actuator term is 0 and only I_C T grows
+    return float(max(t_min, t))
+
+
+def lower_bound(twin, q_start, q_end, model: str = "tracking") -> ChargeBound:
+    """J_LB (module docstring) of a rest-to-rest manoeuvre from joint angles ``q_start`` to ``q_end`` (4,, rad, the
+    twin's joint order) on ``twin`` (a Twin, or Params for the front gripper); ``model`` one of :data:`MODELS`."""
+    if model not in MODELS:
+        raise ScenarioError(f"bound model must be one of {', '.join(MODELS)}, got {model!r}")
+    tw = as_twin(twin, "front")
+    acts = Actuators.of(tw.params, tw.joints)
+    v_all = acts.column("supply_voltage")
+    if np.ptp(v_all) > 0.0:
+        raise ScenarioError(f"the charge bound sums the joints' work at one supply voltage; the joints' differ: {v_all.tolist()}")
+    v = float(v_all[0])
+    r, k = acts.column("gear"), acts.column("motor_constant")
+    dq = np.abs(np.asarray(q_end, float) - np.asarray(q_start, float))
+    w_max = v / (r * k)
+    t_min = float(np.max(dq / w_max))
+    ic = float(tw.params["battery.component_current"])
+    lift = potential_energy_J(tw, q_end) - potential_energy_J(tw, q_start)
+    e_coul = float(np.sum(acts.column("coulomb_friction") * r * dq)) if model == "tracking" else 0.0
+    c_visc = float(np.sum(acts.column("viscous_friction") * r**2 * dq**2)) if model == "tracking" else 0.0
+    t = _best_duration(t_min, ic, lift + e_coul, c_visc, v)
+    e_visc = c_visc / t if t > 0.0 else 0.0
+    actuators_C = max(0.0, (lift + e_coul + e_visc) / v)
+    return ChargeBound(model=model, charge_C=ic * t + actuators_C, duration_s=t, min_duration_s=t_min, component_C=ic * t,
+                       coulomb_C=e_coul / v, viscous_C=e_visc / v, load_C=lift / v, lift_J=lift, supply_voltage_V=v,
+                       joints=tuple(tw.joints), travel_rad=tuple(dq.tolist()), no_load_speed_rad_s=tuple(w_max.tolist()))
+
+
+def scenario_bound(scenario, twin=None, model: str = "tracking") -> ChargeBound:
+    """:func:`lower_bound` between the scenario's first and last waypoints (IK as the solver does it:
+    :func:`plir_twin.sim.solver.waypoint_angles`) on ``twin`` (default: a Twin of the defaults and the scenario's gripper)."""
+    tw = as_twin(twin, scenario.gripper)
+    q = waypoint_angles(tw.kinematics, scenario.waypoints, str(getattr(scenario, "source", "") or ""))
+    return lower_bound(tw, q[0], q[-1], model)
