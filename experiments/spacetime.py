@@ -29,6 +29,7 @@ path (Sections 2.6.2, 3.2.1): spacetime shortens the commanded gripper path by 1
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -39,9 +40,11 @@ from _common import SCENARIOS, parse_args, table, write_metrics
 
 from plir_twin.io import write_text_atomic
 from plir_twin.optimise import spacetime
+from plir_twin.optimise.bound import scenario_bound
+from plir_twin.optimise.reference import feasible_reference
 from plir_twin.params import Params
 from plir_twin.scenario import load
-from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
+from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator, twin_of
 
 NOTE = "simulated: the twin (MuJoCo), not hardware"
 #: The module's defaults (box, per-type initial steps, IPOP restarts, generation budget), written out for metrics.json.
@@ -53,6 +56,8 @@ TARGET = 0.15  # issue 16 item 4: J at least 15% below guarded ITO's
 SEEDS = (1, 2)
 EVIDENCE_CASES = ("demo_front", "clamp")
 RIGID = {f"{a}.backlash": 0.0 for a in ("gripper", "rear_arm", "core", "front_arm")}
+#: Issue 28 item 3's aim: at least half of the achievable saving (J_ref - J) / (J_ref - J_LB), on the closed loop.
+AIM = 0.5
 
 
 def cases(p: Params, quick: bool) -> list[tuple[str, object]]:
@@ -89,12 +94,38 @@ def path_measures(command, p: Params) -> dict:
             "joint_travel_rad": float(np.trapezoid(np.abs(rec.theta_dot), rec.time_s, axis=0).sum())}
 
 
-def run_case(key: str, sc, ev, seed: int, budget: dict) -> dict:
+def targets(st, ref: dict, bound: dict) -> dict:
+    """Issue 28 item 3's checks of one spacetime result: feasibility first (no limit broken, the clearance kept on the
+    commanded and simulated paths, converged), never costlier than the feasible reference J_ref, and the share of the
+    achievable saving (J_ref - J) / (J_ref - J_LB)."""
+    J, gap = st.record.charge_C, ref["J_C"] - bound["charge_C"]
+    return {"J_C": J, "J_ref_C": ref["J_C"], "J_LB_C": bound["charge_C"], "share": (ref["J_C"] - J) / gap if gap > 0 else None,
+            "feasible": st.best.feasible, "converged": "did not converge" not in st.reason, "success": st.success,
+            "not_costlier": bool(J <= ref["J_C"] + 1e-9), "reference_feasible": ref["feasible"], "problems": list(st.best.problems)}
+
+
+def reference_and_bound(sc, ev, ito) -> tuple[dict, dict]:
+    """The feasible reference (plir_twin.optimise.reference) and J_LB (plir_twin.optimise.bound: perfect tracking on the
+    closed loop, the load only on the ID model) of one case on ``ev``."""
+    ref = feasible_reference(sc, ev, ito).as_dict()
+    return ref, scenario_bound(sc, twin_of(ev, sc.gripper), "tracking" if ev.closed_loop else "id").as_dict()
+
+
+def id_side(sc, p: Params, seed: int, budget: dict) -> dict:
+    """The same case on the ID model: guarded ITO, its feasible reference, spacetime from ITO, J_LB, the checks."""
+    ev = IDModelEvaluator(p)
+    ito, st = spacetime.after_ito(sc, ev, seed=seed, **budget)
+    ref, bound = reference_and_bound(sc, ev, ito)
+    return {"ito_J_C": ito.record.charge_C, "ito_x": ito.x, "reference": ref, "bound": bound, "targets": targets(st, ref, bound), "wall_s": st.wall_s}
+
+
+def run_case(key: str, sc, ev, seed: int, budget: dict, with_id: bool = False) -> dict:
     t0 = time.perf_counter()
     ito, st = spacetime.after_ito(sc, ev, seed=seed, **budget)
+    ref, bound = reference_and_bound(sc, ev, ito)
     ito_c, st_c = ito.best.clearance_json(), st.best.clearance_json()
     red = 1.0 - st.record.charge_C / ito.record.charge_C
-    return {"key": key, "name": sc.name, "scenario": sc,
+    return {"key": key, "name": sc.name, "scenario": sc, "model": "closed loop" if ev.closed_loop else "ID model",
             "ito": {"J_C": ito.record.charge_C, "JP_C": ito.cost_C, "success": ito.success, "reason": ito.reason, "x": ito.x,
                     "clearance": ito_c, "rollouts": ito.evaluations, "wall_s": ito.wall_s, "limit_ratio": ito.record.limit_ratio},
             "spacetime": {"J_C": st.record.charge_C, "JP_C": st.cost_C, "success": st.success, "reason": st.reason, "clearance": st_c,
@@ -104,7 +135,8 @@ def run_case(key: str, sc, ev, seed: int, budget: dict) -> dict:
             "J_reduction_vs_ito": red, "clearance_required_m": st.clearance_required_m, "evidence": evidence(st, ito.record.charge_C),
             "waypoints_from": WAYPOINTS_FROM.get(key, "the scenario"),
             "path": {"ito": path_measures(ito.record.command, ev.params), "spacetime": path_measures(st.record.command, ev.params)},
-            "target_met": bool(red >= TARGET and st.success), "wall_s": time.perf_counter() - t0}
+            "target_met": bool(red >= TARGET and st.success), "reference": ref, "bound": bound, "targets": targets(st, ref, bound),
+            "id": id_side(sc, ev.params, seed, budget) if with_id else None, "wall_s": time.perf_counter() - t0}
 
 
 def _point(t: dict | None) -> dict | None:
@@ -135,8 +167,17 @@ def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS) -> list[dict]
             st = spacetime.optimise(r["scenario"], ev, seed=s, start_times=r["ito"]["x"], **budget)
             out.append({"key": r["key"], "seed": s, "J_C": st.record.charge_C, "success": st.success, "reason": st.reason,
                         "reduction_vs_ito": 1.0 - st.record.charge_C / r["ito"]["J_C"], "evidence": evidence(st, r["ito"]["J_C"]),
-                        "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s})
+                        "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s,
+                        "targets": targets(st, r["reference"], r["bound"]), "id_targets": _id_seed(r, s, budget)})
     return out
+
+
+def _id_seed(r: dict, s: int, budget: dict) -> dict | None:
+    """A further seed's spacetime on the ID model (from the ID model's ITO), checked against its reference and bound."""
+    if r.get("id") is None:
+        return None
+    st = spacetime.optimise(r["scenario"], IDModelEvaluator(), seed=s, start_times=r["id"]["ito_x"], **budget)
+    return targets(st, r["id"]["reference"], r["id"]["bound"])
 
 
 def rigid(sc, seed: int, budget: dict, default_ito_J: float) -> dict:
@@ -316,7 +357,60 @@ while the motor crosses the gap, and Table A.4's derivative term drives the core
 {rg}"""
 
 
-def report(rows, trade, comp, b, ev_text: str = "") -> str:
+def _yn(v) -> str:
+    return "-" if v is None else ("yes" if v else "no")
+
+
+def _share(t: dict | None) -> str:
+    return "-" if t is None or t["share"] is None else f"{100 * t['share']:.0f}%"
+
+
+def _ref(ref: dict) -> str:
+    return "guarded ITO" if ref["kind"] == "ito" else f"ITO, waypoints pushed {1000 * ref['push_m']:.0f} mm"
+
+
+def _checks(t: dict | None) -> list[str]:
+    return ["-"] * 4 if t is None else [_yn(t["feasible"]), _yn(t["converged"]), _yn(t["not_costlier"]), _share(t)]
+
+
+def targets_report(rows, extra, model: str = "closed loop") -> str:
+    """Issue 28 item 3: per case J_ref, J, J_LB and the share of the achievable saving, closed loop and ID model; the checks
+    per seed."""
+    body = []
+    for r in rows:
+        t, i = r["targets"], r.get("id")
+        it = i["targets"] if i else None
+        body.append([r["key"], _ref(r["reference"]), _yn(r["reference"]["feasible"]), f"{t['J_ref_C']:.2f}", f"{t['J_C']:.2f}", f"{t['J_LB_C']:.2f}",
+                     *_checks(t), "-" if i is None else _ref(i["reference"]), "-" if it is None else f"{it['J_ref_C']:.2f}",
+                     "-" if it is None else f"{it['J_C']:.2f}", "-" if it is None else f"{it['J_LB_C']:.2f}", *_checks(it)])
+    head = ["case", "reference", "ref. feasible", "J_ref [C]", "J [C]", "J_LB [C]", "feasible", "converged", "J <= J_ref", "share",
+            "ID: reference", "ID J_ref [C]", "ID J [C]", "ID J_LB [C]", "ID feasible", "ID converged", "ID J <= J_ref", "ID share"]
+    seed_rows = [[r["key"], 0, f"{r['targets']['J_C']:.2f}", *_checks(r["targets"]), *_checks((r.get("id") or {}).get("targets"))] for r in rows]
+    seed_rows += [[x["key"], x["seed"], f"{x['targets']['J_C']:.2f}", *_checks(x["targets"]), *_checks(x.get("id_targets"))] for x in extra]
+    seed_rows.sort(key=lambda row: ([r["key"] for r in rows].index(row[0]), row[1]))
+    st = table(["case", "seed", "J [C]", "feasible", "converged", "J <= J_ref", "share", "ID feasible", "ID converged", "ID J <= J_ref", "ID share"],
+               seed_rows)
+    cl = [r["targets"]["share"] for r in rows if r["targets"]["share"] is not None]
+    met = sum(s >= AIM for s in cl)
+    return f"""## Issue 28 item 3: the feasible reference, J_LB and the share of the achievable saving
+
+J_ref: guarded ITO where its result is feasible (no limit broken, the clearance kept on the commanded and simulated
+paths), else ITO on the nearest waypoints that keep the clearance (plir_twin/optimise/reference.py: the intermediate
+waypoints pushed out along the commanded clearance's gradient, the least push found). J_LB (plir_twin/optimise/bound.py):
+the charge no command between the same end poses can go below (perfect tracking with Appendix A's friction on the
+closed loop, the load only on the ID model, at the fastest times the no-load speeds allow; docs/optimisation.md). The
+share is (J_ref - J) / (J_ref - J_LB); the aim is {100 * AIM:.0f}% on the closed loop. The first columns are this run's model
+({model}), met on {met} of {len(cl)} cases; "ID" the same case on the ID model.
+
+{table(head, body)}
+
+Per seed (same ITO start and reference; "-" where not run):
+
+{st}
+"""
+
+
+def report(rows, trade, comp, b, ev_text: str = "", extra=()) -> str:
     head = ["case", "ITO J [C]", "ITO J^P [C]", "ITO clearance cmd/sim [mm]", "ITO ok", "spacetime J [C]", "spacetime J^P [C]",
             "spacetime clearance cmd/sim [mm]", "spacetime ok", "J vs ITO", "generations", "rollouts (ITO + spacetime)", "wall [s]", "target met"]
     body = [[r["key"], f"{r['ito']['J_C']:.2f}", f"{r['ito']['JP_C']:.2f}", f"{_mm(r['ito']['clearance'], 'commanded')}/{_mm(r['ito']['clearance'], 'simulated')}",
@@ -340,6 +434,7 @@ at least 15% below guarded ITO's, successful (no collision, clearance kept on bo
 Reasons:
 {reasons}
 
+{targets_report(rows, extra, rows[0]["model"])}
 {ev_text}
 ## Charge-clearance trade-off (the demo's front clamp manoeuvre, ID model)
 
@@ -358,14 +453,57 @@ with other jobs while this ran (its load is not controlled), so the times are up
 """
 
 
+def _options(argv) -> tuple[argparse.Namespace, list[str]]:
+    """This script's own options (the rest go to _common.parse_args)."""
+    ap = argparse.ArgumentParser(add_help=False)
+    ap.add_argument("--seed-cases", default=",".join(EVIDENCE_CASES),
+                    help="cases rerun with seeds 1 and 2: comma-separated keys, 'all' or 'none' (default demo_front,clamp)")
+    ap.add_argument("--table-only", action="store_true", help="the six cases' table and the further seeds only (metrics written after each case)")
+    return ap.parse_known_args(argv)
+
+
+def _seed_cases(text: str, keys: list[str]) -> tuple[str, ...]:
+    if text == "all":
+        return tuple(keys)
+    chosen = tuple(k for k in text.split(",") if k and k != "none")
+    unknown = [k for k in chosen if k not in keys]
+    if unknown:
+        print(f"spacetime: --seed-cases: unknown case {', '.join(unknown)}; known: {', '.join(keys)}", file=sys.stderr)
+        raise SystemExit(2)
+    return chosen
+
+
+def table_only(out, rows, extra, args, budget) -> int:
+    """--table-only: the six cases' metrics and the targets' report (no trade-off, searches, bench or rigid gears)."""
+    metrics = {"simulated": NOTE, "budget": budget, "seed": args.seed, "quick": bool(args.quick), "table_only": True,
+               "cases": [{k: v for k, v in r.items() if k != "scenario"} for r in rows], "seeds": extra}
+    write_metrics(out, metrics)
+    text = f"# Spatio-temporal targets (issue 28 item 3), seed {args.seed}\n\n{NOTE}.\n\n" + targets_report(rows, extra, rows[0]["model"])
+    write_text_atomic(out / "report.md", text)
+    print(text)
+    return 0
+
+
 def main(argv=None) -> int:
-    out, args = parse_args("spacetime", argv, quick="one case on the ID model, two generations (for tests)", seed="CMA-ES seed")
+    own, rest = _options(sys.argv[1:] if argv is None else argv)
+    out, args = parse_args("spacetime", rest, quick="one case on the ID model, two generations (for tests)", seed="CMA-ES seed")
     p = Params()
     budget = QUICK if args.quick else FULL
     ev = IDModelEvaluator(p) if args.quick else ClosedLoopEvaluator(p)
-    rows = [run_case(k, sc, ev, args.seed, budget) for k, sc in cases(p, args.quick)]
-    for r in rows:
-        print(f"{r['key']}: ITO J {r['ito']['J_C']:.2f} C -> spacetime {r['spacetime']['J_C']:.2f} C ({-100 * r['J_reduction_vs_ito']:+.1f}%)", flush=True)
+    todo = cases(p, args.quick)
+    seed_keys = ("trajectory_1",) if args.quick else _seed_cases(own.seed_cases, [k for k, _ in todo])
+    rows = []
+    for k, sc in todo:
+        rows.append(run_case(k, sc, ev, args.seed, budget, with_id=not args.quick))
+        r = rows[-1]
+        print(f"{r['key']}: ITO J {r['ito']['J_C']:.2f} C -> spacetime {r['spacetime']['J_C']:.2f} C ({-100 * r['J_reduction_vs_ito']:+.1f}%); "
+              f"J_ref {r['targets']['J_ref_C']:.2f} C, J_LB {r['targets']['J_LB_C']:.2f} C, share {_share(r['targets'])}", flush=True)
+        if own.table_only:
+            write_metrics(out, {"partial": True, "seed": args.seed, "cases": [{k2: v for k2, v in x.items() if k2 != "scenario"} for x in rows]})
+    more = SEEDS[:1] if args.quick else tuple(s for s in SEEDS if s != args.seed)
+    extra = seeds(rows, ev, budget, seed_keys, more)
+    if own.table_only:
+        return table_only(out, rows, extra, args, budget)
     if args.quick:
         clamp = load(SCENARIOS / "ito_trajectory_1.toml")
         trade_sc, clearances = clamp, [0.0, 0.01]
@@ -374,7 +512,6 @@ def main(argv=None) -> int:
 
         trade_sc, clearances = _plan(load(SCENARIO), p, lambda s: None)[0][0][1], [0.0, 0.01, 0.02, 0.03, 0.04, 0.05]
         clamp = load(SCENARIOS / "clamp.toml")
-    extra = seeds(rows, ev, budget, ("trajectory_1",) if args.quick else EVIDENCE_CASES, SEEDS[:1] if args.quick else SEEDS)
     rig_key = "trajectory_1" if args.quick else "demo_front"
     rig = rigid(next(r["scenario"] for r in rows if r["key"] == rig_key), args.seed, budget, next(r["ito"]["J_C"] for r in rows if r["key"] == rig_key))
     rig["case"] = rig_key
@@ -387,7 +524,7 @@ def main(argv=None) -> int:
     metrics = {"simulated": NOTE, "budget": budget, "seed": args.seed, "quick": bool(args.quick), "cases": rows, "trade_off": trade,
                "searches": comp, "bench": b, "seeds": extra, "rigid": rig, "files": [str(f) for f in files]}
     write_metrics(out, metrics)
-    text = report(rows, trade, comp, b, evidence_report(rows, extra, rig))
+    text = report(rows, trade, comp, b, evidence_report(rows, extra, rig), extra)
     write_text_atomic(out / "report.md", text)
     print(text)
     return 0
