@@ -157,7 +157,7 @@ def evidence(st, ito_J: float) -> dict:
             "cheapest_current_only": _point(cheapest([t for t in tr if t["breaks"] == ["current"]]))}
 
 
-def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS) -> list[dict]:
+def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS, done=None) -> list[dict]:
     """The evidence cases again with further seeds: the best feasible J each finds (same ITO start, ITO is seedless)."""
     out = []
     for r in rows:
@@ -169,6 +169,8 @@ def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS) -> list[dict]
                         "reduction_vs_ito": 1.0 - st.record.charge_C / r["ito"]["J_C"], "evidence": evidence(st, r["ito"]["J_C"]),
                         "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s,
                         "targets": targets(st, r["reference"], r["bound"]), "id_targets": _id_seed(r, s, budget)})
+            if done is not None:
+                done(out)
     return out
 
 
@@ -462,6 +464,14 @@ def _options(argv) -> tuple[argparse.Namespace, list[str]]:
     return ap.parse_known_args(argv)
 
 
+def _loadavg() -> str:
+    try:
+        with open("/proc/loadavg") as f:
+            return " ".join(f.read().split()[:3])
+    except OSError:
+        return "unknown"
+
+
 def _seed_cases(text: str, keys: list[str]) -> tuple[str, ...]:
     if text == "all":
         return tuple(keys)
@@ -473,14 +483,16 @@ def _seed_cases(text: str, keys: list[str]) -> tuple[str, ...]:
     return chosen
 
 
-def table_only(out, rows, extra, args, budget) -> int:
+def table_only(out, rows, extra, args, budget, quiet: bool = False) -> int:
     """--table-only: the six cases' metrics and the targets' report (no trade-off, searches, bench or rigid gears)."""
     metrics = {"simulated": NOTE, "budget": budget, "seed": args.seed, "quick": bool(args.quick), "table_only": True,
                "cases": [{k: v for k, v in r.items() if k != "scenario"} for r in rows], "seeds": extra}
     write_metrics(out, metrics)
-    text = f"# Spatio-temporal targets (issue 28 item 3), seed {args.seed}\n\n{NOTE}.\n\n" + targets_report(rows, extra, rows[0]["model"])
+    text = (f"# Spatio-temporal targets (issue 28 item 3), seed {args.seed}\n\n{NOTE}. Load average {_loadavg()}; further seeds "
+            f"done: {len(extra)}.\n\n" + targets_report(rows, extra, rows[0]["model"]))
     write_text_atomic(out / "report.md", text)
-    print(text)
+    if not quiet:
+        print(text)
     return 0
 
 
@@ -498,10 +510,11 @@ def main(argv=None) -> int:
         r = rows[-1]
         print(f"{r['key']}: ITO J {r['ito']['J_C']:.2f} C -> spacetime {r['spacetime']['J_C']:.2f} C ({-100 * r['J_reduction_vs_ito']:+.1f}%); "
               f"J_ref {r['targets']['J_ref_C']:.2f} C, J_LB {r['targets']['J_LB_C']:.2f} C, share {_share(r['targets'])}", flush=True)
-        if own.table_only:
-            write_metrics(out, {"partial": True, "seed": args.seed, "cases": [{k2: v for k2, v in x.items() if k2 != "scenario"} for x in rows]})
     more = SEEDS[:1] if args.quick else tuple(s for s in SEEDS if s != args.seed)
-    extra = seeds(rows, ev, budget, seed_keys, more)
+    done = (lambda ex: table_only(out, rows, ex, args, budget, quiet=True)) if own.table_only else None
+    if done is not None:
+        done([])  # the six cases' table before the further seeds, then again after each
+    extra = seeds(rows, ev, budget, seed_keys, more, done)
     if own.table_only:
         return table_only(out, rows, extra, args, budget)
     if args.quick:

@@ -134,3 +134,44 @@ def test_below_the_closed_loop_baseline(twin, clamp):
     rec = ClosedLoopEvaluator(twin.params).evaluate(solve(clamp, twin).command)
     assert b.charge_C < rec.charge_C
     assert rec.charge_C > 2 * b.charge_C  # the closed loop pays far more friction (and lag) than the bound's minimum
+
+
+def test_reference_is_ito_where_feasible_and_pushed_waypoints_on_the_clamp():
+    """trajectory 1 (no obstacle): J_ref is guarded ITO's. clamp.toml on the ID model: ITO's own result runs the front
+    arm into the clamp; the reference pushes the intermediate waypoints along the clearance gradient until ITO's result
+    keeps the 10 mm, measured here again from its waypoints and times by the guard's own clearance check."""
+    from dataclasses import replace
+
+    from plir_twin.optimise.guard import Constraint
+    from plir_twin.optimise.reference import clearance_gradient, feasible_reference
+
+    ev = IDModelEvaluator()
+    t1 = load(SC / "ito_trajectory_1.toml")
+    ito = intervals.optimise(t1, "ito", ev)
+    ref = feasible_reference(t1, ev, ito)
+    assert (ref.kind, ref.push_m, ref.charge_C) == ("ito", 0.0, ito.record.charge_C)
+    clamp = load(SC / "clamp.toml")
+    ito = intervals.optimise(clamp, "ito", ev)
+    assert not ito.best.feasible and "collides" in ito.reason
+    ref = feasible_reference(clamp, ev, ito)
+    assert ref.kind == "pushed" and ref.feasible and 0.0 < ref.push_m <= 0.08
+    assert [s for s, ok, _ in ref.tried if not ok and s >= ref.push_m] == []  # every push at or past the one kept was not infeasible
+    assert any(not ok and s < ref.push_m for s, ok, _ in ref.tried)  # a smaller push was tried and failed: the least push found
+    moved = np.asarray(ref.waypoints) - np.asarray(clamp.waypoints)
+    assert np.allclose(moved[[0, -1]], 0.0) and np.linalg.norm(moved) == pytest.approx(ref.push_m, rel=1e-9)
+    sc = replace(clamp, waypoints=np.asarray(ref.waypoints))
+    rec = ev.evaluate(command_at(sc, ref.interval_times_s))
+    c = Constraint(sc, ev).measure(rec)["commanded"]
+    assert c.obstacles.distance_m >= 0.010 and max(rec.limit_ratio.values()) <= 1.0 + 1e-9
+    assert rec.charge_C == pytest.approx(ref.charge_C, rel=1e-9)
+    # the gradient's direction raises the commanded clearance at ITO's times
+    g = clearance_gradient(clamp, ev, ito.x)
+    d = np.zeros((4, 3))
+    d[1:-1] = g / np.linalg.norm(g)
+
+    def dist(w):
+        s2 = replace(clamp, waypoints=w)
+        return Constraint(s2, ev).measure(ev.evaluate(command_at(s2, ito.x)))["commanded"].obstacles.distance_m
+
+    w0 = np.asarray(clamp.waypoints, float)
+    assert dist(w0 + 0.005 * d) > dist(w0) + 0.002
