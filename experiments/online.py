@@ -28,6 +28,7 @@ from scipy.stats import spearmanr
 from plir_twin.apps.cli.optimise import _planning_scenario
 from plir_twin.io import write_text_atomic
 from plir_twin.model.twin import Twins
+from plir_twin.optimise.bound import scenario_bound
 from plir_twin.optimise.onboard import Onboard
 from plir_twin.optimise.online import _planned, online
 from plir_twin.scenario import load
@@ -86,10 +87,14 @@ def ranking(key: str, scenario, twins: Twins, n: int, seed: int) -> list[dict]:
 
 def online_rows(key: str, scenario, twins: Twins, tuned: str) -> list[dict]:
     """Part 2 (module docstring) for every pass of one case."""
-    s = online(scenario, twins).summary()
+    res = online(scenario, twins)
+    s = res.summary()
     out = []
-    for b in s.get("passes", [s]):
-        out.append({"case": key, "tuned": tuned, **{k: b[k] for k in (
+    for b, p in zip(s.get("passes", [s]), res.passes):
+        lb = scenario_bound(p.scenario, twins[p.scenario.gripper]).charge_C  # issue 28 item 3's J_LB (perfect tracking)
+        gap = None if b["baseline_charge_C"] is None else b["baseline_charge_C"] - lb
+        out.append({"case": key, "tuned": tuned, "J_LB_C": lb, "achievable_share": (b["baseline_charge_C"] - b["charge_C"]) / gap if gap and
+                    b["charge_C"] is not None else None, **{k: b[k] for k in (
             "gripper", "plan_s", "optimise_s", "optimise_cpu_s", "verify_s", "evaluations", "computing_charge_C", "baseline_charge_C", "charge_C",
             "baseline_settled_charge_C", "settled_charge_C", "saved_C", "computing_share", "computing_share_with_rollouts", "pays", "optimised",
             "candidate_saved_C", "candidate_share", "predicted_saved_C", "decision_wrong", "success", "reason", "note")}})
@@ -104,11 +109,11 @@ def report(rank: list[dict], rows: list[dict], load_avg: dict) -> str:
                  r["onboard_settled_ratio"]] for r in rank], ".2f")
     f = lambda v: "-" if v is None else v  # noqa: E731
     on = table(["case", "tuned", "pass", "plan_s", "optimise CPU s", "computing C", "baseline J", "result J", "baseline settled", "result settled",
-                "saved C", "share (on board)", "share (with rollouts)", "pays", "kept", "decision wrong", "candidate saved C", "note / reason"],
+                "saved C", "share (on board)", "share (with rollouts)", "pays", "kept", "decision wrong", "candidate saved C", "J_LB", "share of (baseline - J_LB)", "note / reason"],
                [[r["case"], r["tuned"], r["gripper"], r["plan_s"], r["optimise_cpu_s"], r["computing_charge_C"], f(r["baseline_charge_C"]), f(r["charge_C"]),
                  f(r["baseline_settled_charge_C"]), f(r["settled_charge_C"]), r["saved_C"], f(r["computing_share"]), f(r["computing_share_with_rollouts"]),
                  "yes" if r["pays"] else "no", "optimised" if r["optimised"] else "baseline", "yes" if r["decision_wrong"] else "no",
-                 f(r["candidate_saved_C"]), r["reason"] or r["note"]] for r in rows])
+                 f(r["candidate_saved_C"]), r["J_LB_C"], f(r["achievable_share"]), r["reason"] or r["note"]] for r in rows])
     wrong = sum(r["decision_wrong"] for r in rows)
     above = sum(1 for r in rows if r["charge_C"] is not None and r["baseline_charge_C"] is not None and r["charge_C"] > r["baseline_charge_C"])
     return f"""# Online optimisation that pays for itself (issue 28, Section 4.3.3)
@@ -125,7 +130,8 @@ on-board objective's median over the closed loop's.
 ## plir optimise --online
 
 The computing charge is I_C x the on-board CPU time (the objective, ITO and the decision); the share with rollouts
-counts the measuring closed-loop rollouts as well. Passes whose on-board decision proved wrong on the closed loop: {wrong};
+counts the measuring closed-loop rollouts as well. J_LB: plir_twin/optimise/bound.py's lower bound (perfect tracking at the
+speed limits' fastest times); the share of the achievable saving is (baseline J - result J) / (baseline J - J_LB). Passes whose on-board decision proved wrong on the closed loop: {wrong};
 passes whose result's closed-loop J is above the baseline's: {above}.
 
 {on}

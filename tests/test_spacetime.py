@@ -228,6 +228,12 @@ def test_the_experiment_quick_writes_its_table_figures_and_report(tmp_path):
     # through (0, 0.1, 0.4) to (0, 0, 0.6) is at least the two chords long (0.2693 + 0.2236 m) and its joints turn
     assert case["waypoints_from"] == "entered by hand (Chapter 4)" and "## Sections 2.6.2 and 3.2.1" in report
     assert case["path"]["ito"]["gripper_path_m"] >= 0.2693 + 0.2236 - 1e-3 and case["path"]["ito"]["joint_travel_rad"] > 0.5
+    # issue 28 item 3: trajectory 1 has no obstacle, so J_ref is guarded ITO's J; J_LB (ID model) far below; the share
+    t = case["targets"]
+    assert case["reference"]["kind"] == "ito" and t["J_ref_C"] == pytest.approx(case["ito"]["J_C"])
+    assert 0.5 < t["J_LB_C"] < 0.6 < t["J_C"] <= t["J_ref_C"] + 1e-9 and t["not_costlier"] and t["feasible"]
+    assert t["share"] == pytest.approx((case["ito"]["J_C"] - case["spacetime"]["J_C"]) / (case["ito"]["J_C"] - t["J_LB_C"]))
+    assert m["seeds"][0]["targets"]["J_ref_C"] == t["J_ref_C"] and "## Issue 28 item 3" in report
 
 
 def test_a_camera_above_the_line_shows_the_lateral_side():

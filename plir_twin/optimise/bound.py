@@ -1,36 +1,18 @@
-"""J_LB: a lower bound on the charge of a manoeuvre, below every command any optimiser can reach (issue 28 item 3).
+"""J_LB: a lower bound on the charge of a rest-to-rest manoeuvre, below every command any optimiser can reach (issue 28).
 
-The manoeuvre moves the robot from rest at the joint angles ``q_start`` to rest at ``q_end`` (the scenario's first and
-last waypoints; spacetime moves only the intermediate ones). Whatever the path and times, a command that keeps eq.
-2.21's speed limit costs at least
+From rest at joint angles ``q_start`` to rest at ``q_end`` (the scenario's first and last waypoints), any path and
+times that keep eq. 2.21's speed limit cost at least (C)
 
-    J_LB = min over T >= T_min of  I_C T + max(0, (E_lift + E_coulomb + E_viscous(T)) / V_max)
+    J_LB = min over T >= T_min of  I_C T + max(0, E_lift + sum_j F_C r |dq| + sum_j B r^2 dq^2 / T) / V_max
 
-(C), with ``model="tracking"`` (perfect tracking: :func:`plir_twin.sim.dynamics.tracking_currents`, Appendix A's
-Coulomb and viscous friction and rotor inertia on the ID model's load) or ``model="id"`` (the ID model's load only,
-eq. 2.22, the dissertation's):
-
-- ``T_min = max_j |q_end - q_start|_j / omega_max_j``, omega_max = V_max / (r k_phi) the no-load speed (eq. 2.21 at
-  I = 0, Section 4.1.3's V_max): no joint is faster, so no manoeuvre is shorter. I_C T is eq. 2.33's component term.
-- Why the rest is a bound. Per joint, k_phi I = tau / r + F_C sgn(omega) + B r omega + J_m r omega_dot (motor side,
-  Tables A.1/A.2) and |omega| <= omega_max, so |I| >= I omega / omega_max, and
-  ``integral |I| dt >= (r / V_max) integral k_phi I omega dt``
-  ``= (1 / V_max) (W_load + F_C r travel + B r^2 integral omega^2 dt + 0)``: the rotor's term integrates to its
-  kinetic energy's change, 0 from rest to rest. Summed over the joints (one V_max, 12 V), the load's work is the
-  gravity work over the net lift, E_lift = PE(q_end) - PE(q_start) (the ID model's inertial torques do no net work
-  from rest to rest; the passive line rotation theta0 sits in its static equilibrium, eq. 2.1, and does none). Each
-  joint's travel is at least |q_end - q_start| whatever path it takes, collision-free or not (the planner's Lazy
-  Theta* path is the shortest in its graph, not in the continuum, so its travel could exceed the true minimum and is
-  not used), and integral omega^2 dt >= travel^2 / T (Cauchy-Schwarz). Hence
-  E_coulomb = sum_j F_C r |dq| (Coulomb friction over joint j's moving time at its least, |dq| / omega_max, times
-  F_C / k_phi) and E_viscous = sum_j B r^2 dq^2 / T (viscous friction over the travel at the mean speed T allows).
-- Dropped (each >= 0): the I^2 R loss, the output bearing's friction (the closed loop's ``link_friction``), static
-  friction above the Coulomb level, backlash, the controller's lag and overshoot, every acceleration limit on T.
-  Where E_lift < 0 gravity pays for some friction, and the sum says so; the max(0, .) keeps the actuator term >= 0.
-
-The ID model (``model="id"``) has no friction: J_LB = I_C T_min + max(0, E_lift) / V_max. The closed loop pays at least
-perfect tracking's friction while it keeps the speed limit; its bound is the ``tracking`` one (docs/optimisation.md
-names what its lag at the window's end leaves out).
+with ``model="tracking"`` (perfect tracking, :func:`plir_twin.sim.dynamics.tracking_currents`: Appendix A's Coulomb
+and viscous friction and rotor inertia on the ID model's load) or, without the friction terms, ``model="id"`` (the ID
+model's load only, eq. 2.22). T_min = max_j |dq_j| / omega_max_j, omega_max = V_max / (r k_phi) the no-load speed
+(Section 4.1.3); E_lift = PE(q_end) - PE(q_start) (J), the gravity work over the net lift; |dq| each joint's least
+travel. Why it is a bound: |omega| <= omega_max gives |I| >= I omega / omega_max, so the charge is at least the
+electrical energy over V_max, and from rest to rest the inertial terms do no net work. The terms dropped (I^2 R,
+static friction, the bearing's friction, backlash, lag), the proof and why the planner's path is not used:
+docs/optimisation.md#targets-restated-optimiseboundpy-optimisereferencepy.
 """
 
 from __future__ import annotations

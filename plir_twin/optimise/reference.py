@@ -7,6 +7,7 @@ waypoints pushed out along the clearance gradient, ``W(s) = W + s g / |g|``, g t
 :data:`GRADIENT_STEP_M`) of the commanded path's clearance (the robot's real shape against the boxes, ID model) with
 respect to the intermediate waypoints' coordinates at ITO's interval times, s the first of :data:`PUSHES_M` whose ITO
 result is feasible, then halved towards the last infeasible push :data:`BISECTIONS` times (the nearest found).
+Detail: docs/optimisation.md#targets-restated-optimiseboundpy-optimisereferencepy.
 """
 
 from __future__ import annotations
