@@ -460,6 +460,7 @@ def _options(argv) -> tuple[argparse.Namespace, list[str]]:
     ap = argparse.ArgumentParser(add_help=False)
     ap.add_argument("--seed-cases", default=",".join(EVIDENCE_CASES),
                     help="cases rerun with seeds 1 and 2: comma-separated keys, 'all' or 'none' (default demo_front,clamp)")
+    ap.add_argument("--cases", default="", help="the cases to run, in this order: comma-separated keys (default all six)")
     ap.add_argument("--table-only", action="store_true", help="the six cases' table and the further seeds only (metrics written after each case)")
     return ap.parse_known_args(argv)
 
@@ -478,7 +479,7 @@ def _seed_cases(text: str, keys: list[str]) -> tuple[str, ...]:
     chosen = tuple(k for k in text.split(",") if k and k != "none")
     unknown = [k for k in chosen if k not in keys]
     if unknown:
-        print(f"spacetime: --seed-cases: unknown case {', '.join(unknown)}; known: {', '.join(keys)}", file=sys.stderr)
+        print(f"spacetime: --seed-cases/--cases: unknown case {', '.join(unknown)}; known: {', '.join(keys)}", file=sys.stderr)
         raise SystemExit(2)
     return chosen
 
@@ -503,6 +504,9 @@ def main(argv=None) -> int:
     budget = QUICK if args.quick else FULL
     ev = IDModelEvaluator(p) if args.quick else ClosedLoopEvaluator(p)
     todo = cases(p, args.quick)
+    if own.cases and not args.quick:
+        by_key = dict(todo)
+        todo = [(k, by_key[k]) for k in _seed_cases(own.cases, list(by_key))]
     seed_keys = ("trajectory_1",) if args.quick else _seed_cases(own.seed_cases, [k for k, _ in todo])
     rows = []
     for k, sc in todo:
@@ -510,6 +514,8 @@ def main(argv=None) -> int:
         r = rows[-1]
         print(f"{r['key']}: ITO J {r['ito']['J_C']:.2f} C -> spacetime {r['spacetime']['J_C']:.2f} C ({-100 * r['J_reduction_vs_ito']:+.1f}%); "
               f"J_ref {r['targets']['J_ref_C']:.2f} C, J_LB {r['targets']['J_LB_C']:.2f} C, share {_share(r['targets'])}", flush=True)
+        if own.table_only:
+            table_only(out, rows, [], args, budget, quiet=True)  # the table so far, should the run be cut short
     more = SEEDS[:1] if args.quick else tuple(s for s in SEEDS if s != args.seed)
     done = (lambda ex: table_only(out, rows, ex, args, budget, quiet=True)) if own.table_only else None
     if done is not None:

@@ -175,3 +175,12 @@ def test_reference_is_ito_where_feasible_and_pushed_waypoints_on_the_clamp():
 
     w0 = np.asarray(clamp.waypoints, float)
     assert dist(w0 + 0.005 * d) > dist(w0) + 0.002
+
+
+def test_rear_gripper_manoeuvre_bound_on_its_own_twin():
+    """A rear pass (the demo's second) is bounded on the rear configuration's Twin, whose joints run the other way."""
+    rear = Twin(Params(), "rear")
+    sc = load(SC / "clamp.toml")
+    q0, q1, dq = _dq(rear, sc)
+    b = lower_bound(rear, q0, q1)
+    assert b.joints == rear.joints and b.coulomb_C == pytest.approx(sum(0.0171 * 488 * d for d in np.delete(dq, 2)) / V + 0.002 * 516 * dq[2] / V)

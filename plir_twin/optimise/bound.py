@@ -24,7 +24,7 @@ import numpy as np
 
 from plir_twin.exceptions import ScenarioError
 from plir_twin.model.actuator import Actuators
-from plir_twin.model.twin import as_twin
+from plir_twin.model.twin import Twin, as_twin
 from plir_twin.sim.dynamics import id_model
 from plir_twin.sim.solver import waypoint_angles
 
@@ -82,7 +82,7 @@ def lower_bound(twin, q_start, q_end, model: str = "tracking") -> ChargeBound:
     twin's joint order) on ``twin`` (a Twin, or Params for the front gripper); ``model`` one of :data:`MODELS`."""
     if model not in MODELS:
         raise ScenarioError(f"bound model must be one of {', '.join(MODELS)}, got {model!r}")
-    tw = as_twin(twin, "front")
+    tw = twin if isinstance(twin, Twin) else as_twin(twin, "front")
     acts = Actuators.of(tw.params, tw.joints)
     v_all = acts.column("supply_voltage")
     if np.ptp(v_all) > 0.0:
