@@ -1,30 +1,20 @@
-"""Issue 16: spatio-temporal optimisation (plir_twin.optimise.spacetime) against guarded ITO.
+"""Issues 16 and 28 (item 3): spatio-temporal optimisation (plir_twin.optimise.spacetime) against guarded ITO.
 
-Six cases on the closed-loop twin with default parameters (the demo's automatic clamp pass, front and rear; clamp.toml
-at 1 cm; the jumper; ITO trajectory 1; TRO trajectory 2): ITO, then spacetime from its result; the table of both.
-Then the charge-clearance trade-off on the demo's front clamp manoeuvre (ITO and spacetime at clearances 0-5 cm, on
-the ID model), the waypoint displacements from the planner's, the convergence (best cost against rollouts; CMA-ES
-against scipy's vectorised differential evolution on the clamp, ID model), and the rollouts per second of one batched
-generation against sequential rollouts. Everything is the simulated twin; there is no robot here.
+Six cases on the closed-loop twin, default parameters (the demo's automatic clamp pass, front and rear; clamp.toml at
+1 cm; the jumper; ITO trajectory 1; TRO trajectory 2), each also on the ID model: guarded ITO, the feasible reference
+J_ref (plir_twin.optimise.reference), spacetime from ITO's result, the lower bound J_LB (plir_twin.optimise.bound) and
+issue 28's checks: feasible, converged, never costlier than J_ref, and the share (J_ref - J) / (J_ref - J_LB) against
+the aim of one half; the same with further seeds (``--seed-cases``). Then issue 16's evidence (the points 15% below
+ITO and what they break), rigid gears, the charge-clearance trade-off, CMA-ES against differential evolution and
+batched rollouts per second (``--table-only`` skips these). Everything is the simulated twin; there is no robot here.
+What was measured and how: docs/optimisation.md#measured and
+docs/optimisation.md#targets-restated-optimiseboundpy-optimisereferencepy.
 
-The evidence of issue 16's target (J 15% below guarded ITO's): every point spacetime evaluated on each case, how many
-lie at or below 85% of ITO's J and what those break (limits by name, the clearance or the line on the commanded and
-simulated paths), the cheapest that breaks the battery's peak-current limit only; the demo's front pass and clamp.toml
-again with seeds 1 and 2; and the counterfactual with rigid gears (every actuator's backlash 0, as a --params overlay
-would set it) on the demo's front pass, which shows whether the core's backlash-crossing current spikes are what stop
-the search.
+Measured 2026-12-25 (seed 0, closed loop): share 23% (clamp.toml, J_ref: ITO on waypoints pushed 45 mm), 35%, 27%
+(trajectories 1, 2), 51% (jumper), 20% (demo front); feasible and never above J_ref on every case run.
 
-Measured (one run, the defaults, seed 0, a shared 2-core machine, about 25 minutes in all): J against guarded ITO
-demo front -13.3% (seeds 1, 2: -13.1%, -12.5%), demo rear -10.8%, clamp.toml -2.7% (-3.0%, -3.4%; ITO's own result
-collides, spacetime's keeps 12.0 mm), jumper -36.9%, trajectory 1 -24.6%, trajectory 2 -18.4%: the target is met on
-the last three. On the demo's front pass none of 2371 points is feasible and 15% below (the 17 at or below break the
-speed and current limits, 2 the current limit alone); on its rear pass and clamp.toml no point at all reached 15%
-below. Rigid gears: ITO 15.59 C, spacetime 13.64 C, -19.8% against the default twin's ITO. The saving follows the
-path (Sections 2.6.2, 3.2.1): spacetime shortens the commanded gripper path by 13% and 11% on the demo's planned passes
-(joint travel -7%, -9%), 2% on clamp.toml, 8% and 6% on trajectories 1 and 2 (joint travel -30%, -27%); the jumper's
--36.9% is against an ITO that ended on its 2 s bound (joint travel +6%). Re-run 2026-12-24: the same numbers, 653 s.
-
-    .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR]
+    .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR] [--cases K,..] [--seed-cases K,..|all|none]
+        [--table-only]
 """
 
 from __future__ import annotations
