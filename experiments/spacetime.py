@@ -11,7 +11,7 @@ What was measured and how: docs/optimisation.md#measured and
 docs/optimisation.md#targets-restated-optimiseboundpy-optimisereferencepy.
 
 Measured 2026-12-25 (seed 0, closed loop): share 23% (clamp.toml, J_ref: ITO on waypoints pushed 45 mm), 35%, 27%
-(trajectories 1, 2), 51% (jumper), 20% (demo front); feasible and never above J_ref on every case run.
+(trajectories 1, 2), 51% (jumper), 20%, 11% (demo front, rear); feasible, never above J_ref on every case run.
 
     .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR] [--cases K,..] [--seed-cases K,..|all|none]
         [--table-only]
