@@ -1,34 +1,25 @@
-"""Issue 16: spatio-temporal optimisation (plir_twin.optimise.spacetime) against guarded ITO.
+"""Issues 16 and 28 (item 3): spatio-temporal optimisation (plir_twin.optimise.spacetime) against guarded ITO.
 
-Six cases on the closed-loop twin with default parameters (the demo's automatic clamp pass, front and rear; clamp.toml
-at 1 cm; the jumper; ITO trajectory 1; TRO trajectory 2): ITO, then spacetime from its result; the table of both.
-Then the charge-clearance trade-off on the demo's front clamp manoeuvre (ITO and spacetime at clearances 0-5 cm, on
-the ID model), the waypoint displacements from the planner's, the convergence (best cost against rollouts; CMA-ES
-against scipy's vectorised differential evolution on the clamp, ID model), and the rollouts per second of one batched
-generation against sequential rollouts. Everything is the simulated twin; there is no robot here.
+Six cases on the closed-loop twin, default parameters (the demo's automatic clamp pass, front and rear; clamp.toml at
+1 cm; the jumper; ITO trajectory 1; TRO trajectory 2), each also on the ID model: guarded ITO, the feasible reference
+J_ref (plir_twin.optimise.reference), spacetime from ITO's result, the lower bound J_LB (plir_twin.optimise.bound) and
+issue 28's checks: feasible, converged, never costlier than J_ref, and the share (J_ref - J) / (J_ref - J_LB) against
+the aim of one half; the same with further seeds (``--seed-cases``). Then issue 16's evidence (the points 15% below
+ITO and what they break), rigid gears, the charge-clearance trade-off, CMA-ES against differential evolution and
+batched rollouts per second (``--table-only`` skips these). Everything is the simulated twin; there is no robot here.
+What was measured and how: docs/optimisation.md#measured and
+docs/optimisation.md#targets-restated-optimiseboundpy-optimisereferencepy.
 
-The evidence of issue 16's target (J 15% below guarded ITO's): every point spacetime evaluated on each case, how many
-lie at or below 85% of ITO's J and what those break (limits by name, the clearance or the line on the commanded and
-simulated paths), the cheapest that breaks the battery's peak-current limit only; the demo's front pass and clamp.toml
-again with seeds 1 and 2; and the counterfactual with rigid gears (every actuator's backlash 0, as a --params overlay
-would set it) on the demo's front pass, which shows whether the core's backlash-crossing current spikes are what stop
-the search.
+Measured 2026-12-25 (seed 0, closed loop): share 23% (clamp.toml, J_ref: ITO on waypoints pushed 45 mm), 35%, 27%
+(trajectories 1, 2), 51% (jumper), 20%, 11% (demo front, rear); feasible, never above J_ref on every case run.
 
-Measured (one run, the defaults, seed 0, a shared 2-core machine, about 25 minutes in all): J against guarded ITO
-demo front -13.3% (seeds 1, 2: -13.1%, -12.5%), demo rear -10.8%, clamp.toml -2.7% (-3.0%, -3.4%; ITO's own result
-collides, spacetime's keeps 12.0 mm), jumper -36.9%, trajectory 1 -24.6%, trajectory 2 -18.4%: the target is met on
-the last three. On the demo's front pass none of 2371 points is feasible and 15% below (the 17 at or below break the
-speed and current limits, 2 the current limit alone); on its rear pass and clamp.toml no point at all reached 15%
-below. Rigid gears: ITO 15.59 C, spacetime 13.64 C, -19.8% against the default twin's ITO. The saving follows the
-path (Sections 2.6.2, 3.2.1): spacetime shortens the commanded gripper path by 13% and 11% on the demo's planned passes
-(joint travel -7%, -9%), 2% on clamp.toml, 8% and 6% on trajectories 1 and 2 (joint travel -30%, -27%); the jumper's
--36.9% is against an ITO that ended on its 2 s bound (joint travel +6%). Re-run 2026-12-24: the same numbers, 653 s.
-
-    .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR]
+    .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR] [--cases K,..] [--seed-cases K,..|all|none]
+        [--table-only]
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -39,9 +30,11 @@ from _common import SCENARIOS, parse_args, table, write_metrics
 
 from plir_twin.io import write_text_atomic
 from plir_twin.optimise import spacetime
+from plir_twin.optimise.bound import scenario_bound
+from plir_twin.optimise.reference import feasible_reference
 from plir_twin.params import Params
 from plir_twin.scenario import load
-from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator
+from plir_twin.sim.evaluator import ClosedLoopEvaluator, IDModelEvaluator, twin_of
 
 NOTE = "simulated: the twin (MuJoCo), not hardware"
 #: The module's defaults (box, per-type initial steps, IPOP restarts, generation budget), written out for metrics.json.
@@ -53,6 +46,8 @@ TARGET = 0.15  # issue 16 item 4: J at least 15% below guarded ITO's
 SEEDS = (1, 2)
 EVIDENCE_CASES = ("demo_front", "clamp")
 RIGID = {f"{a}.backlash": 0.0 for a in ("gripper", "rear_arm", "core", "front_arm")}
+#: Issue 28 item 3's aim: at least half of the achievable saving (J_ref - J) / (J_ref - J_LB), on the closed loop.
+AIM = 0.5
 
 
 def cases(p: Params, quick: bool) -> list[tuple[str, object]]:
@@ -89,12 +84,38 @@ def path_measures(command, p: Params) -> dict:
             "joint_travel_rad": float(np.trapezoid(np.abs(rec.theta_dot), rec.time_s, axis=0).sum())}
 
 
-def run_case(key: str, sc, ev, seed: int, budget: dict) -> dict:
+def targets(st, ref: dict, bound: dict) -> dict:
+    """Issue 28 item 3's checks of one spacetime result: feasibility first (no limit broken, the clearance kept on the
+    commanded and simulated paths, converged), never costlier than the feasible reference J_ref, and the share of the
+    achievable saving (J_ref - J) / (J_ref - J_LB)."""
+    J, gap = st.record.charge_C, ref["J_C"] - bound["charge_C"]
+    return {"J_C": J, "J_ref_C": ref["J_C"], "J_LB_C": bound["charge_C"], "share": (ref["J_C"] - J) / gap if gap > 0 else None,
+            "feasible": st.best.feasible, "converged": "did not converge" not in st.reason, "success": st.success,
+            "not_costlier": bool(J <= ref["J_C"] + 1e-9), "reference_feasible": ref["feasible"], "problems": list(st.best.problems)}
+
+
+def reference_and_bound(sc, ev, ito) -> tuple[dict, dict]:
+    """The feasible reference (plir_twin.optimise.reference) and J_LB (plir_twin.optimise.bound: perfect tracking on the
+    closed loop, the load only on the ID model) of one case on ``ev``."""
+    ref = feasible_reference(sc, ev, ito).as_dict()
+    return ref, scenario_bound(sc, twin_of(ev, sc.gripper), "tracking" if ev.closed_loop else "id").as_dict()
+
+
+def id_side(sc, p: Params, seed: int, budget: dict) -> dict:
+    """The same case on the ID model: guarded ITO, its feasible reference, spacetime from ITO, J_LB, the checks."""
+    ev = IDModelEvaluator(p)
+    ito, st = spacetime.after_ito(sc, ev, seed=seed, **budget)
+    ref, bound = reference_and_bound(sc, ev, ito)
+    return {"ito_J_C": ito.record.charge_C, "ito_x": ito.x, "reference": ref, "bound": bound, "targets": targets(st, ref, bound), "wall_s": st.wall_s}
+
+
+def run_case(key: str, sc, ev, seed: int, budget: dict, with_id: bool = False) -> dict:
     t0 = time.perf_counter()
     ito, st = spacetime.after_ito(sc, ev, seed=seed, **budget)
+    ref, bound = reference_and_bound(sc, ev, ito)
     ito_c, st_c = ito.best.clearance_json(), st.best.clearance_json()
     red = 1.0 - st.record.charge_C / ito.record.charge_C
-    return {"key": key, "name": sc.name, "scenario": sc,
+    return {"key": key, "name": sc.name, "scenario": sc, "model": "closed loop" if ev.closed_loop else "ID model",
             "ito": {"J_C": ito.record.charge_C, "JP_C": ito.cost_C, "success": ito.success, "reason": ito.reason, "x": ito.x,
                     "clearance": ito_c, "rollouts": ito.evaluations, "wall_s": ito.wall_s, "limit_ratio": ito.record.limit_ratio},
             "spacetime": {"J_C": st.record.charge_C, "JP_C": st.cost_C, "success": st.success, "reason": st.reason, "clearance": st_c,
@@ -104,7 +125,8 @@ def run_case(key: str, sc, ev, seed: int, budget: dict) -> dict:
             "J_reduction_vs_ito": red, "clearance_required_m": st.clearance_required_m, "evidence": evidence(st, ito.record.charge_C),
             "waypoints_from": WAYPOINTS_FROM.get(key, "the scenario"),
             "path": {"ito": path_measures(ito.record.command, ev.params), "spacetime": path_measures(st.record.command, ev.params)},
-            "target_met": bool(red >= TARGET and st.success), "wall_s": time.perf_counter() - t0}
+            "target_met": bool(red >= TARGET and st.success), "reference": ref, "bound": bound, "targets": targets(st, ref, bound),
+            "id": id_side(sc, ev.params, seed, budget) if with_id else None, "wall_s": time.perf_counter() - t0}
 
 
 def _point(t: dict | None) -> dict | None:
@@ -125,7 +147,7 @@ def evidence(st, ito_J: float) -> dict:
             "cheapest_current_only": _point(cheapest([t for t in tr if t["breaks"] == ["current"]]))}
 
 
-def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS) -> list[dict]:
+def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS, done=None) -> list[dict]:
     """The evidence cases again with further seeds: the best feasible J each finds (same ITO start, ITO is seedless)."""
     out = []
     for r in rows:
@@ -135,8 +157,19 @@ def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS) -> list[dict]
             st = spacetime.optimise(r["scenario"], ev, seed=s, start_times=r["ito"]["x"], **budget)
             out.append({"key": r["key"], "seed": s, "J_C": st.record.charge_C, "success": st.success, "reason": st.reason,
                         "reduction_vs_ito": 1.0 - st.record.charge_C / r["ito"]["J_C"], "evidence": evidence(st, r["ito"]["J_C"]),
-                        "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s})
+                        "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s,
+                        "targets": targets(st, r["reference"], r["bound"]), "id_targets": _id_seed(r, s, budget)})
+            if done is not None:
+                done(out)
     return out
+
+
+def _id_seed(r: dict, s: int, budget: dict) -> dict | None:
+    """A further seed's spacetime on the ID model (from the ID model's ITO), checked against its reference and bound."""
+    if r.get("id") is None:
+        return None
+    st = spacetime.optimise(r["scenario"], IDModelEvaluator(), seed=s, start_times=r["id"]["ito_x"], **budget)
+    return targets(st, r["id"]["reference"], r["id"]["bound"])
 
 
 def rigid(sc, seed: int, budget: dict, default_ito_J: float) -> dict:
@@ -316,7 +349,60 @@ while the motor crosses the gap, and Table A.4's derivative term drives the core
 {rg}"""
 
 
-def report(rows, trade, comp, b, ev_text: str = "") -> str:
+def _yn(v) -> str:
+    return "-" if v is None else ("yes" if v else "no")
+
+
+def _share(t: dict | None) -> str:
+    return "-" if t is None or t["share"] is None else f"{100 * t['share']:.0f}%"
+
+
+def _ref(ref: dict) -> str:
+    return "guarded ITO" if ref["kind"] == "ito" else f"ITO, waypoints pushed {1000 * ref['push_m']:.0f} mm"
+
+
+def _checks(t: dict | None) -> list[str]:
+    return ["-"] * 4 if t is None else [_yn(t["feasible"]), _yn(t["converged"]), _yn(t["not_costlier"]), _share(t)]
+
+
+def targets_report(rows, extra, model: str = "closed loop") -> str:
+    """Issue 28 item 3: per case J_ref, J, J_LB and the share of the achievable saving, closed loop and ID model; the checks
+    per seed."""
+    body = []
+    for r in rows:
+        t, i = r["targets"], r.get("id")
+        it = i["targets"] if i else None
+        body.append([r["key"], _ref(r["reference"]), _yn(r["reference"]["feasible"]), f"{t['J_ref_C']:.2f}", f"{t['J_C']:.2f}", f"{t['J_LB_C']:.2f}",
+                     *_checks(t), "-" if i is None else _ref(i["reference"]), "-" if it is None else f"{it['J_ref_C']:.2f}",
+                     "-" if it is None else f"{it['J_C']:.2f}", "-" if it is None else f"{it['J_LB_C']:.2f}", *_checks(it)])
+    head = ["case", "reference", "ref. feasible", "J_ref [C]", "J [C]", "J_LB [C]", "feasible", "converged", "J <= J_ref", "share",
+            "ID: reference", "ID J_ref [C]", "ID J [C]", "ID J_LB [C]", "ID feasible", "ID converged", "ID J <= J_ref", "ID share"]
+    seed_rows = [[r["key"], 0, f"{r['targets']['J_C']:.2f}", *_checks(r["targets"]), *_checks((r.get("id") or {}).get("targets"))] for r in rows]
+    seed_rows += [[x["key"], x["seed"], f"{x['targets']['J_C']:.2f}", *_checks(x["targets"]), *_checks(x.get("id_targets"))] for x in extra]
+    seed_rows.sort(key=lambda row: ([r["key"] for r in rows].index(row[0]), row[1]))
+    st = table(["case", "seed", "J [C]", "feasible", "converged", "J <= J_ref", "share", "ID feasible", "ID converged", "ID J <= J_ref", "ID share"],
+               seed_rows)
+    cl = [r["targets"]["share"] for r in rows if r["targets"]["share"] is not None]
+    met = sum(s >= AIM for s in cl)
+    return f"""## Issue 28 item 3: the feasible reference, J_LB and the share of the achievable saving
+
+J_ref: guarded ITO where its result is feasible (no limit broken, the clearance kept on the commanded and simulated
+paths), else ITO on the nearest waypoints that keep the clearance (plir_twin/optimise/reference.py: the intermediate
+waypoints pushed out along the commanded clearance's gradient, the least push found). J_LB (plir_twin/optimise/bound.py):
+the charge no command between the same end poses can go below (perfect tracking with Appendix A's friction on the
+closed loop, the load only on the ID model, at the fastest times the no-load speeds allow; docs/optimisation.md). The
+share is (J_ref - J) / (J_ref - J_LB); the aim is {100 * AIM:.0f}% on the closed loop. The first columns are this run's model
+({model}), met on {met} of {len(cl)} cases; "ID" the same case on the ID model.
+
+{table(head, body)}
+
+Per seed (same ITO start and reference; "-" where not run):
+
+{st}
+"""
+
+
+def report(rows, trade, comp, b, ev_text: str = "", extra=()) -> str:
     head = ["case", "ITO J [C]", "ITO J^P [C]", "ITO clearance cmd/sim [mm]", "ITO ok", "spacetime J [C]", "spacetime J^P [C]",
             "spacetime clearance cmd/sim [mm]", "spacetime ok", "J vs ITO", "generations", "rollouts (ITO + spacetime)", "wall [s]", "target met"]
     body = [[r["key"], f"{r['ito']['J_C']:.2f}", f"{r['ito']['JP_C']:.2f}", f"{_mm(r['ito']['clearance'], 'commanded')}/{_mm(r['ito']['clearance'], 'simulated')}",
@@ -340,6 +426,7 @@ at least 15% below guarded ITO's, successful (no collision, clearance kept on bo
 Reasons:
 {reasons}
 
+{targets_report(rows, extra, rows[0]["model"])}
 {ev_text}
 ## Charge-clearance trade-off (the demo's front clamp manoeuvre, ID model)
 
@@ -358,14 +445,74 @@ with other jobs while this ran (its load is not controlled), so the times are up
 """
 
 
+def _options(argv) -> tuple[argparse.Namespace, list[str]]:
+    """This script's own options (the rest go to _common.parse_args)."""
+    ap = argparse.ArgumentParser(add_help=False)
+    ap.add_argument("--seed-cases", default=",".join(EVIDENCE_CASES),
+                    help="cases rerun with seeds 1 and 2: comma-separated keys, 'all' or 'none' (default demo_front,clamp)")
+    ap.add_argument("--cases", default="", help="the cases to run, in this order: comma-separated keys (default all six)")
+    ap.add_argument("--table-only", action="store_true", help="the six cases' table and the further seeds only (metrics written after each case)")
+    return ap.parse_known_args(argv)
+
+
+def _loadavg() -> str:
+    try:
+        with open("/proc/loadavg") as f:
+            return " ".join(f.read().split()[:3])
+    except OSError:
+        return "unknown"
+
+
+def _seed_cases(text: str, keys: list[str]) -> tuple[str, ...]:
+    if text == "all":
+        return tuple(keys)
+    chosen = tuple(k for k in text.split(",") if k and k != "none")
+    unknown = [k for k in chosen if k not in keys]
+    if unknown:
+        print(f"spacetime: --seed-cases/--cases: unknown case {', '.join(unknown)}; known: {', '.join(keys)}", file=sys.stderr)
+        raise SystemExit(2)
+    return chosen
+
+
+def table_only(out, rows, extra, args, budget, quiet: bool = False) -> int:
+    """--table-only: the six cases' metrics and the targets' report (no trade-off, searches, bench or rigid gears)."""
+    metrics = {"simulated": NOTE, "budget": budget, "seed": args.seed, "quick": bool(args.quick), "table_only": True,
+               "cases": [{k: v for k, v in r.items() if k != "scenario"} for r in rows], "seeds": extra}
+    write_metrics(out, metrics)
+    text = (f"# Spatio-temporal targets (issue 28 item 3), seed {args.seed}\n\n{NOTE}. Load average {_loadavg()}; further seeds "
+            f"done: {len(extra)}.\n\n" + targets_report(rows, extra, rows[0]["model"]))
+    write_text_atomic(out / "report.md", text)
+    if not quiet:
+        print(text)
+    return 0
+
+
 def main(argv=None) -> int:
-    out, args = parse_args("spacetime", argv, quick="one case on the ID model, two generations (for tests)", seed="CMA-ES seed")
+    own, rest = _options(sys.argv[1:] if argv is None else argv)
+    out, args = parse_args("spacetime", rest, quick="one case on the ID model, two generations (for tests)", seed="CMA-ES seed")
     p = Params()
     budget = QUICK if args.quick else FULL
     ev = IDModelEvaluator(p) if args.quick else ClosedLoopEvaluator(p)
-    rows = [run_case(k, sc, ev, args.seed, budget) for k, sc in cases(p, args.quick)]
-    for r in rows:
-        print(f"{r['key']}: ITO J {r['ito']['J_C']:.2f} C -> spacetime {r['spacetime']['J_C']:.2f} C ({-100 * r['J_reduction_vs_ito']:+.1f}%)", flush=True)
+    todo = cases(p, args.quick)
+    if own.cases and not args.quick:
+        by_key = dict(todo)
+        todo = [(k, by_key[k]) for k in _seed_cases(own.cases, list(by_key))]
+    seed_keys = ("trajectory_1",) if args.quick else _seed_cases(own.seed_cases, [k for k, _ in todo])
+    rows = []
+    for k, sc in todo:
+        rows.append(run_case(k, sc, ev, args.seed, budget, with_id=not args.quick))
+        r = rows[-1]
+        print(f"{r['key']}: ITO J {r['ito']['J_C']:.2f} C -> spacetime {r['spacetime']['J_C']:.2f} C ({-100 * r['J_reduction_vs_ito']:+.1f}%); "
+              f"J_ref {r['targets']['J_ref_C']:.2f} C, J_LB {r['targets']['J_LB_C']:.2f} C, share {_share(r['targets'])}", flush=True)
+        if own.table_only:
+            table_only(out, rows, [], args, budget, quiet=True)  # the table so far, should the run be cut short
+    more = SEEDS[:1] if args.quick else tuple(s for s in SEEDS if s != args.seed)
+    done = (lambda ex: table_only(out, rows, ex, args, budget, quiet=True)) if own.table_only else None
+    if done is not None:
+        done([])  # the six cases' table before the further seeds, then again after each
+    extra = seeds(rows, ev, budget, seed_keys, more, done)
+    if own.table_only:
+        return table_only(out, rows, extra, args, budget)
     if args.quick:
         clamp = load(SCENARIOS / "ito_trajectory_1.toml")
         trade_sc, clearances = clamp, [0.0, 0.01]
@@ -374,7 +521,6 @@ def main(argv=None) -> int:
 
         trade_sc, clearances = _plan(load(SCENARIO), p, lambda s: None)[0][0][1], [0.0, 0.01, 0.02, 0.03, 0.04, 0.05]
         clamp = load(SCENARIOS / "clamp.toml")
-    extra = seeds(rows, ev, budget, ("trajectory_1",) if args.quick else EVIDENCE_CASES, SEEDS[:1] if args.quick else SEEDS)
     rig_key = "trajectory_1" if args.quick else "demo_front"
     rig = rigid(next(r["scenario"] for r in rows if r["key"] == rig_key), args.seed, budget, next(r["ito"]["J_C"] for r in rows if r["key"] == rig_key))
     rig["case"] = rig_key
@@ -387,7 +533,7 @@ def main(argv=None) -> int:
     metrics = {"simulated": NOTE, "budget": budget, "seed": args.seed, "quick": bool(args.quick), "cases": rows, "trade_off": trade,
                "searches": comp, "bench": b, "seeds": extra, "rigid": rig, "files": [str(f) for f in files]}
     write_metrics(out, metrics)
-    text = report(rows, trade, comp, b, evidence_report(rows, extra, rig))
+    text = report(rows, trade, comp, b, evidence_report(rows, extra, rig), extra)
     write_text_atomic(out / "report.md", text)
     print(text)
     return 0
