@@ -97,10 +97,12 @@ def tro_case(key: str, scenario_file: str, out: Path, p: Params, workers: int | 
     }
 
 
-def ito_case(model: str, out: Path, p: Params, step: float, workers: int | None = None) -> dict:
+def ito_case(model: str, out: Path, p: Params, step: float, workers: int | None = None, opt=None) -> dict:
+    """ITO of trajectory 1 on ``model`` ("id" or "full"): its landscape on a ``step`` grid, the optimiser's result
+    (``opt``: that result already computed, :func:`ito_optimum`) and Figure 4.6/4.9 or 4.7/4.10."""
     sc = load(SCENARIOS / "tro_trajectory_1.toml")
     land = sweep(spec_from(sc, "ito", model, f"0.1:4.0:{step}", p), out / "landscapes" / f"ito_{model}_{step}", workers=workers, resume=True)
-    opt = optimise(sc, "ito", model, p)
+    opt = opt if opt is not None else ito_optimum(model, p)
     axes = np.array(land["grid"]["axes"][0])
     n = len(axes)
     z = np.array([v if v is not None else np.nan for v in land["values"]]).reshape(n, n)
@@ -146,6 +148,12 @@ def ito_case(model: str, out: Path, p: Params, step: float, workers: int | None 
         "optimum_limit_ratio": dict(opt.record.limit_ratio),
         "grid": {"axes": axes.tolist(), "violated": feasible.tolist(), "values": np.where(np.isfinite(z), z, -1.0).tolist()},
     }
+
+
+def ito_optimum(model: str, p: Params):
+    """Nelder-Mead ITO of trajectory 1 on ``model`` ("id" or "full", its default options) for ``p``: the result
+    :func:`ito_case` reports and (on "full") :func:`attribution`'s "twin" variant, the same evaluation, reports too."""
+    return optimise(load(SCENARIOS / "tro_trajectory_1.toml"), "ito", model, p)
 
 
 def _boundary_cells(axes: np.ndarray, feasible: np.ndarray) -> np.ndarray:
@@ -261,10 +269,12 @@ DISSERTATION_FLOW = "twin with the lab's sensor model, limits checked on the com
 ATTRIBUTION[DISSERTATION_FLOW] = {}
 
 
-def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
+def attribution(p: Params, out: Path, ito_id: dict, quick: bool, twin_optimum=None) -> dict:
     """The closed-loop ITO of trajectory 1 and its landscape (0.3-2.0 s) with Table A.1/A.2's motor friction and the
     gearboxes' backlash removed one at a time and together: how far each variant's optimum and limit boundary lie from
-    the ID model's, and how many points each limit penalises. It measures which physics the congruity gap comes from."""
+    the ID model's, and how many points each limit penalises. It measures which physics the congruity gap comes from.
+    ``twin_optimum``: the "twin" variant's ITO already run (:func:`ito_optimum` on "full": the same parameters, limits
+    checked on the simulated loop, ideal sensors), or None to run it here."""
     sc = load(SCENARIOS / "tro_trajectory_1.toml")
     grid = "0.4:2.2:0.3" if quick else "0.3:2.0:0.1"  # on the ID landscape's own grid points
     ax_id = np.round(np.array(ito_id["grid"]["axes"]), 9)
@@ -286,7 +296,8 @@ def attribution(p: Params, out: Path, ito_id: dict, quick: bool) -> dict:
         feasible = np.array([float(v is not None and not v) for v in land["violated"]]).reshape(n, n)
         z = np.array([v if v is not None else np.nan for v in land["values"]], float).reshape(n, n)
         ripples = sorted((h for h in prominence(z).values() if not math.isinf(h)), reverse=True)
-        opt = optimise(sc, "ito", model, pv)
+        reuse = name == "twin" and twin_optimum is not None  # ClosedLoopEvaluator(p, Options()): evaluator("full", p)
+        opt = twin_optimum if reuse else optimise(sc, "ito", model, pv)
         rows[name] = {
             "local_minima": len(ripples) + 1,
             "deepest_other_minimum_C": ripples[0] if ripples else 0.0,  # the largest prominence after the global one
@@ -394,10 +405,11 @@ def main(argv=None) -> int:
         "tro_1": tro_case("tro_1", "tro_trajectory_1.toml", out, p, workers),
         "tro_2": tro_case("tro_2", "tro_trajectory_2.toml", out, p, workers),
         "ito_id": ito_case("id", out, p, step, workers),
-        "ito_full": ito_case("full", out, p, step, workers),
     }
+    full = ito_optimum("full", p)  # the closed-loop ITO once: ito_full's optimum is the attribution's "twin" one
+    m["ito_full"] = ito_case("full", out, p, step, workers, opt=full)
     m["congruity"] = congruity(m["ito_id"], m["ito_full"], None if args.quick else clamp_case(p))
-    m["attribution"] = attribution(p, out, m["ito_id"], args.quick)
+    m["attribution"] = attribution(p, out, m["ito_id"], args.quick, twin_optimum=full)
     saved = m["tro_2"]["baseline_C"] - m["tro_2"]["optimum_C"]
     ito2 = optimise(load(SCENARIOS / "tro_trajectory_2.toml"), "ito", "id", p)
     m["online"] = {
