@@ -91,12 +91,15 @@ def _plan(scenario, p, log):
 
 
 def _ensemble(sc, r, p) -> dict:
-    """The chosen command on ENSEMBLE_SAMPLES twins drawn from the identification's uncertainty (plir ensemble)."""
+    """The chosen command on ENSEMBLE_SAMPLES twins drawn from the identification's uncertainty (plir ensemble), in this
+    process on every core (``workers=1``: ``mujoco.batch``'s threads, as the library's checks run): the same twins and
+    numbers as spawned workers give (ensemble.run: same result but ``wall_s``), without two interpreters started per
+    ensemble (measured on the clamp, 64 twins: 5.8 s of CPU against 9.3 s with a worker per core)."""
     from plir_twin.optimise.distribution import read
     from plir_twin.optimise.ensemble import conclusion, run
 
     dist = read(data_path("models", "uncertainty.toml"))
-    s = run(r.command, dist, ENSEMBLE_SAMPLES, seed=0, params=p, boxes=r.boxes, clearance_m=sc.avoidance.clearance, workers=None).summary()
+    s = run(r.command, dist, ENSEMBLE_SAMPLES, seed=0, params=p, boxes=r.boxes, clearance_m=sc.avoidance.clearance, workers=1).summary()
     keep = ("samples", "seed", "sensors", "faults", "stable", "unstable", "p_limit", "p_collision", "p_clearance_below", "clearance_required_m",
             "charge_C", "clearance_m", "sensitivity", "sensitivity_bootstrap", "wall_s")
     return {"distribution": UNCERTAINTY, **{k: s[k] for k in keep}, "charge_mean_C": s["charge_C"]["mean"], "charge_p95_C": s["charge_C"]["p95"],
