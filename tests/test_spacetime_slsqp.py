@@ -89,3 +89,29 @@ def test_slsqp_needs_the_id_model():
         spacetime.optimise(from_waypoints([(0, 0, 0.15), (0, 0.1, 0.4), (0, 0, 0.6)]), "full", search="slsqp")
     with pytest.raises(ScenarioError, match="search must be one of cma, de, slsqp"):
         spacetime.optimise(CLAMP, "id", search="bfgs")
+
+
+def test_a_gradient_batch_solves_ik_once_per_waypoint_target_and_builds_the_same_commands(monkeypatch):
+    """Batch._ik caches each intermediate waypoint's IK by its exact target: a finite-difference batch (one coordinate
+    of one waypoint, or one time, moved per point) asks the solver only for the targets it has not met, and each
+    command is the one built with every waypoint solved afresh."""
+    ev = IDModelEvaluator()
+    sp = spacetime.space(CLAMP)
+    batch = spacetime.Batch(sp, ev, Constraint(CLAMP, ev), 1, windows=10)
+    u0 = sp.encode(CLAMP.waypoints, ITO_TIMES)
+    us = [u0] + [u0 + 0.01 * np.eye(sp.dim)[i] for i in range(sp.dim)]
+    targets = {(i, *map(float, sp.decode(batch.key(u))[0][i])) for u in us for i in range(1, sp.n_wp + 1)}
+    calls = []
+    solve = batch.kin.ik
+    monkeypatch.setattr(batch.kin, "ik", lambda target, start=None: calls.append(tuple(target)) or solve(target, start=start))
+    cached = [batch._build(batch.key(u)) for u in us]
+    n_wp = sp.n_wp
+    assert len(calls) == len(targets) and len(set(calls)) == len(calls)  # each distinct target solved once
+    assert n_wp < len(calls) <= n_wp + 3 * n_wp < n_wp * len(us) / 2  # the base's, then at most one per moved coordinate
+    fresh = spacetime.Batch(sp, ev, Constraint(CLAMP, ev), 1, windows=10)
+    monkeypatch.setattr(fresh, "_ik", lambda i, target: solve(target, start=fresh.q_start[i]).q)  # no cache
+    for u, c in zip(us, cached):
+        f = fresh._build(fresh.key(u))
+        assert np.array_equal(f.waypoint_q, c.waypoint_q) and np.array_equal(f.waypoint_times_s, c.waypoint_times_s)
+        t = np.linspace(0.0, c.waypoint_times_s[-1], 50)
+        assert np.array_equal(f.trajectory(t), c.trajectory(t))

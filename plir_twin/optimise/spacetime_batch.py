@@ -73,6 +73,7 @@ class Batch:
         self.n_windows = int(windows)
         self.windows: dict[tuple, np.ndarray] = {}
         self._limits = id_model(self.twin).limits
+        self._ik_cache: dict[tuple, np.ndarray | None] = {}  # (waypoint index, x, y, z): its joint angles (:meth:`_ik`)
 
     def key(self, u) -> tuple:
         return tuple(np.round(np.clip(np.asarray(u, float), 0.0, 1.0), 12))
@@ -95,13 +96,25 @@ class Batch:
         waypoint's IK starts from the start's solution there (the same branch); the ends keep the start's angles."""
         w, r = self.space.decode(k)
         q = self.q_start.copy()
-        try:
-            for i in range(1, len(w) - 1):
-                q[i] = self.kin.ik(w[i], start=self.q_start[i]).q
-        except ReachabilityError:
-            return None
+        for i in range(1, len(w) - 1):
+            q_i = self._ik(i, w[i])
+            if q_i is None:
+                return None
+            q[i] = q_i
         sc = replace(self.space.scenario, waypoints=w, interval_times=tuple(map(float, r)))
         return command_at(sc, r, self.twin, q)
+
+    def _ik(self, i: int, target) -> np.ndarray | None:
+        """IK of intermediate waypoint ``i`` at ``target`` (3,) m from the start's solution there, None where it cannot
+        reach; cached by the exact target (a pure function of it): a finite-difference batch moves one coordinate of one
+        waypoint per point, so the other waypoints' solutions, and every one of a time step's, are the base point's."""
+        key = (i, *map(float, target))
+        if key not in self._ik_cache:
+            try:
+                self._ik_cache[key] = self.kin.ik(target, start=self.q_start[i]).q
+            except ReachabilityError:
+                self._ik_cache[key] = None
+        return self._ik_cache[key]
 
     def _command(self, k):
         """:meth:`_build`, cached (an unreachable point is cached as None)."""

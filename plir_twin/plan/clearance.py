@@ -185,13 +185,13 @@ class ClearanceChecker:
         phi = np.arctan2(-R[0, 2], R[0, 0])  # the detached gripper turned upright, as _upright turns it
         c, s, zero = np.cos(phi), np.sin(phi), np.zeros(n)
         Rn = _matmul(R, np.array([[c, zero, s], [zero, zero + 1.0, zero], [-s, zero, c]]))
-        pos, mat = np.empty((n, len(self.geoms), 3)), np.empty((n, len(self.geoms), 3, 3))
+        pos, mat = np.empty((len(self.geoms), 3, n)), np.empty((len(self.geoms), 3, 3, n))  # transposed once at the end
         for i, g in enumerate(self.geoms):
             body = b if self.detached[i] else m.geom_bodyid[g]
             Rb = Rn if self.detached[i] else xmat[body]
-            pos[:, i] = (xpos[body] + _rot(Rb, m.geom_pos[g])).T
-            mat[:, i] = np.moveaxis(_matmul(Rb, _quat_mat(m.geom_quat[g])[:, :, None]), -1, 0)
-        return pos, mat
+            pos[i] = xpos[body] + _rot(Rb, m.geom_pos[g])
+            mat[i] = _matmul(Rb, _quat_mat(m.geom_quat[g])[:, :, None])
+        return np.ascontiguousarray(pos.transpose(2, 0, 1)), np.ascontiguousarray(mat.transpose(3, 0, 1, 2))
 
     def lower_bounds(self, pos: np.ndarray) -> np.ndarray:
         """(N, G, 1 + boxes) lower bounds of the distances: each geom's bounding sphere against the line's axis
@@ -371,22 +371,22 @@ class ClearanceChecker:
         lb[~self._mask(len(Q), np.concatenate([grip_zone(r) for r in records]))] = np.inf
         self.data.qpos[:] = Q[0]
         mujoco.mj_kinematics(self.model, self.data)  # the obstacles' poses (static)
-        searches, later = [], []  # (record, which, bounds (frames, G, O) of one path's pairs); the parts left unmeasured
+        searches, later = [], []  # (record, which, bounds (frames, G, O) of one path's pairs, first frame); the parts left unmeasured
         for c in range(len(records)):
             block = lb[starts[c]:starts[c + 1]]
             if self.boxes:
                 boxes = block.copy()
                 boxes[..., 0] = np.inf
                 for search in self._window_searches(c, boxes, windows):
-                    if search[3] == -math.inf:  # the whole path, or the part holding its nearest bound: exact
-                        searches.append(search[:3])
+                    if search[4] == -math.inf:  # the whole path, or the part holding its nearest bound: exact
+                        searches.append(search[:4])
                         continue
-                    if search[3] < cap_m:  # only a distance below cap_m is measured
-                        searches.append(search[:3] + (cap_m,))
-                    later.append(search[:3])
+                    if search[4] < cap_m:  # only a distance below cap_m is measured
+                        searches.append(search[:4] + (cap_m,))
+                    later.append(search[:4])
             line = block.copy()
             line[..., 1:] = np.inf
-            searches.append((c, "line", line))
+            searches.append((c, "line", line, 0))
         found = self._minima(searches, starts, Q, pos, mat)
         if later:  # a record with no part below cap_m: every part measured exactly
             short = {c for c in range(len(records)) if min((found[(c, w)][0] for w in range(windows) if (c, w) in found), default=math.inf) >= cap_m}
@@ -405,18 +405,21 @@ class ClearanceChecker:
 
     @staticmethod
     def _window_searches(c: int, boxes: np.ndarray, windows: int) -> list:
-        """The box searches of record ``c`` (bounds (frames, G, O)): one over the whole path, or one per part, each
-        with its smallest bound (-inf for the part holding the path's smallest: always measured)."""
+        """The box searches of record ``c`` (bounds (frames, G, O)): one over the whole path, or one per part (its
+        frames' bounds, a view, and its first frame), each with its smallest bound (-inf for the part holding the
+        path's smallest: always measured)."""
         if windows == 0:
-            return [(c, "obstacles", boxes, -math.inf)]
+            return [(c, "obstacles", boxes, 0, -math.inf)]
         n = len(boxes)
         part = np.minimum(np.arange(n) * windows // n, windows - 1)
-        nearest = part[int(np.argmin(boxes.min(axis=(1, 2))))]
+        per_frame = boxes.min(axis=(1, 2))
+        nearest = part[int(np.argmin(per_frame))]
+        edges = np.searchsorted(part, np.arange(windows + 1))
         out = []
         for w in range(windows):
-            bound = np.full_like(boxes, np.inf)
-            bound[part == w] = boxes[part == w]
-            out.append((c, w, bound, -math.inf if w == nearest else float(bound.min())))
+            f0, f1 = int(edges[w]), int(edges[w + 1])
+            low = float(per_frame[f0:f1].min()) if f1 > f0 else math.inf
+            out.append((c, w, boxes[f0:f1], f0, -math.inf if w == nearest else low))
         return out
 
     def _clearance(self, hit, t) -> Clearance:
@@ -427,7 +430,7 @@ class ClearanceChecker:
 
     def _minima(self, searches, starts, Q, pos, mat) -> dict:
         """``{(record, which): (distance, (frame, geom, obstacle))}`` of each search of :meth:`paths` (absent: nothing
-        measured; a search with a fourth element, a cap (m): only a distance below it, looked for as if one at the cap
+        measured; a search (record, which, bounds, first frame) with a fifth element, a cap (m): only a distance below it, looked for as if one at the cap
         had been found). Three passes over all searches: the nearest-bound pair of each measured, the tight bounds of the
         pairs whose bound lies below that distance in one call, then each search's remaining pairs in order."""
         have = np.zeros(len(Q), bool)  # frames whose exact poses (poses(), mj_kinematics) are in ex_pos, ex_mat
@@ -443,9 +446,12 @@ class ClearanceChecker:
         n_g, n_o = pos.shape[1], len(self.obstacle_geoms)
         unravel = lambda idx: (idx // (n_g * n_o), (idx // n_o) % n_g, idx % n_o)  # noqa: E731
         heads = []
-        for c, which, bound, *cap in searches:
+        for c, which, bound, f0, *cap in searches:
+            if not bound.size:
+                continue
             order = np.argsort(bound, axis=None)
             bounds = bound.ravel()[order]
+            order += f0 * n_g * n_o  # the record's frames: the search's bounds start at its frame f0
             if bounds[0] < math.inf:
                 heads.append((c, which, order, bounds, cap[0] if cap else math.inf))
         firsts = [(int(starts[c]) + int(unravel(int(order[0]))[0])) for c, _, order, _, _ in heads]
