@@ -7,7 +7,7 @@ import pytest
 from plir_twin.model.twin import as_twin
 from plir_twin.optimise import spacetime
 from plir_twin.optimise.guard import Constraint
-from plir_twin.plan.clearance import Clearance, checker_for, record_qpos
+from plir_twin.plan.clearance import Clearance, checker_for, record_qpos, segment_box_distance
 from plir_twin.scenario import from_waypoints, load
 from plir_twin.sim.evaluator import IDModelEvaluator
 from tests.conftest import ROOT
@@ -40,6 +40,78 @@ def test_fast_poses_are_mj_kinematics_frames_to_round_off():
     assert pos.shape == fpos.shape == (len(q), 12, 3) and mat.shape == fmat.shape
     assert np.abs(fpos - pos).max() < 1e-12 and np.abs(fmat - mat).max() < 1e-12
     assert np.abs(pos[1:] - pos[:-1]).max() > 0.01  # the frames differ: not one pose compared with itself
+
+
+def test_the_exact_capsule_to_box_distance_is_mj_geomDistance_to_1e_9_m():
+    """segment_box_distance less the radius (tight_bounds' capsule-against-box bound): mj_geomDistance's distance of
+    the robot's arm capsules from the clamp box to 1e-9 m at random poses round it, apart and touching; the
+    segment's own distance 0 where it passes through the box. Hand values: a vertical segment 0.3 m beside a unit
+    box's face, and one past its edge (3, 4 off: 5)."""
+    import mujoco
+
+    checker = checker_for(CLAMP, as_twin(None, "front"))
+    m, (_, lo, hi) = checker.model, checker.boxes[0]
+    caps = [i for i, g in enumerate(checker.geoms) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+    assert [checker.names[i] for i in caps] == ["rear_arm", "front_arm"]
+    checker.data.qpos[:] = m.qpos0
+    mujoco.mj_kinematics(m, checker.data)
+    rng = np.random.default_rng(3)
+    got, ref = [], []
+    for _ in range(600):
+        i = caps[rng.integers(2)]
+        pos = rng.uniform(lo - 0.2, hi + 0.2)
+        quat = rng.normal(size=4)
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, quat / np.linalg.norm(quat))
+        radius, half_length = m.geom_size[checker.geoms[i]][:2]
+        axis = mat.reshape(3, 3)[:, 2]
+        got.append(segment_box_distance((pos - half_length * axis)[None], (pos + half_length * axis)[None], ((lo + hi) / 2)[None],
+                                        ((hi - lo) / 2)[None])[0] - radius)
+        ref.append(checker._distance(pos, mat.reshape(3, 3), i, 1, 10.0))
+    got, ref = np.array(got), np.array(ref)
+    apart = ref > 0
+    assert 200 < apart.sum() < 600 and ref[apart].min() < 0.005  # apart, some within 5 mm, and some touching
+    assert np.abs(got[apart] - ref[apart]).max() < 1e-9
+    assert np.all(got[~apart] <= 1e-9)  # touching: the segment comes within the radius
+    c, h = np.zeros((3, 3)), np.ones((3, 3))
+    a = np.array([[1.3, 0.0, -2.0], [4.0, 5.0, -2.0], [0.0, 0.0, -2.0]])
+    b = np.array([[1.3, 0.0, 2.0], [4.0, 5.0, 2.0], [0.0, 0.0, 2.0]])
+    assert segment_box_distance(a, b, c, h) == pytest.approx([0.3, 5.0, 0.0], abs=1e-15)
+
+
+def test_the_capsules_tight_bound_is_their_distance_less_its_margin(monkeypatch):
+    """tight_bounds of the arms against the clamp at fast_poses' frames: never above mj_geomDistance at poses()'
+    frames, and within BOUND_MARGIN_M + 1e-9 m of it where apart (the separating-axis gaps alone are looser); the
+    paths measured with it are those measured one at a time, with fewer distance queries."""
+    from plir_twin.plan import clearance as cl
+
+    checker = checker_for(CLAMP, as_twin(None, "front"))
+    _, _, recs = _records(CLAMP, 4, spreads=(0.05, 0.2))
+    q = np.concatenate([record_qpos(checker.model, r) for r in recs])
+    fpos, fmat = checker.fast_poses(q)
+    pos, mat = checker.poses(q)
+    checker.data.qpos[:] = q[0]
+    import mujoco
+
+    mujoco.mj_kinematics(checker.model, checker.data)
+    arm = checker.names.index("front_arm")
+    k = np.arange(len(q))
+    g, o = np.full(len(q), arm), np.ones(len(q), int)
+    tight = checker.tight_bounds(fpos[k, arm], fmat[k, arm], g, o, np.full(len(q), -np.inf))
+    d = np.array([checker._distance(pos[i, arm], mat[i, arm], arm, 1, 10.0) for i in k])
+    apart = d > 0
+    assert apart.sum() > 20 and (d < 0).any()
+    assert np.all(tight <= d)
+    assert np.abs(tight[apart] - d[apart]).max() < cl.BOUND_MARGIN_M + 1e-9
+    calls = []
+    here = type(checker)._distance
+    monkeypatch.setattr(type(checker), "_distance", lambda self, *a: calls.append(a[2]) or here(self, *a))
+    assert checker.paths(recs) == [checker.path(r) for r in recs]
+    batch_calls = [calls.count(g) for g in range(len(checker.names))]
+    calls.clear()
+    monkeypatch.setattr(cl, "segment_box_distance", lambda a, *rest: np.full(len(a), -np.inf))  # the capsules' exact bound off
+    assert checker.paths(recs) == [checker.path(r) for r in recs]
+    assert batch_calls[arm] < calls.count(arm)
 
 
 def test_a_generation_measured_at_once_is_each_path_measured_alone():

@@ -110,6 +110,7 @@ class ClearanceChecker:
         self._rbound = m.geom_rbound[self.geoms].copy()
         size, kind, T = m.geom_size[self.geoms], m.geom_type[self.geoms], mujoco.mjtGeom
         self._is_box = kind == T.mjGEOM_BOX
+        self._is_capsule = kind == T.mjGEOM_CAPSULE
         cyl, cap, sph = kind == T.mjGEOM_CYLINDER, kind == T.mjGEOM_CAPSULE, kind == T.mjGEOM_SPHERE
         col = lambda v: v[:, None]  # noqa: E731  (G, 1): against (M, D)
         self._shape = (np.where(self._is_box[:, None], size, 0.0), col(np.where(cyl | cap, size[:, 1], 0.0)),  # box half-sizes, half-lengths
@@ -217,7 +218,8 @@ class ClearanceChecker:
         (``pos`` (M, 3), ``mat`` (M, 3, 3)) against obstacle ``o``. Separating-axis gaps less :data:`BOUND_MARGIN_M`
         (a convex shape's distance from another is at least their gap along any axis). Against the line: along the
         direction from the line's axis to the geom's centre. Against a box: the geom's axis-aligned box against it (the
-        Euclidean length of their separation) and, for a box geom, along its own axes. Used only where it says the
+        Euclidean length of their separation) and, for a box geom, along its own axes; for a capsule, its exact distance
+        (:func:`segment_box_distance`: ``mj_geomDistance``'s to 1e-9 m, tested). Used only where it says the
         shapes are apart: in contact the distance query's depth (a primitive collider's deepest contact) may exceed
         the least translation that separates them, which the gaps bound."""
         raw = np.empty(len(o))
@@ -236,14 +238,18 @@ class ClearanceChecker:
         return np.where(rho > 1e-9, rho - self.line_radius - self._support(radial[:, None, :], g)[:, 0], -np.inf)
 
     def _box_gaps(self, pos, mat, g, o) -> np.ndarray:
-        """Gaps from boxes ``o``: each geom's axis-aligned box against the box, and a box geom's own axes."""
+        """Gaps from boxes ``o``: each geom's axis-aligned box against the box, a box geom's own axes, a capsule's exact distance."""
         A = np.abs(mat)  # A[m, j, i] = |world axis j . local axis i|
         c, e = self._box_centre[o], self._box_half[o]
         d = pos - c
         gap = np.abs(d) - e - self._support(A, g)
         box = np.where(np.any(gap > 0, axis=-1), np.sqrt((np.maximum(gap, 0.0) ** 2).sum(axis=-1)), gap.max(axis=-1))
         own = np.abs((d[:, None, :] @ mat)[:, 0, :]) - self._shape[0][g] - (e[:, None, :] @ A)[:, 0, :]
-        return np.where(self._is_box[g], np.maximum(box, own.max(axis=-1)), box)
+        box = np.where(self._is_box[g], np.maximum(box, own.max(axis=-1)), box)
+        cap = self._is_capsule[g]  # a capsule: its exact distance
+        hl, axis = self._shape[1][g[cap]], mat[cap][:, :, 2]
+        box[cap] = np.maximum(box[cap], segment_box_distance(pos[cap] - hl * axis, pos[cap] + hl * axis, c[cap], e[cap]) - self._shape[2][g[cap], 0])
+        return box
 
     def _distance(self, pos, mat, g: int, o: int, cap: float) -> float:
         """Signed distance of robot geom index ``g`` at pose (pos, mat) to obstacle index ``o`` (capped at ``cap``)."""
@@ -410,17 +416,10 @@ class ClearanceChecker:
         path's smallest: always measured)."""
         if windows == 0:
             return [(c, "obstacles", boxes, 0, -math.inf)]
-        n = len(boxes)
-        part = np.minimum(np.arange(n) * windows // n, windows - 1)
-        per_frame = boxes.min(axis=(1, 2))
-        nearest = part[int(np.argmin(per_frame))]
-        edges = np.searchsorted(part, np.arange(windows + 1))
-        out = []
-        for w in range(windows):
-            f0, f1 = int(edges[w]), int(edges[w + 1])
-            low = float(per_frame[f0:f1].min()) if f1 > f0 else math.inf
-            out.append((c, w, boxes[f0:f1], f0, -math.inf if w == nearest else low))
-        return out
+        part, per_frame = np.minimum(np.arange(len(boxes)) * windows // len(boxes), windows - 1), boxes.min(axis=(1, 2))
+        nearest, e = part[int(np.argmin(per_frame))], np.searchsorted(part, np.arange(windows + 1)).tolist()
+        return [(c, w, boxes[e[w]:e[w + 1]], e[w], -math.inf if w == nearest else float(per_frame[e[w]:e[w + 1]].min(initial=math.inf)))
+                for w in range(windows)]
 
     def _clearance(self, hit, t) -> Clearance:
         if hit is None:
@@ -446,9 +445,7 @@ class ClearanceChecker:
         n_g, n_o = pos.shape[1], len(self.obstacle_geoms)
         unravel = lambda idx: (idx // (n_g * n_o), (idx // n_o) % n_g, idx % n_o)  # noqa: E731
         heads = []
-        for c, which, bound, f0, *cap in searches:
-            if not bound.size:
-                continue
+        for c, which, bound, f0, *cap in (s for s in searches if s[2].size):
             order = np.argsort(bound, axis=None)
             bounds = bound.ravel()[order]
             order += f0 * n_g * n_o  # the record's frames: the search's bounds start at its frame f0
@@ -527,6 +524,27 @@ class PathClearance:
         if self.line.distance_m is not None and self.line.distance_m < 0:
             out.append(f"{name} strikes the line: {self.line.describe()}")
         return out
+
+
+def segment_box_distance(a: np.ndarray, b: np.ndarray, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Exact distances (M,) m from segments ``a``-``b`` (M, 3) to axis-aligned boxes of ``centre`` and ``half``-sizes
+    (M, 3) (0 where one meets its box; a capsule's is this less its radius). f(t) = |max(|a + t (b - a) - c| - h, 0)|^2,
+    t in [0, 1], is convex and quadratic between the t where a coordinate crosses a face's plane: its minimum is the
+    least of f at those, the ends and each piece's stationary point (its outside coordinates taken at its middle)."""
+    d0, v, h = a - centre, b - a, half[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = np.concatenate([(-half - d0) / v, (half - d0) / v], axis=1)  # (M, 6): a coordinate on a face's plane
+        ends = np.zeros((len(a), 1))
+        knots = np.sort(np.concatenate([ends, np.where(np.isfinite(cross), np.clip(cross, 0.0, 1.0), 0.0), ends + 1.0], axis=1), axis=1)
+        mid = 0.5 * (knots[:, 1:] + knots[:, :-1])  # (M, 7) the pieces' middles
+        p = d0[:, None, :] + mid[..., None] * v[:, None, :]
+        side = np.where(p > h, 1.0, np.where(p < -h, -1.0, 0.0))  # each coordinate above, below or inside the box
+        offset, vv = np.where(side != 0.0, d0[:, None, :] - side * h, 0.0), np.where(side != 0.0, v[:, None, :], 0.0)
+        den = (vv * vv).sum(axis=-1)  # f = sum over the outside coordinates of (offset + t v)^2 on each piece
+        stat = np.clip(np.where(den > 0.0, -(offset * vv).sum(axis=-1) / den, mid), knots[:, :-1], knots[:, 1:])
+    t = np.concatenate([knots, stat], axis=1)  # (M, 15)
+    q = np.abs(d0[:, None, :] + t[..., None] * v[:, None, :]) - h
+    return np.sqrt((np.maximum(q, 0.0) ** 2).sum(axis=-1).min(axis=1))
 
 
 def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
