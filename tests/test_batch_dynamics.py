@@ -138,3 +138,21 @@ def test_a_generation_with_a_trajectory_past_the_work_limit_is_refused_before_it
         assert len(b.evaluate([base, scale_time(base, 0.6)])) == 2  # 1.67 times the duration: within the limit
         with pytest.raises(WorkLimitError, match="trajectory limit"):
             b.evaluate([base, scale_time(base, 0.4)])  # 2.5 times: refused, whichever candidate it is
+
+
+def test_a_candidate_s_charge_is_the_same_bits_alone_and_anywhere_in_a_batch():
+    """Same inputs, same outputs: a candidate's J must not depend on which candidates share its batch (spacetime's
+    two worker processes split a generation differently from one process). Found on clamp.toml: a 97-sample
+    candidate's J moved by 2e-15 C between a batch of 6 and alone, np.add.reduceat grouping its pairwise sum over the
+    boundary's zero; every length from 2 to 300 samples here, first, middle and last."""
+    rng = np.random.default_rng(7)
+    for n in range(2, 301):
+        t = np.arange(n) * 0.015
+        i = 0.75 + rng.uniform(0.0, 4.0, n)
+        alone = charges(t, i, 0.75, [0, n])[0]
+        other = rng.integers(2, 200)
+        t2, i2 = np.arange(other) * 0.015, 0.75 + rng.uniform(0.0, 4.0, other)
+        first = charges(np.r_[t, t2], np.r_[i, i2], 0.75, [0, n, n + other])[0]
+        middle = charges(np.r_[t2, t, t2], np.r_[i2, i, i2], 0.75, [0, other, other + n, 2 * other + n])[1]
+        last = charges(np.r_[t2, t], np.r_[i2, i], 0.75, [0, other, other + n])[1]
+        assert alone == first == middle == last, n

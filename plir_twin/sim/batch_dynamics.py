@@ -472,9 +472,10 @@ def charges(time_s, battery_current_A, component_current_A: float, starts) -> np
     """J of eq. 2.33 (:func:`plir_twin.sim.dynamics.charge`, no window) of each stacked candidate: (C,) C."""
     t, i = np.asarray(time_s, float), np.asarray(battery_current_A, float) - component_current_A
     starts = np.asarray(starts)
-    area = 0.5 * (i[1:] + i[:-1]) * np.diff(t)
-    area[starts[1:-1] - 1] = 0.0  # a candidate's last sample and the next one's first are not an interval
-    trap = np.add.reduceat(area, starts[:-1])
+    area = 0.5 * (i[1:] + i[:-1]) * np.diff(t)  # area[k]: samples k and k + 1 (across a boundary: not an interval)
+    # each candidate's own n - 1 intervals summed alone, so its J does not depend on the candidates beside it in the
+    # batch (np.add.reduceat over a segment that includes the boundary's zero groups the pairwise sum differently)
+    trap = np.array([area[s:e - 1].sum() for s, e in zip(starts[:-1], starts[1:])])
     duration = t[starts[1:] - 1] - t[starts[:-1]]
     return trap + component_current_A * duration
 
