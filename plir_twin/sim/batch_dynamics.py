@@ -33,256 +33,303 @@ def _quat_mat(quat) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- compiled kernels
-# The samples go through in chunks of LANES: every array below has the chunk's samples as its last axis, so each step
-# of the Newton-Euler pass is one short loop over contiguous lanes (which the compiler turns into SIMD instructions)
-# and the cost of a call or a view is shared by LANES samples. Vectors (3, L), rotations (3, 3, L).
+# The samples go through in chunks of LANES: the work arrays hold the chunk's samples on their last axis (S (nbody, 39,
+# L), F (nbody, 9, L)) and each body's step of the Newton-Euler pass is one loop over the lanes whose body is straight
+# scalar code on the parent's values (no array views, no temporaries): the forward kinematics, the velocities and the
+# accelerations in one outward sweep, the forces, moments and the gravity sums in one inward sweep. The body tree is
+# packed by BatchID (``topo`` (nbody, 3) ints: parent, joint, dof, -1 for none; ``body`` (nbody, NB) floats, columns
+# below), with each body's joint rotation folded into its constants: R_b = R_p (B + B K sin + B K^2 (1 - cos))
+# (Rodrigues, B the body's rotation in its parent, K the joint axis' cross-product matrix), its anchor
+# x_p + R_p (b + B j) (b the body's position in its parent, j the joint's position in the body), its world axis R_p B a.
 LANES = 128
+#: columns of ``body``: anchor offset in the parent (3), B, B K, B K^2 (9 each, row-major), the joint's position in the
+#: body (3), B a (3), the centre of mass in the body (3), its principal axes (9), mass (kg), principal moments (kg m^2;
+#: 3), mass x gravcomp, the subtree's sum of it, armature, damping, qpos0 of the body's joint (rad)
+C_OFF, C_B, C_BK, C_BK2, C_JP, C_AX, C_IPOS, C_IR, C_M, C_I, C_GM, C_GSUB, C_ARM, C_DAMP, C_Q0 = 0, 3, 12, 21, 30, 33, 36, 39, 48, 49, 52, 53, 54, 55, 56
+NB = 57
+#: rows of S: xpos, xmat (row-major), anchor, world axis, xipos, ximat, w, dw, acc at the anchor
+S_X, S_R, S_A, S_AX, S_XI, S_RI, S_W, S_DW, S_ACC = 0, 3, 12, 15, 18, 21, 30, 33, 36
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _load9(P, o, k):
+    """The rotation in rows o..o+8 of P (row-major) at lane k, as nine numbers."""
+    a, b, c = _get3(P, o, k)
+    d, e, f = _get3(P, o + 3, k)
+    g, h, i = _get3(P, o + 6, k)
+    return (a, b, c, d, e, f, g, h, i)
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _take(g, o, n):
+    """g[o:o + n] as a tuple of n (3 or 9) numbers: constants held in registers through a loop over lanes."""
+    if n == 3:
+        return (g[o], g[o + 1], g[o + 2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return (g[o], g[o + 1], g[o + 2], g[o + 3], g[o + 4], g[o + 5], g[o + 6], g[o + 7], g[o + 8])
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _joint9(B, BK, BK2, s, c1):
+    """B + B K s + B K^2 c1: a body's rotation in its parent at its joint angle (Rodrigues; module comment)."""
+    return (B[0] + BK[0] * s + BK2[0] * c1, B[1] + BK[1] * s + BK2[1] * c1, B[2] + BK[2] * s + BK2[2] * c1,
+            B[3] + BK[3] * s + BK2[3] * c1, B[4] + BK[4] * s + BK2[4] * c1, B[5] + BK[5] * s + BK2[5] * c1,
+            B[6] + BK[6] * s + BK2[6] * c1, B[7] + BK[7] * s + BK2[7] * c1, B[8] + BK[8] * s + BK2[8] * c1)
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _mul9(a, b):
+    """a b of two row-major rotations (nine numbers each)."""
+    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7], a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+            a[3] * b[0] + a[4] * b[3] + a[5] * b[6], a[3] * b[1] + a[4] * b[4] + a[5] * b[7], a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7], a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _mv3(r, v0, v1, v2):
+    """r v of a row-major rotation (nine numbers) and a vector."""
+    return r[0] * v0 + r[1] * v1 + r[2] * v2, r[3] * v0 + r[4] * v1 + r[5] * v2, r[6] * v0 + r[7] * v1 + r[8] * v2
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _mtv3(r, v0, v1, v2):
+    """r^T v, as :func:`_mv3`."""
+    return r[0] * v0 + r[3] * v1 + r[6] * v2, r[1] * v0 + r[4] * v1 + r[7] * v2, r[2] * v0 + r[5] * v1 + r[8] * v2
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _cross(a0, a1, a2, b0, b1, b2):
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _get3(P, o, k):
+    """Rows o..o+2 of P at lane k."""
+    return P[o * LANES + k], P[(o + 1) * LANES + k], P[(o + 2) * LANES + k]
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _put9(P, o, k, v):
+    """Rows o..o+8 of P at lane k = the nine numbers v."""
+    _put3(P, o, k, (v[0], v[1], v[2]))
+    _put3(P, o + 3, k, (v[3], v[4], v[5]))
+    _put3(P, o + 6, k, (v[6], v[7], v[8]))
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _put3(P, o, k, v):
+    P[o * LANES + k], P[(o + 1) * LANES + k], P[(o + 2) * LANES + k] = v[0], v[1], v[2]
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _mv(M, v, out):
-    """out = M v: rotations M (3, 3, L) times a constant vector v (3,): (3, L)."""
-    for i in range(3):
-        for k in range(M.shape[2]):
-            out[i, k] = M[i, 0, k] * v[0] + M[i, 1, k] * v[1] + M[i, 2, k] * v[2]
+def _rotations(Pp, Pb, g, J, n):
+    """The body's rotation R (xmat) and its principal axes' (ximat), rows S_R and S_RI of ``Pb``: :func:`_outward_body`."""
+    B, BK, BK2, IR = _take(g, C_B, 9), _take(g, C_BK, 9), _take(g, C_BK2, 9), _take(g, C_IR, 9)
+    for k in range(n):  # loops over the lanes of a few arrays each, which the compiler vectorises
+        R = _mul9(_load9(Pp, S_R, k), _joint9(B, BK, BK2, J[k], J[LANES + k]))
+        _put9(Pb, S_R, k, R)
+    for k in range(n):
+        RI = _mul9(_load9(Pb, S_R, k), IR)
+        _put9(Pb, S_RI, k, RI)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _mm(A, B, out):
-    """out = A B: rotations A (3, 3, L) times a constant B (3, 3)."""
-    for i in range(3):
-        for j in range(3):
-            for k in range(A.shape[2]):
-                out[i, j, k] = A[i, 0, k] * B[0, j] + A[i, 1, k] * B[1, j] + A[i, 2, k] * B[2, j]
+def _positions(Pp, Pb, g, n):
+    """The body's origin, its joint's anchor and world axis and its centre of mass (rows S_X, S_A, S_AX, S_XI of
+    ``Pb``) from its parent's frame and its rotation: :func:`_outward_body`."""
+    off, jp, ax, ip = _take(g, C_OFF, 3), _take(g, C_JP, 3), _take(g, C_AX, 3), _take(g, C_IPOS, 3)
+    for k in range(n):
+        Rp, R = _load9(Pp, S_R, k), _load9(Pb, S_R, k)
+        o, u = _mv3(Rp, off[0], off[1], off[2]), _mv3(R, jp[0], jp[1], jp[2])
+        xp = _get3(Pp, S_X, k)
+        a = (xp[0] + o[0], xp[1] + o[1], xp[2] + o[2])
+        x = (a[0] - u[0], a[1] - u[1], a[2] - u[2])
+        c = _mv3(R, ip[0], ip[1], ip[2])
+        _put3(Pb, S_X, k, x)
+        _put3(Pb, S_A, k, a)
+        _put3(Pb, S_AX, k, _mv3(Rp, ax[0], ax[1], ax[2]))
+        _put3(Pb, S_XI, k, (x[0] + c[0], x[1] + c[1], x[2] + c[2]))
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _mml(A, B, out):
-    """out = A B of rotations (3, 3, L)."""
-    for i in range(3):
-        for j in range(3):
-            for k in range(A.shape[2]):
-                out[i, j, k] = A[i, 0, k] * B[0, j, k] + A[i, 1, k] * B[1, j, k] + A[i, 2, k] * B[2, j, k]
+def _outward_body(Pp, Pb, g, J, n):
+    """One body's frame (as ``mj_kinematics``), angular velocity and acceleration and its anchor's linear acceleration
+    (no gravity: the model is gravity compensated), lanes 0..n-1, into its rows ``Pb`` (39, L) of S from its
+    parent's ``Pp``: ``g`` its constants, ``J`` (4 L,) its joint's rows of the angle's sin and 1 - cos, the speed
+    (rad/s) and the acceleration (rad/s^2) (joint 0's, at rest, for a body without joint)."""
+    _rotations(Pp, Pb, g, J, n)
+    _positions(Pp, Pb, g, n)
+    _velocities(Pp, Pb, J, n)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _axpy(a, scale, b, out):
-    """out = a + scale b of (3, L) vectors, ``scale`` a number."""
-    for i in range(3):
-        for k in range(a.shape[1]):
-            out[i, k] = a[i, k] + scale * b[i, k]
+def _velocities(Pp, Pb, J, n):
+    """The second half of :func:`_outward_body`: the body's angular velocity and acceleration and its anchor's linear
+    acceleration from its parent's and its joint's (its frame already in ``Pb``)."""
+    for k in range(n):
+        e, a, ap = _get3(Pb, S_AX, k), _get3(Pb, S_A, k), _get3(Pp, S_A, k)
+        r0, r1, r2 = a[0] - ap[0], a[1] - ap[1], a[2] - ap[2]
+        w0, w1, w2 = _get3(Pp, S_W, k)
+        d0, d1, d2 = _get3(Pp, S_DW, k)
+        acc = _get3(Pp, S_ACC, k)
+        v = _cross(w0, w1, w2, r0, r1, r2)
+        t, h = _cross(d0, d1, d2, r0, r1, r2), _cross(w0, w1, w2, v[0], v[1], v[2])
+        _put3(Pb, S_ACC, k, (acc[0] + t[0] + h[0], acc[1] + t[1] + h[1], acc[2] + t[2] + h[2]))
+        qv, qa = J[2 * LANES + k], J[3 * LANES + k]
+        j0, j1, j2 = e[0] * qv, e[1] * qv, e[2] * qv
+        _put3(Pb, S_W, k, (w0 + j0, w1 + j1, w2 + j2))
+        t = _cross(w0, w1, w2, j0, j1, j2)
+        _put3(Pb, S_DW, k, (d0 + e[0] * qa + t[0], d1 + e[1] * qa + t[1], d2 + e[2] * qa + t[2]))
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _cross_add(a, b, out):
-    """out += a x b of (3, L) vectors."""
-    for k in range(a.shape[1]):
-        x = a[1, k] * b[2, k] - a[2, k] * b[1, k]
-        y = a[2, k] * b[0, k] - a[0, k] * b[2, k]
-        z = a[0, k] * b[1, k] - a[1, k] * b[0, k]
-        out[0, k] += x
-        out[1, k] += y
-        out[2, k] += z
+def _outward(topo, body, JS, S, n):
+    """:func:`_outward_body` root to leaves; ``JS`` (njnt, 4 L) the joints' rows (:func:`_outward_body`);
+    S[0] (the world) is set by the caller. A body without joint reads joint 0's rows, which its zero
+    constants (B K, B K^2, j, B a) cancel."""
+    for b in range(1, topo.shape[0]):
+        j = max(topo[b, 1], 0)
+        _outward_body(S[topo[b, 0]], S[b], body[b], JS[j], n)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _dot(a, b, k):
-    return a[0, k] * b[0, k] + a[1, k] * b[1, k] + a[2, k] * b[2, k]
+def _inward_body(Pb, Pp, Fb, Fp, g, gv, n, to_parent):
+    """One body's share of the inward sweep, lanes 0..n-1: its force (rows 0-2 of ``Fb`` (9 L,)), moment about its
+    anchor (3-5) and gravity sum (6-8) added to its children's, then (``to_parent``) carried to its parent's ``Fp``.
+    ``Pb``/``Pp`` (39 L,) the body's and its parent's rows of S, ``g`` its constants, ``gv`` (3, L) the gravity."""
+    m, gm, I0, I1, I2 = g[C_M], g[C_GM], g[C_I], g[C_I + 1], g[C_I + 2]
+    for k in range(n):
+        xi, a, acc = _get3(Pb, S_XI, k), _get3(Pb, S_A, k), _get3(Pb, S_ACC, k)
+        c0, c1, c2 = xi[0] - a[0], xi[1] - a[1], xi[2] - a[2]  # the centre of mass from the anchor
+        w0, w1, w2 = _get3(Pb, S_W, k)
+        d0, d1, d2 = _get3(Pb, S_DW, k)
+        v = _cross(w0, w1, w2, c0, c1, c2)
+        t, h = _cross(d0, d1, d2, c0, c1, c2), _cross(w0, w1, w2, v[0], v[1], v[2])
+        f0, f1, f2 = m * (acc[0] + t[0] + h[0]), m * (acc[1] + t[1] + h[1]), m * (acc[2] + t[2] + h[2])
+        RI = _load9(Pb, S_RI, k)
+        q = _mtv3(RI, d0, d1, d2)
+        q = _mv3(RI, I0 * q[0], I1 * q[1], I2 * q[2])  # the inertia about the centre of mass times dw
+        h = _mtv3(RI, w0, w1, w2)
+        h = _mv3(RI, I0 * h[0], I1 * h[1], I2 * h[2])
+        t, u = _cross(w0, w1, w2, h[0], h[1], h[2]), _cross(c0, c1, c2, f0, f1, f2)
+        F = _load9(Fb, 0, k)
+        F = (F[0] + f0, F[1] + f1, F[2] + f2, F[3] + q[0] + t[0] + u[0], F[4] + q[1] + t[1] + u[1], F[5] + q[2] + t[2] + u[2],
+             F[6] + gm * xi[0], F[7] + gm * xi[1], F[8] + gm * xi[2])
+        for i in range(9):
+            Fb[i * LANES + k] = F[i]
+        if to_parent:
+            ap = _get3(Pp, S_A, k)
+            u = _cross(a[0] - ap[0], a[1] - ap[1], a[2] - ap[2], F[0], F[1], F[2])
+            P = _load9(Fp, 0, k)
+            P = (P[0] + F[0], P[1] + F[1], P[2] + F[2], P[3] + F[3] + u[0], P[4] + F[4] + u[1], P[5] + F[5] + u[2],
+                 P[6] + F[6], P[7] + F[7], P[8] + F[8])
+            for i in range(9):
+                Fp[i * LANES + k] = P[i]
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _inertia_times(R, inertia, v, tmp, out):
-    """out = R diag(inertia) R^T v: a body's inertia about its centre of mass (principal axes R (3, 3, L), moments
-    ``inertia`` (3,), kg m^2) times vectors v (3, L); ``tmp`` (3, L) is work."""
-    for i in range(3):
-        for k in range(v.shape[1]):
-            tmp[i, k] = inertia[i] * (R[0, i, k] * v[0, k] + R[1, i, k] * v[1, k] + R[2, i, k] * v[2, k])
-    for i in range(3):
-        for k in range(v.shape[1]):
-            out[i, k] = R[i, 0, k] * tmp[0, k] + R[i, 1, k] * tmp[1, k] + R[i, 2, k] * tmp[2, k]
+def _project(Pb, Fb, g, gv, J, tau, grav, n):
+    """A joint's ``qfrc_inverse`` (its body's moment on its axis, plus armature and damping) and ``qfrc_gravcomp`` (the
+    subtree's gravity compensation about its anchor a, (S - W a) x (-g), on its axis; W the subtree's sum of m
+    gravcomp) into ``tau``, ``grav`` (L,)."""
+    arm, damp, gs = g[C_ARM], g[C_DAMP], g[C_GSUB]
+    for k in range(n):
+        e, a, M, G = _get3(Pb, S_AX, k), _get3(Pb, S_A, k), _get3(Fb, 3, k), _get3(Fb, 6, k)
+        tau[k] = e[0] * M[0] + e[1] * M[1] + e[2] * M[2] + arm * J[3 * LANES + k] + damp * J[2 * LANES + k]
+        t = _cross(G[0] - gs * a[0], G[1] - gs * a[1], G[2] - gs * a[2], gv[0, k], gv[1, k], gv[2, k])
+        grav[k] = -(e[0] * t[0] + e[1] * t[1] + e[2] * t[2])
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _turn(axis, v, s, c, out):
-    """out = v turned about the unit axes ``axis`` (3, L) by the angles whose sines and cosines are s, c (L,)
-    (Rodrigues: v c + (axis x v) s + axis (axis . v)(1 - c))."""
-    for k in range(v.shape[1]):
-        d = _dot(axis, v, k) * (1.0 - c[k])
-        x = axis[1, k] * v[2, k] - axis[2, k] * v[1, k]
-        y = axis[2, k] * v[0, k] - axis[0, k] * v[2, k]
-        z = axis[0, k] * v[1, k] - axis[1, k] * v[0, k]
-        out[0, k] = v[0, k] * c[k] + x * s[k] + axis[0, k] * d
-        out[1, k] = v[1, k] * c[k] + y * s[k] + axis[1, k] * d
-        out[2, k] = v[2, k] * c[k] + z * s[k] + axis[2, k] * d
-
-
-@numba.njit(cache=CACHE, error_model="numpy")
-def _kinematics(tree, qpos, fk, T, Q):
-    """Body frames at joint angles ``qpos`` (njnt, L), as ``mj_kinematics`` computes them, into ``fk`` = (xpos, xmat,
-    anchor (the joint's anchor; the body origin where it has none), axis (the joint's world axis), xipos, ximat), each
-    (nbody, 3[, 3], L); T (4, 3, L) and Q (2, 3, 3, L) are work."""
-    parent, jnt, body_pos, body_R, jnt_pos, jnt_axis = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
-    K, K2, qpos0, body_ipos, inertia_R = tree[6], tree[7], tree[8], tree[9], tree[10]
-    xpos, xmat, anchor, axis, xipos, ximat = fk
-    L = qpos.shape[1]
-    xpos[0], anchor[0], xmat[0] = 0.0, 0.0, 0.0
-    for i in range(3):
-        xmat[0, i, i] = 1.0
-    for b in range(1, parent.shape[0]):
-        p, j = parent[b], jnt[b]
-        _mv(xmat[p], body_pos[b], T[0])
-        _axpy(xpos[p], 1.0, T[0], xpos[b])
-        _mm(xmat[p], body_R[b], xmat[b])
+def _inward(topo, body, S, F, gv, JS, tau, grav, n):
+    """``qfrc_inverse`` (M qacc + C qvel, plus armature and damping) and ``qfrc_gravcomp`` into ``tau``, ``grav``
+    (njnt, L): :func:`_inward_body` from the leaves inward, each joint's body projected (:func:`_project`)."""
+    F[:, :] = 0.0
+    for b in range(topo.shape[0] - 1, 0, -1):
+        p, j = topo[b, 0], topo[b, 1]
+        _inward_body(S[b], S[p], F[b], F[p], body[b], gv, n, p > 0)
         if j >= 0:
-            _mv(xmat[b], jnt_pos[j], T[0])
-            _axpy(xpos[b], 1.0, T[0], anchor[b])
-            _mv(xmat[b], jnt_axis[j], axis[b])
-            for k in range(L):
-                angle = qpos[j, k] - qpos0[j]
-                s, c1 = math.sin(angle), 1.0 - math.cos(angle)
-                for r in range(3):  # Rodrigues: I + K sin + K^2 (1 - cos)
-                    for cc in range(3):
-                        Q[0, r, cc, k] = (1.0 if r == cc else 0.0) + K[j, r, cc] * s + K2[j, r, cc] * c1
-            _mml(xmat[b], Q[0], Q[1])
-            xmat[b] = Q[1]
-            _mv(xmat[b], jnt_pos[j], T[0])
-            _axpy(anchor[b], -1.0, T[0], xpos[b])
-        else:
-            anchor[b] = xpos[b]
-        _mv(xmat[b], body_ipos[b], T[0])
-        _axpy(xpos[b], 1.0, T[0], xipos[b])
-        _mm(xmat[b], inertia_R[b], ximat[b])
+            _project(S[b], F[b], body[b], gv, JS[j], tau[j], grav[j], n)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _outward(tree, fk, qvel, qacc, ne, T):
-    """Angular velocities ``w``, accelerations ``dw`` and the linear accelerations ``acc`` at each body's anchor
-    (``ne``'s first three), outward from the root (no gravity: the model is gravity compensated)."""
-    parent, jnt = tree[0], tree[1]
-    anchor, axis = fk[2], fk[3]
-    w, dw, acc = ne[0], ne[1], ne[2]
-    w[0], dw[0], acc[0] = 0.0, 0.0, 0.0
-    for b in range(1, parent.shape[0]):
-        p, j = parent[b], jnt[b]
-        _axpy(anchor[b], -1.0, anchor[p], T[0])
-        acc[b] = acc[p]
-        _cross_add(dw[p], T[0], acc[b])
-        T[1] = 0.0
-        _cross_add(w[p], T[0], T[1])
-        _cross_add(w[p], T[1], acc[b])
-        if j >= 0:
-            for i in range(3):
-                for k in range(qvel.shape[1]):
-                    T[1, i, k] = axis[b, i, k] * qvel[j, k]
-            _axpy(w[p], 1.0, T[1], w[b])
-            for i in range(3):
-                for k in range(qvel.shape[1]):
-                    dw[b, i, k] = dw[p, i, k] + axis[b, i, k] * qacc[j, k]
-            _cross_add(w[p], T[1], dw[b])
-        else:
-            w[b], dw[b] = w[p], dw[p]
+def _turned(S, root, k, s, c, v0, v1, v2):
+    """(v0, v1, v2) turned about the root's world axis at lane k by the angle of sine s and cosine c (Rodrigues)."""
+    a0, a1, a2 = S[root, S_AX * LANES + k], S[root, (S_AX + 1) * LANES + k], S[root, (S_AX + 2) * LANES + k]
+    d = (a0 * v0 + a1 * v1 + a2 * v2) * (1.0 - c)
+    return (v0 * c + (a1 * v2 - a2 * v1) * s + a0 * d, v1 * c + (a2 * v0 - a0 * v2) * s + a1 * d,
+            v2 * c + (a0 * v1 - a1 * v0) * s + a2 * d)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _inward(tree, fk, qvel, qacc, ne, gravity, T, tau, grav):
-    """``qfrc_inverse`` (gravity compensated: M qacc + C qvel, plus armature and damping) and ``qfrc_gravcomp``
-    (nv, L) into ``tau`` and ``grav``: forces and moments about each joint's anchor inward from the leaves, projected
-    on the joint's axis (Section 2.2.1's ID model). A subtree's gravity compensation about an anchor a is
-    (S - W a) x (-g), S the sum of m gravcomp xipos over its bodies and W that of m gravcomp; ``gravity`` (3, L)."""
-    parent, jnt = tree[0], tree[1]
-    mass, inertia, gravcomp, armature, damping, dofadr = tree[11], tree[12], tree[13], tree[15], tree[16], tree[17]
-    anchor, axis, xipos, ximat = fk[2], fk[3], fk[4], fk[5]
-    w, dw, acc, force, moment, gsum = ne
-    nb, L = parent.shape[0], qvel.shape[1]
-    gmass = np.zeros(nb)
-    force[:], moment[:], gsum[:] = 0.0, 0.0, 0.0
-    for b in range(nb - 1, 0, -1):
-        _axpy(xipos[b], -1.0, anchor[b], T[0])  # c: the centre of mass from the anchor
-        T[1] = 0.0
-        _cross_add(w[b], T[0], T[1])
-        T[2] = acc[b]
-        _cross_add(dw[b], T[0], T[2])
-        _cross_add(w[b], T[1], T[2])
-        for i in range(3):
-            for k in range(L):
-                T[1, i, k] = mass[b] * T[2, i, k]  # the body's force
-                force[b, i, k] += T[1, i, k]
-        _inertia_times(ximat[b], inertia[b], dw[b], T[2], T[3])
-        _axpy(moment[b], 1.0, T[3], moment[b])
-        _inertia_times(ximat[b], inertia[b], w[b], T[2], T[3])
-        _cross_add(w[b], T[3], moment[b])
-        _cross_add(T[0], T[1], moment[b])
-        gm = mass[b] * gravcomp[b]
-        gmass[b] += gm
-        _axpy(gsum[b], gm, xipos[b], gsum[b])
-        j = jnt[b]
-        if j >= 0:
-            d = dofadr[j]
-            _axpy(gsum[b], -gmass[b], anchor[b], T[0])
-            T[1] = 0.0
-            _cross_add(T[0], gravity, T[1])
-            for k in range(L):
-                tau[d, k] = _dot(axis[b], moment[b], k) + armature[d] * qacc[d, k] + damping[d] * qvel[d, k]
-                grav[d, k] = -_dot(axis[b], T[1], k)
-        p = parent[b]
-        if p > 0:
-            gmass[p] += gmass[b]
-            _axpy(force[p], 1.0, force[b], force[p])
-            _axpy(moment[p], 1.0, moment[b], moment[p])
-            _axpy(gsum[p], 1.0, gsum[b], gsum[p])
-            _axpy(anchor[b], -1.0, anchor[p], T[0])
-            _cross_add(T[0], force[b], moment[p])
+def _equilibrium(body, S, c0, n, theta0, th_sc):
+    """theta0 of eq. 2.1 of lanes 0..n-1 (the line rotation that brings the centre of mass, computed at theta0 = 0,
+    under the line: atan2(y_c, -x_c)) into ``theta0[c0:]``, with its sine and cosine into ``th_sc`` (2, L)."""
+    msum = body[:, C_M].sum()
+    for k in range(n):
+        cx, cy = 0.0, 0.0
+        for b in range(1, body.shape[0]):
+            cx += body[b, C_M] * S[b, S_XI * LANES + k]
+            cy += body[b, C_M] * S[b, (S_XI + 1) * LANES + k]
+        y, x = cy / msum, -(cx / msum)
+        theta0[c0 + k] = math.atan2(y, x)
+        r = math.sqrt(x * x + y * y)  # sin and cos of atan2(y, x), without calling them
+        th_sc[0, k], th_sc[1, k] = (y / r, x / r) if r > 0.0 else (0.0, 1.0)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _inverse_kernel(tree, site_body, site_pos, anchor_body, root, q, qd, qdd, theta0, tau_sta, tau_dyn, parts):
-    """Every sample i of ``q``, ``qd``, ``qdd`` (N, 4; N a multiple of LANES): theta0 (eq. 2.1: the line rotation
-    that brings the centre of mass, computed at theta0 = 0, under the line, atan2(y_c, -x_c)), then the Newton-Euler
-    pass at it; rows i of ``theta0`` (N,), ``tau_sta``, ``tau_dyn`` (N, 4; N m) and ``parts`` (N, 6, 3; m) written.
-    One kinematics pass per sample, at theta0 = 0: at theta0 the whole chain is that one turned by theta0 about the
-    line (joint 0's axis through its anchor), which does not move, so the dynamic torques (no gravity in them, joint 0
-    at rest) are the same, the static ones those of gravity turned by -theta0, the parts those turned by theta0."""
-    nb, nj, L = tree[0].shape[0], tree[8].shape[0], LANES
-    mass, gravity = tree[11], tree[14]
-    msum = mass.sum()
-    fk = (np.zeros((nb, 3, L)), np.zeros((nb, 3, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)),
-          np.zeros((nb, 3, 3, L)))
-    ne = (np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)), np.zeros((nb, 3, L)),
-          np.zeros((nb, 3, L)))
-    T, Q, G, GV = np.zeros((4, 3, L)), np.zeros((2, 3, 3, L)), np.zeros((3, L)), np.zeros((3, L))
-    qpos, qvel, qacc, tau, grav = np.zeros((nj, L)), np.zeros((nj, L)), np.zeros((nj, L)), np.zeros((nj, L)), np.zeros((nj, L))
-    s, c, th = np.zeros(L), np.zeros(L), np.zeros(L)
+def _inverse_kernel(topo, body, site_body, site_pos, anchor_body, root, gravity, q, qd, qdd, theta0, tau_sta, tau_dyn, parts):
+    """Every sample i of ``q``, ``qd``, ``qdd`` (N, 4): theta0 (eq. 2.1), then the Newton-Euler pass at it; rows i of
+    ``theta0`` (N,), ``tau_sta``, ``tau_dyn`` (N, 4; N m) and ``parts`` (N, 6, 3; m) written. One kinematics pass per
+    sample, at theta0 = 0: at theta0 the whole chain is that one turned by theta0 about the line (joint 0's axis
+    through its anchor), which does not move, so the dynamic torques (no gravity in them, joint 0 at rest) are the
+    same, the static ones those of gravity turned by -theta0, the parts those turned by theta0."""
+    nb, nj, L = topo.shape[0], q.shape[1] + 1, LANES
+    S, F = np.zeros((nb, 39 * L)), np.zeros((nb, 9 * L))
+    JS, tau, grav = np.zeros((nj, 4 * L)), np.zeros((nj, L)), np.zeros((nj, L))
+    th_sc, gv = np.zeros((2, L)), np.zeros((3, L))
     for i in range(3):
-        G[i] = gravity[i]
-    xpos, xmat, anchor, axis, xipos = fk[0], fk[1], fk[2], fk[3], fk[4]
+        S[0, (S_R + 4 * i) * L:(S_R + 4 * i + 1) * L] = 1.0
+    jq0 = np.zeros(nj)
+    for b in range(nb):
+        if topo[b, 1] >= 0:
+            jq0[topo[b, 1]] = body[b, C_Q0]
+    JS[0, :L], JS[0, L:2 * L] = math.sin(-jq0[0]), 1.0 - math.cos(-jq0[0])  # the line rotation, at rest at 0
     for c0 in range(0, q.shape[0], L):
-        for k in range(L):
+        n = min(L, q.shape[0] - c0)
+        for k in range(n):
             for j in range(1, nj):
-                qpos[j, k], qvel[j, k], qacc[j, k] = q[c0 + k, j - 1], qd[c0 + k, j - 1], qdd[c0 + k, j - 1]
-        _kinematics(tree, qpos, fk, T, Q)
-        for k in range(L):
-            cx, cy = 0.0, 0.0
-            for b in range(1, nb):
-                cx += mass[b] * xipos[b, 0, k]
-                cy += mass[b] * xipos[b, 1, k]
-            th[k] = theta0[c0 + k] = math.atan2(cy / msum, -(cx / msum))
-            s[k], c[k] = math.sin(-th[k]), math.cos(th[k])
-        _turn(axis[root], G, s, c, GV)
-        _outward(tree, fk, qvel, qacc, ne, T)
-        _inward(tree, fk, qvel, qacc, ne, GV, T, tau, grav)
-        for k in range(L):
-            s[k] = -s[k]
+                angle = q[c0 + k, j - 1] - jq0[j]
+                JS[j, k], JS[j, L + k] = math.sin(angle), 1.0 - math.cos(angle)
+                JS[j, 2 * L + k], JS[j, 3 * L + k] = qd[c0 + k, j - 1], qdd[c0 + k, j - 1]
+        _outward(topo, body, JS, S, n)
+        _equilibrium(body, S, c0, n, theta0, th_sc)
+        for k in range(n):
+            gv[0, k], gv[1, k], gv[2, k] = _turned(S, root, k, -th_sc[0, k], th_sc[1, k], gravity[0], gravity[1], gravity[2])
+        _inward(topo, body, S, F, gv, JS, tau, grav, n)
+        for k in range(n):
             for j in range(1, nj):
                 tau_dyn[c0 + k, j - 1], tau_sta[c0 + k, j - 1] = tau[j, k], grav[j, k]
-        parts[c0:c0 + L, 0] = 0.0  # the attached gripper's centre is the origin of the line frame
-        _mv(xmat[site_body], site_pos, T[0])
-        _axpy(T[0], 1.0, xpos[site_body], T[0])
-        for a in range(anchor_body.shape[0] + 1):  # the joint anchors theta1..theta4 and the detached gripper, turned
-            _axpy(anchor[anchor_body[a]] if a < anchor_body.shape[0] else T[0], -1.0, anchor[root], T[1])
-            _turn(axis[root], T[1], s, c, T[2])
-            for k in range(L):
-                for i in range(3):
-                    parts[c0 + k, a + 1, i] = anchor[root, i, k] + T[2, i, k]
+        _parts(S, site_body, site_pos, anchor_body, root, th_sc, c0, n, parts)
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _parts(S, site_body, site_pos, anchor_body, root, th_sc, c0, n, parts):
+    """parts[c0 + k] (6, 3; m): the attached gripper's centre (the line frame's origin), the joint anchors theta1..theta4
+    and the detached gripper's site, turned by theta0 about the line."""
+    na = anchor_body.shape[0]
+    for k in range(n):
+        s, c = th_sc[0, k], th_sc[1, k]
+        r0, r1, r2 = S[root, S_A * LANES + k], S[root, (S_A + 1) * LANES + k], S[root, (S_A + 2) * LANES + k]
+        parts[c0 + k, 0] = 0.0
+        for a in range(na + 1):
+            if a < na:
+                b = anchor_body[a]
+                v0, v1, v2 = S[b, S_A * LANES + k], S[b, (S_A + 1) * LANES + k], S[b, (S_A + 2) * LANES + k]
+            else:
+                v0, v1, v2 = _mv3(_load9(S[site_body], S_R, k), site_pos[0], site_pos[1], site_pos[2])
+                v0, v1, v2 = v0 + S[site_body, S_X * LANES + k], v1 + S[site_body, (S_X + 1) * LANES + k], v2 + S[site_body, (S_X + 2) * LANES + k]
+            t0, t1, t2 = _turned(S, root, k, s, c, v0 - r0, v1 - r1, v2 - r2)
+            parts[c0 + k, a + 1, 0], parts[c0 + k, a + 1, 1], parts[c0 + k, a + 1, 2] = r0 + t0, r1 + t1, r2 + t2
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
@@ -330,6 +377,31 @@ def _limits_kernel(tau_sta, tau_dyn, qd, starts, lim, ic, current, battery, limi
         out[c, 0], out[c, 1], out[c, 2], out[c, 3], out[c, 4] = mt, md, ms, mf, mb
 
 
+def _pack_tree(m, parent: np.ndarray, jnt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kernels' body tree of model ``m`` (module comment above the kernels): ``topo`` (nbody, 3) and ``body``
+    (nbody, NB); ``parent`` and ``jnt`` (the joint of each body, -1 for none) (nbody,)."""
+    topo = np.stack([parent, jnt, np.where(jnt >= 0, m.jnt_dofadr[np.maximum(jnt, 0)], -1)], axis=1).astype(np.int64)
+    body = np.zeros((m.nbody, NB))
+    gsub = m.body_mass * m.body_gravcomp
+    for b in range(m.nbody - 1, 0, -1):  # the subtree sums W of m gravcomp (children follow their parents)
+        if parent[b] > 0:
+            gsub[parent[b]] += gsub[b]
+    for b in range(m.nbody):
+        B, g = _quat_mat(m.body_quat[b]), body[b]
+        g[C_OFF:C_OFF + 3], g[C_B:C_B + 9] = m.body_pos[b], B.ravel()
+        g[C_IPOS:C_IPOS + 3], g[C_IR:C_IR + 9] = m.body_ipos[b], _quat_mat(m.body_iquat[b]).ravel()
+        g[C_M], g[C_I:C_I + 3], g[C_GM], g[C_GSUB] = m.body_mass[b], m.body_inertia[b], m.body_mass[b] * m.body_gravcomp[b], gsub[b]
+        j = jnt[b]
+        if j >= 0:
+            a, d = m.jnt_axis[j].astype(float), m.jnt_dofadr[j]
+            K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+            g[C_BK:C_BK + 9], g[C_BK2:C_BK2 + 9] = (B @ K).ravel(), (B @ K @ K).ravel()
+            g[C_OFF:C_OFF + 3] = m.body_pos[b] + B @ m.jnt_pos[j]
+            g[C_JP:C_JP + 3], g[C_AX:C_AX + 3] = m.jnt_pos[j], B @ a
+            g[C_ARM], g[C_DAMP], g[C_Q0] = m.dof_armature[d], m.dof_damping[d], m.qpos0[m.jnt_qposadr[j]]
+    return topo, np.ascontiguousarray(body)
+
+
 class BatchID:
     """:meth:`IDModel.inverse` and :meth:`IDModel.evaluate` over stacked arrays (module docstring).
 
@@ -357,13 +429,9 @@ class BatchID:
             raise UnsupportedModel("bodies must follow their parents")
         if np.any((m.body_mass[1:] > 0) & (m.body_gravcomp[1:] != 1.0)):
             raise UnsupportedModel("every body with mass must be gravity compensated (gravcomp 1): tau_dynamic carries no gravity here")
-        axis = m.jnt_axis.astype(float)
-        K = np.array([[[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]] for a in axis])
+        self._topo, self._body = _pack_tree(m, parent, jnt)
+        self._gravity = np.ascontiguousarray(m.opt.gravity, float)
         f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-        self._tree = (parent, jnt, f(m.body_pos), f([_quat_mat(q) for q in m.body_quat]), f(m.jnt_pos), f(axis), K, f(K @ K),
-                      f(m.qpos0[m.jnt_qposadr]), f(m.body_ipos), f([_quat_mat(q) for q in m.body_iquat]), f(m.body_mass),
-                      f(m.body_inertia), f(m.body_gravcomp), f(m.opt.gravity), f(m.dof_armature), f(m.dof_damping),
-                      m.jnt_dofadr.astype(np.int64))
         self.site = m.site(idm.kin.config.ee_site).id
         self.site_body = int(m.site_bodyid[self.site])
         self._site_pos = f(m.site_pos[self.site])
@@ -396,17 +464,12 @@ class BatchID:
 
     def _inverse(self, q, qd=None, qdd=None) -> dict:
         n = len(q)
-        padded = -(-n // LANES) * LANES  # the last chunk filled with the home pose at rest, and cut off
-        arrays = [np.zeros((padded, 4)) for _ in range(3)]
-        for a, x in zip(arrays, (q, qd, qdd)):
-            if x is not None:
-                a[:n] = x
-        arrays[0][n:] = self.idm.kin.home
-        out = {"theta0": np.empty(padded), "tau_static": np.empty((padded, 4)), "tau_dynamic": np.empty((padded, 4)),
-               "parts": np.empty((padded, 6, 3))}
-        _inverse_kernel(self._tree, self.site_body, self._site_pos, self._anchor_body, self._root, *arrays, out["theta0"],
-                        out["tau_static"], out["tau_dynamic"], out["parts"])
-        return {k: v[:n] for k, v in out.items()}
+        q = np.ascontiguousarray(q, float)
+        qd, qdd = (np.zeros((n, 4)) if x is None else np.ascontiguousarray(x, float) for x in (qd, qdd))
+        out = {"theta0": np.empty(n), "tau_static": np.empty((n, 4)), "tau_dynamic": np.empty((n, 4)), "parts": np.empty((n, 6, 3))}
+        _inverse_kernel(self._topo, self._body, self.site_body, self._site_pos, self._anchor_body, self._root, self._gravity, q, qd, qdd,
+                        out["theta0"], out["tau_static"], out["tau_dynamic"], out["parts"])
+        return out
 
     # ------------------------------------------------------------------ evaluation
     def sample(self, splines) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
