@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from plir_twin import budget
-from plir_twin.sim.dynamics import LIMITS, SPEED_RATIO_ABOVE_STALL, IDModel, Limits, penalised_charge
+from plir_twin.sim.dynamics import LIMITS, PENALTY_CURRENT_C, PENALTY_SPEED_C, PENALTY_TORQUE_C, SPEED_RATIO_ABOVE_STALL, IDModel, Limits
 from plir_twin.trajectory.batch_spline import CACHE, sample_many
 
 
@@ -494,22 +494,29 @@ class BatchID:
         ok = np.logical_and.reduceat(self.limits_inactive(q.T), starts[:-1])
         lim = analyse_limits_batch(inv["tau_static"], inv["tau_dynamic"], qd, self.limits, starts, self._lim)
         J = charges(t, lim["battery_current"], self.limits.component_current_A, starts)
-        ratio = {k: lim["ratio"][k].tolist() for k in LIMITS}
-        fac = {k: lim["factor"][k].tolist() for k in LIMITS}
+        return self._records(splines, starts, ok, t, (q, qd, qdd, jerk), inv, lim, J)
+
+    def _records(self, splines, starts, ok, t, values, inv, lim, J) -> list[dict]:
+        """:meth:`evaluate`'s dicts, one pass: each candidate's rows of the stacked arrays (views), its limits' ratios
+        and factors, and J^P of eq. 4.3 computed over all candidates at once (:func:`~plir_twin.sim.dynamics.penalised_charge`'s operations in
+        its order, so the same numbers)."""
+        k = {"torque": PENALTY_TORQUE_C, "speed": PENALTY_SPEED_C, "current": PENALTY_CURRENT_C}
+        pen = {n: ((np.maximum(lim["factor"][n], 1.0) - 1.0) * k[n]) for n in LIMITS}
+        JP = (J + (pen["torque"] + pen["speed"] + pen["current"])).tolist()
+        rows = list(zip(("ratio", "factor", "penalties_C"), (lim["ratio"], lim["factor"], pen)))
+        per = [[dict(zip(LIMITS, v)) for v in zip(*(d[n].tolist() for n in LIMITS))] for _, d in rows]
+        arrays = (("time_s", t), ("theta", values[0]), ("theta_dot", values[1]), ("theta_ddot", values[2]), ("theta_dddot", values[3]),
+                  ("theta0", inv["theta0"]), ("tau_static", inv["tau_static"]), ("tau_dynamic", inv["tau_dynamic"]), ("parts", inv["parts"]),
+                  ("current", lim["current"]), ("battery_current", lim["battery_current"]), ("speed_limit", lim["speed_limit"]))
         out = []
-        for c, (a, b) in enumerate(zip(starts[:-1].tolist(), starts[1:].tolist())):
-            if not ok[c]:
+        for c, (a, b, good, j, jp) in enumerate(zip(starts[:-1].tolist(), starts[1:].tolist(), ok.tolist(), J.tolist(), JP)):
+            if not good:
                 out.append(self.idm.evaluate(splines[c]))
                 continue
-            factor = {k: fac[k][c] for k in LIMITS}
-            JP, pen = penalised_charge(float(J[c]), factor)
-            out.append({
-                "time_s": t[a:b], "theta": q[a:b], "theta_dot": qd[a:b], "theta_ddot": qdd[a:b], "theta_dddot": jerk[a:b],
-                "theta0": inv["theta0"][a:b], "tau_static": inv["tau_static"][a:b], "tau_dynamic": inv["tau_dynamic"][a:b],
-                "parts": inv["parts"][a:b], "ratio": {k: ratio[k][c] for k in LIMITS}, "factor": factor,
-                "current": lim["current"][a:b], "battery_current": lim["battery_current"][a:b], "speed_limit": lim["speed_limit"][a:b],
-                "charge_C": float(J[c]), "charge_penalised_C": JP, "penalties_C": pen,
-            })
+            d = {name: x[a:b] for name, x in arrays}
+            d["ratio"], d["factor"], d["penalties_C"] = per[0][c], per[1][c], per[2][c]
+            d["charge_C"], d["charge_penalised_C"] = j, jp
+            out.append(d)
         return out
 
 

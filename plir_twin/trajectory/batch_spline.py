@@ -94,6 +94,7 @@ def _sample_kernel(knots, kstart, coefs, cstart, degree, nsamples, step_s, nder,
     row = 0
     nj = coefs.shape[1]
     inv = 1.0 / np.arange(1, 8).astype(np.float64)  # 1/1 .. 1/7
+    acc = np.empty(nj)
     for c in range(kstart.shape[0] - 1):
         t = knots[kstart[c]:kstart[c + 1]]
         cc = coefs[cstart[c]:cstart[c + 1]]
@@ -111,12 +112,14 @@ def _sample_kernel(knots, kstart, coefs, cstart, degree, nsamples, step_s, nder,
             while span < n - 1 and x >= t[span + 1]:
                 span += 1
             dx = x - t[span]
-            for nu in range(nder + 1):
+            for nu in range(nder + 1):  # the joints' Horner chains side by side (independent: the CPU overlaps them)
                 for jj in range(nj):
-                    s = D[span, p, jj] if nu <= p else 0.0
-                    for k in range(p - 1, nu - 1, -1):
-                        s = s * dx * inv[k - nu] + D[span, k, jj]
-                    out[nu, row, jj] = s
+                    acc[jj] = D[span, p, jj] if nu <= p else 0.0
+                for k in range(p - 1, nu - 1, -1):
+                    for jj in range(nj):
+                        acc[jj] = acc[jj] * dx * inv[k - nu] + D[span, k, jj]
+                for jj in range(nj):
+                    out[nu, row, jj] = acc[jj]
             row += 1
 
 
