@@ -138,3 +138,21 @@ def test_a_generation_with_a_trajectory_past_the_work_limit_is_refused_before_it
         assert len(b.evaluate([base, scale_time(base, 0.6)])) == 2  # 1.67 times the duration: within the limit
         with pytest.raises(WorkLimitError, match="trajectory limit"):
             b.evaluate([base, scale_time(base, 0.4)])  # 2.5 times: refused, whichever candidate it is
+
+
+def test_a_sample_is_the_same_whatever_chunk_it_falls_in():
+    """The kernel runs in chunks of LANES samples with a short last chunk: one sample alone, or at any place of a
+    longer call, gives the same numbers (bit for bit: the lanes do not interact), and agrees with mj_inverse."""
+    from plir_twin.sim.batch_dynamics import LANES
+
+    idm = IDModel()
+    q, qd, qdd = _random_states(idm, LANES + 3, seed=11)
+    b = BatchID(idm)
+    whole = b.inverse(q, qd, qdd)
+    for i in (0, LANES - 1, LANES, LANES + 2):
+        one = b.inverse(q[i:i + 1], qd[i:i + 1], qdd[i:i + 1])
+        for k in KEYS:
+            np.testing.assert_array_equal(one[k][0], whole[k][i])
+    ref = idm.inverse(q[-3:], qd[-3:], qdd[-3:])
+    for k in KEYS:
+        _close(whole[k][-3:], ref[k])

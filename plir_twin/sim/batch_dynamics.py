@@ -553,7 +553,7 @@ def charges(time_s, battery_current_A, component_current_A: float, starts) -> np
 def warm() -> float:
     """Compile every kernel of this module and of :mod:`plir_twin.trajectory.batch_spline` into numba's on-disk cache
     by evaluating one command of the default robot (``make install`` runs it once, so the test suite's workers and the
-    demo load the kernels instead of compiling them each: about 30 s of CPU on the 2-core machine). Returns the CPU
+    demo load the kernels instead of compiling them each: about 13 s of CPU cold on the 2-core machine at load 8). Returns the CPU
     seconds it took (s)."""
     import time
 
