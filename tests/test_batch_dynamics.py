@@ -156,3 +156,21 @@ def test_a_candidate_s_charge_is_the_same_bits_alone_and_anywhere_in_a_batch():
         middle = charges(np.r_[t2, t, t2], np.r_[i2, i, i2], 0.75, [0, other, other + n, 2 * other + n])[1]
         last = charges(np.r_[t2, t], np.r_[i2, i], 0.75, [0, other, other + n])[1]
         assert alone == first == middle == last, n
+
+
+def test_a_sample_is_the_same_whatever_chunk_it_falls_in():
+    """The kernel runs in chunks of LANES samples with a short last chunk: one sample alone, or at any place of a
+    longer call, gives the same numbers (bit for bit: the lanes do not interact), and agrees with mj_inverse."""
+    from plir_twin.sim.batch_dynamics import LANES
+
+    idm = IDModel()
+    q, qd, qdd = _random_states(idm, LANES + 3, seed=11)
+    b = BatchID(idm)
+    whole = b.inverse(q, qd, qdd)
+    for i in (0, LANES - 1, LANES, LANES + 2):
+        one = b.inverse(q[i:i + 1], qd[i:i + 1], qdd[i:i + 1])
+        for k in KEYS:
+            np.testing.assert_array_equal(one[k][0], whole[k][i])
+    ref = idm.inverse(q[-3:], qd[-3:], qdd[-3:])
+    for k in KEYS:
+        _close(whole[k][-3:], ref[k])
