@@ -21,7 +21,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-WALL = re.compile(r"(wall|seconds|elapsed|^plan_s$|per_s$|rollouts_per|^optimisation_s$|^query_s$|^computing_s$|^computing_charge_C$)", re.I)  # keys whose values are wall-clock times (or I_C x one: the library recall's computing charge)
+# keys whose values are wall-clock times (or I_C x one: the library recall's computing charge)
+WALL = re.compile(r"(wall|seconds|elapsed|^plan_s$|per_s$|rollouts_per|^optimisation_s$|^query_s$|^computing_s$|^computing_charge_C$)", re.I)
 #: values computed from a wall time: chapter4's online test charges I_C for the optimiser's own run time (Section 4.3.3)
 WALL_DERIVED = ("chapter4/metrics.json.online.cost_C", "chapter4/metrics.json.online.worth_it")
 JOBS = {
