@@ -31,7 +31,7 @@ from pathlib import Path
 
 GRIPPERS = ("front", "rear")
 HELD_OUT = [{"length": 0.20, "drop": 0.09, "width": 0.10}, {"length": 0.24, "drop": 0.09, "width": 0.10},
-            {"length": 0.21, "drop": 0.10, "width": 0.11}]
+            {"length": 0.21, "drop": 0.10, "width": 0.11}, {"length": 0.25, "drop": 0.08, "width": 0.09}]
 CLASS = "suspension_clamp"
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "plir_twin" / "data" / "library" / "clamp_demo"
@@ -101,7 +101,7 @@ def scratch(out: Path, which: str = "") -> None:
             row = {"instance": HELD_OUT[i], "gripper": g, **_entry(HELD_OUT[i], g, spec)}
             row["cpu_s"], row["loadavg"] = time.process_time() - c0, list(os.getloadavg())
             _write(out / f"scratch_{i}_{g}.json", row)
-            print(i, g, json.dumps({k: row[k] for k in ("robust_used", "cpu_s")}), row.get("result", {}).get("charge_C"), flush=True)
+            print(i, g, row.get("planner") or (row["robust_used"], row["result"]["charge_C"]), f"{row['cpu_s']:.0f} s CPU", flush=True)
 
 
 def query(out: Path) -> None:
@@ -123,7 +123,7 @@ def query(out: Path) -> None:
             s, seed = ps.summary(), ps.entry.metrics["ensemble"]
             ens = compute.ensemble(ps.command, ps.scenario, p, dist, seed["samples"], seed["seed"])
             rows.append({"instance": dims, "gripper": ps.gripper, "entry": ps.entry.id, "distance": ps.distance, "refined": ps.refined,
-                         "used": (ps.refinement or {}).get("used", "stored"), "charge_C": ps.charge_C,
+                         "used": (ps.refinement or {}).get("used", "stored"), "neighbours": ps.neighbours, "charge_C": ps.charge_C,
                          "clearance": _clear(s["clearance"], ps.scenario.avoidance.clearance), "success": ps.success, "reason": s["reason"],
                          "limit_ratio": s["limit_ratio"], "ensemble": _figures(ens), "marks": compute.marks_of(ens, spec["robust"]["threshold"])})
         print(dims, [(r["gripper"], r["entry"], r["used"], r["charge_C"], r["success"]) for r in rows[-len(res.passes):]],
@@ -137,25 +137,34 @@ def _fig(e: dict) -> str:
     return f"{f(e['p_limit_any'])}/{f(e['p_collision'])}/{f(e['p_clearance_below'])}"
 
 
+def _line(dims: dict, g: str, qr: dict, sr: dict | None) -> tuple[str, float | None]:
+    """One markdown row and the J ratio (query / from-scratch robust; None without a from-scratch result)."""
+    c, yn = qr["clearance"], lambda v: "y" if v else "N"  # noqa: E731
+    head = (f"| {dims['length']:.2f}/{dims['drop']:.2f}/{dims['width']:.2f} | {g} | {qr['entry'].split('-', 1)[1]}, {qr['distance']:.3f}, {qr['used']} "
+            f"| {qr['charge_C']:.3f} | {yn(c['commanded']['kept'])}/{yn(c['simulated']['kept'])} | {yn(qr['success'])} | {_fig(qr['ensemble'])} ")
+    if sr is None:
+        return head + "| not finished | | | | |", None
+    if "result" not in sr:
+        return head + f"| none: {sr['planner']} | | | | |", None
+    r = sr["result"]
+    ratio = qr["charge_C"] / r["charge_C"]
+    return head + (f"| {r['charge_C']:.3f}{'' if sr['robust_used'] else ' (nominal passed)'} | {_fig(r['ensemble'])} | {sr['nominal']['charge_C']:.3f} "
+                   f"| {ratio:.3f} | {'yes' if abs(ratio - 1) <= 0.03 else 'NO'} |"), ratio
+
+
 def table(out: Path) -> None:
     qrows = json.loads((out / "query.json").read_text())["rows"]
-    rows, lines = [], ["| instance (L/drop/width m) | gripper | query: entry, d, answer | query J (C) | clear cmd/sim | query P(lim)/P(col)/P(clr) "
-                       "| scratch robust J (C) | scratch P(lim)/P(col)/P(clr) | scratch nominal J (C) | J ratio | within 3% |",
-                       "|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows, lines = [], ["| instance L/drop/width (m) | gripper | query: entry, distance, answer | query J (C) | clearance kept cmd/sim | query success "
+                       "| query P(lim)/P(col)/P(clr) | scratch robust J (C) | scratch P(lim)/P(col)/P(clr) | scratch nominal J (C) | J ratio | within 3% |",
+                       "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, dims in enumerate(HELD_OUT):
         for g in GRIPPERS:
             f = out / f"scratch_{i}_{g}.json"
             qr = next(r for r in qrows if r["instance"] == dims and r["gripper"] == g)
-            if not f.is_file():
-                continue
-            sr = json.loads(f.read_text())
-            ratio = qr["charge_C"] / sr["result"]["charge_C"] if "result" in sr else None
+            sr = json.loads(f.read_text()) if f.is_file() else None
+            line, ratio = _line(dims, g, qr, sr)
             rows.append({"query": qr, "scratch": sr, "ratio": ratio})
-            c = qr["clearance"]
-            lines.append(f"| {dims['length']:.2f}/{dims['drop']:.2f}/{dims['width']:.2f} | {g} | {qr['entry'].split('-', 1)[1]}, {qr['distance']:.3f}, "
-                         f"{qr['used']} | {qr['charge_C']:.3f} | {'y' if c['commanded']['kept'] else 'N'}/{'y' if c['simulated']['kept'] else 'N'} "
-                         f"| {_fig(qr['ensemble'])} | {sr['result']['charge_C']:.3f}{'' if sr['robust_used'] else ' (nominal passed)'} "
-                         f"| {_fig(sr['result']['ensemble'])} | {sr['nominal']['charge_C']:.3f} | {ratio:.3f} | {'yes' if abs(ratio - 1) <= 0.03 else 'NO'} |")
+            lines.append(line)
     _write(out / "robust.json", {"rows": rows, "loadavg": list(os.getloadavg())})
     print("\n".join(lines))
 
