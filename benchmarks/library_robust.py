@@ -143,20 +143,21 @@ def _line(dims: dict, g: str, qr: dict, sr: dict | None) -> tuple[str, float | N
     head = (f"| {dims['length']:.2f}/{dims['drop']:.2f}/{dims['width']:.2f} | {g} | {qr['entry'].split('-', 1)[1]}, {qr['distance']:.3f}, {qr['used']} "
             f"| {qr['charge_C']:.3f} | {yn(c['commanded']['kept'])}/{yn(c['simulated']['kept'])} | {yn(qr['success'])} | {_fig(qr['ensemble'])} ")
     if sr is None:
-        return head + "| not finished | | | | |", None
+        return head + "| not finished | | | | | |", None
     if "result" not in sr:
-        return head + f"| none: {sr['planner']} | | | | |", None
-    r = sr["result"]
+        return head + f"| none: {sr['planner'].split(' (')[0]} | | | | | |", None
+    r, rc = sr["result"], sr["result"]["clearance"]
     ratio = qr["charge_C"] / r["charge_C"]
-    return head + (f"| {r['charge_C']:.3f}{'' if sr['robust_used'] else ' (nominal passed)'} | {_fig(r['ensemble'])} | {sr['nominal']['charge_C']:.3f} "
+    return head + (f"| {r['charge_C']:.3f}{'' if sr['robust_used'] else ' (nominal passed)'} | {yn(rc['commanded']['kept'])}/{yn(rc['simulated']['kept'])} "
+                   f"| {_fig(r['ensemble'])} | {sr['nominal']['charge_C']:.3f} "
                    f"| {ratio:.3f} | {'yes' if abs(ratio - 1) <= 0.03 else 'NO'} |"), ratio
 
 
 def table(out: Path) -> None:
     qrows = json.loads((out / "query.json").read_text())["rows"]
     rows, lines = [], ["| instance L/drop/width (m) | gripper | query: entry, distance, answer | query J (C) | clearance kept cmd/sim | query success "
-                       "| query P(lim)/P(col)/P(clr) | scratch robust J (C) | scratch P(lim)/P(col)/P(clr) | scratch nominal J (C) | J ratio | within 3% |",
-                       "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                       "| query P(lim)/P(col)/P(clr) | scratch robust J (C) | scratch clearance kept cmd/sim | scratch P(lim)/P(col)/P(clr) "
+                       "| scratch nominal J (C) | J ratio | within 3% |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, dims in enumerate(HELD_OUT):
         for g in GRIPPERS:
             f = out / f"scratch_{i}_{g}.json"
