@@ -298,3 +298,24 @@ def test_a_robust_record_passes_only_where_the_nominal_and_every_twin_keep_every
     assert not passes_twins(rec(max_limit_ratio={**ok["max_limit_ratio"], "current": 1.002}))  # one twin breaks the current limit
     assert not passes_twins(rec(violating_samples=1)) and not passes_twins(rec(unstable_samples=1))
     assert not passes_twins(rec(max_limit_ratio=None))  # every twin unstable
+
+
+def test_an_entry_that_breaks_a_limit_or_the_clearance_on_the_nominal_twin_is_marked():
+    """The robust step's result can pass every perturbed twin and still break a limit or the clearance on the nominal
+    twin (held-out clamp 0.25/0.08/0.09 front: speed ratio 1.098; 0.24 m rear: 19.90 of 20 mm): compute.nominal_marks
+    marks what the query's recall would refuse, and nothing on an entry that keeps everything."""
+    from types import SimpleNamespace
+
+    from plir_twin.library.compute import nominal_marks
+
+    ok = {"commanded": {"distance_m": 0.0203, "line": {"distance_m": 0.017}}, "simulated": {"distance_m": 0.0224, "line": {"distance_m": 0.016}}}
+    fine = SimpleNamespace(limit_ratio={"torque": 0.71, "speed": 0.999, "current": 0.75})
+    assert nominal_marks(fine, ok, 0.02) == []
+    short = {"commanded": {"distance_m": 0.0199, "line": {"distance_m": 0.017}}, "simulated": {"distance_m": 0.0224, "line": {"distance_m": -0.001}}}
+    fast = SimpleNamespace(limit_ratio={"torque": 0.71, "speed": 1.098, "current": 0.75})
+    assert nominal_marks(fast, short, 0.02) == ["the speed limit broken on the nominal twin (ratio 1.098)",
+                                                "the commanded path keeps 19.9 mm of the 20 mm clearance",
+                                                "the simulated path touches the line (-1.0 mm)"]
+    for name in sorted((data_path("library", "clamp_demo") / "entries").glob("*.json")):  # the shipped entries keep everything
+        m = json.loads(name.read_text())
+        assert nominal_marks(SimpleNamespace(limit_ratio=m["limit_ratio"]), m["clearance"], 0.02) == [], name.name

@@ -105,6 +105,23 @@ def marks_of(e: dict, threshold: float) -> list[str]:
             if v is None or v > threshold]
 
 
+def nominal_marks(sim, clearance: dict, clearance_m: float) -> list[str]:
+    """One line per thing the stored command breaks on the nominal twin, as the query's recall checks it
+    (docs/manoeuvre-library.md, Querying, step 2): a closed-loop limit (ratio above 1), the class's clearance from the
+    boxes on the commanded or the simulated path, or the line touched. The robust step's result can break these
+    although every perturbed twin's figures pass (found on held-out clamp instances: speed ratio 1.098 on the nominal
+    twin, a commanded path 0.1 mm short of the 20 mm)."""
+    out = [f"the {k} limit broken on the nominal twin (ratio {v:.3f})" for k, v in sim.limit_ratio.items() if v > 1.0]
+    for path in ("commanded", "simulated"):
+        c = clearance[path]
+        if c.get("distance_m") is not None and c["distance_m"] < clearance_m:
+            out.append(f"the {path} path keeps {c['distance_m'] * 1e3:.1f} mm of the {clearance_m * 1e3:.0f} mm clearance")
+        line = c.get("line") or {}
+        if line.get("distance_m") is not None and line["distance_m"] <= 0.0:
+            out.append(f"the {path} path touches the line ({line['distance_m'] * 1e3:.1f} mm)")
+    return out
+
+
 #: The robust step's warm start (:func:`slowed_start`): the nominal optimum's interval times times a scale s >= 1,
 #: bisected to this relative width, and the Nelder-Mead's first step after it (this fraction of the mean interval, s).
 SCALE_TOL = 0.01
@@ -233,6 +250,7 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
             res, ens = rres, held
             sim, planned, clearance = measure(res.command, sc, p)
             marks = marks_of(ens, rob["threshold"])
+        marks = marks + nominal_marks(sim, clearance, sc.avoidance.clearance)
         metrics = _metrics(res, sim, planned, clearance, float(st.baseline_charge_C), plan, ens, robust)
         if dist.sensors != "lab":  # the lab's sensor model beside it, reported, not checked (models/uncertainty_parameters.toml says why)
             metrics["ensemble_lab_sensors"] = ensemble(res.command, sc, p, distribution_of(LAB_DISTRIBUTION), rob["samples"], rob["holdout_seed"])
