@@ -182,25 +182,34 @@ def _single_frames(backend: SingleBackend, layout: Layout, sc: SingleController,
             q.append(0.0)  # the backlash of a joint without a hinge
             link = sc.measure(k, [(0.0 + q[m]) + q[b] for m, b in pairs])
             if sc.noisy:
-                meas.append(link)
+                meas += link
             if k == last:
                 break
             u = sc.command(k, [r - y for r, y in zip(ref[k], link)], hold[k])
-            us.append(u)
+            us += u
             write(*[a * b for a, b in zip(u, kphi)])
             step(model, data, nstep)
             if bad():  # MuJoCo's divergence warnings
                 watch.after_step(k)
-    if us:
-        rec_u[: len(us), 0] = us
-    if meas:
-        rec_meas[: len(meas), 0] = meas
+    _store_flat(rec_u, us)
+    _store_flat(rec_meas, meas)
+
+
+def _store_flat(dst: np.ndarray, values: list) -> None:
+    """``dst[:n, 0] = values`` of a (K, 1, nj) float64 record from the frames' values one after another (n * nj floats):
+    packed as doubles (the same numbers; a fifth of numpy's conversion of a list of per-frame lists: 14 against 72 us
+    for the clamp's 320 frames of 4, thread CPU time under load)."""
+    if values:
+        if not dst.flags.c_contiguous:
+            raise SimulationError(f"the single rollout records into C-contiguous arrays, got strides {dst.strides}")
+        flat = dst.reshape(-1)  # a view of the C-contiguous record
+        flat[: len(values)] = np.frombuffer(struct.pack(f"{len(values)}d", *values))
 
 
 def _plain_frames(backend: SingleBackend, pid: ScalarPID, watch: Watch, ref: list, pairs, kphi, write, nstep: int, rec) -> list:
     """:func:`_single_frames`' frames for the PID alone on the true link angles: each frame's reading, PID and control
     write is one call of :meth:`~plir_twin.sim.control.ScalarPID.frame` (the operations of
-    :meth:`~plir_twin.sim.control.ScalarPID.follow`, bit for bit); returns the commands."""
+    :meth:`~plir_twin.sim.control.ScalarPID.follow`, bit for bit); returns the commands, frame after frame in one list."""
     model, data, q_flat = backend.model, backend.data, backend.data.qpos
     numbers, step, last, us = backend._numbers, mujoco.mj_step, len(ref) - 1, []
     hinged = [(m, None if b == q_flat.size else b) for m, b in pairs]
@@ -212,7 +221,7 @@ def _plain_frames(backend: SingleBackend, pid: ScalarPID, watch: Watch, ref: lis
         dq[k * nq:k * nq + nq], dv[k * nv:k * nv + nv], da[k * na:k * na + na] = sq, sv, sa  # rec_q[k] = qpos ...
         if k % SINGLE_STATE_CHECK_FRAMES == 0:
             watch.check_states(k)
-        us.append(frame(ref[k]))
+        us += frame(ref[k])
         step(model, data, nstep)
         if any(numbers.tolist()) if numbers is not None else backend.bad():  # MuJoCo's divergence warnings
             watch.after_step(k)

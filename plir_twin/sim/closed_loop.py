@@ -21,7 +21,7 @@ from scipy.interpolate import BSpline
 from plir_twin import budget
 from plir_twin.choices import Limits as LimitCheck
 from plir_twin.choices import values
-from plir_twin.exceptions import ScenarioError, SimulationError
+from plir_twin.exceptions import ScenarioError, SimulationError, WorkLimitError
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import has_gap
 from plir_twin.model.twin import Twin, as_twin
@@ -32,10 +32,10 @@ from plir_twin.sim.controller import FrameController, SensorModel, SingleControl
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.layout import Layout, layout_of
 from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
-from plir_twin.sim.settle import settled_charge
+from plir_twin.sim.settle import frame_step, settled_charge
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_gradient, frame_mean_torques, mesh_torques
-from plir_twin.sim.watch import ANGLE_MARGIN_RAD, Watch, quiet_warnings
+from plir_twin.sim.watch import ANGLE_MARGIN_RAD, Watch, joint_bounds, quiet_warnings
 from plir_twin.trajectory.command import Command, as_command
 
 #: The closed loop's limit checks (Options.limits): its own simulated signals, or the ID model's check of the command
@@ -166,21 +166,26 @@ def reference_frames(commands: list[Command], params_list: list[Params], T: floa
 
 
 def _check_budget(commands: list[Command], T: float, nstep: int, dt: float) -> None:
-    """Refuse, before anything is allocated, a rollout of more physics steps or frames than plir_twin.budget allows."""
+    """Refuse, before anything is allocated, a rollout of more physics steps or frames than plir_twin.budget allows
+    (the message naming the rollout is written only for one that is refused)."""
     for c in commands:
         total = c.pre_hold_s + c.duration_s + c.post_hold_s
         frames = float(np.round(total / T)) + 1  # as reference_frames counts them
-        budget.check_rollout(
-            (frames - 1) * nstep, frames,
-            f"the rollout of '{c.name or 'the command'}' ({total:.6g} s with its holds, at {dt:g} s steps and {T:g} s frames)",
-        )
+        try:
+            budget.check_rollout((frames - 1) * nstep, frames, "")
+        except WorkLimitError:
+            budget.check_rollout(
+                (frames - 1) * nstep, frames,
+                f"the rollout of '{c.name or 'the command'}' ({total:.6g} s with its holds, at {dt:g} s steps and {T:g} s frames)",
+            )
 
 
 def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, pre: np.ndarray, params_list, joints) -> None:
     """Refuse a command whose angles lie more than ANGLE_MARGIN_RAD outside a joint's range: no joint turns there."""
     for i, (c, p) in enumerate(zip(commands, params_list)):
-        lo = np.array([p[f"{j}.range_min"] for j in joints]) - ANGLE_MARGIN_RAD
-        hi = np.array([p[f"{j}.range_max"] for j in joints]) + ANGLE_MARGIN_RAD
+        range_min, range_max, _ = joint_bounds(p, tuple(joints))
+        lo = range_min - ANGLE_MARGIN_RAD
+        hi = range_max + ANGLE_MARGIN_RAD
         ri = r[:, i]
         out = ~np.isfinite(ri) | (ri < lo) | (ri > hi)
         if out.any():
@@ -272,12 +277,18 @@ def _signals(i: int, K: int, raw: _Raw, layout: Layout, held: np.ndarray) -> dic
 
 def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Twin, held: np.ndarray):
     """The gear mesh torque (:func:`mesh_torques`, as a function computing it on first read) and the motor's
-    electromagnetic torque k_phi r i at the frames; ``held``: the current commands per frame (:func:`_held_last`)."""
+    electromagnetic torque k_phi r i at the frames; ``held``: the current commands per frame (:func:`_held_last`).
+    The mesh torque's inputs (this rollout's states and the controls it applied) are gathered when it is read, from the
+    rollout's own arrays, which nothing writes after the rollout (the record's ``qpos``/``qvel`` signals are views of
+    them too): a record whose mesh torque is never read (an optimiser's) does not copy them."""
     tau_motor = raw.i[:K, i] * limits.motor_constant * limits.gear
-    ctrl = np.zeros((K, twin.full.nu))
-    ctrl[:, layout.ctrl] = held * limits.motor_constant  # what the rollout applied from each frame
-    q, v, act = raw.q[:K, i].copy(), raw.v[:K, i].copy(), raw.act[:K, i].copy()  # this rollout's states only
-    return (lambda: mesh_torques(twin, layout, q, v, act, ctrl)), tau_motor
+
+    def compute():
+        ctrl = np.zeros((K, twin.full.nu))
+        ctrl[:, layout.ctrl] = held * limits.motor_constant  # what the rollout applied from each frame
+        q, v, act = raw.q[:K, i].copy(), raw.v[:K, i].copy(), raw.act[:K, i].copy()  # this rollout's states only
+        return mesh_torques(twin, layout, q, v, act, ctrl)
+    return compute, tau_motor
 
 
 def _checked_charges(i: int, t, battery, I_C: float, window) -> tuple[float, float]:
@@ -293,7 +304,7 @@ def _checked_charges(i: int, t, battery, I_C: float, window) -> tuple[float, flo
 def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, theta0, window, masks, J_run: float,
                       sim_ratios: dict, settle: dict) -> ClosedLoopInfo:
     """The closed loop's own facts of simulation ``i``; ``masks``: the frames from the trajectory's start and those in
-    its window (:func:`_window_masks`)."""
+    its window (:func:`_window_masks`' slices)."""
     K = int(raw.frames[i])
     t = raw.t[:K]
     ta, tb = window
@@ -308,10 +319,13 @@ def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, 
     )
 
 
-def _window_masks(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray]:
-    """(K,) booleans: the frames from the trajectory's start ``ta``, and those of its window (ta, tb) (1e-12 s slack)."""
-    track = t >= ta - 1e-12
-    return track, track & (t <= tb + 1e-12)
+def _window_masks(t: np.ndarray, ta: float, tb: float) -> tuple[slice, slice]:
+    """The frames from the trajectory's start ``ta``, and those of its window (ta, tb) (1e-12 s slack), as slices of the
+    increasing frame times ``t``: ``t[track]`` are those with ``t >= ta - 1e-12``, ``t[win]`` those that also have
+    ``t <= tb + 1e-12`` (the same frames as those boolean masks pick, without a gather per array)."""
+    k0 = int(np.searchsorted(t, ta - 1e-12, side="left"))
+    k1 = int(np.searchsorted(t, tb + 1e-12, side="right"))
+    return slice(k0, None), slice(k0, max(k0, k1))
 
 
 def _record_constants(twin: Twin, joints) -> tuple[Limits, np.ndarray]:
@@ -369,8 +383,9 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     ratios = lim["ratio"]
     # the settled charge and the lag (sim/settle.py); a joint reference has no Cartesian waypoints: its final pose's
     target = command.waypoints[-1] if len(command.waypoints) else twin.kinematics.end_effector(command.waypoint_q[-1])
+    step = twin.local_lru(("frame_step", K, T), lambda: frame_step(t), limit=MAX_KEPT_CONTROLLERS)  # t = arange(K) T
     settle = settled_charge(t, battery, parts[:, -1, :], target, link, command.waypoint_q[-1], (ta, tb),
-                            limits.component_current_A).as_dict()
+                            limits.component_current_A, step).as_dict()
     return TrajectoryRecord(
         command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
         theta_dddot=_gradient(acc, T), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,

@@ -240,8 +240,12 @@ def prefilter(reference: np.ndarray, bandwidth: np.ndarray | float, period_s: fl
     ``r_f[k] = a r_f[k-1] + (1 - a) r[k-1]`` with ``a = exp(-w T)`` (exact for a held input).
     """
     r = np.asarray(reference, float)
-    a_all = np.broadcast_to(np.exp(-np.asarray(bandwidth, float) * period_s), r.shape[1:])
-    if a_all.size and (a_all == a_all.flat[0]).all():  # one bandwidth for all (one rollout): one filter, each column on its own
+    a_one = np.exp(-np.asarray(bandwidth, float) * period_s)
+    if a_one.size == 1 and a_one.ndim < r.ndim and r[:1].size:  # one bandwidth (one rollout's): no broadcast or compare
+        a_all = a_one
+    else:
+        a_all = np.broadcast_to(a_one, r.shape[1:])
+    if a_all is a_one or (a_all.size and (a_all == a_all.flat[0]).all()):  # one bandwidth for all: one filter, each column on its own
         a = a_all.flat[0]
         y, _ = lfilter([0.0, 1.0 - a], [1.0, -a], r, axis=0, zi=r[:1])
         y[0] = r[0]

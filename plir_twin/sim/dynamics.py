@@ -179,7 +179,15 @@ def charge(time_s, battery_current_A, component_current_A: float, window: tuple[
         ta, tb = window
         tt = np.concatenate(([ta], t[(t > ta) & (t < tb)], [tb]))
         t, i = tt, np.interp(tt, t, i)
-    return float(np.trapezoid(i - component_current_A, t) + component_current_A * (t[-1] - t[0]))
+    area = _trapezoid(i - component_current_A, t) if i.ndim == t.ndim == 1 else np.trapezoid(i - component_current_A, t)
+    return float(area + component_current_A * (t[-1] - t[0]))
+
+
+def _trapezoid(y: np.ndarray, x: np.ndarray):
+    """``np.trapezoid(y, x)`` of 1-D float arrays: its operations in its order (the steps, the mean of neighbouring
+    samples times them, their sum), without its argument handling."""
+    d = x[1:] - x[:-1]
+    return np.add.reduce(d * (y[1:] + y[:-1]) / 2.0)
 
 
 #: The actuator terms of :func:`tracking_currents`, in the order they are added (plir_twin.model.actuator).

@@ -65,21 +65,39 @@ def _median(x: np.ndarray) -> float:
     return float(0.0 + part[h]) if n % 2 else float((0.0 + part[h - 1] + part[h]) / 2.0)  # np.mean's sum starts at 0.0
 
 
+def _mean_std(x: np.ndarray) -> tuple[float, float]:
+    """``(x.mean(), x.std())`` of a non-empty 1-D float64 array, numpy's numbers (its reductions and operations in its
+    order: the sum over n, then the mean square of the deviations from it, its root) without its general machinery."""
+    n = len(x)
+    mean = np.add.reduce(x) / n
+    dev = x - mean
+    dev *= dev
+    return float(mean), math.sqrt(float(np.add.reduce(dev)) / n)
+
+
 def _last_outside(ok: np.ndarray) -> int:
     """Index of the first sample from which ``ok`` holds to the end (len(ok) when its last sample fails)."""
     bad = np.flatnonzero(~ok)
     return 0 if bad.size == 0 else int(bad[-1]) + 1
 
 
+def frame_step(time_s) -> float:
+    """The sampling step :func:`settled_charge` judges the trailing window by: the median of the time steps (s), 1.0 for a
+    single sample."""
+    t = np.asarray(time_s, float)
+    return _median(np.diff(t)) if len(t) > 1 else 1.0
+
+
 def settled_charge(time_s, battery_current_A, gripper_path_m, final_waypoint_m, theta, final_theta, window_s: tuple[float, float],
-                   component_current_A: float) -> Settled:
+                   component_current_A: float, frame_s: float | None = None) -> Settled:
     """The settled charge (module docstring) of sampled signals: ``time_s`` (K,), ``battery_current_A`` (K,) with I_C
     included, ``gripper_path_m`` (K, 3) the detached gripper centre, ``final_waypoint_m`` (3,), ``theta`` (K, 4) link
-    angles and ``final_theta`` (4,) the final commanded angles (rad), ``window_s`` the command's (t_a, t_b)."""
+    angles and ``final_theta`` (4,) the final commanded angles (rad), ``window_s`` the command's (t_a, t_b);
+    ``frame_s``: :func:`frame_step` of ``time_s`` where the caller keeps it (the closed loop's, per record length)."""
     t = np.asarray(time_s, float)
     i = np.asarray(battery_current_A, float)
     ta, tb = map(float, window_s)
-    frame = _median(np.diff(t)) if len(t) > 1 else 1.0
+    frame = frame_step(t) if frame_s is None else frame_s
     w = max(1, int(round(CURRENT_WINDOW_S / frame)))
     first = int(np.searchsorted(t, tb + 1e-12, side="right"))  # the first sample after t_b
     trailing = np.full(len(t), np.inf)  # the mean over the last w samples after t_b (fewer just after it)
@@ -87,9 +105,8 @@ def settled_charge(time_s, battery_current_A, gripper_path_m, final_waypoint_m, 
     n = np.minimum(np.arange(1, len(c)), w)
     trailing[first:] = (c[1:] - c[np.arange(1, len(c)) - n]) / n
     ref = t >= t[-1] - HOLD_REFERENCE_S - 1e-12
-    i_ref = i[ref]
-    hold = float(i_ref.mean())
-    tol = max(CURRENT_TOL_A, 2.0 * float(i_ref.std()) / math.sqrt(w))
+    hold, spread = _mean_std(i[ref])
+    tol = max(CURRENT_TOL_A, 2.0 * spread / math.sqrt(w))
     d = np.asarray(gripper_path_m, float) - np.asarray(final_waypoint_m, float)
     miss = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1), its own operations
     after = t >= tb - 1e-12

@@ -104,7 +104,8 @@ def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_
     """
     m = twin.gravcomp
     K = len(link)
-    qpos = np.column_stack([theta0, link])
+    qpos = np.empty((K, 1 + link.shape[1]))  # np.column_stack([theta0, link])
+    qpos[:, 0], qpos[:, 1:] = theta0, link
     qvel = frame_gradient(qpos, T) if K > 1 else np.zeros_like(qpos)
     qacc = frame_gradient(qvel, T) if K > 1 else np.zeros_like(qpos)
     b, bq, bv, bM, bias, grav, bx, bs = _static_batch(twin, K)
@@ -114,13 +115,20 @@ def frame_mean_torques(twin: Twin, layout: Layout, theta0, link, T: float, link_
     full = np.einsum("kij,kj->ki", M, qacc) + bias  # M q'' + c + g: the inverse dynamics without the gravity compensation
     tau = np.array(full[:, 1:])
     tau_static = np.array(grav[:, 1:])
-    joint_ids, site_id = twin.part(("part_ids", tuple(layout.joints)),
-                                   lambda: (np.array([m.joint(n).id for n in layout.joints]), m.site(twin.config.ee_site).id))
+    joints, site_id = twin.part(("part_ids", tuple(layout.joints)), lambda: _part_ids(m, layout.joints, twin.config.ee_site))
     parts = np.zeros((K, 6, 3))
-    parts[:, 1:5] = bx[:, joint_ids]
+    parts[:, 1:5] = bx[:, joints]
     parts[:, 5] = bs[:, site_id]
     tau += link_friction_torque(link_friction, qvel[:, 1:])  # the output bearing (plir_twin.model.actuator)
     return tau, tau_static, parts
+
+
+def _part_ids(model, joints, site: str) -> tuple:
+    """The joints' ids in ``model`` (a slice where they are consecutive: the chain's, a basic index instead of a gather)
+    and the detached gripper's site id."""
+    ids = [model.joint(n).id for n in joints]
+    consecutive = ids == list(range(ids[0], ids[0] + len(ids)))
+    return (slice(ids[0], ids[0] + len(ids)) if consecutive else np.array(ids)), model.site(site).id
 
 
 def _mesh_batch(twin: Twin, K: int):

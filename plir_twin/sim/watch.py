@@ -7,6 +7,7 @@ joint and what went wrong, instead of returning a record of garbage.
 from __future__ import annotations
 
 import contextlib
+import functools
 
 import mujoco
 import numpy as np
@@ -46,6 +47,17 @@ STATE_CHECK_FRAMES = 100
 SINGLE_STATE_CHECK_FRAMES = 1000
 
 
+@functools.lru_cache(maxsize=256)
+def joint_bounds(params: Params, joints: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per joint of ``joints`` (read-only (joints,) arrays of one parameter set, kept for the latest 256): the range
+    ``range_min``, ``range_max`` (rad) and the stall current ``supply_voltage / resistance`` V_max/R (A)."""
+    out = tuple(np.array([params[f"{j}.{key}"] for j in joints]) for key in ("range_min", "range_max"))
+    out += (np.array([params[f"{j}.supply_voltage"] / params[f"{j}.resistance"] for j in joints]),)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 class Watch:
     """The instability checks of a batch: MuJoCo's divergence warnings after every frame's steps, and in the
     state each step reaches (checked on the recorded frames, a few at a time, and always before a warning is
@@ -62,7 +74,8 @@ class Watch:
         self.checked = 0  # the recorded states of frames 1..checked have been checked
         self.lo = r.min(axis=0) - ANGLE_MARGIN_RAD  # (n, 4)
         self.hi = r.max(axis=0) + ANGLE_MARGIN_RAD
-        stall = np.array([[p[f"{j}.supply_voltage"] / p[f"{j}.resistance"] for j in layout.joints] for p in params_list])
+        joints = tuple(layout.joints)
+        stall = np.array([joint_bounds(p, joints)[2] for p in params_list])  # (n, 4) V_max/R
         self.stall = stall
         self.imax = CURRENT_FACTOR * stall
 
