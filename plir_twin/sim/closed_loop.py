@@ -129,12 +129,20 @@ class _Raw:
     q: np.ndarray
     v: np.ndarray
     i: np.ndarray  # armature currents (signed)
-    meas: np.ndarray  # measured link angles
+    meas: np.ndarray | None  # measured link angles; None for ideal sensors until measured() makes them
     imeas: np.ndarray  # measured currents
     u: np.ndarray  # current commands
     drops: np.ndarray  # dropped packets
     unstable: np.ndarray  # (n,) flagged as unstable
     act: np.ndarray | None = None  # actuator activations (currents, LuGre bristles) at the frames
+    select: np.ndarray | None = None  # (nq, 4) the link product (Layout.link_matrix) ideal sensors read through
+
+    def measured(self) -> np.ndarray:
+        """The measured link angles (K, n, 4); for ideal sensors the link angles themselves, ``q @ select`` (the numbers
+        the frame loop read), made on first call (a record's ``theta_meas`` is computed when read)."""
+        if self.meas is None:
+            self.meas = self.q @ self.select
+        return self.meas
 
 
 def steps_per_frame(params_list: list[Params]) -> tuple[float, int]:
@@ -227,9 +235,9 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     ctl = ctl.frame_controller if single else ctl
     rec_i = rec_act[:, :, layout.current]
     if not ctl.noisy:
-        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
+        rec_meas = None  # ideal sensors read the link angle itself: _Raw.measured()
     return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, ctl.measure_currents(rec_i), rec_u, ctl.draws.drop,
-                watch.flagged, rec_act)
+                watch.flagged, rec_act, select)
 
 
 #: per thread, at most this many single-rollout controllers kept by a Twin (one per options and frame count)
@@ -258,17 +266,19 @@ def _held_last(u: np.ndarray) -> np.ndarray:
 
 
 def _signals(i: int, K: int, raw: _Raw, layout: Layout, held: np.ndarray) -> dict:
-    """The record's further signals; ``held``: the current commands per frame, the last one held (:func:`_held_last`)."""
+    """The record's further signals; ``held``: the current commands per frame, the last one held (:func:`_held_last`).
+    Those derived from the recorded state alone (ideal sensors' readings, the motor angles, the backlash) are made when
+    first read (:class:`~plir_twin.sim.record.Lazy`): an optimiser's records never read them."""
     q, v = raw.q[:K, i], raw.v[:K, i]
     return {
         "theta_cmd": raw.r[:K, i],
         "theta_ref": raw.rf[:K, i],
-        "theta_meas": raw.meas[:K, i],
+        "theta_meas": raw.meas[:K, i] if raw.meas is not None else Lazy(lambda: raw.measured()[:K, i]),
         "current_meas": raw.imeas[:K, i],
         "current_cmd": held,
         "current_signed": raw.i[:K, i],
-        "motor_angle": q[:, layout.motor_q],
-        "backlash": layout.backlash(q),
+        "motor_angle": Lazy(lambda: q[:, layout.motor_q]),
+        "backlash": Lazy(lambda: layout.backlash(q)),
         "line_rotation_velocity": v[:, layout.line_v],
         "qpos": q,
         "qvel": v,
@@ -309,7 +319,8 @@ def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, 
     t = raw.t[:K]
     ta, tb = window
     track, win = masks
-    rmse = np.sqrt(np.mean((raw.r[:K, i][track] - link[track]) ** 2, axis=0))
+    err2 = (raw.r[:K, i][track] - link[track]) ** 2
+    rmse = np.sqrt(np.add.reduce(err2, axis=0) / len(err2))  # np.mean(err2, axis=0): its sum, then / n
     return ClosedLoopInfo(
         tracking_rmse_rad=dict(zip(layout.joints, rmse.tolist())), charge_run_C=J_run, seed=option.seed, faults=option.faults,
         dropped_packets=int(raw.drops[: K - 1, i].sum()), pre_hold_s=ta, post_hold_s=float(t[-1] - tb),
@@ -374,7 +385,8 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     masks = track, win = _window_masks(t, ta, tb)
     w_cmd = _gradient(raw.r[:K, i], T)  # the commanded joint speed, the one eq. 2.21 checks (Section 2.3.4.2)
     along = i_arm * np.where(w_cmd < 0.0, -1.0, 1.0)  # + drives the commanded motion, - brakes it
-    lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win])
+    lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win],
+                         battery=battery[win])
     J, J_run = _checked_charges(i, t, battery, limits.component_current_A, (ta, tb))
     sim_ratios = dict(lim["ratio"])
     if option.limits == "command":  # Section 5.1.2.5: the ID solution's scaling factors are ITO's penalties
@@ -547,6 +559,6 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
     out = []
     for i in range(len(commands)):
         K = int(raw.frames[i])
-        out.append({"time_s": raw.t[:K], "theta_meas": raw.meas[:K, i], "current_meas": raw.imeas[:K, i],
+        out.append({"time_s": raw.t[:K], "theta_meas": raw.measured()[:K, i], "current_meas": raw.imeas[:K, i],
                     "unstable": bool(raw.unstable[i])})
     return out

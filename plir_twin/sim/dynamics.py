@@ -116,7 +116,7 @@ def above_stall_current(limit_ratio: dict) -> bool:
     return float(limit_ratio.get("speed", 0.0)) >= SPEED_RATIO_ABOVE_STALL
 
 
-def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=None, current_along=None) -> dict:
+def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=None, current_along=None, battery=None) -> dict:
     """Limit ratios (peak value / limit) and the time-scaling factors 1/lambda of each limit.
 
     Arrays are (samples, joints). Factors below 1 mean the trajectory could be shortened.
@@ -125,7 +125,8 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=N
     ``current_along``: the armature current signed in the direction of the motion ``theta_dot``
     (positive when the motor drives it, negative when it brakes); eq. 2.21's IR drop then uses
     it, V = r k_phi |omega| + I R, so a braking current raises the speed limit instead of lowering it.
-    By default (the ID model, the dissertation's eq. 2.21) the drop uses |I|.
+    By default (the ID model, the dissertation's eq. 2.21) the drop uses |I|. ``battery``: the battery current
+    (samples,) ``current.sum(axis=1) + I_C`` where the caller has it (the closed loop's record), else computed here.
     Returns ``ratio`` and ``factor`` dicts keyed by torque/speed/current, the actuator and
     battery currents, and the speed limit per sample. The speed ratio is capped at :data:`SPEED_RATIO_ABOVE_STALL`,
     which it reads where the current is at or above the stall current (:func:`speed_ratios`).
@@ -135,7 +136,7 @@ def analyse_limits(tau_static, tau_dynamic, theta_dot, limits: Limits, current=N
     speed = np.abs(np.asarray(theta_dot, float))
     tau = tau_static + tau_dynamic
     current = limits.currents(tau) if current is None else np.abs(np.asarray(current, float))
-    battery = current.sum(axis=1) + limits.component_current_A
+    battery = current.sum(axis=1) + limits.component_current_A if battery is None else np.asarray(battery, float)
 
     # torque: |tau_static + tau_dynamic| <= tau_limit; the dynamic limit is tau_limit - tau_static
     # in the direction the dynamic torque acts (eq. 2.19)
