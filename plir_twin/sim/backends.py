@@ -37,6 +37,9 @@ class SingleBackend:
         self.act = self.data.act[None, :]
         numbers = self.data.warning.number  # a live view of every warning's counter
         self._numbers = numbers if len(numbers) == len(_BAD_IDS) and set(_BAD_IDS.tolist()) == set(range(len(numbers))) else None
+        #: (live counters, zeros) as memoryviews where every warning is a divergence warning, else None: ``a != b`` is
+        #: whether any counter is set, one C comparison (0.04 against 0.18 us for any(numbers.tolist()), thread CPU time)
+        self._warn_views = None if self._numbers is None else (memoryview(numbers), memoryview(np.zeros(len(numbers), numbers.dtype)))
 
     @functools.cached_property
     def _warn(self) -> list:
@@ -45,8 +48,9 @@ class SingleBackend:
 
     def bad(self) -> bool:
         """Per-frame check: any of MuJoCo's warnings that mean divergence (it resets the state after some)."""
-        if self._numbers is not None:  # every warning MuJoCo has is one of them: one look at the counters
-            return any(self._numbers.tolist())  # (a third of np.count_nonzero's time on the 7 counters)
+        if self._warn_views is not None:  # every warning MuJoCo has is one of them: one look at the counters
+            live, zeros = self._warn_views
+            return live != zeros
         return any(w.number for w in self._warn)
 
     def bad_rows(self) -> np.ndarray:
@@ -168,7 +172,7 @@ def _single_frames(backend: SingleBackend, layout: Layout, sc: SingleController,
     q_flat, pairs, kphi = data.qpos, _link_pairs(layout, data.qpos.size), sc.kphi
     write = functools.partial(struct.Struct(f"{data.ctrl.size}d").pack_into, memoryview(data.ctrl).cast("B"), 0)
     ref, last, us, meas = rf[:, 0].tolist(), len(rf) - 1, [], []
-    bad = (lambda: any(backend._numbers.tolist())) if backend._numbers is not None else backend.bad
+    bad = backend.bad
     if sc.plain and not sc.noisy:
         us = _plain_frames(backend, sc.pid, watch, ref, pairs, kphi, write, nstep, rec)
     else:
@@ -211,19 +215,21 @@ def _plain_frames(backend: SingleBackend, pid: ScalarPID, watch: Watch, ref: lis
     write is one call of :meth:`~plir_twin.sim.control.ScalarPID.frame` (the operations of
     :meth:`~plir_twin.sim.control.ScalarPID.follow`, bit for bit); returns the commands, frame after frame in one list."""
     model, data, q_flat = backend.model, backend.data, backend.data.qpos
-    numbers, step, last, us = backend._numbers, mujoco.mj_step, len(ref) - 1, []
+    views, step, last, us = backend._warn_views, mujoco.mj_step, len(ref) - 1, []
+    live, zeros = views if views is not None else (None, None)
     hinged = [(m, None if b == q_flat.size else b) for m, b in pairs]
     hinges = frame_hinges(hinged)
     make = backend.twin.part(("pid_frame", hinges), lambda: frame_maker(hinges))  # compiled once per Twin
     frame, state = pid.frame(q_flat.tolist, write, hinged, kphi, make)
     (dq, sq, nq), (dv, sv, nv), (da, sa, na) = _state_copies(data, rec)
+    every = SINGLE_STATE_CHECK_FRAMES
     for k in range(last):
         dq[k * nq:k * nq + nq], dv[k * nv:k * nv + nv], da[k * na:k * na + na] = sq, sv, sa  # rec_q[k] = qpos ...
-        if k % SINGLE_STATE_CHECK_FRAMES == 0:
+        if k % every == 0:
             watch.check_states(k)
         us += frame(ref[k])
         step(model, data, nstep)
-        if any(numbers.tolist()) if numbers is not None else backend.bad():  # MuJoCo's divergence warnings
+        if (live != zeros) if views is not None else backend.bad():  # MuJoCo's divergence warnings (SingleBackend.bad)
             watch.after_step(k)
     k = last
     dq[k * nq:k * nq + nq], dv[k * nv:k * nv + nv], da[k * na:k * na + na] = sq, sv, sa
