@@ -3,6 +3,7 @@ control.py, watch.py, torques.py, settle.py): the PID called directly, the singl
 the batch loop's arrays, the state checks in blocks, the record's forward passes on one thread, numpy's gradient,
 median and norm by their own operations."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -286,3 +287,69 @@ def test_frame_gradient_and_the_settled_median_and_norm_are_numpy_s():
             assert np.float64(settle._median(x)).tobytes() == np.float64(np.median(x)).tobytes(), x
     d = rng.normal(0.0, 0.3, (321, 3))  # m
     assert np.sqrt(np.add.reduce(d * d, axis=1)).tobytes() == np.linalg.norm(d, axis=1).tobytes()
+
+
+def test_the_settled_mean_std_trailing_mean_and_charge_s_trapezoid_are_numpy_s():
+    from plir_twin.sim.dynamics import _trapezoid
+
+    rng = np.random.default_rng(9)
+    for x in (rng.normal(4.0, 0.3, 34), rng.normal(size=1), rng.normal(size=7), rng.normal(3.0, 1.0, 1000), np.full(20, 4.1)):
+        mean, std = settle._mean_std(x)
+        assert np.float64(mean).tobytes() == np.float64(x.mean()).tobytes()
+        assert np.float64(std).tobytes() == np.float64(x.std()).tobytes()
+    for m in range(0, 40):  # the trailing mean against its gather form, every length against windows shorter and longer
+        x = rng.normal(4.0, 1.0, m)
+        for w in (1, 3, 10, 50):
+            c = np.concatenate(([0.0], np.cumsum(x)))
+            n = np.minimum(np.arange(1, len(c)), w)
+            assert settle._trailing_mean(x, w).tobytes() == ((c[1:] - c[np.arange(1, len(c)) - n]) / n).tobytes(), (m, w)
+    t = np.arange(321) * 0.015  # s
+    for y in (rng.normal(4.0, 1.0, 321), np.array([1.0]), rng.normal(size=2)):
+        assert np.float64(_trapezoid(y, t[:len(y)])).tobytes() == np.float64(np.trapezoid(y, t[:len(y)])).tobytes()
+
+
+def test_the_record_s_window_slices_pick_the_frames_of_its_masks():
+    from plir_twin.sim.closed_loop import _window_masks
+
+    t = np.arange(321) * 0.015  # s
+    for ta, tb in ((1.0, 2.8), (0.0, 4.8), (t[67], t[253]), (t[67] + 2e-12, t[253] - 2e-12), (1.0, 1.0), (4.8, 4.8), (2.0, 1.0)):
+        track, win = _window_masks(t, ta, tb)
+        mask = t >= ta - 1e-12
+        assert np.array_equal(t[track], t[mask]) and np.array_equal(t[win], t[mask & (t <= tb + 1e-12)]), (ta, tb)
+
+
+def test_the_single_backend_sees_a_divergence_warning_and_packs_its_records(clamp):
+    twin, command = clamp
+    from plir_twin.sim.closed_loop import initial_state
+
+    _, _, state = initial_state(command, twin)
+    backend = backends.SingleBackend(twin, state)
+    assert backend.bad() is False
+    bad_qpos = int(mujoco.mjtWarning.mjWARN_BADQPOS)
+    backend.data.warning[bad_qpos].number = 1
+    assert backend.bad() is True
+    backend.data.warning[bad_qpos].number = 0
+    rec = np.zeros((5, 1, 4))
+    values = [0.1 * k + j for k in range(3) for j in range(4)]  # three frames of four joints
+    backends._store_flat(rec, values)
+    assert rec[:3, 0].tolist() == [values[4 * k:4 * k + 4] for k in range(3)] and not rec[3:].any()
+    with pytest.raises(SimulationError):
+        backends._store_flat(np.zeros((4, 5, 2))[:, ::2], values)
+
+
+def test_the_record_s_lazy_signals_are_computed_from_the_recorded_state(clamp):
+    twin, command = clamp
+    from plir_twin.sim.layout import layout_of
+    from plir_twin.sim.record import Lazy
+
+    rec = simulate(command, twin, Options())
+    lazy = {k for k in rec.signals if isinstance(dict.__getitem__(rec.signals, k), Lazy)}
+    assert lazy == {"tau_mesh", "theta_meas", "motor_angle", "backlash"}
+    layout, q = layout_of(twin), rec.signals["qpos"]
+    assert rec.signals["theta_meas"].tobytes() == (q @ layout.link_matrix(q.shape[1])).tobytes()
+    assert rec.signals["motor_angle"].tobytes() == q[:, layout.motor_q].tobytes()
+    assert rec.signals["backlash"].tobytes() == layout.backlash(q).tobytes()
+    assert np.abs(rec.signals["theta_meas"] - rec.theta).max() < 1e-12  # ideal sensors read the link angle
+    noisy = simulate(command, twin, Options(ideal_sensors=False, seed=3))
+    assert not isinstance(dict.__getitem__(noisy.signals, "theta_meas"), Lazy)
+    assert 1e-4 < np.abs(noisy.signals["theta_meas"] - noisy.theta).max() < 0.05  # rad: the ADC's noise and steps

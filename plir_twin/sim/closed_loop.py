@@ -323,7 +323,7 @@ def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, 
     rmse = np.sqrt(np.add.reduce(err2, axis=0) / len(err2))  # np.mean(err2, axis=0): its sum, then / n
     return ClosedLoopInfo(
         tracking_rmse_rad=dict(zip(layout.joints, rmse.tolist())), charge_run_C=J_run, seed=option.seed, faults=option.faults,
-        dropped_packets=int(raw.drops[: K - 1, i].sum()), pre_hold_s=ta, post_hold_s=float(t[-1] - tb),
+        dropped_packets=int(np.count_nonzero(raw.drops[: K - 1, i])), pre_hold_s=ta, post_hold_s=float(t[-1] - tb),
         ideal_sensors=option.ideal_sensors, integrator_off_at_setpoint=option.integrator_off_at_setpoint,
         line_rotation_peak_rad=float(np.abs(theta0[win] - theta0[0]).max()), limits=option.limits,
         simulated_limit_ratio=sim_ratios, settle=settle,

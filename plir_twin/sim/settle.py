@@ -75,6 +75,17 @@ def _mean_std(x: np.ndarray) -> tuple[float, float]:
     return float(mean), math.sqrt(float(np.add.reduce(dev)) / n)
 
 
+def _trailing_mean(x: np.ndarray, w: int) -> np.ndarray:
+    """The mean of each sample of ``x`` (1-D) and the up to ``w - 1`` before it: ``(c[j] - c[j - n]) / n`` with ``c`` the
+    cumulative sum from 0 and ``n = min(j, w)`` for the j-th sample (1-based), computed on slices instead of a gather."""
+    c = np.concatenate(([0.0], np.cumsum(x)))  # c[j]: the sum of the first j samples
+    out = np.empty(len(x))
+    h = min(w, len(x))
+    out[:h] = (c[1:h + 1] - c[0]) / np.arange(1, h + 1)  # j <= w: over all j so far
+    out[h:] = (c[w + 1:] - c[1:max(1, len(c) - w)]) / w  # j > w: over the last w
+    return out
+
+
 def _last_outside(ok: np.ndarray) -> int:
     """Index of the first sample from which ``ok`` holds to the end (len(ok) when its last sample fails)."""
     bad = np.flatnonzero(~ok)
@@ -101,9 +112,7 @@ def settled_charge(time_s, battery_current_A, gripper_path_m, final_waypoint_m, 
     w = max(1, int(round(CURRENT_WINDOW_S / frame)))
     first = int(np.searchsorted(t, tb + 1e-12, side="right"))  # the first sample after t_b
     trailing = np.full(len(t), np.inf)  # the mean over the last w samples after t_b (fewer just after it)
-    c = np.concatenate(([0.0], np.cumsum(i[first:])))
-    n = np.minimum(np.arange(1, len(c)), w)
-    trailing[first:] = (c[1:] - c[np.arange(1, len(c)) - n]) / n
+    trailing[first:] = _trailing_mean(i[first:], w)
     ref = t >= t[-1] - HOLD_REFERENCE_S - 1e-12
     hold, spread = _mean_std(i[ref])
     tol = max(CURRENT_TOL_A, 2.0 * spread / math.sqrt(w))
