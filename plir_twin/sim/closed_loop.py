@@ -230,7 +230,7 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     rec = (np.empty((K, n, nq)), np.empty((K, n, nv)), np.empty((K, n, backend.act.shape[1])), np.empty((K, n, nj)), np.zeros((K, n, nj)))
     rec_q, rec_v, rec_act, rec_meas, rec_u = rec
     watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
-    select = layout.link_matrix(nq)
+    select = backend.twin.part(("link_matrix", nq), lambda: _read_only(layout.link_matrix(nq))) if single else layout.link_matrix(nq)
     backend.run_frames(layout, ctl, watch, rf, holding, nstep, select, rec)
     ctl = ctl.frame_controller if single else ctl
     rec_i = rec_act[:, :, layout.current]
@@ -238,6 +238,12 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
         rec_meas = None  # ideal sensors read the link angle itself: _Raw.measured()
     return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, ctl.measure_currents(rec_i), rec_u, ctl.draws.drop,
                 watch.flagged, rec_act, select)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a``, not writeable (an array a Twin keeps for every rollout)."""
+    a.flags.writeable = False
+    return a
 
 
 #: per thread, at most this many single-rollout controllers kept by a Twin (one per options and frame count)
