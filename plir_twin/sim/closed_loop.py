@@ -188,10 +188,10 @@ def _check_budget(commands: list[Command], T: float, nstep: int, dt: float) -> N
             )
 
 
-def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, pre: np.ndarray, params_list, joints) -> None:
-    """Refuse a command whose angles lie more than ANGLE_MARGIN_RAD outside a joint's range: no joint turns there."""
-    for i, (c, p) in enumerate(zip(commands, params_list)):
-        range_min, range_max, _ = joint_bounds(p, tuple(joints))
+def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, pre: np.ndarray, bounds, joints) -> None:
+    """Refuse a command whose angles lie more than ANGLE_MARGIN_RAD outside a joint's range: no joint turns there.
+    ``bounds``: each rollout's :func:`~plir_twin.sim.watch.joint_bounds`."""
+    for i, (c, (range_min, range_max, _)) in enumerate(zip(commands, bounds)):
         lo = range_min - ANGLE_MARGIN_RAD
         hi = range_max + ANGLE_MARGIN_RAD
         ri = r[:, i]
@@ -222,14 +222,17 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     T, nstep = steps_per_frame(params_list)
     _check_budget(commands, T, nstep, params_list[0]["simulation.timestep"])
     t, frames, pre, r, rf, holding = reference_frames(commands, params_list, T)
-    _check_command_range(commands, r, t, pre, params_list, layout.joints)
     K = len(t)
     single = isinstance(backend, SingleBackend)  # one MjData: one rollout
+    joints = tuple(layout.joints)
+    bounds = ([backend.twin.part(("joint_bounds", joints), lambda: joint_bounds(backend.twin.params, joints))] if single
+              else [joint_bounds(p, joints) for p in params_list])
+    _check_command_range(commands, r, t, pre, bounds, layout.joints)
     ctl = _single_controller(backend.twin, layout, options[0], frames, K) if single else FrameController(params_list, layout.joints, options, frames, K)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
     rec = (np.empty((K, n, nq)), np.empty((K, n, nv)), np.empty((K, n, backend.act.shape[1])), np.empty((K, n, nj)), np.zeros((K, n, nj)))
     rec_q, rec_v, rec_act, rec_meas, rec_u = rec
-    watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
+    watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable, bounds)
     select = backend.twin.part(("link_matrix", nq), lambda: _read_only(layout.link_matrix(nq))) if single else layout.link_matrix(nq)
     backend.run_frames(layout, ctl, watch, rf, holding, nstep, select, rec)
     ctl = ctl.frame_controller if single else ctl

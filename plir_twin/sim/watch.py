@@ -7,7 +7,6 @@ joint and what went wrong, instead of returning a record of garbage.
 from __future__ import annotations
 
 import contextlib
-import functools
 
 import mujoco
 import numpy as np
@@ -47,10 +46,9 @@ STATE_CHECK_FRAMES = 100
 SINGLE_STATE_CHECK_FRAMES = 1000
 
 
-@functools.lru_cache(maxsize=256)
 def joint_bounds(params: Params, joints: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per joint of ``joints`` (read-only (joints,) arrays of one parameter set, kept for the latest 256): the range
-    ``range_min``, ``range_max`` (rad) and the stall current ``supply_voltage / resistance`` V_max/R (A)."""
+    """Per joint of ``joints`` (read-only (joints,) arrays of one parameter set; a single rollout's Twin keeps them): the
+    range ``range_min``, ``range_max`` (rad) and the stall current ``supply_voltage / resistance`` V_max/R (A)."""
     out = tuple(np.array([params[f"{j}.{key}"] for j in joints]) for key in ("range_min", "range_max"))
     out += (np.array([params[f"{j}.supply_voltage"] / params[f"{j}.resistance"] for j in joints]),)
     for a in out:
@@ -64,18 +62,19 @@ class Watch:
     acted on, so the first bad frame is found) a value that is not finite, a link more than ANGLE_MARGIN_RAD
     outside the range its command spans, or an armature current beyond CURRENT_FACTOR x the stall current."""
 
-    def __init__(self, backend, layout: Layout, r: np.ndarray, params_list: list[Params], t: np.ndarray, records, unstable: str):
+    def __init__(self, backend, layout: Layout, r: np.ndarray, params_list: list[Params], t: np.ndarray, records, unstable: str,
+                 bounds: list | None = None):
         """``r``: the commanded angles (K, n, 4); ``t`` the frame times; ``records``: the (rec_q, rec_v, rec_act) arrays
         the rollout fills; ``unstable``: "raise" (the first bad rollout stops all) or "flag" (it is marked in
-        ``flagged``)."""
+        ``flagged``); ``bounds``: each parameter set's :func:`joint_bounds` where the caller has them."""
         self.backend, self.layout = backend, layout
         self.t, self.records, self.unstable = t, records, unstable
         self.flagged = np.zeros(r.shape[1], bool)
         self.checked = 0  # the recorded states of frames 1..checked have been checked
         self.lo = r.min(axis=0) - ANGLE_MARGIN_RAD  # (n, 4)
         self.hi = r.max(axis=0) + ANGLE_MARGIN_RAD
-        joints = tuple(layout.joints)
-        stall = np.array([joint_bounds(p, joints)[2] for p in params_list])  # (n, 4) V_max/R
+        bounds = [joint_bounds(p, tuple(layout.joints)) for p in params_list] if bounds is None else bounds
+        stall = np.array([b[2] for b in bounds])  # (n, 4) V_max/R
         self.stall = stall
         self.imax = CURRENT_FACTOR * stall
 
