@@ -21,7 +21,7 @@ from scipy.interpolate import BSpline
 from plir_twin import budget
 from plir_twin.choices import Limits as LimitCheck
 from plir_twin.choices import values
-from plir_twin.exceptions import ScenarioError, SimulationError
+from plir_twin.exceptions import ScenarioError, SimulationError, WorkLimitError
 from plir_twin.model.kinematics import Kinematics
 from plir_twin.model.mjcf import has_gap
 from plir_twin.model.twin import Twin, as_twin
@@ -32,10 +32,10 @@ from plir_twin.sim.controller import FrameController, SensorModel, SingleControl
 from plir_twin.sim.dynamics import MAX_CHARGE_C, Limits, analyse_limits, charge, penalised_charge
 from plir_twin.sim.layout import Layout, layout_of
 from plir_twin.sim.record import ClosedLoopInfo, Lazy, Signals, TrajectoryRecord
-from plir_twin.sim.settle import settled_charge
+from plir_twin.sim.settle import frame_step, settled_charge
 from plir_twin.sim.solver import id_model
 from plir_twin.sim.torques import frame_gradient, frame_mean_torques, mesh_torques
-from plir_twin.sim.watch import ANGLE_MARGIN_RAD, Watch, quiet_warnings
+from plir_twin.sim.watch import ANGLE_MARGIN_RAD, Watch, joint_bounds, quiet_warnings
 from plir_twin.trajectory.command import Command, as_command
 
 #: The closed loop's limit checks (Options.limits): its own simulated signals, or the ID model's check of the command
@@ -129,12 +129,20 @@ class _Raw:
     q: np.ndarray
     v: np.ndarray
     i: np.ndarray  # armature currents (signed)
-    meas: np.ndarray  # measured link angles
+    meas: np.ndarray | None  # measured link angles; None for ideal sensors until measured() makes them
     imeas: np.ndarray  # measured currents
     u: np.ndarray  # current commands
     drops: np.ndarray  # dropped packets
     unstable: np.ndarray  # (n,) flagged as unstable
     act: np.ndarray | None = None  # actuator activations (currents, LuGre bristles) at the frames
+    select: np.ndarray | None = None  # (nq, 4) the link product (Layout.link_matrix) ideal sensors read through
+
+    def measured(self) -> np.ndarray:
+        """The measured link angles (K, n, 4); for ideal sensors the link angles themselves, ``q @ select`` (the numbers
+        the frame loop read), made on first call (a record's ``theta_meas`` is computed when read)."""
+        if self.meas is None:
+            self.meas = self.q @ self.select
+        return self.meas
 
 
 def steps_per_frame(params_list: list[Params]) -> tuple[float, int]:
@@ -166,21 +174,26 @@ def reference_frames(commands: list[Command], params_list: list[Params], T: floa
 
 
 def _check_budget(commands: list[Command], T: float, nstep: int, dt: float) -> None:
-    """Refuse, before anything is allocated, a rollout of more physics steps or frames than plir_twin.budget allows."""
+    """Refuse, before anything is allocated, a rollout of more physics steps or frames than plir_twin.budget allows
+    (the message naming the rollout is written only for one that is refused)."""
     for c in commands:
         total = c.pre_hold_s + c.duration_s + c.post_hold_s
         frames = float(np.round(total / T)) + 1  # as reference_frames counts them
-        budget.check_rollout(
-            (frames - 1) * nstep, frames,
-            f"the rollout of '{c.name or 'the command'}' ({total:.6g} s with its holds, at {dt:g} s steps and {T:g} s frames)",
-        )
+        try:
+            budget.check_rollout((frames - 1) * nstep, frames, "")
+        except WorkLimitError:
+            budget.check_rollout(
+                (frames - 1) * nstep, frames,
+                f"the rollout of '{c.name or 'the command'}' ({total:.6g} s with its holds, at {dt:g} s steps and {T:g} s frames)",
+            )
 
 
-def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, pre: np.ndarray, params_list, joints) -> None:
-    """Refuse a command whose angles lie more than ANGLE_MARGIN_RAD outside a joint's range: no joint turns there."""
-    for i, (c, p) in enumerate(zip(commands, params_list)):
-        lo = np.array([p[f"{j}.range_min"] for j in joints]) - ANGLE_MARGIN_RAD
-        hi = np.array([p[f"{j}.range_max"] for j in joints]) + ANGLE_MARGIN_RAD
+def _check_command_range(commands: list[Command], r: np.ndarray, t: np.ndarray, pre: np.ndarray, bounds, joints) -> None:
+    """Refuse a command whose angles lie more than ANGLE_MARGIN_RAD outside a joint's range: no joint turns there.
+    ``bounds``: each rollout's :func:`~plir_twin.sim.watch.joint_bounds`."""
+    for i, (c, (range_min, range_max, _)) in enumerate(zip(commands, bounds)):
+        lo = range_min - ANGLE_MARGIN_RAD
+        hi = range_max + ANGLE_MARGIN_RAD
         ri = r[:, i]
         out = ~np.isfinite(ri) | (ri < lo) | (ri > hi)
         if out.any():
@@ -209,22 +222,31 @@ def _frames(backend, layout: Layout, params_list, commands, options, unstable: s
     T, nstep = steps_per_frame(params_list)
     _check_budget(commands, T, nstep, params_list[0]["simulation.timestep"])
     t, frames, pre, r, rf, holding = reference_frames(commands, params_list, T)
-    _check_command_range(commands, r, t, pre, params_list, layout.joints)
     K = len(t)
     single = isinstance(backend, SingleBackend)  # one MjData: one rollout
+    joints = tuple(layout.joints)
+    bounds = ([backend.twin.part(("joint_bounds", joints), lambda: joint_bounds(backend.twin.params, joints))] if single
+              else [joint_bounds(p, joints) for p in params_list])
+    _check_command_range(commands, r, t, pre, bounds, layout.joints)
     ctl = _single_controller(backend.twin, layout, options[0], frames, K) if single else FrameController(params_list, layout.joints, options, frames, K)
     nq, nv = backend.qpos.shape[1], backend.qvel.shape[1]
     rec = (np.empty((K, n, nq)), np.empty((K, n, nv)), np.empty((K, n, backend.act.shape[1])), np.empty((K, n, nj)), np.zeros((K, n, nj)))
     rec_q, rec_v, rec_act, rec_meas, rec_u = rec
-    watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable)
-    select = layout.link_matrix(nq)
+    watch = Watch(backend, layout, r, params_list, t, (rec_q, rec_v, rec_act), unstable, bounds)
+    select = backend.twin.part(("link_matrix", nq), lambda: _read_only(layout.link_matrix(nq))) if single else layout.link_matrix(nq)
     backend.run_frames(layout, ctl, watch, rf, holding, nstep, select, rec)
     ctl = ctl.frame_controller if single else ctl
     rec_i = rec_act[:, :, layout.current]
     if not ctl.noisy:
-        rec_meas = rec_q @ select  # ideal sensors read the link angle itself
+        rec_meas = None  # ideal sensors read the link angle itself: _Raw.measured()
     return _Raw(t, frames, pre, r, rf, rec_q, rec_v, rec_i, rec_meas, ctl.measure_currents(rec_i), rec_u, ctl.draws.drop,
-                watch.flagged, rec_act)
+                watch.flagged, rec_act, select)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a``, not writeable (an array a Twin keeps for every rollout)."""
+    a.flags.writeable = False
+    return a
 
 
 #: per thread, at most this many single-rollout controllers kept by a Twin (one per options and frame count)
@@ -253,17 +275,19 @@ def _held_last(u: np.ndarray) -> np.ndarray:
 
 
 def _signals(i: int, K: int, raw: _Raw, layout: Layout, held: np.ndarray) -> dict:
-    """The record's further signals; ``held``: the current commands per frame, the last one held (:func:`_held_last`)."""
+    """The record's further signals; ``held``: the current commands per frame, the last one held (:func:`_held_last`).
+    Those derived from the recorded state alone (ideal sensors' readings, the motor angles, the backlash) are made when
+    first read (:class:`~plir_twin.sim.record.Lazy`): an optimiser's records never read them."""
     q, v = raw.q[:K, i], raw.v[:K, i]
     return {
         "theta_cmd": raw.r[:K, i],
         "theta_ref": raw.rf[:K, i],
-        "theta_meas": raw.meas[:K, i],
+        "theta_meas": raw.meas[:K, i] if raw.meas is not None else Lazy(lambda: raw.measured()[:K, i]),
         "current_meas": raw.imeas[:K, i],
         "current_cmd": held,
         "current_signed": raw.i[:K, i],
-        "motor_angle": q[:, layout.motor_q],
-        "backlash": layout.backlash(q),
+        "motor_angle": Lazy(lambda: q[:, layout.motor_q]),
+        "backlash": Lazy(lambda: layout.backlash(q)),
         "line_rotation_velocity": v[:, layout.line_v],
         "qpos": q,
         "qvel": v,
@@ -272,12 +296,18 @@ def _signals(i: int, K: int, raw: _Raw, layout: Layout, held: np.ndarray) -> dic
 
 def _torques(i: int, K: int, raw: _Raw, layout: Layout, limits: Limits, twin: Twin, held: np.ndarray):
     """The gear mesh torque (:func:`mesh_torques`, as a function computing it on first read) and the motor's
-    electromagnetic torque k_phi r i at the frames; ``held``: the current commands per frame (:func:`_held_last`)."""
+    electromagnetic torque k_phi r i at the frames; ``held``: the current commands per frame (:func:`_held_last`).
+    The mesh torque's inputs (this rollout's states and the controls it applied) are gathered when it is read, from the
+    rollout's own arrays, which nothing writes after the rollout (the record's ``qpos``/``qvel`` signals are views of
+    them too): a record whose mesh torque is never read (an optimiser's) does not copy them."""
     tau_motor = raw.i[:K, i] * limits.motor_constant * limits.gear
-    ctrl = np.zeros((K, twin.full.nu))
-    ctrl[:, layout.ctrl] = held * limits.motor_constant  # what the rollout applied from each frame
-    q, v, act = raw.q[:K, i].copy(), raw.v[:K, i].copy(), raw.act[:K, i].copy()  # this rollout's states only
-    return (lambda: mesh_torques(twin, layout, q, v, act, ctrl)), tau_motor
+
+    def compute():
+        ctrl = np.zeros((K, twin.full.nu))
+        ctrl[:, layout.ctrl] = held * limits.motor_constant  # what the rollout applied from each frame
+        q, v, act = raw.q[:K, i].copy(), raw.v[:K, i].copy(), raw.act[:K, i].copy()  # this rollout's states only
+        return mesh_torques(twin, layout, q, v, act, ctrl)
+    return compute, tau_motor
 
 
 def _checked_charges(i: int, t, battery, I_C: float, window) -> tuple[float, float]:
@@ -293,25 +323,29 @@ def _checked_charges(i: int, t, battery, I_C: float, window) -> tuple[float, flo
 def _closed_loop_info(i: int, raw: _Raw, layout: Layout, option: Options, link, theta0, window, masks, J_run: float,
                       sim_ratios: dict, settle: dict) -> ClosedLoopInfo:
     """The closed loop's own facts of simulation ``i``; ``masks``: the frames from the trajectory's start and those in
-    its window (:func:`_window_masks`)."""
+    its window (:func:`_window_masks`' slices)."""
     K = int(raw.frames[i])
     t = raw.t[:K]
     ta, tb = window
     track, win = masks
-    rmse = np.sqrt(np.mean((raw.r[:K, i][track] - link[track]) ** 2, axis=0))
+    err2 = (raw.r[:K, i][track] - link[track]) ** 2
+    rmse = np.sqrt(np.add.reduce(err2, axis=0) / len(err2))  # np.mean(err2, axis=0): its sum, then / n
     return ClosedLoopInfo(
         tracking_rmse_rad=dict(zip(layout.joints, rmse.tolist())), charge_run_C=J_run, seed=option.seed, faults=option.faults,
-        dropped_packets=int(raw.drops[: K - 1, i].sum()), pre_hold_s=ta, post_hold_s=float(t[-1] - tb),
+        dropped_packets=int(np.count_nonzero(raw.drops[: K - 1, i])), pre_hold_s=ta, post_hold_s=float(t[-1] - tb),
         ideal_sensors=option.ideal_sensors, integrator_off_at_setpoint=option.integrator_off_at_setpoint,
         line_rotation_peak_rad=float(np.abs(theta0[win] - theta0[0]).max()), limits=option.limits,
         simulated_limit_ratio=sim_ratios, settle=settle,
     )
 
 
-def _window_masks(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray]:
-    """(K,) booleans: the frames from the trajectory's start ``ta``, and those of its window (ta, tb) (1e-12 s slack)."""
-    track = t >= ta - 1e-12
-    return track, track & (t <= tb + 1e-12)
+def _window_masks(t: np.ndarray, ta: float, tb: float) -> tuple[slice, slice]:
+    """The frames from the trajectory's start ``ta``, and those of its window (ta, tb) (1e-12 s slack), as slices of the
+    increasing frame times ``t``: ``t[track]`` are those with ``t >= ta - 1e-12``, ``t[win]`` those that also have
+    ``t <= tb + 1e-12`` (the same frames as those boolean masks pick, without a gather per array)."""
+    k0 = int(np.searchsorted(t, ta - 1e-12, side="left"))
+    k1 = int(np.searchsorted(t, tb + 1e-12, side="right"))
+    return slice(k0, None), slice(k0, max(k0, k1))
 
 
 def _record_constants(twin: Twin, joints) -> tuple[Limits, np.ndarray]:
@@ -360,7 +394,8 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     masks = track, win = _window_masks(t, ta, tb)
     w_cmd = _gradient(raw.r[:K, i], T)  # the commanded joint speed, the one eq. 2.21 checks (Section 2.3.4.2)
     along = i_arm * np.where(w_cmd < 0.0, -1.0, 1.0)  # + drives the commanded motion, - brakes it
-    lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win])
+    lim = analyse_limits(tau_static[win], tau_dynamic[win], w_cmd[win], limits, current=current[win], current_along=along[win],
+                         battery=battery[win])
     J, J_run = _checked_charges(i, t, battery, limits.component_current_A, (ta, tb))
     sim_ratios = dict(lim["ratio"])
     if option.limits == "command":  # Section 5.1.2.5: the ID solution's scaling factors are ITO's penalties
@@ -369,8 +404,9 @@ def _make_record(i, raw: _Raw, layout, twin: Twin, command: Command, option: Opt
     ratios = lim["ratio"]
     # the settled charge and the lag (sim/settle.py); a joint reference has no Cartesian waypoints: its final pose's
     target = command.waypoints[-1] if len(command.waypoints) else twin.kinematics.end_effector(command.waypoint_q[-1])
+    step = twin.local_lru(("frame_step", K, T), lambda: frame_step(t), limit=MAX_KEPT_CONTROLLERS)  # t = arange(K) T
     settle = settled_charge(t, battery, parts[:, -1, :], target, link, command.waypoint_q[-1], (ta, tb),
-                            limits.component_current_A).as_dict()
+                            limits.component_current_A, step).as_dict()
     return TrajectoryRecord(
         command=command, model="full", time_s=t, theta=link, theta_dot=vel, theta_ddot=acc,
         theta_dddot=_gradient(acc, T), theta0=theta0, tau_static=tau_static, tau_dynamic=tau_dynamic,
@@ -532,6 +568,6 @@ def rollout_signals(commands, params_list, options_list, nthread: int | None = N
     out = []
     for i in range(len(commands)):
         K = int(raw.frames[i])
-        out.append({"time_s": raw.t[:K], "theta_meas": raw.meas[:K, i], "current_meas": raw.imeas[:K, i],
+        out.append({"time_s": raw.t[:K], "theta_meas": raw.measured()[:K, i], "current_meas": raw.imeas[:K, i],
                     "unstable": bool(raw.unstable[i])})
     return out

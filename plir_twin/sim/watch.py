@@ -46,23 +46,35 @@ STATE_CHECK_FRAMES = 100
 SINGLE_STATE_CHECK_FRAMES = 1000
 
 
+def joint_bounds(params: Params, joints: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per joint of ``joints`` (read-only (joints,) arrays of one parameter set; a single rollout's Twin keeps them): the
+    range ``range_min``, ``range_max`` (rad) and the stall current ``supply_voltage / resistance`` V_max/R (A)."""
+    out = tuple(np.array([params[f"{j}.{key}"] for j in joints]) for key in ("range_min", "range_max"))
+    out += (np.array([params[f"{j}.supply_voltage"] / params[f"{j}.resistance"] for j in joints]),)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 class Watch:
     """The instability checks of a batch: MuJoCo's divergence warnings after every frame's steps, and in the
     state each step reaches (checked on the recorded frames, a few at a time, and always before a warning is
     acted on, so the first bad frame is found) a value that is not finite, a link more than ANGLE_MARGIN_RAD
     outside the range its command spans, or an armature current beyond CURRENT_FACTOR x the stall current."""
 
-    def __init__(self, backend, layout: Layout, r: np.ndarray, params_list: list[Params], t: np.ndarray, records, unstable: str):
+    def __init__(self, backend, layout: Layout, r: np.ndarray, params_list: list[Params], t: np.ndarray, records, unstable: str,
+                 bounds: list | None = None):
         """``r``: the commanded angles (K, n, 4); ``t`` the frame times; ``records``: the (rec_q, rec_v, rec_act) arrays
         the rollout fills; ``unstable``: "raise" (the first bad rollout stops all) or "flag" (it is marked in
-        ``flagged``)."""
+        ``flagged``); ``bounds``: each parameter set's :func:`joint_bounds` where the caller has them."""
         self.backend, self.layout = backend, layout
         self.t, self.records, self.unstable = t, records, unstable
         self.flagged = np.zeros(r.shape[1], bool)
         self.checked = 0  # the recorded states of frames 1..checked have been checked
         self.lo = r.min(axis=0) - ANGLE_MARGIN_RAD  # (n, 4)
         self.hi = r.max(axis=0) + ANGLE_MARGIN_RAD
-        stall = np.array([[p[f"{j}.supply_voltage"] / p[f"{j}.resistance"] for j in layout.joints] for p in params_list])
+        bounds = [joint_bounds(p, tuple(layout.joints)) for p in params_list] if bounds is None else bounds
+        stall = np.array([b[2] for b in bounds])  # (n, 4) V_max/R
         self.stall = stall
         self.imax = CURRENT_FACTOR * stall
 
