@@ -260,7 +260,7 @@ class Manoeuvre(control.Task):
         drop = ctl.faulty and bool(dr.drop[k, 0])
         if self.action == "setpoint":
             if self.use_prefilter:
-                # control.prefilter's lfilter, one sample at a time from its state: the same arithmetic
+                # the prefilter by lfilter, one sample at a time from its state: the arithmetic of control._first_order (tests/test_prefilter.py)
                 rf, self._pf_state = lfilter(self._pf_b, self._pf_a, a[None, :], axis=0, zi=self._pf_state)
             else:
                 rf = a[None, :]

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from plir_twin.exceptions import SimulationError
 from plir_twin.params import Params
@@ -234,6 +233,35 @@ def frame_maker(hinges: tuple[bool, ...]):
     return namespace["make"]
 
 
+def _first_order(x: np.ndarray, a: float) -> np.ndarray:
+    """``scipy.signal.lfilter([0, 1 - a], [1, -a], x, axis=0, zi=x[:1])`` with ``y[0] = x[0]``, by the same float
+    operations (Direct Form II transposed: ``y[k] = z + 0 x[k]``, ``z = x[k] (1 - a) - y[k] (-a)``), so bit for bit
+    (tests/test_prefilter.py), without importing scipy.signal (about 0.7 s of CPU per process). ``x``: (frames, ...)."""
+    b1, a1 = 1.0 - a, -a
+    y = np.empty_like(x)
+    if not len(x):
+        return y
+    cols = x.reshape(len(x), -1)
+    out = y.reshape(len(x), -1)
+    if cols.shape[1] > 32:  # wide (a batch): one numpy pass per frame
+        z = cols[0] * b1 - cols[0] * a1
+        out[0] = cols[0]
+        for k in range(1, len(cols)):
+            yk = z + 0.0 * cols[k]
+            out[k] = yk
+            z = cols[k] * b1 - yk * a1
+        return y
+    for j, col in enumerate(cols.T.tolist()):  # narrow (one rollout's joints): plain floats
+        z = col[0] * b1 - col[0] * a1
+        ys = [col[0]]
+        for xk in col[1:]:
+            yk = z + 0.0 * xk
+            ys.append(yk)
+            z = xk * b1 - yk * a1
+        out[:, j] = ys
+    return y
+
+
 def prefilter(reference: np.ndarray, bandwidth: np.ndarray | float, period_s: float) -> np.ndarray:
     """F_pre(s) = w/(s + w) of a zero-order-held reference (frames, ...), starting at rest on ``reference[0]``.
 
@@ -246,17 +274,11 @@ def prefilter(reference: np.ndarray, bandwidth: np.ndarray | float, period_s: fl
     else:
         a_all = np.broadcast_to(a_one, r.shape[1:])
     if a_all is a_one or (a_all.size and (a_all == a_all.flat[0]).all()):  # one bandwidth for all: one filter, each column on its own
-        a = a_all.flat[0]
-        y, _ = lfilter([0.0, 1.0 - a], [1.0, -a], r, axis=0, zi=r[:1])
-        y[0] = r[0]
-        return y
+        return _first_order(r, float(a_all.flat[0]))
     out = np.empty_like(r)
     for a in np.unique(a_all):
         mask = a_all == a
-        x = r[:, mask]
-        y, _ = lfilter([0.0, 1.0 - a], [1.0, -a], x, axis=0, zi=x[:1])
-        y[0] = x[0]
-        out[:, mask] = y
+        out[:, mask] = _first_order(r[:, mask], float(a))
     return out
 
 
