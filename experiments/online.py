@@ -40,7 +40,7 @@ from plir_twin.sim.solver import command_at
 #: (key, scenario file, tuned on): the cases of the issue's acceptance; "no" marks the instances chosen after the
 #: objective's settings were fixed (K_WINDOW, K_LAG_C_PER_M, the min rule of the decision, EVALUATION_S).
 CASES = (
-    ("clamp_lab", "clamp_lab.toml", "yes"), ("clamp_auto", "clamp_auto.toml", "yes"), ("trajectory_1", "tro_trajectory_1.toml", "yes"),
+    ("clamp", "clamp.toml", "no"), ("clamp_lab", "clamp_lab.toml", "yes"), ("clamp_auto", "clamp_auto.toml", "yes"), ("trajectory_1", "tro_trajectory_1.toml", "yes"),
     ("trajectory_2", "tro_trajectory_2.toml", "yes"), ("spacer", "spacer_instance.toml", "yes"), ("damper", "damper_instance.toml", "yes"),
     ("clamp_0.20", "clamp_instance.toml", "no"), ("damper_b", "damper_instance_b.toml", "no"), ("spacer_b", "spacer_instance_b.toml", "no"),
 )
@@ -66,7 +66,7 @@ def _candidates(r0: np.ndarray, n: int, rng: np.random.Generator) -> list[np.nda
 def ranking(key: str, scenario, twins: Twins, n: int, seed: int) -> list[dict]:
     """Part 1 (module docstring) for every pass of one case."""
     ev, rng, rows = IDModelEvaluator(twins), np.random.default_rng(seed), []
-    for sc, base, _, _ in _planned(scenario, twins):
+    for sc, base, _, _, _ in _planned(scenario, twins):
         if base is None:
             continue
         tw = twins[sc.gripper]

@@ -9,6 +9,7 @@ the decision are the same on every run; the computing charge is I_C x a measured
 import json
 
 import pytest
+from conftest import ROOT
 
 from plir_twin.apps.cli.optimise import online_lines
 from plir_twin.optimise.online import PAYS_SHARE
@@ -110,23 +111,40 @@ def test_the_text_prints_the_json_numbers(auto):
     assert text.rstrip().endswith("successful" if s["success"] else "unsuccessful: " + s["reason"])
 
 
-def test_a_baseline_that_strikes_the_clamp_exits_3_with_its_reason(plir):
-    """clamp.toml: Section 6.1.1's waypoints time-scaled strike the twin's clamp box (-13.6 mm): no feasible manoeuvre."""
-    rc, out, err = plir("optimise", "experiments/scenarios/clamp.toml", "--online", "--json")
+def test_a_clearance_no_push_keeps_exits_3_with_its_reason(plir, tmp_path):
+    """clamp.toml at a 3 cm clearance: the final pose itself (1.1 cm from the clamp) breaks it, so no push of the
+    intermediate waypoints gives a feasible baseline: no feasible manoeuvre."""
+    sc = tmp_path / "clamp_3cm.toml"
+    sc.write_text((ROOT / "experiments/scenarios/clamp.toml").read_text().replace("clearance = 0.01 ", "clearance = 0.03 "))
+    rc, out, err = plir("optimise", sc, "--online", "--json")
     assert rc == 3
-    assert err.count("\n") == 1 and "the commanded path collides: -13.6 mm" in err and "Traceback" not in err
+    assert err.count("\n") == 1 and "the commanded path" in err and "Traceback" not in err
     doc = json.loads(out)
     b = doc["online"]
     _check_baseline_only(b)
-    assert not b["success"] and b["reason"] in err
-    assert b["baseline_charge_C"] == pytest.approx(12.226, abs=1e-3)  # the default clamp's closed-loop J (README: 12.23 C)
-    assert b["clearance"]["baseline"]["commanded"]["distance_m"] == pytest.approx(-0.0136, abs=2e-4)
-    rc2, text, err2 = plir("optimise", "experiments/scenarios/clamp.toml", "--online")
+    assert not b["success"] and b["reason"] in err and b["pushed_m"] is None
+    assert doc["clearance_required_m"] == 0.03
+    rc2, text, err2 = plir("optimise", sc, "--online")
     assert rc2 == 3 and err2.count("\n") == 1
     assert f"baseline (time-scaled, r = {', '.join(f'{v:.3f}' for v in b['baseline_interval_times_s'])} s): closed-loop J " \
            f"{b['baseline_charge_C']:.3f} C, settled {b['baseline_settled_charge_C']:.3f} C" in text
-    assert "NOT KEPT: COLLISION" in text and "kept: nothing (no acceptable manoeuvre)" in text
-    assert "unsuccessful: the time-scaled baseline is not acceptable: the commanded path collides" in text
+    assert f"(commanded {b['push']['from_m'] * 1000:.1f} mm); no push up to 80 mm kept the clearance" in text
+    assert "kept: nothing (no acceptable manoeuvre)" in text
+    assert "unsuccessful: the time-scaled baseline is not acceptable: the commanded path" in text
+
+
+def test_clamp_toml_goes_on_from_the_nearest_waypoints_that_keep_the_clearance(plir):
+    """clamp.toml: Section 6.1.1's waypoints time-scaled strike the twin's clamp box (-13.6 mm); --online moves them
+    (the feasible reference's push) and judges the manoeuvre from there: exit 0, the move in the text and the JSON."""
+    rc, out, err = plir("optimise", "experiments/scenarios/clamp.toml", "--online", "--json")
+    assert rc == 0, err
+    b = json.loads(out)["online"]
+    assert b["success"] and b["push"]["from_m"] == pytest.approx(-0.0136, abs=2e-4) and 0.03 < b["pushed_m"] <= 0.05
+    assert b["clearance"]["result"]["commanded"]["distance_m"] >= 0.01 and b["charge_C"] <= b["baseline_charge_C"]
+    rc2, text, _ = plir("optimise", "experiments/scenarios/clamp.toml", "--online")
+    assert rc2 == 0
+    assert (f"waypoints: the scenario's own break the clearance at the time-scaled baseline (commanded -13.6 mm); "
+            f"moved {b['pushed_m'] * 1000:.1f} mm along the clearance's gradient") in text
 
 
 def _check_baseline_only(b: dict) -> None:

@@ -24,11 +24,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import minimize
 
-from plir_twin.exceptions import PlanningError, ScenarioError
+from plir_twin.exceptions import PlanningError, ReachabilityError, ScenarioError
 from plir_twin.model.twin import Twins
 from plir_twin.optimise.guard import Constraint, broken_limits
 from plir_twin.optimise.intervals import ITO_BOUNDS, Objective
 from plir_twin.optimise.onboard import Onboard, Prediction
+from plir_twin.optimise.reference import clearance_gradient, least_push
 from plir_twin.params import Params
 from plir_twin.plan.avoid import OK, avoid, rear_frame_boxes
 from plir_twin.plan.clearance import checker_for
@@ -81,6 +82,7 @@ class Pass:
     note: str = ""  # why the baseline was kept, where it was
     wrong: str = ""  # how the on-board decision was wrong on the closed loop ("" where it was right)
     clearance: dict = field(default_factory=dict)  # "baseline"/"result" -> {"commanded", "simulated"}
+    push: dict | None = None  # the scenario's waypoints moved to keep the clearance (_pushed), None where they were not
 
     @property
     def computing_charge_C(self) -> float:
@@ -138,6 +140,7 @@ class Pass:
             "baseline_interval_times_s": sim(self.baseline, lambda x: x.interval_times_s.tolist()),
             "lag_m": r.get("lag_m"), "baseline_lag_m": b.get("lag_m"), "decision_wrong": bool(self.wrong),
             "clearance": self.clearance, "success": self.success, "reason": self.reason, "note": self.note,
+            "pushed_m": None if self.push is None else self.push["push_m"], "push": self.push,
         }
 
 
@@ -182,8 +185,8 @@ def _planned(scenario: Scenario, twins: Twins) -> list[tuple[Scenario, Trajector
     t0 = time.perf_counter()
     if mode not in ("manual", "automatic"):
         sc = replace(scenario, interval_times=None)  # the time-scaled baseline, whatever times the scenario gives
-        rec = solve(sc, twins[sc.gripper])
-        return [(sc, rec, time.perf_counter() - t0, "")]
+        sc, rec, push = _pushed(sc, solve(sc, twins[sc.gripper]), twins)
+        return [(sc, rec, time.perf_counter() - t0, "", push)]
     try:
         mans = avoid(scenario, twins)
     except PlanningError as exc:
@@ -195,8 +198,39 @@ def _planned(scenario: Scenario, twins: Twins) -> list[tuple[Scenario, Trajector
         if m.gripper == "rear":
             sc = replace(sc, obstacles=tuple(rear_frame_boxes(scenario.obstacles, float(mans[0].waypoints[-1][2]))))
         problem = "" if m.status == OK else f"{m.status}: {m.message}"
-        out.append((sc, m.record, plan_s * m.plan_s / max(sum(x.plan_s for x in mans), 1e-12), problem))
+        out.append((sc, m.record, plan_s * m.plan_s / max(sum(x.plan_s for x in mans), 1e-12), problem, None))
     return out
+
+
+def _pushed(sc: Scenario, rec: TrajectoryRecord, twins: Twins) -> tuple[Scenario, TrajectoryRecord, dict | None]:
+    """The scenario's own waypoints (``mode = "off"``) where their time-scaled baseline keeps the clearance on its
+    commanded path; else the nearest waypoints whose baseline does (the feasible reference's push,
+    :func:`plir_twin.optimise.reference.least_push`, along the commanded clearance's gradient at the baseline's
+    times): what a robot must plan before it can move. (scenario, baseline, push) with ``push`` None where nothing
+    moved, else {"push_m", "from_m" (the commanded clearance before), "tried"}; the original where no push kept it."""
+    twin = twins[sc.gripper]
+    if not sc.obstacles:
+        return sc, rec, None
+    chk = checker_for(sc, twin)
+    need = sc.avoidance.clearance
+    before = chk.path(rec)
+    if not before.problems(need, "commanded"):
+        return sc, rec, None
+    g = clearance_gradient(sc, IDModelEvaluator(twins), rec.interval_times_s)
+    if not np.linalg.norm(g) > 0.0:
+        return sc, rec, {"push_m": None, "from_m": before.obstacles.distance_m, "tried": []}
+
+    def attempt(s2: Scenario):
+        try:
+            r = solve(s2, twin)
+        except (ScenarioError, ReachabilityError):  # a pushed waypoint out of reach
+            return None
+        return not chk.path(r).problems(need, "commanded") and not broken_limits(r), r
+
+    found, tried = least_push(sc, g, attempt)
+    info = {"push_m": None if found is None else float(found[0]), "from_m": float(before.obstacles.distance_m),
+            "tried": [[s, None if r is None else bool(r[0])] for s, r in tried]}
+    return (sc, rec, info) if found is None else (found[1], found[2][1], info)
 
 
 #: The on-board computing one evaluation (the candidate's IK and spline, the ID model, its clearance check and the
@@ -368,10 +402,10 @@ def _measure(p: Pass, twin, options: Options, share: float, base_problems: list[
 
 
 def _one(sc: Scenario, baseline: TrajectoryRecord, plan_s: float, problem: str, ev: IDModelEvaluator, options: Options,
-         share: float, max_evaluations: int) -> Pass:
-    """Steps 2 and 3 of the module docstring for one planned manoeuvre."""
+         share: float, max_evaluations: int, push: dict | None = None) -> Pass:
+    """Steps 2 and 3 of the module docstring for one planned manoeuvre (``push``: :func:`_pushed`'s)."""
     twin = ev.twins[sc.gripper]
-    p = Pass(sc, plan_s, baseline, baseline, component_current_A=float(ev.params["battery.component_current"]))
+    p = Pass(sc, plan_s, baseline, baseline, component_current_A=float(ev.params["battery.component_current"]), push=push)
     if baseline is None:  # the planner found no trajectory to time-scale
         p.success, p.reason, p.note = False, problem or "no planned trajectory", "nothing to optimise"
         return p
@@ -398,5 +432,5 @@ def online(scenario: Scenario, params: Params | Twins | None = None, options: Op
     twins = params if isinstance(params, Twins) else Twins(params)
     ev = IDModelEvaluator(twins)
     opts = options if options is not None else Options()
-    passes = [_one(sc, rec, plan_s, problem, ev, opts, share, max_evaluations) for sc, rec, plan_s, problem in _planned(scenario, twins)]
+    passes = [_one(sc, rec, plan_s, problem, ev, opts, share, max_evaluations, push) for sc, rec, plan_s, problem, push in _planned(scenario, twins)]
     return OnlineResult(passes, scenario.avoidance.mode)

@@ -80,48 +80,63 @@ def _result(kind: str, sc, ito, push: float, tried: list, evaluations: int) -> R
                      clearance=ito.best.clearance_json(), ito=ito, tried=tried, evaluations=evaluations)
 
 
+def least_push(scenario, g: np.ndarray, attempt):
+    """The least push s of :data:`PUSHES_M`, then :data:`BISECTIONS` halvings, at which ``attempt(sc)`` (``sc``: the
+    scenario with its intermediate waypoints moved by s along ``g``'s unit direction, (n - 1, 3)) returns a result
+    whose first item is true: (s, sc, result, tried) with ``tried`` the [(s, result)] in order, or None where no push
+    of :data:`PUSHES_M` did (``attempt`` returns None for a push it cannot try, e.g. a waypoint out of reach)."""
+    d = np.zeros((len(scenario.waypoints), 3))
+    d[1:-1] = g / float(np.linalg.norm(g))
+    w0 = np.asarray(scenario.waypoints, float)
+    tried, last_bad, found = [], 0.0, None
+
+    def run(s: float):
+        sc = replace(scenario, waypoints=w0 + s * d)
+        r = attempt(sc)
+        tried.append((float(s), r))
+        return sc, r
+
+    for s in PUSHES_M:
+        sc, r = run(s)
+        if r is not None and r[0]:
+            found = (s, sc, r)
+            break
+        last_bad = s
+    if found is None:
+        return None, tried
+    lo, (hi, sc, r) = last_bad, found
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        sc_m, r_m = run(mid)
+        if r_m is not None and r_m[0]:
+            hi, sc, r = mid, sc_m, r_m
+        else:
+            lo = mid
+    return (hi, sc, r), tried
+
+
 def feasible_reference(scenario, ev, ito=None) -> Reference:
     """J_ref of ``scenario`` on evaluator ``ev`` (module docstring); ``ito``: its guarded ITO result where already run."""
     ito = intervals.optimise(scenario, "ito", ev) if ito is None else ito
     if ito.best.feasible or not scenario.obstacles:
         return _result("ito", scenario, ito, 0.0, [], ito.evaluations)
     g = clearance_gradient(scenario, ev, ito.x)
-    norm = float(np.linalg.norm(g))
-    if norm == 0.0:  # no direction raises the clearance: ITO's result is the reference, infeasible, and says so
+    if float(np.linalg.norm(g)) == 0.0:  # no direction raises the clearance: ITO's result is the reference, infeasible, and says so
         return _result("ito", scenario, ito, 0.0, [], ito.evaluations)
-    d = np.zeros((len(scenario.waypoints), 3))
-    d[1:-1] = g / norm
-    w0 = np.asarray(scenario.waypoints, float)
-    tried, evaluations, last_bad, found = [], ito.evaluations, 0.0, None
 
-    def attempt(s: float):
-        nonlocal evaluations
-        sc = replace(scenario, waypoints=w0 + s * d)
+    def attempt(sc):
         try:
             r = intervals.optimise(sc, "ito", ev)
         except ScenarioError:  # a pushed waypoint out of reach: no reference there
-            tried.append((float(s), False, None))
-            return sc, None
-        evaluations += r.evaluations
-        tried.append((float(s), bool(r.best.feasible), float(r.record.charge_C)))
-        return sc, r
+            return None
+        return bool(r.best.feasible), r
 
-    for s in PUSHES_M:
-        sc, r = attempt(s)
-        if r is not None and r.best.feasible:
-            found = (s, sc, r)
-            break
-        last_bad = s
+    found, tried_runs = least_push(scenario, g, attempt)
+    tried = [(s, False, None) if r is None else (s, r[0], float(r[1].record.charge_C)) for s, r in tried_runs]
+    evaluations = ito.evaluations + sum(r[1].evaluations for _, r in tried_runs if r is not None)
     if found is None:  # no push kept the clearance: ITO's own result, infeasible, is the reference and says so
         ref = _result("ito", scenario, ito, 0.0, tried, evaluations)
         ref.reason = f"no push up to {PUSHES_M[-1] * 1000:.0f} mm kept the clearance; {ito.reason}"
         return ref
-    lo, (hi, sc, r) = last_bad, found
-    for _ in range(BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        sc_m, r_m = attempt(mid)
-        if r_m is not None and r_m.best.feasible:
-            hi, sc, r = mid, sc_m, r_m
-        else:
-            lo = mid
+    hi, sc, (_, r) = found
     return _result("pushed", sc, r, hi, tried, evaluations)

@@ -51,7 +51,9 @@ DESCRIPTIONS = {
         'mean (or quantile) of J^P over N fixed samples with the clearance required on every one (a point where any sample collides, goes unstable or'
         " comes closer than the clearance is not feasible; spacetime steps each generation's commands with their samples in one batch). "
         "`--online` runs Section 4.3.3's test instead (`plir_twin/optimise/online.py`): per pass the plan (an `[instance]` scenario planned "
-        "automatically round its class's boxes), guarded ITO on the on-board objective (`plir_twin/optimise/onboard.py`), the keep-or-baseline "
+        "automatically round its class's boxes; given waypoints whose time-scaled baseline breaks the clearance moved to the nearest that keep "
+        "it, by the feasible reference's push along the clearance's gradient: `push` in the JSON), guarded ITO on the on-board objective "
+        "(`plir_twin/optimise/onboard.py`), the keep-or-baseline "
         "decision from on-board numbers only, then the baseline and the result measured on the closed loop; prints `plan_s`, `optimise_s`, "
         "`verify_s`, `computing_charge_C` (I_C x the on-board CPU time), the settled charge saved, `pays` (computing <= 0.1 x saving; the share "
         "with the measuring rollouts counted beside it) and what was kept; JSON `online`; exit 3 when a pass has no acceptable manoeuvre or "

@@ -103,6 +103,11 @@ def _pass_lines(b: dict, required_m: float) -> list[str]:
     out = [f"  {b['gripper']} gripper: plan {b['plan_s']:.3f} s, optimise {b['optimise_s']:.3f} s on board (CPU {b['optimise_cpu_s']:.3f} s), "
            f"computing {b['computing_charge_C']:.3f} C = {b['component_current_A']:g} A x {b['optimise_cpu_s']:.3f} s; "
            f"{b['evaluations']} ID-model evaluations, {b['iterations']} Nelder-Mead iterations; measuring rollouts {b['verify_s']:.3f} s (not on board)"]
+    push = b.get("push")
+    if push is not None:
+        moved = (f"moved {push['push_m'] * 1000:.1f} mm along the clearance's gradient (the feasible reference's push)" if push["push_m"] is not None
+                 else "no push up to 80 mm kept the clearance")
+        out.append(f"    waypoints: the scenario's own break the clearance at the time-scaled baseline (commanded {push['from_m'] * 1000:.1f} mm); {moved}")
     if b["predicted_baseline_charge_C"] is not None:
         cand = "" if b["predicted_candidate_charge_C"] is None else (
             f"; candidate J {b['predicted_candidate_charge_C']:.3f} C, settled {b['predicted_candidate_settled_charge_C']:.3f} C")
