@@ -3,7 +3,8 @@
 :class:`Constraint` makes ``[avoidance] clearance`` (m) a continuous penalty in C (``K_CLEARANCE_C_PER_M`` per metre
 short) on the commanded and, on the closed loop, the simulated path; :class:`Point` is one evaluated point;
 :func:`pick_start` the first feasible start; :func:`best_point` the best feasible point; :func:`guard` the verdict
-``(success, reason)``. TRO, ITO (Chapter 4) and spacetime use the same pieces, and the command line exits 3 with
+``(success, reason)``, which also refuses a closed-loop result the robot lags behind (:func:`lag_problem`). TRO, ITO
+(Chapter 4) and spacetime use the same pieces, and the command line exits 3 with
 ``reason`` when ``success`` is false. Detail: docs/optimisation.md#guardrails-optimiseguardpy.
 """
 
@@ -18,6 +19,7 @@ from plir_twin.plan.clearance import PathClearance, checker_for
 from plir_twin.sim.dynamics import LIMITS
 from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator, twin_of
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.settle import LAG_TOL_M
 
 #: Penalty per metre of shortfall (C/m): 1 mm short of the clearance costs 1 C, about half a manoeuvre's charge,
 #: steep enough that a minimum of the penalised cost keeps the clearance, and continuous, so that the simplex sees a
@@ -87,6 +89,18 @@ class Constraint:
         return out
 
 
+def lag_problem(record: TrajectoryRecord) -> str:
+    """Why a closed-loop result is not acceptable for its lag, or "": the detached gripper's centre farther than
+    :data:`plir_twin.sim.settle.LAG_TOL_M` from the final waypoint at the end of the command's window (``closed_loop.settle``;
+    issue 28, item 5). Whatever the objective; the ID model follows its command exactly (no lag)."""
+    info = getattr(record, "closed_loop", None)  # None: an ID-model record (or a point without one)
+    settle = info.settle if info is not None else None
+    if not settle or settle["lag_m"] <= LAG_TOL_M:
+        return ""
+    return (f"the gripper lags {settle['lag_m'] * 1000:.1f} mm behind the final waypoint at the end of the command "
+            f"(tolerance {LAG_TOL_M * 1000:g} mm): the robot cannot follow the command")
+
+
 @dataclass
 class Point:
     """One evaluated point of an optimiser."""
@@ -137,13 +151,15 @@ def at_bounds(x, lo, hi, tol: float = 1e-9) -> list[tuple[int, float, int]]:
 
 def guard(start: Point, best: Point, *, start_note: str = "", pushed: Sequence[str] = (), converged: bool = True,
           search_note: str = "") -> tuple[bool, str]:
-    """``(success, reason)`` of an optimiser's result (see the module docstring). ``start_note``: why the start is
+    """``(success, reason)`` of an optimiser's result (see the module docstring; a closed-loop result the robot lags
+    behind, :func:`lag_problem`, is not successful). ``start_note``: why the start is
     not feasible ("" when it is); ``pushed``: the bounds the result sits on while the cost still falls towards them,
     in words; ``converged``/``search_note``: whether the search stopped on its tolerances, and its own message."""
     reasons = list(best.problems)
     if not best.feasible and start_note:
         reasons.insert(0, start_note)
     reasons += [f"{b}: a bound reached" for b in pushed]
+    reasons += [lag] if (lag := lag_problem(best.record)) else []
     if best.cost_C > start.cost_C + 1e-12:
         reasons.append(f"the cost {best.cost_C:.4f} C is worse than the start's {start.cost_C:.4f} C")
     if not converged:

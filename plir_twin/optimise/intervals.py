@@ -2,9 +2,10 @@
 
 TRO (Section 4.1): the first n - 1 unscaled interval ratios r' (the last is kappa minus their sum, eq. 4.2), each
 evaluation time-scaled to the limits (Section 2.3.4), cost J (eq. 2.33, C). ITO (Section 4.2): the interval times r
-(s) themselves, cost J^P (eq. 4.3). scipy's Nelder-Mead with bounds (ported, :mod:`plir_twin.optimise.neldermead`: it can
-stop a robust evaluation early) and the initial simplex of Sections 4.1.3/4.2.3, on any
-:class:`~plir_twin.sim.evaluator.Evaluator`, with the guardrails of :mod:`plir_twin.optimise.guard`.
+(s) themselves, cost J^P (eq. 4.3); on the closed loop with the "settled" objective, the settled charge in J's place
+(:func:`plir_twin.sim.evaluator.cost`, read from the evaluator by :func:`~plir_twin.sim.evaluator.cost_on`). scipy's
+Nelder-Mead with bounds (ported, :mod:`plir_twin.optimise.neldermead`: it can stop a robust evaluation early) and the
+initial simplex of Sections 4.1.3/4.2.3, on any :class:`~plir_twin.sim.evaluator.Evaluator`, with the guardrails of :mod:`plir_twin.optimise.guard`.
 Guardrails, what ``evaluations`` and ``iterations`` count: docs/optimisation.md#tro-and-ito-optimiseintervalspy.
 """
 
@@ -23,7 +24,7 @@ from plir_twin.params import Params
 from plir_twin.progress import Progress, task
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
-from plir_twin.sim.evaluator import METHODS, Evaluator, cost, evaluator, twin_of
+from plir_twin.sim.evaluator import METHODS, WINDOW, Evaluator, cost_on, evaluator, objective_of, twin_of
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
 from plir_twin.trajectory.command import Command
@@ -44,7 +45,7 @@ class Evaluation:
     x: list[float]  # the optimiser's variables
     interval_times_s: list[float]  # r (scaled for TRO)
     charge_C: float
-    cost_C: float  # J (TRO) or J^P (ITO)
+    cost_C: float  # J (TRO) or J^P (ITO), or their settled forms (the evaluator's objective)
     violated: list[str]  # the limits broken
     duration_s: float
     clearance_m: dict = field(default_factory=dict)  # path -> distance from the boxes (None: no box)
@@ -68,6 +69,18 @@ class ResultViews:
     def reduction(self) -> float:
         return 1.0 - self.record.charge_C / self.baseline.charge_C
 
+    def objective_json(self) -> dict:
+        """What was minimised (``objective``, :data:`plir_twin.sim.evaluator.OBJECTIVES`) and both charges of the result
+        and its baseline: J (eq. 2.33) and, on the closed loop, the settled charge (C) and the lag at the window's end (m;
+        sim/settle.py; None on the ID model, which has no lag)."""
+        def settle(rec: TrajectoryRecord) -> dict:
+            return rec.closed_loop.settle if rec.closed_loop is not None and rec.closed_loop.settle else {}
+
+        r, b = settle(self.record), settle(self.baseline)
+        return {"objective": self.objective, "settled_charge_C": r.get("charge_C"), "lag_m": r.get("lag_m"),
+                "baseline_settled_charge_C": b.get("charge_C"), "baseline_lag_m": b.get("lag_m"),
+                "settled_reduction": 1.0 - r["charge_C"] / b["charge_C"] if r and b else None}
+
 
 @dataclass
 class OptimisationResult(ResultViews):
@@ -89,12 +102,14 @@ class OptimisationResult(ResultViews):
     given_start: list[float] | None = None  # the start asked for, where it was replaced
     best: Point | None = None
     clearance_required_m: float | None = None
+    objective: str = WINDOW  # what was minimised (plir_twin.sim.evaluator.OBJECTIVES)
 
     def summary(self) -> dict:
         out = self.record.summary()
         out["optimiser"] = {
             "method": self.method,
             "model": self.model,
+            **self.objective_json(),
             "x": self.x,
             "cost_C": self.cost_C,
             "evaluations": self.evaluations,
@@ -145,7 +160,8 @@ def _may_beat(p: Point, best: Point) -> bool:
 
 
 class Objective:
-    """J or J^P of interval variables on one evaluator, with every evaluation recorded (and cached)."""
+    """J or J^P of interval variables on one evaluator (or their settled forms: the evaluator's objective,
+    :func:`~plir_twin.sim.evaluator.cost_on`), with every evaluation recorded (and cached)."""
 
     def __init__(self, scenario: Scenario, method: str, model: Evaluator, constraint: Constraint | None = None):
         if method not in METHODS:
@@ -192,7 +208,10 @@ class Objective:
                 raise
         r = self.intervals(x)
         longest = budget.current().trajectory_s
-        return self.evaluator.evaluate(command_at(self.scenario, r * (longest / r.sum()), self.twin, self.q_wp)), TRO_UNSCALABLE_C
+        scale = longest / r.sum()
+        while (r * scale).sum() > longest:  # the work limit's own check: the scaled sum may round above it
+            scale = np.nextafter(scale, 0.0)
+        return self.evaluator.evaluate(command_at(self.scenario, r * scale, self.twin, self.q_wp)), TRO_UNSCALABLE_C
 
     def _admissible(self, x) -> tuple[np.ndarray, float]:
         """``x`` itself, or for TRO ratios whose last one, kappa - sum, is below the ratios' lower bound
@@ -254,7 +273,7 @@ class Objective:
 
     def _total(self, rec: TrajectoryRecord, outside: float, unscalable: float, measured: dict | None) -> tuple[float, dict, float]:
         """(the cost of ``rec`` with the clearance penalty, its measured clearances, that penalty)."""
-        c = cost(rec, self.method) + TRO_OUTSIDE_C_PER_S * outside + unscalable
+        c = cost_on(self.evaluator, rec, self.method) + TRO_OUTSIDE_C_PER_S * outside + unscalable
         if self.constraint is None:
             return c, {}, 0.0
         measured = self.constraint.measure(rec) if measured is None else measured
@@ -356,7 +375,7 @@ def _optimise(obj, scenario, method, ev, constraint, clearance, t0, x0, step, bo
         evaluations=len(obj.trace), iterations=int(res.nit), baseline=baseline, trace=obj.trace, wall_s=time.perf_counter() - t0,
         success=success, message=str(res.message), reason=reason, start=start, start_note=start_note,
         given_start=None if np.allclose(start.x, guess) else list(map(float, guess)), best=best,
-        clearance_required_m=constraint.required_m if scenario.obstacles else None,
+        clearance_required_m=constraint.required_m if scenario.obstacles else None, objective=objective_of(ev),
     )
 
 

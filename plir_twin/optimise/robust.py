@@ -10,7 +10,7 @@ rolls them out a chunk at a time for :mod:`plir_twin.optimise.neldermead`'s thre
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from plir_twin.optimise.ensemble import CLEARANCE_PENALTY_C, Outcome, _Checkers,
 from plir_twin.params import Params
 from plir_twin.sim.closed_loop import Options, simulate_batch
 from plir_twin.sim.dynamics import LIMITS
+from plir_twin.sim.evaluator import WINDOW, check_objective, cost
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.trajectory.command import Command, as_command
 
@@ -28,6 +29,14 @@ from plir_twin.trajectory.command import Command, as_command
 #: overhead (measured, 32 samples of the clamp entry: one batch 1.6 s of CPU, chunks of 4 2.3 s, of 2 2.8 s), and with
 #: the samples in order of their last J^P the largest is mostly among the first two.
 BOUND_CHUNKS = (2, 6)
+
+
+@dataclass
+class Sample(Outcome):
+    """One perturbed twin's :class:`~plir_twin.optimise.ensemble.Outcome` and its cost under the evaluator's objective
+    (C): J^P (eq. 4.3), or the settled charge plus J^P's limit penalties (:func:`plir_twin.sim.evaluator.cost`)."""
+
+    cost_C: float | None = None
 
 
 @dataclass
@@ -54,6 +63,8 @@ class RobustEvaluator:
 
         cost = statistic over the samples of J^P  +  CLEARANCE_PENALTY_C x sum over violating samples of (1 + shortfall / 1 cm)
 
+    (with ``objective`` "settled", each sample's J^P with its settled charge in J's place, :func:`plir_twin.sim.evaluator.cost`)
+
     (the shortfall is the required clearance less the sample's signed clearance, so it grows with the depth a
     part reaches into a box: the penalty slopes towards clear paths instead of being flat)
 
@@ -71,7 +82,8 @@ class RobustEvaluator:
     closed_loop = True
 
     def __init__(self, dist: Distribution, samples: int, seed: int = 0, params: Params | None = None, boxes=(),
-                 clearance_m: float = 0.0, quantile: float | None = None, nthread: int | None = None):
+                 clearance_m: float = 0.0, quantile: float | None = None, nthread: int | None = None, objective: str = WINDOW):
+        self.objective = check_objective(objective)
         self.dist, self.samples, self.seed = dist, check_samples(samples, "--robust"), int(seed)
         self.params = params if params is not None else Params()
         if quantile is not None and not 0.0 <= quantile <= 1.0:
@@ -129,12 +141,20 @@ class RobustEvaluator:
             simulate_batch([c], [self._twins_of(c.gripper)[0]], [Options()])  # raises the nominal twin's instability
             raise SimulationError("the nominal twin's rollout went unstable in the robust batch")
 
-    def _outcomes(self, c: Command, nominal: TrajectoryRecord, idx: list[int], recs: list) -> list[Outcome]:
-        """The Outcomes of samples ``idx`` from their rollouts ``recs``, the target the nominal rollout's final gripper position."""
+    def _outcomes(self, c: Command, nominal: TrajectoryRecord, idx: list[int], recs: list) -> list[Sample]:
+        """The Samples of ``idx`` from their rollouts ``recs``, the target the nominal rollout's final gripper position."""
         checkers = self._checkers.setdefault(c.gripper, _Checkers(self.boxes, c.gripper))
         params = self._twins_of(c.gripper)
-        return [_outcome(i, noise_seed(self.seed, i), self._values[i], r, checkers(params[i + 1].params), nominal.ee_path[-1])
+        outs = [_outcome(i, noise_seed(self.seed, i), self._values[i], r, checkers(params[i + 1].params), nominal.ee_path[-1])
                 for i, r in zip(idx, recs)]
+        return [Sample(**{f.name: getattr(o, f.name) for f in fields(o)}, cost_C=None if r is None else cost(r, "ito", self.objective))
+                for o, r in zip(outs, recs)]
+
+    def cost_of(self, record: TrajectoryRecord, method: str) -> float:
+        """What an optimiser on this evaluator minimises (:func:`plir_twin.sim.evaluator.cost_on`): for ITO and spacetime
+        the robust record's cost (``charge_penalised_C``: the statistic over the samples under :attr:`objective`, the
+        clearance penalty on top); for TRO the nominal record's :func:`~plir_twin.sim.evaluator.cost`."""
+        return record.charge_penalised_C if method == "ito" else cost(record, method, self.objective)
 
     @property
     def bounds_cost(self) -> bool:
@@ -171,13 +191,13 @@ class RobustEvaluator:
     def _reorder(self, outcomes: dict) -> None:
         """:meth:`evaluate_bounded`'s order from a complete evaluation's Outcomes by index: the largest J^P first
         (an unstable sample, which counts with the worst J^P and a clearance penalty, before them), ties by index."""
-        share = {i: o.charge_penalised_C if not o.unstable else np.inf for i, o in outcomes.items()}
+        share = {i: o.cost_C if not o.unstable else np.inf for i, o in outcomes.items()}
         self._order = sorted(share, key=lambda i: (-share[i], i))
 
-    def _robust_record(self, rec: TrajectoryRecord, outs: list[Outcome]) -> TrajectoryRecord:
-        stable = [o.charge_penalised_C for o in outs if not o.unstable]
-        worst = max(stable) if stable else rec.charge_penalised_C
-        jp = np.array([worst if o.unstable else o.charge_penalised_C for o in outs], float)
+    def _robust_record(self, rec: TrajectoryRecord, outs: list[Sample]) -> TrajectoryRecord:
+        stable = [o.cost_C for o in outs if not o.unstable]
+        worst = max(stable) if stable else cost(rec, "ito", self.objective)
+        jp = np.array([worst if o.unstable else o.cost_C for o in outs], float)
         stat = float(jp.mean()) if self.quantile is None else float(np.quantile(jp, self.quantile))
         short = []
         for o in outs:
@@ -186,7 +206,8 @@ class RobustEvaluator:
             elif o.touches or (o.clearance_m is not None and o.clearance_m < self.clearance_m):
                 short.append(max(self.clearance_m - (o.clearance_m if o.clearance_m is not None else 0.0), 0.0))
         penalty = float(sum(CLEARANCE_PENALTY_C * (1.0 + s / 0.01) for s in short))
-        robust = {"samples": self.samples, "seed": self.seed, "statistic": "mean" if self.quantile is None else f"quantile {self.quantile:g}",
+        robust = {"samples": self.samples, "seed": self.seed, "objective": self.objective,
+                  "statistic": "mean" if self.quantile is None else f"quantile {self.quantile:g}",
                   "charge_penalised_C": stat, "clearance_penalty_C": penalty, "violating_samples": len(short),
                   "unstable_samples": sum(o.unstable for o in outs), "nominal_charge_penalised_C": rec.charge_penalised_C,
                   "mean_charge_C": float(np.mean([o.charge_C for o in outs if not o.unstable])) if stable else None,

@@ -32,7 +32,7 @@ from plir_twin.plan.graph import BOUNDS, Workspace
 from plir_twin.progress import Progress, task
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
-from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator, evaluator, twin_of
+from plir_twin.sim.evaluator import WINDOW, Evaluator, IDModelEvaluator, evaluator, objective_of, twin_of
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import id_model, solve, waypoint_angles
 
@@ -208,6 +208,7 @@ class SpacetimeResult(ResultViews):
     clearance_required_m: float | None = None
     start_x: list[float] = field(default_factory=list)
     ito: dict | None = None  # the guarded ITO run it started from (after_ito), as optimiser.ito
+    objective: str = WINDOW  # what was minimised: J^P, or its settled form (plir_twin.sim.evaluator.OBJECTIVES)
 
     @property
     def waypoints(self) -> np.ndarray:
@@ -221,7 +222,7 @@ class SpacetimeResult(ResultViews):
     def summary(self) -> dict:
         out = self.record.summary()
         out["optimiser"] = {
-            "method": self.method, "model": self.model, "search": self.search, "seed": self.seed, "population": self.population,
+            "method": self.method, "model": self.model, **self.objective_json(), "search": self.search, "seed": self.seed, "population": self.population,
             "restarts": self.restarts,
             "x": self.x, "cost_C": self.cost_C, "start_cost_C": self.start.cost_C, "evaluations": self.evaluations,
             "iterations": self.generations, "generations": self.generations,
@@ -514,8 +515,8 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
              seed: int = 0, population: int | None = None, max_generations: int = MAX_GENERATIONS, box_m: float = BOX_M,
              start_times=None, sigma0: float | None = None, search: str = "cma", stall_generations: int | None = None,
              restarts: int = RESTARTS, progress: Progress | None = None, workers: int | None = None) -> SpacetimeResult:
-    """Minimise J^P over the intermediate waypoints and the interval times with the clearance constraint (module
-    docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result);
+    """Minimise J^P (or its settled form: the evaluator's objective) over the intermediate waypoints and the interval
+    times with the clearance constraint (module docstring). ``start_times``: the interval times to start from with the scenario's waypoints (ITO's result);
     ``stall_generations``: the stagnation window that counts as converged (default :data:`STALL_GENERATIONS`
     generations; for ``search="slsqp"`` :data:`SLSQP_STALL` iterations); ``workers``: processes computing a
     generation's points (default :func:`default_workers`; the result is the same with any number; ``slsqp``
@@ -563,13 +564,15 @@ def optimise(scenario: Scenario, model: str | Evaluator = "full", params: Params
         history=history, trace=trace, wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, seed=seed, population=pop, search=search,
         restarts=restarts, box_m=box_m,
         bounds={"low": sp.physical(np.zeros(sp.dim)), "high": sp.physical(np.ones(sp.dim))},
-        clearance_required_m=constraint.required_m if scenario.obstacles else None, start_x=sp.physical(start.x),
+        clearance_required_m=constraint.required_m if scenario.obstacles else None, start_x=sp.physical(start.x), objective=objective_of(ev),
     )
 
 
 def ito_json(ito) -> dict:
     """What a spacetime result says of the ITO run it started from."""
+    o = ito.objective_json()
     return {"x": ito.x, "cost_C": ito.cost_C, "charge_C": ito.record.charge_C, "success": ito.success, "reason": ito.reason,
+            "objective": o["objective"], "settled_charge_C": o["settled_charge_C"], "lag_m": o["lag_m"],
             "evaluations": ito.evaluations, "start_cost_C": ito.start.cost_C if ito.start is not None else None,
             "clearance": ito.best.clearance_json() if ito.best is not None else None, "wall_s": ito.wall_s}
 

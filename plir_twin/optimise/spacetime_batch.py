@@ -18,7 +18,7 @@ import numpy as np
 
 from plir_twin.exceptions import ReachabilityError, SimulationError
 from plir_twin.optimise.guard import Constraint, Point
-from plir_twin.sim.evaluator import Evaluator, cost, twin_of
+from plir_twin.sim.evaluator import Evaluator, cost_on, twin_of
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import command_at, id_model, waypoint_angles
 
@@ -243,7 +243,7 @@ class Batch:
             return Point(list(k), math.inf, None, {}, ["the closed loop went unstable"])  # type: ignore[arg-type]
         if measured is None:
             measured = self.constraint.measure(rec)
-        return Point(list(k), cost(rec, "ito") + self.constraint.penalty_C(measured), rec, measured, self.constraint.problems(rec, measured))
+        return Point(list(k), cost_on(self.model, rec, "ito") + self.constraint.penalty_C(measured), rec, measured, self.constraint.problems(rec, measured))
 
     def constraints(self, p: Point) -> tuple[float, np.ndarray]:
         """SLSQP's objective and constraints at an ID-model point (:func:`plir_twin.optimise.spacetime.optimise`,

@@ -12,7 +12,10 @@ Optimisers, sweeps, avoidance, identification and the applications take an evalu
 model name; :func:`evaluator` makes one from its name (the command line's ``--model``).
 
 :func:`cost` is the one place that says what is minimised: J (eq. 2.33) for TRO, whose time
-scaling keeps every limit, and J^P (eq. 4.3) for ITO, whose interval times may break one.
+scaling keeps every limit, and J^P (eq. 4.3) for ITO, whose interval times may break one; on the closed loop,
+with the ``"settled"`` objective (:data:`OBJECTIVES`), the settled charge (:mod:`plir_twin.sim.settle`) in J's place,
+J^P's limit penalties kept. The closed-loop evaluator carries its objective and :func:`cost_on` reads it, so every
+optimiser on it (TRO, ITO, spacetime; the robust evaluator over its twins) minimises the same thing.
 """
 
 from __future__ import annotations
@@ -27,11 +30,27 @@ from plir_twin.exceptions import ScenarioError
 from plir_twin.model.twin import Twin, Twins
 from plir_twin.params import Params
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
+from plir_twin.sim.dynamics import LIMITS
 from plir_twin.sim.record import TrajectoryRecord
 from plir_twin.sim.solver import id_model, id_record
 from plir_twin.trajectory.command import Command, as_command
 
 METHODS = values(Method, Method.interval())  # the Nelder-Mead methods over interval times
+#: What a closed-loop optimiser minimises (:func:`cost`): "window", eq. 2.33's J over the command's window (J^P of eq. 4.3
+#: for ITO); "settled", the settled charge (J until the robot is there and still, sim/settle.py; issue 28, item 5) with
+#: the same limit penalties for ITO. The ID model tracks its command exactly (no lag, nothing after the window): "window" only.
+WINDOW, SETTLED = "window", "settled"
+OBJECTIVES = (WINDOW, SETTLED)
+
+
+def check_objective(objective: str, closed_loop: bool = True) -> str:
+    """``objective`` if it is one of :data:`OBJECTIVES` and the model can have it, else ScenarioError."""
+    if objective not in OBJECTIVES:
+        raise ScenarioError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    if objective == SETTLED and not closed_loop:
+        raise ScenarioError("the settled objective needs the closed loop (model 'full'): the ID model follows its command exactly, "
+                            "so nothing of its charge falls after the window")
+    return objective
 
 
 @runtime_checkable
@@ -91,16 +110,19 @@ class IDModelEvaluator:
 
 
 class ClosedLoopEvaluator:
-    """The closed-loop twin of one parameter set, run with ``options`` (seed, sensors, faults, holds)."""
+    """The closed-loop twin of one parameter set, run with ``options`` (seed, sensors, faults, holds); ``objective``
+    (:data:`OBJECTIVES`): what an optimiser on it minimises (:func:`cost_on`)."""
 
     name = "full"
     closed_loop = True
 
-    def __init__(self, params: Params | Twins | None = None, options: Options = Options(), nthread: int | None = None):
+    def __init__(self, params: Params | Twins | None = None, options: Options = Options(), nthread: int | None = None,
+                 objective: str = WINDOW):
         self.twins = params if isinstance(params, Twins) else Twins(params)
         self.params = self.twins.params
         self.options = options
         self.nthread = nthread
+        self.objective = check_objective(objective)
 
     def twin(self, command) -> Twin:
         return self.twins[as_command(command).gripper]
@@ -127,7 +149,7 @@ class ClosedLoopEvaluator:
         return rollout_signals(list(commands), ps, os_, self.nthread)
 
     def __repr__(self) -> str:
-        return f"ClosedLoopEvaluator({len(self.params.changed())} parameters changed, {self.options})"
+        return f"ClosedLoopEvaluator({len(self.params.changed())} parameters changed, {self.options}, objective {self.objective})"
 
 
 #: The evaluator registry, keyed by :class:`plir_twin.choices.Model` (a str Enum: ``EVALUATORS["id"]`` works too); the
@@ -142,23 +164,44 @@ def twin_of(model: Evaluator, gripper: str) -> Twin:
 
 
 def evaluator(model: str | Evaluator = "id", params: Params | None = None, options: Options | None = None,
-              nthread: int | None = None) -> Evaluator:
+              nthread: int | None = None, objective: str = WINDOW) -> Evaluator:
     """The evaluator named ``model`` ("id" or "full") for ``params``; an evaluator is returned as it is.
-    ``options`` and ``nthread`` are the closed loop's (the ID model has neither)."""
+    ``options``, ``nthread`` and ``objective`` (:data:`OBJECTIVES`) are the closed loop's (the ID model has none of
+    them: "settled" is refused there)."""
     if not isinstance(model, str):
         return model
     cls = EVALUATORS.get(model)
     if cls is None:
         raise ScenarioError(f"model must be one of {', '.join(EVALUATORS)}, got {model!r}")
+    check_objective(objective, cls.closed_loop)
     if cls.closed_loop:
-        return cls(params, options if options is not None else Options(), nthread)
+        return cls(params, options if options is not None else Options(), nthread, objective)
     return cls(params)
 
 
-def cost(record: TrajectoryRecord, method: str) -> float:
-    """What an optimiser minimises: J for TRO (Section 4.1), J^P for ITO (eq. 4.3)."""
-    if method == Method.TRO:
-        return record.charge_C
-    if method == Method.ITO:
-        return record.charge_penalised_C
-    raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
+def objective_of(model: Evaluator) -> str:
+    """The objective an optimiser on ``model`` minimises (:data:`OBJECTIVES`; "window" for a model that carries none)."""
+    return getattr(model, "objective", WINDOW)
+
+
+def cost(record: TrajectoryRecord, method: str, objective: str = WINDOW) -> float:
+    """What an optimiser minimises (C). "window": J for TRO (Section 4.1, eq. 2.33), J^P for ITO (eq. 4.3). "settled"
+    (a closed-loop record): the settled charge Q_settled (``closed_loop.settle``, sim/settle.py) for TRO, and for ITO
+    Q_settled plus eq. 4.3's limit penalties (``penalties_C`` torque, speed, current: J^P with Q_settled for J)."""
+    if method not in (Method.TRO, Method.ITO):
+        raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
+    if check_objective(objective) == WINDOW:
+        return record.charge_C if method == Method.TRO else record.charge_penalised_C
+    settle = record.closed_loop.settle if record.closed_loop is not None else None
+    if not settle:
+        raise ScenarioError(f"the settled objective needs a closed-loop record (this one is the {record.model!r} model's)")
+    q = float(settle["charge_C"])
+    return q if method == Method.TRO else q + sum(float(record.penalties_C[k]) for k in LIMITS)
+
+
+def cost_on(model: Evaluator, record: TrajectoryRecord, method: str) -> float:
+    """What an optimiser on ``model`` minimises for ``record`` (C): the model's own rule where it has one (``cost_of``:
+    the robust evaluator's statistic over its twins, each twin's cost by :func:`cost` with its objective), else
+    :func:`cost` with the model's objective (:func:`objective_of`)."""
+    own = getattr(model, "cost_of", None)
+    return own(record, method) if own is not None else cost(record, method, objective_of(model))
