@@ -10,17 +10,32 @@ from plir_twin.apps.cli.options import add_limits_option, check_limits_option, c
 from plir_twin.choices import Limits, Method, Model, values
 from plir_twin.exceptions import UsageError
 
+#: ``--objective``'s choices: plir_twin.sim.evaluator.OBJECTIVES, named here so that parsing the command line imports no model
+#: (tests/test_settled_objective.py checks they agree); the first is the default.
+OBJECTIVES = ("window", "settled")
+WINDOW = OBJECTIVES[0]
+
+
+def _objective(args) -> str:
+    """``--objective``: what the closed-loop optimiser minimises (plir_twin.sim.evaluator.OBJECTIVES; default "window"), refused on the ID model."""
+    if args.objective is not None and args.model != Model.FULL:
+        raise UsageError(f"--objective {args.objective} goes with --model full (the ID model follows its command exactly: it has no lag and "
+                         "nothing after the window, so its optimisers minimise J / J^P of eq. 2.33 / 4.3)")
+    return args.objective or WINDOW
+
 
 def _robust_model(args, scenario):
-    """``plir optimise --robust N``: ITO or spacetime over N fixed samples of --dist (plir_twin.optimise.ensemble.RobustEvaluator)."""
+    """``plir optimise --robust N``: ITO or spacetime over N fixed samples of --dist (plir_twin.optimise.ensemble.RobustEvaluator);
+    else the closed loop with --limits and --objective, or args.model."""
+    objective = _objective(args)
     if args.robust is None:
         if args.dist is not None or args.robust_quantile is not None:
             raise UsageError("--dist and --robust-quantile go with --robust N")
-        if args.limits != Limits.SIMULATED:
+        if args.limits != Limits.SIMULATED or objective != WINDOW:
             from plir_twin.sim.closed_loop import Options
             from plir_twin.sim.evaluator import ClosedLoopEvaluator
 
-            return ClosedLoopEvaluator(params_of(args), Options(limits=args.limits))
+            return ClosedLoopEvaluator(params_of(args), Options(limits=args.limits), objective=objective)
         return args.model
     if args.method not in (Method.ITO, Method.SPACETIME) or args.model != Model.FULL:
         raise UsageError("--robust needs --method ito or spacetime with --model full (J^P over perturbed closed-loop twins)")
@@ -32,7 +47,7 @@ def _robust_model(args, scenario):
     from plir_twin.optimise.ensemble import RobustEvaluator
 
     return RobustEvaluator(read(args.dist), args.robust, args.seed, params_of(args), scenario.obstacles, scenario.avoidance.clearance,
-                           args.robust_quantile)
+                           args.robust_quantile, objective=objective)
 
 
 def _spacetime(args, scenario):
@@ -65,6 +80,15 @@ def _baseline_line(summary: dict) -> str:
             f"r = {', '.join(f'{v:.3f}' for v in r)} s: {o['baseline_charge_C']:.3f} C, {abs(change):.1f}% {'less' if change >= 0 else 'more'}")
 
 
+def _objective_lines(o: dict) -> list[str]:
+    """The objective minimised and both charges (J, the settled charge) of the result and its baseline, with the lag (closed loop only)."""
+    if o["settled_charge_C"] is None:
+        return []
+    return [f"  objective {o['objective']} ({'J until settled' if o['objective'] != WINDOW else 'J over the window'}); settled charge "
+            f"{o['settled_charge_C']:.3f} C, baseline {o['baseline_settled_charge_C']:.3f} C; lag at the window's end "
+            f"{o['lag_m'] * 1000:.1f} mm, baseline {o['baseline_lag_m'] * 1000:.1f} mm"]
+
+
 def _robust_lines(r: dict | None) -> list[str]:
     if not r:
         return []
@@ -77,6 +101,7 @@ def _check_online_options(args) -> None:
     given = [flag for flag, on in (("--method " + str(args.method), args.method != Method.ITO), ("--model " + str(args.model), args.model != Model.ID),
                                    ("--limits " + str(args.limits), args.limits != Limits.SIMULATED), ("--robust", args.robust is not None),
                                    ("--dist", args.dist is not None), ("--robust-quantile", args.robust_quantile is not None),
+                                   ("--objective " + str(args.objective), args.objective is not None),
                                    ("--out", args.out is not None)) if on]
     if given:
         raise UsageError(f"--online does not go with {', '.join(given)} (it plans, runs guarded ITO on the ID model and judges the result "
@@ -198,6 +223,7 @@ def cmd_optimise(args) -> int:
         *(_spacetime_lines(o, summary["waypoints"]) if args.method == Method.SPACETIME else []),
         f"  optimum interval times {', '.join(f'{v:.3f}' for v in summary['interval_times_s'])} s -> duration {summary['duration_s']:.3f} s",
         _baseline_line(summary),
+        *_objective_lines(o),
         *_robust_lines(summary.get("robust")),
         f"  {o['evaluations']} cost evaluations, {o['iterations']} {'generations' if args.method == Method.SPACETIME else 'Nelder-Mead iterations'}"
         f", {o['wall_s']:.2f} s",
@@ -216,6 +242,10 @@ def add_optimise_parser(sub, common: argparse.ArgumentParser) -> None:
                      help="time ratio or interval time optimisation, or spacetime: waypoints and times with CMA-ES (default ito)")
     opt.add_argument("--model", choices=values(Model), default=Model.ID.value, help="ID model or closed-loop twin (default id)")
     add_limits_option(opt)
+    opt.add_argument("--objective", choices=OBJECTIVES, help="what the closed-loop optimiser minimises (--model full): 'window', J (eq. 2.33; "
+                     "J^P of eq. 4.3 for ITO and spacetime) over the command's window (the default), or 'settled', the charge until the gripper "
+                     "is within 5 mm of the final waypoint and the current has fallen to the holding current (plir_twin.sim.settle), J^P's "
+                     "limit penalties kept; --robust takes it per perturbed twin")
     st = opt.add_argument_group("spacetime (plir_twin.optimise.spacetime)")
     opt.add_argument("--seed", type=nonnegative_int, default=0, help="seed of spacetime's CMA-ES draws and of the --robust samples (default 0)")
     st.add_argument("--population", type=count, help="CMA-ES population, >= 4 (default 4 + 3 ln d)")
