@@ -177,3 +177,15 @@ def test_cli_objective_settled_json_says_what_was_minimised_and_both_charges(pli
     w = docs[None]["optimiser"]
     assert w["cost_C"] == pytest.approx(docs[None]["charge_penalised_C"], rel=1e-12)
     assert w["baseline_settled_charge_C"] == o["baseline_settled_charge_C"]  # the same baseline, whatever the objective
+
+
+def test_closed_loop_tro_where_no_scaling_meets_the_limits_is_judged_not_raised():
+    """TRO's unscalable fallback (ratios scaled to the trajectory work limit) no longer rounds above that limit: on the
+    closed loop, tro_trajectory_2's simplex reaches such ratios (it raised WorkLimitError) and ends unsuccessful."""
+    from plir_twin.optimise.intervals import TRO_UNSCALABLE_C, optimise
+
+    r = optimise(load("experiments/scenarios/tro_trajectory_2.toml"), "tro", "full")
+    unscalable = [e for e in r.trace if e.cost_C >= TRO_UNSCALABLE_C]
+    assert unscalable and all(e.duration_s <= 120.0 for e in unscalable)
+    assert not r.success and "limit broken" in r.reason
+    assert r.record.closed_loop.settle["lag_m"] < LAG_TOL_M  # unsuccessful for its limits on the closed loop, not for its lag

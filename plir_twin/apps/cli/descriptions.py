@@ -50,6 +50,13 @@ DESCRIPTIONS = {
         'converged). `--robust N --dist FILE [--robust-quantile Q] [--seed S]` (with `--method ito` or `spacetime` and `--model full`) optimises the '
         'mean (or quantile) of J^P over N fixed samples with the clearance required on every one (a point where any sample collides, goes unstable or'
         " comes closer than the clearance is not feasible; spacetime steps each generation's commands with their samples in one batch). "
+        "`--objective {window,settled}` (with `--model full`; refused on the ID model, which has no lag, and with `--online`) says what the "
+        "closed-loop optimiser minimises: `window` (the default) J (eq. 2.33; J^P of eq. 4.3 for ITO and spacetime) over the command's window, "
+        "`settled` the settled charge (`plir_twin/sim/settle.py`: J until the gripper is within 5 mm of the final waypoint and the current has "
+        "fallen to the holding current) with J^P's limit penalties, per perturbed twin with `--robust`; `optimiser` gives `objective`, "
+        "`settled_charge_C`, `lag_m` and the baseline's `baseline_settled_charge_C`, `baseline_lag_m`. Whatever the objective, a closed-loop "
+        "result whose gripper is more than 10 mm from the final waypoint at the end of the command's window (`lag_m`, `LAG_TOL_M`) is not "
+        "successful (exit 3). "
         "`--online` runs Section 4.3.3's test instead (`plir_twin/optimise/online.py`): per pass the plan (an `[instance]` scenario planned "
         "automatically round its class's boxes), guarded ITO on the on-board objective (`plir_twin/optimise/onboard.py`), the keep-or-baseline "
         "decision from on-board numbers only, then the baseline and the result measured on the closed loop; prints `plan_s`, `optimise_s`, "
