@@ -18,7 +18,8 @@ import numba
 import numpy as np
 
 from plir_twin import budget
-from plir_twin.sim.dynamics import LIMITS, PENALTY_CURRENT_C, PENALTY_SPEED_C, PENALTY_TORQUE_C, SPEED_RATIO_ABOVE_STALL, IDModel, Limits
+from plir_twin.sim.batch_limits import analyse_limits_batch, charges
+from plir_twin.sim.dynamics import LIMITS, PENALTY_CURRENT_C, PENALTY_SPEED_C, PENALTY_TORQUE_C, IDModel, Limits
 from plir_twin.trajectory.batch_spline import CACHE, sample_many
 
 
@@ -181,14 +182,21 @@ def _velocities(Pp, Pb, J, n):
         _put3(Pb, S_DW, k, (d0 + e[0] * qa + t[0], d1 + e[1] * qa + t[1], d2 + e[2] * qa + t[2]))
 
 
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _fixed(topo, b):
+    """Body b hangs from the world by the line rotation (joint 0, at rest) or by nothing: its frame is the same in
+    every sample (set once per call), and its forces reach no output (joint 0's torque is not one)."""
+    return topo[b, 0] == 0 and topo[b, 1] <= 0
+
+
 @numba.njit(cache=CACHE, error_model="numpy")
 def _outward(topo, body, JS, S, n):
     """:func:`_outward_body` root to leaves; ``JS`` (njnt, 4 L) the joints' rows (:func:`_outward_body`);
     S[0] (the world) is set by the caller. A body without joint reads joint 0's rows, which its zero
     constants (B K, B K^2, j, B a) cancel."""
     for b in range(1, topo.shape[0]):
-        j = max(topo[b, 1], 0)
-        _outward_body(S[topo[b, 0]], S[b], body[b], JS[j], n)
+        if not _fixed(topo, b):
+            _outward_body(S[topo[b, 0]], S[b], body[b], JS[max(topo[b, 1], 0)], n)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
@@ -246,6 +254,8 @@ def _inward(topo, body, S, F, gv, JS, tau, grav, n):
     F[:, :] = 0.0
     for b in range(topo.shape[0] - 1, 0, -1):
         p, j = topo[b, 0], topo[b, 1]
+        if _fixed(topo, b):  # its force feeds only the line rotation's torque, which no output reads
+            continue
         _inward_body(S[b], S[p], F[b], F[p], body[b], gv, n, p > 0)
         if j >= 0:
             _project(S[b], F[b], body[b], gv, JS[j], tau[j], grav[j], n)
@@ -276,6 +286,47 @@ def _equilibrium(body, S, c0, n, theta0, th_sc):
         th_sc[0, k], th_sc[1, k] = (y / r, x / r) if r > 0.0 else (0.0, 1.0)
 
 
+#: fdlibm's (k_sin.c, k_cos.c) minimax polynomials on [-pi/4, pi/4] and a three-part pi/2 (Cody and Waite) for the
+#: reduction: sin and cos to about an ulp for |x| < 2^19 rad, as straight code the compiler vectorises over lanes
+#: (libm's sin and cos are calls, one lane at a time).
+_S = (-1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04, 2.75573137070700676789e-06,
+      -2.50507602534068634195e-08, 1.58969099521155010221e-10)
+_C = (4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05, -2.75573143513906633035e-07,
+      2.08757232129817482790e-09, -1.13596475577881948265e-11)
+_PIO2 = (1.57079632673412561417e+00, 6.07710050630396597660e-11, 2.02226624879595063154e-21)
+_SINCOS_MAX = 524288.0
+
+
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _sincos(x):
+    """(sin x, 1 - cos x) of an angle (rad; |x| < ``_SINCOS_MAX``, else :func:`_angles` calls libm): the nearest
+    multiple n of pi/2 taken off, the polynomials on the rest r, then the quadrant n mod 4."""
+    n = math.floor(x * 0.636619772367581343076 + 0.5)
+    r = ((x - n * _PIO2[0]) - n * _PIO2[1]) - n * _PIO2[2]
+    z = r * r
+    s = r + z * r * (_S[0] + z * (_S[1] + z * (_S[2] + z * (_S[3] + z * (_S[4] + z * _S[5])))))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    c = w + ((1.0 - w) - hz + z * z * (_C[0] + z * (_C[1] + z * (_C[2] + z * (_C[3] + z * (_C[4] + z * _C[5]))))))
+    q = int(n) & 3
+    sn = s if q == 0 else (c if q == 1 else (-s if q == 2 else -c))
+    cs = c if q == 0 else (-s if q == 1 else (-c if q == 2 else s))
+    return sn, 1.0 - cs
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _angles(q, c0, n, j, q0, buf, row):
+    """Rows 0 and 1 of ``row`` (4 L,): sin and 1 - cos of joint j's angle q[c0 + k, j - 1] - q0 (rad), lanes 0..n-1;
+    rows 2 and 3 its speed and acceleration are the caller's. ``buf`` (L,) work."""
+    for k in range(n):
+        buf[k] = q[c0 + k, j - 1] - q0
+    for k in range(n):
+        row[k], row[LANES + k] = _sincos(buf[k])
+    for k in range(n):
+        if not abs(buf[k]) < _SINCOS_MAX:  # far out (or not finite): libm's reduction
+            row[k], row[LANES + k] = math.sin(buf[k]), 1.0 - math.cos(buf[k])
+
+
 @numba.njit(cache=CACHE, error_model="numpy")
 def _inverse_kernel(topo, body, site_body, site_pos, anchor_body, root, gravity, q, qd, qdd, theta0, tau_sta, tau_dyn, parts):
     """Every sample i of ``q``, ``qd``, ``qdd`` (N, 4): theta0 (eq. 2.1), then the Newton-Euler pass at it; rows i of
@@ -294,12 +345,15 @@ def _inverse_kernel(topo, body, site_body, site_pos, anchor_body, root, gravity,
         if topo[b, 1] >= 0:
             jq0[topo[b, 1]] = body[b, C_Q0]
     JS[0, :L], JS[0, L:2 * L] = math.sin(-jq0[0]), 1.0 - math.cos(-jq0[0])  # the line rotation, at rest at 0
+    for b in range(1, nb):  # a body on the world at rest (the line rotation's): the same in every lane, once
+        if _fixed(topo, b):
+            _outward_body(S[0], S[b], body[b], JS[max(topo[b, 1], 0)], L)
+    buf = np.empty(L)
     for c0 in range(0, q.shape[0], L):
         n = min(L, q.shape[0] - c0)
-        for k in range(n):
-            for j in range(1, nj):
-                angle = q[c0 + k, j - 1] - jq0[j]
-                JS[j, k], JS[j, L + k] = math.sin(angle), 1.0 - math.cos(angle)
+        for j in range(1, nj):
+            _angles(q, c0, n, j, jq0[j], buf, JS[j])
+            for k in range(n):
                 JS[j, 2 * L + k], JS[j, 3 * L + k] = qd[c0 + k, j - 1], qdd[c0 + k, j - 1]
         _outward(topo, body, JS, S, n)
         _equilibrium(body, S, c0, n, theta0, th_sc)
@@ -332,74 +386,69 @@ def _parts(S, site_body, site_pos, anchor_body, root, th_sc, c0, n, parts):
             parts[c0 + k, a + 1, 0], parts[c0 + k, a + 1, 1], parts[c0 + k, a + 1, 2] = r0 + t0, r1 + t1, r2 + t2
 
 
-@numba.njit(cache=CACHE, error_model="numpy")
-def _speed_factor(speed, b, rk, V):
-    """eq. 2.29's scaling a / c of one sample (:func:`plir_twin.sim.dynamics.speed_scaling`)."""
-    if speed <= 0.0:
-        return 0.0
-    A = V - b * rk
-    if abs(A) <= 1e-12:
-        return speed / (V / rk)
-    a2 = speed * speed
-    arg = (a2 * rk) ** 2 + 4.0 * A * a2 * V
-    if A > 0.0 or arg >= 0.0:
-        return speed / ((-a2 * rk + math.sqrt(arg)) / (2.0 * A))
-    return speed / max(b, 1e-9)
+def _pose_in_host(m, parent: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each body's host (itself where ``kept``, else its parent's host: a body without joint welded to it) and its
+    pose in the host's frame: ``host`` (nbody,), positions (nbody, 3; m) and rotations (nbody, 3, 3)."""
+    host, pos, rot = np.arange(m.nbody), np.zeros((m.nbody, 3)), np.tile(np.eye(3), (m.nbody, 1, 1))
+    for b in range(1, m.nbody):
+        if not kept[b]:
+            p = parent[b]
+            host[b], pos[b], rot[b] = host[p], pos[p] + rot[p] @ m.body_pos[b], rot[p] @ _quat_mat(m.body_quat[b])
+    return host, pos, rot
 
 
-@numba.njit(cache=CACHE, error_model="numpy")
-def _limits_kernel(tau_sta, tau_dyn, qd, starts, lim, ic, current, battery, limit, out):
-    """:func:`plir_twin.sim.dynamics.analyse_limits` sample by sample (eqs. 2.19, 2.21-2.31): ``current``,
-    ``battery`` and the speed ``limit`` per sample written, and per candidate c (rows ``starts[c]:starts[c + 1]``)
-    ``out[c]`` = the maxima of |tau| / tau_max, |tau_dyn| / its allowance, the speed ratio, the speed factor and the
-    battery current."""
-    torque, kg, res, V = lim[0], lim[1], lim[2], lim[3]
-    for c in range(starts.shape[0] - 1):
-        mt, md, ms, mf, mb = 0.0, 0.0, 0.0, 0.0, -np.inf
-        for i in range(starts[c], starts[c + 1]):
-            tot = ic
-            for j in range(tau_sta.shape[1]):
-                ts, td = tau_sta[i, j], tau_dyn[i, j]
-                cur = abs(ts + td) / kg[j]
-                current[i, j] = cur
-                tot += cur
-                mt = max(mt, abs(ts + td) / torque[j])
-                allowed = torque[j] - abs(ts) if np.sign(td) * np.sign(ts) >= 0 else torque[j] + abs(ts)
-                md = max(md, abs(td) / max(allowed, 1e-9))
-                b = (V[j] - cur * res[j]) / kg[j]
-                limit[i, j] = b
-                speed = abs(qd[i, j])
-                r = speed / b if b > 0.0 else (np.inf if speed > 0.0 or b < 0.0 else 0.0)
-                ms = max(ms, min(r, SPEED_RATIO_ABOVE_STALL))
-                mf = max(mf, _speed_factor(speed, b, kg[j], V[j]))
-            battery[i] = tot
-            mb = max(mb, tot)
-        out[c, 0], out[c, 1], out[c, 2], out[c, 3], out[c, 4] = mt, md, ms, mf, mb
+def _merged_inertia(m, members, pos, rot) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Mass (kg), centre of mass (3,; m), principal moments (3,; kg m^2) and axes (9,: a rotation, row-major, its columns the axes) of the bodies
+    ``members`` welded into one, each at its pose (``pos``, ``rot``) in the host's frame (parallel axes)."""
+    mass = sum(float(m.body_mass[b]) for b in members)
+    coms = {b: pos[b] + rot[b] @ m.body_ipos[b] for b in members}
+    com = sum(m.body_mass[b] * coms[b] for b in members) / mass if mass > 0 else np.zeros(3)
+    inertia = np.zeros((3, 3))
+    for b in members:
+        R, d = rot[b] @ _quat_mat(m.body_iquat[b]), coms[b] - com
+        inertia += R @ np.diag(m.body_inertia[b]) @ R.T + m.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
+    moments, axes = np.linalg.eigh(inertia)
+    return mass, com, moments, axes.ravel()
 
 
-def _pack_tree(m, parent: np.ndarray, jnt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The kernels' body tree of model ``m`` (module comment above the kernels): ``topo`` (nbody, 3) and ``body``
-    (nbody, NB); ``parent`` and ``jnt`` (the joint of each body, -1 for none) (nbody,)."""
-    topo = np.stack([parent, jnt, np.where(jnt >= 0, m.jnt_dofadr[np.maximum(jnt, 0)], -1)], axis=1).astype(np.int64)
-    body = np.zeros((m.nbody, NB))
-    gsub = m.body_mass * m.body_gravcomp
-    for b in range(m.nbody - 1, 0, -1):  # the subtree sums W of m gravcomp (children follow their parents)
-        if parent[b] > 0:
-            gsub[parent[b]] += gsub[b]
-    for b in range(m.nbody):
-        B, g = _quat_mat(m.body_quat[b]), body[b]
-        g[C_OFF:C_OFF + 3], g[C_B:C_B + 9] = m.body_pos[b], B.ravel()
-        g[C_IPOS:C_IPOS + 3], g[C_IR:C_IR + 9] = m.body_ipos[b], _quat_mat(m.body_iquat[b]).ravel()
-        g[C_M], g[C_I:C_I + 3], g[C_GM], g[C_GSUB] = m.body_mass[b], m.body_inertia[b], m.body_mass[b] * m.body_gravcomp[b], gsub[b]
-        j = jnt[b]
+def _pack_tree(m, parent: np.ndarray, jnt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The kernels' body tree of model ``m`` (module comment above the kernels): ``topo`` (nb, 3) and ``body`` (nb,
+    NB), a body without joint below a moving one welded into its parent (one rigid body: its mass, centre of mass
+    and inertia merged, so the pass does not run over it); ``parent`` and ``jnt`` (the joint of each body, -1 for
+    none) (nbody,). Also each MuJoCo body's kernel body (nbody,) and its pose there (positions (nbody, 3) m,
+    rotations (nbody, 3, 3)), for the anchors and the site."""
+    kept = (jnt >= 0) | (parent <= 0)
+    host, pos, rot = _pose_in_host(m, parent, kept)
+    old = np.flatnonzero(kept)
+    new = np.cumsum(kept) - 1
+    nb = len(old)
+    topo = np.full((nb, 3), -1, np.int64)
+    body = np.zeros((nb, NB))
+    for i, b in enumerate(old):
+        p, g, j = parent[b], body[i], jnt[b]
+        B = rot[p] @ _quat_mat(m.body_quat[b])
+        topo[i, 0], topo[i, 1] = new[host[p]], j
+        g[C_OFF:C_OFF + 3], g[C_B:C_B + 9] = pos[p] + rot[p] @ m.body_pos[b], B.ravel()
+        members = [c for c in range(m.nbody) if host[c] == b]
+        if len(members) == 1:  # the body alone: MuJoCo's own constants, unchanged
+            g[C_IPOS:C_IPOS + 3], g[C_IR:C_IR + 9] = m.body_ipos[b], _quat_mat(m.body_iquat[b]).ravel()
+            g[C_M], g[C_I:C_I + 3] = m.body_mass[b], m.body_inertia[b]
+        else:
+            g[C_M], g[C_IPOS:C_IPOS + 3], g[C_I:C_I + 3], g[C_IR:C_IR + 9] = _merged_inertia(m, members, pos, rot)
+        g[C_GM] = sum(m.body_mass[c] * m.body_gravcomp[c] for c in members)
         if j >= 0:
             a, d = m.jnt_axis[j].astype(float), m.jnt_dofadr[j]
             K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+            topo[i, 2] = d
             g[C_BK:C_BK + 9], g[C_BK2:C_BK2 + 9] = (B @ K).ravel(), (B @ K @ K).ravel()
-            g[C_OFF:C_OFF + 3] = m.body_pos[b] + B @ m.jnt_pos[j]
+            g[C_OFF:C_OFF + 3] = g[C_OFF:C_OFF + 3] + B @ m.jnt_pos[j]
             g[C_JP:C_JP + 3], g[C_AX:C_AX + 3] = m.jnt_pos[j], B @ a
             g[C_ARM], g[C_DAMP], g[C_Q0] = m.dof_armature[d], m.dof_damping[d], m.qpos0[m.jnt_qposadr[j]]
-    return topo, np.ascontiguousarray(body)
+    body[:, C_GSUB] = body[:, C_GM]
+    for i in range(nb - 1, 0, -1):  # the subtree sums W of m gravcomp (children follow their parents)
+        if topo[i, 0] > 0:
+            body[topo[i, 0], C_GSUB] += body[i, C_GSUB]
+    return topo, np.ascontiguousarray(body), new[host], pos, rot
 
 
 class BatchID:
@@ -429,14 +478,15 @@ class BatchID:
             raise UnsupportedModel("bodies must follow their parents")
         if np.any((m.body_mass[1:] > 0) & (m.body_gravcomp[1:] != 1.0)):
             raise UnsupportedModel("every body with mass must be gravity compensated (gravcomp 1): tau_dynamic carries no gravity here")
-        self._topo, self._body = _pack_tree(m, parent, jnt)
+        self._topo, self._body, kbody, kpos, krot = _pack_tree(m, parent, jnt)
         self._gravity = np.ascontiguousarray(m.opt.gravity, float)
         f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
         self.site = m.site(idm.kin.config.ee_site).id
         self.site_body = int(m.site_bodyid[self.site])
-        self._site_pos = f(m.site_pos[self.site])
-        self._anchor_body = m.jnt_bodyid[1:5].astype(np.int64)
-        self._root = int(m.jnt_bodyid[0])
+        self._site_host = int(kbody[self.site_body])  # the site's body in the kernels' tree, and its position there
+        self._site_pos = f(kpos[self.site_body] + krot[self.site_body] @ m.site_pos[self.site])
+        self._anchor_body = kbody[m.jnt_bodyid[1:5]].astype(np.int64)
+        self._root = int(kbody[m.jnt_bodyid[0]])
         self.range = m.jnt_range.copy()
         self.limited = m.jnt_limited.astype(bool).copy()
         lim = self.limits
@@ -467,7 +517,7 @@ class BatchID:
         q = np.ascontiguousarray(q, float)
         qd, qdd = (np.zeros((n, 4)) if x is None else np.ascontiguousarray(x, float) for x in (qd, qdd))
         out = {"theta0": np.empty(n), "tau_static": np.empty((n, 4)), "tau_dynamic": np.empty((n, 4)), "parts": np.empty((n, 6, 3))}
-        _inverse_kernel(self._topo, self._body, self.site_body, self._site_pos, self._anchor_body, self._root, self._gravity, q, qd, qdd,
+        _inverse_kernel(self._topo, self._body, self._site_host, self._site_pos, self._anchor_body, self._root, self._gravity, q, qd, qdd,
                         out["theta0"], out["tau_static"], out["tau_dynamic"], out["parts"])
         return out
 
@@ -518,37 +568,6 @@ class BatchID:
             d["charge_C"], d["charge_penalised_C"] = j, jp
             out.append(d)
         return out
-
-
-def analyse_limits_batch(tau_static, tau_dynamic, theta_dot, limits: Limits, starts, packed=None) -> dict:
-    """:func:`plir_twin.sim.dynamics.analyse_limits` (the ID model's currents, eqs. 2.19, 2.21-2.31) of stacked
-    candidates: arrays (N, joints), candidate c the rows ``starts[c]:starts[c + 1]``; ``ratio`` and ``factor`` hold
-    (C,) arrays, the per-sample arrays stay stacked. ``packed``: the limits as :class:`BatchID` keeps them."""
-    if packed is None:
-        packed = np.array([limits.torque_Nm, limits.motor_constant * limits.gear, limits.resistance, limits.supply_voltage], float)
-    ts, td, w = (np.ascontiguousarray(a, float) for a in (tau_static, tau_dynamic, theta_dot))
-    n, nc = ts.shape[0], len(starts) - 1
-    current, battery, limit, mx = np.empty_like(ts), np.empty(n), np.empty_like(ts), np.empty((nc, 5))
-    _limits_kernel(ts, td, w, np.asarray(starts, np.int64), packed, float(limits.component_current_A), current, battery, limit, mx)
-    ratio_current = mx[:, 4] / limits.peak_current_A
-    return {
-        "ratio": {"torque": mx[:, 0], "speed": mx[:, 2], "current": ratio_current},
-        "factor": {"torque": np.sqrt(mx[:, 1]), "speed": mx[:, 3], "current": np.sqrt(ratio_current)},
-        "current": current, "battery_current": battery, "speed_limit": limit,
-    }
-
-
-def charges(time_s, battery_current_A, component_current_A: float, starts) -> np.ndarray:
-    """J of eq. 2.33 (:func:`plir_twin.sim.dynamics.charge`, no window) of each stacked candidate: (C,) C."""
-    t, i = np.asarray(time_s, float), np.asarray(battery_current_A, float) - component_current_A
-    starts = np.asarray(starts)
-    area = 0.5 * (i[1:] + i[:-1]) * np.diff(t)  # area[k]: samples k and k + 1 (across a boundary: not an interval)
-    # each candidate's own n - 1 intervals summed alone, so its J does not depend on the candidates beside it in the
-    # batch (np.add.reduceat over a segment that includes the boundary's zero groups the pairwise sum differently)
-    trap = np.array([area[s:e - 1].sum() for s, e in zip(starts[:-1], starts[1:])])
-    duration = t[starts[1:] - 1] - t[starts[:-1]]
-    return trap + component_current_A * duration
-
 
 
 def warm() -> float:
