@@ -86,22 +86,40 @@ def _span_derivatives(t, cc, p, work):
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
+def _taylor(D, p, nder, P):
+    """P[l, m, nu J + j] = D[l, nu + m, j] / m! (zero past the degree): the Taylor coefficients about span l's left
+    knot of derivative nu (0..nder) of joint j, from the span derivatives ``D`` (n, p + 1, J) of :func:`_span_derivatives`."""
+    nj = D.shape[2]
+    P[:, :, :] = 0.0
+    for span in range(D.shape[0]):
+        for nu in range(min(nder, p) + 1):
+            f = 1.0
+            for mm in range(p + 1 - nu):
+                if mm > 0:
+                    f *= mm
+                for jj in range(nj):
+                    P[span, mm, nu * nj + jj] = D[span, nu + mm, jj] / f
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
 def _sample_kernel(knots, kstart, coefs, cstart, degree, nsamples, step_s, nder, out, times):
     """Candidate c: knots ``knots[kstart[c]:kstart[c + 1]]``, control points ``coefs[cstart[c]:cstart[c + 1]]``
     (n_c, J), its samples the rows ``sum(nsamples[:c]):...`` of ``out`` (nder + 1, N, J) and ``times`` (N,). Each
-    sample is the Taylor polynomial of its span about the span's left knot (exact for a polynomial piece of degree p),
-    evaluated by Horner's rule."""
+    sample is the Taylor polynomial of its span about the span's left knot (exact for a polynomial piece of degree p):
+    every derivative of every joint the sum of the span's coefficients (:func:`_taylor`) times the powers of the
+    offset from the knot, one power at a time over all of them (a loop the compiler vectorises)."""
     row = 0
     nj = coefs.shape[1]
-    inv = 1.0 / np.arange(1, 8).astype(np.float64)  # 1/1 .. 1/7
-    acc = np.empty(nj)
+    nk = (nder + 1) * nj
+    acc = np.empty(nk)
     for c in range(kstart.shape[0] - 1):
         t = knots[kstart[c]:kstart[c + 1]]
         cc = coefs[cstart[c]:cstart[c + 1]]
         p = degree[c]
         n = cc.shape[0]
         work = (np.empty((p + 1, p + 1)), np.empty((2, p + 1)), np.empty((2, p + 1)), np.zeros((p + 1, p + 1)))
-        D = _span_derivatives(t, cc, p, work)
+        P = np.empty((n, p + 1, nk))
+        _taylor(_span_derivatives(t, cc, p, work), p, nder, P)
         t0, t1 = t[0], t[-1]
         whole = int(math.floor((t1 - t0) / step_s + 1e-9))  # sample_times: 0, T, ..., whole T, then the final time
         span = p
@@ -112,14 +130,17 @@ def _sample_kernel(knots, kstart, coefs, cstart, degree, nsamples, step_s, nder,
             while span < n - 1 and x >= t[span + 1]:
                 span += 1
             dx = x - t[span]
-            for nu in range(nder + 1):  # the joints' Horner chains side by side (independent: the CPU overlaps them)
+            Ps = P[span]
+            for k in range(nk):
+                acc[k] = Ps[0, k]
+            w = 1.0
+            for mm in range(1, p + 1):
+                w *= dx
+                for k in range(nk):
+                    acc[k] += Ps[mm, k] * w
+            for nu in range(nder + 1):
                 for jj in range(nj):
-                    acc[jj] = D[span, p, jj] if nu <= p else 0.0
-                for k in range(p - 1, nu - 1, -1):
-                    for jj in range(nj):
-                        acc[jj] = acc[jj] * dx * inv[k - nu] + D[span, k, jj]
-                for jj in range(nj):
-                    out[nu, row, jj] = acc[jj]
+                    out[nu, row, jj] = acc[nu * nj + jj]
             row += 1
 
 
