@@ -308,9 +308,9 @@ def _sincos(x):
     hz = 0.5 * z
     w = 1.0 - hz
     c = w + ((1.0 - w) - hz + z * z * (_C[0] + z * (_C[1] + z * (_C[2] + z * (_C[3] + z * (_C[4] + z * _C[5]))))))
-    q = int(n) & 3
-    sn = s if q == 0 else (c if q == 1 else (-s if q == 2 else -c))
-    cs = c if q == 0 else (-s if q == 1 else (-c if q == 2 else s))
+    q = n - 4.0 * math.floor(n * 0.25)  # n mod 4, kept a float (AVX2 has no vector conversion to 64-bit integers)
+    sn = s if q == 0.0 else (c if q == 1.0 else (-s if q == 2.0 else -c))
+    cs = c if q == 0.0 else (-s if q == 1.0 else (-c if q == 2.0 else s))
     return sn, 1.0 - cs
 
 
