@@ -261,10 +261,11 @@ def _inward(topo, body, S, F, gv, JS, tau, grav, n):
             _project(S[b], F[b], body[b], gv, JS[j], tau[j], grav[j], n)
 
 
-@numba.njit(cache=CACHE, error_model="numpy")
-def _turned(S, root, k, s, c, v0, v1, v2):
-    """(v0, v1, v2) turned about the root's world axis at lane k by the angle of sine s and cosine c (Rodrigues)."""
-    a0, a1, a2 = S[root, S_AX * LANES + k], S[root, (S_AX + 1) * LANES + k], S[root, (S_AX + 2) * LANES + k]
+@numba.njit(cache=CACHE, error_model="numpy", inline="always")
+def _turned(Pr, k, s, c, v0, v1, v2):
+    """(v0, v1, v2) turned about the root's world axis (its rows ``Pr`` of S) at lane k by the angle of sine s and
+    cosine c (Rodrigues)."""
+    a0, a1, a2 = _get3(Pr, S_AX, k)
     d = (a0 * v0 + a1 * v1 + a2 * v2) * (1.0 - c)
     return (v0 * c + (a1 * v2 - a2 * v1) * s + a0 * d, v1 * c + (a2 * v0 - a0 * v2) * s + a1 * d,
             v2 * c + (a0 * v1 - a1 * v0) * s + a2 * d)
@@ -348,7 +349,7 @@ def _inverse_kernel(topo, body, site_body, site_pos, anchor_body, root, gravity,
     for b in range(1, nb):  # a body on the world at rest (the line rotation's): the same in every lane, once
         if _fixed(topo, b):
             _outward_body(S[0], S[b], body[b], JS[max(topo[b, 1], 0)], L)
-    buf = np.empty(L)
+    buf, W = np.empty(L), np.empty(15 * L)
     for c0 in range(0, q.shape[0], L):
         n = min(L, q.shape[0] - c0)
         for j in range(1, nj):
@@ -358,32 +359,42 @@ def _inverse_kernel(topo, body, site_body, site_pos, anchor_body, root, gravity,
         _outward(topo, body, JS, S, n)
         _equilibrium(body, S, c0, n, theta0, th_sc)
         for k in range(n):
-            gv[0, k], gv[1, k], gv[2, k] = _turned(S, root, k, -th_sc[0, k], th_sc[1, k], gravity[0], gravity[1], gravity[2])
+            gv[0, k], gv[1, k], gv[2, k] = _turned(S[root], k, -th_sc[0, k], th_sc[1, k], gravity[0], gravity[1], gravity[2])
         _inward(topo, body, S, F, gv, JS, tau, grav, n)
         for k in range(n):
             for j in range(1, nj):
                 tau_dyn[c0 + k, j - 1], tau_sta[c0 + k, j - 1] = tau[j, k], grav[j, k]
-        _parts(S, site_body, site_pos, anchor_body, root, th_sc, c0, n, parts)
+        _parts(S, site_body, site_pos, anchor_body, root, th_sc, c0, n, parts, W)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def _parts(S, site_body, site_pos, anchor_body, root, th_sc, c0, n, parts):
+def _part_lanes(Pr, Pb, site_pos, sn, cs, n, W, site):
+    """One part at lanes 0..n-1 into rows 0-2 of ``W`` (3 L,; m): the anchor of the body whose rows of S are ``Pb``
+    (with ``site``: the point ``site_pos`` of its frame), turned by theta0 (sine ``sn`` and cosine ``cs`` (L,))
+    about the line (the root's rows ``Pr``: its anchor and world axis)."""
+    p0, p1, p2 = (site_pos[0], site_pos[1], site_pos[2]) if site else (0.0, 0.0, 0.0)
+    for k in range(n):  # the anchor a as R 0 + a (the same numbers), or the site as x + R p: one loop, no branch
+        r0, r1, r2 = _get3(Pr, S_A, k)
+        v0, v1, v2 = _mv3(_load9(Pb, S_R, k), p0, p1, p2)
+        x0, x1, x2 = _get3(Pb, S_X if site else S_A, k)
+        t0, t1, t2 = _turned(Pr, k, sn[k], cs[k], (v0 + x0) - r0, (v1 + x1) - r1, (v2 + x2) - r2)
+        _put3(W, 0, k, (r0 + t0, r1 + t1, r2 + t2))
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def _parts(S, site_body, site_pos, anchor_body, root, th_sc, c0, n, parts, W):
     """parts[c0 + k] (6, 3; m): the attached gripper's centre (the line frame's origin), the joint anchors theta1..theta4
-    and the detached gripper's site, turned by theta0 about the line."""
+    and the detached gripper's site, turned by theta0 about the line; each part over the lanes (:func:`_part_lanes`)
+    into the work rows ``W`` (15 L,), then copied sample by sample."""
     na = anchor_body.shape[0]
+    for a in range(na + 1):
+        b = anchor_body[a] if a < na else site_body
+        _part_lanes(S[root], S[b], site_pos, th_sc[0], th_sc[1], n, W[3 * a * LANES:], a == na)
     for k in range(n):
-        s, c = th_sc[0, k], th_sc[1, k]
-        r0, r1, r2 = S[root, S_A * LANES + k], S[root, (S_A + 1) * LANES + k], S[root, (S_A + 2) * LANES + k]
         parts[c0 + k, 0] = 0.0
         for a in range(na + 1):
-            if a < na:
-                b = anchor_body[a]
-                v0, v1, v2 = S[b, S_A * LANES + k], S[b, (S_A + 1) * LANES + k], S[b, (S_A + 2) * LANES + k]
-            else:
-                v0, v1, v2 = _mv3(_load9(S[site_body], S_R, k), site_pos[0], site_pos[1], site_pos[2])
-                v0, v1, v2 = v0 + S[site_body, S_X * LANES + k], v1 + S[site_body, (S_X + 1) * LANES + k], v2 + S[site_body, (S_X + 2) * LANES + k]
-            t0, t1, t2 = _turned(S, root, k, s, c, v0 - r0, v1 - r1, v2 - r2)
-            parts[c0 + k, a + 1, 0], parts[c0 + k, a + 1, 1], parts[c0 + k, a + 1, 2] = r0 + t0, r1 + t1, r2 + t2
+            for i in range(3):
+                parts[c0 + k, a + 1, i] = W[(3 * a + i) * LANES + k]
 
 
 def _pose_in_host(m, parent: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

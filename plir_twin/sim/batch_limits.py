@@ -103,13 +103,23 @@ def analyse_limits_batch(tau_static, tau_dynamic, theta_dot, limits: Limits, sta
     }
 
 
+@numba.njit(cache=CACHE, error_model="numpy")
+def _charges_kernel(t, i, ic, starts, out):
+    """out[c] = J of eq. 2.33 of candidate c (rows ``starts[c]:starts[c + 1]`` of the times ``t`` (s) and battery
+    currents ``i`` (A)): its trapezoids of i - ic summed in order, alone (so the same bits wherever it sits in a
+    batch), plus ic times its duration."""
+    for c in range(starts.shape[0] - 1):
+        s, e = starts[c], starts[c + 1]
+        trap = 0.0
+        for k in range(s, e - 1):
+            trap += 0.5 * ((i[k + 1] - ic) + (i[k] - ic)) * (t[k + 1] - t[k])
+        out[c] = trap + ic * (t[e - 1] - t[s])
+
+
 def charges(time_s, battery_current_A, component_current_A: float, starts) -> np.ndarray:
     """J of eq. 2.33 (:func:`plir_twin.sim.dynamics.charge`, no window) of each stacked candidate: (C,) C."""
-    t, i = np.asarray(time_s, float), np.asarray(battery_current_A, float) - component_current_A
-    starts = np.asarray(starts)
-    area = 0.5 * (i[1:] + i[:-1]) * np.diff(t)  # area[k]: samples k and k + 1 (across a boundary: not an interval)
-    # each candidate's own n - 1 intervals summed alone, so its J does not depend on the candidates beside it in the
-    # batch (np.add.reduceat over a segment that includes the boundary's zero groups the pairwise sum differently)
-    trap = np.array([area[s:e - 1].sum() for s, e in zip(starts[:-1], starts[1:])])
-    duration = t[starts[1:] - 1] - t[starts[:-1]]
-    return trap + component_current_A * duration
+    t, i = np.ascontiguousarray(time_s, float), np.ascontiguousarray(battery_current_A, float)
+    starts = np.ascontiguousarray(starts, np.int64)
+    out = np.empty(len(starts) - 1)
+    _charges_kernel(t, i, float(component_current_A), starts, out)
+    return out
