@@ -346,9 +346,10 @@ def _inverse_kernel(topo, body, site_body, site_pos, anchor_body, root, gravity,
         if topo[b, 1] >= 0:
             jq0[topo[b, 1]] = body[b, C_Q0]
     JS[0, :L], JS[0, L:2 * L] = math.sin(-jq0[0]), 1.0 - math.cos(-jq0[0])  # the line rotation, at rest at 0
+    every = JS.shape[1] // 4  # all LANES lanes, as a runtime integer (a literal 128 would compile the pass twice)
     for b in range(1, nb):  # a body on the world at rest (the line rotation's): the same in every lane, once
         if _fixed(topo, b):
-            _outward_body(S[0], S[b], body[b], JS[max(topo[b, 1], 0)], L)
+            _outward_body(S[0], S[b], body[b], JS[max(topo[b, 1], 0)], every)
     buf, W = np.empty(L), np.empty(15 * L)
     for c0 in range(0, q.shape[0], L):
         n = min(L, q.shape[0] - c0)
