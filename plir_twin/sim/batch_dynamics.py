@@ -317,8 +317,7 @@ def _sincos(x):
 
 @numba.njit(cache=CACHE, error_model="numpy")
 def _angles(q, c0, n, j, q0, buf, row):
-    """Rows 0 and 1 of ``row`` (4 L,): sin and 1 - cos of joint j's angle q[c0 + k, j - 1] - q0 (rad), lanes 0..n-1;
-    rows 2 and 3 its speed and acceleration are the caller's. ``buf`` (L,) work."""
+    """Rows 0 and 1 of ``row`` (4 L,): sin and 1 - cos of joint j's angle q[c0 + k, j - 1] - q0 (rad), lanes 0..n-1."""
     for k in range(n):
         buf[k] = q[c0 + k, j - 1] - q0
     for k in range(n):
@@ -424,11 +423,9 @@ def _merged_inertia(m, members, pos, rot) -> tuple[float, np.ndarray, np.ndarray
 
 
 def _pack_tree(m, parent: np.ndarray, jnt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The kernels' body tree of model ``m`` (module comment above the kernels): ``topo`` (nb, 3) and ``body`` (nb,
-    NB), a body without joint below a moving one welded into its parent (one rigid body: its mass, centre of mass
-    and inertia merged, so the pass does not run over it); ``parent`` and ``jnt`` (the joint of each body, -1 for
-    none) (nbody,). Also each MuJoCo body's kernel body (nbody,) and its pose there (positions (nbody, 3) m,
-    rotations (nbody, 3, 3)), for the anchors and the site."""
+    """The kernels' body tree of model ``m`` (module comment above the kernels), ``topo`` (nb, 3) and ``body`` (nb, NB), a
+    body without joint below a moving one welded into its parent (mass, centre of mass, inertia merged); ``parent``,
+    ``jnt`` (nbody,). Also each body's kernel body (nbody,) and pose there (positions (nbody, 3) m, rotations (nbody, 3, 3))."""
     kept = (jnt >= 0) | (parent <= 0)
     host, pos, rot = _pose_in_host(m, parent, kept)
     old = np.flatnonzero(kept)
