@@ -5,8 +5,8 @@
 sample at a time over all samples of all candidates in one call, read from the same compiled ``MjModel``; it agrees
 with ``mj_inverse`` to round-off. :meth:`BatchID.evaluate` is :meth:`IDModel.evaluate` (limits of eqs. 2.19-2.31,
 charges of eqs. 2.33/4.3) for a list of splines: the splines sampled in one compiled call
-(:func:`plir_twin.trajectory.batch_spline.sample_many`), the torques, the limits per sample and their maxima per
-candidate in two more. What is supported and the fallback: docs/trajectories.md#the-id-model-over-arrays-simbatch_dynamicspy.
+(:func:`plir_twin.trajectory.batch_spline.sample_many`), the torques, then the limits and charges in two more
+(:mod:`plir_twin.sim.batch_limits`). What is supported and the fallback: docs/trajectories.md#the-id-model-over-arrays-simbatch_dynamicspy.
 """
 
 from __future__ import annotations
@@ -580,9 +580,9 @@ class BatchID:
 
 
 def warm() -> float:
-    """Compile every kernel of this module and of :mod:`plir_twin.trajectory.batch_spline` into numba's on-disk cache
+    """Compile every kernel of this module, :mod:`plir_twin.sim.batch_limits` and :mod:`plir_twin.trajectory.batch_spline` into numba's cache
     by evaluating one command of the default robot (``make install`` runs it once, so the test suite's workers and the
-    demo load the kernels instead of compiling them each: about 13 s of CPU cold on the 2-core machine at load 8). Returns the CPU
+    demo load the kernels instead of compiling them each: about 15 s of CPU cold on the 2-core machine at load 8). Returns the CPU
     seconds it took (s)."""
     import time
 
