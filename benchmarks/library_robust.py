@@ -7,9 +7,10 @@ answer is slower than a nominal spacetime, so the like-for-like reference is the
 (plir_twin/library/compute.py: plan, guarded ITO then spacetime, the ensemble, the robust step where the ensemble's
 figures exceed the threshold) with clamp_demo.toml's budgets and distribution, run on the held-out instance.
 
-Stages (python benchmarks/library_robust.py STAGE DIR [indices]), each on one core (``OMP_NUM_THREADS=1``):
+Stages (python benchmarks/library_robust.py STAGE DIR [args] [--spec SPEC] [--library DIR]: another spec for the
+from-scratch pipeline and the settings stage, another library for the query), each on one core (``OMP_NUM_THREADS=1``):
 
-- ``scratch DIR [i,j]``: for each held-out instance ``HELD_OUT[i]`` and gripper, the entry pipeline from scratch
+- ``scratch DIR [i,j] [front,rear]``: for each held-out instance ``HELD_OUT[i]`` and gripper, the entry pipeline from scratch
   (:func:`_entry`: compute.compute_entry's steps in its order, without the lab-sensor ensemble it only reports) and the
   result's ensemble on the held-out twins (spec's ``holdout_seed``): DIR/scratch_<i>_<gripper>.json, written atomically
   as each finishes, with its CPU time (process_time) and the load average.
@@ -19,6 +20,12 @@ Stages (python benchmarks/library_robust.py STAGE DIR [indices]), each on one co
 - ``table DIR``: DIR/robust.json and a markdown table: per instance and gripper the query's J and figures, the
   from-scratch robust J and figures, the nominal from-scratch spacetime's J (the price of robustness), and the ratio
   query J / from-scratch robust J (issue 29's goal: within 3%; chance constraints: each figure at most the threshold).
+- ``settings DIR LENGTH GRIPPER START/BUDGET[,...]``: one spec entry's plan and nominal optimum, then its robust step
+  under each setting (``start`` "default" or "slowed", ``max_evaluations``): evaluations, whether Nelder-Mead
+  converged, J, the nominal twin's checks, the held-out figures, the best point after 60/120/240 evaluations (what a
+  smaller budget would have returned), CPU s: DIR/settings_<LENGTH>_<GRIPPER>_<START>_<BUDGET>.json as each finishes.
+- ``hybrid DIR LENGTH GRIPPER --spec SPEC``: DIR/library, the shipped library's entries of the other gripper and the
+  spec's entry at LENGTH for GRIPPER (compute.compute_entry), for ``query DIR --library DIR/library``.
 """
 
 from __future__ import annotations
@@ -91,12 +98,12 @@ def _entry(dims: dict, gripper: str, spec: dict) -> dict:
     return row
 
 
-def scratch(out: Path, which: str = "") -> None:
+def scratch(out: Path, which: str = "", grippers: str = ",".join(GRIPPERS)) -> None:
     from plir_twin.library.build import read_spec
 
     spec = read_spec(SPEC)
     for i in [int(x) for x in which.split(",")] if which else range(len(HELD_OUT)):
-        for g in GRIPPERS:
+        for g in grippers.split(","):
             c0 = time.process_time()
             row = {"instance": HELD_OUT[i], "gripper": g, **_entry(HELD_OUT[i], g, spec)}
             row["cpu_s"], row["loadavg"] = time.process_time() - c0, list(os.getloadavg())
@@ -170,7 +177,108 @@ def table(out: Path) -> None:
     print("\n".join(lines))
 
 
+def _so_far(trace, n: int) -> dict | None:
+    """The best complete, feasible trace point among the first ``n`` evaluations: what the same search would have
+    returned with a budget of ``n`` (Nelder-Mead's iterates do not depend on its budget), before its bound probes."""
+    ok = [e for e in trace[:n] if e.complete and not e.violated]
+    if not ok:
+        return None
+    b = min(ok, key=lambda e: e.cost_C)
+    return {"evaluations": n, "robust_cost_C": b.cost_C, "charge_C": b.charge_C}
+
+
+def _setting_row(res, start, sc, p, dist, rob: dict) -> dict:
+    """One robust step's facts: evaluations (the warm start's and the search's), whether Nelder-Mead stopped on its
+    own tolerances, J and the robust cost, the nominal twin's checks (compute.nominal_marks) and the held-out figures."""
+    from plir_twin.library import compute
+
+    sim, _, clearance = compute.measure(res.command, sc, p)
+    held = compute.ensemble(res.command, sc, p, dist, rob["samples"], rob["holdout_seed"])
+    return {"evaluations": int(res.evaluations), "start_evaluations": (start or {}).get("evaluations", 0), "start_scale": (start or {}).get("scale"),
+            "converged": compute.search_converged(res), "message": res.message, "success": bool(res.success), "reason": res.reason,
+            "search_start": compute.search_start_json(res),
+            "charge_C": sim.charge_C, "robust_cost_C": float(res.cost_C), "limit_ratio": dict(sim.limit_ratio),
+            "clearance": _clear(clearance, sc.avoidance.clearance), "nominal_marks": compute.nominal_marks(sim, clearance, sc.avoidance.clearance),
+            "held_out": _figures(held), "held_out_marks": compute.marks_of(held, rob["threshold"]),
+            "so_far": [r for n in (60, 120, 240) if n < len(res.trace) and (r := _so_far(res.trace, n)) is not None]}
+
+
+def settings(out: Path, length: str, gripper: str, which: str) -> None:
+    """The robust step of one clamp_demo entry (length in m, drop and width at the spec's defaults) under each setting
+    of ``which`` (comma-separated START/BUDGET, e.g. ``slowed/400,default/400``), from one plan and one nominal
+    optimum: DIR/settings_<length>_<gripper>_<start>_<budget>.json as each finishes, with its CPU time (process_time)."""
+    from plir_twin.library import compute
+    from plir_twin.library.build import entries_of, read_spec
+    from plir_twin.params import Params
+
+    spec, p = read_spec(SPEC), Params()
+    dims = next(e["dimensions"] for e in entries_of(spec) if abs(e["dimensions"]["length"] - float(length)) < 1e-9)
+    c0 = time.process_time()
+    sc, _plan = compute.plan_entry(CLASS, dims, gripper, p)
+    dist = compute.distribution_of(spec["distribution"])
+    st = compute.nominal(sc, p, spec["optimiser"])
+    sim, _, clearance = compute.measure(st.command, sc, p)
+    nominal_row = {"charge_C": sim.charge_C, "limit_ratio": dict(sim.limit_ratio), "cpu_s": time.process_time() - c0}
+    for s in which.split(","):
+        start, budget = s.split("/")
+        rob = {**spec["robust"], "start": start, "max_evaluations": int(budget)}
+        c0 = time.process_time()
+        res, st0 = compute.robust_step(st, sc, p, dist, rob)
+        cpu = time.process_time() - c0
+        row = {"length": float(length), "gripper": gripper, "start": start, "max_evaluations": int(budget), "nominal": nominal_row,
+               **_setting_row(res, st0, sc, p, dist, rob), "cpu_s": cpu, "loadavg": list(os.getloadavg())}
+        _write(out / f"settings_{length}_{gripper}_{start}_{budget}.json", row)
+        print(length, gripper, s, row["evaluations"], row["converged"], f"{row['charge_C']:.3f}", f"{cpu:.0f} s CPU", flush=True)
+
+
+def hybrid(out: Path, length: str, gripper: str) -> None:
+    """A scratch library for the query stage: the ``--spec`` entry of ``length`` (m) and ``gripper`` computed by
+    compute.compute_entry (the build's own task), beside the shipped clamp_demo's entries of the other gripper, copied
+    as they are (the rear pass's query takes from the front answer only where the rear gripper starts): DIR/library,
+    its index naming both; DIR/entry_<id>.json the entry's CPU time (process_time) and load."""
+    import shutil
+
+    from plir_twin.library import compute
+    from plir_twin.library.build import entries_of, portable, read_spec
+    from plir_twin.library.store import Library, write_entry_arrays, write_index
+    from plir_twin.params import Params
+
+    spec, p = read_spec(SPEC), Params()
+    e = next(e for e in entries_of(spec) if abs(e["dimensions"]["length"] - float(length)) < 1e-9 and e["gripper"] == gripper)
+    c0 = time.process_time()
+    res = compute.compute_entry(e["id"], e["class"], e["dimensions"], gripper, {}, spec["optimiser"], spec["robust"], spec["distribution"])
+    cpu = time.process_time() - c0
+    lib, shipped = out / "library", Library.open(LIBRARY, p)
+    kept = [x for x in shipped.entries if x.gripper != gripper]
+    for x in kept:
+        for f in (x.command_file, x.metrics_file):
+            (lib / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(LIBRARY / f, lib / f)
+    new = write_entry_arrays(lib, e["id"], e["class"], e["dimensions"], gripper, res["arrays"], res["metrics"], res["status"], res["marks"])
+    write_index(lib, p, portable(spec), kept + [new], {"hybrid": f"{gripper} entry {e['id']} built with this spec; the other gripper's entries "
+                                                                f"copied from {LIBRARY.name} (its spec: {shipped.spec.get('name')})"})
+    rob = res["metrics"]["robust"]
+    _write(out / f"entry_{e['id']}.json", {"id": e["id"], "status": res["status"], "marks": res["marks"], "charge_C": res["metrics"]["charge_C"],
+                                          "robust": {k: rob.get(k) for k in ("converged", "search_message", "search_start", "start", "robust_cost_C")},
+                                          "evaluations": res["metrics"]["optimiser"]["evaluations"], "cpu_s": cpu, "loadavg": list(os.getloadavg())})
+    print(e["id"], res["status"], res["metrics"]["charge_C"], rob.get("converged"), f"{cpu:.0f} s CPU", flush=True)
+
+
+def _options(args: list[str]) -> list[str]:
+    """``--spec PATH`` (the spec of the from-scratch pipeline and of the settings stage; default clamp_demo.toml) and
+    ``--library DIR`` (the library the query stage answers from; default the shipped clamp_demo) taken out of ``args``."""
+    global SPEC, LIBRARY
+    for flag in ("--spec", "--library"):
+        if flag in args:
+            i = args.index(flag)
+            value = Path(args[i + 1]).resolve()
+            SPEC, LIBRARY = (value, LIBRARY) if flag == "--spec" else (SPEC, value)
+            del args[i:i + 2]
+    return args
+
+
 if __name__ == "__main__":
-    stage, folder = sys.argv[1], Path(sys.argv[2])
+    argv = _options(sys.argv[1:])
+    stage, folder = argv[0], Path(argv[1])
     folder.mkdir(parents=True, exist_ok=True)
-    {"scratch": scratch, "query": query, "table": table}[stage](folder, *sys.argv[3:])
+    {"scratch": scratch, "query": query, "table": table, "settings": settings, "hybrid": hybrid}[stage](folder, *argv[2:])

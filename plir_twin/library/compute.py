@@ -209,6 +209,43 @@ def robust_step(st, sc, p: Params, dist, rob: dict):
                               max_generations=max(1, rob["max_evaluations"] // 4), stall_generations=4, restarts=0, workers=1), None
 
 
+def search_converged(res) -> bool | None:
+    """Whether the robust step's ITO stopped on its Nelder-Mead's own tolerances (``xatol``, ``fatol``: scipy's success
+    message) rather than on its evaluation budget (or iteration limit); None for a search without those messages (the
+    robust spacetime). Measured (docs/manoeuvre-library.md, 2026-12-25): every shipped clamp_demo entry's robust ITO
+    ended on its budget of 120, at 0.97 to 1.64 times its nominal optimum's J."""
+    from plir_twin.optimise.neldermead import MESSAGES
+
+    msg = getattr(res, "message", "")
+    return True if msg == MESSAGES["success"] else False if msg in (MESSAGES["maxfev"], MESSAGES["maxiter"]) else None
+
+
+def stored_converged(metrics: dict) -> bool | None:
+    """Whether an entry's robust step converged, from its metrics JSON (``robust.converged``; an entry built before
+    that key existed, as the shipped clamp_demo's: a robust ITO whose optimiser's reason names no "search did not
+    converge" (optimise/guard.guard adds it exactly when Nelder-Mead did not stop on its tolerances)); None where the
+    robust step was not used, or for a robust spacetime without the key."""
+    rob = metrics.get("robust") or {}
+    if not rob.get("used"):
+        return None
+    if "converged" in rob:
+        return rob["converged"]
+    opt = metrics.get("optimiser") or {}
+    return None if opt.get("method") != "ito" else "the search did not converge" not in opt.get("reason", "")
+
+
+def search_start_json(res) -> dict | None:
+    """Where the robust ITO's simplex began: its start's cost (C), whether it was feasible, whether the start asked
+    for (the slowed warm start, or ITO's guess) was replaced by one of ITO's fallback starts (optimise/guard.pick_start
+    replaces an infeasible start: a limit broken, or the clearance not kept on a path), and the note (why no start
+    was feasible; "" where one was); None for a result without a start."""
+    start = getattr(res, "start", None)
+    if start is None or not hasattr(res, "start_note"):
+        return None
+    return {"cost_C": float(start.cost_C), "feasible": bool(start.feasible), "replaced": getattr(res, "given_start", None) is not None,
+            "note": res.start_note}
+
+
 def _optimiser_json(res) -> dict:
     return {"method": res.method, "model": res.model, "success": bool(res.success), "reason": res.reason, "evaluations": int(res.evaluations),
             "cost_C": float(res.cost_C), "wall_s": float(res.wall_s)}
@@ -246,7 +283,9 @@ def compute_entry(entry_id: str, cls_key: str, dims: dict, gripper: str, changed
             robust = {"used": True, "method": rres.method, "statistic": f"quantile {rob['quantile']:g}", "samples": rob["samples"],
                       "seed": rob["seed"], "holdout_seed": rob["holdout_seed"], "why": marks, "nominal_ensemble": ens,
                       "nominal_optimiser": _optimiser_json(st), "nominal_charge_C": sim.charge_C, "nominal_limit_ratio": dict(sim.limit_ratio),
-                      "robust_cost_C": float(rres.cost_C), **({"start": start} if start is not None else {})}
+                      "robust_cost_C": float(rres.cost_C), "converged": search_converged(rres), "search_message": str(getattr(rres, "message", "")),
+                      "search_start": search_start_json(rres),
+                      **({"start": start} if start is not None else {})}
             res, ens = rres, held
             sim, planned, clearance = measure(res.command, sc, p)
             marks = marks_of(ens, rob["threshold"])
