@@ -49,3 +49,22 @@ def test_the_search_start_says_whether_the_start_asked_for_was_replaced():
     s = search_start_json(slow)
     assert s["replaced"] is False and s["feasible"] and slow.start.x == [1.0, 1.0] and 6.0 < s["cost_C"] < 7.0
     assert search_start_json(SimpleNamespace(start=None)) is None
+
+
+def test_a_query_says_that_its_entry_s_robust_step_ended_on_its_budget():
+    """The shipped clamp_demo library at its 0.22 m grid point: both passes recalled as stored, each naming its
+    entry's robust step as not converged, in the JSON (``robust_converged``) and the text."""
+    from plir_twin.apps.cli.library_query import _pass_lines
+    from plir_twin.library.query import Querier
+    from plir_twin.library.store import Library
+    from plir_twin.params import Params
+    from plir_twin.scenario import parse
+
+    p = Params()
+    res = Querier(Library.open(data_path("library", "clamp_demo"), p), p).query(
+        parse({"instance": {"class": "suspension_clamp", "dimensions": {"length": 0.22, "drop": 0.09, "width": 0.10}}}, "0.22 m"))
+    for ps in res.passes:
+        s = ps.summary()
+        assert s["entry"]["id"] == f"suspension_clamp-{ps.gripper}-001" and s["distance"] == 0.0 and s["success"]
+        assert s["robust_converged"] is False
+        assert "  the entry's robust step ended on its evaluation budget, not converged" in _pass_lines(s)

@@ -25,6 +25,7 @@ from scipy.optimize import minimize
 
 from plir_twin.exceptions import LibraryError, ScenarioError
 from plir_twin.library.classes import ObstacleClass, get, load_classes
+from plir_twin.library.compute import stored_converged
 from plir_twin.library.store import Entry, Library
 from plir_twin.model.twin import Twins
 from plir_twin.optimise.guard import Constraint, best_point, broken_limits
@@ -151,7 +152,7 @@ class Pass:
             "limit_ratio": {"id": dict(self.id_record.limit_ratio), "closed_loop": dict(self.closed_loop_limit_ratio)},
             "charge_id_C": self.id_record.charge_C, "charge_C": self.charge_C,
             "stored_charge_C": e.metrics.get("charge_C"), "baseline_charge_C": e.metrics.get("baseline_charge_C"),
-            "ensemble": {"entry": e.id, **{k: ens.get(k) for k in ENSEMBLE_KEYS}},
+            "ensemble": {"entry": e.id, **{k: ens.get(k) for k in ENSEMBLE_KEYS}}, "robust_converged": stored_converged(e.metrics),
             "query_s": self.query_s, "verify_s": self.verify_s,
             "success": self.success, "reason": "; ".join(self.problems), "note": self.note,
         }

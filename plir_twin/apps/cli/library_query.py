@@ -47,6 +47,8 @@ def _pass_lines(p: dict) -> list[str]:
         lines.append(f"  stored ensemble of {ens['entry']} ({ens['samples']} perturbed twins): P(limit broken) {limits}; "
                      f"P(collision) {f3(ens['p_collision'])}; P(clearance below) {f3(ens['p_clearance_below'])}; "
                      f"J 95th percentile {f3(ens['charge_p95_C'])} C")
+    if p.get("robust_converged") is not None:  # the entry's robust ITO: on its tolerances, or cut off by its budget
+        lines.append(f"  the entry's robust step {'converged' if p['robust_converged'] else 'ended on its evaluation budget, not converged'}")
     lines.append(f"  {'acceptable' if p['success'] else 'NOT ACCEPTABLE: ' + p['reason']}")
     return lines
 
