@@ -94,7 +94,8 @@ def _entry(dims: dict, gripper: str, spec: dict) -> dict:
     held = compute.ensemble(res.command, sc, p, dist, rob["samples"], rob["holdout_seed"])
     row["result"] = {"charge_C": sim.charge_C, "limit_ratio": dict(sim.limit_ratio), "clearance": _clear(clearance, sc.avoidance.clearance),
                      "ensemble": _figures(held), "marks": compute.marks_of(held, rob["threshold"]), "optimiser": res.method,
-                     "optimiser_success": bool(res.success), "evaluations": int(res.evaluations)}
+                     "optimiser_success": bool(res.success), "evaluations": int(res.evaluations),
+                     "converged": compute.search_converged(res) if marks else None}
     return row
 
 
@@ -178,9 +179,10 @@ def table(out: Path) -> None:
 
 
 def _so_far(trace, n: int) -> dict | None:
-    """The best complete, feasible trace point among the first ``n`` evaluations: what the same search would have
-    returned with a budget of ``n`` (Nelder-Mead's iterates do not depend on its budget), before its bound probes."""
-    ok = [e for e in trace[:n] if e.complete and not e.violated]
+    """The best complete trace point among the first ``n`` evaluations that breaks no limit on the nominal twin and
+    pays no clearance penalty: about what the same search would have returned with a budget of ``n`` (Nelder-Mead's
+    iterates do not depend on its budget), before its bound probes."""
+    ok = [e for e in trace[:n] if e.complete and not e.violated and e.clearance_penalty_C == 0.0]
     if not ok:
         return None
     b = min(ok, key=lambda e: e.cost_C)
