@@ -1,3 +1,5 @@
+import fcntl
+import json
 import os
 import subprocess
 import sys
@@ -79,6 +81,31 @@ def plir(request):
     ``@pytest.mark.process``; each command keeps at least one such test (a real process: its exit status, stdout and
     stderr)."""
     return run_plir if request.node.get_closest_marker("process") else call_plir
+
+
+def once(tmp_path_factory, name: str, compute):
+    """``compute()`` (a JSON value) computed once per test session, whichever xdist worker asks first: the others wait
+    for it under a file lock and read it (pytest-xdist's documented pattern for a session-wide fixture). Kept in the
+    session's base temporary folder (shared by the workers), so never carried from one ``pytest`` run to the next;
+    a ``compute()`` that raises leaves nothing, and the next test to ask computes it again."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # popen-gw0, popen-gw1, ...: their parent is this session's
+    path = root / f"once-{name}.json"
+    with open(root / f"once-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.exists():
+            return json.loads(path.read_text())
+        value = compute()
+        path.write_text(json.dumps(value))
+        return value
+
+
+@pytest.fixture(scope="session")
+def bench_json(tmp_path_factory):
+    """``plir bench --json --repeats 1`` in a real process, once per session: (returncode, stdout, stderr). Its online
+    row (g) is what tests/test_bench_online.py checks: one run of clamp_auto through plir_twin.optimise.online, not two."""
+    return tuple(once(tmp_path_factory, "bench", lambda: run_plir("bench", "--json", "--repeats", "1")))
 
 
 class RecordingProgress:

@@ -1,13 +1,17 @@
 """plir bench's online row (g): clamp_auto.toml through plir_twin.optimise.online, its share and per-evaluation time."""
 
+import json
+
 import pytest
 
-from plir_twin.apps.bench import format_report, online_row
+from plir_twin.apps.bench import format_report
 from plir_twin.optimise.online import PAYS_SHARE
 
 
-def test_online_row_reports_the_share_and_the_cpu_time_per_evaluation():
-    o = online_row()
+def test_online_row_reports_the_share_and_the_cpu_time_per_evaluation(bench_json):
+    rc, out, err = bench_json  # plir bench --json's online row: online_row() in a real process (conftest.bench_json)
+    assert rc == 0, err
+    o = json.loads(out)["online"]
     assert [p["gripper"] for p in o["passes"]] == ["front", "rear"]  # the automatic pass: both grippers
     assert o["evaluations"] == sum(p["evaluations"] for p in o["passes"]) > 0
     assert o["optimise_cpu_s"] == pytest.approx(sum(p["optimise_cpu_s"] for p in o["passes"]))

@@ -175,8 +175,8 @@ def test_simulate_bad_options(plir, args, fragment):
 
 
 @pytest.mark.process
-def test_bench_json(plir):
-    rc, out, err = plir("bench", "--json", "--repeats", "1")
+def test_bench_json(bench_json):
+    rc, out, err = bench_json  # a real process (conftest.bench_json), shared with tests/test_bench_online.py
     assert rc == 0, err
     b = json.loads(out)
     for key in ("rollout_overhead", "rollout_overhead_cpu", "batch_speedup", "id_speedup", "id_overhead", "cores"):
