@@ -11,11 +11,16 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
+# pip installs without byte-compiling (--no-compile), and the packages' .pyc are then compiled by compileall on every
+# core (-j 0) while the vectorised ID model's numba kernels compile on another into their on-disk cache (about 15-30 s
+# of one core; plir_twin/sim/batch_dynamics.warm), so that the test suite's two workers and the demo load them instead
+# of each compiling them: the same .pyc and the same cache as one pip install then warm() one after the other, in about
+# half the wall time of those two steps on two cores. -qq: compileall, like pip, says nothing of a file it cannot compile
+# (a package's Python 2 templates); a real failure is the import's, later.
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	@# the vectorised ID model's numba kernels compiled once into their on-disk cache (about 30 s of one core), so the
-	@# test suite's two workers and the demo load them instead of each compiling them (plir_twin/sim/batch_dynamics.warm)
-	$(BIN)/python -c "from plir_twin.sim.batch_dynamics import warm; warm()"
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
+	$(BIN)/python -m compileall -qq -j 0 "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" & \
+	  $(BIN)/python -c "from plir_twin.sim.batch_dynamics import warm; warm()"; warmed=$$?; wait; exit $$warmed
 	touch $(STAMP)
 
 install: $(STAMP)
