@@ -16,10 +16,13 @@ $(BIN)/python:
 # of one core; plir_twin/sim/batch_dynamics.warm), so that the test suite's two workers and the demo load them instead
 # of each compiling them: the same .pyc and the same cache as one pip install then warm() one after the other, in about
 # half the wall time of those two steps on two cores. -qq: compileall, like pip, says nothing of a file it cannot compile
-# (a package's Python 2 templates); a real failure is the import's, later.
+# (a package's Python 2 templates); a real failure is the import's, later. plir_twin's own .pyc too (0.3 s of CPU): where
+# PYTHONDONTWRITEBYTECODE is set, as on the shared machine, no process would keep them, and each of the test suite's
+# `python -m plir_twin` and experiments processes compiled the package's modules again (about 0.15 s of CPU each); a
+# .pyc older than its source is not used (Python compares the times), so editing the code leaves nothing stale.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
-	$(BIN)/python -m compileall -qq -j 0 "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" & \
+	$(BIN)/python -m compileall -qq -j 0 plir_twin "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" & \
 	  $(BIN)/python -c "from plir_twin.sim.batch_dynamics import warm; warm()"; warmed=$$?; wait; exit $$warmed
 	touch $(STAMP)
 

@@ -133,11 +133,12 @@ class RecordingProgress:
 #: of short tests, not of one worker still in the demo while the other idles. Only tests that share no module-scoped
 #: fixture with the rest of their module (moving one would build that fixture twice); a name not collected is ignored.
 SLOW_FIRST = (
-    "test_render.py::test_demo_end_to_end",  # 245 s
-    "test_experiments.py::test_chapter4_quick",  # 97 s
-    "test_stability.py::test_property_stable_for_every_in_bounds_actuator_and_any_control",  # 93 s
-    "test_render.py::test_reproduce_with_a_real_log_and_a_malformed_one",  # 70 s
-    "test_calibrate.py::test_experiment_quick",  # 39 s
+    "test_render.py::test_demo_end_to_end",  # 215 s (the last idle fresh-clone run's --durations)
+    "test_stability.py::test_property_stable_for_every_in_bounds_actuator_and_any_control",  # 81 s
+    "test_render.py::test_reproduce_with_a_real_log_and_a_malformed_one",  # 80 s
+    "test_experiments.py::test_chapter4_quick",  # 48 s
+    "test_calibrate.py::test_experiment_quick",  # 37 s
+    "test_reproduce.py::test_clamp_id_reproduction_clears_the_physical_clamp_and_reports_the_bound_it_reaches",  # 31 s
     "test_cli.py::test_bench_json",  # 21 s
     "test_calibrate.py::test_fit_recovers_known_parameters_from_synthetic_targets",  # 20 s
     "test_calibrate.py::test_fit_improves_the_dissertation_residual_and_flags_what_it_cannot_see",  # 19 s
