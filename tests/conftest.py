@@ -1,3 +1,5 @@
+import fcntl
+import json
 import os
 import subprocess
 import sys
@@ -81,6 +83,31 @@ def plir(request):
     return run_plir if request.node.get_closest_marker("process") else call_plir
 
 
+def once(tmp_path_factory, name: str, compute):
+    """``compute()`` (a JSON value) computed once per test session, whichever xdist worker asks first: the others wait
+    for it under a file lock and read it (pytest-xdist's documented pattern for a session-wide fixture). Kept in the
+    session's base temporary folder (shared by the workers), so never carried from one ``pytest`` run to the next;
+    a ``compute()`` that raises leaves nothing, and the next test to ask computes it again."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # popen-gw0, popen-gw1, ...: their parent is this session's
+    path = root / f"once-{name}.json"
+    with open(root / f"once-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.exists():
+            return json.loads(path.read_text())
+        value = compute()
+        path.write_text(json.dumps(value))
+        return value
+
+
+@pytest.fixture(scope="session")
+def bench_json(tmp_path_factory):
+    """``plir bench --json --repeats 1`` in a real process, once per session: (returncode, stdout, stderr). Its online
+    row (g) is what tests/test_bench_online.py checks: one run of clamp_auto through plir_twin.optimise.online, not two."""
+    return tuple(once(tmp_path_factory, "bench", lambda: run_plir("bench", "--json", "--repeats", "1")))
+
+
 class RecordingProgress:
     """A :class:`plir_twin.progress.Progress` that keeps what it is told, one dict per task started."""
 
@@ -106,11 +133,12 @@ class RecordingProgress:
 #: of short tests, not of one worker still in the demo while the other idles. Only tests that share no module-scoped
 #: fixture with the rest of their module (moving one would build that fixture twice); a name not collected is ignored.
 SLOW_FIRST = (
-    "test_render.py::test_demo_end_to_end",  # 245 s
-    "test_experiments.py::test_chapter4_quick",  # 97 s
-    "test_stability.py::test_property_stable_for_every_in_bounds_actuator_and_any_control",  # 93 s
-    "test_render.py::test_reproduce_with_a_real_log_and_a_malformed_one",  # 70 s
-    "test_calibrate.py::test_experiment_quick",  # 39 s
+    "test_render.py::test_demo_end_to_end",  # 215 s (the last idle fresh-clone run's --durations)
+    "test_stability.py::test_property_stable_for_every_in_bounds_actuator_and_any_control",  # 81 s
+    "test_render.py::test_reproduce_with_a_real_log_and_a_malformed_one",  # 80 s
+    "test_experiments.py::test_chapter4_quick",  # 48 s
+    "test_calibrate.py::test_experiment_quick",  # 37 s
+    "test_reproduce.py::test_clamp_id_reproduction_clears_the_physical_clamp_and_reports_the_bound_it_reaches",  # 31 s
     "test_cli.py::test_bench_json",  # 21 s
     "test_calibrate.py::test_fit_recovers_known_parameters_from_synthetic_targets",  # 20 s
     "test_calibrate.py::test_fit_improves_the_dissertation_residual_and_flags_what_it_cannot_see",  # 19 s
