@@ -14,7 +14,7 @@ Measured 2026-12-25 (seed 0, closed loop): share 23% (clamp.toml, J_ref: ITO on 
 (trajectories 1, 2), 51% (jumper), 20%, 11% (demo front, rear); feasible, never above J_ref on every case run.
 
     .venv/bin/python experiments/spacetime.py [--quick] [--seed N] [--out DIR] [--cases K,..] [--seed-cases K,..|all|none]
-        [--table-only]
+        [--table-only] [--max-generations N]
 """
 
 from __future__ import annotations
@@ -121,12 +121,19 @@ def run_case(key: str, sc, ev, seed: int, budget: dict, with_id: bool = False) -
             "spacetime": {"J_C": st.record.charge_C, "JP_C": st.cost_C, "success": st.success, "reason": st.reason, "clearance": st_c,
                           "generations": st.generations, "rollouts": st.evaluations, "wall_s": st.wall_s, "limit_ratio": st.record.limit_ratio,
                           "waypoints": st.waypoints.tolist(), "start_waypoints": st.start_waypoints, "interval_times_s": st.record.interval_times_s.tolist(),
-                          "history": [(g.evaluations, g.best_C) for g in st.history], "displacements_m": st.displacements_m()},
+                          "history": [(g.evaluations, g.best_C) for g in st.history], "displacements_m": st.displacements_m(), "search": search_json(st)},
             "J_reduction_vs_ito": red, "clearance_required_m": st.clearance_required_m, "evidence": evidence(st, ito.record.charge_C),
             "waypoints_from": WAYPOINTS_FROM.get(key, "the scenario"),
             "path": {"ito": path_measures(ito.record.command, ev.params), "spacetime": path_measures(st.record.command, ev.params)},
             "target_met": bool(red >= TARGET and st.success), "reference": ref, "bound": bound, "targets": targets(st, ref, bound),
             "id": id_side(sc, ev.params, seed, budget) if with_id else None, "wall_s": time.perf_counter() - t0}
+
+
+def search_json(st) -> dict:
+    """How the search ended (its message: each IPOP run's stop) and, per generation, its run (0: the first, 1..: the
+    restarts), evaluations so far, best cost so far (C) and step size: what the converged rule is judged by."""
+    return {"message": st.message, "generations": [{"run": g.run, "evaluations": g.evaluations, "best_C": g.best_C, "sigma": g.sigma}
+                                                   for g in st.history]}
 
 
 def _point(t: dict | None) -> dict | None:
@@ -157,7 +164,7 @@ def seeds(rows, ev, budget: dict, keys=EVIDENCE_CASES, more=SEEDS, done=None) ->
             st = spacetime.optimise(r["scenario"], ev, seed=s, start_times=r["ito"]["x"], **budget)
             out.append({"key": r["key"], "seed": s, "J_C": st.record.charge_C, "success": st.success, "reason": st.reason,
                         "reduction_vs_ito": 1.0 - st.record.charge_C / r["ito"]["J_C"], "evidence": evidence(st, r["ito"]["J_C"]),
-                        "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s,
+                        "rollouts": st.evaluations, "generations": st.generations, "wall_s": st.wall_s, "search": search_json(st),
                         "targets": targets(st, r["reference"], r["bound"]), "id_targets": _id_seed(r, s, budget)})
             if done is not None:
                 done(out)
@@ -452,7 +459,24 @@ def _options(argv) -> tuple[argparse.Namespace, list[str]]:
                     help="cases rerun with seeds 1 and 2: comma-separated keys, 'all' or 'none' (default demo_front,clamp)")
     ap.add_argument("--cases", default="", help="the cases to run, in this order: comma-separated keys (default all six)")
     ap.add_argument("--table-only", action="store_true", help="the six cases' table and the further seeds only (metrics written after each case)")
+    ap.add_argument("--max-generations", default=None, metavar="N",
+                    help=f"every spacetime run's generation budget, all IPOP runs together (default the package's {spacetime.MAX_GENERATIONS})")
     return ap.parse_known_args(argv)
+
+
+def _budget(quick: bool, max_generations: str | None) -> dict:
+    """The search's budget: the module's defaults (or --quick's), with --max-generations N (an integer >= 1) if given."""
+    budget = dict(QUICK if quick else FULL)
+    if max_generations is not None:
+        try:
+            n = int(max_generations)
+        except ValueError:
+            n = 0
+        if n < 1:
+            print(f"spacetime: --max-generations: expected an integer >= 1, got {max_generations!r}", file=sys.stderr)
+            raise SystemExit(2)
+        budget["max_generations"] = n
+    return budget
 
 
 def _loadavg() -> str:
@@ -491,7 +515,7 @@ def main(argv=None) -> int:
     own, rest = _options(sys.argv[1:] if argv is None else argv)
     out, args = parse_args("spacetime", rest, quick="one case on the ID model, two generations (for tests)", seed="CMA-ES seed")
     p = Params()
-    budget = QUICK if args.quick else FULL
+    budget = _budget(bool(args.quick), own.max_generations)
     ev = IDModelEvaluator(p) if args.quick else ClosedLoopEvaluator(p)
     todo = cases(p, args.quick)
     if own.cases and not args.quick:

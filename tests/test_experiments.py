@@ -200,3 +200,19 @@ def test_sensor_path(tmp_path):
         m = metrics["cases"][key]
         assert m["stand_in"]["J_C"] / m["ideal"]["J_C"] > 1.25
     assert "not hardware" in report
+
+
+def test_spacetime_max_generations_sets_the_search_budget(tmp_path):
+    """experiments/spacetime.py --max-generations N: every spacetime run's generation budget (the package's default
+    untouched); a bad value is exit 2 with one line naming the option, before any work."""
+    bad = subprocess.run([sys.executable, "experiments/spacetime.py", "--quick", "--max-generations", "0", "--out", str(tmp_path / "bad")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "--max-generations" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "bad" / "metrics.json").exists()
+    proc = subprocess.run([sys.executable, "experiments/spacetime.py", "--quick", "--table-only", "--max-generations", "3", "--out", str(tmp_path)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["budget"]["max_generations"] == 3 and m["cases"][0]["spacetime"]["generations"] == 3  # --quick's own budget is 2
+    s = m["cases"][0]["spacetime"]["search"]
+    assert len(s["generations"]) == 3 and {g["run"] for g in s["generations"]} == {0} and "run 1" in s["message"]
