@@ -68,6 +68,9 @@ def test_the_tiny_build_writes_the_contracts_library_and_counts_what_it_computed
                           "robust", "ensemble", "build_s"}
         assert set(m["ensemble"]) >= {"samples", "seed", "p_limit", "p_collision", "p_clearance_below", "charge_p95_C", "unstable"}
         assert m["ensemble"]["samples"] == 4 and m["charge_C"] > 0 and set(m["clearance"]) == {"commanded", "simulated"}
+        # issue 28 item 5: the stored command's settled charge (at least its J: the window and the time to settle) and lag
+        assert set(m["settle"]) == {"charge_C", "time_s", "settled", "lag_m", "lag_rad", "holding_current_A"}
+        assert m["settle"]["charge_C"] >= m["charge_C"] and 0.0 <= m["settle"]["lag_m"] < 0.05
         # the check is the ensemble's: marked exactly where a figure of the stored command's ensemble exceeds 0.05
         e_ = m["ensemble"]
         limits = [v for v in e_["p_limit"].values() if v > 0.05] or [v for v in [e_["p_limit_any"]] if v > 0.05]

@@ -25,6 +25,7 @@ from plir_twin.plan.clearance import checker_for
 from plir_twin.scenario import parse
 from plir_twin.sim.closed_loop import simulate
 from plir_twin.sim.evaluator import IDModelEvaluator
+from plir_twin.sim.settle import settle
 from plir_twin.sim.solver import command_at
 
 CLASS = "suspension_clamp"
@@ -128,6 +129,7 @@ def test_an_instance_on_a_grid_point_gets_that_entry_unrefined(querier, library)
         assert p["clearance"]["simulated"]["distance_m"] == pytest.approx(library[1][eid], abs=1e-9)
         assert p["clearance"]["commanded"]["distance_m"] >= 0.02 and p["clearance"]["simulated"]["distance_m"] >= 0.02
         assert p["ensemble"] == {"entry": eid, **ENSEMBLE}
+        assert p["settled_charge_C"] is None and p["lag_m"] is None  # these entries store none; no rollout to measure it
     assert s["computing_charge_C"] == pytest.approx(0.75 * s["query_s"])
 
 
@@ -147,6 +149,10 @@ def test_between_the_points_the_nearest_entry_does_not_clear_and_the_refined_int
         assert p["clearance"]["simulated"]["line"]["distance_m"] >= 0.0
         assert max(p["limit_ratio"]["closed_loop"].values()) <= 1.0  # the robot's limits: the closed loop's
         assert p["refinement"]["evaluations"] <= 12 and p["refinement"]["used"] in ("start", "refined")
+    for p, block in zip(between.passes, between.summary()["passes"]):  # the answer's settled charge and lag: its rollout's
+        own = settle(p.sim_record, 0.75)
+        assert block["settled_charge_C"] == pytest.approx(own.charge_C, rel=1e-12) and block["lag_m"] == pytest.approx(own.lag_m, rel=1e-12)
+        assert block["settled_charge_C"] >= block["charge_C"]
     f, r = between.passes
     assert r.command.waypoints[0].tolist() == [0.0, 0.0, f.command.waypoints[-1][2]]  # the rear starts where the front ends
     assert between.verify_s > 0.0

@@ -256,6 +256,7 @@ def _metrics(res, sim, planned, clearance, baseline_C: float, plan: dict, ens: d
             "limit_ratio": dict(sim.limit_ratio), "clearance": clearance, "baseline_charge_C": baseline_C,
             "waypoints": np.asarray(sim.waypoints).tolist(), "interval_times_s": np.asarray(sim.interval_times_s).tolist(),
             "duration_s": float(sim.duration_s), "optimiser": _optimiser_json(res), "robust": robust, "ensemble": ens, "plan": plan,
+            "settle": dict(sim.closed_loop.settle) if sim.closed_loop is not None else None,  # issue 28 item 5: the settled charge, the lag
             "simulated": "simulated: the twin (MuJoCo)"}
 
 

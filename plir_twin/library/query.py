@@ -138,6 +138,13 @@ class Pass:
     def success(self) -> bool:
         return not self.problems
 
+    def _settled(self) -> dict:
+        """The settled charge and the lag at the window's end (sim/settle.py) of the answer on the closed loop: the
+        verifying rollout's, else the entry's stored ones (entries built before they were stored: None)."""
+        s = self.sim_record.closed_loop.settle if self.sim_record is not None and self.sim_record.closed_loop is not None else \
+            (self.entry.metrics.get("settle") or {})
+        return {"settled_charge_C": s.get("charge_C"), "lag_m": s.get("lag_m")}
+
     def summary(self) -> dict:
         e = self.entry
         ens = e.metrics.get("ensemble", {})
@@ -151,7 +158,7 @@ class Pass:
             "simulated_path": "rollout" if self.sim_record is not None else "stored",
             "limit_ratio": {"id": dict(self.id_record.limit_ratio), "closed_loop": dict(self.closed_loop_limit_ratio)},
             "charge_id_C": self.id_record.charge_C, "charge_C": self.charge_C,
-            "stored_charge_C": e.metrics.get("charge_C"), "baseline_charge_C": e.metrics.get("baseline_charge_C"),
+            "stored_charge_C": e.metrics.get("charge_C"), "baseline_charge_C": e.metrics.get("baseline_charge_C"), **self._settled(),
             "ensemble": {"entry": e.id, **{k: ens.get(k) for k in ENSEMBLE_KEYS}}, "robust_converged": stored_converged(e.metrics),
             "query_s": self.query_s, "verify_s": self.verify_s,
             "success": self.success, "reason": "; ".join(self.problems), "note": self.note,
