@@ -39,6 +39,7 @@ from plir_twin.sim.closed_loop import Options, simulate_batch
 from plir_twin.sim.dynamics import LIMITS, id_model, penalised_charge
 from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.settle import settle_of
 from plir_twin.sim.solver import command_at
 from plir_twin.trajectory.command import Command
 
@@ -141,8 +142,7 @@ class Pass:
     def _settled(self) -> dict:
         """The settled charge and the lag at the window's end (sim/settle.py) of the answer on the closed loop: the
         verifying rollout's, else the entry's stored ones (entries built before they were stored: None)."""
-        s = self.sim_record.closed_loop.settle if self.sim_record is not None and self.sim_record.closed_loop is not None else \
-            (self.entry.metrics.get("settle") or {})
+        s = settle_of(self.sim_record) if self.sim_record is not None else (self.entry.metrics.get("settle") or {})
         return {"settled_charge_C": s.get("charge_C"), "lag_m": s.get("lag_m")}
 
     def summary(self) -> dict:

@@ -19,7 +19,7 @@ from plir_twin.plan.clearance import PathClearance, checker_for
 from plir_twin.sim.dynamics import LIMITS
 from plir_twin.sim.evaluator import Evaluator, IDModelEvaluator, twin_of
 from plir_twin.sim.record import TrajectoryRecord
-from plir_twin.sim.settle import LAG_TOL_M
+from plir_twin.sim.settle import LAG_TOL_M, settle_of
 
 #: Penalty per metre of shortfall (C/m): 1 mm short of the clearance costs 1 C, about half a manoeuvre's charge,
 #: steep enough that a minimum of the penalised cost keeps the clearance, and continuous, so that the simplex sees a
@@ -93,8 +93,7 @@ def lag_problem(record: TrajectoryRecord) -> str:
     """Why a closed-loop result is not acceptable for its lag, or "": the detached gripper's centre farther than
     :data:`plir_twin.sim.settle.LAG_TOL_M` from the final waypoint at the end of the command's window (``closed_loop.settle``;
     issue 28, item 5). Whatever the objective; the ID model follows its command exactly (no lag)."""
-    info = getattr(record, "closed_loop", None)  # None: an ID-model record (or a point without one)
-    settle = info.settle if info is not None else None
+    settle = settle_of(record)  # {}: an ID-model record (or a point without one)
     if not settle or settle["lag_m"] <= LAG_TOL_M:
         return ""
     return (f"the gripper lags {settle['lag_m'] * 1000:.1f} mm behind the final waypoint at the end of the command "

@@ -26,6 +26,7 @@ from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options
 from plir_twin.sim.evaluator import METHODS, WINDOW, Evaluator, cost_on, evaluator, objective_of, twin_of
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.settle import settle_of
 from plir_twin.sim.solver import command_at, id_model, solve, waypoint_angles
 from plir_twin.trajectory.command import Command
 from plir_twin.trajectory.spline import KAPPA_S
@@ -73,10 +74,7 @@ class ResultViews:
         """What was minimised (``objective``, :data:`plir_twin.sim.evaluator.OBJECTIVES`) and both charges of the result
         and its baseline: J (eq. 2.33) and, on the closed loop, the settled charge (C) and the lag at the window's end (m;
         sim/settle.py; None on the ID model, which has no lag)."""
-        def settle(rec: TrajectoryRecord) -> dict:
-            return rec.closed_loop.settle if rec.closed_loop is not None and rec.closed_loop.settle else {}
-
-        r, b = settle(self.record), settle(self.baseline)
+        r, b = settle_of(self.record), settle_of(self.baseline)
         return {"objective": self.objective, "settled_charge_C": r.get("charge_C"), "lag_m": r.get("lag_m"),
                 "baseline_settled_charge_C": b.get("charge_C"), "baseline_lag_m": b.get("lag_m"),
                 "settled_reduction": 1.0 - r["charge_C"] / b["charge_C"] if r and b else None}

@@ -37,7 +37,7 @@ from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options, simulate_batch
 from plir_twin.sim.evaluator import IDModelEvaluator
 from plir_twin.sim.record import TrajectoryRecord
-from plir_twin.sim.settle import LAG_TOL_M
+from plir_twin.sim.settle import LAG_TOL_M, settle_of
 from plir_twin.sim.solver import solve
 
 #: The test of Section 4.3.3 made a rule: the computing charge at most this share of the charge saved.
@@ -92,7 +92,7 @@ class Pass:
     def settled(self, which: str) -> dict:
         """The closed-loop record's ``settle`` block (:mod:`plir_twin.sim.settle`) of "baseline", "result" or "candidate"; {} without one."""
         rec = {"baseline": self.baseline_sim, "result": self.result_sim, "candidate": self.candidate_sim}[which]
-        return rec.closed_loop.settle if rec is not None else {}
+        return settle_of(rec)
 
     def _saved(self, which: str) -> float | None:
         b, r = self.settled("baseline"), self.settled(which)

@@ -32,6 +32,7 @@ from plir_twin.params import Params
 from plir_twin.sim.closed_loop import Options, simulate, simulate_batch
 from plir_twin.sim.dynamics import LIMITS
 from plir_twin.sim.record import TrajectoryRecord
+from plir_twin.sim.settle import settle_of
 from plir_twin.sim.solver import id_model, id_record
 from plir_twin.trajectory.command import Command, as_command
 
@@ -192,7 +193,7 @@ def cost(record: TrajectoryRecord, method: str, objective: str = WINDOW) -> floa
         raise ScenarioError(f"method must be 'tro' or 'ito', got {method!r}")
     if check_objective(objective) == WINDOW:
         return record.charge_C if method == Method.TRO else record.charge_penalised_C
-    settle = record.closed_loop.settle if record.closed_loop is not None else None
+    settle = settle_of(record)
     if not settle:
         raise ScenarioError(f"the settled objective needs a closed-loop record (this one is the {record.model!r} model's)")
     q = float(settle["charge_C"])

@@ -130,6 +130,13 @@ def settled_charge(time_s, battery_current_A, gripper_path_m, final_waypoint_m, 
     return Settled(charge(t, i, component_current_A, (ta, max(ts, tb))), max(0.0, ts - tb), bool(settled), float(miss[kb]), lag_rad, hold)
 
 
+def settle_of(record) -> dict:
+    """A record's stored settled-charge block (:meth:`Settled.as_dict`): a closed-loop record's ``closed_loop.settle``;
+    {} for a record without one (an ID-model record, or None)."""
+    info = getattr(record, "closed_loop", None)
+    return (info.settle or {}) if info is not None else {}
+
+
 def settle(record, component_current_A: float) -> Settled:
     """The settled charge of a closed-loop :class:`~plir_twin.sim.record.TrajectoryRecord` (its window, gripper path,
     link angles and battery current; I_C = ``component_current_A``)."""
