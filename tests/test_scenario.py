@@ -167,6 +167,7 @@ def test_the_jumper_scene_draws_the_cable_the_final_waypoint_reaches():
     import numpy as np
 
     from plir_twin.model.mjcf import add_jumper, add_obstacle, build_spec
+    from plir_twin.model.scene import CABLE_TUBE_SIDES
     from plir_twin.sim import simulate, solve
 
     scenario = load(ROOT / "experiments" / "scenarios" / "jumper.toml")
@@ -180,18 +181,29 @@ def test_the_jumper_scene_draws_the_cable_the_final_waypoint_reaches():
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    cable = _capsules(model, data, "jumper_cable_")
-    assert len(cable) >= 2 * (len(j.cable) - 1)  # a smooth curve: several capsules between two of its points
-    assert all(r == j.radius for *_, r in cable)
+    # the cable: one tube mesh; MuJoCo's own placement of its vertices (mesh frame to world by the geom's pose)
+    g = model.geom("jumper_cable").id
+    assert model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+    m = model.geom_dataid[g]
+    local = model.mesh_vert[model.mesh_vertadr[m]: model.mesh_vertadr[m] + model.mesh_vertnum[m]]
+    verts = data.geom_xpos[g] + local @ data.geom_xmat[g].reshape(3, 3).T
+    rings = verts[:-2].reshape(-1, CABLE_TUBE_SIDES, 3)  # a ring of vertices round each point of the centre line, then the two ends
+    axis = rings.mean(axis=1)
+    assert len(axis) >= 2 * (len(j.cable) - 1) + 1  # a smooth curve: several rings between two of its points
+    assert np.allclose(np.linalg.norm(rings - axis[:, None], axis=2), j.radius, rtol=0, atol=1e-6)  # the cable's radius (float32 vertices)
+    assert np.allclose(verts[-2:], [j.cable[0], j.cable[-1]], rtol=0, atol=1e-6)  # capped at its ends
+    steps = np.linalg.norm(np.diff(axis, axis=0), axis=1)
+    assert steps.max() < 0.03 and steps.min() > 0.0  # continuous, from the grip's handle to its last point
+    for point in j.cable:  # through every point of the scenario's cable
+        assert np.min(np.linalg.norm(axis - point, axis=1)) < 1e-6
+    cable = [(axis[k], axis[k + 1], j.radius) for k in range(len(axis) - 1)]
+
     def shared(c, d):
         """How many ends of capsule c are (within 1e-9 m) ends of capsule (or point list) d."""
         return sum(any(np.allclose(a, b, rtol=0, atol=1e-9) for b in d[:2]) for a in c[:2])
 
-    # the cable is continuous, from the grip's handle to its last point
-    assert all(shared(cable[k], cable[k + 1]) == 1 for k in range(len(cable) - 1))
     handle = _capsules(model, data, "jumper_grip_handle")
     assert len(handle) == 1 and shared(handle[0], [(0.0, 0.0, 0.34), j.cable[0]]) == 2  # from the line, where the grip clamps it
-    assert shared(cable[0], [j.cable[0]]) == 1 and shared(cable[-1], [j.cable[-1]]) == 1
     # the final waypoint lies on the cable (the gripper's rollers close round it) ...
     assert _distance(scenario.waypoints[-1], cable) < 0.005
     # ... and so does the simulated gripper's final centre, within a few cm (the closed loop's set-point error)
@@ -205,6 +217,6 @@ def test_the_jumper_scene_draws_the_cable_the_final_waypoint_reaches():
     a, b, r = handle[0]
     assert np.all(np.minimum(a, b) - r >= box.lo) and np.all(np.maximum(a, b) + r <= box.hi)
     jumper_geoms = [g for g in range(model.ngeom) if (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("jumper_")]
-    assert len(jumper_geoms) == len(cable) + 2
+    assert len(jumper_geoms) == 3  # the sleeve, the handle and the cable
     assert all(model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0 and model.geom_group[g] == 1 for g in jumper_geoms)
     assert model.ngeom == before.ngeom + 1 + len(jumper_geoms) and model.nbody == before.nbody  # additive: the robot is unchanged

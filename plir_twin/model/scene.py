@@ -106,6 +106,10 @@ def add_obstacle(spec: mujoco.MjSpec, name: str, lo, hi) -> None:
 #: The jumper's drawing (:func:`add_jumper`): colours, and the cable curve's samples between two of its points.
 _JUMPER_MATERIALS = {"jumper_cable": (0.55, 0.56, 0.58, 1.0), "pistol_grip": (0.62, 0.60, 0.52, 1.0)}
 CABLE_SAMPLES_PER_SPAN = 12
+#: The cable tube's sides (its mesh: one ring of this many vertices at each curve sample). One mesh, not a capsule per
+#: segment: off-screen on the CPU (llvmpipe) a 640x480 frame of the jumper scene took 160 ms with the 72 capsules and
+#: 57 ms with this tube, against 64 ms with no jumper at all (each geom is a draw call in the shadow and the main pass).
+CABLE_TUBE_SIDES = 16
 _GRIP_SLEEVE_M = 0.012  # the grip's clamp: its sleeve's wall round the line, m
 _GRIP_HANDLE_RADIUS_M = 0.012  # its handle (down to the cable's end), m
 
@@ -135,7 +139,8 @@ def distance_to_polyline(point, polyline) -> float:
 def add_jumper(spec: mujoco.MjSpec, grip, cable, radius: float, name: str = "jumper") -> None:
     """Add a jumper to a scene spec (Section 6.2, Figure 6.13; line frame, m), drawn only (no contacts; group 1):
     the pistol grip, a sleeve clamping the line over ``grip`` = (z from, to) and a handle from it down to the
-    cable's first point, and the jumper cable of ``radius`` along :func:`cable_curve` of ``cable``."""
+    cable's first point, and the jumper cable of ``radius`` along :func:`cable_curve` of ``cable`` (one tube mesh,
+    :func:`cable_tube`)."""
     for mat, rgba in _JUMPER_MATERIALS.items():
         if mat not in {m.name for m in spec.materials}:
             spec.add_material(name=mat, rgba=rgba)
@@ -150,10 +155,37 @@ def add_jumper(spec: mujoco.MjSpec, grip, cable, radius: float, name: str = "jum
     root = [0.0, 0.0, min(max(end[2], z0), z1)]
     world.add_geom(name=f"{name}_grip_handle", type=CAPSULE, fromto=[*root, *end.tolist()], size=[_GRIP_HANDLE_RADIUS_M, 0, 0],
                    material="pistol_grip", **drawn)
-    curve = cable_curve(cable)
-    for k in range(len(curve) - 1):
-        world.add_geom(name=f"{name}_cable_{k}", type=CAPSULE, fromto=[*curve[k].tolist(), *curve[k + 1].tolist()],
-                       size=[float(radius), 0, 0], material="jumper_cable", **drawn)
+    vert, face = cable_tube(cable_curve(cable), float(radius))
+    mesh = spec.add_mesh(name=f"{name}_cable", uservert=vert.ravel().tolist(), userface=face.ravel().tolist())
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL  # drawn only: any inertia will do, a thin shell compiles
+    world.add_geom(name=f"{name}_cable", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_cable", material="jumper_cable", **drawn)
+
+
+def cable_tube(curve, radius: float, sides: int = CABLE_TUBE_SIDES) -> tuple[np.ndarray, np.ndarray]:
+    """A closed tube of ``radius`` round the polyline ``curve`` (n, 3): (vertices (n sides + 2, 3), triangles (m, 3)).
+    Ring k is ``sides`` points at ``radius`` from ``curve[k]`` in the plane normal to the curve's tangent there, its
+    frame carried from ring to ring without twist (each ring's first axis is the last one's, made normal to the new
+    tangent); the last two vertices are the end points, the centres of the end caps. Faces wind outwards."""
+    c = np.asarray(curve, float)
+    t = np.gradient(c, axis=0)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    a = np.cross(t[0], [0.0, 1.0, 0.0] if abs(t[0][1]) < 0.9 else [1.0, 0.0, 0.0])
+    ang = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
+    rings = []
+    for k in range(len(c)):
+        a = a - np.dot(a, t[k]) * t[k]
+        a /= np.linalg.norm(a)
+        b = np.cross(t[k], a)
+        rings.append(c[k] + radius * (np.cos(ang)[:, None] * a + np.sin(ang)[:, None] * b))
+    n = len(c)
+    s = np.arange(sides)
+    a0 = (np.arange(n - 1)[:, None] * sides + s).ravel()
+    a1 = (np.arange(n - 1)[:, None] * sides + (s + 1) % sides).ravel()
+    side = np.vstack([np.stack([a0, a1, a1 + sides], 1), np.stack([a0, a1 + sides, a0 + sides], 1)])
+    first, last = n * sides, n * sides + 1
+    caps = np.vstack([np.stack([np.full(sides, first), (s + 1) % sides, s], 1),
+                      np.stack([np.full(sides, last), (n - 1) * sides + s, (n - 1) * sides + (s + 1) % sides], 1)])
+    return np.vstack([*rings, c[0], c[-1]]), np.vstack([side, caps]).astype(int)
 
 
 def _keyed(element) -> str:

@@ -28,9 +28,12 @@ if TYPE_CHECKING:  # numpy (like mujoco) is imported only once the backend is ch
     pass
 
 BACKENDS = ("egl", "osmesa")
-#: The trail: a point every TRAIL_SPACING_M of the gripper's path, TRAIL_MAX points at most (beyond, every other one is dropped).
-TRAIL_SPACING_M = 0.005
-TRAIL_MAX = 600
+#: The trail: a point every TRAIL_SPACING_M of the gripper's path, TRAIL_MAX points at most (beyond, every other one is
+#: dropped), drawn as a capsule from each point to the next. 20 mm: off-screen on the CPU (llvmpipe) each capsule costs
+#: about 1 ms of a 640x480 frame (a draw call in the shadow and the main pass: 51 ms a frame with none, 81 ms with 30,
+#: 107 ms with 60), and a 20 mm chord departs from a 0.1 m bend by 0.5 mm, under a pixel of these views (5 mm before).
+TRAIL_SPACING_M = 0.02
+TRAIL_MAX = 150
 #: The follow camera: the side camera's orientation (the line horizontal, the floor below), this far (m) from the point
 #: it follows (half-way between the line and the detached gripper, so both stay in view).
 FOLLOW_DISTANCE_M = 0.9
