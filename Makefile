@@ -19,10 +19,12 @@ $(BIN)/python:
 # (a package's Python 2 templates); a real failure is the import's, later. plir_twin's own .pyc too (0.3 s of CPU): where
 # PYTHONDONTWRITEBYTECODE is set, as on the shared machine, no process would keep them, and each of the test suite's
 # `python -m plir_twin` and experiments processes compiled the package's modules again (about 0.15 s of CPU each); a
-# .pyc older than its source is not used (Python compares the times), so editing the code leaves nothing stale.
+# .pyc older than its source is not used (Python compares the times), so editing the code leaves nothing stale. -x: not
+# the packages' own test suites (a fifth of their source, never imported here), pip, setuptools and Cython (python-fcl's
+# build-time need): 34 s of CPU for the compile where it was 46 s.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
-	$(BIN)/python -m compileall -qq -j 0 plir_twin "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" & \
+	$(BIN)/python -m compileall -qq -j 0 -x '/(tests|pip|setuptools|Cython|pyximport)/' plir_twin "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" & \
 	  $(BIN)/python -c "from plir_twin.sim.batch_dynamics import warm; warm()"; warmed=$$?; wait; exit $$warmed
 	touch $(STAMP)
 
