@@ -7,8 +7,10 @@ answer is slower than a nominal spacetime, so the like-for-like reference is the
 (plir_twin/library/compute.py: plan, guarded ITO then spacetime, the ensemble, the robust step where the ensemble's
 figures exceed the threshold) with clamp_demo.toml's budgets and distribution, run on the held-out instance.
 
-Stages (python benchmarks/library_robust.py STAGE DIR [args] [--spec SPEC] [--library DIR]: another spec for the
-from-scratch pipeline and the settings stage, another library for the query), each on one core (``OMP_NUM_THREADS=1``):
+Stages (python benchmarks/library_robust.py STAGE DIR [args] [--spec SPEC] [--library DIR] [--held-out SET]: another
+spec for the from-scratch pipeline and the settings stage, another library for the query, another set of held-out
+instances of ``HELD_OUT_SETS``: ``clamp_demo`` by default, ``clamp_spacer`` for the acceptance library), each on one
+core (``OMP_NUM_THREADS=1``):
 
 - ``scratch DIR [i,j] [front,rear]``: for each held-out instance ``HELD_OUT[i]`` and gripper, the entry pipeline from scratch
   (:func:`_entry`: compute.compute_entry's steps in its order, without the lab-sensor ensemble it only reports) and the
@@ -37,9 +39,17 @@ import time
 from pathlib import Path
 
 GRIPPERS = ("front", "rear")
-HELD_OUT = [{"length": 0.20, "drop": 0.09, "width": 0.10}, {"length": 0.24, "drop": 0.09, "width": 0.10},
-            {"length": 0.21, "drop": 0.10, "width": 0.11}, {"length": 0.25, "drop": 0.08, "width": 0.09}]
 CLASS = "suspension_clamp"
+# Held-out instances (class, dimensions) per library: none is a grid point of that library's spec.
+HELD_OUT_SETS = {
+    "clamp_demo": [(CLASS, {"length": 0.20, "drop": 0.09, "width": 0.10}), (CLASS, {"length": 0.24, "drop": 0.09, "width": 0.10}),
+                   (CLASS, {"length": 0.21, "drop": 0.10, "width": 0.11}), (CLASS, {"length": 0.25, "drop": 0.08, "width": 0.09})],
+    # clamp_spacer.toml's grid: clamp length 0.18/0.22/0.26 x drop 0.07/0.09/0.11; spacer length 0.06/0.09/0.12 x reach
+    # 0.15/0.25/0.35: each instance midway between grid points in both of its gridded dimensions
+    "clamp_spacer": [(CLASS, {"length": 0.20, "drop": 0.08, "width": 0.10}), (CLASS, {"length": 0.24, "drop": 0.10, "width": 0.10}),
+                     ("spacer", {"length": 0.075, "reach": 0.20, "drop": 0.05}), ("spacer", {"length": 0.105, "reach": 0.30, "drop": 0.05})],
+}
+HELD_OUT = HELD_OUT_SETS["clamp_demo"]
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "plir_twin" / "data" / "library" / "clamp_demo"
 SPEC = ROOT / "plir_twin" / "data" / "library" / "clamp_demo.toml"
@@ -68,14 +78,14 @@ def _clear(clearance: dict, required: float) -> dict:
     return out
 
 
-def _entry(dims: dict, gripper: str, spec: dict) -> dict:
+def _entry(cls: str, dims: dict, gripper: str, spec: dict) -> dict:
     """compute.compute_entry's steps for one gripper on the nominal parameter set (its order, its calls) with the
     result's held-out ensemble; the facts of each step (J in C, clearance in m)."""
     from plir_twin.library import compute
     from plir_twin.params import Params
 
     p, opt, rob = Params(), spec["optimiser"], spec["robust"]
-    planned = compute.plan_entry(CLASS, dims, gripper, p)
+    planned = compute.plan_entry(cls, dims, gripper, p)
     if isinstance(planned, str):
         return {"planner": planned}
     sc, _plan = planned
@@ -106,7 +116,8 @@ def scratch(out: Path, which: str = "", grippers: str = ",".join(GRIPPERS)) -> N
     for i in [int(x) for x in which.split(",")] if which else range(len(HELD_OUT)):
         for g in grippers.split(","):
             c0 = time.process_time()
-            row = {"instance": HELD_OUT[i], "gripper": g, **_entry(HELD_OUT[i], g, spec)}
+            cls, dims = HELD_OUT[i]
+            row = {"class": cls, "instance": dims, "gripper": g, **_entry(cls, dims, g, spec)}
             row["cpu_s"], row["loadavg"] = time.process_time() - c0, list(os.getloadavg())
             _write(out / f"scratch_{i}_{g}.json", row)
             print(i, g, row.get("planner") or (row["robust_used"], row["result"]["charge_C"]), f"{row['cpu_s']:.0f} s CPU", flush=True)
@@ -124,13 +135,13 @@ def query(out: Path) -> None:
     dist = compute.distribution_of(spec["distribution"])
     q = Querier(Library.open(LIBRARY, p), p)
     rows = []
-    for dims in HELD_OUT:
+    for cls, dims in HELD_OUT:
         c0 = time.process_time()
-        res = q.query(parse({"instance": {"class": CLASS, "dimensions": dims}}, f"instance {dims}"))
+        res = q.query(parse({"instance": {"class": cls, "dimensions": dims}}, f"instance {cls} {dims}"))
         for ps in res.passes:
             s, seed = ps.summary(), ps.entry.metrics["ensemble"]
             ens = compute.ensemble(ps.command, ps.scenario, p, dist, seed["samples"], seed["seed"])
-            rows.append({"instance": dims, "gripper": ps.gripper, "entry": ps.entry.id, "distance": ps.distance, "refined": ps.refined,
+            rows.append({"class": cls, "instance": dims, "gripper": ps.gripper, "entry": ps.entry.id, "distance": ps.distance, "refined": ps.refined,
                          "used": (ps.refinement or {}).get("used", "stored"), "neighbours": ps.neighbours, "charge_C": ps.charge_C,
                          "clearance": _clear(s["clearance"], ps.scenario.avoidance.clearance), "success": ps.success, "reason": s["reason"],
                          "limit_ratio": s["limit_ratio"], "ensemble": _figures(ens), "marks": compute.marks_of(ens, spec["robust"]["threshold"])})
@@ -145,10 +156,10 @@ def _fig(e: dict) -> str:
     return f"{f(e['p_limit_any'])}/{f(e['p_collision'])}/{f(e['p_clearance_below'])}"
 
 
-def _line(dims: dict, g: str, qr: dict, sr: dict | None) -> tuple[str, float | None]:
+def _line(cls: str, dims: dict, g: str, qr: dict, sr: dict | None) -> tuple[str, float | None]:
     """One markdown row and the J ratio (query / from-scratch robust; None without a from-scratch result)."""
     c, yn = qr["clearance"], lambda v: "y" if v else "N"  # noqa: E731
-    head = (f"| {dims['length']:.2f}/{dims['drop']:.2f}/{dims['width']:.2f} | {g} | {qr['entry'].split('-', 1)[1]}, {qr['distance']:.3f}, {qr['used']} "
+    head = (f"| {cls} {'/'.join(f'{v:g}' for v in dims.values())} | {g} | {qr['entry'].split('-', 1)[1]}, {qr['distance']:.3f}, {qr['used']} "
             f"| {qr['charge_C']:.3f} | {yn(c['commanded']['kept'])}/{yn(c['simulated']['kept'])} | {yn(qr['success'])} | {_fig(qr['ensemble'])} ")
     if sr is None:
         return head + "| not finished | | | | | |", None
@@ -163,15 +174,17 @@ def _line(dims: dict, g: str, qr: dict, sr: dict | None) -> tuple[str, float | N
 
 def table(out: Path) -> None:
     qrows = json.loads((out / "query.json").read_text())["rows"]
-    rows, lines = [], ["| instance L/drop/width (m) | gripper | query: entry, distance, answer | query J (C) | clearance kept cmd/sim | query success "
+    rows, lines = [], ["| instance (its dimensions, m) | gripper | query: entry, distance, answer | query J (C) | clearance kept cmd/sim | query success "
                        "| query P(lim)/P(col)/P(clr) | scratch robust J (C) | scratch clearance kept cmd/sim | scratch P(lim)/P(col)/P(clr) "
                        "| scratch nominal J (C) | J ratio | within 3% |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for i, dims in enumerate(HELD_OUT):
+    for i, (cls, dims) in enumerate(HELD_OUT):
         for g in GRIPPERS:
             f = out / f"scratch_{i}_{g}.json"
-            qr = next(r for r in qrows if r["instance"] == dims and r["gripper"] == g)
+            qr = next((r for r in qrows if r["instance"] == dims and r["gripper"] == g and r.get("class", CLASS) == cls), None)
+            if qr is None:  # the query answered no such pass (it stopped at the pass before)
+                continue
             sr = json.loads(f.read_text()) if f.is_file() else None
-            line, ratio = _line(dims, g, qr, sr)
+            line, ratio = _line(cls, dims, g, qr, sr)
             rows.append({"query": qr, "scratch": sr, "ratio": ratio})
             lines.append(line)
     _write(out / "robust.json", {"rows": rows, "loadavg": list(os.getloadavg())})
@@ -269,7 +282,11 @@ def hybrid(out: Path, length: str, gripper: str) -> None:
 def _options(args: list[str]) -> list[str]:
     """``--spec PATH`` (the spec of the from-scratch pipeline and of the settings stage; default clamp_demo.toml) and
     ``--library DIR`` (the library the query stage answers from; default the shipped clamp_demo) taken out of ``args``."""
-    global SPEC, LIBRARY
+    global SPEC, LIBRARY, HELD_OUT
+    if "--held-out" in args:
+        i = args.index("--held-out")
+        HELD_OUT = HELD_OUT_SETS[args[i + 1]]
+        del args[i:i + 2]
     for flag in ("--spec", "--library"):
         if flag in args:
             i = args.index(flag)
