@@ -22,8 +22,15 @@ def test_the_shipped_library_is_the_spec_built_for_the_default_parameters_and_mo
     from plir_twin.library.store import model_hash, params_hash
 
     assert library.index["params_hash"] == params_hash(Params()) and library.index["model_hash"] == model_hash(Params())
-    got = sorted((e.cls, e.dimensions["length"], e.gripper) for e in library.entries)
-    assert got == sorted(("suspension_clamp", length, g) for length in (0.18, 0.22, 0.26) for g in ("front", "rear"))
+    clamp = [("suspension_clamp", {"length": a, "drop": b, "width": 0.10}) for a in (0.18, 0.22, 0.26) for b in (0.07, 0.09, 0.11)]
+    spacer = [("spacer", {"length": a, "reach": b, "drop": 0.05}) for a in (0.06, 0.09, 0.12) for b in (0.15, 0.25, 0.35)]
+    grid = sorted((c, sorted(d.items()), g) for c, d in clamp + spacer for g in ("front", "rear"))  # clamp_spacer.toml's
+    got = sorted((e.cls, sorted(e.dimensions.items()), e.gripper) for e in library.entries)
+    failed = sorted((f["class"], sorted(f["dimensions"].items()), f["gripper"]) for f in library.index["failed"])
+    # the 0.26 m x 0.11 m clamp has no manoeuvre for either gripper: the planner keeps 16.2 mm of the 20 mm (measured)
+    assert failed == [("suspension_clamp", sorted({"length": 0.26, "drop": 0.11, "width": 0.10}.items()), g) for g in ("front", "rear")]
+    assert all("clearance not reached" in f["error"] for f in library.index["failed"])
+    assert got == [x for x in grid if x not in failed] and len(got) == 34
     for e in library.entries:  # every entry is a closed-loop result checked on its perturbed twins
         m = e.metrics
         assert m["ensemble"]["samples"] == 32 and m["ensemble_lab_sensors"]["sensors"] == "lab"
@@ -42,7 +49,7 @@ def _rows(library) -> list[dict]:
     """Demo rows (front, rear) with the figures a from-scratch pass has, taken from the stored nominal results."""
     rows = []
     for g in ("front", "rear"):
-        e = next(x for x in library.entries_of("suspension_clamp", g) if x.dimensions["length"] == 0.22)
+        e = next(x for x in library.entries_of("suspension_clamp", g) if (x.dimensions["length"], x.dimensions["drop"]) == (0.22, 0.09))
         m = e.metrics
         rows.append({"charge_simulated_C": m["charge_C"], "duration_s": m["duration_s"], "limit_ratio": m["limit_ratio"],
                      "clearance": m["clearance"], "plan_s": 0.5, "planner_ito": {"wall_s": 10.0}, "optimiser": {"wall_s": 20.0},
@@ -86,7 +93,7 @@ def test_the_from_scratch_pass_is_played_to_the_twins_the_library_was_checked_on
 
     runs, rows = [], _rows(library)
     for g in ("front", "rear"):
-        e = next(x for x in library.entries_of("suspension_clamp", g) if x.dimensions["length"] == 0.22)
+        e = next(x for x in library.entries_of("suspension_clamp", g) if (x.dimensions["length"], x.dimensions["drop"]) == (0.22, 0.09))
         sc, _ = plan_entry("suspension_clamp", e.dimensions, g, Params())
         runs.append((sc, e.command()))
     lib = demo_library.recall(rows, Params(), lambda line: None, runs=runs)

@@ -1,7 +1,8 @@
 """The demo's recall from the manoeuvre library (issue 29, item 5): what a robot meeting the clamp would run.
 
-:func:`recall` opens the library the package ships for the suspension clamp (``plir_twin/data/library/clamp_demo/``,
-built by ``plir library build plir_twin/data/library/clamp_demo.toml``), asks it for Section 6.1's clamp (the class's
+:func:`recall` opens the library the package ships for the suspension clamp and the spacer
+(``plir_twin/data/library/clamp_spacer/``, built by ``plir library build plir_twin/data/library/clamp_spacer.toml``:
+3 x 3 dimension points per class and gripper), asks it for Section 6.1's clamp (the class's
 default dimensions) with :class:`plir_twin.library.query.Querier`, and sets each pass's answer beside the demo's
 from-scratch planner + ITO + spacetime of the same pass: the closed-loop J, the limits, the clearance, what the
 computing cost (I_C x its wall time on this machine, Section 4.3.3) and every risk figure of the perturbed twins.
@@ -14,9 +15,9 @@ from plir_twin.resources import data_path
 from plir_twin.tables import markdown_table
 
 #: The prebuilt library the demo answers from (shipped in the package) and the spec that rebuilds it.
-LIBRARY = ("library", "clamp_demo")
-SPEC = "plir_twin/data/library/clamp_demo.toml"
-REBUILD = f"plir library build {SPEC} --out plir_twin/data/library/clamp_demo --workers 2"
+LIBRARY = ("library", "clamp_spacer")
+SPEC = "plir_twin/data/library/clamp_spacer.toml"
+REBUILD = f"plir library build {SPEC} --out plir_twin/data/library/clamp_spacer --workers 2"
 CLASS = "suspension_clamp"
 
 
