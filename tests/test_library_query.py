@@ -273,3 +273,57 @@ def test_the_instance_table_parses_to_the_class_key_and_float_dimensions():
         parse({"instance": {"class": CLASS, "dimensions": {"length": 0.2}}, "interval_times": [1.0]}, "t")
     with pytest.raises(ClassError, match="dimension 'drop' missing"):
         get(CLASS).check({"length": 0.2, "width": 0.1})
+
+
+# ---------------------------------------------------------------- the shipped library (clamp_spacer.toml's build)
+@pytest.fixture(scope="module")
+def shipped(twins):
+    from plir_twin.resources import data_path
+
+    return Querier(Library.open(data_path("library", "clamp_spacer"), twins.params), twins)
+
+
+def _ask(querier, cls, **dims):
+    return querier.query(parse({"instance": {"class": cls, "dimensions": dims}}, "test"))
+
+
+def test_of_entries_as_near_the_first_acceptable_as_stored_is_the_answer(shipped):
+    """A clamp midway between four grid points (0.20 m long, 0.08 m deep): the four entries are as near (0.354 in the
+    normalised space); the first by id, 0.22 x 0.07 m, does not clear it as stored (measured), the next, 0.22 x 0.09 m,
+    does, as stored, with no rollout."""
+    r = _ask(shipped, CLASS, length=0.20, drop=0.08, width=0.10)
+    f = r.passes[0]
+    assert r.success and f.entry.dimensions == {"length": 0.22, "drop": 0.09, "width": 0.10}
+    assert f.distance == pytest.approx(np.hypot(0.25, 0.25), abs=1e-9) and f.sim_record is None and not f.refined
+    assert f.note == f"entry {CLASS}-front-004 as stored (as near as {CLASS}-front-003, which does not clear it)"
+    assert f.clearance["commanded"]["distance_m"] >= 0.02 and f.clearance["simulated"]["distance_m"] >= 0.02
+    assert r.verify_s == 0.0
+
+
+def test_an_answer_from_the_neighbours_is_checked_on_the_entries_twins_and_a_failing_one_gives_way_to_a_stored_entry(shipped):
+    """A spacer 0.10 m long reaching 0.15 m: the rear pass's nearest entry (0.09 x 0.15 m) does not clear it; the
+    neighbours' refined and slowed answer keeps the clearance and the nominal twin's limits but breaks the speed limit on
+    30 of the entry's 32 perturbed twins (measured: P 0.938), so it is not acceptable; the nearest entry that is,
+    0.09 x 0.25 m as stored, answers instead, and the failed answer's figures are kept."""
+    r = _ask(shipped, "spacer", length=0.10, reach=0.15, drop=0.05)
+    rear = r.summary()["passes"][1]
+    assert r.success and rear["entry"]["id"] == "spacer-rear-004" and rear["simulated_path"] == "stored"
+    assert rear["refinement"]["used"] == "stored (fallback)" and rear["answer_ensemble"] is None
+    failed = rear["refinement"]["answer_ensemble"]
+    assert failed["samples"] == 32 and failed["p_limit"]["speed"] == pytest.approx(30 / 32) and failed["p_collision"] == 0.0
+    assert "the answer from the neighbours was not acceptable: the refined slowed x1.033 answer is not checked by the library's build" in rear["note"]
+    assert "P(speed limit broken) = 0.938 > 0.05 over 32 perturbed twins" in rear["note"]
+    assert rear["charge_C"] == shipped.library.entries_of("spacer", "rear")[4].metrics["charge_C"]
+
+
+def test_where_neither_pass_of_the_neighbours_serves_both_come_from_one_grid_point(shipped):
+    """A clamp 0.19 m long: the front pass recalls 0.18 x 0.09 m as stored, but no rear answer starts where that one ends
+    and clears it (the interpolation comes 7.1 mm from the clamp, measured); the nearest grid point whose two entries
+    both clear it as stored, 0.22 x 0.09 m, answers both passes."""
+    r = _ask(shipped, CLASS, length=0.19, drop=0.09, width=0.10)
+    assert r.success, r.reason
+    assert [p.entry.id for p in r.passes] == [f"{CLASS}-front-004", f"{CLASS}-rear-004"]
+    assert all(p.note.startswith(f"entries {CLASS}-front-004 and {CLASS}-rear-004 as stored, the nearest grid point") for p in r.passes)
+    assert "7.1 mm" in r.passes[1].note
+    f, b = r.passes
+    assert b.command.waypoints[0].tolist() == [0.0, 0.0, f.command.waypoints[-1][2]]  # the rear starts where the front ends

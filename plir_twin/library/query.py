@@ -2,22 +2,23 @@
 
 A robot meeting hardware of a known class (a scenario's ``[instance]``) recalls a stored manoeuvre instead of planning
 and optimising one (Chapter 3's introduction, Section 4.4). :class:`Querier` answers the automatic pass of every
-gripper the class names, front then rear (the rear in the rear frame at the front answer's final z), each in five
-steps: the entry nearest in the class's normalised dimension space (:func:`nearest`); that entry as stored where both
-its commanded path (ID model) and its stored simulated path (``sim_qpos``, no rollout) keep the class's clearance and
-no limit is broken; else the neighbours' waypoints and interval times weighted by inverse distance
-(:func:`interpolate`), a short guarded ITO on the ID model with its limit ratios capped where the closed loop would
-reach them (:class:`CappedIDModel`, at most :data:`REFINE_EVALUATIONS` evaluations, no wall-clock stopping rule),
-and a closed-loop rollout of the start and the refined point together that picks the answer, slowing it down where it
-breaks only the closed loop's limits (``verify_s``, not in ``query_s``). A marked entry is never an acceptable
-answer. ``query_s`` is wall time on Twins compiled beforehand; ``computing_charge_C`` = I_C x ``query_s``. Each step,
-the JSON and what was measured: docs/manoeuvre-library.md#querying-plir-library-query.
+gripper the class names, front then rear (the rear in the rear frame at the front answer's final z): the nearest
+entry in the class's normalised dimension space (:func:`nearest`; of entries as near, the first acceptable) as stored
+where its commanded and stored simulated paths keep the clearance and no limit is broken; else the neighbours
+interpolated (:func:`interpolate`), a short guarded ITO on the ID model with capped limit ratios
+(:class:`CappedIDModel`, at most :data:`REFINE_EVALUATIONS` evaluations), a closed-loop rollout that picks the answer
+(slowing it where it breaks only the closed loop's limits) and the answer played to its entry's perturbed twins
+(``verify_s``, not in ``query_s``); where that answer is not acceptable, the nearest acceptable stored entry, then both
+passes from one grid point. A marked entry is never an acceptable answer. ``query_s`` is wall time on Twins compiled
+beforehand; ``computing_charge_C`` = I_C x ``query_s``. The steps, the JSON and what was measured:
+docs/manoeuvre-library.md#querying-plir-library-query.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -34,6 +35,7 @@ from plir_twin.optimise.online import STEP
 from plir_twin.params import Params
 from plir_twin.plan.avoid import rear_frame_boxes
 from plir_twin.plan.clearance import checker_for
+from plir_twin.resources import data_path
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options, simulate_batch
 from plir_twin.sim.dynamics import LIMITS, id_model, penalised_charge
@@ -53,6 +55,9 @@ START_TOL_M = 1e-3
 #: by its largest broken ratio and this margin (step 5).
 SLOW_STEPS = 2
 SLOW_MARGIN = 0.01
+#: Entries whose normalised distance to the instance is within this of the nearest's are as near (step 1: a midway
+#: instance's neighbours differ in the distance's last bits only).
+TIE_TOL = 1e-9
 #: The stored ensemble figures a query reports (store.py's ``ensemble`` block of an entry's metrics).
 ENSEMBLE_KEYS = ("samples", "seed", "p_limit", "p_collision", "p_clearance_below", "charge_p95_C", "unstable")
 
@@ -127,6 +132,7 @@ class Pass:
     neighbours: list = field(default_factory=list)  # [{"id", "distance", "weight"}] of the interpolation
     refinement: dict | None = None
     sim_record: TrajectoryRecord | None = None  # the verifying rollout (refined answers)
+    answer_ensemble: dict | None = None  # the answer's own figures on its entry's perturbed twins (step 6; not stored answers)
     clearance: dict = field(default_factory=dict)  # "commanded", "simulated" -> PathClearance JSON
     closed_loop_limit_ratio: dict = field(default_factory=dict)
     charge_C: float | None = None  # closed loop: stored (unrefined) or the rollout's
@@ -159,7 +165,8 @@ class Pass:
             "limit_ratio": {"id": dict(self.id_record.limit_ratio), "closed_loop": dict(self.closed_loop_limit_ratio)},
             "charge_id_C": self.id_record.charge_C, "charge_C": self.charge_C,
             "stored_charge_C": e.metrics.get("charge_C"), "baseline_charge_C": e.metrics.get("baseline_charge_C"), **self._settled(),
-            "ensemble": {"entry": e.id, **{k: ens.get(k) for k in ENSEMBLE_KEYS}}, "robust_converged": stored_converged(e.metrics),
+            "ensemble": {"entry": e.id, **{k: ens.get(k) for k in ENSEMBLE_KEYS}}, "answer_ensemble": self.answer_ensemble,
+            "robust_converged": stored_converged(e.metrics),
             "query_s": self.query_s, "verify_s": self.verify_s,
             "success": self.success, "reason": "; ".join(self.problems), "note": self.note,
         }
@@ -174,7 +181,7 @@ class QueryResult:
     dimensions: dict
     passes: list[Pass]
     component_current_A: float
-    query_s: float = 0.0  # steps 1-4 of every pass, the instance's checks included (module docstring)
+    query_s: float = 0.0  # steps 1-4, 7 and 8 of every pass, the instance's checks included (module docstring)
 
     @property
     def verify_s(self) -> float:
@@ -217,6 +224,7 @@ class Querier:
         self._stored: dict[str, tuple] = {}
         self._id_records: dict[str, TrajectoryRecord] = {}
         self._paths: dict[str, StoredPath] = {}
+        self._distribution = None  # the library's distribution, read on the first answer that step 6 checks
         for g in ("front", "rear"):  # compile what every query uses before any is timed
             twin = self.twins[g]
             twin.model()
@@ -236,19 +244,62 @@ class Querier:
         passes: list[Pass] = []
         z_front = None
         for gripper in [g for g in ("front", "rear") if g in cls.grippers]:
-            t0 = time.perf_counter()
-            own = boxes if gripper == "front" else tuple(rear_frame_boxes(boxes, z_front if z_front is not None else 0.0))
-            sc = replace(base, gripper=gripper, obstacles=own, avoidance=replace(base.avoidance, mode="off"))
-            p, candidates = self._pass(cls, dims, sc, None if gripper == "front" else z_front)
-            p.query_s = time.perf_counter() - t0
-            if candidates:
-                self._verify(p, candidates)
-            passes.append(p)
+            passes.append(self._answer(cls, dims, self._frame(base, gripper, z_front), None if gripper == "front" else z_front))
             if gripper == "front":
-                z_front = float(np.asarray(p.command.waypoints)[-1][2])
+                z_front = float(np.asarray(passes[-1].command.waypoints)[-1][2])
+        if len(passes) == 2 and not all(p.success for p in passes):
+            t0 = time.perf_counter()
+            pair = self._pair(cls, dims, base, passes)
+            if pair is not None:
+                passes = pair
+            passes[-1].query_s += time.perf_counter() - t0
         result = QueryResult(str(self.library.path), cls, dims, passes, float(self.params["battery.component_current"]))
         result.query_s = time.perf_counter() - t_start - result.verify_s
         return result
+
+    @staticmethod
+    def _frame(base: Scenario, gripper: str, z_front: float | None) -> Scenario:
+        """The instance in ``gripper``'s own frame (the rear's turned about the front answer's final ``z_front``)."""
+        own = base.obstacles if gripper == "front" else tuple(rear_frame_boxes(base.obstacles, z_front if z_front is not None else 0.0))
+        return replace(base, gripper=gripper, obstacles=own, avoidance=replace(base.avoidance, mode="off"))
+
+    def _answer(self, cls: ObstacleClass, dims: dict, sc: Scenario, z_start: float | None) -> Pass:
+        """One gripper's pass: steps 1-6, then step 7 where their answer is not acceptable."""
+        t0 = time.perf_counter()
+        p, candidates = self._pass(cls, dims, sc, z_start)
+        p.query_s = time.perf_counter() - t0
+        if candidates:
+            self._verify(p, candidates)
+            if p.success:
+                self._chance(p)
+        if not p.success:
+            t1 = time.perf_counter()
+            p = self._fallback(p, cls, dims, sc, z_start)
+            p.query_s += time.perf_counter() - t1
+        return p
+
+    def _pair(self, cls: ObstacleClass, dims: dict, base: Scenario, passes: list[Pass]) -> list[Pass] | None:
+        """Step 8: where a pass has no acceptable answer, both passes from one grid point's two entries as stored (the
+        nearest point whose front and rear entries are both acceptable here, the rear starting where that front entry
+        ends); None where no point's are."""
+        rear = {tuple(sorted(e.dimensions.items())): e for e in self.library.entries_of(cls.key, "rear") if e.status == "ok"}
+        why = "; ".join(f"{p.gripper}: {'; '.join(p.problems)}" for p in passes if p.problems)
+        for d, ef in nearest(cls, dims, self.library.entries_of(cls.key, "front")):
+            er = rear.get(tuple(sorted(ef.dimensions.items())))
+            if ef.status != "ok" or er is None:
+                continue
+            pf, bad = self._as_stored(self._frame(base, "front", None), d, ef, None)
+            if bad:
+                continue
+            z = float(np.asarray(pf.command.waypoints)[-1][2])
+            pr, bad = self._as_stored(self._frame(base, "rear", z), d, er, z)
+            if not bad:
+                for p in (pf, pr):
+                    p.note = f"entries {ef.id} and {er.id} as stored, the nearest grid point whose two entries are acceptable (the first answer was not: {why})"
+                pf.query_s, pf.verify_s = passes[0].query_s, passes[0].verify_s
+                pr.query_s, pr.verify_s = passes[1].query_s, passes[1].verify_s
+                return [pf, pr]
+        return None
 
     # ------------------------------------------------------------------ one pass
     def _pass(self, cls: ObstacleClass, dims: dict, sc: Scenario, z_start: float | None) -> tuple[Pass, list]:
@@ -259,23 +310,50 @@ class Querier:
             raise LibraryError(f"{self.library.path}: no {sc.gripper} entry of class {cls.key} (the library's classes: "
                                f"{', '.join(sorted({e.cls for e in self.library.entries})) or 'none'})")
         ranked = nearest(cls, dims, entries)
-        d0, e0 = ranked[0]
-        cmd, q, t = self.stored(e0)
-        rec = self.stored_id_record(e0, cmd)
-        p = Pass(sc.gripper, e0, d0, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, rec)
-        p.closed_loop_limit_ratio = dict(e0.metrics.get("limit_ratio", {}))
-        p.charge_C = e0.metrics.get("charge_C")
-        p.clearance, problems = self._stored_clearance(p, e0, q, t)
+        tied = [de for de in ranked if de[0] <= ranked[0][0] + TIE_TOL][1:]
+        p, problems = self._as_stored(sc, *ranked[0], z_start)
+        for d, e in tied if problems or p.entry.status != "ok" else []:  # an entry as near that is acceptable as stored
+            other, its = self._as_stored(sc, d, e, z_start)
+            if e.status == "ok" and not its:
+                other.note = f"entry {e.id} as stored (as near as {p.entry.id}, which {'is marked' if p.entry.status != 'ok' else 'does not clear it'})"
+                return other, []
+        e0 = p.entry
         if e0.status != "ok":
             p.problems = [f"the nearest entry {e0.id} is marked ({'; '.join(e0.marks) or 'no reason given'}): a marked entry is never an acceptable answer"]
             return p, []
-        if z_start is not None and np.linalg.norm(np.asarray(cmd.waypoints)[0] - [0.0, 0.0, z_start]) > START_TOL_M:
-            problems.append(f"entry {e0.id} starts at z = {np.asarray(cmd.waypoints)[0][2]:.3f} m, the rear gripper is at {z_start:.3f} m")
         if not problems:
             p.note = f"entry {e0.id} as stored"
             return p, []
         p.note = f"entry {e0.id} as stored is not acceptable here ({'; '.join(problems)})"
         return p, self._refine(p, ranked, z_start)
+
+    def _fallback(self, p: Pass, cls: ObstacleClass, dims: dict, sc: Scenario, z_start: float | None) -> Pass:
+        """Step 7: where the answer of steps 2-6 is not acceptable, the nearest entry that is (not marked, clearing the
+        instance and keeping the limits as stored, as step 2 checks it), farther as it may be: a stored entry is checked
+        on its perturbed twins, an interpolation is not. ``p`` itself where none is, with what it broke."""
+        for d, e in nearest(cls, dims, self.library.entries_of(cls.key, sc.gripper)):
+            if e.status != "ok" or e.id == p.entry.id and p.sim_record is None:
+                continue
+            other, its = self._as_stored(sc, d, e, z_start)
+            if not its:
+                what = "answer from the neighbours" if p.sim_record is not None else f"entry {p.entry.id}"
+                other.note = f"entry {e.id} as stored, the nearest acceptable entry (the {what} was not acceptable: {'; '.join(p.problems)})"
+                other.refinement, other.neighbours, other.verify_s, other.query_s = p.refinement, p.neighbours, p.verify_s, p.query_s
+                if other.refinement is not None:
+                    other.refinement = {**other.refinement, "used": "stored (fallback)"}
+                return other
+        return p
+
+    def _as_stored(self, sc: Scenario, d: float, e: Entry, z_start: float | None) -> tuple[Pass, list[str]]:
+        """Step 2 for one entry: the pass answering with ``e`` as stored and what it breaks here, in words."""
+        cmd, q, t = self.stored(e)
+        p = Pass(sc.gripper, e, d, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, self.stored_id_record(e, cmd))
+        p.closed_loop_limit_ratio = dict(e.metrics.get("limit_ratio", {}))
+        p.charge_C = e.metrics.get("charge_C")
+        p.clearance, problems = self._stored_clearance(p, e, q, t)
+        if z_start is not None and np.linalg.norm(np.asarray(cmd.waypoints)[0] - [0.0, 0.0, z_start]) > START_TOL_M:
+            problems.append(f"entry {e.id} starts at z = {np.asarray(cmd.waypoints)[0][2]:.3f} m, the rear gripper is at {z_start:.3f} m")
+        return p, problems
 
     def stored(self, entry: Entry) -> tuple[Command, np.ndarray, np.ndarray]:
         """:func:`stored` of ``entry``, read from its NPZ on first use and kept (a library's entries do not change while
@@ -352,6 +430,35 @@ class Querier:
         rec, sim = pick["rec"], pick["sim"]
         p.command, p.id_record, p.sim_record, p.clearance, p.problems = rec.command, rec, sim, pick["clearance"], pick["problems"]
         p.charge_C, p.closed_loop_limit_ratio = sim.charge_C, dict(sim.limit_ratio)
+
+    def _chance(self, p: Pass) -> None:
+        """Step 6: an answer that is not a stored entry (interpolated, refined or slowed) played to the perturbed twins its
+        entry was checked on (the library's distribution, the entry's stored samples and seed; ``verify_s``): where a
+        figure exceeds the library's threshold the answer is not acceptable, as a stored entry would be marked. Its
+        figures go to ``answer_ensemble``. A library whose spec names no robust step (one not made by plir library
+        build) or whose distribution is not one the package ships is not checked, and the note says so."""
+        from plir_twin.library.compute import distribution_of, ensemble, marks_of
+
+        spec = self.library.spec or {}
+        dist = spec.get("distribution") or {}
+        name = dist.get("file") if isinstance(dist, dict) else Path(str(dist)).name
+        path = data_path("models", name or "uncertainty.toml")
+        if "robust" not in spec or not path.is_file():
+            why = "its spec names no robust step" if "robust" not in spec else f"its distribution {name} is not one the package ships"
+            p.note += f"; not checked on perturbed twins ({why})"
+            return
+        t0 = time.perf_counter()
+        if self._distribution is None:
+            self._distribution = distribution_of(str(path))
+        stored = p.entry.metrics.get("ensemble", {})
+        ens = ensemble(p.command, p.scenario, self.params, self._distribution, int(stored.get("samples", 32)), int(stored.get("seed", 1)))
+        p.verify_s += time.perf_counter() - t0
+        p.answer_ensemble = {k: ens.get(k) for k in ENSEMBLE_KEYS + ("p_limit_any",)}
+        p.refinement["answer_ensemble"] = p.answer_ensemble  # kept where step 7 answers with a stored entry instead
+        marks = marks_of(ens, float(spec["robust"].get("threshold", 0.05)))
+        if marks:
+            p.problems = [f"the {p.refinement['used']} answer is not checked by the library's build and fails on its entry's perturbed twins "
+                          f"({'; '.join(marks)}), where the stored entries keep each figure within the threshold"]
 
     def _judge(self, p: Pass, label: str, rec: TrajectoryRecord, sim: TrajectoryRecord) -> dict:
         """One candidate's verdict: both paths' clearance (JSON), whether they keep it, and every problem in words (the

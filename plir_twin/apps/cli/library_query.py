@@ -40,13 +40,13 @@ def _pass_lines(p: dict) -> list[str]:
             lines.append(f"  limit ratios, {which.replace('_', ' ')}: " + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items()))
     lines += [line.replace("simulated path", f"simulated path ({p['simulated_path']})") for line in
               clearance_lines(p["clearance"], p["clearance_required_m"])]
-    ens = p["ensemble"]
-    if ens.get("samples"):
-        f3 = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731  (None: every perturbed twin unstable)
-        limits = ", ".join(f"{k} {f3(v)}" for k, v in (ens.get("p_limit") or {}).items())
-        lines.append(f"  stored ensemble of {ens['entry']} ({ens['samples']} perturbed twins): P(limit broken) {limits}; "
-                     f"P(collision) {f3(ens['p_collision'])}; P(clearance below) {f3(ens['p_clearance_below'])}; "
-                     f"J 95th percentile {f3(ens['charge_p95_C'])} C")
+    f3 = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731  (None: every perturbed twin unstable)
+    for label, ens in ((f"stored ensemble of {p['ensemble']['entry']}", p["ensemble"]), ("this answer on the same twins", p.get("answer_ensemble") or {})):
+        if ens.get("samples"):
+            limits = ", ".join(f"{k} {f3(v)}" for k, v in (ens.get("p_limit") or {}).items())
+            lines.append(f"  {label} ({ens['samples']} perturbed twins): P(limit broken) {limits}; "
+                         f"P(collision) {f3(ens['p_collision'])}; P(clearance below) {f3(ens['p_clearance_below'])}; "
+                         f"J 95th percentile {f3(ens['charge_p95_C'])} C")
     if p.get("robust_converged") is not None:  # the entry's robust ITO: on its tolerances, or cut off by its budget
         lines.append(f"  the entry's robust step {'converged' if p['robust_converged'] else 'ended on its evaluation budget, not converged'}")
     lines.append(f"  {'acceptable' if p['success'] else 'NOT ACCEPTABLE: ' + p['reason']}")
