@@ -13,6 +13,7 @@ Three stages, each a subcommand (python benchmarks/library_query.py STAGE DIR), 
 - ``query DIR``: every held-out instance queried once (J, clearance, success), then ``REPEATS`` queries of every grid
   point and held-out instance: wall ``query_s`` and the query's own CPU time (the verifying rollouts' left out), median
   and 95th percentile, apart for answers with and without refinement (DIR/query.json).
+- ``times DIR LIBRARY``: the same timings on a built library (:func:`times`; DIR/times.json).
 """
 
 from __future__ import annotations
@@ -153,7 +154,67 @@ def query(out: Path) -> None:
         print(a["instance"], [(x["gripper"], x["refined"], x["charge_C"], x["success"], x["reason"]) for x in a["passes"]])
 
 
+def times(out: Path, library: str) -> None:
+    """Query time on a built library (``plir library build``'s, e.g. the shipped clamp_spacer): every grid point of
+    its entries, library_robust.py's held-out instances for it and :data:`BETWEEN` (where the neighbours are tried),
+    each queried ``REPEATS`` times: wall ``query_s`` and the query's own CPU (the verifying rollouts and the twins'
+    check left out), median and 95th percentile, apart for queries where a pass tried the neighbours (``refinement``
+    not None) and those answered from the stored entries alone (DIR/times.json)."""
+    from library_robust import HELD_OUT_SETS
+
+    from plir_twin.library.query import Querier
+    from plir_twin.library.store import Library
+    from plir_twin.params import Params
+    from plir_twin.scenario import parse
+
+    class Timed(Querier):
+        verify_cpu_s = 0.0
+
+        def _verify(self, p, candidates):
+            c0 = time.process_time()
+            super()._verify(p, candidates)
+            self.verify_cpu_s += time.process_time() - c0
+
+        def _chance(self, p):
+            c0 = time.process_time()
+            super()._chance(p)
+            self.verify_cpu_s += time.process_time() - c0
+
+    p = Params()
+    lib = Library.open(library, p)
+    q = Timed(lib, p)
+    grid = {(e.cls, tuple(sorted(e.dimensions.items()))) for e in lib.entries}
+    instances = [(c, dict(d)) for c, d in sorted(grid)] + list(HELD_OUT_SETS["clamp_spacer"]) + BETWEEN
+    runs = {False: ([], []), True: ([], [])}
+    answers = []
+    for r in range(REPEATS):
+        for cls, dims in instances:
+            q.verify_cpu_s, c0 = 0.0, time.process_time()
+            res = q.query(parse({"instance": {"class": cls, "dimensions": dims}}, f"instance {cls} {dims}"))
+            tried = any(x.refinement is not None for x in res.passes)
+            runs[tried][0].append(res.query_s)
+            runs[tried][1].append(time.process_time() - c0 - q.verify_cpu_s)
+            if r == 0:
+                answers.append({"class": cls, "instance": dims, "tried_neighbours": tried, "success": res.success, "query_s": res.query_s,
+                                "verify_s": res.verify_s, "passes": [(x.gripper, x.entry.id, x.charge_C, x.success) for x in res.passes]})
+    ms = lambda v, f: 1000 * float(f(v)) if v else None  # noqa: E731
+    out_times = {("neighbours tried" if k else "stored only"): {"n": len(w), "median_ms": ms(w, np.median), "p95_ms": ms(w, lambda v: np.percentile(v, 95)),
+                                                                "max_ms": ms(w, max), "cpu_median_ms": ms(c, np.median),
+                                                                "cpu_p95_ms": ms(c, lambda v: np.percentile(v, 95))}
+                 for k, (w, c) in runs.items()}
+    out_times["loadavg"] = list(os.getloadavg())
+    (out / "times.json").write_text(json.dumps({"library": library, "answers": answers, "times": out_times}, indent=2))
+    print(json.dumps(out_times, indent=2))
+    print(sum(a["success"] for a in answers), "of", len(answers), "instances answered acceptably")
+
+
+#: Instances of the clamp_spacer library's classes off its grid where a pass's nearest entry does not clear them (measured:
+#: the neighbours are tried, then a stored entry answers).
+BETWEEN = [("spacer", {"length": 0.07, "reach": 0.20, "drop": 0.05}), ("suspension_clamp", {"length": 0.19, "drop": 0.09, "width": 0.10}),
+           ("spacer", {"length": 0.10, "reach": 0.15, "drop": 0.05})]
+
+
 if __name__ == "__main__":
     stage, folder = sys.argv[1], Path(sys.argv[2])
     folder.mkdir(parents=True, exist_ok=True)
-    {"build": build, "scratch": scratch, "query": query}[stage](folder, *sys.argv[3:])
+    {"build": build, "scratch": scratch, "query": query, "times": times}[stage](folder, *sys.argv[3:])
