@@ -117,14 +117,11 @@ def _instance(dims):
     return parse({"instance": {"class": CLASS, "dimensions": dims}}, f"instance {dims}")
 
 
-def query(out: Path) -> None:
-    from plir_twin.library.query import Querier
-    from plir_twin.library.store import Library
-    from plir_twin.params import Params
+def _timed(querier):
+    """The Querier with its verifying rollouts' and twins' check's CPU time counted apart in ``verify_cpu_s`` (as
+    query_s leaves out their wall time)."""
 
-    class Timed(Querier):
-        """The query with its verifying rollouts' CPU time counted apart (as query_s leaves out their wall time)."""
-
+    class Timed(querier):
         verify_cpu_s = 0.0
 
         def _verify(self, p, candidates):
@@ -132,8 +129,30 @@ def query(out: Path) -> None:
             super()._verify(p, candidates)
             self.verify_cpu_s += time.process_time() - c0
 
+        def _chance(self, p):
+            c0 = time.process_time()
+            super()._chance(p)
+            self.verify_cpu_s += time.process_time() - c0
+
+    return Timed
+
+
+def _statistics(runs: dict, names: tuple[str, str]) -> dict:
+    """{names[False], names[True]: n, median, 95th percentile and max of the wall times and the CPU times (ms)} and the load."""
+    ms = lambda v, f: 1000 * float(f(v)) if v else None  # noqa: E731
+    out = {names[k]: {"n": len(w), "median_ms": ms(w, np.median), "p95_ms": ms(w, lambda v: np.percentile(v, 95)), "max_ms": ms(w, max),
+                      "cpu_median_ms": ms(c, np.median), "cpu_p95_ms": ms(c, lambda v: np.percentile(v, 95))} for k, (w, c) in runs.items()}
+    out["loadavg"] = list(os.getloadavg())
+    return out
+
+
+def query(out: Path) -> None:
+    from plir_twin.library.query import Querier
+    from plir_twin.library.store import Library
+    from plir_twin.params import Params
+
     p = Params()
-    q = Timed(Library.open(out / "lib", p), p)
+    q = _timed(Querier)(Library.open(out / "lib", p), p)
     answers = [q.query(_instance(d)).summary() for d in HELD_OUT]
     runs = {False: ([], []), True: ([], [])}  # refined (any pass) -> (wall s, CPU s)
     for _ in range(REPEATS):
@@ -142,12 +161,7 @@ def query(out: Path) -> None:
             s = q.query(_instance(d)).summary()
             runs[s["refined"]][0].append(s["query_s"])
             runs[s["refined"]][1].append(time.process_time() - c0 - q.verify_cpu_s)  # the query's own CPU s (the rollouts' left out)
-    ms = lambda v, f: 1000 * float(f(v)) if v else None  # noqa: E731
-    times = {("refined" if k else "unrefined"): {"n": len(w), "median_ms": ms(w, np.median), "p95_ms": ms(w, lambda v: np.percentile(v, 95)),
-                                                 "max_ms": ms(w, max), "cpu_median_ms": ms(c, np.median),
-                                                 "cpu_p95_ms": ms(c, lambda v: np.percentile(v, 95))}
-             for k, (w, c) in runs.items()}
-    times["loadavg"] = list(os.getloadavg())
+    times = _statistics(runs, ("unrefined", "refined"))
     (out / "query.json").write_text(json.dumps({"answers": answers, "times": times}, indent=2))
     print(json.dumps(times, indent=2))
     for a in answers:
@@ -167,22 +181,9 @@ def times(out: Path, library: str) -> None:
     from plir_twin.params import Params
     from plir_twin.scenario import parse
 
-    class Timed(Querier):
-        verify_cpu_s = 0.0
-
-        def _verify(self, p, candidates):
-            c0 = time.process_time()
-            super()._verify(p, candidates)
-            self.verify_cpu_s += time.process_time() - c0
-
-        def _chance(self, p):
-            c0 = time.process_time()
-            super()._chance(p)
-            self.verify_cpu_s += time.process_time() - c0
-
     p = Params()
     lib = Library.open(library, p)
-    q = Timed(lib, p)
+    q = _timed(Querier)(lib, p)
     grid = {(e.cls, tuple(sorted(e.dimensions.items()))) for e in lib.entries}
     instances = [(c, dict(d)) for c, d in sorted(grid)] + list(HELD_OUT_SETS["clamp_spacer"]) + BETWEEN
     runs = {False: ([], []), True: ([], [])}
@@ -197,12 +198,7 @@ def times(out: Path, library: str) -> None:
             if r == 0:
                 answers.append({"class": cls, "instance": dims, "tried_neighbours": tried, "success": res.success, "query_s": res.query_s,
                                 "verify_s": res.verify_s, "passes": [(x.gripper, x.entry.id, x.charge_C, x.success) for x in res.passes]})
-    ms = lambda v, f: 1000 * float(f(v)) if v else None  # noqa: E731
-    out_times = {("neighbours tried" if k else "stored only"): {"n": len(w), "median_ms": ms(w, np.median), "p95_ms": ms(w, lambda v: np.percentile(v, 95)),
-                                                                "max_ms": ms(w, max), "cpu_median_ms": ms(c, np.median),
-                                                                "cpu_p95_ms": ms(c, lambda v: np.percentile(v, 95))}
-                 for k, (w, c) in runs.items()}
-    out_times["loadavg"] = list(os.getloadavg())
+    out_times = _statistics(runs, ("stored only", "neighbours tried"))
     (out / "times.json").write_text(json.dumps({"library": library, "answers": answers, "times": out_times}, indent=2))
     print(json.dumps(out_times, indent=2))
     print(sum(a["success"] for a in answers), "of", len(answers), "instances answered acceptably")
