@@ -149,8 +149,8 @@ def markdown(lib: dict) -> str:
     return f"""## The manoeuvre library: what a robot would run
 
 A robot meeting a clamp of a known class recalls a stored manoeuvre instead of optimising one (Chapter 3's
-introduction, Section 4.4). The package ships a small library for the suspension clamp (`{lib['library']}`: three
-lengths, both grippers; rebuilt by `{lib['rebuild']}`): each entry was planned and optimised on the closed loop
+introduction, Section 4.4). The package ships a library for the suspension clamp and the spacer (`{lib['library']}`:
+3 x 3 dimension points per class, both grippers; rebuilt by `{lib['rebuild']}`): each entry was planned and optimised on the closed loop
 as the demo's passes are, then played to perturbed twins, and where more than 5% of them broke a limit, collided or
 came closer than the clearance, replaced by the robust optimiser's result (ITO on the largest J^P over
 32 twins), checked again on 32 held-out twins. Recalling Section 6.1's clamp took {lib['query_s'] * 1000:.0f} ms
