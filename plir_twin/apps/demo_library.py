@@ -47,14 +47,13 @@ def _scratch(row: dict, I_C: float, checked: dict | None) -> dict:
 def _checked(lib, run, params) -> dict | None:
     """The from-scratch pass's command (``run``: (its scenario, its command) or None) on the twins the library's entries
     were checked on (the spec's distribution, samples and held-out seed), for a like-for-like comparison."""
-    from plir_twin.library.compute import distribution_of, ensemble
+    from plir_twin.library.compute import distribution_of, ensemble, spec_distribution
 
     if run is None:
         return None
     sc, command = run
     rob = lib.spec.get("robust", {})
-    name = (lib.spec.get("distribution") or {}).get("file", "uncertainty.toml")
-    return ensemble(command, sc, params, distribution_of(f"models/{name}"), int(rob.get("samples", 32)), int(rob.get("holdout_seed", 1)))
+    return ensemble(command, sc, params, distribution_of(f"models/{spec_distribution(lib.spec)}"), int(rob.get("samples", 32)), int(rob.get("holdout_seed", 1)))
 
 
 def _answer(p: dict, entry_metrics: dict, share: float, I_C: float) -> dict:

@@ -24,6 +24,12 @@ FIGURES = ("torque", "speed", "current", "collision", "clearance")
 LAB_DISTRIBUTION = "models/uncertainty.toml"
 
 
+def spec_distribution(spec: dict) -> str:
+    """The file name of the distribution a built library's ``spec`` (its index's) checked its entries on."""
+    dist = spec.get("distribution") or {}
+    return (dist.get("file") if isinstance(dist, dict) else Path(str(dist)).name) or "uncertainty.toml"
+
+
 def distribution_of(path: str):
     """The distribution file at ``path``, else the packaged one of that name (``models/NAME``: plir_twin/data/models/)."""
     from plir_twin.optimise.distribution import read

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -312,11 +311,10 @@ class Querier:
         ranked = nearest(cls, dims, entries)
         tied = [de for de in ranked if de[0] <= ranked[0][0] + TIE_TOL][1:]
         p, problems = self._as_stored(sc, *ranked[0], z_start)
-        for d, e in tied if problems or p.entry.status != "ok" else []:  # an entry as near that is acceptable as stored
-            other, its = self._as_stored(sc, d, e, z_start)
-            if e.status == "ok" and not its:
-                other.note = f"entry {e.id} as stored (as near as {p.entry.id}, which {'is marked' if p.entry.status != 'ok' else 'does not clear it'})"
-                return other, []
+        other = self._first_acceptable(sc, tied, z_start) if problems or p.entry.status != "ok" else None
+        if other is not None:  # an entry as near that is acceptable as stored
+            other.note = f"entry {other.entry.id} as stored (as near as {p.entry.id}, which {'is marked' if p.entry.status != 'ok' else 'does not clear it'})"
+            return other, []
         e0 = p.entry
         if e0.status != "ok":
             p.problems = [f"the nearest entry {e0.id} is marked ({'; '.join(e0.marks) or 'no reason given'}): a marked entry is never an acceptable answer"]
@@ -331,18 +329,25 @@ class Querier:
         """Step 7: where the answer of steps 2-6 is not acceptable, the nearest entry that is (not marked, clearing the
         instance and keeping the limits as stored, as step 2 checks it), farther as it may be: a stored entry is checked
         on its perturbed twins, an interpolation is not. ``p`` itself where none is, with what it broke."""
-        for d, e in nearest(cls, dims, self.library.entries_of(cls.key, sc.gripper)):
-            if e.status != "ok" or e.id == p.entry.id and p.sim_record is None:
-                continue
-            other, its = self._as_stored(sc, d, e, z_start)
-            if not its:
-                what = "answer from the neighbours" if p.sim_record is not None else f"entry {p.entry.id}"
-                other.note = f"entry {e.id} as stored, the nearest acceptable entry (the {what} was not acceptable: {'; '.join(p.problems)})"
-                other.refinement, other.neighbours, other.verify_s, other.query_s = p.refinement, p.neighbours, p.verify_s, p.query_s
-                if other.refinement is not None:
-                    other.refinement = {**other.refinement, "used": "stored (fallback)"}
-                return other
-        return p
+        ranked = [(d, e) for d, e in nearest(cls, dims, self.library.entries_of(cls.key, sc.gripper)) if e.id != p.entry.id or p.sim_record is not None]
+        other = self._first_acceptable(sc, ranked, z_start)
+        if other is None:
+            return p
+        what = "answer from the neighbours" if p.sim_record is not None else f"entry {p.entry.id}"
+        other.note = f"entry {other.entry.id} as stored, the nearest acceptable entry (the {what} was not acceptable: {'; '.join(p.problems)})"
+        other.refinement, other.neighbours, other.verify_s, other.query_s = p.refinement, p.neighbours, p.verify_s, p.query_s
+        if other.refinement is not None:
+            other.refinement = {**other.refinement, "used": "stored (fallback)"}
+        return other
+
+    def _first_acceptable(self, sc: Scenario, ranked: list[tuple[float, Entry]], z_start: float | None) -> Pass | None:
+        """The pass of the first unmarked entry of ``ranked`` that is acceptable as stored (step 2), else None."""
+        for d, e in ranked:
+            if e.status == "ok":
+                p, problems = self._as_stored(sc, d, e, z_start)
+                if not problems:
+                    return p
+        return None
 
     def _as_stored(self, sc: Scenario, d: float, e: Entry, z_start: float | None) -> tuple[Pass, list[str]]:
         """Step 2 for one entry: the pass answering with ``e`` as stored and what it breaks here, in words."""
@@ -437,12 +442,11 @@ class Querier:
         figure exceeds the library's threshold the answer is not acceptable, as a stored entry would be marked. Its
         figures go to ``answer_ensemble``. A library whose spec names no robust step (one not made by plir library
         build) or whose distribution is not one the package ships is not checked, and the note says so."""
-        from plir_twin.library.compute import distribution_of, ensemble, marks_of
+        from plir_twin.library.compute import distribution_of, ensemble, marks_of, spec_distribution
 
         spec = self.library.spec or {}
-        dist = spec.get("distribution") or {}
-        name = dist.get("file") if isinstance(dist, dict) else Path(str(dist)).name
-        path = data_path("models", name or "uncertainty.toml")
+        name = spec_distribution(spec)
+        path = data_path("models", name)
         if "robust" not in spec or not path.is_file():
             why = "its spec names no robust step" if "robust" not in spec else f"its distribution {name} is not one the package ships"
             p.note += f"; not checked on perturbed twins ({why})"
