@@ -14,6 +14,7 @@ Three stages, each a subcommand (python benchmarks/library_query.py STAGE DIR), 
   point and held-out instance: wall ``query_s`` and the query's own CPU time (the verifying rollouts' left out), median
   and 95th percentile, apart for answers with and without refinement (DIR/query.json).
 - ``times DIR LIBRARY``: the same timings on a built library (:func:`times`; DIR/times.json).
+- ``cold DIR LIBRARY [N [SEED]]``: on a built library, N new instances each queried once (:func:`cold`; DIR/cold.json).
 """
 
 from __future__ import annotations
@@ -192,7 +193,7 @@ def times(out: Path, library: str) -> None:
         for cls, dims in instances:
             q.verify_cpu_s, c0 = 0.0, time.process_time()
             res = q.query(parse({"instance": {"class": cls, "dimensions": dims}}, f"instance {cls} {dims}"))
-            tried = any(x.refinement is not None for x in res.passes)
+            tried = res.neighbours_tried > 0  # a pass tried the neighbours (steps 3-5), whatever answered it
             runs[tried][0].append(res.query_s)
             runs[tried][1].append(time.process_time() - c0 - q.verify_cpu_s)
             if r == 0:
@@ -204,6 +205,41 @@ def times(out: Path, library: str) -> None:
     print(sum(a["success"] for a in answers), "of", len(answers), "instances answered acceptably")
 
 
+def cold(out: Path, library: str, n: str = "60", seed: str = "0") -> None:
+    """Query time on instances a robot meets: ``n`` instances, each new (uniform within the library's grid in every
+    gridded dimension, its classes in turn, seeded), each queried once on one Querier opened beforehand (its
+    ``open_s`` reported apart): wall ``query_s`` and CPU as :func:`times`, apart for queries where a pass tried the
+    neighbours and those answered from the stored entries alone, and apart for successful answers (DIR/cold.json)."""
+    from plir_twin.library.query import Querier
+    from plir_twin.library.store import Library
+    from plir_twin.params import Params
+    from plir_twin.scenario import parse
+
+    p = Params()
+    lib = Library.open(library, p)
+    q = _timed(Querier)(lib, p)
+    rng = np.random.default_rng(int(seed))
+    grids = sorted(lib.index["spec"]["classes"].items())
+    runs = {False: ([], []), True: ([], [])}
+    ok = {False: ([], []), True: ([], [])}
+    answers = []
+    for k in range(int(n)):
+        cls, grid = grids[k % len(grids)]
+        dims = {d: float(rng.uniform(min(v), max(v))) if len(v) > 1 else float(v[0]) for d, v in grid.items()}
+        q.verify_cpu_s, c0 = 0.0, time.process_time()
+        res = q.query(parse({"instance": {"class": cls, "dimensions": dims}}, f"instance {cls} {dims}"))
+        cpu = time.process_time() - c0 - q.verify_cpu_s
+        tried = res.neighbours_tried > 0
+        for where in (runs, ok) if res.success else (runs,):
+            where[tried][0].append(res.query_s)
+            where[tried][1].append(cpu)
+        answers.append({"class": cls, "instance": dims, "tried_neighbours": tried, "success": res.success, "query_s": res.query_s})
+    stats = {"all": _statistics(runs, ("stored only", "neighbours tried")), "successful": _statistics(ok, ("stored only", "neighbours tried")),
+             "open_s": q.open_s, "instances": int(n), "seed": int(seed), "successful_answers": sum(a["success"] for a in answers)}
+    (out / "cold.json").write_text(json.dumps({"library": library, "answers": answers, "times": stats}, indent=2))
+    print(json.dumps(stats, indent=2))
+
+
 #: Instances of the clamp_spacer library's classes off its grid where a pass's nearest entry does not clear them (measured:
 #: the neighbours are tried, then a stored entry answers).
 BETWEEN = [("spacer", {"length": 0.07, "reach": 0.20, "drop": 0.05}), ("suspension_clamp", {"length": 0.19, "drop": 0.09, "width": 0.10}),
@@ -213,4 +249,4 @@ BETWEEN = [("spacer", {"length": 0.07, "reach": 0.20, "drop": 0.05}), ("suspensi
 if __name__ == "__main__":
     stage, folder = sys.argv[1], Path(sys.argv[2])
     folder.mkdir(parents=True, exist_ok=True)
-    {"build": build, "scratch": scratch, "query": query, "times": times}[stage](folder, *sys.argv[3:])
+    {"build": build, "scratch": scratch, "query": query, "times": times, "cold": cold}[stage](folder, *sys.argv[3:])

@@ -10,7 +10,7 @@ interpolated (:func:`interpolate`), a short guarded ITO on the ID model with cap
 (slowing it where it breaks only the closed loop's limits) and the answer played to its entry's perturbed twins
 (``verify_s``, not in ``query_s``); where that answer is not acceptable, the nearest acceptable stored entry, then both
 passes from one grid point. A marked entry is never an acceptable answer. ``query_s`` is wall time on Twins compiled
-beforehand; ``computing_charge_C`` = I_C x ``query_s``. The steps, the JSON and what was measured:
+and entries read as the library is opened; ``computing_charge_C`` = I_C x ``query_s``. The steps, the JSON and what was measured:
 docs/manoeuvre-library.md#querying-plir-library-query.
 """
 
@@ -33,7 +33,7 @@ from plir_twin.optimise.intervals import ITO_BOUNDS, Objective
 from plir_twin.optimise.online import STEP
 from plir_twin.params import Params
 from plir_twin.plan.avoid import rear_frame_boxes
-from plir_twin.plan.clearance import checker_for
+from plir_twin.plan.clearance import ClearanceChecker, checker_for, record_qpos
 from plir_twin.resources import data_path
 from plir_twin.scenario import Scenario
 from plir_twin.sim.closed_loop import Options, simulate_batch
@@ -181,6 +181,7 @@ class QueryResult:
     passes: list[Pass]
     component_current_A: float
     query_s: float = 0.0  # steps 1-4, 7 and 8 of every pass, the instance's checks included (module docstring)
+    neighbours_tried: int = 0  # passes that tried the neighbours (steps 3-5), whatever answered them in the end
 
     @property
     def verify_s(self) -> float:
@@ -202,6 +203,7 @@ class QueryResult:
         """The JSON of ``plir library query`` (module docstring); the per-pass keys in ``passes``."""
         return {"library": self.library, "class": self.cls.key, "instance": dict(self.dimensions),
                 "refined": any(p.refined for p in self.passes), "interpolated": any(p.interpolated for p in self.passes),
+                "neighbours_tried": self.neighbours_tried,
                 "query_s": self.query_s, "verify_s": self.verify_s, "query_s_includes_verify": False,
                 "computing_charge_C": self.computing_charge_C, "component_current_A": self.component_current_A,
                 "success": self.success, "reason": self.reason, "passes": [p.summary() for p in self.passes]}
@@ -218,20 +220,28 @@ class Querier:
         self.params = self.twins.params
         self.ev = IDModelEvaluator(self.twins)
         self.options = options if options is not None else Options()
-        # per entry id, made on its first use and kept (they depend on the entry alone, not on the instance): its NPZ's
-        # (Command, sim_qpos, time_s), its command's ID-model record, its stored simulated path as the clearance checker reads it
+        # per entry id, made as the library is opened (they depend on the entry alone, not on the instance): its NPZ's
+        # (Command, sim_qpos, time_s), its command's ID-model record, its stored simulated path as the clearance checker
+        # reads it and the robot's poses along both paths (``open_s``: the time that took, not in any query's)
         self._stored: dict[str, tuple] = {}
         self._id_records: dict[str, TrajectoryRecord] = {}
-        self._paths: dict[str, StoredPath] = {}
+        self._paths: dict[str, tuple[StoredPath, list]] = {}
         self._distribution = None  # the library's distribution, read on the first answer that step 6 checks
+        t0 = time.perf_counter()
         for g in ("front", "rear"):  # compile what every query uses before any is timed
             twin = self.twins[g]
             twin.model()
             id_model(twin)
+        bare = {g: ClearanceChecker((), self.twins[g]) for g in {e.gripper for e in library.entries}}  # the robot alone
+        for e in library.entries:
+            self._load(e, bare[e.gripper])
+        self.open_s = time.perf_counter() - t0
 
     def query(self, scenario: Scenario) -> QueryResult:
         """The answer for ``scenario``'s [instance] (module docstring)."""
         t_start = time.perf_counter()
+        self._seen: dict[tuple, tuple[Pass, list[str]]] = {}  # _as_stored's answers in this query
+        self._tried = 0
         if scenario.instance is None:
             raise ScenarioError(f"{scenario.source}: no [instance] table (class = \"...\", dimensions = {{ ... }}): nothing to query")
         cls = get(scenario.instance["class"], classes=self.classes)
@@ -252,7 +262,7 @@ class Querier:
             if pair is not None:
                 passes = pair
             passes[-1].query_s += time.perf_counter() - t0
-        result = QueryResult(str(self.library.path), cls, dims, passes, float(self.params["battery.component_current"]))
+        result = QueryResult(str(self.library.path), cls, dims, passes, float(self.params["battery.component_current"]), neighbours_tried=self._tried)
         result.query_s = time.perf_counter() - t_start - result.verify_s
         return result
 
@@ -268,6 +278,7 @@ class Querier:
         p, candidates = self._pass(cls, dims, sc, z_start)
         p.query_s = time.perf_counter() - t0
         if candidates:
+            self._tried += 1
             self._verify(p, candidates)
             if p.success:
                 self._chance(p)
@@ -287,11 +298,11 @@ class Querier:
             er = rear.get(tuple(sorted(ef.dimensions.items())))
             if ef.status != "ok" or er is None:
                 continue
-            pf, bad = self._as_stored(self._frame(base, "front", None), d, ef, None)
+            pf, bad = self._as_stored(self._frame(base, "front", None), d, ef, None, exact=False)
             if bad:
                 continue
             z = float(np.asarray(pf.command.waypoints)[-1][2])
-            pr, bad = self._as_stored(self._frame(base, "rear", z), d, er, z)
+            pr, bad = self._as_stored(self._frame(base, "rear", z), d, er, z, exact=False)
             if not bad:
                 for p in (pf, pr):
                     p.note = f"entries {ef.id} and {er.id} as stored, the nearest grid point whose two entries are acceptable (the first answer was not: {why})"
@@ -344,18 +355,28 @@ class Querier:
         """The pass of the first unmarked entry of ``ranked`` that is acceptable as stored (step 2), else None."""
         for d, e in ranked:
             if e.status == "ok":
-                p, problems = self._as_stored(sc, d, e, z_start)
+                p, problems = self._as_stored(sc, d, e, z_start, exact=False)
                 if not problems:
                     return p
         return None
 
-    def _as_stored(self, sc: Scenario, d: float, e: Entry, z_start: float | None) -> tuple[Pass, list[str]]:
-        """Step 2 for one entry: the pass answering with ``e`` as stored and what it breaks here, in words."""
-        cmd, q, t = self.stored(e)
+    def _as_stored(self, sc: Scenario, d: float, e: Entry, z_start: float | None, exact: bool = True) -> tuple[Pass, list[str]]:
+        """Step 2 for one entry: the pass answering with ``e`` as stored and what it breaks here, in words (measured
+        once per query for each entry, set of boxes and start: steps 7 and 8 ask again of entries step 2 saw).
+        ``exact`` False: a path's clearance search stops at the first distance that refuses it (a refused pass's
+        clearance is then not its least; an accepted one's always is): for the entries a scan passes over."""
+        key = (e.id, sc.obstacles, z_start, d, exact)
+        if key not in self._seen:
+            self._seen[key] = self._stored_pass(sc, d, e, z_start, exact)
+        p, problems = self._seen[key]
+        return replace(p, problems=list(p.problems), neighbours=list(p.neighbours), clearance=dict(p.clearance)), list(problems)
+
+    def _stored_pass(self, sc: Scenario, d: float, e: Entry, z_start: float | None, exact: bool) -> tuple[Pass, list[str]]:
+        cmd = self.stored(e)[0]
         p = Pass(sc.gripper, e, d, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, self.stored_id_record(e, cmd))
         p.closed_loop_limit_ratio = dict(e.metrics.get("limit_ratio", {}))
         p.charge_C = e.metrics.get("charge_C")
-        p.clearance, problems = self._stored_clearance(p, e, q, t)
+        p.clearance, problems = self._stored_clearance(p, e, exact)
         if z_start is not None and np.linalg.norm(np.asarray(cmd.waypoints)[0] - [0.0, 0.0, z_start]) > START_TOL_M:
             problems.append(f"entry {e.id} starts at z = {np.asarray(cmd.waypoints)[0][2]:.3f} m, the rear gripper is at {z_start:.3f} m")
         return p, problems
@@ -373,15 +394,23 @@ class Querier:
             self._id_records[entry.id] = self.ev.evaluate(command)
         return self._id_records[entry.id]
 
-    def _stored_clearance(self, p: Pass, e: Entry, qpos: np.ndarray, time_s: np.ndarray) -> tuple[dict, list[str]]:
+    def _load(self, e: Entry, checker: ClearanceChecker) -> None:
+        """What the queries read of entry ``e`` (``__init__``): its NPZ, its command's ID-model record, its stored
+        simulated path and the robot's poses along both paths (on its gripper's model, ``checker``'s: the same for any
+        boxes)."""
+        cmd, q, t = self.stored(e)
+        rec = self.stored_id_record(e, cmd)
+        path = stored_path(e, q, t, checker, cmd, self.params)
+        self._paths[e.id] = path, [checker.poses(record_qpos(checker.model, r)) for r in (rec, path)]
+
+    def _stored_clearance(self, p: Pass, e: Entry, exact: bool = True) -> tuple[dict, list[str]]:
         """Both stored paths' clearance from the instance (JSON, commanded on the simulated clock) and what they and the
-        limits break, in words (step 2); ``qpos``, ``time_s``: the entry's stored simulated frames."""
+        limits break, in words (step 2; ``exact``: :meth:`_as_stored`)."""
         checker = checker_for(p.scenario, self.twins[p.gripper])
-        if e.id not in self._paths:  # the frames' kinematics on the gripper's own model: the same for every instance
-            self._paths[e.id] = stored_path(e, qpos, time_s, checker, p.command, self.params)
-        path = self._paths[e.id]
+        path, poses = self._paths[e.id]
         req = p.scenario.avoidance.clearance
-        paths = {"commanded": checker.path(p.id_record).shifted(path.trajectory_start_s), "simulated": checker.path(path)}
+        stop = None if exact else req
+        paths = {"commanded": checker.path(p.id_record, poses[0], stop).shifted(path.trajectory_start_s), "simulated": checker.path(path, poses[1], stop)}
         problems = [x for k, v in paths.items() for x in v.problems(req, k)]
         problems += [f"{k} limit broken on the stored closed loop (ratio {v:.3f})" for k, v in p.closed_loop_limit_ratio.items() if v > 1.0 + 1e-9]
         return {k: v.as_dict() for k, v in paths.items()}, problems

@@ -10,6 +10,7 @@ boxes and the line are kept apart (``[avoidance] clearance`` is asked of the box
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -18,6 +19,7 @@ import numpy as np
 
 from plir_twin.model.twin import Twin, Variant, as_twin
 from plir_twin.params import Params
+from plir_twin.plan.geometry import _axis_angle, _matmul, _quat_mat, _rot, segment_box_distance
 
 GRIP_ZONE_M = 0.05  # the detached gripper's centre this close to the line: taking hold of it or letting go
 END_FRAMES = 3  # the first and last frames of a path, where the detached gripper is on the line
@@ -120,6 +122,26 @@ class ClearanceChecker:
         # per obstacle (the line first, its row unused): the boxes' centres and half-sizes
         self._box_centre = np.array([np.zeros(3)] + [(lo + hi) / 2 for _, lo, hi in self.boxes])
         self._box_half = np.array([np.zeros(3)] + [(hi - lo) / 2 for _, lo, hi in self.boxes])
+
+    def with_boxes(self, boxes) -> "ClearanceChecker":
+        """This checker for as many other boxes, without a compile: its compiled model copied and the box geoms moved
+        and resized (the four arrays the compiler derives from a world box geom's pos and size: geom_pos, geom_size,
+        geom_aabb and geom_rbound; every array of the model as a compile would give it, tested), its own ``MjData``."""
+        boxes = [(b.name, np.asarray(b.lo, float), np.asarray(b.hi, float)) for b in boxes]
+        if len(boxes) != len(self.boxes):
+            raise ValueError(f"with_boxes: {len(boxes)} boxes for a checker of {len(self.boxes)}")
+        new = copy.copy(self)
+        new.model = m = copy.copy(self.model)
+        for k, (_, lo, hi) in enumerate(boxes):
+            g, half = self.obstacle_geoms[1 + k], ((hi - lo) / 2).tolist()
+            m.geom_pos[g], m.geom_size[g] = ((lo + hi) / 2).tolist(), half
+            m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
+            m.geom_rbound[g] = math.sqrt(half[0] * half[0] + half[1] * half[1] + half[2] * half[2])
+        new.data, new.boxes, new._fromto = mujoco.MjData(m), boxes, np.zeros(6)
+        new.obstacle_names = ["line"] + [name for name, _, _ in boxes]
+        new._box_centre = np.array([np.zeros(3)] + [(lo + hi) / 2 for _, lo, hi in boxes])
+        new._box_half = np.array([np.zeros(3)] + [(hi - lo) / 2 for _, lo, hi in boxes])
+        return new
 
     # ------------------------------------------------------------------ poses
     def poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,11 +315,14 @@ class ClearanceChecker:
                     best = (float(d), self.names[g], self.obstacle_names[o], self._fromto[:3].copy(), self._fromto[3:].copy())
         return best
 
-    def path(self, record) -> "PathClearance":
+    def path(self, record, poses: tuple[np.ndarray, np.ndarray] | None = None, stop_below: float | None = None) -> "PathClearance":
         """The exact minimum signed distances along a record (see the module docstring): to the boxes (None when
-        there is none) and, separately, to the line."""
+        there is none) and, separately, to the line. ``poses``: :meth:`poses` of the record's frames where the caller
+        keeps them (they depend on the robot alone, not on the boxes). ``stop_below`` (m): a search that finds a box
+        distance below it (a line distance below 0) stops there and returns that distance, not necessarily the least:
+        enough to refuse the path, as a search for the least would (the result is the exact minimum otherwise)."""
         q = record_qpos(self.model, record)
-        pos, mat = self.poses(q)
+        pos, mat = self.poses(q) if poses is None else (poses[0].copy(), poses[1].copy())
         lb = self.lower_bounds(pos)
         lb[~self._mask(len(q), grip_zone(record))] = np.inf
         self.data.qpos[:] = q[0]
@@ -306,9 +331,10 @@ class ClearanceChecker:
         boxes, line = lb.copy(), lb
         boxes[..., 0] = np.inf
         line[..., 1:] = np.inf
-        return PathClearance(self._minimum(boxes, pos, mat, t) if self.boxes else Clearance(None), self._minimum(line, pos, mat, t))
+        stop = (-math.inf, -math.inf) if stop_below is None else (float(stop_below), 0.0)
+        return PathClearance(self._minimum(boxes, pos, mat, t, stop[0]) if self.boxes else Clearance(None), self._minimum(line, pos, mat, t, stop[1]))
 
-    def _minimum(self, lb: np.ndarray, pos, mat, t) -> Clearance:
+    def _minimum(self, lb: np.ndarray, pos, mat, t, stop: float = -math.inf) -> Clearance:
         """The smallest distance of the pairs whose lower bound is finite, measuring nearest bound first and
         stopping where the bound exceeds the best distance found. A pair whose :meth:`tight_bounds` is not below the
         best distance found so far is passed over: it could not have become the best, so the pairs measured, their
@@ -322,6 +348,8 @@ class ClearanceChecker:
         k, g, o = unravel(int(order[0]))
         first = self._distance(pos[k, g], mat[k, g], g, o, FAR_M)
         best, where = (first, (k, g, o)) if first < math.inf else (math.inf, None)
+        if best < stop:
+            return Clearance(float(best), float(t[k] - t[0]), self.names[g], self.obstacle_names[o])
         # only the pairs whose bound lies below the first distance can be measured after it
         n = int(np.searchsorted(bounds, best, side="left"))
         rest = order[1:max(n, 1)]
@@ -339,6 +367,8 @@ class ClearanceChecker:
             dist = self._distance(pos[k, g], mat[k, g], g, o, min(best, FAR_M))
             if dist < best:
                 best, where = dist, (k, g, o)
+                if best < stop:
+                    break
         if where is None:
             return Clearance(None)
         k, g, o = where
@@ -526,56 +556,18 @@ class PathClearance:
         return out
 
 
-def segment_box_distance(a: np.ndarray, b: np.ndarray, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """Exact distances (M,) m from segments ``a``-``b`` (M, 3) to axis-aligned boxes of ``centre`` and ``half``-sizes
-    (M, 3) (0 where one meets its box; a capsule's is this less its radius). f(t) = |max(|a + t (b - a) - c| - h, 0)|^2,
-    t in [0, 1], is convex and quadratic between the t where a coordinate crosses a face's plane: its minimum is the
-    least of f at those, the ends and each piece's stationary point (its outside coordinates taken at its middle)."""
-    d0, v, h = a - centre, b - a, half[:, None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cross = np.concatenate([(-half - d0) / v, (half - d0) / v], axis=1)  # (M, 6): a coordinate on a face's plane
-        ends = np.zeros((len(a), 1))
-        knots = np.sort(np.concatenate([ends, np.where(np.isfinite(cross), np.clip(cross, 0.0, 1.0), 0.0), ends + 1.0], axis=1), axis=1)
-        mid = 0.5 * (knots[:, 1:] + knots[:, :-1])  # (M, 7) the pieces' middles
-        p = d0[:, None, :] + mid[..., None] * v[:, None, :]
-        side = np.where(p > h, 1.0, np.where(p < -h, -1.0, 0.0))  # each coordinate above, below or inside the box
-        offset, vv = np.where(side != 0.0, d0[:, None, :] - side * h, 0.0), np.where(side != 0.0, v[:, None, :], 0.0)
-        den = (vv * vv).sum(axis=-1)  # f = sum over the outside coordinates of (offset + t v)^2 on each piece
-        stat = np.clip(np.where(den > 0.0, -(offset * vv).sum(axis=-1) / den, mid), knots[:, :-1], knots[:, 1:])
-    t = np.concatenate([knots, stat], axis=1)  # (M, 15)
-    q = np.abs(d0[:, None, :] + t[..., None] * v[:, None, :]) - h
-    return np.sqrt((np.maximum(q, 0.0) ** 2).sum(axis=-1).min(axis=1))
-
-
-def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations (3, 3, N) about the unit ``axis`` (3,) by ``angle`` (N,) rad (Rodrigues)."""
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    return np.eye(3)[:, :, None] + K[:, :, None] * np.sin(angle) + (K @ K)[:, :, None] * (1.0 - np.cos(angle))
-
-
-def _rot(R: np.ndarray, v) -> np.ndarray:
-    """R v of rotations (3, 3, N) and one vector (3,): (3, N)."""
-    return R[:, 0] * v[0] + R[:, 1] * v[1] + R[:, 2] * v[2]
-
-
-def _matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A B of (3, 3, N) stacks (B may be (3, 3, 1)): (3, 3, N)."""
-    return A[:, 0, None] * B[0] + A[:, 1, None] * B[1] + A[:, 2, None] * B[2]
-
-
-def _quat_mat(quat) -> np.ndarray:
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, np.asarray(quat, float))
-    return out.reshape(3, 3)
-
-
 def checker_for(scenario, params: Twin | Params | None = None) -> ClearanceChecker:
     """The checker of a scenario's boxes in its gripper's frame: kept by the Twin (one per set of boxes and thread,
-    since it owns an ``MjData``) when ``params`` is the scenario's Twin; a new one for a parameter set."""
+    since it owns an ``MjData``; the most recently used kept) when ``params`` is the scenario's Twin; a new one for a
+    parameter set."""
     twin = as_twin(params, scenario.gripper)
     boxes = tuple(scenario.obstacles)
-    return twin.local(("clearance", boxes), lambda: ClearanceChecker(boxes, twin))
+
+    def make() -> ClearanceChecker:  # the first checker of as many boxes is compiled, the others copied from it
+        seen, first = twin.local(("clearance", len(boxes)), lambda: (boxes, ClearanceChecker(boxes, twin)))
+        return first if seen == boxes else first.with_boxes(boxes)
+
+    return twin.local_lru(("clearance", boxes), make)
 
 
 def clearance(record, where, params: Twin | Params | None = None) -> PathClearance:
