@@ -322,3 +322,26 @@ def test_an_entry_that_breaks_a_limit_or_the_clearance_on_the_nominal_twin_is_ma
     for name in sorted((data_path("library", "clamp_demo") / "entries").glob("*.json")):  # the shipped entries keep everything
         m = json.loads(name.read_text())
         assert nominal_marks(SimpleNamespace(limit_ratio=m["limit_ratio"]), m["clearance"], 0.02) == [], name.name
+
+
+def test_starts_keeps_the_least_j_of_the_seeds_and_records_every_start():
+    """[optimiser] starts = 3: spacetime from ITO's result at seeds 0, 1, 2, the successful one of least closed-loop J
+    kept, each start's figures recorded; a spec without the key parses as before (its fingerprint unchanged)."""
+    from plir_twin.library.compute import _optimiser_json, nominal, plan_entry
+
+    raw = {"name": "x", "classes": {"suspension_clamp": {"length": [0.18]}},
+           "optimiser": {"population": 4, "max_generations": 1, "stall_generations": 1, "restarts": 0, "ito_max_evaluations": 6}}
+    assert "starts" not in parse_spec(raw)["optimiser"]
+    opt = parse_spec({**raw, "optimiser": {**raw["optimiser"], "starts": 3}})["optimiser"]
+    assert opt["starts"] == 3
+    sc, _ = plan_entry("suspension_clamp", {"length": 0.18, "drop": 0.09, "width": 0.10}, "front", Params())
+    best = nominal(sc, Params(), opt)
+    singles = [nominal(sc, Params(), {**opt, "starts": 1, "seed": s}) for s in (0, 1, 2)]
+    assert [x["seed"] for x in best.starts] == [0, 1, 2]
+    assert [x["charge_C"] for x in best.starts] == [s.record.charge_C for s in singles]
+    ok = [s for s in singles if s.success] or singles
+    assert best.record.charge_C == min(s.record.charge_C for s in ok)
+    assert len({s.record.charge_C for s in singles}) > 1  # the seeds' searches end apart: the choice is a real one
+    assert _optimiser_json(best)["starts"] == best.starts and "starts" not in _optimiser_json(singles[0])
+    with pytest.raises(LibraryError, match="optimiser.starts"):
+        parse_spec({**raw, "optimiser": {**raw["optimiser"], "starts": 11}})

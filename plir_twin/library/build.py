@@ -45,7 +45,7 @@ OURS = ("index.json", "entries", "figures", "checkpoint.jsonl", "checkpoint.lock
 TIMINGS = ("build_s", "optimiser.wall_s", "robust.nominal_optimiser.wall_s")
 
 _TOP = {"name", "grippers", "classes", "optimiser", "robust", "distribution", "params"}
-_OPT = {"seed", "population", "max_generations", "stall_generations", "restarts", "box_m", "ito_max_evaluations"}
+_OPT = {"seed", "population", "max_generations", "stall_generations", "restarts", "box_m", "ito_max_evaluations", "starts"}
 _ROB = frozenset(ROBUST)
 
 
@@ -118,6 +118,8 @@ def _optimiser(data: dict, w: str) -> dict:
             o[k] = _int(t[k], f"{w}optimiser.{k}", lo, hi)
     if "box_m" in t:
         o["box_m"] = _num(t["box_m"], f"{w}optimiser.box_m", 1e-3, 0.5)
+    if "starts" in t:  # kept out of a spec that does not name it: its fingerprint and index are as before
+        o["starts"] = _int(t["starts"], f"{w}optimiser.starts", 1, 10)
     return o
 
 

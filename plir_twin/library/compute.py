@@ -60,17 +60,26 @@ def plan_entry(cls_key: str, dims: dict, gripper: str, p: Params):
 
 def nominal(sc, p: Params, opt: dict):
     """Guarded ITO then spacetime from its result on the closed-loop twin (optimise/spacetime.after_ito, with ITO's
-    evaluation budget), the spacetime result (its ``ito`` set)."""
+    evaluation budget), the spacetime result (its ``ito`` set). With ``opt["starts"]`` = N > 1 (the spec's
+    ``[optimiser] starts``), spacetime from ITO's result at seeds ``seed`` to ``seed + N - 1`` and the successful one of
+    least closed-loop J kept (the first of equals; an unsuccessful one only where none succeeds), each start's seed,
+    J and success in its ``starts``: one seed's search can end 20% dearer than another's (docs/manoeuvre-library.md)."""
     from plir_twin.optimise import spacetime
     from plir_twin.optimise.intervals import optimise
     from plir_twin.sim.evaluator import ClosedLoopEvaluator
 
     ev = ClosedLoopEvaluator(p)
     ito = optimise(sc, "ito", ev, max_evaluations=opt["ito_max_evaluations"])
-    st = spacetime.optimise(sc, ev, start_times=ito.x, seed=opt["seed"], population=opt["population"], max_generations=opt["max_generations"],
-                            stall_generations=opt["stall_generations"], restarts=opt["restarts"], box_m=opt["box_m"], workers=1)
-    st.ito = spacetime.ito_json(ito)
-    return st
+    best, starts = None, []
+    for seed in range(opt["seed"], opt["seed"] + opt.get("starts", 1)):
+        st = spacetime.optimise(sc, ev, start_times=ito.x, seed=seed, population=opt["population"], max_generations=opt["max_generations"],
+                                stall_generations=opt["stall_generations"], restarts=opt["restarts"], box_m=opt["box_m"], workers=1)
+        starts.append({"seed": seed, "charge_C": float(st.record.charge_C), "success": bool(st.success)})
+        if best is None or (st.success, -st.record.charge_C) > (best.success, -best.record.charge_C):
+            best = st
+    best.ito = spacetime.ito_json(ito)
+    best.starts = starts if len(starts) > 1 else None
+    return best
 
 
 def measure(command, sc, p: Params) -> tuple:
@@ -253,8 +262,9 @@ def search_start_json(res) -> dict | None:
 
 
 def _optimiser_json(res) -> dict:
+    starts = getattr(res, "starts", None)  # the spec's [optimiser] starts > 1: every start's seed, J and success
     return {"method": res.method, "model": res.model, "success": bool(res.success), "reason": res.reason, "evaluations": int(res.evaluations),
-            "cost_C": float(res.cost_C), "wall_s": float(res.wall_s)}
+            "cost_C": float(res.cost_C), "wall_s": float(res.wall_s), **({"starts": starts} if starts else {})}
 
 
 def _metrics(res, sim, planned, clearance, baseline_C: float, plan: dict, ens: dict, robust: dict) -> dict:
