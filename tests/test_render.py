@@ -156,6 +156,12 @@ def test_demo_end_to_end(plir, tmp_path):
     for name in ("front_angle", "front_current", "rear_torque", "rear_velocity", "contact_sheet", "contact_sheet_top"):
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000
     assert len(read_video(tmp_path / "pass_top.mp4")) == len(video)  # the camera above the line
+    # the library's answers, what a robot would run: both passes rolled out, holds included
+    answered = [x["library"]["duration_s"] for x in metrics["library"]["passes"]]
+    library_video = read_video(tmp_path / "pass_library_side.mp4")
+    assert len(answered) == 2 and len(library_video) == pytest.approx(24 * (sum(answered) + 2 * 3.0), abs=4)
+    assert abs(sum(answered) - front["duration_s"] - rear["duration_s"]) > 0.05  # not the from-scratch pass drawn again
+    assert "pass_library_side.mp4" in report and library_video[len(library_video) // 3].std() > 20
     # spacetime after ITO (issue 16): side by side in the report, never costlier than ITO's result it started from
     assert "Planner + ITO against spacetime" in report
     for m in (front, rear):

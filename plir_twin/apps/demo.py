@@ -329,6 +329,7 @@ def run(out: Path, params=None, log: Log = silent, progress: Progress | None = N
 def _run(out: Path, p, log: Log, progress: Progress | None, t0: float):
     """:func:`run`'s work into ``out`` (the staging folder): (the metrics, the manoeuvres' rows)."""
     from plir_twin.scenario import load
+    from plir_twin.sim.evaluator import ClosedLoopEvaluator
     from plir_twin.viz.render import render_pass
 
     scenario = load(SCENARIO)
@@ -360,7 +361,12 @@ def _run(out: Path, p, log: Log, progress: Progress | None, t0: float):
         log(f"      {m.gripper}: {ENSEMBLE_SAMPLES} perturbed twins: P(collision) {_maybe(row['ensemble']['p_collision'], '{:.3f}')}, "
             f"J 95th percentile {_maybe(row['ensemble']['charge_p95_C'], '{:.2f}')} C ({row['ensemble']['wall_s']:.1f} s)")
     log("      the manoeuvre library: Section 6.1's clamp recalled for both passes (plir library query)")
-    library = recall(rows, p, log, runs=[(sc, r.command) for (_, r), (_, sc, _) in zip(results, plan)])
+    answers: list = []
+    library = recall(rows, p, log, runs=[(sc, r.command) for (_, r), (_, sc, _) in zip(results, plan)], answers=answers)
+    if answers:  # what a robot would run: the library's answers rolled out on the closed loop
+        ev = ClosedLoopEvaluator(p)
+        videos.append(render_pass([(ev.evaluate(cmd), boxes, z) for cmd, boxes, z in answers], out / "pass_library_side.mp4", p, "side",
+                                  fps=VIDEO_FPS, title=f"{scenario.name}: the library's answer", note=SIM_NOTE, progress=progress))
     metrics = {"scenario": scenario_label(SCENARIO.name), "simulated": SIM_NOTE, "actual_source": ACTUAL_LABEL,
                "dissertation": DISSERTATION, "manoeuvres": rows, "library": library,
                "contact_sheet": [{"time_s": t, "frame": label} for t, label in sheet_times]}

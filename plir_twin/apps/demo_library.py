@@ -11,6 +11,8 @@ computing cost (I_C x its wall time on this machine, Section 4.3.3) and every ri
 
 from __future__ import annotations
 
+import numpy as np
+
 from plir_twin.resources import data_path
 from plir_twin.tables import markdown_table
 
@@ -67,11 +69,12 @@ def _answer(p: dict, entry_metrics: dict, share: float, I_C: float) -> dict:
                                                                                         "p_clearance_below", "charge_p95_C")}}
 
 
-def recall(rows: list[dict], params, log, runs=None) -> dict:
+def recall(rows: list[dict], params, log, runs=None, answers: list | None = None) -> dict:
     """The library's answers for the demo's clamp beside the from-scratch ``rows`` (the demo's manoeuvre rows, front
     then rear; ``runs``: each pass's (scenario, command), played to the library's checked twins too):
     ``{"library", "rebuild", "query", "passes": [{"gripper", "scratch", "library"}], ...}``, or
-    ``{"skipped": why}`` where the shipped library was built for another parameter set."""
+    ``{"skipped": why}`` where the shipped library was built for another parameter set. ``answers``: a list that
+    gets each answer's (command, boxes in its gripper's frame, the front answer's final z for the rear, else None)."""
     from plir_twin.exceptions import LibraryError
     from plir_twin.library.query import Querier
     from plir_twin.library.store import Library
@@ -84,6 +87,9 @@ def recall(rows: list[dict], params, log, runs=None) -> dict:
         return {"library": str(SPEC), "skipped": str(exc), "rebuild": REBUILD}
     result = Querier(lib, params).query(_instance())
     s = result.summary()
+    if answers is not None:
+        z = float(np.asarray(result.passes[0].command.waypoints)[-1][2])
+        answers += [(x.command, x.scenario.obstacles, None if x.gripper == "front" else z) for x in result.passes]
     I_C = float(params["battery.component_current"])
     by_id = {e.id: e.metrics for e in lib.entries}
     share = result.query_s / max(len(s["passes"]), 1)
@@ -152,7 +158,8 @@ introduction, Section 4.4). The package ships a library for the suspension clamp
 3 x 3 dimension points per class, both grippers; rebuilt by `{lib['rebuild']}`): each entry was planned and optimised on the closed loop
 as the demo's passes are, then played to perturbed twins, and where more than 5% of them broke a limit, collided or
 came closer than the clearance, replaced by the robust optimiser's result (ITO on the largest J^P over
-32 twins), checked again on 32 held-out twins. Recalling Section 6.1's clamp took {lib['query_s'] * 1000:.0f} ms
+32 twins), checked again on 32 held-out twins. `pass_library_side.mp4` shows the answers rolled out on the closed-loop
+twin (side camera), the pass the robot would make. Recalling Section 6.1's clamp took {lib['query_s'] * 1000:.0f} ms
 ({lib['computing_charge_C']:.4f} C of computing at I_C; verify rollouts {lib['verify_s'] * 1000:.0f} ms, not counted). {how}.
 
 The checked twins have the identification's parameter spread alone (ideal sensors, no dropped packets); with the
