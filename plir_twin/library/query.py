@@ -373,7 +373,7 @@ class Querier:
 
     def _stored_pass(self, sc: Scenario, d: float, e: Entry, z_start: float | None, exact: bool) -> tuple[Pass, list[str]]:
         cmd = self.stored(e)[0]
-        p = Pass(sc.gripper, e, d, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, self.stored_id_record(e, cmd))
+        p = Pass(sc.gripper, e, d, replace(sc, waypoints=np.asarray(cmd.waypoints, float)), cmd, self.stored_id_record(e))
         p.closed_loop_limit_ratio = dict(e.metrics.get("limit_ratio", {}))
         p.charge_C = e.metrics.get("charge_C")
         p.clearance, problems = self._stored_clearance(p, e, exact)
@@ -382,24 +382,20 @@ class Querier:
         return p, problems
 
     def stored(self, entry: Entry) -> tuple[Command, np.ndarray, np.ndarray]:
-        """:func:`stored` of ``entry``, read from its NPZ on first use and kept (a library's entries do not change while
-        it is open: Library.open checked their files)."""
-        if entry.id not in self._stored:
-            self._stored[entry.id] = stored(entry)
+        """:func:`stored` of ``entry``, read as the library was opened (a library's entries do not change while it is
+        open: Library.open checked their files)."""
         return self._stored[entry.id]
 
-    def stored_id_record(self, entry: Entry, command: Command) -> TrajectoryRecord:
-        """The ID-model record of ``entry``'s stored ``command``, evaluated on its first use and kept."""
-        if entry.id not in self._id_records:
-            self._id_records[entry.id] = self.ev.evaluate(command)
+    def stored_id_record(self, entry: Entry) -> TrajectoryRecord:
+        """The ID-model record of ``entry``'s stored command, evaluated as the library was opened."""
         return self._id_records[entry.id]
 
     def _load(self, e: Entry, checker: ClearanceChecker) -> None:
         """What the queries read of entry ``e`` (``__init__``): its NPZ, its command's ID-model record, its stored
         simulated path and the robot's poses along both paths (on its gripper's model, ``checker``'s: the same for any
         boxes)."""
-        cmd, q, t = self.stored(e)
-        rec = self.stored_id_record(e, cmd)
+        cmd, q, t = self._stored[e.id] = stored(e)
+        rec = self._id_records[e.id] = self.ev.evaluate(cmd)
         path = stored_path(e, q, t, checker, cmd, self.params)
         self._paths[e.id] = path, [checker.poses(record_qpos(checker.model, r)) for r in (rec, path)]
 

@@ -91,7 +91,7 @@ class ClearanceChecker:
         z0, z1 = LINE_CENTRE_Z_M - LINE_HALF_LENGTH_M, LINE_CENTRE_Z_M + LINE_HALF_LENGTH_M
         spec.worldbody.add_geom(name="clearance:line", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, 0, 0],
                                 fromto=[0, 0, z0, 0, 0, z1], contype=0, conaffinity=0, group=4)
-        self.boxes = [(b.name, np.asarray(b.lo, float), np.asarray(b.hi, float)) for b in boxes]
+        self._set_boxes(boxes)
         for k, (_, lo, hi) in enumerate(self.boxes):
             spec.worldbody.add_geom(name=f"clearance:box{k}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=((lo + hi) / 2).tolist(),
                                     size=((hi - lo) / 2).tolist(), contype=0, conaffinity=0, group=4)
@@ -107,7 +107,6 @@ class ClearanceChecker:
         self._local_R = np.array([_quat_mat(m.geom_quat[g]) for g in self.geoms[self.detached]])
         self._local_p = m.geom_pos[self.geoms[self.detached]].copy()
         self.obstacle_geoms = [m.geom("clearance:line").id] + [m.geom(f"clearance:box{k}").id for k in range(len(self.boxes))]
-        self.obstacle_names = ["line"] + [name for name, _, _ in self.boxes]
         self._fromto = np.zeros(6)
         self._rbound = m.geom_rbound[self.geoms].copy()
         size, kind, T = m.geom_size[self.geoms], m.geom_type[self.geoms], mujoco.mjtGeom
@@ -119,7 +118,12 @@ class ClearanceChecker:
                        col(np.where(cap | sph, size[:, 0], 0.0)), col(np.where(cyl, size[:, 0], 0.0)),  # radii: round ends, cylinders
                        col(~(self._is_box | cyl | cap | sph)))
         self._rbound = col(self._rbound)
-        # per obstacle (the line first, its row unused): the boxes' centres and half-sizes
+
+    def _set_boxes(self, boxes) -> None:
+        """What the checker keeps of its boxes: (name, lo, hi), the obstacles' names and, per obstacle (the line first,
+        its row unused), the boxes' centres and half-sizes."""
+        self.boxes = [(b.name, np.asarray(b.lo, float), np.asarray(b.hi, float)) for b in boxes]
+        self.obstacle_names = ["line"] + [name for name, _, _ in self.boxes]
         self._box_centre = np.array([np.zeros(3)] + [(lo + hi) / 2 for _, lo, hi in self.boxes])
         self._box_half = np.array([np.zeros(3)] + [(hi - lo) / 2 for _, lo, hi in self.boxes])
 
@@ -127,20 +131,18 @@ class ClearanceChecker:
         """This checker for as many other boxes, without a compile: its compiled model copied and the box geoms moved
         and resized (the four arrays the compiler derives from a world box geom's pos and size: geom_pos, geom_size,
         geom_aabb and geom_rbound; every array of the model as a compile would give it, tested), its own ``MjData``."""
-        boxes = [(b.name, np.asarray(b.lo, float), np.asarray(b.hi, float)) for b in boxes]
+        boxes = list(boxes)
         if len(boxes) != len(self.boxes):
             raise ValueError(f"with_boxes: {len(boxes)} boxes for a checker of {len(self.boxes)}")
         new = copy.copy(self)
+        new._set_boxes(boxes)
         new.model = m = copy.copy(self.model)
-        for k, (_, lo, hi) in enumerate(boxes):
+        for k, (_, lo, hi) in enumerate(new.boxes):
             g, half = self.obstacle_geoms[1 + k], ((hi - lo) / 2).tolist()
             m.geom_pos[g], m.geom_size[g] = ((lo + hi) / 2).tolist(), half
             m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
             m.geom_rbound[g] = math.sqrt(half[0] * half[0] + half[1] * half[1] + half[2] * half[2])
-        new.data, new.boxes, new._fromto = mujoco.MjData(m), boxes, np.zeros(6)
-        new.obstacle_names = ["line"] + [name for name, _, _ in boxes]
-        new._box_centre = np.array([np.zeros(3)] + [(lo + hi) / 2 for _, lo, hi in boxes])
-        new._box_half = np.array([np.zeros(3)] + [(hi - lo) / 2 for _, lo, hi in boxes])
+        new.data, new._fromto = mujoco.MjData(m), np.zeros(6)
         return new
 
     # ------------------------------------------------------------------ poses
@@ -322,7 +324,7 @@ class ClearanceChecker:
         distance below it (a line distance below 0) stops there and returns that distance, not necessarily the least:
         enough to refuse the path, as a search for the least would (the result is the exact minimum otherwise)."""
         q = record_qpos(self.model, record)
-        pos, mat = self.poses(q) if poses is None else (poses[0].copy(), poses[1].copy())
+        pos, mat = self.poses(q) if poses is None else poses  # read, never written
         lb = self.lower_bounds(pos)
         lb[~self._mask(len(q), grip_zone(record))] = np.inf
         self.data.qpos[:] = q[0]
